@@ -25,6 +25,7 @@ from manitrack.controllers.gains import (
     Gains,
     check_discrete_stability,
     enforce_stability,
+    integration_scheme,
     natural_frequency_gains,
 )
 from manitrack.controllers.joint import CONTROLLERS, make_controller
@@ -56,6 +57,7 @@ class Experiment:
     kp: tuple[float, ...] | None = None  # explicit per-joint gains, law's own units
     kd: tuple[float, ...] | None = None
     compensate_damping: bool | None = None  # default: cancel D qdot iff the plant applies it
+    compensate_friction: bool = False  # add F tanh(qdot / 1e-3 rad/s) (smooth Coulomb model)
     initial_error: float = 0.05  # [rad] norm of the initial joint error (random direction)
     seed: int = 0
     allow_unstable: bool = False
@@ -63,7 +65,8 @@ class Experiment:
     # realism / mismatch (all off by default)
     payload_kg: float = 0.0
     inertia_scale: float = 1.0
-    plant_urdf_dynamics: bool = False
+    plant_damping: bool = False  # plant applies the URDF's viscous damping D
+    plant_friction: bool = False  # plant applies the URDF's Coulomb friction
     saturate: bool = False
     noise_q: float = 0.0
     noise_qdot: float = 0.0
@@ -97,14 +100,19 @@ class Experiment:
                 "shorten the run or lower the control rate"
             )
         if self.compensate_damping is None:
-            object.__setattr__(self, "compensate_damping", bool(self.plant_urdf_dynamics))
+            object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
+        try:
+            integration_scheme(self.integrator)
+        except ManitrackError as exc:
+            raise ManitrackError(f"{exc} (--integrator)") from None
         self.realism()  # validates the realism options
 
     def realism(self) -> Realism:
         return Realism(
             payload_kg=self.payload_kg,
             inertia_scale=self.inertia_scale,
-            plant_urdf_dynamics=self.plant_urdf_dynamics,
+            plant_damping=self.plant_damping,
+            plant_friction=self.plant_friction,
             saturate=self.saturate,
             noise_q=self.noise_q,
             noise_qdot=self.noise_qdot,
@@ -192,13 +200,12 @@ def prepare(exp: Experiment) -> Setup:
                       ctrl_robot.joint_names)
         else:
             g = natural_frequency_gains(ctrl_robot, exp.omega_n, exp.zeta, units=cls.gain_units)
-        plant_damping = robot.damping if exp.plant_urdf_dynamics else None
-        if plant_damping is not None and exp.compensate_damping:
-            plant_damping = None  # the law cancels it
         report = check_discrete_stability(
             plant_robot, g, dt_control=exp.dt_control, dt_plant=dt_plant,
-            configurations=samples.r, plant_damping=plant_damping, delay=exp.delay,
-            controller_robot=ctrl_robot,
+            configurations=samples.r,
+            plant_damping=robot.damping if exp.plant_damping else None,
+            compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
+            integrator=exp.integrator, delay=exp.delay, controller_robot=ctrl_robot,
         )
         enforce_stability(report, allow_unstable=exp.allow_unstable)
         gains[name] = g
@@ -213,10 +220,18 @@ def prepare(exp: Experiment) -> Setup:
     return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
 
 
+def damping_step(exp: Experiment) -> float:
+    """h of the implicit-damping inverse the laws use: the plant step when the plant integrates
+    its damping implicitly (Euler, implicitfast), 0 for RK4 (damping explicit: D v alone)."""
+    implicit = integration_scheme(exp.integrator) == "implicit-euler"
+    return float(exp.dt_plant or exp.dt_control) if implicit else 0.0
+
+
 def make_plant(exp: Experiment, robot):
     """The plant of an experiment (true robot, with the payload)."""
     dt = exp.dt_plant or exp.dt_control
-    kwargs: dict[str, Any] = {"dt": dt, "urdf_dynamics": exp.plant_urdf_dynamics}
+    kwargs: dict[str, Any] = {"dt": dt, "damping": exp.plant_damping,
+                              "friction": exp.plant_friction}
     if exp.integrator is not None:
         kwargs["integrator"] = exp.integrator
     if exp.plant == "mujoco":
@@ -241,7 +256,8 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
     for name in exp.controllers:
         controller = make_controller(
             name, setup.controller_robot, setup.gains[name],
-            compensate_damping=exp.compensate_damping,
+            compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
+            compensate_friction=exp.compensate_friction,
         )
         noise_rng = np.random.default_rng(rng.integers(2**63))
         try:

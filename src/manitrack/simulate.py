@@ -38,7 +38,8 @@ class Realism:
 
     payload_kg: float = 0.0  # [kg] point mass at the end effector, plant only
     inertia_scale: float = 1.0  # controller's model: link masses and inertias x this
-    plant_urdf_dynamics: bool = False  # plant applies the URDF's damping / friction
+    plant_damping: bool = False  # plant applies the URDF's viscous damping
+    plant_friction: bool = False  # plant applies the URDF's Coulomb friction
     saturate: bool = False  # clip torques at the effort limits
     noise_q: float = 0.0  # [rad] std of measurement noise on q
     noise_qdot: float = 0.0  # [rad/s] std of measurement noise on qdot

@@ -41,6 +41,8 @@ def add_experiment_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--kd", type=_floats, help="explicit per-joint Kd, comma list, law's units")
     g.add_argument("--no-damping-compensation", dest="compensate_damping", action="store_const",
                    const=False, help="do not cancel the URDF's joint damping D qdot")
+    g.add_argument("--compensate-friction", action="store_const", const=True,
+                   help="add the smooth Coulomb model F tanh(qdot / 1e-3 rad/s) to the laws")
     g.add_argument("--initial-error", type=float, help="[rad] norm of the initial joint error "
                    "(random direction from --seed; default 0.05)")
     g.add_argument("--seed", type=int, help="seed of every random draw (default 0)")
@@ -51,8 +53,11 @@ def add_experiment_args(p: argparse.ArgumentParser) -> None:
                    help="[kg] point mass at the end effector, plant only")
     g.add_argument("--inertia-scale", type=float,
                    help="controller's model: link masses and inertias x this")
-    g.add_argument("--plant-damping", dest="plant_urdf_dynamics", action="store_const",
-                   const=True, help="plant applies the URDF's damping and friction")
+    g.add_argument("--plant-damping", action="store_const", const=True,
+                   help="plant applies the URDF's viscous joint damping (the laws cancel it as "
+                   "the plant integrates it, unless --no-damping-compensation)")
+    g.add_argument("--plant-friction", action="store_const", const=True,
+                   help="plant applies the URDF's Coulomb joint friction")
     g.add_argument("--saturate", action="store_const", const=True,
                    help="clip torques at the effort limits")
     g.add_argument("--noise-q", type=float, help="[rad] std of measurement noise on q")
@@ -60,7 +65,7 @@ def add_experiment_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--delay", action="store_const", const=True, help="one-period torque delay")
     g.add_argument("--realistic", action="store_true",
                    help="shorthand for a realistic mismatch: 1 kg payload, controller inertias "
-                   "x 0.9, plant damping, saturation, noise 1e-4 rad / 1e-3 rad/s")
+                   "x 0.9, plant damping and friction, saturation, noise 1e-4 rad / 1e-3 rad/s")
     g = p.add_argument_group("output")
     g.add_argument("--out", help="results folder (default results/<command>-<robot>)")
     g.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
@@ -70,7 +75,8 @@ def add_experiment_args(p: argparse.ArgumentParser) -> None:
 REALISTIC = {
     "payload_kg": 1.0,
     "inertia_scale": 0.9,
-    "plant_urdf_dynamics": True,
+    "plant_damping": True,
+    "plant_friction": True,
     "saturate": True,
     "noise_q": 1e-4,
     "noise_qdot": 1e-3,

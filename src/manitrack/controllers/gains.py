@@ -145,6 +145,52 @@ def natural_frequency_gains(
 # ---------------------------------------------------------------------------------- stability
 
 
+#: plant integrator name -> the scheme the stability check models (damping implicit or not)
+SCHEMES = {
+    None: "implicit-euler",  # both plants' default
+    "euler": "implicit-euler",  # MuJoCo's Euler with eulerdamp (on by default)
+    "implicitfast": "implicit-euler",  # same update here: the only velocity derivative is -D
+    "semi-implicit-euler": "implicit-euler",  # PinocchioPlant, damping as armature h D
+    "rk4": "rk4",
+}
+
+
+def integration_scheme(integrator: str | None) -> str:
+    """The scheme a plant integrator uses for the linearised loop ("implicit-euler" or "rk4")."""
+    try:
+        return SCHEMES[integrator]
+    except KeyError:
+        raise GainError(
+            f"unknown integrator {integrator!r}; choose from "
+            f"{', '.join(k for k in SCHEMES if k)}"
+        ) from None
+
+
+def _plant_step(Minv: np.ndarray, D: np.ndarray, h: float, scheme: str, mass: np.ndarray):
+    """(Phi, Gam): one plant step of the linear plant M v' = f - D v, e' = v, f held."""
+    n = Minv.shape[0]
+    eye, zero = np.eye(n), np.zeros((n, n))
+    if scheme == "implicit-euler":
+        # (M + h D) v+ = M v + h f,  e+ = e + h v+
+        Meff_inv = np.linalg.inv(mass + h * D)
+        Avv = Meff_inv @ mass
+        Phi = np.block([[eye, h * Avv], [zero, Avv]])
+        Gam = np.vstack([h * h * Meff_inv, h * Meff_inv])
+        return Phi, Gam
+    if scheme == "rk4":
+        # classical RK4 on x' = A x + B f with f constant over the step (both plants' rk4)
+        A = np.block([[zero, eye], [zero, -Minv @ D]])
+        B = np.vstack([zero, Minv])
+        hA = h * A
+        I2 = np.eye(2 * n)
+        hA2 = hA @ hA
+        hA3 = hA2 @ hA
+        Phi = I2 + hA + hA2 / 2 + hA3 / 6 + hA3 @ hA / 24
+        Gam = h * (I2 + hA / 2 + hA2 / 6 + hA3 / 24) @ B
+        return Phi, Gam
+    raise GainError(f"unknown integration scheme {scheme!r}; choose implicit-euler or rk4")
+
+
 def closed_loop_matrix(
     mass: np.ndarray,
     kp: np.ndarray,
@@ -154,16 +200,24 @@ def closed_loop_matrix(
     steps_per_control: int = 1,
     damping: np.ndarray | None = None,
     delay: bool = False,
+    scheme: str = "implicit-euler",
+    ki: np.ndarray | None = None,
 ) -> np.ndarray:
     r"""Transition matrix of the linearised error dynamics over one control period.
 
-    Plant, per step of ``dt_plant`` (semi-implicit Euler, as MuJoCo's default integrator):
-        v+ = v + dt M^-1 (f - D v),   e+ = e + dt v+,
-    with the feedback f = -Kp e - Kd v computed at the start of each control period and held
-    (zero-order hold) for ``steps_per_control`` plant steps; with ``delay`` the torque applied
-    is the one computed one control period earlier. (The feedforward cancels exactly in the
-    linearisation about the reference, so only the feedback matters.) The loop is stable iff
-    the spectral radius of the returned matrix is < 1.
+    Plant, per step h = ``dt_plant``, as the plant integrates it (``scheme``):
+
+    * ``"implicit-euler"`` (MuJoCo's Euler and implicitfast, PinocchioPlant's semi-implicit
+      Euler): (M + h D) v+ = M v + h f,  e+ = e + h v+ (damping implicit);
+    * ``"rk4"``: classical Runge-Kutta on M v' = f - D v, e' = v (damping explicit).
+
+    The feedback f = -Kp e - Kd v (- Ki z) is computed at the start of each control period of
+    T = ``steps_per_control`` h and held (zero-order hold); ``kp``, ``kd`` are torque gains (a
+    law that cancels D v with the sampled velocity passes Kd - D: the compensation is held too).
+    With ``ki`` the state has the integral z+ = z + T e (augmented PID). With ``delay`` the
+    torque applied is the one computed one control period earlier. (The feedforward cancels in
+    the linearisation about the reference.) The loop is stable iff the spectral radius of the
+    returned matrix is < 1.
     """
     n = mass.shape[0]
     Minv = np.linalg.inv(mass)
@@ -173,16 +227,20 @@ def closed_loop_matrix(
         D = np.asarray(damping, float)
         D = np.diag(D) if D.ndim == 1 else D
     h = dt_plant
-    # x = [e, v];  v+ = (I - h Minv D) v + h Minv f;  e+ = e + h v+
-    Avv = np.eye(n) - h * Minv @ D
-    Phi = np.block([[np.eye(n), h * Avv], [np.zeros((n, n)), Avv]])
-    Gam = np.vstack([h * h * Minv, h * Minv])
+    Phi, Gam = _plant_step(Minv, D, h, scheme, mass)
     Phi_k = np.eye(2 * n)
     Gam_k = np.zeros((2 * n, n))
     for _ in range(steps_per_control):
         Gam_k = Phi @ Gam_k + Gam
         Phi_k = Phi @ Phi_k
     K = np.hstack([kp, kd])
+    if ki is not None:
+        T = steps_per_control * h
+        # x = [e, v, z]: z+ = z + T e
+        Phi_k = np.block([[Phi_k, np.zeros((2 * n, n))],
+                          [T * np.eye(n), np.zeros((n, n)), np.eye(n)]])
+        Gam_k = np.vstack([Gam_k, np.zeros((n, n))])
+        K = np.hstack([K, np.asarray(ki, float)])
     if not delay:
         return Phi_k - Gam_k @ K
     # augmented state [x, f_prev]: x+ = Phi_k x + Gam_k f_prev ; f_prev+ = -K x
@@ -209,16 +267,24 @@ def check_discrete_stability(
     dt_plant: float,  # [s]
     configurations: np.ndarray | None = None,
     plant_damping: np.ndarray | None = None,
+    compensate_damping: bool = False,
+    damping_step: float = 0.0,  # [s] the h of the law's implicit-damping inverse (0: D v only)
+    integrator: str | None = None,
     delay: bool = False,
     controller_robot=None,
+    ki: np.ndarray | None = None,  # [N m / (rad s)] integral gain (augmented PID)
 ) -> StabilityReport:
     """Spectral radius of the linearised sampled closed loop at the given configurations.
 
-    ``robot`` is the plant's model. Torque gains act through M(q)^-1 (augmented PD, PD +
-    gravity). Acceleration gains (computed torque) act through M(q)^-1 M_hat(q), with M_hat the
-    ``controller_robot``'s inertia (the identity when the controller's model is exact); plant
-    damping that the law does not cancel acts as M^-1 D. Checks the robot's home configuration
-    when no configurations are given.
+    ``robot`` is the plant's model, ``plant_damping`` the D its ``integrator`` applies (see
+    :func:`closed_loop_matrix` for how each integrator treats it). Torque gains act through
+    M(q)^-1 (augmented PD, PD + gravity). Acceleration gains (computed torque) act through
+    M(q)^-1 M_hat(q), with M_hat the ``controller_robot``'s inertia (the identity when the
+    controller's model is exact), plus h D when the law inverts an implicit damping step
+    (``damping_step`` = h). A law that compensates the damping (``compensate_damping``) adds
+    D v with the sampled velocity, held over the control period. Checks the robot's home
+    configuration when no configurations are given. The refusal names the cause: the plant's
+    integration of its damping, or the gains.
     """
     k = int(round(dt_control / dt_plant))
     if k < 1 or abs(k * dt_plant - dt_control) > 1e-9 * dt_control:
@@ -226,35 +292,76 @@ def check_discrete_stability(
             f"the control period {dt_control} s must be a whole multiple of the plant step "
             f"{dt_plant} s"
         )
+    scheme = integration_scheme(integrator)
+    n = robot.nv
+    D = np.zeros(n) if plant_damping is None else np.asarray(plant_damping, float)
+    ctrl = robot if controller_robot is None else controller_robot
+    Dc = ctrl.damping if compensate_damping else np.zeros(n)
     qs = [robot.q_home] if configurations is None else list(configurations)
-    worst = (-1.0, qs[0])
-    for q in qs:
+
+    def loop(q, with_gains=True):
         mass = robot.mass_matrix(q)
         kp, kd = gains.kp, gains.kd
         if gains.units == "acceleration":
-            m_hat = mass if controller_robot is None else controller_robot.mass_matrix(q)
+            m_hat = ctrl.mass_matrix(q) + np.diag(damping_step * Dc)
             kp, kd = m_hat @ kp, m_hat @ kd  # f = M_hat u: torque gains M_hat Kp, M_hat Kd
-        damping = plant_damping
-        A = closed_loop_matrix(
-            mass, kp, kd, dt_plant=dt_plant, steps_per_control=k, damping=damping, delay=delay,
-        )
-        rho = spectral_radius(A)
+        if not with_gains:
+            kp, kd = np.zeros_like(kp), np.zeros_like(kd)
+        return mass, kp, kd - np.diag(Dc)
+
+    def rho_at(q, with_gains=True, joint=None):
+        mass, kp, kd = loop(q, with_gains)
+        Dj, ki_j = np.diag(D), ki
+        if joint is not None:  # one joint alone, the others still
+            sl = np.ix_([joint], [joint])
+            mass, kp, kd, Dj = mass[sl], kp[sl], kd[sl], Dj[sl]
+            ki_j = None if ki is None else np.asarray(ki)[sl]
+        A = closed_loop_matrix(mass, kp, kd, dt_plant=dt_plant, steps_per_control=k,
+                               damping=Dj, delay=delay, scheme=scheme, ki=ki_j)
+        return spectral_radius(A)
+
+    worst = (-1.0, qs[0])
+    for q in qs:
+        rho = rho_at(q)
         if rho > worst[0]:
             worst = (rho, np.asarray(q))
     rho, q_worst = worst
     if rho < 1.0:
-        reason = f"stable: spectral radius {rho:.4f} < 1 at {1 / dt_control:g} Hz"
+        return StabilityReport(True, rho, q_worst,
+                               f"stable: spectral radius {rho:.4f} < 1 at {1 / dt_control:g} Hz "
+                               f"({scheme} plant)")
+    per_joint = [rho_at(q_worst, joint=j) for j in range(n)]
+    j = int(np.argmax(per_joint))
+    name = robot.joint_names[j]
+    mass = robot.mass_matrix(q_worst)
+    mjj = mass[j, j]
+    head = (f"unstable at {1 / dt_control:g} Hz: the sampled closed loop ({scheme} plant, step "
+            f"{dt_plant:g} s) has spectral radius {rho:.3f} > 1. Worst joint {name!r} "
+            f"(M = {mjj:.3g} kg m^2, alone: radius {per_joint[j]:.3g}): ")
+    open_rho = rho_at(q_worst, with_gains=False, joint=j)
+    if scheme == "rk4" and D[j] and open_rho >= 1.0:
+        # the fastest damped mode of the plant: lambda_max(M^-1 D) [1/s]
+        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(mass, np.diag(D))).real))
+        cause = (f"the plant's RK4 integrates its damping (D = {D[j]:g} N m s/rad on this joint) "
+                 f"explicitly and dt * lambda_max(M^-1 D) = {dt_plant * lam:.3g} is beyond "
+                 "RK4's stability bound (2.785), whatever the gains. Use the euler or "
+                 "implicitfast integrator (damping implicit), or a --dt-plant below "
+                 f"{2.785 / lam:.2g} s.")
+    elif Dc[j] and open_rho >= 1.0:
+        ratio = dt_control * Dc[j] / mjj
+        cause = (f"the law's damping compensation D v (D = {Dc[j]:g} N m s/rad) uses the "
+                 f"sampled velocity, held over the control period: dt*D/M = {ratio:.3g}. Raise "
+                 "the control rate, or pass --no-damping-compensation (the plant's implicit "
+                 "damping is stable on its own).")
     else:
-        mass = robot.mass_matrix(q_worst) if gains.units == "torque" else np.eye(robot.nv)
-        ratio = dt_plant * np.diag(gains.kd) / np.diag(mass)  # the explicit-Euler margin
-        j = int(np.argmax(ratio))
-        reason = (
-            f"unstable at {1 / dt_control:g} Hz: the sampled closed loop has spectral radius "
-            f"{rho:.3f} > 1. Worst joint {robot.joint_names[j]!r}: dt*Kd/M = {ratio[j]:.2f} "
-            "(explicit integration needs it well below 2). Lower Kd/Kp on that joint, scale the "
-            "gains by the inertia (natural_frequency_gains / --omega-n), or raise the rate."
-        )
-    return StabilityReport(rho < 1.0, rho, q_worst, reason)
+        kd_t = loop(q_worst)[2]
+        m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
+        ratio = dt_control * kd_t[j, j] / m_eff
+        inte = " or the integral gain Ki" if ki is not None else ""
+        cause = (f"the gains are too high for the rate: dt*Kd/M = {ratio:.2f} (explicit "
+                 f"feedback needs it well below 2). Lower Kd/Kp{inte} on that joint, scale the "
+                 "gains by the inertia (natural_frequency_gains / --omega-n), or raise the rate.")
+    return StabilityReport(False, rho, q_worst, head + cause)
 
 
 def enforce_stability(report: StabilityReport, *, allow_unstable: bool = False) -> None:

@@ -16,8 +16,22 @@ Pinocchio model (the *controller's* model, which may differ from the plant's).
 
 * :class:`PDGravity` -- the baseline with no feedforward: f = -Kp e - Kd edot + g(q).
 
-With ``compensate_damping`` each law also adds the URDF's viscous damping D qdot (Remark 7:
-pre-compensate extra terms), as Drake's inverse-dynamics controller does.
+Plant damping and friction (Remark 7: pre-compensate extra terms). With ``compensate_damping``
+each law cancels the URDF's viscous damping D as the plant integrates it. MuJoCo's Euler /
+implicitfast steps and :class:`~manitrack.plants.PinocchioPlant`'s semi-implicit Euler treat the
+damping implicitly over a step h (``damping_step``):
+
+      (M + h D) v+ = M v + h (f - bias)      so the inverse of the step is
+      f = (M + h D) a + bias + D v,
+
+i.e. the law's model gets the armature h D on top of the URDF's, and D v is added. For augmented
+PD this makes the closed loop exactly eq. (5.1)'s for the constant metric M + h D (Mdot = C + C^T
+still holds), for computed torque it gives qddot = u exactly. A continuous-time plant (a real arm,
+or the explicit RK4 integrator) needs ``damping_step = 0``: f = ... + D qdot with the measured
+velocity. ``compensate_friction`` adds the smooth Coulomb model F tanh(qdot / v_s) (F the URDF's
+``friction`` [N m], v_s = ``friction_velocity`` [rad/s], default 1e-3: the model
+:class:`~manitrack.plants.PinocchioPlant` integrates; MuJoCo's frictionloss is a regularised
+constraint, which this only approximates near stiction).
 
 Each controller has two implementations that tests hold equal: :meth:`torque`, the explicit
 M, C, g formula for one sample, and :meth:`bind`, a fast kernel for a whole reference that the
@@ -53,7 +67,9 @@ class JointController(ABC):
     #: unit convention of the gains this law expects ("torque" or "acceleration")
     gain_units: str = "torque"
 
-    def __init__(self, robot, gains: Gains, *, compensate_damping: bool = False):
+    def __init__(self, robot, gains: Gains, *, compensate_damping: bool = False,
+                 damping_step: float = 0.0, compensate_friction: bool = False,
+                 friction_velocity: float = 1e-3):
         if gains.units != self.gain_units:
             raise GainError(
                 f"{type(self).__name__} takes {self.gain_units} gains "
@@ -66,18 +82,54 @@ class JointController(ABC):
                 f"gains are for joints {list(gains.joint_names)}, robot has "
                 f"{list(robot.joint_names)}"
             )
+        if not (np.isfinite(damping_step) and damping_step >= 0):
+            raise GainError(f"damping_step must be >= 0 [s] (the plant step), got {damping_step}")
+        if not (np.isfinite(friction_velocity) and friction_velocity > 0):
+            raise GainError(f"friction_velocity must be > 0 [rad/s], got {friction_velocity}")
         self.robot = robot
         self.gains = gains
         self.compensate_damping = bool(compensate_damping)
+        self.damping_step = float(damping_step) if self.compensate_damping else 0.0
+        self.compensate_friction = bool(compensate_friction)
+        self.friction_velocity = float(friction_velocity)
         self.error_function = JointSpaceError(robot, gains.kp)
         self.transport = IdentityTransport()
         self._model = robot.pin_model
+        if self.damping_step and np.any(robot.damping):
+            # the inverse of an implicit-damping step: the law's inertia is M + h D
+            self._model = self._model.copy()
+            self._model.armature = (np.asarray(self._model.armature)
+                                    + self.damping_step * robot.damping)
         self._data = self._model.createData()
         self._model0 = self._model.copy()
         self._model0.gravity = pin.Motion.Zero()
         self._data0 = self._model0.createData()
         self._flat = robot.nq == robot.nv  # e = q - r is the configuration difference
         self._damping = robot.damping if self.compensate_damping else np.zeros(robot.nv)
+        self._friction = robot.friction if self.compensate_friction else np.zeros(robot.nv)
+        self._losses = self._make_losses()
+
+    def _make_losses(self):
+        """v -> D v + F tanh(v / v_s), the compensated plant losses (None when there are none)."""
+        D, F, vs = self._damping.copy(), self._friction.copy(), self.friction_velocity
+        if np.any(F):
+            return lambda v: D * v + F * np.tanh(v / vs)
+        if np.any(D):
+            return lambda v: D * v
+        return None
+
+    def _plus_losses(self, kernel):
+        losses = self._losses
+        if losses is None:
+            return kernel
+        return lambda i, q, v: kernel(i, q, v) + losses(v)
+
+    def _loss_torque(self, qdot) -> np.ndarray:
+        return np.zeros(self.robot.nv) if self._losses is None else self._losses(qdot)
+
+    def _implicit(self, a) -> np.ndarray:
+        """h D a: the implicit-damping term of the step's inverse (zero if not compensated)."""
+        return self.damping_step * self._damping * a
 
     # ----------------------------------------------------------------- the paper's objects
     def error(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -108,6 +160,8 @@ class JointController(ABC):
             "controller": self.name,
             "gains": self.gains.describe(),
             "compensate_damping": self.compensate_damping,
+            "damping_step_s": self.damping_step,
+            "compensate_friction": self.compensate_friction,
             "model": self.robot.inertia_note,
         }
 
@@ -156,7 +210,7 @@ class AugmentedPD(JointController):
         g = self.robot.gravity(q)
         f_pd = -self.gains.kp @ e - self.gains.kd @ edot  # -grad phi - Kd edot
         f_ff = M @ r_ddot + C @ r_dot  # eq. (5.1)
-        return f_pd + f_ff + g + self._damping * qdot
+        return f_pd + f_ff + g + self._implicit(r_ddot) + self._loss_torque(qdot)
 
     def bind(self, r, r_dot, r_ddot):
         rd = np.ascontiguousarray(r_dot)
@@ -165,7 +219,6 @@ class AugmentedPD(JointController):
         half = np.full(self.robot.nv, 0.5)
         m, d, m0, d0 = self._model, self._data, self._model0, self._data0
         rnea = pin.rnea
-        damping = self._damping
         if self._flat and self.gains.diagonal:
             # Fully specialised. RNEA is linear in the inertial parameters, so with the model's
             # inertias scaled by 1/4 (and gravity by 4 to keep g whole):
@@ -175,27 +228,25 @@ class AugmentedPD(JointController):
             rdd4 = np.ascontiguousarray(4.0 * r_ddot)
             c = self._linear_terms(r, r_dot)
             kpd = np.diag(self.gains.kp).copy()
-            kdd = np.diag(self.gains.kd).copy() - damping  # + D v folded into -Kd v
+            kdd = np.diag(self.gains.kd).copy()
+            if not np.any(self._friction):
+                kdd = kdd - self._damping  # + D v folded into -Kd v
 
             def kernel(i, q, v):
                 f = rnea(mq, dq, q, v + rd[i], rdd4[i]) - rnea(mq0, dq0, q, v - rd[i], zero)
                 f += c[i] - kpd * q - kdd * v
                 return f
 
-            return kernel
+            if not np.any(self._friction):
+                return kernel
+            return self._plus_losses(kernel)
         fb = self._feedback_fn(r, r_dot)
 
         def kernel(i, q, v):
             s = half * (v + rd[i])
-            return (
-                rnea(m, d, q, s, rdd[i])
-                - rnea(m0, d0, q, s - rd[i], zero)
-                + fb(i, q, v)
-                + damping * v
-            )
+            return rnea(m, d, q, s, rdd[i]) - rnea(m0, d0, q, s - rd[i], zero) + fb(i, q, v)
 
-        return kernel
-
+        return self._plus_losses(kernel)
 
     def _quarter_models(self):
         mq = self._model.copy()
@@ -226,24 +277,22 @@ class ComputedTorque(JointController):
         M = self.robot.mass_matrix(q)
         C = self.robot.coriolis(q, qdot)
         g = self.robot.gravity(q)
-        return M @ u + C @ qdot + g + self._damping * qdot
+        return M @ u + C @ qdot + g + self._implicit(u) + self._loss_torque(qdot)
 
     def bind(self, r, r_dot, r_ddot):
+        # the law's model carries the armature h D when the plant's damping is implicit, so
+        # RNEA gives (M + h D) u + bias: the inverse of the step (module docstring)
         m, d = self._model, self._data
         rnea = pin.rnea
-        damping = self._damping
-        if self._flat:
+        if self._flat and self.gains.diagonal:
             # u = r_ddot + Kp r + Kd r_dot - Kp q - Kd qdot: precompute the reference part
             ff = np.ascontiguousarray(r_ddot + self._linear_terms(r, r_dot))
-            if self.gains.diagonal:
-                kpd = np.diag(self.gains.kp).copy()
-                kdd = np.diag(self.gains.kd).copy()
-                if not np.any(damping):
-                    return lambda i, q, v: rnea(m, d, q, v, ff[i] - kpd * q - kdd * v)
-                return lambda i, q, v: rnea(m, d, q, v, ff[i] - kpd * q - kdd * v) + damping * v
+            kpd = np.diag(self.gains.kp).copy()
+            kdd = np.diag(self.gains.kd).copy()
+            return self._plus_losses(lambda i, q, v: rnea(m, d, q, v, ff[i] - kpd * q - kdd * v))
         fb = self._feedback_fn(r, r_dot)
         rdd = np.ascontiguousarray(r_ddot)
-        return lambda i, q, v: rnea(m, d, q, v, rdd[i] + fb(i, q, v)) + damping * v
+        return self._plus_losses(lambda i, q, v: rnea(m, d, q, v, rdd[i] + fb(i, q, v)))
 
 
 class PDGravity(JointController):
@@ -257,15 +306,14 @@ class PDGravity(JointController):
         edot = self.velocity_error(q, qdot, r, r_dot)
         return (
             -self.gains.kp @ e - self.gains.kd @ edot + self.robot.gravity(q)
-            + self._damping * qdot
+            + self._loss_torque(qdot)
         )
 
     def bind(self, r, r_dot, r_ddot):
         fb = self._feedback_fn(r, r_dot)
         m, d = self._model, self._data
         grav = pin.computeGeneralizedGravity
-        damping = self._damping
-        return lambda i, q, v: fb(i, q, v) + grav(m, d, q) + damping * v
+        return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
 
 
 CONTROLLERS: dict[str, type[JointController]] = {
@@ -277,14 +325,14 @@ def make_controller(
     name: str,
     robot,
     gains: Gains,
-    *,
-    compensate_damping: bool = False,
+    **options,
 ) -> JointController:
-    """Build a controller by CLI name: augmented-pd, computed-torque, pd-gravity."""
+    """Build a controller by CLI name (see CONTROLLERS); ``options`` go to its constructor
+    (compensate_damping, damping_step, compensate_friction, friction_velocity, ...)."""
     try:
         cls = CONTROLLERS[name]
     except KeyError:
         raise GainError(
             f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}"
         ) from None
-    return cls(robot, gains, compensate_damping=compensate_damping)
+    return cls(robot, gains, **options)

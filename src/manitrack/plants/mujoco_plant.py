@@ -8,7 +8,8 @@ welded, cached on disk). MuJoCo integrates
 with ``f`` written into ``mjData.qfrc_applied`` (generalised forces, no actuator model: the URDF's
 effort limits are not applied; saturating the torque is the controller's business). ``D`` is the
 URDF's ``<dynamics damping>`` and ``frictionloss`` its ``friction`` (MuJoCo's dry-friction
-constraint), both when ``urdf_dynamics=True``. Joint position limits are off by default
+constraint), both when ``urdf_dynamics=True``; ``damping`` / ``friction`` (default
+``urdf_dynamics``) switch each on its own. Joint position limits are off by default
 (``joint_limits=False``) so that both plants integrate the same ODE; switch them on to let MuJoCo
 add its soft limit constraints.
 
@@ -77,6 +78,8 @@ class MujocoPlant(Plant):
         urdf_dynamics: bool = True,
         joint_limits: bool = False,
         payload_kg: float = 0.0,  # [kg] point mass at the end-effector frame (model mismatch)
+        damping: bool | None = None,  # URDF viscous damping (default: urdf_dynamics)
+        friction: bool | None = None,  # URDF Coulomb friction as frictionloss (default: same)
     ):
         if integrator not in INTEGRATORS:
             raise ConfigurationError(
@@ -90,7 +93,9 @@ class MujocoPlant(Plant):
         self._shape = (robot.nv,)
         self.integrator = integrator
         self.gravity_on = bool(gravity)
-        self.urdf_dynamics = bool(urdf_dynamics)
+        self.damping_on = bool(urdf_dynamics if damping is None else damping)
+        self.friction_on = bool(urdf_dynamics if friction is None else friction)
+        self.urdf_dynamics = self.damping_on or self.friction_on
         self.joint_limits = bool(joint_limits)
         self.mjcf: MjcfBuild = build_mjcf(robot)
 
@@ -109,8 +114,9 @@ class MujocoPlant(Plant):
             joint.actfrclimited = off  # only actuators are clamped; we use qfrc_applied anyway
             if not joint_limits:
                 joint.limited = off
-            if not urdf_dynamics:
+            if not self.damping_on:
                 joint.damping = np.zeros_like(np.asarray(joint.damping))
+            if not self.friction_on:
                 joint.frictionloss = 0.0
         self.payload_kg = float(payload_kg)
         self._spec = spec

@@ -150,6 +150,8 @@ class PinocchioPlant(Plant):
         gravity: bool = True,
         urdf_dynamics: bool = True,
         friction_velocity: float = 1e-3,  # [rad/s] v_s of the tanh Coulomb model
+        damping: bool | None = None,  # URDF viscous damping (default: urdf_dynamics)
+        friction: bool | None = None,  # URDF Coulomb friction (default: urdf_dynamics)
     ):
         if integrator not in INTEGRATORS:
             raise ConfigurationError(
@@ -165,15 +167,17 @@ class PinocchioPlant(Plant):
         self.nv = robot.nv
         self.integrator = integrator
         self.gravity_on = bool(gravity)
-        self.urdf_dynamics = bool(urdf_dynamics)
+        damping_on = bool(urdf_dynamics if damping is None else damping)
+        friction_on = bool(urdf_dynamics if friction is None else friction)
+        self.urdf_dynamics = damping_on or friction_on
         self.friction_velocity = float(friction_velocity)
 
         model = robot.pin_model.copy()
         if not gravity:
             model.gravity = pin.Motion.Zero()
         nv = self.nv
-        self._D = robot.damping.copy() if urdf_dynamics else np.zeros(nv)
-        self._F = robot.friction.copy() if urdf_dynamics else np.zeros(nv)
+        self._D = robot.damping.copy() if damping_on else np.zeros(nv)
+        self._F = robot.friction.copy() if friction_on else np.zeros(nv)
         self._has_damping = bool(np.any(self._D != 0.0))
         self._has_friction = bool(np.any(self._F != 0.0))
         if integrator == "semi-implicit-euler" and self._has_damping:

@@ -1,0 +1,196 @@
+"""Plant damping and friction handled as the plant integrates them, and a stability check that
+models the plant's integrator (implicit damping, RK4).
+
+The plants integrate the URDF's viscous damping D implicitly ((M + h D) v+ = M v + h (f - bias)),
+so the law's compensation is the inverse of that step, f = (M + h D) a + bias + D v. Checked on
+example-robot-data's xarm7 (D = 10 N m s/rad on the first joints, joint 7 inertia 1.4e-4 kg m^2:
+h D / M is about 14 at 1 kHz) and on a synthetic URDF with heavy damping.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from manitrack.controllers.gains import (
+    Gains,
+    check_discrete_stability,
+    natural_frequency_gains,
+)
+from manitrack.controllers.joint import make_controller
+from manitrack.errors import ManitrackError
+from manitrack.model import load_robot
+from manitrack.plants.mujoco_plant import MujocoPlant
+from manitrack.plants.pinocchio_plant import PinocchioPlant
+from manitrack.simulate import simulate
+from manitrack.trajectories.joint import Sinusoid
+
+#: A 2-link arm whose light distal link (0.02 kg m^2 about the elbow) carries damping 60 N m s/rad:
+#: h D / M = 3 at 1 kHz, far beyond what an explicit treatment of the damping tolerates.
+HEAVY_DAMPING_URDF = """<?xml version="1.0"?>
+<robot name="heavy_damping">
+  <link name="base"/>
+  <link name="link1"><inertial><origin xyz="0.25 0 0"/><mass value="2.0"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.05" iyz="0" izz="0.05"/></inertial></link>
+  <link name="link2"><inertial><origin xyz="0.1 0 0"/><mass value="1.0"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="link1"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>
+    <limit lower="-2.5" upper="2.5" effort="200" velocity="5"/>
+    <dynamics damping="80" friction="0.0"/></joint>
+  <joint name="elbow" type="revolute"><parent link="link1"/><child link="link2"/>
+    <origin xyz="0.5 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="200" velocity="5"/>
+    <dynamics damping="60" friction="0.0"/></joint>
+</robot>
+"""
+
+PLANTS = {"mujoco": MujocoPlant, "pinocchio": PinocchioPlant}
+# The discretisation floor of a 1 kHz loop on these references: with exact compensation the
+# error is the zero-order-hold lag, about 1e-4 rad (measured 9.6e-5 on the xarm7 sine below); a
+# bound of 3e-4 rad has margin 3 over it and is 100x below the old error on xarm7's joint 7.
+FLOOR = 3e-4  # [rad]
+
+
+@pytest.fixture(scope="module")
+def xarm7():
+    return load_robot("xarm7")
+
+
+@pytest.fixture(scope="module")
+def heavy(tmp_path_factory):
+    path = tmp_path_factory.mktemp("heavy") / "heavy_damping.urdf"
+    path.write_text(HEAVY_DAMPING_URDF)
+    return load_robot(str(path))
+
+
+def _xarm_reference(robot, duration):
+    # explicit reference away from the limits (the default one is refused on xarm7)
+    centre = robot.from_angles(np.array([0.0, 0.0, 0.0, 0.8, 0.0, 0.5, 0.0]))
+    return Sinusoid(robot, centre, 0.2, 0.5, 0.0, duration)
+
+
+def _steady_error(rollout, last=1000):
+    return np.abs(rollout.e[-last:]).max(axis=0)
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "pinocchio"])
+@pytest.mark.parametrize("law", ["computed-torque", "augmented-pd"])
+def test_implicit_damping_compensation_reaches_the_floor_on_every_xarm7_joint(xarm7, plant, law):
+    units = "acceleration" if law == "computed-torque" else "torque"
+    gains = natural_frequency_gains(xarm7, 20.0, 1.0, units=units)
+    ref = _xarm_reference(xarm7, 3.0)
+    errors = {}
+    for h in (0.0, 1e-3):  # 0: D v with the sampled velocity (the old compensation)
+        ctrl = make_controller(law, xarm7, gains, compensate_damping=True, damping_step=h)
+        ro = simulate(PLANTS[plant](xarm7, dt=1e-3, damping=True, friction=False), ctrl, ref,
+                      duration=3.0)
+        assert not ro.diverged
+        errors[h] = _steady_error(ro)
+    assert np.all(errors[1e-3] < FLOOR), errors[1e-3]
+    assert errors[0.0][6] > 30 * FLOOR  # joint 7 kept ~0.1 rad with the sampled-velocity D v
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "pinocchio"])
+def test_implicit_damping_compensation_on_a_heavily_damped_urdf(heavy, plant):
+    gains = natural_frequency_gains(heavy, 20.0, 1.0, units="acceleration")
+    ref = Sinusoid(heavy, heavy.q_home, 0.4, 0.5, 0.0, 3.0)
+    ctrl = make_controller("computed-torque", heavy, gains, compensate_damping=True,
+                           damping_step=1e-3)
+    ro = simulate(PLANTS[plant](heavy, dt=1e-3, damping=True), ctrl, ref, duration=3.0)
+    assert np.all(_steady_error(ro) < FLOOR)
+    ctrl = make_controller("computed-torque", heavy, gains, compensate_damping=True)
+    ro = simulate(PLANTS[plant](heavy, dt=1e-3, damping=True), ctrl, ref, duration=3.0)
+    assert _steady_error(ro).max() > 10 * FLOOR
+
+
+@pytest.mark.parametrize(
+    ("case", "integrator", "compensate", "stable"),
+    [
+        # xarm7, compensation off: the old explicit model predicted radius 13.7; the implicit
+        # plant is stable and the check now says so
+        ("xarm7", None, False, True),
+        ("xarm7", None, True, True),
+        ("xarm7", "rk4", False, False),  # RK4 integrates D explicitly: h D / M = 14 > 2.8
+        ("heavy", None, False, True),
+        ("heavy", "rk4", True, False),
+    ],
+)
+def test_stability_prediction_matches_simulation(xarm7, heavy, case, integrator, compensate,
+                                                 stable):
+    robot = xarm7 if case == "xarm7" else heavy
+    gains = natural_frequency_gains(robot, 20.0, 1.0, units="acceleration")
+    if case == "xarm7":
+        ref = _xarm_reference(robot, 1.0)
+    else:
+        ref = Sinusoid(robot, robot.q_home, 0.4, 0.5, 0.0, 1.0)
+    h = 1e-3 if (compensate and integrator is None) else 0.0
+    samples = ref.sample(np.linspace(0.0, 1.0, 5))
+    report = check_discrete_stability(
+        robot, gains, dt_control=1e-3, dt_plant=1e-3, configurations=samples.r,
+        plant_damping=robot.damping, compensate_damping=compensate, damping_step=h,
+        integrator=integrator)
+    assert report.stable is stable, report.reason
+    if not stable:
+        assert "RK4" in report.reason and "implicit" in report.reason
+    ctrl = make_controller("computed-torque", robot, gains, compensate_damping=compensate,
+                           damping_step=h)
+    kwargs = {} if integrator is None else {"integrator": integrator}
+    ro = simulate(PinocchioPlant(robot, dt=1e-3, damping=True, friction=False, **kwargs), ctrl,
+                  ref, duration=1.0)
+    assert ro.diverged is (not stable)
+
+
+def test_prediction_of_the_rk4_boundary_on_one_joint(heavy):
+    """Across the RK4 stability boundary of the damped elbow, the predicted spectral radius and
+    the simulation agree: below it the loop tracks, above it the run diverges."""
+    gains = natural_frequency_gains(heavy, 10.0, 1.0, units="acceleration")
+    ref = Sinusoid(heavy, heavy.q_home, 0.3, 0.5, 0.0, 1.0)
+    outcomes = []
+    # RK4 is stable for dt lambda_max(M^-1 D) < 2.785: dt < 4.9e-4 s here (near the boundary
+    # the growth is too slow to diverge within 1 s, so the points are taken clear of it)
+    for dt in (2e-4, 4e-4, 8e-4):
+        report = check_discrete_stability(heavy, gains, dt_control=dt, dt_plant=dt,
+                                          plant_damping=heavy.damping, integrator="rk4")
+        ctrl = make_controller("computed-torque", heavy, gains)
+        ro = simulate(PinocchioPlant(heavy, dt=dt, damping=True, integrator="rk4"), ctrl, ref,
+                      duration=1.0, dt_control=dt)
+        outcomes.append((report.stable, not ro.diverged))
+    assert all(pred == sim for pred, sim in outcomes), outcomes
+    assert {pred for pred, _ in outcomes} == {True, False}  # both sides of the boundary seen
+
+
+def test_damping_and_friction_are_separate_switches(xarm7):
+    for plant in PLANTS.values():
+        rep = plant(xarm7, damping=True, friction=False).report()
+        assert max(rep["damping"].values()) == 10.0 and max(rep["friction"].values()) == 0.0
+        rep = plant(xarm7, damping=False, friction=True).report()
+        assert max(rep["damping"].values()) == 0.0 and max(rep["friction"].values()) == 1.0
+
+
+def test_friction_compensation_cancels_the_pinocchio_plants_friction(xarm7):
+    """PinocchioPlant's Coulomb model is F tanh(v / v_s), which the law's compensation inverts:
+    computed torque then reaches the floor with damping 10 and friction 1 N m on."""
+    gains = natural_frequency_gains(xarm7, 20.0, 1.0, units="acceleration")
+    ref = _xarm_reference(xarm7, 3.0)
+    errs = {}
+    for fric in (False, True):
+        ctrl = make_controller("computed-torque", xarm7, gains, compensate_damping=True,
+                               damping_step=1e-3, compensate_friction=fric)
+        ro = simulate(PinocchioPlant(xarm7, dt=1e-3, damping=True, friction=True), ctrl, ref,
+                      duration=3.0)
+        errs[fric] = _steady_error(ro)
+    assert np.all(errs[True] < FLOOR)
+    assert errs[False].max() > 100 * FLOOR  # 1 N m of friction holds the light wrist joints
+
+
+def test_cli_flags_and_toml_keys(tmp_path):
+    from manitrack.experiment import Experiment, load_experiment_file
+
+    cfg = tmp_path / "e.toml"
+    cfg.write_text("plant_damping = true\nplant_friction = false\ncompensate_friction = true\n")
+    exp = Experiment(**load_experiment_file(cfg))
+    assert exp.plant_damping and not exp.plant_friction and exp.compensate_damping
+    with pytest.raises(ManitrackError, match="integrator"):
+        Experiment(integrator="leapfrog")
+    assert Gains  # re-exported name used by other tests
