@@ -81,7 +81,7 @@ def main() -> None:
                 times[name].append(ro.meta["wall_time_s"] / n)
                 if name == "computed-torque":
                     torques = np.array(ro.torque)
-                    q0, v0 = ro.q[0], ro.qdot[0]
+                    q0, v0 = ro.q[0], ro.v[0]
             bare = bare_mujoco if plant_name == "mujoco" else bare_plant
             times["bare"].append(bare(plant, q0, v0, torques) / n)
         label = "bare mj_step loop" if plant_name == "mujoco" else "bare step_inplace loop"

@@ -32,7 +32,7 @@ def sweep(robot: str, axis: str, values, duration: float) -> dict[str, list[floa
         for law, ro in run_experiment(exp).items():
             m = compute_metrics(ro)
             out[law].append(float("nan") if m["diverged"]
-                            else m["max_joint_error_after_transient_rad"])
+                            else m["max_error_after_transient_rad"])
     return out
 
 

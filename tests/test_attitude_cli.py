@@ -25,8 +25,8 @@ def test_attitude_run_writes_the_results_folder(tmp_path, capsys):
     assert summary["diverged"] is False and summary["exp_rate_per_s"] > 0
     ro = Rollout.load(out / "log.npz")
     assert ro.meta["kind"] == "attitude" and ro.q.shape == (len(ro), 3, 3)
-    assert ro.error_rad[0] == pytest.approx(np.radians(170), rel=1e-9)
-    assert summary["final_error_rad"] == pytest.approx(ro.error_rad[-1])
+    assert ro.error[0] == pytest.approx(np.radians(170), rel=1e-9)
+    assert summary["last_error_rad"] == pytest.approx(ro.error[-1])
     assert (out / "error.png").stat().st_size > 1000
 
 
@@ -74,7 +74,7 @@ def test_a_diverging_run_stops_says_why_and_keeps_its_log(tmp_path, capsys):
     # Kd dt / I far above 2: the sampled loop is unstable
     rc = main(["attitude", "--stiffness", "400", "--kd", "300", "--dt", "0.05", "--duration",
                "5", "--out", str(out)])
-    assert rc == 3 and "exceeds omega_max" in capsys.readouterr().err
+    assert rc == 3 and "exceeds speed_bound" in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["diverged"] is True
     ro = Rollout.load(out / "log.npz")
@@ -113,8 +113,8 @@ def test_curved_public_names_resolve():
     import manitrack
 
     for name in ["AttitudeController", "PointingController", "TraceError", "ScaledAngleError",
-                 "TauL", "TauR", "HalfSquaredDistance", "SphereTransport", "simulate_attitude",
-                 "simulate_pointing", "NumpyRigidBody", "MujocoSphere", "lemma2_condition"]:
+                 "TauL", "TauR", "HalfSquaredDistance", "SphereTransport", "simulate", "SO3",
+                 "S2", "NumpyRigidBody", "MujocoSphere", "lemma2_condition"]:
         assert name in manitrack.__all__ and getattr(manitrack, name) is not None
 
 

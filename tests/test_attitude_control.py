@@ -5,14 +5,20 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from manitrack.controllers.attitude import AttitudeController, inertia_connection
-from manitrack.curved_sim import fit_exp_rate, simulate_attitude
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry import so3
+from manitrack.metrics import compute_metrics
 from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody
+from manitrack.simulate import simulate
 from manitrack.trajectories.attitude import attitude_reference
 
 J = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])  # [kg m^2], full tensor
 REF = attitude_reference("tumble")
+
+
+def _run(ctrl, plant, ref, q0, v0, duration):
+    """The one runner, with the control period equal to the plant step."""
+    return simulate(plant, ctrl, ref, duration=duration, dt_control=plant.dt, q0=q0, v0=v0)
 K = 4.0  # linearised stiffness [N m/rad]: every error function is phi ~ 1/2 K theta^2 at I
 KD = 3.0  # [N m s/rad]
 
@@ -77,10 +83,10 @@ def test_reference_derivatives_are_analytic_and_right():
     for t in [0.0, 0.7, 3.1]:
         h = 1e-6
         s, sp, sm = REF.sample(t), REF.sample(t + h), REF.sample(t - h)
-        omega_fd = so3.vee(s.R.T @ (sp.R - sm.R) / (2 * h))
+        omega_fd = so3.vee(s.r.T @ (sp.r - sm.r) / (2 * h))
         # central differences of r and omega: O(h^2) ~ 1e-12 plus rounding eps/h ~ 1e-10
-        assert np.allclose(omega_fd, s.omega, atol=1e-8)
-        assert np.allclose((sp.omega - sm.omega) / (2 * h), s.omega_dot, atol=1e-8)
+        assert np.allclose(omega_fd, s.r_dot, atol=1e-8)
+        assert np.allclose((sp.r_dot - sm.r_dot) / (2 * h), s.r_ddot, atol=1e-8)
 
 
 # ------------------------------------------------------------------ plants
@@ -117,13 +123,13 @@ def test_numpy_and_mujoco_rigid_bodies_agree_with_each_other_and_with_scipy():
 def test_plants_agree_in_closed_loop():
     ctrl = AttitudeController(so3.TraceError(np.diag([1.5, 2.0, 2.5])), so3.TauR(), KD, J)
     s0 = REF.sample(0.0)
-    q0 = s0.R @ so3.exp(np.radians(120) * _unit([1, 2, -1]))
-    runs = [simulate_attitude(ctrl, P(J, 5e-3), REF, q0, s0.omega, 3.0)
+    q0 = s0.r @ so3.exp(np.radians(120) * _unit([1, 2, -1]))
+    runs = [_run(ctrl, P(J, 5e-3), REF, q0, s0.r_dot, 3.0)
             for P in (NumpyRigidBody, MujocoRigidBody)]
     # same zero-order hold, same 4th-order accuracy: the two logs differ by integration error
     # only (measured 1e-12); the closed loop is contracting, so it does not amplify it
     assert np.abs(runs[0].q - runs[1].q).max() < 1e-8
-    assert np.abs(runs[0].omega - runs[1].omega).max() < 1e-8
+    assert np.abs(runs[0].v - runs[1].v).max() < 1e-8
 
 
 # ------------------------------------------------------------------ Remark 10: exact tracking
@@ -140,25 +146,25 @@ def _continuous_closed_loop(ctrl, q0, w0, T):
     ts = np.linspace(0, T, 21)
     sol = solve_ivp(f, [0, T], np.concatenate([q0.ravel(), w0]), t_eval=ts, rtol=1e-10,
                     atol=1e-10)
-    return [so3.angle(REF.sample(t).R.T @ sol.y[:9, i].reshape(3, 3)) for i, t in enumerate(ts)]
+    return [so3.angle(REF.sample(t).r.T @ sol.y[:9, i].reshape(3, 3)) for i, t in enumerate(ts)]
 
 
 @pytest.mark.parametrize("err,tau", _pairs())
 def test_remark10_exact_tracking_from_zero_error(err, tau):
     ctrl = AttitudeController(err, tau, KD, J)
     s0 = REF.sample(0.0)
-    errs = _continuous_closed_loop(ctrl, s0.R, s0.omega, 2.0)
+    errs = _continuous_closed_loop(ctrl, s0.r, s0.r_dot, 2.0)
     # rtol 1e-10 integration: a wrong sign anywhere in f_FF gives errors of order 1e-1
     assert max(errs) < 1e-7
     # without the feedforward the same start drifts away: the test can fail
     ctrl_pd = AttitudeController(err, tau, KD, J, feedforward=False)
-    assert max(_continuous_closed_loop(ctrl_pd, s0.R, s0.omega, 2.0)) > 1e-2
+    assert max(_continuous_closed_loop(ctrl_pd, s0.r, s0.r_dot, 2.0)) > 1e-2
 
 
 def test_zero_order_hold_error_is_first_order_in_dt():
     ctrl = AttitudeController(so3.TraceError(2.0), so3.TauR(), KD, J)
     s0 = REF.sample(0.0)
-    e = [simulate_attitude(ctrl, NumpyRigidBody(J, dt), REF, s0.R, s0.omega, 2.0).error_rad.max()
+    e = [_run(ctrl, NumpyRigidBody(J, dt), REF, s0.r, s0.r_dot, 2.0).error.max()
          for dt in (0.02, 0.01)]
     # sampled control: the error from zero is O(dt); halving dt must halve it (ratio in [1.8, 2.2])
     assert 1.8 < e[0] / e[1] < 2.2
@@ -171,15 +177,15 @@ def test_zero_order_hold_error_is_first_order_in_dt():
 def test_exponential_convergence_with_a_positive_rate(err, tau):
     ctrl = AttitudeController(err, tau, KD, J)
     s0 = REF.sample(0.0)
-    q0 = s0.R @ so3.exp(np.radians(35) * _unit([1.0, -0.5, 0.3]))
-    w0 = tau.apply(q0, s0.R, s0.omega) + np.array([0.2, -0.1, 0.1])
-    ro = simulate_attitude(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, w0, 8.0)
+    q0 = s0.r @ so3.exp(np.radians(35) * _unit([1.0, -0.5, 0.3]))
+    w0 = tau.apply(q0, s0.r, s0.r_dot) + np.array([0.2, -0.1, 0.1])
+    ro = _run(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, w0, 8.0)
     assert not ro.diverged
-    rate = fit_exp_rate(ro.t, ro.error_rad)
+    rate = compute_metrics(ro)["exp_rate_per_s"]
     # with K = 4 N m/rad, Kd = 3 N m s/rad and |I| ~ 2 kg m^2 the slowest linearised mode
     # decays at about 0.5 /s; 0.2 /s only rules out stalling or divergence
     assert rate is not None and rate > 0.2
-    assert ro.error_rad[-1] < 0.05 * ro.error_rad[0]
+    assert ro.error[-1] < 0.05 * ro.error[0]
     # Appendix B: W_total is non-increasing for the exact model; the zero-order hold at 10 ms
     # adds O(dt^2) per step, measured below 1e-6
     assert np.diff(ro.W_total).max() < 1e-5
@@ -193,17 +199,17 @@ def test_170_degrees_about_a_random_axis_converges_where_theory_says(err, tau):
     rng = np.random.default_rng(170)
     ctrl = AttitudeController(err, tau, KD, J)
     s0 = REF.sample(0.0)
-    q0 = s0.R @ so3.exp(np.radians(170) * _unit(rng.normal(size=3)))
-    w0 = tau.apply(q0, s0.R, s0.omega)
+    q0 = s0.r @ so3.exp(np.radians(170) * _unit(rng.normal(size=3)))
+    w0 = tau.apply(q0, s0.r, s0.r_dot)
     cert = ctrl.check_initial(q0, w0, s0)
     assert cert.satisfied  # W_total(0) = phi(170 deg) < phi at the boundary of the domain
     # Gibbs: k k' grows like 1/(pi - theta)^3, about 1.1e4 N m at 170 deg, a stiff loop
     # (about 500 rad/s) that the sampled controller only follows with dt = 2 ms (see below)
     dt, T = (2e-3, 8.0) if err.describe().startswith("gibbs") else (1e-2, 12.0)
-    ro = simulate_attitude(ctrl, NumpyRigidBody(J, dt), REF, q0, w0, T)
+    ro = _run(ctrl, NumpyRigidBody(J, dt), REF, q0, w0, T)
     assert not ro.diverged and np.all(np.isfinite(ro.torque))
-    assert ro.error_rad.max() < np.pi  # never crosses the rotation by pi
-    assert ro.error_rad[-1] < 1e-2
+    assert ro.error.max() < np.pi  # never crosses the rotation by pi
+    assert ro.error[-1] < 1e-2
 
 
 def test_gibbs_at_170_degrees_with_a_coarse_step_is_reported_as_diverged():
@@ -211,12 +217,12 @@ def test_gibbs_at_170_degrees_with_a_coarse_step_is_reported_as_diverged():
     stops, says why, and keeps its partial log."""
     ctrl = AttitudeController(so3.ScaledAngleError(2 * np.sqrt(K), "gibbs"), so3.TauR(), KD, J)
     s0 = REF.sample(0.0)
-    q0 = s0.R @ so3.exp(np.radians(170) * _unit([0.3, -0.2, 1.0]))
-    w0 = so3.TauR().apply(q0, s0.R, s0.omega)
+    q0 = s0.r @ so3.exp(np.radians(170) * _unit([0.3, -0.2, 1.0]))
+    w0 = so3.TauR().apply(q0, s0.r, s0.r_dot)
     assert ctrl.check_initial(q0, w0, s0).satisfied
-    ro = simulate_attitude(ctrl, NumpyRigidBody(J, 5e-3), REF, q0, w0, 5.0)
-    assert ro.diverged and "exceeds omega_max" in ro.meta["divergence_reason"]
-    assert 1 < len(ro) < 1000 and np.all(np.isfinite(ro.omega))
+    ro = _run(ctrl, NumpyRigidBody(J, 5e-3), REF, q0, w0, 5.0)
+    assert ro.diverged and "exceeds speed_bound" in ro.meta["reason"]
+    assert 1 < len(ro) < 1000 and np.all(np.isfinite(ro.v))
 
 
 def test_quaternion_scalings_refuse_170_degrees_and_converge_inside_their_domain():
@@ -226,23 +232,23 @@ def test_quaternion_scalings_refuse_170_degrees_and_converge_inside_their_domain
                                 ("vector_quaternion", 0.5 * np.sqrt(K), 60, 40)]:
         ctrl = AttitudeController(so3.ScaledAngleError(kp, name), so3.TauR(), KD, J)
         with pytest.raises(ConfigurationError, match="outside the domain"):
-            simulate_attitude(ctrl, NumpyRigidBody(J, 1e-2), REF,
-                              s0.R @ so3.exp(np.radians(bad) * axis), s0.omega, 1.0)
-        q0 = s0.R @ so3.exp(np.radians(good) * axis)
-        w0 = so3.TauR().apply(q0, s0.R, s0.omega)
+            _run(ctrl, NumpyRigidBody(J, 1e-2), REF,
+                              s0.r @ so3.exp(np.radians(bad) * axis), s0.r_dot, 1.0)
+        q0 = s0.r @ so3.exp(np.radians(good) * axis)
+        w0 = so3.TauR().apply(q0, s0.r, s0.r_dot)
         assert ctrl.check_initial(q0, w0, s0).satisfied
-        ro = simulate_attitude(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, w0, 10.0)
-        assert ro.error_rad.max() < ctrl.error.max_angle
-        assert ro.error_rad[-1] < 2e-2
+        ro = _run(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, w0, 10.0)
+        assert ro.error.max() < ctrl.error_function.max_angle
+        assert ro.error[-1] < 2e-2
 
 
 def test_no_nan_starting_at_a_rotation_by_pi():
     s0 = REF.sample(0.0)
     ctrl = AttitudeController(so3.TraceError(np.diag([1.5, 2.0, 2.5])), so3.TauR(), KD, J)
-    q0 = s0.R @ so3.exp(np.pi * _unit([1, 1, 0]))  # exactly pi: not a critical point here
-    ro = simulate_attitude(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, s0.omega, 12.0)
+    q0 = s0.r @ so3.exp(np.pi * _unit([1, 1, 0]))  # exactly pi: not a critical point here
+    ro = _run(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, s0.r_dot, 12.0)
     assert np.all(np.isfinite(ro.torque)) and not ro.diverged
-    assert ro.error_rad[-1] < 1e-2
+    assert ro.error[-1] < 1e-2
 
 
 def test_tau_L_with_a_matrix_gain_is_rejected_with_the_reason():

@@ -14,8 +14,8 @@ from manitrack.cli import main
 from manitrack.rollout import Rollout
 
 REPO = Path(__file__).resolve().parents[1]
-SUMMARY_KEYS = {"controller", "rms_joint_error_rad", "max_joint_error_rad",
-                "final_joint_error_rad", "exp_rate_per_s", "torque_peak_Nm", "diverged"}
+SUMMARY_KEYS = {"controller", "rms_error_rad", "max_error_rad",
+                "final_error_rad", "exp_rate_per_s", "torque_peak_Nm", "diverged"}
 
 
 def test_compare_writes_a_complete_results_folder(tmp_path, capsys):
@@ -33,7 +33,7 @@ def test_compare_writes_a_complete_results_folder(tmp_path, capsys):
         assert ro.meta["controller"] == run["controller"]
         assert ro.meta["robot"]["name"] == "ur5"
         # the summary's figures are those of the saved log
-        assert np.isclose(run["max_joint_error_rad"], np.linalg.norm(ro.e, axis=1).max())
+        assert np.isclose(run["max_error_rad"], np.linalg.norm(ro.e, axis=1).max())
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["runs"] == summary["runs"]
     for png in ("joint_error.png", "phi.png", "torque.png", "ee_error.png"):

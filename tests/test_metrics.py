@@ -24,7 +24,7 @@ def make_rollout(t, *, e=None, phi=None, torque=None, ee_offset=None, meta=None)
     e = zeros if e is None else e
     ee_ref = np.tile([0.4, 0.1, 0.6], (n, 1))
     arrays = {
-        "t": t, "q": e, "qdot": zeros, "r": zeros, "r_dot": zeros, "r_ddot": zeros,
+        "t": t, "q": e, "v": zeros, "r": zeros, "r_dot": zeros, "r_ddot": zeros,
         "torque": zeros if torque is None else torque, "e": e, "edot": zeros,
         "phi": np.zeros(n) if phi is None else phi, "W_total": np.zeros(n),
         "ee_pos": ee_ref + (0.0 if ee_offset is None else ee_offset), "ee_pos_ref": ee_ref,
@@ -44,8 +44,8 @@ def grid(T):
 
 
 REQUIRED = [
-    "controller", "rms_joint_error_rad", "max_joint_error_rad", "final_joint_error_rad",
-    "rms_joint_error_after_transient_rad", "max_joint_error_after_transient_rad",
+    "kind", "controller", "rms_error_rad", "max_error_rad", "final_error_rad",
+    "rms_error_after_transient_rad", "max_error_after_transient_rad",
     "ee_rms_error_m", "ee_max_error_m", "exp_rate_per_s", "exp_rate_fit_r2",
     "exp_rate_window_s", "torque_rms_Nm", "torque_peak_Nm", "saturated_fraction", "diverged",
     "duration_s",
@@ -63,16 +63,16 @@ def test_sinusoidal_error_rms_and_max():
     # The trapezoidal rule is exact (to rounding) for trigonometric polynomials sampled
     # uniformly over whole periods with more than 2 samples per period: |e|^2 averages to
     # sum A_i^2 / 2, each e_i^2 to A_i^2 / 2.
-    np.testing.assert_allclose(m["rms_joint_error_rad"], np.sqrt(np.sum(A**2) / 2), rtol=1e-12)
-    np.testing.assert_allclose(m["rms_joint_error_per_joint_rad"], A / np.sqrt(2), rtol=1e-12)
-    np.testing.assert_allclose(m["rms_joint_error_after_transient_rad"],
+    np.testing.assert_allclose(m["rms_error_rad"], np.sqrt(np.sum(A**2) / 2), rtol=1e-12)
+    np.testing.assert_allclose(m["rms_error_per_dof_rad"], A / np.sqrt(2), rtol=1e-12)
+    np.testing.assert_allclose(m["rms_error_after_transient_rad"],
                                np.sqrt(np.sum(A**2) / 2), rtol=1e-12)
     # max |e_i| = A_i, up to the grid missing the crest by at most DT/2:
     # A (1 - cos(2 pi f DT / 2)) <= A (pi f DT)^2 / 2
     tol = A * (np.pi * f * DT) ** 2 / 2 + 1e-15
-    assert np.all(np.abs(np.array(m["max_joint_error_per_joint_rad"]) - A) <= tol)
+    assert np.all(np.abs(np.array(m["max_error_per_dof_rad"]) - A) <= tol)
     # the norm is at most |A| and at least the largest single amplitude
-    assert A[0] - tol[0] <= m["max_joint_error_rad"] <= np.linalg.norm(A)
+    assert A[0] - tol[0] <= m["max_error_rad"] <= np.linalg.norm(A)
     assert m["duration_s"] == pytest.approx(T, abs=1e-12)
 
 
@@ -84,9 +84,9 @@ def test_default_transient_and_after_transient_window():
     m = compute_metrics(make_rollout(t, e=e))
     assert m["transient_s"] == pytest.approx(min(1.0, 0.2 * T))  # the documented default
     # after the transient only the 0.01 rad sinusoid remains (max within the crest error)
-    assert m["max_joint_error_after_transient_rad"] == pytest.approx(0.01, rel=1e-4)
-    assert m["max_joint_error_rad"] > 1.0  # the transient is in the whole-run max
-    assert m["rms_joint_error_rad"] > 10 * m["rms_joint_error_after_transient_rad"]
+    assert m["max_error_after_transient_rad"] == pytest.approx(0.01, rel=1e-4)
+    assert m["max_error_rad"] > 1.0  # the transient is in the whole-run max
+    assert m["rms_error_rad"] > 10 * m["rms_error_after_transient_rad"]
 
 
 def test_final_error_is_rms_over_last_five_percent():
@@ -95,8 +95,8 @@ def test_final_error_is_rms_over_last_five_percent():
     c = np.array([0.003, -0.004, 0.0])
     e = np.where(t[:, None] >= 3.5, c, 0.2)  # constant c over the last 0.5 s (> 5% = 0.2 s)
     m = compute_metrics(make_rollout(t, e=e))
-    assert m["final_joint_error_rad"] == pytest.approx(np.linalg.norm(c), rel=1e-12)
-    assert m["last_joint_error_rad"] == pytest.approx(np.linalg.norm(c), rel=1e-12)
+    assert m["final_error_rad"] == pytest.approx(np.linalg.norm(c), rel=1e-12)
+    assert m["last_error_rad"] == pytest.approx(np.linalg.norm(c), rel=1e-12)
     assert m["final_window_s"][0] == pytest.approx(T - 0.05 * T, abs=DT)
 
 
@@ -259,8 +259,8 @@ def test_bad_inputs_raise_results_errors():
         compute_metrics(good, transient=2.0)
     with pytest.raises(ResultsError, match="transient"):
         compute_metrics(good, transient=-1.0)
-    with pytest.raises(ResultsError, match="joint-space"):
-        compute_metrics(make_rollout(t, meta={"kind": "attitude"}))
+    # one metrics function for every space: an attitude rollout is measured, not refused
+    assert compute_metrics(make_rollout(t, meta={"kind": "attitude"}))["kind"] == "attitude"
     with pytest.raises(ResultsError, match=r"lacks arrays \['e'"):
         compute_metrics(Rollout(arrays={"t": t, "phi": np.zeros(t.size)}, meta={}))
     with pytest.raises(ResultsError, match="one per joint"):

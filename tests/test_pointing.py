@@ -5,13 +5,19 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from manitrack.controllers.pointing import PointingController, lemma2_condition
-from manitrack.curved_sim import fit_exp_rate, simulate_pointing
 from manitrack.errors import ConfigurationError
 from manitrack.geometry import s2
+from manitrack.metrics import compute_metrics
 from manitrack.plants.sphere import MujocoSphere, NumpySphere
+from manitrack.simulate import simulate
 from manitrack.trajectories.sphere import sphere_reference
 
 REF = sphere_reference("tumble")
+
+
+def _run(ctrl, plant, ref, q0, v0, duration):
+    """The one runner, with the control period equal to the plant step."""
+    return simulate(plant, ctrl, ref, duration=duration, dt_control=plant.dt, q0=q0, v0=v0)
 
 
 def test_reference_acceleration_is_the_covariant_one():
@@ -21,8 +27,8 @@ def test_reference_acceleration_is_the_covariant_one():
         assert np.allclose((sp.r - sm.r) / (2 * h), s.r_dot, atol=1e-8)
         r_ddot = (sp.r_dot - sm.r_dot) / (2 * h)
         # nabla_{r_dot} r_dot = tangent part of r_ddot; central differences O(h^2) ~ 1e-10
-        assert np.allclose(r_ddot - (r_ddot @ s.r) * s.r, s.r_acc, atol=1e-8)
-        assert abs(s.r_acc @ s.r) < 1e-12
+        assert np.allclose(r_ddot - (r_ddot @ s.r) * s.r, s.r_ddot, atol=1e-8)
+        assert abs(s.r_ddot @ s.r) < 1e-12
 
 
 def _continuous(ctrl, q0, v0, T):
@@ -96,7 +102,7 @@ def test_gain_condition_is_reported_and_antipode_refused():
     with pytest.raises(ConfigurationError, match=r"q\(0\) = -r\(0\)"):
         lemma2_condition(4.0, -s0.r, np.zeros(3), s0.r, s0.r_dot)
     with pytest.raises(ConfigurationError, match=r"q\(0\) = -r\(0\)"):
-        simulate_pointing(PointingController(4.0, 3.0), NumpySphere(1e-2), REF, -s0.r,
+        _run(PointingController(4.0, 3.0), NumpySphere(1e-2), REF, -s0.r,
                           np.zeros(3), 1.0)
 
 
@@ -122,13 +128,13 @@ def test_convergence_from_random_initial_conditions_that_satisfy_lemma2():
         if not cond.satisfied:
             continue
         n_ok += 1
-        ro = simulate_pointing(PointingController(kp, kd), NumpySphere(1e-2), REF, q0, v0, 10.0)
+        ro = _run(PointingController(kp, kd), NumpySphere(1e-2), REF, q0, v0, 10.0)
         assert not ro.diverged
-        assert ro.error_rad.max() < np.pi - 1e-3  # never reaches the antipode
+        assert ro.error.max() < np.pi - 1e-3  # never reaches the antipode
         # W_total non-increasing up to the zero-order hold (O(dt^2) per step, measured < 1e-6)
         assert np.diff(ro.W_total).max() < 1e-5
-        assert ro.error_rad[-1] < 2e-2
-        rate = fit_exp_rate(ro.t, ro.error_rad)
+        assert ro.error[-1] < 2e-2
+        rate = compute_metrics(ro)["exp_rate_per_s"]
         assert rate is not None and rate > 0.2  # slowest linear mode ~0.5 /s for kp=4, kd=3
     assert n_ok >= 8  # the draw must exercise the claim, not skip it
 
@@ -138,8 +144,8 @@ def test_closed_loop_on_mujoco_matches_numpy():
     q0 = np.cos(2.5) * s0.r + np.sin(2.5) * _perp(s0.r)
     v0 = s2.SphereTransport().apply(q0, s0.r, s0.r_dot)
     ctrl = PointingController(4.0, 3.0)
-    a = simulate_pointing(ctrl, NumpySphere(1e-2), REF, q0, v0, 4.0)
-    b = simulate_pointing(ctrl, MujocoSphere(1e-2), REF, q0, v0, 4.0)
+    a = _run(ctrl, NumpySphere(1e-2), REF, q0, v0, 4.0)
+    b = _run(ctrl, MujocoSphere(1e-2), REF, q0, v0, 4.0)
     # same hold, both 4th order, eps compensated: measured 1e-11; the loop is contracting
     assert np.abs(a.q - b.q).max() < 1e-8
-    assert b.error_rad[-1] < 0.05
+    assert b.error[-1] < 0.05

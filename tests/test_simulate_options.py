@@ -54,7 +54,7 @@ def test_delay_applies_the_previous_period_torque(setup):
     ro = simulate(PinocchioPlant(robot), ct, ref, duration=0.2, realism=Realism(delay=True))
     # recompute what the law asked for at each sample from the logged state
     kernel = ct.bind(ro.r, ro.r_dot, ro.r_ddot)
-    asked = np.array([kernel(i, ro.q[i], ro.qdot[i]) for i in range(len(ro))])
+    asked = np.array([kernel(i, ro.q[i], ro.v[i]) for i in range(len(ro))])
     np.testing.assert_allclose(ro.torque[1:], asked[:-1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ro.torque[0], asked[0], rtol=1e-12)  # nothing older at t = 0
 
@@ -121,7 +121,7 @@ class _NaNAfter:
     def __init__(self, inner, k):
         self.inner, self.k = inner, k
         self.robot, self.name = inner.robot, "nan-after"
-        self.error_function = inner.error_function
+        self.error_function, self.transport = inner.error_function, inner.transport
 
     def bind(self, r, r_dot, r_ddot):
         kernel = self.inner.bind(r, r_dot, r_ddot)

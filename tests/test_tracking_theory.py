@@ -101,7 +101,7 @@ def test_feedforward_laws_beat_pd_gravity_with_the_exact_model(ur5):
 
     exp = Experiment(robot="ur5", duration=2.0, initial_error=0.0)
     runs = run_experiment(exp)
-    rms = {k: compute_metrics(v)["rms_joint_error_after_transient_rad"] for k, v in runs.items()}
+    rms = {k: compute_metrics(v)["rms_error_after_transient_rad"] for k, v in runs.items()}
     assert rms["augmented-pd"] < 0.05 * rms["pd-gravity"]
     assert rms["computed-torque"] < 0.05 * rms["pd-gravity"]
 
@@ -117,4 +117,4 @@ def test_inertia_mismatch_keeps_the_loops_bounded(ur5):
         m = compute_metrics(ro)
         assert not m["diverged"], name
         # 20% of the UR5's ~40 N m shoulder gravity torque over Kp ~ 1e3 N m/rad is ~1e-2 rad
-        assert 1e-3 < m["max_joint_error_after_transient_rad"] < 0.1, name
+        assert 1e-3 < m["max_error_after_transient_rad"] < 0.1, name

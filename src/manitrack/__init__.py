@@ -11,13 +11,12 @@ from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import Gains, check_discrete_stability, natural_frequency_gains
 from manitrack.controllers.joint import AugmentedPD, ComputedTorque, PDGravity, make_controller
 from manitrack.controllers.pointing import PointingController, lemma2_condition
-from manitrack.curved_sim import simulate_attitude, simulate_pointing
 from manitrack.errors import DivergenceError, ManitrackError
 from manitrack.experiment import Experiment, run_experiment
-from manitrack.geometry.base import ErrorFunction, TransportMap
-from manitrack.geometry.euclidean import IdentityTransport, JointSpaceError
-from manitrack.geometry.s2 import HalfSquaredDistance, SphereTransport
-from manitrack.geometry.so3 import ScaledAngleError, TauL, TauR, TraceError
+from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
+from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
+from manitrack.geometry.s2 import S2, HalfSquaredDistance, SphereTransport
+from manitrack.geometry.so3 import SO3, ScaledAngleError, TauL, TauR, TraceError
 from manitrack.metrics import compute_metrics
 from manitrack.model import RobotModel, load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
@@ -34,6 +33,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     # the paper's ingredients (Sections 3, 5, 6, 7)
+    "ConfigurationSpace", "JointSpace", "SO3", "S2",
     "ErrorFunction", "TransportMap", "JointSpaceError", "IdentityTransport",
     "TraceError", "ScaledAngleError", "TauL", "TauR", "HalfSquaredDistance", "SphereTransport",
     # arms: models, plants, laws, references, runner, metrics
@@ -45,7 +45,7 @@ __all__ = [
     # SO(3) attitude (Section 6) and S^2 pointing (Section 7)
     "AttitudeController", "AttitudeReference", "attitude_reference", "NumpyRigidBody",
     "MujocoRigidBody", "PointingController", "lemma2_condition", "SphereReference",
-    "sphere_reference", "NumpySphere", "MujocoSphere", "simulate_attitude", "simulate_pointing",
+    "sphere_reference", "NumpySphere", "MujocoSphere",
     # errors
     "ManitrackError", "DivergenceError",
     "__version__",

@@ -1,15 +1,17 @@
-r"""Metrics of a finished joint-space run, computed only from its Rollout.
+r"""Metrics of a finished run in any configuration space, computed only from its Rollout.
 
 Conventions (N samples on the time grid t_0 < ... < t_N-1, run length T = t_N-1 - t_0):
 
 * Time averages are trapezoidal, so they do not depend on the grid being uniform:
   RMS(x) = sqrt( (1/T) integral |x(t)|^2 dt ).
-* The joint error is the configuration error e = difference(r, q) (nv, [rad]); the per-sample
-  size is its Euclidean norm |e(t)| over the joints. ``rms_joint_error_rad`` = RMS(|e|),
-  ``max_joint_error_rad`` = max_t |e(t)|; per joint: RMS(e_i), max_t |e_i(t)|.
+* The error is the configuration error e = q (-) r (nv, [rad]) of the rollout's space; the
+  per-sample size is the logged ``error`` = |e(t)| = dist(q, r) (arms: the Euclidean norm over
+  the joints; SO(3): the rotation angle of r^T q; S^2: the great-circle distance).
+  ``rms_error_rad`` = RMS(|e|), ``max_error_rad`` = max_t |e(t)|; per degree of freedom
+  (``*_per_dof_rad``, names in ``dof_names``): RMS(e_i), max_t |e_i(t)|.
 * "After the transient": the same on t >= t_0 + transient (default min(1 s, 0.2 T)).
-* ``final_joint_error_rad``: RMS(|e|) over the last 5% of the run (the last sample when that
-  window holds only one), so one noisy sample does not decide it; ``last_joint_error_rad`` is
+* ``final_error_rad``: RMS(|e|) over the last 5% of the run (the last sample when that
+  window holds only one), so one noisy sample does not decide it; ``last_error_rad`` is
   |e| at the last sample.
 * End-effector error: |ee_pos - ee_pos_ref| [m], RMS and max over time.
 * Exponential rate: ``exp_rate_per_s`` = lambda such that phi(t) ~ phi_0 exp(-lambda t), the
@@ -260,16 +262,11 @@ def _effort_limits(rollout: Rollout, nv: int, effort_limit: Any) -> tuple[np.nda
 def _validated(rollout: Rollout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     if not isinstance(rollout, Rollout):
         raise ResultsError(f"compute_metrics needs a Rollout, got {type(rollout).__name__}")
-    kind = rollout.meta.get("kind", "joint")
-    if kind != "joint":
-        raise ResultsError(
-            f"compute_metrics handles joint-space rollouts (meta kind 'joint'), got {kind!r}"
-        )
     missing = [k for k in ("t", "e", "phi", "torque") if k not in rollout.arrays]
     if missing:
         raise ResultsError(
             f"the rollout lacks arrays {missing} (it has {sorted(rollout.arrays)}): was it "
-            "written by the joint-space runner?"
+            "written by manitrack.simulate?"
         )
     t = np.asarray(rollout.t, dtype=float)
     e = np.asarray(rollout.e, dtype=float)
@@ -299,10 +296,10 @@ def compute_metrics(
     effort_limit: float | Sequence[float] | None = None,  # [N m]; default from rollout.meta
     exp_window: Sequence[float] | None = None,  # [s] (t_a, t_b); default chosen automatically
 ) -> dict[str, Any]:
-    """A flat, JSON-serialisable dict of metrics of a joint-space run (see the module docstring).
+    """A flat, JSON-serialisable dict of metrics of a run in any space (module docstring).
 
-    Raises :class:`~manitrack.errors.ResultsError` for a rollout that is not a joint-space run or
-    is inconsistent, and for a transient that does not leave part of the run to measure.
+    Raises :class:`~manitrack.errors.ResultsError` for a rollout that lacks the arrays of the
+    schema or is inconsistent, and for a transient that does not leave part of the run.
     """
     t, e, phi, tau = _validated(rollout)
     nv = e.shape[1]
@@ -322,11 +319,14 @@ def compute_metrics(
 
     meta = rollout.meta
     robot_meta = meta.get("robot") or {}
+    names = meta.get("dof_names") or robot_meta.get("joint_names") or [f"dof{i}"
+                                                                        for i in range(nv)]
     out: dict[str, Any] = {
+        "kind": meta.get("kind", "joint"),
         "controller": meta.get("controller"),
         "label": meta.get("label"),
         "robot": robot_meta.get("name"),
-        "joint_names": list(robot_meta.get("joint_names", [f"joint{i}" for i in range(nv)])),
+        "dof_names": list(names),
         "n_samples": int(t.size),
         "duration_s": T,
         "transient_s": transient,
@@ -334,24 +334,25 @@ def compute_metrics(
         "diverged_reason": meta.get("reason"),
     }
 
-    # joint errors
-    e_norm = np.linalg.norm(e, axis=1)
-    out["rms_joint_error_rad"] = float(_rms(t, e_norm**2))
-    out["max_joint_error_rad"] = float(np.max(e_norm))
-    out["rms_joint_error_per_joint_rad"] = _floats(_rms(t, e**2))
-    out["max_joint_error_per_joint_rad"] = _floats(np.max(np.abs(e), axis=0))
+    # errors: |e| = dist(q, r), the logged ``error``
+    e_norm = (np.asarray(rollout.error, dtype=float) if "error" in rollout.arrays
+              else np.linalg.norm(e, axis=1))
+    out["rms_error_rad"] = float(_rms(t, e_norm**2))
+    out["max_error_rad"] = float(np.max(e_norm))
+    out["rms_error_per_dof_rad"] = _floats(_rms(t, e**2))
+    out["max_error_per_dof_rad"] = _floats(np.max(np.abs(e), axis=0))
     after = t >= t[0] + transient
     ta = t[after]
-    out["rms_joint_error_after_transient_rad"] = float(_rms(ta, e_norm[after] ** 2))
-    out["max_joint_error_after_transient_rad"] = float(np.max(e_norm[after]))
-    out["rms_joint_error_after_transient_per_joint_rad"] = _floats(_rms(ta, e[after] ** 2))
-    out["max_joint_error_after_transient_per_joint_rad"] = _floats(
+    out["rms_error_after_transient_rad"] = float(_rms(ta, e_norm[after] ** 2))
+    out["max_error_after_transient_rad"] = float(np.max(e_norm[after]))
+    out["rms_error_after_transient_per_dof_rad"] = _floats(_rms(ta, e[after] ** 2))
+    out["max_error_after_transient_per_dof_rad"] = _floats(
         np.max(np.abs(e[after]), axis=0)
     )
     final = t >= t[-1] - FINAL_FRACTION * T
-    out["final_joint_error_rad"] = float(_rms(t[final], e_norm[final] ** 2))
+    out["final_error_rad"] = float(_rms(t[final], e_norm[final] ** 2))
     out["final_window_s"] = [float(t[final][0]), float(t[-1])]
-    out["last_joint_error_rad"] = float(e_norm[-1])
+    out["last_error_rad"] = float(e_norm[-1])
 
     # end effector
     if "ee_pos" in rollout.arrays and "ee_pos_ref" in rollout.arrays:

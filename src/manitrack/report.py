@@ -24,9 +24,9 @@ from manitrack.rollout import write_bytes_atomic, write_json_atomic
 
 TABLE_COLUMNS = (
     ("controller", "controller", "{}"),
-    ("rms_joint_error_rad", "RMS |e| [rad]", "{:.2e}"),
-    ("max_joint_error_after_transient_rad", "max |e| after transient [rad]", "{:.2e}"),
-    ("final_joint_error_rad", "final |e| [rad]", "{:.2e}"),
+    ("rms_error_rad", "RMS |e| [rad]", "{:.2e}"),
+    ("max_error_after_transient_rad", "max |e| after transient [rad]", "{:.2e}"),
+    ("final_error_rad", "final |e| [rad]", "{:.2e}"),
     ("ee_rms_error_m", "EE RMS [mm]", "mm"),
     ("exp_rate_per_s", "phi rate [1/s]", "{:.2f}"),
     ("torque_rms_Nm", "RMS |tau| [N m]", "{:.2f}"),

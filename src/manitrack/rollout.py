@@ -21,7 +21,15 @@ import numpy as np
 
 from manitrack.errors import ResultsError
 
-FORMAT = "manitrack.rollout/1"
+FORMAT = "manitrack.rollout/2"
+#: logs of 0.1.0 (format /1): their keys, renamed on load to the one schema of format /2
+LEGACY_KEYS = {
+    "attitude": {"omega": "v", "omega_r": "r_dot", "omega_r_dot": "r_ddot",
+                 "error_rad": "error"},
+    "pointing": {"qdot": "v", "r_acc": "r_ddot", "force": "torque", "error_rad": "error"},
+    "joint": {"qdot": "v"},
+}
+LEGACY_META = {"divergence_reason": "reason", "dt_s": "dt_control"}
 
 
 def _umask_mode() -> int:
@@ -41,8 +49,29 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 class Rollout:
     """Logged arrays (first axis is time) and JSON-serialisable metadata.
 
-    Joint-space runs log at least ``t, q, qdot, r, r_dot, r_ddot, torque, phi, edot, W_total``.
-    Arrays are read-only. Access them as attributes (``rollout.q``) or ``rollout.arrays['q']``.
+    One schema for every configuration space (format ``manitrack.rollout/2``), N samples:
+
+    ========  ==================  ==========================================================
+    t         (N,)                time [s]
+    q         (N, *shape)         configuration: joint coordinates (nq), R_world_body (3, 3),
+                                  a unit vector (3)
+    v         (N, nv)             velocity: joint rates, body angular velocity, qdot in T_q S^2
+    r         (N, *shape)         reference configuration
+    r_dot     (N, nv)             reference velocity (SO(3): omega_r, body)
+    r_ddot    (N, nv)             reference acceleration (SO(3): omega_r_dot; S^2: the
+                                  covariant nabla_{r_dot} r_dot)
+    torque    (N, nv)             as applied (after saturation) [N m], or force [N] on S^2
+    e         (N, nv)             configuration error q (-) r (ConfigurationSpace)
+    edot      (N, nv)             velocity error v - tau_(q, r) r_dot (Lemma 1)
+    phi       (N,)                error function phi(q, r)
+    W_total   (N,)                phi + 1/2 <<edot, edot>> (Appendix B)
+    error     (N,)                |e| = dist(q, r) [rad]
+    ========  ==================  ==========================================================
+
+    plus documented extras: ``ee_pos``, ``ee_pos_ref`` (arms, [m]) and what a kernel's
+    ``extras(m)`` returns (``theta_hat``...). ``meta['kind']`` is the space's kind ("joint",
+    "attitude", "pointing", ...), ``meta['space']`` its name. Arrays are read-only. Access
+    them as attributes (``rollout.q``) or ``rollout.arrays['q']``.
     """
 
     arrays: Mapping[str, np.ndarray]
@@ -108,9 +137,26 @@ class Rollout:
             raise
         except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
             raise ResultsError(f"{path} is corrupt or not a manitrack rollout: {exc}") from exc
-        if meta.get("format") != FORMAT:
-            raise ResultsError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
+        if meta.get("format") == "manitrack.rollout/1":
+            arrays, meta = _from_format_1(arrays, meta)
+        elif meta.get("format") != FORMAT:
+            raise ResultsError(
+                f"{path} has format {meta.get('format')!r}; this manitrack reads "
+                f"{FORMAT!r} and 'manitrack.rollout/1' (0.1.0): re-run it with this version"
+            )
         return cls(arrays=arrays, meta=meta)
+
+
+def _from_format_1(arrays: dict, meta: dict) -> tuple[dict, dict]:
+    """A 0.1.0 log in the schema of format /2: keys renamed, ``error`` derived if absent."""
+    kind = meta.get("kind", "joint")
+    names = LEGACY_KEYS.get(kind, {})
+    arrays = {names.get(k, k): a for k, a in arrays.items()}
+    meta = {LEGACY_META.get(k, k): v for k, v in meta.items()}
+    if "error" not in arrays and "e" in arrays:
+        arrays["error"] = np.linalg.norm(arrays["e"], axis=1)
+    meta["converted_from"] = "manitrack.rollout/1"
+    return arrays, meta
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:

@@ -1,18 +1,28 @@
-r"""The closed-loop runner: controller at its rate (zero-order hold), plant at its own step.
+r"""The one closed-loop runner, for every configuration space (arms, SO(3), S^2, ...).
 
 ::
 
     rollout = simulate(plant, controller, reference, duration=5.0, dt_control=1e-3)
 
-The controller sees only the (possibly noisy, possibly delayed) measured state, the reference and
-its own model; the plant may be built from a different model (payload, scaled inertias). Every
-random draw (measurement noise, initial error) comes from the ``rng`` passed in.
+The controller's law is evaluated at the control rate and held (zero-order hold) over the
+plant's sub-steps. It sees only the (possibly noisy, possibly delayed) measured state, the
+reference and its own model; the plant may be built from a different model (payload, scaled
+inertias). Every random draw (measurement noise) comes from the ``rng`` passed in.
 
-Logged on the control grid: t, q, qdot, r, r_dot, r_ddot, torque (as applied, after
-saturation), e = q (-) r, edot = qdot - r_dot, phi = 1/2 e^T Kp e, W_total = phi + 1/2 edot^T M
-edot (Appendix B, with the controller's metric), ee_pos and ee_pos_ref. A run that diverges (a
-non-finite or huge torque, or a joint error beyond ``divergence_bound``) stops at once, says why,
-and returns (or raises with) the partial log.
+The controller gives its configuration space (``controller.space``, a
+:class:`~manitrack.geometry.base.ConfigurationSpace`) and ``bind(r, r_dot, r_ddot) -> kernel``,
+``kernel(i, q, v) -> torque``; the reference is sampled once on the control grid. The loop
+only steps and logs q, v and the applied torque into preallocated arrays; everything else is
+derived after the run, vectorised (:func:`finish_rollout`):
+
+    e = q (-) r (space.difference_batch),  edot = v - tau_(q, r) r_dot (Lemma 1),
+    phi = phi(e),  W_total = phi + 1/2 <<edot, edot>> (Appendix B, the controller's metric),
+    error = |e| = dist(q, r) [rad].
+
+A run that diverges stops at the first bad sample and says why: a non-finite or huge torque
+(tested at every step), a non-finite state, a speed above ``speed_bound``, an error above
+``divergence_bound``, or a law that is undefined at the state (e.g. the antipode of S^2). It
+returns (or raises with) the partial log.
 """
 
 from __future__ import annotations
@@ -22,7 +32,6 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.rollout import Rollout
@@ -40,9 +49,9 @@ class Realism:
     inertia_scale: float = 1.0  # controller's model: link masses and inertias x this
     plant_damping: bool = False  # plant applies the URDF's viscous damping
     plant_friction: bool = False  # plant applies the URDF's Coulomb friction
-    saturate: bool = False  # clip torques at the effort limits
-    noise_q: float = 0.0  # [rad] std of measurement noise on q
-    noise_qdot: float = 0.0  # [rad/s] std of measurement noise on qdot
+    saturate: bool = False  # clip torques at the plant's effort limits (plant.space)
+    noise_q: float = 0.0  # [rad] std of measurement noise on q (applied as q exp(noise))
+    noise_qdot: float = 0.0  # [rad/s] std of measurement noise on the velocity v
     delay: bool = False  # apply the torque computed one control period earlier
 
     def __post_init__(self) -> None:
@@ -57,6 +66,14 @@ class Realism:
         return asdict(self)
 
 
+#: a torque whose entries sum beyond this is "huge" (diverged) [N m]
+TORQUE_BOUND = 1e12
+#: the run's arrays may take at most this much memory unless ``max_memory_bytes`` says more
+MAX_MEMORY_BYTES = 2 * 1024**3
+#: the state is checked (finite, speed, error bound) every this many logged samples
+CHECK_EVERY = 10
+
+
 def _grid(duration: float, dt_control: float) -> np.ndarray:
     if not (np.isfinite(duration) and duration > 0):
         raise ConfigurationError(f"duration must be > 0 [s], got {duration}")
@@ -64,6 +81,78 @@ def _grid(duration: float, dt_control: float) -> np.ndarray:
         raise ConfigurationError(f"dt_control must be > 0 [s], got {dt_control}")
     n = int(round(duration / dt_control)) + 1
     return np.arange(n) * dt_control
+
+
+def space_of(controller):
+    """The controller's configuration space (arms built before spaces existed: their robot's)."""
+    space = getattr(controller, "space", None)
+    if space is None:
+        from manitrack.geometry.euclidean import JointSpace
+
+        space = JointSpace(controller.robot)
+    return space
+
+
+def _reference_on(reference, t: np.ndarray, space) -> tuple[np.ndarray, ...]:
+    """r, r_dot, r_ddot on the control grid; a reference given as arrays must cover it."""
+    n = len(t)
+    ref = reference.sample(t) if hasattr(reference, "sample") else reference
+    arrays = tuple(np.asarray(x, dtype=float) for x in (ref.r, ref.r_dot, ref.r_ddot))
+    have = min(len(a) for a in arrays)
+    if have < n:
+        dt = t[1] - t[0] if n > 1 else 0.0
+        raise ConfigurationError(
+            f"the reference has {have} samples (up to t = {(have - 1) * dt:.4g} s on the control "
+            f"grid) but the run needs {n} (to t = {t[-1]:.4g} s): simulate at most "
+            f"{(have - 1) * dt:.4g} s, or extend the reference"
+        )
+    r, r_dot, r_ddot = (np.ascontiguousarray(a[:n]) for a in arrays)
+    want = ((n, *space.shape), (n, space.nv), (n, space.nv))
+    if (r.shape, r_dot.shape, r_ddot.shape) != want:
+        raise ConfigurationError(
+            f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; expected "
+            f"{want[0]}, {want[1]}, {want[2]} on the control grid ({space.name})"
+        )
+    return r, r_dot, r_ddot
+
+
+def _loop_io(plant):
+    """``(q_now, v_now, torque_in, advance)``: live state views, the torque buffer and one
+    plant step; plants without ``hot_loop_io`` get a (slower) adapter around ``step``."""
+    if hasattr(plant, "hot_loop_io"):
+        return plant.hot_loop_io()
+    st = plant.state
+    q_now, v_now = np.array(st.q, dtype=float), np.array(st.v, dtype=float)
+    torque_in = np.zeros(plant.nv)
+
+    def advance() -> None:
+        st = plant.step(torque_in)
+        q_now[...] = st.q
+        v_now[...] = st.v
+
+    return q_now, v_now, torque_in, advance
+
+
+def _with_realism(kernel, space, realism: Realism, rng, n: int, limit):
+    """The kernel as the plant sees it: measurement noise, one-period delay, saturation."""
+    nz_q = rng.normal(0.0, realism.noise_q, (n, space.nv)) if realism.noise_q else None
+    nz_v = rng.normal(0.0, realism.noise_qdot, (n, space.nv)) if realism.noise_qdot else None
+    integrate, project = space.integrate, space.project_velocity
+    prev = [None]
+
+    def noisy(i, q, v):
+        qm = integrate(q, nz_q[i]) if nz_q is not None else q
+        vm = project(qm, v + nz_v[i]) if nz_v is not None else v
+        tau = kernel(i, qm, vm)
+        if realism.delay:
+            tau, prev[0] = (tau if prev[0] is None else prev[0]), tau
+        if limit is not None:
+            tau = np.clip(tau, -limit, limit)
+        return tau
+
+    if hasattr(kernel, "extras"):
+        noisy.extras = kernel.extras
+    return noisy
 
 
 def simulate(
@@ -77,28 +166,48 @@ def simulate(
     v0: np.ndarray | None = None,
     realism: Realism = Realism(),
     rng: np.random.Generator | None = None,
-    divergence_bound: float = np.pi,  # [rad] largest |e_i| before the run is called diverged
+    divergence_bound: float | None = None,  # [rad] largest |e_i|; default pi on arms, none else
+    speed_bound: float = 1e3,  # [rad/s] largest |v| before the run is called diverged
     raise_on_divergence: bool = False,
     progress: bool = False,
     meta: dict | None = None,
+    log_every: int = 1,
+    max_memory_bytes: float = MAX_MEMORY_BYTES,
 ) -> Rollout:
     """Run ``controller`` on ``plant`` along ``reference`` and return the logged :class:`Rollout`.
 
-    ``reference`` is a joint trajectory (with ``sample(t)``) or an object with arrays ``r``,
-    ``r_dot``, ``r_ddot`` already on the control grid. ``q0``/``v0`` default to the reference's
-    initial state (Remark 10: exact tracking from zero error). The plant step must divide the
-    control period.
+    ``reference`` has ``sample(t)`` (vectorised over the grid: joint, attitude and sphere
+    references) or arrays ``r``, ``r_dot``, ``r_ddot`` covering the control grid. ``q0`` defaults
+    to r(0) and ``v0`` to tau_(q0, r0) r_dot(0) (Remark 10: exact tracking from zero error).
+    The plant step must divide the control period. ``log_every = N`` logs every N-th control
+    step (long runs); the law still runs at every step. Bad input (a controller for another
+    space than the plant's, a reference too short, an initial condition outside the law's
+    domain, a run too large for memory) raises before any step.
     """
-    robot = controller.robot
+    space = space_of(controller)
+    plant_space = getattr(plant, "space", None)
+    if plant_space is not None and plant_space.name != space.name:
+        raise ConfigurationError(
+            f"the controller {controller.name!r} is built for {space.name}, but the plant "
+            f"{type(plant).__name__} simulates {plant_space.name}: build both from the same "
+            "robot (or space)"
+        )
     t = _grid(duration, dt_control)
     n = len(t)
-    ref = reference.sample(t) if hasattr(reference, "sample") else reference
-    r, r_dot, r_ddot = (np.asarray(x, dtype=float) for x in (ref.r, ref.r_dot, ref.r_ddot))
-    if r.shape != (n, robot.nq) or r_dot.shape != (n, robot.nv) or r_ddot.shape != (n, robot.nv):
+    every = int(log_every)
+    if every != log_every or every < 1:
+        raise ConfigurationError(f"log_every must be an integer >= 1, got {log_every!r}")
+    m_max = (n - 1) // every + 1
+    q_size = int(np.prod(space.shape))
+    need = 8.0 * (n * (q_size + 2 * space.nv) + m_max * (2 * q_size + 7 * space.nv + 9))
+    if need > max_memory_bytes:
         raise ConfigurationError(
-            f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; expected "
-            f"({n}, {robot.nq}), ({n}, {robot.nv}), ({n}, {robot.nv}) on the control grid"
+            f"{n} control steps ({duration:g} s at {dt_control:g} s) need about "
+            f"{need / 1e9:.2f} GB for the reference and the log, over the limit of "
+            f"{max_memory_bytes / 1e9:.2f} GB: log every N-th step (log_every / --log-every), "
+            "shorten the run, or raise max_memory_bytes"
         )
+    r, r_dot, r_ddot = _reference_on(reference, t, space)
     k = int(round(dt_control / plant.dt))
     if k < 1 or abs(k * plant.dt - dt_control) > 1e-9 * dt_control:
         raise ConfigurationError(
@@ -106,24 +215,31 @@ def simulate(
         )
     if (realism.noise_q or realism.noise_qdot) and rng is None:
         raise ManitrackError("measurement noise needs a seeded rng (np.random.default_rng(seed))")
+    limit = None
+    if realism.saturate:
+        limit = np.asarray((plant_space or space).effort_limit, dtype=float)
+        if not np.isfinite(limit).any():
+            raise ConfigurationError(
+                f"saturate needs effort limits, and {type(plant).__name__} has none: pass "
+                "effort_limit= [N m] to the plant"
+            )
+    if divergence_bound is None:
+        divergence_bound = np.pi if space.kind == "joint" else np.inf
 
-    q0 = r[0].copy() if q0 is None else robot.check_configuration(q0, name="q0")
-    v0 = r_dot[0].copy() if v0 is None else np.asarray(v0, dtype=float)
+    q0 = r[0].copy() if q0 is None else space.check_configuration(q0, name="q0")
+    if v0 is None:
+        v0 = controller.transport.apply(q0, r[0], r_dot[0])
+    v0 = np.asarray(v0, dtype=float)
+    certificate = controller.certify(q0, v0, r[0], r_dot[0], r_ddot[0]) if hasattr(
+        controller, "certify") else {}
     plant.reset(q0, v0)
-
     kernel = controller.bind(r, r_dot, r_ddot)
-    Q = np.empty((n, robot.nq))
-    V = np.empty((n, robot.nv))
-    TAU = np.empty((n, robot.nv))
-    lim = np.asarray(robot.effort_limit, dtype=float)
-    noisy = bool(realism.noise_q or realism.noise_qdot)
-    nz_q = nz_v = None
-    if realism.noise_q:
-        nz_q = rng.normal(0.0, realism.noise_q, size=(n, robot.nv))
-    if realism.noise_qdot:
-        nz_v = rng.normal(0.0, realism.noise_qdot, size=(n, robot.nv))
-    flat = robot.nq == robot.nv
-    pm = robot.pin_model
+    if realism.noise_q or realism.noise_qdot or realism.delay or limit is not None:
+        kernel = _with_realism(kernel, space, realism, rng, n, limit)
+
+    Q = np.empty((m_max, *space.shape))
+    V = np.empty((m_max, space.nv))
+    TAU = np.empty((m_max, space.nv))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -131,92 +247,90 @@ def simulate(
         bar = tqdm(total=n, desc=f"{controller.name:>16s}", unit="step", file=sys.stderr,
                    mininterval=0.5, leave=True)
     chunk = max(1, n // 100)
-    check_every = 10  # torques and the error bound are checked every 10 control steps
+    stop: tuple[str, int] | None = None
 
-    def check(lo: int, i: int) -> tuple[str, int] | None:
-        """Divergence between rows lo and i (inclusive): (reason, rows to keep) or None."""
-        block = TAU[lo:i + 1]
-        if not np.isfinite(block).all():
-            j = lo + int(np.flatnonzero(~np.isfinite(block).all(axis=1))[0])
-            return (f"the controller produced a non-finite torque at t = {t[j]:.4f} s: the "
-                    "closed loop diverged", j + 1)
-        e_i = (Q[i] - r[i]) if flat else pin.difference(pm, r[i], Q[i])
-        err = np.abs(e_i).max()
-        if not err < divergence_bound:  # also catches NaN
-            return (f"joint error {err:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
-                    f"at t = {t[i]:.4f} s: the closed loop diverged", i + 1)
-        if bar is not None and i - bar.n >= chunk:
-            bar.update(i - bar.n)
+    def check(lo: int, j: int) -> tuple[str, int] | None:
+        """Divergence of the state in logged rows lo..j: (reason, rows to keep) or None."""
+        Vb = V[lo:j + 1]
+        speed = np.sqrt(np.einsum("ni,ni->n", Vb, Vb))
+        bad = ~(speed <= speed_bound) | ~np.isfinite(Q[lo:j + 1].reshape(j + 1 - lo, -1)).all(1)
+        why = None
+        if np.isfinite(divergence_bound):
+            err = np.abs(space.difference_batch(r[lo * every:j * every + 1:every],
+                                                Q[lo:j + 1])).max(axis=1)
+            over = ~(err <= divergence_bound)
+            if over.any() and (not bad.any() or np.argmax(over) < np.argmax(bad)):
+                a = int(np.argmax(over))
+                why = (f"error {err[a]:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
+                       f"at t = {t[(lo + a) * every]:.4f} s: the closed loop diverged")
+                return why, lo + a + 1
+        if bad.any():
+            a = int(np.argmax(bad))
+            ti = t[(lo + a) * every]
+            why = (f"speed |v| = {speed[a]:.3g} exceeds speed_bound = {speed_bound:g} at "
+                   f"t = {ti:.4f} s" if np.isfinite(speed[a]) else
+                   f"non-finite state at t = {ti:.4f} s")
+            return why + ": the closed loop diverged", lo + a + 1
+        if bar is not None and (j * every) - bar.n >= chunk:
+            bar.update(j * every - bar.n)
         return None
 
-    stop = None
+    q_now, v_now, torque_in, advance = _loop_io(plant)
+    big = TORQUE_BOUND
+    j = lo = 0
+    i = -1
     t_wall = time.perf_counter()
-    if hasattr(plant, "hot_loop_io") and not (noisy or realism.delay or realism.saturate):
-        # the hot loop: log, evaluate the law, hold the torque for k plant steps
-        q_now, v_now, torque_in, step_once = plant.hot_loop_io()
-        if k == 1:
-            advance = step_once
-        else:
-
-            def advance() -> None:
-                for _ in range(k):
-                    step_once()
-
-        lo = 0
+    try:
         for i in range(n):
-            Q[i] = q_now
-            V[i] = v_now
+            if i % every == 0:
+                j = i // every
+                Q[j] = q_now
+                V[j] = v_now
             tau = kernel(i, q_now, v_now)
-            TAU[i] = tau
+            s = tau.sum()
+            if i % every == 0:
+                TAU[j] = tau
+            if s != s or not -big < s < big:
+                what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
+                # the state may have gone bad first, in rows not yet checked
+                stop = check(lo, j) or (f"the controller produced {what} torque at t = "
+                                        f"{t[i]:.4f} s: the closed loop diverged", j + 1)
+                break
             torque_in[:] = tau
-            advance()
-            if i % check_every == 0:
-                stop = check(lo, i)
+            for _ in range(k):
+                advance()
+            if j - lo >= CHECK_EVERY:
+                stop = check(lo, j)
                 if stop is not None:
                     break
-                lo = i + 1
-        if stop is None and lo < n:
-            stop = check(lo, n - 1)
-    else:
-        prev = None
-        try:
-            for i in range(n):
-                st = plant.state
-                Q[i] = st.q
-                V[i] = st.v
-                qm, vm = st.q, st.v
-                if nz_q is not None:
-                    qm = qm + nz_q[i] if flat else pin.integrate(pm, qm, nz_q[i])
-                if nz_v is not None:
-                    vm = vm + nz_v[i]
-                tau = kernel(i, qm, vm)
-                if realism.delay:
-                    tau, prev = (tau if prev is None else prev), tau
-                if realism.saturate:
-                    tau = np.clip(tau, -lim, lim)
-                TAU[i] = tau
-                for _ in range(k):
-                    plant.step(tau)  # validates: a non-finite torque raises, state unchanged
-                if i % check_every == 0:
-                    stop = check(i, i)
-                    if stop is not None:
-                        break
-        except ConfigurationError as exc:
-            stop = (f"the controller produced a non-finite torque at t = {t[i]:.4f} s: the "
-                    f"closed loop diverged ({exc})", i + 1)
-    reason, last = stop if stop is not None else (None, n)
+                lo = j + 1
+    except ManitrackError as exc:  # the law is undefined at this state (e.g. the antipode)
+        keep = j + (i % every != 0)
+        stop = (check(lo, keep - 1) if keep > lo else None) or (
+            f"{exc} (at t = {t[i]:.4f} s): the run stopped", keep)
+    steps = i + 1
+    if stop is None and lo <= j:
+        stop = check(lo, min(j, m_max - 1))
     wall = time.perf_counter() - t_wall
     if bar is not None:
         bar.update(n - bar.n)
         bar.close()
-    m = last
+    reason, m = stop if stop is not None else (None, m_max)
+    extras = {}
+    if hasattr(kernel, "extras"):
+        extras = {key: np.asarray(a)[::every][:m] if every > 1 else np.asarray(a)[:m]
+                  for key, a in kernel.extras(steps if every > 1 else m).items()}
     rollout = finish_rollout(
-        controller, t[:m], Q[:m], V[:m], r[:m], r_dot[:m], r_ddot[:m], TAU[:m],
+        controller, t[:m * every:every], Q[:m], V[:m], r[:m * every:every],
+        r_dot[:m * every:every], r_ddot[:m * every:every], TAU[:m],
         meta={
             **(meta or {}),
+            **certificate,
             "controller": controller.name,
+            "plant": type(plant).__name__,
             "dt_control": dt_control,
             "dt_plant": plant.dt,
+            "log_every": every,
             "duration_requested_s": float(duration),
             "realism": realism.describe(),
             "diverged": reason is not None,
@@ -224,32 +338,40 @@ def simulate(
             "wall_time_s": wall,
             "controller_config": controller.describe(),
         },
+        extras=extras,
     )
     if reason is not None and raise_on_divergence:
         raise DivergenceError(reason, rollout)
     return rollout
 
 
-def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta) -> Rollout:
-    """Derive e, edot, phi, W_total and end-effector positions from the logged state."""
-    robot = controller.robot
-    if robot.nq == robot.nv:
-        e = Q - r
-    else:
-        e = np.stack([robot.difference(ri, qi) for ri, qi in zip(r, Q, strict=True)])
-    edot = V - r_dot
+def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None) -> Rollout:
+    """The Rollout of a run, with e, edot, phi, W_total and error derived from the logged
+    state, vectorised (module docstring), plus the kernel's extras and, for arms, ee_pos and
+    ee_pos_ref."""
+    space = space_of(controller)
+    e = space.difference_batch(r, Q)
+    edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
     phi = controller.error_function.values(e)
-    metric = controller.metric_batch(Q)
-    W = phi + 0.5 * np.einsum("ni,nij,nj->n", edot, metric, edot)
+    G = np.asarray(controller.metric_batch(Q))
+    kinetic = (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2
+               else np.einsum("ni,nij,nj->n", edot, G, edot))
     arrays = {
-        "t": t, "q": Q, "qdot": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
-        "e": e, "edot": edot, "phi": phi, "W_total": W,
-        "ee_pos": robot.ee_positions(Q), "ee_pos_ref": robot.ee_positions(r),
+        "t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
+        "e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
+        "error": np.linalg.norm(e, axis=1),
     }
     meta = dict(meta)
-    meta.setdefault("kind", "joint")
+    robot = getattr(controller, "robot", None)
+    if robot is not None:
+        arrays["ee_pos"] = robot.ee_positions(Q)
+        arrays["ee_pos_ref"] = robot.ee_positions(r)
+        meta.setdefault("robot", robot_meta(robot))
+    arrays.update(extras or {})
+    meta.setdefault("kind", space.kind)
+    meta.setdefault("space", space.name)
+    meta.setdefault("dof_names", list(space.dof_names))
     meta.setdefault("label", controller.name)
-    meta.setdefault("robot", robot_meta(robot))
     return Rollout(arrays=arrays, meta=meta)
 
 

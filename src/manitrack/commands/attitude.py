@@ -28,6 +28,7 @@ from manitrack.commands.curved_common import (
     parse_vector,
     plot_errors,
     replay_saved,
+    summarize,
 )
 from manitrack.errors import ConfigurationError, GainError, ManitrackError
 from manitrack.rollout import write_bytes_atomic, write_json_atomic
@@ -120,7 +121,7 @@ def _setup(args):
     de = parse_vector(args.initial_rate_error, (3,), "--initial-rate-error")
     e0 = exp(np.radians(args.initial_error_deg) * axis)
     s0 = ref.sample(0.0)
-    q0 = s0.R @ e0
+    q0 = s0.r @ e0
     plant_cls = MujocoRigidBody if args.plant == "mujoco" else NumpyRigidBody
     return J, Kd, ref, q0, de, s0, plant_cls, axis
 
@@ -128,22 +129,20 @@ def _setup(args):
 def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, axis,
          kp_text, progress):
     from manitrack.controllers.attitude import AttitudeController
-    from manitrack.curved_sim import simulate_attitude
     from manitrack.geometry.so3 import TauL, TauR
+    from manitrack.simulate import simulate
 
     err = build_error(error_name, kp_text, args.stiffness)
     ctrl = AttitudeController(err, TauL() if transport_name == "L" else TauR(), Kd, J)
-    omega0 = ctrl.transport.apply(q0, s0.R, s0.omega) + de
+    omega0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
     meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
             "reference": args.reference, "initial_axis": axis.tolist(), "seed": args.seed,
             "inertia_kg_m2": J.tolist()}
-    return simulate_attitude(ctrl, plant_cls(J, args.dt), ref, q0, omega0, args.duration,
-                             progress=progress, meta=meta)
+    return simulate(plant_cls(J, args.dt), ctrl, ref, duration=args.duration,
+                    dt_control=args.dt, q0=q0, v0=omega0, progress=progress, meta=meta)
 
 
 def run(args) -> int:
-    from manitrack.curved_sim import summarize
-
     if args.replay is not None:
         return replay_saved(args)
     setup = _setup(args)
@@ -158,8 +157,6 @@ def run(args) -> int:
 
 def _compare(args, setup) -> int:
     import time
-
-    from manitrack.curved_sim import summarize
 
     rows, curves, runs = [], {}, {}
     total = 2 * len(ERRORS)

@@ -29,7 +29,8 @@ def parse_vector(text: str | None, n: tuple[int, ...], name: str) -> np.ndarray 
 
 def add_common_arguments(p) -> None:
     p.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
-    p.add_argument("--dt", type=float, default=0.005, help="plant step [s]")
+    p.add_argument("--dt", type=float, default=1e-3,
+                   help="control period = plant step [s] (1 kHz, as for arms)")
     p.add_argument("--plant", choices=("numpy", "mujoco"), default="numpy",
                    help="numpy geometric integrator or the MuJoCo model")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial axis")
@@ -80,7 +81,7 @@ def plot_errors(path: Path, curves: dict[str, Rollout], title: str) -> Path:
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for name, ro in curves.items():
-        err = np.maximum(np.asarray(ro.error_rad), 1e-16)
+        err = np.maximum(np.asarray(ro.error), 1e-16)
         ax.semilogy(ro.t, err, label=name + (" (diverged)" if ro.diverged else ""))
     ax.set_xlabel("t [s]")
     ax.set_ylabel("tracking error [rad]")
@@ -116,9 +117,20 @@ def finish_run(args, ro: Rollout, summary: dict) -> int:
         write_bytes_atomic(args.html, rollout_html(ro).encode())
     print_summary(summary, args.json)
     if ro.diverged:
-        raise DivergenceError(ro.meta["divergence_reason"] +
+        raise DivergenceError(ro.meta["reason"] +
                               (f"; partial log in {args.out}" if args.out else ""), ro)
     return 0
+
+
+def summarize(rollout: Rollout) -> dict:
+    """The metrics of :func:`manitrack.metrics.compute_metrics` (the same for every space), with
+    the reason of a divergence as ``divergence_reason``."""
+    from manitrack.metrics import compute_metrics
+
+    out = compute_metrics(rollout)
+    if rollout.meta.get("reason"):
+        out["divergence_reason"] = rollout.meta["reason"]
+    return out
 
 
 def print_summary(summary: dict, as_json: bool) -> None:

@@ -22,6 +22,7 @@ from manitrack.commands.curved_common import (
     finish_run,
     parse_vector,
     replay_saved,
+    summarize,
 )
 from manitrack.errors import ConfigurationError
 
@@ -59,8 +60,8 @@ def initial_point(r0: np.ndarray, angle_rad: float, direction: np.ndarray) -> np
 
 def run(args) -> int:
     from manitrack.controllers.pointing import PointingController
-    from manitrack.curved_sim import simulate_pointing, summarize
     from manitrack.plants.sphere import MujocoSphere, NumpySphere
+    from manitrack.simulate import simulate
     from manitrack.trajectories.sphere import sphere_reference
 
     if args.replay is not None:
@@ -88,8 +89,8 @@ def run(args) -> int:
           f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}",
           file=sys.stderr if args.json else sys.stdout)
     plant = (MujocoSphere if args.plant == "mujoco" else NumpySphere)(args.dt)
-    ro = simulate_pointing(ctrl, plant, ref, q0, v0, args.duration, progress=args.progress,
-                           meta={"reference": args.reference, "seed": args.seed})
+    ro = simulate(plant, ctrl, ref, duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
+                  progress=args.progress, meta={"reference": args.reference, "seed": args.seed})
     summary = summarize(ro)
     summary.update(controller=ro.meta["controller"], plant=ro.meta["plant"],
                    initial_error_deg=ro.meta["initial_error_deg"],

@@ -35,7 +35,7 @@ import numpy as np
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
-from manitrack.geometry.so3 import TauL, TauR, TraceError, angle, check_rotation
+from manitrack.geometry.so3 import SO3, TauL, TauR, TraceError, angle, check_rotation
 from manitrack.plants.rigid_body import check_inertia
 from manitrack.trajectories.attitude import AttitudeSample
 
@@ -88,6 +88,8 @@ def check_dissipation(Kd, requirement: str) -> np.ndarray:
 class AttitudeController:
     """f = f_PD + f_FF on SO(3) for a given error function and transport map (Section 6.1)."""
 
+    space = SO3()
+
     def __init__(
         self,
         error: ErrorFunction,
@@ -108,7 +110,7 @@ class AttitudeController:
                 "Kp = kp I (Section 6). Use TauR() with a matrix Kp, or a scalar Kp with TauL()"
             )
         K = check_dissipation(Kd, "the dissipation (A4) needs every eigenvalue > 0")
-        self.error = error
+        self.error_function = error
         self.transport = transport
         self.Kd = K
         self.inertia = check_inertia(inertia)
@@ -116,41 +118,60 @@ class AttitudeController:
 
     @property
     def name(self) -> str:
-        return f"{self.error.describe()}+{self.transport.name}"
+        return f"{self.error_function.describe()}+{self.transport.name}"
+
+    def describe(self) -> dict:
+        return {"controller": self.name, "error_function": self.error_function.describe(),
+                "transport": self.transport.name, "Kd": self.Kd.tolist(),
+                "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward}
 
     def velocity_error(self, q, omega, ref: AttitudeSample) -> np.ndarray:
         """edot = omega - tau omega_r in body coordinates (Section 6) [rad/s]."""
-        return omega - self.transport.apply(q, ref.R, ref.omega)
+        return omega - self.transport.apply(q, ref.r, ref.r_dot)
 
     def feedforward_torque(self, q, omega, ref: AttitudeSample) -> np.ndarray:
         """T*L_q^T f_FF (Section 6.1) [N m]."""
         J = self.inertia
         if isinstance(self.transport, TauL):
-            return J @ (ref.omega_dot + inertia_connection(J, omega, ref.omega))
-        eT = q.T @ ref.R  # e^T = q^T r
-        w = eT @ ref.omega
-        return J @ (eT @ ref.omega_dot + inertia_connection(J, w, omega))
+            return J @ (ref.r_ddot + inertia_connection(J, omega, ref.r_dot))
+        eT = q.T @ ref.r  # e^T = q^T r
+        w = eT @ ref.r_dot
+        return J @ (eT @ ref.r_ddot + inertia_connection(J, w, omega))
 
     def feedforward_torque_paper_form(self, q, omega, ref: AttitudeSample) -> np.ndarray:
         """The first tau_R expression of Section 6.1 (with the bracket), for the tests."""
         J = self.inertia
-        eT = q.T @ ref.R
-        w = eT @ ref.omega
-        return J @ (eT @ ref.omega_dot + np.cross(w, omega) + inertia_connection(J, omega, w))
+        eT = q.T @ ref.r
+        w = eT @ ref.r_dot
+        return J @ (eT @ ref.r_ddot + np.cross(w, omega) + inertia_connection(J, omega, w))
 
-    def __call__(self, t: float, q: np.ndarray, omega: np.ndarray,
-                 ref: AttitudeSample) -> np.ndarray:
-        """Body torque f_PD + f_FF [N m] at state (q, omega) for the reference sample."""
+    def torque(self, q, omega, r, r_dot, r_ddot) -> np.ndarray:
+        """Body torque f_PD + f_FF [N m] at state (q, omega) for the reference (r, omega_r,
+        omega_r_dot)."""
+        ref = AttitudeSample(r, r_dot, r_ddot)
         edot = self.velocity_error(q, omega, ref)
-        f = -self.error.gradient(q, ref.R) - self.Kd @ edot
+        f = -self.error_function.gradient(q, r) - self.Kd @ edot
         if self.feedforward:
             f = f + self.feedforward_torque(q, omega, ref)
         return f
 
+    def __call__(self, t: float, q: np.ndarray, omega: np.ndarray,
+                 ref: AttitudeSample) -> np.ndarray:
+        return self.torque(q, omega, *ref)
+
+    def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
+        """``kernel(i, q, omega) -> torque`` for the reference sampled on the control grid."""
+        torque = self.torque
+        return lambda i, q, v: torque(q, v, r[i], r_dot[i], r_ddot[i])
+
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        """The metric of W_total: the controller's inertia I (left-invariant, Appendix B)."""
+        return self.inertia
+
     def lyapunov(self, q, omega, ref: AttitudeSample) -> float:
         """W_total = phi(q, r) + 1/2 edot^T I edot (Appendix B) [N m]."""
         edot = self.velocity_error(q, omega, ref)
-        return float(self.error.value(q, ref.R) + 0.5 * edot @ self.inertia @ edot)
+        return float(self.error_function.value(q, ref.r) + 0.5 * edot @ self.inertia @ edot)
 
     def check_initial(self, q0, omega0, ref0: AttitudeSample) -> Certificate:
         """Refuse initial errors outside the error function's domain (ConfigurationError);
@@ -159,6 +180,14 @@ class AttitudeController:
         w0 = np.asarray(omega0, dtype=float)
         if w0.shape != (3,) or not np.all(np.isfinite(w0)):
             raise ConfigurationError(f"omega0 must be a finite 3-vector [rad/s], got {omega0!r}")
-        self.error.check_initial(q0, ref0.R)
-        return Certificate(self.lyapunov(q0, w0, ref0), float(self.error.level_bound),
-                           angle(ref0.R.T @ q0))
+        self.error_function.check_initial(q0, ref0.r)
+        return Certificate(self.lyapunov(q0, w0, ref0),
+                           float(self.error_function.level_bound), angle(ref0.r.T @ q0))
+
+    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
+        """The runner's pre-flight check: the domain refusals of Remark 12 (raised before the
+        run) and the convergence certificate, as metadata."""
+        c = self.check_initial(q0, v0, AttitudeSample(r0, r_dot0, r_ddot0))
+        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
+                "theory_guarantees_convergence": c.satisfied,
+                "initial_error_deg": float(np.degrees(c.theta0_rad))}

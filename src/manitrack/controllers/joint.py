@@ -54,7 +54,7 @@ import pinocchio as pin
 
 from manitrack.controllers.gains import Gains
 from manitrack.errors import GainError
-from manitrack.geometry.euclidean import IdentityTransport, JointSpaceError
+from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
 
 Kernel = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
 
@@ -92,6 +92,7 @@ class JointController(ABC):
         self.damping_step = float(damping_step) if self.compensate_damping else 0.0
         self.compensate_friction = bool(compensate_friction)
         self.friction_velocity = float(friction_velocity)
+        self.space = JointSpace(robot)
         self.error_function = JointSpaceError(robot, gains.kp)
         self.transport = IdentityTransport()
         self._model = robot.pin_model

@@ -29,6 +29,7 @@ from manitrack.controllers.attitude import check_dissipation
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.s2 import (
     ANTIPODAL_TOL,
+    S2,
     HalfSquaredDistance,
     SphereTransport,
     check_point,
@@ -76,10 +77,11 @@ class PointingController:
     """Lemma 2's tracking law on S^2; the output is the force f in T_q S^2."""
 
     CROSS_TERMS = ("paper", "covariant")
+    space = S2()
 
     def __init__(self, kp: float, Kd: float | np.ndarray, cross_term: str = "paper",
                  feedforward: bool = True):
-        self.error = HalfSquaredDistance(kp)
+        self.error_function = HalfSquaredDistance(kp)
         self.transport = SphereTransport()
         K = check_dissipation(Kd, "every eigenvalue must be > 0 (Lemma 2)")
         if cross_term not in self.CROSS_TERMS:
@@ -93,25 +95,49 @@ class PointingController:
     def name(self) -> str:
         return f"pointing(kp={self.kp:g},{self.cross_term})"
 
+    def describe(self) -> dict:
+        return {"controller": self.name, "kp": self.kp, "Kd": self.Kd.tolist(),
+                "cross_term": self.cross_term, "feedforward": self.feedforward}
+
     def velocity_error(self, q, v, ref: SphereSample) -> np.ndarray:
         return v - self.transport.apply(q, ref.r, ref.r_dot)
 
-    def __call__(self, t: float, q: np.ndarray, v: np.ndarray, ref: SphereSample) -> np.ndarray:
-        T = self.transport.matrix(q, ref.r)
-        tr_dot = T @ ref.r_dot
+    def torque(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """The force f_PD + f_FF of Lemma 2 at (q, qdot = v) for the reference (r, r_dot,
+        nabla_{r_dot} r_dot)."""
+        T = self.transport.matrix(q, r)
+        tr_dot = T @ r_dot
         edot = v - tr_dot
         P = np.eye(3) - np.outer(q, q)
-        f = -self.error.gradient(q, ref.r) - P @ self.Kd @ P @ edot
+        f = -self.error_function.gradient(q, r) - P @ self.Kd @ P @ edot
         if self.feedforward:
-            wq = self.transport.omega_dot_q(q, v, ref.r, ref.r_dot)
+            wq = self.transport.omega_dot_q(q, v, r, r_dot)
             cross = np.cross(q, v) if self.cross_term == "paper" else np.cross(q, tr_dot)
-            f = f + T @ ref.r_acc + wq * cross
+            f = f + T @ r_ddot + wq * cross
         return f
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray, ref: SphereSample) -> np.ndarray:
+        return self.torque(q, v, *ref)
+
+    def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
+        """``kernel(i, q, v) -> force`` for the reference sampled on the control grid."""
+        torque = self.torque
+        return lambda i, q, v: torque(q, v, r[i], r_dot[i], r_ddot[i])
+
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        """The metric of W_total: the round metric of the unit sphere (unit mass)."""
+        return np.eye(3)
 
     def lyapunov(self, q, v, ref: SphereSample) -> float:
         """W_total = kp/2 dist^2 + 1/2 |edot|^2 (Appendix B, unit mass)."""
         e = self.velocity_error(q, v, ref)
-        return float(self.error.value(q, ref.r) + 0.5 * e @ e)
+        return float(self.error_function.value(q, ref.r) + 0.5 * e @ e)
 
     def check_initial(self, q0, v0, ref0: SphereSample) -> GainCondition:
         return lemma2_condition(self.kp, q0, v0, ref0.r, ref0.r_dot)
+
+    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
+        """The runner's pre-flight check: q(0) = -r(0) refused, Lemma 2's condition reported."""
+        c = lemma2_condition(self.kp, q0, v0, r0, r_dot0)
+        return {"lemma2_kp": c.kp, "lemma2_kp_min": c.kp_min, "lemma2_satisfied": c.satisfied,
+                "initial_error_deg": float(np.degrees(c.dist0_rad))}

@@ -23,7 +23,12 @@ import numpy as np
 
 
 class ErrorFunction(ABC):
-    """phi(q, r) >= 0 with phi(q, q) = 0, symmetric in (q, r) (Section 3.1)."""
+    """phi(q, r) >= 0 with phi(q, q) = 0, symmetric in (q, r) (Section 3.1).
+
+    Every error function in manitrack is a function of the configuration error e = q (-) r
+    (:meth:`ConfigurationSpace.difference_batch`): :meth:`values` evaluates it on a batch of e,
+    vectorised, after a run.
+    """
 
     @abstractmethod
     def value(self, q: np.ndarray, r: np.ndarray) -> float:
@@ -32,6 +37,10 @@ class ErrorFunction(ABC):
     @abstractmethod
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """grad phi(q, r) in T_q Q, gradient with respect to the first argument."""
+
+    @abstractmethod
+    def values(self, e: np.ndarray) -> np.ndarray:
+        """phi for a batch of configuration errors e (N, nv), vectorised."""
 
 
 class TransportMap(ABC):
@@ -46,3 +55,61 @@ class TransportMap(ABC):
     ) -> np.ndarray:
         """edot = qdot - tau_(q, r) r_dot (Lemma 1)."""
         return qdot - self.apply(q, r, r_dot)
+
+    def velocity_error_batch(self, q, qdot, r, r_dot) -> np.ndarray:
+        """edot for every row of (q, qdot, r, r_dot); concrete maps override it vectorised."""
+        out = np.array(qdot, dtype=float)
+        for k, args in enumerate(zip(q, qdot, r, r_dot, strict=True)):
+            out[k] = self.velocity_error(*args)
+        return out
+
+
+class ConfigurationSpace(ABC):
+    r"""A configuration manifold Q as the runner, the metrics and the replay see it.
+
+    One object per case (:class:`~manitrack.geometry.euclidean.JointSpace` for arms,
+    :class:`~manitrack.geometry.so3.SO3`, :class:`~manitrack.geometry.s2.S2`); everything after
+    the plant is written once against it:
+
+    * ``difference_batch(R, Q)`` -> e (N, nv): the configuration error e = q (-) r as a tangent
+      vector (R^n: pinocchio.difference(r, q); SO(3): log(r^T q) in body coordinates; S^2:
+      log_r(q)). Its length |e| is the Riemannian distance dist(q, r), logged as ``error``
+      [rad], and the error functions of every case are functions of it (``values(e)``).
+    * ``integrate(q, dv)``: q moved along the tangent vector dv (measurement noise);
+    * ``project_velocity(q, v)``: the tangent part of v at q (identity but on S^2).
+
+    ``name`` identifies the space (a controller and a plant must agree on it), ``kind`` is the
+    ``kind`` of the runs' metadata, ``shape`` the shape of one logged configuration and ``nv``
+    the dimension. ``effort_limit`` (nv,) [N m] is what ``Realism(saturate=True)`` clips to
+    (inf: none).
+    """
+
+    name: str
+    kind: str
+    shape: tuple[int, ...]
+    nv: int
+    effort_limit: np.ndarray
+    dof_names: tuple[str, ...]
+
+    @abstractmethod
+    def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """e = q (-) r for every row (N, nv)."""
+
+    @abstractmethod
+    def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """The configuration reached from q along the tangent vector dv (exp map)."""
+
+    @abstractmethod
+    def check_configuration(self, q: np.ndarray, name: str = "q") -> np.ndarray:
+        """q as a float array of ``shape``, or a ConfigurationError saying how to fix it."""
+
+    def project_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The part of v tangent at q (every space but S^2 needs no projection)."""
+        return v
+
+    def distance_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """dist(q_k, r_k) = |q_k (-) r_k| [rad] (N,)."""
+        return np.linalg.norm(self.difference_batch(r, q), axis=1)
+
+    def describe(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "nv": self.nv}

@@ -18,8 +18,38 @@ the parallel transport and (A5), (A6) hold exactly: grad phi(r, q) = -Kp e = -gr
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
-from manitrack.geometry.base import ErrorFunction, TransportMap
+from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
+
+
+class JointSpace(ConfigurationSpace):
+    """The configuration space of an arm: revolute/prismatic joints (R) and continuous ones
+    (SO(2), Pinocchio's (cos, sin) pair), with e = pinocchio.difference(r, q)."""
+
+    kind = "joint"
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.name = f"joint space of {robot.name} ({', '.join(robot.joint_names)})"
+        self.shape = (robot.nq,)
+        self.nv = robot.nv
+        self.effort_limit = np.asarray(robot.effort_limit, dtype=float)
+        self.dof_names = tuple(robot.joint_names)
+        self.flat = robot.nq == robot.nv  # e = q - r
+
+    def difference_batch(self, r, q):
+        if self.flat:
+            return np.asarray(q, dtype=float) - r
+        diff, m = pin.difference, self.robot.pin_model
+        return np.array([diff(m, ri, qi) for ri, qi in zip(r, q, strict=True)]).reshape(
+            len(q), self.nv)
+
+    def integrate(self, q, dv):
+        return q + dv if self.flat else pin.integrate(self.robot.pin_model, q, dv)
+
+    def check_configuration(self, q, name="q"):
+        return self.robot.check_configuration(q, name=name)
 
 
 def _spd(name: str, K: np.ndarray, n: int) -> np.ndarray:
@@ -59,5 +89,10 @@ class JointSpaceError(ErrorFunction):
 class IdentityTransport(TransportMap):
     """tau_(q, r) = id: T_r R^n -> T_q R^n (Section 5). Compatible with JointSpaceError."""
 
+    name = "identity"
+
     def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
         return np.array(xi_at_r, dtype=float, copy=True)
+
+    def velocity_error_batch(self, q, qdot, r, r_dot):
+        return np.asarray(qdot, dtype=float) - r_dot

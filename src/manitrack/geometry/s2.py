@@ -22,13 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from manitrack.errors import ConfigurationError, GainError
-from manitrack.geometry.base import ErrorFunction, TransportMap
+from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import hat
 
 __all__ = [
     "ANTIPODAL_TOL",
     "HalfSquaredDistance",
+    "S2",
     "SphereTransport",
     "check_point",
     "check_tangent",
@@ -116,6 +117,10 @@ class HalfSquaredDistance(ErrorFunction):
             )
         return -self.kp * _dist_over_sin(d) * (r - float(q @ r) * q)
 
+    def values(self, e: np.ndarray) -> np.ndarray:
+        """kp/2 |e|^2 per row, e = log_r(q) (|e| = dist(q, r))."""
+        return 0.5 * self.kp * np.einsum("ni,ni->n", e, e)
+
 
 class SphereTransport(TransportMap):
     r"""tau_(q,r): the rotation about [q, r] taking r to q (Section 7).
@@ -149,6 +154,18 @@ class SphereTransport(TransportMap):
     def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
         return self.matrix(q, r) @ np.asarray(xi_at_r, dtype=float)
 
+    def velocity_error_batch(self, q, qdot, r, r_dot):
+        """qdot - tau r_dot per row; tau xi = c xi + a x xi + (a . xi) a (1 - c)/|a|^2 with
+        a = r x q, c = q . r (Rodrigues), written (a . xi) a / (1 + c) for d <= 1 rad."""
+        a = np.cross(r, q)
+        c = np.einsum("ni,ni->n", q, r)
+        a2 = np.einsum("ni,ni->n", a, a)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            coef = np.where(c >= np.cos(1.0), 1.0 / (1.0 + c), (1.0 - c) / a2)
+        t_r_dot = (c[:, None] * r_dot + np.cross(a, r_dot)
+                   + (coef * np.einsum("ni,ni->n", a, r_dot))[:, None] * a)
+        return np.asarray(qdot, dtype=float) - t_r_dot
+
     def omega_dot_q(
         self, q: np.ndarray, qdot: np.ndarray, r: np.ndarray, r_dot: np.ndarray
     ) -> float:
@@ -169,3 +186,42 @@ class SphereTransport(TransportMap):
         # tan(d/2) / sin(d) = 1 / (1 + cos d)
         tV = w / (1.0 + float(q @ r))
         return float((-tV - q) @ (np.cross(qdot, r) + np.cross(q, r_dot)))
+
+
+class S2(ConfigurationSpace):
+    """The unit sphere: configurations are unit 3-vectors, velocities are tangent 3-vectors.
+
+    e = log_r(q) = dist(q, r) (q - (q . r) r)/|q - (q . r) r| (tangent at r, |e| = dist),
+    integrate(q, dv) = the rotation exp(q x dv) applied to q (the geodesic from q along dv).
+    ``effort_limit`` [N] per component (inf: none) is what saturation clips to.
+    """
+
+    name = "S^2"
+    kind = "pointing"
+    shape = (3,)
+    nv = 3
+    dof_names = ("x", "y", "z")
+
+    def __init__(self, effort_limit: float | np.ndarray = np.inf):
+        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (3,)).copy()
+
+    def difference_batch(self, r, q):
+        q = np.asarray(q, dtype=float)
+        c = np.einsum("ni,ni->n", q, r)
+        w = q - c[:, None] * r
+        s = np.linalg.norm(w, axis=1)
+        d = np.arctan2(s, c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(s > 0, d / s, 1.0)
+        return f[:, None] * w
+
+    def integrate(self, q, dv):
+        dv = np.asarray(dv, dtype=float)
+        dv = dv - float(q @ dv) * q
+        return so3_exp(np.cross(q, dv)) @ q
+
+    def project_velocity(self, q, v):
+        return v - float(q @ v) * q
+
+    def check_configuration(self, q, name="q"):
+        return check_point(q, name)

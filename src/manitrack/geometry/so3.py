@@ -23,10 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from manitrack.errors import ConfigurationError, GainError
-from manitrack.geometry.base import ErrorFunction, TransportMap
+from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 
 __all__ = [
     "SCALINGS",
+    "SO3",
     "ScaledAngleError",
     "TauL",
     "TauR",
@@ -56,36 +57,62 @@ def vee(A: np.ndarray) -> np.ndarray:
     return 0.5 * np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
 
 
-def _sinc(x: float) -> float:
-    """sin(x)/x, accurate at 0."""
-    return float(np.sinc(x / np.pi))
+def _sinc(x):
+    """sin(x)/x, accurate at 0 (scalars or arrays)."""
+    return np.sinc(np.asarray(x) / np.pi)
 
 
-def exp(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula exp(hat(w)) = I + sinc(t) W + (1 - cos t)/t^2 W^2, t = |w|.
+def hat_batch(w: np.ndarray) -> np.ndarray:
+    """hat of every row of w (N, 3) -> (N, 3, 3)."""
+    w = np.asarray(w, dtype=float)
+    W = np.zeros(w.shape[:-1] + (3, 3))
+    W[..., 0, 1], W[..., 0, 2], W[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    W[..., 1, 0], W[..., 2, 0], W[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return W
+
+
+def vee_batch(A: np.ndarray) -> np.ndarray:
+    """vee of the skew part of every matrix of A (N, 3, 3) -> (N, 3)."""
+    A = np.asarray(A, dtype=float)
+    return 0.5 * np.stack([A[..., 2, 1] - A[..., 1, 2], A[..., 0, 2] - A[..., 2, 0],
+                           A[..., 1, 0] - A[..., 0, 1]], axis=-1)
+
+
+def exp_batch(w: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula exp(hat(w)) = I + sinc(t) W + (1 - cos t)/t^2 W^2, t = |w|, per row.
 
     (1 - cos t)/t^2 is written 1/2 sinc(t/2)^2, so there is no cancellation near t = 0.
     """
     w = np.asarray(w, dtype=float)
-    t = float(np.linalg.norm(w))
-    W = hat(w)
+    t = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = hat_batch(w)
     return np.eye(3) + _sinc(t) * W + 0.5 * _sinc(0.5 * t) ** 2 * (W @ W)
 
 
-def angle(R: np.ndarray) -> float:
-    """theta(R) in [0, pi], the Riemannian distance of R from I.
+def exp(w: np.ndarray) -> np.ndarray:
+    """exp(hat(w)) of one vector (see :func:`exp_batch`)."""
+    return exp_batch(np.asarray(w, dtype=float)[None])[0]
+
+
+def angle_batch(R: np.ndarray) -> np.ndarray:
+    """theta(R) in [0, pi] per matrix, the Riemannian distance of R from I.
 
     atan2(|vee(R)|, (tr R - 1)/2) is accurate everywhere (arccos of the trace alone loses half
     the digits near 0 and near pi).
     """
     R = np.asarray(R, dtype=float)
-    s = float(np.linalg.norm(vee(R)))  # sin(theta)
-    c = 0.5 * (float(np.trace(R)) - 1.0)  # cos(theta)
-    return float(np.arctan2(s, c))
+    s = np.linalg.norm(vee_batch(R), axis=-1)  # sin(theta)
+    c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)  # cos(theta)
+    return np.arctan2(s, c)
 
 
-def log(R: np.ndarray) -> np.ndarray:
-    """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] (the principal logarithm).
+def angle(R: np.ndarray) -> float:
+    """theta(R) of one rotation (see :func:`angle_batch`)."""
+    return float(angle_batch(R))
+
+
+def log_batch(R: np.ndarray) -> np.ndarray:
+    """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] per matrix (principal logarithm).
 
     Near the identity w = vee(R) / sinc(theta). Near a rotation by pi, vee(R) = sin(theta) n is
     tiny, so the axis n is read from the symmetric part (R + R^T)/2 - cos(theta) I =
@@ -93,17 +120,24 @@ def log(R: np.ndarray) -> np.ndarray:
     signs are logarithms; one is returned.
     """
     R = np.asarray(R, dtype=float)
-    th = angle(R)
-    v = vee(R)
-    if th < np.pi - 1e-2:
-        return v / _sinc(th)
-    B = 0.5 * (R + R.T) - np.cos(th) * np.eye(3)
-    j = int(np.argmax(np.diag(B)))
-    n = B[:, j] / np.sqrt(max(B[j, j], 1e-300))
-    n /= np.linalg.norm(n)
-    if float(n @ v) < 0.0:
-        n = -n
-    return th * n
+    th = angle_batch(R)
+    v = vee_batch(R)
+    w = v / _sinc(th)[..., None]
+    far = th >= np.pi - 1e-2
+    if np.any(far):
+        Rf, tf, vf = R[far], th[far], v[far]
+        B = 0.5 * (Rf + np.swapaxes(Rf, -1, -2)) - np.cos(tf)[:, None, None] * np.eye(3)
+        j = np.argmax(np.diagonal(B, axis1=1, axis2=2), axis=1)
+        n = B[np.arange(len(j)), :, j]
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        n *= np.where(np.einsum("ni,ni->n", n, vf) < 0.0, -1.0, 1.0)[:, None]
+        w[far] = tf[:, None] * n
+    return w
+
+
+def log(R: np.ndarray) -> np.ndarray:
+    """The principal logarithm of one rotation (see :func:`log_batch`)."""
+    return log_batch(np.asarray(R, dtype=float)[None])[0]
 
 
 def right_jacobian_inv(w: np.ndarray) -> np.ndarray:
@@ -203,6 +237,13 @@ class TraceError(ErrorFunction):
 
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         return self.gradient_e(np.asarray(r).T @ np.asarray(q))
+
+    def values(self, e: np.ndarray) -> np.ndarray:
+        """phi = (1 - cos theta)(tr Kp - n^T Kp n) for e = log(r^T q) = theta n, per row, as
+        1/2 sinc(theta/2)^2 (theta^2 tr Kp - e^T Kp e) (exact at theta = 0)."""
+        th2 = np.einsum("ni,ni->n", e, e)
+        quad = np.einsum("ni,ij,nj->n", e, self.Kp, e)
+        return 0.5 * _sinc(0.5 * np.sqrt(th2)) ** 2 * (th2 * np.trace(self.Kp) - quad)
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Every initial error is inside the domain of the trace function."""
@@ -335,6 +376,11 @@ class ScaledAngleError(ErrorFunction):
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         return self.gradient_e(np.asarray(r).T @ np.asarray(q))
 
+    def values(self, e: np.ndarray) -> np.ndarray:
+        """1/2 k(theta)^2 with theta = |e| per row."""
+        k, _, _ = self._k(np.linalg.norm(e, axis=1))
+        return 0.5 * np.asarray(k) ** 2
+
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Raise ConfigurationError if theta(r^T q) is outside the domain where k' > 0."""
         th = angle(np.asarray(r).T @ np.asarray(q))
@@ -366,6 +412,9 @@ class TauL(TransportMap):
     def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
         return np.array(xi_at_r, dtype=float)
 
+    def velocity_error_batch(self, q, qdot, r, r_dot):
+        return np.asarray(qdot, dtype=float) - r_dot
+
 
 class TauR(TransportMap):
     r"""tau_R = TR_{r^T q} (Section 6): in body coordinates, tau_R omega_r = Ad_{e^T} omega_r.
@@ -379,3 +428,33 @@ class TauR(TransportMap):
     def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
         e = np.asarray(r).T @ np.asarray(q)
         return e.T @ np.asarray(xi_at_r, dtype=float)
+
+    def velocity_error_batch(self, q, qdot, r, r_dot):
+        # e^T omega_r = q^T r omega_r per row
+        return np.asarray(qdot, dtype=float) - np.einsum("nji,njk,nk->ni", q, r, r_dot)
+
+
+class SO3(ConfigurationSpace):
+    """SO(3) with configurations R_world_body (3x3) and body velocities omega (Section 6).
+
+    e = log(r^T q) (body coordinates), |e| = theta(r^T q), integrate(q, dv) = q exp(hat(dv)).
+    ``effort_limit`` [N m] per body axis (inf: none) is what saturation clips to.
+    """
+
+    name = "SO(3)"
+    kind = "attitude"
+    shape = (3, 3)
+    nv = 3
+    dof_names = ("x", "y", "z")
+
+    def __init__(self, effort_limit: float | np.ndarray = np.inf):
+        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (3,)).copy()
+
+    def difference_batch(self, r, q):
+        return log_batch(np.swapaxes(np.asarray(r, dtype=float), -1, -2) @ q)
+
+    def integrate(self, q, dv):
+        return q @ exp(dv)
+
+    def check_configuration(self, q, name="q"):
+        return check_rotation(q, name)

@@ -39,6 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, URDFError
+from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
 from manitrack.plants.base import Plant, PlantState
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
@@ -87,6 +88,7 @@ class MujocoPlant(Plant):
                 f"{tuple(INTEGRATORS)}"
             )
         self.robot = robot
+        self.space = JointSpace(robot)
         self.dt = check_dt(dt)
         self.nq = robot.nq
         self.nv = robot.nv

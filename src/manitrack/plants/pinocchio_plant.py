@@ -41,6 +41,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
+from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
 from manitrack.plants.base import Plant, PlantState
 
@@ -162,6 +163,7 @@ class PinocchioPlant(Plant):
                 f"friction_velocity must be > 0 [rad/s], got {friction_velocity}"
             )
         self.robot = robot
+        self.space = JointSpace(robot)
         self.dt = check_dt(dt)
         self.nq = robot.nq
         self.nv = robot.nv

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.so3 import check_rotation, exp, right_jacobian_inv
+from manitrack.geometry.so3 import SO3, check_rotation, exp, right_jacobian_inv
 from manitrack.plants.base import Plant, PlantState
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia", "quat_to_matrix",
@@ -103,7 +103,9 @@ class NumpyRigidBody(_RigidBodyBase):
     exponentials); there is no projection.
     """
 
-    def __init__(self, inertia: np.ndarray, dt: float = 1e-3):
+    def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
+                 effort_limit: float | np.ndarray = np.inf):
+        self.space = SO3(effort_limit)  # [N m] per body axis, for Realism(saturate=True)
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
         self.inertia = check_inertia(inertia)  # [kg m^2], body frame
@@ -162,7 +164,9 @@ class MujocoRigidBody(_RigidBodyBase):
     MuJoCo's RK4 integrator is used (its semi-implicit Euler would be first order).
     """
 
-    def __init__(self, inertia: np.ndarray, dt: float = 1e-3):
+    def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
+                 effort_limit: float | np.ndarray = np.inf):
+        self.space = SO3(effort_limit)  # [N m] per body axis, for Realism(saturate=True)
         import mujoco
 
         if not (np.isfinite(dt) and dt > 0):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.s2 import check_point, check_tangent
+from manitrack.geometry.s2 import S2, check_point, check_tangent
 from manitrack.geometry.so3 import exp
 from manitrack.plants.base import Plant, PlantState
 from manitrack.plants.rigid_body import matrix_to_quat, quat_to_matrix
@@ -47,7 +47,8 @@ class NumpySphere(_SphereBase):
     (q <- q/|q|, v <- v - (q.v) q) that keeps |q| = 1 and q . v = 0 to rounding. The projection
     moves the state by O(dt^5) per step, the size of RK4's own local error."""
 
-    def __init__(self, dt: float = 1e-3):
+    def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
+        self.space = S2(effort_limit)  # [N] per component, for Realism(saturate=True)
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
         self.dt = float(dt)
@@ -109,7 +110,8 @@ class MujocoSphere(_SphereBase):
 
     EPS = 1e-6  # [kg m^2]
 
-    def __init__(self, dt: float = 1e-3):
+    def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
+        self.space = S2(effort_limit)  # [N] per component, for Realism(saturate=True)
         import mujoco
 
         if not (np.isfinite(dt) and dt > 0):

@@ -24,17 +24,18 @@ from typing import NamedTuple
 import numpy as np
 
 from manitrack.errors import TrajectoryError
-from manitrack.geometry.so3 import check_rotation, exp
+from manitrack.geometry.so3 import check_rotation, exp_batch
 
 __all__ = ["AttitudeReference", "AttitudeSample", "attitude_reference"]
 
 
 class AttitudeSample(NamedTuple):
-    """r, omega_r [rad/s] and omega_r_dot [rad/s^2] at one time (body coordinates)."""
+    """r = R_world_ref, r_dot = omega_r [rad/s] and r_ddot = omega_r_dot [rad/s^2] (body
+    coordinates), at one time or stacked over a time grid (leading axis)."""
 
-    R: np.ndarray
-    omega: np.ndarray
-    omega_dot: np.ndarray
+    r: np.ndarray
+    r_dot: np.ndarray
+    r_ddot: np.ndarray
 
 
 def _ro(a) -> np.ndarray:
@@ -70,32 +71,29 @@ class AttitudeReference:
             object.__setattr__(self, name, _ro(v))
         object.__setattr__(self, "R0", _ro(check_rotation(self.R0, "R0")))
 
-    def sample(self, t: float) -> AttitudeSample:
-        """r(t), omega_r(t), omega_r_dot(t) (module docstring)."""
-        ph = self.frequency * t + self.phase
-        al = self.amplitude * np.sin(ph) + self.rate * t
+    def sample(self, t) -> AttitudeSample:
+        """r(t), omega_r(t), omega_r_dot(t) (module docstring); ``t`` a time or a 1-D grid [s],
+        evaluated vectorised over the grid."""
+        t = np.asarray(t, dtype=float)
+        ts = np.atleast_1d(t)[:, None]
+        ph = self.frequency * ts + self.phase
+        al = self.amplitude * np.sin(ph) + self.rate * ts
         ad = self.amplitude * self.frequency * np.cos(ph) + self.rate
         add = -self.amplitude * self.frequency**2 * np.sin(ph)
-        C = np.eye(3)  # product of the factors to the right of i
-        Om = np.zeros(3)  # body velocity of C
-        w = np.zeros(3)
-        wd = np.zeros(3)
+        n = len(ts)
+        C = np.broadcast_to(np.eye(3), (n, 3, 3))  # product of the factors to the right of i
+        Om = np.zeros((n, 3))  # body velocity of C
+        w = np.zeros((n, 3))
+        wd = np.zeros((n, 3))
         for i in range(len(self.axes) - 1, -1, -1):
-            a = self.axes[i]
-            u = C.T @ a
-            w += ad[i] * u
-            wd += add[i] * u - ad[i] * np.cross(Om, u)
-            E = exp(al[i] * a)
-            # C <- E C ; body velocity of E C is C^T (ad_i a) + Om
-            Om = ad[i] * u + Om
-            C = E @ C
-        return AttitudeSample(self.R0 @ C, w, wd)
-
-    def sample_grid(self, t: np.ndarray) -> dict[str, np.ndarray]:
-        """Arrays r (n, 3, 3), omega_r (n, 3), omega_r_dot (n, 3) on a time grid [s]."""
-        s = [self.sample(float(ti)) for ti in t]
-        return {"r": np.array([x.R for x in s]), "omega_r": np.array([x.omega for x in s]),
-                "omega_r_dot": np.array([x.omega_dot for x in s])}
+            u = np.einsum("nji,j->ni", C, self.axes[i])  # C^T a_i
+            w += ad[:, i, None] * u
+            wd += add[:, i, None] * u - ad[:, i, None] * np.cross(Om, u)
+            # C <- exp(alpha_i a_i) C ; the body velocity of E C is C^T (alpha_i_dot a_i) + Om
+            Om = ad[:, i, None] * u + Om
+            C = exp_batch(al[:, i, None] * self.axes[i]) @ C
+        out = AttitudeSample(self.R0 @ C, w, wd)
+        return AttitudeSample(*(x[0] for x in out)) if t.ndim == 0 else out
 
 
 def attitude_reference(name: str, speed: float = 1.0) -> AttitudeReference:

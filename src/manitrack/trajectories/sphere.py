@@ -22,11 +22,12 @@ __all__ = ["SphereReference", "SphereSample", "sphere_reference"]
 
 
 class SphereSample(NamedTuple):
-    """r (unit), r_dot [1/s] and nabla_{r_dot} r_dot [1/s^2], tangent at r."""
+    """r (unit), r_dot [1/s] and r_ddot = nabla_{r_dot} r_dot [1/s^2] (the covariant
+    acceleration, tangent at r), at one time or stacked over a time grid (leading axis)."""
 
     r: np.ndarray
     r_dot: np.ndarray
-    r_acc: np.ndarray
+    r_ddot: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -44,18 +45,16 @@ class SphereReference:
         p.setflags(write=False)
         object.__setattr__(self, "p0", p)
 
-    def sample(self, t: float) -> SphereSample:
+    def sample(self, t) -> SphereSample:
+        """r(t), r_dot(t), nabla_{r_dot} r_dot(t); ``t`` a time or a 1-D grid [s]."""
         R, w, wd = self.attitude.sample(t)
         p = self.p0
+        wp = np.cross(w, p)
         r = R @ p
-        r_dot = R @ np.cross(w, p)
-        r_ddot = R @ (np.cross(wd, p) + np.cross(w, np.cross(w, p)))
-        return SphereSample(r, r_dot, r_ddot - float(r @ r_ddot) * r)
-
-    def sample_grid(self, t: np.ndarray) -> dict[str, np.ndarray]:
-        s = [self.sample(float(ti)) for ti in t]
-        return {"r": np.array([x.r for x in s]), "r_dot": np.array([x.r_dot for x in s]),
-                "r_acc": np.array([x.r_acc for x in s])}
+        r_dot = np.einsum("...ij,...j->...i", R, wp)
+        r_ddot = np.einsum("...ij,...j->...i", R, np.cross(wd, p) + np.cross(w, wp))
+        rr = np.einsum("...i,...i->...", r, r_ddot)[..., None]
+        return SphereSample(r, r_dot, r_ddot - rr * r)
 
 
 def sphere_reference(name: str, speed: float = 1.0) -> SphereReference:

@@ -1,0 +1,164 @@
+"""One runner, one log schema, one metrics function for every configuration space."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from manitrack.controllers.attitude import AttitudeController
+from manitrack.controllers.gains import natural_frequency_gains
+from manitrack.controllers.joint import make_controller
+from manitrack.controllers.pointing import PointingController
+from manitrack.errors import ConfigurationError, ResultsError
+from manitrack.geometry import so3
+from manitrack.metrics import compute_metrics
+from manitrack.plants.pinocchio_plant import PinocchioPlant
+from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody
+from manitrack.plants.sphere import NumpySphere
+from manitrack.rollout import Rollout
+from manitrack.simulate import Realism, simulate
+from manitrack.trajectories.attitude import attitude_reference
+from manitrack.trajectories.joint import make_reference
+from manitrack.trajectories.sphere import sphere_reference
+
+J = np.diag([2.0, 1.5, 1.0])  # [kg m^2]
+SCHEMA = {"t", "q", "v", "r", "r_dot", "r_ddot", "torque", "e", "edot", "phi", "W_total",
+          "error"}
+META = {"kind", "space", "controller", "plant", "dt_control", "dt_plant", "log_every",
+        "duration_requested_s", "realism", "diverged", "reason", "wall_time_s",
+        "controller_config", "label", "dof_names"}
+
+
+def _attitude(err_deg=60.0, plant=NumpyRigidBody, duration=1.0, **kw):
+    ref = attitude_reference("tumble")
+    ctrl = AttitudeController(so3.TraceError(2.0), so3.TauR(), 3.0, J)
+    s0 = ref.sample(0.0)
+    q0 = s0.r @ so3.exp(np.radians(err_deg) * np.array([0.6, 0.0, 0.8]))
+    return simulate(plant(J, 1e-3, **kw.pop("plant_kw", {})), ctrl, ref, duration=duration,
+                    q0=q0, v0=s0.r_dot, **kw)
+
+
+@pytest.fixture(scope="module")
+def arm(ur5):
+    ref = make_reference("sine", ur5, duration=1.0)
+    ct = make_controller("computed-torque", ur5,
+                         natural_frequency_gains(ur5, 20.0, 1.0, units="acceleration"))
+    return ur5, ref, ct
+
+
+def test_every_space_logs_the_same_schema_and_metadata(arm):
+    robot, ref, ct = arm
+    runs = {
+        "joint": simulate(PinocchioPlant(robot), ct, ref, duration=0.2),
+        "attitude": _attitude(duration=0.2),
+        "pointing": simulate(NumpySphere(1e-3), PointingController(4.0, 3.0),
+                             sphere_reference("tumble"), duration=0.2),
+    }
+    for kind, ro in runs.items():
+        assert SCHEMA <= set(ro.arrays), kind
+        assert META <= set(ro.meta), kind
+        assert ro.meta["kind"] == kind and len(ro) == 201
+        # error is |e|, the Riemannian distance, in every space
+        np.testing.assert_allclose(ro.error, np.linalg.norm(ro.e, axis=1), rtol=1e-12)
+        m = compute_metrics(ro)  # one metrics function: no space is refused
+        assert m["kind"] == kind and m["max_error_rad"] == pytest.approx(ro.error.max())
+    ro = runs["attitude"]
+    # e = log(r^T q): its norm is the rotation angle, computed independently here
+    assert ro.error[0] == pytest.approx(np.radians(60.0), rel=1e-12)
+    assert ro.q.shape == (201, 3, 3) and ro.r.shape == (201, 3, 3)
+
+
+def test_a_controller_for_another_space_or_robot_is_refused_naming_both(arm, panda):
+    robot, ref, ct = arm
+    with pytest.raises(ConfigurationError, match=r"for joint space of ur5.*simulates SO\(3\)"):
+        simulate(NumpyRigidBody(J), ct, ref, duration=0.1)
+    with pytest.raises(ConfigurationError, match="ur5.*panda"):
+        simulate(PinocchioPlant(panda), ct, ref, duration=0.1)
+
+
+def test_a_reference_shorter_than_the_run_is_refused(arm):
+    robot, ref, ct = arm
+    grid = ref.sample(np.arange(101) * 1e-3)  # 0.1 s of samples
+    with pytest.raises(ConfigurationError, match=r"101 samples .* simulate at most 0\.1 s"):
+        simulate(PinocchioPlant(robot), ct, grid, duration=0.2)
+    assert len(simulate(PinocchioPlant(robot), ct, grid, duration=0.1)) == 101
+
+
+def test_memory_is_estimated_before_starting_and_log_every_thins_the_log(arm):
+    robot, ref, ct = arm
+    with pytest.raises(ConfigurationError, match="log_every"):
+        simulate(PinocchioPlant(robot), ct, ref, duration=1.0, max_memory_bytes=1e5)
+    with pytest.raises(ConfigurationError, match="integer >= 1"):
+        simulate(PinocchioPlant(robot), ct, ref, duration=0.1, log_every=0)
+    full = simulate(PinocchioPlant(robot), ct, ref, duration=0.5)
+    thin = simulate(PinocchioPlant(robot), ct, ref, duration=0.5, log_every=10)
+    assert len(thin) == 51 and thin.meta["log_every"] == 10
+    # the law runs at every step either way: the thinned log is the full one, sub-sampled
+    np.testing.assert_array_equal(thin.q, full.q[::10])
+    np.testing.assert_array_equal(thin.t, full.t[::10])
+
+
+def test_an_error_beyond_the_bound_stops_at_the_first_bad_sample(arm):
+    robot, ref, ct = arm
+    ro = simulate(PinocchioPlant(robot), ct, ref, duration=0.5, divergence_bound=1e-3,
+                  q0=robot.integrate(ref.sample(0.0).r[0], np.full(robot.nv, 5e-4)))
+    # the error starts at 5e-4 rad per joint (|e|max 5e-4) and first exceeds 1e-3 rad... never:
+    assert not ro.diverged
+    ro = simulate(PinocchioPlant(robot), ct, ref, duration=0.5, divergence_bound=1e-4,
+                  q0=robot.integrate(ref.sample(0.0).r[0], np.full(robot.nv, 2e-4)))
+    # above the bound from the first sample: the log keeps exactly that sample
+    assert ro.diverged and len(ro) == 1 and "exceeded the bound" in ro.meta["reason"]
+
+
+def test_saturation_noise_and_delay_apply_to_the_rigid_body():
+    clean = _attitude(err_deg=120.0)
+    assert np.abs(clean.torque).max() > 1.0
+    sat = _attitude(err_deg=120.0, realism=Realism(saturate=True),
+                    plant_kw={"effort_limit": 1.0})
+    assert np.abs(sat.torque).max() <= 1.0 and np.isclose(np.abs(sat.torque).max(), 1.0)
+    with pytest.raises(ConfigurationError, match="effort_limit"):
+        _attitude(realism=Realism(saturate=True))
+    noisy = _attitude(realism=Realism(noise_q=1e-3), rng=np.random.default_rng(1))
+    again = _attitude(realism=Realism(noise_q=1e-3), rng=np.random.default_rng(1))
+    np.testing.assert_array_equal(noisy.torque, again.torque)  # seeded: reproducible
+    assert np.abs(noisy.torque - clean.torque).max() > 1e-4  # and felt by the law
+    # the logged state is the true one, on SO(3): the noise went through integrate
+    assert np.abs(np.einsum("nji,njk->nik", noisy.q, noisy.q) - np.eye(3)).max() < 1e-12
+    late = _attitude(err_deg=120.0, realism=Realism(delay=True))
+    # one period late: step 1 applies what the law asked at step 0 (the same state as clean)
+    np.testing.assert_array_equal(late.torque[:2], clean.torque[[0, 0]])
+
+
+def test_mujoco_and_numpy_rigid_bodies_run_through_the_same_runner():
+    a, b = _attitude(), _attitude(plant=MujocoRigidBody)
+    # both are 4th-order integrators of Euler's equations with the same hold
+    assert np.abs(a.q - b.q).max() < 1e-9
+
+
+def _as_format_1(ro: Rollout, renames: dict, path) -> None:
+    arrays = {renames.get(k, k): v for k, v in ro.arrays.items() if k not in ("e", "error")}
+    arrays["error_rad"] = ro.error
+    meta = dict(ro.meta, format="manitrack.rollout/1", divergence_reason=None)
+    del meta["reason"]
+    np.savez_compressed(path, __meta__=np.array(json.dumps(meta)), **arrays)
+
+
+def test_logs_of_0_1_0_load_with_their_keys_renamed_and_others_are_refused(tmp_path):
+    ro = _attitude(duration=0.1)
+    old = tmp_path / "old.npz"
+    _as_format_1(ro, {"v": "omega", "r_dot": "omega_r", "r_ddot": "omega_r_dot"}, old)
+    back = Rollout.load(old)
+    assert back.meta["converted_from"] == "manitrack.rollout/1" and "reason" in back.meta
+    np.testing.assert_array_equal(back.v, ro.v)
+    np.testing.assert_array_equal(back.r_ddot, ro.r_ddot)
+    np.testing.assert_array_equal(back.error, ro.error)
+    new = tmp_path / "new.npz"
+    ro.save(new)
+    assert Rollout.load(new).meta["format"] == "manitrack.rollout/2"
+    future = tmp_path / "future.npz"
+    np.savez_compressed(future, __meta__=np.array(json.dumps({"format": "manitrack.rollout/9"})),
+                        t=np.zeros(2))
+    with pytest.raises(ResultsError, match=r"manitrack\.rollout/9.*rollout/2"):
+        Rollout.load(future)
