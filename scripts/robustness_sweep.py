@@ -49,7 +49,7 @@ def main() -> None:
     print(f"{args.robot}: inertia-scale sweep", file=sys.stderr)
     by_scale = sweep(args.robot, "inertia_scale", scales, args.duration)
     print(f"{args.robot}: payload sweep", file=sys.stderr)
-    by_payload = sweep(args.robot, "payload_kg", payloads, args.duration)
+    by_payload = sweep(args.robot, "payload", payloads, args.duration)
 
     for title, xs, table in (("controller inertia scale", scales, by_scale),
                              ("unknown payload [kg]", payloads, by_payload)):

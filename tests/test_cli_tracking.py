@@ -39,7 +39,7 @@ def test_compare_writes_a_complete_results_folder(tmp_path, capsys):
     for png in ("joint_error.png", "phi.png", "torque.png", "ee_error.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # realistic mismatch was applied and recorded
-    assert on_disk["experiment"]["payload_kg"] == 1.0
+    assert on_disk["experiment"]["payload"] == 1.0
     assert on_disk["experiment"]["inertia_scale"] == 0.9
 
 
@@ -66,9 +66,9 @@ def test_run_prints_a_table_and_flags_override_the_config(tmp_path, capsys):
     [
         (["--robot", "no_such_robot"], "unknown robot 'no_such_robot'.*ur5"),
         (["--controllers", "augmented-pd,bogus"], "unknown controller 'bogus'"),
-        (["--duration", "-1"], "duration must be a positive"),
-        (["--kp", "100,100,100,100,100,100", "--kd", "20,20,20,20,20,20", "--robot", "panda"],
-         "entries, expected 7"),
+        (["--duration", "-1"], r"duration \(--duration\) must be a finite number > 0"),
+        (["--kp", "100,100,100,100,100,100", "--kd", "20,20,20,20,20,20", "--robot", "panda",
+          "--controllers", "augmented-pd"], "entries, expected 7"),
         (["--kp", "100,100,100,100,100,100,100", "--kd", "20,20,20,20,20,20,20",
           "--robot", "panda", "--controllers", "augmented-pd"],
          "unstable at 1000 Hz.*panda_joint7"),
@@ -109,7 +109,8 @@ def _run_unstable(out):
 def test_example_experiment_files_are_valid(example):
     from manitrack.experiment import Experiment, load_experiment_file, prepare
 
-    values = load_experiment_file(example)
+    command = "run" if "manitrack run " in example.read_text() else "compare"
+    values = load_experiment_file(example, command)
     exp = Experiment(**values)
     setup = prepare(exp)  # limits, gains and stability all pass
     assert all(s["stable"] for s in setup.stability.values())

@@ -95,7 +95,7 @@ def test_an_unknown_payload_leaves_a_gravity_error_the_same_on_both_plants(setup
     """The payload is in the plant only: the same run on the two plants gives the same error."""
     from manitrack.experiment import Experiment, run_experiment
 
-    runs = {p: run_experiment(Experiment(robot="ur5", plant=p, payload_kg=2.0, duration=1.0,
+    runs = {p: run_experiment(Experiment(robot="ur5", plant=p, payload=2.0, duration=1.0,
                                          controllers=("computed-torque",), initial_error=0.0))
             for p in ("mujoco", "pinocchio")}
     e_mj = runs["mujoco"]["computed-torque"].e

@@ -65,7 +65,7 @@ def write_results(folder, rollouts, *, summary=True):
         ro.save(folder / name)
         runs.append({"controller": ro.meta["controller"], "file": name})
     if summary:
-        write_json_atomic(folder / "summary.json", {"runs": runs})
+        write_json_atomic(folder / "summary.json", {"format": "manitrack.results/1", "runs": runs})
     return folder
 
 

@@ -7,13 +7,17 @@ stability *before* simulating, and returns one :class:`~manitrack.rollout.Rollou
 
 Gains are given once, as a natural frequency omega_n [rad/s] and damping ratio zeta, and turned
 into each law's own units (see :func:`manitrack.controllers.gains.natural_frequency_gains`), so
-the laws are compared at the same nominal bandwidth; explicit per-joint ``kp``/``kd`` override
-them for one law.
+the laws are compared at the same nominal bandwidth. Explicit gains are read in each law's own
+units: torque units (Kp [N m/rad], Kd [N m s/rad]) by augmented-pd and pd-gravity, acceleration
+units (Kp [1/s^2], Kd [1/s]) by computed-torque. ``kp``/``kd`` give every law the same values
+(refused when the laws' units differ); ``gains = {law: {kp, kd}}`` gives each law its own. One
+value broadcasts to every joint.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,11 +39,20 @@ from manitrack.simulate import Realism, simulate
 from manitrack.trajectories.joint import REFERENCE_KINDS, check_limits, make_reference
 
 PLANTS = ("mujoco", "pinocchio")
+DEFAULT_OMEGA_N = 20.0  # [rad/s], when no explicit gains are given
+DEFAULT_ZETA = 1.0
 
 
 @dataclass(frozen=True)
 class Experiment:
-    """Everything that defines a run. Keys mirror the CLI flags (``--omega-n`` -> omega_n)."""
+    """Everything that defines a run. Keys are the CLI flags (``--omega-n`` -> omega_n).
+
+    Every field is checked in ``__post_init__`` against :data:`SPEC`, one row per field (type,
+    range, what the error message says). To add a key: add the field here (with its default and
+    unit), a row to :data:`SPEC` (reuse a checker of this module, e.g. ``_number(minimum=0)``),
+    a flag of the same name in ``commands/_experiment_args.py``, and, if only some commands use
+    it, say so in :data:`COMMAND_KEYS`.
+    """
 
     robot: str = "ur5"
     urdf: str | None = None
@@ -52,50 +65,57 @@ class Experiment:
     duration: float = 5.0  # [s]
     dt_control: float = 1e-3  # [s]
     dt_plant: float | None = None  # [s], default dt_control
-    omega_n: float = 20.0  # [rad/s]
-    zeta: float = 1.0
-    kp: tuple[float, ...] | None = None  # explicit per-joint gains, law's own units
+    omega_n: float | None = None  # [rad/s], default DEFAULT_OMEGA_N (not with kp / kd)
+    zeta: float | None = None  # default DEFAULT_ZETA (not with kp / kd)
+    kp: tuple[float, ...] | None = None  # explicit gains for every law, one value broadcasts
     kd: tuple[float, ...] | None = None
+    gains: dict = field(default_factory=dict)  # {law: {"kp": ..., "kd": ...}} in its own units
     compensate_damping: bool | None = None  # default: cancel D qdot iff the plant applies it
     compensate_friction: bool = False  # add F tanh(qdot / 1e-3 rad/s) (smooth Coulomb model)
-    initial_error: float = 0.05  # [rad] norm of the initial joint error (random direction)
+    initial_error: float | tuple[float, ...] = 0.05  # [rad] a norm, or e(0) per joint
+    initial_velocity: tuple[float, ...] | None = None  # [rad/s] qdot(0); default r_dot(0)
     seed: int = 0
     allow_unstable: bool = False
     check_limits: bool = True
     # realism / mismatch (all off by default)
-    payload_kg: float = 0.0
+    payload: float = 0.0  # [kg]
     inertia_scale: float = 1.0
     plant_damping: bool = False  # plant applies the URDF's viscous damping D
     plant_friction: bool = False  # plant applies the URDF's Coulomb friction
     saturate: bool = False
-    noise_q: float = 0.0
-    noise_qdot: float = 0.0
+    noise_q: float = 0.0  # [rad]
+    noise_qdot: float = 0.0  # [rad/s]
     delay: bool = False
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = SPEC[f.name](f.name, getattr(self, f.name))
+            object.__setattr__(self, f.name, value)
         if self.plant not in PLANTS:
-            raise ManitrackError(f"unknown plant {self.plant!r}; choose from {', '.join(PLANTS)}")
-        object.__setattr__(self, "controllers", tuple(self.controllers))
-        object.__setattr__(self, "package_dirs", tuple(self.package_dirs))
+            raise ConfigurationError(
+                f"unknown plant {self.plant!r}; choose from {', '.join(PLANTS)}"
+            )
         for c in self.controllers:
             if c not in CONTROLLERS:
-                raise ManitrackError(
+                raise ConfigurationError(
                     f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}"
                 )
         if not self.controllers:
-            raise ManitrackError("no controller given; pass e.g. --controllers augmented-pd")
+            raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
         if self.trajectory not in REFERENCE_KINDS:
-            raise ManitrackError(
+            raise ConfigurationError(
                 f"unknown trajectory {self.trajectory!r}; choose from {', '.join(REFERENCE_KINDS)}"
             )
-        for name in ("duration", "dt_control", "omega_n", "zeta"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ManitrackError(f"{name} must be a positive number, got {v!r}")
-        if not (np.isfinite(self.initial_error) and self.initial_error >= 0):
-            raise ManitrackError(f"initial_error must be >= 0 [rad], got {self.initial_error}")
+        unknown = set(self.trajectory_params) - set(REFERENCE_KINDS[self.trajectory])
+        if unknown:
+            raise ConfigurationError(
+                f"trajectory_params: unknown parameters {sorted(unknown)} for a "
+                f"{self.trajectory!r} reference; it takes "
+                f"{', '.join(REFERENCE_KINDS[self.trajectory])}"
+            )
+        self._check_gains()
         if self.duration / self.dt_control > 5e6:
-            raise ManitrackError(
+            raise ConfigurationError(
                 f"{self.duration} s at {self.dt_control} s per step is over 5 million steps; "
                 "shorten the run or lower the control rate"
             )
@@ -107,9 +127,60 @@ class Experiment:
             raise ManitrackError(f"{exc} (--integrator)") from None
         self.realism()  # validates the realism options
 
+    def _check_gains(self) -> None:
+        explicit = self.kp is not None or self.kd is not None
+        if explicit and (self.kp is None or self.kd is None):
+            raise ConfigurationError("give both kp and kd (--kp and --kd), or neither to use "
+                                     "omega_n and zeta")
+        if explicit and (self.omega_n is not None or self.zeta is not None):
+            raise ConfigurationError(
+                "kp / kd and omega_n / zeta both set the gains: give either explicit gains "
+                "(--kp, --kd) or a natural frequency (--omega-n, --zeta), not both"
+            )
+        if explicit and self.gains:
+            raise ConfigurationError("give explicit gains either for every law (--kp, --kd) or "
+                                     "per law (--gains LAW:kp=...:kd=...), not both")
+        if explicit:
+            units = {CONTROLLERS[c].gain_units for c in self.controllers}
+            if len(units) > 1:
+                raise ConfigurationError(
+                    "--kp / --kd are read in each law's own units: torque units [N m/rad, "
+                    "N m s/rad] by augmented-pd and pd-gravity, acceleration units [1/s^2, 1/s] "
+                    f"by computed-torque; {', '.join(self.controllers)} mix both. Give each law "
+                    "its own gains: --gains augmented-pd:kp=...:kd=... --gains "
+                    "computed-torque:kp=...:kd=..."
+                )
+        for law in self.gains:
+            if law not in self.controllers:
+                raise ConfigurationError(
+                    f"gains are given for {law!r}, which is not among the controllers "
+                    f"({', '.join(self.controllers)})"
+                )
+        if self.gains and all(c in self.gains for c in self.controllers) and (
+                self.omega_n is not None or self.zeta is not None):
+            raise ConfigurationError(
+                "every law has explicit gains (gains / --gains), so omega_n / zeta would be "
+                "ignored: drop --omega-n / --zeta"
+            )
+
+    @property
+    def natural_frequency(self) -> tuple[float, float]:
+        """(omega_n [rad/s], zeta) of the laws without explicit gains."""
+        omega_n = DEFAULT_OMEGA_N if self.omega_n is None else self.omega_n
+        return omega_n, DEFAULT_ZETA if self.zeta is None else self.zeta
+
+    def explicit_gains(self, law: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """(kp, kd) given for ``law`` (per-law first, then the shared kp / kd), else None."""
+        if law in self.gains:
+            g = self.gains[law]
+            return np.asarray(g["kp"], float), np.asarray(g["kd"], float)
+        if self.kp is not None:
+            return np.asarray(self.kp, float), np.asarray(self.kd, float)
+        return None
+
     def realism(self) -> Realism:
         return Realism(
-            payload_kg=self.payload_kg,
+            payload_kg=self.payload,
             inertia_scale=self.inertia_scale,
             plant_damping=self.plant_damping,
             plant_friction=self.plant_friction,
@@ -121,40 +192,228 @@ class Experiment:
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        d["controllers"] = list(self.controllers)
-        d["package_dirs"] = list(self.package_dirs)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
         return d
 
     def replace(self, **changes) -> Experiment:
         return dataclasses.replace(self, **changes)
 
 
+# ----------------------------------------------------------------------------- validation
+# Each checker takes (key, value) and returns the normalised value or raises a
+# ConfigurationError that names the key (as in the TOML file) and its flag.
+def _bad(key: str, value: Any, what: str) -> ConfigurationError:
+    return ConfigurationError(f"{key} (--{key.replace('_', '-')}) must be {what}, got "
+                              f"{value!r} ({type(value).__name__})")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
+        v, (bool, np.bool_))
+
+
+def _number(*, minimum: float | None = None, strict: bool = False, optional: bool = False):
+    rel = ">" if strict else ">="
+    what = "a finite number" + (f" {rel} {minimum:g}" if minimum is not None else "")
+
+    def check(key, v):
+        if v is None and optional:
+            return None
+        if not _is_number(v) or not np.isfinite(v):
+            raise _bad(key, v, what)
+        if minimum is not None and (v <= minimum if strict else v < minimum):
+            raise _bad(key, v, what)
+        return float(v)
+    return check
+
+
+def _vector(*, minimum: float | None = None, strict: bool = False, optional: bool = True):
+    """A number (broadcast to every joint) or a list of numbers (one per joint)."""
+    one = _number(minimum=minimum, strict=strict)
+
+    def check(key, v):
+        if v is None and optional:
+            return None
+        items = v if isinstance(v, (list, tuple, np.ndarray)) else [v]
+        if len(items) == 0:
+            raise _bad(key, v, "a number or a non-empty list of numbers")
+        try:
+            return tuple(one(key, x) for x in items)
+        except ConfigurationError:
+            raise _bad(key, v, "a number or a list of numbers (one per joint)" + (
+                f", each {'>' if strict else '>='} {minimum:g}" if minimum is not None else "")
+            ) from None
+    return check
+
+
+def _error_norm_or_vector(key, v):
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return _vector()(key, v)
+    return _number(minimum=0.0)(key, v)
+
+
+def _boolean(*, optional: bool = False):
+    def check(key, v):
+        if v is None and optional:
+            return None
+        if not isinstance(v, (bool, np.bool_)):
+            raise _bad(key, v, "true or false (a TOML boolean, not a string)")
+        return bool(v)
+    return check
+
+
+def _integer(*, minimum: int = 0):
+    def check(key, v):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise _bad(key, v, f"an integer >= {minimum}")
+        if v < minimum:
+            raise _bad(key, v, f"an integer >= {minimum}")
+        return int(v)
+    return check
+
+
+def _string(*, optional: bool = False):
+    def check(key, v):
+        if v is None and optional:
+            return None
+        if not isinstance(v, str) or not v:
+            raise _bad(key, v, "a non-empty string")
+        return v
+    return check
+
+
+def _strings(key, v):
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+        raise _bad(key, v, "a list of strings")
+    return tuple(v)
+
+
+def _param_value(key: str, name: str, v: Any) -> Any:
+    if v is None or _is_number(v):
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_param_value(key, name, x) for x in v]
+    raise ConfigurationError(
+        f"{key}.{name} must be a number or a list of numbers, got {v!r} "
+        f"({type(v).__name__}); e.g. {{\"{name}\": 0.2}}"
+    )
+
+
+def _trajectory_params(key, v):
+    if not isinstance(v, Mapping):
+        raise _bad(key, v, 'a table of reference parameters, e.g. {"amplitude": 0.2}')
+    return {str(k): _param_value(key, str(k), x) for k, x in v.items()}
+
+
+def _gain_table(key, v):
+    if not isinstance(v, Mapping):
+        raise _bad(key, v, 'a table {law: {kp = ..., kd = ...}}, e.g. from --gains '
+                   'augmented-pd:kp=100:kd=20')
+    out = {}
+    for law, g in v.items():
+        if law not in CONTROLLERS:
+            raise ConfigurationError(f"{key}: unknown controller {law!r}; choose from "
+                                     f"{', '.join(CONTROLLERS)}")
+        if not isinstance(g, Mapping) or set(g) != {"kp", "kd"}:
+            raise ConfigurationError(
+                f"{key}.{law} must give exactly kp and kd (in {CONTROLLERS[law].gain_units} "
+                f"units), got {g!r}"
+            )
+        out[law] = {k: _vector(minimum=0.0, strict=True, optional=False)(f"{key}.{law}.{k}",
+                                                                          g[k])
+                    for k in ("kp", "kd")}
+    return out
+
+
+#: field -> checker. Every Experiment field has a row (a test checks it).
+SPEC: dict[str, Any] = {
+    "robot": _string(),
+    "urdf": _string(optional=True),
+    "package_dirs": _strings,
+    "plant": _string(),
+    "integrator": _string(optional=True),
+    "controllers": _strings,
+    "trajectory": _string(),
+    "trajectory_params": _trajectory_params,
+    "duration": _number(minimum=0.0, strict=True),
+    "dt_control": _number(minimum=0.0, strict=True),
+    "dt_plant": _number(minimum=0.0, strict=True, optional=True),
+    "omega_n": _number(minimum=0.0, strict=True, optional=True),
+    "zeta": _number(minimum=0.0, strict=True, optional=True),
+    "kp": _vector(minimum=0.0, strict=True),
+    "kd": _vector(minimum=0.0, strict=True),
+    "gains": _gain_table,
+    "compensate_damping": _boolean(optional=True),
+    "compensate_friction": _boolean(),
+    "initial_error": _error_norm_or_vector,
+    "initial_velocity": _vector(),
+    "seed": _integer(minimum=0),
+    "allow_unstable": _boolean(),
+    "check_limits": _boolean(),
+    "payload": _number(minimum=0.0),
+    "inertia_scale": _number(minimum=0.0, strict=True),
+    "plant_damping": _boolean(),
+    "plant_friction": _boolean(),
+    "saturate": _boolean(),
+    "noise_q": _number(minimum=0.0),
+    "noise_qdot": _number(minimum=0.0),
+    "delay": _boolean(),
+}
+
 FIELDS = {f.name for f in dataclasses.fields(Experiment)}
+#: keys of 0.1.0 files -> their name now (the TOML key is the flag's name)
+RENAMED = {"payload_kg": ("payload",), "plant_urdf_dynamics": ("plant_damping", "plant_friction")}
+#: keys a command's TOML file may hold besides the shared ones: ``run`` takes one
+#: ``controller``, ``compare`` a list ``controllers``; a key not listed for a command is refused
+COMMAND_KEYS = {
+    "run": (FIELDS - {"controllers"}) | {"controller"},
+    "compare": FIELDS,
+}
 
 
-def load_experiment_file(path: str | Path) -> dict[str, Any]:
-    """Read a TOML experiment: top-level keys are :class:`Experiment` fields.
+def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str, Any]:
+    """Read a TOML experiment for ``command``: top-level keys are the flags' names.
 
-    A ``[trajectory_params]`` table passes parameters to the reference; an optional
-    ``controller = "..."`` key (used by ``manitrack run``) is accepted as a one-element list.
+    ``run`` reads ``controller = "..."`` (one law), ``compare`` reads ``controllers = [...]``;
+    a key the command does not use, a 0.1.0 key (``payload_kg``, ``plant_urdf_dynamics``) and a
+    value of the wrong type are refused with the key named. A ``[trajectory_params]`` table passes
+    parameters to the reference; a ``[gains.<law>]`` table (kp, kd) gives one law its gains.
     """
     path = Path(path)
     if not path.is_file():
-        raise ManitrackError(f"experiment file {path} does not exist")
+        raise ConfigurationError(f"experiment file {path} does not exist")
     try:
         data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ManitrackError(f"cannot read experiment file {path}: {exc}") from exc
-    if "controller" in data:
-        data["controllers"] = [data.pop("controller")]
-    unknown = set(data) - FIELDS
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigurationError(f"cannot read experiment file {path}: {exc}") from exc
+    allowed = COMMAND_KEYS.get(command, FIELDS)
+    for old, new in RENAMED.items():
+        if old in data:
+            flags = ", ".join("--" + k.replace("_", "-") for k in new)
+            raise ConfigurationError(f"{path}: key {old!r} is now {' and '.join(new)} (the "
+                                     f"flags' names: {flags}); rename it")
+    if command == "run" and "controllers" in data:
+        raise ConfigurationError(f"{path}: 'manitrack run' runs one law: use controller = "
+                                 f"\"...\" instead of controllers (or run 'manitrack compare')")
+    if command == "compare" and "controller" in data:
+        raise ConfigurationError(f"{path}: 'manitrack compare' reads a list: use controllers = "
+                                 f"[\"...\"] instead of controller (or run 'manitrack run')")
+    unknown = set(data) - allowed
     if unknown:
-        raise ManitrackError(
-            f"{path}: unknown keys {sorted(unknown)}; allowed keys: {', '.join(sorted(FIELDS))}"
+        raise ConfigurationError(
+            f"{path}: unknown keys {sorted(unknown)}; 'manitrack {command}' reads "
+            f"{', '.join(sorted(allowed))}"
         )
-    for key in ("controllers", "package_dirs", "kp", "kd"):
-        if key in data and data[key] is not None:
-            data[key] = tuple(data[key])
+    if "controller" in data:
+        if not isinstance(data["controller"], str):
+            raise _bad("controller", data["controller"], "one controller name")
+        data["controllers"] = (data.pop("controller"),)
+    for key, value in data.items():
+        data[key] = SPEC[key](key, value)
     return data
 
 
@@ -190,16 +449,16 @@ def prepare(exp: Experiment) -> Setup:
     dt_plant = exp.dt_plant or exp.dt_control
     samples = reference.sample(np.linspace(0.0, exp.duration, 9))
     gains, stability = {}, {}
-    plant_robot = robot.with_payload(exp.payload_kg) if exp.payload_kg else robot
+    plant_robot = robot.with_payload(exp.payload) if exp.payload else robot
     for name in exp.controllers:
         cls = CONTROLLERS[name]
-        if exp.kp is not None or exp.kd is not None:
-            if exp.kp is None or exp.kd is None:
-                raise ManitrackError("give both kp and kd (or neither, to use omega_n and zeta)")
-            g = Gains(np.asarray(exp.kp, float), np.asarray(exp.kd, float), cls.gain_units,
-                      ctrl_robot.joint_names)
+        explicit = exp.explicit_gains(name)
+        if explicit is not None:
+            kp, kd = (k[0] if k.size == 1 else k for k in explicit)  # one value broadcasts
+            g = Gains(kp, kd, cls.gain_units, ctrl_robot.joint_names)
         else:
-            g = natural_frequency_gains(ctrl_robot, exp.omega_n, exp.zeta, units=cls.gain_units)
+            omega_n, zeta = exp.natural_frequency
+            g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units)
         report = check_discrete_stability(
             plant_robot, g, dt_control=exp.dt_control, dt_plant=dt_plant,
             configurations=samples.r,
@@ -213,10 +472,9 @@ def prepare(exp: Experiment) -> Setup:
                            "reason": report.reason}
     ref0 = reference.sample(np.array([0.0]))
     q0, v0 = ref0.r[0].copy(), ref0.r_dot[0].copy()
-    if exp.initial_error > 0:
-        direction = rng.normal(size=robot.nv)
-        direction *= exp.initial_error / np.linalg.norm(direction)
-        q0 = robot.integrate(q0, direction)
+    q0 = robot.integrate(q0, _initial_error(exp, robot, rng))
+    if exp.initial_velocity is not None:
+        v0 = _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]")
     return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
 
 
@@ -225,6 +483,29 @@ def damping_step(exp: Experiment) -> float:
     its damping implicitly (Euler, implicitfast), 0 for RK4 (damping explicit: D v alone)."""
     implicit = integration_scheme(exp.integrator) == "implicit-euler"
     return float(exp.dt_plant or exp.dt_control) if implicit else 0.0
+
+
+def _per_joint(values, robot, key: str, unit: str) -> np.ndarray:
+    """A per-joint vector from one value (broadcast) or nv values."""
+    v = np.asarray(values, float)
+    if v.size == 1:
+        return np.full(robot.nv, float(v.ravel()[0]))
+    if v.shape != (robot.nv,):
+        raise ConfigurationError(
+            f"{key} has {v.size} entries, expected {robot.nv} {unit} (one per joint: "
+            f"{list(robot.joint_names)}) or a single value"
+        )
+    return v
+
+
+def _initial_error(exp: Experiment, robot, rng: np.random.Generator) -> np.ndarray:
+    """e(0) = q(0) (-) r(0) [rad]: given per joint, or a norm in a direction drawn from rng."""
+    if isinstance(exp.initial_error, tuple):
+        return _per_joint(exp.initial_error, robot, "initial_error", "[rad]")
+    if exp.initial_error == 0:
+        return np.zeros(robot.nv)
+    direction = rng.normal(size=robot.nv)
+    return direction * (exp.initial_error / np.linalg.norm(direction))
 
 
 def make_plant(exp: Experiment, robot):
@@ -237,13 +518,13 @@ def make_plant(exp: Experiment, robot):
     if exp.plant == "mujoco":
         from manitrack.plants.mujoco_plant import MujocoPlant
 
-        if exp.payload_kg:
-            kwargs["payload_kg"] = exp.payload_kg
+        if exp.payload:
+            kwargs["payload_kg"] = exp.payload
         return MujocoPlant(robot, **kwargs)
     from manitrack.plants.pinocchio_plant import PinocchioPlant
 
-    if exp.payload_kg:
-        robot = robot.with_payload(exp.payload_kg)
+    if exp.payload:
+        robot = robot.with_payload(exp.payload)
     return PinocchioPlant(robot, **kwargs)
 
 

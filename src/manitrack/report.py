@@ -1,16 +1,13 @@
-"""Results folders: logs, summary.json, a metrics table and PNG plots.
+"""The plots of a results folder (the folder itself is :mod:`manitrack.results`).
 
-A results folder written by ``manitrack run`` / ``compare`` holds::
+``manitrack run`` / ``compare`` write, beside summary.json and one ``<controller>.npz`` per run::
 
-    summary.json           experiment, per-controller metrics, stability checks, plant report
-    <controller>.npz       the full rollout of each controller (Rollout.load)
     joint_error.png        |e(t)| per controller (log scale)
     phi.png                phi(q(t), r(t)) per controller (log scale)
     torque.png             torques per joint, one panel per controller
     ee_error.png           end-effector position error [mm]
 
-Everything is written atomically, so an interrupted run leaves no half-written file; a diverged
-run is saved like any other, with ``diverged: true`` and the reason.
+Each file is written atomically into the folder being built.
 """
 
 from __future__ import annotations
@@ -20,86 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from manitrack.rollout import write_bytes_atomic, write_json_atomic
-
-TABLE_COLUMNS = (
-    ("controller", "controller", "{}"),
-    ("rms_error_rad", "RMS |e| [rad]", "{:.2e}"),
-    ("max_error_after_transient_rad", "max |e| after transient [rad]", "{:.2e}"),
-    ("final_error_rad", "final |e| [rad]", "{:.2e}"),
-    ("ee_rms_error_m", "EE RMS [mm]", "mm"),
-    ("exp_rate_per_s", "phi rate [1/s]", "{:.2f}"),
-    ("torque_rms_Nm", "RMS |tau| [N m]", "{:.2f}"),
-    ("torque_peak_Nm", "peak |tau_i| [N m]", "{:.1f}"),
-    ("saturated_fraction", "saturated", "{:.1%}"),
-    ("diverged", "diverged", "{}"),
-)
-
-
-def _fmt(value, fmt: str) -> str:
-    if value is None:
-        return "-"
-    if fmt == "mm":
-        return f"{1e3 * value:.3f}"
-    try:
-        if isinstance(value, float) and not np.isfinite(value):
-            return "n/a"
-        return fmt.format(value)
-    except (ValueError, TypeError):
-        return str(value)
-
-
-def format_table(summary: dict) -> str:
-    """A fixed-width table of the main metrics, one row per controller."""
-    rows = [[title for _, title, _ in TABLE_COLUMNS]]
-    for run in summary["runs"]:
-        rows.append([_fmt(run.get(key), fmt) for key, _, fmt in TABLE_COLUMNS])
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = []
-    for k, row in enumerate(rows):
-        lines.append("  ".join(c.rjust(w) if i else c.ljust(w)
-                               for i, (c, w) in enumerate(zip(row, widths, strict=True))))
-        if k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
-def format_markdown(summary: dict) -> str:
-    """The same table in Markdown (for the README)."""
-    head = [title.replace("|", "\\|") for _, title, _ in TABLE_COLUMNS]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for run in summary["runs"]:
-        out.append("| " + " | ".join(_fmt(run.get(k), f) for k, _, f in TABLE_COLUMNS) + " |")
-    return "\n".join(out)
-
-
-def write_results(out: Path, rollouts: dict, experiment, setup=None) -> dict:
-    """Save every rollout, compute metrics, write summary.json and the plots; return summary."""
-    from manitrack.metrics import compute_metrics
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for name, rollout in rollouts.items():
-        path = rollout.save(out / f"{name}.npz")
-        metrics = compute_metrics(rollout)
-        metrics["file"] = path.name
-        metrics["reason"] = rollout.meta.get("reason")
-        metrics["wall_time_s"] = rollout.meta.get("wall_time_s")
-        metrics["stability"] = rollout.meta.get("stability")
-        runs.append(metrics)
-    first = next(iter(rollouts.values()))
-    summary = {
-        "robot": first.meta.get("robot", {}).get("name"),
-        "plant": first.meta.get("plant"),
-        "experiment": experiment.as_dict() if hasattr(experiment, "as_dict") else experiment,
-        "plant_report": first.meta.get("plant_report"),
-        "runs": runs,
-        "plots": [],
-    }
-    summary["plots"] = plot_results(out, rollouts)
-    write_json_atomic(out / "summary.json", summary)
-    return summary
+from manitrack.rollout import write_bytes_atomic
 
 
 def _save_png(fig, path: Path) -> str:

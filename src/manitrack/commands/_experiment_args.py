@@ -1,58 +1,108 @@
-"""Flags shared by ``manitrack run`` and ``manitrack compare`` (they mirror Experiment fields)."""
+"""Flags of ``manitrack run`` and ``manitrack compare``: one per Experiment field, same name.
+
+Flags default to None so that a ``--config`` file's value shows through; the defaults shown in
+the help are the Experiment's. To add a flag: add the Experiment field (experiment.py, with its
+SPEC row) and one ``add_argument`` here whose dest is the field's name.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 
+from manitrack.commands._common import (
+    add_output_args,
+    add_robot_args,
+    floats,
+)
+from manitrack.controllers.joint import CONTROLLERS
+from manitrack.errors import ConfigurationError
 from manitrack.experiment import FIELDS, Experiment, load_experiment_file
 
 
-def _floats(text: str) -> tuple[float, ...]:
+def _json_object(text: str) -> dict:
     try:
-        return tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated numbers, got {text!r}"
-        ) from None
+        value = json.loads(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc}): {text!r}; write e.g. "
+                                         '\'{"amplitude": 0.2}\'') from None
+    return value  # its type is checked by Experiment (trajectory_params)
 
 
-def add_experiment_args(p: argparse.ArgumentParser) -> None:
+def parse_gains(items: list[str]) -> dict:
+    """["augmented-pd:kp=100,80:kd=20,16"] -> {"augmented-pd": {"kp": (100, 80), "kd": ...}}."""
+    out: dict = {}
+    for item in items:
+        law, _, rest = item.partition(":")
+        fields = dict(part.partition("=")[::2] for part in rest.split(":") if part)
+        if law not in CONTROLLERS or set(fields) != {"kp", "kd"}:
+            raise ConfigurationError(
+                f"--gains {item!r}: write LAW:kp=VALUES:kd=VALUES with LAW one of "
+                f"{', '.join(CONTROLLERS)} and VALUES one number or one per joint, e.g. "
+                "--gains computed-torque:kp=400:kd=40"
+            )
+        if law in out:
+            raise ConfigurationError(f"--gains gives {law!r} twice")
+        try:
+            out[law] = {k: floats(v) for k, v in fields.items()}
+        except argparse.ArgumentTypeError as exc:
+            raise ConfigurationError(f"--gains {item!r}: {exc}") from None
+    return out
+
+
+def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
+    d = Experiment()
     g = p.add_argument_group("robot and plant")
-    g.add_argument("--config", help="TOML experiment file; its keys mirror these flags, flags win")
-    g.add_argument("--robot", help="registry name or example-robot-data name (default ur5)")
-    g.add_argument("--urdf", help="a URDF file path instead of --robot")
-    g.add_argument("--package-dir", dest="package_dirs", action="append",
-                   help="folder that holds the URDF's package:// meshes (repeatable)")
-    g.add_argument("--plant", choices=["mujoco", "pinocchio"])
+    g.add_argument("--config", help="TOML experiment file; its keys are these flags' names "
+                   "(payload, plant_damping, ...), flags win")
+    add_robot_args(g, default=d.robot)
+    g.add_argument("--plant", choices=["mujoco", "pinocchio"], help=f"(default {d.plant})")
     g.add_argument("--integrator", help="plant integrator (mujoco: euler, implicitfast, rk4; "
-                   "pinocchio: semi-implicit-euler, rk4)")
+                   "pinocchio: semi-implicit-euler, rk4; default euler / semi-implicit-euler)")
     g = p.add_argument_group("reference and gains")
-    g.add_argument("--trajectory", choices=["quintic", "waypoints", "sine", "fourier"])
-    g.add_argument("--trajectory-params", type=json.loads,
-                   help='JSON object of reference parameters, e.g. \'{"amplitude": 0.2}\'')
-    g.add_argument("--duration", type=float, help="[s] (default 5)")
-    g.add_argument("--dt-control", type=float, help="control period [s] (default 0.001)")
-    g.add_argument("--dt-plant", type=float, help="plant step [s] (default: the control period)")
-    g.add_argument("--omega-n", type=float, help="natural frequency of the error dynamics "
-                   "[rad/s] (default 20)")
+    g.add_argument("--trajectory", choices=["quintic", "waypoints", "sine", "fourier"],
+                   help=f"(default {d.trajectory})")
+    g.add_argument("--trajectory-params", type=_json_object,
+                   help='JSON object of reference parameters, e.g. \'{"amplitude": 0.2}\' '
+                   "(default: the reference's own)")
+    # numbers are checked by Experiment (one message naming the key, for flags and TOML alike)
+    g.add_argument("--duration", type=float, help=f"simulated time [s] (default {d.duration:g})")
+    g.add_argument("--dt-control", type=float,
+                   help=f"control period [s] (default {d.dt_control:g})")
+    g.add_argument("--dt-plant", type=float,
+                   help="plant step [s] (default: the control period)")
+    g.add_argument("--omega-n", type=float,
+                   help="natural frequency of the error dynamics [rad/s] (default 20; not "
+                   "with --kp/--kd)")
     g.add_argument("--zeta", type=float, help="damping ratio (default 1)")
-    g.add_argument("--kp", type=_floats, help="explicit per-joint Kp, comma list, law's units")
-    g.add_argument("--kd", type=_floats, help="explicit per-joint Kd, comma list, law's units")
+    g.add_argument("--kp", type=floats, help="explicit Kp for every law: one value or one per "
+                   "joint, in the law's units (torque [N m/rad] for augmented-pd, pd-gravity; "
+                   "acceleration [1/s^2] for computed-torque) (default: from --omega-n)")
+    g.add_argument("--kd", type=floats, help="explicit Kd, as --kp ([N m s/rad] or [1/s]) "
+                   "(default: from --omega-n and --zeta)")
+    g.add_argument("--gains", dest="gains_flags", action="append", metavar="LAW:kp=..:kd=..",
+                   help="explicit gains of one law in its own units, e.g. "
+                   "augmented-pd:kp=100:kd=20 or computed-torque:kp=400:kd=40 (repeatable; "
+                   "default: from --omega-n)")
     g.add_argument("--no-damping-compensation", dest="compensate_damping", action="store_const",
-                   const=False, help="do not cancel the URDF's joint damping D qdot")
+                   const=False, help="do not cancel the URDF's joint damping D qdot (default: "
+                   "cancelled iff --plant-damping)")
     g.add_argument("--compensate-friction", action="store_const", const=True,
                    help="add the smooth Coulomb model F tanh(qdot / 1e-3 rad/s) to the laws")
-    g.add_argument("--initial-error", type=float, help="[rad] norm of the initial joint error "
-                   "(random direction from --seed; default 0.05)")
-    g.add_argument("--seed", type=int, help="seed of every random draw (default 0)")
+    g.add_argument("--initial-error", type=floats,
+                   help="e(0) [rad]: one value = its norm, in a random direction drawn from "
+                   f"--seed; or one value per joint (default {d.initial_error})")
+    g.add_argument("--initial-velocity", type=floats,
+                   help="qdot(0) [rad/s], one value or one per joint (default: r_dot(0))")
+    g.add_argument("--seed", type=int, help="seed of every random draw, an integer >= 0 "
+                   "(default 0)")
     g.add_argument("--allow-unstable", action="store_const", const=True,
                    help="run even if the sampled closed loop is predicted unstable")
     g = p.add_argument_group("mismatch and realism (all off by default)")
-    g.add_argument("--payload", dest="payload_kg", type=float,
-                   help="[kg] point mass at the end effector, plant only")
+    g.add_argument("--payload", type=float, help="[kg] point mass at the end effector, plant "
+                   "only (default 0)")
     g.add_argument("--inertia-scale", type=float,
-                   help="controller's model: link masses and inertias x this")
+                   help="controller's model: link masses and inertias x this (default 1)")
     g.add_argument("--plant-damping", action="store_const", const=True,
                    help="plant applies the URDF's viscous joint damping (the laws cancel it as "
                    "the plant integrates it, unless --no-damping-compensation)")
@@ -60,20 +110,19 @@ def add_experiment_args(p: argparse.ArgumentParser) -> None:
                    help="plant applies the URDF's Coulomb joint friction")
     g.add_argument("--saturate", action="store_const", const=True,
                    help="clip torques at the effort limits")
-    g.add_argument("--noise-q", type=float, help="[rad] std of measurement noise on q")
-    g.add_argument("--noise-qdot", type=float, help="[rad/s] std of measurement noise on qdot")
+    g.add_argument("--noise-q", type=float, help="[rad] std of measurement noise on q "
+                   "(default 0)")
+    g.add_argument("--noise-qdot", type=float, help="[rad/s] std of measurement noise on qdot "
+                   "(default 0)")
     g.add_argument("--delay", action="store_const", const=True, help="one-period torque delay")
     g.add_argument("--realistic", action="store_true",
                    help="shorthand for a realistic mismatch: 1 kg payload, controller inertias "
                    "x 0.9, plant damping and friction, saturation, noise 1e-4 rad / 1e-3 rad/s")
-    g = p.add_argument_group("output")
-    g.add_argument("--out", help="results folder (default results/<command>-<robot>)")
-    g.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
-    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_output_args(p, command=command)
 
 
 REALISTIC = {
-    "payload_kg": 1.0,
+    "payload": 1.0,
     "inertia_scale": 0.9,
     "plant_damping": True,
     "plant_friction": True,
@@ -83,15 +132,21 @@ REALISTIC = {
 }
 
 
-def experiment_from_args(args, *, controllers: tuple[str, ...] | None) -> Experiment:
-    values: dict = {}
+def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: str,
+                         default_controllers: tuple[str, ...] | None = None) -> Experiment:
+    """The Experiment of the flags over the ``--config`` file over the defaults."""
+    values: dict = {} if default_controllers is None else {"controllers": default_controllers}
     if args.config:
-        values.update(load_experiment_file(args.config))
+        values.update(load_experiment_file(args.config, command))
     if getattr(args, "realistic", False):
         values.update(REALISTIC)
     for key, value in vars(args).items():
         if key in FIELDS and value is not None:
             values[key] = tuple(value) if isinstance(value, list) else value
+    if isinstance(values.get("initial_error"), tuple) and len(values["initial_error"]) == 1:
+        values["initial_error"] = values["initial_error"][0]  # one value is the norm
+    if getattr(args, "gains_flags", None):
+        values["gains"] = {**values.get("gains", {}), **parse_gains(args.gains_flags)}
     if controllers is not None:
         values["controllers"] = controllers
     return Experiment(**values)

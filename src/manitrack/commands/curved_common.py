@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from manitrack.commands._common import add_progress, nonnegative_int
 from manitrack.errors import ConfigurationError
 from manitrack.rollout import Rollout, write_bytes_atomic, write_json_atomic
 
@@ -33,14 +34,15 @@ def add_common_arguments(p) -> None:
                    help="control period = plant step [s] (1 kHz, as for arms)")
     p.add_argument("--plant", choices=("numpy", "mujoco"), default="numpy",
                    help="numpy geometric integrator or the MuJoCo model")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random initial axis")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the random initial axis")
     p.add_argument("--out", type=Path, default=None,
                    help="results folder (log.npz, summary.json, error.png)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-plot", action="store_true", help="do not write error.png")
     p.add_argument("--html", type=Path, default=None,
                    help="write a self-contained meshcat replay (static HTML) to this file")
-    p.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    add_progress(p)
     p.add_argument("--replay", type=Path, default=None, metavar="LOG",
                    help="do not simulate: replay a saved log.npz (or its results folder) into "
                         "the --html file")

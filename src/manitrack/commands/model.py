@@ -1,6 +1,7 @@
 """``manitrack model``: what a robot model is, what each engine applies, and whether they agree.
 
     manitrack model ROBOT                  # registry name, example-robot-data name, URDF or TOML
+    manitrack model --robot ROBOT          # the same, in the form every command takes
     manitrack model --urdf PATH [--package-dir DIR ...]
     manitrack model ROBOT --json [--samples N] [--seed S]
 
@@ -12,38 +13,28 @@ Pinocchio and MuJoCo over N random states drawn from a generator seeded with S).
 
 from __future__ import annotations
 
-import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from manitrack.commands._common import add_command, add_robot_args, add_seed, positive_int
 from manitrack.errors import ManitrackError
 from manitrack.model import RobotModel, load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant, consistency
 from manitrack.plants.pinocchio_plant import PinocchioPlant
+from manitrack.results import portable, to_json
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "model",
-        help="describe a robot model and check Pinocchio against MuJoCo",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("robot", nargs="?", help="registry name, example-robot-data name, URDF/TOML")
-    p.add_argument("--urdf", metavar="PATH", help="a URDF file (instead of ROBOT)")
-    p.add_argument(
-        "--package-dir",
-        metavar="DIR",
-        action="append",
-        default=[],
-        help="folder that resolves package:// URIs (repeatable)",
-    )
+    p = add_command(subparsers, "model",
+                    help="describe a robot model and check Pinocchio against MuJoCo",
+                    description=__doc__)
+    add_robot_args(p, positional=True)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--samples", type=int, default=50, help="random states for the consistency")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random states")
+    p.add_argument("--samples", type=positive_int, default=50,
+                   help="random states for the consistency check")
+    add_seed(p, help="seed of the random states")
     p.set_defaults(func=run)
 
 
@@ -133,14 +124,19 @@ def format_report(r: dict[str, Any]) -> str:
 
 
 def run(args) -> int:
-    if (args.robot is None) == (args.urdf is None):
-        raise ManitrackError("give a robot: either ROBOT or --urdf PATH (not both)")
+    if args.robot_positional and args.robot and args.robot_positional != args.robot:
+        raise ManitrackError(f"two robots given ({args.robot_positional!r} and --robot "
+                             f"{args.robot!r}); give one")
+    name = args.robot or args.robot_positional
+    if (name is None) == (args.urdf is None):
+        raise ManitrackError("give a robot: either ROBOT or --urdf PATH (ROBOT may also be "
+                             "given as --robot ROBOT), not both")
     # --urdf is always a file path (absolute, so it is never mistaken for a robot name)
-    spec = str(Path(args.urdf).expanduser().absolute()) if args.urdf is not None else args.robot
-    robot = load_robot(spec, package_dirs=args.package_dir)
+    spec = str(Path(args.urdf).expanduser().absolute()) if args.urdf is not None else name
+    robot = load_robot(spec, package_dirs=args.package_dirs or ())
     report = build_report(robot, args.samples, args.seed)
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(to_json(portable(report)))  # no machine paths in a kept report
     else:
         print(format_report(report))
     return 0

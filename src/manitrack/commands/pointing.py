@@ -11,11 +11,11 @@ condition kp > |edot(0)|^2 / (pi^2 - dist(q(0), r(0))^2); q(0) = -r(0) is refuse
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
+from manitrack.commands._common import HelpFormatter
 from manitrack.commands.curved_common import (
     add_common_arguments,
     check_common,
@@ -30,7 +30,7 @@ from manitrack.errors import ConfigurationError
 def register(subparsers) -> None:
     p = subparsers.add_parser("pointing", help="pointing on S^2 (Section 7, Lemma 2)",
                               description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+                              formatter_class=HelpFormatter)
     p.add_argument("--kp", type=float, default=4.0, help="kp [1/s^2] (unit point mass)")
     p.add_argument("--kd", type=float, default=3.0, help="Kd [1/s]")
     p.add_argument("--cross-term", choices=("paper", "covariant"), default="paper",

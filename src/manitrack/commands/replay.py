@@ -16,26 +16,31 @@ import time
 import warnings
 from pathlib import Path
 
+from manitrack.commands._common import add_command, add_robot_args, plain
 from manitrack.errors import ManitrackError
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "replay",
+    p = add_command(
+        subparsers, "replay",
         help="replay saved runs in the browser (meshcat live viewer or a self-contained HTML file)",
-        description="Replay saved runs in meshcat: the robot with its meshes, a translucent ghost "
-        "at the reference r(t) and the end-effector paths; a comparison folder shows one robot "
-        "per controller side by side on one timeline (play / pause / drag time in meshcat's "
-        "Animations menu).",
+        description=plain(__doc__) + "\nThe robot with its meshes, a translucent ghost at the "
+        "reference r(t) and the end-effector paths; a comparison folder shows one robot per "
+        "controller side by side on one timeline (play / pause / drag time in meshcat's "
+        "Animations menu). A folder is replayed only if it is complete (its summary.json lists "
+        "every log).",
     )
     p.add_argument(
         "results", type=Path, help="results folder (summary.json + .npz logs) or one .npz"
     )
     p.add_argument(
         "--html",
-        type=Path,
+        nargs="?",
+        const="",
+        default=None,
         metavar="FILE",
-        help="write a self-contained HTML replay to FILE (no server needed) and exit",
+        help="write a self-contained HTML replay to FILE (without FILE: <results>/replay.html, "
+        "or <log>.html beside one .npz) and exit",
     )
     p.add_argument(
         "--serve", action="store_true", help="with --html: also start the live viewer afterwards"
@@ -44,13 +49,13 @@ def register(subparsers) -> None:
         "--fps",
         type=float,
         default=30.0,
-        help="animation frames per second of playback (default 30)",
+        help="animation frames per second of playback",
     )
     p.add_argument(
         "--speed",
         type=float,
         default=1.0,
-        help="playback speed factor: simulated seconds per second (default 1 = real time)",
+        help="playback speed factor: simulated seconds per second (1 = real time)",
     )
     p.add_argument("--loop", action="store_true", help="repeat the animation")
     p.add_argument(
@@ -59,19 +64,7 @@ def register(subparsers) -> None:
         metavar="T",
         help="with --html: open paused at simulated time T [s] instead of playing",
     )
-    p.add_argument(
-        "--robot",
-        metavar="SPEC",
-        help="robot to draw (registry name, example-robot-data name or URDF); default: "
-        "the robot recorded in the logs",
-    )
-    p.add_argument(
-        "--package-dir",
-        action="append",
-        default=[],
-        metavar="DIR",
-        help="folder holding the URDF's mesh packages (repeatable), with --robot",
-    )
+    add_robot_args(p)  # default: the robot recorded in the logs
     p.add_argument("--open", action="store_true", help="open the live viewer in a web browser")
     p.set_defaults(func=run)
 
@@ -80,15 +73,53 @@ def _note(message: str) -> None:
     print(f"manitrack replay: note: {message}", file=sys.stderr)
 
 
-def _curved_run(results: Path):
-    """The rollout of an attitude / pointing results folder or log, else None (an arm run)."""
+def _runs(results: Path) -> list[Path]:
+    """The logs to replay: one .npz, or every log of a complete results folder."""
+    from manitrack.results import load_summary
+
+    if results.is_dir() and (results / "log.npz").is_file():
+        return [results / "log.npz"]  # an attitude / pointing folder (one run)
+    if results.is_dir():
+        summary = load_summary(results)  # refuses an incomplete or foreign folder
+        return [results / run["file"] for run in summary["runs"] if run.get("file")]
+    if not results.is_file():
+        raise ManitrackError(f"no results at {results}: pass a results folder written by "
+                             "manitrack, or one of its .npz logs")
+    return [results]
+
+
+def _robot(args, files: list[Path]):
+    """--robot / --urdf, or the logged robot when its URDF path is relative to the folder."""
+    from manitrack.model import load_robot
+    from manitrack.results import resolve_robot_meta
     from manitrack.rollout import Rollout
 
-    log = results / "log.npz" if results.is_dir() else results
-    if log.suffix != ".npz" or not log.is_file():
-        return None
-    ro = Rollout.load(log)
+    if args.robot or args.urdf:
+        return load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or ())
+    info = Rollout.load(files[0]).meta.get("robot")
+    if isinstance(info, dict) and info.get("paths_relative_to") == "results folder":
+        info = resolve_robot_meta(info, files[0].parent)
+        return load_robot(info["spec"], package_dirs=info["package_dirs"],
+                          locked_joints=info.get("locked_joints"))
+    return None
+
+
+def _curved_run(files: list[Path]):
+    """The rollout of an attitude / pointing run, else None (an arm run)."""
+    from manitrack.rollout import Rollout
+
+    ro = Rollout.load(files[0])
     return ro if ro.meta.get("kind") in ("attitude", "pointing") else None
+
+
+def _html_path(args) -> Path | None:
+    if args.html is None:
+        return None
+    if args.html:
+        return Path(args.html)
+    if args.results.is_dir():
+        return args.results / "replay.html"
+    return args.results.with_suffix(".html")
 
 
 def _replay_curved(ro, args) -> int:
@@ -112,22 +143,26 @@ def _replay_curved(ro, args) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from manitrack.model import load_robot
+    from manitrack.results import check_writable_file
     from manitrack.viz.replay import ReplayWarning, serve, write_html
 
-    curved = _curved_run(args.results)
+    files = _runs(args.results)
+    args.html = _html_path(args)
+    if args.html is not None:
+        check_writable_file(args.html)
+    curved = _curved_run(files)
     if curved is not None:
         return _replay_curved(curved, args)
 
     if args.paused_at is not None and args.html is None:
         raise ManitrackError("--paused-at applies to --html files; the live viewer always plays")
-    robot = load_robot(args.robot, package_dirs=args.package_dir) if args.robot else None
+    robot = _robot(args, files)
     options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=robot)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ReplayWarning)
         if args.html is not None:
             start = time.perf_counter()
-            path = write_html(args.results, args.html, paused_at=args.paused_at, **options)
+            path = write_html(files, args.html, paused_at=args.paused_at, **options)
             elapsed = time.perf_counter() - start
             for w in caught:
                 _note(str(w.message))
@@ -136,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {path} ({size / 1e6:.1f} MB, {elapsed:.1f} s); open it in any browser")
             if not args.serve:
                 return 0
-        viewer = serve(args.results, open_browser=args.open, **options)
+        viewer = serve(files, open_browser=args.open, **options)
         for w in caught:
             _note(str(w.message))
     print(f"meshcat replay of {', '.join(viewer.scene.labels)}")

@@ -1,0 +1,250 @@
+"""One CLI convention (issue 12): shared options, help, --version, pipes, signals, validation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from manitrack.cli import build_parser, main
+from manitrack.experiment import SPEC, Experiment, load_experiment_file, prepare
+from manitrack.results import load_summary
+from manitrack.rollout import Rollout
+
+REPO = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "manitrack.cli"]
+ENV = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+
+
+def _subcommands() -> dict[str, argparse.ArgumentParser]:
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+# ----------------------------------------------------------------------------- help, version
+def test_help_is_plain_text_and_shows_every_default():
+    for name, sub in _subcommands().items():
+        text = sub.format_help()
+        for markup in ("``", ":func:", ":class:", "Examples::"):
+            assert markup not in text, (name, markup)
+        formatter = sub._get_formatter()
+        for action in sub._actions:
+            if not action.option_strings or action.nargs == 0 or action.dest == "help":
+                continue  # positional arguments and switches have no default to show
+            shown = formatter._get_help_string(action)
+            if action.default is not None or (
+                    name in ("run", "compare")
+                    and action.dest not in ("config", "urdf", "package_dirs", "html")):
+                # run / compare flags default to None so a --config file shows through: their
+                # help states the Experiment default in words
+                assert "default" in shown, (name, action.option_strings, shown)
+
+
+def test_version(capsys):
+    import manitrack
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"manitrack {manitrack.__version__}"
+
+
+def test_shared_options_have_one_form_everywhere():
+    subs = _subcommands()
+    for name in ("run", "compare"):
+        opts = {s: a for a in subs[name]._actions for s in a.option_strings}
+        for flag in ("--out", "--json", "--html", "--progress", "--no-progress", "--seed",
+                     "--duration"):
+            assert flag in opts, (name, flag)
+        assert opts["--html"].nargs == "?", name  # --html [FILE] everywhere
+        assert opts["--progress"].default is None, name  # None: on iff stderr is a terminal
+    for name in ("model", "run", "compare", "replay"):
+        assert "--robot" in {s for a in subs[name]._actions for s in a.option_strings}, name
+    assert subs["model"].parse_args(["--robot", "ur5"]).robot == "ur5"
+    assert subs["model"].parse_args(["ur5"]).robot_positional == "ur5"
+
+
+def test_model_accepts_robot_both_ways_and_a_closed_pipe_ends_quietly():
+    # the reader exits at once (true), so the report is written into a closed pipe
+    proc = subprocess.run(["bash", "-c", "set -o pipefail; \"$@\" | true", "_", *CLI,
+                           "model", "--robot", "ur5", "--samples", "3"],
+                          capture_output=True, text=True, timeout=120, env=ENV)
+    assert proc.stderr == "", proc.stderr
+    assert proc.returncode == 141  # 128 + SIGPIPE, like any Unix tool cut short by head
+    both = subprocess.run([*CLI, "model", "ur5", "--robot", "ur3", "--samples", "3"],
+                          capture_output=True, text=True, timeout=120, env=ENV)
+    assert both.returncode == 2 and "two robots given" in both.stderr
+
+
+# ----------------------------------------------------------------------------- results folders
+def _compare(out: Path, *extra: str) -> list[str]:
+    return [*CLI, "compare", "--robot", "ur5", "--plant", "pinocchio", "--out", str(out),
+            "--no-progress", *extra]
+
+
+def test_two_concurrent_runs_into_one_folder_never_mix(tmp_path):
+    out = tmp_path / "res"
+    procs = [subprocess.Popen(_compare(out, "--duration", "0.5", "--controllers", laws),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
+             for laws in ("augmented-pd", "computed-torque,pd-gravity")]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read().decode()
+    summary = load_summary(out)
+    files = sorted(run["file"] for run in summary["runs"])
+    assert files in (["augmented-pd.npz"], ["computed-torque.npz", "pd-gravity.npz"])
+    assert sorted(p.name for p in out.glob("*.npz")) == files  # one run's logs, whole
+    for run in summary["runs"]:
+        assert Rollout.load(out / run["file"]).meta["controller"] == run["controller"]
+    assert [p.name for p in tmp_path.iterdir()] == ["res"]  # no temporary folder left
+
+
+@pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "interrupted"),
+                                             (signal.SIGTERM, 143, "terminated")])
+def test_a_signal_stops_cleanly_and_leaves_the_previous_results(tmp_path, sig, code, word):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "summary.json").write_text(json.dumps({"format": "manitrack.results/1",
+                                                  "runs": []}))
+    before = (out / "summary.json").read_text()
+    proc = subprocess.Popen(_compare(out, "--duration", "300", "--controllers",
+                                     "computed-torque"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob(".res.*.partial")):  # simulating into the temporary folder
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == f"manitrack compare: {word} " + (
+        "(Ctrl-C)" if sig == signal.SIGINT else "(SIGTERM)") + "; this run was not saved"
+    assert (out / "summary.json").read_text() == before  # the previous folder, untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # temporary folder removed
+
+
+def test_out_and_html_are_checked_before_simulating(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    start = time.perf_counter()
+    assert main(["compare", "--duration", "300", "--out", str(blocker / "res"),
+                 "--no-progress"]) == 2
+    assert "not a writable folder" in capsys.readouterr().err
+    assert main(["compare", "--duration", "300", "--out", str(tmp_path / "ok"),
+                 "--html", str(tmp_path / "replay.txt"), "--no-progress"]) == 2
+    assert "must end in .html" in capsys.readouterr().err
+    assert time.perf_counter() - start < 60  # 3 x 300 s at 1 kHz was not simulated
+    assert not (tmp_path / "ok").exists()
+
+
+def test_replay_refuses_a_half_written_folder(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert main(["run", "--duration", "0.2", "--out", str(out), "--no-progress", "--json"]) == 0
+    capsys.readouterr()
+    (out / "summary.json").unlink()  # what an interrupted 0.1.0 run left: logs, no summary
+    assert main(["replay", str(out), "--html", str(tmp_path / "r.html")]) == 2
+    assert "no summary.json" in capsys.readouterr().err
+    assert not (tmp_path / "r.html").exists()
+
+
+# ----------------------------------------------------------------------------- validation
+@pytest.mark.parametrize("toml, command, message", [
+    ('saturate = "false"', "compare", r"saturate \(--saturate\) must be true or false"),
+    ('delay = "no"', "compare", r"delay \(--delay\) must be true or false"),
+    ("seed = 1.7", "compare", r"seed \(--seed\) must be an integer >= 0"),
+    ("seed = -5", "compare", r"seed \(--seed\) must be an integer >= 0"),
+    ("trajectory_params = [1, 2]", "compare", "trajectory_params .* must be a table"),
+    ('[trajectory_params]\namplitude = "big"', "compare",
+     "trajectory_params.amplitude must be a number"),
+    ("[trajectory_params]\nbogus = 1", "compare", r"unknown parameters \['bogus'\]"),
+    ("payload_kg = 1.0", "compare", "'payload_kg' is now payload"),
+    ("plant_urdf_dynamics = true", "compare",
+     "'plant_urdf_dynamics' is now plant_damping and plant_friction"),
+    ('controllers = ["pd-gravity"]', "run", "runs one law: use controller"),
+    ('controller = "pd-gravity"', "compare", "reads a list: use controllers"),
+    ("kp = [100, 0]", "compare", r"kp \(--kp\) must be a number or a list"),
+    ("omega_n = 20.0\nkp = 5\nkd = 1\ncontrollers = ['pd-gravity']", "compare",
+     "not both"),
+    ("kp = 5\nkd = 1", "compare", "mix both.*--gains"),
+    ("nonsense = 1", "compare", r"unknown keys \['nonsense'\]"),
+])
+def test_wrong_toml_is_refused_naming_the_key(tmp_path, toml, command, message):
+    import re
+
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text(toml + "\n")
+    with pytest.raises(ValueError) as exc:
+        Experiment(**load_experiment_file(cfg, command))
+    assert re.search(message, str(exc.value)), str(exc.value)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seed", "-5"], r"seed \(--seed\) must be an integer >= 0"),
+    (["--kp", "100", "--kd", "20", "--omega-n", "30", "--controllers", "augmented-pd"],
+     "not both"),
+    (["--kp", "100", "--kd", "20"], "mix both"),
+    (["--gains", "augmented-pd:kp=100"], "LAW:kp=VALUES:kd=VALUES"),
+    (["--gains", "pd-gravity:kp=100:kd=20", "--controllers", "augmented-pd"],
+     "not among the controllers"),
+    (["--initial-error", "0.1,0.1"], "initial_error has 2 entries, expected 6"),
+    (["--trajectory-params", '{"amplitude": "big"}'], "trajectory_params.amplitude"),
+])
+def test_wrong_flags_are_refused_before_any_work(tmp_path, capsys, argv, message):
+    import re
+
+    out = tmp_path / "never"
+    assert main(["compare", "--duration", "1", "--out", str(out), "--no-progress", *argv]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert "Traceback" not in err and not out.exists()
+
+
+def test_every_experiment_field_is_validated():
+    import dataclasses
+
+    assert {f.name for f in dataclasses.fields(Experiment)} == set(SPEC)
+
+
+def test_a_scalar_gain_broadcasts_and_each_law_takes_its_own_gains(tmp_path):
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text('controllers = ["augmented-pd", "computed-torque"]\nduration = 1.0\n'
+                   '[gains.augmented-pd]\nkp = 100\nkd = [20, 20, 20, 5, 5, 5]\n'
+                   '[gains.computed-torque]\nkp = 400\nkd = 40\n')
+    setup = prepare(Experiment(**load_experiment_file(cfg)))
+    ap, ct = setup.gains["augmented-pd"], setup.gains["computed-torque"]
+    assert ap.units == "torque" and ct.units == "acceleration"
+    assert np.allclose(np.diag(ap.kp), 100.0) and np.allclose(np.diag(ap.kd), [20] * 3 + [5] * 3)
+    assert np.allclose(ct.kp, 400.0 * np.eye(6)) and np.allclose(ct.kd, 40.0 * np.eye(6))
+    one = prepare(Experiment(controllers=("pd-gravity",), kp=(50.0,), kd=(5.0,), duration=1.0))
+    assert np.allclose(one.gains["pd-gravity"].kp, 50.0 * np.eye(6))
+
+
+def test_the_initial_state_can_be_given_fully():
+    e0 = (0.01, -0.02, 0.03, 0.0, 0.0, 0.05)
+    qd0 = (0.1, 0.0, 0.0, 0.0, -0.2, 0.0)
+    setup = prepare(Experiment(initial_error=e0, initial_velocity=qd0, duration=1.0))
+    r0 = setup.reference.sample(np.array([0.0]))
+    assert np.allclose(setup.robot.difference(r0.r[0], setup.q0), e0)
+    assert np.allclose(setup.v0, qd0)
+    default = prepare(Experiment(duration=1.0))
+    assert np.allclose(default.v0, r0.r_dot[0])  # qdot(0) = r_dot(0) unless given
+    assert np.isclose(np.linalg.norm(default.robot.difference(r0.r[0], default.q0)), 0.05)
+
+
+def test_kp_flag_scalar_broadcasts_on_an_arm(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--controller", "computed-torque", "--kp", "400", "--kd", "40",
+                 "--duration", "0.2", "--out", str(out), "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["experiment"]["kp"] == [400.0]
+    assert summary["runs"][0]["diverged"] is False

@@ -1,0 +1,178 @@
+"""Results folders (manitrack.results): whole or absent, never mixed, strict JSON, no paths."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from manitrack.errors import ResultsError
+from manitrack.results import (
+    FORMAT,
+    ResultsWriter,
+    check_destination,
+    check_writable_file,
+    format_table,
+    load_summary,
+    portable,
+    to_json,
+)
+from manitrack.rollout import Rollout
+
+
+def _rollout(label: str = "a") -> Rollout:
+    t = np.linspace(0.0, 1.0, 11)
+    return Rollout(arrays={"t": t, "q": np.zeros((11, 2))}, meta={"label": label})
+
+
+def _strict(text: str):
+    def refuse(name):
+        raise AssertionError(f"non-standard JSON constant {name}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def _write(dest: Path, labels=("a",), extra=()) -> dict:
+    with ResultsWriter(dest) as w:
+        runs = [{"label": k, "file": w.save_rollout(k, _rollout(k))} for k in labels]
+        for name in extra:
+            w.write_bytes(name, b"x")
+        return w.commit({"runs": runs})
+
+
+def test_a_committed_folder_is_whole_and_a_rerun_replaces_every_file(tmp_path):
+    dest = tmp_path / "res"
+    _write(dest, labels=("a", "b"), extra=("replay.html",))
+    assert sorted(p.name for p in dest.iterdir()) == ["a.npz", "b.npz", "replay.html",
+                                                      "summary.json"]
+    summary = _write(dest, labels=("c",))
+    # the stale logs and replay of the first run are gone: the folder is the second run only
+    assert sorted(p.name for p in dest.iterdir()) == ["c.npz", "summary.json"]
+    assert summary["format"] == FORMAT
+    assert load_summary(dest)["runs"] == [{"label": "c", "file": "c.npz"}]
+    assert [p.name for p in tmp_path.iterdir()] == ["res"]  # no temporary sibling left
+
+
+@pytest.mark.parametrize("error", [RuntimeError("boom"), KeyboardInterrupt()])
+def test_an_interrupted_run_leaves_the_previous_folder_untouched(tmp_path, error):
+    dest = tmp_path / "res"
+    _write(dest, labels=("old",))
+    before = {p.name: p.read_bytes() for p in dest.iterdir()}
+    with pytest.raises(type(error)), ResultsWriter(dest) as w:
+        w.save_rollout("new", _rollout("new"))
+        raise error
+    assert {p.name: p.read_bytes() for p in dest.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["res"]
+
+
+def test_an_interrupted_first_run_leaves_nothing(tmp_path):
+    dest = tmp_path / "deep" / "er" / "res"
+    with pytest.raises(KeyboardInterrupt), ResultsWriter(dest) as w:
+        w.save_rollout("a", _rollout())
+        raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []  # even the parent folders it created are gone
+
+
+def test_a_folder_manitrack_did_not_write_is_never_replaced(tmp_path):
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "thesis.tex").write_text("precious")
+    with pytest.raises(ResultsError, match="did not write"):
+        ResultsWriter(theirs)
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(ResultsError, match="is a file"):
+        check_destination(tmp_path / "afile")
+    with pytest.raises(ResultsError, match="not a writable folder"):
+        check_destination(tmp_path / "afile" / "res")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    _write(empty)  # an empty folder may be used
+    assert (empty / "summary.json").is_file()
+    assert (theirs / "thesis.tex").read_text() == "precious"
+
+
+def test_html_target_is_checked(tmp_path):
+    with pytest.raises(ResultsError, match="must end in"):
+        check_writable_file(tmp_path / "replay.txt")
+    (tmp_path / "d.html").mkdir()
+    with pytest.raises(ResultsError, match="is a folder"):
+        check_writable_file(tmp_path / "d.html")
+    (tmp_path / "f").write_text("")
+    with pytest.raises(ResultsError, match="is a file, not a folder"):
+        check_writable_file(tmp_path / "f" / "x.html")
+    assert check_writable_file(tmp_path / "new" / "x.html") == tmp_path / "new" / "x.html"
+
+
+def test_summary_json_is_strict_and_has_no_machine_paths(tmp_path):
+    dest = tmp_path / "res"
+    urdf = tmp_path / "robots" / "arm.urdf"
+    home = Path.home() / ".cache" / "manitrack" / "x.xml"
+    with ResultsWriter(dest) as w:
+        meta = {"robot": {"spec": str(urdf), "source": f"urdf:{urdf}", "name": "arm",
+                          "package_dirs": [str(tmp_path / "robots")]},
+                "mjcf": str(home)}
+        name = w.save_rollout("a", Rollout(arrays={"t": np.zeros(1)}, meta=meta))
+        summary = w.commit({"runs": [{"file": name, "rate": float("nan"),
+                                      "peak": np.float64(np.inf), "unit": "N m/rad",
+                                      "where": str(dest / "a.npz"), "mjcf": str(home)}]})
+    text = (dest / "summary.json").read_text()
+    on_disk = _strict(text)
+    assert on_disk == summary
+    run = on_disk["runs"][0]
+    assert run["rate"] is None and run["peak"] is None  # NaN / inf are null
+    assert run["where"] == "a.npz"  # relative to the results folder
+    assert run["mjcf"] == "~/.cache/manitrack/x.xml"
+    assert run["unit"] == "N m/rad"  # units are not paths
+    assert str(tmp_path) not in text
+    ro_meta = Rollout.load(dest / name).meta
+    assert str(tmp_path) not in json.dumps(ro_meta)
+    assert ro_meta["robot"]["spec"] == "../robots/arm.urdf"
+    assert ro_meta["robot"]["paths_relative_to"] == "results folder"
+
+
+def test_portable_keeps_text_that_is_not_a_path():
+    assert portable("1/s^2 and N m s/rad, ratio 3/4") == "1/s^2 and N m s/rad, ratio 3/4"
+    assert portable({"k": ["/nonexistent-root-xyz/a"]}) == {"k": ["/nonexistent-root-xyz/a"]}
+    assert "NaN" not in to_json({"a": [float("nan"), 1.0]})
+
+
+@pytest.mark.parametrize("file, message", [
+    ("../outside.npz", "not a .npz file name inside"),
+    ("/etc/passwd", "not a .npz file name inside"),
+    ("sub/a.npz", "not a .npz file name inside"),
+    ("missing.npz", "which is not in"),
+])
+def test_a_summary_cannot_point_outside_its_folder(tmp_path, file, message):
+    dest = tmp_path / "res"
+    _write(dest)
+    data = json.loads((dest / "summary.json").read_text())
+    data["runs"][0]["file"] = file
+    (dest / "summary.json").write_text(json.dumps(data))
+    with pytest.raises(ResultsError, match=message):
+        load_summary(dest)
+
+
+def test_an_incomplete_or_old_folder_is_refused(tmp_path):
+    half = tmp_path / "half"
+    half.mkdir()
+    _rollout().save(half / "a.npz")  # logs without a summary: an interrupted 0.1.0 run
+    with pytest.raises(ResultsError, match="no summary.json"):
+        load_summary(half)
+    (half / "summary.json").write_text(json.dumps({"runs": [{"file": "a.npz"}]}))
+    with pytest.raises(ResultsError, match="format None"):
+        load_summary(half)
+    _write(half)  # a 0.1.0 folder counts as a manitrack folder: it may be replaced
+    assert load_summary(half)["format"] == FORMAT
+
+
+def test_one_table_style():
+    rows = [{"name": "a", "x": 1.23456, "d": None}, {"name": "bb", "x": float("nan"), "d": 0.5}]
+    text = format_table(rows, [("name", "run", "{}"), ("x", "x [rad]", "{:.2f}"),
+                               ("d", "d [mm]", "mm")])
+    lines = text.splitlines()
+    assert lines[0].split() == ["run", "x", "[rad]", "d", "[mm]"]
+    assert set(lines[1].replace(" ", "")) == {"-"}
+    assert lines[2].split() == ["a", "1.23", "-"]
+    assert lines[3].split() == ["bb", "n/a", "500.000"]
+    assert "|" not in text
