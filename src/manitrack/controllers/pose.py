@@ -1,0 +1,203 @@
+r"""Pose tracking for a free rigid body on SE(3) (Theorem 4.1 on the paper's next case).
+
+Body coordinates throughout (geometry/se3.py): xi = (v, w) = q^-1 q_dot, xi_r = r^-1 r_dot,
+e = r^-1 q, wrenches f = (force, torque) in the body frame [N, N m], linear then angular.
+
+The metric: the body's 6x6 spatial inertia I about its origin (``pin.Inertia.matrix()``), a
+left-invariant metric M_q = T*L_{q^-1} I TL_{q^-1} on SE(3). Exactly as on SO(3) (Section 6.1,
+Helgason), its Levi-Civita connection maps left-invariant fields to left-invariant fields, and
+on se(3)
+
+    2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi),
+
+with [xi, eta] = ad_xi eta = (w x v' + v x w', w x w') and ad*_xi = (ad_xi)^T. Derivation
+(Koszul's formula on left-invariant X, Y, Z, whose I-products are constant):
+2 <<nabla_X Y, Z>> = <<[X, Y], Z>> - <<[Y, Z], X>> + <<[Z, X], Y>>, and
+<<[Y, Z], X>> = (I X)^T ad_Y Z = <<I^-1 ad*_Y I X, Z>>, <<[Z, X], Y>> = -<<I^-1 ad*_X I Y, Z>>.
+For a field along a curve with body twist xi, Y = TL_q eta(t), the covariant derivative is
+TL_q (eta_dot + nabla_xi eta). So the equations of motion xi_dot + nabla_xi xi = I^-1 f read
+
+    I xi_dot - ad*_xi I xi = f,     i.e. I xi_dot + xi x* I xi = f,
+
+the Euler-Newton equations (Pinocchio's RNEA of a free-flyer joint; both are tests, with
+torsion-freeness nabla_xi eta - nabla_eta xi = [xi, eta] and compatibility with <<., .>>_I).
+
+Control law f = f_PD + f_FF (Theorem 4.1), with eta = A(q, r) xi_r the transported reference
+twist (A is the transport's body matrix, geometry/se3.py):
+
+    f_PD = -grad phi(q, r) - Kd edot,   edot = xi - eta,
+    f_FF = I (eta_dot + nabla_xi eta),
+
+since M^-1 f_FF = (nabla-bar_(q_dot, r_dot) tau) r_dot + tau nabla_{r_dot} r_dot is the
+covariant derivative, along q, of the field tau r_dot = TL_q eta (Section 3.3: the cross
+Christoffel symbols of nabla-bar vanish, so the r-part of the connection cancels). eta_dot for
+each transport is in :meth:`~manitrack.geometry.se3.TauR.transported`; for tau_L it is
+f_FF = I (xi_r_dot + nabla_xi xi_r), for tau_R f_FF = I (Ad_{e^-1} xi_r_dot + nabla_eta xi)
+(the SO(3) forms of Section 6.1, by torsion-freeness). Fast form used by the kernel:
+
+    I nabla_xi eta = 1/2 (I ad_xi eta - ad_xi^T I eta - ad_eta^T I xi).
+
+Appendix B: W_total = phi + 1/2 edot^T I edot has dW_total/dt = -edot^T Kd edot (tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from manitrack.controllers.attitude import Certificate
+from manitrack.errors import ConfigurationError, GainError
+from manitrack.geometry.base import ErrorFunction, TransportMap
+from manitrack.geometry.se3 import (
+    LogError,
+    TraceError,
+    _check_pd6,
+    _SE3Transport,
+    check_pose,
+    compatibility,
+    inverse,
+    rotation_error,
+)
+
+__all__ = ["Certificate", "PoseController", "spatial_connection"]
+
+
+def spatial_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
+    """nabla_xi eta of the left-invariant metric I (6x6) on SE(3), body coordinates."""
+    M = np.asarray(inertia)
+    a_xi, a_eta = pin.Motion(xi).action, pin.Motion(eta).action
+    return 0.5 * (a_xi @ eta - np.linalg.solve(M, a_xi.T @ (M @ eta) + a_eta.T @ (M @ xi)))
+
+
+def _inertia_matrix(inertia) -> np.ndarray:
+    if isinstance(inertia, pin.Inertia):
+        return inertia.matrix()
+    raise ConfigurationError("inertia must be a pin.Inertia; build it with "
+                             "manitrack.plants.free_body.spatial_inertia(mass, I, com)")
+
+
+class PoseController:
+    """f = f_PD + f_FF on SE(3) for an error function and a compatible transport map."""
+
+    def __init__(
+        self,
+        error: ErrorFunction,
+        transport: TransportMap,
+        Kd,  # [N s/m on the linear block, N m s/rad on the angular]: scalar, (k_v, k_w), 6 or 6x6
+        inertia: pin.Inertia,  # the controller's model of the body
+        feedforward: bool = True,
+    ):
+        if not isinstance(error, (TraceError, LogError)):
+            raise GainError("error must be a TraceError or a LogError from "
+                            "manitrack.geometry.se3")
+        if not isinstance(transport, _SE3Transport):
+            raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
+                            "manitrack.geometry.se3")
+        why = compatibility(error, transport)
+        if why is not None:
+            raise GainError(why)
+        try:
+            self.Kd = _check_pd6(Kd, "Kd")
+        except GainError as exc:
+            raise GainError(f"{exc} (the dissipation (A4) needs every eigenvalue > 0)") from None
+        self.error = error
+        self.transport = transport
+        self.inertia = inertia
+        self._I = _inertia_matrix(inertia)
+        self._I.setflags(write=False)
+        self.feedforward = bool(feedforward)
+
+    @property
+    def name(self) -> str:
+        return f"{self.error.name}+{self.transport.name.replace(' ', '')}"
+
+    def describe(self) -> dict:
+        return {"error_function": self.error.describe(), "transport": self.transport.name,
+                "Kd": np.asarray(self.Kd).tolist(), "inertia": self._I.tolist(),
+                "feedforward": self.feedforward}
+
+    # -------------------------------------------------------------- the law, one sample
+
+    def velocity_error(self, q, xi, r, xi_r) -> np.ndarray:
+        """edot = xi - A(q, r) xi_r in body coordinates [m/s, rad/s]."""
+        return np.asarray(xi, dtype=float) - self.transport.apply(q, r, xi_r)
+
+    def feedforward_wrench(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
+        """f_FF = I (eta_dot + nabla_xi eta) [N, N m]."""
+        eta, eta_dot = self.transport.transported(inverse(r) @ q, xi_r, xi_r_dot, xi)
+        return self._I @ (eta_dot + spatial_connection(self._I, xi, eta))
+
+    def wrench(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
+        """Body wrench f_PD + f_FF [N, N m] (Theorem 4.1)."""
+        f = -self.error.gradient(q, r) - self.Kd @ self.velocity_error(q, xi, r, xi_r)
+        if self.feedforward:
+            f = f + self.feedforward_wrench(q, xi, r, xi_r, xi_r_dot)
+        return f
+
+    def lyapunov(self, q, xi, r, xi_r) -> float:
+        """W_total = phi(q, r) + 1/2 edot^T I edot (Appendix B) [J]."""
+        edot = self.velocity_error(q, xi, r, xi_r)
+        return float(self.error.value(q, r) + 0.5 * edot @ self._I @ edot)
+
+    def check_initial(self, q0, xi0, r0, xi_r0) -> Certificate:
+        """Refuse initial poses outside the error function's domain (ConfigurationError);
+        return the convergence certificate (W_total(0) against the level bound) otherwise."""
+        q0 = check_pose(q0, "q0")
+        x0 = np.asarray(xi0, dtype=float)
+        if x0.shape != (6,) or not np.all(np.isfinite(x0)):
+            raise ConfigurationError(f"v0 must be a finite body twist (6 numbers, linear then "
+                                     f"angular) [m/s, rad/s], got {xi0!r}")
+        self.error.check_initial(q0, r0)
+        return Certificate(self.lyapunov(q0, x0, r0, xi_r0), float(self.error.level_bound),
+                           rotation_error(q0, r0))
+
+    # -------------------------------------------------------------- the runner's contract
+
+    def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
+        """kernel(i, q, v) -> body wrench, for reference arrays on the control grid.
+
+        r (n, 4, 4), r_dot = xi_r (n, 6), r_ddot = d/dt xi_r (n, 6). The inverses r^-1 are
+        computed once here; a step costs one 4x4 product, the gradient, the transport and (with
+        the feedforward) two ``pin.Motion.action`` matrices.
+        """
+        r = np.asarray(r, dtype=float)
+        r_dot = np.asarray(r_dot, dtype=float)
+        r_ddot = np.asarray(r_ddot, dtype=float)
+        n = len(r)
+        if r.shape != (n, 4, 4) or r_dot.shape != (n, 6) or r_ddot.shape != (n, 6):
+            raise ConfigurationError(
+                f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; "
+                f"expected ({n}, 4, 4), ({n}, 6), ({n}, 6) on the control grid")
+        r_inv = np.zeros_like(r)
+        RT = np.transpose(r[:, :3, :3], (0, 2, 1))
+        r_inv[:, :3, :3] = RT
+        r_inv[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
+        r_inv[:, 3, 3] = 1.0
+        M, Kd = self._I, np.array(self.Kd)
+        grad = self.error.gradient_fast
+        transported = self.transport.transported
+        Motion = pin.Motion
+
+        if not self.feedforward:
+
+            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+                E = r_inv[i] @ q
+                eta, _ = transported(E, r_dot[i], r_ddot[i], v)
+                return -grad(E, q, r[i]) - Kd @ (v - eta)
+
+            return kernel
+
+        def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+            E = r_inv[i] @ q
+            eta, eta_dot = transported(E, r_dot[i], r_ddot[i], v)
+            a_v = Motion(v).action
+            a_eta = Motion(eta).action
+            # M (eta_dot + nabla_v eta) = M eta_dot + 1/2 (M ad_v eta - ad_v^T M eta - ad_eta^T M v)
+            ff = M @ (eta_dot + 0.5 * (a_v @ eta)) - 0.5 * (a_v.T @ (M @ eta) + a_eta.T @ (M @ v))
+            return ff - grad(E, q, r[i]) - Kd @ (v - eta)
+
+        return kernel
+
+    def metric(self, q: np.ndarray | None = None) -> np.ndarray:
+        """The mechanical metric in body coordinates, I (6x6, the same at every q)."""
+        return np.array(self._I)

@@ -1,0 +1,544 @@
+r"""SE(3): error functions and transport maps for a rigid body's pose (Sections 3, 4, 6 again).
+
+Conventions (all checked numerically in ``tests/test_se3.py``):
+
+* A configuration is a homogeneous matrix ``T_world_body`` (4x4) with rotation R and position p
+  [m]. A tangent vector at q is stored as its *body* (left-trivialised) twist
+  xi = (v, w) in R^6, **linear then angular** as ``pin.Motion``: qdot = q hat(xi), so
+  v = R^T p_dot [m/s] and w is the body angular velocity [rad/s]. Wrenches f = (force, torque)
+  are body-frame [N, N m], in the same order (``pin.Force``).
+* The natural metric (A1) is the left-invariant one with the identity matrix in body
+  coordinates, <<xi, eta>> = v . v' + w . w'. It is also the product metric of SO(3) x R^3
+  (|v| = |p_dot|), so "left-invariant" and "rotation and position separately" agree here.
+* e = r^-1 q is the configuration error, R_e = R_r^T R its rotation, p_e = R_r^T (p - p_r).
+* grad phi(q, r) is returned in body coordinates at q: it is the body wrench dphi (with the
+  identity metric a covector and a vector have the same components).
+* A transport map is stored by its body-coordinate matrix A(q, r): tau_(q, r) r_dot =
+  TL_q A TL_{r^-1} r_dot, so edot = xi - A xi_r (Section 6's form of the general transport).
+
+Pinocchio's SE(3) maps are used throughout (``pin.exp6``, ``pin.log6``, ``pin.Jlog6`` is
+d log(M exp(xi)) / d xi, ``pin.SE3.action`` is Ad, ``pin.Motion.action`` is ad).
+
+Compatibility on SE(3), and what changes from SO(3)
+---------------------------------------------------
+On SO(3) the adjoint action is orthogonal, so tau_R = TR_{r^-1 q} (A = Ad_{e^-1}) preserves the
+natural metric (A5). On SE(3) no inner product on se(3) is Ad-invariant (SE(3) is not compact),
+and Ad_{e^-1} is orthogonal only when p_e = 0: **tau_R breaks (A5)**, and then (A6) as well.
+What Lemma 1 (and hence Theorem 4.1, Appendix B) uses is the product of the two, the second and
+third lines of its proof:
+
+    <<grad phi(r, q), X>>_r = -<<grad phi(q, r), tau X>>_q  for all X,
+    i.e. A^T grad phi(q, r) = -grad phi(r, q)                                  (A5.A6)
+
+For an isometry (A^T = A^-1) this *is* (A6). tau_R satisfies (A5.A6) for every error function
+of e = r^-1 q alone (left-invariant): r -> r exp(s eta) moves e to e exp(-s Ad_{e^-1} eta). So
+manitrack accepts a pair when (A5.A6) holds (Lemma 1, the energy decrease of Appendix B and
+Remark 10 then hold, and the tests check all three), reports (A5) and (A6) separately, and
+refuses the pairs that break (A5.A6) with the reason and the fix (:func:`compatibility`).
+
+Four transports (body-coordinate matrices; R_e^T acts blockwise on (v, w)):
+
+=============  =========================  ===================================================
+name           A(q, r)                    edot
+=============  =========================  ===================================================
+tau_L          I_6                        (v - v_r, w - w_r)
+tau_R          Ad_{e^-1}                  xi - Ad_{e^-1} xi_r (the body twist of e: e^-1 e_dot)
+tau_L x id     diag(R_e^T, I_3)           (R^T (p_dot - p_r_dot), w - w_r)
+tau_R x id     diag(R_e^T, R_e^T)         (R^T (p_dot - p_r_dot), w - R_e^T w_r)
+=============  =========================  ===================================================
+
+The last two treat SE(3) as SO(3) x R^3: the rotation is transported as on SO(3) (Section 6)
+and the position by the identity of R^3 in the world frame (Section 5).
+
+Which pairs are compatible ((A5.A6); derivations in :func:`compatibility`):
+
+==================  =======  ================  ====================  ===============
+error \ transport   tau_L    tau_R             tau_L x id            tau_R x id
+==================  =======  ================  ====================  ===============
+trace (a)           no       scalar Kp_pos     scalar Kp_rot         yes
+log (b)             no       yes               K = diag(k_v I,       no
+                                               k_w I)
+==================  =======  ================  ====================  ===============
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from manitrack.errors import ConfigurationError, GainError
+from manitrack.geometry.base import ErrorFunction, TransportMap
+from manitrack.geometry.so3 import _check_pd, vee
+
+__all__ = [
+    "TRANSPORTS",
+    "LogError",
+    "TauL",
+    "TauLxId",
+    "TauR",
+    "TauRxId",
+    "TraceError",
+    "ad",
+    "check_conditions",
+    "check_pose",
+    "compatibility",
+    "exp",
+    "inverse",
+    "log",
+    "pose",
+    "position_error",
+    "rotation_error",
+]
+
+
+# ---------------------------------------------------------------- basic maps (Pinocchio)
+
+
+def pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The 4x4 homogeneous matrix of rotation R and position p [m]."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def exp(xi: np.ndarray) -> np.ndarray:
+    """exp(hat(xi)) as a 4x4 matrix, xi = (v, w) (``pin.exp6``)."""
+    return pin.exp6(np.asarray(xi, dtype=float)).homogeneous
+
+
+def log(T: np.ndarray) -> np.ndarray:
+    """The twist x = (v, w) with exp(hat(x)) = T and |w| <= pi (``pin.log6``)."""
+    return pin.log6(np.asarray(T, dtype=float)).vector
+
+
+def inverse(T: np.ndarray) -> np.ndarray:
+    """T^-1 = (R^T, -R^T p)."""
+    R, p = T[:3, :3], T[:3, 3]
+    return pose(R.T, -R.T @ p)
+
+
+def ad(xi: np.ndarray) -> np.ndarray:
+    """ad_xi (6x6): ad_xi eta = [xi, eta] = (w x v' + v x w', w x w') (``pin.Motion.action``)."""
+    return pin.Motion(np.asarray(xi, dtype=float)).action
+
+
+def rotation_error(q: np.ndarray, r: np.ndarray) -> float:
+    """Rotation angle of R_r^T R in [0, pi] [rad]."""
+    from manitrack.geometry.so3 import angle
+
+    return angle(r[:3, :3].T @ q[:3, :3])
+
+
+def position_error(q: np.ndarray, r: np.ndarray) -> float:
+    """|p - p_r| [m]."""
+    return float(np.linalg.norm(q[:3, 3] - r[:3, 3]))
+
+
+def check_pose(T: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
+    """Return T as a float 4x4 array, or raise ConfigurationError if it is not a rigid motion."""
+    T = np.asarray(T, dtype=float)
+    fix = ("build it with manitrack.geometry.se3.pose(R, p), R a rotation matrix, or with "
+           "manitrack.geometry.se3.exp(twist)")
+    if T.shape != (4, 4):
+        raise ConfigurationError(f"{name} has shape {T.shape}; pass a 4x4 homogeneous matrix; "
+                                 + fix)
+    if not np.all(np.isfinite(T)):
+        raise ConfigurationError(f"{name} is not finite; " + fix)
+    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > tol:
+        raise ConfigurationError(f"{name}: the last row must be (0, 0, 0, 1), got {T[3]}; "
+                                 + fix)
+    R = T[:3, :3]
+    err = float(np.linalg.norm(R.T @ R - np.eye(3)))
+    if err > tol or np.linalg.det(R) < 0:
+        raise ConfigurationError(
+            f"{name}: the rotation block is not a rotation (|R^T R - I| = {err:.2e}, det = "
+            f"{np.linalg.det(R):.3f}); " + fix)
+    return T
+
+
+def _check_pd6(K, name: str) -> np.ndarray:
+    """A 6x6 symmetric positive definite gain from a scalar, (k_lin, k_ang), 6 diagonal entries
+    or a 6x6 matrix."""
+    K = np.asarray(K, dtype=float)
+    if K.ndim == 0:
+        K = float(K) * np.eye(6)
+    elif K.shape == (2,):
+        K = np.diag([K[0]] * 3 + [K[1]] * 3)
+    elif K.shape == (6,):
+        K = np.diag(K)
+    if K.shape != (6, 6) or not np.all(np.isfinite(K)):
+        raise GainError(f"{name} must be a scalar, (k_lin, k_ang), 6 diagonal entries or a "
+                        f"finite 6x6 matrix, got shape {K.shape}")
+    if not np.allclose(K, K.T, atol=1e-12 * max(1.0, float(np.abs(K).max()))):
+        raise GainError(f"{name} is not symmetric; pass (K + K^T)/2")
+    lam = np.linalg.eigvalsh(K)
+    if lam.min() <= 0:
+        raise GainError(f"{name} is not positive definite (eigenvalues {lam}); make every "
+                        "eigenvalue > 0")
+    K = K.copy()
+    K.setflags(write=False)
+    return K
+
+
+def _describe_gain(K: np.ndarray) -> str:
+    d = np.diag(K)
+    if np.allclose(K, np.diag(d)):
+        if np.allclose(d, d[0]):
+            return f"{d[0]:g}"
+        return "diag(" + ",".join(f"{x:g}" for x in d) + ")"
+    return "[" + ",".join(f"{x:.3g}" for x in K.ravel()) + "]"
+
+
+# ---------------------------------------------------------------- error functions
+
+
+@dataclass(frozen=True)
+class TraceError(ErrorFunction):
+    r"""(a) phi(q, r) = tr(Kp_rot (I - R_e)) + 1/2 (p - p_r)^T Kp_pos (p - p_r).
+
+    The trace function of Section 6 on the rotation plus the R^n error function of Section 5 on
+    the position (world frame). Gradient (body coordinates at q): q -> q exp(s xi) moves
+    R -> R exp(s hat(w)) and p -> p + s R v, so
+
+        grad phi = (R^T Kp_pos (p - p_r),  2 vee(Kp_rot R_e))    [N, N m].
+
+    Domain: all of SE(3). phi is symmetric (tr(Kp R_e^T) = tr(Kp R_e)) and positive definite
+    for symmetric positive definite gains. Its critical points other than q = r are p = p_r with
+    R_e a rotation by pi about an eigenvector of Kp_rot; the lowest, :attr:`level_bound`
+    = 2 (tr Kp_rot - lambda_max), bounds the sublevel sets of W_total in which the loop provably
+    converges (W_total is non-increasing, Appendix B). Quadratic (A3) on those sublevel sets.
+    phi depends on e = r^-1 q alone (is left-invariant) when Kp_pos is a scalar:
+    |p - p_r|^2 = |p_e|^2.
+    """
+
+    Kp_rot: np.ndarray  # [N m / rad], 3x3 symmetric positive definite (scalar: kp I)
+    Kp_pos: np.ndarray  # [N / m], 3x3 symmetric positive definite, world frame
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "Kp_rot", _check_pd(self.Kp_rot, "Kp_rot"))
+        object.__setattr__(self, "Kp_pos", _check_pd(self.Kp_pos, "Kp_pos"))
+
+    name = "trace"
+
+    @property
+    def scalar_rotation_gain(self) -> bool:
+        return bool(np.allclose(self.Kp_rot, self.Kp_rot[0, 0] * np.eye(3)))
+
+    @property
+    def left_invariant(self) -> bool:
+        """True when phi depends on r^-1 q alone (a scalar Kp_pos)."""
+        return bool(np.allclose(self.Kp_pos, self.Kp_pos[0, 0] * np.eye(3)))
+
+    @property
+    def level_bound(self) -> float:
+        """phi at the lowest critical point other than q = r [J]."""
+        return float(2.0 * (np.trace(self.Kp_rot) - np.linalg.eigvalsh(self.Kp_rot).max()))
+
+    def value(self, q: np.ndarray, r: np.ndarray) -> float:
+        Re = r[:3, :3].T @ q[:3, :3]
+        dp = q[:3, 3] - r[:3, 3]
+        return float(np.trace(self.Kp_rot @ (np.eye(3) - Re)) + 0.5 * dp @ self.Kp_pos @ dp)
+
+    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        Re = r[:3, :3].T @ q[:3, :3]
+        dp = q[:3, 3] - r[:3, 3]
+        return np.concatenate([q[:3, :3].T @ (self.Kp_pos @ dp), 2.0 * vee(self.Kp_rot @ Re)])
+
+    def gradient_fast(self, E: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """:meth:`gradient` given E = r^-1 q (the kernel's form)."""
+        out = np.empty(6)
+        out[:3] = q[:3, :3].T @ (self.Kp_pos @ (q[:3, 3] - r[:3, 3]))
+        A = self.Kp_rot @ E[:3, :3]
+        out[3] = A[2, 1] - A[1, 2]
+        out[4] = A[0, 2] - A[2, 0]
+        out[5] = A[1, 0] - A[0, 1]
+        return out
+
+    def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
+        """Every initial pose is inside the domain of the trace function."""
+
+    def linear_stiffness(self, r: np.ndarray) -> np.ndarray:
+        """The Hessian of phi at q = r in body coordinates [6x6]:
+        diag(R_r^T Kp_pos R_r, tr(Kp_rot) I - Kp_rot)."""
+        H = np.zeros((6, 6))
+        H[:3, :3] = r[:3, :3].T @ self.Kp_pos @ r[:3, :3]
+        H[3:, 3:] = np.trace(self.Kp_rot) * np.eye(3) - self.Kp_rot
+        return H
+
+    def describe(self) -> str:
+        return f"trace(rot={_describe_gain(self.Kp_rot)},pos={_describe_gain(self.Kp_pos)})"
+
+
+@dataclass(frozen=True)
+class LogError(ErrorFunction):
+    r"""(b) phi(q, r) = 1/2 x^T K x, x = log(r^-1 q) = (x_v, x_w) in R^6 (``pin.log6``).
+
+    Gradient (body coordinates at q): e -> e exp(s xi), and d/ds log(e exp(s xi)) = Jlog6(e) xi
+    (the inverse right Jacobian J_r(x)^-1), so
+
+        grad phi = Jlog6(e)^T K x     [N, N m].
+
+    It is *not* K x: the natural metric is only left-invariant, its geodesics are not the
+    one-parameter subgroups, and log is not its Riemannian logarithm (Appendix A's construction
+    would give another function). For K = k I, Jlog6^T x - x = 1/2 ad_x^T x + ... =
+    (1/2 x_v x x_w, 0) + ..., which vanishes only when the translation is parallel to the axis.
+
+    Domain: rotation angle of e below pi, where log is smooth and log(e^-1) = -log(e), so phi is
+    symmetric; J_r(x) is invertible there (its eigenvalues vanish only at angles 2 pi k), so
+    q = r is the only critical point. Within the domain, W_total(0) < :attr:`level_bound` =
+    pi^2 / 2 lambda_min(S) keeps the angle below pi, S = K_ww - K_wv K_vv^-1 K_vw being the
+    Schur complement (the least phi on the boundary |x_w| = pi). phi depends on e alone.
+    """
+
+    K: np.ndarray  # 6x6 symmetric positive definite [N/m on the linear, N m/rad^2 angular]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "K", _check_pd6(self.K, "K"))
+
+    name = "log"
+    left_invariant = True
+
+    @property
+    def block_scalar(self) -> bool:
+        """True when K = diag(k_v I_3, k_w I_3) (the case tau_L x id is compatible with)."""
+        K = self.K
+        return bool(np.allclose(K, np.diag([K[0, 0]] * 3 + [K[3, 3]] * 3)))
+
+    #: largest initial rotation error accepted [rad]
+    max_angle = float(np.pi)
+
+    @property
+    def level_bound(self) -> float:
+        """inf of phi on the boundary of the domain (rotation angle pi) [J]."""
+        K = self.K
+        S = K[3:, 3:] - K[3:, :3] @ np.linalg.solve(K[:3, :3], K[:3, 3:])
+        return float(0.5 * np.pi**2 * np.linalg.eigvalsh(S).min())
+
+    def value(self, q: np.ndarray, r: np.ndarray) -> float:
+        x = pin.log6(inverse(r) @ q).vector
+        return float(0.5 * x @ self.K @ x)
+
+    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return self.gradient_fast(inverse(r) @ q, q, r)
+
+    def gradient_fast(self, E: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """:meth:`gradient` given E = r^-1 q."""
+        M = pin.SE3(E)
+        return pin.Jlog6(M).T @ (self.K @ pin.log6(M).vector)
+
+    def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
+        """Raise ConfigurationError if the rotation error is at or beyond pi (log not smooth)."""
+        th = rotation_error(q, r)
+        if th >= self.max_angle - 1e-6:
+            raise ConfigurationError(
+                f"initial rotation error {np.degrees(th):.2f} deg is outside the domain of the "
+                "log error function (angle < 180 deg, where log(r^-1 q) is smooth and "
+                "symmetric); use a smaller initial error or --error trace")
+
+    def linear_stiffness(self, r: np.ndarray) -> np.ndarray:
+        """The Hessian of phi at q = r in body coordinates: K [6x6] (any r)."""
+        return np.array(self.K)
+
+    def describe(self) -> str:
+        return f"log(K={_describe_gain(self.K)})"
+
+
+# ---------------------------------------------------------------- transport maps
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    return pin.skew(a)
+
+
+class _SE3Transport(TransportMap):
+    """tau_(q, r) = TL_q A(q, r) TL_{r^-1}; subclasses give A and the derivative of A xi_r."""
+
+    name = ""
+
+    def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """A(q, r), 6x6 (module docstring)."""
+        return self.matrix_e(inverse(r) @ q)
+
+    def matrix_e(self, E: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
+        return self.matrix(q, r) @ np.asarray(xi_at_r, dtype=float)
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        r"""(eta, eta_dot): eta = A xi_r and its time derivative along the loop.
+
+        E = r^-1 q, xi the body twist of q, xi_r and xi_r_dot the reference's body twist and its
+        derivative. Used for the feedforward M^-1 f_FF = d/dt eta + nabla_xi eta (Theorem 4.1;
+        controllers/pose.py); the derivative uses e^-1 e_dot = xi - Ad_{e^-1} xi_r and
+        R_e^T (R_e)_dot = hat(w - R_e^T w_r), and is checked by finite differences.
+        """
+        raise NotImplementedError  # pragma: no cover - abstract
+
+
+class TauL(_SE3Transport):
+    r"""tau_L = TL_{q r^-1}: A = I, edot = xi - xi_r; eta_dot = xi_r_dot."""
+
+    name = "tau_L"
+
+    def matrix_e(self, E):
+        return np.eye(6)
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        return xi_r, xi_r_dot
+
+
+class TauR(_SE3Transport):
+    r"""tau_R = TR_{r^-1 q}: A = Ad_{e^-1}, edot = e^-1 e_dot (the "second order property").
+
+    With eta = Ad_{e^-1} xi_r: eta_dot = Ad_{e^-1} xi_r_dot + [eta, xi] (as on SO(3)).
+    Breaks (A5) on SE(3); satisfies (A5.A6) for every left-invariant error function.
+    """
+
+    name = "tau_R"
+
+    def matrix_e(self, E):
+        return pin.SE3(E).actionInverse
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        A = pin.SE3(E).actionInverse
+        eta = A @ xi_r
+        return eta, A @ xi_r_dot + pin.Motion(eta).action @ xi
+
+
+class TauLxId(_SE3Transport):
+    r"""tau_L on the rotation, the identity of R^3 (world frame) on the position.
+
+    A = diag(R_e^T, I): eta = (R_e^T v_r, w_r), eta_dot = (R_e^T v_r_dot - (w - R_e^T w_r) x
+    R_e^T v_r, w_r_dot). An isometry; compatible with the trace error with a scalar Kp_rot.
+    """
+
+    name = "tau_L x id"
+
+    def matrix_e(self, E):
+        A = np.eye(6)
+        A[:3, :3] = E[:3, :3].T
+        return A
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        ReT = E[:3, :3].T
+        ev = ReT @ xi_r[:3]
+        eta = np.empty(6)
+        eta[:3] = ev
+        eta[3:] = xi_r[3:]
+        eta_dot = np.empty(6)
+        eta_dot[:3] = ReT @ xi_r_dot[:3] - _skew(xi[3:] - ReT @ xi_r[3:]) @ ev
+        eta_dot[3:] = xi_r_dot[3:]
+        return eta, eta_dot
+
+
+class TauRxId(_SE3Transport):
+    r"""tau_R on the rotation, the identity of R^3 (world frame) on the position.
+
+    A = diag(R_e^T, R_e^T): eta = R_e^T xi_r blockwise, eta_dot = R_e^T xi_r_dot -
+    hat(w - eta_w) eta blockwise (angular part: R_e^T w_r_dot - w x eta_w). An isometry;
+    compatible with the trace error for any gains.
+    """
+
+    name = "tau_R x id"
+
+    def matrix_e(self, E):
+        A = np.zeros((6, 6))
+        A[:3, :3] = A[3:, 3:] = E[:3, :3].T
+        return A
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        ReT = E[:3, :3].T
+        eta = np.empty(6)
+        eta[:3] = ReT @ xi_r[:3]
+        eta[3:] = ReT @ xi_r[3:]
+        S = _skew(xi[3:] - eta[3:])
+        eta_dot = np.empty(6)
+        eta_dot[:3] = ReT @ xi_r_dot[:3] - S @ eta[:3]
+        eta_dot[3:] = ReT @ xi_r_dot[3:] - S @ eta[3:]
+        return eta, eta_dot
+
+
+#: CLI name -> transport class
+TRANSPORTS: dict[str, type[_SE3Transport]] = {"L": TauL, "R": TauR, "LxId": TauLxId,
+                                              "RxId": TauRxId}
+
+
+# ---------------------------------------------------------------- compatibility
+
+
+def compatibility(error: ErrorFunction, transport: TransportMap) -> str | None:
+    r"""None if (error, transport) satisfies (A5.A6) (module docstring), else why not and the fix.
+
+    With g = grad phi(q, r), g' = grad phi(r, q) (body coordinates at r):
+
+    * trace + tau_L: g' = (-R_r^T Kp_pos dp, 2 vee(Kp_rot R_e^T)), and -g has linear part
+      -R^T Kp_pos dp: they differ as soon as R != R_r and dp != 0 (the position error is a
+      world-frame vector, tau_L compares body frames).
+    * trace + tau_R: (A5.A6) holds iff phi is left-invariant, i.e. Kp_pos scalar.
+    * trace + tau_L x id: linear part R_e^T R_r^T = R^T matches; the angular part is the SO(3)
+      tau_L condition, a scalar Kp_rot (Section 6).
+    * trace + tau_R x id: both blocks match for any gains (the SO(3) tau_R argument for the
+      rotation, the identity of R^3 for the position).
+    * log + tau_L: Jlog6(e^-1) = J_l(x)^-1 = J_r(x)^-1 - ad_x, so (A6) reads ad_x^T K x = 0,
+      which fails (for K = diag(k_v I, k_w I): (k_v x_v x x_w, 0)) unless the translation is
+      parallel to the rotation axis.
+    * log + tau_R: holds (phi depends on e alone).
+    * log + tau_L x id, K = diag(k_v I, k_w I): J_r(x)^-1 is block upper triangular, so
+      g_v = k_v J_l3(x_w)^-1 x_v (J_l3 the left Jacobian of SO(3)), and g' = -g + (k_v x_v x
+      x_w, 0). The angular blocks match (-g'_w = g_w); the linear condition
+      R_e^T g'_v = -g_v reads (R_e - I) g_v = k_v x_w x x_v, which holds because
+      R_e - I = hat(x_w) J_l3(x_w). Other K (unequal or coupled blocks) break it.
+    * log + tau_R x id: with the same g', A g' = (-g_v, -R_e^T g_w), and g_w is not along the
+      rotation axis when there is a translation error: (A6) fails.
+    """
+    t = type(transport)
+    if isinstance(error, TraceError):
+        if t is TauL:
+            return ("tau_L is not compatible with the trace error function: (A6) fails, since "
+                    "the position error p - p_r is a world-frame vector and tau_L compares body "
+                    "frames; use --transport RxId (any gains), LxId (scalar rotation gain) or R "
+                    "(scalar position gain)")
+        if t is TauR and not error.left_invariant:
+            return ("tau_R needs an error function of r^-1 q alone (Lemma 1): a matrix "
+                    "Kp_pos makes the trace error depend on the world frame; use a scalar "
+                    "position gain or --transport RxId")
+        if t is TauLxId and not error.scalar_rotation_gain:
+            return ("tau_L x id is not compatible with a matrix Kp_rot: (A6) on the rotation "
+                    "requires Kp_rot = kp I (Section 6); use --transport RxId with a matrix "
+                    "rotation gain")
+        return None
+    if isinstance(error, LogError):
+        if t is TauR:
+            return None
+        if t is TauLxId:
+            if error.block_scalar:
+                return None
+            return ("tau_L x id is compatible with the log error function only for "
+                    "K = diag(k_lin I, k_ang I) ((A6) on the position block); pass two gains "
+                    "'k_lin,k_ang' or use --transport R")
+        if t is TauL:
+            return ("tau_L is not compatible with the log error function: (A6) requires "
+                    "ad_x^T K x = 0 (x = log(r^-1 q)), which fails unless the translation "
+                    "error is parallel to the rotation axis; use --transport R")
+        return (f"{transport.name} is not compatible with the log error function: (A6) fails "
+                "(the rotation block of grad phi is not along the rotation axis when there is a "
+                "position error); use --transport R or LxId")
+    raise GainError("error must be a TraceError or a LogError from manitrack.geometry.se3")
+
+
+def check_conditions(error: ErrorFunction, transport: _SE3Transport, q: np.ndarray,
+                     r: np.ndarray) -> dict[str, float]:
+    """Residuals of (A5), (A6) and (A5.A6) at (q, r), all 0 when the condition holds.
+
+    A5 = |A^T A - I|, A6 = |A grad phi(r, q) + grad phi(q, r)|,
+    A5.A6 = |A^T grad phi(q, r) + grad phi(r, q)| (the identity Lemma 1 uses).
+    """
+    A = transport.matrix(q, r)
+    g, g2 = error.gradient(q, r), error.gradient(r, q)
+    return {"A5": float(np.linalg.norm(A.T @ A - np.eye(6))),
+            "A6": float(np.linalg.norm(A @ g2 + g)),
+            "A5.A6": float(np.linalg.norm(A.T @ g + g2))}

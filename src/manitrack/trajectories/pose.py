@@ -1,0 +1,111 @@
+r"""Smooth pose references r(t) in SE(3) with analytic body twist and its derivative.
+
+r(t) = (R_r(t), p_r(t)): the rotation is an :class:`~manitrack.trajectories.attitude.
+AttitudeReference` (a product of exponentials), the position a Lissajous curve in the world frame,
+
+    p_r(t) = c + a * sin(w t + phi)      (per axis) [m].
+
+The body twist xi_r = (v_r, w_r) (linear then angular, as ``pin.Motion``) and its derivative are
+closed-form (no finite differences): with p_dot and p_ddot the curve's derivatives,
+
+    v_r = R_r^T p_dot,    v_r_dot = R_r^T p_ddot - w_r x v_r,
+
+and w_r, w_r_dot from the attitude reference. ``r_ddot`` is d/dt of the body-twist coordinates,
+which is what the feedforward of Theorem 4.1 needs (controllers/pose.py): M^-1 f_FF is the
+covariant derivative of tau r_dot along q, so the connection of the natural metric on r cancels
+out and only the plain derivative of the coordinates enters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from manitrack.errors import TrajectoryError
+from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
+
+__all__ = ["PoseReference", "PoseSample", "pose_reference"]
+
+
+class PoseSample(NamedTuple):
+    """r (4x4 or (n, 4, 4)), r_dot = xi_r [m/s, rad/s], r_ddot = d/dt xi_r (body coordinates);
+    a leading time axis when sampled on a grid."""
+
+    r: np.ndarray
+    r_dot: np.ndarray
+    r_ddot: np.ndarray
+
+
+def _ro(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class PoseReference:
+    """The attitude reference and a Lissajous position curve (module docstring)."""
+
+    attitude: AttitudeReference
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
+    amplitude: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
+    frequency: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad/s]
+    phase: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.attitude, AttitudeReference):
+            raise TrajectoryError("attitude must be an AttitudeReference "
+                                  "(manitrack.trajectories.attitude.attitude_reference)")
+        for name in ("center", "amplitude", "frequency", "phase"):
+            v = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (3,))
+            if not np.all(np.isfinite(v)):
+                raise TrajectoryError(f"{name} must be 3 finite numbers, got {v}")
+            object.__setattr__(self, name, _ro(v))
+
+    def position(self, t: np.ndarray):
+        """p_r, p_dot, p_ddot on a grid (n, 3) [m, m/s, m/s^2]."""
+        t = np.asarray(t, dtype=float)[:, None]
+        ph = self.frequency * t + self.phase
+        s, c = np.sin(ph), np.cos(ph)
+        return (self.center + self.amplitude * s, self.amplitude * self.frequency * c,
+                -self.amplitude * self.frequency**2 * s)
+
+    def sample(self, t) -> PoseSample:
+        """r(t), xi_r(t), xi_r_dot(t) at a time or on a grid of times [s]."""
+        scalar = np.ndim(t) == 0
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        if not np.all(np.isfinite(tt)):
+            raise TrajectoryError("sample times must be finite")
+        att = self.attitude.sample_grid(tt)
+        R, w, wd = att["r"], att["omega_r"], att["omega_r_dot"]
+        p, pd, pdd = self.position(tt)
+        n = len(tt)
+        T = np.zeros((n, 4, 4))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = p
+        T[:, 3, 3] = 1.0
+        v = np.einsum("nji,nj->ni", R, pd)
+        vd = np.einsum("nji,nj->ni", R, pdd) - np.cross(w, v)
+        xi = np.concatenate([v, w], axis=1)
+        xid = np.concatenate([vd, wd], axis=1)
+        if scalar:
+            return PoseSample(T[0], xi[0], xid[0])
+        return PoseSample(T, xi, xid)
+
+
+def pose_reference(name: str, speed: float = 1.0) -> PoseReference:
+    """Named references: 'rest' (constant pose), 'spin' (a constant-rate spin about a tilted axis
+    on a circle of radius 0.3 m in the horizontal plane), 'tumble' (the attitude tumble on a
+    Lissajous curve of amplitude 0.2 to 0.4 m). ``speed`` scales every frequency and rate."""
+    att = attitude_reference(name, speed)  # validates name and speed
+    if name == "rest":
+        return PoseReference(att)
+    if name == "spin":
+        w = 0.5 * speed
+        return PoseReference(att, amplitude=[0.3, 0.3, 0.0], frequency=[w, w, 0.0],
+                             phase=[np.pi / 2, 0.0, 0.0])
+    return PoseReference(att, center=[0.0, 0.0, 0.5], amplitude=[0.4, 0.3, 0.2],
+                         frequency=[0.6 * speed, 0.9 * speed, 1.3 * speed],
+                         phase=[0.0, 0.8, 1.7])
