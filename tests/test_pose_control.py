@@ -1,0 +1,278 @@
+"""Theorem 4.1 on SE(3): the inertia connection, the plants, Lemma 1, Remark 10, Appendix B."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.integrate import solve_ivp
+
+from manitrack.controllers.pose import PoseController, spatial_connection
+from manitrack.errors import ConfigurationError, GainError
+from manitrack.geometry import se3, so3
+from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
+from manitrack.trajectories.pose import pose_reference
+
+J = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])  # [kg m^2] about the com
+INERTIA = spatial_inertia(3.0, J, com=[0.05, -0.02, 0.1])  # [kg], offset com [m]
+M6 = INERTIA.matrix()
+REF = pose_reference("tumble")
+KD = [6.0, 3.0]  # [N s/m, N m s/rad]
+
+
+def _compatible_pairs():
+    errs = [se3.TraceError(2.0, 4.0), se3.TraceError(np.diag([1.5, 2.0, 2.5]), 4.0),
+            se3.TraceError(2.0, np.diag([3.0, 4.0, 5.0])), se3.LogError([4.0, 4.0])]
+    out = []
+    for e in errs:
+        for T in se3.TRANSPORTS.values():
+            t = T()
+            if se3.compatibility(e, t) is None:
+                out.append(pytest.param(e, t, id=f"{e.describe()}-{t.name}"))
+    return out
+
+
+def _grid(duration, dt):
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    return t, REF.sample(t)
+
+
+def _loop(ctrl, plant, ref, q0, v0):
+    """Zero-order-hold loop on the reference grid (the plant step is the grid step)."""
+    kernel = ctrl.bind(ref.r, ref.r_dot, ref.r_ddot)
+    n = len(ref.r)
+    Q, V, F = np.empty((n, 4, 4)), np.empty((n, 6)), np.empty((n, 6))
+    st = plant.reset(q0, v0)
+    for i in range(n):
+        Q[i], V[i] = st.q, st.v
+        F[i] = kernel(i, st.q, st.v)
+        st = plant.step(F[i])
+    return Q, V, F
+
+
+def _start(ref, rot_deg=120.0, pos_m=0.5, seed=0):
+    rng = np.random.default_rng(seed)
+    a, d = rng.normal(size=3), rng.normal(size=3)
+    e0 = se3.pose(so3.exp(np.radians(rot_deg) * a / np.linalg.norm(a)),
+                  pos_m * d / np.linalg.norm(d))
+    return ref.r[0] @ e0
+
+
+# ------------------------------------------------------------------ the connection
+
+
+def test_connection_reproduces_euler_newton_and_pinocchio_rnea():
+    model = pin.Model()
+    jid = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "free")
+    model.appendBodyToJoint(jid, INERTIA, pin.SE3.Identity())
+    model.gravity = pin.Motion.Zero()  # the plants have gravity off
+    data = model.createData()
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        xi, f = rng.normal(size=6), rng.normal(size=6)
+        # xi_dot + nabla_xi xi = I^-1 f
+        acc = np.linalg.solve(M6, f) - spatial_connection(M6, xi, xi)
+        # Pinocchio's free-flyer velocity is the body twist, linear first: RNEA gives f back
+        tau = pin.rnea(model, data, pin.neutral(model), xi, acc)
+        assert np.allclose(tau, f, atol=1e-12)
+        assert np.allclose(M6 @ acc + INERTIA.vxiv(pin.Motion(xi)).vector, f, atol=1e-12)
+
+
+def test_connection_is_torsion_free_and_metric():
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        a, b, c = rng.normal(size=(3, 6))
+        assert np.allclose(spatial_connection(M6, a, b) - spatial_connection(M6, b, a),
+                           se3.ad(a) @ b, atol=1e-12)
+        # left-invariant fields have constant <<b, c>>_I, so the derivative along a vanishes
+        lhs = spatial_connection(M6, a, b) @ M6 @ c + b @ M6 @ spatial_connection(M6, a, c)
+        assert abs(lhs) < 1e-12
+
+
+def test_kernel_matches_the_sample_form():
+    rng = np.random.default_rng(3)
+    t, ref = _grid(1.0, 0.1)
+    for e, tr in [p.values for p in _compatible_pairs()]:
+        c = PoseController(e, tr, KD, INERTIA)
+        k = c.bind(ref.r, ref.r_dot, ref.r_ddot)
+        for i in (0, 4, 9):
+            q = ref.r[i] @ se3.exp(rng.normal(size=6))
+            xi = rng.normal(size=6)
+            assert np.allclose(k(i, q, xi),
+                               c.wrench(q, xi, ref.r[i], ref.r_dot[i], ref.r_ddot[i]),
+                               atol=1e-10)
+
+
+# ------------------------------------------------------------------ the plants
+
+
+@pytest.mark.parametrize("com", [(0.0, 0.0, 0.0), (0.05, -0.02, 0.1)])
+def test_numpy_and_mujoco_free_bodies_agree(com):
+    I6 = spatial_inertia(3.0, J, com)
+    q0 = se3.exp([0.1, 0.2, 0.3, 0.5, -0.4, 0.3])
+    v0 = np.array([0.3, -0.2, 0.1, 1.0, -0.5, 0.8])
+    rng = np.random.default_rng(4)
+    a, b = NumpyFreeBody(I6, 1e-3), MujocoFreeBody(I6, 1e-3)
+    sa, sb = a.reset(q0, v0), b.reset(q0, v0)
+    assert np.allclose(sa.q, sb.q, atol=1e-15) and np.allclose(sa.v, sb.v, atol=1e-14)
+    for k in range(1500):
+        f = np.sin(0.01 * k + np.arange(6)) + 0.1 * rng.normal(size=6)
+        sa, sb = a.step(f), b.step(f)
+    # both are 4th-order RK with the force held in the world frame over a step: they differ by
+    # integration error, ~1e-12 at 1 ms over 1.5 s (a body-frame hold would differ by O(dt))
+    assert np.abs(sa.q - sb.q).max() < 1e-9
+    assert np.abs(sa.v - sb.v).max() < 1e-9
+    assert sa.t == pytest.approx(sb.t)
+
+
+def test_numpy_free_body_conserves_energy_and_momentum():
+    p = NumpyFreeBody(INERTIA, 1e-3)
+    q0 = se3.exp([0.1, 0.2, 0.3, 0.5, -0.4, 0.3])
+    v0 = np.array([0.3, -0.2, 0.1, 1.0, -0.5, 0.8])
+    st = p.reset(q0, v0)
+    E0 = 0.5 * v0 @ M6 @ v0
+    # spatial momentum in the world frame: Ad*_{q^-1} I xi is conserved without wrench
+    h0 = pin.SE3(q0).dualAction @ (M6 @ v0)
+    for _ in range(2000):
+        st = p.step(np.zeros(6))
+    assert 0.5 * st.v @ M6 @ st.v == pytest.approx(E0, rel=1e-12)
+    assert np.allclose(pin.SE3(st.q).dualAction @ (M6 @ st.v), h0, atol=1e-10)
+    assert np.allclose(st.q[:3, :3].T @ st.q[:3, :3], np.eye(3), atol=1e-13)
+
+
+def test_plants_refuse_bad_input():
+    p = NumpyFreeBody(INERTIA, 1e-3)
+    with pytest.raises(ConfigurationError, match="4x4"):
+        p.reset(np.eye(3))
+    with pytest.raises(ConfigurationError, match="6-vector"):
+        p.reset(np.eye(4), np.zeros(3))
+    p.reset(np.eye(4))
+    with pytest.raises(ConfigurationError, match="not finite"):
+        p.step(np.array([np.nan, 0, 0, 0, 0, 0]))
+    with pytest.raises(ConfigurationError, match="triangle"):
+        spatial_inertia(1.0, [1.0, 1.0, 3.0])
+    with pytest.raises(ConfigurationError, match="mass"):
+        spatial_inertia(0.0, J)
+
+
+# ------------------------------------------------------------------ Lemma 1, Remark 10, App. B
+
+
+@pytest.mark.parametrize("err,tr", _compatible_pairs())
+def test_lemma1_along_arbitrary_curves(err, tr):
+    """d/dt phi(q(t), r(t)) = <<grad phi, xi - A xi_r>> for q(t) = q0 exp(t a + t^2 b)."""
+    rng = np.random.default_rng(5)
+    q0 = REF.sample(0.0).r @ se3.exp(rng.normal(size=6))
+    a, b = rng.normal(size=6), rng.normal(size=6)
+    ctrl = PoseController(err, tr, KD, INERTIA)
+    h = 1e-6
+    for t in (0.2, 1.1, 2.7):
+        q = lambda s: q0 @ se3.exp(s * a + s * s * b)  # noqa: E731
+        s = REF.sample(t)
+        qi = se3.inverse(q(t))
+        xi = (se3.log(qi @ q(t + h)) - se3.log(qi @ q(t - h))) / (2 * h)
+        rp, rm = REF.sample(t + h).r, REF.sample(t - h).r
+        lhs = (err.value(q(t + h), rp) - err.value(q(t - h), rm)) / (2 * h)
+        rhs = err.gradient(q(t), s.r) @ ctrl.velocity_error(q(t), xi, s.r, s.r_dot)
+        # central differences, h = 1e-6, values of order 10: 1e-6 absolute
+        assert lhs == pytest.approx(rhs, abs=1e-6 * (1 + abs(rhs)))
+
+
+def test_lemma1_fails_for_a_refused_pair():
+    """The identity is what compatibility buys: trace + tau_L breaks it (so it is refused)."""
+    err, tr = se3.TraceError(2.0, 4.0), se3.TauL()
+    rng = np.random.default_rng(6)
+    r, xi_r = REF.sample(0.4).r, REF.sample(0.4).r_dot
+    q = r @ se3.exp(rng.normal(size=6))
+    # d/dt phi with q frozen and r moving, against -<<grad, A xi_r>>
+    h = 1e-6
+    lhs = (err.value(q, REF.sample(0.4 + h).r) - err.value(q, REF.sample(0.4 - h).r)) / (2 * h)
+    rhs = -err.gradient(q, r) @ (tr.matrix(q, r) @ xi_r)
+    assert abs(lhs - rhs) > 1e-2
+    with pytest.raises(GainError, match="tau_L is not compatible.*--transport"):
+        PoseController(err, tr, KD, INERTIA)
+
+
+def _continuous_closed_loop(ctrl, q0, xi0, T):
+    """The closed loop with the law inside the ODE (no zero-order hold): max rotation [rad] and
+    position [m] errors over [0, T]."""
+    def f(t, y):
+        q, xi = y[:16].reshape(4, 4), y[16:]
+        s = REF.sample(t)
+        w = ctrl.wrench(q, xi, s.r, s.r_dot, s.r_ddot)
+        hat = np.zeros((4, 4))
+        hat[:3, :3], hat[:3, 3] = so3.hat(xi[3:]), xi[:3]
+        return np.concatenate([(q @ hat).ravel(),
+                               np.linalg.solve(M6, w + se3.ad(xi).T @ (M6 @ xi))])
+
+    ts = np.linspace(0, T, 21)
+    sol = solve_ivp(f, [0, T], np.concatenate([q0.ravel(), xi0]), t_eval=ts, rtol=1e-10,
+                    atol=1e-10)
+    Q = sol.y[:16].T.reshape(-1, 4, 4)
+    R = REF.sample(ts).r
+    return (max(se3.rotation_error(q, r) for q, r in zip(Q, R, strict=True)),
+            max(se3.position_error(q, r) for q, r in zip(Q, R, strict=True)))
+
+
+@pytest.mark.parametrize("err,tr", _compatible_pairs())
+def test_exact_tracking_from_zero_error(err, tr):
+    """Remark 10: from q(0) = r(0), xi(0) = xi_r(0) the feedforward alone keeps zero error."""
+    s0 = REF.sample(0.0)
+    rot, pos = _continuous_closed_loop(PoseController(err, tr, KD, INERTIA), s0.r, s0.r_dot,
+                                       2.0)
+    # rtol 1e-10 integration: a wrong term anywhere in f_FF gives errors of order 1e-2 or more
+    assert rot < 1e-7 and pos < 1e-7
+    rot0, pos0 = _continuous_closed_loop(
+        PoseController(err, tr, KD, INERTIA, feedforward=False), s0.r, s0.r_dot, 2.0)
+    assert max(rot0, pos0) > 1e-2  # without the feedforward the same start drifts visibly
+
+
+@pytest.mark.parametrize("err,tr", _compatible_pairs())
+def test_W_total_decreases_as_appendix_B_says(err, tr):
+    """dW_total/dt = -edot^T Kd edot along the closed loop (Appendix B)."""
+    dt = 1e-3
+    t, ref = _grid(2.0, dt)
+    ctrl = PoseController(err, tr, KD, INERTIA)
+    q0 = _start(ref, 60.0, 0.3)
+    Q, V, F = _loop(ctrl, NumpyFreeBody(INERTIA, dt), ref, q0, ref.r_dot[0])
+    W = np.array([ctrl.lyapunov(q, v, r, x) for q, v, r, x in
+                  zip(Q, V, ref.r, ref.r_dot, strict=True)])
+    P = np.array([(lambda e: e @ ctrl.Kd @ e)(ctrl.velocity_error(q, v, r, x))
+                  for q, v, r, x in zip(Q, V, ref.r, ref.r_dot, strict=True)])
+    assert np.all(np.diff(W) < 1e-9)  # non-increasing up to the step's rounding
+    dW = (W[2:] - W[:-2]) / (2 * dt)
+    # central differences of W on a 1 ms grid with a zero-order-hold wrench: the ZOH makes the
+    # applied law lag by up to one step, an O(dt) relative error; 2% of the dissipation + 1e-6
+    assert np.allclose(dW, -P[1:-1], atol=1e-6 + 0.02 * np.abs(P).max())
+    assert W[-1] < 0.5 * W[0]
+
+
+@pytest.mark.parametrize("err,tr", _compatible_pairs())
+def test_converges_from_120_deg_and_half_a_metre(err, tr):
+    dt = 5e-3
+    t, ref = _grid(10.0, dt)
+    # twice the stiffness of _compatible_pairs (8 N/m, 8 N m/rad linearised) and Kd = (10, 5):
+    # every mode decays at 1.25/s or faster, 0.5 m e^-12.5 is far below 1e-3
+    err = type(err)(**{k: 2 * np.asarray(v) for k, v in vars(err).items()})
+    ctrl = PoseController(err, tr, [10.0, 5.0], INERTIA)
+    Q, V, F = _loop(ctrl, NumpyFreeBody(INERTIA, dt), ref, _start(ref), ref.r_dot[0])
+    assert se3.rotation_error(Q[-1], ref.r[-1]) < 1e-3
+    assert se3.position_error(Q[-1], ref.r[-1]) < 1e-3
+
+
+def test_controller_refuses_bad_input():
+    with pytest.raises(GainError, match="positive definite.*A4"):
+        PoseController(se3.TraceError(2.0, 4.0), se3.TauRxId(), [1.0, -1.0], INERTIA)
+    with pytest.raises(GainError, match="matrix Kp_rot.*RxId"):
+        PoseController(se3.TraceError(np.diag([1.0, 2.0, 3.0]), 4.0), se3.TauLxId(), KD,
+                       INERTIA)
+    with pytest.raises(GainError, match="scalar position gain"):
+        PoseController(se3.TraceError(2.0, np.diag([1.0, 2.0, 3.0])), se3.TauR(), KD, INERTIA)
+    with pytest.raises(GainError, match="--transport R"):
+        PoseController(se3.LogError(np.diag([1.0, 2.0, 3.0, 4.0, 4.0, 4.0])), se3.TauLxId(),
+                       KD, INERTIA)
+    with pytest.raises(ConfigurationError, match="pin.Inertia"):
+        PoseController(se3.TraceError(2.0, 4.0), se3.TauRxId(), KD, M6)
+    c = PoseController(se3.LogError(4.0), se3.TauR(), KD, INERTIA)
+    with pytest.raises(ConfigurationError, match="outside the domain"):
+        c.check_initial(se3.exp([0, 0, 0, np.pi, 0, 0]), np.zeros(6), np.eye(4), np.zeros(6))
+    with pytest.raises(ConfigurationError, match="shapes"):
+        c.bind(np.zeros((3, 3, 3)), np.zeros((3, 6)), np.zeros((3, 6)))
