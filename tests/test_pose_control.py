@@ -9,6 +9,7 @@ from manitrack.controllers.pose import PoseController, spatial_connection
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry import se3, so3
 from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
+from manitrack.simulate import simulate
 from manitrack.trajectories.pose import pose_reference
 
 J = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])  # [kg m^2] about the com
@@ -35,17 +36,9 @@ def _grid(duration, dt):
     return t, REF.sample(t)
 
 
-def _loop(ctrl, plant, ref, q0, v0):
-    """Zero-order-hold loop on the reference grid (the plant step is the grid step)."""
-    kernel = ctrl.bind(ref.r, ref.r_dot, ref.r_ddot)
-    n = len(ref.r)
-    Q, V, F = np.empty((n, 4, 4)), np.empty((n, 6)), np.empty((n, 6))
-    st = plant.reset(q0, v0)
-    for i in range(n):
-        Q[i], V[i] = st.q, st.v
-        F[i] = kernel(i, st.q, st.v)
-        st = plant.step(F[i])
-    return Q, V, F
+def _run(ctrl, plant, duration, q0=None, v0=None):
+    """The one runner, control period = plant step."""
+    return simulate(plant, ctrl, REF, duration=duration, dt_control=plant.dt, q0=q0, v0=v0)
 
 
 def _start(ref, rot_deg=120.0, pos_m=0.5, seed=0):
@@ -229,15 +222,20 @@ def test_exact_tracking_from_zero_error(err, tr):
 def test_W_total_decreases_as_appendix_B_says(err, tr):
     """dW_total/dt = -edot^T Kd edot along the closed loop (Appendix B)."""
     dt = 1e-3
-    t, ref = _grid(2.0, dt)
     ctrl = PoseController(err, tr, KD, INERTIA)
+    _, ref = _grid(0.0, dt)
     q0 = _start(ref, 60.0, 0.3)
-    Q, V, F = _loop(ctrl, NumpyFreeBody(INERTIA, dt), ref, q0, ref.r_dot[0])
-    W = np.array([ctrl.lyapunov(q, v, r, x) for q, v, r, x in
-                  zip(Q, V, ref.r, ref.r_dot, strict=True)])
-    P = np.array([(lambda e: e @ ctrl.Kd @ e)(ctrl.velocity_error(q, v, r, x))
-                  for q, v, r, x in zip(Q, V, ref.r, ref.r_dot, strict=True)])
-    assert np.all(np.diff(W) < 1e-9)  # non-increasing up to the step's rounding
+    v0 = tr.apply(q0, ref.r[0], ref.r_dot[0]) + [0.2, -0.1, 0.1, 0.3, 0.2, -0.2]  # edot(0) != 0
+    ro = _run(ctrl, NumpyFreeBody(INERTIA, dt), 2.0, q0=q0, v0=v0)
+    assert not ro.diverged
+    W = ro.W_total
+    # the runner's vectorised W_total is the controller's, sample by sample
+    for i in (0, 700, 2000):
+        assert W[i] == pytest.approx(ctrl.lyapunov(ro.q[i], ro.v[i], ro.r[i], ro.r_dot[i]),
+                                     rel=1e-10)
+    P = np.einsum("ni,ij,nj->n", ro.edot, ctrl.Kd, ro.edot)
+    # non-increasing, up to the zero-order hold's O(dt^2) per step where edot passes through 0
+    assert np.all(np.diff(W) < 1e-8)
     dW = (W[2:] - W[:-2]) / (2 * dt)
     # central differences of W on a 1 ms grid with a zero-order-hold wrench: the ZOH makes the
     # applied law lag by up to one step, an O(dt) relative error; 2% of the dissipation + 1e-6
@@ -248,14 +246,17 @@ def test_W_total_decreases_as_appendix_B_says(err, tr):
 @pytest.mark.parametrize("err,tr", _compatible_pairs())
 def test_converges_from_120_deg_and_half_a_metre(err, tr):
     dt = 5e-3
-    t, ref = _grid(10.0, dt)
+    _, ref = _grid(0.0, dt)
     # twice the stiffness of _compatible_pairs (8 N/m, 8 N m/rad linearised) and Kd = (10, 5):
     # every mode decays at 1.25/s or faster, 0.5 m e^-12.5 is far below 1e-3
     err = type(err)(**{k: 2 * np.asarray(v) for k, v in vars(err).items()})
     ctrl = PoseController(err, tr, [10.0, 5.0], INERTIA)
-    Q, V, F = _loop(ctrl, NumpyFreeBody(INERTIA, dt), ref, _start(ref), ref.r_dot[0])
-    assert se3.rotation_error(Q[-1], ref.r[-1]) < 1e-3
-    assert se3.position_error(Q[-1], ref.r[-1]) < 1e-3
+    ro = _run(ctrl, NumpyFreeBody(INERTIA, dt), 10.0, q0=_start(ref))
+    sp = se3.SE3()
+    assert sp.rotation_error_batch(ro.r[-1:], ro.q[-1:])[0] < 1e-3
+    assert sp.position_error_batch(ro.r[-1:], ro.q[-1:])[0] < 1e-3
+    assert ro.meta["initial_rotation_error_deg"] == pytest.approx(120.0)
+    assert ro.meta["initial_position_error_m"] == pytest.approx(0.5)
 
 
 def test_controller_refuses_bad_input():

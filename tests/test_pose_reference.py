@@ -1,4 +1,4 @@
-"""SE(3) references: analytic body twist and its derivative, the vectorised attitude part."""
+"""SE(3) references: analytic body twist and its derivative, on a grid and one at a time."""
 
 import numpy as np
 import pytest
@@ -17,9 +17,9 @@ def test_grid_matches_the_attitude_reference_and_single_samples(name):
     att = attitude_reference(name, speed=1.3)
     for i, ti in enumerate(t):
         a = att.sample(float(ti))
-        assert np.allclose(g.r[i, :3, :3], a.R, atol=1e-13)
-        assert np.allclose(g.r_dot[i, 3:], a.omega, atol=1e-13)
-        assert np.allclose(g.r_ddot[i, 3:], a.omega_dot, atol=1e-13)
+        assert np.allclose(g.r[i, :3, :3], a.r, atol=1e-13)
+        assert np.allclose(g.r_dot[i, 3:], a.r_dot, atol=1e-13)
+        assert np.allclose(g.r_ddot[i, 3:], a.r_ddot, atol=1e-13)
         s = ref.sample(float(ti))
         assert np.allclose(s.r, g.r[i]) and np.allclose(s.r_dot, g.r_dot[i])
         se3.check_pose(g.r[i])

@@ -352,7 +352,10 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     space = space_of(controller)
     e = space.difference_batch(r, Q)
     edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
-    phi = controller.error_function.values(e)
+    ef = controller.error_function
+    # an error function that is not a function of e alone (SE(3)'s trace error with a matrix
+    # position gain weighs the world-frame position error) evaluates itself on (q, r)
+    phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
     G = np.asarray(controller.metric_batch(Q))
     kinetic = (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2
                else np.einsum("ni,nij,nj->n", edot, G, edot))

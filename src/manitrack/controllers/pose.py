@@ -49,6 +49,7 @@ from manitrack.controllers.attitude import Certificate
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.se3 import (
+    SE3,
     LogError,
     TraceError,
     _check_pd6,
@@ -56,6 +57,7 @@ from manitrack.geometry.se3 import (
     check_pose,
     compatibility,
     inverse,
+    position_error,
     rotation_error,
 )
 
@@ -79,6 +81,8 @@ def _inertia_matrix(inertia) -> np.ndarray:
 class PoseController:
     """f = f_PD + f_FF on SE(3) for an error function and a compatible transport map."""
 
+    space = SE3()
+
     def __init__(
         self,
         error: ErrorFunction,
@@ -100,7 +104,7 @@ class PoseController:
             self.Kd = _check_pd6(Kd, "Kd")
         except GainError as exc:
             raise GainError(f"{exc} (the dissipation (A4) needs every eigenvalue > 0)") from None
-        self.error = error
+        self.error_function = error
         self.transport = transport
         self.inertia = inertia
         self._I = _inertia_matrix(inertia)
@@ -109,10 +113,10 @@ class PoseController:
 
     @property
     def name(self) -> str:
-        return f"{self.error.name}+{self.transport.name.replace(' ', '')}"
+        return f"{self.error_function.name}+{self.transport.name}"
 
     def describe(self) -> dict:
-        return {"error_function": self.error.describe(), "transport": self.transport.name,
+        return {"error_function": self.error_function.describe(), "transport": self.transport.name,
                 "Kd": np.asarray(self.Kd).tolist(), "inertia": self._I.tolist(),
                 "feedforward": self.feedforward}
 
@@ -129,7 +133,7 @@ class PoseController:
 
     def wrench(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
         """Body wrench f_PD + f_FF [N, N m] (Theorem 4.1)."""
-        f = -self.error.gradient(q, r) - self.Kd @ self.velocity_error(q, xi, r, xi_r)
+        f = -self.error_function.gradient(q, r) - self.Kd @ self.velocity_error(q, xi, r, xi_r)
         if self.feedforward:
             f = f + self.feedforward_wrench(q, xi, r, xi_r, xi_r_dot)
         return f
@@ -137,7 +141,7 @@ class PoseController:
     def lyapunov(self, q, xi, r, xi_r) -> float:
         """W_total = phi(q, r) + 1/2 edot^T I edot (Appendix B) [J]."""
         edot = self.velocity_error(q, xi, r, xi_r)
-        return float(self.error.value(q, r) + 0.5 * edot @ self._I @ edot)
+        return float(self.error_function.value(q, r) + 0.5 * edot @ self._I @ edot)
 
     def check_initial(self, q0, xi0, r0, xi_r0) -> Certificate:
         """Refuse initial poses outside the error function's domain (ConfigurationError);
@@ -147,8 +151,8 @@ class PoseController:
         if x0.shape != (6,) or not np.all(np.isfinite(x0)):
             raise ConfigurationError(f"v0 must be a finite body twist (6 numbers, linear then "
                                      f"angular) [m/s, rad/s], got {xi0!r}")
-        self.error.check_initial(q0, r0)
-        return Certificate(self.lyapunov(q0, x0, r0, xi_r0), float(self.error.level_bound),
+        self.error_function.check_initial(q0, r0)
+        return Certificate(self.lyapunov(q0, x0, r0, xi_r0), float(self.error_function.level_bound),
                            rotation_error(q0, r0))
 
     # -------------------------------------------------------------- the runner's contract
@@ -174,7 +178,7 @@ class PoseController:
         r_inv[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
         r_inv[:, 3, 3] = 1.0
         M, Kd = self._I, np.array(self.Kd)
-        grad = self.error.gradient_fast
+        grad = self.error_function.gradient_fast
         transported = self.transport.transported
         Motion = pin.Motion
 
@@ -198,6 +202,16 @@ class PoseController:
 
         return kernel
 
-    def metric(self, q: np.ndarray | None = None) -> np.ndarray:
-        """The mechanical metric in body coordinates, I (6x6, the same at every q)."""
-        return np.array(self._I)
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        """The metric of W_total: the controller's spatial inertia I (left-invariant, the same
+        6x6 in body coordinates at every q; Appendix B)."""
+        return self._I
+
+    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
+        """The runner's pre-flight check: the domain refusal of the log error function (raised
+        before the run) and the convergence certificate, as metadata."""
+        c = self.check_initial(q0, v0, r0, r_dot0)
+        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
+                "theory_guarantees_convergence": c.satisfied,
+                "initial_rotation_error_deg": float(np.degrees(c.theta0_rad)),
+                "initial_position_error_m": position_error(np.asarray(q0), np.asarray(r0))}

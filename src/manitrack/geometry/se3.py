@@ -69,10 +69,11 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, GainError
-from manitrack.geometry.base import ErrorFunction, TransportMap
+from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.so3 import _check_pd, vee
 
 __all__ = [
+    "SE3",
     "TRANSPORTS",
     "LogError",
     "TauL",
@@ -192,6 +193,63 @@ def _describe_gain(K: np.ndarray) -> str:
     return "[" + ",".join(f"{x:.3g}" for x in K.ravel()) + "]"
 
 
+def _exp3_batch(w: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula per row of w (N, 3) -> (N, 3, 3)."""
+    return np.array([pin.exp3(x) for x in w]).reshape(-1, 3, 3)
+
+
+def _V_batch(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """p_e = V(w) v per row: the translation of exp(hat(v, w)) (``pin.exp6``)."""
+    return np.array([pin.exp6(np.r_[b, a]).translation for a, b in zip(w, v, strict=True)]
+                    ).reshape(-1, 3)
+
+
+class SE3(ConfigurationSpace):
+    """SE(3) as the runner sees it: configurations T_world_body (4x4), body twists (v, w).
+
+    e = log(r^-1 q) in body coordinates (linear then angular), integrate(q, dv) = q exp(dv).
+    |e| mixes metres and radians (the natural metric's units); the pose command reports the
+    rotation angle [rad] and the position error [m] separately. ``effort_limit`` [N, N m] per
+    body axis (inf: none) is what saturation clips to.
+    """
+
+    name = "SE(3)"
+    kind = "pose"
+    shape = (4, 4)
+    nv = 6
+    dof_names = ("x", "y", "z", "rx", "ry", "rz")
+
+    def __init__(self, effort_limit: float | np.ndarray = np.inf):
+        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (6,)).copy()
+
+    def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
+        r, q = np.asarray(r, dtype=float), np.asarray(q, dtype=float)
+        ri = np.zeros_like(r)
+        RT = np.swapaxes(r[:, :3, :3], 1, 2)
+        ri[:, :3, :3] = RT
+        ri[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
+        ri[:, 3, 3] = 1.0
+        E = ri @ q
+        return np.array([pin.log6(x).vector for x in E]).reshape(-1, 6)
+
+    def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        return q @ exp(dv)
+
+    def check_configuration(self, q: np.ndarray, name: str = "q") -> np.ndarray:
+        return check_pose(q, name)
+
+    def rotation_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Rotation angle of R_r^T R per row [rad]."""
+        from manitrack.geometry.so3 import angle
+
+        Re = np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3])
+        return np.array([angle(x) for x in Re])
+
+    def position_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """|p - p_r| per row [m]."""
+        return np.linalg.norm(q[:, :3, 3] - r[:, :3, 3], axis=1)
+
+
 # ---------------------------------------------------------------- error functions
 
 
@@ -259,6 +317,28 @@ class TraceError(ErrorFunction):
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Every initial pose is inside the domain of the trace function."""
+
+    def values(self, e: np.ndarray) -> np.ndarray:
+        """phi for a batch of e = log(r^-1 q) (N, 6) (:meth:`SE3.difference_batch`).
+
+        With a scalar Kp_pos, |p - p_r| = |p_e| and phi is a function of e. A matrix Kp_pos
+        weighs the world-frame position error, which e alone does not give: use
+        :meth:`values_at` (the runner does).
+        """
+        if not self.left_invariant:
+            raise GainError("with a matrix Kp_pos the trace error is not a function of "
+                            "log(r^-1 q): evaluate it with values_at(q, r)")
+        Re = _exp3_batch(e[:, 3:])
+        pe = _V_batch(e[:, 3:], e[:, :3])
+        rot = np.einsum("ij,nji->n", self.Kp_rot, np.eye(3) - Re)
+        return rot + 0.5 * self.Kp_pos[0, 0] * np.einsum("ni,ni->n", pe, pe)
+
+    def values_at(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """phi(q_k, r_k) for batches of poses (N, 4, 4), vectorised."""
+        Re = np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3])
+        dp = q[:, :3, 3] - r[:, :3, 3]
+        rot = np.einsum("ij,nji->n", self.Kp_rot, np.eye(3) - Re)
+        return rot + 0.5 * np.einsum("ni,ij,nj->n", dp, self.Kp_pos, dp)
 
     def linear_stiffness(self, r: np.ndarray) -> np.ndarray:
         """The Hessian of phi at q = r in body coordinates [6x6]:
@@ -329,6 +409,14 @@ class LogError(ErrorFunction):
         M = pin.SE3(E)
         return pin.Jlog6(M).T @ (self.K @ pin.log6(M).vector)
 
+    def values(self, e: np.ndarray) -> np.ndarray:
+        """1/2 e^T K e for a batch of e = log(r^-1 q) (N, 6)."""
+        return 0.5 * np.einsum("ni,ij,nj->n", e, self.K, e)
+
+    def values_at(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """phi(q_k, r_k) for batches of poses (N, 4, 4)."""
+        return self.values(SE3().difference_batch(r, q))
+
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Raise ConfigurationError if the rotation error is at or beyond pi (log not smooth)."""
         th = rotation_error(q, r)
@@ -367,6 +455,11 @@ class _SE3Transport(TransportMap):
 
     def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
         return self.matrix(q, r) @ np.asarray(xi_at_r, dtype=float)
+
+    def velocity_error_batch(self, q, qdot, r, r_dot) -> np.ndarray:
+        """edot = xi - A(q, r) xi_r for every row."""
+        return np.array([v - self.matrix(a, b) @ c
+                         for a, v, b, c in zip(q, qdot, r, r_dot, strict=True)]).reshape(-1, 6)
 
     def transported(self, E, xi_r, xi_r_dot, xi):
         r"""(eta, eta_dot): eta = A xi_r and its time derivative along the loop.
@@ -416,7 +509,7 @@ class TauLxId(_SE3Transport):
     R_e^T v_r, w_r_dot). An isometry; compatible with the trace error with a scalar Kp_rot.
     """
 
-    name = "tau_L x id"
+    name = "tau_LxId"
 
     def matrix_e(self, E):
         A = np.eye(6)
@@ -443,7 +536,7 @@ class TauRxId(_SE3Transport):
     compatible with the trace error for any gains.
     """
 
-    name = "tau_R x id"
+    name = "tau_RxId"
 
     def matrix_e(self, E):
         A = np.zeros((6, 6))

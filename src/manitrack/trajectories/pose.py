@@ -78,7 +78,7 @@ class PoseReference:
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         if not np.all(np.isfinite(tt)):
             raise TrajectoryError("sample times must be finite")
-        R, w, wd = _attitude_grid(self.attitude, tt)
+        R, w, wd = self.attitude.sample(tt)
         p, pd, pdd = self.position(tt)
         n = len(tt)
         T = np.zeros((n, 4, 4))
@@ -92,33 +92,6 @@ class PoseReference:
         if scalar:
             return PoseSample(T[0], xi[0], xid[0])
         return PoseSample(T, xi, xid)
-
-
-def _attitude_grid(att: AttitudeReference, t: np.ndarray):
-    """R_r (n, 3, 3), w_r, w_r_dot (n, 3): the closed forms of AttitudeReference.sample
-    (trajectories/attitude.py's docstring) evaluated for the whole grid at once (Rodrigues'
-    formula per factor, exp(alpha hat(a)) = I + sin(alpha) A + (1 - cos(alpha)) A^2 for a unit
-    axis a); checked against ``sample`` in the tests."""
-    n = len(t)
-    ph = att.frequency[None, :] * t[:, None] + att.phase
-    al = att.amplitude * np.sin(ph) + att.rate * t[:, None]
-    ad = att.amplitude * att.frequency * np.cos(ph) + att.rate
-    add = -att.amplitude * att.frequency**2 * np.sin(ph)
-    C = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()  # product of the factors right of i
-    Om = np.zeros((n, 3))  # body velocity of C
-    w = np.zeros((n, 3))
-    wd = np.zeros((n, 3))
-    for i in range(len(att.axes) - 1, -1, -1):
-        a = att.axes[i]
-        u = np.einsum("nji,j->ni", C, a)  # C^T a
-        w += ad[:, i, None] * u
-        wd += add[:, i, None] * u - ad[:, i, None] * np.cross(Om, u)
-        A = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-        E = (np.eye(3) + np.sin(al[:, i])[:, None, None] * A
-             + (1.0 - np.cos(al[:, i]))[:, None, None] * (A @ A))
-        Om = ad[:, i, None] * u + Om
-        C = E @ C
-    return att.R0 @ C, w, wd
 
 
 def pose_reference(name: str, speed: float = 1.0) -> PoseReference:
