@@ -31,6 +31,7 @@ COMMAND_MODULES = (
     "manitrack.commands.replay",
     "manitrack.commands.attitude",
     "manitrack.commands.pointing",
+    "manitrack.commands.pose",
 )
 
 

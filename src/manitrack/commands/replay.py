@@ -105,11 +105,11 @@ def _robot(args, files: list[Path]):
 
 
 def _curved_run(files: list[Path]):
-    """The rollout of an attitude / pointing run, else None (an arm run)."""
+    """The rollout of an attitude / pointing / pose run, else None (an arm run)."""
     from manitrack.rollout import Rollout
 
     ro = Rollout.load(files[0])
-    return ro if ro.meta.get("kind") in ("attitude", "pointing") else None
+    return ro if ro.meta.get("kind") in ("attitude", "pointing", "pose") else None
 
 
 def _html_path(args) -> Path | None:

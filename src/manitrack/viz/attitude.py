@@ -1,7 +1,9 @@
 """meshcat replay of attitude and pointing runs (consumes only a saved :class:`Rollout`).
 
 * attitude: the body (a box) with its frame triad, and the reference triad (grey, longer);
-* pointing: the unit sphere, the pointing vector q (blue rod and ball) and its reference r (red).
+* pointing: the unit sphere, the pointing vector q (blue rod and ball) and its reference r (red);
+* pose: the body (a box with its triad) at q, a grey ghost and triad at the reference r, and the
+  reference's path.
 
 :func:`attitude_html` / :func:`pointing_html` return a self-contained static HTML page with the
 animation (meshcat's ``Animation`` + ``Visualizer.static_html``). :func:`replay` sends the same
@@ -18,7 +20,7 @@ import numpy as np
 from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
 
-__all__ = ["attitude_html", "pointing_html", "replay", "rollout_html"]
+__all__ = ["attitude_html", "pointing_html", "pose_html", "replay", "rollout_html"]
 
 
 def _visualizer(quiet: bool = False):
@@ -87,6 +89,25 @@ def _build(ro: Rollout, kind: str, vis, fps: float):
                 fr["body"].set_transform(_pose(ro.q[i]))
                 fr["body_frame"].set_transform(_pose(ro.q[i]))
                 fr["reference_frame"].set_transform(_pose(ro.r[i]))
+    elif kind == "pose":
+        # the body (a box and its triad) at q, a ghost of it and a grey triad at the reference
+        # r, and the reference's path
+        vis["body"].set_object(g.Box([0.3, 0.2, 0.1]),
+                               g.MeshPhongMaterial(color=0xC8A060, opacity=0.8, transparent=True))
+        vis["body_frame"].set_object(g.triad(0.3))
+        vis["reference_ghost"].set_object(
+            g.Box([0.3, 0.2, 0.1]), g.MeshPhongMaterial(color=0x909090, opacity=0.3,
+                                                        transparent=True))
+        vis["reference_frame"].set_object(_grey_triad(0.45))
+        path = np.asarray(ro.r)[:, :3, 3].T.astype(np.float32)
+        vis["reference_path"].set_object(g.Line(g.PointsGeometry(path),
+                                                g.LineBasicMaterial(color=0x777777)))
+        for f, i in enumerate(idx):
+            with A.at_frame(vis, f) as fr:
+                fr["body"].set_transform(ro.q[i])
+                fr["body_frame"].set_transform(ro.q[i])
+                fr["reference_ghost"].set_transform(ro.r[i])
+                fr["reference_frame"].set_transform(ro.r[i])
     else:
         vis["sphere"].set_object(g.Sphere(1.0), g.MeshPhongMaterial(color=0xDDDDDD, opacity=0.25,
                                                                    transparent=True))
@@ -133,9 +154,14 @@ def pointing_html(ro: Rollout, fps: float = 30.0) -> str:
     return _html(ro, "pointing", fps)
 
 
+def pose_html(ro: Rollout, fps: float = 30.0) -> str:
+    """Self-contained HTML replay of a pose rollout (body, ghost at the reference, its path)."""
+    return _html(ro, "pose", fps)
+
+
 def rollout_html(ro: Rollout, fps: float = 30.0) -> str:
-    """Static HTML replay of an attitude or pointing rollout, chosen by ``meta['kind']``."""
+    """Static HTML replay of an attitude, pointing or pose rollout, chosen by ``meta['kind']``."""
     kind = ro.meta.get("kind")
-    if kind not in ("attitude", "pointing"):
-        raise ResultsError(f"rollout kind {kind!r} is neither 'attitude' nor 'pointing'")
+    if kind not in ("attitude", "pointing", "pose"):
+        raise ResultsError(f"rollout kind {kind!r} is not 'attitude', 'pointing' or 'pose'")
     return _html(ro, str(kind), fps)

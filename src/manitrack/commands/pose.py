@@ -1,0 +1,330 @@
+"""``manitrack pose``: pose tracking of a free rigid body on SE(3) (Theorem 4.1, Sections 5-6).
+
+Examples::
+
+    manitrack pose --error trace --transport RxId --initial-error-deg 170 --kp-rot 3,4,5
+    manitrack pose --error log --transport R --plant mujoco --out results/pose-log --json
+    manitrack pose --compare --json
+
+Error functions (geometry/se3.py): ``trace`` = tr(Kp_rot (I - R_r^T R)) + 1/2 (p - p_r)^T
+Kp_pos (p - p_r) (valid on all of SE(3)); ``log`` = 1/2 x^T K x, x = log(r^-1 q), K =
+diag(Kp_pos, Kp_rot) (rotation error below 180 deg). Transports: ``L`` (edot = xi - xi_r),
+``R`` (edot = xi - Ad_{e^-1} xi_r), ``LxId`` / ``RxId`` (SO(3)'s tau_L / tau_R on the rotation,
+the identity of R^3 on the world-frame position). Pairs that break Lemma 1's compatibility
+condition are refused with the reason and the fix (``--compare`` lists them as refused).
+
+Gains: ``--kp-rot`` / ``--kp-pos`` are the error function's gains (scalar or 'a,b,c' = a
+diagonal). Without them, ``--stiffness k_pos,k_rot`` [N/m, N m/rad] picks for both error
+functions the gains whose linearisation at zero error is phi ~ 1/2 (k_pos |dp|^2 + k_rot
+theta^2), so that a comparison is fair near zero error: trace Kp_rot = k_rot/2, Kp_pos = k_pos;
+log K = diag(k_pos I, k_rot I). Body twists and wrenches are linear then angular, body frame.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from manitrack.commands.curved_common import (
+    add_common_arguments,
+    check_common,
+    format_table,
+    parse_vector,
+    print_summary,
+    replay_saved,
+)
+from manitrack.errors import ConfigurationError, DivergenceError, GainError, ManitrackError
+from manitrack.rollout import Rollout, write_bytes_atomic, write_json_atomic
+
+ERRORS = ("trace", "log")
+TRANSPORT_NAMES = ("L", "R", "LxId", "RxId")
+DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"  # Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2] about the com
+#: the keys of a run's summary that --json and --compare report
+SUMMARY_KEYS = ("rms_error", "final_rotation_error_rad", "final_position_error_m",
+                "exp_rate_per_s", "diverged")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "pose", help="pose tracking of a free rigid body on SE(3) (Theorem 4.1)",
+        description=__doc__, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("--error", choices=ERRORS, default="trace",
+                   help="error function: trace (rotation trace + position quadratic) or log")
+    p.add_argument("--transport", choices=TRANSPORT_NAMES, default=None,
+                   help="tau_L, tau_R, or SO(3)'s tau_L / tau_R with the identity on position "
+                        "(default: RxId for trace, R for log, each compatible with any gains)")
+    p.add_argument("--kp-rot", default=None,
+                   help="rotation gain: Kp_rot of trace / K_ww of log, scalar or 'a,b,c'")
+    p.add_argument("--kp-pos", default=None,
+                   help="position gain [N/m]: Kp_pos of trace / K_vv of log, scalar or 'a,b,c'")
+    p.add_argument("--stiffness", default="8,8",
+                   help="linearised stiffness 'k_pos,k_rot' [N/m, N m/rad] when --kp-* are not "
+                        "given")
+    p.add_argument("--kd", default="10,5",
+                   help="Kd: scalar, 'k_lin,k_ang' [N s/m, N m s/rad] or 6 diagonal entries")
+    p.add_argument("--mass", type=float, default=3.0, help="body mass [kg]")
+    p.add_argument("--inertia", default=DEFAULT_INERTIA,
+                   help="rotational inertia about the centre of mass [kg m^2]: 'Ixx,Iyy,Izz' or "
+                        "'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'")
+    p.add_argument("--com", default="0,0,0", help="centre of mass in the body frame [m]")
+    p.add_argument("--reference", choices=("rest", "spin", "tumble"), default="tumble")
+    p.add_argument("--speed", type=float, default=1.0, help="reference speed scale")
+    p.add_argument("--initial-error-deg", type=float, default=120.0,
+                   help="rotation angle of e(0) = r(0)^-1 q(0) [deg]")
+    p.add_argument("--initial-position-error", type=float, default=0.5,
+                   help="|p(0) - p_r(0)| [m]")
+    p.add_argument("--axis", default=None,
+                   help="rotation axis of e(0) 'x,y,z' (random from --seed if omitted)")
+    p.add_argument("--direction", default=None,
+                   help="direction of the position error 'x,y,z' in the reference's body frame "
+                        "(random from --seed if omitted)")
+    p.add_argument("--initial-twist-error", default="0,0,0,0,0,0",
+                   help="edot(0), body frame, linear then angular [m/s, rad/s]")
+    p.add_argument("--compare", action="store_true",
+                   help="run every error function with every transport on one manoeuvre")
+    add_common_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _inertia(args):
+    from manitrack.plants.free_body import spatial_inertia
+
+    v = parse_vector(args.inertia, (3, 6), "--inertia")
+    if len(v) == 3:
+        J = np.diag(v)
+    else:
+        ixx, iyy, izz, ixy, ixz, iyz = v
+        J = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    return spatial_inertia(args.mass, J, parse_vector(args.com, (3,), "--com"))
+
+
+def _gain3(text: str | None, default: float, name: str) -> np.ndarray:
+    if text is None:
+        return default * np.eye(3)
+    v = parse_vector(text, (1, 3), name)
+    return float(v[0]) * np.eye(3) if len(v) == 1 else np.diag(v)
+
+
+def build_error(name: str, args):
+    """The error function ``name`` with the gains of --kp-rot / --kp-pos or --stiffness."""
+    from manitrack.geometry.se3 import LogError, TraceError
+
+    k = parse_vector(args.stiffness, (2,), "--stiffness")
+    if np.any(k <= 0):
+        raise GainError(f"--stiffness must be two numbers > 0 'k_pos,k_rot' [N/m, N m/rad], "
+                        f"got {args.stiffness!r}")
+    k_pos, k_rot = float(k[0]), float(k[1])
+    if name == "trace":
+        return TraceError(_gain3(args.kp_rot, k_rot / 2.0, "--kp-rot"),
+                          _gain3(args.kp_pos, k_pos, "--kp-pos"))
+    K = np.zeros((6, 6))
+    K[:3, :3] = _gain3(args.kp_pos, k_pos, "--kp-pos")
+    K[3:, 3:] = _gain3(args.kp_rot, k_rot, "--kp-rot")
+    return LogError(K)
+
+
+def _transport(name: str):
+    from manitrack.geometry.se3 import TRANSPORTS
+
+    return TRANSPORTS[name]()
+
+
+def _unit(text, name, rng) -> np.ndarray:
+    v = parse_vector(text, (3,), name)
+    if v is None:
+        v = rng.normal(size=3)
+    if np.linalg.norm(v) < 1e-12:
+        raise ConfigurationError(f"{name} must be non-zero")
+    return v / np.linalg.norm(v)
+
+
+def _setup(args) -> dict:
+    """Everything the runs share, validated before any run starts."""
+    from manitrack.controllers.pose import PoseController
+    from manitrack.geometry.se3 import TauRxId, TraceError, pose
+    from manitrack.geometry.so3 import exp
+    from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody
+    from manitrack.trajectories.pose import pose_reference
+
+    check_common(args)
+    inertia = _inertia(args)
+    Kd = parse_vector(args.kd, (1, 2, 6), "--kd")
+    Kd = float(Kd[0]) if len(Kd) == 1 else Kd
+    PoseController(TraceError(1.0, 1.0), TauRxId(), Kd, inertia)  # validates Kd, inertia
+    ref = pose_reference(args.reference, args.speed)
+    if not (np.isfinite(args.initial_error_deg) and 0 <= args.initial_error_deg <= 180):
+        raise ConfigurationError(f"--initial-error-deg must be in [0, 180], got "
+                                 f"{args.initial_error_deg}")
+    if not (np.isfinite(args.initial_position_error) and args.initial_position_error >= 0):
+        raise ConfigurationError(f"--initial-position-error must be >= 0 [m], got "
+                                 f"{args.initial_position_error}")
+    rng = np.random.default_rng(args.seed)
+    axis = _unit(args.axis, "--axis", rng)
+    direction = _unit(args.direction, "--direction", rng)
+    de = parse_vector(args.initial_twist_error, (6,), "--initial-twist-error")
+    s0 = ref.sample(0.0)
+    e0 = pose(exp(np.radians(args.initial_error_deg) * axis),
+              args.initial_position_error * direction)
+    plant_cls = MujocoFreeBody if args.plant == "mujoco" else NumpyFreeBody
+    return {"inertia": inertia, "Kd": Kd, "ref": ref, "s0": s0, "q0": s0.r @ e0, "de": de,
+            "plant_cls": plant_cls, "axis": axis, "direction": direction}
+
+
+def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool) -> Rollout:
+    from manitrack.controllers.pose import PoseController
+    from manitrack.simulate import simulate
+
+    err = build_error(error_name, args)
+    ctrl = PoseController(err, _transport(transport_name), setup["Kd"], setup["inertia"])
+    s0, q0 = setup["s0"], setup["q0"]
+    v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + setup["de"]
+    meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
+            "reference": args.reference, "initial_axis": setup["axis"].tolist(),
+            "initial_direction": setup["direction"].tolist(), "seed": args.seed,
+            "mass_kg": float(setup["inertia"].mass), "spatial_inertia": ctrl.metric_batch(
+                q0).tolist()}
+    ro = simulate(setup["plant_cls"](setup["inertia"], args.dt), ctrl, setup["ref"],
+                  duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
+                  progress=progress, meta=meta)
+    space = ctrl.space
+    return Rollout(arrays={**ro.arrays,
+                           "rotation_error": space.rotation_error_batch(ro.r, ro.q),
+                           "position_error": space.position_error_batch(ro.r, ro.q)},
+                   meta=ro.meta)
+
+
+def summarize(ro: Rollout) -> dict:
+    """rms_error (RMS of |log(r^-1 q)|, metres and radians combined), the final rotation
+    [rad] and position [m] errors (RMS over the last 5% of the run, as ``final_error_rad`` of
+    :func:`manitrack.metrics.compute_metrics`), the decay rate of phi and ``diverged``."""
+    from manitrack.metrics import FINAL_FRACTION, compute_metrics
+
+    m = compute_metrics(ro)
+    t = np.asarray(ro.t)
+    last = t >= t[-1] - FINAL_FRACTION * (t[-1] - t[0]) if len(t) > 1 else np.ones(1, bool)
+    out = {
+        "rms_error": m["rms_error_rad"],
+        "final_rotation_error_rad": float(np.sqrt(np.mean(ro.rotation_error[last] ** 2))),
+        "final_position_error_m": float(np.sqrt(np.mean(ro.position_error[last] ** 2))),
+        "exp_rate_per_s": m["exp_rate_per_s"],
+        "diverged": ro.diverged,
+        "last_rotation_error_rad": float(ro.rotation_error[-1]),
+        "last_position_error_m": float(ro.position_error[-1]),
+    }
+    if ro.meta.get("reason"):
+        out["divergence_reason"] = ro.meta["reason"]
+    return out
+
+
+def plot_pose_errors(path: Path, curves: dict[str, Rollout], title: str) -> Path:
+    """Rotation [rad] and position [m] errors against time on log scales; written atomically."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for name, ro in curves.items():
+        lab = name + (" (diverged)" if ro.diverged else "")
+        axes[0].semilogy(ro.t, np.maximum(ro.rotation_error, 1e-16), label=lab)
+        axes[1].semilogy(ro.t, np.maximum(ro.position_error, 1e-16), label=lab)
+    axes[0].set_ylabel("rotation error [rad]")
+    axes[1].set_ylabel("position error [m]")
+    axes[1].set_xlabel("t [s]")
+    axes[0].set_title(title)
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    return write_bytes_atomic(path, buf.getvalue())
+
+
+def _title(args) -> str:
+    return (f"pose, e(0) = {args.initial_error_deg:g} deg and {args.initial_position_error:g} "
+            f"m, stiffness {args.stiffness}")
+
+
+def run(args) -> int:
+    if args.replay is not None:
+        return replay_saved(args)
+    setup = _setup(args)
+    if args.compare:
+        return _compare(args, setup)
+    transport = args.transport or {"trace": "RxId", "log": "R"}[args.error]
+    ro = _one(args, args.error, transport, setup, args.progress)
+    summary = summarize(ro)
+    summary.update({k: ro.meta[k] for k in ("controller", "plant", "initial_rotation_error_deg",
+                                            "initial_position_error_m",
+                                            "theory_guarantees_convergence")})
+    if args.out is not None:  # a diverged run is saved like any other, partial log included
+        ro.save(args.out / "log.npz")
+        write_json_atomic(args.out / "summary.json", summary)
+        if not args.no_plot and len(ro):
+            plot_pose_errors(args.out / "error.png", {ro.meta["controller"]: ro}, _title(args))
+    if args.html is not None:
+        from manitrack.viz.attitude import pose_html
+
+        write_bytes_atomic(args.html, pose_html(ro).encode())
+    print_summary(summary, args.json)
+    if ro.diverged:
+        raise DivergenceError(ro.meta["reason"] + (f"; partial log in {args.out}"
+                                                   if args.out else ""), ro)
+    return 0
+
+
+def _compare(args, setup) -> int:
+    import time
+
+    rows, curves, runs = [], {}, {}
+    total = len(ERRORS) * len(TRANSPORT_NAMES)
+    for k, name in enumerate(ERRORS):
+        for j, tr in enumerate(TRANSPORT_NAMES):
+            label = f"{name}+tau_{tr}"
+            counter = f"[{len(TRANSPORT_NAMES) * k + j + 1:2d}/{total}] {label:16s}"
+            t0 = time.perf_counter()
+            try:
+                ro = _one(args, name, tr, setup, False)
+            except ManitrackError as exc:
+                print(f"{counter} refused", file=sys.stderr)
+                rows.append({"run": label, "status": "refused", "note": str(exc).split(";")[0]})
+                runs[label] = {"refused": str(exc)}
+                continue
+            print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
+                  f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+            s = summarize(ro)
+            rows.append({"run": label, "status": "diverged" if ro.diverged else "ok",
+                         **{key: s[key] for key in SUMMARY_KEYS if key != "diverged"},
+                         "guaranteed": ro.meta["theory_guarantees_convergence"]})
+            curves[label] = ro
+            runs[label] = s
+            if args.out is not None:
+                ro.save(args.out / label / "log.npz")
+                write_json_atomic(args.out / label / "summary.json", s)
+    cols = ["run", "status", *[k for k in SUMMARY_KEYS if k != "diverged"], "guaranteed",
+            "note"]
+    table = format_table(rows, cols)
+    summary = {"initial_error_deg": args.initial_error_deg,
+               "initial_position_error_m": args.initial_position_error,
+               "stiffness": args.stiffness, "kd": args.kd, "runs": runs}
+    if args.out is not None:
+        write_json_atomic(args.out / "summary.json", summary)
+        write_bytes_atomic(args.out / "table.md", (table + "\n").encode())
+        if not args.no_plot and curves:
+            plot_pose_errors(args.out / "error.png", curves, _title(args))
+    if args.json:
+        import json
+
+        print(json.dumps(summary, indent=2))
+    else:
+        print(table)
+    diverged = [k for k, r in curves.items() if r.diverged]
+    if diverged:
+        print(f"diverged: {', '.join(diverged)}", file=sys.stderr)
+    return 0
