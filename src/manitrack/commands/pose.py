@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from manitrack.commands._common import HelpFormatter, progress_enabled
 from manitrack.commands.curved_common import (
     add_common_arguments,
     check_common,
@@ -49,7 +50,7 @@ SUMMARY_KEYS = ("rms_error", "final_rotation_error_rad", "final_position_error_m
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "pose", help="pose tracking of a free rigid body on SE(3) (Theorem 4.1)",
-        description=__doc__, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+        description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--error", choices=ERRORS, default="trace",
                    help="error function: trace (rotation trace + position quadratic) or log")
     p.add_argument("--transport", choices=TRANSPORT_NAMES, default=None,
@@ -258,7 +259,7 @@ def run(args) -> int:
     if args.compare:
         return _compare(args, setup)
     transport = args.transport or {"trace": "RxId", "log": "R"}[args.error]
-    ro = _one(args, args.error, transport, setup, args.progress)
+    ro = _one(args, args.error, transport, setup, progress_enabled(args))
     summary = summarize(ro)
     summary.update({k: ro.meta[k] for k in ("controller", "plant", "initial_rotation_error_deg",
                                             "initial_position_error_m",
