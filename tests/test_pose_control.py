@@ -259,6 +259,26 @@ def test_converges_from_120_deg_and_half_a_metre(err, tr):
     assert ro.meta["initial_position_error_m"] == pytest.approx(0.5)
 
 
+def test_realism_options_and_space_checks_on_SE3():
+    """Noise enters through SE3.integrate (q exp(noise)), saturation clips at the plant's
+    effort limits, and an SO(3) law on the free body is refused before any step."""
+    from manitrack.controllers.attitude import AttitudeController
+    from manitrack.simulate import Realism
+
+    ctrl = PoseController(se3.LogError(4.0), se3.TauR(), KD, INERTIA)
+    _, ref = _grid(0.0, 1e-2)
+    plant = MujocoFreeBody(INERTIA, 1e-2, effort_limit=[1.0, 1.0, 1.0, 0.5, 0.5, 0.5])
+    ro = simulate(plant, ctrl, REF, duration=1.0, dt_control=1e-2, q0=_start(ref),
+                  realism=Realism(noise_q=1e-3, noise_qdot=1e-3, saturate=True),
+                  rng=np.random.default_rng(0))
+    assert not ro.diverged
+    assert np.abs(ro.torque[:, :3]).max() <= 1.0 and np.abs(ro.torque[:, 3:]).max() <= 0.5
+    assert np.isclose(np.abs(ro.torque[:, 3:]).max(), 0.5)  # the 120 deg start saturates
+    with pytest.raises(ConfigurationError, match="SO\\(3\\).*SE\\(3\\)"):
+        simulate(plant, AttitudeController(so3.TraceError(2.0), so3.TauR(), 3.0, J), REF,
+                 duration=0.1, dt_control=1e-2)
+
+
 def test_controller_refuses_bad_input():
     with pytest.raises(GainError, match="positive definite.*A4"):
         PoseController(se3.TraceError(2.0, 4.0), se3.TauRxId(), [1.0, -1.0], INERTIA)

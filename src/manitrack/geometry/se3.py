@@ -240,10 +240,9 @@ class SE3(ConfigurationSpace):
 
     def rotation_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Rotation angle of R_r^T R per row [rad]."""
-        from manitrack.geometry.so3 import angle
+        from manitrack.geometry.so3 import angle_batch
 
-        Re = np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3])
-        return np.array([angle(x) for x in Re])
+        return angle_batch(np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3]))
 
     def position_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         """|p - p_r| per row [m]."""

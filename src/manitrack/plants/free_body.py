@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.se3 import check_pose
+from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.plants.base import Plant, PlantState
 from manitrack.plants.rigid_body import check_inertia, matrix_to_quat, quat_to_matrix
 
@@ -71,9 +71,11 @@ class NumpyFreeBody(_FreeBodyBase):
     differ by integration error only (a body-frame hold would differ from MuJoCo's by O(dt)).
     """
 
-    def __init__(self, inertia: pin.Inertia, dt: float = 1e-3):
+    def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
+                 effort_limit: float | np.ndarray = np.inf):
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
+        self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
         self.inertia = _check_inertia_obj(inertia)
         self._I = inertia.matrix()
         self._Iinv = np.linalg.inv(self._I)
@@ -156,11 +158,13 @@ class MujocoFreeBody(_FreeBodyBase):
     rotational inertia about it in ``fullinertia``.
     """
 
-    def __init__(self, inertia: pin.Inertia, dt: float = 1e-3):
+    def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
+                 effort_limit: float | np.ndarray = np.inf):
         import mujoco
 
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
+        self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
         self.inertia = _check_inertia_obj(inertia)
         J = check_inertia(inertia.inertia)  # MuJoCo refuses non-physical tensors
         c = inertia.lever
