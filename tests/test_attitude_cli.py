@@ -10,7 +10,8 @@ import pytest
 from manitrack.cli import main
 from manitrack.rollout import Rollout
 
-SUMMARY_KEYS = {"rms_error_rad", "final_error_rad", "exp_rate_per_s", "diverged"}
+SUMMARY_KEYS = {"rms_error_rad", "final_error_rad", "exp_rate_per_s", "diverged", "label",
+                "status", "file"}
 
 
 def test_attitude_run_writes_the_results_folder(tmp_path, capsys):
@@ -21,13 +22,25 @@ def test_attitude_run_writes_the_results_folder(tmp_path, capsys):
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     summary = json.loads((out / "summary.json").read_text())
-    assert printed == summary and SUMMARY_KEYS <= summary.keys()
-    assert summary["diverged"] is False and summary["exp_rate_per_s"] > 0
-    ro = Rollout.load(out / "log.npz")
+    assert printed == summary and summary["command"] == "attitude"
+    (run,) = summary["runs"]  # the same schema as compare: one entry per run
+    assert SUMMARY_KEYS <= run.keys() and run["label"] == "trace+tau_R"
+    assert run["diverged"] is False and run["exp_rate_per_s"] > 0
+    ro = Rollout.load(out / run["file"])
     assert ro.meta["kind"] == "attitude" and ro.q.shape == (len(ro), 3, 3)
     assert ro.error[0] == pytest.approx(np.radians(170), rel=1e-9)
-    assert summary["last_error_rad"] == pytest.approx(ro.error[-1])
-    assert (out / "error.png").stat().st_size > 1000
+    assert run["last_error_rad"] == pytest.approx(ro.error[-1])
+    for png in ("error.png", "phi.png", "torque.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_attitude_writes_its_folder_by_default(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["attitude", "--duration", "0.2", "--no-plot", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    folder = tmp_path / "results" / "attitude-tumble"
+    assert json.loads((folder / "summary.json").read_text()) == summary
+    assert (folder / summary["runs"][0]["file"]).is_file()
 
 
 def test_attitude_on_mujoco_matches_numpy_through_the_cli(tmp_path, capsys):
@@ -35,7 +48,7 @@ def test_attitude_on_mujoco_matches_numpy_through_the_cli(tmp_path, capsys):
     for plant in ("numpy", "mujoco"):
         assert main(["attitude", "--plant", plant, "--duration", "2", "--dt", "0.01", "--json",
                      "--no-plot", "--out", str(tmp_path / plant)]) == 0
-        res.append(json.loads(capsys.readouterr().out))
+        res.append(json.loads(capsys.readouterr().out)["runs"][0])
     # both plants are 4th-order integrators of the same ODE: the metrics agree to rounding
     assert res[0]["final_error_rad"] == pytest.approx(res[1]["final_error_rad"], rel=1e-6)
 
@@ -45,15 +58,20 @@ def test_attitude_compare_prints_a_table_and_one_plot(tmp_path, capsys):
     assert main(["attitude", "--compare", "--initial-error-deg", "60", "--duration", "2",
                  "--dt", "0.02", "--out", str(out)]) == 0
     table = capsys.readouterr().out
-    rows = [ln for ln in table.splitlines() if ln.startswith("| ") and "+tau_" in ln]
-    assert len(rows) == 12  # 6 error functions x 2 transport maps
+    rows = [ln for ln in table.splitlines() if "+tau_" in ln and not ln.startswith("replay")]
+    assert len(rows) == 12  # 6 error functions x 2 transport maps, in the one table style
+    assert not any(ln.startswith("|") for ln in table.splitlines())  # not Markdown
     # 60 deg is outside the vector-quaternion domain (45 deg): refused, not run
-    assert all("refused" in r for r in rows if r.startswith("| vector_quaternion"))
-    assert all(" ok " in r for r in rows if r.startswith("| trace"))
+    assert all(r.split()[1] == "refused" for r in rows if r.startswith("vector_quaternion"))
+    assert all(r.split()[1] == "ok" for r in rows if r.startswith("trace"))
     summary = json.loads((out / "summary.json").read_text())
-    assert len(summary["runs"]) == 12 and "refused" in summary["runs"]["vector_quaternion+tau_L"]
-    assert (out / "error.png").exists() and (out / "table.md").exists()
-    assert Rollout.load(out / "gibbs+tau_R" / "log.npz").meta["transport"] == "tau_R"
+    runs = {r["label"]: r for r in summary["runs"]}
+    assert len(runs) == 12 and runs["vector_quaternion+tau_L"]["status"] == "refused"
+    assert runs["vector_quaternion+tau_L"]["file"] is None
+    assert (out / "error.png").exists()
+    assert sorted(p.name for p in out.glob("*.npz")) == sorted(
+        r["file"] for r in runs.values() if r["file"])
+    assert Rollout.load(out / runs["gibbs+tau_R"]["file"]).meta["transport"] == "tau_R"
 
 
 def test_bad_input_is_refused_before_any_work(tmp_path, capsys):
@@ -75,9 +93,9 @@ def test_a_diverging_run_stops_says_why_and_keeps_its_log(tmp_path, capsys):
     rc = main(["attitude", "--stiffness", "400", "--kd", "300", "--dt", "0.05", "--duration",
                "5", "--out", str(out)])
     assert rc == 3 and "exceeds speed_bound" in capsys.readouterr().err
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["diverged"] is True
-    ro = Rollout.load(out / "log.npz")
+    (run,) = json.loads((out / "summary.json").read_text())["runs"]
+    assert run["diverged"] is True and run["status"] == "diverged"
+    ro = Rollout.load(out / run["file"])
     assert ro.diverged and 1 < len(ro) < 100
 
 
@@ -87,16 +105,31 @@ def test_pointing_run_reports_lemma2_and_converges(tmp_path, capsys):
                "--duration", "6", "--dt", "0.01", "--out", str(out), "--json"])
     cap = capsys.readouterr()
     assert rc == 0 and "Lemma 2 gain condition" in cap.err
-    summary = json.loads(cap.out)
-    assert SUMMARY_KEYS <= summary.keys() and summary["lemma2_satisfied"] is True
-    assert summary["final_error_rad"] < 0.05
-    assert Rollout.load(out / "log.npz").meta["kind"] == "pointing"
+    (run,) = json.loads(cap.out)["runs"]
+    assert SUMMARY_KEYS <= run.keys() and run["lemma2_satisfied"] is True
+    assert run["final_error_rad"] < 0.05
+    assert Rollout.load(out / run["file"]).meta["kind"] == "pointing"
+
+
+def test_pointing_compare_runs_each_cross_term_and_gain(tmp_path, capsys):
+    out = tmp_path / "ptc"
+    assert main(["pointing", "--compare", "--kp", "2,8", "--initial-error-deg", "120",
+                 "--duration", "1", "--dt", "0.01", "--no-plot", "--out", str(out),
+                 "--json"]) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    assert [r["label"] for r in runs] == ["kp=2+paper", "kp=2+covariant", "kp=8+paper",
+                                          "kp=8+covariant"]
+    for r in runs:
+        assert Rollout.load(out / r["file"]).meta["kind"] == "pointing"
+    # the stiffer loop is closer to the reference after 1 s, whatever the cross term
+    assert runs[2]["final_error_rad"] < runs[0]["final_error_rad"]
+    assert runs[3]["final_error_rad"] < runs[1]["final_error_rad"]
 
 
 def test_html_replay_is_written(tmp_path, capsys):
     html = tmp_path / "att.html"
     assert main(["attitude", "--duration", "1", "--dt", "0.02", "--html", str(html),
-                 "--json"]) == 0
+                 "--json", "--out", str(tmp_path / "att")]) == 0
     json.loads(capsys.readouterr().out)  # meshcat's banner does not pollute --json
     text = html.read_text()
     assert text.lstrip().lower().startswith("<!doctype html") or "<html" in text[:2000].lower()
@@ -122,10 +155,10 @@ def test_replay_of_a_saved_pointing_run(tmp_path, capsys):
     out = tmp_path / "pt"
     assert main(["pointing", "--duration", "1", "--dt", "0.02", "--no-plot", "--out",
                  str(out)]) == 0
-    html = tmp_path / "pt.html"
-    assert main(["pointing", "--replay", str(out), "--html", str(html)]) == 0
-    assert html.stat().st_size > 10000
-    assert main(["attitude", "--replay", str(out)]) == 2  # --html missing: refused
+    assert main(["pointing", "--duration", "1", "--dt", "0.02", "--no-plot", "--out",
+                 str(out), "--html"]) == 0  # bare --html: replay.html inside the folder
+    assert (out / "replay.html").stat().st_size > 10000
+    assert json.loads((out / "summary.json").read_text())["html"] == "replay.html"
 
 
 def test_manitrack_replay_handles_attitude_and_pointing_results(tmp_path, capsys):

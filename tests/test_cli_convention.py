@@ -60,7 +60,7 @@ def test_version(capsys):
 
 def test_shared_options_have_one_form_everywhere():
     subs = _subcommands()
-    for name in ("run", "compare"):
+    for name in ("run", "compare", "attitude", "pointing"):
         opts = {s: a for a in subs[name]._actions for s in a.option_strings}
         for flag in ("--out", "--json", "--html", "--progress", "--no-progress", "--seed",
                      "--duration"):

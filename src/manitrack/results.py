@@ -378,7 +378,8 @@ def _umask() -> int:
 # ----------------------------------------------------------------------------- tables
 def format_table(rows: Iterable[Mapping[str, Any]],
                  columns: Sequence[tuple[str, str, str]]) -> str:
-    """The one table style of every command: fixed-width columns, a rule under the header.
+    """The one table style of every command: fixed-width columns, a rule under the header;
+    numbers right-aligned, text (the first column, notes) left-aligned.
 
     ``columns`` are (key, title, format) with format a ``str.format`` spec such as ``"{:.2e}"``
     or ``"mm"`` (metres shown in millimetres); None shows "-", a non-finite number "n/a".
@@ -387,13 +388,23 @@ def format_table(rows: Iterable[Mapping[str, Any]],
     for row in rows:
         table.append([_cell(row.get(key), fmt) for key, _, fmt in columns])
     widths = [max(len(r[i]) for r in table) for i in range(len(columns))]
+    text = [i == 0 or all(not _numeric(r[i]) for r in table[1:]) for i in range(len(columns))]
     lines = []
     for k, row in enumerate(table):
-        lines.append("  ".join(c.rjust(w) if i else c.ljust(w)
-                               for i, (c, w) in enumerate(zip(row, widths, strict=True))))
+        cells = [c.ljust(w) if left else c.rjust(w)
+                 for c, w, left in zip(row, widths, text, strict=True)]
+        lines.append("  ".join(cells).rstrip())
         if k == 0:
             lines.append("  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def _numeric(cell: str) -> bool:
+    try:
+        float(cell.rstrip("%"))
+    except ValueError:
+        return cell in ("n/a", "True", "False")
+    return True
 
 
 def _cell(value: Any, fmt: str) -> str:

@@ -17,22 +17,18 @@ vector_quaternion kp = sqrt(K)/2.
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 
-from manitrack.commands._common import HelpFormatter
+from manitrack.commands._common import HelpFormatter, progress_enabled
 from manitrack.commands.curved_common import (
     add_common_arguments,
     check_common,
-    finish_run,
-    format_table,
+    execute,
     parse_vector,
-    plot_errors,
-    replay_saved,
-    summarize,
 )
 from manitrack.errors import ConfigurationError, GainError, ManitrackError
-from manitrack.rollout import write_bytes_atomic, write_json_atomic
 
 ERRORS = ("trace", "exponential", "gibbs", "quaternion", "vector_quaternion", "quaternion_half")
 #: linearised stiffness K -> paper gain, per error function (module docstring)
@@ -70,7 +66,7 @@ def register(subparsers) -> None:
                    help="edot(0) [rad/s], body frame")
     p.add_argument("--compare", action="store_true",
                    help="run every error function with tau_L and tau_R on one manoeuvre")
-    add_common_arguments(p)
+    add_common_arguments(p, command="attitude")
     p.set_defaults(func=run)
 
 
@@ -144,68 +140,34 @@ def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, ax
 
 
 def run(args) -> int:
-    if args.replay is not None:
-        return replay_saved(args)
     setup = _setup(args)
-    if args.compare:
-        return _compare(args, setup)
-    ro = _one(args, args.error, args.transport, *setup, args.kp, args.progress)
-    summary = summarize(ro)
-    summary.update({k: ro.meta[k] for k in ("controller", "plant", "initial_error_deg",
-                                            "theory_guarantees_convergence")})
-    return finish_run(args, ro, summary)
+
+    def runs():
+        if not args.compare:
+            ro = _one(args, args.error, args.transport, *setup, args.kp, progress_enabled(args))
+            yield f"{args.error}+tau_{args.transport}", ro, _extra(ro)
+            return
+        total = 2 * len(ERRORS)
+        for k, name in enumerate(ERRORS):
+            for j, tr in enumerate(("L", "R")):
+                label = f"{name}+tau_{tr}"
+                counter = f"[{2 * k + j + 1:2d}/{total}] {label:24s}"
+                t0 = time.perf_counter()
+                try:
+                    ro = _one(args, name, tr, *setup, None, False)
+                except ManitrackError as exc:
+                    print(f"{counter} refused", file=sys.stderr)
+                    yield label, str(exc), {}
+                    continue
+                print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
+                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+                yield label, ro, _extra(ro)
+
+    title = (f"attitude ({args.reference}), e(0) = {args.initial_error_deg:g} deg"
+             + (f", K = {args.stiffness:g} N m/rad" if args.compare else ""))
+    return execute(args, command="attitude", case=args.reference, title=title, runs=runs)
 
 
-def _compare(args, setup) -> int:
-    import time
-
-    rows, curves, runs = [], {}, {}
-    total = 2 * len(ERRORS)
-    for k, name in enumerate(ERRORS):
-        for j, tr in enumerate(("L", "R")):
-            label = f"{name}+tau_{tr}"
-            counter = f"[{2 * k + j + 1:2d}/{total}] {label:24s}"
-            t0 = time.perf_counter()
-            try:
-                ro = _one(args, name, tr, *setup, None, False)
-            except ManitrackError as exc:
-                print(f"{counter} refused", file=sys.stderr)
-                rows.append({"run": label, "status": "refused", "note": str(exc).split(";")[0]})
-                runs[label] = {"refused": str(exc)}
-                continue
-            print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
-                  f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-            s = summarize(ro)
-            rows.append({"run": label, "status": "diverged" if ro.diverged else "ok",
-                         "rms_error_rad": s["rms_error_rad"],
-                         "final_error_rad": s["final_error_rad"],
-                         "exp_rate_per_s": s["exp_rate_per_s"],
-                         "guaranteed": ro.meta["theory_guarantees_convergence"]})
-            curves[label] = ro
-            runs[label] = s
-            if args.out is not None:
-                ro.save(args.out / label / "log.npz")
-                write_json_atomic(args.out / label / "summary.json", s)
-    cols = ["run", "status", "rms_error_rad", "final_error_rad", "exp_rate_per_s", "guaranteed",
-            "note"]
-    table = format_table(rows, cols)
-    summary = {"initial_error_deg": args.initial_error_deg, "stiffness_N_m_per_rad":
-               args.stiffness, "runs": runs}
-    if args.out is not None:
-        write_json_atomic(args.out / "summary.json", summary)
-        write_bytes_atomic(args.out / "table.md", (table + "\n").encode())
-        if not args.no_plot and curves:
-            plot_errors(args.out / "error.png", curves,
-                        f"attitude, e(0) = {args.initial_error_deg:g} deg, K = "
-                        f"{args.stiffness:g} N m/rad")
-    if args.json:
-        import json
-
-        print(json.dumps(summary, indent=2))
-    else:
-        print(table)
-    diverged = [k for k, r in curves.items() if r.diverged]
-    if diverged:
-        print(f"diverged: {', '.join(diverged)}", file=sys.stderr)
-    return 0
-
+def _extra(ro) -> dict:
+    return {"initial_error_deg": ro.meta.get("initial_error_deg"),
+            "transport": ro.meta.get("transport"), "error_function": ro.meta.get("error_function")}

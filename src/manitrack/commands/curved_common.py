@@ -1,16 +1,45 @@
-"""Shared pieces of ``manitrack attitude`` and ``manitrack pointing``: parsing vectors, the
-results folder, the log-scale error plot."""
+"""Shared pieces of ``manitrack attitude`` and ``manitrack pointing``: their options, parsing
+vectors, and the results folder they write (the same layout and summary keys as ``compare``).
+
+Both commands write ``results/<command>-<reference>`` by default (``--out`` to choose): one
+``<label>.npz`` per run, summary.json (``runs``: one entry per run with the metrics of
+:func:`manitrack.metrics.compute_metrics`, its ``label``, ``status`` and ``file``; a refused
+run has ``status: refused`` and no file), error.png, phi.png, torque.png, and replay.html with a
+bare ``--html``. See :mod:`manitrack.results` for how the folder stays whole.
+"""
 
 from __future__ import annotations
 
-import json
+import io
+import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from manitrack.commands._common import add_progress, nonnegative_int
+from manitrack.commands._common import (
+    add_duration,
+    add_output_args,
+    add_seed,
+    html_target,
+    positive_float,
+    results_folder,
+)
 from manitrack.errors import ConfigurationError
-from manitrack.rollout import Rollout, write_bytes_atomic, write_json_atomic
+from manitrack.rollout import Rollout
+
+#: the table of attitude / pointing (the one table style: manitrack.results.format_table)
+TABLE_COLUMNS = (
+    ("label", "run", "{}"),
+    ("status", "status", "{}"),
+    ("rms_error_rad", "RMS error [rad]", "{:.2e}"),
+    ("final_error_rad", "final error [rad]", "{:.2e}"),
+    ("exp_rate_per_s", "rate [1/s]", "{:.2f}"),
+    ("torque_rms_Nm", "RMS |tau|", "{:.3g}"),
+    ("guaranteed", "guaranteed", "{}"),
+    ("note", "note", "{}"),
+)
 
 
 def parse_vector(text: str | None, n: tuple[int, ...], name: str) -> np.ndarray | None:
@@ -28,134 +57,130 @@ def parse_vector(text: str | None, n: tuple[int, ...], name: str) -> np.ndarray 
     return v
 
 
-def add_common_arguments(p) -> None:
-    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
-    p.add_argument("--dt", type=float, default=1e-3,
+def add_common_arguments(p, *, command: str) -> None:
+    add_duration(p, default=10.0)
+    p.add_argument("--dt-control", "--dt", dest="dt", type=positive_float, default=1e-3,
                    help="control period = plant step [s] (1 kHz, as for arms)")
     p.add_argument("--plant", choices=("numpy", "mujoco"), default="numpy",
                    help="numpy geometric integrator or the MuJoCo model")
-    p.add_argument("--seed", type=nonnegative_int, default=0,
-                   help="seed of the random initial axis")
-    p.add_argument("--out", type=Path, default=None,
-                   help="results folder (log.npz, summary.json, error.png)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--no-plot", action="store_true", help="do not write error.png")
-    p.add_argument("--html", type=Path, default=None,
-                   help="write a self-contained meshcat replay (static HTML) to this file")
-    add_progress(p)
-    p.add_argument("--replay", type=Path, default=None, metavar="LOG",
-                   help="do not simulate: replay a saved log.npz (or its results folder) into "
-                        "the --html file")
-
-
-def replay_saved(args) -> int:
-    """--replay LOG --html FILE: write the static meshcat replay of a saved run."""
-    from manitrack.viz.attitude import rollout_html
-
-    if args.html is None:
-        raise ConfigurationError("--replay needs --html FILE (the page to write)")
-    if args.html.suffix.lower() not in (".html", ".htm"):
-        raise ConfigurationError(f"--html {args.html}: the file name must end in .html")
-    path = args.replay / "log.npz" if args.replay.is_dir() else args.replay
-    ro = Rollout.load(path)
-    write_bytes_atomic(args.html, rollout_html(ro).encode())
-    print(f"wrote {args.html}")
-    return 0
+    add_seed(p, help="seed of the random initial axis / direction")
+    p.add_argument("--no-plot", action="store_true", help="do not write the PNG plots")
+    add_output_args(p, command=command)
 
 
 def check_common(args) -> None:
-    if not (np.isfinite(args.duration) and args.duration > 0):
-        raise ConfigurationError(f"--duration must be > 0 [s], got {args.duration}")
-    if not (np.isfinite(args.dt) and 0 < args.dt <= args.duration):
-        raise ConfigurationError(f"--dt must be in (0, duration] [s], got {args.dt}")
-    if args.html is not None and args.html.suffix.lower() not in (".html", ".htm"):
-        raise ConfigurationError(f"--html {args.html}: the file name must end in .html")
+    if not args.dt <= args.duration:
+        raise ConfigurationError(f"--dt-control must be at most --duration [s], got {args.dt}")
+    if args.duration / args.dt > 5e6:
+        raise ConfigurationError(
+            f"{args.duration} s at {args.dt} s per step is over 5 million steps; shorten the "
+            "run or lower the control rate"
+        )
 
 
-def plot_errors(path: Path, curves: dict[str, Rollout], title: str) -> Path:
-    """Error [rad] against time on a log scale, one line per run; written atomically."""
-    import io
+def experiment_of(args) -> dict[str, Any]:
+    """The command's options as plain values, for summary.json."""
+    skip = {"func", "command", "out", "json", "html", "progress", "no_plot"}
+    return {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+            if k not in skip}
 
+
+def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[str]:
+    """error.png, phi.png (log scale) and torque.png (|tau|), one line per run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for name, ro in curves.items():
-        err = np.maximum(np.asarray(ro.error), 1e-16)
-        ax.semilogy(ro.t, err, label=name + (" (diverged)" if ro.diverged else ""))
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("tracking error [rad]")
-    ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
-    return write_bytes_atomic(path, buf.getvalue())
+    tiny = 1e-16  # log plots: zero would not show
+    panels = (
+        ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, tiny), True),
+        ("phi.png", "error function phi(q, r)", lambda ro: np.maximum(ro.phi, tiny), True),
+        ("torque.png", "|tau| (input norm)", lambda ro: np.linalg.norm(
+            np.reshape(ro.torque, (len(ro), -1)), axis=1), False),
+    )
+    files = []
+    for name, ylabel, values, log in panels:
+        fig, ax = plt.subplots(figsize=(7, 4.2))
+        for label, ro in rollouts.items():
+            (ax.semilogy if log else ax.plot)(
+                ro.t, values(ro), label=label + (" (diverged)" if ro.diverged else ""))
+        ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        files.append(name)
+        (folder / name).write_bytes(buf.getvalue())  # inside the folder being built
+    return files
 
 
-def write_results(out: Path, rollout: Rollout, summary: dict, plot: bool, title: str) -> None:
-    rollout.save(out / "log.npz")
-    write_json_atomic(out / "summary.json", summary)
-    if plot and len(rollout):
-        plot_errors(out / "error.png", {rollout.meta.get("controller", "run"): rollout}, title)
+def _short(message: str, width: int = 72) -> str:
+    first = message.split(";")[0]
+    return first if len(first) <= width else first[: width - 3] + "..."
 
 
-def finish_run(args, ro: Rollout, summary: dict) -> int:
-    """Write the results folder and the --html replay, print the summary; raise on divergence.
+#: one run: (label, the rollout or the refusal message, extra summary fields)
+Run = tuple[str, "Rollout | str", dict]
 
-    A diverged run is saved like any other (with its partial log) before the error is raised.
+
+def execute(args, *, command: str, case: str, title: str,
+            runs: Callable[[], Iterable[Run]], columns=TABLE_COLUMNS) -> int:
+    """Check the destination, simulate ``runs()``, write the results folder, print the table.
+
+    Returns 3 if a run diverged (its partial log is saved like any other), else 0.
     """
-    from manitrack.errors import DivergenceError
+    from manitrack.metrics import compute_metrics
+    from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
     from manitrack.viz.attitude import rollout_html
 
-    if args.out is not None:
-        write_results(args.out, ro, summary, not args.no_plot,
-                      f"{ro.meta['kind']}: {ro.meta['controller']}")
-    if args.html is not None:
-        write_bytes_atomic(args.html, rollout_html(ro).encode())
-    print_summary(summary, args.json)
-    if ro.diverged:
-        raise DivergenceError(ro.meta["reason"] +
-                              (f"; partial log in {args.out}" if args.out else ""), ro)
-    return 0
+    out = results_folder(args, command, case)
+    html = html_target(args, out)
+    external = html is not None and html != out / "replay.html"
+    if external:
+        check_writable_file(html)
+    with ResultsWriter(out) as writer:  # checks and reserves the folder before simulating
+        entries, rollouts = [], {}
+        for label, ro, extra in runs():
+            if isinstance(ro, str):
+                entries.append({"label": label, "status": "refused", "file": None,
+                                "note": _short(ro), "refused": ro, **extra})
+                continue
+            m = compute_metrics(ro)
+            m.update(label=label, status="diverged" if ro.diverged else "ok",
+                     file=writer.save_rollout(label, ro), reason=ro.meta.get("reason"),
+                     wall_time_s=ro.meta.get("wall_time_s"),
+                     guaranteed=ro.meta.get("theory_guarantees_convergence"), **extra)
+            entries.append(m)
+            rollouts[label] = ro
+        summary = {"command": command, "robot": case, "plant": args.plant,
+                   "experiment": experiment_of(args), "plant_report": None, "runs": entries,
+                   "plots": [] if args.no_plot or not rollouts else
+                   plot_curves(writer.folder, rollouts, title)}
+        first = next(iter(rollouts.values()), None)
+        if html is not None and first is not None:
+            if external:
+                summary["html"] = str(html.absolute())
+            else:
+                (writer.folder / "replay.html").write_text(rollout_html(first))
+                summary["html"] = "replay.html"
+        summary = writer.commit(summary)
+    if external and first is not None:
+        from manitrack.rollout import write_bytes_atomic
 
-
-def summarize(rollout: Rollout) -> dict:
-    """The metrics of :func:`manitrack.metrics.compute_metrics` (the same for every space), with
-    the reason of a divergence as ``divergence_reason``."""
-    from manitrack.metrics import compute_metrics
-
-    out = compute_metrics(rollout)
-    if rollout.meta.get("reason"):
-        out["divergence_reason"] = rollout.meta["reason"]
-    return out
-
-
-def print_summary(summary: dict, as_json: bool) -> None:
-    if as_json:
-        print(json.dumps(summary, indent=2))
-        return
-    for k, v in summary.items():
-        if isinstance(v, float):
-            print(f"{k:>22}: {v:.6g}")
-        elif not isinstance(v, (dict, list)):
-            print(f"{k:>22}: {v}")
-
-
-def format_table(rows: list[dict], cols: list[str]) -> str:
-    """A plain-text (Markdown) table."""
-    def fmt(v):
-        if v is None:
-            return "-"
-        if isinstance(v, float):
-            return f"{v:.4g}"
-        return str(v)
-
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for r in rows:
-        lines.append("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |")
-    return "\n".join(lines)
+        write_bytes_atomic(html, rollout_html(first).encode())  # the folder is already whole
+    if args.json:
+        print(to_json(summary))
+    else:
+        print(format_table(summary["runs"], columns))
+        print(f"\nresults: {out}/ (summary.json, one .npz per run, plots)")
+        if html is not None and first is not None:
+            shown = "" if len(rollouts) == 1 else f" (shows {next(iter(rollouts))})"
+            print(f"replay:  {html}{shown}")
+    diverged = [e for e in summary["runs"] if e["status"] == "diverged"]
+    for e in diverged:
+        print(f"manitrack {command}: diverged: {e['label']}: {e['reason']}; partial log in "
+              f"{out / e['file']}", file=sys.stderr)
+    return 3 if diverged else 0

@@ -4,6 +4,10 @@ Examples::
 
     manitrack pointing --kp 4 --kd 3 --initial-error-deg 150 --reference tumble
     manitrack pointing --plant mujoco --out results/pointing --json
+    manitrack pointing --compare --kp 1,4,16 --initial-error-deg 120
+
+With --compare, every cross term (paper, covariant) runs with every --kp of a comma list, on one
+manoeuvre, into one results folder.
 
 Before running, the command reports whether the initial condition satisfies Lemma 2's gain
 condition kp > |edot(0)|^2 / (pi^2 - dist(q(0), r(0))^2); q(0) = -r(0) is refused.
@@ -15,23 +19,26 @@ import sys
 
 import numpy as np
 
-from manitrack.commands._common import HelpFormatter
+from manitrack.commands._common import HelpFormatter, progress_enabled
 from manitrack.commands.curved_common import (
+    TABLE_COLUMNS,
     add_common_arguments,
     check_common,
-    finish_run,
+    execute,
     parse_vector,
-    replay_saved,
-    summarize,
 )
-from manitrack.errors import ConfigurationError
+from manitrack.errors import ConfigurationError, ManitrackError
+
+CROSS_TERMS = ("paper", "covariant")
+COLUMNS = (*TABLE_COLUMNS[:-2], ("lemma2_satisfied", "Lemma 2", "{}"), TABLE_COLUMNS[-1])
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("pointing", help="pointing on S^2 (Section 7, Lemma 2)",
                               description=__doc__,
                               formatter_class=HelpFormatter)
-    p.add_argument("--kp", type=float, default=4.0, help="kp [1/s^2] (unit point mass)")
+    p.add_argument("--kp", default="4", help="kp [1/s^2] (unit point mass); with --compare a "
+                   "comma list")
     p.add_argument("--kd", type=float, default=3.0, help="Kd [1/s]")
     p.add_argument("--cross-term", choices=("paper", "covariant"), default="paper",
                    help="Lemma 2's <<omega,q>>[q,qdot] or the exact covariant [q, tau r_dot]")
@@ -44,7 +51,9 @@ def register(subparsers) -> None:
                         "(random if omitted)")
     p.add_argument("--initial-rate-error", default="0,0,0",
                    help="edot(0) [1/s]; its normal part at q(0) is removed")
-    add_common_arguments(p)
+    p.add_argument("--compare", action="store_true",
+                   help="run both cross terms with every --kp on one manoeuvre")
+    add_common_arguments(p, command="pointing")
     p.set_defaults(func=run)
 
 
@@ -64,8 +73,6 @@ def run(args) -> int:
     from manitrack.simulate import simulate
     from manitrack.trajectories.sphere import sphere_reference
 
-    if args.replay is not None:
-        return replay_saved(args)
     check_common(args)
     if not (np.isfinite(args.initial_error_deg) and 0 <= args.initial_error_deg <= 180):
         raise ConfigurationError(f"--initial-error-deg must be in [0, 180), got "
@@ -73,7 +80,7 @@ def run(args) -> int:
     if args.initial_error_deg >= 180 - 1e-9:
         raise ConfigurationError("q(0) = -r(0) (initial error 180 deg): Lemma 2 excludes "
                                  "antipodal initial conditions; use an error below 180 deg")
-    ctrl = PointingController(args.kp, args.kd, args.cross_term)
+    kps = parse_vector(args.kp, (1, 2, 3, 4, 5, 6, 7, 8) if args.compare else (1,), "--kp")
     ref = sphere_reference(args.reference, args.speed)
     s0 = ref.sample(0.0)
     d = parse_vector(args.direction, (3,), "--direction")
@@ -82,17 +89,36 @@ def run(args) -> int:
     q0 = initial_point(s0.r, np.radians(args.initial_error_deg), d)
     de = parse_vector(args.initial_rate_error, (3,), "--initial-rate-error")
     de = de - float(de @ q0) * q0
-    v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
-    cond = ctrl.check_initial(q0, v0, s0)
-    print(f"Lemma 2 gain condition: kp = {cond.kp:g} {'>' if cond.satisfied else '<='} "
-          f"|edot(0)|^2/(pi^2 - dist^2) = {cond.kp_min:.4g}: "
-          f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}",
-          file=sys.stderr if args.json else sys.stdout)
-    plant = (MujocoSphere if args.plant == "mujoco" else NumpySphere)(args.dt)
-    ro = simulate(plant, ctrl, ref, duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
-                  progress=args.progress, meta={"reference": args.reference, "seed": args.seed})
-    summary = summarize(ro)
-    summary.update(controller=ro.meta["controller"], plant=ro.meta["plant"],
-                   initial_error_deg=ro.meta["initial_error_deg"],
-                   lemma2_satisfied=cond.satisfied, lemma2_kp_min=cond.kp_min)
-    return finish_run(args, ro, summary)
+    plants = {"mujoco": MujocoSphere, "numpy": NumpySphere}
+    out = sys.stderr if args.json else sys.stdout
+    cases = [(float(kp), ct) for kp in kps
+             for ct in (CROSS_TERMS if args.compare else (args.cross_term,))]
+    ctrls = {case: PointingController(case[0], args.kd, case[1]) for case in cases}  # checks
+
+    def runs():
+        for (kp, cross), ctrl in ctrls.items():
+            label = f"kp={kp:g}+{cross}"
+            v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
+            cond = ctrl.check_initial(q0, v0, s0)
+            print(f"{label}: Lemma 2 gain condition kp = {cond.kp:g} "
+                  f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "
+                  f"{cond.kp_min:.4g}: "
+                  f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}",
+                  file=out)
+            extra = {"lemma2_satisfied": cond.satisfied, "lemma2_kp_min": cond.kp_min,
+                     "cross_term": cross}
+            try:
+                ro = simulate(plants[args.plant](args.dt), ctrl, ref, duration=args.duration,
+                              dt_control=args.dt, q0=q0, v0=v0,
+                              progress=progress_enabled(args) and len(ctrls) == 1,
+                              meta={"reference": args.reference, "seed": args.seed})
+            except ManitrackError as exc:
+                if len(ctrls) == 1:
+                    raise
+                yield label, str(exc), extra
+                continue
+            yield label, ro, {"initial_error_deg": ro.meta.get("initial_error_deg"), **extra}
+
+    return execute(args, command="pointing", case=args.reference, runs=runs, columns=COLUMNS,
+                   title=f"pointing ({args.reference}), dist(q(0), r(0)) = "
+                   f"{args.initial_error_deg:g} deg")

@@ -77,8 +77,6 @@ def _runs(results: Path) -> list[Path]:
     """The logs to replay: one .npz, or every log of a complete results folder."""
     from manitrack.results import load_summary
 
-    if results.is_dir() and (results / "log.npz").is_file():
-        return [results / "log.npz"]  # an attitude / pointing folder (one run)
     if results.is_dir():
         summary = load_summary(results)  # refuses an incomplete or foreign folder
         return [results / run["file"] for run in summary["runs"] if run.get("file")]
