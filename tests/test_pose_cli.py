@@ -26,17 +26,20 @@ def test_pose_run_writes_the_results_folder(tmp_path, capsys):
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     summary = json.loads((out / "summary.json").read_text())
-    assert printed == summary and KEYS <= summary.keys()
-    assert summary["diverged"] is False and summary["exp_rate_per_s"] > 0
-    assert summary["controller"] == "trace+tau_RxId"
-    ro = Rollout.load(out / "log.npz")
+    assert printed == summary and summary["command"] == "pose"
+    (run,) = summary["runs"]  # the same schema as compare: one entry per run
+    assert KEYS <= run.keys()
+    assert run["diverged"] is False and run["exp_rate_per_s"] > 0
+    assert run["label"] == "trace+tau_RxId"
+    ro = Rollout.load(out / run["file"])
     assert ro.meta["kind"] == "pose" and ro.q.shape == (len(ro), 4, 4)
     assert ro.rotation_error[0] == pytest.approx(np.radians(120), rel=1e-9)
     assert ro.position_error[0] == pytest.approx(0.5, rel=1e-9)
     # the error decays: after 2 s it is a fraction of the initial one
     assert ro.rotation_error[-1] < 0.3 * ro.rotation_error[0]
-    assert summary["last_position_error_m"] == pytest.approx(ro.position_error[-1])
-    assert (out / "error.png").stat().st_size > 1000
+    assert run["last_position_error_m"] == pytest.approx(ro.position_error[-1])
+    for png in ("error.png", "phi.png", "torque.png", "pose_error.png"):
+        assert (out / png).stat().st_size > 1000
 
 
 def test_pose_on_mujoco_matches_numpy_through_the_cli(tmp_path, capsys):
@@ -45,7 +48,7 @@ def test_pose_on_mujoco_matches_numpy_through_the_cli(tmp_path, capsys):
         assert main(["pose", "--plant", plant, "--error", "log", "--transport", "R", *FAST,
                      "--com", "0.05,0,-0.1", "--json", "--no-plot",
                      "--out", str(tmp_path / plant)]) == 0
-        res.append(json.loads(capsys.readouterr().out))
+        res.append(json.loads(capsys.readouterr().out)["runs"][0])
     # both plants are 4th-order integrators of the same ODE with the same hold: the metrics
     # agree to integration error (1e-9 relative at 10 ms steps over 2 s)
     for k in ("final_rotation_error_rad", "final_position_error_m", "rms_error"):
@@ -56,26 +59,26 @@ def test_pose_compare_prints_a_table_refuses_the_incompatible_pairs(tmp_path, ca
     out = tmp_path / "cmp"
     assert main(["pose", "--compare", *FAST, "--out", str(out)]) == 0
     table = capsys.readouterr().out
-    rows = {ln.split("|")[1].strip(): ln for ln in table.splitlines()
-            if ln.startswith("| ") and "+tau_" in ln}
+    rows = {ln.split()[0]: ln.split()[1] for ln in table.splitlines() if "+tau_" in ln}
     assert len(rows) == 8  # 2 error functions x 4 transport maps
     refused = {"trace+tau_L", "log+tau_L", "log+tau_RxId"}
-    assert {k for k, r in rows.items() if "refused" in r} == refused
-    assert all(" ok " in r for k, r in rows.items() if k not in refused)
-    summary = json.loads((out / "summary.json").read_text())
-    assert "--transport" in summary["runs"]["trace+tau_L"]["refused"]
+    assert {k for k, status in rows.items() if status == "refused"} == refused
+    assert all(status == "ok" for k, status in rows.items() if k not in refused)
+    runs = {r["label"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
+    assert "--transport" in runs["trace+tau_L"]["refused"]
     for k in rows.keys() - refused:
-        assert KEYS <= summary["runs"][k].keys()
-        assert Rollout.load(out / k / "log.npz").meta["kind"] == "pose"
-    assert (out / "error.png").exists() and (out / "table.md").exists()
+        assert KEYS <= runs[k].keys()
+        assert Rollout.load(out / runs[k]["file"]).meta["kind"] == "pose"
+    assert (out / "pose_error.png").exists()
 
 
 @pytest.mark.slow
-def test_pose_compare_target_every_compatible_pair_converges(capsys):
+def test_pose_compare_target_every_compatible_pair_converges(capsys, tmp_path, monkeypatch):
     """The issue's target: from 120 deg and 0.5 m, final errors <= 1e-3 rad and 1e-3 m."""
+    monkeypatch.chdir(tmp_path)  # the default results folder goes there
     assert main(["pose", "--compare", "--json"]) == 0
     runs = json.loads(capsys.readouterr().out)["runs"]
-    ran = {k: v for k, v in runs.items() if "refused" not in v}
+    ran = {v["label"]: v for v in runs if v["status"] != "refused"}
     assert len(ran) == 5
     for k, v in ran.items():
         assert not v["diverged"], k
@@ -134,7 +137,7 @@ def test_html_replay_of_a_pose_run(tmp_path, capsys):
     html = page.read_text()
     assert "meshcat" in html.lower() and len(html) > 10_000
     again = tmp_path / "again.html"
-    assert main(["pose", "--replay", str(out), "--html", str(again)]) == 0
+    assert main(["replay", str(out), "--html", str(again)]) == 0
     assert again.stat().st_size > 10_000
 
 

@@ -127,8 +127,11 @@ Run = tuple[str, "Rollout | str", dict]
 
 
 def execute(args, *, command: str, case: str, title: str,
-            runs: Callable[[], Iterable[Run]], columns=TABLE_COLUMNS) -> int:
+            runs: Callable[[], Iterable[Run]], columns=TABLE_COLUMNS,
+            plots: Callable[[Path, dict, str], list[str]] | None = None) -> int:
     """Check the destination, simulate ``runs()``, write the results folder, print the table.
+
+    ``plots(folder, rollouts, title)`` adds the command's own plots to the common ones.
 
     Returns 3 if a run diverged (its partial log is saved like any other), else 0.
     """
@@ -157,8 +160,11 @@ def execute(args, *, command: str, case: str, title: str,
             rollouts[label] = ro
         summary = {"command": command, "robot": case, "plant": args.plant,
                    "experiment": experiment_of(args), "plant_report": None, "runs": entries,
-                   "plots": [] if args.no_plot or not rollouts else
-                   plot_curves(writer.folder, rollouts, title)}
+                   "plots": []}
+        if rollouts and not args.no_plot:
+            summary["plots"] = plot_curves(writer.folder, rollouts, title)
+            if plots is not None:
+                summary["plots"] += plots(writer.folder, rollouts, title)
         first = next(iter(rollouts.values()), None)
         if html is not None and first is not None:
             if external:

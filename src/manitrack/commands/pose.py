@@ -23,28 +23,35 @@ log K = diag(k_pos I, k_rot I). Body twists and wrenches are linear then angular
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from manitrack.commands._common import HelpFormatter, progress_enabled
 from manitrack.commands.curved_common import (
+    TABLE_COLUMNS,
     add_common_arguments,
     check_common,
-    format_table,
+    execute,
     parse_vector,
-    print_summary,
-    replay_saved,
 )
-from manitrack.errors import ConfigurationError, DivergenceError, GainError, ManitrackError
-from manitrack.rollout import Rollout, write_bytes_atomic, write_json_atomic
+from manitrack.errors import ConfigurationError, GainError, ManitrackError
+from manitrack.rollout import Rollout
 
 ERRORS = ("trace", "log")
 TRANSPORT_NAMES = ("L", "R", "LxId", "RxId")
 DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"  # Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2] about the com
-#: the keys of a run's summary that --json and --compare report
+#: the keys a run's summary adds to compute_metrics' (summarize)
 SUMMARY_KEYS = ("rms_error", "final_rotation_error_rad", "final_position_error_m",
                 "exp_rate_per_s", "diverged")
+COLUMNS = (
+    *TABLE_COLUMNS[:2],
+    ("rms_error", "RMS |log(r^-1 q)|", "{:.2e}"),
+    ("final_rotation_error_rad", "final rotation [rad]", "{:.2e}"),
+    ("final_position_error_m", "final position [m]", "{:.2e}"),
+    *TABLE_COLUMNS[4:],
+)
 
 
 def register(subparsers) -> None:
@@ -85,7 +92,7 @@ def register(subparsers) -> None:
                    help="edot(0), body frame, linear then angular [m/s, rad/s]")
     p.add_argument("--compare", action="store_true",
                    help="run every error function with every transport on one manoeuvre")
-    add_common_arguments(p)
+    add_common_arguments(p, command="pose")
     p.set_defaults(func=run)
 
 
@@ -219,8 +226,8 @@ def summarize(ro: Rollout) -> dict:
     return out
 
 
-def plot_pose_errors(path: Path, curves: dict[str, Rollout], title: str) -> Path:
-    """Rotation [rad] and position [m] errors against time on log scales; written atomically."""
+def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> list[str]:
+    """pose_error.png: rotation [rad] and position [m] errors against time on log scales."""
     import io
 
     import matplotlib
@@ -244,7 +251,8 @@ def plot_pose_errors(path: Path, curves: dict[str, Rollout], title: str) -> Path
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
     plt.close(fig)
-    return write_bytes_atomic(path, buf.getvalue())
+    (folder / "pose_error.png").write_bytes(buf.getvalue())  # inside the folder being built
+    return ["pose_error.png"]
 
 
 def _title(args) -> str:
@@ -253,79 +261,37 @@ def _title(args) -> str:
 
 
 def run(args) -> int:
-    if args.replay is not None:
-        return replay_saved(args)
     setup = _setup(args)
-    if args.compare:
-        return _compare(args, setup)
-    transport = args.transport or {"trace": "RxId", "log": "R"}[args.error]
-    ro = _one(args, args.error, transport, setup, progress_enabled(args))
-    summary = summarize(ro)
-    summary.update({k: ro.meta[k] for k in ("controller", "plant", "initial_rotation_error_deg",
-                                            "initial_position_error_m",
-                                            "theory_guarantees_convergence")})
-    if args.out is not None:  # a diverged run is saved like any other, partial log included
-        ro.save(args.out / "log.npz")
-        write_json_atomic(args.out / "summary.json", summary)
-        if not args.no_plot and len(ro):
-            plot_pose_errors(args.out / "error.png", {ro.meta["controller"]: ro}, _title(args))
-    if args.html is not None:
-        from manitrack.viz.attitude import pose_html
 
-        write_bytes_atomic(args.html, pose_html(ro).encode())
-    print_summary(summary, args.json)
-    if ro.diverged:
-        raise DivergenceError(ro.meta["reason"] + (f"; partial log in {args.out}"
-                                                   if args.out else ""), ro)
-    return 0
+    def runs():
+        if not args.compare:
+            transport = args.transport or {"trace": "RxId", "log": "R"}[args.error]
+            ro = _one(args, args.error, transport, setup, progress_enabled(args))
+            yield ro.meta["controller"], ro, _extra(ro)
+            return
+        total = len(ERRORS) * len(TRANSPORT_NAMES)
+        for k, name in enumerate(ERRORS):
+            for j, tr in enumerate(TRANSPORT_NAMES):
+                label = f"{name}+tau_{tr}"
+                counter = f"[{len(TRANSPORT_NAMES) * k + j + 1:2d}/{total}] {label:16s}"
+                t0 = time.perf_counter()
+                try:
+                    ro = _one(args, name, tr, setup, False)
+                except ManitrackError as exc:
+                    print(f"{counter} refused", file=sys.stderr)
+                    yield label, str(exc), {}
+                    continue
+                print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
+                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+                yield label, ro, _extra(ro)
+
+    return execute(args, command="pose", case=args.reference, title=_title(args), runs=runs,
+                   columns=COLUMNS, plots=plot_pose_errors)
 
 
-def _compare(args, setup) -> int:
-    import time
-
-    rows, curves, runs = [], {}, {}
-    total = len(ERRORS) * len(TRANSPORT_NAMES)
-    for k, name in enumerate(ERRORS):
-        for j, tr in enumerate(TRANSPORT_NAMES):
-            label = f"{name}+tau_{tr}"
-            counter = f"[{len(TRANSPORT_NAMES) * k + j + 1:2d}/{total}] {label:16s}"
-            t0 = time.perf_counter()
-            try:
-                ro = _one(args, name, tr, setup, False)
-            except ManitrackError as exc:
-                print(f"{counter} refused", file=sys.stderr)
-                rows.append({"run": label, "status": "refused", "note": str(exc).split(";")[0]})
-                runs[label] = {"refused": str(exc)}
-                continue
-            print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
-                  f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-            s = summarize(ro)
-            rows.append({"run": label, "status": "diverged" if ro.diverged else "ok",
-                         **{key: s[key] for key in SUMMARY_KEYS if key != "diverged"},
-                         "guaranteed": ro.meta["theory_guarantees_convergence"]})
-            curves[label] = ro
-            runs[label] = s
-            if args.out is not None:
-                ro.save(args.out / label / "log.npz")
-                write_json_atomic(args.out / label / "summary.json", s)
-    cols = ["run", "status", *[k for k in SUMMARY_KEYS if k != "diverged"], "guaranteed",
-            "note"]
-    table = format_table(rows, cols)
-    summary = {"initial_error_deg": args.initial_error_deg,
-               "initial_position_error_m": args.initial_position_error,
-               "stiffness": args.stiffness, "kd": args.kd, "runs": runs}
-    if args.out is not None:
-        write_json_atomic(args.out / "summary.json", summary)
-        write_bytes_atomic(args.out / "table.md", (table + "\n").encode())
-        if not args.no_plot and curves:
-            plot_pose_errors(args.out / "error.png", curves, _title(args))
-    if args.json:
-        import json
-
-        print(json.dumps(summary, indent=2))
-    else:
-        print(table)
-    diverged = [k for k, r in curves.items() if r.diverged]
-    if diverged:
-        print(f"diverged: {', '.join(diverged)}", file=sys.stderr)
-    return 0
+def _extra(ro: Rollout) -> dict:
+    out = summarize(ro)
+    out.pop("diverged")
+    out.update({k: ro.meta[k] for k in ("initial_rotation_error_deg",
+                                        "initial_position_error_m")})
+    return out
