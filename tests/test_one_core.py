@@ -162,3 +162,56 @@ def test_logs_of_0_1_0_load_with_their_keys_renamed_and_others_are_refused(tmp_p
                         t=np.zeros(2))
     with pytest.raises(ResultsError, match=r"manitrack\.rollout/9.*rollout/2"):
         Rollout.load(future)
+
+
+def _so3_laws():
+    for err in (so3.TraceError(2.0), so3.TraceError(np.diag([1.5, 2.0, 2.5])),
+                *(so3.ScaledAngleError(1.3, name) for name in so3.SCALINGS)):
+        for tau in (so3.TauL(), so3.TauR()):
+            if err.is_scalar or isinstance(tau, so3.TauR):
+                yield pytest.param(err, tau, id=f"{err.describe()}-{tau.name}")
+
+
+KD = np.array([[3.0, 0.2, 0.0], [0.2, 2.0, 0.1], [0.0, 0.1, 1.0]])  # [N m s/rad], not diagonal
+
+
+@pytest.mark.parametrize("feedforward", [True, False])
+@pytest.mark.parametrize("err,tau", list(_so3_laws()))
+def test_attitude_kernel_equals_the_explicit_law(err, tau, feedforward):
+    J_full = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])
+    ctrl = AttitudeController(err, tau, KD, J_full, feedforward=feedforward)
+    ref = attitude_reference("tumble").sample(np.arange(40) * 0.05)
+    kernel = ctrl.bind(*ref)
+    rng = np.random.default_rng(8)
+    for i in (0, 17, 39):
+        q = ref.r[i] @ so3.exp(min(0.9 * err.max_angle, 2.5) * rng.uniform() * _unit(rng))
+        v = rng.normal(size=3)
+        # the same law through precomputed reference terms: equal to rounding (~1e-15 N m)
+        np.testing.assert_allclose(kernel(i, q, v), ctrl.torque(q, v, ref.r[i], ref.r_dot[i],
+                                                                  ref.r_ddot[i]), atol=1e-12)
+
+
+@pytest.mark.parametrize("cross", PointingController.CROSS_TERMS)
+@pytest.mark.parametrize("kd", [3.0, KD], ids=["scalar", "matrix"])
+def test_pointing_kernel_equals_the_explicit_law(cross, kd):
+    ref = sphere_reference("tumble").sample(np.arange(40) * 0.05)
+    rng = np.random.default_rng(9)
+    for ff in (True, False):
+        ctrl = PointingController(4.0, kd, cross, ff)
+        kernel = ctrl.bind(*ref)
+        for i, d in zip((0, 17, 39, 5), (1e-9, 0.4, 1.7, 3.0), strict=True):
+            u = _unit(rng)
+            u -= (u @ ref.r[i]) * ref.r[i]
+            q = np.cos(d) * ref.r[i] + np.sin(d) * u / np.linalg.norm(u)
+            v = np.cross(q, rng.normal(size=3))
+            # equal to rounding; near the antipode (d = 3 rad) 1/(1 + cos d) ~ 100 scales it
+            np.testing.assert_allclose(
+                kernel(i, q, v), ctrl.torque(q, v, ref.r[i], ref.r_dot[i], ref.r_ddot[i]),
+                atol=1e-11)
+    with pytest.raises(ConfigurationError, match="antipodal"):
+        kernel(0, -ref.r[0], np.zeros(3))
+
+
+def _unit(rng):
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)

@@ -275,8 +275,16 @@ def simulate(
             bar.update(j * every - bar.n)
         return None
 
-    q_now, v_now, torque_in, advance = _loop_io(plant)
-    big = TORQUE_BOUND
+    q_now, v_now, torque_in, step = _loop_io(plant)
+    if k == 1:
+        advance = step
+    else:
+
+        def advance() -> None:
+            for _ in range(k):
+                step()
+
+    big, total = TORQUE_BOUND, sum
     j = lo = 0
     i = -1
     t_wall = time.perf_counter()
@@ -286,19 +294,19 @@ def simulate(
                 j = i // every
                 Q[j] = q_now
                 V[j] = v_now
-            tau = kernel(i, q_now, v_now)
-            s = tau.sum()
-            if i % every == 0:
+                tau = kernel(i, q_now, v_now)
                 TAU[j] = tau
-            if s != s or not -big < s < big:
+            else:
+                tau = kernel(i, q_now, v_now)
+            s = total(tau.tolist())  # NaN or inf if any entry is (cheaper than tau.sum())
+            if not -big < s < big:  # also true for NaN
                 what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
                 # the state may have gone bad first, in rows not yet checked
                 stop = check(lo, j) or (f"the controller produced {what} torque at t = "
                                         f"{t[i]:.4f} s: the closed loop diverged", j + 1)
                 break
             torque_in[:] = tau
-            for _ in range(k):
-                advance()
+            advance()
             if j - lo >= CHECK_EVERY:
                 stop = check(lo, j)
                 if stop is not None:

@@ -29,13 +29,24 @@ follows, with the paper's signs. Both forms are computed and compared in the tes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
-from manitrack.geometry.so3 import SO3, TauL, TauR, TraceError, angle, check_rotation
+from manitrack.geometry.so3 import (
+    SCALINGS,
+    SO3,
+    TauL,
+    TauR,
+    TraceError,
+    angle,
+    check_rotation,
+    hat,
+)
 from manitrack.plants.rigid_body import check_inertia
 from manitrack.trajectories.attitude import AttitudeSample
 
@@ -160,9 +171,55 @@ class AttitudeController:
         return self.torque(q, omega, *ref)
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
-        """``kernel(i, q, omega) -> torque`` for the reference sampled on the control grid."""
-        torque = self.torque
-        return lambda i, q, v: torque(q, v, r[i], r_dot[i], r_ddot[i])
+        r"""``kernel(i, q, omega) -> torque``, equal to :meth:`torque` (the tests hold them equal)
+        with the reference-only terms computed once on the grid:
+
+        * I conn(xi, eta) = 1/2 (I (xi x eta) - (I eta) x xi - (I xi) x eta) = B(eta) xi with
+          B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I), linear in eta:
+          B(eta) = (C eta).reshape(3, 3) for a constant C (9, 3);
+        * tau_L: f = Kd omega_r + I omega_r_dot - grad phi - (Kd - B(omega_r)) omega;
+        * tau_R: e^T omega_r = q^T (r omega_r) and e^T omega_r_dot = q^T (r omega_r_dot) (world-
+          frame reference velocities precomputed), f = Kd w + I e^T omega_r_dot - grad phi
+          - Kd omega + B(omega) w;
+        * trace: grad phi = 2 vee(Kp r^T q), with Kp r^T precomputed; Remark 12: k k'/theta
+          log(r^T q) with Pinocchio's log3.
+        """
+        J, Kd, err = self.inertia, self.Kd, self.error_function
+        eye = np.eye(3)
+        # C[:, k] = vec(B(e_k)), B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I)
+        C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in eye], 1)
+        ff = 1.0 if self.feedforward else 0.0
+        if isinstance(err, TraceError):
+            KpRT = np.ascontiguousarray(err.Kp @ np.swapaxes(r, 1, 2))
+            vee2 = np.zeros((3, 9))  # 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01)
+            vee2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
+
+            def grad(i, q):
+                return vee2 @ (KpRT[i] @ q).ravel()
+        else:
+            rT = np.ascontiguousarray(np.swapaxes(r, 1, 2))
+            k_fn, kp, log3, sqrt = SCALINGS[err.scaling][0], err.kp, pin.log3, math.sqrt
+
+            def grad(i, q):
+                w = log3(rT[i] @ q)
+                _, dk, k_over_x = k_fn(sqrt(w @ w), math)
+                return (kp * kp * dk * k_over_x) * w
+        if isinstance(self.transport, TauL):
+            c = np.ascontiguousarray(r_dot @ Kd.T + ff * r_ddot @ J.T)
+            L = np.ascontiguousarray(Kd - ff * (r_dot @ C.T).reshape(-1, 3, 3))
+            return lambda i, q, v: c[i] - grad(i, q) - L[i] @ v
+        S = np.ascontiguousarray(np.stack([np.einsum("nij,nj->ni", r, r_dot),
+                                           np.einsum("nij,nj->ni", r, r_ddot)], 1))
+        KJ = np.hstack([Kd, ff * J])
+
+        def kernel(i, q, v):
+            x = (S[i] @ q).ravel()  # (e^T omega_r, e^T omega_r_dot)
+            f = KJ @ x - grad(i, q) - Kd @ v
+            if ff:
+                f += (C @ v).reshape(3, 3) @ x[:3]
+            return f
+
+        return kernel
 
     def metric_batch(self, q: np.ndarray) -> np.ndarray:
         """The metric of W_total: the controller's inertia I (left-invariant, Appendix B)."""

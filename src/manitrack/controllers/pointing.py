@@ -21,6 +21,7 @@ antipode, where phi and tau are singular.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,9 +121,66 @@ class PointingController:
         return self.torque(q, v, *ref)
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
-        """``kernel(i, q, v) -> force`` for the reference sampled on the control grid."""
-        torque = self.torque
-        return lambda i, q, v: torque(q, v, r[i], r_dot[i], r_ddot[i])
+        r"""``kernel(i, q, v) -> force``, equal to :meth:`torque` (the tests hold them equal),
+        written on floats: with a = r x q, c = q . r, d = atan2(|a|, c),
+
+            tau xi = c xi + a x xi + (a . xi) a / (1 + c)      (Rodrigues; 1 + c = |a|^2 /
+                                                                 (1 - c) used for d > 1 rad),
+            -grad phi = kp (d / |a|)(r - c q),   <<omega, q>> = (-(r - c q)/(1 + c) - q) .
+                                                   (qdot x r + q x r_dot).
+        At the antipode (tau undefined) it raises ConfigurationError, which stops the run.
+        """
+        ref = np.ascontiguousarray(np.hstack([r, r_dot, r_ddot]))
+        kp, kd, paper, ff = self.kp, self.Kd.ravel().tolist(), self.cross_term == "paper", \
+            self.feedforward
+        atan2, sqrt, cos1, tiny = math.atan2, math.sqrt, math.cos(1.0), 0.5 * ANTIPODAL_TOL**2
+        k00, k01, k02, k10, k11, k12, k20, k21, k22 = kd
+        array = np.array
+
+        def kernel(i, q, v):
+            r0, r1, r2, s0, s1, s2, u0, u1, u2 = ref[i].tolist()  # r, r_dot, r_ddot
+            q0, q1, q2 = q.tolist()
+            v0, v1, v2 = v.tolist()
+            c = q0 * r0 + q1 * r1 + q2 * r2
+            if 1.0 + c < tiny:
+                raise ConfigurationError("the transport map is undefined at antipodal points "
+                                         "q = -r (Section 7)")
+            a0, a1, a2 = r1 * q2 - r2 * q1, r2 * q0 - r0 * q2, r0 * q1 - r1 * q0
+            sn = sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            h = 1.0 / (1.0 + c) if c >= cos1 else (1.0 - c) / (sn * sn)
+            g = kp * (atan2(sn, c) / sn if sn > 1e-12 else 1.0)  # kp d / sin d
+            w0, w1, w2 = r0 - c * q0, r1 - c * q1, r2 - c * q2  # sin(d) V
+            ad = h * (a0 * s0 + a1 * s1 + a2 * s2)
+            t0 = c * s0 + a1 * s2 - a2 * s1 + ad * a0  # tau r_dot
+            t1 = c * s1 + a2 * s0 - a0 * s2 + ad * a1
+            t2 = c * s2 + a0 * s1 - a1 * s0 + ad * a2
+            e0, e1, e2 = v0 - t0, v1 - t1, v2 - t2  # edot
+            pe = q0 * e0 + q1 * e1 + q2 * e2
+            e0, e1, e2 = e0 - pe * q0, e1 - pe * q1, e2 - pe * q2  # P edot
+            d0 = k00 * e0 + k01 * e1 + k02 * e2
+            d1 = k10 * e0 + k11 * e1 + k12 * e2
+            d2 = k20 * e0 + k21 * e1 + k22 * e2
+            pd = q0 * d0 + q1 * d1 + q2 * d2  # P Kd P edot = d - (q . d) q
+            f0 = g * w0 - d0 + pd * q0
+            f1 = g * w1 - d1 + pd * q1
+            f2 = g * w2 - d2 + pd * q2
+            if ff:
+                au = h * (a0 * u0 + a1 * u1 + a2 * u2)
+                f0 += c * u0 + a1 * u2 - a2 * u1 + au * a0  # tau nabla r_dot
+                f1 += c * u1 + a2 * u0 - a0 * u2 + au * a1
+                f2 += c * u2 + a0 * u1 - a1 * u0 + au * a2
+                b = 1.0 / (1.0 + c)
+                x0 = (v1 * r2 - v2 * r1) + (q1 * s2 - q2 * s1)  # qdot x r + q x r_dot
+                x1 = (v2 * r0 - v0 * r2) + (q2 * s0 - q0 * s2)
+                x2 = (v0 * r1 - v1 * r0) + (q0 * s1 - q1 * s0)
+                wq = -(b * w0 + q0) * x0 - (b * w1 + q1) * x1 - (b * w2 + q2) * x2
+                y0, y1, y2 = (v0, v1, v2) if paper else (t0, t1, t2)
+                f0 += wq * (q1 * y2 - q2 * y1)
+                f1 += wq * (q2 * y0 - q0 * y2)
+                f2 += wq * (q0 * y1 - q1 * y0)
+            return array((f0, f1, f2))
+
+        return kernel
 
     def metric_batch(self, q: np.ndarray) -> np.ndarray:
         """The metric of W_total: the round metric of the unit sphere (unit mass)."""

@@ -57,9 +57,11 @@ def vee(A: np.ndarray) -> np.ndarray:
     return 0.5 * np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
 
 
-def _sinc(x):
-    """sin(x)/x, accurate at 0 (scalars or arrays)."""
-    return np.sinc(np.asarray(x) / np.pi)
+def _sinc(x, m=np):
+    """sin(x)/x, accurate at 0: arrays with m = numpy, floats with m = math (the hot loop)."""
+    if m is np:
+        return np.sinc(np.asarray(x) / np.pi)
+    return m.sin(x) / x if abs(x) > 1e-4 else 1.0 - x * x / 6.0
 
 
 def hat_batch(w: np.ndarray) -> np.ndarray:
@@ -256,26 +258,26 @@ class TraceError(ErrorFunction):
         return "trace(Kp=[" + ",".join(f"{x:.3g}" for x in self.Kp.ravel()) + "])"
 
 
-def _k_exponential(x: float) -> tuple[float, float, float]:
-    # k, k', k/x
+def _k_exponential(x, m=np):
+    # k, k', k/x; m is numpy (arrays) or math (floats, in the control loop)
     return x, 1.0, 1.0
 
 
-def _k_gibbs(x: float) -> tuple[float, float, float]:
-    c = np.cos(0.5 * x)
-    return np.tan(0.5 * x), 0.5 / c**2, 0.5 * _sinc(0.5 * x) / c
+def _k_gibbs(x, m=np):
+    c = m.cos(0.5 * x)
+    return m.tan(0.5 * x), 0.5 / c**2, 0.5 * _sinc(0.5 * x, m) / c
 
 
-def _k_quaternion(x: float) -> tuple[float, float, float]:
-    return np.sin(x), np.cos(x), _sinc(x)
+def _k_quaternion(x, m=np):
+    return m.sin(x), m.cos(x), _sinc(x, m)
 
 
-def _k_vector_quaternion(x: float) -> tuple[float, float, float]:
-    return np.sin(2 * x), 2.0 * np.cos(2 * x), 2.0 * _sinc(2 * x)
+def _k_vector_quaternion(x, m=np):
+    return m.sin(2 * x), 2.0 * m.cos(2 * x), 2.0 * _sinc(2 * x, m)
 
 
-def _k_quaternion_half(x: float) -> tuple[float, float, float]:
-    return np.sin(0.5 * x), 0.5 * np.cos(0.5 * x), 0.5 * _sinc(0.5 * x)
+def _k_quaternion_half(x, m=np):
+    return m.sin(0.5 * x), 0.5 * m.cos(0.5 * x), 0.5 * _sinc(0.5 * x, m)
 
 
 #: Remark 12 scalings k(x)/kp: name -> (function returning (k, k', k/x), angle where k' = 0

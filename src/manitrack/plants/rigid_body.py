@@ -11,10 +11,11 @@ in ``tests/test_attitude_control.py``.
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.so3 import SO3, check_rotation, exp, right_jacobian_inv
+from manitrack.geometry.so3 import SO3, check_rotation, exp, hat, right_jacobian_inv
 from manitrack.plants.base import Plant, PlantState
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia", "quat_to_matrix",
@@ -48,36 +49,17 @@ def check_inertia(inertia: np.ndarray) -> np.ndarray:
 
 
 def quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z), MuJoCo's order."""
-    w, x, y, z = np.asarray(quat_wxyz, dtype=float) / np.linalg.norm(quat_wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    """Rotation matrix of a unit quaternion (w, x, y, z), MuJoCo's order (mju_quat2Mat)."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.asarray(quat_wxyz, dtype=float))
+    return R.reshape(3, 3)
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, w >= 0)."""
-    R = np.asarray(R, dtype=float)
-    tr = np.trace(R)
-    cands = [tr, R[0, 0], R[1, 1], R[2, 2]]
-    i = int(np.argmax(cands))
-    if i == 0:
-        s = 2.0 * np.sqrt(1.0 + tr)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif i == 1:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif i == 2:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
+    """Unit quaternion (w, x, y, z) of a rotation matrix (mju_mat2Quat)."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).ravel())
+    return quat
 
 
 class _RigidBodyBase(Plant):
@@ -124,7 +106,7 @@ class NumpyRigidBody(_RigidBodyBase):
 
     def _rhs(self, theta, w, tau):
         J = self.inertia
-        return right_jacobian_inv(theta) @ w, self._inertia_inv @ (tau - np.cross(w, J @ w))
+        return right_jacobian_inv(theta) @ w, self._inertia_inv @ (tau - hat(w) @ (J @ w))
 
     def _step(self, torque: np.ndarray) -> None:
         h = self.dt
@@ -167,8 +149,6 @@ class MujocoRigidBody(_RigidBodyBase):
     def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
         self.space = SO3(effort_limit)  # [N m] per body axis, for Realism(saturate=True)
-        import mujoco
-
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
         self.inertia = check_inertia(inertia)
@@ -177,24 +157,37 @@ class MujocoRigidBody(_RigidBodyBase):
             dt=float(dt), ixx=float(J[0, 0]), iyy=float(J[1, 1]), izz=float(J[2, 2]),
             ixy=float(J[0, 1]), ixz=float(J[0, 2]), iyz=float(J[1, 2]),
         )
-        self._mj = mujoco
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         R, w = self._check_reset(q, v)
-        self._mj.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = matrix_to_quat(R)
         self.data.qvel[:] = w
-        self._mj.mj_forward(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
         return self.state
 
     def _step(self, torque: np.ndarray) -> None:
         self.data.qfrc_applied[:] = torque
-        self._mj.mj_step(self.model, self.data)
+        mujoco.mj_step(self.model, self.data)
 
     @property
     def state(self) -> PlantState:
         return PlantState(float(self.data.time), quat_to_matrix(self.data.qpos),
                           np.array(self.data.qvel, dtype=float))
+
+    def hot_loop_io(self):
+        """``(q_view, v_view, torque_in, advance)`` for the runner's loop (no torque check: the
+        runner checks): R_world_body in a buffer refreshed from the quaternion by mju_quat2Mat
+        after each ``mj_step``, ``qvel`` and ``qfrc_applied`` live."""
+        m, d, step, q2m = self.model, self.data, mujoco.mj_step, mujoco.mju_quat2Mat
+        R, qpos = np.empty(9), d.qpos
+        q2m(R, qpos)
+
+        def advance() -> None:
+            step(m, d)
+            q2m(R, qpos)
+
+        return R.reshape(3, 3), d.qvel, d.qfrc_applied, advance

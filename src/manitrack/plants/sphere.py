@@ -9,6 +9,7 @@ Levi-Civita connection of the round sphere, nabla_qdot qdot = qddot + |qdot|^2 q
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from manitrack.errors import ConfigurationError
@@ -112,11 +113,8 @@ class MujocoSphere(_SphereBase):
 
     def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
         self.space = S2(effort_limit)  # [N] per component, for Realism(saturate=True)
-        import mujoco
-
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self._mj = mujoco
         self.model = mujoco.MjModel.from_xml_string(_SPHERE_MJCF.format(dt=float(dt),
                                                                          eps=self.EPS))
         self.data = mujoco.MjData(self.model)
@@ -126,15 +124,15 @@ class MujocoSphere(_SphereBase):
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         q, v = self._check_reset(q, v)
         R = rotation_taking_z_to(q)
-        self._mj.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = matrix_to_quat(R)
         self.data.qvel[:] = R.T @ np.cross(q, v)  # omega_world = q x v, no spin about q
-        self._mj.mj_forward(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
         return self.state
 
     def _step(self, torque: np.ndarray) -> None:
         self.data.xfrc_applied[self._body, :3] = (1.0 + self.EPS) * torque
-        self._mj.mj_step(self.model, self.data)
+        mujoco.mj_step(self.model, self.data)
 
     @property
     def state(self) -> PlantState:
@@ -143,3 +141,29 @@ class MujocoSphere(_SphereBase):
         w = R @ np.asarray(self.data.qvel)
         v = np.cross(w, q)
         return PlantState(float(self.data.time), q.copy(), v - float(q @ v) * q)
+
+    def hot_loop_io(self):
+        """``(q_view, v_view, force_in, advance)`` for the runner's loop (no force check: the
+        runner checks). After each ``mj_step``: R from the quaternion (mju_quat2Mat), q = R e_z
+        (a live view of R), v = (R omega_body) x q with its normal part removed."""
+        m, d, step, q2m = self.model, self.data, mujoco.mj_step, mujoco.mju_quat2Mat
+        R, v, f = np.empty(9), np.empty(3), np.zeros(3)
+        qpos, qvel, xf, scale = d.qpos, d.qvel, d.xfrc_applied[self._body, :3], 1.0 + self.EPS
+
+        def sync() -> None:
+            q2m(R, qpos)
+            R0, R1, q0, R3, R4, q1, R6, R7, q2 = R.tolist()
+            b0, b1, b2 = qvel.tolist()
+            w0, w1, w2 = R0 * b0 + R1 * b1 + q0 * b2, R3 * b0 + R4 * b1 + q1 * b2, \
+                R6 * b0 + R7 * b1 + q2 * b2
+            v0, v1, v2 = w1 * q2 - w2 * q1, w2 * q0 - w0 * q2, w0 * q1 - w1 * q0
+            n = q0 * v0 + q1 * v1 + q2 * v2
+            v[:] = (v0 - n * q0, v1 - n * q1, v2 - n * q2)
+
+        def advance() -> None:
+            np.multiply(f, scale, out=xf)
+            step(m, d)
+            sync()
+
+        sync()
+        return R[2::3], v, f, advance
