@@ -17,7 +17,7 @@ SUMMARY_KEYS = {"rms_error_rad", "final_error_rad", "exp_rate_per_s", "diverged"
 def test_attitude_run_writes_the_results_folder(tmp_path, capsys):
     out = tmp_path / "att"
     rc = main(["attitude", "--error", "trace", "--kp", "1.5,2,2.5", "--transport", "R",
-               "--initial-error-deg", "170", "--seed", "3", "--duration", "4", "--dt", "0.01",
+               "--initial-error-deg", "170", "--seed", "3", "--duration", "10", "--dt", "0.01",
                "--out", str(out), "--json"])
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)

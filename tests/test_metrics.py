@@ -26,7 +26,8 @@ def make_rollout(t, *, e=None, phi=None, torque=None, ee_offset=None, meta=None)
     arrays = {
         "t": t, "q": e, "v": zeros, "r": zeros, "r_dot": zeros, "r_ddot": zeros,
         "torque": zeros if torque is None else torque, "e": e, "edot": zeros,
-        "phi": np.zeros(n) if phi is None else phi, "W_total": np.zeros(n),
+        "phi": np.zeros(n) if phi is None else phi,
+        "W_total": np.zeros(n) if phi is None else phi,  # the rate is measured on W_total
         "ee_pos": ee_ref + (0.0 if ee_offset is None else ee_offset), "ee_pos_ref": ee_ref,
     }
     base = {
@@ -116,40 +117,49 @@ def test_exponential_rate_of_decay_plus_floor(rate):
     T = 10.0
     t = grid(T)
     floor = 1e-8
-    phi = 3.0 * np.exp(-rate * t) + floor
-    fit = fit_exponential_rate(t, phi)
+    W = 3.0 * np.exp(-rate * t) + floor
+    fit = fit_exponential_rate(t, W)
+    if rate == 0.5:
+        # W falls only to 0.02 in 10 s: less than a decade below 10% of its peak before the
+        # end of the run; nothing is extrapolated (that would depend on the run's length)
+        assert math.isnan(fit.rate) and "run longer" in fit.reason
+        return
     lam, r2, window = fit  # unpacks as (rate, r2, window)
-    # The window ends where phi reaches 100 x (estimated floor), so the floor contributes at
-    # most 1% of phi there: log phi is biased by at most delta = log(1.01), and the bias grows
-    # towards the end of the window. A bias bounded by delta changes a least-squares slope over
-    # a window of length L by at most ~3 delta / L (sum |t - tbar| / sum (t - tbar)^2 for a
-    # uniform grid). The estimated floor is also computed here from the construction.
-    floor_est = float(np.median(phi[t >= T - 0.1 * T]))
-    delta = np.log(1.01)
-    if 3.0 > 1000 * floor_est:
-        t_end = -np.log((100 * floor_est - floor) / 3.0) / rate
-    else:
-        # slow decay (rate 0.5: phi falls only to 0.02 in 10 s): no floor is reached, the fit
-        # runs to the end, where the true floor biases log phi by log(1 + floor / phi(T))
-        t_end = T
-        delta = np.log1p(floor / (3.0 * np.exp(-rate * T)))
-        assert "still decaying" in fit.note
-    L = window[1] - window[0]
-    assert abs(lam - rate) <= 3 * delta / L
-    assert r2 > 0.999
-    assert window[0] == 0.0
-    assert abs(window[1] - t_end) <= 2 * DT  # first crossing, one sample either way
+    # from 10^-1 to 10^-5 of the peak: W(t_a)/W(t_b) of a pure exponential gives the rate
+    # exactly; the floor 1e-8 adds at most 1e-8 / 3e-5 to W(t_b), i.e. 3e-4 / ln(1e4) relative
+    assert abs(lam - rate) <= 1e-4 * rate
+    assert r2 > 0.999999
+    assert abs(window[0] - np.log(10.0) / rate) <= 2 * DT  # first crossings, one sample either
+    assert abs(window[1] - np.log(1e5) / rate) <= 2 * DT  # way of the exact time
     assert fit.reason is None
 
 
-def test_exponential_rate_starts_at_the_peak_of_phi():
+def test_exponential_rate_starts_after_the_peak():
     t = grid(6.0)
-    # phi rises (a start with a velocity error only) until 0.2 s, then decays at rate 3
-    phi = np.where(t < 0.2, t / 0.2, np.exp(-3.0 * (t - 0.2))) + 1e-10
-    fit = fit_exponential_rate(t, phi)
-    assert fit.window[0] == pytest.approx(0.2, abs=DT)
-    # pure exponential plus a floor 1e-10: bias <= log(1.01) as above, over L ~ 4 s
-    assert abs(fit.rate - 3.0) <= 3 * np.log(1.01) / (fit.window[1] - fit.window[0])
+    # W rises (a start with a velocity error only) until 0.2 s, then decays at rate 3
+    W = np.where(t < 0.2, t / 0.2, np.exp(-3.0 * (t - 0.2))) + 1e-10
+    fit = fit_exponential_rate(t, W)
+    assert fit.window[0] == pytest.approx(0.2 + np.log(10.0) / 3.0, abs=2 * DT)
+    assert fit.rate == pytest.approx(3.0, rel=1e-4)  # exact but for the floor 1e-10
+
+
+def test_rate_of_the_critically_damped_linear_loop_is_the_documented_figure():
+    """e'' + 40 e' + 400 e = 0 from rest at e(0) = 1: W = 200 (1 + 40 t + 800 t^2) exp(-40 t).
+    The asymptotic rate is 40 1/s; the metric, the mean rate from 10^-1 to 10^-5 of the peak,
+    is the value computed here from the closed form, 32.80 1/s, as documented."""
+    from scipy.optimize import brentq
+
+    def w(x):
+        return (1.0 + 40.0 * x + 800.0 * x * x) * np.exp(-40.0 * x)
+
+    ta, tb = brentq(lambda x: w(x) - 1e-1, 0.0, 1.0), brentq(lambda x: w(x) - 1e-5, 0.0, 1.0)
+    expected = np.log(1e4) / (tb - ta)
+    assert expected == pytest.approx(32.80, abs=0.01)
+    t = np.arange(0.0, 2.0, 1e-5)
+    fit = fit_exponential_rate(t, 200.0 * w(t))
+    # sampled at 10 us: the first crossings are late by < 1e-5 s, the slope there is ~35 1/s,
+    # so W(t_a) and W(t_b) are off by < 4e-4 relative: ln(W_a / W_b) changes by < 1e-4 / 9.2
+    assert fit.rate == pytest.approx(expected, rel=1e-4)
 
 
 def test_exponential_rate_on_a_given_window():

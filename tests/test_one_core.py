@@ -215,3 +215,39 @@ def test_pointing_kernel_equals_the_explicit_law(cross, kd):
 def _unit(rng):
     v = rng.normal(size=3)
     return v / np.linalg.norm(v)
+
+
+def test_rate_of_the_critically_damped_arm_loop_is_the_documented_figure(arm):
+    """Computed torque with Kp = 400 1/s^2, Kd = 40 1/s makes e'' + 40 e' + 400 e = 0 on the
+    UR5: the rate metric returns the figure of the closed form (32.80 1/s, tests/test_metrics.py)
+    for both runs lengths."""
+    from manitrack.controllers.gains import Gains
+
+    robot, ref, _ = arm
+    gains = Gains(np.full(6, 400.0), np.full(6, 40.0), "acceleration", robot.joint_names)
+    ct = make_controller("computed-torque", robot, gains)
+    q0 = ref.sample(0.0).r[0] + 0.2  # [rad]: W_total(0) far above the sampling floor
+    rates = [compute_metrics(simulate(PinocchioPlant(robot), ct, ref, duration=T, q0=q0))[
+        "exp_rate_per_s"] for T in (0.6, 1.0)]
+    # the zero-order hold at 1 kHz and the plant's Euler step move the discrete poles by
+    # O(omega_n dt) = 2%: measured 33.33 1/s
+    assert rates[0] == pytest.approx(32.80, rel=0.03)
+    assert rates[1] == pytest.approx(rates[0], rel=1e-9)
+
+
+def test_rate_does_not_depend_on_the_run_length():
+    """The attitude manoeuvre of `manitrack attitude` (60 deg, K = 4 N m/rad, Kd = 3 N m s/rad)
+    over 10 s and 20 s: 0.66 and 0.014 1/s with the former fit, one figure now."""
+    ref = attitude_reference("tumble")
+    J_full = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])
+    ctrl = AttitudeController(so3.TraceError(2.0), so3.TauR(), 3.0, J_full)
+    q0 = ref.sample(0.0).r @ so3.exp(np.radians(60.0) * np.array([0.6, 0.0, 0.8]))
+    m = [compute_metrics(simulate(MujocoRigidBody(J_full), ctrl, ref, duration=T, q0=q0))
+         for T in (10.0, 20.0)]
+    # Both runs are the same trajectory up to 10 s. The 20 s run measures W_total from 10^-1
+    # to 10^-5 of its peak (1.53 s to 7.50 s); the 10 s run ends before W_total settles, its
+    # last 10% (median 2.5e-6 N m) stops the window at 10 x that, 7.40 s. W decays nearly
+    # exponentially there, so the figure moves by 0.9% (1.527 vs 1.541 1/s): 2% is the bound.
+    assert m[0]["exp_rate_window_s"][0] == m[1]["exp_rate_window_s"][0]
+    assert m[0]["exp_rate_per_s"] == pytest.approx(m[1]["exp_rate_per_s"], rel=0.02)
+    assert 1.0 < m[0]["exp_rate_per_s"] < 3.0  # slowest W mode ~2 x 0.75 1/s

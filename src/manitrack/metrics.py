@@ -14,10 +14,28 @@ Conventions (N samples on the time grid t_0 < ... < t_N-1, run length T = t_N-1 
   window holds only one), so one noisy sample does not decide it; ``last_error_rad`` is
   |e| at the last sample.
 * End-effector error: |ee_pos - ee_pos_ref| [m], RMS and max over time.
-* Exponential rate: ``exp_rate_per_s`` = lambda such that phi(t) ~ phi_0 exp(-lambda t), the
-  decay rate of the error function itself (|e| decays at about lambda / 2 when phi is
-  quadratic), from a least-squares line through log(phi) over a window (see
-  :func:`fit_exponential_rate`), with the R^2 of that line and the window [t_a, t_b] [s].
+* Convergence rate, one definition in every space: ``exp_rate_per_s`` is the mean decay rate
+  of the Lyapunov function W_total (Appendix B: non-increasing, no oscillation) from 10^-1 to
+  10^-5 of its peak,
+
+      lambda = ln(W(t_a) / W(t_b)) / (t_b - t_a),   t_a, t_b the first samples after the peak
+      with W <= 10^-1 W_peak and W <= max(10^-5 W_peak, 10 x floor),
+
+  floor = median of W over the last 10% of the run (0 if W still halves across that tail: no
+  floor reached; a run whose steady error stops W earlier is measured down to 10 x its floor).
+  It is "the time to divide W by 10^4, as a rate": for W ~ exp(-lambda t) it is lambda
+  exactly, and it does not depend on the run's length once the run reaches 10^-5 W_peak or its
+  floor: the default ``manitrack attitude`` run reads 1.82 1/s over 10 s and over 20 s
+  (0.66 and 0.014 1/s with the former fit); the manoeuvre of tests/test_one_core.py reads
+  1.54 1/s over 20 s and 1.53 1/s over 10 s, which ends just before W settles. |e| decays at
+  about lambda / 2 (W is quadratic in the error). For the critically damped linear loop
+  e'' + Kd e' + Kp e = 0 (Kp = 400, Kd = 40, from rest at an error),
+  W ~ (1 + 40 t + 800 t^2) exp(-40 t): the asymptotic rate is 40 1/s but the polynomial factor
+  slows the first decades, and lambda = 32.8 1/s (W crosses 10^-1 at 0.133 s, 10^-5 at
+  0.414 s; tests/test_metrics.py, and the UR5 under computed torque at 1 kHz in
+  tests/test_one_core.py: 33.3 1/s). ``exp_rate_window_s`` = [t_a, t_b];
+  ``exp_rate_fit_r2`` is the R^2 of a line through ln W over that window (1 for a pure
+  exponential). With ``exp_window`` the rate is instead the least-squares slope of ln W there.
 * Torque: ``torque_rms_Nm`` = RMS(|tau|) (norm over joints), ``torque_peak_Nm`` =
   max_{t, i} |tau_i(t)|; per joint RMS(tau_i), max |tau_i|.
 * ``saturated_fraction``: fraction of logged control steps at which some joint has
@@ -43,9 +61,10 @@ __all__ = ["ExponentialFit", "compute_metrics", "fit_exponential_rate"]
 
 SATURATION_RTOL = 1e-9  # |tau| >= limit (1 - 1e-9) counts as saturated
 FINAL_FRACTION = 0.05  # final error: RMS over the last 5% of the run
-FLOOR_FRACTION = 0.10  # phi floor: median of phi over the last 10% of the run
-FLOOR_FACTOR = 100.0  # automatic fit window ends where phi first drops to 100 x floor
-MIN_DECADES = 1.0  # ... and needs phi to fall at least one decade above that to fit anything
+FLOOR_FRACTION = 0.10  # floor of W_total: its median over the last 10% of the run
+TOP_DECADES = 1  # the rate is measured from where W_total is 10^-1 of its peak ...
+BOTTOM_DECADES = 5  # ... to 10^-5 of its peak ...
+FLOOR_FACTOR = 10.0  # ... or to 10 x its floor, whichever comes first
 
 
 # ---------------------------------------------------------------------- time averages
@@ -71,12 +90,12 @@ def _rms(t: np.ndarray, x2: np.ndarray) -> np.ndarray:
 class ExponentialFit:
     """Result of :func:`fit_exponential_rate`; unpacks as ``rate, r2, window = fit``.
 
-    rate:   lambda [1/s] with phi ~ phi_0 exp(-lambda t) (NaN when nothing could be fitted)
-    r2:     coefficient of determination of the line through log(phi) (NaN likewise)
+    rate:   lambda [1/s] with W ~ W_0 exp(-lambda t) (NaN when nothing could be fitted)
+    r2:     coefficient of determination of the line through log(W) (NaN likewise)
     window: (t_a, t_b) [s], the first and last sample used (NaNs when none)
     reason: why rate is NaN (None when it is not)
     note:   how the window was chosen, when that is worth knowing
-    floor:  the floor of phi used to choose the window (NaN for a window given by the user)
+    floor:  the floor of W used to choose the window (NaN for a window given by the user)
     n_samples: samples used in the fit
     """
 
@@ -111,35 +130,25 @@ def _line_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 
 def fit_exponential_rate(
     t: np.ndarray,
-    phi: np.ndarray,
+    W: np.ndarray,
     window: Sequence[float] | None = None,
 ) -> ExponentialFit:
-    r"""Fit log phi(t) = log phi_0 - lambda t by least squares; return lambda [1/s], R^2, window.
+    r"""The convergence rate lambda [1/s] of a decaying positive signal (W_total), R^2, window.
 
-    With ``window=(t_a, t_b)`` [s] the fit uses the samples with t_a <= t <= t_b and phi > 0.
+    Without ``window``: the module docstring's definition, lambda = ln(W(t_a)/W(t_b)) /
+    (t_b - t_a) from 10^-1 to 10^-5 of the peak (or 10 x the floor). With ``window=(t_a, t_b)``
+    [s]: the least-squares slope of ln W over the samples there with W > 0.
 
-    Without it the window is chosen from the data:
-
-    * floor = median of phi over the last 10% of the run (the steady error level);
-    * threshold = max(100 floor, 1e-12 max phi): where the floor contributes at most 1% of phi,
-      i.e. biases log phi by at most log(1.01) = 0.01;
-    * the window runs from the peak of phi (t = 0 after an initial position error; later when
-      the run starts with a velocity error only) to the last sample before phi first drops to the
-      threshold;
-    * if phi never gets a decade above that threshold but falls by a decade or more over the run
-      and is still falling over the last 10% (a slow decay that reaches no floor within the run),
-      the window runs from the peak to the end of the run.
-
-    Returns NaN (with ``reason``) when there is nothing to fit: fewer than 3 samples, phi not
-    rising a decade above its threshold (e.g. exact tracking from a matched start, Remark 10),
-    or phi not decaying after its peak (a diverging run). Bad input raises
-    :class:`~manitrack.errors.ResultsError`.
+    Returns NaN (with ``reason``) when there is nothing to measure: fewer than 3 samples, W not
+    falling a decade below 10% of its peak before its floor (e.g. exact tracking from a matched
+    start, Remark 10, or a run too short), or W not decaying after its peak (a diverging run).
+    Bad input raises :class:`~manitrack.errors.ResultsError`.
     """
     t = np.asarray(t, dtype=float)
-    phi = np.asarray(phi, dtype=float)
-    if t.ndim != 1 or phi.shape != t.shape:
+    W = np.asarray(W, dtype=float)
+    if t.ndim != 1 or W.shape != t.shape:
         raise ResultsError(
-            f"t {t.shape} and phi {phi.shape} must be 1-D arrays of the same length"
+            f"t {t.shape} and W {W.shape} must be 1-D arrays of the same length"
         )
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise ResultsError("t must be finite and strictly increasing [s]")
@@ -156,82 +165,62 @@ def fit_exponential_rate(
             raise ResultsError(
                 f"window [{ta:g}, {tb:g}] s does not overlap the run [{t[0]:g}, {t[-1]:g}] s"
             )
-        sel = (t >= ta) & (t <= tb) & np.isfinite(phi) & (phi > 0)
+        sel = (t >= ta) & (t <= tb) & np.isfinite(W) & (W > 0)
         if np.count_nonzero(sel) < 3:
             return _no_fit(
-                f"fewer than 3 samples with phi > 0 in the window [{ta:g}, {tb:g}] s: "
+                f"fewer than 3 samples with W > 0 in the window [{ta:g}, {tb:g}] s: "
                 "widen the window"
             )
-        slope, r2 = _line_fit(t[sel], np.log(phi[sel]))
+        slope, r2 = _line_fit(t[sel], np.log(W[sel]))
         ts = t[sel]
         return ExponentialFit(-slope, r2, (float(ts[0]), float(ts[-1])), None,
                               "window given by the user", float("nan"), int(sel.sum()))
 
-    finite = np.isfinite(phi)
+    finite = np.isfinite(W)
     if not finite.any():
-        return _no_fit("phi is not finite anywhere")
+        return _no_fit("W_total is not finite anywhere")
     tail = t >= t[-1] - FLOOR_FRACTION * (t[-1] - t[0])
-    tail_vals = phi[tail & finite]
+    tail_vals = W[tail & finite]
     floor = float(np.median(tail_vals)) if tail_vals.size else float("nan")
     if not np.isfinite(floor):
-        return _no_fit("phi is not finite at the end of the run (diverged?)")
-    k0 = int(np.nanargmax(np.where(finite, phi, -np.inf)))
-    peak = float(phi[k0])
+        return _no_fit("W_total is not finite at the end of the run (diverged?)")
+    half = tail_vals.size // 2
+    if half and np.median(tail_vals[:half]) > 2.0 * np.median(tail_vals[half:]):
+        floor = 0.0  # still falling by 2x within the tail: no floor reached yet
+    k0 = int(np.nanargmax(np.where(finite, W, -np.inf)))
+    peak = float(W[k0])
     if peak <= 0:
-        return _no_fit("phi is zero throughout: exact tracking, nothing to fit", floor)
-    first = float(phi[finite][0])
-    if tail[k0] and peak >= 10**MIN_DECADES * first:
+        return _no_fit("W_total is zero throughout: exact tracking, nothing to measure", floor)
+    first = float(W[finite][0])
+    if tail[k0] and peak >= 10.0 * first:
         return _no_fit(
-            f"phi grows from {first:.3g} to {peak:.3g} at t = {t[k0]:.4g} s, near the end of the "
-            "run: not converging (diverging?), nothing to fit",
-            floor,
-        )
-    threshold = max(FLOOR_FACTOR * floor, 1e-12 * peak)
-    if peak < 10**MIN_DECADES * threshold:
-        # Either phi sits at its floor, or it is still decaying at the end of the run (a slow
-        # decay: the "floor" estimate is then just the last values of phi). Tell them apart by
-        # the overall decay (a decade at least) and a tail that is still falling.
-        last = float(phi[finite][-1])
-        tail_k = np.flatnonzero(tail & finite)
-        half = tail_k.size // 2
-        still_falling = half >= 1 and np.median(phi[tail_k[:half]]) > 1.05 * np.median(
-            phi[tail_k[half:]]
-        )
-        if last > 0 and peak >= 10**MIN_DECADES * last and still_falling and k0 < t.size - 3:
-            sel = np.zeros(t.size, bool)
-            sel[k0:] = True
-            sel &= finite & (phi > 0)
-            ts = t[sel]
-            slope, r2 = _line_fit(ts, np.log(phi[sel]))
-            return ExponentialFit(
-                -slope, r2, (float(ts[0]), float(ts[-1])), None,
-                "phi is still decaying at the end of the run (no floor reached): fitted from its "
-                "peak to the end", float("nan"), int(sel.sum()),
-            )
+            f"W_total grows from {first:.3g} to {peak:.3g} at t = {t[k0]:.4g} s, near the end "
+            "of the run: not converging (diverging?), nothing to measure", floor)
+    top = peak * 10.0**-TOP_DECADES
+    bottom = max(peak * 10.0**-BOTTOM_DECADES, FLOOR_FACTOR * floor)
+    if bottom > 0.1 * top:
         return _no_fit(
-            f"phi peaks at {peak:.3g}, less than {10**MIN_DECADES * FLOOR_FACTOR:.0f} x its floor "
-            f"{floor:.3g} (median of the last 10% of the run): it starts at its floor (e.g. exact "
-            "tracking from a matched start, Remark 10), nothing to fit; pass a window to force one",
-            floor,
-        )
-    below = np.flatnonzero(~(phi[k0:] > threshold))  # first sample at/below threshold (or NaN)
-    if below.size == 0:
+            f"W_total falls less than a decade below {top:.3g} (10% of its peak) before its "
+            f"floor {floor:.3g} (median of the last 10% of the run): it starts at its floor "
+            "(e.g. exact tracking, Remark 10) or the run ends before it decays; run longer or "
+            "pass a window", floor)
+    after = W[k0:]
+    ka = k0 + int(np.argmax(~(after > top)))
+    below = np.flatnonzero(~(W[ka:] > bottom))
+    if below.size == 0 or not after[ka - k0] <= top:
+        return _no_fit(f"W_total does not decay after its peak at t = {t[k0]:.4g} s "
+                       "(growing: diverging run?)", floor)
+    kb = ka + int(below[0])
+    if kb - ka < 2 or not W[kb] > 0:
         return _no_fit(
-            f"phi does not decay after its peak at t = {t[k0]:.4g} s (growing: diverging run?)",
-            floor,
-        )
-    k1 = k0 + int(below[0])  # samples k0 .. k1-1 are above the threshold
-    if k1 - k0 < 3:
-        return _no_fit(
-            f"phi falls from its peak to 100 x its floor within {k1 - k0} samples: too fast to "
-            "fit on this grid (log at a finer step, or pass a window)",
-            floor,
-        )
-    ts = t[k0:k1]
-    slope, r2 = _line_fit(ts, np.log(phi[k0:k1]))
-    return ExponentialFit(-slope, r2, (float(ts[0]), float(ts[-1])), None,
-                          "from the peak of phi to where it first reaches 100 x its floor", floor,
-                          k1 - k0)
+            f"W_total falls from {top:.3g} to {bottom:.3g} within {kb - ka} samples: too fast "
+            "to measure on this grid (log at a finer step, or pass a window)", floor)
+    rate = float(np.log(W[ka] / W[kb]) / (t[kb] - t[ka]))
+    _, r2 = _line_fit(t[ka:kb + 1], np.log(np.maximum(W[ka:kb + 1], 1e-300)))
+    return ExponentialFit(rate, r2, (float(t[ka]), float(t[kb])), None,
+                          f"ln(W(t_a)/W(t_b))/(t_b - t_a): W_total from {TOP_DECADES} to "
+                          f"{BOTTOM_DECADES} decades below its peak (or {FLOOR_FACTOR:g} x its "
+                          "floor)", floor, kb - ka + 1)
 
 
 # ---------------------------------------------------------------------- rollout checks
@@ -366,13 +355,14 @@ def compute_metrics(
         out["ee_rms_error_after_transient_m"] = float("nan")
         out["ee_note"] = "the rollout has no ee_pos / ee_pos_ref arrays"
 
-    # exponential convergence of phi
-    fit = fit_exponential_rate(t, phi, exp_window)
+    # convergence rate of W_total (phi where a rollout has no W_total)
+    W = np.asarray(rollout.W_total, dtype=float) if "W_total" in rollout.arrays else phi
+    fit = fit_exponential_rate(t, W, exp_window)
     out["exp_rate_per_s"] = float(fit.rate)
     out["exp_rate_fit_r2"] = float(fit.r2)
     out["exp_rate_window_s"] = [float(fit.window[0]), float(fit.window[1])]
     out["exp_rate_note"] = fit.reason if fit.reason is not None else fit.note
-    out["phi_floor"] = float(fit.floor)
+    out["W_total_floor"] = float(fit.floor)
     out["phi_initial"] = float(phi[0])
 
     # torques
