@@ -21,7 +21,8 @@ def test_pose_run_writes_the_results_folder(tmp_path, capsys):
     out = tmp_path / "pose"
     rc = main(["pose", "--error", "trace", "--transport", "RxId", "--kp-rot", "3,4,5",
                "--kp-pos", "6,8,10", "--initial-error-deg", "120",
-               "--initial-position-error", "0.5", "--seed", "3", *FAST, "--out", str(out),
+               "--initial-position-error", "0.5", "--seed", "3", *FAST, "--duration", "4",
+               "--out", str(out),
                "--json"])
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)

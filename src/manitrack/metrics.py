@@ -35,7 +35,9 @@ Conventions (N samples on the time grid t_0 < ... < t_N-1, run length T = t_N-1 
   0.414 s; tests/test_metrics.py, and the UR5 under computed torque at 1 kHz in
   tests/test_one_core.py: 33.3 1/s). ``exp_rate_window_s`` = [t_a, t_b];
   ``exp_rate_fit_r2`` is the R^2 of a line through ln W over that window (1 for a pure
-  exponential). With ``exp_window`` the rate is instead the least-squares slope of ln W there.
+  exponential). Limitation: a run that ends while W still falls, but by less than half over
+  its last 10%, takes its last values for a floor, and its figure then depends on its length
+  (run until W settles). With ``exp_window`` the rate is the least-squares slope of ln W there.
 * Torque: ``torque_rms_Nm`` = RMS(|tau|) (norm over joints), ``torque_peak_Nm`` =
   max_{t, i} |tau_i(t)|; per joint RMS(tau_i), max |tau_i|.
 * ``saturated_fraction``: fraction of logged control steps at which some joint has
@@ -207,6 +209,8 @@ def fit_exponential_rate(
     after = W[k0:]
     ka = k0 + int(np.argmax(~(after > top)))
     below = np.flatnonzero(~(W[ka:] > bottom))
+    note = (f"ln(W(t_a)/W(t_b))/(t_b - t_a): W_total from {TOP_DECADES} to {BOTTOM_DECADES} "
+            f"decades below its peak (or {FLOOR_FACTOR:g} x its floor)")
     if below.size == 0 or not after[ka - k0] <= top:
         return _no_fit(f"W_total does not decay after its peak at t = {t[k0]:.4g} s "
                        "(growing: diverging run?)", floor)
@@ -217,10 +221,8 @@ def fit_exponential_rate(
             "to measure on this grid (log at a finer step, or pass a window)", floor)
     rate = float(np.log(W[ka] / W[kb]) / (t[kb] - t[ka]))
     _, r2 = _line_fit(t[ka:kb + 1], np.log(np.maximum(W[ka:kb + 1], 1e-300)))
-    return ExponentialFit(rate, r2, (float(t[ka]), float(t[kb])), None,
-                          f"ln(W(t_a)/W(t_b))/(t_b - t_a): W_total from {TOP_DECADES} to "
-                          f"{BOTTOM_DECADES} decades below its peak (or {FLOOR_FACTOR:g} x its "
-                          "floor)", floor, kb - ka + 1)
+    return ExponentialFit(rate, r2, (float(t[ka]), float(t[kb])), None, note, floor,
+                          kb - ka + 1)
 
 
 # ---------------------------------------------------------------------- rollout checks
