@@ -72,7 +72,7 @@ def test_run_prints_a_table_and_flags_override_the_config(tmp_path, capsys):
         (["--kp", "100,100,100,100,100,100,100", "--kd", "20,20,20,20,20,20,20",
           "--robot", "panda", "--controllers", "augmented-pd"],
          "unstable at 1000 Hz.*panda_joint7"),
-        (["--trajectory-params", '{"amplitude": 3.0}'], "outside|limit"),
+        (["--trajectory-params", '{"amplitude": 7.0}'], "outside|limit"),  # > the 2 pi range
         (["--urdf", "/nonexistent/robot.urdf"], "does not exist"),
     ],
 )

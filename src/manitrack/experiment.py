@@ -57,6 +57,7 @@ class Experiment:
     robot: str = "ur5"
     urdf: str | None = None
     package_dirs: tuple[str, ...] = ()
+    fixed_base: bool = False  # weld a floating-base robot's base to the world
     plant: str = "mujoco"
     integrator: str | None = None  # plant default (MuJoCo "euler", Pinocchio semi-implicit)
     controllers: tuple[str, ...] = ("augmented-pd", "computed-torque", "pd-gravity")
@@ -334,6 +335,7 @@ SPEC: dict[str, Any] = {
     "robot": _string(),
     "urdf": _string(optional=True),
     "package_dirs": _strings,
+    "fixed_base": _boolean(),
     "plant": _string(),
     "integrator": _string(optional=True),
     "controllers": _strings,
@@ -433,7 +435,8 @@ class Setup:
 
 def prepare(exp: Experiment) -> Setup:
     """Build models, reference, gains and initial state; validate everything before running."""
-    robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs)
+    robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
+                       fixed_base=exp.fixed_base)
     ctrl_robot = robot
     if exp.inertia_scale != 1.0:
         ctrl_robot = robot.with_scaled_inertia(

@@ -33,6 +33,12 @@ import pinocchio as pin
 import tomllib
 
 from manitrack.errors import ManitrackError, UnknownRobotError, URDFError
+from manitrack.model.catalog import (
+    catalog,
+    did_you_mean,
+    gripper_joints,
+    moving_joints,
+)
 from manitrack.model.robot import RobotModel
 
 _KNOWN_KEYS = {"name", "description", "source", "joints", "limits"}
@@ -68,11 +74,22 @@ def example_robot_data_names() -> list[str]:
 
 
 def known_robots_message() -> str:
-    erd_names = example_robot_data_names()
+    kinds = catalog()
+    arms = [n for n, k in kinds.items() if k.kind == "arm"]
+    floating = [n for n, k in kinds.items() if k.kind == "floating-base"]
+    other = [n for n, k in kinds.items() if k.kind == "other"]
     return (
-        f"registry robots: {', '.join(registry_names())}; example-robot-data robots: "
-        f"{', '.join(erd_names)}; or pass a URDF file path (--urdf PATH) or a robot TOML file"
+        f"registry robots: {', '.join(registry_names())}; example-robot-data fixed-base arms: "
+        f"{', '.join(arms)}; other example-robot-data robots (floating-base, need --fixed-base): "
+        f"{', '.join(floating)}; (fixed-base, not arms): {', '.join(other)}; or pass a URDF "
+        "file path (--urdf PATH) or a robot TOML file"
     )
+
+
+def unknown_robot_message(spec: str) -> str:
+    """``unknown robot 'pnda'. Did you mean 'panda'? <the known robots>``."""
+    hint = did_you_mean(spec, sorted(set(registry_names()) | set(example_robot_data_names())))
+    return f"unknown robot {spec!r}.{hint} Known robots: {known_robots_message()}"
 
 
 def load_robot(
@@ -81,43 +98,51 @@ def load_robot(
     package_dirs: Sequence[str | Path] = (),
     locked_joints: Mapping[str, float] | None = None,
     ee_frame: str | None = None,
+    fixed_base: bool = False,
 ) -> RobotModel:
     """Load a robot by registry name, example-robot-data name, URDF path or TOML path.
 
     ``locked_joints`` and ``ee_frame`` override the registry entry (or the defaults for a bare
-    URDF). Raises :class:`UnknownRobotError` listing the known robots for an unknown name.
+    URDF); by default the gripper and finger joints are locked
+    (:func:`~manitrack.model.catalog.gripper_joints`). A floating-base robot of
+    example-robot-data is refused unless ``fixed_base=True`` welds its base to the world.
+    Raises :class:`UnknownRobotError` listing the known robots (and the closest names) for an
+    unknown name; :class:`URDFError` for a mimic joint left free or a non-physical link inertia.
     """
     return _load_cached(
         str(spec),
         tuple(str(p) for p in package_dirs),
         None if locked_joints is None else tuple(sorted(locked_joints.items())),
         ee_frame,
+        bool(fixed_base),
     )
 
 
 @functools.lru_cache(maxsize=32)
-def _load_cached(spec, package_dirs, locked, ee_frame) -> RobotModel:
+def _load_cached(spec, package_dirs, locked, ee_frame, fixed_base) -> RobotModel:
     locked_map = None if locked is None else dict(locked)
     path = Path(spec).expanduser()
     if spec.endswith(".toml"):
         if not path.is_file():
             raise UnknownRobotError(f"robot file {spec} does not exist; {known_robots_message()}")
-        return _from_toml(path, locked_map, ee_frame)
+        return _from_toml(path, locked_map, ee_frame, fixed_base)
     if (spec.endswith(".urdf") or path.suffix.lower() in {".urdf", ".xml"} or "/" in spec
             or (path.is_file() and spec not in registry_names())):
         entry = {"source": {"urdf": str(path), "package_dirs": list(package_dirs)}}
-        return _build(path.stem, entry, Path.cwd(), f"urdf:{path}", locked_map, ee_frame)
+        return _build(path.stem, entry, Path.cwd(), f"urdf:{path}", locked_map, ee_frame,
+                      fixed_base)
     for d in registry_dirs():
         candidate = d / f"{spec}.toml"
         if candidate.is_file():
-            return _from_toml(candidate, locked_map, ee_frame)
+            return _from_toml(candidate, locked_map, ee_frame, fixed_base)
     if spec in example_robot_data_names():
         entry = {"source": {"example_robot_data": spec}}
-        return _build(spec, entry, Path.cwd(), f"example-robot-data:{spec}", locked_map, ee_frame)
-    raise UnknownRobotError(f"unknown robot {spec!r}; {known_robots_message()}")
+        return _build(spec, entry, Path.cwd(), f"example-robot-data:{spec}", locked_map, ee_frame,
+                      fixed_base)
+    raise UnknownRobotError(unknown_robot_message(spec))
 
 
-def _from_toml(path: Path, locked, ee_frame) -> RobotModel:
+def _from_toml(path: Path, locked, ee_frame, fixed_base) -> RobotModel:
     try:
         entry = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
@@ -132,7 +157,7 @@ def _from_toml(path: Path, locked, ee_frame) -> RobotModel:
             f"{path}: missing [source] table (example_robot_data = NAME, or urdf = PATH)"
         )
     name = entry.get("name", path.stem)
-    return _build(name, entry, path.parent, f"registry:{path}", locked, ee_frame)
+    return _build(name, entry, path.parent, f"registry:{path}", locked, ee_frame, fixed_base)
 
 
 def _resolve_source(
@@ -144,8 +169,9 @@ def _resolve_source(
 
         erd_name = source["example_robot_data"]
         if erd_name not in erd.ROBOTS:
+            hint = did_you_mean(erd_name, example_robot_data_names())
             raise UnknownRobotError(
-                f"{name}: example-robot-data has no robot {erd_name!r}; it has "
+                f"{name}: example-robot-data has no robot {erd_name!r}.{hint} It has "
                 f"{', '.join(example_robot_data_names())}"
             )
         wrapper = erd.load(erd_name)
@@ -165,7 +191,7 @@ def _resolve_source(
     )
 
 
-def _check_urdf_file(urdf: Path) -> None:
+def _check_urdf_file(urdf: Path) -> ET.Element:
     if not urdf.exists():
         raise URDFError(f"URDF file {urdf} does not exist; check the path (or use a registry name)")
     if not urdf.is_file():
@@ -178,6 +204,91 @@ def _check_urdf_file(urdf: Path) -> None:
         raise URDFError(
             f"{urdf} is XML but not a URDF (root element <{root.tag}>, expected <robot>)"
         )
+    return root
+
+
+def _check_inertias(urdf: Path, root: ET.Element) -> None:
+    r"""Refuse a link whose rotational inertia no rigid body can have, naming the link.
+
+    A physical inertia about the centre of mass has principal moments lambda_1 <= lambda_2 <=
+    lambda_3 with lambda_1 >= 0 and the triangle inequality lambda_1 + lambda_2 >= lambda_3
+    (lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 for the
+    axis z of lambda_3). The tolerance, 1e-6 of lambda_3 (+ 1e-12 kg m^2), absorbs the rounding
+    of URDF files written with six significant digits (a thin rod or a flat plate sits on the
+    boundary); MuJoCo would otherwise "balance" such an inertia silently.
+    """
+    moved = _moved_links(root)
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        el = None if inertial is None else inertial.find("inertia")
+        if el is None:
+            continue
+        try:
+            g = {k: float(el.get(k, 0.0)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+        except ValueError as exc:
+            raise URDFError(f"{urdf}: link {link.get('name')!r} has a non-numeric <inertia>: "
+                            f"{exc}") from exc
+        inertia = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
+                            [g["ixz"], g["iyz"], g["izz"]]])
+        if not np.all(np.isfinite(inertia)):
+            raise URDFError(f"{urdf}: link {link.get('name')!r} has a non-finite <inertia>")
+        lam = np.linalg.eigvalsh(inertia)
+        tol = 1e-6 * abs(lam[2]) + 1e-12
+        mass_el = inertial.find("mass")
+        mass = float(mass_el.get("value", 0.0)) if mass_el is not None else 0.0
+        if mass > 0 and link.get("name") in moved and lam[0] <= tol:
+            raise URDFError(
+                f"{urdf}: link {link.get('name')!r} ({mass:g} kg) has a degenerate inertia: "
+                f"principal moments {np.array2string(lam, precision=4)} [kg m^2] include zero "
+                "(a point or a line mass), which the simulator cannot integrate. Give the link "
+                "a positive <inertia> (e.g. the moments of a box or cylinder of its size and "
+                "mass)."
+            )
+        if lam[0] < -tol or lam[0] + lam[1] < lam[2] - tol:
+            raise URDFError(
+                f"{urdf}: link {link.get('name')!r} has a non-physical inertia: principal "
+                f"moments {np.array2string(lam, precision=4)} [kg m^2] break "
+                "lambda_1 + lambda_2 >= lambda_3 (or are negative), which no rigid body can "
+                "have. Fix the link's <inertia> in the URDF (e.g. the moments of a box or "
+                "cylinder of its size and mass)."
+            )
+
+
+def _moved_links(root: ET.Element) -> set[str]:
+    """Links moved directly by a moving joint: each is the root of a simulated body (links
+    welded to them by fixed joints merge into it, so a point mass there is fine)."""
+    return {j.child for j in moving_joints(root)}
+
+
+def _check_mimic(name: str, urdf: Path, root: ET.Element, locked) -> None:
+    """Refuse a moving mimic joint left free: it is not an independent actuator."""
+    free = [(j.name, j.mimic) for j in moving_joints(root) if j.mimic and j.name not in locked]
+    if free:
+        which = ", ".join(f"{a!r} mimics {b!r}" for a, b in free)
+        raise URDFError(
+            f"{name}: {urdf.name} has mimic joints ({which}); manitrack would treat each as an "
+            "independent actuated joint, which it is not. Lock them (TOML [joints] locked = "
+            "{...}, or load_robot(..., locked_joints=...))."
+        )
+
+
+def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]:
+    """Gripper and finger joints locked at the source's reference value (else 0 clipped into
+    the limits)."""
+    locks = {}
+    for jname in gripper_joints(root):
+        if not full.existJointName(jname):
+            continue
+        jm = full.joints[full.getJointId(jname)]
+        if jm.nq != 1:
+            locks[jname] = 0.0
+            continue
+        lo, hi = full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q]
+        value = 0.0
+        if q_src is not None and len(q_src) == full.nq:
+            value = float(q_src[jm.idx_q])
+        locks[jname] = float(np.clip(value, lo, hi))
+    return locks
 
 
 def _inside_limits(model: pin.Model, q: np.ndarray) -> bool:
@@ -190,14 +301,66 @@ def _inside_limits(model: pin.Model, q: np.ndarray) -> bool:
     return True
 
 
-def _build(name, entry, base: Path, source_desc, locked_override, ee_override) -> RobotModel:
+def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
+    erd_name = source.get("example_robot_data")
+    kind = catalog().get(erd_name) if erd_name else None
+    if kind is None or kind.kind != "floating-base":
+        return None
+    if not fixed_base:
+        raise ManitrackError(
+            f"{name} is a floating-base robot ({kind.reason}): manitrack's joint-space laws "
+            "and plants are for fixed-base arms, and running it as one would weld its base to "
+            "the world (a foot or the trunk as the end effector). Pass --fixed-base "
+            "(load_robot(..., fixed_base=True)) to study it welded to the world anyway, or "
+            "pick a fixed-base arm."
+        )
+    return f"{name} is a floating-base robot: its base is welded to the world (--fixed-base)"
+
+
+def _default_home_angles(model: pin.Model) -> np.ndarray:
+    r"""A home posture for an arm that gives none: inside the middle half of each joint range,
+    with the best-conditioned inertia.
+
+    Starting from mid-range (zero for unlimited joints), it maximises the smallest eigenvalue of
+    D^-1/2 M(q) D^-1/2, D = diag M(q) (L-BFGS-B, bounded). That eigenvalue is small where two
+    joint axes line up (the Panda's joints 1 and 3 at q2 = 0, 5 and 7 at q6 = 0): there the
+    inertia-scaled diagonal gains see a near-zero inertia and the sampled loop is unstable.
+    """
+    from scipy.optimize import minimize
+
+    data = model.createData()
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    start = np.zeros(model.nv)
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq == jm.nv and np.isfinite(lo[jm.idx_q]) and np.isfinite(hi[jm.idx_q]):
+            mid, half = 0.5 * (lo[jm.idx_q] + hi[jm.idx_q]), 0.5 * (hi[jm.idx_q] - lo[jm.idx_q])
+            start[jm.idx_v] = mid
+            bounds[jm.idx_v] = (mid - 0.5 * half, mid + 0.5 * half)
+    neutral = pin.neutral(model)
+
+    def cost(angles):
+        M = pin.crba(model, data, pin.integrate(model, neutral, angles))
+        M = np.triu(M) + np.triu(M, 1).T
+        d = 1.0 / np.sqrt(np.diag(M))
+        return -float(np.linalg.eigvalsh(d[:, None] * M * d[None, :])[0])
+
+    res = minimize(cost, start, method="L-BFGS-B", bounds=bounds, options={"maxiter": 60})
+    return np.asarray(res.x if res.fun <= cost(start) else start)
+
+
+def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
+           fixed_base=False) -> RobotModel:
+    weld_note = _check_floating(name, entry["source"], fixed_base)
     urdf, pkg_dirs, q_src = _resolve_source(name, entry["source"], base)
-    _check_urdf_file(urdf)
+    root = _check_urdf_file(urdf)
+    _check_inertias(urdf, root)
     try:
         full = pin.buildModelFromUrdf(str(urdf))
     except (RuntimeError, ValueError) as exc:
         raise URDFError(f"Pinocchio cannot parse {urdf}: {exc}") from exc
-    notes: list[str] = []
+    notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
 
     for j in range(1, full.njoints):
@@ -209,9 +372,15 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override) -
                 "(revolute, continuous, prismatic)"
             )
 
-    locked = dict(joints_cfg.get("locked", {}))
     if locked_override is not None:
         locked = dict(locked_override)
+    elif "locked" in joints_cfg:
+        locked = dict(joints_cfg["locked"])
+    else:
+        locked = _default_locks(full, root, q_src)
+        if locked:
+            notes.append(f"gripper / finger joints locked by default: {sorted(locked)}")
+    _check_mimic(name, urdf, root, locked)
     full_names = list(full.names[1:])
     unknown = [j for j in locked if j not in full_names]
     if unknown:
@@ -239,6 +408,18 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override) -
         model = pin.buildReducedModel(full, lock_ids, q_ref)
     else:
         model = full
+
+    lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+    empty = [model.names[j] for j in range(1, model.njoints)
+             if model.joints[j].nq == 1
+             and not lo[model.joints[j].idx_q] < hi[model.joints[j].idx_q]]
+    if empty:  # Pinocchio's parser warns that it ignores such limits: so do we, consistently
+        for jname in empty:
+            k = model.joints[model.getJointId(jname)].idx_q
+            lo[k], hi[k] = -np.inf, np.inf
+        model.lowerPositionLimit, model.upperPositionLimit = lo, hi
+        notes.append(f"joints {empty} have equal lower and upper limits in the URDF (Pinocchio "
+                     "ignores such limits): treated as unlimited")
 
     massless = [model.names[j] for j in range(1, model.njoints) if model.inertias[j].mass <= 0.0]
     if massless:
@@ -290,15 +471,9 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override) -
                      "using the default home instead")
         q_home = None
     if q_home is None:
-        lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-        angles = np.zeros(nv)
-        for j in range(1, model.njoints):
-            jm = model.joints[j]
-            if jm.nq == jm.nv and np.isfinite(lo[jm.idx_q]) and np.isfinite(hi[jm.idx_q]):
-                if not lo[jm.idx_q] <= 0.0 <= hi[jm.idx_q]:
-                    angles[jm.idx_v] = 0.5 * (lo[jm.idx_q] + hi[jm.idx_q])
-        q_home = from_angles(angles)
-        notes.append("home configuration: zero (or mid-range where 0 is outside the limits)")
+        q_home = from_angles(_default_home_angles(model))
+        notes.append("home configuration: chosen inside the middle half of every joint range, "
+                     "away from postures where two joint axes line up")
 
     vel = np.array(model.velocityLimit, float)
     eff = np.array(model.effortLimit, float)

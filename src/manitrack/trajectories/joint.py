@@ -52,6 +52,8 @@ __all__ = [
     "check_limits",
     "limit_report",
     "make_reference",
+    "fit_sine",
+    "FIT_MARGIN",
     "REFERENCE_KINDS",
 ]
 
@@ -497,11 +499,20 @@ class LimitEntry:
     limit: float  # the bound approached (signed, for position: the lower or upper limit)
     unit: str
 
+    mid: float = 0.0  # [rad] middle of the range (position only)
+
     def describe(self) -> str:
-        what = {"position": "position", "velocity": "velocity", "effort": "effort"}[self.kind]
+        """One sentence whose percentage is measured the way it reads."""
+        at = f"at t = {self.t:.4g} s"
+        if self.kind == "position":
+            return (
+                f"joint {self.joint!r} position {self.value:.4g} {self.unit} {at} is "
+                f"{100 * self.ratio:.1f}% of the way from mid-range ({self.mid:.4g} {self.unit}) "
+                f"to its limit {self.limit:.4g} {self.unit}"
+            )
         return (
-            f"joint {self.joint!r} {what} {self.value:.4g} {self.unit} at t = {self.t:.4g} s "
-            f"uses {100 * self.ratio:.1f}% of its limit {self.limit:.4g} {self.unit}"
+            f"joint {self.joint!r} {self.kind} {self.value:.4g} {self.unit} {at}: its magnitude "
+            f"is {100 * self.ratio:.1f}% of its limit {abs(self.limit):.4g} {self.unit}"
         )
 
 
@@ -554,12 +565,13 @@ def _check_reference(robot: RobotModel, reference: JointReference) -> None:
             raise TrajectoryError(f"reference {k} is not finite (NaN or inf)")
 
 
-def _worst(kind, names, t, values, ratios, limits, unit) -> list[LimitEntry]:
+def _worst(kind, names, t, values, ratios, limits, unit, mids=None) -> list[LimitEntry]:
     out = []
     for i, name in enumerate(names):
         k = int(np.argmax(ratios[:, i]))
         out.append(LimitEntry(kind, name, float(ratios[k, i]), float(t[k]),
-                              float(values[k, i]), float(limits[k, i]), unit))
+                              float(values[k, i]), float(limits[k, i]), unit,
+                              0.0 if mids is None else float(mids[i])))
     return out
 
 
@@ -581,14 +593,16 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
     qv = np.zeros((n, robot.nv))
     pos_ratio = np.zeros((n, robot.nv))
     pos_limit = np.full((n, robot.nv), np.inf)
+    mids = np.zeros(robot.nv)
     qv[:, plain_v] = reference.r[:, plain_q]
     for iv, iq in zip(plain_v, plain_q, strict=True):
         if np.isfinite(lo[iq]) and np.isfinite(hi[iq]):
             mid, half = 0.5 * (lo[iq] + hi[iq]), 0.5 * (hi[iq] - lo[iq])
+            mids[iv] = mid
             x = reference.r[:, iq]
             pos_ratio[:, iv] = np.abs(x - mid) / half if half > 0 else np.where(x == mid, 0, np.inf)
             pos_limit[:, iv] = np.where(x >= mid, hi[iq], lo[iq])
-    entries = _worst("position", names, t, qv, pos_ratio, pos_limit, "rad")
+    entries = _worst("position", names, t, qv, pos_ratio, pos_limit, "rad", mids)
 
     def ratio_of(values: np.ndarray, lim: np.ndarray) -> np.ndarray:
         lim = np.broadcast_to(lim, values.shape)
@@ -626,7 +640,9 @@ def check_limits(robot: RobotModel, reference: JointReference, *, effort: bool =
         kinds = {e.kind for e in bad}
         fixes = []
         if kinds & {"velocity", "effort"}:
-            fixes.append("make it slower (longer duration, lower frequency)")
+            fixes.append("make it slower (a lower frequency_hz / base_frequency_hz for a sine or "
+                         "Fourier reference; a longer move_time or later waypoint times for a "
+                         "quintic or spline)")
         fixes.append("make it smaller (smaller amplitude or offset, waypoints closer together)")
         if "position" in kinds:
             fixes.append("move the centre / waypoints away from the joint limits")
@@ -638,12 +654,130 @@ def check_limits(robot: RobotModel, reference: JointReference, *, effort: bool =
     return report
 
 
+# ---------------------------------------------------------------------- fitted default
+#: fraction of every limit the fitted default reference keeps in reserve (for the feedback, the
+#: initial error and the 5% margin of :func:`check_limits`)
+FIT_MARGIN = 0.2
+_SINE_AMPLITUDE = 0.3  # [rad] (or [m]) the default amplitude, where the limits allow it
+_SINE_FREQUENCY = 0.5  # [Hz] the default frequency, where the limits allow it
+
+
+def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = None,
+             offset: Any = None, margin: float = FIT_MARGIN
+             ) -> tuple[np.ndarray, np.ndarray, float]:
+    r"""Centre (nq), amplitudes (nv) and one frequency [Hz] of a sine that fits ``robot``.
+
+    Whatever is not given is chosen so that the whole motion uses at most (1 - ``margin``) of
+    each limit (``margin`` = :data:`FIT_MARGIN` = 0.2: 80 %):
+
+    * position: with the range [lo_i, hi_i], mid m_i and half range h_i, the motion stays in
+      [m_i - (1 - margin) h_i, m_i + (1 - margin) h_i]: A_i = min(0.3, (1 - margin) h_i)
+      [rad], and the centre is q_home moved the least distance that keeps c_i +- A_i inside
+      (so it is q_home itself wherever q_home is far enough from its limits);
+    * velocity: one frequency for all joints, f = min(0.5, min_i (1 - margin) v_max,i /
+      (2 pi A_i)) [Hz], since |theta_dot_i| peaks at 2 pi f A_i;
+    * effort: the rigid-body torque M(r) r_ddot + C(r, r_dot) r_dot + g(r) over one period
+      (RNEA, 64 samples) within (1 - margin) tau_max,i: f shrinks by 0.8 until it is (the
+      dynamic part falls as f^2), then the amplitudes, while the gravity at the centre leaves
+      room.
+
+    Where the defaults already fit (the UR5 and the Panda at their registry homes), they are
+    returned unchanged: centre q_home, A_i = 0.3 rad, f = 0.5 Hz. Raises TrajectoryError when
+    even a still robot at the centre needs more than (1 - margin) of an effort limit.
+    """
+    m = float(margin)
+    if not (np.isfinite(m) and 0.0 <= m < 1.0):
+        raise TrajectoryError(f"margin must be a fraction in [0, 1), got {margin!r}")
+    names, nv = robot.joint_names, robot.nv
+    keep = 1.0 - m
+    plain_v, plain_q, _, _ = _joint_layout(robot)
+    lo, hi = robot.lower_limit, robot.upper_limit
+    home = robot.to_angles(robot.q_home if offset is None else
+                           robot.check_configuration(np.asarray(offset, float), name="offset",
+                                                     limits=False))
+    A = (np.full(nv, _SINE_AMPLITUDE) if amplitude is None
+         else np.abs(_per_joint(amplitude, nv, "amplitude [rad]", names)))
+    centre = home.copy()
+    for iv, iq in zip(plain_v, plain_q, strict=True):
+        if not (np.isfinite(lo[iq]) and np.isfinite(hi[iq])):
+            continue
+        mid, half = 0.5 * (lo[iq] + hi[iq]), 0.5 * (hi[iq] - lo[iq])
+        if amplitude is None:
+            A[iv] = min(A[iv], keep * half)
+        if offset is None:
+            a_lo, a_hi = mid - keep * half + A[iv], mid + keep * half - A[iv]
+            centre[iv] = np.clip(home[iv], min(a_lo, a_hi), max(a_lo, a_hi))
+    q_centre = robot.from_angles(centre)
+    if frequency_hz is not None:
+        return q_centre, A, _positive_scalar(frequency_hz, "frequency_hz", "[Hz]")
+    vmax = robot.velocity_limit
+    moving = (A > 0) & np.isfinite(vmax)
+    f = _SINE_FREQUENCY
+    if np.any(moving):
+        f = min(f, float(np.min(keep * vmax[moving] / (2 * np.pi * A[moving]))))
+    tmax = robot.effort_limit
+    limited = np.isfinite(tmax)
+    if not np.any(limited):
+        return q_centre, A, f
+    g0 = np.abs(robot.gravity(q_centre))
+    if offset is None and np.any(g0[limited] > keep * tmax[limited]):
+        centre = _low_gravity_centre(robot, centre, A, keep)
+        q_centre = robot.from_angles(centre)
+        g0 = np.abs(robot.gravity(q_centre))
+    if np.any(g0[limited] > keep * tmax[limited]):
+        i = int(np.flatnonzero(limited & (g0 > keep * tmax))[0])
+        raise TrajectoryError(
+            f"{robot.name}: holding still at the reference centre needs {g0[i]:.4g} N m on "
+            f"joint {names[i]!r}, over {100 * keep:.0f}% of its effort limit {tmax[i]:.4g} N m; "
+            "give a home configuration (TOML [joints] home) or an offset where gravity leaves "
+            "room"
+        )
+    for _ in range(60):
+        t = np.linspace(0.0, 1.0 / f, 64, endpoint=False)
+        ref = Sinusoid(robot, q_centre, A, f, 0.0, 1.0 / f).sample(t)
+        tau = np.array([robot.inverse_dynamics(ref.r[k], ref.r_dot[k], ref.r_ddot[k])
+                        for k in range(len(t))])
+        if np.all(np.max(np.abs(tau[:, limited]), axis=0) <= keep * tmax[limited]):
+            return q_centre, A, f
+        if f > 0.05 or amplitude is not None:
+            f *= 0.8
+        else:
+            A = A * 0.8
+    raise TrajectoryError(  # pragma: no cover - gravity was checked to leave room
+        f"{robot.name}: no sine around the centre fits the effort limits; give amplitude and "
+        "frequency_hz explicitly"
+    )
+
+
+def _low_gravity_centre(robot: RobotModel, centre: np.ndarray, A: np.ndarray,
+                        keep: float) -> np.ndarray:
+    """The centre nearest ``centre`` (in the box that leaves +-A inside ``keep`` of each range)
+    whose gravity torque uses the least of the effort limits: minimises
+    sum_i (g_i(c) / tau_max,i)^2 (L-BFGS-B, bounded)."""
+    from scipy.optimize import minimize
+
+    plain_v, plain_q, _, _ = _joint_layout(robot)
+    lo, hi = robot.lower_limit, robot.upper_limit
+    bounds = [(None, None)] * robot.nv
+    for iv, iq in zip(plain_v, plain_q, strict=True):
+        if np.isfinite(lo[iq]) and np.isfinite(hi[iq]):
+            mid, half = 0.5 * (lo[iq] + hi[iq]), 0.5 * (hi[iq] - lo[iq])
+            a, b = mid - keep * half + A[iv], mid + keep * half - A[iv]
+            bounds[iv] = (min(a, b), max(a, b))
+    tmax = np.where(np.isfinite(robot.effort_limit), robot.effort_limit, np.inf)
+
+    def cost(c):
+        return float(np.sum((robot.gravity(robot.from_angles(c)) / tmax) ** 2))
+
+    return np.asarray(minimize(cost, centre, method="L-BFGS-B", bounds=bounds).x)
+
+
 # ---------------------------------------------------------------------- factory
 REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
     # kind -> default parameters (angles [rad], frequencies [Hz], times [s])
     "quintic": {"offset": 0.3, "target": None, "move_time": None},
     "waypoints": {"amplitude": 0.25, "waypoints": None, "times": None},
-    "sine": {"amplitude": 0.3, "frequency_hz": 0.5, "phase": 0.0, "offset": None},
+    "sine": {"amplitude": None, "frequency_hz": None, "phase": 0.0, "offset": None},
     "fourier": {"amplitude": 0.3, "n_harmonics": 5, "base_frequency_hz": 0.1, "center": None},
 }
 
@@ -657,12 +791,14 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
       [s] (the second half holds the target).
     * ``"waypoints"``: through ``waypoints`` at ``times``; default q_home, q_home + d,
       q_home - d, q_home at 0, T/3, 2T/3, T with d_i = (-1)^i ``amplitude`` (0.25 rad).
-    * ``"sine"``: ``offset`` (q_home) + ``amplitude`` (0.3 rad) sin(2 pi ``frequency_hz``
-      (0.5 Hz) t + ``phase`` (0)).
+    * ``"sine"``: ``offset`` + ``amplitude`` sin(2 pi ``frequency_hz`` t + ``phase`` (0)); what
+      is not given is fitted to the robot's limits by :func:`fit_sine` (on the UR5 and the Panda:
+      q_home, 0.3 rad, 0.5 Hz).
     * ``"fourier"``: :meth:`FourierSeries.random` with ``rng``, ``amplitude`` 0.3 rad,
       ``n_harmonics`` 5, ``base_frequency_hz`` 0.1, centred at q_home.
 
-    ``duration`` [s] is the run length. The defaults keep :func:`check_limits` (5% margin)
+    ``duration`` [s] is the run length. The default sine fits every fixed-base arm (80 % of each
+    limit, :func:`fit_sine`); the other kinds' defaults keep :func:`check_limits` (5% margin)
     satisfied on the UR5 and the Panda for runs of 2 s or more.
     """
     if kind not in REFERENCE_KINDS:
@@ -698,8 +834,12 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
         times = np.linspace(0.0, T, n_wp) if p["times"] is None else p["times"]
         return WaypointSpline(robot, np.asarray(wp, dtype=float), times)
     if kind == "sine":
-        offset = robot.q_home if p["offset"] is None else p["offset"]
-        return Sinusoid(robot, offset, p["amplitude"], p["frequency_hz"], p["phase"], T)
+        offset, amplitude, frequency = fit_sine(robot, amplitude=p["amplitude"],
+                                                frequency_hz=p["frequency_hz"],
+                                                offset=p["offset"])
+        if p["amplitude"] is not None:
+            amplitude = p["amplitude"]  # keep its signs
+        return Sinusoid(robot, offset, amplitude, frequency, p["phase"], T)
     if rng is None:
         raise TrajectoryError(
             "a 'fourier' reference draws random coefficients: pass rng=np.random.default_rng(seed)"

@@ -145,6 +145,7 @@ def _robot_for(meta: dict, source: str) -> RobotModel:
             info["spec"],
             package_dirs=info.get("package_dirs") or (),
             locked_joints=info.get("locked_joints"),
+            fixed_base=True,  # a logged run always had a fixed (possibly welded) base
         )
     except ManitrackError as exc:
         raise ResultsError(

@@ -1,0 +1,167 @@
+"""What example-robot-data holds: fixed-base arms, floating-base robots and the rest.
+
+The classification is read from the library itself, never from a hand-written list:
+
+* a robot is **floating-base** when its example-robot-data loader builds it with a free-flyer root
+  joint (``RobotLoader.free_flyer``): legged robots, humanoids, drones, and a few arms that the
+  loader mounts on a free flyer (so100, so101, the falcon / bluevolta Bravo 7);
+* a fixed-base robot is an **arm** when its URDF's moving joints, once the gripper and finger
+  joints are set aside (:func:`gripper_joints`, locked by default), form one serial chain;
+* every other fixed-base robot (hands, two-armed torsos, mobile manipulators) is **other**.
+
+Only the URDF's XML is read (no Pinocchio model is built), so listing the catalogue is fast.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["RobotKind", "catalog", "did_you_mean", "gripper_joints", "moving_joints"]
+
+#: joint names that belong to an end effector (gripper, fingers, jaw), locked by default
+GRIPPER_PATTERN = re.compile(r"finger|gripper|jaw|claw|thumb", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    name: str
+    type: str
+    parent: str  # parent link
+    child: str  # child link
+    mimic: str | None  # the joint it mimics (URDF <mimic joint=...>), if any
+
+
+def urdf_joints(root: ET.Element) -> list[UrdfJoint]:
+    """Every ``<joint>`` of a parsed URDF, in file order."""
+    out = []
+    for j in root.iter("joint"):
+        parent, child, mimic = j.find("parent"), j.find("child"), j.find("mimic")
+        out.append(UrdfJoint(
+            name=j.get("name", ""), type=j.get("type", "fixed"),
+            parent="" if parent is None else parent.get("link", ""),
+            child="" if child is None else child.get("link", ""),
+            mimic=None if mimic is None else mimic.get("joint"),
+        ))
+    return out
+
+
+def moving_joints(root: ET.Element) -> list[UrdfJoint]:
+    """The joints that move (every type but ``fixed``; ``floating``/``planar`` included)."""
+    return [j for j in urdf_joints(root) if j.type != "fixed"]
+
+
+def gripper_joints(root: ET.Element) -> list[str]:
+    """Moving joints of the end effector, to lock by default: named like a gripper or finger
+    (:data:`GRIPPER_PATTERN`) or mimicking another joint, with only such joints after them.
+
+    None when that would lock every moving joint (a robot that *is* a finger, e.g. finger_edu).
+    """
+    moving = moving_joints(root)
+    by_parent_link: dict[str, list[UrdfJoint]] = {}
+    for j in urdf_joints(root):
+        by_parent_link.setdefault(j.parent, []).append(j)
+
+    def descendants(link: str) -> list[UrdfJoint]:
+        out, todo = [], [link]
+        while todo:
+            for j in by_parent_link.get(todo.pop(), []):
+                out.append(j)
+                todo.append(j.child)
+        return out
+
+    def is_effector(j: UrdfJoint) -> bool:
+        return bool(GRIPPER_PATTERN.search(j.name)) or j.mimic is not None
+
+    grip = [
+        j.name for j in moving
+        if is_effector(j)
+        and all(is_effector(d) for d in descendants(j.child) if d.type != "fixed")
+    ]
+    return [] if len(grip) == len(moving) else grip
+
+
+def is_serial_chain(root: ET.Element, ignore: set[str]) -> bool:
+    """True if the moving joints (but ``ignore``) form one chain: each has at most one moving
+    joint after it, and only one moving joint has no moving joint before it."""
+    joints = urdf_joints(root)
+    parent_joint = {j.child: j for j in joints}  # link -> the joint that moves it
+
+    def moving_ancestor(j: UrdfJoint) -> str | None:
+        link = j.parent
+        while link in parent_joint:
+            p = parent_joint[link]
+            if p.type != "fixed" and p.name not in ignore:
+                return p.name
+            link = p.parent
+        return None
+
+    counts: dict[str | None, int] = {}
+    for j in joints:
+        if j.type != "fixed" and j.name not in ignore:
+            a = moving_ancestor(j)
+            counts[a] = counts.get(a, 0) + 1
+    return bool(counts) and max(counts.values()) == 1
+
+
+@dataclass(frozen=True)
+class RobotKind:
+    name: str
+    kind: str  # "arm" | "floating-base" | "other"
+    reason: str
+
+
+def _loader_urdf(loader) -> Path | None:
+    from os.path import join
+
+    from example_robot_data.utils import getModelPath
+
+    if not getattr(loader, "urdf_filename", ""):
+        return None  # an SDF model
+    rel = join(loader.path, loader.urdf_subpath, loader.urdf_filename)
+    try:
+        return Path(getModelPath(rel)) / rel
+    except OSError:  # pragma: no cover - a broken install
+        return None
+
+
+@functools.cache
+def catalog() -> dict[str, RobotKind]:
+    """Every example-robot-data robot, classified (see the module docstring)."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    out = {}
+    for name, loader in sorted(ROBOTS.items()):
+        if getattr(loader, "free_flyer", False):
+            out[name] = RobotKind(name, "floating-base",
+                                  "its example-robot-data loader gives it a free-flyer base")
+            continue
+        urdf = _loader_urdf(loader)
+        if urdf is None or not urdf.is_file():
+            out[name] = RobotKind(name, "other", "no URDF (an SDF model)")
+            continue
+        root = ET.parse(urdf).getroot()
+        grip = set(gripper_joints(root))
+        if is_serial_chain(root, grip):
+            out[name] = RobotKind(name, "arm", "fixed base, one serial chain")
+        else:
+            out[name] = RobotKind(name, "other", "fixed base, branched (hands, two arms, head "
+                                  "or wheels)")
+    return out
+
+
+def arm_names() -> list[str]:
+    """The fixed-base arms of example-robot-data."""
+    return [n for n, k in catalog().items() if k.kind == "arm"]
+
+
+def did_you_mean(name: str, candidates: list[str]) -> str:
+    """``" Did you mean 'panda'?"`` for a close match (difflib), else ``""``."""
+    close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.6)
+    if not close:
+        return ""
+    return " Did you mean " + " or ".join(repr(c) for c in close) + "?"

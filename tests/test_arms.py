@@ -1,0 +1,171 @@
+"""Any example-robot-data arm with the defaults; robots and URDFs that must be refused, and why.
+
+The list of arms is read from example-robot-data (``manitrack.model.catalog``), not written here,
+so a robot added upstream is tested for free.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from manitrack import cli
+from manitrack.errors import ManitrackError, UnknownRobotError, URDFError
+from manitrack.model import load_robot
+from manitrack.model.catalog import arm_names, catalog
+from manitrack.trajectories.joint import (
+    FIT_MARGIN,
+    fit_sine,
+    limit_report,
+    make_reference,
+)
+
+#: arms of example-robot-data whose URDF manitrack refuses, and the link each message must name
+REFUSED_ARMS = {"finger_edu": "finger_lower_link"}  # a zero principal moment of inertia
+
+
+def test_catalog_classifies_example_robot_data():
+    kinds = {name: k.kind for name, k in catalog().items()}
+    for name in ("ur3", "ur5", "ur10", "panda", "xarm7", "z1", "kinova"):
+        assert kinds[name] == "arm", name
+    for name in ("solo12", "anymal", "talos", "go1", "hyq"):
+        assert kinds[name] == "floating-base", name
+    for name in ("allegro_right_hand", "baxter", "tiago"):  # branched trees: not one arm
+        assert kinds[name] == "other", name
+    # every robot example-robot-data lists is classified
+    from example_robot_data.robots_loader import ROBOTS
+
+    assert set(kinds) == set(ROBOTS)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", arm_names())
+def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys):
+    """``manitrack compare --robot NAME`` (no other flag but a 2 s duration) converges."""
+    out = tmp_path / "out"
+    rc = cli.main(["compare", "--robot", name, "--duration", "2", "--out", str(out), "--json",
+                   "--no-progress"])
+    captured = capsys.readouterr()
+    if name in REFUSED_ARMS:
+        assert rc == 2 and REFUSED_ARMS[name] in captured.err
+        return
+    assert rc == 0, captured.err[-2000:]
+    summary = json.loads(captured.out)
+    runs = {r["controller"]: r for r in summary["runs"]}
+    for law in ("augmented-pd", "computed-torque"):  # exact model: tracking converges
+        run = runs[law]
+        assert not run["diverged"]
+        # initial error 0.05 rad; with omega_n = 20 rad/s, e^-40 after 2 s: only the discrete
+        # floor (about 2e-4 rad on every arm) is left, so 2% of the initial error is ample
+        assert run["final_joint_error_rad"] < 0.02 * 0.05, (law, run["final_joint_error_rad"])
+    assert not runs["pd-gravity"]["diverged"]
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_registry_arms_keep_the_published_reference(name):
+    """The README's UR5 / Panda numbers use q_home + 0.3 sin(2 pi 0.5 t): the fit keeps it."""
+    robot = load_robot(name)
+    centre, amplitude, frequency = fit_sine(robot)
+    assert np.allclose(centre, robot.q_home, atol=0)
+    assert np.all(amplitude == 0.3) and frequency == 0.5
+
+
+@pytest.mark.parametrize("name", ["xarm7", "z1", "kinova", "bravo7_no_ee"])
+def test_fitted_sine_keeps_the_margin_on_every_limit(name):
+    robot = load_robot(name)
+    ref = make_reference("sine", robot, duration=5.0)
+    sampled = ref.sample(np.linspace(0.0, 8.0, 801))  # beyond one period of the slowest fit
+    report = limit_report(robot, sampled)
+    for kind in ("position", "velocity", "effort"):
+        worst = np.nanmax(report.ratios(kind))
+        # the fit targets 1 - FIT_MARGIN = 80% of each limit; 1e-6 for rounding
+        assert worst <= 1 - FIT_MARGIN + 1e-6, (kind, report.worst.describe())
+    assert np.nanmax(report.ratios("position")) > 0  # a real motion, not a still reference
+
+
+def test_fit_moves_a_centre_off_a_limit():
+    robot = load_robot("xarm7")  # its home has joint4 = 0, 0.19 rad from its lower limit
+    centre, amplitude, _ = fit_sine(robot)
+    lo, hi = robot.lower_limit[3], robot.upper_limit[3]
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    assert robot.q_home[3] - amplitude[3] < mid - (1 - FIT_MARGIN) * half  # home would not fit
+    assert centre[3] - amplitude[3] >= mid - (1 - FIT_MARGIN) * half - 1e-12
+
+
+def test_gripper_joints_are_locked_by_default():
+    z1 = load_robot("z1")
+    assert "jointGripper" in z1.locked_joints and "jointGripper" not in z1.joint_names
+    assert any("locked by default" in n for n in z1.notes)
+    # an explicit lock list (the Panda's TOML) wins
+    assert set(load_robot("panda").locked_joints) == {"panda_finger_joint1",
+                                                      "panda_finger_joint2"}
+
+
+@pytest.mark.parametrize("name", ["solo12", "anymal", "talos"])
+def test_floating_base_robot_is_refused(name):
+    with pytest.raises(ManitrackError, match="floating-base") as exc:
+        load_robot(name)
+    assert "--fixed-base" in str(exc.value)
+
+
+def test_floating_base_robot_welded_when_asked(tmp_path, capsys):
+    robot = load_robot("solo12", fixed_base=True)
+    assert robot.nv == 12 and any("welded" in n for n in robot.notes)
+    rc = cli.main(["compare", "--robot", "solo12", "--controllers", "computed-torque"])
+    assert rc == 2 and "--fixed-base" in capsys.readouterr().err
+
+
+def test_mimic_joint_left_free_is_refused(write_urdf, two_link_urdf):
+    text = two_link_urdf.replace(
+        '<parent link="link1"/><child link="link2"/>',
+        '<parent link="link1"/><child link="link2"/><mimic joint="shoulder" multiplier="1"/>',
+    )
+    path = write_urdf(text, "mimic.urdf")
+    with pytest.raises(URDFError, match="mimic") as exc:
+        load_robot(path, locked_joints={})
+    assert "'elbow' mimics 'shoulder'" in str(exc.value) and "Lock" in str(exc.value)
+    assert load_robot(path).locked_joints == {"elbow": 0.0}  # locked by default: it loads
+
+
+def test_non_physical_inertia_is_refused_naming_the_link(write_urdf, two_link_urdf):
+    # principal moments 0.001, 0.001, 0.02: 0.001 + 0.001 < 0.02, no rigid body has them
+    text = two_link_urdf.replace('ixx="0.004" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02"',
+                                 'ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.02"')
+    assert text != two_link_urdf
+    path = write_urdf(text, "bad_inertia.urdf")
+    with pytest.raises(URDFError, match="non-physical inertia") as exc:
+        load_robot(path)
+    assert "'link2'" in str(exc.value)
+
+
+def test_unknown_name_suggests_the_closest_and_lists_arms_apart(capsys):
+    with pytest.raises(UnknownRobotError) as exc:
+        load_robot("pnda")
+    msg = str(exc.value)
+    assert "Did you mean 'panda'" in msg
+    arms = msg.split("fixed-base arms:")[1].split(";")[0]
+    assert "xarm7" in arms and "solo12" not in arms and "allegro_right_hand" not in arms
+    assert "solo12" in msg  # still listed, among the other robots
+    assert cli.main(["compare", "--robot", "pnda"]) == 2
+    assert "Did you mean 'panda'" in capsys.readouterr().err
+
+
+def test_limit_message_percentages_read_as_measured():
+    robot = load_robot("kinova")  # velocity limits 0.63 rad/s on joints 1-3
+    ref = make_reference("sine", robot, duration=2.0, amplitude=0.3, frequency_hz=0.5)
+    report = limit_report(robot, ref.sample(np.linspace(0, 2, 401)))
+    worst = max((e for e in report.entries if e.kind == "velocity"), key=lambda e: e.ratio)
+    text = worst.describe()
+    # "velocity 0.9425 rad/s ...: its magnitude is 150.0% of its limit 0.6283 rad/s"
+    value = abs(float(text.split("velocity ")[1].split()[0]))
+    limit = float(text.split("of its limit ")[1].split()[0])
+    pct = float(text.split("magnitude is ")[1].split("%")[0])
+    assert pct == pytest.approx(100 * value / limit, rel=2e-3)
+    pos = max((e for e in report.entries if e.kind == "position"), key=lambda e: e.ratio)
+    text = pos.describe()
+    assert "of the way from mid-range" in text
+    value, mid = pos.value, pos.mid
+    assert float(text.split(" is ")[1].split("%")[0]) == pytest.approx(
+        100 * abs(value - mid) / abs(pos.limit - mid), rel=2e-3)
