@@ -59,7 +59,7 @@ def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys):
         assert not run["diverged"]
         # initial error 0.05 rad; with omega_n = 20 rad/s, e^-40 after 2 s: only the discrete
         # floor (about 2e-4 rad on every arm) is left, so 2% of the initial error is ample
-        assert run["final_joint_error_rad"] < 0.02 * 0.05, (law, run["final_joint_error_rad"])
+        assert run["final_error_rad"] < 0.02 * 0.05, (law, run["final_error_rad"])
     assert not runs["pd-gravity"]["diverged"]
 
 
