@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import tomllib
 
+from manitrack.controllers.adaptive import ADAPT_MODES
 from manitrack.controllers.gains import (
     Gains,
     check_discrete_stability,
@@ -87,6 +88,15 @@ class Experiment:
     noise_q: float = 0.0  # [rad]
     noise_qdot: float = 0.0  # [rad/s]
     delay: bool = False
+    # adaptive-pd (controllers/adaptive.py)
+    adapt: str = "all"  # "all" (every link's parameters) or "payload" (a body at adapt_frame)
+    adapt_frame: str | None = None  # frame the adapted payload is attached to (default: EE)
+    adaptation_rate: float = 2.0  # [1/s] gamma: the default Gamma's fastest parameter mode
+    adaptation_gain: tuple[float, ...] | None = None  # explicit diagonal Gamma (per parameter)
+    payload_radius: float = 0.2  # [m] the adapted payload's mass lies within this sphere
+    # augmented-pid
+    ki: tuple[float, ...] | None = None  # explicit per-joint Ki [N m / (rad s)]
+    integral_rate: float = 4.0  # [1/s] default Ki = integral_rate Kp
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -127,6 +137,11 @@ class Experiment:
         except ManitrackError as exc:
             raise ManitrackError(f"{exc} (--integrator)") from None
         self.realism()  # validates the realism options
+        if self.adapt not in ADAPT_MODES:
+            raise ManitrackError(
+                f"unknown --adapt mode {self.adapt!r}; choose from {', '.join(ADAPT_MODES)} "
+                "(payload: an unknown body at the end effector; all: every link's parameters)"
+            )
 
     def _check_gains(self) -> None:
         explicit = self.kp is not None or self.kd is not None
@@ -330,6 +345,24 @@ def _gain_table(key, v):
     return out
 
 
+def _adaptation_gain(key, v):
+    """An explicit diagonal Gamma: one positive number, or one per adapted parameter."""
+    if v is None:
+        return None
+    items = v if isinstance(v, (list, tuple, np.ndarray)) else [v]
+    if not items or not all(_is_number(x) for x in items):
+        raise _bad(key, v, "a number or a list of numbers (one per adapted parameter)")
+    vals = tuple(float(x) for x in items)
+    if not np.all(np.isfinite(vals)):
+        raise ConfigurationError(f"{key} (Gamma) is not finite: {list(vals)}; pass finite "
+                                 "positive values")
+    if min(vals) <= 0:
+        raise ConfigurationError(
+            f"{key} (Gamma) must be positive definite: got {list(vals)}; give positive values "
+            "[param^2 / (N m rad)], or drop it to use --adaptation-rate")
+    return vals
+
+
 #: field -> checker. Every Experiment field has a row (a test checks it).
 SPEC: dict[str, Any] = {
     "robot": _string(),
@@ -364,6 +397,13 @@ SPEC: dict[str, Any] = {
     "noise_q": _number(minimum=0.0),
     "noise_qdot": _number(minimum=0.0),
     "delay": _boolean(),
+    "adapt": _string(),
+    "adapt_frame": _string(optional=True),
+    "adaptation_rate": _number(minimum=0.0, strict=True),
+    "adaptation_gain": _adaptation_gain,
+    "payload_radius": _number(minimum=0.0, strict=True),
+    "ki": _vector(minimum=0.0),
+    "integral_rate": _number(minimum=0.0, strict=True),
 }
 
 FIELDS = {f.name for f in dataclasses.fields(Experiment)}
@@ -462,12 +502,16 @@ def prepare(exp: Experiment) -> Setup:
         else:
             omega_n, zeta = exp.natural_frequency
             g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units)
+        # the controller is built here too, so that its own checks (adaptation gain and frame,
+        # integral gain) refuse bad input before any simulation
+        controller = make_controller(name, ctrl_robot, g, **controller_options(exp, name))
         report = check_discrete_stability(
             plant_robot, g, dt_control=exp.dt_control, dt_plant=dt_plant,
             configurations=samples.r,
             plant_damping=robot.damping if exp.plant_damping else None,
             compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
             integrator=exp.integrator, delay=exp.delay, controller_robot=ctrl_robot,
+            ki=getattr(controller, "ki", None),
         )
         enforce_stability(report, allow_unstable=exp.allow_unstable)
         gains[name] = g
@@ -479,6 +523,24 @@ def prepare(exp: Experiment) -> Setup:
     if exp.initial_velocity is not None:
         v0 = _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]")
     return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
+
+
+def controller_options(exp: Experiment, name: str) -> dict[str, Any]:
+    """The constructor options of law ``name`` from the experiment."""
+    opts: dict[str, Any] = {
+        "compensate_damping": exp.compensate_damping,
+        "damping_step": damping_step(exp),
+        "compensate_friction": exp.compensate_friction,
+    }
+    if name == "adaptive-pd":
+        opts.update(adapt=exp.adapt, adapt_frame=exp.adapt_frame,
+                    adaptation_rate=exp.adaptation_rate, payload_radius=exp.payload_radius,
+                    gamma=None if exp.adaptation_gain is None else np.asarray(exp.adaptation_gain),
+                    dt_control=exp.dt_control)
+    if name == "augmented-pid":
+        opts.update(ki=None if exp.ki is None else np.asarray(exp.ki),
+                    integral_rate=exp.integral_rate, dt_control=exp.dt_control)
+    return opts
 
 
 def damping_step(exp: Experiment) -> float:
@@ -539,10 +601,7 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
     out = {}
     for name in exp.controllers:
         controller = make_controller(
-            name, setup.controller_robot, setup.gains[name],
-            compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
-            compensate_friction=exp.compensate_friction,
-        )
+            name, setup.controller_robot, setup.gains[name], **controller_options(exp, name))
         noise_rng = np.random.default_rng(rng.integers(2**63))
         try:
             plant.reset(setup.q0, setup.v0)

@@ -6,6 +6,7 @@
     phi.png                phi(q(t), r(t)) per controller (log scale)
     torque.png             torques per joint, one panel per controller
     ee_error.png           end-effector position error [mm]
+    parameters.png         adaptive-pd's estimates (payload mass and centre of mass)
 
 Each file is written atomically into the folder being built.
 """

@@ -72,6 +72,7 @@ def execute(exp, args, *, command: str) -> int:
 
 def write_runs(writer, rollouts: dict, *, command: str, experiment: dict, **extra) -> dict:
     """Save each rollout and its metrics and the plots into the writer; return the summary."""
+    from manitrack.adaptive_report import adaptive_summary, plot_parameters
     from manitrack.metrics import compute_metrics
     from manitrack.report import plot_results
 
@@ -83,6 +84,7 @@ def write_runs(writer, rollouts: dict, *, command: str, experiment: dict, **extr
         metrics["reason"] = rollout.meta.get("reason")
         metrics["wall_time_s"] = rollout.meta.get("wall_time_s")
         metrics["stability"] = rollout.meta.get("stability")
+        metrics.update(adaptive_summary(rollout))
         runs.append(metrics)
     first = next(iter(rollouts.values()))
     return {
@@ -93,7 +95,7 @@ def write_runs(writer, rollouts: dict, *, command: str, experiment: dict, **extr
         "plant_report": first.meta.get("plant_report"),
         **extra,
         "runs": runs,
-        "plots": plot_results(writer.folder, rollouts),
+        "plots": plot_results(writer.folder, rollouts) + plot_parameters(writer.folder, rollouts),
     }
 
 

@@ -353,6 +353,15 @@ def check_discrete_stability(
                  f"sampled velocity, held over the control period: dt*D/M = {ratio:.3g}. Raise "
                  "the control rate, or pass --no-damping-compensation (the plant's implicit "
                  "damping is stable on its own).")
+    elif ki is not None and _stable_without_integral(q_worst, j, dt_plant, k, D, scheme, delay,
+                                                     loop):
+        kp_t, kd_t = (x[j, j] for x in loop(q_worst)[1:])
+        m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
+        bound = kp_t * kd_t / m_eff
+        cause = (f"the integral gain Ki = {np.asarray(ki)[j, j]:.3g} N m/(rad s) is above the PID "
+                 f"loop's stability bound Kp Kd / M = {bound:.3g} on that joint (Routh-Hurwitz "
+                 "for M e^(3) + Kd e'' + Kp e' + Ki e = 0). Lower --integral-rate (Ki = rate x "
+                 f"Kp: below about {kd_t / m_eff:.3g} 1/s here) or --ki.")
     else:
         kd_t = loop(q_worst)[2]
         m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
@@ -362,6 +371,15 @@ def check_discrete_stability(
                  f"feedback needs it well below 2). Lower Kd/Kp{inte} on that joint, scale the "
                  "gains by the inertia (natural_frequency_gains / --omega-n), or raise the rate.")
     return StabilityReport(False, rho, q_worst, head + cause)
+
+
+def _stable_without_integral(q, j, dt_plant, k, D, scheme, delay, loop) -> bool:
+    """Joint j alone is stable without the integral state (so Ki is the cause)."""
+    mass, kp, kd = loop(q)
+    sl = np.ix_([j], [j])
+    A = closed_loop_matrix(mass[sl], kp[sl], kd[sl], dt_plant=dt_plant, steps_per_control=k,
+                           damping=np.diag(D)[sl], delay=delay, scheme=scheme)
+    return spectral_radius(A) < 1.0
 
 
 def enforce_stability(report: StabilityReport, *, allow_unstable: bool = False) -> None:

@@ -317,8 +317,10 @@ class PDGravity(JointController):
         return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
 
 
+from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID  # noqa: E402 (uses the above)
+
 CONTROLLERS: dict[str, type[JointController]] = {
-    c.name: c for c in (AugmentedPD, ComputedTorque, PDGravity)
+    c.name: c for c in (AugmentedPD, ComputedTorque, PDGravity, AdaptivePD, AugmentedPID)
 }
 
 

@@ -1,0 +1,109 @@
+"""Summary keys and the ``parameters.png`` plot of the adaptive law's estimates.
+
+Consumes only finished rollouts (``theta_hat``, ``projection_active`` and the controller's
+description in the metadata), so a saved run can be re-reported.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _config(rollout) -> dict:
+    return rollout.meta.get("controller_config") or {}
+
+
+def _true_payload(rollout) -> float | None:
+    """The plant's payload mass [kg] when the experiment says it (a point mass at the EE)."""
+    exp = rollout.meta.get("experiment") or {}
+    if "payload" not in exp:
+        return None
+    return float(exp["payload"])
+
+
+def adaptive_summary(rollout) -> dict:
+    """Summary keys of one adaptive run (empty for the other laws).
+
+    ``payload_mass_estimate_kg`` and ``payload_com_estimate_m`` (final values, in the
+    adaptation frame) for ``--adapt payload``; ``link_mass_estimates_kg`` for ``--adapt all``;
+    and, for both, whether the physical-consistency projection was active and how often.
+    """
+    if "theta_hat" not in rollout.arrays or len(rollout) == 0:
+        return {}
+    cfg = _config(rollout)
+    theta = rollout.theta_hat[-1]
+    active = rollout.arrays.get("projection_active")
+    out: dict = {
+        "adapt": cfg.get("adapt"),
+        "projection_active": bool(active.any()) if active is not None else None,
+        "projection_active_steps": int(active.sum()) if active is not None else None,
+    }
+    if cfg.get("adapt") == "payload":
+        m = float(theta[0])
+        out["payload_mass_estimate_kg"] = m
+        out["payload_com_estimate_m"] = (theta[1:4] / m).tolist() if m > 1e-9 else None
+        out["adapt_frame"] = cfg.get("adapt_frame")
+        true = _true_payload(rollout)
+        if true is not None:
+            out["payload_mass_true_kg"] = true
+    else:
+        names = cfg.get("parameters") or []
+        out["link_mass_estimates_kg"] = {
+            names[k].rsplit(".", 1)[0]: float(theta[k]) for k in range(0, len(theta), 10)
+            if k < len(names)
+        }
+    return out
+
+
+def plot_parameters(out: Path, rollouts: dict) -> list[str]:
+    """``parameters.png``: the payload mass and centre of mass estimates against time (true
+    value dashed when the plant's is known), or each link's mass for ``--adapt all``."""
+    runs = {n: ro for n, ro in rollouts.items() if "theta_hat" in ro.arrays and len(ro)}
+    if not runs:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from manitrack.report import _save_png
+
+    fig, (ax_m, ax_c) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for name, ro in runs.items():
+        cfg = _config(ro)
+        th = ro.theta_hat
+        if cfg.get("adapt") == "payload":
+            m = th[:, 0]
+            ax_m.plot(ro.t, m, label=f"{name}: payload mass")
+            true = _true_payload(ro)
+            if true is not None:
+                ax_m.axhline(true, ls="--", color="k", lw=1, label=f"true payload {true:g} kg")
+            # c = h / m is meaningless while the mass estimate is still near zero
+            ok = np.abs(m) > 0.05 * max(float(np.abs(m).max()), 1e-12)
+            c = np.where(ok[:, None], th[:, 1:4] / np.where(ok, m, 1.0)[:, None], np.nan)
+            for k, axis in enumerate("xyz"):
+                ax_c.plot(ro.t, 1e3 * c[:, k], label=f"{name}: c_{axis}")
+            if true is not None:  # a point mass at the frame origin
+                ax_c.axhline(0.0, ls="--", color="k", lw=1, label="true centre of mass")
+            ax_c.set_ylabel(f"payload centre of mass in {cfg.get('adapt_frame')} [mm]")
+        else:
+            names = cfg.get("parameters") or []
+            for k in range(0, th.shape[1], 10):
+                label = names[k].rsplit(".", 1)[0] if k < len(names) else str(k // 10)
+                ax_m.plot(ro.t, th[:, k], lw=0.9, label=f"{name}: {label}")
+                m = th[:, k]
+                ok = np.abs(m) > 1e-6
+                cn = np.where(ok, np.linalg.norm(th[:, k + 1:k + 4], axis=1) / np.where(
+                    ok, m, 1.0), np.nan)
+                ax_c.plot(ro.t, 1e3 * cn, lw=0.9, label=f"{name}: {label}")
+            ax_c.set_ylabel("|centre of mass| from the joint [mm]")
+    ax_m.set(ylabel="mass estimate [kg]", title="adaptive-pd: estimated inertial parameters")
+    ax_c.set_xlabel("t [s]")
+    for ax in (ax_m, ax_c):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    name = _save_png(fig, Path(out) / "parameters.png")
+    plt.close(fig)
+    return [name]

@@ -1,0 +1,572 @@
+r"""Adaptive augmented PD (``adaptive-pd``) and augmented PD with integral action
+(``augmented-pid``).
+
+Adaptive augmented PD
+---------------------
+The model terms of augmented PD (eq. 5.1), M(q) r_ddot + C(q, qdot) r_dot + g(q), are linear in
+the inertial parameters theta (10 per body: m, m c, rotational inertia about the joint frame;
+Pinocchio's ``toDynamicParameters`` order). Pinocchio's joint torque regressor gives
+RNEA(q, v, a) = Y(q, v, a) theta; the two-velocity term uses the polarisation identity of
+:mod:`manitrack.controllers.joint` (the regressor is linear in theta, so it carries over):
+
+    Y(q, qdot, w, a) theta := M(q) a + C(q, qdot) w + g(q)
+        = 1/4 [Y_4g(q, qdot + w, 4 a) - Y_0(q, qdot - w, 0)] theta
+
+(Y_4g: the regressor with gravity x 4, Y_0 without gravity: two regressor calls per step).
+
+**Form: Slotine and Li's.** The augmented PD law with a gradient adaptation,
+f = -Kp e - Kd edot + Y(q, qdot, r_dot, r_ddot) theta_hat, theta_hat' = -Gamma Y^T edot, has the
+Lyapunov function W_total + 1/2 theta_err^T Gamma^-1 theta_err (Appendix B), but its derivative
+-edot^T Kd edot is only negative semidefinite in edot: without persistent excitation the loop
+can rest at edot = 0 with Kp e = Y theta_err != 0, a steady error that adaptation never removes.
+Slotine and Li's sliding variable fixes exactly that, so it is the form used here. With
+
+    s = edot + Lambda e,   reference velocity w = r_dot - Lambda e,   a_r = r_ddot - Lambda edot,
+
+the law and the adaptation (integrated inside the kernel at the control period) are
+
+    f = Y(q, qdot, w, a_r) theta_hat - K_D s,         theta_hat' = -Gamma Y(q, qdot, w, a_r)^T s.
+
+It is augmented PD (eq. 5.1) with Kp = K_D Lambda, plus the terms -M Lambda edot - C Lambda e of
+the reference velocity w. From the gains (Kp, Kd) of the other laws: K_D = Kd / 2 and
+Lambda = K_D^-1 Kp, so that with gains from ``natural_frequency_gains`` (zeta = 1) the linearised
+error dynamics M (e'' + Lambda e') + K_D (e' + Lambda e) = 0 read e'' + 2 omega_n e' +
+omega_n^2 e = 0, the same bandwidth as augmented PD. Its Lyapunov function (theta the true
+parameters, theta_err = theta_hat - theta) is
+
+    V = 1/2 s^T M(q) s + e^T Kp e + 1/2 theta_err^T Gamma^-1 theta_err
+      = 2 phi(q, r) + 1/2 <<s, s>>_M + 1/2 theta_err^T Gamma^-1 theta_err,
+
+    V' = -edot^T K_D edot - e^T Kp K_D^-1 Kp e <= 0
+
+(using Mdot = C + C^T and Lambda^T K_D = Kp). V is the paper's W_total with the Appendix B
+cross term built in (1/2 <<s, s>>_M = 1/2 <<edot, edot>>_M + <<Lambda e, edot>>_M + ...), plus
+the parameter error. V is bounded and V' is negative definite in (e, edot), so e, edot -> 0
+(Barbalat) whatever the parameters do; theta_hat -> theta only if the reference is exciting.
+
+**What is adapted** (``adapt``): ``"all"`` (default), every body's 10 parameters, started from
+the controller's model; ``"payload"``, the 10 parameters of an unknown body rigidly attached at
+``adapt_frame`` (the end-effector frame by default), expressed in that frame and started at zero;
+the rest of the model is taken as known.
+
+**Adaptation gain.** Gamma has, per parameter, units [param^2 / (N m rad)] ([kg^2 / J] for a
+mass): theta_hat moves by Gamma times the power Y^T s that the parameter error does. Its default
+is set from one number, the adaptation rate gamma [1/s]. The parameter loop, linearised
+(K_D s ~ Y theta_err), reads theta_err' = -Gamma A theta_err with A = mean_k Y_k^T K_D^-1 Y_k over
+the reference samples. In the scaled parameters (D = diag(A), A_bar = D^-1/2 A D^-1/2, which
+makes the default independent of the arm and of each parameter's units),
+
+    Gamma = gamma D^-1/2 (A_bar + eps lambda_max(A_bar) 1)^-1 D^-1/2,     eps = 1e-2,
+
+a regularised natural gradient: every parameter direction that the reference excites at least
+eps as much as its best-excited one decays at about gamma, the rest more slowly, at rates
+gamma lambda / (lambda + eps lambda_max). gamma = 2 1/s (default) is ten times slower than
+omega_n = 20 rad/s, which keeps the two loops apart; unexcited parameters get the scale of the
+median excited one. An explicit Gamma (one value, one per
+parameter, or a symmetric positive definite matrix, in the units above) replaces it.
+
+**Physical estimates.** Every ``project_every`` control steps (default 10) each body's
+pseudo-inertia J(theta_b) = [[Sigma, h], [h^T, m]] (Sigma = 1/2 tr(I) 1 - I; pin.PseudoInertia)
+is checked: it must be positive semidefinite (m >= 0, I a physical inertia) and the body's mass
+must lie within a sphere about its frame, tr(Sigma) <= m rho^2 (rho = ``payload_radius``, 0.2 m
+by default, for a payload; twice the nominal rms radius, at least 0.1 m, for a link). A violated
+condition is a half-space containing the true parameters, and the estimate is projected onto it
+in the Gamma^-1 metric (:func:`project_physical`), so the projection never increases V. (A
+Frobenius projection, nearest pseudo-inertia, does not have that property: measured on the Panda
+with --adapt all, it fought the adaptation law and left a 5e-2 rad error.) The size bound
+matters: a poorly excited inertia estimate would otherwise grow until its feedback term
+M_hat Lambda edot destabilises the sampled loop on a light wrist joint (seen on the UR5 with an
+unknown payload). The rollout logs ``theta_hat`` and ``projection_active`` (True at the steps
+where the projection changed the estimate).
+
+Plant damping and friction are compensated as in :mod:`manitrack.controllers.joint` (known
+terms, not adapted): + (armature + h D) a_r + D qdot (+ F tanh(qdot / v_s)).
+
+Augmented PD with integral action
+---------------------------------
+``augmented-pid``: f = eq. (5.1) + g - Kp e - Kd edot - Ki z, z' = e (the integral of the
+configuration error, integrated at the control period). Anti-windup against the effort limits:
+z stops integrating on a joint whose commanded torque is at its limit and the error would push it
+further, and |Ki z| is clamped to the joint's effort limit. Ki [N m / (rad s)] defaults to
+``integral_rate`` [1/s] x Kp; the discrete-time stability check includes the integral state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from manitrack.controllers.gains import Gains
+from manitrack.controllers.joint import AugmentedPD, JointController
+from manitrack.errors import GainError
+
+ADAPT_MODES = ("all", "payload")
+N_BODY = 10  # inertial parameters per body
+
+
+def _pseudo_map() -> np.ndarray:
+    """L (16, 10) with vec(J(theta)) = L theta: the pseudo-inertia is linear in the parameters."""
+    eye = np.eye(N_BODY)
+    return np.stack(
+        [pin.PseudoInertia.FromDynamicParameters(eye[k]).toMatrix().ravel() for k in range(10)],
+        axis=1,
+    )
+
+
+_L = _pseudo_map()
+
+
+def _psd(A: np.ndarray) -> np.ndarray:
+    """Nearest (Frobenius) positive semidefinite matrices of a stack of symmetric matrices."""
+    w, U = np.linalg.eigh(A)
+    return np.einsum("bij,bj,bkj->bik", U, np.maximum(w, 0.0), U)
+
+
+def _nearest_physical(bodies: np.ndarray, rho2: np.ndarray) -> np.ndarray:
+    """Fallback: J -> nearest PSD matrix; c = h / m pulled onto the sphere; the spread
+    Sigma - h h^T / m -> nearest PSD matrix, scaled down to fit the sphere. (k, 10) -> (k, 10)."""
+    Jb = _psd((bodies @ _L.T).reshape(-1, 4, 4))
+    mb = Jb[:, 3, 3]
+    pos = mb > 1e-12
+    h = np.where(pos[:, None], Jb[:, :3, 3], 0.0)
+    mb = np.where(pos, mb, 0.0)
+    safe_m = np.where(pos, mb, 1.0)
+    norm_c = np.linalg.norm(h, axis=1) / safe_m
+    rho = np.sqrt(rho2)
+    h = h * np.where(norm_c > rho, rho / np.maximum(norm_c, 1e-300), 1.0)[:, None]
+    hh = np.einsum("bi,bj->bij", h, h) / safe_m[:, None, None]
+    spread = _psd(Jb[:, :3, :3] - hh)
+    room = np.maximum(mb * rho2 - np.trace(hh, axis1=1, axis2=2), 0.0)
+    tr = np.trace(spread, axis1=1, axis2=2)
+    alpha = np.where(tr > room, room / np.maximum(tr, 1e-300), 1.0)
+    Jn = np.zeros_like(Jb)
+    Jn[:, :3, :3] = np.where(pos[:, None, None], hh + alpha[:, None, None] * spread, 0.0)
+    Jn[:, :3, 3] = h
+    Jn[:, 3, :3] = h
+    Jn[:, 3, 3] = mb
+    return np.linalg.lstsq(_L, Jn.reshape(-1, 16).T, rcond=None)[0].T
+
+
+def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
+                     max_iter: int = 50, fallback: bool = False) -> tuple[np.ndarray, bool]:
+    """Physically consistent parameters, body by body: (theta_projected, changed).
+
+    ``theta`` is (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or
+    matrix; default identity). A body is consistent when its pseudo-inertia
+    J = [[Sigma, h], [h^T, m]] is positive semidefinite (a real mass distribution) and its mass
+    lies within a sphere of ``radius`` about its frame, tr(Sigma) <= m radius^2 (Wensing et
+    al.'s density realisability with a sphere: it bounds the inertia by the body's size).
+
+    Each violated condition is a half-space that contains every consistent body: u^T J(theta) u
+    >= 0 for the eigenvector u of J's most negative eigenvalue, or m radius^2 - tr(Sigma) >= 0,
+    both linear in theta (c^T theta >= 0). theta is projected onto it in the Gamma^-1 metric,
+    theta <- theta - Gamma c (c^T theta) / (c^T Gamma c), and this is repeated (at most
+    ``max_iter`` times) until no condition is violated. Each step moves theta_hat closer to the
+    true parameters in that metric, so theta_err^T Gamma^-1 theta_err, and the Lyapunov function,
+    never increase (the standard argument for projection in adaptive control). The small
+    violations of one adaptation step need a few such steps; what is left after ``max_iter``
+    is reduced further at the next check. With ``fallback``, a violation still there after
+    ``max_iter`` is replaced by the nearest physical body (Frobenius: exactly physical, but
+    without the guarantee on V; the adaptive kernel does not use it).
+    """
+    if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
+        return theta, False
+    th = theta
+    k = len(radius)
+    rho2 = radius * radius
+    changed = False
+    scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
+    for _ in range(max_iter):
+        bodies = th.reshape(k, N_BODY)
+        J = (bodies @ _L.T).reshape(k, 4, 4)
+        w, U = np.linalg.eigh(J)
+        sphere = bodies[:, 0] * rho2 - np.trace(J[:, :3, :3], axis1=1, axis2=2)
+        psd_gap = w[:, 0] / scale
+        sph_gap = sphere / (scale * rho2)
+        worst_psd, worst_sph = int(np.argmin(psd_gap)), int(np.argmin(sph_gap))
+        if min(psd_gap[worst_psd], sph_gap[worst_sph]) >= -1e-12:
+            break
+        c = np.zeros_like(th)
+        if psd_gap[worst_psd] <= sph_gap[worst_sph]:
+            b, u = worst_psd, U[worst_psd][:, 0]
+            c[N_BODY * b:N_BODY * (b + 1)] = np.outer(u, u).ravel() @ _L
+        else:
+            b = worst_sph
+            trace_row = (_L[0] + _L[5] + _L[10])  # tr(Sigma) = row sum of J's diagonal
+            c[N_BODY * b:N_BODY * (b + 1)] = rho2[b] * np.eye(N_BODY)[0] - trace_row
+        gc = c if gamma is None else (gamma @ c if gamma.ndim == 2 else gamma * c)
+        th = th - gc * (c @ th) / (c @ gc)
+        changed = True
+    else:
+        if fallback:
+            th = _nearest_physical(th.reshape(k, N_BODY), rho2).ravel()
+    return th, changed
+
+
+def _link_radius(inertia: pin.Inertia) -> float:
+    """Bounding-sphere radius of a link for the projection [m]: twice the rms distance of its
+    mass from the joint frame, sqrt(tr(Sigma) / m), and at least 0.1 m."""
+    J = pin.PseudoInertia.FromInertia(inertia).toMatrix()
+    m = max(float(J[3, 3]), 1e-12)
+    return max(2.0 * float(np.sqrt(max(np.trace(J[:3, :3]), 0.0) / m)), 0.1)
+
+
+def placement_map(placement: pin.SE3) -> np.ndarray:
+    """T (10, 10) with pi_joint = T pi_frame: a body's parameters moved from a frame to its joint.
+
+    The map is linear in the parameters; it is built from 10 independent physical inertias.
+    """
+    rng = np.random.default_rng(0)  # fixed samples: the map is exact, the draw only spans R^10
+    X, Z = [], []
+    for _ in range(12):
+        inertia = pin.Inertia.Random()
+        inertia = pin.Inertia(float(rng.uniform(0.5, 2.0)), rng.normal(size=3) * 0.1,
+                              inertia.inertia)
+        X.append(inertia.toDynamicParameters())
+        Z.append(placement.act(inertia).toDynamicParameters())
+    X, Z = np.array(X), np.array(Z)
+    T = np.linalg.lstsq(X, Z, rcond=None)[0].T
+    return T
+
+
+def _check_gamma(gamma, p: int, names) -> np.ndarray:
+    G = np.asarray(gamma, dtype=float)
+    if G.ndim == 0:
+        G = np.full(p, float(G))
+    if G.ndim == 1 and G.shape != (p,):
+        raise GainError(
+            f"the adaptation gain Gamma has {G.size} entries; give one value or {p} (one per "
+            f"adapted parameter: {', '.join(names[:3])}, ...)"
+        )
+    if G.ndim == 2 and G.shape != (p, p):
+        raise GainError(f"the adaptation gain Gamma must be ({p}, {p}); got {G.shape}")
+    if G.ndim > 2:
+        raise GainError(f"the adaptation gain Gamma must be a scalar, ({p},) or ({p}, {p})")
+    if not np.all(np.isfinite(G)):
+        raise GainError("the adaptation gain Gamma is not finite; pass finite positive values")
+    if G.ndim == 1:
+        if np.any(G <= 0):
+            k = int(np.argmin(G))
+            raise GainError(
+                f"the adaptation gain Gamma must be positive definite: its entry for {names[k]} "
+                f"is {G[k]} (must be > 0); raise it, or drop Gamma to use adaptation_rate"
+            )
+        return G
+    if not np.allclose(G, G.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(G).max())):
+        raise GainError("the adaptation gain Gamma is not symmetric; pass (G + G^T) / 2")
+    eig = np.linalg.eigvalsh(G)
+    if eig[0] <= 0:
+        raise GainError(
+            f"the adaptation gain Gamma is not positive definite (smallest eigenvalue "
+            f"{eig[0]:.3g}); every direction of the parameters needs a positive gain"
+        )
+    return G
+
+
+class AdaptivePD(JointController):
+    """Slotine-Li adaptive augmented PD (see the module docstring for the law and V)."""
+
+    name = "adaptive-pd"
+    gain_units = "torque"
+    #: regularisation of the default Gamma, relative to the best-excited direction
+    GAMMA_EPS = 1e-2
+
+    def __init__(self, robot, gains: Gains, *, adapt: str = "all", adapt_frame: str | None = None,
+                 adaptation_rate: float = 2.0, gamma=None, project_every: int = 10,
+                 payload_radius: float = 0.2,
+                 dt_control: float = 1e-3, **options):
+        super().__init__(robot, gains, **options)
+        if adapt not in ADAPT_MODES:
+            raise GainError(
+                f"unknown adaptation mode {adapt!r}; choose from {', '.join(ADAPT_MODES)} "
+                "(--adapt payload: an unknown body at the end effector; --adapt all: every link)"
+            )
+        if not (np.isfinite(adaptation_rate) and adaptation_rate > 0):
+            raise GainError(
+                f"adaptation_rate must be > 0 [1/s], got {adaptation_rate}; try 2 (the default)"
+            )
+        if not (np.isfinite(payload_radius) and payload_radius > 0):
+            raise GainError(f"payload_radius must be > 0 [m], got {payload_radius}")
+        if int(project_every) != project_every or project_every < 1:
+            raise GainError(f"project_every must be an integer >= 1, got {project_every!r}")
+        if not (np.isfinite(dt_control) and dt_control > 0):
+            raise GainError(f"dt_control must be > 0 [s], got {dt_control}")
+        self.adapt = adapt
+        self.adaptation_rate = float(adaptation_rate)
+        self.project_every = int(project_every)
+        self.dt_control = float(dt_control)
+        model = robot.pin_model
+        nb = model.njoints - 1
+        if adapt == "payload":
+            frame = adapt_frame or robot.ee_frame
+            if not model.existFrame(frame):
+                raise GainError(
+                    f"{robot.name} has no frame {frame!r} to attach the adapted payload to; "
+                    f"frames: {', '.join(robot.frames)} (--adapt-frame)"
+                )
+            fr = model.frames[model.getFrameId(frame)]
+            self.adapt_frame = frame
+            joint = fr.parentJoint
+            self._cols = slice(N_BODY * (joint - 1), N_BODY * joint)
+            self._T = placement_map(fr.placement)
+            self.theta0 = np.zeros(N_BODY)
+            self.radius = np.array([float(payload_radius)])
+            self.parameter_names = tuple(
+                f"payload.{n}" for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz",
+                                         "Iyz", "Izz"))
+        else:
+            self.adapt_frame = None
+            self._cols = None
+            self._T = None
+            self.theta0 = np.concatenate(
+                [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
+            self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
+            self.parameter_names = tuple(
+                f"{model.names[j]}.{n}" for j in range(1, nb + 1)
+                for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
+        self._theta_known = np.concatenate(
+            [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
+        p = self.theta0.size
+        self.gamma = None if gamma is None else _check_gamma(gamma, p, self.parameter_names)
+        kd = np.asarray(gains.kd)
+        self.K_D = 0.5 * kd
+        self.Lambda = np.linalg.solve(self.K_D, np.asarray(gains.kp))
+        self._kdinv = np.linalg.inv(self.K_D)
+        # regressor models: gravity x 4 (quarter trick) and gravity off
+        self._m4 = model.copy()
+        self._m4.gravity = pin.Motion(4.0 * model.gravity.vector)
+        self._d4 = self._m4.createData()
+        self._mz = model.copy()
+        self._mz.gravity = pin.Motion.Zero()
+        self._dz = self._mz.createData()
+        self._armature = np.asarray(self._model.armature).copy()  # incl. h D when compensated
+
+    # ----------------------------------------------------------------- the paper's objects
+    def regressor(self, q, qdot, w, a) -> np.ndarray:
+        """Y (nv, 10 nb) with Y theta = M(q) a + C(q, qdot) w + g(q) (polarisation identity)."""
+        reg = pin.computeJointTorqueRegressor
+        return 0.25 * (reg(self._m4, self._d4, q, qdot + w, 4.0 * a)
+                       - reg(self._mz, self._dz, q, qdot - w, np.zeros(self.robot.nv)))
+
+    def _adapted_regressor(self, Y: np.ndarray) -> np.ndarray:
+        return Y if self._cols is None else Y[:, self._cols] @ self._T
+
+    def _full_theta(self, theta_hat: np.ndarray) -> np.ndarray:
+        if self._cols is None:
+            return theta_hat
+        full = self._theta_known.copy()
+        full[self._cols] += self._T @ theta_hat
+        return full
+
+    def sliding(self, q, qdot, r, r_dot, r_ddot):
+        """(s, w, a_r): s = edot + Lambda e, w = r_dot - Lambda e, a_r = r_ddot - Lambda edot."""
+        e = self.error(q, r)
+        edot = qdot - r_dot
+        return edot + self.Lambda @ e, r_dot - self.Lambda @ e, r_ddot - self.Lambda @ edot
+
+    def torque(self, q, qdot, r, r_dot, r_ddot, theta_hat=None):
+        """The law for one sample with the estimate ``theta_hat`` (default: the initial one)."""
+        theta_hat = self.theta0 if theta_hat is None else theta_hat
+        s, w, a_r = self.sliding(q, qdot, r, r_dot, r_ddot)
+        Y = self.regressor(q, qdot, w, a_r)
+        return (Y @ self._full_theta(theta_hat) + self._armature * a_r - self.K_D @ s
+                + self._loss_torque(qdot))
+
+    def theta_dot(self, q, qdot, r, r_dot, r_ddot) -> np.ndarray:
+        """The adaptation law theta_hat' = -Gamma Y^T s (with the default Gamma for this
+        controller's last bound reference, or the explicit one)."""
+        s, w, a_r = self.sliding(q, qdot, r, r_dot, r_ddot)
+        g = self.gamma if self.gamma is not None else self._gamma_bound
+        Ys = self._adapted_regressor(self.regressor(q, qdot, w, a_r)).T @ s
+        return -(g @ Ys if g.ndim == 2 else g * Ys)
+
+    def lyapunov_adaptive(self, q, qdot, r, r_dot, theta_hat, theta_true) -> float:
+        """V = 1/2 s^T M s + e^T Kp e + 1/2 theta_err^T Gamma^-1 theta_err (module docstring)."""
+        e = self.error(q, r)
+        s = (qdot - r_dot) + self.Lambda @ e
+        M = self.robot.mass_matrix(q) + np.diag(self._armature)
+        g = self.gamma if self.gamma is not None else self._gamma_bound
+        err = np.asarray(theta_hat) - np.asarray(theta_true)
+        pe = err @ np.linalg.solve(g, err) if g.ndim == 2 else float(err @ (err / g))
+        return float(0.5 * s @ M @ s + e @ self.gains.kp @ e + 0.5 * pe)
+
+    def default_gamma(self, r, r_dot, r_ddot, samples: int = 50) -> np.ndarray:
+        """Gamma = gamma D^-1/2 (A_bar + eps lambda_max(A_bar) 1)^-1 D^-1/2 (module docstring),
+        A = mean_k Y_k^T K_D^-1 Y_k over the reference, D = diag(A), A_bar = D^-1/2 A D^-1/2."""
+        n = len(r)
+        idx = np.unique(np.linspace(0, n - 1, min(samples, n)).round().astype(int))
+        A = np.zeros((self.theta0.size,) * 2)
+        for k in idx:
+            Y = self._adapted_regressor(self.regressor(r[k], r_dot[k], r_dot[k], r_ddot[k]))
+            A += Y.T @ self._kdinv @ Y
+        A /= len(idx)
+        d = np.diag(A).copy()
+        excited = d > 1e-12 * max(d.max(), 1e-300)
+        d = np.where(excited, d, np.median(d[excited]) if excited.any() else 1.0)
+        isd = 1.0 / np.sqrt(d)
+        A_bar = A * np.outer(isd, isd)
+        lam_max = max(float(np.linalg.eigvalsh(A_bar)[-1]), 1e-300)
+        reg = np.linalg.inv(A_bar + self.GAMMA_EPS * lam_max * np.eye(len(d)))
+        G = self.adaptation_rate * reg * np.outer(isd, isd)
+        return 0.5 * (G + G.T)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d.update({
+            "adapt": self.adapt,
+            "adapt_frame": self.adapt_frame,
+            "adaptation_rate_per_s": self.adaptation_rate,
+            "gamma": "default" if self.gamma is None else self.gamma.tolist(),
+            "project_every": self.project_every,
+            "parameters": list(self.parameter_names),
+        })
+        return d
+
+    # ----------------------------------------------------------------- fast kernel
+    def bind(self, r, r_dot, r_ddot):
+        r = np.ascontiguousarray(r)
+        rd = np.ascontiguousarray(r_dot)
+        rdd = np.ascontiguousarray(r_ddot)
+        n = len(rd)
+        G = self.gamma if self.gamma is not None else self.default_gamma(r, rd, rdd)
+        self._gamma_bound = G
+        h = self.dt_control
+        hG = h * G  # explicit Euler on theta_hat' = -Gamma Y^T s, at the control period
+        full = G.ndim == 2
+        theta = self.theta0.copy()
+        p = theta.size
+        log = np.empty((n, p))
+        active = np.zeros(n, dtype=bool)
+        lam = self.Lambda
+        diag = self.gains.diagonal
+        lamd = np.diag(lam).copy()
+        kdd = np.diag(self.K_D).copy()
+        K_D = self.K_D
+        m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
+        reg = pin.computeJointTorqueRegressor
+        zero = np.zeros(self.robot.nv)
+        arm = self._armature
+        has_arm = bool(np.any(arm))
+        losses = self._losses
+        known = self._theta_known
+        cols, T = self._cols, self._T
+        Tq = None if T is None else 0.25 * T
+        every = self.project_every
+        radius = self.radius
+        flat = self._flat
+        model = self._model
+        diff = pin.difference
+        state = {"theta": theta}
+
+        def kernel(i, q, v):
+            th = state["theta"]
+            log[i] = th
+            e = (q - r[i]) if flat else diff(model, r[i], q)
+            ed = v - rd[i]
+            if diag:
+                le, led = lamd * e, lamd * ed
+            else:
+                le, led = lam @ e, lam @ ed
+            s = ed + le
+            w = rd[i] - le
+            a = rdd[i] - led
+            Y4 = reg(m4, d4, q, v + w, 4.0 * a) - reg(mz, dz, q, v - w, zero)  # = 4 Y
+            if cols is None:
+                f = 0.25 * (Y4 @ th)
+                ys = 0.25 * (s @ Y4)
+            else:
+                Yc = Y4[:, cols]
+                f = 0.25 * (Y4 @ known) + (Yc @ (Tq @ th))
+                ys = (s @ Yc) @ Tq
+            f -= (kdd * s) if diag else (K_D @ s)
+            if has_arm:
+                f += arm * a
+            if losses is not None:
+                f += losses(v)
+            th = th - (hG @ ys if full else hG * ys)
+            if i % every == 0:
+                th, changed = project_physical(th, radius, G)
+                active[i] = changed
+            state["theta"] = th
+            return f
+
+        def extras(m: int) -> dict[str, np.ndarray]:
+            return {"theta_hat": log[:m].copy(), "projection_active": active[:m].copy()}
+
+        kernel.extras = extras
+        kernel.state = state
+        return kernel
+
+
+class AugmentedPID(AugmentedPD):
+    """Augmented PD (eq. 5.1) + g - Ki z with z the integral of e, anti-windup (module doc)."""
+
+    name = "augmented-pid"
+    gain_units = "torque"
+
+    def __init__(self, robot, gains: Gains, *, ki=None, integral_rate: float = 4.0,
+                 dt_control: float = 1e-3, **options):
+        super().__init__(robot, gains, **options)
+        if not (np.isfinite(dt_control) and dt_control > 0):
+            raise GainError(f"dt_control must be > 0 [s], got {dt_control}")
+        if ki is None:
+            if not (np.isfinite(integral_rate) and integral_rate > 0):
+                raise GainError(
+                    f"integral_rate must be > 0 [1/s] (Ki = integral_rate Kp), got "
+                    f"{integral_rate}; try 4 (the default)"
+                )
+            K = integral_rate * np.asarray(gains.kp)
+        else:
+            K = np.asarray(ki, dtype=float)
+            if K.ndim == 0:
+                K = np.full(robot.nv, float(K))
+            if K.ndim == 1:
+                if K.shape != (robot.nv,):
+                    raise GainError(
+                        f"Ki has {K.size} entries, expected {robot.nv} (one per joint: "
+                        f"{list(robot.joint_names)})")
+                K = np.diag(K)
+            if not np.all(np.isfinite(K)) or np.any(np.diag(K) < 0):
+                raise GainError(f"Ki must be finite and >= 0 [N m / (rad s)], got {np.diag(K)}")
+        self.ki = K
+        self.integral_rate = float(integral_rate)
+        self.dt_control = float(dt_control)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["ki"] = self.ki.tolist()
+        d["ki_unit"] = "N m/(rad s)"
+        return d
+
+    def bind(self, r, r_dot, r_ddot):
+        base = super().bind(r, r_dot, r_ddot)
+        r = np.ascontiguousarray(r)
+        n = len(r)
+        nv = self.robot.nv
+        ki = self.ki
+        kid = np.diag(ki).copy()
+        diag = np.count_nonzero(ki - np.diag(kid)) == 0
+        lim = np.asarray(self.robot.effort_limit, dtype=float)
+        # |Ki z| <= effort limit on each joint (clamp of the integral state)
+        zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
+        h = self.dt_control
+        z = np.zeros(nv)
+        log = np.empty((n, nv))
+        flat = self._flat
+        model = self._model
+        diff = pin.difference
+
+        def kernel(i, q, v):
+            log[i] = z
+            f = base(i, q, v) - (kid * z if diag else ki @ z)
+            e = (q - r[i]) if flat else diff(model, r[i], q)
+            # conditional integration: hold z on a joint at its limit pushed further out
+            sat = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e))
+            z[:] = np.clip(z + h * np.where(sat, 0.0, e), -zmax, zmax)
+            return f
+
+        def extras(m: int) -> dict[str, np.ndarray]:
+            return {"integral_state": log[:m].copy()}
+
+        kernel.extras = extras
+        return kernel

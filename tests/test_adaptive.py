@@ -1,0 +1,268 @@
+"""The adaptive augmented PD (Slotine-Li) and augmented PID laws.
+
+* the regressor form reproduces RNEA and the polarisation term M a + C(q, qdot) w + g exactly;
+* on an exact-structure plant the Lyapunov function V = 1/2 s^T M s + e^T Kp e +
+  1/2 theta_err^T Gamma^-1 theta_err never increases (up to the integration tolerance) and the
+  tracking error reaches the discretisation floor;
+* estimates stay physical; bad input is refused before any work, with the fix named;
+* augmented PID removes a steady error, its integral is clamped, and its stability check covers
+  the integral state.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from manitrack.controllers.adaptive import (
+    _L,
+    AdaptivePD,
+    AugmentedPID,
+    placement_map,
+    project_physical,
+)
+from manitrack.controllers.gains import check_discrete_stability, natural_frequency_gains
+from manitrack.controllers.joint import AugmentedPD, make_controller
+from manitrack.errors import GainError, ManitrackError
+from manitrack.experiment import Experiment, prepare
+from manitrack.model import load_robot
+from manitrack.plants.pinocchio_plant import PinocchioPlant
+from manitrack.simulate import simulate
+from manitrack.trajectories.joint import FourierSeries, Quintic
+
+
+@pytest.fixture
+def two_link(write_urdf, two_link_urdf):
+    return load_robot(str(write_urdf(two_link_urdf)))
+
+
+def _theta(robot):
+    m = robot.pin_model
+    return np.concatenate([m.inertias[j].toDynamicParameters() for j in range(1, m.njoints)])
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_regressor_reproduces_rnea_and_the_polarisation_term(name, ur5, panda, rng):
+    robot = {"ur5": ur5, "panda": panda}[name]
+    ctrl = AdaptivePD(robot, natural_frequency_gains(robot, 20.0, 1.0))
+    theta = _theta(robot)
+    for _ in range(5):
+        q = robot.random_configuration(rng)
+        v, w, a = rng.normal(size=(3, robot.nv))
+        Y = ctrl.regressor(q, v, w, a)
+        ref = robot.mass_matrix(q) @ a + robot.coriolis(q, v) @ w + robot.gravity(q)
+        # 1e-12 relative: a few roundings of O(100 N m) torques
+        assert np.allclose(Y @ theta, ref, rtol=0, atol=1e-12 * max(1.0, np.abs(ref).max()))
+        assert np.allclose(ctrl.regressor(q, v, v, a) @ theta, robot.inverse_dynamics(q, v, a),
+                           rtol=0, atol=1e-11)
+        # a payload's 10 parameters, expressed in the end-effector frame, enter exactly
+        heavy = robot.with_payload(1.3)
+        pay = np.zeros(10)
+        pay[0] = 1.3
+        ref_p = heavy.mass_matrix(q) @ a + heavy.coriolis(q, v) @ w + heavy.gravity(q)
+        pctrl = AdaptivePD(robot, natural_frequency_gains(robot, 20.0, 1.0), adapt="payload")
+        assert np.allclose(Y @ pctrl._full_theta(pay), ref_p, rtol=0, atol=1e-11)
+
+
+def test_placement_map_moves_parameters_like_pinocchio(rng):
+    placement = pin.SE3.Random()
+    T = placement_map(placement)
+    inertia = pin.Inertia.Random()
+    assert np.allclose(T @ inertia.toDynamicParameters(),
+                       placement.act(inertia).toDynamicParameters(), atol=1e-10)
+
+
+def test_kernel_equals_the_explicit_law_at_the_first_step(ur5, rng):
+    ctrl = AdaptivePD(ur5.with_scaled_inertia(0.8), natural_frequency_gains(ur5, 20.0, 1.0))
+    ref = FourierSeries.random(ur5, rng, n_harmonics=2).sample(np.linspace(0, 1, 11))
+    kernel = ctrl.bind(ref.r, ref.r_dot, ref.r_ddot)
+    q = ur5.integrate(ref.r[3], 0.01 * rng.normal(size=6))
+    v = ref.r_dot[3] + 0.1 * rng.normal(size=6)
+    assert np.allclose(kernel(3, q, v), ctrl.torque(q, v, ref.r[3], ref.r_dot[3], ref.r_ddot[3]),
+                       atol=1e-10)
+    # the kernel then integrated theta_hat' = -Gamma Y^T s over one control period
+    step = kernel.state["theta"] - ctrl.theta0
+    expected = 1e-3 * ctrl.theta_dot(q, v, ref.r[3], ref.r_dot[3], ref.r_ddot[3])
+    assert np.allclose(step, expected, atol=1e-12 * max(1.0, np.abs(expected).max()))
+
+
+def test_lyapunov_never_increases_and_error_reaches_the_floor(two_link):
+    """Exact-structure plant (the plant's dynamics lie in the regressor's span), controller model
+    with every inertia x 0.7, the physical-consistency projection on (it projects in the
+    Gamma^-1 metric, so it must not increase V either)."""
+    robot = two_link
+    ctrl_robot = robot.with_scaled_inertia(0.7)
+    ref = FourierSeries.random(robot, np.random.default_rng(3), amplitude=0.5, n_harmonics=3,
+                               base_frequency_hz=0.5)
+    gains = natural_frequency_gains(ctrl_robot, 20.0, 1.0)
+    ctrl = AdaptivePD(ctrl_robot, gains, adapt="all", adaptation_rate=5.0)
+    plant = PinocchioPlant(robot, dt=1e-3, integrator="rk4", urdf_dynamics=False)
+    q0 = robot.integrate(ref.sample(np.array([0.0])).r[0], np.array([0.05, -0.05]))
+    ro = simulate(plant, ctrl, ref, duration=12.0, q0=q0)
+    theta = _theta(robot)
+    V = np.array([ctrl.lyapunov_adaptive(q, v, r, rd, th, theta) for q, v, r, rd, th in
+                  zip(ro.q, ro.v, ro.r, ro.r_dot, ro.theta_hat, strict=True)])
+    dV = np.diff(V)
+    # Integration tolerance: the ZOH at 1 kHz, RK4 plant and explicit Euler on theta_hat make V
+    # rise by up to 1.2e-7 in one step and 1.1e-4 in total (1.3e-4 V0) over 12 s, against a
+    # fall of 0.88 (V0): bound the total rise at 5e-4 V0.
+    assert dV[dV > 0].sum() < 5e-4 * V[0]
+    assert V[-1] < 0.05 * V[0]
+    print("projection active at", int(ro.projection_active.sum()), "checks")
+    # the floor: augmented PD with the exact model on the same reference (ZOH lag, ~4e-4 rad)
+    floor = simulate(PinocchioPlant(robot, dt=1e-3, integrator="rk4", urdf_dynamics=False),
+                     AugmentedPD(robot, gains), ref, duration=12.0, q0=q0)
+    tail = slice(-2000, None)  # the last 2 s
+    assert np.abs(ro.e[tail]).max() < 1.5 * np.abs(floor.e[tail]).max()
+    assert np.abs(ro.e[tail]).max() < 0.02 * np.abs(ro.e[0]).max()
+
+
+def test_projection_keeps_estimates_physical(rng):
+    radius = np.array([0.2, 0.2])
+    good = pin.Inertia(1.0, np.array([0.05, 0.0, 0.0]), np.diag([1e-3, 1e-3, 1e-3]))
+    theta = np.concatenate([good.toDynamicParameters(), good.toDynamicParameters()])
+    out, changed = project_physical(theta, radius)
+    assert not changed and np.array_equal(out, theta)
+    for _ in range(20):
+        bad = theta + rng.normal(size=20) * np.tile([1.0, 0.1, 0.1, 0.1] + [0.5] * 6, 2)
+        out, _ = project_physical(bad, radius, fallback=True)
+        J = (out.reshape(2, 10) @ _L.T).reshape(2, 4, 4)
+        # PSD (m >= 0, I physical) and inside the sphere, to the projection's 1e-12 tolerance
+        assert np.all(np.linalg.eigvalsh(J)[:, 0] > -1e-9)
+        tr = np.trace(J[:, :3, :3], axis1=1, axis2=2)
+        assert np.all(tr <= J[:, 3, 3] * radius**2 + 1e-9)
+        again, changed = project_physical(out, radius, fallback=True)
+        assert np.allclose(again, out, atol=1e-8)  # a projection: idempotent
+    # small violations (one adaptation step) are projected in the Gamma^-1 metric: the estimate
+    # gets closer to every physical body in that metric, so V does not increase
+    gamma = np.diag(rng.uniform(0.5, 2.0, size=20))
+    for _ in range(20):
+        small = theta + 1e-3 * rng.normal(size=20)
+        small[6] = -1e-4  # I_yy < 0: not physical
+        out, changed = project_physical(small, radius, gamma)
+        assert changed
+        dist = lambda x: (x - theta) @ np.linalg.solve(gamma, x - theta)  # noqa: E731
+        assert dist(out) <= dist(small)
+
+
+def test_unknown_payload_mass_is_estimated(ur5):
+    """--adapt payload with a 1 kg payload on the plant only, Fourier reference, 8 s on the
+    Pinocchio plant: the mass estimate reaches 1 kg within 10% (20 s on MuJoCo: within 1%,
+    README)."""
+    exp = Experiment(robot="ur5", plant="pinocchio", controllers=("adaptive-pd",),
+                     trajectory="fourier", duration=8.0, payload=1.0, adapt="payload")
+    from manitrack.experiment import run_experiment
+
+    ro = run_experiment(exp)["adaptive-pd"]
+    assert not ro.diverged
+    assert abs(ro.theta_hat[-1, 0] - 1.0) < 0.1
+    assert ro.theta_hat.shape == (len(ro), 10)
+
+
+def test_bad_input_is_refused_before_any_work(ur5):
+    gains = natural_frequency_gains(ur5, 20.0, 1.0)
+    with pytest.raises(GainError, match="not finite"):
+        AdaptivePD(ur5, gains, gamma=np.array([np.nan] * 60))
+    with pytest.raises(GainError, match="positive definite.*raise it"):
+        AdaptivePD(ur5, gains, adapt="payload", gamma=[1.0] * 9 + [-1.0])
+    with pytest.raises(GainError, match="not positive definite"):
+        AdaptivePD(ur5, gains, adapt="payload", gamma=-np.eye(10))
+    with pytest.raises(GainError, match="10"):
+        AdaptivePD(ur5, gains, adapt="payload", gamma=[1.0, 2.0])
+    with pytest.raises(GainError, match="choose from all, payload"):
+        AdaptivePD(ur5, gains, adapt="tool")
+    with pytest.raises(ManitrackError, match="--adapt mode 'tool'"):
+        Experiment(adapt="tool")
+    with pytest.raises(ManitrackError, match="adaptation_gain.*positive definite"):
+        Experiment(adaptation_gain=(1.0, 0.0))
+    with pytest.raises(ManitrackError, match="adaptation_gain is not finite"):
+        Experiment(adaptation_gain=(float("inf"),))
+    with pytest.raises(GainError, match="no frame 'gripper'.*tool0"):
+        prepare(Experiment(controllers=("adaptive-pd",), adapt="payload", adapt_frame="gripper",
+                           duration=1.0))
+    # an integral gain that destabilises the sampled loop, with the cause named
+    with pytest.raises(GainError, match="integral gain Ki"):
+        prepare(Experiment(controllers=("augmented-pid",), integral_rate=3000.0, duration=1.0))
+
+
+def test_cli_refuses_an_unknown_adapt_mode(capsys):
+    from manitrack.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--controllers", "adaptive-pd", "--adapt", "tool"])
+    assert exc.value.code == 2
+
+
+def test_integral_action_removes_the_steady_error_of_an_unknown_payload(ur5):
+    """Rest-to-rest move then hold with a 1 kg payload the model lacks: augmented PD keeps a
+    gravity-induced offset, augmented PID integrates it away."""
+    target = ur5.from_angles(ur5.to_angles(ur5.q_home) + 0.2)
+    ref = Quintic(ur5, ur5.q_home, target, 1.0)
+    gains = natural_frequency_gains(ur5, 20.0, 1.0)
+    plant = PinocchioPlant(ur5.with_payload(1.0), urdf_dynamics=False)
+    pd = simulate(plant, AugmentedPD(ur5, gains), ref, duration=4.0)
+    pid_ctrl = AugmentedPID(ur5, gains)
+    pid = simulate(plant, pid_ctrl, ref, duration=4.0)
+    e_pd, e_pid = np.abs(pd.e[-1]).max(), np.abs(pid.e[-1]).max()
+    assert e_pd > 1e-3  # the payload's gravity over Kp
+    assert e_pid < 0.01 * e_pd
+    assert "integral_state" in pid.arrays
+    # the stability check sees the integral state: Ki shifts the predicted spectral radius
+    ki = pid_ctrl.ki
+    with_ki = check_discrete_stability(ur5, gains, dt_control=1e-3, dt_plant=1e-3, ki=ki)
+    without = check_discrete_stability(ur5, gains, dt_control=1e-3, dt_plant=1e-3)
+    assert with_ki.stable and with_ki.spectral_radius != without.spectral_radius
+
+
+def test_integral_gain_stability_prediction_matches_simulation(two_link):
+    """Ki above the Routh-Hurwitz bound Kp Kd / M (integral_rate > Kd / M = 40 1/s here) is
+    predicted unstable; in simulation the loop then never settles (the anti-windup clamp bounds
+    the integral, so it oscillates at 0.1 to 0.3 rad instead of diverging)."""
+    gains = natural_frequency_gains(two_link, 20.0, 1.0)
+    ref = Quintic(two_link, two_link.q_home,
+                  two_link.from_angles(two_link.to_angles(two_link.q_home) + 0.2), 1.0)
+    for rate, stable in ((4.0, True), (10.0, True), (100.0, False), (300.0, False)):
+        ctrl = AugmentedPID(two_link, gains, integral_rate=rate)
+        report = check_discrete_stability(two_link, gains, dt_control=1e-3, dt_plant=1e-3,
+                                          ki=ctrl.ki)
+        assert report.stable is stable, (rate, report.reason)
+        if not stable:
+            assert "Routh-Hurwitz" in report.reason and "--integral-rate" in report.reason
+        plant = PinocchioPlant(two_link.with_payload(0.5), urdf_dynamics=False)
+        ro = simulate(plant, ctrl, ref, duration=2.0)
+        settled = bool(np.abs(ro.e[-200:]).max() < 1e-3)  # the last 0.2 s
+        assert settled is stable, (rate, np.abs(ro.e[-200:]).max())
+
+
+def test_anti_windup_clamps_the_integral(ur5):
+    gains = natural_frequency_gains(ur5, 20.0, 1.0)
+    ctrl = AugmentedPID(ur5, gains, integral_rate=4.0)
+    ref = Quintic(ur5, ur5.q_home, ur5.q_home, 1.0)
+    kernel = ctrl.bind(*(lambda s: (s.r, s.r_dot, s.r_ddot))(ref.sample(np.arange(3001) * 1e-3)))
+    q = ur5.integrate(ur5.q_home, np.full(6, 0.5))  # held far from the reference
+    for i in range(3000):
+        kernel(i, q, np.zeros(6))
+    z = kernel.extras(3000)["integral_state"][-1]
+    assert np.all(np.abs(np.diag(ctrl.ki) * z) <= np.asarray(ur5.effort_limit) * (1 + 1e-12))
+
+
+def test_compare_writes_the_payload_estimate_and_parameters_png(tmp_path, capsys):
+    from manitrack.cli import main
+
+    out = tmp_path / "res"
+    code = main(["compare", "--robot", "ur5", "--plant", "pinocchio", "--controllers",
+                 "adaptive-pd,computed-torque", "--adapt", "payload", "--payload", "1.0",
+                 "--trajectory", "fourier", "--duration", "2", "--out", str(out),
+                 "--no-progress"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    run = summary["runs"][0]
+    assert 0.1 < run["payload_mass_estimate_kg"] < 1.5  # moving towards 1 kg after 2 s
+    assert run["payload_mass_true_kg"] == 1.0
+    assert isinstance(run["projection_active"], bool)
+    assert "payload_mass_estimate_kg" not in summary["runs"][1]
+    assert (out / "parameters.png").stat().st_size > 10_000
+    assert make_controller  # the registry builds every law by name
