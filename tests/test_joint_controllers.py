@@ -101,8 +101,10 @@ def test_fast_kernel_equals_the_explicit_M_C_g_formula(any_robot, rng, name, str
         n = 6
         r = np.stack([any_robot.random_configuration(rng) for _ in range(n)])
         r_dot, r_ddot = rng.normal(size=(2, n, any_robot.nv))
-        kernel = ctrl.bind(r, r_dot, r_ddot)
         for i in range(n):
+            # a fresh kernel per sample: the adaptive estimate and the integral (kernel state)
+            # start from the law's initial values, which the explicit formula uses
+            kernel = ctrl.bind(r, r_dot, r_ddot)
             q, v = _random_state(any_robot, rng)
             explicit = ctrl.torque(q, v, r[i], r_dot[i], r_ddot[i])
             # both evaluate the same dynamics in double precision; 1e-9 relative covers the

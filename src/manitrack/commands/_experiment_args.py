@@ -109,11 +109,11 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    "(default: the end-effector frame)")
     g.add_argument("--adaptation-rate", type=float, help="[1/s] decay rate of the fastest "
                    "parameter mode under the default Gamma (default 2)")
-    g.add_argument("--adaptation-gain", type=_floats, help="explicit diagonal Gamma: one value "
+    g.add_argument("--adaptation-gain", type=floats, help="explicit diagonal Gamma: one value "
                    "or one per adapted parameter [param^2 / (N m rad)]")
     g.add_argument("--payload-radius", type=float, help="[m] the adapted payload's mass lies "
                    "within this sphere about its frame (default 0.2)")
-    g.add_argument("--ki", type=_floats, help="augmented-pid: explicit per-joint integral gain "
+    g.add_argument("--ki", type=floats, help="augmented-pid: explicit per-joint integral gain "
                    "[N m / (rad s)]")
     g.add_argument("--integral-rate", type=float, help="augmented-pid: Ki = this x Kp [1/s] "
                    "(default 4)")
