@@ -178,7 +178,7 @@ def test_bad_input_is_refused_before_any_work(ur5):
         Experiment(adapt="tool")
     with pytest.raises(ManitrackError, match="adaptation_gain.*positive definite"):
         Experiment(adaptation_gain=(1.0, 0.0))
-    with pytest.raises(ManitrackError, match="adaptation_gain is not finite"):
+    with pytest.raises(ManitrackError, match=r"adaptation_gain \(Gamma\) is not finite"):
         Experiment(adaptation_gain=(float("inf"),))
     with pytest.raises(GainError, match="no frame 'gripper'.*tool0"):
         prepare(Experiment(controllers=("adaptive-pd",), adapt="payload", adapt_frame="gripper",
