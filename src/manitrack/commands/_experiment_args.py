@@ -103,18 +103,19 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    help="run even if the sampled closed loop is predicted unstable")
     g = p.add_argument_group("adaptive-pd and augmented-pid")
     g.add_argument("--adapt", choices=["all", "payload"],
-                   help="adaptive-pd: adapt every link's inertial parameters (default) or only "
-                   "those of an unknown payload at --adapt-frame")
+                   help="adaptive-pd: adapt every link's inertial parameters or only those of an "
+                   "unknown payload at --adapt-frame (default all)")
     g.add_argument("--adapt-frame", help="frame the adapted payload is attached to "
                    "(default: the end-effector frame)")
     g.add_argument("--adaptation-rate", type=float, help="[1/s] decay rate of the fastest "
                    "parameter mode under the default Gamma (default 2)")
     g.add_argument("--adaptation-gain", type=floats, help="explicit diagonal Gamma: one value "
-                   "or one per adapted parameter [param^2 / (N m rad)]")
+                   "or one per adapted parameter [param^2 / (N m rad)] (default: set from "
+                   "--adaptation-rate)")
     g.add_argument("--payload-radius", type=float, help="[m] the adapted payload's mass lies "
                    "within this sphere about its frame (default 0.2)")
     g.add_argument("--ki", type=floats, help="augmented-pid: explicit per-joint integral gain "
-                   "[N m / (rad s)]")
+                   "[N m / (rad s)] (default: --integral-rate x Kp)")
     g.add_argument("--integral-rate", type=float, help="augmented-pid: Ki = this x Kp [1/s] "
                    "(default 4)")
     g = p.add_argument_group("mismatch and realism (all off by default)")
