@@ -13,6 +13,7 @@ from manitrack.controllers.gains import Gains, check_discrete_stability, natural
 from manitrack.controllers.joint import AugmentedPD, ComputedTorque, PDGravity, make_controller
 from manitrack.controllers.pointing import PointingController, lemma2_condition
 from manitrack.controllers.pose import PoseController
+from manitrack.controllers.task_space import TaskSpacePD
 from manitrack.errors import DivergenceError, ManitrackError
 from manitrack.experiment import Experiment, run_experiment
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
@@ -30,6 +31,7 @@ from manitrack.plants.sphere import MujocoSphere, NumpySphere
 from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, simulate
 from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
+from manitrack.trajectories.ee import EETrajectory, make_ee_reference
 from manitrack.trajectories.joint import check_limits, make_reference
 from manitrack.trajectories.pose import PoseReference, pose_reference
 from manitrack.trajectories.sphere import SphereReference, sphere_reference
@@ -46,6 +48,8 @@ __all__ = [
     "Gains", "natural_frequency_gains", "check_discrete_stability",
     "AugmentedPD", "ComputedTorque", "PDGravity", "make_controller",
     "make_reference", "check_limits", "Realism", "simulate", "Rollout", "compute_metrics",
+    # end-effector tasks: pose paths turned into joints by IK, and the task-space law
+    "EETrajectory", "make_ee_reference", "TaskSpacePD",
     "Experiment", "run_experiment",
     # SO(3) attitude (Section 6) and S^2 pointing (Section 7)
     "AttitudeController", "AttitudeReference", "attitude_reference", "NumpyRigidBody",

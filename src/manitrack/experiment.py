@@ -503,16 +503,27 @@ def prepare(exp: Experiment) -> Setup:
             omega_n, zeta = exp.natural_frequency
             g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units)
         # the controller is built here too, so that its own checks (adaptation gain and frame,
-        # integral gain) refuse bad input before any simulation
-        controller = make_controller(name, ctrl_robot, g, **controller_options(exp, name))
-        report = check_discrete_stability(
-            plant_robot, g, dt_control=exp.dt_control, dt_plant=dt_plant,
-            configurations=samples.r,
-            plant_damping=robot.damping if exp.plant_damping else None,
-            compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
-            integrator=exp.integrator, delay=exp.delay, controller_robot=ctrl_robot,
-            ki=getattr(controller, "ki", None),
-        )
+        # integral gain, task-space validity) refuse bad input before any simulation
+        controller = make_controller(name, ctrl_robot, g,
+                                     **controller_options(exp, name, reference))
+        check = [(g, samples.r)]
+        if getattr(cls, "takes_frame", False):  # task-space-pd: valid along the reference?
+            grid = np.linspace(0.0, exp.duration, 51)
+            controller.check_reference(reference.sample(grid).r, grid)
+            # it linearises to the joint gains (H(r), Kd) at each sample: check those
+            check = [(controller.linearised_gains(rk), rk[None]) for rk in samples.r]
+        reports = [
+            check_discrete_stability(
+                plant_robot, gk, dt_control=exp.dt_control, dt_plant=dt_plant,
+                configurations=qk,
+                plant_damping=robot.damping if exp.plant_damping else None,
+                compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
+                integrator=exp.integrator, delay=exp.delay, controller_robot=ctrl_robot,
+                ki=getattr(controller, "ki", None),
+            )
+            for gk, qk in check
+        ]
+        report = max(reports, key=lambda rep: rep.spectral_radius)
         enforce_stability(report, allow_unstable=exp.allow_unstable)
         gains[name] = g
         stability[name] = {"stable": report.stable, "spectral_radius": report.spectral_radius,
@@ -525,8 +536,9 @@ def prepare(exp: Experiment) -> Setup:
     return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
 
 
-def controller_options(exp: Experiment, name: str) -> dict[str, Any]:
-    """The constructor options of law ``name`` from the experiment."""
+def controller_options(exp: Experiment, name: str, reference=None) -> dict[str, Any]:
+    """The constructor options of law ``name`` from the experiment (and, for a task-space law,
+    the end-effector frame of the reference)."""
     opts: dict[str, Any] = {
         "compensate_damping": exp.compensate_damping,
         "damping_step": damping_step(exp),
@@ -537,6 +549,8 @@ def controller_options(exp: Experiment, name: str) -> dict[str, Any]:
                     adaptation_rate=exp.adaptation_rate, payload_radius=exp.payload_radius,
                     gamma=None if exp.adaptation_gain is None else np.asarray(exp.adaptation_gain),
                     dt_control=exp.dt_control)
+    if getattr(CONTROLLERS[name], "takes_frame", False):
+        opts["frame"] = getattr(reference, "frame", None)
     if name == "augmented-pid":
         opts.update(ki=None if exp.ki is None else np.asarray(exp.ki),
                     integral_rate=exp.integral_rate, dt_control=exp.dt_control)
@@ -601,7 +615,8 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
     out = {}
     for name in exp.controllers:
         controller = make_controller(
-            name, setup.controller_robot, setup.gains[name], **controller_options(exp, name))
+            name, setup.controller_robot, setup.gains[name],
+            **controller_options(exp, name, setup.reference))
         noise_rng = np.random.default_rng(rng.integers(2**63))
         try:
             plant.reset(setup.q0, setup.v0)
@@ -623,14 +638,18 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
             },
         )
         # the controller's model may be scaled: record the true robot for replay
-        out[name] = _with_robot_meta(out[name], setup.robot)
+        out[name] = _with_robot_meta(out[name], setup.robot, setup.reference)
     return out
 
 
-def _with_robot_meta(rollout, robot):
+def _with_robot_meta(rollout, robot, reference=None):
     from manitrack.rollout import Rollout
     from manitrack.simulate import robot_meta
 
     meta = dict(rollout.meta)
     meta["robot"] = robot_meta(robot)
-    return Rollout(arrays=rollout.arrays, meta=meta)
+    arrays = dict(rollout.arrays)
+    if hasattr(reference, "task_arrays"):  # an end-effector reference: its frame and target path
+        arrays.update(reference.task_arrays(rollout.t, rollout.q))
+        meta["ee_reference"] = reference.describe()
+    return Rollout(arrays=arrays, meta=meta)

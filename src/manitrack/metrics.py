@@ -13,7 +13,10 @@ Conventions (N samples on the time grid t_0 < ... < t_N-1, run length T = t_N-1 
 * ``final_error_rad``: RMS(|e|) over the last 5% of the run (the last sample when that
   window holds only one), so one noisy sample does not decide it; ``last_error_rad`` is
   |e| at the last sample.
-* End-effector error: |ee_pos - ee_pos_ref| [m], RMS and max over time.
+* End-effector error: |ee_pos - ee_pos_ref| [m], RMS and max over time. Runs along an
+  end-effector reference (arrays ``ee_quat``, ``ee_quat_ref``) also get the pose errors of
+  :func:`ee_pose_metrics`: position [mm] and orientation [deg] against the target path, each as
+  RMS, max after the transient and final (RMS over the last 5%, as the joint error).
 * Convergence rate, one definition in every space: ``exp_rate_per_s`` is the mean decay rate
   of the Lyapunov function W_total (Appendix B: non-increasing, no oscillation) from 10^-1 to
   10^-5 of its peak,
@@ -59,7 +62,7 @@ import numpy as np
 from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
 
-__all__ = ["ExponentialFit", "compute_metrics", "fit_exponential_rate"]
+__all__ = ["ExponentialFit", "compute_metrics", "ee_pose_metrics", "fit_exponential_rate"]
 
 SATURATION_RTOL = 1e-9  # |tau| >= limit (1 - 1e-9) counts as saturated
 FINAL_FRACTION = 0.05  # final error: RMS over the last 5% of the run
@@ -357,6 +360,9 @@ def compute_metrics(
         out["ee_rms_error_after_transient_m"] = float("nan")
         out["ee_note"] = "the rollout has no ee_pos / ee_pos_ref arrays"
 
+    if "ee_quat_ref" in rollout.arrays:  # a run along an end-effector reference
+        out.update(ee_pose_metrics(rollout, transient))
+
     # convergence rate of W_total (phi where a rollout has no W_total)
     W = np.asarray(rollout.W_total, dtype=float) if "W_total" in rollout.arrays else phi
     fit = fit_exponential_rate(t, W, exp_window)
@@ -381,4 +387,43 @@ def compute_metrics(
         out["saturated_fraction"] = float(np.mean(np.any(sat, axis=1)))
         out["saturated_fraction_per_joint"] = _floats(np.mean(sat, axis=0))
         out["saturation_note"] = f"effort limits from {lim_source}"
+    return out
+
+
+# ---------------------------------------------------------------------- end-effector pose
+def quaternion_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Rotation angle [rad] of q1^-1 q2 for unit quaternions (N, 4), (qw, qx, qy, qz).
+
+    2 atan2(|vec(q1^* q2)|, |w(q1^* q2)|): accurate near zero (where 2 acos(w) is not), and the
+    same for q and -q.
+    """
+    w1, v1 = q1[:, 0], q1[:, 1:]
+    w2, v2 = q2[:, 0], q2[:, 1:]
+    w = w1 * w2 + np.sum(v1 * v2, axis=1)
+    v = w1[:, None] * v2 - w2[:, None] * v1 - np.cross(v1, v2)
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+
+
+def ee_pose_metrics(rollout: Rollout, transient: float) -> dict[str, Any]:
+    """End-effector pose errors of a run along an end-effector reference.
+
+    Position error |ee_pos - ee_pos_ref| [mm] and orientation error, the angle of
+    R_ref^T R [deg], against the target path: RMS over the run, max after ``transient`` [s], and
+    final (RMS over the last 5% of the run). Keys ``ee_{rms,max_after_transient,final}_...``.
+    """
+    a = rollout.arrays
+    missing = [k for k in ("ee_pos", "ee_pos_ref", "ee_quat", "ee_quat_ref") if k not in a]
+    if missing:
+        raise ResultsError(f"end-effector pose metrics need arrays {missing} in the rollout")
+    t = np.asarray(a["t"], float)
+    pos = 1e3 * np.linalg.norm(np.asarray(a["ee_pos"]) - np.asarray(a["ee_pos_ref"]), axis=1)
+    rot = np.degrees(quaternion_angle(np.asarray(a["ee_quat_ref"], float),
+                                      np.asarray(a["ee_quat"], float)))
+    after = t >= t[0] + transient
+    final = t >= t[-1] - FINAL_FRACTION * (t[-1] - t[0])
+    out: dict[str, Any] = {}
+    for name, x, unit in (("position", pos, "mm"), ("orientation", rot, "deg")):
+        out[f"ee_rms_{name}_error_{unit}"] = float(_rms(t, x**2))
+        out[f"ee_max_{name}_error_after_transient_{unit}"] = float(np.max(x[after]))
+        out[f"ee_final_{name}_error_{unit}"] = float(_rms(t[final], x[final] ** 2))
     return out

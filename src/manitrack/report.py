@@ -5,7 +5,8 @@
     joint_error.png        |e(t)| per controller (log scale)
     phi.png                phi(q(t), r(t)) per controller (log scale)
     torque.png             torques per joint, one panel per controller
-    ee_error.png           end-effector position error [mm]
+    ee_error.png           end-effector position error [mm] (and orientation error [deg] for
+                           an end-effector reference)
     parameters.png         adaptive-pd's estimates (payload mass and centre of mass)
 
 Each file is written atomically into the folder being built.
@@ -73,13 +74,26 @@ def plot_results(out: Path, rollouts: dict) -> list[str]:
     files.append(_save_png(fig, out / "torque.png"))
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    pose = all("ee_quat_ref" in ro.arrays for ro in rollouts.values())
+    fig, axes = plt.subplots(2 if pose else 1, 1, figsize=(8, 6.5 if pose else 4), sharex=True,
+                             squeeze=False)
+    ax = axes[0, 0]
     for name, ro in rollouts.items():
         ax.semilogy(ro.t, 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1) + tiny,
                     label=name)
-    ax.set(xlabel="t [s]", ylabel="|p - p_ref| [mm]", title=title + "end-effector position error")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.set(ylabel="|p - p_ref| [mm]", title=title + "end-effector position error")
+    if pose:  # an end-effector reference: the orientation error against the target too
+        from manitrack.metrics import quaternion_angle
+
+        ax = axes[1, 0]
+        for name, ro in rollouts.items():
+            ax.semilogy(ro.t, np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)) + tiny,
+                        label=name)
+        ax.set(ylabel="angle(R_ref^T R) [deg]", title="end-effector orientation error")
+    for ax in axes[:, 0]:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    axes[-1, 0].set_xlabel("t [s]")
     files.append(_save_png(fig, out / "ee_error.png"))
     plt.close(fig)
     return files

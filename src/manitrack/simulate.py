@@ -362,7 +362,8 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
     ef = controller.error_function
     # an error function that is not a function of e alone (SE(3)'s trace error with a matrix
-    # position gain weighs the world-frame position error) evaluates itself on (q, r)
+    # position gain weighs the world-frame position error) evaluates itself on (q, r); so
+    # does task-space-pd's pulled-back end-effector error
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
     G = np.asarray(controller.metric_batch(Q))
     kinetic = (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2

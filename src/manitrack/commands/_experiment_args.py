@@ -18,6 +18,7 @@ from manitrack.commands._common import (
 from manitrack.controllers.joint import CONTROLLERS
 from manitrack.errors import ConfigurationError
 from manitrack.experiment import FIELDS, Experiment, load_experiment_file
+from manitrack.trajectories.joint import REFERENCE_KINDS
 
 
 def _json_object(text: str) -> dict:
@@ -63,8 +64,9 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
     g.add_argument("--integrator", help="plant integrator (mujoco: euler, implicitfast, rk4; "
                    "pinocchio: semi-implicit-euler, rk4; default euler / semi-implicit-euler)")
     g = p.add_argument_group("reference and gains")
-    g.add_argument("--trajectory", choices=["quintic", "waypoints", "sine", "fourier"],
-                   help=f"(default {d.trajectory})")
+    g.add_argument("--trajectory", choices=list(REFERENCE_KINDS),
+                   help="a joint reference, or an end-effector path (ee-*) turned into joints by "
+                   f"IK (default {d.trajectory})")
     g.add_argument("--trajectory-params", type=_json_object,
                    help='JSON object of reference parameters, e.g. \'{"amplitude": 0.2}\' '
                    "(default: the reference's own)")

@@ -20,6 +20,8 @@ TABLE_COLUMNS = (
     ("max_error_after_transient_rad", "max |e| after transient [rad]", "{:.2e}"),
     ("final_error_rad", "final |e| [rad]", "{:.2e}"),
     ("ee_rms_error_m", "EE RMS [mm]", "mm"),
+    ("ee_final_position_error_mm", "EE final [mm]", "{:.3g}"),  # end-effector references
+    ("ee_final_orientation_error_deg", "EE final [deg]", "{:.3g}"),
     ("exp_rate_per_s", "phi rate [1/s]", "{:.2f}"),
     ("torque_rms_Nm", "RMS |tau| [N m]", "{:.2f}"),
     ("torque_peak_Nm", "peak |tau_i| [N m]", "{:.1f}"),
@@ -87,6 +89,10 @@ def write_runs(writer, rollouts: dict, *, command: str, experiment: dict, **extr
         metrics.update(adaptive_summary(rollout))
         runs.append(metrics)
     first = next(iter(rollouts.values()))
+    ee_reference = first.meta.get("ee_reference")
+    if ee_reference is not None:  # an end-effector reference: the IK's accuracy and cost, once
+        extra = {"ik_max_error_mm": ee_reference.get("ik_max_error_mm"),
+                 "ee_reference": ee_reference, **extra}
     return {
         "command": command,
         "robot": first.meta.get("robot", {}).get("name"),

@@ -319,8 +319,13 @@ class PDGravity(JointController):
 
 from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID  # noqa: E402 (uses the above)
 
+# the task-space law builds on JointController too; the package's __init__ imports this module
+# first, which keeps the order
+from manitrack.controllers.task_space import TaskSpacePD  # noqa: E402
+
 CONTROLLERS: dict[str, type[JointController]] = {
-    c.name: c for c in (AugmentedPD, ComputedTorque, PDGravity, AdaptivePD, AugmentedPID)
+    c.name: c
+    for c in (AugmentedPD, ComputedTorque, PDGravity, AdaptivePD, AugmentedPID, TaskSpacePD)
 }
 
 
@@ -331,11 +336,14 @@ def make_controller(
     **options,
 ) -> JointController:
     """Build a controller by CLI name (see CONTROLLERS); ``options`` go to its constructor
-    (compensate_damping, damping_step, compensate_friction, friction_velocity, ...)."""
+    (compensate_damping, damping_step, compensate_friction, friction_velocity, ...; ``frame``,
+    the end-effector frame, to a task-space law only: the joint-space laws have none)."""
     try:
         cls = CONTROLLERS[name]
     except KeyError:
         raise GainError(
             f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}"
         ) from None
+    if not getattr(cls, "takes_frame", False):
+        options.pop("frame", None)
     return cls(robot, gains, **options)

@@ -797,6 +797,9 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
     * ``"fourier"``: :meth:`FourierSeries.random` with ``rng``, ``amplitude`` 0.3 rad,
       ``n_harmonics`` 5, ``base_frequency_hz`` 0.1, centred at q_home.
 
+    * ``"ee-line"``, ``"ee-circle"``, ``"ee-waypoints"``, ``"ee-file"``: an end-effector path
+      turned into joints by IK (:func:`manitrack.trajectories.ee.make_ee_reference`).
+
     ``duration`` [s] is the run length. The default sine fits every fixed-base arm (80 % of each
     limit, :func:`fit_sine`); the other kinds' defaults keep :func:`check_limits` (5% margin)
     satisfied on the UR5 and the Panda for runs of 2 s or more.
@@ -805,6 +808,8 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
         raise TrajectoryError(
             f"unknown reference kind {kind!r}; kinds are {', '.join(REFERENCE_KINDS)}"
         )
+    if kind in EE_REFERENCE_KINDS:  # an end-effector path, turned into joints by IK
+        return make_ee_reference(kind, robot, duration=duration, **params)
     unknown = set(params) - set(REFERENCE_KINDS[kind])
     if unknown:
         raise TrajectoryError(
@@ -847,3 +852,10 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
     return FourierSeries.random(robot, rng, center=p["center"], amplitude=p["amplitude"],
                                 n_harmonics=p["n_harmonics"],
                                 base_frequency_hz=p["base_frequency_hz"], duration=T)
+
+
+# The end-effector kinds build on this module (EETrajectory is a JointTrajectory), so they are
+# imported last; the package's __init__ imports this module first, which keeps the order.
+from manitrack.trajectories.ee import EE_REFERENCE_KINDS, make_ee_reference  # noqa: E402
+
+REFERENCE_KINDS = {**REFERENCE_KINDS, **EE_REFERENCE_KINDS}

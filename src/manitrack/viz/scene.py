@@ -8,6 +8,8 @@ Layout (meshcat paths under ``/meshcat/manitrack``):
   uuid from each instance, so a comparison of three controllers carries one copy of the meshes.
 * ``paths/run<k>/actual`` and ``paths/run<k>/reference``: the end-effector paths [m] as lines.
 * ``labels/run<k>``: the run's label above its robot.
+* for a run along an end-effector reference, a target frame (x, y, z axes in red, green, blue)
+  moving along the target path, inside ``robots`` like the markers.
 * one animation on ``robots`` whose tracks move the instances (position + quaternion per frame;
   the meshes are never re-sent).
 
@@ -34,6 +36,7 @@ from meshcat.geometry import (
     MeshBasicMaterial,
     MeshPhongMaterial,
     PointsGeometry,
+    triad,
 )
 from meshcat.path import Path as MeshcatPath
 
@@ -48,6 +51,7 @@ GHOST_COLOR = 0xBFC9CA  # light grey-green
 GHOST_OPACITY = 0.35  # translucent enough to see the actual robot through it
 REFERENCE_PATH_COLOR = 0x222222  # reference end-effector path: near black
 EE_MARKER_RADIUS = 0.018  # [m]
+TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame (x red, y green, z blue)
 MAX_FPS = 120.0  # [frames/s] above this the file grows with no visible gain
 
 
@@ -184,6 +188,19 @@ def _label_object(text: str, position: np.ndarray, width: float) -> dict:
     }
 
 
+def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
+    """Poses (n, 4, 4) of the end-effector target at the frames, for a run along an
+    end-effector reference (arrays ``ee_pos_ref``, ``ee_quat_ref`` (qw, qx, qy, qz)); else None."""
+    arrays = run.rollout.arrays
+    if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
+        return None
+    quat = np.asarray(arrays["ee_quat_ref"][: run.n_valid], float)[idx]
+    T = np.repeat(np.eye(4)[None], len(idx), axis=0)
+    T[:, :3, :3] = [pin.Quaternion(*qi).normalized().toRotationMatrix() for qi in quat]
+    T[:, :3, 3] = np.asarray(arrays["ee_pos_ref"][: run.n_valid], float)[idx]
+    return T
+
+
 def _robot_key(run: ReplayRun) -> tuple:
     robot = run.robot
     return (str(robot.urdf_path), tuple(sorted(robot.locked_joints.items())), robot.package_dirs)
@@ -287,6 +304,17 @@ def build_scene(
                 }
             )
             tracks.extend(_track(node, frames, pos))
+        target = _target_frames(run, per_run[k][0])
+        if target is not None:  # an end-effector reference: its target frame, moving
+            tri = triad(TARGET_FRAME_SIZE)
+            geom, mat = tri.geometry.lower(None), tri.material.lower(None)
+            geometries[geom["uuid"]] = geom
+            materials.append(mat)
+            node = f"run{k}_ee_target"
+            members.append({"uuid": str(uuid.uuid4()), "type": "LineSegments", "name": node,
+                            "geometry": geom["uuid"], "material": mat["uuid"],
+                            "matrix": _matrix(target[0])})
+            tracks.extend(_track(node, frames, target))
         group = np.eye(4)
         group[:3, 3] = offsets[k]
         children.append(

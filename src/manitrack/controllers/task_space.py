@@ -1,0 +1,225 @@
+r"""``task-space-pd``: the SE(3) error of the end effector pulled back to the joints (Theorem 4.1).
+
+Configuration space Q = the joint space R^n with its natural (Euclidean) metric and the identity
+transport, as for augmented PD (Section 5); what changes is the error function. With X(q) the pose
+of the end-effector frame (forward kinematics), X_r = X(r) the pose of the reference and the body
+error twist xi = log6(X_r^-1 X(q)) in R^6 (linear [m], angular [rad]):
+
+    phi(q, r) = 1/2 xi^T Kx xi + 1/2 e^T Kn e,          e = q (-) r,
+    grad phi(q, r) = J(q)^T Jlog6(X_r^-1 X(q))^T Kx xi + Kn e,
+
+with J(q) the frame Jacobian in the LOCAL frame (pin.computeJointJacobians, pin.getFrameJacobian)
+and Jlog6 the derivative of log6 (pin.Jlog6: d xi = Jlog6 J dq). The law is Theorem 4.1 with
+gravity compensated (Remark 7), the damping and feedforward of eq. (5.1):
+
+    f = -grad phi(q, r) - Kd (qdot - r_dot) + M(q) r_ddot + C(q, qdot) r_dot + g(q).
+
+Gains. From the joint gains Kp, Kd (the ``torque`` gains of augmented PD, so the laws are compared
+at the same bandwidth) and J_0 = J(q_0) at a nominal configuration q_0 (the robot's home, where
+every end-effector reference starts):
+
+    Kx = (J_0 Kp^-1 J_0^T)^-1   (6 x 6, [N/m], [N m/rad] blocks),   Kn = Kp - J_0^T Kx J_0.
+
+Kn = Kp^(1/2) (I - Pi) Kp^(1/2) with Pi the orthogonal projector on the rows of J_0 Kp^(-1/2): it is
+positive semi-definite, zero on a 6-dof arm, and on a redundant arm (the Panda) it acts only on
+the null space of J_0: the null-space posture term, pulling the self-motion towards the IK
+reference r(t). At q_0 the Hessian of phi, H(r) = J(r)^T Kx J(r) + Kn, equals Kp: the law
+linearises there exactly to augmented PD.
+
+Where it is valid. phi is symmetric (log6(X^-1) = -log6(X)). It is an error function and quadratic
+(A3) near r wherever H(r) is positive definite: away from kinematic singularities (J(r) of rank 6,
+and on a redundant arm Kn positive on the null space of J(r)); :meth:`TaskSpacePD.check_reference`
+refuses a reference along which H loses definiteness, with the time. (A5) holds exactly (the
+identity is an isometry of R^n). (A6), grad phi(r, q) = -grad phi(q, r), holds at q = r and to
+first order in e: the residual is O(|e|^2) while grad phi is O(|e|) (J(q) and J(r) differ by
+O(|e|)). So the law is a compatible design up to terms of higher order in the error, which
+Remark 8 allows: the local exponential convergence of Theorem 4.1 holds, in a neighbourhood that
+shrinks near singularities. Both are checked numerically in the tests.
+
+Fast kernel: one frame Jacobian, one log6 and one Jlog6 per step, and the feedforward from two
+RNEA calls as in :class:`~manitrack.controllers.joint.AugmentedPD` (the polarisation identity).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from manitrack.controllers.gains import Gains
+from manitrack.controllers.joint import JointController
+from manitrack.errors import GainError
+from manitrack.geometry.base import ErrorFunction
+
+SINGULAR_RATIO = 1e-3  # sigma_min / sigma_max of J below this: a kinematic singularity
+HESSIAN_RATIO = 1e-6  # lambda_min / lambda_max of H below this: phi not quadratic there
+
+
+class TaskSpaceError(ErrorFunction):
+    """phi(q, r) = 1/2 xi^T Kx xi + 1/2 e^T Kn e, xi = log6(X(r)^-1 X(q)) (module docstring)."""
+
+    def __init__(self, robot, frame: str, kx: np.ndarray, kn: np.ndarray):
+        self.robot = robot
+        self.frame = frame
+        self.fid = robot.pin_model.getFrameId(frame)
+        self.kx, self.kn = np.asarray(kx, float), np.asarray(kn, float)
+        self._data = robot.pin_model.createData()
+
+    def pose(self, q: np.ndarray) -> pin.SE3:
+        pin.framesForwardKinematics(self.robot.pin_model, self._data, q)
+        return pin.SE3(self._data.oMf[self.fid])
+
+    def twist(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """xi = log6(X(r)^-1 X(q)): body twist from the reference pose to the pose [m, rad]."""
+        return pin.log6(self.pose(r).actInv(self.pose(q))).vector
+
+    def value(self, q, r) -> float:
+        xi = self.twist(q, r)
+        e = self.robot.difference(r, q)
+        return float(0.5 * xi @ self.kx @ xi + 0.5 * e @ self.kn @ e)
+
+    def gradient(self, q, r) -> np.ndarray:
+        """J(q)^T Jlog6^T Kx xi + Kn e (nv): the pull-back of the SE(3) gradient."""
+        m, d = self.robot.pin_model, self._data
+        Xr = self.pose(r)
+        pin.computeJointJacobians(m, d, q)  # also the placements (forward kinematics)
+        Xe = Xr.actInv(pin.SE3(pin.updateFramePlacement(m, d, self.fid)))
+        J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
+        xi = pin.log6(Xe).vector
+        return J.T @ (pin.Jlog6(Xe).T @ (self.kx @ xi)) + self.kn @ self.robot.difference(r, q)
+
+    def hessian_at(self, r: np.ndarray) -> np.ndarray:
+        """H(r) = J(r)^T Kx J(r) + Kn, the Hessian of phi(., r) at q = r (Jlog6 = I there)."""
+        J = pin.computeFrameJacobian(self.robot.pin_model, self._data, r, self.fid, pin.LOCAL)
+        return J.T @ self.kx @ J + self.kn
+
+    def values_at(self, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """phi along a run: configurations Q (N, nq) against references R (N, nq)."""
+        return np.array([self.value(q, r) for q, r in zip(Q, R, strict=True)])
+
+
+class TaskSpacePD(JointController):
+    """Theorem 4.1 with the end-effector SE(3) error function pulled back (module docstring)."""
+
+    name = "task-space-pd"
+    gain_units = "torque"
+    takes_frame = True
+
+    def __init__(self, robot, gains: Gains, *, frame: str | None = None,
+                 q_nominal: np.ndarray | None = None, **options):
+        super().__init__(robot, gains, **options)  # damping / friction compensation options
+        frame = robot.ee_frame if frame is None else frame
+        robot._frame_id(frame)  # unknown frame: refused, listing the frames
+        q0 = robot.q_home if q_nominal is None else robot.check_configuration(q_nominal)
+        fid = self._model.getFrameId(frame)
+        J0 = pin.computeFrameJacobian(self._model, self._model.createData(), q0, fid, pin.LOCAL)
+        sv = np.linalg.svd(J0, compute_uv=False)
+        if J0.shape[1] < 6 or sv[-1] < SINGULAR_RATIO * sv[0]:
+            raise GainError(
+                f"{robot.name}: task-space-pd needs the end-effector Jacobian of {frame!r} at the "
+                f"nominal configuration to have rank 6 (singular values {np.round(sv, 4).tolist()}"
+                f"): it is at (or near) a kinematic singularity, or the arm has fewer than 6 "
+                "joints. Use a joint-space law (augmented-pd, computed-torque) there"
+            )
+        kp = gains.kp
+        kx = np.linalg.inv(J0 @ np.linalg.solve(kp, J0.T))
+        kx = 0.5 * (kx + kx.T)
+        kn = kp - J0.T @ kx @ J0
+        kn = 0.5 * (kn + kn.T)
+        kn[np.abs(kn) < 1e-12 * np.abs(kp).max()] = 0.0  # exactly zero on a 6-dof arm
+        self.frame = frame
+        self.q_nominal = np.asarray(q0, float)
+        self.kx, self.kn = kx, kn
+        self.error_function = TaskSpaceError(robot, frame, kx, kn)
+        self._fid = fid
+
+    # ----------------------------------------------------------------- the paper's objects
+    def error(self, q, r):
+        return self.robot.difference(r, q)
+
+    def phi(self, q, r) -> float:
+        return self.error_function.value(q, r)
+
+    def check_reference(self, r: np.ndarray, t: np.ndarray | None = None) -> float:
+        """Refuse a reference along which phi is not quadratic (H(r) not positive definite).
+
+        Checks, at every configuration of ``r`` (N, nq), that J(r) has rank 6 (no kinematic
+        singularity) and that H(r) = J^T Kx J + Kn is positive definite; returns the smallest
+        lambda_min(H) / lambda_max(Kp) met. ``t`` (N,) [s] only names the time in the error.
+        """
+        ratios = []
+        top = float(np.linalg.eigvalsh(self.gains.kp)[-1])
+        for k, rk in enumerate(r):
+            J = pin.computeFrameJacobian(self._model, self._data, rk, self._fid, pin.LOCAL)
+            sv = np.linalg.svd(J, compute_uv=False)
+            lam = float(np.linalg.eigvalsh(J.T @ self.kx @ J + self.kn)[0]) / top
+            when = f"t = {t[k]:.3f} s" if t is not None else f"sample {k}"
+            if sv[-1] < SINGULAR_RATIO * sv[0] or lam < HESSIAN_RATIO:
+                raise GainError(
+                    f"task-space-pd is not valid along this reference: at {when} the error "
+                    f"function's Hessian J^T Kx J + Kn has lambda_min / lambda_max(Kp) = {lam:.2e} "
+                    f"(Jacobian singular values {np.round(sv, 4).tolist()}): the arm is near a "
+                    "kinematic singularity, where the pulled-back SE(3) error is not an error "
+                    "function (compatibility (A3) fails). Keep the path away from the "
+                    "singularity, or track it with a joint-space law (computed-torque)"
+                )
+            ratios.append(lam)
+        return float(min(ratios))
+
+    def linearised_gains(self, r: np.ndarray) -> Gains:
+        """The joint-space gains the law linearises to at q = r: (H(r), Kd), torque units."""
+        H = self.error_function.hessian_at(r)
+        return Gains(0.5 * (H + H.T), self.gains.kd, "torque", self.robot.joint_names)
+
+    def describe(self) -> dict:
+        return {**super().describe(), "frame": self.frame, "kx": self.kx.tolist(),
+                "kn": self.kn.tolist(), "q_nominal": self.q_nominal.tolist()}
+
+    # ----------------------------------------------------------------- evaluation
+    def torque(self, q, qdot, r, r_dot, r_ddot):
+        grad = self.error_function.gradient(q, r)
+        edot = self.velocity_error(q, qdot, r, r_dot)
+        M = self.robot.mass_matrix(q)
+        C = self.robot.coriolis(q, qdot)
+        g = self.robot.gravity(q)
+        return (-grad - self.gains.kd @ edot + M @ r_ddot + C @ r_dot + g
+                + self._implicit(r_ddot) + self._loss_torque(qdot))
+
+    def bind(self, r, r_dot, r_ddot):
+        m, d, m0, d0 = self._model, self._data, self._model0, self._data0
+        mk = self.robot.pin_model  # kinematics on their own data (RNEA overwrites d's)
+        dk = mk.createData()
+        fid = self._fid
+        # the reference poses X(r_i)^-1, once, before the run
+        Xr_inv = []
+        for ri in r:
+            pin.framesForwardKinematics(mk, dk, ri)
+            Xr_inv.append(dk.oMf[fid].inverse())
+        rd = np.ascontiguousarray(r_dot)
+        rdd = np.ascontiguousarray(r_ddot)
+        zero = np.zeros(self.robot.nv)
+        half = np.full(self.robot.nv, 0.5)
+        kx, kn, kd = self.kx, self.kn, self.gains.kd
+        kdd = np.diag(kd).copy() if self.gains.diagonal else None
+        rnea, ufp = pin.rnea, pin.updateFramePlacement
+        cjj, gfj = pin.computeJointJacobians, pin.getFrameJacobian
+        log6, jlog6, local = pin.log6, pin.Jlog6, pin.LOCAL
+        diff = pin.difference
+        flat = self._flat
+        rr = np.ascontiguousarray(r)
+        has_kn = bool(np.any(kn))
+
+        def kernel(i, q, v):
+            cjj(mk, dk, q)  # joint Jacobians and placements
+            Xe = Xr_inv[i] * ufp(mk, dk, fid)  # X(r)^-1 X(q)
+            J = gfj(mk, dk, fid, local)
+            xi = log6(Xe).vector
+            s = half * (v + rd[i])
+            f = rnea(m, d, q, s, rdd[i]) - rnea(m0, d0, q, s - rd[i], zero)  # FF + g (eq. 5.1)
+            f -= J.T @ (jlog6(Xe).T @ (kx @ xi))
+            edot = v - rd[i]
+            f -= kdd * edot if kdd is not None else kd @ edot
+            if has_kn:
+                f -= kn @ ((q - rr[i]) if flat else diff(mk, rr[i], q))
+            return f
+
+        return self._plus_losses(kernel)  # + compensated damping and friction

@@ -1,0 +1,706 @@
+r"""End-effector references for arms: a pose path in the base frame, turned into joints by IK.
+
+A task is an end-effector path X_target(t) in SE(3) (position p [m] and rotation R, both in the
+robot's base frame, which is Pinocchio's world frame for these fixed-base arms):
+
+* :class:`LinePath` (``ee-line``): a rest-to-rest straight line (quintic time scaling) from the
+  start pose to an end position, the rotation interpolated along the geodesic of SO(3).
+* :class:`CirclePath` (``ee-circle``): a circle of given centre, radius and plane, travelled at
+  a constant rate after a smooth start from rest; the rotation held, or turning with the path.
+* :class:`SplinePath` (``ee-waypoints``, ``ee-file``): poses at times, joined by a C4 quintic
+  spline (position, and rotation vector relative to the first pose), at rest at both ends.
+
+:class:`EETrajectory` turns a path into a joint reference r, r_dot, r_ddot by differential
+inverse kinematics with pink (``pin-pink``): at knots every ``ik_dt`` [s] (default 10 ms) it
+solves, with pink's ``solve_ik`` (QP solver daqp), a frame task on the end effector, a posture
+task (weight ``posture_cost``, towards the robot's home: it fixes the redundant directions of a
+7-dof arm) and the joint position and velocity limits, iterating Newton steps from the previous
+knot's solution until the pose is met (|log6(X_target^-1 X(q))| small). The joint knots are then
+interpolated by one quintic spline per joint (scipy ``make_interp_spline``, k = 5), and
+
+    r(t) = spline(t),   r_dot(t) = spline'(t),   r_ddot(t) = spline''(t).
+
+Why this construction rather than integrating IK velocities at the control rate: the three
+arrays are exact derivatives of one C4 function, so r_ddot agrees with finite differences of
+r_dot to O(dt^2) (tested) and the feedforward of eq. (5.1) sees no IK chatter; the IK is solved
+to convergence at every knot, so there is no drift; between knots the spline's error is
+O(ik_dt^6 |d^6 q / dt^6|), measured along the whole reference (``ik_max_error_mm``, on a 2 ms
+grid) rather than assumed. The cost is a few pink solves per knot (reported as ``ik_time_s``).
+
+Refusals, all before any simulation: an unknown frame (the frames that exist are listed), a path
+whose start is far from the end effector's home pose (the implied initial error is stated), a pose
+the IK cannot reach (time, pose and distance missed, and the joints at their limits), and a joint
+reference beyond the position or velocity limits
+(:func:`~manitrack.trajectories.joint.check_limits`, called by the experiment).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from manitrack.errors import TrajectoryError
+from manitrack.model.robot import RobotModel
+from manitrack.trajectories.joint import JointTrajectory, _positive_scalar
+
+__all__ = [
+    "EE_REFERENCE_KINDS",
+    "CirclePath",
+    "EEPath",
+    "EETrajectory",
+    "LinePath",
+    "SplinePath",
+    "arm_reach",
+    "make_ee_reference",
+    "read_pose_csv",
+]
+
+CSV_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
+REFUSE_MISS = 1e-5  # [m] and [rad]: a knot pose missed by more than this is refused
+QUAT_TOL = 1e-3  # |q| may differ from 1 by this much (rounding in a CSV file); else refused
+
+
+def _vec3(value: Any, name: str) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TrajectoryError(f"{name} must be 3 numbers [m], got {value!r}") from exc
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise TrajectoryError(f"{name} must be 3 finite numbers (x, y, z) [m], got {value!r}")
+    return v
+
+
+def _quat_to_matrix(quat: Any, name: str) -> np.ndarray:
+    """Rotation matrix of a quaternion (qw, qx, qy, qz); refuses non-unit ones."""
+    q = np.asarray(quat, dtype=float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise TrajectoryError(f"{name} must be 4 finite numbers (qw, qx, qy, qz), got {quat!r}")
+    n = float(np.linalg.norm(q))
+    if abs(n - 1.0) > QUAT_TOL:
+        raise TrajectoryError(
+            f"{name} = {q.tolist()} has norm {n:.6g}, not 1 (tolerance {QUAT_TOL:g}): give a unit "
+            "quaternion (qw, qx, qy, qz), e.g. divide it by its norm"
+        )
+    w, x, y, z = q / n
+    return pin.Quaternion(w, x, y, z).toRotationMatrix()
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """(qw, qx, qy, qz) of a rotation matrix, with qw >= 0."""
+    c = pin.Quaternion(np.asarray(R, float)).coeffs()  # (x, y, z, w)
+    q = np.array([c[3], c[0], c[1], c[2]])
+    return -q if q[0] < 0 else q
+
+
+def _smoothstep(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quintic 10 s^3 - 15 s^4 + 6 s^5 on [0, 1], clipped, with its first two derivatives."""
+    s = np.clip(s, 0.0, 1.0)
+    return (s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2,
+            60 * s * (1 - s) * (1 - 2 * s))
+
+
+# ---------------------------------------------------------------------- paths
+class EEPath(ABC):
+    """An end-effector pose path in the base frame: ``poses(t)`` -> p (N, 3) [m], R (N, 3, 3)."""
+
+    duration: float  # [s] the end of the motion (the path holds its last pose after it)
+
+    @abstractmethod
+    def poses(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (N, 3) [m] and rotation matrices (N, 3, 3) on the time grid t [s]."""
+
+    def describe(self) -> dict[str, Any]:
+        return {"path": type(self).__name__, "duration_s": self.duration}
+
+
+class LinePath(EEPath):
+    r"""Rest-to-rest straight line from (p0, R0) to (p1, R1) over ``move_time`` [s].
+
+    With s(t) = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = clip(t / T, 0, 1):
+    p(t) = p0 + s(t) (p1 - p0),   R(t) = R0 exp(s(t) log(R0^T R1)).
+    """
+
+    def __init__(self, p0, R0, p1, R1, move_time: float):
+        self.p0, self.p1 = _vec3(p0, "start"), _vec3(p1, "end")
+        self.R0, self.R1 = np.asarray(R0, float), np.asarray(R1, float)
+        self.w = pin.log3(self.R0.T @ self.R1)
+        self.duration = _positive_scalar(move_time, "move_time", "[s]")
+
+    def poses(self, t):
+        s, _, _ = _smoothstep(np.asarray(t, float) / self.duration)
+        p = self.p0 + s[:, None] * (self.p1 - self.p0)
+        R = np.stack([self.R0 @ pin.exp3(si * self.w) for si in s])
+        return p, R
+
+    def describe(self):
+        return {**super().describe(), "start": self.p0.tolist(), "end": self.p1.tolist(),
+                "rotation_deg": float(np.degrees(np.linalg.norm(self.w)))}
+
+
+class CirclePath(EEPath):
+    r"""A circle p(t) = c + rho (cos theta u + sin theta v), started smoothly from rest.
+
+    u, v: orthonormal vectors of the plane (n = u x v its normal), rho = ``radius`` [m]. The angle
+    theta(t) = theta_0 + omega integral_0^t s(t'/T_r) dt', omega = 2 pi / ``period``, with the
+    quintic smoothstep s ramping the rate from 0 to omega over ``ramp_time`` T_r [s]; so
+    theta(t) = theta_0 + omega (t - T_r / 2) after the ramp. Rotation: R(t) = R0 (``"hold"``), or
+    R(t) = exp((theta - theta_0) n^) R0 (``"follow"``: the tool turns with the path about n).
+    """
+
+    def __init__(self, centre, radius: float, u, v, R0, *, period: float, ramp_time: float,
+                 duration: float, theta0: float = 0.0, orientation: str = "hold"):
+        self.c = _vec3(centre, "centre")
+        self.rho = _positive_scalar(radius, "radius", "[m]")
+        self.u, self.v = np.asarray(u, float), np.asarray(v, float)
+        self.n = np.cross(self.u, self.v)
+        self.R0 = np.asarray(R0, float)
+        self.period = _positive_scalar(period, "period", "[s]")
+        self.ramp = float(ramp_time)
+        if not (np.isfinite(self.ramp) and self.ramp >= 0):
+            raise TrajectoryError(f"ramp_time must be >= 0 [s], got {ramp_time!r}")
+        if orientation not in ("hold", "follow"):
+            raise TrajectoryError(
+                f"orientation must be 'hold' (keep the start rotation) or 'follow' (turn with the "
+                f"path), got {orientation!r}"
+            )
+        self.orientation = orientation
+        self.theta0 = float(theta0)
+        self.duration = _positive_scalar(duration, "duration", "[s]")
+
+    def angle(self, t: np.ndarray) -> np.ndarray:
+        w = 2 * np.pi / self.period
+        t = np.maximum(np.asarray(t, float), 0.0)
+        if self.ramp == 0:
+            return self.theta0 + w * t
+        s = np.clip(t / self.ramp, 0.0, 1.0)
+        # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6
+        ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
+        return self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
+
+    def poses(self, t):
+        th = self.angle(t)
+        p = self.c + self.rho * (np.cos(th)[:, None] * self.u + np.sin(th)[:, None] * self.v)
+        if self.orientation == "hold":
+            R = np.broadcast_to(self.R0, (len(th), 3, 3)).copy()
+        else:
+            R = np.stack([pin.exp3((a - self.theta0) * self.n) @ self.R0 for a in th])
+        return p, R
+
+    def describe(self):
+        return {**super().describe(), "centre": self.c.tolist(), "radius_m": self.rho,
+                "normal": self.n.tolist(), "period_s": self.period, "ramp_time_s": self.ramp,
+                "orientation": self.orientation}
+
+
+class SplinePath(EEPath):
+    r"""Poses at times, joined by C4 quintic splines, at rest (zero velocity and acceleration) at
+    both ends.
+
+    Positions: one quintic spline per coordinate through p_k at t_k. Rotations: the rotation
+    vector w_k = log(R_0^T R_k) relative to the first pose, splined the same way, and
+    R(t) = R_0 exp(w(t)); consecutive rotations are unwrapped so that the spline never turns the
+    long way round. Holds the first pose before t_0 and the last after t_K-1.
+    """
+
+    def __init__(self, times, positions, rotations, *, source: str = "waypoints"):
+        from scipy.interpolate import make_interp_spline
+
+        t = np.asarray(times, dtype=float)
+        if t.ndim != 1 or t.size < 2:
+            raise TrajectoryError(f"{source}: give at least 2 poses with their times, got {t.size}")
+        if not np.all(np.isfinite(t)):
+            raise TrajectoryError(f"{source}: times must be finite [s]")
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if bad.size:
+            k = int(bad[0])
+            raise TrajectoryError(
+                f"{source}: times must be strictly increasing, but t[{k}] = {t[k]:g} s and "
+                f"t[{k + 1}] = {t[k + 1]:g} s; sort the poses by time and drop duplicates"
+            )
+        if t[0] < 0:
+            raise TrajectoryError(f"{source}: the first time must be >= 0 s, got {t[0]:g}")
+        P = np.asarray(positions, float)
+        Rs = np.asarray(rotations, float)
+        self.R_first = Rs[0]
+        w = np.stack([pin.log3(self.R_first.T @ R) for R in Rs])
+        if np.any(np.linalg.norm(w, axis=1) > np.pi - 1e-3):
+            k = int(np.argmax(np.linalg.norm(w, axis=1)))
+            raise TrajectoryError(
+                f"{source}: the rotation at t = {t[k]:g} s is "
+                f"{np.degrees(np.linalg.norm(w[k])):.1f} deg from the first one; keep every "
+                "rotation within 180 deg of the first pose's (add intermediate poses)"
+            )
+        bc = ([(1, np.zeros(6)), (2, np.zeros(6))], [(1, np.zeros(6)), (2, np.zeros(6))])
+        self._spline = make_interp_spline(t, np.hstack([P, w]), k=5, bc_type=bc)
+        self.t0, self.duration = float(t[0]), float(t[-1])
+        self.n_poses = t.size
+        self.source = source
+
+    def poses(self, t):
+        tc = np.clip(np.asarray(t, float), self.t0, self.duration)
+        y = self._spline(tc)
+        R = np.stack([self.R_first @ pin.exp3(wi) for wi in y[:, 3:]])
+        return y[:, :3], R
+
+    def describe(self):
+        return {**super().describe(), "n_poses": self.n_poses, "source": self.source}
+
+
+def read_pose_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a CSV of poses: header ``t,x,y,z,qw,qx,qy,qz`` (any order), one pose per row.
+
+    Returns times (K,) [s], positions (K, 3) [m], rotations (K, 3, 3). Refuses a missing or
+    unreadable file, missing or unknown columns, non-numeric cells, non-monotonic times and
+    non-unit quaternions, each with the row and the fix.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise TrajectoryError(f"pose file {path} does not exist; pass the CSV's path as 'path'")
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise TrajectoryError(f"cannot read pose file {path}: {exc}") from exc
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if not rows:
+        raise TrajectoryError(
+            f"pose file {path} is empty; it needs a header {','.join(CSV_COLUMNS)}"
+        )
+    header = [c.strip().lower() for c in rows[0]]
+    missing = [c for c in CSV_COLUMNS if c not in header]
+    unknown = [c for c in header if c not in CSV_COLUMNS]
+    if missing or unknown or len(header) != len(set(header)):
+        raise TrajectoryError(
+            f"pose file {path}: columns {header}; expected exactly {','.join(CSV_COLUMNS)} "
+            f"(any order){'; missing ' + ', '.join(missing) if missing else ''}"
+            f"{'; unknown ' + ', '.join(unknown) if unknown else ''}. Fix the header line."
+        )
+    idx = [header.index(c) for c in CSV_COLUMNS]
+    data = np.empty((len(rows) - 1, len(CSV_COLUMNS)))
+    for k, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise TrajectoryError(
+                f"pose file {path}, line {k + 2}: {len(row)} cells, the header has {len(header)}"
+            )
+        try:
+            data[k] = [float(row[i]) for i in idx]
+        except ValueError:
+            raise TrajectoryError(
+                f"pose file {path}, line {k + 2}: a cell is not a number: {row}"
+            ) from None
+    if not np.all(np.isfinite(data)):
+        k = int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0])
+        raise TrajectoryError(f"pose file {path}, line {k + 2}: NaN or inf in {data[k].tolist()}")
+    rotations = []
+    for k, row in enumerate(data):
+        rotations.append(_quat_to_matrix(row[4:8], f"pose file {path}, line {k + 2}: quaternion"))
+    bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)
+    if bad.size:
+        k = int(bad[0])
+        raise TrajectoryError(
+            f"pose file {path}: times must be strictly increasing, but line {k + 2} has t = "
+            f"{data[k, 0]:g} s and line {k + 3} has t = {data[k + 1, 0]:g} s; sort the rows by t "
+            "and drop duplicates"
+        )
+    return data[:, 0], data[:, 1:4], np.stack(rotations) if rotations else np.zeros((0, 3, 3))
+
+
+# ---------------------------------------------------------------------- workspace helpers
+def arm_reach(robot: RobotModel, frame: str | None = None) -> float:
+    """[m] sum of the distances between consecutive joint origins (and the frame) at home.
+
+    An upper bound of how far the end effector gets from the first joint: the scale the default
+    paths are sized by (a circle of radius 0.08 x reach, a line of 0.15 x reach).
+    """
+    m = robot.pin_model
+    d = m.createData()
+    pin.forwardKinematics(m, d, robot.q_home)
+    pin.updateFramePlacements(m, d)
+    fid = _frame_id(robot, frame or robot.ee_frame)
+    pts = [d.oMi[j].translation for j in range(1, m.njoints)] + [d.oMf[fid].translation]
+    return float(np.sum(np.linalg.norm(np.diff(np.array(pts), axis=0), axis=1)))
+
+
+def _frame_id(robot: RobotModel, frame: str) -> int:
+    m = robot.pin_model
+    if not isinstance(frame, str) or not m.existFrame(frame):
+        bodies = [f.name for f in m.frames if f.type == pin.FrameType.BODY]
+        raise TrajectoryError(
+            f"{robot.name} has no frame {frame!r} for the end effector; body frames: "
+            f"{', '.join(bodies)} (all frames: {', '.join(robot.frames)}). Pass one of them as "
+            f"the 'frame' parameter (default {robot.ee_frame!r})"
+        )
+    return m.getFrameId(frame)
+
+
+def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal (u, v) spanning the plane of a circle (or the line direction u)."""
+    named = {"xy": (np.eye(3)[0], np.eye(3)[1]), "yz": (np.eye(3)[1], np.eye(3)[2]),
+             "xz": (np.eye(3)[0], np.eye(3)[2])}
+    if plane is None or plane == "front":
+        # the vertical plane facing the robot: normal = horizontal direction base -> home pose
+        d = np.array([home_p[0], home_p[1], 0.0])
+        d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        u = np.cross(np.array([0.0, 0.0, 1.0]), d)
+        return u, np.array([0.0, 0.0, 1.0])
+    if isinstance(plane, str):
+        if plane not in named:
+            raise TrajectoryError(
+                f"plane {plane!r}: give 'front' (default: vertical, facing the robot), 'xy', "
+                "'yz', 'xz', or a normal vector [nx, ny, nz] (base frame)"
+            )
+        return named[plane]
+    n = _vec3(plane, "plane normal")
+    if np.linalg.norm(n) < 1e-9:
+        raise TrajectoryError("the plane normal must not be zero")
+    n = n / np.linalg.norm(n)
+    a = np.eye(3)[int(np.argmin(np.abs(n)))]
+    u = np.cross(n, a)
+    u /= np.linalg.norm(u)
+    return u, np.cross(n, u)
+
+
+# ---------------------------------------------------------------------- IK
+@dataclass(frozen=True)
+class IKReport:
+    """How well and how fast the IK met the path (all on the path, not at the knots only)."""
+
+    n_knots: int
+    ik_dt: float  # [s] knot spacing
+    iterations: int  # pink solves in total
+    time_s: float  # [s] wall time of the IK and the spline
+    max_error_mm: float  # max |p(FK(r(t))) - p_target(t)| on a 2 ms grid [mm]
+    max_error_deg: float  # max rotation angle of R_target^T R(FK(r(t))) on that grid [deg]
+    knot_error_mm: float  # max position error at the knots (the IK's convergence) [mm]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"ik_max_error_mm": self.max_error_mm, "ik_max_error_deg": self.max_error_deg,
+                "ik_knot_error_mm": self.knot_error_mm, "ik_time_s": self.time_s,
+                "ik_solves": self.iterations, "ik_knots": self.n_knots, "ik_dt_s": self.ik_dt}
+
+
+def _describe_pose(p: np.ndarray, R: np.ndarray) -> str:
+    rpy = np.degrees(pin.rpy.matrixToRpy(R))
+    return (f"p = ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m, roll-pitch-yaw = "
+            f"({rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f}) deg")
+
+
+class EETrajectory(JointTrajectory):
+    """A joint reference that makes the end effector ``frame`` follow ``path`` (see the module).
+
+    ``ee_targets(t)`` gives the path (the target the metrics compare against); ``ik`` is the
+    :class:`IKReport`.
+    """
+
+    def __init__(self, robot: RobotModel, path: EEPath, *, duration: float, kind: str = "ee",
+                 frame: str | None = None, ik_dt: float = 0.01, posture_cost: float = 1e-3,
+                 tolerance_mm: float = 1e-5, start_tolerance_mm: float = 5.0,
+                 start_tolerance_deg: float = 2.0, max_iterations: int = 20):
+        from scipy.interpolate import make_interp_spline
+
+        frame = robot.ee_frame if frame is None else frame
+        fid = _frame_id(robot, frame)
+        T = _positive_scalar(duration, "duration", "[s]")
+        h = _positive_scalar(ik_dt, "ik_dt", "[s]")
+        if h > 0.05:
+            raise TrajectoryError(
+                f"ik_dt = {h:g} s is too coarse for a smooth reference: use <= 0.05 s"
+            )
+        tol = _positive_scalar(tolerance_mm, "tolerance_mm", "[mm]") * 1e-3
+        w_post = float(posture_cost)
+        if not (np.isfinite(w_post) and w_post >= 0):
+            raise TrajectoryError(f"posture_cost must be >= 0, got {posture_cost!r}")
+        t_wall = time.perf_counter()
+        m = robot.pin_model
+        data = m.createData()
+        q_home = np.asarray(robot.q_home, float)
+        X_home = self._fk(m, data, fid, q_home)
+
+        # the start: is it close to where the arm is (its home pose)?
+        p0, R0 = path.poses(np.array([0.0]))
+        d_pos = float(np.linalg.norm(p0[0] - X_home.translation))
+        d_rot = float(np.degrees(np.linalg.norm(pin.log3(X_home.rotation.T @ R0[0]))))
+        if d_pos > start_tolerance_mm * 1e-3 or d_rot > start_tolerance_deg:
+            raise TrajectoryError(
+                f"the {kind} path starts {1e3 * d_pos:.1f} mm and {d_rot:.1f} deg from the end "
+                f"effector {frame!r} at the robot's home pose "
+                f"({_describe_pose(X_home.translation, X_home.rotation)}); "
+                f"the arm starts at home, so the run would begin with that initial end-effector "
+                f"error (tolerance {start_tolerance_mm:g} mm, {start_tolerance_deg:g} deg). Fix: "
+                "start the path at the home pose (the default centre/start do), add a first "
+                "waypoint at the home pose, or raise start_tolerance_mm / start_tolerance_deg"
+            )
+
+        import pink
+        from pink.limits import ConfigurationLimit, VelocityLimit
+        from pink.tasks import FrameTask, PostureTask
+
+        # knots: from -3h (the path holds its start) to past the end, so that the spline's end
+        # conditions act outside [0, T]
+        n_before, n_after = 3, 3
+        knots = h * np.arange(-n_before, int(np.ceil(T / h)) + n_after + 1)
+        P, Rk = path.poses(knots)
+        config = pink.Configuration(m, data, q_home.copy())
+        task = FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
+        tasks = [task]
+        if w_post > 0:
+            posture = PostureTask(cost=w_post)
+            posture.set_target(q_home)
+            tasks.append(posture)
+        limits = [ConfigurationLimit(m), VelocityLimit(m)]
+        Q = np.empty((len(knots), robot.nv))
+        knot_err = np.empty(len(knots))
+        solves = 0
+        for k, (pk, Rkk) in enumerate(zip(P, Rk, strict=True)):
+            target = pin.SE3(Rkk, pk)
+            task.set_target(target)
+            err = self._pose_error(config, frame, target)
+            for it in range(max_iterations if k else 10 * max_iterations):
+                if it and np.linalg.norm(err[:3]) < tol and np.linalg.norm(err[3:]) < tol:
+                    break
+                # the first step of each knot with the posture task (it sets the redundant
+                # directions), the next ones (Newton refinement) with the frame task alone, so
+                # that the posture does not bias the pose (a 6-dof arm has no null space)
+                v = pink.solve_ik(config, tasks if it == 0 else tasks[:1], h, solver="daqp",
+                                  limits=limits, safety_break=False)
+                config.integrate_inplace(v, h)
+                solves += 1
+                err = self._pose_error(config, frame, target)
+            knot_err[k] = float(np.linalg.norm(err[:3]))
+            if max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) > REFUSE_MISS:
+                # not met within 0.01 mm / 0.01 mrad after the iterations: unreachable, or a
+                # joint limit in the way (the accepted knots are met to ``tolerance_mm``)
+                self._refuse(robot, config.q, knots[k], target, err, frame)
+            Q[k] = robot.to_angles(config.q)
+        spline = make_interp_spline(knots, Q, k=5)
+        self._set(robot=robot, _duration=T, path=path, frame=frame, kind=kind, _spline=spline,
+                  _d1=spline.derivative(1), _d2=spline.derivative(2), _t_first=float(knots[0]),
+                  _t_last=float(knots[-1]))
+        # accuracy along the whole reference, not only at the knots
+        grid = np.arange(0.0, T + 1e-12, 0.002)
+        theta, _, _ = self.angles(grid)
+        from manitrack.trajectories.joint import angles_to_configurations
+
+        qs = angles_to_configurations(robot, theta)
+        p_t, R_t = path.poses(grid)
+        pos_err, rot_err = _pose_errors(robot, fid, qs, p_t, R_t)
+        report = IKReport(
+            n_knots=len(knots), ik_dt=h, iterations=solves,
+            time_s=time.perf_counter() - t_wall,
+            max_error_mm=1e3 * float(pos_err.max()), max_error_deg=float(np.degrees(rot_err.max())),
+            knot_error_mm=1e3 * float(knot_err.max()),
+        )
+        self._set(ik=report, _fid=fid)
+
+    @staticmethod
+    def _fk(m, data, fid, q) -> pin.SE3:
+        pin.framesForwardKinematics(m, data, q)
+        return pin.SE3(data.oMf[fid])
+
+    @staticmethod
+    def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
+        """Body twist log6(X_target^-1 X(q)) (linear [m], angular [rad])."""
+        X = config.get_transform_frame_to_world(frame)
+        return pin.log6(target.actInv(X)).vector
+
+    @staticmethod
+    def _refuse(robot, q, t, target, err, frame) -> None:
+        m = robot.pin_model
+        lo, hi = robot.lower_limit, robot.upper_limit
+        at_limit = [
+            f"{robot.joint_names[j - 1]!r} ({q[m.joints[j].idx_q]:.3f} rad, limits "
+            f"[{lo[m.joints[j].idx_q]:.3f}, {hi[m.joints[j].idx_q]:.3f}])"
+            for j in range(1, m.njoints)
+            if m.joints[j].nq == 1 and np.isfinite(lo[m.joints[j].idx_q])
+            and min(q[m.joints[j].idx_q] - lo[m.joints[j].idx_q],
+                    hi[m.joints[j].idx_q] - q[m.joints[j].idx_q]) < 1e-2
+        ]
+        why = (f"the joints {', '.join(at_limit)} are at their limits" if at_limit else
+               "the pose is outside the reachable workspace (or through a kinematic singularity)")
+        raise TrajectoryError(
+            f"the end-effector path is not reachable: at t = {t:.3f} s the target pose of "
+            f"{frame!r} ({_describe_pose(target.translation, target.rotation)}) is missed by "
+            f"{1e3 * np.linalg.norm(err[:3]):.2f} mm and {np.degrees(np.linalg.norm(err[3:])):.2f} "
+            f"deg: {why}. Fix: make the path smaller (radius, length), move it towards the home "
+            "pose, or slow it down (period, move_time)"
+        )
+
+    def angles(self, t):
+        te = np.clip(t, self._t_first, self._t_last)
+        theta, dth, ddth = self._spline(te), self._d1(te), self._d2(te)
+        outside = (t < self._t_first) | (t > self._t_last)  # held: at rest
+        dth[outside] = 0.0
+        ddth[outside] = 0.0
+        return theta, dth, ddth
+
+    def ee_targets(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The path: positions (N, 3) [m] and rotations (N, 3, 3) at times t [s]."""
+        return self.path.poses(np.atleast_1d(np.asarray(t, float)))
+
+    def task_arrays(self, t: Any, q: Any) -> dict[str, np.ndarray]:
+        """End-effector arrays of a run along this reference (its frame, its target path).
+
+        ``ee_pos`` (N, 3) [m] and ``ee_quat`` (N, 4) (qw, qx, qy, qz): the pose of ``frame`` at
+        the logged configurations q (N, nq); ``ee_pos_ref``, ``ee_quat_ref``: the target path at
+        the logged times t (N,) [s] (the path itself, which the IK reference meets to
+        ``ik.max_error_mm``).
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        q = np.asarray(q, float)
+        m, d = self.robot.pin_model, self.robot.pin_model.createData()
+        pos = np.empty((len(q), 3))
+        quat = np.empty((len(q), 4))
+        for i, qi in enumerate(q):
+            pin.framesForwardKinematics(m, d, qi)
+            pos[i] = d.oMf[self._fid].translation
+            quat[i] = matrix_to_quat(d.oMf[self._fid].rotation)
+        p_t, R_t = self.path.poses(t)
+        return {"ee_pos": pos, "ee_quat": quat, "ee_pos_ref": p_t,
+                "ee_quat_ref": np.stack([matrix_to_quat(R) for R in R_t])}
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": self.kind, "frame": self.frame, **self.path.describe(), **self.ik.as_dict()}
+
+
+def _pose_errors(robot, fid, qs, p_t, R_t) -> tuple[np.ndarray, np.ndarray]:
+    """Position error [m] and rotation angle [rad] of FK(qs) against the target poses."""
+    m, d = robot.pin_model, robot.pin_model.createData()
+    pos = np.empty(len(qs))
+    rot = np.empty(len(qs))
+    for i, q in enumerate(qs):
+        pin.framesForwardKinematics(m, d, q)
+        X = d.oMf[fid]
+        pos[i] = np.linalg.norm(X.translation - p_t[i])
+        rot[i] = np.linalg.norm(pin.log3(R_t[i].T @ X.rotation))
+    return pos, rot
+
+
+# ---------------------------------------------------------------------- factory
+_COMMON = {"frame": None, "ik_dt": 0.01, "posture_cost": 1e-3, "start_tolerance_mm": 5.0,
+           "start_tolerance_deg": 2.0}
+
+EE_REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
+    # kind -> default parameters: positions [m] in the base frame, times [s]
+    "ee-line": {**_COMMON, "end": None, "length": None, "direction": None, "end_quat": None,
+                "move_time": None},
+    "ee-circle": {**_COMMON, "centre": None, "radius": None, "plane": "front", "period": 4.0,
+                  "ramp_time": 0.5, "orientation": "hold"},
+    "ee-waypoints": {**_COMMON, "waypoints": None, "times": None},
+    "ee-file": {**_COMMON, "path": None},
+}
+
+
+def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
+                      **params: Any) -> EETrajectory:
+    """Build an end-effector reference of ``kind`` for ``robot`` (see :data:`EE_REFERENCE_KINDS`).
+
+    Every default path starts at the end effector's home pose X_home = FK(q_home), in the plane
+    "front" (vertical, facing the robot: normal = the horizontal direction from the base to
+    X_home), sized by :func:`arm_reach` L:
+
+    * ``ee-line``: to ``end`` (default X_home + 0.15 L along the plane's horizontal axis, or
+      ``length`` [m] along ``direction``) over ``move_time`` (duration / 2), rotation held (or
+      turned to ``end_quat``, (qw, qx, qy, qz)), then held.
+    * ``ee-circle``: radius 0.08 L (``radius`` [m]), through X_home, centre X_home - radius u
+      (``centre`` [m]: the circle then starts at its point nearest X_home), ``period`` 4 s,
+      ``ramp_time`` 0.5 s, ``orientation`` "hold" or "follow".
+    * ``ee-waypoints``: ``waypoints`` = [[x, y, z, qw, qx, qy, qz], ...] at ``times`` [s];
+      default a square of side 0.1 L in the plane, X_home first and last, over 0.8 duration.
+    * ``ee-file``: ``path`` = a CSV of t, x, y, z, qw, qx, qy, qz (see :func:`read_pose_csv`).
+
+    Common: ``frame`` (the robot's end-effector frame), ``ik_dt`` (0.01 s), ``posture_cost``
+    (1e-3), ``start_tolerance_mm`` (5) and ``start_tolerance_deg`` (2).
+    """
+    if kind not in EE_REFERENCE_KINDS:
+        raise TrajectoryError(
+            f"unknown end-effector reference {kind!r}; kinds are {', '.join(EE_REFERENCE_KINDS)}"
+        )
+    unknown = set(params) - set(EE_REFERENCE_KINDS[kind])
+    if unknown:
+        raise TrajectoryError(
+            f"unknown parameters {sorted(unknown)} for a {kind!r} reference; it takes "
+            f"{', '.join(EE_REFERENCE_KINDS[kind])}"
+        )
+    p = {**EE_REFERENCE_KINDS[kind], **params}
+    T = _positive_scalar(duration, "duration", "[s]")
+    frame = robot.ee_frame if p["frame"] is None else p["frame"]
+    fid = _frame_id(robot, frame)
+    m = robot.pin_model
+    d = m.createData()
+    pin.framesForwardKinematics(m, d, robot.q_home)
+    X_home = pin.SE3(d.oMf[fid])
+    ph, Rh = X_home.translation.copy(), X_home.rotation.copy()
+    L = arm_reach(robot, frame)
+    if kind == "ee-line":
+        u, _ = _plane_axes("front", ph)
+        if p["end"] is not None:
+            end = _vec3(p["end"], "end")
+        else:
+            direction = u if p["direction"] is None else _vec3(p["direction"], "direction")
+            if np.linalg.norm(direction) < 1e-9:
+                raise TrajectoryError("direction must not be zero")
+            length = 0.15 * L if p["length"] is None else _positive_scalar(
+                p["length"], "length", "[m]")
+            end = ph + length * direction / np.linalg.norm(direction)
+        R1 = Rh if p["end_quat"] is None else _quat_to_matrix(p["end_quat"], "end_quat")
+        move = T / 2 if p["move_time"] is None else p["move_time"]
+        path: EEPath = LinePath(ph, Rh, end, R1, move)
+    elif kind == "ee-circle":
+        u, v = _plane_axes(p["plane"], ph)
+        rho = 0.08 * L if p["radius"] is None else _positive_scalar(p["radius"], "radius", "[m]")
+        if p["centre"] is None:
+            c, theta0 = ph - rho * u, 0.0
+        else:
+            c = _vec3(p["centre"], "centre")
+            rel = ph - c
+            theta0 = float(np.arctan2(rel @ v, rel @ u))  # the circle's point nearest home
+        path = CirclePath(c, rho, u, v, Rh, period=p["period"], ramp_time=p["ramp_time"],
+                          duration=T, theta0=theta0, orientation=p["orientation"])
+    elif kind == "ee-waypoints":
+        if p["waypoints"] is None:
+            u, v = _plane_axes("front", ph)
+            a = 0.1 * L
+            pts = [ph, ph + a * u, ph + a * u + a * v, ph + a * v, ph]
+            qh = matrix_to_quat(Rh)
+            wps = [np.concatenate([x, qh]) for x in pts]
+        else:
+            wps = p["waypoints"]
+        try:
+            wps = np.asarray(wps, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise TrajectoryError(
+                f"waypoints must be rows [x, y, z, qw, qx, qy, qz]: {exc}"
+            ) from exc
+        if wps.ndim != 2 or wps.shape[1] != 7:
+            raise TrajectoryError(
+                f"waypoints has shape {wps.shape}: give rows [x, y, z, qw, qx, qy, qz] (m, unit "
+                "quaternion) in the base frame"
+            )
+        times = np.linspace(0.0, 0.8 * T, len(wps)) if p["times"] is None else p["times"]
+        times = np.asarray(times, dtype=float)
+        if times.shape != (len(wps),):
+            raise TrajectoryError(
+                f"times has shape {times.shape}: give one time [s] per waypoint ({len(wps)})"
+            )
+        rots = [_quat_to_matrix(w[3:], f"waypoint {k} quaternion") for k, w in enumerate(wps)]
+        path = SplinePath(times, wps[:, :3], rots, source="waypoints")
+    else:
+        if p["path"] is None:
+            raise TrajectoryError(
+                "an 'ee-file' reference needs the CSV file: --trajectory-params "
+                "'{\"path\": \"poses.csv\"}' (columns t,x,y,z,qw,qx,qy,qz, base frame)"
+            )
+        times, pos, rots = read_pose_csv(p["path"])
+        path = SplinePath(times, pos, rots, source=f"pose file {Path(p['path']).name}")
+    return EETrajectory(robot, path, duration=T, kind=kind, frame=frame, ik_dt=p["ik_dt"],
+                        posture_cost=p["posture_cost"],
+                        start_tolerance_mm=p["start_tolerance_mm"],
+                        start_tolerance_deg=p["start_tolerance_deg"])
