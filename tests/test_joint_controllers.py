@@ -96,6 +96,11 @@ def test_fast_kernel_equals_the_explicit_M_C_g_formula(any_robot, rng, name, str
     cls = CONTROLLERS[name]
     gains = natural_frequency_gains(any_robot, 15.0, 0.8, units=cls.gain_units,
                                     structure=structure)
+    if getattr(cls, "takes_frame", False) and any_robot.nv < 6:
+        # an end-effector pose needs 6 joints at least: refused, saying so
+        with pytest.raises(GainError, match="rank 6"):
+            make_controller(name, any_robot, gains)
+        return
     for damping in (False, True):
         ctrl = make_controller(name, any_robot, gains, compensate_damping=damping)
         n = 6
