@@ -118,6 +118,9 @@ def test_saturation_noise_and_delay_apply_to_the_rigid_body():
     sat = _attitude(err_deg=120.0, realism=Realism(saturate=True),
                     plant_kw={"effort_limit": 1.0})
     assert np.abs(sat.torque).max() <= 1.0 and np.isclose(np.abs(sat.torque).max(), 1.0)
+    # the plant's limits travel with the log: the metrics count the saturated steps
+    assert 0.0 < compute_metrics(sat)["saturated_fraction"] <= 1.0
+    assert compute_metrics(clean)["saturated_fraction"] == 0.0  # no limits: never saturated
     with pytest.raises(ConfigurationError, match="effort_limit"):
         _attitude(realism=Realism(saturate=True))
     noisy = _attitude(realism=Realism(noise_q=1e-3), rng=np.random.default_rng(1))

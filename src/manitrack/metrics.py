@@ -236,11 +236,12 @@ def _effort_limits(rollout: Rollout, nv: int, effort_limit: Any) -> tuple[np.nda
             lim = np.full(nv, float(lim))
         source = "parameter"
     else:
-        raw = (rollout.meta.get("robot") or {}).get("effort_limit")
+        raw = rollout.meta.get("effort_limit") or (rollout.meta.get("robot") or {}).get(
+            "effort_limit")
         if raw is None:
-            return None, "no effort limits (none in rollout.meta['robot'], none passed)"
+            return None, "no effort limits (none in rollout.meta, none passed)"
         lim = np.array([np.inf if x is None else float(x) for x in raw], dtype=float)
-        source = "rollout.meta['robot']['effort_limit']"
+        source = "rollout.meta (the plant's effort limits)"
     if lim.shape != (nv,):
         raise ResultsError(
             f"effort limits have shape {lim.shape}, expected ({nv},): one per joint "

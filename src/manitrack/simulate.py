@@ -345,6 +345,8 @@ def simulate(
             "reason": reason,
             "wall_time_s": wall,
             "controller_config": controller.describe(),
+            "effort_limit": [float(x) if np.isfinite(x) else None
+                             for x in (plant_space or space).effort_limit],
         },
         extras=extras,
     )

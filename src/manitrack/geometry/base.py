@@ -107,9 +107,5 @@ class ConfigurationSpace(ABC):
         """The part of v tangent at q (every space but S^2 needs no projection)."""
         return v
 
-    def distance_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """dist(q_k, r_k) = |q_k (-) r_k| [rad] (N,)."""
-        return np.linalg.norm(self.difference_batch(r, q), axis=1)
-
     def describe(self) -> dict:
         return {"name": self.name, "kind": self.kind, "nv": self.nv}

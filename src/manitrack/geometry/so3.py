@@ -45,18 +45,6 @@ __all__ = [
 # ---------------------------------------------------------------- basic maps
 
 
-def hat(w: np.ndarray) -> np.ndarray:
-    """hat(w) b = w x b (the (a x) of Section 7)."""
-    x, y, z = np.asarray(w, dtype=float)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def vee(A: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`hat` applied to skew(A) = (A - A^T)/2."""
-    A = np.asarray(A, dtype=float)
-    return 0.5 * np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
-
-
 def _sinc(x, m=np):
     """sin(x)/x, accurate at 0: arrays with m = numpy, floats with m = math (the hot loop)."""
     if m is np:
@@ -64,8 +52,8 @@ def _sinc(x, m=np):
     return m.sin(x) / x if abs(x) > 1e-4 else 1.0 - x * x / 6.0
 
 
-def hat_batch(w: np.ndarray) -> np.ndarray:
-    """hat of every row of w (N, 3) -> (N, 3, 3)."""
+def hat(w: np.ndarray) -> np.ndarray:
+    """hat(w) b = w x b (the (a x) of Section 7), for w (3,) or every row of w (..., 3)."""
     w = np.asarray(w, dtype=float)
     W = np.zeros(w.shape[:-1] + (3, 3))
     W[..., 0, 1], W[..., 0, 2], W[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
@@ -73,27 +61,22 @@ def hat_batch(w: np.ndarray) -> np.ndarray:
     return W
 
 
-def vee_batch(A: np.ndarray) -> np.ndarray:
-    """vee of the skew part of every matrix of A (N, 3, 3) -> (N, 3)."""
+def vee(A: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`hat` applied to skew(A) = (A - A^T)/2, per matrix of A (..., 3, 3)."""
     A = np.asarray(A, dtype=float)
     return 0.5 * np.stack([A[..., 2, 1] - A[..., 1, 2], A[..., 0, 2] - A[..., 2, 0],
                            A[..., 1, 0] - A[..., 0, 1]], axis=-1)
 
 
-def exp_batch(w: np.ndarray) -> np.ndarray:
+def exp(w: np.ndarray) -> np.ndarray:
     """Rodrigues' formula exp(hat(w)) = I + sinc(t) W + (1 - cos t)/t^2 W^2, t = |w|, per row.
 
     (1 - cos t)/t^2 is written 1/2 sinc(t/2)^2, so there is no cancellation near t = 0.
     """
     w = np.asarray(w, dtype=float)
     t = np.linalg.norm(w, axis=-1)[..., None, None]
-    W = hat_batch(w)
+    W = hat(w)
     return np.eye(3) + _sinc(t) * W + 0.5 * _sinc(0.5 * t) ** 2 * (W @ W)
-
-
-def exp(w: np.ndarray) -> np.ndarray:
-    """exp(hat(w)) of one vector (see :func:`exp_batch`)."""
-    return exp_batch(np.asarray(w, dtype=float)[None])[0]
 
 
 def angle_batch(R: np.ndarray) -> np.ndarray:
@@ -103,7 +86,7 @@ def angle_batch(R: np.ndarray) -> np.ndarray:
     the digits near 0 and near pi).
     """
     R = np.asarray(R, dtype=float)
-    s = np.linalg.norm(vee_batch(R), axis=-1)  # sin(theta)
+    s = np.linalg.norm(vee(R), axis=-1)  # sin(theta)
     c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)  # cos(theta)
     return np.arctan2(s, c)
 
@@ -113,7 +96,7 @@ def angle(R: np.ndarray) -> float:
     return float(angle_batch(R))
 
 
-def log_batch(R: np.ndarray) -> np.ndarray:
+def log(R: np.ndarray) -> np.ndarray:
     """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] per matrix (principal logarithm).
 
     Near the identity w = vee(R) / sinc(theta). Near a rotation by pi, vee(R) = sin(theta) n is
@@ -122,8 +105,10 @@ def log_batch(R: np.ndarray) -> np.ndarray:
     signs are logarithms; one is returned.
     """
     R = np.asarray(R, dtype=float)
+    if R.ndim == 2:
+        return log(R[None])[0]
     th = angle_batch(R)
-    v = vee_batch(R)
+    v = vee(R)
     w = v / _sinc(th)[..., None]
     far = th >= np.pi - 1e-2
     if np.any(far):
@@ -135,11 +120,6 @@ def log_batch(R: np.ndarray) -> np.ndarray:
         n *= np.where(np.einsum("ni,ni->n", n, vf) < 0.0, -1.0, 1.0)[:, None]
         w[far] = tf[:, None] * n
     return w
-
-
-def log(R: np.ndarray) -> np.ndarray:
-    """The principal logarithm of one rotation (see :func:`log_batch`)."""
-    return log_batch(np.asarray(R, dtype=float)[None])[0]
 
 
 def right_jacobian_inv(w: np.ndarray) -> np.ndarray:
@@ -453,7 +433,7 @@ class SO3(ConfigurationSpace):
         self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (3,)).copy()
 
     def difference_batch(self, r, q):
-        return log_batch(np.swapaxes(np.asarray(r, dtype=float), -1, -2) @ q)
+        return log(np.swapaxes(np.asarray(r, dtype=float), -1, -2) @ q)
 
     def integrate(self, q, dv):
         return q @ exp(dv)

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from manitrack.errors import TrajectoryError
-from manitrack.geometry.so3 import check_rotation, exp_batch
+from manitrack.geometry.so3 import check_rotation, exp
 
 __all__ = ["AttitudeReference", "AttitudeSample", "attitude_reference"]
 
@@ -91,7 +91,7 @@ class AttitudeReference:
             wd += add[:, i, None] * u - ad[:, i, None] * np.cross(Om, u)
             # C <- exp(alpha_i a_i) C ; the body velocity of E C is C^T (alpha_i_dot a_i) + Om
             Om = ad[:, i, None] * u + Om
-            C = exp_batch(al[:, i, None] * self.axes[i]) @ C
+            C = exp(al[:, i, None] * self.axes[i]) @ C
         out = AttitudeSample(self.R0 @ C, w, wd)
         return AttitudeSample(*(x[0] for x in out)) if t.ndim == 0 else out
 
