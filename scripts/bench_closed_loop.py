@@ -8,8 +8,10 @@ For each plant (MuJoCo, Pinocchio) on the UR5 at 1 kHz with full logging:
 * APD:    ``manitrack.simulate`` with augmented PD (target <= 1.3x CT);
 * PD+g:   ``manitrack.simulate`` with PD + gravity.
 
-Each is repeated, interleaved, and the median and the minimum per-step times are reported
-(the minimum is the least disturbed by other load on the machine). Run:
+Each is repeated, interleaved, and the median and the minimum per-step times are reported.
+Times are CPU time of the measuring thread (``time.thread_time``; the runner's
+``meta['cpu_time_s']``), which other load on a shared machine disturbs far less than wall time.
+Run:
 
     python scripts/bench_closed_loop.py [--duration 10] [--repeats 5]
 """
@@ -37,20 +39,20 @@ def bare_mujoco(plant: MujocoPlant, q0, v0, torques) -> float:
     m, d = plant.model, plant.data
     qfrc = d.qfrc_applied
     step = mujoco.mj_step
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for tau in torques:
         qfrc[:] = tau
         step(m, d)
-    return time.perf_counter() - t0
+    return time.thread_time() - t0
 
 
 def bare_plant(plant, q0, v0, torques) -> float:
     plant.reset(q0, v0)
     step = plant.step_inplace
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for tau in torques:
         step(tau)
-    return time.perf_counter() - t0
+    return time.thread_time() - t0
 
 
 def main() -> None:
@@ -78,7 +80,7 @@ def main() -> None:
             for name, ctrl in controllers.items():
                 ro = simulate(plant, ctrl, ref, duration=args.duration)
                 n = len(ro)
-                times[name].append(ro.meta["wall_time_s"] / n)
+                times[name].append(ro.meta["cpu_time_s"] / n)
                 if name == "computed-torque":
                     torques = np.array(ro.torque)
                     q0, v0 = ro.q[0], ro.v[0]

@@ -6,11 +6,11 @@ For each MuJoCo ball-joint model at 1 kHz with full logging:
          (``qfrc_applied`` / ``xfrc_applied`` then ``mujoco.mj_step``);
 * loop:  ``manitrack.simulate`` with the attitude law (trace + tau_R, and exponential + tau_L)
          or Lemma 2's pointing law (target: at most 10x bare): its control loop alone
-         (``meta['wall_time_s']``) and the whole call (sampling the reference on the grid,
+         (``meta['cpu_time_s']``) and the whole call (sampling the reference on the grid,
          the loop, and e, edot, phi, W_total, error derived after the run).
 
-Repeated, interleaved; the median and the minimum per-step times are printed (the minimum is the
-least disturbed by other load). Run:
+Repeated, interleaved; the median and the minimum per-step CPU times (``time.thread_time``, the
+runner's ``meta['cpu_time_s']``: steadier than wall time on a shared machine) are printed. Run:
 
     python scripts/bench_curved.py [--duration 10] [--repeats 5]
 """
@@ -32,11 +32,11 @@ J = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])  # [kg m^2]
 def bare(plant, ro, applied) -> float:
     plant.reset(ro.q[0], ro.v[0])
     m, d, step = plant.model, plant.data, mujoco.mj_step
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for tau in ro.torque:
         applied[:] = tau
         step(m, d)
-    return time.perf_counter() - t0
+    return time.thread_time() - t0
 
 
 def main() -> None:
@@ -63,10 +63,10 @@ def main() -> None:
     for name, (plant, ctrl, ref, q0) in cases.items():
         times: dict[str, list[float]] = {"bare": [], "loop": [], "call": []}
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             ro = mt.simulate(plant, ctrl, ref, duration=args.duration, q0=q0)
-            times["call"].append((time.perf_counter() - t0) / len(ro))
-            times["loop"].append(ro.meta["wall_time_s"] / len(ro))
+            times["call"].append((time.thread_time() - t0) / len(ro))
+            times["loop"].append(ro.meta["cpu_time_s"] / len(ro))
             if isinstance(plant, mt.MujocoSphere):
                 # the plant's input: the tip force as MuJoCo's world-frame force on the tip
                 applied = plant.data.xfrc_applied[plant._body, :3]

@@ -70,8 +70,9 @@ class Realism:
 TORQUE_BOUND = 1e12
 #: the run's arrays may take at most this much memory unless ``max_memory_bytes`` says more
 MAX_MEMORY_BYTES = 2 * 1024**3
-#: the state is checked (finite, speed, error bound) every this many logged samples
-CHECK_EVERY = 10
+#: the state is checked (finite, speed, error bound) every this many logged samples; the
+#: check finds the first bad row of the block, so the log still ends at the first bad sample
+CHECK_EVERY = 50
 
 
 def _grid(duration: float, dt_control: float) -> np.ndarray:
@@ -249,28 +250,30 @@ def simulate(
     chunk = max(1, n // 100)
     stop: tuple[str, int] | None = None
 
+    bounded = bool(np.isfinite(divergence_bound))
+    v_fast = speed_bound / np.sqrt(space.nv)  # max |v_i| below this implies |v| <= speed_bound
+
     def check(lo: int, j: int) -> tuple[str, int] | None:
         """Divergence of the state in logged rows lo..j: (reason, rows to keep) or None."""
-        Vb = V[lo:j + 1]
-        speed = np.sqrt(np.einsum("ni,ni->n", Vb, Vb))
-        bad = ~(speed <= speed_bound) | ~np.isfinite(Q[lo:j + 1].reshape(j + 1 - lo, -1)).all(1)
-        why = None
-        if np.isfinite(divergence_bound):
-            err = np.abs(space.difference_batch(r[lo * every:j * every + 1:every],
-                                                Q[lo:j + 1])).max(axis=1)
-            over = ~(err <= divergence_bound)
+        Vb, Qb = V[lo:j + 1], Q[lo:j + 1]
+        err = (np.abs(space.difference_batch(r[lo * every:j * every + 1:every], Qb)).max(axis=1)
+               if bounded else None)
+        if not (np.abs(Vb).max() <= v_fast and (err is None or err.max() <= divergence_bound)):
+            speed = np.sqrt(np.einsum("ni,ni->n", Vb, Vb))
+            bad = ~(speed <= speed_bound) | ~np.isfinite(Qb.reshape(len(Qb), -1)).all(1)
+            over = ~(err <= divergence_bound) if bounded else np.zeros(len(Qb), bool)
             if over.any() and (not bad.any() or np.argmax(over) < np.argmax(bad)):
                 a = int(np.argmax(over))
-                why = (f"error {err[a]:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
-                       f"at t = {t[(lo + a) * every]:.4f} s: the closed loop diverged")
-                return why, lo + a + 1
-        if bad.any():
-            a = int(np.argmax(bad))
-            ti = t[(lo + a) * every]
-            why = (f"speed |v| = {speed[a]:.3g} exceeds speed_bound = {speed_bound:g} at "
-                   f"t = {ti:.4f} s" if np.isfinite(speed[a]) else
-                   f"non-finite state at t = {ti:.4f} s")
-            return why + ": the closed loop diverged", lo + a + 1
+                return (f"error {err[a]:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
+                        f"at t = {t[(lo + a) * every]:.4f} s: the closed loop diverged",
+                        lo + a + 1)
+            if bad.any():
+                a = int(np.argmax(bad))
+                ti = t[(lo + a) * every]
+                why = (f"speed |v| = {speed[a]:.3g} exceeds speed_bound = {speed_bound:g} at "
+                       f"t = {ti:.4f} s" if np.isfinite(speed[a]) else
+                       f"non-finite state at t = {ti:.4f} s")
+                return why + ": the closed loop diverged", lo + a + 1
         if bar is not None and (j * every) - bar.n >= chunk:
             bar.update(j * every - bar.n)
         return None
@@ -287,9 +290,32 @@ def simulate(
     big, total = TORQUE_BOUND, sum
     j = lo = 0
     i = -1
-    t_wall = time.perf_counter()
+    t_wall, t_cpu = time.perf_counter(), time.thread_time()
+    def bad_torque(i: int, j: int, tau) -> tuple[str, int]:
+        what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
+        # the state may have gone bad first, in rows not yet checked
+        return check(lo, j) or (f"the controller produced {what} torque at t = {t[i]:.4f} s: "
+                                "the closed loop diverged", j + 1)
+
     try:
-        for i in range(n):
+        if every == 1:  # the common case, without the logging arithmetic
+            for i in range(n):
+                Q[i] = q_now
+                V[i] = v_now
+                tau = kernel(i, q_now, v_now)
+                TAU[i] = tau
+                s = total(tau.tolist())  # NaN or inf if any entry is (cheaper than tau.sum())
+                if not -big < s < big:  # also true for NaN
+                    stop = bad_torque(i, i, tau)
+                    break
+                torque_in[:] = tau
+                advance()
+                if i - lo >= CHECK_EVERY:
+                    stop = check(lo, i)
+                    if stop is not None:
+                        break
+                    lo = i + 1
+        for i in range(n if every > 1 else 0):
             if i % every == 0:
                 j = i // every
                 Q[j] = q_now
@@ -298,12 +324,9 @@ def simulate(
                 TAU[j] = tau
             else:
                 tau = kernel(i, q_now, v_now)
-            s = total(tau.tolist())  # NaN or inf if any entry is (cheaper than tau.sum())
-            if not -big < s < big:  # also true for NaN
-                what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
-                # the state may have gone bad first, in rows not yet checked
-                stop = check(lo, j) or (f"the controller produced {what} torque at t = "
-                                        f"{t[i]:.4f} s: the closed loop diverged", j + 1)
+            s = total(tau.tolist())
+            if not -big < s < big:
+                stop = bad_torque(i, j, tau)
                 break
             torque_in[:] = tau
             advance()
@@ -313,13 +336,15 @@ def simulate(
                     break
                 lo = j + 1
     except ManitrackError as exc:  # the law is undefined at this state (e.g. the antipode)
-        keep = j + (i % every != 0)
+        keep = i if every == 1 else j + (i % every != 0)  # rows complete before step i
         stop = (check(lo, keep - 1) if keep > lo else None) or (
             f"{exc} (at t = {t[i]:.4f} s): the run stopped", keep)
+    if every == 1:
+        j = max(i, 0)
     steps = i + 1
     if stop is None and lo <= j:
         stop = check(lo, min(j, m_max - 1))
-    wall = time.perf_counter() - t_wall
+    wall, cpu = time.perf_counter() - t_wall, time.thread_time() - t_cpu
     if bar is not None:
         bar.update(n - bar.n)
         bar.close()
@@ -344,6 +369,7 @@ def simulate(
             "diverged": reason is not None,
             "reason": reason,
             "wall_time_s": wall,
+            "cpu_time_s": cpu,  # the loop's CPU time (thread): steadier than wall under load
             "controller_config": controller.describe(),
             "effort_limit": [float(x) if np.isfinite(x) else None
                              for x in (plant_space or space).effort_limit],

@@ -271,6 +271,10 @@ class ComputedTorque(JointController):
         # After the feedback transformation (4.1) the system is qddot = u: identity metric.
         return np.eye(self.robot.nv)
 
+    def metric_batch(self, qs: np.ndarray) -> np.ndarray:
+        """The identity at every configuration, as one (nv, nv) matrix."""
+        return np.eye(self.robot.nv)
+
     def torque(self, q, qdot, r, r_dot, r_ddot):
         e = self.error(q, r)
         edot = self.velocity_error(q, qdot, r, r_dot)
