@@ -376,3 +376,36 @@ def test_unreachable_path_is_refused_by_the_cli(tmp_path, capsys):
     assert code != 0
     assert "not reachable" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()  # refused before any work
+
+
+def test_example_pose_file_runs_on_the_ur5(ur5):
+    """examples/ur5_ee_square.csv (README): an 8 cm square from the UR5's home pose."""
+    from pathlib import Path
+
+    csv_path = Path(__file__).resolve().parents[1] / "examples" / "ur5_ee_square.csv"
+    traj = make_ee_reference("ee-file", ur5, duration=5.0, path=str(csv_path))
+    t, pos, _ = read_pose_csv(csv_path)
+    ref = traj.sample(t)
+    X = _fk(ur5, ur5.ee_frame, ref.r)
+    # the corners are met (the file rounds to 1 um; the IK meets them to 1e-5 mm)
+    assert max(np.linalg.norm(x.translation - p) for x, p in zip(X, pos, strict=True)) < 2e-6
+    check_limits(ur5, traj.sample(np.arange(0.0, 5.0, 5e-3)))
+
+
+def test_text_parameters_pass_the_cli(tmp_path, capsys):
+    """ee-file's path and a circle's plane are text; other parameters stay numbers."""
+    from pathlib import Path
+
+    csv_path = Path(__file__).resolve().parents[1] / "examples" / "ur5_ee_square.csv"
+    code = main(["run", "--robot", "ur5", "--controller", "task-space-pd", "--trajectory",
+                 "ee-file", "--trajectory-params", json.dumps({"path": str(csv_path)}),
+                 "--duration", "0.5", "--plant", "pinocchio", "--out", str(tmp_path / "a"),
+                 "--json", "--no-progress"])
+    assert code == 0
+    run = json.loads(capsys.readouterr().out)["runs"][0]
+    assert run["controller"] == "task-space-pd" and np.isfinite(run["ee_final_position_error_mm"])
+    code = main(["run", "--robot", "ur5", "--trajectory", "ee-circle", "--trajectory-params",
+                 '{"plane": "xy", "radius": "big"}', "--duration", "0.5",
+                 "--out", str(tmp_path / "b"), "--no-progress"])
+    assert code == 2
+    assert "radius must be a number" in capsys.readouterr().err

@@ -37,6 +37,7 @@ from manitrack.controllers.joint import CONTROLLERS, make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.model import load_robot
 from manitrack.simulate import Realism, simulate
+from manitrack.trajectories.ee import TEXT_PARAMETERS
 from manitrack.trajectories.joint import REFERENCE_KINDS, check_limits, make_reference
 
 PLANTS = ("mujoco", "pinocchio")
@@ -311,11 +312,14 @@ def _strings(key, v):
 def _param_value(key: str, name: str, v: Any) -> Any:
     if v is None or _is_number(v):
         return v
+    if isinstance(v, str) and name in TEXT_PARAMETERS:  # e.g. an ee-file's path, a plane name
+        return v
     if isinstance(v, (list, tuple)):
         return [_param_value(key, name, x) for x in v]
     raise ConfigurationError(
         f"{key}.{name} must be a number or a list of numbers, got {v!r} "
-        f"({type(v).__name__}); e.g. {{\"{name}\": 0.2}}"
+        f"({type(v).__name__}); e.g. {{\"{name}\": 0.2}} (text only for "
+        f"{', '.join(sorted(TEXT_PARAMETERS))})"
     )
 
 

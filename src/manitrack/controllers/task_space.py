@@ -6,6 +6,9 @@ of the end-effector frame (forward kinematics), X_r = X(r) the pose of the refer
 error twist xi = log6(X_r^-1 X(q)) in R^6 (linear [m], angular [rad]):
 
     phi(q, r) = 1/2 xi^T Kx xi + 1/2 e^T Kn e,          e = q (-) r,
+
+(the first term is the rigid body's log error function, :class:`manitrack.geometry.se3.LogError`,
+evaluated on the end effector's pose),
     grad phi(q, r) = J(q)^T Jlog6(X_r^-1 X(q))^T Kx xi + Kn e,
 
 with J(q) the frame Jacobian in the LOCAL frame (pin.computeJointJacobians, pin.getFrameJacobian)
@@ -49,6 +52,7 @@ from manitrack.controllers.gains import Gains
 from manitrack.controllers.joint import JointController
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction
+from manitrack.geometry.se3 import LogError
 
 SINGULAR_RATIO = 1e-3  # sigma_min / sigma_max of J below this: a kinematic singularity
 HESSIAN_RATIO = 1e-6  # lambda_min / lambda_max of H below this: phi not quadratic there
@@ -61,7 +65,10 @@ class TaskSpaceError(ErrorFunction):
         self.robot = robot
         self.frame = frame
         self.fid = robot.pin_model.getFrameId(frame)
-        self.kx, self.kn = np.asarray(kx, float), np.asarray(kn, float)
+        # the SE(3) part is the rigid body's log error function (b) of geometry/se3.py, used
+        # as is on the end effector's pose; it refuses a Kx that is not positive definite
+        self.pose_error = LogError(np.asarray(kx, float))
+        self.kx, self.kn = self.pose_error.K, np.asarray(kn, float)
         self._data = robot.pin_model.createData()
 
     def pose(self, q: np.ndarray) -> pin.SE3:
@@ -73,19 +80,19 @@ class TaskSpaceError(ErrorFunction):
         return pin.log6(self.pose(r).actInv(self.pose(q))).vector
 
     def value(self, q, r) -> float:
-        xi = self.twist(q, r)
         e = self.robot.difference(r, q)
-        return float(0.5 * xi @ self.kx @ xi + 0.5 * e @ self.kn @ e)
+        phi_ee = self.pose_error.value(self.pose(q).homogeneous, self.pose(r).homogeneous)
+        return float(phi_ee + 0.5 * e @ self.kn @ e)
 
     def gradient(self, q, r) -> np.ndarray:
-        """J(q)^T Jlog6^T Kx xi + Kn e (nv): the pull-back of the SE(3) gradient."""
+        """J(q)^T Jlog6^T Kx xi + Kn e (nv): the pull-back of the SE(3) gradient (LogError's)."""
         m, d = self.robot.pin_model, self._data
         Xr = self.pose(r)
         pin.computeJointJacobians(m, d, q)  # also the placements (forward kinematics)
-        Xe = Xr.actInv(pin.SE3(pin.updateFramePlacement(m, d, self.fid)))
+        Xq = pin.SE3(pin.updateFramePlacement(m, d, self.fid))
         J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
-        xi = pin.log6(Xe).vector
-        return J.T @ (pin.Jlog6(Xe).T @ (self.kx @ xi)) + self.kn @ self.robot.difference(r, q)
+        grad_ee = self.pose_error.gradient_fast(Xr.actInv(Xq).homogeneous, None, None)
+        return J.T @ grad_ee + self.kn @ self.robot.difference(r, q)
 
     def hessian_at(self, r: np.ndarray) -> np.ndarray:
         """H(r) = J(r)^T Kx J(r) + Kn, the Hessian of phi(., r) at q = r (Jlog6 = I there)."""
@@ -214,6 +221,7 @@ class TaskSpacePD(JointController):
         rr = np.ascontiguousarray(r)
         has_kn = bool(np.any(kn))
 
+        # per step: -J^T Jlog6^T Kx xi, LogError.gradient_fast written out on pin.SE3 objects
         def kernel(i, q, v):
             cjj(mk, dk, q)  # joint Jacobians and placements
             Xe = Xr_inv[i] * ufp(mk, dk, fid)  # X(r)^-1 X(q)

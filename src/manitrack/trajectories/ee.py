@@ -53,6 +53,7 @@ from manitrack.trajectories.joint import JointTrajectory, _positive_scalar
 
 __all__ = [
     "EE_REFERENCE_KINDS",
+    "TEXT_PARAMETERS",
     "CirclePath",
     "EEPath",
     "EETrajectory",
@@ -586,6 +587,9 @@ def _pose_errors(robot, fid, qs, p_t, R_t) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------- factory
 _COMMON = {"frame": None, "ik_dt": 0.01, "posture_cost": 1e-3, "start_tolerance_mm": 5.0,
            "start_tolerance_deg": 2.0}
+
+#: the parameters that take text (the others are numbers or lists of numbers)
+TEXT_PARAMETERS = frozenset({"frame", "plane", "orientation", "path"})
 
 EE_REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
     # kind -> default parameters: positions [m] in the base frame, times [s]
