@@ -6,7 +6,9 @@ For each plant (MuJoCo, Pinocchio) on the UR5 at 1 kHz with full logging:
           (``mujoco.mj_step`` with qfrc_applied for MuJoCo; ``step_inplace`` for Pinocchio);
 * CT:     ``manitrack.simulate`` with computed torque (target <= 2.5x bare, MuJoCo);
 * APD:    ``manitrack.simulate`` with augmented PD (target <= 1.3x CT);
-* PD+g:   ``manitrack.simulate`` with PD + gravity.
+* PD+g:   ``manitrack.simulate`` with PD + gravity;
+* adaptive-pd (``--adapt all``, every link's 10 parameters adapted at every step) and
+  augmented-pid (target for adaptive-pd: <= 2x CT).
 
 Each is repeated, interleaved, and the median and the minimum per-step times are reported.
 Times are CPU time of the measuring thread (``time.thread_time``; the runner's
@@ -70,7 +72,8 @@ def main() -> None:
                                     units="acceleration" if name == "computed-torque"
                                     else "torque"),
         )
-        for name in ("computed-torque", "augmented-pd", "pd-gravity")
+        for name in ("computed-torque", "augmented-pd", "pd-gravity", "adaptive-pd",
+                     "augmented-pid")
     }
     for plant_name, plant in (("mujoco", MujocoPlant(robot, dt=1e-3, urdf_dynamics=False)),
                               ("pinocchio", PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False))):
@@ -94,8 +97,8 @@ def main() -> None:
             print(f"  {label:24s} {st['bare']:6.2f} us/step")
             for k in controllers:
                 print(f"  {k:24s} {st[k]:6.2f} us/step  = {st[k] / st['bare']:.2f}x bare")
-            print(f"  augmented-pd / computed-torque = "
-                  f"{st['augmented-pd'] / st['computed-torque']:.2f}x")
+            for k in ("augmented-pd", "adaptive-pd", "augmented-pid"):
+                print(f"  {k} / computed-torque = {st[k] / st['computed-torque']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -65,7 +65,7 @@ omega_n = 20 rad/s, which keeps the two loops apart; unexcited parameters get th
 median excited one. An explicit Gamma (one value, one per
 parameter, or a symmetric positive definite matrix, in the units above) replaces it.
 
-**Physical estimates.** Every ``project_every`` control steps (default 10) each body's
+**Physical estimates.** Every ``project_every`` control steps (default 50) each body's
 pseudo-inertia J(theta_b) = [[Sigma, h], [h^T, m]] (Sigma = 1/2 tr(I) 1 - I; pin.PseudoInertia)
 is checked: it must be positive semidefinite (m >= 0, I a physical inertia) and the body's mass
 must lie within a sphere about its frame, tr(Sigma) <= m rho^2 (rho = ``payload_radius``, 0.2 m
@@ -174,6 +174,11 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     th = theta
     k = len(radius)
     rho2 = radius * radius
+    bodies = th.reshape(k, N_BODY)
+    J = (bodies @ _L.T).reshape(k, 4, 4)
+    if (np.linalg.eigvalsh(J)[:, 0] >= 0.0).all() and (
+            bodies[:, 0] * rho2 >= J[:, 0, 0] + J[:, 1, 1] + J[:, 2, 2]).all():
+        return theta, False  # the usual case, checked cheaply
     changed = False
     scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
     for _ in range(max_iter):
@@ -272,7 +277,7 @@ class AdaptivePD(JointController):
     GAMMA_EPS = 1e-2
 
     def __init__(self, robot, gains: Gains, *, adapt: str = "all", adapt_frame: str | None = None,
-                 adaptation_rate: float = 2.0, gamma=None, project_every: int = 10,
+                 adaptation_rate: float = 2.0, gamma=None, project_every: int = 50,
                  payload_radius: float = 0.2,
                  dt_control: float = 1e-3, **options):
         super().__init__(robot, gains, **options)
