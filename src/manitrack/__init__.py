@@ -8,6 +8,7 @@ pose of a free rigid body (SE(3); its error functions and transports in manitrac
 The public surface is the names below; everything else is reachable through its module.
 """
 
+from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID
 from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import Gains, check_discrete_stability, natural_frequency_gains
 from manitrack.controllers.joint import AugmentedPD, ComputedTorque, PDGravity, make_controller
@@ -46,7 +47,7 @@ __all__ = [
     # arms: models, plants, laws, references, runner, metrics
     "RobotModel", "load_robot", "MujocoPlant", "PinocchioPlant",
     "Gains", "natural_frequency_gains", "check_discrete_stability",
-    "AugmentedPD", "ComputedTorque", "PDGravity", "make_controller",
+    "AugmentedPD", "ComputedTorque", "PDGravity", "AdaptivePD", "AugmentedPID", "make_controller",
     "make_reference", "check_limits", "Realism", "simulate", "Rollout", "compute_metrics",
     # end-effector tasks: pose paths turned into joints by IK, and the task-space law
     "EETrajectory", "make_ee_reference", "TaskSpacePD",

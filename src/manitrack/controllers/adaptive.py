@@ -97,7 +97,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.controllers.gains import Gains
-from manitrack.controllers.joint import AugmentedPD, JointController
+from manitrack.controllers.joint import CONTROLLERS, AugmentedPD, JointController
 from manitrack.errors import GainError
 
 ADAPT_MODES = ("all", "payload")
@@ -575,3 +575,6 @@ class AugmentedPID(AugmentedPD):
 
         kernel.extras = extras
         return kernel
+
+
+CONTROLLERS.update({c.name: c for c in (AdaptivePD, AugmentedPID)})

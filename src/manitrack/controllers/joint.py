@@ -321,16 +321,18 @@ class PDGravity(JointController):
         return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
 
 
-from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID  # noqa: E402 (uses the above)
+#: every joint-space law by CLI name; controllers/adaptive.py adds adaptive-pd and augmented-pid
+#: when it is imported (just below, or first: either order works)
+CONTROLLERS: dict[str, type[JointController]] = {
+    c.name: c for c in (AugmentedPD, ComputedTorque, PDGravity)
+}
 
-# the task-space law builds on JointController too; the package's __init__ imports this module
-# first, which keeps the order
+import manitrack.controllers.adaptive  # noqa: E402, F401  (registers its laws in CONTROLLERS)
+
+# the task-space law builds on JointController too
 from manitrack.controllers.task_space import TaskSpacePD  # noqa: E402
 
-CONTROLLERS: dict[str, type[JointController]] = {
-    c.name: c
-    for c in (AugmentedPD, ComputedTorque, PDGravity, AdaptivePD, AugmentedPID, TaskSpacePD)
-}
+CONTROLLERS[TaskSpacePD.name] = TaskSpacePD
 
 
 def make_controller(
