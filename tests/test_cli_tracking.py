@@ -141,4 +141,5 @@ def test_scripts_run(script, args, tmp_path):
     proc = subprocess.run([sys.executable, str(REPO / "scripts" / script), *args],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert any(key in proc.stdout for key in ("x bare", "Remark 10 floor", "max |e| after"))
+    assert any(key in proc.stdout for key in ("x bare", "Remark 10 floor", "max |e| after",
+                                              "mass within 10%"))
