@@ -32,7 +32,6 @@ CHROMIUM_FLAGS = (
     "--disable-component-update",
     "--disable-sync",
     "--hide-scrollbars",
-    f"--window-size={WIDTH},{HEIGHT}",
 )
 
 
@@ -50,14 +49,15 @@ def chromium() -> str:
     return exe
 
 
-def screenshots(chromium: str, pages: dict, workdir) -> dict[str, np.ndarray]:
+def screenshots(chromium: str, pages: dict, workdir,
+                size: tuple[int, int] = (WIDTH, HEIGHT)) -> dict[str, np.ndarray]:
     """Render each HTML file (name -> path) in its own headless Chromium, all in parallel."""
     procs = {}
     for name, page in pages.items():
         png = workdir / f"{name}.png"
         profile = workdir / f"profile-{name}"  # a fresh profile: no state, no first-run work
-        cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}",
-               page.as_uri()]  # fmt: skip
+        cmd = [chromium, *CHROMIUM_FLAGS, f"--window-size={size[0]},{size[1]}",
+               f"--user-data-dir={profile}", f"--screenshot={png}", page.as_uri()]
         procs[name] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE), png)
     images = {}
     for name, (proc, png) in procs.items():
@@ -68,7 +68,7 @@ def screenshots(chromium: str, pages: dict, workdir) -> dict[str, np.ndarray]:
             _, err = proc.communicate()
         assert png.is_file(), f"chromium wrote no screenshot of {name}: {err.decode()[-2000:]}"
         images[name] = np.asarray(Image.open(png).convert("RGB"), dtype=int)
-        assert images[name].shape == (HEIGHT, WIDTH, 3)
+        assert images[name].shape == (size[1], size[0], 3)
     return images
 
 
@@ -83,7 +83,7 @@ def changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def orange(img: np.ndarray) -> np.ndarray:
-    """Pixels of the first run's colour (0xE67E22, shaded: green about 0.55 red, little blue).
+    """Pixels of computed torque's colour (0xFF7F0E, shaded: green about 0.5 red, little blue).
 
     The empty scene is blue and grey, with a pure red x axis (green = 0), which this excludes.
     """
@@ -92,7 +92,7 @@ def orange(img: np.ndarray) -> np.ndarray:
 
 
 def green(img: np.ndarray) -> np.ndarray:
-    """Pixels of the third run's colour (0x27AE60, shaded): green-dominant (so is the y axis)."""
+    """Pixels of PD + gravity's colour (0x2CA02C, shaded): green-dominant."""
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     return (g > 90) & (g - r > 50) & (g - b > 30)
 
@@ -108,9 +108,10 @@ def rendered(chromium, tmp_path_factory, ur5):
     empty.write_text(static_page([]))
     pages = {
         "empty": empty,
-        # one robot at two times: 0.1 s and 0.6 s apart on a 0.5 Hz, 0.8 rad sinusoid
-        "t1": write_html(runs[:1], work / "t1.html", paused_at=0.1),
-        "t2": write_html(runs[:1], work / "t2.html", paused_at=0.6),
+        # one robot (computed torque: orange) at two times, 0.5 s apart on a 0.5 Hz, 0.8 rad
+        # sinusoid
+        "t1": write_html(runs[1:2], work / "t1.html", paused_at=0.1),
+        "t2": write_html(runs[1:2], work / "t2.html", paused_at=0.6),
         "compare": write_html(runs, work / "compare.html", paused_at=0.5),
     }
     return screenshots(chromium, pages, work)
@@ -140,10 +141,74 @@ def test_two_animation_times_differ(rendered):
 
 
 def test_comparison_stands_side_by_side(rendered):
-    shot, empty = scene_region(rendered["compare"]), scene_region(rendered["empty"])
-    new = changed(shot, empty)  # leaves out meshcat's green y axis, which is in both
-    first, third = orange(shot) & new, green(shot) & new
-    assert first.sum() > 300 and third.sum() > 300
-    # run 0 (orange) stands left of centre, run 2 (green) right of it
-    assert np.median(np.nonzero(first)[1]) < 0.4 * WIDTH
-    assert np.median(np.nonzero(third)[1]) > 0.6 * WIDTH
+    shot = scene_region(rendered["compare"])
+    second, third = orange(shot), green(shot)
+    assert second.sum() > 300 and third.sum() > 300
+    # run 1 (computed torque, orange) stands in the middle, run 2 (PD + gravity, green) right
+    assert 0.35 * WIDTH < np.median(np.nonzero(second)[1]) < 0.65 * WIDTH
+    assert np.median(np.nonzero(third)[1]) > 0.65 * WIDTH
+
+
+# ------------------------------------------------------------------ framing, whatever is shown
+FRAME = (1280, 800)  # [px] the window of the framing checks
+
+
+def height_span(mask: np.ndarray) -> float:
+    """Fraction of the frame height between the highest and the lowest pixel of ``mask``."""
+    rows = np.nonzero(mask.any(axis=1))[0]
+    return 0.0 if len(rows) == 0 else (rows.max() - rows.min()) / mask.shape[0]
+
+
+def without_legend(img: np.ndarray) -> np.ndarray:
+    """The frame with the legend's corner (its colour swatches) blanked."""
+    out = img.copy()
+    out[: int(0.17 * out.shape[0]), : out.shape[1] // 2] = 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def framed(chromium, tmp_path_factory):
+    from test_viz import CONTROLLERS, synthetic_rollout
+
+    from manitrack.model import load_robot
+
+    work = tmp_path_factory.mktemp("framing")
+    pages = {}
+    for spec in ("ur3", "panda"):  # the smallest arm here (about 0.7 m) and a 1.1 m one
+        robot = load_robot(spec)
+        runs = [synthetic_rollout(robot, c, spec=spec, lag=0.1 * (k + 1), amp=0.5)
+                for k, c in enumerate(CONTROLLERS)]  # fmt: skip
+        pages[f"{spec}-one"] = write_html(runs[1:2], work / f"{spec}-one.html", paused_at=0.5)
+        pages[f"{spec}-three"] = write_html(runs, work / f"{spec}-three.html", paused_at=0.5)
+    return {**screenshots(chromium, pages, work, size=FRAME),
+            "small": screenshots(chromium, {"panda-one": pages["panda-one"]}, work / "..",
+                                 size=(WIDTH, HEIGHT))["panda-one"]}
+
+
+@pytest.mark.parametrize("name", ["ur3-one", "panda-one"])
+def test_one_robot_fills_the_frame(framed, name):
+    robot = orange(without_legend(framed[name]))
+    assert robot.sum() > 5000
+    # today's fixed camera showed a UR3 80 px and a Panda 160 px tall in 1280 x 800 (10-20 %)
+    assert height_span(robot) >= 0.5, f"{name}: the robot spans {height_span(robot):.0%}"
+
+
+def test_the_framing_follows_the_window_aspect(framed):
+    robot = orange(without_legend(framed["small"]))  # the same page, 800 x 600
+    assert height_span(robot) >= 0.5
+    cols = np.nonzero(robot.any(axis=0))[0]
+    assert cols.min() > 0 and cols.max() < WIDTH - 1  # nothing cut at the sides
+
+
+@pytest.mark.parametrize("name", ["ur3-three", "panda-three"])
+def test_three_robots_fill_the_frame_side_by_side(framed, name):
+    shot = without_legend(framed[name])
+    robots = orange(shot) | green(shot)
+    # three arms in a row are limited by the width (here by wide synthetic sweeps): each stands
+    # at least a third of the height (the old fixed camera: three Pandas 20 %); the middle and
+    # right ones (orange, green; the left one is blue, like the sky) span over a third of the
+    # width, and nothing is cut at the right edge
+    assert height_span(orange(shot)) >= 1 / 3, f"{height_span(orange(shot)):.0%}"
+    cols = np.nonzero(robots.any(axis=0))[0]
+    assert (cols.max() - cols.min()) / FRAME[0] > 0.35
+    assert cols.max() < FRAME[0] - 1

@@ -9,8 +9,14 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
+import time
 import urllib.request
 import warnings
 
@@ -21,6 +27,7 @@ import umsgpack
 
 from manitrack.cli import main as cli_main
 from manitrack.errors import ManitrackError, ResultsError
+from manitrack.geometry.so3 import exp as exp_so3
 from manitrack.model import load_robot
 from manitrack.rollout import Rollout, write_json_atomic
 from manitrack.viz.replay import ReplayWarning, build_replay, serve, write_html
@@ -220,15 +227,22 @@ def test_meshes_are_stored_once_for_a_comparison(ur5_html, ur5):
         assert blob.count(g["data"]["attributes"]["position"]["array"].data) == 1
 
 
-def test_side_by_side_offsets_and_labels(ur5_html):
+def test_side_by_side_offsets_and_labels(ur5_html, ur5_runs):
+    from manitrack.viz.scene import view_axes
+
     commands = page_commands(ur5_html.read_text())
     groups = next(
         c for c in commands if c["type"] == "set_object" and c["path"] == path_string("robots")
     )["object"]
     offsets = [np.array(g["matrix"]).reshape(4, 4).T[:3, 3] for g in groups["object"]["children"]]
-    ys = [o[1] for o in offsets]
-    assert ys[0] < ys[1] < ys[2] and abs(ys[1]) < 1e-12 and abs(ys[0] + ys[2]) < 1e-12
-    assert abs(ys[1] - ys[0]) > 1.0  # [m] UR5 paths span about +-0.6 m: robots must not overlap
+    toward, right, _ = view_axes()
+    across = [float(o @ right) for o in offsets]  # side by side across the view ...
+    assert across[0] < across[1] < across[2] and abs(across[1]) < 1e-12
+    assert abs(across[0] + across[2]) < 1e-12
+    assert max(abs(float(o @ toward)) for o in offsets) < 1e-12  # ... all at one depth
+    # neighbours stand further apart than any run's end-effector sweep across the view
+    sweep = max(np.ptp(np.asarray(ro.arrays["ee_pos"]) @ right) for ro in ur5_runs)
+    assert across[1] - across[0] > sweep > 0.1  # [m] the UR5 paths sweep about 0.2 m across
     labels = [c for c in commands if c.get("path", "").startswith(path_string("labels"))]
     texts = [c["object"]["textures"][0]["text"] for c in labels]
     assert texts == list(CONTROLLERS)
@@ -332,7 +346,7 @@ def test_live_viewer_serves_the_scene(ur5_runs):
     with warnings.catch_warnings():
         warnings.simplefilter("error", ReplayWarning)  # the UR5 meshes must load
         viewer = serve(ur5_runs[:2], fps=10)
-    proc = viewer.visualizer.window.server_proc
+    proc = viewer.server  # our loopback server (manitrack.viz.server)
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
         page = urllib.request.urlopen(viewer.url, timeout=10).read().decode()
@@ -358,3 +372,93 @@ def test_live_viewer_serves_the_scene(ur5_runs):
     assert kinds.index("set_object") < kinds.index("set_animation")
     assert messages.index(robots) < kinds.index("set_animation")
     assert proc.poll() is not None  # close() stopped the server
+
+
+# ----------------------------------------------------------------------------- the meshcat server
+
+
+def _listening_addresses(pid: int) -> list[str]:
+    """Local addresses ("0100007F:1B58" = 127.0.0.1:7000) of the TCP sockets ``pid`` listens on."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        with contextlib.suppress(OSError):
+            link = os.readlink(f"/proc/{pid}/fd/{fd}")
+            if link.startswith("socket:["):
+                inodes.add(link[8:-1])
+    out = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for line in f.read().splitlines()[1:]:
+                cols = line.split()
+                if cols[9] in inodes and cols[3] == "0A":  # state 0A: LISTEN
+                    out.append(cols[1])
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/net"), reason="reads Linux's /proc/net/tcp")
+def test_meshcat_server_listens_on_loopback_only(ur5_runs):
+    viewer = serve(ur5_runs[:1], fps=5)
+    try:
+        addresses = _listening_addresses(viewer.server.pid)
+    finally:
+        viewer.close()
+    assert len(addresses) >= 2  # the web page (HTTP + websocket) and ZeroMQ
+    # 0100007F is 127.0.0.1 (little-endian hex); meshcat's own server listens on 00000000
+    assert all(a.split(":")[0] == "0100007F" for a in addresses), addresses
+
+
+def test_static_pages_start_no_server(ur5_runs, tmp_path, monkeypatch):
+    import meshcat
+
+    from manitrack.viz import attitude, server
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a static page started a meshcat server")
+
+    monkeypatch.setattr(server, "start", refuse)
+    monkeypatch.setattr(meshcat, "Visualizer", refuse)
+    assert write_html(ur5_runs[:1], tmp_path / "replay.html").is_file()
+    t = np.linspace(0.0, 0.5, 51)
+    R = np.array([exp_so3(np.array([0.3, 0.1, 0.0]) * s) for s in t])
+    z3 = np.zeros((len(t), 3))
+    ro = Rollout(dict(t=t, q=R, v=z3, r=R, r_dot=z3, r_ddot=z3, torque=z3, e=z3, edot=z3,
+                      phi=np.zeros(len(t)), W_total=np.zeros(len(t))),
+                 {"kind": "attitude", "label": "augmented-pd"})
+    assert "MeshCat.Viewer" in attitude.rollout_html(ro)
+
+
+def test_meshcat_server_does_not_outlive_sigterm(tmp_path, ur5_runs):
+    """``manitrack replay RESULTS`` (live) ended by SIGTERM takes its server with it."""
+    folder = tmp_path / "results"
+    folder.mkdir()
+    ur5_runs[0].save(folder / "run.npz")
+    proc = subprocess.Popen([sys.executable, "-m", "manitrack.cli", "replay",
+                             str(folder / "run.npz")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        deadline = time.monotonic() + 120
+        while "open http" not in line and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        children = [int(p) for p in open(f"/proc/{proc.pid}/task/{proc.pid}/children")
+                    .read().split()]
+        assert children, "replay started no server process"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 143
+        deadline = time.monotonic() + 10  # the server polls its parent twice a second
+        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(c) for c in children), "the meshcat server outlived its command"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"  # a zombie has exited
+    except OSError:
+        return False

@@ -2,14 +2,18 @@
 
 ``manitrack run`` / ``compare`` write, beside summary.json and one ``<controller>.npz`` per run::
 
-    joint_error.png        |e(t)| per controller (log scale)
-    phi.png                phi(q(t), r(t)) per controller (log scale)
-    torque.png             torques per joint, one panel per controller
-    ee_error.png           end-effector position error [mm] (and orientation error [deg] for
-                           an end-effector reference)
-    parameters.png         adaptive-pd's estimates (payload mass and centre of mass)
+    joint_error.png            |q - r|(t) per controller (log scale)
+    joint_error_per_joint.png  |q_i - r_i|(t), one panel per joint, every controller in each
+    phi.png                    phi(q(t), r(t)) per controller (log scale)
+    torque.png                 torques per joint, one panel per controller, with the effort
+                               limits (dashed)
+    ee_error.png               end-effector position error [mm] (and orientation error [deg]
+                               for an end-effector reference)
+    parameters.png             adaptive-pd's estimates (payload mass and centre of mass)
 
-Each file is written atomically into the folder being built.
+Each law has one colour in every plot and in the replay (:mod:`manitrack.viz.palette`); legends
+stand outside the axes, so they cover no curve. Each file is written atomically into the folder
+being built.
 """
 
 from __future__ import annotations
@@ -29,71 +33,119 @@ def _save_png(fig, path: Path) -> str:
     return path.name
 
 
-def plot_results(out: Path, rollouts: dict) -> list[str]:
-    """The comparison plots (see the module docstring); returns the file names."""
+def figures(rollouts: dict) -> dict:
+    """The comparison figures (matplotlib, Agg), by file name; the caller closes them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    robot = next(iter(rollouts.values())).meta.get("robot", {})
-    title = f"{robot.get('name', '')}: " if robot else ""
+    from manitrack.viz.palette import colors_for, hex_color
+
+    robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
+    title = f"{robot.get('name', '')}: " if robot.get("name") else ""
     tiny = 1e-16  # log plots: zero would not show
-    files = []
+    color = dict(zip(rollouts, map(hex_color, colors_for(list(rollouts))), strict=True))
+    names = list(robot.get("joint_names") or [])
+    figs = {}
 
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for name, ro in rollouts.items():
-        ax.semilogy(ro.t, np.linalg.norm(ro.e, axis=1) + tiny, label=name)
-    ax.set(xlabel="t [s]", ylabel="|e| = |q (-) r| [rad]", title=title + "joint error")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    files.append(_save_png(fig, out / "joint_error.png"))
-    plt.close(fig)
+    def outside(ax_or_fig, **kw):  # a legend right of the axes: it covers no curve
+        return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0,
+                                **kw)
 
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for name, ro in rollouts.items():
-        ax.semilogy(ro.t, np.maximum(ro.phi, tiny), label=name)
-    ax.set(xlabel="t [s]", ylabel="phi(q, r) (each law's own Kp)",
-           title=title + "error function phi (log scale): slope = convergence rate")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    files.append(_save_png(fig, out / "phi.png"))
-    plt.close(fig)
+    def line_plot(key, values, ylabel, what):
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for name, ro in rollouts.items():
+            ax.semilogy(ro.t, values(ro) + tiny, label=name, color=color[name])
+        ax.set(xlabel="time t [s]", ylabel=ylabel, title=title + what)
+        ax.grid(True, which="both", alpha=0.3)
+        outside(ax)
+        figs[key] = fig
 
+    line_plot("joint_error.png", lambda ro: np.linalg.norm(ro.e, axis=1),
+              "joint error |q - r| [rad]", "joint error (log scale)")
+    line_plot("phi.png", lambda ro: np.maximum(ro.phi, 0.0),
+              "error function phi(q, r)\n(each law's own Kp)",
+              "error function phi (log scale): slope = convergence rate")
+
+    nv = next(iter(rollouts.values())).e.shape[1]
+    ncol = 2 if nv > 1 else 1
+    nrow = -(-nv // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(9, 1.9 * nrow + 0.6), sharex=True,
+                             squeeze=False)
+    for j in range(nrow * ncol):
+        ax = axes[j // ncol, j % ncol]
+        if j >= nv:
+            ax.axis("off")
+            continue
+        for name, ro in rollouts.items():
+            ax.semilogy(ro.t, np.abs(ro.e[:, j]) + tiny, color=color[name], lw=0.9, label=name)
+        ax.set_title(names[j] if j < len(names) else f"joint {j + 1}", fontsize=9)
+        ax.set_ylabel("|q_i - r_i| [rad]", fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        if j // ncol == nrow - 1 or j + ncol >= nv:
+            ax.set_xlabel("time t [s]")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 1.0),
+               ncol=len(labels), frameon=False)
+    fig.suptitle(title + "joint error per joint (log scale)", y=1.06)
+    fig.tight_layout()
+    figs["joint_error_per_joint.png"] = fig
+
+    effort = robot.get("effort_limit") or []
     n = len(rollouts)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.6 * n), sharex=True, squeeze=False)
-    names = robot.get("joint_names") or []
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
+    cmap = plt.get_cmap("viridis")  # joints: not the laws' colours
     for ax, (name, ro) in zip(axes[:, 0], rollouts.items(), strict=True):
+        peak = float(np.max(np.abs(ro.torque))) if ro.torque.size else 1.0
         for j in range(ro.torque.shape[1]):
-            ax.plot(ro.t, ro.torque[:, j], lw=0.8, label=names[j] if j < len(names) else str(j))
-        ax.set(ylabel="torque [N m]", title=name)
+            c = cmap(0.9 * j / max(1, ro.torque.shape[1] - 1))
+            ax.plot(ro.t, ro.torque[:, j], lw=0.8, color=c,
+                    label=names[j] if j < len(names) else str(j))
+            lim = effort[j] if j < len(effort) else None
+            if lim is not None and np.isfinite(lim) and lim < 3 * peak:  # in the plot's range
+                ax.axhline(lim, color=c, ls="--", lw=0.7)
+                ax.axhline(-lim, color=c, ls="--", lw=0.7)
+        ax.set(ylabel="joint torque [N m]")
+        ax.set_title(name, color=color[name], fontsize=10)
         ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(fontsize=7, ncol=4, loc="upper right")
-    axes[-1, 0].set_xlabel("t [s]")
+    outside(axes[0, 0], fontsize=7, title="joint (dashed:\n+-effort limit)", title_fontsize=7)
+    axes[-1, 0].set_xlabel("time t [s]")
     fig.suptitle(title + "joint torques")
-    files.append(_save_png(fig, out / "torque.png"))
-    plt.close(fig)
+    figs["torque.png"] = fig
 
     pose = all("ee_quat_ref" in ro.arrays for ro in rollouts.values())
-    fig, axes = plt.subplots(2 if pose else 1, 1, figsize=(8, 6.5 if pose else 4), sharex=True,
+    fig, axes = plt.subplots(2 if pose else 1, 1, figsize=(9, 6.5 if pose else 4), sharex=True,
                              squeeze=False)
     ax = axes[0, 0]
     for name, ro in rollouts.items():
         ax.semilogy(ro.t, 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1) + tiny,
-                    label=name)
-    ax.set(ylabel="|p - p_ref| [mm]", title=title + "end-effector position error")
+                    label=name, color=color[name])
+    ax.set(ylabel="end-effector position error\n|p - p_ref| [mm]",
+           title=title + "end-effector position error")
     if pose:  # an end-effector reference: the orientation error against the target too
         from manitrack.metrics import quaternion_angle
 
         ax = axes[1, 0]
         for name, ro in rollouts.items():
             ax.semilogy(ro.t, np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)) + tiny,
-                        label=name)
-        ax.set(ylabel="angle(R_ref^T R) [deg]", title="end-effector orientation error")
+                        label=name, color=color[name])
+        ax.set(ylabel="orientation error\nangle(R_ref^T R) [deg]",
+               title="end-effector orientation error")
     for ax in axes[:, 0]:
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    axes[-1, 0].set_xlabel("t [s]")
-    files.append(_save_png(fig, out / "ee_error.png"))
-    plt.close(fig)
+    outside(axes[0, 0])
+    axes[-1, 0].set_xlabel("time t [s]")
+    figs["ee_error.png"] = fig
+    return figs
+
+
+def plot_results(out: Path, rollouts: dict) -> list[str]:
+    """Write the comparison plots (see the module docstring); returns the file names."""
+    import matplotlib.pyplot as plt
+
+    files = []
+    for name, fig in figures(rollouts).items():
+        files.append(_save_png(fig, Path(out) / name))
+        plt.close(fig)
     return files

@@ -130,14 +130,11 @@ def _replay_curved(ro, args) -> int:
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB); open it in any browser")
         if not args.serve:
             return 0
-    vis = replay(ro, fps=args.fps)
+    viewer = replay(ro, fps=args.fps)
     print(f"meshcat replay of the {ro.meta['kind']} run {ro.meta.get('controller', '')}")
-    print(f"open {vis.url()}  (Ctrl-C to stop)", flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        return 0
+    print(f"open {viewer.url}  (Ctrl-C to stop)", flush=True)
+    viewer.wait()  # until Ctrl-C; the server stops with this command, whatever ends it
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:

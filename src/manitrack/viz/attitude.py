@@ -1,36 +1,54 @@
-"""meshcat replay of attitude and pointing runs (consumes only a saved :class:`Rollout`).
+"""meshcat replay of attitude, pointing and pose runs (consumes only a saved :class:`Rollout`).
 
-* attitude: the body (a box) with its frame triad, and the reference triad (grey, longer);
-* pointing: the unit sphere, the pointing vector q (blue rod and ball) and its reference r (red);
-* pose: the body (a box with its triad) at q, a grey ghost and triad at the reference r, and the
+* attitude: the body (a box, in its law's colour) with its frame triad, and the reference triad
+  (dark grey, longer);
+* pointing: the unit sphere, the pointing vector q (rod and ball, in the law's colour) and its
+  reference r (dark grey);
+* pose: the body (a box with its triad) at q, a glass ghost and triad at the reference r, and the
   reference's path.
 
-:func:`attitude_html` / :func:`pointing_html` return a self-contained static HTML page with the
-animation (meshcat's ``Animation`` + ``Visualizer.static_html``). :func:`replay` sends the same
-scene to a live viewer and returns the visualizer.
+The body turns about the centre of the view, above a floor grid, with a legend and a clock like
+the arm replay. :func:`rollout_html` returns a self-contained static HTML page (no server is
+started for it); :func:`replay` sends the same commands to a live viewer on 127.0.0.1.
 """
 
 from __future__ import annotations
-
-import contextlib
-import sys
 
 import numpy as np
 
 from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
+from manitrack.viz import palette
 
 __all__ = ["attitude_html", "pointing_html", "pose_html", "replay", "rollout_html"]
 
 
-def _visualizer(quiet: bool = False):
-    import io
+class _Recorder:
+    """Records the lowered meshcat commands a ``meshcat.Visualizer`` would send (no server)."""
 
-    import meshcat
+    def __init__(self, path=None, commands: list | None = None):
+        from meshcat.path import Path as MeshcatPath
 
-    # meshcat prints its URL on stdout: to stderr for a live viewer, nowhere for a static page
-    with contextlib.redirect_stdout(io.StringIO() if quiet else sys.stderr):
-        return meshcat.Visualizer()
+        self.path = path if path is not None else MeshcatPath(("meshcat", "manitrack"))
+        self.commands = [] if commands is None else commands
+
+    def __getitem__(self, name: str) -> _Recorder:
+        return _Recorder(self.path.append(name), self.commands)
+
+    def set_object(self, geometry, material=None) -> None:
+        from meshcat.commands import SetObject
+
+        self.commands.append(SetObject(geometry, material, self.path).lower())
+
+    def set_transform(self, matrix) -> None:
+        from meshcat.commands import SetTransform
+
+        self.commands.append(SetTransform(np.asarray(matrix, float), self.path).lower())
+
+    def set_animation(self, animation, play: bool = True, repetitions: int = 1) -> None:
+        from meshcat.commands import SetAnimation
+
+        self.commands.append(SetAnimation(animation, play=play, repetitions=repetitions).lower())
 
 
 def _pose(R: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
@@ -54,7 +72,8 @@ def _grey_triad(scale: float):
 
     pts = np.array([[0, 0, 0], [scale, 0, 0], [0, 0, 0], [0, scale, 0], [0, 0, 0],
                     [0, 0, scale]], dtype=np.float32).T
-    return g.LineSegments(g.PointsGeometry(position=pts), g.LineBasicMaterial(color=0x777777))
+    return g.LineSegments(g.PointsGeometry(position=pts),
+                          g.LineBasicMaterial(color=palette.REFERENCE, linewidth=2))
 
 
 def _rod_pose(u: np.ndarray) -> np.ndarray:
@@ -78,10 +97,11 @@ def _build(ro: Rollout, kind: str, vis, fps: float):
         raise ResultsError(f"this rollout is a {ro.meta.get('kind')!r} run, not {kind!r}; "
                            f"replay it with the matching command")
     idx = _frames(ro, fps)
+    color = _law_color(ro)
     A = anim.Animation(default_framerate=fps)
     if kind == "attitude":
         vis["body"].set_object(g.Box([0.8, 0.5, 0.25]),
-                               g.MeshPhongMaterial(color=0xC8A060, opacity=0.6, transparent=True))
+                               g.MeshPhongMaterial(color=color, opacity=0.75, transparent=True))
         vis["body_frame"].set_object(g.triad(0.9))
         vis["reference_frame"].set_object(_grey_triad(1.3))
         for f, i in enumerate(idx):
@@ -93,15 +113,15 @@ def _build(ro: Rollout, kind: str, vis, fps: float):
         # the body (a box and its triad) at q, a ghost of it and a grey triad at the reference
         # r, and the reference's path
         vis["body"].set_object(g.Box([0.3, 0.2, 0.1]),
-                               g.MeshPhongMaterial(color=0xC8A060, opacity=0.8, transparent=True))
+                               g.MeshPhongMaterial(color=color, opacity=0.8, transparent=True))
         vis["body_frame"].set_object(g.triad(0.3))
         vis["reference_ghost"].set_object(
-            g.Box([0.3, 0.2, 0.1]), g.MeshPhongMaterial(color=0x909090, opacity=0.3,
-                                                        transparent=True))
+            g.Box([0.3, 0.2, 0.1]), g.MeshPhongMaterial(color=palette.GHOST, opacity=0.3,
+                                                        transparent=True, emissive=0x666666))
         vis["reference_frame"].set_object(_grey_triad(0.45))
         path = np.asarray(ro.r)[:, :3, 3].T.astype(np.float32)
         vis["reference_path"].set_object(g.Line(g.PointsGeometry(path),
-                                                g.LineBasicMaterial(color=0x777777)))
+                                                g.LineBasicMaterial(color=palette.REFERENCE)))
         for f, i in enumerate(idx):
             with A.at_frame(vis, f) as fr:
                 fr["body"].set_transform(ro.q[i])
@@ -111,10 +131,11 @@ def _build(ro: Rollout, kind: str, vis, fps: float):
     else:
         vis["sphere"].set_object(g.Sphere(1.0), g.MeshPhongMaterial(color=0xDDDDDD, opacity=0.25,
                                                                    transparent=True))
-        vis["q_rod"].set_object(g.Cylinder(1.0, 0.015), g.MeshLambertMaterial(color=0x2060D0))
-        vis["q_tip"].set_object(g.Sphere(0.05), g.MeshLambertMaterial(color=0x2060D0))
-        vis["r_rod"].set_object(g.Cylinder(1.0, 0.01), g.MeshLambertMaterial(color=0xD03020))
-        vis["r_tip"].set_object(g.Sphere(0.04), g.MeshLambertMaterial(color=0xD03020))
+        vis["q_rod"].set_object(g.Cylinder(1.0, 0.015), g.MeshLambertMaterial(color=color))
+        vis["q_tip"].set_object(g.Sphere(0.05), g.MeshLambertMaterial(color=color))
+        vis["r_rod"].set_object(g.Cylinder(1.0, 0.01),
+                                g.MeshLambertMaterial(color=palette.REFERENCE))
+        vis["r_tip"].set_object(g.Sphere(0.04), g.MeshLambertMaterial(color=palette.REFERENCE))
         for f, i in enumerate(idx):
             with A.at_frame(vis, f) as fr:
                 fr["q_rod"].set_transform(_rod_pose(ro.q[i]))
@@ -122,26 +143,105 @@ def _build(ro: Rollout, kind: str, vis, fps: float):
                 fr["r_rod"].set_transform(_rod_pose(ro.r[i]))
                 fr["r_tip"].set_transform(_pose(np.eye(3), ro.r[i]))
     vis.set_animation(A, play=True, repetitions=1)
-    return vis
 
 
-def replay(ro: Rollout, fps: float = 30.0, vis=None):
-    """Send the animated scene of an attitude or pointing rollout to a meshcat viewer."""
-    vis = vis if vis is not None else _visualizer()
-    return _build(ro, str(ro.meta.get("kind")), vis, fps)
+def _law_color(ro: Rollout) -> int:
+    label = str(ro.meta.get("label") or ro.meta.get("controller") or "")
+    return palette.colors_for([label])[0]
+
+
+#: what each kind shows, for the legend: (colour or None for the law's, text)
+_LEGEND = {
+    "attitude": ((None, "the body R(t): box and RGB triad"),
+                 (palette.REFERENCE, "the reference R_ref(t): dark grey triad")),
+    "pointing": ((None, "the pointing direction q(t)"),
+                 (palette.REFERENCE, "the reference r(t)")),
+    "pose": ((None, "the body g(t): box and RGB triad"),
+             (palette.GHOST, "the reference g_ref(t): glass box, dark grey triad and path")),
+}
+
+
+def _extent(ro: Rollout, kind: str) -> np.ndarray:
+    """Points [m] the view must hold: the body's reach about the origin, or the pose path."""
+    if kind == "pose":
+        p = np.concatenate([np.asarray(ro.q)[:, :3, 3], np.asarray(ro.r)[:, :3, 3]])
+        return np.concatenate([p - 0.45, p + 0.45])
+    r = 1.3 if kind == "attitude" else 1.05  # [m] longest triad / the unit sphere
+    k = np.arange(64) + 0.5  # a Fibonacci sphere of 64 points, radius r
+    z = 1 - 2 * k / 64
+    phi = np.pi * (1 + 5**0.5) * k
+    rho = np.sqrt(1 - z**2)
+    return r * np.c_[rho * np.cos(phi), rho * np.sin(phi), z]
+
+
+def _commands(ro: Rollout, kind: str, fps: float) -> tuple[list[dict], float]:
+    """The scene's commands (body at the centre of the view, a floor below, the camera)."""
+    from meshcat.commands import SetProperty
+    from meshcat.path import Path as MeshcatPath
+
+    from manitrack.viz.scene import _three, camera_position, floor_grid, zoom_limits
+
+    rec = _Recorder()
+    _build(ro, kind, rec, fps)
+    pts = _extent(ro, kind)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    floor = float(pts[:, 2].min()) - 0.05  # [m] the floor just under everything shown
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    cmds = list(rec.commands)
+    shift = np.eye(4)
+    shift[:3, 3] = -centre
+    cmds.append({"type": "set_transform", "path": "/meshcat/manitrack",
+                 "matrix": [float(x) for x in shift.T.ravel()]})
+    grid = floor_grid(lo[:2], hi[:2], margin=0.6)
+    grid["path"] = "/meshcat/manitrack/floor"
+    grid_shift = np.eye(4)
+    grid_shift[2, 3] = floor
+    cmds.append(grid)
+    cmds.append({"type": "set_transform", "path": "/meshcat/manitrack/floor",
+                 "matrix": [float(x) for x in grid_shift.T.ravel()]})
+    for node in ("Grid", "Axes"):
+        cmds.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
+    pts_c = pts - centre  # the floor may run out of the view; the body may not
+    camera = camera_position(pts_c)
+    cmds.append(SetProperty("position", _three(camera),
+                            MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower())
+    return cmds, zoom_limits(pts_c, camera)
+
+
+def replay(ro: Rollout, fps: float = 30.0):
+    """Send the animated scene of an attitude / pointing / pose rollout to a live meshcat
+    viewer (a server on 127.0.0.1 of its own); return the
+    :class:`~manitrack.viz.replay.LiveViewer` (``.url``, ``.wait()``, ``.close()``)."""
+    from manitrack.viz.replay import live_viewer
+
+    kind = _kind(ro)
+    return live_viewer(_commands(ro, kind, fps)[0])
+
+
+def _kind(ro: Rollout) -> str:
+    kind = ro.meta.get("kind")
+    if kind not in _LEGEND:
+        raise ResultsError(f"rollout kind {kind!r} is not 'attitude', 'pointing' or 'pose'")
+    return str(kind)
 
 
 def _html(ro: Rollout, kind: str, fps: float) -> str:
-    vis = _visualizer(quiet=True)
-    try:
-        _build(ro, kind, vis, fps)
-        return vis.static_html()
-    finally:
-        with contextlib.suppress(Exception):
-            proc = getattr(vis.window, "server_proc", None)
-            if proc is not None:
-                proc.kill()
-                proc.wait()
+    import html as html_lib
+
+    from manitrack.viz.replay import clock_script, framing_script, legend_html, static_page
+
+    if ro.meta.get("kind") != kind:
+        raise ResultsError(f"this rollout is a {ro.meta.get('kind')!r} run, not {kind!r}; "
+                           f"replay it with the matching command")
+    commands, zoom = _commands(ro, kind, fps)
+    label = str(ro.meta.get("label") or ro.meta.get("controller") or kind)
+    color = _law_color(ro)
+    rows = [(color if c is None else c, text) for c, text in _LEGEND[kind]]
+    legend = legend_html(f"manitrack {kind} replay: {html_lib.escape(label)}", rows,
+                         "play / pause / drag time: Open Controls, Animations")
+    t0 = float(np.asarray(ro.t)[0]) if len(ro.t) else 0.0
+    return static_page(commands, title=f"manitrack {kind} replay: {label}", legend=legend,
+                       script=framing_script(zoom) + clock_script(t0, 1.0))
 
 
 def attitude_html(ro: Rollout, fps: float = 30.0) -> str:
@@ -161,7 +261,4 @@ def pose_html(ro: Rollout, fps: float = 30.0) -> str:
 
 def rollout_html(ro: Rollout, fps: float = 30.0) -> str:
     """Static HTML replay of an attitude, pointing or pose rollout, chosen by ``meta['kind']``."""
-    kind = ro.meta.get("kind")
-    if kind not in ("attitude", "pointing", "pose"):
-        raise ResultsError(f"rollout kind {kind!r} is not 'attitude', 'pointing' or 'pose'")
-    return _html(ro, str(kind), fps)
+    return _html(ro, _kind(ro), fps)

@@ -40,7 +40,15 @@ from manitrack.rollout import write_bytes_atomic
 from manitrack.viz.results import Results, load_runs
 from manitrack.viz.scene import ReplayScene, build_scene
 
-__all__ = ["LiveViewer", "ReplayWarning", "build_replay", "serve", "static_page", "write_html"]
+__all__ = [
+    "LiveViewer",
+    "ReplayWarning",
+    "build_replay",
+    "live_viewer",
+    "serve",
+    "static_page",
+    "write_html",
+]
 
 
 class ReplayWarning(UserWarning):
@@ -120,30 +128,52 @@ def static_page(
     )
 
 
+def legend_html(title: str, rows: Sequence[tuple[int, str]], footer: str = "") -> str:
+    """The legend over the top-left corner: a bold title with the clock, one colour swatch per
+    row (RGB, text already HTML-escaped where needed), and a footer line."""
+    body = "".join(
+        f'<div><span class="swatch" style="background:#{c:06x}"></span>{text}</div>'
+        for c, text in rows
+    )
+    tail = f"<div>{footer}</div>" if footer else ""
+    return (f'<div id="manitrack-legend"><b>{title}</b> <span id="manitrack-time"></span>'
+            f"{body}{tail}</div>")
+
+
 def _legend(scene: ReplayScene) -> str:
-    rows = "".join(
-        f'<div><span class="swatch" style="background:#{c:06x}"></span>{html.escape(label)}</div>'
-        for label, c in zip(scene.labels, scene.colors, strict=True)
+    rows = [(c, html.escape(label)) for label, c in zip(scene.labels, scene.colors, strict=True)]
+    return legend_html(
+        "manitrack replay", rows,
+        "solid: the robot q(t); white glass ghost: the reference r(t); lines: end-effector "
+        f"paths (robot colour: actual, dark grey: reference)</div><div>speed x{scene.speed:g}; "
+        "play / pause / drag time: Open Controls, Animations",
     )
+
+
+def framing_script(zoom: tuple[float, float]) -> str:
+    """JS that zooms the camera to fill the window, whatever its aspect (see zoom_limits)."""
+    kv, kh = zoom
     return (
-        '<div id="manitrack-legend"><b>manitrack replay</b> '
-        '<span id="manitrack-time"></span>'
-        + rows
-        + "<div>translucent ghost: reference r(t); lines: end-effector paths "
-        "(robot colour: actual, black: reference)</div>"
-        f"<div>speed x{scene.speed:g}; play / pause / drag time: Open Controls, Animations"
-        "</div></div>"
+        "(function () { function frame() {"
+        " var a = window.innerWidth / Math.max(1, window.innerHeight);"
+        f" viewer.camera.zoom = Math.max(0.05, Math.min({kv!r}, {kh!r} * a));"
+        " viewer.camera.updateProjectionMatrix(); if (viewer.set_dirty) viewer.set_dirty(); }"
+        " frame(); window.addEventListener('resize', frame); })();\n"
     )
 
 
-def _clock_script(scene: ReplayScene) -> str:
+def clock_script(t0: float, speed: float) -> str:
     """JS showing the simulated time t = t0 + speed * (animation time) in the legend."""
     return (
         "setInterval(function () {"
         " var el = document.getElementById('manitrack-time');"
-        f" if (el) {{ el.textContent = 't = ' + ({scene.t0!r} + {scene.speed!r} *"
+        f" if (el) {{ el.textContent = 't = ' + ({t0!r} + {speed!r} *"
         " viewer.animator.time).toFixed(2) + ' s'; } }, 100);"
     )
+
+
+def _clock_script(scene: ReplayScene) -> str:
+    return framing_script(scene.zoom) + clock_script(scene.t0, scene.speed)
 
 
 def build_replay(
@@ -227,7 +257,8 @@ class LiveViewer:
 
     url: str  # the page to open, e.g. http://127.0.0.1:7000/static/
     visualizer: Any = field(repr=False)  # the meshcat.Visualizer
-    scene: ReplayScene = field(repr=False)
+    scene: ReplayScene | None = field(repr=False)
+    server: subprocess.Popen | None = field(default=None, repr=False)  # ours, or None
 
     def close(self) -> None:
         """Stop the meshcat server this viewer started (a no-op for an external server)."""
@@ -235,7 +266,7 @@ class LiveViewer:
         socket = getattr(window, "zmq_socket", None)
         if socket is not None and not socket.closed:
             socket.close(linger=0)
-        proc = getattr(window, "server_proc", None)
+        proc = self.server
         if proc is None:
             return
         if proc.poll() is None:
@@ -252,8 +283,7 @@ class LiveViewer:
     def wait(self) -> None:
         """Block until Ctrl-C (or the server exits), then close."""
         try:
-            proc = getattr(self.visualizer.window, "server_proc", None)
-            while proc is None or proc.poll() is None:
+            while self.server is None or self.server.poll() is None:
                 time.sleep(0.5)
         except KeyboardInterrupt:
             pass
@@ -265,6 +295,39 @@ class LiveViewer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def live_viewer(commands: Sequence[dict], *, zmq_url: str | None = None,
+                scene: ReplayScene | None = None) -> LiveViewer:
+    """Send lowered meshcat ``commands`` to a live viewer and return it.
+
+    Without ``zmq_url`` it starts a meshcat server of its own (:mod:`manitrack.viz.server`:
+    HTTP and ZeroMQ on 127.0.0.1 only, gone when this process ends), stopped by
+    :meth:`LiveViewer.close`.
+    """
+    import meshcat
+
+    from manitrack.viz import server as loopback
+
+    proc = None
+    if zmq_url is None:
+        proc, zmq_url, _ = loopback.start()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL
+            vis = meshcat.Visualizer(zmq_url=zmq_url)
+    except BaseException:
+        if proc is not None:
+            proc.kill()
+            proc.wait()
+        raise
+    viewer = LiveViewer(url=vis.url(), visualizer=vis, scene=scene, server=proc)
+    try:
+        for command in commands:
+            vis.window.send(_Lowered(command))
+    except BaseException:
+        viewer.close()
+        raise
+    return viewer
 
 
 def serve(
@@ -280,24 +343,14 @@ def serve(
 ) -> LiveViewer:
     """Serve a replay of ``results`` in meshcat's live viewer and return the running viewer.
 
-    Starts a meshcat server on 127.0.0.1 (``meshcat.Visualizer()``; ports from 7000 for the page,
-    6000 for zmq) unless ``zmq_url`` names a running one, and sends it the scene of
+    Starts a meshcat server on 127.0.0.1 only (:func:`live_viewer`; ports from 7000 for the
+    page, 6000 for zmq) unless ``zmq_url`` names a running one, and sends it the scene of
     :func:`write_html` (it plays at once; a browser opened later receives the whole scene).
     ``viewer.url`` is the page to open. With ``block=True`` it prints the URL and waits for Ctrl-C,
     then stops the server. Bad input raises before the server starts.
     """
-    import meshcat
-
     scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
-    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; the caller decides
-        vis = meshcat.Visualizer(zmq_url=zmq_url)
-    viewer = LiveViewer(url=vis.url(), visualizer=vis, scene=scene)
-    try:
-        for command in scene.commands:
-            vis.window.send(_Lowered(command))
-    except BaseException:
-        viewer.close()
-        raise
+    viewer = live_viewer(scene.commands, zmq_url=zmq_url, scene=scene)
     _warn_notes(scene)
     if open_browser:
         webbrowser.open(viewer.url, new=2)

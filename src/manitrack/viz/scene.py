@@ -13,7 +13,9 @@ Layout (meshcat paths under ``/meshcat/manitrack``):
 * one animation on ``robots`` whose tracks move the instances (position + quaternion per frame;
   the meshes are never re-sent).
 
-Runs are placed side by side along the world y axis, ``spacing`` apart, centred on the origin.
+Runs stand side by side across the view, ``spacing`` apart. The camera frames whatever is shown:
+a 3/4 view (:func:`view_axes`) of everything moved so that its bounding box is centred where
+the camera looks, at the distance where it fills 95% of the view (:func:`camera_position`).
 
 Time. Animation frame k (of ``n_frames``, played at ``fps`` frames per second) shows the logged
 sample nearest to simulated time ``t0 + k * speed / fps``: at ``speed = 1`` the replay runs in
@@ -33,6 +35,7 @@ from meshcat.commands import SetObject, SetProperty, SetTransform
 from meshcat.geometry import (
     Line,
     LineBasicMaterial,
+    LineSegments,
     MeshBasicMaterial,
     MeshPhongMaterial,
     PointsGeometry,
@@ -41,15 +44,19 @@ from meshcat.geometry import (
 from meshcat.path import Path as MeshcatPath
 
 from manitrack.errors import ManitrackError
+from manitrack.viz import palette
 from manitrack.viz.results import ReplayRun
 from manitrack.viz.visual import RobotVisual, robot_visual, sphere_geometry
 
 ROOT = ("meshcat", "manitrack")
-#: robot colours, one per run (RGB hex): orange, blue, green, purple, red, teal
-PALETTE = (0xE67E22, 0x2E86C1, 0x27AE60, 0x8E44AD, 0xC0392B, 0x16A085)
-GHOST_COLOR = 0xBFC9CA  # light grey-green
-GHOST_OPACITY = 0.35  # translucent enough to see the actual robot through it
-REFERENCE_PATH_COLOR = 0x222222  # reference end-effector path: near black
+GHOST_COLOR = palette.GHOST  # near-white glass: no law is drawn in it
+GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
+REFERENCE_PATH_COLOR = palette.REFERENCE  # reference end-effector path: dark grey
+#: the replay camera: a 3/4 view from azimuth 35 deg (from +x towards +y), 20 deg above the
+#: horizon, looking at the centre of everything shown; meshcat's vertical field of view
+VIEW_AZIMUTH, VIEW_ELEVATION, VERTICAL_FOV = np.radians(35.0), np.radians(20.0), np.radians(75.0)
+DESIGN_ASPECT = 4.0 / 3.0  # width / height the framing is computed for (wider windows: more room)
+FILL = 0.95  # fraction of the view the content may fill
 EE_MARKER_RADIUS = 0.018  # [m]
 TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame (x red, y green, z blue)
 MAX_FPS = 120.0  # [frames/s] above this the file grows with no visible gain
@@ -68,7 +75,8 @@ class ReplayScene:
     n_frames: int
     t0: float  # [s] simulated time of frame 0
     sim_duration: float  # [s] simulated time covered
-    spacing: float  # [m] between neighbouring robots along y
+    spacing: float  # [m] between neighbouring robots, across the view
+    zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`zoom_limits`
 
     @property
     def duration(self) -> float:
@@ -201,6 +209,108 @@ def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
     return T
 
 
+def _three(p) -> list[float]:
+    """A point of meshcat's world (z up) in three.js axes (y up): (x, z, -y)."""
+    return [float(p[0]), float(p[2]), float(-p[1])]
+
+
+def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit vectors of the replay view (world, z up): towards the camera, right and up."""
+    az, el = VIEW_AZIMUTH, VIEW_ELEVATION
+    d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    right = np.cross(-d, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return d, right, np.cross(right, -d)
+
+
+def camera_position(points: np.ndarray, *, pad: float = 0.0, aspect: float = DESIGN_ASPECT,
+                    fill: float = FILL) -> np.ndarray:
+    r"""Camera position [m] (world, z up) that frames ``points`` (n, 3) about the origin.
+
+    The camera looks at the origin from the unit direction d (:func:`view_axes`). A point p is
+    at depth D - p.d from a camera at distance D, and at x = p.right, y = p.up across the
+    view; it is inside the fraction ``fill`` of the view when (|y| + pad) <= fill tan(fov/2)
+    (D - p.d), and likewise across with aspect tan(fov/2). The distance is the smallest D that
+    keeps every point inside.
+    """
+    d, right, up = view_axes()
+    tv = fill * np.tan(VERTICAL_FOV / 2)
+    th = fill * aspect * np.tan(VERTICAL_FOV / 2)
+    need = np.maximum((np.abs(points @ up) + pad) / tv, (np.abs(points @ right) + pad) / th)
+    distance = float(np.max(points @ d + pad + need))
+    return max(distance, 0.5) * d
+
+
+def floor_grid(lo: np.ndarray, hi: np.ndarray, *, step: float | None = None,
+               margin: float = 0.3) -> dict:
+    """A square grid on the floor z = 0 [m] covering [lo, hi] (x, y) and ``margin`` of the
+    extent beyond."""
+    extent = float(np.max(hi - lo))
+    step = step or (0.25 if extent < 4 else 0.5)  # [m]
+    a = np.floor((lo - margin * extent - step) / step) * step
+    b = np.ceil((hi + margin * extent + step) / step) * step
+    segments = []
+    for x in np.arange(a[0], b[0] + step / 2, step):
+        segments += [[x, a[1], 0.0], [x, b[1], 0.0]]
+    for y in np.arange(a[1], b[1] + step / 2, step):
+        segments += [[a[0], y, 0.0], [b[0], y, 0.0]]
+    lines = LineSegments(PointsGeometry(np.asarray(segments, np.float32).T),
+                         LineBasicMaterial(color=0x8C8C8C))
+    return SetObject(lines, path=_path("floor")).lower()
+
+
+def zoom_limits(points: np.ndarray, camera: np.ndarray, *, pad: float = 0.0,
+                fill: float = FILL) -> tuple[float, float]:
+    r"""(k_v, k_h): the camera zoom keeps ``points`` inside ``fill`` of a view of aspect A
+    (width / height) while zoom <= min(k_v, k_h A).
+
+    Zoom k narrows the field of view: a point at depth D_p = |camera| - p.d, at (x, y) across
+    the view, stays inside when k (|y| + pad) <= fill tan(fov/2) D_p and
+    k (|x| + pad) <= fill A tan(fov/2) D_p. The HTML page sets
+    ``camera.zoom = min(k_v, k_h A)`` for its window, so a wide window is filled as well as a
+    4:3 one.
+    """
+    d, right, up = view_axes()
+    depth = float(np.linalg.norm(camera)) - points @ d
+    t = fill * np.tan(VERTICAL_FOV / 2) * depth
+    return (float(np.min(t / (np.abs(points @ up) + pad))),
+            float(np.min(t / (np.abs(points @ right) + pad))))
+
+
+def _local_corners(geometry: dict) -> np.ndarray:
+    """The 8 corners (8, 3) [m] of a part's bounding box in its own frame."""
+    kind = geometry.get("type")
+    if kind == "BufferGeometry":
+        raw = geometry["data"]["attributes"]["position"]["array"]
+        v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+    elif kind == "SphereGeometry":
+        hi = np.full(3, geometry["radius"])
+        lo = -hi
+    elif kind == "CylinderGeometry":  # three.js: axis along y
+        r = max(geometry["radiusTop"], geometry["radiusBottom"])
+        hi = np.array([r, geometry["height"] / 2, r])
+        lo = -hi
+    elif kind == "BoxGeometry":
+        hi = 0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
+        lo = -hi
+    else:  # pragma: no cover - every part is one of the above
+        lo = hi = np.zeros(3)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                     for z in (lo[2], hi[2])], float)
+
+
+def _mesh_points(visual: RobotVisual, poses: np.ndarray, max_frames: int = 40) -> np.ndarray:
+    """World corners of every part's bounding box at up to ``max_frames`` of the poses."""
+    frames = poses[:: max(1, len(poses) // max_frames)]
+    out = []
+    for part in visual.parts:
+        c = np.c_[_local_corners(part.geometry), np.ones(8)]  # (8, 4)
+        world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
+        out.append(np.einsum("fij,kj->fki", world, c)[..., :3].reshape(-1, 3))
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
 def _robot_key(run: ReplayRun) -> tuple:
     robot = run.robot
     return (str(robot.urdf_path), tuple(sorted(robot.locked_joints.items())), robot.package_dirs)
@@ -237,19 +347,24 @@ def build_scene(
 
     # forward kinematics of every run at the frame times, for the actual and reference motion
     per_run = []
-    reach = 0.3  # [m] horizontal extent of the widest robot, at least
+    right = view_axes()[1]  # runs stand side by side across the view, all at one depth
+    lo_r, hi_r = [], []
     for run in runs:
         idx = sample_indices(run.t, times)
         poses_q = _joint_poses(run.robot.pin_model, run.q[idx])
         poses_r = _joint_poses(run.robot.pin_model, run.r[idx])
         ee, ee_ref = run.ee_paths()
-        pts = np.concatenate(
-            [poses_q[:, :, :3, 3].reshape(-1, 3), poses_r[:, :, :3, 3].reshape(-1, 3), ee, ee_ref]
-        )
-        reach = max(reach, float(np.max(np.linalg.norm(pts[:, :2], axis=1))))
-        per_run.append((idx, poses_q, poses_r, ee, ee_ref))
-    spacing = 2.0 * reach + 0.4  # [m] clearance between neighbouring robots
-    offsets = [np.array([0.0, (k - (len(runs) - 1) / 2) * spacing, 0.0]) for k in range(len(runs))]
+        pts = np.concatenate([_mesh_points(visuals[_robot_key(run)], poses_q),
+                              _mesh_points(visuals[_robot_key(run)], poses_r),
+                              poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
+        lo_r.append(float(np.min(pts @ right)))
+        hi_r.append(float(np.max(pts @ right)))
+        per_run.append((idx, poses_q, poses_r, ee, ee_ref, pts))
+    # [m] between neighbouring bases: the widest run's extent across the view (every mesh's
+    # bounding box at every shown pose), and 5 cm between neighbours
+    width = max(max(h - lo for lo, h in zip(lo_r, hi_r, strict=True)), 0.1)
+    spacing = width + 0.05
+    offsets = [(k - (len(runs) - 1) / 2) * spacing * right for k in range(len(runs))]
 
     geometries: dict[str, dict] = {}
     materials: list[dict] = []
@@ -258,14 +373,17 @@ def build_scene(
     marker = sphere_geometry(EE_MARKER_RADIUS)
     geometries[marker["uuid"]] = marker
     colors = []
+    label_top = 0.0  # [m] height of the highest label
     commands: list[dict] = []
+    run_colors = palette.colors_for([run.label for run in runs])
     for k, run in enumerate(runs):
-        color = PALETTE[k % len(PALETTE)]
+        color = run_colors[k]
         colors.append(color)
         vis = visuals[_robot_key(run)]
-        _, poses_q, poses_r, ee, ee_ref = per_run[k]
+        _, poses_q, poses_r, ee, ee_ref, _ = per_run[k]
         mat_robot = MeshPhongMaterial(color=color, shininess=40)
-        mat_ghost = MeshPhongMaterial(color=GHOST_COLOR, opacity=GHOST_OPACITY, depthWrite=False)
+        mat_ghost = MeshPhongMaterial(color=GHOST_COLOR, opacity=GHOST_OPACITY, depthWrite=False,
+                                      emissive=0x666666)
         mat_ee = MeshBasicMaterial(color=color)
         mat_ee_ref = MeshBasicMaterial(color=REFERENCE_PATH_COLOR)
         for m in (mat_robot, mat_ghost, mat_ee, mat_ee_ref):
@@ -338,11 +456,12 @@ def build_scene(
             commands.append(SetObject(line, path=_path("paths", f"run{k}", name)).lower())
         commands.append(SetTransform(group, _path("paths", f"run{k}")).lower())
         top = float(np.max(np.concatenate([poses_q[:, :, 2, 3].ravel(), ee[:, 2]])))
+        label_top = max(label_top, top + 0.12)
         label = {
             "type": "set_object",
             "path": path_string("labels", f"run{k}"),
             "object": _label_object(
-                run.label, offsets[k] + [0.0, 0.0, top + 0.25], min(0.9, 0.6 * spacing)
+                run.label, offsets[k] + [0.0, 0.0, top + 0.12], min(0.6, 0.45 * spacing)
             ),
         }
         commands.append(label)
@@ -365,15 +484,28 @@ def build_scene(
     }
     commands.insert(0, robots)
 
-    # camera: from +x and above, looking at the origin, far enough to frame every robot (the
-    # camera node's coordinates are three.js', y up). meshcat's vertical field of view is 75 deg.
-    width = len(runs) * spacing  # [m]
-    distance = max(1.6, 0.5 * width + 0.6)  # [m]
+    # framing: everything shown (every robot and ghost at every frame, the paths, the labels)
+    # is moved so that its bounding box is centred on the origin, where meshcat's camera looks,
+    # the floor grid and axes with it (so the robots still stand on the floor); the camera then
+    # backs off just enough for the box to fill FILL of the view.
+    pts = np.concatenate([run_pts + offsets[k] for k, (*_, run_pts) in enumerate(per_run)])
+    pts = np.vstack([pts, [[0.0, 0.0, label_top]]])  # + the labels
+    view = np.stack(view_axes())  # rows: towards the camera, right, up
+    proj = pts @ view.T
+    centre = 0.5 * (proj.min(axis=0) + proj.max(axis=0)) @ view  # centred in the view
+    size = float(np.max(proj.max(axis=0) - proj.min(axis=0)))
+    shift = np.eye(4)
+    shift[:3, 3] = -centre
+    commands.append(SetTransform(shift, MeshcatPath(ROOT)).lower())
+    for node in ("Grid", "Axes"):  # meshcat's own floor is replaced by one that moves along
+        commands.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
+    commands.append(floor_grid(pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)))
+    # the points are the meshes' bounding-box corners: a 1% pad is for rounding only
+    camera = camera_position(pts - centre, pad=0.01 * size)
+    zoom = zoom_limits(pts - centre, camera, pad=0.01 * size)
     commands.append(
         SetProperty(
-            "position",
-            [distance, 0.35 * distance, 0.0],
-            MeshcatPath(("Cameras", "default", "rotated", "<object>")),
+            "position", _three(camera), MeshcatPath(("Cameras", "default", "rotated", "<object>"))
         ).lower()
     )
     options = {"play": bool(play), "repetitions": 1_000_000 if loop else 1}
@@ -403,4 +535,5 @@ def build_scene(
         t0=t0,
         sim_duration=t_end - t0,
         spacing=spacing,
+        zoom=zoom,
     )

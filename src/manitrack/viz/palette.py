@@ -1,0 +1,56 @@
+"""One colour per control law, everywhere: plots (report.py) and replays (viz/scene.py).
+
+A law keeps its colour whatever else is shown beside it, so "augmented PD is blue" holds in
+``joint_error.png``, in the torque plot and in ``replay.html``. The colours are matplotlib's
+tab10 (colour-blind friendly, and what the plots used before), in the order the laws were added;
+a label that is not a law (a user's own run) takes the next unused colour of :data:`EXTRA`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+__all__ = ["EXTRA", "GHOST", "LAW_COLORS", "REFERENCE", "colors_for", "hex_color"]
+
+#: RGB per law name (the names of ``--controllers``)
+LAW_COLORS: dict[str, int] = {
+    "augmented-pd": 0x1F77B4,  # blue
+    "computed-torque": 0xFF7F0E,  # orange
+    "pd-gravity": 0x2CA02C,  # green
+    "adaptive-pd": 0xD62728,  # red
+    "augmented-pid": 0x9467BD,  # purple
+    "task-space-pd": 0x8C564B,  # brown
+}
+#: colours for runs that are not named after a law, in order
+EXTRA: tuple[int, ...] = (0xE377C2, 0x17BECF, 0xBCBD22, 0x7F7F7F)
+#: the reference (ghost robot, reference paths and triads): dark grey, never a law's colour
+REFERENCE = 0x333333
+GHOST = 0xF5F5F5  # the reference ghost: near-white glass, unlike any law's solid colour
+
+
+def _law_of(label: str) -> str | None:
+    """The law a run label names: ``"computed-torque"`` or ``"computed-torque (payload 1 kg)"``."""
+    for name in sorted(LAW_COLORS, key=len, reverse=True):
+        if label == name or label.startswith(name + " ") or label.startswith(name + ":"):
+            return name
+    return None
+
+
+def colors_for(labels: Sequence[str]) -> list[int]:
+    """RGB colour of each run label: its law's colour, else the next unused extra colour."""
+    used = {LAW_COLORS[law] for law in map(_law_of, labels) if law is not None}
+    extra = [c for c in EXTRA if c not in used] or list(EXTRA)
+    out, k = [], 0
+    for label in labels:
+        law = _law_of(label)
+        if law is not None:
+            out.append(LAW_COLORS[law])
+        else:
+            out.append(extra[k % len(extra)])
+            k += 1
+    return out
+
+
+def hex_color(rgb: int) -> str:
+    """``0x1F77B4`` -> ``"#1f77b4"`` (matplotlib, HTML)."""
+    return f"#{rgb:06x}"

@@ -1,0 +1,82 @@
+"""A meshcat server that listens on 127.0.0.1 only and dies with the process that started it.
+
+meshcat's own ``meshcat-server`` binds its ZeroMQ socket to 127.0.0.1 but its web server (tornado's
+``Application.listen(port)``) to every interface, while printing a loopback URL; and it is
+started in a new session, so a SIGTERM to the command that started it leaves it running. This
+module runs meshcat's :class:`~meshcat.servers.zmqserver.ZMQWebSocketBridge` with both sockets on
+127.0.0.1, and the server exits by itself as soon as its parent process is gone (it checks the
+parent's pid twice a second), whatever ended the parent (return, SIGTERM, SIGKILL).
+
+:func:`start` launches it (``python -m manitrack.viz.server --parent PID``) and returns the
+process with its ZeroMQ and web URLs; :class:`manitrack.viz.replay.LiveViewer` stops it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+
+HOST = "127.0.0.1"
+
+__all__ = ["HOST", "start"]
+
+
+def start(timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
+    """Start a loopback meshcat server for this process; return (process, zmq_url, web_url)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-u", "-m", "manitrack.viz.server", "--parent", str(os.getpid())],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    urls = {}
+    try:
+        while len(urls) < 2:
+            line = proc.stdout.readline().decode("utf-8", "replace").strip()
+            if not line:
+                if proc.poll() is not None:
+                    err = proc.stderr.read().decode("utf-8", "replace")
+                    raise RuntimeError(f"the meshcat server exited at start: {err[-1000:]}")
+                continue
+            key, _, value = line.partition("=")
+            if key in ("zmq_url", "web_url"):
+                urls[key] = value
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc, urls["zmq_url"], urls["web_url"]
+
+
+def _main(argv=None) -> None:
+    import tornado.ioloop
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--parent", type=int, required=True, help="exit when this pid is gone")
+    args = parser.parse_args(argv)
+
+    class LoopbackBridge(ZMQWebSocketBridge):
+        def make_app(self):
+            app = super().make_app()
+            listen = app.listen
+            app.listen = lambda port, **kw: listen(port, address=HOST, **kw)
+            return app
+
+    bridge = LoopbackBridge(host=HOST)
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+
+    def parent_gone() -> None:
+        if os.getppid() != args.parent:  # re-parented: the command that started us ended
+            tornado.ioloop.IOLoop.current().stop()
+
+    tornado.ioloop.PeriodicCallback(parent_gone, 500).start()
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+
+
+if __name__ == "__main__":
+    _main()

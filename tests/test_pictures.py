@@ -1,0 +1,144 @@
+"""Pictures: one colour per law in plots and replays, the plots' content, the reference ghost and
+the attitude replay's floor, legend and clock. (The framing is checked in a browser:
+test_browser.py.)"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_viz import CONTROLLERS, page_commands, synthetic_rollout
+
+from manitrack.geometry.so3 import exp as exp_so3
+from manitrack.rollout import Rollout
+from manitrack.viz import palette
+from manitrack.viz.replay import build_replay
+
+
+@pytest.fixture(scope="module")
+def panda_runs(panda):
+    runs = {}
+    for k, c in enumerate(CONTROLLERS):
+        ro = synthetic_rollout(panda, c, spec="panda", lag=0.05 * (k + 1), amp=0.3)
+        arrays = dict(ro.arrays)
+        n = len(arrays["t"])
+        # torques [N m] up to 80 on joints 1-4 (limit 87) and 11 on 5-7 (limit 12)
+        arrays["torque"] = (np.sin(0.05 * np.arange(n)[:, None] + np.arange(7))
+                            * np.array([80, 80, 80, 80, 11, 11, 11.0]))
+        arrays["phi"] = np.exp(-0.05 * np.arange(n))
+        meta = dict(ro.meta)
+        meta["robot"] = dict(meta["robot"], effort_limit=list(map(float, panda.effort_limit)))
+        runs[c] = Rollout(arrays, meta)
+    return runs
+
+
+@pytest.fixture(scope="module")
+def figs(panda_runs):
+    import matplotlib.pyplot as plt
+
+    from manitrack.report import figures
+
+    out = figures(panda_runs)
+    for fig in out.values():
+        fig.canvas.draw()
+    yield out
+    for fig in out.values():
+        plt.close(fig)
+
+
+def test_each_law_has_one_colour_in_plots_and_replay(figs, panda_runs):
+    from matplotlib.colors import to_hex
+
+    want = {c: palette.hex_color(palette.LAW_COLORS[c]) for c in CONTROLLERS}
+    for name in ("joint_error.png", "phi.png", "ee_error.png"):
+        ax = figs[name].axes[0]
+        got = {line.get_label(): to_hex(line.get_color()) for line in ax.get_lines()}
+        assert got == want, name
+    scene = build_replay(list(panda_runs.values()))
+    assert list(scene.colors) == [palette.LAW_COLORS[c] for c in CONTROLLERS]
+    assert palette.LAW_COLORS["augmented-pd"] == 0x1F77B4  # blue, in the plots and the replay
+
+
+def test_labels_that_are_not_laws_get_distinct_colours():
+    colors = palette.colors_for(["computed-torque", "my run", "another run"])
+    assert colors[0] == palette.LAW_COLORS["computed-torque"]
+    assert len(set(colors)) == 3 and not set(colors[1:]) & set(palette.LAW_COLORS.values())
+
+
+def test_legends_cover_no_curve(figs):
+    for name, fig in figs.items():
+        renderer = fig.canvas.get_renderer()
+        legends = [a.get_legend() for a in fig.axes if a.get_legend()] + fig.legends
+        assert legends, name
+        for leg in legends:
+            box = leg.get_window_extent(renderer)
+            for ax in fig.axes:
+                if ax.axison:
+                    assert not box.overlaps(ax.get_window_extent(renderer)), name
+
+
+def test_axis_labels_are_words(figs):
+    assert figs["joint_error.png"].axes[0].get_ylabel() == "joint error |q - r| [rad]"
+    for fig in figs.values():
+        for ax in fig.axes:
+            for label in (ax.get_xlabel(), ax.get_ylabel()):
+                assert "(-)" not in label
+            if ax.get_xlabel():
+                assert ax.get_xlabel() == "time t [s]"
+
+
+def test_per_joint_error_plot_has_every_joint(figs, panda):
+    axes = [a for a in figs["joint_error_per_joint.png"].axes if a.axison]
+    assert [a.get_title() for a in axes] == list(panda.joint_names)
+    for ax in axes:
+        assert len(ax.get_lines()) == len(CONTROLLERS)
+        assert ax.get_yscale() == "log"
+
+
+def test_torque_plot_draws_the_effort_limits(figs, panda):
+    for ax in figs["torque.png"].axes:
+        flat = {round(float(line.get_ydata()[0]), 6) for line in ax.get_lines()
+                if line.get_linestyle() == "--"}
+        for lim in panda.effort_limit:  # 87 and 12 N m: inside 3x the plotted peak
+            assert round(lim, 6) in flat and round(-lim, 6) in flat
+
+
+def test_reference_ghost_is_glass_not_a_law_colour(panda_runs):
+    commands = build_replay(list(panda_runs.values())).commands
+    robots = next(c for c in commands if c["type"] == "set_object"
+                  and c["path"].endswith("/robots"))["object"]
+    materials = {m["uuid"]: m for m in robots["materials"]}
+    ghosts = [materials[m["material"]] for g in robots["object"]["children"]
+              for m in g["children"] if "_ghost_" in m["name"]]
+    solids = [materials[m["material"]] for g in robots["object"]["children"]
+              for m in g["children"] if "_robot_" in m["name"]]
+    assert ghosts and solids
+    for g in ghosts:
+        assert g["color"] == palette.GHOST and g["transparent"] and g["opacity"] <= 0.35
+    for s in solids:
+        assert s["color"] in palette.LAW_COLORS.values() and not s.get("transparent", False)
+        # far from the ghost's near-white in RGB
+        dist = np.linalg.norm(np.array([s["color"] >> 16, (s["color"] >> 8) & 255,
+                                        s["color"] & 255]) - [0xF5, 0xF5, 0xF5])
+        assert dist > 150
+
+
+def test_attitude_replay_stands_above_a_floor_with_legend_and_clock():
+    from manitrack.viz.attitude import rollout_html
+
+    t = np.linspace(0.0, 1.0, 101)
+    R = np.array([exp_so3(np.array([0.4, 0.2, 0.1]) * s) for s in t])
+    z3 = np.zeros((len(t), 3))
+    ro = Rollout(dict(t=t, q=R, v=z3, r=R, r_dot=z3, r_ddot=z3, torque=z3, e=z3, edot=z3,
+                      phi=np.zeros(len(t)), W_total=np.zeros(len(t))),
+                 {"kind": "attitude", "label": "augmented-pd"})
+    page = rollout_html(ro)
+    assert 'id="manitrack-legend"' in page and "manitrack-time" in page  # legend, clock
+    assert f"#{palette.LAW_COLORS['augmented-pd']:06x}" in page  # the law's colour
+    commands = page_commands(page)
+    floor = next(c for c in commands if c["type"] == "set_transform"
+                 and c["path"].endswith("/floor"))
+    z_floor = np.array(floor["matrix"]).reshape(4, 4).T[2, 3]
+    assert z_floor < -1.3  # [m] below the longest triad (1.3 m) turning about the origin
+    hidden = {c["path"] for c in commands if c["type"] == "set_property"
+              and c["property"] == "visible" and c["value"] is False}
+    assert {"/Grid", "/Axes"} <= hidden  # meshcat's floor through the body is gone
