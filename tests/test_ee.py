@@ -409,3 +409,10 @@ def test_text_parameters_pass_the_cli(tmp_path, capsys):
                  "--out", str(tmp_path / "b"), "--no-progress"])
     assert code == 2
     assert "radius must be a number" in capsys.readouterr().err
+
+
+def test_too_fast_path_is_refused_by_the_limit_check(ur5):
+    """A path the arm could follow only beyond its joint velocity limits: joint, time, fix."""
+    traj = make_reference("ee-circle", ur5, duration=0.5, period=0.3, ramp_time=0.1)
+    with pytest.raises(TrajectoryError, match=r"joint '\w+' velocity .* t = .*longer period"):
+        check_limits(ur5, traj.sample(np.arange(0.0, 0.5, 1e-3)))

@@ -642,8 +642,10 @@ def check_limits(robot: RobotModel, reference: JointReference, *, effort: bool =
         if kinds & {"velocity", "effort"}:
             fixes.append("make it slower (a lower frequency_hz / base_frequency_hz for a sine or "
                          "Fourier reference; a longer move_time or later waypoint times for a "
-                         "quintic or spline)")
-        fixes.append("make it smaller (smaller amplitude or offset, waypoints closer together)")
+                         "quintic or spline; a longer period / ramp_time, move_time or later "
+                         "times for an end-effector path)")
+        fixes.append("make it smaller (smaller amplitude or offset, waypoints closer together; "
+                     "a smaller radius or length for an end-effector path)")
         if "position" in kinds:
             fixes.append("move the centre / waypoints away from the joint limits")
         details = "; ".join(e.describe() for e in bad)
