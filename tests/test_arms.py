@@ -169,3 +169,11 @@ def test_limit_message_percentages_read_as_measured():
     value, mid = pos.value, pos.mid
     assert float(text.split(" is ")[1].split("%")[0]) == pytest.approx(
         100 * abs(value - mid) / abs(pos.limit - mid), rel=2e-3)
+
+
+def test_model_command_takes_fixed_base(capsys):
+    assert cli.main(["model", "solo12"]) == 2
+    assert "--fixed-base" in capsys.readouterr().err
+    assert cli.main(["model", "solo12", "--fixed-base"]) == 0
+    out = capsys.readouterr().out
+    assert "HR_KFE" in out and "welded" in out

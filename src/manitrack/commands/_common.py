@@ -101,6 +101,9 @@ def add_robot_args(p, *, positional: bool = False, default: str | None = None) -
     p.add_argument("--urdf", help="a URDF file path instead of --robot")
     p.add_argument("--package-dir", dest="package_dirs", action="append", metavar="DIR",
                    help="folder that holds the URDF's package:// meshes (repeatable)")
+    p.add_argument("--fixed-base", action="store_const", const=True,
+                   help="weld a floating-base robot (solo12, anymal, talos...) to the world; "
+                   "refused without it")
 
 
 def add_seed(p, *, help: str = "seed of every random draw", default: int | None = 0) -> None:

@@ -57,9 +57,6 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
     g.add_argument("--config", help="TOML experiment file; its keys are these flags' names "
                    "(payload, plant_damping, ...), flags win")
     add_robot_args(g, default=d.robot)
-    g.add_argument("--fixed-base", action="store_const", const=True,
-                   help="weld a floating-base robot (solo12, anymal, talos...) to the world; "
-                   "refused without it")
     g.add_argument("--plant", choices=["mujoco", "pinocchio"], help=f"(default {d.plant})")
     g.add_argument("--integrator", help="plant integrator (mujoco: euler, implicitfast, rk4; "
                    "pinocchio: semi-implicit-euler, rk4; default euler / semi-implicit-euler)")

@@ -133,7 +133,8 @@ def run(args) -> int:
                              "given as --robot ROBOT), not both")
     # --urdf is always a file path (absolute, so it is never mistaken for a robot name)
     spec = str(Path(args.urdf).expanduser().absolute()) if args.urdf is not None else name
-    robot = load_robot(spec, package_dirs=args.package_dirs or ())
+    robot = load_robot(spec, package_dirs=args.package_dirs or (),
+                       fixed_base=bool(args.fixed_base))
     report = build_report(robot, args.samples, args.seed)
     if args.json:
         print(to_json(portable(report)))  # no machine paths in a kept report

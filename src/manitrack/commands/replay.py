@@ -93,7 +93,8 @@ def _robot(args, files: list[Path]):
     from manitrack.rollout import Rollout
 
     if args.robot or args.urdf:
-        return load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or ())
+        return load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
+                          fixed_base=bool(args.fixed_base))
     info = Rollout.load(files[0]).meta.get("robot")
     if isinstance(info, dict) and info.get("paths_relative_to") == "results folder":
         info = resolve_robot_meta(info, files[0].parent)
