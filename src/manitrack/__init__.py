@@ -8,6 +8,7 @@ pose of a free rigid body (SE(3); its error functions and transports in manitrac
 The public surface is the names below; everything else is reachable through its module.
 """
 
+from manitrack import _omp  # noqa: F401 - first: OpenMP's wait policy, before pinocchio loads
 from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID
 from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import Gains, check_discrete_stability, natural_frequency_gains

@@ -32,6 +32,7 @@ COMMAND_MODULES = (
     "manitrack.commands.attitude",
     "manitrack.commands.pointing",
     "manitrack.commands.pose",
+    "manitrack.commands.sweep",
 )
 
 

@@ -1,0 +1,60 @@
+"""``manitrack sweep SWEEP.toml``: many runs over axes of an experiment, in lockstep or on Ray."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run a sweep: a base experiment and axes over its keys (grids, random draws)",
+        description="Run every point of a sweep file (a base experiment plus grid and random "
+        "axes over its keys; see examples/robustness_sweep.toml) and write one table (Parquet "
+        "and CSV, a row per run with every input and metric), plots and report.md. Runs of one "
+        "robot, law and plant are stepped in lockstep (mujoco.batch + pinocchio.rneaInParallel); "
+        "--engine ray spreads the chunks over a Ray cluster.",
+    )
+    p.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: this machine, no server (default); ray: a Ray cluster")
+    p.add_argument("--address", help="Ray cluster address (default: start a local instance)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="threads (local) or CPUs of the local Ray instance (default: cores)")
+    p.add_argument("--out", help="output folder (default results/sweep-<name>)")
+    p.add_argument("--resume", action="store_true",
+                   help="finish a killed sweep in --out: run only the missing chunks")
+    p.add_argument("--keep-logs", action="store_true",
+                   help="also save every run's full log (logs/run-NNNNNN.npz)")
+    p.add_argument("--json", action="store_true", help="print the sweep's summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from manitrack.sweep.run import run_sweep
+    from manitrack.sweep.spec import load_sweep
+
+    spec = load_sweep(args.sweep)
+    out = Path(args.out or f"results/sweep-{spec.name}")
+    if args.address and args.engine != "ray":
+        from manitrack.errors import ConfigurationError
+
+        raise ConfigurationError("--address is for --engine ray")
+    if not args.json:
+        print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "
+              f"engine {args.engine}, into {out}/", file=sys.stderr)
+    summary = run_sweep(spec, out, engine=args.engine, workers=args.workers,
+                        address=args.address, resume=args.resume, keep_logs=args.keep_logs,
+                        progress=not args.no_progress)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        print()
+    else:
+        print(f"{summary['runs']} runs: {summary['ok']} ok, {summary['diverged']} diverged, "
+              f"{summary['failed']} failed; {summary['ran_now']} run now in "
+              f"{summary['wall_time_s']:.1f} s ({summary['runs_per_s']:.2f} runs/s)")
+        print(f"results: {out}/ (table.parquet, table.csv, report.md, plots/)")
+    return 0

@@ -1,0 +1,211 @@
+"""Running the runs of a sweep: chunks, the lockstep engine with its serial fallback, rows.
+
+A sweep is cut into *chunks*: the runs of one lockstep group (see
+:func:`manitrack.sweep.lockstep.group_key`) in table order, at most ``chunk_size`` at a time.
+The cut depends only on the sweep file, so a resumed sweep and a Ray sweep run the very same
+chunks. :func:`run_chunk` runs one chunk (on this machine, or on a Ray worker) and returns one
+row per run: every input (the experiment's keys and the swept values) and every metric of
+:func:`manitrack.metrics.compute_metrics`, or the error of a run that failed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manitrack.errors import DivergenceError, ManitrackError
+from manitrack.experiment import Setup, prepare, run_experiment
+from manitrack.metrics import compute_metrics
+from manitrack.rollout import Rollout
+from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
+from manitrack.sweep.spec import Run, SweepSpec
+
+ENGINE_LOCKSTEP = "lockstep"
+ENGINE_SERIAL = "serial"
+
+
+def chunks(spec: SweepSpec) -> list[list[int]]:
+    """Run indices of each chunk, in a fixed order that depends only on the sweep file."""
+    groups: dict[tuple, list[int]] = {}
+    for run in spec.runs():
+        groups.setdefault(group_key(run.experiment), []).append(run.index)
+    size = spec.chunk_size
+    return [idx[k:k + size] for idx in groups.values() for k in range(0, len(idx), size)]
+
+
+def _cell(v: Any) -> Any:
+    """A table cell: scalars as they are, anything else as JSON text."""
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, np.generic):
+        return v.item()
+    return json.dumps(v, default=float)
+
+
+def input_columns(run: Run) -> dict[str, Any]:
+    """The inputs of a run: index, law, the swept values, every experiment key."""
+    row: dict[str, Any] = {"run": run.index, "law": run.law}
+    exp = run.experiment.as_dict()
+    exp.pop("controllers", None)
+    for key, value in exp.items():
+        row[key] = _cell(value)
+    for key, value in run.point.items():
+        row[key] = _cell(value)
+    return row
+
+
+def _metric_columns(metrics: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in metrics.items():
+        if key in ("controller", "label"):
+            continue
+        out[key] = _cell(value)
+    return out
+
+
+def _robot_meta(robot) -> dict:
+    from manitrack.simulate import robot_meta
+
+    return robot_meta(robot)
+
+
+def _lockstep_rollout(run: Run, setup: Setup, log, ee_ref: np.ndarray) -> Rollout:
+    """The arrays compute_metrics reads, from a lockstep log."""
+    law = run.law
+    kp = setup.gains[law].kp
+    e = log.q - log.r
+    phi = 0.5 * np.einsum("ni,ij,nj->n", e, kp, e)  # phi = 1/2 e^T Kp e (JointSpaceError)
+    return Rollout(
+        arrays={"t": log.t, "e": e, "phi": phi, "torque": log.torque, "ee_pos": log.ee_pos,
+                "ee_pos_ref": ee_ref[:len(log.t)]},
+        meta={"kind": "joint", "controller": law, "label": law, "robot": _robot_meta(setup.robot),
+              "diverged": log.reason is not None, "reason": log.reason},
+    )
+
+
+def _full_rollout(run: Run, setup: Setup, log) -> Rollout:
+    """The runner's whole log (finish_rollout) for --keep-logs."""
+    from manitrack.controllers.joint import make_controller
+    from manitrack.simulate import finish_rollout
+
+    exp = run.experiment
+    controller = make_controller(run.law, setup.controller_robot, setup.gains[run.law],
+                                 compensate_damping=exp.compensate_damping)
+    ro = finish_rollout(
+        controller, log.t, log.q, log.v, log.r, log.r_dot, log.r_ddot, log.torque,
+        meta={"experiment": exp.as_dict(), "plant": exp.plant, "controller": run.law,
+              "label": run.law, "diverged": log.reason is not None, "reason": log.reason,
+              "engine": ENGINE_LOCKSTEP, "dt_control": exp.dt_control,
+              "realism": exp.realism().describe()},
+    )
+    meta = dict(ro.meta)
+    meta["robot"] = _robot_meta(setup.robot)
+    return Rollout(arrays=ro.arrays, meta=meta)
+
+
+def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
+         error: str | None) -> dict[str, Any]:
+    row = input_columns(run)
+    row["engine"] = engine
+    row["engine_note"] = note
+    if metrics is None:
+        row["status"] = "failed"
+        row["error"] = error
+        return row
+    row["status"] = "diverged" if metrics.get("diverged") else "ok"
+    row["error"] = None
+    row.update(_metric_columns(metrics))
+    return row
+
+
+def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
+              logs_dir: str | None = None, setups: dict[int, Setup] | None = None,
+              omp_threads: int | None = None) -> list[dict[str, Any]]:
+    """Run the runs ``indices`` of ``spec`` (one chunk) and return their rows, in that order.
+
+    Runs the lockstep engine can express are stepped together on ``threads`` threads; the
+    others run one at a time on :func:`manitrack.experiment.run_experiment`, and their rows say
+    why (``engine_note``). A run that fails records its error in its row.
+    """
+    all_runs = spec.runs()
+    runs = [all_runs[i] for i in indices]
+    rows: dict[int, dict] = {}
+    lock: list[tuple[Run, Setup]] = []
+    serial: list[tuple[Run, Setup | None, str | None]] = []
+    for run in runs:
+        try:
+            setup = (setups or {}).get(run.index) or prepare(run.experiment)
+        except (ManitrackError, ValueError) as exc:
+            rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
+            continue
+        why = lockstep_reason(run.experiment, setup)
+        if why is None:
+            lock.append((run, setup))
+        else:
+            serial.append((run, setup, why))
+    if lock:
+        try:
+            logs = run_group([r.experiment for r, _ in lock], [s for _, s in lock],
+                             threads=threads, omp_threads=omp_threads)
+        except (ManitrackError, ValueError) as exc:  # the whole group falls back
+            serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
+            lock, logs = [], []
+        ee_ref: dict[int, np.ndarray] = {}
+        for (run, setup), log in zip(lock, logs, strict=True):
+            key = id(setup.reference)
+            if key not in ee_ref:
+                ee_ref[key] = setup.robot.ee_positions(setup.reference.sample(_grid(run)).r)
+            try:
+                metrics = compute_metrics(_lockstep_rollout(run, setup, log, ee_ref[key]))
+                if logs_dir is not None:
+                    _full_rollout(run, setup, log).save(Path(logs_dir) / log_name(run.index))
+                rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, metrics, None)
+            except ManitrackError as exc:
+                rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")
+    for run, setup, why in serial:
+        try:
+            ro = run_experiment(run.experiment, setup=setup)[run.law]
+            if logs_dir is not None:
+                ro.save(Path(logs_dir) / log_name(run.index))
+            rows[run.index] = _row(run, ENGINE_SERIAL, why, compute_metrics(ro), None)
+        except DivergenceError as exc:
+            rows[run.index] = _row(run, ENGINE_SERIAL, why, None, f"diverged: {exc}")
+        except (ManitrackError, ValueError, FloatingPointError) as exc:
+            rows[run.index] = _row(run, ENGINE_SERIAL, why, None, f"{exc}")
+    return [rows[i] for i in indices]
+
+
+def _n(run: Run) -> int:
+    return int(round(run.experiment.duration / run.experiment.dt_control)) + 1
+
+
+def _grid(run: Run) -> np.ndarray:
+    return np.arange(_n(run)) * run.experiment.dt_control
+
+
+def log_name(index: int) -> str:
+    return f"run-{index:06d}.npz"
+
+
+def prepare_all(spec: SweepSpec) -> dict[int, Setup]:
+    """prepare() every run (limits, gains, stability) before anything runs; name the bad one."""
+    from manitrack.errors import ConfigurationError
+    from manitrack.sweep.spec import describe_point
+
+    setups = {}
+    for run in spec.runs():
+        try:
+            setup = prepare(run.experiment)
+            setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "
+                                            "initial_error)")
+            setups[run.index] = setup
+        except ManitrackError as exc:
+            raise ConfigurationError(
+                f"{spec.name}: run {run.index} ({describe_point(run.point)}, {run.law}) would "
+                f"fail before simulating: {exc}"
+            ) from exc
+    return setups
+

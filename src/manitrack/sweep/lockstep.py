@@ -1,0 +1,291 @@
+r"""The lockstep engine: many runs of one robot, law and plant kind stepped together.
+
+A *group* is a set of runs that share the robot, the law, the plant (MuJoCo, its integrator, step
+and URDF dynamics), the timing and the damping compensation; anything else may differ per run:
+reference, initial state, gains, controller inertia scale, payload, noise, delay, saturation.
+One control step of the whole group is
+
+1. log the state of every simulation (``mujoco.batch.Batch`` rows: qpos, qvel);
+2. add each run's measurement noise (drawn as :func:`manitrack.simulate.simulate` draws it);
+3. evaluate the law for every run at once with ``pinocchio.rneaInParallel`` on a
+   ``pinocchio.ModelPool`` of the *nominal* model. RNEA is linear in the inertial parameters, so
+   a controller model whose link masses and inertias are all scaled by s (``inertia_scale``)
+   gives s times the nominal inverse dynamics:
+
+       computed torque (Remark 11):  f = s RNEA(q, v, r_ddot - Kp e - Kd edot) [+ D v]
+       augmented PD (eq. 5.1):       f = s [RNEA_q(q, v + r_dot, 4 r_ddot)
+                                              - RNEA_q0(q, v - r_dot, 0)] - Kp e - Kd edot [+ D v]
+       PD + gravity:                 f = s RNEA(q, 0, 0) - Kp e - Kd edot [+ D v]
+
+   (RNEA_q: the model with inertias / 4 and gravity x 4, RNEA_q0 the same without gravity: the
+   polarisation identity of :mod:`manitrack.controllers.joint`);
+4. delay and saturation as numpy masks;
+5. write the torques into ``qfrc_applied`` and step every simulation with ``Batch.step``
+   (per-simulation model fields carry each run's payload).
+
+Divergence is detected as the serial runner does (a non-finite torque, or a joint error beyond
+pi rad checked every 10 steps): the simulation stops stepping and keeps its log up to that row.
+Only the metrics of each run are kept (its full log with ``keep_logs``), so memory is bounded by
+the group's size, not by the sweep's.
+
+:func:`lockstep_reason` says why a group cannot run here (pinocchio plant, a law without a
+lockstep kernel, continuous joints, non-diagonal gains...); such runs go to the serial runner.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+from mujoco import batch as mj_batch
+
+from manitrack.experiment import FIELDS, Experiment, Setup, make_plant
+
+LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
+CHECK_EVERY = 10  # control steps between error-bound checks, as in manitrack.simulate
+DIVERGENCE_BOUND = np.pi  # [rad] as manitrack.simulate's default
+PAYLOAD_KEY = "payload" if "payload" in FIELDS else "payload_kg"  # the experiment key's name
+
+
+def omp_passive() -> bool:
+    """Whether OpenMP's wait policy is passive here (see :mod:`manitrack._omp`)."""
+    from manitrack import _omp
+
+    return _omp.PASSIVE
+
+
+def group_key(exp: Experiment) -> tuple:
+    """Runs with equal keys can share one batch (see the module docstring)."""
+    return (exp.urdf or exp.robot, exp.package_dirs, exp.plant, exp.integrator,
+            exp.dt_plant or exp.dt_control, exp.dt_control, exp.duration, exp.controllers,
+            exp.realism().plant_urdf_dynamics, exp.compensate_damping)
+
+
+def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
+    """None if the run can be stepped in lockstep, else why it goes to the serial runner."""
+    law = exp.controllers[0]
+    if exp.plant != "mujoco":
+        return f"the {exp.plant} plant has no batch stepper"
+    if law not in LOCKSTEP_LAWS:
+        return f"{law} has no lockstep kernel"
+    if setup.robot.nq != setup.robot.nv:
+        return "continuous joints (nq != nv)"
+    if not setup.gains[law].diagonal:
+        return "non-diagonal gains"
+    if np.any(np.asarray(setup.controller_robot.pin_model.armature) != 0):
+        return "rotor armature in the model (inverse dynamics not proportional to the inertias)"
+    return None
+
+
+@dataclass
+class RunLog:
+    """What one run of a group produced: arrays on the control grid up to ``last`` rows."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    torque: np.ndarray
+    r: np.ndarray
+    r_dot: np.ndarray
+    r_ddot: np.ndarray
+    ee_pos: np.ndarray
+    reason: str | None
+    wall_time_s: float
+
+
+def _quarter(model: pin.Model, gravity: bool) -> pin.Model:
+    """The model with inertias / 4 and gravity x 4 (or none): see the module docstring."""
+    mq = model.copy()
+    for j in range(1, mq.njoints):
+        inertia = mq.inertias[j]
+        mq.inertias[j] = pin.Inertia(0.25 * inertia.mass, inertia.lever, 0.25 * inertia.inertia)
+    mq.gravity = pin.Motion(4.0 * model.gravity.vector) if gravity else pin.Motion.Zero()
+    return mq
+
+
+def _payload_fields(base: mujoco.MjModel, robot, payloads: np.ndarray):
+    """Per-simulation body fields for each run's payload (as MujocoPlant adds it)."""
+    from manitrack.plants.mujoco_plant import _add_payload
+
+    pm = robot.pin_model
+    frame = pm.frames[pm.getFrameId(robot.ee_frame)]
+    jid = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_JOINT, pm.names[frame.parentJoint])
+    b = int(base.jnt_bodyid[jid])
+    fields = {k: [] for k in ("body_mass", "body_ipos", "body_inertia", "body_iquat")}
+    cache: dict[float, tuple] = {}
+    for p in payloads:
+        p = float(p)
+        if p not in cache:
+            m = base
+            if p:
+                m = copy.copy(base)
+                _add_payload(m, robot, p)
+            cache[p] = tuple(np.array(getattr(m, k)[b]) for k in fields)
+        for k, val in zip(fields, cache[p], strict=True):
+            fields[k].append(val)
+    return b, {k: np.array(v) for k, v in fields.items()}
+
+
+def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
+              omp_threads: int | None = None) -> list[RunLog]:
+    """Step the runs of one group (equal :func:`group_key`, lockstep-able) together."""
+    exp0, setup0 = exps[0], setups[0]
+    law = exp0.controllers[0]
+    robot = setup0.robot
+    N, nv = len(exps), robot.nv
+    dt = exp0.dt_control
+    n = int(round(exp0.duration / dt)) + 1
+    t = np.arange(n) * dt
+
+    plant = make_plant(exp0.replace(**{PAYLOAD_KEY: 0.0}), robot)
+    if not plant._identity:  # noqa: SLF001 - joint order differs: map in a later version
+        raise ValueError("lockstep needs MuJoCo's joint order to equal Pinocchio's")
+    k = int(round(dt / plant.dt))
+    B = mj_batch.Batch(plant.model, N, max(1, int(threads)))
+    payloads = np.array([e.realism().payload_kg for e in exps], float)
+    if np.any(payloads):
+        body, fields = _payload_fields(plant.model, robot, payloads)
+        for name, val in fields.items():
+            B.expand(name)[:, body] = val
+        B.set_const()
+    qpos, qvel, qfrc = B.bind("qpos"), B.bind("qvel"), B.bind("qfrc_applied")
+    # the end effector: frame placement in its parent joint's body (URDF link frames)
+    pm = robot.pin_model
+    frame = pm.frames[pm.getFrameId(robot.ee_frame)]
+    ee_body = int(plant.model.jnt_bodyid[mujoco.mj_name2id(
+        plant.model, mujoco.mjtObj.mjOBJ_JOINT, pm.names[frame.parentJoint])])
+    ee_p = np.asarray(frame.placement.translation, float)
+    xpos, xmat = B.bind("xpos"), B.bind("xmat")
+
+    # per-run reference, gains and realism, stacked time-major: (n, N, nv)
+    refs = {}
+    for s in setups:
+        key = id(s.reference)
+        if key not in refs:
+            refs[key] = s.reference.sample(t)
+    samples = [refs[id(s.reference)] for s in setups]
+    R = np.stack([smp.r for smp in samples], axis=1)
+    Rd = np.stack([smp.r_dot for smp in samples], axis=1)
+    Rdd = np.stack([smp.r_ddot for smp in samples], axis=1)
+    kp = np.stack([np.diag(s.gains[law].kp) for s in setups])  # (N, nv)
+    kd = np.stack([np.diag(s.gains[law].kd) for s in setups])
+    scale = np.array([e.inertia_scale for e in exps], float)[:, None]
+    damping = robot.damping if exp0.compensate_damping else np.zeros(nv)
+    lim = np.asarray(robot.effort_limit, float)
+    sat = np.array([e.saturate for e in exps])
+    delay = np.array([e.delay for e in exps])
+    nz_q = np.zeros((n, N, nv)) if any(e.noise_q for e in exps) else None
+    nz_v = np.zeros((n, N, nv)) if any(e.noise_qdot for e in exps) else None
+    for j, e in enumerate(exps):
+        # the serial runner's draws: run_experiment seeds seed + 1, one child per controller
+        rng = np.random.default_rng(np.random.default_rng(e.seed + 1).integers(2**63))
+        if e.noise_q:
+            nz_q[:, j] = rng.normal(0.0, e.noise_q, size=(n, nv))
+        if e.noise_qdot:
+            nz_v[:, j] = rng.normal(0.0, e.noise_qdot, size=(n, nv))
+
+    nomp = max(1, omp_threads or (threads if omp_passive() else 1))
+    if law == "computed-torque":
+        ff = Rdd + kp * R + kd * Rd  # u = ff - Kp q - Kd v
+        pools = (pin.ModelPool(pm, nomp),)
+    elif law == "augmented-pd":
+        c = kp * R + kd * Rd  # -Kp e - Kd edot = c - Kp q - Kd v
+        rdd4 = 4.0 * Rdd
+        pools = (pin.ModelPool(_quarter(pm, True), nomp),
+                 pin.ModelPool(_quarter(pm, False), nomp))
+    else:
+        c = kp * R + kd * Rd
+        pools = (pin.ModelPool(pm, nomp),)
+    kd_eff = kd - damping  # + D v folded into -Kd v
+
+    Q = np.empty((n, N, nv))
+    V = np.empty((n, N, nv))
+    TAU = np.empty((n, N, nv))
+    EE = np.empty((n, N, 3))
+    B.reset()
+    qpos[:] = np.stack([s.q0 for s in setups])
+    qvel[:] = np.stack([s.v0 for s in setups])
+    tau = np.zeros((N, nv))
+    tau_T = tau.T  # F-contiguous (nv, N): rneaInParallel writes its columns in place
+    tmp = np.zeros((N, nv))
+    tmp_T = tmp.T
+    zeros_T = np.zeros((nv, N), order="F")
+    prev = None
+    last = np.full(N, n)
+    reason: list[str | None] = [None] * N
+    active = np.ones(N, bool)
+    ids = None
+    rnea_par = pin.rneaInParallel
+    any_sat, any_delay = sat.any(), delay.any()
+    t_wall = time.perf_counter()
+    for i in range(n):
+        Q[i] = qpos
+        V[i] = qvel
+        qm = Q[i] if nz_q is None else Q[i] + nz_q[i]
+        vm = V[i] if nz_v is None else V[i] + nz_v[i]
+        qm_T, vm_T = qm.T, vm.T
+        if law == "computed-torque":
+            a = ff[i] - kp * qm - kd * vm
+            rnea_par(nomp, pools[0], qm_T, vm_T, a.T, tau_T)
+            tau *= scale
+            if damping.any():
+                tau += damping * vm
+        elif law == "augmented-pd":
+            rd = Rd[i]
+            rnea_par(nomp, pools[0], qm_T, (vm + rd).T, rdd4[i].T, tau_T)
+            rnea_par(nomp, pools[1], qm_T, (vm - rd).T, zeros_T, tmp_T)
+            tau -= tmp
+            tau *= scale
+            tau += c[i] - kp * qm - kd_eff * vm
+        else:
+            rnea_par(nomp, pools[0], qm_T, zeros_T, zeros_T, tau_T)
+            tau *= scale
+            tau += c[i] - kp * qm - kd_eff * vm
+        applied = tau
+        if any_delay:
+            held = tau.copy() if prev is None else prev
+            applied = np.where(delay[:, None], held, tau)
+            prev = tau.copy()
+        if any_sat:
+            applied = np.where(sat[:, None], np.clip(applied, -lim, lim), applied)
+        TAU[i] = applied
+        qfrc[:] = applied
+        B.step(ids, nstep=k)
+        EE[i] = xpos[:, ee_body] + np.einsum("nij,j->ni", xmat[:, ee_body].reshape(N, 3, 3), ee_p)
+        bad_tau = ~np.isfinite(applied).all(axis=1) & active
+        bad_err = None
+        if i % CHECK_EVERY == 0 or i == n - 1:
+            err = np.abs(Q[i] - R[i]).max(axis=1)
+            bad_err = ~(err < DIVERGENCE_BOUND) & active & ~bad_tau
+        if bad_tau.any() or (bad_err is not None and bad_err.any()):
+            for j in np.flatnonzero(bad_tau):
+                reason[j] = (f"the controller produced a non-finite torque at t = {t[i]:.4f} s: "
+                             "the closed loop diverged")
+                last[j] = i + 1
+            if bad_err is not None:
+                for j in np.flatnonzero(bad_err):
+                    reason[j] = (f"joint error {err[j]:.3g} rad exceeded the bound "
+                                 f"{DIVERGENCE_BOUND:.3g} rad at t = {t[i]:.4f} s: the closed "
+                                 "loop diverged")
+                    last[j] = i + 1
+                active &= ~bad_err
+            active &= ~bad_tau
+            if not active.any():
+                break
+            ids = np.flatnonzero(active).astype(np.int32)
+            qfrc[~active] = 0.0
+    wall = time.perf_counter() - t_wall
+    if k != 1:
+        EE = None  # MuJoCo's kinematics after a k-substep step are not the logged state's
+    out = []
+    for j in range(N):
+        m = int(last[j])
+        ee = EE[:m, j].copy() if EE is not None else robot.ee_positions(Q[:m, j])
+        out.append(RunLog(t[:m], Q[:m, j].copy(), V[:m, j].copy(), TAU[:m, j].copy(),
+                          R[:m, j].copy(), Rd[:m, j].copy(), Rdd[:m, j].copy(), ee,
+                          reason[j], wall / N))
+    return out

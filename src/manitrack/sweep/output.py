@@ -1,0 +1,283 @@
+"""What a sweep writes: chunk files as they finish, then the table, plots and report.
+
+``--out DIR`` holds
+
+* ``sweep.json``: the sweep's fingerprint, number of runs and chunks (``--resume`` checks it);
+* ``chunks/chunk-NNNNN.parquet``: the rows of each finished chunk, written atomically;
+* ``table.parquet`` and ``table.csv``: one row per run, in run order (every input, every
+  metric of :func:`manitrack.metrics.compute_metrics`, status and error); cells that are lists
+  (per-joint metrics) are JSON text;
+* ``plots/``: each headline metric against each swept axis, per law (median and 5-95% band),
+  and ``box.png``, one box per law;
+* ``report.md``: what was swept and what came out; ``summary.json``: counts and timing.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manitrack.rollout import write_bytes_atomic, write_json_atomic
+from manitrack.sweep.spec import SweepSpec
+
+#: (column, label, log scale) of the metrics that plots and the report show
+HEADLINE = (
+    ("max_joint_error_after_transient_rad", "max |e| after transient [rad]", True),
+    ("rms_joint_error_rad", "RMS |e| [rad]", True),
+    ("final_joint_error_rad", "final |e| [rad]", True),
+    ("ee_rms_error_m", "EE RMS error [m]", True),
+    ("torque_rms_Nm", "RMS |tau| [N m]", False),
+    ("saturated_fraction", "saturated fraction", False),
+)
+BINS = 8  # a random axis is shown in this many quantile bins
+
+
+def chunk_path(out: Path, k: int) -> Path:
+    return out / "chunks" / f"chunk-{k:05d}.parquet"
+
+
+def _table(rows: list[dict[str, Any]]):
+    import pyarrow as pa
+
+    columns: dict[str, None] = {}
+    for row in rows:
+        columns.update(dict.fromkeys(row))
+    return pa.table({c: pa.array([row.get(c) for row in rows]) for c in columns})
+
+
+def _parquet_bytes(table) -> bytes:
+    import pyarrow.parquet as pq
+
+    buf = io.BytesIO()
+    pq.write_table(table, buf)
+    return buf.getvalue()
+
+
+def write_chunk(out: Path, k: int, rows: list[dict[str, Any]]) -> None:
+    write_bytes_atomic(chunk_path(out, k), _parquet_bytes(_table(rows)))
+
+
+def read_chunk(out: Path, k: int) -> list[dict[str, Any]] | None:
+    """The rows of chunk k, or None if it is not there (or was cut short: it is run again)."""
+    import pyarrow.parquet as pq
+
+    path = chunk_path(out, k)
+    if not path.is_file():
+        return None
+    try:
+        return pq.read_table(path).to_pylist()
+    except Exception:  # noqa: BLE001 - a damaged chunk is simply run again
+        return None
+
+
+def write_table(out: Path, rows: list[dict[str, Any]]):
+    """table.parquet and table.csv, rows in run order; returns the pyarrow table."""
+    import pyarrow.csv as pcsv
+
+    rows = sorted(rows, key=lambda r: r["run"])
+    table = _table(rows)
+    write_bytes_atomic(out / "table.parquet", _parquet_bytes(table))
+    buf = io.BytesIO()
+    pcsv.write_csv(table, buf)
+    write_bytes_atomic(out / "table.csv", buf.getvalue())
+    return table
+
+
+def read_table(path: Path):
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path)
+
+
+# ---------------------------------------------------------------------- statistics
+def _values(rows, column) -> np.ndarray:
+    return np.array([np.nan if r.get(column) is None else float(r[column]) for r in rows
+                     if r.get("status") == "ok"], float)
+
+
+def _stats(x: np.ndarray) -> tuple[float, float, float]:
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return (np.nan,) * 3
+    lo, med, hi = np.percentile(x, [5, 50, 95])
+    return float(med), float(lo), float(hi)
+
+
+def _axis_bins(spec: SweepSpec, rows, axis: str):
+    """(x positions, labels, rows per position) for a grid axis (its values) or a random one."""
+    if axis in spec.grid:
+        values = list(spec.grid[axis])
+        groups = [[r for r in rows if r.get(axis) == v] for v in values]
+        x = [float(v) if isinstance(v, (int, float)) else k for k, v in enumerate(values)]
+        return x, [str(v) for v in values], groups
+    vals = np.array([float(r[axis]) for r in rows])
+    edges = np.unique(np.quantile(vals, np.linspace(0, 1, BINS + 1))) if len(vals) else []
+    x, labels, groups = [], [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sel = [r for r, v in zip(rows, vals, strict=True) if a <= v <= b]
+        if sel:
+            x.append(float(np.median([float(r[axis]) for r in sel])))
+            labels.append(f"{a:.3g}-{b:.3g}")
+            groups.append(sel)
+    return x, labels, groups
+
+
+def _by_law(spec: SweepSpec, rows):
+    return {law: [r for r in rows if r["law"] == law] for law in spec.laws}
+
+
+# ---------------------------------------------------------------------- plots
+def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    by_law = _by_law(spec, rows)
+    metrics = [m for m in HEADLINE if any(r.get(m[0]) is not None for r in rows)]
+    ncol = 3
+    nrow = max(1, -(-len(metrics) // ncol))
+    for axis in spec.axes:
+        numeric = all(isinstance(r.get(axis), (int, float)) and not isinstance(r.get(axis), bool)
+                      for r in rows)
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+        for (col, label, log), ax in zip(metrics, axes.flat, strict=False):
+            for law, law_rows in by_law.items():
+                x, labels, groups = _axis_bins(spec, law_rows, axis)
+                st = np.array([_stats(_values(g, col)) for g in groups]).reshape(-1, 3)
+                if not len(x):
+                    continue
+                xs = np.asarray(x, float) if numeric else np.arange(len(x))
+                line, = ax.plot(xs, st[:, 0], marker="o", label=law)
+                ax.fill_between(xs, st[:, 1], st[:, 2], color=line.get_color(), alpha=0.2)
+                if not numeric:
+                    ax.set_xticks(xs, labels, rotation=30)
+            if log:
+                ax.set_yscale("log")
+            ax.set(xlabel=axis, ylabel=label)
+            ax.grid(True, which="both", alpha=0.3)
+        for ax in list(axes.flat)[len(metrics):]:
+            ax.set_visible(False)
+        axes.flat[0].legend(fontsize=8)
+        fig.suptitle(f"{spec.name}: metrics against {axis} (median, 5-95% band)")
+        fig.tight_layout()
+        files.append(_save(fig, out / "plots" / f"vs_{axis.replace('.', '_')}.png"))
+        plt.close(fig)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+    for (col, label, log), ax in zip(metrics, axes.flat, strict=False):
+        data = [_values(r, col) for r in by_law.values()]
+        data = [d[np.isfinite(d)] for d in data]
+        ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95), showfliers=True)
+        ax.set_xticks(range(1, len(by_law) + 1), list(by_law), rotation=20)
+        if log and any(d.size and d.min() > 0 for d in data):
+            ax.set_yscale("log")
+        ax.set(ylabel=label)
+        ax.grid(True, which="both", alpha=0.3)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.set_visible(False)
+    fig.suptitle(f"{spec.name}: every run, by law (whiskers 5-95%)")
+    fig.tight_layout()
+    files.append(_save(fig, out / "plots" / "box.png"))
+    plt.close(fig)
+    return files
+
+
+def _save(fig, path: Path) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    write_bytes_atomic(path, buf.getvalue())
+    return f"plots/{path.name}"
+
+
+# ---------------------------------------------------------------------- report
+def _md(text: str) -> str:
+    """Text for a Markdown table cell (pipes escaped)."""
+    return str(text).replace("|", "\\|")
+
+
+def _g(v: float) -> str:
+    return "n/a" if not np.isfinite(v) else f"{v:.3g}"
+
+
+def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str]:
+    """For each grid axis, the median of ``column`` per value and law (Markdown lines)."""
+    lines = []
+    label = dict((c, lab) for c, lab, _ in HEADLINE).get(column, column)
+    for axis in spec.grid:
+        values = spec.grid[axis]
+        lines += [f"Median {label} against {axis} (other axes pooled):", "",
+                  "| law | " + " | ".join(str(v) for v in values) + " |",
+                  "|---|" + "---:|" * len(values)]
+        for law, law_rows in _by_law(spec, rows).items():
+            cells = [_g(_stats(_values([r for r in law_rows if r.get(axis) == v], column))[0])
+                     for v in values]
+            lines.append(f"| {law} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def summary_counts(rows) -> dict[str, int]:
+    return {"runs": len(rows),
+            "ok": sum(r["status"] == "ok" for r in rows),
+            "diverged": sum(r["status"] == "diverged" for r in rows),
+            "failed": sum(r["status"] == "failed" for r in rows)}
+
+
+def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary: dict,
+                 plots: list[str]) -> str:
+    lines = [f"# Sweep `{spec.name}`", ""]
+    base = ", ".join(f"{k} = {json.dumps(v)}" for k, v in spec.base.items()) or "defaults"
+    lines += [f"{summary['runs']} runs: {len(spec.laws)} laws ({', '.join(spec.laws)}) at "
+              f"{summary['runs'] // max(1, len(spec.laws))} points. Base experiment: {base}.", ""]
+    if spec.axes:
+        lines += ["| swept key | values |", "|---|---|"]
+        for k, v in spec.grid.items():
+            lines.append(f"| {k} | grid: {', '.join(str(x) for x in v)} |")
+        for k, (dist, a, b) in spec.random.items():
+            what = f"mean {a:g}, std {b:g}" if dist == "normal" else f"[{a:g}, {b:g}]"
+            lines.append(f"| {k} | {dist} {what}, {spec.draws} draws, seed {spec.seed} |")
+        lines.append("")
+    if spec.draws and not spec.random:
+        lines += [f"{spec.draws} draws of the run seed (initial error direction, random "
+                  f"reference, noise) from seed {spec.seed}.", ""]
+    eng = summary["engines"]
+    lines.append(f"Engine: {summary['engine']}; {eng.get('lockstep', 0)} runs stepped in "
+                 f"lockstep, {eng.get('serial', 0)} on the serial runner.")
+    for note, count in summary.get("serial_reasons", {}).items():
+        lines.append(f"- serial ({count} runs): {note}")
+    lines += ["", f"Outcome: {summary['ok']} ok, {summary['diverged']} diverged, "
+              f"{summary['failed']} failed; wall time {summary['wall_time_s']:.1f} s "
+              f"({summary['runs_per_s']:.2f} runs/s).", ""]
+    lines += ["Per law, median [5%, 95%] over the runs that finished:", "",
+              "| law | " + " | ".join(_md(lab) for _, lab, _ in HEADLINE) + " |",
+              "|---|" + "---|" * len(HEADLINE)]
+    for law, law_rows in _by_law(spec, rows).items():
+        cells = []
+        for col, _, _ in HEADLINE:
+            med, lo, hi = _stats(_values(law_rows, col))
+            cells.append(f"{_g(med)} [{_g(lo)}, {_g(hi)}]")
+        lines.append(f"| {law} | " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += axis_tables(spec, rows)
+    bad = [r for r in rows if r["status"] != "ok"]
+    if bad:
+        lines += ["Runs that did not finish:", ""]
+        for r in bad[:20]:
+            why = r.get("diverged_reason") if r["status"] == "diverged" else r.get("error")
+            lines.append(f"- run {r['run']} ({r['law']}): {r['status']}: {why}")
+        if len(bad) > 20:
+            lines.append(f"- ... and {len(bad) - 20} more (see table.csv)")
+        lines.append("")
+    lines += ["Plots: " + ", ".join(f"[{p}]({p})" for p in plots), ""]
+    text = "\n".join(lines)
+    write_bytes_atomic(out / "report.md", text.encode())
+    return text
+
+
+def write_summary(out: Path, summary: dict) -> None:
+    write_json_atomic(out / "summary.json", summary)

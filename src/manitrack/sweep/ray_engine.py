@@ -1,0 +1,67 @@
+"""The Ray engine: the same chunks, each run by the local engine on a Ray worker.
+
+``--engine ray`` connects to a running cluster (``--address``, e.g. ``ray://head:10001`` or
+``auto`` on a node of the cluster) or, without one, starts a local instance with ``--workers``
+CPUs. Each chunk is one task (one CPU, the lockstep engine on one thread); results stream back
+as tasks finish and are written at once. A worker lost mid-chunk (a node going away, a killed
+process) makes Ray run the task again (``max_retries``), so no chunk is lost, and a chunk run
+twice gives the same rows. On a cluster, this package is shipped to the workers
+(``runtime_env`` ``py_modules``); ``--keep-logs`` writes each run's log from the worker, so the
+output folder must be on a shared file system there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+
+from manitrack.errors import ConfigurationError
+
+MAX_RETRIES = 3  # times a chunk is run again after its worker died
+INSTALL = ('--engine ray needs Ray: pip install "manitrack[ray]" (or pip install "ray>=2.40"), '
+           "or use --engine local")
+
+
+def require_ray():
+    try:
+        import ray
+    except ImportError as exc:
+        raise ConfigurationError(INSTALL) from exc
+    return ray
+
+
+def _chunk_task(spec, indices, logs_dir):
+    from manitrack.sweep.engine import run_chunk
+
+    return run_chunk(spec, indices, threads=1, logs_dir=logs_dir)
+
+
+def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
+                      finished: Callable[[int, list[dict]], None], *, workers: int,
+                      address: str | None = None, logs_dir: str | None = None) -> None:
+    """Run chunks ``todo`` of ``plan`` as Ray tasks; call ``finished(k, rows)`` as each ends."""
+    ray = require_ray()
+    import manitrack
+
+    env = {"env_vars": {"OMP_WAIT_POLICY": "passive"}}
+    started = False
+    if not ray.is_initialized():
+        if address:
+            env["py_modules"] = [str(Path(manitrack.__file__).parent)]
+            ray.init(address=address, runtime_env=env, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env,
+                     log_to_driver=False, configure_logging=False)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_chunk_task)
+        spec_ref = ray.put(dataclasses.replace(spec, _runs=[]))
+        pending = {task.remote(spec_ref, plan[k], logs_dir): k for k in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                finished(pending.pop(ref), ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,139 @@
+"""Run a sweep into a folder: validate every run, run the missing chunks, write the results.
+
+:func:`run_sweep` is what ``manitrack sweep`` calls. Every run is checked (types, ranges,
+reference limits, stability) before the first one starts. Chunks are written atomically as they
+finish, so a killed sweep loses at most the chunks in flight, and ``resume=True`` runs only the
+chunks that are missing: the table is the same as an uninterrupted sweep's (the cut into chunks
+depends only on the sweep file, and each run's result only on its own settings).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from manitrack.errors import ConfigurationError
+from manitrack.sweep import output
+from manitrack.sweep.engine import chunks, prepare_all, run_chunk
+from manitrack.sweep.spec import SweepSpec
+
+FORMAT = "manitrack.sweep/1"
+ENGINES = ("local", "ray")
+
+
+def _check_out(out: Path, spec: SweepSpec, resume: bool) -> None:
+    manifest = out / "sweep.json"
+    if manifest.is_file():
+        try:
+            old = json.loads(manifest.read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigurationError(
+                f"{manifest} is unreadable ({exc}); choose another --out") from exc
+        if not resume:
+            raise ConfigurationError(
+                f"{out} holds a sweep already ({old.get('name')}): pass --resume to finish it, "
+                "or choose another --out")
+        if old.get("fingerprint") != spec.fingerprint():
+            raise ConfigurationError(
+                f"--resume: {out} holds a different sweep ({old.get('name')}, fingerprint "
+                f"{old.get('fingerprint')}; this file gives {spec.fingerprint()}): the sweep file "
+                "changed since; choose another --out")
+    elif resume:
+        raise ConfigurationError(f"--resume: {out} holds no sweep (no sweep.json) to resume")
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigurationError(f"--out {out} exists and is not an empty folder; choose "
+                                 "another one")
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
+              workers: int | None = None, address: str | None = None, resume: bool = False,
+              keep_logs: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Run ``spec`` into ``out`` (see the module docstring); return the sweep's summary."""
+    if engine not in ENGINES:
+        raise ConfigurationError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    workers = int(workers or os.cpu_count() or 1)
+    if workers < 1:
+        raise ConfigurationError(f"--workers must be >= 1, got {workers}")
+    out = Path(out)
+    _check_out(out, spec, resume)
+    if engine == "ray":
+        from manitrack.sweep.ray_engine import require_ray
+
+        require_ray()
+    t_check = time.perf_counter()
+    prepare_all(spec)  # every run's checks, before anything runs (setups are rebuilt per chunk)
+    t_check = time.perf_counter() - t_check
+    plan = chunks(spec)
+    out.mkdir(parents=True, exist_ok=True)
+    output.write_summary(out, {})  # placeholder replaced at the end
+    from manitrack.rollout import write_json_atomic
+
+    write_json_atomic(out / "sweep.json", {
+        "format": FORMAT, "name": spec.name, "fingerprint": spec.fingerprint(),
+        "runs": spec.n_runs, "chunks": len(plan), "chunk_size": spec.chunk_size})
+    logs_dir = None
+    if keep_logs:
+        logs_dir = out / "logs"
+        logs_dir.mkdir(exist_ok=True)
+    done: dict[int, list[dict]] = {}
+    if resume:
+        for k in range(len(plan)):
+            rows = output.read_chunk(out, k)
+            if rows is not None and [r["run"] for r in rows] == plan[k]:
+                done[k] = rows
+    todo = [k for k in range(len(plan)) if k not in done]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.n_runs, initial=sum(len(r) for r in done.values()), unit="run",
+                   desc=f"sweep {spec.name}", file=sys.stderr, smoothing=0.1)
+
+    def finished(k: int, rows: list[dict]) -> None:
+        output.write_chunk(out, k, rows)
+        done[k] = [{c: r.get(c) for c in _KEEP if c in r} for r in rows]  # only what we report
+        if bar is not None:
+            bar.update(len(rows))
+
+    t0 = time.perf_counter()
+    ran = sum(len(plan[k]) for k in todo)
+    try:
+        if engine == "local":
+            for k in todo:
+                finished(k, run_chunk(spec, plan[k], threads=workers,
+                                      logs_dir=None if logs_dir is None else str(logs_dir)))
+        else:
+            from manitrack.sweep.ray_engine import run_chunks_on_ray
+
+            run_chunks_on_ray(spec, plan, todo, finished, workers=workers, address=address,
+                              logs_dir=None if logs_dir is None else str(logs_dir))
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    rows = [r for k in range(len(plan)) for r in (output.read_chunk(out, k) or [])]
+    output.write_table(out, rows)
+    plots = output.write_plots(out, spec, rows)
+    counts = output.summary_counts(rows)
+    engines = Counter(r["engine"] for r in rows)
+    reasons = Counter(r["engine_note"] for r in rows if r.get("engine_note"))
+    summary = {
+        "name": spec.name, "engine": engine, "workers": workers, **counts,
+        "ran_now": ran, "resumed_chunks": len(plan) - len(todo), "chunks": len(plan),
+        "wall_time_s": wall, "check_time_s": t_check,
+        "runs_per_s": ran / wall if wall > 0 else float("nan"),
+        "engines": dict(engines), "serial_reasons": dict(reasons),
+        "table": "table.parquet", "csv": "table.csv", "report": "report.md", "plots": plots,
+        "logs": "logs/" if keep_logs else None,
+    }
+    output.write_report(out, spec, rows, summary, plots)
+    output.write_summary(out, summary)
+    return summary
+
+
+_KEEP = ("run", "law", "status", "engine", "engine_note")

@@ -1,0 +1,293 @@
+r"""A sweep file: a base experiment and axes over its keys, expanded into runs.
+
+::
+
+    [sweep]                  # optional
+    seed = 1                 # seeds the random draws (and each draw's run seed)
+    draws = 16               # number of random draws (needed with [random])
+    chunk_size = 64          # runs stepped together and written as one chunk
+
+    [base]                   # the keys of a --config file (Experiment fields); or
+    robot = "ur5"            #   base = "ur5_realistic.toml", a path relative to this file
+    controllers = ["augmented-pd", "computed-torque"]
+    duration = 2.0
+
+    [grid]                   # lists, combined as a product
+    inertia_scale = [0.8, 1.0, 1.2]
+    trajectory_params = { amplitude = [0.2, 0.3] }
+
+    [random]                 # one value per draw, from [sweep] seed
+    payload = { uniform = [0.0, 2.0] }        # low, high
+    noise_q = { log-uniform = [1e-5, 1e-3] }  # low, high (> 0)
+    omega_n = { normal = [20.0, 2.0] }        # mean, standard deviation
+
+The runs are the product of the grid, times the draws, times the laws (``controllers``); a law
+is one run (a row of the table), so each run is what ``manitrack run --controller LAW`` does with
+the same settings. Each point has its own ``seed`` (initial error direction, random reference,
+noise): a ``seed`` grid axis gives it; otherwise each draw gets one from the ``[sweep]`` seed;
+otherwise the base's. The laws of one point share it.
+
+Everything is refused before any run starts, with the key named: an unknown key (with the
+closest known one), an empty axis, a distribution that is not one of the three or has bad
+parameters, a key swept twice, and any run whose values break the experiment's checks
+(types, ranges, reference limits, discrete-time stability).
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from manitrack.errors import ConfigurationError, ManitrackError
+from manitrack.experiment import FIELDS, Experiment, load_experiment_file
+
+DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
+SECTIONS = ("sweep", "base", "grid", "random")
+SWEEP_KEYS = ("seed", "draws", "chunk_size", "name")
+DEFAULT_CHUNK = 64
+LAW_KEY = "controllers"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its index (row), law, the swept values and the experiment."""
+
+    index: int
+    law: str
+    point: dict[str, Any]  # swept key -> value (dotted keys for trajectory_params), and seed
+    experiment: Experiment
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed sweep file (see the module docstring). ``runs()`` expands it."""
+
+    name: str
+    base: dict[str, Any]
+    laws: tuple[str, ...]
+    grid: dict[str, tuple]
+    random: dict[str, tuple[str, float, float]]
+    draws: int
+    seed: int
+    chunk_size: int = DEFAULT_CHUNK
+    source: str = ""  # the file's text, for the fingerprint
+    _runs: list = field(default_factory=list, compare=False, repr=False)
+
+    @property
+    def axes(self) -> list[str]:
+        """The swept keys, grid first (the law is not an axis)."""
+        return [*self.grid, *self.random]
+
+    @property
+    def n_runs(self) -> int:
+        return math.prod(len(v) for v in self.grid.values()) * max(1, self.draws) * len(self.laws)
+
+    def fingerprint(self) -> str:
+        """What makes two sweeps the same (for --resume): every value that defines the runs."""
+        blob = json.dumps([self.base, self.laws, {k: list(v) for k, v in self.grid.items()},
+                           self.random, self.draws, self.seed, self.chunk_size],
+                          sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def points(self) -> list[dict[str, Any]]:
+        """The swept values of each point (grid product x draws), in run order."""
+        grid_keys = list(self.grid)
+        combos = list(itertools.product(*(self.grid[k] for k in grid_keys))) or [()]
+        draws: list[dict[str, Any]] = [{}]
+        if self.random or self.draws:
+            rng = np.random.default_rng(self.seed)
+            draws = []
+            for _ in range(max(1, self.draws)):
+                d = {k: _draw(rng, *spec) for k, spec in self.random.items()}
+                d["seed"] = int(rng.integers(2**31))
+                draws.append(d)
+        out = []
+        for combo in combos:
+            for d in draws:
+                p = dict(zip(grid_keys, combo, strict=True))
+                p.update({k: v for k, v in d.items() if not (k == "seed" and "seed" in p)})
+                p.setdefault("seed", self.base.get("seed", 0))
+                out.append(p)
+        return out
+
+    def runs(self) -> list[Run]:
+        """Every run, in table order: points outer, laws inner. Raises naming the bad value."""
+        if self._runs:
+            return self._runs
+        runs = []
+        for point in self.points():
+            kwargs = _apply(self.base, point)
+            for law in self.laws:
+                index = len(runs)
+                try:
+                    exp = Experiment(**{**kwargs, "controllers": (law,)})
+                except (ManitrackError, TypeError, ValueError) as exc:
+                    raise ConfigurationError(
+                        f"{self.name}: run {index} ({describe_point(point)}, {law}): {exc}"
+                    ) from exc
+                runs.append(Run(index, law, point, exp))
+        self._runs.extend(runs)
+        return runs
+
+
+def describe_point(point: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def _draw(rng: np.random.Generator, dist: str, a: float, b: float) -> float:
+    if dist == "uniform":
+        return float(rng.uniform(a, b))
+    if dist == "normal":
+        return float(rng.normal(a, b))
+    return float(np.exp(rng.uniform(np.log(a), np.log(b))))
+
+
+def _apply(base: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
+    kwargs = dict(base)
+    params = dict(kwargs.get("trajectory_params") or {})
+    for key, value in point.items():
+        if key.startswith("trajectory_params."):
+            params[key.split(".", 1)[1]] = value
+        else:
+            kwargs[key] = value
+    if params:
+        kwargs["trajectory_params"] = params
+    return kwargs
+
+
+def _unknown(where: str, key: str, known) -> ConfigurationError:
+    close = difflib.get_close_matches(key, list(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ConfigurationError(f"{where}: unknown key {key!r}{hint}; known keys: "
+                              f"{', '.join(sorted(known))}")
+
+
+def _flatten(where: str, table: dict[str, Any]) -> dict[str, Any]:
+    """Axis tables: ``trajectory_params = {amplitude = ...}`` -> ``trajectory_params.amplitude``."""
+    out = {}
+    for key, value in table.items():
+        if key == "trajectory_params" and isinstance(value, dict):
+            for sub, v in value.items():
+                out[f"trajectory_params.{sub}"] = v
+        elif key.startswith("trajectory_params."):
+            out[key] = value
+        elif key not in FIELDS:
+            raise _unknown(where, key, FIELDS)
+        else:
+            out[key] = value
+    return out
+
+
+def _distribution(where: str, key: str, value: Any) -> tuple[str, float, float]:
+    if not (isinstance(value, dict) and len(value) == 1):
+        raise ConfigurationError(
+            f"{where}: {key} must be one distribution, e.g. {key} = {{ uniform = [0.0, 1.0] }} "
+            f"(one of {', '.join(DISTRIBUTIONS)}), got {value!r}")
+    (dist, params), = value.items()
+    if dist not in DISTRIBUTIONS:
+        raise _unknown(f"{where}: {key}: distribution", dist, DISTRIBUTIONS)
+    ok = (isinstance(params, list) and len(params) == 2
+          and all(isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p)
+                  for p in params))
+    names = "mean, standard deviation" if dist == "normal" else "low, high"
+    if not ok:
+        raise ConfigurationError(f"{where}: {key}: {dist} takes two finite numbers [{names}], "
+                                 f"got {params!r}")
+    a, b = float(params[0]), float(params[1])
+    if dist == "normal" and not b > 0:
+        raise ConfigurationError(f"{where}: {key}: the standard deviation must be > 0, got {b}")
+    if dist != "normal" and not a < b:
+        raise ConfigurationError(f"{where}: {key}: {dist} needs low < high, got [{a}, {b}]")
+    if dist == "log-uniform" and not a > 0:
+        raise ConfigurationError(f"{where}: {key}: log-uniform needs low > 0, got {a}")
+    return dist, a, b
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and check a sweep file (see the module docstring); runs are not prepared yet."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigurationError(f"sweep file {path} does not exist")
+    try:
+        text = path.read_text()
+        data = tomllib.loads(text)
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigurationError(f"cannot read sweep file {path}: {exc}") from exc
+    where = path.name
+    for key in data:
+        if key not in SECTIONS:
+            raise _unknown(f"{where}: section", key, SECTIONS)
+    meta = data.get("sweep", {})
+    for key in meta:
+        if key not in SWEEP_KEYS:
+            raise _unknown(f"{where}: [sweep]", key, SWEEP_KEYS)
+    base_raw = data.get("base", {})
+    if isinstance(base_raw, str):
+        base = load_experiment_file(path.parent / base_raw)
+    elif isinstance(base_raw, dict):
+        base = dict(base_raw)
+        for key in base:
+            if key not in FIELDS:
+                raise _unknown(f"{where}: [base]", key, FIELDS)
+        try:
+            Experiment(**base)
+        except (ManitrackError, TypeError, ValueError) as exc:
+            raise ConfigurationError(f"{where}: [base]: {exc}") from exc
+    else:
+        raise ConfigurationError(f"{where}: base must be a table or the path of a --config file")
+    if "controller" in base:
+        base[LAW_KEY] = (base.pop("controller"),)
+    grid = _flatten(f"{where}: [grid]", data.get("grid", {}))
+    random = _flatten(f"{where}: [random]", data.get("random", {}))
+    for key, values in grid.items():
+        if not isinstance(values, list):
+            raise ConfigurationError(f"{where}: [grid] {key} must be a list of values, got "
+                                     f"{values!r} (a single value belongs in [base])")
+        if not values:
+            raise ConfigurationError(f"{where}: [grid] {key} is empty: give it at least one value")
+    both = set(grid) & set(random)
+    if both:
+        raise ConfigurationError(f"{where}: {sorted(both)} swept in both [grid] and [random]")
+    if LAW_KEY in random:
+        raise ConfigurationError(f"{where}: [random] cannot draw {LAW_KEY}; list them in [grid]")
+    if "seed" in random:
+        raise ConfigurationError(f"{where}: [random] cannot draw seed: each draw gets its own "
+                                 "seed from [sweep] seed already")
+    rand = {k: _distribution(f"{where}: [random]", k, v) for k, v in random.items()}
+    laws = tuple(grid.pop(LAW_KEY)) if LAW_KEY in grid else tuple(
+        base.get(LAW_KEY, Experiment().controllers))
+    draws = meta.get("draws", 0 if not rand else None)
+    if draws is None:
+        raise ConfigurationError(f"{where}: [random] needs [sweep] draws = N (how many draws)")
+    for key, v, lo in (("draws", draws, 0), ("seed", meta.get("seed", 0), 0),
+                       ("chunk_size", meta.get("chunk_size", DEFAULT_CHUNK), 1)):
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
+            raise ConfigurationError(f"{where}: [sweep] {key} must be an integer >= {lo}, "
+                                     f"got {v!r}")
+    if draws and not rand and "seed" in grid:
+        raise ConfigurationError(f"{where}: draws = {draws} with a seed grid and no [random] "
+                                 "axis would repeat every run; drop one")
+    base.pop(LAW_KEY, None)
+    spec = SweepSpec(
+        name=str(meta.get("name", path.stem)), base=base, laws=laws,
+        grid={k: tuple(v) for k, v in grid.items()}, random=rand, draws=int(draws),
+        seed=int(meta.get("seed", 0)), chunk_size=int(meta.get("chunk_size", DEFAULT_CHUNK)),
+        source=text,
+    )
+    if not spec.laws:
+        raise ConfigurationError(f"{where}: no law to run: give [base] controllers = [...]")
+    spec.runs()  # types and ranges of every run, before anything runs
+    return spec
