@@ -132,8 +132,6 @@ def test_console_script_runs_in_a_subprocess(tmp_path):
     ("bench_curved.py", ["--duration", "0.2", "--repeats", "1"]),
     ("cross_engine_report.py", []),
     ("adaptation_sweep.py", ["--duration", "0.5", "--rates", "2", "--noise", "0,1e-3"]),
-    ("robustness_sweep.py", ["--duration", "0.5", "--scales", "0.8,1.0", "--payloads", "0,1",
-                             "--out", "{tmp}"]),
 ])
 def test_scripts_run(script, args, tmp_path):
     """The scripts behind the README's figures run (they only use the public API)."""

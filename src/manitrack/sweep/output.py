@@ -210,7 +210,8 @@ def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str
     label = dict((c, lab) for c, lab, _ in HEADLINE).get(column, column)
     for axis in spec.grid:
         values = spec.grid[axis]
-        lines += [f"Median {label} against {axis} (other axes pooled):", "",
+        pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
+        lines += [f"{label} against {axis}{pooled}:", "",
                   "| law | " + " | ".join(str(v) for v in values) + " |",
                   "|---|" + "---:|" * len(values)]
         for law, law_rows in _by_law(spec, rows).items():
@@ -218,6 +219,18 @@ def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str
                      for v in values]
             lines.append(f"| {law} | " + " | ".join(cells) + " |")
         lines.append("")
+    if len(spec.grid) == 2 and not spec.random and not spec.draws:
+        a, b = spec.grid
+        for law, law_rows in _by_law(spec, rows).items():
+            lines += [f"{law}: {label} against {a} (rows) and {b} (columns):", "",
+                      f"| {a} \\ {b} | " + " | ".join(str(v) for v in spec.grid[b]) + " |",
+                      "|---|" + "---:|" * len(spec.grid[b])]
+            for va in spec.grid[a]:
+                cells = [_g(_stats(_values([r for r in law_rows if r.get(a) == va
+                                            and r.get(b) == vb], column))[0])
+                         for vb in spec.grid[b]]
+                lines.append(f"| {va} | " + " | ".join(cells) + " |")
+            lines.append("")
     return lines
 
 

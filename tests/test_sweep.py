@@ -1,0 +1,305 @@
+"""``manitrack sweep``: sweep files, the lockstep engine against the serial runner, resume, Ray."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from manitrack.cli import main
+from manitrack.errors import ManitrackError
+from manitrack.experiment import run_experiment
+from manitrack.rollout import Rollout
+from manitrack.sweep import engine
+from manitrack.sweep.lockstep import PAYLOAD_KEY as P
+from manitrack.sweep.output import read_table
+from manitrack.sweep.run import run_sweep
+from manitrack.sweep.spec import load_sweep
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _rows(path: Path) -> list[dict]:
+    return read_table(path).to_pylist()
+
+
+def _same_rows(a: list[dict], b: list[dict]) -> bool:
+    """Row by row, cell by cell; NaN equals NaN (pyarrow's Table.equals says it does not)."""
+    if len(a) != len(b):
+        return False
+    for ra, rb in zip(a, b, strict=True):
+        if ra.keys() != rb.keys():
+            return False
+        for k in ra:
+            x, y = ra[k], rb[k]
+            if not (x == y or (isinstance(x, float) and isinstance(y, float)
+                               and math.isnan(x) and math.isnan(y))):
+                return False
+    return True
+
+
+BASE = """
+[base]
+robot = "ur5"
+controllers = ["augmented-pd", "computed-torque"]
+duration = 0.3
+"""
+
+
+@pytest.mark.parametrize("body, words", [
+    ("[grid]\ninertia_scael = [1.0]", ["inertia_scael", "did you mean 'inertia_scale'"]),
+    ("[grid]\ninertia_scale = []", ["inertia_scale", "empty"]),
+    ("[grid]\ninertia_scale = 1.0", ["inertia_scale", "list"]),
+    ("[sweep]\ndraws = 2\n[random]\ninertia_scale = { unifrom = [0.9, 1.1] }",
+     ["unifrom", "did you mean 'uniform'"]),
+    ("[sweep]\ndraws = 2\n[random]\nnoise_q = { log-uniform = [0.0, 1e-3] }",
+     ["noise_q", "low > 0"]),
+    ("[random]\nomega_n = { uniform = [10.0, 20.0] }", ["draws"]),
+    # a normal draw of a payload goes negative in 8 draws: the key is named
+    (f"[sweep]\ndraws = 8\n[random]\n{P} = {{ normal = [0.0, 1.0] }}", [P, "run"]),
+    # a reference that leaves the joint limits: the run and the swept value are named
+    ("[grid]\ntrajectory_params = { amplitude = [0.3, 5.0] }",
+     ["trajectory_params.amplitude=5", "before simulating"]),
+])
+def test_bad_sweep_files_are_refused_before_any_run(tmp_path, body, words):
+    path = _write(tmp_path, BASE + body.replace("[base]\n", ""))
+    out = tmp_path / "out"
+    with pytest.raises(ManitrackError) as err:
+        run_sweep(load_sweep(path), out, progress=False)
+    for w in words:
+        assert w in str(err.value)
+    assert not out.exists()  # nothing ran, nothing was written
+
+
+def test_unknown_base_key_and_cli_exit_code(tmp_path, capsys):
+    path = _write(tmp_path, "[base]\nrobto = 'ur5'\n")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "robto" in err and "did you mean 'robot'" in err
+
+
+def test_points_seeds_and_run_count(tmp_path):
+    spec = load_sweep(_write(tmp_path, BASE + """
+[sweep]
+seed = 4
+draws = 3
+[grid]
+inertia_scale = [0.9, 1.1]
+[random]
+omega_n = { log-uniform = [15.0, 25.0] }
+"""))
+    runs = spec.runs()
+    assert spec.n_runs == len(runs) == 2 * 3 * 2
+    # the laws of one point share its settings and seed; the draws differ
+    for a, b in zip(runs[::2], runs[1::2], strict=True):
+        assert a.point == b.point and (a.law, b.law) == ("augmented-pd", "computed-torque")
+    seeds = {r.point["seed"] for r in runs}
+    assert len(seeds) == 3  # one per draw, shared across the grid
+    assert all(15.0 <= r.experiment.omega_n <= 25.0 for r in runs)
+    again = load_sweep(tmp_path / "s.toml")
+    assert [r.point for r in again.runs()] == [r.point for r in runs]  # same seed, same draws
+
+
+GRID = f"""
+[base]
+robot = "ur5"
+controllers = ["augmented-pd", "computed-torque"]
+duration = 0.4
+[grid]
+{P} = [0.0, 1.0]
+inertia_scale = [0.8, 1.2]
+noise_q = [0.0, 1e-4]
+delay = [false, true]
+[sweep]
+chunk_size = 16
+"""
+
+
+def test_lockstep_runs_equal_manitrack_run(tmp_path):
+    """Each lockstep run gives the trajectory of the serial runner (``manitrack run``) with the
+    same settings, for both laws under payload, inertia error, noise and delay. The lockstep
+    engine evaluates the same formulas in another order (s x nominal RNEA instead of the scaled
+    model's RNEA), so they agree to rounding, about 1e-16 rad here; 1e-10 rad is the issue's
+    bound."""
+    spec = load_sweep(_write(tmp_path, GRID))
+    out = tmp_path / "out"
+    summary = run_sweep(spec, out, keep_logs=True, progress=False, workers=2)
+    assert summary["engines"] == {"lockstep": 32} and summary["ok"] == 32
+    rows = _rows(out / "table.parquet")
+    for run, row in zip(spec.runs(), rows, strict=True):
+        ro = run_experiment(run.experiment)[run.law]
+        log = Rollout.load(out / "logs" / engine.log_name(run.index))
+        assert np.abs(log.q - ro.q).max() < 1e-10, run.point
+        assert np.abs(log.torque - ro.torque).max() < 1e-7  # [N m], same rounding argument
+        from manitrack.metrics import compute_metrics
+
+        ref = compute_metrics(ro)
+        for key in ("max_joint_error_after_transient_rad", "ee_rms_error_m", "torque_rms_Nm"):
+            assert row[key] == pytest.approx(ref[key], rel=1e-9), key
+
+
+@pytest.mark.filterwarnings("ignore:unstable at")
+def test_diverging_and_failing_runs_are_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    path = _write(tmp_path, """
+[base]
+robot = "ur5"
+controllers = ["computed-torque"]
+duration = 0.3
+allow_unstable = true
+[grid]
+omega_n = [20.0, 1500.0]
+plant = ["mujoco", "pinocchio"]
+""")
+    spec = load_sweep(path)
+    real = engine.run_experiment
+
+    def flaky(exp, **kw):
+        if exp.omega_n == 20.0:
+            raise ManitrackError("simulated failure of this run")
+        return real(exp, **kw)
+
+    monkeypatch.setattr(engine, "run_experiment", flaky)
+    summary = run_sweep(spec, tmp_path / "out", progress=False)
+    rows = {(r["omega_n"], r["plant"]): r for r in _rows(tmp_path / "out" / "table.parquet")}
+    assert rows[(20.0, "mujoco")]["status"] == "ok"  # lockstep: not the patched runner
+    failed = rows[(20.0, "pinocchio")]
+    assert failed["status"] == "failed" and "simulated failure" in failed["error"]
+    assert failed["engine"] == "serial" and "pinocchio plant" in failed["engine_note"]
+    for plant in ("mujoco", "pinocchio"):
+        bad = rows[(1500.0, plant)]
+        assert bad["status"] == "diverged" and "diverged" in bad["diverged_reason"]
+        # the lockstep engine stops where the serial runner stops
+        ro = real(spec.runs()[[r.point for r in spec.runs()].index(
+            {"omega_n": 1500.0, "plant": plant, "seed": 0})].experiment)["computed-torque"]
+        assert bad["n_samples"] == len(ro.t)
+    assert (summary["ok"], summary["diverged"], summary["failed"]) == (1, 2, 1)
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "serial (2 runs): the pinocchio plant has no batch stepper" in report
+    assert "simulated failure" in report
+
+
+RESUME = """
+[base]
+robot = "ur5"
+controllers = ["computed-torque"]
+duration = 0.5
+[sweep]
+chunk_size = 1
+draws = 24
+seed = 3
+[random]
+inertia_scale = { uniform = [0.8, 1.2] }
+"""
+
+
+def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
+    """Kill a sweep (SIGKILL, in a subprocess) after a few chunks, resume it, and get the table
+    of an uninterrupted sweep, cell for cell."""
+    path = _write(tmp_path, RESUME)
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert main(["sweep", str(path), "--out", str(full), "--no-progress"]) == 0
+    proc = subprocess.Popen([sys.executable, "-m", "manitrack.cli", "sweep", str(path),
+                             "--out", str(cut), "--no-progress", "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list((cut / "chunks").glob("chunk-*.parquet"))) >= 3:
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.01)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
+    kept = len(list((cut / "chunks").glob("chunk-*.parquet")))
+    assert 3 <= kept < 24 and not (cut / "table.parquet").exists()
+    summary = run_sweep(load_sweep(path), cut, resume=True, progress=False)
+    assert summary["resumed_chunks"] == kept and summary["ran_now"] == 24 - kept
+    assert _same_rows(_rows(cut / "table.parquet"), _rows(full / "table.parquet"))
+    # without --resume the folder is refused, and a changed sweep file is refused on resume
+    with pytest.raises(ManitrackError, match="--resume"):
+        run_sweep(load_sweep(path), cut, progress=False)
+    changed = _write(tmp_path, RESUME.replace("seed = 3", "seed = 4"))
+    with pytest.raises(ManitrackError, match="different sweep"):
+        run_sweep(load_sweep(changed), cut, resume=True, progress=False)
+
+
+def test_json_summary_table_plots_and_report(tmp_path, capsys):
+    path = _write(tmp_path, BASE + """
+[sweep]
+draws = 2
+[grid]
+inertia_scale = [0.9, 1.1]
+[random]
+noise_q = { uniform = [0.0, 1e-4] }
+""")
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--json", "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in ("runs", "ok", "diverged", "failed", "wall_time_s", "runs_per_s"):
+        assert key in summary
+    assert summary["runs"] == 8
+    rows = _rows(out / "table.parquet")
+    csv_lines = (out / "table.csv").read_text().splitlines()
+    assert len(csv_lines) == 1 + len(rows)
+    for col in ("run", "law", "seed", "inertia_scale", "noise_q", "status", "diverged",
+                "diverged_reason", "rms_joint_error_rad", "exp_rate_per_s", "torque_peak_Nm"):
+        assert col in rows[0], col
+    assert sorted(p.name for p in (out / "plots").iterdir()) == [
+        "box.png", "vs_inertia_scale.png", "vs_noise_q.png"]
+    report = (out / "report.md").read_text()
+    assert "inertia_scale" in report and "uniform [0, 0.0001], 2 draws" in report
+
+
+def test_ray_engine_gives_the_local_table(tmp_path):
+    """A local Ray instance (2 CPUs): the same chunks on workers give the same table."""
+    pytest.importorskip("ray", reason="the test extra installs ray")
+    path = _write(tmp_path, BASE + """
+[sweep]
+chunk_size = 2
+[grid]
+inertia_scale = [0.9, 1.1]
+""")
+    spec = load_sweep(path)
+    run_sweep(spec, tmp_path / "local", progress=False)
+    summary = run_sweep(spec, tmp_path / "ray", engine="ray", workers=2, progress=False)
+    assert summary["runs"] == 4 and summary["ok"] == 4
+    assert _same_rows(_rows(tmp_path / "ray" / "table.parquet"),
+                      _rows(tmp_path / "local" / "table.parquet"))
+
+
+def test_ray_engine_without_ray_says_how_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    path = _write(tmp_path, BASE)
+    with pytest.raises(ManitrackError, match=r'pip install "manitrack\[ray\]"'):
+        run_sweep(load_sweep(path), tmp_path / "out", engine="ray", progress=False)
+
+
+def test_example_sweep_is_valid():
+    spec = load_sweep(REPO / "examples" / "robustness_sweep.toml")
+    assert spec.n_runs >= 8
+    engine.prepare_all(spec)
+
+
+def test_bench_sweep_script_runs(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "bench_sweep.py"), "--json", "--duration", "0.05",
+         "--runs", "8", "--growth", "4,8", "--no-ray"],
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    figures = json.loads(proc.stdout)
+    for key in ("bare_mj_step_us", "serial_ct_us", "batch_ct_us_1thread", "batch_ct_us_2threads",
+                "batch_apd_us_1thread"):
+        assert figures[key] > 0, key
+    assert [g["runs"] for g in figures["growth"]] == [4, 8]
