@@ -128,16 +128,31 @@ chunk_size = 16
 """
 
 
-def test_lockstep_runs_equal_manitrack_run(tmp_path):
+# the Panda with the URDF's joint damping in the plant, compensated by the laws (h D a + D v)
+PANDA = f"""
+[base]
+robot = "panda"
+controllers = ["augmented-pd", "computed-torque", "pd-gravity"]
+duration = 0.3
+plant_damping = true
+[grid]
+{P} = [0.0, 0.7]
+inertia_scale = [0.9, 1.1]
+saturate = [false, true]
+"""
+
+
+@pytest.mark.parametrize("text, n", [(GRID, 32), (PANDA, 24)], ids=["ur5", "panda-damping"])
+def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n):
     """Each lockstep run gives the trajectory of the serial runner (``manitrack run``) with the
-    same settings, for both laws under payload, inertia error, noise and delay. The lockstep
-    engine evaluates the same formulas in another order (s x nominal RNEA instead of the scaled
-    model's RNEA), so they agree to rounding, about 1e-16 rad here; 1e-10 rad is the issue's
-    bound."""
-    spec = load_sweep(_write(tmp_path, GRID))
+    same settings, for every law under payload, inertia error, noise, delay, saturation and
+    compensated damping. The lockstep engine evaluates the same formulas in another order
+    (s x nominal RNEA instead of the scaled model's RNEA), so they agree to rounding, about
+    1e-16 rad here; 1e-10 rad is the issue's bound."""
+    spec = load_sweep(_write(tmp_path, text))
     out = tmp_path / "out"
     summary = run_sweep(spec, out, keep_logs=True, progress=False, workers=2)
-    assert summary["engines"] == {"lockstep": 32} and summary["ok"] == 32
+    assert summary["engines"] == {"lockstep": n} and summary["ok"] == n
     rows = _rows(out / "table.parquet")
     for run, row in zip(spec.runs(), rows, strict=True):
         ro = run_experiment(run.experiment)[run.law]

@@ -43,11 +43,12 @@ import numpy as np
 import pinocchio as pin
 from mujoco import batch as mj_batch
 
-from manitrack.experiment import FIELDS, Experiment, Setup, make_plant
+from manitrack.experiment import FIELDS, Experiment, Setup, damping_step, make_plant
 
 LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
 CHECK_EVERY = 10  # control steps between error-bound checks, as in manitrack.simulate
 DIVERGENCE_BOUND = np.pi  # [rad] as manitrack.simulate's default
+FRICTION_VELOCITY = 1e-3  # [rad/s] the laws' default v_s of F tanh(v / v_s)
 PAYLOAD_KEY = "payload" if "payload" in FIELDS else "payload_kg"  # the experiment key's name
 
 
@@ -58,11 +59,19 @@ def omp_passive() -> bool:
     return _omp.PASSIVE
 
 
+#: experiment keys that may differ between the runs of one batch; every other key (robot, plant,
+#: integrator, timing, law, damping and friction settings, and any key added later) splits groups
+PER_RUN_KEYS = frozenset({
+    "payload", "payload_kg", "inertia_scale", "noise_q", "noise_qdot", "delay", "saturate",
+    "seed", "initial_error", "initial_velocity", "trajectory", "trajectory_params", "omega_n",
+    "zeta", "kp", "kd", "gains", "allow_unstable", "check_limits",
+})
+
+
 def group_key(exp: Experiment) -> tuple:
     """Runs with equal keys can share one batch (see the module docstring)."""
-    return (exp.urdf or exp.robot, exp.package_dirs, exp.plant, exp.integrator,
-            exp.dt_plant or exp.dt_control, exp.dt_control, exp.duration, exp.controllers,
-            exp.realism().plant_urdf_dynamics, exp.compensate_damping)
+    d = exp.as_dict()
+    return tuple((k, repr(v)) for k, v in sorted(d.items()) if k not in PER_RUN_KEYS)
 
 
 def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
@@ -174,7 +183,13 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     kp = np.stack([np.diag(s.gains[law].kp) for s in setups])  # (N, nv)
     kd = np.stack([np.diag(s.gains[law].kd) for s in setups])
     scale = np.array([e.inertia_scale for e in exps], float)[:, None]
+    # compensated plant losses, as the serial laws add them (manitrack.controllers.joint):
+    # h D a (the inverse of an implicit-damping step, a the law's acceleration) + D v + F tanh(v/vs)
     damping = robot.damping if exp0.compensate_damping else np.zeros(nv)
+    h_damp = damping_step(exp0) * damping if exp0.compensate_damping else np.zeros(nv)
+    friction = (robot.friction if getattr(exp0, "compensate_friction", False)
+                else np.zeros(nv))
+    any_damp, any_h, any_fric = damping.any(), h_damp.any(), friction.any()
     lim = np.asarray(robot.effort_limit, float)
     sat = np.array([e.saturate for e in exps])
     delay = np.array([e.delay for e in exps])
@@ -200,7 +215,6 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     else:
         c = kp * R + kd * Rd
         pools = (pin.ModelPool(pm, nomp),)
-    kd_eff = kd - damping  # + D v folded into -Kd v
 
     Q = np.empty((n, N, nv))
     V = np.empty((n, N, nv))
@@ -232,19 +246,25 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
             a = ff[i] - kp * qm - kd * vm
             rnea_par(nomp, pools[0], qm_T, vm_T, a.T, tau_T)
             tau *= scale
-            if damping.any():
-                tau += damping * vm
+            if any_h:
+                tau += h_damp * a
         elif law == "augmented-pd":
             rd = Rd[i]
             rnea_par(nomp, pools[0], qm_T, (vm + rd).T, rdd4[i].T, tau_T)
             rnea_par(nomp, pools[1], qm_T, (vm - rd).T, zeros_T, tmp_T)
             tau -= tmp
             tau *= scale
-            tau += c[i] - kp * qm - kd_eff * vm
+            tau += c[i] - kp * qm - kd * vm
+            if any_h:
+                tau += h_damp * Rdd[i]
         else:
             rnea_par(nomp, pools[0], qm_T, zeros_T, zeros_T, tau_T)
             tau *= scale
-            tau += c[i] - kp * qm - kd_eff * vm
+            tau += c[i] - kp * qm - kd * vm
+        if any_damp:
+            tau += damping * vm
+        if any_fric:
+            tau += friction * np.tanh(vm / FRICTION_VELOCITY)
         applied = tau
         if any_delay:
             held = tau.copy() if prev is None else prev
