@@ -105,7 +105,8 @@ def _run_unstable(out):
                  "--duration", "1", "--out", str(out), "--no-progress", "--json"])
 
 
-@pytest.mark.parametrize("example", sorted((REPO / "examples").glob("*.toml")))
+@pytest.mark.parametrize("example", sorted(p for p in (REPO / "examples").glob("*.toml")
+                                            if not p.name.endswith("_sweep.toml")))  # test_sweep.py
 def test_example_experiment_files_are_valid(example):
     from manitrack.experiment import Experiment, load_experiment_file, prepare
 

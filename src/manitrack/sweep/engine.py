@@ -10,6 +10,8 @@ row per run: every input (the experiment's keys and the swept values) and every 
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -22,6 +24,7 @@ from manitrack.metrics import compute_metrics
 from manitrack.rollout import Rollout
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
 from manitrack.sweep.spec import Run, SweepSpec
+from manitrack.trajectories.joint import check_limits
 
 ENGINE_LOCKSTEP = "lockstep"
 ENGINE_SERIAL = "serial"
@@ -121,6 +124,38 @@ def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
     return row
 
 
+class Preparer:
+    """prepare() with the reference's limit check done once per distinct reference.
+
+    The limit check (position, velocity and effort limits along the reference, an inverse
+    dynamics per sample) costs more than the rest of prepare() and depends only on the robot and
+    the reference, which most runs of a sweep share: it is run here, on the same grid as
+    :func:`manitrack.experiment.prepare` uses, once per distinct (robot, reference samples).
+    """
+
+    def __init__(self) -> None:
+        self._checked: set[tuple[str, str]] = set()
+
+    def __call__(self, exp):
+        if not exp.check_limits:
+            return prepare(exp)
+        setup = prepare(exp.replace(check_limits=False))
+        grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
+        samples = setup.reference.sample(grid)
+        key = (setup.robot.source, _digest(samples.r, samples.r_dot, samples.r_ddot))
+        if key not in self._checked:
+            check_limits(setup.robot, samples)
+            self._checked.add(key)
+        return dataclasses.replace(setup, experiment=exp)
+
+
+def _digest(*arrays: np.ndarray) -> str:
+    h = hashlib.sha1()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
 def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
               logs_dir: str | None = None, setups: dict[int, Setup] | None = None,
               omp_threads: int | None = None) -> list[dict[str, Any]]:
@@ -133,11 +168,12 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     all_runs = spec.runs()
     runs = [all_runs[i] for i in indices]
     rows: dict[int, dict] = {}
+    prep = Preparer()
     lock: list[tuple[Run, Setup]] = []
     serial: list[tuple[Run, Setup | None, str | None]] = []
     for run in runs:
         try:
-            setup = (setups or {}).get(run.index) or prepare(run.experiment)
+            setup = (setups or {}).get(run.index) or prep(run.experiment)
         except (ManitrackError, ValueError) as exc:
             rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
             continue
@@ -153,11 +189,12 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
         except (ManitrackError, ValueError) as exc:  # the whole group falls back
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
-        ee_ref: dict[int, np.ndarray] = {}
+        ee_ref: dict[str, np.ndarray] = {}
         for (run, setup), log in zip(lock, logs, strict=True):
-            key = id(setup.reference)
+            r = setup.reference.sample(_grid(run)).r
+            key = _digest(r)
             if key not in ee_ref:
-                ee_ref[key] = setup.robot.ee_positions(setup.reference.sample(_grid(run)).r)
+                ee_ref[key] = setup.robot.ee_positions(r)
             try:
                 metrics = compute_metrics(_lockstep_rollout(run, setup, log, ee_ref[key]))
                 if logs_dir is not None:
@@ -190,22 +227,21 @@ def log_name(index: int) -> str:
     return f"run-{index:06d}.npz"
 
 
-def prepare_all(spec: SweepSpec) -> dict[int, Setup]:
-    """prepare() every run (limits, gains, stability) before anything runs; name the bad one."""
+def prepare_all(spec: SweepSpec) -> None:
+    """prepare() every run (limits, gains, stability) before anything runs; name the bad one.
+
+    Nothing is kept (memory does not grow with the runs): each chunk prepares its runs again."""
     from manitrack.errors import ConfigurationError
     from manitrack.sweep.spec import describe_point
 
-    setups = {}
+    prep = Preparer()
     for run in spec.runs():
         try:
-            setup = prepare(run.experiment)
+            setup = prep(run.experiment)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "
                                             "initial_error)")
-            setups[run.index] = setup
         except ManitrackError as exc:
             raise ConfigurationError(
                 f"{spec.name}: run {run.index} ({describe_point(run.point)}, {run.law}) would "
                 f"fail before simulating: {exc}"
             ) from exc
-    return setups
-
