@@ -162,7 +162,7 @@ def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n):
         from manitrack.metrics import compute_metrics
 
         ref = compute_metrics(ro)
-        for key in ("max_joint_error_after_transient_rad", "ee_rms_error_m", "torque_rms_Nm"):
+        for key in ("max_error_after_transient_rad", "ee_rms_error_m", "torque_rms_Nm"):
             assert row[key] == pytest.approx(ref[key], rel=1e-9), key
 
 
@@ -200,6 +200,7 @@ plant = ["mujoco", "pinocchio"]
         ro = real(spec.runs()[[r.point for r in spec.runs()].index(
             {"omega_n": 1500.0, "plant": plant, "seed": 0})].experiment)["computed-torque"]
         assert bad["n_samples"] == len(ro.t)
+        assert bad["diverged_reason"] == ro.meta["reason"]
     assert (summary["ok"], summary["diverged"], summary["failed"]) == (1, 2, 1)
     report = (tmp_path / "out" / "report.md").read_text()
     assert "serial (2 runs): the pinocchio plant has no batch stepper" in report
@@ -269,7 +270,7 @@ noise_q = { uniform = [0.0, 1e-4] }
     csv_lines = (out / "table.csv").read_text().splitlines()
     assert len(csv_lines) == 1 + len(rows)
     for col in ("run", "law", "seed", "inertia_scale", "noise_q", "status", "diverged",
-                "diverged_reason", "rms_joint_error_rad", "exp_rate_per_s", "torque_peak_Nm"):
+                "diverged_reason", "rms_error_rad", "exp_rate_per_s", "torque_peak_Nm"):
         assert col in rows[0], col
     assert sorted(p.name for p in (out / "plots").iterdir()) == [
         "box.png", "vs_inertia_scale.png", "vs_noise_q.png"]

@@ -46,8 +46,10 @@ from mujoco import batch as mj_batch
 from manitrack.experiment import FIELDS, Experiment, Setup, damping_step, make_plant
 
 LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
-CHECK_EVERY = 10  # control steps between error-bound checks, as in manitrack.simulate
-DIVERGENCE_BOUND = np.pi  # [rad] as manitrack.simulate's default
+CHECK_EVERY = 10  # control steps between divergence checks, as in manitrack.simulate
+DIVERGENCE_BOUND = np.pi  # [rad] the runner's defaults on arms: error, speed, torque bounds
+SPEED_BOUND = 1e3  # [rad/s]
+TORQUE_BOUND = 1e12  # [N m], on the sum of the torque vector as the runner tests it
 FRICTION_VELOCITY = 1e-3  # [rad/s] the laws' default v_s of F tanh(v / v_s)
 PAYLOAD_KEY = "payload" if "payload" in FIELDS else "payload_kg"  # the experiment key's name
 
@@ -104,6 +106,43 @@ class RunLog:
     ee_pos: np.ndarray
     reason: str | None
     wall_time_s: float
+
+
+def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.ndarray:
+    """Divergence in rows lo..i, as :func:`manitrack.simulate.simulate` decides it.
+
+    A run stops at its first row with an error beyond pi rad, a speed beyond 1e3 rad/s or a
+    non-finite state (when error and state go bad on the same row, the state is named), or at a
+    row whose torque is non-finite or huge (``bad_tau``), whichever comes first. Writes ``last``
+    (rows kept) and ``reason`` of the runs that stop; returns their mask.
+    """
+    err = np.abs(Q[lo:i + 1] - R[lo:i + 1]).max(axis=2)  # (w, N)
+    speed = np.sqrt(np.einsum("wni,wni->wn", V[lo:i + 1], V[lo:i + 1]))
+    bad = ~(speed <= SPEED_BOUND) | ~np.isfinite(Q[lo:i + 1]).all(axis=2)
+    over = ~(err <= DIVERGENCE_BOUND)
+    stopped = np.zeros(active.shape, bool)
+    for j in np.flatnonzero(active & (bad.any(axis=0) | over.any(axis=0) | bad_tau)):
+        a_over = int(np.argmax(over[:, j])) if over[:, j].any() else None
+        a_bad = int(np.argmax(bad[:, j])) if bad[:, j].any() else None
+        if a_over is not None and (a_bad is None or a_over < a_bad):
+            reason[j] = (f"error {err[a_over, j]:.3g} rad exceeded the bound "
+                         f"{DIVERGENCE_BOUND:.3g} rad at t = {t[lo + a_over]:.4f} s: the closed "
+                         "loop diverged")
+            last[j] = lo + a_over + 1
+        elif a_bad is not None:
+            sp = speed[a_bad, j]
+            ti = t[lo + a_bad]
+            why = (f"speed |v| = {sp:.3g} exceeds speed_bound = {SPEED_BOUND:g} at t = {ti:.4f} s"
+                   if np.isfinite(sp) else f"non-finite state at t = {ti:.4f} s")
+            reason[j] = why + ": the closed loop diverged"
+            last[j] = lo + a_bad + 1
+        else:
+            what = "a non-finite" if not np.isfinite(TAU[i, j]).all() else "a huge (> 1e12)"
+            reason[j] = (f"the controller produced {what} torque at t = {t[i]:.4f} s: the "
+                         "closed loop diverged")
+            last[j] = i + 1
+        stopped[j] = True
+    return stopped
 
 
 def _quarter(model: pin.Model, gravity: bool) -> pin.Model:
@@ -230,6 +269,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     zeros_T = np.zeros((nv, N), order="F")
     prev = None
     last = np.full(N, n)
+    lo = 0  # first row not checked yet
     reason: list[str | None] = [None] * N
     active = np.ones(N, bool)
     ids = None
@@ -273,31 +313,22 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if any_sat:
             applied = np.where(sat[:, None], np.clip(applied, -lim, lim), applied)
         TAU[i] = applied
+        tsum = applied.sum(axis=1)
+        bad_tau = ~(np.abs(tsum) < TORQUE_BOUND) & active  # also NaN
         qfrc[:] = applied
+        if bad_tau.any():
+            qfrc[bad_tau] = 0.0  # not applied (the serial runner stops before stepping it)
         B.step(ids, nstep=k)
         EE[i] = xpos[:, ee_body] + np.einsum("nij,j->ni", xmat[:, ee_body].reshape(N, 3, 3), ee_p)
-        bad_tau = ~np.isfinite(applied).all(axis=1) & active
-        bad_err = None
-        if i % CHECK_EVERY == 0 or i == n - 1:
-            err = np.abs(Q[i] - R[i]).max(axis=1)
-            bad_err = ~(err < DIVERGENCE_BOUND) & active & ~bad_tau
-        if bad_tau.any() or (bad_err is not None and bad_err.any()):
-            for j in np.flatnonzero(bad_tau):
-                reason[j] = (f"the controller produced a non-finite torque at t = {t[i]:.4f} s: "
-                             "the closed loop diverged")
-                last[j] = i + 1
-            if bad_err is not None:
-                for j in np.flatnonzero(bad_err):
-                    reason[j] = (f"joint error {err[j]:.3g} rad exceeded the bound "
-                                 f"{DIVERGENCE_BOUND:.3g} rad at t = {t[i]:.4f} s: the closed "
-                                 "loop diverged")
-                    last[j] = i + 1
-                active &= ~bad_err
-            active &= ~bad_tau
-            if not active.any():
-                break
-            ids = np.flatnonzero(active).astype(np.int32)
-            qfrc[~active] = 0.0
+        if bad_tau.any() or i - lo >= CHECK_EVERY or i == n - 1:
+            stopped = _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason)
+            lo = i + 1
+            if stopped.any():
+                active &= ~stopped
+                if not active.any():
+                    break
+                ids = np.flatnonzero(active).astype(np.int32)
+                qfrc[~active] = 0.0
     wall = time.perf_counter() - t_wall
     if k != 1:
         EE = None  # MuJoCo's kinematics after a k-substep step are not the logged state's

@@ -26,9 +26,9 @@ from manitrack.sweep.spec import SweepSpec
 
 #: (column, label, log scale) of the metrics that plots and the report show
 HEADLINE = (
-    ("max_joint_error_after_transient_rad", "max |e| after transient [rad]", True),
-    ("rms_joint_error_rad", "RMS |e| [rad]", True),
-    ("final_joint_error_rad", "final |e| [rad]", True),
+    ("max_error_after_transient_rad", "max |e| after transient [rad]", True),
+    ("rms_error_rad", "RMS |e| [rad]", True),
+    ("final_error_rad", "final |e| [rad]", True),
     ("ee_rms_error_m", "EE RMS error [m]", True),
     ("torque_rms_Nm", "RMS |tau| [N m]", False),
     ("saturated_fraction", "saturated fraction", False),
