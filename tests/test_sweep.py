@@ -162,8 +162,13 @@ def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n):
         from manitrack.metrics import compute_metrics
 
         ref = compute_metrics(ro)
-        for key in ("max_error_after_transient_rad", "ee_rms_error_m", "torque_rms_Nm"):
-            assert row[key] == pytest.approx(ref[key], rel=1e-9), key
+        for key, value in ref.items():  # every metric of the compare summary
+            if key in ("controller", "label"):
+                assert row["law"] == value
+            elif isinstance(value, float):
+                assert row[key] == pytest.approx(value, rel=1e-7, abs=1e-15, nan_ok=True), key
+            elif isinstance(value, (bool, str)) or value is None:
+                assert row[key] == value, key
 
 
 @pytest.mark.filterwarnings("ignore:unstable at")

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from manitrack.errors import DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
@@ -76,17 +77,43 @@ def _robot_meta(robot) -> dict:
 
 
 def _lockstep_rollout(run: Run, setup: Setup, log, ee_ref: np.ndarray) -> Rollout:
-    """The arrays compute_metrics reads, from a lockstep log."""
+    """The arrays compute_metrics reads, from a lockstep log (as finish_rollout derives them).
+
+    W_total = phi + 1/2 edot^T G edot (Appendix B) with the law's metric G: the identity for
+    computed torque (after the feedback transformation), else the controller model's M(q) =
+    s M_nominal(q), evaluated for the whole log at once as s RNEA_0(q, 0, edot) (no gravity).
+    """
     law = run.law
     kp = setup.gains[law].kp
     e = log.q - log.r
+    edot = log.v - log.r_dot
     phi = 0.5 * np.einsum("ni,ij,nj->n", e, kp, e)  # phi = 1/2 e^T Kp e (JointSpaceError)
+    if law == "computed-torque":
+        kinetic = np.einsum("ni,ni->n", edot, edot)
+    else:
+        m_edot = np.empty_like(edot)
+        pin.rneaInParallel(1, _pool0(setup.robot), np.ascontiguousarray(log.q).T,
+                           np.zeros_like(edot).T, np.ascontiguousarray(edot).T, m_edot.T)
+        kinetic = run.experiment.inertia_scale * np.einsum("ni,ni->n", edot, m_edot)
     return Rollout(
-        arrays={"t": log.t, "e": e, "phi": phi, "torque": log.torque, "ee_pos": log.ee_pos,
-                "ee_pos_ref": ee_ref[:len(log.t)]},
+        arrays={"t": log.t, "e": e, "phi": phi, "W_total": phi + 0.5 * kinetic,
+                "torque": log.torque, "ee_pos": log.ee_pos, "ee_pos_ref": ee_ref[:len(log.t)]},
         meta={"kind": "joint", "controller": law, "label": law, "robot": _robot_meta(setup.robot),
               "diverged": log.reason is not None, "reason": log.reason},
     )
+
+
+_POOLS: dict[str, pin.ModelPool] = {}
+
+
+def _pool0(robot) -> pin.ModelPool:
+    """A one-data pool of the robot's nominal model without gravity: RNEA_0(q, 0, a) = M(q) a."""
+    key = robot.source
+    if key not in _POOLS:
+        model = robot.pin_model.copy()
+        model.gravity = pin.Motion.Zero()
+        _POOLS[key] = pin.ModelPool(model, 1)
+    return _POOLS[key]
 
 
 def _full_rollout(run: Run, setup: Setup, log) -> Rollout:
