@@ -71,8 +71,8 @@ duration = 0.3
     # a normal draw of a payload goes negative in 8 draws: the key is named
     (f"[sweep]\ndraws = 8\n[random]\n{P} = {{ normal = [0.0, 1.0] }}", [P, "run"]),
     # a reference that leaves the joint limits: the run and the swept value are named
-    ("[grid]\ntrajectory_params = { amplitude = [0.3, 5.0] }",
-     ["trajectory_params.amplitude=5", "before simulating"]),
+    ("[grid]\ntrajectory_params = { frequency_hz = [0.5, 2.0] }",
+     ["trajectory_params.frequency_hz=2", "before simulating", "velocity"]),
 ])
 def test_bad_sweep_files_are_refused_before_any_run(tmp_path, body, words):
     path = _write(tmp_path, BASE + body.replace("[base]\n", ""))
