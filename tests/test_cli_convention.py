@@ -157,6 +157,23 @@ def test_replay_refuses_a_half_written_folder(tmp_path, capsys):
     assert not (tmp_path / "r.html").exists()
 
 
+def test_a_urdf_run_replays_from_anywhere(tmp_path, write_urdf, two_link_urdf, capsys,
+                                         monkeypatch):
+    urdf = write_urdf(two_link_urdf)
+    out = tmp_path / "results" / "two"
+    assert main(["run", "--urdf", str(urdf), "--duration", "0.3", "--out", str(out),
+                 "--no-progress", "--json"]) == 0
+    capsys.readouterr()
+    text = (out / "summary.json").read_text() + json.dumps(
+        Rollout.load(next(out.glob("*.npz"))).meta)
+    assert str(tmp_path) not in text  # the URDF is named relative to the folder
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["replay", str(out), "--html"]) == 0
+    assert (out / "replay.html").stat().st_size > 10_000
+
+
 # ----------------------------------------------------------------------------- validation
 @pytest.mark.parametrize("toml, command, message", [
     ('saturate = "false"', "compare", r"saturate \(--saturate\) must be true or false"),

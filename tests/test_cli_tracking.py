@@ -92,9 +92,13 @@ def test_a_diverging_run_stops_says_why_and_keeps_its_log(tmp_path, capsys):
     with pytest.warns(RuntimeWarning, match="unstable"):
         code = _run_unstable(out)
     assert code == 3
-    summary = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
     run = summary["runs"][0]
     assert run["diverged"] is True and "diverged" in run["reason"]
+    # the terminal says why, in one line naming the law and where its partial log is
+    assert f"manitrack run: diverged: augmented-pd: {run['reason']}; partial log in " in (
+        captured.err)
     ro = Rollout.load(out / run["file"])
     assert ro.diverged and 0 < len(ro) < 1001
 

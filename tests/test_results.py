@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +73,16 @@ def test_an_interrupted_first_run_leaves_nothing(tmp_path):
         w.save_rollout("a", _rollout())
         raise KeyboardInterrupt
     assert list(tmp_path.iterdir()) == []  # even the parent folders it created are gone
+
+
+def test_the_temporary_folder_of_a_killed_run_is_removed_by_the_next(tmp_path):
+    orphan = tmp_path / ".res.999999999.abc.partial"  # no such process id on Linux (max 2^22)
+    orphan.mkdir()
+    (orphan / "a.npz").write_bytes(b"half")
+    live = tmp_path / f".res.{os.getppid()}.xyz.partial"  # a live process: left alone
+    live.mkdir()
+    _write(tmp_path / "res")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["res", live.name])
 
 
 def test_a_folder_manitrack_did_not_write_is_never_replaced(tmp_path):

@@ -11,9 +11,10 @@ layout::
 
 How a folder stays whole (:class:`ResultsWriter`):
 
-* the run is built in a hidden temporary sibling ``.<name>.<random>.partial`` and moved into
-  place by ``os.rename`` only once summary.json is written, so ``<out>`` is always one complete
-  run; an interrupted or failed run removes its temporary folder and leaves ``<out>`` as it was;
+* the run is built in a hidden temporary sibling ``.<name>.<pid>.<random>.partial`` and moved
+  into place by ``os.rename`` only once summary.json is written, so ``<out>`` is always one
+  complete run; an interrupted or failed run removes its temporary folder and leaves ``<out>``
+  as it was (the folder of a killed process is removed by the next run into the same place);
 * the swap (old folder aside, new folder in, old folder deleted) runs under an exclusive
   ``flock`` on the parent folder, so two runs into the same ``--out`` never mix: each builds its
   own temporary folder and the last to finish wins whole;
@@ -297,8 +298,9 @@ class ResultsWriter:
         try:
             parent.mkdir(parents=True, exist_ok=True)
             self._created = missing  # deepest first
-            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.dest.name}.", suffix=".partial",
-                                             dir=parent))
+            _remove_orphans(parent, self.dest.name)
+            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.dest.name}.{os.getpid()}.",
+                                             suffix=".partial", dir=parent))
             os.chmod(self.tmp, 0o777 & ~_umask())
         except OSError as exc:
             self._cleanup()
@@ -367,6 +369,28 @@ class ResultsWriter:
         finally:
             os.close(fd)  # releases the lock
         return out
+
+
+def _remove_orphans(parent: Path, name: str) -> None:
+    """Delete temporary folders of ``name`` left by a killed run (SIGKILL, power loss).
+
+    Each temporary folder carries the id of the process that writes it; one whose process no
+    longer exists is an orphan. A folder of a live run is left alone.
+    """
+    for tmp in parent.glob(f".{glob_escape(name)}.*.partial"):
+        pid = tmp.name[len(name) + 2:].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        except PermissionError:
+            pass  # alive, another user's
+
+
+def glob_escape(text: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", text)
 
 
 def _umask() -> int:

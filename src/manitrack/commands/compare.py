@@ -129,4 +129,8 @@ def finish(writer, summary: dict, rollouts: dict, args, columns) -> int:
         if html is not None:
             print(f"replay:  {html} ({html.stat().st_size / 1e6:.1f} MB, open it in any "
                   "browser)")
-    return 3 if any(r.get("diverged") for r in summary["runs"]) else 0
+    diverged = [r for r in summary["runs"] if r.get("diverged")]
+    for r in diverged:
+        print(f"manitrack {summary['command']}: diverged: {r['label']}: {r.get('reason')}; "
+              f"partial log in {writer.dest / r['file']}", file=sys.stderr)
+    return 3 if diverged else 0
