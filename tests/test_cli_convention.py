@@ -265,3 +265,13 @@ def test_kp_flag_scalar_broadcasts_on_an_arm(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["experiment"]["kp"] == [400.0]
     assert summary["runs"][0]["diverged"] is False
+
+
+def test_a_switch_flag_turns_off_what_the_config_turns_on(tmp_path, capsys):
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text('controller = "computed-torque"\nsaturate = true\ndelay = true\n'
+                   "duration = 0.2\n")
+    assert main(["run", "--config", str(cfg), "--no-saturate", "--out", str(tmp_path / "o"),
+                 "--no-progress", "--json"]) == 0
+    experiment = json.loads(capsys.readouterr().out)["experiment"]
+    assert experiment["saturate"] is False and experiment["delay"] is True

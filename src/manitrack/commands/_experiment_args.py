@@ -1,6 +1,8 @@
 """Flags of ``manitrack run`` and ``manitrack compare``: one per Experiment field, same name.
 
-Flags default to None so that a ``--config`` file's value shows through; the defaults shown in
+Switches come in pairs (``--saturate`` / ``--no-saturate``) so that a flag can turn off what a
+``--config`` file turns on. Flags default to None so that a ``--config`` file's value shows
+through; the defaults shown in
 the help are the Experiment's. To add a flag: add the Experiment field (experiment.py, with its
 SPEC row) and one ``add_argument`` here whose dest is the field's name.
 """
@@ -86,10 +88,12 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    help="explicit gains of one law in its own units, e.g. "
                    "augmented-pd:kp=100:kd=20 or computed-torque:kp=400:kd=40 (repeatable; "
                    "default: from --omega-n)")
+    g.add_argument("--compensate-damping", action=argparse.BooleanOptionalAction,
+                   help="cancel the URDF's joint damping D qdot in the laws (default: iff "
+                   "--plant-damping)")
     g.add_argument("--no-damping-compensation", dest="compensate_damping", action="store_const",
-                   const=False, help="do not cancel the URDF's joint damping D qdot (default: "
-                   "cancelled iff --plant-damping)")
-    g.add_argument("--compensate-friction", action="store_const", const=True,
+                   const=False, help=argparse.SUPPRESS)  # the 0.1.0 spelling
+    g.add_argument("--compensate-friction", action=argparse.BooleanOptionalAction,
                    help="add the smooth Coulomb model F tanh(qdot / 1e-3 rad/s) to the laws")
     g.add_argument("--initial-error", type=floats,
                    help="e(0) [rad]: one value = its norm, in a random direction drawn from "
@@ -98,7 +102,7 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    help="qdot(0) [rad/s], one value or one per joint (default: r_dot(0))")
     g.add_argument("--seed", type=int, help="seed of every random draw, an integer >= 0 "
                    "(default 0)")
-    g.add_argument("--allow-unstable", action="store_const", const=True,
+    g.add_argument("--allow-unstable", action=argparse.BooleanOptionalAction,
                    help="run even if the sampled closed loop is predicted unstable")
     g = p.add_argument_group("adaptive-pd and augmented-pid")
     g.add_argument("--adapt", choices=["all", "payload"],
@@ -122,18 +126,18 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    "only (default 0)")
     g.add_argument("--inertia-scale", type=float,
                    help="controller's model: link masses and inertias x this (default 1)")
-    g.add_argument("--plant-damping", action="store_const", const=True,
+    g.add_argument("--plant-damping", action=argparse.BooleanOptionalAction,
                    help="plant applies the URDF's viscous joint damping (the laws cancel it as "
                    "the plant integrates it, unless --no-damping-compensation)")
-    g.add_argument("--plant-friction", action="store_const", const=True,
+    g.add_argument("--plant-friction", action=argparse.BooleanOptionalAction,
                    help="plant applies the URDF's Coulomb joint friction")
-    g.add_argument("--saturate", action="store_const", const=True,
+    g.add_argument("--saturate", action=argparse.BooleanOptionalAction,
                    help="clip torques at the effort limits")
     g.add_argument("--noise-q", type=float, help="[rad] std of measurement noise on q "
                    "(default 0)")
     g.add_argument("--noise-qdot", type=float, help="[rad/s] std of measurement noise on qdot "
                    "(default 0)")
-    g.add_argument("--delay", action="store_const", const=True, help="one-period torque delay")
+    g.add_argument("--delay", action=argparse.BooleanOptionalAction, help="one-period torque delay")
     g.add_argument("--realistic", action="store_true",
                    help="shorthand for a realistic mismatch: 1 kg payload, controller inertias "
                    "x 0.9, plant damping and friction, saturation, noise 1e-4 rad / 1e-3 rad/s")
