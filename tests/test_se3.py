@@ -106,8 +106,6 @@ def test_gradient_by_finite_differences(err, rng):
     h = 1e-6
     for q, r in _pose_pairs(rng, 8):
         g = err.gradient(q, r)
-        E = se3.inverse(r) @ q
-        assert np.allclose(err.gradient_fast(E, q, r), g, atol=1e-12)
         fd = np.array([(err.value(q @ se3.exp(h * d), r) - err.value(q @ se3.exp(-h * d), r))
                        / (2 * h) for d in np.eye(6)])
         # central differences of a smooth function: O(h^2) truncation plus 1e-16/h rounding on
@@ -259,3 +257,30 @@ def test_transported_derivative_by_finite_differences(tr, rng):
     fd = (eta(t0 + h) - eta(t0 - h)) / (2 * h)
     # nested central differences with h = 1e-5: truncation ~1e-10, rounding ~1e-16/h^2 = 1e-6
     assert np.allclose(e_dot, fd, atol=2e-5), (e_dot, fd)
+
+
+@pytest.mark.parametrize("tr", _transports(), ids=[t.name for t in _transports()])
+def test_grid_bound_transport_matches_transported(tr, rng):
+    """The kernel's form: eta_fn(i, q) = (eta, eta_dot0) and eta_dot = eta_dot0 + G(eta) xi."""
+    from manitrack.trajectories.pose import pose_reference
+
+    ref = pose_reference("tumble").sample(np.linspace(0.0, 3.0, 7))
+    eta_fn, G = tr.bind(ref.r, ref.r_dot, ref.r_ddot)
+    for i in (0, 3, 6):
+        q = ref.r[i] @ se3.exp(rng.normal(size=6))
+        xi = rng.normal(size=6)
+        eta, eta_dot = tr.transported(se3.inverse(ref.r[i]) @ q, ref.r_dot[i], ref.r_ddot[i], xi)
+        e, ed0 = eta_fn(i, q)
+        assert np.allclose(e, eta, atol=1e-12)
+        assert np.allclose(ed0 + G(e) @ xi, eta_dot, atol=1e-12)
+        a, b = rng.normal(size=(2, 6))
+        assert np.allclose(G(a + 2 * b), G(a) + 2 * G(b), atol=1e-13)  # linear, as C needs
+
+
+@pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))
+def test_grid_bound_gradient_matches_gradient(err, rng):
+    r = np.stack([se3.exp(rng.normal(size=6)) for _ in range(3)])
+    grad = err.bind_gradient(r)
+    for i in range(3):
+        q = se3.exp(rng.normal(size=6))
+        assert np.allclose(grad(i, q), err.gradient(q, r[i]), atol=1e-12)

@@ -54,6 +54,7 @@ from manitrack.geometry.se3 import (
     TraceError,
     _check_pd6,
     _SE3Transport,
+    ad,
     check_pose,
     compatibility,
     inverse,
@@ -158,11 +159,17 @@ class PoseController:
     # -------------------------------------------------------------- the runner's contract
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
-        """kernel(i, q, v) -> body wrench, for reference arrays on the control grid.
+        r"""kernel(i, q, v) -> body wrench, equal to :meth:`wrench` (the tests hold them equal),
+        for reference arrays on the control grid: r (n, 4, 4), r_dot = xi_r (n, 6), r_ddot =
+        d/dt xi_r (n, 6). The reference-only terms are computed once here:
 
-        r (n, 4, 4), r_dot = xi_r (n, 6), r_ddot = d/dt xi_r (n, 6). The inverses r^-1 are
-        computed once here; a step costs one 4x4 product, the gradient, the transport and (with
-        the feedforward) two ``pin.Motion.action`` matrices.
+        * the error function's ``bind_gradient(r)`` and the transport's ``bind`` precompute the
+          grid terms (world-frame reference twists, Kp R_r^T, r^-1);
+        * the transport gives eta = A xi_r and eta_dot = eta_dot0 + G(eta) v, G linear;
+        * I nabla_v eta = B(eta) v with B(eta) = 1/2 (-I ad_eta - D(I eta) - ad_eta^T I),
+          D(mu) = [[0, hat(mu_f)], [hat(mu_f), hat(mu_tau)]] (so ad_v^T mu = D(mu) v). Then
+          f = Kd (eta - v) + I eta_dot0 - grad phi + H(eta) v, H(eta) = I G(eta) + B(eta) =
+          (C eta).reshape(6, 6) for a constant C (36, 6).
         """
         r = np.asarray(r, dtype=float)
         r_dot = np.asarray(r_dot, dtype=float)
@@ -172,33 +179,30 @@ class PoseController:
             raise ConfigurationError(
                 f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; "
                 f"expected ({n}, 4, 4), ({n}, 6), ({n}, 6) on the control grid")
-        r_inv = np.zeros_like(r)
-        RT = np.transpose(r[:, :3, :3], (0, 2, 1))
-        r_inv[:, :3, :3] = RT
-        r_inv[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
-        r_inv[:, 3, 3] = 1.0
         M, Kd = self._I, np.array(self.Kd)
-        grad = self.error_function.gradient_fast
-        transported = self.transport.transported
-        Motion = pin.Motion
+        grad = self.error_function.bind_gradient(r)
+        eta_fn, G = self.transport.bind(r, r_dot, r_ddot)
 
         if not self.feedforward:
 
             def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-                E = r_inv[i] @ q
-                eta, _ = transported(E, r_dot[i], r_ddot[i], v)
-                return -grad(E, q, r[i]) - Kd @ (v - eta)
+                return Kd @ (eta_fn(i, q)[0] - v) - grad(i, q)
 
             return kernel
 
+        def H(eta):
+            mu = M @ eta
+            D = np.zeros((6, 6))
+            D[:3, 3:] = D[3:, :3] = pin.skew(mu[:3])
+            D[3:, 3:] = pin.skew(mu[3:])
+            a = ad(eta)
+            return M @ G(eta) + 0.5 * (-M @ a - D - a.T @ M)
+
+        C = np.ascontiguousarray(np.stack([H(x).ravel() for x in np.eye(6)], axis=1))
+
         def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-            E = r_inv[i] @ q
-            eta, eta_dot = transported(E, r_dot[i], r_ddot[i], v)
-            a_v = Motion(v).action
-            a_eta = Motion(eta).action
-            # M (eta_dot + nabla_v eta) = M eta_dot + 1/2 (M ad_v eta - ad_v^T M eta - ad_eta^T M v)
-            ff = M @ (eta_dot + 0.5 * (a_v @ eta)) - 0.5 * (a_v.T @ (M @ eta) + a_eta.T @ (M @ v))
-            return ff - grad(E, q, r[i]) - Kd @ (v - eta)
+            eta, ed0 = eta_fn(i, q)
+            return Kd @ (eta - v) + M @ ed0 - grad(i, q) + (C @ eta).reshape(6, 6) @ v
 
         return kernel
 

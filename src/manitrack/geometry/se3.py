@@ -193,6 +193,26 @@ def _describe_gain(K: np.ndarray) -> str:
     return "[" + ",".join(f"{x:.3g}" for x in K.ravel()) + "]"
 
 
+def _inverse_batch(r: np.ndarray) -> np.ndarray:
+    """r^-1 for every pose of r (N, 4, 4)."""
+    ri = np.zeros_like(r)
+    RT = np.swapaxes(r[:, :3, :3], 1, 2)
+    ri[:, :3, :3] = RT
+    ri[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
+    ri[:, 3, 3] = 1.0
+    return ri
+
+
+def _rotate_batch(r: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """R_r x for every row (N, 3)."""
+    return np.einsum("nij,nj->ni", r[:, :3, :3], x)
+
+
+#: 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01) as a (3, 9) matrix acting on A.ravel()
+_VEE2 = np.zeros((3, 9))
+_VEE2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
+
+
 def _exp3_batch(w: np.ndarray) -> np.ndarray:
     """Rodrigues' formula per row of w (N, 3) -> (N, 3, 3)."""
     return np.array([pin.exp3(x) for x in w]).reshape(-1, 3, 3)
@@ -224,12 +244,7 @@ class SE3(ConfigurationSpace):
 
     def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         r, q = np.asarray(r, dtype=float), np.asarray(q, dtype=float)
-        ri = np.zeros_like(r)
-        RT = np.swapaxes(r[:, :3, :3], 1, 2)
-        ri[:, :3, :3] = RT
-        ri[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
-        ri[:, 3, 3] = 1.0
-        E = ri @ q
+        E = _inverse_batch(r) @ q
         return np.array([pin.log6(x).vector for x in E]).reshape(-1, 6)
 
     def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
@@ -304,15 +319,20 @@ class TraceError(ErrorFunction):
         dp = q[:3, 3] - r[:3, 3]
         return np.concatenate([q[:3, :3].T @ (self.Kp_pos @ dp), 2.0 * vee(self.Kp_rot @ Re)])
 
-    def gradient_fast(self, E: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """:meth:`gradient` given E = r^-1 q (the kernel's form)."""
-        out = np.empty(6)
-        out[:3] = q[:3, :3].T @ (self.Kp_pos @ (q[:3, 3] - r[:3, 3]))
-        A = self.Kp_rot @ E[:3, :3]
-        out[3] = A[2, 1] - A[1, 2]
-        out[4] = A[0, 2] - A[2, 0]
-        out[5] = A[1, 0] - A[0, 1]
-        return out
+    def bind_gradient(self, r: np.ndarray):
+        """grad(i, q) = :meth:`gradient` (q, r[i]) with Kp_pos p_r and Kp_rot R_r^T computed once
+        on the grid: (R^T (Kp_pos p - Kp_pos p_r), 2 vee(Kp_rot R_r^T R))."""
+        c = np.ascontiguousarray(r[:, :3, 3] @ self.Kp_pos.T)
+        KpRT = np.ascontiguousarray(self.Kp_rot @ np.swapaxes(r[:, :3, :3], 1, 2))
+        Kpp, vee2, out = np.array(self.Kp_pos), _VEE2, np.empty(6)
+
+        def grad(i: int, q: np.ndarray) -> np.ndarray:
+            R = q[:3, :3]
+            out[:3] = (Kpp @ q[:3, 3] - c[i]) @ R
+            out[3:] = vee2 @ (KpRT[i] @ R).ravel()
+            return out
+
+        return grad
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Every initial pose is inside the domain of the trace function."""
@@ -401,12 +421,19 @@ class LogError(ErrorFunction):
         return float(0.5 * x @ self.K @ x)
 
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_fast(inverse(r) @ q, q, r)
-
-    def gradient_fast(self, E: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """:meth:`gradient` given E = r^-1 q."""
-        M = pin.SE3(E)
+        M = pin.SE3(inverse(r) @ q)
         return pin.Jlog6(M).T @ (self.K @ pin.log6(M).vector)
+
+    def bind_gradient(self, r: np.ndarray):
+        """grad(i, q) = :meth:`gradient` (q, r[i]) with r^-1 computed once on the grid."""
+        r_inv, K = _inverse_batch(r), np.array(self.K)
+        SE3_, log6, Jlog6 = pin.SE3, pin.log6, pin.Jlog6
+
+        def grad(i: int, q: np.ndarray) -> np.ndarray:
+            E = SE3_(r_inv[i] @ q)
+            return (K @ log6(E).vector) @ Jlog6(E)
+
+        return grad
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """1/2 e^T K e for a batch of e = log(r^-1 q) (N, 6)."""
@@ -479,6 +506,11 @@ class TauL(_SE3Transport):
     def matrix_e(self, E):
         return np.eye(6)
 
+    def bind(self, r, r_dot, r_ddot):
+        """(eta_fn, G): eta_fn(i, q) -> (eta, eta_dot0) with eta_dot = eta_dot0 + G(eta) xi
+        along the loop, G linear (the kernel's form of :meth:`transported`)."""
+        return (lambda i, q: (r_dot[i], r_ddot[i])), (lambda eta: np.zeros((6, 6)))
+
     def transported(self, E, xi_r, xi_r_dot, xi):
         return xi_r, xi_r_dot
 
@@ -499,6 +531,22 @@ class TauR(_SE3Transport):
         A = pin.SE3(E).actionInverse
         eta = A @ xi_r
         return eta, A @ xi_r_dot + pin.Motion(eta).action @ xi
+
+    def bind(self, r, r_dot, r_ddot):
+        """As :meth:`TauL.bind`: Ad_{e^-1} = Ad_{q^-1} Ad_r, with the reference's world twist
+        Ad_r xi_r and Ad_r xi_r_dot computed once on the grid; G(eta) = ad_eta."""
+        def world(x):  # Ad_r x = (R x_v + p x R x_w, R x_w) per row
+            w = _rotate_batch(r, x[:, 3:])
+            return np.concatenate([_rotate_batch(r, x[:, :3]) + np.cross(r[:, :3, 3], w), w], 1)
+
+        S = np.ascontiguousarray(np.stack([world(r_dot), world(r_ddot)], axis=2))  # (n, 6, 2)
+        SE3_ = pin.SE3
+
+        def eta_fn(i: int, q: np.ndarray):
+            X = SE3_(q).actionInverse @ S[i]
+            return X[:, 0], X[:, 1]
+
+        return eta_fn, ad
 
 
 class TauLxId(_SE3Transport):
@@ -526,6 +574,31 @@ class TauLxId(_SE3Transport):
         eta_dot[3:] = xi_r_dot[3:]
         return eta, eta_dot
 
+    def bind(self, r, r_dot, r_ddot):
+        """As :meth:`TauL.bind`, with the world-frame R_r v_r, R_r w_r, R_r v_r_dot on the grid:
+        eta_v = R^T (R_r v_r), eta_dot0 = (R^T (R_r v_r_dot) + (R^T R_r w_r) x eta_v, w_r_dot),
+        G(eta) = [[0, hat(eta_v)], [0, 0]]."""
+        W = np.ascontiguousarray(np.stack([_rotate_batch(r, r_dot[:, :3]),
+                                           _rotate_batch(r, r_dot[:, 3:]),
+                                           _rotate_batch(r, r_ddot[:, :3])], axis=2))
+        w_r, w_r_dot, skew = r_dot[:, 3:], r_ddot[:, 3:], pin.skew
+        eta, ed0 = np.empty(6), np.empty(6)
+
+        def eta_fn(i: int, q: np.ndarray):
+            Y = W[i].T @ q[:3, :3]  # rows: (R^T x)^T
+            eta[:3] = Y[0]
+            eta[3:] = w_r[i]
+            ed0[:3] = Y[2] + skew(Y[1]) @ Y[0]
+            ed0[3:] = w_r_dot[i]
+            return eta, ed0
+
+        def G(e):
+            out = np.zeros((6, 6))
+            out[:3, 3:] = skew(e[:3])
+            return out
+
+        return eta_fn, G
+
 
 class TauRxId(_SE3Transport):
     r"""tau_R on the rotation, the identity of R^3 (world frame) on the position.
@@ -552,6 +625,33 @@ class TauRxId(_SE3Transport):
         eta_dot[:3] = ReT @ xi_r_dot[:3] - S @ eta[:3]
         eta_dot[3:] = ReT @ xi_r_dot[3:] - S @ eta[3:]
         return eta, eta_dot
+
+    def bind(self, r, r_dot, r_ddot):
+        """As :meth:`TauL.bind`, with the world-frame R_r (v_r, w_r, v_r_dot, w_r_dot) on the
+        grid: eta = R^T (...) blockwise, eta_dot0 = (R^T R_r v_r_dot + eta_w x eta_v,
+        R^T R_r w_r_dot), G(eta) = [[0, hat(eta_v)], [0, hat(eta_w)]]."""
+        W = np.ascontiguousarray(np.stack([_rotate_batch(r, r_dot[:, :3]),
+                                           _rotate_batch(r, r_dot[:, 3:]),
+                                           _rotate_batch(r, r_ddot[:, :3]),
+                                           _rotate_batch(r, r_ddot[:, 3:])], axis=2))
+        skew = pin.skew
+        eta, ed0 = np.empty(6), np.empty(6)
+
+        def eta_fn(i: int, q: np.ndarray):
+            Y = W[i].T @ q[:3, :3]  # rows: (R^T x)^T
+            eta[:3] = Y[0]
+            eta[3:] = Y[1]
+            ed0[:3] = Y[2] + skew(Y[1]) @ Y[0]
+            ed0[3:] = Y[3]
+            return eta, ed0
+
+        def G(e):
+            out = np.zeros((6, 6))
+            out[:3, 3:] = skew(e[:3])
+            out[3:, 3:] = skew(e[3:])
+            return out
+
+        return eta_fn, G
 
 
 #: CLI name -> transport class

@@ -20,7 +20,7 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.plants.base import Plant, PlantState
-from manitrack.plants.rigid_body import check_inertia, matrix_to_quat, quat_to_matrix
+from manitrack.plants.rigid_body import check_inertia, matrix_to_quat
 
 __all__ = ["MujocoFreeBody", "NumpyFreeBody", "spatial_inertia"]
 
@@ -179,13 +179,37 @@ class MujocoFreeBody(_FreeBodyBase):
         self._T = np.eye(4)
         self._xi = np.zeros(6)
 
-    def _sync(self) -> None:
-        d = self.data
-        R = quat_to_matrix(d.qpos[3:])
-        self._T[:3, :3] = R
-        self._T[:3, 3] = d.qpos[:3]
-        self._xi[:3] = R.T @ d.qvel[:3]
-        self._xi[3:] = d.qvel[3:]
+        self._w = np.zeros(6)  # the wrench held over the next step
+        self._advance = self._make_advance()
+
+    def _make_advance(self):
+        """One ``mj_step`` with ``self._w`` applied, then T and xi refreshed in place; the
+        frame changes go through MuJoCo's 3x3 helpers on contiguous views (no temporaries)."""
+        mj = self._mj
+        m, d, step, q2m = self.model, self.data, mj.mj_step, mj.mju_quat2Mat
+        mv, mtv = mj.mju_mulMatVec3, mj.mju_mulMatTVec3
+        R9 = self._R9 = np.empty(9)
+        f_lin, f_ang = d.qfrc_applied[:3], d.qfrc_applied[3:]
+        w_lin, w_ang = self._w[:3], self._w[3:]
+        pos, quat, v_lin, v_ang = d.qpos[:3], d.qpos[3:], d.qvel[:3], d.qvel[3:]
+        x_lin, x_ang = self._xi[:3], self._xi[3:]
+        T_rot, T_pos, R = self._T[:3, :3], self._T[:3, 3], R9.reshape(3, 3)
+
+        def sync() -> None:
+            q2m(R9, quat)
+            T_rot[...] = R
+            T_pos[...] = pos
+            mtv(x_lin, R9, v_lin)  # v_body = R^T v_world
+            x_ang[...] = v_ang
+
+        def advance() -> None:
+            mv(f_lin, R9, w_lin)  # the force in the world frame, held over the step
+            f_ang[...] = w_ang
+            step(m, d)
+            sync()
+
+        self._sync = sync
+        return advance
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         T, xi = self._check_reset(q, v)
@@ -199,23 +223,13 @@ class MujocoFreeBody(_FreeBodyBase):
         self._sync()
         return self.state
 
-    def _apply(self, wrench: np.ndarray) -> None:
-        self.data.qfrc_applied[:3] = self._T[:3, :3] @ wrench[:3]
-        self.data.qfrc_applied[3:] = wrench[3:]
-        self._mj.mj_step(self.model, self.data)
-        self._sync()
-
     def _step(self, wrench: np.ndarray) -> None:
-        self._apply(wrench)
+        self._w[:] = wrench
+        self._advance()
 
     def hot_loop_io(self):
         """``(q_view, v_view, wrench_in, advance)``, as :meth:`NumpyFreeBody.hot_loop_io`."""
-        wrench_in = np.zeros(6)
-
-        def advance() -> None:
-            self._apply(wrench_in)
-
-        return self._T, self._xi, wrench_in, advance
+        return self._T, self._xi, self._w, self._advance
 
     @property
     def state(self) -> PlantState:
