@@ -1,5 +1,7 @@
 """Theorem 4.1 on SE(3): the inertia connection, the plants, Lemma 1, Remark 10, Appendix B."""
 
+import itertools
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -83,8 +85,8 @@ def test_connection_is_torsion_free_and_metric():
 def test_kernel_matches_the_sample_form():
     rng = np.random.default_rng(3)
     t, ref = _grid(1.0, 0.1)
-    for e, tr in [p.values for p in _compatible_pairs()]:
-        c = PoseController(e, tr, KD, INERTIA)
+    for (e, tr), ff in itertools.product([p.values for p in _compatible_pairs()], (True, False)):
+        c = PoseController(e, tr, KD, INERTIA, feedforward=ff)
         k = c.bind(ref.r, ref.r_dot, ref.r_ddot)
         for i in (0, 4, 9):
             q = ref.r[i] @ se3.exp(rng.normal(size=6))

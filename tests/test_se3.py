@@ -270,11 +270,15 @@ def test_grid_bound_transport_matches_transported(tr, rng):
         q = ref.r[i] @ se3.exp(rng.normal(size=6))
         xi = rng.normal(size=6)
         eta, eta_dot = tr.transported(se3.inverse(ref.r[i]) @ q, ref.r_dot[i], ref.r_ddot[i], xi)
-        e, ed0 = eta_fn(i, q)
+        z = eta_fn(i, q)
+        e, ed0 = z[:6], z[6:]
         assert np.allclose(e, eta, atol=1e-12)
         assert np.allclose(ed0 + G(e) @ xi, eta_dot, atol=1e-12)
         a, b = rng.normal(size=(2, 6))
         assert np.allclose(G(a + 2 * b), G(a) + 2 * G(b), atol=1e-13)  # linear, as C needs
+        if isinstance(tr, se3.TauR):
+            E = pin.SE3(se3.inverse(ref.r[i]) @ q)
+            assert np.allclose(tr.bind_body(ref.r_dot, ref.r_ddot)(i, E), z, atol=1e-12)
 
 
 @pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))

@@ -51,8 +51,10 @@ from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.se3 import (
     SE3,
     LogError,
+    TauR,
     TraceError,
     _check_pd6,
+    _inverse_batch,
     _SE3Transport,
     ad,
     check_pose,
@@ -168,8 +170,9 @@ class PoseController:
         * the transport gives eta = A xi_r and eta_dot = eta_dot0 + G(eta) v, G linear;
         * I nabla_v eta = B(eta) v with B(eta) = 1/2 (-I ad_eta - D(I eta) - ad_eta^T I),
           D(mu) = [[0, hat(mu_f)], [hat(mu_f), hat(mu_tau)]] (so ad_v^T mu = D(mu) v). Then
-          f = Kd (eta - v) + I eta_dot0 - grad phi + H(eta) v, H(eta) = I G(eta) + B(eta) =
-          (C eta).reshape(6, 6) for a constant C (36, 6).
+          f = [Kd, I] (eta, eta_dot0) - grad phi + (H(eta) - Kd) v, H(eta) = I G(eta) + B(eta) =
+          (C eta).reshape(6, 6) for a constant C (36, 6);
+        * log + tau_R: one e = pin.SE3(r^-1 q) serves log6, Jlog6 and Ad_{e^-1}.
         """
         r = np.asarray(r, dtype=float)
         r_dot = np.asarray(r_dot, dtype=float)
@@ -180,15 +183,8 @@ class PoseController:
                 f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; "
                 f"expected ({n}, 4, 4), ({n}, 6), ({n}, 6) on the control grid")
         M, Kd = self._I, np.array(self.Kd)
-        grad = self.error_function.bind_gradient(r)
-        eta_fn, G = self.transport.bind(r, r_dot, r_ddot)
-
-        if not self.feedforward:
-
-            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-                return Kd @ (eta_fn(i, q)[0] - v) - grad(i, q)
-
-            return kernel
+        KdM = np.hstack([Kd, M])  # f = [Kd, I] (eta, eta_dot0) - ...
+        err, tr = self.error_function, self.transport
 
         def H(eta):
             mu = M @ eta
@@ -198,11 +194,41 @@ class PoseController:
             a = ad(eta)
             return M @ G(eta) + 0.5 * (-M @ a - D - a.T @ M)
 
+        if isinstance(err, LogError) and isinstance(tr, TauR):
+            # e = r^-1 q serves both the gradient and Ad_{e^-1}
+            r_inv, K, G = _inverse_batch(r), np.array(err.K), ad
+            z_of = tr.bind_body(r_dot, r_ddot)
+            SE3_, log6, Jlog6 = pin.SE3, pin.log6, pin.Jlog6
+            C = np.ascontiguousarray(np.stack([H(x).ravel() for x in np.eye(6)], axis=1))
+            if not self.feedforward:
+                def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+                    E = SE3_(r_inv[i] @ q)
+                    return Kd @ (z_of(i, E)[:6] - v) - (K @ log6(E).vector) @ Jlog6(E)
+
+                return kernel
+
+            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+                E = SE3_(r_inv[i] @ q)
+                z = z_of(i, E)
+                return (KdM @ z - (K @ log6(E).vector) @ Jlog6(E)
+                        + ((C @ z[:6]).reshape(6, 6) - Kd) @ v)
+
+            return kernel
+
+        grad = err.bind_gradient(r)
+        eta_fn, G = tr.bind(r, r_dot, r_ddot)
+        if not self.feedforward:
+
+            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+                return Kd @ (eta_fn(i, q)[:6] - v) - grad(i, q)
+
+            return kernel
+
         C = np.ascontiguousarray(np.stack([H(x).ravel() for x in np.eye(6)], axis=1))
 
         def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-            eta, ed0 = eta_fn(i, q)
-            return Kd @ (eta - v) + M @ ed0 - grad(i, q) + (C @ eta).reshape(6, 6) @ v
+            z = eta_fn(i, q)
+            return KdM @ z - grad(i, q) + ((C @ z[:6]).reshape(6, 6) - Kd) @ v
 
         return kernel
 

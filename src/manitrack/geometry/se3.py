@@ -507,9 +507,10 @@ class TauL(_SE3Transport):
         return np.eye(6)
 
     def bind(self, r, r_dot, r_ddot):
-        """(eta_fn, G): eta_fn(i, q) -> (eta, eta_dot0) with eta_dot = eta_dot0 + G(eta) xi
-        along the loop, G linear (the kernel's form of :meth:`transported`)."""
-        return (lambda i, q: (r_dot[i], r_ddot[i])), (lambda eta: np.zeros((6, 6)))
+        """(eta_fn, G): eta_fn(i, q) -> z = (eta, eta_dot0) (12,) with eta_dot = eta_dot0 +
+        G(eta) xi along the loop, G linear (the kernel's form of :meth:`transported`)."""
+        Z = np.ascontiguousarray(np.concatenate([r_dot, r_ddot], axis=1))
+        return (lambda i, q: Z[i]), (lambda eta: np.zeros((6, 6)))
 
     def transported(self, E, xi_r, xi_r_dot, xi):
         return xi_r, xi_r_dot
@@ -534,19 +535,25 @@ class TauR(_SE3Transport):
 
     def bind(self, r, r_dot, r_ddot):
         """As :meth:`TauL.bind`: Ad_{e^-1} = Ad_{q^-1} Ad_r, with the reference's world twist
-        Ad_r xi_r and Ad_r xi_r_dot computed once on the grid; G(eta) = ad_eta."""
+        Ad_r xi_r and Ad_r xi_r_dot computed once on the grid; G(eta) = ad_eta. With the log
+        error function the controller shares e instead (:meth:`bind_body`)."""
         def world(x):  # Ad_r x = (R x_v + p x R x_w, R x_w) per row
             w = _rotate_batch(r, x[:, 3:])
             return np.concatenate([_rotate_batch(r, x[:, :3]) + np.cross(r[:, :3, 3], w), w], 1)
 
-        S = np.ascontiguousarray(np.stack([world(r_dot), world(r_ddot)], axis=2))  # (n, 6, 2)
+        S = np.ascontiguousarray(np.stack([world(r_dot), world(r_ddot)], axis=1))  # (n, 2, 6)
         SE3_ = pin.SE3
 
         def eta_fn(i: int, q: np.ndarray):
-            X = SE3_(q).actionInverse @ S[i]
-            return X[:, 0], X[:, 1]
+            return (S[i] @ SE3_(q).actionInverse.T).ravel()
 
         return eta_fn, ad
+
+    def bind_body(self, r_dot, r_ddot):
+        """z(i, E) = (Ad_{e^-1} xi_r, Ad_{e^-1} xi_r_dot) from E = pin.SE3(r^-1 q), for a
+        kernel that has e already (the log error function)."""
+        S = np.ascontiguousarray(np.stack([r_dot, r_ddot], axis=1))  # (n, 2, 6)
+        return lambda i, E: (S[i] @ E.actionInverse.T).ravel()
 
 
 class TauLxId(_SE3Transport):
@@ -582,7 +589,8 @@ class TauLxId(_SE3Transport):
                                            _rotate_batch(r, r_dot[:, 3:]),
                                            _rotate_batch(r, r_ddot[:, :3])], axis=2))
         w_r, w_r_dot, skew = r_dot[:, 3:], r_ddot[:, 3:], pin.skew
-        eta, ed0 = np.empty(6), np.empty(6)
+        z = np.empty(12)
+        eta, ed0 = z[:6], z[6:]
 
         def eta_fn(i: int, q: np.ndarray):
             Y = W[i].T @ q[:3, :3]  # rows: (R^T x)^T
@@ -590,7 +598,7 @@ class TauLxId(_SE3Transport):
             eta[3:] = w_r[i]
             ed0[:3] = Y[2] + skew(Y[1]) @ Y[0]
             ed0[3:] = w_r_dot[i]
-            return eta, ed0
+            return z
 
         def G(e):
             out = np.zeros((6, 6))
@@ -635,7 +643,8 @@ class TauRxId(_SE3Transport):
                                            _rotate_batch(r, r_ddot[:, :3]),
                                            _rotate_batch(r, r_ddot[:, 3:])], axis=2))
         skew = pin.skew
-        eta, ed0 = np.empty(6), np.empty(6)
+        z = np.empty(12)
+        eta, ed0 = z[:6], z[6:]
 
         def eta_fn(i: int, q: np.ndarray):
             Y = W[i].T @ q[:3, :3]  # rows: (R^T x)^T
@@ -643,7 +652,7 @@ class TauRxId(_SE3Transport):
             eta[3:] = Y[1]
             ed0[:3] = Y[2] + skew(Y[1]) @ Y[0]
             ed0[3:] = Y[3]
-            return eta, ed0
+            return z
 
         def G(e):
             out = np.zeros((6, 6))
