@@ -208,11 +208,6 @@ def _rotate_batch(r: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nj->ni", r[:, :3, :3], x)
 
 
-#: 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01) as a (3, 9) matrix acting on A.ravel()
-_VEE2 = np.zeros((3, 9))
-_VEE2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
-
-
 def _exp3_batch(w: np.ndarray) -> np.ndarray:
     """Rodrigues' formula per row of w (N, 3) -> (N, 3, 3)."""
     return np.array([pin.exp3(x) for x in w]).reshape(-1, 3, 3)
@@ -321,15 +316,22 @@ class TraceError(ErrorFunction):
 
     def bind_gradient(self, r: np.ndarray):
         """grad(i, q) = :meth:`gradient` (q, r[i]) with Kp_pos p_r and Kp_rot R_r^T computed once
-        on the grid: (R^T (Kp_pos p - Kp_pos p_r), 2 vee(Kp_rot R_r^T R))."""
+        on the grid: (R^T (Kp_pos p - Kp_pos p_r), 2 vee(Kp_rot R_r^T R)), the latter as one
+        (3, 16) matrix per sample applied to q."""
         c = np.ascontiguousarray(r[:, :3, 3] @ self.Kp_pos.T)
-        KpRT = np.ascontiguousarray(self.Kp_rot @ np.swapaxes(r[:, :3, :3], 1, 2))
-        Kpp, vee2, out = np.array(self.Kp_pos), _VEE2, np.empty(6)
+        KpRT = self.Kp_rot @ np.swapaxes(r[:, :3, :3], 1, 2)
+        # 2 vee(A R) = P vec(q) for A = Kp R_r^T, R inside the 4x4 q: with X = A R,
+        # (X21 - X12, X02 - X20, X10 - X01) and X_jk = sum_l A_jl R_lk
+        P = np.zeros((len(r), 3, 4, 4))
+        P[:, 0, :3, 1], P[:, 0, :3, 2] = KpRT[:, 2, :], -KpRT[:, 1, :]
+        P[:, 1, :3, 2], P[:, 1, :3, 0] = KpRT[:, 0, :], -KpRT[:, 2, :]
+        P[:, 2, :3, 0], P[:, 2, :3, 1] = KpRT[:, 1, :], -KpRT[:, 0, :]
+        P = np.ascontiguousarray(P.reshape(len(r), 3, 16))
+        Kpp, out = np.array(self.Kp_pos), np.empty(6)
 
         def grad(i: int, q: np.ndarray) -> np.ndarray:
-            R = q[:3, :3]
-            out[:3] = (Kpp @ q[:3, 3] - c[i]) @ R
-            out[3:] = vee2 @ (KpRT[i] @ R).ravel()
+            out[:3] = (Kpp @ q[:3, 3] - c[i]) @ q[:3, :3]
+            out[3:] = P[i] @ q.ravel()
             return out
 
         return grad
@@ -587,17 +589,16 @@ class TauLxId(_SE3Transport):
         G(eta) = [[0, hat(eta_v)], [0, 0]]."""
         W = np.ascontiguousarray(np.stack([_rotate_batch(r, r_dot[:, :3]),
                                            _rotate_batch(r, r_dot[:, 3:]),
-                                           _rotate_batch(r, r_ddot[:, :3])], axis=2))
-        w_r, w_r_dot, skew = r_dot[:, 3:], r_ddot[:, 3:], pin.skew
-        z = np.empty(12)
-        eta, ed0 = z[:6], z[6:]
+                                           _rotate_batch(r, r_ddot[:, :3])], axis=1))  # rows
+        Z = np.zeros((len(r), 12))
+        Z[:, 3:6], Z[:, 9:] = r_dot[:, 3:], r_ddot[:, 3:]
+        skew = pin.skew
 
         def eta_fn(i: int, q: np.ndarray):
-            Y = W[i].T @ q[:3, :3]  # rows: (R^T x)^T
-            eta[:3] = Y[0]
-            eta[3:] = w_r[i]
-            ed0[:3] = Y[2] + skew(Y[1]) @ Y[0]
-            ed0[3:] = w_r_dot[i]
+            Y = W[i] @ q[:3, :3]  # rows (R^T x)^T
+            z = Z[i].copy()
+            z[:3] = Y[0]
+            z[6:9] = Y[2] + skew(Y[1]) @ Y[0]
             return z
 
         def G(e):
@@ -641,17 +642,13 @@ class TauRxId(_SE3Transport):
         W = np.ascontiguousarray(np.stack([_rotate_batch(r, r_dot[:, :3]),
                                            _rotate_batch(r, r_dot[:, 3:]),
                                            _rotate_batch(r, r_ddot[:, :3]),
-                                           _rotate_batch(r, r_ddot[:, 3:])], axis=2))
+                                           _rotate_batch(r, r_ddot[:, 3:])], axis=1))  # rows
         skew = pin.skew
-        z = np.empty(12)
-        eta, ed0 = z[:6], z[6:]
 
         def eta_fn(i: int, q: np.ndarray):
-            Y = W[i].T @ q[:3, :3]  # rows: (R^T x)^T
-            eta[:3] = Y[0]
-            eta[3:] = Y[1]
-            ed0[:3] = Y[2] + skew(Y[1]) @ Y[0]
-            ed0[3:] = Y[3]
+            Y = W[i] @ q[:3, :3]  # rows (R^T x)^T: eta_v, eta_w, then eta_dot0 before the cross
+            z = Y.ravel()
+            z[6:9] += skew(Y[1]) @ Y[0]
             return z
 
         def G(e):
