@@ -423,7 +423,11 @@ class LogError(ErrorFunction):
         return float(0.5 * x @ self.K @ x)
 
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        M = pin.SE3(inverse(r) @ q)
+        return self.gradient_fast(inverse(r) @ q, q, r)
+
+    def gradient_fast(self, E: np.ndarray, q=None, r=None) -> np.ndarray:
+        """:meth:`gradient` given E = r^-1 q (4x4) alone (task-space-pd uses it)."""
+        M = pin.SE3(E)
         return pin.Jlog6(M).T @ (self.K @ pin.log6(M).vector)
 
     def bind_gradient(self, r: np.ndarray):
