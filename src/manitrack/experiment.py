@@ -78,6 +78,7 @@ class Experiment:
     initial_error: float | tuple[float, ...] = 0.05  # [rad] a norm, or e(0) per joint
     initial_velocity: tuple[float, ...] | None = None  # [rad/s] qdot(0); default r_dot(0)
     seed: int = 0
+    log_every: int = 1  # log every N-th control step (long runs; metrics on the logged grid)
     allow_unstable: bool = False
     check_limits: bool = True
     # realism / mismatch (all off by default)
@@ -391,6 +392,7 @@ SPEC: dict[str, Any] = {
     "initial_error": _error_norm_or_vector,
     "initial_velocity": _vector(),
     "seed": _integer(minimum=0),
+    "log_every": _integer(minimum=1),
     "allow_unstable": _boolean(),
     "check_limits": _boolean(),
     "payload": _number(minimum=0.0),
@@ -632,7 +634,7 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
         out[name] = simulate(
             plant, controller, setup.reference,
             duration=exp.duration, dt_control=exp.dt_control, q0=setup.q0, v0=setup.v0,
-            realism=exp.realism(), rng=noise_rng, progress=progress,
+            realism=exp.realism(), rng=noise_rng, progress=progress, log_every=exp.log_every,
             meta={
                 "experiment": exp.as_dict(),
                 "plant": exp.plant,

@@ -102,6 +102,8 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    help="qdot(0) [rad/s], one value or one per joint (default: r_dot(0))")
     g.add_argument("--seed", type=int, help="seed of every random draw, an integer >= 0 "
                    "(default 0)")
+    g.add_argument("--log-every", type=int, metavar="N",
+                   help="log every N-th control step, for long runs (default 1: every step)")
     g.add_argument("--allow-unstable", action=argparse.BooleanOptionalAction,
                    help="run even if the sampled closed loop is predicted unstable")
     g = p.add_argument_group("adaptive-pd and augmented-pid")

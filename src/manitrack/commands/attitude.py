@@ -136,7 +136,8 @@ def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, ax
             "reference": args.reference, "initial_axis": axis.tolist(), "seed": args.seed,
             "inertia_kg_m2": J.tolist()}
     return simulate(plant_cls(J, args.dt), ctrl, ref, duration=args.duration,
-                    dt_control=args.dt, q0=q0, v0=omega0, progress=progress, meta=meta)
+                    dt_control=args.dt, q0=q0, v0=omega0, progress=progress, meta=meta,
+                    log_every=args.log_every)
 
 
 def run(args) -> int:

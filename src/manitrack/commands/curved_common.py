@@ -24,6 +24,7 @@ from manitrack.commands._common import (
     add_seed,
     html_target,
     positive_float,
+    positive_int,
     results_folder,
 )
 from manitrack.errors import ConfigurationError
@@ -64,6 +65,8 @@ def add_common_arguments(p, *, command: str) -> None:
     p.add_argument("--plant", choices=("numpy", "mujoco"), default="numpy",
                    help="numpy geometric integrator or the MuJoCo model")
     add_seed(p, help="seed of the random initial axis / direction")
+    p.add_argument("--log-every", type=positive_int, default=1, metavar="N",
+                   help="log every N-th control step, for long runs")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG plots")
     add_output_args(p, command=command)
 

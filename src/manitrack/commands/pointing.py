@@ -109,7 +109,7 @@ def run(args) -> int:
                      "cross_term": cross}
             try:
                 ro = simulate(plants[args.plant](args.dt), ctrl, ref, duration=args.duration,
-                              dt_control=args.dt, q0=q0, v0=v0,
+                              dt_control=args.dt, q0=q0, v0=v0, log_every=args.log_every,
                               progress=progress_enabled(args) and len(ctrls) == 1,
                               meta={"reference": args.reference, "seed": args.seed})
             except ManitrackError as exc:

@@ -195,7 +195,7 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
                 q0).tolist()}
     ro = simulate(setup["plant_cls"](setup["inertia"], args.dt), ctrl, setup["ref"],
                   duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
-                  progress=progress, meta=meta)
+                  progress=progress, meta=meta, log_every=args.log_every)
     space = ctrl.space
     return Rollout(arrays={**ro.arrays,
                            "rotation_error": space.rotation_error_batch(ro.r, ro.q),

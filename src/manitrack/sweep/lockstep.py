@@ -81,6 +81,8 @@ def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
     law = exp.controllers[0]
     if exp.plant != "mujoco":
         return f"the {exp.plant} plant has no batch stepper"
+    if exp.log_every != 1:
+        return "log_every > 1 (the lockstep engine logs every step)"
     if law not in LOCKSTEP_LAWS:
         return f"{law} has no lockstep kernel"
     if setup.robot.nq != setup.robot.nv:
