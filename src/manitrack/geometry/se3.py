@@ -164,24 +164,12 @@ def _check_pd6(K, name: str) -> np.ndarray:
     """A 6x6 symmetric positive definite gain from a scalar, (k_lin, k_ang), 6 diagonal entries
     or a 6x6 matrix."""
     K = np.asarray(K, dtype=float)
-    if K.ndim == 0:
-        K = float(K) * np.eye(6)
-    elif K.shape == (2,):
+    if K.shape == (2,):
         K = np.diag([K[0]] * 3 + [K[1]] * 3)
     elif K.shape == (6,):
         K = np.diag(K)
-    if K.shape != (6, 6) or not np.all(np.isfinite(K)):
-        raise GainError(f"{name} must be a scalar, (k_lin, k_ang), 6 diagonal entries or a "
-                        f"finite 6x6 matrix, got shape {K.shape}")
-    if not np.allclose(K, K.T, atol=1e-12 * max(1.0, float(np.abs(K).max()))):
-        raise GainError(f"{name} is not symmetric; pass (K + K^T)/2")
-    lam = np.linalg.eigvalsh(K)
-    if lam.min() <= 0:
-        raise GainError(f"{name} is not positive definite (eigenvalues {lam}); make every "
-                        "eigenvalue > 0")
-    K = K.copy()
-    K.setflags(write=False)
-    return K
+    return _check_pd(K, name, 6, "a scalar, (k_lin, k_ang), 6 diagonal entries or a finite 6x6 "
+                     "matrix")
 
 
 def _describe_gain(K: np.ndarray) -> str:

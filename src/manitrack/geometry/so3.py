@@ -154,13 +154,14 @@ def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndar
     return R
 
 
-def _check_pd(K: np.ndarray | float, name: str) -> np.ndarray:
+def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
+              forms: str = "a positive scalar or a finite 3x3 matrix") -> np.ndarray:
+    """K as a read-only symmetric positive definite n x n matrix (a scalar means K I)."""
     K = np.asarray(K, dtype=float)
     if K.ndim == 0:
-        K = float(K) * np.eye(3)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
-        raise GainError(f"{name} must be a positive scalar or a finite 3x3 matrix, got shape "
-                        f"{K.shape}")
+        K = float(K) * np.eye(n)
+    if K.shape != (n, n) or not np.all(np.isfinite(K)):
+        raise GainError(f"{name} must be {forms}, got shape {K.shape}")
     if not np.allclose(K, K.T, atol=1e-12 * max(1.0, float(np.abs(K).max()))):
         raise GainError(f"{name} is not symmetric; pass (K + K^T)/2")
     lam = np.linalg.eigvalsh(K)

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from manitrack.errors import TrajectoryError
-from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
+from manitrack.trajectories.attitude import AttitudeReference, _ro, attitude_reference
 
 __all__ = ["PoseReference", "PoseSample", "pose_reference"]
 
@@ -36,12 +36,6 @@ class PoseSample(NamedTuple):
     r: np.ndarray
     r_dot: np.ndarray
     r_ddot: np.ndarray
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
