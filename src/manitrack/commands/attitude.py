@@ -16,19 +16,17 @@ vector_quaternion kp = sqrt(K)/2.
 
 from __future__ import annotations
 
-import sys
-import time
-
 import numpy as np
 
 from manitrack.commands._common import HelpFormatter, progress_enabled
 from manitrack.commands.curved_common import (
     add_common_arguments,
     check_common,
+    compare_runs,
     execute,
     parse_vector,
 )
-from manitrack.errors import ConfigurationError, GainError, ManitrackError
+from manitrack.errors import ConfigurationError, GainError
 
 ERRORS = ("trace", "exponential", "gibbs", "quaternion", "vector_quaternion", "quaternion_half")
 #: linearised stiffness K -> paper gain, per error function (module docstring)
@@ -148,21 +146,8 @@ def run(args) -> int:
             ro = _one(args, args.error, args.transport, *setup, args.kp, progress_enabled(args))
             yield f"{args.error}+tau_{args.transport}", ro, _extra(ro)
             return
-        total = 2 * len(ERRORS)
-        for k, name in enumerate(ERRORS):
-            for j, tr in enumerate(("L", "R")):
-                label = f"{name}+tau_{tr}"
-                counter = f"[{2 * k + j + 1:2d}/{total}] {label:24s}"
-                t0 = time.perf_counter()
-                try:
-                    ro = _one(args, name, tr, *setup, None, False)
-                except ManitrackError as exc:
-                    print(f"{counter} refused", file=sys.stderr)
-                    yield label, str(exc), {}
-                    continue
-                print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
-                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-                yield label, ro, _extra(ro)
+        yield from compare_runs([(n, tr) for n in ERRORS for tr in ("L", "R")],
+                                lambda n, tr: _one(args, n, tr, *setup, None, False), _extra, 24)
 
     title = (f"attitude ({args.reference}), e(0) = {args.initial_error_deg:g} deg"
              + (f", K = {args.stiffness:g} N m/rad" if args.compare else ""))

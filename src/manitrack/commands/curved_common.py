@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import sys
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from manitrack.commands._common import (
     positive_int,
     results_folder,
 )
-from manitrack.errors import ConfigurationError
+from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.rollout import Rollout
 
 #: the table of attitude / pointing (the one table style: manitrack.results.format_table)
@@ -193,3 +194,23 @@ def execute(args, *, command: str, case: str, title: str,
         print(f"manitrack {command}: diverged: {e['label']}: {e['reason']}; partial log in "
               f"{out / e['file']}", file=sys.stderr)
     return 3 if diverged else 0
+
+
+def compare_runs(pairs: list[tuple[str, str]], run_one: Callable, extra: Callable,
+                 width: int):
+    """``--compare``: run each (error function, transport) pair in turn, reporting each on stderr
+    as it ends; yields (label, rollout, extra) for ``execute``, or (label, reason, {}) for a pair
+    refused before its run."""
+    for k, (name, tr) in enumerate(pairs, 1):
+        label = f"{name}+tau_{tr}"
+        counter = f"[{k:2d}/{len(pairs)}] {label:{width}s}"
+        t0 = time.perf_counter()
+        try:
+            ro = run_one(name, tr)
+        except ManitrackError as exc:
+            print(f"{counter} refused", file=sys.stderr)
+            yield label, str(exc), {}
+            continue
+        print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
+              f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+        yield label, ro, extra(ro)

@@ -22,8 +22,6 @@ log K = diag(k_pos I, k_rot I). Body twists and wrenches are linear then angular
 
 from __future__ import annotations
 
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -33,10 +31,11 @@ from manitrack.commands.curved_common import (
     TABLE_COLUMNS,
     add_common_arguments,
     check_common,
+    compare_runs,
     execute,
     parse_vector,
 )
-from manitrack.errors import ConfigurationError, GainError, ManitrackError
+from manitrack.errors import ConfigurationError, GainError
 from manitrack.rollout import Rollout
 
 ERRORS = ("trace", "log")
@@ -269,21 +268,8 @@ def run(args) -> int:
             ro = _one(args, args.error, transport, setup, progress_enabled(args))
             yield ro.meta["controller"], ro, _extra(ro)
             return
-        total = len(ERRORS) * len(TRANSPORT_NAMES)
-        for k, name in enumerate(ERRORS):
-            for j, tr in enumerate(TRANSPORT_NAMES):
-                label = f"{name}+tau_{tr}"
-                counter = f"[{len(TRANSPORT_NAMES) * k + j + 1:2d}/{total}] {label:16s}"
-                t0 = time.perf_counter()
-                try:
-                    ro = _one(args, name, tr, setup, False)
-                except ManitrackError as exc:
-                    print(f"{counter} refused", file=sys.stderr)
-                    yield label, str(exc), {}
-                    continue
-                print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
-                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-                yield label, ro, _extra(ro)
+        yield from compare_runs([(n, tr) for n in ERRORS for tr in TRANSPORT_NAMES],
+                                lambda n, tr: _one(args, n, tr, setup, False), _extra, 16)
 
     return execute(args, command="pose", case=args.reference, title=_title(args), runs=runs,
                    columns=COLUMNS, plots=plot_pose_errors)
