@@ -17,7 +17,9 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 
 def plain(text: str | None) -> str | None:
@@ -151,3 +153,78 @@ def html_target(args, folder: Path) -> Path | None:
     if value is None:
         return None
     return Path(value) if value else folder / "replay.html"
+
+
+# ----------------------------------------------------------------------------- the results folder
+#: one run of a command: (label, the rollout or the message of its refusal, extra summary fields)
+Run = tuple[str, Any, dict]
+
+
+def _short(message: str, width: int = 72) -> str:
+    first = message.split(";")[0]
+    return first if len(first) <= width else first[: width - 3] + "..."
+
+
+def write_results(args, *, command: str, out: Path, summary: dict,
+                  runs: Callable[[], Iterable[Run]], plots: Callable[[Path, dict], list[str]],
+                  write_replay: Callable[[list, Path], Any], columns,
+                  replay_all: bool = True) -> int:
+    """The one results folder of every command (layout in :mod:`manitrack.results`).
+
+    Checks the destination (and an external ``--html FILE``) before ``runs()`` simulates; saves
+    each run as ``<label>.npz`` with the metrics of :func:`manitrack.metrics.compute_metrics`,
+    its ``label``, ``status`` (ok, diverged, refused: a refused run has no file), ``file``,
+    ``reason``, ``wall_time_s``, ``guaranteed`` (whether a theorem checked at the start
+    guarantees convergence; None where none is checked) and the run's extra fields; adds the
+    plots (unless ``--no-plot``) and, with ``--html``, the replay ``write_replay(rollouts,
+    path)`` (of the first run only unless ``replay_all``); commits summary.json (``summary``'s
+    keys, then ``runs``, ``plots``, ``html``) and prints the table (or ``--json``).
+
+    Returns 3 if a run diverged (its partial log is saved like any other), else 0.
+    """
+    from manitrack.metrics import compute_metrics
+    from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
+
+    html = html_target(args, out)
+    external = html is not None and html != out / "replay.html"
+    if external:
+        check_writable_file(html)
+    with ResultsWriter(out) as writer:  # checks and reserves the folder before simulating
+        entries, rollouts = [], {}
+        for label, ro, extra in runs():
+            if isinstance(ro, str):
+                entries.append({"label": label, "status": "refused", "file": None,
+                                "note": _short(ro), "refused": ro, **extra})
+                continue
+            m = compute_metrics(ro)
+            m.update(label=label, status="diverged" if ro.diverged else "ok",
+                     file=writer.save_rollout(label, ro), reason=ro.meta.get("reason"),
+                     wall_time_s=ro.meta.get("wall_time_s"),
+                     guaranteed=ro.meta.get("theory_guarantees_convergence"), **extra)
+            entries.append(m)
+            rollouts[label] = ro
+        summary = {**summary, "runs": entries, "plots": []}
+        if rollouts and not getattr(args, "no_plot", False):
+            summary["plots"] = plots(writer.folder, rollouts)
+        shown = list(rollouts.values())[: None if replay_all else 1]
+        if html is not None and shown:
+            summary["html"] = str(html.absolute()) if external else "replay.html"
+            if not external:
+                write_replay(shown, writer.folder / "replay.html")
+        summary = writer.commit(summary)
+    if external and shown:
+        write_replay(shown, html)  # atomic; the folder is already whole
+    if args.json:
+        print(to_json(summary))
+    else:
+        print(format_table(summary["runs"], columns))
+        print(f"\nresults: {out}/ (summary.json, one .npz per run, plots)")
+        if html is not None and shown:
+            note = "" if len(shown) == len(rollouts) else f"; shows {next(iter(rollouts))}"
+            print(f"replay:  {html} ({html.stat().st_size / 1e6:.1f} MB, open it in any "
+                  f"browser{note})")
+    diverged = [e for e in summary["runs"] if e["status"] == "diverged"]
+    for e in diverged:
+        print(f"manitrack {command}: diverged: {e['label']}: {e['reason']}; partial log in "
+              f"{out / e['file']}", file=sys.stderr)
+    return 3 if diverged else 0

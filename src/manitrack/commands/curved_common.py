@@ -20,13 +20,14 @@ from typing import Any
 import numpy as np
 
 from manitrack.commands._common import (
+    Run,
     add_duration,
     add_output_args,
     add_seed,
-    html_target,
     positive_float,
     positive_int,
     results_folder,
+    write_results,
 )
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.rollout import Rollout
@@ -121,79 +122,25 @@ def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[
     return files
 
 
-def _short(message: str, width: int = 72) -> str:
-    first = message.split(";")[0]
-    return first if len(first) <= width else first[: width - 3] + "..."
-
-
-#: one run: (label, the rollout or the refusal message, extra summary fields)
-Run = tuple[str, "Rollout | str", dict]
-
-
 def execute(args, *, command: str, case: str, title: str,
             runs: Callable[[], Iterable[Run]], columns=TABLE_COLUMNS,
             plots: Callable[[Path, dict, str], list[str]] | None = None) -> int:
-    """Check the destination, simulate ``runs()``, write the results folder, print the table.
-
-    ``plots(folder, rollouts, title)`` adds the command's own plots to the common ones.
-
-    Returns 3 if a run diverged (its partial log is saved like any other), else 0.
-    """
-    from manitrack.metrics import compute_metrics
-    from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
+    """Simulate ``runs()`` into the one results folder (:func:`~._common.write_results`);
+    ``plots(folder, rollouts, title)`` adds the command's own plots to the common ones, and
+    ``--html`` replays the first run."""
+    from manitrack.rollout import write_bytes_atomic
     from manitrack.viz.attitude import rollout_html
 
-    out = results_folder(args, command, case)
-    html = html_target(args, out)
-    external = html is not None and html != out / "replay.html"
-    if external:
-        check_writable_file(html)
-    with ResultsWriter(out) as writer:  # checks and reserves the folder before simulating
-        entries, rollouts = [], {}
-        for label, ro, extra in runs():
-            if isinstance(ro, str):
-                entries.append({"label": label, "status": "refused", "file": None,
-                                "note": _short(ro), "refused": ro, **extra})
-                continue
-            m = compute_metrics(ro)
-            m.update(label=label, status="diverged" if ro.diverged else "ok",
-                     file=writer.save_rollout(label, ro), reason=ro.meta.get("reason"),
-                     wall_time_s=ro.meta.get("wall_time_s"),
-                     guaranteed=ro.meta.get("theory_guarantees_convergence"), **extra)
-            entries.append(m)
-            rollouts[label] = ro
-        summary = {"command": command, "robot": case, "plant": args.plant,
-                   "experiment": experiment_of(args), "plant_report": None, "runs": entries,
-                   "plots": []}
-        if rollouts and not args.no_plot:
-            summary["plots"] = plot_curves(writer.folder, rollouts, title)
-            if plots is not None:
-                summary["plots"] += plots(writer.folder, rollouts, title)
-        first = next(iter(rollouts.values()), None)
-        if html is not None and first is not None:
-            if external:
-                summary["html"] = str(html.absolute())
-            else:
-                (writer.folder / "replay.html").write_text(rollout_html(first))
-                summary["html"] = "replay.html"
-        summary = writer.commit(summary)
-    if external and first is not None:
-        from manitrack.rollout import write_bytes_atomic
+    def all_plots(folder, rollouts):
+        extra = plots(folder, rollouts, title) if plots is not None else []
+        return plot_curves(folder, rollouts, title) + extra
 
-        write_bytes_atomic(html, rollout_html(first).encode())  # the folder is already whole
-    if args.json:
-        print(to_json(summary))
-    else:
-        print(format_table(summary["runs"], columns))
-        print(f"\nresults: {out}/ (summary.json, one .npz per run, plots)")
-        if html is not None and first is not None:
-            shown = "" if len(rollouts) == 1 else f" (shows {next(iter(rollouts))})"
-            print(f"replay:  {html}{shown}")
-    diverged = [e for e in summary["runs"] if e["status"] == "diverged"]
-    for e in diverged:
-        print(f"manitrack {command}: diverged: {e['label']}: {e['reason']}; partial log in "
-              f"{out / e['file']}", file=sys.stderr)
-    return 3 if diverged else 0
+    summary = {"command": command, "robot": case, "plant": args.plant,
+               "experiment": experiment_of(args), "plant_report": None}
+    return write_results(
+        args, command=command, out=results_folder(args, command, case), summary=summary,
+        runs=runs, plots=all_plots, columns=columns, replay_all=False,
+        write_replay=lambda ros, path: write_bytes_atomic(path, rollout_html(ros[0]).encode()))
 
 
 def compare_runs(pairs: list[tuple[str, str]], run_one: Callable, extra: Callable,
