@@ -27,8 +27,12 @@ from manitrack.rollout import write_bytes_atomic
 
 
 def _save_png(fig, path: Path) -> str:
+    """Write ``fig`` to ``path`` atomically, close it, and return the file name."""
+    import matplotlib.pyplot as plt
+
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
     write_bytes_atomic(path, buf.getvalue())
     return path.name
 
@@ -142,10 +146,4 @@ def figures(rollouts: dict) -> dict:
 
 def plot_results(out: Path, rollouts: dict) -> list[str]:
     """Write the comparison plots (see the module docstring); returns the file names."""
-    import matplotlib.pyplot as plt
-
-    files = []
-    for name, fig in figures(rollouts).items():
-        files.append(_save_png(fig, Path(out) / name))
-        plt.close(fig)
-    return files
+    return [_save_png(fig, Path(out) / name) for name, fig in figures(rollouts).items()]

@@ -24,9 +24,12 @@ from manitrack.commands.curved_common import (
     check_common,
     compare_runs,
     execute,
+    inertia_matrix,
+    initial_angle,
     parse_vector,
+    unit_vector,
 )
-from manitrack.errors import ConfigurationError, GainError
+from manitrack.errors import GainError
 
 ERRORS = ("trace", "exponential", "gibbs", "quaternion", "vector_quaternion", "quaternion_half")
 #: linearised stiffness K -> paper gain, per error function (module docstring)
@@ -68,14 +71,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _inertia(text: str) -> np.ndarray:
-    v = parse_vector(text, (3, 6), "--inertia")
-    if len(v) == 3:
-        return np.diag(v)
-    ixx, iyy, izz, ixy, ixz, iyz = v
-    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-
-
 def build_error(name: str, kp_text: str | None, stiffness: float):
     """The error function of ``name`` with the gain from --kp or --stiffness."""
     from manitrack.geometry.so3 import ScaledAngleError, TraceError
@@ -100,21 +95,14 @@ def _setup(args):
     from manitrack.trajectories.attitude import attitude_reference
 
     check_common(args)
-    J = check_inertia(_inertia(args.inertia))
+    J = check_inertia(inertia_matrix(args.inertia))
     Kd = parse_vector(args.kd, (1, 3), "--kd")
     Kd = float(Kd[0]) if len(Kd) == 1 else np.diag(Kd)
     ref = attitude_reference(args.reference, args.speed)
-    if not (np.isfinite(args.initial_error_deg) and 0 <= args.initial_error_deg <= 180):
-        raise ConfigurationError(f"--initial-error-deg must be in [0, 180], got "
-                                 f"{args.initial_error_deg}")
-    axis = parse_vector(args.axis, (3,), "--axis")
-    if axis is None:
-        axis = np.random.default_rng(args.seed).normal(size=3)
-    if np.linalg.norm(axis) < 1e-12:
-        raise ConfigurationError("--axis must be non-zero")
-    axis = axis / np.linalg.norm(axis)
+    angle = initial_angle(args)
+    axis = unit_vector(args.axis, "--axis", np.random.default_rng(args.seed))
     de = parse_vector(args.initial_rate_error, (3,), "--initial-rate-error")
-    e0 = exp(np.radians(args.initial_error_deg) * axis)
+    e0 = exp(angle * axis)
     s0 = ref.sample(0.0)
     q0 = s0.r @ e0
     plant_cls = MujocoRigidBody if args.plant == "mujoco" else NumpyRigidBody

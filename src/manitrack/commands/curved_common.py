@@ -10,7 +10,6 @@ bare ``--html``. See :mod:`manitrack.results` for how the folder stays whole.
 
 from __future__ import annotations
 
-import io
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -60,6 +59,33 @@ def parse_vector(text: str | None, n: tuple[int, ...], name: str) -> np.ndarray 
     return v
 
 
+def inertia_matrix(text: str) -> np.ndarray:
+    """--inertia 'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz' [kg m^2] -> the symmetric 3x3."""
+    v = parse_vector(text, (3, 6), "--inertia")
+    if len(v) == 3:
+        return np.diag(v)
+    ixx, iyy, izz, ixy, ixz, iyz = v
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def unit_vector(text: str | None, name: str, rng: np.random.Generator) -> np.ndarray:
+    """The direction 'x,y,z' of option ``name``, normalised; drawn from ``rng`` if not given."""
+    v = parse_vector(text, (3,), name)
+    if v is None:
+        v = rng.normal(size=3)
+    if np.linalg.norm(v) < 1e-12:
+        raise ConfigurationError(f"{name} must be non-zero")
+    return v / np.linalg.norm(v)
+
+
+def initial_angle(args) -> float:
+    """--initial-error-deg, checked to lie in [0, 180] [deg], in [rad]."""
+    if not (np.isfinite(args.initial_error_deg) and 0 <= args.initial_error_deg <= 180):
+        raise ConfigurationError(f"--initial-error-deg must be in [0, 180], got "
+                                 f"{args.initial_error_deg}")
+    return float(np.radians(args.initial_error_deg))
+
+
 def add_common_arguments(p, *, command: str) -> None:
     add_duration(p, default=10.0)
     p.add_argument("--dt-control", "--dt", dest="dt", type=positive_float, default=1e-3,
@@ -97,10 +123,12 @@ def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from manitrack.report import _save_png
+
     tiny = 1e-16  # log plots: zero would not show
     panels = (
-        ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, tiny), True),
-        ("phi.png", "error function phi(q, r)", lambda ro: np.maximum(ro.phi, tiny), True),
+        ("error.png", "tracking error [rad]", lambda ro: ro.error, True),
+        ("phi.png", "error function phi(q, r)", lambda ro: ro.phi, True),
         ("torque.png", "|tau| (input norm)", lambda ro: np.linalg.norm(
             np.reshape(ro.torque, (len(ro), -1)), axis=1), False),
     )
@@ -108,17 +136,13 @@ def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[
     for name, ylabel, values, log in panels:
         fig, ax = plt.subplots(figsize=(7, 4.2))
         for label, ro in rollouts.items():
+            y = np.maximum(values(ro), tiny) if log else values(ro)
             (ax.semilogy if log else ax.plot)(
-                ro.t, values(ro), label=label + (" (diverged)" if ro.diverged else ""))
+                ro.t, y, label=label + (" (diverged)" if ro.diverged else ""))
         ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
-        files.append(name)
-        (folder / name).write_bytes(buf.getvalue())  # inside the folder being built
+        files.append(_save_png(fig, folder / name))  # inside the folder being built
     return files
 
 

@@ -25,7 +25,9 @@ from manitrack.commands.curved_common import (
     add_common_arguments,
     check_common,
     execute,
+    initial_angle,
     parse_vector,
+    unit_vector,
 )
 from manitrack.errors import ConfigurationError, ManitrackError
 
@@ -74,19 +76,15 @@ def run(args) -> int:
     from manitrack.trajectories.sphere import sphere_reference
 
     check_common(args)
-    if not (np.isfinite(args.initial_error_deg) and 0 <= args.initial_error_deg <= 180):
-        raise ConfigurationError(f"--initial-error-deg must be in [0, 180), got "
-                                 f"{args.initial_error_deg}")
+    angle = initial_angle(args)
     if args.initial_error_deg >= 180 - 1e-9:
         raise ConfigurationError("q(0) = -r(0) (initial error 180 deg): Lemma 2 excludes "
                                  "antipodal initial conditions; use an error below 180 deg")
     kps = parse_vector(args.kp, (1, 2, 3, 4, 5, 6, 7, 8) if args.compare else (1,), "--kp")
     ref = sphere_reference(args.reference, args.speed)
     s0 = ref.sample(0.0)
-    d = parse_vector(args.direction, (3,), "--direction")
-    if d is None:
-        d = np.random.default_rng(args.seed).normal(size=3)
-    q0 = initial_point(s0.r, np.radians(args.initial_error_deg), d)
+    d = unit_vector(args.direction, "--direction", np.random.default_rng(args.seed))
+    q0 = initial_point(s0.r, angle, d)
     de = parse_vector(args.initial_rate_error, (3,), "--initial-rate-error")
     de = de - float(de @ q0) * q0
     plants = {"mujoco": MujocoSphere, "numpy": NumpySphere}

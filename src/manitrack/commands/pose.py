@@ -33,7 +33,10 @@ from manitrack.commands.curved_common import (
     check_common,
     compare_runs,
     execute,
+    inertia_matrix,
+    initial_angle,
     parse_vector,
+    unit_vector,
 )
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.rollout import Rollout
@@ -98,13 +101,8 @@ def register(subparsers) -> None:
 def _inertia(args):
     from manitrack.plants.free_body import spatial_inertia
 
-    v = parse_vector(args.inertia, (3, 6), "--inertia")
-    if len(v) == 3:
-        J = np.diag(v)
-    else:
-        ixx, iyy, izz, ixy, ixz, iyz = v
-        J = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    return spatial_inertia(args.mass, J, parse_vector(args.com, (3,), "--com"))
+    return spatial_inertia(args.mass, inertia_matrix(args.inertia),
+                           parse_vector(args.com, (3,), "--com"))
 
 
 def _gain3(text: str | None, default: float, name: str) -> np.ndarray:
@@ -138,15 +136,6 @@ def _transport(name: str):
     return TRANSPORTS[name]()
 
 
-def _unit(text, name, rng) -> np.ndarray:
-    v = parse_vector(text, (3,), name)
-    if v is None:
-        v = rng.normal(size=3)
-    if np.linalg.norm(v) < 1e-12:
-        raise ConfigurationError(f"{name} must be non-zero")
-    return v / np.linalg.norm(v)
-
-
 def _setup(args) -> dict:
     """Everything the runs share, validated before any run starts."""
     from manitrack.controllers.pose import PoseController
@@ -161,18 +150,16 @@ def _setup(args) -> dict:
     Kd = float(Kd[0]) if len(Kd) == 1 else Kd
     PoseController(TraceError(1.0, 1.0), TauRxId(), Kd, inertia)  # validates Kd, inertia
     ref = pose_reference(args.reference, args.speed)
-    if not (np.isfinite(args.initial_error_deg) and 0 <= args.initial_error_deg <= 180):
-        raise ConfigurationError(f"--initial-error-deg must be in [0, 180], got "
-                                 f"{args.initial_error_deg}")
+    angle = initial_angle(args)
     if not (np.isfinite(args.initial_position_error) and args.initial_position_error >= 0):
         raise ConfigurationError(f"--initial-position-error must be >= 0 [m], got "
                                  f"{args.initial_position_error}")
     rng = np.random.default_rng(args.seed)
-    axis = _unit(args.axis, "--axis", rng)
-    direction = _unit(args.direction, "--direction", rng)
+    axis = unit_vector(args.axis, "--axis", rng)
+    direction = unit_vector(args.direction, "--direction", rng)
     de = parse_vector(args.initial_twist_error, (6,), "--initial-twist-error")
     s0 = ref.sample(0.0)
-    e0 = pose(exp(np.radians(args.initial_error_deg) * axis),
+    e0 = pose(exp(angle * axis),
               args.initial_position_error * direction)
     plant_cls = MujocoFreeBody if args.plant == "mujoco" else NumpyFreeBody
     return {"inertia": inertia, "Kd": Kd, "ref": ref, "s0": s0, "q0": s0.r @ e0, "de": de,
@@ -227,31 +214,25 @@ def summarize(ro: Rollout) -> dict:
 
 def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> list[str]:
     """pose_error.png: rotation [rad] and position [m] errors against time on log scales."""
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from manitrack.report import _save_png
+
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    for name, ro in curves.items():
-        lab = name + (" (diverged)" if ro.diverged else "")
-        axes[0].semilogy(ro.t, np.maximum(ro.rotation_error, 1e-16), label=lab)
-        axes[1].semilogy(ro.t, np.maximum(ro.position_error, 1e-16), label=lab)
-    axes[0].set_ylabel("rotation error [rad]")
-    axes[1].set_ylabel("position error [m]")
+    for ax, key, ylabel in zip(axes, ("rotation_error", "position_error"),
+                               ("rotation error [rad]", "position error [m]"), strict=True):
+        for name, ro in curves.items():
+            ax.semilogy(ro.t, np.maximum(ro.arrays[key], 1e-16),
+                        label=name + (" (diverged)" if ro.diverged else ""))
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
     axes[1].set_xlabel("t [s]")
     axes[0].set_title(title)
-    for ax in axes:
-        ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
-    (folder / "pose_error.png").write_bytes(buf.getvalue())  # inside the folder being built
-    return ["pose_error.png"]
+    return [_save_png(fig, folder / "pose_error.png")]  # inside the folder being built
 
 
 def _title(args) -> str:

@@ -30,40 +30,20 @@ def register(subparsers) -> None:
         "Animations menu). A folder is replayed only if it is complete (its summary.json lists "
         "every log).",
     )
-    p.add_argument(
-        "results", type=Path, help="results folder (summary.json + .npz logs) or one .npz"
-    )
-    p.add_argument(
-        "--html",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="FILE",
-        help="write a self-contained HTML replay to FILE (without FILE: <results>/replay.html, "
-        "or <log>.html beside one .npz) and exit",
-    )
-    p.add_argument(
-        "--serve", action="store_true", help="with --html: also start the live viewer afterwards"
-    )
-    p.add_argument(
-        "--fps",
-        type=float,
-        default=30.0,
-        help="animation frames per second of playback",
-    )
-    p.add_argument(
-        "--speed",
-        type=float,
-        default=1.0,
-        help="playback speed factor: simulated seconds per second (1 = real time)",
-    )
+    p.add_argument("results", type=Path,
+                   help="results folder (summary.json + .npz logs) or one .npz")
+    p.add_argument("--html", nargs="?", const="", default=None, metavar="FILE",
+                   help="write a self-contained HTML replay to FILE (without FILE: "
+                   "<results>/replay.html, or <log>.html beside one .npz) and exit")
+    p.add_argument("--serve", action="store_true",
+                   help="with --html: also start the live viewer afterwards")
+    p.add_argument("--fps", type=float, default=30.0,
+                   help="animation frames per second of playback")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="playback speed factor: simulated seconds per second (1 = real time)")
     p.add_argument("--loop", action="store_true", help="repeat the animation")
-    p.add_argument(
-        "--paused-at",
-        type=float,
-        metavar="T",
-        help="with --html: open paused at simulated time T [s] instead of playing",
-    )
+    p.add_argument("--paused-at", type=float, metavar="T",
+                   help="with --html: open paused at simulated time T [s] instead of playing")
     add_robot_args(p)  # default: the robot recorded in the logs
     p.add_argument("--open", action="store_true", help="open the live viewer in a web browser")
     p.set_defaults(func=run)
@@ -76,14 +56,11 @@ def _note(message: str) -> None:
 def _runs(results: Path) -> list[Path]:
     """The logs to replay: one .npz, or every log of a complete results folder."""
     from manitrack.results import load_summary
+    from manitrack.viz.results import result_files
 
     if results.is_dir():
-        summary = load_summary(results)  # refuses an incomplete or foreign folder
-        return [results / run["file"] for run in summary["runs"] if run.get("file")]
-    if not results.is_file():
-        raise ManitrackError(f"no results at {results}: pass a results folder written by "
-                             "manitrack, or one of its .npz logs")
-    return [results]
+        load_summary(results)  # refuses an incomplete or foreign folder
+    return result_files(results)
 
 
 def _robot(args, files: list[Path]):
@@ -121,56 +98,52 @@ def _html_path(args) -> Path | None:
     return args.results.with_suffix(".html")
 
 
-def _replay_curved(ro, args) -> int:
-    """Attitude (body and reference triads) or pointing (sphere, q and r) replay."""
-    from manitrack.rollout import write_bytes_atomic
-    from manitrack.viz.attitude import replay, rollout_html
-
-    if args.html is not None:
-        path = write_bytes_atomic(args.html, rollout_html(ro, fps=args.fps).encode())
-        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB); open it in any browser")
-        if not args.serve:
-            return 0
-    viewer = replay(ro, fps=args.fps)
-    print(f"meshcat replay of the {ro.meta['kind']} run {ro.meta.get('controller', '')}")
-    print(f"open {viewer.url}  (Ctrl-C to stop)", flush=True)
-    viewer.wait()  # until Ctrl-C; the server stops with this command, whatever ends it
-    return 0
-
-
 def run(args: argparse.Namespace) -> int:
     from manitrack.results import check_writable_file
+    from manitrack.rollout import write_bytes_atomic
+    from manitrack.viz import attitude
     from manitrack.viz.replay import ReplayWarning, serve, write_html
 
     files = _runs(args.results)
     args.html = _html_path(args)
     if args.html is not None:
         check_writable_file(args.html)
-    curved = _curved_run(files)
-    if curved is not None:
-        return _replay_curved(curved, args)
-
     if args.paused_at is not None and args.html is None:
         raise ManitrackError("--paused-at applies to --html files; the live viewer always plays")
-    robot = _robot(args, files)
-    options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=robot)
+    curved = _curved_run(files)
+    if curved is not None:  # attitude (body and reference triads), pointing (sphere), pose
+        def write(path):
+            return write_bytes_atomic(path, attitude.rollout_html(curved, fps=args.fps).encode())
+
+        def start():
+            return attitude.replay(curved, fps=args.fps)
+    else:  # arms: every run side by side
+        options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=_robot(args, files))
+
+        def write(path):
+            return write_html(files, path, paused_at=args.paused_at, **options)
+
+        def start():
+            return serve(files, open_browser=args.open, **options)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ReplayWarning)
         if args.html is not None:
-            start = time.perf_counter()
-            path = write_html(files, args.html, paused_at=args.paused_at, **options)
-            elapsed = time.perf_counter() - start
+            t0 = time.perf_counter()
+            path = write(args.html)
+            elapsed = time.perf_counter() - t0
             for w in caught:
                 _note(str(w.message))
             caught.clear()
-            size = path.stat().st_size
-            print(f"wrote {path} ({size / 1e6:.1f} MB, {elapsed:.1f} s); open it in any browser")
+            print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {elapsed:.1f} s); open it "
+                  "in any browser")
             if not args.serve:
                 return 0
-        viewer = serve(files, open_browser=args.open, **options)
+        viewer = start()
         for w in caught:
             _note(str(w.message))
-    print(f"meshcat replay of {', '.join(viewer.scene.labels)}")
+    shown = viewer.scene.labels if viewer.scene else [f"the {curved.meta['kind']} run "
+                                                      f"{curved.meta.get('controller', '')}"]
+    print(f"meshcat replay of {', '.join(shown)}")
     print(f"open {viewer.url}  (Ctrl-C to stop)", flush=True)
-    viewer.wait()
+    viewer.wait()  # until Ctrl-C; the server stops with this command, whatever ends it
     return 0

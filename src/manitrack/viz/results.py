@@ -80,8 +80,8 @@ def result_files(path: str | os.PathLike) -> list[Path]:
     if summary.is_file():
         try:
             runs = json.loads(summary.read_text())["runs"]
-            files = [path / str(run["file"]) for run in runs]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+            files = [path / str(run["file"]) for run in runs if run.get("file")]  # refused: none
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ResultsError(
                 f"{summary} is corrupt or not a manitrack summary ({exc!r}); it should hold "
                 '{"runs": [{"file": "<name>.npz", ...}]}. Re-run the command that wrote it, '
