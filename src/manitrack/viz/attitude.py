@@ -20,7 +20,7 @@ from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
 from manitrack.viz import palette
 
-__all__ = ["attitude_html", "pointing_html", "pose_html", "replay", "rollout_html"]
+__all__ = ["replay", "rollout_html"]
 
 
 class _Recorder:
@@ -93,9 +93,6 @@ def _build(ro: Rollout, kind: str, vis, fps: float):
     import meshcat.animation as anim
     import meshcat.geometry as g
 
-    if ro.meta.get("kind") != kind:
-        raise ResultsError(f"this rollout is a {ro.meta.get('kind')!r} run, not {kind!r}; "
-                           f"replay it with the matching command")
     idx = _frames(ro, fps)
     color = _law_color(ro)
     A = anim.Animation(default_framerate=fps)
@@ -174,38 +171,17 @@ def _extent(ro: Rollout, kind: str) -> np.ndarray:
     return r * np.c_[rho * np.cos(phi), rho * np.sin(phi), z]
 
 
-def _commands(ro: Rollout, kind: str, fps: float) -> tuple[list[dict], float]:
+def _commands(ro: Rollout, kind: str, fps: float) -> tuple[list[dict], tuple]:
     """The scene's commands (body at the centre of the view, a floor below, the camera)."""
-    from meshcat.commands import SetProperty
-    from meshcat.path import Path as MeshcatPath
-
-    from manitrack.viz.scene import _three, camera_position, floor_grid, zoom_limits
+    from manitrack.viz.scene import frame_view
 
     rec = _Recorder()
     _build(ro, kind, rec, fps)
     pts = _extent(ro, kind)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    floor = float(pts[:, 2].min()) - 0.05  # [m] the floor just under everything shown
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    cmds = list(rec.commands)
-    shift = np.eye(4)
-    shift[:3, 3] = -centre
-    cmds.append({"type": "set_transform", "path": "/meshcat/manitrack",
-                 "matrix": [float(x) for x in shift.T.ravel()]})
-    grid = floor_grid(lo[:2], hi[:2], margin=0.6)
-    grid["path"] = "/meshcat/manitrack/floor"
-    grid_shift = np.eye(4)
-    grid_shift[2, 3] = floor
-    cmds.append(grid)
-    cmds.append({"type": "set_transform", "path": "/meshcat/manitrack/floor",
-                 "matrix": [float(x) for x in grid_shift.T.ravel()]})
-    for node in ("Grid", "Axes"):
-        cmds.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
-    pts_c = pts - centre  # the floor may run out of the view; the body may not
-    camera = camera_position(pts_c)
-    cmds.append(SetProperty("position", _three(camera),
-                            MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower())
-    return cmds, zoom_limits(pts_c, camera)
+    # the floor just under everything shown; it may run out of the view, the body may not
+    framing, zoom = frame_view(pts, centre, floor_z=float(pts[:, 2].min()) - 0.05, margin=0.6)
+    return rec.commands + framing, zoom
 
 
 def replay(ro: Rollout, fps: float = 30.0):
@@ -214,8 +190,7 @@ def replay(ro: Rollout, fps: float = 30.0):
     :class:`~manitrack.viz.replay.LiveViewer` (``.url``, ``.wait()``, ``.close()``)."""
     from manitrack.viz.replay import live_viewer
 
-    kind = _kind(ro)
-    return live_viewer(_commands(ro, kind, fps)[0])
+    return live_viewer(_commands(ro, _kind(ro), fps)[0])
 
 
 def _kind(ro: Rollout) -> str:
@@ -225,14 +200,13 @@ def _kind(ro: Rollout) -> str:
     return str(kind)
 
 
-def _html(ro: Rollout, kind: str, fps: float) -> str:
+def rollout_html(ro: Rollout, fps: float = 30.0) -> str:
+    """Static HTML replay of an attitude, pointing or pose rollout, chosen by ``meta['kind']``."""
     import html as html_lib
 
     from manitrack.viz.replay import clock_script, framing_script, legend_html, static_page
 
-    if ro.meta.get("kind") != kind:
-        raise ResultsError(f"this rollout is a {ro.meta.get('kind')!r} run, not {kind!r}; "
-                           f"replay it with the matching command")
+    kind = _kind(ro)
     commands, zoom = _commands(ro, kind, fps)
     label = str(ro.meta.get("label") or ro.meta.get("controller") or kind)
     color = _law_color(ro)
@@ -242,23 +216,3 @@ def _html(ro: Rollout, kind: str, fps: float) -> str:
     t0 = float(np.asarray(ro.t)[0]) if len(ro.t) else 0.0
     return static_page(commands, title=f"manitrack {kind} replay: {label}", legend=legend,
                        script=framing_script(zoom) + clock_script(t0, 1.0))
-
-
-def attitude_html(ro: Rollout, fps: float = 30.0) -> str:
-    """Self-contained HTML replay of an attitude rollout (body, body triad, reference triad)."""
-    return _html(ro, "attitude", fps)
-
-
-def pointing_html(ro: Rollout, fps: float = 30.0) -> str:
-    """Self-contained HTML replay of a pointing rollout (sphere, q and r)."""
-    return _html(ro, "pointing", fps)
-
-
-def pose_html(ro: Rollout, fps: float = 30.0) -> str:
-    """Self-contained HTML replay of a pose rollout (body, ghost at the reference, its path)."""
-    return _html(ro, "pose", fps)
-
-
-def rollout_html(ro: Rollout, fps: float = 30.0) -> str:
-    """Static HTML replay of an attitude, pointing or pose rollout, chosen by ``meta['kind']``."""
-    return _html(ro, _kind(ro), fps)

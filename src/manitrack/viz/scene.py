@@ -277,6 +277,29 @@ def zoom_limits(points: np.ndarray, camera: np.ndarray, *, pad: float = 0.0,
             float(np.min(t / (np.abs(points @ right) + pad))))
 
 
+def frame_view(points: np.ndarray, centre: np.ndarray, *, pad: float = 0.0,
+               floor_z: float = 0.0, margin: float = 0.3) -> tuple[list[dict], tuple]:
+    """Commands that move everything under ``/meshcat/manitrack`` by -``centre`` [m] (meshcat's
+    camera looks at the origin), replace meshcat's grid and axes by a floor grid at height
+    ``floor_z`` [m] that moves along, and back the camera off until ``points`` (n, 3) fill the
+    view (:func:`camera_position`); returns them with the :func:`zoom_limits`."""
+    shift = np.eye(4)
+    shift[:3, 3] = -centre
+    commands = [SetTransform(shift, MeshcatPath(ROOT)).lower()]
+    for node in ("Grid", "Axes"):
+        commands.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
+    commands.append(floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0),
+                               margin=margin))
+    if floor_z:
+        lift = np.eye(4)
+        lift[2, 3] = floor_z
+        commands.append(SetTransform(lift, _path("floor")).lower())
+    camera = camera_position(points - centre, pad=pad)
+    commands.append(SetProperty("position", _three(camera),
+                                MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower())
+    return commands, zoom_limits(points - centre, camera, pad=pad)
+
+
 def _local_corners(geometry: dict) -> np.ndarray:
     """The 8 corners (8, 3) [m] of a part's bounding box in its own frame."""
     kind = geometry.get("type")
@@ -494,20 +517,9 @@ def build_scene(
     proj = pts @ view.T
     centre = 0.5 * (proj.min(axis=0) + proj.max(axis=0)) @ view  # centred in the view
     size = float(np.max(proj.max(axis=0) - proj.min(axis=0)))
-    shift = np.eye(4)
-    shift[:3, 3] = -centre
-    commands.append(SetTransform(shift, MeshcatPath(ROOT)).lower())
-    for node in ("Grid", "Axes"):  # meshcat's own floor is replaced by one that moves along
-        commands.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
-    commands.append(floor_grid(pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)))
     # the points are the meshes' bounding-box corners: a 1% pad is for rounding only
-    camera = camera_position(pts - centre, pad=0.01 * size)
-    zoom = zoom_limits(pts - centre, camera, pad=0.01 * size)
-    commands.append(
-        SetProperty(
-            "position", _three(camera), MeshcatPath(("Cameras", "default", "rotated", "<object>"))
-        ).lower()
-    )
+    framing, zoom = frame_view(pts, centre, pad=0.01 * size)
+    commands += framing
     options = {"play": bool(play), "repetitions": 1_000_000 if loop else 1}
     commands.append(
         {
