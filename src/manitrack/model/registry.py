@@ -39,7 +39,7 @@ from manitrack.model.catalog import (
     gripper_joints,
     moving_joints,
 )
-from manitrack.model.robot import RobotModel
+from manitrack.model.robot import RobotModel, joint_ranges, locked_configuration
 
 _KNOWN_KEYS = {"name", "description", "source", "joints", "limits"}
 
@@ -292,13 +292,7 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
 
 
 def _inside_limits(model: pin.Model, q: np.ndarray) -> bool:
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq == jm.nv:
-            k = jm.idx_q
-            if not model.lowerPositionLimit[k] - 1e-9 <= q[k] <= model.upperPositionLimit[k] + 1e-9:
-                return False
-    return True
+    return all(abs(q[k] - mid) <= half + 1e-9 for _, k, mid, half in joint_ranges(model))
 
 
 def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
@@ -329,15 +323,11 @@ def _default_home_angles(model: pin.Model) -> np.ndarray:
     from scipy.optimize import minimize
 
     data = model.createData()
-    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     start = np.zeros(model.nv)
     bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq == jm.nv and np.isfinite(lo[jm.idx_q]) and np.isfinite(hi[jm.idx_q]):
-            mid, half = 0.5 * (lo[jm.idx_q] + hi[jm.idx_q]), 0.5 * (hi[jm.idx_q] - lo[jm.idx_q])
-            start[jm.idx_v] = mid
-            bounds[jm.idx_v] = (mid - 0.5 * half, mid + 0.5 * half)
+    for iv, _, mid, half in joint_ranges(model):
+        start[iv] = mid
+        bounds[iv] = (mid - 0.5 * half, mid + 0.5 * half)
     neutral = pin.neutral(model)
 
     def cost(angles):
@@ -387,27 +377,15 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         raise ManitrackError(
             f"{name}: cannot lock unknown joints {unknown}; the URDF's joints are {full_names}"
         )
-    if locked:
-        q_ref = pin.neutral(full)
-        lock_ids = []
-        for jname, value in locked.items():
-            jid = full.getJointId(jname)
-            jm = full.joints[jid]
-            value = float(value)
-            lo, hi = full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q]
-            if jm.nq == 1 and not (lo - 1e-9 <= value <= hi + 1e-9):
-                raise ManitrackError(
-                    f"{name}: locked joint {jname!r} = {value} is outside its limits "
-                    f"[{lo}, {hi}]; pick a lock value inside them"
-                )
-            if jm.nq == 2:  # continuous joint: lock value is an angle
-                q_ref[jm.idx_q], q_ref[jm.idx_q + 1] = np.cos(value), np.sin(value)
-            else:
-                q_ref[jm.idx_q] = value
-            lock_ids.append(jid)
-        model = pin.buildReducedModel(full, lock_ids, q_ref)
-    else:
-        model = full
+    for jname, value in locked.items():
+        jm = full.joints[full.getJointId(jname)]
+        lo, hi = full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q]
+        if jm.nq == 1 and not (lo - 1e-9 <= float(value) <= hi + 1e-9):
+            raise ManitrackError(
+                f"{name}: locked joint {jname!r} = {float(value)} is outside its limits "
+                f"[{lo}, {hi}]; pick a lock value inside them"
+            )
+    model = pin.buildReducedModel(full, *locked_configuration(full, locked)) if locked else full
 
     lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
     empty = [model.names[j] for j in range(1, model.njoints)

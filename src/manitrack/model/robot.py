@@ -34,6 +34,35 @@ def _ro(a) -> np.ndarray:
     return a
 
 
+def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
+    """(idx_v, idx_q, mid, half) of every 1-coordinate joint (revolute, prismatic) whose lower
+    and upper position limits are both finite: its range is [mid - half, mid + half]."""
+    out = []
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    for jm in list(model.joints)[1:]:
+        k = jm.idx_q
+        if jm.nq == jm.nv == 1 and np.isfinite(lo[k]) and np.isfinite(hi[k]):
+            out.append((jm.idx_v, k, 0.5 * (lo[k] + hi[k]), 0.5 * (hi[k] - lo[k])))
+    return out
+
+
+def locked_configuration(model: pin.Model, locked: Mapping[str, float]
+                         ) -> tuple[list[int], np.ndarray]:
+    """The ids of the ``locked`` joints and the neutral configuration with each at its value
+    (an angle for a continuous joint), for ``pin.buildReducedModel``."""
+    q_ref = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        jid = model.getJointId(name)
+        jm = model.joints[jid]
+        ids.append(jid)
+        if jm.nq == 2:  # continuous joint locked at an angle
+            q_ref[jm.idx_q], q_ref[jm.idx_q + 1] = np.cos(value), np.sin(value)
+        else:
+            q_ref[jm.idx_q] = value
+    return ids, q_ref
+
+
 @dataclass(frozen=True, eq=False)
 class RobotModel:
     """An arm: its Pinocchio model (locked joints already removed), limits, frames and sources.
@@ -153,19 +182,10 @@ class RobotModel:
 
         Unlimited joints are drawn in [-pi, pi]. Uses only the generator passed in.
         """
-        lo, hi = self.lower_limit, self.upper_limit
-        angles = np.empty(self.nv)
-        m = self.pin_model
-        for j in range(1, m.njoints):
-            jm = m.joints[j]
-            if jm.nq == jm.nv and np.isfinite(lo[jm.idx_q]):
-                a, b = lo[jm.idx_q] + margin, hi[jm.idx_q] - margin
-                if a > b:
-                    a = b = 0.5 * (lo[jm.idx_q] + hi[jm.idx_q])
-            else:
-                a, b = -np.pi, np.pi
-            angles[jm.idx_v] = rng.uniform(a, b)
-        return self.from_angles(angles)
+        a, b = np.full(self.nv, -np.pi), np.full(self.nv, np.pi)
+        for iv, _, mid, half in joint_ranges(self.pin_model):
+            a[iv], b[iv] = mid - max(half - margin, 0.0), mid + max(half - margin, 0.0)
+        return self.from_angles(rng.uniform(a, b))
 
     def check_configuration(
         self, q: np.ndarray, *, name: str = "q", limits: bool = True, tol: float = 1e-9
@@ -237,22 +257,11 @@ class RobotModel:
         """RNEA: M(q) a + C(q, v) v + g(q) [N m]."""
         return pin.rnea(self.pin_model, self._data, q, v, a).copy()
 
-    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """ABA: qddot = M^-1 (tau - C v - g) (no damping: that is the plant's)."""
-        return pin.aba(self.pin_model, self._data, q, v, tau).copy()
-
-    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
-        return float(0.5 * v @ self.mass_matrix(q) @ v)
-
     def frame_pose(self, q: np.ndarray, frame: str | None = None) -> pin.SE3:
         """World pose of a frame (default: the end-effector frame)."""
         fid = self._frame_id(frame or self.ee_frame)
         pin.framesForwardKinematics(self.pin_model, self._data, q)
         return pin.SE3(self._data.oMf[fid])
-
-    def ee_position(self, q: np.ndarray) -> np.ndarray:
-        """End-effector position in the world [m]."""
-        return self.frame_pose(q).translation.copy()
 
     def ee_positions(self, qs: np.ndarray) -> np.ndarray:
         """End-effector positions for a batch of configurations, shape (N, 3) [m]."""
@@ -335,17 +344,8 @@ class RobotModel:
             ) from exc
         if not self.locked_joints:
             return geom
-        q_ref = pin.neutral(full)
-        ids = []
-        for name, value in self.locked_joints.items():
-            jid = full.getJointId(name)
-            jm = full.joints[jid]
-            ids.append(jid)
-            if jm.nq == 2:  # continuous joint locked at an angle
-                q_ref[jm.idx_q], q_ref[jm.idx_q + 1] = np.cos(value), np.sin(value)
-            else:
-                q_ref[jm.idx_q] = value
-        _, geom_red = pin.buildReducedModel(full, geom, ids, q_ref)
+        _, geom_red = pin.buildReducedModel(full, geom,
+                                            *locked_configuration(full, self.locked_joints))
         return geom_red
 
     def describe(self) -> dict[str, Any]:

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from manitrack.errors import ConfigurationError, TrajectoryError
-from manitrack.model.robot import RobotModel
+from manitrack.model.robot import RobotModel, joint_ranges
 
 __all__ = [
     "JointReference",
@@ -589,19 +589,16 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
     n = len(reference)
     plain_v, plain_q, _, _ = _joint_layout(robot)
     # position: ratio |q - mid| / half-range on the 1-coordinate joints that have finite limits
-    lo, hi = robot.lower_limit, robot.upper_limit
     qv = np.zeros((n, robot.nv))
     pos_ratio = np.zeros((n, robot.nv))
     pos_limit = np.full((n, robot.nv), np.inf)
     mids = np.zeros(robot.nv)
     qv[:, plain_v] = reference.r[:, plain_q]
-    for iv, iq in zip(plain_v, plain_q, strict=True):
-        if np.isfinite(lo[iq]) and np.isfinite(hi[iq]):
-            mid, half = 0.5 * (lo[iq] + hi[iq]), 0.5 * (hi[iq] - lo[iq])
-            mids[iv] = mid
-            x = reference.r[:, iq]
-            pos_ratio[:, iv] = np.abs(x - mid) / half if half > 0 else np.where(x == mid, 0, np.inf)
-            pos_limit[:, iv] = np.where(x >= mid, hi[iq], lo[iq])
+    for iv, iq, mid, half in joint_ranges(robot.pin_model):
+        mids[iv] = mid
+        x = reference.r[:, iq]
+        pos_ratio[:, iv] = np.abs(x - mid) / half if half > 0 else np.where(x == mid, 0, np.inf)
+        pos_limit[:, iv] = np.where(x >= mid, mid + half, mid - half)
     entries = _worst("position", names, t, qv, pos_ratio, pos_limit, "rad", mids)
 
     def ratio_of(values: np.ndarray, lim: np.ndarray) -> np.ndarray:
@@ -692,18 +689,13 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
         raise TrajectoryError(f"margin must be a fraction in [0, 1), got {margin!r}")
     names, nv = robot.joint_names, robot.nv
     keep = 1.0 - m
-    plain_v, plain_q, _, _ = _joint_layout(robot)
-    lo, hi = robot.lower_limit, robot.upper_limit
     home = robot.to_angles(robot.q_home if offset is None else
                            robot.check_configuration(np.asarray(offset, float), name="offset",
                                                      limits=False))
     A = (np.full(nv, _SINE_AMPLITUDE) if amplitude is None
          else np.abs(_per_joint(amplitude, nv, "amplitude [rad]", names)))
     centre = home.copy()
-    for iv, iq in zip(plain_v, plain_q, strict=True):
-        if not (np.isfinite(lo[iq]) and np.isfinite(hi[iq])):
-            continue
-        mid, half = 0.5 * (lo[iq] + hi[iq]), 0.5 * (hi[iq] - lo[iq])
+    for iv, _, mid, half in joint_ranges(robot.pin_model):
         if amplitude is None:
             A[iv] = min(A[iv], keep * half)
         if offset is None:
@@ -758,14 +750,10 @@ def _low_gravity_centre(robot: RobotModel, centre: np.ndarray, A: np.ndarray,
     sum_i (g_i(c) / tau_max,i)^2 (L-BFGS-B, bounded)."""
     from scipy.optimize import minimize
 
-    plain_v, plain_q, _, _ = _joint_layout(robot)
-    lo, hi = robot.lower_limit, robot.upper_limit
     bounds = [(None, None)] * robot.nv
-    for iv, iq in zip(plain_v, plain_q, strict=True):
-        if np.isfinite(lo[iq]) and np.isfinite(hi[iq]):
-            mid, half = 0.5 * (lo[iq] + hi[iq]), 0.5 * (hi[iq] - lo[iq])
-            a, b = mid - keep * half + A[iv], mid + keep * half - A[iv]
-            bounds[iv] = (min(a, b), max(a, b))
+    for iv, _, mid, half in joint_ranges(robot.pin_model):
+        a, b = mid - keep * half + A[iv], mid + keep * half - A[iv]
+        bounds[iv] = (min(a, b), max(a, b))
     tmax = np.where(np.isfinite(robot.effort_limit), robot.effort_limit, np.inf)
 
     def cost(c):
