@@ -259,26 +259,26 @@ def test_transported_derivative_by_finite_differences(tr, rng):
     assert np.allclose(e_dot, fd, atol=2e-5), (e_dot, fd)
 
 
-@pytest.mark.parametrize("tr", _transports(), ids=[t.name for t in _transports()])
+KERNEL_TRANSPORTS = [T() for T in (se3.TauR, se3.TauLxId, se3.TauRxId)]  # tau_L: no pair
+
+
+@pytest.mark.parametrize("tr", KERNEL_TRANSPORTS, ids=[t.name for t in KERNEL_TRANSPORTS])
 def test_grid_bound_transport_matches_transported(tr, rng):
-    """The kernel's form: eta_fn(i, q) = (eta, eta_dot0) and eta_dot = eta_dot0 + G(eta) xi."""
+    """The kernel's form: z(i, q) = (eta, eta_dot0) and eta_dot = eta_dot0 + G(eta) xi."""
     from manitrack.trajectories.pose import pose_reference
 
     ref = pose_reference("tumble").sample(np.linspace(0.0, 3.0, 7))
-    eta_fn, G = tr.bind(ref.r, ref.r_dot, ref.r_ddot)
+    z_fn = tr.bind(ref.r, ref.r_dot, ref.r_ddot)
     for i in (0, 3, 6):
         q = ref.r[i] @ se3.exp(rng.normal(size=6))
         xi = rng.normal(size=6)
         eta, eta_dot = tr.transported(se3.inverse(ref.r[i]) @ q, ref.r_dot[i], ref.r_ddot[i], xi)
-        z = eta_fn(i, q)
+        z = z_fn(i, q)
         e, ed0 = z[:6], z[6:]
         assert np.allclose(e, eta, atol=1e-12)
-        assert np.allclose(ed0 + G(e) @ xi, eta_dot, atol=1e-12)
+        assert np.allclose(ed0 + tr.G(e) @ xi, eta_dot, atol=1e-12)
         a, b = rng.normal(size=(2, 6))
-        assert np.allclose(G(a + 2 * b), G(a) + 2 * G(b), atol=1e-13)  # linear, as C needs
-        if isinstance(tr, se3.TauR):
-            E = pin.SE3(se3.inverse(ref.r[i]) @ q)
-            assert np.allclose(tr.bind_body(ref.r_dot, ref.r_ddot)(i, E), z, atol=1e-12)
+        assert np.allclose(tr.G(a + 2 * b), tr.G(a) + 2 * tr.G(b), atol=1e-13)  # linear
 
 
 @pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))

@@ -74,6 +74,13 @@ def spatial_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> 
     return 0.5 * (a_xi @ eta - np.linalg.solve(M, a_xi.T @ (M @ eta) + a_eta.T @ (M @ xi)))
 
 
+def _bilinear(f, ny: int, ns: int) -> np.ndarray:
+    """T (6 ns, ny) with f(y, s) = (T y).reshape(6, ns) s, for f bilinear in y (ny,) and s (ns,),
+    from f on the basis vectors (once per bind)."""
+    Ty = np.array([[f(a, b) for b in np.eye(ns)] for a in np.eye(ny)])  # (ny, ns, 6)
+    return np.ascontiguousarray(Ty.transpose(2, 1, 0).reshape(6 * ns, ny))
+
+
 def _inertia_matrix(inertia) -> np.ndarray:
     if isinstance(inertia, pin.Inertia):
         return inertia.matrix()
@@ -163,16 +170,19 @@ class PoseController:
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""kernel(i, q, v) -> body wrench, equal to :meth:`wrench` (the tests hold them equal),
         for reference arrays on the control grid: r (n, 4, 4), r_dot = xi_r (n, 6), r_ddot =
-        d/dt xi_r (n, 6). The reference-only terms are computed once here:
+        d/dt xi_r (n, 6). With z = (eta, eta_dot0), eta_dot = eta_dot0 + G(eta) v (the
+        transport's ``bind``) and I nabla_v eta = 1/2 (I ad_v eta - ad_v^T I eta - ad_eta^T I v),
 
-        * the error function's ``bind_gradient(r)`` and the transport's ``bind`` precompute the
-          grid terms (world-frame reference twists, Kp R_r^T, r^-1);
-        * the transport gives eta = A xi_r and eta_dot = eta_dot0 + G(eta) v, G linear;
-        * I nabla_v eta = B(eta) v with B(eta) = 1/2 (-I ad_eta - D(I eta) - ad_eta^T I),
-          D(mu) = [[0, hat(mu_f)], [hat(mu_f), hat(mu_tau)]] (so ad_v^T mu = D(mu) v). Then
-          f = [Kd, I] (eta, eta_dot0) - grad phi + (H(eta) - Kd) v, H(eta) = I G(eta) + B(eta) =
-          (C eta).reshape(6, 6) for a constant C (36, 6);
-        * log + tau_R: one e = pin.SE3(r^-1 q) serves log6, Jlog6 and Ad_{e^-1}.
+            f = Kd eta + I eta_dot0 - grad phi - Kd v + I G(eta) v + I nabla_v eta,
+
+        which is bilinear in features y of (q, reference) and s of the state: f = (T y) s for a
+        constant tensor T (:func:`_bilinear`), so a step costs the features and two products:
+
+        * trace error with tau_L x id or tau_R x id: everything is linear in q through per-sample
+          rows, y = X[i] q (one 4x4 product: the transport's and the error's ``rows`` and the
+          identity, which gives R, p and 1), s = (v, p, 1) (p for R^T Kp_pos p);
+        * tau_R or the log error: y = (z, grad phi, 1), s = (v, 1); log + tau_R share one
+          e = pin.SE3(r^-1 q) for log6, Jlog6 and Ad_{e^-1}.
         """
         r = np.asarray(r, dtype=float)
         r_dot = np.asarray(r_dot, dtype=float)
@@ -182,53 +192,63 @@ class PoseController:
             raise ConfigurationError(
                 f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; "
                 f"expected ({n}, 4, 4), ({n}, 6), ({n}, 6) on the control grid")
-        M, Kd = self._I, np.array(self.Kd)
-        KdM = np.hstack([Kd, M])  # f = [Kd, I] (eta, eta_dot0) - ...
-        err, tr = self.error_function, self.transport
+        M, Kd, ff = self._I, np.array(self.Kd), float(self.feedforward)
+        err, tr, dot = self.error_function, self.transport, np.dot
 
-        def H(eta):
-            mu = M @ eta
-            D = np.zeros((6, 6))
-            D[:3, 3:] = D[3:, :3] = pin.skew(mu[:3])
-            D[3:, 3:] = pin.skew(mu[3:])
-            a = ad(eta)
-            return M @ G(eta) + 0.5 * (-M @ a - D - a.T @ M)
+        def law(z, g, v, one_y, one_s):  # bilinear in (z, g, one_y) and (v, one_s)
+            eta, a_v = z[:6], ad(v)
+            conn = 0.5 * (M @ (a_v @ eta) - a_v.T @ (M @ eta) - ad(eta).T @ (M @ v))
+            return (one_s * (Kd @ eta + ff * M @ z[6:]) - g - one_y * (Kd @ v)
+                    + ff * (M @ (tr.G(eta) @ v) + conn))
 
-        if isinstance(err, LogError) and isinstance(tr, TauR):
-            # e = r^-1 q serves both the gradient and Ad_{e^-1}
-            r_inv, K, G = _inverse_batch(r), np.array(err.K), ad
-            z_of = tr.bind_body(r_dot, r_ddot)
+        if isinstance(err, TraceError) and tr.rows is not None:
+            Xt, read_z = tr.rows(r, r_dot, r_ddot)
+            Xe, read_g = err.rows(r)
+            kt, ke = Xt.shape[1], Xt.shape[1] + Xe.shape[1]
+            X = np.concatenate([Xt, Xe, np.broadcast_to(np.eye(4), (n, 4, 4))], axis=1)
+
+            def f(y, s):
+                Y = y.reshape(-1, 4)
+                return law(read_z(Y[:kt]), read_g(Y[kt:ke], Y[ke:ke + 3, :3], s[6:9], s[9]),
+                           s[:6], Y[-1, 3], s[9])
+
+            T, Y, s = _bilinear(f, X.shape[1] * 4, 10), np.empty(X.shape[1:]), np.ones(10)
+            y = Y.reshape(-1)
+
+            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+                dot(X[i], q, out=Y)
+                s[:6] = v
+                s[6:] = q[:, 3]
+                return dot(dot(T, y).reshape(6, 10), s)
+
+            return kernel
+
+        T = _bilinear(lambda y, s: law(y[:12], s[6] * y[12:18], s[:6], y[18], s[6]), 19, 7)
+        y, s = np.zeros(19), np.ones(7)
+        y[18] = 1.0
+        Z, g = y[:12].reshape(2, 6), y[12:18]
+        if isinstance(err, LogError) and isinstance(tr, TauR):  # one e for log6, Jlog6, Ad
+            r_inv, K = _inverse_batch(r), np.array(err.K)
+            S = np.stack([r_dot, r_ddot], axis=1)  # S[i] Ad_{e^-1}^T = (eta, eta_dot0)
             SE3_, log6, Jlog6 = pin.SE3, pin.log6, pin.Jlog6
-            C = np.ascontiguousarray(np.stack([H(x).ravel() for x in np.eye(6)], axis=1))
-            if not self.feedforward:
-                def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-                    E = SE3_(r_inv[i] @ q)
-                    return Kd @ (z_of(i, E)[:6] - v) - (K @ log6(E).vector) @ Jlog6(E)
-
-                return kernel
 
             def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-                E = SE3_(r_inv[i] @ q)
-                z = z_of(i, E)
-                return (KdM @ z - (K @ log6(E).vector) @ Jlog6(E)
-                        + ((C @ z[:6]).reshape(6, 6) - Kd) @ v)
+                E4 = dot(r_inv[i], q)
+                E = SE3_(E4)
+                dot(S[i], E.actionInverse.T, out=Z)
+                dot(dot(K, log6(E4).vector), Jlog6(E), out=g)  # log6 is cheaper on the array
+                s[:6] = v
+                return dot(dot(T, y).reshape(6, 7), s)
 
             return kernel
 
-        grad = err.bind_gradient(r)
-        eta_fn, G = tr.bind(r, r_dot, r_ddot)
-        if not self.feedforward:
-
-            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-                return Kd @ (eta_fn(i, q)[:6] - v) - grad(i, q)
-
-            return kernel
-
-        C = np.ascontiguousarray(np.stack([H(x).ravel() for x in np.eye(6)], axis=1))
+        z_fn, grad = tr.bind(r, r_dot, r_ddot), err.bind_gradient(r)
 
         def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-            z = eta_fn(i, q)
-            return KdM @ z - grad(i, q) + ((C @ z[:6]).reshape(6, 6) - Kd) @ v
+            y[:12] = z_fn(i, q)
+            g[:] = grad(i, q)
+            s[:6] = v
+            return dot(dot(T, y).reshape(6, 7), s)
 
         return kernel
 

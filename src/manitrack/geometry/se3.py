@@ -302,27 +302,25 @@ class TraceError(ErrorFunction):
         dp = q[:3, 3] - r[:3, 3]
         return np.concatenate([q[:3, :3].T @ (self.Kp_pos @ dp), 2.0 * vee(self.Kp_rot @ Re)])
 
+    def rows(self, r: np.ndarray):
+        """(X, read): per-sample rows X (n, 4, 4) and a readout with grad phi(q, r[i]) =
+        read(X[i] q, R, p, 1). X[i] q gives Kp_rot R_r^T R (rows 0 to 2) and R^T Kp_pos p_r
+        (row 3), both linear in q; read is linear in them and in (p, 1), the kernel's bilinear
+        form (controllers/pose.py)."""
+        X = np.zeros((len(r), 4, 4))
+        X[:, :3, :3] = self.Kp_rot @ np.swapaxes(r[:, :3, :3], 1, 2)
+        X[:, 3, :3] = r[:, :3, 3] @ self.Kp_pos.T
+        Kpp = np.array(self.Kp_pos)
+
+        def read(Y, R, p, one):
+            return np.concatenate([R.T @ (Kpp @ p) - one * Y[3, :3], 2.0 * one * vee(Y[:3, :3])])
+
+        return X, read
+
     def bind_gradient(self, r: np.ndarray):
-        """grad(i, q) = :meth:`gradient` (q, r[i]) with Kp_pos p_r and Kp_rot R_r^T computed once
-        on the grid: (R^T (Kp_pos p - Kp_pos p_r), 2 vee(Kp_rot R_r^T R)), the latter as one
-        (3, 16) matrix per sample applied to q."""
-        c = np.ascontiguousarray(r[:, :3, 3] @ self.Kp_pos.T)
-        KpRT = self.Kp_rot @ np.swapaxes(r[:, :3, :3], 1, 2)
-        # 2 vee(A R) = P vec(q) for A = Kp R_r^T, R inside the 4x4 q: with X = A R,
-        # (X21 - X12, X02 - X20, X10 - X01) and X_jk = sum_l A_jl R_lk
-        P = np.zeros((len(r), 3, 4, 4))
-        P[:, 0, :3, 1], P[:, 0, :3, 2] = KpRT[:, 2, :], -KpRT[:, 1, :]
-        P[:, 1, :3, 2], P[:, 1, :3, 0] = KpRT[:, 0, :], -KpRT[:, 2, :]
-        P[:, 2, :3, 0], P[:, 2, :3, 1] = KpRT[:, 1, :], -KpRT[:, 0, :]
-        P = np.ascontiguousarray(P.reshape(len(r), 3, 16))
-        Kpp, out = np.array(self.Kp_pos), np.empty(6)
-
-        def grad(i: int, q: np.ndarray) -> np.ndarray:
-            out[:3] = (Kpp @ q[:3, 3] - c[i]) @ q[:3, :3]
-            out[3:] = P[i] @ q.ravel()
-            return out
-
-        return grad
+        """grad(i, q) = :meth:`gradient` (q, r[i]) from :meth:`rows`."""
+        X, read = self.rows(r)
+        return lambda i, q: read(X[i] @ q, q[:3, :3], q[:3, 3], 1.0)
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Every initial pose is inside the domain of the trace function."""
@@ -462,7 +460,12 @@ def _skew(a: np.ndarray) -> np.ndarray:
 
 
 class _SE3Transport(TransportMap):
-    """tau_(q, r) = TL_q A(q, r) TL_{r^-1}; subclasses give A and the derivative of A xi_r."""
+    """tau_(q, r) = TL_q A(q, r) TL_{r^-1}; subclasses give A and the derivative of A xi_r.
+
+    For the kernel (controllers/pose.py): eta = A xi_r and eta_dot = eta_dot0 + G(eta) xi along
+    the loop, G linear; ``bind`` gives z(i, q) = (eta, eta_dot0) on the control grid, and the
+    transports linear in q (tau_L x id, tau_R x id) give it as ``rows``: z = read(X[i] q).
+    """
 
     name = ""
 
@@ -491,20 +494,22 @@ class _SE3Transport(TransportMap):
         """
         raise NotImplementedError  # pragma: no cover - abstract
 
+    rows = None  # (r, r_dot, r_ddot) -> (X (n, k, 4), read) for the transports linear in q
+
+    def bind(self, r, r_dot, r_ddot):
+        """z(i, q) = (eta, eta_dot0) (12,) on the grid, from :attr:`rows`."""
+        X, read = self.rows(r, r_dot, r_ddot)
+        return lambda i, q: read(X[i] @ q)
+
 
 class TauL(_SE3Transport):
-    r"""tau_L = TL_{q r^-1}: A = I, edot = xi - xi_r; eta_dot = xi_r_dot."""
+    r"""tau_L = TL_{q r^-1}: A = I, edot = xi - xi_r; eta_dot = xi_r_dot (compatible with neither
+    error function: refused by :func:`compatibility`)."""
 
     name = "tau_L"
 
     def matrix_e(self, E):
         return np.eye(6)
-
-    def bind(self, r, r_dot, r_ddot):
-        """(eta_fn, G): eta_fn(i, q) -> z = (eta, eta_dot0) (12,) with eta_dot = eta_dot0 +
-        G(eta) xi along the loop, G linear (the kernel's form of :meth:`transported`)."""
-        Z = np.ascontiguousarray(np.concatenate([r_dot, r_ddot], axis=1))
-        return (lambda i, q: Z[i]), (lambda eta: np.zeros((6, 6)))
 
     def transported(self, E, xi_r, xi_r_dot, xi):
         return xi_r, xi_r_dot
@@ -513,11 +518,13 @@ class TauL(_SE3Transport):
 class TauR(_SE3Transport):
     r"""tau_R = TR_{r^-1 q}: A = Ad_{e^-1}, edot = e^-1 e_dot (the "second order property").
 
-    With eta = Ad_{e^-1} xi_r: eta_dot = Ad_{e^-1} xi_r_dot + [eta, xi] (as on SO(3)).
-    Breaks (A5) on SE(3); satisfies (A5.A6) for every left-invariant error function.
+    With eta = Ad_{e^-1} xi_r: eta_dot = Ad_{e^-1} xi_r_dot + [eta, xi] (as on SO(3)), so
+    G(eta) = ad_eta. Breaks (A5) on SE(3); satisfies (A5.A6) for every left-invariant error
+    function.
     """
 
     name = "tau_R"
+    G = staticmethod(ad)
 
     def matrix_e(self, E):
         return pin.SE3(E).actionInverse
@@ -528,26 +535,16 @@ class TauR(_SE3Transport):
         return eta, A @ xi_r_dot + pin.Motion(eta).action @ xi
 
     def bind(self, r, r_dot, r_ddot):
-        """As :meth:`TauL.bind`: Ad_{e^-1} = Ad_{q^-1} Ad_r, with the reference's world twist
-        Ad_r xi_r and Ad_r xi_r_dot computed once on the grid; G(eta) = ad_eta. With the log
-        error function the controller shares e instead (:meth:`bind_body`)."""
+        """Ad_{e^-1} = Ad_{q^-1} Ad_r, with the reference's world twists Ad_r xi_r and
+        Ad_r xi_r_dot computed once on the grid (not linear in q: no rows). With the log error
+        function the controller shares e = r^-1 q instead."""
         def world(x):  # Ad_r x = (R x_v + p x R x_w, R x_w) per row
             w = _rotate_batch(r, x[:, 3:])
             return np.concatenate([_rotate_batch(r, x[:, :3]) + np.cross(r[:, :3, 3], w), w], 1)
 
         S = np.ascontiguousarray(np.stack([world(r_dot), world(r_ddot)], axis=1))  # (n, 2, 6)
         SE3_ = pin.SE3
-
-        def eta_fn(i: int, q: np.ndarray):
-            return (S[i] @ SE3_(q).actionInverse.T).ravel()
-
-        return eta_fn, ad
-
-    def bind_body(self, r_dot, r_ddot):
-        """z(i, E) = (Ad_{e^-1} xi_r, Ad_{e^-1} xi_r_dot) from E = pin.SE3(r^-1 q), for a
-        kernel that has e already (the log error function)."""
-        S = np.ascontiguousarray(np.stack([r_dot, r_ddot], axis=1))  # (n, 2, 6)
-        return lambda i, E: (S[i] @ E.actionInverse.T).ravel()
+        return lambda i, q: (S[i] @ SE3_(q).actionInverse.T).ravel()
 
 
 class TauLxId(_SE3Transport):
@@ -575,30 +572,21 @@ class TauLxId(_SE3Transport):
         eta_dot[3:] = xi_r_dot[3:]
         return eta, eta_dot
 
-    def bind(self, r, r_dot, r_ddot):
-        """As :meth:`TauL.bind`, with the world-frame R_r v_r, R_r w_r, R_r v_r_dot on the grid:
-        eta_v = R^T (R_r v_r), eta_dot0 = (R^T (R_r v_r_dot) + (R^T R_r w_r) x eta_v, w_r_dot),
-        G(eta) = [[0, hat(eta_v)], [0, 0]]."""
-        W = np.ascontiguousarray(np.stack([_rotate_batch(r, r_dot[:, :3]),
-                                           _rotate_batch(r, r_dot[:, 3:]),
-                                           _rotate_batch(r, r_ddot[:, :3])], axis=1))  # rows
-        Z = np.zeros((len(r), 12))
-        Z[:, 3:6], Z[:, 9:] = r_dot[:, 3:], r_ddot[:, 3:]
-        skew = pin.skew
+    @staticmethod
+    def G(eta):
+        out = np.zeros((6, 6))
+        out[:3, 3:] = _skew(eta[:3])
+        return out
 
-        def eta_fn(i: int, q: np.ndarray):
-            Y = W[i] @ q[:3, :3]  # rows (R^T x)^T
-            z = Z[i].copy()
-            z[:3] = Y[0]
-            z[6:9] = Y[2] + skew(Y[1]) @ Y[0]
-            return z
-
-        def G(e):
-            out = np.zeros((6, 6))
-            out[:3, 3:] = skew(e[:3])
-            return out
-
-        return eta_fn, G
+    def rows(self, r, r_dot, r_ddot):
+        """Rows (x, 0) give R^T x: x = a = R_r v_r (eta_v) and c + b x a (eta_dot0_v, with
+        c = R_r v_r_dot, b = R_r w_r: (R^T b) x (R^T a) = R^T (b x a)); rows (0, 0, 0, w) give
+        the constants w_r and w_r_dot; G(eta) = [[0, hat(eta_v)], [0, 0]]."""
+        a, b = _rotate_batch(r, r_dot[:, :3]), _rotate_batch(r, r_dot[:, 3:])
+        X = np.zeros((len(r), 8, 4))
+        X[:, 0, :3], X[:, 1, :3] = a, _rotate_batch(r, r_ddot[:, :3]) + np.cross(b, a)
+        X[:, 2:5, 3], X[:, 5:, 3] = r_dot[:, 3:], r_ddot[:, 3:]
+        return X, lambda Y: np.concatenate([Y[0, :3], Y[2:5, 3], Y[1, :3], Y[5:, 3]])
 
 
 class TauRxId(_SE3Transport):
@@ -627,29 +615,23 @@ class TauRxId(_SE3Transport):
         eta_dot[3:] = ReT @ xi_r_dot[3:] - S @ eta[3:]
         return eta, eta_dot
 
-    def bind(self, r, r_dot, r_ddot):
-        """As :meth:`TauL.bind`, with the world-frame R_r (v_r, w_r, v_r_dot, w_r_dot) on the
-        grid: eta = R^T (...) blockwise, eta_dot0 = (R^T R_r v_r_dot + eta_w x eta_v,
-        R^T R_r w_r_dot), G(eta) = [[0, hat(eta_v)], [0, hat(eta_w)]]."""
-        W = np.ascontiguousarray(np.stack([_rotate_batch(r, r_dot[:, :3]),
-                                           _rotate_batch(r, r_dot[:, 3:]),
-                                           _rotate_batch(r, r_ddot[:, :3]),
-                                           _rotate_batch(r, r_ddot[:, 3:])], axis=1))  # rows
-        skew = pin.skew
+    @staticmethod
+    def G(eta):
+        out = np.zeros((6, 6))
+        out[:3, 3:] = _skew(eta[:3])
+        out[3:, 3:] = _skew(eta[3:])
+        return out
 
-        def eta_fn(i: int, q: np.ndarray):
-            Y = W[i] @ q[:3, :3]  # rows (R^T x)^T: eta_v, eta_w, then eta_dot0 before the cross
-            z = Y.ravel()
-            z[6:9] += skew(Y[1]) @ Y[0]
-            return z
-
-        def G(e):
-            out = np.zeros((6, 6))
-            out[:3, 3:] = skew(e[:3])
-            out[3:, 3:] = skew(e[3:])
-            return out
-
-        return eta_fn, G
+    def rows(self, r, r_dot, r_ddot):
+        """Rows (x, 0) give R^T x for the world-frame a = R_r v_r, b = R_r w_r,
+        R_r v_r_dot + b x a and R_r w_r_dot: z = (eta_v, eta_w, eta_dot0) (eta_w x eta_v =
+        R^T (b x a)); G(eta) = [[0, hat(eta_v)], [0, hat(eta_w)]]."""
+        a, b = _rotate_batch(r, r_dot[:, :3]), _rotate_batch(r, r_dot[:, 3:])
+        X = np.zeros((len(r), 4, 4))
+        X[:, 0, :3], X[:, 1, :3] = a, b
+        X[:, 2, :3] = _rotate_batch(r, r_ddot[:, :3]) + np.cross(b, a)
+        X[:, 3, :3] = _rotate_batch(r, r_ddot[:, 3:])
+        return X, lambda Y: Y[:, :3].ravel()
 
 
 #: CLI name -> transport class

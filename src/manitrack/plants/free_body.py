@@ -183,27 +183,28 @@ class MujocoFreeBody(_FreeBodyBase):
         self._advance = self._make_advance()
 
     def _make_advance(self):
-        """One ``mj_step`` with ``self._w`` applied, then T and xi refreshed in place; the
-        frame changes go through MuJoCo's 3x3 helpers on contiguous views (no temporaries)."""
-        mj = self._mj
-        m, d, step, q2m = self.model, self.data, mj.mj_step, mj.mju_quat2Mat
-        mv, mtv = mj.mju_mulMatVec3, mj.mju_mulMatTVec3
-        R9 = self._R9 = np.empty(9)
+        """One ``mj_step`` with ``self._w`` applied, then T and xi refreshed in place: one
+        ``mju_quat2Mat``, the frame changes as ``np.dot`` into contiguous views (cheaper per call
+        than MuJoCo's 3x3 helpers), no temporaries."""
+        m, d, dot = self.model, self.data, np.dot
+        step, q2m = self._mj.mj_step, self._mj.mju_quat2Mat
+        R9 = np.empty(9)
+        R = R9.reshape(3, 3)
         f_lin, f_ang = d.qfrc_applied[:3], d.qfrc_applied[3:]
         w_lin, w_ang = self._w[:3], self._w[3:]
         pos, quat, v_lin, v_ang = d.qpos[:3], d.qpos[3:], d.qvel[:3], d.qvel[3:]
         x_lin, x_ang = self._xi[:3], self._xi[3:]
-        T_rot, T_pos, R = self._T[:3, :3], self._T[:3, 3], R9.reshape(3, 3)
+        T_rot, T_pos = self._T[:3, :3], self._T[:3, 3]
 
         def sync() -> None:
             q2m(R9, quat)
             T_rot[...] = R
             T_pos[...] = pos
-            mtv(x_lin, R9, v_lin)  # v_body = R^T v_world
+            dot(v_lin, R, out=x_lin)  # v_body = R^T v_world
             x_ang[...] = v_ang
 
         def advance() -> None:
-            mv(f_lin, R9, w_lin)  # the force in the world frame, held over the step
+            dot(R, w_lin, out=f_lin)  # the force in the world frame, held over the step
             f_ang[...] = w_ang
             step(m, d)
             sync()
