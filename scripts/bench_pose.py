@@ -1,18 +1,22 @@
-"""Per-step cost of SE(3) pose runs against SO(3) attitude runs on the same runner (ratios).
+"""Per-step CPU cost of SE(3) pose runs against SO(3) attitude runs on the one runner (ratios).
 
-For each plant kind (numpy geometric integrator, MuJoCo), ``manitrack.simulate`` at 1 kHz with
-full logging runs
+Like with like: the same runner (``manitrack.simulate``), dt = 1 ms, the same duration, full
+logging, the same plant kind (numpy RKMK4 or MuJoCo RK4), the same tumble reference and 120 deg
+initial rotation error (plus 0.5 m on SE(3)), and the same family of error function:
 
-* SO(3): the trace error with tau_R on the tumble attitude reference (``manitrack attitude``'s
-  default), and
-* SE(3): the trace error with tau_RxId and the log error with tau_R on the tumble pose
-  reference (``manitrack pose``'s), from the same 120 deg rotation error (and 0.5 m).
+* trace: SO(3) trace + tau_R (``manitrack attitude``'s default) against SE(3) trace + tau_RxId
+  (``manitrack pose``'s default);
+* log: SO(3) 1/2 kp^2 |log(r^T q)|^2 (``ScaledAngleError``, exponential) + tau_R against SE(3)
+  1/2 log(r^-1 q)^T K log(r^-1 q) + tau_R.
 
-Runs are interleaved and repeated; the minimum per-step time of each is reported (the least
-disturbed by other load on the machine) and the ratio SE(3) / SO(3) (the slower of the two SE(3)
-laws). Run:
+A step is one call of the law's kernel (SO(3): a 3-vector torque; SE(3): a 6-vector wrench), one
+plant step (MuJoCo: one ``mj_step`` of a ball joint, resp. a free joint with its frame changes;
+numpy: one RKMK4 step) and the runner's logging. The headline is the loop's CPU time per step
+(``meta["cpu_time_s"]``, the runner's ``time.thread_time``: the loop is single-threaded, so it
+is its process CPU time), wall time beside it; runs are interleaved, repeated, and their median
+and minimum are printed, with SE(3) / SO(3) of the medians and PASS (<= 1) or MISS. Run:
 
-    python scripts/bench_pose.py [--duration 5] [--repeats 5] [--json]
+    python scripts/bench_pose.py [--duration 5] [--repeats 7] [--json]
 """
 
 from __future__ import annotations
@@ -22,70 +26,82 @@ import json
 
 import numpy as np
 
-from manitrack.controllers.attitude import AttitudeController
-from manitrack.controllers.pose import PoseController
+import manitrack as mt
 from manitrack.geometry import se3, so3
-from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
-from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody
-from manitrack.simulate import simulate
-from manitrack.trajectories.attitude import attitude_reference
-from manitrack.trajectories.pose import pose_reference
 
 J = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])  # [kg m^2]
 DT = 1e-3  # [s]
+PAIRS = {"trace": ("so3_trace", "se3_trace"), "log": ("so3_log", "se3_log")}
 
 
-def _cases(plant: str):
-    inertia = spatial_inertia(3.0, J)
-    a_ref, p_ref = attitude_reference("tumble"), pose_reference("tumble")
+def _cases(plant: str) -> dict:
+    inertia = mt.spatial_inertia(3.0, J)
+    a_ref, p_ref = mt.attitude_reference("tumble"), mt.pose_reference("tumble")
     e0 = so3.exp(np.radians(120.0) * np.array([1.0, 2.0, -1.0]) / np.sqrt(6.0))
     q0_so3 = a_ref.sample(0.0).r @ e0
     q0_se3 = p_ref.sample(0.0).r @ se3.pose(e0, [0.5, 0.0, 0.0])
-    body = MujocoRigidBody if plant == "mujoco" else NumpyRigidBody
-    free = MujocoFreeBody if plant == "mujoco" else NumpyFreeBody
-    return {
-        "so3": lambda: (body(J, DT), AttitudeController(so3.TraceError(2.0), so3.TauR(), 3.0, J),
-                        a_ref, q0_so3),
-        "se3_trace": lambda: (free(inertia, DT), PoseController(
-            se3.TraceError(4.0, 8.0), se3.TauRxId(), [10.0, 5.0], inertia), p_ref, q0_se3),
-        "se3_log": lambda: (free(inertia, DT), PoseController(
-            se3.LogError([8.0, 8.0]), se3.TauR(), [10.0, 5.0], inertia), p_ref, q0_se3),
-    }
+    body = mt.MujocoRigidBody if plant == "mujoco" else mt.NumpyRigidBody
+    free = mt.MujocoFreeBody if plant == "mujoco" else mt.NumpyFreeBody
+
+    def so3_run(err):
+        return lambda: (body(J, DT), mt.AttitudeController(err, so3.TauR(), 3.0, J), a_ref,
+                        q0_so3)
+
+    def se3_run(err, tr):
+        return lambda: (free(inertia, DT), mt.PoseController(err, tr, [10.0, 5.0], inertia),
+                        p_ref, q0_se3)
+
+    return {"so3_trace": so3_run(so3.TraceError(2.0)),
+            "se3_trace": se3_run(se3.TraceError(4.0, 8.0), se3.TauRxId()),
+            "so3_log": so3_run(so3.ScaledAngleError(2.0)),
+            "se3_log": se3_run(se3.LogError([8.0, 8.0]), se3.TauR())}
 
 
 def measure(duration: float, repeats: int) -> dict:
     out = {}
-    n = int(round(duration / DT))
+    n = int(round(duration / DT)) + 1  # control steps
     for plant in ("numpy", "mujoco"):
         cases = _cases(plant)
-        best = {k: np.inf for k in cases}
-        for _ in range(repeats):
+        cpu = {k: [] for k in cases}
+        wall = {k: [] for k in cases}
+        for _ in range(repeats):  # interleaved: load on the machine hits every case alike
             for k, make in cases.items():
                 p, c, ref, q0 = make()
-                ro = simulate(p, c, ref, duration=duration, dt_control=DT, q0=q0)
-                best[k] = min(best[k], ro.meta["wall_time_s"] / (n + 1) * 1e6)
-        se3_us = max(best["se3_trace"], best["se3_log"])
-        out[plant] = {"so3_us_per_step": best["so3"], "se3_trace_us_per_step": best["se3_trace"],
-                      "se3_log_us_per_step": best["se3_log"], "se3_us_per_step": se3_us,
-                      "ratio_se3_over_so3": se3_us / best["so3"]}
+                ro = mt.simulate(p, c, ref, duration=duration, dt_control=DT, q0=q0)
+                cpu[k].append(ro.meta["cpu_time_s"] / n * 1e6)
+                wall[k].append(ro.meta["wall_time_s"] / n * 1e6)
+        res = {k: {"cpu_us_median": float(np.median(cpu[k])), "cpu_us_min": float(min(cpu[k])),
+                   "wall_us_median": float(np.median(wall[k])), "wall_us_min": float(min(wall[k]))}
+               for k in cases}
+        for fam, (a, b) in PAIRS.items():
+            ratio = res[b]["cpu_us_median"] / res[a]["cpu_us_median"]
+            res[f"ratio_{fam}"] = ratio
+            res[f"ratio_{fam}_min"] = res[b]["cpu_us_min"] / res[a]["cpu_us_min"]
+            res[f"pass_{fam}"] = bool(ratio <= 1.0)
+        out[plant] = res
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=5.0, help="simulated time per run [s]")
-    ap.add_argument("--repeats", type=int, default=5, help="interleaved repetitions")
+    ap.add_argument("--repeats", type=int, default=7, help="interleaved repetitions")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     res = measure(args.duration, args.repeats)
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
-    print("| plant | SO(3) us/step | SE(3) trace us/step | SE(3) log us/step | SE(3)/SO(3) |")
-    print("|---|---|---|---|---|")
+    print("| plant | family | SO(3) CPU us/step (median, min) | SE(3) CPU us/step (median, min) "
+          "| SE(3)/SO(3) CPU (median, min) | wall SO(3), SE(3) (median) | target <= 1 |")
+    print("|---|---|---|---|---|---|---|")
     for plant, r in res.items():
-        print(f"| {plant} | {r['so3_us_per_step']:.1f} | {r['se3_trace_us_per_step']:.1f} | "
-              f"{r['se3_log_us_per_step']:.1f} | {r['ratio_se3_over_so3']:.2f} |")
+        for fam, (a, b) in PAIRS.items():
+            print(f"| {plant} | {fam} | {r[a]['cpu_us_median']:.1f}, {r[a]['cpu_us_min']:.1f} | "
+                  f"{r[b]['cpu_us_median']:.1f}, {r[b]['cpu_us_min']:.1f} | "
+                  f"{r[f'ratio_{fam}']:.2f}, {r[f'ratio_{fam}_min']:.2f} | "
+                  f"{r[a]['wall_us_median']:.1f}, {r[b]['wall_us_median']:.1f} | "
+                  f"{'PASS' if r[f'pass_{fam}'] else 'MISS'} |")
     return 0
 
 

@@ -152,6 +152,9 @@ def test_bench_pose_script_prints_the_ratio(tmp_path):
     out = json.loads(res.stdout)
     for plant in ("numpy", "mujoco"):
         r = out[plant]
-        assert r["se3_us_per_step"] > 0 and r["so3_us_per_step"] > 0
-        assert r["ratio_se3_over_so3"] == pytest.approx(
-            r["se3_us_per_step"] / r["so3_us_per_step"])
+        for fam, (a, b) in (("trace", ("so3_trace", "se3_trace")),
+                            ("log", ("so3_log", "se3_log"))):
+            assert 0 < r[a]["cpu_us_min"] <= r[a]["cpu_us_median"]
+            assert r[f"ratio_{fam}"] == pytest.approx(
+                r[b]["cpu_us_median"] / r[a]["cpu_us_median"])
+            assert r[f"pass_{fam}"] == (r[f"ratio_{fam}"] <= 1.0)  # a verdict, never asserted

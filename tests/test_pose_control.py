@@ -85,7 +85,10 @@ def test_connection_is_torsion_free_and_metric():
 def test_kernel_matches_the_sample_form():
     rng = np.random.default_rng(3)
     t, ref = _grid(1.0, 0.1)
-    for (e, tr), ff in itertools.product([p.values for p in _compatible_pairs()], (True, False)):
+    B = rng.normal(size=(6, 6))
+    coupled = (se3.LogError(B @ B.T + 6.0 * np.eye(6)), se3.TauR())  # K not diagonal
+    pairs = [p.values for p in _compatible_pairs()] + [coupled]
+    for (e, tr), ff in itertools.product(pairs, (True, False)):
         c = PoseController(e, tr, KD, INERTIA, feedforward=ff)
         k = c.bind(ref.r, ref.r_dot, ref.r_ddot)
         for i in (0, 4, 9):

@@ -182,7 +182,7 @@ class PoseController:
           rows, y = X[i] q (one 4x4 product: the transport's and the error's ``rows`` and the
           identity, which gives R, p and 1), s = (v, p, 1) (p for R^T Kp_pos p);
         * tau_R or the log error: y = (z, grad phi, 1), s = (v, 1); log + tau_R share one
-          e = pin.SE3(r^-1 q) for log6, Jlog6 and Ad_{e^-1}.
+          e = exp6(log6(r^-1 q)) for Jlog6 and Ad_{e^-1}.
         """
         r = np.asarray(r, dtype=float)
         r_dot = np.asarray(r_dot, dtype=float)
@@ -229,14 +229,15 @@ class PoseController:
         Z, g = y[:12].reshape(2, 6), y[12:18]
         if isinstance(err, LogError) and isinstance(tr, TauR):  # one e for log6, Jlog6, Ad
             r_inv, K = _inverse_batch(r), np.array(err.K)
+            k = np.diag(K).copy() if np.count_nonzero(K - np.diag(np.diag(K))) == 0 else None
             S = np.stack([r_dot, r_ddot], axis=1)  # S[i] Ad_{e^-1}^T = (eta, eta_dot0)
-            SE3_, log6, Jlog6 = pin.SE3, pin.log6, pin.Jlog6
+            exp6, log6, Jlog6 = pin.exp6, pin.log6, pin.Jlog6
 
             def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-                E4 = dot(r_inv[i], q)
-                E = SE3_(E4)
+                x = log6(dot(r_inv[i], q)).vector
+                E = exp6(x)  # e as a pin.SE3: cheaper than pin.SE3(4x4), equal to rounding
                 dot(S[i], E.actionInverse.T, out=Z)
-                dot(dot(K, log6(E4).vector), Jlog6(E), out=g)  # log6 is cheaper on the array
+                dot(x * k if k is not None else dot(K, x), Jlog6(E), out=g)  # K x
                 s[:6] = v
                 return dot(dot(T, y).reshape(6, 7), s)
 
