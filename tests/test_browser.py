@@ -49,15 +49,17 @@ def chromium() -> str:
     return exe
 
 
-def screenshots(chromium: str, pages: dict, workdir,
-                size: tuple[int, int] = (WIDTH, HEIGHT)) -> dict[str, np.ndarray]:
-    """Render each HTML file (name -> path) in its own headless Chromium, all in parallel."""
+def screenshots(chromium: str, pages: dict, workdir, size: tuple[int, int] = (WIDTH, HEIGHT),
+                flags: dict | None = None, logs: dict | None = None) -> dict[str, np.ndarray]:
+    """Render each HTML file (name -> path) in its own headless Chromium, all in parallel;
+    ``flags`` adds Chromium flags per page, ``logs`` (a dict) receives each page's stderr."""
     procs = {}
     for name, page in pages.items():
         png = workdir / f"{name}.png"
         profile = workdir / f"profile-{name}"  # a fresh profile: no state, no first-run work
-        cmd = [chromium, *CHROMIUM_FLAGS, f"--window-size={size[0]},{size[1]}",
-               f"--user-data-dir={profile}", f"--screenshot={png}", page.as_uri()]
+        cmd = [chromium, *CHROMIUM_FLAGS, *(flags or {}).get(name, ()),
+               f"--window-size={size[0]},{size[1]}", f"--user-data-dir={profile}",
+               f"--screenshot={png}", page.as_uri()]
         procs[name] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE), png)
     images = {}
     for name, (proc, png) in procs.items():
@@ -67,6 +69,8 @@ def screenshots(chromium: str, pages: dict, workdir,
             proc.kill()
             _, err = proc.communicate()
         assert png.is_file(), f"chromium wrote no screenshot of {name}: {err.decode()[-2000:]}"
+        if logs is not None:
+            logs[name] = err.decode(errors="replace")
         images[name] = np.asarray(Image.open(png).convert("RGB"), dtype=int)
         assert images[name].shape == (size[1], size[0], 3)
     return images
@@ -212,3 +216,66 @@ def test_three_robots_fill_the_frame_side_by_side(framed, name):
     cols = np.nonzero(robots.any(axis=0))[0]
     assert (cols.max() - cols.min()) / FRAME[0] > 0.35
     assert cols.max() < FRAME[0] - 1
+
+
+# ------------------------------------------------------------------ the pose page (SE(3))
+def pink(img: np.ndarray) -> np.ndarray:
+    """Pixels of the pose body's colour (a run label that is no law: 0xE377C2, shaded)."""
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return (r > 120) & (r - g > 40) & (b - g > 20)
+
+
+def glass(img: np.ndarray) -> np.ndarray:
+    """Pixels of the reference ghost (near-white glass, 0xF5F5F5 at 30 %): bright and grey. The
+    empty scene (a blue sky, a blue floor, thin grey lines) has none."""
+    lo, hi = img.min(axis=2), img.max(axis=2)
+    return (lo > 170) & (hi - lo < 45)
+
+
+@pytest.fixture(scope="module")
+def pose_pages(chromium, tmp_path_factory):
+    from manitrack.cli import main
+
+    work = tmp_path_factory.mktemp("pose-browser")
+    page = work / "pose.html"
+    # manitrack pose's defaults (tumble reference, 120 deg and 0.5 m initial error), 4 s
+    assert main(["pose", "--plant", "mujoco", "--duration", "4", "--no-plot", "--out",
+                 str(work / "res"), "--html", str(page)]) == 0
+    empty = work / "empty.html"
+    empty.write_text(static_page([]))
+    # the page plays its animation: Chromium's virtual time fixes when the screenshot is taken
+    # (0.3 s: the body still 0.5 m and 120 deg off its ghost; 3 s: the animation has moved on)
+    flags = {"early": ("--enable-logging=stderr", "--v=0", "--virtual-time-budget=300"),
+             "late": ("--enable-logging=stderr", "--v=0", "--virtual-time-budget=3000")}
+    logs: dict[str, str] = {}
+    shots = screenshots(chromium, {"empty": empty, "early": page, "late": page}, work,
+                        flags=flags, logs=logs)
+    return shots, logs
+
+
+def test_pose_page_draws_the_body_and_its_ghost(pose_pages):
+    shots, logs = pose_pages
+    for name in ("early", "late"):  # Chromium logs every console message as a CONSOLE line
+        console = [line for line in logs[name].splitlines() if ":CONSOLE" in line]
+        assert not console, f"console messages on the pose page ({name}): {console[:5]}"
+    empty, shot = scene_region(shots["empty"]), scene_region(shots["early"])
+    assert np.std(shot) > 5  # not a blank page
+    diff = changed(shot, empty)
+    # the body, the ghost, their triads and the reference path: a few % of the 800 x 420 region
+    assert diff.mean() > 0.01, f"only {diff.mean():.4f} of the pixels differ from the empty scene"
+    body, ghost = pink(shot), glass(shot)
+    assert pink(empty).sum() < 20 and glass(empty).sum() < 20  # the empty scene has neither
+    # the 0.3 x 0.2 x 0.1 m box fills thousands of pixels, its ghost hundreds (see-through)
+    assert body.sum() > 500, f"{body.sum()} body-coloured pixels"
+    assert ghost.sum() > 200, f"{ghost.sum()} ghost pixels"
+    assert diff[body].mean() > 0.95 and diff[ghost].mean() > 0.95  # both are new pixels
+
+
+def test_pose_animation_moves_the_body(pose_pages):
+    shots, _ = pose_pages
+    a, b = scene_region(shots["early"]), scene_region(shots["late"])
+    # 2.7 s apart the body has turned and moved most of the way onto the tumbling reference
+    assert changed(a, b).sum() > 500
+    assert (pink(a) ^ pink(b)).sum() > 300
+    shift = abs(np.median(np.nonzero(pink(a))[1]) - np.median(np.nonzero(pink(b))[1]))
+    assert shift > 20, f"the body moved {shift} px"
