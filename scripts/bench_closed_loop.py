@@ -97,8 +97,11 @@ def main() -> None:
             print(f"  {label:24s} {st['bare']:6.2f} us/step")
             for k in controllers:
                 print(f"  {k:24s} {st[k]:6.2f} us/step  = {st[k] / st['bare']:.2f}x bare")
-            for k in ("augmented-pd", "adaptive-pd", "augmented-pid"):
-                print(f"  {k} / computed-torque = {st[k] / st['computed-torque']:.2f}x")
+            for k, target in (("augmented-pd", 1.3), ("adaptive-pd", 2.0), ("augmented-pid", None)):
+                ratio = st[k] / st["computed-torque"]
+                verdict = "" if target is None else (
+                    f"  {'PASS' if ratio <= target else 'MISS'} (target <= {target}x)")
+                print(f"  {k} / computed-torque = {ratio:.2f}x{verdict}")
 
 
 if __name__ == "__main__":

@@ -21,17 +21,22 @@ from manitrack.controllers.adaptive import (
     _L,
     AdaptivePD,
     AugmentedPID,
+    physical_margin,
     placement_map,
     project_physical,
 )
-from manitrack.controllers.gains import check_discrete_stability, natural_frequency_gains
+from manitrack.controllers.gains import (
+    Gains,
+    check_discrete_stability,
+    natural_frequency_gains,
+)
 from manitrack.controllers.joint import AugmentedPD, make_controller
 from manitrack.errors import GainError, ManitrackError
 from manitrack.experiment import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
-from manitrack.trajectories.joint import FourierSeries, Quintic
+from manitrack.trajectories.joint import FourierSeries, Quintic, make_reference
 
 
 @pytest.fixture
@@ -75,18 +80,71 @@ def test_placement_map_moves_parameters_like_pinocchio(rng):
                        placement.act(inertia).toDynamicParameters(), atol=1e-10)
 
 
-def test_kernel_equals_the_explicit_law_at_the_first_step(ur5, rng):
-    ctrl = AdaptivePD(ur5.with_scaled_inertia(0.8), natural_frequency_gains(ur5, 20.0, 1.0))
-    ref = FourierSeries.random(ur5, rng, n_harmonics=2).sample(np.linspace(0, 1, 11))
-    kernel = ctrl.bind(ref.r, ref.r_dot, ref.r_ddot)
-    q = ur5.integrate(ref.r[3], 0.01 * rng.normal(size=6))
-    v = ref.r_dot[3] + 0.1 * rng.normal(size=6)
-    assert np.allclose(kernel(3, q, v), ctrl.torque(q, v, ref.r[3], ref.r_dot[3], ref.r_ddot[3]),
-                       atol=1e-10)
-    # the kernel then integrated theta_hat' = -Gamma Y^T s over one control period
-    step = kernel.state["theta"] - ctrl.theta0
-    expected = 1e-3 * ctrl.theta_dot(q, v, ref.r[3], ref.r_dot[3], ref.r_ddot[3])
-    assert np.allclose(step, expected, atol=1e-12 * max(1.0, np.abs(expected).max()))
+def _plain_step(ctrl, q, v, r, r_dot, r_ddot, theta):
+    """One step of the law written plainly (ctrl.torque / ctrl.theta_dot: the regressor Y, s,
+    w, a_r), then explicit Euler on theta_hat and the full physical check:
+    (torque, next estimate, projection changed it)."""
+    f = ctrl.torque(q, v, r, r_dot, r_ddot, theta)
+    nxt = theta + 1e-3 * ctrl.theta_dot(q, v, r, r_dot, r_ddot)
+    nxt, changed = project_physical(nxt, ctrl.radius, ctrl._gamma_bound, inset=ctrl.inset)
+    return f, nxt, changed
+
+
+@pytest.mark.parametrize("adapt,diagonal", [("all", True), ("payload", True), ("all", False)])
+def test_kernel_equals_the_plain_law_step_by_step(adapt, diagonal, ur5):
+    """The fast kernel (quarter-scale estimate, in-place products, certified margin instead of
+    the full check) in a closed loop: at every step its torque and its next estimate equal the
+    plain law's from the same state and estimate. The payload estimate starts at zero mass, on
+    the physical set's boundary, so the projection runs."""
+    gains = natural_frequency_gains(ur5, 20.0, 1.0)
+    if not diagonal:  # coupled gains: the kernel's general branch
+        kp = gains.kp + 0.5 * (np.eye(6, k=1) + np.eye(6, k=-1))
+        gains = Gains(kp, gains.kd, gains.units, gains.joint_names)
+    ctrl = AdaptivePD(ur5.with_scaled_inertia(0.8), gains, adapt=adapt)
+    ref = make_reference("sine", ur5, duration=0.5)
+    plant = PinocchioPlant(ur5.with_payload(1.0), dt=1e-3)
+    ro = simulate(plant, ctrl, ref, duration=0.5,
+                  q0=ur5.integrate(ref.sample(np.zeros(1)).r[0], np.full(6, 0.02)))
+    assert not ro.diverged
+    steps = [_plain_step(ctrl, *x) for x in zip(ro.q, ro.v, ro.r, ro.r_dot, ro.r_ddot,
+                                                 ro.theta_hat, strict=True)]
+    f_ref = np.array([f for f, _, _ in steps])
+    next_ref = np.array([th for _, th, _ in steps])
+    active_ref = np.array([c for _, _, c in steps])
+    # 1e-12 relative for the torque: the same sums in another order (the quarter scale is
+    # exact in binary). 1e-10 for the estimate: where the projection runs (the payload pinned
+    # on the boundary) its iteration of half-space projections amplifies the roundings of its
+    # input, up to about 5e-13 relative here. Step by step, not two runs side by side: over
+    # hundreds of such steps the amplification compounds, in any implementation.
+    assert np.allclose(ro.torque, f_ref, rtol=0, atol=1e-12 * np.abs(f_ref).max())
+    assert np.allclose(ro.theta_hat[1:], next_ref[:-1], rtol=0,
+                       atol=1e-10 * np.abs(next_ref).max())
+    assert np.array_equal(ro.projection_active, active_ref)
+    assert active_ref.any() or adapt != "payload"
+    assert np.abs(ro.theta_hat[-1] - ro.theta_hat[0]).max() > 1e-3  # the estimates did move
+
+
+def test_physical_margin_certifies_a_ball(rng):
+    """Every body moved by less than its physical_margin stays physical; outside, < 0."""
+    radius = np.array([0.2, 0.3])
+    # principal moments in [3e-3, 5e-3] kg m^2 satisfy the triangle inequality: physical
+    bodies = [pin.Inertia(float(rng.uniform(0.5, 2)), rng.normal(size=3) * 0.03,
+                          np.diag(rng.uniform(3e-3, 5e-3, size=3))) for _ in range(2)]
+    theta = np.concatenate([b.toDynamicParameters() for b in bodies])
+    mu = physical_margin(theta, radius)
+    assert mu.shape == (2,) and np.all(mu > 0)
+    for _ in range(200):
+        d = rng.normal(size=(2, 10))
+        d *= (0.999 * mu / np.linalg.norm(d, axis=1))[:, None]
+        _, changed = project_physical(theta + d.ravel(), radius)
+        assert not changed
+    bad = theta.copy()
+    bad[:10] *= -1.0  # the first body with a negative mass
+    assert physical_margin(bad, radius)[0] < 0 < physical_margin(bad, radius)[1]
+    # the bound is not vacuous: some direction leaves the set within 20 margins
+    assert any(project_physical(theta + np.concatenate([20 * mu[0] * u / np.linalg.norm(u),
+                                                        np.zeros(10)]), radius)[1]
+               for u in rng.normal(size=(200, 10)))
 
 
 def test_lyapunov_never_increases_and_error_reaches_the_floor(two_link):

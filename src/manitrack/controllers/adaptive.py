@@ -65,9 +65,9 @@ omega_n = 20 rad/s, which keeps the two loops apart; unexcited parameters get th
 median excited one. An explicit Gamma (one value, one per
 parameter, or a symmetric positive definite matrix, in the units above) replaces it.
 
-**Physical estimates.** Every ``project_every`` control steps (default 50) each body's
-pseudo-inertia J(theta_b) = [[Sigma, h], [h^T, m]] (Sigma = 1/2 tr(I) 1 - I; pin.PseudoInertia)
-is checked: it must be positive semidefinite (m >= 0, I a physical inertia) and the body's mass
+**Physical estimates, at every step.** Each body's pseudo-inertia J(theta_b) =
+[[Sigma, h], [h^T, m]] (Sigma = 1/2 tr(I) 1 - I; pin.PseudoInertia) must be positive
+semidefinite (m >= 0, I a physical inertia) and the body's mass
 must lie within a sphere about its frame, tr(Sigma) <= m rho^2 (rho = ``payload_radius``, 0.2 m
 by default, for a payload; twice the nominal rms radius, at least 0.1 m, for a link). A violated
 condition is a half-space containing the true parameters, and the estimate is projected onto it
@@ -76,8 +76,12 @@ Frobenius projection, nearest pseudo-inertia, does not have that property: measu
 with --adapt all, it fought the adaptation law and left a 5e-2 rad error.) The size bound
 matters: a poorly excited inertia estimate would otherwise grow until its feedback term
 M_hat Lambda edot destabilises the sampled loop on a light wrist joint (seen on the UR5 with an
-unknown payload). The rollout logs ``theta_hat`` and ``projection_active`` (True at the steps
-where the projection changed the estimate).
+unknown payload). The full check (eigenvalues of every J) costs more than the rest of the step,
+so the kernel keeps a certified margin instead (:func:`physical_margin`: a distance from the
+boundary, by Weyl's inequality) and subtracts each step's ||dtheta_hat|| from it; the check and
+the projection run only when the margin is used up, so every estimate the law uses is physical.
+The rollout logs ``theta_hat`` and ``projection_active`` (True at the steps where the
+projection changed the estimate).
 
 Plant damping and friction are compensated as in :mod:`manitrack.controllers.joint` (known
 terms, not adapted): + (armature + h D) a_r + D qdot (+ F tanh(qdot / v_s)).
@@ -147,8 +151,39 @@ def _nearest_physical(bodies: np.ndarray, rho2: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(_L, Jn.reshape(-1, 16).T, rcond=None)[0].T
 
 
+_SIGMA_L = float(np.linalg.norm(_L, 2))  # ||vec J(theta)|| <= _SIGMA_L ||theta||
+_TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum of J's diagonal)
+
+
+def _gaps(bodies: np.ndarray, rho2: np.ndarray):
+    """(J, eigenvalues of J, sphere gap m rho^2 - tr(Sigma)) per body, bodies (k, 10)."""
+    J = (bodies @ _L.T).reshape(-1, 4, 4)
+    return J, np.linalg.eigvalsh(J), bodies[:, 0] * rho2 - (bodies @ _TRACE_ROW)
+
+
+def physical_margin(theta: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Per body, a lower bound on the distance (2-norm of that body's 10 parameters) from
+    ``theta`` to the boundary of the physical set of :func:`project_physical` (negative outside
+    it, NaN if not finite). Shape (k,).
+
+    By Weyl's inequality a change dtheta_b moves the smallest eigenvalue of the body's
+    pseudo-inertia by at most ||J(dtheta_b)||_2 <= ||J(dtheta_b)||_F <= sigma_max(L) ||dtheta_b||,
+    and its sphere gap rho^2 m - tr(Sigma) = c^T theta_b by at most ||c|| ||dtheta_b||. So every
+    body moved by less than its margin stays physical: the adaptive kernel spends the margins
+    step by step and runs the full check (eigenvalues, projection) only when one is used up.
+    """
+    k = len(radius)
+    if not np.isfinite(theta).all():
+        return np.full(k, np.nan)
+    rho2 = radius * radius
+    _, w, sphere = _gaps(theta.reshape(k, N_BODY), rho2)
+    c_norm = np.sqrt((rho2 - _TRACE_ROW[0]) ** 2 + _TRACE_ROW[1:] @ _TRACE_ROW[1:])
+    return np.minimum(w[:, 0] / _SIGMA_L, sphere / c_norm)
+
+
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
-                     max_iter: int = 50, fallback: bool = False) -> tuple[np.ndarray, bool]:
+                     max_iter: int = 50, fallback: bool = False,
+                     inset: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
     ``theta`` is (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or
@@ -165,7 +200,12 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     true parameters in that metric, so theta_err^T Gamma^-1 theta_err, and the Lyapunov function,
     never increase (the standard argument for projection in adaptive control). The small
     violations of one adaptation step need a few such steps; what is left after ``max_iter``
-    is reduced further at the next check. With ``fallback``, a violation still there after
+    is reduced further at the next check. ``inset`` (k, 2) [kg m^2], if given, makes the
+    projection land that far inside each condition (u^T J u >= inset[:, 0], m radius^2 -
+    tr(Sigma) >= inset[:, 1]): still half-spaces that contain the true body when it is at least
+    that far inside, so V still does not increase, and the estimate then has room for a few
+    steps before the next check (the kernel's hysteresis). A theta inside the physical set is
+    returned unchanged either way. With ``fallback``, a violation still there after
     ``max_iter`` is replaced by the nearest physical body (Frobenius: exactly physical, but
     without the guarantee on V; the adaptive kernel does not use it).
     """
@@ -174,20 +214,19 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     th = theta
     k = len(radius)
     rho2 = radius * radius
-    bodies = th.reshape(k, N_BODY)
-    J = (bodies @ _L.T).reshape(k, 4, 4)
-    if (np.linalg.eigvalsh(J)[:, 0] >= 0.0).all() and (
-            bodies[:, 0] * rho2 >= J[:, 0, 0] + J[:, 1, 1] + J[:, 2, 2]).all():
+    _, w, sphere = _gaps(th.reshape(k, N_BODY), rho2)
+    if (w[:, 0] >= 0.0).all() and (sphere >= 0.0).all():
         return theta, False  # the usual case, checked cheaply
     changed = False
     scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
+    ins = np.zeros((k, 2)) if inset is None else inset
     for _ in range(max_iter):
         bodies = th.reshape(k, N_BODY)
         J = (bodies @ _L.T).reshape(k, 4, 4)
         w, U = np.linalg.eigh(J)
-        sphere = bodies[:, 0] * rho2 - np.trace(J[:, :3, :3], axis1=1, axis2=2)
-        psd_gap = w[:, 0] / scale
-        sph_gap = sphere / (scale * rho2)
+        sphere = bodies[:, 0] * rho2 - bodies @ _TRACE_ROW
+        psd_gap = (w[:, 0] - ins[:, 0]) / scale
+        sph_gap = (sphere - ins[:, 1]) / (scale * rho2)
         worst_psd, worst_sph = int(np.argmin(psd_gap)), int(np.argmin(sph_gap))
         if min(psd_gap[worst_psd], sph_gap[worst_sph]) >= -1e-12:
             break
@@ -195,12 +234,13 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         if psd_gap[worst_psd] <= sph_gap[worst_sph]:
             b, u = worst_psd, U[worst_psd][:, 0]
             c[N_BODY * b:N_BODY * (b + 1)] = np.outer(u, u).ravel() @ _L
+            target = ins[b, 0]
         else:
             b = worst_sph
-            trace_row = (_L[0] + _L[5] + _L[10])  # tr(Sigma) = row sum of J's diagonal
-            c[N_BODY * b:N_BODY * (b + 1)] = rho2[b] * np.eye(N_BODY)[0] - trace_row
+            c[N_BODY * b:N_BODY * (b + 1)] = rho2[b] * np.eye(N_BODY)[0] - _TRACE_ROW
+            target = ins[b, 1]
         gc = c if gamma is None else (gamma @ c if gamma.ndim == 2 else gamma * c)
-        th = th - gc * (c @ th) / (c @ gc)
+        th = th - gc * (c @ th - target) / (c @ gc)
         changed = True
     else:
         if fallback:
@@ -224,9 +264,9 @@ def placement_map(placement: pin.SE3) -> np.ndarray:
     rng = np.random.default_rng(0)  # fixed samples: the map is exact, the draw only spans R^10
     X, Z = [], []
     for _ in range(12):
-        inertia = pin.Inertia.Random()
+        A = rng.normal(size=(3, 3))  # not pin.Inertia.Random(): its C++ generator is global
         inertia = pin.Inertia(float(rng.uniform(0.5, 2.0)), rng.normal(size=3) * 0.1,
-                              inertia.inertia)
+                              A @ A.T + 0.1 * np.eye(3))
         X.append(inertia.toDynamicParameters())
         Z.append(placement.act(inertia).toDynamicParameters())
     X, Z = np.array(X), np.array(Z)
@@ -275,10 +315,11 @@ class AdaptivePD(JointController):
     gain_units = "torque"
     #: regularisation of the default Gamma, relative to the best-excited direction
     GAMMA_EPS = 1e-2
+    #: where a projection lands, as a fraction of the nominal link's margins (--adapt all)
+    INSET = 0.5
 
     def __init__(self, robot, gains: Gains, *, adapt: str = "all", adapt_frame: str | None = None,
-                 adaptation_rate: float = 2.0, gamma=None, project_every: int = 50,
-                 payload_radius: float = 0.2,
+                 adaptation_rate: float = 2.0, gamma=None, payload_radius: float = 0.2,
                  dt_control: float = 1e-3, **options):
         super().__init__(robot, gains, **options)
         if adapt not in ADAPT_MODES:
@@ -292,13 +333,10 @@ class AdaptivePD(JointController):
             )
         if not (np.isfinite(payload_radius) and payload_radius > 0):
             raise GainError(f"payload_radius must be > 0 [m], got {payload_radius}")
-        if int(project_every) != project_every or project_every < 1:
-            raise GainError(f"project_every must be an integer >= 1, got {project_every!r}")
         if not (np.isfinite(dt_control) and dt_control > 0):
             raise GainError(f"dt_control must be > 0 [s], got {dt_control}")
         self.adapt = adapt
         self.adaptation_rate = float(adaptation_rate)
-        self.project_every = int(project_every)
         self.dt_control = float(dt_control)
         model = robot.pin_model
         nb = model.njoints - 1
@@ -316,6 +354,7 @@ class AdaptivePD(JointController):
             self._T = placement_map(fr.placement)
             self.theta0 = np.zeros(N_BODY)
             self.radius = np.array([float(payload_radius)])
+            self.inset = np.zeros((1, 2))  # a point-mass payload lies on the boundary
             self.parameter_names = tuple(
                 f"payload.{n}" for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz",
                                          "Iyz", "Izz"))
@@ -326,6 +365,10 @@ class AdaptivePD(JointController):
             self.theta0 = np.concatenate(
                 [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
             self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
+            # projections land a tenth of the nominal link's own margins inside (hysteresis)
+            _, w, sphere = _gaps(self.theta0.reshape(nb, N_BODY), self.radius**2)
+            self.inset = self.INSET * np.stack([np.maximum(w[:, 0], 0.0),
+                                                np.maximum(sphere, 0.0)], axis=1)
             self.parameter_names = tuple(
                 f"{model.names[j]}.{n}" for j in range(1, nb + 1)
                 for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
@@ -422,84 +465,119 @@ class AdaptivePD(JointController):
             "adapt_frame": self.adapt_frame,
             "adaptation_rate_per_s": self.adaptation_rate,
             "gamma": "default" if self.gamma is None else self.gamma.tolist(),
-            "project_every": self.project_every,
             "parameters": list(self.parameter_names),
         })
         return d
 
     # ----------------------------------------------------------------- fast kernel
     def bind(self, r, r_dot, r_ddot):
+        """The law and its adaptation as a kernel: the polarisation identity with the estimate
+        kept at a quarter scale (theta_q = theta_hat / 4, exact in floating point), so that
+
+            f = Y4 theta_q - K_D s (+ known terms),   Y4 = Y_4g(q, qdot + w, 4 a_r) - Y_0(q, s, 0)
+
+        (s = qdot - w), and theta_q+ = theta_q - (h Gamma / 16) Y4^T s: two regressor calls,
+        two products with Y4 and one with Gamma per step, in place. The projection onto the
+        physical set runs whenever the estimate may have left it (:func:`physical_margin`)."""
         r = np.ascontiguousarray(r)
         rd = np.ascontiguousarray(r_dot)
         rdd = np.ascontiguousarray(r_ddot)
         n = len(rd)
         G = self.gamma if self.gamma is not None else self.default_gamma(r, rd, rdd)
         self._gamma_bound = G
-        h = self.dt_control
-        hG = h * G  # explicit Euler on theta_hat' = -Gamma Y^T s, at the control period
-        full = G.ndim == 2
-        theta = self.theta0.copy()
-        p = theta.size
-        log = np.empty((n, p))
+        hG16 = (self.dt_control / 16.0) * G  # explicit Euler on theta_hat' = -Gamma Y^T s
+        full_gamma = G.ndim == 2
+        p = self.theta0.size
+        log = np.empty((n + 1, p))  # log[i]: the estimate / 4 used at step i
+        log[0] = 0.25 * self.theta0
+        cur = [log[0]]  # the estimate the next step uses (the runner calls i = 0, 1, ...)
         active = np.zeros(n, dtype=bool)
-        lam = self.Lambda
-        diag = self.gains.diagonal
+        lam, K_D = self.Lambda, self.K_D
+        fast = self._flat and self.gains.diagonal
         lamd = np.diag(lam).copy()
-        kdd = np.diag(self.K_D).copy()
-        K_D = self.K_D
+        lam4 = 4.0 * lamd
+        kdd = np.diag(K_D).copy()
+        if fast:  # w = cw - Lambda q, 4 a_r = ca4 - 4 Lambda qdot
+            cw = np.ascontiguousarray(rd + r * lamd)
+            ca4 = np.ascontiguousarray(4.0 * (rdd + rd * lamd))
         m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
         reg = pin.computeJointTorqueRegressor
         zero = np.zeros(self.robot.nv)
-        arm = self._armature
-        has_arm = bool(np.any(arm))
+        arm4 = 0.25 * self._armature
+        has_arm = bool(np.any(arm4))
         losses = self._losses
-        known = self._theta_known
         cols, T = self._cols, self._T
-        Tq = None if T is None else 0.25 * T
-        every = self.project_every
-        radius = self.radius
+        payload = cols is not None
+        thf = 0.25 * self._full_theta(self.theta0)  # the whole model's parameters / 4
+        known4 = 0.25 * self._theta_known[cols] if payload else None
+        radius, inset = self.radius, self.inset
         flat = self._flat
         model = self._model
         diff = pin.difference
-        state = {"theta": theta}
+        ys = np.empty(p)
+        # certified physical while ||W (theta_hat - anchor)|| < 1, W_b = 1 / margin_b: the
+        # margins of the last full check, at the anchor (physical_margin)
+        weights = np.zeros(p)
+        anchor = np.zeros(p)
+        moved = np.empty(p)
+
+        def certify(theta) -> bool:
+            """Full check at theta (unscaled), new anchor; False if outside the physical set."""
+            mu = physical_margin(theta, radius)
+            inside = bool((mu > 0.0).all())
+            # x 4: the kernel's estimate is quarter scale; on the boundary (or NaN), a NaN
+            # anchor: the check runs at every step until the estimate is inside again
+            weights[:] = np.repeat(4.0 / mu, N_BODY) if inside else 1.0
+            anchor[:] = 0.25 * theta if inside else np.nan
+            return inside or bool((mu >= 0.0).all())
+
+        certify(self.theta0)
 
         def kernel(i, q, v):
-            th = state["theta"]
-            log[i] = th
-            e = (q - r[i]) if flat else diff(model, r[i], q)
-            ed = v - rd[i]
-            if diag:
-                le, led = lamd * e, lamd * ed
+            if fast:
+                w = cw[i] - lamd * q
+                a4 = ca4[i] - lam4 * v
             else:
-                le, led = lam @ e, lam @ ed
-            s = ed + le
-            w = rd[i] - le
-            a = rdd[i] - led
-            Y4 = reg(m4, d4, q, v + w, 4.0 * a) - reg(mz, dz, q, v - w, zero)  # = 4 Y
-            if cols is None:
-                f = 0.25 * (Y4 @ th)
-                ys = 0.25 * (s @ Y4)
-            else:
+                e = (q - r[i]) if flat else diff(model, r[i], q)
+                w = rd[i] - lam @ e
+                a4 = 4.0 * (rdd[i] - lam @ (v - rd[i]))
+            s = v - w
+            Y4 = reg(m4, d4, q, v + w, a4)
+            Y4 -= reg(mz, dz, q, s, zero)
+            th = cur[0]
+            if payload:
+                f = Y4 @ thf
                 Yc = Y4[:, cols]
-                f = 0.25 * (Y4 @ known) + (Yc @ (Tq @ th))
-                ys = (s @ Yc) @ Tq
-            f -= (kdd * s) if diag else (K_D @ s)
+                np.dot(np.dot(s, Yc), T, out=ys)
+            else:
+                f = Y4 @ th
+                np.dot(s, Y4, out=ys)
+            f -= kdd * s if fast else K_D @ s
             if has_arm:
-                f += arm * a
+                f += arm4 * a4
             if losses is not None:
                 f += losses(v)
-            th = th - (hG @ ys if full else hG * ys)
-            if i % every == 0:
-                th, changed = project_physical(th, radius, G)
+            d = hG16 @ ys if full_gamma else hG16 * ys
+            nxt = log[i + 1]
+            np.subtract(th, d, out=nxt)
+            np.subtract(nxt, anchor, out=moved)
+            np.multiply(moved, weights, out=moved)
+            if not moved @ moved < 1.0 and not certify(4.0 * nxt):  # may have left: check
+                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset)
+                if changed:
+                    nxt[:] = 0.25 * out
+                    certify(out)
                 active[i] = changed
-            state["theta"] = th
+            if payload:
+                np.add(known4, T @ nxt, out=thf[cols])
+            cur[0] = nxt
             return f
 
         def extras(m: int) -> dict[str, np.ndarray]:
-            return {"theta_hat": log[:m].copy(), "projection_active": active[:m].copy()}
+            return {"theta_hat": 4.0 * log[:m], "projection_active": active[:m].copy()}
 
         kernel.extras = extras
-        kernel.state = state
+        kernel.theta = lambda i: 4.0 * log[i]  # the estimate used at step i
         return kernel
 
 
