@@ -12,6 +12,7 @@ from manitrack.commands._common import (
 )
 from manitrack.commands._experiment_args import add_experiment_args, experiment_from_args
 from manitrack.controllers.joint import CONTROLLERS
+from manitrack.experiment import Experiment
 
 #: the metrics table of run / compare: (summary key, title, format)
 TABLE_COLUMNS = (
@@ -33,13 +34,14 @@ TABLE_COLUMNS = (
 def register(sub) -> None:
     p = add_command(
         sub, "compare",
-        help="compare controllers (augmented PD, computed torque, PD + gravity) on one robot",
+        help="compare controllers (augmented PD, computed torque, PD + gravity, adaptive PD, "
+        "augmented PID, ...) on one robot",
         description="Run several controllers on the same robot, reference, plant and mismatch; "
         "print a table of metrics and write a results folder (one .npz log per controller, "
         "summary.json, PNG plots).",
     )
     p.add_argument("--controllers", help=f"comma list of {', '.join(CONTROLLERS)} (default: "
-                   "augmented-pd, computed-torque, pd-gravity)")
+                   f"{', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
     p.set_defaults(func=main)
 
