@@ -63,6 +63,7 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
+from manitrack.plants.free_body import check_inertia_object
 
 __all__ = ["Certificate", "PoseController", "spatial_connection"]
 
@@ -79,13 +80,6 @@ def _bilinear(f, ny: int, ns: int) -> np.ndarray:
     from f on the basis vectors (once per bind)."""
     Ty = np.array([[f(a, b) for b in np.eye(ns)] for a in np.eye(ny)])  # (ny, ns, 6)
     return np.ascontiguousarray(Ty.transpose(2, 1, 0).reshape(6 * ns, ny))
-
-
-def _inertia_matrix(inertia) -> np.ndarray:
-    if isinstance(inertia, pin.Inertia):
-        return inertia.matrix()
-    raise ConfigurationError("inertia must be a pin.Inertia; build it with "
-                             "manitrack.plants.free_body.spatial_inertia(mass, I, com)")
 
 
 class PoseController:
@@ -117,7 +111,7 @@ class PoseController:
         self.error_function = error
         self.transport = transport
         self.inertia = inertia
-        self._I = _inertia_matrix(inertia)
+        self._I = check_inertia_object(inertia).matrix()
         self._I.setflags(write=False)
         self.feedforward = bool(feedforward)
 

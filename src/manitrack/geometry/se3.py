@@ -555,41 +555,50 @@ class TauLxId(_SE3Transport):
     """
 
     name = "tau_LxId"
+    _turn_w = False  # tau_R x id turns the angular block by R_e^T as well
 
     def matrix_e(self, E):
         A = np.eye(6)
         A[:3, :3] = E[:3, :3].T
+        if self._turn_w:
+            A[3:, 3:] = E[:3, :3].T
         return A
 
     def transported(self, E, xi_r, xi_r_dot, xi):
         ReT = E[:3, :3].T
+        S = _skew(xi[3:] - ReT @ xi_r[3:])  # hat(w - R_e^T w_r) = R_e^T d/dt R_e
         ev = ReT @ xi_r[:3]
-        eta = np.empty(6)
-        eta[:3] = ev
-        eta[3:] = xi_r[3:]
-        eta_dot = np.empty(6)
-        eta_dot[:3] = ReT @ xi_r_dot[:3] - _skew(xi[3:] - ReT @ xi_r[3:]) @ ev
-        eta_dot[3:] = xi_r_dot[3:]
-        return eta, eta_dot
+        if not self._turn_w:
+            return np.r_[ev, xi_r[3:]], np.r_[ReT @ xi_r_dot[:3] - S @ ev, xi_r_dot[3:]]
+        ew = ReT @ xi_r[3:]
+        return np.r_[ev, ew], np.r_[ReT @ xi_r_dot[:3] - S @ ev, ReT @ xi_r_dot[3:] - S @ ew]
 
-    @staticmethod
-    def G(eta):
+    def G(self, eta):
         out = np.zeros((6, 6))
         out[:3, 3:] = _skew(eta[:3])
+        if self._turn_w:
+            out[3:, 3:] = _skew(eta[3:])
         return out
 
     def rows(self, r, r_dot, r_ddot):
-        """Rows (x, 0) give R^T x: x = a = R_r v_r (eta_v) and c + b x a (eta_dot0_v, with
-        c = R_r v_r_dot, b = R_r w_r: (R^T b) x (R^T a) = R^T (b x a)); rows (0, 0, 0, w) give
-        the constants w_r and w_r_dot; G(eta) = [[0, hat(eta_v)], [0, 0]]."""
+        """Rows (x, 0) give R^T x: x = a = R_r v_r (eta_v), c + b x a (eta_dot0_v, with
+        c = R_r v_r_dot, b = R_r w_r: (R^T b) x (R^T a) = R^T (b x a)) and, for tau_R x id,
+        b (eta_w) and R_r w_r_dot; for tau_L x id rows (0, 0, 0, w) give the constants w_r
+        and w_r_dot. G(eta) = [[0, hat(eta_v)], [0, 0 or hat(eta_w)]]."""
         a, b = _rotate_batch(r, r_dot[:, :3]), _rotate_batch(r, r_dot[:, 3:])
+        c = _rotate_batch(r, r_ddot[:, :3]) + np.cross(b, a)
+        if self._turn_w:
+            X = np.zeros((len(r), 4, 4))
+            X[:, 0, :3], X[:, 1, :3], X[:, 2, :3] = a, b, c
+            X[:, 3, :3] = _rotate_batch(r, r_ddot[:, 3:])
+            return X, lambda Y: Y[:, :3].ravel()
         X = np.zeros((len(r), 8, 4))
-        X[:, 0, :3], X[:, 1, :3] = a, _rotate_batch(r, r_ddot[:, :3]) + np.cross(b, a)
+        X[:, 0, :3], X[:, 1, :3] = a, c
         X[:, 2:5, 3], X[:, 5:, 3] = r_dot[:, 3:], r_ddot[:, 3:]
         return X, lambda Y: np.concatenate([Y[0, :3], Y[2:5, 3], Y[1, :3], Y[5:, 3]])
 
 
-class TauRxId(_SE3Transport):
+class TauRxId(TauLxId):
     r"""tau_R on the rotation, the identity of R^3 (world frame) on the position.
 
     A = diag(R_e^T, R_e^T): eta = R_e^T xi_r blockwise, eta_dot = R_e^T xi_r_dot -
@@ -598,40 +607,7 @@ class TauRxId(_SE3Transport):
     """
 
     name = "tau_RxId"
-
-    def matrix_e(self, E):
-        A = np.zeros((6, 6))
-        A[:3, :3] = A[3:, 3:] = E[:3, :3].T
-        return A
-
-    def transported(self, E, xi_r, xi_r_dot, xi):
-        ReT = E[:3, :3].T
-        eta = np.empty(6)
-        eta[:3] = ReT @ xi_r[:3]
-        eta[3:] = ReT @ xi_r[3:]
-        S = _skew(xi[3:] - eta[3:])
-        eta_dot = np.empty(6)
-        eta_dot[:3] = ReT @ xi_r_dot[:3] - S @ eta[:3]
-        eta_dot[3:] = ReT @ xi_r_dot[3:] - S @ eta[3:]
-        return eta, eta_dot
-
-    @staticmethod
-    def G(eta):
-        out = np.zeros((6, 6))
-        out[:3, 3:] = _skew(eta[:3])
-        out[3:, 3:] = _skew(eta[3:])
-        return out
-
-    def rows(self, r, r_dot, r_ddot):
-        """Rows (x, 0) give R^T x for the world-frame a = R_r v_r, b = R_r w_r,
-        R_r v_r_dot + b x a and R_r w_r_dot: z = (eta_v, eta_w, eta_dot0) (eta_w x eta_v =
-        R^T (b x a)); G(eta) = [[0, hat(eta_v)], [0, hat(eta_w)]]."""
-        a, b = _rotate_batch(r, r_dot[:, :3]), _rotate_batch(r, r_dot[:, 3:])
-        X = np.zeros((len(r), 4, 4))
-        X[:, 0, :3], X[:, 1, :3] = a, b
-        X[:, 2, :3] = _rotate_batch(r, r_ddot[:, :3]) + np.cross(b, a)
-        X[:, 3, :3] = _rotate_batch(r, r_ddot[:, 3:])
-        return X, lambda Y: Y[:, :3].ravel()
+    _turn_w = True
 
 
 #: CLI name -> transport class

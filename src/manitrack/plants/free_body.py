@@ -38,7 +38,7 @@ def spatial_inertia(mass: float, inertia: np.ndarray, com=(0.0, 0.0, 0.0)) -> pi
     return pin.Inertia(float(mass), c, np.array(J))
 
 
-def _check_inertia_obj(inertia) -> pin.Inertia:
+def check_inertia_object(inertia) -> pin.Inertia:
     if not isinstance(inertia, pin.Inertia):
         raise ConfigurationError("inertia must be a pin.Inertia; build it with "
                                  "manitrack.plants.free_body.spatial_inertia(mass, I, com)")
@@ -48,6 +48,16 @@ def _check_inertia_obj(inertia) -> pin.Inertia:
 class _FreeBodyBase(Plant):
     nq = 16  # q is a 4x4 homogeneous matrix
     nv = 6  # body twist (v, w)
+
+    def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
+                 effort_limit: float | np.ndarray = np.inf):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
+        self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
+        self.inertia = check_inertia_object(inertia)
+        self.dt = float(dt)  # [s]
+        self._T = np.eye(4)
+        self._xi = np.zeros(6)
 
     def _check_reset(self, q, v):
         T = check_pose(q, "q (T_world_body)")
@@ -73,15 +83,9 @@ class NumpyFreeBody(_FreeBodyBase):
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
-        self.inertia = _check_inertia_obj(inertia)
+        super().__init__(inertia, dt, effort_limit)
         self._I = inertia.matrix()
         self._Iinv = np.linalg.inv(self._I)
-        self.dt = float(dt)  # [s]
-        self._T = np.eye(4)
-        self._xi = np.zeros(6)
         self._t = 0.0
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
@@ -162,10 +166,7 @@ class MujocoFreeBody(_FreeBodyBase):
                  effort_limit: float | np.ndarray = np.inf):
         import mujoco
 
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
-        self.inertia = _check_inertia_obj(inertia)
+        super().__init__(inertia, dt, effort_limit)
         J = check_inertia(inertia.inertia)  # MuJoCo refuses non-physical tensors
         c = inertia.lever
         xml = _FREE_BODY_MJCF.format(
@@ -176,9 +177,6 @@ class MujocoFreeBody(_FreeBodyBase):
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
-        self._T = np.eye(4)
-        self._xi = np.zeros(6)
-
         self._w = np.zeros(6)  # the wrench held over the next step
         self._advance = self._make_advance()
 

@@ -19,23 +19,23 @@ out and only the plain derivative of the coordinates enters.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
 from manitrack.errors import TrajectoryError
-from manitrack.trajectories.attitude import AttitudeReference, _ro, attitude_reference
+from manitrack.trajectories.attitude import (
+    AttitudeReference,
+    AttitudeSample,
+    _ro,
+    attitude_reference,
+)
 
 __all__ = ["PoseReference", "PoseSample", "pose_reference"]
 
 
-class PoseSample(NamedTuple):
-    """r (4x4 or (n, 4, 4)), r_dot = xi_r [m/s, rad/s], r_ddot = d/dt xi_r (body coordinates);
-    a leading time axis when sampled on a grid."""
-
-    r: np.ndarray
-    r_dot: np.ndarray
-    r_ddot: np.ndarray
+#: (r, r_dot, r_ddot) as for attitude: r 4x4 (or (n, 4, 4) on a grid), r_dot = xi_r
+#: [m/s, rad/s], r_ddot = d/dt xi_r (body coordinates)
+PoseSample = AttitudeSample
 
 
 @dataclass(frozen=True)
