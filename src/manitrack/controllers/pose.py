@@ -217,20 +217,22 @@ class PoseController:
 
             return kernel
 
-        T = _bilinear(lambda y, s: law(y[:12], s[6] * y[12:18], s[:6], y[18], s[6]), 19, 7)
+        # y = (z as (eta_k, eta_dot0_k) pairs, grad phi, 1): A (xi_r, xi_r_dot) is one product
+        T = _bilinear(lambda y, s: law(y[:12].reshape(6, 2).T.ravel(), s[6] * y[12:18], s[:6],
+                                       y[18], s[6]), 19, 7)
         y, s = np.zeros(19), np.ones(7)
         y[18] = 1.0
-        Z, g = y[:12].reshape(2, 6), y[12:18]
+        Z, g = y[:12].reshape(6, 2), y[12:18]
         if isinstance(err, LogError) and isinstance(tr, TauR):  # one e for log6, Jlog6, Ad
             r_inv, K = _inverse_batch(r), np.array(err.K)
             k = np.diag(K).copy() if np.count_nonzero(K - np.diag(np.diag(K))) == 0 else None
-            S = np.stack([r_dot, r_ddot], axis=1)  # S[i] Ad_{e^-1}^T = (eta, eta_dot0)
+            S = np.stack([r_dot, r_ddot], axis=2)  # Ad_{e^-1} S[i] = (eta, eta_dot0) columns
             exp6, log6, Jlog6 = pin.exp6, pin.log6, pin.Jlog6
 
             def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
                 x = log6(dot(r_inv[i], q)).vector
                 E = exp6(x)  # e as a pin.SE3: cheaper than pin.SE3(4x4), equal to rounding
-                dot(S[i], E.actionInverse.T, out=Z)
+                dot(E.actionInverse, S[i], out=Z)
                 dot(x * k if k is not None else dot(K, x), Jlog6(E), out=g)  # K x
                 s[:6] = v
                 return dot(dot(T, y).reshape(6, 7), s)
@@ -240,7 +242,7 @@ class PoseController:
         z_fn, grad = tr.bind(r, r_dot, r_ddot), err.bind_gradient(r)
 
         def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-            y[:12] = z_fn(i, q)
+            Z[...] = z_fn(i, q).reshape(2, 6).T
             g[:] = grad(i, q)
             s[:6] = v
             return dot(dot(T, y).reshape(6, 7), s)
