@@ -4,18 +4,20 @@ For each plant (MuJoCo, Pinocchio) on the UR5 at 1 kHz with full logging:
 
 * bare:   a plain loop that replays the computed-torque run's torques into the plant
           (``mujoco.mj_step`` with qfrc_applied for MuJoCo; ``step_inplace`` for Pinocchio);
-* CT:     ``manitrack.simulate`` with computed torque (target <= 2.5x bare, MuJoCo);
-* APD:    ``manitrack.simulate`` with augmented PD (target <= 1.3x CT);
+* CT:     ``manitrack.simulate`` with computed torque (target <= 2.5x bare, MuJoCo plant);
+* APD:    ``manitrack.simulate`` with augmented PD (two RNEA calls a step);
 * PD+g:   ``manitrack.simulate`` with PD + gravity;
 * adaptive-pd (``--adapt all``, every link's 10 parameters adapted at every step) and
-  augmented-pid (target for adaptive-pd: <= 2x CT).
+  augmented-pid.
 
-Each is repeated, interleaved, and the median and the minimum per-step times are reported.
-Times are CPU time of the measuring thread (``time.thread_time``; the runner's
+The bare loop runs just before every controller's run (interleaved, so slow phases of the
+machine hit both); the median and the minimum per-step times over all runs are reported, with
+the ratios of medians and of minima, and a PASS / MISS line for the computed-torque target on
+both. Times are CPU time of the measuring thread (``time.thread_time``; the runner's
 ``meta['cpu_time_s']``), which other load on a shared machine disturbs far less than wall time.
 Run:
 
-    python scripts/bench_closed_loop.py [--duration 10] [--repeats 5]
+    python scripts/bench_closed_loop.py [--duration 5] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
 from manitrack.trajectories.joint import make_reference
+
+TARGET = 2.5  # computed-torque loop / bare mj_step loop, MuJoCo plant (issue 8)
 
 
 def bare_mujoco(plant: MujocoPlant, q0, v0, torques) -> float:
@@ -60,7 +64,7 @@ def bare_plant(plant, q0, v0, torques) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="ur5")
-    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     robot = load_robot(args.robot)
@@ -77,31 +81,35 @@ def main() -> None:
     }
     for plant_name, plant in (("mujoco", MujocoPlant(robot, dt=1e-3, urdf_dynamics=False)),
                               ("pinocchio", PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False))):
+        bare = bare_mujoco if plant_name == "mujoco" else bare_plant
+        ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
+        n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
         times: dict[str, list[float]] = {k: [] for k in ("bare", *controllers)}
-        n = None
         for _ in range(args.repeats):
             for name, ctrl in controllers.items():
+                times["bare"].append(bare(plant, q0, v0, torques) / n)
                 ro = simulate(plant, ctrl, ref, duration=args.duration)
-                n = len(ro)
-                times[name].append(ro.meta["cpu_time_s"] / n)
-                if name == "computed-torque":
-                    torques = np.array(ro.torque)
-                    q0, v0 = ro.q[0], ro.v[0]
-            bare = bare_mujoco if plant_name == "mujoco" else bare_plant
-            times["bare"].append(bare(plant, q0, v0, torques) / n)
+                times[name].append(ro.meta["cpu_time_s"] / len(ro))
         label = "bare mj_step loop" if plant_name == "mujoco" else "bare step_inplace loop"
+        ratio = {}
         for stat_name, stat in (("median", statistics.median), ("minimum", min)):
             st = {k: stat(v) * 1e6 for k, v in times.items()}
+            ratio[stat_name] = st["computed-torque"] / st["bare"]
             print(f"\n{robot.name}, {plant_name} plant, 1 kHz, {n} steps, {stat_name} of "
-                  f"{args.repeats}:")
+                  f"{args.repeats} runs ({len(times['bare'])} bare):")
             print(f"  {label:24s} {st['bare']:6.2f} us/step")
             for k in controllers:
                 print(f"  {k:24s} {st[k]:6.2f} us/step  = {st[k] / st['bare']:.2f}x bare")
             for k, target in (("augmented-pd", 1.3), ("adaptive-pd", 2.0), ("augmented-pid", None)):
-                ratio = st[k] / st["computed-torque"]
+                r = st[k] / st["computed-torque"]
                 verdict = "" if target is None else (
-                    f"  {'PASS' if ratio <= target else 'MISS'} (target <= {target}x)")
-                print(f"  {k} / computed-torque = {ratio:.2f}x{verdict}")
+                    f"  {'PASS' if r <= target else 'MISS'} (target <= {target}x)")
+                print(f"  {k} / computed-torque = {r:.2f}x{verdict}")
+        if plant_name == "mujoco":
+            ok = max(ratio.values()) <= TARGET
+            print(f"\n{'PASS' if ok else 'MISS'}: computed-torque loop / bare mj_step loop = "
+                  f"{ratio['median']:.2f}x (median), {ratio['minimum']:.2f}x (minimum); "
+                  f"target <= {TARGET}x on both")
 
 
 if __name__ == "__main__":

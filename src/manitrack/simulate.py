@@ -19,8 +19,8 @@ derived after the run, vectorised (:func:`finish_rollout`):
     phi = phi(e),  W_total = phi + 1/2 <<edot, edot>> (Appendix B, the controller's metric),
     error = |e| = dist(q, r) [rad].
 
-A run that diverges stops at the first bad sample and says why: a non-finite or huge torque
-(tested at every step), a non-finite state, a speed above ``speed_bound``, an error above
+A run that diverges stops at the first bad sample and says why: a non-finite or huge torque,
+a non-finite state, a speed above ``speed_bound``, an error above
 ``divergence_bound``, or a law that is undefined at the state (e.g. the antipode of S^2). It
 returns (or raises with) the partial log.
 """
@@ -70,9 +70,10 @@ class Realism:
 TORQUE_BOUND = 1e12
 #: the run's arrays may take at most this much memory unless ``max_memory_bytes`` says more
 MAX_MEMORY_BYTES = 2 * 1024**3
-#: the state is checked (finite, speed, error bound) every this many logged samples; the
-#: check finds the first bad row of the block, so the log still ends at the first bad sample
-CHECK_EVERY = 50
+#: the logged rows (state: finite, speed, error bound; torque: finite, not huge) are checked
+#: every this many rows; the check finds the first bad row of the block, so the log still ends
+#: at the first bad sample
+CHECK_EVERY = 500
 
 
 def _grid(duration: float, dt_control: float) -> np.ndarray:
@@ -238,9 +239,12 @@ def simulate(
     if realism.noise_q or realism.noise_qdot or realism.delay or limit is not None:
         kernel = _with_realism(kernel, space, realism, rng, n, limit)
 
-    Q = np.empty((m_max, *space.shape))
-    V = np.empty((m_max, space.nv))
-    TAU = np.empty((m_max, space.nv))
+    nx = q_size + space.nv
+    X = np.empty((m_max, nx))  # the logged states, one row [q.ravel(), v] per logged step
+    TAU = np.zeros((m_max, space.nv))  # zeros: a row the law never filled reads as finite
+    # the law sees a copy of the plant's state in x[:nx] (its own buffer if it has one)
+    x, law = getattr(kernel, "state_law", (np.empty(nx), kernel))
+    q_law, v_law, x_log = x[:q_size].reshape(space.shape), x[q_size:nx], x[:nx]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -252,31 +256,44 @@ def simulate(
 
     bounded = bool(np.isfinite(divergence_bound))
     v_fast = speed_bound / np.sqrt(space.nv)  # max |v_i| below this implies |v| <= speed_bound
+    big = TORQUE_BOUND
 
     def check(lo: int, j: int) -> tuple[str, int] | None:
-        """Divergence of the state in logged rows lo..j: (reason, rows to keep) or None."""
-        Vb, Qb = V[lo:j + 1], Q[lo:j + 1]
+        """Divergence in logged rows lo..j, the first bad row's: (reason, rows to keep) or None.
+
+        A row is bad if its state is (error, speed, finiteness), or else its torque is (a
+        non-finite or huge torque: the rows up to it are kept)."""
+        Qb, Vb, Tb = X[lo:j + 1, :q_size].reshape(-1, *space.shape), X[lo:j + 1, q_size:], \
+            TAU[lo:j + 1]
         err = (np.abs(space.difference_batch(r[lo * every:j * every + 1:every], Qb)).max(axis=1)
                if bounded else None)
-        if not (np.abs(Vb).max() <= v_fast and (err is None or err.max() <= divergence_bound)):
+        tsum = Tb.sum(axis=1)
+        if not (np.abs(Vb).max() <= v_fast and np.abs(tsum).max() < big
+                and (err is None or err.max() <= divergence_bound)):
             speed = np.sqrt(np.einsum("ni,ni->n", Vb, Vb))
-            bad = ~(speed <= speed_bound) | ~np.isfinite(Qb.reshape(len(Qb), -1)).all(1)
-            over = ~(err <= divergence_bound) if bounded else np.zeros(len(Qb), bool)
-            if over.any() and (not bad.any() or np.argmax(over) < np.argmax(bad)):
-                a = int(np.argmax(over))
-                return (f"error {err[a]:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
-                        f"at t = {t[(lo + a) * every]:.4f} s: the closed loop diverged",
-                        lo + a + 1)
-            if bad.any():
-                a = int(np.argmax(bad))
-                ti = t[(lo + a) * every]
+            rows = (~(speed <= speed_bound) | ~np.isfinite(Qb.reshape(len(Qb), -1)).all(1),
+                    ~(err <= divergence_bound) if bounded else np.zeros(len(Qb), bool),
+                    ~(np.abs(tsum) < big))
+            first = [int(np.argmax(a)) if a.any() else len(Qb) for a in rows]
+            a = min(first)
+            ti = t[(lo + a) * every]
+            if a == first[0]:
                 why = (f"speed |v| = {speed[a]:.3g} exceeds speed_bound = {speed_bound:g} at "
                        f"t = {ti:.4f} s" if np.isfinite(speed[a]) else
                        f"non-finite state at t = {ti:.4f} s")
-                return why + ": the closed loop diverged", lo + a + 1
+            elif a == first[1]:
+                why = (f"error {err[a]:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
+                       f"at t = {ti:.4f} s")
+            else:
+                return bad_torque(Tb[a], ti), lo + a + 1
+            return why + ": the closed loop diverged", lo + a + 1
         if bar is not None and (j * every) - bar.n >= chunk:
             bar.update(j * every - bar.n)
         return None
+
+    def bad_torque(tau, ti: float) -> str:
+        what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
+        return f"the controller produced {what} torque at t = {ti:.4f} s: the closed loop diverged"
 
     q_now, v_now, torque_in, step = _loop_io(plant)
     if k == 1:
@@ -287,63 +304,49 @@ def simulate(
             for _ in range(k):
                 step()
 
-    big, total = TORQUE_BOUND, sum
+    # The law runs on a copy of the plant's state (x); the plant steps with the torque unchecked
+    # and the block of rows is checked every CHECK_EVERY rows: a bad torque is found there (the
+    # plants keep non-finite states, MuJoCo's auto-reset is off) and the log ends at its row.
+    # Unlogged steps (log_every > 1) have no row: their torque is checked at once.
     j = lo = 0
     i = -1
     t_wall, t_cpu = time.perf_counter(), time.thread_time()
-    def bad_torque(i: int, j: int, tau) -> tuple[str, int]:
-        what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
-        # the state may have gone bad first, in rows not yet checked
-        return check(lo, j) or (f"the controller produced {what} torque at t = {t[i]:.4f} s: "
-                                "the closed loop diverged", j + 1)
-
     try:
-        if every == 1:  # the common case, without the logging arithmetic
-            for i in range(n):
-                Q[i] = q_now
-                V[i] = v_now
-                tau = kernel(i, q_now, v_now)
-                TAU[i] = tau
-                s = total(tau.tolist())  # NaN or inf if any entry is (cheaper than tau.sum())
-                if not -big < s < big:  # also true for NaN
-                    stop = bad_torque(i, i, tau)
-                    break
-                torque_in[:] = tau
+        while lo < m_max:
+            for j in range(lo, min(lo + CHECK_EVERY, m_max)):
+                i = j * every
+                q_law[...] = q_now
+                v_law[...] = v_now
+                X[j] = x_log
+                TAU[j] = tau = law(i, q_law, v_law)
+                torque_in[...] = tau
                 advance()
-                if i - lo >= CHECK_EVERY:
-                    stop = check(lo, i)
+                if every > 1:
+                    for i in range(j * every + 1, min(j * every + every, n)):  # noqa: B020
+                        q_law[...] = q_now
+                        v_law[...] = v_now
+                        tau = law(i, q_law, v_law)
+                        s = sum(tau.tolist())  # NaN or inf if any entry is
+                        if not -big < s < big:
+                            stop = check(lo, j) or (bad_torque(tau, t[i]), j + 1)
+                            break
+                        torque_in[...] = tau
+                        advance()
                     if stop is not None:
                         break
-                    lo = i + 1
-        for i in range(n if every > 1 else 0):
-            if i % every == 0:
-                j = i // every
-                Q[j] = q_now
-                V[j] = v_now
-                tau = kernel(i, q_now, v_now)
-                TAU[j] = tau
-            else:
-                tau = kernel(i, q_now, v_now)
-            s = total(tau.tolist())
-            if not -big < s < big:
-                stop = bad_torque(i, j, tau)
+            stop = stop or check(lo, j)
+            if stop is not None:
                 break
-            torque_in[:] = tau
-            advance()
-            if j - lo >= CHECK_EVERY:
-                stop = check(lo, j)
-                if stop is not None:
-                    break
-                lo = j + 1
-    except ManitrackError as exc:  # the law is undefined at this state (e.g. the antipode)
-        keep = i if every == 1 else j + (i % every != 0)  # rows complete before step i
-        stop = (check(lo, keep - 1) if keep > lo else None) or (
-            f"{exc} (at t = {t[i]:.4f} s): the run stopped", keep)
-    if every == 1:
-        j = max(i, 0)
+            lo = j + 1
+    except Exception as exc:  # the law is undefined at this state (e.g. the antipode), or the
+        # plant or the law failed on a state a bad torque made: rows lo..j say which
+        stop = check(lo, j)
+        if stop is None:
+            if not isinstance(exc, ManitrackError):
+                raise
+            keep = j + (i != j * every)  # rows complete before step i
+            stop = (f"{exc} (at t = {t[i]:.4f} s): the run stopped", keep)
     steps = i + 1
-    if stop is None and lo <= j:
-        stop = check(lo, min(j, m_max - 1))
     wall, cpu = time.perf_counter() - t_wall, time.thread_time() - t_cpu
     if bar is not None:
         bar.update(n - bar.n)
@@ -353,8 +356,10 @@ def simulate(
     if hasattr(kernel, "extras"):
         extras = {key: np.asarray(a)[::every][:m] if every > 1 else np.asarray(a)[:m]
                   for key, a in kernel.extras(steps if every > 1 else m).items()}
+    Q = np.ascontiguousarray(X[:m, :q_size]).reshape(m, *space.shape)
+    V = np.ascontiguousarray(X[:m, q_size:])
     rollout = finish_rollout(
-        controller, t[:m * every:every], Q[:m], V[:m], r[:m * every:every],
+        controller, t[:m * every:every], Q, V, r[:m * every:every],
         r_dot[:m * every:every], r_ddot[:m * every:every], TAU[:m],
         meta={
             **(meta or {}),

@@ -37,11 +37,14 @@ Each controller has two implementations that tests hold equal: :meth:`torque`, t
 M, C, g formula for one sample, and :meth:`bind`, a fast kernel for a whole reference that the
 closed-loop runner calls at every control step. The fast kernels use the symmetry of the
 Christoffel-consistent Coriolis matrix, C(q, v) w = C(q, w) v =: B(v, w), and the polarisation
-identity B(v, w) = B(s, s) - B(d, d) with s = (v + w)/2, d = (v - w)/2, so that
+identity 4 B(v, w) = B(v + w, v + w) - B(v - w, v - w), so that
 
-      M r_ddot + C(q, qdot) r_dot + g = RNEA(q, s, r_ddot) - RNEA_0(q, d, 0)
+      M r_ddot + C(q, qdot) r_dot + g = R(q, qdot + r_dot, 4 r_ddot) - R_0(q, qdot - r_dot, 0)
 
-with RNEA_0 the inverse dynamics without gravity: two RNEA calls, no matrix formed.
+with R the inverse dynamics (RNEA) of the model with every inertia scaled by 1/4 (and gravity by
+4), R_0 the same without gravity: two RNEA calls, no matrix formed. On R^n the feedback
+-Kp e - Kd edot = c_i - Kp q - Kd qdot is one product [-Kp, -Kd, I] x on a buffer
+x = [q; qdot; c_i] that the runner fills in place (``kernel.state_law``).
 """
 
 from __future__ import annotations
@@ -183,17 +186,37 @@ class JointController(ABC):
         kp, kd = self.gains.kp, self.gains.kd
         return np.ascontiguousarray(r @ kp.T + r_dot @ kd.T)
 
+    def _state(self, fold_damping: bool, n_ref: int = 1):
+        """``(x, K)``: a buffer x = [q; v; c_i; ...] ((2 + n_ref) nv) and K = [-Kp, -Kd, I, 0]
+        so that K x = c_i - Kp q - Kd v, one product; with ``fold_damping`` -Kd - D: K x also
+        adds the compensated D v."""
+        nv = self.robot.nv
+        kd = self.gains.kd - np.diag(self._damping) if fold_damping else self.gains.kd
+        K = np.hstack([-self.gains.kp, -kd, np.eye(nv), np.zeros((nv, (n_ref - 1) * nv))])
+        return np.zeros((2 + n_ref) * nv), np.ascontiguousarray(K)
+
+    def _state_kernel(self, x, law, add_losses: bool = True) -> Kernel:
+        """The kernel of ``law(i, q, v)``, a law that reads q and v from x[:2 nv] (x from
+        :meth:`_state`): it copies them there. ``kernel.state_law = (x, law)`` lets a runner
+        that keeps the state in x itself skip the copies (:func:`manitrack.simulate`)."""
+        nv = self.robot.nv
+
+        def kernel(i, q, v):
+            x[:nv] = q
+            x[nv:2 * nv] = v
+            return law(i, q, v)
+
+        def wrap(k):
+            return self._plus_losses(k) if add_losses else k
+
+        kernel = wrap(kernel)
+        kernel.state_law = (x, wrap(law))
+        return kernel
+
     def _feedback_fn(self, r, r_dot):
-        """Return fb(i, q, v) = -Kp e_i - Kd edot_i, specialised to the gain structure."""
-        kp, kd = self.gains.kp, self.gains.kd
-        if self._flat:
-            c = self._linear_terms(r, r_dot)
-            if self.gains.diagonal:
-                kpd, kdd = np.diag(kp).copy(), np.diag(kd).copy()
-                return lambda i, q, v: c[i] - kpd * q - kdd * v
-            return lambda i, q, v: c[i] - kp @ q - kd @ v
-        model = self._model
-        diff = pin.difference
+        """fb(i, q, v) = -Kp e_i - Kd edot_i, e_i = pin.difference(r_i, q) (continuous joints:
+        nq != nv, so the law is not affine in [q; v])."""
+        kp, kd, model, diff = self.gains.kp, self.gains.kd, self._model, pin.difference
         return lambda i, q, v: -(kp @ diff(model, r[i], q)) - kd @ (v - r_dot[i])
 
 
@@ -214,40 +237,35 @@ class AugmentedPD(JointController):
         return f_pd + f_ff + g + self._implicit(r_ddot) + self._loss_torque(qdot)
 
     def bind(self, r, r_dot, r_ddot):
+        # RNEA is linear in the inertial parameters, so with the model's inertias scaled by 1/4
+        # (and gravity by 4 to keep g whole):
+        #   RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)
+        #     = M r_ddot + (B(v + r_dot) - B(v - r_dot)) / 4 + g = M r_ddot + C(q, v) r_dot + g
+        mq, dq, mq0, dq0 = self._quarter_models()
         rd = np.ascontiguousarray(r_dot)
-        rdd = np.ascontiguousarray(r_ddot)
+        rdd4 = np.ascontiguousarray(4.0 * r_ddot)
         zero = np.zeros(self.robot.nv)
-        half = np.full(self.robot.nv, 0.5)
-        m, d, m0, d0 = self._model, self._data, self._model0, self._data0
         rnea = pin.rnea
-        if self._flat and self.gains.diagonal:
-            # Fully specialised. RNEA is linear in the inertial parameters, so with the model's
-            # inertias scaled by 1/4 (and gravity by 4 to keep g whole):
-            #   RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)
-            #     = M r_ddot + (B(v + r_dot) - B(v - r_dot)) / 4 + g = M r_ddot + C(q, v) r_dot + g
-            mq, dq, mq0, dq0 = self._quarter_models()
-            rdd4 = np.ascontiguousarray(4.0 * r_ddot)
-            c = self._linear_terms(r, r_dot)
-            kpd = np.diag(self.gains.kp).copy()
-            kdd = np.diag(self.gains.kd).copy()
-            if not np.any(self._friction):
-                kdd = kdd - self._damping  # + D v folded into -Kd v
+        if not self._flat:
+            fb = self._feedback_fn(r, r_dot)
+            return self._plus_losses(lambda i, q, v: rnea(mq, dq, q, v + rd[i], rdd4[i])
+                                     - rnea(mq0, dq0, q, v - rd[i], zero) + fb(i, q, v))
+        nv = self.robot.nv
+        fold = not np.any(self._friction)  # + D v folded into -Kd v
+        x, K = self._state(fold, n_ref=2)  # x = [q; v; c_i; r_dot_i]
+        one, nil = np.eye(nv), np.zeros((nv, nv))
+        # w = P x = [v + r_dot_i; v - r_dot_i; c_i - Kp q - Kd v]: one product
+        P = np.vstack([np.hstack([nil, one, nil, one]), np.hstack([nil, one, nil, -one]), K])
+        z = np.hstack([self._linear_terms(r, r_dot), rd])
+        xz, w, dot = x[2 * nv:], np.empty(3 * nv), np.dot
+        w_plus, w_minus, w_fb = w[:nv], w[nv:2 * nv], w[2 * nv:]
 
-            def kernel(i, q, v):
-                f = rnea(mq, dq, q, v + rd[i], rdd4[i]) - rnea(mq0, dq0, q, v - rd[i], zero)
-                f += c[i] - kpd * q - kdd * v
-                return f
+        def law(i, q, v):
+            xz[...] = z[i]
+            dot(P, x, out=w)
+            return rnea(mq, dq, q, w_plus, rdd4[i]) - rnea(mq0, dq0, q, w_minus, zero) + w_fb
 
-            if not np.any(self._friction):
-                return kernel
-            return self._plus_losses(kernel)
-        fb = self._feedback_fn(r, r_dot)
-
-        def kernel(i, q, v):
-            s = half * (v + rd[i])
-            return rnea(m, d, q, s, rdd[i]) - rnea(m0, d0, q, s - rd[i], zero) + fb(i, q, v)
-
-        return self._plus_losses(kernel)
+        return self._state_kernel(x, law, add_losses=not fold)
 
     def _quarter_models(self):
         mq = self._model.copy()
@@ -289,15 +307,20 @@ class ComputedTorque(JointController):
         # RNEA gives (M + h D) u + bias: the inverse of the step (module docstring)
         m, d = self._model, self._data
         rnea = pin.rnea
-        if self._flat and self.gains.diagonal:
-            # u = r_ddot + Kp r + Kd r_dot - Kp q - Kd qdot: precompute the reference part
-            ff = np.ascontiguousarray(r_ddot + self._linear_terms(r, r_dot))
-            kpd = np.diag(self.gains.kp).copy()
-            kdd = np.diag(self.gains.kd).copy()
-            return self._plus_losses(lambda i, q, v: rnea(m, d, q, v, ff[i] - kpd * q - kdd * v))
-        fb = self._feedback_fn(r, r_dot)
-        rdd = np.ascontiguousarray(r_ddot)
-        return self._plus_losses(lambda i, q, v: rnea(m, d, q, v, rdd[i] + fb(i, q, v)))
+        if not self._flat:
+            fb = self._feedback_fn(r, r_dot)
+            rdd = np.ascontiguousarray(r_ddot)
+            return self._plus_losses(lambda i, q, v: rnea(m, d, q, v, rdd[i] + fb(i, q, v)))
+        # u = r_ddot + Kp r + Kd r_dot - [Kp Kd] [q; v]: the reference part precomputed
+        ff = np.ascontiguousarray(r_ddot + self._linear_terms(r, r_dot))
+        x, K = self._state(False)
+        xc, fb = x[2 * self.robot.nv:], K.dot
+
+        def law(i, q, v):
+            xc[...] = ff[i]
+            return rnea(m, d, q, v, fb(x))
+
+        return self._state_kernel(x, law)
 
 
 class PDGravity(JointController):
@@ -315,10 +338,21 @@ class PDGravity(JointController):
         )
 
     def bind(self, r, r_dot, r_ddot):
-        fb = self._feedback_fn(r, r_dot)
         m, d = self._model, self._data
         grav = pin.computeGeneralizedGravity
-        return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
+        if not self._flat:
+            fb = self._feedback_fn(r, r_dot)
+            return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
+        c = self._linear_terms(r, r_dot)
+        fold = not np.any(self._friction)
+        x, K = self._state(fold)
+        xc, fb = x[2 * self.robot.nv:], K.dot
+
+        def law(i, q, v):
+            xc[...] = c[i]
+            return grav(m, d, q) + fb(x)
+
+        return self._state_kernel(x, law, add_losses=not fold)
 
 
 #: every joint-space law by CLI name; controllers/adaptive.py adds adaptive-pd and augmented-pid
