@@ -30,9 +30,9 @@ from manitrack.plants import MujocoPlant, PinocchioPlant
 
 def _per_step(loop, reset, n: int) -> float:
     reset()
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     loop(n)
-    return (time.perf_counter() - t0) / n
+    return (time.thread_time() - t0) / n
 
 
 def bench(robot_name: str, steps: int, repeats: int) -> dict[str, float]:

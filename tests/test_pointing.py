@@ -10,7 +10,7 @@ from manitrack.geometry import s2
 from manitrack.metrics import compute_metrics
 from manitrack.plants.sphere import MujocoSphere, NumpySphere
 from manitrack.simulate import simulate
-from manitrack.trajectories.sphere import sphere_reference
+from manitrack.trajectories.sphere import SphereSample, sphere_reference
 
 REF = sphere_reference("tumble")
 
@@ -149,3 +149,36 @@ def test_closed_loop_on_mujoco_matches_numpy():
     # same hold, both 4th order, eps compensated: measured 1e-11; the loop is contracting
     assert np.abs(a.q - b.q).max() < 1e-8
     assert b.error[-1] < 0.05
+
+
+@pytest.mark.parametrize("plant_cls", [NumpySphere, MujocoSphere])
+@pytest.mark.parametrize("every, k, rows", [(1, 100, 100), (5, 100, 20), (5, 103, 21)])
+def test_a_run_that_reaches_the_antipode_stops_says_why_and_keeps_its_log(plant_cls, every, k,
+                                                                          rows):
+    """Through the runner: at control step k the reference is made antipodal to the state the
+    plant reached there (the run is deterministic, so a first run tells where that is). The
+    law is undefined at q = -r; the run stops at step k, says why and keeps the rows logged
+    before it (rows of steps 0..k-1, every ``every``-th), equal to the first run's."""
+    ctrl = PointingController(4.0, 3.0)
+    t = np.arange(201) * 1e-3
+    ref = REF.sample(t)
+    s0 = REF.sample(0.0)
+    q0 = np.cos(1.0) * s0.r + np.sin(1.0) * _perp(s0.r)
+    full = simulate(plant_cls(), ctrl, ref, duration=0.2, q0=q0)
+    assert not full.diverged
+    q_k = full.q[k]
+    r, r_dot, r_ddot = (np.array(a) for a in ref)
+    r[k], r_dot[k], r_ddot[k] = -q_k / np.linalg.norm(q_k), 0.0, 0.0
+    bad = SphereSample(r, r_dot, r_ddot)
+    ro = simulate(plant_cls(), ctrl, bad, duration=0.2, q0=q0, log_every=every)
+    assert ro.diverged and ro.meta["diverged"] is True
+    assert "undefined at antipodal points" in ro.meta["reason"]
+    assert f"at t = {t[k]:.4f} s): the run stopped" in ro.meta["reason"]
+    assert len(ro) == rows
+    np.testing.assert_array_equal(ro.q, full.q[:every * rows:every])  # the same run up to k
+    np.testing.assert_array_equal(ro.torque, full.torque[:every * rows:every])
+    assert np.all(np.isfinite(ro.W_total))
+    with pytest.raises(Exception, match="undefined at antipodal points") as info:
+        simulate(plant_cls(), ctrl, bad, duration=0.2, q0=q0, log_every=every,
+                 raise_on_divergence=True)
+    assert len(info.value.rollout) == rows  # the error carries the partial log

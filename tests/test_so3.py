@@ -63,7 +63,7 @@ def test_right_jacobian_inverse_by_finite_differences(rng):
         om = rng.normal(size=3)
         h = 1e-6
         # R0 exp(w + h J^-1 om) = R0 exp(w) exp(h om) + O(h^2)
-        lhs = so3.exp(w + h * so3.right_jacobian_inv(w) @ om)
+        lhs = so3.exp(w + h * np.array(so3.right_jacobian_inv(w, om)))
         rhs = so3.exp(w) @ so3.exp(h * om)
         assert np.linalg.norm(lhs - rhs) < 1e-10
 

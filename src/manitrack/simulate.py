@@ -11,9 +11,12 @@ inertias). Every random draw (measurement noise) comes from the ``rng`` passed i
 
 The controller gives its configuration space (``controller.space``, a
 :class:`~manitrack.geometry.base.ConfigurationSpace`) and ``bind(r, r_dot, r_ddot) -> kernel``,
-``kernel(i, q, v) -> torque``; the reference is sampled once on the control grid. The loop
-only steps and logs q, v and the applied torque into preallocated arrays; everything else is
-derived after the run, vectorised (:func:`finish_rollout`):
+``kernel(i, q, v) -> torque``; the reference is sampled once on the control grid. A kernel MAY
+define ``extras(m)`` (logged arrays of its own) and ``state_law = (x, law)``: a buffer whose
+first entries the loop fills with [q.ravel(), v] in place, and the law reading it (one gain
+product on the arms). The loop only steps and logs q, v and the applied torque into
+preallocated arrays; everything else is derived after the run, vectorised
+(:func:`finish_rollout`):
 
     e = q (-) r (space.difference_batch),  edot = v - tau_(q, r) r_dot (Lemma 1),
     phi = phi(e),  W_total = phi + 1/2 <<edot, edot>> (Appendix B, the controller's metric),
@@ -116,23 +119,6 @@ def _reference_on(reference, t: np.ndarray, space) -> tuple[np.ndarray, ...]:
             f"{want[0]}, {want[1]}, {want[2]} on the control grid ({space.name})"
         )
     return r, r_dot, r_ddot
-
-
-def _loop_io(plant):
-    """``(q_now, v_now, torque_in, advance)``: live state views, the torque buffer and one
-    plant step; plants without ``hot_loop_io`` get a (slower) adapter around ``step``."""
-    if hasattr(plant, "hot_loop_io"):
-        return plant.hot_loop_io()
-    st = plant.state
-    q_now, v_now = np.array(st.q, dtype=float), np.array(st.v, dtype=float)
-    torque_in = np.zeros(plant.nv)
-
-    def advance() -> None:
-        st = plant.step(torque_in)
-        q_now[...] = st.q
-        v_now[...] = st.v
-
-    return q_now, v_now, torque_in, advance
 
 
 def _with_realism(kernel, space, realism: Realism, rng, n: int, limit):
@@ -295,7 +281,7 @@ def simulate(
         what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
         return f"the controller produced {what} torque at t = {ti:.4f} s: the closed loop diverged"
 
-    q_now, v_now, torque_in, step = _loop_io(plant)
+    q_now, v_now, torque_in, step = plant.hot_loop_io()  # unchecked: see check()
     if k == 1:
         advance = step
     else:

@@ -181,6 +181,11 @@ class JointController(ABC):
         Reference-only terms are precomputed here, once, vectorised over the grid.
         """
 
+    def _pd(self, q, qdot, r, r_dot) -> np.ndarray:
+        """-grad phi - Kd edot = -Kp e - Kd edot, for one sample."""
+        return (-self.gains.kp @ self.error(q, r)
+                - self.gains.kd @ self.velocity_error(q, qdot, r, r_dot))
+
     def _linear_terms(self, r, r_dot):
         """Precomputed Kp r + Kd r_dot (N, nv), so that -Kp e - Kd edot = c - Kp q - Kd qdot."""
         kp, kd = self.gains.kp, self.gains.kd
@@ -227,14 +232,10 @@ class AugmentedPD(JointController):
     gain_units = "torque"
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
-        e = self.error(q, r)
-        edot = self.velocity_error(q, qdot, r, r_dot)
-        M = self.robot.mass_matrix(q)
-        C = self.robot.coriolis(q, qdot)
-        g = self.robot.gravity(q)
-        f_pd = -self.gains.kp @ e - self.gains.kd @ edot  # -grad phi - Kd edot
-        f_ff = M @ r_ddot + C @ r_dot  # eq. (5.1)
-        return f_pd + f_ff + g + self._implicit(r_ddot) + self._loss_torque(qdot)
+        robot = self.robot
+        f_ff = robot.mass_matrix(q) @ r_ddot + robot.coriolis(q, qdot) @ r_dot  # eq. (5.1)
+        return (self._pd(q, qdot, r, r_dot) + f_ff + robot.gravity(q) + self._implicit(r_ddot)
+                + self._loss_torque(qdot))
 
     def bind(self, r, r_dot, r_ddot):
         # RNEA is linear in the inertial parameters, so with the model's inertias scaled by 1/4
@@ -294,13 +295,10 @@ class ComputedTorque(JointController):
         return np.eye(self.robot.nv)
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
-        e = self.error(q, r)
-        edot = self.velocity_error(q, qdot, r, r_dot)
-        u = r_ddot - self.gains.kp @ e - self.gains.kd @ edot
-        M = self.robot.mass_matrix(q)
-        C = self.robot.coriolis(q, qdot)
-        g = self.robot.gravity(q)
-        return M @ u + C @ qdot + g + self._implicit(u) + self._loss_torque(qdot)
+        u = r_ddot + self._pd(q, qdot, r, r_dot)
+        robot = self.robot
+        return (robot.mass_matrix(q) @ u + robot.coriolis(q, qdot) @ qdot + robot.gravity(q)
+                + self._implicit(u) + self._loss_torque(qdot))
 
     def bind(self, r, r_dot, r_ddot):
         # the law's model carries the armature h D when the plant's damping is implicit, so
@@ -330,12 +328,7 @@ class PDGravity(JointController):
     gain_units = "torque"
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
-        e = self.error(q, r)
-        edot = self.velocity_error(q, qdot, r, r_dot)
-        return (
-            -self.gains.kp @ e - self.gains.kd @ edot + self.robot.gravity(q)
-            + self._loss_torque(qdot)
-        )
+        return self._pd(q, qdot, r, r_dot) + self.robot.gravity(q) + self._loss_torque(qdot)
 
     def bind(self, r, r_dot, r_ddot):
         m, d = self._model, self._data

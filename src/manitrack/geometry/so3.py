@@ -18,6 +18,7 @@ are unaffected; here the gradient of 1/2 k(theta)^2 is k(theta) k'(theta) log(e)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,20 +123,25 @@ def log(R: np.ndarray) -> np.ndarray:
     return w
 
 
-def right_jacobian_inv(w: np.ndarray) -> np.ndarray:
-    """J_r(w)^-1: if R = R0 exp(hat(w(t))) has body velocity omega then w_dot = J_r^-1 omega.
+def right_jacobian_inv(w, omega) -> tuple[float, float, float]:
+    """J_r(w)^-1 omega: if R = R0 exp(hat(w(t))) has body velocity omega then w_dot = J_r^-1 omega.
 
-    J_r^-1 = I + 1/2 W + (1/t^2 - (1 + cos t)/(2 t sin t)) W^2; the coefficient tends to 1/12.
-    Used by the RKMK integrator (:mod:`manitrack.plants.rigid_body`); valid for |w| < pi.
+    J_r^-1 = I + 1/2 W + (1/t^2 - (1 + cos t)/(2 t sin t)) W^2, t = |w| (the coefficient tends
+    to 1/12), applied as w x omega and w x (w x omega) on 3 floats each: the RKMK integrator's
+    stage (:mod:`manitrack.plants.rigid_body`), where numpy calls would cost more than the
+    arithmetic. Valid for |w| < pi.
     """
-    w = np.asarray(w, dtype=float)
-    t = float(np.linalg.norm(w))
-    W = hat(w)
-    if t < 1e-4:
-        c = 1.0 / 12.0 + t * t / 720.0
+    p, q, r = w
+    x, y, z = omega
+    n2 = p * p + q * q + r * r
+    if n2 < 1e-8:
+        c = 1.0 / 12.0 + n2 / 720.0
     else:
-        c = 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
-    return np.eye(3) + 0.5 * W + c * (W @ W)
+        n = math.sqrt(n2)
+        c = 1.0 / n2 - (1.0 + math.cos(n)) / (2.0 * n * math.sin(n))
+    cx, cy, cz = q * z - r * y, r * x - p * z, p * y - q * x  # w x omega
+    return (x + 0.5 * cx + c * (q * cz - r * cy), y + 0.5 * cy + c * (r * cx - p * cz),
+            z + 0.5 * cz + c * (p * cy - q * cx))
 
 
 def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:

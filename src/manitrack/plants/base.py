@@ -3,21 +3,35 @@
 A plant integrates the equations of motion M(q) qddot + C(q, qdot) qdot + g(q) + D qdot = f
 (or their rigid-body / sphere analogues) one step at a time::
 
-    plant.reset(q, v)          # -> PlantState
-    plant.step(torque)         # -> PlantState after one step of length plant.dt
+    plant.reset(q, v)            # -> PlantState
+    plant.step(torque)           # -> PlantState after one step of length plant.dt
+    plant.step_inplace(torque)   # the same without building a state: read q_view, v_view
 
 ``step`` validates the torque (length and finiteness) *before* touching the state, so a rejected
-torque leaves the plant exactly as it was.
+torque leaves the plant exactly as it was. A closed-loop runner steps through
+:meth:`Plant.hot_loop_io` instead (:func:`manitrack.simulate`): live state arrays and a torque
+buffer, no per-step validation (the runner checks the torques it logs).
 """
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from typing import NamedTuple
 
 import numpy as np
 
 from manitrack.errors import ConfigurationError
+
+_F64 = np.dtype(np.float64)
+
+
+def check_dt(dt: float) -> float:
+    """A plant step [s]: finite and > 0."""
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0.0):
+        raise ConfigurationError(f"dt must be a positive number of seconds, got {dt}")
+    return dt
 
 
 class PlantState(NamedTuple):
@@ -29,12 +43,19 @@ class PlantState(NamedTuple):
 
 
 class Plant(ABC):
-    """One small interface for every simulator: reset, step, state, time, dt."""
+    """One small interface for every simulator: reset, step, state, time, dt.
+
+    A plant whose ``_step`` refreshes two arrays in place sets ``_live = (q, v)`` (read-only
+    views of them) and ``_t``, and gets :attr:`state`, :attr:`q_view`, :attr:`v_view` and
+    :meth:`hot_loop_io` from here; MuJoCo's plants override what they keep elsewhere.
+    """
 
     #: integration step [s]
     dt: float
     nq: int
     nv: int
+    _live: tuple[np.ndarray, np.ndarray]
+    _t: float
 
     @abstractmethod
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
@@ -44,21 +65,58 @@ class Plant(ABC):
     def _step(self, torque: np.ndarray) -> None:
         """Advance one step with a validated torque."""
 
+    def _hold(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Keep the state in the arrays q and v, which ``_step`` refreshes in place: ``_live``
+        becomes read-only views of them; time 0."""
+        self._live = (q.view(), v.view())
+        for a in self._live:
+            a.setflags(write=False)
+        self._t = 0.0
+
     @property
-    @abstractmethod
     def state(self) -> PlantState:
         """The current state (copies)."""
+        q, v = self._live
+        return PlantState(self._t, q.copy(), v.copy())
 
     @property
     def time(self) -> float:
         """Simulated time since the last reset [s]."""
         return self.state.t
 
+    @property
+    def q_view(self) -> np.ndarray:
+        """Read-only array holding the current q, refreshed in place by step / reset (copy it
+        to keep it)."""
+        return self._live[0]
+
+    @property
+    def v_view(self) -> np.ndarray:
+        """Read-only array holding the current v, refreshed in place by step / reset."""
+        return self._live[1]
+
     def step(self, torque: np.ndarray) -> PlantState:
-        """Apply ``torque`` [N m] (length nv) for one step of ``dt`` and return the new state."""
-        torque = self.check_torque(torque)
-        self._step(torque)
+        """Apply ``torque`` [N m] (length nv) for one step of ``dt`` and return the new state.
+
+        A wrong-length or non-finite torque raises ConfigurationError and changes nothing.
+        """
+        self._step(fast_check_torque(self, torque))
         return self.state
+
+    def step_inplace(self, torque: np.ndarray) -> None:
+        """Like :meth:`step` (same validation) but returns nothing; read q_view / v_view."""
+        self._step(fast_check_torque(self, torque))
+
+    def hot_loop_io(self):
+        """``(q_view, v_view, torque_in, advance)`` for a closed-loop runner's inner loop.
+
+        ``advance()`` steps with whatever is in ``torque_in`` (nv), *without* the torque check:
+        the caller validates the torques itself (:func:`manitrack.simulate` checks the logged
+        block every few hundred steps and cuts the log at the first bad one; the plants keep a
+        non-finite state, so a bad torque cannot be hidden). The views are refreshed in place.
+        """
+        torque_in = np.zeros(self.nv)
+        return (*self._live, torque_in, functools.partial(self._step, torque_in))
 
     def check_torque(self, torque: np.ndarray) -> np.ndarray:
         """Validate a torque vector: right length, finite. Raises ConfigurationError otherwise."""
@@ -75,3 +133,19 @@ class Plant(ABC):
                 "Check the controller for a division by zero or a diverging state."
             )
         return tau
+
+
+def fast_check_torque(plant: Plant, torque) -> np.ndarray:
+    """:meth:`Plant.check_torque` with a fast path for the usual input (a float64 array, nv long).
+
+    A float array whose sum is finite has only finite entries (an inf or nan anywhere makes the
+    sum inf or nan), and ``sum(torque.tolist())`` is several times cheaper than
+    ``np.isfinite(torque).all()`` on short vectors. Anything else, including a finite torque
+    whose sum overflows, goes through the full check, which raises ConfigurationError on bad
+    input.
+    """
+    if type(torque) is np.ndarray and torque.dtype is _F64 and torque.shape == (plant.nv,):
+        s = sum(torque.tolist())
+        if s - s == 0.0:
+            return torque
+    return plant.check_torque(torque)

@@ -23,10 +23,9 @@ Integrators: ``"euler"`` (semi-implicit Euler, damping implicit: MuJoCo's defaul
 
 Speed: :meth:`MujocoPlant.step` costs one ``mj_step`` plus the torque check (``sum(tolist())``
 finite), the write through precomputed indices (a plain slice when the joint orders agree and there
-is no continuous joint) and two array copies for the returned state: about 1.6 us over a 2.3 us
-``mj_step`` on the UR5 here (1.6x). A closed-loop runner can call :meth:`MujocoPlant.step_inplace`
-and read :attr:`q_view` / :attr:`v_view` (read-only arrays refreshed in place; copy to keep) and
-``time``, which skips the copies: about 1.3x. ``scripts/bench_plants.py`` measures both.
+is no continuous joint) and two array copies for the returned state; :meth:`step_inplace` (read
+:attr:`q_view` / :attr:`v_view`, read-only arrays refreshed in place) skips the copies, and
+:meth:`hot_loop_io` the check too. ``scripts/bench_plants.py`` measures the first two.
 """
 
 from __future__ import annotations
@@ -39,15 +38,10 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, URDFError
-from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
 from manitrack.plants.base import Plant, PlantState
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
-from manitrack.plants.pinocchio_plant import (
-    AppliedDynamics,
-    check_dt,
-    check_velocity,
-)
+from manitrack.plants.pinocchio_plant import AppliedDynamics, arm_options, check_velocity
 
 INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -82,22 +76,9 @@ class MujocoPlant(Plant):
         damping: bool | None = None,  # URDF viscous damping (default: urdf_dynamics)
         friction: bool | None = None,  # URDF Coulomb friction as frictionloss (default: same)
     ):
-        if integrator not in INTEGRATORS:
-            raise ConfigurationError(
-                f"unknown integrator {integrator!r} for MujocoPlant; choose one of "
-                f"{tuple(INTEGRATORS)}"
-            )
-        self.robot = robot
-        self.space = JointSpace(robot)
-        self.dt = check_dt(dt)
-        self.nq = robot.nq
-        self.nv = robot.nv
+        arm_options(self, robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
+                    friction)
         self._shape = (robot.nv,)
-        self.integrator = integrator
-        self.gravity_on = bool(gravity)
-        self.damping_on = bool(urdf_dynamics if damping is None else damping)
-        self.friction_on = bool(urdf_dynamics if friction is None else friction)
-        self.urdf_dynamics = self.damping_on or self.friction_on
         self.joint_limits = bool(joint_limits)
         self.mjcf: MjcfBuild = build_mjcf(robot)
 
@@ -200,13 +181,17 @@ class MujocoPlant(Plant):
         d = self.data
         self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
         if self._identity:
-            qv, vv = d.qpos.view(), d.qvel.view()
+            self._hold(d.qpos, d.qvel)
+            qfrc, model = d.qfrc_applied, self.model
+
+            def step(torque: np.ndarray) -> None:  # q = qpos, v = qvel: a plain write, no sync
+                qfrc[:] = torque
+                mj_step(model, d)
+
+            self._step = step
         else:
             self._qbuf, self._vbuf = np.zeros(self.nq), np.zeros(self.nv)
-            qv, vv = self._qbuf.view(), self._vbuf.view()
-        qv.setflags(write=False)
-        vv.setflags(write=False)
-        self._q_view, self._v_view = qv, vv
+            self._hold(self._qbuf, self._vbuf)
 
     def to_mujoco(self, q: np.ndarray) -> np.ndarray:
         """MuJoCo qpos for a Pinocchio configuration q (continuous joints: atan2(sin, cos))."""
@@ -258,85 +243,43 @@ class MujocoPlant(Plant):
 
     @property
     def state(self) -> PlantState:
-        if self._identity:
-            return _NEW(PlantState, (self.data.time, self._qpos.copy(), self._qvel.copy()))
-        return _NEW(PlantState, (self.data.time, self._qbuf.copy(), self._vbuf.copy()))
+        q, v = self._live
+        return _NEW(PlantState, (self.data.time, q.copy(), v.copy()))
 
     @property
     def time(self) -> float:
         return self.data.time
-
-    @property
-    def q_view(self) -> np.ndarray:
-        """Read-only array holding the current q (nq), updated in place by step / reset."""
-        return self._q_view
-
-    @property
-    def v_view(self) -> np.ndarray:
-        """Read-only array holding the current v (nv), updated in place by step / reset."""
-        return self._v_view
 
     def step(self, torque: np.ndarray) -> PlantState:
         """Apply ``torque`` [N m] (nv, model joint order) for one step; return the new state.
 
         A wrong-length or non-finite torque raises ConfigurationError and changes nothing.
         """
-        # fast_check_torque, inlined (this is the per-step hot path; see scripts/bench_plants.py)
-        if type(torque) is _ND and torque.dtype is _F64 and torque.shape == self._shape:
-            s = sum(torque.tolist())
-            if s - s != 0.0:
-                torque = self.check_torque(torque)
-        else:
-            torque = self.check_torque(torque)
-        d = self.data
-        if self._identity:
-            self._qfrc[:] = torque
-            mj_step(self.model, d)
-            return _NEW(PlantState, (d.time, self._qpos.copy(), self._qvel.copy()))
-        self._qfrc[self._dof] = torque
-        mj_step(self.model, d)
-        self._sync()
-        return _NEW(PlantState, (d.time, self._qbuf.copy(), self._vbuf.copy()))
+        self.step_inplace(torque)
+        q, v = self._live
+        return _NEW(PlantState, (self.data.time, q.copy(), v.copy()))
 
     def step_inplace(self, torque: np.ndarray) -> None:
-        """:meth:`step` without building a state: read :attr:`q_view`, :attr:`v_view`, time."""
+        """:meth:`step` without building a state; :func:`~manitrack.plants.base.fast_check_torque`
+        inlined (the per-step path of a user's loop: ``scripts/bench_plants.py``)."""
         if type(torque) is _ND and torque.dtype is _F64 and torque.shape == self._shape:
             s = sum(torque.tolist())
-            if s - s != 0.0:
-                torque = self.check_torque(torque)
-        else:
-            torque = self.check_torque(torque)
-        if self._identity:
-            self._qfrc[:] = torque
-            mj_step(self.model, self.data)
-        else:
-            self._qfrc[self._dof] = torque
-            mj_step(self.model, self.data)
-            self._sync()
+            if s - s == 0.0:
+                return self._step(torque)
+        self._step(self.check_torque(torque))
 
     def _step(self, torque: np.ndarray) -> None:
-        self.step_inplace(torque)
+        self._qfrc[self._dof] = torque
+        mj_step(self.model, self.data)
+        self._sync()
 
     def hot_loop_io(self):
-        """``(q_view, v_view, torque_in, advance)`` for a closed-loop runner's inner loop.
-
-        ``advance()`` is :meth:`step_inplace` applied to whatever is in ``torque_in`` (nv, model
-        joint order), *without* the per-step torque check: the caller validates the torques
-        itself. :func:`manitrack.simulate` checks every few steps and stops at the first
-        non-finite one (MuJoCo's auto-reset is off, so a bad torque cannot be hidden).
-        """
+        """As :meth:`Plant.hot_loop_io`; when the joint orders agree the torque buffer is
+        ``qfrc_applied`` itself and ``advance`` is ``mj_step`` (MuJoCo's auto-reset is off, so a
+        bad torque the caller has not checked yet shows as a non-finite state)."""
         if self._identity:
-            return (self._q_view, self._v_view, self._qfrc,
-                    functools.partial(mj_step, self.model, self.data))
-        torque_in = np.zeros(self.nv)
-        qfrc, dof, model, data, sync = self._qfrc, self._dof, self.model, self.data, self._sync
-
-        def advance() -> None:
-            qfrc[dof] = torque_in
-            mj_step(model, data)
-            sync()
-
-        return self._q_view, self._v_view, torque_in, advance
+            return (*self._live, self._qfrc, functools.partial(mj_step, self.model, self.data))
+        return super().hot_loop_io()
 
     # ------------------------------------------------------------------ MuJoCo's dynamics terms
     def _scratch_at(self, q: np.ndarray, v: np.ndarray) -> mujoco.MjData:

@@ -43,7 +43,7 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
-from manitrack.plants.base import Plant, PlantState
+from manitrack.plants.base import Plant, PlantState, check_dt, fast_check_torque  # noqa: F401
 
 INTEGRATORS = ("semi-implicit-euler", "rk4")
 
@@ -90,11 +90,19 @@ class AppliedDynamics:
         }
 
 
-def check_dt(dt: float) -> float:
-    dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0.0):
-        raise ConfigurationError(f"dt must be a positive number of seconds, got {dt}")
-    return dt
+def arm_options(plant, robot: RobotModel, dt, integrator: str, choices, gravity: bool,
+                urdf_dynamics: bool, damping: bool | None, friction: bool | None) -> None:
+    """Check and set the options both arm plants share (robot, space, dt, integrator, gravity,
+    the URDF's damping and friction: each defaults to ``urdf_dynamics``)."""
+    if integrator not in choices:
+        raise ConfigurationError(f"unknown integrator {integrator!r} for {type(plant).__name__}; "
+                                 f"choose one of {tuple(choices)}")
+    plant.robot, plant.space, plant.dt = robot, JointSpace(robot), check_dt(dt)
+    plant.nq, plant.nv, plant.integrator, plant.gravity_on = robot.nq, robot.nv, integrator, \
+        bool(gravity)
+    plant.damping_on = bool(urdf_dynamics if damping is None else damping)
+    plant.friction_on = bool(urdf_dynamics if friction is None else friction)
+    plant.urdf_dynamics = plant.damping_on or plant.friction_on
 
 
 def check_velocity(robot: RobotModel, v: np.ndarray | None, name: str = "v") -> np.ndarray:
@@ -110,26 +118,6 @@ def check_velocity(robot: RobotModel, v: np.ndarray | None, name: str = "v") -> 
     if not np.all(np.isfinite(v)):
         raise ConfigurationError(f"{name} is not finite: {v}")
     return v
-
-
-_F64 = np.dtype(np.float64)
-_NEW = tuple.__new__
-
-
-def fast_check_torque(plant: Plant, torque) -> np.ndarray:
-    """:meth:`Plant.check_torque` with a fast path for the usual input (a float64 array, nv long).
-
-    A float array whose sum is finite has only finite entries (an inf or nan anywhere makes the
-    sum inf or nan), and ``sum(torque.tolist())`` is several times cheaper than
-    ``np.isfinite(torque).all()`` on short vectors. Anything else, including a finite torque
-    whose sum overflows, goes through the full check, which raises ConfigurationError on bad
-    input.
-    """
-    if type(torque) is np.ndarray and torque.dtype is _F64 and torque.shape == (plant.nv,):
-        s = sum(torque.tolist())
-        if s - s == 0.0:
-            return torque
-    return plant.check_torque(torque)
 
 
 class PinocchioPlant(Plant):
@@ -154,32 +142,20 @@ class PinocchioPlant(Plant):
         damping: bool | None = None,  # URDF viscous damping (default: urdf_dynamics)
         friction: bool | None = None,  # URDF Coulomb friction (default: urdf_dynamics)
     ):
-        if integrator not in INTEGRATORS:
-            raise ConfigurationError(
-                f"unknown integrator {integrator!r} for PinocchioPlant; choose one of {INTEGRATORS}"
-            )
+        arm_options(self, robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
+                    friction)
         if not (np.isfinite(friction_velocity) and friction_velocity > 0):
             raise ConfigurationError(
                 f"friction_velocity must be > 0 [rad/s], got {friction_velocity}"
             )
-        self.robot = robot
-        self.space = JointSpace(robot)
-        self.dt = check_dt(dt)
-        self.nq = robot.nq
-        self.nv = robot.nv
-        self.integrator = integrator
-        self.gravity_on = bool(gravity)
-        damping_on = bool(urdf_dynamics if damping is None else damping)
-        friction_on = bool(urdf_dynamics if friction is None else friction)
-        self.urdf_dynamics = damping_on or friction_on
         self.friction_velocity = float(friction_velocity)
 
         model = robot.pin_model.copy()
         if not gravity:
             model.gravity = pin.Motion.Zero()
         nv = self.nv
-        self._D = robot.damping.copy() if damping_on else np.zeros(nv)
-        self._F = robot.friction.copy() if friction_on else np.zeros(nv)
+        self._D = robot.damping.copy() if self.damping_on else np.zeros(nv)
+        self._F = robot.friction.copy() if self.friction_on else np.zeros(nv)
         self._has_damping = bool(np.any(self._D != 0.0))
         self._has_friction = bool(np.any(self._F != 0.0))
         if integrator == "semi-implicit-euler" and self._has_damping:
@@ -210,13 +186,8 @@ class PinocchioPlant(Plant):
             notes=tuple(notes),
         )
 
-        self._q = robot.q_home.copy()
-        self._v = np.zeros(nv)
-        self._t = 0.0
-        self._q_view = self._q.view()
-        self._q_view.setflags(write=False)
-        self._v_view = self._v.view()
-        self._v_view.setflags(write=False)
+        self._q, self._v = robot.q_home.copy(), np.zeros(nv)
+        self._hold(self._q, self._v)
 
     # ------------------------------------------------------------------ interface
     def report(self) -> dict[str, Any]:
@@ -233,43 +204,6 @@ class PinocchioPlant(Plant):
         self._v[:] = v
         self._t = 0.0
         return self.state
-
-    @property
-    def state(self) -> PlantState:
-        return _NEW(PlantState, (self._t, self._q.copy(), self._v.copy()))
-
-    @property
-    def time(self) -> float:
-        return self._t
-
-    @property
-    def q_view(self) -> np.ndarray:
-        """Read-only view of the current q (nq); overwritten in place by step / reset."""
-        return self._q_view
-
-    @property
-    def v_view(self) -> np.ndarray:
-        """Read-only view of the current v (nv); overwritten in place by step / reset."""
-        return self._v_view
-
-    def step(self, torque: np.ndarray) -> PlantState:
-        """Apply ``torque`` [N m] (nv, model joint order) for one step; return the new state.
-
-        A wrong-length or non-finite torque raises ConfigurationError and changes nothing.
-        """
-        self._step(fast_check_torque(self, torque))
-        return _NEW(PlantState, (self._t, self._q.copy(), self._v.copy()))
-
-    def hot_loop_io(self):
-        """``(q_view, v_view, torque_in, advance)``: ``advance()`` steps with ``torque_in``,
-        unchecked (the caller validates torques; see MujocoPlant.hot_loop_io)."""
-        torque_in = np.zeros(self.nv)
-        step = self._step
-        return self.q_view, self.v_view, torque_in, lambda: step(torque_in)
-
-    def step_inplace(self, torque: np.ndarray) -> None:
-        """Like :meth:`step` (same validation) but returns nothing; read q_view / v_view."""
-        self._step(fast_check_torque(self, torque))
 
     # ------------------------------------------------------------------ dynamics
     def acceleration(self, q: np.ndarray, v: np.ndarray, torque: np.ndarray) -> np.ndarray:

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.so3 import SO3, check_rotation, exp, hat, right_jacobian_inv
-from manitrack.plants.base import Plant, PlantState
+from manitrack.geometry.so3 import SO3, check_rotation, right_jacobian_inv
+from manitrack.plants.base import Plant, PlantState, check_dt
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia", "quat_to_matrix",
            "matrix_to_quat"]
@@ -66,6 +67,12 @@ class _RigidBodyBase(Plant):
     nq = 9  # q is a 3x3 rotation matrix
     nv = 3  # body angular velocity [rad/s]
 
+    def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
+                 effort_limit: float | np.ndarray = np.inf):
+        self.space = SO3(effort_limit)  # [N m] per body axis, for Realism(saturate=True)
+        self.dt = check_dt(dt)  # [s]
+        self.inertia = check_inertia(inertia)  # [kg m^2], body frame
+
     def _check_reset(self, q, v):
         R = check_rotation(q, "q (R_world_body)")
         w = np.zeros(3) if v is None else np.asarray(v, dtype=float)
@@ -76,66 +83,79 @@ class _RigidBodyBase(Plant):
         return R, w
 
 
+def _euler_rhs(w, tau, J, Ji):
+    """omega_dot = I^-1 (tau - omega x I omega) on 3-tuples of floats (J, Ji: I and I^-1 as
+    9-tuples, row-major)."""
+    x, y, z = w
+    a, b, c = J[0] * x + J[1] * y + J[2] * z, J[3] * x + J[4] * y + J[5] * z, \
+        J[6] * x + J[7] * y + J[8] * z
+    u, v, s = tau[0] - (y * c - z * b), tau[1] - (z * a - x * c), tau[2] - (x * b - y * a)
+    return (Ji[0] * u + Ji[1] * v + Ji[2] * s, Ji[3] * u + Ji[4] * v + Ji[5] * s,
+            Ji[6] * u + Ji[7] * v + Ji[8] * s)
+
+
 class NumpyRigidBody(_RigidBodyBase):
     r"""Euler's equations integrated by RKMK4 (Runge-Kutta-Munthe-Kaas, order 4).
 
     Over one step R(t + s) = R(t) exp(hat(Theta(s))), and (Theta, omega) solve
     Theta_dot = J_r(Theta)^-1 omega, omega_dot = I^-1 (torque - omega x I omega) from
     Theta(0) = 0 with classical RK4. R stays a rotation to rounding (it is a product of
-    exponentials); there is no projection.
+    exponentials, ``pin.exp3``); there is no projection. The stages run on Python floats (a
+    numpy call costs more than the arithmetic of a 3-vector).
     """
 
     def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        self.space = SO3(effort_limit)  # [N m] per body axis, for Realism(saturate=True)
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self.inertia = check_inertia(inertia)  # [kg m^2], body frame
-        self._inertia_inv = np.linalg.inv(self.inertia)
-        self.dt = float(dt)  # [s]
-        self._R = np.eye(3)
-        self._w = np.zeros(3)
-        self._t = 0.0
+        super().__init__(inertia, dt, effort_limit)
+        self._J = tuple(self.inertia.ravel().tolist())
+        self._Ji = tuple(np.linalg.inv(self.inertia).ravel().tolist())
+        self._R, self._w = np.eye(3), np.zeros(3)
+        self._hold(self._R, self._w)
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        self._R, self._w = self._check_reset(q, v)
-        self._R = self._R.copy()
-        self._w = self._w.copy()
+        self._R[...], self._w[...] = self._check_reset(q, v)
         self._t = 0.0
         return self.state
 
-    def _rhs(self, theta, w, tau):
-        J = self.inertia
-        return right_jacobian_inv(theta) @ w, self._inertia_inv @ (tau - hat(w) @ (J @ w))
-
     def _step(self, torque: np.ndarray) -> None:
-        h = self.dt
-        th0, w0 = np.zeros(3), self._w
-        a1, b1 = self._rhs(th0, w0, torque)
-        a2, b2 = self._rhs(th0 + 0.5 * h * a1, w0 + 0.5 * h * b1, torque)
-        a3, b3 = self._rhs(th0 + 0.5 * h * a2, w0 + 0.5 * h * b2, torque)
-        a4, b4 = self._rhs(th0 + h * a3, w0 + h * b3, torque)
-        theta = h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
-        self._w = w0 + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
-        self._R = self._R @ exp(theta)
+        h, J, Ji, tau = self.dt, self._J, self._Ji, torque.tolist()
+        w0 = a1 = self._w.tolist()
+        b1 = _euler_rhs(w0, tau, J, Ji)
+        stages = [(a1, b1)]
+        for k in (0.5 * h, 0.5 * h, h):  # (Theta, omega) at the stage from the last slopes
+            a, b = stages[-1]
+            w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
+            stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w),
+                           _euler_rhs(w, tau, J, Ji)))
+        (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
+        g = h / 6.0
+        theta = [g * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)]
+        self._w[...] = [w0[i] + g * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)]
+        self._R[...] = self._R @ pin.exp3(np.array(theta))
         self._t += h
 
-    @property
-    def state(self) -> PlantState:
-        return PlantState(self._t, self._R.copy(), self._w.copy())
 
-
-_RIGID_BODY_MJCF = """
-<mujoco model="rigid_body">
+_BALL_MJCF = """
+<mujoco model="{name}">
   <option timestep="{dt!r}" gravity="0 0 0" integrator="RK4"/>
   <worldbody>
-    <body name="body" pos="0 0 0">
+    <body name="{body}" pos="0 0 0">
       <joint name="ball" type="ball" damping="0" armature="0"/>
-      <inertial pos="0 0 0" mass="1" fullinertia="{ixx!r} {iyy!r} {izz!r} {ixy!r} {ixz!r} {iyz!r}"/>
+      <inertial {inertial}/>
     </body>
   </worldbody>
 </mujoco>
 """
+
+
+def ball_joint(plant: Plant, name: str, body: str, inertial: str) -> None:
+    """Give ``plant`` a MuJoCo model of one body on a ball joint, gravity off, MuJoCo's RK4 at
+    ``plant.dt`` (``model``, ``data``; ``dt`` as MuJoCo stores it); ``inertial``: the
+    ``<inertial>`` attributes."""
+    plant.model = mujoco.MjModel.from_xml_string(_BALL_MJCF.format(
+        name=name, dt=plant.dt, body=body, inertial=inertial))
+    plant.data = mujoco.MjData(plant.model)
+    plant.dt = float(plant.model.opt.timestep)
 
 
 class MujocoRigidBody(_RigidBodyBase):
@@ -148,18 +168,11 @@ class MujocoRigidBody(_RigidBodyBase):
 
     def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        self.space = SO3(effort_limit)  # [N m] per body axis, for Realism(saturate=True)
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self.inertia = check_inertia(inertia)
+        super().__init__(inertia, dt, effort_limit)
         J = self.inertia
-        xml = _RIGID_BODY_MJCF.format(
-            dt=float(dt), ixx=float(J[0, 0]), iyy=float(J[1, 1]), izz=float(J[2, 2]),
-            ixy=float(J[0, 1]), ixz=float(J[0, 2]), iyz=float(J[1, 2]),
-        )
-        self.model = mujoco.MjModel.from_xml_string(xml)
-        self.data = mujoco.MjData(self.model)
-        self.dt = float(self.model.opt.timestep)
+        ball_joint(self, "rigid_body", "body", 'pos="0 0 0" mass="1" fullinertia="'
+                   + " ".join(repr(float(J[i, j])) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1),
+                                                               (0, 2), (1, 2))) + '"')
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         R, w = self._check_reset(q, v)

@@ -9,14 +9,15 @@ Levi-Civita connection of the round sphere, nabla_qdot qdot = qddot + |qdot|^2 q
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
-from manitrack.errors import ConfigurationError
 from manitrack.geometry.s2 import S2, check_point, check_tangent
 from manitrack.geometry.so3 import exp
-from manitrack.plants.base import Plant, PlantState
-from manitrack.plants.rigid_body import matrix_to_quat, quat_to_matrix
+from manitrack.plants.base import Plant, PlantState, check_dt
+from manitrack.plants.rigid_body import ball_joint, matrix_to_quat, quat_to_matrix
 
 __all__ = ["MujocoSphere", "NumpySphere", "rotation_taking_z_to"]
 
@@ -36,6 +37,10 @@ class _SphereBase(Plant):
     nq = 3
     nv = 3
 
+    def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
+        self.space = S2(effort_limit)  # [N] per component, for Realism(saturate=True)
+        self.dt = check_dt(dt)  # [s]
+
     def _check_reset(self, q, v):
         q = check_point(q, "q")
         q = q / np.linalg.norm(q)
@@ -43,57 +48,44 @@ class _SphereBase(Plant):
         return q, v - float(q @ v) * q
 
 
+def _sphere_rhs(y, f):
+    """(qdot, qddot) = (v, f - ((q . f) + |v|^2) q / |q|^2) for y = (q, v): 6 floats."""
+    q0, q1, q2, v0, v1, v2 = y
+    s = (q0 * f[0] + q1 * f[1] + q2 * f[2] + v0 * v0 + v1 * v1 + v2 * v2) / (
+        q0 * q0 + q1 * q1 + q2 * q2)
+    return v0, v1, v2, f[0] - s * q0, f[1] - s * q1, f[2] - s * q2
+
+
 class NumpySphere(_SphereBase):
     r"""Classical RK4 on (q, v) in R^6 for qddot = f - (q.f) q - |v|^2 q, then a projection
     (q <- q/|q|, v <- v - (q.v) q) that keeps |q| = 1 and q . v = 0 to rounding. The projection
-    moves the state by O(dt^5) per step, the size of RK4's own local error."""
+    moves the state by O(dt^5) per step, the size of RK4's own local error. The stages run on
+    Python floats (a numpy call costs more than the arithmetic of a 6-vector)."""
 
     def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
-        self.space = S2(effort_limit)  # [N] per component, for Realism(saturate=True)
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self.dt = float(dt)
-        self._q = np.array([0.0, 0.0, 1.0])
-        self._v = np.zeros(3)
-        self._t = 0.0
+        super().__init__(dt, effort_limit)
+        self._q, self._v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+        self._hold(self._q, self._v)
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        self._q, self._v = self._check_reset(q, v)
+        self._q[...], self._v[...] = self._check_reset(q, v)
         self._t = 0.0
         return self.state
 
-    @staticmethod
-    def _acc(q, v, f):
-        return f - float(q @ f) * q / float(q @ q) - float(v @ v) * q / float(q @ q)
-
     def _step(self, torque: np.ndarray) -> None:
-        f, h, q, v = torque, self.dt, self._q, self._v
-        k1q, k1v = v, self._acc(q, v, f)
-        k2q, k2v = v + 0.5 * h * k1v, self._acc(q + 0.5 * h * k1q, v + 0.5 * h * k1v, f)
-        k3q, k3v = v + 0.5 * h * k2v, self._acc(q + 0.5 * h * k2q, v + 0.5 * h * k2v, f)
-        k4q, k4v = v + h * k3v, self._acc(q + h * k3q, v + h * k3v, f)
-        q = q + h / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
-        v = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        q = q / np.linalg.norm(q)
-        self._q, self._v = q, v - float(q @ v) * q
+        h, f = self.dt, torque.tolist()
+        y0 = self._q.tolist() + self._v.tolist()
+        k1 = _sphere_rhs(y0, f)
+        k2 = _sphere_rhs([y + 0.5 * h * k for y, k in zip(y0, k1, strict=True)], f)
+        k3 = _sphere_rhs([y + 0.5 * h * k for y, k in zip(y0, k2, strict=True)], f)
+        k4 = _sphere_rhs([y + h * k for y, k in zip(y0, k3, strict=True)], f)
+        y = [y0[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6)]
+        n = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+        q = [y[0] / n, y[1] / n, y[2] / n]
+        d = q[0] * y[3] + q[1] * y[4] + q[2] * y[5]
+        self._q[...] = q
+        self._v[...] = [y[3] - d * q[0], y[4] - d * q[1], y[5] - d * q[2]]
         self._t += h
-
-    @property
-    def state(self) -> PlantState:
-        return PlantState(self._t, self._q.copy(), self._v.copy())
-
-
-_SPHERE_MJCF = """
-<mujoco model="point_on_sphere">
-  <option timestep="{dt!r}" gravity="0 0 0" integrator="RK4"/>
-  <worldbody>
-    <body name="rod" pos="0 0 0">
-      <joint name="ball" type="ball" damping="0" armature="0"/>
-      <inertial pos="0 0 1" mass="1" diaginertia="{eps!r} {eps!r} {eps!r}"/>
-    </body>
-  </worldbody>
-</mujoco>
-"""
 
 
 class MujocoSphere(_SphereBase):
@@ -112,13 +104,9 @@ class MujocoSphere(_SphereBase):
     EPS = 1e-6  # [kg m^2]
 
     def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
-        self.space = S2(effort_limit)  # [N] per component, for Realism(saturate=True)
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
-        self.model = mujoco.MjModel.from_xml_string(_SPHERE_MJCF.format(dt=float(dt),
-                                                                         eps=self.EPS))
-        self.data = mujoco.MjData(self.model)
-        self.dt = float(self.model.opt.timestep)
+        super().__init__(dt, effort_limit)
+        ball_joint(self, "point_on_sphere", "rod",
+                   f'pos="0 0 1" mass="1" diaginertia="{self.EPS!r} {self.EPS!r} {self.EPS!r}"')
         self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rod")
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
