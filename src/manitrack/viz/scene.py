@@ -143,57 +143,36 @@ def _f32(a: np.ndarray):
 def _track(node: str, frames: np.ndarray, poses: np.ndarray) -> list[dict]:
     """Position and quaternion keyframe tracks of one node, as three.js animation JSON."""
     times = _f32(frames)
-    return [
-        {
-            "name": f"{node}.position",
-            "type": "vector3",
-            "times": times,
-            "values": _f32(poses[:, :3, 3].reshape(-1)),
-        },
-        {
-            "name": f"{node}.quaternion",
-            "type": "quaternion",
-            "times": times,
-            "values": _f32(_quaternions_xyzw(poses[:, :3, :3]).reshape(-1)),
-        },
-    ]
+    return [{"name": f"{node}.position", "type": "vector3", "times": times,
+             "values": _f32(poses[:, :3, 3].reshape(-1))},
+            {"name": f"{node}.quaternion", "type": "quaternion", "times": times,
+             "values": _f32(_quaternions_xyzw(poses[:, :3, :3]).reshape(-1))}]
 
 
 def _matrix(T: np.ndarray) -> list[float]:
     return [float(x) for x in np.asarray(T).T.reshape(-1)]  # three.js: column-major
 
 
+def _instance(name: str, geometry: str, material: str, pose: np.ndarray, type: str = "Mesh",
+              **extra) -> dict:
+    """A three.js object of the replay group: a ``type`` instance of a stored geometry and
+    material (by uuid) at ``pose`` (4, 4)."""
+    return {"uuid": str(uuid.uuid4()), "type": type, "name": name, "geometry": geometry,
+            "material": material, "matrix": _matrix(pose), **extra}
+
+
 def _label_object(text: str, position: np.ndarray, width: float) -> dict:
     """A camera-facing text sprite (meshcat's ``_text`` canvas texture)."""
-    tex = {
-        "uuid": str(uuid.uuid4()),
-        "type": "_text",
-        "text": text,
-        "font_size": 44,
-        "font_face": "sans-serif",
-    }
-    mat = {
-        "uuid": str(uuid.uuid4()),
-        "type": "SpriteMaterial",
-        "map": tex["uuid"],
-        "transparent": True,
-        "depthTest": False,
-    }
+    tex = {"uuid": str(uuid.uuid4()), "type": "_text", "text": text, "font_size": 44,
+           "font_face": "sans-serif"}
+    mat = {"uuid": str(uuid.uuid4()), "type": "SpriteMaterial", "map": tex["uuid"],
+           "transparent": True, "depthTest": False}
     T = np.diag([width, width, width, 1.0])
     T[:3, 3] = position
-    return {
-        "metadata": {"version": 4.5, "type": "Object"},
-        "geometries": [],
-        "materials": [mat],
-        "textures": [tex],
-        "object": {
-            "uuid": str(uuid.uuid4()),
-            "type": "Sprite",
-            "name": "label",
-            "material": mat["uuid"],
-            "matrix": _matrix(T),
-        },
-    }
+    sprite = {"uuid": str(uuid.uuid4()), "type": "Sprite", "name": "label",
+              "material": mat["uuid"], "matrix": _matrix(T)}
+    return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [], "materials": [mat],
+            "textures": [tex], "object": sprite}
 
 
 def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
@@ -417,33 +396,15 @@ def build_scene(
                 geometries.setdefault(part.geometry["uuid"], part.geometry)
                 node = f"run{k}_{role}_{part.name}"
                 world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
-                members.append(
-                    {
-                        "uuid": str(uuid.uuid4()),
-                        "type": "Mesh",
-                        "name": node,
-                        "geometry": part.geometry["uuid"],
-                        "material": mat.uuid,
-                        "matrix": _matrix(world[0]),
-                        "renderOrder": int(role == "ghost"),
-                    }
-                )
+                members.append(_instance(node, part.geometry["uuid"], mat.uuid, world[0],
+                                         renderOrder=int(role == "ghost")))
                 if part.parent_joint != 0:  # the base does not move: no track
                     tracks.extend(_track(node, frames, world))
         for name, path, mat in (("ee", ee, mat_ee), ("ee_ref", ee_ref, mat_ee_ref)):
             node = f"run{k}_{name}"
             pos = np.repeat(np.eye(4)[None], n_frames, axis=0)
             pos[:, :3, 3] = path[per_run[k][0]]
-            members.append(
-                {
-                    "uuid": str(uuid.uuid4()),
-                    "type": "Mesh",
-                    "name": node,
-                    "geometry": marker["uuid"],
-                    "material": mat.uuid,
-                    "matrix": _matrix(pos[0]),
-                }
-            )
+            members.append(_instance(node, marker["uuid"], mat.uuid, pos[0]))
             tracks.extend(_track(node, frames, pos))
         target = _target_frames(run, per_run[k][0])
         if target is not None:  # an end-effector reference: its target frame, moving
@@ -452,60 +413,32 @@ def build_scene(
             geometries[geom["uuid"]] = geom
             materials.append(mat)
             node = f"run{k}_ee_target"
-            members.append({"uuid": str(uuid.uuid4()), "type": "LineSegments", "name": node,
-                            "geometry": geom["uuid"], "material": mat["uuid"],
-                            "matrix": _matrix(target[0])})
+            members.append(_instance(node, geom["uuid"], mat["uuid"], target[0],
+                                     type="LineSegments"))
             tracks.extend(_track(node, frames, target))
         group = np.eye(4)
         group[:3, 3] = offsets[k]
-        children.append(
-            {
-                "uuid": str(uuid.uuid4()),
-                "type": "Group",
-                "name": f"run{k}",
-                "matrix": _matrix(group),
-                "children": members,
-            }
-        )
+        children.append({"uuid": str(uuid.uuid4()), "type": "Group", "name": f"run{k}",
+                         "matrix": _matrix(group), "children": members})
 
         # end-effector paths and label: light, separate objects (toggle them in the meshcat menu)
-        for name, path, line_color in (
-            ("actual", ee, color),
-            ("reference", ee_ref, REFERENCE_PATH_COLOR),
-        ):
-            line = Line(
-                PointsGeometry(np.asarray(path, np.float32).T), LineBasicMaterial(color=line_color)
-            )
+        for name, path, line_color in (("actual", ee, color),
+                                       ("reference", ee_ref, REFERENCE_PATH_COLOR)):
+            line = Line(PointsGeometry(np.asarray(path, np.float32).T),
+                        LineBasicMaterial(color=line_color))
             commands.append(SetObject(line, path=_path("paths", f"run{k}", name)).lower())
         commands.append(SetTransform(group, _path("paths", f"run{k}")).lower())
         top = float(np.max(np.concatenate([poses_q[:, :, 2, 3].ravel(), ee[:, 2]])))
         label_top = max(label_top, top + 0.12)
-        label = {
-            "type": "set_object",
-            "path": path_string("labels", f"run{k}"),
-            "object": _label_object(
-                run.label, offsets[k] + [0.0, 0.0, top + 0.12], min(0.6, 0.45 * spacing)
-            ),
-        }
-        commands.append(label)
+        commands.append({"type": "set_object", "path": path_string("labels", f"run{k}"),
+                         "object": _label_object(run.label, offsets[k] + [0.0, 0.0, top + 0.12],
+                                                 min(0.6, 0.45 * spacing))})
 
-    robots = {
-        "type": "set_object",
-        "path": path_string("robots"),
-        "object": {
-            "metadata": {"version": 4.5, "type": "Object"},
-            "geometries": list(geometries.values()),
-            "materials": materials,
-            "object": {
-                "uuid": str(uuid.uuid4()),
-                "type": "Group",
-                "name": "replay",
-                "matrix": _matrix(np.eye(4)),
-                "children": children,
-            },
-        },
-    }
-    commands.insert(0, robots)
+    group = {"uuid": str(uuid.uuid4()), "type": "Group", "name": "replay",
+             "matrix": _matrix(np.eye(4)), "children": children}
+    commands.insert(0, {"type": "set_object", "path": path_string("robots"), "object": {
+        "metadata": {"version": 4.5, "type": "Object"}, "geometries": list(geometries.values()),
+        "materials": materials, "object": group}})
 
     # framing: everything shown (every robot and ghost at every frame, the paths, the labels)
     # is moved so that its bounding box is centred on the origin, where meshcat's camera looks,
@@ -521,31 +454,12 @@ def build_scene(
     framing, zoom = frame_view(pts, centre, pad=0.01 * size)
     commands += framing
     options = {"play": bool(play), "repetitions": 1_000_000 if loop else 1}
-    commands.append(
-        {
-            "type": "set_animation",
-            # the viewer ignores this path; the meshcat server stores the animation at this node,
-            # so a browser that connects later receives it after the objects it animates
-            "path": path_string("robots"),
-            "animations": [
-                {
-                    "path": path_string("robots"),
-                    "clip": {"fps": float(fps), "name": "default", "tracks": tracks},
-                }
-            ],
-            "options": options,
-        }
-    )
-    return ReplayScene(
-        commands=tuple(commands),
-        labels=tuple(run.label for run in runs),
-        colors=tuple(colors),
-        notes=tuple(notes),
-        fps=float(fps),
-        speed=float(speed),
-        n_frames=n_frames,
-        t0=t0,
-        sim_duration=t_end - t0,
-        spacing=spacing,
-        zoom=zoom,
-    )
+    # the viewer ignores the command's path; the meshcat server stores the animation at this
+    # node, so a browser that connects later receives it after the objects it animates
+    commands.append({"type": "set_animation", "path": path_string("robots"), "options": options,
+                     "animations": [{"path": path_string("robots"), "clip": {
+                         "fps": float(fps), "name": "default", "tracks": tracks}}]})
+    return ReplayScene(commands=tuple(commands), labels=tuple(run.label for run in runs),
+                       colors=tuple(colors), notes=tuple(notes), fps=float(fps),
+                       speed=float(speed), n_frames=n_frames, t0=t0, sim_duration=t_end - t0,
+                       spacing=spacing, zoom=zoom)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from meshcat.geometry import pack_numpy_array
+from meshcat.geometry import Box, Cylinder, Sphere, pack_numpy_array
 
 from manitrack.errors import ManitrackError
 from manitrack.model import RobotModel
@@ -94,35 +94,12 @@ def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
 
 
 def sphere_geometry(radius: float) -> dict:
-    return {
-        "uuid": _uuid(),
-        "type": "SphereGeometry",
-        "radius": float(radius),
-        "widthSegments": 20,
-        "heightSegments": 14,
-    }
+    return Sphere(float(radius)).lower(None)
 
 
 def cylinder_geometry(radius: float, length: float) -> dict:
     """three.js cylinder: its axis is the local y axis (see :data:`Y_TO_Z`)."""
-    return {
-        "uuid": _uuid(),
-        "type": "CylinderGeometry",
-        "radiusTop": float(radius),
-        "radiusBottom": float(radius),
-        "height": float(length),
-        "radialSegments": 20,
-    }
-
-
-def box_geometry(size: np.ndarray) -> dict:
-    return {
-        "uuid": _uuid(),
-        "type": "BoxGeometry",
-        "width": float(size[0]),
-        "height": float(size[1]),
-        "depth": float(size[2]),
-    }
+    return Cylinder(float(length), float(radius)).lower(None)
 
 
 #: rotation taking three.js' cylinder axis (y) to the URDF / coal cylinder axis (z)
@@ -143,7 +120,7 @@ def _part_from_geometry_object(obj, name: str) -> tuple[dict, np.ndarray] | None
     if isinstance(geom, coal.Sphere):
         return sphere_geometry(geom.radius), np.eye(4)
     if isinstance(geom, coal.Box):
-        return box_geometry(2.0 * np.asarray(geom.halfSide)), np.eye(4)
+        return Box([float(2.0 * h) for h in geom.halfSide]).lower(None), np.eye(4)
     if isinstance(geom, coal.Capsule):  # drawn as a cylinder spanning the caps
         return cylinder_geometry(geom.radius, 2 * (geom.halfLength + geom.radius)), Y_TO_Z
     if isinstance(geom, coal.Cylinder):
