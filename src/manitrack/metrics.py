@@ -62,7 +62,8 @@ import numpy as np
 from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
 
-__all__ = ["ExponentialFit", "compute_metrics", "ee_pose_metrics", "fit_exponential_rate"]
+__all__ = ["ExponentialFit", "compute_metrics", "ee_pose_metrics", "fit_exponential_rate",
+           "time_rms"]
 
 SATURATION_RTOL = 1e-9  # |tau| >= limit (1 - 1e-9) counts as saturated
 FINAL_FRACTION = 0.05  # final error: RMS over the last 5% of the run
@@ -88,6 +89,18 @@ def _rms(t: np.ndarray, x2: np.ndarray) -> np.ndarray:
     """sqrt of the trapezoidal time average of x2 (N,) or (N, k) (already squared)."""
     w = _trapezoid_weights(t)
     return np.sqrt(np.tensordot(w, x2, axes=(0, 0)) / w.sum())
+
+
+def _final(t: np.ndarray) -> np.ndarray:
+    """The samples of the last FINAL_FRACTION of the run (at least the last one)."""
+    return t >= t[-1] - FINAL_FRACTION * (t[-1] - t[0])
+
+
+def time_rms(t: np.ndarray, x: np.ndarray, *, final: bool = False) -> float:
+    """RMS(x) over the run (module docstring), or over its last 5% with ``final``."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    sel = _final(t) if final else slice(None)
+    return float(_rms(t[sel], x[sel] ** 2))
 
 
 # ---------------------------------------------------------------------- exponential fit
@@ -344,7 +357,7 @@ def compute_metrics(
     out["max_error_after_transient_per_dof_rad"] = _floats(
         np.max(np.abs(e[after]), axis=0)
     )
-    final = t >= t[-1] - FINAL_FRACTION * T
+    final = _final(t)
     out["final_error_rad"] = float(_rms(t[final], e_norm[final] ** 2))
     out["final_window_s"] = [float(t[final][0]), float(t[-1])]
     out["last_error_rad"] = float(e_norm[-1])
@@ -421,7 +434,7 @@ def ee_pose_metrics(rollout: Rollout, transient: float) -> dict[str, Any]:
     rot = np.degrees(quaternion_angle(np.asarray(a["ee_quat_ref"], float),
                                       np.asarray(a["ee_quat"], float)))
     after = t >= t[0] + transient
-    final = t >= t[-1] - FINAL_FRACTION * (t[-1] - t[0])
+    final = _final(t)
     out: dict[str, Any] = {}
     for name, x, unit in (("position", pos, "mm"), ("orientation", rot, "deg")):
         out[f"ee_rms_{name}_error_{unit}"] = float(_rms(t, x**2))

@@ -44,9 +44,6 @@ from manitrack.rollout import Rollout
 ERRORS = ("trace", "log")
 TRANSPORT_NAMES = ("L", "R", "LxId", "RxId")
 DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"  # Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2] about the com
-#: the keys a run's summary adds to compute_metrics' (summarize)
-SUMMARY_KEYS = ("rms_error", "final_rotation_error_rad", "final_position_error_m",
-                "exp_rate_per_s", "diverged")
 COLUMNS = (
     *TABLE_COLUMNS[:2],
     ("rms_error", "RMS |log(r^-1 q)|", "{:.2e}"),
@@ -189,29 +186,6 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
                    meta=ro.meta)
 
 
-def summarize(ro: Rollout) -> dict:
-    """rms_error (RMS of |log(r^-1 q)|, metres and radians combined), the final rotation
-    [rad] and position [m] errors (RMS over the last 5% of the run, as ``final_error_rad`` of
-    :func:`manitrack.metrics.compute_metrics`), the decay rate of phi and ``diverged``."""
-    from manitrack.metrics import FINAL_FRACTION, compute_metrics
-
-    m = compute_metrics(ro)
-    t = np.asarray(ro.t)
-    last = t >= t[-1] - FINAL_FRACTION * (t[-1] - t[0]) if len(t) > 1 else np.ones(1, bool)
-    out = {
-        "rms_error": m["rms_error_rad"],
-        "final_rotation_error_rad": float(np.sqrt(np.mean(ro.rotation_error[last] ** 2))),
-        "final_position_error_m": float(np.sqrt(np.mean(ro.position_error[last] ** 2))),
-        "exp_rate_per_s": m["exp_rate_per_s"],
-        "diverged": ro.diverged,
-        "last_rotation_error_rad": float(ro.rotation_error[-1]),
-        "last_position_error_m": float(ro.position_error[-1]),
-    }
-    if ro.meta.get("reason"):
-        out["divergence_reason"] = ro.meta["reason"]
-    return out
-
-
 def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> list[str]:
     """pose_error.png: rotation [rad] and position [m] errors against time on log scales."""
     import matplotlib
@@ -257,8 +231,14 @@ def run(args) -> int:
 
 
 def _extra(ro: Rollout) -> dict:
-    out = summarize(ro)
-    out.pop("diverged")
-    out.update({k: ro.meta[k] for k in ("initial_rotation_error_deg",
-                                        "initial_position_error_m")})
-    return out
+    """The pose keys beside compute_metrics': ``rms_error`` (RMS of |log(r^-1 q)|, metres and
+    radians combined), the final rotation [rad] and position [m] errors (RMS over the last 5% of
+    the run, as ``final_error_rad``), the last ones, and the initial ones."""
+    from manitrack.metrics import time_rms
+
+    return {"rms_error": time_rms(ro.t, ro.error),
+            "final_rotation_error_rad": time_rms(ro.t, ro.rotation_error, final=True),
+            "final_position_error_m": time_rms(ro.t, ro.position_error, final=True),
+            "last_rotation_error_rad": float(ro.rotation_error[-1]),
+            "last_position_error_m": float(ro.position_error[-1]),
+            **{k: ro.meta[k] for k in ("initial_rotation_error_deg", "initial_position_error_m")}}

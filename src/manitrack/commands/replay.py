@@ -63,20 +63,13 @@ def _runs(results: Path) -> list[Path]:
     return result_files(results)
 
 
-def _robot(args, files: list[Path]):
-    """--robot / --urdf, or the logged robot when its URDF path is relative to the folder."""
+def _robot(args):
+    """--robot / --urdf, else None: the robot recorded in the logs."""
     from manitrack.model import load_robot
-    from manitrack.results import resolve_robot_meta
-    from manitrack.rollout import Rollout
 
     if args.robot or args.urdf:
         return load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
                           fixed_base=bool(args.fixed_base))
-    info = Rollout.load(files[0]).meta.get("robot")
-    if isinstance(info, dict) and info.get("paths_relative_to") == "results folder":
-        info = resolve_robot_meta(info, files[0].parent)
-        return load_robot(info["spec"], package_dirs=info["package_dirs"],
-                          locked_joints=info.get("locked_joints"))
     return None
 
 
@@ -118,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         def start():
             return attitude.replay(curved, fps=args.fps)
     else:  # arms: every run side by side
-        options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=_robot(args, files))
+        options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=_robot(args))
 
         def write(path):
             return write_html(files, path, paused_at=args.paused_at, **options)

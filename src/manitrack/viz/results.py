@@ -140,13 +140,14 @@ def _robot_for(meta: dict, source: str) -> RobotModel:
             f"{source}: the log does not say which robot it was run on (meta['robot']['spec'] "
             "is missing); pass the robot explicitly (manitrack replay --robot SPEC)"
         )
+    if info.get("paths_relative_to") == "results folder" and Path(source).is_file():
+        from manitrack.results import resolve_robot_meta
+
+        info = resolve_robot_meta(info, Path(source).parent)
     try:
-        return load_robot(
-            info["spec"],
-            package_dirs=info.get("package_dirs") or (),
-            locked_joints=info.get("locked_joints"),
-            fixed_base=True,  # a logged run always had a fixed (possibly welded) base
-        )
+        return load_robot(info["spec"], package_dirs=info.get("package_dirs") or (),
+                          locked_joints=info.get("locked_joints"),
+                          fixed_base=True)  # a logged run always had a fixed (welded) base
     except ManitrackError as exc:
         raise ResultsError(
             f"{source}: cannot load the robot {info['spec']!r} the run was logged for: {exc}"
