@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from manitrack.errors import ResultsError
-from manitrack.rollout import Rollout, write_bytes_atomic
+from manitrack.rollout import Rollout, umask, write_bytes_atomic
 
 FORMAT = "manitrack.results/1"
 SUMMARY = "summary.json"
@@ -301,7 +301,7 @@ class ResultsWriter:
             _remove_orphans(parent, self.dest.name)
             self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.dest.name}.{os.getpid()}.",
                                              suffix=".partial", dir=parent))
-            os.chmod(self.tmp, 0o777 & ~_umask())
+            os.chmod(self.tmp, 0o777 & ~umask())
         except OSError as exc:
             self._cleanup()
             raise ResultsError(f"cannot create the results folder {self.dest}: {exc}") from exc
@@ -391,12 +391,6 @@ def _remove_orphans(parent: Path, name: str) -> None:
 
 def glob_escape(text: str) -> str:
     return re.sub(r"([*?\[])", r"[\1]", text)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 # ----------------------------------------------------------------------------- tables

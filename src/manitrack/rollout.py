@@ -32,11 +32,11 @@ LEGACY_KEYS = {
 LEGACY_META = {"divergence_reason": "reason", "dt_s": "dt_control"}
 
 
-def _umask_mode() -> int:
-    """File mode 0o666 minus the process umask (mkstemp would leave 0o600)."""
+def umask() -> int:
+    """The process umask (mkstemp and mkdtemp ignore it: 0o600 / 0o700)."""
     mask = os.umask(0)
     os.umask(mask)
-    return 0o666 & ~mask
+    return mask
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -172,7 +172,7 @@ def write_bytes_atomic(path: str | os.PathLike, payload: bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(payload)
-        os.chmod(tmp, _umask_mode())
+        os.chmod(tmp, 0o666 & ~umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -108,14 +108,12 @@ def add_robot_args(p, *, positional: bool = False, default: str | None = None) -
                    "refused without it")
 
 
-def add_seed(p, *, help: str = "seed of every random draw", default: int | None = 0) -> None:
-    text = help if default is not None else help + " (default 0)"
-    p.add_argument("--seed", type=nonnegative_int, default=default, help=text)
+def add_seed(p, *, help: str = "seed of every random draw") -> None:
+    p.add_argument("--seed", type=nonnegative_int, default=0, help=help)
 
 
-def add_duration(p, *, default: float | None) -> None:
-    text = "simulated time [s]" + (" (default 5)" if default is None else "")
-    p.add_argument("--duration", type=positive_float, default=default, help=text)
+def add_duration(p, *, default: float) -> None:
+    p.add_argument("--duration", type=positive_float, default=default, help="simulated time [s]")
 
 
 def add_output_args(p, *, command: str, html: bool = True) -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from manitrack.commands._common import HelpFormatter, progress_enabled
+from manitrack.commands._common import add_command, progress_enabled
 from manitrack.commands.curved_common import (
     add_common_arguments,
     check_common,
@@ -45,9 +45,8 @@ DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"  # Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2]
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "attitude", help="attitude tracking of a rigid body on SO(3) (Section 6)",
-        description=__doc__, formatter_class=HelpFormatter)
+    p = add_command(subparsers, "attitude", description=__doc__,
+                    help="attitude tracking of a rigid body on SO(3) (Section 6)")
     p.add_argument("--error", choices=ERRORS, default="trace",
                    help="error function: trace tr(Kp(I - e)) or a Remark 12 scaling")
     p.add_argument("--transport", choices=("L", "R"), default="R", help="tau_L or tau_R")

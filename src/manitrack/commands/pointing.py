@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-from manitrack.commands._common import HelpFormatter, progress_enabled
+from manitrack.commands._common import add_command, progress_enabled
 from manitrack.commands.curved_common import (
     TABLE_COLUMNS,
     add_common_arguments,
@@ -36,9 +36,8 @@ COLUMNS = (*TABLE_COLUMNS[:-2], ("lemma2_satisfied", "Lemma 2", "{}"), TABLE_COL
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("pointing", help="pointing on S^2 (Section 7, Lemma 2)",
-                              description=__doc__,
-                              formatter_class=HelpFormatter)
+    p = add_command(subparsers, "pointing", help="pointing on S^2 (Section 7, Lemma 2)",
+                    description=__doc__)
     p.add_argument("--kp", default="4", help="kp [1/s^2] (unit point mass); with --compare a "
                    "comma list")
     p.add_argument("--kd", type=float, default=3.0, help="Kd [1/s]")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from manitrack.commands._common import HelpFormatter, progress_enabled
+from manitrack.commands._common import add_command, progress_enabled
 from manitrack.commands.curved_common import (
     TABLE_COLUMNS,
     add_common_arguments,
@@ -54,9 +54,8 @@ COLUMNS = (
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "pose", help="pose tracking of a free rigid body on SE(3) (Theorem 4.1)",
-        description=__doc__, formatter_class=HelpFormatter)
+    p = add_command(subparsers, "pose", description=__doc__,
+                    help="pose tracking of a free rigid body on SE(3) (Theorem 4.1)")
     p.add_argument("--error", choices=ERRORS, default="trace",
                    help="error function: trace (rotation trace + position quadratic) or log")
     p.add_argument("--transport", choices=TRANSPORT_NAMES, default=None,
