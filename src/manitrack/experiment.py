@@ -104,21 +104,18 @@ class Experiment:
         for f in dataclasses.fields(self):
             value = SPEC[f.name](f.name, getattr(self, f.name))
             object.__setattr__(self, f.name, value)
-        if self.plant not in PLANTS:
-            raise ConfigurationError(
-                f"unknown plant {self.plant!r}; choose from {', '.join(PLANTS)}"
-            )
-        for c in self.controllers:
-            if c not in CONTROLLERS:
-                raise ConfigurationError(
-                    f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}"
-                )
+        adapt_note = " (payload: an unknown body at the end effector; all: every link's parameters)"
+        for what, names, options, note in (
+                ("plant", (self.plant,), PLANTS, ""),
+                ("controller", self.controllers, CONTROLLERS, ""),
+                ("trajectory", (self.trajectory,), REFERENCE_KINDS, ""),
+                ("--adapt mode", (self.adapt,), ADAPT_MODES, adapt_note)):
+            for name in names:
+                if name not in options:
+                    raise ConfigurationError(f"unknown {what} {name!r}; choose from "
+                                             f"{', '.join(options)}{note}")
         if not self.controllers:
             raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
-        if self.trajectory not in REFERENCE_KINDS:
-            raise ConfigurationError(
-                f"unknown trajectory {self.trajectory!r}; choose from {', '.join(REFERENCE_KINDS)}"
-            )
         unknown = set(self.trajectory_params) - set(REFERENCE_KINDS[self.trajectory])
         if unknown:
             raise ConfigurationError(
@@ -139,11 +136,6 @@ class Experiment:
         except ManitrackError as exc:
             raise ManitrackError(f"{exc} (--integrator)") from None
         self.realism()  # validates the realism options
-        if self.adapt not in ADAPT_MODES:
-            raise ManitrackError(
-                f"unknown --adapt mode {self.adapt!r}; choose from {', '.join(ADAPT_MODES)} "
-                "(payload: an unknown body at the end effector; all: every link's parameters)"
-            )
 
     def _check_gains(self) -> None:
         explicit = self.kp is not None or self.kd is not None
