@@ -127,14 +127,13 @@ def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, ax
 
 def run(args) -> int:
     setup = _setup(args)
+    pairs = ([(n, tr) for n in ERRORS for tr in ("L", "R")] if args.compare
+             else [(args.error, args.transport)])
+    kp = None if args.compare else args.kp  # --compare: every function from --stiffness
 
     def runs():
-        if not args.compare:
-            ro = _one(args, args.error, args.transport, *setup, args.kp, progress_enabled(args))
-            yield f"{args.error}+tau_{args.transport}", ro, _extra(ro)
-            return
-        yield from compare_runs([(n, tr) for n in ERRORS for tr in ("L", "R")],
-                                lambda n, tr: _one(args, n, tr, *setup, None, False), _extra, 24)
+        return compare_runs(pairs, lambda n, tr, progress: _one(
+            args, n, tr, *setup, kp, progress and progress_enabled(args)), _extra, 24)
 
     title = (f"attitude ({args.reference}), e(0) = {args.initial_error_deg:g} deg"
              + (f", K = {args.stiffness:g} N m/rad" if args.compare else ""))

@@ -169,15 +169,21 @@ def execute(args, *, command: str, case: str, title: str,
 
 def compare_runs(pairs: list[tuple[str, str]], run_one: Callable, extra: Callable,
                  width: int):
-    """``--compare``: run each (error function, transport) pair in turn, reporting each on stderr
-    as it ends; yields (label, rollout, extra) for ``execute``, or (label, reason, {}) for a pair
-    refused before its run."""
+    """Run each (error function, transport) pair with ``run_one(name, transport, progress)``;
+    yields (label, rollout, extra) for ``execute``. One pair runs with a progress bar and its
+    refusal is the command's error; with several (``--compare``) each is reported on stderr as
+    it ends, and a pair refused before its run yields (label, reason, {})."""
+    if len(pairs) == 1:
+        (name, tr), = pairs
+        ro = run_one(name, tr, True)
+        yield f"{name}+tau_{tr}", ro, extra(ro)
+        return
     for k, (name, tr) in enumerate(pairs, 1):
         label = f"{name}+tau_{tr}"
         counter = f"[{k:2d}/{len(pairs)}] {label:{width}s}"
         t0 = time.perf_counter()
         try:
-            ro = run_one(name, tr)
+            ro = run_one(name, tr, False)
         except ManitrackError as exc:
             print(f"{counter} refused", file=sys.stderr)
             yield label, str(exc), {}

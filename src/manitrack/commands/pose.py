@@ -215,15 +215,12 @@ def _title(args) -> str:
 
 def run(args) -> int:
     setup = _setup(args)
+    pairs = ([(n, tr) for n in ERRORS for tr in TRANSPORT_NAMES] if args.compare
+             else [(args.error, args.transport or {"trace": "RxId", "log": "R"}[args.error])])
 
     def runs():
-        if not args.compare:
-            transport = args.transport or {"trace": "RxId", "log": "R"}[args.error]
-            ro = _one(args, args.error, transport, setup, progress_enabled(args))
-            yield ro.meta["controller"], ro, _extra(ro)
-            return
-        yield from compare_runs([(n, tr) for n in ERRORS for tr in TRANSPORT_NAMES],
-                                lambda n, tr: _one(args, n, tr, setup, False), _extra, 16)
+        return compare_runs(pairs, lambda n, tr, progress: _one(
+            args, n, tr, setup, progress and progress_enabled(args)), _extra, 16)
 
     return execute(args, command="pose", case=args.reference, title=_title(args), runs=runs,
                    columns=COLUMNS, plots=plot_pose_errors)
