@@ -37,6 +37,32 @@ def _save_png(fig, path: Path) -> str:
     return path.name
 
 
+def _outside(ax_or_fig, **kw):
+    """A legend right of the axes: it covers no curve."""
+    return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw)
+
+
+def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = True):
+    """One line per run of ``values(rollout)`` against time (log scale unless ``log=False``):
+    a law's run in its colour (:mod:`manitrack.viz.palette`), a diverged run marked so, the
+    legend right of the axes. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
+
+    laws = all(name in LAW_COLORS for name in rollouts)  # else matplotlib's colour cycle
+    colors = list(map(hex_color, colors_for(list(rollouts)))) if laws else [None] * len(rollouts)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for (name, ro), color in zip(rollouts.items(), colors, strict=True):
+        y = np.asarray(values(ro), float)
+        (ax.semilogy if log else ax.plot)(ro.t, y + 1e-16 if log else y, color=color,
+                                          label=name + (" (diverged)" if ro.diverged else ""))
+    ax.set(xlabel="time t [s]", ylabel=ylabel, title=title)  # log: + 1e-16, zero would not show
+    ax.grid(True, which="both", alpha=0.3)
+    _outside(ax)
+    return fig
+
+
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg), by file name; the caller closes them."""
     import matplotlib
@@ -51,26 +77,14 @@ def figures(rollouts: dict) -> dict:
     tiny = 1e-16  # log plots: zero would not show
     color = dict(zip(rollouts, map(hex_color, colors_for(list(rollouts))), strict=True))
     names = list(robot.get("joint_names") or [])
-    figs = {}
-
-    def outside(ax_or_fig, **kw):  # a legend right of the axes: it covers no curve
-        return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0,
-                                **kw)
-
-    def line_plot(key, values, ylabel, what):
-        fig, ax = plt.subplots(figsize=(9, 4))
-        for name, ro in rollouts.items():
-            ax.semilogy(ro.t, values(ro) + tiny, label=name, color=color[name])
-        ax.set(xlabel="time t [s]", ylabel=ylabel, title=title + what)
-        ax.grid(True, which="both", alpha=0.3)
-        outside(ax)
-        figs[key] = fig
-
-    line_plot("joint_error.png", lambda ro: np.linalg.norm(ro.e, axis=1),
-              "joint error |q - r| [rad]", "joint error (log scale)")
-    line_plot("phi.png", lambda ro: np.maximum(ro.phi, 0.0),
-              "error function phi(q, r)\n(each law's own Kp)",
-              "error function phi (log scale): slope = convergence rate")
+    figs = {
+        "joint_error.png": run_lines(rollouts, lambda ro: np.linalg.norm(ro.e, axis=1),
+                                     "joint error |q - r| [rad]",
+                                     title + "joint error (log scale)"),
+        "phi.png": run_lines(rollouts, lambda ro: np.maximum(ro.phi, 0.0),
+                             "error function phi(q, r)\n(each law's own Kp)",
+                             title + "error function phi (log scale): slope = convergence rate"),
+    }
 
     nv = next(iter(rollouts.values())).e.shape[1]
     ncol = 2 if nv > 1 else 1
@@ -113,7 +127,7 @@ def figures(rollouts: dict) -> dict:
         ax.set(ylabel="joint torque [N m]")
         ax.set_title(name, color=color[name], fontsize=10)
         ax.grid(True, alpha=0.3)
-    outside(axes[0, 0], fontsize=7, title="joint (dashed:\n+-effort limit)", title_fontsize=7)
+    _outside(axes[0, 0], fontsize=7, title="joint (dashed:\n+-effort limit)", title_fontsize=7)
     axes[-1, 0].set_xlabel("time t [s]")
     fig.suptitle(title + "joint torques")
     figs["torque.png"] = fig
@@ -138,7 +152,7 @@ def figures(rollouts: dict) -> dict:
                title="end-effector orientation error")
     for ax in axes[:, 0]:
         ax.grid(True, which="both", alpha=0.3)
-    outside(axes[0, 0])
+    _outside(axes[0, 0])
     axes[-1, 0].set_xlabel("time t [s]")
     figs["ee_error.png"] = fig
     return figs

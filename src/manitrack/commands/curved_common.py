@@ -117,33 +117,22 @@ def experiment_of(args) -> dict[str, Any]:
 
 
 def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[str]:
-    """error.png, phi.png (log scale) and torque.png (|tau|), one line per run."""
+    """error.png, phi.png (log scale) and torque.png (|tau|), one line per run, drawn as the
+    arm's plots (:func:`manitrack.report.run_lines`)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from manitrack.report import _save_png, run_lines
 
-    from manitrack.report import _save_png
-
-    tiny = 1e-16  # log plots: zero would not show
     panels = (
-        ("error.png", "tracking error [rad]", lambda ro: ro.error, True),
-        ("phi.png", "error function phi(q, r)", lambda ro: ro.phi, True),
+        ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, 0.0), True),
+        ("phi.png", "error function phi(q, r)", lambda ro: np.maximum(ro.phi, 0.0), True),
         ("torque.png", "|tau| (input norm)", lambda ro: np.linalg.norm(
             np.reshape(ro.torque, (len(ro), -1)), axis=1), False),
     )
-    files = []
-    for name, ylabel, values, log in panels:
-        fig, ax = plt.subplots(figsize=(7, 4.2))
-        for label, ro in rollouts.items():
-            y = np.maximum(values(ro), tiny) if log else values(ro)
-            (ax.semilogy if log else ax.plot)(
-                ro.t, y, label=label + (" (diverged)" if ro.diverged else ""))
-        ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-        files.append(_save_png(fig, folder / name))  # inside the folder being built
-    return files
+    # inside the folder being built
+    return [_save_png(run_lines(rollouts, values, ylabel, title, log=log), folder / name)
+            for name, ylabel, values, log in panels]
 
 
 def execute(args, *, command: str, case: str, title: str,
