@@ -1,8 +1,8 @@
 """The ``manitrack`` command line.
 
-Each sub-command lives in its own module under :mod:`manitrack.commands` and exposes
-``register(subparsers)``, which adds its parser and sets ``func(args) -> int``. Options shared by
-the commands are defined once in :mod:`manitrack.commands._common`.
+Each sub-command lives in a module under :mod:`manitrack.commands` (``run`` beside ``compare``)
+that exposes ``register(subparsers)``, which adds its parsers and sets ``func(args) -> int``.
+Options shared by the commands are defined once in :mod:`manitrack.commands._common`.
 
 Exit codes: 0 success, 2 bad input (one line naming the problem and the fix), 3 a run diverged
 (its partial log is saved), 130 Ctrl-C, 143 SIGTERM (one line; a results folder being written is
@@ -26,8 +26,7 @@ from manitrack.errors import DivergenceError, ManitrackError
 #: sub-command modules, in the order ``manitrack --help`` lists them
 COMMAND_MODULES = (
     "manitrack.commands.model",
-    "manitrack.commands.run",
-    "manitrack.commands.compare",
+    "manitrack.commands.compare",  # run and compare
     "manitrack.commands.replay",
     "manitrack.commands.attitude",
     "manitrack.commands.pointing",

@@ -1,4 +1,5 @@
-"""``manitrack compare``: several controllers on one robot, reference, plant and mismatch."""
+"""``manitrack run`` (one controller) and ``manitrack compare`` (several) on one robot,
+reference, plant and mismatch: the same flags, checks and results folder."""
 
 from __future__ import annotations
 
@@ -33,6 +34,16 @@ TABLE_COLUMNS = (
 
 def register(sub) -> None:
     p = add_command(
+        sub, "run",
+        help="run one tracking experiment",
+        description="Run one controller on a robot along a reference; print its metrics and "
+        "write a results folder (log .npz, summary.json, plots).",
+    )
+    p.add_argument("--controller", choices=list(CONTROLLERS),
+                   help="the law (default augmented-pd, or the config file's controller)")
+    add_experiment_args(p, command="run")
+    p.set_defaults(func=run)
+    p = add_command(
         sub, "compare",
         help="compare controllers (augmented PD, computed torque, PD + gravity, adaptive PD, "
         "augmented PID, ...) on one robot",
@@ -44,6 +55,13 @@ def register(sub) -> None:
                    f"{', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
     p.set_defaults(func=main)
+
+
+def run(args) -> int:
+    controllers = (args.controller,) if args.controller else None
+    exp = experiment_from_args(args, controllers=controllers, command="run",
+                               default_controllers=("augmented-pd",))
+    return execute(exp, args, command="run")
 
 
 def main(args) -> int:
