@@ -36,7 +36,8 @@ from manitrack.controllers.gains import (
 from manitrack.controllers.joint import CONTROLLERS, make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.model import load_robot
-from manitrack.simulate import Realism, simulate
+from manitrack.rollout import Rollout
+from manitrack.simulate import Realism, robot_meta, simulate
 from manitrack.trajectories.ee import TEXT_PARAMETERS
 from manitrack.trajectories.joint import REFERENCE_KINDS, check_limits, make_reference
 
@@ -623,31 +624,21 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
                 f"initial state rejected ({exc}); lower initial_error or move the reference "
                 "away from the joint limits"
             ) from exc
-        out[name] = simulate(
+        ro = simulate(
             plant, controller, setup.reference,
             duration=exp.duration, dt_control=exp.dt_control, q0=setup.q0, v0=setup.v0,
             realism=exp.realism(), rng=noise_rng, progress=progress, log_every=exp.log_every,
             meta={
-                "experiment": exp.as_dict(),
-                "plant": exp.plant,
+                "experiment": exp.as_dict(),  # (meta "plant" is the plant's class: simulate's)
                 "plant_report": plant.report() if hasattr(plant, "report") else {},
                 "stability": setup.stability[name],
-                "label": f"{name}",
+                "label": name,
+                # the controller's model may be scaled: record the true robot for replay
+                "robot": robot_meta(setup.robot),
             },
         )
-        # the controller's model may be scaled: record the true robot for replay
-        out[name] = _with_robot_meta(out[name], setup.robot, setup.reference)
+        if hasattr(setup.reference, "task_arrays"):  # an end-effector reference: its frame
+            ro = Rollout(arrays={**ro.arrays, **setup.reference.task_arrays(ro.t, ro.q)},
+                         meta={**ro.meta, "ee_reference": setup.reference.describe()})
+        out[name] = ro
     return out
-
-
-def _with_robot_meta(rollout, robot, reference=None):
-    from manitrack.rollout import Rollout
-    from manitrack.simulate import robot_meta
-
-    meta = dict(rollout.meta)
-    meta["robot"] = robot_meta(robot)
-    arrays = dict(rollout.arrays)
-    if hasattr(reference, "task_arrays"):  # an end-effector reference: its frame and target path
-        arrays.update(reference.task_arrays(rollout.t, rollout.q))
-        meta["ee_reference"] = reference.describe()
-    return Rollout(arrays=arrays, meta=meta)
