@@ -16,6 +16,8 @@ vector_quaternion kp = sqrt(K)/2.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from manitrack.commands._common import add_command, progress_enabled
@@ -109,7 +111,7 @@ def _setup(args):
 
 
 def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, axis,
-         kp_text, progress):
+         kp_text, progress: bool):
     from manitrack.controllers.attitude import AttitudeController
     from manitrack.geometry.so3 import TauL, TauR
     from manitrack.simulate import simulate
@@ -121,7 +123,8 @@ def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, ax
             "reference": args.reference, "initial_axis": axis.tolist(), "seed": args.seed,
             "inertia_kg_m2": J.tolist()}
     return simulate(plant_cls(J, args.dt), ctrl, ref, duration=args.duration,
-                    dt_control=args.dt, q0=q0, v0=omega0, progress=progress, meta=meta,
+                    dt_control=args.dt, q0=q0, v0=omega0, meta=meta,
+                    progress=progress and progress_enabled(args),
                     log_every=args.log_every)
 
 
@@ -132,8 +135,8 @@ def run(args) -> int:
     kp = None if args.compare else args.kp  # --compare: every function from --stiffness
 
     def runs():
-        return compare_runs(pairs, lambda n, tr, progress: _one(
-            args, n, tr, *setup, kp, progress and progress_enabled(args)), _extra, 24)
+        return compare_runs([(f"{n}+tau_{tr}", functools.partial(_one, args, n, tr, *setup, kp))
+                             for n, tr in pairs], _extra, 24)
 
     title = (f"attitude ({args.reference}), e(0) = {args.initial_error_deg:g} deg"
              + (f", K = {args.stiffness:g} N m/rad" if args.compare else ""))

@@ -156,23 +156,21 @@ def execute(args, *, command: str, case: str, title: str,
         write_replay=lambda ros, path: write_bytes_atomic(path, rollout_html(ros[0]).encode()))
 
 
-def compare_runs(pairs: list[tuple[str, str]], run_one: Callable, extra: Callable,
-                 width: int):
-    """Run each (error function, transport) pair with ``run_one(name, transport, progress)``;
-    yields (label, rollout, extra) for ``execute``. One pair runs with a progress bar and its
-    refusal is the command's error; with several (``--compare``) each is reported on stderr as
-    it ends, and a pair refused before its run yields (label, reason, {})."""
-    if len(pairs) == 1:
-        (name, tr), = pairs
-        ro = run_one(name, tr, True)
-        yield f"{name}+tau_{tr}", ro, extra(ro)
+def compare_runs(cases: list[tuple[str, Callable]], extra: Callable, width: int):
+    """Run each case ``(label, run(progress) -> Rollout)`` in turn; yields (label, rollout,
+    extra(rollout)) for ``execute``. One case runs with a progress bar and its refusal is the
+    command's error; with several (``--compare``) each is reported on stderr as it ends, and a
+    case refused before its run yields (label, reason, {})."""
+    if len(cases) == 1:
+        (label, run_one), = cases
+        ro = run_one(True)
+        yield label, ro, extra(ro)
         return
-    for k, (name, tr) in enumerate(pairs, 1):
-        label = f"{name}+tau_{tr}"
-        counter = f"[{k:2d}/{len(pairs)}] {label:{width}s}"
+    for k, (label, run_one) in enumerate(cases, 1):
+        counter = f"[{k:2d}/{len(cases)}] {label:{width}s}"
         t0 = time.perf_counter()
         try:
-            ro = run_one(name, tr, False)
+            ro = run_one(False)
         except ManitrackError as exc:
             print(f"{counter} refused", file=sys.stderr)
             yield label, str(exc), {}

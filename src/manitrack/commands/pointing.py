@@ -15,6 +15,7 @@ condition kp > |edot(0)|^2 / (pi^2 - dist(q(0), r(0))^2); q(0) = -r(0) is refuse
 
 from __future__ import annotations
 
+import functools
 import sys
 
 import numpy as np
@@ -24,12 +25,13 @@ from manitrack.commands.curved_common import (
     TABLE_COLUMNS,
     add_common_arguments,
     check_common,
+    compare_runs,
     execute,
     initial_angle,
     parse_vector,
     unit_vector,
 )
-from manitrack.errors import ConfigurationError, ManitrackError
+from manitrack.errors import ConfigurationError
 
 CROSS_TERMS = ("paper", "covariant")
 COLUMNS = (*TABLE_COLUMNS[:-2], ("lemma2_satisfied", "Lemma 2", "{}"), TABLE_COLUMNS[-1])
@@ -92,30 +94,29 @@ def run(args) -> int:
              for ct in (CROSS_TERMS if args.compare else (args.cross_term,))]
     ctrls = {case: PointingController(case[0], args.kd, case[1]) for case in cases}  # checks
 
+    def run_one(kp, cross, progress):
+        ctrl = ctrls[kp, cross]
+        v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
+        cond = ctrl.check_initial(q0, v0, s0)
+        print(f"kp={kp:g}+{cross}: Lemma 2 gain condition kp = {cond.kp:g} "
+              f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "
+              f"{cond.kp_min:.4g}: "
+              f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}", file=out)
+        return simulate(plants[args.plant](args.dt), ctrl, ref, duration=args.duration,
+                        dt_control=args.dt, q0=q0, v0=v0, log_every=args.log_every,
+                        progress=progress and progress_enabled(args),
+                        meta={"reference": args.reference, "seed": args.seed,
+                              "cross_term": cross})
+
     def runs():
-        for (kp, cross), ctrl in ctrls.items():
-            label = f"kp={kp:g}+{cross}"
-            v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
-            cond = ctrl.check_initial(q0, v0, s0)
-            print(f"{label}: Lemma 2 gain condition kp = {cond.kp:g} "
-                  f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "
-                  f"{cond.kp_min:.4g}: "
-                  f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}",
-                  file=out)
-            extra = {"lemma2_satisfied": cond.satisfied, "lemma2_kp_min": cond.kp_min,
-                     "cross_term": cross}
-            try:
-                ro = simulate(plants[args.plant](args.dt), ctrl, ref, duration=args.duration,
-                              dt_control=args.dt, q0=q0, v0=v0, log_every=args.log_every,
-                              progress=progress_enabled(args) and len(ctrls) == 1,
-                              meta={"reference": args.reference, "seed": args.seed})
-            except ManitrackError as exc:
-                if len(ctrls) == 1:
-                    raise
-                yield label, str(exc), extra
-                continue
-            yield label, ro, {"initial_error_deg": ro.meta.get("initial_error_deg"), **extra}
+        return compare_runs([(f"kp={kp:g}+{ct}", functools.partial(run_one, kp, ct))
+                             for kp, ct in cases], _extra, 16)
 
     return execute(args, command="pointing", case=args.reference, runs=runs, columns=COLUMNS,
                    title=f"pointing ({args.reference}), dist(q(0), r(0)) = "
                    f"{args.initial_error_deg:g} deg")
+
+
+def _extra(ro) -> dict:
+    return {k: ro.meta.get(k) for k in ("initial_error_deg", "lemma2_satisfied", "lemma2_kp_min",
+                                         "cross_term")}

@@ -22,6 +22,7 @@ log K = diag(k_pos I, k_rot I). Body twists and wrenches are linear then angular
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -177,7 +178,8 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
                 q0).tolist()}
     ro = simulate(setup["plant_cls"](setup["inertia"], args.dt), ctrl, setup["ref"],
                   duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
-                  progress=progress, meta=meta, log_every=args.log_every)
+                  progress=progress and progress_enabled(args), meta=meta,
+                  log_every=args.log_every)
     space = ctrl.space
     return Rollout(arrays={**ro.arrays,
                            "rotation_error": space.rotation_error_batch(ro.r, ro.q),
@@ -219,8 +221,8 @@ def run(args) -> int:
              else [(args.error, args.transport or {"trace": "RxId", "log": "R"}[args.error])])
 
     def runs():
-        return compare_runs(pairs, lambda n, tr, progress: _one(
-            args, n, tr, setup, progress and progress_enabled(args)), _extra, 16)
+        return compare_runs([(f"{n}+tau_{tr}", functools.partial(_one, args, n, tr, setup))
+                             for n, tr in pairs], _extra, 16)
 
     return execute(args, command="pose", case=args.reference, title=_title(args), runs=runs,
                    columns=COLUMNS, plots=plot_pose_errors)
