@@ -23,7 +23,7 @@ from manitrack.errors import ManitrackError
 from manitrack.model import RobotModel, load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant, consistency
 from manitrack.plants.pinocchio_plant import PinocchioPlant
-from manitrack.results import portable, to_json
+from manitrack.results import format_table, portable, to_json
 
 
 def register(subparsers) -> None:
@@ -59,8 +59,8 @@ def build_report(robot: RobotModel, samples: int, seed: int) -> dict[str, Any]:
     return report
 
 
-def _num(x) -> str:
-    return "-" if x is None or not np.isfinite(x) else f"{x:.4g}"
+def _indent(table: str) -> list[str]:
+    return ["  " + line for line in table.splitlines()]
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -73,29 +73,22 @@ def format_report(r: dict[str, Any]) -> str:
     if r["locked_joints"]:
         lines.append(f"  locked     {r['locked_joints']}")
     lines += ["", "joints (limits in [rad] or [m], velocity [rad/s], effort [N m], mass [kg])"]
-    head = f"  {'name':<24}{'type':<12}{'lower':>9}{'upper':>9}{'vel':>8}{'effort':>8}{'mass':>9}"
-    lines.append(head)
-    masses = r["link_masses_kg"]
-    # lower/upper are per configuration coordinate: walk them with each joint's nq
-    k = 0
-    for i, name in enumerate(r["joints"]):
-        typ = r["joint_types"][i]
-        lo, hi = r["lower_limit"][k], r["upper_limit"][k]
+    rows, k = [], 0  # lower/upper are per configuration coordinate: walk them with each nq
+    for i, (name, typ) in enumerate(zip(r["joints"], r["joint_types"], strict=True)):
+        rows.append({"name": name, "type": typ, "lower": r["lower_limit"][k],
+                     "upper": r["upper_limit"][k], "vel": r["velocity_limit"][i],
+                     "effort": r["effort_limit"][i], "mass": r["link_masses_kg"][name]})
         k += 2 if typ == "continuous" else 1
-        lines.append(
-            f"  {name:<24}{typ:<12}{_num(lo):>9}{_num(hi):>9}{_num(r['velocity_limit'][i]):>8}"
-            f"{_num(r['effort_limit'][i]):>8}{masses[name]:>9.4g}"
-        )
-    lines += ["", "applied from the URDF <dynamics> (damping [N m s/rad], friction [N m], armature"]
-    lines[-1] += " [kg m^2])"
-    lines.append(f"  {'joint':<24}{'engine':<11}{'damping':>10}{'friction':>10}{'armature':>10}")
-    for name in r["joints"]:
-        for engine in ("mujoco", "pinocchio"):
-            a = r[engine]
-            lines.append(
-                f"  {name:<24}{engine:<11}{a['damping'][name]:>10.4g}{a['friction'][name]:>10.4g}"
-                f"{a['armature'][name]:>10.4g}"
-            )
+    g = "{:.4g}"
+    lines += _indent(format_table(rows, [("name", "name", "{}"), ("type", "type", "{}")] + [
+        (key, key, g) for key in ("lower", "upper", "vel", "effort", "mass")]))
+    lines += ["", "applied from the URDF <dynamics> (damping [N m s/rad], friction [N m], "
+              "armature [kg m^2])"]
+    applied = ("damping", "friction", "armature")
+    rows = [{"joint": name, "engine": engine, **{key: r[engine][key][name] for key in applied}}
+            for name in r["joints"] for engine in ("mujoco", "pinocchio")]
+    lines += _indent(format_table(rows, [("joint", "joint", "{}"), ("engine", "engine", "{}")]
+                                  + [(key, key, g) for key in applied]))
     for engine in ("mujoco", "pinocchio"):
         a = r[engine]
         lines.append(
