@@ -125,11 +125,7 @@ class Experiment:
                 f"{', '.join(REFERENCE_KINDS[self.trajectory])}"
             )
         self._check_gains()
-        if self.duration / self.dt_control > 5e6:
-            raise ConfigurationError(
-                f"{self.duration} s at {self.dt_control} s per step is over 5 million steps; "
-                "shorten the run or lower the control rate"
-            )
+        check_step_count(self.duration, self.dt_control)
         if self.compensate_damping is None:
             object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
         try:
@@ -213,6 +209,13 @@ class Experiment:
 
 
 # ----------------------------------------------------------------------------- validation
+def check_step_count(duration: float, dt_control: float) -> None:
+    """Refuse a run of over 5 million control steps (every command's limit)."""
+    if duration / dt_control > 5e6:
+        raise ConfigurationError(f"{duration} s at {dt_control} s per step is over 5 million "
+                                 "steps; shorten the run or lower the control rate")
+
+
 # Each checker takes (key, value) and returns the normalised value or raises a
 # ConfigurationError that names the key (as in the TOML file) and its flag.
 def _bad(key: str, value: Any, what: str) -> ConfigurationError:

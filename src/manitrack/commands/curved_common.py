@@ -102,11 +102,9 @@ def add_common_arguments(p, *, command: str) -> None:
 def check_common(args) -> None:
     if not args.dt <= args.duration:
         raise ConfigurationError(f"--dt-control must be at most --duration [s], got {args.dt}")
-    if args.duration / args.dt > 5e6:
-        raise ConfigurationError(
-            f"{args.duration} s at {args.dt} s per step is over 5 million steps; shorten the "
-            "run or lower the control rate"
-        )
+    from manitrack.experiment import check_step_count
+
+    check_step_count(args.duration, args.dt)
 
 
 def experiment_of(args) -> dict[str, Any]:
