@@ -89,56 +89,53 @@ def _rod_pose(u: np.ndarray) -> np.ndarray:
     return _pose(R, 0.5 * u)
 
 
-def _build(ro: Rollout, kind: str, vis, fps: float):
-    import meshcat.animation as anim
+def _objects(ro: Rollout, kind: str) -> list[tuple]:
+    """What a kind shows: (node, geometry, material or None, pose at sample i or None if still)."""
     import meshcat.geometry as g
 
-    idx = _frames(ro, fps)
-    color = _law_color(ro)
+    q, r, color = np.asarray(ro.q), np.asarray(ro.r), _law_color(ro)
+    if kind == "attitude":  # the body (a box and its triad) at q, a grey triad at r
+        return [("body", g.Box([0.8, 0.5, 0.25]),
+                 g.MeshPhongMaterial(color=color, opacity=0.75, transparent=True),
+                 lambda i: _pose(q[i])),
+                ("body_frame", g.triad(0.9), None, lambda i: _pose(q[i])),
+                ("reference_frame", _grey_triad(1.3), None, lambda i: _pose(r[i]))]
+    if kind == "pose":  # the body at q, a ghost of it and a grey triad at r, r's path
+        return [("body", g.Box([0.3, 0.2, 0.1]),
+                 g.MeshPhongMaterial(color=color, opacity=0.8, transparent=True), q.__getitem__),
+                ("body_frame", g.triad(0.3), None, q.__getitem__),
+                ("reference_ghost", g.Box([0.3, 0.2, 0.1]),
+                 g.MeshPhongMaterial(color=palette.GHOST, opacity=0.3, transparent=True,
+                                     emissive=0x666666), r.__getitem__),
+                ("reference_frame", _grey_triad(0.45), None, r.__getitem__),
+                ("reference_path", g.Line(g.PointsGeometry(r[:, :3, 3].T.astype(np.float32)),
+                                          g.LineBasicMaterial(color=palette.REFERENCE)),
+                 None, None)]
+    # pointing: the unit sphere, q and r as rods with a ball at the tip
+    return [("sphere", g.Sphere(1.0),
+             g.MeshPhongMaterial(color=0xDDDDDD, opacity=0.25, transparent=True), None),
+            ("q_rod", g.Cylinder(1.0, 0.015), g.MeshLambertMaterial(color=color),
+             lambda i: _rod_pose(q[i])),
+            ("q_tip", g.Sphere(0.05), g.MeshLambertMaterial(color=color),
+             lambda i: _pose(np.eye(3), q[i])),
+            ("r_rod", g.Cylinder(1.0, 0.01), g.MeshLambertMaterial(color=palette.REFERENCE),
+             lambda i: _rod_pose(r[i])),
+            ("r_tip", g.Sphere(0.04), g.MeshLambertMaterial(color=palette.REFERENCE),
+             lambda i: _pose(np.eye(3), r[i]))]
+
+
+def _build(ro: Rollout, kind: str, vis, fps: float):
+    import meshcat.animation as anim
+
+    objects = _objects(ro, kind)
+    for name, geometry, material, _ in objects:
+        vis[name].set_object(geometry, material)
     A = anim.Animation(default_framerate=fps)
-    if kind == "attitude":
-        vis["body"].set_object(g.Box([0.8, 0.5, 0.25]),
-                               g.MeshPhongMaterial(color=color, opacity=0.75, transparent=True))
-        vis["body_frame"].set_object(g.triad(0.9))
-        vis["reference_frame"].set_object(_grey_triad(1.3))
-        for f, i in enumerate(idx):
-            with A.at_frame(vis, f) as fr:
-                fr["body"].set_transform(_pose(ro.q[i]))
-                fr["body_frame"].set_transform(_pose(ro.q[i]))
-                fr["reference_frame"].set_transform(_pose(ro.r[i]))
-    elif kind == "pose":
-        # the body (a box and its triad) at q, a ghost of it and a grey triad at the reference
-        # r, and the reference's path
-        vis["body"].set_object(g.Box([0.3, 0.2, 0.1]),
-                               g.MeshPhongMaterial(color=color, opacity=0.8, transparent=True))
-        vis["body_frame"].set_object(g.triad(0.3))
-        vis["reference_ghost"].set_object(
-            g.Box([0.3, 0.2, 0.1]), g.MeshPhongMaterial(color=palette.GHOST, opacity=0.3,
-                                                        transparent=True, emissive=0x666666))
-        vis["reference_frame"].set_object(_grey_triad(0.45))
-        path = np.asarray(ro.r)[:, :3, 3].T.astype(np.float32)
-        vis["reference_path"].set_object(g.Line(g.PointsGeometry(path),
-                                                g.LineBasicMaterial(color=palette.REFERENCE)))
-        for f, i in enumerate(idx):
-            with A.at_frame(vis, f) as fr:
-                fr["body"].set_transform(ro.q[i])
-                fr["body_frame"].set_transform(ro.q[i])
-                fr["reference_ghost"].set_transform(ro.r[i])
-                fr["reference_frame"].set_transform(ro.r[i])
-    else:
-        vis["sphere"].set_object(g.Sphere(1.0), g.MeshPhongMaterial(color=0xDDDDDD, opacity=0.25,
-                                                                   transparent=True))
-        vis["q_rod"].set_object(g.Cylinder(1.0, 0.015), g.MeshLambertMaterial(color=color))
-        vis["q_tip"].set_object(g.Sphere(0.05), g.MeshLambertMaterial(color=color))
-        vis["r_rod"].set_object(g.Cylinder(1.0, 0.01),
-                                g.MeshLambertMaterial(color=palette.REFERENCE))
-        vis["r_tip"].set_object(g.Sphere(0.04), g.MeshLambertMaterial(color=palette.REFERENCE))
-        for f, i in enumerate(idx):
-            with A.at_frame(vis, f) as fr:
-                fr["q_rod"].set_transform(_rod_pose(ro.q[i]))
-                fr["q_tip"].set_transform(_pose(np.eye(3), ro.q[i]))
-                fr["r_rod"].set_transform(_rod_pose(ro.r[i]))
-                fr["r_tip"].set_transform(_pose(np.eye(3), ro.r[i]))
+    for f, i in enumerate(_frames(ro, fps)):
+        with A.at_frame(vis, f) as frame:
+            for name, _, _, pose in objects:
+                if pose is not None:
+                    frame[name].set_transform(pose(i))
     vis.set_animation(A, play=True, repetitions=1)
 
 
