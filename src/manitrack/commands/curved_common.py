@@ -1,12 +1,7 @@
-"""Shared pieces of ``manitrack attitude`` and ``manitrack pointing``: their options, parsing
-vectors, and the results folder they write (the same layout and summary keys as ``compare``).
-
-Both commands write ``results/<command>-<reference>`` by default (``--out`` to choose): one
-``<label>.npz`` per run, summary.json (``runs``: one entry per run with the metrics of
-:func:`manitrack.metrics.compute_metrics`, its ``label``, ``status`` and ``file``; a refused
-run has ``status: refused`` and no file), error.png, phi.png, torque.png, and replay.html with a
-bare ``--html``. See :mod:`manitrack.results` for how the folder stays whole.
-"""
+"""Shared pieces of ``manitrack attitude``, ``pointing`` and ``pose``: their options, vector
+parsing, the loop over one run or ``--compare``, and their plots. They write the one results
+folder of every command (:func:`manitrack.commands._common.write_results`), by default
+``results/<command>-<reference>``, with error.png, phi.png and torque.png."""
 
 from __future__ import annotations
 
@@ -31,7 +26,7 @@ from manitrack.commands._common import (
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.rollout import Rollout
 
-#: the table of attitude / pointing (the one table style: manitrack.results.format_table)
+#: the table of attitude / pointing / pose (the one table style: manitrack.results.format_table)
 TABLE_COLUMNS = (
     ("label", "run", "{}"),
     ("status", "status", "{}"),
