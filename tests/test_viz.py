@@ -123,6 +123,14 @@ def test_folder_is_read_in_summary_order(ur5_folder):
     assert [r.label for r in runs] == list(reversed(CONTROLLERS))
 
 
+def test_a_refused_run_in_the_summary_has_no_log_to_replay(tmp_path, ur5_runs):
+    folder = write_results(tmp_path, ur5_runs[:1])
+    summary = json.loads((folder / "summary.json").read_text())
+    summary["runs"].append({"label": "refused-pair", "status": "refused", "file": None})
+    write_json_atomic(folder / "summary.json", summary)
+    assert [r.label for r in load_runs(folder)] == [ur5_runs[0].meta["controller"]]
+
+
 def test_folder_without_summary_takes_sorted_npz(tmp_path, ur5_runs):
     folder = write_results(tmp_path, ur5_runs[::-1], summary=False)
     assert [r.label for r in load_runs(folder)] == sorted(CONTROLLERS)
