@@ -172,10 +172,6 @@ def clock_script(t0: float, speed: float) -> str:
     )
 
 
-def _clock_script(scene: ReplayScene) -> str:
-    return framing_script(scene.zoom) + clock_script(scene.t0, scene.speed)
-
-
 def build_replay(
     results: Results,
     *,
@@ -223,7 +219,7 @@ def write_html(
     if path.is_dir():
         raise ManitrackError(f"{path} is a folder; pass a file name such as {path / 'replay.html'}")
     scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
-    script = _clock_script(scene)
+    script = framing_script(scene.zoom) + clock_script(scene.t0, scene.speed)
     if paused_at is not None:
         t_last = scene.t0 + scene.sim_duration
         if not (scene.t0 <= paused_at <= t_last):
