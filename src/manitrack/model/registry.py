@@ -430,11 +430,8 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
                 f"(one angle per actuated joint: {joint_names})"
             )
         q_home = from_angles(home_angles)
-    elif q_src is not None and len(q_src) == full.nq and not locked:
-        q_home = q_src
-        notes.append("home configuration: the source's reference configuration")
     elif q_src is not None and len(q_src) == full.nq:
-        # drop the locked coordinates of the source's reference configuration
+        # the source's reference configuration without its locked coordinates
         keep = []
         for j in range(1, full.njoints):
             if full.names[j] not in locked:
