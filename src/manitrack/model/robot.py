@@ -28,10 +28,12 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError, ManitrackError
 
 
-def _ro(a) -> np.ndarray:
+def readonly(a) -> np.ndarray:
+    """A read-only float copy of ``a``: the arrays of immutable values."""
     a = np.array(a, dtype=float, copy=True)
     a.setflags(write=False)
     return a
+
 
 
 def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
@@ -87,9 +89,9 @@ class RobotModel:
     _data: pin.Data = field(default=None, repr=False, compare=False)  # scratch, not state
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "q_home", _ro(self.q_home))
-        object.__setattr__(self, "velocity_limit", _ro(self.velocity_limit))
-        object.__setattr__(self, "effort_limit", _ro(self.effort_limit))
+        object.__setattr__(self, "q_home", readonly(self.q_home))
+        object.__setattr__(self, "velocity_limit", readonly(self.velocity_limit))
+        object.__setattr__(self, "effort_limit", readonly(self.effort_limit))
         object.__setattr__(self, "locked_joints", dict(self.locked_joints))
         object.__setattr__(self, "_data", self.pin_model.createData())
 
@@ -130,21 +132,21 @@ class RobotModel:
                 sl = slice(jm.idx_q, jm.idx_q + jm.nq)
                 lo[sl] = m.lowerPositionLimit[sl]
                 hi[sl] = m.upperPositionLimit[sl]
-        return _ro(lo), _ro(hi)
+        return readonly(lo), readonly(hi)
 
     @property
     def damping(self) -> np.ndarray:
         """Viscous joint damping D from the URDF's <dynamics damping> [N m s / rad], per dof."""
-        return _ro(self.pin_model.damping)
+        return readonly(self.pin_model.damping)
 
     @property
     def friction(self) -> np.ndarray:
         """Coulomb friction from the URDF's <dynamics friction> [N m], per dof."""
-        return _ro(self.pin_model.friction)
+        return readonly(self.pin_model.friction)
 
     @property
     def armature(self) -> np.ndarray:
-        return _ro(self.pin_model.armature)
+        return readonly(self.pin_model.armature)
 
     @property
     def continuous(self) -> tuple[bool, ...]:

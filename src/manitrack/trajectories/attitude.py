@@ -25,6 +25,7 @@ import numpy as np
 
 from manitrack.errors import TrajectoryError
 from manitrack.geometry.so3 import check_rotation, exp
+from manitrack.model.robot import readonly as _ro  # also trajectories/pose's
 
 __all__ = ["AttitudeReference", "AttitudeSample", "attitude_reference"]
 
@@ -36,12 +37,6 @@ class AttitudeSample(NamedTuple):
     r: np.ndarray
     r_dot: np.ndarray
     r_ddot: np.ndarray
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ import numpy as np
 
 from manitrack.errors import ConfigurationError, TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
+from manitrack.model.robot import readonly as _ro
 
 __all__ = [
     "JointReference",
@@ -56,12 +57,6 @@ __all__ = [
     "FIT_MARGIN",
     "REFERENCE_KINDS",
 ]
-
-
-def _ro(a: Any) -> np.ndarray:
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 # ---------------------------------------------------------------------- configurations
