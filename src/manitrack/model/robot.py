@@ -35,7 +35,6 @@ def readonly(a) -> np.ndarray:
     return a
 
 
-
 def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
     """(idx_v, idx_q, mid, half) of every 1-coordinate joint (revolute, prismatic) whose lower
     and upper position limits are both finite: its range is [mid - half, mid + half]."""
