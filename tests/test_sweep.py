@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -296,6 +297,48 @@ inertia_scale = [0.9, 1.1]
     run_sweep(spec, tmp_path / "local", progress=False)
     summary = run_sweep(spec, tmp_path / "ray", engine="ray", workers=2, progress=False)
     assert summary["runs"] == 4 and summary["ok"] == 4
+    assert _same_rows(_rows(tmp_path / "ray" / "table.parquet"),
+                      _rows(tmp_path / "local" / "table.parquet"))
+
+
+def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path):
+    """SIGKILL a Ray worker in the middle of a chunk (a local 2-CPU instance, ``manitrack sweep
+    --engine ray --json`` in a subprocess): Ray runs the chunk again, every run is in the table,
+    equal to the local engine's, and stdout is exactly one JSON document (Ray's driver prints
+    the worker's death and the retry on stdout; they must go to stderr).
+
+    The kill is certainly mid-chunk: with MANITRACK_SWEEP_TEST_HOLD the first chunk to finish
+    its lockstep group writes its pid and waits (60 s) before making its rows; the test kills
+    that pid, and the chunk's re-run finds the hold taken and goes on."""
+    pytest.importorskip("ray", reason="the test extra installs ray")
+    path = _write(tmp_path, BASE + """
+[sweep]
+chunk_size = 2
+[grid]
+inertia_scale = [0.9, 1.1]
+""")
+    hold = tmp_path / "hold"
+    hold.mkdir()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "manitrack.cli", "sweep", str(path), "--engine", "ray",
+         "--workers", "2", "--json", "--no-progress", "--out", str(tmp_path / "ray")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, **{engine.TEST_HOLD_ENV: str(hold)}))
+    held = hold / "held"
+    deadline = time.monotonic() + 120
+    while not held.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if not held.exists():
+        proc.kill()
+        pytest.fail("no chunk reached the hold: " + proc.communicate()[1][-2000:])
+    victim = int(held.read_text())
+    assert victim != proc.pid  # a worker, not the driver
+    os.kill(victim, signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-2000:]
+    summary = json.loads(out)  # the whole of stdout is one JSON document
+    assert summary["runs"] == summary["ok"] == 4 and summary["failed"] == 0
+    run_sweep(load_sweep(path), tmp_path / "local", progress=False)
     assert _same_rows(_rows(tmp_path / "ray" / "table.parquet"),
                       _rows(tmp_path / "local" / "table.parquet"))
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -46,9 +48,10 @@ def main(args) -> int:
     if not args.json:
         print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "
               f"engine {args.engine}, into {out}/", file=sys.stderr)
-    summary = run_sweep(spec, out, engine=args.engine, workers=args.workers,
-                        address=args.address, resume=args.resume, keep_logs=args.keep_logs,
-                        progress=not args.no_progress)
+    with _stdout_to_stderr() if args.json else contextlib.nullcontext():
+        summary = run_sweep(spec, out, engine=args.engine, workers=args.workers,
+                            address=args.address, resume=args.resume, keep_logs=args.keep_logs,
+                            progress=not args.no_progress)
     if args.json:
         json.dump(summary, sys.stdout, indent=2)
         print()
@@ -58,3 +61,21 @@ def main(args) -> int:
               f"{summary['wall_time_s']:.1f} s ({summary['runs_per_s']:.2f} runs/s)")
         print(f"results: {out}/ (table.parquet, table.csv, report.md, plots/)")
     return 0
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send whatever is written to stdout while the sweep runs to stderr, so that ``--json``
+    prints exactly one JSON document: Ray's driver prints its raylet and worker messages (a
+    worker that died, a task retried) to stdout, from Python and from its own processes, so
+    both ``sys.stdout`` and file descriptor 1 are redirected."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()  # anything buffered meanwhile still goes to stderr
+        os.dup2(saved, 1)
+        os.close(saved)
