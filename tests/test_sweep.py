@@ -227,6 +227,48 @@ inertia_scale = { uniform = [0.8, 1.2] }
 """
 
 
+def test_serial_runs_on_worker_processes_and_progress_per_run(tmp_path, monkeypatch):
+    """Runs the lockstep engine cannot express (here the Pinocchio plant) run on a pool of
+    worker processes with --workers 2 and give the table of one process; the progress bar
+    moves per run: once per serial run, and in runs while a lockstep group steps."""
+    from manitrack.sweep import run as run_mod
+
+    path = _write(tmp_path, """
+[base]
+robot = "ur5"
+controllers = ["computed-torque"]
+duration = 0.3
+[grid]
+plant = ["pinocchio", "mujoco"]
+inertia_scale = [0.8, 0.9, 1.0, 1.1]
+""")
+    spec = load_sweep(path)
+    pools = []
+    real_pool = run_mod.serial_pool
+
+    def spy(workers, steps):
+        pools.append(real_pool(workers, steps))
+        return pools[-1]
+
+    monkeypatch.setattr(run_mod, "POOL_MIN_SERIAL_STEPS", 0)
+    monkeypatch.setattr(run_mod, "serial_pool", spy)
+    one = run_sweep(spec, tmp_path / "one", workers=1, progress=False)
+    two = run_sweep(spec, tmp_path / "two", workers=2, progress=False)
+    assert pools[0] is None and pools[1] is not None  # one worker: no pool
+    assert one["engines"] == two["engines"] == {"serial": 4, "lockstep": 4}
+    assert _same_rows(_rows(tmp_path / "two" / "table.parquet"),
+                      _rows(tmp_path / "one" / "table.parquet"))
+    plan = engine.chunks(spec)
+    serial_chunk = next(c for c in plan if spec.runs()[c[0]].experiment.plant == "pinocchio")
+    lock_chunk = next(c for c in plan if c is not serial_chunk)
+    ticks: list[int] = []
+    engine.run_chunk(spec, serial_chunk, progress=ticks.append)
+    assert ticks == [1] * 4
+    ticks.clear()
+    engine.run_chunk(spec, lock_chunk, progress=ticks.append)
+    assert sum(ticks) == 4 and len(ticks) == 4  # one run at a time as the group's steps advance
+
+
 def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     """Kill a sweep (SIGKILL, in a subprocess) after a few chunks, resume it, and get the table
     of an uninterrupted sweep, cell for cell."""

@@ -15,6 +15,8 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Callable
+from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -213,14 +215,17 @@ def _test_hold() -> None:
 
 def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
               logs_dir: str | None = None, setups: dict[int, Setup] | None = None,
-              omp_threads: int | None = None) -> list[dict[str, Any]]:
+              omp_threads: int | None = None, pool: Executor | None = None,
+              progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """Run the runs ``indices`` of ``spec`` (one chunk) and return their rows, in that order.
 
     Runs the lockstep engine can express are stepped together on ``threads`` threads; the
-    others run one at a time on :func:`manitrack.experiment.run_experiment`, and their rows say
-    why (``engine_note``). A run that fails records its error in its row.
+    others run on :func:`manitrack.experiment.run_experiment`, one at a time or, given a
+    process ``pool``, on its workers, and their rows say why (``engine_note``). A run that fails
+    records its error in its row. ``progress(n)`` is called as runs finish (a lockstep group's
+    runs as its steps advance).
     """
-    all_runs = spec.runs()
+    all_runs = runs_of(spec)
     runs = [all_runs[i] for i in indices]
     rows: dict[int, dict] = {}
     prep = Preparer()
@@ -231,6 +236,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             setup = (setups or {}).get(run.index) or prep(run.experiment)
         except (ManitrackError, ValueError) as exc:
             rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
+            _tick(progress, 1)
             continue
         why = lockstep_reason(run.experiment, setup)
         if why is None:
@@ -240,7 +246,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     if lock:
         try:
             logs = run_group([r.experiment for r, _ in lock], [s for _, s in lock],
-                             threads=threads, omp_threads=omp_threads)
+                             threads=threads, omp_threads=omp_threads, progress=progress)
         except (ManitrackError, ValueError) as exc:  # the whole group falls back
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
@@ -258,17 +264,64 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, metrics, None)
             except ManitrackError as exc:
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")
+    futures = {}
+    if pool is not None and len(serial) > 1:  # on the local engine's worker processes
+        stripped = dataclasses.replace(spec, _runs=[]) if not spec._runs else spec
+        futures = {pool.submit(_serial_in_worker, stripped, run.index, why, logs_dir): run
+                   for run, _, why in serial}
+        serial = []
     for run, setup, why in serial:
-        try:
-            ro = run_experiment(run.experiment, setup=setup)[run.law]
-            if logs_dir is not None:
-                ro.save(Path(logs_dir) / log_name(run.index))
-            rows[run.index] = _row(run, ENGINE_SERIAL, why, compute_metrics(ro), None)
-        except DivergenceError as exc:
-            rows[run.index] = _row(run, ENGINE_SERIAL, why, None, f"diverged: {exc}")
-        except (ManitrackError, ValueError, FloatingPointError) as exc:
-            rows[run.index] = _row(run, ENGINE_SERIAL, why, None, f"{exc}")
+        rows[run.index] = _serial_row(run, setup, why, logs_dir)
+        _tick(progress, 1)
+    for fut in as_completed(futures):
+        run = futures[fut]
+        rows[run.index] = fut.result()
+        _tick(progress, 1)
     return [rows[i] for i in indices]
+
+
+def _tick(progress: Callable[[int], None] | None, n: int) -> None:
+    if progress is not None and n:
+        progress(n)
+
+
+def _serial_row(run: Run, setup: Setup, why: str | None, logs_dir: str | None) -> dict:
+    """One run on the serial runner, as a row (its error in the row if it fails)."""
+    try:
+        ro = run_experiment(run.experiment, setup=setup)[run.law]
+        if logs_dir is not None:
+            ro.save(Path(logs_dir) / log_name(run.index))
+        return _row(run, ENGINE_SERIAL, why, compute_metrics(ro), None)
+    except DivergenceError as exc:
+        return _row(run, ENGINE_SERIAL, why, None, f"diverged: {exc}")
+    except (ManitrackError, ValueError, FloatingPointError) as exc:
+        return _row(run, ENGINE_SERIAL, why, None, f"{exc}")
+
+
+_SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
+_PREPARE = None  # per process: one Preparer (each distinct reference's limit check once)
+
+
+def runs_of(spec: SweepSpec) -> list[Run]:
+    """``spec.runs()``, derived once per process for a sweep sent without its runs (a Ray task
+    or a worker process gets the file's values only, and many chunks of it)."""
+    if spec._runs:  # noqa: SLF001 - runs given by hand (scripts/bench_sweep.py)
+        return spec.runs()
+    return _SPECS.setdefault(spec.fingerprint(), spec).runs()
+
+
+def _serial_in_worker(spec: SweepSpec, index: int, why: str | None,
+                      logs_dir: str | None) -> dict:
+    """A serial run on a worker process of the local engine (prepared there again)."""
+    global _PREPARE
+    if _PREPARE is None:
+        _PREPARE = Preparer()
+    run = runs_of(spec)[index]
+    try:
+        setup = _PREPARE(run.experiment)
+    except (ManitrackError, ValueError) as exc:
+        return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
+    return _serial_row(run, setup, why, logs_dir)
 
 
 def _n(run: Run) -> int:
@@ -283,14 +336,17 @@ def log_name(index: int) -> str:
     return f"run-{index:06d}.npz"
 
 
-def prepare_all(spec: SweepSpec) -> None:
+def prepare_all(spec: SweepSpec) -> int:
     """prepare() every run (limits, gains, stability) before anything runs; name the bad one.
 
-    Nothing is kept (memory does not grow with the runs): each chunk prepares its runs again."""
+    Returns the number of control steps the serial runner will take (runs the lockstep engine
+    cannot express). Nothing else is kept (memory does not grow with the runs): each chunk
+    prepares its runs again."""
     from manitrack.errors import ConfigurationError
     from manitrack.sweep.spec import describe_point
 
     prep = Preparer()
+    serial_steps = 0
     for run in spec.runs():
         try:
             setup = prep(run.experiment)
@@ -301,3 +357,6 @@ def prepare_all(spec: SweepSpec) -> None:
                 f"{spec.name}: run {run.index} ({describe_point(run.point)}, {run.law}) would "
                 f"fail before simulating: {exc}"
             ) from exc
+        if lockstep_reason(run.experiment, setup) is not None:
+            serial_steps += _n(run)
+    return serial_steps

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -181,8 +182,12 @@ def _payload_fields(base: mujoco.MjModel, robot, payloads: np.ndarray):
 
 
 def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
-              omp_threads: int | None = None) -> list[RunLog]:
-    """Step the runs of one group (equal :func:`group_key`, lockstep-able) together."""
+              omp_threads: int | None = None,
+              progress: Callable[[int], None] | None = None) -> list[RunLog]:
+    """Step the runs of one group (equal :func:`group_key`, lockstep-able) together.
+
+    ``progress(k)``: k more runs done, called as the steps advance (the group's N runs count
+    as N x the fraction of steps done), so a progress bar moves in runs while a group runs."""
     exp0, setup0 = exps[0], setups[0]
     law = exp0.controllers[0]
     robot = setup0.robot
@@ -277,6 +282,8 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     ids = None
     rnea_par = pin.rneaInParallel
     any_sat, any_delay = sat.any(), delay.any()
+    reported = 0  # runs reported to progress
+    report_every = max(1, n // 100)
     t_wall = time.perf_counter()
     for i in range(n):
         Q[i] = qpos
@@ -331,7 +338,12 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                     break
                 ids = np.flatnonzero(active).astype(np.int32)
                 qfrc[~active] = 0.0
+        if progress is not None and i % report_every == 0 and N * i // n > reported:
+            progress(N * i // n - reported)
+            reported = N * i // n
     wall = time.perf_counter() - t_wall
+    if progress is not None and N > reported:
+        progress(N - reported)
     if k != 1:
         EE = None  # MuJoCo's kinematics after a k-substep step are not the logged state's
     out = []

@@ -66,8 +66,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
 
         require_ray()
     t_check = time.perf_counter()
-    prepare_all(spec)  # every run's checks, before anything runs (setups are rebuilt per chunk)
+    serial_steps = prepare_all(spec)  # every run's checks first (setups are rebuilt per chunk)
     t_check = time.perf_counter() - t_check
+    # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see serial_pool
+    pool = serial_pool(workers, serial_steps) if engine == "local" else None
     plan = chunks(spec)
     out.mkdir(parents=True, exist_ok=True)
     output.write_summary(out, {})  # placeholder replaced at the end
@@ -94,25 +96,29 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
         bar = tqdm(total=spec.n_runs, initial=sum(len(r) for r in done.values()), unit="run",
                    desc=f"sweep {spec.name}", file=sys.stderr, smoothing=0.1)
 
-    def finished(k: int, rows: list[dict]) -> None:
+    def finished(k: int, rows: list[dict], counted: bool = False) -> None:
         output.write_chunk(out, k, rows)
         done[k] = [{c: r.get(c) for c in _KEEP if c in r} for r in rows]  # only what we report
-        if bar is not None:
+        if bar is not None and not counted:
             bar.update(len(rows))
 
     t0 = time.perf_counter()
     ran = sum(len(plan[k]) for k in todo)
     try:
         if engine == "local":
+            tick = None if bar is None else bar.update
             for k in todo:
-                finished(k, run_chunk(spec, plan[k], threads=workers,
-                                      logs_dir=None if logs_dir is None else str(logs_dir)))
+                finished(k, run_chunk(spec, plan[k], threads=workers, pool=pool, progress=tick,
+                                      logs_dir=None if logs_dir is None else str(logs_dir)),
+                         counted=True)
         else:
             from manitrack.sweep.ray_engine import run_chunks_on_ray
 
             run_chunks_on_ray(spec, plan, todo, finished, workers=workers, address=address,
                               logs_dir=None if logs_dir is None else str(logs_dir))
     finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
@@ -137,3 +143,28 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
 
 
 _KEEP = ("run", "law", "status", "engine", "engine_note")
+
+#: serial runs go to worker processes when the sweep has at least this many of their control
+#: steps: about 0.2 s of serial runner at ~10 us per step, several times the 30 ms a forked
+#: pool of 2 takes to start here
+POOL_MIN_SERIAL_STEPS = 20_000
+
+
+def serial_pool(workers: int, serial_steps: int):
+    """A process pool for the runs the lockstep engine cannot express, or None.
+
+    Threads do not help these: the serial runner's loop is Python holding the GIL (Pinocchio
+    keeps it; MuJoCo releases it only inside mj_step), and 2 threads ran 8 serial runs 0.5 to
+    0.8 x as fast as one thread here. Worker processes run them side by side, each preparing
+    its runs itself. They are forked, all at once and at once: "spawn" would re-run the
+    caller's script in each worker (a script without ``if __name__ == "__main__"`` would run its
+    sweep again there), and forking now, before the sweep starts any thread (progress bar,
+    MuJoCo's and OpenMP's pools), copies no lock held by another thread."""
+    if workers < 2 or serial_steps < POOL_MIN_SERIAL_STEPS:
+        return None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+    pool.submit(int).result()  # a forking pool starts all its workers on the first task
+    return pool
