@@ -165,22 +165,30 @@ class Preparer:
     dynamics per sample) costs more than the rest of prepare() and depends only on the robot and
     the reference, which most runs of a sweep share: it is run here, on the same grid as
     :func:`manitrack.experiment.prepare` uses, once per distinct (robot, reference samples).
+    Runs with the same reference also get the same reference object, so that the lockstep
+    engine and the end-effector path sample it once per chunk, not once per run.
     """
 
+    KEEP = 256  # distinct references remembered
+
     def __init__(self) -> None:
-        self._checked: set[tuple[str, str]] = set()
+        self._refs: dict[tuple, Any] = {}  # one reference object per distinct reference
+        self._checked: set[tuple] = set()
 
     def __call__(self, exp):
-        if not exp.check_limits:
-            return prepare(exp)
         setup = prepare(exp.replace(check_limits=False))
         grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
         samples = setup.reference.sample(grid)
-        key = (setup.robot.source, _digest(samples.r, samples.r_dot, samples.r_ddot))
-        if key not in self._checked:
+        key = (setup.robot.source, exp.trajectory, repr(exp.trajectory_params), exp.duration,
+               _digest(samples.r, samples.r_dot, samples.r_ddot))
+        if exp.check_limits and key not in self._checked:
             check_limits(setup.robot, samples)
             self._checked.add(key)
-        return dataclasses.replace(setup, experiment=exp)
+        if len(self._refs) >= self.KEEP:  # memory does not grow with the runs
+            self._refs.clear()
+            self._checked &= {key}
+        reference = self._refs.setdefault(key, setup.reference)
+        return dataclasses.replace(setup, experiment=exp, reference=reference)
 
 
 def _digest(*arrays: np.ndarray) -> str:
@@ -228,7 +236,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     all_runs = runs_of(spec)
     runs = [all_runs[i] for i in indices]
     rows: dict[int, dict] = {}
-    prep = Preparer()
+    prep = _preparer()
     lock: list[tuple[Run, Setup]] = []
     serial: list[tuple[Run, Setup | None, str | None]] = []
     for run in runs:
@@ -251,12 +259,11 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
         _test_hold()
-        ee_ref: dict[str, np.ndarray] = {}
+        ee_ref: dict[int, np.ndarray] = {}  # per reference object (see Preparer)
         for (run, setup), log in zip(lock, logs, strict=True):
-            r = setup.reference.sample(_grid(run)).r
-            key = _digest(r)
+            key = id(setup.reference)
             if key not in ee_ref:
-                ee_ref[key] = setup.robot.ee_positions(r)
+                ee_ref[key] = setup.robot.ee_positions(setup.reference.sample(_grid(run)).r)
             try:
                 metrics = compute_metrics(_lockstep_rollout(run, setup, log, ee_ref[key]))
                 if logs_dir is not None:
@@ -299,7 +306,15 @@ def _serial_row(run: Run, setup: Setup, why: str | None, logs_dir: str | None) -
 
 
 _SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
-_PREPARE = None  # per process: one Preparer (each distinct reference's limit check once)
+_PREPARE: list[Preparer] = []  # per process: one Preparer (a reference's limit check once)
+
+
+def _preparer() -> Preparer:
+    """This process's Preparer: on a Ray worker or a pool worker, every chunk after the first
+    finds its references checked and sampled already."""
+    if not _PREPARE:
+        _PREPARE.append(Preparer())
+    return _PREPARE[0]
 
 
 def runs_of(spec: SweepSpec) -> list[Run]:
@@ -313,12 +328,9 @@ def runs_of(spec: SweepSpec) -> list[Run]:
 def _serial_in_worker(spec: SweepSpec, index: int, why: str | None,
                       logs_dir: str | None) -> dict:
     """A serial run on a worker process of the local engine (prepared there again)."""
-    global _PREPARE
-    if _PREPARE is None:
-        _PREPARE = Preparer()
     run = runs_of(spec)[index]
     try:
-        setup = _PREPARE(run.experiment)
+        setup = _preparer()(run.experiment)
     except (ManitrackError, ValueError) as exc:
         return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
     return _serial_row(run, setup, why, logs_dir)
