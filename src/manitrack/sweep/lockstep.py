@@ -18,7 +18,12 @@ One control step of the whole group is
        PD + gravity:                 f = s RNEA(q, 0, 0) - Kp e - Kd edot [+ D v]
 
    (RNEA_q: the model with inertias / 4 and gravity x 4, RNEA_q0 the same without gravity: the
-   polarisation identity of :mod:`manitrack.controllers.joint`);
+   polarisation identity of :mod:`manitrack.controllers.joint`). Augmented PD thus costs one
+   RNEA column per run-step more than computed torque: C(q, qdot) r_dot is a symmetric bilinear
+   form of two velocities and RNEA evaluates only its quadratic form, so no single column gives
+   it (one 2N-column call costs what two N-column calls cost: the work is per column, the call
+   overhead is shared by N runs); ``scripts/bench_sweep.py`` prints the resulting floor
+   (step + 2 rnea) / (step + rnea);
 4. delay and saturation as numpy masks;
 5. write the torques into ``qfrc_applied`` and step every simulation with ``Batch.step``
    (per-simulation model fields carry each run's payload).
