@@ -65,10 +65,13 @@ def steps(exp: Experiment) -> int:
     return int(round(exp.duration / exp.dt_control)) + 1
 
 
-def lockstep_us(exps, threads: int, omp_threads: int | None = None) -> float:
-    """The lockstep loop's cost per run-step (RunLog.wall_time_s is the loop's share per run)."""
+def lockstep_us(exps, threads: int, omp_threads: int | None = None,
+                cpu: bool = False) -> float | tuple[float, float]:
+    """The lockstep loop's cost per run-step (RunLog.wall_time_s is the loop's share per run);
+    with ``cpu``, also its CPU time per run-step (steadier under load; for one thread only)."""
     logs = run_group(exps, [prepare(e) for e in exps], threads=threads, omp_threads=omp_threads)
-    return logs[0].wall_time_s / steps(exps[0]) * 1e6
+    wall = logs[0].wall_time_s / steps(exps[0]) * 1e6
+    return (wall, logs[0].cpu_time_s / steps(exps[0]) * 1e6) if cpu else wall
 
 
 def chunk_total_us(spec: SweepSpec, threads: int) -> float:
@@ -121,18 +124,19 @@ def bare_and_serial(exps) -> dict[str, float]:
     plant = make_plant(exps[0], setup.robot)
     m, d = plant.model, plant.data
     tau = np.ascontiguousarray(ro.torque)
-    bare = []
+    bare, bare_cpu = [], []
     for _ in range(3):
         mujoco.mj_resetData(m, d)
         d.qpos[:] = setup.q0
         frc = d.qfrc_applied
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for i in range(n):
             frc[:] = tau[i]
             mujoco.mj_step(m, d)
         bare.append((time.perf_counter() - t0) / n * 1e6)
-    return {"bare_mj_step_us": float(np.median(bare)), "serial_ct_us": float(np.median(loop)),
-            "serial_ct_total_us": float(np.median(total))}
+        bare_cpu.append((time.process_time() - c0) / n * 1e6)
+    return {"bare_mj_step_us": float(np.min(bare)), "bare_mj_step_cpu_us": float(np.min(bare_cpu)),
+            "serial_ct_us": float(np.median(loop)), "serial_ct_total_us": float(np.median(total))}
 
 
 def ray_us(spec: SweepSpec, workers: int = 2) -> dict[str, float]:
@@ -184,6 +188,10 @@ TARGETS = (  # the issue's bounds: (name, numerator, denominator, bound)
     ("batch_ct_2threads / batch_ct_1thread", "batch_ct_us_2threads", "batch_ct_us_1thread", 0.6),
     ("batch_apd_1thread / batch_ct_1thread", "batch_apd_us_1thread", "batch_ct_us_1thread", 1.2),
     ("ray_2workers / batch_ct_2threads", "ray_ct_us_2workers", "batch_ct_us_2threads", 1.2),
+    # the 1-thread ratios again in CPU time (the loaded machine's other jobs do not count)
+    ("CPU time: batch_ct_1thread / bare", "batch_ct_cpu_us_1thread", "bare_mj_step_cpu_us", 1.6),
+    ("CPU time: batch_apd_1thread / batch_ct_1thread", "batch_apd_cpu_us_1thread",
+     "batch_ct_cpu_us_1thread", 1.2),
 )
 OTHER_RATIOS = (  # measured, no target
     ("serial_ct / bare", "serial_ct_us", "bare_mj_step_us"),
@@ -217,10 +225,15 @@ def main() -> None:
     loops = {"batch_ct_us_1thread": (ct, 1), "batch_apd_us_1thread": (apd, 1),
              "batch_ct_us_2threads": (ct, 2)}
     times: dict[str, list[float]] = {k: [] for k in loops}
+    cpu: dict[str, list[float]] = {k: [] for k in loops}
     for _ in range(max(1, args.repeats)):  # interleaved, so that a busy spell hits all alike
         for key, (exps, threads) in loops.items():
-            times[key].append(lockstep_us(exps, threads))
+            wall, cpu_us = lockstep_us(exps, threads, cpu=True)
+            times[key].append(wall)
+            cpu[key].append(cpu_us)
     fig.update({k: min(v) for k, v in times.items()})
+    fig.update({k.replace("_us_", "_cpu_us_"): min(v) for k, v in cpu.items()
+                if k.endswith("1thread")})
     fig["lockstep_repeats_us"] = times
     fig.update(kernels_us(ct))
     fig["apd_floor"] = ((fig["batch_step_us"] + 2 * fig["batch_rnea_us"])

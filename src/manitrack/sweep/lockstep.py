@@ -113,7 +113,8 @@ class RunLog:
     r_ddot: np.ndarray
     ee_pos: np.ndarray
     reason: str | None
-    wall_time_s: float
+    wall_time_s: float  # [s] the group's loop, this run's share
+    cpu_time_s: float = 0.0  # [s] the same in CPU time of the process (all its threads)
 
 
 def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.ndarray:
@@ -289,7 +290,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     any_sat, any_delay = sat.any(), delay.any()
     reported = 0  # runs reported to progress
     report_every = max(1, n // 100)
-    t_wall = time.perf_counter()
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
     for i in range(n):
         Q[i] = qpos
         V[i] = qvel
@@ -346,7 +347,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if progress is not None and i % report_every == 0 and N * i // n > reported:
             progress(N * i // n - reported)
             reported = N * i // n
-    wall = time.perf_counter() - t_wall
+    wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
     if progress is not None and N > reported:
         progress(N - reported)
     if k != 1:
@@ -357,5 +358,5 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         ee = EE[:m, j].copy() if EE is not None else robot.ee_positions(Q[:m, j])
         out.append(RunLog(t[:m], Q[:m, j].copy(), V[:m, j].copy(), TAU[:m, j].copy(),
                           R[:m, j].copy(), Rd[:m, j].copy(), Rdd[:m, j].copy(), ee,
-                          reason[j], wall / N))
+                          reason[j], wall / N, cpu / N))
     return out
