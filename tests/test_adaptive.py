@@ -34,6 +34,7 @@ from manitrack.controllers.joint import AugmentedPD, make_controller
 from manitrack.errors import GainError, ManitrackError
 from manitrack.experiment import Experiment, prepare
 from manitrack.model import load_robot
+from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
 from manitrack.trajectories.joint import FourierSeries, Quintic, make_reference
@@ -204,6 +205,39 @@ def test_projection_keeps_estimates_physical(rng):
         assert changed
         dist = lambda x: (x - theta) @ np.linalg.solve(gamma, x - theta)  # noqa: E731
         assert dist(out) <= dist(small)
+
+
+@pytest.mark.parametrize("case", ["kinova-sine", "ur5-slow-fourier"])
+def test_default_gamma_keeps_the_sampled_update_stable(case, ur5):
+    """The default Gamma from an initial error, in the two cases that diverged within 15 ms
+    with the first default (Gamma scaled by diag(A), gains up to 1e9 on a slow reference):
+    kinova with the default compare (its fitted sine at 0.27 Hz, 0.05 rad on every joint) and a
+    slow random Fourier reference with a 0.02 rad offset on the UR5. The loop converges, and
+    the sampled update's bound h lambda_max(Gamma Y^T K_D^-1 Y) < 1 (module docstring) holds
+    at the states the loop is in (measured peaks: 0.83 on kinova, 0.11 on the UR5)."""
+    if case == "kinova-sine":
+        robot = load_robot("kinova")
+        ref, offset, duration = make_reference("sine", robot, duration=1.0), 0.05, 1.0
+    else:
+        robot = ur5
+        ref = FourierSeries.random(robot, np.random.default_rng(0), amplitude=0.1,
+                                   n_harmonics=2, base_frequency_hz=0.1)
+        offset, duration = 0.02, 0.5
+    ctrl = AdaptivePD(robot, natural_frequency_gains(robot, 20.0, 1.0))
+    q0 = robot.integrate(ref.sample(np.zeros(1)).r[0], np.full(robot.nv, offset))
+    ro = simulate(MujocoPlant(robot), ctrl, ref, duration=duration, q0=q0)
+    assert not ro.diverged
+    # 1 s (kinova) / 0.5 s (UR5) of a loop at omega_n = 20 rad/s whose estimates move in the
+    # transient: measured 8e-3 of 5e-2 and 1.4e-3 of 2e-2 rad; a quarter of the offset bounds
+    # both with margin and fails for any run that does not converge
+    assert np.abs(ro.e[-1]).max() < 0.25 * offset
+    G = ctrl._gamma_bound
+    worst = 0.0
+    for i in range(0, len(ro), 5):
+        s, w, a = ctrl.sliding(ro.q[i], ro.v[i], ro.r[i], ro.r_dot[i], ro.r_ddot[i])
+        Y = ctrl.regressor(ro.q[i], ro.v[i], w, a)
+        worst = max(worst, 1e-3 * np.abs(np.linalg.eigvals(G @ Y.T @ ctrl._kdinv @ Y)).max())
+    assert worst < 1.0
 
 
 def test_unknown_payload_mass_is_estimated(ur5):

@@ -43,7 +43,8 @@ def test_catalog_classifies_example_robot_data():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", arm_names())
 def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys):
-    """``manitrack compare --robot NAME`` (no other flag but a 2 s duration) converges."""
+    """``manitrack compare --robot NAME`` (no other flag but a 2 s duration) converges: every
+    law of the default set, adaptive-pd included."""
     out = tmp_path / "out"
     rc = cli.main(["compare", "--robot", name, "--duration", "2", "--out", str(out), "--json",
                    "--no-progress"])
@@ -61,6 +62,11 @@ def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys):
         # floor (about 2e-4 rad on every arm) is left, so 2% of the initial error is ample
         assert run["final_error_rad"] < 0.02 * 0.05, (law, run["final_error_rad"])
     assert not runs["pd-gravity"]["diverged"]
+    # adaptive-pd (default --adapt all, default Gamma) from the same 0.05 rad error: its estimates
+    # move in the transient, so it ends above the floor within 2 s (kinova, the worst: 4e-3 rad)
+    # but must not diverge and must have removed most of the error
+    assert not runs["adaptive-pd"]["diverged"]
+    assert runs["adaptive-pd"]["final_error_rad"] < 0.2 * 0.05, runs["adaptive-pd"]
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])

@@ -25,7 +25,9 @@ def test_compare_writes_a_complete_results_folder(tmp_path, capsys):
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     names = [r["controller"] for r in summary["runs"]]
-    assert names == ["augmented-pd", "computed-torque", "pd-gravity"]
+    # the default set: the three 0.1.0 laws and adaptive-pd (issue 9: the one that tracks
+    # under --realistic)
+    assert names == ["augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd"]
     for run in summary["runs"]:
         assert SUMMARY_KEYS <= set(run)
         assert run["diverged"] is False

@@ -63,7 +63,7 @@ class Experiment:
     fixed_base: bool = False  # weld a floating-base robot's base to the world
     plant: str = "mujoco"
     integrator: str | None = None  # plant default (MuJoCo "euler", Pinocchio semi-implicit)
-    controllers: tuple[str, ...] = ("augmented-pd", "computed-torque", "pd-gravity")
+    controllers: tuple[str, ...] = ("augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd")
     trajectory: str = "sine"
     trajectory_params: dict = field(default_factory=dict)
     duration: float = 5.0  # [s]

@@ -53,16 +53,31 @@ the rest of the model is taken as known.
 mass): theta_hat moves by Gamma times the power Y^T s that the parameter error does. Its default
 is set from one number, the adaptation rate gamma [1/s]. The parameter loop, linearised
 (K_D s ~ Y theta_err), reads theta_err' = -Gamma A theta_err with A = mean_k Y_k^T K_D^-1 Y_k over
-the reference samples. In the scaled parameters (D = diag(A), A_bar = D^-1/2 A D^-1/2, which
-makes the default independent of the arm and of each parameter's units),
+the reference samples. In dimensionless parameters theta / u, each parameter in its body's own
+unit u = m_b rho_b^n (n = 0 for the mass, 1 for the first moments, 2 for the inertias; rho_b the
+body's radius of the physical set below; U = diag(u), A_bar = U A U),
 
-    Gamma = gamma D^-1/2 (A_bar + eps lambda_max(A_bar) 1)^-1 D^-1/2,     eps = 1e-2,
+    Gamma = gamma U (A_bar + eps lambda_max(A_bar) 1)^-1 U,     eps = 1e-2,
 
 a regularised natural gradient: every parameter direction that the reference excites at least
 eps as much as its best-excited one decays at about gamma, the rest more slowly, at rates
 gamma lambda / (lambda + eps lambda_max). gamma = 2 1/s (default) is ten times slower than
-omega_n = 20 rad/s, which keeps the two loops apart; unexcited parameters get the scale of the
-median excited one. An explicit Gamma (one value, one per
+omega_n = 20 rad/s, which keeps the two loops apart.
+
+**The sampled update.** theta_hat is integrated by explicit Euler at the control period h; with
+the plant's own step, the sampled loop (s, theta_err) is stable while
+h lambda_max(Gamma Y^T K_D^-1 Y) < 1 (for K_D proportional to M: the sampled oscillator
+M s' = -K_D s + Y theta_err, theta_err' = -Gamma Y^T s, Euler on both, has |z|^2 =
+1 - h K_D / M + h^2 Y Gamma Y^T / M), with Y the regressor of the state the loop is in, tracking
+error included (a_r = r_ddot - Lambda edot: an initial error of 0.05 rad at omega_n = 20 rad/s
+gives accelerations of 20 rad/s^2, far above a slow reference's). The units U are what keeps
+that product bounded: the regularisation bounds the gain of every dimensionless direction by
+gamma / (eps lambda_max(A_bar)), fixed by the best-excited direction (gravity on the masses
+excites it even on a slow reference), so that a parameter the reference hardly excites does
+not get a gain in inverse proportion to its excitation. (The first default, scaled by
+D = diag(A) instead of U, did: on a slow reference the inertias of a light wrist got gains up
+to 1e9, and kinova's default compare and a slow Fourier reference with a 0.02 rad offset on the
+UR5 diverged within 15 ms.) An explicit Gamma (one value, one per
 parameter, or a symmetric positive definite matrix, in the units above) replaces it.
 
 **Physical estimates, at every step.** Each body's pseudo-inertia J(theta_b) =
@@ -372,6 +387,13 @@ class AdaptivePD(JointController):
             self.parameter_names = tuple(
                 f"{model.names[j]}.{n}" for j in range(1, nb + 1)
                 for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
+        # each parameter's physical unit, m_b rho_b^n: n = 0 (mass), 1 (first moment), 2
+        # (inertia), rho_b the body's radius of the projection; the mass scale of a lone payload
+        # cancels out of the default Gamma (1 kg)
+        masses = (np.ones(1) if adapt == "payload"
+                  else np.maximum(self.theta0.reshape(-1, N_BODY)[:, 0], 1e-6))
+        self.parameter_units = (masses[:, None] * self.radius[:, None]
+                                ** np.array([0, 1, 1, 1, 2, 2, 2, 2, 2, 2])).ravel()
         self._theta_known = np.concatenate(
             [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
         p = self.theta0.size
@@ -439,8 +461,9 @@ class AdaptivePD(JointController):
         return float(0.5 * s @ M @ s + e @ self.gains.kp @ e + 0.5 * pe)
 
     def default_gamma(self, r, r_dot, r_ddot, samples: int = 50) -> np.ndarray:
-        """Gamma = gamma D^-1/2 (A_bar + eps lambda_max(A_bar) 1)^-1 D^-1/2 (module docstring),
-        A = mean_k Y_k^T K_D^-1 Y_k over the reference, D = diag(A), A_bar = D^-1/2 A D^-1/2."""
+        """Gamma = gamma U (A_bar + eps lambda_max(A_bar) 1)^-1 U (module docstring),
+        A = mean_k Y_k^T K_D^-1 Y_k over the reference, U = diag(parameter_units),
+        A_bar = U A U."""
         n = len(r)
         idx = np.unique(np.linspace(0, n - 1, min(samples, n)).round().astype(int))
         A = np.zeros((self.theta0.size,) * 2)
@@ -448,14 +471,11 @@ class AdaptivePD(JointController):
             Y = self._adapted_regressor(self.regressor(r[k], r_dot[k], r_dot[k], r_ddot[k]))
             A += Y.T @ self._kdinv @ Y
         A /= len(idx)
-        d = np.diag(A).copy()
-        excited = d > 1e-12 * max(d.max(), 1e-300)
-        d = np.where(excited, d, np.median(d[excited]) if excited.any() else 1.0)
-        isd = 1.0 / np.sqrt(d)
-        A_bar = A * np.outer(isd, isd)
+        u = self.parameter_units
+        A_bar = A * np.outer(u, u)
         lam_max = max(float(np.linalg.eigvalsh(A_bar)[-1]), 1e-300)
-        reg = np.linalg.inv(A_bar + self.GAMMA_EPS * lam_max * np.eye(len(d)))
-        G = self.adaptation_rate * reg * np.outer(isd, isd)
+        reg = np.linalg.inv(A_bar + self.GAMMA_EPS * lam_max * np.eye(len(u)))
+        G = self.adaptation_rate * reg * np.outer(u, u)
         return 0.5 * (G + G.T)
 
     def describe(self) -> dict:
