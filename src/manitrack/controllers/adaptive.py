@@ -75,7 +75,7 @@ that product bounded: the regularisation bounds the gain of every dimensionless 
 gamma / (eps lambda_max(A_bar)), fixed by the best-excited direction (gravity on the masses
 excites it even on a slow reference), so that a parameter the reference hardly excites does
 not get a gain in inverse proportion to its excitation. (The first default, scaled by
-D = diag(A) instead of U, did: on a slow reference the inertias of a light wrist got gains up
+D = diag(A) instead of U, did: on a slow reference poorly excited parameters got gains up
 to 1e9, and kinova's default compare and a slow Fourier reference with a 0.02 rad offset on the
 UR5 diverged within 15 ms.) An explicit Gamma (one value, one per
 parameter, or a symmetric positive definite matrix, in the units above) replaces it.
