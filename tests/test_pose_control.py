@@ -121,6 +121,35 @@ def test_numpy_and_mujoco_free_bodies_agree(com):
     assert sa.t == pytest.approx(sb.t)
 
 
+def test_centred_free_body_split_step_is_the_general_rkmk4_without_its_translation_error():
+    I6 = spatial_inertia(3.0, J)  # centre of mass at the body origin: the split step runs
+    q0 = se3.exp([0.1, 0.2, 0.3, 0.5, -0.4, 0.3])
+    v0 = np.array([0.3, -0.2, 0.1, 1.0, -0.5, 0.8])
+    a, b = NumpyFreeBody(I6, 1e-3), NumpyFreeBody(I6, 1e-3)
+    assert a._split is not None
+    b._split = None  # the coupled SE(3) RKMK4 on the same body
+    sa, sb = a.reset(q0, v0), b.reset(q0, v0)
+    rng = np.random.default_rng(5)
+    for k in range(1500):
+        f = np.sin(0.01 * k + np.arange(6)) + 0.1 * rng.normal(size=6)
+        sa, sb = a.step(f), b.step(f)
+    # the rotation is the same RKMK4 (to rounding); the translations differ by the coupled
+    # method's integration error, O(h^5) a step: ~1e-13 over 1.5 s at 1 ms
+    assert np.abs(sa.q - sb.q).max() < 1e-10 and np.abs(sa.v - sb.v).max() < 1e-10
+    # exact translation: no torque, no spin, a constant world force gives p0 + v0 t + f t^2/2m
+    c = NumpyFreeBody(I6, 1e-2)
+    R0 = se3.exp([0.0, 0.0, 0.0, 0.3, 0.2, -0.1])[:3, :3]
+    q = np.eye(4)
+    q[:3, :3] = R0
+    s = c.reset(q, np.array([0.5, 0.0, -0.2, 0.0, 0.0, 0.0]))
+    f_body = np.array([1.0, -2.0, 0.5])  # held in the world frame: R0 f_body at every step
+    for _ in range(100):
+        s = c.step(np.concatenate([s.q[:3, :3].T @ R0 @ f_body, np.zeros(3)]))
+    t = 1.0
+    p = R0 @ (np.array([0.5, 0.0, -0.2]) * t + f_body * t ** 2 / (2 * 3.0))
+    assert np.abs(s.q[:3, 3] - p).max() < 1e-12  # rounding only (100 steps)
+
+
 def test_numpy_free_body_conserves_energy_and_momentum():
     p = NumpyFreeBody(INERTIA, 1e-3)
     q0 = se3.exp([0.1, 0.2, 0.3, 0.5, -0.4, 0.3])

@@ -20,7 +20,7 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.plants.base import Plant, PlantState
-from manitrack.plants.rigid_body import check_inertia, matrix_to_quat
+from manitrack.plants.rigid_body import check_inertia, matrix_to_quat, rkmk4_rotation
 
 __all__ = ["MujocoFreeBody", "NumpyFreeBody", "spatial_inertia"]
 
@@ -79,6 +79,13 @@ class NumpyFreeBody(_FreeBodyBase):
     frame and the torque in the body frame (at stage Theta the body force is R(Theta)^T f_v),
     which is what MuJoCo's free joint does with a constant ``qfrc_applied``: the two plants then
     differ by integration error only (a body-frame hold would differ from MuJoCo's by O(dt)).
+
+    With the centre of mass at the body origin, rotation and translation decouple (the angular
+    block of ad_xi^T I xi is m v x v + (J w) x w): the step is then the rigid body's RKMK4 for the
+    rotation (``rigid_body.rkmk4_rotation``, on floats) and the exact solution for the
+    translation under the held world force, v_world(s) = R0 (v0 + s f / m). This is the same
+    method (RKMK4 of the rotation block of Jlog6 is Jlog3's), without its error in translation,
+    and costs about what an SO(3) step costs.
     """
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
@@ -87,6 +94,11 @@ class NumpyFreeBody(_FreeBodyBase):
         self._I = inertia.matrix()
         self._Iinv = np.linalg.inv(self._I)
         self._t = 0.0
+        J = inertia.inertia
+        self._split = None if np.any(inertia.lever) else (  # centre of mass at the origin
+            float(inertia.mass), tuple(J.ravel().tolist()),
+            tuple(np.linalg.inv(J).ravel().tolist()))
+        self._views = (self._T[:3, :3], self._T[:3, 3], self._xi[:3], self._xi[3:])
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         T, xi = self._check_reset(q, v)
@@ -100,7 +112,20 @@ class NumpyFreeBody(_FreeBodyBase):
             f = np.concatenate([R_rel.T @ f[:3], f[3:]])
         return self._Iinv @ (f + pin.Motion(xi).action.T @ (self._I @ xi))
 
+    def _step_split(self, wrench: np.ndarray) -> None:
+        h, (m, J, Ji), (R, p, v, w) = self.dt, self._split, self._views
+        wl = wrench.tolist()
+        theta, w[...] = rkmk4_rotation(w.tolist(), wl[3:], h, J, Ji)
+        u = v + (h / m) * wrench[:3]  # v_world(h) in the frame of R0 (class docstring)
+        p += R @ (0.5 * h * (v + u))
+        E = pin.exp3(np.array(theta))
+        R[...] = R @ E
+        v[...] = u @ E  # E^T u
+        self._t += h
+
     def _step(self, wrench: np.ndarray) -> None:
+        if self._split is not None:
+            return self._step_split(wrench)
         h = self.dt
         x0 = self._xi
         b1 = self._acc(x0, wrench)

@@ -118,21 +118,26 @@ class NumpyRigidBody(_RigidBodyBase):
         return self.state
 
     def _step(self, torque: np.ndarray) -> None:
-        h, J, Ji, tau = self.dt, self._J, self._Ji, torque.tolist()
-        w0 = a1 = self._w.tolist()
-        b1 = _euler_rhs(w0, tau, J, Ji)
-        stages = [(a1, b1)]
-        for k in (0.5 * h, 0.5 * h, h):  # (Theta, omega) at the stage from the last slopes
-            a, b = stages[-1]
-            w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
-            stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w),
-                           _euler_rhs(w, tau, J, Ji)))
-        (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
-        g = h / 6.0
-        theta = [g * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)]
-        self._w[...] = [w0[i] + g * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)]
+        theta, self._w[...] = rkmk4_rotation(self._w.tolist(), torque.tolist(), self.dt,
+                                             self._J, self._Ji)
         self._R[...] = self._R @ pin.exp3(np.array(theta))
-        self._t += h
+        self._t += self.dt
+
+
+def rkmk4_rotation(w0, tau, h, J, Ji):
+    """One RKMK4 step of Euler's equations on floats (class docstring of NumpyRigidBody): the
+    rotation increment Theta(h) (R <- R exp(hat(Theta))) and omega(h), as 3-lists, from omega(0),
+    a body torque held over the step, and I, I^-1 as row-major 9-tuples."""
+    stages = [(w0, _euler_rhs(w0, tau, J, Ji))]
+    for k in (0.5 * h, 0.5 * h, h):  # (Theta, omega) at the stage from the last slopes
+        a, b = stages[-1]
+        w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
+        stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w),
+                       _euler_rhs(w, tau, J, Ji)))
+    (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
+    g = h / 6.0
+    return ([g * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)],
+            [w0[i] + g * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
 
 
 _BALL_MJCF = """
