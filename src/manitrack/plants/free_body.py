@@ -114,13 +114,18 @@ class NumpyFreeBody(_FreeBodyBase):
 
     def _step_split(self, wrench: np.ndarray) -> None:
         h, (m, J, Ji), (R, p, v, w) = self.dt, self._split, self._views
-        wl = wrench.tolist()
-        theta, w[...] = rkmk4_rotation(w.tolist(), wl[3:], h, J, Ji)
-        u = v + (h / m) * wrench[:3]  # v_world(h) in the frame of R0 (class docstring)
-        p += R @ (0.5 * h * (v + u))
+        f, v0, k = wrench.tolist(), v.tolist(), h / m
+        theta, w[...] = rkmk4_rotation(w.tolist(), f[3:], h, J, Ji)
+        u = [v0[i] + k * f[i] for i in range(3)]  # v_world(h) in the frame of R0 (docstring)
+        d = [0.5 * h * (v0[i] + u[i]) for i in range(3)]  # p(h) - p(0) in the frame of R0
+        (a, b, c), (e, g, j), (x, y, z) = R.tolist()
+        p += (a * d[0] + b * d[1] + c * d[2], e * d[0] + g * d[1] + j * d[2],
+              x * d[0] + y * d[1] + z * d[2])
         E = pin.exp3(np.array(theta))
         R[...] = R @ E
-        v[...] = u @ E  # E^T u
+        (a, b, c), (e, g, j), (x, y, z) = E.tolist()
+        v[...] = (a * u[0] + e * u[1] + x * u[2], b * u[0] + g * u[1] + y * u[2],
+                  c * u[0] + j * u[1] + z * u[2])  # E^T u
         self._t += h
 
     def _step(self, wrench: np.ndarray) -> None:
