@@ -24,7 +24,7 @@ TABLE_COLUMNS = (
     ("ee_rms_error_m", "EE RMS [mm]", "mm"),
     ("ee_final_position_error_mm", "EE final [mm]", "{:.3g}"),  # end-effector references
     ("ee_final_orientation_error_deg", "EE final [deg]", "{:.3g}"),
-    ("exp_rate_per_s", "phi rate [1/s]", "{:.2f}"),
+    ("exp_rate_per_s", "W rate [1/s]", "{:.2f}"),  # decay rate of W_total (metrics)
     ("torque_rms_Nm", "RMS |tau| [N m]", "{:.2f}"),
     ("torque_peak_Nm", "peak |tau_i| [N m]", "{:.1f}"),
     ("saturated_fraction", "saturated", "{:.1%}"),
