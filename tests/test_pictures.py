@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_viz import CONTROLLERS, page_commands, synthetic_rollout
+from test_viz import CONTROLLERS, page_commands, spinning_attitude_rollout, synthetic_rollout
 
-from manitrack.geometry.so3 import exp as exp_so3
 from manitrack.rollout import Rollout
 from manitrack.viz import palette
 from manitrack.viz.replay import build_replay
@@ -125,13 +124,7 @@ def test_reference_ghost_is_glass_not_a_law_colour(panda_runs):
 def test_attitude_replay_stands_above_a_floor_with_legend_and_clock():
     from manitrack.viz.attitude import rollout_html
 
-    t = np.linspace(0.0, 1.0, 101)
-    R = np.array([exp_so3(np.array([0.4, 0.2, 0.1]) * s) for s in t])
-    z3 = np.zeros((len(t), 3))
-    ro = Rollout(dict(t=t, q=R, v=z3, r=R, r_dot=z3, r_ddot=z3, torque=z3, e=z3, edot=z3,
-                      phi=np.zeros(len(t)), W_total=np.zeros(len(t))),
-                 {"kind": "attitude", "label": "augmented-pd"})
-    page = rollout_html(ro)
+    page = rollout_html(spinning_attitude_rollout(1.0, [0.4, 0.2, 0.1]))
     assert 'id="manitrack-legend"' in page and "manitrack-time" in page  # legend, clock
     assert f"#{palette.LAW_COLORS['augmented-pd']:06x}" in page  # the law's colour
     commands = page_commands(page)

@@ -326,15 +326,18 @@ noise_q = { uniform = [0.0, 1e-4] }
     assert "inertia_scale" in report and "uniform [0, 0.0001], 2 draws" in report
 
 
-def test_ray_engine_gives_the_local_table(tmp_path):
-    """A local Ray instance (2 CPUs): the same chunks on workers give the same table."""
-    pytest.importorskip("ray", reason="the test extra installs ray")
-    path = _write(tmp_path, BASE + """
+RAY_SWEEP = BASE + """
 [sweep]
 chunk_size = 2
 [grid]
 inertia_scale = [0.9, 1.1]
-""")
+"""  # 4 runs in 2 chunks: one chunk per worker of a 2-CPU Ray instance
+
+
+def test_ray_engine_gives_the_local_table(tmp_path):
+    """A local Ray instance (2 CPUs): the same chunks on workers give the same table."""
+    pytest.importorskip("ray", reason="the test extra installs ray")
+    path = _write(tmp_path, RAY_SWEEP)
     spec = load_sweep(path)
     run_sweep(spec, tmp_path / "local", progress=False)
     summary = run_sweep(spec, tmp_path / "ray", engine="ray", workers=2, progress=False)
@@ -353,12 +356,7 @@ def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path):
     its lockstep group writes its pid and waits (60 s) before making its rows; the test kills
     that pid, and the chunk's re-run finds the hold taken and goes on."""
     pytest.importorskip("ray", reason="the test extra installs ray")
-    path = _write(tmp_path, BASE + """
-[sweep]
-chunk_size = 2
-[grid]
-inertia_scale = [0.9, 1.1]
-""")
+    path = _write(tmp_path, RAY_SWEEP)
     hold = tmp_path / "hold"
     hold.mkdir()
     proc = subprocess.Popen(

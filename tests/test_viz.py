@@ -64,6 +64,16 @@ def synthetic_rollout(robot, controller, *, spec, duration=1.0, dt=0.01, lag=0.0
     return Rollout(arrays, meta)
 
 
+def spinning_attitude_rollout(duration: float, axis) -> Rollout:
+    """A rigid-body run in the runner's format: R(t) = exp(t axis) at 100 Hz, on its reference."""
+    t = np.linspace(0.0, duration, int(round(duration * 100)) + 1)
+    R = np.array([exp_so3(np.asarray(axis, dtype=float) * s) for s in t])
+    z3 = np.zeros((len(t), 3))
+    return Rollout(dict(t=t, q=R, v=z3, r=R, r_dot=z3, r_ddot=z3, torque=z3, e=z3, edot=z3,
+                        phi=np.zeros(len(t)), W_total=np.zeros(len(t))),
+                   {"kind": "attitude", "label": "augmented-pd"})
+
+
 def write_results(folder, rollouts, *, summary=True):
     """A results folder as 'manitrack compare' writes it: one .npz per run + summary.json."""
     runs = []
@@ -426,13 +436,8 @@ def test_static_pages_start_no_server(ur5_runs, tmp_path, monkeypatch):
     monkeypatch.setattr(server, "start", refuse)
     monkeypatch.setattr(meshcat, "Visualizer", refuse)
     assert write_html(ur5_runs[:1], tmp_path / "replay.html").is_file()
-    t = np.linspace(0.0, 0.5, 51)
-    R = np.array([exp_so3(np.array([0.3, 0.1, 0.0]) * s) for s in t])
-    z3 = np.zeros((len(t), 3))
-    ro = Rollout(dict(t=t, q=R, v=z3, r=R, r_dot=z3, r_ddot=z3, torque=z3, e=z3, edot=z3,
-                      phi=np.zeros(len(t)), W_total=np.zeros(len(t))),
-                 {"kind": "attitude", "label": "augmented-pd"})
-    assert "MeshCat.Viewer" in attitude.rollout_html(ro)
+    page = attitude.rollout_html(spinning_attitude_rollout(0.5, [0.3, 0.1, 0.0]))
+    assert "MeshCat.Viewer" in page
 
 
 def test_meshcat_server_does_not_outlive_sigterm(tmp_path, ur5_runs):
