@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
-from manitrack.plants.base import Plant, PlantState
+from manitrack.plants.base import Plant, PlantState, check_dt
 from manitrack.plants.rigid_body import check_inertia, matrix_to_quat, rkmk4_rotation
 
 __all__ = ["MujocoFreeBody", "NumpyFreeBody", "spatial_inertia"]
@@ -51,13 +51,12 @@ class _FreeBodyBase(Plant):
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
         self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
         self.inertia = check_inertia_object(inertia)
-        self.dt = float(dt)  # [s]
+        self.dt = check_dt(dt)  # [s]
         self._T = np.eye(4)
         self._xi = np.zeros(6)
+        self._hold(self._T, self._xi)  # state, q_view, v_view (and hot_loop_io) from Plant
 
     def _check_reset(self, q, v):
         T = check_pose(q, "q (T_world_body)")
@@ -93,7 +92,6 @@ class NumpyFreeBody(_FreeBodyBase):
         super().__init__(inertia, dt, effort_limit)
         self._I = inertia.matrix()
         self._Iinv = np.linalg.inv(self._I)
-        self._t = 0.0
         J = inertia.inertia
         self._split = None if np.any(inertia.lever) else (  # centre of mass at the origin
             float(inertia.mass), tuple(J.ravel().tolist()),
@@ -151,20 +149,6 @@ class NumpyFreeBody(_FreeBodyBase):
         self._xi[:] = x0 + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
         self._T[:] = self._T @ pin.exp6(theta).homogeneous
         self._t += h
-
-    def hot_loop_io(self):
-        """``(q_view, v_view, wrench_in, advance)`` for the runner's inner loop: the views are
-        updated in place by ``advance()``, which applies ``wrench_in`` without re-checking it."""
-        wrench_in = np.zeros(6)
-
-        def advance() -> None:
-            self._step(wrench_in)
-
-        return self._T, self._xi, wrench_in, advance
-
-    @property
-    def state(self) -> PlantState:
-        return PlantState(self._t, self._T.copy(), self._xi.copy())
 
 
 _FREE_BODY_MJCF = """
@@ -257,7 +241,8 @@ class MujocoFreeBody(_FreeBodyBase):
         self._advance()
 
     def hot_loop_io(self):
-        """``(q_view, v_view, wrench_in, advance)``, as :meth:`NumpyFreeBody.hot_loop_io`."""
+        """``(q_view, v_view, wrench_in, advance)``, as :meth:`Plant.hot_loop_io`, with
+        MuJoCo's step and the frame changes."""
         return self._T, self._xi, self._w, self._advance
 
     @property
