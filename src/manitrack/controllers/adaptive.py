@@ -380,7 +380,7 @@ class AdaptivePD(JointController):
             self.theta0 = np.concatenate(
                 [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
             self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
-            # projections land a tenth of the nominal link's own margins inside (hysteresis)
+            # projections land INSET (half) of the nominal link's own margins inside (hysteresis)
             _, w, sphere = _gaps(self.theta0.reshape(nb, N_BODY), self.radius**2)
             self.inset = self.INSET * np.stack([np.maximum(w[:, 0], 0.0),
                                                 np.maximum(sphere, 0.0)], axis=1)
