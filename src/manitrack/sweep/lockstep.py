@@ -50,12 +50,12 @@ import pinocchio as pin
 from mujoco import batch as mj_batch
 
 from manitrack.experiment import FIELDS, Experiment, Setup, damping_step, make_plant
+from manitrack.simulate import TORQUE_BOUND  # on the sum of the torque vector, as the runner
 
 LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
-CHECK_EVERY = 10  # control steps between divergence checks, as in manitrack.simulate
+CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine's own interval)
 DIVERGENCE_BOUND = np.pi  # [rad] the runner's defaults on arms: error, speed, torque bounds
 SPEED_BOUND = 1e3  # [rad/s]
-TORQUE_BOUND = 1e12  # [N m], on the sum of the torque vector as the runner tests it
 FRICTION_VELOCITY = 1e-3  # [rad/s] the laws' default v_s of F tanh(v / v_s)
 PAYLOAD_KEY = "payload" if "payload" in FIELDS else "payload_kg"  # the experiment key's name
 
