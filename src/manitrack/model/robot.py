@@ -258,12 +258,6 @@ class RobotModel:
         """RNEA: M(q) a + C(q, v) v + g(q) [N m]."""
         return pin.rnea(self.pin_model, self._data, q, v, a).copy()
 
-    def frame_pose(self, q: np.ndarray, frame: str | None = None) -> pin.SE3:
-        """World pose of a frame (default: the end-effector frame)."""
-        fid = self._frame_id(frame or self.ee_frame)
-        pin.framesForwardKinematics(self.pin_model, self._data, q)
-        return pin.SE3(self._data.oMf[fid])
-
     def ee_positions(self, qs: np.ndarray) -> np.ndarray:
         """End-effector positions for a batch of configurations, shape (N, 3) [m]."""
         fid = self._frame_id(self.ee_frame)

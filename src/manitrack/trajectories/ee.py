@@ -49,7 +49,13 @@ import pinocchio as pin
 
 from manitrack.errors import TrajectoryError
 from manitrack.model.robot import RobotModel
-from manitrack.trajectories.joint import JointTrajectory, _positive_scalar
+from manitrack.trajectories.joint import (
+    JointTrajectory,
+    _positive_scalar,
+    angles_to_configurations,
+    held,
+    knot_times,
+)
 
 __all__ = [
     "EE_REFERENCE_KINDS",
@@ -214,20 +220,7 @@ class SplinePath(EEPath):
     def __init__(self, times, positions, rotations, *, source: str = "waypoints"):
         from scipy.interpolate import make_interp_spline
 
-        t = np.asarray(times, dtype=float)
-        if t.ndim != 1 or t.size < 2:
-            raise TrajectoryError(f"{source}: give at least 2 poses with their times, got {t.size}")
-        if not np.all(np.isfinite(t)):
-            raise TrajectoryError(f"{source}: times must be finite [s]")
-        bad = np.flatnonzero(np.diff(t) <= 0)
-        if bad.size:
-            k = int(bad[0])
-            raise TrajectoryError(
-                f"{source}: times must be strictly increasing, but t[{k}] = {t[k]:g} s and "
-                f"t[{k + 1}] = {t[k + 1]:g} s; sort the poses by time and drop duplicates"
-            )
-        if t[0] < 0:
-            raise TrajectoryError(f"{source}: the first time must be >= 0 s, got {t[0]:g}")
+        t = knot_times(times, f"{source}: the pose times")
         P = np.asarray(positions, float)
         Rs = np.asarray(rotations, float)
         self.R_first = Rs[0]
@@ -423,17 +416,17 @@ class EETrajectory(JointTrajectory):
         m = robot.pin_model
         data = m.createData()
         q_home = np.asarray(robot.q_home, float)
-        X_home = self._fk(m, data, fid, q_home)
+        (p_home,), (R_home,) = frame_poses(robot, fid, q_home[None])
 
         # the start: is it close to where the arm is (its home pose)?
         p0, R0 = path.poses(np.array([0.0]))
-        d_pos = float(np.linalg.norm(p0[0] - X_home.translation))
-        d_rot = float(np.degrees(np.linalg.norm(pin.log3(X_home.rotation.T @ R0[0]))))
+        d_pos = float(np.linalg.norm(p0[0] - p_home))
+        d_rot = float(np.degrees(np.linalg.norm(pin.log3(R_home.T @ R0[0]))))
         if d_pos > start_tolerance_mm * 1e-3 or d_rot > start_tolerance_deg:
             raise TrajectoryError(
                 f"the {kind} path starts {1e3 * d_pos:.1f} mm and {d_rot:.1f} deg from the end "
                 f"effector {frame!r} at the robot's home pose "
-                f"({_describe_pose(X_home.translation, X_home.rotation)}); "
+                f"({_describe_pose(p_home, R_home)}); "
                 f"the arm starts at home, so the run would begin with that initial end-effector "
                 f"error (tolerance {start_tolerance_mm:g} mm, {start_tolerance_deg:g} deg). Fix: "
                 "start the path at the home pose (the default centre/start do), add a first "
@@ -483,16 +476,14 @@ class EETrajectory(JointTrajectory):
             Q[k] = robot.to_angles(config.q)
         spline = make_interp_spline(knots, Q, k=5)
         self._set(robot=robot, _duration=T, path=path, frame=frame, kind=kind, _spline=spline,
-                  _d1=spline.derivative(1), _d2=spline.derivative(2), _t_first=float(knots[0]),
-                  _t_last=float(knots[-1]))
+                  _t_first=float(knots[0]), _t_last=float(knots[-1]))
         # accuracy along the whole reference, not only at the knots
         grid = np.arange(0.0, T + 1e-12, 0.002)
-        theta, _, _ = self.angles(grid)
-        from manitrack.trajectories.joint import angles_to_configurations
-
-        qs = angles_to_configurations(robot, theta)
+        p_q, R_q = frame_poses(robot, fid, angles_to_configurations(robot, self.angles(grid)[0]))
         p_t, R_t = path.poses(grid)
-        pos_err, rot_err = _pose_errors(robot, fid, qs, p_t, R_t)
+        pos_err = np.linalg.norm(p_q - p_t, axis=1)
+        rot_err = np.array([np.linalg.norm(pin.log3(Rt.T @ Rq)) for Rt, Rq in zip(R_t, R_q,
+                                                                                   strict=True)])
         report = IKReport(
             n_knots=len(knots), ik_dt=h, iterations=solves,
             time_s=time.perf_counter() - t_wall,
@@ -500,11 +491,6 @@ class EETrajectory(JointTrajectory):
             knot_error_mm=1e3 * float(knot_err.max()),
         )
         self._set(ik=report, _fid=fid)
-
-    @staticmethod
-    def _fk(m, data, fid, q) -> pin.SE3:
-        pin.framesForwardKinematics(m, data, q)
-        return pin.SE3(data.oMf[fid])
 
     @staticmethod
     def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
@@ -535,12 +521,7 @@ class EETrajectory(JointTrajectory):
         )
 
     def angles(self, t):
-        te = np.clip(t, self._t_first, self._t_last)
-        theta, dth, ddth = self._spline(te), self._d1(te), self._d2(te)
-        outside = (t < self._t_first) | (t > self._t_last)  # held: at rest
-        dth[outside] = 0.0
-        ddth[outside] = 0.0
-        return theta, dth, ddth
+        return held(self._spline, t, self._t_first, self._t_last)
 
     def ee_targets(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
         """The path: positions (N, 3) [m] and rotations (N, 3, 3) at times t [s]."""
@@ -554,33 +535,22 @@ class EETrajectory(JointTrajectory):
         the logged times t (N,) [s] (the path itself, which the IK reference meets to
         ``ik.max_error_mm``).
         """
-        t = np.atleast_1d(np.asarray(t, float))
-        q = np.asarray(q, float)
-        m, d = self.robot.pin_model, self.robot.pin_model.createData()
-        pos = np.empty((len(q), 3))
-        quat = np.empty((len(q), 4))
-        for i, qi in enumerate(q):
-            pin.framesForwardKinematics(m, d, qi)
-            pos[i] = d.oMf[self._fid].translation
-            quat[i] = matrix_to_quat(d.oMf[self._fid].rotation)
-        p_t, R_t = self.path.poses(t)
-        return {"ee_pos": pos, "ee_quat": quat, "ee_pos_ref": p_t,
-                "ee_quat_ref": np.stack([matrix_to_quat(R) for R in R_t])}
+        pos, R_q = frame_poses(self.robot, self._fid, np.asarray(q, float))
+        p_t, R_t = self.path.poses(np.atleast_1d(np.asarray(t, float)))
+        return {"ee_pos": pos, "ee_quat": np.stack([matrix_to_quat(R) for R in R_q]),
+                "ee_pos_ref": p_t, "ee_quat_ref": np.stack([matrix_to_quat(R) for R in R_t])}
 
     def describe(self) -> dict[str, Any]:
         return {"kind": self.kind, "frame": self.frame, **self.path.describe(), **self.ik.as_dict()}
 
 
-def _pose_errors(robot, fid, qs, p_t, R_t) -> tuple[np.ndarray, np.ndarray]:
-    """Position error [m] and rotation angle [rad] of FK(qs) against the target poses."""
+def frame_poses(robot: RobotModel, fid: int, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 3) [m] and rotations (N, 3, 3) of frame ``fid`` at configurations (N, nq)."""
     m, d = robot.pin_model, robot.pin_model.createData()
-    pos = np.empty(len(qs))
-    rot = np.empty(len(qs))
+    pos, rot = np.empty((len(qs), 3)), np.empty((len(qs), 3, 3))
     for i, q in enumerate(qs):
         pin.framesForwardKinematics(m, d, q)
-        X = d.oMf[fid]
-        pos[i] = np.linalg.norm(X.translation - p_t[i])
-        rot[i] = np.linalg.norm(pin.log3(R_t[i].T @ X.rotation))
+        pos[i], rot[i] = d.oMf[fid].translation, d.oMf[fid].rotation
     return pos, rot
 
 
@@ -636,12 +606,7 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
     p = {**EE_REFERENCE_KINDS[kind], **params}
     T = _positive_scalar(duration, "duration", "[s]")
     frame = robot.ee_frame if p["frame"] is None else p["frame"]
-    fid = _frame_id(robot, frame)
-    m = robot.pin_model
-    d = m.createData()
-    pin.framesForwardKinematics(m, d, robot.q_home)
-    X_home = pin.SE3(d.oMf[fid])
-    ph, Rh = X_home.translation.copy(), X_home.rotation.copy()
+    (ph,), (Rh,) = frame_poses(robot, _frame_id(robot, frame), robot.q_home[None])
     L = arm_reach(robot, frame)
     if kind == "ee-line":
         u, _ = _plane_axes("front", ph)

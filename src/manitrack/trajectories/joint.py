@@ -139,6 +139,24 @@ def _positive_scalar(value: Any, name: str, unit: str) -> float:
     return x
 
 
+def knot_times(times: Any, what: str) -> np.ndarray:
+    """Times (K,) [s] of waypoints or poses: at least 2, finite, >= 0, strictly increasing."""
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)):
+        raise TrajectoryError(f"{what} must be a 1-D array of at least 2 finite times [s], got "
+                              f"{t.tolist()}")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = int(bad[0])
+        raise TrajectoryError(
+            f"{what} must be strictly increasing: t[{k}] = {t[k]:g} s, t[{k + 1}] = "
+            f"{t[k + 1]:g} s; sort them by time and drop duplicates"
+        )
+    if t[0] < 0:
+        raise TrajectoryError(f"{what}: the first time must be >= 0 s, got {t[0]:g}")
+    return t
+
+
 def _time_grid(t: Any) -> np.ndarray:
     t = np.atleast_1d(np.asarray(t, dtype=float))
     if t.ndim != 1:
@@ -244,35 +262,23 @@ class JointTrajectory(ABC):
 
 
 # ---------------------------------------------------------------------- piecewise quintics
-def _quintic_coefficients(p0, v0, a0, p1, v1, a1, h) -> np.ndarray:
-    r"""Coefficients c_0..c_5 (stacked on axis 1) of the quintic matching (p, v, a) at 0 and h.
+def _quintic_pieces(knots, theta, vel, acc):
+    """The piecewise quintic matching theta, theta_dot, theta_ddot (K, nv) at the knots (K,)
+    [s] (scipy's Hermite ``BPoly.from_derivatives``): C2 at every knot by construction."""
+    from scipy.interpolate import BPoly
 
-    p(s) = sum_k c_k s^k on s in [0, h]:  c0 = p0, c1 = v0, c2 = a0/2 and
-    c3 = (20 dp - (8 v1 + 12 v0) h - (3 a0 - a1) h^2) / (2 h^3)
-    c4 = (-30 dp + (14 v1 + 16 v0) h + (3 a0 - 2 a1) h^2) / (2 h^4)
-    c5 = (12 dp - 6 (v1 + v0) h + (a1 - a0) h^2) / (2 h^5),   dp = p1 - p0.
-    Arrays are (S, nv) for S segments; h is (S, 1).
-    """
-    dp = p1 - p0
-    c3 = (20 * dp - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h**2) / (2 * h**3)
-    c4 = (-30 * dp + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h**2) / (2 * h**4)
-    c5 = (12 * dp - 6 * (v1 + v0) * h + (a1 - a0) * h**2) / (2 * h**5)
-    return np.stack([p0, v0, 0.5 * a0, c3, c4, c5], axis=1)  # (S, 6, nv)
+    return BPoly.from_derivatives(knots, np.stack([theta, vel, acc], axis=1))
 
 
-def _eval_piecewise(knots: np.ndarray, coeffs: np.ndarray, t: np.ndarray):
-    """Evaluate a piecewise quintic (knots (K,), coeffs (K-1, 6, nv)) and hold it outside."""
-    tc = np.clip(t, knots[0], knots[-1])
-    seg = np.clip(np.searchsorted(knots, tc, side="right") - 1, 0, len(knots) - 2)
-    s = (tc - knots[seg])[:, None]
-    c = coeffs[seg]  # (N, 6, nv)
-    pos = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
-    vel = c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
-    acc = 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))
-    outside = (t < knots[0]) | (t > knots[-1])
+def held(spline, t: np.ndarray, t_first: float, t_last: float):
+    """theta, theta_dot, theta_ddot of a spline (``spline(t, nu)``) on [t_first, t_last], holding
+    its end points (at rest) outside."""
+    tc = np.clip(t, t_first, t_last)
+    theta, vel, acc = (spline(tc, nu) for nu in range(3))
+    outside = (t < t_first) | (t > t_last)
     vel[outside] = 0.0
     acc[outside] = 0.0
-    return pos, vel, acc
+    return theta, vel, acc
 
 
 class Quintic(JointTrajectory):
@@ -295,14 +301,13 @@ class Quintic(JointTrajectory):
         _angles_of(robot, q_end, "q_end")
         d = robot.difference(np.asarray(q_start, float), np.asarray(q_end, float))
         T = _positive_scalar(duration, "duration", "[s]")
-        z = np.zeros((1, robot.nv))
-        coeffs = _quintic_coefficients(theta0[None], z, z, (theta0 + d)[None], z, z,
-                                       np.array([[T]]))
+        z = np.zeros((2, robot.nv))
         self._set(robot=robot, _duration=T, theta_start=_ro(theta0), theta_end=_ro(theta0 + d),
-                  _knots=_ro([0.0, T]), _coeffs=_ro(coeffs))
+                  _knots=_ro([0.0, T]),
+                  _pieces=_quintic_pieces([0.0, T], np.stack([theta0, theta0 + d]), z, z))
 
     def angles(self, t):
-        return _eval_piecewise(self._knots, self._coeffs, t)
+        return held(self._pieces, t, 0.0, self._duration)
 
 
 class WaypointSpline(JointTrajectory):
@@ -322,22 +327,7 @@ class WaypointSpline(JointTrajectory):
     def __init__(self, robot: RobotModel, waypoints: Any, times: Any):
         from scipy.interpolate import CubicSpline
 
-        times = np.asarray(times, dtype=float)
-        if times.ndim != 1 or times.size < 2:
-            raise TrajectoryError(
-                f"waypoint times must be a 1-D array of at least 2 times [s], got shape "
-                f"{times.shape}"
-            )
-        if not np.all(np.isfinite(times)):
-            raise TrajectoryError(f"waypoint times must be finite [s], got {times}")
-        if np.any(np.diff(times) <= 0):
-            k = int(np.flatnonzero(np.diff(times) <= 0)[0])
-            raise TrajectoryError(
-                f"waypoint times must be strictly increasing: times[{k}] = {times[k]} s, "
-                f"times[{k + 1}] = {times[k + 1]} s; sort them or drop duplicated waypoints"
-            )
-        if times[0] < 0:
-            raise TrajectoryError(f"the first waypoint time must be >= 0 s, got {times[0]}")
+        times = knot_times(times, "waypoint times")
         try:
             wp = np.asarray(waypoints, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -358,15 +348,13 @@ class WaypointSpline(JointTrajectory):
         acc = cs(times, 2)
         vel[[0, -1]] = 0.0
         acc[[0, -1]] = 0.0
-        h = np.diff(times)[:, None]
-        coeffs = _quintic_coefficients(theta[:-1], vel[:-1], acc[:-1], theta[1:], vel[1:],
-                                       acc[1:], h)
         self._set(robot=robot, _duration=float(times[-1]), times=_ro(times),
                   waypoint_angles=_ro(theta), knot_velocities=_ro(vel),
-                  knot_accelerations=_ro(acc), _knots=_ro(times), _coeffs=_ro(coeffs))
+                  knot_accelerations=_ro(acc), _knots=_ro(times),
+                  _pieces=_quintic_pieces(times, theta, vel, acc))
 
     def angles(self, t):
-        return _eval_piecewise(self._knots, self._coeffs, t)
+        return held(self._pieces, t, self.times[0], self._duration)
 
 
 # ---------------------------------------------------------------------- periodic
