@@ -43,6 +43,7 @@ from manitrack.geometry.so3 import (
     TauL,
     TauR,
     TraceError,
+    _check_pd,
     angle,
     check_rotation,
     hat,
@@ -79,23 +80,6 @@ class Certificate:
         return bool(self.W0 < self.level_bound)
 
 
-def check_dissipation(Kd, requirement: str) -> np.ndarray:
-    """Kd as a read-only symmetric positive definite 3x3 matrix (a scalar means Kd I).
-
-    ``requirement`` ends the error message for an indefinite Kd (which condition needs it).
-    """
-    K = np.asarray(Kd, dtype=float)
-    if K.ndim == 0:
-        K = float(K) * np.eye(3)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or not np.allclose(K, K.T):
-        raise GainError(f"Kd must be a positive scalar or a symmetric 3x3 matrix, got {Kd!r}")
-    eig = np.linalg.eigvalsh(K)
-    if eig.min() <= 0:
-        raise GainError(f"Kd is not positive definite (eigenvalues {eig}); {requirement}")
-    K.setflags(write=False)
-    return K
-
-
 class AttitudeController:
     """f = f_PD + f_FF on SO(3) for a given error function and transport map (Section 6.1)."""
 
@@ -120,7 +104,7 @@ class AttitudeController:
                 "Ad_g (Kp e^T - e Kp) = e^T Kp - Kp e, which g = I satisfies only for "
                 "Kp = kp I (Section 6). Use TauR() with a matrix Kp, or a scalar Kp with TauL()"
             )
-        K = check_dissipation(Kd, "the dissipation (A4) needs every eigenvalue > 0")
+        K = _check_pd(Kd, "Kd")  # the dissipation (A4)
         self.error_function = error
         self.transport = transport
         self.Kd = K

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.controllers.attitude import check_dissipation
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.s2 import (
     ANTIPODAL_TOL,
@@ -37,6 +36,7 @@ from manitrack.geometry.s2 import (
     check_tangent,
     dist,
 )
+from manitrack.geometry.so3 import _check_pd
 from manitrack.trajectories.sphere import SphereSample
 
 __all__ = ["GainCondition", "PointingController", "lemma2_condition"]
@@ -84,7 +84,7 @@ class PointingController:
                  feedforward: bool = True):
         self.error_function = HalfSquaredDistance(kp)
         self.transport = SphereTransport()
-        K = check_dissipation(Kd, "every eigenvalue must be > 0 (Lemma 2)")
+        K = _check_pd(Kd, "Kd")  # every eigenvalue > 0 (Lemma 2)
         if cross_term not in self.CROSS_TERMS:
             raise GainError(f"cross_term must be one of {self.CROSS_TERMS}, got {cross_term!r}")
         self.kp = float(kp)

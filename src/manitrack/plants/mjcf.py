@@ -40,7 +40,6 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +50,7 @@ import pinocchio as pin
 
 from manitrack.errors import URDFError
 from manitrack.model.robot import RobotModel
+from manitrack.rollout import write_bytes_atomic
 
 #: bump when the conversion changes, so stale cache files are not reused
 CONVERTER_VERSION = "1"
@@ -184,18 +184,6 @@ def _compile(text: str, urdf: Path) -> tuple[mujoco.MjSpec, bool, tuple[str, ...
     return spec, True, (note,)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def build_mjcf(robot: RobotModel) -> MjcfBuild:
     """Convert ``robot``'s URDF to MJCF (see the module docstring), reusing the cached files."""
     text = clean_urdf(robot)
@@ -218,8 +206,8 @@ def build_mjcf(robot: RobotModel) -> MjcfBuild:
         f"significant digits; the plant compiles the full-precision {source_path.name} -->\n"
     )
     xml = header + spec.to_xml()
-    _write_atomic(source_path, text)
+    write_bytes_atomic(source_path, text.encode())
     if notes:
-        _write_atomic(notes_path, "\n".join(notes) + "\n")
-    _write_atomic(path, xml)
+        write_bytes_atomic(notes_path, ("\n".join(notes) + "\n").encode())
+    write_bytes_atomic(path, xml.encode())
     return MjcfBuild(path, source_path, xml, text, urdf, balanced, notes)
