@@ -91,21 +91,34 @@ def _plain_step(ctrl, q, v, r, r_dot, r_ddot, theta):
     return f, nxt, changed
 
 
-@pytest.mark.parametrize("adapt,diagonal", [("all", True), ("payload", True), ("all", False)])
-def test_kernel_equals_the_plain_law_step_by_step(adapt, diagonal, ur5):
-    """The fast kernel (quarter-scale estimate, in-place products, certified margin instead of
-    the full check) in a closed loop: at every step its torque and its next estimate equal the
-    plain law's from the same state and estimate. The payload estimate starts at zero mass, on
-    the physical set's boundary, so the projection runs."""
-    gains = natural_frequency_gains(ur5, 20.0, 1.0)
-    if not diagonal:  # coupled gains: the kernel's general branch
-        kp = gains.kp + 0.5 * (np.eye(6, k=1) + np.eye(6, k=-1))
+@pytest.mark.parametrize("case", ["all", "payload", "coupled", "losses", "friction",
+                                  "continuous"])
+def test_kernel_equals_the_plain_law_step_by_step(case, ur5, panda):
+    """The fast kernel (quarter-scale estimate, one product for the state's linear terms,
+    certified margin instead of the full check) in a closed loop: at every step its torque and
+    its next estimate equal the plain law's from the same state and estimate. The payload
+    estimate starts at zero mass, on the physical set's boundary, so the projection runs.
+    "coupled": non-diagonal gains; "losses": the Panda's URDF damping compensated (folded into
+    the linear terms), "friction": with friction too (added after the law); "continuous":
+    joints with nq != nv (the kernel's pin.difference branch)."""
+    robot = {"losses": panda, "friction": load_robot("xarm7"),  # URDF friction 1 on every joint
+             "continuous": load_robot("double_pendulum_continuous")}.get(case, ur5)
+    nv = robot.nv
+    gains = natural_frequency_gains(robot, 20.0, 1.0)
+    if case == "coupled":
+        kp = gains.kp + 0.5 * (np.eye(nv, k=1) + np.eye(nv, k=-1))
         gains = Gains(kp, gains.kd, gains.units, gains.joint_names)
-    ctrl = AdaptivePD(ur5.with_scaled_inertia(0.8), gains, adapt=adapt)
-    ref = make_reference("sine", ur5, duration=0.5)
-    plant = PinocchioPlant(ur5.with_payload(1.0), dt=1e-3)
+    options = {"losses": {"compensate_damping": True, "damping_step": 1e-3},
+               "friction": {"compensate_damping": True, "compensate_friction": True}}
+    adapt = "payload" if case == "payload" else "all"
+    ctrl = AdaptivePD(robot.with_scaled_inertia(0.8), gains, adapt=adapt,
+                      **options.get(case, {}))
+    assert case not in options or ctrl._losses is not None  # the URDF has losses to compensate
+    assert case != "friction" or np.any(ctrl._friction)
+    ref = make_reference("sine", robot, duration=0.5)
+    plant = PinocchioPlant(robot.with_payload(1.0), dt=1e-3)
     ro = simulate(plant, ctrl, ref, duration=0.5,
-                  q0=ur5.integrate(ref.sample(np.zeros(1)).r[0], np.full(6, 0.02)))
+                  q0=robot.integrate(ref.sample(np.zeros(1)).r[0], np.full(nv, 0.02)))
     assert not ro.diverged
     steps = [_plain_step(ctrl, *x) for x in zip(ro.q, ro.v, ro.r, ro.r_dot, ro.r_ddot,
                                                  ro.theta_hat, strict=True)]
@@ -121,7 +134,7 @@ def test_kernel_equals_the_plain_law_step_by_step(adapt, diagonal, ur5):
     assert np.allclose(ro.theta_hat[1:], next_ref[:-1], rtol=0,
                        atol=1e-10 * np.abs(next_ref).max())
     assert np.array_equal(ro.projection_active, active_ref)
-    assert active_ref.any() or adapt != "payload"
+    assert active_ref.any() or case != "payload"
     assert np.abs(ro.theta_hat[-1] - ro.theta_hat[0]).max() > 1e-3  # the estimates did move
 
 

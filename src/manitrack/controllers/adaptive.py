@@ -496,9 +496,12 @@ class AdaptivePD(JointController):
 
             f = Y4 theta_q - K_D s (+ known terms),   Y4 = Y_4g(q, qdot + w, 4 a_r) - Y_0(q, s, 0)
 
-        (s = qdot - w), and theta_q+ = theta_q - (h Gamma / 16) Y4^T s: two regressor calls,
-        two products with Y4 and one with Gamma per step, in place. The projection onto the
-        physical set runs whenever the estimate may have left it (:func:`physical_margin`)."""
+        (s = qdot - w), and theta_q+ = theta_q - (h Gamma / 16) Y4^T s: on R^n one product
+        u = P [q; qdot; c_i] gives qdot + w, 4 a_r, s and the terms linear in the state
+        (-K_D s + armature a_r + D qdot) from the runner's state buffer (``state_law``), then
+        two regressor calls, two products with Y4 and one with Gamma per step, in place. The
+        projection onto the physical set runs whenever the estimate may have left it
+        (:func:`physical_margin`)."""
         r = np.ascontiguousarray(r)
         rd = np.ascontiguousarray(r_dot)
         rdd = np.ascontiguousarray(r_ddot)
@@ -512,29 +515,35 @@ class AdaptivePD(JointController):
         log[0] = 0.25 * self.theta0
         cur = [log[0]]  # the estimate the next step uses (the runner calls i = 0, 1, ...)
         active = np.zeros(n, dtype=bool)
-        lam, K_D = self.Lambda, self.K_D
-        fast = self._flat and self.gains.diagonal
-        lamd = np.diag(lam).copy()
-        lam4 = 4.0 * lamd
-        kdd = np.diag(K_D).copy()
-        if fast:  # w = cw - Lambda q, 4 a_r = ca4 - 4 Lambda qdot
-            cw = np.ascontiguousarray(rd + r * lamd)
-            ca4 = np.ascontiguousarray(4.0 * (rdd + rd * lamd))
+        nv = self.robot.nv
         m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
         reg = pin.computeJointTorqueRegressor
-        zero = np.zeros(self.robot.nv)
-        arm4 = 0.25 * self._armature
-        has_arm = bool(np.any(arm4))
-        losses = self._losses
+        zero = np.zeros(nv)
         cols, T = self._cols, self._T
         payload = cols is not None
         thf = 0.25 * self._full_theta(self.theta0)  # the whole model's parameters / 4
         known4 = 0.25 * self._theta_known[cols] if payload else None
         radius, inset = self.radius, self.inset
+        ys, step = np.empty(p), np.empty(p)
+        # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
+        u = np.empty(4 * nv)
+        vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
+        fold = not np.any(self._friction)  # + D qdot folded into the linear terms
+        D = np.diag(self._damping) if fold else np.zeros((nv, nv))
+        arm4 = np.diag(0.25 * self._armature)
+        lam, K_D = self.Lambda, self.K_D
         flat = self._flat
-        model = self._model
-        diff = pin.difference
-        ys = np.empty(p)
+        if flat:  # w = cw_i - Lambda q, 4 a_r = ca4_i - 4 Lambda qdot: u = P [q; v; cw_i; ca4_i]
+            x = np.zeros(4 * nv)
+            xz = x[2 * nv:]
+            z = np.ascontiguousarray(np.hstack([rd + r @ lam.T, 4.0 * (rdd + rd @ lam.T)]))
+            one, nil = np.eye(nv), np.zeros((nv, nv))
+            rows = [np.hstack([-lam, one, one, nil]), np.hstack([nil, -4.0 * lam, nil, one]),
+                    np.hstack([lam, one, -one, nil])]
+            rows.append(-K_D @ rows[2] + arm4 @ rows[1] + np.hstack([nil, D, nil, nil]))
+            P = np.ascontiguousarray(np.vstack(rows))
+        else:
+            model, diff = self._model, pin.difference
         # certified physical while ||W (theta_hat - anchor)|| < 1, W_b = 1 / margin_b: the
         # margins of the last full check, at the anchor (physical_margin)
         weights = np.zeros(p)
@@ -553,33 +562,32 @@ class AdaptivePD(JointController):
 
         certify(self.theta0)
 
-        def kernel(i, q, v):
-            if fast:
-                w = cw[i] - lamd * q
-                a4 = ca4[i] - lam4 * v
+        def law(i, q, v):
+            if flat:
+                xz[...] = z[i]
+                np.dot(P, x, out=u)
             else:
-                e = (q - r[i]) if flat else diff(model, r[i], q)
-                w = rd[i] - lam @ e
-                a4 = 4.0 * (rdd[i] - lam @ (v - rd[i]))
-            s = v - w
-            Y4 = reg(m4, d4, q, v + w, a4)
+                w = rd[i] - lam @ diff(model, r[i], q)
+                vw[:] = v + w
+                a4[:] = 4.0 * (rdd[i] - lam @ (v - rd[i]))
+                s[:] = v - w
+                lin[:] = -K_D @ s + arm4 @ a4 + D @ v
+            Y4 = reg(m4, d4, q, vw, a4)
             Y4 -= reg(mz, dz, q, s, zero)
             th = cur[0]
             if payload:
                 f = Y4 @ thf
-                Yc = Y4[:, cols]
-                np.dot(np.dot(s, Yc), T, out=ys)
+                np.dot(np.dot(s, Y4[:, cols]), T, out=ys)
             else:
                 f = Y4 @ th
                 np.dot(s, Y4, out=ys)
-            f -= kdd * s if fast else K_D @ s
-            if has_arm:
-                f += arm4 * a4
-            if losses is not None:
-                f += losses(v)
-            d = hG16 @ ys if full_gamma else hG16 * ys
+            f += lin
+            if full_gamma:
+                np.dot(hG16, ys, out=step)
+            else:
+                np.multiply(hG16, ys, out=step)
             nxt = log[i + 1]
-            np.subtract(th, d, out=nxt)
+            np.subtract(th, step, out=nxt)
             np.subtract(nxt, anchor, out=moved)
             np.multiply(moved, weights, out=moved)
             if not moved @ moved < 1.0 and not certify(4.0 * nxt):  # may have left: check
@@ -592,6 +600,11 @@ class AdaptivePD(JointController):
                 np.add(known4, T @ nxt, out=thf[cols])
             cur[0] = nxt
             return f
+
+        if flat:
+            kernel = self._state_kernel(x, law, add_losses=not fold)
+        else:
+            kernel = law if fold else self._plus_losses(law)
 
         def extras(m: int) -> dict[str, np.ndarray]:
             return {"theta_hat": 4.0 * log[:m], "projection_active": active[:m].copy()}
