@@ -8,7 +8,10 @@ For each plant (MuJoCo, Pinocchio) on the UR5 at 1 kHz with full logging:
 * APD:    ``manitrack.simulate`` with augmented PD (two RNEA calls a step);
 * PD+g:   ``manitrack.simulate`` with PD + gravity;
 * adaptive-pd (``--adapt all``, every link's 10 parameters adapted at every step) and
-  augmented-pid.
+  augmented-pid;
+* the adaptive-pd floor: computed torque's step with its RNEA call replaced by the two joint
+  torque regressor calls adaptive-pd needs (the polarisation identity), timed on the run's own
+  states: what adaptive-pd would cost with all of its other algebra free.
 
 The bare loop runs just before every controller's run (interleaved, so slow phases of the
 machine hit both); the median and the minimum per-step times over all runs are reported, with
@@ -28,6 +31,7 @@ import time
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 
 from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers.joint import make_controller
@@ -61,6 +65,25 @@ def bare_plant(plant, q0, v0, torques) -> float:
     return time.thread_time() - t0
 
 
+def model_calls(robot, qs, vs, repeats: int) -> tuple[float, float]:
+    """Per-step CPU time [s] of one RNEA call and of adaptive-pd's two regressor calls."""
+    model = robot.pin_model
+    data, d2 = model.createData(), model.createData()
+    reg, rnea, zero = pin.computeJointTorqueRegressor, pin.rnea, np.zeros(robot.nv)
+    best = [float("inf")] * 2
+    for _ in range(repeats):
+        t0 = time.thread_time()
+        for q, v in zip(qs, vs, strict=True):
+            rnea(model, data, q, v, v)
+        t1 = time.thread_time()
+        for q, v in zip(qs, vs, strict=True):
+            reg(model, data, q, v, v)
+            reg(model, d2, q, v, zero)
+        t2 = time.thread_time()
+        best = [min(best[0], (t1 - t0) / len(qs)), min(best[1], (t2 - t1) / len(qs))]
+    return best[0], best[1]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="ur5")
@@ -84,6 +107,7 @@ def main() -> None:
         bare = bare_mujoco if plant_name == "mujoco" else bare_plant
         ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
         n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
+        t_rnea, t_reg = model_calls(robot, np.array(ro.q), np.array(ro.v), args.repeats)
         times: dict[str, list[float]] = {k: [] for k in ("bare", *controllers)}
         for _ in range(args.repeats):
             for name, ctrl in controllers.items():
@@ -105,6 +129,10 @@ def main() -> None:
                 verdict = "" if target is None else (
                     f"  {'PASS' if r <= target else 'MISS'} (target <= {target}x)")
                 print(f"  {k} / computed-torque = {r:.2f}x{verdict}")
+            ct = st["computed-torque"]
+            print(f"  adaptive-pd floor: two regressor calls {t_reg * 1e6:.2f} us against one "
+                  f"RNEA {t_rnea * 1e6:.2f} us: (CT - RNEA + 2 regressors) / CT = "
+                  f"{(ct + (t_reg - t_rnea) * 1e6) / ct:.2f}x before any other algebra")
         if plant_name == "mujoco":
             ok = max(ratio.values()) <= TARGET
             print(f"\n{'PASS' if ok else 'MISS'}: computed-torque loop / bare mj_step loop = "
