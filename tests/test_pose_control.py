@@ -87,16 +87,20 @@ def test_kernel_matches_the_sample_form():
     t, ref = _grid(1.0, 0.1)
     B = rng.normal(size=(6, 6))
     coupled = (se3.LogError(B @ B.T + 6.0 * np.eye(6)), se3.TauR())  # K not diagonal
-    pairs = [p.values for p in _compatible_pairs()] + [coupled]
+    diagonal = (se3.LogError([3.0, 5.0]), se3.TauR())  # K diagonal, not a scalar (not folded)
+    pairs = [p.values for p in _compatible_pairs()] + [coupled, diagonal]
     for (e, tr), ff in itertools.product(pairs, (True, False)):
         c = PoseController(e, tr, KD, INERTIA, feedforward=ff)
         k = c.bind(ref.r, ref.r_dot, ref.r_ddot)
+        x, law = getattr(k, "state_law", (None, None))
         for i in (0, 4, 9):
             q = ref.r[i] @ se3.exp(rng.normal(size=6))
             xi = rng.normal(size=6)
-            assert np.allclose(k(i, q, xi),
-                               c.wrench(q, xi, ref.r[i], ref.r_dot[i], ref.r_ddot[i]),
-                               atol=1e-10)
+            want = c.wrench(q, xi, ref.r[i], ref.r_dot[i], ref.r_ddot[i])
+            assert np.allclose(k(i, q, xi), want, atol=1e-10)  # rounding: wrenches ~10 N
+            if law is not None:  # the runner's path: q and v written into the kernel's buffer
+                x[:16], x[16:22] = q.ravel(), xi
+                assert np.allclose(law(i, x[:16].reshape(4, 4), x[16:22]), want, atol=1e-10)
 
 
 # ------------------------------------------------------------------ the plants

@@ -217,36 +217,45 @@ class PoseController:
 
             return kernel
 
-        # y = (z as (eta_k, eta_dot0_k) pairs, grad phi, 1): A (xi_r, xi_r_dot) is one product
-        T = _bilinear(lambda y, s: law(y[:12].reshape(6, 2).T.ravel(), s[6] * y[12:18], s[:6],
-                                       y[18], s[6]), 19, 7)
-        y, s = np.zeros(19), np.ones(7)
+        # y = (z as (eta_k, eta_dot0_k) pairs, grad phi / kg, 1): A (xi_r, xi_r_dot) is one
+        # product; kg = k folds a scalar log gain K = k I into T (then y holds Jlog6^T x)
+        log_r = isinstance(err, LogError) and isinstance(tr, TauR)
+        K = np.array(err.K) if log_r else None
+        fold = log_r and np.array_equal(K, K[0, 0] * np.eye(6))
+        kg = float(K[0, 0]) if fold else 1.0
+        T = _bilinear(lambda y, s: law(y[:12].reshape(6, 2).T.ravel(), kg * s[6] * y[12:18],
+                                       s[:6], y[18], s[6]), 19, 7)
+        y, buf = np.zeros(19), np.ones(23)  # [q.ravel(), v, 1]: the runner fills q, v in place
         y[18] = 1.0
-        Z, g = y[:12].reshape(6, 2), y[12:18]
-        if isinstance(err, LogError) and isinstance(tr, TauR):  # one e for log6, Jlog6, Ad
-            r_inv, K = _inverse_batch(r), np.array(err.K)
-            k = np.diag(K).copy() if np.count_nonzero(K - np.diag(np.diag(K))) == 0 else None
+        Z, g, s = y[:12].reshape(6, 2), y[12:18], buf[16:]
+        Ty = np.empty(42)
+        F = Ty.reshape(6, 7)  # T y as the 6x7 matrix that multiplies s = (v, 1)
+        if log_r:  # one e for log6, Jlog6, Ad
+            r_inv = _inverse_batch(r)
             S = np.stack([r_dot, r_ddot], axis=2)  # Ad_{e^-1} S[i] = (eta, eta_dot0) columns
             exp6, log6, Jlog6 = pin.exp6, pin.log6, pin.Jlog6
 
-            def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+            def fast(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:  # v is in s already
                 x = log6(dot(r_inv[i], q)).vector
                 E = exp6(x)  # e as a pin.SE3: cheaper than pin.SE3(4x4), equal to rounding
                 dot(E.actionInverse, S[i], out=Z)
-                dot(x * k if k is not None else dot(K, x), Jlog6(E), out=g)  # K x
-                s[:6] = v
-                return dot(dot(T, y).reshape(6, 7), s)
+                dot(x if fold else dot(K, x), Jlog6(E), out=g)  # K x, or k folded in T
+                dot(T, y, out=Ty)
+                return dot(F, s)
+        else:
+            z_fn, grad = tr.bind(r, r_dot, r_ddot), err.bind_gradient(r)
 
-            return kernel
-
-        z_fn, grad = tr.bind(r, r_dot, r_ddot), err.bind_gradient(r)
+            def fast(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:  # v is in s already
+                Z[...] = z_fn(i, q).reshape(2, 6).T
+                g[:] = grad(i, q)
+                dot(T, y, out=Ty)
+                return dot(F, s)
 
         def kernel(i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-            Z[...] = z_fn(i, q).reshape(2, 6).T
-            g[:] = grad(i, q)
             s[:6] = v
-            return dot(dot(T, y).reshape(6, 7), s)
+            return fast(i, q, v)
 
+        kernel.state_law = (buf, fast)  # the runner keeps q, v in x: no copy (simulate.py)
         return kernel
 
     def metric_batch(self, q: np.ndarray) -> np.ndarray:

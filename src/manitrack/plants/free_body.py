@@ -96,7 +96,8 @@ class NumpyFreeBody(_FreeBodyBase):
         self._split = None if np.any(inertia.lever) else (  # centre of mass at the origin
             float(inertia.mass), tuple(J.ravel().tolist()),
             tuple(np.linalg.inv(J).ravel().tolist()))
-        self._views = (self._T[:3, :3], self._T[:3, 3], self._xi[:3], self._xi[3:])
+        self._G = np.eye(4)  # the step's increment (E, d): T <- T G, one 3x4 product
+        self._views = (self._T[:3], self._G[:3, :3], self._G[:3, 3])
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         T, xi = self._check_reset(q, v)
@@ -111,19 +112,20 @@ class NumpyFreeBody(_FreeBodyBase):
         return self._Iinv @ (f + pin.Motion(xi).action.T @ (self._I @ xi))
 
     def _step_split(self, wrench: np.ndarray) -> None:
-        h, (m, J, Ji), (R, p, v, w) = self.dt, self._split, self._views
-        f, v0, k = wrench.tolist(), v.tolist(), h / m
-        theta, w[...] = rkmk4_rotation(w.tolist(), f[3:], h, J, Ji)
-        u = [v0[i] + k * f[i] for i in range(3)]  # v_world(h) in the frame of R0 (docstring)
-        d = [0.5 * h * (v0[i] + u[i]) for i in range(3)]  # p(h) - p(0) in the frame of R0
-        (a, b, c), (e, g, j), (x, y, z) = R.tolist()
-        p += (a * d[0] + b * d[1] + c * d[2], e * d[0] + g * d[1] + j * d[2],
-              x * d[0] + y * d[1] + z * d[2])
-        E = pin.exp3(np.array(theta))
-        R[...] = R @ E
-        (a, b, c), (e, g, j), (x, y, z) = E.tolist()
-        v[...] = (a * u[0] + e * u[1] + x * u[2], b * u[0] + g * u[1] + y * u[2],
-                  c * u[0] + j * u[1] + z * u[2])  # E^T u
+        """T <- T (E, d), xi <- (E^T u, w(h)): E = exp(hat(Theta(h))) from the rotation's RKMK4,
+        u = v0 + h f / m the world velocity v_world(h) in the frame of R0 and
+        d = h v0 + h^2 f / 2m = R0^T (p(h) - p(0)) (class docstring); floats, then one product."""
+        h, (m, J, Ji), (T, E, d), xi = self.dt, self._split, self._views, self._xi
+        f, x = wrench.tolist(), xi.tolist()
+        theta, w = rkmk4_rotation(x[3:], f[3:], h, J, Ji)
+        k, hk = h / m, 0.5 * h * h / m
+        u0, u1, u2 = x[0] + k * f[0], x[1] + k * f[1], x[2] + k * f[2]
+        d[...] = (h * x[0] + hk * f[0], h * x[1] + hk * f[1], h * x[2] + hk * f[2])
+        E[...] = pin.exp3(np.array(theta))
+        T[...] = np.dot(T, self._G)
+        (a, b, c), (e, g, j), (m_, n, o) = E.tolist()
+        xi[...] = (a * u0 + e * u1 + m_ * u2, b * u0 + g * u1 + n * u2, c * u0 + j * u1 + o * u2,
+                   *w)  # (E^T u, w(h))
         self._t += h
 
     def _step(self, wrench: np.ndarray) -> None:
