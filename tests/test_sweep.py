@@ -18,7 +18,7 @@ from manitrack.cli import main
 from manitrack.errors import ManitrackError
 from manitrack.experiment import run_experiment
 from manitrack.rollout import Rollout
-from manitrack.sweep import engine
+from manitrack.sweep import engine, output
 from manitrack.sweep.lockstep import PAYLOAD_KEY as P
 from manitrack.sweep.output import read_table
 from manitrack.sweep.run import run_sweep
@@ -227,10 +227,19 @@ inertia_scale = { uniform = [0.8, 1.2] }
 """
 
 
-def test_serial_runs_on_worker_processes_and_progress_per_run(tmp_path, monkeypatch):
-    """Runs the lockstep engine cannot express (here the Pinocchio plant) run on a pool of
-    worker processes with --workers 2 and give the table of one process; the progress bar
-    moves per run: once per serial run, and in runs while a lockstep group steps."""
+_PIDS: list[Path] = []  # a folder where _chunk_with_pid notes the process running each chunk
+
+
+def _chunk_with_pid(spec, indices, **kw):
+    """engine.run_chunk, noting the id of the process it runs in (a file per chunk)."""
+    (_PIDS[0] / f"{indices[0]}-{os.getpid()}").touch()
+    return engine.run_chunk(spec, indices, **kw)
+
+
+def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypatch):
+    """--workers 2 on the local engine: whole chunks run on worker processes (here a lockstep
+    chunk and a chunk of serial runs, the Pinocchio plant), a single chunk's serial runs run on
+    them too, and either way the table is the one of one process, cell for cell."""
     from manitrack.sweep import run as run_mod
 
     path = _write(tmp_path, """
@@ -243,21 +252,46 @@ plant = ["pinocchio", "mujoco"]
 inertia_scale = [0.8, 0.9, 1.0, 1.1]
 """)
     spec = load_sweep(path)
-    pools = []
-    real_pool = run_mod.serial_pool
-
-    def spy(workers, steps):
-        pools.append(real_pool(workers, steps))
-        return pools[-1]
-
-    monkeypatch.setattr(run_mod, "POOL_MIN_SERIAL_STEPS", 0)
-    monkeypatch.setattr(run_mod, "serial_pool", spy)
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    monkeypatch.setattr(sys.modules[__name__], "_PIDS", [pids])  # forked workers see it too
+    monkeypatch.setattr(run_mod, "run_chunk", _chunk_with_pid)
     one = run_sweep(spec, tmp_path / "one", workers=1, progress=False)
+    assert {p.name.split("-")[1] for p in pids.iterdir()} == {str(os.getpid())}
+    for p in pids.iterdir():
+        p.unlink()
     two = run_sweep(spec, tmp_path / "two", workers=2, progress=False)
-    assert pools[0] is None and pools[1] is not None  # one worker: no pool
+    ran_in = {p.name.split("-")[1] for p in pids.iterdir()}
+    assert len(list(pids.iterdir())) == 2 and str(os.getpid()) not in ran_in  # on the workers
     assert one["engines"] == two["engines"] == {"serial": 4, "lockstep": 4}
     assert _same_rows(_rows(tmp_path / "two" / "table.parquet"),
                       _rows(tmp_path / "one" / "table.parquet"))
+    # one chunk of serial runs: run here, its runs on the workers (the same one pool)
+    plan = engine.chunks(spec)
+    k = next(k for k, c in enumerate(plan) if spec.runs()[c[0]].experiment.plant == "pinocchio")
+    assert run_mod.worker_pool(1, 9, 10**9) is None  # one worker: no pool
+    monkeypatch.setattr(run_mod, "POOL_MIN_SERIAL_STEPS", 0)
+    pool = run_mod.worker_pool(2, 1, 1)
+    monkeypatch.setattr(engine, "_serial_row", None)  # not here: only a worker may run them
+    try:
+        rows = engine.run_chunk(spec, plan[k], pool=pool)
+    finally:
+        pool.shutdown()
+    assert _same_rows(rows, output.read_chunk(tmp_path / "one", k))
+
+
+def test_progress_moves_per_run(tmp_path):
+    """Run here, a chunk ticks the progress bar once per serial run, and in runs while a
+    lockstep group steps."""
+    spec = load_sweep(_write(tmp_path, """
+[base]
+robot = "ur5"
+controllers = ["computed-torque"]
+duration = 0.3
+[grid]
+plant = ["pinocchio", "mujoco"]
+inertia_scale = [0.8, 0.9, 1.0, 1.1]
+"""))
     plan = engine.chunks(spec)
     serial_chunk = next(c for c in plan if spec.runs()[c[0]].experiment.plant == "pinocchio")
     lock_chunk = next(c for c in plan if c is not serial_chunk)
@@ -269,26 +303,55 @@ inertia_scale = [0.8, 0.9, 1.0, 1.1]
     assert sum(ticks) == 4 and len(ticks) == 4  # one run at a time as the group's steps advance
 
 
-def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
+def _children(pid: int) -> list[int]:
+    """Live (not zombie) processes whose parent is ``pid``, from /proc."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, workers):
     """Kill a sweep (SIGKILL, in a subprocess) after a few chunks, resume it, and get the table
-    of an uninterrupted sweep, cell for cell."""
+    of an uninterrupted sweep, cell for cell; with 2 workers, the killed sweep's worker
+    processes exit too (none is left running its chunk), and the resumed sweep runs on 2."""
     path = _write(tmp_path, RESUME)
     full, cut = tmp_path / "full", tmp_path / "cut"
-    assert main(["sweep", str(path), "--out", str(full), "--no-progress"]) == 0
+    assert main(["sweep", str(path), "--out", str(full), "--no-progress", "--workers", "1"]) == 0
     proc = subprocess.Popen([sys.executable, "-m", "manitrack.cli", "sweep", str(path),
-                             "--out", str(cut), "--no-progress", "--workers", "1"],
+                             "--out", str(cut), "--no-progress", "--workers", str(workers)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
+    pool: list[int] = []
     while time.monotonic() < deadline and proc.poll() is None:
         if len(list((cut / "chunks").glob("chunk-*.parquet"))) >= 3:
+            pool = _children(proc.pid)
             proc.send_signal(signal.SIGKILL)
             break
         time.sleep(0.01)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
+    assert len(pool) == (workers if workers > 1 else 0)
+    deadline = time.monotonic() + 10  # a worker checks every WATCH_PARENT_S = 0.5 s
+    while any(_alive(p) for p in pool) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in pool), "a worker outlived its killed sweep"
     kept = len(list((cut / "chunks").glob("chunk-*.parquet")))
     assert 3 <= kept < 24 and not (cut / "table.parquet").exists()
-    summary = run_sweep(load_sweep(path), cut, resume=True, progress=False)
+    summary = run_sweep(load_sweep(path), cut, resume=True, progress=False, workers=workers)
     assert summary["resumed_chunks"] == kept and summary["ran_now"] == 24 - kept
     assert _same_rows(_rows(cut / "table.parquet"), _rows(full / "table.parquet"))
     # without --resume the folder is refused, and a changed sweep file is refused on resume

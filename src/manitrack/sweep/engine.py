@@ -273,7 +273,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")
     futures = {}
     if pool is not None and len(serial) > 1:  # on the local engine's worker processes
-        stripped = dataclasses.replace(spec, _runs=[]) if not spec._runs else spec
+        stripped = dataclasses.replace(spec, _runs=[])  # the file's values; runs_of derives
         futures = {pool.submit(_serial_in_worker, stripped, run.index, why, logs_dir): run
                    for run, _, why in serial}
         serial = []
@@ -318,10 +318,9 @@ def _preparer() -> Preparer:
 
 
 def runs_of(spec: SweepSpec) -> list[Run]:
-    """``spec.runs()``, derived once per process for a sweep sent without its runs (a Ray task
-    or a worker process gets the file's values only, and many chunks of it)."""
-    if spec._runs:  # noqa: SLF001 - runs given by hand (scripts/bench_sweep.py)
-        return spec.runs()
+    """``spec.runs()``, derived once per process: a Ray task or a worker process gets the
+    sweep's values without its runs, and many chunks of it (a forked worker finds the runs its
+    parent derived)."""
     return _SPECS.setdefault(spec.fingerprint(), spec).runs()
 
 
@@ -359,7 +358,7 @@ def prepare_all(spec: SweepSpec) -> int:
 
     prep = Preparer()
     serial_steps = 0
-    for run in spec.runs():
+    for run in runs_of(spec):
         try:
             setup = prep(run.experiment)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "

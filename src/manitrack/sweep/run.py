@@ -5,15 +5,27 @@ reference limits, stability) before the first one starts. Chunks are written ato
 finish, so a killed sweep loses at most the chunks in flight, and ``resume=True`` runs only the
 chunks that are missing: the table is the same as an uninterrupted sweep's (the cut into chunks
 depends only on the sweep file, and each run's result only on its own settings).
+
+The local engine with ``--workers N`` (N >= 2) runs on N worker processes (:func:`worker_pool`):
+with more than one chunk to run, each worker runs whole chunks, lockstep on one thread, and
+sends back only their rows, written as each chunk ends (as the Ray engine does); a single chunk
+runs here, lockstep on N threads, its serial runs on the workers. Threads alone do not scale: the
+lockstep loop's numpy feedback, masks and logging hold the GIL, only ``Batch.step`` and
+``rneaInParallel`` run in parallel, and 2 threads gave 0.74 to 0.82 x the time of one.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from collections import Counter
+from collections.abc import Callable
+from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -68,9 +80,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
     t_check = time.perf_counter()
     serial_steps = prepare_all(spec)  # every run's checks first (setups are rebuilt per chunk)
     t_check = time.perf_counter() - t_check
-    # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see serial_pool
-    pool = serial_pool(workers, serial_steps) if engine == "local" else None
     plan = chunks(spec)
+    # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see worker_pool
+    pool = worker_pool(workers, len(plan), serial_steps) if engine == "local" else None
     out.mkdir(parents=True, exist_ok=True)
     output.write_summary(out, {})  # placeholder replaced at the end
     from manitrack.rollout import write_json_atomic
@@ -104,18 +116,21 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
 
     t0 = time.perf_counter()
     ran = sum(len(plan[k]) for k in todo)
+    logs = None if logs_dir is None else str(logs_dir)
     try:
         if engine == "local":
-            tick = None if bar is None else bar.update
-            for k in todo:
-                finished(k, run_chunk(spec, plan[k], threads=workers, pool=pool, progress=tick,
-                                      logs_dir=None if logs_dir is None else str(logs_dir)),
-                         counted=True)
+            run_chunks_local(spec, plan, todo, finished, workers=workers, pool=pool,
+                             progress=None if bar is None else bar.update, logs_dir=logs)
         else:
             from manitrack.sweep.ray_engine import run_chunks_on_ray
 
             run_chunks_on_ray(spec, plan, todo, finished, workers=workers, address=address,
-                              logs_dir=None if logs_dir is None else str(logs_dir))
+                              logs_dir=logs)
+    except BaseException:
+        if pool is not None:  # a chunk failed, or Ctrl-C: stop the workers now, mid-chunk
+            for proc in list(pool._processes.values()):  # noqa: SLF001 - public only in 3.14
+                proc.kill()
+        raise
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
@@ -144,27 +159,67 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
 
 _KEEP = ("run", "law", "status", "engine", "engine_note")
 
-#: serial runs go to worker processes when the sweep has at least this many of their control
-#: steps: about 0.2 s of serial runner at ~10 us per step, several times the 30 ms a forked
-#: pool of 2 takes to start here
+#: serial runs of a single chunk go to worker processes when the sweep has at least this many of
+#: their control steps: about 0.2 s of serial runner at ~10 us per step, several times the 30 ms
+#: a forked pool of 2 takes to start here
 POOL_MIN_SERIAL_STEPS = 20_000
+WATCH_PARENT_S = 0.5  # [s] how often a worker checks that the sweep that forked it still runs
 
 
-def serial_pool(workers: int, serial_steps: int):
-    """A process pool for the runs the lockstep engine cannot express, or None.
+def worker_pool(workers: int, n_chunks: int, serial_steps: int):
+    """The local engine's worker processes, or None (one worker, or nothing to share out).
 
-    Threads do not help these: the serial runner's loop is Python holding the GIL (Pinocchio
-    keeps it; MuJoCo releases it only inside mj_step), and 2 threads ran 8 serial runs 0.5 to
-    0.8 x as fast as one thread here. Worker processes run them side by side, each preparing
-    its runs itself. They are forked, all at once and at once: "spawn" would re-run the
-    caller's script in each worker (a script without ``if __name__ == "__main__"`` would run its
-    sweep again there), and forking now, before the sweep starts any thread (progress bar,
-    MuJoCo's and OpenMP's pools), copies no lock held by another thread."""
-    if workers < 2 or serial_steps < POOL_MIN_SERIAL_STEPS:
+    One pool serves both kinds of work: whole chunks when there are two or more to run, else
+    the serial runs (those the lockstep engine cannot express) of the one chunk, when there are
+    enough of them. Threads do not help either: the serial runner's loop is Python holding the
+    GIL (Pinocchio keeps it; MuJoCo releases it only inside mj_step; 2 threads ran 8 serial runs
+    0.5 to 0.8 x as fast as one thread here), and so is most of the lockstep loop. The workers
+    are forked, all at once and at once: "spawn" would re-run the caller's script in each
+    worker (a script without ``if __name__ == "__main__"`` would run its sweep again there), and
+    forking now, before the sweep starts any thread (progress bar, MuJoCo's and OpenMP's pools),
+    copies no lock held by another thread. A forked worker keeps this process's OpenMP wait
+    policy (:mod:`manitrack._omp`) and runs its chunks on one thread, so no OpenMP or MuJoCo
+    thread pool of its own competes with the other workers. Each worker ignores Ctrl-C (the sweep
+    stops them) and exits when the sweep's process is gone (killed: nothing is left running)."""
+    if workers < 2 or (n_chunks < 2 and serial_steps < POOL_MIN_SERIAL_STEPS):
         return None
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
     pool.submit(int).result()  # a forking pool starts all its workers on the first task
     return pool
+
+
+def _worker_init(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_PARENT_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="watch-sweep").start()
+
+
+def run_chunks_local(spec: SweepSpec, plan: list[list[int]], todo: list[int],
+                     finished: Callable[..., None], *, workers: int, pool: Executor | None = None,
+                     progress: Callable[[int], None] | None = None,
+                     logs_dir: str | None = None) -> None:
+    """Run chunks ``todo`` of ``plan`` on this machine; call ``finished(k, rows)`` as each ends.
+
+    With a ``pool`` (:func:`worker_pool`) and two or more chunks, each chunk runs whole on a
+    worker (lockstep on one thread) and only its rows come back; ``progress`` is then left to
+    ``finished`` (a chunk's runs at once). Otherwise the chunks run here one after another,
+    lockstep on ``workers`` threads, ``progress(n)`` ticks per run, the pool (if any) takes the
+    serial runs, and ``finished(k, rows, counted=True)`` says the runs were counted already."""
+    if pool is not None and len(todo) > 1:
+        stripped = dataclasses.replace(spec, _runs=[])  # the file's values; runs_of derives
+        futures = {pool.submit(run_chunk, stripped, plan[k], logs_dir=logs_dir): k for k in todo}
+        for fut in as_completed(futures):
+            finished(futures.pop(fut), fut.result())  # popped: rows are not kept here
+        return
+    for k in todo:
+        finished(k, run_chunk(spec, plan[k], threads=workers, pool=pool, progress=progress,
+                              logs_dir=logs_dir), counted=True)
