@@ -3,29 +3,49 @@
 UR5, computed torque (and augmented PD), ``--runs`` runs with a random payload (0 to 2 kg) and
 controller inertia scale (0.8 to 1.2) drawn by a sweep file's ``[random]`` table, ``--duration`` s
 at 1 kHz. Every figure is microseconds per simulated control step of one run, measured in this
-one process, so ratios hold on a loaded machine even when absolute times do not; the lockstep
-loops are measured ``--repeats`` times, computed torque and augmented PD interleaved, and the
-least disturbed (smallest) figure of each is kept:
+one process, so ratios hold on a loaded machine even when absolute times do not. The loops of
+all the runs are measured ``--repeats`` times, interleaved (a busy spell hits all alike), and the
+least disturbed (smallest) figure of each is kept; ``_cpu_`` figures are the same loops in CPU
+time of their one thread (steadier under load: other jobs do not count). Two bases:
 
-* ``bare_mj_step_us``: a serial ``mujoco.mj_step`` loop replaying one run's torques (the floor);
-* ``serial_ct_us``: the serial runner (``manitrack.simulate``), computed torque, its loop only;
-  ``serial_ct_total_us`` with setup, rollout and metrics (what a sweep paid per run before);
-* ``batch_ct_us_1thread`` / ``_2threads``, ``batch_apd_us_1thread``: the lockstep loop;
+*Loop only, one thread* (the engine's cost against the plant's):
+
+* ``bare_mj_step_us``: the floor: ``mujoco.mj_step`` of the same runs one after another (each
+  run's own model, payload included), replaying the torques the lockstep loop applied, stepped
+  in C by ``mujoco.rollout`` on one MjData, so no Python runs between steps (as in the lockstep
+  loop, whose ``Batch.step`` steps every simulation in one call); the trajectory is the lockstep
+  one, bit for bit. (A Python loop of ``mj_step`` adds about 1 us of interpreter per step, and a
+  single 15 ms run's loop against 5 s ones catches undisturbed slices of a loaded machine: the
+  floor was thus 0.92 to 1.4 x what it should be: ``bare_mj_step_python_us`` is that loop, over
+  the same runs and torques.)
+* ``batch_ct_us_1thread``, ``batch_apd_us_1thread``: the lockstep loop (``run_group``), 1 thread;
   ``batch_step_us`` / ``batch_rnea_us``: its two kernels alone (``Batch.step`` of every
-  simulation, one ``rneaInParallel`` column), 1 thread: augmented PD needs one RNEA column more
-  than computed torque (C(q, qdot) r_dot by polarisation), so ``apd_floor`` =
+  simulation, one ``rneaInParallel`` column): augmented PD needs one RNEA column more than
+  computed torque (C(q, qdot) r_dot by polarisation), so ``apd_floor`` =
   (step + 2 rnea) / (step + rnea) bounds its ratio from below;
-* ``batch_ct_total_us_1thread`` / ``_2threads``: whole chunks (checks, loop, metrics) of the
-  default size, as ``manitrack sweep`` runs them;
-* ``batch_ct_us_2threads_omp_active``: the 2-thread loop with OpenMP's wait policy left active (a
-  subprocess), which is why manitrack sets ``OMP_WAIT_POLICY=passive`` before Pinocchio loads;
-* ``ray_ct_us_2workers``: the Ray engine (``run_chunks_on_ray``, the same chunks) on a local
-  2-CPU instance in steady state: start-up (``ray.init``, worker processes, imports, the robot)
-  excluded by warming both workers first; each chunk is a whole chunk, so it is also compared
-  with ``batch_ct_total_us_2threads``;
-* ``growth``: the lockstep loop (1 thread) for 16, 64, 256 and 1024 runs (``--growth``).
+* ``serial_ct_us``: the serial runner (``manitrack.simulate``), its loop only, ``--serial-runs``
+  runs; ``serial_ct_total_us`` with setup, rollout and metrics.
 
-``targets`` gives each of the issue's ratios, its bound and PASS or MISS.
+*Whole chunks, wall time* (what ``manitrack sweep`` pays: preparing, the loop, metrics, rows; the
+same chunks of the runs in every figure, start-up of workers excluded):
+
+* ``batch_ct_chunks_us_1worker``: the local engine, ``--workers 1`` (``run_chunks_local``);
+* ``batch_ct_chunks_us_2workers`` = ``batch_ct_us_2threads``: the local engine, ``--workers 2``
+  (two forked worker processes, each running whole chunks lockstep on one thread);
+* ``ray_ct_us_2workers``: the Ray engine (``run_chunks_on_ray``) on a local 2-CPU instance in
+  steady state: start-up (``ray.init``, worker processes, imports, the robot) excluded by
+  warming both workers first.
+
+And ``batch_ct_loop_us_2threads_omp_passive`` / ``_active``: the lockstep loop on 2 threads
+(``Batch.step`` and ``rneaInParallel`` threaded, in a subprocess each, 64 runs of 0.5 s) with
+OpenMP's wait policy passive (manitrack's default, see ``manitrack._omp``) or left active;
+``growth``: the lockstep loop (1 thread) for 16, 64, 256 and 1024 runs (``--growth``).
+
+``targets`` gives each of the issue's ratios, on one basis each, its bound and PASS or MISS:
+``batch_ct_us_1thread / bare_mj_step_us`` and ``batch_apd_us_1thread / batch_ct_us_1thread``
+(loop only, also in CPU time), ``batch_ct_us_2threads / batch_ct_chunks_us_1worker`` and
+``ray_ct_us_2workers / batch_ct_us_2threads`` (whole chunks, wall time: with 2 workers on a
+2-core machine, only as good as the cores the other jobs leave free).
 
 Run:  python scripts/bench_sweep.py --json   (add --no-ray without Ray; smaller --runs to try)
 """
@@ -45,6 +65,7 @@ from manitrack.experiment import Experiment, make_plant, prepare, run_experiment
 from manitrack.metrics import compute_metrics
 from manitrack.sweep.engine import chunks, run_chunk
 from manitrack.sweep.lockstep import PAYLOAD_KEY, run_group
+from manitrack.sweep.run import run_chunks_local, worker_pool
 from manitrack.sweep.spec import DEFAULT_CHUNK, SweepSpec
 
 
@@ -65,21 +86,66 @@ def steps(exp: Experiment) -> int:
     return int(round(exp.duration / exp.dt_control)) + 1
 
 
-def lockstep_us(exps, threads: int, omp_threads: int | None = None,
-                cpu: bool = False) -> float | tuple[float, float]:
-    """The lockstep loop's cost per run-step (RunLog.wall_time_s is the loop's share per run);
-    with ``cpu``, also its CPU time per run-step (steadier under load; for one thread only)."""
+def lockstep_us(exps, threads: int = 1, omp_threads: int | None = None):
+    """The lockstep loop of ``exps`` (one group): (wall, CPU) [us] per run-step and the torques
+    applied, (runs, steps, nv) (RunLog.wall_time_s / cpu_time_s are the loop's share per run)."""
     logs = run_group(exps, [prepare(e) for e in exps], threads=threads, omp_threads=omp_threads)
-    wall = logs[0].wall_time_s / steps(exps[0]) * 1e6
-    return (wall, logs[0].cpu_time_s / steps(exps[0]) * 1e6) if cpu else wall
+    n = steps(exps[0])
+    return (logs[0].wall_time_s / n * 1e6, logs[0].cpu_time_s / n * 1e6,
+            np.stack([log.torque for log in logs]))
 
 
-def chunk_total_us(spec: SweepSpec, threads: int) -> float:
-    """Whole chunks of ``spec`` run one after another, as the local engine runs them."""
-    t0 = time.perf_counter()
-    for idx in chunks(spec):
-        run_chunk(spec, idx, threads=threads)
-    return (time.perf_counter() - t0) / (spec.n_runs * steps(spec.runs()[0].experiment)) * 1e6
+def bare_us(exps, torques: np.ndarray, batch: int = 16) -> tuple[float, ...]:
+    """Serial mj_step of ``exps`` replaying ``torques`` (see the docstring): (wall, CPU) [us]
+    stepped in C, then (wall, CPU) [us] stepped by a Python loop."""
+    import mujoco
+    from mujoco import rollout
+
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    models, start = [], []
+    for exp in exps:
+        setup = prepare(exp)
+        plant = make_plant(exp, setup.robot)  # the run's model, its payload included
+        m, d = plant.model, mujoco.MjData(plant.model)
+        d.qpos[:], d.qvel[:] = setup.q0, setup.v0
+        state = np.empty(mujoco.mj_stateSize(m, full))
+        mujoco.mj_getState(m, d, state, full)
+        models.append(m)
+        start.append(state)
+    start, torques = np.array(start), np.ascontiguousarray(torques)
+    data = mujoco.MjData(models[0])  # one MjData: one thread, the runs one after another
+    out = np.empty((batch, torques.shape[1], start.shape[1]))
+    per = 1e6 / (torques.shape[0] * torques.shape[1])
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for lo in range(0, len(models), batch):
+        hi = min(lo + batch, len(models))
+        rollout.rollout(models[lo:hi], data, start[lo:hi], torques[lo:hi], state=out[:hi - lo],
+                        control_spec=mujoco.mjtState.mjSTATE_QFRC_APPLIED)
+    in_c = (time.perf_counter() - t0) * per, (time.thread_time() - c0) * per
+    t0, c0 = time.perf_counter(), time.thread_time()
+    frc = data.qfrc_applied
+    for m, s0, tau in zip(models, start, torques, strict=True):  # the same in a Python loop
+        mujoco.mj_setState(m, data, s0, full)
+        for row in tau:
+            frc[:] = row
+            mujoco.mj_step(m, data)
+    return (*in_c, (time.perf_counter() - t0) * per, (time.thread_time() - c0) * per)
+
+
+def chunks_us(spec: SweepSpec, workers: int) -> float:
+    """Whole chunks of ``spec`` on the local engine with ``workers`` (its workers started first,
+    as ``manitrack sweep`` starts them before the clock that gives its runs per second)."""
+    plan = chunks(spec)
+    pool = worker_pool(workers, len(plan), 0)
+    try:
+        t0 = time.perf_counter()
+        run_chunks_local(spec, plan, list(range(len(plan))), lambda k, rows, counted=False: None,
+                         workers=workers, pool=pool)
+        wall = time.perf_counter() - t0
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return wall / (spec.n_runs * steps(spec.runs()[0].experiment)) * 1e6
 
 
 def kernels_us(exps) -> dict[str, float]:
@@ -109,9 +175,8 @@ def kernels_us(exps) -> dict[str, float]:
     return {k: v / n_sim * 1e6 for k, v in best.items()}
 
 
-def bare_and_serial(exps) -> dict[str, float]:
-    import mujoco
-
+def serial_us(exps) -> dict[str, float]:
+    """The serial runner, one run at a time: its loop, and the whole run with metrics."""
     n = steps(exps[0])
     loop, total = [], []
     for exp in exps:
@@ -120,23 +185,7 @@ def bare_and_serial(exps) -> dict[str, float]:
         compute_metrics(ro)
         total.append((time.perf_counter() - t0) / n * 1e6)
         loop.append(ro.meta["wall_time_s"] / n * 1e6)
-    setup = prepare(exps[0])
-    plant = make_plant(exps[0], setup.robot)
-    m, d = plant.model, plant.data
-    tau = np.ascontiguousarray(ro.torque)
-    bare, bare_cpu = [], []
-    for _ in range(3):
-        mujoco.mj_resetData(m, d)
-        d.qpos[:] = setup.q0
-        frc = d.qfrc_applied
-        t0, c0 = time.perf_counter(), time.process_time()
-        for i in range(n):
-            frc[:] = tau[i]
-            mujoco.mj_step(m, d)
-        bare.append((time.perf_counter() - t0) / n * 1e6)
-        bare_cpu.append((time.process_time() - c0) / n * 1e6)
-    return {"bare_mj_step_us": float(np.min(bare)), "bare_mj_step_cpu_us": float(np.min(bare_cpu)),
-            "serial_ct_us": float(np.median(loop)), "serial_ct_total_us": float(np.median(total))}
+    return {"serial_ct_us": float(np.median(loop)), "serial_ct_total_us": float(np.median(total))}
 
 
 def ray_us(spec: SweepSpec, workers: int = 2) -> dict[str, float]:
@@ -170,11 +219,11 @@ def ray_us(spec: SweepSpec, workers: int = 2) -> dict[str, float]:
             "ray_start_s": start, "ray_warm_s": warm_s}
 
 
-def omp_active_us(runs: int, duration: float) -> float | None:
-    """The 2-thread lockstep loop with OpenMP's default (active) policy, in a subprocess."""
-    env = dict(os.environ, OMP_WAIT_POLICY="active")
-    code = ("import sys; sys.argv[0] = 'bench'; import bench_sweep as b; "
-            f"print(b.lockstep_us(b.experiments('computed-torque', {runs}, {duration}), 2, 2))")
+def omp_loop_us(policy: str, runs: int, duration: float) -> float | None:
+    """The 2-thread lockstep loop with OpenMP's wait policy ``policy``, in a subprocess."""
+    env = dict(os.environ, OMP_WAIT_POLICY=policy)
+    code = ("import sys; sys.argv[0] = 'bench'; import bench_sweep as b; print(b.lockstep_us("
+            f"b.experiments('computed-torque', {runs}, {duration}), 2, 2)[0])")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                           cwd=os.path.dirname(os.path.abspath(__file__)), timeout=600)
     if proc.returncode != 0:
@@ -183,23 +232,29 @@ def omp_active_us(runs: int, duration: float) -> float | None:
     return float(proc.stdout.strip().splitlines()[-1])
 
 
-TARGETS = (  # the issue's bounds: (name, numerator, denominator, bound)
-    ("batch_ct_1thread / bare", "batch_ct_us_1thread", "bare_mj_step_us", 1.6),
-    ("batch_ct_2threads / batch_ct_1thread", "batch_ct_us_2threads", "batch_ct_us_1thread", 0.6),
-    ("batch_apd_1thread / batch_ct_1thread", "batch_apd_us_1thread", "batch_ct_us_1thread", 1.2),
-    ("ray_2workers / batch_ct_2threads", "ray_ct_us_2workers", "batch_ct_us_2threads", 1.2),
-    # the 1-thread ratios again in CPU time (the loaded machine's other jobs do not count)
-    ("CPU time: batch_ct_1thread / bare", "batch_ct_cpu_us_1thread", "bare_mj_step_cpu_us", 1.6),
-    ("CPU time: batch_apd_1thread / batch_ct_1thread", "batch_apd_cpu_us_1thread",
+TARGETS = (  # the issue's bounds: (name, numerator, denominator, bound), one basis each
+    ("loop: batch_ct_1thread / bare", "batch_ct_us_1thread", "bare_mj_step_us", 1.6),
+    ("loop: batch_apd_1thread / batch_ct_1thread", "batch_apd_us_1thread", "batch_ct_us_1thread",
+     1.2),
+    ("loop, CPU time: batch_ct_1thread / bare", "batch_ct_cpu_us_1thread", "bare_mj_step_cpu_us",
+     1.6),
+    ("loop, CPU time: batch_apd_1thread / batch_ct_1thread", "batch_apd_cpu_us_1thread",
      "batch_ct_cpu_us_1thread", 1.2),
+    ("chunks: batch_ct_2threads (2 workers) / 1 worker", "batch_ct_us_2threads",
+     "batch_ct_chunks_us_1worker", 0.6),
+    ("chunks: ray_2workers / batch_ct_2threads (2 workers)", "ray_ct_us_2workers",
+     "batch_ct_us_2threads", 1.2),
 )
 OTHER_RATIOS = (  # measured, no target
-    ("serial_ct / bare", "serial_ct_us", "bare_mj_step_us"),
-    ("serial_ct_total / batch_ct_total_1thread", "serial_ct_total_us",
-     "batch_ct_total_us_1thread"),
-    ("ray_2workers / batch_ct_total_2threads (same whole chunks)", "ray_ct_us_2workers",
-     "batch_ct_total_us_2threads"),
-    ("batch_apd_1thread / batch_ct_1thread floor: (step + 2 rnea) / (step + rnea)", None, None),
+    ("loop: serial_ct / bare", "serial_ct_us", "bare_mj_step_us"),
+    ("loop, CPU time: bare in a Python loop / bare", "bare_mj_step_python_cpu_us",
+     "bare_mj_step_cpu_us"),
+    ("serial_ct_total / batch_ct_chunks_1worker", "serial_ct_total_us",
+     "batch_ct_chunks_us_1worker"),
+    ("loop, 2 threads: OpenMP active / passive", "batch_ct_loop_us_2threads_omp_active",
+     "batch_ct_loop_us_2threads_omp_passive"),
+    ("loop: batch_apd_1thread / batch_ct_1thread floor: (step + 2 rnea) / (step + rnea)", None,
+     None),
 )
 
 
@@ -208,7 +263,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=256)
     ap.add_argument("--duration", type=float, default=5.0, help="[s] per run")
     ap.add_argument("--serial-runs", type=int, default=4, help="runs timed on the serial runner")
-    ap.add_argument("--repeats", type=int, default=3, help="times each lockstep loop is timed")
+    ap.add_argument("--repeats", type=int, default=3, help="times each loop is timed")
     ap.add_argument("--growth", default="16,64,256,1024", help="run counts for the growth table")
     ap.add_argument("--growth-duration", type=float, default=1.0, help="[s] per growth run")
     ap.add_argument("--no-ray", action="store_true", help="skip the Ray figure")
@@ -219,42 +274,55 @@ def main() -> None:
     ct = [r.experiment for r in ct_spec.runs()]
     apd = experiments("augmented-pd", args.runs, args.duration)
     fig: dict = {"robot": "ur5", "runs": args.runs, "duration_s": args.duration,
-                 "dt_control_s": 1e-3, "cpus": os.cpu_count(), "repeats": args.repeats,
+                 "dt_control_s": 1e-3, "chunk_size": ct_spec.chunk_size,
+                 "cpus": os.cpu_count(), "repeats": args.repeats,
                  "load_average_1min": os.getloadavg()[0]}
-    fig.update(bare_and_serial(ct[:args.serial_runs]))
-    loops = {"batch_ct_us_1thread": (ct, 1), "batch_apd_us_1thread": (apd, 1),
-             "batch_ct_us_2threads": (ct, 2)}
-    times: dict[str, list[float]] = {k: [] for k in loops}
-    cpu: dict[str, list[float]] = {k: [] for k in loops}
+    fig.update(serial_us(ct[:args.serial_runs]))
+    keys = ("batch_ct_us_1thread", "batch_apd_us_1thread", "bare_mj_step_us",
+            "bare_mj_step_python_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers")
+    times: dict[str, list[float]] = {k: [] for k in keys}
+    cpu: dict[str, list[float]] = {k: [] for k in keys[:4]}
+    torques = None
     for _ in range(max(1, args.repeats)):  # interleaved, so that a busy spell hits all alike
-        for key, (exps, threads) in loops.items():
-            wall, cpu_us = lockstep_us(exps, threads, cpu=True)
-            times[key].append(wall)
-            cpu[key].append(cpu_us)
+        wall, cpu_us, tau = lockstep_us(ct)
+        torques = tau if torques is None else torques
+        times["batch_ct_us_1thread"].append(wall)
+        cpu["batch_ct_us_1thread"].append(cpu_us)
+        wall, cpu_us, _ = lockstep_us(apd)
+        times["batch_apd_us_1thread"].append(wall)
+        cpu["batch_apd_us_1thread"].append(cpu_us)
+        wall, cpu_us, py_wall, py_cpu = bare_us(ct, torques)
+        times["bare_mj_step_us"].append(wall)
+        cpu["bare_mj_step_us"].append(cpu_us)
+        times["bare_mj_step_python_us"].append(py_wall)
+        cpu["bare_mj_step_python_us"].append(py_cpu)
+        times["batch_ct_chunks_us_1worker"].append(chunks_us(ct_spec, 1))
+        times["batch_ct_chunks_us_2workers"].append(chunks_us(ct_spec, 2))
+    del torques
     fig.update({k: min(v) for k, v in times.items()})
-    fig.update({k.replace("_us_", "_cpu_us_"): min(v) for k, v in cpu.items()
-                if k.endswith("1thread")})
-    fig["lockstep_repeats_us"] = times
+    fig.update({k.replace("_us", "_cpu_us", 1): min(v) for k, v in cpu.items()})
+    fig["batch_ct_us_2threads"] = fig["batch_ct_chunks_us_2workers"]
+    fig["repeats_us"] = times
     fig.update(kernels_us(ct))
     fig["apd_floor"] = ((fig["batch_step_us"] + 2 * fig["batch_rnea_us"])
                         / (fig["batch_step_us"] + fig["batch_rnea_us"]))
-    fig["batch_ct_total_us_1thread"] = chunk_total_us(ct_spec, 1)
-    fig["batch_ct_total_us_2threads"] = chunk_total_us(ct_spec, 2)
-    fig["batch_ct_us_2threads_omp_active"] = omp_active_us(min(args.runs, 64),
-                                                           min(args.duration, 0.5))
+    for policy in ("passive", "active"):
+        fig[f"batch_ct_loop_us_2threads_omp_{policy}"] = omp_loop_us(
+            policy, min(args.runs, 64), min(args.duration, 0.5))
     if not args.no_ray:
         fig.update(ray_us(ct_spec))
     growth = []
     for n in (int(x) for x in args.growth.split(",")):
         exps = experiments("computed-torque", n, args.growth_duration, seed=1)
-        growth.append({"runs": n, "batch_ct_us_1thread": lockstep_us(exps, 1)})
+        growth.append({"runs": n, "batch_ct_us_1thread": lockstep_us(exps)[0]})
     fig["growth"] = growth
     fig["targets"] = [
         {"ratio": name, "value": fig[a] / fig[b], "target": f"<= {bound}",
          "verdict": "PASS" if fig[a] / fig[b] <= bound else "MISS"}
-        for name, a, b, bound in TARGETS if a in fig and b in fig]
+        for name, a, b, bound in TARGETS if fig.get(a) and fig.get(b)]
     fig["ratios"] = {name: (fig[a] / fig[b] if a else fig["apd_floor"])
-                     for name, a, b in OTHER_RATIOS if a is None or (a in fig and b in fig)}
+                     for name, a, b in OTHER_RATIOS if a is None or (fig.get(a) and fig.get(b))}
+    fig["load_average_1min_end"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(fig, indent=2))
         return
@@ -264,11 +332,11 @@ def main() -> None:
                 print(f"  {g['runs']:5d} runs: {g['batch_ct_us_1thread']:.2f} us per run-step")
         elif key == "targets":
             for t in value:
-                print(f"{t['ratio']:48s} {t['value']:6.2f}x  target {t['target']:6s} "
+                print(f"{t['ratio']:56s} {t['value']:6.2f}x  target {t['target']:6s} "
                       f"{t['verdict']}")
         elif key == "ratios":
             for name, r in value.items():
-                print(f"{name:48s} {r:6.2f}x")
+                print(f"{name:56s} {r:6.2f}x")
         else:
             print(f"{key:36s} {value}")
 
