@@ -24,7 +24,8 @@ def register(sub) -> None:
                    help="local: this machine, no server (default); ray: a Ray cluster")
     p.add_argument("--address", help="Ray cluster address (default: start a local instance)")
     p.add_argument("--workers", type=int, default=None,
-                   help="threads (local) or CPUs of the local Ray instance (default: cores)")
+                   help="local: worker processes, each running whole chunks (a single chunk "
+                   "runs on N threads); ray: CPUs of the local instance (default: cores)")
     p.add_argument("--out", help="output folder (default results/sweep-<name>)")
     p.add_argument("--resume", action="store_true",
                    help="finish a killed sweep in --out: run only the missing chunks")
