@@ -7,7 +7,10 @@ initial rotation error (plus 0.5 m on SE(3)), and the same family of error funct
 * trace: SO(3) trace + tau_R (``manitrack attitude``'s default) against SE(3) trace + tau_RxId
   (``manitrack pose``'s default);
 * log: SO(3) 1/2 kp^2 |log(r^T q)|^2 (``ScaledAngleError``, exponential) + tau_R against SE(3)
-  1/2 log(r^-1 q)^T K log(r^-1 q) + tau_R.
+  1/2 log(r^-1 q)^T K log(r^-1 q) + tau_R;
+* trace-com: the trace pair again, the free body's centre of mass 0.11 m off its origin (the
+  numpy free body then integrates the rotation about the com with the force's turn, an extra
+  3-vector per RK stage; MuJoCo's step is unchanged).
 
 A step is one call of the law's kernel (SO(3): a 3-vector torque; SE(3): a 6-vector wrench), one
 plant step (MuJoCo: one ``mj_step`` of a ball joint, resp. a free joint with its frame changes;
@@ -31,7 +34,9 @@ from manitrack.geometry import se3, so3
 
 J = np.array([[2.0, 0.3, -0.1], [0.3, 1.5, 0.2], [-0.1, 0.2, 1.0]])  # [kg m^2]
 DT = 1e-3  # [s]
-PAIRS = {"trace": ("so3_trace", "se3_trace"), "log": ("so3_log", "se3_log")}
+COM = (0.05, -0.02, 0.1)  # [m] the offset centre of mass of trace-com, body frame
+PAIRS = {"trace": ("so3_trace", "se3_trace"), "log": ("so3_log", "se3_log"),
+         "trace-com": ("so3_trace", "se3_trace_com")}
 
 
 def _cases(plant: str) -> dict:
@@ -47,14 +52,16 @@ def _cases(plant: str) -> dict:
         return lambda: (body(J, DT), mt.AttitudeController(err, so3.TauR(), 3.0, J), a_ref,
                         q0_so3)
 
-    def se3_run(err, tr):
+    def se3_run(err, tr, inertia=inertia):
         return lambda: (free(inertia, DT), mt.PoseController(err, tr, [10.0, 5.0], inertia),
                         p_ref, q0_se3)
 
     return {"so3_trace": so3_run(so3.TraceError(2.0)),
             "se3_trace": se3_run(se3.TraceError(4.0, 8.0), se3.TauRxId()),
             "so3_log": so3_run(so3.ScaledAngleError(2.0)),
-            "se3_log": se3_run(se3.LogError([8.0, 8.0]), se3.TauR())}
+            "se3_log": se3_run(se3.LogError([8.0, 8.0]), se3.TauR()),
+            "se3_trace_com": se3_run(se3.TraceError(4.0, 8.0), se3.TauRxId(),
+                                     mt.spatial_inertia(3.0, J, COM))}
 
 
 def measure(duration: float, repeats: int) -> dict:

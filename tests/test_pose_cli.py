@@ -153,7 +153,8 @@ def test_bench_pose_script_prints_the_ratio(tmp_path):
     for plant in ("numpy", "mujoco"):
         r = out[plant]
         for fam, (a, b) in (("trace", ("so3_trace", "se3_trace")),
-                            ("log", ("so3_log", "se3_log"))):
+                            ("log", ("so3_log", "se3_log")),
+                            ("trace-com", ("so3_trace", "se3_trace_com"))):
             assert 0 < r[a]["cpu_us_min"] <= r[a]["cpu_us_median"]
             assert r[f"ratio_{fam}"] == pytest.approx(
                 r[b]["cpu_us_median"] / r[a]["cpu_us_median"])

@@ -11,6 +11,7 @@ from manitrack.controllers.pose import PoseController, spatial_connection
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry import se3, so3
 from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
+from manitrack.plants.rigid_body import NumpyRigidBody
 from manitrack.simulate import simulate
 from manitrack.trajectories.pose import pose_reference
 
@@ -118,40 +119,74 @@ def test_numpy_and_mujoco_free_bodies_agree(com):
     for k in range(1500):
         f = np.sin(0.01 * k + np.arange(6)) + 0.1 * rng.normal(size=6)
         sa, sb = a.step(f), b.step(f)
-    # both are 4th-order RK with the force held in the world frame over a step: they differ by
-    # integration error, ~1e-12 at 1 ms over 1.5 s (a body-frame hold would differ by O(dt))
-    assert np.abs(sa.q - sb.q).max() < 1e-9
-    assert np.abs(sa.v - sb.v).max() < 1e-9
+    # both are 4th-order RK with the force held in the world frame over a step, both at the
+    # centre of mass (MuJoCo's free joint too): 1e-14 measured at 1 ms over 1.5 s, a bound of
+    # 1e-12 for rounding across platforms (a body-frame hold would differ by O(dt), the coupled
+    # SE(3) RKMK4 at the body origin differed by 7e-13)
+    assert np.abs(sa.q - sb.q).max() < 1e-12
+    assert np.abs(sa.v - sb.v).max() < 1e-12
     assert sa.t == pytest.approx(sb.t)
 
 
-def test_centred_free_body_split_step_is_the_general_rkmk4_without_its_translation_error():
-    I6 = spatial_inertia(3.0, J)  # centre of mass at the body origin: the split step runs
+def _euler_newton_step(T, xi, f, h, inertia):
+    """One step of T_dot = T hat(xi), I xi_dot = f_body + ad_xi^T I xi with the force held in
+    the world frame (the plants' hold), by scipy's DOP853 at 1e-13: an independent reference."""
+    M = inertia.matrix()
+    f_world = T[:3, :3] @ f[:3]
+
+    def rhs(t, y):
+        R, x = y[:9].reshape(3, 3), y[12:]
+        fb = np.concatenate([R.T @ f_world, f[3:]])
+        return np.concatenate([(R @ pin.skew(x[3:])).ravel(), R @ x[:3],
+                               np.linalg.solve(M, fb + pin.Motion(x).action.T @ (M @ x))])
+
+    y = solve_ivp(rhs, (0.0, h), np.concatenate([T[:3, :3].ravel(), T[:3, 3], xi]),
+                  method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+    return se3.pose(y[:9].reshape(3, 3), y[9:12]), y[12:]
+
+
+@pytest.mark.parametrize("com", [(0.0, 0.0, 0.0), (0.05, -0.02, 0.1)])
+def test_numpy_free_body_is_fourth_order_against_an_independent_integrator(com):
+    I6 = spatial_inertia(3.0, J, com)
+    T = se3.exp([0.1, 0.2, 0.3, 0.5, -0.4, 0.3])
+    xi = np.array([0.3, -0.2, 0.1, 1.0, -0.5, 0.8])
+    p = NumpyFreeBody(I6, 1e-2)
+    s = p.reset(T, xi)
+    rng = np.random.default_rng(5)
+    for k in range(50):
+        f = np.sin(0.05 * k + np.arange(6)) + 0.1 * rng.normal(size=6)
+        s = p.step(f)
+        T, xi = _euler_newton_step(T, xi, f, 1e-2, I6)
+    # RKMK4's global error at h = 10 ms over 0.5 s: 5e-11 measured (1e-12 at 5 ms, 7e-10 at
+    # 20 ms: order 4); 1e-9 leaves a factor 25, and a first-order slip would be ~1e-4
+    assert np.abs(s.q - T).max() < 1e-9 and np.abs(s.v - xi).max() < 1e-9
+
+
+def test_free_body_step_turns_as_the_rigid_body_and_moves_its_com_exactly():
+    # centred: the rotation is the rigid body's RKMK4 under the same torque (to rounding)
+    a, b = NumpyFreeBody(spatial_inertia(3.0, J), 1e-3), NumpyRigidBody(J, 1e-3)
     q0 = se3.exp([0.1, 0.2, 0.3, 0.5, -0.4, 0.3])
     v0 = np.array([0.3, -0.2, 0.1, 1.0, -0.5, 0.8])
-    a, b = NumpyFreeBody(I6, 1e-3), NumpyFreeBody(I6, 1e-3)
-    assert a._split is not None
-    b._split = None  # the coupled SE(3) RKMK4 on the same body
-    sa, sb = a.reset(q0, v0), b.reset(q0, v0)
-    rng = np.random.default_rng(5)
-    for k in range(1500):
-        f = np.sin(0.01 * k + np.arange(6)) + 0.1 * rng.normal(size=6)
-        sa, sb = a.step(f), b.step(f)
-    # the rotation is the same RKMK4 (to rounding); the translations differ by the coupled
-    # method's integration error, O(h^5) a step: ~1e-13 over 1.5 s at 1 ms
-    assert np.abs(sa.q - sb.q).max() < 1e-10 and np.abs(sa.v - sb.v).max() < 1e-10
-    # exact translation: no torque, no spin, a constant world force gives p0 + v0 t + f t^2/2m
-    c = NumpyFreeBody(I6, 1e-2)
-    R0 = se3.exp([0.0, 0.0, 0.0, 0.3, 0.2, -0.1])[:3, :3]
-    q = np.eye(4)
-    q[:3, :3] = R0
-    s = c.reset(q, np.array([0.5, 0.0, -0.2, 0.0, 0.0, 0.0]))
-    f_body = np.array([1.0, -2.0, 0.5])  # held in the world frame: R0 f_body at every step
+    sa, sb = a.reset(q0, v0), b.reset(q0[:3, :3], v0[3:])
+    rng = np.random.default_rng(6)
+    for _ in range(500):
+        f = rng.normal(size=6)
+        sa, sb = a.step(f), b.step(f[3:])
+    assert np.abs(sa.q[:3, :3] - sb.q).max() < 1e-13 and np.abs(sa.v[3:] - sb.v).max() < 1e-13
+    # offset com, spinning, under a torque and a constant world force: the com follows
+    # p_c0 + v_c0 t + f t^2 / 2m exactly (rounding only, 100 steps), whatever the rotation does
+    c = np.array([0.05, -0.02, 0.1])
+    p = NumpyFreeBody(spatial_inertia(3.0, J, c), 1e-2)
+    s = p.reset(q0, v0)
+    R0, f_world = q0[:3, :3], np.array([1.0, -2.0, 0.5])
+    pc0 = q0[:3, 3] + R0 @ c
+    vc0 = R0 @ (v0[:3] + np.cross(v0[3:], c))
     for _ in range(100):
-        s = c.step(np.concatenate([s.q[:3, :3].T @ R0 @ f_body, np.zeros(3)]))
+        s = p.step(np.concatenate([s.q[:3, :3].T @ f_world, [0.3, -0.1, 0.2]]))
     t = 1.0
-    p = R0 @ (np.array([0.5, 0.0, -0.2]) * t + f_body * t ** 2 / (2 * 3.0))
-    assert np.abs(s.q[:3, 3] - p).max() < 1e-12  # rounding only (100 steps)
+    assert np.abs(s.q[:3, 3] + s.q[:3, :3] @ c - (pc0 + vc0 * t + f_world * t**2 / 6.0)).max() \
+        < 1e-12
+    assert np.abs(s.v[3:]).max() > 0.5  # it did spin
 
 
 def test_numpy_free_body_conserves_energy_and_momentum():

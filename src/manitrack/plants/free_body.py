@@ -19,8 +19,14 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
+from manitrack.geometry.so3 import right_jacobian_inv
 from manitrack.plants.base import Plant, PlantState, check_dt
-from manitrack.plants.rigid_body import check_inertia, matrix_to_quat, rkmk4_rotation
+from manitrack.plants.rigid_body import (
+    _euler_rhs,
+    check_inertia,
+    matrix_to_quat,
+    rkmk4_rotation,
+)
 
 __all__ = ["MujocoFreeBody", "NumpyFreeBody", "spatial_inertia"]
 
@@ -69,34 +75,38 @@ class _FreeBodyBase(Plant):
 
 
 class NumpyFreeBody(_FreeBodyBase):
-    r"""Euler-Newton integrated by RKMK4 (Runge-Kutta-Munthe-Kaas, order 4) on SE(3).
+    r"""Euler-Newton integrated at the centre of mass: Newton exactly, Euler by RKMK4.
 
-    Over one step T(t + s) = T(t) exp(hat(Theta(s))), and (Theta, xi) solve
-    Theta_dot = J_r(Theta)^-1 xi = Jlog6(exp6(Theta)) xi, xi_dot = I^-1 (f + ad_xi^T I xi) from
-    Theta(0) = 0 with classical RK4. T stays a rigid motion to rounding (a product of
-    exponentials); there is no projection. Over a step the force is held constant in the world
-    frame and the torque in the body frame (at stage Theta the body force is R(Theta)^T f_v),
-    which is what MuJoCo's free joint does with a constant ``qfrc_applied``: the two plants then
-    differ by integration error only (a body-frame hold would differ from MuJoCo's by O(dt)).
+    With c the centre of mass in the body frame, the com moves as a point mass,
+    m p_c_ddot = f_world, and the body turns about it as a rigid body under the torque about the
+    com, J_c w_dot + w x J_c w = tau - c x f_body (J_c the rotational inertia about the com:
+    the equations of the module docstring written at the com, where they decouple). Over a step
+    the force is held in the world frame and the torque in the body frame, which is what
+    MuJoCo's free joint does with a constant ``qfrc_applied`` (the two plants then differ by
+    integration error only; a body-frame hold would differ by O(dt)). In the frame of R0:
 
-    With the centre of mass at the body origin, rotation and translation decouple (the angular
-    block of ad_xi^T I xi is m v x v + (J w) x w): the step is then the rigid body's RKMK4 for the
-    rotation (``rigid_body.rkmk4_rotation``, on floats) and the exact solution for the
-    translation under the held world force, v_world(s) = R0 (v0 + s f / m). This is the same
-    method (RKMK4 of the rotation block of Jlog6 is Jlog3's), without its error in translation,
-    and costs about what an SO(3) step costs.
+    * translation, exact: the com's world velocity is u(s) = v_c0 + s f / m, v_c0 = v0 + w0 x c,
+      and the com moves by d_c = h v_c0 + h^2 f / 2m;
+    * rotation: R(s) = R0 exp(hat(Theta(s))), Theta_dot = J_r(Theta)^-1 w,
+      w_dot = J_c^-1 (tau - c x g - w x J_c w) and g_dot = g x w (g = exp(hat(Theta))^T f, the
+      held force seen from the body), by classical RK4 from Theta(0) = 0, g(0) = f
+      (Runge-Kutta-Munthe-Kaas, order 4). With c = 0 the torque is constant and this is the rigid
+      body's RKMK4 (``rigid_body.rkmk4_rotation``, shared);
+    * T <- T (E, c + d_c - E c) with E = exp(hat(Theta(h))), and v <- E^T u(h) - w(h) x c: one
+      3x4 product and one write of the twist.
+
+    The stages run on Python floats (a numpy call costs more than the arithmetic of a 3-vector).
+    T stays a rigid motion to rounding (a product of exponentials); there is no projection.
     """
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
         super().__init__(inertia, dt, effort_limit)
-        self._I = inertia.matrix()
-        self._Iinv = np.linalg.inv(self._I)
-        J = inertia.inertia
-        self._split = None if np.any(inertia.lever) else (  # centre of mass at the origin
-            float(inertia.mass), tuple(J.ravel().tolist()),
-            tuple(np.linalg.inv(J).ravel().tolist()))
-        self._G = np.eye(4)  # the step's increment (E, d): T <- T G, one 3x4 product
+        J, c, h = inertia.inertia, inertia.lever, self.dt  # [kg m^2] about the com, com [m]
+        self._par = (h / inertia.mass, 0.5 * h * h / inertia.mass, tuple(J.ravel().tolist()),
+                     tuple(np.linalg.inv(J).ravel().tolist()),
+                     tuple(c.tolist()) if np.any(c) else None)
+        self._G = np.eye(4)  # the step's increment (E, d): T <- T G
         self._views = (self._T[:3], self._G[:3, :3], self._G[:3, 3])
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
@@ -106,51 +116,56 @@ class NumpyFreeBody(_FreeBodyBase):
         self._t = 0.0
         return self.state
 
-    def _acc(self, xi, f, R_rel=None):
-        if R_rel is not None:  # the force is held in the world frame (class docstring)
-            f = np.concatenate([R_rel.T @ f[:3], f[3:]])
-        return self._Iinv @ (f + pin.Motion(xi).action.T @ (self._I @ xi))
-
-    def _step_split(self, wrench: np.ndarray) -> None:
-        """T <- T (E, d), xi <- (E^T u, w(h)): E = exp(hat(Theta(h))) from the rotation's RKMK4,
-        u = v0 + h f / m the world velocity v_world(h) in the frame of R0 and
-        d = h v0 + h^2 f / 2m = R0^T (p(h) - p(0)) (class docstring); floats, then one product."""
-        h, (m, J, Ji), (T, E, d), xi = self.dt, self._split, self._views, self._xi
-        f, x = wrench.tolist(), xi.tolist()
-        theta, w = rkmk4_rotation(x[3:], f[3:], h, J, Ji)
-        k, hk = h / m, 0.5 * h * h / m
-        u0, u1, u2 = x[0] + k * f[0], x[1] + k * f[1], x[2] + k * f[2]
-        d[...] = (h * x[0] + hk * f[0], h * x[1] + hk * f[1], h * x[2] + hk * f[2])
-        E[...] = pin.exp3(np.array(theta))
-        T[...] = np.dot(T, self._G)
-        (a, b, c), (e, g, j), (m_, n, o) = E.tolist()
-        xi[...] = (a * u0 + e * u1 + m_ * u2, b * u0 + g * u1 + n * u2, c * u0 + j * u1 + o * u2,
-                   *w)  # (E^T u, w(h))
-        self._t += h
-
     def _step(self, wrench: np.ndarray) -> None:
-        if self._split is not None:
-            return self._step_split(wrench)
-        h = self.dt
-        x0 = self._xi
-        b1 = self._acc(x0, wrench)
-        a1 = x0  # J_r(0)^-1 = I
-        x2 = x0 + 0.5 * h * b1
-        E = pin.exp6(0.5 * h * a1)
-        a2 = pin.Jlog6(E) @ x2
-        b2 = self._acc(x2, wrench, E.rotation)
-        x3 = x0 + 0.5 * h * b2
-        E = pin.exp6(0.5 * h * a2)
-        a3 = pin.Jlog6(E) @ x3
-        b3 = self._acc(x3, wrench, E.rotation)
-        x4 = x0 + h * b3
-        E = pin.exp6(h * a3)
-        a4 = pin.Jlog6(E) @ x4
-        b4 = self._acc(x4, wrench, E.rotation)
-        theta = h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
-        self._xi[:] = x0 + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
-        self._T[:] = self._T @ pin.exp6(theta).homogeneous
+        h, (k, hk, J, Ji, c), (T, E, d), xi = self.dt, self._par, self._views, self._xi
+        f, x = wrench.tolist(), xi.tolist()
+        if c is None:  # the com at the origin: the rigid body's step for the rotation
+            theta, w = rkmk4_rotation(x[3:], f[3:], h, J, Ji)
+            v0, v1, v2 = x[:3]
+        else:
+            theta, w = _rkmk4_about_com(x[3:], f, c, h, J, Ji)
+            (cx, cy, cz), (p, q, r) = c, x[3:]
+            v0, v1, v2 = x[0] + q * cz - r * cy, x[1] + r * cx - p * cz, x[2] + p * cy - q * cx
+        E[...] = pin.exp3(np.array(theta))
+        (a, b, e), (g, j, l_), (n, o, s) = E.tolist()
+        d0, d1, d2 = h * v0 + hk * f[0], h * v1 + hk * f[1], h * v2 + hk * f[2]  # d_c
+        v0, v1, v2 = v0 + k * f[0], v1 + k * f[1], v2 + k * f[2]  # u(h)
+        v0, v1, v2 = a * v0 + g * v1 + n * v2, b * v0 + j * v1 + o * v2, e * v0 + l_ * v1 + s * v2
+        if c is not None:  # d = c + d_c - E c, v = E^T u - w x c
+            d0, d1, d2 = (d0 + cx - a * cx - b * cy - e * cz, d1 + cy - g * cx - j * cy - l_ * cz,
+                          d2 + cz - n * cx - o * cy - s * cz)
+            p, q, r = w
+            v0, v1, v2 = v0 - q * cz + r * cy, v1 - r * cx + p * cz, v2 - p * cy + q * cx
+        d[...] = (d0, d1, d2)
+        T[...] = np.dot(T, self._G)
+        xi[...] = (v0, v1, v2, *w)
         self._t += h
+
+
+def _rkmk4_about_com(w0, f, c, h, J, Ji):
+    """``rigid_body.rkmk4_rotation`` about the centre of mass c (3 floats, body frame) for a
+    wrench f = (force, torque) (6 floats) at the body origin, the force held in the frame of R0:
+    RK4 on (Theta, w, g), the torque about the com tau - c x g, g_dot = g x w (NumpyFreeBody).
+    Returns Theta(h) and w(h) as 3-lists."""
+    fx, fy, fz, tx, ty, tz = f
+    cx, cy, cz = c
+
+    def slopes(w, gx, gy, gz):  # (w_dot, g_dot = g x w), the torque about the com tau - c x g
+        x, y, z = w
+        tau = (tx - (cy * gz - cz * gy), ty - (cz * gx - cx * gz), tz - (cx * gy - cy * gx))
+        return _euler_rhs(w, tau, J, Ji), (gy * z - gz * y, gz * x - gx * z, gx * y - gy * x)
+
+    b, bg = slopes(w0, fx, fy, fz)
+    stages = [(w0, b)]
+    for k in (0.5 * h, 0.5 * h, h):  # the stage's (Theta, w, g) from the last slopes
+        a = stages[-1][0]
+        w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
+        b, bg = slopes(w, fx + k * bg[0], fy + k * bg[1], fz + k * bg[2])
+        stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w), b))
+    (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
+    g = h / 6.0
+    return ([g * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)],
+            [w0[i] + g * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
 
 
 _FREE_BODY_MJCF = """
