@@ -149,23 +149,21 @@ def _rkmk4_about_com(w0, f, c, h, J, Ji):
     Returns Theta(h) and w(h) as 3-lists."""
     fx, fy, fz, tx, ty, tz = f
     cx, cy, cz = c
-
-    def slopes(w, gx, gy, gz):  # (w_dot, g_dot = g x w), the torque about the com tau - c x g
-        x, y, z = w
-        tau = (tx - (cy * gz - cz * gy), ty - (cz * gx - cx * gz), tz - (cx * gy - cy * gx))
-        return _euler_rhs(w, tau, J, Ji), (gy * z - gz * y, gz * x - gx * z, gx * y - gy * x)
-
-    b, bg = slopes(w0, fx, fy, fz)
-    stages = [(w0, b)]
-    for k in (0.5 * h, 0.5 * h, h):  # the stage's (Theta, w, g) from the last slopes
-        a = stages[-1][0]
-        w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
-        b, bg = slopes(w, fx + k * bg[0], fy + k * bg[1], fz + k * bg[2])
-        stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w), b))
+    stages, w, g, a = [], w0, (fx, fy, fz), w0  # stage 1: Theta = 0, so Theta_dot = w0
+    for k in (0.5 * h, 0.5 * h, h, 0.0):  # the slopes at the stage, then the next stage's state
+        (x, y, z), (gx, gy, gz) = w, g
+        b = _euler_rhs(w, (tx - (cy * gz - cz * gy), ty - (cz * gx - cx * gz),
+                           tz - (cx * gy - cy * gx)), J, Ji)  # the torque about the com
+        stages.append((a, b))
+        if k:
+            w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
+            g = (fx + k * (gy * z - gz * y), fy + k * (gz * x - gx * z),
+                 fz + k * (gx * y - gy * x))  # g0 + k g_dot, g_dot = g x w
+            a = right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w)
     (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
-    g = h / 6.0
-    return ([g * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)],
-            [w0[i] + g * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
+    s = h / 6.0
+    return ([s * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)],
+            [w0[i] + s * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
 
 
 _FREE_BODY_MJCF = """
