@@ -74,21 +74,12 @@ FLOOR_FACTOR = 10.0  # ... or to 10 x its floor, whichever comes first
 
 
 # ---------------------------------------------------------------------- time averages
-def _trapezoid_weights(t: np.ndarray) -> np.ndarray:
-    """Weights w with sum_k w_k f(t_k) = trapezoidal integral of f; one sample gets weight 1."""
-    if t.size == 1:
-        return np.ones(1)
-    dt = np.diff(t)
-    w = np.zeros(t.size)
-    w[:-1] += dt / 2
-    w[1:] += dt / 2
-    return w
-
-
 def _rms(t: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """sqrt of the trapezoidal time average of x2 (N,) or (N, k) (already squared)."""
-    w = _trapezoid_weights(t)
-    return np.sqrt(np.tensordot(w, x2, axes=(0, 0)) / w.sum())
+    """sqrt of the trapezoidal time average of x2 (N,) or (N, k) (already squared); one sample
+    is its own average."""
+    if t.size == 1:
+        return np.sqrt(x2[0])
+    return np.sqrt(np.trapezoid(x2, t, axis=0) / (t[-1] - t[0]))
 
 
 def _final(t: np.ndarray) -> np.ndarray:
@@ -135,15 +126,11 @@ def _no_fit(reason: str, floor: float = float("nan")) -> ExponentialFit:
 
 
 def _line_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Least-squares slope of y(t) and the R^2 of the line."""
-    tc = t - t.mean()
-    yc = y - y.mean()
-    stt = float(tc @ tc)
-    slope = float(tc @ yc) / stt
-    ss_tot = float(yc @ yc)
-    ss_res = float(np.sum((yc - slope * tc) ** 2))
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
-    return slope, r2
+    """Least-squares slope of y(t) and the R^2 of the line (scipy's linregress)."""
+    from scipy.stats import linregress
+
+    fit = linregress(t, y)
+    return float(fit.slope), float(fit.rvalue) ** 2
 
 
 def fit_exponential_rate(
