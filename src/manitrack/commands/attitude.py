@@ -90,9 +90,11 @@ def build_error(name: str, kp_text: str | None, stiffness: float):
     return ScaledAngleError(float(v[0]), name)
 
 
-def _setup(args):
-    from manitrack.geometry.so3 import exp
+def run(args) -> int:
+    from manitrack.controllers.attitude import AttitudeController
+    from manitrack.geometry.so3 import TauL, TauR, exp
     from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody, check_inertia
+    from manitrack.simulate import simulate
     from manitrack.trajectories.attitude import attitude_reference
 
     check_common(args)
@@ -103,39 +105,26 @@ def _setup(args):
     angle = initial_angle(args)
     axis = unit_vector(args.axis, "--axis", np.random.default_rng(args.seed))
     de = parse_vector(args.initial_rate_error, (3,), "--initial-rate-error")
-    e0 = exp(angle * axis)
     s0 = ref.sample(0.0)
-    q0 = s0.r @ e0
+    q0 = s0.r @ exp(angle * axis)
     plant_cls = MujocoRigidBody if args.plant == "mujoco" else NumpyRigidBody
-    return J, Kd, ref, q0, de, s0, plant_cls, axis
-
-
-def _one(args, error_name, transport_name, J, Kd, ref, q0, de, s0, plant_cls, axis,
-         kp_text, progress: bool):
-    from manitrack.controllers.attitude import AttitudeController
-    from manitrack.geometry.so3 import TauL, TauR
-    from manitrack.simulate import simulate
-
-    err = build_error(error_name, kp_text, args.stiffness)
-    ctrl = AttitudeController(err, TauL() if transport_name == "L" else TauR(), Kd, J)
-    omega0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
-    meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
-            "reference": args.reference, "initial_axis": axis.tolist(), "seed": args.seed,
-            "inertia_kg_m2": J.tolist()}
-    return simulate(plant_cls(J, args.dt), ctrl, ref, duration=args.duration,
-                    dt_control=args.dt, q0=q0, v0=omega0, meta=meta,
-                    progress=progress and progress_enabled(args),
-                    log_every=args.log_every)
-
-
-def run(args) -> int:
-    setup = _setup(args)
     pairs = ([(n, tr) for n in ERRORS for tr in ("L", "R")] if args.compare
              else [(args.error, args.transport)])
     kp = None if args.compare else args.kp  # --compare: every function from --stiffness
 
+    def one(error_name, transport_name, progress: bool):
+        err = build_error(error_name, kp, args.stiffness)
+        ctrl = AttitudeController(err, TauL() if transport_name == "L" else TauR(), Kd, J)
+        omega0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
+        meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
+                "reference": args.reference, "initial_axis": axis.tolist(), "seed": args.seed,
+                "inertia_kg_m2": J.tolist()}
+        return simulate(plant_cls(J, args.dt), ctrl, ref, duration=args.duration,
+                        dt_control=args.dt, q0=q0, v0=omega0, meta=meta,
+                        progress=progress and progress_enabled(args), log_every=args.log_every)
+
     def runs():
-        return compare_runs([(f"{n}+tau_{tr}", functools.partial(_one, args, n, tr, *setup, kp))
+        return compare_runs([(f"{n}+tau_{tr}", functools.partial(one, n, tr))
                              for n, tr in pairs], _extra, 24)
 
     title = (f"attitude ({args.reference}), e(0) = {args.initial_error_deg:g} deg"
