@@ -3,8 +3,9 @@ r"""End-effector references for arms: a pose path in the base frame, turned into
 A task is an end-effector path X_target(t) in SE(3) (position p [m] and rotation R, both in the
 robot's base frame, which is Pinocchio's world frame for these fixed-base arms):
 
-* :class:`LinePath` (``ee-line``): a rest-to-rest straight line (quintic time scaling) from the
-  start pose to an end position, the rotation interpolated along the geodesic of SO(3).
+* ``ee-line``: a rest-to-rest straight line from the start pose to an end position, the
+  :class:`SplinePath` of those two poses: p(t) = p0 + s(t) (p1 - p0), R(t) = R0 exp(s(t)
+  log(R0^T R1)) with the quintic time scaling s = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = t / T.
 * :class:`CirclePath` (``ee-circle``): a circle of given centre, radius and plane, travelled at
   a constant rate after a smooth start from rest; the rotation held, or turning with the path.
 * :class:`SplinePath` (``ee-waypoints``, ``ee-file``): poses at times, joined by a C4 quintic
@@ -63,7 +64,6 @@ __all__ = [
     "CirclePath",
     "EEPath",
     "EETrajectory",
-    "LinePath",
     "SplinePath",
     "arm_reach",
     "make_ee_reference",
@@ -107,13 +107,6 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-def _smoothstep(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The quintic 10 s^3 - 15 s^4 + 6 s^5 on [0, 1], clipped, with its first two derivatives."""
-    s = np.clip(s, 0.0, 1.0)
-    return (s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2,
-            60 * s * (1 - s) * (1 - 2 * s))
-
-
 # ---------------------------------------------------------------------- paths
 class EEPath(ABC):
     """An end-effector pose path in the base frame: ``poses(t)`` -> p (N, 3) [m], R (N, 3, 3)."""
@@ -126,30 +119,6 @@ class EEPath(ABC):
 
     def describe(self) -> dict[str, Any]:
         return {"path": type(self).__name__, "duration_s": self.duration}
-
-
-class LinePath(EEPath):
-    r"""Rest-to-rest straight line from (p0, R0) to (p1, R1) over ``move_time`` [s].
-
-    With s(t) = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = clip(t / T, 0, 1):
-    p(t) = p0 + s(t) (p1 - p0),   R(t) = R0 exp(s(t) log(R0^T R1)).
-    """
-
-    def __init__(self, p0, R0, p1, R1, move_time: float):
-        self.p0, self.p1 = _vec3(p0, "start"), _vec3(p1, "end")
-        self.R0, self.R1 = np.asarray(R0, float), np.asarray(R1, float)
-        self.w = pin.log3(self.R0.T @ self.R1)
-        self.duration = _positive_scalar(move_time, "move_time", "[s]")
-
-    def poses(self, t):
-        s, _, _ = _smoothstep(np.asarray(t, float) / self.duration)
-        p = self.p0 + s[:, None] * (self.p1 - self.p0)
-        R = np.stack([self.R0 @ pin.exp3(si * self.w) for si in s])
-        return p, R
-
-    def describe(self):
-        return {**super().describe(), "start": self.p0.tolist(), "end": self.p1.tolist(),
-                "rotation_deg": float(np.degrees(np.linalg.norm(self.w)))}
 
 
 class CirclePath(EEPath):
@@ -620,8 +589,9 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
                 p["length"], "length", "[m]")
             end = ph + length * direction / np.linalg.norm(direction)
         R1 = Rh if p["end_quat"] is None else _quat_to_matrix(p["end_quat"], "end_quat")
-        move = T / 2 if p["move_time"] is None else p["move_time"]
-        path: EEPath = LinePath(ph, Rh, end, R1, move)
+        move = T / 2 if p["move_time"] is None else _positive_scalar(p["move_time"],
+                                                                    "move_time", "[s]")
+        path: EEPath = SplinePath([0.0, move], [ph, end], [Rh, R1], source="line")
     elif kind == "ee-circle":
         u, v = _plane_axes(p["plane"], ph)
         rho = 0.08 * L if p["radius"] is None else _positive_scalar(p["radius"], "radius", "[m]")
