@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import glob
 import json
 import math
 import os
@@ -377,7 +378,7 @@ def _remove_orphans(parent: Path, name: str) -> None:
     Each temporary folder carries the id of the process that writes it; one whose process no
     longer exists is an orphan. A folder of a live run is left alone.
     """
-    for tmp in parent.glob(f".{glob_escape(name)}.*.partial"):
+    for tmp in parent.glob(f".{glob.escape(name)}.*.partial"):
         pid = tmp.name[len(name) + 2:].split(".", 1)[0]
         if not pid.isdigit() or int(pid) == os.getpid():
             continue
@@ -387,10 +388,6 @@ def _remove_orphans(parent: Path, name: str) -> None:
             shutil.rmtree(tmp, ignore_errors=True)
         except PermissionError:
             pass  # alive, another user's
-
-
-def glob_escape(text: str) -> str:
-    return re.sub(r"([*?\[])", r"[\1]", text)
 
 
 # ----------------------------------------------------------------------------- tables

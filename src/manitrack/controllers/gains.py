@@ -23,14 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from manitrack.errors import GainError
+from manitrack.model.robot import readonly as _ro
 
 UNITS = {"torque": ("N m/rad", "N m s/rad"), "acceleration": ("1/s^2", "1/s")}
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def _as_matrix(name: str, K, joint_names: tuple[str, ...]) -> np.ndarray:
@@ -309,13 +304,13 @@ def check_discrete_stability(
             kp, kd = np.zeros_like(kp), np.zeros_like(kd)
         return mass, kp, kd - np.diag(Dc)
 
-    def rho_at(q, with_gains=True, joint=None):
+    def rho_at(q, with_gains=True, joint=None, integral=True):
         mass, kp, kd = loop(q, with_gains)
-        Dj, ki_j = np.diag(D), ki
+        Dj, ki_j = np.diag(D), ki if integral else None
         if joint is not None:  # one joint alone, the others still
             sl = np.ix_([joint], [joint])
             mass, kp, kd, Dj = mass[sl], kp[sl], kd[sl], Dj[sl]
-            ki_j = None if ki is None else np.asarray(ki)[sl]
+            ki_j = None if ki_j is None else np.asarray(ki_j)[sl]
         A = closed_loop_matrix(mass, kp, kd, dt_plant=dt_plant, steps_per_control=k,
                                damping=Dj, delay=delay, scheme=scheme, ki=ki_j)
         return spectral_radius(A)
@@ -353,8 +348,7 @@ def check_discrete_stability(
                  f"sampled velocity, held over the control period: dt*D/M = {ratio:.3g}. Raise "
                  "the control rate, or pass --no-damping-compensation (the plant's implicit "
                  "damping is stable on its own).")
-    elif ki is not None and _stable_without_integral(q_worst, j, dt_plant, k, D, scheme, delay,
-                                                     loop):
+    elif ki is not None and rho_at(q_worst, joint=j, integral=False) < 1.0:
         kp_t, kd_t = (x[j, j] for x in loop(q_worst)[1:])
         m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
         bound = kp_t * kd_t / m_eff
@@ -371,15 +365,6 @@ def check_discrete_stability(
                  f"feedback needs it well below 2). Lower Kd/Kp{inte} on that joint, scale the "
                  "gains by the inertia (natural_frequency_gains / --omega-n), or raise the rate.")
     return StabilityReport(False, rho, q_worst, head + cause)
-
-
-def _stable_without_integral(q, j, dt_plant, k, D, scheme, delay, loop) -> bool:
-    """Joint j alone is stable without the integral state (so Ki is the cause)."""
-    mass, kp, kd = loop(q)
-    sl = np.ix_([j], [j])
-    A = closed_loop_matrix(mass[sl], kp[sl], kd[sl], dt_plant=dt_plant, steps_per_control=k,
-                           damping=np.diag(D)[sl], delay=delay, scheme=scheme)
-    return spectral_radius(A) < 1.0
 
 
 def enforce_stability(report: StabilityReport, *, allow_unstable: bool = False) -> None:

@@ -217,7 +217,8 @@ def _check_inertias(urdf: Path, root: ET.Element) -> None:
     of URDF files written with six significant digits (a thin rod or a flat plate sits on the
     boundary); MuJoCo would otherwise "balance" such an inertia silently.
     """
-    moved = _moved_links(root)
+    # links moved by a joint: each is a simulated body (a point mass welded to one merges in)
+    moved = {j.child for j in moving_joints(root)}
     for link in root.iter("link"):
         inertial = link.find("inertial")
         el = None if inertial is None else inertial.find("inertia")
@@ -252,12 +253,6 @@ def _check_inertias(urdf: Path, root: ET.Element) -> None:
                 "have. Fix the link's <inertia> in the URDF (e.g. the moments of a box or "
                 "cylinder of its size and mass)."
             )
-
-
-def _moved_links(root: ET.Element) -> set[str]:
-    """Links moved directly by a moving joint: each is the root of a simulated body (links
-    welded to them by fixed joints merge into it, so a point mass there is fine)."""
-    return {j.child for j in moving_joints(root)}
 
 
 def _check_mimic(name: str, urdf: Path, root: ET.Element, locked) -> None:
