@@ -258,14 +258,20 @@ class RobotModel:
         """RNEA: M(q) a + C(q, v) v + g(q) [N m]."""
         return pin.rnea(self.pin_model, self._data, q, v, a).copy()
 
+    def frame_poses(self, qs: np.ndarray, frame: str | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (N, 3) [m] and rotations (N, 3, 3) in the world of a frame (default: the
+        end effector) at configurations qs (N, nq)."""
+        fid, m, d = self._frame_id(frame or self.ee_frame), self.pin_model, self._data
+        pos, rot = np.empty((len(qs), 3)), np.empty((len(qs), 3, 3))
+        for i, q in enumerate(qs):
+            pin.framesForwardKinematics(m, d, q)
+            pos[i], rot[i] = d.oMf[fid].translation, d.oMf[fid].rotation
+        return pos, rot
+
     def ee_positions(self, qs: np.ndarray) -> np.ndarray:
         """End-effector positions for a batch of configurations, shape (N, 3) [m]."""
-        fid = self._frame_id(self.ee_frame)
-        out = np.empty((len(qs), 3))
-        for i, q in enumerate(qs):
-            pin.framesForwardKinematics(self.pin_model, self._data, q)
-            out[i] = self._data.oMf[fid].translation
-        return out
+        return self.frame_poses(qs)[0]
 
     def _frame_id(self, frame: str) -> int:
         if not self.pin_model.existFrame(frame):

@@ -370,7 +370,7 @@ class EETrajectory(JointTrajectory):
         from scipy.interpolate import make_interp_spline
 
         frame = robot.ee_frame if frame is None else frame
-        fid = _frame_id(robot, frame)
+        _frame_id(robot, frame)  # refused with the frames that exist
         T = _positive_scalar(duration, "duration", "[s]")
         h = _positive_scalar(ik_dt, "ik_dt", "[s]")
         if h > 0.05:
@@ -385,7 +385,7 @@ class EETrajectory(JointTrajectory):
         m = robot.pin_model
         data = m.createData()
         q_home = np.asarray(robot.q_home, float)
-        (p_home,), (R_home,) = frame_poses(robot, fid, q_home[None])
+        (p_home,), (R_home,) = robot.frame_poses(q_home[None], frame)
 
         # the start: is it close to where the arm is (its home pose)?
         p0, R0 = path.poses(np.array([0.0]))
@@ -448,7 +448,7 @@ class EETrajectory(JointTrajectory):
                   _t_first=float(knots[0]), _t_last=float(knots[-1]))
         # accuracy along the whole reference, not only at the knots
         grid = np.arange(0.0, T + 1e-12, 0.002)
-        p_q, R_q = frame_poses(robot, fid, angles_to_configurations(robot, self.angles(grid)[0]))
+        p_q, R_q = robot.frame_poses(angles_to_configurations(robot, self.angles(grid)[0]), frame)
         p_t, R_t = path.poses(grid)
         pos_err = np.linalg.norm(p_q - p_t, axis=1)
         rot_err = np.array([np.linalg.norm(pin.log3(Rt.T @ Rq)) for Rt, Rq in zip(R_t, R_q,
@@ -459,7 +459,7 @@ class EETrajectory(JointTrajectory):
             max_error_mm=1e3 * float(pos_err.max()), max_error_deg=float(np.degrees(rot_err.max())),
             knot_error_mm=1e3 * float(knot_err.max()),
         )
-        self._set(ik=report, _fid=fid)
+        self._set(ik=report)
 
     @staticmethod
     def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
@@ -504,23 +504,13 @@ class EETrajectory(JointTrajectory):
         the logged times t (N,) [s] (the path itself, which the IK reference meets to
         ``ik.max_error_mm``).
         """
-        pos, R_q = frame_poses(self.robot, self._fid, np.asarray(q, float))
+        pos, R_q = self.robot.frame_poses(np.asarray(q, float), self.frame)
         p_t, R_t = self.path.poses(np.atleast_1d(np.asarray(t, float)))
         return {"ee_pos": pos, "ee_quat": np.stack([matrix_to_quat(R) for R in R_q]),
                 "ee_pos_ref": p_t, "ee_quat_ref": np.stack([matrix_to_quat(R) for R in R_t])}
 
     def describe(self) -> dict[str, Any]:
         return {"kind": self.kind, "frame": self.frame, **self.path.describe(), **self.ik.as_dict()}
-
-
-def frame_poses(robot: RobotModel, fid: int, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (N, 3) [m] and rotations (N, 3, 3) of frame ``fid`` at configurations (N, nq)."""
-    m, d = robot.pin_model, robot.pin_model.createData()
-    pos, rot = np.empty((len(qs), 3)), np.empty((len(qs), 3, 3))
-    for i, q in enumerate(qs):
-        pin.framesForwardKinematics(m, d, q)
-        pos[i], rot[i] = d.oMf[fid].translation, d.oMf[fid].rotation
-    return pos, rot
 
 
 # ---------------------------------------------------------------------- factory
@@ -575,7 +565,8 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
     p = {**EE_REFERENCE_KINDS[kind], **params}
     T = _positive_scalar(duration, "duration", "[s]")
     frame = robot.ee_frame if p["frame"] is None else p["frame"]
-    (ph,), (Rh,) = frame_poses(robot, _frame_id(robot, frame), robot.q_home[None])
+    _frame_id(robot, frame)
+    (ph,), (Rh,) = robot.frame_poses(robot.q_home[None], frame)
     L = arm_reach(robot, frame)
     if kind == "ee-line":
         u, _ = _plane_axes("front", ph)
