@@ -186,16 +186,9 @@ class Experiment:
         return None
 
     def realism(self) -> Realism:
-        return Realism(
-            payload_kg=self.payload,
-            inertia_scale=self.inertia_scale,
-            plant_damping=self.plant_damping,
-            plant_friction=self.plant_friction,
-            saturate=self.saturate,
-            noise_q=self.noise_q,
-            noise_qdot=self.noise_qdot,
-            delay=self.delay,
-        )
+        return Realism(payload_kg=self.payload, **{
+            f.name: getattr(self, f.name) for f in dataclasses.fields(Realism)
+            if f.name != "payload_kg"})
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

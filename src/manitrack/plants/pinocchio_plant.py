@@ -33,7 +33,7 @@ Gravity off sets Pinocchio's model gravity to zero (in a private copy of the mod
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
@@ -74,20 +74,10 @@ class AppliedDynamics:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly copy."""
-        return {
-            "engine": self.engine,
-            "integrator": self.integrator,
-            "dt": self.dt,
-            "gravity": self.gravity,
-            "urdf_dynamics": self.urdf_dynamics,
-            "damping": dict(self.damping),
-            "friction": dict(self.friction),
-            "armature": dict(self.armature),
-            "joint_limits": self.joint_limits,
-            "torque_input": self.torque_input,
-            "notes": list(self.notes),
-            **{k: v for k, v in self.extra.items()},
-        }
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out.update({k: dict(v) for k, v in out.items() if isinstance(v, Mapping)},
+                   notes=list(self.notes), **self.extra)
+        return out
 
 
 def arm_options(plant, robot: RobotModel, dt, integrator: str, choices, gravity: bool,
