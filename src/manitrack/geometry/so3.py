@@ -100,27 +100,13 @@ def angle(R: np.ndarray) -> float:
 def log(R: np.ndarray) -> np.ndarray:
     """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] per matrix (principal logarithm).
 
-    Near the identity w = vee(R) / sinc(theta). Near a rotation by pi, vee(R) = sin(theta) n is
-    tiny, so the axis n is read from the symmetric part (R + R^T)/2 - cos(theta) I =
-    (1 - cos theta) n n^T (its largest column), and its sign from vee(R). At exactly pi both
-    signs are logarithms; one is returned.
+    scipy's ``Rotation`` reads it through the unit quaternion, accurate near the identity and
+    near a rotation by pi (where vee(R) = sin(theta) n vanishes). At exactly pi both signs are
+    logarithms; one is returned.
     """
-    R = np.asarray(R, dtype=float)
-    if R.ndim == 2:
-        return log(R[None])[0]
-    th = angle_batch(R)
-    v = vee(R)
-    w = v / _sinc(th)[..., None]
-    far = th >= np.pi - 1e-2
-    if np.any(far):
-        Rf, tf, vf = R[far], th[far], v[far]
-        B = 0.5 * (Rf + np.swapaxes(Rf, -1, -2)) - np.cos(tf)[:, None, None] * np.eye(3)
-        j = np.argmax(np.diagonal(B, axis1=1, axis2=2), axis=1)
-        n = B[np.arange(len(j)), :, j]
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        n *= np.where(np.einsum("ni,ni->n", n, vf) < 0.0, -1.0, 1.0)[:, None]
-        w[far] = tf[:, None] * n
-    return w
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 
 def right_jacobian_inv(w, omega) -> tuple[float, float, float]:
