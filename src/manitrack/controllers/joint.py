@@ -138,7 +138,7 @@ class JointController(ABC):
     # ----------------------------------------------------------------- the paper's objects
     def error(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """e = q (-) r (nv)."""
-        return self.error_function.error(q, r)
+        return self.robot.difference(r, q)
 
     def velocity_error(self, q, qdot, r, r_dot) -> np.ndarray:
         """edot = qdot - tau_(q, r) r_dot (Lemma 1)."""

@@ -145,13 +145,6 @@ class TaskSpacePD(JointController):
         self.error_function = TaskSpaceError(robot, frame, kx, kn)
         self._fid = fid
 
-    # ----------------------------------------------------------------- the paper's objects
-    def error(self, q, r):
-        return self.robot.difference(r, q)
-
-    def phi(self, q, r) -> float:
-        return self.error_function.value(q, r)
-
     def check_reference(self, r: np.ndarray, t: np.ndarray | None = None) -> float:
         """Refuse a reference along which phi is not quadratic (H(r) not positive definite).
 

@@ -21,11 +21,9 @@ Integrators: ``"euler"`` (semi-implicit Euler, damping implicit: MuJoCo's defaul
 ``"implicitfast"`` and ``"rk4"``. :class:`manitrack.plants.PinocchioPlant` with
 ``"semi-implicit-euler"`` reproduces the first two and ``"rk4"`` the third.
 
-Speed: :meth:`MujocoPlant.step` costs one ``mj_step`` plus the torque check (``sum(tolist())``
-finite), the write through precomputed indices (a plain slice when the joint orders agree and there
-is no continuous joint) and two array copies for the returned state; :meth:`step_inplace` (read
-:attr:`q_view` / :attr:`v_view`, read-only arrays refreshed in place) skips the copies, and
-:meth:`hot_loop_io` the check too. ``scripts/bench_plants.py`` measures the first two.
+Speed: a step is one ``mj_step``, the torque check and a write through precomputed indices (a
+plain slice when the joint orders agree and there is no continuous joint); ``step_inplace`` skips
+the state copies, ``hot_loop_io`` the check too (``scripts/bench_plants.py``).
 """
 
 from __future__ import annotations

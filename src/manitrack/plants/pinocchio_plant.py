@@ -115,10 +115,6 @@ class PinocchioPlant(Plant):
 
     ``PinocchioPlant(robot, dt=1e-3, integrator="semi-implicit-euler", gravity=True,
     urdf_dynamics=True)``. State: q (nq, Pinocchio's configuration), v (nv).
-
-    For a closed-loop runner, :meth:`step_inplace` advances without building a state, and
-    :attr:`q_view` / :attr:`v_view` are read-only arrays holding the current state, overwritten in
-    place by the next step or reset (copy them to keep them).
     """
 
     def __init__(
