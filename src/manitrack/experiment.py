@@ -39,7 +39,12 @@ from manitrack.model import load_robot
 from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, robot_meta, simulate
 from manitrack.trajectories.ee import TEXT_PARAMETERS
-from manitrack.trajectories.joint import REFERENCE_KINDS, check_limits, make_reference
+from manitrack.trajectories.joint import (
+    REFERENCE_KINDS,
+    check_limits,
+    make_reference,
+    reference_params,
+)
 
 PLANTS = ("mujoco", "pinocchio")
 DEFAULT_OMEGA_N = 20.0  # [rad/s], when no explicit gains are given
@@ -117,13 +122,7 @@ class Experiment:
                                              f"{', '.join(options)}{note}")
         if not self.controllers:
             raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
-        unknown = set(self.trajectory_params) - set(REFERENCE_KINDS[self.trajectory])
-        if unknown:
-            raise ConfigurationError(
-                f"trajectory_params: unknown parameters {sorted(unknown)} for a "
-                f"{self.trajectory!r} reference; it takes "
-                f"{', '.join(REFERENCE_KINDS[self.trajectory])}"
-            )
+        reference_params(REFERENCE_KINDS, self.trajectory, self.trajectory_params)
         self._check_gains()
         check_step_count(self.duration, self.dt_control)
         if self.compensate_damping is None:

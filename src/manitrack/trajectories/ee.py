@@ -56,6 +56,7 @@ from manitrack.trajectories.joint import (
     angles_to_configurations,
     held,
     knot_times,
+    reference_params,
 )
 
 __all__ = [
@@ -552,17 +553,7 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
     Common: ``frame`` (the robot's end-effector frame), ``ik_dt`` (0.01 s), ``posture_cost``
     (1e-3), ``start_tolerance_mm`` (5) and ``start_tolerance_deg`` (2).
     """
-    if kind not in EE_REFERENCE_KINDS:
-        raise TrajectoryError(
-            f"unknown end-effector reference {kind!r}; kinds are {', '.join(EE_REFERENCE_KINDS)}"
-        )
-    unknown = set(params) - set(EE_REFERENCE_KINDS[kind])
-    if unknown:
-        raise TrajectoryError(
-            f"unknown parameters {sorted(unknown)} for a {kind!r} reference; it takes "
-            f"{', '.join(EE_REFERENCE_KINDS[kind])}"
-        )
-    p = {**EE_REFERENCE_KINDS[kind], **params}
+    p = reference_params(EE_REFERENCE_KINDS, kind, params)
     T = _positive_scalar(duration, "duration", "[s]")
     frame = robot.ee_frame if p["frame"] is None else p["frame"]
     _frame_id(robot, frame)

@@ -755,6 +755,19 @@ REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
 }
 
 
+def reference_params(kinds: Mapping[str, Mapping[str, Any]], kind: str,
+                     params: Mapping[str, Any]) -> dict[str, Any]:
+    """The parameters of a ``kind`` reference: its defaults ``kinds[kind]`` overridden by
+    ``params``; an unknown kind or parameter is refused, naming those that exist."""
+    if kind not in kinds:
+        raise TrajectoryError(f"unknown reference kind {kind!r}; kinds are {', '.join(kinds)}")
+    unknown = set(params) - set(kinds[kind])
+    if unknown:
+        raise TrajectoryError(f"unknown parameters {sorted(unknown)} for a {kind!r} reference; "
+                              f"it takes {', '.join(kinds[kind])}")
+    return {**kinds[kind], **params}
+
+
 def make_reference(kind: str, robot: RobotModel, *, duration: float,
                    rng: np.random.Generator | None = None, **params: Any) -> JointTrajectory:
     """Build a reference of ``kind`` for ``robot`` (used by the CLI), around ``robot.q_home``.
@@ -777,19 +790,9 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
     limit, :func:`fit_sine`); the other kinds' defaults keep :func:`check_limits` (5% margin)
     satisfied on the UR5 and the Panda for runs of 2 s or more.
     """
-    if kind not in REFERENCE_KINDS:
-        raise TrajectoryError(
-            f"unknown reference kind {kind!r}; kinds are {', '.join(REFERENCE_KINDS)}"
-        )
+    p = reference_params(REFERENCE_KINDS, kind, params)
     if kind in EE_REFERENCE_KINDS:  # an end-effector path, turned into joints by IK
         return make_ee_reference(kind, robot, duration=duration, **params)
-    unknown = set(params) - set(REFERENCE_KINDS[kind])
-    if unknown:
-        raise TrajectoryError(
-            f"unknown parameters {sorted(unknown)} for a {kind!r} reference; it takes "
-            f"{', '.join(REFERENCE_KINDS[kind])}"
-        )
-    p = {**REFERENCE_KINDS[kind], **params}
     T = _positive_scalar(duration, "duration", "[s]")
     home = robot.to_angles(robot.q_home)
     nv, names = robot.nv, robot.joint_names
