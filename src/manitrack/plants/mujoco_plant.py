@@ -100,10 +100,10 @@ class MujocoPlant(Plant):
             if not self.friction_on:
                 joint.frictionloss = 0.0
         self.payload_kg = float(payload_kg)
-        if self.payload_kg:
-            _add_payload(spec, robot, self.payload_kg)
         self._spec = spec
         self.model = spec.compile()
+        if self.payload_kg:
+            _add_payload(self.model, robot, self.payload_kg)
         self.data = mujoco.MjData(self.model)
         self._scratch: mujoco.MjData | None = None
         self._map_joints()
@@ -358,15 +358,43 @@ def consistency(
     }
 
 
-def _add_payload(spec: mujoco.MjSpec, robot: RobotModel, mass: float) -> None:
-    """Weld a point mass ``mass`` [kg] to the body of the end-effector frame's parent joint: a
-    child body with its centre of mass at ``frame.placement`` (MuJoCo's body frames are the URDF's
-    link frames, as Pinocchio's joint frames), which the compiler merges into that body
-    (``fusestatic``: masses, centres of mass and inertias combine, parallel-axis theorem)."""
+def _add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
+    """Add a point mass ``mass`` [kg] at the robot's end-effector frame to the compiled model.
+
+    The end-effector frame sits at ``frame.placement`` in the frame of its parent joint, which is
+    the frame of the MuJoCo body holding the joint of the same name (URDF link frames). The body's
+    mass, centre of mass and inertia tensor are combined with the point mass (parallel-axis
+    theorem) and re-diagonalised into MuJoCo's principal-axes form.
+    """
     if not (np.isfinite(mass) and mass > 0):
         raise ConfigurationError(f"payload must be > 0 [kg], got {mass}")
     pm = robot.pin_model
     frame = pm.frames[pm.getFrameId(robot.ee_frame)]
-    spec.joint(pm.names[frame.parentJoint]).parent.add_body(
-        name="manitrack_payload", ipos=np.asarray(frame.placement.translation, float),
-        mass=float(mass), inertia=[0.0, 0.0, 0.0])
+    joint_name = pm.names[frame.parentJoint]
+    jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_name)
+    if jid < 0:
+        raise ConfigurationError(f"MuJoCo model has no joint {joint_name!r} for the payload")
+    b = int(model.jnt_bodyid[jid])
+    p = np.asarray(frame.placement.translation, float)  # payload position, body frame [m]
+    m1, c1 = float(model.body_mass[b]), np.array(model.body_ipos[b])
+    R1 = np.zeros(9)
+    mujoco.mju_quat2Mat(R1, model.body_iquat[b])
+    R1 = R1.reshape(3, 3)
+    I1 = R1 @ np.diag(model.body_inertia[b]) @ R1.T  # about c1, body axes
+    m = m1 + mass
+    c = (m1 * c1 + mass * p) / m
+
+    def shift(mk, d):
+        return mk * (d @ d * np.eye(3) - np.outer(d, d))
+
+    inertia = I1 + shift(m1, c1 - c) + shift(mass, p - c)
+    w, R = np.linalg.eigh(inertia)
+    if np.linalg.det(R) < 0:
+        R[:, 0] = -R[:, 0]
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, R.reshape(-1))
+    model.body_mass[b] = m
+    model.body_ipos[b] = c
+    model.body_inertia[b] = w
+    model.body_iquat[b] = quat
+    mujoco.mj_setConst(model, mujoco.MjData(model))
