@@ -332,19 +332,12 @@ def compute_metrics(
     # errors: |e| = dist(q, r), the logged ``error``
     e_norm = (np.asarray(rollout.error, dtype=float) if "error" in rollout.arrays
               else np.linalg.norm(e, axis=1))
-    out["rms_error_rad"] = float(_rms(t, e_norm**2))
-    out["max_error_rad"] = float(np.max(e_norm))
-    out["rms_error_per_dof_rad"] = _floats(_rms(t, e**2))
-    out["max_error_per_dof_rad"] = _floats(np.max(np.abs(e), axis=0))
-    after = t >= t[0] + transient
+    after, final = t >= t[0] + transient, _final(t)
     ta = t[after]
-    out["rms_error_after_transient_rad"] = float(_rms(ta, e_norm[after] ** 2))
-    out["max_error_after_transient_rad"] = float(np.max(e_norm[after]))
-    out["rms_error_after_transient_per_dof_rad"] = _floats(_rms(ta, e[after] ** 2))
-    out["max_error_after_transient_per_dof_rad"] = _floats(
-        np.max(np.abs(e[after]), axis=0)
-    )
-    final = _final(t)
+    for window, sel in (("", slice(None)), ("_after_transient", after)):
+        for unit, x, number in (("rad", e_norm, float), ("per_dof_rad", np.abs(e), _floats)):
+            out[f"rms_error{window}_{unit}"] = number(_rms(t[sel], x[sel] ** 2))
+            out[f"max_error{window}_{unit}"] = number(np.max(x[sel], axis=0))
     out["final_error_rad"] = float(_rms(t[final], e_norm[final] ** 2))
     out["final_window_s"] = [float(t[final][0]), float(t[-1])]
     out["last_error_rad"] = float(e_norm[-1])
