@@ -33,7 +33,6 @@ from typing import Any
 
 import mujoco
 import numpy as np
-import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, URDFError
 from manitrack.model.robot import RobotModel
@@ -325,28 +324,22 @@ def consistency(
     if int(n_samples) < 1:
         raise ConfigurationError(f"n_samples must be >= 1, got {n_samples}")
     plant = MujocoPlant(robot, urdf_dynamics=True)
-    pin_model = robot.pin_model
-    eps = np.finfo(float).tiny
     err_m = err_h = err_c = err_d = 0.0
-
-    data = pin_model.createData()
     D = robot.damping
+
+    def rel(x, ref) -> float:
+        return float(np.linalg.norm(x - ref) / max(np.linalg.norm(ref), np.finfo(float).tiny))
+
     for _ in range(int(n_samples)):
         q = robot.random_configuration(rng)
         v = rng.uniform(-speed, speed, robot.nv)
-        M_pin = robot.mass_matrix(q)
-        M_mj = plant.mass_matrix(q)
-        err_m = max(err_m, np.linalg.norm(M_pin - M_mj) / max(np.linalg.norm(M_pin), eps))
-        h_pin = robot.bias(q, v)
-        h_mj = plant.bias(q, v)
-        err_h = max(err_h, np.linalg.norm(h_pin - h_mj) / max(np.linalg.norm(h_pin), eps))
+        err_m = max(err_m, rel(plant.mass_matrix(q), robot.mass_matrix(q)))
+        h_pin, h_mj = robot.bias(q, v), plant.bias(q, v)
+        err_h = max(err_h, rel(h_mj, h_pin))
         # Coriolis alone: subtract each engine's gravity (bias at v = 0)
-        c_pin = h_pin - pin.computeGeneralizedGravity(pin_model, data, q)
-        c_mj = h_mj - plant.bias(q, np.zeros(robot.nv))
-        err_c = max(err_c, np.linalg.norm(c_pin - c_mj) / max(np.linalg.norm(c_pin), eps))
+        err_c = max(err_c, rel(h_mj - plant.bias(q, np.zeros(robot.nv)), h_pin - robot.gravity(q)))
         if np.any(D != 0):
-            f_mj = plant.passive_force(q, v)
-            err_d = max(err_d, np.linalg.norm(f_mj + D * v) / max(np.linalg.norm(D * v), eps))
+            err_d = max(err_d, rel(plant.passive_force(q, v), -D * v))
     return {
         "n_samples": int(n_samples),
         "mass_matrix_rel_err": float(err_m),
