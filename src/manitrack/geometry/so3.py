@@ -70,26 +70,16 @@ def vee(A: np.ndarray) -> np.ndarray:
 
 
 def exp(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula exp(hat(w)) = I + sinc(t) W + (1 - cos t)/t^2 W^2, t = |w|, per row.
+    """exp(hat(w)) per row (Rodrigues' formula), by scipy's ``Rotation.from_rotvec``."""
+    from scipy.spatial.transform import Rotation
 
-    (1 - cos t)/t^2 is written 1/2 sinc(t/2)^2, so there is no cancellation near t = 0.
-    """
-    w = np.asarray(w, dtype=float)
-    t = np.linalg.norm(w, axis=-1)[..., None, None]
-    W = hat(w)
-    return np.eye(3) + _sinc(t) * W + 0.5 * _sinc(0.5 * t) ** 2 * (W @ W)
+    return Rotation.from_rotvec(np.asarray(w, dtype=float)).as_matrix()
 
 
 def angle_batch(R: np.ndarray) -> np.ndarray:
-    """theta(R) in [0, pi] per matrix, the Riemannian distance of R from I.
-
-    atan2(|vee(R)|, (tr R - 1)/2) is accurate everywhere (arccos of the trace alone loses half
-    the digits near 0 and near pi).
-    """
-    R = np.asarray(R, dtype=float)
-    s = np.linalg.norm(vee(R), axis=-1)  # sin(theta)
-    c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)  # cos(theta)
-    return np.arctan2(s, c)
+    """theta(R) in [0, pi] per matrix, the Riemannian distance of R from I: |log(R)| (accurate
+    near 0 and near pi, where arccos of the trace alone loses half the digits)."""
+    return np.linalg.norm(log(R), axis=-1)
 
 
 def angle(R: np.ndarray) -> float:
