@@ -8,11 +8,8 @@ Two unit conventions, because the two laws place the gains differently:
   Kp [1/s^2] and Kd [1/s]; the torque is M(q) u + C(q, qdot) qdot + g(q).
 
 :func:`natural_frequency_gains` turns one (omega_n [rad/s], zeta) setting into gains that are
-sensible on every joint of every arm: for acceleration gains Kp = omega_n^2 I,
-Kd = 2 zeta omega_n I;
-for torque gains the same scaled by the inertia M(q_nom) at a nominal configuration, so that the
-error dynamics linearised at q_nom, M e'' + Kd e' + Kp e = 0, read e'' + 2 zeta omega_n e' +
-omega_n^2 e = 0 on every joint.
+sensible on every joint of every arm (acceleration gains omega_n^2 I, 2 zeta omega_n I; torque
+gains the same scaled by the inertia at a nominal configuration).
 """
 
 from __future__ import annotations
@@ -110,10 +107,11 @@ def natural_frequency_gains(
     q_nominal: np.ndarray | None = None,
     structure: str = "diagonal",
 ) -> Gains:
-    """Gains from a natural frequency and damping ratio (see the module docstring).
+    """Gains from a natural frequency and damping ratio.
 
-    For ``units="torque"`` the gains are Kp = omega_n^2 S, Kd = 2 zeta omega_n S with S the
-    inertia M(q_nom) at the nominal configuration (the robot's home unless given): its diagonal
+    Acceleration gains: Kp = omega_n^2 I, Kd = 2 zeta omega_n I. Torque gains: Kp = omega_n^2 S,
+    Kd = 2 zeta omega_n S with S the inertia M(q_nom) at the nominal configuration (the robot's
+    home unless given): its diagonal
     (``structure="diagonal"``, the default: independent joint gains, and the fastest kernels) or
     the full matrix (``"full"``: the linearised error dynamics at q_nom are then exactly
     e'' + 2 zeta omega_n e' + omega_n^2 e = 0).

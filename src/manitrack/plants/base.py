@@ -7,10 +7,7 @@ A plant integrates the equations of motion M(q) qddot + C(q, qdot) qdot + g(q) +
     plant.step(torque)           # -> PlantState after one step of length plant.dt
     plant.step_inplace(torque)   # the same without building a state: read q_view, v_view
 
-``step`` validates the torque (length and finiteness) *before* touching the state, so a rejected
-torque leaves the plant exactly as it was. A closed-loop runner steps through
-:meth:`Plant.hot_loop_io` instead (:func:`manitrack.simulate`): live state arrays and a torque
-buffer, no per-step validation (the runner checks the torques it logs).
+and a closed-loop runner through :meth:`Plant.hot_loop_io` (live arrays, no per-step check).
 """
 
 from __future__ import annotations
