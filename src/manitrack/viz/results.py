@@ -28,37 +28,22 @@ Results = str | os.PathLike | Rollout | Sequence[Rollout | str | os.PathLike]
 class ReplayRun:
     """One run ready to replay: its finite prefix, the robot it was logged for, and a label."""
 
-    rollout: Rollout
+    rollout: Rollout  # the leading samples whose t, q and r are finite (all arrays cut there)
     robot: RobotModel
     label: str  # e.g. "computed-torque"; "(diverged at 2.31 s)" is appended when it diverged
     source: str  # the file it came from, or "<Rollout 2>" for an in-memory rollout
-    n_valid: int  # number of leading samples whose q and r are finite
+    n_valid: int  # number of those samples
 
-    @property
-    def t(self) -> np.ndarray:  # [s]
-        return self.rollout.t[: self.n_valid]
-
-    @property
-    def q(self) -> np.ndarray:
-        return self.rollout.q[: self.n_valid]
-
-    @property
-    def r(self) -> np.ndarray:
-        return self.rollout.r[: self.n_valid]
+    t = property(lambda self: self.rollout.t, doc="[s]")
+    q = property(lambda self: self.rollout.q)
+    r = property(lambda self: self.rollout.r)
 
     def ee_paths(self) -> tuple[np.ndarray, np.ndarray]:
         """Actual and reference end-effector positions (n_valid, 3) [m], logged or recomputed."""
-        arrays = self.rollout.arrays
-        n = self.n_valid
-        if "ee_pos" in arrays and arrays["ee_pos"].shape[1:] == (3,):
-            ee = np.asarray(arrays["ee_pos"][:n], float)
-        else:
-            ee = self.robot.ee_positions(self.q)
-        if "ee_pos_ref" in arrays and arrays["ee_pos_ref"].shape[1:] == (3,):
-            ee_ref = np.asarray(arrays["ee_pos_ref"][:n], float)
-        else:
-            ee_ref = self.robot.ee_positions(self.r)
-        return ee, ee_ref
+        return tuple(np.asarray(self.rollout.arrays[k], float)
+                     if k in self.rollout.arrays and self.rollout.arrays[k].shape[1:] == (3,)
+                     else self.robot.ee_positions(x)
+                     for k, x in (("ee_pos", self.q), ("ee_pos_ref", self.r)))
 
 
 def result_files(path: str | os.PathLike) -> list[Path]:
@@ -201,4 +186,5 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     label = str(meta.get("label") or meta.get("controller") or Path(source).stem)
     if meta.get("diverged") or n_valid < len(t):
         label += f" (diverged at {t[n_valid - 1]:.2f} s)"
+    rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
     return ReplayRun(rollout=rollout, robot=model, label=label, source=source, n_valid=n_valid)

@@ -181,10 +181,10 @@ def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
     arrays = run.rollout.arrays
     if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
         return None
-    quat = np.asarray(arrays["ee_quat_ref"][: run.n_valid], float)[idx]
+    quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
     T = np.repeat(np.eye(4)[None], len(idx), axis=0)
     T[:, :3, :3] = [pin.Quaternion(*qi).normalized().toRotationMatrix() for qi in quat]
-    T[:, :3, 3] = np.asarray(arrays["ee_pos_ref"][: run.n_valid], float)[idx]
+    T[:, :3, 3] = np.asarray(arrays["ee_pos_ref"], float)[idx]
     return T
 
 
