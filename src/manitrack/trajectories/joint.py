@@ -710,11 +710,9 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
             "room"
         )
     for _ in range(60):
-        t = np.linspace(0.0, 1.0 / f, 64, endpoint=False)
-        ref = Sinusoid(robot, q_centre, A, f, 0.0, 1.0 / f).sample(t)
-        tau = np.array([robot.inverse_dynamics(ref.r[k], ref.r_dot[k], ref.r_ddot[k])
-                        for k in range(len(t))])
-        if np.all(np.max(np.abs(tau[:, limited]), axis=0) <= keep * tmax[limited]):
+        ref = Sinusoid(robot, q_centre, A, f, 0.0, 1.0 / f).sample(
+            np.linspace(0.0, 1.0 / f, 64, endpoint=False))
+        if np.max(limit_report(robot, ref).ratios("effort")) <= keep:  # unlimited: ratio 0
             return q_centre, A, f
         if f > 0.05 or amplitude is not None:
             f *= 0.8
