@@ -11,10 +11,6 @@ from pathlib import Path
 import numpy as np
 
 
-def _config(rollout) -> dict:
-    return rollout.meta.get("controller_config") or {}
-
-
 def _true_payload(rollout) -> float | None:
     """The plant's payload mass [kg] when the experiment says it (a point mass at the EE)."""
     exp = rollout.meta.get("experiment") or {}
@@ -32,7 +28,7 @@ def adaptive_summary(rollout) -> dict:
     """
     if "theta_hat" not in rollout.arrays or len(rollout) == 0:
         return {}
-    cfg = _config(rollout)
+    cfg = rollout.meta.get("controller_config") or {}
     theta = rollout.theta_hat[-1]
     active = rollout.arrays.get("projection_active")
     out: dict = {
@@ -72,7 +68,7 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
 
     fig, (ax_m, ax_c) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for name, ro in runs.items():
-        cfg = _config(ro)
+        cfg = ro.meta.get("controller_config") or {}
         th = ro.theta_hat
         if cfg.get("adapt") == "payload":
             m = th[:, 0]

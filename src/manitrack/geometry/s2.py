@@ -85,11 +85,6 @@ def geodesic_versor(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     return w / n
 
 
-def _dist_over_sin(d: float) -> float:
-    """d / sin(d), finite at 0 (series for small d)."""
-    return 1.0 / float(np.sinc(d / np.pi))
-
-
 @dataclass(frozen=True)
 class HalfSquaredDistance(ErrorFunction):
     r"""phi(q, r) = kp/2 dist(q, r)^2 (Section 7; kp = 1 in the paper, which scales f_PD).
@@ -115,7 +110,7 @@ class HalfSquaredDistance(ErrorFunction):
                 "grad phi is undefined at antipodal points q = -r (Section 7); start from "
                 "q(0) != -r(0)"
             )
-        return -self.kp * _dist_over_sin(d) * (r - float(q @ r) * q)
+        return -self.kp / float(np.sinc(d / np.pi)) * (r - float(q @ r) * q)  # d / sin d
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """kp/2 |e|^2 per row, e = log_r(q) (|e| = dist(q, r))."""

@@ -286,10 +286,6 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
     return locks
 
 
-def _inside_limits(model: pin.Model, q: np.ndarray) -> bool:
-    return all(abs(q[k] - mid) <= half + 1e-9 for _, k, mid, half in joint_ranges(model))
-
-
 def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
     erd_name = source.get("example_robot_data")
     kind = catalog().get(erd_name) if erd_name else None
@@ -436,7 +432,8 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         notes.append("home configuration: the source's reference configuration")
     else:
         q_home = None
-    if q_home is not None and "home" not in joints_cfg and not _inside_limits(model, q_home):
+    if q_home is not None and "home" not in joints_cfg and not all(
+            abs(q_home[k] - mid) <= half + 1e-9 for _, k, mid, half in joint_ranges(model)):
         notes[-1] = ("the source's reference configuration is outside the URDF's joint limits: "
                      "using the default home instead")
         q_home = None

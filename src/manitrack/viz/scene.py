@@ -188,11 +188,6 @@ def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
     return T
 
 
-def _three(p) -> list[float]:
-    """A point of meshcat's world (z up) in three.js axes (y up): (x, z, -y)."""
-    return [float(p[0]), float(p[2]), float(-p[1])]
-
-
 def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit vectors of the replay view (world, z up): towards the camera, right and up."""
     az, el = VIEW_AZIMUTH, VIEW_ELEVATION
@@ -274,7 +269,8 @@ def frame_view(points: np.ndarray, centre: np.ndarray, *, pad: float = 0.0,
         lift[2, 3] = floor_z
         commands.append(SetTransform(lift, _path("floor")).lower())
     camera = camera_position(points - centre, pad=pad)
-    commands.append(SetProperty("position", _three(camera),
+    # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's world (z up)
+    commands.append(SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
                                 MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower())
     return commands, zoom_limits(points - centre, camera, pad=pad)
 

@@ -21,7 +21,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 from meshcat.geometry import Box, Cylinder, Sphere, pack_numpy_array
 
 from manitrack.errors import ManitrackError
@@ -60,10 +59,6 @@ def sanitize(name: str) -> str:
     return out or "part"
 
 
-def _uuid() -> str:
-    return str(uuid.uuid4())
-
-
 def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted vertex normals (unit length; zero for unused vertices)."""
     tri = vertices[faces]
@@ -81,7 +76,7 @@ def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
     faces = np.asarray(faces, dtype=np.uint32)
     normals = _vertex_normals(vertices, faces.astype(np.int64))
     return {
-        "uuid": _uuid(),
+        "uuid": str(uuid.uuid4()),
         "type": "BufferGeometry",
         "data": {
             "attributes": {
@@ -147,16 +142,11 @@ def _quiet_fd_stdout():
         os.close(saved)
 
 
-def _geometry_model(robot: RobotModel) -> pin.GeometryModel:
-    """The robot's visual GeometryModel (RobotModel.load_geometry), without Pinocchio's prints."""
-    with warnings.catch_warnings(), _quiet_fd_stdout():
-        warnings.simplefilter("ignore")
-        return robot.load_geometry("visual")
-
-
 def mesh_visual(robot: RobotModel) -> RobotVisual:
     """The robot's URDF visual meshes; ManitrackError if they cannot be found or none is usable."""
-    geom_model = _geometry_model(robot)
+    with warnings.catch_warnings(), _quiet_fd_stdout():  # without Pinocchio's prints
+        warnings.simplefilter("ignore")
+        geom_model = robot.load_geometry("visual")
     parts: list[VisualPart] = []
     skipped: list[str] = []
     cache: dict[tuple[str, tuple[float, ...]], dict] = {}  # one geometry per (file, scale)
