@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import textwrap
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -158,11 +159,6 @@ def html_target(args, folder: Path) -> Path | None:
 Run = tuple[str, Any, dict]
 
 
-def _short(message: str, width: int = 72) -> str:
-    first = message.split(";")[0]
-    return first if len(first) <= width else first[: width - 3] + "..."
-
-
 def write_results(args, *, command: str, out: Path, summary: dict,
                   runs: Callable[[], Iterable[Run]], plots: Callable[[Path, dict], list[str]],
                   write_replay: Callable[[list, Path], Any], columns,
@@ -192,7 +188,8 @@ def write_results(args, *, command: str, out: Path, summary: dict,
         for label, ro, extra in runs():
             if isinstance(ro, str):
                 entries.append({"label": label, "status": "refused", "file": None,
-                                "note": _short(ro), "refused": ro, **extra})
+                                "note": textwrap.shorten(ro.split(";")[0], 72, placeholder="..."),
+                                "refused": ro, **extra})
                 continue
             m = compute_metrics(ro)
             m.update(label=label, status="diverged" if ro.diverged else "ok",

@@ -73,14 +73,6 @@ def _robot(args):
     return None
 
 
-def _curved_run(files: list[Path]):
-    """The rollout of an attitude / pointing / pose run, else None (an arm run)."""
-    from manitrack.rollout import Rollout
-
-    ro = Rollout.load(files[0])
-    return ro if ro.meta.get("kind") in ("attitude", "pointing", "pose") else None
-
-
 def _html_path(args) -> Path | None:
     if args.html is None:
         return None
@@ -93,7 +85,7 @@ def _html_path(args) -> Path | None:
 
 def run(args: argparse.Namespace) -> int:
     from manitrack.results import check_writable_file
-    from manitrack.rollout import write_bytes_atomic
+    from manitrack.rollout import Rollout, write_bytes_atomic
     from manitrack.viz import attitude
     from manitrack.viz.replay import ReplayWarning, serve, write_html
 
@@ -103,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
         check_writable_file(args.html)
     if args.paused_at is not None and args.html is None:
         raise ManitrackError("--paused-at applies to --html files; the live viewer always plays")
-    curved = _curved_run(files)
+    curved = Rollout.load(files[0])  # an attitude / pointing / pose run, else None (arms)
+    curved = curved if curved.meta.get("kind") in ("attitude", "pointing", "pose") else None
     if curved is not None:  # attitude (body and reference triads), pointing (sphere), pose
         def write(path):
             return write_bytes_atomic(path, attitude.rollout_html(curved, fps=args.fps).encode())

@@ -97,13 +97,6 @@ def path_string(*entries: str) -> str:
     return _path(*entries).lower()
 
 
-def _check_rate(fps: float, speed: float) -> None:
-    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise ManitrackError(f"fps must be in (0, {MAX_FPS:g}] [frames/s], got {fps}")
-    if not (np.isfinite(speed) and speed > 0):
-        raise ManitrackError(f"speed must be a positive factor (1 = real time), got {speed}")
-
-
 def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Index of the logged sample nearest to each requested time (clamped to the log)."""
     hi = np.clip(np.searchsorted(t, times), 1, len(t) - 1) if len(t) > 1 else np.zeros(len(times))
@@ -323,7 +316,10 @@ def build_scene(
     loop: bool = False,
 ) -> ReplayScene:
     """Build the meshcat commands that replay ``runs`` side by side on one timeline."""
-    _check_rate(fps, speed)
+    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise ManitrackError(f"fps must be in (0, {MAX_FPS:g}] [frames/s], got {fps}")
+    if not (np.isfinite(speed) and speed > 0):
+        raise ManitrackError(f"speed must be a positive factor (1 = real time), got {speed}")
     if not runs:
         raise ManitrackError("nothing to replay: no runs")
     t0 = min(float(run.t[0]) for run in runs)
