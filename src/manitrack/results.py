@@ -174,10 +174,7 @@ def is_results_folder(path: Path) -> bool:
 
 
 def _nearest_existing(path: Path) -> Path:
-    path = path.absolute()
-    while not path.exists():
-        path = path.parent
-    return path
+    return next(p for p in (path.absolute(), *path.absolute().parents) if p.exists())
 
 
 def check_writable_file(path: str | os.PathLike, option: str = "--html",
@@ -291,11 +288,7 @@ class ResultsWriter:
 
     def __enter__(self) -> ResultsWriter:
         parent = self.dest.absolute().parent
-        missing = []
-        p = parent
-        while not p.exists():
-            missing.append(p)
-            p = p.parent
+        missing = [p for p in (parent, *parent.parents) if not p.exists()]
         try:
             parent.mkdir(parents=True, exist_ok=True)
             self._created = missing  # deepest first
