@@ -366,13 +366,11 @@ def build_scene(
     tracks: list[dict] = []
     marker = sphere_geometry(EE_MARKER_RADIUS)
     geometries[marker["uuid"]] = marker
-    colors = []
     label_top = 0.0  # [m] height of the highest label
     commands: list[dict] = []
     run_colors = palette.colors_for([run.label for run in runs])
     for k, run in enumerate(runs):
         color = run_colors[k]
-        colors.append(color)
         vis = visuals[_robot_key(run)]
         _, poses_q, poses_r, ee, ee_ref, _ = per_run[k]
         mat_robot = MeshPhongMaterial(color=color, shininess=40)
@@ -452,6 +450,6 @@ def build_scene(
                      "animations": [{"path": path_string("robots"), "clip": {
                          "fps": float(fps), "name": "default", "tracks": tracks}}]})
     return ReplayScene(commands=tuple(commands), labels=tuple(run.label for run in runs),
-                       colors=tuple(colors), notes=tuple(notes), fps=float(fps),
+                       colors=tuple(run_colors), notes=tuple(notes), fps=float(fps),
                        speed=float(speed), n_frames=n_frames, t0=t0, sim_duration=t_end - t0,
                        spacing=spacing, zoom=zoom)
