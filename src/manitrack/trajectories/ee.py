@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial.transform import Rotation
 
 from manitrack.errors import TrajectoryError
 from manitrack.model.robot import RobotModel
@@ -97,15 +98,12 @@ def _quat_to_matrix(quat: Any, name: str) -> np.ndarray:
             f"{name} = {q.tolist()} has norm {n:.6g}, not 1 (tolerance {QUAT_TOL:g}): give a unit "
             "quaternion (qw, qx, qy, qz), e.g. divide it by its norm"
         )
-    w, x, y, z = q / n
-    return pin.Quaternion(w, x, y, z).toRotationMatrix()
+    return Rotation.from_quat(q, scalar_first=True).as_matrix()  # normalised
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """(qw, qx, qy, qz) of a rotation matrix, with qw >= 0."""
-    c = pin.Quaternion(np.asarray(R, float)).coeffs()  # (x, y, z, w)
-    q = np.array([c[3], c[0], c[1], c[2]])
-    return -q if q[0] < 0 else q
+    """(qw, qx, qy, qz) with qw >= 0 of a rotation matrix (3, 3), or of each of (N, 3, 3)."""
+    return Rotation.from_matrix(np.asarray(R, float)).as_quat(canonical=True, scalar_first=True)
 
 
 # ---------------------------------------------------------------------- paths
@@ -507,8 +505,8 @@ class EETrajectory(JointTrajectory):
         """
         pos, R_q = self.robot.frame_poses(np.asarray(q, float), self.frame)
         p_t, R_t = self.path.poses(np.atleast_1d(np.asarray(t, float)))
-        return {"ee_pos": pos, "ee_quat": np.stack([matrix_to_quat(R) for R in R_q]),
-                "ee_pos_ref": p_t, "ee_quat_ref": np.stack([matrix_to_quat(R) for R in R_t])}
+        return {"ee_pos": pos, "ee_quat": matrix_to_quat(R_q), "ee_pos_ref": p_t,
+                "ee_quat_ref": matrix_to_quat(R_t)}
 
     def describe(self) -> dict[str, Any]:
         return {"kind": self.kind, "frame": self.frame, **self.path.describe(), **self.ik.as_dict()}
