@@ -11,23 +11,18 @@ With the body velocity omega and acceleration omega_dot of R (analytic, see
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from manitrack.errors import TrajectoryError
-from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
+from manitrack.trajectories.attitude import AttitudeReference, AttitudeSample, attitude_reference
 
 __all__ = ["SphereReference", "SphereSample", "sphere_reference"]
 
 
-class SphereSample(NamedTuple):
-    """r (unit), r_dot [1/s] and r_ddot = nabla_{r_dot} r_dot [1/s^2] (the covariant
-    acceleration, tangent at r), at one time or stacked over a time grid (leading axis)."""
-
-    r: np.ndarray
-    r_dot: np.ndarray
-    r_ddot: np.ndarray
+#: (r, r_dot, r_ddot) as for attitude: r (unit), r_dot [1/s] and r_ddot = nabla_{r_dot} r_dot
+#: [1/s^2] (the covariant acceleration, tangent at r), at one time or stacked over a time grid
+SphereSample = AttitudeSample
 
 
 @dataclass(frozen=True)
