@@ -105,6 +105,23 @@ def test_a_diverging_run_stops_says_why_and_keeps_its_log(tmp_path, capsys):
     assert ro.diverged and 0 < len(ro) < 1001
 
 
+def test_a_diverging_run_warns_as_the_command_and_leaves_no_mujoco_log(tmp_path):
+    """From a shell: the stability warning is one line of the command's (no source path), and
+    MuJoCo's warnings about the diverged state go to stderr, not to MUJOCO_LOG.TXT in the
+    working directory."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "manitrack.cli", "run", "--robot", "ur5", "--controller",
+         "augmented-pd", "--omega-n", "2000", "--allow-unstable", "--duration", "0.05",
+         "--out", "out", "--no-progress"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 3, proc.stderr
+    assert "manitrack run: warning: unstable at 1000 Hz" in proc.stderr
+    assert ".py:" not in proc.stderr  # Python's "file.py:LINE: RuntimeWarning" format
+    assert "huge value in QACC" in proc.stderr  # MuJoCo's own warning, on the console
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert (tmp_path / "out" / "augmented-pd.npz").exists()  # the partial log is kept
+
+
 def _run_unstable(out):
     return main(["run", "--robot", "panda", "--controller", "augmented-pd", "--kp",
                  ",".join(["100"] * 7), "--kd", ",".join(["20"] * 7), "--allow-unstable",

@@ -18,6 +18,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 
 from manitrack import __version__
 from manitrack.commands._common import HelpFormatter
@@ -64,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     name = f"manitrack {args.command}"
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+    # a warning reads as the command's own line ("manitrack run: warning: unstable at ..."), not
+    # as Python's (the source file's path, line number and code line)
+    formatwarning = warnings.formatwarning
+    warnings.formatwarning = lambda message, *_, **__: f"{name}: warning: {message}\n"
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
@@ -88,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
             os.dup2(devnull, sys.stdout.fileno())
         return 141
     finally:
+        warnings.formatwarning = formatwarning
         if in_main:
             signal.signal(signal.SIGTERM, previous)
 

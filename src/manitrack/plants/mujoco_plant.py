@@ -46,6 +46,13 @@ INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
 }
 
+# MuJoCo's log writes each warning (e.g. "Nan, Inf or huge value in QACC") to the console
+# (stderr) and to MUJOCO_LOG.TXT in the working directory. A diverging run already stops and says
+# why (manitrack.simulate); the console copy stays, the file in the user's folder does not.
+_log = mujoco.MjLogConfig.get()
+_log.logto_file = False
+_log.set()
+
 _NEW = tuple.__new__
 _ND = np.ndarray
 _F64 = np.dtype(np.float64)
