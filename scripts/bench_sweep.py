@@ -32,6 +32,9 @@ same chunks of the runs in every figure, start-up of workers excluded):
 * ``batch_ct_chunks_us_1worker``: the local engine, ``--workers 1`` (``run_chunks_local``);
 * ``batch_ct_chunks_us_2workers`` = ``batch_ct_us_2threads``: the local engine, ``--workers 2``
   (two forked worker processes, each running whole chunks lockstep on one thread);
+* ``batch_ct_chunks_cpu_us_1worker`` / ``_2workers``: the same in CPU time of every process
+  (the sweep's and its workers'): the work, whatever cores the machine's other jobs leave; on
+  two free cores, 2 workers take about half their CPU figure in wall time;
 * ``ray_ct_us_2workers``: the Ray engine (``run_chunks_on_ray``) on a local 2-CPU instance in
   steady state: start-up (``ray.init``, worker processes, imports, the robot) excluded by
   warming both workers first.
@@ -55,6 +58,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -132,10 +136,18 @@ def bare_us(exps, torques: np.ndarray, batch: int = 16) -> tuple[float, ...]:
     return (*in_c, (time.perf_counter() - t0) * per, (time.thread_time() - c0) * per)
 
 
-def chunks_us(spec: SweepSpec, workers: int) -> float:
+def _cpu_s() -> float:
+    """CPU time [s] of this process and of its children that have ended (pool workers)."""
+    return sum(u.ru_utime + u.ru_stime for u in (resource.getrusage(resource.RUSAGE_SELF),
+                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
+def chunks_us(spec: SweepSpec, workers: int) -> tuple[float, float]:
     """Whole chunks of ``spec`` on the local engine with ``workers`` (its workers started first,
-    as ``manitrack sweep`` starts them before the clock that gives its runs per second)."""
+    as ``manitrack sweep`` starts them before the clock that gives its runs per second): wall
+    time and CPU time of every process [us] per run-step."""
     plan = chunks(spec)
+    c0 = _cpu_s()
     pool = worker_pool(workers, len(plan), 0)
     try:
         t0 = time.perf_counter()
@@ -144,8 +156,9 @@ def chunks_us(spec: SweepSpec, workers: int) -> float:
         wall = time.perf_counter() - t0
     finally:
         if pool is not None:
-            pool.shutdown()
-    return wall / (spec.n_runs * steps(spec.runs()[0].experiment)) * 1e6
+            pool.shutdown()  # the workers end: their CPU time counts
+    per = 1e6 / (spec.n_runs * steps(spec.runs()[0].experiment))
+    return wall * per, (_cpu_s() - c0) * per
 
 
 def kernels_us(exps) -> dict[str, float]:
@@ -249,6 +262,8 @@ OTHER_RATIOS = (  # measured, no target
     ("loop: serial_ct / bare", "serial_ct_us", "bare_mj_step_us"),
     ("loop, CPU time: bare in a Python loop / bare", "bare_mj_step_python_cpu_us",
      "bare_mj_step_cpu_us"),
+    ("loop, CPU time: batch_ct_1thread / bare in a Python loop", "batch_ct_cpu_us_1thread",
+     "bare_mj_step_python_cpu_us"),
     ("serial_ct_total / batch_ct_chunks_1worker", "serial_ct_total_us",
      "batch_ct_chunks_us_1worker"),
     ("loop, 2 threads: OpenMP active / passive", "batch_ct_loop_us_2threads_omp_active",
@@ -281,7 +296,7 @@ def main() -> None:
     keys = ("batch_ct_us_1thread", "batch_apd_us_1thread", "bare_mj_step_us",
             "bare_mj_step_python_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers")
     times: dict[str, list[float]] = {k: [] for k in keys}
-    cpu: dict[str, list[float]] = {k: [] for k in keys[:4]}
+    cpu: dict[str, list[float]] = {k: [] for k in keys}
     torques = None
     for _ in range(max(1, args.repeats)):  # interleaved, so that a busy spell hits all alike
         wall, cpu_us, tau = lockstep_us(ct)
@@ -296,8 +311,10 @@ def main() -> None:
         cpu["bare_mj_step_us"].append(cpu_us)
         times["bare_mj_step_python_us"].append(py_wall)
         cpu["bare_mj_step_python_us"].append(py_cpu)
-        times["batch_ct_chunks_us_1worker"].append(chunks_us(ct_spec, 1))
-        times["batch_ct_chunks_us_2workers"].append(chunks_us(ct_spec, 2))
+        for w in (1, 2):
+            wall, cpu_us = chunks_us(ct_spec, w)
+            times[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(wall)
+            cpu[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(cpu_us)
     del torques
     fig.update({k: min(v) for k, v in times.items()})
     fig.update({k.replace("_us", "_cpu_us", 1): min(v) for k, v in cpu.items()})
