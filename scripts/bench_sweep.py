@@ -10,14 +10,14 @@ time of their one thread (steadier under load: other jobs do not count). Two bas
 
 *Loop only, one thread* (the engine's cost against the plant's):
 
-* ``bare_mj_step_us``: the floor: ``mujoco.mj_step`` of the same runs one after another (each
-  run's own model, payload included), replaying the torques the lockstep loop applied, stepped
-  in C by ``mujoco.rollout`` on one MjData, so no Python runs between steps (as in the lockstep
-  loop, whose ``Batch.step`` steps every simulation in one call); the trajectory is the lockstep
-  one, bit for bit. (A Python loop of ``mj_step`` adds about 1 us of interpreter per step, and a
-  single 15 ms run's loop against 5 s ones catches undisturbed slices of a loaded machine: the
-  floor was thus 0.92 to 1.4 x what it should be: ``bare_mj_step_python_us`` is that loop, over
-  the same runs and torques.)
+* ``bare_mj_step_us``: the issue's floor, a bare serial ``mujoco.mj_step`` loop in Python over
+  the same runs one after another (each run's own model, payload included), replaying the
+  torques the lockstep loop applied (the trajectory is the lockstep one, bit for bit), timed
+  interleaved with the loops it bounds, over the whole runs (a single 15 ms run's loop against
+  5 s ones, as this script timed it first, catches undisturbed slices of a loaded machine);
+* ``bare_mj_rollout_us``: a stricter floor, the same steps in C (``mujoco.rollout`` on one
+  MjData), with no interpreter between steps (as in the lockstep loop, whose ``Batch.step``
+  steps every simulation in one call; the Python loop adds about 0.4 us a step);
 * ``batch_ct_us_1thread``, ``batch_apd_us_1thread``: the lockstep loop (``run_group``), 1 thread;
   ``batch_step_us`` / ``batch_rnea_us``: its two kernels alone (``Batch.step`` of every
   simulation, one ``rneaInParallel`` column): augmented PD needs one RNEA column more than
@@ -260,10 +260,11 @@ TARGETS = (  # the issue's bounds: (name, numerator, denominator, bound), one ba
 )
 OTHER_RATIOS = (  # measured, no target
     ("loop: serial_ct / bare", "serial_ct_us", "bare_mj_step_us"),
-    ("loop, CPU time: bare in a Python loop / bare", "bare_mj_step_python_cpu_us",
-     "bare_mj_step_cpu_us"),
-    ("loop, CPU time: batch_ct_1thread / bare in a Python loop", "batch_ct_cpu_us_1thread",
-     "bare_mj_step_python_cpu_us"),
+    ("loop, CPU time: bare (Python loop) / the same steps in C", "bare_mj_step_cpu_us",
+     "bare_mj_rollout_cpu_us"),
+    ("loop: batch_ct_1thread / the same steps in C", "batch_ct_us_1thread", "bare_mj_rollout_us"),
+    ("loop, CPU time: batch_ct_1thread / the same steps in C", "batch_ct_cpu_us_1thread",
+     "bare_mj_rollout_cpu_us"),
     ("serial_ct_total / batch_ct_chunks_1worker", "serial_ct_total_us",
      "batch_ct_chunks_us_1worker"),
     ("loop, 2 threads: OpenMP active / passive", "batch_ct_loop_us_2threads_omp_active",
@@ -294,7 +295,7 @@ def main() -> None:
                  "load_average_1min": os.getloadavg()[0]}
     fig.update(serial_us(ct[:args.serial_runs]))
     keys = ("batch_ct_us_1thread", "batch_apd_us_1thread", "bare_mj_step_us",
-            "bare_mj_step_python_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers")
+            "bare_mj_rollout_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers")
     times: dict[str, list[float]] = {k: [] for k in keys}
     cpu: dict[str, list[float]] = {k: [] for k in keys}
     torques = None
@@ -306,11 +307,11 @@ def main() -> None:
         wall, cpu_us, _ = lockstep_us(apd)
         times["batch_apd_us_1thread"].append(wall)
         cpu["batch_apd_us_1thread"].append(cpu_us)
-        wall, cpu_us, py_wall, py_cpu = bare_us(ct, torques)
+        c_wall, c_cpu, wall, cpu_us = bare_us(ct, torques)
         times["bare_mj_step_us"].append(wall)
         cpu["bare_mj_step_us"].append(cpu_us)
-        times["bare_mj_step_python_us"].append(py_wall)
-        cpu["bare_mj_step_python_us"].append(py_cpu)
+        times["bare_mj_rollout_us"].append(c_wall)
+        cpu["bare_mj_rollout_us"].append(c_cpu)
         for w in (1, 2):
             wall, cpu_us = chunks_us(ct_spec, w)
             times[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(wall)

@@ -466,8 +466,8 @@ def test_bench_sweep_script_runs(tmp_path):
         capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     figures = json.loads(proc.stdout)
-    for key in ("bare_mj_step_us", "serial_ct_us", "batch_ct_us_1thread", "batch_ct_us_2threads",
-                "batch_apd_us_1thread", "batch_ct_chunks_us_1worker"):
+    for key in ("bare_mj_step_us", "bare_mj_rollout_us", "serial_ct_us", "batch_ct_us_1thread",
+                "batch_ct_us_2threads", "batch_apd_us_1thread", "batch_ct_chunks_us_1worker"):
         assert figures[key] > 0, key
     # every target is computed, on one basis: the 2-worker figure against 1 worker's chunks
     assert len(figures["targets"]) == 5 and all(t["verdict"] in ("PASS", "MISS")
