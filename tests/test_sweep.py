@@ -236,13 +236,8 @@ def _chunk_with_pid(spec, indices, **kw):
     return engine.run_chunk(spec, indices, **kw)
 
 
-def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypatch):
-    """--workers 2 on the local engine: whole chunks run on worker processes (here a lockstep
-    chunk and a chunk of serial runs, the Pinocchio plant), a single chunk's serial runs run on
-    them too, and either way the table is the one of one process, cell for cell."""
-    from manitrack.sweep import run as run_mod
-
-    path = _write(tmp_path, """
+#: 4 runs on the Pinocchio plant (serial runner) and 4 on MuJoCo (lockstep)
+MIXED_PLANTS = """
 [base]
 robot = "ur5"
 controllers = ["computed-torque"]
@@ -250,7 +245,16 @@ duration = 0.3
 [grid]
 plant = ["pinocchio", "mujoco"]
 inertia_scale = [0.8, 0.9, 1.0, 1.1]
-""")
+"""
+
+
+def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypatch):
+    """--workers 2 on the local engine: whole chunks run on worker processes (here a lockstep
+    chunk and a chunk of serial runs, the Pinocchio plant), a single chunk's serial runs run on
+    them too, and either way the table is the one of one process, cell for cell."""
+    from manitrack.sweep import run as run_mod
+
+    path = _write(tmp_path, MIXED_PLANTS)
     spec = load_sweep(path)
     pids = tmp_path / "pids"
     pids.mkdir()
@@ -283,15 +287,7 @@ inertia_scale = [0.8, 0.9, 1.0, 1.1]
 def test_progress_moves_per_run(tmp_path):
     """Run here, a chunk ticks the progress bar once per serial run, and in runs while a
     lockstep group steps."""
-    spec = load_sweep(_write(tmp_path, """
-[base]
-robot = "ur5"
-controllers = ["computed-torque"]
-duration = 0.3
-[grid]
-plant = ["pinocchio", "mujoco"]
-inertia_scale = [0.8, 0.9, 1.0, 1.1]
-"""))
+    spec = load_sweep(_write(tmp_path, MIXED_PLANTS))
     plan = engine.chunks(spec)
     serial_chunk = next(c for c in plan if spec.runs()[c[0]].experiment.plant == "pinocchio")
     lock_chunk = next(c for c in plan if c is not serial_chunk)

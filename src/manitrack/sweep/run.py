@@ -11,7 +11,7 @@ with more than one chunk to run, each worker runs whole chunks, lockstep on one 
 sends back only their rows, written as each chunk ends (as the Ray engine does); a single chunk
 runs here, lockstep on N threads, its serial runs on the workers. Threads alone do not scale: the
 lockstep loop's numpy feedback, masks and logging hold the GIL, only ``Batch.step`` and
-``rneaInParallel`` run in parallel, and 2 threads gave 0.74 to 0.82 x the time of one.
+``rneaInParallel`` run in parallel, and 2 threads gave 0.69 to 0.87 x the time of one.
 """
 
 from __future__ import annotations
