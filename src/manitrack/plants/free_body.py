@@ -25,6 +25,7 @@ from manitrack.plants.rigid_body import (
     _euler_rhs,
     check_inertia,
     matrix_to_quat,
+    rk4_sum,
     rkmk4_rotation,
 )
 
@@ -160,10 +161,7 @@ def _rkmk4_about_com(w0, f, c, h, J, Ji):
             g = (fx + k * (gy * z - gz * y), fy + k * (gz * x - gx * z),
                  fz + k * (gx * y - gy * x))  # g0 + k g_dot, g_dot = g x w
             a = right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w)
-    (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
-    s = h / 6.0
-    return ([s * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)],
-            [w0[i] + s * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
+    return rk4_sum(stages, w0, h)
 
 
 _FREE_BODY_MJCF = """

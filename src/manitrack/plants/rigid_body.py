@@ -134,6 +134,12 @@ def rkmk4_rotation(w0, tau, h, J, Ji):
         w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
         stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w),
                        _euler_rhs(w, tau, J, Ji)))
+    return rk4_sum(stages, w0, h)
+
+
+def rk4_sum(stages, w0, h):
+    """Classical RK4's combination of the four stages' slopes ((Theta_dot, omega_dot) pairs of
+    3-sequences) over a step h from Theta(0) = 0, omega(0) = w0: Theta(h) and omega(h), 3-lists."""
     (a1, b1), (a2, b2), (a3, b3), (a4, b4) = stages
     g = h / 6.0
     return ([g * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(3)],
