@@ -273,8 +273,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")
     futures = {}
     if pool is not None and len(serial) > 1:  # on the local engine's worker processes
-        stripped = dataclasses.replace(spec, _runs=[])  # the file's values; runs_of derives
-        futures = {pool.submit(_serial_in_worker, stripped, run.index, why, logs_dir): run
+        futures = {pool.submit(_serial_in_worker, to_ship(spec), run.index, why, logs_dir): run
                    for run, _, why in serial}
         serial = []
     for run, setup, why in serial:
@@ -315,6 +314,12 @@ def _preparer() -> Preparer:
     if not _PREPARE:
         _PREPARE.append(Preparer())
     return _PREPARE[0]
+
+
+def to_ship(spec: SweepSpec) -> SweepSpec:
+    """``spec`` without its expanded runs (the file's values only): what a worker process or a
+    Ray task is sent; :func:`runs_of` derives the runs there, once per process."""
+    return dataclasses.replace(spec, _runs=[])
 
 
 def runs_of(spec: SweepSpec) -> list[Run]:

@@ -12,7 +12,6 @@ output folder must be on a shared file system there.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
@@ -43,6 +42,7 @@ def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
     """Run chunks ``todo`` of ``plan`` as Ray tasks; call ``finished(k, rows)`` as each ends."""
     ray = require_ray()
     import manitrack
+    from manitrack.sweep.engine import to_ship
 
     env = {"env_vars": {"OMP_WAIT_POLICY": "passive"}}
     started = False
@@ -56,7 +56,7 @@ def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
         started = True
     try:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_chunk_task)
-        spec_ref = ray.put(dataclasses.replace(spec, _runs=[]))
+        spec_ref = ray.put(to_ship(spec))
         pending = {task.remote(spec_ref, plan[k], logs_dir): k for k in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)

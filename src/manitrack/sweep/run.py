@@ -16,7 +16,6 @@ lockstep loop's numpy feedback, masks and logging hold the GIL, only ``Batch.ste
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -31,7 +30,7 @@ from typing import Any
 
 from manitrack.errors import ConfigurationError
 from manitrack.sweep import output
-from manitrack.sweep.engine import chunks, prepare_all, run_chunk
+from manitrack.sweep.engine import chunks, prepare_all, run_chunk, to_ship
 from manitrack.sweep.spec import SweepSpec
 
 FORMAT = "manitrack.sweep/1"
@@ -215,8 +214,8 @@ def run_chunks_local(spec: SweepSpec, plan: list[list[int]], todo: list[int],
     lockstep on ``workers`` threads, ``progress(n)`` ticks per run, the pool (if any) takes the
     serial runs, and ``finished(k, rows, counted=True)`` says the runs were counted already."""
     if pool is not None and len(todo) > 1:
-        stripped = dataclasses.replace(spec, _runs=[])  # the file's values; runs_of derives
-        futures = {pool.submit(run_chunk, stripped, plan[k], logs_dir=logs_dir): k for k in todo}
+        shipped = to_ship(spec)
+        futures = {pool.submit(run_chunk, shipped, plan[k], logs_dir=logs_dir): k for k in todo}
         for fut in as_completed(futures):
             finished(futures.pop(fut), fut.result())  # popped: rows are not kept here
         return
