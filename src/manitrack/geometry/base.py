@@ -91,6 +91,9 @@ class ConfigurationSpace(ABC):
     effort_limit: np.ndarray
     dof_names: tuple[str, ...]
 
+    def __init__(self, effort_limit: float | np.ndarray = np.inf):
+        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, float), (self.nv,)).copy()
+
     @abstractmethod
     def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         """e = q (-) r for every row (N, nv)."""

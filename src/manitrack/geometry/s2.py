@@ -197,9 +197,6 @@ class S2(ConfigurationSpace):
     nv = 3
     dof_names = ("x", "y", "z")
 
-    def __init__(self, effort_limit: float | np.ndarray = np.inf):
-        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (3,)).copy()
-
     def difference_batch(self, r, q):
         q = np.asarray(q, dtype=float)
         c = np.einsum("ni,ni->n", q, r)

@@ -70,7 +70,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.geometry.so3 import _check_pd, vee
+from manitrack.geometry.so3 import _check_pd, _describe_gain, vee
 
 __all__ = [
     "SE3",
@@ -99,10 +99,7 @@ __all__ = [
 
 def pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The 4x4 homogeneous matrix of rotation R and position p [m]."""
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = p
-    return T
+    return pin.SE3(np.asarray(R, dtype=float), np.asarray(p, dtype=float)).homogeneous
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
@@ -117,8 +114,7 @@ def log(T: np.ndarray) -> np.ndarray:
 
 def inverse(T: np.ndarray) -> np.ndarray:
     """T^-1 = (R^T, -R^T p)."""
-    R, p = T[:3, :3], T[:3, 3]
-    return pose(R.T, -R.T @ p)
+    return pin.SE3(np.asarray(T, dtype=float)).inverse().homogeneous
 
 
 def ad(xi: np.ndarray) -> np.ndarray:
@@ -172,15 +168,6 @@ def _check_pd6(K, name: str) -> np.ndarray:
                      "matrix")
 
 
-def _describe_gain(K: np.ndarray) -> str:
-    d = np.diag(K)
-    if np.allclose(K, np.diag(d)):
-        if np.allclose(d, d[0]):
-            return f"{d[0]:g}"
-        return "diag(" + ",".join(f"{x:g}" for x in d) + ")"
-    return "[" + ",".join(f"{x:.3g}" for x in K.ravel()) + "]"
-
-
 def _inverse_batch(r: np.ndarray) -> np.ndarray:
     """r^-1 for every pose of r (N, 4, 4)."""
     ri = np.zeros_like(r)
@@ -194,17 +181,6 @@ def _inverse_batch(r: np.ndarray) -> np.ndarray:
 def _rotate_batch(r: np.ndarray, x: np.ndarray) -> np.ndarray:
     """R_r x for every row (N, 3)."""
     return np.einsum("nij,nj->ni", r[:, :3, :3], x)
-
-
-def _exp3_batch(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula per row of w (N, 3) -> (N, 3, 3)."""
-    return np.array([pin.exp3(x) for x in w]).reshape(-1, 3, 3)
-
-
-def _V_batch(w: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """p_e = V(w) v per row: the translation of exp(hat(v, w)) (``pin.exp6``)."""
-    return np.array([pin.exp6(np.r_[b, a]).translation for a, b in zip(w, v, strict=True)]
-                    ).reshape(-1, 3)
 
 
 class SE3(ConfigurationSpace):
@@ -221,9 +197,6 @@ class SE3(ConfigurationSpace):
     shape = (4, 4)
     nv = 6
     dof_names = ("x", "y", "z", "rx", "ry", "rz")
-
-    def __init__(self, effort_limit: float | np.ndarray = np.inf):
-        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (6,)).copy()
 
     def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         r, q = np.asarray(r, dtype=float), np.asarray(q, dtype=float)
@@ -335,10 +308,8 @@ class TraceError(ErrorFunction):
         if not self.left_invariant:
             raise GainError("with a matrix Kp_pos the trace error is not a function of "
                             "log(r^-1 q): evaluate it with values_at(q, r)")
-        Re = _exp3_batch(e[:, 3:])
-        pe = _V_batch(e[:, 3:], e[:, :3])
-        rot = np.einsum("ij,nji->n", self.Kp_rot, np.eye(3) - Re)
-        return rot + 0.5 * self.Kp_pos[0, 0] * np.einsum("ni,ni->n", pe, pe)
+        E = np.array([exp(x) for x in e]).reshape(-1, 4, 4)  # phi(e, I)
+        return self.values_at(E, np.broadcast_to(np.eye(4), E.shape))
 
     def values_at(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """phi(q_k, r_k) for batches of poses (N, 4, 4), vectorised."""
@@ -455,10 +426,6 @@ class LogError(ErrorFunction):
 # ---------------------------------------------------------------- transport maps
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    return pin.skew(a)
-
-
 class _SE3Transport(TransportMap):
     """tau_(q, r) = TL_q A(q, r) TL_{r^-1}; subclasses give A and the derivative of A xi_r.
 
@@ -566,7 +533,7 @@ class TauLxId(_SE3Transport):
 
     def transported(self, E, xi_r, xi_r_dot, xi):
         ReT = E[:3, :3].T
-        S = _skew(xi[3:] - ReT @ xi_r[3:])  # hat(w - R_e^T w_r) = R_e^T d/dt R_e
+        S = pin.skew(xi[3:] - ReT @ xi_r[3:])  # hat(w - R_e^T w_r) = R_e^T d/dt R_e
         ev = ReT @ xi_r[:3]
         if not self._turn_w:
             return np.r_[ev, xi_r[3:]], np.r_[ReT @ xi_r_dot[:3] - S @ ev, xi_r_dot[3:]]
@@ -575,9 +542,9 @@ class TauLxId(_SE3Transport):
 
     def G(self, eta):
         out = np.zeros((6, 6))
-        out[:3, 3:] = _skew(eta[:3])
+        out[:3, 3:] = pin.skew(eta[:3])
         if self._turn_w:
-            out[3:, 3:] = _skew(eta[3:])
+            out[3:, 3:] = pin.skew(eta[3:])
         return out
 
     def rows(self, r, r_dot, r_ddot):

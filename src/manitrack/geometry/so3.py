@@ -155,11 +155,32 @@ def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
     return K
 
 
+def _describe_gain(K: np.ndarray) -> str:
+    """'k' for k I, 'diag(a,b,c)' for a diagonal gain, else every entry '[...]'."""
+    d = np.diag(K)
+    if np.allclose(K, np.diag(d)):
+        if np.allclose(d, d[0]):
+            return f"{d[0]:g}"
+        return "diag(" + ",".join(f"{x:g}" for x in d) + ")"
+    return "[" + ",".join(f"{x:.3g}" for x in K.ravel()) + "]"
+
+
+class _ErrorOfE(ErrorFunction):
+    """An error function of e = r^T q alone: phi(q, r) = value_e(e), grad phi = gradient_e(e)
+    (body coordinates, module docstring)."""
+
+    def value(self, q: np.ndarray, r: np.ndarray) -> float:
+        return self.value_e(np.asarray(r).T @ np.asarray(q))
+
+    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return self.gradient_e(np.asarray(r).T @ np.asarray(q))
+
+
 # ---------------------------------------------------------------- error functions
 
 
 @dataclass(frozen=True)
-class TraceError(ErrorFunction):
+class TraceError(_ErrorOfE):
     r"""phi(q, r) = tr(Kp (I - e)), e = r^T q (Section 6).
 
     grad phi = TL_e (Kp e - e^T Kp), i.e. body coordinates vee(Kp e - e^T Kp) = 2 vee(skew(Kp e)).
@@ -197,12 +218,6 @@ class TraceError(ErrorFunction):
     def gradient_e(self, e: np.ndarray) -> np.ndarray:
         return 2.0 * vee(self.Kp @ e)
 
-    def value(self, q: np.ndarray, r: np.ndarray) -> float:
-        return self.value_e(np.asarray(r).T @ np.asarray(q))
-
-    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_e(np.asarray(r).T @ np.asarray(q))
-
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi = (1 - cos theta)(tr Kp - n^T Kp n) for e = log(r^T q) = theta n, per row, as
         1/2 sinc(theta/2)^2 (theta^2 tr Kp - e^T Kp e) (exact at theta = 0)."""
@@ -214,11 +229,7 @@ class TraceError(ErrorFunction):
         """Every initial error is inside the domain of the trace function."""
 
     def describe(self) -> str:
-        if self.is_scalar:
-            return f"trace(kp={self.Kp[0, 0]:g})"
-        if np.allclose(self.Kp, np.diag(np.diag(self.Kp))):
-            return "trace(Kp=diag(" + ",".join(f"{x:g}" for x in np.diag(self.Kp)) + "))"
-        return "trace(Kp=[" + ",".join(f"{x:.3g}" for x in self.Kp.ravel()) + "])"
+        return f"trace({'kp' if self.is_scalar else 'Kp'}={_describe_gain(self.Kp)})"
 
 
 def _k_exponential(x, m=np):
@@ -263,7 +274,7 @@ SCALINGS: dict[str, tuple] = {
 
 
 @dataclass(frozen=True)
-class ScaledAngleError(ErrorFunction):
+class ScaledAngleError(_ErrorOfE):
     r"""phi(q, r) = 1/2 k(theta(e))^2 (Remark 12), with k = kp * scaling.
 
     grad phi = k(theta) k'(theta) grad theta = k k' log(e)/theta (body coordinates at e; see the
@@ -335,12 +346,6 @@ class ScaledAngleError(ErrorFunction):
         _, dk, k_over_x = self._k(float(np.linalg.norm(w)))
         return k_over_x * dk * w
 
-    def value(self, q: np.ndarray, r: np.ndarray) -> float:
-        return self.value_e(np.asarray(r).T @ np.asarray(q))
-
-    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_e(np.asarray(r).T @ np.asarray(q))
-
     def values(self, e: np.ndarray) -> np.ndarray:
         """1/2 k(theta)^2 with theta = |e| per row."""
         k, _, _ = self._k(np.linalg.norm(e, axis=1))
@@ -411,9 +416,6 @@ class SO3(ConfigurationSpace):
     shape = (3, 3)
     nv = 3
     dof_names = ("x", "y", "z")
-
-    def __init__(self, effort_limit: float | np.ndarray = np.inf):
-        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, dtype=float), (3,)).copy()
 
     def difference_batch(self, r, q):
         return log(np.swapaxes(np.asarray(r, dtype=float), -1, -2) @ q)
