@@ -97,8 +97,8 @@ __all__ = [
 # ---------------------------------------------------------------- basic maps (Pinocchio)
 
 
-def pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The 4x4 homogeneous matrix of rotation R and position p [m]."""
+def pose(R: np.ndarray, p: np.ndarray = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """The 4x4 homogeneous matrix of rotation R and position p [m] (default: the origin)."""
     return pin.SE3(np.asarray(R, dtype=float), np.asarray(p, dtype=float)).homogeneous
 
 

@@ -319,8 +319,7 @@ class RobotModel:
         fr = m.frames[fid]
         lever = np.zeros(3) if offset is None else np.asarray(offset, float)
         payload = pin.Inertia(float(mass), lever, np.zeros((3, 3)))
-        joint = fr.parentJoint if hasattr(fr, "parentJoint") else fr.parent
-        m.inertias[joint] = m.inertias[joint] + fr.placement.act(payload)
+        m.inertias[fr.parentJoint] = m.inertias[fr.parentJoint] + fr.placement.act(payload)
         note = f"{self.inertia_note}; payload {mass} kg at {frame or self.ee_frame}"
         return replace(self, pin_model=m, inertia_note=note)
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from manitrack.errors import ResultsError
+from manitrack.geometry.se3 import pose as _pose
 from manitrack.rollout import Rollout
 from manitrack.viz import palette
 
@@ -51,14 +52,6 @@ class _Recorder:
         self.commands.append(SetAnimation(animation, play=play, repetitions=repetitions).lower())
 
 
-def _pose(R: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    if p is not None:
-        T[:3, 3] = p
-    return T
-
-
 def _frames(ro: Rollout, fps: float) -> np.ndarray:
     t = np.asarray(ro.t)
     if len(t) == 0:
@@ -77,16 +70,11 @@ def _grey_triad(scale: float):
 
 
 def _rod_pose(u: np.ndarray) -> np.ndarray:
-    """Pose of a unit meshcat cylinder (along its y axis, centred) from the origin to u."""
-    from manitrack.geometry.so3 import exp
+    """Pose of a unit meshcat cylinder (along its y axis, centred) from the origin to u: the
+    least rotation taking y to u (scipy's ``align_vectors``; by pi if u = -y)."""
+    from scipy.spatial.transform import Rotation
 
-    y = np.array([0.0, 1.0, 0.0])
-    a = np.cross(y, u)
-    s = float(np.linalg.norm(a))
-    R = np.eye(3) if s < 1e-12 else exp(a / s * np.arctan2(s, float(y @ u)))
-    if s < 1e-12 and u[1] < 0:
-        R = np.diag([1.0, -1.0, -1.0])
-    return _pose(R, 0.5 * u)
+    return _pose(Rotation.align_vectors(u, [0.0, 1.0, 0.0])[0].as_matrix(), 0.5 * u)
 
 
 def _objects(ro: Rollout, kind: str) -> list[tuple]:

@@ -25,6 +25,7 @@ it plays twice as fast. Runs that end early (diverged) hold their last finite po
 
 from __future__ import annotations
 
+import itertools
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,6 +43,7 @@ from meshcat.geometry import (
     triad,
 )
 from meshcat.path import Path as MeshcatPath
+from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ManitrackError
 from manitrack.viz import palette
@@ -99,10 +101,9 @@ def path_string(*entries: str) -> str:
 
 def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Index of the logged sample nearest to each requested time (clamped to the log)."""
-    hi = np.clip(np.searchsorted(t, times), 1, len(t) - 1) if len(t) > 1 else np.zeros(len(times))
-    hi = hi.astype(int)
     if len(t) == 1:
-        return hi
+        return np.zeros(len(times), int)
+    hi = np.clip(np.searchsorted(t, times), 1, len(t) - 1)
     lo = hi - 1
     return np.where(np.abs(times - t[lo]) <= np.abs(t[hi] - times), lo, hi)
 
@@ -119,12 +120,11 @@ def _joint_poses(model: pin.Model, qs: np.ndarray) -> np.ndarray:
 
 
 def _quaternions_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (x, y, z, w) of rotations (n, 3, 3), sign-continuous along n."""
-    quats = np.array([pin.Quaternion(Ri).coeffs() for Ri in R])
-    for i in range(1, len(quats)):
-        if quats[i] @ quats[i - 1] < 0:
-            quats[i] = -quats[i]
-    return quats
+    """Unit quaternions (x, y, z, w) of rotations (n, 3, 3), sign-continuous along n: each is
+    flipped as often as its predecessors turned by more than pi (a negative dot product)."""
+    quats = Rotation.from_matrix(R).as_quat()
+    turned = np.einsum("ni,ni->n", quats[1:], quats[:-1]) < 0
+    return quats * np.cumprod(np.r_[1.0, np.where(turned, -1.0, 1.0)])[:, None]
 
 
 def _f32(a: np.ndarray):
@@ -176,7 +176,7 @@ def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
         return None
     quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
     T = np.repeat(np.eye(4)[None], len(idx), axis=0)
-    T[:, :3, :3] = [pin.Quaternion(*qi).normalized().toRotationMatrix() for qi in quat]
+    T[:, :3, :3] = Rotation.from_quat(quat, scalar_first=True).as_matrix()  # normalised
     T[:, :3, 3] = np.asarray(arrays["ee_pos_ref"], float)[idx]
     return T
 
@@ -287,8 +287,7 @@ def _local_corners(geometry: dict) -> np.ndarray:
         lo = -hi
     else:  # pragma: no cover - every part is one of the above
         lo = hi = np.zeros(3)
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                     for z in (lo[2], hi[2])], float)
+    return np.array(list(itertools.product(*zip(lo, hi, strict=True))), float)
 
 
 def _mesh_points(visual: RobotVisual, poses: np.ndarray, max_frames: int = 40) -> np.ndarray:

@@ -64,8 +64,7 @@ def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     tri = vertices[faces]
     face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
     normals = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(normals, faces[:, k], face_n)
+    np.add.at(normals, faces.ravel(), np.repeat(face_n, 3, axis=0))  # each face to its 3 corners
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
@@ -165,9 +164,8 @@ def mesh_visual(robot: RobotModel) -> RobotVisual:
         geometry, intrinsic = made
         if obj.meshPath:
             cache[key] = geometry
-        parent = obj.parentJoint if hasattr(obj, "parentJoint") else obj.parent_joint
         placement = obj.placement.homogeneous @ intrinsic
-        parts.append(VisualPart(name, int(parent), placement, geometry))
+        parts.append(VisualPart(name, int(obj.parentJoint), placement, geometry))
     if not parts:
         raise ManitrackError(f"{robot.urdf_path}: no usable visual geometry (skipped {skipped})")
     note = f"visual elements not drawn (unsupported geometry): {skipped}" if skipped else None
@@ -180,15 +178,13 @@ def _segment(name: str, parent: int, a: np.ndarray, b: np.ndarray) -> VisualPart
     length = float(np.linalg.norm(d))
     if length < 1e-6:
         return None
-    y = d / length
-    helper = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
-    x = np.cross(y, helper)
-    x /= np.linalg.norm(x)
-    z = np.cross(x, y)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])  # local y along the segment
-    T[:3, 3] = 0.5 * (a + b)
-    return VisualPart(name, parent, T, cylinder_geometry(FALLBACK_LINK_RADIUS, length))
+    from scipy.spatial.transform import Rotation
+
+    from manitrack.geometry.se3 import pose
+
+    R = Rotation.align_vectors(d, [0.0, 1.0, 0.0])[0].as_matrix()  # local y along the segment
+    return VisualPart(name, parent, pose(R, 0.5 * (a + b)),
+                      cylinder_geometry(FALLBACK_LINK_RADIUS, length))
 
 
 def shape_visual(robot: RobotModel) -> RobotVisual:
@@ -204,8 +200,7 @@ def shape_visual(robot: RobotModel) -> RobotVisual:
         if seg is not None:
             parts.append(seg)
     ee = m.frames[m.getFrameId(robot.ee_frame)]
-    ee_joint = ee.parentJoint if hasattr(ee, "parentJoint") else ee.parent
-    seg = _segment("link_end_effector", int(ee_joint), np.zeros(3), ee.placement.translation)
+    seg = _segment("link_end_effector", int(ee.parentJoint), np.zeros(3), ee.placement.translation)
     if seg is not None:
         parts.append(seg)
     return RobotVisual(tuple(parts), "simple shapes")
