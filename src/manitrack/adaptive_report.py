@@ -13,10 +13,8 @@ import numpy as np
 
 def _true_payload(rollout) -> float | None:
     """The plant's payload mass [kg] when the experiment says it (a point mass at the EE)."""
-    exp = rollout.meta.get("experiment") or {}
-    if "payload" not in exp:
-        return None
-    return float(exp["payload"])
+    payload = (rollout.meta.get("experiment") or {}).get("payload")
+    return None if payload is None else float(payload)
 
 
 def adaptive_summary(rollout) -> dict:
@@ -100,6 +98,4 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
     for ax in (ax_m, ax_c):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, ncol=2)
-    name = _save_png(fig, Path(out) / "parameters.png")
-    plt.close(fig)
-    return [name]
+    return [_save_png(fig, Path(out) / "parameters.png")]  # closes the figure

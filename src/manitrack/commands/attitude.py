@@ -22,7 +22,9 @@ import numpy as np
 
 from manitrack.commands._common import add_command, progress_enabled
 from manitrack.commands.curved_common import (
+    DEFAULT_INERTIA,
     add_common_arguments,
+    add_reference_arguments,
     check_common,
     compare_runs,
     execute,
@@ -43,7 +45,6 @@ _FROM_STIFFNESS = {
     "vector_quaternion": lambda K: 0.5 * np.sqrt(K),
     "quaternion_half": lambda K: 2.0 * np.sqrt(K),
 }
-DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"  # Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2]
 
 
 def register(subparsers) -> None:
@@ -59,10 +60,8 @@ def register(subparsers) -> None:
     p.add_argument("--kd", default="3.0", help="Kd [N m s/rad]: scalar or 'a,b,c'")
     p.add_argument("--inertia", default=DEFAULT_INERTIA,
                    help="body inertia [kg m^2]: 'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'")
-    p.add_argument("--reference", choices=("rest", "spin", "tumble"), default="tumble")
-    p.add_argument("--speed", type=float, default=1.0, help="reference speed scale")
-    p.add_argument("--initial-error-deg", type=float, default=60.0,
-                   help="angle of e(0) = r(0)^T q(0) [deg]")
+    add_reference_arguments(p, ("rest", "spin", "tumble"), initial_error_deg=60.0,
+                            help="angle of e(0) = r(0)^T q(0) [deg]")
     p.add_argument("--axis", default=None, help="axis of e(0) 'x,y,z' (random if omitted)")
     p.add_argument("--initial-rate-error", default="0,0,0",
                    help="edot(0) [rad/s], body frame")

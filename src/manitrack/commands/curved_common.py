@@ -39,6 +39,10 @@ TABLE_COLUMNS = (
 )
 
 
+#: the rigid body's default inertia, Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2] (about the centre of mass)
+DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"
+
+
 def parse_vector(text: str | None, n: tuple[int, ...], name: str) -> np.ndarray | None:
     """'1,2,3' -> array; the number of entries must be one of ``n``."""
     if text is None:
@@ -79,6 +83,14 @@ def initial_angle(args) -> float:
         raise ConfigurationError(f"--initial-error-deg must be in [0, 180], got "
                                  f"{args.initial_error_deg}")
     return float(np.radians(args.initial_error_deg))
+
+
+def add_reference_arguments(p, references: tuple[str, ...], *, initial_error_deg: float,
+                            help: str) -> None:
+    """--reference (default tumble), --speed and --initial-error-deg (``help``)."""
+    p.add_argument("--reference", choices=references, default="tumble")
+    p.add_argument("--speed", type=float, default=1.0, help="reference speed scale")
+    p.add_argument("--initial-error-deg", type=float, default=initial_error_deg, help=help)
 
 
 def add_common_arguments(p, *, command: str) -> None:

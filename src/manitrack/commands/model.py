@@ -48,8 +48,6 @@ def joint_type(robot: RobotModel, index: int) -> str:
 
 def build_report(robot: RobotModel, samples: int, seed: int) -> dict[str, Any]:
     """The model report as a JSON-friendly dict (``manitrack model --json`` prints it)."""
-    if samples < 1:
-        raise ManitrackError(f"--samples must be >= 1, got {samples}")
     report = robot.describe()
     report["joint_types"] = [joint_type(robot, j) for j in range(1, robot.pin_model.njoints)]
     report["mujoco"] = MujocoPlant(robot).report()

@@ -24,6 +24,7 @@ from manitrack.commands._common import add_command, progress_enabled
 from manitrack.commands.curved_common import (
     TABLE_COLUMNS,
     add_common_arguments,
+    add_reference_arguments,
     check_common,
     compare_runs,
     execute,
@@ -43,12 +44,10 @@ def register(subparsers) -> None:
     p.add_argument("--kp", default="4", help="kp [1/s^2] (unit point mass); with --compare a "
                    "comma list")
     p.add_argument("--kd", type=float, default=3.0, help="Kd [1/s]")
-    p.add_argument("--cross-term", choices=("paper", "covariant"), default="paper",
+    p.add_argument("--cross-term", choices=CROSS_TERMS, default="paper",
                    help="Lemma 2's <<omega,q>>[q,qdot] or the exact covariant [q, tau r_dot]")
-    p.add_argument("--reference", choices=("rest", "circle", "tumble"), default="tumble")
-    p.add_argument("--speed", type=float, default=1.0, help="reference speed scale")
-    p.add_argument("--initial-error-deg", type=float, default=90.0,
-                   help="dist(q(0), r(0)) [deg], in [0, 180)")
+    add_reference_arguments(p, ("rest", "circle", "tumble"), initial_error_deg=90.0,
+                            help="dist(q(0), r(0)) [deg], in [0, 180)")
     p.add_argument("--direction", default=None,
                    help="tangent direction at r(0) 'x,y,z' along which q(0) is placed "
                         "(random if omitted)")

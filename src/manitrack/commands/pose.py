@@ -29,8 +29,10 @@ import numpy as np
 
 from manitrack.commands._common import add_command, progress_enabled
 from manitrack.commands.curved_common import (
+    DEFAULT_INERTIA,
     TABLE_COLUMNS,
     add_common_arguments,
+    add_reference_arguments,
     check_common,
     compare_runs,
     execute,
@@ -44,7 +46,6 @@ from manitrack.rollout import Rollout
 
 ERRORS = ("trace", "log")
 TRANSPORT_NAMES = ("L", "R", "LxId", "RxId")
-DEFAULT_INERTIA = "2.0,1.5,1.0,0.3,-0.1,0.2"  # Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2] about the com
 COLUMNS = (
     *TABLE_COLUMNS[:2],
     ("rms_error", "RMS |log(r^-1 q)|", "{:.2e}"),
@@ -76,10 +77,8 @@ def register(subparsers) -> None:
                    help="rotational inertia about the centre of mass [kg m^2]: 'Ixx,Iyy,Izz' or "
                         "'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'")
     p.add_argument("--com", default="0,0,0", help="centre of mass in the body frame [m]")
-    p.add_argument("--reference", choices=("rest", "spin", "tumble"), default="tumble")
-    p.add_argument("--speed", type=float, default=1.0, help="reference speed scale")
-    p.add_argument("--initial-error-deg", type=float, default=120.0,
-                   help="rotation angle of e(0) = r(0)^-1 q(0) [deg]")
+    add_reference_arguments(p, ("rest", "spin", "tumble"), initial_error_deg=120.0,
+                            help="rotation angle of e(0) = r(0)^-1 q(0) [deg]")
     p.add_argument("--initial-position-error", type=float, default=0.5,
                    help="|p(0) - p_r(0)| [m]")
     p.add_argument("--axis", default=None,
@@ -93,13 +92,6 @@ def register(subparsers) -> None:
                    help="run every error function with every transport on one manoeuvre")
     add_common_arguments(p, command="pose")
     p.set_defaults(func=run)
-
-
-def _inertia(args):
-    from manitrack.plants.free_body import spatial_inertia
-
-    return spatial_inertia(args.mass, inertia_matrix(args.inertia),
-                           parse_vector(args.com, (3,), "--com"))
 
 
 def _gain3(text: str | None, default: float, name: str) -> np.ndarray:
@@ -127,22 +119,17 @@ def build_error(name: str, args):
     return LogError(K)
 
 
-def _transport(name: str):
-    from manitrack.geometry.se3 import TRANSPORTS
-
-    return TRANSPORTS[name]()
-
-
 def _setup(args) -> dict:
     """Everything the runs share, validated before any run starts."""
     from manitrack.controllers.pose import PoseController
     from manitrack.geometry.se3 import TauRxId, TraceError, pose
     from manitrack.geometry.so3 import exp
-    from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody
+    from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
     from manitrack.trajectories.pose import pose_reference
 
     check_common(args)
-    inertia = _inertia(args)
+    inertia = spatial_inertia(args.mass, inertia_matrix(args.inertia),
+                              parse_vector(args.com, (3,), "--com"))
     Kd = parse_vector(args.kd, (1, 2, 6), "--kd")
     Kd = float(Kd[0]) if len(Kd) == 1 else Kd
     PoseController(TraceError(1.0, 1.0), TauRxId(), Kd, inertia)  # validates Kd, inertia
@@ -156,8 +143,7 @@ def _setup(args) -> dict:
     direction = unit_vector(args.direction, "--direction", rng)
     de = parse_vector(args.initial_twist_error, (6,), "--initial-twist-error")
     s0 = ref.sample(0.0)
-    e0 = pose(exp(angle * axis),
-              args.initial_position_error * direction)
+    e0 = pose(exp(angle * axis), args.initial_position_error * direction)
     plant_cls = MujocoFreeBody if args.plant == "mujoco" else NumpyFreeBody
     return {"inertia": inertia, "Kd": Kd, "ref": ref, "s0": s0, "q0": s0.r @ e0, "de": de,
             "plant_cls": plant_cls, "axis": axis, "direction": direction}
@@ -165,10 +151,11 @@ def _setup(args) -> dict:
 
 def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool) -> Rollout:
     from manitrack.controllers.pose import PoseController
+    from manitrack.geometry.se3 import TRANSPORTS
     from manitrack.simulate import simulate
 
     err = build_error(error_name, args)
-    ctrl = PoseController(err, _transport(transport_name), setup["Kd"], setup["inertia"])
+    ctrl = PoseController(err, TRANSPORTS[transport_name](), setup["Kd"], setup["inertia"])
     s0, q0 = setup["s0"], setup["q0"]
     v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + setup["de"]
     meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
@@ -210,11 +197,6 @@ def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> li
     return [_save_png(fig, folder / "pose_error.png")]  # inside the folder being built
 
 
-def _title(args) -> str:
-    return (f"pose, e(0) = {args.initial_error_deg:g} deg and {args.initial_position_error:g} "
-            f"m, stiffness {args.stiffness}")
-
-
 def run(args) -> int:
     setup = _setup(args)
     pairs = ([(n, tr) for n in ERRORS for tr in TRANSPORT_NAMES] if args.compare
@@ -224,7 +206,9 @@ def run(args) -> int:
         return compare_runs([(f"{n}+tau_{tr}", functools.partial(_one, args, n, tr, setup))
                              for n, tr in pairs], _extra, 16)
 
-    return execute(args, command="pose", case=args.reference, title=_title(args), runs=runs,
+    title = (f"pose, e(0) = {args.initial_error_deg:g} deg and {args.initial_position_error:g} "
+             f"m, stiffness {args.stiffness}")
+    return execute(args, command="pose", case=args.reference, title=title, runs=runs,
                    columns=COLUMNS, plots=plot_pose_errors)
 
 
