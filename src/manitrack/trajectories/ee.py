@@ -50,7 +50,10 @@ import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from manitrack.errors import TrajectoryError
-from manitrack.model.robot import RobotModel
+from manitrack.geometry.so3 import angle_batch
+from manitrack.geometry.so3 import exp as so3_exp
+from manitrack.geometry.so3 import log as so3_log
+from manitrack.model.robot import RobotModel, joint_ranges
 from manitrack.trajectories.joint import (
     JointTrajectory,
     _positive_scalar,
@@ -166,7 +169,7 @@ class CirclePath(EEPath):
         if self.orientation == "hold":
             R = np.broadcast_to(self.R0, (len(th), 3, 3)).copy()
         else:
-            R = np.stack([pin.exp3((a - self.theta0) * self.n) @ self.R0 for a in th])
+            R = so3_exp(np.outer(th - self.theta0, self.n)) @ self.R0
         return p, R
 
     def describe(self):
@@ -192,7 +195,7 @@ class SplinePath(EEPath):
         P = np.asarray(positions, float)
         Rs = np.asarray(rotations, float)
         self.R_first = Rs[0]
-        w = np.stack([pin.log3(self.R_first.T @ R) for R in Rs])
+        w = so3_log(self.R_first.T @ Rs)
         if np.any(np.linalg.norm(w, axis=1) > np.pi - 1e-3):
             k = int(np.argmax(np.linalg.norm(w, axis=1)))
             raise TrajectoryError(
@@ -209,7 +212,7 @@ class SplinePath(EEPath):
     def poses(self, t):
         tc = np.clip(np.asarray(t, float), self.t0, self.duration)
         y = self._spline(tc)
-        R = np.stack([self.R_first @ pin.exp3(wi) for wi in y[:, 3:]])
+        R = self.R_first @ so3_exp(y[:, 3:])
         return y[:, :3], R
 
     def describe(self):
@@ -261,9 +264,8 @@ def read_pose_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     if not np.all(np.isfinite(data)):
         k = int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0])
         raise TrajectoryError(f"pose file {path}, line {k + 2}: NaN or inf in {data[k].tolist()}")
-    rotations = []
-    for k, row in enumerate(data):
-        rotations.append(_quat_to_matrix(row[4:8], f"pose file {path}, line {k + 2}: quaternion"))
+    rotations = [_quat_to_matrix(row[4:8], f"pose file {path}, line {k + 2}: quaternion")
+                 for k, row in enumerate(data)]
     bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)
     if bad.size:
         k = int(bad[0])
@@ -450,8 +452,7 @@ class EETrajectory(JointTrajectory):
         p_q, R_q = robot.frame_poses(angles_to_configurations(robot, self.angles(grid)[0]), frame)
         p_t, R_t = path.poses(grid)
         pos_err = np.linalg.norm(p_q - p_t, axis=1)
-        rot_err = np.array([np.linalg.norm(pin.log3(Rt.T @ Rq)) for Rt, Rq in zip(R_t, R_q,
-                                                                                   strict=True)])
+        rot_err = angle_batch(np.swapaxes(R_t, 1, 2) @ R_q)
         report = IKReport(
             n_knots=len(knots), ik_dt=h, iterations=solves,
             time_s=time.perf_counter() - t_wall,
@@ -468,15 +469,10 @@ class EETrajectory(JointTrajectory):
 
     @staticmethod
     def _refuse(robot, q, t, target, err, frame) -> None:
-        m = robot.pin_model
-        lo, hi = robot.lower_limit, robot.upper_limit
-        at_limit = [
-            f"{robot.joint_names[j - 1]!r} ({q[m.joints[j].idx_q]:.3f} rad, limits "
-            f"[{lo[m.joints[j].idx_q]:.3f}, {hi[m.joints[j].idx_q]:.3f}])"
-            for j in range(1, m.njoints)
-            if m.joints[j].nq == 1 and np.isfinite(lo[m.joints[j].idx_q])
-            and min(q[m.joints[j].idx_q] - lo[m.joints[j].idx_q],
-                    hi[m.joints[j].idx_q] - q[m.joints[j].idx_q]) < 1e-2
+        at_limit = [  # within 0.01 rad of a limit: half - |q - mid| < 1e-2
+            f"{robot.joint_names[iv]!r} ({q[iq]:.3f} rad, limits [{mid - half:.3f}, "
+            f"{mid + half:.3f}])" for iv, iq, mid, half in joint_ranges(robot.pin_model)
+            if half - abs(q[iq] - mid) < 1e-2
         ]
         why = (f"the joints {', '.join(at_limit)} are at their limits" if at_limit else
                "the pose is outside the reachable workspace (or through a kinematic singularity)")

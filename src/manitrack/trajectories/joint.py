@@ -344,13 +344,10 @@ class WaypointSpline(JointTrajectory):
             _angles_of(robot, wp[k], f"waypoints[{k}]")
             theta[k] = theta[k - 1] + robot.difference(wp[k - 1], wp[k])
         cs = CubicSpline(times, theta, axis=0, bc_type="clamped")
-        vel = cs(times, 1)
-        acc = cs(times, 2)
-        vel[[0, -1]] = 0.0
-        acc[[0, -1]] = 0.0
+        vel, acc = cs(times, 1), cs(times, 2)
+        vel[[0, -1]], acc[[0, -1]] = 0.0, 0.0
         self._set(robot=robot, _duration=float(times[-1]), times=_ro(times),
-                  waypoint_angles=_ro(theta), knot_velocities=_ro(vel),
-                  knot_accelerations=_ro(acc), _knots=_ro(times),
+                  waypoint_angles=_ro(theta), _knots=_ro(times),
                   _pieces=_quintic_pieces(times, theta, vel, acc))
 
     def angles(self, t):
@@ -677,13 +674,12 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
                                                      limits=False))
     A = (np.full(nv, _SINE_AMPLITUDE) if amplitude is None
          else np.abs(_per_joint(amplitude, nv, "amplitude [rad]", names)))
-    centre = home.copy()
+    box = np.array([np.full(nv, -np.inf), np.full(nv, np.inf)])  # centres: +-A inside keep
     for iv, _, mid, half in joint_ranges(robot.pin_model):
         if amplitude is None:
             A[iv] = min(A[iv], keep * half)
-        if offset is None:
-            a_lo, a_hi = mid - keep * half + A[iv], mid + keep * half - A[iv]
-            centre[iv] = np.clip(home[iv], min(a_lo, a_hi), max(a_lo, a_hi))
+        box[:, iv] = np.sort([mid - keep * half + A[iv], mid + keep * half - A[iv]])
+    centre = home if offset is not None else np.clip(home, *box)
     q_centre = robot.from_angles(centre)
     if frequency_hz is not None:
         return q_centre, A, _positive_scalar(frequency_hz, "frequency_hz", "[Hz]")
@@ -698,7 +694,7 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
         return q_centre, A, f
     g0 = np.abs(robot.gravity(q_centre))
     if offset is None and np.any(g0[limited] > keep * tmax[limited]):
-        centre = _low_gravity_centre(robot, centre, A, keep)
+        centre = _low_gravity_centre(robot, centre, box)
         q_centre = robot.from_angles(centre)
         g0 = np.abs(robot.gravity(q_centre))
     if np.any(g0[limited] > keep * tmax[limited]):
@@ -724,23 +720,18 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
     )
 
 
-def _low_gravity_centre(robot: RobotModel, centre: np.ndarray, A: np.ndarray,
-                        keep: float) -> np.ndarray:
-    """The centre nearest ``centre`` (in the box that leaves +-A inside ``keep`` of each range)
-    whose gravity torque uses the least of the effort limits: minimises
-    sum_i (g_i(c) / tau_max,i)^2 (L-BFGS-B, bounded)."""
-    from scipy.optimize import minimize
+def _low_gravity_centre(robot: RobotModel, centre: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """The centre nearest ``centre`` in ``box`` (2, nv) (the lowest and highest centres that leave
+    +-A inside ``keep`` of each range) whose gravity torque uses the least of the effort limits:
+    minimises sum_i (g_i(c) / tau_max,i)^2 (L-BFGS-B, bounded)."""
+    from scipy.optimize import Bounds, minimize
 
-    bounds = [(None, None)] * robot.nv
-    for iv, _, mid, half in joint_ranges(robot.pin_model):
-        a, b = mid - keep * half + A[iv], mid + keep * half - A[iv]
-        bounds[iv] = (min(a, b), max(a, b))
     tmax = np.where(np.isfinite(robot.effort_limit), robot.effort_limit, np.inf)
 
     def cost(c):
         return float(np.sum((robot.gravity(robot.from_angles(c)) / tmax) ** 2))
 
-    return np.asarray(minimize(cost, centre, method="L-BFGS-B", bounds=bounds).x)
+    return np.asarray(minimize(cost, centre, method="L-BFGS-B", bounds=Bounds(*box)).x)
 
 
 # ---------------------------------------------------------------------- factory
@@ -803,14 +794,12 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
         return Quintic(robot, robot.q_home, target, move)
     if kind == "waypoints":
         if p["waypoints"] is None:
-            d = _per_joint(p["amplitude"], nv, "amplitude [rad]", names)
-            d = d * (-1.0) ** np.arange(nv)
+            d = _per_joint(p["amplitude"], nv, "amplitude [rad]", names) * (-1.0) ** np.arange(nv)
             wp = [robot.q_home, robot.from_angles(home + d), robot.from_angles(home - d),
                   robot.q_home]
         else:
             wp = p["waypoints"]
-        n_wp = len(wp)
-        times = np.linspace(0.0, T, n_wp) if p["times"] is None else p["times"]
+        times = np.linspace(0.0, T, len(wp)) if p["times"] is None else p["times"]
         return WaypointSpline(robot, np.asarray(wp, dtype=float), times)
     if kind == "sine":
         offset, amplitude, frequency = fit_sine(robot, amplitude=p["amplitude"],
