@@ -37,7 +37,9 @@ same chunks of the runs in every figure, start-up of workers excluded):
   two free cores, 2 workers take about half their CPU figure in wall time;
 * ``ray_ct_us_2workers``: the Ray engine (``run_chunks_on_ray``) on a local 2-CPU instance in
   steady state: start-up (``ray.init``, worker processes, imports, the robot) excluded by
-  warming both workers first.
+  warming both workers first; the instance stays up for all the repeats, and its chunks are
+  timed in each repeat, interleaved with the local engine's (one figure timed once, after the
+  others, read 1.01 to 1.29 x the 2-worker figure on the same quiet machine).
 
 And ``batch_ct_loop_us_2threads_omp_passive`` / ``_active``: the lockstep loop on 2 threads
 (``Batch.step`` and ``rneaInParallel`` threaded, in a subprocess each, 64 runs of 0.5 s) with
@@ -56,6 +58,7 @@ Run:  python scripts/bench_sweep.py --json   (add --no-ray without Ray; smaller 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -201,8 +204,11 @@ def serial_us(exps) -> dict[str, float]:
     return {"serial_ct_us": float(np.median(loop)), "serial_ct_total_us": float(np.median(total))}
 
 
-def ray_us(spec: SweepSpec, workers: int = 2) -> dict[str, float]:
-    """The Ray engine on the chunks of ``spec``, start-up excluded (see the docstring)."""
+@contextlib.contextmanager
+def ray_engine(spec: SweepSpec, workers: int = 2):
+    """A local Ray instance with ``workers`` CPUs, warmed (see the docstring); yields
+    ``(measure, info)``: ``measure()`` runs the chunks of ``spec`` on it and returns the wall
+    time [us] per run-step, so that it can be timed interleaved with the local engine."""
     import ray
 
     from manitrack.sweep.ray_engine import run_chunks_on_ray
@@ -222,14 +228,17 @@ def ray_us(spec: SweepSpec, workers: int = 2) -> dict[str, float]:
         ray.get([warm.remote(spec) for _ in range(workers)])
         warm_s = time.perf_counter() - t0
         plan = chunks(spec)
-        t0 = time.perf_counter()
-        run_chunks_on_ray(spec, plan, list(range(len(plan))), lambda k, rows: None,
-                          workers=workers)
-        wall = time.perf_counter() - t0
+        per = 1e6 / (spec.n_runs * steps(spec.runs()[0].experiment))
+
+        def measure() -> float:
+            t0 = time.perf_counter()
+            run_chunks_on_ray(spec, plan, list(range(len(plan))), lambda k, rows: None,
+                              workers=workers)
+            return (time.perf_counter() - t0) * per
+
+        yield measure, {"ray_start_s": start, "ray_warm_s": warm_s}
     finally:
         ray.shutdown()
-    return {"ray_ct_us_2workers": wall / (spec.n_runs * steps(spec.runs()[0].experiment)) * 1e6,
-            "ray_start_s": start, "ray_warm_s": warm_s}
 
 
 def omp_loop_us(policy: str, runs: int, duration: float) -> float | None:
@@ -299,23 +308,30 @@ def main() -> None:
     times: dict[str, list[float]] = {k: [] for k in keys}
     cpu: dict[str, list[float]] = {k: [] for k in keys}
     torques = None
-    for _ in range(max(1, args.repeats)):  # interleaved, so that a busy spell hits all alike
-        wall, cpu_us, tau = lockstep_us(ct)
-        torques = tau if torques is None else torques
-        times["batch_ct_us_1thread"].append(wall)
-        cpu["batch_ct_us_1thread"].append(cpu_us)
-        wall, cpu_us, _ = lockstep_us(apd)
-        times["batch_apd_us_1thread"].append(wall)
-        cpu["batch_apd_us_1thread"].append(cpu_us)
-        c_wall, c_cpu, wall, cpu_us = bare_us(ct, torques)
-        times["bare_mj_step_us"].append(wall)
-        cpu["bare_mj_step_us"].append(cpu_us)
-        times["bare_mj_rollout_us"].append(c_wall)
-        cpu["bare_mj_rollout_us"].append(c_cpu)
-        for w in (1, 2):
-            wall, cpu_us = chunks_us(ct_spec, w)
-            times[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(wall)
-            cpu[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(cpu_us)
+    ray_ctx = contextlib.nullcontext((None, {})) if args.no_ray else ray_engine(ct_spec)
+    with ray_ctx as (ray_measure, ray_info):
+        fig.update(ray_info)
+        if ray_measure is not None:
+            times["ray_ct_us_2workers"] = []
+        for _ in range(max(1, args.repeats)):  # interleaved: a busy spell hits all alike
+            wall, cpu_us, tau = lockstep_us(ct)
+            torques = tau if torques is None else torques
+            times["batch_ct_us_1thread"].append(wall)
+            cpu["batch_ct_us_1thread"].append(cpu_us)
+            wall, cpu_us, _ = lockstep_us(apd)
+            times["batch_apd_us_1thread"].append(wall)
+            cpu["batch_apd_us_1thread"].append(cpu_us)
+            c_wall, c_cpu, wall, cpu_us = bare_us(ct, torques)
+            times["bare_mj_step_us"].append(wall)
+            cpu["bare_mj_step_us"].append(cpu_us)
+            times["bare_mj_rollout_us"].append(c_wall)
+            cpu["bare_mj_rollout_us"].append(c_cpu)
+            for w in (1, 2):
+                wall, cpu_us = chunks_us(ct_spec, w)
+                times[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(wall)
+                cpu[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(cpu_us)
+            if ray_measure is not None:
+                times["ray_ct_us_2workers"].append(ray_measure())
     del torques
     fig.update({k: min(v) for k, v in times.items()})
     fig.update({k.replace("_us", "_cpu_us", 1): min(v) for k, v in cpu.items()})
@@ -327,8 +343,6 @@ def main() -> None:
     for policy in ("passive", "active"):
         fig[f"batch_ct_loop_us_2threads_omp_{policy}"] = omp_loop_us(
             policy, min(args.runs, 64), min(args.duration, 0.5))
-    if not args.no_ray:
-        fig.update(ray_us(ct_spec))
     growth = []
     for n in (int(x) for x in args.growth.split(",")):
         exps = experiments("computed-torque", n, args.growth_duration, seed=1)
