@@ -184,6 +184,65 @@ def test_friction_compensation_cancels_the_pinocchio_plants_friction(xarm7):
     assert errs[False].max() > 100 * FLOOR  # 1 N m of friction holds the light wrist joints
 
 
+def test_friction_compensation_inverts_mujocos_frictionloss_constraint(xarm7):
+    """MuJoCo's frictionloss is a soft constraint, f = -clip((qacc + B v) / R, +-F): with the
+    law's compensation added to a torque f, the solver's acceleration is the frictionless one,
+    M^-1 (f - bias), both where the constraint acts as a damper (small v) and where it slides
+    (|f_fr| = F), at random states."""
+    import mujoco
+    import pinocchio as pin
+
+    from manitrack.plants.mujoco_plant import frictionloss_solver
+
+    plant = MujocoPlant(xarm7, dt=1e-3, damping=False, friction=True)
+    m, d = plant.model, mujoco.MjData(plant.model)
+    gains = natural_frequency_gains(xarm7, 20.0, 1.0, units="acceleration")
+    ctrl = make_controller("computed-torque", xarm7, gains, compensate_friction=True,
+                           friction_solver=frictionloss_solver(1e-3))
+    pm = xarm7.pin_model
+    pd = pm.createData()
+    rng = np.random.default_rng(3)
+    slid = linear = 0
+    for speed in (1e-3, 1e-1, 20.0):  # [rad/s]: the damper zone up to sliding on every joint
+        for _ in range(5):
+            q = rng.uniform(-1.0, 1.0, size=m.nq)
+            v = speed * rng.normal(size=m.nv)
+            f = rng.normal(size=m.nv)
+            comp = ctrl._with_losses(q, v, f) - f
+            d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, v, f + comp
+            mujoco.mj_forward(m, d)
+            # MuJoCo's Newton solver to its tolerance 1e-8: the accelerations agree to 1e-6 of
+            # their scale (the light wrist joint's reach 1e3 rad/s^2 with 1 N m)
+            a = pin.aba(pm, pd, q, v, f)
+            assert np.allclose(d.qacc, a, rtol=1e-6, atol=1e-6 * np.abs(a).max()), speed
+            saturated = np.isclose(np.abs(comp), 1.0)
+            slid, linear = slid + saturated.sum(), linear + (~saturated).sum()
+    assert slid > 10 and linear > 10  # both regimes of the constraint were exercised
+
+
+def test_friction_compensation_reaches_the_floor_on_mujoco(xarm7):
+    """On xarm7 (F = 1 N m, joint 7's inertia 1.4e-4 kg m^2), MuJoCo's frictionloss acts up to
+    F R / B = 7 rad/s as a damper and an inertia of 9 M: the smooth F tanh(v / 1e-3) of the
+    Pinocchio plant over-compensates it and drives joint 7 away (it diverged); the inverse of
+    the constraint brings every joint to the floor, with and without the implicit damping."""
+    from manitrack.plants.mujoco_plant import frictionloss_solver
+
+    gains = natural_frequency_gains(xarm7, 20.0, 1.0, units="acceleration")
+    ref = _xarm_reference(xarm7, 2.0)
+    solver = frictionloss_solver(1e-3)
+    for damping in (False, True):
+        ctrl = make_controller("computed-torque", xarm7, gains, compensate_damping=damping,
+                               damping_step=1e-3, compensate_friction=True,
+                               friction_solver=solver)
+        ro = simulate(MujocoPlant(xarm7, dt=1e-3, damping=damping, friction=True), ctrl, ref,
+                      duration=2.0)
+        assert not ro.diverged and np.all(_steady_error(ro) < FLOOR), damping
+    smooth = make_controller("computed-torque", xarm7, gains, compensate_friction=True)
+    ro = simulate(MujocoPlant(xarm7, dt=1e-3, damping=False, friction=True), smooth, ref,
+                  duration=2.0)
+    assert ro.diverged or _steady_error(ro).max() > 100 * FLOOR
+
+
 def test_cli_flags_and_toml_keys(tmp_path):
     from manitrack.experiment import Experiment, load_experiment_file
 

@@ -80,7 +80,7 @@ class Experiment:
     kd: tuple[float, ...] | None = None
     gains: dict = field(default_factory=dict)  # {law: {"kp": ..., "kd": ...}} in its own units
     compensate_damping: bool | None = None  # default: cancel D qdot iff the plant applies it
-    compensate_friction: bool = False  # add F tanh(qdot / 1e-3 rad/s) (smooth Coulomb model)
+    compensate_friction: bool = False  # cancel the plant's Coulomb friction as it applies it
     initial_error: float | tuple[float, ...] = 0.05  # [rad] a norm, or e(0) per joint
     initial_velocity: tuple[float, ...] | None = None  # [rad/s] qdot(0); default r_dot(0)
     seed: int = 0
@@ -538,6 +538,10 @@ def controller_options(exp: Experiment, name: str, reference=None) -> dict[str, 
         "damping_step": damping_step(exp),
         "compensate_friction": exp.compensate_friction,
     }
+    if exp.compensate_friction and exp.plant == "mujoco":  # invert its frictionloss constraint
+        from manitrack.plants.mujoco_plant import frictionloss_solver
+
+        opts["friction_solver"] = frictionloss_solver(exp.dt_plant or exp.dt_control)
     if name == "adaptive-pd":
         opts.update(adapt=exp.adapt, adapt_frame=exp.adapt_frame,
                     adaptation_rate=exp.adaptation_rate, payload_radius=exp.payload_radius,

@@ -94,7 +94,8 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
     g.add_argument("--no-damping-compensation", dest="compensate_damping", action="store_const",
                    const=False, help=argparse.SUPPRESS)  # the 0.1.0 spelling
     g.add_argument("--compensate-friction", action=argparse.BooleanOptionalAction,
-                   help="add the smooth Coulomb model F tanh(qdot / 1e-3 rad/s) to the laws")
+                   help="cancel the plant's Coulomb friction as it applies it (MuJoCo: the inverse "
+                        "of its frictionloss constraint; Pinocchio: F tanh(qdot / 1e-3 rad/s))")
     g.add_argument("--initial-error", type=floats,
                    help="e(0) [rad]: one value = its norm, in a random direction drawn from "
                    f"--seed; or one value per joint (default {d.initial_error})")

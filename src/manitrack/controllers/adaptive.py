@@ -439,8 +439,8 @@ class AdaptivePD(JointController):
         theta_hat = self.theta0 if theta_hat is None else theta_hat
         s, w, a_r = self.sliding(q, qdot, r, r_dot, r_ddot)
         Y = self.regressor(q, qdot, w, a_r)
-        return (Y @ self._full_theta(theta_hat) + self._armature * a_r - self.K_D @ s
-                + self._loss_torque(qdot))
+        return self._with_losses(q, qdot, Y @ self._full_theta(theta_hat)
+                                 + self._armature * a_r - self.K_D @ s)
 
     def theta_dot(self, q, qdot, r, r_dot, r_ddot) -> np.ndarray:
         """The adaptation law theta_hat' = -Gamma Y^T s (with the default Gamma for this
@@ -655,7 +655,15 @@ class AugmentedPID(AugmentedPD):
         return d
 
     def bind(self, r, r_dot, r_ddot):
-        base = super().bind(r, r_dot, r_ddot)
+        # the compensated losses (the friction inverse needs the whole torque) are added after
+        # the integral term, unless augmented PD folds D v into its kernel (R^n, no friction)
+        saved = self._losses
+        losses = None if self._flat and not np.any(self._friction) else saved
+        self._losses = saved if losses is None else None
+        try:
+            base = super().bind(r, r_dot, r_ddot)
+        finally:
+            self._losses = saved
         r = np.ascontiguousarray(r)
         n = len(r)
         nv = self.robot.nv
@@ -675,6 +683,8 @@ class AugmentedPID(AugmentedPD):
         def kernel(i, q, v):
             log[i] = z
             f = base(i, q, v) - (kid * z if diag else ki @ z)
+            if losses is not None:
+                f = f + losses(q, v, f)
             e = (q - r[i]) if flat else diff(model, r[i], q)
             # conditional integration: hold z on a joint at its limit pushed further out
             sat = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e))

@@ -28,10 +28,20 @@ i.e. the law's model gets the armature h D on top of the URDF's, and D v is adde
 PD this makes the closed loop exactly eq. (5.1)'s for the constant metric M + h D (Mdot = C + C^T
 still holds), for computed torque it gives qddot = u exactly. A continuous-time plant (a real arm,
 or the explicit RK4 integrator) needs ``damping_step = 0``: f = ... + D qdot with the measured
-velocity. ``compensate_friction`` adds the smooth Coulomb model F tanh(qdot / v_s) (F the URDF's
-``friction`` [N m], v_s = ``friction_velocity`` [rad/s], default 1e-3: the model
-:class:`~manitrack.plants.PinocchioPlant` integrates; MuJoCo's frictionloss is a regularised
-constraint, which this only approximates near stiction).
+velocity. ``compensate_friction`` cancels the plant's Coulomb friction (F the URDF's ``friction``
+[N m]) as the plant applies it. :class:`~manitrack.plants.PinocchioPlant` integrates the smooth
+model F tanh(qdot / v_s) (v_s = ``friction_velocity`` [rad/s], default 1e-3), which is added.
+MuJoCo's frictionloss is a soft constraint of its solver (``friction_solver`` = (B, d0), from
+:func:`manitrack.plants.mujoco_plant.frictionloss_solver`): the force it finds is
+
+      f_fr = -clip((qacc + B qdot) / R, -F, F),    R = (1 - d0) / d0 diag(M(q_0)^-1)
+
+(B = 2 / (d_max t_c) from the solref time constant, d0 the solimp impedance, M^-1 at MuJoCo's
+reference configuration, dof_invweight0), so below the velocity F R / B (7 rad/s on xarm7's
+light wrist) it acts as a stiff damper and an extra inertia 1 / R (9 M), not as +-F: adding
+F tanh(qdot / v_s) there drives the joint away. Its inverse adds clip((a + B qdot) / R, -F, F),
+with a = M^-1 (f - bias) the acceleration the solver finds once f_fr is cancelled (one ABA call
+of the law's model): exact for an exact model and one plant step per control period.
 
 Each controller has two implementations that tests hold equal: :meth:`torque`, the explicit
 M, C, g formula for one sample, and :meth:`bind`, a fast kernel for a whole reference that the
@@ -72,7 +82,7 @@ class JointController(ABC):
 
     def __init__(self, robot, gains: Gains, *, compensate_damping: bool = False,
                  damping_step: float = 0.0, compensate_friction: bool = False,
-                 friction_velocity: float = 1e-3):
+                 friction_velocity: float = 1e-3, friction_solver=None):
         if gains.units != self.gain_units:
             raise GainError(
                 f"{type(self).__name__} takes {self.gain_units} gains "
@@ -89,12 +99,19 @@ class JointController(ABC):
             raise GainError(f"damping_step must be >= 0 [s] (the plant step), got {damping_step}")
         if not (np.isfinite(friction_velocity) and friction_velocity > 0):
             raise GainError(f"friction_velocity must be > 0 [rad/s], got {friction_velocity}")
+        if friction_solver is not None:
+            B, d0 = (float(x) for x in friction_solver)
+            if not (np.isfinite(B) and B > 0 and 0 < d0 < 1):
+                raise GainError(f"friction_solver must be (B > 0 [1/s], 0 < d0 < 1), got "
+                                f"{tuple(friction_solver)}: MuJoCo's frictionloss constants")
+            friction_solver = (B, d0)
         self.robot = robot
         self.gains = gains
         self.compensate_damping = bool(compensate_damping)
         self.damping_step = float(damping_step) if self.compensate_damping else 0.0
         self.compensate_friction = bool(compensate_friction)
         self.friction_velocity = float(friction_velocity)
+        self.friction_solver = friction_solver
         self.space = JointSpace(robot)
         self.error_function = JointSpaceError(robot, gains.kp)
         self.transport = IdentityTransport()
@@ -114,22 +131,44 @@ class JointController(ABC):
         self._losses = self._make_losses()
 
     def _make_losses(self):
-        """v -> D v + F tanh(v / v_s), the compensated plant losses (None when there are none)."""
-        D, F, vs = self._damping.copy(), self._friction.copy(), self.friction_velocity
-        if np.any(F):
-            return lambda v: D * v + F * np.tanh(v / vs)
-        if np.any(D):
-            return lambda v: D * v
-        return None
+        """(q, v, f) -> the compensated plant losses for the law's torque f: D v and the inverse
+        of the plant's friction (module docstring); None when there are none."""
+        D, F = self._damping.copy(), self._friction.copy()
+        if not np.any(F):
+            return (lambda q, v, f: D * v) if np.any(D) else None
+        if self.friction_solver is None:
+            vs = self.friction_velocity
+            return lambda q, v, f: D * v + F * np.tanh(v / vs)
+        B, d0 = self.friction_solver
+        m = self.robot.pin_model  # MuJoCo's M: the URDF's armature, without h D
+        data = m.createData()
+        q0, zero, aba = pin.neutral(m), np.zeros(self.robot.nv), pin.aba
+        m0 = m.copy()
+        m0.gravity = pin.Motion.Zero()
+        d00 = m0.createData()
+        minv0 = np.array([aba(m0, d00, q0, zero, e)[k] for k, e in enumerate(np.eye(len(zero)))])
+        R = (1.0 - d0) / d0 * minv0  # MuJoCo's efc_R of each joint's frictionloss
+
+        def losses(q, v, f):
+            a = aba(m, data, q, v, f)  # what the solver finds with its friction cancelled
+            return D * v + np.clip((a + B * v) / R, -F, F)
+
+        return losses
 
     def _plus_losses(self, kernel):
         losses = self._losses
         if losses is None:
             return kernel
-        return lambda i, q, v: kernel(i, q, v) + losses(v)
 
-    def _loss_torque(self, qdot) -> np.ndarray:
-        return np.zeros(self.robot.nv) if self._losses is None else self._losses(qdot)
+        def with_losses(i, q, v):
+            f = kernel(i, q, v)
+            return f + losses(q, v, f)
+
+        return with_losses
+
+    def _with_losses(self, q, qdot, f) -> np.ndarray:
+        """f plus the compensated plant losses (:meth:`_make_losses`)."""
+        return f if self._losses is None else f + self._losses(q, qdot, f)
 
     def _implicit(self, a) -> np.ndarray:
         """h D a: the implicit-damping term of the step's inverse (zero if not compensated)."""
@@ -234,8 +273,8 @@ class AugmentedPD(JointController):
     def torque(self, q, qdot, r, r_dot, r_ddot):
         robot = self.robot
         f_ff = robot.mass_matrix(q) @ r_ddot + robot.coriolis(q, qdot) @ r_dot  # eq. (5.1)
-        return (self._pd(q, qdot, r, r_dot) + f_ff + robot.gravity(q) + self._implicit(r_ddot)
-                + self._loss_torque(qdot))
+        return self._with_losses(q, qdot, self._pd(q, qdot, r, r_dot) + f_ff + robot.gravity(q)
+                                 + self._implicit(r_ddot))
 
     def bind(self, r, r_dot, r_ddot):
         # RNEA is linear in the inertial parameters, so with the model's inertias scaled by 1/4
@@ -297,8 +336,8 @@ class ComputedTorque(JointController):
     def torque(self, q, qdot, r, r_dot, r_ddot):
         u = r_ddot + self._pd(q, qdot, r, r_dot)
         robot = self.robot
-        return (robot.mass_matrix(q) @ u + robot.coriolis(q, qdot) @ qdot + robot.gravity(q)
-                + self._implicit(u) + self._loss_torque(qdot))
+        return self._with_losses(q, qdot, robot.mass_matrix(q) @ u + robot.gravity(q)
+                                 + robot.coriolis(q, qdot) @ qdot + self._implicit(u))
 
     def bind(self, r, r_dot, r_ddot):
         # the law's model carries the armature h D when the plant's damping is implicit, so
@@ -328,7 +367,7 @@ class PDGravity(JointController):
     gain_units = "torque"
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
-        return self._pd(q, qdot, r, r_dot) + self.robot.gravity(q) + self._loss_torque(qdot)
+        return self._with_losses(q, qdot, self._pd(q, qdot, r, r_dot) + self.robot.gravity(q))
 
     def bind(self, r, r_dot, r_ddot):
         m, d = self._model, self._data

@@ -187,8 +187,8 @@ class TaskSpacePD(JointController):
         M = self.robot.mass_matrix(q)
         C = self.robot.coriolis(q, qdot)
         g = self.robot.gravity(q)
-        return (-grad - self.gains.kd @ edot + M @ r_ddot + C @ r_dot + g
-                + self._implicit(r_ddot) + self._loss_torque(qdot))
+        return self._with_losses(q, qdot, -grad - self.gains.kd @ edot + M @ r_ddot + C @ r_dot
+                                 + g + self._implicit(r_ddot))
 
     def bind(self, r, r_dot, r_ddot):
         m, d, m0, d0 = self._model, self._data, self._model0, self._data0

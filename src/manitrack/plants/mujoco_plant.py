@@ -53,6 +53,21 @@ _log = mujoco.MjLogConfig.get()
 _log.logto_file = False
 _log.set()
 
+
+@functools.cache
+def frictionloss_solver(dt: float) -> tuple[float, float]:
+    """(B [1/s], d0) of the soft constraint MuJoCo makes of a joint's frictionloss F, with the
+    solver defaults this plant's joints keep (solref, solimp) and the step ``dt`` [s]: the force
+    it finds is f = -clip((qacc + B v) / R, -F, F), R = (1 - d0) / d0 dof_invweight0, with
+    B = 2 / (d_max max(t_c, 2 dt)) (solref's time constant t_c, floored at two steps by MuJoCo;
+    solimp = (d0, d_max, ...), d0 the impedance at zero violation). The laws' friction
+    compensation inverts it (:mod:`manitrack.controllers.joint`)."""
+    m = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint/><geom size='0.1'/></body></worldbody></mujoco>")
+    (t_c, _), (d0, d_max) = m.dof_solref[0], m.dof_solimp[0][:2]
+    return 2.0 / (float(d_max) * max(float(t_c), 2.0 * dt)), float(d0)
+
+
 _NEW = tuple.__new__
 _ND = np.ndarray
 _F64 = np.dtype(np.float64)

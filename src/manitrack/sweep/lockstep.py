@@ -56,7 +56,6 @@ LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
 CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine's own interval)
 DIVERGENCE_BOUND = np.pi  # [rad] the runner's defaults on arms: error, speed, torque bounds
 SPEED_BOUND = 1e3  # [rad/s]
-FRICTION_VELOCITY = 1e-3  # [rad/s] the laws' default v_s of F tanh(v / v_s)
 PAYLOAD_KEY = "payload" if "payload" in FIELDS else "payload_kg"  # the experiment key's name
 
 
@@ -95,6 +94,8 @@ def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
         return "continuous joints (nq != nv)"
     if not setup.gains[law].diagonal:
         return "non-diagonal gains"
+    if exp.compensate_friction and np.any(setup.controller_robot.friction):
+        return "friction compensation (its inverse of MuJoCo's frictionloss takes one ABA a run)"
     if np.any(np.asarray(setup.controller_robot.pin_model.armature) != 0):
         return "rotor armature in the model (inverse dynamics not proportional to the inertias)"
     return None
@@ -236,12 +237,11 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     kd = np.stack([np.diag(s.gains[law].kd) for s in setups])
     scale = np.array([e.inertia_scale for e in exps], float)[:, None]
     # compensated plant losses, as the serial laws add them (manitrack.controllers.joint):
-    # h D a (the inverse of an implicit-damping step, a the law's acceleration) + D v + F tanh(v/vs)
+    # h D a (the inverse of an implicit-damping step, a the law's acceleration) + D v (friction
+    # compensation runs serially: lockstep_reason)
     damping = robot.damping if exp0.compensate_damping else np.zeros(nv)
     h_damp = damping_step(exp0) * damping if exp0.compensate_damping else np.zeros(nv)
-    friction = (robot.friction if getattr(exp0, "compensate_friction", False)
-                else np.zeros(nv))
-    any_damp, any_h, any_fric = damping.any(), h_damp.any(), friction.any()
+    any_damp, any_h = damping.any(), h_damp.any()
     lim = np.asarray(robot.effort_limit, float)
     sat = np.array([e.saturate for e in exps])
     delay = np.array([e.delay for e in exps])
@@ -318,8 +318,6 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
             tau += c[i] - kp * qm - kd * vm
         if any_damp:
             tau += damping * vm
-        if any_fric:
-            tau += friction * np.tanh(vm / FRICTION_VELOCITY)
         applied = tau
         if any_delay:
             held = tau.copy() if prev is None else prev
