@@ -243,6 +243,30 @@ def test_friction_compensation_reaches_the_floor_on_mujoco(xarm7):
     assert ro.diverged or _steady_error(ro).max() > 100 * FLOOR
 
 
+def test_default_gains_are_made_for_the_compensated_inertia(xarm7):
+    """The implicit-damping inverse leaves a plant that moves as inertia M + h D (h D = 14 M on
+    xarm7's wrist): the default torque gains are made for it. With gains for M alone, augmented
+    PID's integral loop there was refused (sampled radius 1) and, run anyway, drifted to 0.1 rad;
+    now every law runs, augmented PID converges and augmented PD as fast as computed torque."""
+    from manitrack.experiment import Experiment, prepare, run_experiment
+
+    exp = Experiment(robot="xarm7", plant_damping=True, duration=6.0,
+                     controllers=("computed-torque", "augmented-pd", "augmented-pid"))
+    setup = prepare(exp)
+    hD = 1e-3 * xarm7.damping
+    M = np.diag(xarm7.mass_matrix(xarm7.q_home))
+    # Kd = 2 zeta omega_n (M + h D) on the diagonal, zeta = 1, omega_n = 20 rad/s
+    assert np.allclose(np.diag(setup.gains["augmented-pd"].kd), 40.0 * (M + hD))
+    runs = run_experiment(exp, setup=setup)
+    err = {k: _steady_error(ro) for k, ro in runs.items()}
+    assert not any(ro.diverged for ro in runs.values())
+    assert err["augmented-pid"].max() < FLOOR and err["augmented-pd"].max() < FLOOR
+    # the transient: augmented PD's rms error within 20 % of computed torque's (measured 9 %;
+    # with gains for M it was 2.2 x, the wrist 15 x heavier than the gains assumed)
+    rms = {k: np.sqrt(np.mean(ro.e**2)) for k, ro in runs.items()}
+    assert rms["augmented-pd"] < 1.2 * rms["computed-torque"]
+
+
 def test_cli_flags_and_toml_keys(tmp_path):
     from manitrack.experiment import Experiment, load_experiment_file
 

@@ -495,7 +495,12 @@ def prepare(exp: Experiment) -> Setup:
             g = Gains(kp, kd, cls.gain_units, ctrl_robot.joint_names)
         else:
             omega_n, zeta = exp.natural_frequency
-            g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units)
+            # designed for the inertia the loop has: M + h D when the laws invert the plant's
+            # implicit damping (on xarm7's wrist h D = 14 M: augmented PID's integral went
+            # unstable with gains made for M alone)
+            g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units,
+                                        armature=damping_step(exp) * ctrl_robot.damping
+                                        if exp.compensate_damping else 0.0)
         # the controller is built here too, so that its own checks (adaptation gain and frame,
         # integral gain, task-space validity) refuse bad input before any simulation
         controller = make_controller(name, ctrl_robot, g,

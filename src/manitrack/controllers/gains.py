@@ -106,15 +106,18 @@ def natural_frequency_gains(
     units: str = "torque",
     q_nominal: np.ndarray | None = None,
     structure: str = "diagonal",
+    armature: np.ndarray | float = 0.0,  # [kg m^2] per joint, added to M
 ) -> Gains:
     """Gains from a natural frequency and damping ratio.
 
     Acceleration gains: Kp = omega_n^2 I, Kd = 2 zeta omega_n I. Torque gains: Kp = omega_n^2 S,
-    Kd = 2 zeta omega_n S with S the inertia M(q_nom) at the nominal configuration (the robot's
-    home unless given): its diagonal
+    Kd = 2 zeta omega_n S with S the inertia M(q_nom) + diag(armature) at the nominal
+    configuration (the robot's home unless given): its diagonal
     (``structure="diagonal"``, the default: independent joint gains, and the fastest kernels) or
     the full matrix (``"full"``: the linearised error dynamics at q_nom are then exactly
-    e'' + 2 zeta omega_n e' + omega_n^2 e = 0).
+    e'' + 2 zeta omega_n e' + omega_n^2 e = 0). ``armature`` is inertia the closed loop adds:
+    h D when the laws invert an implicit-damping step (:mod:`manitrack.controllers.joint`: the
+    compensated plant then moves as one of inertia M + h D).
     """
     if structure not in ("diagonal", "full"):
         raise GainError(f"structure must be 'diagonal' or 'full', got {structure!r}")
@@ -127,7 +130,7 @@ def natural_frequency_gains(
         scale = np.eye(n)
     elif units == "torque":
         q_nom = robot.q_home if q_nominal is None else robot.check_configuration(q_nominal)
-        scale = robot.mass_matrix(q_nom)
+        scale = robot.mass_matrix(q_nom) + np.diag(np.broadcast_to(armature, (n,)))
         if structure == "diagonal":
             scale = np.diag(np.diag(scale))
     else:
