@@ -528,7 +528,7 @@ class AdaptivePD(JointController):
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
         vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
-        fold = not np.any(self._friction)  # + D qdot folded into the linear terms
+        fold = self._fold  # + D qdot folded into the linear terms
         D = np.diag(self._damping) if fold else np.zeros((nv, nv))
         arm4 = np.diag(0.25 * self._armature)
         lam, K_D = self.Lambda, self.K_D
@@ -658,7 +658,7 @@ class AugmentedPID(AugmentedPD):
         # the compensated losses (the friction inverse needs the whole torque) are added after
         # the integral term, unless augmented PD folds D v into its kernel (R^n, no friction)
         saved = self._losses
-        losses = None if self._flat and not np.any(self._friction) else saved
+        losses = None if self._flat and self._fold else saved
         self._losses = saved if losses is None else None
         try:
             base = super().bind(r, r_dot, r_ddot)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from manitrack.errors import ConfigurationError, GainError
+from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.so3 import (
     SCALINGS,
@@ -48,6 +48,7 @@ from manitrack.geometry.so3 import (
     check_rotation,
     hat,
 )
+from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
 from manitrack.trajectories.attitude import AttitudeSample
 
@@ -218,9 +219,7 @@ class AttitudeController:
         """Refuse initial errors outside the error function's domain (ConfigurationError);
         return the convergence certificate otherwise."""
         q0 = check_rotation(q0, "q0")
-        w0 = np.asarray(omega0, dtype=float)
-        if w0.shape != (3,) or not np.all(np.isfinite(w0)):
-            raise ConfigurationError(f"omega0 must be a finite 3-vector [rad/s], got {omega0!r}")
+        w0 = finite_vector(omega0, 3, "omega0", "[rad/s]")
         self.error_function.check_initial(q0, ref0.r)
         return Certificate(self.lyapunov(q0, w0, ref0),
                            float(self.error_function.level_bound), angle(ref0.r.T @ q0))

@@ -225,6 +225,12 @@ class JointController(ABC):
         return (-self.gains.kp @ self.error(q, r)
                 - self.gains.kd @ self.velocity_error(q, qdot, r, r_dot))
 
+    @property
+    def _fold(self) -> bool:
+        """Whether a kernel folds the compensated D v into its linear terms (no friction to add
+        after the law)."""
+        return not np.any(self._friction)
+
     def _linear_terms(self, r, r_dot):
         """Precomputed Kp r + Kd r_dot (N, nv), so that -Kp e - Kd edot = c - Kp q - Kd qdot."""
         kp, kd = self.gains.kp, self.gains.kd
@@ -281,7 +287,8 @@ class AugmentedPD(JointController):
         # (and gravity by 4 to keep g whole):
         #   RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)
         #     = M r_ddot + (B(v + r_dot) - B(v - r_dot)) / 4 + g = M r_ddot + C(q, v) r_dot + g
-        mq, dq, mq0, dq0 = self._quarter_models()
+        mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
+        dq, dq0 = mq.createData(), mq0.createData()
         rd = np.ascontiguousarray(r_dot)
         rdd4 = np.ascontiguousarray(4.0 * r_ddot)
         zero = np.zeros(self.robot.nv)
@@ -291,8 +298,7 @@ class AugmentedPD(JointController):
             return self._plus_losses(lambda i, q, v: rnea(mq, dq, q, v + rd[i], rdd4[i])
                                      - rnea(mq0, dq0, q, v - rd[i], zero) + fb(i, q, v))
         nv = self.robot.nv
-        fold = not np.any(self._friction)  # + D v folded into -Kd v
-        x, K = self._state(fold, n_ref=2)  # x = [q; v; c_i; r_dot_i]
+        x, K = self._state(self._fold, n_ref=2)  # x = [q; v; c_i; r_dot_i]
         one, nil = np.eye(nv), np.zeros((nv, nv))
         # w = P x = [v + r_dot_i; v - r_dot_i; c_i - Kp q - Kd v]: one product
         P = np.vstack([np.hstack([nil, one, nil, one]), np.hstack([nil, one, nil, -one]), K])
@@ -305,18 +311,20 @@ class AugmentedPD(JointController):
             dot(P, x, out=w)
             return rnea(mq, dq, q, w_plus, rdd4[i]) - rnea(mq0, dq0, q, w_minus, zero) + w_fb
 
-        return self._state_kernel(x, law, add_losses=not fold)
+        return self._state_kernel(x, law, add_losses=not self._fold)
 
-    def _quarter_models(self):
-        mq = self._model.copy()
-        for j in range(1, mq.njoints):
-            inertia = mq.inertias[j]
-            mq.inertias[j] = pin.Inertia(0.25 * inertia.mass, inertia.lever, 0.25 * inertia.inertia)
-        mq.armature = 0.25 * np.asarray(mq.armature)
-        mq0 = mq.copy()
-        mq.gravity = pin.Motion(4.0 * self._model.gravity.vector)
-        mq0.gravity = pin.Motion.Zero()
-        return mq, mq.createData(), mq0, mq0.createData()
+
+
+def quarter_model(model: pin.Model, gravity: bool) -> pin.Model:
+    """The model with every inertia (and armature) / 4 and gravity x 4 (or none): the
+    polarisation identity's R and R_0 (module docstring)."""
+    mq = model.copy()
+    for j in range(1, mq.njoints):
+        inertia = mq.inertias[j]
+        mq.inertias[j] = pin.Inertia(0.25 * inertia.mass, inertia.lever, 0.25 * inertia.inertia)
+    mq.armature = 0.25 * np.asarray(mq.armature)
+    mq.gravity = pin.Motion(4.0 * model.gravity.vector) if gravity else pin.Motion.Zero()
+    return mq
 
 
 class ComputedTorque(JointController):
@@ -376,15 +384,14 @@ class PDGravity(JointController):
             fb = self._feedback_fn(r, r_dot)
             return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
         c = self._linear_terms(r, r_dot)
-        fold = not np.any(self._friction)
-        x, K = self._state(fold)
+        x, K = self._state(self._fold)
         xc, fb = x[2 * self.robot.nv:], K.dot
 
         def law(i, q, v):
             xc[...] = c[i]
             return grav(m, d, q) + fb(x)
 
-        return self._state_kernel(x, law, add_losses=not fold)
+        return self._state_kernel(x, law, add_losses=not self._fold)
 
 
 #: every joint-space law by CLI name; controllers/adaptive.py adds adaptive-pd and augmented-pid

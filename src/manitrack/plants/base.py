@@ -31,6 +31,15 @@ def check_dt(dt: float) -> float:
     return dt
 
 
+def finite_vector(v, n: int, name: str, unit: str) -> np.ndarray:
+    """A finite n-vector (``None``: zeros) as a float copy; else a ConfigurationError naming it."""
+    x = np.zeros(n) if v is None else np.array(v, dtype=float)
+    if x.shape != (n,) or not np.all(np.isfinite(x)):
+        raise ConfigurationError(f"{name} must be a finite {n}-vector {unit}, got "
+                                 f"{np.asarray(v)!r}")
+    return x
+
+
 class PlantState(NamedTuple):
     """State of a plant. ``q`` has nq entries (Pinocchio's configuration), ``v`` has nv."""
 

@@ -14,17 +14,20 @@ mass may be offset). Gravity is off. The two are cross-checked in ``tests/test_p
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.geometry.so3 import right_jacobian_inv
-from manitrack.plants.base import Plant, PlantState, check_dt
+from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 from manitrack.plants.rigid_body import (
-    _euler_rhs,
     check_inertia,
+    euler_rhs,
+    full_inertia,
     matrix_to_quat,
+    one_body,
     rk4_sum,
     rkmk4_rotation,
 )
@@ -39,10 +42,7 @@ def spatial_inertia(mass: float, inertia: np.ndarray, com=(0.0, 0.0, 0.0)) -> pi
     if not (np.isfinite(mass) and mass > 0):
         raise ConfigurationError(f"mass must be finite and > 0 [kg], got {mass}")
     J = check_inertia(inertia)
-    c = np.asarray(com, dtype=float)
-    if c.shape != (3,) or not np.all(np.isfinite(c)):
-        raise ConfigurationError(f"com must be a finite 3-vector [m], got {com!r}")
-    return pin.Inertia(float(mass), c, np.array(J))
+    return pin.Inertia(float(mass), finite_vector(com, 3, "com", "[m]"), np.array(J))
 
 
 def check_inertia_object(inertia) -> pin.Inertia:
@@ -66,13 +66,8 @@ class _FreeBodyBase(Plant):
         self._hold(self._T, self._xi)  # state, q_view, v_view (and hot_loop_io) from Plant
 
     def _check_reset(self, q, v):
-        T = check_pose(q, "q (T_world_body)")
-        xi = np.zeros(6) if v is None else np.asarray(v, dtype=float)
-        if xi.shape != (6,) or not np.all(np.isfinite(xi)):
-            raise ConfigurationError(
-                f"v (body twist, linear then angular) must be a finite 6-vector [m/s, rad/s], "
-                f"got {np.asarray(v)!r}")
-        return T.copy(), xi.copy()
+        return check_pose(q, "q (T_world_body)").copy(), finite_vector(
+            v, 6, "v (body twist, linear then angular)", "[m/s, rad/s]")
 
 
 class NumpyFreeBody(_FreeBodyBase):
@@ -153,7 +148,7 @@ def _rkmk4_about_com(w0, f, c, h, J, Ji):
     stages, w, g, a = [], w0, (fx, fy, fz), w0  # stage 1: Theta = 0, so Theta_dot = w0
     for k in (0.5 * h, 0.5 * h, h, 0.0):  # the slopes at the stage, then the next stage's state
         (x, y, z), (gx, gy, gz) = w, g
-        b = _euler_rhs(w, (tx - (cy * gz - cz * gy), ty - (cz * gx - cx * gz),
+        b = euler_rhs(w, (tx - (cy * gz - cz * gy), ty - (cz * gx - cx * gz),
                            tz - (cx * gy - cy * gx)), J, Ji)  # the torque about the com
         stages.append((a, b))
         if k:
@@ -162,20 +157,6 @@ def _rkmk4_about_com(w0, f, c, h, J, Ji):
                  fz + k * (gx * y - gy * x))  # g0 + k g_dot, g_dot = g x w
             a = right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w)
     return rk4_sum(stages, w0, h)
-
-
-_FREE_BODY_MJCF = """
-<mujoco model="free_body">
-  <option timestep="{dt!r}" gravity="0 0 0" integrator="RK4"/>
-  <worldbody>
-    <body name="body" pos="0 0 0">
-      <freejoint name="free"/>
-      <inertial pos="{cx!r} {cy!r} {cz!r}" mass="{m!r}"
-                fullinertia="{ixx!r} {iyy!r} {izz!r} {ixy!r} {ixz!r} {iyz!r}"/>
-    </body>
-  </worldbody>
-</mujoco>
-"""
 
 
 class MujocoFreeBody(_FreeBodyBase):
@@ -191,19 +172,11 @@ class MujocoFreeBody(_FreeBodyBase):
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        import mujoco
-
         super().__init__(inertia, dt, effort_limit)
         J = check_inertia(inertia.inertia)  # MuJoCo refuses non-physical tensors
-        c = inertia.lever
-        xml = _FREE_BODY_MJCF.format(
-            dt=float(dt), m=float(inertia.mass), cx=float(c[0]), cy=float(c[1]), cz=float(c[2]),
-            ixx=float(J[0, 0]), iyy=float(J[1, 1]), izz=float(J[2, 2]),
-            ixy=float(J[0, 1]), ixz=float(J[0, 2]), iyz=float(J[1, 2]))
-        self._mj = mujoco
-        self.model = mujoco.MjModel.from_xml_string(xml)
-        self.data = mujoco.MjData(self.model)
-        self.dt = float(self.model.opt.timestep)
+        cx, cy, cz = (float(x) for x in inertia.lever)
+        one_body(self, "free_body", "body", f'pos="{cx!r} {cy!r} {cz!r}" mass='
+                 f'"{float(inertia.mass)!r}" ' + full_inertia(J), joint='<freejoint name="free"/>')
         self._w = np.zeros(6)  # the wrench held over the next step
         self._advance = self._make_advance()
 
@@ -212,7 +185,7 @@ class MujocoFreeBody(_FreeBodyBase):
         ``mju_quat2Mat``, the frame changes as ``np.dot`` into contiguous views (cheaper per call
         than MuJoCo's 3x3 helpers), no temporaries."""
         m, d, dot = self.model, self.data, np.dot
-        step, q2m = self._mj.mj_step, self._mj.mju_quat2Mat
+        step, q2m = mujoco.mj_step, mujoco.mju_quat2Mat
         R9 = np.empty(9)
         R = R9.reshape(3, 3)
         f_lin, f_ang = d.qfrc_applied[:3], d.qfrc_applied[3:]
@@ -239,13 +212,13 @@ class MujocoFreeBody(_FreeBodyBase):
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         T, xi = self._check_reset(q, v)
-        self._mj.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)
         R = T[:3, :3]
         self.data.qpos[:3] = T[:3, 3]
         self.data.qpos[3:] = matrix_to_quat(R)
         self.data.qvel[:3] = R @ xi[:3]
         self.data.qvel[3:] = xi[3:]
-        self._mj.mj_forward(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
         self._sync()
         return self.state
 

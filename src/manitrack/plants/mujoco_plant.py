@@ -33,12 +33,14 @@ from typing import Any
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, URDFError
 from manitrack.model.robot import RobotModel
 from manitrack.plants.base import Plant, PlantState
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
 from manitrack.plants.pinocchio_plant import AppliedDynamics, arm_options, check_velocity
+from manitrack.plants.rigid_body import matrix_to_quat, quat_to_matrix
 
 INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -124,7 +126,7 @@ class MujocoPlant(Plant):
         self._spec = spec
         self.model = spec.compile()
         if self.payload_kg:
-            _add_payload(self.model, robot, self.payload_kg)
+            add_payload(self.model, robot, self.payload_kg)
         self.data = mujoco.MjData(self.model)
         self._scratch: mujoco.MjData | None = None
         self._map_joints()
@@ -373,43 +375,41 @@ def consistency(
     }
 
 
-def _add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
-    """Add a point mass ``mass`` [kg] at the robot's end-effector frame to the compiled model.
+def ee_body(model: mujoco.MjModel, robot: RobotModel) -> tuple[int, np.ndarray]:
+    """The MuJoCo body holding the robot's end-effector frame, and the frame's position in it [m].
 
     The end-effector frame sits at ``frame.placement`` in the frame of its parent joint, which is
-    the frame of the MuJoCo body holding the joint of the same name (URDF link frames). The body's
-    mass, centre of mass and inertia tensor are combined with the point mass (parallel-axis
-    theorem) and re-diagonalised into MuJoCo's principal-axes form.
+    the frame of the MuJoCo body holding the joint of the same name (URDF link frames).
     """
-    if not (np.isfinite(mass) and mass > 0):
-        raise ConfigurationError(f"payload must be > 0 [kg], got {mass}")
     pm = robot.pin_model
     frame = pm.frames[pm.getFrameId(robot.ee_frame)]
     joint_name = pm.names[frame.parentJoint]
     jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_name)
     if jid < 0:
-        raise ConfigurationError(f"MuJoCo model has no joint {joint_name!r} for the payload")
-    b = int(model.jnt_bodyid[jid])
-    p = np.asarray(frame.placement.translation, float)  # payload position, body frame [m]
-    m1, c1 = float(model.body_mass[b]), np.array(model.body_ipos[b])
-    R1 = np.zeros(9)
-    mujoco.mju_quat2Mat(R1, model.body_iquat[b])
-    R1 = R1.reshape(3, 3)
-    I1 = R1 @ np.diag(model.body_inertia[b]) @ R1.T  # about c1, body axes
-    m = m1 + mass
-    c = (m1 * c1 + mass * p) / m
+        raise ConfigurationError(f"MuJoCo model has no joint {joint_name!r} for the end effector")
+    return int(model.jnt_bodyid[jid]), np.asarray(frame.placement.translation, float)
 
-    def shift(mk, d):
-        return mk * (d @ d * np.eye(3) - np.outer(d, d))
 
-    inertia = I1 + shift(m1, c1 - c) + shift(mass, p - c)
-    w, R = np.linalg.eigh(inertia)
+def add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
+    """Add a point mass ``mass`` [kg] at the robot's end-effector frame (:func:`ee_body`) to the
+    compiled model.
+
+    The body's mass, centre of mass and inertia tensor are combined with the point mass
+    (``pin.Inertia``'s sum: the parallel-axis theorem) and re-diagonalised into MuJoCo's
+    principal-axes form.
+    """
+    if not (np.isfinite(mass) and mass > 0):
+        raise ConfigurationError(f"payload must be > 0 [kg], got {mass}")
+    b, p = ee_body(model, robot)
+    R1 = quat_to_matrix(model.body_iquat[b])
+    body = (pin.Inertia(float(model.body_mass[b]), np.array(model.body_ipos[b]),
+                        R1 @ np.diag(model.body_inertia[b]) @ R1.T)
+            + pin.Inertia(float(mass), p, np.zeros((3, 3))))
+    w, R = np.linalg.eigh(body.inertia)
     if np.linalg.det(R) < 0:
         R[:, 0] = -R[:, 0]
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, R.reshape(-1))
-    model.body_mass[b] = m
-    model.body_ipos[b] = c
+    model.body_mass[b] = body.mass
+    model.body_ipos[b] = body.lever
     model.body_inertia[b] = w
-    model.body_iquat[b] = quat
+    model.body_iquat[b] = matrix_to_quat(R)
     mujoco.mj_setConst(model, mujoco.MjData(model))

@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.so3 import SO3, check_rotation, right_jacobian_inv
-from manitrack.plants.base import Plant, PlantState, check_dt
+from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia", "quat_to_matrix",
            "matrix_to_quat"]
@@ -74,16 +74,11 @@ class _RigidBodyBase(Plant):
         self.inertia = check_inertia(inertia)  # [kg m^2], body frame
 
     def _check_reset(self, q, v):
-        R = check_rotation(q, "q (R_world_body)")
-        w = np.zeros(3) if v is None else np.asarray(v, dtype=float)
-        if w.shape != (3,) or not np.all(np.isfinite(w)):
-            raise ConfigurationError(
-                f"v (omega_body) must be a finite 3-vector [rad/s], got {np.asarray(v)!r}"
-            )
-        return R, w
+        return check_rotation(q, "q (R_world_body)"), finite_vector(v, 3, "v (omega_body)",
+                                                                      "[rad/s]")
 
 
-def _euler_rhs(w, tau, J, Ji):
+def euler_rhs(w, tau, J, Ji):
     """omega_dot = I^-1 (tau - omega x I omega) on 3-tuples of floats (J, Ji: I and I^-1 as
     9-tuples, row-major)."""
     x, y, z = w
@@ -128,12 +123,12 @@ def rkmk4_rotation(w0, tau, h, J, Ji):
     """One RKMK4 step of Euler's equations on floats (class docstring of NumpyRigidBody): the
     rotation increment Theta(h) (R <- R exp(hat(Theta))) and omega(h), as 3-lists, from omega(0),
     a body torque held over the step, and I, I^-1 as row-major 9-tuples."""
-    stages = [(w0, _euler_rhs(w0, tau, J, Ji))]
+    stages = [(w0, euler_rhs(w0, tau, J, Ji))]
     for k in (0.5 * h, 0.5 * h, h):  # (Theta, omega) at the stage from the last slopes
         a, b = stages[-1]
         w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
         stages.append((right_jacobian_inv((k * a[0], k * a[1], k * a[2]), w),
-                       _euler_rhs(w, tau, J, Ji)))
+                       euler_rhs(w, tau, J, Ji)))
     return rk4_sum(stages, w0, h)
 
 
@@ -146,27 +141,34 @@ def rk4_sum(stages, w0, h):
             [w0[i] + g * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
 
 
-_BALL_MJCF = """
+_ONE_BODY_MJCF = """
 <mujoco model="{name}">
   <option timestep="{dt!r}" gravity="0 0 0" integrator="RK4"/>
   <worldbody>
     <body name="{body}" pos="0 0 0">
-      <joint name="ball" type="ball" damping="0" armature="0"/>
+      {joint}
       <inertial {inertial}/>
     </body>
   </worldbody>
 </mujoco>
 """
+BALL_JOINT = '<joint name="ball" type="ball" damping="0" armature="0"/>'
 
 
-def ball_joint(plant: Plant, name: str, body: str, inertial: str) -> None:
-    """Give ``plant`` a MuJoCo model of one body on a ball joint, gravity off, MuJoCo's RK4 at
-    ``plant.dt`` (``model``, ``data``; ``dt`` as MuJoCo stores it); ``inertial``: the
-    ``<inertial>`` attributes."""
-    plant.model = mujoco.MjModel.from_xml_string(_BALL_MJCF.format(
-        name=name, dt=plant.dt, body=body, inertial=inertial))
+def one_body(plant: Plant, name: str, body: str, inertial: str, joint: str = BALL_JOINT) -> None:
+    """Give ``plant`` a MuJoCo model of one body on ``joint`` (a ball joint by default), gravity
+    off, MuJoCo's RK4 at ``plant.dt`` (``model``, ``data``; ``dt`` as MuJoCo stores it);
+    ``inertial``: the ``<inertial>`` attributes."""
+    plant.model = mujoco.MjModel.from_xml_string(_ONE_BODY_MJCF.format(
+        name=name, dt=plant.dt, body=body, joint=joint, inertial=inertial))
     plant.data = mujoco.MjData(plant.model)
     plant.dt = float(plant.model.opt.timestep)
+
+
+def full_inertia(J: np.ndarray) -> str:
+    """MJCF's ``fullinertia`` attribute of a 3x3 inertia tensor [kg m^2]."""
+    return 'fullinertia="' + " ".join(repr(float(J[i, j])) for i, j in (
+        (0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))) + '"'
 
 
 class MujocoRigidBody(_RigidBodyBase):
@@ -180,10 +182,7 @@ class MujocoRigidBody(_RigidBodyBase):
     def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
         super().__init__(inertia, dt, effort_limit)
-        J = self.inertia
-        ball_joint(self, "rigid_body", "body", 'pos="0 0 0" mass="1" fullinertia="'
-                   + " ".join(repr(float(J[i, j])) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1),
-                                                               (0, 2), (1, 2))) + '"')
+        one_body(self, "rigid_body", "body", 'pos="0 0 0" mass="1" ' + full_inertia(self.inertia))
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
         R, w = self._check_reset(q, v)

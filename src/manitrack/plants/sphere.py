@@ -17,7 +17,7 @@ import numpy as np
 from manitrack.geometry.s2 import S2, check_point, check_tangent
 from manitrack.geometry.so3 import exp
 from manitrack.plants.base import Plant, PlantState, check_dt
-from manitrack.plants.rigid_body import ball_joint, matrix_to_quat, quat_to_matrix
+from manitrack.plants.rigid_body import matrix_to_quat, one_body, quat_to_matrix
 
 __all__ = ["MujocoSphere", "NumpySphere", "rotation_taking_z_to"]
 
@@ -105,7 +105,7 @@ class MujocoSphere(_SphereBase):
 
     def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
         super().__init__(dt, effort_limit)
-        ball_joint(self, "point_on_sphere", "rod",
+        one_body(self, "point_on_sphere", "rod",
                    f'pos="0 0 1" mass="1" diaginertia="{self.EPS!r} {self.EPS!r} {self.EPS!r}"')
         self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rod")
 

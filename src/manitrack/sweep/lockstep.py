@@ -49,14 +49,16 @@ import numpy as np
 import pinocchio as pin
 from mujoco import batch as mj_batch
 
-from manitrack.experiment import FIELDS, Experiment, Setup, damping_step, make_plant
+from manitrack.controllers.joint import quarter_model
+from manitrack.experiment import Experiment, Setup, damping_step, make_plant
+from manitrack.plants.mujoco_plant import add_payload, ee_body
 from manitrack.simulate import TORQUE_BOUND  # on the sum of the torque vector, as the runner
 
 LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
 CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine's own interval)
 DIVERGENCE_BOUND = np.pi  # [rad] the runner's defaults on arms: error, speed, torque bounds
 SPEED_BOUND = 1e3  # [rad/s]
-PAYLOAD_KEY = "payload" if "payload" in FIELDS else "payload_kg"  # the experiment key's name
+PAYLOAD_KEY = "payload"  # the experiment key's name
 
 
 def omp_passive() -> bool:
@@ -155,24 +157,9 @@ def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.n
     return stopped
 
 
-def _quarter(model: pin.Model, gravity: bool) -> pin.Model:
-    """The model with inertias / 4 and gravity x 4 (or none): see the module docstring."""
-    mq = model.copy()
-    for j in range(1, mq.njoints):
-        inertia = mq.inertias[j]
-        mq.inertias[j] = pin.Inertia(0.25 * inertia.mass, inertia.lever, 0.25 * inertia.inertia)
-    mq.gravity = pin.Motion(4.0 * model.gravity.vector) if gravity else pin.Motion.Zero()
-    return mq
-
-
-def _payload_fields(base: mujoco.MjModel, robot, payloads: np.ndarray):
-    """Per-simulation body fields for each run's payload (as MujocoPlant adds it)."""
-    from manitrack.plants.mujoco_plant import _add_payload
-
-    pm = robot.pin_model
-    frame = pm.frames[pm.getFrameId(robot.ee_frame)]
-    jid = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_JOINT, pm.names[frame.parentJoint])
-    b = int(base.jnt_bodyid[jid])
+def _payload_fields(base: mujoco.MjModel, robot, body: int, payloads: np.ndarray):
+    """Per-simulation fields of the end effector's ``body`` for each run's payload (as
+    MujocoPlant adds it)."""
     fields = {k: [] for k in ("body_mass", "body_ipos", "body_inertia", "body_iquat")}
     cache: dict[float, tuple] = {}
     for p in payloads:
@@ -181,11 +168,11 @@ def _payload_fields(base: mujoco.MjModel, robot, payloads: np.ndarray):
             m = base
             if p:
                 m = copy.copy(base)
-                _add_payload(m, robot, p)
-            cache[p] = tuple(np.array(getattr(m, k)[b]) for k in fields)
+                add_payload(m, robot, p)
+            cache[p] = tuple(np.array(getattr(m, k)[body]) for k in fields)
         for k, val in zip(fields, cache[p], strict=True):
             fields[k].append(val)
-    return b, {k: np.array(v) for k, v in fields.items()}
+    return {k: np.array(v) for k, v in fields.items()}
 
 
 def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
@@ -208,19 +195,14 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         raise ValueError("lockstep needs MuJoCo's joint order to equal Pinocchio's")
     k = int(round(dt / plant.dt))
     B = mj_batch.Batch(plant.model, N, max(1, int(threads)))
+    # the end effector: frame placement in its parent joint's body (URDF link frames)
+    ee, ee_p = ee_body(plant.model, robot)
     payloads = np.array([e.realism().payload_kg for e in exps], float)
     if np.any(payloads):
-        body, fields = _payload_fields(plant.model, robot, payloads)
-        for name, val in fields.items():
-            B.expand(name)[:, body] = val
+        for name, val in _payload_fields(plant.model, robot, ee, payloads).items():
+            B.expand(name)[:, ee] = val
         B.set_const()
     qpos, qvel, qfrc = B.bind("qpos"), B.bind("qvel"), B.bind("qfrc_applied")
-    # the end effector: frame placement in its parent joint's body (URDF link frames)
-    pm = robot.pin_model
-    frame = pm.frames[pm.getFrameId(robot.ee_frame)]
-    ee_body = int(plant.model.jnt_bodyid[mujoco.mj_name2id(
-        plant.model, mujoco.mjtObj.mjOBJ_JOINT, pm.names[frame.parentJoint])])
-    ee_p = np.asarray(frame.placement.translation, float)
     xpos, xmat = B.bind("xpos"), B.bind("xmat")
 
     # per-run reference, gains and realism, stacked time-major: (n, N, nv)
@@ -258,15 +240,14 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     nomp = max(1, omp_threads or (threads if omp_passive() else 1))
     if law == "computed-torque":
         ff = Rdd + kp * R + kd * Rd  # u = ff - Kp q - Kd v
-        pools = (pin.ModelPool(pm, nomp),)
+        pools = (pin.ModelPool(robot.pin_model, nomp),)
     elif law == "augmented-pd":
         c = kp * R + kd * Rd  # -Kp e - Kd edot = c - Kp q - Kd v
         rdd4 = 4.0 * Rdd
-        pools = (pin.ModelPool(_quarter(pm, True), nomp),
-                 pin.ModelPool(_quarter(pm, False), nomp))
+        pools = tuple(pin.ModelPool(quarter_model(robot.pin_model, g), nomp) for g in (True, False))
     else:
         c = kp * R + kd * Rd
-        pools = (pin.ModelPool(pm, nomp),)
+        pools = (pin.ModelPool(robot.pin_model, nomp),)
 
     Q = np.empty((n, N, nv))
     V = np.empty((n, N, nv))
@@ -332,7 +313,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if bad_tau.any():
             qfrc[bad_tau] = 0.0  # not applied (the serial runner stops before stepping it)
         B.step(ids, nstep=k)
-        EE[i] = xpos[:, ee_body] + np.einsum("nij,j->ni", xmat[:, ee_body].reshape(N, 3, 3), ee_p)
+        EE[i] = xpos[:, ee] + np.einsum("nij,j->ni", xmat[:, ee].reshape(N, 3, 3), ee_p)
         if bad_tau.any() or i - lo >= CHECK_EVERY or i == n - 1:
             stopped = _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason)
             lo = i + 1
