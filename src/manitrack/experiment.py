@@ -401,6 +401,15 @@ SPEC: dict[str, Any] = {
 }
 
 FIELDS = {f.name for f in dataclasses.fields(Experiment)}
+#: the unit of the numeric keys that have one ("-": dimensionless), for plots and tables; gains
+#: have their law's units (controllers/gains.py)
+UNITS = {
+    "duration": "s", "dt_control": "s", "dt_plant": "s", "omega_n": "rad/s", "zeta": "-",
+    "initial_error": "rad", "initial_velocity": "rad/s", "payload": "kg", "inertia_scale": "-",
+    "noise_q": "rad", "noise_qdot": "rad/s", "adaptation_rate": "1/s", "payload_radius": "m",
+    "integral_rate": "1/s", "trajectory_params.amplitude": "rad", "trajectory_params.phase": "rad",
+    "trajectory_params.frequency_hz": "Hz", "trajectory_params.base_frequency_hz": "Hz",
+}
 #: keys of 0.1.0 files -> their name now (the TOML key is the flag's name)
 RENAMED = {"payload_kg": ("payload",), "plant_urdf_dynamics": ("plant_damping", "plant_friction")}
 #: keys a command's TOML file may hold besides the shared ones: ``run`` takes one

@@ -11,6 +11,7 @@ row per run: every input (the experiment's keys and the swept values) and every 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -23,12 +24,14 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from manitrack.errors import DivergenceError, ManitrackError
+from manitrack.controllers.joint import make_controller
+from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
 from manitrack.rollout import Rollout
+from manitrack.simulate import finish_rollout, robot_meta
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
-from manitrack.sweep.spec import Run, SweepSpec
+from manitrack.sweep.spec import Run, SweepSpec, describe_point
 from manitrack.trajectories.joint import check_limits
 
 ENGINE_LOCKSTEP = "lockstep"
@@ -57,30 +60,11 @@ def _cell(v: Any) -> Any:
 
 
 def input_columns(run: Run) -> dict[str, Any]:
-    """The inputs of a run: index, law, the swept values, every experiment key."""
-    row: dict[str, Any] = {"run": run.index, "law": run.law}
+    """The inputs of a run: index, law, every experiment key, the swept values."""
     exp = run.experiment.as_dict()
     exp.pop("controllers", None)
-    for key, value in exp.items():
-        row[key] = _cell(value)
-    for key, value in run.point.items():
-        row[key] = _cell(value)
-    return row
-
-
-def _metric_columns(metrics: dict[str, Any]) -> dict[str, Any]:
-    out = {}
-    for key, value in metrics.items():
-        if key in ("controller", "label"):
-            continue
-        out[key] = _cell(value)
-    return out
-
-
-def _robot_meta(robot) -> dict:
-    from manitrack.simulate import robot_meta
-
-    return robot_meta(robot)
+    return {"run": run.index, "law": run.law,
+            **{key: _cell(value) for key, value in {**exp, **run.point}.items()}}
 
 
 def _lockstep_rollout(run: Run, setup: Setup, log, ee_ref: np.ndarray) -> Rollout:
@@ -105,7 +89,7 @@ def _lockstep_rollout(run: Run, setup: Setup, log, ee_ref: np.ndarray) -> Rollou
     return Rollout(
         arrays={"t": log.t, "e": e, "phi": phi, "W_total": phi + 0.5 * kinetic,
                 "torque": log.torque, "ee_pos": log.ee_pos, "ee_pos_ref": ee_ref[:len(log.t)]},
-        meta={"kind": "joint", "controller": law, "label": law, "robot": _robot_meta(setup.robot),
+        meta={"kind": "joint", "controller": law, "label": law, "robot": robot_meta(setup.robot),
               "diverged": log.reason is not None, "reason": log.reason},
     )
 
@@ -125,37 +109,25 @@ def _pool0(robot) -> pin.ModelPool:
 
 def _full_rollout(run: Run, setup: Setup, log) -> Rollout:
     """The runner's whole log (finish_rollout) for --keep-logs."""
-    from manitrack.controllers.joint import make_controller
-    from manitrack.simulate import finish_rollout
-
     exp = run.experiment
     controller = make_controller(run.law, setup.controller_robot, setup.gains[run.law],
                                  compensate_damping=exp.compensate_damping)
-    ro = finish_rollout(
+    return finish_rollout(
         controller, log.t, log.q, log.v, log.r, log.r_dot, log.r_ddot, log.torque,
         meta={"experiment": exp.as_dict(), "plant": exp.plant, "controller": run.law,
               "label": run.law, "diverged": log.reason is not None, "reason": log.reason,
               "engine": ENGINE_LOCKSTEP, "dt_control": exp.dt_control,
-              "realism": exp.realism().describe()},
+              "realism": exp.realism().describe(), "robot": robot_meta(setup.robot)},
     )
-    meta = dict(ro.meta)
-    meta["robot"] = _robot_meta(setup.robot)
-    return Rollout(arrays=ro.arrays, meta=meta)
 
 
 def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
          error: str | None) -> dict[str, Any]:
-    row = input_columns(run)
-    row["engine"] = engine
-    row["engine_note"] = note
+    row = {**input_columns(run), "engine": engine, "engine_note": note}
     if metrics is None:
-        row["status"] = "failed"
-        row["error"] = error
-        return row
-    row["status"] = "diverged" if metrics.get("diverged") else "ok"
-    row["error"] = None
-    row.update(_metric_columns(metrics))
-    return row
+        return {**row, "status": "failed", "error": error}
+    return {**row, "status": "diverged" if metrics.get("diverged") else "ok", "error": None,
+            **{k: _cell(v) for k, v in metrics.items() if k not in ("controller", "label")}}
 
 
 class Preparer:
@@ -305,15 +277,13 @@ def _serial_row(run: Run, setup: Setup, why: str | None, logs_dir: str | None) -
 
 
 _SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
-_PREPARE: list[Preparer] = []  # per process: one Preparer (a reference's limit check once)
 
 
+@functools.cache
 def _preparer() -> Preparer:
-    """This process's Preparer: on a Ray worker or a pool worker, every chunk after the first
-    finds its references checked and sampled already."""
-    if not _PREPARE:
-        _PREPARE.append(Preparer())
-    return _PREPARE[0]
+    """This process's one Preparer: on a Ray worker or a pool worker, every chunk after the
+    first finds its references checked and sampled already."""
+    return Preparer()
 
 
 def to_ship(spec: SweepSpec) -> SweepSpec:
@@ -358,9 +328,6 @@ def prepare_all(spec: SweepSpec) -> int:
     Returns the number of control steps the serial runner will take (runs the lockstep engine
     cannot express). Nothing else is kept (memory does not grow with the runs): each chunk
     prepares its runs again."""
-    from manitrack.errors import ConfigurationError
-    from manitrack.sweep.spec import describe_point
-
     prep = Preparer()
     serial_steps = 0
     for run in runs_of(spec):

@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import io
 import json
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from manitrack.experiment import UNITS
 from manitrack.rollout import write_bytes_atomic, write_json_atomic
 from manitrack.sweep.spec import SweepSpec
 
@@ -142,11 +144,27 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
     metrics = [m for m in HEADLINE if any(r.get(m[0]) is not None for r in rows)]
     ncol = 3
     nrow = max(1, -(-len(metrics) // ncol))
+
+    def panels():
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+        for ax in list(axes.flat)[len(metrics):]:
+            ax.set_visible(False)
+        return fig, list(zip(metrics, axes.flat, strict=False))
+
+    def save(fig, title: str, name: str) -> None:
+        fig.suptitle(f"{spec.name}: {title}")
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+        plt.close(fig)
+        write_bytes_atomic(out / "plots" / name, buf.getvalue())
+        files.append(f"plots/{name}")
+
     for axis in spec.axes:
         numeric = all(isinstance(r.get(axis), (int, float)) and not isinstance(r.get(axis), bool)
                       for r in rows)
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for (col, label, log), ax in zip(metrics, axes.flat, strict=False):
+        fig, cells = panels()
+        for (col, label, log), ax in cells:
             for law, law_rows in by_law.items():
                 x, labels, groups = _axis_bins(spec, law_rows, axis)
                 st = np.array([_stats(_values(g, col)) for g in groups]).reshape(-1, 3)
@@ -159,17 +177,14 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
                     ax.set_xticks(xs, labels, rotation=30)
             if log:
                 ax.set_yscale("log")
-            ax.set(xlabel=axis, ylabel=label)
+            unit = UNITS.get(axis)
+            ax.set(xlabel=axis if unit is None else f"{axis} [{unit}]", ylabel=label)
             ax.grid(True, which="both", alpha=0.3)
-        for ax in list(axes.flat)[len(metrics):]:
-            ax.set_visible(False)
-        axes.flat[0].legend(fontsize=8)
-        fig.suptitle(f"{spec.name}: metrics against {axis} (median, 5-95% band)")
-        fig.tight_layout()
-        files.append(_save(fig, out / "plots" / f"vs_{axis.replace('.', '_')}.png"))
-        plt.close(fig)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-    for (col, label, log), ax in zip(metrics, axes.flat, strict=False):
+        cells[0][1].legend(fontsize=8)
+        save(fig, f"metrics against {axis} (median, 5-95% band)",
+             f"vs_{axis.replace('.', '_')}.png")
+    fig, cells = panels()
+    for (col, label, log), ax in cells:
         data = [_values(r, col) for r in by_law.values()]
         data = [d[np.isfinite(d)] for d in data]
         ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95), showfliers=True)
@@ -178,20 +193,8 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
             ax.set_yscale("log")
         ax.set(ylabel=label)
         ax.grid(True, which="both", alpha=0.3)
-    for ax in list(axes.flat)[len(metrics):]:
-        ax.set_visible(False)
-    fig.suptitle(f"{spec.name}: every run, by law (whiskers 5-95%)")
-    fig.tight_layout()
-    files.append(_save(fig, out / "plots" / "box.png"))
-    plt.close(fig)
+    save(fig, "every run, by law (whiskers 5-95%)", "box.png")
     return files
-
-
-def _save(fig, path: Path) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-    write_bytes_atomic(path, buf.getvalue())
-    return f"plots/{path.name}"
 
 
 # ---------------------------------------------------------------------- report
@@ -204,41 +207,39 @@ def _g(v: float) -> str:
     return "n/a" if not np.isfinite(v) else f"{v:.3g}"
 
 
+def _median_table(title: str, corner: str, key: str, values, groups: dict, column: str):
+    """Markdown lines: ``title``, then one row per group, the median of ``column`` over the
+    group's runs with ``key`` = each of ``values`` (one column each)."""
+    lines = [title, "", f"| {corner} | " + " | ".join(str(v) for v in values) + " |",
+             "|---|" + "---:|" * len(values)]
+    for name, group in groups.items():
+        cells = [_g(_stats(_values([r for r in group if r.get(key) == v], column))[0])
+                 for v in values]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str]:
     """For each grid axis, the median of ``column`` per value and law (Markdown lines)."""
     lines = []
     label = dict((c, lab) for c, lab, _ in HEADLINE).get(column, column)
-    for axis in spec.grid:
-        values = spec.grid[axis]
-        pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
-        lines += [f"{label} against {axis}{pooled}:", "",
-                  "| law | " + " | ".join(str(v) for v in values) + " |",
-                  "|---|" + "---:|" * len(values)]
-        for law, law_rows in _by_law(spec, rows).items():
-            cells = [_g(_stats(_values([r for r in law_rows if r.get(axis) == v], column))[0])
-                     for v in values]
-            lines.append(f"| {law} | " + " | ".join(cells) + " |")
-        lines.append("")
+    pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
+    for axis, values in spec.grid.items():
+        lines += _median_table(f"{label} against {axis}{pooled}:", "law", axis, values,
+                               _by_law(spec, rows), column)
     if len(spec.grid) == 2 and not spec.random and not spec.draws:
-        a, b = spec.grid
+        (a, values_a), (b, values_b) = spec.grid.items()
         for law, law_rows in _by_law(spec, rows).items():
-            lines += [f"{law}: {label} against {a} (rows) and {b} (columns):", "",
-                      f"| {a} \\ {b} | " + " | ".join(str(v) for v in spec.grid[b]) + " |",
-                      "|---|" + "---:|" * len(spec.grid[b])]
-            for va in spec.grid[a]:
-                cells = [_g(_stats(_values([r for r in law_rows if r.get(a) == va
-                                            and r.get(b) == vb], column))[0])
-                         for vb in spec.grid[b]]
-                lines.append(f"| {va} | " + " | ".join(cells) + " |")
-            lines.append("")
+            lines += _median_table(
+                f"{law}: {label} against {a} (rows) and {b} (columns):", f"{a} \\ {b}", b,
+                values_b, {va: [r for r in law_rows if r.get(a) == va] for va in values_a},
+                column)
     return lines
 
 
 def summary_counts(rows) -> dict[str, int]:
-    return {"runs": len(rows),
-            "ok": sum(r["status"] == "ok" for r in rows),
-            "diverged": sum(r["status"] == "diverged" for r in rows),
-            "failed": sum(r["status"] == "failed" for r in rows)}
+    status = Counter(r["status"] for r in rows)
+    return {"runs": len(rows), **{k: status[k] for k in ("ok", "diverged", "failed")}}
 
 
 def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary: dict,
