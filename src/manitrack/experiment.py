@@ -220,13 +220,16 @@ def _is_number(v: Any) -> bool:
         v, (bool, np.bool_))
 
 
-def _number(*, minimum: float | None = None, strict: bool = False, optional: bool = False):
+def _optional(check):
+    """``check`` that lets None (the field's default: unset) through."""
+    return lambda key, v: None if v is None else check(key, v)
+
+
+def _number(*, minimum: float | None = None, strict: bool = False):
     rel = ">" if strict else ">="
     what = "a finite number" + (f" {rel} {minimum:g}" if minimum is not None else "")
 
     def check(key, v):
-        if v is None and optional:
-            return None
         if not _is_number(v) or not np.isfinite(v):
             raise _bad(key, v, what)
         if minimum is not None and (v <= minimum if strict else v < minimum):
@@ -235,13 +238,11 @@ def _number(*, minimum: float | None = None, strict: bool = False, optional: boo
     return check
 
 
-def _vector(*, minimum: float | None = None, strict: bool = False, optional: bool = True):
+def _vector(*, minimum: float | None = None, strict: bool = False):
     """A number (broadcast to every joint) or a list of numbers (one per joint)."""
     one = _number(minimum=minimum, strict=strict)
 
     def check(key, v):
-        if v is None and optional:
-            return None
         items = v if isinstance(v, (list, tuple, np.ndarray)) else [v]
         if len(items) == 0:
             raise _bad(key, v, "a number or a non-empty list of numbers")
@@ -260,34 +261,24 @@ def _error_norm_or_vector(key, v):
     return _number(minimum=0.0)(key, v)
 
 
-def _boolean(*, optional: bool = False):
-    def check(key, v):
-        if v is None and optional:
-            return None
-        if not isinstance(v, (bool, np.bool_)):
-            raise _bad(key, v, "true or false (a TOML boolean, not a string)")
-        return bool(v)
-    return check
+def _boolean(key, v):
+    if not isinstance(v, (bool, np.bool_)):
+        raise _bad(key, v, "true or false (a TOML boolean, not a string)")
+    return bool(v)
 
 
 def _integer(*, minimum: int = 0):
     def check(key, v):
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-            raise _bad(key, v, f"an integer >= {minimum}")
-        if v < minimum:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < minimum:
             raise _bad(key, v, f"an integer >= {minimum}")
         return int(v)
     return check
 
 
-def _string(*, optional: bool = False):
-    def check(key, v):
-        if v is None and optional:
-            return None
-        if not isinstance(v, str) or not v:
-            raise _bad(key, v, "a non-empty string")
-        return v
-    return check
+def _string(key, v):
+    if not isinstance(v, str) or not v:
+        raise _bad(key, v, "a non-empty string")
+    return v
 
 
 def _strings(key, v):
@@ -332,8 +323,7 @@ def _gain_table(key, v):
                 f"{key}.{law} must give exactly kp and kd (in {CONTROLLERS[law].gain_units} "
                 f"units), got {g!r}"
             )
-        out[law] = {k: _vector(minimum=0.0, strict=True, optional=False)(f"{key}.{law}.{k}",
-                                                                          g[k])
+        out[law] = {k: _vector(minimum=0.0, strict=True)(f"{key}.{law}.{k}", g[k])
                     for k in ("kp", "kd")}
     return out
 
@@ -358,45 +348,45 @@ def _adaptation_gain(key, v):
 
 #: field -> checker. Every Experiment field has a row (a test checks it).
 SPEC: dict[str, Any] = {
-    "robot": _string(),
-    "urdf": _string(optional=True),
+    "robot": _string,
+    "urdf": _optional(_string),
     "package_dirs": _strings,
-    "fixed_base": _boolean(),
-    "plant": _string(),
-    "integrator": _string(optional=True),
+    "fixed_base": _boolean,
+    "plant": _string,
+    "integrator": _optional(_string),
     "controllers": _strings,
-    "trajectory": _string(),
+    "trajectory": _string,
     "trajectory_params": _trajectory_params,
     "duration": _number(minimum=0.0, strict=True),
     "dt_control": _number(minimum=0.0, strict=True),
-    "dt_plant": _number(minimum=0.0, strict=True, optional=True),
-    "omega_n": _number(minimum=0.0, strict=True, optional=True),
-    "zeta": _number(minimum=0.0, strict=True, optional=True),
-    "kp": _vector(minimum=0.0, strict=True),
-    "kd": _vector(minimum=0.0, strict=True),
+    "dt_plant": _optional(_number(minimum=0.0, strict=True)),
+    "omega_n": _optional(_number(minimum=0.0, strict=True)),
+    "zeta": _optional(_number(minimum=0.0, strict=True)),
+    "kp": _optional(_vector(minimum=0.0, strict=True)),
+    "kd": _optional(_vector(minimum=0.0, strict=True)),
     "gains": _gain_table,
-    "compensate_damping": _boolean(optional=True),
-    "compensate_friction": _boolean(),
+    "compensate_damping": _optional(_boolean),
+    "compensate_friction": _boolean,
     "initial_error": _error_norm_or_vector,
-    "initial_velocity": _vector(),
+    "initial_velocity": _optional(_vector()),
     "seed": _integer(minimum=0),
     "log_every": _integer(minimum=1),
-    "allow_unstable": _boolean(),
-    "check_limits": _boolean(),
+    "allow_unstable": _boolean,
+    "check_limits": _boolean,
     "payload": _number(minimum=0.0),
     "inertia_scale": _number(minimum=0.0, strict=True),
-    "plant_damping": _boolean(),
-    "plant_friction": _boolean(),
-    "saturate": _boolean(),
+    "plant_damping": _boolean,
+    "plant_friction": _boolean,
+    "saturate": _boolean,
     "noise_q": _number(minimum=0.0),
     "noise_qdot": _number(minimum=0.0),
-    "delay": _boolean(),
-    "adapt": _string(),
-    "adapt_frame": _string(optional=True),
+    "delay": _boolean,
+    "adapt": _string,
+    "adapt_frame": _optional(_string),
     "adaptation_rate": _number(minimum=0.0, strict=True),
     "adaptation_gain": _adaptation_gain,
     "payload_radius": _number(minimum=0.0, strict=True),
-    "ki": _vector(minimum=0.0),
+    "ki": _optional(_vector(minimum=0.0)),
     "integral_rate": _number(minimum=0.0, strict=True),
 }
 

@@ -388,14 +388,13 @@ def compute_metrics(
 def quaternion_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Rotation angle [rad] of q1^-1 q2 for unit quaternions (N, 4), (qw, qx, qy, qz).
 
-    2 atan2(|vec(q1^* q2)|, |w(q1^* q2)|): accurate near zero (where 2 acos(w) is not), and the
-    same for q and -q.
+    scipy's ``Rotation.magnitude``, 2 atan2(|vec(q1^* q2)|, |w(q1^* q2)|): accurate near zero
+    (where 2 acos(w) is not), and the same for q and -q.
     """
-    w1, v1 = q1[:, 0], q1[:, 1:]
-    w2, v2 = q2[:, 0], q2[:, 1:]
-    w = w1 * w2 + np.sum(v1 * v2, axis=1)
-    v = w1[:, None] * v2 - w2[:, None] * v1 - np.cross(v1, v2)
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+    from scipy.spatial.transform import Rotation
+
+    R1, R2 = (Rotation.from_quat(q, scalar_first=True) for q in (q1, q2))
+    return (R1.inv() * R2).magnitude()
 
 
 def ee_pose_metrics(rollout: Rollout, transient: float) -> dict[str, Any]:

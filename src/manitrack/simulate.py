@@ -143,6 +143,42 @@ def _with_realism(kernel, space, realism: Realism, rng, n: int, limit):
     return noisy
 
 
+def bad_torque(tau: np.ndarray, t: float) -> str:
+    """Why a run stopped at a non-finite or huge torque ``tau`` at time ``t`` [s]."""
+    what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
+    return f"the controller produced {what} torque at t = {t:.4f} s: the closed loop diverged"
+
+
+def first_divergence(t: np.ndarray, speed: np.ndarray, finite: np.ndarray,
+                     err: np.ndarray | None, torque: np.ndarray, speed_bound: float,
+                     bound: float) -> tuple[str, int] | None:
+    """The first bad row of a block of one run's logged rows: (reason, rows to keep), or None.
+
+    A row is bad if its state is (a speed above ``speed_bound`` [rad/s] or a non-finite state,
+    named first when the error goes bad on the same row), its error |e_i| (``err``, the largest
+    per row, None: unbounded) exceeds ``bound`` [rad], or else its torque is non-finite or huge
+    (entries summing beyond TORQUE_BOUND); the rows up to and including it are kept. ``t``,
+    ``speed``, ``finite`` and ``err`` have one entry per row, ``torque`` one row per row.
+    """
+    n = len(t)
+    rows = (~(speed <= speed_bound) | ~finite,
+            np.zeros(n, bool) if err is None else ~(err <= bound),
+            ~(np.abs(torque.sum(axis=1)) < TORQUE_BOUND))
+    first = [int(np.argmax(a)) if a.any() else n for a in rows]
+    a = min(first)
+    if a == n:
+        return None
+    if a == first[0]:
+        why = (f"speed |v| = {speed[a]:.3g} exceeds speed_bound = {speed_bound:g} at "
+               f"t = {t[a]:.4f} s" if np.isfinite(speed[a]) else
+               f"non-finite state at t = {t[a]:.4f} s")
+    elif a == first[1]:
+        why = f"error {err[a]:.3g} rad exceeded the bound {bound:.3g} rad at t = {t[a]:.4f} s"
+    else:
+        return bad_torque(torque[a], t[a]), a + 1
+    return why + ": the closed loop diverged", a + 1
+
+
 def simulate(
     plant,
     controller,
@@ -245,41 +281,22 @@ def simulate(
     big = TORQUE_BOUND
 
     def check(lo: int, j: int) -> tuple[str, int] | None:
-        """Divergence in logged rows lo..j, the first bad row's: (reason, rows to keep) or None.
-
-        A row is bad if its state is (error, speed, finiteness), or else its torque is (a
-        non-finite or huge torque: the rows up to it are kept)."""
+        """Divergence in logged rows lo..j (:func:`first_divergence`): (reason, rows to keep)."""
         Qb, Vb, Tb = X[lo:j + 1, :q_size].reshape(-1, *space.shape), X[lo:j + 1, q_size:], \
             TAU[lo:j + 1]
         err = (np.abs(space.difference_batch(r[lo * every:j * every + 1:every], Qb)).max(axis=1)
                if bounded else None)
-        tsum = Tb.sum(axis=1)
-        if not (np.abs(Vb).max() <= v_fast and np.abs(tsum).max() < big
+        if not (np.abs(Vb).max() <= v_fast and np.abs(Tb.sum(axis=1)).max() < big
                 and (err is None or err.max() <= divergence_bound)):
-            speed = np.sqrt(np.einsum("ni,ni->n", Vb, Vb))
-            rows = (~(speed <= speed_bound) | ~np.isfinite(Qb.reshape(len(Qb), -1)).all(1),
-                    ~(err <= divergence_bound) if bounded else np.zeros(len(Qb), bool),
-                    ~(np.abs(tsum) < big))
-            first = [int(np.argmax(a)) if a.any() else len(Qb) for a in rows]
-            a = min(first)
-            ti = t[(lo + a) * every]
-            if a == first[0]:
-                why = (f"speed |v| = {speed[a]:.3g} exceeds speed_bound = {speed_bound:g} at "
-                       f"t = {ti:.4f} s" if np.isfinite(speed[a]) else
-                       f"non-finite state at t = {ti:.4f} s")
-            elif a == first[1]:
-                why = (f"error {err[a]:.3g} rad exceeded the bound {divergence_bound:.3g} rad "
-                       f"at t = {ti:.4f} s")
-            else:
-                return bad_torque(Tb[a], ti), lo + a + 1
-            return why + ": the closed loop diverged", lo + a + 1
+            stop = first_divergence(t[lo * every:j * every + 1:every],
+                                    np.sqrt(np.einsum("ni,ni->n", Vb, Vb)),
+                                    np.isfinite(Qb.reshape(len(Qb), -1)).all(1), err, Tb,
+                                    speed_bound, divergence_bound)
+            if stop is not None:
+                return stop[0], lo + stop[1]
         if bar is not None and (j * every) - bar.n >= chunk:
             bar.update(j * every - bar.n)
         return None
-
-    def bad_torque(tau, ti: float) -> str:
-        what = "a non-finite" if not np.isfinite(tau).all() else "a huge (> 1e12)"
-        return f"the controller produced {what} torque at t = {ti:.4f} s: the closed loop diverged"
 
     q_now, v_now, torque_in, step = plant.hot_loop_io()  # unchecked: see check()
     if k == 1:

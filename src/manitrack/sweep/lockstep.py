@@ -52,7 +52,7 @@ from mujoco import batch as mj_batch
 from manitrack.controllers.joint import quarter_model
 from manitrack.experiment import Experiment, Setup, damping_step, make_plant
 from manitrack.plants.mujoco_plant import add_payload, ee_body
-from manitrack.simulate import TORQUE_BOUND  # on the sum of the torque vector, as the runner
+from manitrack.simulate import TORQUE_BOUND, first_divergence  # the runner's torque bound
 
 LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
 CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine's own interval)
@@ -121,39 +121,20 @@ class RunLog:
 
 
 def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.ndarray:
-    """Divergence in rows lo..i, as :func:`manitrack.simulate.simulate` decides it.
-
-    A run stops at its first row with an error beyond pi rad, a speed beyond 1e3 rad/s or a
-    non-finite state (when error and state go bad on the same row, the state is named), or at a
-    row whose torque is non-finite or huge (``bad_tau``), whichever comes first. Writes ``last``
-    (rows kept) and ``reason`` of the runs that stop; returns their mask.
+    """Divergence in rows lo..i, as :func:`manitrack.simulate.simulate` decides it
+    (:func:`manitrack.simulate.first_divergence`, with the error bound pi rad and the speed bound
+    1e3 rad/s). Writes ``last`` (rows kept) and ``reason`` of the runs that stop; returns their
+    mask.
     """
     err = np.abs(Q[lo:i + 1] - R[lo:i + 1]).max(axis=2)  # (w, N)
     speed = np.sqrt(np.einsum("wni,wni->wn", V[lo:i + 1], V[lo:i + 1]))
-    bad = ~(speed <= SPEED_BOUND) | ~np.isfinite(Q[lo:i + 1]).all(axis=2)
-    over = ~(err <= DIVERGENCE_BOUND)
-    stopped = np.zeros(active.shape, bool)
-    for j in np.flatnonzero(active & (bad.any(axis=0) | over.any(axis=0) | bad_tau)):
-        a_over = int(np.argmax(over[:, j])) if over[:, j].any() else None
-        a_bad = int(np.argmax(bad[:, j])) if bad[:, j].any() else None
-        if a_over is not None and (a_bad is None or a_over < a_bad):
-            reason[j] = (f"error {err[a_over, j]:.3g} rad exceeded the bound "
-                         f"{DIVERGENCE_BOUND:.3g} rad at t = {t[lo + a_over]:.4f} s: the closed "
-                         "loop diverged")
-            last[j] = lo + a_over + 1
-        elif a_bad is not None:
-            sp = speed[a_bad, j]
-            ti = t[lo + a_bad]
-            why = (f"speed |v| = {sp:.3g} exceeds speed_bound = {SPEED_BOUND:g} at t = {ti:.4f} s"
-                   if np.isfinite(sp) else f"non-finite state at t = {ti:.4f} s")
-            reason[j] = why + ": the closed loop diverged"
-            last[j] = lo + a_bad + 1
-        else:
-            what = "a non-finite" if not np.isfinite(TAU[i, j]).all() else "a huge (> 1e12)"
-            reason[j] = (f"the controller produced {what} torque at t = {t[i]:.4f} s: the "
-                         "closed loop diverged")
-            last[j] = i + 1
-        stopped[j] = True
+    finite = np.isfinite(Q[lo:i + 1]).all(axis=2)
+    suspect = ~(speed <= SPEED_BOUND) | ~finite | ~(err <= DIVERGENCE_BOUND)
+    stopped = active & (suspect.any(axis=0) | bad_tau)
+    for j in np.flatnonzero(stopped):
+        reason[j], keep = first_divergence(t[lo:i + 1], speed[:, j], finite[:, j], err[:, j],
+                                           TAU[lo:i + 1, j], SPEED_BOUND, DIVERGENCE_BOUND)
+        last[j] = lo + keep
     return stopped
 
 
