@@ -115,12 +115,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.gains import Gains
+from manitrack.controllers.gains import Gains, as_matrix
 from manitrack.controllers.joint import CONTROLLERS, AugmentedPD, JointController
 from manitrack.errors import GainError
 
 ADAPT_MODES = ("all", "payload")
 N_BODY = 10  # inertial parameters per body
+#: their names, Pinocchio's ``toDynamicParameters`` order
+PARAMETERS = ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 
 
 def _pseudo_map() -> np.ndarray:
@@ -289,38 +291,12 @@ def placement_map(placement: pin.SE3) -> np.ndarray:
     return T
 
 
-def _check_gamma(gamma, p: int, names) -> np.ndarray:
-    G = np.asarray(gamma, dtype=float)
-    if G.ndim == 0:
-        G = np.full(p, float(G))
-    if G.ndim == 1 and G.shape != (p,):
-        raise GainError(
-            f"the adaptation gain Gamma has {G.size} entries; give one value or {p} (one per "
-            f"adapted parameter: {', '.join(names[:3])}, ...)"
-        )
-    if G.ndim == 2 and G.shape != (p, p):
-        raise GainError(f"the adaptation gain Gamma must be ({p}, {p}); got {G.shape}")
-    if G.ndim > 2:
-        raise GainError(f"the adaptation gain Gamma must be a scalar, ({p},) or ({p}, {p})")
-    if not np.all(np.isfinite(G)):
-        raise GainError("the adaptation gain Gamma is not finite; pass finite positive values")
-    if G.ndim == 1:
-        if np.any(G <= 0):
-            k = int(np.argmin(G))
-            raise GainError(
-                f"the adaptation gain Gamma must be positive definite: its entry for {names[k]} "
-                f"is {G[k]} (must be > 0); raise it, or drop Gamma to use adaptation_rate"
-            )
-        return G
-    if not np.allclose(G, G.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(G).max())):
-        raise GainError("the adaptation gain Gamma is not symmetric; pass (G + G^T) / 2")
-    eig = np.linalg.eigvalsh(G)
-    if eig[0] <= 0:
-        raise GainError(
-            f"the adaptation gain Gamma is not positive definite (smallest eigenvalue "
-            f"{eig[0]:.3g}); every direction of the parameters needs a positive gain"
-        )
-    return G
+def _check_gamma(gamma, names) -> np.ndarray:
+    """An explicit Gamma (one value, one per parameter, or the SPD matrix), as a vector when it is
+    diagonal (the kernel's product is then elementwise)."""
+    G = as_matrix("the adaptation gain Gamma", gamma, names, what="parameter",
+                  hint="; raise it, or drop Gamma to use adaptation_rate")
+    return np.diag(G).copy() if np.ndim(gamma) < 2 else G
 
 
 class AdaptivePD(JointController):
@@ -355,6 +331,8 @@ class AdaptivePD(JointController):
         self.dt_control = float(dt_control)
         model = robot.pin_model
         nb = model.njoints - 1
+        nominal = np.concatenate([model.inertias[j].toDynamicParameters()
+                                  for j in range(1, nb + 1)])
         if adapt == "payload":
             frame = adapt_frame or robot.ee_frame
             if not model.existFrame(frame):
@@ -370,23 +348,19 @@ class AdaptivePD(JointController):
             self.theta0 = np.zeros(N_BODY)
             self.radius = np.array([float(payload_radius)])
             self.inset = np.zeros((1, 2))  # a point-mass payload lies on the boundary
-            self.parameter_names = tuple(
-                f"payload.{n}" for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz",
-                                         "Iyz", "Izz"))
+            self.parameter_names = tuple(f"payload.{n}" for n in PARAMETERS)
         else:
             self.adapt_frame = None
             self._cols = None
             self._T = None
-            self.theta0 = np.concatenate(
-                [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
+            self.theta0 = nominal
             self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
             # projections land INSET (half) of the nominal link's own margins inside (hysteresis)
             _, w, sphere = _gaps(self.theta0.reshape(nb, N_BODY), self.radius**2)
             self.inset = self.INSET * np.stack([np.maximum(w[:, 0], 0.0),
                                                 np.maximum(sphere, 0.0)], axis=1)
-            self.parameter_names = tuple(
-                f"{model.names[j]}.{n}" for j in range(1, nb + 1)
-                for n in ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
+            self.parameter_names = tuple(f"{model.names[j]}.{n}" for j in range(1, nb + 1)
+                                         for n in PARAMETERS)
         # each parameter's physical unit, m_b rho_b^n: n = 0 (mass), 1 (first moment), 2
         # (inertia), rho_b the body's radius of the projection; the mass scale of a lone payload
         # cancels out of the default Gamma (1 kg)
@@ -394,10 +368,8 @@ class AdaptivePD(JointController):
                   else np.maximum(self.theta0.reshape(-1, N_BODY)[:, 0], 1e-6))
         self.parameter_units = (masses[:, None] * self.radius[:, None]
                                 ** np.array([0, 1, 1, 1, 2, 2, 2, 2, 2, 2])).ravel()
-        self._theta_known = np.concatenate(
-            [model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
-        p = self.theta0.size
-        self.gamma = None if gamma is None else _check_gamma(gamma, p, self.parameter_names)
+        self._theta_known = nominal
+        self.gamma = None if gamma is None else _check_gamma(gamma, self.parameter_names)
         kd = np.asarray(gains.kd)
         self.K_D = 0.5 * kd
         self.Lambda = np.linalg.solve(self.K_D, np.asarray(gains.kp))

@@ -25,40 +25,42 @@ from manitrack.model.robot import readonly as _ro
 UNITS = {"torque": ("N m/rad", "N m s/rad"), "acceleration": ("1/s^2", "1/s")}
 
 
-def _as_matrix(name: str, K, joint_names: tuple[str, ...]) -> np.ndarray:
-    n = len(joint_names)
+def as_matrix(name: str, K, names: tuple[str, ...], *, what: str = "joint",
+              hint: str = "") -> np.ndarray:
+    """A symmetric positive definite (n, n) matrix from one value, n values (its diagonal) or
+    the matrix; refused (GainError) naming the ``what`` (joint, parameter...) at fault, with
+    ``hint`` after a non-positive diagonal entry."""
+    n = len(names)
     K = np.asarray(K, dtype=float)
     if K.ndim == 0:
         K = np.full(n, float(K))
     if K.ndim == 1:
         if K.shape != (n,):
-            raise GainError(
-                f"{name} has {K.size} entries, expected {n} (one per joint: {list(joint_names)})"
-            )
+            listed = list(names) if n <= 12 else f"{', '.join(names[:3])}, ..."
+            raise GainError(f"{name} has {K.size} entries, expected one value or {n} (one per "
+                            f"{what}: {listed})")
         K = np.diag(K)
     if K.shape != (n, n):
         raise GainError(f"{name} must be a scalar, ({n},) or ({n}, {n}); got shape {K.shape}")
     if not np.all(np.isfinite(K)):
         rows = sorted({int(i) for i in np.argwhere(~np.isfinite(K))[:, 0]})
-        raise GainError(f"{name} is not finite for joints {[joint_names[i] for i in rows]}")
+        raise GainError(f"{name} is not finite for {what}s {[names[i] for i in rows][:12]}")
     if not np.allclose(K, K.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(K).max())):
         i, j = np.unravel_index(np.argmax(np.abs(K - K.T)), K.shape)
         raise GainError(
-            f"{name} is not symmetric: entry ({joint_names[i]}, {joint_names[j]}) = {K[i, j]} but "
-            f"({joint_names[j]}, {joint_names[i]}) = {K[j, i]}; pass a symmetric matrix"
+            f"{name} is not symmetric: entry ({names[i]}, {names[j]}) = {K[i, j]} but "
+            f"({names[j]}, {names[i]}) = {K[j, i]}; pass a symmetric matrix, e.g. (K + K^T) / 2"
         )
-    for i in range(n):
-        if K[i, i] <= 0:
-            raise GainError(
-                f"{name} must be positive definite: its entry for joint {joint_names[i]!r} is "
-                f"{K[i, i]} (must be > 0)"
-            )
+    bad = np.flatnonzero(np.diag(K) <= 0)
+    if bad.size:
+        raise GainError(f"{name} is not positive definite: its entry for {what} "
+                        f"{names[bad[0]]!r} is {K[bad[0], bad[0]]} (must be > 0){hint}")
     eig, vec = np.linalg.eigh(K)
     if eig[0] <= 0:
-        worst = joint_names[int(np.argmax(np.abs(vec[:, 0])))]
+        worst = names[int(np.argmax(np.abs(vec[:, 0])))]
         raise GainError(
             f"{name} is not positive definite (smallest eigenvalue {eig[0]:.3g}, mostly along "
-            f"joint {worst!r}); reduce its off-diagonal terms"
+            f"{what} {worst!r}); reduce its off-diagonal terms"
         )
     return K
 
@@ -77,8 +79,8 @@ class Gains:
             raise GainError(f"gain units must be one of {sorted(UNITS)}, got {self.units!r}")
         names = tuple(self.joint_names)
         object.__setattr__(self, "joint_names", names)
-        object.__setattr__(self, "kp", _ro(_as_matrix("Kp", self.kp, names)))
-        object.__setattr__(self, "kd", _ro(_as_matrix("Kd", self.kd, names)))
+        object.__setattr__(self, "kp", _ro(as_matrix("Kp", self.kp, names)))
+        object.__setattr__(self, "kd", _ro(as_matrix("Kd", self.kd, names)))
 
     @property
     def diagonal(self) -> bool:
