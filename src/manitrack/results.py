@@ -82,13 +82,9 @@ _ABS_PATH = re.compile(r"(?:(?<=^)|(?<=[\s:=(\"']))(/[^\s:\"'(),;]+)")
 
 
 def _roots(folder: Path | None) -> list[tuple[Path, str | None]]:
-    roots: list[tuple[Path, str | None]] = []
-    if folder is not None:
-        roots.append((folder.resolve(), None))  # None: relative to the results folder
-    roots.append((_PACKAGE_ROOT, "<manitrack>"))
-    roots.append((Path(sys.prefix).resolve(), "<python-env>"))
-    roots.append((Path.home().resolve(), "~"))
-    return roots
+    """(root, label) in the order tried; label None: relative to the results folder."""
+    return [*([] if folder is None else [(folder.resolve(), None)]), (_PACKAGE_ROOT, "<manitrack>"),
+            (Path(sys.prefix).resolve(), "<python-env>"), (Path.home().resolve(), "~")]
 
 
 def _portable_path(text: str, folder: Path | None) -> str:
