@@ -37,8 +37,8 @@ def as_matrix(name: str, K, names: tuple[str, ...], *, what: str = "joint",
     if K.ndim == 1:
         if K.shape != (n,):
             listed = list(names) if n <= 12 else f"{', '.join(names[:3])}, ..."
-            raise GainError(f"{name} has {K.size} entries, expected one value or {n} (one per "
-                            f"{what}: {listed})")
+            raise GainError(f"{name} has {K.size} entries, expected {n} (one per {what}: "
+                            f"{listed}) or one value")
         K = np.diag(K)
     if K.shape != (n, n):
         raise GainError(f"{name} must be a scalar, ({n},) or ({n}, {n}); got shape {K.shape}")
