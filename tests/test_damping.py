@@ -267,6 +267,32 @@ def test_default_gains_are_made_for_the_compensated_inertia(xarm7):
     assert rms["augmented-pd"] < 1.2 * rms["computed-torque"]
 
 
+def test_integral_refusal_names_its_cause_and_the_largest_stable_rate(xarm7):
+    """An integral gain the sampled loop cannot take is refused for that cause (it used to be
+    blamed on the damping compensation whenever the law compensated damping), with the largest
+    stable --integral-rate found on the whole coupled loop: just below it the run is accepted,
+    just above it refused."""
+    import re
+
+    from manitrack.controllers.gains import GainError
+    from manitrack.experiment import Experiment, prepare
+
+    def exp(rate):
+        return Experiment(robot="xarm7", plant_damping=True, duration=1.0, integral_rate=rate,
+                          controllers=("augmented-pid",))
+
+    with pytest.raises(GainError) as err:
+        prepare(exp(40.0))
+    msg = str(err.value)
+    assert "integral gain Ki" in msg and "damping compensation" not in msg
+    rate = float(re.search(r"--integral-rate below about ([0-9.]+) 1/s", msg).group(1))
+    # the bound is bisected to 1e-6 over the configurations the check takes; 2 % either side
+    # is far from it and still tells a wrong bound (the one-joint Routh rate is 2 to 3 x higher)
+    prepare(exp(0.98 * rate))
+    with pytest.raises(GainError, match="integral gain Ki"):
+        prepare(exp(1.02 * rate))
+
+
 def test_cli_flags_and_toml_keys(tmp_path):
     from manitrack.experiment import Experiment, load_experiment_file
 

@@ -297,19 +297,18 @@ def check_discrete_stability(
     Dc = ctrl.damping if compensate_damping else np.zeros(n)
     qs = [robot.q_home] if configurations is None else list(configurations)
 
-    def loop(q, with_gains=True):
+    def loop(q, compensate=True):
         mass = robot.mass_matrix(q)
         kp, kd = gains.kp, gains.kd
+        dc = Dc if compensate else np.zeros(n)
         if gains.units == "acceleration":
-            m_hat = ctrl.mass_matrix(q) + np.diag(damping_step * Dc)
+            m_hat = ctrl.mass_matrix(q) + np.diag(damping_step * dc)
             kp, kd = m_hat @ kp, m_hat @ kd  # f = M_hat u: torque gains M_hat Kp, M_hat Kd
-        if not with_gains:
-            kp, kd = np.zeros_like(kp), np.zeros_like(kd)
-        return mass, kp, kd - np.diag(Dc)
+        return mass, kp, kd - np.diag(dc)
 
-    def rho_at(q, with_gains=True, joint=None, integral=True):
-        mass, kp, kd = loop(q, with_gains)
-        Dj, ki_j = np.diag(D), ki if integral else None
+    def rho_at(q, joint=None, integral=True, compensate=True, ki_scale=1.0):
+        mass, kp, kd = loop(q, compensate)
+        Dj, ki_j = np.diag(D), ki_scale * np.asarray(ki) if integral and ki is not None else None
         if joint is not None:  # one joint alone, the others still
             sl = np.ix_([joint], [joint])
             mass, kp, kd, Dj = mass[sl], kp[sl], kd[sl], Dj[sl]
@@ -336,8 +335,7 @@ def check_discrete_stability(
     head = (f"unstable at {1 / dt_control:g} Hz: the sampled closed loop ({scheme} plant, step "
             f"{dt_plant:g} s) has spectral radius {rho:.3f} > 1. Worst joint {name!r} "
             f"(M = {mjj:.3g} kg m^2, alone: radius {per_joint[j]:.3g}): ")
-    open_rho = rho_at(q_worst, with_gains=False, joint=j)
-    if scheme == "rk4" and D[j] and open_rho >= 1.0:
+    if scheme == "rk4" and D[j] and rho_at(q_worst, joint=j, compensate=False) >= 1.0:
         # the fastest damped mode of the plant: lambda_max(M^-1 D) [1/s]
         lam = float(np.max(np.linalg.eigvals(np.linalg.solve(mass, np.diag(D))).real))
         cause = (f"the plant's RK4 integrates its damping (D = {D[j]:g} N m s/rad on this joint) "
@@ -345,20 +343,32 @@ def check_discrete_stability(
                  "RK4's stability bound (2.785), whatever the gains. Use the euler or "
                  "implicitfast integrator (damping implicit), or a --dt-plant below "
                  f"{2.785 / lam:.2g} s.")
-    elif Dc[j] and open_rho >= 1.0:
+    elif ki is not None and rho_at(q_worst, integral=False) < 1.0:
+        # the loop as the joint sees it: the law's Kd - Dc plus the plant's D, on the inertia
+        # M + h D when the plant steps its damping implicitly (M alone for RK4)
+        kp_t, kd_t = (x[j, j] for x in loop(q_worst)[1:])
+        kd_t += D[j]
+        m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
+        lo, hi = 0.0, 1.0  # the largest scale of Ki that keeps the loop stable at every q
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            stable = all(rho_at(q, ki_scale=mid) < 1.0 for q in qs)
+            lo, hi = (mid, hi) if stable else (lo, mid)
+        K = np.asarray(ki)
+        rates = np.diag(K) / np.diag(loop(q_worst)[1])  # Ki = rate x Kp: the default's form
+        rate = (f"--integral-rate below about {lo * rates[0]:.3g} 1/s"
+                if np.allclose(rates, rates[0]) else f"Ki below about {lo:.2f} x this one")
+        cause = (f"the integral gain Ki = {K[j, j]:.3g} N m/(rad s) destabilises the loop "
+                 f"(on that joint alone, Routh-Hurwitz for M e^(3) + Kd e'' + Kp e' + Ki e = 0 "
+                 f"bounds it by Kp Kd / M = {kp_t * kd_t / m_eff:.3g}; the joints couple "
+                 f"through M(q)): the loop is stable up to {lo:.2f} x this Ki. Use {rate}, "
+                 "or --ki.")
+    elif Dc[j] and not damping_step and rho_at(q_worst, joint=j, compensate=False) < 1.0:
         ratio = dt_control * Dc[j] / mjj
         cause = (f"the law's damping compensation D v (D = {Dc[j]:g} N m s/rad) uses the "
                  f"sampled velocity, held over the control period: dt*D/M = {ratio:.3g}. Raise "
                  "the control rate, or pass --no-damping-compensation (the plant's implicit "
                  "damping is stable on its own).")
-    elif ki is not None and rho_at(q_worst, joint=j, integral=False) < 1.0:
-        kp_t, kd_t = (x[j, j] for x in loop(q_worst)[1:])
-        m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
-        bound = kp_t * kd_t / m_eff
-        cause = (f"the integral gain Ki = {np.asarray(ki)[j, j]:.3g} N m/(rad s) is above the PID "
-                 f"loop's stability bound Kp Kd / M = {bound:.3g} on that joint (Routh-Hurwitz "
-                 "for M e^(3) + Kd e'' + Kp e' + Ki e = 0). Lower --integral-rate (Ki = rate x "
-                 f"Kp: below about {kd_t / m_eff:.3g} 1/s here) or --ki.")
     else:
         kd_t = loop(q_worst)[2]
         m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
