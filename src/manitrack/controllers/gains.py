@@ -84,10 +84,7 @@ class Gains:
 
     @property
     def diagonal(self) -> bool:
-        return bool(
-            np.count_nonzero(self.kp - np.diag(np.diag(self.kp))) == 0
-            and np.count_nonzero(self.kd - np.diag(np.diag(self.kd))) == 0
-        )
+        return all(np.array_equal(K, np.diag(np.diag(K))) for K in (self.kp, self.kd))
 
     def describe(self) -> dict:
         kp_u, kd_u = UNITS[self.units]

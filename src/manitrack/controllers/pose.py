@@ -63,6 +63,7 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
+from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 
 __all__ = ["Certificate", "PoseController", "spatial_connection"]
@@ -151,10 +152,7 @@ class PoseController:
         """Refuse initial poses outside the error function's domain (ConfigurationError);
         return the convergence certificate (W_total(0) against the level bound) otherwise."""
         q0 = check_pose(q0, "q0")
-        x0 = np.asarray(xi0, dtype=float)
-        if x0.shape != (6,) or not np.all(np.isfinite(x0)):
-            raise ConfigurationError(f"v0 must be a finite body twist (6 numbers, linear then "
-                                     f"angular) [m/s, rad/s], got {xi0!r}")
+        x0 = finite_vector(xi0, 6, "v0 (body twist, linear then angular)", "[m/s, rad/s]")
         self.error_function.check_initial(q0, r0)
         return Certificate(self.lyapunov(q0, x0, r0, xi_r0), float(self.error_function.level_bound),
                            rotation_error(q0, r0))

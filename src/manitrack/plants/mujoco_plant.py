@@ -173,25 +173,18 @@ class MujocoPlant(Plant):
                 f"in MuJoCo {missing}, extra in MuJoCo {extra} (MuJoCo nv = {m.nv}, Pinocchio "
                 f"nv = {robot.nv}). Check locked joints and joint types in the URDF."
             )
-        dof, rev_q, rev_adr, cont_q, cont_adr = [], [], [], [], []
-        for j in range(1, pm.njoints):
-            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, pm.names[j])
-            jm = pm.joints[j]
-            dof.append(int(m.jnt_dofadr[jid]))
-            if jm.nq == jm.nv:
-                rev_q.append(jm.idx_q)
-                rev_adr.append(int(m.jnt_qposadr[jid]))
-            else:  # continuous: (cos, sin) in Pinocchio, an angle in MuJoCo
-                cont_q.append(jm.idx_q)
-                cont_adr.append(int(m.jnt_qposadr[jid]))
-        as_idx = np.array
-        self._dof = as_idx(dof, dtype=np.intp)
-        self._rev_q, self._rev_adr = as_idx(rev_q, dtype=np.intp), as_idx(rev_adr, dtype=np.intp)
-        self._cont_q = as_idx(cont_q, dtype=np.intp)
-        self._cont_adr = as_idx(cont_adr, dtype=np.intp)
+        joints = [(pm.joints[j], mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, pm.names[j]))
+                  for j in range(1, pm.njoints)]
+        self._dof = np.array([m.jnt_dofadr[jid] for _, jid in joints], dtype=np.intp)
+        # (Pinocchio's q index, MuJoCo's qpos index) of the revolute / prismatic joints and of
+        # the continuous ones ((cos, sin) in Pinocchio, an angle in MuJoCo)
+        self._rev_q, self._rev_adr, self._cont_q, self._cont_adr = (
+            np.array([(jm.idx_q, m.jnt_qposadr[jid]) for jm, jid in joints
+                      if (jm.nq == jm.nv) == revolute], dtype=np.intp).reshape(-1, 2).T[k]
+            for revolute in (True, False) for k in (0, 1))
         # fast path: same order, no continuous joints, so q = qpos and v = qvel
         self._identity = (
-            not cont_q
+            not self._cont_q.size
             and m.nq == robot.nq
             and np.array_equal(self._dof, np.arange(self.nv))
             and np.array_equal(self._rev_adr, np.arange(self.nq))

@@ -212,17 +212,15 @@ class PinocchioPlant(Plant):
             v += h * a
             q[:] = pin.integrate(m, q, h * v)
         else:
-            loss = self._losses
-            a1 = pin.aba(m, d, q, v, torque - loss(v)).copy()
-            v2 = v + 0.5 * h * a1
-            q2 = pin.integrate(m, q, 0.5 * h * v)
-            a2 = pin.aba(m, d, q2, v2, torque - loss(v2)).copy()
-            v3 = v + 0.5 * h * a2
-            q3 = pin.integrate(m, q, 0.5 * h * v2)
-            a3 = pin.aba(m, d, q3, v3, torque - loss(v3)).copy()
-            v4 = v + h * a3
-            q4 = pin.integrate(m, q, h * v3)
-            a4 = pin.aba(m, d, q4, v4, torque - loss(v4)).copy()
+            def stage(k, vs, a):  # (v_i, a_i) with v_i = v + k a_(i-1) at q (+) k v_(i-1)
+                vi = v + k * a
+                qi = pin.integrate(m, q, k * vs)
+                return vi, pin.aba(m, d, qi, vi, torque - self._losses(vi)).copy()
+
+            a1 = pin.aba(m, d, q, v, torque - self._losses(v)).copy()
+            v2, a2 = stage(0.5 * h, v, a1)
+            v3, a3 = stage(0.5 * h, v2, a2)
+            v4, a4 = stage(h, v3, a3)
             q[:] = pin.integrate(m, q, (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4))
             v += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self._t += h
