@@ -410,6 +410,17 @@ COMMAND_KEYS = {
 }
 
 
+def read_toml(path: Path, what: str) -> tuple[str, dict[str, Any]]:
+    """(text, table) of a TOML file; a ConfigurationError naming ``what`` if it cannot be read."""
+    if not path.is_file():
+        raise ConfigurationError(f"{what} {path} does not exist")
+    try:
+        text = path.read_text()
+        return text, tomllib.loads(text)
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigurationError(f"cannot read {what} {path}: {exc}") from exc
+
+
 def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str, Any]:
     """Read a TOML experiment for ``command``: top-level keys are the flags' names.
 
@@ -419,12 +430,7 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
     parameters to the reference; a ``[gains.<law>]`` table (kp, kd) gives one law its gains.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigurationError(f"experiment file {path} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigurationError(f"cannot read experiment file {path}: {exc}") from exc
+    data = read_toml(path, "experiment file")[1]
     allowed = COMMAND_KEYS.get(command, FIELDS)
     for old, new in RENAMED.items():
         if old in data:

@@ -343,16 +343,13 @@ def compute_metrics(
     out["last_error_rad"] = float(e_norm[-1])
 
     # end effector
-    if "ee_pos" in rollout.arrays and "ee_pos_ref" in rollout.arrays:
-        d = np.linalg.norm(np.asarray(rollout.ee_pos) - np.asarray(rollout.ee_pos_ref), axis=1)
-        out["ee_rms_error_m"] = float(_rms(t, d**2))
-        out["ee_max_error_m"] = float(np.max(d))
-        out["ee_rms_error_after_transient_m"] = float(_rms(ta, d[after] ** 2))
-        out["ee_note"] = None
-    else:
-        out["ee_rms_error_m"] = out["ee_max_error_m"] = float("nan")
-        out["ee_rms_error_after_transient_m"] = float("nan")
-        out["ee_note"] = "the rollout has no ee_pos / ee_pos_ref arrays"
+    has_ee = "ee_pos" in rollout.arrays and "ee_pos_ref" in rollout.arrays
+    d = (np.linalg.norm(np.asarray(rollout.ee_pos) - np.asarray(rollout.ee_pos_ref), axis=1)
+         if has_ee else np.full(t.size, np.nan))
+    out["ee_rms_error_m"] = float(_rms(t, d**2))
+    out["ee_max_error_m"] = float(np.max(d))
+    out["ee_rms_error_after_transient_m"] = float(_rms(ta, d[after] ** 2))
+    out["ee_note"] = None if has_ee else "the rollout has no ee_pos / ee_pos_ref arrays"
 
     if "ee_quat_ref" in rollout.arrays:  # a run along an end-effector reference
         out.update(ee_pose_metrics(rollout, transient))

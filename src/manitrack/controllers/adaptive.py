@@ -605,17 +605,7 @@ class AugmentedPID(AugmentedPD):
                 )
             K = integral_rate * np.asarray(gains.kp)
         else:
-            K = np.asarray(ki, dtype=float)
-            if K.ndim == 0:
-                K = np.full(robot.nv, float(K))
-            if K.ndim == 1:
-                if K.shape != (robot.nv,):
-                    raise GainError(
-                        f"Ki has {K.size} entries, expected {robot.nv} (one per joint: "
-                        f"{list(robot.joint_names)})")
-                K = np.diag(K)
-            if not np.all(np.isfinite(K)) or np.any(np.diag(K) < 0):
-                raise GainError(f"Ki must be finite and >= 0 [N m / (rad s)], got {np.diag(K)}")
+            K = as_matrix("Ki [N m / (rad s)]", ki, robot.joint_names, semidefinite=True)
         self.ki = K
         self.integral_rate = float(integral_rate)
         self.dt_control = float(dt_control)

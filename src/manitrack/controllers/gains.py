@@ -25,11 +25,11 @@ from manitrack.model.robot import readonly as _ro
 UNITS = {"torque": ("N m/rad", "N m s/rad"), "acceleration": ("1/s^2", "1/s")}
 
 
-def as_matrix(name: str, K, names: tuple[str, ...], *, what: str = "joint",
-              hint: str = "") -> np.ndarray:
-    """A symmetric positive definite (n, n) matrix from one value, n values (its diagonal) or
-    the matrix; refused (GainError) naming the ``what`` (joint, parameter...) at fault, with
-    ``hint`` after a non-positive diagonal entry."""
+def as_matrix(name: str, K, names: tuple[str, ...], *, what: str = "joint", hint: str = "",
+              semidefinite: bool = False) -> np.ndarray:
+    """A symmetric positive definite (or ``semidefinite``) (n, n) matrix from one value, n values
+    (its diagonal) or the matrix; refused (GainError) naming the ``what`` (joint, parameter...)
+    at fault, with ``hint`` after a bad diagonal entry."""
     n = len(names)
     K = np.asarray(K, dtype=float)
     if K.ndim == 0:
@@ -51,15 +51,16 @@ def as_matrix(name: str, K, names: tuple[str, ...], *, what: str = "joint",
             f"{name} is not symmetric: entry ({names[i]}, {names[j]}) = {K[i, j]} but "
             f"({names[j]}, {names[i]}) = {K[j, i]}; pass a symmetric matrix, e.g. (K + K^T) / 2"
         )
-    bad = np.flatnonzero(np.diag(K) <= 0)
+    definite, rel = ("semidefinite", ">=") if semidefinite else ("definite", ">")
+    bad = np.flatnonzero(np.diag(K) < 0 if semidefinite else np.diag(K) <= 0)
     if bad.size:
-        raise GainError(f"{name} is not positive definite: its entry for {what} "
-                        f"{names[bad[0]]!r} is {K[bad[0], bad[0]]} (must be > 0){hint}")
+        raise GainError(f"{name} is not positive {definite}: its entry for {what} "
+                        f"{names[bad[0]]!r} is {K[bad[0], bad[0]]} (must be {rel} 0){hint}")
     eig, vec = np.linalg.eigh(K)
-    if eig[0] <= 0:
+    if eig[0] < -1e-12 * np.abs(K).max() if semidefinite else eig[0] <= 0:
         worst = names[int(np.argmax(np.abs(vec[:, 0])))]
         raise GainError(
-            f"{name} is not positive definite (smallest eigenvalue {eig[0]:.3g}, mostly along "
+            f"{name} is not positive {definite} (smallest eigenvalue {eig[0]:.3g}, mostly along "
             f"{what} {worst!r}); reduce its off-diagonal terms"
         )
     return K

@@ -45,10 +45,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from manitrack.errors import ConfigurationError, ManitrackError
-from manitrack.experiment import FIELDS, Experiment, load_experiment_file
+from manitrack.experiment import FIELDS, Experiment, load_experiment_file, read_toml
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
 SECTIONS = ("sweep", "base", "grid", "random")
@@ -219,13 +218,7 @@ def _distribution(where: str, key: str, value: Any) -> tuple[str, float, float]:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file (see the module docstring); runs are not prepared yet."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigurationError(f"sweep file {path} does not exist")
-    try:
-        text = path.read_text()
-        data = tomllib.loads(text)
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigurationError(f"cannot read sweep file {path}: {exc}") from exc
+    text, data = read_toml(path, "sweep file")
     where = path.name
     for key in data:
         if key not in SECTIONS:
