@@ -63,9 +63,13 @@ class Plant(ABC):
     _live: tuple[np.ndarray, np.ndarray]
     _t: float
 
-    @abstractmethod
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        """Set the state (time back to 0) and return it."""
+        """Set the state (time back to 0) and return it. The default, for a plant that holds its
+        state (:meth:`_hold`): ``_check_reset(q, v)`` written into the held arrays."""
+        for held, x in zip(self._held, self._check_reset(q, v), strict=True):
+            held[...] = x
+        self._t = 0.0
+        return self.state
 
     @abstractmethod
     def _step(self, torque: np.ndarray) -> None:
@@ -74,7 +78,7 @@ class Plant(ABC):
     def _hold(self, q: np.ndarray, v: np.ndarray) -> None:
         """Keep the state in the arrays q and v, which ``_step`` refreshes in place: ``_live``
         becomes read-only views of them; time 0."""
-        self._live = (q.view(), v.view())
+        self._held, self._live = (q, v), (q.view(), v.view())
         for a in self._live:
             a.setflags(write=False)
         self._t = 0.0

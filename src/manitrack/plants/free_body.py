@@ -105,13 +105,6 @@ class NumpyFreeBody(_FreeBodyBase):
         self._G = np.eye(4)  # the step's increment (E, d): T <- T G
         self._views = (self._T[:3], self._G[:3, :3], self._G[:3, 3])
 
-    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        T, xi = self._check_reset(q, v)
-        self._T[:] = T
-        self._xi[:] = xi
-        self._t = 0.0
-        return self.state
-
     def _step(self, wrench: np.ndarray) -> None:
         h, (k, hk, J, Ji, c), (T, E, d), xi = self.dt, self._par, self._views, self._xi
         f, x = wrench.tolist(), xi.tolist()

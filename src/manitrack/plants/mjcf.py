@@ -159,29 +159,23 @@ def clean_urdf(robot: RobotModel) -> str:
 
 
 def _compile(text: str, urdf: Path) -> tuple[mujoco.MjSpec, bool, tuple[str, ...]]:
-    spec = mujoco.MjSpec.from_string(text)
-    try:
-        spec.compile()
-        return spec, False, ()
-    except ValueError as exc:
-        msg = str(exc)
-        if "balanceinertia" not in msg:
-            raise URDFError(
-                f"MuJoCo cannot compile the inertial-only model of {urdf}: {msg}. Moving links "
-                "need a positive mass and inertia in their <inertial>."
-            ) from exc
-    spec = mujoco.MjSpec.from_string(text)
-    spec.compiler.balanceinertia = True
-    try:
-        spec.compile()
-    except ValueError as exc:  # pragma: no cover - balanceinertia fixes the triangle inequality
-        raise URDFError(f"MuJoCo cannot compile the model of {urdf}: {exc}") from exc
-    note = (
-        "MuJoCo rejected a link inertia (triangle inequality A + B >= C violated); compiled with "
-        "balanceinertia=true, so MuJoCo's inertias differ from the URDF's (see the consistency "
-        "figures)"
-    )
-    return spec, True, (note,)
+    """The compiled spec, whether balanceinertia was needed (step 4), and the note saying so."""
+    for balanced in (False, True):
+        spec = mujoco.MjSpec.from_string(text)
+        spec.compiler.balanceinertia = balanced
+        try:
+            spec.compile()
+            break
+        except ValueError as exc:  # balanceinertia fixes the triangle inequality, not the rest
+            if balanced or "balanceinertia" not in str(exc):
+                raise URDFError(
+                    f"MuJoCo cannot compile the inertial-only model of {urdf}: {exc}. Moving "
+                    "links need a positive mass and inertia in their <inertial>."
+                ) from exc
+    note = ("MuJoCo rejected a link inertia (triangle inequality A + B >= C violated); compiled "
+            "with balanceinertia=true, so MuJoCo's inertias differ from the URDF's (see the "
+            "consistency figures)")
+    return spec, balanced, (note,) if balanced else ()
 
 
 def build_mjcf(robot: RobotModel) -> MjcfBuild:

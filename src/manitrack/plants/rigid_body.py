@@ -107,11 +107,6 @@ class NumpyRigidBody(_RigidBodyBase):
         self._R, self._w = np.eye(3), np.zeros(3)
         self._hold(self._R, self._w)
 
-    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        self._R[...], self._w[...] = self._check_reset(q, v)
-        self._t = 0.0
-        return self.state
-
     def _step(self, torque: np.ndarray) -> None:
         theta, self._w[...] = rkmk4_rotation(self._w.tolist(), torque.tolist(), self.dt,
                                              self._J, self._Ji)

@@ -67,11 +67,6 @@ class NumpySphere(_SphereBase):
         self._q, self._v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
         self._hold(self._q, self._v)
 
-    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        self._q[...], self._v[...] = self._check_reset(q, v)
-        self._t = 0.0
-        return self.state
-
     def _step(self, torque: np.ndarray) -> None:
         h, f = self.dt, torque.tolist()
         y0 = self._q.tolist() + self._v.tolist()

@@ -187,15 +187,10 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     xpos, xmat = B.bind("xpos"), B.bind("xmat")
 
     # per-run reference, gains and realism, stacked time-major: (n, N, nv)
-    refs = {}
-    for s in setups:
-        key = id(s.reference)
-        if key not in refs:
-            refs[key] = s.reference.sample(t)
-    samples = [refs[id(s.reference)] for s in setups]
-    R = np.stack([smp.r for smp in samples], axis=1)
-    Rd = np.stack([smp.r_dot for smp in samples], axis=1)
-    Rdd = np.stack([smp.r_ddot for smp in samples], axis=1)
+    sampled = {id(s.reference): s.reference for s in setups}  # once per reference object
+    sampled = {key: ref.sample(t) for key, ref in sampled.items()}
+    R, Rd, Rdd = (np.stack([getattr(sampled[id(s.reference)], a) for s in setups], axis=1)
+                  for a in ("r", "r_dot", "r_ddot"))
     kp = np.stack([np.diag(s.gains[law].kp) for s in setups])  # (N, nv)
     kd = np.stack([np.diag(s.gains[law].kd) for s in setups])
     scale = np.array([e.inertia_scale for e in exps], float)[:, None]
@@ -219,16 +214,14 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
             nz_v[:, j] = rng.normal(0.0, e.noise_qdot, size=(n, nv))
 
     nomp = max(1, omp_threads or (threads if omp_passive() else 1))
+    c = kp * R + kd * Rd  # -Kp e - Kd edot = c - Kp q - Kd v
+    models = [robot.pin_model]
     if law == "computed-torque":
-        ff = Rdd + kp * R + kd * Rd  # u = ff - Kp q - Kd v
-        pools = (pin.ModelPool(robot.pin_model, nomp),)
+        ff = Rdd + c  # u = ff - Kp q - Kd v
     elif law == "augmented-pd":
-        c = kp * R + kd * Rd  # -Kp e - Kd edot = c - Kp q - Kd v
         rdd4 = 4.0 * Rdd
-        pools = tuple(pin.ModelPool(quarter_model(robot.pin_model, g), nomp) for g in (True, False))
-    else:
-        c = kp * R + kd * Rd
-        pools = (pin.ModelPool(robot.pin_model, nomp),)
+        models = [quarter_model(robot.pin_model, gravity) for gravity in (True, False)]
+    pools = tuple(pin.ModelPool(model, nomp) for model in models)
 
     Q = np.empty((n, N, nv))
     V = np.empty((n, N, nv))
