@@ -276,19 +276,15 @@ def _link_radius(inertia: pin.Inertia) -> float:
 def placement_map(placement: pin.SE3) -> np.ndarray:
     """T (10, 10) with pi_joint = T pi_frame: a body's parameters moved from a frame to its joint.
 
-    The map is linear in the parameters; it is built from 10 independent physical inertias.
+    The map is linear in the parameters, so its column k is P(pi_0 + e_k) - P(pi_0), P the move
+    (``placement.act``) and pi_0 a unit mass with a unit inertia at the frame (with it every
+    pi_0 + e_k has a mass, so Pinocchio builds its inertia).
     """
-    rng = np.random.default_rng(0)  # fixed samples: the map is exact, the draw only spans R^10
-    X, Z = [], []
-    for _ in range(12):
-        A = rng.normal(size=(3, 3))  # not pin.Inertia.Random(): its C++ generator is global
-        inertia = pin.Inertia(float(rng.uniform(0.5, 2.0)), rng.normal(size=3) * 0.1,
-                              A @ A.T + 0.1 * np.eye(3))
-        X.append(inertia.toDynamicParameters())
-        Z.append(placement.act(inertia).toDynamicParameters())
-    X, Z = np.array(X), np.array(Z)
-    T = np.linalg.lstsq(X, Z, rcond=None)[0].T
-    return T
+    def move(pi: np.ndarray) -> np.ndarray:
+        return placement.act(pin.Inertia.FromDynamicParameters(pi)).toDynamicParameters()
+
+    pi0 = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0])
+    return np.stack([move(pi0 + e) - move(pi0) for e in np.eye(N_BODY)], axis=1)
 
 
 def _check_gamma(gamma, names) -> np.ndarray:
