@@ -190,11 +190,8 @@ class Experiment:
             if f.name != "payload_kg"})
 
     def as_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        for k, v in d.items():
-            if isinstance(v, tuple):
-                d[k] = list(v)
-        return d
+        return {k: list(v) if isinstance(v, tuple) else v
+                for k, v in dataclasses.asdict(self).items()}
 
     def replace(self, **changes) -> Experiment:
         return dataclasses.replace(self, **changes)
@@ -639,7 +636,7 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
             realism=exp.realism(), rng=noise_rng, progress=progress, log_every=exp.log_every,
             meta={
                 "experiment": exp.as_dict(),  # (meta "plant" is the plant's class: simulate's)
-                "plant_report": plant.report() if hasattr(plant, "report") else {},
+                "plant_report": plant.report(),
                 "stability": setup.stability[name],
                 "label": name,
                 # the controller's model may be scaled: record the true robot for replay

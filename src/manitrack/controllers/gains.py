@@ -315,12 +315,8 @@ def check_discrete_stability(
                                damping=Dj, delay=delay, scheme=scheme, ki=ki_j)
         return spectral_radius(A)
 
-    worst = (-1.0, qs[0])
-    for q in qs:
-        rho = rho_at(q)
-        if rho > worst[0]:
-            worst = (rho, np.asarray(q))
-    rho, q_worst = worst
+    rhos = [rho_at(q) for q in qs]
+    rho, q_worst = max(rhos), np.asarray(qs[int(np.argmax(rhos))])
     if rho < 1.0:
         return StabilityReport(True, rho, q_worst,
                                f"stable: spectral radius {rho:.4f} < 1 at {1 / dt_control:g} Hz "

@@ -37,9 +37,9 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, URDFError
 from manitrack.model.robot import RobotModel
-from manitrack.plants.base import Plant, PlantState
+from manitrack.plants.base import PlantState
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
-from manitrack.plants.pinocchio_plant import AppliedDynamics, arm_options, check_velocity
+from manitrack.plants.pinocchio_plant import ArmPlant, check_velocity
 from manitrack.plants.rigid_body import matrix_to_quat, quat_to_matrix
 
 INTEGRATORS = {
@@ -76,7 +76,7 @@ _F64 = np.dtype(np.float64)
 mj_step = mujoco.mj_step
 
 
-class MujocoPlant(Plant):
+class MujocoPlant(ArmPlant):
     """MuJoCo simulation of ``robot``, built from its URDF (see the module docstring).
 
     ``MujocoPlant(robot, dt=1e-3, integrator="euler", gravity=True, urdf_dynamics=True,
@@ -97,8 +97,8 @@ class MujocoPlant(Plant):
         damping: bool | None = None,  # URDF viscous damping (default: urdf_dynamics)
         friction: bool | None = None,  # URDF Coulomb friction as frictionloss (default: same)
     ):
-        arm_options(self, robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
-                    friction)
+        super().__init__(robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
+                         friction)
         self._shape = (robot.nv,)
         self.joint_limits = bool(joint_limits)
         self.mjcf: MjcfBuild = build_mjcf(robot)
@@ -132,7 +132,6 @@ class MujocoPlant(Plant):
         self._map_joints()
         self._init_views()
 
-        names = robot.joint_names
         m = self.model
         notes = list(self.mjcf.notes)
         if self.payload_kg:
@@ -145,16 +144,9 @@ class MujocoPlant(Plant):
             )
         if not joint_limits:
             notes.append("joint position limits off (joint_limits=False), as in PinocchioPlant")
-        self.applied = AppliedDynamics(
-            engine="mujoco",
-            integrator=integrator,
-            dt=self.dt,
-            gravity=self.gravity_on,
-            urdf_dynamics=self.urdf_dynamics,
-            damping=dict(zip(names, m.dof_damping[self._dof].tolist(), strict=True)),
-            friction=dict(zip(names, m.dof_frictionloss[self._dof].tolist(), strict=True)),
-            armature=dict(zip(names, m.dof_armature[self._dof].tolist(), strict=True)),
-            joint_limits=self.joint_limits,
+        self.applied = self._applied(
+            "mujoco", m.dof_damping[self._dof], m.dof_frictionloss[self._dof],
+            m.dof_armature[self._dof], joint_limits=self.joint_limits,
             torque_input="mjData.qfrc_applied (generalised force, by joint name)",
             notes=tuple(notes),
             extra={"mjcf": str(self.mjcf.path), "mujoco_version": mujoco.__version__},
@@ -231,10 +223,6 @@ class MujocoPlant(Plant):
         d.qvel[self._dof] = v
 
     # ------------------------------------------------------------------ interface
-    def report(self) -> dict[str, Any]:
-        """What MuJoCo applies from the URDF (see :class:`AppliedDynamics`), as a dict."""
-        return self.applied.as_dict()
-
     def to_xml(self) -> str:
         """The simulated model, with this plant's options, as MJCF text."""
         return self._spec.to_xml()

@@ -80,19 +80,37 @@ class AppliedDynamics:
         return out
 
 
-def arm_options(plant, robot: RobotModel, dt, integrator: str, choices, gravity: bool,
-                urdf_dynamics: bool, damping: bool | None, friction: bool | None) -> None:
-    """Check and set the options both arm plants share (robot, space, dt, integrator, gravity,
-    the URDF's damping and friction: each defaults to ``urdf_dynamics``)."""
-    if integrator not in choices:
-        raise ConfigurationError(f"unknown integrator {integrator!r} for {type(plant).__name__}; "
-                                 f"choose one of {tuple(choices)}")
-    plant.robot, plant.space, plant.dt = robot, JointSpace(robot), check_dt(dt)
-    plant.nq, plant.nv, plant.integrator, plant.gravity_on = robot.nq, robot.nv, integrator, \
-        bool(gravity)
-    plant.damping_on = bool(urdf_dynamics if damping is None else damping)
-    plant.friction_on = bool(urdf_dynamics if friction is None else friction)
-    plant.urdf_dynamics = plant.damping_on or plant.friction_on
+class ArmPlant(Plant):
+    """What both arm plants share: their options, checked and set here (robot, space, dt,
+    integrator, gravity, the URDF's damping and friction: each defaults to ``urdf_dynamics``),
+    and the report of what they apply (:class:`AppliedDynamics`)."""
+
+    applied: AppliedDynamics
+
+    def __init__(self, robot: RobotModel, dt, integrator: str, choices, gravity: bool,
+                 urdf_dynamics: bool, damping: bool | None, friction: bool | None) -> None:
+        if integrator not in choices:
+            raise ConfigurationError(f"unknown integrator {integrator!r} for "
+                                     f"{type(self).__name__}; choose one of {tuple(choices)}")
+        self.robot, self.space, self.dt = robot, JointSpace(robot), check_dt(dt)
+        self.nq, self.nv, self.integrator, self.gravity_on = robot.nq, robot.nv, integrator, \
+            bool(gravity)
+        self.damping_on = bool(urdf_dynamics if damping is None else damping)
+        self.friction_on = bool(urdf_dynamics if friction is None else friction)
+        self.urdf_dynamics = self.damping_on or self.friction_on
+
+    def _applied(self, engine: str, damping, friction, armature, **fields) -> AppliedDynamics:
+        """This plant's :class:`AppliedDynamics`, the per-joint values given in joint order."""
+        def per_joint(x):
+            return dict(zip(self.robot.joint_names, np.asarray(x).tolist(), strict=True))
+
+        return AppliedDynamics(engine, self.integrator, self.dt, self.gravity_on,
+                               self.urdf_dynamics, per_joint(damping), per_joint(friction),
+                               per_joint(armature), **fields)
+
+    def report(self) -> dict[str, Any]:
+        """What this plant applies (see :class:`AppliedDynamics`), as a dict."""
+        return self.applied.as_dict()
 
 
 def check_velocity(robot: RobotModel, v: np.ndarray | None, name: str = "v") -> np.ndarray:
@@ -110,7 +128,7 @@ def check_velocity(robot: RobotModel, v: np.ndarray | None, name: str = "v") -> 
     return v
 
 
-class PinocchioPlant(Plant):
+class PinocchioPlant(ArmPlant):
     """Forward dynamics of the robot's Pinocchio model, integrated with a fixed step.
 
     ``PinocchioPlant(robot, dt=1e-3, integrator="semi-implicit-euler", gravity=True,
@@ -128,8 +146,8 @@ class PinocchioPlant(Plant):
         damping: bool | None = None,  # URDF viscous damping (default: urdf_dynamics)
         friction: bool | None = None,  # URDF Coulomb friction (default: urdf_dynamics)
     ):
-        arm_options(self, robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
-                    friction)
+        super().__init__(robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
+                         friction)
         if not (np.isfinite(friction_velocity) and friction_velocity > 0):
             raise ConfigurationError(
                 f"friction_velocity must be > 0 [rad/s], got {friction_velocity}"
@@ -149,7 +167,6 @@ class PinocchioPlant(Plant):
         self._model = model
         self._data = model.createData()
 
-        names = robot.joint_names
         notes = []
         if self._has_friction:
             notes.append(
@@ -158,16 +175,8 @@ class PinocchioPlant(Plant):
             )
         if integrator == "semi-implicit-euler" and self._has_damping:
             notes.append("damping integrated implicitly, (M + dt D) a = f - h - D v, as MuJoCo")
-        self.applied = AppliedDynamics(
-            engine="pinocchio",
-            integrator=integrator,
-            dt=self.dt,
-            gravity=self.gravity_on,
-            urdf_dynamics=self.urdf_dynamics,
-            damping=dict(zip(names, self._D.tolist(), strict=True)),
-            friction=dict(zip(names, self._F.tolist(), strict=True)),
-            armature=dict(zip(names, robot.armature.tolist(), strict=True)),
-            joint_limits=False,
+        self.applied = self._applied(
+            "pinocchio", self._D, self._F, robot.armature, joint_limits=False,
             torque_input="f in M qddot + C v + g = f - D v - F_c(v) (ABA)",
             notes=tuple(notes),
         )
@@ -176,10 +185,6 @@ class PinocchioPlant(Plant):
         self._hold(self._q, self._v)
 
     # ------------------------------------------------------------------ interface
-    def report(self) -> dict[str, Any]:
-        """What this plant applies (see :class:`AppliedDynamics`), as a dict."""
-        return self.applied.as_dict()
-
     def reset(
         self, q: np.ndarray, v: np.ndarray | None = None, *, check_limits: bool = True
     ) -> PlantState:

@@ -174,6 +174,13 @@ def _unknown(where: str, key: str, known) -> ConfigurationError:
                               f"{', '.join(sorted(known))}")
 
 
+def _known_keys(where: str, table: dict[str, Any], known) -> None:
+    """Refuse the first key of ``table`` not in ``known`` (:func:`_unknown`)."""
+    unknown = [key for key in table if key not in known]
+    if unknown:
+        raise _unknown(where, unknown[0], known)
+
+
 def _flatten(where: str, table: dict[str, Any]) -> dict[str, Any]:
     """Axis tables: ``trajectory_params = {amplitude = ...}`` -> ``trajectory_params.amplitude``."""
     out = {}
@@ -220,21 +227,15 @@ def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     text, data = read_toml(path, "sweep file")
     where = path.name
-    for key in data:
-        if key not in SECTIONS:
-            raise _unknown(f"{where}: section", key, SECTIONS)
+    _known_keys(f"{where}: section", data, SECTIONS)
     meta = data.get("sweep", {})
-    for key in meta:
-        if key not in SWEEP_KEYS:
-            raise _unknown(f"{where}: [sweep]", key, SWEEP_KEYS)
+    _known_keys(f"{where}: [sweep]", meta, SWEEP_KEYS)
     base_raw = data.get("base", {})
     if isinstance(base_raw, str):
         base = load_experiment_file(path.parent / base_raw)
     elif isinstance(base_raw, dict):
         base = dict(base_raw)
-        for key in base:
-            if key not in FIELDS:
-                raise _unknown(f"{where}: [base]", key, FIELDS)
+        _known_keys(f"{where}: [base]", base, FIELDS)
         try:
             Experiment(**base)
         except (ManitrackError, TypeError, ValueError) as exc:
