@@ -131,7 +131,6 @@ class Experiment:
             integration_scheme(self.integrator)
         except ManitrackError as exc:
             raise ManitrackError(f"{exc} (--integrator)") from None
-        self.realism()  # validates the realism options
 
     def _check_gains(self) -> None:
         explicit = self.kp is not None or self.kd is not None

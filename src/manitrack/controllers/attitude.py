@@ -57,13 +57,9 @@ __all__ = ["AttitudeController", "Certificate", "inertia_connection"]
 
 def inertia_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """nabla_xi eta of the left-invariant metric I on SO(3) (Section 6.1), body coordinates."""
-    J = np.asarray(inertia)
-
-    def ad_star(x, mu):  # (ad_x)^T mu, ad_x = hat(x)
-        return np.cross(mu, x)
-
-    rhs = np.cross(xi, eta) - np.linalg.solve(J, ad_star(xi, J @ eta) + ad_star(eta, J @ xi))
-    return 0.5 * rhs
+    J = np.asarray(inertia)  # ad*_x mu = (ad_x)^T mu = mu x x (ad_x = hat(x))
+    return 0.5 * (np.cross(xi, eta) - np.linalg.solve(J, np.cross(J @ eta, xi)
+                                                      + np.cross(J @ xi, eta)))
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from manitrack.errors import ConfigurationError
+from manitrack.rollout import write_json_atomic
 from manitrack.sweep import output
 from manitrack.sweep.engine import chunks, prepare_all, run_chunk, to_ship
 from manitrack.sweep.spec import SweepSpec
@@ -84,15 +85,13 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
     pool = worker_pool(workers, len(plan), serial_steps) if engine == "local" else None
     out.mkdir(parents=True, exist_ok=True)
     output.write_summary(out, {})  # placeholder replaced at the end
-    from manitrack.rollout import write_json_atomic
-
     write_json_atomic(out / "sweep.json", {
         "format": FORMAT, "name": spec.name, "fingerprint": spec.fingerprint(),
         "runs": spec.n_runs, "chunks": len(plan), "chunk_size": spec.chunk_size})
-    logs_dir = None
+    logs = None
     if keep_logs:
-        logs_dir = out / "logs"
-        logs_dir.mkdir(exist_ok=True)
+        (out / "logs").mkdir(exist_ok=True)
+        logs = str(out / "logs")
     done: dict[int, list[dict]] = {}
     if resume:
         for k in range(len(plan)):
@@ -115,7 +114,6 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
 
     t0 = time.perf_counter()
     ran = sum(len(plan[k]) for k in todo)
-    logs = None if logs_dir is None else str(logs_dir)
     try:
         if engine == "local":
             run_chunks_local(spec, plan, todo, finished, workers=workers, pool=pool,
