@@ -97,7 +97,7 @@ def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
     if not setup.gains[law].diagonal:
         return "non-diagonal gains"
     if exp.compensate_friction and np.any(setup.controller_robot.friction):
-        return "friction compensation (its inverse of MuJoCo's frictionloss takes one ABA a run)"
+        return "friction compensation (inverting MuJoCo's frictionloss needs an ABA call per run)"
     if np.any(np.asarray(setup.controller_robot.pin_model.armature) != 0):
         return "rotor armature in the model (inverse dynamics not proportional to the inertias)"
     return None
