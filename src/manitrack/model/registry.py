@@ -279,9 +279,7 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
             locks[jname] = 0.0
             continue
         lo, hi = full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q]
-        value = 0.0
-        if q_src is not None and len(q_src) == full.nq:
-            value = float(q_src[jm.idx_q])
+        value = q_src[jm.idx_q] if q_src is not None and len(q_src) == full.nq else 0.0
         locks[jname] = float(np.clip(value, lo, hi))
     return locks
 
@@ -379,16 +377,13 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     model = pin.buildReducedModel(full, *locked_configuration(full, locked)) if locked else full
 
     lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
-    empty = [model.names[j] for j in range(1, model.njoints)
-             if model.joints[j].nq == 1
-             and not lo[model.joints[j].idx_q] < hi[model.joints[j].idx_q]]
+    empty = [jm for jm in list(model.joints)[1:] if jm.nq == 1 and not lo[jm.idx_q] < hi[jm.idx_q]]
     if empty:  # Pinocchio's parser warns that it ignores such limits: so do we, consistently
-        for jname in empty:
-            k = model.joints[model.getJointId(jname)].idx_q
-            lo[k], hi[k] = -np.inf, np.inf
+        k = [jm.idx_q for jm in empty]
+        lo[k], hi[k] = -np.inf, np.inf
         model.lowerPositionLimit, model.upperPositionLimit = lo, hi
-        notes.append(f"joints {empty} have equal lower and upper limits in the URDF (Pinocchio "
-                     "ignores such limits): treated as unlimited")
+        notes.append(f"joints {[model.names[jm.id] for jm in empty]} have equal lower and upper "
+                     "limits in the URDF (Pinocchio ignores such limits): treated as unlimited")
 
     massless = [model.names[j] for j in range(1, model.njoints) if model.inertias[j].mass <= 0.0]
     if massless:
@@ -423,11 +418,8 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         q_home = from_angles(home_angles)
     elif q_src is not None and len(q_src) == full.nq:
         # the source's reference configuration without its locked coordinates
-        keep = []
-        for j in range(1, full.njoints):
-            if full.names[j] not in locked:
-                jm = full.joints[j]
-                keep.extend(range(jm.idx_q, jm.idx_q + jm.nq))
+        keep = [k for j in range(1, full.njoints) if full.names[j] not in locked
+                for k in range(full.joints[j].idx_q, full.joints[j].idx_q + full.joints[j].nq)]
         q_home = np.asarray(q_src)[keep]
         notes.append("home configuration: the source's reference configuration")
     else:
@@ -452,7 +444,6 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
                     f"{name}: [limits] {key} names unknown joint {jname!r}; joints: {joint_names}"
                 )
             arr[model.joints[model.getJointId(jname)].idx_v] = float(value)
-    for key, arr in (("velocity", vel), ("effort", eff)):
         missing = [joint_names[i] for i in range(nv) if not (np.isfinite(arr[i]) and arr[i] > 0)]
         if missing:
             arr[[joint_names.index(j) for j in missing]] = np.inf

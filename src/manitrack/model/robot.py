@@ -122,15 +122,12 @@ class RobotModel:
         return self._limits()[1]
 
     def _limits(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.full(self.nq, -np.inf)
-        hi = np.full(self.nq, np.inf)
+        lo, hi = np.full(self.nq, -np.inf), np.full(self.nq, np.inf)
         m = self.pin_model
-        for j in range(1, m.njoints):
-            jm = m.joints[j]
+        for jm in list(m.joints)[1:]:
             if jm.nq == jm.nv:  # revolute / prismatic: limits are meaningful
                 sl = slice(jm.idx_q, jm.idx_q + jm.nq)
-                lo[sl] = m.lowerPositionLimit[sl]
-                hi[sl] = m.upperPositionLimit[sl]
+                lo[sl], hi[sl] = m.lowerPositionLimit[sl], m.upperPositionLimit[sl]
         return readonly(lo), readonly(hi)
 
     @property

@@ -30,6 +30,7 @@ import webbrowser
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import umsgpack
@@ -237,16 +238,6 @@ def write_html(
     return write_bytes_atomic(path, page.encode("utf-8"))
 
 
-class _Lowered:
-    """A pre-lowered meshcat command, for ``meshcat.Visualizer.window.send``."""
-
-    def __init__(self, data: dict[str, Any]):
-        self.data = data
-
-    def lower(self) -> dict[str, Any]:
-        return self.data
-
-
 @dataclass
 class LiveViewer:
     """A running meshcat server showing a replay. Close it with :meth:`close` (or ``with``)."""
@@ -318,8 +309,8 @@ def live_viewer(commands: Sequence[dict], *, zmq_url: str | None = None,
         raise
     viewer = LiveViewer(url=vis.url(), visualizer=vis, scene=scene, server=proc)
     try:
-        for command in commands:
-            vis.window.send(_Lowered(command))
+        for command in commands:  # already lowered: window.send only calls .lower()
+            vis.window.send(SimpleNamespace(lower=lambda command=command: command))
     except BaseException:
         viewer.close()
         raise

@@ -330,18 +330,15 @@ def build_scene(
 
     # one visual (so one copy of each mesh) per distinct robot, however many runs show it
     visuals: dict[tuple, RobotVisual] = {}
-    notes: list[str] = []
     for run in runs:
         if _robot_key(run) not in visuals:
-            vis = robot_visual(run.robot)
-            visuals[_robot_key(run)] = vis
-            if vis.note:
-                notes.append(vis.note)
+            visuals[_robot_key(run)] = robot_visual(run.robot)
+    notes = [vis.note for vis in visuals.values() if vis.note]
 
     # forward kinematics of every run at the frame times, for the actual and reference motion
     per_run = []
     right = view_axes()[1]  # runs stand side by side across the view, all at one depth
-    lo_r, hi_r = [], []
+    widths = []
     for run in runs:
         idx = sample_indices(run.t, times)
         poses_q = _joint_poses(run.robot.pin_model, run.q[idx])
@@ -350,13 +347,11 @@ def build_scene(
         pts = np.concatenate([_mesh_points(visuals[_robot_key(run)], poses_q),
                               _mesh_points(visuals[_robot_key(run)], poses_r),
                               poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
-        lo_r.append(float(np.min(pts @ right)))
-        hi_r.append(float(np.max(pts @ right)))
+        widths.append(float(np.ptp(pts @ right)))
         per_run.append((idx, poses_q, poses_r, ee, ee_ref, pts))
     # [m] between neighbouring bases: the widest run's extent across the view (every mesh's
     # bounding box at every shown pose), and 5 cm between neighbours
-    width = max(max(h - lo for lo, h in zip(lo_r, hi_r, strict=True)), 0.1)
-    spacing = width + 0.05
+    spacing = max(*widths, 0.1) + 0.05
     offsets = [(k - (len(runs) - 1) / 2) * spacing * right for k in range(len(runs))]
 
     geometries: dict[str, dict] = {}
@@ -368,17 +363,15 @@ def build_scene(
     label_top = 0.0  # [m] height of the highest label
     commands: list[dict] = []
     run_colors = palette.colors_for([run.label for run in runs])
-    for k, run in enumerate(runs):
-        color = run_colors[k]
+    for k, (run, color, (idx, poses_q, poses_r, ee, ee_ref, _)) in enumerate(
+            zip(runs, run_colors, per_run, strict=True)):
         vis = visuals[_robot_key(run)]
-        _, poses_q, poses_r, ee, ee_ref, _ = per_run[k]
         mat_robot = MeshPhongMaterial(color=color, shininess=40)
         mat_ghost = MeshPhongMaterial(color=GHOST_COLOR, opacity=GHOST_OPACITY, depthWrite=False,
                                       emissive=0x666666)
         mat_ee = MeshBasicMaterial(color=color)
         mat_ee_ref = MeshBasicMaterial(color=REFERENCE_PATH_COLOR)
-        for m in (mat_robot, mat_ghost, mat_ee, mat_ee_ref):
-            materials.append(m.lower(None))
+        materials += [m.lower(None) for m in (mat_robot, mat_ghost, mat_ee, mat_ee_ref)]
         members = []
         for role, poses, mat in (("robot", poses_q, mat_robot), ("ghost", poses_r, mat_ghost)):
             for part in vis.parts:
@@ -392,10 +385,10 @@ def build_scene(
         for name, path, mat in (("ee", ee, mat_ee), ("ee_ref", ee_ref, mat_ee_ref)):
             node = f"run{k}_{name}"
             pos = np.repeat(np.eye(4)[None], n_frames, axis=0)
-            pos[:, :3, 3] = path[per_run[k][0]]
+            pos[:, :3, 3] = path[idx]
             members.append(_instance(node, marker["uuid"], mat.uuid, pos[0]))
             tracks.extend(_track(node, frames, pos))
-        target = _target_frames(run, per_run[k][0])
+        target = _target_frames(run, idx)
         if target is not None:  # an end-effector reference: its target frame, moving
             tri = triad(TARGET_FRAME_SIZE)
             geom, mat = tri.geometry.lower(None), tri.material.lower(None)
