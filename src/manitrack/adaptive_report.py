@@ -57,12 +57,9 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
     runs = {n: ro for n, ro in rollouts.items() if "theta_hat" in ro.arrays and len(ro)}
     if not runs:
         return []
-    import matplotlib
+    from manitrack.report import _save_png, pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from manitrack.report import _save_png
+    plt = pyplot()
 
     fig, (ax_m, ax_c) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for name, ro in runs.items():

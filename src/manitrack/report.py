@@ -26,13 +26,21 @@ import numpy as np
 from manitrack.rollout import write_bytes_atomic
 
 
-def _save_png(fig, path: Path) -> str:
-    """Write ``fig`` to ``path`` atomically, close it, and return the file name."""
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files, no window), as every plot here uses it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _save_png(fig, path: Path) -> str:
+    """Write ``fig`` to ``path`` atomically, close it, and return the file name."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    pyplot().close(fig)
     write_bytes_atomic(path, buf.getvalue())
     return path.name
 
@@ -46,13 +54,11 @@ def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = Tr
     """One line per run of ``values(rollout)`` against time (log scale unless ``log=False``):
     a law's run in its colour (:mod:`manitrack.viz.palette`), a diverged run marked so, the
     legend right of the axes. Returns the figure."""
-    import matplotlib.pyplot as plt
-
     from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
 
     laws = all(name in LAW_COLORS for name in rollouts)  # else matplotlib's colour cycle
     colors = list(map(hex_color, colors_for(list(rollouts)))) if laws else [None] * len(rollouts)
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = pyplot().subplots(figsize=(9, 4))
     for (name, ro), color in zip(rollouts.items(), colors, strict=True):
         y = np.asarray(values(ro), float)
         (ax.semilogy if log else ax.plot)(ro.t, y + 1e-16 if log else y, color=color,
@@ -65,12 +71,9 @@ def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = Tr
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg), by file name; the caller closes them."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from manitrack.viz.palette import colors_for, hex_color
+
+    plt = pyplot()
 
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
     title = f"{robot.get('name', '')}: " if robot.get("name") else ""
@@ -91,11 +94,9 @@ def figures(rollouts: dict) -> dict:
     nrow = -(-nv // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(9, 1.9 * nrow + 0.6), sharex=True,
                              squeeze=False)
-    for j in range(nrow * ncol):
-        ax = axes[j // ncol, j % ncol]
-        if j >= nv:
-            ax.axis("off")
-            continue
+    for ax in axes.flat[nv:]:
+        ax.axis("off")
+    for j, ax in enumerate(axes.flat[:nv]):
         for name, ro in rollouts.items():
             ax.semilogy(ro.t, np.abs(ro.e[:, j]) + tiny, color=color[name], lw=0.9, label=name)
         ax.set_title(names[j] if j < len(names) else f"joint {j + 1}", fontsize=9)

@@ -42,8 +42,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         text = plain(action.help) or ""
         if "default" in text or not action.option_strings:
             return text
-        if action.default is None or action.default is False or action.default == [] or (
-                action.default == argparse.SUPPRESS):
+        if action.default in (None, [], argparse.SUPPRESS) or action.default is False:
             return text
         return text + " (default: %(default)s)"
 

@@ -124,9 +124,6 @@ def experiment_of(args) -> dict[str, Any]:
 def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[str]:
     """error.png, phi.png (log scale) and torque.png (|tau|), one line per run, drawn as the
     arm's plots (:func:`manitrack.report.run_lines`)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     from manitrack.report import _save_png, run_lines
 
     panels = (

@@ -176,12 +176,9 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
 
 def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> list[str]:
     """pose_error.png: rotation [rad] and position [m] errors against time on log scales."""
-    import matplotlib
+    from manitrack.report import _save_png, pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from manitrack.report import _save_png
+    plt = pyplot()
 
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for ax, key, ylabel in zip(axes, ("rotation_error", "position_error"),

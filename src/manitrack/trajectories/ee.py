@@ -407,10 +407,9 @@ class EETrajectory(JointTrajectory):
         from pink.limits import ConfigurationLimit, VelocityLimit
         from pink.tasks import FrameTask, PostureTask
 
-        # knots: from -3h (the path holds its start) to past the end, so that the spline's end
-        # conditions act outside [0, T]
-        n_before, n_after = 3, 3
-        knots = h * np.arange(-n_before, int(np.ceil(T / h)) + n_after + 1)
+        # knots: from -3h (the path holds its start) to 3h past the end, so that the spline's
+        # end conditions act outside [0, T]
+        knots = h * np.arange(-3, int(np.ceil(T / h)) + 4)
         P, Rk = path.poses(knots)
         config = pink.Configuration(m, data, q_home.copy())
         task = FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
@@ -453,13 +452,11 @@ class EETrajectory(JointTrajectory):
         p_t, R_t = path.poses(grid)
         pos_err = np.linalg.norm(p_q - p_t, axis=1)
         rot_err = angle_batch(np.swapaxes(R_t, 1, 2) @ R_q)
-        report = IKReport(
-            n_knots=len(knots), ik_dt=h, iterations=solves,
-            time_s=time.perf_counter() - t_wall,
+        self._set(ik=IKReport(
+            n_knots=len(knots), ik_dt=h, iterations=solves, time_s=time.perf_counter() - t_wall,
             max_error_mm=1e3 * float(pos_err.max()), max_error_deg=float(np.degrees(rot_err.max())),
             knot_error_mm=1e3 * float(knot_err.max()),
-        )
-        self._set(ik=report)
+        ))
 
     @staticmethod
     def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:

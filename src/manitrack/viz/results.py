@@ -97,22 +97,18 @@ def load_runs(results: Results, *, robot: RobotModel | None = None) -> list[Repl
     Raises :class:`ResultsError` for a missing or corrupt file, a log that is not a joint-space
     arm run, or a log whose joint count does not match the robot.
     """
+    single = isinstance(results, (Rollout, str, os.PathLike))
     items: list[tuple[Rollout, str]] = []
-    if isinstance(results, Rollout):
-        items.append((results, "<Rollout>"))
-    elif isinstance(results, (str, os.PathLike)):
-        items.extend((Rollout.load(f), str(f)) for f in result_files(results))
-    else:
-        for i, item in enumerate(results):
-            if isinstance(item, Rollout):
-                items.append((item, f"<Rollout {i}>"))
-            elif isinstance(item, (str, os.PathLike)):
-                items.extend((Rollout.load(f), str(f)) for f in result_files(item))
-            else:
-                raise ResultsError(
-                    f"cannot replay a {type(item).__name__}: pass Rollout objects, .npz paths "
-                    "or a results folder"
-                )
+    for i, item in enumerate([results] if single else results):
+        if isinstance(item, Rollout):
+            items.append((item, "<Rollout>" if single else f"<Rollout {i}>"))
+        elif isinstance(item, (str, os.PathLike)):
+            items.extend((Rollout.load(f), str(f)) for f in result_files(item))
+        else:
+            raise ResultsError(
+                f"cannot replay a {type(item).__name__}: pass Rollout objects, .npz paths "
+                "or a results folder"
+            )
     if not items:
         raise ResultsError("nothing to replay: the list of runs is empty")
     return [_validate(rollout, source, robot) for rollout, source in items]
@@ -155,9 +151,9 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
         )
     model = robot if robot is not None else _robot_for(meta, source)
     info = meta.get("robot") if isinstance(meta.get("robot"), dict) else {}
-    for key, expected in (("q", model.nq), ("r", model.nq)):
+    for key in ("q", "r"):
         arr = rollout.arrays[key]
-        if arr.ndim != 2 or arr.shape[1] != expected:
+        if arr.ndim != 2 or arr.shape[1] != model.nq:
             raise ResultsError(
                 f"{source}: {key} has shape {arr.shape}, but robot {model.name!r} has nq = "
                 f"{model.nq} configuration coordinates (joints {list(model.joint_names)}). The log "
