@@ -56,12 +56,9 @@ class TransportMap(ABC):
         """edot = qdot - tau_(q, r) r_dot (Lemma 1)."""
         return qdot - self.apply(q, r, r_dot)
 
+    @abstractmethod
     def velocity_error_batch(self, q, qdot, r, r_dot) -> np.ndarray:
-        """edot for every row of (q, qdot, r, r_dot); concrete maps override it vectorised."""
-        out = np.array(qdot, dtype=float)
-        for k, args in enumerate(zip(q, qdot, r, r_dot, strict=True)):
-            out[k] = self.velocity_error(*args)
-        return out
+        """edot for every row of (q, qdot, r, r_dot), vectorised where the map allows it."""
 
 
 class ConfigurationSpace(ABC):

@@ -521,12 +521,6 @@ class LimitReport:
         bad = [e for e in self.entries if e.ratio > 1.0 - margin]
         return tuple(sorted(bad, key=lambda e: -e.ratio))
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            kind: dict(zip(self.joint_names, self.ratios(kind).tolist(), strict=True))
-            for kind in ("position", "velocity", "effort")
-        }
-
 
 def _check_reference(robot: RobotModel, reference: JointReference) -> None:
     if not isinstance(reference, JointReference):

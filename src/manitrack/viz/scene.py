@@ -46,6 +46,7 @@ from meshcat.path import Path as MeshcatPath
 from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ManitrackError
+from manitrack.geometry.se3 import pose
 from manitrack.viz import palette
 from manitrack.viz.results import ReplayRun
 from manitrack.viz.visual import RobotVisual, robot_visual, sphere_geometry
@@ -79,11 +80,6 @@ class ReplayScene:
     sim_duration: float  # [s] simulated time covered
     spacing: float  # [m] between neighbouring robots, across the view
     zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`zoom_limits`
-
-    @property
-    def duration(self) -> float:
-        """Playback length [s]."""
-        return self.sim_duration / self.speed
 
     def animation_time(self, t_sim: float) -> float:
         """Playback time [s] at which simulated time ``t_sim`` [s] is shown."""
@@ -250,17 +246,13 @@ def frame_view(points: np.ndarray, centre: np.ndarray, *, pad: float = 0.0,
     camera looks at the origin), replace meshcat's grid and axes by a floor grid at height
     ``floor_z`` [m] that moves along, and back the camera off until ``points`` (n, 3) fill the
     view (:func:`camera_position`); returns them with the :func:`zoom_limits`."""
-    shift = np.eye(4)
-    shift[:3, 3] = -centre
-    commands = [SetTransform(shift, MeshcatPath(ROOT)).lower()]
+    commands = [SetTransform(pose(np.eye(3), -centre), MeshcatPath(ROOT)).lower()]
     for node in ("Grid", "Axes"):
         commands.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
     commands.append(floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0),
                                margin=margin))
     if floor_z:
-        lift = np.eye(4)
-        lift[2, 3] = floor_z
-        commands.append(SetTransform(lift, _path("floor")).lower())
+        commands.append(SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]), _path("floor")).lower())
     camera = camera_position(points - centre, pad=pad)
     # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's world (z up)
     commands.append(SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
@@ -398,8 +390,7 @@ def build_scene(
             members.append(_instance(node, geom["uuid"], mat["uuid"], target[0],
                                      type="LineSegments"))
             tracks.extend(_track(node, frames, target))
-        group = np.eye(4)
-        group[:3, 3] = offsets[k]
+        group = pose(np.eye(3), offsets[k])
         children.append({"uuid": str(uuid.uuid4()), "type": "Group", "name": f"run{k}",
                          "matrix": _matrix(group), "children": members})
 
