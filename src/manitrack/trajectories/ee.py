@@ -384,7 +384,6 @@ class EETrajectory(JointTrajectory):
             raise TrajectoryError(f"posture_cost must be >= 0, got {posture_cost!r}")
         t_wall = time.perf_counter()
         m = robot.pin_model
-        data = m.createData()
         q_home = np.asarray(robot.q_home, float)
         (p_home,), (R_home,) = robot.frame_poses(q_home[None], frame)
 
@@ -411,7 +410,7 @@ class EETrajectory(JointTrajectory):
         # end conditions act outside [0, T]
         knots = h * np.arange(-3, int(np.ceil(T / h)) + 4)
         P, Rk = path.poses(knots)
-        config = pink.Configuration(m, data, q_home.copy())
+        config = pink.Configuration(m, m.createData(), q_home.copy())
         task = FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
         tasks = [task]
         if w_post > 0:
@@ -581,8 +580,7 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
             u, v = _plane_axes("front", ph)
             a = 0.1 * L
             pts = [ph, ph + a * u, ph + a * u + a * v, ph + a * v, ph]
-            qh = matrix_to_quat(Rh)
-            wps = [np.concatenate([x, qh]) for x in pts]
+            wps = np.hstack([pts, np.tile(matrix_to_quat(Rh), (len(pts), 1))])
         else:
             wps = p["waypoints"]
         try:

@@ -14,6 +14,8 @@ started for it); :func:`replay` sends the same commands to a live viewer on 127.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from manitrack.errors import ResultsError
@@ -22,34 +24,6 @@ from manitrack.rollout import Rollout
 from manitrack.viz import palette
 
 __all__ = ["replay", "rollout_html"]
-
-
-class _Recorder:
-    """Records the lowered meshcat commands a ``meshcat.Visualizer`` would send (no server)."""
-
-    def __init__(self, path=None, commands: list | None = None):
-        from meshcat.path import Path as MeshcatPath
-
-        self.path = path if path is not None else MeshcatPath(("meshcat", "manitrack"))
-        self.commands = [] if commands is None else commands
-
-    def __getitem__(self, name: str) -> _Recorder:
-        return _Recorder(self.path.append(name), self.commands)
-
-    def set_object(self, geometry, material=None) -> None:
-        from meshcat.commands import SetObject
-
-        self.commands.append(SetObject(geometry, material, self.path).lower())
-
-    def set_transform(self, matrix) -> None:
-        from meshcat.commands import SetTransform
-
-        self.commands.append(SetTransform(np.asarray(matrix, float), self.path).lower())
-
-    def set_animation(self, animation, play: bool = True, repetitions: int = 1) -> None:
-        from meshcat.commands import SetAnimation
-
-        self.commands.append(SetAnimation(animation, play=play, repetitions=repetitions).lower())
 
 
 def _frames(ro: Rollout, fps: float) -> np.ndarray:
@@ -61,11 +35,10 @@ def _frames(ro: Rollout, fps: float) -> np.ndarray:
 
 
 def _grey_triad(scale: float):
+    """meshcat's triad in the reference's dark grey (its vertex colours left unused)."""
     import meshcat.geometry as g
 
-    pts = np.array([[0, 0, 0], [scale, 0, 0], [0, 0, 0], [0, scale, 0], [0, 0, 0],
-                    [0, 0, scale]], dtype=np.float32).T
-    return g.LineSegments(g.PointsGeometry(position=pts),
+    return g.LineSegments(g.triad(scale).geometry,
                           g.LineBasicMaterial(color=palette.REFERENCE, linewidth=2))
 
 
@@ -112,19 +85,24 @@ def _objects(ro: Rollout, kind: str) -> list[tuple]:
              lambda i: _pose(np.eye(3), r[i]))]
 
 
-def _build(ro: Rollout, kind: str, vis, fps: float):
-    import meshcat.animation as anim
+def _build(ro: Rollout, kind: str, fps: float) -> list[dict]:
+    """The lowered meshcat commands of the objects of ``kind`` under /meshcat/manitrack and of
+    their animation (meshcat's ``Animation``; no visualizer, no server)."""
+    from meshcat.animation import Animation
+    from meshcat.commands import SetAnimation, SetObject
+    from meshcat.path import Path as MeshcatPath
 
+    root = MeshcatPath(("meshcat", "manitrack"))
     objects = _objects(ro, kind)
-    for name, geometry, material, _ in objects:
-        vis[name].set_object(geometry, material)
-    A = anim.Animation(default_framerate=fps)
+    commands = [SetObject(geometry, material, root.append(name)).lower()
+                for name, geometry, material, _ in objects]
+    A = Animation(default_framerate=fps)
     for f, i in enumerate(_frames(ro, fps)):
-        with A.at_frame(vis, f) as frame:
+        with A.at_frame(SimpleNamespace(path=root), f) as frame:  # at_frame reads .path only
             for name, _, _, pose in objects:
                 if pose is not None:
                     frame[name].set_transform(pose(i))
-    vis.set_animation(A, play=True, repetitions=1)
+    return commands + [SetAnimation(A, play=True, repetitions=1).lower()]
 
 
 def _law_color(ro: Rollout) -> int:
@@ -160,13 +138,12 @@ def _commands(ro: Rollout, kind: str, fps: float) -> tuple[list[dict], tuple]:
     """The scene's commands (body at the centre of the view, a floor below, the camera)."""
     from manitrack.viz.scene import frame_view
 
-    rec = _Recorder()
-    _build(ro, kind, rec, fps)
+    commands = _build(ro, kind, fps)
     pts = _extent(ro, kind)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     # the floor just under everything shown; it may run out of the view, the body may not
     framing, zoom = frame_view(pts, centre, floor_z=float(pts[:, 2].min()) - 0.05, margin=0.6)
-    return rec.commands + framing, zoom
+    return commands + framing, zoom
 
 
 def replay(ro: Rollout, fps: float = 30.0):
