@@ -98,8 +98,14 @@ __all__ = [
 
 
 def pose(R: np.ndarray, p: np.ndarray = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """The 4x4 homogeneous matrix of rotation R and position p [m] (default: the origin)."""
-    return pin.SE3(np.asarray(R, dtype=float), np.asarray(p, dtype=float)).homogeneous
+    """The 4x4 homogeneous matrix of rotation R and position p [m] (default: the origin), or
+    one per row of R (..., 3, 3) and p (..., 3)."""
+    R = np.asarray(R, dtype=float)
+    T = np.zeros(R.shape[:-2] + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = p
+    T[..., 3, 3] = 1.0
+    return T
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
@@ -169,13 +175,9 @@ def _check_pd6(K, name: str) -> np.ndarray:
 
 
 def _inverse_batch(r: np.ndarray) -> np.ndarray:
-    """r^-1 for every pose of r (N, 4, 4)."""
-    ri = np.zeros_like(r)
+    """r^-1 = (R^T, -R^T p) for every pose of r (N, 4, 4)."""
     RT = np.swapaxes(r[:, :3, :3], 1, 2)
-    ri[:, :3, :3] = RT
-    ri[:, :3, 3] = -np.einsum("nij,nj->ni", RT, r[:, :3, 3])
-    ri[:, 3, 3] = 1.0
-    return ri
+    return pose(RT, -np.einsum("nij,nj->ni", RT, r[:, :3, 3]))
 
 
 def _rotate_batch(r: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from manitrack.errors import TrajectoryError
+from manitrack.geometry.se3 import pose
 from manitrack.trajectories.attitude import (
     AttitudeReference,
     AttitudeSample,
@@ -74,18 +75,13 @@ class PoseReference:
             raise TrajectoryError("sample times must be finite")
         R, w, wd = self.attitude.sample(tt)
         p, pd, pdd = self.position(tt)
-        n = len(tt)
-        T = np.zeros((n, 4, 4))
-        T[:, :3, :3] = R
-        T[:, :3, 3] = p
-        T[:, 3, 3] = 1.0
+        T = pose(R, p)
         v = np.einsum("nji,nj->ni", R, pd)
         vd = np.einsum("nji,nj->ni", R, pdd) - np.cross(w, v)
         xi = np.concatenate([v, w], axis=1)
         xid = np.concatenate([vd, wd], axis=1)
-        if scalar:
-            return PoseSample(T[0], xi[0], xid[0])
-        return PoseSample(T, xi, xid)
+        out = PoseSample(T, xi, xid)
+        return PoseSample(*(x[0] for x in out)) if scalar else out
 
 
 def pose_reference(name: str, speed: float = 1.0) -> PoseReference:

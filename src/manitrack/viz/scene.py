@@ -171,10 +171,8 @@ def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
     if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
         return None
     quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
-    T = np.repeat(np.eye(4)[None], len(idx), axis=0)
-    T[:, :3, :3] = Rotation.from_quat(quat, scalar_first=True).as_matrix()  # normalised
-    T[:, :3, 3] = np.asarray(arrays["ee_pos_ref"], float)[idx]
-    return T
+    return pose(Rotation.from_quat(quat, scalar_first=True).as_matrix(),  # normalised
+                np.asarray(arrays["ee_pos_ref"], float)[idx])
 
 
 def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -376,8 +374,7 @@ def build_scene(
                     tracks.extend(_track(node, frames, world))
         for name, path, mat in (("ee", ee, mat_ee), ("ee_ref", ee_ref, mat_ee_ref)):
             node = f"run{k}_{name}"
-            pos = np.repeat(np.eye(4)[None], n_frames, axis=0)
-            pos[:, :3, 3] = path[idx]
+            pos = pose(np.broadcast_to(np.eye(3), (n_frames, 3, 3)), path[idx])
             members.append(_instance(node, marker["uuid"], mat.uuid, pos[0]))
             tracks.extend(_track(node, frames, pos))
         target = _target_frames(run, idx)
