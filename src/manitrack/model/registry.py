@@ -220,8 +220,7 @@ def _check_inertias(urdf: Path, root: ET.Element) -> None:
     # links moved by a joint: each is a simulated body (a point mass welded to one merges in)
     moved = {j.child for j in moving_joints(root)}
     for link in root.iter("link"):
-        inertial = link.find("inertial")
-        el = None if inertial is None else inertial.find("inertia")
+        el = link.find("inertial/inertia")
         if el is None:
             continue
         try:
@@ -235,7 +234,7 @@ def _check_inertias(urdf: Path, root: ET.Element) -> None:
             raise URDFError(f"{urdf}: link {link.get('name')!r} has a non-finite <inertia>")
         lam = np.linalg.eigvalsh(inertia)
         tol = 1e-6 * abs(lam[2]) + 1e-12
-        mass_el = inertial.find("mass")
+        mass_el = link.find("inertial/mass")
         mass = float(mass_el.get("value", 0.0)) if mass_el is not None else 0.0
         if mass > 0 and link.get("name") in moved and lam[0] <= tol:
             raise URDFError(

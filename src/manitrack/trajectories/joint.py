@@ -509,8 +509,7 @@ class LimitReport:
         for e in self.entries:
             if e.kind == kind:
                 out[self.joint_names.index(e.joint)] = e.ratio
-        out.setflags(write=False)
-        return out
+        return _ro(out)
 
     @property
     def worst(self) -> LimitEntry:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from manitrack.errors import TrajectoryError
+from manitrack.model.robot import readonly as _ro
 from manitrack.trajectories.attitude import AttitudeReference, AttitudeSample, attitude_reference
 
 __all__ = ["SphereReference", "SphereSample", "sphere_reference"]
@@ -36,9 +37,7 @@ class SphereReference:
         p = np.asarray(self.p0, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)) or np.linalg.norm(p) < 1e-12:
             raise TrajectoryError(f"p0 must be a non-zero 3-vector, got {self.p0!r}")
-        p = p / np.linalg.norm(p)
-        p.setflags(write=False)
-        object.__setattr__(self, "p0", p)
+        object.__setattr__(self, "p0", _ro(p / np.linalg.norm(p)))
 
     def sample(self, t) -> SphereSample:
         """r(t), r_dot(t), nabla_{r_dot} r_dot(t); ``t`` a time or a 1-D grid [s]."""
