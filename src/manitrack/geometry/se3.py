@@ -70,7 +70,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.geometry.so3 import _check_pd, _describe_gain, vee
+from manitrack.geometry.so3 import _check_pd, _describe_gain, angle, angle_batch, vee
 
 __all__ = [
     "SE3",
@@ -130,8 +130,6 @@ def ad(xi: np.ndarray) -> np.ndarray:
 
 def rotation_error(q: np.ndarray, r: np.ndarray) -> float:
     """Rotation angle of R_r^T R in [0, pi] [rad]."""
-    from manitrack.geometry.so3 import angle
-
     return angle(r[:3, :3].T @ q[:3, :3])
 
 
@@ -213,8 +211,6 @@ class SE3(ConfigurationSpace):
 
     def rotation_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Rotation angle of R_r^T R per row [rad]."""
-        from manitrack.geometry.so3 import angle_batch
-
         return angle_batch(np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3]))
 
     def position_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:

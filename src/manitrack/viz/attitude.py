@@ -17,6 +17,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ResultsError
 from manitrack.geometry.se3 import pose as _pose
@@ -45,8 +46,6 @@ def _grey_triad(scale: float):
 def _rod_pose(u: np.ndarray) -> np.ndarray:
     """Pose of a unit meshcat cylinder (along its y axis, centred) from the origin to u: the
     least rotation taking y to u (scipy's ``align_vectors``; by pi if u = -y)."""
-    from scipy.spatial.transform import Rotation
-
     return _pose(Rotation.align_vectors(u, [0.0, 1.0, 0.0])[0].as_matrix(), 0.5 * u)
 
 

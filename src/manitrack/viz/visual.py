@@ -22,8 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from meshcat.geometry import Box, Cylinder, Sphere, pack_numpy_array
+from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ManitrackError
+from manitrack.geometry.se3 import pose
 from manitrack.model import RobotModel
 
 FALLBACK_JOINT_RADIUS = 0.045  # [m] sphere drawn at each joint when meshes are missing
@@ -178,10 +180,6 @@ def _segment(name: str, parent: int, a: np.ndarray, b: np.ndarray) -> VisualPart
     length = float(np.linalg.norm(d))
     if length < 1e-6:
         return None
-    from scipy.spatial.transform import Rotation
-
-    from manitrack.geometry.se3 import pose
-
     R = Rotation.align_vectors(d, [0.0, 1.0, 0.0])[0].as_matrix()  # local y along the segment
     return VisualPart(name, parent, pose(R, 0.5 * (a + b)),
                       cylinder_geometry(FALLBACK_LINK_RADIUS, length))
