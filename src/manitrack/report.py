@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from manitrack.rollout import write_bytes_atomic
+from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
 
 
 def pyplot():
@@ -54,8 +55,6 @@ def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = Tr
     """One line per run of ``values(rollout)`` against time (log scale unless ``log=False``):
     a law's run in its colour (:mod:`manitrack.viz.palette`), a diverged run marked so, the
     legend right of the axes. Returns the figure."""
-    from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
-
     laws = all(name in LAW_COLORS for name in rollouts)  # else matplotlib's colour cycle
     colors = list(map(hex_color, colors_for(list(rollouts)))) if laws else [None] * len(rollouts)
     fig, ax = pyplot().subplots(figsize=(9, 4))
@@ -71,8 +70,6 @@ def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = Tr
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg), by file name; the caller closes them."""
-    from manitrack.viz.palette import colors_for, hex_color
-
     plt = pyplot()
 
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
@@ -71,8 +72,6 @@ def vee(A: np.ndarray) -> np.ndarray:
 
 def exp(w: np.ndarray) -> np.ndarray:
     """exp(hat(w)) per row (Rodrigues' formula), by scipy's ``Rotation.from_rotvec``."""
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_rotvec(np.asarray(w, dtype=float)).as_matrix()
 
 
@@ -94,8 +93,6 @@ def log(R: np.ndarray) -> np.ndarray:
     near a rotation by pi (where vee(R) = sin(theta) n vanishes). At exactly pi both signs are
     logarithms; one is returned.
     """
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 

@@ -14,15 +14,22 @@ started for it); :func:`replay` sends the same commands to a live viewer on 127.
 
 from __future__ import annotations
 
+import html as html_lib
 from types import SimpleNamespace
 
+import meshcat.geometry as g
 import numpy as np
+from meshcat.animation import Animation
+from meshcat.commands import SetAnimation, SetObject
+from meshcat.path import Path as MeshcatPath
 from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ResultsError
 from manitrack.geometry.se3 import pose as _pose
 from manitrack.rollout import Rollout
 from manitrack.viz import palette
+from manitrack.viz.replay import clock_script, framing_script, legend_html, live_viewer, static_page
+from manitrack.viz.scene import frame_view
 
 __all__ = ["replay", "rollout_html"]
 
@@ -37,8 +44,6 @@ def _frames(ro: Rollout, fps: float) -> np.ndarray:
 
 def _grey_triad(scale: float):
     """meshcat's triad in the reference's dark grey (its vertex colours left unused)."""
-    import meshcat.geometry as g
-
     return g.LineSegments(g.triad(scale).geometry,
                           g.LineBasicMaterial(color=palette.REFERENCE, linewidth=2))
 
@@ -51,8 +56,6 @@ def _rod_pose(u: np.ndarray) -> np.ndarray:
 
 def _objects(ro: Rollout, kind: str) -> list[tuple]:
     """What a kind shows: (node, geometry, material or None, pose at sample i or None if still)."""
-    import meshcat.geometry as g
-
     q, r, color = np.asarray(ro.q), np.asarray(ro.r), _law_color(ro)
     if kind == "attitude":  # the body (a box and its triad) at q, a grey triad at r
         return [("body", g.Box([0.8, 0.5, 0.25]),
@@ -87,10 +90,6 @@ def _objects(ro: Rollout, kind: str) -> list[tuple]:
 def _build(ro: Rollout, kind: str, fps: float) -> list[dict]:
     """The lowered meshcat commands of the objects of ``kind`` under /meshcat/manitrack and of
     their animation (meshcat's ``Animation``; no visualizer, no server)."""
-    from meshcat.animation import Animation
-    from meshcat.commands import SetAnimation, SetObject
-    from meshcat.path import Path as MeshcatPath
-
     root = MeshcatPath(("meshcat", "manitrack"))
     objects = _objects(ro, kind)
     commands = [SetObject(geometry, material, root.append(name)).lower()
@@ -135,8 +134,6 @@ def _extent(ro: Rollout, kind: str) -> np.ndarray:
 
 def _commands(ro: Rollout, kind: str, fps: float) -> tuple[list[dict], tuple]:
     """The scene's commands (body at the centre of the view, a floor below, the camera)."""
-    from manitrack.viz.scene import frame_view
-
     commands = _build(ro, kind, fps)
     pts = _extent(ro, kind)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
@@ -149,8 +146,6 @@ def replay(ro: Rollout, fps: float = 30.0):
     """Send the animated scene of an attitude / pointing / pose rollout to a live meshcat
     viewer (a server on 127.0.0.1 of its own); return the
     :class:`~manitrack.viz.replay.LiveViewer` (``.url``, ``.wait()``, ``.close()``)."""
-    from manitrack.viz.replay import live_viewer
-
     return live_viewer(_commands(ro, _kind(ro), fps)[0])
 
 
@@ -163,10 +158,6 @@ def _kind(ro: Rollout) -> str:
 
 def rollout_html(ro: Rollout, fps: float = 30.0) -> str:
     """Static HTML replay of an attitude, pointing or pose rollout, chosen by ``meta['kind']``."""
-    import html as html_lib
-
-    from manitrack.viz.replay import clock_script, framing_script, legend_html, static_page
-
     kind = _kind(ro)
     commands, zoom = _commands(ro, kind, fps)
     label = str(ro.meta.get("label") or ro.meta.get("controller") or kind)

@@ -33,6 +33,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import meshcat
 import umsgpack
 
 from manitrack.errors import ManitrackError
@@ -58,8 +59,6 @@ class ReplayWarning(UserWarning):
 
 def _meshcat_script() -> str:
     """meshcat's bundled browser viewer (three.js + MeshCat.Viewer), read from the package."""
-    import meshcat
-
     path = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
     try:
         return path.read_text(encoding="utf-8")
@@ -292,8 +291,6 @@ def live_viewer(commands: Sequence[dict], *, zmq_url: str | None = None,
     HTTP and ZeroMQ on 127.0.0.1 only, gone when this process ends), stopped by
     :meth:`LiveViewer.close`.
     """
-    import meshcat
-
     from manitrack.viz import server as loopback
 
     proc = None
