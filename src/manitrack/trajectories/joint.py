@@ -109,7 +109,7 @@ def _angles_of(robot: RobotModel, q: Any, name: str) -> np.ndarray:
     return robot.to_angles(q)
 
 
-def _per_joint(value: Any, nv: int, name: str, joint_names, *, positive: bool = False,
+def _per_joint(value: Any, nv: int, name: str, joint_names, *,
                nonnegative: bool = False) -> np.ndarray:
     """Broadcast a scalar or an (nv,) array to (nv,), checking it is finite (and its sign)."""
     arr = np.asarray(value, dtype=float)
@@ -122,8 +122,6 @@ def _per_joint(value: Any, nv: int, name: str, joint_names, *, positive: bool = 
         )
     if not np.all(np.isfinite(arr)):
         raise TrajectoryError(f"{name} must be finite, got {arr}")
-    if positive and np.any(arr <= 0):
-        raise TrajectoryError(f"{name} must be > 0 for every joint, got {arr}")
     if nonnegative and np.any(arr < 0):
         raise TrajectoryError(f"{name} must be >= 0 for every joint, got {arr}")
     return arr

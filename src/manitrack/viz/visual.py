@@ -102,7 +102,7 @@ def cylinder_geometry(radius: float, length: float) -> dict:
 Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 
 
-def _part_from_geometry_object(obj, name: str) -> tuple[dict, np.ndarray] | None:
+def _part_from_geometry_object(obj) -> tuple[dict, np.ndarray] | None:
     """three.js geometry and intrinsic transform for one pin.GeometryObject (None: unsupported)."""
     import coal
 
@@ -156,10 +156,8 @@ def mesh_visual(robot: RobotModel) -> RobotVisual:
         if any(p.name == name for p in parts):
             name = f"{name}_{len(parts)}"
         key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
-        if obj.meshPath and key in cache:
-            made = (cache[key], np.eye(4))
-        else:
-            made = _part_from_geometry_object(obj, name)
+        made = ((cache[key], np.eye(4)) if obj.meshPath and key in cache
+                else _part_from_geometry_object(obj))
         if made is None:
             skipped.append(obj.name)
             continue
@@ -174,15 +172,14 @@ def mesh_visual(robot: RobotModel) -> RobotVisual:
     return RobotVisual(tuple(parts), "meshes", note)
 
 
-def _segment(name: str, parent: int, a: np.ndarray, b: np.ndarray) -> VisualPart | None:
-    """A cylinder from a to b (points in the parent joint frame [m]); None if they coincide."""
-    d = b - a
-    length = float(np.linalg.norm(d))
+def _segment(name: str, parent: int, b: np.ndarray) -> list[VisualPart]:
+    """A cylinder from the parent joint's origin to b (in its frame [m]); none if b is there."""
+    length = float(np.linalg.norm(b))
     if length < 1e-6:
-        return None
-    R = Rotation.align_vectors(d, [0.0, 1.0, 0.0])[0].as_matrix()  # local y along the segment
-    return VisualPart(name, parent, pose(R, 0.5 * (a + b)),
-                      cylinder_geometry(FALLBACK_LINK_RADIUS, length))
+        return []
+    R = Rotation.align_vectors(b, [0.0, 1.0, 0.0])[0].as_matrix()  # local y along the segment
+    return [VisualPart(name, parent, pose(R, 0.5 * b),
+                       cylinder_geometry(FALLBACK_LINK_RADIUS, length))]
 
 
 def shape_visual(robot: RobotModel) -> RobotVisual:
@@ -191,16 +188,11 @@ def shape_visual(robot: RobotModel) -> RobotVisual:
     joint_sphere = sphere_geometry(FALLBACK_JOINT_RADIUS)
     parts: list[VisualPart] = []
     for j in range(1, m.njoints):
-        parent = int(m.parents[j])
-        origin = m.jointPlacements[j].translation
         parts.append(VisualPart(f"joint_{sanitize(m.names[j])}", j, np.eye(4), joint_sphere))
-        seg = _segment(f"link_{sanitize(m.names[j])}", parent, np.zeros(3), origin)
-        if seg is not None:
-            parts.append(seg)
+        parts += _segment(f"link_{sanitize(m.names[j])}", int(m.parents[j]),
+                          m.jointPlacements[j].translation)
     ee = m.frames[m.getFrameId(robot.ee_frame)]
-    seg = _segment("link_end_effector", int(ee.parentJoint), np.zeros(3), ee.placement.translation)
-    if seg is not None:
-        parts.append(seg)
+    parts += _segment("link_end_effector", int(ee.parentJoint), ee.placement.translation)
     return RobotVisual(tuple(parts), "simple shapes")
 
 
