@@ -145,8 +145,7 @@ def catalog() -> dict[str, RobotKind]:
             out[name] = RobotKind(name, "other", "no URDF (an SDF model)")
             continue
         root = ET.parse(urdf).getroot()
-        grip = set(gripper_joints(root))
-        if is_serial_chain(root, grip):
+        if is_serial_chain(root, set(gripper_joints(root))):
             out[name] = RobotKind(name, "arm", "fixed base, one serial chain")
         else:
             out[name] = RobotKind(name, "other", "fixed base, branched (hands, two arms, head "

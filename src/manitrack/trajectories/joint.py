@@ -777,10 +777,8 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
     home = robot.to_angles(robot.q_home)
     nv, names = robot.nv, robot.joint_names
     if kind == "quintic":
-        if p["target"] is None:
-            target = robot.from_angles(home + _per_joint(p["offset"], nv, "offset [rad]", names))
-        else:
-            target = p["target"]
+        target = p["target"] if p["target"] is not None else robot.from_angles(
+            home + _per_joint(p["offset"], nv, "offset [rad]", names))
         move = T / 2 if p["move_time"] is None else p["move_time"]
         return Quintic(robot, robot.q_home, target, move)
     if kind == "waypoints":
