@@ -132,5 +132,4 @@ def run(args) -> int:
 
 
 def _extra(ro) -> dict:
-    return {"initial_error_deg": ro.meta.get("initial_error_deg"),
-            "transport": ro.meta.get("transport"), "error_function": ro.meta.get("error_function")}
+    return {k: ro.meta.get(k) for k in ("initial_error_deg", "transport", "error_function")}

@@ -103,6 +103,8 @@ def _gain3(text: str | None, default: float, name: str) -> np.ndarray:
 
 def build_error(name: str, args):
     """The error function ``name`` with the gains of --kp-rot / --kp-pos or --stiffness."""
+    from scipy.linalg import block_diag
+
     from manitrack.geometry.se3 import LogError, TraceError
 
     k = parse_vector(args.stiffness, (2,), "--stiffness")
@@ -113,10 +115,8 @@ def build_error(name: str, args):
     if name == "trace":
         return TraceError(_gain3(args.kp_rot, k_rot / 2.0, "--kp-rot"),
                           _gain3(args.kp_pos, k_pos, "--kp-pos"))
-    K = np.zeros((6, 6))
-    K[:3, :3] = _gain3(args.kp_pos, k_pos, "--kp-pos")
-    K[3:, 3:] = _gain3(args.kp_rot, k_rot, "--kp-rot")
-    return LogError(K)
+    return LogError(block_diag(_gain3(args.kp_pos, k_pos, "--kp-pos"),
+                               _gain3(args.kp_rot, k_rot, "--kp-rot")))
 
 
 def _setup(args) -> dict:
