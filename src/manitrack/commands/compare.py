@@ -65,9 +65,8 @@ def run(args) -> int:
 
 
 def main(args) -> int:
-    controllers = None
-    if args.controllers:
-        controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    controllers = (tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+                   if args.controllers else None)
     exp = experiment_from_args(args, controllers=controllers, command="compare")
     return execute(exp, args, command="compare")
 

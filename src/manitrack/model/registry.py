@@ -341,11 +341,10 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
 
-    for j in range(1, full.njoints):
-        jm = full.joints[j]
+    for jm in list(full.joints)[1:]:
         if jm.nv != 1:
             raise URDFError(
-                f"{urdf}: joint {full.names[j]!r} has {jm.nv} degrees of freedom "
+                f"{urdf}: joint {full.names[jm.id]!r} has {jm.nv} degrees of freedom "
                 f"({jm.shortname()}); manitrack handles fixed-base arms with 1-dof joints "
                 "(revolute, continuous, prismatic)"
             )

@@ -204,13 +204,12 @@ class RobotModel:
         if not np.all(np.isfinite(q)):
             raise ConfigurationError(f"{name} is not finite: {q}")
         m = self.pin_model
-        for j in range(1, m.njoints):
-            jm = m.joints[j]
+        for jm in list(m.joints)[1:]:
             if jm.nq == 2 and jm.nv == 1:
                 c, s = q[jm.idx_q], q[jm.idx_q + 1]
                 if abs(c * c + s * s - 1.0) > 1e-6:
                     raise ConfigurationError(
-                        f"{name}: continuous joint {m.names[j]!r} has (cos, sin) = ({c}, {s}), "
+                        f"{name}: continuous joint {m.names[jm.id]!r} has (cos, sin) = ({c}, {s}), "
                         "not of unit norm; build configurations with from_angles()"
                     )
         if limits:
@@ -227,10 +226,9 @@ class RobotModel:
     def _coord_names(self) -> list[str]:
         m = self.pin_model
         out = [""] * self.nq
-        for j in range(1, m.njoints):
-            jm = m.joints[j]
+        for jm in list(m.joints)[1:]:
             for k in range(jm.nq):
-                out[jm.idx_q + k] = m.names[j] + ("" if jm.nq == 1 else f"[{k}]")
+                out[jm.idx_q + k] = m.names[jm.id] + ("" if jm.nq == 1 else f"[{k}]")
         return out
 
     # ------------------------------------------------------------------ dynamics

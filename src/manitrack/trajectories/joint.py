@@ -63,23 +63,18 @@ __all__ = [
 def _joint_layout(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Index maps (idx_v, idx_q) of the 1-coordinate joints and of the (cos, sin) joints."""
     m = robot.pin_model
-    plain_v, plain_q, circ_v, circ_q = [], [], [], []
-    for j in range(1, m.njoints):
-        jm = m.joints[j]
-        if jm.nq == 1 and jm.nv == 1:
-            plain_v.append(jm.idx_v)
-            plain_q.append(jm.idx_q)
-        elif jm.nq == 2 and jm.nv == 1:
-            circ_v.append(jm.idx_v)
-            circ_q.append(jm.idx_q)
-        else:
+    joints = list(m.joints)[1:]
+    for jm in joints:
+        if jm.nv != 1 or jm.nq not in (1, 2):
             raise ConfigurationError(
-                f"{robot.name}: joint {m.names[j]!r} ({jm.shortname()}) has nq = {jm.nq}, "
+                f"{robot.name}: joint {m.names[jm.id]!r} ({jm.shortname()}) has nq = {jm.nq}, "
                 f"nv = {jm.nv}; joint trajectories handle 1-dof joints (revolute, prismatic, "
                 "continuous) only"
             )
-    return (np.array(plain_v, int), np.array(plain_q, int), np.array(circ_v, int),
-            np.array(circ_q, int))
+    plain = [jm for jm in joints if jm.nq == 1]  # revolute, prismatic
+    circ = [jm for jm in joints if jm.nq == 2]  # continuous: (cos, sin)
+    return (np.array([jm.idx_v for jm in plain], int), np.array([jm.idx_q for jm in plain], int),
+            np.array([jm.idx_v for jm in circ], int), np.array([jm.idx_q for jm in circ], int))
 
 
 def angles_to_configurations(robot: RobotModel, angles: np.ndarray) -> np.ndarray:
