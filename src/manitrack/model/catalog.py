@@ -14,6 +14,7 @@ Only the URDF's XML is read (no Pinocchio model is built), so listing the catalo
 
 from __future__ import annotations
 
+import collections
 import difflib
 import functools
 import re
@@ -100,11 +101,8 @@ def is_serial_chain(root: ET.Element, ignore: set[str]) -> bool:
             link = p.parent
         return None
 
-    counts: dict[str | None, int] = {}
-    for j in joints:
-        if j.type != "fixed" and j.name not in ignore:
-            a = moving_ancestor(j)
-            counts[a] = counts.get(a, 0) + 1
+    counts = collections.Counter(moving_ancestor(j) for j in joints
+                                 if j.type != "fixed" and j.name not in ignore)
     return bool(counts) and max(counts.values()) == 1
 
 

@@ -61,10 +61,7 @@ def registry_dirs() -> list[Path]:
 
 def registry_names() -> list[str]:
     """Robots with a TOML file in the registry."""
-    names = set()
-    for d in registry_dirs():
-        names.update(p.stem for p in d.glob("*.toml"))
-    return sorted(names)
+    return sorted({p.stem for d in registry_dirs() for p in d.glob("*.toml")})
 
 
 def example_robot_data_names() -> list[str]:

@@ -8,6 +8,7 @@ a label that is not a law (a user's own run) takes the next unused colour of :da
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 __all__ = ["EXTRA", "GHOST", "LAW_COLORS", "REFERENCE", "colors_for", "hex_color"]
@@ -39,16 +40,8 @@ def _law_of(label: str) -> str | None:
 def colors_for(labels: Sequence[str]) -> list[int]:
     """RGB colour of each run label: its law's colour, else the next unused extra colour."""
     used = {LAW_COLORS[law] for law in map(_law_of, labels) if law is not None}
-    extra = [c for c in EXTRA if c not in used] or list(EXTRA)
-    out, k = [], 0
-    for label in labels:
-        law = _law_of(label)
-        if law is not None:
-            out.append(LAW_COLORS[law])
-        else:
-            out.append(extra[k % len(extra)])
-            k += 1
-    return out
+    spare = itertools.cycle([c for c in EXTRA if c not in used] or EXTRA)
+    return [LAW_COLORS[law] if law is not None else next(spare) for law in map(_law_of, labels)]
 
 
 def hex_color(rgb: int) -> str:
