@@ -50,18 +50,13 @@ def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
 def locked_configuration(model: pin.Model, locked: Mapping[str, float]
                          ) -> tuple[list[int], np.ndarray]:
     """The ids of the ``locked`` joints and the neutral configuration with each at its value
-    (an angle for a continuous joint), for ``pin.buildReducedModel``."""
-    q_ref = pin.neutral(model)
-    ids = []
-    for name, value in locked.items():
-        jid = model.getJointId(name)
-        jm = model.joints[jid]
-        ids.append(jid)
-        if jm.nq == 2:  # continuous joint locked at an angle
-            q_ref[jm.idx_q], q_ref[jm.idx_q + 1] = np.cos(value), np.sin(value)
-        else:
-            q_ref[jm.idx_q] = value
-    return ids, q_ref
+    (an angle for a continuous joint), for ``pin.buildReducedModel``: neutral (+) the values,
+    so a continuous joint gets (cos, sin) of its angle."""
+    ids = [model.getJointId(name) for name in locked]
+    v = np.zeros(model.nv)
+    for jid, value in zip(ids, locked.values(), strict=True):
+        v[model.joints[jid].idx_v] = value
+    return ids, pin.integrate(model, pin.neutral(model), v)
 
 
 @dataclass(frozen=True, eq=False)

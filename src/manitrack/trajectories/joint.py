@@ -532,13 +532,10 @@ def _check_reference(robot: RobotModel, reference: JointReference) -> None:
 
 
 def _worst(kind, names, t, values, ratios, limits, unit, mids=None) -> list[LimitEntry]:
-    out = []
-    for i, name in enumerate(names):
-        k = int(np.argmax(ratios[:, i]))
-        out.append(LimitEntry(kind, name, float(ratios[k, i]), float(t[k]),
-                              float(values[k, i]), float(limits[k, i]), unit,
-                              0.0 if mids is None else float(mids[i])))
-    return out
+    worst = np.argmax(ratios, axis=0)  # each joint's worst sample
+    return [LimitEntry(kind, name, float(ratios[k, i]), float(t[k]), float(values[k, i]),
+                       float(limits[k, i]), unit, 0.0 if mids is None else float(mids[i]))
+            for i, (name, k) in enumerate(zip(names, worst, strict=True))]
 
 
 def limit_report(robot: RobotModel, reference: JointReference, *,
