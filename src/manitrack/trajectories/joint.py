@@ -223,14 +223,6 @@ class JointTrajectory(ABC):
             object.__setattr__(self, k, v)
 
     @property
-    def nv(self) -> int:
-        return self.robot.nv
-
-    @property
-    def nq(self) -> int:
-        return self.robot.nq
-
-    @property
     def duration(self) -> float:
         """[s] the end of the motion (quintic, spline) or the nominal run length (periodic)."""
         return self._duration
