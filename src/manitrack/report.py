@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from manitrack.metrics import quaternion_angle
 from manitrack.rollout import write_bytes_atomic
 from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
 
@@ -140,8 +141,6 @@ def figures(rollouts: dict) -> dict:
     ax.set(ylabel="end-effector position error\n|p - p_ref| [mm]",
            title=title + "end-effector position error")
     if pose:  # an end-effector reference: the orientation error against the target too
-        from manitrack.metrics import quaternion_angle
-
         ax = axes[1, 0]
         for name, ro in rollouts.items():
             ax.semilogy(ro.t, np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)) + tiny,

@@ -69,9 +69,7 @@ def inertia_matrix(text: str) -> np.ndarray:
 
 def unit_vector(text: str | None, name: str, rng: np.random.Generator) -> np.ndarray:
     """The direction 'x,y,z' of option ``name``, normalised; drawn from ``rng`` if not given."""
-    v = parse_vector(text, (3,), name)
-    if v is None:
-        v = rng.normal(size=3)
+    v = rng.normal(size=3) if text is None else parse_vector(text, (3,), name)
     if np.linalg.norm(v) < 1e-12:
         raise ConfigurationError(f"{name} must be non-zero")
     return v / np.linalg.norm(v)

@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+from manitrack.errors import ConfigurationError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -43,8 +45,6 @@ def main(args) -> int:
     spec = load_sweep(args.sweep)
     out = Path(args.out or f"results/sweep-{spec.name}")
     if args.address and args.engine != "ray":
-        from manitrack.errors import ConfigurationError
-
         raise ConfigurationError("--address is for --engine ray")
     if not args.json:
         print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "

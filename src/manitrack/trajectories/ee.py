@@ -286,8 +286,7 @@ def arm_reach(robot: RobotModel, frame: str | None = None) -> float:
     """
     m = robot.pin_model
     d = m.createData()
-    pin.forwardKinematics(m, d, robot.q_home)
-    pin.updateFramePlacements(m, d)
+    pin.framesForwardKinematics(m, d, robot.q_home)
     fid = _frame_id(robot, frame or robot.ee_frame)
     pts = [d.oMi[j].translation for j in range(1, m.njoints)] + [d.oMf[fid].translation]
     return float(np.sum(np.linalg.norm(np.diff(np.array(pts), axis=0), axis=1)))

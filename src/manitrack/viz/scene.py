@@ -110,8 +110,7 @@ def _joint_poses(model: pin.Model, qs: np.ndarray) -> np.ndarray:
     out = np.empty((len(qs), model.njoints, 4, 4))
     for i, q in enumerate(qs):
         pin.forwardKinematics(model, data, q)
-        for j in range(model.njoints):
-            out[i, j] = data.oMi[j].homogeneous
+        out[i] = [M.homogeneous for M in data.oMi]
     return out
 
 

@@ -14,6 +14,7 @@ process with its ZeroMQ and web URLs; :class:`manitrack.viz.replay.LiveViewer` s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
@@ -72,10 +73,8 @@ def _main(argv=None) -> None:
             tornado.ioloop.IOLoop.current().stop()
 
     tornado.ioloop.PeriodicCallback(parent_gone, 500).start()
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         bridge.run()
-    except KeyboardInterrupt:
-        pass
 
 
 if __name__ == "__main__":
