@@ -42,6 +42,11 @@ class ErrorFunction(ABC):
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi for a batch of configuration errors e (N, nv), vectorised."""
 
+    def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
+        """Raise ConfigurationError if (q, r) is outside the domain; by default there is no
+        boundary (the trace functions are defined everywhere)."""
+        return None
+
 
 class TransportMap(ABC):
     """tau_(q, r): T_r Q -> T_q Q, compatible with (A5) and (A6) (Section 3.2)."""

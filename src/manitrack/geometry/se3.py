@@ -293,9 +293,6 @@ class TraceError(ErrorFunction):
         X, read = self.rows(r)
         return lambda i, q: read(X[i] @ q, q[:3, :3], q[:3, 3], 1.0)
 
-    def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
-        """Every initial pose is inside the domain of the trace function."""
-
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi for a batch of e = log(r^-1 q) (N, 6) (:meth:`SE3.difference_batch`).
 

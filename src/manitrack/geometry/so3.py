@@ -222,9 +222,6 @@ class TraceError(_ErrorOfE):
         quad = np.einsum("ni,ij,nj->n", e, self.Kp, e)
         return 0.5 * _sinc(0.5 * np.sqrt(th2)) ** 2 * (th2 * np.trace(self.Kp) - quad)
 
-    def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
-        """Every initial error is inside the domain of the trace function."""
-
     def describe(self) -> str:
         return f"trace({'kp' if self.is_scalar else 'Kp'}={_describe_gain(self.Kp)})"
 
