@@ -46,17 +46,9 @@ _KNOWN_KEYS = {"name", "description", "source", "joints", "limits"}
 
 def registry_dirs() -> list[Path]:
     """Folders searched for ``<name>.toml``: the installed copy, then a source checkout's."""
-    dirs = []
-    try:
-        installed = Path(str(resources.files("manitrack") / "robots"))
-        if installed.is_dir():
-            dirs.append(installed)
-    except (ModuleNotFoundError, TypeError):  # pragma: no cover
-        pass
+    installed = Path(str(resources.files("manitrack") / "robots"))  # a wheel's copy
     checkout = Path(__file__).resolve().parents[3] / "robots"
-    if checkout.is_dir() and checkout not in dirs:
-        dirs.append(checkout)
-    return dirs
+    return list(dict.fromkeys(d for d in (installed, checkout) if d.is_dir()))
 
 
 def registry_names() -> list[str]:

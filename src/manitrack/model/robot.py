@@ -83,9 +83,8 @@ class RobotModel:
     _data: pin.Data = field(default=None, repr=False, compare=False)  # scratch, not state
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "q_home", readonly(self.q_home))
-        object.__setattr__(self, "velocity_limit", readonly(self.velocity_limit))
-        object.__setattr__(self, "effort_limit", readonly(self.effort_limit))
+        for k in ("q_home", "velocity_limit", "effort_limit"):
+            object.__setattr__(self, k, readonly(getattr(self, k)))
         object.__setattr__(self, "locked_joints", dict(self.locked_joints))
         object.__setattr__(self, "_data", self.pin_model.createData())
 

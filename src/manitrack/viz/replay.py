@@ -262,9 +262,8 @@ class LiveViewer:
             except subprocess.TimeoutExpired:  # last resort; the process is ours
                 proc.kill()
                 proc.wait()
-        for pipe in (proc.stdout, proc.stderr):
-            if pipe is not None:
-                pipe.close()
+        proc.stdout.close()  # server.start opens both pipes
+        proc.stderr.close()
 
     def wait(self) -> None:
         """Block until Ctrl-C (or the server exits), then close."""
