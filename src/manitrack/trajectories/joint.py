@@ -660,20 +660,17 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
         return q_centre, A, _positive_scalar(frequency_hz, "frequency_hz", "[Hz]")
     vmax = robot.velocity_limit
     moving = (A > 0) & np.isfinite(vmax)
-    f = _SINE_FREQUENCY
-    if np.any(moving):
-        f = min(f, float(np.min(keep * vmax[moving] / (2 * np.pi * A[moving]))))
+    f = float(min(_SINE_FREQUENCY, *(keep * vmax[moving] / (2 * np.pi * A[moving]))))
     tmax = robot.effort_limit
-    limited = np.isfinite(tmax)
-    if not np.any(limited):
+    if not np.any(np.isfinite(tmax)):
         return q_centre, A, f
-    g0 = np.abs(robot.gravity(q_centre))
-    if offset is None and np.any(g0[limited] > keep * tmax[limited]):
+    g0 = np.abs(robot.gravity(q_centre))  # > keep * tmax is False where tmax is inf
+    if offset is None and np.any(g0 > keep * tmax):
         centre = _low_gravity_centre(robot, centre, box)
         q_centre = robot.from_angles(centre)
         g0 = np.abs(robot.gravity(q_centre))
-    if np.any(g0[limited] > keep * tmax[limited]):
-        i = int(np.flatnonzero(limited & (g0 > keep * tmax))[0])
+    if np.any(g0 > keep * tmax):
+        i = int(np.flatnonzero(g0 > keep * tmax)[0])
         raise TrajectoryError(
             f"{robot.name}: holding still at the reference centre needs {g0[i]:.4g} N m on "
             f"joint {names[i]!r}, over {100 * keep:.0f}% of its effort limit {tmax[i]:.4g} N m; "

@@ -161,8 +161,7 @@ def rollout_html(ro: Rollout, fps: float = 30.0) -> str:
     kind = _kind(ro)
     commands, zoom = _commands(ro, kind, fps)
     label = str(ro.meta.get("label") or ro.meta.get("controller") or kind)
-    color = _law_color(ro)
-    rows = [(color if c is None else c, text) for c, text in _LEGEND[kind]]
+    rows = [(_law_color(ro) if c is None else c, text) for c, text in _LEGEND[kind]]
     legend = legend_html(f"manitrack {kind} replay: {html_lib.escape(label)}", rows,
                          "play / pause / drag time: Open Controls, Animations")
     t0 = float(np.asarray(ro.t)[0]) if len(ro.t) else 0.0
