@@ -459,8 +459,7 @@ class EETrajectory(JointTrajectory):
     @staticmethod
     def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
         """Body twist log6(X_target^-1 X(q)) (linear [m], angular [rad])."""
-        X = config.get_transform_frame_to_world(frame)
-        return pin.log6(target.actInv(X)).vector
+        return pin.log6(target.actInv(config.get_transform_frame_to_world(frame))).vector
 
     @staticmethod
     def _refuse(robot, q, t, target, err, frame) -> None:
