@@ -395,6 +395,7 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     def from_angles(angles):
         return pin.integrate(model, pin.neutral(model), np.asarray(angles, float))
 
+    q_home = None
     if "home" in joints_cfg:
         home_angles = np.asarray(joints_cfg["home"], float)
         if home_angles.shape != (nv,):
@@ -409,8 +410,6 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
                 for k in range(full.joints[j].idx_q, full.joints[j].idx_q + full.joints[j].nq)]
         q_home = np.asarray(q_src)[keep]
         notes.append("home configuration: the source's reference configuration")
-    else:
-        q_home = None
     if q_home is not None and "home" not in joints_cfg and not all(
             abs(q_home[k] - mid) <= half + 1e-9 for _, k, mid, half in joint_ranges(model)):
         notes[-1] = ("the source's reference configuration is outside the URDF's joint limits: "

@@ -178,9 +178,9 @@ class JointReference:
     def __post_init__(self) -> None:
         for k in ("t", "r", "r_dot", "r_ddot"):
             object.__setattr__(self, k, _ro(getattr(self, k)))
-        n = self.t.shape[0]
-        if self.t.ndim != 1:
+        if self.t.ndim != 1:  # (before reading its length: a 0-d t has none)
             raise TrajectoryError(f"reference t must be 1-D, got shape {self.t.shape}")
+        n = self.t.shape[0]
         for k in ("r", "r_dot", "r_ddot"):
             a = getattr(self, k)
             if a.ndim != 2 or a.shape[0] != n:
