@@ -112,10 +112,6 @@ def add_seed(p, *, help: str = "seed of every random draw") -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help=help)
 
 
-def add_duration(p, *, default: float) -> None:
-    p.add_argument("--duration", type=positive_float, default=default, help="simulated time [s]")
-
-
 def add_output_args(p, *, command: str, html: bool = True) -> None:
     """``--out``, ``--json``, ``--html [FILE]``, ``--progress/--no-progress``."""
     g = p.add_argument_group("output")
@@ -127,11 +123,7 @@ def add_output_args(p, *, command: str, html: bool = True) -> None:
         g.add_argument("--html", nargs="?", const="", default=None, metavar="FILE",
                        help="also write a self-contained HTML replay to FILE (without FILE: "
                        "<out>/replay.html)")
-    add_progress(g)
-
-
-def add_progress(p) -> None:
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: on when stderr is a terminal)")
 
 

@@ -15,7 +15,6 @@ import numpy as np
 
 from manitrack.commands._common import (
     Run,
-    add_duration,
     add_output_args,
     add_seed,
     positive_float,
@@ -92,7 +91,7 @@ def add_reference_arguments(p, references: tuple[str, ...], *, initial_error_deg
 
 
 def add_common_arguments(p, *, command: str) -> None:
-    add_duration(p, default=10.0)
+    p.add_argument("--duration", type=positive_float, default=10.0, help="simulated time [s]")
     p.add_argument("--dt-control", "--dt", dest="dt", type=positive_float, default=1e-3,
                    help="control period = plant step [s] (1 kHz, as for arms)")
     p.add_argument("--plant", choices=("numpy", "mujoco"), default="numpy",
