@@ -137,14 +137,6 @@ def results_folder(args, command: str, name: str) -> Path:
     return Path(args.out) if getattr(args, "out", None) else Path("results") / f"{command}-{name}"
 
 
-def html_target(args, folder: Path) -> Path | None:
-    """Where ``--html`` writes: FILE, ``<folder>/replay.html`` (bare --html), or None."""
-    value = getattr(args, "html", None)
-    if value is None:
-        return None
-    return Path(value) if value else folder / "replay.html"
-
-
 # ----------------------------------------------------------------------------- the results folder
 #: one run of a command: (label, the rollout or the message of its refusal, extra summary fields)
 Run = tuple[str, Any, dict]
@@ -170,7 +162,8 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     from manitrack.metrics import compute_metrics
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
 
-    html = html_target(args, out)
+    value = getattr(args, "html", None)  # --html FILE, bare --html (<out>/replay.html) or none
+    html = None if value is None else Path(value) if value else out / "replay.html"
     external = html is not None and html != out / "replay.html"
     if external:
         check_writable_file(html)

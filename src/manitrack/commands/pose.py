@@ -167,10 +167,9 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
                   duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
                   progress=progress and progress_enabled(args), meta=meta,
                   log_every=args.log_every)
-    space = ctrl.space
     return Rollout(arrays={**ro.arrays,
-                           "rotation_error": space.rotation_error_batch(ro.r, ro.q),
-                           "position_error": space.position_error_batch(ro.r, ro.q)},
+                           "rotation_error": ctrl.space.rotation_error_batch(ro.r, ro.q),
+                           "position_error": ctrl.space.position_error_batch(ro.r, ro.q)},
                    meta=ro.meta)
 
 
