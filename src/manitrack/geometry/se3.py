@@ -622,11 +622,9 @@ def compatibility(error: ErrorFunction, transport: TransportMap) -> str | None:
                     "rotation gain")
         return None
     if isinstance(error, LogError):
-        if t is TauR:
+        if t is TauR or (t is TauLxId and error.block_scalar):
             return None
         if t is TauLxId:
-            if error.block_scalar:
-                return None
             return ("tau_L x id is compatible with the log error function only for "
                     "K = diag(k_lin I, k_ang I) ((A6) on the position block); pass two gains "
                     "'k_lin,k_ang' or use --transport R")
