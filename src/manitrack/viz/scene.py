@@ -78,7 +78,6 @@ class ReplayScene:
     n_frames: int
     t0: float  # [s] simulated time of frame 0
     sim_duration: float  # [s] simulated time covered
-    spacing: float  # [m] between neighbouring robots, across the view
     zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`zoom_limits`
 
     def animation_time(self, t_sim: float) -> float:
@@ -431,4 +430,4 @@ def build_scene(
     return ReplayScene(commands=tuple(commands), labels=tuple(run.label for run in runs),
                        colors=tuple(run_colors), notes=tuple(notes), fps=float(fps),
                        speed=float(speed), n_frames=n_frames, t0=t0, sim_duration=t_end - t0,
-                       spacing=spacing, zoom=zoom)
+                       zoom=zoom)
