@@ -660,7 +660,9 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
         return q_centre, A, _positive_scalar(frequency_hz, "frequency_hz", "[Hz]")
     vmax = robot.velocity_limit
     moving = (A > 0) & np.isfinite(vmax)
-    f = float(min(_SINE_FREQUENCY, *(keep * vmax[moving] / (2 * np.pi * A[moving]))))
+    f = _SINE_FREQUENCY
+    if np.any(moving):
+        f = min(f, float(np.min(keep * vmax[moving] / (2 * np.pi * A[moving]))))
     tmax = robot.effort_limit
     if not np.any(np.isfinite(tmax)):
         return q_centre, A, f
