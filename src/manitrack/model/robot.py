@@ -277,16 +277,14 @@ class RobotModel:
         mass of each link stays where it is (the rotational inertia scales with the mass).
         """
         m = self.pin_model.copy()
-        if isinstance(scale, Mapping):
-            unknown = set(scale) - set(self.joint_names)
-            if unknown:
-                raise ManitrackError(
-                    f"unknown joints {sorted(unknown)} in inertia scaling; joints are "
-                    f"{list(self.joint_names)}"
-                )
-            factors = {j: float(scale.get(m.names[j], 1.0)) for j in range(1, m.njoints)}
-        else:
-            factors = {j: float(scale) for j in range(1, m.njoints)}
+        scales = scale if isinstance(scale, Mapping) else dict.fromkeys(self.joint_names, scale)
+        unknown = set(scales) - set(self.joint_names)
+        if unknown:
+            raise ManitrackError(
+                f"unknown joints {sorted(unknown)} in inertia scaling; joints are "
+                f"{list(self.joint_names)}"
+            )
+        factors = {j: float(scales.get(m.names[j], 1.0)) for j in range(1, m.njoints)}
         for j, s in factors.items():
             if not (np.isfinite(s) and s > 0):
                 raise ManitrackError(f"inertia scale for {m.names[j]!r} must be > 0, got {s}")
