@@ -40,9 +40,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = plain(action.help) or ""
-        if "default" in text or not action.option_strings:
-            return text
-        if action.default in (None, [], argparse.SUPPRESS) or action.default is False:
+        if ("default" in text or not action.option_strings or action.default is False
+                or action.default in (None, [], argparse.SUPPRESS)):
             return text
         return text + " (default: %(default)s)"
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import collections
 import difflib
 import functools
+import os
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -114,13 +115,11 @@ class RobotKind:
 
 
 def _loader_urdf(loader) -> Path | None:
-    from os.path import join
-
     from example_robot_data.utils import getModelPath
 
     if not getattr(loader, "urdf_filename", ""):
         return None  # an SDF model
-    rel = join(loader.path, loader.urdf_subpath, loader.urdf_filename)
+    rel = os.path.join(loader.path, loader.urdf_subpath, loader.urdf_filename)
     try:
         return Path(getModelPath(rel)) / rel
     except OSError:  # pragma: no cover - a broken install

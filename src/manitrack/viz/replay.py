@@ -248,8 +248,7 @@ class LiveViewer:
 
     def close(self) -> None:
         """Stop the meshcat server this viewer started (a no-op for an external server)."""
-        window = self.visualizer.window
-        socket = getattr(window, "zmq_socket", None)
+        socket = getattr(self.visualizer.window, "zmq_socket", None)
         if socket is not None and not socket.closed:
             socket.close(linger=0)
         proc = self.server
