@@ -63,14 +63,12 @@ def example_robot_data_names() -> list[str]:
 
 
 def known_robots_message() -> str:
-    kinds = catalog()
-    arms = [n for n, k in kinds.items() if k.kind == "arm"]
-    floating = [n for n, k in kinds.items() if k.kind == "floating-base"]
-    other = [n for n, k in kinds.items() if k.kind == "other"]
+    names = {kind: ", ".join(n for n, k in catalog().items() if k.kind == kind)
+             for kind in ("arm", "floating-base", "other")}
     return (
         f"registry robots: {', '.join(registry_names())}; example-robot-data fixed-base arms: "
-        f"{', '.join(arms)}; other example-robot-data robots (floating-base, need --fixed-base): "
-        f"{', '.join(floating)}; (fixed-base, not arms): {', '.join(other)}; or pass a URDF "
+        f"{names['arm']}; other example-robot-data robots (floating-base, need --fixed-base): "
+        f"{names['floating-base']}; (fixed-base, not arms): {names['other']}; or pass a URDF "
         "file path (--urdf PATH) or a robot TOML file"
     )
 

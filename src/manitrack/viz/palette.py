@@ -31,10 +31,8 @@ GHOST = 0xF5F5F5  # the reference ghost: near-white glass, unlike any law's soli
 
 def _law_of(label: str) -> str | None:
     """The law a run label names: ``"computed-torque"`` or ``"computed-torque (payload 1 kg)"``."""
-    for name in sorted(LAW_COLORS, key=len, reverse=True):
-        if label == name or label.startswith(name + " ") or label.startswith(name + ":"):
-            return name
-    return None
+    return next((name for name in sorted(LAW_COLORS, key=len, reverse=True)  # longest first
+                 if label == name or label.startswith((name + " ", name + ":"))), None)
 
 
 def colors_for(labels: Sequence[str]) -> list[int]:
