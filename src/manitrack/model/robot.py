@@ -38,13 +38,10 @@ def readonly(a) -> np.ndarray:
 def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
     """(idx_v, idx_q, mid, half) of every 1-coordinate joint (revolute, prismatic) whose lower
     and upper position limits are both finite: its range is [mid - half, mid + half]."""
-    out = []
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-    for jm in list(model.joints)[1:]:
-        k = jm.idx_q
-        if jm.nq == jm.nv == 1 and np.isfinite(lo[k]) and np.isfinite(hi[k]):
-            out.append((jm.idx_v, k, 0.5 * (lo[k] + hi[k]), 0.5 * (hi[k] - lo[k])))
-    return out
+    plain = [(jm.idx_v, jm.idx_q) for jm in list(model.joints)[1:] if jm.nq == jm.nv == 1]
+    return [(iv, k, 0.5 * (lo[k] + hi[k]), 0.5 * (hi[k] - lo[k])) for iv, k in plain
+            if np.isfinite(lo[k]) and np.isfinite(hi[k])]
 
 
 def locked_configuration(model: pin.Model, locked: Mapping[str, float]
