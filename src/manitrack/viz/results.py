@@ -32,13 +32,14 @@ class ReplayRun:
     robot: RobotModel
     label: str  # e.g. "computed-torque"; "(diverged at 2.31 s)" is appended when it diverged
     source: str  # the file it came from, or "<Rollout 2>" for an in-memory rollout
+    n_valid: int  # number of those samples
 
     t = property(lambda self: self.rollout.t, doc="[s]")
     q = property(lambda self: self.rollout.q)
     r = property(lambda self: self.rollout.r)
 
     def ee_paths(self) -> tuple[np.ndarray, np.ndarray]:
-        """Actual and reference end-effector positions (n, 3) [m], logged or recomputed."""
+        """Actual and reference end-effector positions (n_valid, 3) [m], logged or recomputed."""
         return tuple(np.asarray(self.rollout.arrays[k], float)
                      if k in self.rollout.arrays and self.rollout.arrays[k].shape[1:] == (3,)
                      else self.robot.ee_positions(x)
@@ -182,4 +183,4 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     if meta.get("diverged") or n_valid < len(t):
         label += f" (diverged at {t[n_valid - 1]:.2f} s)"
     rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
-    return ReplayRun(rollout=rollout, robot=model, label=label, source=source)
+    return ReplayRun(rollout=rollout, robot=model, label=label, source=source, n_valid=n_valid)
