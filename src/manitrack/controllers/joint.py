@@ -221,8 +221,8 @@ class JointController(ABC):
         """
 
     def _pd(self, q, qdot, r, r_dot) -> np.ndarray:
-        """-grad phi - Kd edot = -Kp e - Kd edot, for one sample."""
-        return (-self.gains.kp @ self.error(q, r)
+        """-grad phi - Kd edot (= -Kp e - Kd edot with the joint-space phi), for one sample."""
+        return (-self.error_function.gradient(q, r)
                 - self.gains.kd @ self.velocity_error(q, qdot, r, r_dot))
 
     @property

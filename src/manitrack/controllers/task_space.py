@@ -49,7 +49,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.controllers.gains import Gains
-from manitrack.controllers.joint import JointController
+from manitrack.controllers.joint import AugmentedPD
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction
 from manitrack.geometry.se3 import LogError
@@ -110,8 +110,9 @@ class TaskSpaceError(ErrorFunction):
         return np.array([self.value(q, r) for q, r in zip(Q, R, strict=True)])
 
 
-class TaskSpacePD(JointController):
-    """Theorem 4.1 with the end-effector SE(3) error function pulled back (module docstring)."""
+class TaskSpacePD(AugmentedPD):
+    """Theorem 4.1 with the end-effector SE(3) error function pulled back (module docstring):
+    augmented PD's law (eq. 5.1, :meth:`AugmentedPD.torque`) with this error function."""
 
     name = "task-space-pd"
     gain_units = "torque"
@@ -181,25 +182,13 @@ class TaskSpacePD(JointController):
                 "kn": self.kn.tolist(), "q_nominal": self.q_nominal.tolist()}
 
     # ----------------------------------------------------------------- evaluation
-    def torque(self, q, qdot, r, r_dot, r_ddot):
-        grad = self.error_function.gradient(q, r)
-        edot = self.velocity_error(q, qdot, r, r_dot)
-        M = self.robot.mass_matrix(q)
-        C = self.robot.coriolis(q, qdot)
-        g = self.robot.gravity(q)
-        return self._with_losses(q, qdot, -grad - self.gains.kd @ edot + M @ r_ddot + C @ r_dot
-                                 + g + self._implicit(r_ddot))
-
     def bind(self, r, r_dot, r_ddot):
         m, d, m0, d0 = self._model, self._data, self._model0, self._data0
         mk = self.robot.pin_model  # kinematics on their own data (RNEA overwrites d's)
         dk = mk.createData()
         fid = self._fid
         # the reference poses X(r_i)^-1, once, before the run
-        Xr_inv = []
-        for ri in r:
-            pin.framesForwardKinematics(mk, dk, ri)
-            Xr_inv.append(dk.oMf[fid].inverse())
+        Xr_inv = [self.error_function.pose(ri).inverse() for ri in r]
         rd = np.ascontiguousarray(r_dot)
         rdd = np.ascontiguousarray(r_ddot)
         zero = np.zeros(self.robot.nv)
