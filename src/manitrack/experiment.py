@@ -529,10 +529,9 @@ def prepare(exp: Experiment) -> Setup:
         stability[name] = {"stable": report.stable, "spectral_radius": report.spectral_radius,
                            "reason": report.reason}
     ref0 = reference.sample(np.array([0.0]))
-    q0, v0 = ref0.r[0].copy(), ref0.r_dot[0].copy()
-    q0 = robot.integrate(q0, _initial_error(exp, robot, rng))
-    if exp.initial_velocity is not None:
-        v0 = _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]")
+    q0 = robot.integrate(ref0.r[0], _initial_error(exp, robot, rng))
+    v0 = (ref0.r_dot[0].copy() if exp.initial_velocity is None
+          else _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]"))
     return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
 
 

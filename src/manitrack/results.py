@@ -388,9 +388,8 @@ def format_table(rows: Iterable[Mapping[str, Any]],
     ``columns`` are (key, title, format) with format a ``str.format`` spec such as ``"{:.2e}"``
     or ``"mm"`` (metres shown in millimetres); None shows "-", a non-finite number "n/a".
     """
-    table = [[title for _, title, _ in columns]]
-    for row in rows:
-        table.append([_cell(row.get(key), fmt) for key, _, fmt in columns])
+    table = [[title for _, title, _ in columns],
+             *([_cell(row.get(key), fmt) for key, _, fmt in columns] for row in rows)]
     widths = [max(len(r[i]) for r in table) for i in range(len(columns))]
     text = [i == 0 or all(not _numeric(r[i]) for r in table[1:]) for i in range(len(columns))]
     lines = []

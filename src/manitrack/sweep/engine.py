@@ -205,6 +205,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     records its error in its row. ``progress(n)`` is called as runs finish (a lockstep group's
     runs as its steps advance).
     """
+    progress = progress or (lambda n: None)
     all_runs = runs_of(spec)
     runs = [all_runs[i] for i in indices]
     rows: dict[int, dict] = {}
@@ -216,7 +217,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             setup = (setups or {}).get(run.index) or prep(run.experiment)
         except (ManitrackError, ValueError) as exc:
             rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
-            _tick(progress, 1)
+            progress(1)
             continue
         why = lockstep_reason(run.experiment, setup)
         if why is None:
@@ -250,17 +251,12 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
         serial = []
     for run, setup, why in serial:
         rows[run.index] = _serial_row(run, setup, why, logs_dir)
-        _tick(progress, 1)
+        progress(1)
     for fut in as_completed(futures):
         run = futures[fut]
         rows[run.index] = fut.result()
-        _tick(progress, 1)
+        progress(1)
     return [rows[i] for i in indices]
-
-
-def _tick(progress: Callable[[int], None] | None, n: int) -> None:
-    if progress is not None and n:
-        progress(n)
 
 
 def _serial_row(run: Run, setup: Setup, why: str | None, logs_dir: str | None) -> dict:

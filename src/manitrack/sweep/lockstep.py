@@ -49,6 +49,7 @@ import numpy as np
 import pinocchio as pin
 from mujoco import batch as mj_batch
 
+from manitrack import _omp
 from manitrack.controllers.joint import quarter_model
 from manitrack.experiment import Experiment, Setup, damping_step, make_plant
 from manitrack.plants.mujoco_plant import add_payload, ee_body
@@ -59,13 +60,6 @@ CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine
 DIVERGENCE_BOUND = np.pi  # [rad] the runner's defaults on arms: error, speed, torque bounds
 SPEED_BOUND = 1e3  # [rad/s]
 PAYLOAD_KEY = "payload"  # the experiment key's name
-
-
-def omp_passive() -> bool:
-    """Whether OpenMP's wait policy is passive here (see :mod:`manitrack._omp`)."""
-    from manitrack import _omp
-
-    return _omp.PASSIVE
 
 
 #: experiment keys that may differ between the runs of one batch; every other key (robot, plant,
@@ -213,7 +207,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if e.noise_qdot:
             nz_v[:, j] = rng.normal(0.0, e.noise_qdot, size=(n, nv))
 
-    nomp = max(1, omp_threads or (threads if omp_passive() else 1))
+    nomp = max(1, omp_threads or (threads if _omp.PASSIVE else 1))  # see manitrack._omp
     c = kp * R + kd * Rd  # -Kp e - Kd edot = c - Kp q - Kd v
     models = [robot.pin_model]
     if law == "computed-torque":
