@@ -115,7 +115,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.gains import Gains, as_matrix
+from manitrack.controllers.gains import Gains, as_matrix, positive
 from manitrack.controllers.joint import CONTROLLERS, AugmentedPD, JointController
 from manitrack.errors import GainError
 
@@ -314,17 +314,11 @@ class AdaptivePD(JointController):
                 f"unknown adaptation mode {adapt!r}; choose from {', '.join(ADAPT_MODES)} "
                 "(--adapt payload: an unknown body at the end effector; --adapt all: every link)"
             )
-        if not (np.isfinite(adaptation_rate) and adaptation_rate > 0):
-            raise GainError(
-                f"adaptation_rate must be > 0 [1/s], got {adaptation_rate}; try 2 (the default)"
-            )
-        if not (np.isfinite(payload_radius) and payload_radius > 0):
-            raise GainError(f"payload_radius must be > 0 [m], got {payload_radius}")
-        if not (np.isfinite(dt_control) and dt_control > 0):
-            raise GainError(f"dt_control must be > 0 [s], got {dt_control}")
         self.adapt = adapt
-        self.adaptation_rate = float(adaptation_rate)
-        self.dt_control = float(dt_control)
+        self.adaptation_rate = positive(adaptation_rate, "adaptation_rate", "[1/s]",
+                                        "; try 2 (the default)")
+        payload_radius = positive(payload_radius, "payload_radius", "[m]")
+        self.dt_control = positive(dt_control, "dt_control", "[s]")
         model = robot.pin_model
         nb = model.njoints - 1
         nominal = np.concatenate([model.inertias[j].toDynamicParameters()
@@ -591,20 +585,13 @@ class AugmentedPID(AugmentedPD):
     def __init__(self, robot, gains: Gains, *, ki=None, integral_rate: float = 4.0,
                  dt_control: float = 1e-3, **options):
         super().__init__(robot, gains, **options)
-        if not (np.isfinite(dt_control) and dt_control > 0):
-            raise GainError(f"dt_control must be > 0 [s], got {dt_control}")
+        self.dt_control = positive(dt_control, "dt_control", "[s]")
         if ki is None:
-            if not (np.isfinite(integral_rate) and integral_rate > 0):
-                raise GainError(
-                    f"integral_rate must be > 0 [1/s] (Ki = integral_rate Kp), got "
-                    f"{integral_rate}; try 4 (the default)"
-                )
-            K = integral_rate * np.asarray(gains.kp)
+            self.ki = positive(integral_rate, "integral_rate", "[1/s] (Ki = integral_rate Kp)",
+                               "; try 4 (the default)") * np.asarray(gains.kp)
         else:
-            K = as_matrix("Ki [N m / (rad s)]", ki, robot.joint_names, semidefinite=True)
-        self.ki = K
+            self.ki = as_matrix("Ki [N m / (rad s)]", ki, robot.joint_names, semidefinite=True)
         self.integral_rate = float(integral_rate)
-        self.dt_control = float(dt_control)
 
     def describe(self) -> dict:
         d = super().describe()

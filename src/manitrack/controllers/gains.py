@@ -25,6 +25,13 @@ from manitrack.model.robot import readonly as _ro
 UNITS = {"torque": ("N m/rad", "N m s/rad"), "acceleration": ("1/s^2", "1/s")}
 
 
+def positive(value: float, name: str, unit: str = "", hint: str = "") -> float:
+    """``value`` as a float if finite and > 0, else a GainError naming it, its unit and ``hint``."""
+    if not (np.isfinite(value) and value > 0):
+        raise GainError(f"{name} must be > 0{' ' + unit if unit else ''}, got {value}{hint}")
+    return float(value)
+
+
 def as_matrix(name: str, K, names: tuple[str, ...], *, what: str = "joint", hint: str = "",
               semidefinite: bool = False) -> np.ndarray:
     """A symmetric positive definite (or ``semidefinite``) (n, n) matrix from one value, n values
@@ -121,10 +128,8 @@ def natural_frequency_gains(
     """
     if structure not in ("diagonal", "full"):
         raise GainError(f"structure must be 'diagonal' or 'full', got {structure!r}")
-    if not (np.isfinite(omega_n) and omega_n > 0):
-        raise GainError(f"natural frequency must be > 0 [rad/s], got {omega_n}")
-    if not (np.isfinite(zeta) and zeta > 0):
-        raise GainError(f"damping ratio must be > 0, got {zeta}")
+    positive(omega_n, "natural frequency", "[rad/s]")
+    positive(zeta, "damping ratio")
     n = robot.nv
     if units == "acceleration":
         scale = np.eye(n)

@@ -65,7 +65,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.gains import Gains
+from manitrack.controllers.gains import Gains, positive
 from manitrack.errors import GainError
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
 
@@ -97,8 +97,6 @@ class JointController(ABC):
             )
         if not (np.isfinite(damping_step) and damping_step >= 0):
             raise GainError(f"damping_step must be >= 0 [s] (the plant step), got {damping_step}")
-        if not (np.isfinite(friction_velocity) and friction_velocity > 0):
-            raise GainError(f"friction_velocity must be > 0 [rad/s], got {friction_velocity}")
         if friction_solver is not None:
             B, d0 = (float(x) for x in friction_solver)
             if not (np.isfinite(B) and B > 0 and 0 < d0 < 1):
@@ -110,7 +108,7 @@ class JointController(ABC):
         self.compensate_damping = bool(compensate_damping)
         self.damping_step = float(damping_step) if self.compensate_damping else 0.0
         self.compensate_friction = bool(compensate_friction)
-        self.friction_velocity = float(friction_velocity)
+        self.friction_velocity = positive(friction_velocity, "friction_velocity", "[rad/s]")
         self.friction_solver = friction_solver
         self.space = JointSpace(robot)
         self.error_function = JointSpaceError(robot, gains.kp)
