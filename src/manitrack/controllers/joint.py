@@ -139,13 +139,9 @@ class JointController(ABC):
             return lambda q, v, f: D * v + F * np.tanh(v / vs)
         B, d0 = self.friction_solver
         m = self.robot.pin_model  # MuJoCo's M: the URDF's armature, without h D
-        data = m.createData()
-        q0, zero, aba = pin.neutral(m), np.zeros(self.robot.nv), pin.aba
-        m0 = m.copy()
-        m0.gravity = pin.Motion.Zero()
-        d00 = m0.createData()
-        minv0 = np.array([aba(m0, d00, q0, zero, e)[k] for k, e in enumerate(np.eye(len(zero)))])
-        R = (1.0 - d0) / d0 * minv0  # MuJoCo's efc_R of each joint's frictionloss
+        data, aba = m.createData(), pin.aba
+        # MuJoCo's efc_R of each joint's frictionloss, from diag M^-1 at its reference q (qpos0)
+        R = (1.0 - d0) / d0 * np.diag(pin.computeMinverse(m, data, pin.neutral(m))).copy()
 
         def losses(q, v, f):
             a = aba(m, data, q, v, f)  # what the solver finds with its friction cancelled

@@ -102,13 +102,10 @@ class SweepSpec:
         grid_keys = list(self.grid)
         combos = list(itertools.product(*(self.grid[k] for k in grid_keys))) or [()]
         draws: list[dict[str, Any]] = [{}]
-        if self.random or self.draws:
+        if self.random or self.draws:  # per draw: its random values, then its seed
             rng = np.random.default_rng(self.seed)
-            draws = []
-            for _ in range(max(1, self.draws)):
-                d = {k: _draw(rng, *spec) for k, spec in self.random.items()}
-                d["seed"] = int(rng.integers(2**31))
-                draws.append(d)
+            draws = [{**{k: _draw(rng, *spec) for k, spec in self.random.items()},
+                      "seed": int(rng.integers(2**31))} for _ in range(max(1, self.draws))]
         out = []
         for combo in combos:
             for d in draws:
