@@ -469,6 +469,22 @@ def test_meshcat_server_does_not_outlive_sigterm(tmp_path, ur5_runs):
             proc.wait()
 
 
+def test_meshcat_server_that_hangs_is_killed_at_the_timeout(tmp_path, monkeypatch):
+    """A server that never prints its URLs is refused after ``timeout``, not waited for forever."""
+    from manitrack.viz import server
+
+    fake = tmp_path / "python"  # stands in for the interpreter: silent, exits after 3 s
+    fake.write_text(f"#!/bin/sh\necho $$ > {tmp_path / 'pid'}\nexec sleep 3\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(sys, "executable", str(fake))
+    started = time.monotonic()
+    with pytest.raises(RuntimeError, match=r"printed no URLs within 0.3 s and was killed; run"):
+        server.start(timeout=0.3)
+    # well under the fake's 3 s: the timer killed it (2 s leaves room for a loaded machine)
+    assert time.monotonic() - started < 2.0
+    assert not _alive(int((tmp_path / "pid").read_text()))
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:

@@ -18,6 +18,7 @@ import contextlib
 import os
 import subprocess
 import sys
+import threading
 
 HOST = "127.0.0.1"
 
@@ -25,16 +26,26 @@ __all__ = ["HOST", "start"]
 
 
 def start(timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
-    """Start a loopback meshcat server for this process; return (process, zmq_url, web_url)."""
-    proc = subprocess.Popen(
-        [sys.executable, "-u", "-m", "manitrack.viz.server", "--parent", str(os.getpid())],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )
+    """Start a loopback meshcat server for this process; return (process, zmq_url, web_url).
+
+    A server that prints no URLs within ``timeout`` [s] is killed (its pipe then ends the read)
+    and refused with a RuntimeError.
+    """
+    command = [sys.executable, "-u", "-m", "manitrack.viz.server", "--parent", str(os.getpid())]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    timed_out = threading.Event()
+    timer = threading.Timer(timeout, lambda: (timed_out.set(), proc.kill()))
+    timer.start()
     urls = {}
     try:
         while len(urls) < 2:
             line = proc.stdout.readline().decode("utf-8", "replace").strip()
             if not line:
+                if timed_out.is_set():
+                    raise RuntimeError(
+                        f"the meshcat server printed no URLs within {timeout:g} s and was "
+                        f"killed; run 'python -m manitrack.viz.server --parent $$' in a shell "
+                        f"to see where it hangs (it prints zmq_url= and web_url= at once)")
                 if proc.poll() is not None:
                     err = proc.stderr.read().decode("utf-8", "replace")
                     raise RuntimeError(f"the meshcat server exited at start: {err[-1000:]}")
@@ -43,9 +54,11 @@ def start(timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
             if key in ("zmq_url", "web_url"):
                 urls[key] = value
     except BaseException:
-        proc.kill()
-        proc.wait()
+        with proc:  # closes both pipes and waits
+            proc.kill()
         raise
+    finally:
+        timer.cancel()
     return proc, urls["zmq_url"], urls["web_url"]
 
 
