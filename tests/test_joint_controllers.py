@@ -38,6 +38,21 @@ def test_error_function_is_nonnegative_symmetric_and_zero_on_the_diagonal(any_ro
         assert abs(phi.value(q, r) - phi.value(r, q)) < 1e-12 * max(1.0, phi.value(q, r))
 
 
+def test_error_function_refuses_a_gain_that_is_not_spd(any_robot):
+    n, first = any_robot.nv, any_robot.joint_names[0]
+    with pytest.raises(GainError, match=rf"Kp has {n + 1} entries, expected {n} \(one per joint"):
+        JointSpaceError(any_robot, np.ones(n + 1))
+    kp = np.ones(n)
+    kp[0] = 0.0
+    with pytest.raises(GainError, match=rf"Kp is not positive definite: its entry for joint "
+                                        rf"'{first}' is 0.0 \(must be > 0\)"):
+        JointSpaceError(any_robot, kp)
+    kp = np.eye(n)
+    kp[0, -1] = 2.0
+    with pytest.raises(GainError, match=r"Kp is not symmetric: .* pass a symmetric matrix"):
+        JointSpaceError(any_robot, kp)
+
+
 def test_gradient_matches_finite_differences_on_the_manifold(any_robot, rng):
     kp = np.diag(np.linspace(1.0, 3.0, any_robot.nv))
     kp[0, -1] = kp[-1, 0] = 0.3  # a full (still SPD) matrix gain

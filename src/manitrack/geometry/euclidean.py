@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from manitrack.controllers.gains import as_matrix
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 
 
@@ -52,21 +53,12 @@ class JointSpace(ConfigurationSpace):
         return self.robot.check_configuration(q, name=name)
 
 
-def _spd(name: str, K: np.ndarray, n: int) -> np.ndarray:
-    K = np.asarray(K, dtype=float)
-    if K.ndim == 1:
-        K = np.diag(K)
-    if K.shape != (n, n):
-        raise ValueError(f"{name} must be ({n},) or ({n}, {n}), got {K.shape}")
-    return K
-
-
 class JointSpaceError(ErrorFunction):
     """phi(q, r) = 1/2 e^T Kp e with e = difference(r, q) (Section 5). Kp [N m / rad]."""
 
     def __init__(self, robot, kp: np.ndarray):
         self.robot = robot
-        self.kp = _spd("Kp", kp, robot.nv)
+        self.kp = as_matrix("Kp", kp, tuple(robot.joint_names))
         self.kp.setflags(write=False)
 
     def error(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
