@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from manitrack.controllers.gains import as_matrix
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
+from manitrack.model.robot import readonly
 
 __all__ = [
     "SCALINGS",
@@ -133,23 +135,18 @@ def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndar
     return R
 
 
+#: the components a gain's entries act on: SO(3)'s axes, SE(3)'s twist (linear then angular)
+_COMPONENTS = {3: ("x", "y", "z"), 6: ("vx", "vy", "vz", "wx", "wy", "wz")}
+
+
 def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
               forms: str = "a positive scalar or a finite 3x3 matrix") -> np.ndarray:
-    """K as a read-only symmetric positive definite n x n matrix (a scalar means K I)."""
+    """K as a read-only symmetric positive definite n x n matrix (a scalar means K I), checked
+    by :func:`manitrack.controllers.gains.as_matrix` (which names the component at fault)."""
     K = np.asarray(K, dtype=float)
-    if K.ndim == 0:
-        K = float(K) * np.eye(n)
-    if K.shape != (n, n) or not np.all(np.isfinite(K)):
+    if K.shape not in ((), (n, n)):
         raise GainError(f"{name} must be {forms}, got shape {K.shape}")
-    if not np.allclose(K, K.T, atol=1e-12 * max(1.0, float(np.abs(K).max()))):
-        raise GainError(f"{name} is not symmetric; pass (K + K^T)/2")
-    lam = np.linalg.eigvalsh(K)
-    if lam.min() <= 0:
-        raise GainError(f"{name} is not positive definite (eigenvalues {lam}); make every "
-                        "eigenvalue > 0")
-    K = K.copy()
-    K.setflags(write=False)
-    return K
+    return readonly(as_matrix(name, K, _COMPONENTS[n], what="component"))
 
 
 def _describe_gain(K: np.ndarray) -> str:
