@@ -228,7 +228,7 @@ def test_meshes_are_stored_once_for_a_comparison(ur5_html, ur5):
     assert len(robots) == 1
     obj = robots[0]["object"]
     vis = robot_visual(ur5)
-    assert vis.uses_meshes and vis.note is None
+    assert vis.source == "meshes" and vis.note is None
     mesh_geoms = [g for g in obj["geometries"] if g["type"] == "BufferGeometry"]
     # one geometry per UR5 visual (7 DAE files) for 3 robots + 3 ghosts; + 1 marker sphere
     assert len(mesh_geoms) == len(vis.parts) == 7

@@ -317,10 +317,8 @@ def build_scene(
     times = t0 + frames * step
 
     # one visual (so one copy of each mesh) per distinct robot, however many runs show it
-    visuals: dict[tuple, RobotVisual] = {}
-    for run in runs:
-        if _robot_key(run) not in visuals:
-            visuals[_robot_key(run)] = robot_visual(run.robot)
+    robots = {_robot_key(run): run.robot for run in runs}
+    visuals = {key: robot_visual(robot) for key, robot in robots.items()}
     notes = [vis.note for vis in visuals.values() if vis.note]
 
     # forward kinematics of every run at the frame times, for the actual and reference motion

@@ -50,10 +50,6 @@ class RobotVisual:
     source: str  # "meshes" or "simple shapes"
     note: str | None = None  # why simple shapes were used, or which parts were skipped
 
-    @property
-    def uses_meshes(self) -> bool:
-        return self.source == "meshes"
-
 
 def sanitize(name: str) -> str:
     """A node name three.js animation bindings accept: letters, digits and '_'."""
