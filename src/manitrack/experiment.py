@@ -472,11 +472,8 @@ def prepare(exp: Experiment) -> Setup:
     """Build models, reference, gains and initial state; validate everything before running."""
     robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
                        fixed_base=exp.fixed_base)
-    ctrl_robot = robot
-    if exp.inertia_scale != 1.0:
-        ctrl_robot = robot.with_scaled_inertia(
-            exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}"
-        )
+    ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
+        exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
     rng = np.random.default_rng(exp.seed)
     reference = make_reference(
         exp.trajectory, robot, duration=exp.duration, rng=rng, **exp.trajectory_params

@@ -239,8 +239,7 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     ins = np.zeros((k, 2)) if inset is None else inset
     for _ in range(max_iter):
         bodies = th.reshape(k, N_BODY)
-        J = (bodies @ _L.T).reshape(k, 4, 4)
-        w, U = np.linalg.eigh(J)
+        w, U = np.linalg.eigh((bodies @ _L.T).reshape(k, 4, 4))
         sphere = bodies[:, 0] * rho2 - bodies @ _TRACE_ROW
         psd_gap = (w[:, 0] - ins[:, 0]) / scale
         sph_gap = (sphere - ins[:, 1]) / (scale * rho2)

@@ -222,11 +222,8 @@ def closed_loop_matrix(
     """
     n = mass.shape[0]
     Minv = np.linalg.inv(mass)
-    if damping is None:
-        D = np.zeros((n, n))
-    else:
-        D = np.asarray(damping, float)
-        D = np.diag(D) if D.ndim == 1 else D
+    D = np.zeros((n, n)) if damping is None else np.asarray(damping, float)
+    D = np.diag(D) if D.ndim == 1 else D
     h = dt_plant
     Phi, Gam = _plant_step(Minv, D, h, scheme, mass)
     Phi_k = np.eye(2 * n)

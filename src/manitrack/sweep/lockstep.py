@@ -135,19 +135,14 @@ def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.n
 def _payload_fields(base: mujoco.MjModel, robot, body: int, payloads: np.ndarray):
     """Per-simulation fields of the end effector's ``body`` for each run's payload (as
     MujocoPlant adds it)."""
-    fields = {k: [] for k in ("body_mass", "body_ipos", "body_inertia", "body_iquat")}
-    cache: dict[float, tuple] = {}
-    for p in payloads:
-        p = float(p)
-        if p not in cache:
-            m = base
-            if p:
-                m = copy.copy(base)
-                add_payload(m, robot, p)
-            cache[p] = tuple(np.array(getattr(m, k)[body]) for k in fields)
-        for k, val in zip(fields, cache[p], strict=True):
-            fields[k].append(val)
-    return {k: np.array(v) for k, v in fields.items()}
+    names = ("body_mass", "body_ipos", "body_inertia", "body_iquat")
+    per_payload = {}  # one model per distinct payload
+    for p in {float(p) for p in payloads}:
+        m = copy.copy(base)
+        if p:
+            add_payload(m, robot, p)
+        per_payload[p] = [np.array(getattr(m, k)[body]) for k in names]
+    return {k: np.array([per_payload[float(p)][i] for p in payloads]) for i, k in enumerate(names)}
 
 
 def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
@@ -217,9 +212,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         models = [quarter_model(robot.pin_model, gravity) for gravity in (True, False)]
     pools = tuple(pin.ModelPool(model, nomp) for model in models)
 
-    Q = np.empty((n, N, nv))
-    V = np.empty((n, N, nv))
-    TAU = np.empty((n, N, nv))
+    Q, V, TAU = (np.empty((n, N, nv)) for _ in range(3))  # the log, time-major
     EE = np.empty((n, N, 3))
     B.reset()
     qpos[:] = np.stack([s.q0 for s in setups])
