@@ -16,8 +16,6 @@ from __future__ import annotations
 import os
 import sys
 
-if "pinocchio" in sys.modules:  # too late to choose: whatever was in the environment holds
-    PASSIVE = os.environ.get("OMP_WAIT_POLICY", "").strip().lower() == "passive"
-else:
+if "pinocchio" not in sys.modules:  # else too late to choose: the environment's policy holds
     os.environ.setdefault("OMP_WAIT_POLICY", "passive")
-    PASSIVE = os.environ["OMP_WAIT_POLICY"].strip().lower() == "passive"
+PASSIVE = os.environ.get("OMP_WAIT_POLICY", "").strip().lower() == "passive"

@@ -326,8 +326,6 @@ def _gain_table(key, v):
 
 def _adaptation_gain(key, v):
     """An explicit diagonal Gamma: one positive number, or one per adapted parameter."""
-    if v is None:
-        return None
     items = v if isinstance(v, (list, tuple, np.ndarray)) else [v]
     if not items or not all(_is_number(x) for x in items):
         raise _bad(key, v, "a number or a list of numbers (one per adapted parameter)")
@@ -380,7 +378,7 @@ SPEC: dict[str, Any] = {
     "adapt": _string,
     "adapt_frame": _optional(_string),
     "adaptation_rate": _number(minimum=0.0, strict=True),
-    "adaptation_gain": _adaptation_gain,
+    "adaptation_gain": _optional(_adaptation_gain),
     "payload_radius": _number(minimum=0.0, strict=True),
     "ki": _optional(_vector(minimum=0.0)),
     "integral_rate": _number(minimum=0.0, strict=True),

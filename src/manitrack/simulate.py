@@ -409,18 +409,14 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
         "e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
         "error": np.linalg.norm(e, axis=1),
     }
-    meta = dict(meta)
+    meta = {"kind": space.kind, "space": space.name, "dof_names": list(space.dof_names),
+            "label": controller.name, **meta}  # the caller's values first
     robot = getattr(controller, "robot", None)
     if robot is not None:
         arrays["ee_pos"] = robot.ee_positions(Q)
         arrays["ee_pos_ref"] = robot.ee_positions(r)
         meta.setdefault("robot", robot_meta(robot))
-    arrays.update(extras or {})
-    meta.setdefault("kind", space.kind)
-    meta.setdefault("space", space.name)
-    meta.setdefault("dof_names", list(space.dof_names))
-    meta.setdefault("label", controller.name)
-    return Rollout(arrays=arrays, meta=meta)
+    return Rollout(arrays={**arrays, **(extras or {})}, meta=meta)
 
 
 def robot_meta(robot) -> dict:

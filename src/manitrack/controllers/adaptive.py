@@ -440,15 +440,14 @@ class AdaptivePD(JointController):
         return 0.5 * (G + G.T)
 
     def describe(self) -> dict:
-        d = super().describe()
-        d.update({
+        return {
+            **super().describe(),
             "adapt": self.adapt,
             "adapt_frame": self.adapt_frame,
             "adaptation_rate_per_s": self.adaptation_rate,
             "gamma": "default" if self.gamma is None else self.gamma.tolist(),
             "parameters": list(self.parameter_names),
-        })
-        return d
+        }
 
     # ----------------------------------------------------------------- fast kernel
     def bind(self, r, r_dot, r_ddot):
@@ -593,10 +592,7 @@ class AugmentedPID(AugmentedPD):
         self.integral_rate = float(integral_rate)
 
     def describe(self) -> dict:
-        d = super().describe()
-        d["ki"] = self.ki.tolist()
-        d["ki_unit"] = "N m/(rad s)"
-        return d
+        return {**super().describe(), "ki": self.ki.tolist(), "ki_unit": "N m/(rad s)"}
 
     def bind(self, r, r_dot, r_ddot):
         # the compensated losses (the friction inverse needs the whole torque) are added after
