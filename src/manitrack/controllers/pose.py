@@ -63,6 +63,7 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
+from manitrack.model.robot import readonly
 from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 
@@ -112,8 +113,7 @@ class PoseController:
         self.error_function = error
         self.transport = transport
         self.inertia = inertia
-        self._I = check_inertia_object(inertia).matrix()
-        self._I.setflags(write=False)
+        self._I = readonly(check_inertia_object(inertia).matrix())
         self.feedforward = bool(feedforward)
 
     @property

@@ -17,6 +17,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.so3 import SO3, check_rotation, right_jacobian_inv
+from manitrack.model.robot import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia", "quat_to_matrix",
@@ -44,9 +45,7 @@ def check_inertia(inertia: np.ndarray) -> np.ndarray:
             f"inertia tensor is not physical: principal moments {lam} violate the triangle "
             "inequality (largest <= sum of the other two)"
         )
-    J = J.copy()
-    J.setflags(write=False)
-    return J
+    return readonly(J)
 
 
 def quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:

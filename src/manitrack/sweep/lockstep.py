@@ -292,11 +292,6 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         progress(N - reported)
     if k != 1:
         EE = None  # MuJoCo's kinematics after a k-substep step are not the logged state's
-    out = []
-    for j in range(N):
-        m = int(last[j])
-        ee = EE[:m, j].copy() if EE is not None else robot.ee_positions(Q[:m, j])
-        out.append(RunLog(t[:m], Q[:m, j].copy(), V[:m, j].copy(), TAU[:m, j].copy(),
-                          R[:m, j].copy(), Rd[:m, j].copy(), Rdd[:m, j].copy(), ee,
-                          reason[j], wall / N, cpu / N))
-    return out
+    return [RunLog(t[:m], *(X[:m, j].copy() for X in (Q, V, TAU, R, Rd, Rdd)),
+                   EE[:m, j].copy() if EE is not None else robot.ee_positions(Q[:m, j]),
+                   reason[j], wall / N, cpu / N) for j, m in enumerate(last.tolist())]
