@@ -595,14 +595,10 @@ def make_plant(exp: Experiment, robot):
     if exp.plant == "mujoco":
         from manitrack.plants.mujoco_plant import MujocoPlant
 
-        if exp.payload:
-            kwargs["payload_kg"] = exp.payload
-        return MujocoPlant(robot, **kwargs)
+        return MujocoPlant(robot, payload_kg=exp.payload, **kwargs)
     from manitrack.plants.pinocchio_plant import PinocchioPlant
 
-    if exp.payload:
-        robot = robot.with_payload(exp.payload)
-    return PinocchioPlant(robot, **kwargs)
+    return PinocchioPlant(robot.with_payload(exp.payload) if exp.payload else robot, **kwargs)
 
 
 def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | None = None):

@@ -232,8 +232,7 @@ def fit_exponential_rate(
 def _effort_limits(rollout: Rollout, nv: int, effort_limit: Any) -> tuple[np.ndarray | None, str]:
     if effort_limit is not None:
         lim = np.asarray(effort_limit, dtype=float)
-        if lim.ndim == 0:
-            lim = np.full(nv, float(lim))
+        lim = np.full(nv, float(lim)) if lim.ndim == 0 else lim
         source = "parameter"
     else:
         raw = rollout.meta.get("effort_limit") or (rollout.meta.get("robot") or {}).get(

@@ -339,9 +339,7 @@ class AdaptivePD(JointController):
             self.inset = np.zeros((1, 2))  # a point-mass payload lies on the boundary
             self.parameter_names = tuple(f"payload.{n}" for n in PARAMETERS)
         else:
-            self.adapt_frame = None
-            self._cols = None
-            self._T = None
+            self.adapt_frame = self._cols = self._T = None
             self.theta0 = nominal
             self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
             # projections land INSET (half) of the nominal link's own margins inside (hysteresis)

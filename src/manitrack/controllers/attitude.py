@@ -166,9 +166,8 @@ class AttitudeController:
           log(r^T q) with Pinocchio's log3.
         """
         J, Kd, err = self.inertia, self.Kd, self.error_function
-        eye = np.eye(3)
         # C[:, k] = vec(B(e_k)), B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I)
-        C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in eye], 1)
+        C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in np.eye(3)], 1)
         ff = 1.0 if self.feedforward else 0.0
         if isinstance(err, TraceError):
             KpRT = np.ascontiguousarray(err.Kp @ np.swapaxes(r, 1, 2))

@@ -250,9 +250,7 @@ class JointController(ABC):
             x[nv:2 * nv] = v
             return law(i, q, v)
 
-        def wrap(k):
-            return self._plus_losses(k) if add_losses else k
-
+        wrap = self._plus_losses if add_losses else (lambda k: k)
         kernel = wrap(kernel)
         kernel.state_law = (x, wrap(law))
         return kernel

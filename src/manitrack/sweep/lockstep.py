@@ -187,7 +187,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     # h D a (the inverse of an implicit-damping step, a the law's acceleration) + D v (friction
     # compensation runs serially: lockstep_reason)
     damping = robot.damping if exp0.compensate_damping else np.zeros(nv)
-    h_damp = damping_step(exp0) * damping if exp0.compensate_damping else np.zeros(nv)
+    h_damp = damping_step(exp0) * damping
     any_damp, any_h = damping.any(), h_damp.any()
     lim = np.asarray(robot.effort_limit, float)
     sat = np.array([e.saturate for e in exps])
