@@ -86,9 +86,7 @@ def cache_dir() -> Path:
 
 
 def _floats(text: str | None, default: tuple[float, ...]) -> np.ndarray:
-    if text is None:
-        return np.array(default, dtype=float)
-    return np.array([float(x) for x in text.split()], dtype=float)
+    return np.array(default if text is None else text.split(), dtype=float)
 
 
 def _fmt(values) -> str:

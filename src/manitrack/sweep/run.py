@@ -138,14 +138,13 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
     output.write_table(out, rows)
     plots = output.write_plots(out, spec, rows)
     counts = output.summary_counts(rows)
-    engines = Counter(r["engine"] for r in rows)
-    reasons = Counter(r["engine_note"] for r in rows if r.get("engine_note"))
     summary = {
         "name": spec.name, "engine": engine, "workers": workers, **counts,
         "ran_now": ran, "resumed_chunks": len(plan) - len(todo), "chunks": len(plan),
         "wall_time_s": wall, "check_time_s": t_check,
         "runs_per_s": ran / wall if wall > 0 else float("nan"),
-        "engines": dict(engines), "serial_reasons": dict(reasons),
+        "engines": dict(Counter(r["engine"] for r in rows)),
+        "serial_reasons": dict(Counter(r["engine_note"] for r in rows if r.get("engine_note"))),
         "table": "table.parquet", "csv": "table.csv", "report": "report.md", "plots": plots,
         "logs": "logs/" if keep_logs else None,
     }
