@@ -447,9 +447,7 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
         if not isinstance(data["controller"], str):
             raise _bad("controller", data["controller"], "one controller name")
         data["controllers"] = (data.pop("controller"),)
-    for key, value in data.items():
-        data[key] = SPEC[key](key, value)
-    return data
+    return {key: SPEC[key](key, value) for key, value in data.items()}
 
 
 @dataclass(frozen=True)

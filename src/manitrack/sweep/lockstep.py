@@ -73,8 +73,7 @@ PER_RUN_KEYS = frozenset({
 
 def group_key(exp: Experiment) -> tuple:
     """Runs with equal keys can share one batch (see the module docstring)."""
-    d = exp.as_dict()
-    return tuple((k, repr(v)) for k, v in sorted(d.items()) if k not in PER_RUN_KEYS)
+    return tuple((k, repr(v)) for k, v in sorted(exp.as_dict().items()) if k not in PER_RUN_KEYS)
 
 
 def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:

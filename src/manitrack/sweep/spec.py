@@ -136,11 +136,8 @@ class SweepSpec:
 
 
 def describe_point(point: dict[str, Any]) -> str:
-    return ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
-
-
-def _fmt(v: Any) -> str:
-    return f"{v:.6g}" if isinstance(v, float) else str(v)
+    return ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                     for k, v in point.items())
 
 
 def _draw(rng: np.random.Generator, dist: str, a: float, b: float) -> float:
