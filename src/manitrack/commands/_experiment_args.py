@@ -131,7 +131,7 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    help="controller's model: link masses and inertias x this (default 1)")
     g.add_argument("--plant-damping", action=argparse.BooleanOptionalAction,
                    help="plant applies the URDF's viscous joint damping (the laws cancel it as "
-                   "the plant integrates it, unless --no-damping-compensation)")
+                   "the plant integrates it, unless --no-compensate-damping)")
     g.add_argument("--plant-friction", action=argparse.BooleanOptionalAction,
                    help="plant applies the URDF's Coulomb joint friction")
     g.add_argument("--saturate", action=argparse.BooleanOptionalAction,

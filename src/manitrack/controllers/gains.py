@@ -363,7 +363,7 @@ def check_discrete_stability(
         ratio = dt_control * Dc[j] / mjj
         cause = (f"the law's damping compensation D v (D = {Dc[j]:g} N m s/rad) uses the "
                  f"sampled velocity, held over the control period: dt*D/M = {ratio:.3g}. Raise "
-                 "the control rate, or pass --no-damping-compensation (the plant's implicit "
+                 "the control rate, or pass --no-compensate-damping (the plant's implicit "
                  "damping is stable on its own).")
     else:
         kd_t = loop(q_worst)[2]
