@@ -592,16 +592,15 @@ class AugmentedPID(AugmentedPD):
     def describe(self) -> dict:
         return {**super().describe(), "ki": self.ki.tolist(), "ki_unit": "N m/(rad s)"}
 
+    def _plus_losses(self, kernel):
+        """Augmented PD's kernel as it is: :meth:`bind` adds the losses after the integral term
+        (the friction inverse needs the whole torque)."""
+        return kernel
+
     def bind(self, r, r_dot, r_ddot):
-        # the compensated losses (the friction inverse needs the whole torque) are added after
-        # the integral term, unless augmented PD folds D v into its kernel (R^n, no friction)
-        saved = self._losses
-        losses = None if self._flat and self._fold else saved
-        self._losses = saved if losses is None else None
-        try:
-            base = super().bind(r, r_dot, r_ddot)
-        finally:
-            self._losses = saved
+        base = super().bind(r, r_dot, r_ddot)
+        # augmented PD folds the compensated D v into its kernel on R^n without friction
+        losses = None if self._flat and self._fold else self._losses
         r = np.ascontiguousarray(r)
         n = len(r)
         nv = self.robot.nv

@@ -326,11 +326,13 @@ def check_discrete_stability(
     per_joint = [rho_at(q_worst, joint=j) for j in range(n)]
     j = int(np.argmax(per_joint))
     name = robot.joint_names[j]
-    mass = robot.mass_matrix(q_worst)
+    mass, kp_w, kd_w = loop(q_worst)
     mjj = mass[j, j]
     head = (f"unstable at {1 / dt_control:g} Hz: the sampled closed loop ({scheme} plant, step "
             f"{dt_plant:g} s) has spectral radius {rho:.3f} > 1. Worst joint {name!r} "
             f"(M = {mjj:.3g} kg m^2, alone: radius {per_joint[j]:.3g}): ")
+    # the inertia the joint moves with: M + h D when the plant steps its damping implicitly
+    m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
     if scheme == "rk4" and D[j] and rho_at(q_worst, joint=j, compensate=False) >= 1.0:
         # the fastest damped mode of the plant: lambda_max(M^-1 D) [1/s]
         lam = float(np.max(np.linalg.eigvals(np.linalg.solve(mass, np.diag(D))).real))
@@ -340,18 +342,15 @@ def check_discrete_stability(
                  "implicitfast integrator (damping implicit), or a --dt-plant below "
                  f"{2.785 / lam:.2g} s.")
     elif ki is not None and rho_at(q_worst, integral=False) < 1.0:
-        # the loop as the joint sees it: the law's Kd - Dc plus the plant's D, on the inertia
-        # M + h D when the plant steps its damping implicitly (M alone for RK4)
-        kp_t, kd_t = (x[j, j] for x in loop(q_worst)[1:])
-        kd_t += D[j]
-        m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
+        # the loop as the joint sees it: the law's Kd - Dc plus the plant's D
+        kp_t, kd_t = kp_w[j, j], kd_w[j, j] + D[j]
         lo, hi = 0.0, 1.0  # the largest scale of Ki that keeps the loop stable at every q
         for _ in range(20):
             mid = 0.5 * (lo + hi)
             stable = all(rho_at(q, ki_scale=mid) < 1.0 for q in qs)
             lo, hi = (mid, hi) if stable else (lo, mid)
         K = np.asarray(ki)
-        rates = np.diag(K) / np.diag(loop(q_worst)[1])  # Ki = rate x Kp: the default's form
+        rates = np.diag(K) / np.diag(kp_w)  # Ki = rate x Kp: the default's form
         rate = (f"--integral-rate below about {lo * rates[0]:.3g} 1/s"
                 if np.allclose(rates, rates[0]) else f"Ki below about {lo:.2f} x this one")
         cause = (f"the integral gain Ki = {K[j, j]:.3g} N m/(rad s) destabilises the loop "
@@ -366,9 +365,7 @@ def check_discrete_stability(
                  "the control rate, or pass --no-compensate-damping (the plant's implicit "
                  "damping is stable on its own).")
     else:
-        kd_t = loop(q_worst)[2]
-        m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
-        ratio = dt_control * kd_t[j, j] / m_eff
+        ratio = dt_control * kd_w[j, j] / m_eff
         inte = " or the integral gain Ki" if ki is not None else ""
         cause = (f"the gains are too high for the rate: dt*Kd/M = {ratio:.2f} (explicit "
                  f"feedback needs it well below 2). Lower Kd/Kp{inte} on that joint, scale the "

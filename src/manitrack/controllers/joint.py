@@ -306,7 +306,6 @@ class AugmentedPD(JointController):
         return self._state_kernel(x, law, add_losses=not self._fold)
 
 
-
 def quarter_model(model: pin.Model, gravity: bool) -> pin.Model:
     """The model with every inertia (and armature) / 4 and gravity x 4 (or none): the
     polarisation identity's R and R_0 (module docstring)."""
