@@ -6,13 +6,15 @@ so a robot added upstream is tested for free.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from manitrack import cli
-from manitrack.errors import ManitrackError, UnknownRobotError, URDFError
+from manitrack.errors import GainError, ManitrackError, UnknownRobotError, URDFError
+from manitrack.experiment import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names, catalog
 from manitrack.trajectories.joint import (
@@ -183,3 +185,20 @@ def test_model_command_takes_fixed_base(capsys):
     assert cli.main(["model", "solo12", "--fixed-base"]) == 0
     out = capsys.readouterr().out
     assert "HR_KFE" in out and "welded" in out
+
+
+@pytest.mark.parametrize("name", [n for n in arm_names() if n not in REFUSED_ARMS])
+def test_augmented_pid_default_rate_fits_every_arm(name):
+    """augmented-pid with the defaults is accepted on every arm: 4 1/s, or, where 4 1/s makes the
+    sampled loop unstable (kinova), half the largest stable rate, which the stability says."""
+    exp = Experiment(robot=name, controllers=("augmented-pid",), duration=1.0)
+    setup = prepare(exp)  # would raise GainError on an unstable loop
+    rate = setup.experiment.integral_rate
+    if rate is None:  # the default kept: its loop is stable as it is
+        return
+    assert 0 < rate < 4.0
+    assert "half the largest stable one" in setup.stability["augmented-pid"]["reason"]
+    # the chosen rate is half the bound (rounded to 3 digits): 2.1 x is beyond it, 1.9 x within
+    with pytest.raises(GainError, match="integral gain Ki"):
+        prepare(dataclasses.replace(exp, integral_rate=2.1 * rate))
+    prepare(dataclasses.replace(exp, integral_rate=1.9 * rate))

@@ -104,7 +104,9 @@ class Experiment:
     payload_radius: float = 0.2  # [m] the adapted payload's mass lies within this sphere
     # augmented-pid
     ki: tuple[float, ...] | None = None  # explicit per-joint Ki [N m / (rad s)]
-    integral_rate: float = 4.0  # [1/s] default Ki = integral_rate Kp
+    # [1/s] Ki = integral_rate Kp; None: 4 1/s, or half the largest stable rate on an arm where
+    # 4 1/s would make the sampled loop unstable (prepare says which in the law's stability)
+    integral_rate: float | None = None
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -381,7 +383,7 @@ SPEC: dict[str, Any] = {
     "adaptation_gain": _optional(_adaptation_gain),
     "payload_radius": _number(minimum=0.0, strict=True),
     "ki": _optional(_vector(minimum=0.0)),
-    "integral_rate": _number(minimum=0.0, strict=True),
+    "integral_rate": _optional(_number(minimum=0.0, strict=True)),
 }
 
 FIELDS = {f.name for f in dataclasses.fields(Experiment)}
@@ -495,28 +497,34 @@ def prepare(exp: Experiment) -> Setup:
             g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units,
                                         armature=damping_step(exp) * ctrl_robot.damping
                                         if exp.compensate_damping else 0.0)
-        # the controller is built here too, so that its own checks (adaptation gain and frame,
-        # integral gain, task-space validity) refuse bad input before any simulation
-        controller = make_controller(name, ctrl_robot, g,
-                                     **controller_options(exp, name, reference))
-        check = [(g, samples.r)]
-        if getattr(cls, "takes_frame", False):  # task-space-pd: valid along the reference?
-            grid = np.linspace(0.0, exp.duration, 51)
-            controller.check_reference(reference.sample(grid).r, grid)
-            # it linearises to the joint gains (H(r), Kd) at each sample: check those
-            check = [(controller.linearised_gains(rk), rk[None]) for rk in samples.r]
-        reports = [
-            check_discrete_stability(
+        auto = name == "augmented-pid" and exp.ki is None and exp.integral_rate is None
+        note = ""
+        while True:
+            # the controller is built here too, so that its own checks (adaptation gain and
+            # frame, integral gain, task-space validity) refuse bad input before any simulation
+            controller = make_controller(name, ctrl_robot, g,
+                                         **controller_options(exp, name, reference))
+            check = [(g, samples.r)]
+            if getattr(cls, "takes_frame", False):  # task-space-pd: valid along the reference?
+                grid = np.linspace(0.0, exp.duration, 51)
+                controller.check_reference(reference.sample(grid).r, grid)
+                # it linearises to the joint gains (H(r), Kd) at each sample: check those
+                check = [(controller.linearised_gains(rk), rk[None]) for rk in samples.r]
+            report = max((check_discrete_stability(
                 plant_robot, gk, dt_control=exp.dt_control, dt_plant=dt_plant,
-                configurations=qk,
-                plant_damping=robot.damping if exp.plant_damping else None,
+                configurations=qk, plant_damping=robot.damping if exp.plant_damping else None,
                 compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
                 integrator=exp.integrator, delay=exp.delay, controller_robot=ctrl_robot,
-                ki=getattr(controller, "ki", None),
-            )
-            for gk, qk in check
-        ]
-        report = max(reports, key=lambda rep: rep.spectral_radius)
+                ki=getattr(controller, "ki", None)) for gk, qk in check),
+                key=lambda rep: rep.spectral_radius)
+            if not auto or report.ki_scale_max is None:
+                break
+            # the default rate is beyond this arm's integral bound: half the largest stable one
+            rate = float(f"{0.5 * report.ki_scale_max * DEFAULT_INTEGRAL_RATE:.3g}")
+            exp, auto = dataclasses.replace(exp, integral_rate=rate), False
+            note = (f"; integral rate {rate:g} 1/s, half the largest stable one (the default "
+                    f"{DEFAULT_INTEGRAL_RATE:g} 1/s is unstable on this arm)")
+        report = dataclasses.replace(report, reason=report.reason + note)
         enforce_stability(report, allow_unstable=exp.allow_unstable)
         gains[name] = g
         stability[name] = {"stable": report.stable, "spectral_radius": report.spectral_radius,
@@ -526,6 +534,10 @@ def prepare(exp: Experiment) -> Setup:
     v0 = (ref0.r_dot[0].copy() if exp.initial_velocity is None
           else _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]"))
     return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
+
+
+#: [1/s] augmented PID's integral rate (Ki = rate Kp) when the experiment gives none
+DEFAULT_INTEGRAL_RATE = 4.0
 
 
 def controller_options(exp: Experiment, name: str, reference=None) -> dict[str, Any]:
@@ -549,7 +561,8 @@ def controller_options(exp: Experiment, name: str, reference=None) -> dict[str, 
         opts["frame"] = getattr(reference, "frame", None)
     if name == "augmented-pid":
         opts.update(ki=None if exp.ki is None else np.asarray(exp.ki),
-                    integral_rate=exp.integral_rate, dt_control=exp.dt_control)
+                    integral_rate=exp.integral_rate or DEFAULT_INTEGRAL_RATE,
+                    dt_control=exp.dt_control)
     return opts
 
 
@@ -602,6 +615,7 @@ def make_plant(exp: Experiment, robot):
 def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | None = None):
     """Run every controller of ``exp`` on a fresh plant; return ``{controller: Rollout}``."""
     setup = setup or prepare(exp)
+    exp = setup.experiment  # with what prepare chose (the integral rate)
     rng = np.random.default_rng(exp.seed + 1)
     plant = make_plant(exp, setup.robot)
     out = {}

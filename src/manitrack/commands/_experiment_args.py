@@ -123,7 +123,7 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
     g.add_argument("--ki", type=floats, help="augmented-pid: explicit per-joint integral gain "
                    "[N m / (rad s)] (default: --integral-rate x Kp)")
     g.add_argument("--integral-rate", type=float, help="augmented-pid: Ki = this x Kp [1/s] "
-                   "(default 4)")
+                   "(default 4, or half the largest stable rate where 4 is unstable)")
     g = p.add_argument_group("mismatch and realism (all off by default)")
     g.add_argument("--payload", type=float, help="[kg] point mass at the end effector, plant "
                    "only (default 0)")

@@ -80,7 +80,7 @@ def execute(exp, args, *, command: str) -> int:
 
     setup = prepare(exp)  # every check of the inputs happens here, before any simulation
     summary = {"command": command, "robot": setup.robot.name, "plant": exp.plant,
-               "experiment": exp.as_dict(), "plant_report": None}
+               "experiment": setup.experiment.as_dict(), "plant_report": None}
 
     def runs():
         if not args.json:

@@ -255,6 +255,8 @@ class StabilityReport:
     spectral_radius: float  # worst over the checked configurations; < 1 is stable
     worst_configuration: np.ndarray
     reason: str
+    #: the largest scale of the integral gain that keeps the loop stable, when it is the cause
+    ki_scale_max: float | None = None
 
 
 def check_discrete_stability(
@@ -333,6 +335,7 @@ def check_discrete_stability(
             f"(M = {mjj:.3g} kg m^2, alone: radius {per_joint[j]:.3g}): ")
     # the inertia the joint moves with: M + h D when the plant steps its damping implicitly
     m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
+    ki_max = None
     if scheme == "rk4" and D[j] and rho_at(q_worst, joint=j, compensate=False) >= 1.0:
         # the fastest damped mode of the plant: lambda_max(M^-1 D) [1/s]
         lam = float(np.max(np.linalg.eigvals(np.linalg.solve(mass, np.diag(D))).real))
@@ -349,6 +352,7 @@ def check_discrete_stability(
             mid = 0.5 * (lo + hi)
             stable = all(rho_at(q, ki_scale=mid) < 1.0 for q in qs)
             lo, hi = (mid, hi) if stable else (lo, mid)
+        ki_max = lo
         K = np.asarray(ki)
         rates = np.diag(K) / np.diag(kp_w)  # Ki = rate x Kp: the default's form
         rate = (f"--integral-rate below about {lo * rates[0]:.3g} 1/s"
@@ -370,7 +374,7 @@ def check_discrete_stability(
         cause = (f"the gains are too high for the rate: dt*Kd/M = {ratio:.2f} (explicit "
                  f"feedback needs it well below 2). Lower Kd/Kp{inte} on that joint, scale the "
                  "gains by the inertia (natural_frequency_gains / --omega-n), or raise the rate.")
-    return StabilityReport(False, rho, q_worst, head + cause)
+    return StabilityReport(False, rho, q_worst, head + cause, ki_max)
 
 
 def enforce_stability(report: StabilityReport, *, allow_unstable: bool = False) -> None:
