@@ -200,13 +200,13 @@ def test_projection_keeps_estimates_physical(rng):
     assert not changed and np.array_equal(out, theta)
     for _ in range(20):
         bad = theta + rng.normal(size=20) * np.tile([1.0, 0.1, 0.1, 0.1] + [0.5] * 6, 2)
-        out, _ = project_physical(bad, radius, fallback=True)
+        out, _ = project_physical(bad, radius, max_iter=10000)  # violations of order 1
         J = (out.reshape(2, 10) @ _L.T).reshape(2, 4, 4)
         # PSD (m >= 0, I physical) and inside the sphere, to the projection's 1e-12 tolerance
         assert np.all(np.linalg.eigvalsh(J)[:, 0] > -1e-9)
         tr = np.trace(J[:, :3, :3], axis1=1, axis2=2)
         assert np.all(tr <= J[:, 3, 3] * radius**2 + 1e-9)
-        again, changed = project_physical(out, radius, fallback=True)
+        again, changed = project_physical(out, radius)
         assert np.allclose(again, out, atol=1e-8)  # a projection: idempotent
     # small violations (one adaptation step) are projected in the Gamma^-1 metric: the estimate
     # gets closer to every physical body in that metric, so V does not increase

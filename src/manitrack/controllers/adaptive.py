@@ -137,37 +137,6 @@ def _pseudo_map() -> np.ndarray:
 _L = _pseudo_map()
 
 
-def _psd(A: np.ndarray) -> np.ndarray:
-    """Nearest (Frobenius) positive semidefinite matrices of a stack of symmetric matrices."""
-    w, U = np.linalg.eigh(A)
-    return np.einsum("bij,bj,bkj->bik", U, np.maximum(w, 0.0), U)
-
-
-def _nearest_physical(bodies: np.ndarray, rho2: np.ndarray) -> np.ndarray:
-    """Fallback: J -> nearest PSD matrix; c = h / m pulled onto the sphere; the spread
-    Sigma - h h^T / m -> nearest PSD matrix, scaled down to fit the sphere. (k, 10) -> (k, 10)."""
-    Jb = _psd((bodies @ _L.T).reshape(-1, 4, 4))
-    mb = Jb[:, 3, 3]
-    pos = mb > 1e-12
-    h = np.where(pos[:, None], Jb[:, :3, 3], 0.0)
-    mb = np.where(pos, mb, 0.0)
-    safe_m = np.where(pos, mb, 1.0)
-    norm_c = np.linalg.norm(h, axis=1) / safe_m
-    rho = np.sqrt(rho2)
-    h = h * np.where(norm_c > rho, rho / np.maximum(norm_c, 1e-300), 1.0)[:, None]
-    hh = np.einsum("bi,bj->bij", h, h) / safe_m[:, None, None]
-    spread = _psd(Jb[:, :3, :3] - hh)
-    room = np.maximum(mb * rho2 - np.trace(hh, axis1=1, axis2=2), 0.0)
-    tr = np.trace(spread, axis1=1, axis2=2)
-    alpha = np.where(tr > room, room / np.maximum(tr, 1e-300), 1.0)
-    Jn = np.zeros_like(Jb)
-    Jn[:, :3, :3] = np.where(pos[:, None, None], hh + alpha[:, None, None] * spread, 0.0)
-    Jn[:, :3, 3] = h
-    Jn[:, 3, :3] = h
-    Jn[:, 3, 3] = mb
-    return np.linalg.lstsq(_L, Jn.reshape(-1, 16).T, rcond=None)[0].T
-
-
 _SIGMA_L = float(np.linalg.norm(_L, 2))  # ||vec J(theta)|| <= _SIGMA_L ||theta||
 _TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum of J's diagonal)
 
@@ -199,7 +168,7 @@ def physical_margin(theta: np.ndarray, radius: np.ndarray) -> np.ndarray:
 
 
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
-                     max_iter: int = 50, fallback: bool = False,
+                     max_iter: int = 50,
                      inset: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
@@ -222,9 +191,8 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     tr(Sigma) >= inset[:, 1]): still half-spaces that contain the true body when it is at least
     that far inside, so V still does not increase, and the estimate then has room for a few
     steps before the next check (the kernel's hysteresis). A theta inside the physical set is
-    returned unchanged either way. With ``fallback``, a violation still there after
-    ``max_iter`` is replaced by the nearest physical body (Frobenius: exactly physical, but
-    without the guarantee on V; the adaptive kernel does not use it).
+    returned unchanged either way. A large violation needs many steps (a random one of the
+    size of the body's own parameters: about 5000 for 1e-12).
     """
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
@@ -258,9 +226,6 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         gc = c if gamma is None else (gamma @ c if gamma.ndim == 2 else gamma * c)
         th = th - gc * (c @ th - target) / (c @ gc)
         changed = True
-    else:
-        if fallback:
-            th = _nearest_physical(th.reshape(k, N_BODY), rho2).ravel()
     return th, changed
 
 
