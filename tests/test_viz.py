@@ -16,6 +16,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 import warnings
@@ -483,6 +484,28 @@ def test_meshcat_server_that_hangs_is_killed_at_the_timeout(tmp_path, monkeypatc
     # well under the fake's 3 s: the timer killed it (2 s leaves room for a loaded machine)
     assert time.monotonic() - started < 2.0
     assert not _alive(int((tmp_path / "pid").read_text()))
+
+
+
+def test_meshcat_server_killed_as_its_urls_arrive_is_refused(tmp_path, monkeypatch):
+    """The timeout firing between the second URL and the timer's cancel has killed the server:
+    ``start`` refuses it instead of returning a dead process."""
+    from manitrack.viz import server
+
+    fake = tmp_path / "python"  # prints both URLs, then stays up (as long as it is not killed)
+    fake.write_text("#!/bin/sh\necho zmq_url=tcp://127.0.0.1:1\necho web_url=http://x/\n"
+                    "exec sleep 5\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(sys, "executable", str(fake))
+
+    class FiresAtCancel(threading.Timer):
+        def cancel(self):
+            self.function()  # the timeout elapses just before the cancel
+            super().cancel()
+
+    monkeypatch.setattr(server.threading, "Timer", FiresAtCancel)
+    with pytest.raises(RuntimeError, match="and was killed"):
+        server.start(timeout=30.0)
 
 
 def _alive(pid: int) -> bool:

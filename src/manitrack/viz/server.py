@@ -37,15 +37,15 @@ def start(timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
     timer = threading.Timer(timeout, lambda: (timed_out.set(), proc.kill()))
     timer.start()
     urls = {}
+    hung = (f"the meshcat server printed no URLs within {timeout:g} s and was killed; run "
+            f"'python -m manitrack.viz.server --parent $$' in a shell to see where it hangs (it "
+            f"prints zmq_url= and web_url= at once)")
     try:
         while len(urls) < 2:
             line = proc.stdout.readline().decode("utf-8", "replace").strip()
             if not line:
                 if timed_out.is_set():
-                    raise RuntimeError(
-                        f"the meshcat server printed no URLs within {timeout:g} s and was "
-                        f"killed; run 'python -m manitrack.viz.server --parent $$' in a shell "
-                        f"to see where it hangs (it prints zmq_url= and web_url= at once)")
+                    raise RuntimeError(hung)
                 if proc.poll() is not None:
                     err = proc.stderr.read().decode("utf-8", "replace")
                     raise RuntimeError(f"the meshcat server exited at start: {err[-1000:]}")
@@ -53,12 +53,15 @@ def start(timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
             key, _, value = line.partition("=")
             if key in ("zmq_url", "web_url"):
                 urls[key] = value
+        timer.cancel()
+        timer.join()  # a timer that fired before the cancel has killed the server by now
+        if timed_out.is_set():
+            raise RuntimeError(hung)
     except BaseException:
+        timer.cancel()
         with proc:  # closes both pipes and waits
             proc.kill()
         raise
-    finally:
-        timer.cancel()
     return proc, urls["zmq_url"], urls["web_url"]
 
 
