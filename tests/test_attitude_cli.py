@@ -176,3 +176,26 @@ def test_manitrack_replay_handles_attitude_and_pointing_results(tmp_path, capsys
         assert text.lstrip().lower().startswith("<!doctype html") or "<html" in text[:500]
         assert len(text) > 100_000  # the viewer script and the animation are inside
         assert "open it in any browser" in capsys.readouterr().out
+    # what only an arm replay does is refused, not ignored
+    for option in (["--paused-at", "0.2"], ["--speed", "2"], ["--loop"], ["--robot", "ur5"]):
+        assert main(["replay", str(tmp_path / "pointing"), "--html", str(html), *option]) == 2
+        assert f"{option[0]}" in capsys.readouterr().err
+
+
+def test_replay_of_a_sweep_folder_says_what_to_replay(tmp_path, capsys):
+    (tmp_path / "sweep.json").write_text("{}")  # what manitrack sweep writes first
+    assert main(["replay", str(tmp_path), "--html"]) == 2
+    assert "is a sweep folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["attitude", "pointing", "pose"])
+def test_summaries_name_the_control_period_as_compare_does(tmp_path, capsys, command):
+    assert main([command, "--duration", "0.05", "--dt", "0.01", "--no-plot", "--json",
+                 "--out", str(tmp_path / command)]) == 0
+    experiment = json.loads(capsys.readouterr().out)["experiment"]
+    assert experiment["dt_control"] == 0.01 and "dt" not in experiment
+
+
+def test_pointing_takes_a_list_of_gains_only_with_compare(tmp_path, capsys):
+    assert main(["pointing", "--kp", "1,4", "--out", str(tmp_path / "never")]) == 2
+    assert "add --compare" in capsys.readouterr().err and not (tmp_path / "never").exists()

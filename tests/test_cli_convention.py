@@ -41,12 +41,45 @@ def test_help_is_plain_text_and_shows_every_default():
             if not action.option_strings or action.nargs == 0 or action.dest == "help":
                 continue  # positional arguments and switches have no default to show
             shown = formatter._get_help_string(action)
+            assert action.help and action.help.strip(), (name, action.option_strings)
+            assert "(default " not in action.help, (name, action.option_strings)  # "default: "
             if action.default is not None or (
                     name in ("run", "compare")
                     and action.dest not in ("config", "urdf", "package_dirs", "html")):
                 # run / compare flags default to None so a --config file shows through: their
                 # help states the Experiment default in words
                 assert "default" in shown, (name, action.option_strings, shown)
+
+
+def test_help_prose_is_wrapped_to_the_terminal(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")  # argparse wraps to COLUMNS - 2
+    for name, sub in _subcommands().items():
+        for line in sub.format_help().splitlines():
+            # indented lines are examples (kept as written) and option help (wrapped by argparse)
+            assert line.startswith(" ") or len(line) <= 78, (name, line)
+
+
+def test_values_that_start_with_a_minus_are_values():
+    parser = build_parser()
+    assert parser.parse_args(["attitude", "--axis", "-1,0,0"]).axis == "-1,0,0"
+    assert parser.parse_args(["pose", "--com", "-0.1,0,0"]).com == "-0.1,0,0"
+    args = parser.parse_args(["run", "--initial-velocity", "-1e-3", "--initial-error",
+                              "-0.05,0,0,0,0,0.05"])
+    assert args.initial_velocity == (-1e-3,)
+    assert args.initial_error == (-0.05, 0, 0, 0, 0, 0.05)
+    with pytest.raises(SystemExit):  # an unknown option is still one
+        parser.parse_args(["run", "-x"])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["sweep", "s.toml", "--workers", "0"], "expected an integer >= 1, got 0"),
+    (["compare", "--package-dir", "/no/such/folder"], "'/no/such/folder' is not a folder"),
+])
+def test_flag_values_are_checked_by_the_parser(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_version(capsys):
@@ -60,12 +93,12 @@ def test_version(capsys):
 
 def test_shared_options_have_one_form_everywhere():
     subs = _subcommands()
-    for name in ("run", "compare", "attitude", "pointing"):
+    for name in ("run", "compare", "attitude", "pointing", "pose", "sweep"):
         opts = {s: a for a in subs[name]._actions for s in a.option_strings}
-        for flag in ("--out", "--json", "--html", "--progress", "--no-progress", "--seed",
-                     "--duration"):
+        for flag in ("--out", "--json", "--progress", "--no-progress") + (
+                () if name == "sweep" else ("--html", "--seed", "--duration", "--dt-control")):
             assert flag in opts, (name, flag)
-        assert opts["--html"].nargs == "?", name  # --html [FILE] everywhere
+        assert name == "sweep" or opts["--html"].nargs == "?", name  # --html [FILE] everywhere
         assert opts["--progress"].default is None, name  # None: on iff stderr is a terminal
     for name in ("model", "run", "compare", "replay"):
         assert "--robot" in {s for a in subs[name]._actions for s in a.option_strings}, name
@@ -194,6 +227,7 @@ def test_a_urdf_run_replays_from_anywhere(tmp_path, write_urdf, two_link_urdf, c
      "not both"),
     ("kp = 5\nkd = 1", "compare", "mix both.*--gains"),
     ("nonsense = 1", "compare", r"unknown keys \['nonsense'\]"),
+    ("durration = 1", "compare", r"unknown keys \['durration'\]. Did you mean 'duration'\?"),
 ])
 def test_wrong_toml_is_refused_naming_the_key(tmp_path, toml, command, message):
     import re
@@ -215,6 +249,8 @@ def test_wrong_toml_is_refused_naming_the_key(tmp_path, toml, command, message):
      "not among the controllers"),
     (["--initial-error", "0.1,0.1"], "initial_error has 2 entries, expected 6"),
     (["--trajectory-params", '{"amplitude": "big"}'], "trajectory_params.amplitude"),
+    (["--controllers", "computd-torque"], "Did you mean 'computed-torque'"),
+    (["--robot", "panda", "--urdf", "arm.urdf"], "both name the robot; give one"),
 ])
 def test_wrong_flags_are_refused_before_any_work(tmp_path, capsys, argv, message):
     import re

@@ -36,6 +36,7 @@ from manitrack.controllers.gains import (
 from manitrack.controllers.joint import CONTROLLERS, make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.model import load_robot
+from manitrack.model.catalog import did_you_mean
 from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, robot_meta, simulate
 from manitrack.trajectories.ee import TEXT_PARAMETERS
@@ -120,7 +121,8 @@ class Experiment:
                 ("--adapt mode", (self.adapt,), ADAPT_MODES, adapt_note)):
             for name in names:
                 if name not in options:
-                    raise ConfigurationError(f"unknown {what} {name!r}; choose from "
+                    hint = did_you_mean(name, list(options))
+                    raise ConfigurationError(f"unknown {what} {name!r}.{hint} Choose from "
                                              f"{', '.join(options)}{note}")
         if not self.controllers:
             raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
@@ -442,7 +444,9 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
     unknown = set(data) - allowed
     if unknown:
         raise ConfigurationError(
-            f"{path}: unknown keys {sorted(unknown)}; 'manitrack {command}' reads "
+            f"{path}: unknown keys {sorted(unknown)}."
+            f"{''.join(did_you_mean(k, sorted(allowed)) for k in sorted(unknown))} "
+            f"'manitrack {command}' reads "
             f"{', '.join(sorted(allowed))}"
         )
     if "controller" in data:

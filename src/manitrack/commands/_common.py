@@ -32,11 +32,35 @@ def plain(text: str | None) -> str | None:
     return re.sub(r"::$", ":", text, flags=re.MULTILINE)
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """Reads a word that starts with a minus and a digit as a value ('--axis -1,0,0',
+    '--initial-velocity -1e-3'), as Python 3.13's argparse does: before it, only a plain number
+    was, and any other such word was taken for an unknown option ("expected one argument")."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keeps the description's line breaks, strips reST markup and appends every default."""
 
     def _format_text(self, text: str) -> str:
         return super()._format_text(plain(text) or "")
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        """Refills each paragraph of prose to the terminal; indented lines (examples) stay."""
+        lines, prose = [], []
+        for line in [*text.splitlines(), ""]:
+            if line.strip() and not line.startswith(" "):
+                prose.append(line)
+                continue
+            if prose:
+                lines.append(textwrap.fill(" ".join(prose), width, initial_indent=indent,
+                                           subsequent_indent=indent))
+                prose = []
+            lines.append(indent + line if line.strip() else "")
+        return "\n".join(lines[:-1])
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = plain(action.help) or ""
@@ -80,6 +104,12 @@ def positive_float(text: str) -> float:
     return value
 
 
+def folder(text: str) -> str:
+    if not Path(text).expanduser().is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a folder")
+    return text
+
+
 def floats(text: str) -> tuple[float, ...]:
     """'1,2,3' -> (1.0, 2.0, 3.0); one number is a scalar that broadcasts."""
     try:
@@ -93,7 +123,7 @@ def floats(text: str) -> tuple[float, ...]:
 # ----------------------------------------------------------------------------- shared options
 def add_robot_args(p, *, positional: bool = False, default: str | None = None) -> None:
     """``--robot`` (and ``ROBOT`` with ``positional``), ``--urdf``, ``--package-dir``."""
-    shown = f" (default {default})" if default else ""
+    shown = f" (default: {default})" if default else ""
     if positional:
         p.add_argument("robot_positional", nargs="?", metavar="ROBOT",
                        help="registry name, example-robot-data name, URDF or TOML (same as "
@@ -101,22 +131,32 @@ def add_robot_args(p, *, positional: bool = False, default: str | None = None) -
     p.add_argument("--robot", help="registry name or example-robot-data name" + shown)
     p.add_argument("--urdf", help="a URDF file path instead of --robot")
     p.add_argument("--package-dir", dest="package_dirs", action="append", metavar="DIR",
+                   type=folder,
                    help="folder that holds the URDF's package:// meshes (repeatable)")
     p.add_argument("--fixed-base", action="store_const", const=True,
                    help="weld a floating-base robot (solo12, anymal, talos...) to the world; "
                    "refused without it")
 
 
+def check_one_robot(args) -> None:
+    """Refuse ``--robot NAME`` together with ``--urdf PATH`` (which one is meant?)."""
+    if getattr(args, "robot", None) and getattr(args, "urdf", None):
+        from manitrack.errors import ConfigurationError
+
+        raise ConfigurationError(f"--robot {args.robot} and --urdf {args.urdf} both name the "
+                                 "robot; give one of them")
+
+
 def add_seed(p, *, help: str = "seed of every random draw") -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help=help)
 
 
-def add_output_args(p, *, command: str, html: bool = True) -> None:
+def add_output_args(p, *, command: str, html: bool = True,
+                    existing: str = "an existing results folder is replaced whole") -> None:
     """``--out``, ``--json``, ``--html [FILE]``, ``--progress/--no-progress``."""
     g = p.add_argument_group("output")
     g.add_argument("--out", type=Path, metavar="FOLDER",
-                   help=f"results folder (default results/{command}-<name>); an existing "
-                   "results folder is replaced whole")
+                   help=f"results folder (default: results/{command}-<name>); {existing}")
     g.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     if html:
         g.add_argument("--html", nargs="?", const="", default=None, metavar="FILE",

@@ -36,6 +36,8 @@ from manitrack.commands.curved_common import (
 from manitrack.errors import GainError
 
 ERRORS = ("trace", "exponential", "gibbs", "quaternion", "vector_quaternion", "quaternion_half")
+REFERENCES = {"rest": "constant", "spin": "constant rate about a tilted axis",
+              "tumble": "three sinusoidal rotations, a generic manoeuvre"}
 #: linearised stiffness K -> paper gain, per error function (module docstring)
 _FROM_STIFFNESS = {
     "trace": lambda K: K / 2.0,
@@ -54,13 +56,15 @@ def register(subparsers) -> None:
                    help="error function: trace tr(Kp(I - e)) or a Remark 12 scaling")
     p.add_argument("--transport", choices=("L", "R"), default="R", help="tau_L or tau_R")
     p.add_argument("--kp", default=None,
-                   help="paper gain: scalar, or 'a,b,c' = diag(Kp) (trace with tau_R only)")
+                   help="paper gain: Kp of the trace function [N m/rad] or kp of Remark 12's "
+                   "1/2 (kp s(theta))^2 [sqrt(N m)]; scalar, or 'a,b,c' = diag(Kp) (trace with "
+                   "tau_R only)")
     p.add_argument("--stiffness", type=float, default=4.0,
                    help="linearised stiffness K [N m/rad] used when --kp is not given")
     p.add_argument("--kd", default="3.0", help="Kd [N m s/rad]: scalar or 'a,b,c'")
     p.add_argument("--inertia", default=DEFAULT_INERTIA,
                    help="body inertia [kg m^2]: 'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'")
-    add_reference_arguments(p, ("rest", "spin", "tumble"), initial_error_deg=60.0,
+    add_reference_arguments(p, REFERENCES, initial_error_deg=60.0,
                             help="angle of e(0) = r(0)^T q(0) [deg]")
     p.add_argument("--axis", default=None, help="axis of e(0) 'x,y,z' (random if omitted)")
     p.add_argument("--initial-rate-error", default="0,0,0",
@@ -118,8 +122,8 @@ def run(args) -> int:
         meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
                 "reference": args.reference, "initial_axis": axis.tolist(), "seed": args.seed,
                 "inertia_kg_m2": J.tolist()}
-        return simulate(plant_cls(J, args.dt), ctrl, ref, duration=args.duration,
-                        dt_control=args.dt, q0=q0, v0=omega0, meta=meta,
+        return simulate(plant_cls(J, args.dt_control), ctrl, ref, duration=args.duration,
+                        dt_control=args.dt_control, q0=q0, v0=omega0, meta=meta,
                         progress=progress and progress_enabled(args), log_every=args.log_every)
 
     def runs():

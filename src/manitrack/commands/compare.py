@@ -40,7 +40,7 @@ def register(sub) -> None:
         "write a results folder (log .npz, summary.json, plots).",
     )
     p.add_argument("--controller", choices=list(CONTROLLERS),
-                   help="the law (default augmented-pd, or the config file's controller)")
+                   help="the law (default: augmented-pd, or the config file's controller)")
     add_experiment_args(p, command="run")
     p.set_defaults(func=run)
     p = add_command(

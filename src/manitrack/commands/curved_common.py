@@ -82,17 +82,22 @@ def initial_angle(args) -> float:
     return float(np.radians(args.initial_error_deg))
 
 
-def add_reference_arguments(p, references: tuple[str, ...], *, initial_error_deg: float,
+def add_reference_arguments(p, references: dict[str, str], *, initial_error_deg: float,
                             help: str) -> None:
-    """--reference (default tumble), --speed and --initial-error-deg (``help``)."""
-    p.add_argument("--reference", choices=references, default="tumble")
-    p.add_argument("--speed", type=float, default=1.0, help="reference speed scale")
+    """--reference (``references``: name -> what it is; default tumble), --speed and
+    --initial-error-deg (``help``)."""
+    p.add_argument("--reference", choices=list(references), default="tumble",
+                   help="the reference r(t): " + "; ".join(f"{name}: {what}" for name, what
+                                                            in references.items()))
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="the reference's frequencies and rates x this (1: as listed)")
     p.add_argument("--initial-error-deg", type=float, default=initial_error_deg, help=help)
 
 
 def add_common_arguments(p, *, command: str) -> None:
     p.add_argument("--duration", type=positive_float, default=10.0, help="simulated time [s]")
-    p.add_argument("--dt-control", "--dt", dest="dt", type=positive_float, default=1e-3,
+    p.add_argument("--dt-control", "--dt", dest="dt_control", type=positive_float,
+                   default=1e-3, metavar="DT",
                    help="control period = plant step [s] (1 kHz, as for arms)")
     p.add_argument("--plant", choices=("numpy", "mujoco"), default="numpy",
                    help="numpy geometric integrator or the MuJoCo model")
@@ -104,11 +109,12 @@ def add_common_arguments(p, *, command: str) -> None:
 
 
 def check_common(args) -> None:
-    if not args.dt <= args.duration:
-        raise ConfigurationError(f"--dt-control must be at most --duration [s], got {args.dt}")
+    if not args.dt_control <= args.duration:
+        raise ConfigurationError(f"--dt-control must be at most --duration [s], got "
+                                 f"{args.dt_control}")
     from manitrack.experiment import check_step_count
 
-    check_step_count(args.duration, args.dt)
+    check_step_count(args.duration, args.dt_control)
 
 
 def experiment_of(args) -> dict[str, Any]:

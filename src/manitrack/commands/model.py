@@ -120,8 +120,8 @@ def run(args) -> int:
                              f"{args.robot!r}); give one")
     name = args.robot or args.robot_positional
     if (name is None) == (args.urdf is None):
-        raise ManitrackError("give a robot: either ROBOT or --urdf PATH (ROBOT may also be "
-                             "given as --robot ROBOT), not both")
+        raise ManitrackError("give one robot: ROBOT (or --robot ROBOT) or --urdf PATH"
+                             + ("" if name is None else ", not both"))
     # --urdf is always a file path (absolute, so it is never mistaken for a robot name)
     spec = str(Path(args.urdf).expanduser().absolute()) if args.urdf is not None else name
     robot = load_robot(spec, package_dirs=args.package_dirs or (),

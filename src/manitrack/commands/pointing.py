@@ -46,7 +46,9 @@ def register(subparsers) -> None:
     p.add_argument("--kd", type=float, default=3.0, help="Kd [1/s]")
     p.add_argument("--cross-term", choices=CROSS_TERMS, default="paper",
                    help="Lemma 2's <<omega,q>>[q,qdot] or the exact covariant [q, tau r_dot]")
-    add_reference_arguments(p, ("rest", "circle", "tumble"), initial_error_deg=90.0,
+    add_reference_arguments(p, {"rest": "a fixed direction", "circle": "a small circle at "
+                                "constant speed", "tumble": "the attitude tumble applied to a "
+                                "tilted vector"}, initial_error_deg=90.0,
                             help="dist(q(0), r(0)) [deg], in [0, 180)")
     p.add_argument("--direction", default=None,
                    help="tangent direction at r(0) 'x,y,z' along which q(0) is placed "
@@ -80,7 +82,10 @@ def run(args) -> int:
     if args.initial_error_deg >= 180 - 1e-9:
         raise ConfigurationError("q(0) = -r(0) (initial error 180 deg): Lemma 2 excludes "
                                  "antipodal initial conditions; use an error below 180 deg")
-    kps = parse_vector(args.kp, (1, 2, 3, 4, 5, 6, 7, 8) if args.compare else (1,), "--kp")
+    if "," in args.kp and not args.compare:
+        raise ConfigurationError(f"--kp {args.kp}: one gain per run; add --compare to run each "
+                                 "gain of a comma list")
+    kps = parse_vector(args.kp, tuple(range(1, 9)) if args.compare else (1,), "--kp")
     ref = sphere_reference(args.reference, args.speed)
     s0 = ref.sample(0.0)
     d = unit_vector(args.direction, "--direction", np.random.default_rng(args.seed))
@@ -101,9 +106,9 @@ def run(args) -> int:
               f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "
               f"{cond.kp_min:.4g}: "
               f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}", file=out)
-        return simulate(plants[args.plant](args.dt), ctrl, ref, duration=args.duration,
-                        dt_control=args.dt, q0=q0, v0=v0, log_every=args.log_every,
-                        progress=progress and progress_enabled(args),
+        return simulate(plants[args.plant](args.dt_control), ctrl, ref,
+                        duration=args.duration, dt_control=args.dt_control, q0=q0, v0=v0,
+                        log_every=args.log_every, progress=progress and progress_enabled(args),
                         meta={"reference": args.reference, "seed": args.seed,
                               "cross_term": cross})
 

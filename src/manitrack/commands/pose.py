@@ -46,6 +46,8 @@ from manitrack.rollout import Rollout
 
 ERRORS = ("trace", "log")
 TRANSPORT_NAMES = ("L", "R", "LxId", "RxId")
+REFERENCES = {"rest": "constant", "spin": "constant-rate spin about a tilted axis along a 0.3 m "
+              "circle", "tumble": "the attitude tumble along a Lissajous curve of 0.2 to 0.4 m"}
 COLUMNS = (
     *TABLE_COLUMNS[:2],
     ("rms_error", "RMS |log(r^-1 q)|", "{:.2e}"),
@@ -64,7 +66,8 @@ def register(subparsers) -> None:
                    help="tau_L, tau_R, or SO(3)'s tau_L / tau_R with the identity on position "
                         "(default: RxId for trace, R for log, each compatible with any gains)")
     p.add_argument("--kp-rot", default=None,
-                   help="rotation gain: Kp_rot of trace / K_ww of log, scalar or 'a,b,c'")
+                   help="rotation gain [N m/rad]: Kp_rot of trace / K_ww of log, scalar or "
+                   "'a,b,c'")
     p.add_argument("--kp-pos", default=None,
                    help="position gain [N/m]: Kp_pos of trace / K_vv of log, scalar or 'a,b,c'")
     p.add_argument("--stiffness", default="8,8",
@@ -77,7 +80,7 @@ def register(subparsers) -> None:
                    help="rotational inertia about the centre of mass [kg m^2]: 'Ixx,Iyy,Izz' or "
                         "'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'")
     p.add_argument("--com", default="0,0,0", help="centre of mass in the body frame [m]")
-    add_reference_arguments(p, ("rest", "spin", "tumble"), initial_error_deg=120.0,
+    add_reference_arguments(p, REFERENCES, initial_error_deg=120.0,
                             help="rotation angle of e(0) = r(0)^-1 q(0) [deg]")
     p.add_argument("--initial-position-error", type=float, default=0.5,
                    help="|p(0) - p_r(0)| [m]")
@@ -163,8 +166,8 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
             "initial_direction": setup["direction"].tolist(), "seed": args.seed,
             "mass_kg": float(setup["inertia"].mass), "spatial_inertia": ctrl.metric_batch(
                 q0).tolist()}
-    ro = simulate(setup["plant_cls"](setup["inertia"], args.dt), ctrl, setup["ref"],
-                  duration=args.duration, dt_control=args.dt, q0=q0, v0=v0,
+    ro = simulate(setup["plant_cls"](setup["inertia"], args.dt_control), ctrl, setup["ref"],
+                  duration=args.duration, dt_control=args.dt_control, q0=q0, v0=v0,
                   progress=progress and progress_enabled(args), meta=meta,
                   log_every=args.log_every)
     return Rollout(arrays={**ro.arrays,

@@ -5,7 +5,8 @@
     manitrack replay results/ur5-compare/computed-torque.npz --speed 0.5
 
 RESULTS is a results folder written by ``manitrack run`` / ``manitrack compare`` (every run side by
-side) or one run's ``.npz`` log. Replay never re-simulates.
+side), ``attitude``, ``pointing`` or ``pose`` (its first run), or one run's ``.npz`` log. Replay
+never re-simulates.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 import warnings
 from pathlib import Path
 
-from manitrack.commands._common import add_command, add_robot_args, plain
+from manitrack.commands._common import add_command, add_robot_args, check_one_robot, plain
 from manitrack.errors import ManitrackError
 
 
@@ -58,6 +59,10 @@ def _runs(results: Path) -> list[Path]:
     from manitrack.results import load_summary
     from manitrack.viz.results import result_files
 
+    if (results / "sweep.json").is_file():
+        raise ManitrackError(f"{results} is a sweep folder, which keeps metrics only: replay one "
+                             f"run's log (sweep --keep-logs), e.g. {results / 'logs'}/"
+                             "run-000000.npz")
     if results.is_dir():
         load_summary(results)  # refuses an incomplete or foreign folder
     return result_files(results)
@@ -67,6 +72,7 @@ def _robot(args):
     """--robot / --urdf, else None: the robot recorded in the logs."""
     from manitrack.model import load_robot
 
+    check_one_robot(args)
     if args.robot or args.urdf:
         return load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
                           fixed_base=bool(args.fixed_base))
@@ -97,6 +103,12 @@ def run(args: argparse.Namespace) -> int:
         raise ManitrackError("--paused-at applies to --html files; the live viewer always plays")
     curved = Rollout.load(files[0])  # an attitude / pointing / pose run, else None (arms)
     curved = curved if curved.meta.get("kind") in ("attitude", "pointing", "pose") else None
+    arm_only = [flag for flag, value in (("--speed", args.speed != 1.0), ("--loop", args.loop),
+                                         ("--paused-at", args.paused_at is not None),
+                                         ("--robot/--urdf", args.robot or args.urdf)) if value]
+    if curved is not None and arm_only:
+        raise ManitrackError(f"{', '.join(arm_only)}: for arm results only; the "
+                             f"{curved.meta['kind']} replay plays its first run at real time")
     if curved is not None:  # attitude (body and reference triads), pointing (sphere), pose
         def write(path):
             return write_bytes_atomic(path, attitude.rollout_html(curved, fps=args.fps).encode())

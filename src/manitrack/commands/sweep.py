@@ -8,12 +8,13 @@ import os
 import sys
 from pathlib import Path
 
+from manitrack.commands._common import add_command, add_output_args, positive_int, progress_enabled
 from manitrack.errors import ConfigurationError
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "sweep",
+    p = add_command(
+        sub, "sweep",
         help="run a sweep: a base experiment and axes over its keys (grids, random draws)",
         description="Run every point of a sweep file (a base experiment plus grid and random "
         "axes over its keys; see examples/robustness_sweep.toml) and write one table (Parquet "
@@ -23,18 +24,17 @@ def register(sub) -> None:
     )
     p.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
-                   help="local: this machine, no server (default); ray: a Ray cluster")
+                   help="local: this machine, no server; ray: a Ray cluster")
     p.add_argument("--address", help="Ray cluster address (default: start a local instance)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="local: worker processes, each running whole chunks (a single chunk "
                    "runs on N threads); ray: CPUs of the local instance (default: cores)")
-    p.add_argument("--out", help="output folder (default results/sweep-<name>)")
     p.add_argument("--resume", action="store_true",
                    help="finish a killed sweep in --out: run only the missing chunks")
     p.add_argument("--keep-logs", action="store_true",
                    help="also save every run's full log (logs/run-NNNNNN.npz)")
-    p.add_argument("--json", action="store_true", help="print the sweep's summary as JSON")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_output_args(p, command="sweep", html=False,
+                    existing="a folder holding a sweep is refused, unless --resume")
     p.set_defaults(func=main)
 
 
@@ -52,7 +52,7 @@ def main(args) -> int:
     with _stdout_to_stderr() if args.json else contextlib.nullcontext():
         summary = run_sweep(spec, out, engine=args.engine, workers=args.workers,
                             address=args.address, resume=args.resume, keep_logs=args.keep_logs,
-                            progress=not args.no_progress)
+                            progress=progress_enabled(args))
     if args.json:
         json.dump(summary, sys.stdout, indent=2)
         print()
