@@ -70,7 +70,8 @@ def format_report(r: dict[str, Any]) -> str:
     ]
     if r["locked_joints"]:
         lines.append(f"  locked     {r['locked_joints']}")
-    lines += ["", "joints (limits in [rad] or [m], velocity [rad/s], effort [N m], mass [kg])"]
+    lines += ["", "joints (revolute / prismatic: limits [rad] / [m], velocity [rad/s] / [m/s], "
+              "effort [N m] / [N]; mass [kg])"]
     rows, k = [], 0  # lower/upper are per configuration coordinate: walk them with each nq
     for i, (name, typ) in enumerate(zip(r["joints"], r["joint_types"], strict=True)):
         rows.append({"name": name, "type": typ, "lower": r["lower_limit"][k],
@@ -120,8 +121,8 @@ def run(args) -> int:
                              f"{args.robot!r}); give one")
     name = args.robot or args.robot_positional
     if (name is None) == (args.urdf is None):
-        raise ManitrackError("give one robot: ROBOT (or --robot ROBOT) or --urdf PATH"
-                             + ("" if name is None else ", not both"))
+        raise ManitrackError("give one robot: ROBOT or --urdf PATH (ROBOT may also be given as "
+                             "--robot ROBOT)" + ("" if name is None else ", not both"))
     # --urdf is always a file path (absolute, so it is never mistaken for a robot name)
     spec = str(Path(args.urdf).expanduser().absolute()) if args.urdf is not None else name
     robot = load_robot(spec, package_dirs=args.package_dirs or (),
