@@ -19,6 +19,7 @@ from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names, catalog
 from manitrack.trajectories.joint import (
     FIT_MARGIN,
+    check_limits,
     fit_sine,
     limit_report,
     make_reference,
@@ -78,6 +79,25 @@ def test_registry_arms_keep_the_published_reference(name):
     centre, amplitude, frequency = fit_sine(robot)
     assert np.allclose(centre, robot.q_home, atol=0)
     assert np.all(amplitude == 0.3) and frequency == 0.5
+
+
+@pytest.mark.parametrize("kind", ["quintic", "waypoints", "fourier"])
+@pytest.mark.parametrize("name", [n for n in arm_names() if n not in REFUSED_ARMS])
+def test_every_reference_kind_fits_every_arm_by_default(name, kind):
+    """The defaults of the other joint references come from the fitted sine, so they pass
+    check_limits (95%) on every arm, for a short run and a long one. (quintic, fourier on z1,
+    xarm7, bravo7, talos_arm, waypoints on kinova, bravo7 at 2 s exceeded a limit before.)"""
+    robot = load_robot(name)
+    _, A, f = fit_sine(robot)
+    sine_speed = 2 * np.pi * f * np.max(A)  # [rad/s] the fitted sine's peak (talos_arm: 0.026)
+    for duration in (2.0, 10.0):
+        traj = make_reference(kind, robot, duration=duration, rng=np.random.default_rng(3))
+        # 5 ms grid: smooth on a scale of >= 0.2 s, sampled peaks within ~1e-3 of the true ones
+        ref = traj.sample(np.arange(0.0, max(duration, traj.duration) + 1e-9, 5e-3))
+        assert check_limits(robot, ref).worst.ratio < 0.95  # (check_limits raises above)
+        # a real motion: a tenth of the sine's speed (the slowest, the 10 s run's quintic,
+        # 15/8 A over 5 s, moves at 0.12 of the 0.5 Hz sine's 2 pi f A)
+        assert np.max(np.abs(ref.r_dot)) > 0.1 * sine_speed
 
 
 @pytest.mark.parametrize("name", ["xarm7", "z1", "kinova", "bravo7_no_ee"])

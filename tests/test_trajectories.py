@@ -304,6 +304,12 @@ def test_make_reference_quintic_goes_from_home_by_offset(robots):
     traj = make_reference("quintic", robot, duration=4.0, offset=0.2)
     assert traj.duration == 2.0  # move_time defaults to half the run
     np.testing.assert_allclose(traj.theta_end - traj.theta_start, 0.2, atol=1e-12)
+    # no parameter: the fitted sine's centre to its crest, on the UR5 q_home + 0.3 rad, and
+    # half the run (4 s is longer than the fit's minimum, 0.38 / 0.5 Hz)
+    traj = make_reference("quintic", robot, duration=4.0)
+    assert traj.duration == 2.0
+    np.testing.assert_allclose(traj.theta_start, robot.to_angles(robot.q_home), atol=1e-12)
+    np.testing.assert_allclose(traj.theta_end - traj.theta_start, 0.3, atol=1e-12)
 
 
 # ------------------------------------------------------------------ randomness

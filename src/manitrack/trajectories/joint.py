@@ -710,12 +710,17 @@ def _low_gravity_centre(robot: RobotModel, centre: np.ndarray, box: np.ndarray) 
 
 # ---------------------------------------------------------------------- factory
 REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
-    # kind -> default parameters (angles [rad], frequencies [Hz], times [s])
-    "quintic": {"offset": 0.3, "target": None, "move_time": None},
-    "waypoints": {"amplitude": 0.25, "waypoints": None, "times": None},
+    # kind -> default parameters (angles [rad], frequencies [Hz], times [s]); None: built from
+    # the robot's fitted sine (make_reference)
+    "quintic": {"offset": None, "target": None, "move_time": None},
+    "waypoints": {"amplitude": None, "waypoints": None, "times": None},
     "sine": {"amplitude": None, "frequency_hz": None, "phase": 0.0, "offset": None},
-    "fourier": {"amplitude": 0.3, "n_harmonics": 5, "base_frequency_hz": 0.1, "center": None},
+    "fourier": {"amplitude": None, "n_harmonics": 5, "base_frequency_hz": None, "center": None},
 }
+#: a rest-to-rest quintic over A in tau [s] peaks at 10 / sqrt(3) A / tau^2 [rad/s^2]; over
+#: tau = this / f it peaks no higher than the sine A sin(2 pi f t), (2 pi f)^2 A (velocity too:
+#: 15/8 A / tau < 2 pi f A)
+_QUINTIC_PERIODS = float(np.sqrt(10 / np.sqrt(3)) / (2 * np.pi))
 
 
 def reference_params(kinds: Mapping[str, Mapping[str, Any]], kind: str,
@@ -735,23 +740,27 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
                    rng: np.random.Generator | None = None, **params: Any) -> JointTrajectory:
     """Build a reference of ``kind`` for ``robot`` (used by the CLI), around ``robot.q_home``.
 
-    * ``"quintic"``: rest-to-rest from q_home to ``target`` (a configuration), default q_home
-      with every joint angle moved by ``offset`` = 0.3 rad, over ``move_time`` = duration / 2
-      [s] (the second half holds the target).
-    * ``"waypoints"``: through ``waypoints`` at ``times``; default q_home, q_home + d,
-      q_home - d, q_home at 0, T/3, 2T/3, T with d_i = (-1)^i ``amplitude`` (0.25 rad).
-    * ``"sine"``: ``offset`` + ``amplitude`` sin(2 pi ``frequency_hz`` t + ``phase`` (0)); what
-      is not given is fitted to the robot's limits by :func:`fit_sine` (on the UR5 and the Panda:
-      q_home, 0.3 rad, 0.5 Hz).
-    * ``"fourier"``: :meth:`FourierSeries.random` with ``rng``, ``amplitude`` 0.3 rad,
-      ``n_harmonics`` 5, ``base_frequency_hz`` 0.1, centred at q_home.
+    What is not given is built from the sine :func:`fit_sine` fits to the robot's limits
+    (centre c, amplitudes A_i, frequency f; on the UR5 and the Panda q_home, 0.3 rad, 0.5 Hz):
+
+    * ``"quintic"``: rest-to-rest to ``target`` (a configuration) from q_home, or to q_home +
+      ``offset`` [rad]; by default from c to c + A over ``move_time`` = max(duration / 2,
+      0.38 / f) [s] (its acceleration then peaks no higher than the sine's), then held.
+    * ``"waypoints"``: through ``waypoints`` (default c, c + d, c - d, c with d_i = (-1)^i
+      ``amplitude``, min(0.25 rad, A_i)) at ``times`` (default evenly over the run, spaced
+      further where the spline would pass 80 % of a velocity limit).
+    * ``"sine"``: ``offset`` + ``amplitude`` sin(2 pi ``frequency_hz`` t + ``phase`` (0)), the
+      fit itself for what is not given.
+    * ``"fourier"``: :meth:`FourierSeries.random` with ``rng``, ``n_harmonics`` 5, centred at c,
+      ``amplitude`` min(0.3 rad, A_i), ``base_frequency_hz`` min(0.1, f / n_harmonics) (its
+      velocity and acceleration bounds then stay below the sine's peaks).
 
     * ``"ee-line"``, ``"ee-circle"``, ``"ee-waypoints"``, ``"ee-file"``: an end-effector path
       turned into joints by IK (:func:`manitrack.trajectories.ee.make_ee_reference`).
 
-    ``duration`` [s] is the run length. The default sine fits every fixed-base arm (80 % of each
-    limit, :func:`fit_sine`); the other kinds' defaults keep :func:`check_limits` (5% margin)
-    satisfied on the UR5 and the Panda for runs of 2 s or more.
+    ``duration`` [s] is the run length. The defaults keep :func:`check_limits` (5% margin)
+    satisfied on every fixed-base arm of example-robot-data for runs of 2 s or more (the sine
+    fit itself: 80 % of each limit).
     """
     p = reference_params(REFERENCE_KINDS, kind, params)
     if kind in EE_REFERENCE_KINDS:  # an end-effector path, turned into joints by IK
@@ -759,20 +768,33 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
     T = _positive_scalar(duration, "duration", "[s]")
     home = robot.to_angles(robot.q_home)
     nv, names = robot.nv, robot.joint_names
+    # what is not given comes from the sine fitted to the limits (its centre, amplitudes and
+    # frequency), on the UR5 and the Panda q_home, 0.3 rad and 0.5 Hz
     if kind == "quintic":
-        target = p["target"] if p["target"] is not None else robot.from_angles(
-            home + _per_joint(p["offset"], nv, "offset [rad]", names))
-        move = T / 2 if p["move_time"] is None else p["move_time"]
-        return Quintic(robot, robot.q_home, target, move)
+        start, move = robot.q_home, p["move_time"]
+        if p["target"] is not None:
+            target = p["target"]
+        elif p["offset"] is not None:
+            target = robot.from_angles(home + _per_joint(p["offset"], nv, "offset [rad]", names))
+        else:  # the fitted sine's centre to its crest, no faster than the sine
+            start, A, f = fit_sine(robot)
+            target = robot.from_angles(robot.to_angles(start) + A)
+            move = max(T / 2, _QUINTIC_PERIODS / f) if move is None else move
+        return Quintic(robot, start, target, T / 2 if move is None else move)
     if kind == "waypoints":
-        if p["waypoints"] is None:
-            d = _per_joint(p["amplitude"], nv, "amplitude [rad]", names) * (-1.0) ** np.arange(nv)
-            wp = [robot.q_home, robot.from_angles(home + d), robot.from_angles(home - d),
-                  robot.q_home]
-        else:
-            wp = p["waypoints"]
-        times = np.linspace(0.0, T, len(wp)) if p["times"] is None else p["times"]
-        return WaypointSpline(robot, np.asarray(wp, dtype=float), times)
+        wp = p["waypoints"]
+        if wp is None:  # +-d about the fitted centre, d_i = (-1)^i min(0.25, A_i)
+            centre, A, _ = fit_sine(robot, amplitude=p["amplitude"])
+            c = robot.to_angles(centre)
+            d = (np.minimum(0.25, A) if p["amplitude"] is None else A) * (-1.0) ** np.arange(nv)
+            wp = [centre, robot.from_angles(c + d), robot.from_angles(c - d), centre]
+        wp, times = np.asarray(wp, dtype=float), p["times"]
+        if times is None:  # T / 3 a segment, longer where 80% of a velocity limit needs it
+            unit = WaypointSpline(robot, wp, np.arange(len(wp), dtype=float))  # 1 s a segment
+            peak = np.abs(unit.sample(np.linspace(0.0, len(wp) - 1, 301)).r_dot).max(axis=0)
+            seg = max(T / (len(wp) - 1), np.max(peak / ((1 - FIT_MARGIN) * robot.velocity_limit)))
+            times = seg * np.arange(len(wp))
+        return WaypointSpline(robot, wp, times)
     if kind == "sine":
         offset, amplitude, frequency = fit_sine(robot, amplitude=p["amplitude"],
                                                 frequency_hz=p["frequency_hz"],
@@ -784,10 +806,18 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
         raise TrajectoryError(
             "a 'fourier' reference draws random coefficients: pass rng=np.random.default_rng(seed)"
         )
-    return FourierSeries.random(robot, rng, center=p["center"], amplitude=p["amplitude"],
-                                n_harmonics=p["n_harmonics"],
-                                base_frequency_hz=p["base_frequency_hz"], duration=T)
-
+    centre, amplitude, base = p["center"], p["amplitude"], p["base_frequency_hz"]
+    if centre is None or amplitude is None or base is None:
+        # |theta_i - c_i| <= min(0.3, A_i); |theta_dot|, |theta_ddot| no higher than the fitted
+        # sine's with the top harmonic at its frequency f (at most 0.1 Hz x n_harmonics)
+        c, A, f = fit_sine(robot, amplitude=amplitude)
+        L = p["n_harmonics"]
+        top = f / L if isinstance(L, int | np.integer) and L >= 1 else f  # random() refuses L
+        centre = c if centre is None else centre
+        amplitude = np.minimum(0.3, A) if amplitude is None else amplitude
+        base = min(0.1, top) if base is None else base
+    return FourierSeries.random(robot, rng, center=centre, amplitude=amplitude,
+                                n_harmonics=p["n_harmonics"], base_frequency_hz=base, duration=T)
 
 # The end-effector kinds build on this module (EETrajectory is a JointTrajectory), so they are
 # imported last; the package's __init__ imports this module first, which keeps the order.
