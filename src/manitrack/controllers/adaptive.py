@@ -107,7 +107,9 @@ Augmented PD with integral action
 configuration error, integrated at the control period). Anti-windup against the effort limits:
 z stops integrating on a joint whose commanded torque is at its limit and the error would push it
 further, and |Ki z| is clamped to the joint's effort limit. Ki [N m / (rad s)] defaults to
-``integral_rate`` [1/s] x Kp; the discrete-time stability check includes the integral state.
+``integral_rate`` [1/s] x Kp; the discrete-time stability check includes the integral state (an
+experiment without a rate takes 4 1/s, or half the largest stable rate where 4 1/s is unstable:
+:func:`manitrack.experiment.prepare`).
 """
 
 from __future__ import annotations
