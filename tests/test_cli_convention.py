@@ -262,6 +262,23 @@ def test_wrong_flags_are_refused_before_any_work(tmp_path, capsys, argv, message
     assert "Traceback" not in err and not out.exists()
 
 
+def test_a_config_files_paths_are_read_from_its_folder(tmp_path, monkeypatch):
+    folder = tmp_path / "experiments"
+    (folder / "meshes").mkdir(parents=True)
+    for name in ("arm.urdf", "path.csv"):
+        (folder / name).write_text("")
+    cfg = folder / "exp.toml"
+    cfg.write_text('urdf = "arm.urdf"\npackage_dirs = ["meshes", "elsewhere"]\n'
+                   '[trajectory_params]\npath = "path.csv"\n')
+    monkeypatch.chdir(tmp_path)  # not the file's folder
+    values = load_experiment_file("experiments/exp.toml")
+    assert values["urdf"] == str(Path("experiments") / "arm.urdf")
+    assert values["package_dirs"] == (str(Path("experiments") / "meshes"), "elsewhere")
+    assert values["trajectory_params"]["path"] == str(Path("experiments") / "path.csv")
+    cfg.write_text('robot = "ur5"\n')  # a name stays a name
+    assert load_experiment_file(cfg)["robot"] == "ur5"
+
+
 def test_every_experiment_field_is_validated():
     import dataclasses
 

@@ -453,7 +453,22 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
         if not isinstance(data["controller"], str):
             raise _bad("controller", data["controller"], "one controller name")
         data["controllers"] = (data.pop("controller"),)
-    return {key: SPEC[key](key, value) for key, value in data.items()}
+    return {key: SPEC[key](key, _beside(path.parent, key, value)) for key, value in data.items()}
+
+
+def _beside(folder: Path, key: str, value: Any) -> Any:
+    """A file's relative robot, urdf, package_dirs and trajectory_params.path are read from its
+    own folder where they are found there (as a sweep file's ``base``), else as given."""
+    def at(v, exists):
+        return str(folder / v) if isinstance(v, str) and exists(folder / v) else v
+
+    if key in ("robot", "urdf"):
+        return at(value, Path.is_file)
+    if key == "package_dirs" and isinstance(value, list):
+        return [at(v, Path.is_dir) for v in value]
+    if key == "trajectory_params" and isinstance(value, dict) and "path" in value:
+        return {**value, "path": at(value["path"], Path.is_file)}
+    return value
 
 
 @dataclass(frozen=True)
