@@ -42,6 +42,12 @@ def test_xml_that_is_not_a_urdf(write_urdf):
         load_robot(path)
 
 
+def test_a_urdf_without_moving_joints(write_urdf):
+    path = write_urdf("<robot name='still'><link name='base'/></robot>", "still.urdf")
+    with pytest.raises(URDFError, match="no moving joint"):  # was scipy's ValueError
+        load_robot(path)
+
+
 def test_links_without_inertia(write_urdf, two_link_urdf):
     start = two_link_urdf.index('<link name="link2">')
     end = two_link_urdf.index("</link>", start) + len("</link>")

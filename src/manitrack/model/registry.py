@@ -379,6 +379,9 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         )
 
     nv = model.nv
+    if nv == 0:
+        raise URDFError(f"{urdf}: no moving joint{' once locked' if locked else ''}; manitrack "
+                        "tracks arms of revolute, continuous or prismatic joints")
     joint_names = list(model.names[1:])
 
     ee = ee_override or joints_cfg.get("ee_frame")
