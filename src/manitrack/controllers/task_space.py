@@ -91,7 +91,7 @@ class TaskSpaceError(ErrorFunction):
         pin.computeJointJacobians(m, d, q)  # also the placements (forward kinematics)
         Xq = pin.SE3(pin.updateFramePlacement(m, d, self.fid))
         J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
-        grad_ee = self.pose_error.gradient_fast(Xr.actInv(Xq).homogeneous, None, None)
+        grad_ee = self.pose_error.gradient_fast(Xr.actInv(Xq).homogeneous)
         return J.T @ grad_ee + self.kn @ self.robot.difference(r, q)
 
     def hessian_at(self, r: np.ndarray) -> np.ndarray:

@@ -375,9 +375,9 @@ class LogError(ErrorFunction):
         return float(0.5 * x @ self.K @ x)
 
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_fast(inverse(r) @ q, q, r)
+        return self.gradient_fast(inverse(r) @ q)
 
-    def gradient_fast(self, E: np.ndarray, q=None, r=None) -> np.ndarray:
+    def gradient_fast(self, E: np.ndarray) -> np.ndarray:
         """:meth:`gradient` given E = r^-1 q (4x4) alone (task-space-pd uses it)."""
         M = pin.SE3(E)
         return pin.Jlog6(M).T @ (self.K @ pin.log6(M).vector)

@@ -41,6 +41,8 @@ __all__ = [
     "exp",
     "hat",
     "log",
+    "matrix_to_quat",
+    "quat_to_matrix",
     "right_jacobian_inv",
     "vee",
 ]
@@ -96,6 +98,18 @@ def log(R: np.ndarray) -> np.ndarray:
     logarithms; one is returned.
     """
     return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+
+
+def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+    """The rotation matrix of each quaternion (..., 4), (qw, qx, qy, qz) as MuJoCo orders it,
+    normalised first (scipy's ``Rotation``)."""
+    return Rotation.from_quat(np.asarray(quat, dtype=float), scalar_first=True).as_matrix()
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """(qw, qx, qy, qz) with qw >= 0 of each rotation matrix (..., 3, 3) (scipy's ``Rotation``)."""
+    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat(canonical=True,
+                                                                     scalar_first=True)
 
 
 def right_jacobian_inv(w, omega) -> tuple[float, float, float]:
@@ -223,44 +237,22 @@ class TraceError(_ErrorOfE):
         return f"trace({'kp' if self.is_scalar else 'Kp'}={_describe_gain(self.Kp)})"
 
 
-def _k_exponential(x, m=np):
-    # k, k', k/x; m is numpy (arrays) or math (floats, in the control loop)
-    return x, 1.0, 1.0
-
-
-def _k_gibbs(x, m=np):
-    c = m.cos(0.5 * x)
-    return m.tan(0.5 * x), 0.5 / c**2, 0.5 * _sinc(0.5 * x, m) / c
-
-
-def _k_quaternion(x, m=np):
-    return m.sin(x), m.cos(x), _sinc(x, m)
-
-
-def _k_vector_quaternion(x, m=np):
-    return m.sin(2 * x), 2.0 * m.cos(2 * x), 2.0 * _sinc(2 * x, m)
-
-
-def _k_quaternion_half(x, m=np):
-    return m.sin(0.5 * x), 0.5 * m.cos(0.5 * x), 0.5 * _sinc(0.5 * x, m)
-
-
-#: Remark 12 scalings k(x)/kp: name -> (function returning (k, k', k/x), angle where k' = 0
-#: or k is singular [rad], literature name). The first four are the paper's list.
+#: Remark 12 scalings k(x)/kp: name -> (function of x returning (k, k', k/x), angle where k' = 0
+#: or k is singular [rad], literature name); the function's m is numpy (arrays) or math (floats,
+#: in the control loop). The first four are the paper's list.
 SCALINGS: dict[str, tuple] = {
-    "exponential": (_k_exponential, np.pi, "k = kp x, exponential coordinates (Meyer 1971)"),
-    "gibbs": (_k_gibbs, np.pi, "k = kp tan(x/2), Gibbs vector (Slotine and Di Benedetto 1990)"),
-    "quaternion": (_k_quaternion, np.pi / 2, "k = kp sin(x), 'quaternion' as listed in Remark 12"),
-    "vector_quaternion": (
-        _k_vector_quaternion,
-        np.pi / 4,
-        "k = kp sin(2x), 'vector quaternion' as listed in Remark 12",
-    ),
+    "exponential": (lambda x, m=np: (x, 1.0, 1.0), np.pi,
+                    "k = kp x, exponential coordinates (Meyer 1971)"),
+    "gibbs": (lambda x, m=np: (m.tan(0.5 * x), 0.5 / m.cos(0.5 * x) ** 2,
+                               0.5 * _sinc(0.5 * x, m) / m.cos(0.5 * x)), np.pi,
+              "k = kp tan(x/2), Gibbs vector (Slotine and Di Benedetto 1990)"),
+    "quaternion": (lambda x, m=np: (m.sin(x), m.cos(x), _sinc(x, m)), np.pi / 2,
+                   "k = kp sin(x), 'quaternion' as listed in Remark 12"),
+    "vector_quaternion": (lambda x, m=np: (m.sin(2 * x), 2.0 * m.cos(2 * x), 2.0 * _sinc(2 * x, m)),
+                          np.pi / 4, "k = kp sin(2x), 'vector quaternion' as listed in Remark 12"),
     "quaternion_half": (
-        _k_quaternion_half,
-        np.pi,
-        "k = kp sin(x/2), the usual quaternion vector-part error (|q_v| = sin(theta/2))",
-    ),
+        lambda x, m=np: (m.sin(0.5 * x), 0.5 * m.cos(0.5 * x), 0.5 * _sinc(0.5 * x, m)), np.pi,
+        "k = kp sin(x/2), the usual quaternion vector-part error (|q_v| = sin(theta/2))"),
 }
 
 

@@ -20,13 +20,12 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
-from manitrack.geometry.so3 import right_jacobian_inv
+from manitrack.geometry.so3 import matrix_to_quat, right_jacobian_inv
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 from manitrack.plants.rigid_body import (
     check_inertia,
     euler_rhs,
     full_inertia,
-    matrix_to_quat,
     one_body,
     rk4_sum,
     rkmk4_rotation,

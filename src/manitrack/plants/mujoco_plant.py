@@ -36,11 +36,11 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, URDFError
+from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
 from manitrack.model.robot import RobotModel
 from manitrack.plants.base import PlantState
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
 from manitrack.plants.pinocchio_plant import ArmPlant, check_velocity
-from manitrack.plants.rigid_body import matrix_to_quat, quat_to_matrix
 
 INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,

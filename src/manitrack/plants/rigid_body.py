@@ -16,12 +16,17 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.so3 import SO3, check_rotation, right_jacobian_inv
+from manitrack.geometry.so3 import (
+    SO3,
+    check_rotation,
+    matrix_to_quat,
+    quat_to_matrix,
+    right_jacobian_inv,
+)
 from manitrack.model.robot import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
-__all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia", "quat_to_matrix",
-           "matrix_to_quat"]
+__all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia"]
 
 
 def check_inertia(inertia: np.ndarray) -> np.ndarray:
@@ -46,20 +51,6 @@ def check_inertia(inertia: np.ndarray) -> np.ndarray:
             "inequality (largest <= sum of the other two)"
         )
     return readonly(J)
-
-
-def quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z), MuJoCo's order (mju_quat2Mat)."""
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat_wxyz, dtype=float))
-    return R.reshape(3, 3)
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (mju_mat2Quat)."""
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).ravel())
-    return quat
 
 
 class _RigidBodyBase(Plant):

@@ -13,24 +13,20 @@ import math
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from manitrack.geometry.s2 import S2, check_point, check_tangent
-from manitrack.geometry.so3 import exp
+from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
 from manitrack.plants.base import Plant, PlantState, check_dt
-from manitrack.plants.rigid_body import matrix_to_quat, one_body, quat_to_matrix
+from manitrack.plants.rigid_body import one_body
 
 __all__ = ["MujocoSphere", "NumpySphere", "rotation_taking_z_to"]
 
 
 def rotation_taking_z_to(q: np.ndarray) -> np.ndarray:
-    """The rotation about e_z x q taking e_z to q (the identity for q = e_z; a half turn about
-    e_x for q = -e_z)."""
-    z = np.array([0.0, 0.0, 1.0])
-    a = np.cross(z, q)
-    s = float(np.linalg.norm(a))
-    if s < 1e-12:
-        return np.eye(3) if q[2] > 0 else exp(np.array([np.pi, 0.0, 0.0]))
-    return exp(a / s * np.arctan2(s, float(q @ z)))
+    """The least rotation taking e_z to q, about e_z x q (scipy's ``align_vectors``: the
+    identity for q = e_z, a half turn about e_y for q = -e_z)."""
+    return Rotation.align_vectors(q, [0.0, 0.0, 1.0])[0].as_matrix()
 
 
 class _SphereBase(Plant):

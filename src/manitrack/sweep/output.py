@@ -134,11 +134,9 @@ def _by_law(spec: SweepSpec, rows):
 
 # ---------------------------------------------------------------------- plots
 def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[str]:
-    import matplotlib
+    from manitrack.report import _save_png, pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     files = []
     by_law = _by_law(spec, rows)
     metrics = [m for m in HEADLINE if any(r.get(m[0]) is not None for r in rows)]
@@ -154,11 +152,7 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
     def save(fig, title: str, name: str) -> None:
         fig.suptitle(f"{spec.name}: {title}")
         fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-        plt.close(fig)
-        write_bytes_atomic(out / "plots" / name, buf.getvalue())
-        files.append(f"plots/{name}")
+        files.append("plots/" + _save_png(fig, out / "plots" / name))  # closes the figure
 
     for axis in spec.axes:
         numeric = all(isinstance(r.get(axis), (int, float)) and not isinstance(r.get(axis), bool)

@@ -47,10 +47,9 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from manitrack.errors import TrajectoryError
-from manitrack.geometry.so3 import angle_batch
+from manitrack.geometry.so3 import angle_batch, matrix_to_quat, quat_to_matrix
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import log as so3_log
 from manitrack.model.robot import RobotModel, joint_ranges
@@ -101,12 +100,7 @@ def _quat_to_matrix(quat: Any, name: str) -> np.ndarray:
             f"{name} = {q.tolist()} has norm {n:.6g}, not 1 (tolerance {QUAT_TOL:g}): give a unit "
             "quaternion (qw, qx, qy, qz), e.g. divide it by its norm"
         )
-    return Rotation.from_quat(q, scalar_first=True).as_matrix()  # normalised
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """(qw, qx, qy, qz) with qw >= 0 of a rotation matrix (3, 3), or of each of (N, 3, 3)."""
-    return Rotation.from_matrix(np.asarray(R, float)).as_quat(canonical=True, scalar_first=True)
+    return quat_to_matrix(q)  # normalised
 
 
 # ---------------------------------------------------------------------- paths

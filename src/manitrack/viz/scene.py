@@ -47,6 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ManitrackError
 from manitrack.geometry.se3 import pose
+from manitrack.geometry.so3 import quat_to_matrix
 from manitrack.viz import palette
 from manitrack.viz.results import ReplayRun
 from manitrack.viz.visual import RobotVisual, robot_visual, sphere_geometry
@@ -169,8 +170,7 @@ def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
     if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
         return None
     quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
-    return pose(Rotation.from_quat(quat, scalar_first=True).as_matrix(),  # normalised
-                np.asarray(arrays["ee_pos_ref"], float)[idx])
+    return pose(quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])  # normalised
 
 
 def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
