@@ -70,7 +70,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.geometry.so3 import _check_pd, _describe_gain, angle, angle_batch, vee
+from manitrack.geometry.so3 import _check_pd, _describe_gain, angle_batch, check_rotation, vee
 
 __all__ = [
     "SE3",
@@ -130,7 +130,7 @@ def ad(xi: np.ndarray) -> np.ndarray:
 
 def rotation_error(q: np.ndarray, r: np.ndarray) -> float:
     """Rotation angle of R_r^T R in [0, pi] [rad]."""
-    return angle(r[:3, :3].T @ q[:3, :3])
+    return float(angle_batch(r[:3, :3].T @ q[:3, :3]))
 
 
 def position_error(q: np.ndarray, r: np.ndarray) -> float:
@@ -151,12 +151,7 @@ def check_pose(T: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
     if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > tol:
         raise ConfigurationError(f"{name}: the last row must be (0, 0, 0, 1), got {T[3]}; "
                                  + fix)
-    R = T[:3, :3]
-    err = float(np.linalg.norm(R.T @ R - np.eye(3)))
-    if err > tol or np.linalg.det(R) < 0:
-        raise ConfigurationError(
-            f"{name}: the rotation block is not a rotation (|R^T R - I| = {err:.2e}, det = "
-            f"{np.linalg.det(R):.3f}); " + fix)
+    check_rotation(T[:3, :3], f"{name}: the rotation block", tol, fix)
     return T
 
 

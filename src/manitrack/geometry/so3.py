@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from manitrack.controllers.gains import as_matrix
@@ -59,19 +60,13 @@ def _sinc(x, m=np):
 
 
 def hat(w: np.ndarray) -> np.ndarray:
-    """hat(w) b = w x b (the (a x) of Section 7), for w (3,) or every row of w (..., 3)."""
-    w = np.asarray(w, dtype=float)
-    W = np.zeros(w.shape[:-1] + (3, 3))
-    W[..., 0, 1], W[..., 0, 2], W[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    W[..., 1, 0], W[..., 2, 0], W[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    return W
+    """hat(w) b = w x b (the (a x) of Section 7), a 3x3 matrix (``pin.skew``)."""
+    return pin.skew(np.asarray(w, dtype=float))
 
 
 def vee(A: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`hat` applied to skew(A) = (A - A^T)/2, per matrix of A (..., 3, 3)."""
-    A = np.asarray(A, dtype=float)
-    return 0.5 * np.stack([A[..., 2, 1] - A[..., 1, 2], A[..., 0, 2] - A[..., 2, 0],
-                           A[..., 1, 0] - A[..., 0, 1]], axis=-1)
+    """Inverse of :func:`hat` applied to skew(A) = (A - A^T)/2, A 3x3 (``pin.unSkew``)."""
+    return pin.unSkew(np.asarray(A, dtype=float))
 
 
 def exp(w: np.ndarray) -> np.ndarray:
@@ -133,8 +128,11 @@ def right_jacobian_inv(w, omega) -> tuple[float, float, float]:
             z + 0.5 * cz + c * (p * cy - q * cx))
 
 
-def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
-    """Return R as a float 3x3 array, or raise ConfigurationError if it is not a rotation."""
+def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6,
+                   fix: str = "build it with manitrack.geometry.so3.exp(axis * angle) or "
+                   "re-orthonormalise it") -> np.ndarray:
+    """Return R as a float 3x3 array, or raise ConfigurationError (ending in ``fix``) if it is
+    not a rotation."""
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3):
         raise ConfigurationError(f"{name} has shape {R.shape}; pass a 3x3 rotation matrix")
@@ -144,8 +142,7 @@ def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndar
     if err > tol or np.linalg.det(R) < 0:
         raise ConfigurationError(
             f"{name} is not a rotation (|R^T R - I| = {err:.2e}, det = {np.linalg.det(R):.3f}); "
-            "build it with manitrack.geometry.so3.exp(axis * angle) or re-orthonormalise it"
-        )
+            + fix)
     return R
 
 
