@@ -207,10 +207,8 @@ class TraceError(_ErrorOfE):
         """True when Kp = kp I (the only case tau_L is compatible with, (A6))."""
         return bool(np.allclose(self.Kp, self.Kp[0, 0] * np.eye(3)))
 
-    @property
-    def max_angle(self) -> float:
-        """Largest initial error angle accepted [rad]: the function is valid on all of SO(3)."""
-        return float(np.pi)
+    #: largest initial error angle accepted [rad]: the function is valid on all of SO(3)
+    max_angle = float(np.pi)
 
     @property
     def level_bound(self) -> float:

@@ -111,10 +111,8 @@ def _weld(joint: ET.Element, value: float, urdf: Path) -> None:
     R = pin.rpy.rpyToMatrix(*rpy)
     if jtype in ("revolute", "continuous"):
         R = R @ pin.AngleAxis(float(value), axis).matrix()
-    elif jtype == "prismatic":
+    elif jtype == "prismatic":  # (the registry locks only 1-dof joints: these three kinds)
         xyz = xyz + R @ axis * float(value)
-    elif jtype != "fixed":  # pragma: no cover - the registry rejects other joint types
-        raise URDFError(f"{urdf}: cannot lock joint {name!r} of type {jtype!r}")
     origin.set("xyz", _fmt(xyz))
     origin.set("rpy", _fmt(pin.rpy.matrixToRpy(R)))
     joint.set("type", "fixed")
@@ -143,11 +141,7 @@ def clean_urdf(robot: RobotModel) -> str:
                 if child.tag in _JOINT_CHILDREN_KEPT:
                     joint.append(child)
     joints = {j.get("name"): j for j in out.findall("joint")}
-    for name, value in robot.locked_joints.items():
-        if name not in joints:  # the registry checks this against Pinocchio's parse already
-            raise URDFError(
-                f"{urdf}: cannot lock unknown joint {name!r}; joints are {sorted(joints)}"
-            )
+    for name, value in robot.locked_joints.items():  # names the registry found in the URDF
         _weld(joints[name], value, urdf)
     mj = ET.SubElement(out, "mujoco")
     ET.SubElement(

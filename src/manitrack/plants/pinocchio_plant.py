@@ -219,10 +219,9 @@ class PinocchioPlant(ArmPlant):
         else:
             def stage(k, vs, a):  # (v_i, a_i) with v_i = v + k a_(i-1) at q (+) k v_(i-1)
                 vi = v + k * a
-                qi = pin.integrate(m, q, k * vs)
-                return vi, pin.aba(m, d, qi, vi, torque - self._losses(vi)).copy()
+                return vi, self.acceleration(pin.integrate(m, q, k * vs), vi, torque)
 
-            a1 = pin.aba(m, d, q, v, torque - self._losses(v)).copy()
+            a1 = self.acceleration(q, v, torque)
             v2, a2 = stage(0.5 * h, v, a1)
             v3, a3 = stage(0.5 * h, v2, a2)
             v4, a4 = stage(h, v3, a3)

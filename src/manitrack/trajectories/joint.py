@@ -61,16 +61,9 @@ __all__ = [
 
 # ---------------------------------------------------------------------- configurations
 def _joint_layout(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Index maps (idx_v, idx_q) of the 1-coordinate joints and of the (cos, sin) joints."""
-    m = robot.pin_model
-    joints = list(m.joints)[1:]
-    for jm in joints:
-        if jm.nv != 1 or jm.nq not in (1, 2):
-            raise ConfigurationError(
-                f"{robot.name}: joint {m.names[jm.id]!r} ({jm.shortname()}) has nq = {jm.nq}, "
-                f"nv = {jm.nv}; joint trajectories handle 1-dof joints (revolute, prismatic, "
-                "continuous) only"
-            )
+    """Index maps (idx_v, idx_q) of the 1-coordinate joints and of the (cos, sin) joints: every
+    joint of a loaded robot is one of the two (load_robot refuses the others)."""
+    joints = list(robot.pin_model.joints)[1:]
     plain = [jm for jm in joints if jm.nq == 1]  # revolute, prismatic
     circ = [jm for jm in joints if jm.nq == 2]  # continuous: (cos, sin)
     return (np.array([jm.idx_v for jm in plain], int), np.array([jm.idx_q for jm in plain], int),
@@ -247,14 +240,6 @@ class JointTrajectory(ABC):
 
 
 # ---------------------------------------------------------------------- piecewise quintics
-def _quintic_pieces(knots, theta, vel, acc):
-    """The piecewise quintic matching theta, theta_dot, theta_ddot (K, nv) at the knots (K,)
-    [s] (scipy's Hermite ``BPoly.from_derivatives``): C2 at every knot by construction."""
-    from scipy.interpolate import BPoly
-
-    return BPoly.from_derivatives(knots, np.stack([theta, vel, acc], axis=1))
-
-
 def held(spline, t: np.ndarray, t_first: float, t_last: float):
     """theta, theta_dot, theta_ddot of a spline (``spline(t, nu)``) on [t_first, t_last], holding
     its end points (at rest) outside."""
@@ -264,35 +249,6 @@ def held(spline, t: np.ndarray, t_first: float, t_last: float):
     vel[outside] = 0.0
     acc[outside] = 0.0
     return theta, vel, acc
-
-
-class Quintic(JointTrajectory):
-    r"""Rest-to-rest quintic from ``q_start`` to ``q_end`` (configurations, nq) over ``duration``.
-
-    With tau = clip(t / T, 0, 1) and the joint displacement d = difference(q_start, q_end)
-    (the short way round for continuous joints):
-
-        theta(t)      = theta_start + d (10 tau^3 - 15 tau^4 + 6 tau^5)
-        theta_dot(t)  = d (30 tau^2 - 60 tau^3 + 30 tau^4) / T
-        theta_ddot(t) = d (60 tau - 180 tau^2 + 120 tau^3) / T^2
-
-    Velocity and acceleration are zero at both ends; the peaks are 1.875 |d| / T [rad/s] at
-    t = T/2 and 5.77 |d| / T^2 [rad/s^2] at t = T (1/2 -+ sqrt(3)/6). Holds q_start for t < 0
-    and q_end for t > T.
-    """
-
-    def __init__(self, robot: RobotModel, q_start: Any, q_end: Any, duration: float):
-        theta0 = _angles_of(robot, q_start, "q_start")
-        _angles_of(robot, q_end, "q_end")
-        d = robot.difference(np.asarray(q_start, float), np.asarray(q_end, float))
-        T = _positive_scalar(duration, "duration", "[s]")
-        z = np.zeros((2, robot.nv))
-        self._set(robot=robot, _duration=T, theta_start=_ro(theta0), theta_end=_ro(theta0 + d),
-                  _knots=_ro([0.0, T]),
-                  _pieces=_quintic_pieces([0.0, T], np.stack([theta0, theta0 + d]), z, z))
-
-    def angles(self, t):
-        return held(self._pieces, t, 0.0, self._duration)
 
 
 class WaypointSpline(JointTrajectory):
@@ -310,7 +266,7 @@ class WaypointSpline(JointTrajectory):
     """
 
     def __init__(self, robot: RobotModel, waypoints: Any, times: Any):
-        from scipy.interpolate import CubicSpline
+        from scipy.interpolate import BPoly, CubicSpline
 
         times = knot_times(times, "waypoint times")
         try:
@@ -331,12 +287,38 @@ class WaypointSpline(JointTrajectory):
         cs = CubicSpline(times, theta, axis=0, bc_type="clamped")
         vel, acc = cs(times, 1), cs(times, 2)
         vel[[0, -1]], acc[[0, -1]] = 0.0, 0.0
+        # the piecewise quintic matching theta, theta_dot, theta_ddot at the knots (scipy's
+        # Hermite BPoly.from_derivatives): C2 at every knot by construction
         self._set(robot=robot, _duration=float(times[-1]), times=_ro(times),
                   waypoint_angles=_ro(theta), _knots=_ro(times),
-                  _pieces=_quintic_pieces(times, theta, vel, acc))
+                  _pieces=BPoly.from_derivatives(times, np.stack([theta, vel, acc], axis=1)))
 
     def angles(self, t):
         return held(self._pieces, t, self.times[0], self._duration)
+
+
+class Quintic(WaypointSpline):
+    r"""Rest-to-rest quintic from ``q_start`` to ``q_end`` (configurations, nq) over ``duration``.
+
+    With tau = clip(t / T, 0, 1) and the joint displacement d = difference(q_start, q_end)
+    (the short way round for continuous joints):
+
+        theta(t)      = theta_start + d (10 tau^3 - 15 tau^4 + 6 tau^5)
+        theta_dot(t)  = d (30 tau^2 - 60 tau^3 + 30 tau^4) / T
+        theta_ddot(t) = d (60 tau - 180 tau^2 + 120 tau^3) / T^2
+
+    Velocity and acceleration are zero at both ends; the peaks are 1.875 |d| / T [rad/s] at
+    t = T/2 and 5.77 |d| / T^2 [rad/s^2] at t = T (1/2 -+ sqrt(3)/6). Holds q_start for t < 0
+    and q_end for t > T. It is the :class:`WaypointSpline` through its two end points (its knot
+    velocities and accelerations are all zero).
+    """
+
+    def __init__(self, robot: RobotModel, q_start: Any, q_end: Any, duration: float):
+        _angles_of(robot, q_start, "q_start")
+        _angles_of(robot, q_end, "q_end")
+        T = _positive_scalar(duration, "duration", "[s]")
+        super().__init__(robot, [q_start, q_end], [0.0, T])
+        self._set(theta_start=self.waypoint_angles[0], theta_end=self.waypoint_angles[1])
 
 
 # ---------------------------------------------------------------------- periodic

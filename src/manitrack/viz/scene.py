@@ -270,11 +270,9 @@ def _local_corners(geometry: dict) -> np.ndarray:
         r = max(geometry["radiusTop"], geometry["radiusBottom"])
         hi = np.array([r, geometry["height"] / 2, r])
         lo = -hi
-    elif kind == "BoxGeometry":
+    else:  # BoxGeometry: the parts of viz/visual are of these four kinds
         hi = 0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
         lo = -hi
-    else:  # pragma: no cover - every part is one of the above
-        lo = hi = np.zeros(3)
     return np.array(list(itertools.product(*zip(lo, hi, strict=True))), float)
 
 
