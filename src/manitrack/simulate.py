@@ -79,7 +79,8 @@ MAX_MEMORY_BYTES = 2 * 1024**3
 CHECK_EVERY = 500
 
 
-def _grid(duration: float, dt_control: float) -> np.ndarray:
+def control_grid(duration: float, dt_control: float) -> np.ndarray:
+    """The control grid t_k = k dt_control [s], k = 0 .. round(duration / dt_control)."""
     if not (np.isfinite(duration) and duration > 0):
         raise ConfigurationError(f"duration must be > 0 [s], got {duration}")
     if not (np.isfinite(dt_control) and dt_control > 0):
@@ -216,7 +217,7 @@ def simulate(
             f"{type(plant).__name__} simulates {plant_space.name}: build both from the same "
             "robot (or space)"
         )
-    t = _grid(duration, dt_control)
+    t = control_grid(duration, dt_control)
     n = len(t)
     every = int(log_every)
     if every != log_every or every < 1:

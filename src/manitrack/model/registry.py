@@ -178,7 +178,8 @@ def _resolve_source(
     )
 
 
-def _check_urdf_file(urdf: Path) -> ET.Element:
+def read_urdf(urdf: Path) -> ET.Element:
+    """The root element of a URDF file, or a URDFError saying what is wrong with it."""
     if not urdf.exists():
         raise URDFError(f"URDF file {urdf} does not exist; check the path (or use a registry name)")
     if not urdf.is_file():
@@ -319,7 +320,7 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
            fixed_base=False) -> RobotModel:
     weld_note = _check_floating(name, entry["source"], fixed_base)
     urdf, pkg_dirs, q_src = _resolve_source(name, entry["source"], base)
-    root = _check_urdf_file(urdf)
+    root = read_urdf(urdf)
     _check_inertias(urdf, root)
     try:
         full = pin.buildModelFromUrdf(str(urdf))

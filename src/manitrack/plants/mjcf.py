@@ -49,6 +49,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import URDFError
+from manitrack.model.registry import read_urdf
 from manitrack.model.robot import RobotModel
 from manitrack.rollout import write_bytes_atomic
 
@@ -124,10 +125,7 @@ def _weld(joint: ET.Element, value: float, urdf: Path) -> None:
 def clean_urdf(robot: RobotModel) -> str:
     """The URDF text MuJoCo compiles: inertial-only, locked joints welded, compiler block added."""
     urdf = Path(robot.urdf_path)
-    try:
-        root = ET.parse(urdf).getroot()
-    except (OSError, ET.ParseError) as exc:
-        raise URDFError(f"cannot read URDF {urdf}: {exc}") from exc
+    root = read_urdf(urdf)
     out = ET.Element("robot", {"name": root.get("name", robot.name)})
     for el in root:
         if el.tag == "link":

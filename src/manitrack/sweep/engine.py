@@ -29,7 +29,7 @@ from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
 from manitrack.rollout import Rollout
-from manitrack.simulate import finish_rollout, robot_meta
+from manitrack.simulate import control_grid, finish_rollout, robot_meta
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
 from manitrack.sweep.spec import Run, SweepSpec, describe_point
 from manitrack.trajectories.joint import check_limits
@@ -303,12 +303,8 @@ def _serial_in_worker(spec: SweepSpec, index: int, why: str | None,
     return _serial_row(run, setup, why, logs_dir)
 
 
-def _n(run: Run) -> int:
-    return int(round(run.experiment.duration / run.experiment.dt_control)) + 1
-
-
 def _grid(run: Run) -> np.ndarray:
-    return np.arange(_n(run)) * run.experiment.dt_control
+    return control_grid(run.experiment.duration, run.experiment.dt_control)
 
 
 def log_name(index: int) -> str:
@@ -334,5 +330,5 @@ def prepare_all(spec: SweepSpec) -> int:
                 f"fail before simulating: {exc}"
             ) from exc
         if lockstep_reason(run.experiment, setup) is not None:
-            serial_steps += _n(run)
+            serial_steps += len(_grid(run))
     return serial_steps

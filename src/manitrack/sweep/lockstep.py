@@ -53,7 +53,7 @@ from manitrack import _omp
 from manitrack.controllers.joint import quarter_model
 from manitrack.experiment import Experiment, Setup, damping_step, make_plant
 from manitrack.plants.mujoco_plant import add_payload, ee_body
-from manitrack.simulate import TORQUE_BOUND, first_divergence  # the runner's torque bound
+from manitrack.simulate import TORQUE_BOUND, control_grid, first_divergence
 
 LOCKSTEP_LAWS = ("computed-torque", "augmented-pd", "pd-gravity")
 CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine's own interval)
@@ -156,8 +156,8 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     robot = setup0.robot
     N, nv = len(exps), robot.nv
     dt = exp0.dt_control
-    n = int(round(exp0.duration / dt)) + 1
-    t = np.arange(n) * dt
+    t = control_grid(exp0.duration, dt)
+    n = len(t)
 
     plant = make_plant(exp0.replace(**{PAYLOAD_KEY: 0.0}), robot)
     if not plant._identity:  # noqa: SLF001 - joint order differs: map in a later version
