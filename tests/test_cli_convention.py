@@ -250,6 +250,8 @@ def test_wrong_toml_is_refused_naming_the_key(tmp_path, toml, command, message):
     (["--initial-error", "0.1,0.1"], "initial_error has 2 entries, expected 6"),
     (["--trajectory-params", '{"amplitude": "big"}'], "trajectory_params.amplitude"),
     (["--controllers", "computd-torque"], "Did you mean 'computed-torque'"),
+    (["--adapt-frame", "tool0"], "needs adapt = payload"),  # it was ignored
+    (["--dt-control", "0.001", "--dt-plant", "0.002"], "make the plant step 0.001 s or"),
     (["--robot", "panda", "--urdf", "arm.urdf"], "both name the robot; give one"),
 ])
 def test_wrong_flags_are_refused_before_any_work(tmp_path, capsys, argv, message):

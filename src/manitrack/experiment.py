@@ -126,6 +126,9 @@ class Experiment:
                                              f"{', '.join(options)}{note}")
         if not self.controllers:
             raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
+        if self.adapt_frame is not None and self.adapt != "payload":
+            raise ConfigurationError("adapt_frame (--adapt-frame) is the adapted payload's frame: "
+                                     "it needs adapt = payload (--adapt payload)")
         reference_params(REFERENCE_KINDS, self.trajectory, self.trajectory_params)
         self._check_gains()
         check_step_count(self.duration, self.dt_control)

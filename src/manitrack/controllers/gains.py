@@ -290,7 +290,8 @@ def check_discrete_stability(
     if k < 1 or abs(k * dt_plant - dt_control) > 1e-9 * dt_control:
         raise GainError(
             f"the control period {dt_control} s must be a whole multiple of the plant step "
-            f"{dt_plant} s"
+            f"{dt_plant} s (--dt-control, --dt-plant): make the plant step {dt_control} s or a "
+            "whole fraction of it"
         )
     scheme = integration_scheme(integrator)
     n = robot.nv
