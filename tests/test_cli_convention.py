@@ -166,6 +166,22 @@ def test_a_signal_stops_cleanly_and_leaves_the_previous_results(tmp_path, sig, c
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # temporary folder removed
 
 
+def test_an_interrupted_sweep_says_how_to_finish_it(tmp_path, capsys, monkeypatch):
+    import manitrack.sweep.run
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(manitrack.sweep.run, "run_sweep", interrupted)
+    path = tmp_path / "s.toml"
+    path.write_text('[base]\nrobot = "ur5"\n[grid]\npayload = [0.0, 1.0]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--no-progress"]) == 130
+    last = capsys.readouterr().err.strip().splitlines()[-1]  # not "this run was not saved"
+    assert last == (f"manitrack sweep: interrupted (Ctrl-C); the chunks done are kept in {out}/: "
+                    f"finish them with manitrack sweep {path} --out {out} --resume")
+
+
 def test_out_and_html_are_checked_before_simulating(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")

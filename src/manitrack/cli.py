@@ -62,6 +62,7 @@ def _on_sigterm(signum, frame) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.unsaved = "this run was not saved"  # what an interrupt loses (a command may say more)
     name = f"manitrack {args.command}"
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
@@ -80,10 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: diverged: {exc}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
-        print(f"{name}: interrupted (Ctrl-C); this run was not saved", file=sys.stderr)
+        print(f"{name}: interrupted (Ctrl-C); {args.unsaved}", file=sys.stderr)
         return 130
     except Terminated:
-        print(f"{name}: terminated (SIGTERM); this run was not saved", file=sys.stderr)
+        print(f"{name}: terminated (SIGTERM); {args.unsaved}", file=sys.stderr)
         return 143
     except BrokenPipeError:
         # the reader went away (e.g. '| head'): stop quietly; point stdout at /dev/null so the

@@ -119,7 +119,7 @@ def check_common(args) -> None:
 
 def experiment_of(args) -> dict[str, Any]:
     """The command's options as plain values, for summary.json."""
-    skip = {"func", "command", "out", "json", "html", "progress", "no_plot"}
+    skip = {"func", "command", "out", "json", "html", "progress", "no_plot", "unsaved"}
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
             if k not in skip}
 

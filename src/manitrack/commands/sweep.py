@@ -46,6 +46,8 @@ def main(args) -> int:
     out = Path(args.out or f"results/sweep-{spec.name}")
     if args.address and args.engine != "ray":
         raise ConfigurationError("--address is for --engine ray")
+    args.unsaved = (f"the chunks done are kept in {out}/: finish them with manitrack sweep "
+                    f"{args.sweep} --out {out} --resume")
     if not args.json:
         print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "
               f"engine {args.engine}, into {out}/", file=sys.stderr)
