@@ -470,3 +470,20 @@ def test_bench_sweep_script_runs(tmp_path):
                                                 for t in figures["targets"])
     assert figures["batch_ct_us_2threads"] == figures["batch_ct_chunks_us_2workers"]
     assert [g["runs"] for g in figures["growth"]] == [4, 8]
+
+
+def test_a_urdf_sweep_writes_no_machine_path(tmp_path, write_urdf, two_link_urdf):
+    urdf = write_urdf(two_link_urdf, "arm.urdf")
+    path = _write(tmp_path, f'[base]\nurdf = "{urdf}"\ncontrollers = ["computed-torque"]\n'
+                  'duration = 0.1\n[grid]\npayload = [0.0, 0.1]\n')
+    out = tmp_path / "sweeps" / "out"
+    summary = run_sweep(load_sweep(path), out, keep_logs=True, progress=False)
+    assert summary["ok"] == 2
+    written = [p for p in out.rglob("*") if p.is_file()]
+    assert {p.name for p in written} >= {"table.csv", "report.md", "run-000000.npz"}
+    readers = {".npz": lambda p: json.dumps(Rollout.load(p).meta),
+               ".parquet": lambda p: str(_rows(p)), ".png": lambda p: ""}
+    for p in written:  # the table, its chunks, the report, the summaries, the logs' meta
+        assert str(tmp_path) not in readers.get(p.suffix, Path.read_text)(p), p
+    assert _rows(out / "table.parquet")[0]["urdf"] == "../../arm.urdf"  # from the folder
+    assert main(["replay", str(out / "logs" / "run-000001.npz"), "--html"]) == 0

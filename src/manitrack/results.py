@@ -138,6 +138,15 @@ def portable_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]
     return portable(info, folder)
 
 
+def save_portable(rollout: Rollout, path: Path, folder: Path) -> None:
+    """Save ``rollout`` at ``path``, its metadata without machine paths (relative to ``folder``,
+    where it will be read from)."""
+    meta = dict(rollout.meta)
+    if isinstance(meta.get("robot"), dict):
+        meta["robot"] = portable_robot_meta(meta["robot"], folder)
+    Rollout(arrays=rollout.arrays, meta=json.loads(to_json(portable(meta, folder)))).save(path)
+
+
 def _relative(path: Any, folder: Path) -> str:
     p = Path(str(path))
     if not p.is_absolute():
@@ -314,12 +323,8 @@ class ResultsWriter:
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
         """Save one run as ``<label>.npz`` (metadata made portable); return the file name."""
-        meta = dict(rollout.meta)
-        if isinstance(meta.get("robot"), dict):
-            meta["robot"] = portable_robot_meta(meta["robot"], self.dest)
-        meta = json.loads(to_json(portable(meta, self.dest)))
         name = safe_name(label) + ".npz"
-        Rollout(arrays=rollout.arrays, meta=meta).save(self.folder / name)
+        save_portable(rollout, self.folder / name, self.dest)
         return name
 
     def write_bytes(self, name: str, payload: bytes) -> str:

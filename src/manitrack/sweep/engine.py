@@ -28,6 +28,7 @@ from manitrack.controllers.joint import make_controller
 from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
+from manitrack.results import save_portable
 from manitrack.rollout import Rollout
 from manitrack.simulate import control_grid, finish_rollout, robot_meta
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
@@ -237,7 +238,8 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             try:
                 metrics = compute_metrics(_lockstep_rollout(run, setup, log, ee_ref[key]))
                 if logs_dir is not None:
-                    _full_rollout(run, setup, log).save(Path(logs_dir) / log_name(run.index))
+                    save_portable(_full_rollout(run, setup, log),
+                                  Path(logs_dir) / log_name(run.index), Path(logs_dir))
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, metrics, None)
             except ManitrackError as exc:
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")
@@ -261,7 +263,7 @@ def _serial_row(run: Run, setup: Setup, why: str | None, logs_dir: str | None) -
     try:
         ro = run_experiment(run.experiment, setup=setup)[run.law]
         if logs_dir is not None:
-            ro.save(Path(logs_dir) / log_name(run.index))
+            save_portable(ro, Path(logs_dir) / log_name(run.index), Path(logs_dir))
         return _row(run, ENGINE_SERIAL, why, compute_metrics(ro), None)
     except DivergenceError as exc:
         return _row(run, ENGINE_SERIAL, why, None, f"diverged: {exc}")

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from manitrack.experiment import UNITS
+from manitrack.results import portable
 from manitrack.rollout import write_bytes_atomic, write_json_atomic
 from manitrack.sweep.spec import SweepSpec
 
@@ -42,9 +43,10 @@ def chunk_path(out: Path, k: int) -> Path:
     return out / "chunks" / f"chunk-{k:05d}.parquet"
 
 
-def _table(rows: list[dict[str, Any]]):
+def _table(rows: list[dict[str, Any]], out: Path):
     import pyarrow as pa
 
+    rows = portable(rows, out)  # no machine paths (a URDF's, a CSV's) in the table
     columns: dict[str, None] = {}
     for row in rows:
         columns.update(dict.fromkeys(row))
@@ -60,7 +62,7 @@ def _parquet_bytes(table) -> bytes:
 
 
 def write_chunk(out: Path, k: int, rows: list[dict[str, Any]]) -> None:
-    write_bytes_atomic(chunk_path(out, k), _parquet_bytes(_table(rows)))
+    write_bytes_atomic(chunk_path(out, k), _parquet_bytes(_table(rows, out)))
 
 
 def read_chunk(out: Path, k: int) -> list[dict[str, Any]] | None:
@@ -81,7 +83,7 @@ def write_table(out: Path, rows: list[dict[str, Any]]):
     import pyarrow.csv as pcsv
 
     rows = sorted(rows, key=lambda r: r["run"])
-    table = _table(rows)
+    table = _table(rows, out)
     write_bytes_atomic(out / "table.parquet", _parquet_bytes(table))
     buf = io.BytesIO()
     pcsv.write_csv(table, buf)
@@ -239,7 +241,8 @@ def summary_counts(rows) -> dict[str, int]:
 def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary: dict,
                  plots: list[str]) -> str:
     lines = [f"# Sweep `{spec.name}`", ""]
-    base = ", ".join(f"{k} = {json.dumps(v)}" for k, v in spec.base.items()) or "defaults"
+    base = ", ".join(f"{k} = {json.dumps(v)}"
+                     for k, v in portable(spec.base, out).items()) or "defaults"
     lines += [f"{summary['runs']} runs: {len(spec.laws)} laws ({', '.join(spec.laws)}) at "
               f"{summary['runs'] // max(1, len(spec.laws))} points. Base experiment: {base}.", ""]
     if spec.axes:
