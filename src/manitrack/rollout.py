@@ -39,12 +39,6 @@ def umask() -> int:
     return mask
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True)
 class Rollout:
     """Logged arrays (first axis is time) and JSON-serialisable metadata.
@@ -83,7 +77,8 @@ class Rollout:
         n = len(self.arrays["t"])
         frozen = {}
         for k, v in self.arrays.items():
-            v = _readonly(np.asarray(v))
+            v = np.array(v, copy=True)  # a read-only copy, of any dtype
+            v.setflags(write=False)
             if v.shape[:1] != (n,):
                 raise ResultsError(
                     f"rollout array {k!r} has {v.shape[:1]} samples, but t has {n}"

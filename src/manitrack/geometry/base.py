@@ -111,6 +111,3 @@ class ConfigurationSpace(ABC):
     def project_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The part of v tangent at q (every space but S^2 needs no projection)."""
         return v
-
-    def describe(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "nv": self.nv}

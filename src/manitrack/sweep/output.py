@@ -194,11 +194,6 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
 
 
 # ---------------------------------------------------------------------- report
-def _md(text: str) -> str:
-    """Text for a Markdown table cell (pipes escaped)."""
-    return str(text).replace("|", "\\|")
-
-
 def _g(v: float) -> str:
     return "n/a" if not np.isfinite(v) else f"{v:.3g}"
 
@@ -265,7 +260,7 @@ def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary
               f"{summary['failed']} failed; wall time {summary['wall_time_s']:.1f} s "
               f"({summary['runs_per_s']:.2f} runs/s).", ""]
     lines += ["Per law, median [5%, 95%] over the runs that finished:", "",
-              "| law | " + " | ".join(_md(lab) for _, lab, _ in HEADLINE) + " |",
+              "| law | " + " | ".join(lab.replace("|", "\\|") for _, lab, _ in HEADLINE) + " |",
               "|---|" + "---|" * len(HEADLINE)]
     for law, law_rows in _by_law(spec, rows).items():
         cells = []
