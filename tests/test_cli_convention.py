@@ -267,6 +267,7 @@ def test_wrong_toml_is_refused_naming_the_key(tmp_path, toml, command, message):
     (["--trajectory-params", '{"amplitude": "big"}'], "trajectory_params.amplitude"),
     (["--controllers", "computd-torque"], "Did you mean 'computed-torque'"),
     (["--adapt-frame", "tool0"], "needs adapt = payload"),  # it was ignored
+    (["--controllers", "pd-gravity,pd-gravity"], "name a law twice"),  # it ran once
     (["--dt-control", "0.001", "--dt-plant", "0.002"], "make the plant step 0.001 s or"),
     (["--robot", "panda", "--urdf", "arm.urdf"], "both name the robot; give one"),
 ])

@@ -416,3 +416,12 @@ def test_too_fast_path_is_refused_by_the_limit_check(ur5):
     traj = make_reference("ee-circle", ur5, duration=0.5, period=0.3, ramp_time=0.1)
     with pytest.raises(TrajectoryError, match=r"joint '\w+' velocity .* t = .*longer period"):
         check_limits(ur5, traj.sample(np.arange(0.0, 0.5, 1e-3)))
+
+
+def test_a_pose_path_on_an_arm_of_fewer_than_6_joints_says_so(write_urdf, two_link_urdf):
+    from manitrack.model import load_robot
+
+    robot = load_robot(write_urdf(two_link_urdf))
+    with pytest.raises(TrajectoryError, match=r"has 2 joints, fewer than a pose's 6: give it a "
+                                              r"joint reference \(--trajectory sine"):
+        make_ee_reference("ee-circle", robot, duration=1.0)

@@ -126,6 +126,9 @@ class Experiment:
                                              f"{', '.join(options)}{note}")
         if not self.controllers:
             raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
+        if len(set(self.controllers)) < len(self.controllers):  # one run, one log per law
+            raise ConfigurationError(f"controllers {', '.join(self.controllers)} name a law twice; "
+                                     "give each once")
         if self.adapt_frame is not None and self.adapt != "payload":
             raise ConfigurationError("adapt_frame (--adapt-frame) is the adapted payload's frame: "
                                      "it needs adapt = payload (--adapt payload)")

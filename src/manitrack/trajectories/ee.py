@@ -464,10 +464,13 @@ class EETrajectory(JointTrajectory):
         ]
         why = (f"the joints {', '.join(at_limit)} are at their limits" if at_limit else
                "the pose is outside the reachable workspace (or through a kinematic singularity)")
+        if robot.nv < 6:  # a pose has 6 coordinates: such an arm meets almost no pose path
+            why += (f"; {robot.name} has {robot.nv} joints, fewer than a pose's 6: give it a "
+                    "joint reference (--trajectory sine, quintic, waypoints, fourier)")
         raise TrajectoryError(
             f"the end-effector path is not reachable: at t = {t:.3f} s the target pose of "
             f"{frame!r} ({_describe_pose(target.translation, target.rotation)}) is missed by "
-            f"{1e3 * np.linalg.norm(err[:3]):.2f} mm and {np.degrees(np.linalg.norm(err[3:])):.2f} "
+            f"{1e3 * np.linalg.norm(err[:3]):.3f} mm and {np.degrees(np.linalg.norm(err[3:])):.3g} "
             f"deg: {why}. Fix: make the path smaller (radius, length), move it towards the home "
             "pose, or slow it down (period, move_time)"
         )
