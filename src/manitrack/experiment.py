@@ -134,7 +134,7 @@ class Experiment:
                                      "it needs adapt = payload (--adapt payload)")
         reference_params(REFERENCE_KINDS, self.trajectory, self.trajectory_params)
         self._check_gains()
-        check_step_count(self.duration, self.dt_control)
+        check_step_count(self.duration, self.dt_control, self.log_every)
         if self.compensate_damping is None:
             object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
         try:
@@ -207,11 +207,16 @@ class Experiment:
 
 
 # ----------------------------------------------------------------------------- validation
-def check_step_count(duration: float, dt_control: float) -> None:
-    """Refuse a run of over 5 million control steps (every command's limit)."""
+def check_step_count(duration: float, dt_control: float, log_every: int = 1) -> None:
+    """Refuse a run of over 5 million control steps (every command's limit), or one too short
+    to log a step (a log needs its first sample and one more)."""
     if duration / dt_control > 5e6:
         raise ConfigurationError(f"{duration} s at {dt_control} s per step is over 5 million "
                                  "steps; shorten the run or lower the control rate")
+    if round(duration / dt_control) < log_every:
+        raise ConfigurationError(
+            f"--duration {duration:g} s is shorter than one logged step (--dt-control x "
+            f"--log-every = {dt_control * log_every:g} s): lengthen the run or log more often")
 
 
 # Each checker takes (key, value) and returns the normalised value or raises a

@@ -109,12 +109,9 @@ def add_common_arguments(p, *, command: str) -> None:
 
 
 def check_common(args) -> None:
-    if not args.dt_control <= args.duration:
-        raise ConfigurationError(f"--dt-control must be at most --duration [s], got "
-                                 f"{args.dt_control}")
     from manitrack.experiment import check_step_count
 
-    check_step_count(args.duration, args.dt_control)
+    check_step_count(args.duration, args.dt_control, args.log_every)
 
 
 def experiment_of(args) -> dict[str, Any]:
