@@ -1,7 +1,6 @@
 """SO(3) geometry of Section 6: maps, error functions, transport maps, compatibility (A5), (A6)."""
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from manitrack.errors import ConfigurationError, GainError
@@ -37,13 +36,15 @@ def rng():
 def test_hat_vee_exp_log_against_pinocchio(rng):
     for th in [0.0, 1e-12, 1e-6, 0.4, 2.0, np.pi - 1e-2, np.pi - 1e-7, np.pi]:
         w = th * _unit(rng)
-        R = so3.exp(w)
-        # pinocchio's exp3 is an independent implementation; 1e-13 is rounding for |w| <= pi
-        assert np.allclose(R, pin.exp3(w), atol=1e-13)
+        R = so3.exp(w)  # one vector: Pinocchio's exp3; a batch: scipy, an independent one
+        # 1e-13 is rounding for |w| <= pi
+        assert np.allclose(R, so3.exp(w[None])[0], atol=1e-13)
         assert np.allclose(so3.vee(so3.hat(w)), w)
         assert np.allclose(R.T @ R, np.eye(3), atol=1e-14)
         w2 = so3.log(R)
         assert np.all(np.isfinite(w2))
+        if th < np.pi:  # one matrix (Pinocchio's log3) and a batch (scipy) agree
+            assert np.allclose(w2, so3.log(R[None])[0], atol=1e-9 if th > 3 else 1e-13)
         # exp(log R) = R everywhere; log(exp w) = w below pi (at pi both +-w are logarithms)
         assert np.allclose(so3.exp(w2), R, atol=1e-12)
         if th < np.pi - 1e-6:

@@ -70,8 +70,10 @@ def vee(A: np.ndarray) -> np.ndarray:
 
 
 def exp(w: np.ndarray) -> np.ndarray:
-    """exp(hat(w)) per row (Rodrigues' formula), by scipy's ``Rotation.from_rotvec``."""
-    return Rotation.from_rotvec(np.asarray(w, dtype=float)).as_matrix()
+    """exp(hat(w)) per row (Rodrigues' formula): Pinocchio's ``exp3`` for one vector (0.2 us,
+    the runner's per-step call), scipy's ``Rotation.from_rotvec`` for a batch."""
+    w = np.asarray(w, dtype=float)
+    return pin.exp3(w) if w.shape == (3,) else Rotation.from_rotvec(w).as_matrix()
 
 
 def angle_batch(R: np.ndarray) -> np.ndarray:
@@ -89,10 +91,12 @@ def log(R: np.ndarray) -> np.ndarray:
     """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] per matrix (principal logarithm).
 
     scipy's ``Rotation`` reads it through the unit quaternion, accurate near the identity and
-    near a rotation by pi (where vee(R) = sin(theta) n vanishes). At exactly pi both signs are
+    near a rotation by pi (where vee(R) = sin(theta) n vanishes), and so does Pinocchio's
+    ``log3``, used for one matrix (0.4 us against scipy's 40). At exactly pi both signs are
     logarithms; one is returned.
     """
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+    R = np.asarray(R, dtype=float)
+    return pin.log3(R) if R.shape == (3, 3) else Rotation.from_matrix(R).as_rotvec()
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
