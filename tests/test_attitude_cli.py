@@ -199,3 +199,26 @@ def test_summaries_name_the_control_period_as_compare_does(tmp_path, capsys, com
 def test_pointing_takes_a_list_of_gains_only_with_compare(tmp_path, capsys):
     assert main(["pointing", "--kp", "1,4", "--out", str(tmp_path / "never")]) == 2
     assert "add --compare" in capsys.readouterr().err and not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize("command", ["attitude", "pointing", "pose"])
+def test_noise_and_delay_flags_act_on_the_curved_runs(tmp_path, capsys, command):
+    """--noise-q, --noise-qdot and --delay reach the rigid-body and sphere runs as they do the
+    arms': the run differs from the clean one, the same seed repeats it, the summary says so."""
+    def run(name, *flags):
+        assert main([command, "--duration", "0.2", "--no-plot", "--json",
+                     "--out", str(tmp_path / name), *flags]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        return summary, Rollout.load(tmp_path / name / summary["runs"][0]["file"])
+
+    flags = ("--noise-q", "1e-3", "--noise-qdot", "1e-2", "--delay")
+    _, clean = run("clean")
+    summary, noisy = run("noisy", *flags)
+    _, again = run("again", *flags)
+    assert summary["experiment"]["noise_q"] == 1e-3 and summary["experiment"]["delay"] is True
+    np.testing.assert_array_equal(noisy.torque, again.torque)  # noise drawn from --seed + 1
+    # feedback on 1e-3 rad of noise moves the input by far more than rounding (~1e-16)
+    assert np.abs(noisy.torque - clean.torque).max() > 1e-6
+    with pytest.raises(SystemExit) as exc:  # refused by the parser
+        main([command, "--noise-q", "-1", "--out", str(tmp_path / "never")])
+    assert exc.value.code == 2 and "finite number >= 0" in capsys.readouterr().err

@@ -31,6 +31,7 @@ from manitrack.commands.curved_common import (
     inertia_matrix,
     initial_angle,
     parse_vector,
+    realism_of,
     unit_vector,
 )
 from manitrack.errors import GainError
@@ -124,7 +125,8 @@ def run(args) -> int:
                 "inertia_kg_m2": J.tolist()}
         return simulate(plant_cls(J, args.dt_control), ctrl, ref, duration=args.duration,
                         dt_control=args.dt_control, q0=q0, v0=omega0, meta=meta,
-                        progress=progress and progress_enabled(args), log_every=args.log_every)
+                        progress=progress and progress_enabled(args), log_every=args.log_every,
+                        **realism_of(args))
 
     def runs():
         return compare_runs([(f"{n}+tau_{tr}", functools.partial(one, n, tr))

@@ -17,6 +17,7 @@ from manitrack.commands._common import (
     Run,
     add_output_args,
     add_seed,
+    nonnegative_float,
     positive_float,
     positive_int,
     results_folder,
@@ -105,7 +106,22 @@ def add_common_arguments(p, *, command: str) -> None:
     p.add_argument("--log-every", type=positive_int, default=1, metavar="N",
                    help="log every N-th control step, for long runs")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG plots")
+    g = p.add_argument_group("realism (off by default; the noise is drawn from --seed + 1)")
+    g.add_argument("--noise-q", type=nonnegative_float, default=0.0, help="std of measurement "
+                   "noise on q, applied as q exp(noise) [rad; m for a position] (default: 0)")
+    g.add_argument("--noise-qdot", type=nonnegative_float, default=0.0, help="std of "
+                   "measurement noise on the velocity [rad/s; m/s] (default: 0)")
+    g.add_argument("--delay", action="store_true", help="apply the input computed one control "
+                   "period earlier")
     add_output_args(p, command=command)
+
+
+def realism_of(args) -> dict[str, Any]:
+    """simulate()'s ``realism`` and ``rng`` from the realism flags."""
+    from manitrack.simulate import Realism
+
+    return {"realism": Realism(noise_q=args.noise_q, noise_qdot=args.noise_qdot,
+                               delay=args.delay), "rng": np.random.default_rng(args.seed + 1)}
 
 
 def check_common(args) -> None:

@@ -30,6 +30,7 @@ from manitrack.commands.curved_common import (
     execute,
     initial_angle,
     parse_vector,
+    realism_of,
     unit_vector,
 )
 from manitrack.errors import ConfigurationError
@@ -109,6 +110,7 @@ def run(args) -> int:
         return simulate(plants[args.plant](args.dt_control), ctrl, ref,
                         duration=args.duration, dt_control=args.dt_control, q0=q0, v0=v0,
                         log_every=args.log_every, progress=progress and progress_enabled(args),
+                        **realism_of(args),
                         meta={"reference": args.reference, "seed": args.seed,
                               "cross_term": cross})
 

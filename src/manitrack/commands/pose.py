@@ -39,6 +39,7 @@ from manitrack.commands.curved_common import (
     inertia_matrix,
     initial_angle,
     parse_vector,
+    realism_of,
     unit_vector,
 )
 from manitrack.errors import ConfigurationError, GainError
@@ -169,7 +170,7 @@ def _one(args, error_name: str, transport_name: str, setup: dict, progress: bool
     ro = simulate(setup["plant_cls"](setup["inertia"], args.dt_control), ctrl, setup["ref"],
                   duration=args.duration, dt_control=args.dt_control, q0=q0, v0=v0,
                   progress=progress and progress_enabled(args), meta=meta,
-                  log_every=args.log_every)
+                  log_every=args.log_every, **realism_of(args))
     return Rollout(arrays={**ro.arrays,
                            "rotation_error": ctrl.space.rotation_error_batch(ro.r, ro.q),
                            "position_error": ctrl.space.position_error_batch(ro.r, ro.q)},
