@@ -132,9 +132,10 @@ def test_reset_validates(ur5, make_plant):
 
 
 def test_options_validated(ur5):
-    with pytest.raises(ConfigurationError, match="unknown integrator 'rk45'"):
+    with pytest.raises(ConfigurationError, match=r"\(--integrator\) 'rk45' is not one of "
+                       "MujocoPlant's: choose from euler, implicitfast, rk4"):
         MujocoPlant(ur5, integrator="rk45")
-    with pytest.raises(ConfigurationError, match="semi-implicit-euler"):
+    with pytest.raises(ConfigurationError, match="choose from semi-implicit-euler, rk4$"):
         PinocchioPlant(ur5, integrator="euler")
     for bad in (0.0, -1e-3, np.nan):
         with pytest.raises(ConfigurationError, match="dt must be a positive"):

@@ -97,7 +97,7 @@ def test_pose_compare_target_every_compatible_pair_converges(capsys, tmp_path, m
     (["--error", "log", "--transport", "LxId", "--kp-pos", "1,2,3"], "k_lin I, k_ang I"),
     (["--kd", "1,-1"], "positive definite"),
     (["--inertia", "1,1,3"], "triangle"),
-    (["--mass", "0"], "mass"),
+    (["--mass", "0"], r"mass \(--mass\)"),
     (["--stiffness", "8"], "--stiffness"),
     (["--axis", "0,0,0"], "--axis must be non-zero"),
     (["--initial-position-error", "-1"], "initial-position-error"),

@@ -69,6 +69,8 @@ duration = 0.3
     ("[sweep]\ndraws = 2\n[random]\nnoise_q = { log-uniform = [0.0, 1e-3] }",
      ["noise_q", "low > 0"]),
     ("[random]\nomega_n = { uniform = [10.0, 20.0] }", ["draws"]),
+    # a name is the folder results/sweep-<name>: one that climbs out of it is refused
+    ("[sweep]\nname = \"../../elsewhere\"", ["'../../elsewhere'", "plain name", "--out"]),
     # a normal draw of a payload goes negative in 8 draws: the key is named
     (f"[sweep]\ndraws = 8\n[random]\n{P} = {{ normal = [0.0, 1.0] }}", [P, "run"]),
     # a reference that leaves the joint limits: the run and the swept value are named

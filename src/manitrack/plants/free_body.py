@@ -39,7 +39,7 @@ def spatial_inertia(mass: float, inertia: np.ndarray, com=(0.0, 0.0, 0.0)) -> pi
     [kg m^2] (3 principal moments or a 3x3 tensor, body frame) and the centre of mass [m] in the
     body frame. Refuses non-physical values (MuJoCo's triangle inequality) with the fix."""
     if not (np.isfinite(mass) and mass > 0):
-        raise ConfigurationError(f"mass must be finite and > 0 [kg], got {mass}")
+        raise ConfigurationError(f"mass (--mass) must be finite and > 0 [kg], got {mass}")
     J = check_inertia(inertia)
     return pin.Inertia(float(mass), finite_vector(com, 3, "com", "[m]"), np.array(J))
 

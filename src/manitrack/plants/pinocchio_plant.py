@@ -90,8 +90,8 @@ class ArmPlant(Plant):
     def __init__(self, robot: RobotModel, dt, integrator: str, choices, gravity: bool,
                  urdf_dynamics: bool, damping: bool | None, friction: bool | None) -> None:
         if integrator not in choices:
-            raise ConfigurationError(f"unknown integrator {integrator!r} for "
-                                     f"{type(self).__name__}; choose one of {tuple(choices)}")
+            raise ConfigurationError(f"integrator (--integrator) {integrator!r} is not one of "
+                                     f"{type(self).__name__}'s: choose from {', '.join(choices)}")
         self.robot, self.space, self.dt = robot, JointSpace(robot), check_dt(dt)
         self.nq, self.nv, self.integrator, self.gravity_on = robot.nq, robot.nv, integrator, \
             bool(gravity)

@@ -269,8 +269,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ConfigurationError(f"{where}: draws = {draws} with a seed grid and no [random] "
                                  "axis would repeat every run; drop one")
     base.pop(LAW_KEY, None)
+    name = str(meta.get("name", path.stem))
+    if not name or name in (".", "..") or any(c in name for c in "/\\"):
+        raise ConfigurationError(f"{where}: [sweep] name {name!r} names the folder "
+                                 "results/sweep-<name>: give a plain name (no / or \\, not . "
+                                 "or ..), or choose the place with --out")
     spec = SweepSpec(
-        name=str(meta.get("name", path.stem)), base=base, laws=laws,
+        name=name, base=base, laws=laws,
         grid={k: tuple(v) for k, v in grid.items()}, random=rand, draws=int(draws),
         seed=int(meta.get("seed", 0)), chunk_size=int(meta.get("chunk_size", DEFAULT_CHUNK)),
         source=text,

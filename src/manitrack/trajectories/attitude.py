@@ -96,7 +96,7 @@ def attitude_reference(name: str, speed: float = 1.0) -> AttitudeReference:
     'tumble' (three sinusoidal exponentials, a generic manoeuvre). ``speed`` scales the
     frequencies and rates."""
     if not (np.isfinite(speed) and speed >= 0):
-        raise TrajectoryError(f"speed must be >= 0, got {speed}")
+        raise TrajectoryError(f"speed (--speed) must be a finite number >= 0, got {speed}")
     if name == "rest":
         return AttitudeReference(axes=[[0, 0, 1]], amplitude=[0], frequency=[0], phase=[0],
                                  rate=[0])
