@@ -489,3 +489,16 @@ def test_a_urdf_sweep_writes_no_machine_path(tmp_path, write_urdf, two_link_urdf
         assert str(tmp_path) not in readers.get(p.suffix, Path.read_text)(p), p
     assert _rows(out / "table.parquet")[0]["urdf"] == "../../arm.urdf"  # from the folder
     assert main(["replay", str(out / "logs" / "run-000001.npz"), "--html"]) == 0
+
+
+def test_an_inline_base_reads_its_paths_from_the_sweep_files_folder(tmp_path, monkeypatch):
+    """[base] urdf = "arm.urdf" beside the sweep file is found from any working folder, as a
+    --config file's (and a base = "file.toml") paths are; a robot name stays a name."""
+    folder = tmp_path / "sweeps"
+    folder.mkdir()
+    (folder / "arm.urdf").write_text("")  # load_sweep checks keys and types, not the URDF
+    (folder / "s.toml").write_text('[base]\nurdf = "arm.urdf"\n[grid]\npayload = [0.0]\n')
+    monkeypatch.chdir(tmp_path)  # not the file's folder
+    assert load_sweep("sweeps/s.toml").base["urdf"] == str(Path("sweeps") / "arm.urdf")
+    (folder / "s.toml").write_text('[base]\nrobot = "ur5"\n[grid]\npayload = [0.0]\n')
+    assert load_sweep(folder / "s.toml").base["robot"] == "ur5"

@@ -464,10 +464,10 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
         if not isinstance(data["controller"], str):
             raise _bad("controller", data["controller"], "one controller name")
         data["controllers"] = (data.pop("controller"),)
-    return {key: SPEC[key](key, _beside(path.parent, key, value)) for key, value in data.items()}
+    return {key: SPEC[key](key, beside(path.parent, key, value)) for key, value in data.items()}
 
 
-def _beside(folder: Path, key: str, value: Any) -> Any:
+def beside(folder: Path, key: str, value: Any) -> Any:
     """A file's relative robot, urdf, package_dirs and trajectory_params.path are read from its
     own folder where they are found there (as a sweep file's ``base``), else as given."""
     def at(v, exists):

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from manitrack.errors import ConfigurationError, ManitrackError
-from manitrack.experiment import FIELDS, Experiment, load_experiment_file, read_toml
+from manitrack.experiment import FIELDS, Experiment, beside, load_experiment_file, read_toml
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
 SECTIONS = ("sweep", "base", "grid", "random")
@@ -227,8 +227,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
     base_raw = data.get("base", {})
     if isinstance(base_raw, str):
         base = load_experiment_file(path.parent / base_raw)
-    elif isinstance(base_raw, dict):
-        base = dict(base_raw)
+    elif isinstance(base_raw, dict):  # its relative paths read as a --config file's
+        base = {k: beside(path.parent, k, v) for k, v in base_raw.items()}
         _known_keys(f"{where}: [base]", base, FIELDS)
         try:
             Experiment(**base)
