@@ -52,6 +52,18 @@ def test_hat_vee_exp_log_against_pinocchio(rng):
         assert abs(so3.angle(R) - th) < 1e-12 + 1e-12 * th
 
 
+
+def test_quaternions_one_and_batch_agree(rng):
+    """One quaternion (MuJoCo's quat2Mat) and a batch (scipy) give the same rotation, both
+    normalising first; matrix_to_quat inverts it (qw >= 0)."""
+    quats = rng.normal(size=(50, 4)) * rng.uniform(0.5, 2.0, size=(50, 1))  # not unit
+    batch = so3.quat_to_matrix(quats)
+    for q, R in zip(quats, batch, strict=True):
+        # 1e-14: rounding of two independent formulas on entries of size <= 1
+        assert np.allclose(so3.quat_to_matrix(q), R, atol=1e-14)
+        unit = q / np.linalg.norm(q) * np.sign(q[0])
+        assert np.allclose(so3.matrix_to_quat(R), unit, atol=1e-12)
+
 def test_angle_is_accurate_near_identity_where_arccos_is_not():
     R = so3.exp([1e-10, 0, 0])
     # arccos((tr R - 1)/2) would return 0 here; atan2 keeps full relative precision

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
@@ -101,8 +102,14 @@ def log(R: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """The rotation matrix of each quaternion (..., 4), (qw, qx, qy, qz) as MuJoCo orders it,
-    normalised first (scipy's ``Rotation``)."""
-    return Rotation.from_quat(np.asarray(quat, dtype=float), scalar_first=True).as_matrix()
+    normalised first: MuJoCo's ``mju_quat2Mat`` for one quaternion (2 us, a plant's ``state``),
+    scipy's ``Rotation`` for a batch (20 us or more for one)."""
+    quat = np.asarray(quat, dtype=float)
+    if quat.shape != (4,):
+        return Rotation.from_quat(quat, scalar_first=True).as_matrix()
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, quat / float(quat @ quat) ** 0.5)
+    return R.reshape(3, 3)
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:

@@ -16,7 +16,13 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.so3 import SO3, check_rotation, matrix_to_quat, right_jacobian_inv
+from manitrack.geometry.so3 import (
+    SO3,
+    check_rotation,
+    matrix_to_quat,
+    quat_to_matrix,
+    right_jacobian_inv,
+)
 from manitrack.model.robot import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
@@ -176,10 +182,9 @@ class MujocoRigidBody(_RigidBodyBase):
         mujoco.mj_step(self.model, self.data)
 
     @property
-    def state(self) -> PlantState:  # (step() reads it: MuJoCo's quat2Mat, not scipy's per call)
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, self.data.qpos)
-        return PlantState(float(self.data.time), R.reshape(3, 3), np.array(self.data.qvel, float))
+    def state(self) -> PlantState:
+        return PlantState(float(self.data.time), quat_to_matrix(self.data.qpos),
+                          np.array(self.data.qvel, float))
 
     def hot_loop_io(self):
         """``(q_view, v_view, torque_in, advance)`` for the runner's loop (no torque check: the

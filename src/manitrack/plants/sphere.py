@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from manitrack.geometry.s2 import S2, check_point, check_tangent
-from manitrack.geometry.so3 import matrix_to_quat
+from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
 from manitrack.plants.base import Plant, PlantState, check_dt
 from manitrack.plants.rigid_body import one_body
 
@@ -115,10 +115,9 @@ class MujocoSphere(_SphereBase):
 
     @property
     def state(self) -> PlantState:
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, self.data.qpos)  # (step() reads it: not scipy's per call)
-        q = R[2::3]
-        w = R.reshape(3, 3) @ np.asarray(self.data.qvel)
+        R = quat_to_matrix(self.data.qpos)
+        q = R[:, 2]
+        w = R @ np.asarray(self.data.qvel)
         v = np.cross(w, q)
         return PlantState(float(self.data.time), q.copy(), v - float(q @ v) * q)
 
