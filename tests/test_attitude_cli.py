@@ -85,6 +85,8 @@ def test_bad_input_is_refused_before_any_work(tmp_path, capsys):
     assert rc == 2 and "triangle" in capsys.readouterr().err and not out.exists()
     rc = main(["pointing", "--initial-error-deg", "180", "--out", str(out)])
     assert rc == 2 and "q(0) = -r(0)" in capsys.readouterr().err and not out.exists()
+    rc = main(["attitude", "--duration", "0.001", "--dt", "0.0015", "--out", str(out)])
+    assert rc == 2 and "shorter than one logged step" in capsys.readouterr().err
     rc = main(["attitude", "--speed", "-1", "--out", str(out)])
     assert rc == 2 and "speed (--speed)" in capsys.readouterr().err and not out.exists()
 

@@ -270,6 +270,8 @@ def test_wrong_toml_is_refused_naming_the_key(tmp_path, toml, command, message):
     (["--controllers", "pd-gravity,pd-gravity"], "name a law twice"),  # it ran once
     (["--duration", "0.01", "--log-every", "20"], "shorter than one logged step"),  # after the
     (["--duration", "0.0004"], "shorter than one logged step"),  # run: "needs 2 time samples"
+    # one control period past the run's end (it ran 1.5 ms for a 1 ms run)
+    (["--duration", "0.001", "--dt-control", "0.0015"], "shorter than one logged step"),
     (["--dt-control", "0.001", "--dt-plant", "0.002"], "make the plant step 0.001 s or"),
     (["--robot", "panda", "--urdf", "arm.urdf"], "both name the robot; give one"),
 ])

@@ -213,7 +213,7 @@ def check_step_count(duration: float, dt_control: float, log_every: int = 1) -> 
     if duration / dt_control > 5e6:
         raise ConfigurationError(f"{duration} s at {dt_control} s per step is over 5 million "
                                  "steps; shorten the run or lower the control rate")
-    if round(duration / dt_control) < log_every:
+    if duration < dt_control * log_every * (1 - 1e-9):  # (1e-9: the rounding of the product)
         raise ConfigurationError(
             f"--duration {duration:g} s is shorter than one logged step (--dt-control x "
             f"--log-every = {dt_control * log_every:g} s): lengthen the run or log more often")
