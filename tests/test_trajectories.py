@@ -405,3 +405,12 @@ def test_continuous_waypoint_must_be_unit_pair(robots):
         WaypointSpline(robot, [robot.q_home, [2.0, 0.0, 1.0, 0.0]], [0, 1])
     with pytest.raises(TrajectoryError, match="from_angles"):
         WaypointSpline(robot, np.zeros((2, 2)), [0, 1])
+
+
+def test_make_reference_waypoints_keep_the_amplitudes_signs(robots):
+    """An explicit amplitude is d as given (signs too) times (-1)^i, about the fitted centre."""
+    robot = robots["ur5"]
+    amplitude = np.array([-0.2, 0.1, 0.1, 0.1, 0.1, 0.1])
+    traj = make_reference("waypoints", robot, duration=5.0, amplitude=amplitude)
+    d = traj.waypoint_angles[1] - traj.waypoint_angles[0]
+    np.testing.assert_allclose(d, amplitude * (-1.0) ** np.arange(6), atol=1e-12)

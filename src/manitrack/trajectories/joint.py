@@ -768,7 +768,8 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
         if wp is None:  # +-d about the fitted centre, d_i = (-1)^i min(0.25, A_i)
             centre, A, _ = fit_sine(robot, amplitude=p["amplitude"])
             c = robot.to_angles(centre)
-            d = (np.minimum(0.25, A) if p["amplitude"] is None else A) * (-1.0) ** np.arange(nv)
+            d = (np.minimum(0.25, A) if p["amplitude"] is None else _per_joint(
+                p["amplitude"], nv, "amplitude [rad]", names)) * (-1.0) ** np.arange(nv)
             wp = [centre, robot.from_angles(c + d), robot.from_angles(c - d), centre]
         wp, times = np.asarray(wp, dtype=float), p["times"]
         if times is None:  # T / 3 a segment, longer where 80% of a velocity limit needs it
@@ -800,6 +801,7 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
         base = min(0.1, top) if base is None else base
     return FourierSeries.random(robot, rng, center=centre, amplitude=amplitude,
                                 n_harmonics=p["n_harmonics"], base_frequency_hz=base, duration=T)
+
 
 # The end-effector kinds build on this module (EETrajectory is a JointTrajectory), so they are
 # imported last; the package's __init__ imports this module first, which keeps the order.
