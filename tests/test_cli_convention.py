@@ -129,8 +129,12 @@ def test_two_concurrent_runs_into_one_folder_never_mix(tmp_path):
     procs = [subprocess.Popen(_compare(out, "--duration", "0.5", "--controllers", laws),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
              for laws in ("augmented-pd", "computed-torque,pd-gravity")]
-    for p in procs:
-        assert p.wait(timeout=300) == 0, p.stderr.read().decode()
+    codes = sorted(p.wait(timeout=300) for p in procs)
+    errors = [p.stderr.read().decode() for p in procs]
+    # the second is refused (rc 2): the folder is locked, or holds the first one's results
+    assert codes == [0, 2], errors
+    assert any("being written by another command" in e or "pass --overwrite" in e
+               for e in errors), errors
     summary = load_summary(out)
     files = sorted(run["file"] for run in summary["runs"])
     assert files in (["augmented-pd.npz"], ["computed-torque.npz", "pd-gravity.npz"])
@@ -149,7 +153,7 @@ def test_a_signal_stops_cleanly_and_leaves_the_previous_results(tmp_path, sig, c
                                                   "runs": []}))
     before = (out / "summary.json").read_text()
     proc = subprocess.Popen(_compare(out, "--duration", "300", "--controllers",
-                                     "computed-torque"),
+                                     "computed-torque", "--overwrite"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     deadline = time.monotonic() + 120
     while not list(tmp_path.glob(".res.*.partial")):  # simulating into the temporary folder

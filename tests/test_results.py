@@ -15,9 +15,10 @@ from manitrack.results import (
     ResultsWriter,
     check_destination,
     check_writable_file,
+    claim,
     format_table,
     load_summary,
-    portable,
+    relative_paths,
     to_json,
 )
 from manitrack.rollout import Rollout
@@ -34,8 +35,8 @@ def _strict(text: str):
     return json.loads(text, parse_constant=refuse)
 
 
-def _write(dest: Path, labels=("a",), extra=()) -> dict:
-    with ResultsWriter(dest) as w:
+def _write(dest: Path, labels=("a",), extra=(), **options) -> dict:
+    with ResultsWriter(dest, **{"overwrite": True, **options}) as w:
         runs = [{"label": k, "file": w.save_rollout(k, _rollout(k))} for k in labels]
         for name in extra:
             w.write_bytes(name, b"x")
@@ -60,7 +61,7 @@ def test_an_interrupted_run_leaves_the_previous_folder_untouched(tmp_path, error
     dest = tmp_path / "res"
     _write(dest, labels=("old",))
     before = {p.name: p.read_bytes() for p in dest.iterdir()}
-    with pytest.raises(type(error)), ResultsWriter(dest) as w:
+    with pytest.raises(type(error)), ResultsWriter(dest, overwrite=True) as w:
         w.save_rollout("new", _rollout("new"))
         raise error
     assert {p.name: p.read_bytes() for p in dest.iterdir()} == before
@@ -133,7 +134,7 @@ def test_summary_json_is_strict_and_has_no_machine_paths(tmp_path):
     run = on_disk["runs"][0]
     assert run["rate"] is None and run["peak"] is None  # NaN / inf are null
     assert run["where"] == "a.npz"  # relative to the results folder
-    assert run["mjcf"] == "~/.cache/manitrack/x.xml"
+    assert not run["mjcf"].startswith("/")
     assert run["unit"] == "N m/rad"  # units are not paths
     assert str(tmp_path) not in text
     ro_meta = Rollout.load(dest / name).meta
@@ -142,9 +143,9 @@ def test_summary_json_is_strict_and_has_no_machine_paths(tmp_path):
     assert ro_meta["robot"]["paths_relative_to"] == "results folder"
 
 
-def test_portable_keeps_text_that_is_not_a_path():
-    assert portable("1/s^2 and N m s/rad, ratio 3/4") == "1/s^2 and N m s/rad, ratio 3/4"
-    assert portable({"k": ["/nonexistent-root-xyz/a"]}) == {"k": ["/nonexistent-root-xyz/a"]}
+def test_relative_paths_keeps_text_that_is_not_a_path(tmp_path):
+    assert relative_paths("1/s^2 and N m s/rad", tmp_path) == "1/s^2 and N m s/rad"
+    assert relative_paths({"k": [str(tmp_path / "a" / "b.csv")]}, tmp_path) == {"k": ["a/b.csv"]}
     assert "NaN" not in to_json({"a": [float("nan"), 1.0]})
 
 
@@ -173,8 +174,8 @@ def test_an_incomplete_or_old_folder_is_refused(tmp_path):
     (half / "summary.json").write_text(json.dumps({"runs": [{"file": "a.npz"}]}))
     with pytest.raises(ResultsError, match="format None"):
         load_summary(half)
-    _write(half)  # a 0.1.0 folder counts as a manitrack folder: it may be replaced
-    assert load_summary(half)["format"] == FORMAT
+    with pytest.raises(ResultsError, match="did not write"):  # no format key: not ours
+        ResultsWriter(half, overwrite=True)
 
 
 def test_one_table_style():
@@ -187,3 +188,71 @@ def test_one_table_style():
     assert lines[2].split() == ["a", "1.23", "-"]
     assert lines[3].split() == ["bb", "n/a", "500.000"]
     assert "|" not in text
+
+
+def test_results_are_never_replaced_without_overwrite(tmp_path):
+    dest = tmp_path / "res"
+    first = _write(dest, labels=("a",), kind="compare")
+    assert first["kind"] == "compare" and load_summary(dest)["kind"] == "compare"
+    with pytest.raises(ResultsError, match="pass --overwrite"):
+        ResultsWriter(dest)  # an explicit --out that holds results
+    # a default folder that holds results: the first free numbered sibling, path given back
+    with ResultsWriter(dest, default=True) as w:
+        assert w.dest == tmp_path / "res-2"
+        w.commit({"runs": []})
+    with ResultsWriter(dest, default=True) as w:
+        assert w.dest == tmp_path / "res-3"
+    assert not (tmp_path / "res-3").exists()  # not committed: the folder it made is gone
+    assert load_summary(dest)["runs"][0]["label"] == "a"  # never touched
+
+
+def test_a_folder_is_locked_while_a_command_writes_it(tmp_path):
+    dest = tmp_path / "res"
+    with ResultsWriter(dest, kind="compare"):
+        with pytest.raises(ResultsError, match=r"being written by another command \(pid "
+                                               rf"{os.getpid()}"):
+            claim(dest, keep=True)
+        with claim(dest, default=True) as other:  # a default destination takes the next one
+            assert other.path == tmp_path / "res-2"
+    with claim(dest, keep=True) as again:  # released
+        assert again.path == dest
+
+
+def test_a_swap_cut_short_is_put_back_by_the_next_command(tmp_path):
+    dest = tmp_path / "res"
+    _write(dest, labels=("old",))
+    # what a SIGKILL between the two renames leaves: the old folder aside, no <out>
+    aside = tmp_path / ".res.999999999.old"
+    aside.mkdir()
+    os.rename(dest, aside / "previous")
+    (tmp_path / ".res.999999999.abc.partial").mkdir()
+    with pytest.raises(ResultsError, match="pass --overwrite"):
+        ResultsWriter(dest)  # the old folder is back, so it is refused as any results are
+    assert load_summary(dest)["runs"][0]["label"] == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+@pytest.mark.parametrize("out, message", [(".", "give a folder name"),
+                                          ("", "give a folder name"),
+                                          ("x" * 300, "longer than")])
+def test_bad_destination_names_are_refused(tmp_path, monkeypatch, out, message):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ResultsError, match=message):
+        check_destination(Path(out) if out else out)
+    with pytest.raises(ResultsError, match=message.replace("folder", "file")):
+        check_writable_file(out + (".html" if out.startswith("x") else ""))
+
+
+def test_a_write_error_is_one_line_and_nothing_is_committed(tmp_path, monkeypatch):
+    import manitrack.results as results
+
+    dest = tmp_path / "res"
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    with ResultsWriter(dest) as w:
+        monkeypatch.setattr(results, "write_bytes_atomic", full)
+        with pytest.raises(ResultsError, match="No space left on device; nothing was saved"):
+            w.commit({"runs": []})
+    assert list(tmp_path.iterdir()) == []

@@ -283,7 +283,8 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
         rows = engine.run_chunk(spec, plan[k], pool=pool)
     finally:
         pool.shutdown()
-    assert _same_rows(rows, output.read_chunk(tmp_path / "one", k))
+    assert _same_rows(rows, output.read_chunk(tmp_path / "one", k,
+                                              output.chunk_fingerprint(spec, plan[k]))[0])
 
 
 def test_progress_moves_per_run(tmp_path):

@@ -1,43 +1,47 @@
-"""Results folders: one whole run per folder, written atomically, with one summary schema.
+"""Results folders: one format for every command, written whole, locked while written.
 
-Every command that simulates (``run``, ``compare``, ``attitude``, ``pointing``) writes the same
-layout::
+Every command that simulates (``run``, ``compare``, ``attitude``, ``pointing``, ``pose``) and
+``sweep`` write a folder whose summary.json names its format and its kind::
 
-    <out>/summary.json     {"format": FORMAT, "command", "robot", "plant", "experiment",
+    <out>/summary.json     {"format": FORMAT, "kind": "compare", "robot", "plant", "experiment",
                             "runs": [{"label", "file", <metrics>...}, ...], "plots", "html"}
     <out>/<label>.npz      one Rollout per run (Rollout.load)
     <out>/*.png            the plots that apply
     <out>/replay.html      with --html (no FILE)
 
-How a folder stays whole (:class:`ResultsWriter`):
+(a sweep's folder, kind "sweep", holds its table and chunks instead: :mod:`manitrack.sweep.run`).
 
-* the run is built in a hidden temporary sibling ``.<name>.<pid>.<random>.partial`` and moved
-  into place by ``os.rename`` only once summary.json is written, so ``<out>`` is always one
-  complete run; an interrupted or failed run removes its temporary folder and leaves ``<out>``
-  as it was (the folder of a killed process is removed by the next run into the same place);
-* the swap (old folder aside, new folder in, old folder deleted) runs under an exclusive
-  ``flock`` on the parent folder, so two runs into the same ``--out`` never mix: each builds its
-  own temporary folder and the last to finish wins whole;
-* an existing ``<out>`` is replaced only if it is a manitrack results folder (summary.json with
-  a ``format`` key, or a 0.1.0 summary) or empty; anything else is refused before any work;
-* the destination is created (and found writable) before the simulation starts.
+How a folder stays whole:
 
-summary.json and ``--json`` are strict JSON (:func:`to_json`: NaN and infinities become null)
-and hold no absolute path of the machine (:func:`portable`: paths become relative to the results
-folder, the manitrack checkout, the Python environment or the home folder). A summary's run
-``file`` entries are plain file names inside the folder (:func:`load_summary` refuses others).
+* :func:`claim` takes the destination before any work: it refuses a place that cannot be
+  written, a folder manitrack did not write, and (without ``--overwrite``) an explicit ``--out``
+  that holds results; a default folder that holds results gets a numbered sibling
+  (``results/compare-ur5-2``). It holds an exclusive ``flock`` on the folder for the life of the
+  command, so a second command into the same folder is refused, naming the holder;
+* :class:`ResultsWriter` builds the run in a hidden sibling ``.<name>.<pid>.<random>.partial``
+  and swaps it into place only once summary.json is written (the old folder renamed to
+  ``.<name>.<pid>.old``, the new one in, the old one deleted), with SIGINT and SIGTERM held back
+  between the two renames; an interrupted run leaves ``<out>`` as it was. Leftovers of a killed
+  process are cleaned by the next command into the same place (a ``.old`` whose folder is gone
+  is put back);
+* every write error is one :class:`~manitrack.errors.ResultsError` line, nothing committed.
+
+summary.json and ``--json`` are strict JSON (:func:`to_json`: NaN and infinities become null).
+Paths are written relative to the results folder where they enter it (:func:`relative_paths`,
+:func:`portable_robot_meta`); a summary's run ``file`` entries are plain file names inside the
+folder (:func:`load_summary` refuses others).
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import glob
 import json
 import math
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
@@ -50,8 +54,9 @@ from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout, umask, write_bytes_atomic
 
 FORMAT = "manitrack.results/1"
+KINDS = ("run", "compare", "attitude", "pointing", "pose", "sweep")
 SUMMARY = "summary.json"
-_PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the checkout (src/manitrack/..)
+HOLDER = ".manitrack-lock"  # who holds the folder's lock (read only to name them)
 
 
 # ----------------------------------------------------------------------------- JSON and paths
@@ -74,45 +79,20 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-_ABS_PATH = re.compile(r"(?:(?<=^)|(?<=[\s:=(\"']))(/[^\s:\"'(),;]+)")
+def relative_paths(obj: Any, folder: str | os.PathLike) -> Any:
+    """``obj`` with every string that is an absolute path written relative to ``folder``.
 
-
-def _roots(folder: Path | None) -> list[tuple[Path, str | None]]:
-    """(root, label) in the order tried; label None: relative to the results folder."""
-    return [*([] if folder is None else [(folder.resolve(), None)]), (_PACKAGE_ROOT, "<manitrack>"),
-            (Path(sys.prefix).resolve(), "<python-env>"), (Path.home().resolve(), "~")]
-
-
-def _portable_path(text: str, folder: Path | None) -> str:
-    path = Path(text)
-    if not Path("/" + path.parts[1] if len(path.parts) > 1 else "/").exists():
-        return text  # not a path of this machine (e.g. a unit such as "/s" after a space)
-    resolved = path.resolve()
-    for root, label in _roots(folder):
-        if resolved == root or root in resolved.parents:
-            rel = resolved.relative_to(root).as_posix()
-            if label is None:
-                return rel or "."
-            return f"{label}/{rel}" if rel != "." else label
-    if folder is not None:
-        return os.path.relpath(resolved, folder.resolve())
-    return path.name
-
-
-def portable(obj: Any, folder: str | os.PathLike | None = None) -> Any:
-    """``obj`` with every absolute path inside its strings made machine-independent.
-
-    A path under ``folder`` (the results folder) becomes relative to it; under the manitrack
-    checkout ``<manitrack>/...``; under the Python environment ``<python-env>/...``; under the
-    home folder ``~/...``; any other path relative to ``folder`` (or its bare name).
+    Only whole values are paths (a URDF's, a trajectory file's): text that merely contains a
+    slash ("N m/rad") is left as it is.
     """
-    base = None if folder is None else Path(folder)
     if isinstance(obj, str):
-        return _ABS_PATH.sub(lambda m: _portable_path(m.group(1), base), obj)
+        return os.path.relpath(obj, Path(folder).absolute()) if os.path.isabs(obj) else obj
+    if isinstance(obj, os.PathLike):
+        return relative_paths(os.fspath(obj), folder)
     if isinstance(obj, Mapping):
-        return {k: portable(v, base) for k, v in obj.items()}
+        return {k: relative_paths(v, folder) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [portable(v, base) for v in obj]
+        return [relative_paths(v, folder) for v in obj]
     return obj
 
 
@@ -130,28 +110,24 @@ def portable_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]
         info["spec"] = info.get("name", info.get("spec"))
         if source.startswith("registry:"):
             info["source"] = "registry:" + str(info.get("name"))
-    elif source.startswith("urdf:") or str(info.get("spec", "")).startswith("/"):
+    elif source.startswith("urdf:") or os.path.isabs(str(info.get("spec", ""))):
         info["paths_relative_to"] = "results folder"
         info["spec"] = _relative(info.get("spec"), folder)
         info["package_dirs"] = [_relative(p, folder) for p in info.get("package_dirs", [])]
         info["source"] = "urdf:" + info["spec"]
-    return portable(info, folder)
-
-
-def save_portable(rollout: Rollout, path: Path, folder: Path) -> None:
-    """Save ``rollout`` at ``path``, its metadata without machine paths (relative to ``folder``,
-    where it will be read from)."""
-    meta = dict(rollout.meta)
-    if isinstance(meta.get("robot"), dict):
-        meta["robot"] = portable_robot_meta(meta["robot"], folder)
-    Rollout(arrays=rollout.arrays, meta=json.loads(to_json(portable(meta, folder)))).save(path)
+    return relative_paths(info, folder)
 
 
 def _relative(path: Any, folder: Path) -> str:
-    p = Path(str(path))
-    if not p.is_absolute():
-        p = Path.cwd() / p
-    return os.path.relpath(p.resolve(), folder.resolve())
+    return os.path.relpath(Path(str(path)).resolve(), folder.resolve())
+
+
+def save_portable(rollout: Rollout, path: Path, folder: Path) -> None:
+    """Save ``rollout`` at ``path``, its paths relative to ``folder`` (where it will be read)."""
+    meta = relative_paths(dict(rollout.meta), folder)
+    if isinstance(rollout.meta.get("robot"), dict):
+        meta["robot"] = portable_robot_meta(rollout.meta["robot"], folder)
+    Rollout(arrays=rollout.arrays, meta=json.loads(to_json(meta))).save(path)
 
 
 def resolve_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]:
@@ -164,24 +140,37 @@ def resolve_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- checks
-def is_results_folder(path: Path) -> bool:
-    """Whether ``path`` holds a summary.json written by manitrack (any version)."""
+def read_summary(path: Path) -> dict[str, Any] | None:
+    """The summary.json of ``path`` if manitrack wrote it (a ``format`` key), else None."""
     try:
         data = json.loads((path / SUMMARY).read_text())
     except (OSError, ValueError):
-        return False
-    # 0.1.0 wrote no format key: its compare summaries have "runs", attitude's "controller"
-    return isinstance(data, dict) and ("format" in data or "runs" in data or "controller" in data)
+        return None
+    return data if isinstance(data, dict) and isinstance(data.get("format"), str) else None
 
 
 def _nearest_existing(path: Path) -> Path:
     return next(p for p in (path.absolute(), *path.absolute().parents) if p.exists())
 
 
+def _check_name(path: Path, option: str, what: str) -> None:
+    """Refuse '', '.', '..' and a name longer than the file system allows."""
+    if str(path) in ("", ".") or path.name in ("", ".", ".."):
+        raise ResultsError(f"{option} {str(path)!r}: give a {what} name, such as "
+                           f"{option} results/mine")
+    if "\0" in str(path):
+        raise ResultsError(f"{option} {str(path)!r} holds a NUL byte; choose another name")
+    limit = os.pathconf(_nearest_existing(path.parent), "PC_NAME_MAX")
+    if len(os.fsencode(path.name)) > limit - 40:  # room for the .<name>.<pid>.<random>.partial
+        raise ResultsError(f"{option} {path.name[:40]}...: the name is longer than the "
+                           f"{limit - 40} bytes this file system allows here; choose a shorter one")
+
+
 def check_writable_file(path: str | os.PathLike, option: str = "--html",
                         suffixes: Sequence[str] = (".html", ".htm")) -> Path:
     """Refuse, before any work, a file that cannot be written (a folder, a read-only place)."""
     path = Path(path)
+    _check_name(path, option, "file")
     if suffixes and path.suffix.lower() not in suffixes:
         raise ResultsError(f"{option} {path}: the file name must end in {' or '.join(suffixes)}")
     if path.is_dir():
@@ -197,33 +186,36 @@ def check_writable_file(path: str | os.PathLike, option: str = "--html",
 
 
 def check_destination(dest: str | os.PathLike, option: str = "--out") -> Path:
-    """Refuse, before any work, a results folder that cannot be written or must not be replaced.
-
-    ``dest`` may be absent (it is created), an empty folder, or a manitrack results folder (it is
-    replaced whole); a file, a folder of other files, or a read-only place is refused.
-    """
+    """Refuse, before any work, a folder that cannot be created or written, or that manitrack
+    did not write (a file, a folder of other files)."""
     dest = Path(dest)
+    _check_name(dest, option, "folder")
     if dest.exists() and not dest.is_dir():
         raise ResultsError(f"{option} {dest} exists and is a file, not a results folder; choose "
                            "another --out")
-    if dest.is_dir() and any(dest.iterdir()) and not is_results_folder(dest):
+    if _contents(dest) and read_summary(dest) is None:
         raise ResultsError(
             f"{option} {dest} is a folder that manitrack did not write (no {SUMMARY} with a "
             "'format' key); it would be replaced whole. Choose another --out, or empty it"
         )
-    base = _nearest_existing(dest.parent)
+    base = _nearest_existing(dest if dest.is_dir() else dest.parent)
     if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
         raise ResultsError(f"{option} {dest}: {base} is not a writable folder; choose another "
                            "--out")
     return dest
 
 
+def _contents(folder: Path) -> list[str]:
+    """The names in ``folder`` (none if absent), the lock holder's note aside."""
+    return [n for n in os.listdir(folder) if n != HOLDER] if folder.is_dir() else []
+
+
 def load_summary(folder: str | os.PathLike) -> dict[str, Any]:
     """The summary of a complete results folder; a ResultsError for anything else.
 
-    Refuses a folder without summary.json (an interrupted 0.1.0 run), a summary without the
-    ``format`` key or with another format, a run ``file`` that is not a plain name inside the
-    folder, and a listed file that is missing.
+    Refuses a folder without summary.json (an interrupted run), a summary without the ``format``
+    key or with another format, a sweep's folder (its runs are rows of its table), a run
+    ``file`` that is not a plain name inside the folder, and a listed file that is missing.
     """
     folder = Path(folder)
     path = folder / SUMMARY
@@ -238,10 +230,11 @@ def load_summary(folder: str | os.PathLike) -> dict[str, Any]:
         raise ResultsError(f"{path} is not valid JSON ({exc}); re-run the command") from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         found = data.get("format") if isinstance(data, dict) else None
-        raise ResultsError(
-            f"{path} has format {found!r}, expected {FORMAT!r} (a folder written by manitrack "
-            "0.1.0 or by a newer version); re-run the command that wrote it"
-        )
+        raise ResultsError(f"{path} has format {found!r}, expected {FORMAT!r} (a folder written "
+                           "by another version); re-run the command that wrote it")
+    if data.get("kind") == "sweep":
+        raise ResultsError(f"{folder} is a sweep's folder: its runs are the rows of table.csv "
+                           "(with --keep-logs, their logs are in logs/)")
     runs = data.get("runs")
     if not isinstance(runs, list):
         raise ResultsError(f"{path} has no list of runs; re-run the command that wrote it")
@@ -259,6 +252,131 @@ def load_summary(folder: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
+# ----------------------------------------------------------------------------- the lock
+class Claim:
+    """A destination folder taken for one command: it exists and this process holds its lock.
+
+    :func:`claim` makes one; :meth:`release` (or leaving the ``with`` block) lets it go and
+    removes the folders it created if they are still empty.
+    """
+
+    def __init__(self, path: Path, fd: int, created: list[Path]):
+        self.path, self.fd, self.created = path, fd, created
+
+    def __enter__(self) -> Claim:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            with contextlib.suppress(OSError):
+                if os.fstat(self.fd).st_ino == os.stat(self.path).st_ino:  # still our folder
+                    os.unlink(self.path / HOLDER)
+            os.close(self.fd)  # releases the lock
+            self.fd = -1
+        for d in self.created:  # deepest first
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only if still empty
+
+
+def claim(dest: str | os.PathLike, *, option: str = "--out", keep: bool = False,
+          default: bool = False) -> Claim:
+    """Take ``dest`` for this command (see the module docstring); refuse what must not be used.
+
+    A folder that holds results is taken only with ``keep`` (``--overwrite``, a sweep's
+    ``--resume``); with ``default`` (no ``--out`` was given) the first free sibling
+    ``<dest>-2``, ``<dest>-3``... is taken instead. The path taken is :attr:`Claim.path`.
+    """
+    dest = Path(dest)
+    for k in range(1, 1000):
+        path = dest if k == 1 else dest.with_name(f"{dest.name}-{k}")
+        _remove_leftovers(path)
+        try:
+            check_destination(path, option)
+            taken = _take(path, option)
+        except ResultsError:
+            if default and path.exists():
+                continue  # another's folder, or one being written: the next number
+            raise
+        if keep or not _contents(path):
+            return taken
+        taken.release()
+        if not default:
+            what = read_summary(path) or {}
+            sweep = what.get("kind") == "sweep"
+            raise ResultsError(
+                f"{option} {path} holds results already ({what.get('kind', 'a run')}"
+                f"{' ' + str(what['name']) if sweep else ''}); pass --overwrite to replace "
+                f"them{', --resume to finish it' if sweep else ''}, or choose another --out")
+    raise ResultsError(f"{dest}: 999 numbered folders exist already; give --out")
+
+
+def _take(path: Path, option: str) -> Claim:
+    """Create ``path`` (and its parents) if missing, and lock it; refuse if another holds it."""
+    missing = [p for p in (path.absolute(), *path.absolute().parents) if not p.exists()]
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as exc:
+        raise ResultsError(f"{option} {path}: cannot create the folder ({exc.strerror}); "
+                           "choose another --out") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        try:
+            holder = (path / HOLDER).read_text().strip()
+        except OSError:
+            holder = "a process that is starting"
+        raise ResultsError(f"{option} {path} is being written by another command ({holder}); "
+                           "wait for it to finish, or choose another --out") from None
+    taken = Claim(path, fd, missing)
+    if os.fstat(fd).st_ino != os.stat(path).st_ino:  # swapped while we opened it: the new one
+        taken.release()
+        return _take(path, option)
+    with contextlib.suppress(OSError):
+        write_bytes_atomic(path / HOLDER, f"pid {os.getpid()}: {_command()}\n".encode())
+    return taken
+
+
+def _command() -> str:
+    args = [Path(sys.argv[0]).name if sys.argv else "python", *sys.argv[1:]]
+    return " ".join(["manitrack", *args[1:]] if args[0] in ("cli.py", "__main__.py") else args)
+
+
+def _remove_leftovers(dest: Path) -> None:
+    """Clean what a killed process left beside ``dest`` (SIGKILL, power loss).
+
+    ``.<name>.<pid>.<random>.partial`` and ``.<name>.<pid>.old`` carry the id of the process that
+    wrote them; one whose process is gone is a leftover. A ``.old`` is the previous folder of a
+    swap cut short: it is put back if ``dest`` is missing or empty, else deleted.
+    """
+    pattern = re.compile(rf"\.{re.escape(dest.name)}\.(\d+)\.(?:[^.]+\.partial|old)")
+    parent = dest.absolute().parent
+    for name in os.listdir(parent) if parent.is_dir() else []:
+        match = pattern.fullmatch(name)
+        if match is None or int(match[1]) == os.getpid() or _alive(int(match[1])):
+            continue
+        if name.endswith(".old") and not _contents(dest) and (parent / name / "previous").is_dir():
+            with contextlib.suppress(OSError):
+                if dest.is_dir():
+                    shutil.rmtree(dest)
+                os.rename(parent / name / "previous", dest)
+        shutil.rmtree(parent / name, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # alive, another user's
+    return True
+
+
 # ----------------------------------------------------------------------------- the writer
 def safe_name(label: str) -> str:
     """A file stem for a run label ("trace+tau_L" -> "trace+tau_L"; no separators or dots)."""
@@ -267,53 +385,45 @@ def safe_name(label: str) -> str:
 
 
 class ResultsWriter:
-    """Build a results folder beside its destination and move it into place when complete.
+    """Build a results folder beside its destination and swap it into place when complete.
 
-    Use as a context manager, opened *before* simulating (it checks and reserves the place)::
+    Use as a context manager, opened *before* simulating (it claims the place, see
+    :func:`claim`)::
 
-        with ResultsWriter(out) as w:
+        with ResultsWriter(out, kind="compare") as w:
             ...simulate...
             w.save_rollout("computed-torque", rollout)
             w.write_bytes("torque.png", png)
-            w.commit(summary)      # summary.json written last, then the folder moves into place
+            w.commit(summary)      # summary.json written last, then the folder swaps in
 
+    ``w.dest`` is the folder taken (a numbered sibling of a default ``out`` that holds results).
     Leaving the block without :meth:`commit` (an error, Ctrl-C, SIGTERM) deletes the temporary
-    folder and any parent folders it created, and leaves ``dest`` untouched.
+    folder and any folders it created, and leaves ``dest`` as it was.
     """
 
-    def __init__(self, dest: str | os.PathLike, option: str = "--out"):
-        self.dest = check_destination(dest, option)
-        self.tmp: Path | None = None
-        self._created: list[Path] = []
-        self.committed = False
+    def __init__(self, dest: str | os.PathLike, *, kind: str = "run", option: str = "--out",
+                 overwrite: bool = False, default: bool = False):
+        if kind not in KINDS:
+            raise ResultsError(f"unknown results kind {kind!r}; one of {', '.join(KINDS)}")
+        self.kind, self.tmp, self.committed = kind, None, False
+        self.claim = claim(dest, option=option, keep=overwrite, default=default)
+        self.dest = self.claim.path
 
     def __enter__(self) -> ResultsWriter:
-        parent = self.dest.absolute().parent
-        missing = [p for p in (parent, *parent.parents) if not p.exists()]
         try:
-            parent.mkdir(parents=True, exist_ok=True)
-            self._created = missing  # deepest first
-            _remove_orphans(parent, self.dest.name)
             self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.dest.name}.{os.getpid()}.",
-                                             suffix=".partial", dir=parent))
+                                             suffix=".partial", dir=self.dest.absolute().parent))
             os.chmod(self.tmp, 0o777 & ~umask())
         except OSError as exc:
-            self._cleanup()
+            self.claim.release()
             raise ResultsError(f"cannot create the results folder {self.dest}: {exc}") from exc
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if not self.committed:
-            self._cleanup()
-
-    def _cleanup(self) -> None:
-        if self.tmp is not None:
+        if self.tmp is not None and not self.committed:
             shutil.rmtree(self.tmp, ignore_errors=True)
-        for d in self._created:
-            with contextlib.suppress(OSError):
-                d.rmdir()  # only if still empty
+        self.claim.release()
 
-    # -- writing into the temporary folder
     @property
     def folder(self) -> Path:
         """The temporary folder being written (files go here until :meth:`commit`)."""
@@ -322,62 +432,51 @@ class ResultsWriter:
         return self.tmp
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
-        """Save one run as ``<label>.npz`` (metadata made portable); return the file name."""
+        """Save one run as ``<label>.npz`` (paths relative to the folder); return the name."""
         name = safe_name(label) + ".npz"
-        save_portable(rollout, self.folder / name, self.dest)
+        with _one_line(self.dest):
+            save_portable(rollout, self.folder / name, self.dest)
         return name
 
     def write_bytes(self, name: str, payload: bytes) -> str:
         if Path(name).name != name:
             raise ResultsError(f"results file name {name!r} must be a plain file name")
-        write_bytes_atomic(self.folder / name, payload)
+        with _one_line(self.dest):
+            write_bytes_atomic(self.folder / name, payload)
         return name
 
     def commit(self, summary: Mapping[str, Any]) -> dict[str, Any]:
-        """Write summary.json (format key first) and move the folder into place; return it."""
-        out = {"format": FORMAT, **{k: v for k, v in summary.items() if k != "format"}}
-        out = json.loads(to_json(portable(out, self.dest)))
+        """Write summary.json (format and kind first) and swap the folder in; return it."""
+        out = {"format": FORMAT, "kind": self.kind,
+               **{k: v for k, v in summary.items() if k not in ("format", "kind")}}
+        out = json.loads(to_json(relative_paths(out, self.dest)))
         self.write_bytes(SUMMARY, (to_json(out) + "\n").encode())
-        parent = self.dest.absolute().parent
-        fd = os.open(parent, os.O_RDONLY)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX)  # one swap at a time in this parent folder
-            old = None
-            if self.dest.exists():
-                check_destination(self.dest)  # may have changed while we simulated
-                old = Path(tempfile.mkdtemp(prefix=f".{self.dest.name}.", suffix=".old",
-                                            dir=parent))
+        old = self.dest.absolute().parent / f".{self.dest.name}.{os.getpid()}.old"
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:  # no signal between the two renames: the old folder is never left aside
+            with _one_line(self.dest):
+                old.mkdir()
                 os.rename(self.dest, old / "previous")
-            try:
-                os.rename(self.folder, self.dest)
-            except OSError:
-                if old is not None:
+                try:
+                    os.rename(self.folder, self.dest)
+                except OSError:
                     os.rename(old / "previous", self.dest)
-                raise
+                    raise
             self.committed = True
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
         finally:
-            os.close(fd)  # releases the lock
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        shutil.rmtree(old, ignore_errors=True)
         return out
 
 
-def _remove_orphans(parent: Path, name: str) -> None:
-    """Delete temporary folders of ``name`` left by a killed run (SIGKILL, power loss).
-
-    Each temporary folder carries the id of the process that writes it; one whose process no
-    longer exists is an orphan. A folder of a live run is left alone.
-    """
-    for tmp in parent.glob(f".{glob.escape(name)}.*.partial"):
-        pid = tmp.name[len(name) + 2:].split(".", 1)[0]
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
-            shutil.rmtree(tmp, ignore_errors=True)
-        except PermissionError:
-            pass  # alive, another user's
+@contextlib.contextmanager
+def _one_line(dest: Path):
+    """A write error (a full disk, a folder gone read-only) as one ResultsError line."""
+    try:
+        yield
+    except OSError as exc:
+        raise ResultsError(f"cannot write the results folder {dest}: {exc.strerror or exc}; "
+                           "nothing was saved there") from exc
 
 
 # ----------------------------------------------------------------------------- tables

@@ -162,11 +162,14 @@ def add_seed(p, *, help: str = "seed of every random draw") -> None:
 
 
 def add_output_args(p, *, command: str, html: bool = True,
-                    existing: str = "an existing results folder is replaced whole") -> None:
+                    existing: str = "one that holds results is refused, unless --overwrite") -> None:
     """``--out``, ``--json``, ``--html [FILE]``, ``--progress/--no-progress``."""
     g = p.add_argument_group("output")
     g.add_argument("--out", type=Path, metavar="FOLDER",
                    help=f"results folder (default: results/{command}-<name>); {existing}")
+    g.add_argument("--overwrite", action="store_true",
+                   help="replace the results an explicit --out holds (refused without it; a "
+                   "default folder that holds results gets a numbered sibling instead)")
     g.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     if html:
         g.add_argument("--html", nargs="?", const="", default=None, metavar="FILE",
@@ -216,7 +219,14 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     external = html is not None and html != out / "replay.html"
     if external:
         check_writable_file(html)
-    with ResultsWriter(out) as writer:  # checks and reserves the folder before simulating
+    with ResultsWriter(out, kind=command, overwrite=getattr(args, "overwrite", False),
+                       default=not getattr(args, "out", None)) as writer:  # claimed and locked
+        if writer.dest != out:
+            print(f"manitrack {command}: {out} holds results: writing {writer.dest}/",
+                  file=sys.stderr)
+            if html is not None and not external:
+                html = writer.dest / "replay.html"
+            out = writer.dest
         entries, rollouts = [], {}
         for label, ro, extra in runs():
             if isinstance(ro, str):
@@ -237,11 +247,8 @@ def write_results(args, *, command: str, out: Path, summary: dict,
         shown = list(rollouts.values())[: None if replay_all else 1]
         if html is not None and shown:
             summary["html"] = str(html.absolute()) if external else "replay.html"
-            if not external:
-                write_replay(shown, writer.folder / "replay.html")
+            write_replay(shown, html if external else writer.folder / "replay.html")
         summary = writer.commit(summary)
-    if external and shown:
-        write_replay(shown, html)  # atomic; the folder is already whole
     if args.json:
         print(to_json(summary))
     else:

@@ -23,7 +23,7 @@ from manitrack.errors import ManitrackError
 from manitrack.model import RobotModel, load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant, consistency
 from manitrack.plants.pinocchio_plant import PinocchioPlant
-from manitrack.results import format_table, portable, to_json
+from manitrack.results import format_table, relative_paths, to_json
 
 
 def register(subparsers) -> None:
@@ -129,7 +129,7 @@ def run(args) -> int:
                        fixed_base=bool(args.fixed_base))
     report = build_report(robot, args.samples, args.seed)
     if args.json:
-        print(to_json(portable(report)))  # no machine paths in a kept report
+        print(to_json(relative_paths(report, Path.cwd())))  # no machine paths in a kept report
     else:
         print(format_report(report))
     return 0

@@ -34,34 +34,40 @@ def register(sub) -> None:
     p.add_argument("--keep-logs", action="store_true",
                    help="also save every run's full log (logs/run-NNNNNN.npz)")
     add_output_args(p, command="sweep", html=False,
-                    existing="a folder holding a sweep is refused, unless --resume")
+                    existing="one that holds results is refused, unless --resume or --overwrite")
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
+    from manitrack.results import claim
     from manitrack.sweep.run import run_sweep
     from manitrack.sweep.spec import load_sweep
 
     spec = load_sweep(args.sweep)
-    out = Path(args.out or f"results/sweep-{spec.name}")
     if args.address and args.engine != "ray":
         raise ConfigurationError("--address is for --engine ray")
-    args.unsaved = (f"the chunks done are kept in {out}/: finish them with manitrack sweep "
-                    f"{args.sweep} --out {out} --resume")
-    if not args.json:
-        print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "
-              f"engine {args.engine}, into {out}/", file=sys.stderr)
-    with _stdout_to_stderr() if args.json else contextlib.nullcontext():
-        summary = run_sweep(spec, out, engine=args.engine, workers=args.workers,
-                            address=args.address, resume=args.resume, keep_logs=args.keep_logs,
-                            progress=progress_enabled(args))
+    wanted = Path(args.out or f"results/sweep-{spec.name}")
+    with claim(wanted, keep=args.overwrite or args.resume,
+               default=not args.out and not args.resume) as taken:  # locked while it runs
+        out = taken.path
+        args.unsaved = (f"the chunks done are kept in {out}/: finish them with manitrack sweep "
+                        f"{args.sweep} --out {out} --resume")
+        if not args.json:
+            print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "
+                  f"engine {args.engine}, into {out}/"
+                  + (f" ({wanted} holds results)" if out != wanted else ""), file=sys.stderr)
+        with _stdout_to_stderr() if args.json else contextlib.nullcontext():
+            summary = run_sweep(spec, taken, engine=args.engine, workers=args.workers,
+                                address=args.address, resume=args.resume,
+                                keep_logs=args.keep_logs, progress=progress_enabled(args))
     if args.json:
         json.dump(summary, sys.stdout, indent=2)
         print()
     else:
         print(f"{summary['runs']} runs: {summary['ok']} ok, {summary['diverged']} diverged, "
               f"{summary['failed']} failed; {summary['ran_now']} run now in "
-              f"{summary['wall_time_s']:.1f} s ({summary['runs_per_s']:.2f} runs/s)")
+              f"{summary['wall_time_s']:.1f} s, set-up included ({summary['run_time_s']:.1f} s "
+              "running them)")
         print(f"results: {out}/ (table.parquet, table.csv, report.md, plots/)")
     return 0
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import json
 import os
 import time
 from collections.abc import Callable
@@ -28,7 +27,7 @@ from manitrack.controllers.joint import make_controller
 from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
-from manitrack.results import save_portable
+from manitrack.results import save_portable, to_json
 from manitrack.rollout import Rollout
 from manitrack.simulate import control_grid, finish_rollout, robot_meta
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
@@ -52,12 +51,12 @@ def chunks(spec: SweepSpec) -> list[list[int]]:
 
 
 def _cell(v: Any) -> Any:
-    """A table cell: scalars as they are, anything else as JSON text."""
+    """A table cell: scalars as they are, anything else as strict JSON text ("[null, 0.1]")."""
     if v is None or isinstance(v, (bool, int, float, str)):
         return v
     if isinstance(v, np.generic):
         return v.item()
-    return json.dumps(v, default=float)
+    return to_json(v, indent=None)
 
 
 def input_columns(run: Run) -> dict[str, Any]:

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 from collections import Counter
@@ -23,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from manitrack.experiment import UNITS
-from manitrack.results import portable
-from manitrack.rollout import write_bytes_atomic, write_json_atomic
+from manitrack.results import FORMAT, relative_paths, to_json
+from manitrack.rollout import write_bytes_atomic
 from manitrack.sweep.spec import SweepSpec
 
 #: (column, label, log scale) of the metrics that plots and the report show
@@ -37,20 +38,27 @@ HEADLINE = (
     ("saturated_fraction", "saturated fraction", False),
 )
 BINS = 8  # a random axis is shown in this many quantile bins
+FP_KEY = "manitrack.chunk"  # the chunk file's metadata key holding its fingerprint
 
 
 def chunk_path(out: Path, k: int) -> Path:
     return out / "chunks" / f"chunk-{k:05d}.parquet"
 
 
-def _table(rows: list[dict[str, Any]], out: Path):
+def chunk_fingerprint(spec: SweepSpec, indices: list[int]) -> str:
+    """What a chunk file must carry to count as this sweep's chunk: the sweep and its runs."""
+    return hashlib.sha256(f"{spec.fingerprint()}:{indices}".encode()).hexdigest()[:16]
+
+
+def _table(rows: list[dict[str, Any]], out: Path, fingerprint: str | None = None):
     import pyarrow as pa
 
-    rows = portable(rows, out)  # no machine paths (a URDF's, a CSV's) in the table
+    rows = relative_paths(rows, out)  # a URDF's, a CSV's path: relative to the folder
     columns: dict[str, None] = {}
     for row in rows:
         columns.update(dict.fromkeys(row))
-    return pa.table({c: pa.array([row.get(c) for row in rows]) for c in columns})
+    table = pa.table({c: pa.array([row.get(c) for row in rows]) for c in columns})
+    return table if fingerprint is None else table.replace_schema_metadata({FP_KEY: fingerprint})
 
 
 def _parquet_bytes(table) -> bytes:
@@ -61,21 +69,27 @@ def _parquet_bytes(table) -> bytes:
     return buf.getvalue()
 
 
-def write_chunk(out: Path, k: int, rows: list[dict[str, Any]]) -> None:
-    write_bytes_atomic(chunk_path(out, k), _parquet_bytes(_table(rows, out)))
+def write_chunk(out: Path, k: int, rows: list[dict[str, Any]], fingerprint: str) -> None:
+    write_bytes_atomic(chunk_path(out, k), _parquet_bytes(_table(rows, out, fingerprint)))
 
 
-def read_chunk(out: Path, k: int) -> list[dict[str, Any]] | None:
-    """The rows of chunk k, or None if it is not there (or was cut short: it is run again)."""
+def read_chunk(out: Path, k: int, fingerprint: str) -> tuple[list[dict[str, Any]] | None, str]:
+    """(the rows of chunk k, "") if it is there and this sweep's, else (None, why not: "" for a
+    chunk not written yet); a chunk that is not is run again."""
     import pyarrow.parquet as pq
 
     path = chunk_path(out, k)
     if not path.is_file():
-        return None
+        return None, ""
     try:
-        return pq.read_table(path).to_pylist()
+        table = pq.read_table(path)
     except Exception:  # noqa: BLE001 - a damaged chunk is simply run again
-        return None
+        return None, "is damaged"
+    if (table.schema.metadata or {}).get(FP_KEY.encode()) != fingerprint.encode():
+        return None, "is not this sweep's (its fingerprint differs)"
+    if not {"run", "law", "status", "engine"} <= set(table.column_names):
+        return None, "has other columns"
+    return table.to_pylist(), ""
 
 
 def write_table(out: Path, rows: list[dict[str, Any]]):
@@ -237,7 +251,7 @@ def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary
                  plots: list[str]) -> str:
     lines = [f"# Sweep `{spec.name}`", ""]
     base = ", ".join(f"{k} = {json.dumps(v)}"
-                     for k, v in portable(spec.base, out).items()) or "defaults"
+                     for k, v in relative_paths(spec.base, out).items()) or "defaults"
     lines += [f"{summary['runs']} runs: {len(spec.laws)} laws ({', '.join(spec.laws)}) at "
               f"{summary['runs'] // max(1, len(spec.laws))} points. Base experiment: {base}.", ""]
     if spec.axes:
@@ -257,8 +271,8 @@ def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary
     for note, count in summary.get("serial_reasons", {}).items():
         lines.append(f"- serial ({count} runs): {note}")
     lines += ["", f"Outcome: {summary['ok']} ok, {summary['diverged']} diverged, "
-              f"{summary['failed']} failed; wall time {summary['wall_time_s']:.1f} s "
-              f"({summary['runs_per_s']:.2f} runs/s).", ""]
+              f"{summary['failed']} failed; wall time {summary['wall_time_s']:.1f} s, set-up "
+              f"and this report included ({summary['run_time_s']:.1f} s running the runs).", ""]
     lines += ["Per law, median [5%, 95%] over the runs that finished:", "",
               "| law | " + " | ".join(lab.replace("|", "\\|") for _, lab, _ in HEADLINE) + " |",
               "|---|" + "---|" * len(HEADLINE)]
@@ -285,5 +299,8 @@ def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary
     return text
 
 
-def write_summary(out: Path, summary: dict) -> None:
-    write_json_atomic(out / "summary.json", summary)
+def write_summary(out: Path, summary: dict) -> dict:
+    """summary.json of the sweep's folder, in the one results format (kind "sweep")."""
+    summary = {"format": FORMAT, "kind": "sweep", **summary}
+    write_bytes_atomic(out / "summary.json", (to_json(summary) + "\n").encode())
+    return json.loads(to_json(summary))

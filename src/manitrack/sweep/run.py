@@ -1,27 +1,29 @@
-"""Run a sweep into a folder: validate every run, run the missing chunks, write the results.
+"""Run a sweep into a folder: claim it, validate every run, run the missing chunks, write results.
 
-:func:`run_sweep` is what ``manitrack sweep`` calls. Every run is checked (types, ranges,
-reference limits, stability) before the first one starts. Chunks are written atomically as they
-finish, so a killed sweep loses at most the chunks in flight, and ``resume=True`` runs only the
-chunks that are missing: the table is the same as an uninterrupted sweep's (the cut into chunks
-depends only on the sweep file, and each run's result only on its own settings).
+:func:`run_sweep` is what ``manitrack sweep`` calls. The folder is taken first
+(:func:`manitrack.results.claim`: checked, and locked for the life of the sweep), then every
+run is checked (types, ranges, reference limits, stability) before the first one starts. Chunks
+are written atomically as they finish, each carrying the fingerprint of its sweep and runs, so a
+killed sweep loses at most the chunks in flight, and ``resume=True`` runs only the chunks that
+are missing, damaged or another sweep's: the table is the same as an uninterrupted sweep's (the
+cut into chunks depends only on the sweep file, and each run's result only on its own settings).
 
-The local engine with ``--workers N`` (N >= 2) runs on N worker processes (:func:`worker_pool`):
-with more than one chunk to run, each worker runs whole chunks, lockstep on one thread, and
-sends back only their rows, written as each chunk ends (as the Ray engine does); a single chunk
-runs here, lockstep on N threads, its serial runs on the workers. Threads alone do not scale: the
-lockstep loop's numpy feedback, masks and logging hold the GIL, only ``Batch.step`` and
-``rneaInParallel`` run in parallel, and 2 threads gave 0.69 to 0.87 x the time of one.
+The local engine with ``--workers N`` (capped by the cores, and by the chunks when there are
+several) runs on N forked worker processes (:func:`worker_pool`): with more than one chunk to
+run, each worker runs whole chunks, lockstep on one thread, and sends back only their rows; a
+single chunk runs here, lockstep on N threads, its serial runs on the workers.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import sys
 import threading
 import time
+import warnings
 from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Executor, as_completed
@@ -29,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from manitrack.errors import ConfigurationError
+from manitrack.results import HOLDER, Claim, claim
 from manitrack.rollout import write_json_atomic
 from manitrack.sweep import output
 from manitrack.sweep.engine import chunks, prepare_all, run_chunk, to_ship
@@ -38,53 +41,75 @@ FORMAT = "manitrack.sweep/1"
 ENGINES = ("local", "ray")
 
 
-def _check_out(out: Path, spec: SweepSpec, resume: bool) -> None:
+def _start(out: Path, spec: SweepSpec, resume: bool) -> None:
+    """Check what ``out`` holds against this sweep (one clear line for a damaged folder)."""
     manifest = out / "sweep.json"
-    if manifest.is_file():
-        try:
-            old = json.loads(manifest.read_text())
-        except (OSError, ValueError) as exc:
-            raise ConfigurationError(
-                f"{manifest} is unreadable ({exc}); choose another --out") from exc
-        if not resume:
-            raise ConfigurationError(
-                f"{out} holds a sweep already ({old.get('name')}): pass --resume to finish it, "
-                "or choose another --out")
-        if old.get("fingerprint") != spec.fingerprint():
-            raise ConfigurationError(
-                f"--resume: {out} holds a different sweep ({old.get('name')}, fingerprint "
-                f"{old.get('fingerprint')}; this file gives {spec.fingerprint()}): the sweep file "
-                "changed since; choose another --out")
-    elif resume:
-        raise ConfigurationError(f"--resume: {out} holds no sweep (no sweep.json) to resume")
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigurationError(f"--out {out} exists and is not an empty folder; choose "
-                                 "another one")
+    if not resume:
+        for name in set(os.listdir(out)) - {HOLDER}:  # --overwrite (claim refused it otherwise)
+            path = out / name
+            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+        return
+    try:
+        old = json.loads(manifest.read_text())
+    except FileNotFoundError:
+        raise ConfigurationError(f"--resume: {out} holds no sweep (no sweep.json) to resume; "
+                                 "run without --resume") from None
+    except (OSError, ValueError) as exc:
+        raise ConfigurationError(f"--resume: {manifest} is unreadable ({exc}); the folder is "
+                                 "damaged: run the sweep again with --overwrite") from exc
+    if not isinstance(old, dict) or old.get("format") != FORMAT:
+        raise ConfigurationError(f"--resume: {manifest} is not a {FORMAT} manifest (a "
+                                 f"{type(old).__name__}); the folder is damaged: run the sweep "
+                                 "again with --overwrite")
+    if old.get("fingerprint") != spec.fingerprint():
+        raise ConfigurationError(
+            f"--resume: {out} holds a different sweep ({old.get('name')}, fingerprint "
+            f"{old.get('fingerprint')}; this file gives {spec.fingerprint()}): the sweep file "
+            "changed since; choose another --out, or --overwrite")
 
 
-def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
+def cap_workers(workers: int | None, n_chunks: int) -> int:
+    """``--workers``, at most the cores, and at most the chunks when there are several."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    asked = int(workers or cores or 1)
+    if asked < 1:
+        raise ConfigurationError(f"--workers must be >= 1, got {asked}")
+    capped = min(asked, cores or 1, n_chunks if n_chunks > 1 else asked)
+    if workers and capped < asked:
+        warnings.warn(f"--workers {asked} capped to {capped} ({cores} cores, {n_chunks} chunks "
+                      "to run)", stacklevel=2)
+    return capped
+
+
+def run_sweep(spec: SweepSpec, out: str | Path | Claim, *, engine: str = "local",
               workers: int | None = None, address: str | None = None, resume: bool = False,
-              keep_logs: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Run ``spec`` into ``out`` (see the module docstring); return the sweep's summary."""
+              keep_logs: bool = False, progress: bool = True, overwrite: bool = False,
+              default: bool = False) -> dict[str, Any]:
+    """Run ``spec`` into ``out`` (see the module docstring); return the sweep's summary.
+
+    ``out`` is a folder (claimed here: ``overwrite``, ``default`` as in
+    :func:`manitrack.results.claim`) or a :class:`~manitrack.results.Claim` taken already.
+    """
+    t_start = time.perf_counter()
     if engine not in ENGINES:
         raise ConfigurationError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
-    workers = int(workers or os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigurationError(f"--workers must be >= 1, got {workers}")
-    out = Path(out)
-    _check_out(out, spec, resume)
+    taken = out if isinstance(out, Claim) else claim(out, keep=overwrite or resume,
+                                                     default=default and not resume)
+    with taken:
+        return _run(spec, taken.path, engine, workers, address, resume, keep_logs, progress,
+                    t_start)
+
+
+def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress, t_start):
+    _start(out, spec, resume)
     if engine == "ray":
         from manitrack.sweep.ray_engine import require_ray
 
         require_ray()
-    t_check = time.perf_counter()
     serial_steps = prepare_all(spec)  # every run's checks first (setups are rebuilt per chunk)
-    t_check = time.perf_counter() - t_check
+    t_check = time.perf_counter() - t_start
     plan = chunks(spec)
-    # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see worker_pool
-    pool = worker_pool(workers, len(plan), serial_steps) if engine == "local" else None
-    out.mkdir(parents=True, exist_ok=True)
-    output.write_summary(out, {})  # placeholder replaced at the end
+    output.write_summary(out, {"name": spec.name, "complete": False})  # replaced at the end
     write_json_atomic(out / "sweep.json", {
         "format": FORMAT, "name": spec.name, "fingerprint": spec.fingerprint(),
         "runs": spec.n_runs, "chunks": len(plan), "chunk_size": spec.chunk_size})
@@ -93,12 +118,20 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
         (out / "logs").mkdir(exist_ok=True)
         logs = str(out / "logs")
     done: dict[int, list[dict]] = {}
-    if resume:
-        for k in range(len(plan)):
-            rows = output.read_chunk(out, k)
-            if rows is not None and [r["run"] for r in rows] == plan[k]:
-                done[k] = rows
+    redo = []
+    for k in range(len(plan)) if resume else ():
+        rows, why = output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))
+        if rows is not None:
+            done[k] = rows
+        elif why:
+            redo.append(f"chunk {k} {why}")
+    if redo:
+        warnings.warn(f"{len(redo)} chunks in {out} are run again ({redo[0]}"
+                      f"{', ...' if len(redo) > 1 else ''})", stacklevel=2)
     todo = [k for k in range(len(plan)) if k not in done]
+    workers = cap_workers(workers, len(todo))
+    # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see worker_pool
+    pool = worker_pool(workers, len(todo), serial_steps) if engine == "local" else None
     bar = None
     if progress:
         from tqdm import tqdm
@@ -107,7 +140,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
                    desc=f"sweep {spec.name}", file=sys.stderr, smoothing=0.1)
 
     def finished(k: int, rows: list[dict], counted: bool = False) -> None:
-        output.write_chunk(out, k, rows)
+        output.write_chunk(out, k, rows, output.chunk_fingerprint(spec, plan[k]))
         done[k] = [{c: r.get(c) for c in _KEEP if c in r} for r in rows]  # only what we report
         if bar is not None and not counted:
             bar.update(len(rows))
@@ -133,24 +166,24 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, engine: str = "local",
             pool.shutdown(cancel_futures=True)
         if bar is not None:
             bar.close()
-    wall = time.perf_counter() - t0
-    rows = [r for k in range(len(plan)) for r in (output.read_chunk(out, k) or [])]
+    run_time = time.perf_counter() - t0
+    rows = [r for k in range(len(plan))
+            for r in output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))[0] or []]
     output.write_table(out, rows)
     plots = output.write_plots(out, spec, rows)
-    counts = output.summary_counts(rows)
     summary = {
-        "name": spec.name, "engine": engine, "workers": workers, **counts,
+        "name": spec.name, "engine": engine, "workers": workers, **output.summary_counts(rows),
         "ran_now": ran, "resumed_chunks": len(plan) - len(todo), "chunks": len(plan),
-        "wall_time_s": wall, "check_time_s": t_check,
-        "runs_per_s": ran / wall if wall > 0 else float("nan"),
+        "run_time_s": run_time, "check_time_s": t_check,
         "engines": dict(Counter(r["engine"] for r in rows)),
         "serial_reasons": dict(Counter(r["engine_note"] for r in rows if r.get("engine_note"))),
         "table": "table.parquet", "csv": "table.csv", "report": "report.md", "plots": plots,
         "logs": "logs/" if keep_logs else None,
     }
+    summary["wall_time_s"] = time.perf_counter() - t_start  # set-up and this report included
+    summary["runs_per_s"] = ran / summary["wall_time_s"]
     output.write_report(out, spec, rows, summary, plots)
-    output.write_summary(out, summary)
-    return summary
+    return output.write_summary(out, summary)
 
 
 _KEEP = ("run", "law", "status", "engine", "engine_note")
@@ -167,16 +200,15 @@ def worker_pool(workers: int, n_chunks: int, serial_steps: int):
 
     One pool serves both kinds of work: whole chunks when there are two or more to run, else
     the serial runs (those the lockstep engine cannot express) of the one chunk, when there are
-    enough of them. Threads do not help either: the serial runner's loop is Python holding the
-    GIL (Pinocchio keeps it; MuJoCo releases it only inside mj_step; 2 threads ran 8 serial runs
-    0.5 to 0.8 x as fast as one thread here), and so is most of the lockstep loop. The workers
-    are forked, all at once and at once: "spawn" would re-run the caller's script in each
-    worker (a script without ``if __name__ == "__main__"`` would run its sweep again there), and
-    forking now, before the sweep starts any thread (progress bar, MuJoCo's and OpenMP's pools),
-    copies no lock held by another thread. A forked worker keeps this process's OpenMP wait
-    policy (:mod:`manitrack._omp`) and runs its chunks on one thread, so no OpenMP or MuJoCo
-    thread pool of its own competes with the other workers. Each worker ignores Ctrl-C (the sweep
-    stops them) and exits when the sweep's process is gone (killed: nothing is left running)."""
+    enough of them. Threads do not help either: the serial runner's loop and most of the
+    lockstep loop are Python holding the GIL. The workers are forked, all at once and at once:
+    "spawn" would re-run the caller's script in each worker (a script without
+    ``if __name__ == "__main__"`` would run its sweep again there), and forking now, before the
+    sweep starts any thread (progress bar, MuJoCo's and OpenMP's pools), copies no lock held by
+    another thread. A forked worker keeps this process's OpenMP wait policy
+    (:mod:`manitrack._omp`) and runs its chunks on one thread. Each worker ignores Ctrl-C (the
+    sweep stops them) and exits when the sweep's process is gone (killed: nothing is left
+    running)."""
     if workers < 2 or (n_chunks < 2 and serial_steps < POOL_MIN_SERIAL_STEPS):
         return None
     import multiprocessing

@@ -40,6 +40,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -282,5 +283,25 @@ def load_sweep(path: str | Path) -> SweepSpec:
     )
     if not spec.laws:
         raise ConfigurationError(f"{where}: no law to run: give [base] controllers = [...]")
+    twice = sorted({law for law in spec.laws if spec.laws.count(law) > 1})
+    if twice:
+        raise ConfigurationError(f"{where}: {', '.join(twice)} listed twice; list each law once")
+    check_size(where, spec.n_runs)
     spec.runs()  # types and ranges of every run, before anything runs
     return spec
+
+
+MAX_RUNS = 1_000_000  # rows of one sweep table
+RUN_BYTES = 16_000  # [B] a run's memory while its sweep runs: its experiment (2 kB) and its row
+
+
+def check_size(where: str, n_runs: int) -> None:
+    """Refuse, before any experiment is built, a sweep too large for one table or this machine."""
+    need = n_runs * RUN_BYTES
+    have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if n_runs > MAX_RUNS or need > have / 2:
+        raise ConfigurationError(
+            f"{where}: {n_runs:,} runs (about {need / 1e9:.1f} GB while it runs) are more than "
+            f"one sweep takes (at most {MAX_RUNS:,} runs and half of this machine's "
+            f"{have / 1e9:.0f} GB); use fewer draws or grid values, or split it into several "
+            "sweep files")
