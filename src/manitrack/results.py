@@ -44,6 +44,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -452,8 +453,7 @@ class ResultsWriter:
         out = json.loads(to_json(relative_paths(out, self.dest)))
         self.write_bytes(SUMMARY, (to_json(out) + "\n").encode())
         old = self.dest.absolute().parent / f".{self.dest.name}.{os.getpid()}.old"
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        try:  # no signal between the two renames: the old folder is never left aside
+        with _signals_held():  # no signal between the two renames: the old folder never aside
             with _one_line(self.dest):
                 old.mkdir()
                 os.rename(self.dest, old / "previous")
@@ -463,10 +463,29 @@ class ResultsWriter:
                     os.rename(old / "previous", self.dest)
                     raise
             self.committed = True
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        shutil.rmtree(old, ignore_errors=True)
+            shutil.rmtree(old, ignore_errors=True)
         return out
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT and SIGTERM noted, and handled as before once the block is done."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    held = {s: signal.signal(s, lambda n, _: pending.append(n))
+            for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in held.items():
+            signal.signal(s, handler)
+        for s in pending[:1]:
+            if callable(held[s]):
+                held[s](s, None)
+            elif held[s] == signal.SIG_DFL:
+                signal.raise_signal(s)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,135 @@
+"""Sweep folders (issue 20): locked, fingerprinted chunks, damaged folders, bounds, one format."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from manitrack.cli import main
+from manitrack.errors import ManitrackError
+from manitrack.results import FORMAT, claim
+from manitrack.sweep import output
+from manitrack.sweep.engine import chunks
+from manitrack.sweep.output import read_table
+from manitrack.sweep.run import run_sweep
+from manitrack.sweep.spec import load_sweep
+
+SWEEP = """
+[base]
+robot = "ur5"
+plant = "pinocchio"
+controllers = ["augmented-pd", "computed-torque"]
+duration = 0.2
+[sweep]
+chunk_size = 2
+[grid]
+inertia_scale = [0.9, 1.1]
+"""  # 4 runs in 2 chunks
+
+
+def _spec(tmp_path: Path, text: str = SWEEP):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path, load_sweep(path)
+
+
+def test_a_sweep_folder_is_a_results_folder_of_kind_sweep_and_is_locked(tmp_path, capsys):
+    path, spec = _spec(tmp_path)
+    out = tmp_path / "out"
+    with claim(out):  # another command writing the folder: the sweep is refused, naming it
+        assert main(["sweep", str(path), "--out", str(out), "--no-progress"]) == 2
+        assert "being written by another command (pid" in capsys.readouterr().err
+    summary = run_sweep(spec, out, progress=False)
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["format"] == FORMAT and on_disk["kind"] == "sweep" == summary["kind"]
+    # honest timing: the wall time holds the set-up (checks, pool, table, plots, report)
+    assert summary["wall_time_s"] > summary["run_time_s"] + summary["check_time_s"] > 0
+    assert "NaN" not in (out / "table.csv").read_text()  # per-joint lists are strict JSON
+    # a second sweep, run, or compare into it is refused, naming --overwrite
+    assert main(["sweep", str(path), "--out", str(out), "--no-progress"]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert main(["run", "--plant", "pinocchio", "--duration", "0.1", "--out", str(out),
+                 "--no-progress"]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert (out / "table.parquet").is_file() and (out / "chunks").is_dir()  # untouched
+    assert main(["sweep", str(path), "--out", str(out), "--no-progress", "--overwrite"]) == 0
+
+
+def test_resume_reruns_chunks_that_are_not_this_sweeps(tmp_path):
+    path, spec = _spec(tmp_path)
+    whole = tmp_path / "whole"
+    run_sweep(spec, whole, progress=False)
+    cut = tmp_path / "cut"
+    shutil.copytree(whole, cut)
+    # chunk 0 from another sweep (same runs, other fingerprint); chunk 1 with other columns
+    other = tmp_path / "other.toml"
+    other.write_text(SWEEP.replace("duration = 0.2", "duration = 0.25"))
+    plan = chunks(spec)
+    rows0 = output.read_chunk(whole, 0, output.chunk_fingerprint(spec, plan[0]))[0]
+    output.write_chunk(cut, 0, [{**r, "rms_error_rad": 1.0} for r in rows0],
+                       output.chunk_fingerprint(load_sweep(other), plan[0]))
+    output.write_chunk(cut, 1, [{"x": 1}], output.chunk_fingerprint(spec, plan[1]))
+    with pytest.warns(UserWarning, match=r"2 chunks in .* are run again \(chunk 0 is not this "):
+        summary = run_sweep(spec, cut, resume=True, progress=False)
+    assert summary["ran_now"] == 4 and summary["resumed_chunks"] == 0
+    again, first = (read_table(o / "table.parquet").to_pylist() for o in (cut, whole))
+    assert [r["rms_error_rad"] for r in again] == [r["rms_error_rad"] for r in first]
+    assert [r.keys() for r in again] == [r.keys() for r in first]
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda out: (out / "sweep.json").write_text("[1, 2]"), "not a manitrack.sweep/1 manifest"),
+    (lambda out: (out / "sweep.json").write_text("{"), "is unreadable"),
+    (lambda out: (out / "sweep.json").unlink(), "no sweep.json"),
+])
+def test_a_damaged_sweep_folder_gives_one_clear_line(tmp_path, capsys, damage, message):
+    path, spec = _spec(tmp_path)
+    out = tmp_path / "out"
+    run_sweep(spec, out, progress=False)
+    damage(out)
+    assert main(["sweep", str(path), "--out", str(out), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if "error" in line]
+    assert len(errors) == 1 and message in errors[0] and "Traceback" not in err
+
+
+@pytest.mark.parametrize("extra, words", [
+    ("[sweep]\ndraws = 10000000\n[random]\nnoise_q = { uniform = [0.0, 1e-4] }",
+     ["20,000,000 runs", "at most 1,000,000 runs", "fewer draws"]),
+    ("[grid]\n" + "\n".join(f"{k} = [{', '.join(str(1 + i / 1000) for i in range(300))}]"
+                            for k in ("inertia_scale", "omega_n", "zeta")),
+     ["54,000,000 runs", "split it into several"]),
+    ("[grid]\ncontrollers = ['computed-torque', 'computed-torque']", ["computed-torque listed "
+                                                                     "twice"]),
+])
+def test_huge_sweeps_and_a_law_twice_are_refused_before_any_experiment(tmp_path, extra, words):
+    path = tmp_path / "big.toml"
+    path.write_text('[base]\nrobot = "ur5"\ncontrollers = ["augmented-pd", "computed-torque"]\n'
+                    + extra)
+    start = time.perf_counter()
+    with pytest.raises(ManitrackError) as err:
+        load_sweep(path)
+    assert time.perf_counter() - start < 5  # counted, not built (27 million experiments)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_workers_are_capped_by_cores_and_chunks(tmp_path):
+    path, spec = _spec(tmp_path)
+    with pytest.warns(UserWarning, match=r"--workers 64 capped to [12] \(\d+ cores, 2 chunks"):
+        summary = run_sweep(spec, tmp_path / "out", workers=64, progress=False)
+    assert summary["workers"] <= 2
+
+
+def test_a_default_sweep_folder_that_holds_results_gets_a_numbered_sibling(tmp_path, capsys,
+                                                                         monkeypatch):
+    path, _ = _spec(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", str(path), "--no-progress"]) == 0
+    assert main(["sweep", str(path), "--no-progress"]) == 0
+    assert "results: results/sweep-s-2/" in capsys.readouterr().out
+    assert (tmp_path / "results" / "sweep-s" / "table.csv").is_file()
