@@ -408,36 +408,45 @@ def test_ray_engine_gives_the_local_table(tmp_path):
                       _rows(tmp_path / "local" / "table.parquet"))
 
 
+def _ray_chunk_task() -> int | None:
+    """The pid of a Ray worker running a sweep chunk (Ray titles it ``ray::_chunk_task``)."""
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and (proc / "cmdline").read_bytes().startswith(
+                    b"ray::_chunk_task"):
+                return int(proc.name)
+        except OSError:
+            continue
+    return None
+
+
 def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path):
     """SIGKILL a Ray worker in the middle of a chunk (a local 2-CPU instance, ``manitrack sweep
     --engine ray --json`` in a subprocess): Ray runs the chunk again, every run is in the table,
     equal to the local engine's, and stdout is exactly one JSON document (Ray's driver prints
     the worker's death and the retry on stdout; they must go to stderr).
 
-    The kill is certainly mid-chunk: with MANITRACK_SWEEP_TEST_HOLD the first chunk to finish
-    its lockstep group writes its pid and waits (60 s) before making its rows; the test kills
-    that pid, and the chunk's re-run finds the hold taken and goes on."""
+    The kill is mid-chunk: the victim is a worker whose process title says it runs a chunk
+    (runs of 60 s each: a chunk takes seconds)."""
     pytest.importorskip("ray", reason="the test extra installs ray")
-    path = _write(tmp_path, RAY_SWEEP)
-    hold = tmp_path / "hold"
-    hold.mkdir()
+    path = _write(tmp_path, RAY_SWEEP.replace("duration = 0.3", "duration = 60.0"))
     proc = subprocess.Popen(
         [sys.executable, "-m", "manitrack.cli", "sweep", str(path), "--engine", "ray",
          "--workers", "2", "--json", "--no-progress", "--out", str(tmp_path / "ray")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=dict(os.environ, **{engine.TEST_HOLD_ENV: str(hold)}))
-    held = hold / "held"
-    deadline = time.monotonic() + 120
-    while not held.exists() and proc.poll() is None and time.monotonic() < deadline:
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    victim = None
+    while victim is None and proc.poll() is None and time.monotonic() < deadline:
+        victim = _ray_chunk_task()
         time.sleep(0.05)
-    if not held.exists():
+    if victim is None:
         proc.kill()
-        pytest.fail("no chunk reached the hold: " + proc.communicate()[1][-2000:])
-    victim = int(held.read_text())
+        pytest.fail("no Ray worker ran a chunk: " + proc.communicate()[1][-2000:])
     assert victim != proc.pid  # a worker, not the driver
     os.kill(victim, signal.SIGKILL)
-    out, err = proc.communicate(timeout=120)
+    out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-2000:]
+    assert "retr" in err.lower() or "died" in err.lower() or "exit" in err.lower(), err[-2000:]
     summary = json.loads(out)  # the whole of stdout is one JSON document
     assert summary["runs"] == summary["ok"] == 4 and summary["failed"] == 0
     run_sweep(load_sweep(path), tmp_path / "local", progress=False)

@@ -102,25 +102,19 @@ def portable_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]
 
     A registry or example-robot-data robot is found again by its name alone, so its package
     folders are dropped; a URDF's path and package folders become relative to ``folder``
-    (``manitrack replay`` resolves them against the folder it reads).
+    (:func:`resolve_robot_meta` reads them back against the folder replay reads).
     """
     info = dict(info)
-    source = str(info.get("source", ""))
-    if source.startswith(("registry:", "example-robot-data:")):
-        info["package_dirs"] = []
-        info["spec"] = info.get("name", info.get("spec"))
-        if source.startswith("registry:"):
-            info["source"] = "registry:" + str(info.get("name"))
-    elif source.startswith("urdf:") or os.path.isabs(str(info.get("spec", ""))):
-        info["paths_relative_to"] = "results folder"
-        info["spec"] = _relative(info.get("spec"), folder)
-        info["package_dirs"] = [_relative(p, folder) for p in info.get("package_dirs", [])]
-        info["source"] = "urdf:" + info["spec"]
+    if str(info.get("source", "")).startswith(("registry:", "example-robot-data:")):
+        info.update(package_dirs=[], spec=info.get("name", info.get("spec")))
+        if info["source"].startswith("registry:"):
+            info["source"] = f"registry:{info.get('name')}"
+    elif info["source"].startswith("urdf:") or os.path.isabs(str(info.get("spec", ""))):
+        spec = os.path.relpath(Path(str(info["spec"])).resolve(), folder.resolve())
+        info.update(paths_relative_to="results folder", spec=spec, source=f"urdf:{spec}",
+                    package_dirs=[os.path.relpath(Path(p).resolve(), folder.resolve())
+                                  for p in info.get("package_dirs", [])])
     return relative_paths(info, folder)
-
-
-def _relative(path: Any, folder: Path) -> str:
-    return os.path.relpath(Path(str(path)).resolve(), folder.resolve())
 
 
 def save_portable(rollout: Rollout, path: Path, folder: Path) -> None:
@@ -338,13 +332,8 @@ def _take(path: Path, option: str) -> Claim:
         taken.release()
         return _take(path, option)
     with contextlib.suppress(OSError):
-        write_bytes_atomic(path / HOLDER, f"pid {os.getpid()}: {_command()}\n".encode())
+        write_bytes_atomic(path / HOLDER, f"pid {os.getpid()}: manitrack {' '.join(sys.argv[1:])}\n".encode())
     return taken
-
-
-def _command() -> str:
-    args = [Path(sys.argv[0]).name if sys.argv else "python", *sys.argv[1:]]
-    return " ".join(["manitrack", *args[1:]] if args[0] in ("cli.py", "__main__.py") else args)
 
 
 def _remove_leftovers(dest: Path) -> None:

@@ -36,9 +36,6 @@ from manitrack.trajectories.joint import check_limits
 
 ENGINE_LOCKSTEP = "lockstep"
 ENGINE_SERIAL = "serial"
-#: tests only: a folder; the first chunk to reach the middle of its work there waits to be killed
-TEST_HOLD_ENV = "MANITRACK_SWEEP_TEST_HOLD"
-TEST_HOLD_S = 60.0  # [s] the longest a held chunk waits before it goes on
 
 
 def chunks(spec: SweepSpec) -> list[list[int]]:
@@ -167,29 +164,6 @@ def _digest(*arrays: np.ndarray) -> str:
     return hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest()
 
 
-def _test_hold() -> None:
-    """Tests only (``MANITRACK_SWEEP_TEST_HOLD=DIR``): lose a worker mid-chunk, for certain.
-
-    The first chunk to get here (after its lockstep group ran, before its rows exist) claims
-    ``DIR/held`` atomically (a hard link, which fails if it exists), writes its process id there
-    and waits; a test kills that pid. Every later chunk, the re-run of the killed one included,
-    finds the claim taken and goes on. Without the variable this does nothing.
-    """
-    folder = os.environ.get(TEST_HOLD_ENV)
-    if not folder:
-        return
-    tmp = os.path.join(folder, f"held-{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        f.write(str(os.getpid()))
-    try:
-        os.link(tmp, os.path.join(folder, "held"))
-    except FileExistsError:
-        return
-    finally:
-        os.unlink(tmp)
-    time.sleep(TEST_HOLD_S)
-
-
 def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
               logs_dir: str | None = None, setups: dict[int, Setup] | None = None,
               omp_threads: int | None = None, pool: Executor | None = None,
@@ -228,7 +202,6 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
         except (ManitrackError, ValueError) as exc:  # the whole group falls back
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
-        _test_hold()
         ee_ref: dict[int, np.ndarray] = {}  # per reference object (see Preparer)
         for (run, setup), log in zip(lock, logs, strict=True):
             key = id(setup.reference)

@@ -188,9 +188,8 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
 
 _KEEP = ("run", "law", "status", "engine", "engine_note")
 
-#: serial runs of a single chunk go to worker processes when the sweep has at least this many of
-#: their control steps: about 0.2 s of serial runner at ~10 us per step, several times the 30 ms
-#: a forked pool of 2 takes to start here
+#: serial runs of a single chunk go to worker processes from this many control steps (about
+#: 0.2 s of serial runner, several times a forked pool's start: docs/results.md)
 POOL_MIN_SERIAL_STEPS = 20_000
 WATCH_PARENT_S = 0.5  # [s] how often a worker checks that the sweep that forked it still runs
 
@@ -198,17 +197,12 @@ WATCH_PARENT_S = 0.5  # [s] how often a worker checks that the sweep that forked
 def worker_pool(workers: int, n_chunks: int, serial_steps: int):
     """The local engine's worker processes, or None (one worker, or nothing to share out).
 
-    One pool serves both kinds of work: whole chunks when there are two or more to run, else
-    the serial runs (those the lockstep engine cannot express) of the one chunk, when there are
-    enough of them. Threads do not help either: the serial runner's loop and most of the
-    lockstep loop are Python holding the GIL. The workers are forked, all at once and at once:
-    "spawn" would re-run the caller's script in each worker (a script without
-    ``if __name__ == "__main__"`` would run its sweep again there), and forking now, before the
-    sweep starts any thread (progress bar, MuJoCo's and OpenMP's pools), copies no lock held by
-    another thread. A forked worker keeps this process's OpenMP wait policy
-    (:mod:`manitrack._omp`) and runs its chunks on one thread. Each worker ignores Ctrl-C (the
-    sweep stops them) and exits when the sweep's process is gone (killed: nothing is left
-    running)."""
+    One pool serves whole chunks when there are two or more to run, else the serial runs of the
+    one chunk, when there are enough of them. The workers are forked at once, before the sweep
+    starts any thread (so no lock held by another thread is copied), keep this process's OpenMP
+    wait policy (:mod:`manitrack._omp`), run on one thread each, ignore Ctrl-C (the sweep stops
+    them) and exit when the sweep's process is gone. Why fork and not threads or "spawn":
+    docs/results.md."""
     if workers < 2 or (n_chunks < 2 and serial_steps < POOL_MIN_SERIAL_STEPS):
         return None
     import multiprocessing
