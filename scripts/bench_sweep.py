@@ -151,7 +151,7 @@ def chunks_us(spec: SweepSpec, workers: int) -> tuple[float, float]:
     time and CPU time of every process [us] per run-step."""
     plan = chunks(spec)
     c0 = _cpu_s()
-    pool = worker_pool(workers, len(plan), 0)
+    pool = worker_pool(workers, len(plan))
     try:
         t0 = time.perf_counter()
         run_chunks_local(spec, plan, list(range(len(plan))), lambda k, rows, counted=False: None,

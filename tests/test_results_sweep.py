@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -133,3 +135,31 @@ def test_a_default_sweep_folder_that_holds_results_gets_a_numbered_sibling(tmp_p
     assert main(["sweep", str(path), "--no-progress"]) == 0
     assert "results: results/sweep-s-2/" in capsys.readouterr().out
     assert (tmp_path / "results" / "sweep-s" / "table.csv").is_file()
+
+
+_PIDS: list[Path] = []
+
+
+def _prepare_with_pid(spec, indices=None):
+    from manitrack.sweep import engine
+
+    (_PIDS[0] / f"check-{os.getpid()}-{indices[0]}").write_text("")
+    return engine.prepare_all(spec, indices)
+
+
+def test_every_run_is_checked_on_the_workers_before_any_runs(tmp_path, monkeypatch):
+    from manitrack.sweep import run as run_mod
+
+    path, spec = _spec(tmp_path)
+    monkeypatch.setattr(sys.modules[__name__], "_PIDS", [tmp_path])
+    monkeypatch.setattr(run_mod, "prepare_all", _prepare_with_pid)
+    summary = run_sweep(spec, tmp_path / "out", workers=2, progress=False)
+    checks = sorted(p.name for p in tmp_path.glob("check-*"))
+    assert len(checks) == 2 and all(str(os.getpid()) not in c for c in checks)  # one a chunk
+    assert summary["ok"] == 4
+    bad = tmp_path / "bad.toml"  # a bad run is still named before any run starts
+    bad.write_text(SWEEP.replace("inertia_scale = [0.9, 1.1]",
+                                 "trajectory_params = { frequency_hz = [0.5, 2.0] }"))
+    with pytest.raises(ManitrackError, match="trajectory_params.frequency_hz=2.*before simulating"):
+        run_sweep(load_sweep(bad), tmp_path / "bad", workers=2, progress=False)
+    assert not (tmp_path / "bad").exists()

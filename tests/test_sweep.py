@@ -275,9 +275,9 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
     # one chunk of serial runs: run here, its runs on the workers (the same one pool)
     plan = engine.chunks(spec)
     k = next(k for k, c in enumerate(plan) if spec.runs()[c[0]].experiment.plant == "pinocchio")
-    assert run_mod.worker_pool(1, 9, 10**9) is None  # one worker: no pool
-    monkeypatch.setattr(run_mod, "POOL_MIN_SERIAL_STEPS", 0)
-    pool = run_mod.worker_pool(2, 1, 1)
+    assert run_mod.worker_pool(1, 9) is None  # one worker: no pool
+    assert run_mod.worker_pool(2, 1) is None  # one task: no pool
+    pool = run_mod.worker_pool(2, 2)
     monkeypatch.setattr(engine, "_serial_row", None)  # not here: only a worker may run them
     try:
         rows = engine.run_chunk(spec, plan[k], pool=pool)

@@ -285,15 +285,16 @@ def log_name(index: int) -> str:
     return f"run-{index:06d}.npz"
 
 
-def prepare_all(spec: SweepSpec) -> int:
-    """prepare() every run (limits, gains, stability) before anything runs; name the bad one.
+def prepare_all(spec: SweepSpec, indices: list[int] | None = None) -> int:
+    """prepare() every run (or runs ``indices``: limits, gains, stability) before anything
+    runs; name the bad one.
 
     Returns the number of control steps the serial runner will take (runs the lockstep engine
     cannot express). Nothing else is kept (memory does not grow with the runs): each chunk
     prepares its runs again."""
-    prep = Preparer()
+    prep = _preparer()  # a worker that checks a chunk finds its references checked later
     serial_steps = 0
-    for run in runs_of(spec):
+    for run in runs_of(spec) if indices is None else [runs_of(spec)[i] for i in indices]:
         try:
             setup = prep(run.experiment)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "

@@ -45,9 +45,6 @@ def _start(out: Path, spec: SweepSpec, resume: bool) -> None:
     """Check what ``out`` holds against this sweep (one clear line for a damaged folder)."""
     manifest = out / "sweep.json"
     if not resume:
-        for name in set(os.listdir(out)) - {HOLDER}:  # --overwrite (claim refused it otherwise)
-            path = out / name
-            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
         return
     try:
         old = json.loads(manifest.read_text())
@@ -106,17 +103,7 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
         from manitrack.sweep.ray_engine import require_ray
 
         require_ray()
-    serial_steps = prepare_all(spec)  # every run's checks first (setups are rebuilt per chunk)
-    t_check = time.perf_counter() - t_start
     plan = chunks(spec)
-    output.write_summary(out, {"name": spec.name, "complete": False})  # replaced at the end
-    write_json_atomic(out / "sweep.json", {
-        "format": FORMAT, "name": spec.name, "fingerprint": spec.fingerprint(),
-        "runs": spec.n_runs, "chunks": len(plan), "chunk_size": spec.chunk_size})
-    logs = None
-    if keep_logs:
-        (out / "logs").mkdir(exist_ok=True)
-        logs = str(out / "logs")
     done: dict[int, list[dict]] = {}
     redo = []
     for k in range(len(plan)) if resume else ():
@@ -131,7 +118,29 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
     todo = [k for k in range(len(plan)) if k not in done]
     workers = cap_workers(workers, len(todo))
     # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see worker_pool
-    pool = worker_pool(workers, len(todo), serial_steps) if engine == "local" else None
+    pool = worker_pool(workers, spec.n_runs) if engine == "local" else None
+    try:  # every run's checks first, on the workers if any (setups are rebuilt per chunk)
+        if pool is None:
+            prepare_all(spec)
+        else:
+            for fut in [pool.submit(prepare_all, to_ship(spec), c) for c in plan]:
+                fut.result()  # the first bad run in run order is named
+    except BaseException:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+        raise
+    t_check = time.perf_counter() - t_start
+    for name in set(os.listdir(out)) - {HOLDER} if not resume else ():  # --overwrite: checked
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+    output.write_summary(out, {"name": spec.name, "complete": False})  # replaced at the end
+    write_json_atomic(out / "sweep.json", {
+        "format": FORMAT, "name": spec.name, "fingerprint": spec.fingerprint(),
+        "runs": spec.n_runs, "chunks": len(plan), "chunk_size": spec.chunk_size})
+    logs = None
+    if keep_logs:
+        (out / "logs").mkdir(exist_ok=True)
+        logs = str(out / "logs")
     bar = None
     if progress:
         from tqdm import tqdm
@@ -188,22 +197,19 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
 
 _KEEP = ("run", "law", "status", "engine", "engine_note")
 
-#: serial runs of a single chunk go to worker processes from this many control steps (about
-#: 0.2 s of serial runner, several times a forked pool's start: docs/results.md)
-POOL_MIN_SERIAL_STEPS = 20_000
 WATCH_PARENT_S = 0.5  # [s] how often a worker checks that the sweep that forked it still runs
 
 
-def worker_pool(workers: int, n_chunks: int, serial_steps: int):
-    """The local engine's worker processes, or None (one worker, or nothing to share out).
+def worker_pool(workers: int, n_tasks: int):
+    """The local engine's worker processes, or None (one worker, or one task to share out).
 
-    One pool serves whole chunks when there are two or more to run, else the serial runs of the
-    one chunk, when there are enough of them. The workers are forked at once, before the sweep
+    One pool serves the checks of every run (a chunk's runs at a time), then whole chunks when
+    there are two or more to run, else the serial runs of the one chunk. The workers are forked at once, before the sweep
     starts any thread (so no lock held by another thread is copied), keep this process's OpenMP
     wait policy (:mod:`manitrack._omp`), run on one thread each, ignore Ctrl-C (the sweep stops
     them) and exit when the sweep's process is gone. Why fork and not threads or "spawn":
     docs/results.md."""
-    if workers < 2 or (n_chunks < 2 and serial_steps < POOL_MIN_SERIAL_STEPS):
+    if workers < 2 or n_tasks < 2:
         return None
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
