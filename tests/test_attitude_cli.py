@@ -160,7 +160,7 @@ def test_replay_of_a_saved_pointing_run(tmp_path, capsys):
     assert main(["pointing", "--duration", "1", "--dt", "0.02", "--no-plot", "--out",
                  str(out)]) == 0
     assert main(["pointing", "--duration", "1", "--dt", "0.02", "--no-plot", "--out",
-                 str(out), "--html"]) == 0  # bare --html: replay.html inside the folder
+                 str(out), "--html", "--overwrite"]) == 0  # bare --html: in the folder
     assert (out / "replay.html").stat().st_size > 10000
     assert json.loads((out / "summary.json").read_text())["html"] == "replay.html"
 

@@ -332,7 +332,8 @@ def _take(path: Path, option: str) -> Claim:
         taken.release()
         return _take(path, option)
     with contextlib.suppress(OSError):
-        write_bytes_atomic(path / HOLDER, f"pid {os.getpid()}: manitrack {' '.join(sys.argv[1:])}\n".encode())
+        who = f"pid {os.getpid()}: manitrack {' '.join(sys.argv[1:])}"
+        write_bytes_atomic(path / HOLDER, (who + "\n").encode())
     return taken
 
 

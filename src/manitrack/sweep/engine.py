@@ -13,8 +13,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import os
-import time
 from collections.abc import Callable
 from concurrent.futures import Executor, as_completed
 from pathlib import Path

@@ -204,11 +204,11 @@ def worker_pool(workers: int, n_tasks: int):
     """The local engine's worker processes, or None (one worker, or one task to share out).
 
     One pool serves the checks of every run (a chunk's runs at a time), then whole chunks when
-    there are two or more to run, else the serial runs of the one chunk. The workers are forked at once, before the sweep
-    starts any thread (so no lock held by another thread is copied), keep this process's OpenMP
-    wait policy (:mod:`manitrack._omp`), run on one thread each, ignore Ctrl-C (the sweep stops
-    them) and exit when the sweep's process is gone. Why fork and not threads or "spawn":
-    docs/results.md."""
+    there are two or more to run, else the serial runs of the one chunk. The workers are forked
+    at once, before the sweep starts any thread (so no lock held by another thread is copied),
+    keep this process's OpenMP wait policy (:mod:`manitrack._omp`), run on one thread each,
+    ignore Ctrl-C (the sweep stops them) and exit when the sweep's process is gone. Why fork,
+    and not threads or "spawn": docs/results.md."""
     if workers < 2 or n_tasks < 2:
         return None
     import multiprocessing
