@@ -163,3 +163,16 @@ def test_every_run_is_checked_on_the_workers_before_any_runs(tmp_path, monkeypat
     with pytest.raises(ManitrackError, match="trajectory_params.frequency_hz=2.*before simulating"):
         run_sweep(load_sweep(bad), tmp_path / "bad", workers=2, progress=False)
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_write_error_in_a_sweep_is_one_line(tmp_path, monkeypatch, capsys):
+    path, _ = _spec(tmp_path)
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(output, "write_bytes_atomic", full)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device; the chunks written are kept" in err
+    assert "Traceback" not in err

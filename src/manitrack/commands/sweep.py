@@ -28,7 +28,8 @@ def register(sub) -> None:
     p.add_argument("--address", help="Ray cluster address (default: start a local instance)")
     p.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="local: worker processes, each running whole chunks (a single chunk "
-                   "runs on N threads); ray: CPUs of the local instance (default: cores)")
+                   "runs on N threads); ray: CPUs of the local instance. At most the cores, "
+                   "and the chunks when there are several (default: cores)")
     p.add_argument("--resume", action="store_true",
                    help="finish a killed sweep in --out: run only the missing chunks")
     p.add_argument("--keep-logs", action="store_true",

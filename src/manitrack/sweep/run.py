@@ -30,7 +30,7 @@ from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
 
-from manitrack.errors import ConfigurationError
+from manitrack.errors import ConfigurationError, ResultsError
 from manitrack.results import HOLDER, Claim, claim
 from manitrack.rollout import write_json_atomic
 from manitrack.sweep import output
@@ -93,8 +93,13 @@ def run_sweep(spec: SweepSpec, out: str | Path | Claim, *, engine: str = "local"
     taken = out if isinstance(out, Claim) else claim(out, keep=overwrite or resume,
                                                      default=default and not resume)
     with taken:
-        return _run(spec, taken.path, engine, workers, address, resume, keep_logs, progress,
-                    t_start)
+        try:
+            return _run(spec, taken.path, engine, workers, address, resume, keep_logs,
+                        progress, t_start)
+        except OSError as exc:  # a full disk, a folder gone read-only: one line
+            raise ResultsError(f"cannot write the sweep folder {taken.path}: "
+                               f"{exc.strerror or exc}; the chunks written are kept (finish "
+                               "with --resume)") from exc
 
 
 def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress, t_start):
@@ -116,7 +121,7 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
         warnings.warn(f"{len(redo)} chunks in {out} are run again ({redo[0]}"
                       f"{', ...' if len(redo) > 1 else ''})", stacklevel=2)
     todo = [k for k in range(len(plan)) if k not in done]
-    workers = cap_workers(workers, len(todo))
+    workers = workers if address else cap_workers(workers, len(todo))  # a cluster: its CPUs
     # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see worker_pool
     pool = worker_pool(workers, spec.n_runs) if engine == "local" else None
     try:  # every run's checks first, on the workers if any (setups are rebuilt per chunk)
