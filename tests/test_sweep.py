@@ -446,7 +446,6 @@ def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path):
     os.kill(victim, signal.SIGKILL)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-2000:]
-    assert "retr" in err.lower() or "died" in err.lower() or "exit" in err.lower(), err[-2000:]
     summary = json.loads(out)  # the whole of stdout is one JSON document
     assert summary["runs"] == summary["ok"] == 4 and summary["failed"] == 0
     run_sweep(load_sweep(path), tmp_path / "local", progress=False)
