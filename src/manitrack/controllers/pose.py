@@ -45,6 +45,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from manitrack.arrays import readonly
 from manitrack.controllers.attitude import Certificate
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
@@ -63,7 +64,6 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
-from manitrack.model.robot import readonly
 from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 

@@ -26,10 +26,9 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from manitrack.controllers.gains import as_matrix
+from manitrack.arrays import as_matrix, readonly
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.model.robot import readonly
 
 __all__ = [
     "SCALINGS",
@@ -164,7 +163,7 @@ _COMPONENTS = {3: ("x", "y", "z"), 6: ("vx", "vy", "vz", "wx", "wy", "wz")}
 def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
               forms: str = "a positive scalar or a finite 3x3 matrix") -> np.ndarray:
     """K as a read-only symmetric positive definite n x n matrix (a scalar means K I), checked
-    by :func:`manitrack.controllers.gains.as_matrix` (which names the component at fault)."""
+    by :func:`manitrack.arrays.as_matrix` (which names the component at fault)."""
     K = np.asarray(K, dtype=float)
     if K.shape not in ((), (n, n)):
         raise GainError(f"{name} must be {forms}, got shape {K.shape}")

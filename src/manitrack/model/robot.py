@@ -25,14 +25,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from manitrack.arrays import readonly
 from manitrack.errors import ConfigurationError, ManitrackError
-
-
-def readonly(a) -> np.ndarray:
-    """A read-only float copy of ``a``: the arrays of immutable values."""
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:

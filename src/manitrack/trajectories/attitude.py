@@ -23,9 +23,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from manitrack.arrays import readonly as _ro  # also trajectories/pose's
 from manitrack.errors import TrajectoryError
 from manitrack.geometry.so3 import check_rotation, exp
-from manitrack.model.robot import readonly as _ro  # also trajectories/pose's
 
 __all__ = ["AttitudeReference", "AttitudeSample", "attitude_reference"]
 

@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
+from manitrack.arrays import readonly as _ro
 from manitrack.errors import ConfigurationError, TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
-from manitrack.model.robot import readonly as _ro
 
 __all__ = [
     "JointReference",

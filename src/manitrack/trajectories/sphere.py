@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from manitrack.arrays import readonly as _ro
 from manitrack.errors import TrajectoryError
-from manitrack.model.robot import readonly as _ro
 from manitrack.trajectories.attitude import AttitudeReference, AttitudeSample, attitude_reference
 
 __all__ = ["SphereReference", "SphereSample", "sphere_reference"]
