@@ -140,31 +140,16 @@ def test_mujoco_and_numpy_rigid_bodies_run_through_the_same_runner():
     assert np.abs(a.q - b.q).max() < 1e-9
 
 
-def _as_format_1(ro: Rollout, renames: dict, path) -> None:
-    arrays = {renames.get(k, k): v for k, v in ro.arrays.items() if k not in ("e", "error")}
-    arrays["error_rad"] = ro.error
-    meta = dict(ro.meta, format="manitrack.rollout/1", divergence_reason=None)
-    del meta["reason"]
-    np.savez_compressed(path, __meta__=np.array(json.dumps(meta)), **arrays)
-
-
-def test_logs_of_0_1_0_load_with_their_keys_renamed_and_others_are_refused(tmp_path):
+def test_logs_of_other_formats_are_refused_naming_the_one_read(tmp_path):
     ro = _attitude(duration=0.1)
-    old = tmp_path / "old.npz"
-    _as_format_1(ro, {"v": "omega", "r_dot": "omega_r", "r_ddot": "omega_r_dot"}, old)
-    back = Rollout.load(old)
-    assert back.meta["converted_from"] == "manitrack.rollout/1" and "reason" in back.meta
-    np.testing.assert_array_equal(back.v, ro.v)
-    np.testing.assert_array_equal(back.r_ddot, ro.r_ddot)
-    np.testing.assert_array_equal(back.error, ro.error)
     new = tmp_path / "new.npz"
     ro.save(new)
     assert Rollout.load(new).meta["format"] == "manitrack.rollout/2"
-    future = tmp_path / "future.npz"
-    np.savez_compressed(future, __meta__=np.array(json.dumps({"format": "manitrack.rollout/9"})),
-                        t=np.zeros(2))
-    with pytest.raises(ResultsError, match=r"manitrack\.rollout/9.*rollout/2"):
-        Rollout.load(future)
+    for fmt in ("manitrack.rollout/1", "manitrack.rollout/9"):  # 0.1.0's logs and a future one
+        other = tmp_path / "other.npz"
+        np.savez_compressed(other, __meta__=np.array(json.dumps({"format": fmt})), t=np.zeros(2))
+        with pytest.raises(ResultsError, match=fmt.replace(".", r"\.") + r".*rollout/2.*re-run"):
+            Rollout.load(other)
 
 
 def _so3_laws():

@@ -26,21 +26,13 @@ Conventions (N samples on the time grid t_0 < ... < t_N-1, run length T = t_N-1 
 
   floor = median of W over the last 10% of the run (0 if W still halves across that tail: no
   floor reached; a run whose steady error stops W earlier is measured down to 10 x its floor).
-  It is "the time to divide W by 10^4, as a rate": for W ~ exp(-lambda t) it is lambda
-  exactly, and it does not depend on the run's length once the run reaches 10^-5 W_peak or its
-  floor: the default ``manitrack attitude`` run reads 1.82 1/s over 10 s and over 20 s
-  (0.66 and 0.014 1/s with the former fit); the manoeuvre of tests/test_one_core.py reads
-  1.54 1/s over 20 s and 1.53 1/s over 10 s, which ends just before W settles. |e| decays at
-  about lambda / 2 (W is quadratic in the error). For the critically damped linear loop
-  e'' + Kd e' + Kp e = 0 (Kp = 400, Kd = 40, from rest at an error),
-  W ~ (1 + 40 t + 800 t^2) exp(-40 t): the asymptotic rate is 40 1/s but the polynomial factor
-  slows the first decades, and lambda = 32.8 1/s (W crosses 10^-1 at 0.133 s, 10^-5 at
-  0.414 s; tests/test_metrics.py, and the UR5 under computed torque at 1 kHz in
-  tests/test_one_core.py: 33.3 1/s). ``exp_rate_window_s`` = [t_a, t_b];
-  ``exp_rate_fit_r2`` is the R^2 of a line through ln W over that window (1 for a pure
-  exponential). Limitation: a run that ends while W still falls, but by less than half over
-  its last 10%, takes its last values for a floor, and its figure then depends on its length
-  (run until W settles). With ``exp_window`` the rate is the least-squares slope of ln W there.
+  For W ~ exp(-lambda t) it is lambda exactly, and it does not depend on the run's length once
+  the run reaches 10^-5 W_peak or its floor; |e| decays at about lambda / 2 (W is quadratic in
+  the error). ``exp_rate_window_s`` = [t_a, t_b]; ``exp_rate_fit_r2`` is the R^2 of a line
+  through ln W over that window (1 for a pure exponential). Limitation: a run that ends while W
+  still falls, but by less than half over its last 10%, takes its last values for a floor, and
+  its figure then depends on its length (run until W settles). With ``exp_window`` the rate is
+  the least-squares slope of ln W there. Worked examples and measured rates: docs/metrics.md.
 * Torque: ``torque_rms_Nm`` = RMS(|tau|) (norm over joints), ``torque_peak_Nm`` =
   max_{t, i} |tau_i(t)|; per joint RMS(tau_i), max |tau_i|.
 * ``saturated_fraction``: fraction of logged control steps at which some joint has
@@ -58,6 +50,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
@@ -126,11 +119,10 @@ def _no_fit(reason: str, floor: float = float("nan")) -> ExponentialFit:
 
 
 def _line_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Least-squares slope of y(t) and the R^2 of the line (scipy's linregress)."""
-    from scipy.stats import linregress
-
-    fit = linregress(t, y)
-    return float(fit.slope), float(fit.rvalue) ** 2
+    """Least-squares slope of y(t) and the R^2 of the line (0 for a constant y)."""
+    dt, dy = t - t.mean(), y - y.mean()
+    sxy, syy = float(dt @ dy), float(dy @ dy)
+    return sxy / float(dt @ dt), sxy * sxy / (float(dt @ dt) * syy) if syy > 0 else 0.0
 
 
 def fit_exponential_rate(
@@ -387,8 +379,6 @@ def quaternion_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     scipy's ``Rotation.magnitude``, 2 atan2(|vec(q1^* q2)|, |w(q1^* q2)|): accurate near zero
     (where 2 acos(w) is not), and the same for q and -q.
     """
-    from scipy.spatial.transform import Rotation
-
     R1, R2 = (Rotation.from_quat(q, scalar_first=True) for q in (q1, q2))
     return (R1.inv() * R2).magnitude()
 

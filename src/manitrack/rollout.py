@@ -22,14 +22,6 @@ import numpy as np
 from manitrack.errors import ResultsError
 
 FORMAT = "manitrack.rollout/2"
-#: logs of 0.1.0 (format /1): their keys, renamed on load to the one schema of format /2
-LEGACY_KEYS = {
-    "attitude": {"omega": "v", "omega_r": "r_dot", "omega_r_dot": "r_ddot",
-                 "error_rad": "error"},
-    "pointing": {"qdot": "v", "r_acc": "r_ddot", "force": "torque", "error_rad": "error"},
-    "joint": {"qdot": "v"},
-}
-LEGACY_META = {"divergence_reason": "reason", "dt_s": "dt_control"}
 
 
 def umask() -> int:
@@ -132,26 +124,12 @@ class Rollout:
             raise
         except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
             raise ResultsError(f"{path} is corrupt or not a manitrack rollout: {exc}") from exc
-        if meta.get("format") == "manitrack.rollout/1":
-            arrays, meta = _from_format_1(arrays, meta)
-        elif meta.get("format") != FORMAT:
+        if meta.get("format") != FORMAT:
             raise ResultsError(
-                f"{path} has format {meta.get('format')!r}; this manitrack reads "
-                f"{FORMAT!r} and 'manitrack.rollout/1' (0.1.0): re-run it with this version"
+                f"{path} has format {meta.get('format')!r}; this manitrack reads {FORMAT!r}: "
+                "re-run it with this version"
             )
         return cls(arrays=arrays, meta=meta)
-
-
-def _from_format_1(arrays: dict, meta: dict) -> tuple[dict, dict]:
-    """A 0.1.0 log in the schema of format /2: keys renamed, ``error`` derived if absent."""
-    kind = meta.get("kind", "joint")
-    names = LEGACY_KEYS.get(kind, {})
-    arrays = {names.get(k, k): a for k, a in arrays.items()}
-    meta = {LEGACY_META.get(k, k): v for k, v in meta.items()}
-    if "error" not in arrays and "e" in arrays:
-        arrays["error"] = np.linalg.norm(arrays["e"], axis=1)
-    meta["converted_from"] = "manitrack.rollout/1"
-    return arrays, meta
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:

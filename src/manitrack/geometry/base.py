@@ -49,11 +49,22 @@ class ErrorFunction(ABC):
 
 
 class TransportMap(ABC):
-    """tau_(q, r): T_r Q -> T_q Q, compatible with (A5) and (A6) (Section 3.2)."""
+    """tau_(q, r): T_r Q -> T_q Q, compatible with (A5) and (A6) (Section 3.2).
 
-    @abstractmethod
+    A map given by its matrix on the tangent coordinates defines :meth:`matrix`; the rest
+    follows from it (a map that is cheaper to apply overrides :meth:`apply` and
+    :meth:`velocity_error_batch`).
+    """
+
+    name = ""
+
+    def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """tau_(q, r) as a matrix acting on the tangent coordinates (nv, nv)."""
+        raise NotImplementedError(f"{type(self).__name__} gives no matrix")
+
     def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
         """tau_(q, r) xi_at_r, a tangent vector at q."""
+        return self.matrix(q, r) @ np.asarray(xi_at_r, dtype=float)
 
     def velocity_error(
         self, q: np.ndarray, qdot: np.ndarray, r: np.ndarray, r_dot: np.ndarray
@@ -61,9 +72,24 @@ class TransportMap(ABC):
         """edot = qdot - tau_(q, r) r_dot (Lemma 1)."""
         return qdot - self.apply(q, r, r_dot)
 
-    @abstractmethod
     def velocity_error_batch(self, q, qdot, r, r_dot) -> np.ndarray:
-        """edot for every row of (q, qdot, r, r_dot), vectorised where the map allows it."""
+        """edot for every row of (q, qdot, r, r_dot) (a loop; vectorised where a map allows it)."""
+        qdot = np.asarray(qdot, dtype=float)
+        return np.array([self.velocity_error(a, v, b, c) for a, v, b, c
+                         in zip(q, qdot, r, r_dot, strict=True)]).reshape(qdot.shape)
+
+
+class IdentityTransport(TransportMap):
+    """tau_(q, r) = id (Section 5 on R^n; tau_L of Section 6 in body coordinates): edot =
+    qdot - r_dot, an isometry (A5); compatible with an error function of q - r (A6)."""
+
+    name = "identity"
+
+    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
+        return np.array(xi_at_r, dtype=float, copy=True)
+
+    def velocity_error_batch(self, q, qdot, r, r_dot):
+        return np.asarray(qdot, dtype=float) - r_dot
 
 
 class ConfigurationSpace(ABC):

@@ -21,7 +21,9 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.arrays import as_matrix
-from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
+from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, IdentityTransport
+
+__all__ = ["IdentityTransport", "JointSpace", "JointSpaceError"]
 
 
 class JointSpace(ConfigurationSpace):
@@ -76,15 +78,3 @@ class JointSpaceError(ErrorFunction):
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi for a batch of errors e (N, nv), vectorised."""
         return 0.5 * np.einsum("ni,ij,nj->n", e, self.kp, e)
-
-
-class IdentityTransport(TransportMap):
-    """tau_(q, r) = id: T_r R^n -> T_q R^n (Section 5). Compatible with JointSpaceError."""
-
-    name = "identity"
-
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        return np.array(xi_at_r, dtype=float, copy=True)
-
-    def velocity_error_batch(self, q, qdot, r, r_dot):
-        return np.asarray(qdot, dtype=float) - r_dot

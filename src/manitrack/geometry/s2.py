@@ -146,9 +146,6 @@ class SphereTransport(TransportMap):
         A = hat(a)
         return np.eye(3) + A + (A @ A) / (1.0 + c)
 
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        return self.matrix(q, r) @ np.asarray(xi_at_r, dtype=float)
-
     def velocity_error_batch(self, q, qdot, r, r_dot):
         """qdot - tau r_dot per row; tau xi = c xi + a x xi + (a . xi) a (1 - c)/|a|^2 with
         a = r x q, c = q . r (Rodrigues), written (a . xi) a / (1 + c) for d <= 1 rad."""

@@ -19,22 +19,18 @@ Conventions (all checked numerically in ``tests/test_se3.py``):
 Pinocchio's SE(3) maps are used throughout (``pin.exp6``, ``pin.log6``, ``pin.Jlog6`` is
 d log(M exp(xi)) / d xi, ``pin.SE3.action`` is Ad, ``pin.Motion.action`` is ad).
 
-Compatibility on SE(3), and what changes from SO(3)
----------------------------------------------------
-On SO(3) the adjoint action is orthogonal, so tau_R = TR_{r^-1 q} (A = Ad_{e^-1}) preserves the
-natural metric (A5). On SE(3) no inner product on se(3) is Ad-invariant (SE(3) is not compact),
-and Ad_{e^-1} is orthogonal only when p_e = 0: **tau_R breaks (A5)**, and then (A6) as well.
-What Lemma 1 (and hence Theorem 4.1, Appendix B) uses is the product of the two, the second and
-third lines of its proof:
+Compatibility on SE(3)
+----------------------
+No inner product on se(3) is Ad-invariant (SE(3) is not compact), so tau_R = TR_{r^-1 q}
+(A = Ad_{e^-1}) breaks (A5), and (A6) with it. Lemma 1 (hence Theorem 4.1, Appendix B) uses
+only their product, the second and third lines of its proof:
 
     <<grad phi(r, q), X>>_r = -<<grad phi(q, r), tau X>>_q  for all X,
     i.e. A^T grad phi(q, r) = -grad phi(r, q)                                  (A5.A6)
 
-For an isometry (A^T = A^-1) this *is* (A6). tau_R satisfies (A5.A6) for every error function
-of e = r^-1 q alone (left-invariant): r -> r exp(s eta) moves e to e exp(-s Ad_{e^-1} eta). So
-manitrack accepts a pair when (A5.A6) holds (Lemma 1, the energy decrease of Appendix B and
-Remark 10 then hold, and the tests check all three), reports (A5) and (A6) separately, and
-refuses the pairs that break (A5.A6) with the reason and the fix (:func:`compatibility`).
+which is (A6) for an isometry and holds for tau_R with every error function of e = r^-1 q
+alone. A pair is accepted when (A5.A6) holds; the others are refused with the reason and the
+fix (:func:`compatibility`; the derivations are in docs/pose_se3.md).
 
 Four transports (body-coordinate matrices; R_e^T acts blockwise on (v, w)):
 
@@ -424,22 +420,9 @@ class _SE3Transport(TransportMap):
     transports linear in q (tau_L x id, tau_R x id) give it as ``rows``: z = read(X[i] q).
     """
 
-    name = ""
-
     def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """A(q, r), 6x6 (module docstring)."""
+        """A(q, r), 6x6 (module docstring), from :meth:`matrix_e` (E = r^-1 q)."""
         return self.matrix_e(inverse(r) @ q)
-
-    def matrix_e(self, E: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        return self.matrix(q, r) @ np.asarray(xi_at_r, dtype=float)
-
-    def velocity_error_batch(self, q, qdot, r, r_dot) -> np.ndarray:
-        """edot = xi - A(q, r) xi_r for every row."""
-        return np.array([v - self.matrix(a, b) @ c
-                         for a, v, b, c in zip(q, qdot, r, r_dot, strict=True)]).reshape(-1, 6)
 
     def transported(self, E, xi_r, xi_r_dot, xi):
         r"""(eta, eta_dot): eta = A xi_r and its time derivative along the loop.
@@ -578,27 +561,9 @@ TRANSPORTS: dict[str, type[_SE3Transport]] = {"L": TauL, "R": TauR, "LxId": TauL
 def compatibility(error: ErrorFunction, transport: TransportMap) -> str | None:
     r"""None if (error, transport) satisfies (A5.A6) (module docstring), else why not and the fix.
 
-    With g = grad phi(q, r), g' = grad phi(r, q) (body coordinates at r):
-
-    * trace + tau_L: g' = (-R_r^T Kp_pos dp, 2 vee(Kp_rot R_e^T)), and -g has linear part
-      -R^T Kp_pos dp: they differ as soon as R != R_r and dp != 0 (the position error is a
-      world-frame vector, tau_L compares body frames).
-    * trace + tau_R: (A5.A6) holds iff phi is left-invariant, i.e. Kp_pos scalar.
-    * trace + tau_L x id: linear part R_e^T R_r^T = R^T matches; the angular part is the SO(3)
-      tau_L condition, a scalar Kp_rot (Section 6).
-    * trace + tau_R x id: both blocks match for any gains (the SO(3) tau_R argument for the
-      rotation, the identity of R^3 for the position).
-    * log + tau_L: Jlog6(e^-1) = J_l(x)^-1 = J_r(x)^-1 - ad_x, so (A6) reads ad_x^T K x = 0,
-      which fails (for K = diag(k_v I, k_w I): (k_v x_v x x_w, 0)) unless the translation is
-      parallel to the rotation axis.
-    * log + tau_R: holds (phi depends on e alone).
-    * log + tau_L x id, K = diag(k_v I, k_w I): J_r(x)^-1 is block upper triangular, so
-      g_v = k_v J_l3(x_w)^-1 x_v (J_l3 the left Jacobian of SO(3)), and g' = -g + (k_v x_v x
-      x_w, 0). The angular blocks match (-g'_w = g_w); the linear condition
-      R_e^T g'_v = -g_v reads (R_e - I) g_v = k_v x_w x x_v, which holds because
-      R_e - I = hat(x_w) J_l3(x_w). Other K (unequal or coupled blocks) break it.
-    * log + tau_R x id: with the same g', A g' = (-g_v, -R_e^T g_w), and g_w is not along the
-      rotation axis when there is a translation error: (A6) fails.
+    The table of the module docstring; each entry is derived in docs/pose_se3.md
+    ("Why each pair is or is not compatible") and checked numerically by
+    :func:`check_conditions` in the tests.
     """
     t = type(transport)
     if isinstance(error, TraceError):

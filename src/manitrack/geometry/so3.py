@@ -28,7 +28,12 @@ from scipy.spatial.transform import Rotation
 
 from manitrack.arrays import as_matrix, readonly
 from manitrack.errors import ConfigurationError, GainError
-from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
+from manitrack.geometry.base import (
+    ConfigurationSpace,
+    ErrorFunction,
+    IdentityTransport,
+    TransportMap,
+)
 
 __all__ = [
     "SCALINGS",
@@ -282,14 +287,9 @@ class ScaledAngleError(_ErrorOfE):
     quaternion_half        sin(x/2)                [0, pi)
     =====================  ======================  ===============================
 
-    Difference from the usual quaternion forms: the Gibbs entry of Remark 12 uses the half angle,
-    tan(theta/2), as the Gibbs vector does; the two quaternion entries do not. The unit
-    quaternion of e is (cos(theta/2), sin(theta/2) n), so Wen and Kreutz-Delgado's vector-part
-    error is sin(theta/2) n (``quaternion_half``; 1/2 k^2 is then kp^2 (1 - cos theta)/2, the
-    trace function up to a factor) and their q0 q_v error is 1/2 sin(theta) n, which is the
-    paper's ``quaternion`` entry. The paper's sin(x) and sin(2x) are thus the usual sin(x/2) and
-    sin(x) with the argument doubled, and the doubling shrinks the domain from [0, pi) to
-    [0, pi/2) and [0, pi/4). Both the paper's forms and the usual one are provided.
+    The Gibbs entry of Remark 12 uses the half angle, as the Gibbs vector does; its two
+    quaternion entries are the usual sin(x/2) and sin(x) with the angle doubled, which shrinks
+    their domains (docs/attitude_and_pointing.md). ``quaternion_half`` is the usual form.
 
     Within the domain, W_total(0) < :attr:`level_bound` = 1/2 k(max_angle)^2 keeps theta(t) in
     the domain (W_total is non-increasing, Appendix B) and the loop converges.
@@ -357,7 +357,7 @@ class ScaledAngleError(_ErrorOfE):
 # ---------------------------------------------------------------- transport maps
 
 
-class TauL(TransportMap):
+class TauL(IdentityTransport):
     r"""tau_L = TL_{q r^T} (Section 6): in body coordinates, tau_L omega_r = omega_r.
 
     Velocity error edot = omega - omega_r. Compatible with the error function (A6) only for a
@@ -366,12 +366,6 @@ class TauL(TransportMap):
     """
 
     name = "tau_L"
-
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        return np.array(xi_at_r, dtype=float)
-
-    def velocity_error_batch(self, q, qdot, r, r_dot):
-        return np.asarray(qdot, dtype=float) - r_dot
 
 
 class TauR(TransportMap):
@@ -383,9 +377,9 @@ class TauR(TransportMap):
 
     name = "tau_R"
 
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        e = np.asarray(r).T @ np.asarray(q)
-        return e.T @ np.asarray(xi_at_r, dtype=float)
+    def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """e^T = q^T r."""
+        return np.asarray(q).T @ np.asarray(r)
 
     def velocity_error_batch(self, q, qdot, r, r_dot):
         # e^T omega_r = q^T r omega_r per row
