@@ -35,3 +35,44 @@ def test_ci_runs_the_readme_test_command_verbatim():
     assert "manitrack compare" in main_job and "pytest" in tests
     ci = (README.parent / ".ci" / "run").read_text().splitlines()
     assert tests in ci
+
+
+def test_every_relative_link_and_image_in_the_docs_resolves():
+    """README.md, CHANGELOG.md and docs/*.md: every relative link or image names a file that
+    exists, and a '#fragment' into a Markdown page names one of its headings."""
+
+    def anchors(page: Path) -> set[str]:
+        heads = re.findall(r"^#+ (.*)$", page.read_text(), re.M)
+        return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+    root = README.parent
+    pages = [README, root / "CHANGELOG.md", *sorted((root / "docs").glob("*.md"))]
+    broken = []
+    for page in pages:
+        text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)  # code is not a link
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"[a-z]+:", target):
+                continue  # https:, mailto:
+            path, _, fragment = target.partition("#")
+            dest = (page.parent / path).resolve() if path else page
+            if not dest.exists():
+                broken.append(f"{page.name}: {target}")
+            elif fragment and dest.suffix == ".md" and fragment not in anchors(dest):
+                broken.append(f"{page.name}: {target} (no such heading)")
+    assert broken == []
+
+
+def test_arrays_and_geometry_import_nothing_above_them():
+    """arrays.py is the lowest layer (numpy and manitrack.errors); geometry/ adds only itself."""
+    import ast
+
+    src = README.parent / "src" / "manitrack"
+    allowed = {"arrays.py": {"manitrack.errors"}}
+    files = {"arrays.py": src / "arrays.py", **{f"geometry/{p.name}": p
+                                                for p in (src / "geometry").glob("*.py")}}
+    for name, path in files.items():
+        ok = allowed.get(name, {"manitrack.errors", "manitrack.arrays"})
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("manitrack"):
+                assert node.module in ok or node.module.startswith("manitrack.geometry"), (
+                    f"{name} imports {node.module}")

@@ -46,7 +46,7 @@ tau_R x id     diag(R_e^T, R_e^T)         (R^T (p_dot - p_r_dot), w - R_e^T w_r)
 The last two treat SE(3) as SO(3) x R^3: the rotation is transported as on SO(3) (Section 6)
 and the position by the identity of R^3 in the world frame (Section 5).
 
-Which pairs are compatible ((A5.A6); derivations in :func:`compatibility`):
+Which pairs are compatible ((A5.A6); derivations in docs/pose_se3.md):
 
 ==================  =======  ================  ====================  ===============
 error \ transport   tau_L    tau_R             tau_L x id            tau_R x id
