@@ -76,3 +76,12 @@ def test_arrays_and_geometry_import_nothing_above_them():
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("manitrack"):
                 assert node.module in ok or node.module.startswith("manitrack.geometry"), (
                     f"{name} imports {node.module}")
+
+
+def test_the_package_and_pyproject_state_one_version_and_the_changelog_has_it():
+    import tomllib
+
+    root = README.parent
+    version = tomllib.loads((root / "pyproject.toml").read_text())["project"]["version"]
+    assert manitrack.__version__ == version
+    assert f"\n## {version}\n" in (root / "CHANGELOG.md").read_text()

@@ -38,7 +38,7 @@ from manitrack.trajectories.joint import check_limits, make_reference
 from manitrack.trajectories.pose import PoseReference, pose_reference
 from manitrack.trajectories.sphere import SphereReference, sphere_reference
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     # the paper's ingredients (Sections 3, 5, 6, 7)
