@@ -375,14 +375,8 @@ class LogError(ErrorFunction):
 
     def bind_gradient(self, r: np.ndarray):
         """grad(i, q) = :meth:`gradient` (q, r[i]) with r^-1 computed once on the grid."""
-        r_inv, K = _inverse_batch(r), np.array(self.K)
-        SE3_, log6, Jlog6 = pin.SE3, pin.log6, pin.Jlog6
-
-        def grad(i: int, q: np.ndarray) -> np.ndarray:
-            E = SE3_(r_inv[i] @ q)
-            return (K @ log6(E).vector) @ Jlog6(E)
-
-        return grad
+        r_inv = _inverse_batch(r)
+        return lambda i, q: self.gradient_fast(r_inv[i] @ q)
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """1/2 e^T K e for a batch of e = log(r^-1 q) (N, 6)."""

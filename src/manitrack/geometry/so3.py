@@ -75,8 +75,7 @@ def vee(A: np.ndarray) -> np.ndarray:
 
 
 def exp(w: np.ndarray) -> np.ndarray:
-    """exp(hat(w)) per row (Rodrigues' formula): Pinocchio's ``exp3`` for one vector (0.2 us,
-    the runner's per-step call), scipy's ``Rotation.from_rotvec`` for a batch."""
+    """exp(hat(w)) per row (Rodrigues' formula): ``pin.exp3`` for one vector, scipy for a batch."""
     w = np.asarray(w, dtype=float)
     return pin.exp3(w) if w.shape == (3,) else Rotation.from_rotvec(w).as_matrix()
 
@@ -95,10 +94,9 @@ def angle(R: np.ndarray) -> float:
 def log(R: np.ndarray) -> np.ndarray:
     """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] per matrix (principal logarithm).
 
-    scipy's ``Rotation`` reads it through the unit quaternion, accurate near the identity and
-    near a rotation by pi (where vee(R) = sin(theta) n vanishes), and so does Pinocchio's
-    ``log3``, used for one matrix (0.4 us against scipy's 40). At exactly pi both signs are
-    logarithms; one is returned.
+    Read through the unit quaternion (``pin.log3`` for one matrix, scipy for a batch): accurate
+    near the identity and near a rotation by pi, where vee(R) = sin(theta) n vanishes. At
+    exactly pi both signs are logarithms; one is returned.
     """
     R = np.asarray(R, dtype=float)
     return pin.log3(R) if R.shape == (3, 3) else Rotation.from_matrix(R).as_rotvec()
@@ -106,8 +104,7 @@ def log(R: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """The rotation matrix of each quaternion (..., 4), (qw, qx, qy, qz) as MuJoCo orders it,
-    normalised first: MuJoCo's ``mju_quat2Mat`` for one quaternion (2 us, a plant's ``state``),
-    scipy's ``Rotation`` for a batch (20 us or more for one)."""
+    normalised first (``mujoco.mju_quat2Mat`` for one, scipy for a batch)."""
     quat = np.asarray(quat, dtype=float)
     if quat.shape != (4,):
         return Rotation.from_quat(quat, scalar_first=True).as_matrix()
