@@ -287,3 +287,13 @@ def test_bad_inputs_raise_results_errors():
         fit_exponential_rate(t, np.ones(3))
     with pytest.raises(ResultsError, match="Rollout"):
         compute_metrics({"t": t})
+
+
+def test_a_run_that_ends_before_w_total_falls_four_decades_says_run_longer():
+    """W still falls fast at the end (no floor in the tail: it more than halves across it) but
+    stops at 9e-4 of its peak, short of the 1e-5 the rate is measured to: not a divergence."""
+    t = np.linspace(0.0, 10.0, 2001)
+    W = np.exp(-0.5 * t - 0.5 * np.maximum(t - 8.0, 0.0) ** 2)
+    fit = fit_exponential_rate(t, W)
+    assert math.isnan(fit.rate)
+    assert "run longer" in fit.reason and "diverging" not in fit.reason

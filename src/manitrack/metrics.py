@@ -206,9 +206,13 @@ def fit_exponential_rate(
     below = np.flatnonzero(~(W[ka:] > bottom))
     note = (f"ln(W(t_a)/W(t_b))/(t_b - t_a): W_total from {TOP_DECADES} to {BOTTOM_DECADES} "
             f"decades below its peak (or {FLOOR_FACTOR:g} x its floor)")
-    if below.size == 0 or not after[ka - k0] <= top:
+    if not after[ka - k0] <= top:
         return _no_fit(f"W_total does not decay after its peak at t = {t[k0]:.4g} s "
                        "(growing: diverging run?)", floor)
+    if below.size == 0:
+        return _no_fit(
+            f"W_total falls to {W[-1] / peak:.3g} of its peak by the end of the run, not to "
+            f"{bottom / peak:.3g}: run longer or pass a window", floor)
     kb = ka + int(below[0])
     if kb - ka < 2 or not W[kb] > 0:
         return _no_fit(
