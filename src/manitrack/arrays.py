@@ -1,8 +1,4 @@
-"""Array helpers of the lowest layer: checked gain matrices and read-only copies.
-
-Imports only numpy and :mod:`manitrack.errors`, so every layer (geometry, model, controllers,
-trajectories, plants) can use it.
-"""
+"""The lowest layer's array helpers: read-only copies and validated symmetric gain matrices."""
 
 from __future__ import annotations
 

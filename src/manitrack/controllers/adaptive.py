@@ -117,8 +117,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from manitrack.arrays import as_matrix
-from manitrack.controllers.gains import Gains, positive
+from manitrack.controllers.gains import Gains, as_matrix, positive
 from manitrack.controllers.joint import CONTROLLERS, AugmentedPD, JointController
 from manitrack.errors import GainError
 

@@ -45,7 +45,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from manitrack.arrays import readonly
 from manitrack.controllers.attitude import Certificate
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
@@ -64,6 +63,7 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
+from manitrack.arrays import readonly
 from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 

@@ -15,7 +15,6 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from manitrack.arrays import readonly
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.so3 import (
     SO3,
@@ -24,6 +23,7 @@ from manitrack.geometry.so3 import (
     quat_to_matrix,
     right_jacobian_inv,
 )
+from manitrack.arrays import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia"]
