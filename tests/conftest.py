@@ -9,16 +9,29 @@
 * ``two_link_urdf``: the text of a small planar 2-link arm (revolute joints, with inertia, damping
   and limits), for fast tests on a model written inline.
 
+Hypothesis runs under the ``manitrack`` profile: derandomised (the same draws on every run and
+machine, no example database written), no per-example deadline (a shared 2-core machine makes
+timings noisy), 25 examples per test beyond the explicit ones (the property suite's cases are
+many; each draw is cheap). ``HYPOTHESIS_PROFILE=thorough`` draws 500, not derandomised.
+
 The MuJoCo conversion cache (``MANITRACK_CACHE``) points into a session temporary folder, so the
 tests never read or write the user's ``~/.cache``.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from manitrack.model import load_robot, registry_names
+
+settings.register_profile("manitrack", max_examples=25, deadline=None, derandomize=True,
+                          database=None)
+settings.register_profile("thorough", max_examples=500, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "manitrack"))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -1,9 +1,8 @@
 """The adaptive augmented PD (Slotine-Li) and augmented PID laws.
 
 * the regressor form reproduces RNEA and the polarisation term M a + C(q, qdot) w + g exactly;
-* on an exact-structure plant the Lyapunov function V = 1/2 s^T M s + e^T Kp e +
-  1/2 theta_err^T Gamma^-1 theta_err never increases (up to the integration tolerance) and the
-  tracking error reaches the discretisation floor;
+* on an exact-structure plant the tracking error reaches the discretisation floor (the Lyapunov
+  function V, with the plant's true inertia, is checked in test_properties.py);
 * estimates stay physical; bad input is refused before any work, with the fix named;
 * augmented PID removes a steady error, its integral is clamped, and its stability check covers
   the integral state.
@@ -161,10 +160,10 @@ def test_physical_margin_certifies_a_ball(rng):
                for u in rng.normal(size=(200, 10)))
 
 
-def test_lyapunov_never_increases_and_error_reaches_the_floor(two_link):
+def test_error_reaches_the_floor(two_link):
     """Exact-structure plant (the plant's dynamics lie in the regressor's span), controller model
-    with every inertia x 0.7, the physical-consistency projection on (it projects in the
-    Gamma^-1 metric, so it must not increase V either)."""
+    with every inertia x 0.7, the physical-consistency projection on. (Its Lyapunov function V,
+    with the plant's true inertia, is checked in test_properties.py.)"""
     robot = two_link
     ctrl_robot = robot.with_scaled_inertia(0.7)
     ref = FourierSeries.random(robot, np.random.default_rng(3), amplitude=0.5, n_harmonics=3,
@@ -174,16 +173,6 @@ def test_lyapunov_never_increases_and_error_reaches_the_floor(two_link):
     plant = PinocchioPlant(robot, dt=1e-3, integrator="rk4", urdf_dynamics=False)
     q0 = robot.integrate(ref.sample(np.array([0.0])).r[0], np.array([0.05, -0.05]))
     ro = simulate(plant, ctrl, ref, duration=12.0, q0=q0)
-    theta = _theta(robot)
-    V = np.array([ctrl.lyapunov_adaptive(q, v, r, rd, th, theta) for q, v, r, rd, th in
-                  zip(ro.q, ro.v, ro.r, ro.r_dot, ro.theta_hat, strict=True)])
-    dV = np.diff(V)
-    # Integration tolerance: the ZOH at 1 kHz, RK4 plant and explicit Euler on theta_hat make V
-    # rise by up to 1.2e-7 in one step and 1.1e-4 in total (1.3e-4 V0) over 12 s, against a
-    # fall of 0.88 (V0): bound the total rise at 5e-4 V0.
-    assert dV[dV > 0].sum() < 5e-4 * V[0]
-    assert V[-1] < 0.05 * V[0]
-    print("projection active at", int(ro.projection_active.sum()), "checks")
     # the floor: augmented PD with the exact model on the same reference (ZOH lag, ~4e-4 rad)
     floor = simulate(PinocchioPlant(robot, dt=1e-3, integrator="rk4", urdf_dynamics=False),
                      AugmentedPD(robot, gains), ref, duration=12.0, q0=q0)

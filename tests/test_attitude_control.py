@@ -161,15 +161,6 @@ def test_remark10_exact_tracking_from_zero_error(err, tau):
     assert max(_continuous_closed_loop(ctrl_pd, s0.r, s0.r_dot, 2.0)) > 1e-2
 
 
-def test_zero_order_hold_error_is_first_order_in_dt():
-    ctrl = AttitudeController(so3.TraceError(2.0), so3.TauR(), KD, J)
-    s0 = REF.sample(0.0)
-    e = [_run(ctrl, NumpyRigidBody(J, dt), REF, s0.r, s0.r_dot, 2.0).error.max()
-         for dt in (0.02, 0.01)]
-    # sampled control: the error from zero is O(dt); halving dt must halve it (ratio in [1.8, 2.2])
-    assert 1.8 < e[0] / e[1] < 2.2
-
-
 # ------------------------------------------------------------------ convergence
 
 

@@ -222,26 +222,6 @@ def test_plants_refuse_bad_input():
 # ------------------------------------------------------------------ Lemma 1, Remark 10, App. B
 
 
-@pytest.mark.parametrize("err,tr", _compatible_pairs())
-def test_lemma1_along_arbitrary_curves(err, tr):
-    """d/dt phi(q(t), r(t)) = <<grad phi, xi - A xi_r>> for q(t) = q0 exp(t a + t^2 b)."""
-    rng = np.random.default_rng(5)
-    q0 = REF.sample(0.0).r @ se3.exp(rng.normal(size=6))
-    a, b = rng.normal(size=6), rng.normal(size=6)
-    ctrl = PoseController(err, tr, KD, INERTIA)
-    h = 1e-6
-    for t in (0.2, 1.1, 2.7):
-        q = lambda s: q0 @ se3.exp(s * a + s * s * b)  # noqa: E731
-        s = REF.sample(t)
-        qi = se3.inverse(q(t))
-        xi = (se3.log(qi @ q(t + h)) - se3.log(qi @ q(t - h))) / (2 * h)
-        rp, rm = REF.sample(t + h).r, REF.sample(t - h).r
-        lhs = (err.value(q(t + h), rp) - err.value(q(t - h), rm)) / (2 * h)
-        rhs = err.gradient(q(t), s.r) @ ctrl.velocity_error(q(t), xi, s.r, s.r_dot)
-        # central differences, h = 1e-6, values of order 10: 1e-6 absolute
-        assert lhs == pytest.approx(rhs, abs=1e-6 * (1 + abs(rhs)))
-
-
 def test_lemma1_fails_for_a_refused_pair():
     """The identity is what compatibility buys: trace + tau_L breaks it (so it is refused)."""
     err, tr = se3.TraceError(2.0, 4.0), se3.TauL()

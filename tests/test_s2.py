@@ -33,20 +33,14 @@ DISTANCES = [0.0, 1e-9, 1e-4, 0.5, 2.0, np.pi - 1e-3]
 
 
 @pytest.mark.parametrize("d", DISTANCES)
-def test_gradient_is_minus_dist_times_versor_by_finite_differences(d):
+def test_gradient_is_minus_dist_times_versor(d):
+    """The sign the paper gets wrong (module docstring of geometry/s2.py); the gradient itself
+    is checked by finite differences in test_properties.py."""
     rng = np.random.default_rng(7)
     err = s2.HalfSquaredDistance(1.5)
     q, r = _pair(rng, d)
     g = err.gradient(q, r)
     assert np.all(np.isfinite(g)) and abs(g @ q) < 1e-12
-    for _ in range(3):
-        v = _tangent(rng, q)
-        # near the antipode the level sets of dist curve like 1/(pi - d): relative truncation
-        # error O((h / (pi - d))^2), so the step shrinks there
-        h = min(1e-6, 1e-4 * (np.pi - d))
-        fd = (err.value(_move(q, v, h), r) - err.value(_move(q, v, -h), r)) / (2 * h)
-        # phi is not smooth at q = r in the distance, but 1/2 dist^2 is; O(h^2) truncation
-        assert fd == pytest.approx(g @ v, abs=1e-7)
     if d > 1e-6:
         V = s2.geodesic_versor(q, r)
         assert np.allclose(g, -1.5 * d * V, atol=1e-10)
@@ -64,30 +58,16 @@ def test_geodesic_versor_matches_the_paper_formula():
 
 
 @pytest.mark.parametrize("d", DISTANCES)
-def test_transport_map_is_the_rotation_about_q_cross_r_and_satisfies_A5_A6(d):
+def test_transport_map_is_the_rotation_about_q_cross_r(d):
+    """(A5) and (A6) are checked in test_properties.py."""
     rng = np.random.default_rng(9)
     tau = s2.SphereTransport()
-    err = s2.HalfSquaredDistance(2.0)
     q, r = _pair(rng, d)
     T = tau.matrix(q, r)
     assert np.allclose(T.T @ T, np.eye(3), atol=1e-12) and np.linalg.det(T) == pytest.approx(1)
     assert np.allclose(T @ r, q, atol=1e-12)
     assert np.allclose(T @ np.cross(r, q), np.cross(r, q), atol=1e-12)
-    x, y = _tangent(rng, r), _tangent(rng, r)
-    assert abs(T @ x @ q) < 1e-12  # maps T_r S^2 to T_q S^2
-    assert (T @ x) @ (T @ y) == pytest.approx(x @ y, rel=1e-12, abs=1e-14)  # (A5)
-    assert np.allclose(T @ err.gradient(r, q), -err.gradient(q, r), atol=1e-9)  # (A6)
-
-
-def test_lemma1_time_derivative_of_phi():
-    rng = np.random.default_rng(10)
-    err, tau = s2.HalfSquaredDistance(1.0), s2.SphereTransport()
-    q, r = _pair(rng, 1.3)
-    v, w = _tangent(rng, q), _tangent(rng, r)
-    h = 1e-6
-    fd = (err.value(_move(q, v, h), _move(r, w, h)) - err.value(_move(q, v, -h), _move(r, w, -h)))
-    fd /= 2 * h
-    assert fd == pytest.approx(err.gradient(q, r) @ tau.velocity_error(q, v, r, w), abs=1e-8)
+    assert abs(T @ _tangent(rng, r) @ q) < 1e-12  # maps T_r S^2 to T_q S^2
 
 
 @pytest.mark.parametrize("d", [1e-7, 0.4, 1.5, 2.8])

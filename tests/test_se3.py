@@ -102,29 +102,6 @@ def test_gains_are_validated():
 
 
 @pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))
-def test_gradient_by_finite_differences(err, rng):
-    h = 1e-6
-    for q, r in _pose_pairs(rng, 8):
-        g = err.gradient(q, r)
-        fd = np.array([(err.value(q @ se3.exp(h * d), r) - err.value(q @ se3.exp(-h * d), r))
-                       / (2 * h) for d in np.eye(6)])
-        # central differences of a smooth function: O(h^2) truncation plus 1e-16/h rounding on
-        # values of order 10, so 1e-6 relative is comfortable
-        assert np.allclose(fd, g, atol=1e-6 * (1 + np.abs(g).max())), (fd, g)
-
-
-@pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))
-def test_error_function_is_symmetric_and_positive_definite(err, rng):
-    for q, r in _pose_pairs(rng, 10):
-        assert abs(err.value(q, r) - err.value(r, q)) < 1e-10 * (1 + err.value(q, r))
-        if np.abs(q - r).max() > 1e-5:
-            assert err.value(q, r) > 0
-    r = se3.exp(rng.normal(size=6))
-    assert err.value(r, r) == pytest.approx(0.0, abs=1e-14)
-    assert np.allclose(err.gradient(r, r), 0.0, atol=1e-12)
-
-
-@pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))
 def test_hessian_at_zero_error_is_the_linear_stiffness(err, rng):
     r = se3.exp(rng.normal(size=6))
     h = 1e-5
@@ -186,26 +163,17 @@ def _transports():
     return [T() for T in se3.TRANSPORTS.values()]
 
 
-@pytest.mark.parametrize("err", _errors(), ids=_ids(_errors()))
-@pytest.mark.parametrize("tr", _transports(), ids=[t.name for t in _transports()])
-def test_compatibility_rule_matches_the_conditions_numerically(err, tr, rng):
-    """Accepted pairs satisfy (A5.A6) at every sample; refused pairs break it somewhere."""
-    res = [se3.check_conditions(err, tr, q, r) for q, r in _pose_pairs(rng)]
-    worst = max(c["A5.A6"] for c in res)
-    if se3.compatibility(err, tr) is None:
-        # gradients of order 10; log6/Jlog6 near pi lose a few digits
-        assert worst < 1e-9, worst
-    else:
-        assert worst > 1e-3, worst
-        assert "--transport" in se3.compatibility(err, tr)
-    # (A5): the isometries preserve the natural metric, tau_R does not (Ad is not orthogonal)
-    a5 = max(c["A5"] for c in res)
-    if isinstance(tr, se3.TauR):
-        assert a5 > 1e-2
-    else:
-        assert a5 < 1e-13
-        # for an isometry (A6) and (A5.A6) are the same condition
-        assert max(abs(c["A6"] - c["A5.A6"]) for c in res) < 1e-9
+def test_refused_pairs_break_A5_A6_and_tau_R_breaks_A5(rng):
+    """Every pair :func:`se3.compatibility` refuses breaks (A5.A6) somewhere (the accepted ones
+    satisfy it everywhere: test_properties.py); tau_R breaks (A5) (Ad is not orthogonal)."""
+    for err in _errors():
+        for tr in _transports():
+            res = [se3.check_conditions(err, tr, q, r) for q, r in _pose_pairs(rng)]
+            if se3.compatibility(err, tr) is not None:
+                assert max(c["A5.A6"] for c in res) > 1e-3, (err.describe(), tr.name)
+                assert "--transport" in se3.compatibility(err, tr)
+            if isinstance(tr, se3.TauR):
+                assert max(c["A5"] for c in res) > 1e-2
 
 
 def test_tau_R_keeps_A5_A6_with_a_pure_rotation_error_only_on_both_conditions(rng):

@@ -1,4 +1,7 @@
-"""SO(3) geometry of Section 6: maps, error functions, transport maps, compatibility (A5), (A6)."""
+"""SO(3) geometry of Section 6: maps, error functions, transport maps, where (A6) fails.
+
+The gradients, (A5), (A6) and Lemma 1 of every error function and transport map are checked once
+for every space in ``test_properties.py``."""
 
 import numpy as np
 import pytest
@@ -20,12 +23,6 @@ def _errors():
         so3.TraceError(np.diag([1.0, 2.0, 3.5])),
         so3.TraceError(np.array([[3.0, 0.5, 0.2], [0.5, 2.0, -0.3], [0.2, -0.3, 2.5]])),
     ] + [so3.ScaledAngleError(1.7, s) for s in so3.SCALINGS]
-
-
-def _angles_for(err):
-    """Angles inside the domain, including the hard places: tiny, and near the boundary."""
-    top = err.max_angle
-    return [0.0, 1e-9, 1e-4, 0.3, 0.5 * top, top - 1e-3]
 
 
 @pytest.fixture
@@ -81,25 +78,6 @@ def test_right_jacobian_inverse_by_finite_differences(rng):
         assert np.linalg.norm(lhs - rhs) < 1e-10
 
 
-@pytest.mark.parametrize("err", _errors(), ids=lambda e: e.describe())
-def test_gradient_matches_finite_differences_on_the_group(err, rng):
-    r = so3.exp(rng.normal(size=3))
-    for th in _angles_for(err):
-        q = r @ so3.exp(th * _unit(rng))
-        g = err.gradient(q, r)
-        assert np.all(np.isfinite(g))
-        for _ in range(2):
-            xi = rng.normal(size=3)
-            # the step shrinks near the domain boundary, where the Gibbs phi blows up like
-            # 1/(pi - theta)^2 and the level sets of theta curve like 1/(pi - theta): the
-            # relative truncation error is O((h / (pi - theta))^2)
-            h = min(1e-6, 1e-4 * (err.max_angle - th))
-            fd = (err.value(q @ so3.exp(h * xi), r) - err.value(q @ so3.exp(-h * xi), r))
-            fd /= 2 * h
-            # central difference: O(h^2) truncation, O(eps/h) ~ 1e-10 rounding on phi ~ 1
-            assert abs(fd - g @ xi) < 1e-6 * (1 + abs(fd)), (th, fd, g @ xi)
-
-
 def test_gradient_of_theta_has_the_sign_of_log_not_minus_log(rng):
     """Section 6 writes grad theta = -TL_e log(e); finite differences say +log(e)/theta."""
     e = so3.exp(1.2 * _unit(rng))
@@ -111,52 +89,12 @@ def test_gradient_of_theta_has_the_sign_of_log_not_minus_log(rng):
     assert abs(fd + w @ xi) > 0.1  # the printed sign is wrong (not a tolerance question)
 
 
-@pytest.mark.parametrize("err", _errors(), ids=lambda e: e.describe())
-def test_error_function_is_symmetric_and_positive_definite(err, rng):
-    r = so3.exp(rng.normal(size=3))
-    assert err.value(r, r) == pytest.approx(0.0, abs=1e-14)
-    for th in _angles_for(err)[2:]:
-        q = r @ so3.exp(th * _unit(rng))
-        assert err.value(q, r) > 0
-        assert err.value(q, r) == pytest.approx(err.value(r, q), rel=1e-10, abs=1e-14)
-
-
-@pytest.mark.parametrize("err", _errors(), ids=lambda e: e.describe())
-def test_compatibility_A5_A6(err, rng):
-    r = so3.exp(rng.normal(size=3))
-    maps = [so3.TauR()] + ([so3.TauL()] if err.is_scalar else [])
-    for th in _angles_for(err)[1:]:
-        q = r @ so3.exp(th * _unit(rng))
-        for tau in maps:
-            x, y = rng.normal(size=3), rng.normal(size=3)
-            # (A5): the metric is the dot product of body coordinates
-            assert tau.apply(q, r, x) @ tau.apply(q, r, y) == pytest.approx(x @ y, rel=1e-12)
-            # (A6): tau grad phi(r, q) = -grad phi(q, r)
-            lhs = tau.apply(q, r, err.gradient(r, q))
-            assert np.allclose(lhs, -err.gradient(q, r), atol=1e-10)
-
-
 def test_tau_L_violates_A6_with_a_matrix_gain(rng):
     err = so3.TraceError(np.diag([1.0, 2.0, 3.5]))
     r = so3.exp(rng.normal(size=3))
     q = r @ so3.exp(1.0 * _unit(rng))
     lhs = so3.TauL().apply(q, r, err.gradient(r, q))
     assert np.linalg.norm(lhs + err.gradient(q, r)) > 0.1
-
-
-@pytest.mark.parametrize("tau", [so3.TauL(), so3.TauR()], ids=["tau_L", "tau_R"])
-def test_lemma1_time_derivative_of_phi(tau, rng):
-    err = so3.ScaledAngleError(1.3, "gibbs")
-    q0, r0 = so3.exp(rng.normal(size=3)), so3.exp(rng.normal(size=3))
-    om, om_r = rng.normal(size=3), rng.normal(size=3)
-
-    def phi(s):
-        return err.value(q0 @ so3.exp(s * om), r0 @ so3.exp(s * om_r))
-
-    h = 1e-6
-    fd = (phi(h) - phi(-h)) / (2 * h)
-    edot = tau.velocity_error(q0, om, r0, om_r)
-    assert fd == pytest.approx(err.gradient(q0, r0) @ edot, rel=1e-6, abs=1e-8)
 
 
 def test_scaling_domains_are_where_k_is_increasing():

@@ -1,4 +1,7 @@
-"""Theory checks of the closed loops on the real arms, on both plants (Remark 10, Thm 4.1, App. B).
+"""Theory checks of the closed loops on the real arms, on both plants (Remark 10, Thm 4.1).
+
+W_total along a closed loop (Appendix B) and the Remark 10 floor on every space are checked once
+in ``test_properties.py``; these are the checks on the registry arms and MuJoCo.
 
 Runs are short (1.5 s at 1 kHz) to keep the suite fast; every figure below was measured with
 these settings and the bounds leave a margin of about 3x over it.
@@ -36,16 +39,18 @@ def _floor(robot, plant_cls, name, dt):
     return float(np.abs(ro.e).max())
 
 
-@pytest.mark.parametrize("plant", list(PLANTS))
 @pytest.mark.parametrize("law", list(LAWS))
-def test_remark10_exact_tracking_from_zero_error(robot, plant, law):
-    """Started on the reference, the error stays at the discretisation floor.
+def test_remark10_exact_tracking_from_zero_error_on_mujoco(robot, law):
+    """Started on the reference, the error stays at the discretisation floor, on the real arms
+    with MuJoCo as the plant (its integrator, the URDF damping the laws compensate); the same
+    check on every space with the Pinocchio plant is in test_properties.py.
 
     The feedforward is exact in continuous time; the only error source is the zero-order hold
     and the plant's first-order integrator, so the floor is O(dt). Measured at 1 kHz on the
     default reference (0.3 rad, 0.5 Hz sine): 1.44e-4 to 1.52e-4 rad on UR5 and Panda, both
     plants, both laws; the ratio to the 2 kHz floor is 2.00 in every case.
     """
+    plant = "mujoco"
     floor_1ms = _floor(robot, PLANTS[plant], law, 1e-3)
     assert floor_1ms < 5e-4  # about 3x the measured floor
     floor_half = _floor(robot, PLANTS[plant], law, 5e-4)
@@ -69,28 +74,6 @@ def test_exponential_convergence_from_a_small_error(robot, plant, law, rng):
     assert m["exp_rate_fit_r2"] > 0.9
     drop = ro.phi[0] / np.median(ro.phi[-100:])
     assert drop > 1e4, f"phi dropped only by {drop:.3g}"
-
-
-@pytest.mark.parametrize("plant", list(PLANTS))
-def test_lyapunov_W_total_is_nonincreasing_under_augmented_pd(robot, plant, rng):
-    """Appendix B: dW/dt = -edot^T Kd edot <= 0 with the exact model (RK4 plants).
-
-    The control and the plant both run at 10 kHz (RK4); the zero-order hold leaves positive
-    increments of at most 1.7e-10 W(0) (measured, MuJoCo; Pinocchio's are all negative), while
-    W falls by 5 to 7 orders of magnitude in 1 s.
-    """
-    ref = make_reference("sine", robot, duration=1.0)
-    r0 = ref.sample(np.array([0.0]))
-    direction = rng.normal(size=robot.nv)
-    q0 = robot.integrate(r0.r[0], 0.1 * direction / np.linalg.norm(direction))
-    plant = PLANTS[plant](robot, dt=1e-4, integrator="rk4", urdf_dynamics=False)
-    ctrl = make_controller("augmented-pd", robot,
-                           natural_frequency_gains(robot, 15.0, 1.0), compensate_damping=False)
-    ro = simulate(plant, ctrl, ref, duration=1.0, dt_control=1e-4, q0=q0, v0=r0.r_dot[0])
-    W = ro.W_total
-    increments = np.diff(W)
-    assert increments.max() <= 1e-8 * W[0]  # ~60x the measured worst increment
-    assert W[-1] < 1e-4 * W[0]
 
 
 def test_feedforward_laws_beat_pd_gravity_with_the_exact_model(ur5):

@@ -376,11 +376,13 @@ class AdaptivePD(JointController):
         Ys = self._adapted_regressor(self.regressor(q, qdot, w, a_r)).T @ s
         return -(g @ Ys if g.ndim == 2 else g * Ys)
 
-    def lyapunov_adaptive(self, q, qdot, r, r_dot, theta_hat, theta_true) -> float:
-        """V = 1/2 s^T M s + e^T Kp e + 1/2 theta_err^T Gamma^-1 theta_err (module docstring)."""
+    def lyapunov_adaptive(self, q, qdot, r, r_dot, theta_hat, theta_true, *, model) -> float:
+        """V = 1/2 s^T M s + e^T Kp e + 1/2 theta_err^T Gamma^-1 theta_err (module docstring),
+        with M = M(q) + diag(armature) of ``model``, the plant's true RobotModel (whose
+        parameters theta_true are): the controller's own model is only its estimate."""
         e = self.error(q, r)
         s = (qdot - r_dot) + self.Lambda @ e
-        M = self.robot.mass_matrix(q) + np.diag(self._armature)
+        M = model.mass_matrix(q) + np.diag(model.armature)
         g = self.gamma if self.gamma is not None else self._gamma_bound
         err = np.asarray(theta_hat) - np.asarray(theta_true)
         pe = err @ np.linalg.solve(g, err) if g.ndim == 2 else float(err @ (err / g))
