@@ -161,11 +161,9 @@ def _resolve_source(
                 f"{name}: example-robot-data has no robot {erd_name!r}.{hint} It has "
                 f"{', '.join(example_robot_data_names())}"
             )
-        wrapper = erd.load(erd_name)
-        urdf = Path(wrapper.urdf).resolve()
+        urdf, q0 = _erd_urdf_and_q0(erd_name)
         # package:// URIs resolve against the folder holding the *_description packages
         pkg = [str(urdf.parents[2]), str(urdf.parents[3])]
-        q0 = getattr(wrapper, "q0", None)
         return urdf, pkg, None if q0 is None else np.asarray(q0, float)
     if "urdf" in source:
         urdf = Path(source["urdf"]).expanduser()
@@ -176,6 +174,27 @@ def _resolve_source(
     raise ManitrackError(
         f"{name}: [source] needs example_robot_data = NAME or urdf = PATH, got {sorted(source)}"
     )
+
+
+def _erd_urdf_and_q0(erd_name: str):
+    """example-robot-data's URDF path and reference configuration, read as its loader reads
+    them but without building the loader's collision and visual meshes (1 to 5 s an arm)."""
+    import example_robot_data as erd
+    from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
+
+    cls = erd.ROBOTS[erd_name]
+    if not cls.urdf_filename or cls.__init__ is not RobotLoader.__init__:
+        wrapper = erd.load(erd_name)  # an SDF model or a loader of its own
+        return Path(wrapper.urdf).resolve(), getattr(wrapper, "q0", None)
+    sub = f"{cls.path}/{cls.urdf_subpath}/{cls.urdf_filename}"
+    root = Path(getModelPath(sub))
+    model = pin.buildModelFromUrdf(str(root / sub),
+                                   *([pin.JointModelFreeFlyer()] if cls.free_flyer else []))
+    if not cls.srdf_filename:
+        return (root / sub).resolve(), pin.neutral(model)
+    srdf = root / cls.path / cls.srdf_subpath / cls.srdf_filename
+    return (root / sub).resolve(), readParamsFromSrdf(model, str(srdf), False,
+                                                     cls.has_rotor_parameters, cls.ref_posture)
 
 
 def read_urdf(urdf: Path) -> ET.Element:
