@@ -49,12 +49,14 @@ def chromium() -> str:
     return exe
 
 
-def screenshots(chromium: str, pages: dict, workdir, size: tuple[int, int] = (WIDTH, HEIGHT),
+def screenshots(chromium: str, pages: dict, workdir, sizes: dict | None = None,
                 flags: dict | None = None, logs: dict | None = None) -> dict[str, np.ndarray]:
     """Render each HTML file (name -> path) in its own headless Chromium, all in parallel;
-    ``flags`` adds Chromium flags per page, ``logs`` (a dict) receives each page's stderr."""
+    ``sizes`` gives a page's window (default WIDTH x HEIGHT), ``flags`` adds Chromium flags per
+    page, ``logs`` (a dict) receives each page's stderr."""
     procs = {}
     for name, page in pages.items():
+        size = (sizes or {}).get(name, (WIDTH, HEIGHT))
         png = workdir / f"{name}.png"
         profile = workdir / f"profile-{name}"  # a fresh profile: no state, no first-run work
         cmd = [chromium, *CHROMIUM_FLAGS, *(flags or {}).get(name, ()),
@@ -72,6 +74,7 @@ def screenshots(chromium: str, pages: dict, workdir, size: tuple[int, int] = (WI
         if logs is not None:
             logs[name] = err.decode(errors="replace")
         images[name] = np.asarray(Image.open(png).convert("RGB"), dtype=int)
+        size = (sizes or {}).get(name, (WIDTH, HEIGHT))
         assert images[name].shape == (size[1], size[0], 3)
     return images
 
@@ -101,31 +104,55 @@ def green(img: np.ndarray) -> np.ndarray:
     return (g > 90) & (g - r > 50) & (g - b > 30)
 
 
+FRAME = (1280, 800)  # [px] the window of the framing checks
+
+
 @pytest.fixture(scope="module")
-def rendered(chromium, tmp_path_factory, ur5):
+def shots(chromium, tmp_path_factory, panda):
+    """Every page of this file, rendered once and all at once (one Chromium each, in parallel):
+    the empty scene; one Panda (computed torque: orange) at two times 0.5 s apart, 800 x 600;
+    the framing pages (one and three robots, a UR3 and a Panda, 1280 x 800); the pose pages.
+    Returns (name -> screenshot, name -> Chromium's stderr)."""
     from test_viz import CONTROLLERS, synthetic_rollout
 
+    from manitrack.cli import main
+    from manitrack.model import load_robot
+
     work = tmp_path_factory.mktemp("browser")
-    runs = [synthetic_rollout(ur5, c, spec="ur5", lag=0.1 * (k + 1), amp=0.8)
-            for k, c in enumerate(CONTROLLERS)]  # fmt: skip
-    empty = work / "empty.html"
-    empty.write_text(static_page([]))
-    pages = {
-        "empty": empty,
-        # one robot (computed torque: orange) at two times, 0.5 s apart on a 0.5 Hz, 0.8 rad
-        # sinusoid
-        "t1": write_html(runs[1:2], work / "t1.html", paused_at=0.1),
-        "t2": write_html(runs[1:2], work / "t2.html", paused_at=0.6),
-        "compare": write_html(runs, work / "compare.html", paused_at=0.5),
-    }
-    return screenshots(chromium, pages, work)
+    pages, sizes = {"empty": work / "empty.html"}, {}
+    pages["empty"].write_text(static_page([]))
+    for spec, robot in (("ur3", load_robot("ur3")), ("panda", panda)):
+        # the smallest arm here (about 0.7 m) and a 1.1 m one; a 0.5 Hz, 0.5 rad sinusoid
+        runs = [synthetic_rollout(robot, c, spec=spec, lag=0.1 * (k + 1), amp=0.5)
+                for k, c in enumerate(CONTROLLERS)]  # fmt: skip
+        for name, shown in ((f"{spec}-one", runs[1:2]), (f"{spec}-three", runs)):
+            pages[name] = write_html(shown, work / f"{name}.html", paused_at=0.5)
+            sizes[name] = FRAME
+        if spec == "panda":  # the same page in the default window, and 0.5 s earlier
+            pages["one"] = pages["panda-one"]
+            pages["one-earlier"] = write_html(runs[1:2], work / "earlier.html", paused_at=0.0)
+    # a pose page plays its animation from load and cannot be opened paused, so "start" is a
+    # 0.05 s run (2 frames at 30 fps): the body stays 0.5 m and 120 deg off its ghost at any
+    # screenshot time; "run" is manitrack pose's default 10 s tumble, caught wherever it is
+    for name, extra in (("start", ["--reference", "rest", "--duration", "0.05"]), ("run", [])):
+        pages[name] = work / f"{name}.html"
+        assert main(["pose", "--plant", "mujoco", *extra, "--no-plot", "--out",
+                     str(work / name), "--html", str(pages[name])]) == 0
+    logs: dict[str, str] = {}
+    flags = {name: ("--enable-logging=stderr", "--v=0") for name in ("start", "run")}
+    return screenshots(chromium, pages, work, sizes=sizes, flags=flags, logs=logs), logs
+
+
+@pytest.fixture(scope="module")
+def rendered(shots):
+    return shots[0]
 
 
 def test_robot_is_drawn_where_it_stands(rendered):
-    empty, shot = scene_region(rendered["empty"]), scene_region(rendered["t1"])
+    empty, shot = scene_region(rendered["empty"]), scene_region(rendered["one"])
     assert np.std(shot) > 5  # not a blank page
     diff = changed(shot, empty)
-    # the UR5 fills roughly 150 x 200 px of the 800 x 420 px region; 1 % is a safe floor
+    # the Panda fills over half the height of the 800 x 420 px region; 1 % is a safe floor
     assert diff.mean() > 0.01, f"only {diff.mean():.4f} of the pixels differ from the empty scene"
     robot = orange(shot)
     assert orange(empty).sum() < 20  # the empty scene has no robot colour
@@ -137,24 +164,24 @@ def test_robot_is_drawn_where_it_stands(rendered):
 
 
 def test_two_animation_times_differ(rendered):
-    a, b = scene_region(rendered["t1"]), scene_region(rendered["t2"])
+    a, b = scene_region(rendered["one-earlier"]), scene_region(rendered["one"])
     moved = changed(a, b)
-    # 0.5 s apart the joints have turned by up to 0.8 rad: hundreds of pixels change
-    assert moved.sum() > 500, f"only {moved.sum()} pixels differ between t = 0.1 s and 0.6 s"
+    # 0.5 s apart the joints have turned by up to 0.5 rad: hundreds of pixels change
+    assert moved.sum() > 500, f"only {moved.sum()} pixels differ between t = 0 and 0.5 s"
     assert (orange(a) ^ orange(b)).sum() > 300
 
 
 def test_comparison_stands_side_by_side(rendered):
-    shot = scene_region(rendered["compare"])
+    shot = scene_region(rendered["panda-three"])
     second, third = orange(shot), green(shot)
     assert second.sum() > 300 and third.sum() > 300
     # run 1 (computed torque, orange) stands in the middle, run 2 (PD + gravity, green) right
-    assert 0.35 * WIDTH < np.median(np.nonzero(second)[1]) < 0.65 * WIDTH
-    assert np.median(np.nonzero(third)[1]) > 0.65 * WIDTH
+    width = shot.shape[1]
+    assert 0.35 * width < np.median(np.nonzero(second)[1]) < 0.65 * width
+    assert np.median(np.nonzero(third)[1]) > 0.65 * width
 
 
 # ------------------------------------------------------------------ framing, whatever is shown
-FRAME = (1280, 800)  # [px] the window of the framing checks
 
 
 def height_span(mask: np.ndarray) -> float:
@@ -171,22 +198,8 @@ def without_legend(img: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def framed(chromium, tmp_path_factory):
-    from test_viz import CONTROLLERS, synthetic_rollout
-
-    from manitrack.model import load_robot
-
-    work = tmp_path_factory.mktemp("framing")
-    pages = {}
-    for spec in ("ur3", "panda"):  # the smallest arm here (about 0.7 m) and a 1.1 m one
-        robot = load_robot(spec)
-        runs = [synthetic_rollout(robot, c, spec=spec, lag=0.1 * (k + 1), amp=0.5)
-                for k, c in enumerate(CONTROLLERS)]  # fmt: skip
-        pages[f"{spec}-one"] = write_html(runs[1:2], work / f"{spec}-one.html", paused_at=0.5)
-        pages[f"{spec}-three"] = write_html(runs, work / f"{spec}-three.html", paused_at=0.5)
-    return {**screenshots(chromium, pages, work, size=FRAME),
-            "small": screenshots(chromium, {"panda-one": pages["panda-one"]}, work / "..",
-                                 size=(WIDTH, HEIGHT))["panda-one"]}
+def framed(rendered):
+    return {**rendered, "small": rendered["one"]}  # the Panda's page, 800 x 600
 
 
 @pytest.mark.parametrize("name", ["ur3-one", "panda-one"])
@@ -233,22 +246,8 @@ def glass(img: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def pose_pages(chromium, tmp_path_factory):
-    from manitrack.cli import main
-
-    work = tmp_path_factory.mktemp("pose-browser")
-    pages = {"empty": work / "empty.html"}
-    pages["empty"].write_text(static_page([]))
-    # a pose page plays its animation from load and cannot be opened paused, so "start" is a
-    # 0.05 s run (2 frames at 30 fps): the body stays 0.5 m and 120 deg off its ghost at any
-    # screenshot time; "run" is manitrack pose's default 10 s tumble, caught wherever it is
-    for name, extra in (("start", ["--reference", "rest", "--duration", "0.05"]), ("run", [])):
-        pages[name] = work / f"{name}.html"
-        assert main(["pose", "--plant", "mujoco", *extra, "--no-plot", "--out",
-                     str(work / name), "--html", str(pages[name])]) == 0
-    logs: dict[str, str] = {}
-    flags = {name: ("--enable-logging=stderr", "--v=0") for name in ("start", "run")}
-    return screenshots(chromium, pages, work, flags=flags, logs=logs), logs
+def pose_pages(shots):
+    return shots
 
 
 def test_pose_page_draws_the_body_and_its_ghost(pose_pages):
