@@ -8,6 +8,13 @@
 * ``write_urdf``: writes a URDF string into the test's tmp_path and returns its path.
 * ``two_link_urdf``: the text of a small planar 2-link arm (revolute joints, with inertia, damping
   and limits), for fast tests on a model written inline.
+* ``no_plots``: ``run``, ``compare`` and ``sweep`` in this process write no PNG plots (two
+  thirds of a short run's time, 85 % of a small sweep's). For tests whose assertions are about
+  arguments, refusals, tables or the summary's figures; the plots themselves are checked by the
+  tests that do not use it (test_cli_tracking, test_pictures, test_adaptive, test_ee, and
+  test_sweep's test_json_summary_table_plots_and_report).
+* ``ray_instance``: one local Ray instance (2 CPUs) for the session (``ray.init`` costs about
+  4 s); the Ray engine runs on an instance that is already up and leaves it running.
 
 Hypothesis runs under the ``manitrack`` profile: derandomised (the same draws on every run and
 machine, no example database written), no per-example deadline (a shared 2-core machine makes
@@ -55,6 +62,22 @@ def ur5():
 @pytest.fixture(scope="session")
 def panda():
     return load_robot("panda")
+
+
+@pytest.fixture
+def no_plots(monkeypatch):
+    monkeypatch.setattr("manitrack.report.plot_results", lambda folder, rollouts: [])
+    monkeypatch.setattr("manitrack.adaptive_report.plot_parameters", lambda folder, rollouts: [])
+    monkeypatch.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows: [])
+
+
+@pytest.fixture(scope="session")
+def ray_instance():
+    ray = pytest.importorskip("ray", reason="the test extra installs ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False,
+             runtime_env={"env_vars": {"OMP_WAIT_POLICY": "passive"}})
+    yield ray
+    ray.shutdown()
 
 
 @pytest.fixture

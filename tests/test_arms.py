@@ -45,9 +45,10 @@ def test_catalog_classifies_example_robot_data():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", arm_names())
-def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys):
+def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys, no_plots):
     """``manitrack compare --robot NAME`` (no other flag but a 2 s duration) converges: every
-    law of the default set, adaptive-pd included."""
+    law of the default set, adaptive-pd included. (The plots, robot-independent, are checked
+    in test_cli_tracking.py.)"""
     out = tmp_path / "out"
     rc = cli.main(["compare", "--robot", name, "--duration", "2", "--out", str(out), "--json",
                    "--no-progress"])

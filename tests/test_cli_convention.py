@@ -19,6 +19,7 @@ from manitrack.experiment import SPEC, Experiment, load_experiment_file, prepare
 from manitrack.results import load_summary
 from manitrack.rollout import Rollout
 
+pytestmark = pytest.mark.usefixtures("no_plots")  # no assertion here is about plots
 REPO = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "manitrack.cli"]
 ENV = {**os.environ, "PYTHONPATH": str(REPO / "src")}

@@ -45,7 +45,7 @@ def test_compare_writes_a_complete_results_folder(tmp_path, capsys):
     assert on_disk["experiment"]["inertia_scale"] == 0.9
 
 
-def test_run_prints_a_table_and_flags_override_the_config(tmp_path, capsys):
+def test_run_prints_a_table_and_flags_override_the_config(tmp_path, capsys, no_plots):
     cfg = tmp_path / "exp.toml"
     cfg.write_text('robot = "ur5"\ncontroller = "pd-gravity"\nduration = 3.0\nomega_n = 15.0\n')
     out = tmp_path / "run"
@@ -89,7 +89,7 @@ def test_bad_input_fails_before_any_simulation(tmp_path, capsys, argv, message):
     assert not out.exists()  # nothing written: the error came before the work
 
 
-def test_a_diverging_run_stops_says_why_and_keeps_its_log(tmp_path, capsys):
+def test_a_diverging_run_stops_says_why_and_keeps_its_log(tmp_path, capsys, no_plots):
     out = tmp_path / "div"
     with pytest.warns(RuntimeWarning, match="unstable"):
         code = _run_unstable(out)

@@ -356,7 +356,7 @@ def test_compare_on_an_ee_circle_reports_pose_errors(tmp_path, capsys):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["ur5", "panda"])
-def test_exact_model_meets_the_targets_on_mujoco(tmp_path, capsys, name):
+def test_exact_model_meets_the_targets_on_mujoco(tmp_path, capsys, name, no_plots):
     """The issue's targets, on a 2 s run: final error <= 0.5 mm and 0.05 deg (exact model)."""
     code = main(["compare", "--robot", name, "--trajectory", "ee-circle", "--duration", "2",
                  "--controllers", "computed-torque,augmented-pd,task-space-pd",
@@ -369,7 +369,7 @@ def test_exact_model_meets_the_targets_on_mujoco(tmp_path, capsys, name):
         assert run["ee_final_orientation_error_deg"] < 0.05, run["controller"]
 
 
-def test_unreachable_path_is_refused_by_the_cli(tmp_path, capsys):
+def test_unreachable_path_is_refused_by_the_cli(tmp_path, capsys, no_plots):
     code = main(["compare", "--robot", "ur5", "--trajectory", "ee-circle", "--trajectory-params",
                  '{"radius": 0.6}', "--duration", "3", "--out", str(tmp_path / "r"),
                  "--no-progress"])
@@ -392,7 +392,7 @@ def test_example_pose_file_runs_on_the_ur5(ur5):
     check_limits(ur5, traj.sample(np.arange(0.0, 5.0, 5e-3)))
 
 
-def test_text_parameters_pass_the_cli(tmp_path, capsys):
+def test_text_parameters_pass_the_cli(tmp_path, capsys, no_plots):
     """ee-file's path and a circle's plane are text; other parameters stay numbers."""
     from pathlib import Path
 

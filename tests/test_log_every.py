@@ -12,6 +12,8 @@ from manitrack.errors import ConfigurationError
 from manitrack.experiment import Experiment, load_experiment_file, run_experiment
 from manitrack.rollout import Rollout
 
+pytestmark = pytest.mark.usefixtures("no_plots")  # no assertion here is about plots
+
 
 def test_log_every_keeps_every_nth_row_of_the_same_run():
     base = dict(robot="ur5", controllers=("computed-torque",), duration=0.5)

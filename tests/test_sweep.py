@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -146,7 +147,7 @@ saturate = [false, true]
 
 
 @pytest.mark.parametrize("text, n", [(GRID, 32), (PANDA, 24)], ids=["ur5", "panda-damping"])
-def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n):
+def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n, no_plots):
     """Each lockstep run gives the trajectory of the serial runner (``manitrack run``) with the
     same settings, for every law under payload, inertia error, noise, delay, saturation and
     compensated damping. The lockstep engine evaluates the same formulas in another order
@@ -158,7 +159,8 @@ def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n):
     assert summary["engines"] == {"lockstep": n} and summary["ok"] == n
     rows = _rows(out / "table.parquet")
     for run, row in zip(spec.runs(), rows, strict=True):
-        ro = run_experiment(run.experiment)[run.law]
+        # the serial runner on this run's law alone (its other laws are other rows)
+        ro = run_experiment(dataclasses.replace(run.experiment, controllers=(run.law,)))[run.law]
         log = Rollout.load(out / "logs" / engine.log_name(run.index))
         assert np.abs(log.q - ro.q).max() < 1e-10, run.point
         assert np.abs(log.torque - ro.torque).max() < 1e-7  # [N m], same rounding argument
@@ -175,7 +177,8 @@ def test_lockstep_runs_equal_manitrack_run(tmp_path, text, n):
 
 
 @pytest.mark.filterwarnings("ignore:unstable at")
-def test_diverging_and_failing_runs_are_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+def test_diverging_and_failing_runs_are_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch,
+                                                                      no_plots):
     path = _write(tmp_path, """
 [base]
 robot = "ur5"
@@ -250,7 +253,8 @@ inertia_scale = [0.8, 0.9, 1.0, 1.1]
 """
 
 
-def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypatch):
+def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypatch,
+                                                              no_plots):
     """--workers 2 on the local engine: whole chunks run on worker processes (here a lockstep
     chunk and a chunk of serial runs, the Pinocchio plant), a single chunk's serial runs run on
     them too, and either way the table is the one of one process, cell for cell."""
@@ -322,7 +326,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, workers):
+def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, workers, no_plots):
     """Kill a sweep (SIGKILL, in a subprocess) after a few chunks, resume it, and get the table
     of an uninterrupted sweep, cell for cell; with 2 workers, the killed sweep's worker
     processes exit too (none is left running its chunk), and the resumed sweep runs on 2."""
@@ -395,9 +399,8 @@ inertia_scale = [0.9, 1.1]
 """  # 4 runs in 2 chunks: one chunk per worker of a 2-CPU Ray instance
 
 
-def test_ray_engine_gives_the_local_table(tmp_path):
+def test_ray_engine_gives_the_local_table(tmp_path, ray_instance, no_plots):
     """A local Ray instance (2 CPUs): the same chunks on workers give the same table."""
-    pytest.importorskip("ray", reason="the test extra installs ray")
     path = _write(tmp_path, RAY_SWEEP)
     spec = load_sweep(path)
     run_sweep(spec, tmp_path / "local", progress=False)
@@ -407,7 +410,7 @@ def test_ray_engine_gives_the_local_table(tmp_path):
                       _rows(tmp_path / "local" / "table.parquet"))
 
 
-def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path):
+def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path, no_plots):
     """SIGKILL a Ray worker in the middle of a chunk (a local 2-CPU instance, ``manitrack sweep
     --engine ray --json`` in a subprocess): Ray runs the chunk again, every run is in the table,
     equal to the local engine's, and stdout is exactly one JSON document (Ray's driver prints
