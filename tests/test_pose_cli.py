@@ -77,7 +77,7 @@ def test_pose_compare_prints_a_table_refuses_the_incompatible_pairs(tmp_path, ca
 def test_pose_compare_target_every_compatible_pair_converges(capsys, tmp_path, monkeypatch):
     """The issue's target: from 120 deg and 0.5 m, final errors <= 1e-3 rad and 1e-3 m."""
     monkeypatch.chdir(tmp_path)  # the default results folder goes there
-    assert main(["pose", "--compare", "--json"]) == 0
+    assert main(["pose", "--compare", "--json", "--no-plot"]) == 0  # the plots: test above
     runs = json.loads(capsys.readouterr().out)["runs"]
     ran = {v["label"]: v for v in runs if v["status"] != "refused"}
     assert len(ran) == 5

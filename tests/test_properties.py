@@ -8,7 +8,7 @@ both tau_L and tau_R, S^2, and SE(3) with every accepted pair. Every check below
 ``tau.apply / velocity_error / velocity_error_batch``, and the natural metric of every space's
 tangent representation is the dot product (joint velocities, body coordinates, vectors of R^3):
 
-* grad phi against central finite differences of phi along integrate(q, s xi);
+* grad phi against finite differences (five-point stencil) of phi along integrate(q, s xi);
 * phi(q, q) = 0, phi > 0 elsewhere, phi symmetric; ``values`` (the runner's vectorised phi) and
   ``velocity_error_batch`` agree with the one-sample forms;
 * (A5) <<tau X, tau Y>>_q = <<X, Y>>_r and (A6) tau grad phi(r, q) = -grad phi(q, r) (for the
@@ -18,13 +18,14 @@ tangent representation is the dot product (joint velocities, body coordinates, v
 * Appendix B: W_total is non-increasing along a closed loop with the exact model (a short loop on
   each space's cheap plant);
 * Remark 10: from zero error the sampled loop's error floor is O(dt): halving dt halves it;
-* the adaptive law's Slotine-Li function V, with the plant's true inertia, is non-increasing.
+* the adaptive law's Slotine-Li function V, with the plant's true inertia, is non-increasing and
+  V' <= -edot^T K_D edot - e^T Kp K_D^-1 Kp e (up to the zero-order hold).
 
 Configurations are drawn by hypothesis (derandomised: the same draws on every run, profile in
 ``conftest.py``) as (q, r) pairs at a distance d, with explicit examples at the hard places:
-the identity (d = 0, 1e-9), just inside the boundary of phi's domain (a rotation by pi, the
-antipode of S^2, pi/2 and pi/4 for the quaternion scalings) and, on continuous joints, a
-reference angle next to the +-pi wrap of Pinocchio's (cos, sin) pair.
+the identity (d = 0, 3e-9 and 3e-4 rad), 1e-4 and 1e-3 of the domain inside its boundary (a
+rotation by pi, the antipode of S^2, pi/2 and pi/4 for the quaternion scalings) and, on
+continuous joints, a reference angle next to the +-pi wrap of Pinocchio's (cos, sin) pair.
 """
 
 from __future__ import annotations
