@@ -33,6 +33,7 @@ COMMAND_MODULES = (
     "manitrack.commands.pointing",
     "manitrack.commands.pose",
     "manitrack.commands.sweep",
+    "manitrack.commands.identify",
 )
 
 

@@ -65,6 +65,7 @@ class Experiment:
 
     robot: str = "ur5"
     urdf: str | None = None
+    model_urdf: str | None = None  # the controllers' model (manitrack identify's); plant: robot's
     package_dirs: tuple[str, ...] = ()
     fixed_base: bool = False  # weld a floating-base robot's base to the world
     plant: str = "mujoco"
@@ -359,6 +360,7 @@ def _adaptation_gain(key, v):
 SPEC: dict[str, Any] = {
     "robot": _string,
     "urdf": _optional(_string),
+    "model_urdf": _optional(_string),
     "package_dirs": _strings,
     "fixed_base": _boolean,
     "plant": _string,
@@ -473,7 +475,7 @@ def beside(folder: Path, key: str, value: Any) -> Any:
     def at(v, exists):
         return str(folder / v) if isinstance(v, str) and exists(folder / v) else v
 
-    if key in ("robot", "urdf"):
+    if key in ("robot", "urdf", "model_urdf"):
         return at(value, Path.is_file)
     if key == "package_dirs" and isinstance(value, list):
         return [at(v, Path.is_dir) for v in value]
@@ -502,6 +504,13 @@ def prepare(exp: Experiment) -> Setup:
                        fixed_base=exp.fixed_base)
     ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
         exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
+    if exp.model_urdf:  # the controllers' own model; the inertia scaling then does not apply
+        ctrl_robot = load_robot(exp.model_urdf, package_dirs=exp.package_dirs,
+                                locked_joints=robot.locked_joints, ee_frame=robot.ee_frame)
+        if ctrl_robot.joint_names != robot.joint_names:
+            raise ConfigurationError(
+                f"--model-urdf {exp.model_urdf} has joints {list(ctrl_robot.joint_names)}, the "
+                f"robot {list(robot.joint_names)}: give a model of the same arm")
     rng = np.random.default_rng(exp.seed)
     reference = make_reference(
         exp.trajectory, robot, duration=exp.duration, rng=rng, **exp.trajectory_params

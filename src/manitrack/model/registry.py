@@ -326,6 +326,13 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         full = pin.buildModelFromUrdf(str(urdf))
     except (RuntimeError, ValueError) as exc:
         raise URDFError(f"Pinocchio cannot parse {urdf}: {exc}") from exc
+    armature = full.armature.copy()  # <dynamics armature=> (manitrack identify writes it)
+    for j in root.findall("joint"):
+        dyn = j.find("dynamics")
+        if dyn is not None and dyn.get("armature") and full.existJointName(j.get("name")):
+            jm = full.joints[full.getJointId(j.get("name"))]
+            armature[jm.idx_v] = float(dyn.get("armature"))
+    full.armature = armature
     notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
 

@@ -83,6 +83,8 @@ def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
         return f"the {exp.plant} plant has no batch stepper"
     if exp.log_every != 1:
         return "log_every > 1 (the lockstep engine logs every step)"
+    if exp.model_urdf:
+        return "a --model-urdf controller model (the batch kernels scale the robot's own)"
     if law not in LOCKSTEP_LAWS:
         return f"{law} has no lockstep kernel"
     if setup.robot.nq != setup.robot.nv:

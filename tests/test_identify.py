@@ -1,0 +1,176 @@
+"""manitrack identify: recovery from synthetic RNEA logs on the UR5, the results folder, the
+identified URDF read back, the excitation design, and the refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from manitrack.cli import main
+from manitrack.identify import JointLog, Options, design_excitation, identify, read_log
+from manitrack.identify.estimate import consistent, to_log_cholesky
+from manitrack.model import load_robot
+from manitrack.trajectories.joint import FourierSeries
+
+VS = 0.01  # [rad/s] the smooth sign's velocity, as Options' default
+FV, FC, OFFSET = 0.4, 0.6, 0.3  # true viscous [N m s/rad], Coulomb [N m], offset [N m]
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return load_robot("ur5")
+
+
+def synthetic(robot, truth, *, duration=10.0, rate=500.0, seed=1, offset=0.0, moving=None,
+              friction=True):
+    """A log from Pinocchio's RNEA of ``truth`` along a random Fourier motion, plus viscous
+    and Coulomb friction and a torque offset; q noise 1e-5 rad."""
+    rng = np.random.default_rng(seed)
+    series = FourierSeries.random(robot, rng, amplitude=0.6, n_harmonics=4,
+                                  base_frequency_hz=0.2, duration=duration)
+    t = np.arange(0.0, duration, 1.0 / rate)
+    q, v, a = series.angles(t)
+    if moving is not None:  # only these joints move
+        still = np.setdiff1d(np.arange(robot.nv), moving)
+        q[:, still], v[:, still], a[:, still] = q[0, still], 0.0, 0.0
+    tau = np.array([truth.inverse_dynamics(robot.from_angles(x), y, z)
+                    for x, y, z in zip(q, v, a, strict=True)])
+    tau += (FV * v + FC * np.tanh(v / VS) if friction else 0.0) + offset
+    return t, q + rng.normal(0.0, 1e-5, q.shape), tau
+
+
+def write_csv(path, t, q, tau, names=None):
+    n = q.shape[1]
+    cols = ["t", *(f"q_{names[i] if names else i + 1}" for i in range(n)),
+            *(f"tau_{i + 1}" for i in range(n))]
+    np.savetxt(path, np.column_stack([t, q, tau]), delimiter=",", header=",".join(cols),
+               comments="")
+    return path
+
+
+def test_log_cholesky_round_trip(ur5):
+    """to_log_cholesky inverts pin.LogCholeskyParameters on every UR5 link (1e-9: the
+    Cholesky factor's rounding on parameters of order 1e-3..10)."""
+    for j in range(1, ur5.pin_model.njoints):
+        pi = ur5.pin_model.inertias[j].toDynamicParameters()
+        back = pin.LogCholeskyParameters(to_log_cholesky(pi)).toDynamicParameters()
+        assert np.allclose(back, pi, rtol=1e-9, atol=1e-12)
+        assert consistent(pi)
+    assert not consistent(np.array([1.0, 0, 0, 0, -1.0, 0, 1.0, 0, 0, 1.0]))  # Ixx < 0
+
+
+def test_recovers_friction_and_model(ur5):
+    """All parameters from a 10 s RNEA log of the UR5 + 1 kg payload: the held-out torque is
+    predicted far better than by the URDF (which lacks payload and friction), every body is
+    physically consistent and the friction terms come back."""
+    t, q, tau = synthetic(ur5, ur5.with_payload(1.0))
+    log = JointLog(t, q, None, tau, "synthetic", manitrack=True)
+    res = identify(ur5, log, Options(cutoff_hz=8.0), np.random.default_rng(0))
+    rmse, nominal = res.rmse(res.predicted)["overall"], res.rmse(res.nominal)["overall"]
+    assert res.physically_consistent
+    assert rmse < 0.05 * nominal, (rmse, nominal)
+    # 15%: the filter's error on the smooth sign near v = 0 and q noise differentiated twice
+    assert np.allclose(res.theta[res.layout.term("viscous")], FV, rtol=0.15)
+    assert np.allclose(res.theta[res.layout.term("coulomb")], FC, rtol=0.15)
+    assert np.all(res.std > 0) and np.isfinite(res.condition_number)
+
+
+def test_cli_csv_gaps_offsets_and_urdf_read_back(ur5, tmp_path):
+    """A CSV with joint names, jittered time and a gap; offsets identified (on for a CSV);
+    identified.urdf loads back with the identified bodies, damping, friction and armature, and
+    a run's --model-urdf gives the controllers that model."""
+    t, q, tau = synthetic(ur5, ur5, duration=14.0, offset=OFFSET)
+    rng = np.random.default_rng(3)
+    t = t + rng.uniform(-2e-4, 2e-4, t.shape)  # non-uniform sampling (step 2 ms +- 10%)
+    keep = (t < 6.0) | (t > 6.5)  # a 0.5 s gap
+    csv = write_csv(tmp_path / "log.csv", t[keep], q[keep], tau[keep], ur5.joint_names)
+    out = tmp_path / "ident"
+    assert main(["identify", "--robot", "ur5", "--log", str(csv), "--out", str(out),
+                 "--cutoff", "8"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["pieces"] == 2 and summary["offset"] is True
+    assert summary["physically_consistent"] is True
+    assert (summary["heldout_torque_rmse_Nm"]["overall"]
+            < 0.1 * summary["nominal_heldout_torque_rmse_Nm"]["overall"])
+    rows = [line.split(",") for line in (out / "parameters.csv").read_text().splitlines()[1:]]
+    offsets = [float(r[3]) for r in rows if r[1] == "offset"]
+    assert np.allclose(offsets, OFFSET, atol=0.1), offsets  # 0.1 N m: a third of the offset
+    assert (out / "torque_fit.png").stat().st_size > 1000
+    model = load_robot(str(out / "identified.urdf"))
+    viscous = [float(r[3]) for r in rows if r[1] == "viscous"]
+    assert np.allclose(model.damping, viscous, rtol=1e-6)
+    assert model.armature.shape == (6,) and np.all(model.armature >= 0)
+    masses = {r[0]: float(r[3]) for r in rows if r[1] == "mass"}
+    assert np.allclose(list(model.link_masses().values()), list(masses.values()), rtol=1e-6)
+    assert main(["identify", "--robot", "ur5", "--log", str(csv), "--out", str(out)]) == 2
+
+    from manitrack.experiment import Experiment, prepare
+
+    setup = prepare(Experiment(robot="ur5", controllers=("computed-torque",), duration=0.1,
+                               model_urdf=str(out / "identified.urdf")))
+    assert np.allclose(setup.controller_robot.damping, viscous, rtol=1e-6)
+    assert not np.allclose(setup.robot.damping, viscous)
+
+
+def test_payload_mode(ur5):
+    """--params payload recovers a 1.5 kg payload's mass within 2% and its centre of mass."""
+    offset = np.array([0.0, 0.0, 0.05])  # [m] in the end-effector frame
+    truth = ur5.with_payload(1.5, offset)
+    t, q, tau = synthetic(ur5, truth, seed=4, friction=False)  # the URDF's: no friction
+    res = identify(ur5, JointLog(t, q, None, tau, "synthetic", manitrack=True),
+                   Options(params="payload", cutoff_hz=8.0), np.random.default_rng(0))
+    mass = res.theta[0]
+    assert abs(mass / 1.5 - 1) < 0.02, mass
+    assert np.allclose(res.theta[1:4] / mass, offset, atol=0.01)  # 1 cm
+    assert res.physically_consistent
+
+
+def test_design_starts_at_rest_inside_limits(ur5):
+    """A short design (few iterations): at rest at t = 0 and inside every limit."""
+    from manitrack.trajectories.joint import check_limits
+
+    series = design_excitation(ur5, duration=6.0, rng=np.random.default_rng(0), iterations=2)
+    s = series.sample(np.array([0.0]))
+    assert np.allclose(s.r_dot, 0.0, atol=1e-12) and np.allclose(s.r_ddot, 0.0, atol=1e-12)
+    check_limits(ur5, series.sample(np.linspace(0.0, 6.0, 601)))
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("joints", "lacks q_6"),
+    ("time", "time does not increase"),
+    ("nan", "not finite"),
+    ("short", "too short"),
+    ("still", "unidentifiable from it"),
+    ("frame", "has no such frame"),
+])
+def test_refusals(ur5, tmp_path, capsys, case, needle):
+    """Bad logs are refused before any work, rc 2, with the problem and the fix named."""
+    t, q, tau = synthetic(ur5, ur5, duration=3.0 if case == "short" else 10.0,
+                          moving=[0] if case == "still" else None)
+    if case == "time":
+        t[100] = t[99]
+    if case == "nan":
+        tau[50, 2] = np.nan
+    if case == "joints":
+        q, tau = q[:, :5], tau[:, :5]
+    csv = write_csv(tmp_path / "log.csv", t, q, tau)
+    extra = ["--params", "payload", "--frame", "nope"] if case == "frame" else []
+    rc = main(["identify", "--robot", "ur5", "--log", str(csv), "--out",
+               str(tmp_path / "o"), *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_read_log_refuses_other_robot_npz(ur5, tmp_path):
+    from manitrack.rollout import Rollout
+
+    n = 5
+    ro = Rollout(arrays={"t": np.arange(n) * 1e-3, "q": np.zeros((n, 7)), "v": np.zeros((n, 7)),
+                         "torque": np.zeros((n, 7))}, meta={})
+    ro.save(tmp_path / "x.npz")
+    with pytest.raises(Exception, match="has 6 coordinates"):
+        read_log(tmp_path / "x.npz", ur5)
