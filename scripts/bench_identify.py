@@ -6,7 +6,13 @@ for the payload mode), 1 kHz, measurement noise 1e-4 rad on the loop's q and on 
 identify (all parameters, and the payload alone); compare the held-out torque RMSE with the
 URDF's model and with the true one. Identification runs on one core (BLAS threads = 1).
 
-    PYTHONPATH=src python scripts/bench_identify.py [--robots ur5,panda]
+    PYTHONPATH=src python scripts/bench_identify.py [--robots ur5,panda] [--realistic]
+
+``--realistic`` adds the closed-loop figure: the excitation tracked under the --realistic plant
+(payload, damping, friction, saturation, noise) by computed torque compensating the URDF's
+damping and friction, identified, then the --realistic comparison (computed torque,
+--compensate-damping --compensate-friction, 5 s of the default reference) with and without
+``--model-urdf identified.urdf``: the ratio of their final errors.
 """
 
 from __future__ import annotations
@@ -55,9 +61,10 @@ def figures(name: str) -> dict:
     series = design_excitation(robot, duration=20.0, rng=rng)
     out = {"robot": name, "design_s": time.perf_counter() - t0}
     log = record(robot, series, 1.0, rng)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = identify(robot, log, Options(), rng)
-    out["identify_s"] = time.perf_counter() - t0
+    # CPU seconds of this (single-threaded) process: the figure on one core of a shared machine
+    out.update(identify_wall_s=time.perf_counter() - t0, identify_cpu_s=time.process_time() - c0)
     truth = nominal_torque(robot.with_payload(1.0), res.heldout, res.options.friction_velocity)
     rmse, nominal, true = (res.rmse(x)["overall"] for x in (res.predicted, res.nominal, truth))
     out.update(condition_number=res.condition_number, consistent=res.physically_consistent,
@@ -71,12 +78,57 @@ def figures(name: str) -> dict:
     return out
 
 
+def realistic(name: str, duration: float = 5.0) -> dict:
+    """The closed-loop figure: the excitation tracked under the --realistic plant (computed
+    torque compensating the URDF's damping and friction), identified, then the --realistic
+    comparison of computed torque with and without --model-urdf identified.urdf."""
+    import dataclasses
+    import tempfile
+    from pathlib import Path
+
+    from manitrack.commands._experiment_args import REALISTIC
+    from manitrack.experiment import Experiment, prepare, run_experiment
+    from manitrack.identify.output import identified_urdf
+    from manitrack.metrics import compute_metrics
+
+    robot = load_robot(name)
+    rng = np.random.default_rng(0)
+    series = design_excitation(robot, duration=20.0, rng=rng)
+    laws = {"controllers": ("computed-torque",), "compensate_damping": True,
+            "compensate_friction": True, **REALISTIC}
+    rec = Experiment(robot=name, duration=20.0, **laws)
+    start = series.sample(np.array([0.0]))
+    setup = dataclasses.replace(prepare(rec), reference=series, q0=start.r[0], v0=start.r_dot[0])
+    ro = run_experiment(rec, setup=setup)["computed-torque"]
+    q = np.array([robot.to_angles(x) for x in ro.q]) + rng.normal(0.0, 1e-4, ro.v.shape)
+    log = JointLog(np.asarray(ro.t), q, None, np.asarray(ro.torque), f"{name}-realistic",
+                   manitrack=True)
+    res = identify(robot, log, Options(), rng)
+    out = {"robot": name, "realistic_consistent": res.physically_consistent,
+           "realistic_rmse_Nm": res.rmse(res.predicted)["overall"],
+           "realistic_nominal_rmse_Nm": res.rmse(res.nominal)["overall"]}
+    with tempfile.TemporaryDirectory() as tmp:
+        urdf = Path(tmp) / "identified.urdf"
+        urdf.write_bytes(identified_urdf(res))
+        for key, model in (("without", None), ("with", str(urdf))):
+            exp = Experiment(robot=name, duration=duration, model_urdf=model, **laws)
+            m = compute_metrics(run_experiment(exp)["computed-torque"])
+            out[f"final_error_{key}_model_urdf_rad"] = m["final_error_rad"]
+    out["final_error_ratio"] = (out["final_error_with_model_urdf_rad"]
+                                / out["final_error_without_model_urdf_rad"])
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--robots", default="ur5,panda")
+    p.add_argument("--realistic", action="store_true",
+                   help="also the --realistic closed-loop figure (--model-urdf)")
     args = p.parse_args()
     for name in args.robots.split(","):
-        print(json.dumps(figures(name), indent=1))
+        print(json.dumps(figures(name), indent=1), flush=True)
+        if args.realistic:
+            print(json.dumps(realistic(name), indent=1), flush=True)
 
 
 if __name__ == "__main__":

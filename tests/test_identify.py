@@ -174,3 +174,30 @@ def test_read_log_refuses_other_robot_npz(ur5, tmp_path):
     ro.save(tmp_path / "x.npz")
     with pytest.raises(Exception, match="has 6 coordinates"):
         read_log(tmp_path / "x.npz", ur5)
+
+
+def test_results_folder_and_parquet_logs(ur5, tmp_path):
+    """A manitrack results folder (--run picks the law) and a Parquet table read like the CSV;
+    a folder of several runs without --run is refused, naming them."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from manitrack.results import ResultsWriter
+    from manitrack.rollout import Rollout
+
+    t, q, tau = synthetic(ur5, ur5, duration=2.0)
+    v = np.gradient(q, t, axis=0)
+    ro = Rollout(arrays={"t": t, "q": q, "v": v, "torque": tau},
+                 meta={"experiment": {"plant_damping": False, "payload": 0.0}})
+    with ResultsWriter(tmp_path / "rec") as w:
+        runs = [{"label": law, "file": w.save_rollout(law, ro)} for law in ("a", "b")]
+        w.commit({"command": "compare", "runs": runs})
+    with pytest.raises(Exception, match="holds 2 runs"):
+        read_log(tmp_path / "rec", ur5)
+    log = read_log(tmp_path / "rec", ur5, run="b")
+    assert log.manitrack and np.array_equal(log.tau, tau) and log.plant["payload"] == 0.0
+    table = {"t": t, **{f"q_{i + 1}": q[:, i] for i in range(6)},
+             **{f"tau_{n}": tau[:, i] for i, n in enumerate(ur5.joint_names)}}
+    pq.write_table(pa.table(table), tmp_path / "log.parquet")
+    log = read_log(tmp_path / "log.parquet", ur5)
+    assert not log.manitrack and np.array_equal(log.q, q) and log.v is None

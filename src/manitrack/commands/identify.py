@@ -67,12 +67,13 @@ def main(args) -> int:
     from manitrack.identify import Options, design_excitation, identify, read_log
     from manitrack.identify import output as out
     from manitrack.model import load_robot
-    from manitrack.results import ResultsWriter, to_json
+    from manitrack.results import ResultsWriter, check_destination, to_json
 
     check_one_robot(args)
     if args.out.exists() and not args.overwrite:
         raise ManitrackError(f"--out {args.out} exists; pass --overwrite to replace it, or "
                              "choose another folder")
+    check_destination(args.out)  # a file, a folder of other files, a read-only place
     if args.design == (args.log is not None):
         raise ManitrackError("give either --log LOG (identify) or --design (write an "
                              "excitation), one of the two")
