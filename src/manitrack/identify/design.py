@@ -67,7 +67,8 @@ def _ratios(robot: RobotModel, series: FourierSeries, grid: np.ndarray, acc_limi
 
 
 def design_excitation(robot: RobotModel, *, duration: float, rng: np.random.Generator,
-                      n_harmonics: int = 5, acceleration_limit: float = 10.0, max_amplitude: float = 1.0,
+                      n_harmonics: int = 5, acceleration_limit: float = 10.0,
+                      max_amplitude: float = 1.0,
                       friction_velocity: float = 0.01, iterations: int = 40) -> FourierSeries:
     """The optimised excitation of ``duration`` [s] for ``robot`` (see the module docstring).
 
@@ -75,6 +76,11 @@ def design_excitation(robot: RobotModel, *, duration: float, rng: np.random.Gene
     if not (np.isfinite(duration) and duration >= 5.0):
         raise ManitrackError(f"--duration {duration:g} s is too short for an excitation: give "
                              "at least 5 s (20 s is usual)")
+    vel_ok = np.isfinite(robot.velocity_limit)  # the design scales motions to these
+    if not vel_ok.all():
+        missing = [n for n, ok in zip(robot.joint_names, vel_ok, strict=True) if not ok]
+        raise ManitrackError(f"{robot.name}: joints without a velocity limit {missing}; "
+                             "give [limits] velocity in the robot's TOML file")
     from scipy.optimize import minimize
 
     nv, L = robot.nv, int(n_harmonics)
@@ -88,12 +94,6 @@ def design_excitation(robot: RobotModel, *, duration: float, rng: np.random.Gene
     start = FourierSeries.random(robot, rng, amplitude=0.5, n_harmonics=L,
                                  base_frequency_hz=f_base)
     free0 = np.concatenate([start.a[:, 1:].ravel(), start.b[:, 1:].ravel()])
-    # a stand-in velocity for the limits of the unlimited joints (continuous, no URDF limit)
-    vel_ok = np.isfinite(robot.velocity_limit)
-    if not vel_ok.all():
-        raise ManitrackError(f"{robot.name}: joints without a velocity limit "
-                             f"{[n for n, ok in zip(robot.joint_names, vel_ok) if not ok]}; "
-                             "give [limits] velocity in the robot's TOML file")
 
     def series_of(free, scale=1.0):
         a, b = _coefficients(free * scale, nv, L)

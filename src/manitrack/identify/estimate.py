@@ -1,4 +1,4 @@
-r"""Physically consistent least squares: theta(x) with every body's pseudo-inertia positive definite.
+r"""Physically consistent least squares: theta(x), every body's pseudo-inertia positive definite.
 
 A body's 10 parameters are those of a rigid body exactly when its pseudo-inertia
 
@@ -10,8 +10,8 @@ s23, t2], [0, 0, e^d3, t3], [0, 0, 0, 1]]: every x in R^10 gives a physical body
 physical body has one x (``pin.LogCholeskyParameters``; its ``calculateJacobian`` is
 d pi / d x). J[3, 3] = m = e^(2 alpha) and e^(d_i) is about the body's extent sqrt(Sigma_ii / m)
 [m] along axis i: bounds alpha >= log(1e-4 kg) / 2 and d_i >= log(1 mm) keep the estimate off the
-boundary of the physical set, where J would be singular only by rounding. Viscous and Coulomb coefficients and armatures are kept >= 0 by bounds; offsets
-are free.
+boundary of the physical set, where J would be singular only by rounding. Viscous and Coulomb
+coefficients and armatures are kept >= 0 by bounds; offsets are free.
 
 The estimate minimises, over x,
 

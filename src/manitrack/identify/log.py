@@ -14,8 +14,8 @@ cut-off f_c) and differentiated by central differences of the filtered signal:
 
 (the torque passes the same filter, and so does the smooth sign of the Coulomb term, the one
 regressor column that is not smooth: filtered apart, the step of the measured Coulomb torque
-would become a ramp, which the viscous term absorbs). The ends of every piece (3 / f_c seconds, the filter's
-transient) are dropped.
+would become a ramp, which the viscous term absorbs). The ends of every piece (3 / f_c seconds,
+the filter's transient) are dropped.
 """
 
 from __future__ import annotations
@@ -148,17 +148,12 @@ def _read_table(path: Path, robot: RobotModel) -> JointLog:
                              f"{', '.join(table.column_names)}")
 
     def joint_columns(prefix: str, required: bool) -> np.ndarray | None:
-        found = []
-        for i, name in enumerate(names, start=1):
-            keys = [k for k in (f"{prefix}_{i}", f"{prefix}_{name}") if k in columns]
-            if not keys:
-                found.append(None)
-                continue
-            found.append(columns[keys[0]])
+        found = [next((columns[k] for k in (f"{prefix}_{i}", f"{prefix}_{name}") if k in columns),
+                      None) for i, name in enumerate(names, start=1)]
         if all(c is None for c in found) and not required:
             return None
-        missing = [f"{prefix}_{i} ({n})" for i, (n, c) in enumerate(zip(names, found), 1)
-                   if c is None]
+        missing = [f"{prefix}_{i} ({n})"
+                   for i, (n, c) in enumerate(zip(names, found, strict=True), 1) if c is None]
         if missing:
             extra = sorted(k for k in columns if k.startswith(prefix + "_")
                            and k[len(prefix) + 1:] not in {*map(str, range(1, len(names) + 1)),
@@ -240,7 +235,7 @@ def preprocess(log: JointLog, *, cutoff_hz: float, friction_velocity: float,
         raise ManitrackError(f"--log {log.source}: no stretch of the log is longer than "
                              f"{2 * edge * dt + 36 * dt:g} s without a gap (over {gap_factor:g} "
                              "steps); record a longer, continuous excitation")
-    t, q, v, a, tau, sign = (np.concatenate(x) for x in zip(*parts))
+    t, q, v, a, tau, sign = (np.concatenate(x) for x in zip(*parts, strict=True))
     return Samples(t, q, v, a, tau, sign, float(cutoff_hz), dt, len(parts))
 
 
