@@ -8,7 +8,7 @@ URDF's model and with the true one. Identification runs on one core (BLAS thread
 
     PYTHONPATH=src python scripts/bench_identify.py [--robots ur5,panda] [--realistic]
 
-``--realistic`` adds the closed-loop figure: the excitation tracked under the --realistic plant
+``--realistic`` gives the closed-loop figure instead: the excitation tracked under the --realistic plant
 (payload, damping, friction, saturation, noise) by computed torque compensating the URDF's
 damping and friction, identified, then the --realistic comparison (computed torque,
 --compensate-damping --compensate-friction, 5 s of the default reference) with and without
@@ -123,12 +123,11 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--robots", default="ur5,panda")
     p.add_argument("--realistic", action="store_true",
-                   help="also the --realistic closed-loop figure (--model-urdf)")
+                   help="the --realistic closed-loop figure (--model-urdf) instead")
     args = p.parse_args()
     for name in args.robots.split(","):
-        print(json.dumps(figures(name), indent=1), flush=True)
-        if args.realistic:
-            print(json.dumps(realistic(name), indent=1), flush=True)
+        print(json.dumps(realistic(name) if args.realistic else figures(name), indent=1),
+              flush=True)
 
 
 if __name__ == "__main__":

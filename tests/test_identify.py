@@ -107,12 +107,15 @@ def test_cli_csv_gaps_offsets_and_urdf_read_back(ur5, tmp_path):
     assert np.allclose(list(model.link_masses().values()), list(masses.values()), rtol=1e-6)
     assert main(["identify", "--robot", "ur5", "--log", str(csv), "--out", str(out)]) == 2
 
-    from manitrack.experiment import Experiment, prepare
+    from manitrack.experiment import Experiment, load_experiment_file, prepare, run_experiment
 
-    setup = prepare(Experiment(robot="ur5", controllers=("computed-torque",), duration=0.1,
-                               model_urdf=str(out / "identified.urdf")))
+    (out.parent / "exp.toml").write_text('model_urdf = "ident/identified.urdf"\n')
+    keys = load_experiment_file(out.parent / "exp.toml")  # read beside the file
+    exp = Experiment(robot="ur5", controllers=("computed-torque",), duration=0.05, **keys)
+    setup = prepare(exp)
     assert np.allclose(setup.controller_robot.damping, viscous, rtol=1e-6)
     assert not np.allclose(setup.robot.damping, viscous)
+    assert run_experiment(exp, setup=setup)["computed-torque"].t[-1] > 0.04
 
 
 def test_payload_mode(ur5):

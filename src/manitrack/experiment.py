@@ -505,8 +505,10 @@ def prepare(exp: Experiment) -> Setup:
     ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
         exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
     if exp.model_urdf:  # the controllers' own model; the inertia scaling then does not apply
-        ctrl_robot = load_robot(exp.model_urdf, package_dirs=exp.package_dirs,
-                                locked_joints=robot.locked_joints, ee_frame=robot.ee_frame)
+        ctrl_robot = dataclasses.replace(  # the robot's name: the same joint space
+            load_robot(exp.model_urdf, package_dirs=exp.package_dirs,
+                       locked_joints=robot.locked_joints, ee_frame=robot.ee_frame),
+            name=robot.name, inertia_note=f"controller model: {Path(exp.model_urdf).name}")
         if ctrl_robot.joint_names != robot.joint_names:
             raise ConfigurationError(
                 f"--model-urdf {exp.model_urdf} has joints {list(ctrl_robot.joint_names)}, the "
