@@ -41,7 +41,7 @@ def register(sub) -> None:
                    "from the URDF")
     p.add_argument("--frame", help="the payload's frame (default: the end effector, where "
                    "--payload puts one)")
-    p.add_argument("--cutoff", type=positive_float, default=10.0,
+    p.add_argument("--cutoff", type=positive_float, default=5.0,
                    help="[Hz] cut-off of the zero-phase low-pass filter")
     p.add_argument("--heldout", type=positive_float, default=0.3,
                    help="fraction of the log (its end) held out to test the fit")

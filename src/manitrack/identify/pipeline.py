@@ -42,7 +42,7 @@ MIN_DURATION_S = 5.0  # [s] of filtered samples in the fit part
 class Options:
     params: str = "all"  # "all" or "payload"
     frame: str | None = None  # payload mode: the frame it is attached to (default: the EE)
-    cutoff_hz: float = 10.0  # [Hz] the zero-phase low-pass filter's cut-off
+    cutoff_hz: float = 5.0  # [Hz] the zero-phase low-pass filter's cut-off (10x 0.5 Hz)
     heldout: float = 0.3  # fraction of the log's time held out (the last part)
     regularisation: float = 1.0  # lambda, the weight of the URDF's values
     friction_velocity: float = 0.01  # [rad/s] v_s of the smooth sign tanh(v / v_s)
