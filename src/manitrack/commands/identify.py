@@ -77,7 +77,10 @@ def main(args) -> int:
     if args.design == (args.log is not None):
         raise ManitrackError("give either --log LOG (identify) or --design (write an "
                              "excitation), one of the two")
-    robot = load_robot(args.urdf or args.robot or "ur5", package_dirs=args.package_dirs or (),
+    if not (args.urdf or args.robot):
+        raise ManitrackError("name the robot the log was recorded on: --robot NAME or --urdf "
+                             "PATH")
+    robot = load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
                        fixed_base=bool(args.fixed_base))
     rng = np.random.default_rng(args.seed)
     if args.design:
