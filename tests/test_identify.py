@@ -143,6 +143,7 @@ def test_design_starts_at_rest_inside_limits(ur5):
 
 @pytest.mark.parametrize("case, needle", [
     ("joints", "lacks q_6"),
+    ("names", "the table has q_elbow, q_shoulder"),
     ("time", "time does not increase"),
     ("nan", "not finite"),
     ("short", "too short"),
@@ -159,7 +160,8 @@ def test_refusals(ur5, tmp_path, capsys, case, needle):
         tau[50, 2] = np.nan
     if case == "joints":
         q, tau = q[:, :5], tau[:, :5]
-    csv = write_csv(tmp_path / "log.csv", t, q, tau)
+    names = ("shoulder", "elbow", *ur5.joint_names[2:]) if case == "names" else None
+    csv = write_csv(tmp_path / "log.csv", t, q, tau, names)
     extra = ["--params", "payload", "--frame", "nope"] if case == "frame" else []
     rc = main(["identify", "--robot", "ur5", "--log", str(csv), "--out",
                str(tmp_path / "o"), *extra])
