@@ -144,8 +144,8 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
                    "(default: 0)")
     g.add_argument("--delay", action=argparse.BooleanOptionalAction, help="one-period torque delay")
     g.add_argument("--model-urdf", help="the controllers' model (e.g. manitrack identify's "
-                   "identified.urdf); the plant stays the robot's, --inertia-scale is ignored (default: "
-                   "the robot's own model)")
+                   "identified.urdf); the plant stays the robot's, --inertia-scale is ignored "
+                   "(default: the robot's own model)")
     g.add_argument("--realistic", action="store_true",
                    help="shorthand for a realistic mismatch: 1 kg payload, controller inertias "
                    "x 0.9, plant damping and friction, saturation, noise 1e-4 rad / 1e-3 rad/s")

@@ -330,8 +330,12 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     for j in root.findall("joint"):
         dyn = j.find("dynamics")
         if dyn is not None and dyn.get("armature") and full.existJointName(j.get("name")):
-            jm = full.joints[full.getJointId(j.get("name"))]
-            armature[jm.idx_v] = float(dyn.get("armature"))
+            try:
+                armature[full.joints[full.getJointId(j.get("name"))].idx_v] = float(
+                    dyn.get("armature"))
+            except ValueError as exc:
+                raise URDFError(f"{urdf}: joint {j.get('name')!r}: <dynamics armature> {exc}; "
+                                "give a number [kg m^2]") from exc
     full.armature = armature
     notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
