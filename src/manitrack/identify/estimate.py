@@ -8,7 +8,8 @@ is positive definite (Wensing, Kim and Slotine 2017). The log-Cholesky parametri
 (Rucker and Wensing 2022) writes J = U U^T with U = e^alpha [[e^d1, s12, s13, t1], [0, e^d2,
 s23, t2], [0, 0, e^d3, t3], [0, 0, 0, 1]]: every x in R^10 gives a physical body and every
 physical body has one x (``pin.LogCholeskyParameters``; its ``calculateJacobian`` is
-d pi / d x). J[3, 3] = m = e^(2 alpha) and e^(d_i) is about the body's extent sqrt(Sigma_ii / m)
+d pi / d x). The iterations start from the regularised linear solution, each body moved
+toward the URDF's until it is physical. J[3, 3] = m = e^(2 alpha) and e^(d_i) is about the body's extent sqrt(Sigma_ii / m)
 [m] along axis i: bounds alpha >= log(1e-4 kg) / 2 and d_i >= log(1 mm) keep the estimate off the
 boundary of the physical set, where J would be singular only by rounding. Viscous and Coulomb
 coefficients and armatures are kept >= 0 by bounds; offsets are free.
@@ -126,7 +127,17 @@ def solve(layout: Layout, W: np.ndarray, tau: np.ndarray, theta0: np.ndarray, *,
         G = G_of(x)
         return np.vstack([R @ G, reg[:, None] * G])
 
-    start = theta0 if x0_theta is None else x0_theta
+    # start: the regularised linear solution, each body moved toward the fallback (the URDF's,
+    # or x0_theta) until it is physical
+    fallback = theta0 if x0_theta is None else x0_theta
+    start = np.linalg.solve(R.T @ R + np.diag(reg**2), R.T @ z + reg**2 * theta0)
+    for b in range(nb):
+        sl = slice(10 * b, 10 * b + 10)
+        for t in (*0.5 ** np.arange(12), 0.0):
+            pi = fallback[sl] + t * (start[sl] - fallback[sl])
+            if consistent(pi):
+                break
+        start[sl] = pi
     x0 = np.concatenate([*(to_log_cholesky(start[10 * b:10 * b + 10]) for b in range(nb)),
                          start[ni:]])
     lower = np.full(len(x0), -np.inf)
@@ -138,7 +149,7 @@ def solve(layout: Layout, W: np.ndarray, tau: np.ndarray, theta0: np.ndarray, *,
             lower[layout.term(t)] = 0.0
     x0 = np.where(x0 <= lower, lower + 1e-6, x0)  # strictly inside the bounds
     out = least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf",
-                        x_scale="jac", max_nfev=200)
+                        x_scale="jac", max_nfev=500)
     theta = theta_of(out.x)
     J = out.jac
     m_rows = len(tau) + len(theta0)
