@@ -35,6 +35,7 @@ from manitrack.identify.regressor import (
     base_columns,
     regressor,
     scaled_condition,
+    single_threaded,
     urdf_theta,
 )
 from manitrack.model.robot import RobotModel, joint_ranges
@@ -66,6 +67,7 @@ def _ratios(robot: RobotModel, series: FourierSeries, grid: np.ndarray, acc_limi
     return W, np.concatenate([p.reshape(len(grid), -1) for p in parts], axis=1)
 
 
+@single_threaded
 def design_excitation(robot: RobotModel, *, duration: float, rng: np.random.Generator,
                       n_harmonics: int = 5, acceleration_limit: float = 10.0,
                       max_amplitude: float = 1.0,

@@ -29,6 +29,7 @@ from manitrack.identify.regressor import (
     base_columns,
     regressor,
     scaled_condition,
+    single_threaded,
     urdf_theta,
 )
 from manitrack.model.robot import RobotModel
@@ -113,6 +114,7 @@ class Identification:
         return out
 
 
+@single_threaded
 def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.Generator
              ) -> Identification:
     """Identify ``robot``'s parameters from ``log`` (see the module docstring)."""

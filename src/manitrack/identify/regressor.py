@@ -23,6 +23,7 @@ parameters), so tau = Y_j A(X) pi_p + tau_known with tau_known the URDF's model.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +72,18 @@ class Layout:
     def term(self, name: str) -> slice:
         k = self.n_inertial + self.terms.index(name) * self.robot.nv
         return slice(k, k + self.robot.nv)
+
+
+def single_threaded(func):
+    """``func`` run with one BLAS and OpenMP thread (threadpoolctl): its matrices have tens of
+    columns, too small for threads, which only spin on a shared machine (docs/identify.md)."""
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):
+            return func(*args, **kwargs)
+    return wrapper
 
 
 def check_frame(robot: RobotModel, frame: str) -> None:
