@@ -102,7 +102,8 @@ def test_cli_csv_gaps_offsets_and_urdf_read_back(ur5, tmp_path):
     model = load_robot(str(out / "identified.urdf"))
     viscous = [float(r[3]) for r in rows if r[1] == "viscous"]
     assert np.allclose(model.damping, viscous, rtol=1e-6)
-    assert model.armature.shape == (6,) and np.all(model.armature >= 0)
+    armature = [float(r[3]) for r in rows if r[1] == "armature"]
+    assert np.allclose(model.armature, armature, rtol=1e-6, atol=1e-12)  # read back
     masses = {r[0]: float(r[3]) for r in rows if r[1] == "mass"}
     assert np.allclose(list(model.link_masses().values()), list(masses.values()), rtol=1e-6)
     assert main(["identify", "--robot", "ur5", "--log", str(csv), "--out", str(out)]) == 2
