@@ -8,11 +8,11 @@ is positive definite (Wensing, Kim and Slotine 2017). The log-Cholesky parametri
 (Rucker and Wensing 2022) writes J = U U^T with U = e^alpha [[e^d1, s12, s13, t1], [0, e^d2,
 s23, t2], [0, 0, e^d3, t3], [0, 0, 0, 1]]: every x in R^10 gives a physical body and every
 physical body has one x (``pin.LogCholeskyParameters``; its ``calculateJacobian`` is
-d pi / d x). The iterations start from the regularised linear solution, each body moved
-toward the URDF's until it is physical. J[3, 3] = m = e^(2 alpha) and e^(d_i) is about the body's extent sqrt(Sigma_ii / m)
+d pi / d x). J[3, 3] = m = e^(2 alpha) and e^(d_i) is about the body's extent sqrt(Sigma_ii / m)
 [m] along axis i: bounds alpha >= log(1e-4 kg) / 2 and d_i >= log(1 mm) keep the estimate off the
 boundary of the physical set, where J would be singular only by rounding. Viscous and Coulomb
-coefficients and armatures are kept >= 0 by bounds; offsets are free.
+coefficients and armatures are kept >= 0 by bounds; offsets are free. The iterations start
+from the regularised linear solution, each body moved toward the URDF's until it is physical.
 
 The estimate minimises, over x,
 

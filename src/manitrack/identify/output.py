@@ -105,7 +105,6 @@ def identified_urdf(result: Identification) -> bytes:
         ET.SubElement(inertial, "origin", xyz=" ".join(f"{x:.9g}" for x in body.lever),
                       rpy="0 0 0")
         ET.SubElement(inertial, "mass", value=f"{body.mass:.9g}")
-        I = body.inertia
         entries = {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1), "iyz": (1, 2),
                    "izz": (2, 2)}
         ET.SubElement(inertial, "inertia",
