@@ -10,9 +10,9 @@ URDF's model and with the true one. Identification runs on one core (BLAS thread
 
 ``--realistic`` gives the closed-loop figure instead: the excitation tracked under the
 --realistic plant (payload, damping, friction, saturation, noise) by computed torque
-compensating the URDF's damping and friction, identified, then the --realistic comparison (computed torque,
---compensate-damping --compensate-friction, 5 s of the default reference) with and without
-``--model-urdf identified.urdf``: the ratio of their final errors.
+compensating the URDF's damping and friction, identified, then the --realistic comparison
+(computed torque, --compensate-damping --compensate-friction, 5 s of the default reference)
+with and without ``--model-urdf identified.urdf``: the ratio of their final errors.
 """
 
 from __future__ import annotations
