@@ -54,11 +54,11 @@ def record(robot, series, payload: float, rng: np.random.Generator) -> JointLog:
                                            "payload": payload})
 
 
-def figures(name: str) -> dict:
+def figures(name: str, duration: float = 20.0, iterations: int = 40) -> dict:
     robot = load_robot(name)
     rng = np.random.default_rng(0)
     t0 = time.perf_counter()
-    series = design_excitation(robot, duration=20.0, rng=rng)
+    series = design_excitation(robot, duration=duration, rng=rng, iterations=iterations)
     out = {"robot": name, "design_s": time.perf_counter() - t0}
     log = record(robot, series, 1.0, rng)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -124,10 +124,13 @@ def main() -> None:
     p.add_argument("--robots", default="ur5,panda")
     p.add_argument("--realistic", action="store_true",
                    help="the --realistic closed-loop figure (--model-urdf) instead")
+    p.add_argument("--duration", type=float, default=20.0, help="[s] of excitation (figures)")
+    p.add_argument("--design-iterations", type=int, default=40, help="of the design's optimiser")
     args = p.parse_args()
     for name in args.robots.split(","):
-        print(json.dumps(realistic(name) if args.realistic else figures(name), indent=1),
-              flush=True)
+        out = (realistic(name) if args.realistic
+               else figures(name, args.duration, args.design_iterations))
+        print(json.dumps(out, indent=1), flush=True)
 
 
 if __name__ == "__main__":

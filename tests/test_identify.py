@@ -207,3 +207,21 @@ def test_results_folder_and_parquet_logs(ur5, tmp_path):
     pq.write_table(pa.table(table), tmp_path / "log.parquet")
     log = read_log(tmp_path / "log.parquet", ur5)
     assert not log.manitrack and np.array_equal(log.q, q) and log.v is None
+
+
+@pytest.mark.slow
+def test_bench_script_runs():
+    """scripts/bench_identify.py runs (a 10 s excitation, one design iteration) and reports
+    a physically consistent fit better than the URDF's model."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_identify.py"
+    proc = subprocess.run([sys.executable, str(script), "--robots", "ur5", "--duration", "10",
+                           "--design-iterations", "1"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["consistent"] and out["ratio_to_nominal"] < 0.2, out
+    assert abs(out["payload_2.5kg_error"]) < 0.02, out
