@@ -27,6 +27,8 @@ from manitrack.identify.regressor import (
     JOINT_TERMS,
     Layout,
     base_columns,
+    check_frame,
+    payload_map,
     regressor,
     scaled_condition,
     single_threaded,
@@ -102,8 +104,6 @@ class Identification:
         full = Layout(robot, None, ("viscous", "coulomb", "armature"))
         out = urdf_theta(full)
         if self.layout.payload_frame:
-            from manitrack.identify.regressor import payload_map
-
             j, A = payload_map(robot, self.layout.payload_frame)
             out[10 * (j - 1):10 * j] += A @ self.theta[:10]
         else:
@@ -121,8 +121,6 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     offset = (not log.manitrack) if options.offset is None else options.offset
     frame = None
     if options.params == "payload":
-        from manitrack.identify.regressor import check_frame
-
         frame = options.frame or robot.ee_frame
         check_frame(robot, frame)
     terms = (JOINT_TERMS[:3] if frame is None else ()) + (("offset",) if offset else ())
