@@ -140,6 +140,14 @@ def test_design_starts_at_rest_inside_limits(ur5):
     s = series.sample(np.array([0.0]))
     assert np.allclose(s.r_dot, 0.0, atol=1e-12) and np.allclose(s.r_ddot, 0.0, atol=1e-12)
     check_limits(ur5, series.sample(np.linspace(0.0, 6.0, 601)))
+    from manitrack.identify.design import excitation_table
+    from manitrack.identify.output import excitation_csv
+
+    header, rows = excitation_table(ur5, series)  # excitation.csv: t, q_1..q_6 at 100 Hz
+    lines = excitation_csv(header, rows).decode().splitlines()
+    assert lines[0] == "t,q_1,q_2,q_3,q_4,q_5,q_6" and len(lines) == 602
+    last = np.array(lines[-1].split(","), float)
+    assert last[0] == 6.0 and np.allclose(last[1:], series.angles(np.array([6.0]))[0][0])
 
 
 @pytest.mark.parametrize("case, needle", [
