@@ -130,11 +130,12 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     fit, held = samples.split(options.heldout)
     fit_seconds = len(fit.t) * fit.dt
     if fit_seconds < MIN_DURATION_S or len(held.t) < 10:
+        needed = MIN_DURATION_S / (1.0 - options.heldout) + 6.0 / options.cutoff_hz
         raise ManitrackError(
             f"--log {log.source} is too short: {fit_seconds:.1f} s of filtered samples to fit "
             f"(after the held-out {options.heldout:.0%} and the filter's ends), at least "
-            f"{MIN_DURATION_S:g} s are needed; record 20 s of the designed excitation "
-            "(manitrack identify --design --duration 20)")
+            f"{MIN_DURATION_S:g} s are needed, i.e. a log of {needed:.1f} s or more; record 20 s "
+            "of the designed excitation (manitrack identify --design --duration 20)")
     step = max(1, int(1.0 / (10.0 * options.cutoff_hz * fit.dt)))  # 10 samples per cut-off
     fit = fit.subset(np.arange(len(fit.t)) % step == 0)
     W, known = regressor(layout, fit.q, fit.v, fit.a, friction_velocity=vs, sign=fit.sign)
