@@ -8,6 +8,18 @@
 * ``write_urdf``: writes a URDF string into the test's tmp_path and returns its path.
 * ``two_link_urdf``: the text of a small planar 2-link arm (revolute joints, with inertia, damping
   and limits), for fast tests on a model written inline.
+* ``no_plots``: ``run``, ``compare`` and ``sweep`` in this process write no PNG plots (two
+  thirds of a short run's time, 85 % of a small sweep's). For tests whose assertions are about
+  arguments, refusals, tables or the summary's figures; the plots themselves are checked by the
+  tests that do not use it (test_cli_tracking, test_pictures, test_adaptive, test_ee, and
+  test_sweep's test_json_summary_table_plots_and_report).
+* ``ray_instance``: one local Ray instance (2 CPUs) for the session (``ray.init`` costs about
+  4 s); the Ray engine runs on an instance that is already up and leaves it running.
+
+Hypothesis runs under the ``manitrack`` profile: derandomised (the same draws on every run and
+machine, no example database written), no per-example deadline (a shared 2-core machine makes
+timings noisy), 25 examples per test beyond the explicit ones (the property suite's cases are
+many; each draw is cheap). ``HYPOTHESIS_PROFILE=thorough`` draws 500, not derandomised.
 
 The MuJoCo conversion cache (``MANITRACK_CACHE``) points into a session temporary folder, so the
 tests never read or write the user's ``~/.cache``.
@@ -15,10 +27,18 @@ tests never read or write the user's ``~/.cache``.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from manitrack.model import load_robot, registry_names
+
+settings.register_profile("manitrack", max_examples=25, deadline=None, derandomize=True,
+                          database=None)
+settings.register_profile("thorough", max_examples=500, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "manitrack"))
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -42,6 +62,22 @@ def ur5():
 @pytest.fixture(scope="session")
 def panda():
     return load_robot("panda")
+
+
+@pytest.fixture
+def no_plots(monkeypatch):
+    monkeypatch.setattr("manitrack.report.plot_results", lambda folder, rollouts: [])
+    monkeypatch.setattr("manitrack.adaptive_report.plot_parameters", lambda folder, rollouts: [])
+    monkeypatch.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows: [])
+
+
+@pytest.fixture(scope="session")
+def ray_instance():
+    ray = pytest.importorskip("ray", reason="the test extra installs ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False,
+             runtime_env={"env_vars": {"OMP_WAIT_POLICY": "passive"}})
+    yield ray
+    ray.shutdown()
 
 
 @pytest.fixture

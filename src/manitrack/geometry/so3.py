@@ -26,10 +26,14 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from manitrack.controllers.gains import as_matrix
+from manitrack.arrays import as_matrix, readonly
 from manitrack.errors import ConfigurationError, GainError
-from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.model.robot import readonly
+from manitrack.geometry.base import (
+    ConfigurationSpace,
+    ErrorFunction,
+    IdentityTransport,
+    TransportMap,
+)
 
 __all__ = [
     "SCALINGS",
@@ -71,8 +75,7 @@ def vee(A: np.ndarray) -> np.ndarray:
 
 
 def exp(w: np.ndarray) -> np.ndarray:
-    """exp(hat(w)) per row (Rodrigues' formula): Pinocchio's ``exp3`` for one vector (0.2 us,
-    the runner's per-step call), scipy's ``Rotation.from_rotvec`` for a batch."""
+    """exp(hat(w)) per row (Rodrigues' formula): ``pin.exp3`` for one vector, scipy for a batch."""
     w = np.asarray(w, dtype=float)
     return pin.exp3(w) if w.shape == (3,) else Rotation.from_rotvec(w).as_matrix()
 
@@ -91,10 +94,9 @@ def angle(R: np.ndarray) -> float:
 def log(R: np.ndarray) -> np.ndarray:
     """w with exp(hat(w)) = R and |w| = theta(R) in [0, pi] per matrix (principal logarithm).
 
-    scipy's ``Rotation`` reads it through the unit quaternion, accurate near the identity and
-    near a rotation by pi (where vee(R) = sin(theta) n vanishes), and so does Pinocchio's
-    ``log3``, used for one matrix (0.4 us against scipy's 40). At exactly pi both signs are
-    logarithms; one is returned.
+    Read through the unit quaternion (``pin.log3`` for one matrix, scipy for a batch): accurate
+    near the identity and near a rotation by pi, where vee(R) = sin(theta) n vanishes. At
+    exactly pi both signs are logarithms; one is returned.
     """
     R = np.asarray(R, dtype=float)
     return pin.log3(R) if R.shape == (3, 3) else Rotation.from_matrix(R).as_rotvec()
@@ -102,8 +104,7 @@ def log(R: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """The rotation matrix of each quaternion (..., 4), (qw, qx, qy, qz) as MuJoCo orders it,
-    normalised first: MuJoCo's ``mju_quat2Mat`` for one quaternion (2 us, a plant's ``state``),
-    scipy's ``Rotation`` for a batch (20 us or more for one)."""
+    normalised first (``mujoco.mju_quat2Mat`` for one, scipy for a batch)."""
     quat = np.asarray(quat, dtype=float)
     if quat.shape != (4,):
         return Rotation.from_quat(quat, scalar_first=True).as_matrix()
@@ -164,7 +165,7 @@ _COMPONENTS = {3: ("x", "y", "z"), 6: ("vx", "vy", "vz", "wx", "wy", "wz")}
 def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
               forms: str = "a positive scalar or a finite 3x3 matrix") -> np.ndarray:
     """K as a read-only symmetric positive definite n x n matrix (a scalar means K I), checked
-    by :func:`manitrack.controllers.gains.as_matrix` (which names the component at fault)."""
+    by :func:`manitrack.arrays.as_matrix` (which names the component at fault)."""
     K = np.asarray(K, dtype=float)
     if K.shape not in ((), (n, n)):
         raise GainError(f"{name} must be {forms}, got shape {K.shape}")
@@ -283,14 +284,9 @@ class ScaledAngleError(_ErrorOfE):
     quaternion_half        sin(x/2)                [0, pi)
     =====================  ======================  ===============================
 
-    Difference from the usual quaternion forms: the Gibbs entry of Remark 12 uses the half angle,
-    tan(theta/2), as the Gibbs vector does; the two quaternion entries do not. The unit
-    quaternion of e is (cos(theta/2), sin(theta/2) n), so Wen and Kreutz-Delgado's vector-part
-    error is sin(theta/2) n (``quaternion_half``; 1/2 k^2 is then kp^2 (1 - cos theta)/2, the
-    trace function up to a factor) and their q0 q_v error is 1/2 sin(theta) n, which is the
-    paper's ``quaternion`` entry. The paper's sin(x) and sin(2x) are thus the usual sin(x/2) and
-    sin(x) with the argument doubled, and the doubling shrinks the domain from [0, pi) to
-    [0, pi/2) and [0, pi/4). Both the paper's forms and the usual one are provided.
+    The Gibbs entry of Remark 12 uses the half angle, as the Gibbs vector does; its two
+    quaternion entries are the usual sin(x/2) and sin(x) with the angle doubled, which shrinks
+    their domains (docs/attitude_and_pointing.md). ``quaternion_half`` is the usual form.
 
     Within the domain, W_total(0) < :attr:`level_bound` = 1/2 k(max_angle)^2 keeps theta(t) in
     the domain (W_total is non-increasing, Appendix B) and the loop converges.
@@ -358,7 +354,7 @@ class ScaledAngleError(_ErrorOfE):
 # ---------------------------------------------------------------- transport maps
 
 
-class TauL(TransportMap):
+class TauL(IdentityTransport):
     r"""tau_L = TL_{q r^T} (Section 6): in body coordinates, tau_L omega_r = omega_r.
 
     Velocity error edot = omega - omega_r. Compatible with the error function (A6) only for a
@@ -367,12 +363,6 @@ class TauL(TransportMap):
     """
 
     name = "tau_L"
-
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        return np.array(xi_at_r, dtype=float)
-
-    def velocity_error_batch(self, q, qdot, r, r_dot):
-        return np.asarray(qdot, dtype=float) - r_dot
 
 
 class TauR(TransportMap):
@@ -384,9 +374,9 @@ class TauR(TransportMap):
 
     name = "tau_R"
 
-    def apply(self, q: np.ndarray, r: np.ndarray, xi_at_r: np.ndarray) -> np.ndarray:
-        e = np.asarray(r).T @ np.asarray(q)
-        return e.T @ np.asarray(xi_at_r, dtype=float)
+    def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """e^T = q^T r."""
+        return np.asarray(q).T @ np.asarray(r)
 
     def velocity_error_batch(self, q, qdot, r, r_dot):
         # e^T omega_r = q^T r omega_r per row
