@@ -39,7 +39,7 @@ from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
-from manitrack.trajectories.joint import make_reference
+from manitrack.trajectories import make_reference
 
 TARGET = 2.5  # computed-torque loop / bare mj_step loop, MuJoCo plant (issue 8)
 

@@ -18,7 +18,7 @@ from manitrack.model import load_robot, registry_names
 from manitrack.plants.mujoco_plant import MujocoPlant, consistency
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
-from manitrack.trajectories.joint import make_reference
+from manitrack.trajectories import make_reference
 
 PAIRS = [("euler", "semi-implicit-euler"), ("rk4", "rk4")]
 

@@ -37,7 +37,7 @@ from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
-from manitrack.trajectories.joint import FourierSeries, Quintic, make_reference
+from manitrack.trajectories import FourierSeries, Quintic, make_reference
 
 
 @pytest.fixture

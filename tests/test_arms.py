@@ -17,13 +17,8 @@ from manitrack.errors import GainError, ManitrackError, UnknownRobotError, URDFE
 from manitrack.experiment import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names, catalog
-from manitrack.trajectories.joint import (
-    FIT_MARGIN,
-    check_limits,
-    fit_sine,
-    limit_report,
-    make_reference,
-)
+from manitrack.trajectories import make_reference
+from manitrack.trajectories.joint import FIT_MARGIN, check_limits, fit_sine, limit_report
 
 #: arms of example-robot-data whose URDF manitrack refuses, and the link each message must name
 REFUSED_ARMS = {"finger_edu": "finger_lower_link"}  # a zero principal moment of inertia

@@ -21,7 +21,7 @@ from manitrack.trajectories.ee import (
     matrix_to_quat,
     read_pose_csv,
 )
-from manitrack.trajectories.joint import REFERENCE_KINDS, check_limits, make_reference
+from manitrack.trajectories import REFERENCE_KINDS, check_limits, make_reference
 
 DT = 1e-3  # [s] the control grid
 

@@ -184,7 +184,7 @@ def test_stability_prediction_matches_simulation(panda):
     """The predicted-unstable gains really diverge on the MuJoCo plant (and the check stops it)."""
     from manitrack.plants.mujoco_plant import MujocoPlant
     from manitrack.simulate import simulate
-    from manitrack.trajectories.joint import make_reference
+    from manitrack.trajectories import make_reference
 
     gains = Gains(np.full(7, 100.0), np.full(7, 20.0), "torque", panda.joint_names)
     ctrl = AugmentedPD(panda, gains)
@@ -213,7 +213,7 @@ def test_predicted_instability_of_a_mismatched_computed_torque_loop_happens(pand
     """The prediction above holds in simulation: the exact loop tracks, the heavy one diverges."""
     from manitrack.plants.pinocchio_plant import PinocchioPlant
     from manitrack.simulate import simulate
-    from manitrack.trajectories.joint import make_reference
+    from manitrack.trajectories import make_reference
 
     gains = natural_frequency_gains(panda, 600.0, 1.0, units="acceleration")
     ref = make_reference("sine", panda, duration=0.5)

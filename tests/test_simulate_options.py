@@ -11,7 +11,7 @@ from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import Realism, simulate
-from manitrack.trajectories.joint import make_reference
+from manitrack.trajectories import make_reference
 
 
 @pytest.fixture(scope="module")

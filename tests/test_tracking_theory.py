@@ -15,7 +15,7 @@ from manitrack.metrics import compute_metrics
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
-from manitrack.trajectories.joint import make_reference
+from manitrack.trajectories import make_reference
 
 PLANTS = {"mujoco": MujocoPlant, "pinocchio": PinocchioPlant}
 LAWS = {"augmented-pd": AugmentedPD, "computed-torque": ComputedTorque}

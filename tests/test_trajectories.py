@@ -285,7 +285,8 @@ def test_limit_report_ratios(robots):
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])
-@pytest.mark.parametrize("kind", [k for k in REFERENCE_KINDS if k != "ee-file"])  # CSV: test_ee
+# the file kinds need a file: test_ee (ee-file) and test_own_data (file)
+@pytest.mark.parametrize("kind", [k for k in REFERENCE_KINDS if k not in ("ee-file", "file")])
 @pytest.mark.parametrize("duration", [2.0, 10.0])
 def test_make_reference_defaults_are_inside_the_limits(robots, name, kind, duration):
     robot = robots[name]

@@ -34,7 +34,7 @@ from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, simulate
 from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
 from manitrack.trajectories.ee import EETrajectory, make_ee_reference
-from manitrack.trajectories.joint import check_limits, make_reference
+from manitrack.trajectories import check_limits, make_reference
 from manitrack.trajectories.pose import PoseReference, pose_reference
 from manitrack.trajectories.sphere import SphereReference, sphere_reference
 

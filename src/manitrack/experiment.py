@@ -40,12 +40,8 @@ from manitrack.model.catalog import did_you_mean
 from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, robot_meta, simulate
 from manitrack.trajectories.ee import TEXT_PARAMETERS
-from manitrack.trajectories.joint import (
-    REFERENCE_KINDS,
-    check_limits,
-    make_reference,
-    reference_params,
-)
+from manitrack.trajectories import REFERENCE_KINDS, check_limits, make_reference
+from manitrack.trajectories.joint import reference_params
 
 PLANTS = ("mujoco", "pinocchio")
 DEFAULT_OMEGA_N = 20.0  # [rad/s], when no explicit gains are given
@@ -72,6 +68,7 @@ class Experiment:
     controllers: tuple[str, ...] = ("augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd")
     trajectory: str = "sine"
     trajectory_params: dict = field(default_factory=dict)
+    retime: bool = False  # time the path to the limits (TOPP-RA); duration becomes the retimed
     duration: float = 5.0  # [s]
     dt_control: float = 1e-3  # [s]
     dt_plant: float | None = None  # [s], default dt_control
@@ -361,6 +358,7 @@ SPEC: dict[str, Any] = {
     "urdf": _optional(_string),
     "package_dirs": _strings,
     "fixed_base": _boolean,
+    "retime": _boolean,
     "plant": _string,
     "integrator": _optional(_string),
     "controllers": _strings,
@@ -504,8 +502,11 @@ def prepare(exp: Experiment) -> Setup:
         exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
     rng = np.random.default_rng(exp.seed)
     reference = make_reference(
-        exp.trajectory, robot, duration=exp.duration, rng=rng, **exp.trajectory_params
+        exp.trajectory, robot, duration=exp.duration, rng=rng, retime=exp.retime,
+        **exp.trajectory_params
     )
+    if exp.retime:  # the run lasts the retimed path
+        exp = dataclasses.replace(exp, duration=reference.duration)
     if exp.check_limits:
         grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
         check_limits(robot, reference.sample(grid))
@@ -670,6 +671,7 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
                 "plant_report": plant.report(),
                 "stability": setup.stability[name],
                 "label": name,
+                "reference": setup.reference.describe(),
                 # the controller's model may be scaled: record the true robot for replay
                 "robot": robot_meta(setup.robot),
             },

@@ -21,7 +21,7 @@ from manitrack.commands._common import (
 from manitrack.controllers.joint import CONTROLLERS
 from manitrack.errors import ConfigurationError
 from manitrack.experiment import FIELDS, Experiment, load_experiment_file
-from manitrack.trajectories.joint import REFERENCE_KINDS
+from manitrack.trajectories import REFERENCE_KINDS
 
 
 def _json_object(text: str) -> dict:
@@ -71,6 +71,9 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
     g.add_argument("--trajectory-params", type=_json_object,
                    help='JSON object of reference parameters, e.g. \'{"amplitude": 0.2}\' '
                    "(default: the reference's own)")
+    g.add_argument("--retime", action="store_true", default=None,
+                   help="time the reference's path to 90%% of the URDF's velocity and effort "
+                   "limits (TOPP-RA); the run lasts the retimed duration")
     # numbers are checked by Experiment (one message naming the key, for flags and TOML alike)
     g.add_argument("--duration", type=float, help=f"simulated time [s] (default: {d.duration:g})")
     g.add_argument("--dt-control", type=float,

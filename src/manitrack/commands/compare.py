@@ -90,6 +90,7 @@ def execute(exp, args, *, command: str) -> int:
         rollouts = run_experiment(exp, progress=progress_enabled(args), setup=setup)
         first = next(iter(rollouts.values()))
         summary["plant_report"] = first.meta.get("plant_report")
+        summary["reference"] = first.meta.get("reference")  # its durations when retimed
         ee_reference = first.meta.get("ee_reference")
         if ee_reference is not None:  # an end-effector reference: the IK's accuracy and cost
             summary.update(ik_max_error_mm=ee_reference.get("ik_max_error_mm"),

@@ -1,7 +1,6 @@
 """Reference trajectories: joint space (R^n) here; attitude and sphere references alongside."""
 
 from manitrack.trajectories.joint import (
-    REFERENCE_KINDS,
     FourierSeries,
     JointReference,
     JointTrajectory,
@@ -13,8 +12,8 @@ from manitrack.trajectories.joint import (
     angles_to_configurations,
     check_limits,
     limit_report,
-    make_reference,
 )
+from manitrack.trajectories.factory import REFERENCE_KINDS, make_reference
 
 __all__ = [
     "REFERENCE_KINDS",

@@ -37,7 +37,6 @@ reference beyond the position or velocity limits
 
 from __future__ import annotations
 
-import csv
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
@@ -53,6 +52,7 @@ from manitrack.geometry.so3 import angle_batch, matrix_to_quat, quat_to_matrix
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import log as so3_log
 from manitrack.model.robot import RobotModel, joint_ranges
+from manitrack.trajectories.files import read_table
 from manitrack.trajectories.joint import (
     JointTrajectory,
     _positive_scalar,
@@ -214,50 +214,25 @@ class SplinePath(EEPath):
 
 
 def read_pose_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a CSV of poses: header ``t,x,y,z,qw,qx,qy,qz`` (any order), one pose per row.
+    """Read a file of poses (CSV with a header line, Parquet or .npz:
+    :func:`~manitrack.trajectories.files.read_table`), columns ``t,x,y,z,qw,qx,qy,qz`` (any
+    order), one pose per row (line 2 of a CSV is the first pose).
 
     Returns times (K,) [s], positions (K, 3) [m], rotations (K, 3, 3). Refuses a missing or
     unreadable file, missing or unknown columns, non-numeric cells, non-monotonic times and
-    non-unit quaternions, each with the row and the fix.
+    non-unit quaternions, each with the line and the fix.
     """
     path = Path(path)
-    if not path.is_file():
-        raise TrajectoryError(f"pose file {path} does not exist; pass the CSV's path as 'path'")
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise TrajectoryError(f"cannot read pose file {path}: {exc}") from exc
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
-    if not rows:
+    cols = read_table(path, "pose file")
+    missing = [c for c in CSV_COLUMNS if c not in cols]
+    unknown = [c for c in cols if c not in CSV_COLUMNS]
+    if missing or unknown:
         raise TrajectoryError(
-            f"pose file {path} is empty; it needs a header {','.join(CSV_COLUMNS)}"
-        )
-    header = [c.strip().lower() for c in rows[0]]
-    missing = [c for c in CSV_COLUMNS if c not in header]
-    unknown = [c for c in header if c not in CSV_COLUMNS]
-    if missing or unknown or len(header) != len(set(header)):
-        raise TrajectoryError(
-            f"pose file {path}: columns {header}; expected exactly {','.join(CSV_COLUMNS)} "
+            f"pose file {path}: columns {list(cols)}; expected exactly {','.join(CSV_COLUMNS)} "
             f"(any order){'; missing ' + ', '.join(missing) if missing else ''}"
             f"{'; unknown ' + ', '.join(unknown) if unknown else ''}. Fix the header line."
         )
-    idx = [header.index(c) for c in CSV_COLUMNS]
-    data = np.empty((len(rows) - 1, len(CSV_COLUMNS)))
-    for k, row in enumerate(rows[1:]):
-        if len(row) != len(header):
-            raise TrajectoryError(
-                f"pose file {path}, line {k + 2}: {len(row)} cells, the header has {len(header)}"
-            )
-        try:
-            data[k] = [float(row[i]) for i in idx]
-        except ValueError:
-            raise TrajectoryError(
-                f"pose file {path}, line {k + 2}: a cell is not a number: {row}"
-            ) from None
-    if not np.all(np.isfinite(data)):
-        k = int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0])
-        raise TrajectoryError(f"pose file {path}, line {k + 2}: NaN or inf in {data[k].tolist()}")
+    data = np.stack([cols[c] for c in CSV_COLUMNS], axis=1)
     rotations = [_quat_to_matrix(row[4:8], f"pose file {path}, line {k + 2}: quaternion")
                  for k, row in enumerate(data)]
     bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)

@@ -52,10 +52,8 @@ __all__ = [
     "angles_to_configurations",
     "check_limits",
     "limit_report",
-    "make_reference",
     "fit_sine",
     "FIT_MARGIN",
-    "REFERENCE_KINDS",
 ]
 
 
@@ -237,6 +235,9 @@ class JointTrajectory(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(robot={self.robot.name!r}, duration={self.duration:g} s)"
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": type(self).__name__, "duration_s": self.duration}
 
 
 # ---------------------------------------------------------------------- piecewise quintics
@@ -577,7 +578,8 @@ def check_limits(robot: RobotModel, reference: JointReference, *, effort: bool =
             fixes.append("make it slower (a lower frequency_hz / base_frequency_hz for a sine or "
                          "Fourier reference; a longer move_time or later waypoint times for a "
                          "quintic or spline; a longer period / ramp_time, move_time or later "
-                         "times for an end-effector path)")
+                         "times for an end-effector path, or --retime: the same path timed to "
+                         "the limits)")
         fixes.append("make it smaller (smaller amplitude or offset, waypoints closer together; "
                      "a smaller radius or length for an end-effector path)")
         if "position" in kinds:
@@ -690,21 +692,6 @@ def _low_gravity_centre(robot: RobotModel, centre: np.ndarray, box: np.ndarray) 
     return np.asarray(minimize(cost, centre, method="L-BFGS-B", bounds=Bounds(*box)).x)
 
 
-# ---------------------------------------------------------------------- factory
-REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
-    # kind -> default parameters (angles [rad], frequencies [Hz], times [s]); None: built from
-    # the robot's fitted sine (make_reference)
-    "quintic": {"offset": None, "target": None, "move_time": None},
-    "waypoints": {"amplitude": None, "waypoints": None, "times": None},
-    "sine": {"amplitude": None, "frequency_hz": None, "phase": 0.0, "offset": None},
-    "fourier": {"amplitude": None, "n_harmonics": 5, "base_frequency_hz": None, "center": None},
-}
-#: a rest-to-rest quintic over A in tau [s] peaks at 10 / sqrt(3) A / tau^2 [rad/s^2]; over
-#: tau = this / f it peaks no higher than the sine A sin(2 pi f t), (2 pi f)^2 A (velocity too:
-#: 15/8 A / tau < 2 pi f A)
-_QUINTIC_PERIODS = float(np.sqrt(10 / np.sqrt(3)) / (2 * np.pi))
-
-
 def reference_params(kinds: Mapping[str, Mapping[str, Any]], kind: str,
                      params: Mapping[str, Any]) -> dict[str, Any]:
     """The parameters of a ``kind`` reference: its defaults ``kinds[kind]`` overridden by
@@ -716,95 +703,3 @@ def reference_params(kinds: Mapping[str, Mapping[str, Any]], kind: str,
         raise TrajectoryError(f"unknown parameters {sorted(unknown)} for a {kind!r} reference; "
                               f"it takes {', '.join(kinds[kind])}")
     return {**kinds[kind], **params}
-
-
-def make_reference(kind: str, robot: RobotModel, *, duration: float,
-                   rng: np.random.Generator | None = None, **params: Any) -> JointTrajectory:
-    """Build a reference of ``kind`` for ``robot`` (used by the CLI), around ``robot.q_home``.
-
-    What is not given is built from the sine :func:`fit_sine` fits to the robot's limits
-    (centre c, amplitudes A_i, frequency f; on the UR5 and the Panda q_home, 0.3 rad, 0.5 Hz):
-
-    * ``"quintic"``: rest-to-rest to ``target`` (a configuration) from q_home, or to q_home +
-      ``offset`` [rad]; by default from c to c + A over ``move_time`` = max(duration / 2,
-      0.38 / f) [s] (its acceleration then peaks no higher than the sine's), then held.
-    * ``"waypoints"``: through ``waypoints`` (default c, c + d, c - d, c with d_i = (-1)^i
-      ``amplitude``, min(0.25 rad, A_i)) at ``times`` (default evenly over the run, spaced
-      further where the spline would pass 80 % of a velocity limit).
-    * ``"sine"``: ``offset`` + ``amplitude`` sin(2 pi ``frequency_hz`` t + ``phase`` (0)), the
-      fit itself for what is not given.
-    * ``"fourier"``: :meth:`FourierSeries.random` with ``rng``, ``n_harmonics`` 5, centred at c,
-      ``amplitude`` min(0.3 rad, A_i), ``base_frequency_hz`` min(0.1, f / n_harmonics) (its
-      velocity and acceleration bounds then stay below the sine's peaks).
-
-    * ``"ee-line"``, ``"ee-circle"``, ``"ee-waypoints"``, ``"ee-file"``: an end-effector path
-      turned into joints by IK (:func:`manitrack.trajectories.ee.make_ee_reference`).
-
-    ``duration`` [s] is the run length. The defaults keep :func:`check_limits` (5% margin)
-    satisfied on every fixed-base arm of example-robot-data for runs of 2 s or more (the sine
-    fit itself: 80 % of each limit).
-    """
-    p = reference_params(REFERENCE_KINDS, kind, params)
-    if kind in EE_REFERENCE_KINDS:  # an end-effector path, turned into joints by IK
-        return make_ee_reference(kind, robot, duration=duration, **params)
-    T = _positive_scalar(duration, "duration", "[s]")
-    home = robot.to_angles(robot.q_home)
-    nv, names = robot.nv, robot.joint_names
-    # what is not given comes from the sine fitted to the limits (its centre, amplitudes and
-    # frequency), on the UR5 and the Panda q_home, 0.3 rad and 0.5 Hz
-    if kind == "quintic":
-        start, move = robot.q_home, p["move_time"]
-        if p["target"] is not None:
-            target = p["target"]
-        elif p["offset"] is not None:
-            target = robot.from_angles(home + _per_joint(p["offset"], nv, "offset [rad]", names))
-        else:  # the fitted sine's centre to its crest, no faster than the sine
-            start, A, f = fit_sine(robot)
-            target = robot.from_angles(robot.to_angles(start) + A)
-            move = max(T / 2, _QUINTIC_PERIODS / f) if move is None else move
-        return Quintic(robot, start, target, T / 2 if move is None else move)
-    if kind == "waypoints":
-        wp = p["waypoints"]
-        if wp is None:  # +-d about the fitted centre, d_i = (-1)^i min(0.25, A_i)
-            centre, A, _ = fit_sine(robot, amplitude=p["amplitude"])
-            c = robot.to_angles(centre)
-            d = (np.minimum(0.25, A) if p["amplitude"] is None else _per_joint(
-                p["amplitude"], nv, "amplitude [rad]", names)) * (-1.0) ** np.arange(nv)
-            wp = [centre, robot.from_angles(c + d), robot.from_angles(c - d), centre]
-        wp, times = np.asarray(wp, dtype=float), p["times"]
-        if times is None:  # T / 3 a segment, longer where 80% of a velocity limit needs it
-            unit = WaypointSpline(robot, wp, np.arange(len(wp), dtype=float))  # 1 s a segment
-            peak = np.abs(unit.sample(np.linspace(0.0, len(wp) - 1, 301)).r_dot).max(axis=0)
-            seg = max(T / (len(wp) - 1), np.max(peak / ((1 - FIT_MARGIN) * robot.velocity_limit)))
-            times = seg * np.arange(len(wp))
-        return WaypointSpline(robot, wp, times)
-    if kind == "sine":
-        offset, amplitude, frequency = fit_sine(robot, amplitude=p["amplitude"],
-                                                frequency_hz=p["frequency_hz"],
-                                                offset=p["offset"])
-        if p["amplitude"] is not None:
-            amplitude = p["amplitude"]  # keep its signs
-        return Sinusoid(robot, offset, amplitude, frequency, p["phase"], T)
-    if rng is None:
-        raise TrajectoryError(
-            "a 'fourier' reference draws random coefficients: pass rng=np.random.default_rng(seed)"
-        )
-    centre, amplitude, base = p["center"], p["amplitude"], p["base_frequency_hz"]
-    if centre is None or amplitude is None or base is None:
-        # |theta_i - c_i| <= min(0.3, A_i); |theta_dot|, |theta_ddot| no higher than the fitted
-        # sine's with the top harmonic at its frequency f (at most 0.1 Hz x n_harmonics)
-        c, A, f = fit_sine(robot, amplitude=amplitude)
-        L = p["n_harmonics"]
-        top = f / L if isinstance(L, int | np.integer) and L >= 1 else f  # random() refuses L
-        centre = c if centre is None else centre
-        amplitude = np.minimum(0.3, A) if amplitude is None else amplitude
-        base = min(0.1, top) if base is None else base
-    return FourierSeries.random(robot, rng, center=centre, amplitude=amplitude,
-                                n_harmonics=p["n_harmonics"], base_frequency_hz=base, duration=T)
-
-
-# The end-effector kinds build on this module (EETrajectory is a JointTrajectory), so they are
-# imported last; the package's __init__ imports this module first, which keeps the order.
-from manitrack.trajectories.ee import EE_REFERENCE_KINDS, make_ee_reference  # noqa: E402
-
-REFERENCE_KINDS = {**REFERENCE_KINDS, **EE_REFERENCE_KINDS}

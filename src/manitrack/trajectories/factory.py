@@ -1,0 +1,151 @@
+"""The reference factory: every kind of joint and end-effector reference by name, with defaults
+fitted to the robot (:func:`make_reference`), optionally retimed to its limits."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from manitrack.errors import TrajectoryError
+from manitrack.model.robot import RobotModel
+from manitrack.trajectories.ee import EE_REFERENCE_KINDS, make_ee_reference
+from manitrack.trajectories.files import FileTrajectory
+from manitrack.trajectories.joint import (
+    FIT_MARGIN,
+    FourierSeries,
+    JointTrajectory,
+    Quintic,
+    Sinusoid,
+    WaypointSpline,
+    _per_joint,
+    _positive_scalar,
+    fit_sine,
+    reference_params,
+)
+
+REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
+    # kind -> default parameters (angles [rad], frequencies [Hz], times [s]); None: built from
+    # the robot's fitted sine (make_reference)
+    "quintic": {"offset": None, "target": None, "move_time": None},
+    "waypoints": {"amplitude": None, "waypoints": None, "times": None},
+    "sine": {"amplitude": None, "frequency_hz": None, "phase": 0.0, "offset": None},
+    "fourier": {"amplitude": None, "n_harmonics": 5, "base_frequency_hz": None, "center": None},
+    "file": {"path": None},
+    **EE_REFERENCE_KINDS,
+}
+#: a rest-to-rest quintic over A in tau [s] peaks at 10 / sqrt(3) A / tau^2 [rad/s^2]; over
+#: tau = this / f it peaks no higher than the sine A sin(2 pi f t), (2 pi f)^2 A (velocity too:
+#: 15/8 A / tau < 2 pi f A)
+_QUINTIC_PERIODS = float(np.sqrt(10 / np.sqrt(3)) / (2 * np.pi))
+
+
+def make_reference(kind: str, robot: RobotModel, *, duration: float,
+                   rng: np.random.Generator | None = None, retime: bool = False,
+                   **params: Any) -> JointTrajectory:
+    """Build a reference of ``kind`` for ``robot`` (used by the CLI), around ``robot.q_home``.
+
+    What is not given is built from the sine :func:`fit_sine` fits to the robot's limits
+    (centre c, amplitudes A_i, frequency f; on the UR5 and the Panda q_home, 0.3 rad, 0.5 Hz):
+
+    * ``"quintic"``: rest-to-rest to ``target`` (a configuration) from q_home, or to q_home +
+      ``offset`` [rad]; by default from c to c + A over ``move_time`` = max(duration / 2,
+      0.38 / f) [s] (its acceleration then peaks no higher than the sine's), then held.
+    * ``"waypoints"``: through ``waypoints`` (default c, c + d, c - d, c with d_i = (-1)^i
+      ``amplitude``, min(0.25 rad, A_i)) at ``times`` (default evenly over the run, spaced
+      further where the spline would pass 80 % of a velocity limit).
+    * ``"sine"``: ``offset`` + ``amplitude`` sin(2 pi ``frequency_hz`` t + ``phase`` (0)), the
+      fit itself for what is not given.
+    * ``"fourier"``: :meth:`FourierSeries.random` with ``rng``, ``n_harmonics`` 5, centred at c,
+      ``amplitude`` min(0.3 rad, A_i), ``base_frequency_hz`` min(0.1, f / n_harmonics) (its
+      velocity and acceleration bounds then stay below the sine's peaks).
+
+    * ``"file"``: the joint trajectory file ``path`` (CSV, Parquet, .npz:
+      :class:`~manitrack.trajectories.files.FileTrajectory`); the run may not outlast it.
+    * ``"ee-line"``, ``"ee-circle"``, ``"ee-waypoints"``, ``"ee-file"``: an end-effector path
+      turned into joints by IK (:func:`manitrack.trajectories.ee.make_ee_reference`).
+
+    ``duration`` [s] is the run length. The defaults keep :func:`check_limits` (5% margin)
+    satisfied on every fixed-base arm of example-robot-data for runs of 2 s or more (the sine
+    fit itself: 80 % of each limit). With ``retime`` the reference is played as fast as 90 % of
+    the velocity and effort limits allow, along the same path
+    (:class:`~manitrack.trajectories.retime.RetimedTrajectory`): its duration is then the run's.
+    """
+    reference = _make(kind, robot, duration, rng, params)
+    if not retime:
+        return reference
+    from manitrack.trajectories.retime import RetimedTrajectory
+
+    return RetimedTrajectory(reference)
+
+
+def _make(kind, robot, duration, rng, params) -> JointTrajectory:
+    p = reference_params(REFERENCE_KINDS, kind, params)
+    if kind in EE_REFERENCE_KINDS:  # an end-effector path, turned into joints by IK
+        return make_ee_reference(kind, robot, duration=duration, **params)
+    T = _positive_scalar(duration, "duration", "[s]")
+    if kind == "file":
+        if p["path"] is None:
+            raise TrajectoryError(
+                "a 'file' reference needs the joint trajectory file: --trajectory-params "
+                "'{\"path\": \"joints.csv\"}' (columns t, q_1..q_n or the joint names)")
+        ref = FileTrajectory(robot, p["path"])
+        if T > ref.duration + 1e-9:
+            raise TrajectoryError(
+                f"the joint trajectory file {ref.source} ends at t = {ref.duration:g} s, before "
+                f"the run's end ({T:g} s): pass --duration {ref.duration:g} or less")
+        return ref
+    home = robot.to_angles(robot.q_home)
+    nv, names = robot.nv, robot.joint_names
+    # what is not given comes from the sine fitted to the limits (its centre, amplitudes and
+    # frequency), on the UR5 and the Panda q_home, 0.3 rad and 0.5 Hz
+    if kind == "quintic":
+        start, move = robot.q_home, p["move_time"]
+        if p["target"] is not None:
+            target = p["target"]
+        elif p["offset"] is not None:
+            target = robot.from_angles(home + _per_joint(p["offset"], nv, "offset [rad]", names))
+        else:  # the fitted sine's centre to its crest, no faster than the sine
+            start, A, f = fit_sine(robot)
+            target = robot.from_angles(robot.to_angles(start) + A)
+            move = max(T / 2, _QUINTIC_PERIODS / f) if move is None else move
+        return Quintic(robot, start, target, T / 2 if move is None else move)
+    if kind == "waypoints":
+        wp = p["waypoints"]
+        if wp is None:  # +-d about the fitted centre, d_i = (-1)^i min(0.25, A_i)
+            centre, A, _ = fit_sine(robot, amplitude=p["amplitude"])
+            c = robot.to_angles(centre)
+            d = (np.minimum(0.25, A) if p["amplitude"] is None else _per_joint(
+                p["amplitude"], nv, "amplitude [rad]", names)) * (-1.0) ** np.arange(nv)
+            wp = [centre, robot.from_angles(c + d), robot.from_angles(c - d), centre]
+        wp, times = np.asarray(wp, dtype=float), p["times"]
+        if times is None:  # T / 3 a segment, longer where 80% of a velocity limit needs it
+            unit = WaypointSpline(robot, wp, np.arange(len(wp), dtype=float))  # 1 s a segment
+            peak = np.abs(unit.sample(np.linspace(0.0, len(wp) - 1, 301)).r_dot).max(axis=0)
+            seg = max(T / (len(wp) - 1), np.max(peak / ((1 - FIT_MARGIN) * robot.velocity_limit)))
+            times = seg * np.arange(len(wp))
+        return WaypointSpline(robot, wp, times)
+    if kind == "sine":
+        offset, amplitude, frequency = fit_sine(robot, amplitude=p["amplitude"],
+                                                frequency_hz=p["frequency_hz"],
+                                                offset=p["offset"])
+        if p["amplitude"] is not None:
+            amplitude = p["amplitude"]  # keep its signs
+        return Sinusoid(robot, offset, amplitude, frequency, p["phase"], T)
+    if rng is None:
+        raise TrajectoryError(
+            "a 'fourier' reference draws random coefficients: pass rng=np.random.default_rng(seed)"
+        )
+    centre, amplitude, base = p["center"], p["amplitude"], p["base_frequency_hz"]
+    if centre is None or amplitude is None or base is None:
+        # |theta_i - c_i| <= min(0.3, A_i); |theta_dot|, |theta_ddot| no higher than the fitted
+        # sine's with the top harmonic at its frequency f (at most 0.1 Hz x n_harmonics)
+        c, A, f = fit_sine(robot, amplitude=amplitude)
+        L = p["n_harmonics"]
+        top = f / L if isinstance(L, int | np.integer) and L >= 1 else f  # random() refuses L
+        centre = c if centre is None else centre
+        amplitude = np.minimum(0.3, A) if amplitude is None else amplitude
+        base = min(0.1, top) if base is None else base
+    return FourierSeries.random(robot, rng, center=centre, amplitude=amplitude,
+                                n_harmonics=p["n_harmonics"], base_frequency_hz=base, duration=T)

@@ -1,0 +1,122 @@
+r"""Trajectory files: a table reader (CSV, Parquet, .npz) and the joint-space file reference.
+
+A joint trajectory file has a column ``t`` [s] (any rate, strictly increasing) and one column per
+joint, named ``q_1`` .. ``q_n`` or by the joints' names, and optionally ``qdot_*`` [rad/s] and
+``qddot_*`` [rad/s^2] named the same way. :class:`FileTrajectory` is the piecewise quintic
+(scipy ``BPoly.from_derivatives``) matching, at every sample t_k, theta_k and the velocities and
+accelerations of the file, or where the file gives none those of the C2 cubic spline through the
+samples (not-a-knot ends: no rest is forced at either end). It is C2, and it passes through every
+sample.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manitrack.errors import TrajectoryError
+from manitrack.model.robot import RobotModel, joint_ranges
+from manitrack.model.robot import readonly as _ro
+from manitrack.trajectories.joint import JointTrajectory, held, knot_times
+
+MAX_BYTES = 200 * 2**20  # a trajectory file larger than this is refused before it is read
+MAX_ROWS = 2_000_000
+
+
+def read_table(path: str | Path, what: str) -> dict[str, np.ndarray]:
+    """The columns of a CSV (header line, comma-separated numbers), Parquet or .npz file, by
+    lower-case name; refuses a missing, oversized, unreadable or non-numeric file, naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise TrajectoryError(f"{what} {path} does not exist; pass the file's path as 'path'")
+    size = path.stat().st_size
+    if size > MAX_BYTES:
+        raise TrajectoryError(f"{what} {path.name} has {size / 2**20:.0f} MB, over the limit of "
+                              f"{MAX_BYTES // 2**20} MB: resample it to a lower rate")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            rows = pq.ParquetFile(path).metadata.num_rows
+            cols = {} if rows > MAX_ROWS else {k: np.asarray(v, float) for k, v in
+                                               pq.read_table(path).to_pydict().items()}
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as npz:
+                cols = {k: np.asarray(npz[k], float).ravel() for k in npz.files}
+            rows = max((len(v) for v in cols.values()), default=0)
+        else:
+            with path.open() as fh:
+                header = [c.strip() for c in fh.readline().split(",")]
+                data = np.loadtxt(fh, delimiter=",", ndmin=2, max_rows=MAX_ROWS + 1)
+            if data.size and data.shape[1] != len(header):
+                raise ValueError(f"{data.shape[1]} cells a row, the header has {len(header)}")
+            rows, cols = len(data), dict(zip(header, data.T, strict=False))
+    except (OSError, ValueError, TypeError, KeyError, UnicodeDecodeError) as exc:
+        raise TrajectoryError(f"cannot read {what} {path.name}: {exc}. Give a CSV with a header "
+                              "line and numbers only, a Parquet file or an .npz") from exc
+    if rows > MAX_ROWS:
+        raise TrajectoryError(f"{what} {path.name} has more than {MAX_ROWS} rows: resample it")
+    cols = {k.strip().lower(): v for k, v in cols.items()}
+    for name, v in cols.items():
+        if not np.all(np.isfinite(v)):
+            k = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise TrajectoryError(f"{what} {path.name}: column {name!r} row {k + 1} is "
+                                  f"{v[k]} (NaN, inf or empty); every cell must be a number")
+    return cols
+
+
+def _columns(cols: dict, robot: RobotModel, prefix: str, path: Path) -> np.ndarray | None:
+    """(K, nv) from the columns ``prefix_1..n`` or ``prefix<joint name>``, or None if absent."""
+    names = ([f"{prefix}_{i + 1}" for i in range(robot.nv)],
+             [f"{prefix}_{j}".lower() if prefix != "q" else j.lower() for j in robot.joint_names])
+    for keys in names:
+        if all(k in cols for k in keys):
+            return np.stack([cols[k] for k in keys], axis=1)
+    if prefix == "q":
+        raise TrajectoryError(
+            f"joint trajectory file {path.name}: columns {sorted(cols)}; expected t and "
+            f"q_1..q_{robot.nv} or the joint names {', '.join(robot.joint_names)} (optionally "
+            "qdot_*, qddot_*)"
+        )
+    return None
+
+
+class FileTrajectory(JointTrajectory):
+    """A recorded joint trajectory (module docstring); ``duration`` is the last sample's time."""
+
+    def __init__(self, robot: RobotModel, path: str | Path):
+        from scipy.interpolate import BPoly, CubicSpline
+
+        path = Path(path)
+        cols = read_table(path, "joint trajectory file")
+        if "t" not in cols:
+            raise TrajectoryError(f"joint trajectory file {path.name} has no column 't' [s]; "
+                                  f"its columns: {sorted(cols)}")
+        t = knot_times(cols["t"], f"joint trajectory file {path.name}: the times")
+        theta = _columns(cols, robot, "q", path)
+        for iv, _, mid, half in joint_ranges(robot.pin_model):
+            out = np.flatnonzero(np.abs(theta[:, iv] - mid) > half + 1e-9)
+            if out.size:
+                k = int(out[0])
+                raise TrajectoryError(
+                    f"joint trajectory file {path.name}: joint {robot.joint_names[iv]!r} is "
+                    f"{theta[k, iv]:.4g} at t = {t[k]:g} s (row {k + 1}), outside its limits "
+                    f"[{mid - half:.4g}, {mid + half:.4g}]; {out.size} samples are outside"
+                )
+        cs = CubicSpline(t, theta, axis=0, bc_type="not-a-knot")
+        vel = _columns(cols, robot, "qdot", path)
+        acc = _columns(cols, robot, "qddot", path)
+        if acc is None:
+            acc = cs(t, 2) if vel is None else CubicSpline(t, vel, axis=0)(t, 1)
+        vel = cs(t, 1) if vel is None else vel
+        self._set(robot=robot, _duration=float(t[-1]), times=_ro(t), source=path.name,
+                  _pieces=BPoly.from_derivatives(t, np.stack([theta, vel, acc], axis=1)))
+
+    def angles(self, t):
+        return held(self._pieces, t, self.times[0], self._duration)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "file": self.source, "samples": len(self.times)}

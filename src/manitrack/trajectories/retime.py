@@ -1,0 +1,99 @@
+r"""Retiming a joint reference to the arm's limits with TOPP-RA (the ``toppra`` package).
+
+The geometry of the reference is kept and only its timing changes: with the original reference
+theta(s) on s in [0, S] (its own time), TOPP-RA (Pham and Pham 2018) finds the fastest path
+speed s_dot(s) under the velocity limits |theta'(s) s_dot| <= keep v_max and the effort limits
+|M theta' s_ddot + (M theta'' + C(theta') theta') s_dot^2 + g| <= keep tau_max (the URDF gives
+no acceleration limits), starting and ending at rest. Between its grid points s_ddot is
+constant, so with t_k = t_{k-1} + 2 (s_k - s_{k-1}) / (s_dot_{k-1} + s_dot_k):
+
+    r(t) = theta(s(t)),  r_dot = theta'(s) s_dot,  r_ddot = theta''(s) s_dot^2 + theta'(s) s_ddot,
+
+exactly on the original path (no re-interpolation of the joints).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from manitrack.errors import TrajectoryError
+from manitrack.trajectories.joint import JointTrajectory
+
+#: fraction of every velocity and effort limit the retimed reference may use (the rest is left
+#: for the feedback; check_limits refuses above 95 %)
+RETIME_KEEP = 0.9
+
+
+class RetimedTrajectory(JointTrajectory):
+    """``original`` played along s(t) (module docstring); an end-effector reference's frame,
+    path and task arrays are those of the original, at the path time s(t)."""
+
+    def __init__(self, original: JointTrajectory, *, keep: float = RETIME_KEEP,
+                 gridpoints: int = 1000):
+        import toppra
+        import toppra.algorithm
+        import toppra.constraint
+
+        robot, S = original.robot, original.duration
+
+        class Path(toppra.interpolator.AbstractGeometricPath):
+            dof, path_interval = robot.nv, np.array([0.0, S])
+
+            def __call__(self, ss, order=0):
+                return original.angles(np.atleast_1d(np.asarray(ss, float)))[order]
+
+        def inv_dyn(theta, v, a):
+            return robot.inverse_dynamics(robot.from_angles(theta), v, a)
+
+        def bounds(limit):  # toppra wants finite (dof, 2) bounds
+            lim = keep * np.where(np.isfinite(limit), limit, 1e9)
+            return np.stack([-lim, lim], axis=1)
+
+        constraints = [toppra.constraint.JointVelocityConstraint(bounds(robot.velocity_limit)),
+                       toppra.constraint.JointTorqueConstraint(
+                           inv_dyn, bounds(robot.effort_limit), np.zeros(robot.nv))]
+        for c in constraints:
+            c.set_discretization_type(toppra.constraint.DiscretizationType.Interpolation)
+        algo = toppra.algorithm.TOPPRA(constraints, Path(),
+                                       gridpoints=np.linspace(0.0, S, gridpoints + 1))
+        algo.compute_parameterization(0.0, 0.0)
+        data = algo.problem_data
+        if data.sd_vec is None or not np.all(np.isfinite(data.sd_vec)):
+            raise TrajectoryError(
+                f"--retime: TOPP-RA finds no timing of this path within {100 * keep:.0f}% of the "
+                f"limits of {robot.name} ({data.return_code}): holding some point of the path "
+                "needs more than the effort limits; make the path smaller or move it"
+            )
+        s, sd = np.asarray(data.gridpoints, float), np.maximum(np.asarray(data.sd_vec), 0.0)
+        t = np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / (sd[:-1] + sd[1:]))])
+        self._set(robot=robot, original=original, _duration=float(t[-1]),
+                  _grid=(t, s, sd, np.diff(sd) / np.diff(t)))
+
+    def path_time(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """s(t), s_dot(t), s_ddot(t) [s, 1, 1/s]; s holds its ends outside [0, duration]."""
+        tk, s, sd, sdd = self._grid
+        tc = np.clip(np.asarray(t, float), 0.0, self._duration)
+        k = np.clip(np.searchsorted(tk, tc, side="right") - 1, 0, len(sdd) - 1)
+        tau = tc - tk[k]
+        inside = (t >= 0.0) & (t <= self._duration)
+        return (s[k] + sd[k] * tau + 0.5 * sdd[k] * tau**2, (sd[k] + sdd[k] * tau) * inside,
+                sdd[k] * inside)
+
+    def angles(self, t):
+        s, sd, sdd = self.path_time(t)
+        theta, th_s, th_ss = self.original.angles(s)
+        return theta, th_s * sd[:, None], th_ss * sd[:, None] ** 2 + th_s * sdd[:, None]
+
+    def __getattr__(self, name: str) -> Any:  # the original's frame, path, ik, ...
+        if name.startswith("_") or name == "original":
+            raise AttributeError(name)
+        value = getattr(self.original, name)
+        if name in ("task_arrays", "ee_targets"):  # the path at the path time s(t)
+            return lambda t, *q: value(self.path_time(np.atleast_1d(t))[0], *q)
+        return value
+
+    def describe(self) -> dict[str, Any]:
+        return {**self.original.describe(), "retimed": True, "duration_s": self._duration,
+                "original_duration_s": self.original.duration}

@@ -1,0 +1,154 @@
+"""A user's own data: joint trajectory files, retiming to the limits, default homes, meshes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from manitrack.errors import TrajectoryError
+from manitrack.experiment import Experiment, prepare
+from manitrack.model import load_robot
+from manitrack.trajectories import check_limits, make_reference
+from manitrack.trajectories.files import FileTrajectory
+from manitrack.trajectories.joint import limit_report
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot("panda")
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return load_robot("ur5")
+
+
+def _recording(robot, t):
+    """A smooth joint motion about home, moving at both ends (theta, theta_dot, theta_ddot)."""
+    w = 2 * np.pi * 0.4
+    a = 0.2 * (-1.0) ** np.arange(robot.nv)
+    home = robot.to_angles(robot.q_home)
+    s = np.sin(w * t + 0.7)[:, None]
+    c = np.cos(w * t + 0.7)[:, None]
+    return home + a * s, a * w * c, -a * w**2 * s
+
+
+def _write_csv(path, header, rows):
+    path.write_text(",".join(header) + "\n"
+                    + "\n".join(",".join(f"{x:.17g}" for x in row) for row in rows) + "\n")
+    return path
+
+
+def test_csv_at_250_hz_passes_through_its_samples_with_c2_derivatives(tmp_path, panda):
+    rng = np.random.default_rng(3)
+    t = np.sort(np.concatenate([[0.0, 3.0], rng.uniform(0.0, 3.0, 748)]))  # non-uniform
+    theta, vel, acc = _recording(panda, t)
+    f = _write_csv(tmp_path / "rec.csv", ["t", *panda.joint_names],
+                   np.column_stack([t, theta]))
+    ref = FileTrajectory(panda, f)
+    got = ref.angles(t)
+    np.testing.assert_allclose(got[0], theta, atol=1e-12)  # through every sample
+    # the spline's derivatives are the recording's: 4 ms knots, cubic error O(h^2) in acc
+    np.testing.assert_allclose(got[1][5:-5], vel[5:-5], atol=1e-5)
+    np.testing.assert_allclose(got[2][5:-5], acc[5:-5], atol=2e-3)
+    assert np.all(np.abs(got[1][0]) > 1e-3)  # no rest forced at the start ...
+    grid = np.linspace(0.01, 2.99, 3001)  # ... and C2: no jump between knots (1 ms grid)
+    assert np.max(np.abs(np.diff(ref.angles(grid)[2], axis=0))) < 0.05
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".parquet"])
+def test_npz_and_parquet_with_velocities_match_the_csv(tmp_path, panda, suffix):
+    t = np.linspace(0.0, 2.0, 501)
+    theta, vel, acc = _recording(panda, t)
+    cols = {"t": t, **{f"q_{i + 1}": theta[:, i] for i in range(panda.nv)},
+            **{f"qdot_{i + 1}": vel[:, i] for i in range(panda.nv)},
+            **{f"qddot_{i + 1}": acc[:, i] for i in range(panda.nv)}}
+    f = tmp_path / f"rec{suffix}"
+    if suffix == ".npz":
+        np.savez(f, **cols)
+    else:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table(cols), f)
+    got = FileTrajectory(panda, f).angles(t)
+    for want, have in zip((theta, vel, acc), got, strict=True):
+        # the file's own derivatives at its samples (Bernstein round-off, h = 4 ms: 1e-10)
+        np.testing.assert_allclose(have, want, atol=1e-8)
+
+
+def test_bad_files_are_refused_with_the_time_and_joint(tmp_path, panda):
+    t = np.linspace(0.0, 1.0, 11)
+    theta = np.tile(panda.to_angles(panda.q_home), (11, 1))
+    theta[7, 3] = 5.0  # beyond panda_joint4's limits
+    f = _write_csv(tmp_path / "bad.csv", ["t", *(f"q_{i + 1}" for i in range(panda.nv))],
+                   np.column_stack([t, theta]))
+    with pytest.raises(TrajectoryError, match=r"'panda_joint4' is 5 at t = 0.7 s \(row 8\)"):
+        FileTrajectory(panda, f)
+    g = _write_csv(tmp_path / "cols.csv", ["t", "a"], [[0, 1], [1, 2]])
+    with pytest.raises(TrajectoryError, match="q_1..q_7 or the joint names panda_joint1"):
+        FileTrajectory(panda, g)
+    with pytest.raises(TrajectoryError, match="ends at t = 1 s.*--duration 1 or less"):
+        theta[7, 3] = theta[6, 3]
+        _write_csv(f, ["t", *panda.joint_names], np.column_stack([t, theta]))
+        make_reference("file", panda, duration=2.0, path=str(f))
+    with pytest.raises(TrajectoryError, match="does not exist"):
+        FileTrajectory(panda, tmp_path / "none.csv")
+
+
+def test_panda_csv_is_tracked_by_computed_torque_within_1e_3_rad(tmp_path):
+    """Figure: a 250 Hz Panda recording, moving at both ends, tracked to 1e-3 rad at the end."""
+    panda = load_robot("panda")
+    t = np.arange(0.0, 3.0 + 1e-9, 1 / 250)
+    theta, _, _ = _recording(panda, t)
+    f = _write_csv(tmp_path / "rec.csv", ["t", *panda.joint_names], np.column_stack([t, theta]))
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--robot", "panda", "--trajectory",
+           "file", "--trajectory-params", json.dumps({"path": str(f)}), "--duration", "3",
+           "--controllers", "computed-torque", "--out", str(out), "--json"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    (row,) = json.loads((out / "summary.json").read_text())["runs"]
+    assert row["controller"] == "computed-torque" and row["status"] == "ok"
+    assert row["final_error_rad"] < 1e-3  # the figure of issue 21 (from e(0) = 0.05 rad)
+
+
+def test_retime_keeps_the_path_and_meets_the_limits(ur5):
+    fast = make_reference("sine", ur5, duration=5.0, frequency_hz=2.5)  # 5x the default
+    grid = np.linspace(0.0, 5.0, 2001)
+    with pytest.raises(TrajectoryError, match="--retime"):
+        check_limits(ur5, fast.sample(grid))
+    slow = make_reference("sine", ur5, duration=5.0, frequency_hz=2.5, retime=True)
+    assert slow.duration > 5.0
+    sample = slow.sample(np.linspace(0.0, slow.duration, 4001))
+    check_limits(ur5, sample)  # within 95 % of every limit (it aims at 90 %)
+    assert limit_report(ur5, sample).worst.ratio > 0.8  # and uses them: near time-optimal
+    s = slow.path_time(sample.t)[0]  # the same geometry: r(t) = theta(s(t))
+    np.testing.assert_allclose(sample.r, fast.sample(s).r, atol=1e-12)
+    # r_dot is the derivative of r (central differences at h = 10 us: O(h^2) where s_ddot is
+    # smooth, up to h |jump of s_ddot| |theta'| / 2, about 1e-4 rad/s, at its jumps)
+    t = np.linspace(1.0, 1.01, 1001)
+    smp = slow.sample(t)
+    np.testing.assert_allclose(np.gradient(smp.r, t, axis=0)[1:-1], smp.r_dot[1:-1], atol=1e-3)
+    assert slow.describe()["original_duration_s"] == 5.0
+
+
+def test_retimed_experiment_runs_for_the_retimed_duration():
+    exp = Experiment(robot="ur5", controllers=("computed-torque",), retime=True,
+                     trajectory_params={"frequency_hz": 2.5})
+    setup = prepare(exp)
+    assert setup.experiment.duration == pytest.approx(setup.reference.duration)
+    assert setup.experiment.duration > 5.0
+    with pytest.raises(TrajectoryError, match="--retime"):
+        prepare(Experiment(robot="ur5", controllers=("computed-torque",),
+                           trajectory_params={"frequency_hz": 2.5}))
+
+
+def test_import_manitrack_does_not_import_pink():
+    code = "import sys, manitrack, manitrack.trajectories.ee; print('pink' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
