@@ -61,10 +61,11 @@ def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys):
         assert run["final_error_rad"] < 0.02 * 0.05, (law, run["final_error_rad"])
     assert not runs["pd-gravity"]["diverged"]
     # adaptive-pd (default --adapt all, default Gamma) from the same 0.05 rad error: its estimates
-    # move in the transient, so it ends above the floor within 2 s (kinova, the worst: 4e-3 rad)
-    # but must not diverge and must have removed most of the error
+    # move in the transient, so it ends above the floor within 2 s (kinova, the worst: 1.4e-2 rad
+    # from its non-singular default home, under gravity; 4e-3 from the singular, upright one it
+    # had before) but must not diverge and must have removed most of the error
     assert not runs["adaptive-pd"]["diverged"]
-    assert runs["adaptive-pd"]["final_error_rad"] < 0.2 * 0.05, runs["adaptive-pd"]
+    assert runs["adaptive-pd"]["final_error_rad"] < 0.4 * 0.05, runs["adaptive-pd"]
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])
@@ -108,8 +109,13 @@ def test_fitted_sine_keeps_the_margin_on_every_limit(name):
     assert np.nanmax(report.ratios("position")) > 0  # a real motion, not a still reference
 
 
-def test_fit_moves_a_centre_off_a_limit():
-    robot = load_robot("xarm7")  # its home has joint4 = 0, 0.19 rad from its lower limit
+def test_fit_moves_a_centre_off_a_limit(tmp_path):
+    # example-robot-data's xarm7 posture (all zeros, singular, so not its default home) has
+    # joint4 = 0, 0.19 rad from its lower limit
+    (tmp_path / "xarm7.toml").write_text(
+        'name = "xarm7"\n[source]\nexample_robot_data = "xarm7"\n[joints]\nhome = [0, 0, 0, 0, 0, '
+        '0, 0]\n')
+    robot = load_robot(str(tmp_path / "xarm7.toml"))
     centre, amplitude, _ = fit_sine(robot)
     lo, hi = robot.lower_limit[3], robot.upper_limit[3]
     mid, half = (lo + hi) / 2, (hi - lo) / 2

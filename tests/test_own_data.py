@@ -9,9 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from manitrack.errors import TrajectoryError
-from manitrack.experiment import Experiment, prepare
+from manitrack.errors import ManitrackError, TrajectoryError
+from manitrack.experiment import Experiment, prepare, run_experiment
 from manitrack.model import load_robot
+from manitrack.model.catalog import arm_names
+from manitrack.model.registry import SINGULAR_HOME, _home_conditioning
 from manitrack.trajectories import check_limits, make_reference
 from manitrack.trajectories.files import FileTrajectory
 from manitrack.trajectories.joint import limit_report
@@ -152,3 +154,35 @@ def test_import_manitrack_does_not_import_pink():
     code = "import sys, manitrack, manitrack.trajectories.ee; print('pink' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+ARMS = [n for n in arm_names() if n != "finger_edu"]  # finger_edu: refused (test_arms)
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_default_home_is_kinematically_sound(name):
+    robot = load_robot(name)
+    robot.check_configuration(robot.q_home)  # inside the limits
+    lam, sigma = _home_conditioning(robot.pin_model, robot.ee_frame)(robot.to_angles(robot.q_home))
+    assert lam > 0.02  # no two joint axes aligned (the Panda's ready posture: 0.26)
+    if robot.nv >= 6:  # a pose can be followed: away from the end effector's singularities
+        # (the Bravo 7 with its gripper reaches 0.087 at best within the middle half of its
+        # ranges, its long tool scaling the linear rows down; the URs' source posture: 0)
+        assert sigma >= 0.8 * SINGULAR_HOME
+
+
+def test_so100_is_welded_to_the_world_and_legged_robots_stay_refused():
+    so100 = load_robot("so100")
+    assert any("welded to the world" in n for n in so100.notes) and so100.nv == 5
+    with pytest.raises(ManitrackError, match="floating-base"):
+        load_robot("solo12")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur3", "ur10", "kinova", "xarm7"])
+def test_ee_circle_runs_with_no_flag_on_arms_whose_source_home_is_singular(name):
+    """Figure: ee-circle with the defaults, computed torque, final EE error <= 0.5 mm."""
+    exp = Experiment(robot=name, trajectory="ee-circle", controllers=("computed-torque",))
+    (ro,) = run_experiment(exp).values()
+    err = np.linalg.norm(ro.arrays["ee_pos"][-1] - ro.arrays["ee_pos_ref"][-1])
+    assert err < 0.5e-3, err  # [m] (measured 0.006 to 0.018 mm)

@@ -2,11 +2,12 @@
 
 The classification is read from the library itself, never from a hand-written list:
 
-* a robot is **floating-base** when its example-robot-data loader builds it with a free-flyer root
-  joint (``RobotLoader.free_flyer``): legged robots, humanoids, drones, and a few arms that the
-  loader mounts on a free flyer (so100, so101, the falcon / bluevolta Bravo 7);
-* a fixed-base robot is an **arm** when its URDF's moving joints, once the gripper and finger
-  joints are set aside (:func:`gripper_joints`, locked by default), form one serial chain;
+* a robot is an **arm** when its URDF's moving joints, once the gripper and finger joints are set
+  aside (:func:`gripper_joints`, locked by default), form one serial chain; a few such arms
+  (so100, so101, the bluevolta Bravo 7: 6 moving joints or more, one joint on the root link) are
+  loaded by example-robot-data with a free-flyer root joint: manitrack welds them to the world;
+* any other robot loaded with a free flyer (``RobotLoader.free_flyer``) is **floating-base**:
+  legged robots, humanoids, drones;
 * every other fixed-base robot (hands, two-armed torsos, mobile manipulators) is **other**.
 
 Only the URDF's XML is read (no Pinocchio model is built), so listing the catalogue is fast.
@@ -112,6 +113,7 @@ class RobotKind:
     name: str
     kind: str  # "arm" | "floating-base" | "other"
     reason: str
+    welded: bool = False  # an arm example-robot-data loads with a free flyer
 
 
 def _loader_urdf(loader) -> Path | None:
@@ -133,15 +135,22 @@ def catalog() -> dict[str, RobotKind]:
 
     out = {}
     for name, loader in sorted(ROBOTS.items()):
-        if getattr(loader, "free_flyer", False):
-            out[name] = RobotKind(name, "floating-base",
-                                  "its example-robot-data loader gives it a free-flyer base")
-            continue
         urdf = _loader_urdf(loader)
-        if urdf is None or not urdf.is_file():
+        root = ET.parse(urdf).getroot() if urdf is not None and urdf.is_file() else None
+        if getattr(loader, "free_flyer", False):
+            joints = urdf_joints(root) if root is not None else []
+            on_root = [j for j in joints if j.parent not in {k.child for k in joints}]
+            if (len(on_root) == 1 and len(moving_joints(root)) >= 6
+                    and is_serial_chain(root, set(gripper_joints(root)))):
+                out[name] = RobotKind(name, "arm", "one serial chain, given a free-flyer base by "
+                                      "example-robot-data: welded to the world", welded=True)
+            else:
+                out[name] = RobotKind(name, "floating-base",
+                                      "its example-robot-data loader gives it a free-flyer base")
+            continue
+        if root is None:
             out[name] = RobotKind(name, "other", "no URDF (an SDF model)")
             continue
-        root = ET.parse(urdf).getroot()
         if is_serial_chain(root, set(gripper_joints(root))):
             out[name] = RobotKind(name, "arm", "fixed base, one serial chain")
         else:

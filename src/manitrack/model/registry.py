@@ -39,7 +39,7 @@ from manitrack.model.catalog import (
     gripper_joints,
     moving_joints,
 )
-from manitrack.model.robot import RobotModel, joint_ranges, locked_configuration
+from manitrack.model.robot import RobotModel, joint_ranges, locked_configuration, urdf_text
 
 _KNOWN_KEYS = {"name", "description", "source", "joints", "limits"}
 
@@ -274,6 +274,9 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
 def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
     erd_name = source.get("example_robot_data")
     kind = catalog().get(erd_name) if erd_name else None
+    if kind is not None and kind.welded:
+        return (f"{name}: a single-chain arm that example-robot-data loads with a free-flyer "
+                "base, welded to the world")
     if kind is None or kind.kind != "floating-base":
         return None
     if not fixed_base:
@@ -287,33 +290,66 @@ def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
     return f"{name} is a floating-base robot: its base is welded to the world (--fixed-base)"
 
 
-def _default_home_angles(model: pin.Model) -> np.ndarray:
-    r"""A home posture for an arm that gives none: inside the middle half of each joint range,
-    with the best-conditioned inertia.
+#: a home whose end-effector Jacobian (linear rows divided by the arm's reach) has a smallest
+#: singular value below this is singular for end-effector paths: the default home moves away
+SINGULAR_HOME = 0.1
 
-    Starting from mid-range (zero for unlimited joints), it maximises the smallest eigenvalue of
-    D^-1/2 M(q) D^-1/2, D = diag M(q) (L-BFGS-B, bounded). That eigenvalue is small where two
-    joint axes line up (the Panda's joints 1 and 3 at q2 = 0, 5 and 7 at q6 = 0): there the
-    inertia-scaled diagonal gains see a near-zero inertia and the sampled loop is unstable.
+
+def _home_conditioning(model: pin.Model, ee: str):
+    r"""c(theta) = (lambda_min(D^-1/2 M D^-1/2), sigma_min(S J)) of a posture theta (angles):
+    the inertia's conditioning (D = diag M) and the end-effector Jacobian's (world-aligned, its
+    linear rows S-scaled by 1 / reach, reach = the sum of the joint offsets; only for arms of 6
+    joints or more, which can follow a pose)."""
+    data, fid, neutral = model.createData(), model.getFrameId(ee), pin.neutral(model)
+    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:]) + 1e-3
+    scale = np.r_[np.full(3, 1.0 / reach), np.ones(3)][:, None]
+
+    def conditioning(angles):
+        q = pin.integrate(model, neutral, angles)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        d = 1.0 / np.sqrt(np.diag(M))
+        lam = float(np.linalg.eigvalsh(d[:, None] * M * d[None, :])[0])
+        if model.nv < 6:
+            return lam, np.inf
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        return lam, float(np.linalg.svd(scale * J, compute_uv=False)[-1])
+
+    return conditioning
+
+
+def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) -> np.ndarray:
+    r"""A home posture for an arm that gives none (or a singular one): inside the middle half of
+    each joint range, away from kinematic singularities and badly conditioned inertias.
+
+    From ``start`` (the source's posture, or mid-range; zero for unlimited joints) it maximises
+    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] (:func:`_home_conditioning`;
+    L-BFGS-B, bounded): the nearest well-conditioned posture, not the best-conditioned one;
+    without the distance term if that posture is still singular (:data:`SINGULAR_HOME`). lambda_min
+    is small where two joint axes line up (the Panda's joints 1 and 3 at q2 = 0): there the
+    inertia-scaled diagonal gains see a near-zero inertia and the sampled loop is unstable;
+    sigma_min is zero at a singularity of the end effector (the URs' all-zero posture: arm
+    stretched, wrist axes aligned), where end-effector paths cannot be followed.
     """
     from scipy.optimize import minimize
 
-    data = model.createData()
-    start = np.zeros(model.nv)
+    conditioning = _home_conditioning(model, ee)
+    x0 = np.zeros(model.nv)
     bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
     for iv, _, mid, half in joint_ranges(model):
-        start[iv] = mid
         bounds[iv] = (mid - 0.5 * half, mid + 0.5 * half)
-    neutral = pin.neutral(model)
+        x0[iv] = mid if start is None else np.clip(start[iv], *bounds[iv])
 
-    def cost(angles):
-        M = pin.crba(model, data, pin.integrate(model, neutral, angles))
-        M = np.triu(M) + np.triu(M, 1).T
-        d = 1.0 / np.sqrt(np.diag(M))
-        return -float(np.linalg.eigvalsh(d[:, None] * M * d[None, :])[0])
+    def cost(angles, weight=0.05):
+        lam, sig = conditioning(angles)
+        log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
+        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig)
 
-    res = minimize(cost, start, method="L-BFGS-B", bounds=bounds, options={"maxiter": 60})
-    return np.asarray(res.x if res.fun <= cost(start) else start)
+    for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
+        x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
+        if conditioning(x)[1] >= SINGULAR_HOME:
+            break
+    return np.asarray(x if cost(x) <= cost(x0) else x0)
 
 
 def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
@@ -323,7 +359,7 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     root = read_urdf(urdf)
     _check_inertias(urdf, root)
     try:
-        full = pin.buildModelFromUrdf(str(urdf))
+        full = pin.buildModelFromXML(urdf_text(urdf))
     except (RuntimeError, ValueError) as exc:
         raise URDFError(f"Pinocchio cannot parse {urdf}: {exc}") from exc
     notes: list[str] = [weld_note] if weld_note else []
@@ -397,7 +433,7 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     def from_angles(angles):
         return pin.integrate(model, pin.neutral(model), np.asarray(angles, float))
 
-    q_home = None
+    q_home, start = None, None
     if "home" in joints_cfg:
         home_angles = np.asarray(joints_cfg["home"], float)
         if home_angles.shape != (nv,):
@@ -411,16 +447,22 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         keep = [k for j in range(1, full.njoints) if full.names[j] not in locked
                 for k in range(full.joints[j].idx_q, full.joints[j].idx_q + full.joints[j].nq)]
         q_home = np.asarray(q_src)[keep]
-        notes.append("home configuration: the source's reference configuration")
-    if q_home is not None and "home" not in joints_cfg and not all(
-            abs(q_home[k] - mid) <= half + 1e-9 for _, k, mid, half in joint_ranges(model)):
-        notes[-1] = ("the source's reference configuration is outside the URDF's joint limits: "
-                     "using the default home instead")
-        q_home = None
+        start = pin.difference(model, pin.neutral(model), q_home)
+        if not all(abs(q_home[k] - mid) <= half + 1e-9 for _, k, mid, half in joint_ranges(model)):
+            notes.append("the source's reference configuration is outside the URDF's joint "
+                         "limits: using a default home instead")
+            q_home = start = None
+        elif _home_conditioning(model, ee)(start)[1] < SINGULAR_HOME:
+            notes.append("the source's reference configuration is a kinematic singularity of "
+                         f"{ee!r}: using a default home near it instead")
+            q_home = None
+        else:
+            notes.append("home configuration: the source's reference configuration")
     if q_home is None:
-        q_home = from_angles(_default_home_angles(model))
+        q_home = from_angles(_default_home_angles(model, ee, start))
         notes.append("home configuration: chosen inside the middle half of every joint range, "
-                     "away from postures where two joint axes line up")
+                     "away from kinematic singularities and postures where two joint axes line "
+                     "up")
 
     vel = np.array(model.velocityLimit, float)
     eff = np.array(model.effortLimit, float)

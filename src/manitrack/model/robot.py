@@ -44,6 +44,19 @@ def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
             if np.isfinite(lo[k]) and np.isfinite(hi[k])]
 
 
+def urdf_text(urdf: Path) -> str:
+    """The URDF's XML, with a link that has a joint's name renamed ``<name>_link`` (so100's
+    "gripper" is both: Pinocchio then cannot reduce the model, "several frames match")."""
+    import re
+
+    text = Path(urdf).read_text()
+    joints = set(re.findall(r'<joint\s+name="([^"]+)"', text))
+    for link in set(re.findall(r'<link\s+name="([^"]+)"', text)) & joints:
+        text = re.sub(rf'(<(?:link\s+name|parent\s+link|child\s+link)=)"{re.escape(link)}"',
+                      rf'\1"{link}_link"', text)
+    return text
+
+
 def locked_configuration(model: pin.Model, locked: Mapping[str, float]
                          ) -> tuple[list[int], np.ndarray]:
     """The ids of the ``locked`` joints and the neutral configuration with each at its value
@@ -318,9 +331,10 @@ class RobotModel:
         gtype = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}[kind]
         urdf = Path(self.urdf_path)
         dirs = list(self.package_dirs) + [str(p) for p in urdf.parents]
-        full = pin.buildModelFromUrdf(str(urdf))
+        text = urdf_text(urdf)
+        full = pin.buildModelFromXML(text)
         try:
-            geom = pin.buildGeomFromUrdf(full, str(urdf), gtype, package_dirs=dirs)
+            geom = pin.buildGeomFromUrdfString(full, text, gtype, package_dirs=dirs)
         except (RuntimeError, ValueError, OSError) as exc:
             raise ManitrackError(
                 f"cannot load the {kind} meshes of {urdf}: {exc} (searched package folders: "
