@@ -186,3 +186,46 @@ def test_ee_circle_runs_with_no_flag_on_arms_whose_source_home_is_singular(name)
     (ro,) = run_experiment(exp).values()
     err = np.linalg.norm(ro.arrays["ee_pos"][-1] - ro.arrays["ee_pos_ref"][-1])
     assert err < 0.5e-3, err  # [m] (measured 0.006 to 0.018 mm)
+
+
+def _ur5_copy(folder):
+    """example-robot-data's UR5 URDF copied to ``folder``, its visual meshes in a package-like
+    layout beside it (folder/ur_description/meshes/ur5/visual/), its URIs left as they are."""
+    import shutil
+
+    src = load_robot("ur5").urdf_path
+    folder.mkdir()
+    shutil.copy(src, folder / "my_ur5.urdf")
+    shutil.copytree(src.parents[1] / "meshes" / "ur5" / "visual",
+                    folder / "ur_description" / "meshes" / "ur5" / "visual")
+    return folder / "my_ur5.urdf"
+
+
+def test_a_urdf_copy_finds_its_own_meshes_without_package_dir(tmp_path):
+    from manitrack.viz.visual import robot_visual
+
+    urdf = _ur5_copy(tmp_path / "mine")
+    robot = load_robot(str(urdf))
+    paths = {g.meshPath for g in robot.load_geometry("visual").geometryObjects}
+    assert paths and all(p.startswith(str(tmp_path / "mine")) for p in paths)  # the copies
+    assert robot_visual(robot).source == "meshes"
+    # (its collision meshes come from the installed example-robot-data); meshes found nowhere
+    # are named once, with where they were looked for
+    lost = urdf.with_name("lost.urdf")
+    lost.write_text(urdf.read_text().replace("ur5/collision", "ur5_lost/collision"))
+    with pytest.raises(ManitrackError, match=r"7 collision meshes of lost.urdf not found, the "
+                       r"first 'package://.*ur5_lost/.*' \(searched .*example-robot-data"):
+        load_robot(str(lost)).load_geometry("collision")
+
+
+def test_a_urdf_run_is_named_after_its_file_and_replays_with_meshes(tmp_path):
+    urdf = _ur5_copy(tmp_path / "mine")
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--urdf", str(urdf),
+           "--controllers", "computed-torque", "--duration", "0.5", "--out", str(out), "--json",
+           "--no-progress", "--html"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert json.loads((out / "summary.json").read_text())["robot"] == "my_ur5"
+    html = (out / "replay.html").read_text()
+    assert "simple shapes" not in html and "cannot be loaded" not in html

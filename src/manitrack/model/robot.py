@@ -57,6 +57,42 @@ def urdf_text(urdf: Path) -> str:
     return text
 
 
+def resolve_meshes(text: str, kind: str, roots: list[Path]) -> tuple[str, list[str]]:
+    """The URDF text with the ``package://`` or relative path of every ``<kind>`` mesh that is
+    found replaced by the file's absolute path, and the paths not found. Each root in turn is
+    searched for the whole path, then for it without its leading folders (down to its last two
+    parts), so that ``package://example-robot-data/robots/ur_description/meshes/...`` is found
+    in a folder that holds ``ur_description/meshes/...``."""
+    import xml.etree.ElementTree as ET
+
+    root_el, missing = ET.fromstring(text), []
+    for mesh in (m for el in root_el.iter(kind) for m in el.iter("mesh")):
+        uri = mesh.get("filename", "")
+        parts = Path(uri.removeprefix("package://")).parts
+        if uri.startswith("file://") or Path(uri).is_absolute():
+            continue
+        found = (c for r in roots for k in range(max(len(parts) - 1, 1))
+                 if (c := r.joinpath(*parts[k:])).is_file())
+        if (path := next(found, None)) is None:
+            missing.append(uri)
+        else:
+            mesh.set("filename", str(path))
+    return ET.tostring(root_el, encoding="unicode"), missing
+
+
+def mesh_roots(urdf: Path, package_dirs) -> list[Path]:
+    """Where meshes are looked for: the package folders given, the URDF's folder and its
+    ancestors, then the installed example-robot-data (its share/ and robots/ folders)."""
+    from example_robot_data.utils import getModelPath
+
+    roots = [Path(d) for d in package_dirs] + list(Path(urdf).resolve().parents)
+    try:
+        robots = Path(getModelPath("ur_description"))
+        return roots + [robots.parents[1], robots]
+    except OSError:  # pragma: no cover - a broken install
+        return roots
+
+
 def locked_configuration(model: pin.Model, locked: Mapping[str, float]
                          ) -> tuple[list[int], np.ndarray]:
     """The ids of the ``locked`` joints and the neutral configuration with each at its value
@@ -324,22 +360,28 @@ class RobotModel:
     def load_geometry(self, kind: str = "visual") -> pin.GeometryModel:
         """The URDF's visual (or collision) geometry, reduced like the model (locked joints).
 
-        Mesh ``package://pkg/...`` URIs resolve against the robot's package directories and every
-        parent folder of the URDF (example-robot-data keeps its meshes there). Raises
-        ManitrackError if the meshes cannot be loaded (pass package directories).
+        Mesh ``package://`` and relative paths are found by :func:`resolve_meshes` in the
+        package directories, the URDF's folder and its ancestors, and the installed
+        example-robot-data (:func:`mesh_roots`). Raises ManitrackError naming the first mesh
+        not found, or if Pinocchio cannot load them.
         """
         gtype = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}[kind]
         urdf = Path(self.urdf_path)
-        dirs = list(self.package_dirs) + [str(p) for p in urdf.parents]
-        text = urdf_text(urdf)
+        text, missing = resolve_meshes(urdf_text(urdf), kind,
+                                       mesh_roots(urdf, self.package_dirs))
+        searched = (f"searched the {len(self.package_dirs)} package folders given, the folder of "
+                    f"{urdf.name} and its ancestors, and the installed example-robot-data")
+        if missing:
+            raise ManitrackError(
+                f"{len(missing)} {kind} meshes of {urdf.name} not found, the first "
+                f"{missing[0]!r} ({searched}). Pass the folder that holds its package with "
+                "--package-dir (package_dirs)."
+            )
         full = pin.buildModelFromXML(text)
         try:
-            geom = pin.buildGeomFromUrdfString(full, text, gtype, package_dirs=dirs)
+            geom = pin.buildGeomFromUrdfString(full, text, gtype, package_dirs=[])
         except (RuntimeError, ValueError, OSError) as exc:
-            raise ManitrackError(
-                f"cannot load the {kind} meshes of {urdf}: {exc} (searched package folders: "
-                f"{dirs}). Pass the folders that hold the meshes (package_dirs / --package-dir)."
-            ) from exc
+            raise ManitrackError(f"cannot load the {kind} meshes of {urdf.name}: {exc}") from exc
         if not self.locked_joints:
             return geom
         _, geom_red = pin.buildReducedModel(full, geom,
