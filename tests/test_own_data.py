@@ -229,3 +229,23 @@ def test_a_urdf_run_is_named_after_its_file_and_replays_with_meshes(tmp_path):
     assert json.loads((out / "summary.json").read_text())["robot"] == "my_ur5"
     html = (out / "replay.html").read_text()
     assert "simple shapes" not in html and "cannot be loaded" not in html
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_realistic_plant_has_friction_and_damping_on_every_joint(name, tmp_path):
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--robot", name, "--realistic",
+           "--duration", "0.2", "--controllers", "computed-torque", "--out", str(out), "--json",
+           "--no-progress"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    plant = json.loads((out / "summary.json").read_text())["plant_report"]
+    assert all(v > 0 for v in plant["friction"].values()), plant["friction"]
+    assert all(v > 0 for v in plant["damping"].values()), plant["damping"]
+    if name == "panda":  # Gaz et al. 2019's identified friction; the URDF's damping kept
+        assert plant["friction"]["panda_joint4"] == 1.2794
+        assert plant["damping"]["panda_joint4"] == 0.003
+    else:  # UR5: none in the URDF, 1 % of the effort limits
+        assert plant["friction"]["shoulder_lift_joint"] == pytest.approx(1.5)
+    model = load_robot(name).describe()  # `manitrack model` says what --realistic adds
+    assert model["realistic_friction"] == list(plant["friction"].values())

@@ -90,6 +90,7 @@ class Experiment:
     inertia_scale: float = 1.0
     plant_damping: bool = False  # plant applies the URDF's viscous damping D
     plant_friction: bool = False  # plant applies the URDF's Coulomb friction
+    typical_losses: bool = False  # typical friction / damping where the URDF has none (model/)
     saturate: bool = False
     noise_q: float = 0.0  # [rad]
     noise_qdot: float = 0.0  # [rad/s]
@@ -359,6 +360,7 @@ SPEC: dict[str, Any] = {
     "package_dirs": _strings,
     "fixed_base": _boolean,
     "retime": _boolean,
+    "typical_losses": _boolean,
     "plant": _string,
     "integrator": _optional(_string),
     "controllers": _strings,
@@ -498,6 +500,7 @@ def prepare(exp: Experiment) -> Setup:
     """Build models, reference, gains and initial state; validate everything before running."""
     robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
                        fixed_base=exp.fixed_base)
+    robot = robot.with_typical_losses() if exp.typical_losses else robot
     ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
         exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
     rng = np.random.default_rng(exp.seed)

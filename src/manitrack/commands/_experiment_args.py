@@ -157,6 +157,7 @@ REALISTIC = {
     "inertia_scale": 0.9,
     "plant_damping": True,
     "plant_friction": True,
+    "typical_losses": True,  # the same on every arm: typical values where the URDF has none
     "saturate": True,
     "noise_q": 1e-4,
     "noise_qdot": 1e-3,

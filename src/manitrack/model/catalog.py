@@ -24,7 +24,6 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["RobotKind", "catalog", "did_you_mean", "gripper_joints", "moving_joints"]
 
 #: joint names that belong to an end effector (gripper, fingers, jaw), locked by default
 GRIPPER_PATTERN = re.compile(r"finger|gripper|jaw|claw|thumb", re.IGNORECASE)

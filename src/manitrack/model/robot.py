@@ -356,6 +356,17 @@ class RobotModel:
         note = f"{self.inertia_note}; payload {mass} kg at {frame or self.ee_frame}"
         return replace(self, pin_model=m, inertia_note=note)
 
+    def with_typical_losses(self) -> RobotModel:
+        """A copy whose joints without URDF damping or friction have typical values
+        (:func:`manitrack.model.losses.typical_losses`), said in its notes."""
+        from manitrack.model.losses import typical_losses
+
+        damping, friction, note = typical_losses(self.joint_names, self.effort_limit,
+                                                 self.damping, self.friction)
+        m = self.pin_model.copy()
+        m.damping, m.friction = damping, friction
+        return replace(self, pin_model=m, notes=self.notes + ((note,) if note else ()))
+
     # ------------------------------------------------------------------ visuals
     def load_geometry(self, kind: str = "visual") -> pin.GeometryModel:
         """The URDF's visual (or collision) geometry, reduced like the model (locked joints).
@@ -410,6 +421,9 @@ class RobotModel:
             "damping": self.damping.tolist(),
             "friction": self.friction.tolist(),
             "armature": self.armature.tolist(),
+            # what the realistic plant (--realistic) applies: these where the URDF gives none
+            "realistic_damping": self.with_typical_losses().damping.tolist(),
+            "realistic_friction": self.with_typical_losses().friction.tolist(),
             "inertia": self.inertia_note,
             "notes": list(self.notes),
         }

@@ -116,6 +116,10 @@ class MujocoPlant(ArmPlant):
         off = mujoco.mjtLimited.mjLIMITED_FALSE
         for joint in spec.joints:
             joint.actfrclimited = off  # only actuators are clamped; we use qfrc_applied anyway
+            if joint.name in robot.joint_names:  # the model's (typical ones under --realistic)
+                i = robot.joint_names.index(joint.name)
+                joint.damping = np.r_[robot.damping[i], np.asarray(joint.damping)[1:]]
+                joint.frictionloss = float(robot.friction[i])
             if not joint_limits:
                 joint.limited = off
             if not self.damping_on:

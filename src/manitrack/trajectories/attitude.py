@@ -27,8 +27,6 @@ from manitrack.errors import TrajectoryError
 from manitrack.geometry.so3 import check_rotation, exp
 from manitrack.model.robot import readonly as _ro  # also trajectories/pose's
 
-__all__ = ["AttitudeReference", "AttitudeSample", "attitude_reference"]
-
 
 class AttitudeSample(NamedTuple):
     """r = R_world_ref, r_dot = omega_r [rad/s] and r_ddot = omega_r_dot [rad/s^2] (body

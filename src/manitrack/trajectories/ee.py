@@ -1,38 +1,21 @@
 r"""End-effector references for arms: a pose path in the base frame, turned into joints by IK.
 
-A task is an end-effector path X_target(t) in SE(3) (position p [m] and rotation R, both in the
-robot's base frame, which is Pinocchio's world frame for these fixed-base arms):
+A path X_target(t) in SE(3) (position p [m], rotation R, in the base frame = Pinocchio's world):
+``ee-line`` (the :class:`SplinePath` of two poses: p(t) = p0 + s(t) (p1 - p0), R(t) = R0 exp(s(t)
+log(R0^T R1)), s = 10 tau^3 - 15 tau^4 + 6 tau^5), ``ee-circle`` (:class:`CirclePath`),
+``ee-waypoints`` and ``ee-file`` (:class:`SplinePath`, C4 quintic splines at rest at both ends).
 
-* ``ee-line``: a rest-to-rest straight line from the start pose to an end position, the
-  :class:`SplinePath` of those two poses: p(t) = p0 + s(t) (p1 - p0), R(t) = R0 exp(s(t)
-  log(R0^T R1)) with the quintic time scaling s = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = t / T.
-* :class:`CirclePath` (``ee-circle``): a circle of given centre, radius and plane, travelled at
-  a constant rate after a smooth start from rest; the rotation held, or turning with the path.
-* :class:`SplinePath` (``ee-waypoints``, ``ee-file``): poses at times, joined by a C4 quintic
-  spline (position, and rotation vector relative to the first pose), at rest at both ends.
+:class:`EETrajectory` solves, with pink's ``solve_ik`` (daqp), a frame task, a posture task
+towards home and the joint position and velocity limits at knots every ``ik_dt`` [s], to
+convergence (|log6(X_target^-1 X(q))| small), then interpolates the knots by one quintic spline
+per joint (scipy ``make_interp_spline``, k = 5):
 
-:class:`EETrajectory` turns a path into a joint reference r, r_dot, r_ddot by differential
-inverse kinematics with pink (``pin-pink``): at knots every ``ik_dt`` [s] (default 10 ms) it
-solves, with pink's ``solve_ik`` (QP solver daqp), a frame task on the end effector, a posture
-task (weight ``posture_cost``, towards the robot's home: it fixes the redundant directions of a
-7-dof arm) and the joint position and velocity limits, iterating Newton steps from the previous
-knot's solution until the pose is met (|log6(X_target^-1 X(q))| small). The joint knots are then
-interpolated by one quintic spline per joint (scipy ``make_interp_spline``, k = 5), and
+    r(t) = spline(t),   r_dot(t) = spline'(t),   r_ddot(t) = spline''(t),
 
-    r(t) = spline(t),   r_dot(t) = spline'(t),   r_ddot(t) = spline''(t).
-
-Why this construction rather than integrating IK velocities at the control rate: the three
-arrays are exact derivatives of one C4 function, so r_ddot agrees with finite differences of
-r_dot to O(dt^2) (tested) and the feedforward of eq. (5.1) sees no IK chatter; the IK is solved
-to convergence at every knot, so there is no drift; between knots the spline's error is
-O(ik_dt^6 |d^6 q / dt^6|), measured along the whole reference (``ik_max_error_mm``, on a 2 ms
-grid) rather than assumed. The cost is a few pink solves per knot (reported as ``ik_time_s``).
-
-Refusals, all before any simulation: an unknown frame (the frames that exist are listed), a path
-whose start is far from the end effector's home pose (the implied initial error is stated), a pose
-the IK cannot reach (time, pose and distance missed, and the joints at their limits), and a joint
-reference beyond the position or velocity limits
-(:func:`~manitrack.trajectories.joint.check_limits`, called by the experiment).
+exact derivatives of one C4 function, so the feedforward of eq. (5.1) sees no IK chatter; the
+path error between knots is measured on a 2 ms grid (``ik_max_error_mm``). Refused before any
+simulation: an unknown frame, a start far from the home pose, an unreachable pose (time, pose,
+distance, joints at their limits). See docs/trajectories.md.
 """
 
 from __future__ import annotations
@@ -61,18 +44,6 @@ from manitrack.trajectories.joint import (
     knot_times,
     reference_params,
 )
-
-__all__ = [
-    "EE_REFERENCE_KINDS",
-    "TEXT_PARAMETERS",
-    "CirclePath",
-    "EEPath",
-    "EETrajectory",
-    "SplinePath",
-    "arm_reach",
-    "make_ee_reference",
-    "read_pose_csv",
-]
 
 CSV_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
 REFUSE_MISS = 1e-5  # [m] and [rad]: a knot pose missed by more than this is refused

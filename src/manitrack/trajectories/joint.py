@@ -1,30 +1,16 @@
 r"""Joint-space reference trajectories r(t), r_dot(t), r_ddot(t) for a robot arm.
 
-A trajectory is defined in joint *angle* coordinates (one coordinate per degree of freedom, ``nv``
-of them: the angle of a revolute or continuous joint [rad], the displacement of a prismatic one
-[m]) and turned into Pinocchio configurations (``nq`` coordinates) by
-:func:`angles_to_configurations`, so robots with continuous joints (a (cos, sin) pair per joint)
-work unchanged. Velocities and accelerations are in the velocity coordinates (``nv``), for which
-the angle rate *is* the tangent vector, so
+A trajectory is defined in joint angle coordinates theta (``nv``: an angle [rad] per revolute or
+continuous joint, a displacement [m] per prismatic one) and turned into Pinocchio configurations
+(``nq``: a (cos, sin) pair per continuous joint) by :func:`angles_to_configurations`; the angle
+rate is the tangent vector, so
 
-    r(t) = from_angles(theta(t)),   r_dot(t) = theta_dot(t),   r_ddot(t) = theta_ddot(t).
+    r(t) = from_angles(theta(t)),   r_dot(t) = theta_dot(t),   r_ddot(t) = theta_ddot(t),
 
-Every trajectory is analytic: r, r_dot and r_ddot come from closed-form expressions, evaluated on a
-whole time grid at once (no loop over samples). The reference is what the tracking laws of the
-paper consume (the curve t -> r(t) of Section 3, and r_dot, r_ddot for the feedforward of
-eq. 5.1).
-
-Kinds:
-
-* :class:`Quintic`: rest-to-rest quintic between two configurations.
-* :class:`WaypointSpline`: a C2 piecewise quintic through waypoints, at rest at both ends.
-* :class:`Sinusoid`: offset + amplitude sin(2 pi f t + phase), per joint.
-* :class:`FourierSeries`: the finite Fourier series of identification practice (Swevers et al.).
-
-Quintic and spline hold their end points before their start and after their end; the periodic
-ones are defined for all t. :func:`check_limits` checks a sampled reference against the robot's
-position, velocity and effort limits; :func:`make_reference` builds one of the kinds with
-defaults that stay inside the limits of the UR5 and the Panda.
+the curve of Section 3 and the derivatives the feedforward of eq. (5.1) consumes, evaluated in
+closed form on a whole time grid at once. Kinds: :class:`Quintic`, :class:`WaypointSpline`,
+:class:`Sinusoid`, :class:`FourierSeries` (the factory: :mod:`manitrack.trajectories.factory`);
+:func:`check_limits` checks a sampled reference against the position, velocity and effort limits.
 """
 
 from __future__ import annotations
@@ -39,23 +25,6 @@ import numpy as np
 from manitrack.errors import ConfigurationError, TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
 from manitrack.model.robot import readonly as _ro
-
-__all__ = [
-    "JointReference",
-    "JointTrajectory",
-    "Quintic",
-    "WaypointSpline",
-    "Sinusoid",
-    "FourierSeries",
-    "LimitEntry",
-    "LimitReport",
-    "angles_to_configurations",
-    "check_limits",
-    "limit_report",
-    "fit_sine",
-    "FIT_MARGIN",
-]
-
 
 # ---------------------------------------------------------------------- configurations
 def _joint_layout(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -31,8 +31,6 @@ from manitrack.trajectories.attitude import (
     attitude_reference,
 )
 
-__all__ = ["PoseReference", "PoseSample", "pose_reference"]
-
 
 #: (r, r_dot, r_ddot) as for attitude: r 4x4 (or (n, 4, 4) on a grid), r_dot = xi_r
 #: [m/s, rad/s], r_ddot = d/dt xi_r (body coordinates)

@@ -18,8 +18,6 @@ from manitrack.errors import TrajectoryError
 from manitrack.model.robot import readonly as _ro
 from manitrack.trajectories.attitude import AttitudeReference, AttitudeSample, attitude_reference
 
-__all__ = ["SphereReference", "SphereSample", "sphere_reference"]
-
 
 #: (r, r_dot, r_ddot) as for attitude: r (unit), r_dot [1/s] and r_ddot = nabla_{r_dot} r_dot
 #: [1/s^2] (the covariant acceleration, tangent at r), at one time or stacked over a time grid
