@@ -1,23 +1,9 @@
 """Finding robots: the TOML registry (``robots/*.toml``), example-robot-data, or any URDF path.
 
-A registry file looks like this (``robots/panda.toml``)::
-
-    name = "panda"
-    description = "Franka Emika Panda, 7 arm joints, fingers locked"
-
-    [source]
-    example_robot_data = "panda"      # or: urdf = "path/to/robot.urdf", package_dirs = ["..."]
-
-    [joints]
-    locked = { panda_finger_joint1 = 0.02, panda_finger_joint2 = 0.02 }
-    home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]   # one angle per actuated joint [rad]
-    ee_frame = "panda_hand"
-
-    [limits]                                             # optional overrides, by joint name
-    effort = { panda_joint1 = 87.0 }                       # [N m]
-    velocity = { panda_joint1 = 2.175 }                    # [rad/s]
-
-Relative URDF paths and package directories are taken relative to the TOML file.
+A registry file has ``name``, ``description``, ``[source]`` (``example_robot_data = NAME``, or
+``urdf = PATH`` and ``package_dirs``, relative to the TOML file), ``[joints]`` (``locked``,
+``home`` [rad], ``ee_frame``) and ``[limits]`` (``effort`` [N m], ``velocity`` [rad/s] by joint
+name): see docs/robots.md.
 """
 
 from __future__ import annotations
@@ -33,12 +19,7 @@ import pinocchio as pin
 import tomllib
 
 from manitrack.errors import ManitrackError, UnknownRobotError, URDFError
-from manitrack.model.catalog import (
-    catalog,
-    did_you_mean,
-    gripper_joints,
-    moving_joints,
-)
+from manitrack.model.catalog import catalog, did_you_mean, gripper_joints, moving_joints
 from manitrack.model.robot import RobotModel, joint_ranges, locked_configuration, urdf_text
 
 _KNOWN_KEYS = {"name", "description", "source", "joints", "limits"}
