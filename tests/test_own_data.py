@@ -249,3 +249,15 @@ def test_realistic_plant_has_friction_and_damping_on_every_joint(name, tmp_path)
         assert plant["friction"]["shoulder_lift_joint"] == pytest.approx(1.5)
     model = load_robot(name).describe()  # `manitrack model` says what --realistic adds
     assert model["realistic_friction"] == list(plant["friction"].values())
+
+
+def test_retimed_end_effector_path_keeps_its_geometry(ur5):
+    ref = make_reference("ee-circle", ur5, duration=2.0, period=0.5, ramp_time=0.2, retime=True)
+    assert ref.duration >= 2.0  # never faster than the original (s_dot <= 1)
+    t = np.linspace(0.0, ref.duration, 1001)
+    sample = ref.sample(t)
+    check_limits(ur5, sample)
+    arrays = ref.task_arrays(t, sample.r)  # the path at the path time s(t)
+    # the IK meets the path to ik.max_error_mm (about 1e-5 mm) between its knots
+    assert np.abs(arrays["ee_pos"] - arrays["ee_pos_ref"]).max() < 1e-6
+    assert ref.frame == "tool0" and ref.describe()["retimed"] is True

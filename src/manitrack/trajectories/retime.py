@@ -4,7 +4,8 @@ The geometry of the reference is kept and only its timing changes: with the orig
 theta(s) on s in [0, S] (its own time), TOPP-RA (Pham and Pham 2018) finds the fastest path
 speed s_dot(s) under the velocity limits |theta'(s) s_dot| <= keep v_max and the effort limits
 |M theta' s_ddot + (M theta'' + C(theta') theta') s_dot^2 + g| <= keep tau_max (the URDF gives
-no acceleration limits), starting and ending at rest. Between its grid points s_ddot is
+no acceleration limits), starting and ending at rest, and never faster than the original: s_dot <= 1 (which also bounds
+s_dot where the path stands still, theta' = 0, as an end-effector path's start). Between its grid points s_ddot is
 constant, so with t_k = t_{k-1} + 2 (s_k - s_{k-1}) / (s_dot_{k-1} + s_dot_k):
 
     r(t) = theta(s(t)),  r_dot = theta'(s) s_dot,  r_ddot = theta''(s) s_dot^2 + theta'(s) s_ddot,
@@ -38,22 +39,26 @@ class RetimedTrajectory(JointTrajectory):
 
         robot, S = original.robot, original.duration
 
-        class Path(toppra.interpolator.AbstractGeometricPath):
-            dof, path_interval = robot.nv, np.array([0.0, S])
+        class Path(toppra.interpolator.AbstractGeometricPath):  # (theta(s), s): see below
+            dof, path_interval = robot.nv + 1, np.array([0.0, S])
 
             def __call__(self, ss, order=0):
-                return original.angles(np.atleast_1d(np.asarray(ss, float)))[order]
+                ss = np.atleast_1d(np.asarray(ss, float))
+                last = (ss, np.ones_like(ss), np.zeros_like(ss))[order]
+                return np.column_stack([original.angles(ss)[order], last])
 
         def inv_dyn(theta, v, a):
-            return robot.inverse_dynamics(robot.from_angles(theta), v, a)
+            return np.r_[robot.inverse_dynamics(robot.from_angles(theta[:-1]), v[:-1], a[:-1]), 0]
 
-        def bounds(limit):  # toppra wants finite (dof, 2) bounds
-            lim = keep * np.where(np.isfinite(limit), limit, 1e9)
+        def bounds(limit, last):  # toppra wants finite (dof, 2) bounds
+            lim = np.r_[keep * np.where(np.isfinite(limit), limit, 1e9), last]
             return np.stack([-lim, lim], axis=1)
 
-        constraints = [toppra.constraint.JointVelocityConstraint(bounds(robot.velocity_limit)),
-                       toppra.constraint.JointTorqueConstraint(
-                           inv_dyn, bounds(robot.effort_limit), np.zeros(robot.nv))]
+        # the extra coordinate s: its "velocity" s_dot <= 1 (never faster than the original)
+        constraints = [
+            toppra.constraint.JointVelocityConstraint(bounds(robot.velocity_limit, 1.0)),
+            toppra.constraint.JointTorqueConstraint(inv_dyn, bounds(robot.effort_limit, 1.0),
+                                                    np.zeros(robot.nv + 1))]
         for c in constraints:
             c.set_discretization_type(toppra.constraint.DiscretizationType.Interpolation)
         algo = toppra.algorithm.TOPPRA(constraints, Path(),
