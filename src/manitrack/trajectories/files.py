@@ -49,7 +49,7 @@ def read_table(path: str | Path, what: str) -> dict[str, np.ndarray]:
             rows = max((len(v) for v in cols.values()), default=0)
         else:
             with path.open() as fh:
-                header = [c.strip() for c in fh.readline().split(",")]
+                header = [c.strip().strip("\"'") for c in fh.readline().split(",")]
                 data = np.loadtxt(fh, delimiter=",", ndmin=2, max_rows=MAX_ROWS + 1)
             if data.size and data.shape[1] != len(header):
                 raise ValueError(f"{data.shape[1]} cells a row, the header has {len(header)}")
