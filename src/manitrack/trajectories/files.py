@@ -19,7 +19,7 @@ import numpy as np
 from manitrack.errors import TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
 from manitrack.model.robot import readonly as _ro
-from manitrack.trajectories.joint import JointTrajectory, held, knot_times
+from manitrack.trajectories.joint import WaypointSpline, knot_times
 
 MAX_BYTES = 200 * 2**20  # a trajectory file larger than this is refused before it is read
 MAX_ROWS = 2_000_000
@@ -84,8 +84,9 @@ def _columns(cols: dict, robot: RobotModel, prefix: str, path: Path) -> np.ndarr
     return None
 
 
-class FileTrajectory(JointTrajectory):
-    """A recorded joint trajectory (module docstring); ``duration`` is the last sample's time."""
+class FileTrajectory(WaypointSpline):
+    """A recorded joint trajectory (module docstring); ``duration`` is the last sample's time
+    (a piecewise quintic held at its ends, as the waypoint spline, with other knot derivatives)."""
 
     def __init__(self, robot: RobotModel, path: str | Path):
         from scipy.interpolate import BPoly, CubicSpline
@@ -114,9 +115,6 @@ class FileTrajectory(JointTrajectory):
         vel = cs(t, 1) if vel is None else vel
         self._set(robot=robot, _duration=float(t[-1]), times=_ro(t), source=path.name,
                   _pieces=BPoly.from_derivatives(t, np.stack([theta, vel, acc], axis=1)))
-
-    def angles(self, t):
-        return held(self._pieces, t, self.times[0], self._duration)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "file": self.source, "samples": len(self.times)}
