@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from manitrack.arrays import readonly as _ro
 from manitrack.errors import ConfigurationError, TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
-from manitrack.model.robot import readonly as _ro
 
 # ---------------------------------------------------------------------- configurations
 def _joint_layout(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
