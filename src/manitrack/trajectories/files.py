@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from manitrack.arrays import readonly as _ro
 from manitrack.errors import TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
-from manitrack.model.robot import readonly as _ro
 from manitrack.trajectories.joint import WaypointSpline, knot_times
 
 MAX_BYTES = 200 * 2**20  # a trajectory file larger than this is refused before it is read
