@@ -52,8 +52,8 @@ from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.plants.rigid_body import NumpyRigidBody
 from manitrack.plants.sphere import NumpySphere
 from manitrack.simulate import simulate
+from manitrack.trajectories import FourierSeries, make_reference
 from manitrack.trajectories.attitude import attitude_reference
-from manitrack.trajectories.joint import FourierSeries, make_reference
 from manitrack.trajectories.pose import pose_reference
 from manitrack.trajectories.sphere import sphere_reference
 
