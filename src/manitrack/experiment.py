@@ -40,12 +40,8 @@ from manitrack.model.catalog import did_you_mean
 from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, robot_meta, simulate
 from manitrack.trajectories.ee import TEXT_PARAMETERS
-from manitrack.trajectories.joint import (
-    REFERENCE_KINDS,
-    check_limits,
-    make_reference,
-    reference_params,
-)
+from manitrack.trajectories import REFERENCE_KINDS, check_limits, make_reference
+from manitrack.trajectories.joint import reference_params
 
 PLANTS = ("mujoco", "pinocchio")
 DEFAULT_OMEGA_N = 20.0  # [rad/s], when no explicit gains are given
@@ -73,6 +69,7 @@ class Experiment:
     controllers: tuple[str, ...] = ("augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd")
     trajectory: str = "sine"
     trajectory_params: dict = field(default_factory=dict)
+    retime: bool = False  # time the path to the limits (TOPP-RA); duration becomes the retimed
     duration: float = 5.0  # [s]
     dt_control: float = 1e-3  # [s]
     dt_plant: float | None = None  # [s], default dt_control
@@ -94,6 +91,7 @@ class Experiment:
     inertia_scale: float = 1.0
     plant_damping: bool = False  # plant applies the URDF's viscous damping D
     plant_friction: bool = False  # plant applies the URDF's Coulomb friction
+    typical_losses: bool = False  # typical friction / damping where the URDF has none (model/)
     saturate: bool = False
     noise_q: float = 0.0  # [rad]
     noise_qdot: float = 0.0  # [rad/s]
@@ -363,6 +361,8 @@ SPEC: dict[str, Any] = {
     "model_urdf": _optional(_string),
     "package_dirs": _strings,
     "fixed_base": _boolean,
+    "retime": _boolean,
+    "typical_losses": _boolean,
     "plant": _string,
     "integrator": _optional(_string),
     "controllers": _strings,
@@ -502,6 +502,7 @@ def prepare(exp: Experiment) -> Setup:
     """Build models, reference, gains and initial state; validate everything before running."""
     robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
                        fixed_base=exp.fixed_base)
+    robot = robot.with_typical_losses() if exp.typical_losses else robot
     ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
         exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
     if exp.model_urdf:  # the controllers' own model; the inertia scaling then does not apply
@@ -515,8 +516,11 @@ def prepare(exp: Experiment) -> Setup:
                 f"robot {list(robot.joint_names)}: give a model of the same arm")
     rng = np.random.default_rng(exp.seed)
     reference = make_reference(
-        exp.trajectory, robot, duration=exp.duration, rng=rng, **exp.trajectory_params
+        exp.trajectory, robot, duration=exp.duration, rng=rng, retime=exp.retime,
+        **exp.trajectory_params
     )
+    if exp.retime:  # the run lasts the retimed path
+        exp = dataclasses.replace(exp, duration=reference.duration)
     if exp.check_limits:
         grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
         check_limits(robot, reference.sample(grid))
@@ -681,6 +685,7 @@ def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | No
                 "plant_report": plant.report(),
                 "stability": setup.stability[name],
                 "label": name,
+                "reference": setup.reference.describe(),
                 # the controller's model may be scaled: record the true robot for replay
                 "robot": robot_meta(setup.robot),
             },
