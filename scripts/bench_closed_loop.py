@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.controllers.gains import natural_frequency_gains
-from manitrack.controllers.joint import make_controller
+from manitrack.controllers import make_controller
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant

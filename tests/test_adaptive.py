@@ -30,7 +30,8 @@ from manitrack.controllers.gains import (
     check_discrete_stability,
     natural_frequency_gains,
 )
-from manitrack.controllers.joint import AugmentedPD, make_controller
+from manitrack.controllers import make_controller
+from manitrack.controllers.joint import AugmentedPD
 from manitrack.errors import GainError, ManitrackError
 from manitrack.experiment import Experiment, prepare
 from manitrack.model import load_robot

@@ -17,7 +17,7 @@ from manitrack.controllers.gains import (
     check_discrete_stability,
     natural_frequency_gains,
 )
-from manitrack.controllers.joint import make_controller
+from manitrack.controllers import make_controller
 from manitrack.errors import ManitrackError
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant

@@ -11,7 +11,8 @@ from manitrack.controllers.gains import (
     enforce_stability,
     natural_frequency_gains,
 )
-from manitrack.controllers.joint import CONTROLLERS, AugmentedPD, ComputedTorque, make_controller
+from manitrack.controllers import CONTROLLERS, make_controller
+from manitrack.controllers.joint import AugmentedPD, ComputedTorque
 from manitrack.errors import GainError
 from manitrack.geometry.euclidean import IdentityTransport, JointSpaceError
 from manitrack.model import load_robot

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from manitrack.controllers.gains import natural_frequency_gains
-from manitrack.controllers.joint import make_controller
+from manitrack.controllers import make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from manitrack.controllers.gains import natural_frequency_gains
-from manitrack.controllers.joint import AugmentedPD, ComputedTorque, make_controller
+from manitrack.controllers import make_controller
+from manitrack.controllers.joint import AugmentedPD, ComputedTorque
 from manitrack.metrics import compute_metrics
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant

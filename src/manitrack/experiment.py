@@ -33,7 +33,7 @@ from manitrack.controllers.gains import (
     integration_scheme,
     natural_frequency_gains,
 )
-from manitrack.controllers.joint import CONTROLLERS, make_controller
+from manitrack.controllers import CONTROLLERS, make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.model import load_robot
 from manitrack.model.catalog import did_you_mean

@@ -18,7 +18,7 @@ from manitrack.commands._common import (
     check_one_robot,
     floats,
 )
-from manitrack.controllers.joint import CONTROLLERS
+from manitrack.controllers import CONTROLLERS
 from manitrack.errors import ConfigurationError
 from manitrack.experiment import FIELDS, Experiment, load_experiment_file
 from manitrack.trajectories.joint import REFERENCE_KINDS

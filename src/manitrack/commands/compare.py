@@ -12,7 +12,7 @@ from manitrack.commands._common import (
     write_results,
 )
 from manitrack.commands._experiment_args import add_experiment_args, experiment_from_args
-from manitrack.controllers.joint import CONTROLLERS
+from manitrack.controllers import CONTROLLERS
 from manitrack.experiment import Experiment
 
 #: the metrics table of run / compare: (summary key, title, format)

@@ -117,8 +117,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.gains import Gains, as_matrix, positive
-from manitrack.controllers.joint import CONTROLLERS, AugmentedPD, JointController
+from manitrack.arrays import as_matrix
+from manitrack.controllers.gains import Gains, positive
+from manitrack.controllers.joint import AugmentedPD, JointController
 from manitrack.errors import GainError
 
 ADAPT_MODES = ("all", "payload")
@@ -600,6 +601,3 @@ class AugmentedPID(AugmentedPD):
 
         kernel.extras = extras
         return kernel
-
-
-CONTROLLERS.update({c.name: c for c in (AdaptivePD, AugmentedPID)})

@@ -383,37 +383,3 @@ class PDGravity(JointController):
             return grav(m, d, q) + fb(x)
 
         return self._state_kernel(x, law, add_losses=not self._fold)
-
-
-#: every joint-space law by CLI name; controllers/adaptive.py adds adaptive-pd and augmented-pid
-#: when it is imported (just below, or first: either order works)
-CONTROLLERS: dict[str, type[JointController]] = {
-    c.name: c for c in (AugmentedPD, ComputedTorque, PDGravity)
-}
-
-import manitrack.controllers.adaptive  # noqa: E402, F401  (registers its laws in CONTROLLERS)
-
-# the task-space law builds on JointController too
-from manitrack.controllers.task_space import TaskSpacePD  # noqa: E402
-
-CONTROLLERS[TaskSpacePD.name] = TaskSpacePD
-
-
-def make_controller(
-    name: str,
-    robot,
-    gains: Gains,
-    **options,
-) -> JointController:
-    """Build a controller by CLI name (see CONTROLLERS); ``options`` go to its constructor
-    (compensate_damping, damping_step, compensate_friction, friction_velocity, ...; ``frame``,
-    the end-effector frame, to a task-space law only: the joint-space laws have none)."""
-    try:
-        cls = CONTROLLERS[name]
-    except KeyError:
-        raise GainError(
-            f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}"
-        ) from None
-    if not getattr(cls, "takes_frame", False):
-        options.pop("frame", None)
-    return cls(robot, gains, **options)

@@ -63,7 +63,7 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
-from manitrack.model.robot import readonly
+from manitrack.arrays import readonly
 from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 

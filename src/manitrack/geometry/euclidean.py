@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.gains import as_matrix
+from manitrack.arrays import as_matrix
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 
 

@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from manitrack.controllers.gains import as_matrix
+from manitrack.arrays import as_matrix
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.model.robot import readonly

@@ -23,7 +23,7 @@ from manitrack.geometry.so3 import (
     quat_to_matrix,
     right_jacobian_inv,
 )
-from manitrack.model.robot import readonly
+from manitrack.arrays import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
 __all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia"]

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.joint import make_controller
+from manitrack.controllers import make_controller
 from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
