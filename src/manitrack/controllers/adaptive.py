@@ -119,7 +119,7 @@ import pinocchio as pin
 
 from manitrack.arrays import as_matrix
 from manitrack.controllers.gains import Gains, positive
-from manitrack.controllers.joint import AugmentedPD, JointController
+from manitrack.controllers.joint import AugmentedPD, JointController, quarter_model
 from manitrack.errors import GainError
 
 ADAPT_MODES = ("all", "payload")
@@ -142,6 +142,8 @@ _L = _pseudo_map()
 
 _SIGMA_L = float(np.linalg.norm(_L, 2))  # ||vec J(theta)|| <= _SIGMA_L ||theta||
 _TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum of J's diagonal)
+_TRACE_TAIL2 = float(_TRACE_ROW[1:] @ _TRACE_ROW[1:])
+_LT = np.ascontiguousarray(_L.T)
 
 
 def _gaps(bodies: np.ndarray, rho2: np.ndarray):
@@ -162,12 +164,15 @@ def physical_margin(theta: np.ndarray, radius: np.ndarray) -> np.ndarray:
     step by step and runs the full check (eigenvalues, projection) only when one is used up.
     """
     k = len(radius)
-    if not np.isfinite(theta).all():
+    total = float(theta.sum())
+    if total - total != 0.0:  # NaN or inf somewhere
         return np.full(k, np.nan)
     rho2 = radius * radius
-    _, w, sphere = _gaps(theta.reshape(k, N_BODY), rho2)
-    c_norm = np.sqrt((rho2 - _TRACE_ROW[0]) ** 2 + _TRACE_ROW[1:] @ _TRACE_ROW[1:])
-    return np.minimum(w[:, 0] / _SIGMA_L, sphere / c_norm)
+    bodies = theta.reshape(k, N_BODY)
+    w = np.linalg.eigvalsh((bodies @ _LT).reshape(k, 4, 4))[:, 0]
+    sphere = bodies[:, 0] * rho2 - bodies @ _TRACE_ROW
+    c_norm = np.sqrt((rho2 - _TRACE_ROW[0]) ** 2 + _TRACE_TAIL2)
+    return np.minimum(w * (1.0 / _SIGMA_L), sphere / c_norm)
 
 
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
@@ -191,9 +196,10 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     violations of one adaptation step need a few such steps; what is left after ``max_iter``
     is reduced further at the next check. ``inset`` (k, 2) [kg m^2], if given, makes the
     projection land that far inside each condition (u^T J u >= inset[:, 0], m radius^2 -
-    tr(Sigma) >= inset[:, 1]): still half-spaces that contain the true body when it is at least
-    that far inside, so V still does not increase, and the estimate then has room for a few
-    steps before the next check (the kernel's hysteresis). A theta inside the physical set is
+    tr(Sigma) >= inset[:, 1]; the iteration stops once at least half of it is reached): still
+    half-spaces that contain the true body when it is at least that far inside, so V still does
+    not increase, and the estimate then has room for a few steps before the next check (the
+    kernel's hysteresis). A theta inside the physical set is
     returned unchanged either way. A large violation needs many steps (a random one of the
     size of the body's own parameters: about 5000 for 1e-12).
     """
@@ -208,24 +214,30 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     changed = False
     scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
     ins = np.zeros((k, 2)) if inset is None else inset
+    lift = np.zeros(k, bool)  # the bodies found outside: each is lifted to the inset
     for _ in range(max_iter):
         bodies = th.reshape(k, N_BODY)
-        w, U = np.linalg.eigh((bodies @ _L.T).reshape(k, 4, 4))
+        w, U = np.linalg.eigh((bodies @ _LT).reshape(k, 4, 4))
         sphere = bodies[:, 0] * rho2 - bodies @ _TRACE_ROW
-        psd_gap = (w[:, 0] - ins[:, 0]) / scale
-        sph_gap = (sphere - ins[:, 1]) / (scale * rho2)
-        worst_psd, worst_sph = int(np.argmin(psd_gap)), int(np.argmin(sph_gap))
-        if min(psd_gap[worst_psd], sph_gap[worst_sph]) >= -1e-12:
+        lift |= (w[:, 0] < 0.0) | (sphere < 0.0)
+        # a lifted body is done at half its inset (aiming at the inset itself, the eigenvector
+        # turns a little at each step and the last half costs tens of steps); the others at 0
+        ins_now = np.where(lift[:, None], 0.5 * ins, 0.0)
+        psd_gap = (w[:, 0] - np.where(lift, ins[:, 0], 0.0)) / scale
+        sph_gap = (sphere - np.where(lift, ins[:, 1], 0.0)) / (scale * rho2)
+        if (min(((w[:, 0] - ins_now[:, 0]) / scale).min(),
+                ((sphere - ins_now[:, 1]) / (scale * rho2)).min()) >= -1e-12):
             break
+        worst_psd, worst_sph = int(np.argmin(psd_gap)), int(np.argmin(sph_gap))
         c = np.zeros_like(th)
         if psd_gap[worst_psd] <= sph_gap[worst_sph]:
             b, u = worst_psd, U[worst_psd][:, 0]
             c[N_BODY * b:N_BODY * (b + 1)] = np.outer(u, u).ravel() @ _L
-            target = ins[b, 0]
+            target = ins[b, 0] if lift[b] else 0.0
         else:
             b = worst_sph
             c[N_BODY * b:N_BODY * (b + 1)] = rho2[b] * np.eye(N_BODY)[0] - _TRACE_ROW
-            target = ins[b, 1]
+            target = ins[b, 1] if lift[b] else 0.0
         gc = c if gamma is None else (gamma @ c if gamma.ndim == 2 else gamma * c)
         th = th - gc * (c @ th - target) / (c @ gc)
         changed = True
@@ -475,6 +487,8 @@ class AdaptivePD(JointController):
         weights = np.zeros(p)
         anchor = np.zeros(p)
         moved = np.empty(p)
+        per_body = np.kron(np.eye(len(radius)), np.ones(N_BODY))  # sums each body's 10 entries
+        used = np.empty(len(radius))
 
         def certify(theta) -> bool:
             """Full check at theta (unscaled), new anchor; False if outside the physical set."""
@@ -516,7 +530,9 @@ class AdaptivePD(JointController):
             np.subtract(th, step, out=nxt)
             np.subtract(nxt, anchor, out=moved)
             np.multiply(moved, weights, out=moved)
-            if not moved @ moved < 1.0 and not certify(4.0 * nxt):  # may have left: check
+            np.multiply(moved, moved, out=moved)
+            np.dot(per_body, moved, out=used)  # (||dtheta_b|| / margin_b)^2, body by body
+            if not used.max() < 1.0 and not certify(4.0 * nxt):  # may have left: check
                 out, changed = project_physical(4.0 * nxt, radius, G, inset=inset)
                 if changed:
                     nxt[:] = 0.25 * out
@@ -566,9 +582,10 @@ class AugmentedPID(AugmentedPD):
         return kernel
 
     def bind(self, r, r_dot, r_ddot):
+        if self._flat and self._fold:
+            return self._bind_linear(r, r_dot, r_ddot)
         base = super().bind(r, r_dot, r_ddot)
-        # augmented PD folds the compensated D v into its kernel on R^n without friction
-        losses = None if self._flat and self._fold else self._losses
+        losses = self._losses  # added after the integral term (the friction inverse needs it)
         r = np.ascontiguousarray(r)
         n = len(r)
         nv = self.robot.nv
@@ -600,4 +617,57 @@ class AugmentedPID(AugmentedPD):
             return {"integral_state": log[:m].copy()}
 
         kernel.extras = extras
+        return kernel
+
+    def _bind_linear(self, r, r_dot, r_ddot):
+        """The kernel on R^n without friction: augmented PD's polarised RNEA pair with the
+        integral in the same product, w = P x on x = [q; v; c_i; r_dot_i; -h r_i; z]:
+
+            w = [v + r_dot_i; v - r_dot_i; c_i - Kp q - (Kd - D) v - Ki z; z + h (q - r_i)],
+
+        the last block the next integral state, held on a joint at its limit pushed further
+        out (anti-windup, checked only when some joint is at its limit) and clamped."""
+        nv, h = self.robot.nv, self.dt_control
+        mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
+        dq, dq0 = mq.createData(), mq0.createData()
+        r = np.ascontiguousarray(r)
+        rdd4 = np.ascontiguousarray(4.0 * r_ddot)
+        one, nil = np.eye(nv), np.zeros((nv, nv))
+        kd = self.gains.kd - np.diag(self._damping)  # + D v folded in
+        P = np.ascontiguousarray(np.vstack([
+            np.hstack([nil, one, nil, one, nil, nil]),
+            np.hstack([nil, one, nil, -one, nil, nil]),
+            np.hstack([-self.gains.kp, -kd, one, nil, nil, -self.ki]),
+            np.hstack([h * one, nil, nil, nil, one, one])]))
+        zref = np.ascontiguousarray(np.hstack([self._linear_terms(r, r_dot), r_dot, -h * r]))
+        x, w = np.zeros(6 * nv), np.empty(4 * nv)
+        xref, z = x[2 * nv:5 * nv], x[5 * nv:]
+        w_plus, w_minus, w_fb, z_next = (w[k * nv:(k + 1) * nv] for k in range(4))
+        lim = np.asarray(self.robot.effort_limit, dtype=float)
+        kid = np.diag(self.ki)
+        zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
+        log = np.empty((len(r), nv))
+        # [|f| / lim; |z+| / zmax] in one pass on floats (a numpy reduction costs more here)
+        inv = np.concatenate([1.0 / lim, 1.0 / zmax])
+        fz, ratio = w[2 * nv:], np.empty(2 * nv)  # fz = [f; z+]: f is built in w_fb's place
+        rnea, dot, add, sub, mul = pin.rnea, np.dot, np.add, np.subtract, np.multiply
+        zero = np.zeros(nv)
+
+        def law(i, q, v):
+            xref[...] = zref[i]
+            dot(P, x, out=w)
+            add(w_fb, rnea(mq, dq, q, w_plus, rdd4[i]), out=w_fb)
+            sub(w_fb, rnea(mq0, dq0, q, w_minus, zero), out=w_fb)
+            log[i] = z
+            if max(map(abs, mul(fz, inv, out=ratio).tolist())) >= 1.0:
+                f = w_fb
+                # conditional integration: hold z where the limit is pushed further out
+                hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(q - r[i]))
+                z_next[hold] = z[hold]
+                np.clip(z_next, -zmax, zmax, out=z_next)
+            z[...] = z_next
+            return w_fb.copy()
+
+        kernel = self._state_kernel(x, law, add_losses=False)
+        kernel.extras = lambda m: {"integral_state": log[:m].copy()}
         return kernel
