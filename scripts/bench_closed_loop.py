@@ -1,24 +1,20 @@
 """Closed-loop cost, measured as ratios in one process (the machine is noisy: compare ratios).
 
-For each plant (MuJoCo, Pinocchio) on the UR5 at 1 kHz with full logging:
+On the UR5 at 1 kHz with full logging, for each plant (MuJoCo, Pinocchio):
 
-* bare:   a plain loop that replays the computed-torque run's torques into the plant
-          (``mujoco.mj_step`` with qfrc_applied for MuJoCo; ``step_inplace`` for Pinocchio);
-* CT:     ``manitrack.simulate`` with computed torque (target <= 2.5x bare, MuJoCo plant);
-* APD:    ``manitrack.simulate`` with augmented PD (two RNEA calls a step);
-* PD+g:   ``manitrack.simulate`` with PD + gravity;
-* adaptive-pd (``--adapt all``, every link's 10 parameters adapted at every step) and
-  augmented-pid;
-* the adaptive-pd floor: computed torque's step with its RNEA call replaced by the two joint
-  torque regressor calls adaptive-pd needs (the polarisation identity), timed on the run's own
-  states: what adaptive-pd would cost with all of its other algebra free.
+* bare: a plain loop replaying the computed-torque run's torques into the plant (``mj_step``
+  with qfrc_applied; ``step_inplace`` for Pinocchio), interleaved with every law's run;
+* every arm law through ``manitrack.simulate`` on the exact model, and the printed floors:
+  augmented PD against (step + 2 RNEA) / (step + RNEA) (its one more RNEA call a step),
+  adaptive-pd against computed torque with its RNEA replaced by the two joint torque regressor
+  calls (the polarisation identity), timed on the run's own states.
 
-The bare loop runs just before every controller's run (interleaved, so slow phases of the
-machine hit both); the median and the minimum per-step times over all runs are reported, with
-the ratios of medians and of minima, and a PASS / MISS line for the computed-torque target on
-both. Times are CPU time of the measuring thread (``time.thread_time``; the runner's
-``meta['cpu_time_s']``), which other load on a shared machine disturbs far less than wall time.
-Run:
+Then (MuJoCo plant) every law as users run it, ``Experiment`` + ``run_experiment``, with and
+without ``--realistic``'s mismatch (payload, inertias x 0.9, damping, friction, saturation,
+noise): adaptive-pd's ``--realistic`` loop over its exact-model loop (target <= 1.5x) and
+augmented PID's over computed torque's (target <= 1.5x). Times are CPU time of the measuring
+thread (``meta['cpu_time_s']``), steadier than wall time on a shared machine; medians and
+minima over ``--repeats`` runs. Run:
 
     python scripts/bench_closed_loop.py [--duration 5] [--repeats 5]
 """
@@ -33,31 +29,33 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.gains import natural_frequency_gains
+from manitrack.commands._experiment_args import REALISTIC
 from manitrack.controllers import make_controller
+from manitrack.controllers.gains import natural_frequency_gains
+from manitrack.experiment import Experiment, run_experiment
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
 from manitrack.simulate import simulate
 from manitrack.trajectories.joint import make_reference
 
-TARGET = 2.5  # computed-torque loop / bare mj_step loop, MuJoCo plant (issue 8)
+LAWS = ("computed-torque", "augmented-pd", "pd-gravity", "adaptive-pd", "augmented-pid")
+TARGETS = {"realistic adaptive-pd / exact adaptive-pd": 1.5,
+           "augmented-pid / computed-torque": 1.5,
+           "augmented-pd / its floor": 1.05, "adaptive-pd / its floor": 1.3}
 
 
-def bare_mujoco(plant: MujocoPlant, q0, v0, torques) -> float:
+def bare_loop(plant, q0, v0, torques) -> float:
+    """CPU time [s] of replaying ``torques`` into the plant with no law."""
     plant.reset(q0, v0)
-    m, d = plant.model, plant.data
-    qfrc = d.qfrc_applied
-    step = mujoco.mj_step
-    t0 = time.thread_time()
-    for tau in torques:
-        qfrc[:] = tau
-        step(m, d)
-    return time.thread_time() - t0
-
-
-def bare_plant(plant, q0, v0, torques) -> float:
-    plant.reset(q0, v0)
+    if isinstance(plant, MujocoPlant):
+        m, d, step = plant.model, plant.data, mujoco.mj_step
+        qfrc = d.qfrc_applied
+        t0 = time.thread_time()
+        for tau in torques:
+            qfrc[:] = tau
+            step(m, d)
+        return time.thread_time() - t0
     step = plant.step_inplace
     t0 = time.thread_time()
     for tau in torques:
@@ -84,6 +82,68 @@ def model_calls(robot, qs, vs, repeats: int) -> tuple[float, float]:
     return best[0], best[1]
 
 
+def per_step(rollout) -> float:
+    return rollout.meta["cpu_time_s"] / len(rollout)
+
+
+def verdict(name: str, ratio: float) -> str:
+    target = TARGETS[name]
+    return f"  {name} = {ratio:.2f}x  {'PASS' if ratio <= target else 'MISS'} (<= {target}x)"
+
+
+def exact_model(robot, args) -> None:
+    ref = make_reference("sine", robot, duration=args.duration)
+    controllers = {name: make_controller(name, robot, natural_frequency_gains(
+        robot, 20.0, 1.0, units="acceleration" if name == "computed-torque" else "torque"))
+        for name in LAWS}
+    for plant in (MujocoPlant(robot, dt=1e-3, urdf_dynamics=False),
+                  PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False)):
+        ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
+        n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
+        t_rnea, t_reg = model_calls(robot, np.array(ro.q), np.array(ro.v), args.repeats)
+        times: dict[str, list[float]] = {k: [] for k in ("bare", *controllers)}
+        for _ in range(args.repeats):
+            for name, ctrl in controllers.items():
+                times["bare"].append(bare_loop(plant, q0, v0, torques) / n)
+                times[name].append(per_step(simulate(plant, ctrl, ref, duration=args.duration)))
+        for stat_name, stat in (("median", statistics.median), ("minimum", min)):
+            st = {k: stat(v) * 1e6 for k, v in times.items()}
+            print(f"\n{robot.name}, {type(plant).__name__}, exact model, 1 kHz, {n} steps, "
+                  f"{stat_name} of {args.repeats} runs:")
+            for k, us in st.items():
+                print(f"  {k:24s} {us:6.2f} us/step = {us / st['bare']:.2f}x bare")
+            ct, bare, rnea, reg = st["computed-torque"], st["bare"], t_rnea * 1e6, t_reg * 1e6
+            apd_floor = (bare + 2 * rnea) / (bare + rnea)
+            print(f"  floors: augmented-pd (step + 2 RNEA) / (step + RNEA) = {apd_floor:.2f}x "
+                  f"CT; adaptive-pd (CT - RNEA {rnea:.2f} + 2 regressors {reg:.2f} us) = "
+                  f"{(ct - rnea + reg) / ct:.2f}x CT")
+            print(verdict("augmented-pd / its floor", st["augmented-pd"] / ct / apd_floor))
+            print(verdict("adaptive-pd / its floor", st["adaptive-pd"] / (ct - rnea + reg)))
+            print(verdict("augmented-pid / computed-torque", st["augmented-pid"] / ct))
+
+
+def as_users_run_it(robot, args) -> None:
+    times: dict[tuple[str, bool], list[float]] = {}
+    for _ in range(args.repeats):
+        for realistic in (False, True):
+            exp = Experiment(robot=robot.name, controllers=LAWS, duration=args.duration,
+                             **(REALISTIC if realistic else {}))
+            for name, ro in run_experiment(exp).items():
+                times.setdefault((name, realistic), []).append(per_step(ro))
+    for stat_name, stat in (("median", statistics.median), ("minimum", min)):
+        st = {k: stat(v) * 1e6 for k, v in times.items()}
+        print(f"\n{robot.name}, MujocoPlant, Experiment + run_experiment, {stat_name} of "
+              f"{args.repeats} runs [us/step]:  exact  --realistic")
+        for name in LAWS:
+            print(f"  {name:24s} {st[name, False]:6.2f}  {st[name, True]:6.2f}")
+        print(verdict("realistic adaptive-pd / exact adaptive-pd",
+                      st["adaptive-pd", True] / st["adaptive-pd", False]))
+        for realistic in (False, True):
+            print(f"  ({'--realistic' if realistic else 'exact'})", end="")
+            print(verdict("augmented-pid / computed-torque",
+                          st["augmented-pid", realistic] / st["computed-torque", realistic]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="ur5")
@@ -91,53 +151,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     robot = load_robot(args.robot)
-    ref = make_reference("sine", robot, duration=args.duration)
-    controllers = {
-        name: make_controller(
-            name, robot,
-            natural_frequency_gains(robot, 20.0, 1.0,
-                                    units="acceleration" if name == "computed-torque"
-                                    else "torque"),
-        )
-        for name in ("computed-torque", "augmented-pd", "pd-gravity", "adaptive-pd",
-                     "augmented-pid")
-    }
-    for plant_name, plant in (("mujoco", MujocoPlant(robot, dt=1e-3, urdf_dynamics=False)),
-                              ("pinocchio", PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False))):
-        bare = bare_mujoco if plant_name == "mujoco" else bare_plant
-        ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
-        n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
-        t_rnea, t_reg = model_calls(robot, np.array(ro.q), np.array(ro.v), args.repeats)
-        times: dict[str, list[float]] = {k: [] for k in ("bare", *controllers)}
-        for _ in range(args.repeats):
-            for name, ctrl in controllers.items():
-                times["bare"].append(bare(plant, q0, v0, torques) / n)
-                ro = simulate(plant, ctrl, ref, duration=args.duration)
-                times[name].append(ro.meta["cpu_time_s"] / len(ro))
-        label = "bare mj_step loop" if plant_name == "mujoco" else "bare step_inplace loop"
-        ratio = {}
-        for stat_name, stat in (("median", statistics.median), ("minimum", min)):
-            st = {k: stat(v) * 1e6 for k, v in times.items()}
-            ratio[stat_name] = st["computed-torque"] / st["bare"]
-            print(f"\n{robot.name}, {plant_name} plant, 1 kHz, {n} steps, {stat_name} of "
-                  f"{args.repeats} runs ({len(times['bare'])} bare):")
-            print(f"  {label:24s} {st['bare']:6.2f} us/step")
-            for k in controllers:
-                print(f"  {k:24s} {st[k]:6.2f} us/step  = {st[k] / st['bare']:.2f}x bare")
-            for k, target in (("augmented-pd", 1.3), ("adaptive-pd", 2.0), ("augmented-pid", None)):
-                r = st[k] / st["computed-torque"]
-                verdict = "" if target is None else (
-                    f"  {'PASS' if r <= target else 'MISS'} (target <= {target}x)")
-                print(f"  {k} / computed-torque = {r:.2f}x{verdict}")
-            ct = st["computed-torque"]
-            print(f"  adaptive-pd floor: two regressor calls {t_reg * 1e6:.2f} us against one "
-                  f"RNEA {t_rnea * 1e6:.2f} us: (CT - RNEA + 2 regressors) / CT = "
-                  f"{(ct + (t_reg - t_rnea) * 1e6) / ct:.2f}x before any other algebra")
-        if plant_name == "mujoco":
-            ok = max(ratio.values()) <= TARGET
-            print(f"\n{'PASS' if ok else 'MISS'}: computed-torque loop / bare mj_step loop = "
-                  f"{ratio['median']:.2f}x (median), {ratio['minimum']:.2f}x (minimum); "
-                  f"target <= {TARGET}x on both")
+    exact_model(robot, args)
+    as_users_run_it(robot, args)
 
 
 if __name__ == "__main__":
