@@ -95,10 +95,10 @@ def steps(exp: Experiment) -> int:
 
 def lockstep_us(exps, threads: int = 1, omp_threads: int | None = None):
     """The lockstep loop of ``exps`` (one group): (wall, CPU) [us] per run-step and the torques
-    applied, (runs, steps, nv) (RunLog.wall_time_s / cpu_time_s are the loop's share per run)."""
+    applied, (runs, steps, nv) (meta wall_time_s / cpu_time_s: the loop's share per run)."""
     logs = run_group(exps, [prepare(e) for e in exps], threads=threads, omp_threads=omp_threads)
     n = steps(exps[0])
-    return (logs[0].wall_time_s / n * 1e6, logs[0].cpu_time_s / n * 1e6,
+    return (logs[0].meta["wall_time_s"] / n * 1e6, logs[0].meta["cpu_time_s"] / n * 1e6,
             np.stack([log.torque for log in logs]))
 
 

@@ -62,7 +62,8 @@ def _dW_dt(ctrl, t, q, v, h=1e-5):
         qs = q + s * v + 0.5 * s * s * a
         vs = v + s * a
         qs /= np.linalg.norm(qs)
-        return ctrl.lyapunov(qs, vs - (vs @ qs) * qs, REF.sample(t + s))
+        ref = REF.sample(t + s)
+        return ctrl.lyapunov(qs, vs - (vs @ qs) * qs, ref.r, ref.r_dot)
 
     return (W_at(h) - W_at(-h)) / (2 * h)
 
@@ -78,7 +79,7 @@ def test_lyapunov_identity_holds_and_the_printed_omega_q_sign_breaks_it(cross, m
     r = REF.sample(t).r
     q = np.cos(1.7) * r + np.sin(1.7) * _perp(r)
     v = np.cross(q, rng.normal(size=3))
-    e = ctrl.velocity_error(q, v, REF.sample(t))
+    e = ctrl.velocity_error(q, v, REF.sample(t).r, REF.sample(t).r_dot)
     # central difference, O(h^2) ~ 1e-9 relative; the printed sign is off by ~1e-1
     assert _dW_dt(ctrl, t, q, v) == pytest.approx(-3.0 * e @ e, rel=1e-6)
 

@@ -97,7 +97,7 @@ def test_kernel_matches_the_sample_form():
         for i in (0, 4, 9):
             q = ref.r[i] @ se3.exp(rng.normal(size=6))
             xi = rng.normal(size=6)
-            want = c.wrench(q, xi, ref.r[i], ref.r_dot[i], ref.r_ddot[i])
+            want = c.torque(q, xi, ref.r[i], ref.r_dot[i], ref.r_ddot[i])
             assert np.allclose(k(i, q, xi), want, atol=1e-10)  # rounding: wrenches ~10 N
             if law is not None:  # the runner's path: q and v written into the kernel's buffer
                 x[:16], x[16:22] = q.ravel(), xi
@@ -263,7 +263,7 @@ def _continuous_closed_loop(ctrl, q0, xi0, T):
     def f(t, y):
         q, xi = y[:16].reshape(4, 4), y[16:]
         s = REF.sample(t)
-        w = ctrl.wrench(q, xi, s.r, s.r_dot, s.r_ddot)
+        w = ctrl.torque(q, xi, s.r, s.r_dot, s.r_ddot)
         hat = np.zeros((4, 4))
         hat[:3, :3], hat[:3, 3] = so3.hat(xi[3:]), xi[:3]
         return np.concatenate([(q @ hat).ravel(),

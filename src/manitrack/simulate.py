@@ -89,16 +89,6 @@ def control_grid(duration: float, dt_control: float) -> np.ndarray:
     return np.arange(n) * dt_control
 
 
-def space_of(controller):
-    """The controller's configuration space (arms built before spaces existed: their robot's)."""
-    space = getattr(controller, "space", None)
-    if space is None:
-        from manitrack.geometry.euclidean import JointSpace
-
-        space = JointSpace(controller.robot)
-    return space
-
-
 def _reference_on(reference, t: np.ndarray, space) -> tuple[np.ndarray, ...]:
     """r, r_dot, r_ddot on the control grid; a reference given as arrays must cover it."""
     n = len(t)
@@ -209,7 +199,7 @@ def simulate(
     space than the plant's, a reference too short, an initial condition outside the law's
     domain, a run too large for memory) raises before any step.
     """
-    space = space_of(controller)
+    space = controller.space
     plant_space = getattr(plant, "space", None)
     if plant_space is not None and plant_space.name != space.name:
         raise ConfigurationError(
@@ -394,7 +384,7 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     """The Rollout of a run, with e, edot, phi, W_total and error derived from the logged
     state, vectorised (module docstring), plus the kernel's extras and, for arms, ee_pos and
     ee_pos_ref."""
-    space = space_of(controller)
+    space = controller.space
     e = space.difference_batch(r, Q)
     edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
     ef = controller.error_function

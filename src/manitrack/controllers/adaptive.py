@@ -74,10 +74,8 @@ gives accelerations of 20 rad/s^2, far above a slow reference's). The units U ar
 that product bounded: the regularisation bounds the gain of every dimensionless direction by
 gamma / (eps lambda_max(A_bar)), fixed by the best-excited direction (gravity on the masses
 excites it even on a slow reference), so that a parameter the reference hardly excites does
-not get a gain in inverse proportion to its excitation. (The first default, scaled by
-D = diag(A) instead of U, did: on a slow reference poorly excited parameters got gains up
-to 1e9, and kinova's default compare and a slow Fourier reference with a 0.02 rad offset on the
-UR5 diverged within 15 ms.) An explicit Gamma (one value, one per
+not get a gain in inverse proportion to its excitation (docs/laws.md: what a scaling by
+diag(A) did). An explicit Gamma (one value, one per
 parameter, or a symmetric positive definite matrix, in the units above) replaces it.
 
 **Physical estimates, at every step.** Each body's pseudo-inertia J(theta_b) =
@@ -86,15 +84,13 @@ semidefinite (m >= 0, I a physical inertia) and the body's mass
 must lie within a sphere about its frame, tr(Sigma) <= m rho^2 (rho = ``payload_radius``, 0.2 m
 by default, for a payload; twice the nominal rms radius, at least 0.1 m, for a link). A violated
 condition is a half-space containing the true parameters, and the estimate is projected onto it
-in the Gamma^-1 metric (:func:`project_physical`), so the projection never increases V. (A
-Frobenius projection, nearest pseudo-inertia, does not have that property: measured on the Panda
-with --adapt all, it fought the adaptation law and left a 5e-2 rad error.) The size bound
-matters: a poorly excited inertia estimate would otherwise grow until its feedback term
-M_hat Lambda edot destabilises the sampled loop on a light wrist joint (seen on the UR5 with an
-unknown payload). The full check (eigenvalues of every J) costs more than the rest of the step,
-so the kernel keeps a certified margin instead (:func:`physical_margin`: a distance from the
-boundary, by Weyl's inequality) and subtracts each step's ||dtheta_hat|| from it; the check and
-the projection run only when the margin is used up, so every estimate the law uses is physical.
+in the Gamma^-1 metric (:func:`project_physical`), so the projection never increases V (a
+Frobenius projection, the nearest pseudo-inertia, does not). The size bound keeps a poorly
+excited inertia estimate from growing until its feedback term M_hat Lambda edot destabilises the
+sampled loop on a light wrist joint. The kernel keeps, per body, a certified margin
+(:func:`physical_margin`: a distance from the boundary, by Weyl's inequality) and spends each
+step's ||dtheta_hat_b|| from it; the full check and the projection run only when a body's margin
+is used up, so every estimate the law uses is physical (docs/laws.md: the measurements).
 The rollout logs ``theta_hat`` and ``projection_active`` (True at the steps where the
 projection changed the estimate).
 
@@ -561,6 +557,7 @@ class AugmentedPID(AugmentedPD):
 
     name = "augmented-pid"
     gain_units = "torque"
+    _batch = None  # no batch kernel (augmented PD's is not this law)
 
     def __init__(self, robot, gains: Gains, *, ki=None, integral_rate: float = 4.0,
                  dt_control: float = 1e-3, **options):

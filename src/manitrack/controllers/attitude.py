@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.so3 import (
@@ -77,7 +78,7 @@ class Certificate:
         return bool(self.W0 < self.level_bound)
 
 
-class AttitudeController:
+class AttitudeController(TrackingLaw):
     """f = f_PD + f_FF on SO(3) for a given error function and transport map (Section 6.1)."""
 
     space = SO3()
@@ -106,7 +107,7 @@ class AttitudeController:
         self.transport = transport
         self.Kd = K
         self.inertia = check_inertia(inertia)
-        self.feedforward = bool(feedforward)
+        self.feedforward_on = bool(feedforward)
 
     @property
     def name(self) -> str:
@@ -115,11 +116,7 @@ class AttitudeController:
     def describe(self) -> dict:
         return {"controller": self.name, "error_function": self.error_function.describe(),
                 "transport": self.transport.name, "Kd": self.Kd.tolist(),
-                "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward}
-
-    def velocity_error(self, q, omega, ref: AttitudeSample) -> np.ndarray:
-        """edot = omega - tau omega_r in body coordinates (Section 6) [rad/s]."""
-        return omega - self.transport.apply(q, ref.r, ref.r_dot)
+                "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward_on}
 
     def feedforward_torque(self, q, omega, ref: AttitudeSample) -> np.ndarray:
         """T*L_q^T f_FF (Section 6.1) [N m]."""
@@ -137,19 +134,9 @@ class AttitudeController:
         w = eT @ ref.r_dot
         return J @ (eT @ ref.r_ddot + np.cross(w, omega) + inertia_connection(J, omega, w))
 
-    def torque(self, q, omega, r, r_dot, r_ddot) -> np.ndarray:
-        """Body torque f_PD + f_FF [N m] at state (q, omega) for the reference (r, omega_r,
-        omega_r_dot)."""
-        ref = AttitudeSample(r, r_dot, r_ddot)
-        edot = self.velocity_error(q, omega, ref)
-        f = -self.error_function.gradient(q, r) - self.Kd @ edot
-        if self.feedforward:
-            f = f + self.feedforward_torque(q, omega, ref)
-        return f
-
-    def __call__(self, t: float, q: np.ndarray, omega: np.ndarray,
-                 ref: AttitudeSample) -> np.ndarray:
-        return self.torque(q, omega, *ref)
+    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """f_FF = T*L_q^T (Section 6.1) [N m], body coordinates."""
+        return self.feedforward_torque(q, v, AttitudeSample(r, r_dot, r_ddot))
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""``kernel(i, q, omega) -> torque``, equal to :meth:`torque` (the tests hold them equal)
@@ -168,7 +155,7 @@ class AttitudeController:
         J, Kd, err = self.inertia, self.Kd, self.error_function
         # C[:, k] = vec(B(e_k)), B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I)
         C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in np.eye(3)], 1)
-        ff = 1.0 if self.feedforward else 0.0
+        ff = 1.0 if self.feedforward_on else 0.0
         if isinstance(err, TraceError):
             KpRT = np.ascontiguousarray(err.Kp @ np.swapaxes(r, 1, 2))
             vee2 = np.zeros((3, 9))  # 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01)
@@ -205,18 +192,13 @@ class AttitudeController:
         """The metric of W_total: the controller's inertia I (left-invariant, Appendix B)."""
         return self.inertia
 
-    def lyapunov(self, q, omega, ref: AttitudeSample) -> float:
-        """W_total = phi(q, r) + 1/2 edot^T I edot (Appendix B) [N m]."""
-        edot = self.velocity_error(q, omega, ref)
-        return float(self.error_function.value(q, ref.r) + 0.5 * edot @ self.inertia @ edot)
-
     def check_initial(self, q0, omega0, ref0: AttitudeSample) -> Certificate:
         """Refuse initial errors outside the error function's domain (ConfigurationError);
         return the convergence certificate otherwise."""
         q0 = check_rotation(q0, "q0")
         w0 = finite_vector(omega0, 3, "omega0", "[rad/s]")
         self.error_function.check_initial(q0, ref0.r)
-        return Certificate(self.lyapunov(q0, w0, ref0),
+        return Certificate(self.lyapunov(q0, w0, ref0.r, ref0.r_dot),
                            float(self.error_function.level_bound), angle(ref0.r.T @ q0))
 
     def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:

@@ -65,6 +65,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from manitrack.controllers.base import TrackingLaw
 from manitrack.controllers.gains import Gains, positive
 from manitrack.errors import GainError
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
@@ -72,13 +73,15 @@ from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpa
 Kernel = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
 
 
-class JointController(ABC):
+class JointController(TrackingLaw, ABC):
     """Base of the joint-space laws: ingredients, explicit formula, fast kernel."""
 
     #: CLI name
     name: str = ""
     #: unit convention of the gains this law expects ("torque" or "acceleration")
     gain_units: str = "torque"
+    #: the batch kernel's builder (:meth:`batch`), or None: the law has none
+    _batch = None
 
     def __init__(self, robot, gains: Gains, *, compensate_damping: bool = False,
                  damping_step: float = 0.0, compensate_friction: bool = False,
@@ -173,24 +176,14 @@ class JointController(ABC):
         """e = q (-) r (nv)."""
         return self.robot.difference(r, q)
 
-    def velocity_error(self, q, qdot, r, r_dot) -> np.ndarray:
-        """edot = qdot - tau_(q, r) r_dot (Lemma 1)."""
-        return self.transport.velocity_error(q, qdot, r, r_dot)
-
-    def phi(self, q, r) -> float:
-        return self.error_function.value(q, r)
-
-    def lyapunov(self, q, qdot, r, r_dot) -> float:
-        """W_total = phi + 1/2 <<edot, edot>>_M (Appendix B), with this law's metric."""
-        edot = self.velocity_error(q, qdot, r, r_dot)
-        return self.phi(q, r) + 0.5 * float(edot @ self._metric(q) @ edot)
-
-    def _metric(self, q) -> np.ndarray:
-        return self.robot.mass_matrix(q)
-
     def metric_batch(self, qs: np.ndarray) -> np.ndarray:
-        """The metric of W_total at each configuration, shape (N, nv, nv)."""
-        return np.stack([self._metric(q) for q in qs]) if len(qs) else np.zeros((0,) * 3)
+        """The metric of W_total at each configuration, M(q), shape (N, nv, nv)."""
+        m = self.robot.mass_matrix
+        return np.stack([m(q) for q in qs]) if len(qs) else np.zeros((0,) * 3)
+
+    def dissipation(self, q, edot) -> np.ndarray:
+        """Kd edot."""
+        return self.gains.kd @ edot
 
     def describe(self) -> dict:
         return {
@@ -217,7 +210,7 @@ class JointController(ABC):
     def _pd(self, q, qdot, r, r_dot) -> np.ndarray:
         """-grad phi - Kd edot (= -Kp e - Kd edot with the joint-space phi), for one sample."""
         return (-self.error_function.gradient(q, r)
-                - self.gains.kd @ self.velocity_error(q, qdot, r, r_dot))
+                - self.dissipation(q, self.velocity_error(q, qdot, r, r_dot)))
 
     @property
     def _fold(self) -> bool:
@@ -260,6 +253,26 @@ class JointController(ABC):
         nq != nv, so the law is not affine in [q; v])."""
         kp, kd, model, diff = self.gains.kp, self.gains.kd, self._model, pin.difference
         return lambda i, q, v: -(kp @ diff(model, r[i], q)) - kd @ (v - r_dot[i])
+
+
+    @classmethod
+    def batch(cls, robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads: int = 1):
+        """The law for N runs at once, for the lockstep engine (:mod:`manitrack.sweep.lockstep`):
+        ``kernel(i, Q, V) -> torques`` (N, nv) at step i from the measured states (N, nq),
+        (N, nv). Run j's controller model is ``robot`` with every inertia x ``scale[j]`` (RNEA is
+        linear in the inertial parameters: s times the nominal inverse dynamics, evaluated with
+        ``pin.rneaInParallel`` on a ``pin.ModelPool`` of the nominal model); references are
+        time-major (n, N, nv), diagonal gains ``kp``, ``kd`` (N, nv); the compensated losses
+        h D a (the implicit-damping inverse, ``h_damp`` = h D) and D v (``damping``) as in
+        :meth:`bind`. Only laws with a ``_batch`` have one."""
+        law = cls._batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, max(1, int(threads)))
+        if not np.any(damping):
+            return law
+        return lambda i, Q, V: law(i, Q, V) + damping * V
+
+    @staticmethod
+    def _pools(models, threads: int):
+        return tuple(pin.ModelPool(m, threads) for m in models)
 
 
 class AugmentedPD(JointController):
@@ -306,6 +319,27 @@ class AugmentedPD(JointController):
         return self._state_kernel(x, law, add_losses=not self._fold)
 
 
+    @staticmethod
+    def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
+        # s [RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)] - Kp e - Kd edot: C(q, v)
+        # r_dot is a bilinear form RNEA gives only as a quadratic one, so one more column a run
+        pq, pq0 = JointController._pools([quarter_model(robot.pin_model, g) for g in (True, False)],
+                                         threads)
+        c, rdd4 = kp * R + kd * Rd, 4.0 * Rdd
+        tau = np.zeros(kp.shape)  # (N, nv): rneaInParallel fills tau.T's columns in place
+        tmp = np.zeros_like(tau)
+        zeros = np.zeros_like(tau)
+        par, any_h = pin.rneaInParallel, bool(np.any(h_damp))
+
+        def law(i, Q, V):
+            par(threads, pq, Q.T, (V + Rd[i]).T, rdd4[i].T, tau.T)
+            par(threads, pq0, Q.T, (V - Rd[i]).T, zeros.T, tmp.T)
+            f = (tau - tmp) * scale + (c[i] - kp * Q - kd * V)
+            return f + h_damp * Rdd[i] if any_h else f
+
+        return law
+
+
 def quarter_model(model: pin.Model, gravity: bool) -> pin.Model:
     """The model with every inertia (and armature) / 4 and gravity x 4 (or none): the
     polarisation identity's R and R_0 (module docstring)."""
@@ -324,12 +358,9 @@ class ComputedTorque(JointController):
     name = "computed-torque"
     gain_units = "acceleration"
 
-    def _metric(self, q):
-        # After the feedback transformation (4.1) the system is qddot = u: identity metric.
-        return np.eye(self.robot.nv)
-
     def metric_batch(self, qs: np.ndarray) -> np.ndarray:
-        """The identity at every configuration, as one (nv, nv) matrix."""
+        """The identity at every configuration, as one (nv, nv) matrix: after the feedback
+        transformation (4.1) the system is qddot = u."""
         return np.eye(self.robot.nv)
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
@@ -359,6 +390,21 @@ class ComputedTorque(JointController):
         return self._state_kernel(x, law)
 
 
+    @staticmethod
+    def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
+        # s RNEA(q, v, u) (+ h D u), u = r_ddot + Kp r + Kd r_dot - Kp q - Kd v
+        (pool,) = JointController._pools([robot.pin_model], threads)
+        ff = Rdd + kp * R + kd * Rd
+        tau = np.zeros(kp.shape)
+        par, any_h = pin.rneaInParallel, bool(np.any(h_damp))
+
+        def law(i, Q, V):
+            a = ff[i] - kp * Q - kd * V
+            par(threads, pool, Q.T, V.T, a.T, tau.T)
+            return tau * scale + h_damp * a if any_h else tau * scale
+
+        return law
+
 class PDGravity(JointController):
     """Baseline: f = -Kp e - Kd edot + g(q) (no feedforward)."""
 
@@ -383,3 +429,18 @@ class PDGravity(JointController):
             return grav(m, d, q) + fb(x)
 
         return self._state_kernel(x, law, add_losses=not self._fold)
+
+    @staticmethod
+    def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
+        # s g(q) - Kp e - Kd edot: g(q) = RNEA(q, 0, 0)
+        (pool,) = JointController._pools([robot.pin_model], threads)
+        c = kp * R + kd * Rd
+        tau = np.zeros(kp.shape)
+        zeros = np.zeros_like(tau)
+        par = pin.rneaInParallel
+
+        def law(i, Q, V):
+            par(threads, pool, Q.T, zeros.T, zeros.T, tau.T)
+            return tau * scale + (c[i] - kp * Q - kd * V)
+
+        return law

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.s2 import (
     ANTIPODAL_TOL,
@@ -74,7 +75,7 @@ def lemma2_condition(kp: float, q0, v0, r0, r_dot0) -> GainCondition:
     return GainCondition(float(kp), float(edot @ edot / (np.pi**2 - d**2)), float(d))
 
 
-class PointingController:
+class PointingController(TrackingLaw):
     """Lemma 2's tracking law on S^2; the output is the force f in T_q S^2."""
 
     CROSS_TERMS = ("paper", "covariant")
@@ -90,7 +91,7 @@ class PointingController:
         self.kp = float(kp)
         self.Kd = K
         self.cross_term = cross_term
-        self.feedforward = bool(feedforward)
+        self.feedforward_on = bool(feedforward)
 
     @property
     def name(self) -> str:
@@ -98,27 +99,20 @@ class PointingController:
 
     def describe(self) -> dict:
         return {"controller": self.name, "kp": self.kp, "Kd": self.Kd.tolist(),
-                "cross_term": self.cross_term, "feedforward": self.feedforward}
+                "cross_term": self.cross_term, "feedforward": self.feedforward_on}
 
-    def velocity_error(self, q, v, ref: SphereSample) -> np.ndarray:
-        return v - self.transport.apply(q, ref.r, ref.r_dot)
-
-    def torque(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
-        """The force f_PD + f_FF of Lemma 2 at (q, qdot = v) for the reference (r, r_dot,
-        nabla_{r_dot} r_dot)."""
-        T = self.transport.matrix(q, r)
-        tr_dot = T @ r_dot
-        edot = v - tr_dot
+    def dissipation(self, q, edot) -> np.ndarray:
+        """P Kd P edot, P = 1 - q q^T the projection on T_q S^2."""
         P = np.eye(3) - np.outer(q, q)
-        f = -self.error_function.gradient(q, r) - P @ self.Kd @ P @ edot
-        if self.feedforward:
-            wq = self.transport.omega_dot_q(q, v, r, r_dot)
-            cross = np.cross(q, v) if self.cross_term == "paper" else np.cross(q, tr_dot)
-            f = f + T @ r_ddot + wq * cross
-        return f
+        return P @ self.Kd @ P @ edot
 
-    def __call__(self, t: float, q: np.ndarray, v: np.ndarray, ref: SphereSample) -> np.ndarray:
-        return self.torque(q, v, *ref)
+    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """f_FF = tau nabla_{r_dot} r_dot + <<omega, q>> [q, qdot] (or [q, tau r_dot]:
+        ``cross_term``), for the reference (r, r_dot, nabla_{r_dot} r_dot)."""
+        T = self.transport.matrix(q, r)
+        wq = self.transport.omega_dot_q(q, v, r, r_dot)
+        cross = np.cross(q, v) if self.cross_term == "paper" else np.cross(q, T @ r_dot)
+        return T @ r_ddot + wq * cross
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""``kernel(i, q, v) -> force``, equal to :meth:`torque` (the tests hold them equal),
@@ -132,7 +126,7 @@ class PointingController:
         """
         ref = np.ascontiguousarray(np.hstack([r, r_dot, r_ddot]))
         kp, kd, paper, ff = self.kp, self.Kd.ravel().tolist(), self.cross_term == "paper", \
-            self.feedforward
+            self.feedforward_on
         atan2, sqrt, cos1, tiny = math.atan2, math.sqrt, math.cos(1.0), 0.5 * ANTIPODAL_TOL**2
         k00, k01, k02, k10, k11, k12, k20, k21, k22 = kd
         array = np.array
@@ -185,11 +179,6 @@ class PointingController:
     def metric_batch(self, q: np.ndarray) -> np.ndarray:
         """The metric of W_total: the round metric of the unit sphere (unit mass)."""
         return np.eye(3)
-
-    def lyapunov(self, q, v, ref: SphereSample) -> float:
-        """W_total = kp/2 dist^2 + 1/2 |edot|^2 (Appendix B, unit mass)."""
-        e = self.velocity_error(q, v, ref)
-        return float(self.error_function.value(q, ref.r) + 0.5 * e @ e)
 
     def check_initial(self, q0, v0, ref0: SphereSample) -> GainCondition:
         return lemma2_condition(self.kp, q0, v0, ref0.r, ref0.r_dot)

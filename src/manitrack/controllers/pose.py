@@ -46,6 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.controllers.attitude import Certificate
+from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.se3 import (
@@ -84,7 +85,7 @@ def _bilinear(f, ny: int, ns: int) -> np.ndarray:
     return np.ascontiguousarray(Ty.transpose(2, 1, 0).reshape(6 * ns, ny))
 
 
-class PoseController:
+class PoseController(TrackingLaw):
     """f = f_PD + f_FF on SE(3) for an error function and a compatible transport map."""
 
     space = SE3()
@@ -114,7 +115,7 @@ class PoseController:
         self.transport = transport
         self.inertia = inertia
         self._I = readonly(check_inertia_object(inertia).matrix())
-        self.feedforward = bool(feedforward)
+        self.feedforward_on = bool(feedforward)
 
     @property
     def name(self) -> str:
@@ -123,30 +124,14 @@ class PoseController:
     def describe(self) -> dict:
         return {"error_function": self.error_function.describe(), "transport": self.transport.name,
                 "Kd": np.asarray(self.Kd).tolist(), "inertia": self._I.tolist(),
-                "feedforward": self.feedforward}
+                "feedforward": self.feedforward_on}
 
     # -------------------------------------------------------------- the law, one sample
 
-    def velocity_error(self, q, xi, r, xi_r) -> np.ndarray:
-        """edot = xi - A(q, r) xi_r in body coordinates [m/s, rad/s]."""
-        return np.asarray(xi, dtype=float) - self.transport.apply(q, r, xi_r)
-
-    def feedforward_wrench(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
+    def feedforward(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
         """f_FF = I (eta_dot + nabla_xi eta) [N, N m]."""
         eta, eta_dot = self.transport.transported(inverse(r) @ q, xi_r, xi_r_dot, xi)
         return self._I @ (eta_dot + spatial_connection(self._I, xi, eta))
-
-    def wrench(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
-        """Body wrench f_PD + f_FF [N, N m] (Theorem 4.1)."""
-        f = -self.error_function.gradient(q, r) - self.Kd @ self.velocity_error(q, xi, r, xi_r)
-        if self.feedforward:
-            f = f + self.feedforward_wrench(q, xi, r, xi_r, xi_r_dot)
-        return f
-
-    def lyapunov(self, q, xi, r, xi_r) -> float:
-        """W_total = phi(q, r) + 1/2 edot^T I edot (Appendix B) [J]."""
-        edot = self.velocity_error(q, xi, r, xi_r)
-        return float(self.error_function.value(q, r) + 0.5 * edot @ self._I @ edot)
 
     def check_initial(self, q0, xi0, r0, xi_r0) -> Certificate:
         """Refuse initial poses outside the error function's domain (ConfigurationError);
@@ -160,7 +145,7 @@ class PoseController:
     # -------------------------------------------------------------- the runner's contract
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
-        r"""kernel(i, q, v) -> body wrench, equal to :meth:`wrench` (the tests hold them equal),
+        r"""kernel(i, q, v) -> body wrench, equal to :meth:`torque` (the tests hold them equal),
         for reference arrays on the control grid: r (n, 4, 4), r_dot = xi_r (n, 6), r_ddot =
         d/dt xi_r (n, 6). With z = (eta, eta_dot0), eta_dot = eta_dot0 + G(eta) v (the
         transport's ``bind``) and I nabla_v eta = 1/2 (I ad_v eta - ad_v^T I eta - ad_eta^T I v),
@@ -184,7 +169,7 @@ class PoseController:
             raise ConfigurationError(
                 f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; "
                 f"expected ({n}, 4, 4), ({n}, 6), ({n}, 6) on the control grid")
-        M, Kd, ff = self._I, np.array(self.Kd), float(self.feedforward)
+        M, Kd, ff = self._I, np.array(self.Kd), float(self.feedforward_on)
         err, tr, dot = self.error_function, self.transport, np.dot
 
         def law(z, g, v, one_y, one_s):  # bilinear in (z, g, one_y) and (v, one_s)

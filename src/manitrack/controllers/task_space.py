@@ -116,6 +116,7 @@ class TaskSpacePD(AugmentedPD):
 
     name = "task-space-pd"
     gain_units = "torque"
+    _batch = None  # no batch kernel (augmented PD's is not this law)
     takes_frame = True
 
     def __init__(self, robot, gains: Gains, *, frame: str | None = None,

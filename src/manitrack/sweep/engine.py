@@ -22,15 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
-from manitrack.controllers import make_controller
 from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.experiment import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
 from manitrack.results import save_portable
-from manitrack.rollout import Rollout
-from manitrack.simulate import control_grid, finish_rollout, robot_meta
+from manitrack.simulate import control_grid
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
 from manitrack.sweep.spec import Run, SweepSpec, describe_point
 from manitrack.trajectories.joint import check_limits
@@ -66,60 +63,6 @@ def input_columns(run: Run) -> dict[str, Any]:
     exp.pop("controllers", None)
     return {"run": run.index, "law": run.law,
             **{key: _cell(value) for key, value in {**exp, **run.point}.items()}}
-
-
-def _lockstep_rollout(run: Run, setup: Setup, log, ee_ref: np.ndarray) -> Rollout:
-    """The arrays compute_metrics reads, from a lockstep log (as finish_rollout derives them).
-
-    W_total = phi + 1/2 edot^T G edot (Appendix B) with the law's metric G: the identity for
-    computed torque (after the feedback transformation), else the controller model's M(q) =
-    s M_nominal(q), evaluated for the whole log at once as s RNEA_0(q, 0, edot) (no gravity).
-    """
-    law = run.law
-    kp = setup.gains[law].kp
-    e = log.q - log.r
-    edot = log.v - log.r_dot
-    phi = 0.5 * np.einsum("ni,ij,nj->n", e, kp, e)  # phi = 1/2 e^T Kp e (JointSpaceError)
-    if law == "computed-torque":
-        kinetic = np.einsum("ni,ni->n", edot, edot)
-    else:
-        m_edot = np.empty_like(edot)
-        pin.rneaInParallel(1, _pool0(setup.robot), np.ascontiguousarray(log.q).T,
-                           np.zeros_like(edot).T, np.ascontiguousarray(edot).T, m_edot.T)
-        kinetic = run.experiment.inertia_scale * np.einsum("ni,ni->n", edot, m_edot)
-    return Rollout(
-        arrays={"t": log.t, "e": e, "phi": phi, "W_total": phi + 0.5 * kinetic,
-                "torque": log.torque, "ee_pos": log.ee_pos, "ee_pos_ref": ee_ref[:len(log.t)]},
-        meta={"kind": "joint", "controller": law, "label": law, "robot": robot_meta(setup.robot),
-              "diverged": log.reason is not None, "reason": log.reason},
-    )
-
-
-_POOLS: dict[str, pin.ModelPool] = {}
-
-
-def _pool0(robot) -> pin.ModelPool:
-    """A one-data pool of the robot's nominal model without gravity: RNEA_0(q, 0, a) = M(q) a."""
-    key = robot.source
-    if key not in _POOLS:
-        model = robot.pin_model.copy()
-        model.gravity = pin.Motion.Zero()
-        _POOLS[key] = pin.ModelPool(model, 1)
-    return _POOLS[key]
-
-
-def _full_rollout(run: Run, setup: Setup, log) -> Rollout:
-    """The runner's whole log (finish_rollout) for --keep-logs."""
-    exp = run.experiment
-    controller = make_controller(run.law, setup.controller_robot, setup.gains[run.law],
-                                 compensate_damping=exp.compensate_damping)
-    return finish_rollout(
-        controller, log.t, log.q, log.v, log.r, log.r_dot, log.r_ddot, log.torque,
-        meta={"experiment": exp.as_dict(), "plant": exp.plant, "controller": run.law,
-              "label": run.law, "diverged": log.reason is not None, "reason": log.reason,
-              "engine": ENGINE_LOCKSTEP, "dt_control": exp.dt_control,
-              "realism": exp.realism().describe(), "robot": robot_meta(setup.robot)},
-    )
 
 
 def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
@@ -230,16 +173,11 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
         _test_hold()
-        ee_ref: dict[int, np.ndarray] = {}  # per reference object (see Preparer)
-        for (run, setup), log in zip(lock, logs, strict=True):
-            key = id(setup.reference)
-            if key not in ee_ref:
-                ee_ref[key] = setup.robot.ee_positions(setup.reference.sample(_grid(run)).r)
+        for (run, _), rollout in zip(lock, logs, strict=True):
             try:
-                metrics = compute_metrics(_lockstep_rollout(run, setup, log, ee_ref[key]))
+                metrics = compute_metrics(rollout)
                 if logs_dir is not None:
-                    save_portable(_full_rollout(run, setup, log),
-                                  Path(logs_dir) / log_name(run.index), Path(logs_dir))
+                    save_portable(rollout, Path(logs_dir) / log_name(run.index), Path(logs_dir))
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, metrics, None)
             except ManitrackError as exc:
                 rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")

@@ -1,0 +1,63 @@
+r"""Theorem 4.1 once: the base of every tracking law, on any configuration space.
+
+On a configuration space Q with an error function phi(q, r), a compatible transport map
+tau_(q, r) and a dissipation K_d (positive definite, (A4)), Theorem 4.1's law is
+
+    f = -grad_1 phi(q, r) - K_d edot + f_FF,      edot = v - tau_(q, r) r_dot   (Lemma 1),
+
+with f_FF the feedforward that makes the covariant derivative of edot along q exact (eq. 4.3:
+M(q) r_ddot + C(q, qdot) r_dot on R^n, eq. 5.1), and its Lyapunov function is
+W_total = phi + 1/2 <<edot, edot>> (Appendix B). A law gives its ingredients (``space``,
+``error_function``, ``transport``, :meth:`dissipation`, :meth:`feedforward`,
+:meth:`metric_batch`) and its fast kernel ``bind(r, r_dot, r_ddot) -> kernel(i, q, v)`` (what
+:func:`manitrack.simulate` runs, held equal to :meth:`torque` by the tests); the base writes
+the rest once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class TrackingLaw:
+    """f = -grad_1 phi - K_d edot + f_FF over the law's space (module docstring)."""
+
+    #: whether f_FF is applied (False: the PD part alone)
+    feedforward_on: bool = True
+
+    def velocity_error(self, q, v, r, r_dot) -> np.ndarray:
+        """edot = v - tau_(q, r) r_dot (Lemma 1), in the space's velocity coordinates."""
+        return np.asarray(v, dtype=float) - self.transport.apply(q, r, r_dot)
+
+    def phi(self, q, r) -> float:
+        return float(self.error_function.value(q, r))
+
+    def dissipation(self, q, edot) -> np.ndarray:
+        """K_d edot."""
+        return self.Kd @ edot
+
+    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """f_FF at (q, v) for the reference (r, r_dot, r_ddot)."""
+        raise NotImplementedError
+
+    def torque(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """The law for one sample: -grad_1 phi - K_d edot (+ f_FF)."""
+        f = (-self.error_function.gradient(q, r)
+             - self.dissipation(q, self.velocity_error(q, v, r, r_dot)))
+        return f + self.feedforward(q, v, r, r_dot, r_ddot) if self.feedforward_on else f
+
+    def __call__(self, t: float, q, v, ref) -> np.ndarray:
+        """The law at time t for a reference sample ``ref`` = (r, r_dot, r_ddot)."""
+        return self.torque(q, v, *ref)
+
+    def metric_batch(self, qs: np.ndarray) -> np.ndarray:
+        """The metric of W_total at each configuration (N, nv, nv), or one (nv, nv) matrix
+        when it is the same everywhere (left-invariant, or after a feedback transformation)."""
+        raise NotImplementedError
+
+    def lyapunov(self, q, v, r, r_dot) -> float:
+        """W_total = phi(q, r) + 1/2 <<edot, edot>> (Appendix B), with this law's metric."""
+        edot = self.velocity_error(q, v, r, r_dot)
+        G = np.asarray(self.metric_batch(np.asarray(q)[None]))
+        G = G[0] if G.ndim == 3 else G
+        return self.phi(q, r) + 0.5 * float(edot @ G @ edot)
