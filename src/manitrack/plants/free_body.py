@@ -21,12 +21,12 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.geometry.so3 import matrix_to_quat, right_jacobian_inv
-from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
+from manitrack.plants.base import Plant, check_dt, finite_vector
 from manitrack.plants.rigid_body import (
+    MujocoBody,
     check_inertia,
     euler_rhs,
     full_inertia,
-    one_body,
     rk4_sum,
     rkmk4_rotation,
 )
@@ -151,7 +151,7 @@ def _rkmk4_about_com(w0, f, c, h, J, Ji):
     return rk4_sum(stages, w0, h)
 
 
-class MujocoFreeBody(_FreeBodyBase):
+class MujocoFreeBody(MujocoBody, _FreeBodyBase):
     """A MuJoCo body on a free joint, gravity off, MuJoCo's RK4 integrator.
 
     MuJoCo's free-joint conventions differ from the body twist: ``qpos`` is (position, unit
@@ -164,16 +164,19 @@ class MujocoFreeBody(_FreeBodyBase):
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        super().__init__(inertia, dt, effort_limit)
+        _FreeBodyBase.__init__(self, inertia, dt, effort_limit)
         J = check_inertia(inertia.inertia)  # MuJoCo refuses non-physical tensors
         cx, cy, cz = (float(x) for x in inertia.lever)
-        one_body(self, "free_body", "body", f'pos="{cx!r} {cy!r} {cz!r}" mass='
-                 f'"{float(inertia.mass)!r}" ' + full_inertia(J), joint='<freejoint name="free"/>')
-        self._w = np.zeros(6)  # the wrench held over the next step
-        self._advance = self._make_advance()
+        self._build("free_body", "body", f'pos="{cx!r} {cy!r} {cz!r}" mass='
+                    f'"{float(inertia.mass)!r}" ' + full_inertia(J), self._T, self._xi,
+                    joint='<freejoint name="free"/>')
 
-    def _make_advance(self):
-        """One ``mj_step`` with ``self._w`` applied, then T and xi refreshed in place: one
+    def _mujoco_state(self, T, xi):
+        R = T[:3, :3]
+        return np.concatenate([T[:3, 3], matrix_to_quat(R)]), np.concatenate([R @ xi[:3], xi[3:]])
+
+    def _sync_advance(self):
+        """One ``mj_step`` with the held wrench applied, then T and xi refreshed in place: one
         ``mju_quat2Mat``, the frame changes as ``np.dot`` into contiguous views (cheaper per call
         than MuJoCo's 3x3 helpers), no temporaries."""
         m, d, dot = self.model, self.data, np.dot
@@ -181,7 +184,7 @@ class MujocoFreeBody(_FreeBodyBase):
         R9 = np.empty(9)
         R = R9.reshape(3, 3)
         f_lin, f_ang = d.qfrc_applied[:3], d.qfrc_applied[3:]
-        w_lin, w_ang = self._w[:3], self._w[3:]
+        w_lin, w_ang = self._in[:3], self._in[3:]
         pos, quat, v_lin, v_ang = d.qpos[:3], d.qpos[3:], d.qvel[:3], d.qvel[3:]
         x_lin, x_ang = self._xi[:3], self._xi[3:]
         T_rot, T_pos = self._T[:3, :3], self._T[:3, 3]
@@ -199,30 +202,4 @@ class MujocoFreeBody(_FreeBodyBase):
             step(m, d)
             sync()
 
-        self._sync = sync
-        return advance
-
-    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        T, xi = self._check_reset(q, v)
-        mujoco.mj_resetData(self.model, self.data)
-        R = T[:3, :3]
-        self.data.qpos[:3] = T[:3, 3]
-        self.data.qpos[3:] = matrix_to_quat(R)
-        self.data.qvel[:3] = R @ xi[:3]
-        self.data.qvel[3:] = xi[3:]
-        mujoco.mj_forward(self.model, self.data)
-        self._sync()
-        return self.state
-
-    def _step(self, wrench: np.ndarray) -> None:
-        self._w[:] = wrench
-        self._advance()
-
-    def hot_loop_io(self):
-        """``(q_view, v_view, wrench_in, advance)``, as :meth:`Plant.hot_loop_io`, with
-        MuJoCo's step and the frame changes."""
-        return self._T, self._xi, self._w, self._advance
-
-    @property
-    def state(self) -> PlantState:
-        return PlantState(float(self.data.time), self._T.copy(), self._xi.copy())
+        return sync, advance

@@ -16,17 +16,11 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import ConfigurationError
-from manitrack.geometry.so3 import (
-    SO3,
-    check_rotation,
-    matrix_to_quat,
-    quat_to_matrix,
-    right_jacobian_inv,
-)
+from manitrack.geometry.so3 import SO3, check_rotation, matrix_to_quat, right_jacobian_inv
 from manitrack.arrays import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
-__all__ = ["MujocoRigidBody", "NumpyRigidBody", "check_inertia"]
+__all__ = ["MujocoBody", "MujocoRigidBody", "NumpyRigidBody", "check_inertia"]
 
 
 def check_inertia(inertia: np.ndarray) -> np.ndarray:
@@ -140,14 +134,42 @@ _ONE_BODY_MJCF = """
 BALL_JOINT = '<joint name="ball" type="ball" damping="0" armature="0"/>'
 
 
-def one_body(plant: Plant, name: str, body: str, inertial: str, joint: str = BALL_JOINT) -> None:
-    """Give ``plant`` a MuJoCo model of one body on ``joint`` (a ball joint by default), gravity
-    off, MuJoCo's RK4 at ``plant.dt`` (``model``, ``data``; ``dt`` as MuJoCo stores it);
-    ``inertial``: the ``<inertial>`` attributes."""
-    plant.model = mujoco.MjModel.from_xml_string(_ONE_BODY_MJCF.format(
-        name=name, dt=plant.dt, body=body, joint=joint, inertial=inertial))
-    plant.data = mujoco.MjData(plant.model)
-    plant.dt = float(plant.model.opt.timestep)
+class MujocoBody(Plant):
+    """What MuJoCo's one-body plants share: the model of one body on ``joint`` (a ball joint by
+    default), gravity off, MuJoCo's RK4 at ``dt`` (``model``, ``data``; ``dt`` as MuJoCo stores
+    it), the state held in buffers (q, v) that ``sync()`` refreshes from qpos / qvel, and the
+    input buffer that ``advance()`` applies over one ``mj_step``. A subclass gives
+    :meth:`_mujoco_state` (qpos, qvel of a checked state) and :meth:`_sync_advance`."""
+
+    def _build(self, name: str, body: str, inertial: str, q, v, joint: str = BALL_JOINT) -> None:
+        self.model = mujoco.MjModel.from_xml_string(_ONE_BODY_MJCF.format(
+            name=name, dt=self.dt, body=body, joint=joint, inertial=inertial))
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        self._hold(q, v)
+        self._in = np.zeros(self.nv)
+        self._sync, self._advance = self._sync_advance()
+
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:], self.data.qvel[:] = self._mujoco_state(*self._check_reset(q, v))
+        mujoco.mj_forward(self.model, self.data)
+        self._sync()
+        return self.state
+
+    def _step(self, torque: np.ndarray) -> None:
+        self._in[:] = torque
+        self._advance()
+
+    def hot_loop_io(self):
+        """``(q_view, v_view, input, advance)``, as :meth:`Plant.hot_loop_io`: MuJoCo's step
+        and the refresh of the state buffers."""
+        return *self._held, self._in, self._advance
+
+    @property
+    def state(self) -> PlantState:
+        q, v = self._live
+        return PlantState(float(self.data.time), q.copy(), v.copy())
 
 
 def full_inertia(J: np.ndarray) -> str:
@@ -156,7 +178,7 @@ def full_inertia(J: np.ndarray) -> str:
         (0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))) + '"'
 
 
-class MujocoRigidBody(_RigidBodyBase):
+class MujocoRigidBody(MujocoBody, _RigidBodyBase):
     """A MuJoCo body on a ball joint, gravity off, full inertia tensor via ``fullinertia``.
 
     The ball joint's qvel is the angular velocity in the body frame and ``qfrc_applied`` on its
@@ -166,36 +188,26 @@ class MujocoRigidBody(_RigidBodyBase):
 
     def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
-        super().__init__(inertia, dt, effort_limit)
-        one_body(self, "rigid_body", "body", 'pos="0 0 0" mass="1" ' + full_inertia(self.inertia))
+        _RigidBodyBase.__init__(self, inertia, dt, effort_limit)
+        self._build("rigid_body", "body", 'pos="0 0 0" mass="1" ' + full_inertia(self.inertia),
+                    np.eye(3), np.zeros(3))
 
-    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        R, w = self._check_reset(q, v)
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = matrix_to_quat(R)
-        self.data.qvel[:] = w
-        mujoco.mj_forward(self.model, self.data)
-        return self.state
+    def _mujoco_state(self, R, w):
+        return matrix_to_quat(R), w
 
-    def _step(self, torque: np.ndarray) -> None:
-        self.data.qfrc_applied[:] = torque
-        mujoco.mj_step(self.model, self.data)
-
-    @property
-    def state(self) -> PlantState:
-        return PlantState(float(self.data.time), quat_to_matrix(self.data.qpos),
-                          np.array(self.data.qvel, float))
-
-    def hot_loop_io(self):
-        """``(q_view, v_view, torque_in, advance)`` for the runner's loop (no torque check: the
-        runner checks): R_world_body in a buffer refreshed from the quaternion by mju_quat2Mat
-        after each ``mj_step``, ``qvel`` and ``qfrc_applied`` live."""
+    def _sync_advance(self):
+        """R_world_body refreshed from the quaternion by mju_quat2Mat, omega from qvel."""
         m, d, step, q2m = self.model, self.data, mujoco.mj_step, mujoco.mju_quat2Mat
-        R, qpos = np.empty(9), d.qpos
-        q2m(R, qpos)
+        (R, w), qpos, qvel, qfrc, torque = self._held, d.qpos, d.qvel, d.qfrc_applied, self._in
+        R9 = R.reshape(9)
+
+        def sync() -> None:
+            q2m(R9, qpos)
+            w[...] = qvel
 
         def advance() -> None:
+            qfrc[...] = torque
             step(m, d)
-            q2m(R, qpos)
+            sync()
 
-        return R.reshape(3, 3), d.qvel, d.qfrc_applied, advance
+        return sync, advance

@@ -16,9 +16,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from manitrack.geometry.s2 import S2, check_point, check_tangent
-from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
-from manitrack.plants.base import Plant, PlantState, check_dt
-from manitrack.plants.rigid_body import one_body
+from manitrack.geometry.so3 import matrix_to_quat
+from manitrack.plants.base import Plant, check_dt
+from manitrack.plants.rigid_body import MujocoBody
 
 __all__ = ["MujocoSphere", "NumpySphere", "rotation_taking_z_to"]
 
@@ -79,7 +79,7 @@ class NumpySphere(_SphereBase):
         self._t += h
 
 
-class MujocoSphere(_SphereBase):
+class MujocoSphere(MujocoBody, _SphereBase):
     r"""A massless rod of length 1 on a ball joint with a unit point mass at its tip, gravity off.
 
     The pointing vector is q = R e_z. MuJoCo needs a positive inertia, so the tip carries
@@ -95,39 +95,23 @@ class MujocoSphere(_SphereBase):
     EPS = 1e-6  # [kg m^2]
 
     def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
-        super().__init__(dt, effort_limit)
-        one_body(self, "point_on_sphere", "rod",
-                   f'pos="0 0 1" mass="1" diaginertia="{self.EPS!r} {self.EPS!r} {self.EPS!r}"')
-        self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rod")
+        _SphereBase.__init__(self, dt, effort_limit)
+        self._build("point_on_sphere", "rod",
+                    f'pos="0 0 1" mass="1" diaginertia="{self.EPS!r} {self.EPS!r} {self.EPS!r}"',
+                    np.empty(9)[2::3], np.zeros(3))
 
-    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> PlantState:
-        q, v = self._check_reset(q, v)
+    def _mujoco_state(self, q, v):
         R = rotation_taking_z_to(q)
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = matrix_to_quat(R)
-        self.data.qvel[:] = R.T @ np.cross(q, v)  # omega_world = q x v, no spin about q
-        mujoco.mj_forward(self.model, self.data)
-        return self.state
+        return matrix_to_quat(R), R.T @ np.cross(q, v)  # omega_world = q x v, no spin about q
 
-    def _step(self, torque: np.ndarray) -> None:
-        self.data.xfrc_applied[self._body, :3] = (1.0 + self.EPS) * torque
-        mujoco.mj_step(self.model, self.data)
-
-    @property
-    def state(self) -> PlantState:
-        R = quat_to_matrix(self.data.qpos)
-        q = R[:, 2]
-        w = R @ np.asarray(self.data.qvel)
-        v = np.cross(w, q)
-        return PlantState(float(self.data.time), q.copy(), v - float(q @ v) * q)
-
-    def hot_loop_io(self):
-        """``(q_view, v_view, force_in, advance)`` for the runner's loop (no force check: the
-        runner checks). After each ``mj_step``: R from the quaternion (mju_quat2Mat), q = R e_z
-        (a live view of R), v = (R omega_body) x q with its normal part removed."""
+    def _sync_advance(self):
+        """After each ``mj_step``: R from the quaternion (mju_quat2Mat), q = R e_z (a live view
+        of R), v = (R omega_body) x q with its normal part removed."""
         m, d, step, q2m = self.model, self.data, mujoco.mj_step, mujoco.mju_quat2Mat
-        R, v, f = np.empty(9), np.empty(3), np.zeros(3)
-        qpos, qvel, xf, scale = d.qpos, d.qvel, d.xfrc_applied[self._body, :3], 1.0 + self.EPS
+        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rod")
+        (q, v), f = self._held, self._in
+        R = q.base  # the 9 entries of R, of which q is the last column
+        qpos, qvel, xf, scale = d.qpos, d.qvel, d.xfrc_applied[body, :3], 1.0 + self.EPS
 
         def sync() -> None:
             q2m(R, qpos)
@@ -144,5 +128,4 @@ class MujocoSphere(_SphereBase):
             step(m, d)
             sync()
 
-        sync()
-        return R[2::3], v, f, advance
+        return sync, advance
