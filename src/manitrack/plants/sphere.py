@@ -108,7 +108,7 @@ class MujocoSphere(MujocoBody, _SphereBase):
         """After each ``mj_step``: R from the quaternion (mju_quat2Mat), q = R e_z (a live view
         of R), v = (R omega_body) x q with its normal part removed."""
         m, d, step, q2m = self.model, self.data, mujoco.mj_step, mujoco.mju_quat2Mat
-        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rod")
+        body = self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rod")
         (q, v), f = self._held, self._in
         R = q.base  # the 9 entries of R, of which q is the last column
         qpos, qvel, xf, scale = d.qpos, d.qvel, d.xfrc_applied[body, :3], 1.0 + self.EPS
