@@ -122,7 +122,7 @@ class _NaNAfter:
         self.inner, self.k = inner, k
         self.robot, self.name = inner.robot, "nan-after"
         self.error_function, self.transport = inner.error_function, inner.transport
-        self.space = inner.space
+        self.space, self.kinetic_batch = inner.space, inner.kinetic_batch
 
     def bind(self, r, r_dot, r_ddot):
         kernel = self.inner.bind(r, r_dot, r_ddot)

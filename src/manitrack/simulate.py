@@ -392,9 +392,7 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     # position gain weighs the world-frame position error) evaluates itself on (q, r); so
     # does task-space-pd's pulled-back end-effector error
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
-    G = np.asarray(controller.metric_batch(Q))
-    kinetic = (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2
-               else np.einsum("ni,nij,nj->n", edot, G, edot))
+    kinetic = controller.kinetic_batch(Q, edot)
     arrays = {
         "t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
         "e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,

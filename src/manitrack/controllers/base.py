@@ -55,6 +55,12 @@ class TrackingLaw:
         when it is the same everywhere (left-invariant, or after a feedback transformation)."""
         raise NotImplementedError
 
+    def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
+        """<<edot_k, edot_k>> at each sample (N,): twice W_total's kinetic part."""
+        G = np.asarray(self.metric_batch(qs))
+        return (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2
+                else np.einsum("ni,nij,nj->n", edot, G, edot))
+
     def lyapunov(self, q, v, r, r_dot) -> float:
         """W_total = phi(q, r) + 1/2 <<edot, edot>> (Appendix B), with this law's metric."""
         edot = self.velocity_error(q, v, r, r_dot)

@@ -181,6 +181,16 @@ class JointController(TrackingLaw, ABC):
         m = self.robot.mass_matrix
         return np.stack([m(q) for q in qs]) if len(qs) else np.zeros((0,) * 3)
 
+    def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
+        """edot^T M(q) edot at each sample, M(q) edot = RNEA(q, 0, edot) without gravity: one
+        ``rneaInParallel`` call for the whole run, no matrix formed."""
+        model = self.robot.pin_model.copy()
+        model.gravity = pin.Motion.Zero()
+        m_edot = np.empty_like(edot)
+        pin.rneaInParallel(1, pin.ModelPool(model, 1), np.ascontiguousarray(qs).T,
+                           np.zeros_like(edot).T, np.ascontiguousarray(edot).T, m_edot.T)
+        return np.einsum("ni,ni->n", edot, m_edot)
+
     def dissipation(self, q, edot) -> np.ndarray:
         """Kd edot."""
         return self.gains.kd @ edot
@@ -362,6 +372,9 @@ class ComputedTorque(JointController):
         """The identity at every configuration, as one (nv, nv) matrix: after the feedback
         transformation (4.1) the system is qddot = u."""
         return np.eye(self.robot.nv)
+
+    def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
+        return np.einsum("ni,ni->n", edot, edot)
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
         u = r_ddot + self._pd(q, qdot, r, r_dot)
