@@ -584,36 +584,26 @@ class AugmentedPID(AugmentedPD):
         base = super().bind(r, r_dot, r_ddot)
         losses = self._losses  # added after the integral term (the friction inverse needs it)
         r = np.ascontiguousarray(r)
-        n = len(r)
-        nv = self.robot.nv
-        ki = self.ki
-        kid = np.diag(ki).copy()
-        diag = np.count_nonzero(ki - np.diag(kid)) == 0
+        ki, h, model, diff = self.ki, self.dt_control, self._model, pin.difference
+        kid = np.diag(ki)
         lim = np.asarray(self.robot.effort_limit, dtype=float)
         # |Ki z| <= effort limit on each joint (clamp of the integral state)
         zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
-        h = self.dt_control
-        z = np.zeros(nv)
-        log = np.empty((n, nv))
-        flat = self._flat
-        model = self._model
-        diff = pin.difference
+        z = np.zeros(self.robot.nv)
+        log = np.empty((len(r), self.robot.nv))
 
         def kernel(i, q, v):
             log[i] = z
-            f = base(i, q, v) - (kid * z if diag else ki @ z)
+            f = base(i, q, v) - ki @ z
             if losses is not None:
                 f = f + losses(q, v, f)
-            e = (q - r[i]) if flat else diff(model, r[i], q)
+            e = diff(model, r[i], q)
             # conditional integration: hold z on a joint at its limit pushed further out
             sat = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e))
             z[:] = np.clip(z + h * np.where(sat, 0.0, e), -zmax, zmax)
             return f
 
-        def extras(m: int) -> dict[str, np.ndarray]:
-            return {"integral_state": log[:m].copy()}
-
-        kernel.extras = extras
+        kernel.extras = lambda m: {"integral_state": log[:m].copy()}
         return kernel
 
     def _bind_linear(self, r, r_dot, r_ddot):
