@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers import make_controller
+from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.model import load_robot, registry_names
 from manitrack.plants.mujoco_plant import MujocoPlant, consistency
 from manitrack.plants.pinocchio_plant import PinocchioPlant

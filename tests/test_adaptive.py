@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from manitrack.controllers import make_controller
 from manitrack.controllers.adaptive import (
     _L,
     AdaptivePD,
@@ -30,7 +31,6 @@ from manitrack.controllers.gains import (
     check_discrete_stability,
     natural_frequency_gains,
 )
-from manitrack.controllers import make_controller
 from manitrack.controllers.joint import AugmentedPD
 from manitrack.errors import GainError, ManitrackError
 from manitrack.experiment import Experiment, prepare

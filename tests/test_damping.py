@@ -12,12 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from manitrack.controllers import make_controller
 from manitrack.controllers.gains import (
     Gains,
     check_discrete_stability,
     natural_frequency_gains,
 )
-from manitrack.controllers import make_controller
 from manitrack.errors import ManitrackError
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant

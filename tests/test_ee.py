@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 
 from manitrack.cli import main
-from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers import CONTROLLERS, make_controller
+from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.errors import GainError, TrajectoryError
 from manitrack.metrics import quaternion_angle
 from manitrack.trajectories.ee import (

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from manitrack.controllers import CONTROLLERS, make_controller
 from manitrack.controllers.gains import (
     Gains,
     check_discrete_stability,
     enforce_stability,
     natural_frequency_gains,
 )
-from manitrack.controllers import CONTROLLERS, make_controller
 from manitrack.controllers.joint import AugmentedPD, ComputedTorque
 from manitrack.errors import GainError
 from manitrack.geometry.euclidean import IdentityTransport, JointSpaceError

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from manitrack.controllers import make_controller
 from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import natural_frequency_gains
-from manitrack.controllers import make_controller
 from manitrack.controllers.pointing import PointingController
 from manitrack.errors import ConfigurationError, ResultsError
 from manitrack.geometry import so3

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers import make_controller
+from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant

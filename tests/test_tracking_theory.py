@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers import make_controller
+from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers.joint import AugmentedPD, ComputedTorque
 from manitrack.metrics import compute_metrics
 from manitrack.plants.mujoco_plant import MujocoPlant

@@ -9,10 +9,10 @@ The public surface is the names below; everything else is reachable through its 
 """
 
 from manitrack import _omp  # noqa: F401 - first: OpenMP's wait policy, before pinocchio loads
+from manitrack.controllers import make_controller
 from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID
 from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import Gains, check_discrete_stability, natural_frequency_gains
-from manitrack.controllers import make_controller
 from manitrack.controllers.joint import AugmentedPD, ComputedTorque, PDGravity
 from manitrack.controllers.pointing import PointingController, lemma2_condition
 from manitrack.controllers.pose import PoseController

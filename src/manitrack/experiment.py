@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import tomllib
 
+from manitrack.controllers import CONTROLLERS, make_controller
 from manitrack.controllers.adaptive import ADAPT_MODES
 from manitrack.controllers.gains import (
     Gains,
@@ -33,7 +34,6 @@ from manitrack.controllers.gains import (
     integration_scheme,
     natural_frequency_gains,
 )
-from manitrack.controllers import CONTROLLERS, make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.model import load_robot
 from manitrack.model.catalog import did_you_mean

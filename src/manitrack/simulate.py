@@ -380,10 +380,11 @@ def simulate(
     return rollout
 
 
-def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None) -> Rollout:
+def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None,
+                   ee=None) -> Rollout:
     """The Rollout of a run, with e, edot, phi, W_total and error derived from the logged
     state, vectorised (module docstring), plus the kernel's extras and, for arms, ee_pos and
-    ee_pos_ref."""
+    ee_pos_ref (``ee``: both, when the caller has them: the lockstep engine's)."""
     space = controller.space
     e = space.difference_batch(r, Q)
     edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
@@ -402,8 +403,8 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
             "label": controller.name, **meta}  # the caller's values first
     robot = getattr(controller, "robot", None)
     if robot is not None:
-        arrays["ee_pos"] = robot.ee_positions(Q)
-        arrays["ee_pos_ref"] = robot.ee_positions(r)
+        arrays["ee_pos"], arrays["ee_pos_ref"] = ee or (robot.ee_positions(Q),
+                                                        robot.ee_positions(r))
         meta.setdefault("robot", robot_meta(robot))
     return Rollout(arrays={**arrays, **(extras or {})}, meta=meta)
 

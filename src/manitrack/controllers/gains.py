@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.errors import GainError
 from manitrack.arrays import as_matrix
 from manitrack.arrays import readonly as _ro
+from manitrack.errors import GainError
 
 UNITS = {"torque": ("N m/rad", "N m s/rad"), "acceleration": ("1/s^2", "1/s")}
 

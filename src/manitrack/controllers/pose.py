@@ -45,6 +45,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from manitrack.arrays import readonly
 from manitrack.controllers.attitude import Certificate
 from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import ConfigurationError, GainError
@@ -64,7 +65,6 @@ from manitrack.geometry.se3 import (
     position_error,
     rotation_error,
 )
-from manitrack.arrays import readonly
 from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 

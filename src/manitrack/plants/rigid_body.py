@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from manitrack.arrays import readonly
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.so3 import SO3, check_rotation, matrix_to_quat, right_jacobian_inv
-from manitrack.arrays import readonly
 from manitrack.plants.base import Plant, PlantState, check_dt, finite_vector
 
 __all__ = ["MujocoBody", "MujocoRigidBody", "NumpyRigidBody", "check_inertia"]

@@ -44,7 +44,13 @@ from manitrack.experiment import (
 )
 from manitrack.plants.mujoco_plant import add_payload, ee_body
 from manitrack.rollout import Rollout
-from manitrack.simulate import TORQUE_BOUND, control_grid, finish_rollout, first_divergence, robot_meta
+from manitrack.simulate import (
+    TORQUE_BOUND,
+    control_grid,
+    finish_rollout,
+    first_divergence,
+    robot_meta,
+)
 
 CHECK_EVERY = 10  # control steps between divergence checks (the lockstep engine's own interval)
 DIVERGENCE_BOUND = np.pi  # [rad] the runner's defaults on arms: error, speed, torque bounds
@@ -139,12 +145,13 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     k = int(round(dt / plant.dt))
     B = mj_batch.Batch(plant.model, N, max(1, int(threads)))
     payloads = np.array([e.realism().payload_kg for e in exps], float)
+    ee, ee_p = ee_body(plant.model, robot)  # the frame's placement in its joint's body
     if np.any(payloads):
-        ee, _ = ee_body(plant.model, robot)
         for name, val in _payload_fields(plant.model, robot, ee, payloads).items():
             B.expand(name)[:, ee] = val
         B.set_const()
     qpos, qvel, qfrc = B.bind("qpos"), B.bind("qvel"), B.bind("qfrc_applied")
+    xpos, xmat = B.bind("xpos"), B.bind("xmat")
 
     # per-run reference, gains and realism, stacked time-major: (n, N, nv)
     sampled = {id(s.reference): s.reference for s in setups}  # once per reference object
@@ -172,6 +179,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
             nz_v[:, j] = rng.normal(0.0, e.noise_qdot, size=(n, nv))
 
     Q, V, TAU = (np.empty((n, N, nv)) for _ in range(3))  # the log, time-major
+    EE = np.empty((n, N, 3))  # MuJoCo's end-effector positions: the logged state's at k = 1
     B.reset()
     qpos[:] = np.stack([s.q0 for s in setups])
     qvel[:] = np.stack([s.v0 for s in setups])
@@ -202,6 +210,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if bad_tau.any():
             qfrc[bad_tau] = 0.0  # not applied (the serial runner stops before stepping it)
         B.step(ids, nstep=k)
+        EE[i] = xpos[:, ee] + np.einsum("nij,j->ni", xmat[:, ee].reshape(N, 3, 3), ee_p)
         if bad_tau.any() or i - lo >= CHECK_EVERY or i == n - 1:
             stopped = _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason)
             lo = i + 1
@@ -217,12 +226,15 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
     if progress is not None and N > reported:
         progress(N - reported)
+    ee_ref = {key: robot.ee_positions(ref.r) for key, ref in sampled.items()}  # once each
     return [_rollout(e, s, law, t[:m], *(X[:m, j] for X in (Q, V, R, Rd, Rdd, TAU)),
-                     reason[j], wall / N, cpu / N, type(plant).__name__)
+                     reason[j], wall / N, cpu / N, type(plant).__name__,
+                     (EE[:m, j].copy(), ee_ref[id(s.reference)][:m].copy()) if k == 1 else None)
             for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True))]
 
 
-def _rollout(exp, setup, law, t, Q, V, R, Rd, Rdd, TAU, reason, wall, cpu, plant) -> Rollout:
+def _rollout(exp, setup, law, t, Q, V, R, Rd, Rdd, TAU, reason, wall, cpu, plant,
+             ee) -> Rollout:
     """One run's Rollout with the serial runner's derived arrays and metadata."""
     controller = make_controller(law, setup.controller_robot, setup.gains[law],
                                  **controller_options(exp, law, setup.reference))
@@ -234,7 +246,7 @@ def _rollout(exp, setup, law, t, Q, V, R, Rd, Rdd, TAU, reason, wall, cpu, plant
             "cpu_time_s": cpu, "controller_config": controller.describe(),
             "effort_limit": robot_meta(setup.robot)["effort_limit"]}
     ro = finish_rollout(controller, t, *(np.ascontiguousarray(a) for a in (Q, V, R, Rd, Rdd, TAU)),
-                        meta=meta)
+                        meta=meta, ee=ee)
     if hasattr(setup.reference, "task_arrays"):  # an end-effector reference: its frame
         ro = Rollout(arrays={**ro.arrays, **setup.reference.task_arrays(ro.t, ro.q)},
                      meta={**ro.meta, "ee_reference": setup.reference.describe()})
