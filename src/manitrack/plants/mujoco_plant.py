@@ -56,7 +56,6 @@ _log.logto_file = False
 _log.set()
 
 
-@functools.cache
 def frictionloss_solver(dt: float) -> tuple[float, float]:
     """(B [1/s], d0) of the soft constraint MuJoCo makes of a joint's frictionloss F, with the
     solver defaults this plant's joints keep (solref, solimp) and the step ``dt`` [s]: the force
