@@ -30,18 +30,19 @@ continuous joints, a reference angle next to the +-pi wrap of Pinocchio's (cos, 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
+from manitrack.controllers import CONTROLLERS, make_controller
 from manitrack.controllers.adaptive import AdaptivePD
 from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import natural_frequency_gains
-from manitrack.controllers.joint import CONTROLLERS, make_controller
 from manitrack.controllers.pointing import PointingController
 from manitrack.controllers.pose import PoseController
 from manitrack.geometry import s2, se3, so3
