@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from manitrack.controllers import make_controller
 from manitrack.controllers.gains import natural_frequency_gains
-from manitrack.controllers.joint import make_controller
 from manitrack.errors import ConfigurationError, ManitrackError
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
@@ -122,6 +122,7 @@ class _NaNAfter:
         self.inner, self.k = inner, k
         self.robot, self.name = inner.robot, "nan-after"
         self.error_function, self.transport = inner.error_function, inner.transport
+        self.space, self.kinetic_batch = inner.space, inner.kinetic_batch
 
     def bind(self, r, r_dot, r_ddot):
         kernel = self.inner.bind(r, r_dot, r_ddot)

@@ -89,16 +89,6 @@ def control_grid(duration: float, dt_control: float) -> np.ndarray:
     return np.arange(n) * dt_control
 
 
-def space_of(controller):
-    """The controller's configuration space (arms built before spaces existed: their robot's)."""
-    space = getattr(controller, "space", None)
-    if space is None:
-        from manitrack.geometry.euclidean import JointSpace
-
-        space = JointSpace(controller.robot)
-    return space
-
-
 def _reference_on(reference, t: np.ndarray, space) -> tuple[np.ndarray, ...]:
     """r, r_dot, r_ddot on the control grid; a reference given as arrays must cover it."""
     n = len(t)
@@ -209,7 +199,7 @@ def simulate(
     space than the plant's, a reference too short, an initial condition outside the law's
     domain, a run too large for memory) raises before any step.
     """
-    space = space_of(controller)
+    space = controller.space
     plant_space = getattr(plant, "space", None)
     if plant_space is not None and plant_space.name != space.name:
         raise ConfigurationError(
@@ -390,11 +380,12 @@ def simulate(
     return rollout
 
 
-def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None) -> Rollout:
+def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None,
+                   ee=None) -> Rollout:
     """The Rollout of a run, with e, edot, phi, W_total and error derived from the logged
     state, vectorised (module docstring), plus the kernel's extras and, for arms, ee_pos and
-    ee_pos_ref."""
-    space = space_of(controller)
+    ee_pos_ref (``ee``: both, when the caller has them: the lockstep engine's)."""
+    space = controller.space
     e = space.difference_batch(r, Q)
     edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
     ef = controller.error_function
@@ -402,9 +393,7 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     # position gain weighs the world-frame position error) evaluates itself on (q, r); so
     # does task-space-pd's pulled-back end-effector error
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
-    G = np.asarray(controller.metric_batch(Q))
-    kinetic = (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2
-               else np.einsum("ni,nij,nj->n", edot, G, edot))
+    kinetic = controller.kinetic_batch(Q, edot)
     arrays = {
         "t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
         "e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
@@ -414,8 +403,8 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
             "label": controller.name, **meta}  # the caller's values first
     robot = getattr(controller, "robot", None)
     if robot is not None:
-        arrays["ee_pos"] = robot.ee_positions(Q)
-        arrays["ee_pos_ref"] = robot.ee_positions(r)
+        arrays["ee_pos"], arrays["ee_pos_ref"] = ee or (robot.ee_positions(Q),
+                                                        robot.ee_positions(r))
         meta.setdefault("robot", robot_meta(robot))
     return Rollout(arrays={**arrays, **(extras or {})}, meta=meta)
 
