@@ -68,7 +68,7 @@ import time
 
 import numpy as np
 
-from manitrack.experiment import Experiment, make_plant, prepare, run_experiment
+from manitrack.cases.arm import Experiment, make_plant, prepare, run_experiment
 from manitrack.metrics import compute_metrics
 from manitrack.sweep.engine import chunks, run_chunk
 from manitrack.sweep.lockstep import PAYLOAD_KEY, run_group

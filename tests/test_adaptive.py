@@ -32,7 +32,7 @@ from manitrack.controllers.gains import (
 )
 from manitrack.controllers.joint import AugmentedPD, make_controller
 from manitrack.errors import GainError, ManitrackError
-from manitrack.experiment import Experiment, prepare
+from manitrack.cases.arm import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
@@ -259,7 +259,7 @@ def test_unknown_payload_mass_is_estimated(ur5):
     README)."""
     exp = Experiment(robot="ur5", plant="pinocchio", controllers=("adaptive-pd",),
                      trajectory="fourier", duration=8.0, payload=1.0, adapt="payload")
-    from manitrack.experiment import run_experiment
+    from manitrack.cases.arm import run_experiment
 
     ro = run_experiment(exp)["adaptive-pd"]
     assert not ro.diverged

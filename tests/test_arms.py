@@ -14,7 +14,7 @@ import pytest
 
 from manitrack import cli
 from manitrack.errors import GainError, ManitrackError, UnknownRobotError, URDFError
-from manitrack.experiment import Experiment, prepare
+from manitrack.cases.arm import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names, catalog
 from manitrack.trajectories.joint import (

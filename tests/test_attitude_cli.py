@@ -223,6 +223,6 @@ def test_noise_and_delay_flags_act_on_the_curved_runs(tmp_path, capsys, command)
     np.testing.assert_array_equal(noisy.torque, again.torque)  # noise drawn from --seed + 1
     # feedback on 1e-3 rad of noise moves the input by far more than rounding (~1e-16)
     assert np.abs(noisy.torque - clean.torque).max() > 1e-6
-    with pytest.raises(SystemExit) as exc:  # refused by the parser
-        main([command, "--noise-q", "-1", "--out", str(tmp_path / "never")])
-    assert exc.value.code == 2 and "finite number >= 0" in capsys.readouterr().err
+    # refused before any work, naming the flag (the case's Experiment checks every value)
+    assert main([command, "--noise-q", "-1", "--out", str(tmp_path / "never")]) == 2
+    assert "noise_q (--noise-q) must be a finite number >= 0" in capsys.readouterr().err

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from manitrack.cli import build_parser, main
-from manitrack.experiment import SPEC, Experiment, load_experiment_file, prepare
+from manitrack.cases.arm import Experiment, load_experiment_file, prepare
 from manitrack.results import load_summary
 from manitrack.rollout import Rollout
 
@@ -61,8 +61,8 @@ def test_help_prose_is_wrapped_to_the_terminal(monkeypatch):
 
 def test_values_that_start_with_a_minus_are_values():
     parser = build_parser()
-    assert parser.parse_args(["attitude", "--axis", "-1,0,0"]).axis == "-1,0,0"
-    assert parser.parse_args(["pose", "--com", "-0.1,0,0"]).com == "-0.1,0,0"
+    assert parser.parse_args(["attitude", "--axis", "-1,0,0"]).axis == (-1.0, 0.0, 0.0)
+    assert parser.parse_args(["pose", "--com", "-0.1,0,0"]).com == (-0.1, 0.0, 0.0)
     args = parser.parse_args(["run", "--initial-velocity", "-1e-3", "--initial-error",
                               "-0.05,0,0,0,0,0.05"])
     assert args.initial_velocity == (-1e-3,)
@@ -302,10 +302,17 @@ def test_a_config_files_paths_are_read_from_its_folder(tmp_path, monkeypatch):
     assert load_experiment_file(cfg)["robot"] == "ur5"
 
 
-def test_every_experiment_field_is_validated():
+def test_every_experiment_field_is_described():
+    """Each field of each case carries the metadata its flag, TOML key and check come from."""
     import dataclasses
 
-    assert {f.name for f in dataclasses.fields(Experiment)} == set(SPEC)
+    from manitrack.cases import CASES
+    from manitrack.experiment import KINDS
+
+    for case in CASES.values():
+        for f in dataclasses.fields(case.Experiment):
+            assert f.metadata["kind"] in KINDS, (case.__name__, f.name)
+            assert not f.metadata["flag"] or f.metadata["help"], (case.__name__, f.name)
 
 
 def test_a_scalar_gain_broadcasts_and_each_law_takes_its_own_gains(tmp_path):

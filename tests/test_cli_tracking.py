@@ -131,7 +131,7 @@ def _run_unstable(out):
 @pytest.mark.parametrize("example", sorted(p for p in (REPO / "examples").glob("*.toml")
                                             if not p.name.endswith("_sweep.toml")))  # test_sweep.py
 def test_example_experiment_files_are_valid(example):
-    from manitrack.experiment import Experiment, load_experiment_file, prepare
+    from manitrack.cases.arm import Experiment, load_experiment_file, prepare
 
     command = "run" if "manitrack run " in example.read_text() else "compare"
     values = load_experiment_file(example, command)

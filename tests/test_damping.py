@@ -248,7 +248,7 @@ def test_default_gains_are_made_for_the_compensated_inertia(xarm7):
     xarm7's wrist): the default torque gains are made for it. With gains for M alone, augmented
     PID's integral loop there was refused (sampled radius 1) and, run anyway, drifted to 0.1 rad;
     now every law runs, augmented PID converges and augmented PD as fast as computed torque."""
-    from manitrack.experiment import Experiment, prepare, run_experiment
+    from manitrack.cases.arm import Experiment, prepare, run_experiment
 
     exp = Experiment(robot="xarm7", plant_damping=True, duration=6.0,
                      controllers=("computed-torque", "augmented-pd", "augmented-pid"))
@@ -275,7 +275,7 @@ def test_integral_refusal_names_its_cause_and_the_largest_stable_rate(xarm7):
     import re
 
     from manitrack.controllers.gains import GainError
-    from manitrack.experiment import Experiment, prepare
+    from manitrack.cases.arm import Experiment, prepare
 
     def exp(rate):
         return Experiment(robot="xarm7", plant_damping=True, duration=1.0, integral_rate=rate,
@@ -294,7 +294,7 @@ def test_integral_refusal_names_its_cause_and_the_largest_stable_rate(xarm7):
 
 
 def test_cli_flags_and_toml_keys(tmp_path):
-    from manitrack.experiment import Experiment, load_experiment_file
+    from manitrack.cases.arm import Experiment, load_experiment_file
 
     cfg = tmp_path / "e.toml"
     cfg.write_text("plant_damping = true\nplant_friction = false\ncompensate_friction = true\n")

@@ -9,7 +9,7 @@ import pytest
 
 from manitrack.cli import main
 from manitrack.errors import ConfigurationError
-from manitrack.experiment import Experiment, load_experiment_file, run_experiment
+from manitrack.cases.arm import Experiment, load_experiment_file, run_experiment
 from manitrack.rollout import Rollout
 
 
@@ -44,9 +44,8 @@ def test_attitude_log_every_flag(tmp_path, capsys):
     (run,) = summary["runs"]
     ro = Rollout.load(out / run["file"])
     assert len(ro) == 11  # 200 control steps logged every 20th, both ends included
-    with pytest.raises(SystemExit) as exc:  # argparse refuses it before any work
-        main(["attitude", "--log-every", "0", "--out", str(tmp_path / "x")])
-    assert exc.value.code == 2
+    # refused before any work, as every case's values are (its Experiment checks them)
+    assert main(["attitude", "--log-every", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--log-every" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 

@@ -93,7 +93,7 @@ def test_payload_on_the_mujoco_plant_matches_pinocchio_with_payload(setup, rng):
 
 def test_an_unknown_payload_leaves_a_gravity_error_the_same_on_both_plants(setup):
     """The payload is in the plant only: the same run on the two plants gives the same error."""
-    from manitrack.experiment import Experiment, run_experiment
+    from manitrack.cases.arm import Experiment, run_experiment
 
     runs = {p: run_experiment(Experiment(robot="ur5", plant=p, payload=2.0, duration=1.0,
                                          controllers=("computed-torque",), initial_error=0.0))
@@ -106,7 +106,7 @@ def test_an_unknown_payload_leaves_a_gravity_error_the_same_on_both_plants(setup
 
 
 def test_inertia_scale_changes_only_the_controller_model():
-    from manitrack.experiment import Experiment, prepare
+    from manitrack.cases.arm import Experiment, prepare
 
     setup = prepare(Experiment(robot="ur5", inertia_scale=0.5, duration=1.0))
     q = setup.robot.q_home

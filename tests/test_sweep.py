@@ -16,7 +16,7 @@ import pytest
 
 from manitrack.cli import main
 from manitrack.errors import ManitrackError
-from manitrack.experiment import run_experiment
+from manitrack.cases.arm import run_experiment
 from manitrack.rollout import Rollout
 from manitrack.sweep import engine, output
 from manitrack.sweep.lockstep import PAYLOAD_KEY as P

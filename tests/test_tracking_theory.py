@@ -97,7 +97,7 @@ def test_feedforward_laws_beat_pd_gravity_with_the_exact_model(ur5):
     """The feedforward (eq. 5.1 / Remark 11) is what PD + gravity lacks: with the exact model
     both feedforward laws track the moving reference at the discretisation floor, PD + gravity
     lags by the whole inertial torque over Kp (measured on the UR5: about 85x larger error)."""
-    from manitrack.experiment import Experiment, run_experiment
+    from manitrack.cases.arm import Experiment, run_experiment
 
     exp = Experiment(robot="ur5", duration=2.0, initial_error=0.0)
     runs = run_experiment(exp)
@@ -109,7 +109,7 @@ def test_feedforward_laws_beat_pd_gravity_with_the_exact_model(ur5):
 def test_inertia_mismatch_keeps_the_loops_bounded(ur5):
     """A controller model with 20% lighter links (gravity included) leaves a steady error of the
     order of the gravity error over Kp, for every law, and nothing diverges."""
-    from manitrack.experiment import Experiment, run_experiment
+    from manitrack.cases.arm import Experiment, run_experiment
 
     exp = Experiment(robot="ur5", duration=2.0, inertia_scale=0.8, initial_error=0.0)
     runs = run_experiment(exp)

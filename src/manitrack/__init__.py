@@ -17,7 +17,7 @@ from manitrack.controllers.pointing import PointingController, lemma2_condition
 from manitrack.controllers.pose import PoseController
 from manitrack.controllers.task_space import TaskSpacePD
 from manitrack.errors import DivergenceError, ManitrackError
-from manitrack.experiment import Experiment, run_experiment
+from manitrack.cases.arm import Experiment, run_experiment
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
 from manitrack.geometry.s2 import S2, HalfSquaredDistance, SphereTransport

@@ -29,9 +29,7 @@ COMMAND_MODULES = (
     "manitrack.commands.model",
     "manitrack.commands.compare",  # run and compare
     "manitrack.commands.replay",
-    "manitrack.commands.attitude",
-    "manitrack.commands.pointing",
-    "manitrack.commands.pose",
+    "manitrack.commands.curved",  # attitude, pointing and pose
     "manitrack.commands.sweep",
 )
 

@@ -94,40 +94,10 @@ def positive_int(text: str) -> int:
     return value
 
 
-def nonnegative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (0 <= value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
 def folder(text: str) -> str:
     if not Path(text).expanduser().is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is not a folder")
     return text
-
-
-def floats(text: str) -> tuple[float, ...]:
-    """'1,2,3' -> (1.0, 2.0, 3.0); one number is a scalar that broadcasts."""
-    try:
-        return tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a number or comma-separated numbers, got {text!r}"
-        ) from None
 
 
 # ----------------------------------------------------------------------------- shared options
@@ -155,6 +125,12 @@ def check_one_robot(args) -> None:
 
         raise ConfigurationError(f"--robot {args.robot} and --urdf {args.urdf} both name the "
                                  "robot; give one of them")
+
+
+def add_config(p, *, case: str) -> None:
+    """``--config FILE``: a TOML experiment whose keys are the flags' names."""
+    p.add_argument("--config", help=f"TOML experiment file ({case}): its keys are these flags' "
+                   "names with _ for - (duration, noise_q, ...), flags win")
 
 
 def add_seed(p, *, help: str = "seed of every random draw") -> None:

@@ -1,19 +1,29 @@
 """``manitrack run`` (one controller) and ``manitrack compare`` (several) on one robot,
-reference, plant and mismatch: the same flags, checks and results folder."""
+reference, plant and mismatch: the same flags, checks and results folder.
+
+Their flags are the arm Experiment's fields (:mod:`manitrack.cases.arm`), one each, same name;
+besides them: ``--config``, the robot options, ``--controller(s)``, ``--gains`` (per law) and
+``--realistic``."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 
+from manitrack.cases.arm import AD, MR, RG, RP, Experiment, load_experiment_file
 from manitrack.commands._common import (
     add_command,
+    add_config,
+    add_output_args,
+    add_robot_args,
+    check_one_robot,
     progress_enabled,
     results_folder,
     write_results,
 )
-from manitrack.commands._experiment_args import add_experiment_args, experiment_from_args
 from manitrack.controllers.joint import CONTROLLERS
-from manitrack.experiment import Experiment
+from manitrack.errors import ConfigurationError
+from manitrack.experiment import add_flags, floats, from_args
 
 #: the metrics table of run / compare: (summary key, title, format)
 TABLE_COLUMNS = (
@@ -30,6 +40,9 @@ TABLE_COLUMNS = (
     ("saturated_fraction", "saturated", "{:.1%}"),
     ("diverged", "diverged", "{}"),
 )
+#: --realistic: a realistic mismatch
+REALISTIC = {"payload": 1.0, "inertia_scale": 0.9, "plant_damping": True, "plant_friction": True,
+             "saturate": True, "noise_q": 1e-4, "noise_qdot": 1e-3}
 
 
 def register(sub) -> None:
@@ -57,6 +70,62 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
+def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
+    groups = {name: p.add_argument_group(name) for name in (RP, RG, AD, MR)}
+    add_config(groups[RP], case="arm")
+    add_robot_args(groups[RP], default=Experiment().robot)
+    add_flags(p, Experiment, groups=groups)
+    groups[RG].add_argument(
+        "--gains", dest="gains_flags", action="append", metavar="LAW:kp=..:kd=..",
+        help="explicit gains of one law in its own units, e.g. augmented-pd:kp=100:kd=20 or "
+        "computed-torque:kp=400:kd=40 (repeatable; default: from --omega-n)")
+    groups[MR].add_argument(
+        "--realistic", action="store_true", help="shorthand for a realistic mismatch: 1 kg "
+        "payload, controller inertias x 0.9, plant damping and friction, saturation, noise "
+        "1e-4 rad / 1e-3 rad/s")
+    add_output_args(p, command=command)
+
+
+def parse_gains(items: list[str]) -> dict:
+    """["augmented-pd:kp=100,80:kd=20,16"] -> {"augmented-pd": {"kp": (100, 80), "kd": ...}}."""
+    out: dict = {}
+    for item in items:
+        law, _, rest = item.partition(":")
+        fields = dict(part.partition("=")[::2] for part in rest.split(":") if part)
+        if law not in CONTROLLERS or set(fields) != {"kp", "kd"}:
+            raise ConfigurationError(
+                f"--gains {item!r}: write LAW:kp=VALUES:kd=VALUES with LAW one of "
+                f"{', '.join(CONTROLLERS)} and VALUES one number or one per joint, e.g. "
+                "--gains computed-torque:kp=400:kd=40")
+        if law in out:
+            raise ConfigurationError(f"--gains gives {law!r} twice")
+        try:
+            out[law] = {k: floats(v) for k, v in fields.items()}
+        except argparse.ArgumentTypeError as exc:
+            raise ConfigurationError(f"--gains {item!r}: {exc}") from None
+    return out
+
+
+def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: str,
+                         default_controllers: tuple[str, ...] | None = None) -> Experiment:
+    """The Experiment of the flags over ``--realistic`` over the ``--config`` file over the
+    defaults."""
+    check_one_robot(args)
+    values: dict = {} if default_controllers is None else {"controllers": default_controllers}
+    if args.config:
+        values.update(load_experiment_file(args.config, command))
+    if args.realistic:
+        values.update(REALISTIC)
+    values.update(from_args(args, Experiment))
+    if isinstance(values.get("initial_error"), tuple) and len(values["initial_error"]) == 1:
+        values["initial_error"] = values["initial_error"][0]  # one value is the norm
+    if args.gains_flags:
+        values["gains"] = {**values.get("gains", {}), **parse_gains(args.gains_flags)}
+    if controllers is not None:
+        values["controllers"] = controllers
+    return Experiment(**values)
+
+
 def run(args) -> int:
     controllers = (args.controller,) if args.controller else None
     exp = experiment_from_args(args, controllers=controllers, command="run",
@@ -74,7 +143,7 @@ def main(args) -> int:
 def execute(exp, args, *, command: str) -> int:
     """Check everything, simulate, and write the results folder (shared by run and compare)."""
     from manitrack.adaptive_report import adaptive_summary, plot_parameters
-    from manitrack.experiment import prepare, run_experiment
+    from manitrack.cases.arm import prepare, run_experiment
     from manitrack.report import plot_results
     from manitrack.viz.replay import write_html
 

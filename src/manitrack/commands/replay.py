@@ -1,8 +1,8 @@
 """``manitrack replay RESULTS``: watch saved runs in the browser (meshcat), or write an HTML file.
 
-    manitrack replay results/ur5-compare              # live viewer: prints the URL, Ctrl-C stops
-    manitrack replay results/ur5-compare --html ur5.html
-    manitrack replay results/ur5-compare/computed-torque.npz --speed 0.5
+    manitrack replay results/compare-ur5              # live viewer: prints the URL, Ctrl-C stops
+    manitrack replay results/compare-ur5 --html ur5.html
+    manitrack replay results/compare-ur5/computed-torque.npz --speed 0.5
 
 RESULTS is a results folder written by ``manitrack run`` / ``manitrack compare`` (every run side by
 side), ``attitude``, ``pointing`` or ``pose`` (its first run), or one run's ``.npz`` log. Replay

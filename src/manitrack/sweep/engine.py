@@ -26,7 +26,8 @@ import pinocchio as pin
 
 from manitrack.controllers.joint import make_controller
 from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
-from manitrack.experiment import Setup, prepare, run_experiment
+from manitrack.cases import CASES
+from manitrack.cases.arm import Setup, prepare, run_experiment
 from manitrack.metrics import compute_metrics
 from manitrack.results import save_portable
 from manitrack.rollout import Rollout
@@ -46,7 +47,8 @@ def chunks(spec: SweepSpec) -> list[list[int]]:
     """Run indices of each chunk, in a fixed order that depends only on the sweep file."""
     groups: dict[tuple, list[int]] = {}
     for run in spec.runs():
-        groups.setdefault(group_key(run.experiment), []).append(run.index)
+        key = group_key(run.experiment) if run.case == "arm" else (run.case,)
+        groups.setdefault(key, []).append(run.index)
     size = spec.chunk_size
     return [idx[k:k + size] for idx in groups.values() for k in range(0, len(idx), size)]
 
@@ -211,6 +213,9 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     lock: list[tuple[Run, Setup]] = []
     serial: list[tuple[Run, Setup | None, str | None]] = []
     for run in runs:
+        if run.case != "arm":  # the other cases run serially, on their own runner
+            serial.append((run, None, None))
+            continue
         try:
             setup = (setups or {}).get(run.index) or prep(run.experiment)
         except (ManitrackError, ValueError) as exc:
@@ -261,7 +266,8 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
 def _serial_row(run: Run, setup: Setup, why: str | None, logs_dir: str | None) -> dict:
     """One run on the serial runner, as a row (its error in the row if it fails)."""
     try:
-        ro = run_experiment(run.experiment, setup=setup)[run.law]
+        ro = (run_experiment(run.experiment, setup=setup) if run.case == "arm"
+              else CASES[run.case].run_experiment(run.experiment))[run.law]
         if logs_dir is not None:
             save_portable(ro, Path(logs_dir) / log_name(run.index), Path(logs_dir))
         return _row(run, ENGINE_SERIAL, why, compute_metrics(ro), None)
@@ -299,7 +305,7 @@ def _serial_in_worker(spec: SweepSpec, index: int, why: str | None,
     """A serial run on a worker process of the local engine (prepared there again)."""
     run = runs_of(spec)[index]
     try:
-        setup = _preparer()(run.experiment)
+        setup = _preparer()(run.experiment) if run.case == "arm" else None
     except (ManitrackError, ValueError) as exc:
         return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
     return _serial_row(run, setup, why, logs_dir)
@@ -322,6 +328,14 @@ def prepare_all(spec: SweepSpec) -> int:
     prep = Preparer()
     serial_steps = 0
     for run in runs_of(spec):
+        if run.case != "arm":  # checked as its case's command does, before simulating
+            try:
+                CASES[run.case].plan(run.experiment)
+            except ManitrackError as exc:
+                where = f"{spec.name}: run {run.index} ({describe_point(run.point)})"
+                raise ConfigurationError(f"{where} would fail before simulating: {exc}") from exc
+            serial_steps += len(_grid(run))
+            continue
         try:
             setup = prep(run.experiment)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "

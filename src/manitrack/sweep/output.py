@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from manitrack.experiment import UNITS
 from manitrack.results import portable
 from manitrack.rollout import write_bytes_atomic, write_json_atomic
 from manitrack.sweep.spec import SweepSpec
@@ -141,7 +140,7 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
     plt = pyplot()
     files = []
     by_law = _by_law(spec, rows)
-    metrics = [m for m in HEADLINE if any(r.get(m[0]) is not None for r in rows)]
+    metrics = [m for m in HEADLINE if np.isfinite(_values(rows, m[0])).any()]  # (NaN: no EE)
     ncol = 3
     nrow = max(1, -(-len(metrics) // ncol))
 
@@ -173,7 +172,7 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
                     ax.set_xticks(xs, labels, rotation=30)
             if log:
                 ax.set_yscale("log")
-            unit = UNITS.get(axis)
+            unit = spec.units.get(axis)
             ax.set(xlabel=axis if unit is None else f"{axis} [{unit}]", ylabel=label)
             ax.grid(True, which="both", alpha=0.3)
         cells[0][1].legend(fontsize=8)

@@ -9,6 +9,7 @@ r"""A sweep file: a base experiment and axes over its keys, expanded into runs.
 
     [base]                   # the keys of a --config file (Experiment fields); or
     robot = "ur5"            #   base = "ur5_realistic.toml", a path relative to this file
+    case = "arm"             # the case swept (manitrack.cases: arm, attitude, pointing, pose)
     controllers = ["augmented-pd", "computed-torque"]
     duration = 2.0
 
@@ -27,6 +28,9 @@ the same settings. Each point has its own ``seed`` (initial error direction, ran
 noise): a ``seed`` grid axis gives it; otherwise each draw gets one from the ``[sweep]`` seed;
 otherwise the base's. The laws of one point share it.
 
+With ``case = "attitude"`` (pointing, pose) the keys are that case's; each point is one run,
+whose law is its label (``trace+tau_R``, see docs/experiments.md).
+
 Everything is refused before any run starts, with the key named: an unknown key (with the
 closest known one), an empty axis, a distribution that is not one of the three or has bad
 parameters, a key swept twice, and any run whose values break the experiment's checks
@@ -35,6 +39,7 @@ parameters, a key swept twice, and any run whose values break the experiment's c
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import itertools
@@ -46,8 +51,10 @@ from typing import Any
 
 import numpy as np
 
+from manitrack.cases import CASES
 from manitrack.errors import ConfigurationError, ManitrackError
-from manitrack.experiment import FIELDS, Experiment, beside, load_experiment_file, read_toml
+from manitrack.experiment import beside, check_value, names, read_toml, units
+from manitrack.model.catalog import did_you_mean
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
 SECTIONS = ("sweep", "base", "grid", "random")
@@ -63,7 +70,8 @@ class Run:
     index: int
     law: str
     point: dict[str, Any]  # swept key -> value (dotted keys for trajectory_params), and seed
-    experiment: Experiment
+    experiment: Any  # the case's Experiment
+    case: str = "arm"
 
 
 @dataclass(frozen=True)
@@ -79,20 +87,28 @@ class SweepSpec:
     seed: int
     chunk_size: int = DEFAULT_CHUNK
     source: str = ""  # the file's text, for the fingerprint
+    case: str = "arm"  # manitrack.cases
     _runs: list = field(default_factory=list, compare=False, repr=False)
 
     @property
     def axes(self) -> list[str]:
-        """The swept keys, grid first (the law is not an axis)."""
-        return [*self.grid, *self.random]
+        """The swept keys, grid first (the law, and what names it, is not an axis)."""
+        return [k for k in (*self.grid, *self.random) if k not in CASES[self.case].LAW_KEYS]
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The unit of each key that has one (the case's field metadata)."""
+        return units(CASES[self.case].Experiment)
 
     @property
     def n_runs(self) -> int:
-        return math.prod(len(v) for v in self.grid.values()) * max(1, self.draws) * len(self.laws)
+        per_point = len(self.laws) if self.case == "arm" else 1  # else: one run, its label
+        return math.prod(len(v) for v in self.grid.values()) * max(1, self.draws) * per_point
 
     def fingerprint(self) -> str:
         """What makes two sweeps the same (for --resume): every value that defines the runs."""
-        blob = json.dumps([self.base, self.laws, {k: list(v) for k, v in self.grid.items()},
+        case = [] if self.case == "arm" else [self.case]  # (an arm sweep's as before cases)
+        blob = json.dumps([*case, self.base, self.laws, {k: list(v) for k, v in self.grid.items()},
                            self.random, self.draws, self.seed, self.chunk_size],
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -120,17 +136,20 @@ class SweepSpec:
         if self._runs:
             return self._runs
         runs = []
+        case = CASES[self.case]
         for point in self.points():
             kwargs = _apply(self.base, point)
-            for law in self.laws:
+            for law in self.laws if self.case == "arm" else (None,):
                 index = len(runs)
                 try:
-                    exp = Experiment(**{**kwargs, "controllers": (law,)})
+                    exp = case.Experiment(**kwargs, **({} if law is None
+                                                       else {"controllers": (law,)}))
+                    law = law or case.labels(exp)[0]
                 except (ManitrackError, TypeError, ValueError) as exc:
-                    raise ConfigurationError(
-                        f"{self.name}: run {index} ({describe_point(point)}, {law}): {exc}"
-                    ) from exc
-                runs.append(Run(index, law, point, exp))
+                    raise ConfigurationError(f"{self.name}: run {index} ({describe_point(point)}"
+                                             f"{'' if law is None else ', ' + law}): {exc}"
+                                             ) from exc
+                runs.append(Run(index, law, point, exp, self.case))
         self._runs.extend(runs)
         return runs
 
@@ -175,7 +194,7 @@ def _known_keys(where: str, table: dict[str, Any], known) -> None:
         raise _unknown(where, unknown[0], known)
 
 
-def _flatten(where: str, table: dict[str, Any]) -> dict[str, Any]:
+def _flatten(where: str, table: dict[str, Any], fields) -> dict[str, Any]:
     """Axis tables: ``trajectory_params = {amplitude = ...}`` -> ``trajectory_params.amplitude``."""
     out = {}
     for key, value in table.items():
@@ -184,8 +203,8 @@ def _flatten(where: str, table: dict[str, Any]) -> dict[str, Any]:
                 out[f"trajectory_params.{sub}"] = v
         elif key.startswith("trajectory_params."):
             out[key] = value
-        elif key not in FIELDS:
-            raise _unknown(where, key, FIELDS)
+        elif key not in fields:
+            raise _unknown(where, key, fields)
         else:
             out[key] = value
     return out
@@ -225,21 +244,34 @@ def load_sweep(path: str | Path) -> SweepSpec:
     meta = data.get("sweep", {})
     _known_keys(f"{where}: [sweep]", meta, SWEEP_KEYS)
     base_raw = data.get("base", {})
-    if isinstance(base_raw, str):
-        base = load_experiment_file(path.parent / base_raw)
-    elif isinstance(base_raw, dict):  # its relative paths read as a --config file's
-        base = {k: beside(path.parent, k, v) for k, v in base_raw.items()}
-        _known_keys(f"{where}: [base]", base, FIELDS)
-        try:
-            Experiment(**base)
-        except (ManitrackError, TypeError, ValueError) as exc:
-            raise ConfigurationError(f"{where}: [base]: {exc}") from exc
-    else:
+    folder = path.parent
+    if isinstance(base_raw, str):  # a --config file: its paths read from its own folder
+        folder = (path.parent / base_raw).parent
+        base_raw = read_toml(path.parent / base_raw, "experiment file")[1]
+    if not isinstance(base_raw, dict):
         raise ConfigurationError(f"{where}: base must be a table or the path of a --config file")
-    if "controller" in base:
-        base[LAW_KEY] = (base.pop("controller"),)
-    grid = _flatten(f"{where}: [grid]", data.get("grid", {}))
-    random = _flatten(f"{where}: [random]", data.get("random", {}))
+    case_name = base_raw.pop("case", "arm")
+    if case_name not in CASES:
+        raise ConfigurationError(f"{where}: [base] case {case_name!r} is not a case."
+                                 f"{did_you_mean(str(case_name), list(CASES))} Choose from "
+                                 f"{', '.join(CASES)}")
+    cls = CASES[case_name].Experiment
+    fields = names(cls)
+    if case_name == "arm" and "controller" in base_raw:
+        base_raw[LAW_KEY] = (base_raw.pop("controller"),)
+    base = {k: beside(folder, cls, k, v) for k, v in base_raw.items()}
+    _known_keys(f"{where}: [base]", base, fields)
+    try:
+        base = {k: check_value(cls, k, v) for k, v in base.items()}
+        cls(**base)
+    except (ManitrackError, TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{where}: [base]: {exc}") from exc
+    if base.get("compare"):
+        raise ConfigurationError(f"{where}: [base] compare = true runs several laws per point; "
+                                 "a sweep runs one: put the key that varies (error, "
+                                 "transport, ...) in [grid]")
+    grid = _flatten(f"{where}: [grid]", data.get("grid", {}), fields)
+    random = _flatten(f"{where}: [random]", data.get("random", {}), fields)
     for key, values in grid.items():
         if not isinstance(values, list):
             raise ConfigurationError(f"{where}: [grid] {key} must be a list of values, got "
@@ -255,8 +287,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ConfigurationError(f"{where}: [random] cannot draw seed: each draw gets its own "
                                  "seed from [sweep] seed already")
     rand = {k: _distribution(f"{where}: [random]", k, v) for k, v in random.items()}
-    laws = tuple(grid.pop(LAW_KEY)) if LAW_KEY in grid else tuple(
-        base.get(LAW_KEY, Experiment().controllers))
+    laws = () if case_name != "arm" else tuple(grid.pop(LAW_KEY)) if LAW_KEY in grid else tuple(
+        base.get(LAW_KEY, cls().controllers))
     draws = meta.get("draws", 0 if not rand else None)
     if draws is None:
         raise ConfigurationError(f"{where}: [random] needs [sweep] draws = N (how many draws)")
@@ -278,9 +310,12 @@ def load_sweep(path: str | Path) -> SweepSpec:
         name=name, base=base, laws=laws,
         grid={k: tuple(v) for k, v in grid.items()}, random=rand, draws=int(draws),
         seed=int(meta.get("seed", 0)), chunk_size=int(meta.get("chunk_size", DEFAULT_CHUNK)),
-        source=text,
+        source=text, case=case_name,
     )
-    if not spec.laws:
+    if case_name == "arm" and not spec.laws:
         raise ConfigurationError(f"{where}: no law to run: give [base] controllers = [...]")
-    spec.runs()  # types and ranges of every run, before anything runs
+    runs = spec.runs()  # types and ranges of every run, before anything runs
+    if case_name != "arm":  # the laws are the runs' labels
+        spec = dataclasses.replace(spec, laws=tuple(dict.fromkeys(r.law for r in runs)),
+                                   _runs=runs)
     return spec

@@ -1,0 +1,102 @@
+"""What the attitude, pointing and pose cases share: their timing, plant, realism and initial
+error fields, the reference's speed, and the loop over one run or ``compare``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from manitrack.errors import ConfigurationError
+from manitrack.experiment import as_dict, check_step_count, param, validate
+from manitrack.rollout import Rollout
+
+POSITIVE = (0.0, None, "open")
+#: the rigid body's default inertia, Ixx,Iyy,Izz,Ixy,Ixz,Iyz [kg m^2] (about the centre of mass)
+DEFAULT_INERTIA = (2.0, 1.5, 1.0, 0.3, -0.1, 0.2)
+REALISM = "realism (off by default; the noise is drawn from --seed + 1)"
+
+
+@dataclass(frozen=True)
+class CurvedExperiment:
+    """The fields every rigid-body / point-mass case has (each case sets its references, its
+    initial error's default and what ``compare`` runs)."""
+
+    reference: str = param("tumble", "the reference r(t)", kind="str")
+    speed: float = param(1.0, "the reference's frequencies and rates x this (1: as listed)",
+                         unit="-", range=POSITIVE)
+    initial_error_deg: float = param(0.0, "the initial error [deg]", unit="deg",
+                                     range=(0.0, 180.0))
+    compare: bool = param(False, "run every variant on one manoeuvre", kind="bool")
+    duration: float = param(10.0, "simulated time [s]", unit="s", range=POSITIVE)
+    dt_control: float = param(1e-3, "control period = plant step [s] (1 kHz, as for arms)",
+                              unit="s", range=POSITIVE, aliases=("--dt",), metavar="DT")
+    plant: str = param("numpy", "numpy geometric integrator or the MuJoCo model", kind="str",
+                       choices=("numpy", "mujoco"), what="plant")
+    seed: int = param(0, "seed of the random initial axis / direction", kind="int")
+    log_every: int = param(1, "log every N-th control step, for long runs", kind="int",
+                           range=(1, None), metavar="N")
+    noise_q: float = param(0.0, "std of measurement noise on q, applied as q exp(noise) [rad; m "
+                           "for a position]", unit="rad", range=(0.0, None), group=REALISM)
+    noise_qdot: float = param(0.0, "std of measurement noise on the velocity [rad/s; m/s]",
+                              unit="rad/s", range=(0.0, None), group=REALISM)
+    delay: bool = param(False, "apply the input computed one control period earlier",
+                        kind="bool", group=REALISM)
+
+    def __post_init__(self) -> None:
+        validate(self)
+        check_step_count(self.duration, self.dt_control, self.log_every)
+
+    def as_dict(self) -> dict[str, Any]:
+        return as_dict(self)
+
+
+def reference_field(references: dict[str, str]):
+    return param("tumble", "the reference r(t): " + "; ".join(
+        f"{name}: {what}" for name, what in references.items()), kind="str",
+        choices=tuple(references), what="reference")
+
+
+def initial_error_field(default: float, help: str):
+    return param(default, help, unit="deg", range=(0.0, 180.0))
+
+
+def simulate_kwargs(exp) -> dict[str, Any]:
+    """simulate()'s timing, ``realism`` and noise ``rng`` (from seed + 1) of ``exp``."""
+    from manitrack.simulate import Realism
+
+    return {"duration": exp.duration, "dt_control": exp.dt_control, "log_every": exp.log_every,
+            "realism": Realism(noise_q=exp.noise_q, noise_qdot=exp.noise_qdot, delay=exp.delay),
+            "rng": np.random.default_rng(exp.seed + 1)}
+
+
+def inertia_matrix(v: tuple[float, ...]) -> np.ndarray:
+    """(Ixx, Iyy, Izz) or (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) [kg m^2] -> the symmetric 3x3."""
+    if len(v) == 3:
+        return np.diag(v)
+    ixx, iyy, izz, ixy, ixz, iyz = v
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def unit_vector(v, name: str, rng: np.random.Generator) -> np.ndarray:
+    """The direction ``v`` of option ``name``, normalised; drawn from ``rng`` if None."""
+    v = rng.normal(size=3) if v is None else np.asarray(v, float)
+    if np.linalg.norm(v) < 1e-12:
+        raise ConfigurationError(f"{name} must be non-zero")
+    return v / np.linalg.norm(v)
+
+
+def gain(v: tuple[float, ...]):
+    """One value -> a scalar, several -> the diagonal matrix."""
+    return float(v[0]) if len(v) == 1 else np.diag(v)
+
+
+#: one run of a case: its label and ``run(progress) -> Rollout``
+Plan = list[tuple[str, Callable[[bool], Rollout]]]
+
+
+def run_plan(plan: Plan, progress: bool = False) -> dict[str, Rollout]:
+    """Run each run of a plan; ``{label: Rollout}`` (a refused run raises)."""
+    return {label: run(progress) for label, run in plan}

@@ -1,0 +1,545 @@
+"""The arm case: a robot arm on R^n (Section 5), its experiment and how to run it.
+
+An :class:`Experiment` names the robot, plant, reference, gains, mismatch and timing.
+:func:`run_experiment` builds the models (the plant's and the controller's, which differ under
+mismatch), checks the reference against the limits and the gains against discrete-time
+stability *before* simulating, and returns one :class:`~manitrack.rollout.Rollout` per controller.
+
+Gains are given once, as a natural frequency omega_n [rad/s] and damping ratio zeta, and turned
+into each law's own units (see :func:`manitrack.controllers.gains.natural_frequency_gains`), so
+the laws are compared at the same nominal bandwidth. Explicit gains are read in each law's own
+units: torque units (Kp [N m/rad], Kd [N m s/rad]) by augmented-pd and pd-gravity, acceleration
+units (Kp [1/s^2], Kd [1/s]) by computed-torque. ``kp``/``kd`` give every law the same values
+(refused when the laws' units differ); ``gains = {law: {kp, kd}}`` gives each law its own. One
+value broadcasts to every joint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from manitrack.controllers.adaptive import ADAPT_MODES
+from manitrack.controllers.gains import (
+    Gains,
+    check_discrete_stability,
+    enforce_stability,
+    integration_scheme,
+    natural_frequency_gains,
+)
+from manitrack.controllers.joint import CONTROLLERS, make_controller
+from manitrack.errors import ConfigurationError, ManitrackError
+from manitrack.experiment import (
+    as_dict,
+    bad,
+    check_step_count,
+    checked,
+    floats,
+    is_number,
+    load_config,
+    names,
+    number,
+    numbers,
+    param,
+    validate,
+)
+from manitrack.model import load_robot
+from manitrack.rollout import Rollout
+from manitrack.simulate import Realism, robot_meta, simulate
+from manitrack.trajectories.ee import TEXT_PARAMETERS
+from manitrack.trajectories.joint import (
+    REFERENCE_KINDS,
+    check_limits,
+    make_reference,
+    reference_params,
+)
+
+PLANTS = ("mujoco", "pinocchio")
+DEFAULT_OMEGA_N = 20.0  # [rad/s], when no explicit gains are given
+DEFAULT_ZETA = 1.0
+#: [1/s] augmented PID's integral rate (Ki = rate Kp) when the experiment gives none
+DEFAULT_INTEGRAL_RATE = 4.0
+POSITIVE = (0.0, None, "open")
+NONNEGATIVE = (0.0, None)
+LAW_KEYS = ("controllers",)  # one run per law; a sweep's table names it in its law column
+RP, RG = "robot and plant", "reference and gains"
+AD, MR = "adaptive-pd and augmented-pid", "mismatch and realism (all off by default)"
+
+
+def _param_value(key: str, name: str, v: Any) -> Any:
+    if v is None or is_number(v):
+        return v
+    if isinstance(v, str) and name in TEXT_PARAMETERS:  # e.g. an ee-file's path, a plane name
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_param_value(key, name, x) for x in v]
+    raise ConfigurationError(
+        f"{key}.{name} must be a number or a list of numbers, got {v!r} "
+        f"({type(v).__name__}); e.g. {{\"{name}\": 0.2}} (text only for "
+        f"{', '.join(sorted(TEXT_PARAMETERS))})")
+
+
+def _trajectory_params(key, v):
+    if not isinstance(v, Mapping):
+        raise bad(key, v, 'a table of reference parameters, e.g. {"amplitude": 0.2}')
+    return {str(k): _param_value(key, str(k), x) for k, x in v.items()}
+
+
+def _gain_table(key, v):
+    if not isinstance(v, Mapping):
+        raise bad(key, v, 'a table {law: {kp = ..., kd = ...}}, e.g. from --gains '
+                  'augmented-pd:kp=100:kd=20')
+    out = {}
+    for law, g in v.items():
+        if law not in CONTROLLERS:
+            raise ConfigurationError(f"{key}: unknown controller {law!r}; choose from "
+                                     f"{', '.join(CONTROLLERS)}")
+        if not isinstance(g, Mapping) or set(g) != {"kp", "kd"}:
+            raise ConfigurationError(f"{key}.{law} must give exactly kp and kd (in "
+                                     f"{CONTROLLERS[law].gain_units} units), got {g!r}")
+        out[law] = {k: numbers(f"{key}.{law}.{k}", g[k], POSITIVE) for k in ("kp", "kd")}
+    return out
+
+
+def _error_norm_or_vector(key, v):
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return numbers(key, v)
+    return number(key, v, NONNEGATIVE)
+
+
+def _adaptation_gain(key, v):
+    """An explicit diagonal Gamma: one positive number, or one per adapted parameter."""
+    items = v if isinstance(v, (list, tuple, np.ndarray)) else [v]
+    if not items or not all(is_number(x) for x in items):
+        raise bad(key, v, "a number or a list of numbers (one per adapted parameter)")
+    vals = tuple(float(x) for x in items)
+    if not np.all(np.isfinite(vals)):
+        raise ConfigurationError(f"{key} (Gamma) is not finite: {list(vals)}; pass finite "
+                                 "positive values")
+    if min(vals) <= 0:
+        raise ConfigurationError(
+            f"{key} (Gamma) must be positive definite: got {list(vals)}; give positive values "
+            "[param^2 / (N m rad)], or drop it to use --adaptation-rate")
+    return vals
+
+
+def _json_object(text: str) -> dict:
+    try:
+        return json.loads(text)  # its type is checked by Experiment (trajectory_params)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc}): {text!r}; write e.g. "
+                                         '\'{"amplitude": 0.2}\'') from None
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """Everything that defines an arm run. Keys are the CLI flags (``--omega-n`` -> omega_n).
+
+    Each field carries its default, unit, range and help (:func:`manitrack.experiment.param`):
+    the flags, TOML keys and checks are derived from them. To add a key, add a field.
+    """
+
+    robot: str = param("ur5", kind="str", flag=False, path="file")
+    urdf: str | None = param(None, kind="str", optional=True, flag=False, path="file")
+    package_dirs: tuple[str, ...] = param((), kind="strs", flag=False, path="dirs")
+    fixed_base: bool = param(False, kind="bool", flag=False)  # weld a floating base to the world
+    plant: str = param("mujoco", "the simulated robot: MuJoCo (an independent engine) or "
+                       "Pinocchio's ABA", kind="str", choices=PLANTS, what="plant", group=RP)
+    integrator: str | None = param(
+        None, "plant integrator (mujoco: euler, implicitfast, rk4; pinocchio: "
+        "semi-implicit-euler, rk4; default euler / semi-implicit-euler)", kind="str",
+        optional=True, group=RP)
+    controllers: tuple[str, ...] = param(
+        ("augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd"), kind="strs",
+        choices=CONTROLLERS, what="controller", flag=False)
+    trajectory: str = param("sine", "a joint reference, or an end-effector path (ee-*) turned "
+                            "into joints by IK", kind="str", choices=REFERENCE_KINDS,
+                            what="trajectory", group=RG)
+    trajectory_params: dict = param(
+        help='JSON object of reference parameters, e.g. \'{"amplitude": 0.2}\' (default: the '
+        "reference's own)", factory=dict, check=_trajectory_params, type=_json_object,
+        path="table", group=RG, unit={"amplitude": "rad", "phase": "rad", "frequency_hz": "Hz",
+                                      "base_frequency_hz": "Hz"})
+    duration: float = param(5.0, "simulated time [s]", unit="s", range=POSITIVE, group=RG)
+    dt_control: float = param(1e-3, "control period [s]", unit="s", range=POSITIVE, group=RG)
+    dt_plant: float | None = param(None, "plant step [s] (default: the control period)",
+                                   unit="s", range=POSITIVE, optional=True, group=RG)
+    omega_n: float | None = param(
+        None, "natural frequency of the error dynamics [rad/s] (default: 20; not with "
+        "--kp/--kd)", unit="rad/s", range=POSITIVE, optional=True, group=RG)
+    zeta: float | None = param(None, "damping ratio (default: 1)", unit="-", range=POSITIVE,
+                               optional=True, group=RG)
+    kp: tuple[float, ...] | None = param(
+        None, "explicit Kp for every law: one value or one per joint, in the law's units "
+        "(torque [N m/rad] for augmented-pd, pd-gravity; acceleration [1/s^2] for "
+        "computed-torque) (default: from --omega-n)", kind="numbers", range=POSITIVE,
+        optional=True, group=RG)
+    kd: tuple[float, ...] | None = param(
+        None, "explicit Kd, as --kp ([N m s/rad] or [1/s]) (default: from --omega-n and "
+        "--zeta)", kind="numbers", range=POSITIVE, optional=True, group=RG)
+    gains: dict = param(factory=dict, check=_gain_table, flag=False)  # {law: {kp, kd}}
+    compensate_damping: bool | None = param(
+        None, "cancel the URDF's joint damping D qdot in the laws (default: iff "
+        "--plant-damping)", kind="bool", optional=True, group=RG)
+    compensate_friction: bool = param(
+        False, "cancel the plant's Coulomb friction as it applies it (MuJoCo: the inverse of "
+        "its frictionloss constraint; Pinocchio: F tanh(qdot / 1e-3 rad/s))", kind="bool",
+        group=RG)
+    initial_error: float | tuple[float, ...] = param(
+        0.05, "e(0) [rad]: one value = its norm, in a random direction drawn from --seed; or "
+        "one value per joint", unit="rad", check=_error_norm_or_vector, type=floats,
+        group=RG)
+    initial_velocity: tuple[float, ...] | None = param(
+        None, "qdot(0) [rad/s], one value or one per joint (default: r_dot(0))",
+        kind="numbers", unit="rad/s", optional=True, group=RG)
+    seed: int = param(0, "seed of every random draw, an integer >= 0", kind="int", group=RG)
+    log_every: int = param(1, "log every N-th control step, for long runs (default: 1: every "
+                           "step)", kind="int", range=(1, None), metavar="N", group=RG)
+    allow_unstable: bool = param(False, "run even if the sampled closed loop is predicted "
+                                 "unstable", kind="bool", group=RG)
+    check_limits: bool = param(True, kind="bool", flag=False)
+    # realism / mismatch (all off by default)
+    payload: float = param(0.0, "[kg] point mass at the end effector, plant only", unit="kg",
+                           range=NONNEGATIVE, group=MR)
+    inertia_scale: float = param(1.0, "controller's model: link masses and inertias x this",
+                                 unit="-", range=POSITIVE, group=MR)
+    plant_damping: bool = param(False, "plant applies the URDF's viscous joint damping (the "
+                                "laws cancel it as the plant integrates it, unless "
+                                "--no-compensate-damping)", kind="bool", group=MR)
+    plant_friction: bool = param(False, "plant applies the URDF's Coulomb joint friction",
+                                 kind="bool", group=MR)
+    saturate: bool = param(False, "clip torques at the effort limits", kind="bool", group=MR)
+    noise_q: float = param(0.0, "[rad] std of measurement noise on q", unit="rad",
+                           range=NONNEGATIVE, group=MR)
+    noise_qdot: float = param(0.0, "[rad/s] std of measurement noise on qdot", unit="rad/s",
+                              range=NONNEGATIVE, group=MR)
+    delay: bool = param(False, "one-period torque delay", kind="bool", group=MR)
+    # adaptive-pd (controllers/adaptive.py)
+    adapt: str = param("all", "adaptive-pd: adapt every link's inertial parameters or only "
+                       "those of an unknown payload at --adapt-frame", kind="str",
+                       choices=ADAPT_MODES, what="--adapt mode", group=AD)
+    adapt_frame: str | None = param(None, "frame the adapted payload is attached to (default: "
+                                    "the end-effector frame)", kind="str", optional=True,
+                                    group=AD)
+    adaptation_rate: float = param(2.0, "[1/s] decay rate of the fastest parameter mode under "
+                                   "the default Gamma", unit="1/s", range=POSITIVE, group=AD)
+    adaptation_gain: tuple[float, ...] | None = param(
+        None, "explicit diagonal Gamma: one value or one per adapted parameter [param^2 / "
+        "(N m rad)] (default: set from --adaptation-rate)", kind="numbers", optional=True,
+        check=_adaptation_gain, group=AD)
+    payload_radius: float = param(0.2, "[m] the adapted payload's mass lies within this "
+                                  "sphere about its frame", unit="m", range=POSITIVE, group=AD)
+    ki: tuple[float, ...] | None = param(
+        None, "augmented-pid: explicit per-joint integral gain [N m / (rad s)] (default: "
+        "--integral-rate x Kp)", kind="numbers", range=NONNEGATIVE, optional=True, group=AD)
+    # None: 4 1/s, or half the largest stable rate on an arm where 4 1/s would make the sampled
+    # loop unstable (prepare says which in the law's stability)
+    integral_rate: float | None = param(
+        None, "augmented-pid: Ki = this x Kp [1/s] (default: 4, or half the largest stable "
+        "rate where 4 is unstable)", unit="1/s", range=POSITIVE, optional=True, group=AD)
+
+    #: keys of 0.1.0 files -> their name now (the TOML key is the flag's name)
+    RENAMED: ClassVar[dict] = {"payload_kg": ("payload",),
+                               "plant_urdf_dynamics": ("plant_damping", "plant_friction")}
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if not self.controllers:
+            raise ConfigurationError("no controller given; pass e.g. --controllers augmented-pd")
+        if len(set(self.controllers)) < len(self.controllers):  # one run, one log per law
+            raise ConfigurationError(f"controllers {', '.join(self.controllers)} name a law twice; "
+                                     "give each once")
+        if self.adapt_frame is not None and self.adapt != "payload":
+            raise ConfigurationError("adapt_frame (--adapt-frame) is the adapted payload's frame: "
+                                     "it needs adapt = payload (--adapt payload)")
+        reference_params(REFERENCE_KINDS, self.trajectory, self.trajectory_params)
+        self._check_gains()
+        check_step_count(self.duration, self.dt_control, self.log_every)
+        if self.compensate_damping is None:
+            object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
+        try:
+            integration_scheme(self.integrator)
+        except ManitrackError as exc:
+            raise ManitrackError(f"{exc} (--integrator)") from None
+
+    def _check_gains(self) -> None:
+        explicit = self.kp is not None or self.kd is not None
+        if explicit and (self.kp is None or self.kd is None):
+            raise ConfigurationError("give both kp and kd (--kp and --kd), or neither to use "
+                                     "omega_n and zeta")
+        if explicit and (self.omega_n is not None or self.zeta is not None):
+            raise ConfigurationError(
+                "kp / kd and omega_n / zeta both set the gains: give either explicit gains "
+                "(--kp, --kd) or a natural frequency (--omega-n, --zeta), not both")
+        if explicit and self.gains:
+            raise ConfigurationError("give explicit gains either for every law (--kp, --kd) or "
+                                     "per law (--gains LAW:kp=...:kd=...), not both")
+        if explicit and len({CONTROLLERS[c].gain_units for c in self.controllers}) > 1:
+            raise ConfigurationError(
+                "--kp / --kd are read in each law's own units: torque units [N m/rad, "
+                "N m s/rad] by augmented-pd and pd-gravity, acceleration units [1/s^2, 1/s] "
+                f"by computed-torque; {', '.join(self.controllers)} mix both. Give each law "
+                "its own gains: --gains augmented-pd:kp=...:kd=... --gains "
+                "computed-torque:kp=...:kd=...")
+        for law in self.gains:
+            if law not in self.controllers:
+                raise ConfigurationError(f"gains are given for {law!r}, which is not among the "
+                                         f"controllers ({', '.join(self.controllers)})")
+        if self.gains and all(c in self.gains for c in self.controllers) and (
+                self.omega_n is not None or self.zeta is not None):
+            raise ConfigurationError("every law has explicit gains (gains / --gains), so "
+                                     "omega_n / zeta would be ignored: drop --omega-n / --zeta")
+
+    @property
+    def natural_frequency(self) -> tuple[float, float]:
+        """(omega_n [rad/s], zeta) of the laws without explicit gains."""
+        omega_n = DEFAULT_OMEGA_N if self.omega_n is None else self.omega_n
+        return omega_n, DEFAULT_ZETA if self.zeta is None else self.zeta
+
+    def explicit_gains(self, law: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """(kp, kd) given for ``law`` (per-law first, then the shared kp / kd), else None."""
+        if law in self.gains:
+            g = self.gains[law]
+            return np.asarray(g["kp"], float), np.asarray(g["kd"], float)
+        if self.kp is not None:
+            return np.asarray(self.kp, float), np.asarray(self.kd, float)
+        return None
+
+    def realism(self) -> Realism:
+        return Realism(payload_kg=self.payload, **{
+            f.name: getattr(self, f.name) for f in dataclasses.fields(Realism)
+            if f.name != "payload_kg"})
+
+    def as_dict(self) -> dict[str, Any]:
+        return as_dict(self)
+
+    def replace(self, **changes) -> Experiment:
+        return dataclasses.replace(self, **changes)
+
+
+FIELDS = set(names(Experiment))
+
+
+def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str, Any]:
+    """Read a TOML experiment for ``command``: top-level keys are the flags' names.
+
+    ``run`` reads ``controller = "..."`` (one law), ``compare`` reads ``controllers = [...]``;
+    a key the command does not use, a 0.1.0 key (``payload_kg``, ``plant_urdf_dynamics``) and a
+    value of the wrong type are refused with the key named. A ``[trajectory_params]`` table passes
+    parameters to the reference; a ``[gains.<law>]`` table (kp, kd) gives one law its gains.
+    """
+    one = command == "run"
+    data = load_config(path, Experiment, command=command, case="arm",
+                       allowed=FIELDS | {"controller"})
+    if one and "controllers" in data or not one and "controller" in data:
+        raise ConfigurationError(
+            f"{path}: 'manitrack run' runs one law: use controller = \"...\" instead of "
+            "controllers (or run 'manitrack compare')" if one else f"{path}: 'manitrack "
+            "compare' reads a list: use controllers = [\"...\"] instead of controller (or run "
+            "'manitrack run')")
+    if "controller" in data:
+        if not isinstance(data["controller"], str):
+            raise bad("controller", data["controller"], "one controller name")
+        data["controllers"] = (data.pop("controller"),)
+    return checked(path, Experiment, data)
+
+
+@dataclass(frozen=True)
+class Setup:
+    """The built pieces of an experiment (models, reference, gains), before any simulation."""
+
+    experiment: Experiment
+    robot: Any  # the true robot (plant)
+    controller_robot: Any  # the controller's model (scaled under mismatch)
+    reference: Any
+    gains: dict[str, Gains]
+    stability: dict[str, Any]
+    q0: np.ndarray
+    v0: np.ndarray
+
+
+def prepare(exp: Experiment) -> Setup:
+    """Build models, reference, gains and initial state; validate everything before running."""
+    robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
+                       fixed_base=exp.fixed_base)
+    ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
+        exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
+    rng = np.random.default_rng(exp.seed)
+    reference = make_reference(
+        exp.trajectory, robot, duration=exp.duration, rng=rng, **exp.trajectory_params
+    )
+    if exp.check_limits:
+        grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
+        check_limits(robot, reference.sample(grid))
+    dt_plant = exp.dt_plant or exp.dt_control
+    samples = reference.sample(np.linspace(0.0, exp.duration, 9))
+    gains, stability = {}, {}
+    plant_robot = robot.with_payload(exp.payload) if exp.payload else robot
+    for name in exp.controllers:
+        cls = CONTROLLERS[name]
+        explicit = exp.explicit_gains(name)
+        if explicit is not None:
+            kp, kd = (k[0] if k.size == 1 else k for k in explicit)  # one value broadcasts
+            g = Gains(kp, kd, cls.gain_units, ctrl_robot.joint_names)
+        else:
+            omega_n, zeta = exp.natural_frequency
+            # designed for the inertia the loop has: M + h D when the laws invert the plant's
+            # implicit damping (docs/experiments.md)
+            g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units,
+                                        armature=damping_step(exp) * ctrl_robot.damping
+                                        if exp.compensate_damping else 0.0)
+        auto = name == "augmented-pid" and exp.ki is None and exp.integral_rate is None
+        note = ""
+        while True:
+            # the controller is built here too, so that its own checks (adaptation gain and
+            # frame, integral gain, task-space validity) refuse bad input before any simulation
+            controller = make_controller(name, ctrl_robot, g,
+                                         **controller_options(exp, name, reference))
+            check = [(g, samples.r)]
+            if getattr(cls, "takes_frame", False):  # task-space-pd: valid along the reference?
+                grid = np.linspace(0.0, exp.duration, 51)
+                controller.check_reference(reference.sample(grid).r, grid)
+                # it linearises to the joint gains (H(r), Kd) at each sample: check those
+                check = [(controller.linearised_gains(rk), rk[None]) for rk in samples.r]
+            report = max((check_discrete_stability(
+                plant_robot, gk, dt_control=exp.dt_control, dt_plant=dt_plant,
+                configurations=qk, plant_damping=robot.damping if exp.plant_damping else None,
+                compensate_damping=exp.compensate_damping, damping_step=damping_step(exp),
+                integrator=exp.integrator, delay=exp.delay, controller_robot=ctrl_robot,
+                ki=getattr(controller, "ki", None)) for gk, qk in check),
+                key=lambda rep: rep.spectral_radius)
+            if not auto or report.ki_scale_max is None:
+                break
+            # the default rate is beyond this arm's integral bound: half the largest stable one
+            rate = float(f"{0.5 * report.ki_scale_max * DEFAULT_INTEGRAL_RATE:.3g}")
+            exp, auto = dataclasses.replace(exp, integral_rate=rate), False
+            note = (f"; integral rate {rate:g} 1/s, half the largest stable one (the default "
+                    f"{DEFAULT_INTEGRAL_RATE:g} 1/s is unstable on this arm)")
+        report = dataclasses.replace(report, reason=report.reason + note)
+        enforce_stability(report, allow_unstable=exp.allow_unstable)
+        gains[name] = g
+        stability[name] = {"stable": report.stable, "spectral_radius": report.spectral_radius,
+                           "reason": report.reason}
+    ref0 = reference.sample(np.array([0.0]))
+    q0 = robot.integrate(ref0.r[0], _initial_error(exp, robot, rng))
+    v0 = (ref0.r_dot[0].copy() if exp.initial_velocity is None
+          else _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]"))
+    return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
+
+
+def controller_options(exp: Experiment, name: str, reference=None) -> dict[str, Any]:
+    """The constructor options of law ``name`` from the experiment (and, for a task-space law,
+    the end-effector frame of the reference)."""
+    opts: dict[str, Any] = {
+        "compensate_damping": exp.compensate_damping,
+        "damping_step": damping_step(exp),
+        "compensate_friction": exp.compensate_friction,
+    }
+    if exp.compensate_friction and exp.plant == "mujoco":  # invert its frictionloss constraint
+        from manitrack.plants.mujoco_plant import frictionloss_solver
+
+        opts["friction_solver"] = frictionloss_solver(exp.dt_plant or exp.dt_control)
+    if name == "adaptive-pd":
+        opts.update(adapt=exp.adapt, adapt_frame=exp.adapt_frame,
+                    adaptation_rate=exp.adaptation_rate, payload_radius=exp.payload_radius,
+                    gamma=None if exp.adaptation_gain is None else np.asarray(exp.adaptation_gain),
+                    dt_control=exp.dt_control)
+    if getattr(CONTROLLERS[name], "takes_frame", False):
+        opts["frame"] = getattr(reference, "frame", None)
+    if name == "augmented-pid":
+        opts.update(ki=None if exp.ki is None else np.asarray(exp.ki),
+                    integral_rate=exp.integral_rate or DEFAULT_INTEGRAL_RATE,
+                    dt_control=exp.dt_control)
+    return opts
+
+
+def damping_step(exp: Experiment) -> float:
+    """h of the implicit-damping inverse the laws use: the plant step when the plant integrates
+    its damping implicitly (Euler, implicitfast), 0 for RK4 (damping explicit: D v alone)."""
+    implicit = integration_scheme(exp.integrator) == "implicit-euler"
+    return float(exp.dt_plant or exp.dt_control) if implicit else 0.0
+
+
+def _per_joint(values, robot, key: str, unit: str) -> np.ndarray:
+    """A per-joint vector from one value (broadcast) or nv values."""
+    v = np.asarray(values, float)
+    if v.size == 1:
+        return np.full(robot.nv, float(v.ravel()[0]))
+    if v.shape != (robot.nv,):
+        raise ConfigurationError(
+            f"{key} has {v.size} entries, expected {robot.nv} {unit} (one per joint: "
+            f"{list(robot.joint_names)}) or a single value"
+        )
+    return v
+
+
+def _initial_error(exp: Experiment, robot, rng: np.random.Generator) -> np.ndarray:
+    """e(0) = q(0) (-) r(0) [rad]: given per joint, or a norm in a direction drawn from rng."""
+    if isinstance(exp.initial_error, tuple):
+        return _per_joint(exp.initial_error, robot, "initial_error", "[rad]")
+    if exp.initial_error == 0:
+        return np.zeros(robot.nv)
+    direction = rng.normal(size=robot.nv)
+    return direction * (exp.initial_error / np.linalg.norm(direction))
+
+
+def make_plant(exp: Experiment, robot):
+    """The plant of an experiment (true robot, with the payload)."""
+    dt = exp.dt_plant or exp.dt_control
+    kwargs: dict[str, Any] = {"dt": dt, "damping": exp.plant_damping,
+                              "friction": exp.plant_friction}
+    if exp.integrator is not None:
+        kwargs["integrator"] = exp.integrator
+    if exp.plant == "mujoco":
+        from manitrack.plants.mujoco_plant import MujocoPlant
+
+        return MujocoPlant(robot, payload_kg=exp.payload, **kwargs)
+    from manitrack.plants.pinocchio_plant import PinocchioPlant
+
+    return PinocchioPlant(robot.with_payload(exp.payload) if exp.payload else robot, **kwargs)
+
+
+def run_experiment(exp: Experiment, *, progress: bool = False, setup: Setup | None = None):
+    """Run every controller of ``exp`` on a fresh plant; return ``{controller: Rollout}``."""
+    setup = setup or prepare(exp)
+    exp = setup.experiment  # with what prepare chose (the integral rate)
+    rng = np.random.default_rng(exp.seed + 1)
+    plant = make_plant(exp, setup.robot)
+    out = {}
+    for name in exp.controllers:
+        controller = make_controller(
+            name, setup.controller_robot, setup.gains[name],
+            **controller_options(exp, name, setup.reference))
+        noise_rng = np.random.default_rng(rng.integers(2**63))
+        try:
+            plant.reset(setup.q0, setup.v0)
+        except ConfigurationError as exc:
+            raise ManitrackError(
+                f"initial state rejected ({exc}); lower initial_error or move the reference "
+                "away from the joint limits"
+            ) from exc
+        ro = simulate(
+            plant, controller, setup.reference,
+            duration=exp.duration, dt_control=exp.dt_control, q0=setup.q0, v0=setup.v0,
+            realism=exp.realism(), rng=noise_rng, progress=progress, log_every=exp.log_every,
+            meta={
+                "experiment": exp.as_dict(),  # (meta "plant" is the plant's class: simulate's)
+                "plant_report": plant.report(),
+                "stability": setup.stability[name],
+                "label": name,
+                # the controller's model may be scaled: record the true robot for replay
+                "robot": robot_meta(setup.robot),
+            },
+        )
+        if hasattr(setup.reference, "task_arrays"):  # an end-effector reference: its frame
+            ro = Rollout(arrays={**ro.arrays, **setup.reference.task_arrays(ro.t, ro.q)},
+                         meta={**ro.meta, "ee_reference": setup.reference.describe()})
+        out[name] = ro
+    return out

@@ -1,0 +1,149 @@
+"""The attitude case: attitude tracking of a rigid body on SO(3) (Section 6).
+
+Examples::
+
+    manitrack attitude --error trace --transport R --kp 3,4,5 --initial-error-deg 170
+    manitrack attitude --error gibbs --transport L --plant mujoco --out results/gibbs --json
+    manitrack attitude --compare --initial-error-deg 40 --out results/attitude-compare
+
+Gains: ``--kp`` is the paper's gain of the chosen error function (Kp of the trace function,
+scalar or diagonal "a,b,c"; kp of Remark 12's 1/2 (kp s(theta))^2). Without ``--kp``,
+``--stiffness K`` [N m/rad] picks for every error function the gain whose linearisation at the
+identity is phi ~ 1/2 K theta^2, so that a comparison is fair near zero error: trace Kp = K/2,
+exponential and quaternion kp = sqrt(K), gibbs and quaternion_half kp = 2 sqrt(K),
+vector_quaternion kp = sqrt(K)/2.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from manitrack.cases._common import (
+    DEFAULT_INERTIA,
+    POSITIVE,
+    CurvedExperiment,
+    Plan,
+    gain,
+    inertia_matrix,
+    initial_error_field,
+    reference_field,
+    run_plan,
+    simulate_kwargs,
+    unit_vector,
+)
+from manitrack.errors import GainError
+from manitrack.experiment import param
+
+ERRORS = ("trace", "exponential", "gibbs", "quaternion", "vector_quaternion", "quaternion_half")
+REFERENCES = {"rest": "constant", "spin": "constant rate about a tilted axis",
+              "tumble": "three sinusoidal rotations, a generic manoeuvre"}
+#: linearised stiffness K -> paper gain, per error function (module docstring)
+_FROM_STIFFNESS = {
+    "trace": lambda K: K / 2.0,
+    "exponential": np.sqrt,
+    "gibbs": lambda K: 2.0 * np.sqrt(K),
+    "quaternion": np.sqrt,
+    "vector_quaternion": lambda K: 0.5 * np.sqrt(K),
+    "quaternion_half": lambda K: 2.0 * np.sqrt(K),
+}
+
+#: the keys a run's label names (its law in a sweep's table, not an axis)
+LAW_KEYS = ("error", "transport")
+
+@dataclass(frozen=True)
+class Experiment(CurvedExperiment):
+    """An attitude run (or, with ``compare``, every error function with tau_L and tau_R)."""
+
+    error: str = param("trace", "error function: trace tr(Kp(I - e)) or a Remark 12 scaling",
+                       kind="str", choices=ERRORS, what="error function")
+    transport: str = param("R", "tau_L or tau_R", kind="str", choices=("L", "R"),
+                           what="transport")
+    kp: tuple[float, ...] | None = param(
+        None, "paper gain: Kp of the trace function [N m/rad] or kp of Remark 12's 1/2 (kp "
+        "s(theta))^2 [sqrt(N m)]; scalar, or 'a,b,c' = diag(Kp) (trace with tau_R only) "
+        "(default: from --stiffness)", kind="numbers", sizes=(1, 3), optional=True)
+    stiffness: float = param(4.0, "linearised stiffness K [N m/rad] used when --kp is not given",
+                             unit="N m/rad", range=POSITIVE)
+    kd: tuple[float, ...] = param((3.0,), "Kd [N m s/rad]: scalar or 'a,b,c'", kind="numbers",
+                                  sizes=(1, 3))
+    inertia: tuple[float, ...] = param(
+        DEFAULT_INERTIA, "body inertia [kg m^2]: 'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'",
+        kind="numbers", sizes=(3, 6))
+    reference: str = reference_field(REFERENCES)
+    initial_error_deg: float = initial_error_field(60.0, "angle of e(0) = r(0)^T q(0) [deg]")
+    axis: tuple[float, ...] | None = param(None, "axis of e(0) 'x,y,z' (random if omitted)",
+                                           kind="numbers", sizes=(3,), optional=True)
+    initial_rate_error: tuple[float, ...] = param((0.0, 0.0, 0.0), "edot(0) [rad/s], body frame",
+                                                  kind="numbers", sizes=(3,), unit="rad/s")
+    compare: bool = param(False, "run every error function with tau_L and tau_R on one "
+                          "manoeuvre", kind="bool")
+
+
+def labels(exp: Experiment) -> list[str]:
+    return [f"{n}+tau_{tr}" for n, tr in _pairs(exp)]
+
+
+def _pairs(exp: Experiment) -> list[tuple[str, str]]:
+    return ([(n, tr) for n in ERRORS for tr in ("L", "R")] if exp.compare
+            else [(exp.error, exp.transport)])
+
+
+def build_error(name: str, kp: tuple[float, ...] | None, stiffness: float):
+    """The error function of ``name`` with the gain ``kp``, or the one of ``stiffness``."""
+    from manitrack.geometry.so3 import ScaledAngleError, TraceError
+
+    if kp is None:
+        k = float(_FROM_STIFFNESS[name](stiffness))
+        return TraceError(k) if name == "trace" else ScaledAngleError(k, name)
+    if name == "trace":
+        return TraceError(gain(kp))
+    if len(kp) != 1:
+        raise GainError(f"--kp {','.join(f'{k:g}' for k in kp)}: the {name!r} error function "
+                        "takes a scalar gain (Remark 12); matrix gains need --error trace "
+                        "--transport R")
+    return ScaledAngleError(float(kp[0]), name)
+
+
+def plan(exp: Experiment, say=None) -> Plan:
+    """Each run of ``exp`` as (label, run(progress) -> Rollout), checked as far as can be
+    before simulating."""
+    from manitrack.controllers.attitude import AttitudeController
+    from manitrack.geometry.so3 import TauL, TauR, exp as so3_exp
+    from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody, check_inertia
+    from manitrack.simulate import simulate
+    from manitrack.trajectories.attitude import attitude_reference
+
+    J = check_inertia(inertia_matrix(exp.inertia))
+    Kd = gain(exp.kd)
+    ref = attitude_reference(exp.reference, exp.speed)
+    axis = unit_vector(exp.axis, "--axis", np.random.default_rng(exp.seed))
+    s0 = ref.sample(0.0)
+    q0 = s0.r @ so3_exp(np.radians(exp.initial_error_deg) * axis)
+    plant_cls = MujocoRigidBody if exp.plant == "mujoco" else NumpyRigidBody
+    kp = None if exp.compare else exp.kp  # compare: every function from the stiffness
+
+    def one(error_name, transport_name, progress: bool):
+        err = build_error(error_name, kp, exp.stiffness)
+        ctrl = AttitudeController(err, TauL() if transport_name == "L" else TauR(), Kd, J)
+        omega0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + np.asarray(exp.initial_rate_error)
+        meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
+                "reference": exp.reference, "initial_axis": axis.tolist(), "seed": exp.seed,
+                "inertia_kg_m2": J.tolist(), "label": f"{error_name}+tau_{transport_name}"}
+        return simulate(plant_cls(J, exp.dt_control), ctrl, ref, q0=q0, v0=omega0, meta=meta,
+                        progress=progress, **simulate_kwargs(exp))
+
+    return [(label, functools.partial(one, n, tr))
+            for label, (n, tr) in zip(labels(exp), _pairs(exp), strict=True)]
+
+
+def run_experiment(exp: Experiment, *, progress: bool = False):
+    """Run ``exp``; ``{label: Rollout}``."""
+    return run_plan(plan(exp), progress)
+
+
+def extra(ro) -> dict:
+    """The summary fields of a run beside compute_metrics'."""
+    return {k: ro.meta.get(k) for k in ("initial_error_deg", "transport", "error_function")}

@@ -1,0 +1,133 @@
+"""The pointing case: tracking on the sphere S^2 with Lemma 2's law (Section 7).
+
+Examples::
+
+    manitrack pointing --kp 4 --kd 3 --initial-error-deg 150 --reference tumble
+    manitrack pointing --plant mujoco --out results/pointing --json
+    manitrack pointing --compare --kp 1,4,16 --initial-error-deg 120
+
+With --compare, every cross term (paper, covariant) runs with every --kp of a comma list, on one
+manoeuvre, into one results folder.
+
+Before running, the command reports whether the initial condition satisfies Lemma 2's gain
+condition kp > |edot(0)|^2 / (pi^2 - dist(q(0), r(0))^2); q(0) = -r(0) is refused.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from manitrack.cases._common import (
+    CurvedExperiment,
+    Plan,
+    initial_error_field,
+    reference_field,
+    run_plan,
+    simulate_kwargs,
+    unit_vector,
+)
+from manitrack.errors import ConfigurationError
+from manitrack.experiment import param
+
+CROSS_TERMS = ("paper", "covariant")
+REFERENCES = {"rest": "a fixed direction", "circle": "a small circle at constant speed",
+              "tumble": "the attitude tumble applied to a tilted vector"}
+
+#: the keys a run's label names (its law in a sweep's table, not an axis)
+LAW_KEYS = ("kp", "cross_term")
+
+@dataclass(frozen=True)
+class Experiment(CurvedExperiment):
+    """A pointing run (or, with ``compare``, both cross terms with every kp of a list)."""
+
+    kp: tuple[float, ...] = param((4.0,), "kp [1/s^2] (unit point mass); with --compare a "
+                                  "comma list", kind="numbers", unit="1/s^2", sizes=range(1, 9))
+    kd: float = param(3.0, "Kd [1/s]", unit="1/s")
+    cross_term: str = param("paper", "Lemma 2's <<omega,q>>[q,qdot] or the exact covariant "
+                            "[q, tau r_dot]", kind="str", choices=CROSS_TERMS, what="cross term")
+    reference: str = reference_field(REFERENCES)
+    initial_error_deg: float = initial_error_field(90.0, "dist(q(0), r(0)) [deg], in [0, 180)")
+    direction: tuple[float, ...] | None = param(
+        None, "tangent direction at r(0) 'x,y,z' along which q(0) is placed (random if "
+        "omitted)", kind="numbers", sizes=(3,), optional=True)
+    initial_rate_error: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0), "edot(0) [1/s]; its normal part at q(0) is removed", kind="numbers",
+        sizes=(3,), unit="1/s")
+    compare: bool = param(False, "run both cross terms with every --kp on one manoeuvre",
+                          kind="bool")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.initial_error_deg >= 180 - 1e-9:
+            raise ConfigurationError("q(0) = -r(0) (initial error 180 deg): Lemma 2 excludes "
+                                     "antipodal initial conditions; use an error below 180 deg")
+        if len(self.kp) > 1 and not self.compare:
+            raise ConfigurationError(f"--kp {','.join(f'{k:g}' for k in self.kp)}: one gain per "
+                                     "run; add --compare to run each gain of a comma list")
+
+
+def _cases(exp: Experiment) -> list[tuple[float, str]]:
+    return [(kp, ct) for kp in exp.kp for ct in (CROSS_TERMS if exp.compare
+                                                 else (exp.cross_term,))]
+
+
+def labels(exp: Experiment) -> list[str]:
+    return [f"kp={kp:g}+{ct}" for kp, ct in _cases(exp)]
+
+
+def initial_point(r0: np.ndarray, angle_rad: float, direction: np.ndarray) -> np.ndarray:
+    """The point at distance ``angle_rad`` from r0 along the tangent ``direction``."""
+    u = direction - float(direction @ r0) * r0
+    if np.linalg.norm(u) < 1e-9:
+        raise ConfigurationError("--direction is parallel to r(0); pick a direction tangent "
+                                 "to the sphere at r(0)")
+    u /= np.linalg.norm(u)
+    return np.cos(angle_rad) * r0 + np.sin(angle_rad) * u
+
+
+def plan(exp: Experiment, say=None) -> Plan:
+    """Each run of ``exp`` as (label, run(progress) -> Rollout); ``say(text)`` is told whether
+    Lemma 2's gain condition holds at the start of each run."""
+    from manitrack.controllers.pointing import PointingController
+    from manitrack.plants.sphere import MujocoSphere, NumpySphere
+    from manitrack.simulate import simulate
+    from manitrack.trajectories.sphere import sphere_reference
+
+    ref = sphere_reference(exp.reference, exp.speed)
+    s0 = ref.sample(0.0)
+    d = unit_vector(exp.direction, "--direction", np.random.default_rng(exp.seed))
+    q0 = initial_point(s0.r, np.radians(exp.initial_error_deg), d)
+    de = np.asarray(exp.initial_rate_error)
+    de = de - float(de @ q0) * q0
+    plant_cls = MujocoSphere if exp.plant == "mujoco" else NumpySphere
+    ctrls = {case: PointingController(case[0], exp.kd, case[1]) for case in _cases(exp)}
+
+    def run_one(kp, cross, label, progress):
+        ctrl = ctrls[kp, cross]
+        v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
+        cond = ctrl.check_initial(q0, v0, s0)
+        if say is not None:
+            say(f"{label}: Lemma 2 gain condition kp = {cond.kp:g} "
+                f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "
+                f"{cond.kp_min:.4g}: "
+                f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}")
+        return simulate(plant_cls(exp.dt_control), ctrl, ref, q0=q0, v0=v0, progress=progress,
+                        meta={"reference": exp.reference, "seed": exp.seed, "cross_term": cross,
+                              "label": label}, **simulate_kwargs(exp))
+
+    return [(label, functools.partial(run_one, kp, ct, label))
+            for label, (kp, ct) in zip(labels(exp), _cases(exp), strict=True)]
+
+
+def run_experiment(exp: Experiment, *, progress: bool = False):
+    """Run ``exp``; ``{label: Rollout}``."""
+    return run_plan(plan(exp), progress)
+
+
+def extra(ro) -> dict:
+    """The summary fields of a run beside compute_metrics'."""
+    return {k: ro.meta.get(k) for k in ("initial_error_deg", "lemma2_satisfied", "lemma2_kp_min",
+                                         "cross_term")}

@@ -1,0 +1,163 @@
+"""``manitrack attitude``, ``pointing`` and ``pose``: one command per curved case.
+
+Each command's flags are its case's Experiment fields (:mod:`manitrack.cases`), and ``--config
+FILE`` reads the same keys from a TOML file. They write the one results folder of every
+command (:func:`manitrack.commands._common.write_results`), by default
+``results/<command>-<reference>``, with error.png, phi.png and torque.png (and pose_error.png
+for pose)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from manitrack.cases import CASES
+from manitrack.commands._common import (
+    add_command,
+    add_config,
+    add_output_args,
+    progress_enabled,
+    results_folder,
+    write_results,
+)
+from manitrack.errors import ManitrackError
+from manitrack.experiment import add_flags, checked, from_args, load_config
+from manitrack.rollout import Rollout
+
+#: the table of attitude / pointing / pose (the one table style: manitrack.results.format_table)
+TABLE_COLUMNS = (
+    ("label", "run", "{}"),
+    ("status", "status", "{}"),
+    ("rms_error_rad", "RMS error [rad]", "{:.2e}"),
+    ("final_error_rad", "final error [rad]", "{:.2e}"),
+    ("exp_rate_per_s", "rate [1/s]", "{:.2f}"),
+    ("torque_rms_Nm", "RMS |tau|", "{:.3g}"),
+    ("guaranteed", "guaranteed", "{}"),
+    ("note", "note", "{}"),
+)
+COLUMNS = {
+    "attitude": TABLE_COLUMNS,
+    "pointing": (*TABLE_COLUMNS[:-2], ("lemma2_satisfied", "Lemma 2", "{}"), TABLE_COLUMNS[-1]),
+    "pose": (*TABLE_COLUMNS[:2], ("rms_error", "RMS |log(r^-1 q)|", "{:.2e}"),
+             ("final_rotation_error_rad", "final rotation [rad]", "{:.2e}"),
+             ("final_position_error_m", "final position [m]", "{:.2e}"), *TABLE_COLUMNS[4:]),
+}
+HELP = {"attitude": "attitude tracking of a rigid body on SO(3) (Section 6)",
+        "pointing": "pointing on S^2 (Section 7, Lemma 2)",
+        "pose": "pose tracking of a free rigid body on SE(3) (Theorem 4.1)"}
+WIDTH = {"attitude": 24, "pointing": 16, "pose": 16}  # the label column of --compare's lines
+
+
+def title(case: str, exp) -> str:
+    if case == "attitude":
+        return (f"attitude ({exp.reference}), e(0) = {exp.initial_error_deg:g} deg"
+                + (f", K = {exp.stiffness:g} N m/rad" if exp.compare else ""))
+    if case == "pointing":
+        return f"pointing ({exp.reference}), dist(q(0), r(0)) = {exp.initial_error_deg:g} deg"
+    return (f"pose, e(0) = {exp.initial_error_deg:g} deg and {exp.initial_position_error:g} m, "
+            f"stiffness {','.join(f'{k:g}' for k in exp.stiffness)}")
+
+
+def register(subparsers) -> None:
+    for case in ("attitude", "pointing", "pose"):
+        p = add_command(subparsers, case, help=HELP[case], description=CASES[case].__doc__)
+        add_config(p, case=case)
+        add_flags(p, CASES[case].Experiment)
+        p.add_argument("--no-plot", action="store_true", help="do not write the PNG plots")
+        add_output_args(p, command=case)
+        p.set_defaults(func=run, case=case)
+
+
+def experiment_of(args):
+    """The case's Experiment of the flags over the ``--config`` file over the defaults."""
+    cls = CASES[args.case].Experiment
+    values = checked(args.config, cls, load_config(args.config, cls, command=args.case,
+                                                   case=args.case)) if args.config else {}
+    return cls(**{**values, **from_args(args, cls)})
+
+
+def run(args) -> int:
+    case = CASES[args.case]
+    exp = experiment_of(args)
+    say = (lambda text: print(text, file=sys.stderr if args.json else sys.stdout))
+    plan = case.plan(exp, say)
+    summary = {"command": args.case, "robot": exp.reference, "plant": exp.plant,
+               "experiment": exp.as_dict(), "plant_report": None}
+    heading = title(args.case, exp)
+
+    def plots(folder, rollouts):
+        extra = plot_pose_errors(folder, rollouts, heading) if args.case == "pose" else []
+        return plot_curves(folder, rollouts, heading) + extra
+
+    def write_replay(ros, path):
+        from manitrack.rollout import write_bytes_atomic
+        from manitrack.viz.attitude import rollout_html
+
+        write_bytes_atomic(path, rollout_html(ros[0]).encode())
+
+    return write_results(
+        args, command=args.case, out=results_folder(args, args.case, exp.reference),
+        summary=summary, runs=lambda: compare_runs(plan, case.extra, WIDTH[args.case],
+                                                   progress_enabled(args)),
+        plots=plots, columns=COLUMNS[args.case], replay_all=False, write_replay=write_replay)
+
+
+def compare_runs(plan, extra, width: int, progress: bool):
+    """Run each run ``(label, run(progress) -> Rollout)`` of a plan in turn; yields (label,
+    rollout, extra(rollout)) for ``write_results``. One run has a progress bar and its refusal
+    is the command's error; with several (``--compare``) each is reported on stderr as it ends,
+    and a run refused before it starts yields (label, reason, {})."""
+    if len(plan) == 1:
+        (label, run_one), = plan
+        ro = run_one(progress)
+        yield label, ro, extra(ro)
+        return
+    for k, (label, run_one) in enumerate(plan, 1):
+        counter = f"[{k:2d}/{len(plan)}] {label:{width}s}"
+        t0 = time.perf_counter()
+        try:
+            ro = run_one(False)
+        except ManitrackError as exc:
+            print(f"{counter} refused", file=sys.stderr)
+            yield label, str(exc), {}
+            continue
+        print(f"{counter} {'diverged' if ro.diverged else 'ok':8s} "
+              f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+        yield label, ro, extra(ro)
+
+
+def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[str]:
+    """error.png, phi.png (log scale) and torque.png (|tau|), one line per run, drawn as the
+    arm's plots (:func:`manitrack.report.run_lines`)."""
+    from manitrack.report import _save_png, run_lines
+
+    panels = (
+        ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, 0.0), True),
+        ("phi.png", "error function phi(q, r)", lambda ro: np.maximum(ro.phi, 0.0), True),
+        ("torque.png", "|tau| (input norm)", lambda ro: np.linalg.norm(
+            np.reshape(ro.torque, (len(ro), -1)), axis=1), False),
+    )
+    # inside the folder being built
+    return [_save_png(run_lines(rollouts, values, ylabel, title, log=log), folder / name)
+            for name, ylabel, values, log in panels]
+
+
+def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> list[str]:
+    """pose_error.png: rotation [rad] and position [m] errors against time on log scales."""
+    from manitrack.report import _save_png, pyplot
+
+    fig, axes = pyplot().subplots(2, 1, figsize=(7, 6), sharex=True)
+    for ax, key, ylabel in zip(axes, ("rotation_error", "position_error"),
+                               ("rotation error [rad]", "position error [m]"), strict=True):
+        for name, ro in curves.items():
+            ax.semilogy(ro.t, np.maximum(ro.arrays[key], 1e-16),
+                        label=name + (" (diverged)" if ro.diverged else ""))
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[1].set_xlabel("t [s]")
+    axes[0].set_title(title)
+    axes[0].legend(fontsize=7)
+    return [_save_png(fig, folder / "pose_error.png")]  # inside the folder being built
