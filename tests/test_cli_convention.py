@@ -307,12 +307,13 @@ def test_every_experiment_field_is_described():
     import dataclasses
 
     from manitrack.cases import CASES
-    from manitrack.experiment import KINDS
+    from manitrack.experiment import KINDS, meta_of
 
     for case in CASES.values():
         for f in dataclasses.fields(case.Experiment):
-            assert f.metadata["kind"] in KINDS, (case.__name__, f.name)
-            assert not f.metadata["flag"] or f.metadata["help"], (case.__name__, f.name)
+            meta = meta_of(f)  # its kind is its type's unless given; "custom" has its own check
+            assert meta["kind"] in KINDS or meta["check"] is not None, (case.__name__, f.name)
+            assert not meta["flag"] or meta["help"], (case.__name__, f.name)
 
 
 def test_a_scalar_gain_broadcasts_and_each_law_takes_its_own_gains(tmp_path):

@@ -28,7 +28,7 @@ from manitrack.model.catalog import did_you_mean
 
 KINDS = ("number", "numbers", "int", "bool", "str", "strs", "table")
 #: the metadata of a field (:func:`param`) and its defaults
-META = {"help": "", "kind": "number", "unit": None, "range": (None, None), "optional": False,
+META = {"help": "", "kind": None, "unit": None, "range": (None, None), "optional": None,
         "choices": None, "what": None, "sizes": None, "flag": True, "type": None, "group": None,
         "metavar": None, "aliases": (), "path": None, "check": None}
 
@@ -36,8 +36,10 @@ META = {"help": "", "kind": "number", "unit": None, "range": (None, None), "opti
 def param(default: Any = None, help: str = "", *, factory=None, **meta):
     """A dataclass field with its metadata (:data:`META`).
 
-    ``kind`` is one of :data:`KINDS`; ``range = (low, high)`` bounds a number (inclusive; a
-    third entry ``"open"`` makes the low bound strict); ``optional`` lets None (unset) through;
+    ``kind`` is one of :data:`KINDS` (by default the field's type: float -> number,
+    ``tuple[float, ...]`` -> numbers, ``tuple[str, ...]`` -> strs, bool, int, str);
+    ``range = (low, high)`` bounds a number (inclusive; a third entry ``"open"`` makes the low
+    bound strict); ``optional`` lets None (unset) through (by default: ``| None`` in the type);
     ``choices`` (with ``what``, the word of the message) lists the valid strings; ``sizes`` the
     valid lengths of a list of numbers; ``check(key, value)`` replaces the generic checker;
     ``unit`` is the value's unit. ``flag=False`` keeps the field out of the command line (TOML
@@ -50,6 +52,24 @@ def param(default: Any = None, help: str = "", *, factory=None, **meta):
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+_TYPES = {"float": "number", "tuple[float, ...]": "numbers", "tuple[str, ...]": "strs",
+          "bool": "bool", "int": "int", "str": "str", "dict": "table"}
+
+
+def meta_of(f: dataclasses.Field) -> dict[str, Any]:
+    """The metadata of field ``f``, its kind and optional read from its type where not given."""
+    meta, base = dict(f.metadata), str(f.type).removesuffix(" | None")
+    if meta["kind"] is None:
+        meta["kind"] = _TYPES.get(base, "custom")  # (then ``check`` and a flag ``type``)
+    if meta["optional"] is None:
+        meta["optional"] = str(f.type).endswith("| None")
+    return meta
+
+
+def metas(cls) -> dict[str, dict[str, Any]]:
+    return {f.name: meta_of(f) for f in dataclasses.fields(cls)}
 
 
 def names(cls) -> list[str]:
@@ -149,7 +169,7 @@ def _checked(key: str, v: Any, meta: Mapping) -> Any:
 
 def check_value(cls, key: str, value: Any) -> Any:
     """``value`` of field ``key`` of ``cls``, normalised (tuples, floats), or the error."""
-    meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == key)
+    meta = metas(cls)[key]
     if value is None and meta["optional"]:
         return None
     value = _checked(key, value, meta)
@@ -212,7 +232,7 @@ def add_flags(parser, cls, *, skip=(), groups: Mapping[str, Any] | None = None) 
     """
     groups = dict(groups or {})
     for f in dataclasses.fields(cls):
-        meta = f.metadata
+        meta = meta_of(f)
         if not meta["flag"] or f.name in skip:
             continue
         group = meta["group"]

@@ -24,26 +24,24 @@ class CurvedExperiment:
     """The fields every rigid-body / point-mass case has (each case sets its references, its
     initial error's default and what ``compare`` runs)."""
 
-    reference: str = param("tumble", "the reference r(t)", kind="str")
+    reference: str = param("tumble", "the reference r(t)")
     speed: float = param(1.0, "the reference's frequencies and rates x this (1: as listed)",
                          unit="-", range=POSITIVE)
-    initial_error_deg: float = param(0.0, "the initial error [deg]", unit="deg",
-                                     range=(0.0, 180.0))
-    compare: bool = param(False, "run every variant on one manoeuvre", kind="bool")
+    initial_error_deg: float = param(0.0, "the initial error [deg]", unit="deg", range=(0.0, 180.0))
+    compare: bool = param(False, "run every variant on one manoeuvre")
     duration: float = param(10.0, "simulated time [s]", unit="s", range=POSITIVE)
     dt_control: float = param(1e-3, "control period = plant step [s] (1 kHz, as for arms)",
                               unit="s", range=POSITIVE, aliases=("--dt",), metavar="DT")
-    plant: str = param("numpy", "numpy geometric integrator or the MuJoCo model", kind="str",
+    plant: str = param("numpy", "numpy geometric integrator or the MuJoCo model",
                        choices=("numpy", "mujoco"), what="plant")
-    seed: int = param(0, "seed of the random initial axis / direction", kind="int")
-    log_every: int = param(1, "log every N-th control step, for long runs", kind="int",
-                           range=(1, None), metavar="N")
+    seed: int = param(0, "seed of the random initial axis / direction")
+    log_every: int = param(1, "log every N-th control step, for long runs", range=(1, None),
+                           metavar="N")
     noise_q: float = param(0.0, "std of measurement noise on q, applied as q exp(noise) [rad; m "
                            "for a position]", unit="rad", range=(0.0, None), group=REALISM)
     noise_qdot: float = param(0.0, "std of measurement noise on the velocity [rad/s; m/s]",
                               unit="rad/s", range=(0.0, None), group=REALISM)
-    delay: bool = param(False, "apply the input computed one control period earlier",
-                        kind="bool", group=REALISM)
+    delay: bool = param(False, "apply the input computed one control period earlier", group=REALISM)
 
     def __post_init__(self) -> None:
         validate(self)

@@ -146,21 +146,20 @@ class Experiment:
     the flags, TOML keys and checks are derived from them. To add a key, add a field.
     """
 
-    robot: str = param("ur5", kind="str", flag=False, path="file")
-    urdf: str | None = param(None, kind="str", optional=True, flag=False, path="file")
-    package_dirs: tuple[str, ...] = param((), kind="strs", flag=False, path="dirs")
-    fixed_base: bool = param(False, kind="bool", flag=False)  # weld a floating base to the world
+    robot: str = param("ur5", flag=False, path="file")
+    urdf: str | None = param(None, flag=False, path="file")
+    package_dirs: tuple[str, ...] = param((), flag=False, path="dirs")
+    fixed_base: bool = param(False, flag=False)  # weld a floating base to the world
     plant: str = param("mujoco", "the simulated robot: MuJoCo (an independent engine) or "
-                       "Pinocchio's ABA", kind="str", choices=PLANTS, what="plant", group=RP)
+                       "Pinocchio's ABA", choices=PLANTS, what="plant", group=RP)
     integrator: str | None = param(
         None, "plant integrator (mujoco: euler, implicitfast, rk4; pinocchio: "
-        "semi-implicit-euler, rk4; default euler / semi-implicit-euler)", kind="str",
-        optional=True, group=RP)
+        "semi-implicit-euler, rk4; default euler / semi-implicit-euler)", group=RP)
     controllers: tuple[str, ...] = param(
-        ("augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd"), kind="strs",
-        choices=CONTROLLERS, what="controller", flag=False)
+        ("augmented-pd", "computed-torque", "pd-gravity", "adaptive-pd"), choices=CONTROLLERS,
+        what="controller", flag=False)
     trajectory: str = param("sine", "a joint reference, or an end-effector path (ee-*) turned "
-                            "into joints by IK", kind="str", choices=REFERENCE_KINDS,
+                            "into joints by IK", choices=REFERENCE_KINDS,
                             what="trajectory", group=RG)
     trajectory_params: dict = param(
         help='JSON object of reference parameters, e.g. \'{"amplitude": 0.2}\' (default: the '
@@ -170,41 +169,38 @@ class Experiment:
     duration: float = param(5.0, "simulated time [s]", unit="s", range=POSITIVE, group=RG)
     dt_control: float = param(1e-3, "control period [s]", unit="s", range=POSITIVE, group=RG)
     dt_plant: float | None = param(None, "plant step [s] (default: the control period)",
-                                   unit="s", range=POSITIVE, optional=True, group=RG)
+                                   unit="s", range=POSITIVE, group=RG)
     omega_n: float | None = param(
         None, "natural frequency of the error dynamics [rad/s] (default: 20; not with "
-        "--kp/--kd)", unit="rad/s", range=POSITIVE, optional=True, group=RG)
+        "--kp/--kd)", unit="rad/s", range=POSITIVE, group=RG)
     zeta: float | None = param(None, "damping ratio (default: 1)", unit="-", range=POSITIVE,
-                               optional=True, group=RG)
+                               group=RG)
     kp: tuple[float, ...] | None = param(
         None, "explicit Kp for every law: one value or one per joint, in the law's units "
         "(torque [N m/rad] for augmented-pd, pd-gravity; acceleration [1/s^2] for "
-        "computed-torque) (default: from --omega-n)", kind="numbers", range=POSITIVE,
-        optional=True, group=RG)
+        "computed-torque) (default: from --omega-n)", range=POSITIVE, group=RG)
     kd: tuple[float, ...] | None = param(
         None, "explicit Kd, as --kp ([N m s/rad] or [1/s]) (default: from --omega-n and "
-        "--zeta)", kind="numbers", range=POSITIVE, optional=True, group=RG)
+        "--zeta)", range=POSITIVE, group=RG)
     gains: dict = param(factory=dict, check=_gain_table, flag=False)  # {law: {kp, kd}}
     compensate_damping: bool | None = param(
         None, "cancel the URDF's joint damping D qdot in the laws (default: iff "
-        "--plant-damping)", kind="bool", optional=True, group=RG)
+        "--plant-damping)", group=RG)
     compensate_friction: bool = param(
         False, "cancel the plant's Coulomb friction as it applies it (MuJoCo: the inverse of "
-        "its frictionloss constraint; Pinocchio: F tanh(qdot / 1e-3 rad/s))", kind="bool",
-        group=RG)
+        "its frictionloss constraint; Pinocchio: F tanh(qdot / 1e-3 rad/s))", group=RG)
     initial_error: float | tuple[float, ...] = param(
         0.05, "e(0) [rad]: one value = its norm, in a random direction drawn from --seed; or "
-        "one value per joint", unit="rad", check=_error_norm_or_vector, type=floats,
-        group=RG)
+        "one value per joint", unit="rad", check=_error_norm_or_vector, type=floats, group=RG)
     initial_velocity: tuple[float, ...] | None = param(
         None, "qdot(0) [rad/s], one value or one per joint (default: r_dot(0))",
-        kind="numbers", unit="rad/s", optional=True, group=RG)
-    seed: int = param(0, "seed of every random draw, an integer >= 0", kind="int", group=RG)
+        unit="rad/s", group=RG)
+    seed: int = param(0, "seed of every random draw, an integer >= 0", group=RG)
     log_every: int = param(1, "log every N-th control step, for long runs (default: 1: every "
-                           "step)", kind="int", range=(1, None), metavar="N", group=RG)
+                           "step)", range=(1, None), metavar="N", group=RG)
     allow_unstable: bool = param(False, "run even if the sampled closed loop is predicted "
-                                 "unstable", kind="bool", group=RG)
-    check_limits: bool = param(True, kind="bool", flag=False)
+                                 "unstable", group=RG)
+    check_limits: bool = param(True, flag=False)
     # realism / mismatch (all off by default)
     payload: float = param(0.0, "[kg] point mass at the end effector, plant only", unit="kg",
                            range=NONNEGATIVE, group=MR)
@@ -212,38 +208,35 @@ class Experiment:
                                  unit="-", range=POSITIVE, group=MR)
     plant_damping: bool = param(False, "plant applies the URDF's viscous joint damping (the "
                                 "laws cancel it as the plant integrates it, unless "
-                                "--no-compensate-damping)", kind="bool", group=MR)
-    plant_friction: bool = param(False, "plant applies the URDF's Coulomb joint friction",
-                                 kind="bool", group=MR)
-    saturate: bool = param(False, "clip torques at the effort limits", kind="bool", group=MR)
+                                "--no-compensate-damping)", group=MR)
+    plant_friction: bool = param(False, "plant applies the URDF's Coulomb joint friction", group=MR)
+    saturate: bool = param(False, "clip torques at the effort limits", group=MR)
     noise_q: float = param(0.0, "[rad] std of measurement noise on q", unit="rad",
                            range=NONNEGATIVE, group=MR)
     noise_qdot: float = param(0.0, "[rad/s] std of measurement noise on qdot", unit="rad/s",
                               range=NONNEGATIVE, group=MR)
-    delay: bool = param(False, "one-period torque delay", kind="bool", group=MR)
+    delay: bool = param(False, "one-period torque delay", group=MR)
     # adaptive-pd (controllers/adaptive.py)
     adapt: str = param("all", "adaptive-pd: adapt every link's inertial parameters or only "
-                       "those of an unknown payload at --adapt-frame", kind="str",
-                       choices=ADAPT_MODES, what="--adapt mode", group=AD)
+                       "those of an unknown payload at --adapt-frame", choices=ADAPT_MODES,
+                       what="--adapt mode", group=AD)
     adapt_frame: str | None = param(None, "frame the adapted payload is attached to (default: "
-                                    "the end-effector frame)", kind="str", optional=True,
-                                    group=AD)
+                                    "the end-effector frame)", group=AD)
     adaptation_rate: float = param(2.0, "[1/s] decay rate of the fastest parameter mode under "
                                    "the default Gamma", unit="1/s", range=POSITIVE, group=AD)
     adaptation_gain: tuple[float, ...] | None = param(
         None, "explicit diagonal Gamma: one value or one per adapted parameter [param^2 / "
-        "(N m rad)] (default: set from --adaptation-rate)", kind="numbers", optional=True,
-        check=_adaptation_gain, group=AD)
+        "(N m rad)] (default: set from --adaptation-rate)", check=_adaptation_gain, group=AD)
     payload_radius: float = param(0.2, "[m] the adapted payload's mass lies within this "
                                   "sphere about its frame", unit="m", range=POSITIVE, group=AD)
     ki: tuple[float, ...] | None = param(
         None, "augmented-pid: explicit per-joint integral gain [N m / (rad s)] (default: "
-        "--integral-rate x Kp)", kind="numbers", range=NONNEGATIVE, optional=True, group=AD)
+        "--integral-rate x Kp)", range=NONNEGATIVE, group=AD)
     # None: 4 1/s, or half the largest stable rate on an arm where 4 1/s would make the sampled
     # loop unstable (prepare says which in the law's stability)
     integral_rate: float | None = param(
         None, "augmented-pid: Ki = this x Kp [1/s] (default: 4, or half the largest stable "
-        "rate where 4 is unstable)", unit="1/s", range=POSITIVE, optional=True, group=AD)
+        "rate where 4 is unstable)", unit="1/s", range=POSITIVE, group=AD)
 
     #: keys of 0.1.0 files -> their name now (the TOML key is the flag's name)
     RENAMED: ClassVar[dict] = {"payload_kg": ("payload",),

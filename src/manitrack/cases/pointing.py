@@ -44,20 +44,19 @@ class Experiment(CurvedExperiment):
     """A pointing run (or, with ``compare``, both cross terms with every kp of a list)."""
 
     kp: tuple[float, ...] = param((4.0,), "kp [1/s^2] (unit point mass); with --compare a "
-                                  "comma list", kind="numbers", unit="1/s^2", sizes=range(1, 9))
+                                  "comma list", unit="1/s^2", sizes=range(1, 9))
     kd: float = param(3.0, "Kd [1/s]", unit="1/s")
     cross_term: str = param("paper", "Lemma 2's <<omega,q>>[q,qdot] or the exact covariant "
-                            "[q, tau r_dot]", kind="str", choices=CROSS_TERMS, what="cross term")
+                            "[q, tau r_dot]", choices=CROSS_TERMS, what="cross term")
     reference: str = reference_field(REFERENCES)
     initial_error_deg: float = initial_error_field(90.0, "dist(q(0), r(0)) [deg], in [0, 180)")
     direction: tuple[float, ...] | None = param(
         None, "tangent direction at r(0) 'x,y,z' along which q(0) is placed (random if "
-        "omitted)", kind="numbers", sizes=(3,), optional=True)
+        "omitted)", sizes=(3,))
     initial_rate_error: tuple[float, ...] = param(
-        (0.0, 0.0, 0.0), "edot(0) [1/s]; its normal part at q(0) is removed", kind="numbers",
-        sizes=(3,), unit="1/s")
-    compare: bool = param(False, "run both cross terms with every --kp on one manoeuvre",
-                          kind="bool")
+        (0.0, 0.0, 0.0), "edot(0) [1/s]; its normal part at q(0) is removed", sizes=(3,),
+        unit="1/s")
+    compare: bool = param(False, "run both cross terms with every --kp on one manoeuvre")
 
     def __post_init__(self) -> None:
         super().__post_init__()

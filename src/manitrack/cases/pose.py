@@ -56,44 +56,41 @@ class Experiment(CurvedExperiment):
     """A pose run (or, with ``compare``, every error function with every transport)."""
 
     error: str = param("trace", "error function: trace (rotation trace + position quadratic) "
-                       "or log", kind="str", choices=ERRORS, what="error function")
+                       "or log", choices=ERRORS, what="error function")
     transport: str | None = param(
         None, "tau_L, tau_R, or SO(3)'s tau_L / tau_R with the identity on position (default: "
-        "RxId for trace, R for log, each compatible with any gains)", kind="str",
-        choices=TRANSPORT_NAMES, what="transport", optional=True)
+        "RxId for trace, R for log, each compatible with any gains)", choices=TRANSPORT_NAMES,
+        what="transport")
     kp_rot: tuple[float, ...] | None = param(
         None, "rotation gain [N m/rad]: Kp_rot of trace / K_ww of log, scalar or 'a,b,c' "
-        "(default: from --stiffness)", kind="numbers", sizes=(1, 3), optional=True)
+        "(default: from --stiffness)", sizes=(1, 3))
     kp_pos: tuple[float, ...] | None = param(
         None, "position gain [N/m]: Kp_pos of trace / K_vv of log, scalar or 'a,b,c' (default: "
-        "from --stiffness)", kind="numbers", sizes=(1, 3), optional=True)
+        "from --stiffness)", sizes=(1, 3))
     stiffness: tuple[float, ...] = param(
         (8.0, 8.0), "linearised stiffness 'k_pos,k_rot' [N/m, N m/rad] when --kp-* are not "
-        "given", kind="numbers", sizes=(2,), range=POSITIVE)
+        "given", sizes=(2,), range=POSITIVE)
     kd: tuple[float, ...] = param((10.0, 5.0), "Kd: scalar, 'k_lin,k_ang' [N s/m, N m s/rad] "
-                                  "or 6 diagonal entries", kind="numbers", sizes=(1, 2, 6))
+                                  "or 6 diagonal entries", sizes=(1, 2, 6))
     mass: float = param(3.0, "body mass [kg]", unit="kg", range=POSITIVE)
     inertia: tuple[float, ...] = param(
         DEFAULT_INERTIA, "rotational inertia about the centre of mass [kg m^2]: 'Ixx,Iyy,Izz' "
-        "or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'", kind="numbers", sizes=(3, 6))
+        "or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'", sizes=(3, 6))
     com: tuple[float, ...] = param((0.0, 0.0, 0.0), "centre of mass in the body frame [m]",
-                                   kind="numbers", sizes=(3,), unit="m")
+                                   sizes=(3,), unit="m")
     reference: str = reference_field(REFERENCES)
     initial_error_deg: float = initial_error_field(120.0, "rotation angle of e(0) = r(0)^-1 "
                                                    "q(0) [deg]")
-    initial_position_error: float = param(0.5, "|p(0) - p_r(0)| [m]", unit="m",
-                                          range=(0.0, None))
+    initial_position_error: float = param(0.5, "|p(0) - p_r(0)| [m]", unit="m", range=(0.0, None))
     axis: tuple[float, ...] | None = param(
-        None, "rotation axis of e(0) 'x,y,z' (random from --seed if omitted)", kind="numbers",
-        sizes=(3,), optional=True)
+        None, "rotation axis of e(0) 'x,y,z' (random from --seed if omitted)", sizes=(3,))
     direction: tuple[float, ...] | None = param(
         None, "direction of the position error 'x,y,z' in the reference's body frame (random "
-        "from --seed if omitted)", kind="numbers", sizes=(3,), optional=True)
+        "from --seed if omitted)", sizes=(3,))
     initial_twist_error: tuple[float, ...] = param(
-        (0.0,) * 6, "edot(0), body frame, linear then angular [m/s, rad/s]", kind="numbers",
-        sizes=(6,))
+        (0.0,) * 6, "edot(0), body frame, linear then angular [m/s, rad/s]", sizes=(6,))
     compare: bool = param(False, "run every error function with every transport on one "
-                          "manoeuvre", kind="bool")
+                          "manoeuvre")
 
 
 def _pairs(exp: Experiment) -> list[tuple[str, str]]:
