@@ -214,11 +214,12 @@ def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str
     lines = []
     label = dict((c, lab) for c, lab, _ in HEADLINE).get(column, column)
     pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
-    for axis, values in spec.grid.items():
+    grid = {k: v for k, v in spec.grid.items() if k in spec.axes}  # (not what names a law)
+    for axis, values in grid.items():
         lines += _median_table(f"{label} against {axis}{pooled}:", "law", axis, values,
                                _by_law(spec, rows), column)
-    if len(spec.grid) == 2 and not spec.random and not spec.draws:
-        (a, values_a), (b, values_b) = spec.grid.items()
+    if len(grid) == 2 and not spec.random and not spec.draws:
+        (a, values_a), (b, values_b) = grid.items()
         for law, law_rows in _by_law(spec, rows).items():
             lines += _median_table(
                 f"{law}: {label} against {a} (rows) and {b} (columns):", f"{a} \\ {b}", b,
