@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from manitrack.cases.arm import Experiment, prepare
 from manitrack.controllers.adaptive import (
     _L,
     AdaptivePD,
@@ -32,7 +33,6 @@ from manitrack.controllers.gains import (
 )
 from manitrack.controllers.joint import AugmentedPD, make_controller
 from manitrack.errors import GainError, ManitrackError
-from manitrack.cases.arm import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant

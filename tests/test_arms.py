@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from manitrack import cli
-from manitrack.errors import GainError, ManitrackError, UnknownRobotError, URDFError
 from manitrack.cases.arm import Experiment, prepare
+from manitrack.errors import GainError, ManitrackError, UnknownRobotError, URDFError
 from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names, catalog
 from manitrack.trajectories.joint import (

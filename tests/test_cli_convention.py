@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from manitrack.cli import build_parser, main
 from manitrack.cases.arm import Experiment, load_experiment_file, prepare
+from manitrack.cli import build_parser, main
 from manitrack.results import load_summary
 from manitrack.rollout import Rollout
 

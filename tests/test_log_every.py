@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from manitrack.cases.arm import Experiment, load_experiment_file, run_experiment
 from manitrack.cli import main
 from manitrack.errors import ConfigurationError
-from manitrack.cases.arm import Experiment, load_experiment_file, run_experiment
 from manitrack.rollout import Rollout
 
 

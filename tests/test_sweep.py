@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from manitrack.cases.arm import run_experiment
 from manitrack.cli import main
 from manitrack.errors import ManitrackError
-from manitrack.cases.arm import run_experiment
 from manitrack.rollout import Rollout
 from manitrack.sweep import engine, output
 from manitrack.sweep.lockstep import PAYLOAD_KEY as P

@@ -9,6 +9,7 @@ The public surface is the names below; everything else is reachable through its 
 """
 
 from manitrack import _omp  # noqa: F401 - first: OpenMP's wait policy, before pinocchio loads
+from manitrack.cases.arm import Experiment, run_experiment
 from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID
 from manitrack.controllers.attitude import AttitudeController
 from manitrack.controllers.gains import Gains, check_discrete_stability, natural_frequency_gains
@@ -17,7 +18,6 @@ from manitrack.controllers.pointing import PointingController, lemma2_condition
 from manitrack.controllers.pose import PoseController
 from manitrack.controllers.task_space import TaskSpacePD
 from manitrack.errors import DivergenceError, ManitrackError
-from manitrack.cases.arm import Experiment, run_experiment
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
 from manitrack.geometry.s2 import S2, HalfSquaredDistance, SphereTransport

@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from manitrack.controllers.joint import make_controller
-from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.cases import CASES
 from manitrack.cases.arm import Setup, prepare, run_experiment
+from manitrack.controllers.joint import make_controller
+from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
 from manitrack.metrics import compute_metrics
 from manitrack.results import save_portable
 from manitrack.rollout import Rollout

@@ -50,8 +50,8 @@ import pinocchio as pin
 from mujoco import batch as mj_batch
 
 from manitrack import _omp
-from manitrack.controllers.joint import quarter_model
 from manitrack.cases.arm import Experiment, Setup, damping_step, make_plant
+from manitrack.controllers.joint import quarter_model
 from manitrack.plants.mujoco_plant import add_payload, ee_body
 from manitrack.simulate import TORQUE_BOUND, control_grid, first_divergence
 
