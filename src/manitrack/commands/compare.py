@@ -64,7 +64,7 @@ def register(sub) -> None:
         "print a table of metrics and write a results folder (one .npz log per controller, "
         "summary.json, PNG plots).",
     )
-    p.add_argument("--controllers", help=f"comma list of {', '.join(CONTROLLERS)} (default: "
+    p.add_argument("--controllers", dest="controller_list", help=f"comma list of {', '.join(CONTROLLERS)} (default: "
                    f"{', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
     p.set_defaults(func=main)
@@ -134,8 +134,8 @@ def run(args) -> int:
 
 
 def main(args) -> int:
-    controllers = (tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-                   if args.controllers else None)
+    controllers = (tuple(c.strip() for c in args.controller_list.split(",") if c.strip())
+                   if args.controller_list else None)  # (dest: not the field, a comma list)
     exp = experiment_from_args(args, controllers=controllers, command="compare")
     return execute(exp, args, command="compare")
 
