@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from manitrack.cases.arm import Experiment, prepare
 from manitrack.controllers import make_controller
 from manitrack.controllers.adaptive import (
     _L,
@@ -32,7 +33,6 @@ from manitrack.controllers.gains import (
 )
 from manitrack.controllers.joint import AugmentedPD
 from manitrack.errors import GainError, ManitrackError
-from manitrack.experiment import Experiment, prepare
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
@@ -249,7 +249,7 @@ def test_unknown_payload_mass_is_estimated(ur5):
     README)."""
     exp = Experiment(robot="ur5", plant="pinocchio", controllers=("adaptive-pd",),
                      trajectory="fourier", duration=8.0, payload=1.0, adapt="payload")
-    from manitrack.experiment import run_experiment
+    from manitrack.cases.arm import run_experiment
 
     ro = run_experiment(exp)["adaptive-pd"]
     assert not ro.diverged

@@ -9,6 +9,7 @@ The public surface is the names below; everything else is reachable through its 
 """
 
 from manitrack import _omp  # noqa: F401 - first: OpenMP's wait policy, before pinocchio loads
+from manitrack.cases.arm import Experiment, run_experiment
 from manitrack.controllers import make_controller
 from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID
 from manitrack.controllers.attitude import AttitudeController
@@ -18,7 +19,6 @@ from manitrack.controllers.pointing import PointingController, lemma2_condition
 from manitrack.controllers.pose import PoseController
 from manitrack.controllers.task_space import TaskSpacePD
 from manitrack.errors import DivergenceError, ManitrackError
-from manitrack.experiment import Experiment, run_experiment
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
 from manitrack.geometry.s2 import S2, HalfSquaredDistance, SphereTransport
@@ -33,9 +33,9 @@ from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody
 from manitrack.plants.sphere import MujocoSphere, NumpySphere
 from manitrack.rollout import Rollout
 from manitrack.simulate import Realism, simulate
+from manitrack.trajectories import check_limits, make_reference
 from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
 from manitrack.trajectories.ee import EETrajectory, make_ee_reference
-from manitrack.trajectories import check_limits, make_reference
 from manitrack.trajectories.pose import PoseReference, pose_reference
 from manitrack.trajectories.sphere import SphereReference, sphere_reference
 

@@ -34,14 +34,8 @@ import numpy as np
 from mujoco import batch as mj_batch
 
 from manitrack import _omp
+from manitrack.cases.arm import Experiment, Setup, controller_options, damping_step, make_plant
 from manitrack.controllers import CONTROLLERS, make_controller
-from manitrack.experiment import (
-    Experiment,
-    Setup,
-    controller_options,
-    damping_step,
-    make_plant,
-)
 from manitrack.plants.mujoco_plant import add_payload, ee_body
 from manitrack.rollout import Rollout
 from manitrack.simulate import (

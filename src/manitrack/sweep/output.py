@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from manitrack.experiment import UNITS
 from manitrack.results import FORMAT, relative_paths, to_json
 from manitrack.rollout import write_bytes_atomic
 from manitrack.sweep.spec import SweepSpec
@@ -155,7 +154,7 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
     plt = pyplot()
     files = []
     by_law = _by_law(spec, rows)
-    metrics = [m for m in HEADLINE if any(r.get(m[0]) is not None for r in rows)]
+    metrics = [m for m in HEADLINE if np.isfinite(_values(rows, m[0])).any()]  # (NaN: no EE)
     ncol = 3
     nrow = max(1, -(-len(metrics) // ncol))
 
@@ -187,7 +186,7 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
                     ax.set_xticks(xs, labels, rotation=30)
             if log:
                 ax.set_yscale("log")
-            unit = UNITS.get(axis)
+            unit = spec.units.get(axis)
             ax.set(xlabel=axis if unit is None else f"{axis} [{unit}]", ylabel=label)
             ax.grid(True, which="both", alpha=0.3)
         cells[0][1].legend(fontsize=8)
@@ -229,11 +228,12 @@ def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str
     lines = []
     label = dict((c, lab) for c, lab, _ in HEADLINE).get(column, column)
     pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
-    for axis, values in spec.grid.items():
+    grid = {k: v for k, v in spec.grid.items() if k in spec.axes}  # (not what names a law)
+    for axis, values in grid.items():
         lines += _median_table(f"{label} against {axis}{pooled}:", "law", axis, values,
                                _by_law(spec, rows), column)
-    if len(spec.grid) == 2 and not spec.random and not spec.draws:
-        (a, values_a), (b, values_b) = spec.grid.items()
+    if len(grid) == 2 and not spec.random and not spec.draws:
+        (a, values_a), (b, values_b) = grid.items()
         for law, law_rows in _by_law(spec, rows).items():
             lines += _median_table(
                 f"{law}: {label} against {a} (rows) and {b} (columns):", f"{a} \\ {b}", b,

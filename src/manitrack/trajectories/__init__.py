@@ -1,5 +1,6 @@
 """Reference trajectories: joint space (R^n) here; attitude and sphere references alongside."""
 
+from manitrack.trajectories.factory import REFERENCE_KINDS, make_reference
 from manitrack.trajectories.joint import (
     FourierSeries,
     JointReference,
@@ -13,7 +14,6 @@ from manitrack.trajectories.joint import (
     check_limits,
     limit_report,
 )
-from manitrack.trajectories.factory import REFERENCE_KINDS, make_reference
 
 __all__ = [
     "REFERENCE_KINDS",

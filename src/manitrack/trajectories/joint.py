@@ -26,6 +26,7 @@ from manitrack.arrays import readonly as _ro
 from manitrack.errors import ConfigurationError, TrajectoryError
 from manitrack.model.robot import RobotModel, joint_ranges
 
+
 # ---------------------------------------------------------------------- configurations
 def _joint_layout(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Index maps (idx_v, idx_q) of the 1-coordinate joints and of the (cos, sin) joints: every
