@@ -180,10 +180,11 @@ def test_manitrack_replay_handles_attitude_and_pointing_results(tmp_path, capsys
         assert text.lstrip().lower().startswith("<!doctype html") or "<html" in text[:500]
         assert len(text) > 100_000  # the viewer script and the animation are inside
         assert "open it in any browser" in capsys.readouterr().out
-    # what only an arm replay does is refused, not ignored
-    for option in (["--paused-at", "0.2"], ["--speed", "2"], ["--loop"], ["--robot", "ur5"]):
-        assert main(["replay", str(tmp_path / "pointing"), "--html", str(html), *option]) == 2
-        assert f"{option[0]}" in capsys.readouterr().err
+    # one replay: the playback options apply to every case; a robot only to arm results
+    assert main(["replay", str(tmp_path / "pointing"), "--html", str(html), "--paused-at", "0.2",
+                 "--speed", "2", "--loop"]) == 0
+    assert main(["replay", str(tmp_path / "pointing"), "--html", str(html), "--robot", "ur5"]) == 2
+    assert "--robot/--urdf: for arm results only" in capsys.readouterr().err
 
 
 def test_replay_of_a_sweep_folder_says_what_to_replay(tmp_path, capsys):

@@ -93,12 +93,34 @@ def test_per_joint_error_plot_has_every_joint(figs, panda):
         assert ax.get_yscale() == "log"
 
 
-def test_torque_plot_draws_the_effort_limits(figs, panda):
-    for ax in figs["torque.png"].axes:
+def test_torque_plot_draws_each_joints_own_limit(figs, panda):
+    axes = [a for a in figs["torque.png"].axes if a.axison]
+    assert [a.get_title() for a in axes] == list(panda.joint_names)  # a panel per joint
+    for ax, lim in zip(axes, panda.effort_limit, strict=True):
         flat = {round(float(line.get_ydata()[0]), 6) for line in ax.get_lines()
-                if line.get_linestyle() == "--"}
-        for lim in panda.effort_limit:  # 87 and 12 N m: inside 3x the plotted peak
-            assert round(lim, 6) in flat and round(-lim, 6) in flat
+                if line.get_color() == "k"}
+        # joint 4's 87 N m and joint 5's 12 N m: each panel its own joint's, and only it
+        assert flat == {round(lim, 6), round(-lim, 6)}
+        assert len(ax.get_lines()) == len(CONTROLLERS) + 2
+
+
+def test_decimated_lines_keep_every_extremum():
+    from manitrack.report import COLUMNS, decimate
+
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 5.0, 5001)
+    y = np.sin(7 * t) + 0.1 * rng.standard_normal(len(t))
+    y[1234], y[4321] = 9.0, -9.0  # one-sample spikes
+    td, yd = decimate(t, y)
+    assert len(yd) <= 2 * COLUMNS + 2 and np.all(np.diff(td) > 0)
+    assert yd.max() == 9.0 and yd.min() == -9.0 and td[0] == 0.0 and td[-1] == 5.0
+    # every run of consecutive samples keeps its own extrema: the envelope is exact
+    size = -(-len(y) // COLUMNS)
+    for k in range(0, len(y), size):
+        seg = (td >= t[k]) & (td <= t[min(k + size, len(t)) - 1])
+        assert yd[seg].max() == y[k:k + size].max() and yd[seg].min() == y[k:k + size].min()
+    short = np.arange(10.0)
+    assert decimate(short, short)[1].tolist() == short.tolist()
 
 
 def test_reference_ghost_is_glass_not_a_law_colour(panda_runs):
@@ -121,10 +143,11 @@ def test_reference_ghost_is_glass_not_a_law_colour(panda_runs):
         assert dist > 150
 
 
-def test_attitude_replay_stands_above_a_floor_with_legend_and_clock():
-    from manitrack.viz.attitude import rollout_html
+def test_attitude_replay_stands_above_a_floor_with_legend_and_clock(tmp_path):
+    from manitrack.viz.replay import write_html
 
-    page = rollout_html(spinning_attitude_rollout(1.0, [0.4, 0.2, 0.1]))
+    page = write_html(spinning_attitude_rollout(1.0, [0.4, 0.2, 0.1]),
+                      tmp_path / "att.html").read_text()
     assert 'id="manitrack-legend"' in page and "manitrack-time" in page  # legend, clock
     assert f"#{palette.LAW_COLORS['augmented-pd']:06x}" in page  # the law's colour
     commands = page_commands(page)

@@ -182,8 +182,11 @@ def test_one_table_style():
     text = format_table(rows, [("name", "run", "{}"), ("x", "x [rad]", "{:.2f}"),
                                ("d", "d [mm]", "mm")])
     lines = text.splitlines()
-    assert lines[0].split() == ["run", "x", "[rad]", "d", "[mm]"]
-    assert set(lines[1].replace(" ", "")) == {"-"}
-    assert lines[2].split() == ["a", "1.23", "-"]
-    assert lines[3].split() == ["bb", "n/a", "500.000"]
+    # "x [rad]" is wider than its cells: split over two header lines; "d [mm]" is not
+    assert lines[0].split() == ["run", "x", "d", "[mm]"] and lines[1].split() == ["[rad]"]
+    assert set(lines[2].replace(" ", "")) == {"-"}
+    assert lines[3].split() == ["a", "1.23", "-"]
+    assert lines[4].split() == ["bb", "n/a", "500.000"]
     assert "|" not in text
+    # a column that is "-" on every row says nothing: left out
+    assert format_table(rows[:1], [("name", "run", "{}"), ("d", "d [mm]", "mm")]) == "run\n---\na"

@@ -203,8 +203,13 @@ def test_log_without_robot_or_of_another_kind(ur5_runs):
     no_robot = {k: v for k, v in ro.meta.items() if k != "robot"}
     with pytest.raises(ResultsError, match="does not say which robot.*--robot SPEC"):
         load_runs([Rollout(ro.arrays, no_robot)])
-    with pytest.raises(ResultsError, match="'attitude' run"):
-        load_runs([Rollout(ro.arrays, dict(ro.meta, kind="attitude"))])
+    with pytest.raises(ResultsError, match="'sweep' run; replay shows the cases"):
+        load_runs([Rollout(ro.arrays, dict(ro.meta, kind="sweep"))])
+    attitude = spinning_attitude_rollout(0.5, [0.3, 0.1, 0.0])
+    with pytest.raises(ResultsError, match="several cases"):
+        load_runs([ro, attitude])
+    with pytest.raises(ResultsError, match="--robot/--urdf: for arm results only"):
+        load_runs([attitude], robot=load_robot("ur5"))
 
 
 def test_bad_rates_fail_before_work(ur5_runs, tmp_path):
@@ -230,10 +235,11 @@ def test_meshes_are_stored_once_for_a_comparison(ur5_html, ur5):
     obj = robots[0]["object"]
     vis = robot_visual(ur5)
     assert vis.source == "meshes" and vis.note is None
-    mesh_geoms = [g for g in obj["geometries"] if g["type"] == "BufferGeometry"]
-    # one geometry per UR5 visual (7 DAE files) for 3 robots + 3 ghosts; + 1 marker sphere
+    mesh_geoms = [g for g in obj["geometries"] if "index" in g.get("data", {})]  # triangles
+    # one geometry per UR5 visual (7 DAE files) for 3 robots + 3 ghosts; + 1 marker sphere;
+    # + the actual and reference end-effector paths of each run (lines)
     assert len(mesh_geoms) == len(vis.parts) == 7
-    assert len(obj["geometries"]) == len(vis.parts) + 1
+    assert len(obj["geometries"]) == len(vis.parts) + 1 + 2 * 3
     runs = obj["object"]["children"]
     assert [g["name"] for g in runs] == ["run0", "run1", "run2"]
     for group in runs:
@@ -379,11 +385,12 @@ def test_live_viewer_serves_the_scene(ur5_runs):
         viewer.close()
     paths = {m["path"] for m in messages if m["type"] == "set_object"}
     assert path_string("robots") in paths
-    assert path_string("paths", "run1", "reference") in paths
     robots = next(
         m for m in messages if m["type"] == "set_object" and m["path"] == path_string("robots")
     )
-    assert [g["name"] for g in robots["object"]["object"]["children"]] == ["run0", "run1"]
+    groups = robots["object"]["object"]["children"]
+    assert [g["name"] for g in groups] == ["run0", "run1"]
+    assert "run1_ee_ref_path" in {m["name"] for m in groups[1]["children"]}  # the path, a line
     kinds = [m["type"] for m in messages]
     anim = messages[kinds.index("set_animation")]
     assert anim["options"]["play"] is True
@@ -429,7 +436,7 @@ def test_meshcat_server_listens_on_loopback_only(ur5_runs):
 def test_static_pages_start_no_server(ur5_runs, tmp_path, monkeypatch):
     import meshcat
 
-    from manitrack.viz import attitude, server
+    from manitrack.viz import server
 
     def refuse(*args, **kwargs):
         raise AssertionError("a static page started a meshcat server")
@@ -437,8 +444,8 @@ def test_static_pages_start_no_server(ur5_runs, tmp_path, monkeypatch):
     monkeypatch.setattr(server, "start", refuse)
     monkeypatch.setattr(meshcat, "Visualizer", refuse)
     assert write_html(ur5_runs[:1], tmp_path / "replay.html").is_file()
-    page = attitude.rollout_html(spinning_attitude_rollout(0.5, [0.3, 0.1, 0.0]))
-    assert "MeshCat.Viewer" in page
+    page = write_html(spinning_attitude_rollout(0.5, [0.3, 0.1, 0.0]), tmp_path / "att.html")
+    assert "MeshCat.Viewer" in page.read_text()
 
 
 def test_meshcat_server_does_not_outlive_sigterm(tmp_path, ur5_runs):

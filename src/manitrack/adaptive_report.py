@@ -1,4 +1,5 @@
-"""Summary keys and the ``parameters.png`` plot of the adaptive law's estimates.
+"""Summary keys and the ``parameters.png`` plot of the adaptive law's estimates (legends right
+of the axes).
 
 Consumes only finished rollouts (``theta_hat``, ``projection_active`` and the controller's
 description in the metadata), so a saved run can be re-reported.
@@ -57,17 +58,16 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
     runs = {n: ro for n, ro in rollouts.items() if "theta_hat" in ro.arrays and len(ro)}
     if not runs:
         return []
-    from manitrack.report import _save_png, pyplot
+    from manitrack.report import _fixed, _outside, _save_png, pyplot
+    from manitrack.report import _line as line
 
-    plt = pyplot()
-
-    fig, (ax_m, ax_c) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, (ax_m, ax_c) = pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
     for name, ro in runs.items():
         cfg = ro.meta.get("controller_config") or {}
         th = ro.theta_hat
         if cfg.get("adapt") == "payload":
             m = th[:, 0]
-            ax_m.plot(ro.t, m, label=f"{name}: payload mass")
+            line(ax_m, ro.t, m, log=False, label=f"{name}: payload mass")
             true = _true_payload(ro)
             if true is not None:
                 ax_m.axhline(true, ls="--", color="k", lw=1, label=f"true payload {true:g} kg")
@@ -75,7 +75,7 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
             ok = np.abs(m) > 0.05 * max(float(np.abs(m).max()), 1e-12)
             c = np.where(ok[:, None], th[:, 1:4] / np.where(ok, m, 1.0)[:, None], np.nan)
             for k, axis in enumerate("xyz"):
-                ax_c.plot(ro.t, 1e3 * c[:, k], label=f"{name}: c_{axis}")
+                line(ax_c, ro.t, 1e3 * c[:, k], log=False, label=f"{name}: c_{axis}")
             if true is not None:  # a point mass at the frame origin
                 ax_c.axhline(0.0, ls="--", color="k", lw=1, label="true centre of mass")
             ax_c.set_ylabel(f"payload centre of mass in {cfg.get('adapt_frame')} [mm]")
@@ -83,16 +83,17 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
             names = cfg.get("parameters") or []
             for k in range(0, th.shape[1], 10):
                 label = names[k].rsplit(".", 1)[0] if k < len(names) else str(k // 10)
-                ax_m.plot(ro.t, th[:, k], lw=0.9, label=f"{name}: {label}")
+                line(ax_m, ro.t, th[:, k], log=False, lw=0.9, label=f"{name}: {label}")
                 m = th[:, k]
                 ok = np.abs(m) > 1e-6
                 cn = np.where(ok, np.linalg.norm(th[:, k + 1:k + 4], axis=1) / np.where(
                     ok, m, 1.0), np.nan)
-                ax_c.plot(ro.t, 1e3 * cn, lw=0.9, label=f"{name}: {label}")
+                line(ax_c, ro.t, 1e3 * cn, log=False, lw=0.9, label=f"{name}: {label}")
             ax_c.set_ylabel("|centre of mass| from the joint [mm]")
     ax_m.set(ylabel="mass estimate [kg]", title="adaptive-pd: estimated inertial parameters")
-    ax_c.set_xlabel("t [s]")
+    ax_c.set_xlabel("time t [s]")
     for ax in (ax_m, ax_c):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, ncol=2)
+        _outside(ax, fontsize=7)  # right of the axes: it covers no curve
+    _fixed(fig, right=2.9)
     return [_save_png(fig, Path(out) / "parameters.png")]  # closes the figure

@@ -5,15 +5,16 @@
     joint_error.png            |q - r|(t) per controller (log scale)
     joint_error_per_joint.png  |q_i - r_i|(t), one panel per joint, every controller in each
     phi.png                    phi(q(t), r(t)) per controller (log scale)
-    torque.png                 torques per joint, one panel per controller, with the effort
-                               limits (dashed)
+    torque.png                 tau_i(t), one panel per joint, every controller in each, with
+                               that joint's own effort limits (dashed)
     ee_error.png               end-effector position error [mm] (and orientation error [deg]
                                for an end-effector reference)
     parameters.png             adaptive-pd's estimates (payload mass and centre of mass)
 
 Each law has one colour in every plot and in the replay (:mod:`manitrack.viz.palette`); legends
-stand outside the axes, so they cover no curve. Each file is written atomically into the folder
-being built.
+stand outside the axes, so they cover no curve, in layouts fixed in advance (no tight-bbox
+search). Lines are drawn from :func:`decimate`'d series, which keep every extremum. Each file is
+written atomically into the folder being built.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ import numpy as np
 from manitrack.metrics import quaternion_angle
 from manitrack.rollout import write_bytes_atomic
 from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
+
+COLUMNS = 800  # pixel columns of a plot's axes (9 in at 110 dpi, less the margins)
+STYLES = ("-", "--", "-.", ":")  # run k's line style
+TINY = 1e-16  # log plots: zero would not show
 
 
 def pyplot():
@@ -41,10 +46,37 @@ def pyplot():
 def _save_png(fig, path: Path) -> str:
     """Write ``fig`` to ``path`` atomically, close it, and return the file name."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110)
     pyplot().close(fig)
     write_bytes_atomic(path, buf.getvalue())
     return path.name
+
+
+def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a line that a plot ``columns`` pixels wide can show: in each of
+    ``columns`` runs of consecutive samples, the minimum and the maximum (and the first and
+    last samples), in time order; a line of at most ``2 columns`` samples is kept whole.
+    Non-finite values are never taken for an extremum unless a run holds nothing else."""
+    t, y = np.asarray(t), np.asarray(y, float)
+    n = len(y)
+    if n <= 2 * columns:
+        return t, y
+    size = -(-n // columns)  # samples per column
+    pad = columns * size - n
+    finite = np.isfinite(y)
+    lo = np.r_[np.where(finite, y, np.inf), np.full(pad, np.inf)].reshape(columns, size)
+    hi = np.r_[np.where(finite, y, -np.inf), np.full(pad, -np.inf)].reshape(columns, size)
+    start = np.arange(columns) * size
+    idx = np.unique(np.r_[0, n - 1, start + lo.argmin(axis=1), start + hi.argmax(axis=1)])
+    idx = idx[idx < n]
+    return t[idx], y[idx]
+
+
+def _fixed(fig, *, right: float = 2.5, top: float = 0.45, bottom: float = 0.55) -> None:
+    """A fixed layout: margins [in] for the labels, the title and a legend at the right."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=0.9 / w, right=1 - right / w, top=1 - top / h, bottom=bottom / h,
+                        hspace=0.35)
 
 
 def _outside(ax_or_fig, **kw):
@@ -52,32 +84,86 @@ def _outside(ax_or_fig, **kw):
     return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw)
 
 
+def _colors(rollouts: dict) -> list:
+    """Each run's colour: its law's, or matplotlib's colour cycle when a run is no law."""
+    if all(name in LAW_COLORS for name in rollouts):
+        return list(map(hex_color, colors_for(list(rollouts))))
+    return [f"C{k % 10}" for k in range(len(rollouts))]
+
+
+def _style(k: int, n: int, lw: float = 1.0) -> dict:
+    """Run k of n: line style ``STYLES[k % 4]``, and earlier runs drawn wider (``lw`` to 2.5
+    ``lw``), so that a run identical to an earlier one leaves it visible at both edges."""
+    return {"ls": STYLES[k % len(STYLES)], "lw": lw * (1 + 1.5 * (n - 1 - k) / max(1, n - 1))}
+
+
+def _line(ax, t, y, *, log: bool, **kw):
+    """One decimated line (log scale: + TINY, so that zero shows)."""
+    t, y = decimate(t, y)
+    return (ax.semilogy if log else ax.plot)(t, y + TINY if log else y, **kw)
+
+
 def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = True):
     """One line per run of ``values(rollout)`` against time (log scale unless ``log=False``):
-    a law's run in its colour (:mod:`manitrack.viz.palette`), a diverged run marked so, the
-    legend right of the axes. Returns the figure."""
-    laws = all(name in LAW_COLORS for name in rollouts)  # else matplotlib's colour cycle
-    colors = list(map(hex_color, colors_for(list(rollouts)))) if laws else [None] * len(rollouts)
+    a law's run in its colour (:mod:`manitrack.viz.palette`), in the style of :func:`_style`
+    (a run identical to another stays visible), a diverged run marked so, the legend right of
+    the axes. Returns the figure."""
     fig, ax = pyplot().subplots(figsize=(9, 4))
-    for (name, ro), color in zip(rollouts.items(), colors, strict=True):
-        y = np.asarray(values(ro), float)
-        (ax.semilogy if log else ax.plot)(ro.t, y + 1e-16 if log else y, color=color,
-                                          label=name + (" (diverged)" if ro.diverged else ""))
-    ax.set(xlabel="time t [s]", ylabel=ylabel, title=title)  # log: + 1e-16, zero would not show
+    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), _colors(rollouts),
+                                                strict=True)):
+        _line(ax, ro.t, values(ro), log=log, color=color, **_style(k, len(rollouts)),
+              label=name + (" (diverged)" if ro.diverged else ""))
+    ax.set(xlabel="time t [s]", ylabel=ylabel, title=title)
     ax.grid(True, which="both", alpha=0.3)
     _outside(ax)
+    _fixed(fig)
+    return fig
+
+
+def joint_panels(rollouts: dict, names: list, values, ylabel: str, title: str, *,
+                 log: bool, limits=None):
+    """One panel per joint j (titled by its name), a line of ``values(rollout)[:, j]`` per run
+    in its colour, and ``limits[j]`` (if given and finite) dashed at +-limit; a title, then the
+    legend above the panels."""
+    plt = pyplot()
+    nv = len(names)
+    ncol = 2 if nv > 1 else 1
+    nrow = -(-nv // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(9, 1.9 * nrow + 1.3), sharex=True,
+                             squeeze=False)
+    for ax in axes.flat[nv:]:
+        ax.axis("off")
+    colors = _colors(rollouts)
+    for j, ax in enumerate(axes.flat[:nv]):
+        for k, ((name, ro), color) in enumerate(zip(rollouts.items(), colors, strict=True)):
+            _line(ax, ro.t, np.asarray(values(ro))[:, j], log=log, color=color, label=name,
+                  **_style(k, len(rollouts), 0.8))
+        lim = limits[j] if limits is not None and j < len(limits) else None
+        if lim is not None and np.isfinite(lim):
+            for sign in (1, -1):
+                ax.axhline(sign * lim, color="k", ls="--", lw=0.7,
+                           label="effort limit" if sign > 0 else None)
+        ax.set_title(names[j], fontsize=9)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        if j + ncol >= nv:
+            ax.set_xlabel("time t [s]")
+    h = fig.get_size_inches()[1]
+    fig.suptitle(title, y=1 - 0.12 / h, va="top")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center", bbox_to_anchor=(0.5, 1 - 0.6 / h),
+               ncol=len(labels), frameon=False, fontsize=9)
+    _fixed(fig, right=0.3, top=0.95)
     return fig
 
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg), by file name; the caller closes them."""
-    plt = pyplot()
-
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
     title = f"{robot.get('name', '')}: " if robot.get("name") else ""
-    tiny = 1e-16  # log plots: zero would not show
-    color = dict(zip(rollouts, map(hex_color, colors_for(list(rollouts))), strict=True))
-    names = list(robot.get("joint_names") or [])
+    nv = next(iter(rollouts.values())).e.shape[1]
+    names = [*(robot.get("joint_names") or [])[:nv]]
+    names += [f"joint {j + 1}" for j in range(len(names), nv)]
     figs = {
         "joint_error.png": run_lines(rollouts, lambda ro: np.linalg.norm(ro.e, axis=1),
                                      "joint error |q - r| [rad]",
@@ -85,72 +171,35 @@ def figures(rollouts: dict) -> dict:
         "phi.png": run_lines(rollouts, lambda ro: np.maximum(ro.phi, 0.0),
                              "error function phi(q, r)\n(each law's own Kp)",
                              title + "error function phi (log scale): slope = convergence rate"),
+        "joint_error_per_joint.png": joint_panels(
+            rollouts, names, lambda ro: np.abs(ro.e), "|q_i - r_i| [rad]",
+            title + "joint error per joint (log scale)", log=True),
+        "torque.png": joint_panels(
+            rollouts, names, lambda ro: ro.torque, "torque [N m]",
+            title + "joint torques (dashed: the joint's effort limits)", log=False,
+            limits=robot.get("effort_limit") or None),
     }
-
-    nv = next(iter(rollouts.values())).e.shape[1]
-    ncol = 2 if nv > 1 else 1
-    nrow = -(-nv // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(9, 1.9 * nrow + 0.6), sharex=True,
-                             squeeze=False)
-    for ax in axes.flat[nv:]:
-        ax.axis("off")
-    for j, ax in enumerate(axes.flat[:nv]):
-        for name, ro in rollouts.items():
-            ax.semilogy(ro.t, np.abs(ro.e[:, j]) + tiny, color=color[name], lw=0.9, label=name)
-        ax.set_title(names[j] if j < len(names) else f"joint {j + 1}", fontsize=9)
-        ax.set_ylabel("|q_i - r_i| [rad]", fontsize=8)
-        ax.grid(True, which="both", alpha=0.3)
-        if j // ncol == nrow - 1 or j + ncol >= nv:
-            ax.set_xlabel("time t [s]")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 1.0),
-               ncol=len(labels), frameon=False)
-    fig.suptitle(title + "joint error per joint (log scale)", y=1.06)
-    fig.tight_layout()
-    figs["joint_error_per_joint.png"] = fig
-
-    effort = robot.get("effort_limit") or []
-    n = len(rollouts)
-    fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
-    cmap = plt.get_cmap("viridis")  # joints: not the laws' colours
-    for ax, (name, ro) in zip(axes[:, 0], rollouts.items(), strict=True):
-        peak = float(np.max(np.abs(ro.torque))) if ro.torque.size else 1.0
-        for j in range(ro.torque.shape[1]):
-            c = cmap(0.9 * j / max(1, ro.torque.shape[1] - 1))
-            ax.plot(ro.t, ro.torque[:, j], lw=0.8, color=c,
-                    label=names[j] if j < len(names) else str(j))
-            lim = effort[j] if j < len(effort) else None
-            if lim is not None and np.isfinite(lim) and lim < 3 * peak:  # in the plot's range
-                ax.axhline(lim, color=c, ls="--", lw=0.7)
-                ax.axhline(-lim, color=c, ls="--", lw=0.7)
-        ax.set(ylabel="joint torque [N m]")
-        ax.set_title(name, color=color[name], fontsize=10)
-        ax.grid(True, alpha=0.3)
-    _outside(axes[0, 0], fontsize=7, title="joint (dashed:\n+-effort limit)", title_fontsize=7)
-    axes[-1, 0].set_xlabel("time t [s]")
-    fig.suptitle(title + "joint torques")
-    figs["torque.png"] = fig
-
     pose = all("ee_quat_ref" in ro.arrays for ro in rollouts.values())
-    fig, axes = plt.subplots(2 if pose else 1, 1, figsize=(9, 6.5 if pose else 4), sharex=True,
-                             squeeze=False)
-    ax = axes[0, 0]
-    for name, ro in rollouts.items():
-        ax.semilogy(ro.t, 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1) + tiny,
-                    label=name, color=color[name])
-    ax.set(ylabel="end-effector position error\n|p - p_ref| [mm]",
-           title=title + "end-effector position error")
-    if pose:  # an end-effector reference: the orientation error against the target too
-        ax = axes[1, 0]
-        for name, ro in rollouts.items():
-            ax.semilogy(ro.t, np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)) + tiny,
-                        label=name, color=color[name])
-        ax.set(ylabel="orientation error\nangle(R_ref^T R) [deg]",
-               title="end-effector orientation error")
+    fig, axes = pyplot().subplots(2 if pose else 1, 1, figsize=(9, 6.5 if pose else 4),
+                                  sharex=True, squeeze=False)
+    colors = _colors(rollouts)
+    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), colors, strict=True)):
+        style = {"label": name, "color": color, **_style(k, len(rollouts))}
+        _line(axes[0, 0], ro.t, 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1),
+              log=True, **style)
+        if pose:  # an end-effector reference: the orientation error against the target too
+            _line(axes[1, 0], ro.t, np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)),
+                  log=True, **style)
+    axes[0, 0].set(ylabel="end-effector position error\n|p - p_ref| [mm]",
+                   title=title + "end-effector position error")
+    if pose:
+        axes[1, 0].set(ylabel="orientation error\nangle(R_ref^T R) [deg]",
+                       title="end-effector orientation error")
     for ax in axes[:, 0]:
         ax.grid(True, which="both", alpha=0.3)
     _outside(axes[0, 0])
     axes[-1, 0].set_xlabel("time t [s]")
+    _fixed(fig)
     figs["ee_error.png"] = fig
     return figs
 

@@ -384,23 +384,39 @@ def _remove_orphans(parent: Path, name: str) -> None:
 def format_table(rows: Iterable[Mapping[str, Any]],
                  columns: Sequence[tuple[str, str, str]]) -> str:
     """The one table style of every command: fixed-width columns, a rule under the header;
-    numbers right-aligned, text (the first column, notes) left-aligned.
+    numbers right-aligned, text (the first column, notes) left-aligned. A column that is "-" on
+    every row is left out, and a title wider than its cells is split over two header lines.
 
     ``columns`` are (key, title, format) with format a ``str.format`` spec such as ``"{:.2e}"``
     or ``"mm"`` (metres shown in millimetres); None shows "-", a non-finite number "n/a".
     """
-    table = [[title for _, title, _ in columns],
-             *([_cell(row.get(key), fmt) for key, _, fmt in columns] for row in rows)]
-    widths = [max(len(r[i]) for r in table) for i in range(len(columns))]
-    text = [i == 0 or all(not _numeric(r[i]) for r in table[1:]) for i in range(len(columns))]
+    body = [[_cell(row.get(key), fmt) for key, _, fmt in columns] for row in rows]
+    keep = [i for i in range(len(columns))
+            if i == 0 or not body or any(r[i] != "-" for r in body)]
+    body = [[r[i] for i in keep] for r in body]
+    heads = [_split(columns[i][1], max((len(r[k]) for r in body), default=0))
+             for k, i in enumerate(keep)]
+    widths = [max(len(h[0]), len(h[1]), *(len(r[k]) for r in body)) for k, h in enumerate(heads)]
+    text = [k == 0 or all(not _numeric(r[k]) for r in body) for k in range(len(keep))]
+    table = [[h[0] for h in heads], *([[h[1] for h in heads]] if any(h[1] for h in heads)
+                                      else []), *body]
     lines = []
     for k, row in enumerate(table):
         cells = [c.ljust(w) if left else c.rjust(w)
                  for c, w, left in zip(row, widths, text, strict=True)]
         lines.append("  ".join(cells).rstrip())
-        if k == 0:
+        if k == len(table) - len(body) - 1:
             lines.append("  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def _split(title: str, width: int) -> tuple[str, str]:
+    """A title as two header lines at the space that makes it narrowest, if wider than ``width``."""
+    spaces = [i for i, c in enumerate(title) if c == " "]
+    if len(title) <= width or not spaces:
+        return title, ""
+    i = min(spaces, key=lambda i: max(i, len(title) - i - 1))
+    return title[:i], title[i + 1:]
 
 
 def _numeric(cell: str) -> bool:

@@ -159,8 +159,7 @@ def execute(args, *, command: str, case: str, title: str,
     """Simulate ``runs()`` into the one results folder (:func:`~._common.write_results`);
     ``plots(folder, rollouts, title)`` adds the command's own plots to the common ones, and
     ``--html`` replays the first run."""
-    from manitrack.rollout import write_bytes_atomic
-    from manitrack.viz.attitude import rollout_html
+    from manitrack.viz.replay import write_html
 
     def all_plots(folder, rollouts):
         extra = plots(folder, rollouts, title) if plots is not None else []
@@ -171,7 +170,7 @@ def execute(args, *, command: str, case: str, title: str,
     return write_results(
         args, command=command, out=results_folder(args, command, case), summary=summary,
         runs=runs, plots=all_plots, columns=columns, replay_all=False,
-        write_replay=lambda ros, path: write_bytes_atomic(path, rollout_html(ros[0]).encode()))
+        write_replay=lambda ros, path: write_html(ros[:1], path))
 
 
 def compare_runs(cases: list[tuple[str, Callable]], extra: Callable, width: int):

@@ -1,12 +1,11 @@
 """``manitrack replay RESULTS``: watch saved runs in the browser (meshcat), or write an HTML file.
 
-    manitrack replay results/ur5-compare              # live viewer: prints the URL, Ctrl-C stops
-    manitrack replay results/ur5-compare --html ur5.html
-    manitrack replay results/ur5-compare/computed-torque.npz --speed 0.5
+    manitrack replay results/compare-ur5              # live viewer: prints the URL, Ctrl-C stops
+    manitrack replay results/compare-ur5 --html ur5.html
+    manitrack replay results/compare-ur5/computed-torque.npz --speed 0.5
 
-RESULTS is a results folder written by ``manitrack run`` / ``manitrack compare`` (every run side by
-side), ``attitude``, ``pointing`` or ``pose`` (its first run), or one run's ``.npz`` log. Replay
-never re-simulates.
+RESULTS is a results folder written by ``manitrack run``, ``compare``, ``attitude``, ``pointing``
+or ``pose`` (every run side by side), or one run's ``.npz`` log. Replay never re-simulates.
 """
 
 from __future__ import annotations
@@ -25,9 +24,9 @@ def register(subparsers) -> None:
     p = add_command(
         subparsers, "replay",
         help="replay saved runs in the browser (meshcat live viewer or a self-contained HTML file)",
-        description=plain(__doc__) + "\nThe robot with its meshes, a translucent ghost at the "
-        "reference r(t) and the end-effector paths; a comparison folder shows one robot per "
-        "controller side by side on one timeline (play / pause / drag time in meshcat's "
+        description=plain(__doc__) + "\nAn arm with its meshes, a translucent ghost at the "
+        "reference r(t) and the end-effector paths (a body and its reference for the other "
+        "cases); a comparison folder shows one run per controller side by side on one timeline (play / pause / drag time in meshcat's "
         "Animations menu). A folder is replayed only if it is complete (its summary.json lists "
         "every log).",
     )
@@ -91,8 +90,6 @@ def _html_path(args) -> Path | None:
 
 def run(args: argparse.Namespace) -> int:
     from manitrack.results import check_writable_file
-    from manitrack.rollout import Rollout, write_bytes_atomic
-    from manitrack.viz import attitude
     from manitrack.viz.replay import ReplayWarning, serve, write_html
 
     files = _runs(args.results)
@@ -101,33 +98,12 @@ def run(args: argparse.Namespace) -> int:
         check_writable_file(args.html)
     if args.paused_at is not None and args.html is None:
         raise ManitrackError("--paused-at applies to --html files; the live viewer always plays")
-    curved = Rollout.load(files[0])  # an attitude / pointing / pose run, else None (arms)
-    curved = curved if curved.meta.get("kind") in ("attitude", "pointing", "pose") else None
-    arm_only = [flag for flag, value in (("--speed", args.speed != 1.0), ("--loop", args.loop),
-                                         ("--paused-at", args.paused_at is not None),
-                                         ("--robot/--urdf", args.robot or args.urdf)) if value]
-    if curved is not None and arm_only:
-        raise ManitrackError(f"{', '.join(arm_only)}: for arm results only; the "
-                             f"{curved.meta['kind']} replay plays its first run at real time")
-    if curved is not None:  # attitude (body and reference triads), pointing (sphere), pose
-        def write(path):
-            return write_bytes_atomic(path, attitude.rollout_html(curved, fps=args.fps).encode())
-
-        def start():
-            return attitude.replay(curved, fps=args.fps)
-    else:  # arms: every run side by side
-        options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=_robot(args))
-
-        def write(path):
-            return write_html(files, path, paused_at=args.paused_at, **options)
-
-        def start():
-            return serve(files, open_browser=args.open, **options)
+    options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=_robot(args))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ReplayWarning)
         if args.html is not None:
             t0 = time.perf_counter()
-            path = write(args.html)
+            path = write_html(files, args.html, paused_at=args.paused_at, **options)
             elapsed = time.perf_counter() - t0
             for w in caught:
                 _note(str(w.message))
@@ -136,12 +112,10 @@ def run(args: argparse.Namespace) -> int:
                   "in any browser")
             if not args.serve:
                 return 0
-        viewer = start()
+        viewer = serve(files, open_browser=args.open, **options)
         for w in caught:
             _note(str(w.message))
-    shown = viewer.scene.labels if viewer.scene else [f"the {curved.meta['kind']} run "
-                                                      f"{curved.meta.get('controller', '')}"]
-    print(f"meshcat replay of {', '.join(shown)}")
+    print(f"meshcat replay of {', '.join(viewer.scene.labels)}")
     print(f"open {viewer.url}  (Ctrl-C to stop)", flush=True)
     viewer.wait()  # until Ctrl-C; the server stops with this command, whatever ends it
     return 0

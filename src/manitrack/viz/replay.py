@@ -1,7 +1,8 @@
 """Browser replay of saved runs with meshcat: a live viewer and a self-contained HTML file.
 
 Two entry points, both taking ``results`` = a results folder (``summary.json`` + one ``.npz`` per
-controller), one ``.npz`` log, or a list of :class:`~manitrack.rollout.Rollout` objects:
+run), one ``.npz`` log, or a list of :class:`~manitrack.rollout.Rollout` objects, of any case
+(arm, attitude, pointing, pose: :mod:`manitrack.viz.hooks` draws each):
 
 * :func:`write_html` writes one HTML file that plays in any browser with no server: meshcat's
   viewer script, every mesh once, and an animation that carries only poses (``fps`` frames per
@@ -10,10 +11,9 @@ controller), one ``.npz`` log, or a list of :class:`~manitrack.rollout.Rollout` 
 * :func:`serve` starts a meshcat server on 127.0.0.1, sends it the same scene and returns a
   :class:`LiveViewer` (its ``url`` is the page to open); ``manitrack replay RESULTS`` calls it.
 
-Each run is shown as its robot at q(t), a translucent ghost at the reference r(t) and the actual
-and reference end-effector paths; several runs stand side by side, labelled, on one timeline,
-scrubbable from meshcat's *Animations* menu (play, pause, drag the time slider). Replay never
-re-simulates. Nothing is written or served until every log has been read and checked.
+Several runs stand side by side, labelled, on one timeline, scrubbable from meshcat's
+*Animations* menu (play, pause, drag the time slider). Replay never re-simulates. Nothing is
+written or served until every log has been read and checked.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import umsgpack
 from manitrack.errors import ManitrackError
 from manitrack.model import RobotModel
 from manitrack.rollout import write_bytes_atomic
+from manitrack.viz.hooks import LEGEND
 from manitrack.viz.results import Results, load_runs
 from manitrack.viz.scene import ReplayScene, build_scene
 
@@ -128,26 +129,17 @@ def static_page(
     )
 
 
-def legend_html(title: str, rows: Sequence[tuple[int, str]], footer: str = "") -> str:
-    """The legend over the top-left corner: a bold title with the clock, one colour swatch per
-    row (RGB, text already HTML-escaped where needed), and a footer line."""
-    body = "".join(
-        f'<div><span class="swatch" style="background:#{c:06x}"></span>{text}</div>'
-        for c, text in rows
-    )
-    tail = f"<div>{footer}</div>" if footer else ""
-    return (f'<div id="manitrack-legend"><b>{title}</b> <span id="manitrack-time"></span>'
-            f"{body}{tail}</div>")
-
-
 def _legend(scene: ReplayScene) -> str:
-    rows = [(c, html.escape(label)) for label, c in zip(scene.labels, scene.colors, strict=True)]
-    return legend_html(
-        "manitrack replay", rows,
-        "solid: the robot q(t); white glass ghost: the reference r(t); lines: end-effector "
-        f"paths (robot colour: actual, dark grey: reference)</div><div>speed x{scene.speed:g}; "
-        "play / pause / drag time: Open Controls, Animations",
-    )
+    """The legend over the top-left corner: the title with the clock, one colour swatch per run,
+    what the case shows and how to play it."""
+    rows = "".join(f'<div><span class="swatch" style="background:#{c:06x}"></span>'
+                   f"{html.escape(label)}</div>"
+                   for label, c in zip(scene.labels, scene.colors, strict=True))
+    case = {"joint": "arm"}.get(scene.kind, scene.kind)
+    return (f'<div id="manitrack-legend"><b>manitrack {case} replay</b> '
+            f'<span id="manitrack-time"></span>{rows}<div>{LEGEND[scene.kind]}</div>'
+            f"<div>speed x{scene.speed:g}; play / pause / drag time: Open Controls, Animations"
+            "</div></div>")
 
 
 def framing_script(zoom: tuple[float, float]) -> str:

@@ -1,9 +1,10 @@
 """Reading saved runs for replay: a results folder, one ``.npz`` log, or Rollout objects.
 
-Replay never re-simulates: it needs only the logged configurations ``q`` and references ``r``
-(and, when present, the logged end-effector paths ``ee_pos`` / ``ee_pos_ref``), plus the robot
-named in the log's metadata. Everything is validated here, before any scene is built, and each
-problem is a :class:`~manitrack.errors.ResultsError` that names the file and the fix.
+Replay never re-simulates: it needs the logged configurations ``q`` and references ``r`` of any
+case (arm, attitude, pointing, pose), and for an arm the robot named in the log's metadata and,
+when logged, the end-effector paths ``ee_pos`` / ``ee_pos_ref``. Everything is validated here,
+before any scene is built; each problem is a :class:`~manitrack.errors.ResultsError` naming the
+file and the fix.
 """
 
 from __future__ import annotations
@@ -22,17 +23,19 @@ from manitrack.rollout import Rollout
 
 #: what :func:`load_runs` accepts
 Results = str | os.PathLike | Rollout | Sequence[Rollout | str | os.PathLike]
+KINDS = ("joint", "attitude", "pointing", "pose")  # the cases replay shows (a hook each)
 
 
 @dataclass(frozen=True, eq=False)
 class ReplayRun:
-    """One run ready to replay: its finite prefix, the robot it was logged for, and a label."""
+    """One run ready to replay: its finite prefix, its case, its robot (arms) and a label."""
 
     rollout: Rollout  # the leading samples whose t, q and r are finite (all arrays cut there)
-    robot: RobotModel
+    robot: RobotModel | None  # the arm it was logged for; None for the other cases
     label: str  # e.g. "computed-torque"; "(diverged at 2.31 s)" is appended when it diverged
     source: str  # the file it came from, or "<Rollout 2>" for an in-memory rollout
     n_valid: int  # number of those samples
+    kind: str = "joint"  # the case: "joint" (arms), "attitude", "pointing" or "pose"
 
     t = property(lambda self: self.rollout.t, doc="[s]")
     q = property(lambda self: self.rollout.q)
@@ -92,10 +95,10 @@ def load_runs(results: Results, *, robot: RobotModel | None = None) -> list[Repl
     """Load and validate runs for replay.
 
     ``results`` is a results folder, one ``.npz`` log, a Rollout, or a list of Rollouts / log
-    paths. The robot of each run is loaded from its metadata (``meta["robot"]``: ``spec``,
+    paths. The robot of each arm run is loaded from its metadata (``meta["robot"]``: ``spec``,
     ``package_dirs``, ``locked_joints``), unless ``robot`` is given, which then serves every run.
-    Raises :class:`ResultsError` for a missing or corrupt file, a log that is not a joint-space
-    arm run, or a log whose joint count does not match the robot.
+    Raises :class:`ResultsError` for a missing or corrupt file, a case replay cannot show, runs
+    of several cases, or a log whose joint count does not match the robot.
     """
     single = isinstance(results, (Rollout, str, os.PathLike))
     items: list[tuple[Rollout, str]] = []
@@ -111,7 +114,14 @@ def load_runs(results: Results, *, robot: RobotModel | None = None) -> list[Repl
             )
     if not items:
         raise ResultsError("nothing to replay: the list of runs is empty")
-    return [_validate(rollout, source, robot) for rollout, source in items]
+    runs = [_validate(rollout, source, robot) for rollout, source in items]
+    kinds = sorted({run.kind for run in runs})
+    if len(kinds) > 1:
+        raise ResultsError(f"cannot replay runs of several cases ({kinds}) in one scene; replay "
+                           "each results folder on its own")
+    if robot is not None and kinds != ["joint"]:
+        raise ResultsError(f"--robot/--urdf: for arm results only; these are {kinds[0]} runs")
+    return runs
 
 
 def _robot_for(meta: dict, source: str) -> RobotModel:
@@ -138,18 +148,41 @@ def _robot_for(meta: dict, source: str) -> RobotModel:
 def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> ReplayRun:
     meta = dict(rollout.meta)
     kind = meta.get("kind", "joint")
-    if kind != "joint":
-        raise ResultsError(
-            f"{source} is a {kind!r} run; the meshcat arm replay shows joint-space arm runs only "
-            "(kind 'joint', written by 'manitrack run' / 'manitrack compare')"
-        )
+    if kind not in KINDS:
+        raise ResultsError(f"{source} is a {kind!r} run; replay shows the cases {list(KINDS)} "
+                           "(written by run / compare, attitude, pointing and pose)")
     missing = [k for k in ("t", "q", "r") if k not in rollout.arrays]
     if missing:
         raise ResultsError(
             f"{source} lacks the arrays {missing} that replay needs (it has "
             f"{sorted(rollout.arrays)}); re-run it with the current 'manitrack run'"
         )
-    model = robot if robot is not None else _robot_for(meta, source)
+    model = None
+    if kind == "joint":
+        model = robot if robot is not None else _robot_for(meta, source)
+        _check_joints(model, rollout, meta, source)
+    t = np.asarray(rollout.t, float)
+    if len(t) == 0:
+        raise ResultsError(f"{source} is empty (no samples); re-run it")
+    finite = np.isfinite(t)
+    for key in ("q", "r"):
+        finite &= np.all(np.isfinite(np.reshape(rollout.arrays[key], (len(t), -1))), axis=1)
+    n_valid = len(t) if finite.all() else int(np.argmin(finite))
+    if n_valid == 0:
+        raise ResultsError(
+            f"{source}: the first sample of t, q or r is not finite: nothing to show"
+        )
+    if n_valid > 1 and not np.all(np.diff(t[:n_valid]) > 0):
+        raise ResultsError(f"{source}: the time array t is not strictly increasing; re-run it")
+    label = str(meta.get("label") or meta.get("controller") or Path(source).stem)
+    if meta.get("diverged") or n_valid < len(t):
+        label += f" (diverged at {t[n_valid - 1]:.2f} s)"
+    rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
+    return ReplayRun(rollout=rollout, robot=model, label=label, source=source, n_valid=n_valid,
+                     kind=kind)
+
+
+def _check_joints(model: RobotModel, rollout: Rollout, meta: dict, source: str) -> None:
     info = meta.get("robot") if isinstance(meta.get("robot"), dict) else {}
     for key in ("q", "r"):
         arr = rollout.arrays[key]
@@ -167,20 +200,3 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
             f"joints {list(model.joint_names)}; replay it with the robot it was run on "
             "(--robot SPEC)"
         )
-    t = np.asarray(rollout.t, float)
-    if len(t) == 0:
-        raise ResultsError(f"{source} is empty (no samples); re-run it")
-    finite = np.isfinite(t) & np.all(np.isfinite(rollout.q), axis=1)
-    finite &= np.all(np.isfinite(rollout.r), axis=1)
-    n_valid = len(t) if finite.all() else int(np.argmin(finite))
-    if n_valid == 0:
-        raise ResultsError(
-            f"{source}: the first sample of t, q or r is not finite: nothing to show"
-        )
-    if n_valid > 1 and not np.all(np.diff(t[:n_valid]) > 0):
-        raise ResultsError(f"{source}: the time array t is not strictly increasing; re-run it")
-    label = str(meta.get("label") or meta.get("controller") or Path(source).stem)
-    if meta.get("diverged") or n_valid < len(t):
-        label += f" (diverged at {t[n_valid - 1]:.2f} s)"
-    rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
-    return ReplayRun(rollout=rollout, robot=model, label=label, source=source, n_valid=n_valid)

@@ -1,17 +1,13 @@
 r"""The replay scene as a list of meshcat commands, shared by the live viewer and the HTML file.
 
-Layout (meshcat paths under ``/meshcat/manitrack``):
+Each run is drawn by its case's scene hook (:mod:`manitrack.viz.hooks`); the rest is the same for
+every case. Layout (meshcat paths under ``/meshcat/manitrack``):
 
-* ``robots``: one object holding, for every run k, the robot at q(t) (coloured per run) and a
-  translucent ghost at the reference r(t), plus markers at the actual and reference end-effector
-  positions. Every mesh is stored **once** in this object's ``geometries`` and referenced by
-  uuid from each instance, so a comparison of three controllers carries one copy of the meshes.
-* ``paths/run<k>/actual`` and ``paths/run<k>/reference``: the end-effector paths [m] as lines.
-* ``labels/run<k>``: the run's label above its robot.
-* for a run along an end-effector reference, a target frame (x, y, z axes in red, green, blue)
-  moving along the target path, inside ``robots`` like the markers.
-* one animation on ``robots`` whose tracks move the instances (position + quaternion per frame;
-  the meshes are never re-sent).
+* ``robots``: one object holding a group ``run<k>`` per run with its parts ``run<k>_<part>``.
+  Every geometry is stored **once** in this object's ``geometries`` and referenced by uuid from
+  each instance, so a comparison of three controllers carries one copy of the meshes; one
+  animation on ``robots`` moves the instances (position + quaternion per frame).
+* ``labels/run<k>``: the run's label above it.
 
 Runs stand side by side across the view, ``spacing`` apart. The camera frames whatever is shown:
 a 3/4 view (:func:`view_axes`) of everything moved so that its bounding box is centred where
@@ -25,44 +21,28 @@ it plays twice as fast. Runs that end early (diverged) hold their last finite po
 
 from __future__ import annotations
 
-import itertools
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 from meshcat.commands import SetObject, SetProperty, SetTransform
-from meshcat.geometry import (
-    Line,
-    LineBasicMaterial,
-    LineSegments,
-    MeshBasicMaterial,
-    MeshPhongMaterial,
-    PointsGeometry,
-    triad,
-)
+from meshcat.geometry import LineBasicMaterial, LineSegments, PointsGeometry
 from meshcat.path import Path as MeshcatPath
 from scipy.spatial.transform import Rotation
 
 from manitrack.errors import ManitrackError
 from manitrack.geometry.se3 import pose
-from manitrack.geometry.so3 import quat_to_matrix
 from manitrack.viz import palette
+from manitrack.viz.hooks import HOOKS, Part, RunView
 from manitrack.viz.results import ReplayRun
-from manitrack.viz.visual import RobotVisual, robot_visual, sphere_geometry
 
 ROOT = ("meshcat", "manitrack")
-GHOST_COLOR = palette.GHOST  # near-white glass: no law is drawn in it
-GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
-REFERENCE_PATH_COLOR = palette.REFERENCE  # reference end-effector path: dark grey
 #: the replay camera: a 3/4 view from azimuth 35 deg (from +x towards +y), 20 deg above the
 #: horizon, looking at the centre of everything shown; meshcat's vertical field of view
 VIEW_AZIMUTH, VIEW_ELEVATION, VERTICAL_FOV = np.radians(35.0), np.radians(20.0), np.radians(75.0)
 DESIGN_ASPECT = 4.0 / 3.0  # width / height the framing is computed for (wider windows: more room)
 FILL = 0.95  # fraction of the view the content may fill
-EE_MARKER_RADIUS = 0.018  # [m]
-TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame (x red, y green, z blue)
 MAX_FPS = 120.0  # [frames/s] above this the file grows with no visible gain
 
 
@@ -79,6 +59,7 @@ class ReplayScene:
     n_frames: int
     t0: float  # [s] simulated time of frame 0
     sim_duration: float  # [s] simulated time covered
+    kind: str = "joint"  # the case shown (:data:`manitrack.viz.hooks.HOOKS`)
     zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`zoom_limits`
 
     def animation_time(self, t_sim: float) -> float:
@@ -102,16 +83,6 @@ def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
     hi = np.clip(np.searchsorted(t, times), 1, len(t) - 1)
     lo = hi - 1
     return np.where(np.abs(times - t[lo]) <= np.abs(t[hi] - times), lo, hi)
-
-
-def _joint_poses(model: pin.Model, qs: np.ndarray) -> np.ndarray:
-    """World poses of every joint, shape (n, njoints, 4, 4)."""
-    data = model.createData()
-    out = np.empty((len(qs), model.njoints, 4, 4))
-    for i, q in enumerate(qs):
-        pin.forwardKinematics(model, data, q)
-        out[i] = [M.homogeneous for M in data.oMi]
-    return out
 
 
 def _quaternions_xyzw(R: np.ndarray) -> np.ndarray:
@@ -141,12 +112,12 @@ def _matrix(T: np.ndarray) -> list[float]:
     return [float(x) for x in np.asarray(T).T.reshape(-1)]  # three.js: column-major
 
 
-def _instance(name: str, geometry: str, material: str, pose: np.ndarray, type: str = "Mesh",
-              **extra) -> dict:
-    """A three.js object of the replay group: a ``type`` instance of a stored geometry and
+def _instance(name: str, part: Part, pose: np.ndarray) -> dict:
+    """A three.js object of the replay group: an instance of a part's stored geometry and
     material (by uuid) at ``pose`` (4, 4)."""
-    return {"uuid": str(uuid.uuid4()), "type": type, "name": name, "geometry": geometry,
-            "material": material, "matrix": _matrix(pose), **extra}
+    return {"uuid": str(uuid.uuid4()), "type": part.type, "name": name,
+            "geometry": part.geometry["uuid"], "material": part.material["uuid"],
+            "matrix": _matrix(pose)}
 
 
 def _label_object(text: str, position: np.ndarray, width: float) -> dict:
@@ -161,16 +132,6 @@ def _label_object(text: str, position: np.ndarray, width: float) -> dict:
               "material": mat["uuid"], "matrix": _matrix(T)}
     return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [], "materials": [mat],
             "textures": [tex], "object": sprite}
-
-
-def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
-    """Poses (n, 4, 4) of the end-effector target at the frames, for a run along an
-    end-effector reference (arrays ``ee_pos_ref``, ``ee_quat_ref`` (qw, qx, qy, qz)); else None."""
-    arrays = run.rollout.arrays
-    if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
-        return None
-    quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
-    return pose(quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])  # normalised
 
 
 def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -256,40 +217,33 @@ def frame_view(points: np.ndarray, centre: np.ndarray, *, pad: float = 0.0,
     return commands, zoom_limits(points - centre, camera, pad=pad)
 
 
-def _local_corners(geometry: dict) -> np.ndarray:
-    """The 8 corners (8, 3) [m] of a part's bounding box in its own frame."""
-    kind = geometry.get("type")
-    if kind == "BufferGeometry":
-        raw = geometry["data"]["attributes"]["position"]["array"]
-        v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3)
-        lo, hi = v.min(axis=0), v.max(axis=0)
-    elif kind == "SphereGeometry":
-        hi = np.full(3, geometry["radius"])
-        lo = -hi
-    elif kind == "CylinderGeometry":  # three.js: axis along y
-        r = max(geometry["radiusTop"], geometry["radiusBottom"])
-        hi = np.array([r, geometry["height"] / 2, r])
-        lo = -hi
-    else:  # BoxGeometry: the parts of viz/visual are of these four kinds
-        hi = 0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
-        lo = -hi
-    return np.array(list(itertools.product(*zip(lo, hi, strict=True))), float)
+def _layout(views: Sequence[RunView]) -> tuple[list[np.ndarray], float, int]:
+    """Offsets [m] of the runs, their spacing [m] across the view and the number of rows.
 
+    Runs stand side by side across the view, ``spacing`` apart: the widest run's extent across
+    the view (every part at every shown pose) and 5 cm. Many runs are stacked in rows, one above
+    the other (the floor under the lowest), when that lets a 4:3 view show them larger by a tenth:
+    c columns of width w and r rows of height h fit at the scale min(A / (c w), 1 / (r h)).
+    """
+    _, right, up = view_axes()
+    spacing = max(*(float(np.ptp(view.points @ right)) for view in views), 0.1) + 0.05
+    height = max(float(np.ptp(view.points[:, 2])) for view in views) + 0.3  # + the label
+    n = len(views)
 
-def _mesh_points(visual: RobotVisual, poses: np.ndarray, max_frames: int = 40) -> np.ndarray:
-    """World corners of every part's bounding box at up to ``max_frames`` of the poses."""
-    frames = poses[:: max(1, len(poses) // max_frames)]
-    out = []
-    for part in visual.parts:
-        c = np.c_[_local_corners(part.geometry), np.ones(8)]  # (8, 4)
-        world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
-        out.append(np.einsum("fij,kj->fki", world, c)[..., :3].reshape(-1, 3))
-    return np.concatenate(out) if out else np.zeros((0, 3))
+    def scale(r: int) -> float:
+        return min(DESIGN_ASPECT / (-(-n // r) * spacing), 1.0 / (r * height * up[2]))
 
-
-def _robot_key(run: ReplayRun) -> tuple:
-    robot = run.robot
-    return (str(robot.urdf_path), tuple(sorted(robot.locked_joints.items())), robot.package_dirs)
+    best = 1
+    for r in range(2, n + 1):
+        if scale(r) > 1.1 * scale(best):
+            best = r
+    ncol = -(-n // best)
+    offsets = []
+    for k in range(n):
+        j, i = divmod(k, ncol)  # row j (0 on top), column i
+        in_row = min(ncol, n - j * ncol)
+        offsets.append((i - (in_row - 1) / 2) * spacing * right + [0.0, 0.0, -j * height])
+    return offsets, spacing, best
 
 
 def build_scene(
@@ -300,7 +254,8 @@ def build_scene(
     play: bool = True,
     loop: bool = False,
 ) -> ReplayScene:
-    """Build the meshcat commands that replay ``runs`` side by side on one timeline."""
+    """Build the meshcat commands that replay ``runs`` (of one case) side by side on one
+    timeline, each drawn by its case's hook."""
     if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise ManitrackError(f"fps must be in (0, {MAX_FPS:g}] [frames/s], got {fps}")
     if not (np.isfinite(speed) and speed > 0):
@@ -313,109 +268,52 @@ def build_scene(
     n_frames = int(np.floor((t_end - t0) / step + 1e-9)) + 1
     frames = np.arange(n_frames, dtype=float)
     times = t0 + frames * step
-
-    # one visual (so one copy of each mesh) per distinct robot, however many runs show it
-    robots = {_robot_key(run): run.robot for run in runs}
-    visuals = {key: robot_visual(robot) for key, robot in robots.items()}
-    notes = [vis.note for vis in visuals.values() if vis.note]
-
-    # forward kinematics of every run at the frame times, for the actual and reference motion
-    per_run = []
-    right = view_axes()[1]  # runs stand side by side across the view, all at one depth
-    widths = []
-    for run in runs:
-        idx = sample_indices(run.t, times)
-        poses_q = _joint_poses(run.robot.pin_model, run.q[idx])
-        poses_r = _joint_poses(run.robot.pin_model, run.r[idx])
-        ee, ee_ref = run.ee_paths()
-        pts = np.concatenate([_mesh_points(visuals[_robot_key(run)], poses_q),
-                              _mesh_points(visuals[_robot_key(run)], poses_r),
-                              poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
-        widths.append(float(np.ptp(pts @ right)))
-        per_run.append((idx, poses_q, poses_r, ee, ee_ref, pts))
-    # [m] between neighbouring bases: the widest run's extent across the view (every mesh's
-    # bounding box at every shown pose), and 5 cm between neighbours
-    spacing = max(*widths, 0.1) + 0.05
-    offsets = [(k - (len(runs) - 1) / 2) * spacing * right for k in range(len(runs))]
+    colors = palette.colors_for([run.label for run in runs])
+    shared: dict = {}  # one visual (one copy of each mesh) per distinct robot
+    views = [HOOKS[run.kind](run, sample_indices(run.t, times), c, shared)
+             for run, c in zip(runs, colors, strict=True)]
+    notes = list(dict.fromkeys(n for view in views for n in view.notes))
+    offsets, spacing, rows = _layout(views)  # rows: how many
 
     geometries: dict[str, dict] = {}
-    materials: list[dict] = []
-    children: list[dict] = []
-    tracks: list[dict] = []
-    marker = sphere_geometry(EE_MARKER_RADIUS)
-    geometries[marker["uuid"]] = marker
-    label_top = 0.0  # [m] height of the highest label
-    commands: list[dict] = []
-    run_colors = palette.colors_for([run.label for run in runs])
-    for k, (run, color, (idx, poses_q, poses_r, ee, ee_ref, _)) in enumerate(
-            zip(runs, run_colors, per_run, strict=True)):
-        vis = visuals[_robot_key(run)]
-        mat_robot = MeshPhongMaterial(color=color, shininess=40)
-        mat_ghost = MeshPhongMaterial(color=GHOST_COLOR, opacity=GHOST_OPACITY, depthWrite=False,
-                                      emissive=0x666666)
-        mat_ee = MeshBasicMaterial(color=color)
-        mat_ee_ref = MeshBasicMaterial(color=REFERENCE_PATH_COLOR)
-        materials += [m.lower(None) for m in (mat_robot, mat_ghost, mat_ee, mat_ee_ref)]
+    materials: dict[str, dict] = {}
+    children, tracks, commands, pts = [], [], [], []
+    for k, (run, view, offset) in enumerate(zip(runs, views, offsets, strict=True)):
         members = []
-        for role, poses, mat in (("robot", poses_q, mat_robot), ("ghost", poses_r, mat_ghost)):
-            for part in vis.parts:
-                geometries.setdefault(part.geometry["uuid"], part.geometry)
-                node = f"run{k}_{role}_{part.name}"
-                world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
-                members.append(_instance(node, part.geometry["uuid"], mat.uuid, world[0],
-                                         renderOrder=int(role == "ghost")))
-                if part.parent_joint != 0:  # the base does not move: no track
-                    tracks.extend(_track(node, frames, world))
-        for name, path, mat in (("ee", ee, mat_ee), ("ee_ref", ee_ref, mat_ee_ref)):
-            node = f"run{k}_{name}"
-            pos = pose(np.broadcast_to(np.eye(3), (n_frames, 3, 3)), path[idx])
-            members.append(_instance(node, marker["uuid"], mat.uuid, pos[0]))
-            tracks.extend(_track(node, frames, pos))
-        target = _target_frames(run, idx)
-        if target is not None:  # an end-effector reference: its target frame, moving
-            tri = triad(TARGET_FRAME_SIZE)
-            geom, mat = tri.geometry.lower(None), tri.material.lower(None)
-            geometries[geom["uuid"]] = geom
-            materials.append(mat)
-            node = f"run{k}_ee_target"
-            members.append(_instance(node, geom["uuid"], mat["uuid"], target[0],
-                                     type="LineSegments"))
-            tracks.extend(_track(node, frames, target))
-        group = pose(np.eye(3), offsets[k])
+        for part in view.parts:
+            geometries.setdefault(part.geometry["uuid"], part.geometry)
+            materials.setdefault(part.material["uuid"], part.material)
+            node = f"run{k}_{part.name}"
+            moving = part.poses.ndim == 3
+            members.append(_instance(node, part, part.poses[0] if moving else part.poses))
+            if moving:
+                tracks.extend(_track(node, frames, part.poses))
+        group = pose(np.eye(3), offset)
         children.append({"uuid": str(uuid.uuid4()), "type": "Group", "name": f"run{k}",
                          "matrix": _matrix(group), "children": members})
-
-        # end-effector paths and label: light, separate objects (toggle them in the meshcat menu)
-        for name, path, line_color in (("actual", ee, color),
-                                       ("reference", ee_ref, REFERENCE_PATH_COLOR)):
-            line = Line(PointsGeometry(np.asarray(path, np.float32).T),
-                        LineBasicMaterial(color=line_color))
-            commands.append(SetObject(line, path=_path("paths", f"run{k}", name)).lower())
-        commands.append(SetTransform(group, _path("paths", f"run{k}")).lower())
-        top = float(np.max(np.concatenate([poses_q[:, :, 2, 3].ravel(), ee[:, 2]])))
-        label_top = max(label_top, top + 0.12)
+        label = offset + [0.0, 0.0, float(view.points[:, 2].max()) + 0.12]
         commands.append({"type": "set_object", "path": path_string("labels", f"run{k}"),
-                         "object": _label_object(run.label, offsets[k] + [0.0, 0.0, top + 0.12],
-                                                 min(0.6, 0.45 * spacing))})
+                         "object": _label_object(run.label, label, 0.45 * spacing)})
+        pts += [view.points + offset, label[None]]
 
     group = {"uuid": str(uuid.uuid4()), "type": "Group", "name": "replay",
              "matrix": _matrix(np.eye(4)), "children": children}
     commands.insert(0, {"type": "set_object", "path": path_string("robots"), "object": {
         "metadata": {"version": 4.5, "type": "Object"}, "geometries": list(geometries.values()),
-        "materials": materials, "object": group}})
+        "materials": list(materials.values()), "object": group}})
 
-    # framing: everything shown (every robot and ghost at every frame, the paths, the labels)
-    # is moved so that its bounding box is centred on the origin, where meshcat's camera looks,
-    # the floor grid and axes with it (so the robots still stand on the floor); the camera then
-    # backs off just enough for the box to fill FILL of the view.
-    pts = np.concatenate([run_pts + offsets[k] for k, (*_, run_pts) in enumerate(per_run)])
-    pts = np.vstack([pts, [[0.0, 0.0, label_top]]])  # + the labels
-    view = np.stack(view_axes())  # rows: towards the camera, right, up
-    proj = pts @ view.T
-    centre = 0.5 * (proj.min(axis=0) + proj.max(axis=0)) @ view  # centred in the view
+    # framing: everything shown (every part at every frame, the paths, the labels) is moved so
+    # that its bounding box is centred on the origin, where meshcat's camera looks, the floor
+    # with it; the camera then backs off just enough for the box to fill FILL of the view.
+    pts = np.concatenate(pts)
+    axes = np.stack(view_axes())  # rows: towards the camera, right, up
+    proj = pts @ axes.T
+    centre = 0.5 * (proj.min(axis=0) + proj.max(axis=0)) @ axes  # centred in the view
     size = float(np.max(proj.max(axis=0) - proj.min(axis=0)))
     # the points are the meshes' bounding-box corners: a 1% pad is for rounding only
-    framing, zoom = frame_view(pts, centre, pad=0.01 * size)
+    floor_z = min(view.floor_z + offset[2] for view, offset in zip(views, offsets, strict=True))
+    framing, zoom = frame_view(pts, centre, pad=0.01 * size, floor_z=floor_z,
+                               margin=0.3 if rows == 1 else 0.05)
     commands += framing
     options = {"play": bool(play), "repetitions": 1_000_000 if loop else 1}
     # the viewer ignores the command's path; the meshcat server stores the animation at this
@@ -424,6 +322,6 @@ def build_scene(
                      "animations": [{"path": path_string("robots"), "clip": {
                          "fps": float(fps), "name": "default", "tracks": tracks}}]})
     return ReplayScene(commands=tuple(commands), labels=tuple(run.label for run in runs),
-                       colors=tuple(run_colors), notes=tuple(notes), fps=float(fps),
+                       colors=tuple(colors), notes=tuple(notes), fps=float(fps),
                        speed=float(speed), n_frames=n_frames, t0=t0, sim_duration=t_end - t0,
-                       zoom=zoom)
+                       zoom=zoom, kind=runs[0].kind)

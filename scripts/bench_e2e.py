@@ -1,0 +1,144 @@
+"""The time a user waits, end to end, as ratios measured in one process (issue 23).
+
+Every figure is taken in the same run, so that a shared, noisy machine moves them together:
+
+* ``unit_s``: 100,000 ``mujoco.mj_step`` calls of a one-hinge model (the machine unit);
+* ``deps_core_s``: ``python -c "import numpy, scipy.interpolate, mujoco, pinocchio"``;
+* ``deps_s``: the same plus ``scipy`` and ``matplotlib.pyplot``;
+* ``import_s``: ``python -c "import manitrack"``;
+* ``compare_s``: ``manitrack compare --robot ur5 --realistic`` into a scratch folder;
+  ``compare_html_s`` the same with ``--html``; ``sim_s`` the summed ``wall_time_s`` of its runs;
+* ``sweep_wall_s`` (the command) and ``sweep_run_s`` (its summary's ``wall_time_s``) for
+  ``examples/robustness_sweep.toml``;
+* ``adaptive_realistic_over_exact``: adaptive-pd's loop time per step under ``--realistic`` over
+  its time per step with the exact model (both from ``wall_time_s`` / ``n_samples``).
+
+The targets are checked in units: ``import_s <= deps_core_s + 0.5``,
+``compare_s <= deps_s + sim_s + 5``, ``compare_html_s <= compare_s + 5``. Each subprocess
+figure is the minimum of ``--repeats`` runs (the least disturbed). Run:
+
+    python scripts/bench_e2e.py [--json] [--repeats 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+
+ROOT = Path(__file__).resolve().parent.parent
+HINGE = """<mujoco><worldbody><body><joint type="hinge"/>
+<geom type="capsule" size="0.05" fromto="0 0 0 0.3 0 0" mass="1"/></body></worldbody></mujoco>"""
+DEPS_CORE = "import numpy, scipy.interpolate, mujoco, pinocchio"
+DEPS = DEPS_CORE + ", scipy, matplotlib.pyplot"
+
+
+def unit_seconds(steps: int = 100_000) -> float:
+    """[s] ``steps`` calls of ``mj_step`` on a one-hinge model (the best of three)."""
+    model = mujoco.MjModel.from_xml_string(HINGE)
+    data = mujoco.MjData(model)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def timed(args: list[str], repeats: int) -> float:
+    """[s] wall time of the best of ``repeats`` runs of a command (refused if it fails)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        done = subprocess.run(args, cwd=ROOT, capture_output=True, text=True)
+        best = min(best, time.perf_counter() - t0)
+        if done.returncode != 0:
+            raise SystemExit(f"{' '.join(args)} failed (rc {done.returncode}):\n{done.stderr}")
+    return best
+
+
+def manitrack(*args: str) -> list[str]:
+    return [sys.executable, "-m", "manitrack.cli", *args]
+
+
+def runs(folder: Path) -> list[dict]:
+    return json.loads((folder / "summary.json").read_text())["runs"]
+
+
+def per_step(folder: Path, law: str) -> float:
+    run = next(r for r in runs(folder) if r["controller"] == law)
+    return run["wall_time_s"] / run["n_samples"]
+
+
+def measure(repeats: int) -> dict:
+    py = sys.executable
+    with tempfile.TemporaryDirectory(prefix="bench_e2e_") as tmp:
+        scratch = Path(tmp)
+        fig = {"unit_s": unit_seconds(),
+               "deps_core_s": timed([py, "-c", DEPS_CORE], repeats),
+               "deps_s": timed([py, "-c", DEPS], repeats),
+               "import_s": timed([py, "-c", "import manitrack"], repeats)}
+        compare = manitrack("compare", "--robot", "ur5", "--realistic")
+        fig["compare_s"] = timed([*compare, "--out", str(scratch / "c")], repeats)
+        fig["sim_s"] = sum(r["wall_time_s"] for r in runs(scratch / "c"))
+        fig["compare_html_s"] = timed([*compare, "--out", str(scratch / "h"), "--html"], repeats)
+        exact = manitrack("compare", "--robot", "ur5", "--controllers", "adaptive-pd",
+                          "--out", str(scratch / "e"))
+        timed(exact, 1)
+        fig["adaptive_realistic_over_exact"] = (per_step(scratch / "c", "adaptive-pd")
+                                                / per_step(scratch / "e", "adaptive-pd"))
+        sweep = scratch / "s"
+        fig["sweep_wall_s"] = timed(manitrack("sweep", "examples/robustness_sweep.toml",
+                                              "--out", str(sweep), "--no-progress"), 1)
+        summary = json.loads((sweep / "summary.json").read_text())
+        fig["sweep_run_s"] = summary.get("run_time_s", summary["wall_time_s"])
+    unit = fig["unit_s"]
+    units = {k.removesuffix("_s") + "_units": v / unit for k, v in fig.items()
+             if k.endswith("_s") and k != "unit_s"}
+    targets = {
+        "import_s <= deps_core_s + 0.5 units": fig["import_s"] <= fig["deps_core_s"] + 0.5 * unit,
+        "compare_s <= deps_s + sim_s + 5 units":
+            fig["compare_s"] <= fig["deps_s"] + fig["sim_s"] + 5 * unit,
+        "compare_html_s <= compare_s + 5 units":
+            fig["compare_html_s"] <= fig["compare_s"] + 5 * unit,
+    }
+    return {"figures": fig, "in_units": units,
+            "manitrack_compare_overhead_units":
+                (fig["compare_s"] - fig["deps_s"] - fig["sim_s"]) / unit,
+            "import_over_deps_core_units": (fig["import_s"] - fig["deps_core_s"]) / unit,
+            "html_over_compare_units": (fig["compare_html_s"] - fig["compare_s"]) / unit,
+            "targets": targets, "load_average": os.getloadavg(), "repeats": repeats}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="runs of each timed command; the minimum is kept (default 1)")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats must be at least 1, got {args.repeats}")
+    result = measure(args.repeats)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    for key, value in result["figures"].items():
+        print(f"{key:32s} {value:10.3f}")
+    for key, value in result["in_units"].items():
+        print(f"{key:32s} {value:10.2f}")
+    for key, ok in result["targets"].items():
+        print(f"{'PASS' if ok else 'MISS'}  {key}")
+    print("load average", " ".join(f"{x:.2f}" for x in result["load_average"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

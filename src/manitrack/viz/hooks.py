@@ -1,0 +1,236 @@
+"""The scene hook of each case: what one run shows, as parts for :func:`~.scene.build_scene`.
+
+A hook takes a run, the indices of the logged samples shown at the animation frames, the run's
+colour and a dict shared by the runs of one scene (so that a mesh is stored once however many
+runs show it), and returns a :class:`RunView`: parts, each a three.js geometry and material at
+one pose per frame (or a still pose), and the points [m] the view must hold.
+
+* ``joint`` (arms): the robot at q(t) in the run's colour, a glass ghost at r(t) drawn behind
+  the robot where they coincide (polygon offset, no depth write: no z-fighting), markers and
+  lines for the actual and reference end-effector paths, and for an end-effector reference the
+  moving target frame (x, y, z axes in red, green, blue);
+* ``attitude``: a box and its triad at R(t), a dark grey triad at R_ref(t);
+* ``pointing``: the unit sphere and a rod with a ball at q(t) and at r(t) (dark grey);
+* ``pose``: a box and its triad at g(t), a glass ghost and a grey triad at g_ref(t), and the
+  reference's path.
+
+Adding a case is one function here and one entry in :data:`HOOKS` and :data:`LEGEND`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from meshcat import geometry as g
+from scipy.spatial.transform import Rotation
+
+from manitrack.geometry.se3 import pose
+from manitrack.geometry.so3 import quat_to_matrix
+from manitrack.viz import palette
+from manitrack.viz.results import ReplayRun
+from manitrack.viz.visual import RobotVisual, robot_visual, sphere_geometry
+
+GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
+#: the ghost's depth pushed back (three.js polygon offset): where it coincides with the robot,
+#: the robot's surface wins the depth test instead of both flickering (z-fighting)
+BEHIND = {"polygonOffset": True, "polygonOffsetFactor": 2.0, "polygonOffsetUnits": 4.0}
+EE_MARKER_RADIUS = 0.018  # [m]
+TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame
+
+#: what each case shows, for the legend
+LEGEND = {
+    "joint": "solid: the robot q(t); white glass ghost: the reference r(t); lines: end-effector "
+             "paths (robot colour: actual, dark grey: reference)",
+    "attitude": "box and RGB triad: the body R(t); dark grey triad: the reference R_ref(t)",
+    "pointing": "rod and ball: the pointing direction q(t); dark grey: the reference r(t)",
+    "pose": "box and RGB triad: the body g(t); glass box, dark grey triad and path: the "
+            "reference g_ref(t)",
+}
+
+
+@dataclass(frozen=True)
+class Part:
+    """One object of a run: a stored geometry and material at a pose per frame, or still."""
+
+    name: str  # node name within the run: letters, digits and '_'
+    geometry: dict  # three.js geometry JSON (with its uuid)
+    material: dict  # three.js material JSON (with its uuid)
+    poses: np.ndarray  # (n_frames, 4, 4) in the run's frame [m], or (4, 4) if it does not move
+    type: str = "Mesh"  # or "Line", "LineSegments"
+
+
+@dataclass(frozen=True)
+class RunView:
+    """What one run shows."""
+
+    parts: list[Part]
+    points: np.ndarray  # (n, 3) [m] the view must hold, in the run's frame
+    floor_z: float  # [m] height of the floor under the run
+    notes: tuple[str, ...] = ()
+
+
+def _phong(color: int, **kw) -> dict:
+    return g.MeshPhongMaterial(color=color, **kw).lower(None)
+
+
+def _glass() -> dict:
+    return _phong(palette.GHOST, opacity=GHOST_OPACITY, transparent=True, depthWrite=False,
+                  emissive=0x666666, **BEHIND)
+
+
+def _line(name: str, points: np.ndarray, color: int) -> Part:
+    """A still polyline through ``points`` (n, 3) [m]."""
+    return Part(name, g.PointsGeometry(np.asarray(points, np.float32).T).lower(None),
+                g.LineBasicMaterial(color=color).lower(None), np.eye(4), "Line")
+
+
+def _triad(name: str, scale: float, poses: np.ndarray, color: int | None = None) -> Part:
+    """meshcat's triad (x, y, z in red, green, blue), or all in ``color``."""
+    tri = g.triad(scale)
+    mat = tri.material if color is None else g.LineBasicMaterial(color=color, linewidth=2)
+    return Part(name, tri.geometry.lower(None), mat.lower(None), poses, "LineSegments")
+
+
+def _joint_poses(model: pin.Model, qs: np.ndarray) -> np.ndarray:
+    """World poses of every joint, shape (n, njoints, 4, 4)."""
+    data = model.createData()
+    out = np.empty((len(qs), model.njoints, 4, 4))
+    for i, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        out[i] = [M.homogeneous for M in data.oMi]
+    return out
+
+
+def _local_corners(geometry: dict) -> np.ndarray:
+    """The 8 corners (8, 3) [m] of a part's bounding box in its own frame."""
+    kind = geometry.get("type")
+    if kind == "BufferGeometry":
+        raw = geometry["data"]["attributes"]["position"]["array"]
+        v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+    elif kind == "SphereGeometry":
+        hi = np.full(3, geometry["radius"])
+        lo = -hi
+    elif kind == "CylinderGeometry":  # three.js: axis along y
+        r = max(geometry["radiusTop"], geometry["radiusBottom"])
+        hi = np.array([r, geometry["height"] / 2, r])
+        lo = -hi
+    else:  # BoxGeometry: the parts of viz/visual are of these four kinds
+        hi = 0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
+        lo = -hi
+    return np.array(list(itertools.product(*zip(lo, hi, strict=True))), float)
+
+
+def _mesh_points(visual: RobotVisual, poses: np.ndarray, max_frames: int = 40) -> np.ndarray:
+    """World corners of every part's bounding box at up to ``max_frames`` of the poses."""
+    frames = poses[:: max(1, len(poses) // max_frames)]
+    out = [np.zeros((0, 3))]
+    for part in visual.parts:
+        c = np.c_[_local_corners(part.geometry), np.ones(8)]  # (8, 4)
+        world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
+        out.append(np.einsum("fij,kj->fki", world, c)[..., :3].reshape(-1, 3))
+    return np.concatenate(out)
+
+
+def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
+    """Poses (n, 4, 4) of the end-effector target at the frames, for a run along an
+    end-effector reference (arrays ``ee_pos_ref``, ``ee_quat_ref`` (qw, qx, qy, qz)); else None."""
+    arrays = run.rollout.arrays
+    if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
+        return None
+    quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
+    return pose(quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])  # normalised
+
+
+def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
+    """The robot at q(t), its ghost at r(t), the end-effector paths (and target frame)."""
+    robot = run.robot
+    key = (str(robot.urdf_path), tuple(sorted(robot.locked_joints.items())), robot.package_dirs)
+    vis = shared.get(key) or shared.setdefault(key, robot_visual(robot))
+    marker = shared.setdefault("marker", sphere_geometry(EE_MARKER_RADIUS))
+    poses_q, poses_r = (_joint_poses(robot.pin_model, x[idx]) for x in (run.q, run.r))
+    parts = []
+    for role, poses, mat in (("robot", poses_q, _phong(color, shininess=40)),
+                             ("ghost", poses_r, _glass())):
+        for part in vis.parts:
+            world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
+            parts.append(Part(f"{role}_{part.name}", part.geometry, mat,
+                              world if part.parent_joint else world[0]))  # the base is still
+    ee, ee_ref = run.ee_paths()
+    for name, path, c in (("ee", ee, color), ("ee_ref", ee_ref, palette.REFERENCE)):
+        parts.append(Part(name, marker, g.MeshBasicMaterial(color=c).lower(None),
+                          pose(np.broadcast_to(np.eye(3), (len(idx), 3, 3)), path[idx])))
+        parts.append(_line(f"{name}_path", path, c))
+    target = _target_frames(run, idx)
+    if target is not None:  # an end-effector reference: its target frame, moving
+        parts.append(_triad("ee_target", TARGET_FRAME_SIZE, target))
+    points = np.concatenate([_mesh_points(vis, poses_q), _mesh_points(vis, poses_r),
+                             poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
+    return RunView(parts, points, 0.0, (vis.note,) if vis.note else ())
+
+
+def _ball(radius: float) -> np.ndarray:
+    """64 points of a Fibonacci sphere [m]: what the view must hold of a body turning about
+    the origin."""
+    k = np.arange(64) + 0.5
+    z = 1 - 2 * k / 64
+    phi = np.pi * (1 + 5**0.5) * k
+    rho = np.sqrt(1 - z**2)
+    return radius * np.c_[rho * np.cos(phi), rho * np.sin(phi), z]
+
+
+def attitude(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
+    """The body (a box and its triad) at R(t), a grey triad (longer) at R_ref(t)."""
+    q, r = pose(np.asarray(run.q)[idx]), pose(np.asarray(run.r)[idx])
+    parts = [Part("body", g.Box([0.8, 0.5, 0.25]).lower(None),
+                  _phong(color, opacity=0.75, transparent=True), q),
+             _triad("body_frame", 0.9, q), _triad("reference_frame", 1.3, r, palette.REFERENCE)]
+    return RunView(parts, _ball(1.3), -1.35)  # [m] the longest triad turns about the origin
+
+
+def _rod_poses(u: np.ndarray) -> np.ndarray:
+    """Poses of a unit meshcat cylinder (along its y axis, centred) from the origin to each unit
+    vector u (n, 3): the least rotation taking y to u (by pi about x if u = -y)."""
+    y = np.array([0.0, 1.0, 0.0])
+    axis = np.cross(y, u)
+    s = np.linalg.norm(axis, axis=1)
+    angle = np.arctan2(s, u @ y)
+    rotvec = np.where((s > 1e-12)[:, None], axis * (angle / np.maximum(s, 1e-12))[:, None],
+                      angle[:, None] * [1.0, 0.0, 0.0])
+    return pose(Rotation.from_rotvec(rotvec).as_matrix(), 0.5 * u)
+
+
+def pointing(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
+    """The unit sphere, and a rod with a ball at its tip to q(t) and (dark grey) to r(t)."""
+    parts = [Part("sphere", g.Sphere(1.0).lower(None),
+                  _phong(0xDDDDDD, opacity=0.25, transparent=True), np.eye(4))]
+    for name, u, c, width in (("q", run.q, color, 0.015), ("r", run.r, palette.REFERENCE, 0.01)):
+        u = np.asarray(u, float)[idx]
+        mat = g.MeshLambertMaterial(color=c).lower(None)
+        parts += [Part(f"{name}_rod", g.Cylinder(1.0, width).lower(None), mat, _rod_poses(u)),
+                  Part(f"{name}_tip", g.Sphere(3.3 * width).lower(None), mat,
+                       pose(np.broadcast_to(np.eye(3), (len(u), 3, 3)), u))]
+    return RunView(parts, _ball(1.05), -1.1)  # [m] the unit sphere and the tips
+
+
+def pose_body(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
+    """The body (a box and its triad) at g(t); a ghost of it, a grey triad and the path at g_ref."""
+    q, r = np.asarray(run.q, float), np.asarray(run.r, float)
+    box = g.Box([0.3, 0.2, 0.1]).lower(None)
+    parts = [Part("body", box, _phong(color, opacity=0.8, transparent=True), q[idx]),
+             _triad("body_frame", 0.3, q[idx]),
+             Part("reference_ghost", box, _glass(), r[idx]),
+             _triad("reference_frame", 0.45, r[idx], palette.REFERENCE),
+             _line("reference_path", r[:, :3, 3], palette.REFERENCE)]
+    p = np.concatenate([q[:, :3, 3], r[:, :3, 3]])
+    points = np.concatenate([p - 0.45, p + 0.45])  # [m] the longest triad about each position
+    return RunView(parts, points, float(points[:, 2].min()) - 0.05)
+
+
+#: the scene hook of each case, by the rollout's ``meta["kind"]``
+HOOKS: dict[str, Callable[[ReplayRun, np.ndarray, int, dict], RunView]] = {
+    "joint": arm, "attitude": attitude, "pointing": pointing, "pose": pose_body}
