@@ -4,12 +4,11 @@ Two entry points, both taking ``results`` = a results folder (``summary.json`` +
 run), one ``.npz`` log, or a list of :class:`~manitrack.rollout.Rollout` objects, of any case
 (arm, attitude, pointing, pose: :mod:`manitrack.viz.hooks` draws each):
 
-* :func:`write_html` writes one HTML file that plays in any browser with no server: meshcat's
-  viewer script, every mesh once, and an animation that carries only poses (``fps`` frames per
-  second of playback). ``manitrack compare --html FILE`` and ``manitrack replay --html FILE``
-  call it.
+* :func:`write_html` writes one HTML file (``page.html`` filled in) that plays in any browser
+  with no server: meshcat's viewer script, every mesh once, and an animation that carries only
+  poses (``fps`` frames per second of playback).
 * :func:`serve` starts a meshcat server on 127.0.0.1, sends it the same scene and returns a
-  :class:`LiveViewer` (its ``url`` is the page to open); ``manitrack replay RESULTS`` calls it.
+  :class:`LiveViewer` (its ``url`` is the page to open).
 
 Several runs stand side by side, labelled, on one timeline, scrubbable from meshcat's
 *Animations* menu (play, pause, drag the time slider). Replay never re-simulates. Nothing is
@@ -23,6 +22,7 @@ import contextlib
 import html
 import io
 import json
+import string
 import subprocess
 import time
 import warnings
@@ -43,95 +43,36 @@ from manitrack.viz.hooks import LEGEND
 from manitrack.viz.results import Results, load_runs
 from manitrack.viz.scene import ReplayScene, build_scene
 
-__all__ = [
-    "LiveViewer",
-    "ReplayWarning",
-    "build_replay",
-    "live_viewer",
-    "serve",
-    "static_page",
-    "write_html",
-]
+__all__ = ["LiveViewer", "ReplayWarning", "build_replay", "serve", "static_page", "write_html"]
 
 
 class ReplayWarning(UserWarning):
     """Something the replay shows differently than asked (e.g. simple shapes for missing meshes)."""
 
 
-def _meshcat_script() -> str:
-    """meshcat's bundled browser viewer (three.js + MeshCat.Viewer), read from the package."""
-    path = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as exc:  # pragma: no cover - a broken meshcat install
-        raise ManitrackError(
-            f"cannot read meshcat's viewer script {path}: {exc}; reinstall "
-            "meshcat (pip install --force-reinstall meshcat)"
-        ) from exc
-
-
-_PAGE = """<!DOCTYPE html>
-<html>
-<head>
-<meta charset="utf-8">
-<title>{title}</title>
-<style>
-body {{ margin: 0; }}
-#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-#manitrack-legend {{ position: absolute; left: 8px; top: 8px; padding: 6px 10px;
-  background: rgba(255, 255, 255, 0.85); font: 13px sans-serif; border-radius: 4px;
-  max-width: 45vw; pointer-events: none; }}
-#manitrack-legend .swatch {{ display: inline-block; width: 10px; height: 10px;
-  margin-right: 4px; }}
-</style>
-</head>
-<body>
-<div id="meshcat-pane"></div>
-{legend}
-<script>
-{meshcat}
-</script>
-<script>
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-(function () {{
-  var commands = {commands};
-  for (var i = 0; i < commands.length; i++) {{
-    var raw = atob(commands[i]);
-    var bytes = new Uint8Array(raw.length);
-    for (var j = 0; j < raw.length; j++) {{ bytes[j] = raw.charCodeAt(j); }}
-    viewer.handle_command_bytearray(bytes);
-  }}
-}})();
-{script}
-</script>
-</body>
-</html>
-"""
-
-
-def static_page(
-    commands: Sequence[dict], *, title: str = "manitrack replay", legend: str = "", script: str = ""
-) -> str:
+def static_page(commands: Sequence[dict], *, title: str = "manitrack replay", legend: str = "",
+                replay: dict | None = None) -> str:
     """A self-contained HTML page: meshcat's viewer script plus ``commands`` (lowered dicts).
 
     The commands are msgpack-encoded (as the meshcat server sends them) and applied in order,
-    synchronously, when the page loads; ``script`` (JavaScript) runs afterwards with ``viewer``
-    (a ``MeshCat.Viewer``) in scope. ``legend`` is HTML shown over the top-left corner.
-    ``static_page([])`` is meshcat's empty scene (grid, axes, background).
+    synchronously, when the page loads; ``legend`` is HTML shown over the top-left corner;
+    ``replay`` (``zoom``, ``t0``, ``speed``, ``paused_at``) sets the camera zoom for the window,
+    the clock and an opening pause. ``static_page([])`` is meshcat's empty scene.
     """
+    script = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+    try:
+        viewer = script.read_text(encoding="utf-8")
+    except OSError as exc:  # pragma: no cover - a broken meshcat install
+        raise ManitrackError(f"cannot read meshcat's viewer script {script}: {exc}; reinstall "
+                             "meshcat (pip install --force-reinstall meshcat)") from exc
     encoded = [base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in commands]
-    return _PAGE.format(
-        title=html.escape(title),
-        legend=legend,
-        meshcat=_meshcat_script(),
-        commands=json.dumps(encoded),
-        script=script,
-    )
+    page = string.Template((Path(__file__).parent / "page.html").read_text(encoding="utf-8"))
+    return page.substitute(title=html.escape(title), legend=legend, meshcat=viewer,
+                           commands=json.dumps(encoded), replay=json.dumps(replay))
 
 
 def _legend(scene: ReplayScene) -> str:
-    """The legend over the top-left corner: the title with the clock, one colour swatch per run,
-    what the case shows and how to play it."""
+    """The legend: the title with the clock, a colour swatch per run, what the case shows."""
     rows = "".join(f'<div><span class="swatch" style="background:#{c:06x}"></span>'
                    f"{html.escape(label)}</div>"
                    for label, c in zip(scene.labels, scene.colors, strict=True))
@@ -142,44 +83,15 @@ def _legend(scene: ReplayScene) -> str:
             "</div></div>")
 
 
-def framing_script(zoom: tuple[float, float]) -> str:
-    """JS that zooms the camera to fill the window, whatever its aspect (see zoom_limits)."""
-    kv, kh = zoom
-    return (
-        "(function () { function frame() {"
-        " var a = window.innerWidth / Math.max(1, window.innerHeight);"
-        f" viewer.camera.zoom = Math.max(0.05, Math.min({kv!r}, {kh!r} * a));"
-        " viewer.camera.updateProjectionMatrix(); if (viewer.set_dirty) viewer.set_dirty(); }"
-        " frame(); window.addEventListener('resize', frame); })();\n"
-    )
-
-
-def clock_script(t0: float, speed: float) -> str:
-    """JS showing the simulated time t = t0 + speed * (animation time) in the legend."""
-    return (
-        "setInterval(function () {"
-        " var el = document.getElementById('manitrack-time');"
-        f" if (el) {{ el.textContent = 't = ' + ({t0!r} + {speed!r} *"
-        " viewer.animator.time).toFixed(2) + ' s'; } }, 100);"
-    )
-
-
-def build_replay(
-    results: Results,
-    *,
-    fps: float = 30.0,
-    speed: float = 1.0,
-    loop: bool = False,
-    play: bool = True,
-    robot: RobotModel | None = None,
-) -> ReplayScene:
+def build_replay(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool = False,
+                 play: bool = True, robot: RobotModel | None = None) -> ReplayScene:
     """Load and check ``results`` and build the replay scene (no file written, no server).
 
     Notes about the scene (e.g. simple shapes drawn because meshes are missing) are in
     ``scene.notes``; :func:`write_html` and :func:`serve` also issue them as ReplayWarning.
     """
-    runs = load_runs(results, robot=robot)
-    return build_scene(runs, fps=fps, speed=speed, play=play, loop=loop)
+    return build_scene(load_runs(results, robot=robot), fps=fps, speed=speed, play=play,
+                       loop=loop)
 
 
 def _warn_notes(scene: ReplayScene) -> None:
@@ -199,32 +111,24 @@ def write_html(
 ) -> Path:
     """Write a self-contained HTML replay of ``results`` and return its path.
 
-    ``results`` is a results folder, one ``.npz`` log, or a list of Rollouts (several runs are
-    shown side by side on one timeline). The file needs no server and no network: it embeds
-    meshcat's viewer script (about 0.85 MB), each mesh once, and one pose per moving part per
-    frame, at ``fps`` frames per second of playback (the log is subsampled to the nearest sample).
-    ``robot`` overrides the robot named in the logs. The file is written atomically. Raises
-    ResultsError / ManitrackError for bad input before anything is written; issues a
-    ReplayWarning for each note (e.g. meshes not found, simple shapes drawn instead).
+    The file needs no server and no network: it embeds meshcat's viewer script (about 0.85 MB),
+    each mesh once, and one pose per moving part per frame, at ``fps`` frames per second of
+    playback (the log is subsampled to the nearest sample). ``robot`` overrides the robot named
+    in arm logs. The file is written atomically. Raises ResultsError / ManitrackError for bad
+    input before anything is written; issues a ReplayWarning for each note.
     """
     path = Path(path)
     if path.is_dir():
         raise ManitrackError(f"{path} is a folder; pass a file name such as {path / 'replay.html'}")
     scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
-    script = framing_script(scene.zoom) + clock_script(scene.t0, scene.speed)
-    if paused_at is not None:
-        t_last = scene.t0 + scene.sim_duration
-        if not (scene.t0 <= paused_at <= t_last):
-            raise ManitrackError(
-                f"paused_at = {paused_at} s is outside the runs' time span "
-                f"[{scene.t0:g}, {t_last:g}] s"
-            )
-        script += (
-            f"\nviewer.animator.pause(); viewer.animator.seek({scene.animation_time(paused_at)!r});"
-            f"\nviewer.animator.display_progress({scene.animation_time(paused_at)!r});"
-        )
-    title = "manitrack replay: " + ", ".join(scene.labels)
-    page = static_page(scene.commands, title=title, legend=_legend(scene), script=script)
+    t_last = scene.t0 + scene.sim_duration
+    if paused_at is not None and not (scene.t0 <= paused_at <= t_last):
+        raise ManitrackError(f"paused_at = {paused_at} s is outside the runs' time span "
+                             f"[{scene.t0:g}, {t_last:g}] s")
+    replay = {"zoom": scene.zoom, "t0": scene.t0, "speed": scene.speed,
+              "paused_at": None if paused_at is None else scene.animation_time(paused_at)}
+    page = static_page(scene.commands, title="manitrack replay: " + ", ".join(scene.labels),
+                       legend=_legend(scene), replay=replay)
     _warn_notes(scene)
     return write_bytes_atomic(path, page.encode("utf-8"))
 
@@ -235,7 +139,7 @@ class LiveViewer:
 
     url: str  # the page to open, e.g. http://127.0.0.1:7000/static/
     visualizer: Any = field(repr=False)  # the meshcat.Visualizer
-    scene: ReplayScene | None = field(repr=False)
+    scene: ReplayScene = field(repr=False)
     server: subprocess.Popen | None = field(default=None, repr=False)  # ours, or None
 
     def close(self) -> None:
@@ -273,16 +177,19 @@ class LiveViewer:
         self.close()
 
 
-def live_viewer(commands: Sequence[dict], *, zmq_url: str | None = None,
-                scene: ReplayScene | None = None) -> LiveViewer:
-    """Send lowered meshcat ``commands`` to a live viewer and return it.
+def serve(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool = False,
+          robot: RobotModel | None = None, zmq_url: str | None = None,
+          open_browser: bool = False) -> LiveViewer:
+    """Serve a replay of ``results`` in meshcat's live viewer and return the running viewer.
 
-    Without ``zmq_url`` it starts a meshcat server of its own (:mod:`manitrack.viz.server`:
-    HTTP and ZeroMQ on 127.0.0.1 only, gone when this process ends), stopped by
-    :meth:`LiveViewer.close`.
+    Starts a meshcat server of its own (:mod:`manitrack.viz.server`: HTTP and ZeroMQ on
+    127.0.0.1 only, gone when this process ends) unless ``zmq_url`` names a running one, and
+    sends it the scene of :func:`write_html` (it plays at once; a browser opened later receives
+    the whole scene). Bad input raises before the server starts.
     """
     from manitrack.viz import server as loopback
 
+    scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
     proc = None
     if zmq_url is None:
         proc, zmq_url, _ = loopback.start()
@@ -296,39 +203,12 @@ def live_viewer(commands: Sequence[dict], *, zmq_url: str | None = None,
         raise
     viewer = LiveViewer(url=vis.url(), visualizer=vis, scene=scene, server=proc)
     try:
-        for command in commands:  # already lowered: window.send only calls .lower()
+        for command in scene.commands:  # already lowered: window.send only calls .lower()
             vis.window.send(SimpleNamespace(lower=lambda command=command: command))
     except BaseException:
         viewer.close()
         raise
-    return viewer
-
-
-def serve(
-    results: Results,
-    *,
-    fps: float = 30.0,  # [frames/s]
-    speed: float = 1.0,  # simulated seconds per second of playback
-    loop: bool = False,
-    robot: RobotModel | None = None,
-    zmq_url: str | None = None,
-    open_browser: bool = False,
-    block: bool = False,
-) -> LiveViewer:
-    """Serve a replay of ``results`` in meshcat's live viewer and return the running viewer.
-
-    Starts a meshcat server on 127.0.0.1 only (:func:`live_viewer`; ports from 7000 for the
-    page, 6000 for zmq) unless ``zmq_url`` names a running one, and sends it the scene of
-    :func:`write_html` (it plays at once; a browser opened later receives the whole scene).
-    ``viewer.url`` is the page to open. With ``block=True`` it prints the URL and waits for Ctrl-C,
-    then stops the server. Bad input raises before the server starts.
-    """
-    scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
-    viewer = live_viewer(scene.commands, zmq_url=zmq_url, scene=scene)
     _warn_notes(scene)
     if open_browser:
         webbrowser.open(viewer.url, new=2)
-    if block:
-        print(f"meshcat replay at {viewer.url} (Ctrl-C to stop)", flush=True)
-        viewer.wait()
     return viewer

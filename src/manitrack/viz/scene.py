@@ -9,9 +9,10 @@ every case. Layout (meshcat paths under ``/meshcat/manitrack``):
   animation on ``robots`` moves the instances (position + quaternion per frame).
 * ``labels/run<k>``: the run's label above it.
 
-Runs stand side by side across the view, ``spacing`` apart. The camera frames whatever is shown:
-a 3/4 view (:func:`view_axes`) of everything moved so that its bounding box is centred where
-the camera looks, at the distance where it fills 95% of the view (:func:`camera_position`).
+Runs stand side by side across the view (in rows when there are many: :func:`_layout`). The
+camera frames whatever is shown (every part at every frame, the labels): a 3/4 view of
+everything moved so that its bounding box is centred where the camera looks, at the distance
+where it fills 95% of the view (:func:`frame_view`).
 
 Time. Animation frame k (of ``n_frames``, played at ``fps`` frames per second) shows the logged
 sample nearest to simulated time ``t0 + k * speed / fps``: at ``speed = 1`` the replay runs in
@@ -60,7 +61,7 @@ class ReplayScene:
     t0: float  # [s] simulated time of frame 0
     sim_duration: float  # [s] simulated time covered
     kind: str = "joint"  # the case shown (:data:`manitrack.viz.hooks.HOOKS`)
-    zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`zoom_limits`
+    zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`frame_view`
 
     def animation_time(self, t_sim: float) -> float:
         """Playback time [s] at which simulated time ``t_sim`` [s] is shown."""
@@ -143,78 +144,57 @@ def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return d, right, np.cross(right, -d)
 
 
-def camera_position(points: np.ndarray, *, pad: float = 0.0, aspect: float = DESIGN_ASPECT,
-                    fill: float = FILL) -> np.ndarray:
-    r"""Camera position [m] (world, z up) that frames ``points`` (n, 3) about the origin.
-
-    The camera looks at the origin from the unit direction d (:func:`view_axes`). A point p is
-    at depth D - p.d from a camera at distance D, and at x = p.right, y = p.up across the
-    view; it is inside the fraction ``fill`` of the view when (|y| + pad) <= fill tan(fov/2)
-    (D - p.d), and likewise across with aspect tan(fov/2). The distance is the smallest D that
-    keeps every point inside.
-    """
-    d, right, up = view_axes()
-    tv = fill * np.tan(VERTICAL_FOV / 2)
-    th = fill * aspect * np.tan(VERTICAL_FOV / 2)
-    need = np.maximum((np.abs(points @ up) + pad) / tv, (np.abs(points @ right) + pad) / th)
-    distance = float(np.max(points @ d + pad + need))
-    return max(distance, 0.5) * d
-
-
-def floor_grid(lo: np.ndarray, hi: np.ndarray, *, step: float | None = None,
-               margin: float = 0.3) -> dict:
+def floor_grid(lo: np.ndarray, hi: np.ndarray, *, margin: float = 0.3) -> dict:
     """A square grid on the floor z = 0 [m] covering [lo, hi] (x, y) and ``margin`` of the
-    extent beyond."""
+    extent beyond, in 0.25 m squares (0.5 m beyond 4 m)."""
     extent = float(np.max(hi - lo))
-    step = step or (0.25 if extent < 4 else 0.5)  # [m]
+    step = 0.25 if extent < 4 else 0.5  # [m]
     a = np.floor((lo - margin * extent - step) / step) * step
     b = np.ceil((hi + margin * extent + step) / step) * step
-    segments = []
-    for x in np.arange(a[0], b[0] + step / 2, step):
-        segments += [[x, a[1], 0.0], [x, b[1], 0.0]]
-    for y in np.arange(a[1], b[1] + step / 2, step):
-        segments += [[a[0], y, 0.0], [b[0], y, 0.0]]
-    lines = LineSegments(PointsGeometry(np.asarray(segments, np.float32).T),
+    xs, ys = np.arange(a[0], b[0] + step / 2, step), np.arange(a[1], b[1] + step / 2, step)
+    ends = [[[x, a[1], 0.0], [x, b[1], 0.0]] for x in xs] + [
+        [[a[0], y, 0.0], [b[0], y, 0.0]] for y in ys]
+    lines = LineSegments(PointsGeometry(np.asarray(ends, np.float32).reshape(-1, 3).T),
                          LineBasicMaterial(color=0x8C8C8C))
     return SetObject(lines, path=_path("floor")).lower()
 
 
-def zoom_limits(points: np.ndarray, camera: np.ndarray, *, pad: float = 0.0,
-                fill: float = FILL) -> tuple[float, float]:
-    r"""(k_v, k_h): the camera zoom keeps ``points`` inside ``fill`` of a view of aspect A
-    (width / height) while zoom <= min(k_v, k_h A).
+def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
+               margin: float = 0.3) -> tuple[list[dict], tuple[float, float]]:
+    r"""Commands that frame ``points`` (n, 3) [m], and the zoom limits (k_v, k_h).
 
-    Zoom k narrows the field of view: a point at depth D_p = |camera| - p.d, at (x, y) across
-    the view, stays inside when k (|y| + pad) <= fill tan(fov/2) D_p and
-    k (|x| + pad) <= fill A tan(fov/2) D_p. The HTML page sets
-    ``camera.zoom = min(k_v, k_h A)`` for its window, so a wide window is filled as well as a
-    4:3 one.
+    Everything under ``/meshcat/manitrack`` is moved so that the points' bounding box in view
+    axes (:func:`view_axes`: d towards the camera, right, up) is centred on the origin, where
+    meshcat's camera looks; meshcat's grid and axes give way to a floor grid at height
+    ``floor_z`` [m] that moves along. With pad = 1% of the box (the points are bounding-box
+    corners: the pad is for rounding only), a point p is at depth D - p.d from a camera at
+    distance D along d and inside the fraction FILL of a view of aspect A when
+    (|p.up| + pad) <= FILL tan(fov/2) (D - p.d), and likewise across with A tan(fov/2): the
+    camera is put at the smallest D that keeps every point inside for A = 4:3. Zoom k narrows
+    the field of view by k, so the points stay inside while k <= min(k_v, k_h A): the HTML page
+    sets ``camera.zoom = min(k_v, k_h A)`` for its window, so a wide window is filled as well.
     """
-    d, right, up = view_axes()
-    depth = float(np.linalg.norm(camera)) - points @ d
-    t = fill * np.tan(VERTICAL_FOV / 2) * depth
-    return (float(np.min(t / (np.abs(points @ up) + pad))),
-            float(np.min(t / (np.abs(points @ right) + pad))))
-
-
-def frame_view(points: np.ndarray, centre: np.ndarray, *, pad: float = 0.0,
-               floor_z: float = 0.0, margin: float = 0.3) -> tuple[list[dict], tuple]:
-    """Commands that move everything under ``/meshcat/manitrack`` by -``centre`` [m] (meshcat's
-    camera looks at the origin), replace meshcat's grid and axes by a floor grid at height
-    ``floor_z`` [m] that moves along, and back the camera off until ``points`` (n, 3) fill the
-    view (:func:`camera_position`); returns them with the :func:`zoom_limits`."""
-    commands = [SetTransform(pose(np.eye(3), -centre), MeshcatPath(ROOT)).lower()]
-    for node in ("Grid", "Axes"):
-        commands.append(SetProperty("visible", False, MeshcatPath((node,))).lower())
-    commands.append(floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0),
-                               margin=margin))
-    if floor_z:
-        commands.append(SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]), _path("floor")).lower())
-    camera = camera_position(points - centre, pad=pad)
-    # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's world (z up)
-    commands.append(SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
-                                MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower())
-    return commands, zoom_limits(points - centre, camera, pad=pad)
+    d, right, up = axes = view_axes()
+    proj = points @ np.stack(axes).T
+    centre = 0.5 * (proj.min(axis=0) + proj.max(axis=0)) @ np.stack(axes)
+    pad = 0.01 * float(np.max(np.ptp(proj, axis=0)))
+    p = points - centre
+    across, tall = np.abs(p @ right) + pad, np.abs(p @ up) + pad
+    tan = FILL * np.tan(VERTICAL_FOV / 2)
+    distance = max(float(np.max(p @ d + pad + np.maximum(tall / tan,
+                                                          across / (DESIGN_ASPECT * tan)))), 0.5)
+    depth = tan * (distance - p @ d)
+    zoom = (float(np.min(depth / tall)), float(np.min(depth / across)))
+    camera = distance * d
+    commands = [SetTransform(pose(np.eye(3), -centre), MeshcatPath(ROOT)).lower(),
+                *(SetProperty("visible", False, MeshcatPath((node,))).lower()
+                  for node in ("Grid", "Axes")),
+                floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0), margin=margin),
+                SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]), _path("floor")).lower(),
+                # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's (z up)
+                SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
+                            MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower()]
+    return commands, zoom
 
 
 def _layout(views: Sequence[RunView]) -> tuple[list[np.ndarray], float, int]:
@@ -302,17 +282,8 @@ def build_scene(
         "metadata": {"version": 4.5, "type": "Object"}, "geometries": list(geometries.values()),
         "materials": list(materials.values()), "object": group}})
 
-    # framing: everything shown (every part at every frame, the paths, the labels) is moved so
-    # that its bounding box is centred on the origin, where meshcat's camera looks, the floor
-    # with it; the camera then backs off just enough for the box to fill FILL of the view.
-    pts = np.concatenate(pts)
-    axes = np.stack(view_axes())  # rows: towards the camera, right, up
-    proj = pts @ axes.T
-    centre = 0.5 * (proj.min(axis=0) + proj.max(axis=0)) @ axes  # centred in the view
-    size = float(np.max(proj.max(axis=0) - proj.min(axis=0)))
-    # the points are the meshes' bounding-box corners: a 1% pad is for rounding only
     floor_z = min(view.floor_z + offset[2] for view, offset in zip(views, offsets, strict=True))
-    framing, zoom = frame_view(pts, centre, pad=0.01 * size, floor_z=floor_z,
+    framing, zoom = frame_view(np.concatenate(pts), floor_z=floor_z,
                                margin=0.3 if rows == 1 else 0.05)
     commands += framing
     options = {"play": bool(play), "repetitions": 1_000_000 if loop else 1}
