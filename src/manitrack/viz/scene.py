@@ -272,9 +272,10 @@ def build_scene(
         children.append({"uuid": str(uuid.uuid4()), "type": "Group", "name": f"run{k}",
                          "matrix": _matrix(group), "children": members})
         label = offset + [0.0, 0.0, float(view.points[:, 2].max()) + 0.12]
+        width = min(0.6, 0.45 * spacing)  # [m] of the label's sprite
         commands.append({"type": "set_object", "path": path_string("labels", f"run{k}"),
-                         "object": _label_object(run.label, label, 0.45 * spacing)})
-        pts += [view.points + offset, label[None]]
+                         "object": _label_object(run.label, label, width)})
+        pts += [view.points + offset, label[None] + [0.0, 0.0, 0.1 * width]]  # + its text
 
     group = {"uuid": str(uuid.uuid4()), "type": "Group", "name": "replay",
              "matrix": _matrix(np.eye(4)), "children": children}
