@@ -26,9 +26,9 @@ def register(subparsers) -> None:
         help="replay saved runs in the browser (meshcat live viewer or a self-contained HTML file)",
         description=plain(__doc__) + "\nAn arm with its meshes, a translucent ghost at the "
         "reference r(t) and the end-effector paths (a body and its reference for the other "
-        "cases); a comparison folder shows one run per controller side by side on one timeline (play / pause / drag time in meshcat's "
-        "Animations menu). A folder is replayed only if it is complete (its summary.json lists "
-        "every log).",
+        "cases); a comparison folder shows one run per controller side by side on one "
+        "timeline (play / pause / drag time in meshcat's Animations menu). A folder is "
+        "replayed only if it is complete (its summary.json lists every log).",
     )
     p.add_argument("results", type=Path,
                    help="results folder (summary.json + .npz logs) or one .npz")

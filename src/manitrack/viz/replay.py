@@ -31,17 +31,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
-
-import meshcat
-import umsgpack
+from typing import TYPE_CHECKING, Any
 
 from manitrack.errors import ManitrackError
-from manitrack.model import RobotModel
 from manitrack.rollout import write_bytes_atomic
-from manitrack.viz.hooks import LEGEND
-from manitrack.viz.results import Results, load_runs
-from manitrack.viz.scene import ReplayScene, build_scene
+
+if TYPE_CHECKING:  # meshcat (about 0.3 s to import) only once a replay is drawn
+    from manitrack.model import RobotModel
+    from manitrack.viz.results import Results
+    from manitrack.viz.scene import ReplayScene
 
 __all__ = ["LiveViewer", "ReplayWarning", "build_replay", "serve", "static_page", "write_html"]
 
@@ -59,6 +57,9 @@ def static_page(commands: Sequence[dict], *, title: str = "manitrack replay", le
     ``replay`` (``zoom``, ``t0``, ``speed``, ``paused_at``) sets the camera zoom for the window,
     the clock and an opening pause. ``static_page([])`` is meshcat's empty scene.
     """
+    import meshcat
+    import umsgpack
+
     script = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
     try:
         viewer = script.read_text(encoding="utf-8")
@@ -73,6 +74,8 @@ def static_page(commands: Sequence[dict], *, title: str = "manitrack replay", le
 
 def _legend(scene: ReplayScene) -> str:
     """The legend: the title with the clock, a colour swatch per run, what the case shows."""
+    from manitrack.viz.hooks import LEGEND
+
     rows = "".join(f'<div><span class="swatch" style="background:#{c:06x}"></span>'
                    f"{html.escape(label)}</div>"
                    for label, c in zip(scene.labels, scene.colors, strict=True))
@@ -90,6 +93,9 @@ def build_replay(results: Results, *, fps: float = 30.0, speed: float = 1.0, loo
     Notes about the scene (e.g. simple shapes drawn because meshes are missing) are in
     ``scene.notes``; :func:`write_html` and :func:`serve` also issue them as ReplayWarning.
     """
+    from manitrack.viz.results import load_runs
+    from manitrack.viz.scene import build_scene
+
     return build_scene(load_runs(results, robot=robot), fps=fps, speed=speed, play=play,
                        loop=loop)
 
@@ -187,6 +193,8 @@ def serve(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool
     sends it the scene of :func:`write_html` (it plays at once; a browser opened later receives
     the whole scene). Bad input raises before the server starts.
     """
+    import meshcat
+
     from manitrack.viz import server as loopback
 
     scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
