@@ -37,7 +37,7 @@ from manitrack.viz.visual import RobotVisual, robot_visual, sphere_geometry
 GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
 #: the ghost's depth pushed back (three.js polygon offset): where it coincides with the robot,
 #: the robot's surface wins the depth test instead of both flickering (z-fighting)
-BEHIND = {"polygonOffset": True, "polygonOffsetFactor": 2.0, "polygonOffsetUnits": 4.0}
+BEHIND = {"polygonOffset": True, "polygonOffsetFactor": 6.0, "polygonOffsetUnits": 8.0}
 EE_MARKER_RADIUS = 0.018  # [m]
 TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame
 
@@ -79,7 +79,7 @@ def _phong(color: int, **kw) -> dict:
 
 def _glass() -> dict:
     return _phong(palette.GHOST, opacity=GHOST_OPACITY, transparent=True, depthWrite=False,
-                  emissive=0x666666, **BEHIND)
+                  emissive=0x666666, side=0, **BEHIND)  # front faces only: one glass layer
 
 
 def _line(name: str, points: np.ndarray, color: int) -> Part:
