@@ -103,19 +103,24 @@ def _line(ax, t, y, *, log: bool, **kw):
     return (ax.semilogy if log else ax.plot)(t, y + TINY if log else y, **kw)
 
 
-def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = True):
+def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = True,
+              more: tuple = ()):
     """One line per run of ``values(rollout)`` against time (log scale unless ``log=False``):
     a law's run in its colour (:mod:`manitrack.viz.palette`), in the style of :func:`_style`
     (a run identical to another stays visible), a diverged run marked so, the legend right of
-    the axes. Returns the figure."""
-    fig, ax = pyplot().subplots(figsize=(9, 4))
-    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), _colors(rollouts),
-                                                strict=True)):
-        _line(ax, ro.t, values(ro), log=log, color=color, **_style(k, len(rollouts)),
-              label=name + (" (diverged)" if ro.diverged else ""))
-    ax.set(xlabel="time t [s]", ylabel=ylabel, title=title)
-    ax.grid(True, which="both", alpha=0.3)
-    _outside(ax)
+    the axes; each ``(values, ylabel, title)`` of ``more`` in a panel below. Returns the figure."""
+    panels = ((values, ylabel, title), *more)
+    fig, axes = pyplot().subplots(len(panels), 1, figsize=(9, 4 + 2.5 * len(more)),
+                                  sharex=True, squeeze=False)
+    for ax, (values, ylabel, title) in zip(axes[:, 0], panels, strict=True):
+        for k, ((name, ro), color) in enumerate(zip(rollouts.items(), _colors(rollouts),
+                                                    strict=True)):
+            _line(ax, ro.t, values(ro), log=log, color=color, **_style(k, len(rollouts)),
+                  label=name + (" (diverged)" if ro.diverged else ""))
+        ax.set(ylabel=ylabel, title=title)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[-1, 0].set_xlabel("time t [s]")
+    _outside(axes[0, 0])
     _fixed(fig)
     return fig
 
@@ -180,27 +185,12 @@ def figures(rollouts: dict) -> dict:
             limits=robot.get("effort_limit") or None),
     }
     pose = all("ee_quat_ref" in ro.arrays for ro in rollouts.values())
-    fig, axes = pyplot().subplots(2 if pose else 1, 1, figsize=(9, 6.5 if pose else 4),
-                                  sharex=True, squeeze=False)
-    colors = _colors(rollouts)
-    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), colors, strict=True)):
-        style = {"label": name, "color": color, **_style(k, len(rollouts))}
-        _line(axes[0, 0], ro.t, 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1),
-              log=True, **style)
-        if pose:  # an end-effector reference: the orientation error against the target too
-            _line(axes[1, 0], ro.t, np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)),
-                  log=True, **style)
-    axes[0, 0].set(ylabel="end-effector position error\n|p - p_ref| [mm]",
-                   title=title + "end-effector position error")
-    if pose:
-        axes[1, 0].set(ylabel="orientation error\nangle(R_ref^T R) [deg]",
-                       title="end-effector orientation error")
-    for ax in axes[:, 0]:
-        ax.grid(True, which="both", alpha=0.3)
-    _outside(axes[0, 0])
-    axes[-1, 0].set_xlabel("time t [s]")
-    _fixed(fig)
-    figs["ee_error.png"] = fig
+    figs["ee_error.png"] = run_lines(
+        rollouts, lambda ro: 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1),
+        "end-effector position error\n|p - p_ref| [mm]", title + "end-effector position error",
+        more=((lambda ro: np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat)),
+               "orientation error\nangle(R_ref^T R) [deg]", "end-effector orientation error"),)
+        if pose else ())  # an end-effector reference: the orientation error against the target
     return figs
 
 
