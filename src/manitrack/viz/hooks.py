@@ -77,9 +77,11 @@ def _phong(color: int, **kw) -> dict:
     return g.MeshPhongMaterial(color=color, **kw).lower(None)
 
 
-def _glass() -> dict:
+def _glass(side: int = 2) -> dict:
+    """The ghost's glass; an arm's shows its front faces only (side 0: one layer, not the
+    streaks of its meshes' inner faces), a box both (side 2)."""
     return _phong(palette.GHOST, opacity=GHOST_OPACITY, transparent=True, depthWrite=False,
-                  emissive=0x666666, side=0, **BEHIND)  # front faces only: one glass layer
+                  emissive=0x666666, side=side, **BEHIND)
 
 
 def _line(name: str, points: np.ndarray, color: int) -> Part:
@@ -155,7 +157,7 @@ def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
     poses_q, poses_r = (_joint_poses(robot.pin_model, x[idx]) for x in (run.q, run.r))
     parts = []
     for role, poses, mat in (("robot", poses_q, _phong(color, shininess=40)),
-                             ("ghost", poses_r, _glass())):
+                             ("ghost", poses_r, _glass(side=0))):
         for part in vis.parts:
             world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
             parts.append(Part(f"{role}_{part.name}", part.geometry, mat,
