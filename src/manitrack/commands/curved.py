@@ -93,10 +93,9 @@ def run(args) -> int:
         return plot_curves(folder, rollouts, heading) + extra
 
     def write_replay(ros, path):
-        from manitrack.rollout import write_bytes_atomic
-        from manitrack.viz.attitude import rollout_html
+        from manitrack.viz.replay import write_html
 
-        write_bytes_atomic(path, rollout_html(ros[0]).encode())
+        write_html(ros[:1], path)
 
     return write_results(
         args, command=args.case, out=results_folder(args, args.case, exp.reference),
