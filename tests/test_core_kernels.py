@@ -8,7 +8,7 @@ from manitrack.controllers.adaptive import AugmentedPID
 from manitrack.controllers.gains import natural_frequency_gains
 from manitrack.controllers.joint import AugmentedPD
 from manitrack.plants.pinocchio_plant import PinocchioPlant
-from manitrack.trajectories.joint import make_reference
+from manitrack.trajectories import make_reference
 
 
 def test_augmented_pid_kernel_equals_the_plain_law_at_the_limits(ur5):
@@ -48,7 +48,7 @@ def test_adaptive_pd_realistic_runs_its_fast_kernel_with_every_estimate_physical
     keeps every estimate it uses physical (the full check on the logged estimates) and its
     projections stay rare enough to be cheap."""
     from manitrack.controllers.adaptive import physical_margin
-    from manitrack.experiment import Experiment, run_experiment
+    from manitrack.cases.arm import Experiment, run_experiment
 
     exp = Experiment(robot="ur5", controllers=("adaptive-pd",), duration=2.0, payload=1.0,
                      inertia_scale=0.9, plant_damping=True, plant_friction=True, saturate=True,

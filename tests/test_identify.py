@@ -108,7 +108,7 @@ def test_cli_csv_gaps_offsets_and_urdf_read_back(ur5, tmp_path):
     assert np.allclose(list(model.link_masses().values()), list(masses.values()), rtol=1e-6)
     assert main(["identify", "--robot", "ur5", "--log", str(csv), "--out", str(out)]) == 2
 
-    from manitrack.experiment import Experiment, load_experiment_file, prepare, run_experiment
+    from manitrack.cases.arm import Experiment, load_experiment_file, prepare, run_experiment
 
     (out.parent / "exp.toml").write_text('model_urdf = "ident/identified.urdf"\n')
     keys = load_experiment_file(out.parent / "exp.toml")  # read beside the file

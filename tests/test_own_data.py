@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from manitrack.errors import ManitrackError, TrajectoryError
-from manitrack.experiment import Experiment, prepare, run_experiment
+from manitrack.cases.arm import Experiment, prepare, run_experiment
 from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names
 from manitrack.model.registry import SINGULAR_HOME, _home_conditioning

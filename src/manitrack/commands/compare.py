@@ -21,7 +21,7 @@ from manitrack.commands._common import (
     results_folder,
     write_results,
 )
-from manitrack.controllers.joint import CONTROLLERS
+from manitrack.controllers import CONTROLLERS
 from manitrack.errors import ConfigurationError
 from manitrack.experiment import add_flags, floats, from_args
 
