@@ -233,8 +233,10 @@ def test_a_urdf_run_is_named_after_its_file_and_replays_with_meshes(tmp_path):
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_realistic_plant_has_friction_and_damping_on_every_joint(name, tmp_path):
+    # --typical-losses is opt-in beside --realistic (the main job's tables stay comparable)
     out = tmp_path / "res"
     cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--robot", name, "--realistic",
+           "--typical-losses",
            "--duration", "0.2", "--controllers", "computed-torque", "--out", str(out), "--json",
            "--no-progress"]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

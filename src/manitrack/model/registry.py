@@ -323,7 +323,9 @@ def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) ->
     each joint range, away from kinematic singularities and badly conditioned inertias.
 
     From ``start`` (the source's posture, or mid-range; zero for unlimited joints) it maximises
-    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] (:func:`_home_conditioning`;
+    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2, where
+    b >= 0 is how far the end effector is below 0.1 reach above the base's plane (an arm on a
+    table does not reach through it) (:func:`_home_conditioning`;
     L-BFGS-B, bounded): the nearest well-conditioned posture, not the best-conditioned one;
     without the distance term if that posture is still singular (:data:`SINGULAR_HOME`). lambda_min
     is small where two joint axes line up (the Panda's joints 1 and 3 at q2 = 0): there the
@@ -334,6 +336,14 @@ def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) ->
     from scipy.optimize import minimize
 
     conditioning = _home_conditioning(model, ee)
+    data, fid, neutral = model.createData(), model.getFrameId(ee), pin.neutral(model)
+    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:])
+
+    def below_table(angles) -> float:
+        """[m] how far the end effector is below 0.1 reach above the base's plane (z = 0)."""
+        pin.framesForwardKinematics(model, data, pin.integrate(model, neutral, angles))
+        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2]))
+
     x0 = np.zeros(model.nv)
     bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
     for iv, _, mid, half in joint_ranges(model):
@@ -343,7 +353,8 @@ def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) ->
     def cost(angles, weight=0.05):
         lam, sig = conditioning(angles)
         log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
-        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig)
+        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig
+                     + 1e3 * (below_table(angles) / reach) ** 2)
 
     for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
         x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
