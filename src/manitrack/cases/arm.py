@@ -378,6 +378,7 @@ def prepare(exp: Experiment) -> Setup:
             raise ConfigurationError(
                 f"--model-urdf {exp.model_urdf} has joints {list(ctrl_robot.joint_names)}, the "
                 f"robot {list(robot.joint_names)}: give a model of the same arm")
+        exp = dataclasses.replace(exp, inertia_scale=1.0)  # recorded as applied: not at all
     rng = np.random.default_rng(exp.seed)
     reference = make_reference(
         exp.trajectory, robot, duration=exp.duration, rng=rng, retime=exp.retime,
