@@ -94,6 +94,24 @@ def positive_int(text: str) -> int:
     return value
 
 
+def _finite(*, strict: bool):
+    """argparse type: a finite number > 0 (strict) or >= 0."""
+    bound = "> 0" if strict else ">= 0"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number {bound}, got {text!r}") from None
+        if not (value < float("inf") and (value > 0 if strict else value >= 0)):
+            raise argparse.ArgumentTypeError(f"expected a finite number {bound}, got {text!r}")
+        return value
+    return parse
+
+
+positive_float, nonnegative_float = _finite(strict=True), _finite(strict=False)
+
+
 def folder(text: str) -> str:
     if not Path(text).expanduser().is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is not a folder")

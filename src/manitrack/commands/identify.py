@@ -3,7 +3,6 @@ the excitation to record one (``--design``). The method is in :mod:`manitrack.id
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -14,26 +13,10 @@ from manitrack.commands._common import (
     add_robot_args,
     add_seed,
     check_one_robot,
+    nonnegative_float,
+    positive_float,
 )
 from manitrack.errors import ManitrackError
-
-
-def _finite(*, strict: bool):
-    """argparse type: a finite number > 0 (strict) or >= 0."""
-    bound = "> 0" if strict else ">= 0"
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number {bound}, got {text!r}") from None
-        if not (value < float("inf") and (value > 0 if strict else value >= 0)):
-            raise argparse.ArgumentTypeError(f"expected a finite number {bound}, got {text!r}")
-        return value
-    return parse
-
-
-positive_float, nonnegative_float = _finite(strict=True), _finite(strict=False)
 
 
 def register(sub) -> None:
