@@ -21,7 +21,7 @@ import threading
 import warnings
 
 from manitrack import __version__
-from manitrack.commands._common import ArgumentParser, HelpFormatter
+from manitrack.commands._common import HelpFormatter
 from manitrack.errors import DivergenceError, ManitrackError
 
 #: sub-command modules, in the order ``manitrack --help`` lists them
@@ -40,7 +40,7 @@ class Terminated(BaseException):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = ArgumentParser(
+    parser = argparse.ArgumentParser(
         prog="manitrack",
         description="Trajectory tracking for fully actuated mechanical systems (Bullo 1996) "
         "on Pinocchio models, validated on MuJoCo.",

@@ -1,15 +1,10 @@
 """An experiment described once: a frozen dataclass whose fields carry their metadata.
 
-Each case (:mod:`manitrack.cases`: arm, attitude, pointing, pose) describes its experiment as a
-frozen dataclass whose fields are made by :func:`param`: the default, the help text, the unit,
-the range and the kind of value. From that one description this module derives
-
-* the validation of every value, with one message naming the key and its flag
-  (``duration (--duration) must be a finite number > 0, got -1 (int)``): :func:`validate`;
-* the command-line flags, one per field, ``--omega-n`` for ``omega_n``: :func:`add_flags`;
-* the keys of a ``--config`` TOML file, the flags' names with ``_`` for ``-``:
-  :func:`load_config`;
-* the keys a sweep file may put on an axis and their units: :func:`names`, :func:`units`.
+Each case (:mod:`manitrack.cases`) makes its Experiment's fields with :func:`param`; from them
+this module derives the checks (:func:`validate`, one message naming the key and its flag), the
+flags (:func:`add_flags`, ``--omega-n`` for ``omega_n``), the keys of a ``--config`` TOML file
+(:func:`load_config`, the flags' names with ``_`` for ``-``) and the sweep axes with their units
+(:func:`names`, :func:`units`). docs/experiments.md describes the metadata.
 """
 
 from __future__ import annotations
@@ -17,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from collections.abc import Mapping
+from dataclasses import MISSING
 from pathlib import Path
 from typing import Any
 
@@ -34,17 +30,11 @@ META = {"help": "", "kind": None, "unit": None, "range": (None, None), "optional
 
 
 def param(default: Any = None, help: str = "", *, factory=None, **meta):
-    """A dataclass field with its metadata (:data:`META`).
+    """A dataclass field with its metadata (:data:`META`; each key: docs/experiments.md).
 
-    ``kind`` is one of :data:`KINDS` (by default the field's type: float -> number,
-    ``tuple[float, ...]`` -> numbers, ``tuple[str, ...]`` -> strs, bool, int, str);
-    ``range = (low, high)`` bounds a number (inclusive; a third entry ``"open"`` makes the low
-    bound strict); ``optional`` lets None (unset) through (by default: ``| None`` in the type);
-    ``choices`` (with ``what``, the word of the message) lists the valid strings; ``sizes`` the
-    valid lengths of a list of numbers; ``check(key, value)`` replaces the generic checker;
-    ``unit`` is the value's unit. ``flag=False`` keeps the field out of the command line (TOML
-    only); ``type``, ``metavar``, ``aliases`` and ``group`` shape its flag. ``path`` ("file",
-    "dirs", "table") marks a value that a config file names relative to its own folder.
+    ``kind`` (one of :data:`KINDS`) defaults to the field's type's, ``optional`` to ``| None``
+    in the type; ``range = (low, high[, "open"])`` bounds a number (inclusive; "open": low
+    strict); ``check(key, value)`` replaces the generic checker; ``flag=False``: TOML only.
     """
     if set(meta) - set(META):
         raise TypeError(f"param() got unknown metadata {sorted(set(meta) - set(META))}")
@@ -100,21 +90,19 @@ def is_number(v: Any) -> bool:
         v, (bool, np.bool_))
 
 
-def _range_text(low, high, strict: bool) -> str:
+def _range_text(range: tuple) -> str:
+    """' in [low, high]', ' > low' ("open": low strict)...: the words of a range."""
+    low, high, strict = *range[:2], len(range) > 2
     if low is not None and high is not None:
         return f" in {'(' if strict else '['}{low:g}, {high:g}]"
-    if low is not None:
-        return f" {'>' if strict else '>='} {low:g}"
-    return ""
+    return f" {'>' if strict else '>='} {low:g}" if low is not None else ""
 
 
 def number(key: str, v: Any, range: tuple = (None, None)) -> float:
-    low, high, *rest = range
-    strict = bool(rest)
-    what = "a finite number" + _range_text(low, high, strict)
+    (low, high, *rest), what = range, "a finite number" + _range_text(range)
     if not is_number(v) or not np.isfinite(v):
         raise bad(key, v, what)
-    if low is not None and (v <= low if strict else v < low) or high is not None and v > high:
+    if low is not None and (v <= low if rest else v < low) or high is not None and v > high:
         raise bad(key, v, what)
     return float(v)
 
@@ -127,55 +115,49 @@ def numbers(key: str, v: Any, range: tuple = (None, None), sizes=None) -> tuple[
     try:
         out = tuple(number(key, x, range) for x in items)
     except ConfigurationError:
-        raise bad(key, v, "a number or a list of numbers" + (
-            "" if sizes else " (one per joint)") + (
-            f", each{_range_text(*range[:2], len(range) > 2)}" if range[0] is not None else "")
-        ) from None
+        each = f", each{_range_text(range)}" if range[0] is not None else ""
+        raise bad(key, v, "a number or a list of numbers" + ("" if sizes else " (one per joint)")
+                  + each) from None
     if sizes and len(out) not in sizes:
         raise bad(key, v, f"{' or '.join(map(str, sizes))} numbers")
     return out
 
 
-def _checked(key: str, v: Any, meta: Mapping) -> Any:
-    kind = meta["kind"]
-    if meta["check"] is not None:
-        return meta["check"](key, v)
-    if kind == "number":
-        return number(key, v, meta["range"])
-    if kind == "numbers":
-        return numbers(key, v, meta["range"], meta["sizes"])
-    if kind == "bool":
-        if not isinstance(v, (bool, np.bool_)):
-            raise bad(key, v, "true or false (a TOML boolean, not a string)")
-        return bool(v)
-    if kind == "int":
-        low = meta["range"][0] or 0
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < low:
-            raise bad(key, v, f"an integer >= {low}")
-        return int(v)
-    if kind == "strs":
-        v = [v] if isinstance(v, str) else v
-        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
-            raise bad(key, v, "a list of strings")
-        return tuple(v)
-    if not isinstance(v, str) or not v:  # "str"
-        raise bad(key, v, "a non-empty string")
-    return v
-
-
 def check_value(cls, key: str, value: Any) -> Any:
     """``value`` of field ``key`` of ``cls``, normalised (tuples, floats), or the error."""
     meta = meta_of(next(f for f in dataclasses.fields(cls) if f.name == key))
-    if value is None and meta["optional"]:
+    kind, v = meta["kind"], value
+    if v is None and meta["optional"]:
         return None
-    value = _checked(key, value, meta)
+    if meta["check"] is not None:
+        v = meta["check"](key, v)
+    elif kind == "number":
+        v = number(key, v, meta["range"])
+    elif kind == "numbers":
+        v = numbers(key, v, meta["range"], meta["sizes"])
+    elif kind == "bool":
+        if not isinstance(v, (bool, np.bool_)):
+            raise bad(key, v, "true or false (a TOML boolean, not a string)")
+        v = bool(v)
+    elif kind == "int":
+        low = meta["range"][0] or 0
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < low:
+            raise bad(key, v, f"an integer >= {low}")
+        v = int(v)
+    elif kind == "strs":
+        v = [v] if isinstance(v, str) else v
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+            raise bad(key, v, "a list of strings")
+        v = tuple(v)
+    elif not isinstance(v, str) or not v:  # "str"
+        raise bad(key, v, "a non-empty string")
     options = meta["choices"]
-    for name in (value if isinstance(value, tuple) else (value,)) if options else ():
+    for name in (v if isinstance(v, tuple) else (v,)) if options else ():
         if name not in options:
             raise ConfigurationError(f"unknown {meta['what'] or key} {name!r}."
                                      f"{did_you_mean(name, list(options))} Choose from "
                                      f"{', '.join(options)}")
-    return value
+    return v
 
 
 def validate(exp) -> None:
@@ -214,12 +196,8 @@ def floats(text: str) -> tuple[float, ...]:
 _FLAG_TYPES = {"number": float, "numbers": floats, "int": int, "str": str}
 
 
-def _shown(value: Any) -> str:
-    return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
-
-
-def add_flags(parser, cls, *, skip=(), groups: Mapping[str, Any] | None = None) -> None:
-    """One flag per field of ``cls`` (but ``skip`` and ``flag=False`` ones), dest = the field.
+def add_flags(parser, cls, *, groups: Mapping[str, Any] | None = None) -> None:
+    """One flag per field of ``cls`` (but ``flag=False`` ones), dest = the field.
 
     Flags default to None so that a ``--config`` file's value shows through; the help states
     the field's default. Switches come in pairs (``--saturate`` / ``--no-saturate``) so that a
@@ -228,16 +206,15 @@ def add_flags(parser, cls, *, skip=(), groups: Mapping[str, Any] | None = None) 
     """
     groups = dict(groups or {})
     for f in dataclasses.fields(cls):
-        meta = meta_of(f)
-        if not meta["flag"] or f.name in skip:
+        meta, group, default = meta_of(f), f.metadata["group"], f.default
+        if not meta["flag"]:
             continue
-        group = meta["group"]
         if group not in groups:
             groups[group] = parser if group is None else parser.add_argument_group(group)
-        default = f.default if f.default is not dataclasses.MISSING else None
         text = meta["help"]
-        if "(default" not in text and default is not None and default is not False:
-            text += f" (default: {_shown(default)})"
+        if "(default" not in text and all(default is not x for x in (None, False, MISSING)):
+            shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+            text += f" (default: {shown})"
         kwargs: dict[str, Any] = {"dest": f.name, "default": None, "help": text}
         if meta["kind"] == "bool":
             kwargs["action"] = argparse.BooleanOptionalAction
@@ -284,16 +261,6 @@ def beside(folder: Path, cls, key: str, value: Any) -> Any:
     return value
 
 
-def check_keys(where: str, data: Mapping, allowed, command: str) -> None:
-    """Refuse the keys of ``data`` not in ``allowed``, with the closest known ones."""
-    unknown = set(data) - set(allowed)
-    if unknown:
-        raise ConfigurationError(
-            f"{where}: unknown keys {sorted(unknown)}."
-            f"{''.join(did_you_mean(k, sorted(allowed)) for k in sorted(unknown))} "
-            f"'manitrack {command}' reads {', '.join(sorted(allowed))}")
-
-
 def load_config(path: str | Path, cls, *, command: str, case: str,
                 allowed=None) -> dict[str, Any]:
     """The checked values of a ``--config`` TOML file for experiment class ``cls``: its
@@ -309,7 +276,12 @@ def load_config(path: str | Path, cls, *, command: str, case: str,
             flags = ", ".join(flag(k) for k in new)
             raise ConfigurationError(f"{path}: key {old!r} is now {' and '.join(new)} (the "
                                      f"flags' names: {flags}); rename it")
-    check_keys(str(path), data, names(cls) if allowed is None else allowed, command)
+    allowed = names(cls) if allowed is None else allowed
+    if unknown := set(data) - set(allowed):
+        raise ConfigurationError(
+            f"{path}: unknown keys {sorted(unknown)}."
+            f"{''.join(did_you_mean(k, sorted(allowed)) for k in sorted(unknown))} "
+            f"'manitrack {command}' reads {', '.join(sorted(allowed))}")
     return data
 
 

@@ -1,15 +1,6 @@
-"""The one CLI convention: options every sub-command shares, defined once.
-
-Every command takes the same option for the same thing, with the same form:
-
-* ``--robot NAME`` (``model`` also accepts it positionally), ``--urdf PATH``, ``--package-dir``;
-* ``--out FOLDER`` (a results folder is written by default, under ``results/<command>-<name>``),
-  ``--json`` (the summary as strict JSON on stdout), ``--html [FILE]`` (a static replay; without
-  FILE it goes in the results folder);
-* ``--progress / --no-progress`` (default: a progress bar when stderr is a terminal);
-* ``--seed N`` (an integer >= 0), ``--duration T`` [s].
-
-Help text is plain (no reStructuredText markup) and shows every default.
+"""The one CLI convention (docs/command-line.md): options every sub-command shares, defined
+once, and the one results folder every simulating command writes. Help text is plain (no
+reStructuredText markup) and shows every default.
 """
 
 from __future__ import annotations
@@ -22,36 +13,22 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from manitrack.errors import ConfigurationError
 
-def plain(text: str | None) -> str | None:
+
+def plain(text: str) -> str:
     """Docstring text for a terminal: ``code`` -> code, :func:`x` -> x, 'Examples::' -> ':'."""
-    if text is None:
-        return None
     text = re.sub(r":(?:func|class|meth|mod|attr|data|exc):`~?([^`]+)`", r"\1", text)
-    text = text.replace("``", "")
-    return re.sub(r"::$", ":", text, flags=re.MULTILINE)
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """Reads a word that starts with a minus and a digit as a value ('--axis -1,0,0',
-    '--initial-velocity -1e-3'), as Python 3.13's argparse does: before it, only a plain number
-    was, and any other such word was taken for an unknown option ("expected one argument")."""
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._negative_number_matcher = re.compile(r"^-\.?\d")
+    return re.sub(r"::$", ":", text.replace("``", ""), flags=re.MULTILINE)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keeps the description's line breaks, strips reST markup and appends every default."""
 
-    def _format_text(self, text: str) -> str:
-        return super()._format_text(plain(text) or "")
-
     def _fill_text(self, text: str, width: int, indent: str) -> str:
         """Refills each paragraph of prose to the terminal; indented lines (examples) stay."""
         lines, prose = [], []
-        for line in [*text.splitlines(), ""]:
+        for line in [*plain(text).splitlines(), ""]:
             if line.strip() and not line.startswith(" "):
                 prose.append(line)
                 continue
@@ -63,7 +40,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return "\n".join(lines[:-1])
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        text = plain(action.help) or ""
+        text = plain(action.help)
         if ("default" in text or not action.option_strings or action.default is False
                 or action.default in (None, [], argparse.SUPPRESS)):
             return text
@@ -71,9 +48,13 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def add_command(sub, name: str, *, help: str, description: str | None = None):
-    """A sub-command parser with the shared help style."""
-    return sub.add_parser(name, help=help, description=description or help,
-                          formatter_class=HelpFormatter)
+    """A sub-command parser with the shared help style. It reads a word that starts with a minus
+    and a digit as a value ('--axis -1,0,0', '--initial-velocity -1e-3'), as Python 3.13's
+    argparse does (before it, only a plain number was: "expected one argument")."""
+    p = sub.add_parser(name, help=help, description=description or help,
+                       formatter_class=HelpFormatter)
+    p._negative_number_matcher = re.compile(r"^-\.?\d")
+    return p
 
 
 # ----------------------------------------------------------------------------- value types
@@ -124,8 +105,6 @@ def add_robot_args(p, *, positional: bool = False, default: str | None = None) -
 def check_one_robot(args) -> None:
     """Refuse ``--robot NAME`` together with ``--urdf PATH`` (which one is meant?)."""
     if getattr(args, "robot", None) and getattr(args, "urdf", None):
-        from manitrack.errors import ConfigurationError
-
         raise ConfigurationError(f"--robot {args.robot} and --urdf {args.urdf} both name the "
                                  "robot; give one of them")
 
@@ -140,12 +119,20 @@ def add_seed(p, *, help: str = "seed of every random draw") -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help=help)
 
 
+#: what names a command's default results folder, and that of its defaults
+DEFAULT_NAME = {"run": ("robot", "ur5"), "compare": ("robot", "ur5"),
+                "attitude": ("reference", "tumble"), "pointing": ("reference", "tumble"),
+                "pose": ("reference", "tumble"), "sweep": ("[sweep] name", "panda-robustness")}
+
+
 def add_output_args(p, *, command: str, html: bool = True,
                     existing: str = "one that holds results is refused, unless --overwrite"):
     """``--out``, ``--json``, ``--html [FILE]``, ``--progress/--no-progress``."""
+    what, example = DEFAULT_NAME[command]
     g = p.add_argument_group("output")
     g.add_argument("--out", type=Path, metavar="FOLDER",
-                   help=f"results folder (default: results/{command}-<name>); {existing}")
+                   help=f"results folder (default: results/{command}-<{what}>, e.g. "
+                   f"results/{command}-{example}); {existing}")
     g.add_argument("--overwrite", action="store_true",
                    help="replace the results an explicit --out holds (refused without it; a "
                    "default folder that holds results gets a numbered sibling instead)")
@@ -177,19 +164,14 @@ def write_results(args, *, command: str, out: Path, summary: dict,
                   runs: Callable[[], Iterable[Run]], plots: Callable[[Path, dict], list[str]],
                   write_replay: Callable[[list, Path], Any], columns,
                   replay_all: bool = True, keep: Callable[[Any], Any] = lambda ro: ro) -> int:
-    """The one results folder of every command (layout in :mod:`manitrack.results`).
+    """The one results folder of every command (layout: :mod:`manitrack.results`).
 
     Checks the destination (and an external ``--html FILE``) before ``runs()`` simulates; saves
-    each run as ``<label>.npz`` with the metrics of :func:`manitrack.metrics.compute_metrics`,
-    its ``label``, ``status`` (ok, diverged, refused: a refused run has no file), ``file``,
-    ``reason``, ``wall_time_s``, ``guaranteed`` (whether a theorem checked at the start
-    guarantees convergence; None where none is checked) and the run's extra fields; adds the
-    plots (unless ``--no-plot``) and, with ``--html``, the replay ``write_replay(rollouts,
-    path)`` (of the first run only unless ``replay_all``), both of what ``keep(rollout)`` keeps
-    of each run once its log is saved (default: all of it); commits summary.json (``summary``'s
-    keys, then ``runs``, ``plots``, ``html``) and prints the table (or ``--json``).
-
-    Returns 3 if a run diverged (its partial log is saved like any other), else 0.
+    each run's ``<label>.npz`` and summary entry (its metrics, ``status`` ok / diverged /
+    refused, ``file``, ``reason``, ``wall_time_s``, ``guaranteed`` and ``extra``); draws the
+    plots and the ``--html`` replay (of the first run unless ``replay_all``) from what
+    ``keep(rollout)`` keeps; commits summary.json and prints the table (or ``--json``).
+    Returns 3 if a run diverged (its partial log saved like any other), else 0.
     """
     from manitrack.metrics import compute_metrics
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json

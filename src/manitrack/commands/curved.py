@@ -91,28 +91,24 @@ def run(args) -> int:
                "experiment": exp.as_dict(), "plant_report": None}
     heading = title(args.case, exp)
 
-    def plots(folder, rollouts):
-        extra = plot_pose_errors(folder, rollouts, heading) if args.case == "pose" else []
-        return plot_curves(folder, rollouts, heading) + extra
-
     return write_results(
         args, command=args.case, out=results_folder(args, args.case, exp.reference),
         summary=summary, runs=lambda: compare_runs(plan, case.extra, progress_enabled(args)),
-        plots=plots, columns=COLUMNS[args.case], replay_all=False, write_replay=write_html)
+        plots=lambda folder, ros: plot_curves(folder, ros, heading, args.case == "pose"),
+        columns=COLUMNS[args.case], replay_all=False, write_replay=write_html)
 
 
 def compare_runs(plan, extra, progress: bool):
-    """Run each run ``(label, run(progress) -> Rollout)`` of a plan in turn; yields (label,
-    rollout, extra(rollout)) for ``write_results``. One run has a progress bar and its refusal
-    is the command's error; with several (``--compare``) each is reported on stderr as it ends,
-    and a run refused before it starts yields (label, reason, {})."""
-    if len(plan) == 1:
-        (label, run_one), = plan
-        ro = run_one(progress)
-        yield label, ro, extra(ro)
-        return
+    """Run each ``(label, run(progress) -> Rollout)`` of a plan in turn; yields (label, rollout,
+    extra(rollout)) for ``write_results``. One run has a progress bar and its refusal is the
+    command's error; several (``--compare``) are each reported on stderr as they end, and a run
+    refused before it starts yields (label, reason, {})."""
     width = max(len(label) for label, _ in plan)  # the label column of the lines
     for k, (label, run_one) in enumerate(plan, 1):
+        if len(plan) == 1:
+            ro = run_one(progress)
+            yield label, ro, extra(ro)
+            return
         counter = f"[{k:2d}/{len(plan)}] {label:{width}s}"
         t0 = time.perf_counter()
         try:
@@ -126,27 +122,19 @@ def compare_runs(plan, extra, progress: bool):
         yield label, ro, extra(ro)
 
 
-def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str) -> list[str]:
+def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str, pose: bool) -> list[str]:
     """error.png, phi.png (log scale) and torque.png (|tau|), one line per run, drawn as the
-    arm's plots (:func:`manitrack.report.run_lines`)."""
+    arm's plots (:func:`manitrack.report.run_lines`); for ``pose``, pose_error.png too: the
+    rotation [rad] and position [m] errors on log scales, one panel each."""
     from manitrack.report import _save_png, run_lines
 
-    panels = (
-        ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, 0.0), True),
-        ("phi.png", "error function phi(q, r)", lambda ro: np.maximum(ro.phi, 0.0), True),
+    panels = [
+        ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, 0.0), True, ()),
+        ("phi.png", "error function phi(q, r)", lambda ro: np.maximum(ro.phi, 0.0), True, ()),
         ("torque.png", "|tau| (input norm)", lambda ro: np.linalg.norm(
-            np.reshape(ro.torque, (len(ro), -1)), axis=1), False),
-    )
+            np.reshape(ro.torque, (len(ro), -1)), axis=1), False, ()),
+    ] + [("pose_error.png", "rotation error [rad]", lambda ro: ro.rotation_error, True,
+          ((lambda ro: ro.position_error, "position error [m]", ""),))] * pose
     # inside the folder being built
-    return [_save_png(run_lines(rollouts, values, ylabel, title, log=log), folder / name)
-            for name, ylabel, values, log in panels]
-
-
-def plot_pose_errors(folder: Path, curves: dict[str, Rollout], title: str) -> list[str]:
-    """pose_error.png: rotation [rad] and position [m] errors against time on log scales, one
-    line per run as :func:`plot_curves` draws them."""
-    from manitrack.report import _save_png, run_lines
-
-    fig = run_lines(curves, lambda ro: ro.rotation_error, "rotation error [rad]", title,
-                    more=((lambda ro: ro.position_error, "position error [m]", ""),))
-    return [_save_png(fig, folder / "pose_error.png")]  # inside the folder being built
+    return [_save_png(run_lines(rollouts, values, ylabel, title, log=log, more=more),
+                      folder / name) for name, ylabel, values, log, more in panels]

@@ -57,8 +57,11 @@ def build_report(robot: RobotModel, samples: int, seed: int) -> dict[str, Any]:
     return report
 
 
-def _indent(table: str) -> list[str]:
-    return ["  " + line for line in table.splitlines()]
+def _table(rows: list[dict]) -> list[str]:
+    """The indented table of ``rows``, a column per key: names as they are, numbers to 4 digits."""
+    columns = [(k, k, "{}" if k in ("name", "type", "joint", "engine") else "{:.4g}")
+               for k in rows[0]]
+    return ["  " + line for line in format_table(rows, columns).splitlines()]
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -78,21 +81,15 @@ def format_report(r: dict[str, Any]) -> str:
                      "upper": r["upper_limit"][k], "vel": r["velocity_limit"][i],
                      "effort": r["effort_limit"][i], "mass": r["link_masses_kg"][name]})
         k += 2 if typ == "continuous" else 1
-    g = "{:.4g}"
-    lines += _indent(format_table(rows, [("name", "name", "{}"), ("type", "type", "{}")] + [
-        (key, key, g) for key in ("lower", "upper", "vel", "effort", "mass")]))
+    lines += _table(rows)
     lines += ["", "applied from the URDF <dynamics> (damping [N m s/rad], friction [N m], "
               "armature [kg m^2]),", "and the plant's under --realistic (typical values where "
               "the URDF gives none)"]
-    applied = ("damping", "friction", "armature")
-    rows = [{"joint": name, "engine": engine, **{key: r[engine][key][name] for key in applied},
-             "realistic damping": r["realistic_damping"][i],
-             "realistic friction": r["realistic_friction"][i]}
-            for i, name in enumerate(r["joints"]) for engine in ("mujoco", "pinocchio")]
-    lines += _indent(format_table(rows, [("joint", "joint", "{}"), ("engine", "engine", "{}")]
-                                  + [(key, key, g) for key in applied]
-                                  + [(key, key, g) for key in ("realistic damping",
-                                                              "realistic friction")]))
+    lines += _table([{"joint": name, "engine": engine,
+                      **{key: r[engine][key][name] for key in ("damping", "friction", "armature")},
+                      "realistic damping": r["realistic_damping"][i],
+                      "realistic friction": r["realistic_friction"][i]}
+                     for i, name in enumerate(r["joints"]) for engine in ("mujoco", "pinocchio")])
     for engine in ("mujoco", "pinocchio"):
         a = r[engine]
         lines.append(

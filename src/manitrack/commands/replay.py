@@ -49,72 +49,49 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _note(message: str) -> None:
-    print(f"manitrack replay: note: {message}", file=sys.stderr)
-
-
-def _runs(results: Path) -> list[Path]:
-    """The logs to replay: one .npz, or every log of a complete results folder."""
-    from manitrack.results import load_summary
+def run(args: argparse.Namespace) -> int:
+    from manitrack.model import load_robot
+    from manitrack.results import check_writable_file, load_summary
+    from manitrack.viz.replay import ReplayWarning, serve, write_html
     from manitrack.viz.results import result_files
 
+    results = args.results
     if (results / "sweep.json").is_file():
         raise ManitrackError(f"{results} is a sweep folder, which keeps metrics only: replay one "
                              f"run's log (sweep --keep-logs), e.g. {results / 'logs'}/"
                              "run-000000.npz")
     if results.is_dir():
         load_summary(results)  # refuses an incomplete or foreign folder
-    return result_files(results)
-
-
-def _robot(args):
-    """--robot / --urdf, else None: the robot recorded in the logs."""
-    from manitrack.model import load_robot
-
-    check_one_robot(args)
-    if args.robot or args.urdf:
-        return load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
-                          fixed_base=bool(args.fixed_base))
-    return None
-
-
-def _html_path(args) -> Path | None:
-    if args.html is None:
-        return None
-    if args.html:
-        return Path(args.html)
-    if args.results.is_dir():
-        return args.results / "replay.html"
-    return args.results.with_suffix(".html")
-
-
-def run(args: argparse.Namespace) -> int:
-    from manitrack.results import check_writable_file
-    from manitrack.viz.replay import ReplayWarning, serve, write_html
-
-    files = _runs(args.results)
-    args.html = _html_path(args)
-    if args.html is not None:
+    files = result_files(results)  # one .npz, or every log of the folder
+    if args.html is not None:  # FILE, or <results>/replay.html, or <log>.html beside one .npz
+        args.html = Path(args.html) if args.html else (
+            results / "replay.html" if results.is_dir() else results.with_suffix(".html"))
         check_writable_file(args.html)
     if args.paused_at is not None and args.html is None:
         raise ManitrackError("--paused-at applies to --html files; the live viewer always plays")
-    options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=_robot(args))
+    check_one_robot(args)  # the robot: --robot / --urdf, else the one recorded in the logs
+    robot = load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
+                       fixed_base=bool(args.fixed_base)) if args.robot or args.urdf else None
+    options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=robot)
+
+    def notes(caught):
+        for w in caught:
+            print(f"manitrack replay: note: {w.message}", file=sys.stderr)
+        caught.clear()
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ReplayWarning)
         if args.html is not None:
             t0 = time.perf_counter()
             path = write_html(files, args.html, paused_at=args.paused_at, **options)
             elapsed = time.perf_counter() - t0
-            for w in caught:
-                _note(str(w.message))
-            caught.clear()
+            notes(caught)
             print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {elapsed:.1f} s); open it "
                   "in any browser")
             if not args.serve:
                 return 0
         viewer = serve(files, open_browser=args.open, **options)
-        for w in caught:
-            _note(str(w.message))
+        notes(caught)
     print(f"meshcat replay of {', '.join(viewer.scene.labels)}")
     print(f"open {viewer.url}  (Ctrl-C to stop)", flush=True)
     args.unsaved = "the live viewer stopped"  # (Ctrl-C: exit 130)
