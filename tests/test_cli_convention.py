@@ -58,6 +58,31 @@ def test_help_is_plain_text_and_shows_every_default():
                 assert "default" in shown, (name, action.option_strings, shown)
 
 
+def test_every_commands_help_prints_and_names_its_real_default_folder():
+    """``manitrack <cmd> --help`` exits 0 for every command (one process), and the --out help
+    names the folder the command writes by default (issue 19: no ``results/ur5-compare``)."""
+    from manitrack.cases import CASES
+    from manitrack.sweep.spec import load_sweep
+
+    names = list(_subcommands())
+    code = ("import contextlib, io, sys, manitrack.cli\nfor name in sys.argv[1:]:\n"
+            "    out = io.StringIO()\n    with contextlib.redirect_stdout(out):\n"
+            "        try:\n            manitrack.cli.main([name, '--help'])\n"
+            "        except SystemExit as exc:\n            assert exc.code == 0, name\n"
+            "    print(name, len(out.getvalue()))\n")
+    proc = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True,
+                          timeout=300, env=ENV)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert [line.split()[0] for line in proc.stdout.splitlines()] == names
+    defaults = {"run": Experiment().robot, "compare": Experiment().robot,
+                "sweep": load_sweep(REPO / "examples" / "robustness_sweep.toml").name,
+                **{c: CASES[c].Experiment().reference for c in ("attitude", "pointing", "pose")}}
+    subs = _subcommands()
+    for command, name in defaults.items():
+        out = next(a for a in subs[command]._actions if "--out" in a.option_strings)
+        assert f"results/{command}-{name})" in out.help, (command, out.help)
+
+
 def test_help_prose_is_wrapped_to_the_terminal(monkeypatch):
     monkeypatch.setenv("COLUMNS", "80")  # argparse wraps to COLUMNS - 2
     for name, sub in _subcommands().items():

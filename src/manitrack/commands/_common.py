@@ -156,17 +156,15 @@ def results_folder(args, command: str, name: str) -> Path:
 
 
 # ----------------------------------------------------------------------------- the results folder
-#: one run of a command: (label, the rollout or the message of its refusal, extra summary fields)
-Run = tuple[str, Any, dict]
-
-
 def write_results(args, *, command: str, out: Path, summary: dict,
-                  runs: Callable[[], Iterable[Run]], plots: Callable[[Path, dict], list[str]],
+                  runs: Callable[[], Iterable[tuple[str, Any, dict]]],
+                  plots: Callable[[Path, dict], list[str]],
                   write_replay: Callable[[list, Path], Any], columns,
                   replay_all: bool = True, keep: Callable[[Any], Any] = lambda ro: ro) -> int:
     """The one results folder of every command (layout: :mod:`manitrack.results`).
 
-    Checks the destination (and an external ``--html FILE``) before ``runs()`` simulates; saves
+    Checks the destination (and an external ``--html FILE``) before ``runs()`` simulates, which
+    yields each run's (label, rollout or the message of its refusal, extra summary fields); saves
     each run's ``<label>.npz`` and summary entry (its metrics, ``status`` ok / diverged /
     refused, ``file``, ``reason``, ``wall_time_s``, ``guaranteed`` and ``extra``); draws the
     plots and the ``--html`` replay (of the first run unless ``replay_all``) from what
@@ -176,13 +174,13 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     from manitrack.metrics import compute_metrics
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
 
-    value = getattr(args, "html", None)  # --html FILE, bare --html (<out>/replay.html) or none
-    html = None if value is None else Path(value) if value else out / "replay.html"
+    # --html FILE, bare --html (<out>/replay.html) or none
+    html = None if args.html is None else Path(args.html) if args.html else out / "replay.html"
     external = html is not None and html != out / "replay.html"
     if external:
         check_writable_file(html)
-    with ResultsWriter(out, kind=command, overwrite=getattr(args, "overwrite", False),
-                       default=not getattr(args, "out", None)) as writer:  # claimed and locked
+    with ResultsWriter(out, kind=command, overwrite=args.overwrite,
+                       default=not args.out) as writer:  # claimed and locked
         if writer.dest != out:
             print(f"manitrack {command}: {out} holds results: writing {writer.dest}/",
                   file=sys.stderr)

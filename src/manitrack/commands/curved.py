@@ -2,9 +2,8 @@
 
 Each command's flags are its case's Experiment fields (:mod:`manitrack.cases`), and ``--config
 FILE`` reads the same keys from a TOML file. They write the one results folder of every
-command (:func:`manitrack.commands._common.write_results`), by default
-``results/<command>-<reference>``, with error.png, phi.png and torque.png (and pose_error.png
-for pose)."""
+command (:func:`manitrack.commands._common.write_results`, by default
+``results/<command>-<reference>``) with error.png, phi.png, torque.png (pose: pose_error.png)."""
 
 from __future__ import annotations
 
@@ -69,19 +68,15 @@ def register(subparsers) -> None:
         p.set_defaults(func=run, case=case)
 
 
-def experiment_of(args):
-    """The case's Experiment of the flags over the ``--config`` file over the defaults."""
-    cls = CASES[args.case].Experiment
-    values = checked(args.config, cls, load_config(args.config, cls, command=args.case,
-                                                   case=args.case)) if args.config else {}
-    return cls(**{**values, **from_args(args, cls)})
-
-
 def run(args) -> int:
+    """The case's Experiment of the flags over the ``--config`` file over the defaults, run
+    into its results folder."""
     from manitrack.viz.replay import write_html
 
-    case = CASES[args.case]
-    exp = experiment_of(args)
+    case, cls = CASES[args.case], CASES[args.case].Experiment
+    values = checked(args.config, cls, load_config(args.config, cls, command=args.case,
+                                                   case=args.case)) if args.config else {}
+    exp = cls(**{**values, **from_args(args, cls)})
 
     def say(text):
         print(text, file=sys.stderr if args.json else sys.stdout)
