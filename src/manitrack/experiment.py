@@ -263,9 +263,10 @@ def beside(folder: Path, cls, key: str, value: Any) -> Any:
 
 def load_config(path: str | Path, cls, *, command: str, case: str,
                 allowed=None) -> dict[str, Any]:
-    """The checked values of a ``--config`` TOML file for experiment class ``cls``: its
-    top-level keys are the flags' names (``case = "..."`` may name the case; a key of
-    ``cls.RENAMED`` is refused with its new name)."""
+    """The table of a ``--config`` TOML file for experiment class ``cls`` (its values checked
+    by :func:`checked`): its top-level keys are the flags' names, refused unless ``allowed``
+    (default: the fields); ``case = "..."`` may name the case; a key of ``cls.RENAMED`` is
+    refused with its new name."""
     path = Path(path)
     data = read_toml(path, "experiment file")[1]
     if data.pop("case", case) != case:
