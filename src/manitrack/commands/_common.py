@@ -119,7 +119,7 @@ def add_seed(p, *, help: str = "seed of every random draw") -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help=help)
 
 
-#: what names a command's default results folder, and that of its defaults
+#: what names a command's default results folder (results/<command>-<what>), and its default
 DEFAULT_NAME = {"run": ("robot", "ur5"), "compare": ("robot", "ur5"),
                 "attitude": ("reference", "tumble"), "pointing": ("reference", "tumble"),
                 "pose": ("reference", "tumble"), "sweep": ("[sweep] name", "panda-robustness")}
@@ -128,7 +128,7 @@ DEFAULT_NAME = {"run": ("robot", "ur5"), "compare": ("robot", "ur5"),
 def add_output_args(p, *, command: str, html: bool = True,
                     existing: str = "one that holds results is refused, unless --overwrite"):
     """``--out``, ``--json``, ``--html [FILE]``, ``--progress/--no-progress``."""
-    what, example = DEFAULT_NAME[command]
+    what, example = DEFAULT_NAME.get(command, ("name", "NAME"))  # (a command not listed yet)
     g = p.add_argument_group("output")
     g.add_argument("--out", type=Path, metavar="FOLDER",
                    help=f"results folder (default: results/{command}-<{what}>, e.g. "
@@ -175,18 +175,16 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
 
     # --html FILE, bare --html (<out>/replay.html) or none
-    html = None if args.html is None else Path(args.html) if args.html else out / "replay.html"
-    external = html is not None and html != out / "replay.html"
+    external = bool(args.html) and Path(args.html) != out / "replay.html"
     if external:
-        check_writable_file(html)
+        check_writable_file(Path(args.html))
     with ResultsWriter(out, kind=command, overwrite=args.overwrite,
                        default=not args.out) as writer:  # claimed and locked
         if writer.dest != out:
             print(f"manitrack {command}: {out} holds results: writing {writer.dest}/",
                   file=sys.stderr)
-            if html is not None and not external:
-                html = writer.dest / "replay.html"
             out = writer.dest
+        html = None if args.html is None else Path(args.html) if external else out / "replay.html"
         entries, rollouts = [], {}
         for label, ro, extra in runs():
             if isinstance(ro, str):

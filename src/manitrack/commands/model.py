@@ -38,22 +38,18 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def joint_type(robot: RobotModel, index: int) -> str:
-    """'revolute', 'continuous' or 'prismatic' for joint ``index`` (1-based, Pinocchio's)."""
-    jm = robot.pin_model.joints[index]
-    if jm.nq != jm.nv:
-        return "continuous"
-    return "prismatic" if jm.shortname().startswith("JointModelP") else "revolute"
-
-
 def build_report(robot: RobotModel, samples: int, seed: int) -> dict[str, Any]:
-    """The model report as a JSON-friendly dict (``manitrack model --json`` prints it)."""
+    """The model report as a JSON-friendly dict (``manitrack model --json`` prints it), with
+    each joint's type: continuous (nq != nv), prismatic or revolute."""
     report = robot.describe()
-    report["joint_types"] = [joint_type(robot, j) for j in range(1, robot.pin_model.njoints)]
+    report["joint_types"] = [
+        "continuous" if jm.nq != jm.nv else
+        "prismatic" if jm.shortname().startswith("JointModelP") else "revolute"
+        for jm in list(robot.pin_model.joints)[1:]]
     report["mujoco"] = MujocoPlant(robot).report()
     report["pinocchio"] = PinocchioPlant(robot).report()
-    report["consistency"] = consistency(robot, samples, np.random.default_rng(seed))
-    report["consistency"]["seed"] = seed
+    report["consistency"] = {**consistency(robot, samples, np.random.default_rng(seed)),
+                             "seed": seed}
     return report
 
 
