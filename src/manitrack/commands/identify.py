@@ -4,6 +4,7 @@ the excitation to record one (``--design``). The method is in :mod:`manitrack.id
 from __future__ import annotations
 
 import sys
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +42,7 @@ def register(sub) -> None:
                    "from the URDF")
     p.add_argument("--frame", help="the payload's frame (default: the end effector, where "
                    "--payload puts one)")
-    p.add_argument("--cutoff", type=positive_float, default=5.0,
+    p.add_argument("--cutoff", dest="cutoff_hz", type=positive_float, default=5.0,
                    help="[Hz] cut-off of the zero-phase low-pass filter")
     p.add_argument("--heldout", type=positive_float, default=0.3,
                    help="fraction of the log (its end) held out to test the fit")
@@ -49,6 +50,8 @@ def register(sub) -> None:
                    help="weight of the URDF's values (1: a prior of about their size)")
     p.add_argument("--friction-velocity", type=positive_float, default=0.01,
                    help="[rad/s] v_s of the smooth sign tanh(v / v_s) of Coulomb friction")
+    p.add_argument("--min-velocity", type=nonnegative_float, default=0.2,
+                   help="[rad/s] a joint's samples slower than this are not fitted (stiction)")
     p.add_argument("--offset", action="store_true", default=None,
                    help="identify a torque offset per joint (default: on for CSV / Parquet)")
     p.add_argument("--no-offset", dest="offset", action="store_false")
@@ -70,9 +73,9 @@ def main(args) -> int:
     from manitrack.results import ResultsWriter, check_destination, to_json
 
     check_one_robot(args)
-    if args.heldout >= 1 or args.duration > 3600:
-        raise ManitrackError(f"--heldout {args.heldout:g} must be a fraction below 1 and "
-                             f"--duration {args.duration:g} s at most 3600 s")
+    options = Options(**{f.name: getattr(args, f.name) for f in fields(Options)})
+    if args.duration > 3600:
+        raise ManitrackError(f"--duration {args.duration:g} s must be at most 3600 s")
     if args.out.exists() and not args.overwrite:
         raise ManitrackError(f"--out {args.out} exists; pass --overwrite to replace it, or "
                              "choose another folder")
@@ -104,9 +107,6 @@ def main(args) -> int:
               f"{series.base_frequency_hz:g} Hz, condition number "
               f"{summary['condition_number']:.3g})")
         return 0
-    options = Options(params=args.params, frame=args.frame, cutoff_hz=args.cutoff,
-                      heldout=args.heldout, regularisation=args.regularisation,
-                      friction_velocity=args.friction_velocity, offset=args.offset)
     log = read_log(args.log, robot, run=args.run)
     result = identify(robot, log, options, rng)
     with ResultsWriter(args.out, overwrite=args.overwrite) as w:

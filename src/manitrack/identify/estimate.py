@@ -82,9 +82,10 @@ class Estimate:
 
 
 def solve(layout: Layout, W: np.ndarray, tau: np.ndarray, theta0: np.ndarray, *,
-          base: np.ndarray, regularisation: float, x0_theta: np.ndarray | None = None
-          ) -> Estimate:
-    """The regularised, physically consistent estimate (see the module docstring)."""
+          joint: np.ndarray, base: np.ndarray, regularisation: float,
+          x0_theta: np.ndarray | None = None) -> Estimate:
+    """The regularised, physically consistent estimate (see the module docstring); row k of
+    W and tau is joint ``joint[k]``'s equation."""
     from scipy.optimize import least_squares
 
     nv, nb, ni = layout.robot.nv, layout.n_bodies, layout.n_inertial
@@ -93,9 +94,9 @@ def solve(layout: Layout, W: np.ndarray, tau: np.ndarray, theta0: np.ndarray, *,
     norms = np.linalg.norm(Wb, axis=0)
     sol = np.linalg.lstsq((Wb.T @ Wb) / np.outer(norms, norms), (Wb.T @ tau) / norms,
                           rcond=None)[0] / norms
-    res = (tau - Wb @ sol).reshape(-1, nv)
-    sigma = np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-9)
-    w = np.tile(1.0 / sigma, len(tau) // nv)
+    res2, rows = (np.bincount(joint, x, minlength=nv) for x in ((tau - Wb @ sol)**2, None))
+    sigma = np.maximum(np.sqrt(res2 / np.maximum(rows, 1)), 1e-9)
+    w = 1.0 / sigma[joint]
     Ww, tw = W * w[:, None], tau * w
     # R^T R = Ww^T Ww (the Gram's eigen-square-root: it may be singular off the base set)
     lam, V = np.linalg.eigh(Ww.T @ Ww)
@@ -148,8 +149,9 @@ def solve(layout: Layout, W: np.ndarray, tau: np.ndarray, theta0: np.ndarray, *,
         if t in layout.terms:
             lower[layout.term(t)] = 0.0
     x0 = np.where(x0 <= lower, lower + 1e-6, x0)  # strictly inside the bounds
-    out = least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf",
-                        x_scale="jac", max_nfev=500)
+    with np.errstate(over="ignore", invalid="ignore"):  # trf rejects a step that overflows
+        out = least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf",
+                            x_scale="jac", max_nfev=500)
     theta = theta_of(out.x)
     J = out.jac
     m_rows = len(tau) + len(theta0)

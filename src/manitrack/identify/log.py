@@ -130,13 +130,25 @@ def _read_rollout(path: Path, robot: RobotModel) -> JointLog:
 
 
 def _read_table(path: Path, robot: RobotModel) -> JointLog:
-    try:  # the rows counted (lines, or Parquet's metadata) before the file is parsed whole
+    import pyarrow as pa
+
+    try:  # one pass: rows counted as the batches stream in, or from Parquet's metadata
         if path.suffix.lower() == ".csv":
             from pyarrow import csv
 
-            with path.open("rb") as fh:
-                rows = sum(b.count(b"\n") for b in iter(lambda: fh.read(1 << 20), b"")) - 1
-            table = csv.read_csv(path) if rows <= MAX_ROWS else None
+            # the types are inferred from the first block: read integer columns as floats, so
+            # that a later block's 0.5 in them parses
+            first = csv.open_csv(path).schema
+            floats = {n: pa.float64() for n, t in zip(first.names, first.types, strict=True)
+                      if pa.types.is_integer(t)}
+            reader = csv.open_csv(path, convert_options=csv.ConvertOptions(column_types=floats))
+            batches, rows = [], 0
+            for batch in reader:
+                rows += batch.num_rows
+                if rows > MAX_ROWS:
+                    break
+                batches.append(batch)
+            table = pa.Table.from_batches(batches, schema=reader.schema)
         else:
             import pyarrow.parquet as pq
 
@@ -147,8 +159,9 @@ def _read_table(path: Path, robot: RobotModel) -> JointLog:
     if rows > MAX_ROWS:
         raise ManitrackError(f"--log {path} has more than {MAX_ROWS:,} rows (the limit): resample "
                              "it to a lower rate or cut it into shorter logs")
-    columns = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False), float)
-               for name in table.column_names if _numeric(table.column(name))}
+    columns = {name: np.asarray(c.to_numpy(zero_copy_only=False), float)
+               for name, c in zip(table.column_names, table.columns, strict=True)
+               if pa.types.is_integer(c.type) or pa.types.is_floating(c.type)}
     names = robot.joint_names
     if "t" not in columns:
         raise ManitrackError(f"--log {path} has no numeric 't' column [s]; columns: "
@@ -182,12 +195,6 @@ def _read_table(path: Path, robot: RobotModel) -> JointLog:
                              f"(up to {max(surplus, key=lambda k: int(k[2:]))}) but "
                              f"{robot.name} has {len(names)}: pass the robot it was recorded on")
     return JointLog(columns["t"], q, v, tau, path.name)
-
-
-def _numeric(column) -> bool:
-    import pyarrow as pa
-
-    return pa.types.is_integer(column.type) or pa.types.is_floating(column.type)
 
 
 def check_log(log: JointLog, robot: RobotModel) -> None:

@@ -49,6 +49,7 @@ class Options:
     heldout: float = 0.3  # fraction of the log's time held out (the last part)
     regularisation: float = 1.0  # lambda, the weight of the URDF's values
     friction_velocity: float = 0.01  # [rad/s] v_s of the smooth sign tanh(v / v_s)
+    min_velocity: float = 0.2  # [rad/s] a joint's rows slower than this are not fitted
     offset: bool | None = None  # a torque offset per joint; default: for non-manitrack logs
 
     def __post_init__(self) -> None:
@@ -62,8 +63,10 @@ class Options:
             if not (np.isfinite(value) and lo < value <= hi):
                 raise ManitrackError(f"--{name.replace('_', '-')} {value!r} must be in "
                                      f"({lo}, {hi:g}]")
-        if not (np.isfinite(self.regularisation) and self.regularisation >= 0):
-            raise ManitrackError(f"--regularisation {self.regularisation!r} must be >= 0")
+        for name in ("regularisation", "min_velocity"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ManitrackError(f"--{name.replace('_', '-')} {value!r} must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +142,13 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     step = max(1, int(1.0 / (10.0 * options.cutoff_hz * fit.dt)))  # 10 samples per cut-off
     fit = fit.subset(np.arange(len(fit.t)) % step == 0)
     W, known = regressor(layout, fit.q, fit.v, fit.a, friction_velocity=vs, sign=fit.sign)
+    moving = np.abs(fit.v).reshape(-1) >= options.min_velocity  # rows of the joints in motion
+    W, tau = W[moving], fit.tau.reshape(-1)[moving] - known[moving]
+    joint = np.tile(np.arange(robot.nv), len(fit.t))[moving]
+    if not moving.any():
+        raise ManitrackError(f"--log {log.source}: no joint moves faster than --min-velocity "
+                             f"{options.min_velocity:g} rad/s in the part to fit; record an "
+                             "excitation that moves every joint, or lower --min-velocity")
     base = base_columns(layout, rng, friction_velocity=vs)
     names = layout.names()
     Wb = W[:, base]
@@ -150,7 +160,7 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     start = theta0.copy()
     if frame:  # the URDF has no payload: start from a 0.5 kg ball of radius 5 cm at the frame
         start[:10] = pin.Inertia.FromSphere(0.5, 0.05).toDynamicParameters()
-    est: Estimate = solve(layout, W, fit.tau.reshape(-1) - known, theta0, base=base,
+    est: Estimate = solve(layout, W, tau, theta0, joint=joint, base=base,
                           regularisation=options.regularisation, x0_theta=start)
     Wh, known_h = regressor(layout, held.q, held.v, held.a, friction_velocity=vs,
                             sign=held.sign)

@@ -174,6 +174,8 @@ def base_columns(layout: Layout, rng: np.random.Generator, *, friction_velocity:
 
 def scaled_condition(W: np.ndarray) -> float:
     """Condition number of W with its columns scaled to unit norm (units drop out)."""
-    Ws = W / np.linalg.norm(W, axis=0)
-    s = np.linalg.svd(Ws, compute_uv=False)
+    norms = np.linalg.norm(W, axis=0)
+    if not np.all(norms > 0):  # a column no row reaches
+        return float("inf")
+    s = np.linalg.svd(W / norms, compute_uv=False)
     return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
