@@ -2,9 +2,12 @@ r"""From a joint log to identified parameters: :func:`identify`.
 
 Steps: preprocess the log (:mod:`manitrack.identify.log`), split off the held-out part (the
 last ``heldout`` fraction of the time), stack the regressor of the fit part
-(:mod:`manitrack.identify.regressor`), check that the log excites every base parameter,
-estimate the physically consistent parameters (:mod:`manitrack.identify.estimate`), and
-predict the held-out torques with the identified model and with the URDF's own:
+(:mod:`manitrack.identify.regressor`), keep the rows (sample k, joint i) with |v_i(t_k)| >=
+``min_velocity`` (slower, a dry friction sticks: Coulomb's F sign(v) does not hold there), check
+that they excite every base parameter, estimate the physically consistent parameters
+(:mod:`manitrack.identify.estimate`), once more without the rows whose residual exceeds
+``OUTLIER_MADS`` robust deviations of their joint's, and predict the held-out torques (every
+sample) with the identified model and with the URDF's own:
 
     RMSE_i = sqrt(mean_k (tau_f,i(t_k) - tau_hat,i(t_k))^2)   over the held-out samples
 
@@ -39,6 +42,9 @@ from manitrack.model.robot import RobotModel
 #: the scaled condition number above which the log does not determine the base parameters
 MAX_CONDITION = 1e5
 MIN_DURATION_S = 5.0  # [s] of filtered samples in the fit part
+#: a row whose residual is over this many robust deviations (1.4826 median |residual|) of its
+#: joint's is refitted without: the stuck phases of a constraint-based Coulomb friction
+OUTLIER_MADS = 4.0
 
 
 @dataclass(frozen=True)
@@ -160,14 +166,22 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     start = theta0.copy()
     if frame:  # the URDF has no payload: start from a 0.5 kg ball of radius 5 cm at the frame
         start[:10] = pin.Inertia.FromSphere(0.5, 0.05).toDynamicParameters()
-    est: Estimate = solve(layout, W, tau, theta0, joint=joint, base=base,
-                          regularisation=options.regularisation, x0_theta=start)
+    rows = np.ones(len(tau), bool)
+    for _ in range(2):  # fit; refit without the rows the fit leaves over OUTLIER_MADS
+        est: Estimate = solve(layout, W[rows], tau[rows], theta0, joint=joint[rows], base=base,
+                              regularisation=options.regularisation, x0_theta=start)
+        res = np.abs(tau - W @ est.theta)
+        mad = [np.median(res[joint == j]) if np.any(joint == j) else 0.0
+               for j in range(robot.nv)]
+        outliers = int(len(tau) - rows.sum())
+        rows = res <= OUTLIER_MADS * 1.4826 * np.asarray(mad)[joint]  # 1.4826 MAD: sigma
     Wh, known_h = regressor(layout, held.q, held.v, held.a, friction_velocity=vs,
                             sign=held.sign)
     predicted = (Wh @ est.theta + known_h).reshape(len(held.t), -1)
     nominal = nominal_torque(robot, held, vs)
     info = {"log": log_summary(log), "samples_fit": int(len(fit.t)),
             "samples_heldout": int(len(held.t)), "pieces": samples.pieces,
+            "rows_slow": int(np.sum(~moving)), "rows_outliers": outliers,
             "uniform_step_s": samples.dt, "fit_decimation": step, "offset": offset,
             "base_parameters": len(base), "parameters": layout.size,
             "solver_evaluations": est.iterations, "torque_noise_Nm": est.sigma.tolist()}
