@@ -25,9 +25,11 @@ def ur5():
 
 
 def synthetic(robot, truth, *, duration=10.0, rate=500.0, seed=1, offset=0.0, moving=None,
-              friction=True):
+              friction=True, stiction=0.0):
     """A log from Pinocchio's RNEA of ``truth`` along a random Fourier motion, plus viscous
-    and Coulomb friction and a torque offset; q noise 1e-5 rad."""
+    and Coulomb friction and a torque offset; q noise 1e-5 rad. ``stiction`` [rad/s]: the
+    Coulomb torque is FC clip(v / stiction, -1, 1) instead, as MuJoCo's soft frictionloss
+    constraint at low speed."""
     rng = np.random.default_rng(seed)
     series = FourierSeries.random(robot, rng, amplitude=0.6, n_harmonics=4,
                                   base_frequency_hz=0.2, duration=duration)
@@ -38,7 +40,8 @@ def synthetic(robot, truth, *, duration=10.0, rate=500.0, seed=1, offset=0.0, mo
         q[:, still], v[:, still], a[:, still] = q[0, still], 0.0, 0.0
     tau = np.array([truth.inverse_dynamics(robot.from_angles(x), y, z)
                     for x, y, z in zip(q, v, a, strict=True)])
-    tau += (FV * v + FC * np.tanh(v / VS) if friction else 0.0) + offset
+    sign = np.clip(v / stiction, -1.0, 1.0) if stiction else np.tanh(v / VS)
+    tau += (FV * v + FC * sign if friction else 0.0) + offset
     return t, q + rng.normal(0.0, 1e-5, q.shape), tau
 
 
@@ -76,6 +79,36 @@ def test_recovers_friction_and_model(ur5):
     assert np.allclose(res.theta[res.layout.term("viscous")], FV, rtol=0.15)
     assert np.allclose(res.theta[res.layout.term("coulomb")], FC, rtol=0.15)
     assert np.all(res.std > 0) and np.isfinite(res.condition_number)
+
+
+def test_slow_rows_are_not_fitted(ur5):
+    """Coulomb friction that is linear below 0.1 rad/s (a stiction-like phase the model's
+    tanh(v / v_s) does not describe): the default fit, on rows above --min-velocity and without
+    the outliers, recovers the friction; fitting every row (--min-velocity 0) errs more."""
+    t, q, tau = synthetic(ur5, ur5, stiction=0.1)
+    log = JointLog(t, q, None, tau, "synthetic", manitrack=True)
+    errors = []
+    for vmin in (0.2, 0.0):
+        res = identify(ur5, log, Options(cutoff_hz=8.0, min_velocity=vmin),
+                       np.random.default_rng(0))
+        fv, fc = (res.theta[res.layout.term(k)] for k in ("viscous", "coulomb"))
+        errors.append(max(np.max(np.abs(fv / FV - 1)), np.max(np.abs(fc / FC - 1))))
+    # 5%: ten times the error measured (0.5%; 42% when every row is fitted)
+    assert res.info["rows_slow"] == 0 and errors[0] < 0.05, errors
+    assert errors[1] > 5 * errors[0], errors
+
+
+def test_csv_whose_integer_columns_turn_float_after_the_first_block(ur5, tmp_path):
+    """pyarrow infers a column's type from the first block (1 MB): integers there, then a
+    0.5, still read (the columns are read as floats)."""
+    n = 100_000  # about 2.6 MB of rows
+    lines = ["t," + ",".join(f"q_{i}" for i in range(1, 7)) + ","
+             + ",".join(f"tau_{i}" for i in range(1, 7))]
+    lines += [f"{k}," + ",".join(["0"] * 12) for k in range(n)]
+    lines.append(f"{n - 0.5}," + ",".join(["0.5"] * 12))
+    (tmp_path / "log.csv").write_text("\n".join(lines) + "\n")
+    log = read_log(tmp_path / "log.csv", ur5)
+    assert log.t[-1] == n - 0.5 and np.all(log.q[-1] == 0.5) and len(log.t) == n + 1
 
 
 def test_cli_csv_gaps_offsets_and_urdf_read_back(ur5, tmp_path):
@@ -161,6 +194,7 @@ def test_design_starts_at_rest_inside_limits(ur5):
     ("nan", "not finite"),
     ("short", "too short"),
     ("still", "unidentifiable from it"),
+    ("slow", "faster than --min-velocity"),
     ("frame", "has no such frame"),
 ])
 def test_refusals(ur5, tmp_path, capsys, case, needle):
@@ -175,7 +209,8 @@ def test_refusals(ur5, tmp_path, capsys, case, needle):
         q, tau = q[:, :5], tau[:, :5]
     names = ("shoulder", "elbow", *ur5.joint_names[2:]) if case == "names" else None
     csv = write_csv(tmp_path / "log.csv", t, q, tau, names)
-    extra = ["--params", "payload", "--frame", "nope"] if case == "frame" else []
+    extra = {"frame": ["--params", "payload", "--frame", "nope"],
+             "slow": ["--min-velocity", "100"]}.get(case, [])
     rc = main(["identify", "--robot", "ur5", "--log", str(csv), "--out",
                str(tmp_path / "o"), *extra])
     err = capsys.readouterr().err
