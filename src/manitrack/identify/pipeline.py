@@ -30,7 +30,6 @@ from manitrack.identify.regressor import (
     JOINT_TERMS,
     Layout,
     base_columns,
-    check_frame,
     payload_map,
     regressor,
     scaled_condition,
@@ -128,10 +127,7 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
              ) -> Identification:
     """Identify ``robot``'s parameters from ``log`` (see the module docstring)."""
     offset = (not log.manitrack) if options.offset is None else options.offset
-    frame = None
-    if options.params == "payload":
-        frame = options.frame or robot.ee_frame
-        check_frame(robot, frame)
+    frame = (options.frame or robot.ee_frame) if options.params == "payload" else None
     terms = (JOINT_TERMS[:3] if frame is None else ()) + (("offset",) if offset else ())
     layout = Layout(robot, frame, terms)
     vs = options.friction_velocity

@@ -48,6 +48,12 @@ class Layout:
     payload_frame: str | None  # None: every body's parameters
     terms: tuple[str, ...]
 
+    def __post_init__(self) -> None:
+        frame = self.payload_frame
+        if frame is not None and not self.robot.pin_model.existFrame(frame):
+            raise ManitrackError(f"--frame {frame!r}: {self.robot.name} has no such frame; "
+                                 f"frames: {', '.join(self.robot.frames)}")
+
     @property
     def n_bodies(self) -> int:
         return 1 if self.payload_frame else self.robot.nv
@@ -86,16 +92,9 @@ def single_threaded(func):
     return wrapper
 
 
-def check_frame(robot: RobotModel, frame: str) -> None:
-    if not robot.pin_model.existFrame(frame):
-        raise ManitrackError(f"--frame {frame!r}: {robot.name} has no such frame; frames: "
-                             f"{', '.join(robot.frames)}")
-
-
 def payload_map(robot: RobotModel, frame: str) -> tuple[int, np.ndarray]:
     """(j, A): the joint whose body carries ``frame`` and the 10 x 10 map pi_j += A pi_p of a
     body given in the frame (linear; found from a reference body and unit perturbations)."""
-    check_frame(robot, frame)
     fr = robot.pin_model.frames[robot.pin_model.getFrameId(frame)]
     ref = pin.Inertia(1.0, np.zeros(3), np.eye(3)).toDynamicParameters()
 
