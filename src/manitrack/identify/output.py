@@ -94,14 +94,11 @@ def identified_urdf(result: Identification) -> bytes:
     for k, jname in enumerate(robot.joint_names):
         joint = joints[jname]
         child = joint.find("child").get("link")
-        for other in merged(child):
+        for other in (child, *merged(child)):
             for el in links[other].findall("inertial"):
                 links[other].remove(el)
-        link = links[child]
-        for el in link.findall("inertial"):
-            link.remove(el)
         body = pin.Inertia.FromDynamicParameters(theta[10 * k:10 * k + 10])
-        inertial = ET.SubElement(link, "inertial")
+        inertial = ET.SubElement(links[child], "inertial")
         ET.SubElement(inertial, "origin", xyz=" ".join(f"{x:.9g}" for x in body.lever),
                       rpy="0 0 0")
         ET.SubElement(inertial, "mass", value=f"{body.mass:.9g}")

@@ -203,6 +203,7 @@ def unexcited_message(Wb: np.ndarray, names: list[str], cond: float, source: str
                    {names[int(np.argmax(np.abs(Vt[-1])))]})
     return (f"--log {source} does not excite the arm enough to identify it ({seconds:.1f} s, "
             f"condition number {cond:.3g} of the scaled base regressor, limit "
-            f"{MAX_CONDITION:.0e}): unidentifiable from it: {', '.join(leads)}. Record at least "
+            f"{MAX_CONDITION:.0e}; rows of joints slower than --min-velocity are not fitted): "
+            f"unidentifiable from it: {', '.join(leads)}. Record at least "
             "20 s of an excitation that moves every joint (manitrack identify --design "
             "--duration 20 writes one), or identify only a payload (--params payload)")
