@@ -2,9 +2,12 @@ r"""From a joint log to identified parameters: :func:`identify`.
 
 Steps: preprocess the log (:mod:`manitrack.identify.log`), split off the held-out part (the
 last ``heldout`` fraction of the time), stack the regressor of the fit part
-(:mod:`manitrack.identify.regressor`), check that the log excites every base parameter,
-estimate the physically consistent parameters (:mod:`manitrack.identify.estimate`), and
-predict the held-out torques with the identified model and with the URDF's own:
+(:mod:`manitrack.identify.regressor`), keep the rows (sample k, joint i) with |v_i(t_k)| >=
+``min_velocity`` (slower, a dry friction sticks: Coulomb's F sign(v) does not hold there), check
+that they excite every base parameter, estimate the physically consistent parameters
+(:mod:`manitrack.identify.estimate`), once more without the rows whose residual exceeds
+``OUTLIER_MADS`` robust deviations of their joint's, and predict the held-out torques (every
+sample) with the identified model and with the URDF's own:
 
     RMSE_i = sqrt(mean_k (tau_f,i(t_k) - tau_hat,i(t_k))^2)   over the held-out samples
 
@@ -27,7 +30,6 @@ from manitrack.identify.regressor import (
     JOINT_TERMS,
     Layout,
     base_columns,
-    check_frame,
     payload_map,
     regressor,
     scaled_condition,
@@ -39,6 +41,9 @@ from manitrack.model.robot import RobotModel
 #: the scaled condition number above which the log does not determine the base parameters
 MAX_CONDITION = 1e5
 MIN_DURATION_S = 5.0  # [s] of filtered samples in the fit part
+#: a row whose residual is over this many robust deviations (1.4826 median |residual|) of its
+#: joint's is refitted without: the stuck phases of a constraint-based Coulomb friction
+OUTLIER_MADS = 4.0
 
 
 @dataclass(frozen=True)
@@ -49,6 +54,7 @@ class Options:
     heldout: float = 0.3  # fraction of the log's time held out (the last part)
     regularisation: float = 1.0  # lambda, the weight of the URDF's values
     friction_velocity: float = 0.01  # [rad/s] v_s of the smooth sign tanh(v / v_s)
+    min_velocity: float = 0.2  # [rad/s] a joint's rows slower than this are not fitted
     offset: bool | None = None  # a torque offset per joint; default: for non-manitrack logs
 
     def __post_init__(self) -> None:
@@ -62,8 +68,10 @@ class Options:
             if not (np.isfinite(value) and lo < value <= hi):
                 raise ManitrackError(f"--{name.replace('_', '-')} {value!r} must be in "
                                      f"({lo}, {hi:g}]")
-        if not (np.isfinite(self.regularisation) and self.regularisation >= 0):
-            raise ManitrackError(f"--regularisation {self.regularisation!r} must be >= 0")
+        for name in ("regularisation", "min_velocity"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ManitrackError(f"--{name.replace('_', '-')} {value!r} must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,10 +127,7 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
              ) -> Identification:
     """Identify ``robot``'s parameters from ``log`` (see the module docstring)."""
     offset = (not log.manitrack) if options.offset is None else options.offset
-    frame = None
-    if options.params == "payload":
-        frame = options.frame or robot.ee_frame
-        check_frame(robot, frame)
+    frame = (options.frame or robot.ee_frame) if options.params == "payload" else None
     terms = (JOINT_TERMS[:3] if frame is None else ()) + (("offset",) if offset else ())
     layout = Layout(robot, frame, terms)
     vs = options.friction_velocity
@@ -139,6 +144,13 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     step = max(1, int(1.0 / (10.0 * options.cutoff_hz * fit.dt)))  # 10 samples per cut-off
     fit = fit.subset(np.arange(len(fit.t)) % step == 0)
     W, known = regressor(layout, fit.q, fit.v, fit.a, friction_velocity=vs, sign=fit.sign)
+    moving = np.abs(fit.v).reshape(-1) >= options.min_velocity  # rows of the joints in motion
+    W, tau = W[moving], fit.tau.reshape(-1)[moving] - known[moving]
+    joint = np.tile(np.arange(robot.nv), len(fit.t))[moving]
+    if not moving.any():
+        raise ManitrackError(f"--log {log.source}: no joint moves faster than --min-velocity "
+                             f"{options.min_velocity:g} rad/s in the part to fit; record an "
+                             "excitation that moves every joint, or lower --min-velocity")
     base = base_columns(layout, rng, friction_velocity=vs)
     names = layout.names()
     Wb = W[:, base]
@@ -150,14 +162,22 @@ def identify(robot: RobotModel, log: JointLog, options: Options, rng: np.random.
     start = theta0.copy()
     if frame:  # the URDF has no payload: start from a 0.5 kg ball of radius 5 cm at the frame
         start[:10] = pin.Inertia.FromSphere(0.5, 0.05).toDynamicParameters()
-    est: Estimate = solve(layout, W, fit.tau.reshape(-1) - known, theta0, base=base,
-                          regularisation=options.regularisation, x0_theta=start)
+    rows = np.ones(len(tau), bool)
+    for _ in range(2):  # fit; refit without the rows the fit leaves over OUTLIER_MADS
+        est: Estimate = solve(layout, W[rows], tau[rows], theta0, joint=joint[rows], base=base,
+                              regularisation=options.regularisation, x0_theta=start)
+        res = np.abs(tau - W @ est.theta)
+        mad = [np.median(res[joint == j]) if np.any(joint == j) else 0.0
+               for j in range(robot.nv)]
+        outliers = int(len(tau) - rows.sum())
+        rows = res <= OUTLIER_MADS * 1.4826 * np.asarray(mad)[joint]  # 1.4826 MAD: sigma
     Wh, known_h = regressor(layout, held.q, held.v, held.a, friction_velocity=vs,
                             sign=held.sign)
     predicted = (Wh @ est.theta + known_h).reshape(len(held.t), -1)
     nominal = nominal_torque(robot, held, vs)
     info = {"log": log_summary(log), "samples_fit": int(len(fit.t)),
             "samples_heldout": int(len(held.t)), "pieces": samples.pieces,
+            "rows_slow": int(np.sum(~moving)), "rows_outliers": outliers,
             "uniform_step_s": samples.dt, "fit_decimation": step, "offset": offset,
             "base_parameters": len(base), "parameters": layout.size,
             "solver_evaluations": est.iterations, "torque_noise_Nm": est.sigma.tolist()}
@@ -183,6 +203,7 @@ def unexcited_message(Wb: np.ndarray, names: list[str], cond: float, source: str
                    {names[int(np.argmax(np.abs(Vt[-1])))]})
     return (f"--log {source} does not excite the arm enough to identify it ({seconds:.1f} s, "
             f"condition number {cond:.3g} of the scaled base regressor, limit "
-            f"{MAX_CONDITION:.0e}): unidentifiable from it: {', '.join(leads)}. Record at least "
+            f"{MAX_CONDITION:.0e}; rows of joints slower than --min-velocity are not fitted): "
+            f"unidentifiable from it: {', '.join(leads)}. Record at least "
             "20 s of an excitation that moves every joint (manitrack identify --design "
             "--duration 20 writes one), or identify only a payload (--params payload)")

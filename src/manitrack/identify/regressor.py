@@ -48,6 +48,12 @@ class Layout:
     payload_frame: str | None  # None: every body's parameters
     terms: tuple[str, ...]
 
+    def __post_init__(self) -> None:
+        frame = self.payload_frame
+        if frame is not None and not self.robot.pin_model.existFrame(frame):
+            raise ManitrackError(f"--frame {frame!r}: {self.robot.name} has no such frame; "
+                                 f"frames: {', '.join(self.robot.frames)}")
+
     @property
     def n_bodies(self) -> int:
         return 1 if self.payload_frame else self.robot.nv
@@ -86,16 +92,9 @@ def single_threaded(func):
     return wrapper
 
 
-def check_frame(robot: RobotModel, frame: str) -> None:
-    if not robot.pin_model.existFrame(frame):
-        raise ManitrackError(f"--frame {frame!r}: {robot.name} has no such frame; frames: "
-                             f"{', '.join(robot.frames)}")
-
-
 def payload_map(robot: RobotModel, frame: str) -> tuple[int, np.ndarray]:
     """(j, A): the joint whose body carries ``frame`` and the 10 x 10 map pi_j += A pi_p of a
     body given in the frame (linear; found from a reference body and unit perturbations)."""
-    check_frame(robot, frame)
     fr = robot.pin_model.frames[robot.pin_model.getFrameId(frame)]
     ref = pin.Inertia(1.0, np.zeros(3), np.eye(3)).toDynamicParameters()
 
@@ -174,6 +173,8 @@ def base_columns(layout: Layout, rng: np.random.Generator, *, friction_velocity:
 
 def scaled_condition(W: np.ndarray) -> float:
     """Condition number of W with its columns scaled to unit norm (units drop out)."""
-    Ws = W / np.linalg.norm(W, axis=0)
-    s = np.linalg.svd(Ws, compute_uv=False)
+    norms = np.linalg.norm(W, axis=0)
+    if not np.all(norms > 0):  # a column no row reaches
+        return float("inf")
+    s = np.linalg.svd(W / norms, compute_uv=False)
     return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
