@@ -106,7 +106,8 @@ class RobotKind:
     welded: bool = False  # an arm example-robot-data loads with a free flyer
 
 
-def _loader_urdf(loader) -> Path | None:
+def loader_urdf(loader) -> Path | None:
+    """The URDF file of an example-robot-data loader (None for an SDF model)."""
     from example_robot_data.utils import getModelPath
 
     if not getattr(loader, "urdf_filename", ""):
@@ -119,7 +120,7 @@ def _loader_urdf(loader) -> Path | None:
 
 
 def _classify(name: str, loader) -> RobotKind:
-    urdf = _loader_urdf(loader)
+    urdf = loader_urdf(loader)
     root = ET.parse(urdf).getroot() if urdf is not None and urdf.is_file() else None
     chain = root is not None and is_serial_chain(root, set(gripper_joints(root)))
     if getattr(loader, "free_flyer", False):

@@ -1,18 +1,10 @@
 """Typical joint friction and damping, which the realistic plant adds where the URDF gives none.
 
 Coulomb friction F_i [N m] and viscous damping D_i [N m s/rad] per joint, where the URDF's
-``<dynamics friction>`` / ``damping`` is zero or absent (a URDF value is always kept):
-
-* the Panda's joints: F = phi_1, the saturation of the sigmoid friction model identified by Gaz,
-  Cognetti, Oliva, Robuffo Giordano and De Luca, "Dynamic identification of the Franka Emika Panda
-  robot with retrieval of feasible parameters using penalty-based optimization", IEEE RA-L 4(4),
-  2019 (0.6 % to 2.5 % of the joints' effort limits); D from the URDF (0.003);
-* every other joint: the viscous + Coulomb model that Kovincic, Mueller, Gattringer, Weyrer,
-  Schlotzhauer and Brandstoetter identify per joint of a UR5 ("Dynamic parameter identification
-  of the Universal Robots UR5", Austrian Robotics Workshop 2019), with F_i = D_i [per rad/s] =
-  1 % of the joint's effort limit: an order-of-magnitude choice of ours (near the Panda's
-  fractions), not a number read from that paper; none where the effort is unlimited.
-  Sources and figures: docs/damping-friction.md.
+``<dynamics friction>`` / ``damping`` is zero or absent (a URDF value is always kept): on the
+Panda's joints F = phi_1 of Gaz et al. 2019 (IEEE RA-L 4(4)), D from the URDF; on every other
+joint F_i = D_i [per rad/s] = 1 % of the effort limit (none where it is unlimited), an
+order-of-magnitude choice of ours. Sources and figures: docs/robots.md.
 """
 
 from __future__ import annotations

@@ -19,7 +19,14 @@ import pinocchio as pin
 import tomllib
 
 from manitrack.errors import ManitrackError, UnknownRobotError, URDFError
-from manitrack.model.catalog import catalog, did_you_mean, gripper_joints, kind_of, moving_joints
+from manitrack.model.catalog import (
+    catalog,
+    did_you_mean,
+    gripper_joints,
+    kind_of,
+    loader_urdf,
+    moving_joints,
+)
 from manitrack.model.robot import RobotModel, joint_ranges, locked_configuration, urdf_text
 
 _KNOWN_KEYS = {"name", "description", "source", "joints", "limits"}
@@ -182,18 +189,18 @@ def _erd_urdf_and_q0(erd_name: str):
     from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
 
     cls = erd.ROBOTS[erd_name]
-    if not cls.urdf_filename or cls.__init__ is not RobotLoader.__init__:
+    urdf = loader_urdf(cls)
+    if urdf is None or cls.__init__ is not RobotLoader.__init__:
         wrapper = erd.load(erd_name)  # an SDF model or a loader of its own
         return Path(wrapper.urdf).resolve(), getattr(wrapper, "q0", None)
-    sub = f"{cls.path}/{cls.urdf_subpath}/{cls.urdf_filename}"
-    root = Path(getModelPath(sub))
-    model = pin.buildModelFromUrdf(str(root / sub),
+    model = pin.buildModelFromUrdf(str(urdf),
                                    *([pin.JointModelFreeFlyer()] if cls.free_flyer else []))
     if not cls.srdf_filename:
-        return (root / sub).resolve(), pin.neutral(model)
-    srdf = root / cls.path / cls.srdf_subpath / cls.srdf_filename
-    return (root / sub).resolve(), readParamsFromSrdf(model, str(srdf), False,
-                                                     cls.has_rotor_parameters, cls.ref_posture)
+        return urdf.resolve(), pin.neutral(model)
+    srdf = f"{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}"
+    srdf = Path(getModelPath(srdf)) / srdf
+    return urdf.resolve(), readParamsFromSrdf(model, str(srdf), False,
+                                              cls.has_rotor_parameters, cls.ref_posture)
 def read_urdf(urdf: Path) -> ET.Element:
     """The root element of a URDF file, or a URDFError saying what is wrong with it."""
     if not urdf.exists():
@@ -217,7 +224,9 @@ URDF_NUMBERS = {("mass", "value"): (1, 0.0, 1e6), ("origin", "xyz"): (3, -1e3, 1
                 ("origin", "rpy"): (3, -1e3, 1e3), ("axis", "xyz"): (3, -1.0, 1.0),
                 **{("limit", k): (1, -1e6, 1e6) for k in ("lower", "upper")},
                 **{("limit", k): (1, 0.0, 1e9) for k in ("effort", "velocity")},
-                **{("dynamics", k): (1, 0.0, 1e6) for k in ("damping", "friction")}}
+                **{("dynamics", k): (1, 0.0, 1e6) for k in ("damping", "friction", "armature")},
+                **{("inertia", k): (1, -1e6, 1e6) for k in ("ixx", "iyy", "izz", "ixy", "ixz",
+                                                            "iyz")}}
 
 
 def _check_numbers(urdf: Path, root: ET.Element) -> None:
@@ -247,31 +256,20 @@ def _check_numbers(urdf: Path, root: ET.Element) -> None:
 
 
 def _check_inertias(urdf: Path, root: ET.Element) -> None:
-    r"""Refuse a link whose rotational inertia no rigid body can have, naming the link.
-
-    A physical inertia about the centre of mass has principal moments lambda_1 <= lambda_2 <=
-    lambda_3 with lambda_1 >= 0 and the triangle inequality lambda_1 + lambda_2 >= lambda_3
-    (lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 for the
-    axis z of lambda_3). The tolerance, 1e-6 of lambda_3 (+ 1e-12 kg m^2), absorbs the rounding
-    of URDF files written with six significant digits (a thin rod or a flat plate sits on the
-    boundary); MuJoCo would otherwise "balance" such an inertia silently.
-    """
+    r"""Refuse a link whose rotational inertia no rigid body can have, naming the link: a
+    physical inertia has principal moments 0 <= lambda_1 <= lambda_2 <= lambda_3 with
+    lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 (z the
+    axis of lambda_3), to 1e-6 lambda_3 + 1e-12 kg m^2 (docs/robots.md); a moving link with
+    mass needs lambda_1 > 0."""
     # links moved by a joint: each is a simulated body (a point mass welded to one merges in)
     moved = {j.child for j in moving_joints(root)}
     for link in root.iter("link"):
         el = link.find("inertial/inertia")
         if el is None:
             continue
-        try:
-            g = {k: float(el.get(k, 0.0)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
-        except ValueError as exc:
-            raise URDFError(f"{urdf}: link {link.get('name')!r} has a non-numeric <inertia>: "
-                            f"{exc}") from exc
-        inertia = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
-                            [g["ixz"], g["iyz"], g["izz"]]])
-        if not np.all(np.isfinite(inertia)):
-            raise URDFError(f"{urdf}: link {link.get('name')!r} has a non-finite <inertia>")
-        lam = np.linalg.eigvalsh(inertia)
+        g = {k: float(el.get(k, 0.0)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+        lam = np.linalg.eigvalsh([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
+                                  [g["ixz"], g["iyz"], g["izz"]]])  # (finite: _check_numbers)
         tol = 1e-6 * abs(lam[2]) + 1e-12
         mass_el = link.find("inertial/mass")
         mass = float(mass_el.get("value", 0.0)) if mass_el is not None else 0.0
@@ -412,15 +410,11 @@ def _full_model(urdf: Path, root: ET.Element) -> pin.Model:
         full = pin.buildModelFromXML(urdf_text(urdf))
     except (RuntimeError, ValueError) as exc:
         raise URDFError(f"Pinocchio cannot parse {urdf}: {exc}") from exc
-    armature = full.armature.copy()
+    armature = full.armature.copy()  # (a number in range: _check_numbers)
     for j in root.findall("joint/dynamics[@armature]/.."):
         if full.existJointName(j.get("name")):
-            try:
-                armature[full.joints[full.getJointId(j.get("name"))].idx_v] = float(
-                    j.find("dynamics").get("armature"))
-            except ValueError as exc:
-                raise URDFError(f"{urdf}: joint {j.get('name')!r}: <dynamics armature> {exc}; "
-                                "give a number [kg m^2]") from exc
+            armature[full.joints[full.getJointId(j.get("name"))].idx_v] = float(
+                j.find("dynamics").get("armature"))
     full.armature = armature
     for jm in (jm for jm in list(full.joints)[1:] if jm.nv != 1):
         raise URDFError(

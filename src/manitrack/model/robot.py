@@ -257,12 +257,15 @@ class RobotModel:
         """End-effector positions for a batch of configurations, shape (N, 3) [m]."""
         return self.frame_poses(qs)[0]
 
-    def _frame_id(self, frame: str) -> int:
-        if not self.pin_model.existFrame(frame):
-            raise ManitrackError(
-                f"{self.name} has no frame {frame!r}; frames: {', '.join(self.frames)}"
-            )
-        return self.pin_model.getFrameId(frame)
+    def _frame_id(self, frame: str, error: type[ManitrackError] = ManitrackError,
+                  fix: str = "") -> int:
+        """The frame's id; else ``error`` listing the body frames, all frames and ``fix``."""
+        m = self.pin_model
+        if not isinstance(frame, str) or not m.existFrame(frame):
+            bodies = [f.name for f in m.frames if f.type == pin.FrameType.BODY]
+            raise error(f"{self.name} has no frame {frame!r}; body frames: {', '.join(bodies)} "
+                        f"(all frames: {', '.join(self.frames)}){fix}")
+        return m.getFrameId(frame)
 
     # ------------------------------------------------------------------ modified copies
     def with_scaled_inertia(self, scale: float | Mapping[str, float], note: str | None = None):

@@ -84,8 +84,7 @@ class Plant(ABC):
 
     def _load(self, q: np.ndarray, v: np.ndarray) -> None:
         """Write a checked state into the held arrays."""
-        for held, x in zip(self._held, (q, v), strict=True):
-            held[...] = x
+        self._held[0][...], self._held[1][...] = q, v
 
     @abstractmethod
     def _step(self, torque: np.ndarray) -> None:
@@ -134,13 +133,9 @@ class Plant(ABC):
         self._step(fast_check_torque(self, torque))
 
     def hot_loop_io(self):
-        """``(q_view, v_view, torque_in, advance)`` for a closed-loop runner's inner loop.
-
-        ``advance()`` steps with whatever is in ``torque_in`` (nv), *without* the torque check:
-        the caller validates the torques itself (:func:`manitrack.simulate` checks the logged
-        block every few hundred steps and cuts the log at the first bad one; the plants keep a
-        non-finite state, so a bad torque cannot be hidden). The views are refreshed in place.
-        """
+        """``(q_view, v_view, torque_in, advance)`` for a closed-loop runner's inner loop:
+        ``advance()`` steps with whatever is in ``torque_in`` (nv), *without* the torque check
+        (the caller checks; a plant keeps a non-finite state, so a bad torque shows)."""
         torque_in = np.zeros(self.nv)
         return (*self._live, torque_in, functools.partial(self._step, torque_in))
 
@@ -152,9 +147,8 @@ class Plant(ABC):
 
 
 def fast_check_torque(plant: Plant, torque) -> np.ndarray:
-    """:meth:`Plant.check_torque` with a fast path for a float64 array nv long: its sum is
-    finite only if every entry is (``sum(tolist())`` is cheaper than ``isfinite().all()``);
-    anything else, a finite torque whose sum overflows included, gets the full check."""
+    """:meth:`Plant.check_torque` with a fast path (docs/plants.md): a float64 array nv long
+    whose sum is finite has only finite entries; anything else gets the full check."""
     if type(torque) is np.ndarray and torque.dtype is _F64 and torque.shape == (plant.nv,):
         s = sum(torque.tolist())
         if s - s == 0.0:

@@ -1,17 +1,14 @@
-r"""URDF -> MJCF: an inertial-only MuJoCo model built from the robot's own URDF, cached on disk.
+r"""URDF -> MJCF: an inertial-only MuJoCo model of the robot's own URDF, cached on disk.
 
-The conversion (docs/plants.md) keeps only the links' ``<inertial>`` and the joints' ``origin``,
-``parent``, ``child``, ``axis``, ``limit`` and ``dynamics``; welds each locked joint at its lock
-value into its origin, as ``pinocchio.buildReducedModel`` does::
+Only the links' ``<inertial>`` and the joints' ``origin``, ``parent``, ``child``, ``axis``,
+``limit`` and ``dynamics`` are kept; each locked joint is welded at its lock value into its
+origin, as ``pinocchio.buildReducedModel`` does::
 
     revolute / continuous:  R <- R_origin Rot(axis, value),  p <- p_origin
     prismatic:              R <- R_origin,  p <- p_origin + R_origin axis value
 
-lets MuJoCo merge fixed joints (``fusestatic``), retries with ``balanceinertia`` (and says so)
-when a link breaks the triangle inequality, and writes the MJCF and the cleaned URDF to
-``$MANITRACK_CACHE/mjcf/<name>-<hash>.xml`` / ``.urdf`` (default ``~/.cache/manitrack``). The
-plants compile the full-precision cleaned URDF (MuJoCo's XML writer rounds to ~6 digits). Joints
-keep their URDF names; the plants map them to Pinocchio's order by name, never by index.
+Fixed joints merge (``fusestatic``); ``balanceinertia`` only when MuJoCo demands it (said in the
+notes). Files: :func:`cache_dir`; joints keep their URDF names. See docs/plants.md.
 """
 
 from __future__ import annotations
@@ -73,10 +70,9 @@ def _fmt(values) -> str:
     return " ".join(repr(float(x)) for x in values)
 
 
-def _weld(joint: ET.Element, value: float, urdf: Path) -> None:
+def _weld(joint: ET.Element, value: float) -> None:
     """Turn ``joint`` into a fixed joint with ``value`` folded into its origin (see module doc)."""
     jtype = joint.get("type")
-    name = joint.get("name")
     origin = joint.find("origin")
     if origin is None:
         origin = ET.SubElement(joint, "origin")
@@ -84,10 +80,7 @@ def _weld(joint: ET.Element, value: float, urdf: Path) -> None:
     rpy = _floats(origin.get("rpy"), (0.0, 0.0, 0.0))
     axis_el = joint.find("axis")
     axis = _floats(None if axis_el is None else axis_el.get("xyz"), (1.0, 0.0, 0.0))
-    norm = float(np.linalg.norm(axis))
-    if not norm > 0.0:
-        raise URDFError(f"{urdf}: joint {name!r} has a zero axis; give <axis xyz=...> a direction")
-    axis = axis / norm
+    axis = axis / np.linalg.norm(axis)  # (a zero axis: refused by load_robot)
     R = pin.rpy.rpyToMatrix(*rpy)
     if jtype in ("revolute", "continuous"):
         R = R @ pin.AngleAxis(float(value), axis).matrix()
@@ -119,7 +112,7 @@ def clean_urdf(robot: RobotModel) -> str:
                     joint.append(child)
     joints = {j.get("name"): j for j in out.findall("joint")}
     for name, value in robot.locked_joints.items():  # names the registry found in the URDF
-        _weld(joints[name], value, urdf)
+        _weld(joints[name], value)
     mj = ET.SubElement(out, "mujoco")
     ET.SubElement(
         mj, "compiler", {"angle": "radian", "discardvisual": "true", "fusestatic": "true"}

@@ -1,17 +1,13 @@
-r"""An independent plant: MuJoCo, built from the same URDF as the Pinocchio model.
-
-The model comes from :func:`manitrack.plants.mjcf.build_mjcf`. MuJoCo integrates
+r"""An independent plant: MuJoCo, built from the same URDF as the Pinocchio model
+(:func:`manitrack.plants.mjcf.build_mjcf`). MuJoCo integrates
 
     M(q) qddot + C(q, v) v + g(q) = f - D v + f_frictionloss + f_limits
 
-with ``f`` written into ``mjData.qfrc_applied`` (no actuator model: the URDF's effort limits are
-not applied; saturation is the controller's business). ``D`` is the URDF's damping and
-``frictionloss`` its friction, both when ``urdf_dynamics=True`` (``damping`` / ``friction``
-switch each); joint limits are off unless ``joint_limits=True``, so that both plants integrate
-the same ODE. Joints are matched to Pinocchio's by name: velocity index ``i`` is MuJoCo dof
-``dof_adr[i]``, ``q[k]`` is ``qpos[qpos_adr]``, and a continuous joint's (cos theta, sin theta)
-is built from MuJoCo's hinge angle theta. Integrators: ``"euler"`` (damping implicit),
-``"implicitfast"`` and ``"rk4"``, which :class:`~manitrack.plants.PinocchioPlant` reproduces.
+with ``f`` written into ``mjData.qfrc_applied`` (no actuator, no effort limit), D the URDF's
+damping and frictionloss its friction (``urdf_dynamics``, or ``damping`` / ``friction`` each),
+joint limits off unless ``joint_limits=True``. Joints are matched to Pinocchio's by name; a
+continuous joint's (cos theta, sin theta) is MuJoCo's hinge angle theta. Integrators ``"euler"``
+(damping implicit), ``"implicitfast"``, ``"rk4"``. See docs/plants.md.
 """
 
 from __future__ import annotations
@@ -59,12 +55,8 @@ mj_step = mujoco.mj_step
 
 class MujocoPlant(ArmPlant):
     """MuJoCo simulation of ``robot``, built from its URDF (see the module docstring).
-
-    ``MujocoPlant(robot, dt=1e-3, integrator="euler", gravity=True, urdf_dynamics=True,
-    joint_limits=False)``. ``applied`` / :meth:`report` say what MuJoCo applies from the URDF;
-    ``mjcf`` is the cached conversion (``mjcf.path`` the file); :meth:`to_xml` gives the exact
-    simulated model (with this plant's options) as MJCF.
-    """
+    ``applied`` / :meth:`report` say what MuJoCo applies; ``mjcf`` is the cached conversion;
+    :meth:`to_xml` the simulated model (with this plant's options) as MJCF."""
 
     def __init__(
         self,
@@ -94,16 +86,12 @@ class MujocoPlant(ArmPlant):
         off = mujoco.mjtLimited.mjLIMITED_FALSE
         for joint in spec.joints:
             joint.actfrclimited = off  # only actuators are clamped; we use qfrc_applied anyway
-            if joint.name in robot.joint_names:  # the model's (typical ones under --realistic)
+            if joint.name in robot.joint_names:  # (another joint: refused by _map_joints)
                 i = robot.joint_names.index(joint.name)
-                joint.damping = np.r_[robot.damping[i], np.asarray(joint.damping)[1:]]
-                joint.frictionloss = float(robot.friction[i])
+                joint.damping = np.r_[self._D[i], np.zeros(np.size(joint.damping) - 1)]
+                joint.frictionloss = float(self._F[i])
             if not joint_limits:
                 joint.limited = off
-            if not self.damping_on:
-                joint.damping = np.zeros_like(np.asarray(joint.damping))
-            if not self.friction_on:
-                joint.frictionloss = 0.0
         self.payload_kg, self._spec = float(payload_kg), spec
         self.model = m = spec.compile()
         if self.payload_kg:
@@ -231,20 +219,17 @@ class MujocoPlant(ArmPlant):
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """MuJoCo's M(q) (with armature) in the model's joint order [kg m^2]. State untouched."""
-        d = self._scratch_at(q, np.zeros(self.nv))
         full = np.zeros((self.model.nv, self.model.nv))
-        mujoco.mj_fullM(self.model, d, full)
+        mujoco.mj_fullM(self.model, self._scratch_at(q, np.zeros(self.nv)), full)
         return full[np.ix_(self._dof, self._dof)]
 
     def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """MuJoCo's C(q, v) v + g(q) (``qfrc_bias``) in the model's joint order [N m]."""
-        d = self._scratch_at(q, v)
-        return d.qfrc_bias[self._dof].copy()
+        return self._scratch_at(q, v).qfrc_bias[self._dof].copy()
 
     def passive_force(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """MuJoCo's passive force (``qfrc_passive``, here -D v) in the model's order [N m]."""
-        d = self._scratch_at(q, v)
-        return d.qfrc_passive[self._dof].copy()
+        return self._scratch_at(q, v).qfrc_passive[self._dof].copy()
 
 
 def consistency(
@@ -265,9 +250,8 @@ def consistency(
     """
     if int(n_samples) < 1:
         raise ConfigurationError(f"n_samples must be >= 1, got {n_samples}")
-    plant = MujocoPlant(robot, urdf_dynamics=True)
+    plant, D = MujocoPlant(robot, urdf_dynamics=True), robot.damping
     err_m = err_h = err_c = err_d = 0.0
-    D = robot.damping
 
     def rel(x, ref, floor=0.0) -> float:
         scale = max(np.linalg.norm(ref), floor, np.finfo(float).tiny)

@@ -90,6 +90,9 @@ class ArmPlant(Plant):
         self.damping_on = bool(urdf_dynamics if damping is None else damping)
         self.friction_on = bool(urdf_dynamics if friction is None else friction)
         self.urdf_dynamics = self.damping_on or self.friction_on
+        # the model's D and F (typical ones under --realistic) where switched on, else 0
+        self._D = robot.damping.copy() if self.damping_on else np.zeros(robot.nv)
+        self._F = robot.friction.copy() if self.friction_on else np.zeros(robot.nv)
 
     def _applied(self, engine: str, damping, friction, armature, **fields) -> AppliedDynamics:
         """This plant's :class:`AppliedDynamics`, the per-joint values given in joint order."""
@@ -114,11 +117,8 @@ class ArmPlant(Plant):
 
 
 class PinocchioPlant(ArmPlant):
-    """Forward dynamics of the robot's Pinocchio model, integrated with a fixed step.
-
-    ``PinocchioPlant(robot, dt=1e-3, integrator="semi-implicit-euler", gravity=True,
-    urdf_dynamics=True)``. State: q (nq, Pinocchio's configuration), v (nv).
-    """
+    """Forward dynamics of the robot's Pinocchio model, integrated with a fixed step (module
+    docstring). State: q (nq, Pinocchio's configuration), v (nv)."""
 
     def __init__(
         self,
@@ -142,9 +142,6 @@ class PinocchioPlant(ArmPlant):
         model = robot.pin_model.copy()
         if not gravity:
             model.gravity = pin.Motion.Zero()
-        nv = self.nv
-        self._D = robot.damping.copy() if self.damping_on else np.zeros(nv)
-        self._F = robot.friction.copy() if self.friction_on else np.zeros(nv)
         self._has_damping = bool(np.any(self._D != 0.0))
         self._has_friction = bool(np.any(self._F != 0.0))
         if integrator == "semi-implicit-euler" and self._has_damping:
@@ -166,7 +163,7 @@ class PinocchioPlant(ArmPlant):
             notes=tuple(notes),
         )
 
-        self._q, self._v = robot.q_home.copy(), np.zeros(nv)
+        self._q, self._v = robot.q_home.copy(), np.zeros(self.nv)
         self._hold(self._q, self._v)
 
     # ------------------------------------------------------------------ dynamics

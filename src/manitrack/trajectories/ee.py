@@ -189,15 +189,8 @@ def read_pose_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     data = np.stack([cols[c] for c in CSV_COLUMNS], axis=1)
     rotations = [_quat_to_matrix(row[4:8], f"pose file {path.name}, line {k + 2}: quaternion")
                  for k, row in enumerate(data)]
-    bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)
-    if bad.size:
-        k = int(bad[0])
-        raise TrajectoryError(
-            f"pose file {path.name}: times must be strictly increasing, but line {k + 2} has t = "
-            f"{data[k, 0]:g} s and line {k + 3} has t = {data[k + 1, 0]:g} s; sort the rows by t "
-            "and drop duplicates"
-        )
-    return data[:, 0], data[:, 1:4], np.stack(rotations) if rotations else np.zeros((0, 3, 3))
+    knot_times(data[:, 0], f"pose file {path.name}: times", line=2)
+    return data[:, 0], data[:, 1:4], np.stack(rotations)
 
 
 # ---------------------------------------------------------------------- workspace helpers
@@ -213,15 +206,8 @@ def arm_reach(robot: RobotModel, frame: str | None = None) -> float:
 
 
 def _frame_id(robot: RobotModel, frame: str) -> int:
-    m = robot.pin_model
-    if not isinstance(frame, str) or not m.existFrame(frame):
-        bodies = [f.name for f in m.frames if f.type == pin.FrameType.BODY]
-        raise TrajectoryError(
-            f"{robot.name} has no frame {frame!r} for the end effector; body frames: "
-            f"{', '.join(bodies)} (all frames: {', '.join(robot.frames)}). Pass one of them as "
-            f"the 'frame' parameter (default {robot.ee_frame!r})"
-        )
-    return m.getFrameId(frame)
+    return robot._frame_id(frame, TrajectoryError, ". Pass one of them as the 'frame' parameter "
+                           f"(default {robot.ee_frame!r})")
 
 
 def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -505,13 +491,8 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
                       **params: Any) -> EETrajectory:
     """Build an end-effector reference of ``kind`` for ``robot`` (see :data:`EE_REFERENCE_KINDS`).
 
-    Every default path starts at the home pose X_home = FK(q_home), in the plane "front"
-    (vertical, facing the robot), sized by :func:`arm_reach` L: ``ee-line`` to X_home + 0.15 L
-    along the plane's horizontal axis (or ``end``, or ``length`` along ``direction``) over
-    ``move_time`` = duration / 2, rotation held (or turned to ``end_quat``); ``ee-circle`` of
-    radius 0.08 L through X_home (or about ``centre``, from its point nearest X_home);
-    ``ee-waypoints`` rows [x, y, z, qw, qx, qy, qz] at ``times``, by default a square of side
-    0.1 L over 0.8 duration; ``ee-file`` the poses of :func:`read_pose_csv`. See docs/ee-tasks.md.
+    Every default path starts at the home pose FK(q_home), in the plane "front" (vertical, facing
+    the robot), sized by :func:`arm_reach`; the defaults of each kind: docs/ee-tasks.md.
     """
     p = reference_params(EE_REFERENCE_KINDS, kind, params)
     T = _positive_scalar(duration, "duration", "[s]")

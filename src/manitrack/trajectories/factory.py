@@ -42,18 +42,11 @@ _QUINTIC_PERIODS = float(np.sqrt(10 / np.sqrt(3)) / (2 * np.pi))
 def make_reference(kind: str, robot: RobotModel, *, duration: float,
                    rng: np.random.Generator | None = None, retime: bool = False,
                    **params: Any) -> JointTrajectory:
-    """Build a reference of ``kind`` for ``robot`` (used by the CLI), around ``robot.q_home``.
-
-    What is not given comes from the sine :func:`fit_sine` fits to the limits (centre c,
-    amplitudes A_i, frequency f): ``quintic`` from c to c + A over max(duration / 2, 0.38 / f),
-    or from q_home to ``target`` / q_home + ``offset``; ``waypoints`` c, c + d, c - d, c with
-    d_i = (-1)^i min(0.25, A_i), spaced to 80 % of the velocity limits; ``sine`` the fit;
-    ``fourier`` :meth:`FourierSeries.random` (``rng``) about c, amplitude min(0.3, A_i), base
-    frequency min(0.1, f / n_harmonics); ``file`` a joint file (the run may not outlast it);
-    ``ee-*`` :func:`manitrack.trajectories.ee.make_ee_reference`. ``duration`` [s] is the run
-    length. With ``retime``, :class:`~manitrack.trajectories.retime.RetimedTrajectory`: the
-    same path as fast as 90 % of the velocity and effort limits allow. See
-    docs/trajectories.md.
+    """Build a reference of ``kind`` (:data:`REFERENCE_KINDS`) for ``robot``, around
+    ``robot.q_home``, over the run length ``duration`` [s]; what is not given comes from the sine
+    :func:`fit_sine` fits to the limits (the defaults of each kind: docs/trajectories.md).
+    ``rng`` draws a ``fourier`` reference's coefficients; with ``retime``, the same path as fast
+    as 90 % of the velocity and effort limits allow (:class:`RetimedTrajectory`).
     """
     reference = _make(kind, robot, duration, rng, params)
     if not retime:

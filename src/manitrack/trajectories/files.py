@@ -99,7 +99,7 @@ class FileTrajectory(WaypointSpline):
         if "t" not in cols:
             raise TrajectoryError(f"joint trajectory file {path.name} has no column 't' [s]; "
                                   f"its columns: {sorted(cols)}")
-        t = knot_times(cols["t"], f"joint trajectory file {path.name}: the times")
+        t = knot_times(cols["t"], f"joint trajectory file {path.name}: the times", line=2)
         theta = _columns(cols, robot, "q", path)
         for iv, _, mid, half in joint_ranges(robot.pin_model):
             out = np.flatnonzero(np.abs(theta[:, iv] - mid) > half + 1e-9)

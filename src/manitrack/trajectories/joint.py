@@ -86,8 +86,9 @@ def _positive_scalar(value: Any, name: str, unit: str) -> float:
     return x
 
 
-def knot_times(times: Any, what: str) -> np.ndarray:
-    """Times (K,) [s] of waypoints or poses: at least 2, finite, >= 0, strictly increasing."""
+def knot_times(times: Any, what: str, line: int | None = None) -> np.ndarray:
+    """Times (K,) [s] of waypoints or poses: at least 2, finite, >= 0, strictly increasing
+    (a file's ``t[k]`` is named as its ``line`` + k)."""
     t = np.asarray(times, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)):
         raise TrajectoryError(f"{what} must be a 1-D array of at least 2 finite times [s], got "
@@ -95,8 +96,9 @@ def knot_times(times: Any, what: str) -> np.ndarray:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         k = int(bad[0])
+        at = [f"t[{i}] =" if line is None else f"line {i + line} has t =" for i in (k, k + 1)]
         raise TrajectoryError(
-            f"{what} must be strictly increasing: t[{k}] = {t[k]:g} s, t[{k + 1}] = "
+            f"{what} must be strictly increasing, but {at[0]} {t[k]:g} s and {at[1]} "
             f"{t[k + 1]:g} s; sort them by time and drop duplicates"
         )
     if t[0] < 0:
@@ -550,14 +552,12 @@ _SINE_FREQUENCY = 0.5  # [Hz] the default frequency, where the limits allow it
 def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = None,
              offset: Any = None, margin: float = FIT_MARGIN
              ) -> tuple[np.ndarray, np.ndarray, float]:
-    r"""Centre (nq), amplitudes (nv) and one frequency [Hz] of a sine that fits ``robot``.
-
-    What is not given is chosen to use at most keep = 1 - ``margin`` of each limit: with mid
-    m_i and half range h_i, A_i = min(0.3, keep h_i) [rad] and the centre is q_home moved the
-    least to keep c_i +- A_i inside m_i +- keep h_i; f = min(0.5, min_i keep v_max,i /
-    (2 pi A_i)) [Hz]; then, while the RNEA torque over one period (64 samples) passes keep
-    tau_max,i, f shrinks by 0.8 (down to 0.05 Hz), then the amplitudes. Raises when a still
-    robot at the centre needs more than keep of an effort limit. See docs/trajectories.md.
+    r"""Centre (nq), amplitudes (nv) and one frequency [Hz] of a sine that uses at most
+    keep = 1 - ``margin`` of each limit (what is given is kept): A_i = min(0.3, keep h_i) [rad]
+    for the half range h_i, the centre q_home moved the least to keep c_i +- A_i in range,
+    f = min(0.5, min_i keep v_max,i / (2 pi A_i)) [Hz], then f (then A) shrunk by 0.8 until the
+    RNEA torque fits keep tau_max (docs/trajectories.md). Raises when holding still at the
+    centre needs more than keep of an effort limit.
     """
     keep = 1.0 - _fraction(margin)
     names, nv = robot.joint_names, robot.nv
