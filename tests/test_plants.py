@@ -10,7 +10,6 @@ from manitrack import plants
 from manitrack.errors import ConfigurationError
 from manitrack.model import load_robot
 from manitrack.plants import MujocoPlant, PinocchioPlant, PlantState
-from manitrack.plants.base import fast_check_torque
 from manitrack.plants.mjcf import build_mjcf
 
 PLANTS = {
@@ -93,9 +92,9 @@ def test_finite_torque_with_overflowing_sum_is_accepted(ur5, make_plant):
     big = np.array([1e308, 1e308, 0, 0, 0, 0])
     with np.errstate(over="ignore"):
         assert not np.isfinite(big.sum())
-    np.testing.assert_array_equal(fast_check_torque(plant, big), big)
+    np.testing.assert_array_equal(plant.check_torque(big), big)
     with pytest.raises(ConfigurationError, match="not finite"):
-        fast_check_torque(plant, np.array([1e308, -np.inf, 0, 0, 0, 0]))
+        plant.check_torque(np.array([1e308, -np.inf, 0, 0, 0, 0]))
 
 
 def test_mujoco_does_not_silently_reset_a_diverging_state(ur5):

@@ -125,12 +125,12 @@ class Plant(ABC):
 
         A wrong-length or non-finite torque raises ConfigurationError and changes nothing.
         """
-        self._step(fast_check_torque(self, torque))
+        self._step(self.check_torque(torque))
         return self.state
 
     def step_inplace(self, torque: np.ndarray) -> None:
         """Like :meth:`step` (same validation) but returns nothing; read q_view / v_view."""
-        self._step(fast_check_torque(self, torque))
+        self._step(self.check_torque(torque))
 
     def hot_loop_io(self):
         """``(q_view, v_view, torque_in, advance)`` for a closed-loop runner's inner loop:
@@ -140,17 +140,12 @@ class Plant(ABC):
         return (*self._live, torque_in, functools.partial(self._step, torque_in))
 
     def check_torque(self, torque: np.ndarray) -> np.ndarray:
-        """Validate a torque vector: right length, finite. Raises ConfigurationError otherwise."""
+        """Validate a torque vector: right length, finite; else ConfigurationError. Fast path
+        (docs/plants.md): a float64 array nv long whose sum is finite has only finite entries."""
+        if type(torque) is np.ndarray and torque.dtype is _F64 and torque.shape == (self.nv,):
+            s = sum(torque.tolist())
+            if s - s == 0.0:
+                return torque
         return check_vector(torque, self.nv, "torque", "one entry per actuated joint, in the "
                             "model's joint order", "; the plant state is unchanged. Check the "
                             "controller for a division by zero or a diverging state.")
-
-
-def fast_check_torque(plant: Plant, torque) -> np.ndarray:
-    """:meth:`Plant.check_torque` with a fast path (docs/plants.md): a float64 array nv long
-    whose sum is finite has only finite entries; anything else gets the full check."""
-    if type(torque) is np.ndarray and torque.dtype is _F64 and torque.shape == (plant.nv,):
-        s = sum(torque.tolist())
-        if s - s == 0.0:
-            return torque
-    return plant.check_torque(torque)
