@@ -49,32 +49,26 @@ def moving_joints(root: ET.Element) -> list[UrdfJoint]:
     return [j for j in urdf_joints(root) if j.type != "fixed"]
 
 
+def _ancestors(joints: list[UrdfJoint], j: UrdfJoint):
+    """The joints above ``j`` (fixed ones too), nearest first."""
+    parent_joint = {k.child: k for k in joints}  # link -> the joint that moves it
+    link = j.parent
+    while link in parent_joint:
+        yield parent_joint[link]
+        link = parent_joint[link].parent
+
+
 def gripper_joints(root: ET.Element) -> list[str]:
     """Moving joints of the end effector, to lock by default: named like a gripper or finger
     (:data:`GRIPPER_PATTERN`) or mimicking another joint, with only such joints after them.
 
     None when that would lock every moving joint (a robot that *is* a finger, e.g. finger_edu).
     """
-    moving, by_parent_link = moving_joints(root), collections.defaultdict(list)
-    for j in urdf_joints(root):
-        by_parent_link[j.parent].append(j)
-
-    def descendants(link: str) -> list[UrdfJoint]:
-        out, todo = [], [link]
-        while todo:
-            for j in by_parent_link.get(todo.pop(), []):
-                out.append(j)
-                todo.append(j.child)
-        return out
-
-    def is_effector(j: UrdfJoint) -> bool:
-        return bool(GRIPPER_PATTERN.search(j.name)) or j.mimic is not None
-
-    grip = [
-        j.name for j in moving
-        if is_effector(j)
-        and all(is_effector(d) for d in descendants(j.child) if d.type != "fixed")
-    ]
+    joints, moving = urdf_joints(root), moving_joints(root)
+    effector = {j.name for j in moving if GRIPPER_PATTERN.search(j.name) or j.mimic is not None}
+    # a joint with a moving joint of the arm after it is not the effector's
+    above_arm = {a.name for j in moving if j.name not in effector for a in _ancestors(joints, j)}
+    grip = [j.name for j in moving if j.name in effector and j.name not in above_arm]
     return [] if len(grip) == len(moving) else grip
 
 
@@ -82,19 +76,10 @@ def is_serial_chain(root: ET.Element, ignore: set[str]) -> bool:
     """True if the moving joints (but ``ignore``) form one chain: each has at most one moving
     joint after it, and only one moving joint has no moving joint before it."""
     joints = urdf_joints(root)
-    parent_joint = {j.child: j for j in joints}  # link -> the joint that moves it
-
-    def moving_ancestor(j: UrdfJoint) -> str | None:
-        link = j.parent
-        while link in parent_joint:
-            p = parent_joint[link]
-            if p.type != "fixed" and p.name not in ignore:
-                return p.name
-            link = p.parent
-        return None
-
-    counts = collections.Counter(moving_ancestor(j) for j in joints
-                                 if j.type != "fixed" and j.name not in ignore)
+    chain = [j for j in joints if j.type != "fixed" and j.name not in ignore]
+    names = {j.name for j in chain}
+    counts = collections.Counter(  # each chain joint's nearest moving joint before it
+        next((a.name for a in _ancestors(joints, j) if a.name in names), None) for j in chain)
     return bool(counts) and max(counts.values()) == 1
 
 

@@ -184,7 +184,7 @@ def _resolve_source(
 
 def _erd_urdf_and_q0(erd_name: str):
     """example-robot-data's URDF path and reference configuration, read as its loader reads
-    them but without building the loader's collision and visual meshes (1 to 5 s an arm)."""
+    them but without building the loader's meshes (docs/robots.md)."""
     import example_robot_data as erd
     from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
 

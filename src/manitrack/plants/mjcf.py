@@ -43,15 +43,11 @@ class MjcfBuild:
     source: str  # the cleaned URDF text (full precision)
     notes: tuple[str, ...] = ()
 
-    @property
-    def balanced_inertia(self) -> bool:
-        """True if MuJoCo's balanceinertia had to be switched on."""
-        return any("balanceinertia" in n for n in self.notes)
-
     def spec(self) -> mujoco.MjSpec:
-        """A fresh MjSpec of the model, parsed from the full-precision cleaned URDF."""
+        """A fresh MjSpec of the model, parsed from the full-precision cleaned URDF (with
+        balanceinertia if MuJoCo needed it: said in the notes)."""
         spec = mujoco.MjSpec.from_string(self.source)
-        spec.compiler.balanceinertia = self.balanced_inertia
+        spec.compiler.balanceinertia = any("balanceinertia" in n for n in self.notes)
         return spec
 
 

@@ -1,10 +1,8 @@
-r"""End-effector references for arms: a pose path in the base frame, turned into joints by IK.
-
-A path X_target(t) in SE(3) (position p [m], rotation R, in the base frame): ``ee-circle``
+r"""End-effector references for arms: a pose path X_target(t) in SE(3) (position p [m],
+rotation R, in the base frame), turned into joints by IK. Paths: ``ee-circle``
 (:class:`CirclePath`), ``ee-line``, ``ee-waypoints`` and ``ee-file`` (:class:`SplinePath`).
-:class:`EETrajectory` solves the IK (pink ``solve_ik``, daqp: a frame task, a posture task
-towards home, the joint position and velocity limits) at knots every ``ik_dt`` [s], to
-convergence, and interpolates the knots by one quintic spline per joint (scipy, k = 5):
+:class:`EETrajectory` meets the path at IK knots every ``ik_dt`` [s] (pink ``solve_ik``) and
+interpolates them by one quintic spline per joint (scipy, k = 5):
 
     r(t) = spline(t),   r_dot(t) = spline'(t),   r_ddot(t) = spline''(t),
 
@@ -269,11 +267,10 @@ def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
 class EETrajectory(JointTrajectory):
     """A joint reference that makes the end effector ``frame`` follow ``path`` (see the module).
 
-    Knots from -3 ``ik_dt`` to 3 ``ik_dt`` past the end (the spline's end conditions act outside
-    [0, T]), each met to IK_TOLERANCE: the first step with the posture task, the Newton
-    refinements with the frame task alone. ``ee_targets(t)`` gives the path; ``ik`` is the
-    :class:`IKReport`. Refused: an unknown frame, a start far from the home pose, an
-    unreachable pose (time, pose, distance, joints at their limits).
+    Knots from -3 ``ik_dt`` to 3 ``ik_dt`` past the end, each met to IK_TOLERANCE by pink
+    (daqp; a frame task, a posture task towards home in the first step only, the joint position
+    and velocity limits). ``ee_targets(t)`` gives the path; ``ik`` is the :class:`IKReport`.
+    Refused: an unknown frame, a start far from the home pose, an unreachable pose.
     """
 
     def __init__(self, robot: RobotModel, path: EEPath, *, duration: float, kind: str = "ee",

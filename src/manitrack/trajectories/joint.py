@@ -489,7 +489,7 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
              ("velocity", reference.r_dot,
               *_magnitude_ratio(reference.r_dot, robot.velocity_limit), "rad/s")]
     if effort:
-        tau = np.array([robot.inverse_dynamics(*x) for x in  # RNEA per sample (about 1 us)
+        tau = np.array([robot.inverse_dynamics(*x) for x in  # RNEA per sample
                         zip(r, reference.r_dot, reference.r_ddot, strict=True)])
         table.append(("effort", tau, *_magnitude_ratio(tau, robot.effort_limit), "N m"))
     entries = []
