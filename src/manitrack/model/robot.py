@@ -95,6 +95,14 @@ def locked_configuration(model: pin.Model, locked: Mapping[str, float]
     return ids, pin.integrate(model, pin.neutral(model), v)
 
 
+#: [N m] the Panda's Coulomb friction, phi_1 of Gaz et al. 2019, by joint name
+GAZ_2019_PANDA_FRICTION = {"panda_joint1": 0.54615, "panda_joint2": 0.87224,
+                           "panda_joint3": 0.64068, "panda_joint4": 1.2794,
+                           "panda_joint5": 0.83904, "panda_joint6": 0.30301,
+                           "panda_joint7": 0.56489}
+TYPICAL_FRACTION = 0.01  # of the effort limit: F [N m], and D [N m s/rad] per rad/s
+
+
 @dataclass(frozen=True, eq=False)
 class RobotModel:
     """An arm: its Pinocchio model (locked joints already removed), limits, frames and sources.
@@ -308,15 +316,25 @@ class RobotModel:
         return replace(self, pin_model=m, inertia_note=note)
 
     def with_typical_losses(self) -> RobotModel:
-        """A copy whose joints without URDF damping or friction have typical values
-        (:func:`manitrack.model.losses.typical_losses`), said in its notes."""
-        from manitrack.model.losses import typical_losses
-
-        damping, friction, note = typical_losses(self.joint_names, self.effort_limit,
-                                                 self.damping, self.friction)
+        """A copy whose joints without URDF damping D_i [N m s/rad] or Coulomb friction F_i
+        [N m] get typical ones (a URDF value is kept), said in its notes: the Panda's F = phi_1
+        identified by Gaz et al. 2019 (IEEE RA-L 4(4)); elsewhere F_i = D_i [per rad/s] =
+        :data:`TYPICAL_FRACTION` of the effort limit (none where it is unlimited), an
+        order-of-magnitude choice of ours. Sources and figures: docs/robots.md."""
+        names, effort, damping, friction = (self.joint_names, self.effort_limit, self.damping,
+                                            self.friction)
+        typical = np.where(np.isfinite(effort), TYPICAL_FRACTION * effort, 0.0)
+        gaz = np.array([GAZ_2019_PANDA_FRICTION.get(j, np.nan) for j in names])
         m = self.pin_model.copy()
-        m.damping, m.friction = damping, friction
-        return replace(self, pin_model=m, notes=self.notes + ((note,) if note else ()))
+        m.damping = np.where(damping > 0, damping, typical)
+        m.friction = np.where(friction > 0, friction, np.where(np.isnan(gaz), typical, gaz))
+        added = [j for j, d0, f0 in zip(names, damping, friction, strict=True)
+                 if d0 <= 0 or f0 <= 0]
+        source = ("Gaz et al. 2019 (Panda)" if np.any(np.isfinite(gaz))
+                  else "1 % of the effort limit")
+        note = (f"typical joint friction / damping added where the URDF gives none ({source}; "
+                f"docs/robots.md) on {added}",) if added else ()
+        return replace(self, pin_model=m, notes=self.notes + note)
 
     # ------------------------------------------------------------------ visuals
     def load_geometry(self, kind: str = "visual") -> pin.GeometryModel:

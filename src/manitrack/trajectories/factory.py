@@ -57,9 +57,9 @@ def make_reference(kind: str, robot: RobotModel, *, duration: float,
 
 
 def _make(kind, robot, duration, rng, params) -> JointTrajectory:
-    p = reference_params(REFERENCE_KINDS, kind, params)
     if kind in EE_REFERENCE_KINDS:  # an end-effector path, turned into joints by IK
         return make_ee_reference(kind, robot, duration=duration, **params)
+    p = reference_params(REFERENCE_KINDS, kind, params)
     T = _positive_scalar(duration, "duration", "[s]")
     if kind == "file":
         if p["path"] is None:

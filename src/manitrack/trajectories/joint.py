@@ -438,23 +438,6 @@ class LimitReport:
         return tuple(sorted(bad, key=lambda e: -e.ratio))
 
 
-def _check_reference(robot: RobotModel, reference: JointReference) -> None:
-    if not isinstance(reference, JointReference):
-        raise TrajectoryError(
-            f"expected a JointReference (trajectory.sample(t)), got {type(reference).__name__}"
-        )
-    if reference.nq != robot.nq or reference.nv != robot.nv:
-        raise TrajectoryError(
-            f"reference has nq = {reference.nq}, nv = {reference.nv} but {robot.name} has "
-            f"nq = {robot.nq}, nv = {robot.nv}: sample a trajectory built for this robot"
-        )
-    if len(reference) == 0:
-        raise TrajectoryError("the reference has no samples; sample it on a non-empty grid")
-    for k in ("r", "r_dot", "r_ddot"):
-        if not np.all(np.isfinite(getattr(reference, k))):
-            raise TrajectoryError(f"reference {k} is not finite (NaN or inf)")
-
-
 def _magnitude_ratio(values: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """|values| / limit (0 where the limit is infinite), and the limit on the samples' grid."""
     lim = np.broadcast_to(limit, values.shape)
@@ -470,7 +453,20 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
     tau(t) = M(r) r_ddot + C(r, r_dot) r_dot + g(r) [N m] (RNEA per sample; no joint damping or
     friction). Unlimited quantities (infinite limits, continuous joints' positions) have ratio 0.
     """
-    _check_reference(robot, reference)
+    if not isinstance(reference, JointReference):
+        raise TrajectoryError(
+            f"expected a JointReference (trajectory.sample(t)), got {type(reference).__name__}"
+        )
+    if reference.nq != robot.nq or reference.nv != robot.nv:
+        raise TrajectoryError(
+            f"reference has nq = {reference.nq}, nv = {reference.nv} but {robot.name} has "
+            f"nq = {robot.nq}, nv = {robot.nv}: sample a trajectory built for this robot"
+        )
+    if len(reference) == 0:
+        raise TrajectoryError("the reference has no samples; sample it on a non-empty grid")
+    for k in ("r", "r_dot", "r_ddot"):
+        if not np.all(np.isfinite(getattr(reference, k))):
+            raise TrajectoryError(f"reference {k} is not finite (NaN or inf)")
     n = len(reference)
     r = reference.r
     plain_v, plain_q, _, _ = _joint_layout(robot)
