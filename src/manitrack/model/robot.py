@@ -320,7 +320,7 @@ class RobotModel:
         [N m] get typical ones (a URDF value is kept), said in its notes: the Panda's F = phi_1
         identified by Gaz et al. 2019 (IEEE RA-L 4(4)); elsewhere F_i = D_i [per rad/s] =
         :data:`TYPICAL_FRACTION` of the effort limit (none where it is unlimited), an
-        order-of-magnitude choice of ours. Sources and figures: docs/robots.md."""
+        order-of-magnitude choice of ours. Sources: docs/damping-friction.md."""
         names, effort, damping, friction = (self.joint_names, self.effort_limit, self.damping,
                                             self.friction)
         typical = np.where(np.isfinite(effort), TYPICAL_FRACTION * effort, 0.0)
