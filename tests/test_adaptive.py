@@ -22,7 +22,6 @@ from manitrack.controllers.adaptive import (
     _L,
     AdaptivePD,
     AugmentedPID,
-    physical_margin,
     placement_map,
     project_physical,
 )
@@ -81,12 +80,14 @@ def test_placement_map_moves_parameters_like_pinocchio(rng):
                        placement.act(inertia).toDynamicParameters(), atol=1e-10)
 
 
-def _plain_step(ctrl, q, v, r, r_dot, r_ddot, theta):
-    """One step of the law written plainly (ctrl.torque / ctrl.theta_dot: the regressor Y, s,
-    w, a_r), then explicit Euler on theta_hat and the full physical check:
-    (torque, next estimate, projection changed it)."""
+def _plain_step(ctrl, i, q, v, r, r_dot, r_ddot, theta):
+    """Step i of the law written plainly (ctrl.torque / ctrl.theta_dot: the regressor Y, s,
+    w, a_r), then explicit Euler on theta_hat and, every PROJECTION_PERIOD steps from step 0,
+    the physical projection: (torque, next estimate, projection changed it)."""
     f = ctrl.torque(q, v, r, r_dot, r_ddot, theta)
     nxt = theta + 1e-3 * ctrl.theta_dot(q, v, r, r_dot, r_ddot)
+    if i % ctrl.PROJECTION_PERIOD:
+        return f, nxt, False
     nxt, changed = project_physical(nxt, ctrl.radius, ctrl._gamma_bound, inset=ctrl.inset)
     return f, nxt, changed
 
@@ -95,7 +96,7 @@ def _plain_step(ctrl, q, v, r, r_dot, r_ddot, theta):
                                   "continuous"])
 def test_kernel_equals_the_plain_law_step_by_step(case, ur5, panda):
     """The fast kernel (quarter-scale estimate, one product for the state's linear terms,
-    certified margin instead of the full check) in a closed loop: at every step its torque and
+    the projection at its period) in a closed loop: at every step its torque and
     its next estimate equal the plain law's from the same state and estimate. The payload
     estimate starts at zero mass, on the physical set's boundary, so the projection runs.
     "coupled": non-diagonal gains; "losses": the Panda's URDF damping compensated (folded into
@@ -120,8 +121,8 @@ def test_kernel_equals_the_plain_law_step_by_step(case, ur5, panda):
     ro = simulate(plant, ctrl, ref, duration=0.5,
                   q0=robot.integrate(ref.sample(np.zeros(1)).r[0], np.full(nv, 0.02)))
     assert not ro.diverged
-    steps = [_plain_step(ctrl, *x) for x in zip(ro.q, ro.v, ro.r, ro.r_dot, ro.r_ddot,
-                                                 ro.theta_hat, strict=True)]
+    steps = [_plain_step(ctrl, i, *x) for i, x in enumerate(zip(
+        ro.q, ro.v, ro.r, ro.r_dot, ro.r_ddot, ro.theta_hat, strict=True))]
     f_ref = np.array([f for f, _, _ in steps])
     next_ref = np.array([th for _, th, _ in steps])
     active_ref = np.array([c for _, _, c in steps])
@@ -136,29 +137,6 @@ def test_kernel_equals_the_plain_law_step_by_step(case, ur5, panda):
     assert np.array_equal(ro.projection_active, active_ref)
     assert active_ref.any() or case != "payload"
     assert np.abs(ro.theta_hat[-1] - ro.theta_hat[0]).max() > 1e-3  # the estimates did move
-
-
-def test_physical_margin_certifies_a_ball(rng):
-    """Every body moved by less than its physical_margin stays physical; outside, < 0."""
-    radius = np.array([0.2, 0.3])
-    # principal moments in [3e-3, 5e-3] kg m^2 satisfy the triangle inequality: physical
-    bodies = [pin.Inertia(float(rng.uniform(0.5, 2)), rng.normal(size=3) * 0.03,
-                          np.diag(rng.uniform(3e-3, 5e-3, size=3))) for _ in range(2)]
-    theta = np.concatenate([b.toDynamicParameters() for b in bodies])
-    mu = physical_margin(theta, radius)
-    assert mu.shape == (2,) and np.all(mu > 0)
-    for _ in range(200):
-        d = rng.normal(size=(2, 10))
-        d *= (0.999 * mu / np.linalg.norm(d, axis=1))[:, None]
-        _, changed = project_physical(theta + d.ravel(), radius)
-        assert not changed
-    bad = theta.copy()
-    bad[:10] *= -1.0  # the first body with a negative mass
-    assert physical_margin(bad, radius)[0] < 0 < physical_margin(bad, radius)[1]
-    # the bound is not vacuous: some direction leaves the set within 20 margins
-    assert any(project_physical(theta + np.concatenate([20 * mu[0] * u / np.linalg.norm(u),
-                                                        np.zeros(10)]), radius)[1]
-               for u in rng.normal(size=(200, 10)))
 
 
 def test_error_reaches_the_floor(two_link):

@@ -43,12 +43,12 @@ def test_augmented_pid_kernel_equals_the_plain_law_at_the_limits(ur5):
     assert np.allclose(kernel.extras(n)["integral_state"], zs, rtol=0, atol=1e-12)
 
 
-def test_adaptive_pd_realistic_runs_its_fast_kernel_with_every_estimate_physical(ur5):
+def test_adaptive_pd_realistic_runs_its_fast_kernel_with_projections_at_the_period(ur5):
     """Under --realistic's noise, saturation and damping compensation, adaptive PD's kernel
-    keeps every estimate it uses physical (the full check on the logged estimates) and its
-    projections stay rare enough to be cheap."""
+    projects its estimate at the documented period only, and every estimate a projection
+    returns is physical (the full check on the logged estimates)."""
     from manitrack.cases.arm import Experiment, run_experiment
-    from manitrack.controllers.adaptive import physical_margin
+    from manitrack.controllers.adaptive import AdaptivePD, project_physical
 
     exp = Experiment(robot="ur5", controllers=("adaptive-pd",), duration=2.0, payload=1.0,
                      inertia_scale=0.9, plant_damping=True, plant_friction=True, saturate=True,
@@ -57,8 +57,9 @@ def test_adaptive_pd_realistic_runs_its_fast_kernel_with_every_estimate_physical
     assert not ro.meta["diverged"]
     ctrl = make_controller("adaptive-pd", ur5.with_scaled_inertia(0.9), natural_frequency_gains(
         ur5, 20.0, 1.0))
-    theta = np.asarray(ro.arrays["theta_hat"])
-    margins = np.array([physical_margin(th, ctrl.radius) for th in theta[::10]])
-    assert (margins >= 0.0).all()
+    period = AdaptivePD.PROJECTION_PERIOD
+    theta = np.asarray(ro.arrays["theta_hat"])  # row i: the estimate step i used
+    assert not any(project_physical(th, ctrl.radius)[1] for th in theta[1::period])
     active = np.asarray(ro.arrays["projection_active"])
-    assert active.mean() < 0.5  # projections at a minority of the steps, not at every one
+    assert active.any()  # the noise does push the estimate out of the set
+    assert not active[np.arange(len(active)) % period != 0].any()  # at the period only

@@ -26,9 +26,9 @@ frame, from zero). The default Gamma [param^2 / (N m rad)] comes from the rate g
 
 A = mean_k Y_k^T K_D^-1 Y_k over the reference, U = diag(m_b rho_b^n) (n = 0, 1, 2 for mass,
 first moments, inertias), A_bar = U A U. theta_hat is integrated by explicit Euler at the control
-period h (stable while h lambda_max(Gamma Y^T K_D^-1 Y) < 1). Every estimate the law uses is
-physical (:func:`project_physical`, :func:`physical_margin`); the rollout logs ``theta_hat`` and
-``projection_active``. Plant damping and friction are compensated as in
+period h (stable while h lambda_max(Gamma Y^T K_D^-1 Y) < 1), and projected on the physical
+set (:func:`project_physical`) every ``PROJECTION_PERIOD`` control steps; the rollout logs
+``theta_hat`` and ``projection_active``. Plant damping and friction are compensated as in
 :mod:`manitrack.controllers.joint`: + (armature + h D) a_r + D qdot (+ the friction inverse).
 
 Augmented PID: f = eq. (5.1) + g - Kp e - Kd edot - Ki z, z' = e at the control period, Ki
@@ -55,43 +55,13 @@ PARAMETERS = ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 #: L (16, 10) with vec(J(theta)) = L theta: the pseudo-inertia is linear in the parameters
 _L = np.stack([pin.PseudoInertia.FromDynamicParameters(e).toMatrix().ravel()
                for e in np.eye(N_BODY)], axis=1)
-_SIGMA_L = float(np.linalg.norm(_L, 2))  # ||vec J(theta)|| <= _SIGMA_L ||theta||
 _TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum of J's diagonal)
-_TRACE_TAIL2 = float(_TRACE_ROW[1:] @ _TRACE_ROW[1:])
 _LT = np.ascontiguousarray(_L.T)
 
 
-def _gaps(bodies: np.ndarray, rho2: np.ndarray):
-    """(J, eigenvalues of J, sphere gap m rho^2 - tr(Sigma)) per body, bodies (k, 10)."""
-    J = (bodies @ _LT).reshape(-1, 4, 4)
-    return J, np.linalg.eigvalsh(J), bodies[:, 0] * rho2 - (bodies @ _TRACE_ROW)
-
-
-def _margin(w0: np.ndarray, sphere: np.ndarray, rho2: np.ndarray) -> np.ndarray:
-    """:func:`physical_margin` from each body's smallest eigenvalue and sphere gap."""
-    c_norm = np.sqrt((rho2 - _TRACE_ROW[0]) ** 2 + _TRACE_TAIL2)
-    return np.minimum(w0 * (1.0 / _SIGMA_L), sphere / c_norm)
-
-
-def physical_margin(theta: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Per body, a lower bound on the distance (2-norm of that body's 10 parameters) from
-    ``theta`` to the boundary of the physical set of :func:`project_physical` (negative outside
-    it, NaN if not finite), shape (k,). By Weyl's inequality a change dtheta_b moves the smallest
-    pseudo-inertia eigenvalue by at most sigma_max(L) ||dtheta_b|| and the sphere gap
-    c^T theta_b by at most ||c|| ||dtheta_b||: a body moved by less than its margin stays
-    physical."""
-    k = len(radius)
-    total = float(theta.sum())
-    if total - total != 0.0:  # NaN or inf somewhere
-        return np.full(k, np.nan)
-    rho2 = radius * radius
-    _, w, sphere = _gaps(theta.reshape(k, N_BODY), rho2)
-    return _margin(w[:, 0], sphere, rho2)
-
-
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
-                     max_iter: int = 50, inset: np.ndarray | None = None,
-                     margin: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+                     max_iter: int = 50, inset: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, bool]:
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
     ``theta`` (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or matrix;
@@ -103,11 +73,8 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     metric (so theta_err^T Gamma^-1 theta_err and V never increase), repeated at most
     ``max_iter`` times. ``inset`` (k, 2) [kg m^2] makes a body found outside land that far
     inside each condition (done at half of it: hysteresis). A physical theta is returned
-    unchanged (docs/laws.md: the projection and its certificate). ``margin`` (k,), if given,
-    receives :func:`physical_margin` of the returned theta, from the last decomposition."""
+    unchanged (docs/laws.md: the projection)."""
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
-        if margin is not None:
-            margin[:] = np.nan
         return theta, False
     th, changed = theta, False
     k = len(radius)
@@ -136,8 +103,6 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         gc = c if gamma is None else (gamma @ c if gamma.ndim == 2 else gamma * c)
         th = th - gc * (c @ th - aim[b, which]) / (c @ gc)
         changed = True
-    if margin is not None:
-        margin[:] = _margin(gaps[:, 0], gaps[:, 1], rho2)
     return th, changed
 
 
@@ -163,14 +128,6 @@ def placement_map(placement: pin.SE3) -> np.ndarray:
     return np.stack([move(pi0 + e) - move(pi0) for e in np.eye(N_BODY)], axis=1)
 
 
-def _check_gamma(gamma, names) -> np.ndarray:
-    """An explicit Gamma (one value, one per parameter, or the SPD matrix), as a vector when it is
-    diagonal (the kernel's product is then elementwise)."""
-    G = as_matrix("the adaptation gain Gamma", gamma, names, what="parameter",
-                  hint="; raise it, or drop Gamma to use adaptation_rate")
-    return np.diag(G).copy() if np.ndim(gamma) < 2 else G
-
-
 class AdaptivePD(JointController):
     """Slotine-Li adaptive augmented PD (see the module docstring for the law and V)."""
 
@@ -180,6 +137,8 @@ class AdaptivePD(JointController):
     GAMMA_EPS = 1e-2
     #: where a projection lands, as a fraction of the nominal link's margins (--adapt all)
     INSET = 0.5
+    #: the physical projection's period [control steps] (docs/adaptive.md)
+    PROJECTION_PERIOD = 50
 
     def __init__(self, robot, gains: Gains, *, adapt: str = "all", adapt_frame: str | None = None,
                  adaptation_rate: float = 2.0, gamma=None, payload_radius: float = 0.2,
@@ -220,9 +179,10 @@ class AdaptivePD(JointController):
             self.theta0 = nominal
             self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
             # projections land INSET (half) of the nominal link's own margins inside (hysteresis)
-            _, w, sphere = _gaps(self.theta0.reshape(nb, N_BODY), self.radius**2)
-            self.inset = self.INSET * np.stack([np.maximum(w[:, 0], 0.0),
-                                                np.maximum(sphere, 0.0)], axis=1)
+            bodies = self.theta0.reshape(nb, N_BODY)
+            w0 = np.linalg.eigvalsh((bodies @ _LT).reshape(-1, 4, 4))[:, 0]
+            sphere = bodies[:, 0] * self.radius**2 - bodies @ _TRACE_ROW
+            self.inset = self.INSET * np.maximum(np.stack([w0, sphere], axis=1), 0.0)
             self.parameter_names = tuple(f"{model.names[j]}.{n}" for j in range(1, nb + 1)
                                          for n in PARAMETERS)
         # each parameter's physical unit, m_b rho_b^n: n = 0 (mass), 1 (first moment), 2
@@ -233,7 +193,11 @@ class AdaptivePD(JointController):
         self.parameter_units = (masses[:, None] * self.radius[:, None]
                                 ** np.array([0, 1, 1, 1, 2, 2, 2, 2, 2, 2])).ravel()
         self._theta_known = nominal
-        self.gamma = None if gamma is None else _check_gamma(gamma, self.parameter_names)
+        if gamma is not None:  # one value, one per parameter (a vector: elementwise), or SPD
+            G = as_matrix("the adaptation gain Gamma", gamma, self.parameter_names,
+                          what="parameter", hint="; raise it, or drop Gamma to use adaptation_rate")
+            gamma = np.diag(G).copy() if np.ndim(gamma) < 2 else G
+        self.gamma = gamma
         kd = np.asarray(gains.kd)
         self.K_D = 0.5 * kd
         self.Lambda = np.linalg.solve(self.K_D, np.asarray(gains.kp))
@@ -325,9 +289,9 @@ class AdaptivePD(JointController):
 
             f = Y4 theta_q - K_D s (+ known terms),   Y4 = Y_4g(q, qdot + w, 4 a_r) - Y_0(q, s, 0),
 
-        theta_q+ = theta_q - (h Gamma / 16) Y4^T s; on R^n one product u = P [q; qdot; c_i]
-        gives qdot + w, 4 a_r, s and the terms linear in the state. The projection runs
-        whenever the estimate may have left the physical set (:func:`physical_margin`)."""
+        theta_q+ = theta_q - (h Gamma / 16) Y4^T s; one product u = P [q; qdot; c_i] gives
+        qdot + w, 4 a_r, s and the terms linear in the state. The estimate is projected
+        (:func:`project_physical`) every ``PROJECTION_PERIOD`` control steps, from step 0."""
         r, rd, rdd = (np.ascontiguousarray(a) for a in (r, r_dot, r_ddot))
         n = len(rd)
         G = self.gamma if self.gamma is not None else self.default_gamma(r, rd, rdd)
@@ -339,7 +303,7 @@ class AdaptivePD(JointController):
         log[0] = 0.25 * self.theta0
         cur = [log[0]]  # the estimate the next step uses (the runner calls i = 0, 1, ...)
         active = np.zeros(n, dtype=bool)
-        nv = self.robot.nv
+        nv, period = self.robot.nv, self.PROJECTION_PERIOD
         m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
         reg = pin.computeJointTorqueRegressor
         zero = np.zeros(nv)
@@ -351,83 +315,51 @@ class AdaptivePD(JointController):
         ys, step = np.empty(p), np.empty(p)
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
-        vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
+        vw, a4, s = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv]
         fold = self._fold  # + D qdot folded into the linear terms
         D = np.diag(self._damping) if fold else np.zeros((nv, nv))
         arm4 = np.diag(0.25 * self._armature)
         lam, K_D = self.Lambda, self.K_D
-        flat = self._flat
-        if flat:  # w = cw_i - Lambda q, 4 a_r = ca4_i - 4 Lambda qdot: u = P [q; v; cw_i; ca4_i]
-            x = np.zeros(4 * nv)
-            xz = x[2 * nv:]
-            z = np.ascontiguousarray(np.hstack([rd + r @ lam.T, 4.0 * (rdd + rd @ lam.T)]))
-            one, nil = np.eye(nv), np.zeros((nv, nv))
-            rows = [np.hstack([-lam, one, one, nil]), np.hstack([nil, -4.0 * lam, nil, one]),
-                    np.hstack([lam, one, -one, nil])]
-            rows.append(-K_D @ rows[2] + arm4 @ rows[1] + np.hstack([nil, D, nil, nil]))
-            P = np.ascontiguousarray(np.vstack(rows))
-        else:
-            model, diff = self._model, pin.difference
-        # certified physical while (||dtheta_b|| / margin_b)^2 < 1 for every body b, dtheta =
-        # theta_hat - anchor: the margins of the last full check, at the anchor (physical_margin);
-        # W2 sums each body's 10 squared entries times 1 / margin_b^2
-        per_body = np.kron(np.eye(len(radius)), np.ones(N_BODY))
-        W2, anchor, moved = np.empty_like(per_body), np.zeros(p), np.empty(p)
-        below_one = (1.0).__gt__  # False on NaN: a NaN estimate or anchor runs the check
-
-        def certify(mu) -> None:
-            """New anchor at the estimate (quarter scale) of margins ``mu``; outside the set
-            (or NaN), a NaN anchor: the check runs at every step until it is inside again."""
-            inside = bool((mu > 0.0).all())
-            W2[:] = per_body * ((4.0 / mu[:, None]) ** 2 if inside else 1.0)  # x 4: quarter scale
-            anchor[:] = cur[0] if inside else np.nan
-
-        mu = physical_margin(self.theta0, radius)
-        certify(mu)
+        # w = cw_i - Lambda q, 4 a_r = ca4_i - 4 Lambda qdot: u = P [q; v; cw_i; ca4_i]
+        x = np.zeros(4 * nv)
+        xz = x[2 * nv:]
+        z = np.ascontiguousarray(np.hstack([rd + self._at_q(r) @ lam.T,
+                                            4.0 * (rdd + rd @ lam.T)]))
+        one, nil = np.eye(nv), np.zeros((nv, nv))
+        rows = [np.hstack([-lam, one, one, nil]), np.hstack([nil, -4.0 * lam, nil, one]),
+                np.hstack([lam, one, -one, nil])]
+        rows.append(-K_D @ rows[2] + arm4 @ rows[1] + np.hstack([nil, D, nil, nil]))
+        P = np.ascontiguousarray(np.vstack(rows))
 
         def law(i, q, v):
-            if flat:
-                xz[...] = z[i]
-                np.dot(P, x, out=u)
-            else:
-                w = rd[i] - lam @ diff(model, r[i], q)
-                vw[:] = v + w
-                a4[:] = 4.0 * (rdd[i] - lam @ (v - rd[i]))
-                s[:] = v - w
-                lin[:] = -K_D @ s + arm4 @ a4 + D @ v
+            xz[...] = z[i]
+            np.dot(P, x, out=u)
             Y4 = reg(m4, d4, q, vw, a4)
             Y4 -= reg(mz, dz, q, s, zero)
-            th = cur[0]
+            th, nxt = cur[0], log[i + 1]
             if payload:
                 f = Y4 @ thf
                 np.dot(np.dot(s, Y4[:, cols]), T, out=ys)
             else:
                 f = Y4 @ th
                 np.dot(s, Y4, out=ys)
-            f += lin
+            f += u[3 * nv:]
             if full_gamma:
                 np.dot(hG16, ys, out=step)
             else:
                 np.multiply(hG16, ys, out=step)
-            nxt = log[i + 1]
             np.subtract(th, step, out=nxt)
-            np.subtract(nxt, anchor, out=moved)
-            np.multiply(moved, moved, out=moved)
             cur[0] = nxt
-            if not all(map(below_one, np.dot(W2, moved).tolist())):  # may have left: check
-                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset, margin=mu)
+            if i % period == 0:
+                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset)
                 if changed:
                     nxt[:] = 0.25 * out
-                certify(mu)
                 active[i] = changed
             if payload:
                 np.add(known4, T @ nxt, out=thf[cols])
             return f
 
-        if flat:
-            kernel = self._state_kernel(x, law, add_losses=not fold)
-        else:
-            kernel = law if fold else self._plus_losses(law)
+        kernel = self._state_kernel(x, law, r, None if fold else self._losses)
 
         def extras(m: int) -> dict[str, np.ndarray]:
             return {"theta_hat": 4.0 * log[:m], "projection_active": active[:m].copy()}
@@ -456,83 +388,3 @@ class AugmentedPID(AugmentedPD):
 
     def describe(self) -> dict:
         return {**super().describe(), "ki": self.ki.tolist(), "ki_unit": "N m/(rad s)"}
-
-    def _plus_losses(self, kernel):
-        """Augmented PD's kernel as it is: :meth:`bind` adds the losses after the integral term
-        (the friction inverse needs the whole torque)."""
-        return kernel
-
-    def _limits(self):
-        """The effort limits [N m] and the clamp of the integral state, |Ki z| <= limit."""
-        lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(self.ki)
-        return lim, np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
-
-    def bind(self, r, r_dot, r_ddot):
-        if self._flat and self._fold:
-            return self._bind_linear(r, r_dot, r_ddot)
-        base = super().bind(r, r_dot, r_ddot)
-        r = np.ascontiguousarray(r)
-        ki, h, model, diff = self.ki, self.dt_control, self._model, pin.difference
-        lim, zmax = self._limits()
-        z = np.zeros(self.robot.nv)
-        log = np.empty((len(r), self.robot.nv))
-
-        def kernel(i, q, v):
-            log[i] = z
-            # the losses after the integral term (the friction inverse needs the whole torque)
-            f = self._with_losses(q, v, base(i, q, v) - ki @ z)
-            e = diff(model, r[i], q)
-            # conditional integration: hold z on a joint at its limit pushed further out
-            sat = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e))
-            z[:] = np.clip(z + h * np.where(sat, 0.0, e), -zmax, zmax)
-            return f
-
-        kernel.extras = lambda m: {"integral_state": log[:m].copy()}
-        return kernel
-
-    def _bind_linear(self, r, r_dot, r_ddot):
-        """The kernel on R^n without friction: augmented PD's polarised RNEA pair with the
-        integral in the same product, w = P x on x = [q; v; c_i; r_dot_i; -h r_i; z]
-        (docs/laws.md: augmented PID's kernel)."""
-        nv, h = self.robot.nv, self.dt_control
-        mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
-        dq, dq0 = mq.createData(), mq0.createData()
-        r = np.ascontiguousarray(r)
-        rdd4 = np.ascontiguousarray(4.0 * r_ddot)
-        one, nil = np.eye(nv), np.zeros((nv, nv))
-        kd = self.gains.kd - np.diag(self._damping)  # + D v folded in
-        P = np.ascontiguousarray(np.vstack([
-            np.hstack([nil, one, nil, one, nil, nil]),
-            np.hstack([nil, one, nil, -one, nil, nil]),
-            np.hstack([-self.gains.kp, -kd, one, nil, nil, -self.ki]),
-            np.hstack([h * one, nil, nil, nil, one, one])]))
-        zref = np.ascontiguousarray(np.hstack([self._linear_terms(r, r_dot), r_dot, -h * r]))
-        x, w = np.zeros(6 * nv), np.empty(4 * nv)
-        xref, z = x[2 * nv:5 * nv], x[5 * nv:]
-        w_plus, w_minus, w_fb, z_next = (w[k * nv:(k + 1) * nv] for k in range(4))
-        lim, zmax = self._limits()
-        log = np.empty((len(r), nv))
-        # [|f| / lim; |z+| / zmax] in one pass on floats (a numpy reduction costs more here)
-        inv = np.concatenate([1.0 / lim, 1.0 / zmax])
-        fz, ratio = w[2 * nv:], np.empty(2 * nv)  # fz = [f; z+]: f is built in w_fb's place
-        rnea, dot, add, sub, mul = pin.rnea, np.dot, np.add, np.subtract, np.multiply
-        zero = np.zeros(nv)
-
-        def law(i, q, v):
-            xref[...] = zref[i]
-            dot(P, x, out=w)
-            add(w_fb, rnea(mq, dq, q, w_plus, rdd4[i]), out=w_fb)
-            sub(w_fb, rnea(mq0, dq0, q, w_minus, zero), out=w_fb)
-            log[i] = z
-            if max(map(abs, mul(fz, inv, out=ratio).tolist())) >= 1.0:
-                f = w_fb
-                # conditional integration: hold z where the limit is pushed further out
-                hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(q - r[i]))
-                z_next[hold] = z[hold]
-                np.clip(z_next, -zmax, zmax, out=z_next)
-            z[...] = z_next
-            return w_fb.copy()
-
-        kernel = self._state_kernel(x, law, add_losses=False)
-        kernel.extras = lambda m: {"integral_state": log[:m].copy()}
-        return kernel

@@ -130,12 +130,6 @@ class JointController(TrackingLaw):
 
         return losses
 
-    def _plus_losses(self, kernel):
-        """The kernel with the compensated plant losses added to its torque f."""
-        losses = self._losses
-        return kernel if losses is None else (
-            lambda i, q, v: (f := kernel(i, q, v)) + losses(q, v, f))
-
     def _with_losses(self, q, qdot, f) -> np.ndarray:
         """f plus the compensated plant losses (:meth:`_make_losses`)."""
         return f if self._losses is None else f + self._losses(q, qdot, f)
@@ -170,10 +164,16 @@ class JointController(TrackingLaw):
                 "compensate_friction": self.compensate_friction, "model": self.robot.inertia_note}
 
     # ----------------------------------------------------------------- evaluation
+    def _at_q(self, r):
+        """The reference as the kernels' buffer sees it: x[:nv] holds q on R^n (then
+        -Kp e = Kp r - Kp q), and e = q (-) r itself with continuous joints (nq != nv: there
+        the reference's part is 0)."""
+        return r if self._flat else np.zeros((len(r), self.robot.nv))
+
     def _linear_terms(self, r, r_dot):
-        """Precomputed Kp r + Kd r_dot (N, nv), so that -Kp e - Kd edot = c - Kp q - Kd qdot."""
-        kp, kd = self._kp, self.gains.kd
-        return np.ascontiguousarray(r @ kp.T + r_dot @ kd.T)
+        """Precomputed Kp r + Kd r_dot (N, nv) (Kd r_dot where x[:nv] holds e), so that
+        -Kp e - Kd edot = c_i - Kp x[:nv] - Kd qdot."""
+        return np.ascontiguousarray(self._at_q(r) @ self._kp.T + r_dot @ self.gains.kd.T)
 
     def _state(self, fold_damping: bool, n_ref: int = 1):
         """``(x, K)``: a buffer x = [q; v; c_i; ...] ((2 + n_ref) nv) and K = [-Kp, -Kd, I, 0]
@@ -184,28 +184,27 @@ class JointController(TrackingLaw):
         K = np.hstack([-self._kp, -kd, np.eye(nv), np.zeros((nv, (n_ref - 1) * nv))])
         return np.zeros((2 + n_ref) * nv), np.ascontiguousarray(K)
 
-    def _state_kernel(self, x, law, add_losses: bool = True) -> Kernel:
-        """The kernel of ``law(i, q, v)``, a law that reads q and v from x[:2 nv] (x from
-        :meth:`_state`): it copies them there. ``kernel.state_law = (x, law)`` lets a runner
+    def _state_kernel(self, x, law, r, losses=None) -> Kernel:
+        """The kernel of ``law(i, q, v)`` (+ ``losses(q, v, f)`` if given), a law that reads
+        x[:2 nv] = [q; v] (x from :meth:`_state`; [e; v] with continuous joints,
+        e = q (-) r_i): it fills them. On R^n ``kernel.state_law = (x, law)`` lets a runner
         that keeps the state in x itself skip the copies (:func:`manitrack.simulate`)."""
-        nv = self.robot.nv
+        nv, flat, model, diff = self.robot.nv, self._flat, self._model, pin.difference
+        if losses is not None:
+            inner = law
+
+            def law(i, q, v):
+                f = inner(i, q, v)
+                return f + losses(q, v, f)
 
         def kernel(i, q, v):
-            x[:nv] = q
+            x[:nv] = q if flat else diff(model, r[i], q)
             x[nv:2 * nv] = v
             return law(i, q, v)
 
-        wrap = self._plus_losses if add_losses else (lambda k: k)
-        kernel = wrap(kernel)
-        kernel.state_law = (x, wrap(law))
+        if flat:
+            kernel.state_law = (x, law)
         return kernel
-
-    def _feedback_fn(self, r, r_dot):
-        """fb(i, q, v) = -Kp e_i - Kd edot_i, e_i = pin.difference(r_i, q) (continuous joints:
-        nq != nv, so the law is not affine in [q; v])."""
-        kp, kd, model, diff = self._kp, self.gains.kd, self._model, pin.difference
-        return lambda i, q, v: -(kp @ diff(model, r[i], q)) - kd @ (v - r_dot[i])
-
 
     @classmethod
     def batch(cls, robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads: int = 1):
@@ -228,6 +227,8 @@ class AugmentedPD(JointController):
 
     name = "augmented-pd"
     gain_units = "torque"
+    #: the integral gain [N m / (rad s)] of augmented-pid (None: no integral state)
+    ki = None
 
     def torque(self, q, qdot, r, r_dot, r_ddot):
         robot = self.robot
@@ -236,37 +237,63 @@ class AugmentedPD(JointController):
                                  + self._implicit(r_ddot))
 
     def bind(self, r, r_dot, r_ddot):
-        # RNEA is linear in the inertial parameters, so with the model's inertias scaled by 1/4
-        # (and gravity by 4 to keep g whole):
-        #   RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)
-        #     = M r_ddot + (B(v + r_dot) - B(v - r_dot)) / 4 + g = M r_ddot + C(q, v) r_dot + g
+        """The polarised RNEA pair (module docstring) and the linear terms in one product
+        w = P x, x = [q; v; c_i; r_dot_i]; with an integral gain ``ki`` (augmented-pid) also
+        [-h r_i; z] and w gains z+ = z + h e (docs/laws.md: augmented PID's kernel). The
+        compensated losses come after every other term (the friction inverse needs the whole
+        torque)."""
+        nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
         dq, dq0 = mq.createData(), mq0.createData()
-        rd = np.ascontiguousarray(r_dot)
-        rdd4 = np.ascontiguousarray(4.0 * r_ddot)
-        zero = np.zeros(self.robot.nv)
-        rnea, extra = pin.rnea, self._extra_term(r)
-        if not self._flat:
-            fb = self._feedback_fn(r, r_dot)
-            return self._plus_losses(lambda i, q, v: rnea(mq, dq, q, v + rd[i], rdd4[i])
-                                     - rnea(mq0, dq0, q, v - rd[i], zero) + fb(i, q, v)
-                                     + (extra(i, q) if extra else 0.0))
-        nv = self.robot.nv
-        x, K = self._state(self._fold, n_ref=2)  # x = [q; v; c_i; r_dot_i]
-        one, nil = np.eye(nv), np.zeros((nv, nv))
-        # w = P x = [v + r_dot_i; v - r_dot_i; c_i - Kp q - Kd v]: one product
-        P = np.vstack([np.hstack([nil, one, nil, one]), np.hstack([nil, one, nil, -one]), K])
-        z = np.hstack([self._linear_terms(r, r_dot), rd])
-        xz, w, dot = x[2 * nv:], np.empty(3 * nv), np.dot
-        w_plus, w_minus, w_fb = w[:nv], w[nv:2 * nv], w[2 * nv:]
+        rq, rdd4 = self._at_q(r), np.ascontiguousarray(4.0 * r_ddot)
+        rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
+        one, nil, zero = np.eye(nv), np.zeros((nv, nv)), np.zeros(nv)
+        kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
+        rows = [[nil, one, nil, one], [nil, one, nil, -one], [-self._kp, -kd, one, nil]]
+        ref = [self._linear_terms(r, r_dot), r_dot]
+        if ki is not None:
+            h = self.dt_control
+            rows = [row + [nil, nil] for row in rows] + [[h * one, nil, nil, nil, one, one]]
+            rows[2][5] = -ki
+            ref.append(-h * rq)
+        P = np.ascontiguousarray(np.vstack([np.hstack(row) for row in rows]))
+        zref = np.ascontiguousarray(np.hstack(ref))
+        x, w = np.zeros(P.shape[1]), np.empty(P.shape[0])
+        e, xref, z = x[:nv], x[2 * nv:2 * nv + zref.shape[1]], x[5 * nv:]
+        w_plus, w_minus, w_fb, z_next = (w[k * nv:(k + 1) * nv] for k in range(4))
+        if ki is not None:
+            # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit
+            lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(ki)
+            zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
+            log = np.empty((len(rq), nv))
+            # [|f| / lim; |z+| / zmax] in one pass on floats (a numpy reduction costs more)
+            inv = np.concatenate([1.0 / lim, 1.0 / zmax])
+            fz, ratio = w[2 * nv:], np.empty(2 * nv)  # fz = [f; z+]: f built in w_fb's place
+        dot, add, mul = np.dot, np.add, np.multiply
 
         def law(i, q, v):
-            xz[...] = z[i]
+            xref[...] = zref[i]
             dot(P, x, out=w)
-            f = rnea(mq, dq, q, w_plus, rdd4[i]) - rnea(mq0, dq0, q, w_minus, zero) + w_fb
-            return f if extra is None else f + extra(i, q)
+            add(rnea(mq, dq, q, w_plus, rdd4[i]) - rnea(mq0, dq0, q, w_minus, zero), w_fb,
+                out=w_fb)
+            if extra is not None:
+                add(w_fb, extra(i, q), out=w_fb)
+            if losses is not None:
+                add(w_fb, losses(q, v, w_fb), out=w_fb)
+            if ki is not None:
+                log[i] = z
+                if max(map(abs, mul(fz, inv, out=ratio).tolist())) >= 1.0:
+                    # conditional integration: hold z where the limit is pushed further out
+                    hold = (np.abs(w_fb) >= lim) & (np.sign(w_fb) == -np.sign(e - rq[i]))
+                    z_next[hold] = z[hold]
+                    np.clip(z_next, -zmax, zmax, out=z_next)
+                z[...] = z_next
+            return w_fb.copy()
 
-        return self._state_kernel(x, law, add_losses=not self._fold)
+        kernel = self._state_kernel(x, law, r)
+        if ki is not None:
+            kernel.extras = lambda m: {"integral_state": log[:m].copy()}
+        return kernel
 
     def _extra_term(self, r):
         """A term (i, q) -> torque the kernel adds at step i (task-space-pd's), or None."""
@@ -332,10 +359,6 @@ class ComputedTorque(JointController):
         # RNEA gives (M + h D) u + bias: the inverse of the step (module docstring)
         m, d = self._model, self._data
         rnea = pin.rnea
-        if not self._flat:
-            fb = self._feedback_fn(r, r_dot)
-            rdd = np.ascontiguousarray(r_ddot)
-            return self._plus_losses(lambda i, q, v: rnea(m, d, q, v, rdd[i] + fb(i, q, v)))
         # u = r_ddot + Kp r + Kd r_dot - [Kp Kd] [q; v]: the reference part precomputed
         ff = np.ascontiguousarray(r_ddot + self._linear_terms(r, r_dot))
         x, K = self._state(False)
@@ -345,7 +368,7 @@ class ComputedTorque(JointController):
             xc[...] = ff[i]
             return rnea(m, d, q, v, fb(x))
 
-        return self._state_kernel(x, law)
+        return self._state_kernel(x, law, r, self._losses)
 
 
     @staticmethod
@@ -372,9 +395,6 @@ class PDGravity(JointController):
     def bind(self, r, r_dot, r_ddot):
         m, d = self._model, self._data
         grav = pin.computeGeneralizedGravity
-        if not self._flat:
-            fb = self._feedback_fn(r, r_dot)
-            return self._plus_losses(lambda i, q, v: fb(i, q, v) + grav(m, d, q))
         c = self._linear_terms(r, r_dot)
         x, K = self._state(self._fold)
         xc, fb = x[2 * self.robot.nv:], K.dot
@@ -383,7 +403,7 @@ class PDGravity(JointController):
             xc[...] = c[i]
             return grav(m, d, q) + fb(x)
 
-        return self._state_kernel(x, law, add_losses=not self._fold)
+        return self._state_kernel(x, law, r, None if self._fold else self._losses)
 
     @staticmethod
     def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
