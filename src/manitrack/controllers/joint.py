@@ -37,6 +37,7 @@ x = [q; qdot; c_i] that the runner fills in place (``kernel.state_law``).
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -175,18 +176,25 @@ class JointController(TrackingLaw):
         -Kp e - Kd edot = c_i - Kp x[:nv] - Kd qdot."""
         return np.ascontiguousarray(self._at_q(r) @ self._kp.T + r_dot @ self.gains.kd.T)
 
-    def _state(self, fold_damping: bool, n_ref: int = 1):
-        """``(x, K)``: a buffer x = [q; v; c_i; ...] ((2 + n_ref) nv) and K = [-Kp, -Kd, I, 0]
-        so that K x = c_i - Kp q - Kd v, one product; with ``fold_damping`` -Kd - D: K x also
-        adds the compensated D v."""
+    def _feedback_kernel(self, r, c, fold: bool, out) -> Kernel:
+        """The kernel ``out(q, v, c_i - Kp q - Kd v)``: the feedback one product [-Kp, -Kd, I] x
+        on x = [q; v; c_i] (with ``fold`` -Kd - D: it also adds the compensated D v; the other
+        losses come after ``out``)."""
         nv = self.robot.nv
-        kd = self.gains.kd - np.diag(self._damping) if fold_damping else self.gains.kd
-        K = np.hstack([-self._kp, -kd, np.eye(nv), np.zeros((nv, (n_ref - 1) * nv))])
-        return np.zeros((2 + n_ref) * nv), np.ascontiguousarray(K)
+        kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd
+        fb = np.ascontiguousarray(np.hstack([-self._kp, -kd, np.eye(nv)])).dot
+        x = np.zeros(3 * nv)
+        xc = x[2 * nv:]
+
+        def law(i, q, v):
+            xc[...] = c[i]
+            return out(q, v, fb(x))
+
+        return self._state_kernel(x, law, r, None if fold else self._losses)
 
     def _state_kernel(self, x, law, r, losses=None) -> Kernel:
         """The kernel of ``law(i, q, v)`` (+ ``losses(q, v, f)`` if given), a law that reads
-        x[:2 nv] = [q; v] (x from :meth:`_state`; [e; v] with continuous joints,
+        x[:2 nv] = [q; v] ([e; v] with continuous joints,
         e = q (-) r_i): it fills them. On R^n ``kernel.state_law = (x, law)`` lets a runner
         that keeps the state in x itself skip the copies (:func:`manitrack.simulate`)."""
         nv, flat, model, diff = self.robot.nv, self._flat, self._model, pin.difference
@@ -299,7 +307,6 @@ class AugmentedPD(JointController):
         """A term (i, q) -> torque the kernel adds at step i (task-space-pd's), or None."""
         return None
 
-
     @staticmethod
     def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
         # s [RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)] - Kp e - Kd edot + h D
@@ -356,20 +363,10 @@ class ComputedTorque(JointController):
 
     def bind(self, r, r_dot, r_ddot):
         # the law's model carries the armature h D when the plant's damping is implicit, so
-        # RNEA gives (M + h D) u + bias: the inverse of the step (module docstring)
-        m, d = self._model, self._data
-        rnea = pin.rnea
-        # u = r_ddot + Kp r + Kd r_dot - [Kp Kd] [q; v]: the reference part precomputed
+        # RNEA gives (M + h D) u + bias: the inverse of the step (module docstring);
+        # u = r_ddot + Kp r + Kd r_dot - [Kp Kd] [q; v], the reference part precomputed
         ff = np.ascontiguousarray(r_ddot + self._linear_terms(r, r_dot))
-        x, K = self._state(False)
-        xc, fb = x[2 * self.robot.nv:], K.dot
-
-        def law(i, q, v):
-            xc[...] = ff[i]
-            return rnea(m, d, q, v, fb(x))
-
-        return self._state_kernel(x, law, r, self._losses)
-
+        return self._feedback_kernel(r, ff, False, partial(pin.rnea, self._model, self._data))
 
     @staticmethod
     def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
@@ -383,6 +380,7 @@ class ComputedTorque(JointController):
 
         return law
 
+
 class PDGravity(JointController):
     """Baseline: f = -Kp e - Kd edot + g(q) (no feedforward)."""
 
@@ -393,17 +391,9 @@ class PDGravity(JointController):
         return self._with_losses(q, qdot, self.pd(q, qdot, r, r_dot) + self.robot.gravity(q))
 
     def bind(self, r, r_dot, r_ddot):
-        m, d = self._model, self._data
-        grav = pin.computeGeneralizedGravity
-        c = self._linear_terms(r, r_dot)
-        x, K = self._state(self._fold)
-        xc, fb = x[2 * self.robot.nv:], K.dot
-
-        def law(i, q, v):
-            xc[...] = c[i]
-            return grav(m, d, q) + fb(x)
-
-        return self._state_kernel(x, law, r, None if self._fold else self._losses)
+        grav, m, d = pin.computeGeneralizedGravity, self._model, self._data
+        return self._feedback_kernel(r, self._linear_terms(r, r_dot), self._fold,
+                                     lambda q, v, fb: grav(m, d, q) + fb)
 
     @staticmethod
     def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):

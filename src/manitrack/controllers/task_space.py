@@ -56,15 +56,18 @@ class TaskSpaceError(ErrorFunction):
         phi_ee = self.pose_error.value(self.pose(q).homogeneous, self.pose(r).homogeneous)
         return float(phi_ee + 0.5 * e @ self.kn @ e)
 
-    def gradient(self, q, r) -> np.ndarray:
-        """J(q)^T Jlog6^T Kx xi + Kn e (nv): the pull-back of the SE(3) gradient (LogError's)."""
+    def pose_gradient(self, q, Xr_inv: pin.SE3) -> np.ndarray:
+        """J(q)^T Jlog6(X_e)^T Kx log6(X_e), X_e = X(r)^-1 X(q), given X(r)^-1: the SE(3) part of
+        the gradient (LogError's, pulled back), one frame Jacobian, one log6 and one Jlog6."""
         m, d = self.robot.pin_model, self._data
-        Xr = self.pose(r)
         pin.computeJointJacobians(m, d, q)  # also the placements (forward kinematics)
-        Xq = pin.SE3(pin.updateFramePlacement(m, d, self.fid))
+        Xe = Xr_inv * pin.updateFramePlacement(m, d, self.fid)
         J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
-        grad_ee = self.pose_error.gradient_fast(Xr.actInv(Xq).homogeneous)
-        return J.T @ grad_ee + self.kn @ self.robot.difference(r, q)
+        return J.T @ (pin.Jlog6(Xe).T @ (self.kx @ pin.log6(Xe).vector))
+
+    def gradient(self, q, r) -> np.ndarray:
+        """J(q)^T Jlog6^T Kx xi + Kn e (nv): the pull-back of the SE(3) gradient."""
+        return self.pose_gradient(q, self.pose(r).inverse()) + self.kn @ self.robot.difference(r, q)
 
     def hessian_at(self, r: np.ndarray) -> np.ndarray:
         """H(r) = J(r)^T Kx J(r) + Kn, the Hessian of phi(., r) at q = r (Jlog6 = I there)."""
@@ -156,18 +159,8 @@ class TaskSpacePD(AugmentedPD):
 
     # ----------------------------------------------------------------- evaluation
     def _extra_term(self, r):
-        """-J(q)^T Jlog6(X(r_i)^-1 X(q))^T Kx xi at step i: the SE(3) part of -grad phi, added
-        to augmented PD's kernel (whose joint stiffness is Kn); one frame Jacobian, one log6
-        and one Jlog6 per step (LogError.gradient_fast written out on pin.SE3 objects)."""
-        mk = self.robot.pin_model  # kinematics on their own data
-        dk, fid, kx = mk.createData(), self._fid, self.kx
-        Xr_inv = [self.error_function.pose(ri).inverse() for ri in r]  # once, before the run
-        cjj, ufp, gfj, log6, jlog6 = (pin.computeJointJacobians, pin.updateFramePlacement,
-                                      pin.getFrameJacobian, pin.log6, pin.Jlog6)
-
-        def pose_term(i, q):
-            cjj(mk, dk, q)  # joint Jacobians and placements
-            Xe = Xr_inv[i] * ufp(mk, dk, fid)  # X(r)^-1 X(q)
-            return -(gfj(mk, dk, fid, pin.LOCAL).T @ (jlog6(Xe).T @ (kx @ log6(Xe).vector)))
-
-        return pose_term
+        """-(the SE(3) part of grad phi) at step i, added to augmented PD's kernel (whose joint
+        stiffness is Kn), with X(r_i)^-1 computed once before the run."""
+        Xr_inv = [self.error_function.pose(ri).inverse() for ri in r]
+        grad = self.error_function.pose_gradient
+        return lambda i, q: -grad(q, Xr_inv[i])
