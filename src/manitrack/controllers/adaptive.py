@@ -59,6 +59,28 @@ _TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum o
 _LT = np.ascontiguousarray(_L.T)
 
 
+def _nonnegative_qp(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """mu >= 0 minimising 1/2 mu^T H mu - b^T mu (H positive definite): Lawson and Hanson's
+    active set (the KKT conditions: H mu - b >= 0 where mu = 0, = 0 where mu > 0)."""
+    free, mu = np.zeros(len(b), bool), np.zeros(len(b))
+    tol = 1e-13 * max(float(np.abs(b).max()), 1e-300)
+    for _ in range(3 * len(b)):
+        g = b - H @ mu  # minus the gradient
+        if free.all() or np.where(free, -np.inf, g).max() <= tol:
+            break
+        free[np.argmax(np.where(free, -np.inf, g))] = True
+        while True:
+            z = np.zeros_like(mu)
+            z[free] = np.linalg.solve(H[np.ix_(free, free)], b[free])
+            if z[free].min() > 0.0:
+                mu = z
+                break
+            out = free & (z <= 0.0)  # step back to where the first of them reaches 0
+            mu = mu + (mu[out] / np.maximum(mu[out] - z[out], 1e-300)).min() * (z - mu)
+            free &= mu > 0.0
+    return mu
+
+
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
                      max_iter: int = 50, inset: np.ndarray | None = None
                      ) -> tuple[np.ndarray, bool]:
@@ -67,24 +89,29 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     ``theta`` (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or matrix;
     default identity). A body is consistent when its pseudo-inertia J = [[Sigma, h], [h^T, m]]
     is positive semidefinite and tr(Sigma) <= m radius^2 (its mass within a sphere about its
-    frame). Each violated condition is a half-space c^T theta >= 0 containing every consistent
-    body (u^T J u >= 0 for the eigenvector u of J's most negative eigenvalue, or the sphere
-    gap); theta <- theta - Gamma c (c^T theta) / (c^T Gamma c), the projection in the Gamma^-1
-    metric (so theta_err^T Gamma^-1 theta_err and V never increase), repeated at most
-    ``max_iter`` times. ``inset`` (k, 2) [kg m^2] makes a body found outside land that far
-    inside each condition (done at half of it: hysteresis). A physical theta is returned
-    unchanged (docs/laws.md: the projection)."""
+    frame). Each condition is implied by half-spaces c^T theta >= a that contain every
+    consistent body: u^T J u >= a for each eigenvector u of J, and the sphere gap. theta moves
+    to the projection, in the Gamma^-1 metric, on the intersection of every body's half-spaces
+    at the current estimate (so theta_err^T Gamma^-1 theta_err and V never increase): with C
+    their rows, theta <- theta + Gamma C^T mu, mu >= 0 the minimiser of
+    1/2 mu^T (C Gamma C^T) mu - mu^T (a - C theta) (the dual, a non-negative least-squares
+    problem, :func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter``
+    times. ``inset`` (k, 2) [kg m^2] makes a body found outside land that far inside each
+    condition (a = inset; done at half of it: hysteresis). A physical theta is returned
+    unchanged (docs/laws.md)."""
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
     th, changed = theta, False
     k = len(radius)
-    rho2 = radius * radius
+    rho2, at = radius * radius, np.arange(k)
     scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
     den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
     ins = np.zeros((k, 2)) if inset is None else inset
     lift = np.zeros((k, 1), bool)  # the bodies found outside: each is lifted to the inset
     gaps = np.empty((k, 2))  # per body [smallest eigenvalue of J, sphere gap]
-    sphere_row = np.eye(N_BODY)[0]
+    rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), the sphere gap
+    rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
+    C = rows.reshape(5 * k, k * N_BODY)
     for it in range(max_iter + 1):  # the last decomposition checks the last step
         bodies = th.reshape(k, N_BODY)
         w, U = np.linalg.eigh((bodies @ _LT).reshape(k, 4, 4))
@@ -95,23 +122,12 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         if ((gaps - np.where(lift, 0.5 * ins, 0.0)) / den).min() >= -1e-12 or it == max_iter:
             break
         aim = np.where(lift, ins, 0.0)
-        # the worst relative gap, a PSD one on a tie (column-major: every PSD gap first)
-        b, which = divmod(int(np.argmin(((gaps - aim) / den).T)), k)[::-1]
-        c = np.zeros_like(th)
-        c[N_BODY * b:N_BODY * (b + 1)] = (np.outer(U[b][:, 0], U[b][:, 0]).ravel() @ _L
-                                          if which == 0 else rho2[b] * sphere_row - _TRACE_ROW)
-        gc = c if gamma is None else (gamma @ c if gamma.ndim == 2 else gamma * c)
-        th = th - gc * (c @ th - aim[b, which]) / (c @ gc)
+        rows[:4, at, at] = np.einsum("bij,bkj->jbik", U, U).reshape(4, k, 16) @ _L
+        GC = C.T if gamma is None else (gamma @ C.T if gamma.ndim == 2 else gamma[:, None] * C.T)
+        b = np.concatenate([np.tile(aim[:, 0], 4), aim[:, 1]]) - C @ th
+        th = th + GC @ _nonnegative_qp(C @ GC, b)
         changed = True
     return th, changed
-
-
-def _link_radius(inertia: pin.Inertia) -> float:
-    """Bounding-sphere radius of a link for the projection [m]: twice the rms distance of its
-    mass from the joint frame, sqrt(tr(Sigma) / m), and at least 0.1 m."""
-    J = pin.PseudoInertia.FromInertia(inertia).toMatrix()
-    m = max(float(J[3, 3]), 1e-12)
-    return max(2.0 * float(np.sqrt(max(np.trace(J[:3, :3]), 0.0) / m)), 0.1)
 
 
 def placement_map(placement: pin.SE3) -> np.ndarray:
@@ -177,10 +193,15 @@ class AdaptivePD(JointController):
         else:
             self.adapt_frame = self._cols = self._T = None
             self.theta0 = nominal
-            self.radius = np.array([_link_radius(model.inertias[j]) for j in range(1, nb + 1)])
+            bodies = nominal.reshape(nb, N_BODY)
+            J = (bodies @ _LT).reshape(nb, 4, 4)  # the links' pseudo-inertias
+            # each link's radius [m]: twice the rms distance of its mass from the joint frame,
+            # sqrt(tr(Sigma) / m), and at least 0.1 m
+            tr_m = np.maximum(np.trace(J[:, :3, :3], axis1=1, axis2=2), 0.0) / np.maximum(
+                J[:, 3, 3], 1e-12)
+            self.radius = np.maximum(2.0 * np.sqrt(tr_m), 0.1)
             # projections land INSET (half) of the nominal link's own margins inside (hysteresis)
-            bodies = self.theta0.reshape(nb, N_BODY)
-            w0 = np.linalg.eigvalsh((bodies @ _LT).reshape(-1, 4, 4))[:, 0]
+            w0 = np.linalg.eigvalsh(J)[:, 0]
             sphere = bodies[:, 0] * self.radius**2 - bodies @ _TRACE_ROW
             self.inset = self.INSET * np.maximum(np.stack([w0, sphere], axis=1), 0.0)
             self.parameter_names = tuple(f"{model.names[j]}.{n}" for j in range(1, nb + 1)

@@ -84,15 +84,12 @@ def natural_frequency_gains(
     positive(omega_n, "natural frequency", "[rad/s]")
     positive(zeta, "damping ratio")
     n = robot.nv
-    if units == "acceleration":
-        scale = np.eye(n)
-    elif units == "torque":
+    scale = np.eye(n)  # acceleration gains (Gains refuses an unknown unit)
+    if units == "torque":
         q_nom = robot.q_home if q_nominal is None else robot.check_configuration(q_nominal)
         scale = robot.mass_matrix(q_nom) + np.diag(np.broadcast_to(armature, (n,)))
         if structure == "diagonal":
             scale = np.diag(np.diag(scale))
-    else:
-        raise GainError(f"units must be 'torque' or 'acceleration', got {units!r}")
     return Gains(omega_n**2 * scale, 2 * zeta * omega_n * scale, units, robot.joint_names)
 
 
@@ -120,26 +117,6 @@ def integration_scheme(integrator: str | None) -> str:
         ) from None
 
 
-def _plant_step(Minv: np.ndarray, D: np.ndarray, h: float, scheme: str, mass: np.ndarray):
-    """(Phi, Gam): one plant step of the linear plant M v' = f - D v, e' = v, f held."""
-    n = Minv.shape[0]
-    eye, zero = np.eye(n), np.zeros((n, n))
-    if scheme == "implicit-euler":
-        # (M + h D) v+ = M v + h f,  e+ = e + h v+
-        Meff_inv = np.linalg.inv(mass + h * D)
-        Avv = Meff_inv @ mass
-        return np.block([[eye, h * Avv], [zero, Avv]]), np.vstack([h * h * Meff_inv, h * Meff_inv])
-    if scheme == "rk4":
-        # classical RK4 on x' = A x + B f with f constant over the step (both plants' rk4)
-        A = np.block([[zero, eye], [zero, -Minv @ D]])
-        B = np.vstack([zero, Minv])
-        terms = [np.eye(2 * n)]  # (h A)^k / k!, k = 0 .. 4
-        for k in range(1, 5):
-            terms.append(terms[-1] @ (h * A) / k)
-        return sum(terms), h * sum(t / (k + 1) for k, t in enumerate(terms[:4])) @ B
-    raise GainError(f"unknown integration scheme {scheme!r}; choose implicit-euler or rk4")
-
-
 def closed_loop_matrix(
     mass: np.ndarray,
     kp: np.ndarray,
@@ -162,12 +139,24 @@ def closed_loop_matrix(
     ``delay`` the torque applied is the one of the previous period (the feedforward cancels in
     the linearisation). The loop is stable iff the spectral radius is < 1.
     """
-    n = mass.shape[0]
-    Minv = np.linalg.inv(mass)
+    n, h = mass.shape[0], dt_plant
     D = np.zeros((n, n)) if damping is None else np.asarray(damping, float)
     D = np.diag(D) if D.ndim == 1 else D
-    h = dt_plant
-    Phi, Gam = _plant_step(Minv, D, h, scheme, mass)
+    eye, zero = np.eye(n), np.zeros((n, n))
+    if scheme == "implicit-euler":  # (M + h D) v+ = M v + h f,  e+ = e + h v+
+        Meff_inv = np.linalg.inv(mass + h * D)
+        Avv = Meff_inv @ mass
+        Phi, Gam = np.block([[eye, h * Avv], [zero, Avv]]), np.vstack([h * h * Meff_inv,
+                                                                       h * Meff_inv])
+    elif scheme == "rk4":  # classical RK4 on x' = A x + B f, f constant over the step
+        Minv = np.linalg.inv(mass)
+        A, B = np.block([[zero, eye], [zero, -Minv @ D]]), np.vstack([zero, Minv])
+        terms = [np.eye(2 * n)]  # (h A)^k / k!, k = 0 .. 4
+        for k in range(1, 5):
+            terms.append(terms[-1] @ (h * A) / k)
+        Phi, Gam = sum(terms), h * sum(t / (k + 1) for k, t in enumerate(terms[:4])) @ B
+    else:
+        raise GainError(f"unknown integration scheme {scheme!r}; choose implicit-euler or rk4")
     Phi_k = np.eye(2 * n)
     Gam_k = np.zeros((2 * n, n))
     for _ in range(steps_per_control):
