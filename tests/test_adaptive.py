@@ -22,6 +22,7 @@ from manitrack.controllers.adaptive import (
     _L,
     AdaptivePD,
     AugmentedPID,
+    _nonnegative_qp,
     placement_map,
     project_physical,
 )
@@ -158,6 +159,23 @@ def test_error_reaches_the_floor(two_link):
     tail = slice(-2000, None)  # the last 2 s
     assert np.abs(ro.e[tail]).max() < 1.5 * np.abs(floor.e[tail]).max()
     assert np.abs(ro.e[tail]).max() < 0.02 * np.abs(ro.e[0]).max()
+
+
+def test_nonnegative_qp_solves_the_projection_dual(rng):
+    """The projection's dual, min 1/2 mu^T H mu - b^T mu over mu >= 0, against
+    scipy.optimize.nnls on the same problem written as ||R mu - R^-T b|| (H = R^T R)."""
+    from scipy.optimize import nnls
+
+    for _ in range(200):
+        n = int(rng.integers(1, 36))
+        A = rng.normal(size=(n + 3, n))
+        H, b = A.T @ A + 1e-3 * np.eye(n), rng.normal(size=n)
+        R = np.linalg.cholesky(H).T
+        ref = nnls(R, np.linalg.solve(R.T, b))[0]
+        # 1e-10 relative: two exact active-set solvers, differing by the roundings of their
+        # solves on matrices of condition number up to about 1e4
+        assert np.allclose(_nonnegative_qp(H, b), ref, rtol=0,
+                           atol=1e-10 * max(1.0, np.abs(ref).max()))
 
 
 def test_projection_keeps_estimates_physical(rng):
