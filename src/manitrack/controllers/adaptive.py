@@ -336,7 +336,7 @@ class AdaptivePD(JointController):
         ys, step = np.empty(p), np.empty(p)
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
-        vw, a4, s = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv]
+        vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
         fold = self._fold  # + D qdot folded into the linear terms
         D = np.diag(self._damping) if fold else np.zeros((nv, nv))
         arm4 = np.diag(0.25 * self._armature)
@@ -364,7 +364,7 @@ class AdaptivePD(JointController):
             else:
                 f = Y4 @ th
                 np.dot(s, Y4, out=ys)
-            f += u[3 * nv:]
+            f += lin
             if full_gamma:
                 np.dot(hG16, ys, out=step)
             else:
