@@ -306,9 +306,8 @@ def test_converges_from_120_deg_and_half_a_metre(err, tr):
     err = type(err)(**{k: 2 * np.asarray(v) for k, v in vars(err).items()})
     ctrl = PoseController(err, tr, [10.0, 5.0], INERTIA)
     ro = _run(ctrl, NumpyFreeBody(INERTIA, dt), 10.0, q0=_start(ref))
-    sp = se3.SE3()
-    assert sp.rotation_error_batch(ro.r[-1:], ro.q[-1:])[0] < 1e-3
-    assert sp.position_error_batch(ro.r[-1:], ro.q[-1:])[0] < 1e-3
+    assert se3.rotation_error(ro.q[-1], ro.r[-1]) < 1e-3
+    assert se3.position_error(ro.q[-1], ro.r[-1]) < 1e-3
     assert ro.meta["initial_rotation_error_deg"] == pytest.approx(120.0)
     assert ro.meta["initial_position_error_m"] == pytest.approx(0.5)
 

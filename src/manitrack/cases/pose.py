@@ -122,7 +122,14 @@ def plan(exp: Experiment, say=None) -> Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout), the shared pieces validated
     before any run starts."""
     from manitrack.controllers.pose import PoseController
-    from manitrack.geometry.se3 import TRANSPORTS, TauRxId, TraceError, pose
+    from manitrack.geometry.se3 import (
+        TRANSPORTS,
+        TauRxId,
+        TraceError,
+        pose,
+        position_error,
+        rotation_error,
+    )
     from manitrack.geometry.so3 import exp as so3_exp
     from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
     from manitrack.simulate import simulate
@@ -151,8 +158,8 @@ def plan(exp: Experiment, say=None) -> Plan:
         ro = simulate(plant_cls(inertia, exp.dt_control), ctrl, ref, q0=q0, v0=v0,
                       progress=progress, meta=meta, **simulate_kwargs(exp))
         return Rollout(arrays={**ro.arrays,
-                               "rotation_error": ctrl.space.rotation_error_batch(ro.r, ro.q),
-                               "position_error": ctrl.space.position_error_batch(ro.r, ro.q)},
+                               "rotation_error": rotation_error(ro.q, ro.r),
+                               "position_error": position_error(ro.q, ro.r)},
                        meta=ro.meta)
 
     return plan_of(exp, one)

@@ -11,12 +11,10 @@ Control law f = f_PD + f_FF (Theorem 4.1, Section 6.1), f_PD = -grad phi(q, r) -
 
     tau_L: edot = omega - omega_r,          f_FF = I (omega_r_dot + nabla_omega omega_r),
     tau_R: edot = omega - Ad_{e^T} omega_r, f_FF = I (Ad_{e^T} omega_r_dot
-                                                    + [Ad_{e^T} omega_r, omega]
-                                                    + nabla_omega (Ad_{e^T} omega_r))
-                                                = I (Ad_{e^T} omega_r_dot
                                                     + nabla_{Ad_{e^T} omega_r} omega)
 
-(the tau_R form re-derived with the paper's signs: docs/laws.md; both are tested).
+(the tau_R form, = I (Ad_{e^T} omega_r_dot + [Ad_{e^T} omega_r, omega] + nabla_omega
+(Ad_{e^T} omega_r)), re-derived with the paper's signs: docs/laws.md; both are tested).
 """
 
 from __future__ import annotations
@@ -68,6 +66,11 @@ class Certificate:
     @property
     def satisfied(self) -> bool:
         return bool(self.W0 < self.level_bound)
+
+    def meta(self, **initial) -> dict:
+        """The runner's metadata: W_total(0), the bound, whether it holds, and ``initial``."""
+        return {"theory_W0": self.W0, "theory_level_bound": self.level_bound,
+                "theory_guarantees_convergence": self.satisfied, **initial}
 
 
 class AttitudeController(TrackingLaw):
@@ -185,6 +188,4 @@ class AttitudeController(TrackingLaw):
         """The runner's pre-flight check: the domain refusals of Remark 12 (raised before the
         run) and the convergence certificate, as metadata."""
         c = self.check_initial(q0, v0, AttitudeSample(r0, r_dot0, r_ddot0))
-        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
-                "theory_guarantees_convergence": c.satisfied,
-                "initial_error_deg": float(np.degrees(c.theta0_rad))}
+        return c.meta(initial_error_deg=float(np.degrees(c.theta0_rad)))

@@ -219,7 +219,5 @@ class PoseController(TrackingLaw):
         """The runner's pre-flight check: the domain refusal of the log error function (raised
         before the run) and the convergence certificate, as metadata."""
         c = self.check_initial(q0, v0, r0, r_dot0)
-        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
-                "theory_guarantees_convergence": c.satisfied,
-                "initial_rotation_error_deg": float(np.degrees(c.theta0_rad)),
-                "initial_position_error_m": position_error(np.asarray(q0), np.asarray(r0))}
+        return c.meta(initial_rotation_error_deg=float(np.degrees(c.theta0_rad)),
+                      initial_position_error_m=position_error(q0, r0))

@@ -1,50 +1,26 @@
 r"""SE(3): error functions and transport maps for a rigid body's pose (Sections 3, 4, 6 again).
 
-Conventions (all checked numerically in ``tests/test_se3.py``):
+* q = ``T_world_body`` (4x4), rotation R, position p [m]; a tangent vector is its body twist
+  xi = (v, w), **linear then angular** as ``pin.Motion`` (qdot = q hat(xi), v = R^T p_dot);
+  wrenches are body-frame (force, torque) [N, N m]. The natural metric (A1) is the dot product
+  of body twists; grad phi(q, r) is in body coordinates at q.
+* e = r^-1 q, R_e = R_r^T R, p_e = R_r^T (p - p_r). A transport is stored by its body matrix
+  A(q, r): edot = xi - A xi_r.
 
-* A configuration is ``T_world_body`` (4x4), rotation R, position p [m]; a tangent vector is its
-  body twist xi = (v, w), **linear then angular** as ``pin.Motion``: qdot = q hat(xi),
-  v = R^T p_dot [m/s]. Wrenches (force, torque) are body-frame [N, N m] (``pin.Force``).
-* The natural metric (A1) is <<xi, eta>> = v . v' + w . w' in body coordinates (left-invariant,
-  and the product metric of SO(3) x R^3); grad phi(q, r) is given in body coordinates at q.
-* e = r^-1 q is the configuration error, R_e = R_r^T R its rotation, p_e = R_r^T (p - p_r).
-* A transport map is stored by its body-coordinate matrix A(q, r): edot = xi - A xi_r.
+No inner product on se(3) is Ad-invariant, so tau_R breaks (A5); Lemma 1 uses only
 
-Pinocchio's maps throughout: ``pin.exp6``, ``pin.log6``, ``pin.Jlog6`` = d log(M exp(xi)) / d xi,
-``pin.SE3.action`` = Ad, ``pin.Motion.action`` = ad.
+    A^T grad phi(q, r) = -grad phi(r, q)                                        (A5.A6)
 
-Compatibility on SE(3). No inner product on se(3) is Ad-invariant, so tau_R breaks (A5), and
-(A6) with it; Lemma 1 (hence Theorem 4.1, Appendix B) uses only their product,
+which :func:`compatibility` checks (derivations and tables: docs/pose_se3.md):
 
-    <<grad phi(r, q), X>>_r = -<<grad phi(q, r), tau X>>_q  for all X,
-    i.e. A^T grad phi(q, r) = -grad phi(r, q)                                  (A5.A6)
-
-((A6) for an isometry; it holds for tau_R with every error function of r^-1 q alone). A pair is
-accepted when (A5.A6) holds, the others refused with the fix (:func:`compatibility`).
-
-Four transports (body-coordinate matrices; R_e^T acts blockwise on (v, w)):
-
-=============  =========================  ===================================================
-name           A(q, r)                    edot
-=============  =========================  ===================================================
-tau_L          I_6                        (v - v_r, w - w_r)
-tau_R          Ad_{e^-1}                  xi - Ad_{e^-1} xi_r (the body twist of e: e^-1 e_dot)
-tau_L x id     diag(R_e^T, I_3)           (R^T (p_dot - p_r_dot), w - w_r)
-tau_R x id     diag(R_e^T, R_e^T)         (R^T (p_dot - p_r_dot), w - R_e^T w_r)
-=============  =========================  ===================================================
-
-The last two treat SE(3) as SO(3) x R^3: SO(3)'s transports (Section 6) on the rotation, the
-identity of R^3 (Section 5) on the world-frame position.
-
-Which pairs are compatible ((A5.A6); derivations in docs/pose_se3.md):
-
-==================  =======  ================  ====================  ===============
-error \ transport   tau_L    tau_R             tau_L x id            tau_R x id
-==================  =======  ================  ====================  ===============
-trace (a)           no       scalar Kp_pos     scalar Kp_rot         yes
-log (b)             no       yes               K = diag(k_v I,       no
-                                               k_w I)
-==================  =======  ================  ====================  ===============
+=============  ======================  ========================  =========================
+transport      A(q, r)                 trace (a) accepted        log (b) accepted
+=============  ======================  ========================  =========================
+tau_L          I_6                     no                        no
+tau_R          Ad_{e^-1}               scalar Kp_pos             yes
+tau_L x id     diag(R_e^T, I_3)        scalar Kp_rot             K = diag(k_v I, k_w I)
+tau_R x id     diag(R_e^T, R_e^T)      yes                       no
+=============  ======================  ========================  =========================
 """
 
 from __future__ import annotations
@@ -56,7 +32,7 @@ import pinocchio as pin
 
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.geometry.so3 import _check_pd, _describe_gain, angle_batch, check_rotation, vee
+from manitrack.geometry.so3 import _check_pd, _describe_gain, _is_scalar, angle, check_rotation, vee
 
 __all__ = [
     "SE3",
@@ -113,14 +89,16 @@ def ad(xi: np.ndarray) -> np.ndarray:
     return pin.Motion(np.asarray(xi, dtype=float)).action
 
 
-def rotation_error(q: np.ndarray, r: np.ndarray) -> float:
-    """Rotation angle of R_r^T R in [0, pi] [rad] (:meth:`SE3.rotation_error_batch`)."""
-    return float(SE3().rotation_error_batch(np.asarray(r)[None], np.asarray(q)[None])[0])
+def rotation_error(q: np.ndarray, r: np.ndarray) -> float | np.ndarray:
+    """Rotation angle of R_r^T R in [0, pi] [rad], per pose of q and r (..., 4, 4)."""
+    q, r = np.asarray(q, dtype=float), np.asarray(r, dtype=float)
+    return angle(np.einsum("...ji,...jk->...ik", r[..., :3, :3], q[..., :3, :3]))
 
 
-def position_error(q: np.ndarray, r: np.ndarray) -> float:
-    """|p - p_r| [m] (:meth:`SE3.position_error_batch`)."""
-    return float(SE3().position_error_batch(np.asarray(r)[None], np.asarray(q)[None])[0])
+def position_error(q: np.ndarray, r: np.ndarray) -> float | np.ndarray:
+    """|p - p_r| [m], per pose of q and r (..., 4, 4)."""
+    d = np.linalg.norm(np.asarray(q, dtype=float)[..., :3, 3] - np.asarray(r)[..., :3, 3], axis=-1)
+    return float(d) if d.ndim == 0 else d
 
 
 def check_pose(T: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
@@ -187,14 +165,6 @@ class SE3(ConfigurationSpace):
     def check_configuration(self, q: np.ndarray, name: str = "q") -> np.ndarray:
         return check_pose(q, name)
 
-    def rotation_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Rotation angle of R_r^T R per row [rad]."""
-        return angle_batch(np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3]))
-
-    def position_error_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """|p - p_r| per row [m]."""
-        return np.linalg.norm(q[:, :3, 3] - r[:, :3, 3], axis=1)
-
 
 # ---------------------------------------------------------------- error functions
 
@@ -208,10 +178,8 @@ class TraceError(ErrorFunction):
 
         grad phi = (R^T Kp_pos (p - p_r),  2 vee(Kp_rot R_e))    [N, N m].
 
-    Domain: all of SE(3); symmetric, positive definite. The lowest critical point other than
-    q = r (p = p_r, R_e a rotation by pi about an eigenvector of Kp_rot) gives
-    :attr:`level_bound` = 2 (tr Kp_rot - lambda_max), the sublevel of W_total that provably
-    converges (Appendix B). Left-invariant (a function of r^-1 q) when Kp_pos is a scalar.
+    Defined on all of SE(3); :attr:`level_bound` is phi at the lowest other critical point (p =
+    p_r, R_e a half turn about an eigenvector of Kp_rot), the basin of W_total (Appendix B).
     """
 
     Kp_rot: np.ndarray  # [N m / rad], 3x3 symmetric positive definite (scalar: kp I)
@@ -223,14 +191,9 @@ class TraceError(ErrorFunction):
 
     name = "trace"
 
-    @property
-    def scalar_rotation_gain(self) -> bool:
-        return bool(np.allclose(self.Kp_rot, self.Kp_rot[0, 0] * np.eye(3)))
-
-    @property
-    def left_invariant(self) -> bool:
-        """True when phi depends on r^-1 q alone (a scalar Kp_pos)."""
-        return bool(np.allclose(self.Kp_pos, self.Kp_pos[0, 0] * np.eye(3)))
+    scalar_rotation_gain = property(lambda self: _is_scalar(self.Kp_rot))
+    #: True when phi depends on r^-1 q alone (a scalar Kp_pos)
+    left_invariant = property(lambda self: _is_scalar(self.Kp_pos))
 
     @property
     def level_bound(self) -> float:
@@ -244,10 +207,8 @@ class TraceError(ErrorFunction):
         return self.bind_gradient(np.asarray(r)[None])(0, np.asarray(q))
 
     def rows(self, r: np.ndarray):
-        """(X, read): per-sample rows X (n, 4, 4) and a readout with grad phi(q, r[i]) =
-        read(X[i] q, R, p, 1). X[i] q gives Kp_rot R_r^T R (rows 0 to 2) and R^T Kp_pos p_r
-        (row 3), both linear in q; read is linear in them and in (p, 1), the kernel's bilinear
-        form (controllers/pose.py)."""
+        """(X, read) with grad phi(q, r[i]) = read(X[i] q, R, p, 1): X[i] q holds Kp_rot R_r^T R
+        and R^T Kp_pos p_r, linear in q (the pose kernel's bilinear form)."""
         X = np.zeros((len(r), 4, 4))
         X[:, :3, :3] = self.Kp_rot @ np.swapaxes(r[:, :3, :3], 1, 2)
         X[:, 3, :3] = r[:, :3, 3] @ self.Kp_pos.T
@@ -264,12 +225,8 @@ class TraceError(ErrorFunction):
         return lambda i, q: read(X[i] @ q, q[:3, :3], q[:3, 3], 1.0)
 
     def values(self, e: np.ndarray) -> np.ndarray:
-        """phi for a batch of e = log(r^-1 q) (N, 6) (:meth:`SE3.difference_batch`).
-
-        With a scalar Kp_pos, |p - p_r| = |p_e| and phi is a function of e. A matrix Kp_pos
-        weighs the world-frame position error, which e alone does not give: use
-        :meth:`values_at` (the runner does).
-        """
+        """phi for a batch of e = log(r^-1 q) (N, 6); with a matrix Kp_pos phi is not a function
+        of e (it weighs the world-frame position error): use :meth:`values_at`."""
         if not self.left_invariant:
             raise GainError("with a matrix Kp_pos the trace error is not a function of "
                             "log(r^-1 q): evaluate it with values_at(q, r)")
@@ -303,10 +260,9 @@ class LogError(ErrorFunction):
 
         grad phi = Jlog6(e)^T K x     [N, N m],
 
-    not K x (docs/pose_se3.md, "Error functions"). Domain: rotation angle of e below pi, where
-    log is smooth, phi symmetric and q = r the only critical point. W_total(0) <
-    :attr:`level_bound` = pi^2 / 2 lambda_min(K_ww - K_wv K_vv^-1 K_vw) (the least phi on
-    |x_w| = pi) keeps the angle below pi. phi depends on e alone.
+    not K x (docs/pose_se3.md). Domain: rotation angle of e below pi (log smooth, q = r the only
+    critical point); W_total(0) < :attr:`level_bound` = pi^2/2 lambda_min(K_ww - K_wv K_vv^-1
+    K_vw), the least phi on |x_w| = pi, keeps it there.
     """
 
     K: np.ndarray  # 6x6 symmetric positive definite [N/m on the linear, N m/rad^2 angular]
@@ -390,14 +346,9 @@ class _SE3Transport(TransportMap):
         return self.matrix_e(inverse(r) @ q)
 
     def transported(self, E, xi_r, xi_r_dot, xi):
-        r"""(eta, eta_dot): eta = A xi_r and its time derivative along the loop.
-
-        E = r^-1 q, xi the body twist of q, xi_r and xi_r_dot the reference's body twist and its
-        derivative. Used for the feedforward M^-1 f_FF = d/dt eta + nabla_xi eta (Theorem 4.1;
-        controllers/pose.py); the derivative uses e^-1 e_dot = xi - Ad_{e^-1} xi_r and
-        R_e^T (R_e)_dot = hat(w - R_e^T w_r), and is checked by finite differences. A depends on
-        E alone: this is :meth:`bind` on the one-sample grid r = I, q = E.
-        """
+        r"""(eta, eta_dot): eta = A xi_r and its time derivative along the loop (E = r^-1 q, xi
+        the body twist of q), for M^-1 f_FF = eta_dot + nabla_xi eta: :meth:`bind` on the
+        one-sample grid r = I, q = E (docs/geometry-notes.md)."""
         one = (np.eye(4)[None], np.asarray(xi_r, float)[None], np.asarray(xi_r_dot, float)[None])
         z = self.bind(*one)(0, np.asarray(E, dtype=float))
         return z[:6], z[6:] + self.G(z[:6]) @ xi

@@ -78,15 +78,11 @@ def exp(w: np.ndarray) -> np.ndarray:
     return pin.exp3(w) if w.shape == (3,) else Rotation.from_rotvec(w).as_matrix()
 
 
-def angle_batch(R: np.ndarray) -> np.ndarray:
-    """theta(R) in [0, pi] per matrix, the Riemannian distance of R from I: |log(R)| (accurate
-    near 0 and near pi, where arccos of the trace alone loses half the digits)."""
-    return np.linalg.norm(log(R), axis=-1)
-
-
-def angle(R: np.ndarray) -> float:
-    """theta(R) of one rotation (see :func:`angle_batch`)."""
-    return float(angle_batch(R))
+def angle(R: np.ndarray) -> float | np.ndarray:
+    """theta(R) in [0, pi], the Riemannian distance of R from I: |log(R)|, per matrix of R
+    (..., 3, 3) (accurate near 0 and near pi, where arccos of the trace loses half the digits)."""
+    a = np.linalg.norm(log(R), axis=-1)
+    return float(a) if a.ndim == 0 else a
 
 
 def log(R: np.ndarray) -> np.ndarray:
@@ -165,6 +161,11 @@ def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
     return readonly(as_matrix(name, K, _COMPONENTS[n], what="component"))
 
 
+def _is_scalar(K: np.ndarray) -> bool:
+    """True when the square matrix K is k I."""
+    return bool(np.allclose(K, K[0, 0] * np.eye(len(K))))
+
+
 def _describe_gain(K: np.ndarray) -> str:
     """'k' for k I, 'diag(a,b,c)' for a diagonal gain, else every entry '[...]'."""
     d = np.diag(K)
@@ -207,10 +208,8 @@ class TraceError(_ErrorOfE):
     def __post_init__(self) -> None:
         object.__setattr__(self, "Kp", _check_pd(self.Kp, "Kp"))
 
-    @property
-    def is_scalar(self) -> bool:
-        """True when Kp = kp I (the only case tau_L is compatible with, (A6))."""
-        return bool(np.allclose(self.Kp, self.Kp[0, 0] * np.eye(3)))
+    #: True when Kp = kp I (the only case tau_L is compatible with, (A6))
+    is_scalar = property(lambda self: _is_scalar(self.Kp))
 
     #: largest initial error angle accepted [rad]: the function is valid on all of SO(3)
     max_angle = float(np.pi)
@@ -264,21 +263,9 @@ class ScaledAngleError(_ErrorOfE):
     module docstring for the sign of grad theta). k k'/theta is evaluated through k/theta, which
     is finite at theta = 0, so there is no 0/0 near the identity.
 
-    phi is an error function with the gradient direction of the trace function only where k is
-    increasing (k' > 0). The domain theta < :attr:`max_angle`:
-
-    =====================  ======================  ===============================
-    scaling                k(x) / kp               domain of theta(e)
-    =====================  ======================  ===============================
-    exponential            x                       [0, pi)  (log not smooth at pi)
-    gibbs                  tan(x/2)                [0, pi)  (k -> infinity at pi)
-    quaternion             sin(x)                  [0, pi/2)
-    vector_quaternion      sin(2x)                 [0, pi/4)
-    quaternion_half        sin(x/2)                [0, pi)
-    =====================  ======================  ===============================
-
-    Remark 12's two quaternion entries double the usual angle, which shrinks their domains
-    (docs/attitude_and_pointing.md); ``quaternion_half`` is the usual form.
+    phi is an error function only where k is increasing (k' > 0): theta < :attr:`max_angle`
+    (SCALINGS; Remark 12's two quaternion entries double the usual angle, which shrinks their
+    domains: docs/attitude_and_pointing.md). ``quaternion_half`` is the usual form.
 
     Within the domain, W_total(0) < :attr:`level_bound` = 1/2 k(max_angle)^2 keeps theta(t) in
     the domain (W_total is non-increasing, Appendix B) and the loop converges.

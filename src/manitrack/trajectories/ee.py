@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.errors import TrajectoryError
-from manitrack.geometry.so3 import angle_batch, matrix_to_quat, quat_to_matrix
+from manitrack.geometry.so3 import angle, matrix_to_quat, quat_to_matrix
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import log as so3_log
 from manitrack.model.robot import RobotModel, joint_ranges
@@ -370,7 +370,7 @@ class EETrajectory(JointTrajectory):
         p_t, R_t = path.poses(grid)
         self._set(ik=IKReport(
             max_error_mm=1e3 * float(np.linalg.norm(p_q - p_t, axis=1).max()),
-            max_error_deg=float(np.degrees(angle_batch(np.swapaxes(R_t, 1, 2) @ R_q).max())),
+            max_error_deg=float(np.degrees(angle(np.swapaxes(R_t, 1, 2) @ R_q).max())),
             knot_error_mm=1e3 * float(knot_err.max()), time_s=time.perf_counter() - t_wall,
             solves=solves, knots=len(knots), dt_s=h))
 
