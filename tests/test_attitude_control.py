@@ -184,7 +184,7 @@ def test_170_degrees_about_a_random_axis_converges_where_theory_says(err, tau):
     s0 = REF.sample(0.0)
     q0 = s0.r @ so3.exp(np.radians(170) * _unit(rng.normal(size=3)))
     w0 = tau.apply(q0, s0.r, s0.r_dot)
-    cert = ctrl.check_initial(q0, w0, s0)
+    cert = ctrl.check_initial(q0, w0, s0.r, s0.r_dot)
     assert cert.satisfied  # W_total(0) = phi(170 deg) < phi at the boundary of the domain
     # Gibbs: k k' grows like 1/(pi - theta)^3, about 1.1e4 N m at 170 deg, a stiff loop
     # (about 500 rad/s) that the sampled controller only follows with dt = 2 ms (see below)
@@ -202,7 +202,7 @@ def test_gibbs_at_170_degrees_with_a_coarse_step_is_reported_as_diverged():
     s0 = REF.sample(0.0)
     q0 = s0.r @ so3.exp(np.radians(170) * _unit([0.3, -0.2, 1.0]))
     w0 = so3.TauR().apply(q0, s0.r, s0.r_dot)
-    assert ctrl.check_initial(q0, w0, s0).satisfied
+    assert ctrl.check_initial(q0, w0, s0.r, s0.r_dot).satisfied
     ro = _run(ctrl, NumpyRigidBody(J, 5e-3), REF, q0, w0, 5.0)
     assert ro.diverged and "exceeds speed_bound" in ro.meta["reason"]
     assert 1 < len(ro) < 1000 and np.all(np.isfinite(ro.v))
@@ -219,7 +219,7 @@ def test_quaternion_scalings_refuse_170_degrees_and_converge_inside_their_domain
                               s0.r @ so3.exp(np.radians(bad) * axis), s0.r_dot, 1.0)
         q0 = s0.r @ so3.exp(np.radians(good) * axis)
         w0 = so3.TauR().apply(q0, s0.r, s0.r_dot)
-        assert ctrl.check_initial(q0, w0, s0).satisfied
+        assert ctrl.check_initial(q0, w0, s0.r, s0.r_dot).satisfied
         ro = _run(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, w0, 10.0)
         assert ro.error.max() < ctrl.error_function.max_angle
         assert ro.error[-1] < 2e-2

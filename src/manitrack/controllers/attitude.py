@@ -36,14 +36,12 @@ from manitrack.geometry.so3 import (
     TraceError,
     _check_pd,
     angle,
-    check_rotation,
     hat,
 )
 from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
-from manitrack.trajectories.attitude import AttitudeSample
 
-__all__ = ["AttitudeController", "Certificate", "inertia_connection"]
+__all__ = ["AttitudeController", "Certificate", "RigidBodyLaw", "inertia_connection"]
 
 
 def inertia_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
@@ -73,7 +71,39 @@ class Certificate:
                 "theory_guarantees_convergence": self.satisfied, **initial}
 
 
-class AttitudeController(TrackingLaw):
+class RigidBodyLaw(TrackingLaw):
+    """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
+    ``metric`` (left-invariant: the same matrix in body coordinates at every q, Appendix B), and
+    the certificate of W_total(0) against the error function's level bound."""
+
+    #: the initial velocity's name and unit in refusals, the initial angle's summary key
+    velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
+
+    @staticmethod
+    def rotation_angle(q, r) -> float:
+        """theta(r^T q) [rad]."""
+        return angle(np.asarray(r).T @ q)
+
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        return self.metric
+
+    def check_initial(self, q0, v0, r0, r_dot0) -> Certificate:
+        """Refuse initial errors outside the error function's domain (ConfigurationError);
+        return the convergence certificate otherwise."""
+        q0 = self.space.check_configuration(q0, "q0")
+        v0 = finite_vector(v0, self.space.nv, *self.velocity)
+        self.error_function.check_initial(q0, r0)
+        return Certificate(self.lyapunov(q0, v0, r0, r_dot0),
+                           float(self.error_function.level_bound), self.rotation_angle(q0, r0))
+
+    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
+        """The runner's pre-flight check: the domain refusals (raised before the run) and the
+        convergence certificate, as metadata."""
+        c = self.check_initial(q0, v0, r0, r_dot0)
+        return c.meta(**{self.angle_key: float(np.degrees(c.theta0_rad))})
+
+
+class AttitudeController(RigidBodyLaw):
     """f = f_PD + f_FF on SO(3) for a given error function and transport map (Section 6.1)."""
 
     space = SO3()
@@ -100,7 +130,7 @@ class AttitudeController(TrackingLaw):
         self.Kd = _check_pd(Kd, "Kd")  # the dissipation (A4)
         self.error_function = error
         self.transport = transport
-        self.inertia = check_inertia(inertia)
+        self.inertia = self.metric = check_inertia(inertia)
         self.feedforward_on = bool(feedforward)
 
     @property
@@ -170,22 +200,3 @@ class AttitudeController(TrackingLaw):
             return f
 
         return kernel
-
-    def metric_batch(self, q: np.ndarray) -> np.ndarray:
-        """The metric of W_total: the controller's inertia I (left-invariant, Appendix B)."""
-        return self.inertia
-
-    def check_initial(self, q0, omega0, ref0: AttitudeSample) -> Certificate:
-        """Refuse initial errors outside the error function's domain (ConfigurationError);
-        return the convergence certificate otherwise."""
-        q0 = check_rotation(q0, "q0")
-        w0 = finite_vector(omega0, 3, "omega0", "[rad/s]")
-        self.error_function.check_initial(q0, ref0.r)
-        return Certificate(self.lyapunov(q0, w0, ref0.r, ref0.r_dot),
-                           float(self.error_function.level_bound), angle(ref0.r.T @ q0))
-
-    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
-        """The runner's pre-flight check: the domain refusals of Remark 12 (raised before the
-        run) and the convergence certificate, as metadata."""
-        c = self.check_initial(q0, v0, AttitudeSample(r0, r_dot0, r_ddot0))
-        return c.meta(initial_error_deg=float(np.degrees(c.theta0_rad)))

@@ -26,8 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.arrays import readonly
-from manitrack.controllers.attitude import Certificate
-from manitrack.controllers.base import TrackingLaw
+from manitrack.controllers.attitude import Certificate, RigidBodyLaw
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.se3 import (
@@ -39,13 +38,11 @@ from manitrack.geometry.se3 import (
     _inverse_batch,
     _SE3Transport,
     ad,
-    check_pose,
     compatibility,
     inverse,
     position_error,
     rotation_error,
 )
-from manitrack.plants.base import finite_vector
 from manitrack.plants.free_body import check_inertia_object
 
 __all__ = ["Certificate", "PoseController", "spatial_connection"]
@@ -65,10 +62,13 @@ def _bilinear(f, ny: int, ns: int) -> np.ndarray:
     return np.ascontiguousarray(Ty.transpose(2, 1, 0).reshape(6 * ns, ny))
 
 
-class PoseController(TrackingLaw):
+class PoseController(RigidBodyLaw):
     """f = f_PD + f_FF on SE(3) for an error function and a compatible transport map."""
 
     space = SE3()
+    velocity = ("v0 (body twist, linear then angular)", "[m/s, rad/s]")
+    angle_key = "initial_rotation_error_deg"
+    rotation_angle = staticmethod(rotation_error)
 
     def __init__(
         self,
@@ -94,7 +94,7 @@ class PoseController(TrackingLaw):
         self.error_function = error
         self.transport = transport
         self.inertia = inertia
-        self._I = readonly(check_inertia_object(inertia).matrix())
+        self.metric = readonly(check_inertia_object(inertia).matrix())
         self.feedforward_on = bool(feedforward)
 
     @property
@@ -103,7 +103,7 @@ class PoseController(TrackingLaw):
 
     def describe(self) -> dict:
         return {"error_function": self.error_function.describe(), "transport": self.transport.name,
-                "Kd": np.asarray(self.Kd).tolist(), "inertia": self._I.tolist(),
+                "Kd": np.asarray(self.Kd).tolist(), "inertia": self.metric.tolist(),
                 "feedforward": self.feedforward_on}
 
     # -------------------------------------------------------------- the law, one sample
@@ -111,16 +111,7 @@ class PoseController(TrackingLaw):
     def feedforward(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
         """f_FF = I (eta_dot + nabla_xi eta) [N, N m]."""
         eta, eta_dot = self.transport.transported(inverse(r) @ q, xi_r, xi_r_dot, xi)
-        return self._I @ (eta_dot + spatial_connection(self._I, xi, eta))
-
-    def check_initial(self, q0, xi0, r0, xi_r0) -> Certificate:
-        """Refuse initial poses outside the error function's domain (ConfigurationError);
-        return the convergence certificate (W_total(0) against the level bound) otherwise."""
-        q0 = check_pose(q0, "q0")
-        x0 = finite_vector(xi0, 6, "v0 (body twist, linear then angular)", "[m/s, rad/s]")
-        self.error_function.check_initial(q0, r0)
-        return Certificate(self.lyapunov(q0, x0, r0, xi_r0), float(self.error_function.level_bound),
-                           rotation_error(q0, r0))
+        return self.metric @ (eta_dot + spatial_connection(self.metric, xi, eta))
 
     # -------------------------------------------------------------- the runner's contract
 
@@ -138,7 +129,7 @@ class PoseController(TrackingLaw):
         """
         r, r_dot, r_ddot = (np.asarray(a, dtype=float) for a in (r, r_dot, r_ddot))
         n = len(r)  # shapes checked by the runner (simulate)
-        M, Kd, ff = self._I, np.array(self.Kd), float(self.feedforward_on)
+        M, Kd, ff = self.metric, np.array(self.Kd), float(self.feedforward_on)
         err, tr, dot = self.error_function, self.transport, np.dot
 
         def law(z, g, v, one_y, one_s):  # bilinear in (z, g, one_y) and (v, one_s)
@@ -210,14 +201,6 @@ class PoseController(TrackingLaw):
         kernel.state_law = (buf, fast)  # the runner keeps q, v in x: no copy (simulate.py)
         return kernel
 
-    def metric_batch(self, q: np.ndarray) -> np.ndarray:
-        """The metric of W_total: the controller's spatial inertia I (left-invariant, the same
-        6x6 in body coordinates at every q; Appendix B)."""
-        return self._I
-
     def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
-        """The runner's pre-flight check: the domain refusal of the log error function (raised
-        before the run) and the convergence certificate, as metadata."""
-        c = self.check_initial(q0, v0, r0, r_dot0)
-        return c.meta(initial_rotation_error_deg=float(np.degrees(c.theta0_rad)),
-                      initial_position_error_m=position_error(q0, r0))
+        return {**super().certify(q0, v0, r0, r_dot0, r_ddot0),
+                "initial_position_error_m": position_error(q0, r0)}

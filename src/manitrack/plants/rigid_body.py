@@ -63,17 +63,6 @@ class _RigidBodyBase(Plant):
                                                                       "[rad/s]")
 
 
-def euler_rhs(w, tau, J, Ji):
-    """omega_dot = I^-1 (tau - omega x I omega) on 3-tuples of floats (J, Ji: I and I^-1 as
-    9-tuples, row-major)."""
-    x, y, z = w
-    a, b, c = J[0] * x + J[1] * y + J[2] * z, J[3] * x + J[4] * y + J[5] * z, \
-        J[6] * x + J[7] * y + J[8] * z
-    u, v, s = tau[0] - (y * c - z * b), tau[1] - (z * a - x * c), tau[2] - (x * b - y * a)
-    return (Ji[0] * u + Ji[1] * v + Ji[2] * s, Ji[3] * u + Ji[4] * v + Ji[5] * s,
-            Ji[6] * u + Ji[7] * v + Ji[8] * s)
-
-
 class NumpyRigidBody(_RigidBodyBase):
     r"""Euler's equations integrated by RKMK4 (Runge-Kutta-Munthe-Kaas, order 4).
 
@@ -112,8 +101,13 @@ def rkmk4(w0, f, c, h, J, Ji):
     stages, w, g, a = [], w0, (fx, fy, fz), w0  # stage 1: Theta = 0, so Theta_dot = w0
     for k in (0.5 * h, 0.5 * h, h, 0.0):  # the slopes at the stage, then the next stage's state
         (x, y, z), (gx, gy, gz) = w, g
-        b = euler_rhs(w, (tx - (cy * gz - cz * gy), ty - (cz * gx - cx * gz),
-                           tz - (cx * gy - cy * gx)), J, Ji)  # the torque about the com
+        p, q, r = J[0] * x + J[1] * y + J[2] * z, J[3] * x + J[4] * y + J[5] * z, \
+            J[6] * x + J[7] * y + J[8] * z  # J_c w
+        u = tx - (cy * gz - cz * gy) - (y * r - z * q)  # the torque about the com - w x J_c w
+        v = ty - (cz * gx - cx * gz) - (z * p - x * r)
+        t = tz - (cx * gy - cy * gx) - (x * q - y * p)
+        b = (Ji[0] * u + Ji[1] * v + Ji[2] * t, Ji[3] * u + Ji[4] * v + Ji[5] * t,
+             Ji[6] * u + Ji[7] * v + Ji[8] * t)
         stages.append((a, b))
         if k:
             w = (w0[0] + k * b[0], w0[1] + k * b[1], w0[2] + k * b[2])
