@@ -3,16 +3,10 @@ r"""Pointing on S^2: f = f_PD + f_FF of Lemma 2 for nabla_qdot qdot = f (eq. 7.1
     f_PD = kp dist(q, r) V_(q,r) - Kd (qdot - tau r_dot)     (= -grad phi - Kd edot)
     f_FF = tau nabla_{r_dot} r_dot + <<omega, q>> [q, qdot]   ("paper" cross term)
 
-with tau the transport map of Section 7 and d/dt tau = (omega x) tau. <<omega, q>> is evaluated
-with the sign derived and tested in :meth:`manitrack.geometry.s2.SphereTransport.omega_dot_q`
-(the paper prints the opposite sign on its tan(d/2) V term).
-
-Covariant differentiation of edot = qdot - tau r_dot gives
-nabla edot = f - tau nabla_{r_dot} r_dot - <<omega, q>> [q, tau r_dot], so the feedforward that
-makes (B.1) hold exactly is the "covariant" cross term <<omega, q>> [q, tau r_dot]. The paper's
-[q, qdot] differs from it by <<omega, q>> [q, edot], which is orthogonal to edot, so it leaves
-d/dt W_total = -<<edot, Kd edot>> unchanged and both give exact tracking from zero error
-(Remark 10). Both are available.
+with tau the transport map of Section 7, d/dt tau = (omega x) tau and <<omega, q>> from
+:meth:`manitrack.geometry.s2.SphereTransport.omega_dot_q` (sign: docs/attitude_and_pointing.md).
+The exact "covariant" cross term <<omega, q>> [q, tau r_dot] differs from the paper's by a term
+orthogonal to edot, so both keep d/dt W_total = -<<edot, Kd edot>> (docs); both are available.
 
 Gain condition of Lemma 2: kp > |edot(0)|^2 / (pi^2 - dist(q(0), r(0))^2), i.e.
 W_total(0) = kp/2 dist^2 + 1/2 |edot|^2 < kp pi^2 / 2: the closed loop then never reaches the

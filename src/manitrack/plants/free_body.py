@@ -63,21 +63,14 @@ class _FreeBodyBase(Plant):
 
 
 class NumpyFreeBody(_FreeBodyBase):
-    r"""Euler-Newton integrated at the centre of mass: Newton exactly, Euler by RKMK4.
+    r"""Euler-Newton at the centre of mass c (body frame): m p_c_ddot = f_world exactly, and
+    J_c w_dot + w x J_c w = tau - c x f_body by :func:`~manitrack.plants.rigid_body.rkmk4`.
 
-    With c the centre of mass in the body frame, the com moves as a point mass,
-    m p_c_ddot = f_world, and the body turns about it as a rigid body under the torque about the
-    com, J_c w_dot + w x J_c w = tau - c x f_body (J_c the rotational inertia about the com).
-    Over a step the force is held in the world frame, the torque in the body frame (as MuJoCo's
-    free joint; docs/plants.md). In the frame of R0:
-
-    * translation, exact: the com's world velocity is u(s) = v_c0 + s f / m, v_c0 = v0 + w0 x c,
-      and the com moves by d_c = h v_c0 + h^2 f / 2m;
-    * rotation: R(s) = R0 exp(hat(Theta(s))) by :func:`~manitrack.plants.rigid_body.rkmk4`
-      (g = exp(hat(Theta))^T f, the held force seen from the body);
-    * T <- T (E, c + d_c - E c) with E = exp(hat(Theta(h))), and v <- E^T u(h) - w(h) x c.
-
-    T stays a rigid motion to rounding (a product of exponentials); there is no projection.
+    In the frame of R0, over a step h (force held in the world frame, torque in the body frame):
+    the com's velocity is u(s) = v_c0 + s f / m (v_c0 = v0 + w0 x c), it moves by
+    d_c = h v_c0 + h^2 f / 2m, R(s) = R0 exp(hat(Theta(s))), and with E = exp(hat(Theta(h)))
+    T <- T (E, c + d_c - E c), v <- E^T u(h) - w(h) x c: a product of exponentials, so T stays
+    a rigid motion to rounding (docs/pose_se3.md, "Plants").
     """
 
     def __init__(self, inertia: pin.Inertia, dt: float = 1e-3,

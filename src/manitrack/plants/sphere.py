@@ -20,13 +20,7 @@ from manitrack.geometry.so3 import matrix_to_quat
 from manitrack.plants.base import Plant, check_dt
 from manitrack.plants.rigid_body import MujocoBody
 
-__all__ = ["MujocoSphere", "NumpySphere", "rotation_taking_z_to"]
-
-
-def rotation_taking_z_to(q: np.ndarray) -> np.ndarray:
-    """The least rotation taking e_z to q, about e_z x q (scipy's ``align_vectors``: the
-    identity for q = e_z, a half turn about e_y for q = -e_z)."""
-    return Rotation.align_vectors(q, [0.0, 0.0, 1.0])[0].as_matrix()
+__all__ = ["MujocoSphere", "NumpySphere"]
 
 
 class _SphereBase(Plant):
@@ -78,14 +72,10 @@ class NumpySphere(_SphereBase):
 class MujocoSphere(MujocoBody, _SphereBase):
     r"""A massless rod of length 1 on a ball joint with a unit point mass at its tip, gravity off.
 
-    The pointing vector is q = R e_z. MuJoCo needs a positive inertia, so the tip carries
-    eps = 1e-6 kg m^2 about its centre; the joint inertia is then diag(1 + eps, 1 + eps, eps).
-    A force f at the tip is applied as the world-frame force (1 + eps) f at the body's centre of
-    mass (``xfrc_applied``): its moment about the joint, (1 + eps) q x f, over the joint inertia
-    1 + eps about any axis normal to the rod gives exactly d/dt (q x qdot) = q x f, the angular
-    form of qddot = f - |qdot|^2 q (the body is symmetric about the rod and never spins about
-    it). The force is held constant in the world frame over a step, as in :class:`NumpySphere`
-    (holding a body-frame torque instead would differ by O(dt)).
+    The pointing vector is q = R e_z. The tip carries eps = 1e-6 kg m^2 (MuJoCo needs a positive
+    inertia), so a tip force f is applied as the world-frame force (1 + eps) f at the tip
+    (``xfrc_applied``, held over a step): over the joint inertia 1 + eps about any axis normal
+    to the rod it gives exactly d/dt (q x qdot) = q x f (docs/attitude_and_pointing.md).
     """
 
     EPS = 1e-6  # [kg m^2]
@@ -97,7 +87,7 @@ class MujocoSphere(MujocoBody, _SphereBase):
                     np.empty(9)[2::3], np.zeros(3))
 
     def _mujoco_state(self, q, v):
-        R = rotation_taking_z_to(q)
+        R = Rotation.align_vectors(q, [0.0, 0.0, 1.0])[0].as_matrix()  # the least, about e_z x q
         return matrix_to_quat(R), R.T @ np.cross(q, v)  # omega_world = q x v, no spin about q
 
     def _sync_advance(self):

@@ -11,9 +11,7 @@ closed-form (no finite differences): with p_dot and p_ddot the curve's derivativ
     v_r = R_r^T p_dot,    v_r_dot = R_r^T p_ddot - w_r x v_r,
 
 and w_r, w_r_dot from the attitude reference. ``r_ddot`` is d/dt of the body-twist coordinates,
-which is what the feedforward of Theorem 4.1 needs (controllers/pose.py): M^-1 f_FF is the
-covariant derivative of tau r_dot along q, so the connection of the natural metric on r cancels
-out and only the plain derivative of the coordinates enters.
+what the feedforward of Theorem 4.1 needs (docs/pose_se3.md, "Feedforward").
 """
 
 from __future__ import annotations
