@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from test_properties import so3_pairs
 
-from manitrack.controllers.attitude import AttitudeController, inertia_connection
+from manitrack.controllers.attitude import AttitudeController, connection
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry import so3
 from manitrack.metrics import compute_metrics
@@ -42,7 +42,7 @@ def test_connection_reproduces_euler_equations():
         w, tau = rng.normal(size=3), rng.normal(size=3)
         euler = np.linalg.solve(J, tau - np.cross(w, J @ w))
         # omega_dot + nabla_omega omega = I^-1 torque
-        geo = np.linalg.solve(J, tau) - inertia_connection(J, w, w)
+        geo = np.linalg.solve(J, tau) - connection(J, w, w)
         assert np.allclose(euler, geo, atol=1e-13)
 
 
@@ -50,10 +50,10 @@ def test_connection_is_torsion_free_and_metric():
     rng = np.random.default_rng(2)
     for _ in range(5):
         a, b, c = rng.normal(size=(3, 3))
-        assert np.allclose(inertia_connection(J, a, b) - inertia_connection(J, b, a),
+        assert np.allclose(connection(J, a, b) - connection(J, b, a),
                            np.cross(a, b), atol=1e-13)
         # left-invariant fields have constant <<b, c>>_I, so the derivative along a vanishes
-        lhs = inertia_connection(J, a, b) @ J @ c + b @ J @ inertia_connection(J, a, c)
+        lhs = connection(J, a, b) @ J @ c + b @ J @ connection(J, a, c)
         assert abs(lhs) < 1e-12
 
 
@@ -67,7 +67,7 @@ def test_tau_R_feedforward_forms_agree():
         # the first tau_R expression of Section 6.1, with the bracket [Ad_{e^T} omega_r, omega]
         eT = q.T @ ref.r
         wr = eT @ ref.r_dot
-        paper = J @ (eT @ ref.r_ddot + np.cross(wr, w) + inertia_connection(J, w, wr))
+        paper = J @ (eT @ ref.r_ddot + np.cross(wr, w) + connection(J, w, wr))
         assert np.allclose(c.feedforward(q, w, *ref), paper, atol=1e-12)
 
 

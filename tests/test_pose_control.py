@@ -8,7 +8,8 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-from manitrack.controllers.pose import PoseController, spatial_connection
+from manitrack.controllers.attitude import connection
+from manitrack.controllers.pose import PoseController
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry import se3, so3
 from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
@@ -66,7 +67,7 @@ def test_connection_reproduces_euler_newton_and_pinocchio_rnea():
     for _ in range(5):
         xi, f = rng.normal(size=6), rng.normal(size=6)
         # xi_dot + nabla_xi xi = I^-1 f
-        acc = np.linalg.solve(M6, f) - spatial_connection(M6, xi, xi)
+        acc = np.linalg.solve(M6, f) - connection(M6, xi, xi, se3.ad)
         # Pinocchio's free-flyer velocity is the body twist, linear first: RNEA gives f back
         tau = pin.rnea(model, data, pin.neutral(model), xi, acc)
         assert np.allclose(tau, f, atol=1e-12)
@@ -77,10 +78,10 @@ def test_connection_is_torsion_free_and_metric():
     rng = np.random.default_rng(2)
     for _ in range(5):
         a, b, c = rng.normal(size=(3, 6))
-        assert np.allclose(spatial_connection(M6, a, b) - spatial_connection(M6, b, a),
+        assert np.allclose(connection(M6, a, b, se3.ad) - connection(M6, b, a, se3.ad),
                            se3.ad(a) @ b, atol=1e-12)
         # left-invariant fields have constant <<b, c>>_I, so the derivative along a vanishes
-        lhs = spatial_connection(M6, a, b) @ M6 @ c + b @ M6 @ spatial_connection(M6, a, c)
+        lhs = connection(M6, a, b, se3.ad) @ M6 @ c + b @ M6 @ connection(M6, a, c, se3.ad)
         assert abs(lhs) < 1e-12
 
 

@@ -41,14 +41,15 @@ from manitrack.geometry.so3 import (
 from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
 
-__all__ = ["AttitudeController", "Certificate", "RigidBodyLaw", "inertia_connection"]
+__all__ = ["AttitudeController", "Certificate", "RigidBodyLaw", "connection"]
 
 
-def inertia_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
-    """nabla_xi eta of the left-invariant metric I on SO(3) (Section 6.1), body coordinates."""
-    J = np.asarray(inertia)  # ad*_x mu = (ad_x)^T mu = mu x x (ad_x = hat(x))
-    return 0.5 * (np.cross(xi, eta) - np.linalg.solve(J, np.cross(J @ eta, xi)
-                                                      + np.cross(J @ xi, eta)))
+def connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray, ad=hat) -> np.ndarray:
+    """nabla_xi eta of the left-invariant metric I (body coordinates) on SO(3) (``ad`` = hat,
+    Section 6.1) or SE(3) (``ad`` = :func:`manitrack.geometry.se3.ad`), ad*_x = (ad_x)^T:
+    2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi)."""
+    M, a_xi, a_eta = np.asarray(inertia), ad(xi), ad(eta)
+    return 0.5 * (a_xi @ eta - np.linalg.solve(M, a_xi.T @ (M @ eta) + a_eta.T @ (M @ xi)))
 
 
 @dataclass(frozen=True)
@@ -78,11 +79,23 @@ class RigidBodyLaw(TrackingLaw):
 
     #: the initial velocity's name and unit in refusals, the initial angle's summary key
     velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
+    ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
 
     @staticmethod
-    def rotation_angle(q, r) -> float:
-        """theta(r^T q) [rad]."""
-        return angle(np.asarray(r).T @ q)
+    def group_error(q, r) -> np.ndarray:
+        """e = r^-1 q (r^T q on SO(3))."""
+        return np.asarray(r).T @ q
+
+    def rotation_angle(self, q, r) -> float:
+        """theta of e's rotation [rad]."""
+        return angle(self.group_error(q, r))
+
+    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """f_FF = I (eta_dot + nabla_v eta) (Theorem 4.1), eta = A(q, r) r_dot the transported
+        reference velocity and eta_dot its derivative along the loop (the transport's
+        ``transported``); for tau_R on SO(3) it equals I (e^T omega_r_dot + nabla_eta omega)."""
+        eta, eta_dot = self.transport.transported(self.group_error(q, r), r_dot, r_ddot, v)
+        return self.metric @ (eta_dot + connection(self.metric, v, eta, self.ad))
 
     def metric_batch(self, q: np.ndarray) -> np.ndarray:
         return self.metric
@@ -141,15 +154,6 @@ class AttitudeController(RigidBodyLaw):
         return {"controller": self.name, "error_function": self.error_function.describe(),
                 "transport": self.transport.name, "Kd": self.Kd.tolist(),
                 "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward_on}
-
-    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
-        """f_FF = T*L_q^T f_FF (Section 6.1) [N m], body coordinates (tau_R: the form without
-        the bracket)."""
-        J = self.inertia
-        if isinstance(self.transport, TauL):
-            return J @ (r_ddot + inertia_connection(J, v, r_dot))
-        eT = q.T @ r  # e^T = q^T r
-        return J @ (eT @ r_ddot + inertia_connection(J, eT @ r_dot, v))
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""``kernel(i, q, omega) -> torque``, equal to :meth:`torque` (the tests hold them equal)

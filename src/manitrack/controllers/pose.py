@@ -45,14 +45,7 @@ from manitrack.geometry.se3 import (
 )
 from manitrack.plants.free_body import check_inertia_object
 
-__all__ = ["Certificate", "PoseController", "spatial_connection"]
-
-
-def spatial_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
-    """nabla_xi eta of the left-invariant metric I (6x6) on SE(3), body coordinates."""
-    M = np.asarray(inertia)
-    a_xi, a_eta = pin.Motion(xi).action, pin.Motion(eta).action
-    return 0.5 * (a_xi @ eta - np.linalg.solve(M, a_xi.T @ (M @ eta) + a_eta.T @ (M @ xi)))
+__all__ = ["Certificate", "PoseController"]
 
 
 def _bilinear(f, ny: int, ns: int) -> np.ndarray:
@@ -68,7 +61,14 @@ class PoseController(RigidBodyLaw):
     space = SE3()
     velocity = ("v0 (body twist, linear then angular)", "[m/s, rad/s]")
     angle_key = "initial_rotation_error_deg"
-    rotation_angle = staticmethod(rotation_error)
+    ad = staticmethod(ad)
+
+    @staticmethod
+    def group_error(q, r) -> np.ndarray:
+        return inverse(r) @ q
+
+    def rotation_angle(self, q, r) -> float:
+        return rotation_error(q, r)
 
     def __init__(
         self,
@@ -107,11 +107,6 @@ class PoseController(RigidBodyLaw):
                 "feedforward": self.feedforward_on}
 
     # -------------------------------------------------------------- the law, one sample
-
-    def feedforward(self, q, xi, r, xi_r, xi_r_dot) -> np.ndarray:
-        """f_FF = I (eta_dot + nabla_xi eta) [N, N m]."""
-        eta, eta_dot = self.transport.transported(inverse(r) @ q, xi_r, xi_r_dot, xi)
-        return self.metric @ (eta_dot + spatial_connection(self.metric, xi, eta))
 
     # -------------------------------------------------------------- the runner's contract
 

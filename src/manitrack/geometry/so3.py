@@ -342,6 +342,10 @@ class TauL(IdentityTransport):
 
     name = "tau_L"
 
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        """(eta, eta_dot) = (omega_r, omega_r_dot), for the feedforward (E = r^T q)."""
+        return xi_r, xi_r_dot
+
 
 class TauR(TransportMap):
     r"""tau_R = TR_{r^T q} (Section 6): in body coordinates, tau_R omega_r = Ad_{e^T} omega_r.
@@ -355,6 +359,12 @@ class TauR(TransportMap):
     def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """e^T = q^T r."""
         return np.asarray(q).T @ np.asarray(r)
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        """eta = e^T omega_r and eta_dot = e^T omega_r_dot + eta x omega, for the feedforward
+        (E = e = r^T q, xi = omega)."""
+        eta = E.T @ xi_r
+        return eta, E.T @ xi_r_dot + np.cross(eta, xi)
 
     def velocity_error_batch(self, q, qdot, r, r_dot):
         # e^T omega_r = q^T r omega_r per row
