@@ -19,17 +19,14 @@ Control law f = f_PD + f_FF (Theorem 4.1, Section 6.1), f_PD = -grad phi(q, r) -
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.so3 import (
-    SCALINGS,
     SO3,
     TauL,
     TauR,
@@ -166,28 +163,14 @@ class AttitudeController(RigidBodyLaw):
         * tau_R: e^T omega_r = q^T (r omega_r) and e^T omega_r_dot = q^T (r omega_r_dot) (world-
           frame reference velocities precomputed), f = Kd w + I e^T omega_r_dot - grad phi
           - Kd omega + B(omega) w;
-        * trace: grad phi = 2 vee(Kp r^T q), with Kp r^T precomputed; Remark 12: k k'/theta
-          log(r^T q) with Pinocchio's log3.
+        * grad phi: the error function's ``bind_gradient`` (trace: 2 vee(Kp r^T q), Kp r^T
+          precomputed; Remark 12: k k'/theta log(r^T q) with Pinocchio's log3).
         """
         J, Kd, err = self.inertia, self.Kd, self.error_function
         # C[:, k] = vec(B(e_k)), B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I)
         C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in np.eye(3)], 1)
         ff = 1.0 if self.feedforward_on else 0.0
-        if isinstance(err, TraceError):
-            KpRT = np.ascontiguousarray(err.Kp @ np.swapaxes(r, 1, 2))
-            vee2 = np.zeros((3, 9))  # 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01)
-            vee2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
-
-            def grad(i, q):
-                return vee2 @ (KpRT[i] @ q).ravel()
-        else:
-            rT = np.ascontiguousarray(np.swapaxes(r, 1, 2))
-            k_fn, kp, log3, sqrt = SCALINGS[err.scaling][0], err.kp, pin.log3, math.sqrt
-
-            def grad(i, q):
-                w = log3(rT[i] @ q)
-                _, dk, k_over_x = k_fn(sqrt(w @ w), math)
-                return (kp * kp * dk * k_over_x) * w
+        grad = err.bind_gradient(r)
         if isinstance(self.transport, TauL):
             c = np.ascontiguousarray(r_dot @ Kd.T + ff * r_ddot @ J.T)
             L = np.ascontiguousarray(Kd - ff * (r_dot @ C.T).reshape(-1, 3, 3))

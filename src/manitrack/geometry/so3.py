@@ -177,14 +177,21 @@ def _describe_gain(K: np.ndarray) -> str:
 
 
 class _ErrorOfE(ErrorFunction):
-    """An error function of e = r^T q alone: phi(q, r) = value_e(e), grad phi = gradient_e(e)
-    (body coordinates, module docstring)."""
+    """An error function of e = r^T q alone, from its batch forms: ``values`` (of log(e)) and
+    ``bind_gradient(r) -> grad(i, q)`` on a grid of references (the attitude kernel's); grad phi
+    in body coordinates (module docstring)."""
 
     def value(self, q: np.ndarray, r: np.ndarray) -> float:
         return self.value_e(np.asarray(r).T @ np.asarray(q))
 
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_e(np.asarray(r).T @ np.asarray(q))
+        return self.bind_gradient(np.asarray(r, dtype=float)[None])(0, np.asarray(q, float))
+
+    def value_e(self, e: np.ndarray) -> float:
+        return float(self.values(log(e)[None])[0])
+
+    def gradient_e(self, e: np.ndarray) -> np.ndarray:
+        return self.gradient(e, np.eye(3))
 
 
 # ---------------------------------------------------------------- error functions
@@ -219,11 +226,12 @@ class TraceError(_ErrorOfE):
         """phi at the lowest critical point other than I [N m]: 2 (tr Kp - lambda_max)."""
         return float(2.0 * (np.trace(self.Kp) - np.linalg.eigvalsh(self.Kp).max()))
 
-    def value_e(self, e: np.ndarray) -> float:
-        return float(np.trace(self.Kp @ (np.eye(3) - e)))
-
-    def gradient_e(self, e: np.ndarray) -> np.ndarray:
-        return 2.0 * vee(self.Kp @ e)
+    def bind_gradient(self, r: np.ndarray):
+        """grad(i, q) = 2 vee(Kp r[i]^T q) on the grid r (N, 3, 3), Kp r^T precomputed."""
+        KpRT = np.ascontiguousarray(self.Kp @ np.swapaxes(r, 1, 2))
+        vee2 = np.zeros((3, 9))  # 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01)
+        vee2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
+        return lambda i, q: vee2 @ (KpRT[i] @ q).ravel()
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi = (1 - cos theta)(tr Kp - n^T Kp n) for e = log(r^T q) = theta n, per row, as
@@ -297,21 +305,22 @@ class ScaledAngleError(_ErrorOfE):
         k, _, _ = SCALINGS[self.scaling][0](self.max_angle)
         return float(0.5 * (self.kp * k) ** 2)
 
-    def _k(self, th: float) -> tuple[float, float, float]:
-        k, dk, k_over_x = SCALINGS[self.scaling][0](th)
-        return self.kp * k, self.kp * dk, self.kp * k_over_x
+    def bind_gradient(self, r: np.ndarray):
+        """grad(i, q) = k k'/theta log(r[i]^T q) on the grid r (N, 3, 3) (``pin.log3``, the
+        scaling on floats)."""
+        rT = np.ascontiguousarray(np.swapaxes(r, 1, 2))
+        k_fn, kp, log3, sqrt = SCALINGS[self.scaling][0], self.kp, pin.log3, math.sqrt
 
-    def value_e(self, e: np.ndarray) -> float:
-        return float(self.values(log(e)[None])[0])
+        def grad(i, q):
+            w = log3(rT[i] @ q)
+            _, dk, k_over_x = k_fn(sqrt(w @ w), math)
+            return (kp * kp * dk * k_over_x) * w
 
-    def gradient_e(self, e: np.ndarray) -> np.ndarray:
-        w = log(e)
-        _, dk, k_over_x = self._k(float(np.linalg.norm(w)))
-        return k_over_x * dk * w
+        return grad
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """1/2 k(theta)^2 with theta = |e| per row."""
-        k, _, _ = self._k(np.linalg.norm(e, axis=1))
+        k = self.kp * SCALINGS[self.scaling][0](np.linalg.norm(e, axis=1))[0]
         return 0.5 * np.asarray(k) ** 2
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
