@@ -109,7 +109,7 @@ def plan(exp: Experiment, say=None) -> Plan:
     def run_one(law, label, progress):
         ctrl = ctrls[law]
         v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + de
-        cond = ctrl.check_initial(q0, v0, s0)
+        cond = ctrl.check_initial(q0, v0, s0.r, s0.r_dot)
         if say is not None:
             say(f"{label}: Lemma 2 gain condition kp = {cond.kp:g} "
                 f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "

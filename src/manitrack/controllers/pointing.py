@@ -32,7 +32,6 @@ from manitrack.geometry.s2 import (
     dist,
 )
 from manitrack.geometry.so3 import _check_pd
-from manitrack.trajectories.sphere import SphereSample
 
 __all__ = ["GainCondition", "PointingController", "lemma2_condition"]
 
@@ -173,11 +172,11 @@ class PointingController(TrackingLaw):
         """The metric of W_total: the round metric of the unit sphere (unit mass)."""
         return np.eye(3)
 
-    def check_initial(self, q0, v0, ref0: SphereSample) -> GainCondition:
-        return lemma2_condition(self.kp, q0, v0, ref0.r, ref0.r_dot)
+    def check_initial(self, q0, v0, r0, r_dot0) -> GainCondition:
+        return lemma2_condition(self.kp, q0, v0, r0, r_dot0)
 
     def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
         """The runner's pre-flight check: q(0) = -r(0) refused, Lemma 2's condition reported."""
-        c = lemma2_condition(self.kp, q0, v0, r0, r_dot0)
+        c = self.check_initial(q0, v0, r0, r_dot0)
         return {"lemma2_kp": c.kp, "lemma2_kp_min": c.kp_min, "lemma2_satisfied": c.satisfied,
                 "initial_error_deg": float(np.degrees(c.dist0_rad))}
