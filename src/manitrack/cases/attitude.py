@@ -108,8 +108,7 @@ def plan(exp: Experiment, say=None) -> Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout), checked as far as can be
     before simulating."""
     from manitrack.controllers.attitude import AttitudeController
-    from manitrack.geometry.so3 import TauL, TauR
-    from manitrack.geometry.so3 import exp as so3_exp
+    from manitrack.geometry import so3
     from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody, check_inertia
     from manitrack.simulate import simulate
     from manitrack.trajectories.attitude import attitude_reference
@@ -119,13 +118,13 @@ def plan(exp: Experiment, say=None) -> Plan:
     ref = attitude_reference(exp.reference, exp.speed)
     axis = unit_vector(exp.axis, "--axis", np.random.default_rng(exp.seed))
     s0 = ref.sample(0.0)
-    q0 = s0.r @ so3_exp(np.radians(exp.initial_error_deg) * axis)
+    q0 = s0.r @ so3.exp(np.radians(exp.initial_error_deg) * axis)
     plant_cls = MujocoRigidBody if exp.plant == "mujoco" else NumpyRigidBody
     kp = None if exp.compare else exp.kp  # compare: every function from the stiffness
 
     def one(law, label, progress: bool):
         err = build_error(law[0], kp, exp.stiffness)
-        ctrl = AttitudeController(err, TauL() if law[1] == "L" else TauR(), Kd, J)
+        ctrl = AttitudeController(err, so3.TauL() if law[1] == "L" else so3.TauR(), Kd, J)
         omega0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + np.asarray(exp.initial_rate_error)
         meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
                 "reference": exp.reference, "initial_axis": axis.tolist(), "seed": exp.seed,

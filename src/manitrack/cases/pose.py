@@ -122,34 +122,26 @@ def plan(exp: Experiment, say=None) -> Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout), the shared pieces validated
     before any run starts."""
     from manitrack.controllers.pose import PoseController
-    from manitrack.geometry.se3 import (
-        TRANSPORTS,
-        TauRxId,
-        TraceError,
-        pose,
-        position_error,
-        rotation_error,
-    )
-    from manitrack.geometry.so3 import exp as so3_exp
+    from manitrack.geometry import se3, so3
     from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
     from manitrack.simulate import simulate
     from manitrack.trajectories.pose import pose_reference
 
     inertia = spatial_inertia(exp.mass, inertia_matrix(exp.inertia), np.asarray(exp.com))
     Kd = float(exp.kd[0]) if len(exp.kd) == 1 else np.asarray(exp.kd)
-    PoseController(TraceError(1.0, 1.0), TauRxId(), Kd, inertia)  # validates Kd, inertia
+    PoseController(se3.TraceError(1.0, 1.0), se3.TauRxId(), Kd, inertia)  # validates Kd, inertia
     ref = pose_reference(exp.reference, exp.speed)
     rng = np.random.default_rng(exp.seed)
     axis = unit_vector(exp.axis, "--axis", rng)
     direction = unit_vector(exp.direction, "--direction", rng)
     s0 = ref.sample(0.0)
-    q0 = s0.r @ pose(so3_exp(np.radians(exp.initial_error_deg) * axis),
+    q0 = s0.r @ se3.pose(so3.exp(np.radians(exp.initial_error_deg) * axis),
                      exp.initial_position_error * direction)
     plant_cls = MujocoFreeBody if exp.plant == "mujoco" else NumpyFreeBody
 
     def one(law: tuple[str, str], label: str, progress: bool) -> Rollout:
         err = build_error(law[0], exp)
-        ctrl = PoseController(err, TRANSPORTS[law[1]](), Kd, inertia)
+        ctrl = PoseController(err, se3.TRANSPORTS[law[1]](), Kd, inertia)
         v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + np.asarray(exp.initial_twist_error)
         meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
                 "reference": exp.reference, "initial_axis": axis.tolist(), "label": label,
@@ -158,8 +150,8 @@ def plan(exp: Experiment, say=None) -> Plan:
         ro = simulate(plant_cls(inertia, exp.dt_control), ctrl, ref, q0=q0, v0=v0,
                       progress=progress, meta=meta, **simulate_kwargs(exp))
         return Rollout(arrays={**ro.arrays,
-                               "rotation_error": rotation_error(ro.q, ro.r),
-                               "position_error": position_error(ro.q, ro.r)},
+                               "rotation_error": se3.rotation_error(ro.q, ro.r),
+                               "position_error": se3.position_error(ro.q, ro.r)},
                        meta=ro.meta)
 
     return plan_of(exp, one)
