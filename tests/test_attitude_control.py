@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from test_properties import so3_pairs
 
-from manitrack.controllers.attitude import AttitudeController, inertia_connection
+from manitrack.controllers.attitude import AttitudeController, connection
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry import so3
 from manitrack.metrics import compute_metrics
@@ -42,7 +42,7 @@ def test_connection_reproduces_euler_equations():
         w, tau = rng.normal(size=3), rng.normal(size=3)
         euler = np.linalg.solve(J, tau - np.cross(w, J @ w))
         # omega_dot + nabla_omega omega = I^-1 torque
-        geo = np.linalg.solve(J, tau) - inertia_connection(J, w, w)
+        geo = np.linalg.solve(J, tau) - connection(J, w, w)
         assert np.allclose(euler, geo, atol=1e-13)
 
 
@@ -50,10 +50,10 @@ def test_connection_is_torsion_free_and_metric():
     rng = np.random.default_rng(2)
     for _ in range(5):
         a, b, c = rng.normal(size=(3, 3))
-        assert np.allclose(inertia_connection(J, a, b) - inertia_connection(J, b, a),
+        assert np.allclose(connection(J, a, b) - connection(J, b, a),
                            np.cross(a, b), atol=1e-13)
         # left-invariant fields have constant <<b, c>>_I, so the derivative along a vanishes
-        lhs = inertia_connection(J, a, b) @ J @ c + b @ J @ inertia_connection(J, a, c)
+        lhs = connection(J, a, b) @ J @ c + b @ J @ connection(J, a, c)
         assert abs(lhs) < 1e-12
 
 
@@ -67,7 +67,7 @@ def test_tau_R_feedforward_forms_agree():
         # the first tau_R expression of Section 6.1, with the bracket [Ad_{e^T} omega_r, omega]
         eT = q.T @ ref.r
         wr = eT @ ref.r_dot
-        paper = J @ (eT @ ref.r_ddot + np.cross(wr, w) + inertia_connection(J, w, wr))
+        paper = J @ (eT @ ref.r_ddot + np.cross(wr, w) + connection(J, w, wr))
         assert np.allclose(c.feedforward(q, w, *ref), paper, atol=1e-12)
 
 
@@ -184,7 +184,7 @@ def test_170_degrees_about_a_random_axis_converges_where_theory_says(err, tau):
     s0 = REF.sample(0.0)
     q0 = s0.r @ so3.exp(np.radians(170) * _unit(rng.normal(size=3)))
     w0 = tau.apply(q0, s0.r, s0.r_dot)
-    cert = ctrl.check_initial(q0, w0, s0)
+    cert = ctrl.check_initial(q0, w0, s0.r, s0.r_dot)
     assert cert.satisfied  # W_total(0) = phi(170 deg) < phi at the boundary of the domain
     # Gibbs: k k' grows like 1/(pi - theta)^3, about 1.1e4 N m at 170 deg, a stiff loop
     # (about 500 rad/s) that the sampled controller only follows with dt = 2 ms (see below)
@@ -202,7 +202,7 @@ def test_gibbs_at_170_degrees_with_a_coarse_step_is_reported_as_diverged():
     s0 = REF.sample(0.0)
     q0 = s0.r @ so3.exp(np.radians(170) * _unit([0.3, -0.2, 1.0]))
     w0 = so3.TauR().apply(q0, s0.r, s0.r_dot)
-    assert ctrl.check_initial(q0, w0, s0).satisfied
+    assert ctrl.check_initial(q0, w0, s0.r, s0.r_dot).satisfied
     ro = _run(ctrl, NumpyRigidBody(J, 5e-3), REF, q0, w0, 5.0)
     assert ro.diverged and "exceeds speed_bound" in ro.meta["reason"]
     assert 1 < len(ro) < 1000 and np.all(np.isfinite(ro.v))
@@ -219,7 +219,7 @@ def test_quaternion_scalings_refuse_170_degrees_and_converge_inside_their_domain
                               s0.r @ so3.exp(np.radians(bad) * axis), s0.r_dot, 1.0)
         q0 = s0.r @ so3.exp(np.radians(good) * axis)
         w0 = so3.TauR().apply(q0, s0.r, s0.r_dot)
-        assert ctrl.check_initial(q0, w0, s0).satisfied
+        assert ctrl.check_initial(q0, w0, s0.r, s0.r_dot).satisfied
         ro = _run(ctrl, NumpyRigidBody(J, 1e-2), REF, q0, w0, 10.0)
         assert ro.error.max() < ctrl.error_function.max_angle
         assert ro.error[-1] < 2e-2

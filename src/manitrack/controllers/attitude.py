@@ -11,48 +11,42 @@ Control law f = f_PD + f_FF (Theorem 4.1, Section 6.1), f_PD = -grad phi(q, r) -
 
     tau_L: edot = omega - omega_r,          f_FF = I (omega_r_dot + nabla_omega omega_r),
     tau_R: edot = omega - Ad_{e^T} omega_r, f_FF = I (Ad_{e^T} omega_r_dot
-                                                    + [Ad_{e^T} omega_r, omega]
-                                                    + nabla_omega (Ad_{e^T} omega_r))
-                                                = I (Ad_{e^T} omega_r_dot
                                                     + nabla_{Ad_{e^T} omega_r} omega)
 
-(the tau_R form re-derived with the paper's signs: docs/laws.md; both are tested).
+(the tau_R form, = I (Ad_{e^T} omega_r_dot + [Ad_{e^T} omega_r, omega] + nabla_omega
+(Ad_{e^T} omega_r)), re-derived with the paper's signs: docs/laws.md; both are tested).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.so3 import (
-    SCALINGS,
     SO3,
     TauL,
     TauR,
     TraceError,
     _check_pd,
     angle,
-    check_rotation,
     hat,
 )
 from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
-from manitrack.trajectories.attitude import AttitudeSample
 
-__all__ = ["AttitudeController", "Certificate", "inertia_connection"]
+__all__ = ["AttitudeController", "Certificate", "RigidBodyLaw", "connection"]
 
 
-def inertia_connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
-    """nabla_xi eta of the left-invariant metric I on SO(3) (Section 6.1), body coordinates."""
-    J = np.asarray(inertia)  # ad*_x mu = (ad_x)^T mu = mu x x (ad_x = hat(x))
-    return 0.5 * (np.cross(xi, eta) - np.linalg.solve(J, np.cross(J @ eta, xi)
-                                                      + np.cross(J @ xi, eta)))
+def connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray, ad=hat) -> np.ndarray:
+    """nabla_xi eta of the left-invariant metric I (body coordinates) on SO(3) (``ad`` = hat,
+    Section 6.1) or SE(3) (``ad`` = :func:`manitrack.geometry.se3.ad`), ad*_x = (ad_x)^T:
+    2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi)."""
+    M, a_xi, a_eta = np.asarray(inertia), ad(xi), ad(eta)
+    return 0.5 * (a_xi @ eta - np.linalg.solve(M, a_xi.T @ (M @ eta) + a_eta.T @ (M @ xi)))
 
 
 @dataclass(frozen=True)
@@ -69,8 +63,57 @@ class Certificate:
     def satisfied(self) -> bool:
         return bool(self.W0 < self.level_bound)
 
+    def meta(self, **initial) -> dict:
+        """The runner's metadata: W_total(0), the bound, whether it holds, and ``initial``."""
+        return {"theory_W0": self.W0, "theory_level_bound": self.level_bound,
+                "theory_guarantees_convergence": self.satisfied, **initial}
 
-class AttitudeController(TrackingLaw):
+
+class RigidBodyLaw(TrackingLaw):
+    """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
+    ``metric`` (left-invariant: the same matrix in body coordinates at every q, Appendix B), and
+    the certificate of W_total(0) against the error function's level bound."""
+
+    #: the initial velocity's name and unit in refusals, the initial angle's summary key
+    velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
+    ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
+
+    @staticmethod
+    def group_error(q, r) -> np.ndarray:
+        """e = r^-1 q (r^T q on SO(3))."""
+        return np.asarray(r).T @ q
+
+    def rotation_angle(self, q, r) -> float:
+        """theta of e's rotation [rad]."""
+        return angle(self.group_error(q, r))
+
+    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
+        """f_FF = I (eta_dot + nabla_v eta) (Theorem 4.1), eta = A(q, r) r_dot the transported
+        reference velocity and eta_dot its derivative along the loop (the transport's
+        ``transported``); for tau_R on SO(3) it equals I (e^T omega_r_dot + nabla_eta omega)."""
+        eta, eta_dot = self.transport.transported(self.group_error(q, r), r_dot, r_ddot, v)
+        return self.metric @ (eta_dot + connection(self.metric, v, eta, self.ad))
+
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        return self.metric
+
+    def check_initial(self, q0, v0, r0, r_dot0) -> Certificate:
+        """Refuse initial errors outside the error function's domain (ConfigurationError);
+        return the convergence certificate otherwise."""
+        q0 = self.space.check_configuration(q0, "q0")
+        v0 = finite_vector(v0, self.space.nv, *self.velocity)
+        self.error_function.check_initial(q0, r0)
+        return Certificate(self.lyapunov(q0, v0, r0, r_dot0),
+                           float(self.error_function.level_bound), self.rotation_angle(q0, r0))
+
+    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
+        """The runner's pre-flight check: the domain refusals (raised before the run) and the
+        convergence certificate, as metadata."""
+        c = self.check_initial(q0, v0, r0, r_dot0)
+        return c.meta(**{self.angle_key: float(np.degrees(c.theta0_rad))})
+
+
+class AttitudeController(RigidBodyLaw):
     """f = f_PD + f_FF on SO(3) for a given error function and transport map (Section 6.1)."""
 
     space = SO3()
@@ -97,7 +140,7 @@ class AttitudeController(TrackingLaw):
         self.Kd = _check_pd(Kd, "Kd")  # the dissipation (A4)
         self.error_function = error
         self.transport = transport
-        self.inertia = check_inertia(inertia)
+        self.inertia = self.metric = check_inertia(inertia)
         self.feedforward_on = bool(feedforward)
 
     @property
@@ -108,15 +151,6 @@ class AttitudeController(TrackingLaw):
         return {"controller": self.name, "error_function": self.error_function.describe(),
                 "transport": self.transport.name, "Kd": self.Kd.tolist(),
                 "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward_on}
-
-    def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
-        """f_FF = T*L_q^T f_FF (Section 6.1) [N m], body coordinates (tau_R: the form without
-        the bracket)."""
-        J = self.inertia
-        if isinstance(self.transport, TauL):
-            return J @ (r_ddot + inertia_connection(J, v, r_dot))
-        eT = q.T @ r  # e^T = q^T r
-        return J @ (eT @ r_ddot + inertia_connection(J, eT @ r_dot, v))
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""``kernel(i, q, omega) -> torque``, equal to :meth:`torque` (the tests hold them equal)
@@ -129,28 +163,14 @@ class AttitudeController(TrackingLaw):
         * tau_R: e^T omega_r = q^T (r omega_r) and e^T omega_r_dot = q^T (r omega_r_dot) (world-
           frame reference velocities precomputed), f = Kd w + I e^T omega_r_dot - grad phi
           - Kd omega + B(omega) w;
-        * trace: grad phi = 2 vee(Kp r^T q), with Kp r^T precomputed; Remark 12: k k'/theta
-          log(r^T q) with Pinocchio's log3.
+        * grad phi: the error function's ``bind_gradient`` (trace: 2 vee(Kp r^T q), Kp r^T
+          precomputed; Remark 12: k k'/theta log(r^T q) with Pinocchio's log3).
         """
         J, Kd, err = self.inertia, self.Kd, self.error_function
         # C[:, k] = vec(B(e_k)), B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I)
         C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in np.eye(3)], 1)
         ff = 1.0 if self.feedforward_on else 0.0
-        if isinstance(err, TraceError):
-            KpRT = np.ascontiguousarray(err.Kp @ np.swapaxes(r, 1, 2))
-            vee2 = np.zeros((3, 9))  # 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01)
-            vee2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
-
-            def grad(i, q):
-                return vee2 @ (KpRT[i] @ q).ravel()
-        else:
-            rT = np.ascontiguousarray(np.swapaxes(r, 1, 2))
-            k_fn, kp, log3, sqrt = SCALINGS[err.scaling][0], err.kp, pin.log3, math.sqrt
-
-            def grad(i, q):
-                w = log3(rT[i] @ q)
-                _, dk, k_over_x = k_fn(sqrt(w @ w), math)
-                return (kp * kp * dk * k_over_x) * w
+        grad = err.bind_gradient(r)
         if isinstance(self.transport, TauL):
             c = np.ascontiguousarray(r_dot @ Kd.T + ff * r_ddot @ J.T)
             L = np.ascontiguousarray(Kd - ff * (r_dot @ C.T).reshape(-1, 3, 3))
@@ -167,24 +187,3 @@ class AttitudeController(TrackingLaw):
             return f
 
         return kernel
-
-    def metric_batch(self, q: np.ndarray) -> np.ndarray:
-        """The metric of W_total: the controller's inertia I (left-invariant, Appendix B)."""
-        return self.inertia
-
-    def check_initial(self, q0, omega0, ref0: AttitudeSample) -> Certificate:
-        """Refuse initial errors outside the error function's domain (ConfigurationError);
-        return the convergence certificate otherwise."""
-        q0 = check_rotation(q0, "q0")
-        w0 = finite_vector(omega0, 3, "omega0", "[rad/s]")
-        self.error_function.check_initial(q0, ref0.r)
-        return Certificate(self.lyapunov(q0, w0, ref0.r, ref0.r_dot),
-                           float(self.error_function.level_bound), angle(ref0.r.T @ q0))
-
-    def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
-        """The runner's pre-flight check: the domain refusals of Remark 12 (raised before the
-        run) and the convergence certificate, as metadata."""
-        c = self.check_initial(q0, v0, AttitudeSample(r0, r_dot0, r_ddot0))
-        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
-                "theory_guarantees_convergence": c.satisfied,
-                "initial_error_deg": float(np.degrees(c.theta0_rad))}

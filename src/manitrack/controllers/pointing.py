@@ -3,16 +3,10 @@ r"""Pointing on S^2: f = f_PD + f_FF of Lemma 2 for nabla_qdot qdot = f (eq. 7.1
     f_PD = kp dist(q, r) V_(q,r) - Kd (qdot - tau r_dot)     (= -grad phi - Kd edot)
     f_FF = tau nabla_{r_dot} r_dot + <<omega, q>> [q, qdot]   ("paper" cross term)
 
-with tau the transport map of Section 7 and d/dt tau = (omega x) tau. <<omega, q>> is evaluated
-with the sign derived and tested in :meth:`manitrack.geometry.s2.SphereTransport.omega_dot_q`
-(the paper prints the opposite sign on its tan(d/2) V term).
-
-Covariant differentiation of edot = qdot - tau r_dot gives
-nabla edot = f - tau nabla_{r_dot} r_dot - <<omega, q>> [q, tau r_dot], so the feedforward that
-makes (B.1) hold exactly is the "covariant" cross term <<omega, q>> [q, tau r_dot]. The paper's
-[q, qdot] differs from it by <<omega, q>> [q, edot], which is orthogonal to edot, so it leaves
-d/dt W_total = -<<edot, Kd edot>> unchanged and both give exact tracking from zero error
-(Remark 10). Both are available.
+with tau the transport map of Section 7, d/dt tau = (omega x) tau and <<omega, q>> from
+:meth:`manitrack.geometry.s2.SphereTransport.omega_dot_q` (sign: docs/attitude_and_pointing.md).
+The exact "covariant" cross term <<omega, q>> [q, tau r_dot] differs from the paper's by a term
+orthogonal to edot, so both keep d/dt W_total = -<<edot, Kd edot>> (docs); both are available.
 
 Gain condition of Lemma 2: kp > |edot(0)|^2 / (pi^2 - dist(q(0), r(0))^2), i.e.
 W_total(0) = kp/2 dist^2 + 1/2 |edot|^2 < kp pi^2 / 2: the closed loop then never reaches the
@@ -38,7 +32,6 @@ from manitrack.geometry.s2 import (
     dist,
 )
 from manitrack.geometry.so3 import _check_pd
-from manitrack.trajectories.sphere import SphereSample
 
 __all__ = ["GainCondition", "PointingController", "lemma2_condition"]
 
@@ -179,11 +172,11 @@ class PointingController(TrackingLaw):
         """The metric of W_total: the round metric of the unit sphere (unit mass)."""
         return np.eye(3)
 
-    def check_initial(self, q0, v0, ref0: SphereSample) -> GainCondition:
-        return lemma2_condition(self.kp, q0, v0, ref0.r, ref0.r_dot)
+    def check_initial(self, q0, v0, r0, r_dot0) -> GainCondition:
+        return lemma2_condition(self.kp, q0, v0, r0, r_dot0)
 
     def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
         """The runner's pre-flight check: q(0) = -r(0) refused, Lemma 2's condition reported."""
-        c = lemma2_condition(self.kp, q0, v0, r0, r_dot0)
+        c = self.check_initial(q0, v0, r0, r_dot0)
         return {"lemma2_kp": c.kp, "lemma2_kp_min": c.kp_min, "lemma2_satisfied": c.satisfied,
                 "initial_error_deg": float(np.degrees(c.dist0_rad))}

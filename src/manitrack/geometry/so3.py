@@ -78,15 +78,11 @@ def exp(w: np.ndarray) -> np.ndarray:
     return pin.exp3(w) if w.shape == (3,) else Rotation.from_rotvec(w).as_matrix()
 
 
-def angle_batch(R: np.ndarray) -> np.ndarray:
-    """theta(R) in [0, pi] per matrix, the Riemannian distance of R from I: |log(R)| (accurate
-    near 0 and near pi, where arccos of the trace alone loses half the digits)."""
-    return np.linalg.norm(log(R), axis=-1)
-
-
-def angle(R: np.ndarray) -> float:
-    """theta(R) of one rotation (see :func:`angle_batch`)."""
-    return float(angle_batch(R))
+def angle(R: np.ndarray) -> float | np.ndarray:
+    """theta(R) in [0, pi], the Riemannian distance of R from I: |log(R)|, per matrix of R
+    (..., 3, 3) (accurate near 0 and near pi, where arccos of the trace loses half the digits)."""
+    a = np.linalg.norm(log(R), axis=-1)
+    return float(a) if a.ndim == 0 else a
 
 
 def log(R: np.ndarray) -> np.ndarray:
@@ -165,6 +161,11 @@ def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
     return readonly(as_matrix(name, K, _COMPONENTS[n], what="component"))
 
 
+def _is_scalar(K: np.ndarray) -> bool:
+    """True when the square matrix K is k I."""
+    return bool(np.allclose(K, K[0, 0] * np.eye(len(K))))
+
+
 def _describe_gain(K: np.ndarray) -> str:
     """'k' for k I, 'diag(a,b,c)' for a diagonal gain, else every entry '[...]'."""
     d = np.diag(K)
@@ -176,14 +177,21 @@ def _describe_gain(K: np.ndarray) -> str:
 
 
 class _ErrorOfE(ErrorFunction):
-    """An error function of e = r^T q alone: phi(q, r) = value_e(e), grad phi = gradient_e(e)
-    (body coordinates, module docstring)."""
+    """An error function of e = r^T q alone, from its batch forms: ``values`` (of log(e)) and
+    ``bind_gradient(r) -> grad(i, q)`` on a grid of references (the attitude kernel's); grad phi
+    in body coordinates (module docstring)."""
 
     def value(self, q: np.ndarray, r: np.ndarray) -> float:
         return self.value_e(np.asarray(r).T @ np.asarray(q))
 
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_e(np.asarray(r).T @ np.asarray(q))
+        return self.bind_gradient(np.asarray(r, dtype=float)[None])(0, np.asarray(q, float))
+
+    def value_e(self, e: np.ndarray) -> float:
+        return float(self.values(log(e)[None])[0])
+
+    def gradient_e(self, e: np.ndarray) -> np.ndarray:
+        return self.gradient(e, np.eye(3))
 
 
 # ---------------------------------------------------------------- error functions
@@ -207,10 +215,8 @@ class TraceError(_ErrorOfE):
     def __post_init__(self) -> None:
         object.__setattr__(self, "Kp", _check_pd(self.Kp, "Kp"))
 
-    @property
-    def is_scalar(self) -> bool:
-        """True when Kp = kp I (the only case tau_L is compatible with, (A6))."""
-        return bool(np.allclose(self.Kp, self.Kp[0, 0] * np.eye(3)))
+    #: True when Kp = kp I (the only case tau_L is compatible with, (A6))
+    is_scalar = property(lambda self: _is_scalar(self.Kp))
 
     #: largest initial error angle accepted [rad]: the function is valid on all of SO(3)
     max_angle = float(np.pi)
@@ -220,11 +226,12 @@ class TraceError(_ErrorOfE):
         """phi at the lowest critical point other than I [N m]: 2 (tr Kp - lambda_max)."""
         return float(2.0 * (np.trace(self.Kp) - np.linalg.eigvalsh(self.Kp).max()))
 
-    def value_e(self, e: np.ndarray) -> float:
-        return float(np.trace(self.Kp @ (np.eye(3) - e)))
-
-    def gradient_e(self, e: np.ndarray) -> np.ndarray:
-        return 2.0 * vee(self.Kp @ e)
+    def bind_gradient(self, r: np.ndarray):
+        """grad(i, q) = 2 vee(Kp r[i]^T q) on the grid r (N, 3, 3), Kp r^T precomputed."""
+        KpRT = np.ascontiguousarray(self.Kp @ np.swapaxes(r, 1, 2))
+        vee2 = np.zeros((3, 9))  # 2 vee(A) = (A21 - A12, A02 - A20, A10 - A01)
+        vee2[[0, 0, 1, 1, 2, 2], [7, 5, 2, 6, 3, 1]] = [1, -1, 1, -1, 1, -1]
+        return lambda i, q: vee2 @ (KpRT[i] @ q).ravel()
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi = (1 - cos theta)(tr Kp - n^T Kp n) for e = log(r^T q) = theta n, per row, as
@@ -264,21 +271,9 @@ class ScaledAngleError(_ErrorOfE):
     module docstring for the sign of grad theta). k k'/theta is evaluated through k/theta, which
     is finite at theta = 0, so there is no 0/0 near the identity.
 
-    phi is an error function with the gradient direction of the trace function only where k is
-    increasing (k' > 0). The domain theta < :attr:`max_angle`:
-
-    =====================  ======================  ===============================
-    scaling                k(x) / kp               domain of theta(e)
-    =====================  ======================  ===============================
-    exponential            x                       [0, pi)  (log not smooth at pi)
-    gibbs                  tan(x/2)                [0, pi)  (k -> infinity at pi)
-    quaternion             sin(x)                  [0, pi/2)
-    vector_quaternion      sin(2x)                 [0, pi/4)
-    quaternion_half        sin(x/2)                [0, pi)
-    =====================  ======================  ===============================
-
-    Remark 12's two quaternion entries double the usual angle, which shrinks their domains
-    (docs/attitude_and_pointing.md); ``quaternion_half`` is the usual form.
+    phi is an error function only where k is increasing (k' > 0): theta < :attr:`max_angle`
+    (SCALINGS; Remark 12's two quaternion entries double the usual angle, which shrinks their
+    domains: docs/attitude_and_pointing.md). ``quaternion_half`` is the usual form.
 
     Within the domain, W_total(0) < :attr:`level_bound` = 1/2 k(max_angle)^2 keeps theta(t) in
     the domain (W_total is non-increasing, Appendix B) and the loop converges.
@@ -310,21 +305,22 @@ class ScaledAngleError(_ErrorOfE):
         k, _, _ = SCALINGS[self.scaling][0](self.max_angle)
         return float(0.5 * (self.kp * k) ** 2)
 
-    def _k(self, th: float) -> tuple[float, float, float]:
-        k, dk, k_over_x = SCALINGS[self.scaling][0](th)
-        return self.kp * k, self.kp * dk, self.kp * k_over_x
+    def bind_gradient(self, r: np.ndarray):
+        """grad(i, q) = k k'/theta log(r[i]^T q) on the grid r (N, 3, 3) (``pin.log3``, the
+        scaling on floats)."""
+        rT = np.ascontiguousarray(np.swapaxes(r, 1, 2))
+        k_fn, kp, log3, sqrt = SCALINGS[self.scaling][0], self.kp, pin.log3, math.sqrt
 
-    def value_e(self, e: np.ndarray) -> float:
-        return float(self.values(log(e)[None])[0])
+        def grad(i, q):
+            w = log3(rT[i] @ q)
+            _, dk, k_over_x = k_fn(sqrt(w @ w), math)
+            return (kp * kp * dk * k_over_x) * w
 
-    def gradient_e(self, e: np.ndarray) -> np.ndarray:
-        w = log(e)
-        _, dk, k_over_x = self._k(float(np.linalg.norm(w)))
-        return k_over_x * dk * w
+        return grad
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """1/2 k(theta)^2 with theta = |e| per row."""
-        k, _, _ = self._k(np.linalg.norm(e, axis=1))
+        k = self.kp * SCALINGS[self.scaling][0](np.linalg.norm(e, axis=1))[0]
         return 0.5 * np.asarray(k) ** 2
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
@@ -355,6 +351,10 @@ class TauL(IdentityTransport):
 
     name = "tau_L"
 
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        """(eta, eta_dot) = (omega_r, omega_r_dot), for the feedforward (E = r^T q)."""
+        return xi_r, xi_r_dot
+
 
 class TauR(TransportMap):
     r"""tau_R = TR_{r^T q} (Section 6): in body coordinates, tau_R omega_r = Ad_{e^T} omega_r.
@@ -368,6 +368,12 @@ class TauR(TransportMap):
     def matrix(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """e^T = q^T r."""
         return np.asarray(q).T @ np.asarray(r)
+
+    def transported(self, E, xi_r, xi_r_dot, xi):
+        """eta = e^T omega_r and eta_dot = e^T omega_r_dot + eta x omega, for the feedforward
+        (E = e = r^T q, xi = omega)."""
+        eta = E.T @ xi_r
+        return eta, E.T @ xi_r_dot + np.cross(eta, xi)
 
     def velocity_error_batch(self, q, qdot, r, r_dot):
         # e^T omega_r = q^T r omega_r per row
