@@ -103,7 +103,10 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         return theta, False
     th, changed = theta, False
     k = len(radius)
-    rho2, at = radius * radius, np.arange(k)
+    rho2, at, bodies = radius * radius, np.arange(k), theta.reshape(k, N_BODY)
+    if (np.linalg.eigh((bodies @ _LT).reshape(k, 4, 4))[0][:, 0].min() >= 0.0
+            and (bodies[:, 0] * rho2 - bodies @ _TRACE_ROW).min() >= 0.0):
+        return theta, False  # every body inside: the loop's first check, without its set-up
     scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
     den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
     ins = np.zeros((k, 2)) if inset is None else inset
@@ -317,23 +320,24 @@ class AdaptivePD(JointController):
         n = len(rd)
         G = self.gamma if self.gamma is not None else self.default_gamma(r, rd, rdd)
         self._gamma_bound = G
-        hG16 = (self.dt_control / 16.0) * G  # explicit Euler on theta_hat' = -Gamma Y^T s
-        full_gamma = G.ndim == 2
-        p = self.theta0.size
-        log = np.empty((n + 1, p))  # log[i]: the estimate / 4 used at step i
-        log[0] = 0.25 * self.theta0
-        cur = [log[0]]  # the estimate the next step uses (the runner calls i = 0, 1, ...)
+        cols, T = self._cols, self._T
+        payload = cols is not None
+        # explicit Euler on theta_hat' = -Gamma Y^T s (Y^T s = T^T Y[:, cols]^T s for a payload)
+        hG16 = (self.dt_control / 16.0) * (G if G.ndim == 2 else np.diag(G))
+        hG16 = hG16 @ T.T if payload else hG16
+        p, ny = self.theta0.size, len(hG16.T)
+        # log[i] = [the estimate / 4 used at step i; Y^T s]: theta_q+ = [1, -h Gamma / 16] log[i]
+        log = np.empty((n + 1, p + ny))
+        log[0, :p] = 0.25 * self.theta0
+        cur = [log[0]]  # the row the next step uses (the runner calls i = 0, 1, ...)
         active = np.zeros(n, dtype=bool)
         nv, period = self.robot.nv, self.PROJECTION_PERIOD
         m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
         reg = pin.computeJointTorqueRegressor
         zero = np.zeros(nv)
-        cols, T = self._cols, self._T
-        payload = cols is not None
         thf = 0.25 * self._full_theta(self.theta0)  # the whole model's parameters / 4
-        known4 = 0.25 * self._theta_known[cols] if payload else None
-        radius, inset = self.radius, self.inset
-        ys, step = np.empty(p), np.empty(p)
+        known4, thf_c = (0.25 * self._theta_known[cols], thf[cols]) if payload else (None, None)
+        radius, inset, Tdot = self.radius, self.inset, T.dot if payload else None
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
         vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
@@ -350,40 +354,33 @@ class AdaptivePD(JointController):
         rows = [np.hstack([-lam, one, one, nil]), np.hstack([nil, -4.0 * lam, nil, one]),
                 np.hstack([lam, one, -one, nil])]
         rows.append(-K_D @ rows[2] + arm4 @ rows[1] + np.hstack([nil, D, nil, nil]))
-        P = np.ascontiguousarray(np.vstack(rows))
+        Pdot, sdot = np.ascontiguousarray(np.vstack(rows)).dot, s.dot
+        Adot = np.hstack([np.eye(p), -hG16]).dot
 
         def law(i, q, v):
             xz[...] = z[i]
-            np.dot(P, x, out=u)
+            Pdot(x, out=u)
             Y4 = reg(m4, d4, q, vw, a4)
             Y4 -= reg(mz, dz, q, s, zero)
-            th, nxt = cur[0], log[i + 1]
-            if payload:
-                f = Y4 @ thf
-                np.dot(np.dot(s, Y4[:, cols]), T, out=ys)
-            else:
-                f = Y4 @ th
-                np.dot(s, Y4, out=ys)
+            row, cur[0] = cur[0], log[i + 1]
+            nxt = cur[0][:p]
+            f = Y4.dot(thf if payload else row[:p])
             f += lin
-            if full_gamma:
-                np.dot(hG16, ys, out=step)
-            else:
-                np.multiply(hG16, ys, out=step)
-            np.subtract(th, step, out=nxt)
-            cur[0] = nxt
+            sdot(Y4[:, cols] if payload else Y4, out=row[p:])
+            Adot(row, out=nxt)
             if i % period == 0:
                 out, changed = project_physical(4.0 * nxt, radius, G, inset=inset)
                 if changed:
                     nxt[:] = 0.25 * out
                 active[i] = changed
             if payload:
-                np.add(known4, T @ nxt, out=thf[cols])
+                np.add(known4, Tdot(nxt), out=thf_c)
             return f
 
         kernel = self._state_kernel(x, law, r, None if fold else self._losses)
 
         def extras(m: int) -> dict[str, np.ndarray]:
-            return {"theta_hat": 4.0 * log[:m], "projection_active": active[:m].copy()}
+            return {"theta_hat": 4.0 * log[:m, :p], "projection_active": active[:m].copy()}
 
         kernel.extras = extras
         return kernel

@@ -247,7 +247,8 @@ class AugmentedPD(JointController):
     def bind(self, r, r_dot, r_ddot):
         """The polarised RNEA pair (module docstring) and the linear terms in one product
         w = P x, x = [q; v; c_i; r_dot_i]; with an integral gain ``ki`` (augmented-pid) also
-        [-h r_i; z] and w gains z+ = z + h e (docs/laws.md: augmented PID's kernel). The
+        [-h r_i; z_i] and w gains z+ = z + h e, clamped in place into the next row of the
+        table the reference part is read from (docs/laws.md: augmented PID's kernel). The
         compensated losses come after every other term (the friction inverse needs the whole
         torque)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
@@ -261,46 +262,50 @@ class AugmentedPD(JointController):
         ref = [self._linear_terms(r, r_dot), r_dot]
         if ki is not None:
             h = self.dt_control
-            rows = [row + [nil, nil] for row in rows] + [[h * one, nil, nil, nil, one, one]]
-            rows[2][5] = -ki
-            ref.append(-h * rq)
-        P = np.ascontiguousarray(np.vstack([np.hstack(row) for row in rows]))
-        zref = np.ascontiguousarray(np.hstack(ref))
-        x, w = np.zeros(P.shape[1]), np.empty(P.shape[0])
-        e, xref, z = x[:nv], x[2 * nv:2 * nv + zref.shape[1]], x[5 * nv:]
-        w_plus, w_minus, w_fb, z_next = (w[k * nv:(k + 1) * nv] for k in range(4))
-        if ki is not None:
             # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit
             lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(ki)
             zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
-            log = np.empty((len(rq), nv))
-            # [|f| / lim; |z+| / zmax] in one pass on floats (a numpy reduction costs more)
-            inv = np.concatenate([1.0 / lim, 1.0 / zmax])
-            fz, ratio = w[2 * nv:], np.empty(2 * nv)  # fz = [f; z+]: f built in w_fb's place
-        dot, add, mul = np.dot, np.add, np.multiply
+            z_row = [h * one, nil, nil, nil, one, one]
+            # w's last blocks: z+, a slot for f / lim, z+ / zmax (zero where unbounded)
+            rows = ([row + [nil, nil] for row in rows] + [z_row, [nil] * 6]
+                    + [[b / zmax[:, None] for b in z_row]])
+            rows[2][5] = -ki
+            ref += [-h * rq, np.zeros_like(rq)]
+        P = np.vstack([np.hstack(row) for row in rows])
+        # row i: [c_i; r_dot_i] (+ [-h r_i; z_i]): the integral state z is logged in its table
+        tab = np.vstack([np.hstack(ref), np.zeros(len(ref) * nv)])
+        x, w = np.zeros(P.shape[1]), np.empty(P.shape[0])
+        e, xref, Pdot = x[:nv], x[2 * nv:], P.dot
+        w_plus, w_minus, w_fb, z_next, f_lim = (w[k * nv:(k + 1) * nv] for k in range(5))
+        ratio, z_old, mul = w[4 * nv:], x[5 * nv:], np.multiply
+        if ki is not None:
+            inv, rdot, z_log = 1.0 / lim, ratio.dot, list(tab[1:, 3 * nv:])  # z_log[i]: z_i+1
 
         def law(i, q, v):
-            xref[...] = zref[i]
-            dot(P, x, out=w)
-            add(rnea(mq, dq, q, w_plus, rdd4[i]) - rnea(mq0, dq0, q, w_minus, zero), w_fb,
-                out=w_fb)
+            xref[...] = tab[i]
+            Pdot(x, out=w)
+            f = rnea(mq, dq, q, w_plus, rdd4[i])
+            f -= rnea(mq0, dq0, q, w_minus, zero)
+            f += w_fb
             if extra is not None:
-                add(w_fb, extra(i, q), out=w_fb)
+                f += extra(i, q)
             if losses is not None:
-                add(w_fb, losses(q, v, w_fb), out=w_fb)
+                f += losses(q, v, f)
             if ki is not None:
-                log[i] = z
-                if max(map(abs, mul(fz, inv, out=ratio).tolist())) >= 1.0:
+                mul(f, inv, out=f_lim)
+                # any |ratio| = [|f| / lim; |z+| / zmax] >= 1: a sum of squares < 1 clears them
+                # all in one product, else one pass on floats (a numpy reduction costs more)
+                if rdot(ratio) >= 1.0 and max(map(abs, ratio.tolist())) >= 1.0:
                     # conditional integration: hold z where the limit is pushed further out
-                    hold = (np.abs(w_fb) >= lim) & (np.sign(w_fb) == -np.sign(e - rq[i]))
-                    z_next[hold] = z[hold]
-                    np.clip(z_next, -zmax, zmax, out=z_next)
-                z[...] = z_next
-            return w_fb.copy()
+                    hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e - rq[i]))
+                    z_next[hold] = z_old[hold]
+                    np.minimum(np.maximum(z_next, -zmax, out=z_next), zmax, out=z_next)
+                z_log[i][...] = z_next
+            return f
 
         kernel = self._state_kernel(x, law, r)
         if ki is not None:
-            kernel.extras = lambda m: {"integral_state": log[:m].copy()}
+            kernel.extras = lambda m: {"integral_state": tab[:m, 3 * nv:].copy()}
         return kernel
 
     def _extra_term(self, r):
