@@ -378,11 +378,8 @@ class AdaptivePD(JointController):
             return f
 
         kernel = self._state_kernel(x, law, r, None if fold else self._losses)
-
-        def extras(m: int) -> dict[str, np.ndarray]:
-            return {"theta_hat": 4.0 * log[:m, :p], "projection_active": active[:m].copy()}
-
-        kernel.extras = extras
+        kernel.extras = lambda m: {"theta_hat": 4.0 * log[:m, :p],
+                                   "projection_active": active[:m].copy()}
         return kernel
 
 
