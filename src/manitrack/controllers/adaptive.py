@@ -103,23 +103,23 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         return theta, False
     th, changed = theta, False
     k = len(radius)
-    rho2, at, bodies = radius * radius, np.arange(k), theta.reshape(k, N_BODY)
-    if (np.linalg.eigh((bodies @ _LT).reshape(k, 4, 4))[0][:, 0].min() >= 0.0
-            and (bodies[:, 0] * rho2 - bodies @ _TRACE_ROW).min() >= 0.0):
-        return theta, False  # every body inside: the loop's first check, without its set-up
-    scale = np.maximum(np.abs(th.reshape(k, N_BODY)[:, 0]), 1e-6)  # [kg] per body
-    den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
-    ins = np.zeros((k, 2)) if inset is None else inset
-    lift = np.zeros((k, 1), bool)  # the bodies found outside: each is lifted to the inset
+    rho2, at = radius * radius, np.arange(k)
     gaps = np.empty((k, 2))  # per body [smallest eigenvalue of J, sphere gap]
-    rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), the sphere gap
-    rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
-    C = rows.reshape(5 * k, k * N_BODY)
     for it in range(max_iter + 1):  # the last decomposition checks the last step
         bodies = th.reshape(k, N_BODY)
         w, U = np.linalg.eigh((bodies @ _LT).reshape(k, 4, 4))
         gaps[:, 0] = w[:, 0]
         np.subtract(bodies[:, 0] * rho2, bodies @ _TRACE_ROW, out=gaps[:, 1])
+        if it == 0:
+            if gaps.min() >= 0.0:
+                return theta, False  # every body inside: nothing below is needed
+            scale = np.maximum(np.abs(bodies[:, 0]), 1e-6)  # [kg] per body
+            den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
+            ins = np.zeros((k, 2)) if inset is None else inset
+            lift = np.zeros((k, 1), bool)  # the bodies found outside: each is lifted to the inset
+            rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), sphere gap
+            rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
+            C = rows.reshape(5 * k, k * N_BODY)
         lift |= (gaps < 0.0).any(axis=1, keepdims=True)
         # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
         if ((gaps - np.where(lift, 0.5 * ins, 0.0)) / den).min() >= -1e-12 or it == max_iter:
