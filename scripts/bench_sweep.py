@@ -41,6 +41,14 @@ same chunks of the runs in every figure, start-up of workers excluded):
   timed in each repeat, interleaved with the local engine's (one figure timed once, after the
   others, read 1.01 to 1.29 x the 2-worker figure on the same quiet machine).
 
+*One chunk against the whole batch, one thread, this process* (the 2-worker target's cause,
+measurable on a loaded machine): ``chunk_ct_us_1thread``, the last chunk of the runs run whole
+(``run_chunk``: preparing, the loop, Rollouts, metrics, rows; the Preparer warm, as in a worker
+after its first chunk), and ``chunk_loop_ct_us_1thread``, its lockstep loop alone. On two free
+cores 2 workers take about half the whole-chunk figure, so the issue's 0.55x needs
+``chunk_ct_us_1thread / batch_ct_us_1thread`` <= 1.1 (``two_workers_ideal_over_batch``: half of
+it, in CPU time).
+
 And ``batch_ct_loop_us_2threads_omp_passive`` / ``_active``: the lockstep loop on 2 threads
 (``Batch.step`` and ``rneaInParallel`` threaded, in a subprocess each, 64 runs of 0.5 s) with
 OpenMP's wait policy passive (manitrack's default, see ``manitrack._omp``) or left active;
@@ -276,6 +284,12 @@ OTHER_RATIOS = (  # measured, no target
      "bare_mj_rollout_cpu_us"),
     ("serial_ct_total / batch_ct_chunks_1worker", "serial_ct_total_us",
      "batch_ct_chunks_us_1worker"),
+    ("one chunk whole / the batch loop, 1 thread (<= 1.1 for 2 workers at 0.55x)",
+     "chunk_ct_us_1thread", "batch_ct_us_1thread"),
+    ("one chunk whole / the batch loop, 1 thread, CPU time", "chunk_ct_cpu_us_1thread",
+     "batch_ct_cpu_us_1thread"),
+    ("one chunk's loop / the batch loop, 1 thread, CPU time", "chunk_loop_ct_cpu_us_1thread",
+     "batch_ct_cpu_us_1thread"),
     ("loop, 2 threads: OpenMP active / passive", "batch_ct_loop_us_2threads_omp_active",
      "batch_ct_loop_us_2threads_omp_passive"),
     ("loop: batch_apd_1thread / batch_ct_1thread floor: (step + 2 rnea) / (step + rnea)", None,
@@ -304,7 +318,8 @@ def main() -> None:
                  "load_average_1min": os.getloadavg()[0]}
     fig.update(serial_us(ct[:args.serial_runs]))
     keys = ("batch_ct_us_1thread", "batch_apd_us_1thread", "bare_mj_step_us",
-            "bare_mj_rollout_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers")
+            "bare_mj_rollout_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers",
+            "chunk_ct_us_1thread", "chunk_loop_ct_us_1thread")
     times: dict[str, list[float]] = {k: [] for k in keys}
     cpu: dict[str, list[float]] = {k: [] for k in keys}
     torques = None
@@ -326,6 +341,15 @@ def main() -> None:
             cpu["bare_mj_step_us"].append(cpu_us)
             times["bare_mj_rollout_us"].append(c_wall)
             cpu["bare_mj_rollout_us"].append(c_cpu)
+            last = chunks(ct_spec)[-1]  # a chunk run whole, then its loop alone
+            t0, c0 = time.perf_counter(), time.thread_time()
+            run_chunk(ct_spec, last)
+            per = 1e6 / (len(last) * steps(ct[0]))
+            times["chunk_ct_us_1thread"].append((time.perf_counter() - t0) * per)
+            cpu["chunk_ct_us_1thread"].append((time.thread_time() - c0) * per)
+            wall, cpu_us, _ = lockstep_us([ct[i] for i in last])
+            times["chunk_loop_ct_us_1thread"].append(wall)
+            cpu["chunk_loop_ct_us_1thread"].append(cpu_us)
             for w in (1, 2):
                 wall, cpu_us = chunks_us(ct_spec, w)
                 times[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(wall)
@@ -354,6 +378,8 @@ def main() -> None:
         for name, a, b, bound in TARGETS if fig.get(a) and fig.get(b)]
     fig["ratios"] = {name: (fig[a] / fig[b] if a else fig["apd_floor"])
                      for name, a, b in OTHER_RATIOS if a is None or (fig.get(a) and fig.get(b))}
+    fig["two_workers_ideal_over_batch"] = (fig["chunk_ct_cpu_us_1thread"] / 2
+                                           / fig["batch_ct_cpu_us_1thread"])  # target <= 0.55
     fig["load_average_1min_end"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(fig, indent=2))

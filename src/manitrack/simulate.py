@@ -391,7 +391,8 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     if robot is not None:
         arrays["ee_pos"], arrays["ee_pos_ref"] = ee or (robot.ee_positions(Q),
                                                         robot.ee_positions(r))
-        meta.setdefault("robot", robot_meta(robot))
+        if "robot" not in meta:  # (robot_meta resolves paths: not when the caller has it)
+            meta["robot"] = robot_meta(robot)
     return Rollout(arrays={**arrays, **(extras or {})}, meta=meta)
 
 

@@ -71,27 +71,22 @@ class Preparer:
     KEEP = 256  # distinct references remembered
 
     def __init__(self) -> None:
-        self._refs: dict[tuple, Any] = {}  # one reference object per distinct reference
-        self._checked: set[tuple] = set()
+        self._refs: dict[tuple, list] = {}  # a distinct reference: [its object, limits checked]
 
     def __call__(self, exp):
         setup = prepare(exp.replace(check_limits=False))
         grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
         samples = setup.reference.sample(grid)
         key = (setup.robot.source, exp.trajectory, repr(exp.trajectory_params), exp.duration,
-               _digest(samples.r, samples.r_dot, samples.r_ddot))
-        if exp.check_limits and key not in self._checked:
+               hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in (
+                   samples.r, samples.r_dot, samples.r_ddot))).hexdigest())
+        if len(self._refs) >= self.KEEP and key not in self._refs:
+            self._refs.clear()  # memory does not grow with the runs
+        entry = self._refs.setdefault(key, [setup.reference, False])
+        if exp.check_limits and not entry[1]:
             check_limits(setup.robot, samples)
-            self._checked.add(key)
-        if len(self._refs) >= self.KEEP:  # memory does not grow with the runs
-            self._refs.clear()
-            self._checked &= {key}
-        reference = self._refs.setdefault(key, setup.reference)
-        return dataclasses.replace(setup, experiment=exp, reference=reference)
-
-
-def _digest(*arrays: np.ndarray) -> str:
-    return hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest()
+            entry[1] = True
+        return dataclasses.replace(setup, experiment=exp, reference=entry[0])
 
 
 def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
@@ -104,18 +99,15 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     that fails records its error. ``progress(n)`` is called as runs finish.
     """
     progress = progress or (lambda n: None)
-    all_runs = runs_of(spec)
-    runs = [all_runs[i] for i in indices]
     rows: dict[int, dict] = {}
-    prep = _preparer()
     lock: list[tuple[Run, Setup]] = []
     serial: list[tuple[Run, Setup | None, str | None]] = []
-    for run in runs:
+    for run in (runs_of(spec)[i] for i in indices):
         if run.case != "arm":  # the other cases run serially, on their own runner
             serial.append((run, None, None))
             continue
         try:
-            setup = prep(run.experiment)
+            setup = _preparer()(run.experiment)
         except (ManitrackError, ValueError) as exc:
             rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
             progress(1)
@@ -133,45 +125,44 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
         for (run, _), rollout in zip(lock, logs, strict=True):
-            try:
-                metrics = compute_metrics(rollout)
-                if logs_dir is not None:
-                    save_portable(rollout, Path(logs_dir) / log_name(run.index), Path(logs_dir))
-                rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, metrics, None)
-            except ManitrackError as exc:
-                rows[run.index] = _row(run, ENGINE_LOCKSTEP, None, None, f"{exc}")
-    futures = {}
+            rows[run.index] = _outcome(run, ENGINE_LOCKSTEP, None, logs_dir, lambda r=rollout: r)
     if pool is not None and len(serial) > 1:  # on the local engine's worker processes
         futures = {pool.submit(_serial_row, run, None, why, logs_dir): run
                    for run, _, why in serial}
+        for fut in as_completed(futures):
+            rows[futures[fut].index] = fut.result()
+            progress(1)
         serial = []
     for run, setup, why in serial:
         rows[run.index] = _serial_row(run, setup, why, logs_dir)
         progress(1)
-    for fut in as_completed(futures):
-        run = futures[fut]
-        rows[run.index] = fut.result()
-        progress(1)
     return [rows[i] for i in indices]
 
 
+def _outcome(run: Run, engine: str, note: str | None, logs_dir: str | None,
+             rollout_of: Callable) -> dict:
+    """The row of the run ``rollout_of()`` gives, its log saved; its error if that fails."""
+    try:
+        ro = rollout_of()
+        if logs_dir is not None:
+            save_portable(ro, Path(logs_dir) / log_name(run.index), Path(logs_dir))
+        return _row(run, engine, note, compute_metrics(ro), None)
+    except DivergenceError as exc:
+        return _row(run, engine, note, None, f"diverged: {exc}")
+    except (ManitrackError, ValueError, FloatingPointError) as exc:
+        return _row(run, engine, note, None, f"{exc}")
+
+
 def _serial_row(run: Run, setup: Setup | None, why: str | None, logs_dir: str | None) -> dict:
-    """One run on the serial runner, as a row (its error in the row if it fails); an arm run
-    without its ``setup`` (on a worker process) is prepared here."""
+    """One run on the serial runner, as a row; an arm run without its ``setup`` (on a worker
+    process) is prepared here."""
     try:
         setup = setup or (_preparer()(run.experiment) if run.case == "arm" else None)
     except (ManitrackError, ValueError) as exc:
         return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
-    try:
-        ro = (run_experiment(run.experiment, setup=setup) if run.case == "arm"
-              else CASES[run.case].run_experiment(run.experiment))[run.law]
-        if logs_dir is not None:
-            save_portable(ro, Path(logs_dir) / log_name(run.index), Path(logs_dir))
-        return _row(run, ENGINE_SERIAL, why, compute_metrics(ro), None)
-    except DivergenceError as exc:
-        return _row(run, ENGINE_SERIAL, why, None, f"diverged: {exc}")
-    except (ManitrackError, ValueError, FloatingPointError) as exc:
-        return _row(run, ENGINE_SERIAL, why, None, f"{exc}")
+    return _outcome(run, ENGINE_SERIAL, why, logs_dir, lambda: (
+        run_experiment(run.experiment, setup=setup) if run.case == "arm"
+        else CASES[run.case].run_experiment(run.experiment))[run.law])
 
 
 _SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
@@ -191,6 +182,19 @@ def to_ship(spec: SweepSpec) -> SweepSpec:
 def runs_of(spec: SweepSpec) -> list[Run]:
     """``spec.runs()``, derived once per process (a forked worker finds its parent's)."""
     return _SPECS.setdefault(spec.fingerprint(), spec).runs()
+
+
+def collect(futures: dict, finished: Callable[[int, list[dict]], None]) -> None:
+    """``finished(k, rows)`` as each future (``futures``: future -> chunk k) ends."""
+    for fut in as_completed(futures):
+        finished(futures.pop(fut), fut.result())  # popped: rows are not kept here
+
+
+def one_thread() -> None:
+    """One BLAS and one OpenMP thread in this worker process: the workers share the cores."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
 
 
 def log_name(index: int) -> str:

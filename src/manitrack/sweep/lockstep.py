@@ -1,15 +1,11 @@
 """The lockstep engine: many runs of one robot, law and plant kind stepped together.
 
-A *group* shares the robot, the law, the plant, the timing and the damping compensation
-(:func:`group_key`); reference, initial state, gains, inertia scale, payload, noise, delay and
-saturation may differ per run. One control step of the group: log every simulation's state
-(``mujoco.batch.Batch``), add each run's measurement noise (drawn as
-:func:`manitrack.simulate.simulate` draws it), evaluate the law's batch kernel (``Law.batch``:
-this module owns no physics), apply delay and saturation as masks, and step every simulation
-with ``Batch.step`` (per-simulation body fields carry the payloads). Divergence is decided as
-the serial runner does (:func:`manitrack.simulate.first_divergence`, every 10 steps), and each
-run comes back as its Rollout (:func:`manitrack.simulate.finish_rollout`).
-:func:`lockstep_reason` says why a run goes to the serial runner instead.
+A *group* shares everything but :data:`PER_RUN_KEYS` (:func:`group_key`). One control step logs
+every simulation's state (``mujoco.batch.Batch``), adds each run's measurement noise (drawn as
+:func:`manitrack.simulate.simulate` draws it), evaluates the law's batch kernel (``Law.batch``:
+this module owns no physics), applies delay and saturation as masks and steps every simulation;
+divergence is decided as the serial runner decides it (:func:`manitrack.simulate.first_divergence`)
+and each run comes back as its Rollout. The steps in detail: docs/sweeps.md.
 """
 
 from __future__ import annotations
@@ -90,11 +86,14 @@ def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.n
 
 
 def _payload_fields(base: mujoco.MjModel, robot, body: int, payloads: np.ndarray):
-    """Per-simulation fields of ``body`` for each run's payload (as MujocoPlant adds it)."""
+    """Per-simulation fields of ``body`` for each run's payload (as MujocoPlant adds it), from
+    one copy of ``base`` whose fields are reset before each distinct payload is added."""
     names = ("body_mass", "body_ipos", "body_inertia", "body_iquat")
-    per_payload = {}  # one model per distinct payload
+    m, bare = copy.copy(base), [np.array(getattr(base, k)[body]) for k in names]
+    per_payload = {}
     for p in {float(p) for p in payloads}:
-        m = copy.copy(base)
+        for k, value in zip(names, bare, strict=True):
+            getattr(m, k)[body] = value
         if p:
             add_payload(m, robot, p)
         per_payload[p] = [np.array(getattr(m, k)[body]) for k in names]
@@ -107,18 +106,14 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     """Step the runs of one group (equal :func:`group_key`, lockstep-able) together; return
     each run's Rollout, as :func:`manitrack.cases.arm.run_experiment` returns it.
     ``progress(k)``: k more runs done (N x the fraction of steps done)."""
-    exp0, setup0 = exps[0], setups[0]
-    law = exp0.controllers[0]
-    robot = setup0.robot
+    exp0, robot, law = exps[0], setups[0].robot, exps[0].controllers[0]
     N, nv = len(exps), robot.nv
-    dt = exp0.dt_control
-    t = control_grid(exp0.duration, dt)
+    t = control_grid(exp0.duration, exp0.dt_control)
     n = len(t)
-
     plant = make_plant(exp0.replace(**{PAYLOAD_KEY: 0.0}), robot)
     if not plant._identity:  # noqa: SLF001 - joint order differs: map in a later version
         raise ValueError("lockstep needs MuJoCo's joint order to equal Pinocchio's")
-    k = int(round(dt / plant.dt))
+    k = int(round(exp0.dt_control / plant.dt))
     B = mj_batch.Batch(plant.model, N, max(1, int(threads)))
     payloads = np.array([e.realism().payload_kg for e in exps], float)
     ee, ee_p = ee_body(plant.model, robot)  # the frame's placement in its joint's body
@@ -137,43 +132,38 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     damping = robot.damping if exp0.compensate_damping else np.zeros(nv)
     nomp = max(1, omp_threads or (threads if _omp.PASSIVE else 1))  # see manitrack._omp
     kernel = CONTROLLERS[law].batch(
-        robot, R, Rd, Rdd, np.stack([np.diag(s.gains[law].kp) for s in setups]),
-        np.stack([np.diag(s.gains[law].kd) for s in setups]),
+        robot, R, Rd, Rdd, *(np.stack([np.diag(getattr(s.gains[law], g)) for s in setups])
+                             for g in ("kp", "kd")),
         np.array([e.inertia_scale for e in exps], float)[:, None], damping,
         damping_step(exp0) * damping, nomp)
     lim = np.asarray(robot.effort_limit, float)
-    sat = np.array([e.saturate for e in exps])
-    delay = np.array([e.delay for e in exps])
-    nz_q = np.zeros((n, N, nv)) if any(e.noise_q for e in exps) else None
-    nz_v = np.zeros((n, N, nv)) if any(e.noise_qdot for e in exps) else None
+    sat, delay = np.array([e.saturate for e in exps]), np.array([e.delay for e in exps])
+    noise = {key: np.zeros((n, N, nv)) for key in ("noise_q", "noise_qdot")
+             if any(getattr(e, key) for e in exps)}
     for j, e in enumerate(exps):
         # the serial runner's draws: run_experiment seeds seed + 1, one child per controller
         rng = np.random.default_rng(np.random.default_rng(e.seed + 1).integers(2**63))
-        if e.noise_q:
-            nz_q[:, j] = rng.normal(0.0, e.noise_q, size=(n, nv))
-        if e.noise_qdot:
-            nz_v[:, j] = rng.normal(0.0, e.noise_qdot, size=(n, nv))
+        for key, Z in noise.items():  # q first, then qdot
+            if getattr(e, key):
+                Z[:, j] = rng.normal(0.0, getattr(e, key), size=(n, nv))
+    noise_q, noise_v = noise.get("noise_q"), noise.get("noise_qdot")
 
     Q, V, TAU = (np.empty((n, N, nv)) for _ in range(3))  # the log, time-major
     EE = np.empty((n, N, 3))  # MuJoCo's end-effector positions: the logged state's at k = 1
     B.reset()
     qpos[:] = np.stack([s.q0 for s in setups])
     qvel[:] = np.stack([s.v0 for s in setups])
-    prev = None
-    last = np.full(N, n)
-    lo = 0  # first row not checked yet
-    reason: list[str | None] = [None] * N
-    active = np.ones(N, bool)
-    ids = None
-    any_sat, any_delay = sat.any(), delay.any()
-    reported = 0  # runs reported to progress
-    report_every = max(1, n // 100)
+    prev, ids, reason = None, None, [None] * N
+    last, active, none = np.full(N, n), np.ones(N, bool), np.zeros(N, bool)
+    to_ee = np.kron(np.eye(3), ee_p[:, None])  # row-major xmat (N, 9) @ to_ee = R ee_p (N, 3)
+    lo = reported = 0  # first row not checked yet; runs reported to progress
+    any_sat, any_delay, report_every = sat.any(), delay.any(), max(1, n // 100)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     for i in range(n):
         Q[i] = qpos
         V[i] = qvel
-        tau = applied = kernel(i, Q[i] if nz_q is None else Q[i] + nz_q[i],
-                               V[i] if nz_v is None else V[i] + nz_v[i])
+        tau = applied = kernel(i, Q[i] if noise_q is None else Q[i] + noise_q[i],
+                               V[i] if noise_v is None else V[i] + noise_v[i])
         if any_delay:
             held = tau.copy() if prev is None else prev
             applied = np.where(delay[:, None], held, tau)
@@ -181,13 +171,14 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if any_sat:
             applied = np.where(sat[:, None], np.clip(applied, -lim, lim), applied)
         TAU[i] = applied
-        bad_tau = ~(np.abs(applied.sum(axis=1)) < TORQUE_BOUND) & active  # also NaN
         qfrc[:] = applied
-        if bad_tau.any():
+        bad_tau = none  # unless a row's sum may pass the bound (a NaN fails the first test)
+        if not np.abs(applied).max() * nv < TORQUE_BOUND:
+            bad_tau = ~(np.abs(applied.sum(axis=1)) < TORQUE_BOUND) & active  # also NaN
             qfrc[bad_tau] = 0.0  # not applied (the serial runner stops before stepping it)
         B.step(ids, nstep=k)
-        EE[i] = xpos[:, ee] + np.einsum("nij,j->ni", xmat[:, ee].reshape(N, 3, 3), ee_p)
-        if bad_tau.any() or i - lo >= CHECK_EVERY or i == n - 1:
+        EE[i] = xpos[:, ee] + xmat[:, ee] @ to_ee
+        if bad_tau is not none and bad_tau.any() or i - lo >= CHECK_EVERY or i == n - 1:
             stopped = _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason)
             lo = i + 1
             if stopped.any():
@@ -199,32 +190,29 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         if progress is not None and i % report_every == 0 and N * i // n > reported:
             progress(N * i // n - reported)
             reported = N * i // n
-    wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
+    wall, cpu = (time.perf_counter() - t_wall) / N, (time.process_time() - t_cpu) / N
     if progress is not None and N > reported:
         progress(N - reported)
     ee_ref = {key: robot.ee_positions(ref.r) for key, ref in sampled.items()}  # once each
-    return [_rollout(e, s, law, t[:m], *(X[:m, j] for X in (Q, V, R, Rd, Rdd, TAU)),
-                     reason[j], wall / N, cpu / N, type(plant).__name__,
-                     (EE[:m, j].copy(), ee_ref[id(s.reference)][:m].copy()) if k == 1 else None)
-            for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True))]
-
-
-def _rollout(exp, setup, law, t, Q, V, R, Rd, Rdd, TAU, reason, wall, cpu, plant,
-             ee) -> Rollout:
-    """One run's Rollout with the serial runner's derived arrays and metadata."""
-    controller = make_controller(law, setup.controller_robot, setup.gains[law],
-                                 **controller_options(exp, law, setup.reference))
-    meta_robot = robot_meta(setup.robot)
-    meta = {"experiment": exp.as_dict(), "stability": setup.stability[law], "label": law,
-            "robot": meta_robot, "controller": law, "plant": plant,
-            "dt_control": exp.dt_control, "log_every": 1, "engine": "lockstep",
-            "duration_requested_s": float(exp.duration), "realism": exp.realism().describe(),
-            "diverged": reason is not None, "reason": reason, "wall_time_s": wall,
-            "cpu_time_s": cpu, "controller_config": controller.describe(),
-            "effort_limit": meta_robot["effort_limit"]}
-    ro = finish_rollout(controller, t, *(np.ascontiguousarray(a) for a in (Q, V, R, Rd, Rdd, TAU)),
-                        meta=meta, ee=ee)
-    if hasattr(setup.reference, "task_arrays"):  # an end-effector reference: its frame
-        ro = Rollout(arrays={**ro.arrays, **setup.reference.task_arrays(ro.t, ro.q)},
-                     meta={**ro.meta, "ee_reference": setup.reference.describe()})
-    return ro
+    meta_robot = robot_meta(robot)  # once per group: every run's robot is the group's
+    rollouts = []
+    for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True)):
+        # one run's Rollout with the serial runner's derived arrays and metadata
+        controller = make_controller(law, s.controller_robot, s.gains[law],
+                                     **controller_options(e, law, s.reference))
+        meta = {"experiment": e.as_dict(), "stability": s.stability[law], "label": law,
+                "robot": meta_robot, "controller": law, "plant": type(plant).__name__,
+                "dt_control": e.dt_control, "log_every": 1, "engine": "lockstep",
+                "duration_requested_s": float(e.duration), "realism": e.realism().describe(),
+                "diverged": reason[j] is not None, "reason": reason[j], "wall_time_s": wall,
+                "cpu_time_s": cpu, "controller_config": controller.describe(),
+                "effort_limit": meta_robot["effort_limit"]}
+        ro = finish_rollout(controller, t[:m], *(np.ascontiguousarray(X[:m, j])
+                                                 for X in (Q, V, R, Rd, Rdd, TAU)), meta=meta,
+                            ee=(EE[:m, j].copy(), ee_ref[id(s.reference)][:m].copy())
+                            if k == 1 else None)
+        if hasattr(s.reference, "task_arrays"):  # an end-effector reference: its frame
+            ro = Rollout(arrays={**ro.arrays, **s.reference.task_arrays(ro.t, ro.q)},
+                         meta={**ro.meta, "ee_reference": s.reference.describe()})
+        rollouts.append(ro)
+    return rollouts

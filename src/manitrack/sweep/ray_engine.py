@@ -43,8 +43,9 @@ def shipped_package(tmp: Path) -> Path:
 
 
 def _chunk_task(spec, indices, logs_dir):
-    from manitrack.sweep.engine import run_chunk
+    from manitrack.sweep.engine import one_thread, run_chunk
 
+    one_thread()
     return run_chunk(spec, indices, threads=1, logs_dir=logs_dir)
 
 
@@ -53,7 +54,7 @@ def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
                       address: str | None = None, logs_dir: str | None = None) -> None:
     """Run chunks ``todo`` of ``plan`` as Ray tasks; call ``finished(k, rows)`` as each ends."""
     ray = require_ray()
-    from manitrack.sweep.engine import to_ship
+    from manitrack.sweep.engine import collect, to_ship
 
     env = {"env_vars": {"OMP_WAIT_POLICY": "passive"}}
     started = False
@@ -69,11 +70,7 @@ def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
     try:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_chunk_task)
         spec_ref = ray.put(to_ship(spec))
-        pending = {task.remote(spec_ref, plan[k], logs_dir): k for k in todo}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                finished(pending.pop(ref), ray.get(ref))
+        collect({task.remote(spec_ref, plan[k], logs_dir).future(): k for k in todo}, finished)
     finally:
         if started:
             ray.shutdown()

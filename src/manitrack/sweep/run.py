@@ -18,7 +18,7 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import Executor, as_completed
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from manitrack.errors import ConfigurationError
 from manitrack.results import HOLDER, Claim, claim, write_errors, write_summary
 from manitrack.rollout import write_json_atomic
 from manitrack.sweep import output
-from manitrack.sweep.engine import chunks, prepare_all, run_chunk, to_ship
+from manitrack.sweep.engine import chunks, collect, one_thread, prepare_all, run_chunk, to_ship
 from manitrack.sweep.spec import SweepSpec
 
 FORMAT = "manitrack.sweep/1"
@@ -197,6 +197,7 @@ def worker_pool(workers: int, n_tasks: int):
 
 def _worker_init(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    one_thread()
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -217,9 +218,8 @@ def run_chunks_local(spec: SweepSpec, plan: list[list[int]], todo: list[int],
     ``progress(n)`` per run and ``finished(k, rows, counted=True)``."""
     if pool is not None and len(todo) > 1:
         shipped = to_ship(spec)
-        futures = {pool.submit(run_chunk, shipped, plan[k], logs_dir=logs_dir): k for k in todo}
-        for fut in as_completed(futures):
-            finished(futures.pop(fut), fut.result())  # popped: rows are not kept here
+        collect({pool.submit(run_chunk, shipped, plan[k], logs_dir=logs_dir): k for k in todo},
+                finished)
         return
     for k in todo:
         finished(k, run_chunk(spec, plan[k], threads=workers, pool=pool, progress=progress,
