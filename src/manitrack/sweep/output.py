@@ -45,9 +45,7 @@ def _table(rows: list[dict[str, Any]], out: Path, fingerprint: str | None = None
     import pyarrow as pa
 
     rows = relative_paths(rows, out)  # a URDF's, a CSV's path: relative to the folder
-    columns: dict[str, None] = {}
-    for row in rows:
-        columns.update(dict.fromkeys(row))
+    columns = dict.fromkeys(c for row in rows for c in row)  # every row's, in first-seen order
     table = pa.table({c: pa.array([row.get(c) for row in rows]) for c in columns})
     return table if fingerprint is None else table.replace_schema_metadata({FP_KEY: fingerprint})
 
@@ -83,8 +81,8 @@ def read_chunk(out: Path, k: int, fingerprint: str) -> tuple[list[dict[str, Any]
     return table.to_pylist(), ""
 
 
-def write_table(out: Path, rows: list[dict[str, Any]]):
-    """table.parquet and table.csv, rows in run order; returns the pyarrow table."""
+def write_table(out: Path, rows: list[dict[str, Any]]) -> None:
+    """table.parquet and table.csv, rows in run order."""
     import pyarrow.csv as pcsv
 
     rows = sorted(rows, key=lambda r: r["run"])
@@ -93,7 +91,6 @@ def write_table(out: Path, rows: list[dict[str, Any]]):
     buf = io.BytesIO()
     pcsv.write_csv(table, buf)
     write_bytes_atomic(out / "table.csv", buf.getvalue())
-    return table
 
 
 # ---------------------------------------------------------------------- statistics

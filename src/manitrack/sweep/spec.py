@@ -32,9 +32,6 @@ from manitrack.model.catalog import did_you_mean
 DRAW = {"uniform": lambda rng, a, b: rng.uniform(a, b),
         "normal": lambda rng, a, b: rng.normal(a, b),  # mean, standard deviation
         "log-uniform": lambda rng, a, b: np.exp(rng.uniform(np.log(a), np.log(b)))}
-DISTRIBUTIONS = tuple(DRAW)
-SECTIONS = ("sweep", "base", "grid", "random")
-SWEEP_KEYS = ("seed", "draws", "chunk_size", "name")
 DEFAULT_CHUNK = 64
 LAW_KEY = "controllers"
 
@@ -170,9 +167,9 @@ def _distribution(where: str, key: str, value: Any) -> tuple[str, float, float]:
     if not (isinstance(value, dict) and len(value) == 1):
         raise ConfigurationError(
             f"{where}: {key} must be one distribution, e.g. {key} = {{ uniform = [0.0, 1.0] }} "
-            f"(one of {', '.join(DISTRIBUTIONS)}), got {value!r}")
+            f"(one of {', '.join(DRAW)}), got {value!r}")
     (dist, params), = value.items()
-    _known_keys(f"{where}: {key}: distribution", [dist], DISTRIBUTIONS)
+    _known_keys(f"{where}: {key}: distribution", [dist], DRAW)
     ok = (isinstance(params, list) and len(params) == 2
           and all(isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p)
                   for p in params))
@@ -202,12 +199,12 @@ def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     text, data = read_toml(path, "sweep file")
     where = path.name
-    _known_keys(f"{where}: section", data, SECTIONS)
+    _known_keys(f"{where}: section", data, ("sweep", "base", "grid", "random"))
     for section in ("sweep", "grid", "random"):
         if not isinstance(data.get(section, {}), dict):
             raise ConfigurationError(f"{where}: [{section}] must be a table, got {data[section]!r}")
     meta = data.get("sweep", {})
-    _known_keys(f"{where}: [sweep]", meta, SWEEP_KEYS)
+    _known_keys(f"{where}: [sweep]", meta, ("seed", "draws", "chunk_size", "name"))
     base_raw, folder = data.get("base", {}), path.parent
     if isinstance(base_raw, str):  # a --config file: its paths read from its own folder
         folder = (path.parent / base_raw).parent
