@@ -291,6 +291,25 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
                                               output.chunk_fingerprint(spec, plan[k]))[0])
 
 
+def _thread_counts() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info()]
+
+
+def test_workers_run_one_blas_and_one_openmp_thread():
+    """Two workers on two cores: each one's BLAS and OpenMP pools are of one thread, so they do
+    not start two each and fight over the cores (the sweep's own process keeps its own)."""
+    from manitrack.sweep import run as run_mod
+
+    pool = run_mod.worker_pool(2, 2)
+    try:
+        counts = pool.submit(_thread_counts).result()
+    finally:
+        pool.shutdown()
+    assert counts and set(counts) == {1}, counts
+
+
 def test_progress_moves_per_run(tmp_path):
     """Run here, a chunk ticks the progress bar once per serial run, and in runs while a
     lockstep group steps."""

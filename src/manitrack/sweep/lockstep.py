@@ -11,6 +11,7 @@ and each run comes back as its Rollout. The steps in detail: docs/sweeps.md.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from collections.abc import Callable
 
@@ -48,7 +49,8 @@ PER_RUN_KEYS = frozenset({
 
 def group_key(exp: Experiment) -> tuple:
     """Runs with equal keys can share one batch (see the module docstring)."""
-    return tuple((k, repr(v)) for k, v in sorted(exp.as_dict().items()) if k not in PER_RUN_KEYS)
+    return tuple((f.name, repr(getattr(exp, f.name))) for f in dataclasses.fields(exp)
+                 if f.name not in PER_RUN_KEYS)
 
 
 def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
