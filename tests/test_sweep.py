@@ -339,8 +339,11 @@ def _children(pid: int) -> list[int]:
 
 
 def _alive(pid: int) -> bool:
+    """Whether a thread of ``pid`` has not exited yet: the process's files (the folder's lock)
+    are closed with its last thread, which may come after the main thread shows as a zombie."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        return any((Path(f"/proc/{pid}/task") / tid / "stat").read_text().rsplit(")", 1)[1]
+                   .split()[0] != "Z" for tid in os.listdir(f"/proc/{pid}/task"))
     except OSError:
         return False
 

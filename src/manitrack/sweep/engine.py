@@ -32,9 +32,10 @@ ENGINE_SERIAL = "serial"
 
 
 def chunks(spec: SweepSpec) -> list[list[int]]:
-    """Run indices of each chunk, in a fixed order that depends only on the sweep file."""
+    """Run indices of each chunk, in a fixed order that depends only on the sweep file (the
+    runs registered for :func:`runs_of`: workers forked later find them, not derive them)."""
     groups: dict[tuple, list[int]] = {}
-    for run in spec.runs():
+    for run in runs_of(spec):
         key = group_key(run.experiment) if run.case == "arm" else (run.case,)
         groups.setdefault(key, []).append(run.index)
     size = spec.chunk_size

@@ -197,7 +197,6 @@ def worker_pool(workers: int, n_tasks: int):
 
 def _worker_init(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    one_thread()
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -205,6 +204,7 @@ def _worker_init(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True, name="watch-sweep").start()
+    one_thread()
 
 
 def run_chunks_local(spec: SweepSpec, plan: list[list[int]], todo: list[int],
