@@ -239,9 +239,16 @@ def test_bench_script_runs():
     assert abs(out["payload_2.5kg_error"]) < 0.02, out
 
 
-def test_cli_overwrite_replaces_its_own_results(tmp_path, capsys):
+def test_cli_overwrite_replaces_its_own_results(tmp_path, capsys, monkeypatch):
     """--out that holds results: refused without --overwrite (before any work), replaced
     with it (the writer was claimed without --overwrite and refused it after the design)."""
+    import functools
+
+    import manitrack.identify as identify_api
+
+    # the folder handling is under test, not the design: one optimiser iteration (of 40)
+    design = functools.partial(identify_api.design_excitation, iterations=1)
+    monkeypatch.setattr(identify_api, "design_excitation", design)
     cmd = ["identify", "--robot", "ur5", "--design", "--duration", "5", "--out",
            str(tmp_path / "exc")]
     assert main(cmd) == 0
