@@ -50,33 +50,51 @@ def chromium() -> str:
 
 
 def screenshots(chromium: str, pages: dict, workdir, sizes: dict | None = None,
-                flags: dict | None = None, logs: dict | None = None) -> dict[str, np.ndarray]:
-    """Render each HTML file (name -> path) in its own headless Chromium, all in parallel;
-    ``sizes`` gives a page's window (default WIDTH x HEIGHT), ``flags`` adds Chromium flags per
-    page, ``logs`` (a dict) receives each page's stderr."""
-    procs = {}
-    for name, page in pages.items():
-        size = (sizes or {}).get(name, (WIDTH, HEIGHT))
-        png = workdir / f"{name}.png"
-        profile = workdir / f"profile-{name}"  # a fresh profile: no state, no first-run work
-        cmd = [chromium, *CHROMIUM_FLAGS, *(flags or {}).get(name, ()),
-               f"--window-size={size[0]},{size[1]}", f"--user-data-dir={profile}",
-               f"--screenshot={png}", page.as_uri()]
-        procs[name] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE), png)
-    images = {}
-    for name, (proc, png) in procs.items():
+                log: bool = False) -> tuple[dict[str, np.ndarray], str]:
+    """Render every HTML file (name -> path) at once, in two headless Chromium processes (one
+    per core), each showing half the pages as iframes of their window size (``sizes``, default
+    WIDTH x HEIGHT; inside, a page sees that size as its window) side by side in one screenshot,
+    cut apart again. Returns (name -> screenshot, Chromium's stderr: with ``log``, every console
+    message, naming its page)."""
+    size = {name: (sizes or {}).get(name, (WIDTH, HEIGHT)) for name in pages}
+    halves: tuple[list, list] = ([], [])  # balanced by file size (the meshes), largest first
+    for name in sorted(pages, key=lambda n: -pages[n].stat().st_size):
+        min(halves, key=lambda h: sum(pages[n].stat().st_size for n in h)).append(name)
+    procs = []
+    for k, sheet_names in enumerate(halves):
+        boxes, x, y, row_h = {}, 0, 0, 0
+        for name in sheet_names:  # rows at most 2 x 1280 px wide
+            w, h = size[name]
+            if x and x + w > 2 * FRAME[0]:
+                x, y, row_h = 0, y + row_h, 0
+            boxes[name] = (x, y)
+            x, row_h = x + w, max(row_h, h)
+        sheet, png = workdir / f"sheet{k}.html", workdir / f"sheet{k}.png"
+        sheet.write_text('<html><body style="margin:0">' + "".join(
+            f'<iframe src="{pages[n].as_uri()}" style="position:absolute; left:{bx}px; '
+            f'top:{by}px; width:{size[n][0]}px; height:{size[n][1]}px; border:0"></iframe>'
+            for n, (bx, by) in boxes.items()) + "</body></html>")
+        window = (max(bx + size[n][0] for n, (bx, _) in boxes.items()),
+                  max(by + size[n][1] for n, (_, by) in boxes.items()))
+        cmd = [chromium, *CHROMIUM_FLAGS, *(("--enable-logging=stderr", "--v=0") if log else ()),
+               f"--window-size={window[0]},{window[1]}", f"--user-data-dir={workdir / f'p{k}'}",
+               f"--screenshot={png}", sheet.as_uri()]  # a fresh profile: no state to load
+        procs.append((subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE), png,
+                      boxes, window))
+    images, log_text = {}, ""
+    for proc, png, boxes, window in procs:
         try:
-            _, err = proc.communicate(timeout=120)
+            _, err = proc.communicate(timeout=300)
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()
-        assert png.is_file(), f"chromium wrote no screenshot of {name}: {err.decode()[-2000:]}"
-        if logs is not None:
-            logs[name] = err.decode(errors="replace")
-        images[name] = np.asarray(Image.open(png).convert("RGB"), dtype=int)
-        size = (sizes or {}).get(name, (WIDTH, HEIGHT))
-        assert images[name].shape == (size[1], size[0], 3)
-    return images
+        log_text += err.decode(errors="replace")
+        assert png.is_file(), f"chromium wrote no screenshot of {list(boxes)}: {log_text[-2000:]}"
+        img = np.asarray(Image.open(png).convert("RGB"), dtype=int)
+        assert img.shape == (window[1], window[0], 3)
+        images.update({n: img[by : by + size[n][1], bx : bx + size[n][0]]
+                       for n, (bx, by) in boxes.items()})
+    return images, log_text
 
 
 def scene_region(img: np.ndarray) -> np.ndarray:
@@ -109,10 +127,10 @@ FRAME = (1280, 800)  # [px] the window of the framing checks
 
 @pytest.fixture(scope="module")
 def shots(chromium, tmp_path_factory, panda):
-    """Every page of this file, rendered once and all at once (one Chromium each, in parallel):
+    """Every page of this file, rendered once and all at once (:func:`screenshots`):
     the empty scene; one Panda (computed torque: orange) at two times 0.5 s apart, 800 x 600;
     the framing pages (one and three robots, a UR3 and a Panda, 1280 x 800); the pose pages.
-    Returns (name -> screenshot, name -> Chromium's stderr)."""
+    Returns (name -> screenshot, Chromium's stderr with the pages' console messages)."""
     from test_viz import CONTROLLERS, synthetic_rollout
 
     from manitrack.cli import main
@@ -133,14 +151,14 @@ def shots(chromium, tmp_path_factory, panda):
             pages["one-earlier"] = write_html(runs[1:2], work / "earlier.html", paused_at=0.0)
     # a pose page plays its animation from load and cannot be opened paused, so "start" is a
     # 0.05 s run (2 frames at 30 fps): the body stays 0.5 m and 120 deg off its ghost at any
-    # screenshot time; "run" is manitrack pose's default 10 s tumble, caught wherever it is
-    for name, extra in (("start", ["--reference", "rest", "--duration", "0.05"]), ("run", [])):
+    # screenshot time; "run" is a 2 s stretch of manitrack pose's default tumble, caught
+    # wherever it is
+    for name, extra in (("start", ["--reference", "rest", "--duration", "0.05"]),
+                        ("run", ["--duration", "2"])):
         pages[name] = work / f"{name}.html"
         assert main(["pose", "--plant", "mujoco", *extra, "--no-plot", "--out",
                      str(work / name), "--html", str(pages[name])]) == 0
-    logs: dict[str, str] = {}
-    flags = {name: ("--enable-logging=stderr", "--v=0") for name in ("start", "run")}
-    return screenshots(chromium, pages, work, sizes=sizes, flags=flags, logs=logs), logs
+    return screenshots(chromium, pages, work, sizes=sizes, log=True)
 
 
 @pytest.fixture(scope="module")
@@ -251,10 +269,12 @@ def pose_pages(shots):
 
 
 def test_pose_page_draws_the_body_and_its_ghost(pose_pages):
-    shots, logs = pose_pages
-    for name in ("start", "run"):  # Chromium logs every console message as a CONSOLE line
-        console = [line for line in logs[name].splitlines() if ":CONSOLE" in line]
-        assert not console, f"console messages on the pose page ({name}): {console[:5]}"
+    shots, log = pose_pages
+    # Chromium logs every console message as a CONSOLE line naming its page (its source)
+    console = [line for line in log.splitlines() if ":CONSOLE" in line]
+    for name in ("start", "run"):
+        mine = [line for line in console if f"/{name}.html" in line]
+        assert not mine, f"console messages on the pose page ({name}): {mine[:5]}"
     empty = scene_region(shots["empty"])
     assert pink(empty).sum() < 20 and glass(empty).sum() < 20  # the empty scene has neither
     for name in ("start", "run"):

@@ -171,10 +171,14 @@ def test_corrupt_log_names_the_file(tmp_path):
 def test_corrupt_or_inconsistent_summary(tmp_path, ur5_runs):
     folder = write_results(tmp_path, ur5_runs[:1])
     (folder / "summary.json").write_text("{not json")
-    with pytest.raises(ResultsError, match="summary.json is corrupt.*delete it"):
+    with pytest.raises(ResultsError, match="summary.json is not valid JSON.*re-run"):
+        load_runs(folder)
+    write_json_atomic(folder / "summary.json", {"format": "manitrack.results/1",
+                                                "runs": [{"file": "gone.npz"}]})
+    with pytest.raises(ResultsError, match=r"lists gone.npz, which is not in .*re-run"):
         load_runs(folder)
     write_json_atomic(folder / "summary.json", {"runs": [{"file": "gone.npz"}]})
-    with pytest.raises(ResultsError, match=r"lists logs that are not in .*\['gone.npz'\]"):
+    with pytest.raises(ResultsError, match=r"has format None, expected 'manitrack.results/1'"):
         load_runs(folder)
 
 
@@ -367,22 +371,31 @@ async def _receive_scene(ws_url: str, expected_paths: set[str], timeout: float) 
     return messages
 
 
-def test_live_viewer_serves_the_scene(ur5_runs):
+@pytest.fixture(scope="module")
+def live_viewer(ur5_runs):
+    """One live viewer (its own loopback server) for the tests of this section; closing it
+    must stop the server."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", ReplayWarning)  # the UR5 meshes must load
         viewer = serve(ur5_runs[:2], fps=10)
     proc = viewer.server  # our loopback server (manitrack.viz.server)
     try:
-        assert viewer.url.startswith("http://127.0.0.1:")
-        page = urllib.request.urlopen(viewer.url, timeout=10).read().decode()
-        assert "MeshCat.Viewer" in page and "main.min.js" in page
-        script = urllib.request.urlopen(viewer.url + "main.min.js", timeout=10).read()
-        assert len(script) > 500_000  # meshcat's bundled three.js viewer
-        ws_url = viewer.url.replace("http://", "ws://").replace("/static/", "/")
-        sent = {c["path"] for c in viewer.scene.commands if c["type"] == "set_object"}
-        messages = asyncio.run(_receive_scene(ws_url, sent, timeout=20))
+        yield viewer
     finally:
         viewer.close()
+    assert proc.poll() is not None, "close() left the meshcat server running"
+
+
+def test_live_viewer_serves_the_scene(live_viewer):
+    viewer = live_viewer
+    assert viewer.url.startswith("http://127.0.0.1:")
+    page = urllib.request.urlopen(viewer.url, timeout=10).read().decode()
+    assert "MeshCat.Viewer" in page and "main.min.js" in page
+    script = urllib.request.urlopen(viewer.url + "main.min.js", timeout=10).read()
+    assert len(script) > 500_000  # meshcat's bundled three.js viewer
+    ws_url = viewer.url.replace("http://", "ws://").replace("/static/", "/")
+    sent = {c["path"] for c in viewer.scene.commands if c["type"] == "set_object"}
+    messages = asyncio.run(_receive_scene(ws_url, sent, timeout=20))
     paths = {m["path"] for m in messages if m["type"] == "set_object"}
     assert path_string("robots") in paths
     robots = next(
@@ -397,7 +410,6 @@ def test_live_viewer_serves_the_scene(ur5_runs):
     # a browser must receive the objects before the animation that moves them
     assert kinds.index("set_object") < kinds.index("set_animation")
     assert messages.index(robots) < kinds.index("set_animation")
-    assert proc.poll() is not None  # close() stopped the server
 
 
 # ----------------------------------------------------------------------------- the meshcat server
@@ -422,12 +434,8 @@ def _listening_addresses(pid: int) -> list[str]:
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/net"), reason="reads Linux's /proc/net/tcp")
-def test_meshcat_server_listens_on_loopback_only(ur5_runs):
-    viewer = serve(ur5_runs[:1], fps=5)
-    try:
-        addresses = _listening_addresses(viewer.server.pid)
-    finally:
-        viewer.close()
+def test_meshcat_server_listens_on_loopback_only(live_viewer):
+    addresses = _listening_addresses(live_viewer.server.pid)
     assert len(addresses) >= 2  # the web page (HTTP + websocket) and ZeroMQ
     # 0100007F is 127.0.0.1 (little-endian hex); meshcat's own server listens on 00000000
     assert all(a.split(":")[0] == "0100007F" for a in addresses), addresses

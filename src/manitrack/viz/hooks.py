@@ -1,11 +1,5 @@
-"""The scene hook of each case: what one run shows, as parts for :func:`~.scene.build_scene`.
-
-A hook takes a run, the indices of the logged samples shown at the animation frames, the run's
-colour and a dict shared by the runs of one scene (a mesh is stored once however many runs show
-it), and returns a :class:`RunView`: parts, each a three.js geometry and material at one pose per
-frame (or still), and the points [m] the view must hold. What each case shows is its
-:data:`LEGEND` entry; adding a case is one function here and one entry in :data:`HOOKS` and
-:data:`LEGEND`.
+"""The scene hook of each case: (run, sample index per frame, colour, dict shared by the runs
+of a scene) -> :class:`RunView`, the parts and the points the view must hold (docs/replay.md).
 """
 
 from __future__ import annotations
@@ -17,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 from meshcat import geometry as g
+from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from manitrack.geometry.se3 import pose
@@ -98,40 +93,34 @@ def _joint_poses(model: pin.Model, qs: np.ndarray) -> np.ndarray:
     return out
 
 
-def _local_corners(geometry: dict) -> np.ndarray:
-    """The 8 corners (8, 3) [m] of a part's bounding box in its own frame."""
-    kind = geometry.get("type")
-    if kind == "BufferGeometry":
+def _outline(geometry: dict) -> np.ndarray:
+    """Points (k, 3) [m] of a part, in its own frame, that hold its extent along any direction:
+    a mesh's convex-hull vertices; the corners of a primitive's box (viz/visual's kinds,
+    centred; three.js cylinders along y)."""
+    if geometry.get("type") == "BufferGeometry":
         raw = geometry["data"]["attributes"]["position"]["array"]
-        v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3)
-        lo, hi = v.min(axis=0), v.max(axis=0)
-    else:  # a centred box, sphere or cylinder (three.js: axis along y): viz/visual's kinds
-        r = max(geometry.get(k, 0.0) for k in ("radius", "radiusTop", "radiusBottom"))
-        hi = (0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
-              if kind == "BoxGeometry" else np.array([r, geometry.get("height", 2 * r) / 2, r]))
-        lo = -hi
-    return np.array(list(itertools.product(*zip(lo, hi, strict=True))), float)
+        v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3).astype(float)
+        return v[ConvexHull(v).vertices] if len(v) > 3 else v
+    r = max(geometry.get(k, 0.0) for k in ("radius", "radiusTop", "radiusBottom"))
+    hi = (0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
+          if geometry["type"] == "BoxGeometry" else np.array([r, geometry.get("height", 2 * r) / 2,
+                                                              r]))
+    return np.array(list(itertools.product(*zip(-hi, hi, strict=True))), float)
 
 
-def _mesh_points(visual: RobotVisual, poses: np.ndarray, max_frames: int = 40) -> np.ndarray:
-    """World corners of every part's bounding box at up to ``max_frames`` of the poses."""
+def _mesh_points(visual: RobotVisual, poses: np.ndarray, shared: dict,
+                 max_frames: int = 40) -> np.ndarray:
+    """World points of every part's outline at up to ``max_frames`` of the poses."""
     frames = poses[:: max(1, len(poses) // max_frames)]
     out = [np.zeros((0, 3))]
     for part in visual.parts:
-        c = np.c_[_local_corners(part.geometry), np.ones(8)]  # (8, 4)
+        local = shared.get(("outline", part.geometry["uuid"]))
+        if local is None:
+            local = shared[("outline", part.geometry["uuid"])] = _outline(part.geometry)
         world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
-        out.append(np.einsum("fij,kj->fki", world, c)[..., :3].reshape(-1, 3))
+        out.append((np.einsum("fij,kj->fki", world[:, :3, :3], local)
+                    + world[:, None, :3, 3]).reshape(-1, 3))
     return np.concatenate(out)
-
-
-def _target_frames(run: ReplayRun, idx: np.ndarray) -> np.ndarray | None:
-    """Poses (n, 4, 4) of the end-effector target at the frames, for a run along an
-    end-effector reference (arrays ``ee_pos_ref``, ``ee_quat_ref`` (qw, qx, qy, qz)); else None."""
-    arrays = run.rollout.arrays
-    if "ee_quat_ref" not in arrays or "ee_pos_ref" not in arrays:
-        return None
-    quat = np.asarray(arrays["ee_quat_ref"], float)[idx]
-    return pose(quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])  # normalised
 
 
 def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
@@ -153,10 +142,13 @@ def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
         parts.append(Part(name, marker, g.MeshBasicMaterial(color=c).lower(None),
                           pose(np.broadcast_to(np.eye(3), (len(idx), 3, 3)), path[idx])))
         parts.append(_line(f"{name}_path", path, c))
-    target = _target_frames(run, idx)
-    if target is not None:  # an end-effector reference: its target frame, moving
-        parts.append(_triad("ee_target", TARGET_FRAME_SIZE, target))
-    points = np.concatenate([_mesh_points(vis, poses_q), _mesh_points(vis, poses_r),
+    arrays = run.rollout.arrays
+    if "ee_quat_ref" in arrays and "ee_pos_ref" in arrays:  # an end-effector reference: its
+        quat = np.asarray(arrays["ee_quat_ref"], float)[idx]  # target frame (qw, qx, qy, qz)
+        parts.append(_triad("ee_target", TARGET_FRAME_SIZE, pose(
+            quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])))  # normalised
+    points = np.concatenate([_mesh_points(vis, poses_q, shared),
+                             _mesh_points(vis, poses_r, shared),
                              poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
     return RunView(parts, points, 0.0, (vis.note,) if vis.note else ())
 

@@ -1,9 +1,5 @@
-"""One colour per control law, everywhere: plots (report.py) and replays (viz/scene.py).
-
-A law keeps its colour whatever else is shown beside it, so "augmented PD is blue" holds in
-``joint_error.png``, in the torque plot and in ``replay.html``. The colours are matplotlib's
-tab10 (colour-blind friendly, and what the plots used before), in the order the laws were added;
-a label that is not a law (a user's own run) takes the next unused colour of :data:`EXTRA`.
+"""One colour per control law in every plot and replay (matplotlib's tab10, colour-blind
+friendly); a label that is not a law takes the next unused colour of :data:`EXTRA`.
 """
 
 from __future__ import annotations

@@ -1,9 +1,6 @@
-"""Browser replay of saved runs with meshcat: a self-contained HTML file or a live viewer.
-
-:func:`write_html` and :func:`serve` take a results folder, one ``.npz`` log or Rollouts of any
-case (:mod:`manitrack.viz.hooks` draws each) and show the runs side by side on one timeline
-(meshcat's *Animations* menu: play, pause, drag the time slider). Replay never re-simulates;
-nothing is written or served until every log has been read and checked.
+"""Browser replay of saved runs with meshcat: a self-contained HTML file (:func:`write_html`)
+or a live viewer (:func:`serve`), of a results folder, one ``.npz`` log or Rollouts of any case,
+side by side on one timeline. Nothing is written or served until every log has been checked.
 """
 
 from __future__ import annotations
@@ -118,8 +115,10 @@ def write_html(
     if paused_at is not None and not (scene.t0 <= paused_at <= t_last):
         raise ManitrackError(f"paused_at = {paused_at} s is outside the runs' time span "
                              f"[{scene.t0:g}, {t_last:g}] s")
-    replay = {"zoom": scene.zoom, "t0": scene.t0, "speed": scene.speed,
-              "paused_at": None if paused_at is None else scene.animation_time(paused_at)}
+    from manitrack.viz.scene import FILL
+
+    replay = {"zoom": scene.zoom, "fill": FILL, "t0": scene.t0, "speed": scene.speed,
+              "paused_at": None if paused_at is None else (paused_at - scene.t0) / scene.speed}
     page = static_page(scene.commands, title="manitrack replay: " + ", ".join(scene.labels),
                        legend=_legend(scene), replay=replay)
     _warn_notes(scene)

@@ -1,13 +1,9 @@
-"""Reading saved runs for replay: a results folder, one ``.npz`` log, or Rollout objects.
-
-Replay needs the logged ``t``, ``q`` and ``r`` of any case, and for an arm the robot named in the
-log's metadata (and ``ee_pos`` / ``ee_pos_ref`` when logged). Everything is validated here, before
-any scene is built: each problem is a ResultsError naming the file and the fix.
+"""Reading and checking saved runs for replay (a results folder, one ``.npz`` log, Rollouts):
+``t``, ``q``, ``r`` of any case and an arm's robot; each problem a ResultsError with its fix.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,7 +13,7 @@ import numpy as np
 
 from manitrack.errors import ManitrackError, ResultsError
 from manitrack.model import RobotModel, load_robot
-from manitrack.results import resolve_robot_meta
+from manitrack.results import SUMMARY, load_summary, resolve_robot_meta
 from manitrack.rollout import Rollout
 
 #: what :func:`load_runs` accepts
@@ -49,12 +45,9 @@ class ReplayRun:
 
 
 def result_files(path: str | os.PathLike) -> list[Path]:
-    """The rollout files of a results folder (in summary.json order) or the single file given.
-
-    A folder written by ``manitrack run`` / ``manitrack compare`` holds ``summary.json``
-    (``{"runs": [{"file": "<name>.npz", ...}, ...]}``); without it, every ``*.npz`` is taken,
-    sorted by name.
-    """
+    """The rollout files of a results folder (in summary.json order, checked by
+    :func:`manitrack.results.load_summary`), every ``*.npz`` of a folder without summary.json
+    (sorted by name), or the single file given."""
     path = Path(path)
     if not path.exists():
         raise ResultsError(
@@ -63,23 +56,9 @@ def result_files(path: str | os.PathLike) -> list[Path]:
         )
     if path.is_file():
         return [path]
-    summary = path / "summary.json"
-    if summary.is_file():
-        try:
-            runs = json.loads(summary.read_text())["runs"]
-            files = [path / str(run["file"]) for run in runs if run.get("file")]  # refused: none
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-            raise ResultsError(
-                f"{summary} is corrupt or not a manitrack summary ({exc!r}); it should hold "
-                '{"runs": [{"file": "<name>.npz", ...}]}. Re-run the command that wrote it, '
-                "or delete it to replay every .npz in the folder"
-            ) from exc
-        missing = [f.name for f in files if not f.is_file()]
-        if missing:
-            raise ResultsError(
-                f"{summary} lists logs that are not in {path}: {missing}. Re-run the command "
-                "that wrote the folder, or delete summary.json to replay the .npz files present"
-            )
+    if (path / SUMMARY).is_file():  # a refused run has no log
+        files = [path / run["file"] for run in load_summary(path)["runs"]
+                 if isinstance(run, dict) and run.get("file")]
     else:
         files = sorted(path.glob("*.npz"))
     if not files:

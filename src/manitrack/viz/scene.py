@@ -1,11 +1,6 @@
-r"""The replay scene as a list of meshcat commands, shared by the live viewer and the HTML file.
-
-Each run is drawn by its case's scene hook (:mod:`manitrack.viz.hooks`). Under
-``/meshcat/manitrack``: ``robots`` holds a group ``run<k>`` per run with its parts
-``run<k>_<part>``, every geometry stored once and referenced by uuid, and one animation moves
-them; ``labels/run<k>`` is the run's label. Animation frame k (``fps`` frames per second) shows
-the logged sample nearest to simulated time ``t0 + k * speed / fps``; a run that ends early
-(diverged) holds its last finite pose. Layout and framing: docs/replay.md.
+r"""The replay scene as meshcat commands, shared by the live viewer and the HTML file: frame k
+(``fps`` a second) shows the sample nearest to ``t0 + k * speed / fps``. Layout, framing and
+meshcat paths: docs/replay.md.
 """
 
 from __future__ import annotations
@@ -52,10 +47,6 @@ class ReplayScene:
     kind: str = "joint"  # the case shown (:data:`manitrack.viz.hooks.HOOKS`)
     zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`frame_view`
 
-    def animation_time(self, t_sim: float) -> float:
-        """Playback time [s] at which simulated time ``t_sim`` [s] is shown."""
-        return (t_sim - self.t0) / self.speed
-
 
 def _path(*entries: str) -> MeshcatPath:
     return MeshcatPath(ROOT + entries)
@@ -97,14 +88,6 @@ def _track(node: str, frames: np.ndarray, poses: np.ndarray) -> list[dict]:
 
 def _matrix(T: np.ndarray) -> list[float]:
     return [float(x) for x in np.asarray(T).T.reshape(-1)]  # three.js: column-major
-
-
-def _instance(name: str, part: Part, pose: np.ndarray) -> dict:
-    """A three.js object of the replay group: an instance of a part's stored geometry and
-    material (by uuid) at ``pose`` (4, 4)."""
-    return {"uuid": str(uuid.uuid4()), "type": part.type, "name": name,
-            "geometry": part.geometry["uuid"], "material": part.material["uuid"],
-            "matrix": _matrix(pose)}
 
 
 def _label_object(text: str, position: np.ndarray, width: float) -> dict:
@@ -249,7 +232,10 @@ def build_scene(
             materials.setdefault(part.material["uuid"], part.material)
             node = f"run{k}_{part.name}"
             moving = part.poses.ndim == 3
-            members.append(_instance(node, part, part.poses[0] if moving else part.poses))
+            # an instance of the part's stored geometry and material (by uuid)
+            members.append({"uuid": str(uuid.uuid4()), "type": part.type, "name": node,
+                            "geometry": part.geometry["uuid"], "material": part.material["uuid"],
+                            "matrix": _matrix(part.poses[0] if moving else part.poses)})
             if moving:
                 tracks.extend(_track(node, frames, part.poses))
         group = pose(np.eye(3), offset)

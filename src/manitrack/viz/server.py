@@ -1,9 +1,5 @@
-"""A meshcat server that listens on 127.0.0.1 only and dies with the process that started it.
-
-meshcat's :class:`~meshcat.servers.zmqserver.ZMQWebSocketBridge` with both sockets on 127.0.0.1
-(``meshcat-server`` serves HTTP on every interface), exiting as soon as its parent is gone,
-whatever ended it (it checks the parent's pid twice a second; docs/replay.md). :func:`start`
-launches it and returns the process and its URLs; :class:`~.replay.LiveViewer` stops it.
+"""A meshcat server (``ZMQWebSocketBridge``) on 127.0.0.1 only that exits once the process
+that started it is gone, whatever ended it (docs/replay.md). :func:`start` launches it.
 """
 
 from __future__ import annotations

@@ -1,9 +1,5 @@
-"""A robot's visual parts for replay: its URDF meshes, or simple shapes when they cannot be found.
-
-The meshes are the URDF's ``<visual>`` elements as Pinocchio loads them (coal/assimp: DAE, STL,
-OBJ), each turned once into three.js geometry JSON (a ``BufferGeometry``, or a box / sphere /
-cylinder). Without them :func:`robot_visual` draws a sphere per joint and a cylinder per link,
-and says why in :attr:`RobotVisual.note`.
+"""A robot's visual parts for replay as three.js geometry JSON: its URDF ``<visual>`` meshes as
+Pinocchio loads them, or a sphere per joint and a cylinder per link when they cannot be found.
 """
 
 from __future__ import annotations
