@@ -95,12 +95,12 @@ def _joint_poses(model: pin.Model, qs: np.ndarray) -> np.ndarray:
 
 def _outline(geometry: dict) -> np.ndarray:
     """Points (k, 3) [m] of a part, in its own frame, that hold its extent along any direction:
-    a mesh's convex-hull vertices; the corners of a primitive's box (viz/visual's kinds,
-    centred; three.js cylinders along y)."""
+    a mesh's farthest vertex along each of 64 directions (its hull within ~4% of its radius);
+    the corners of a primitive's box (viz/visual's kinds, centred; three.js cylinders along y)."""
     if geometry.get("type") == "BufferGeometry":
         raw = geometry["data"]["attributes"]["position"]["array"]
         v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3).astype(float)
-        return v[ConvexHull(v).vertices] if len(v) > 3 else v
+        return v[np.unique(np.argmax(v @ _ball(1.0).T, axis=0))]
     r = max(geometry.get(k, 0.0) for k in ("radius", "radiusTop", "radiusBottom"))
     hi = (0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
           if geometry["type"] == "BoxGeometry" else np.array([r, geometry.get("height", 2 * r) / 2,
@@ -150,7 +150,9 @@ def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
     points = np.concatenate([_mesh_points(vis, poses_q, shared),
                              _mesh_points(vis, poses_r, shared),
                              poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
-    return RunView(parts, points, 0.0, (vis.note,) if vis.note else ())
+    # the framing's conditions are linear in a point: its convex hull's vertices decide them
+    return RunView(parts, points[ConvexHull(points).vertices], 0.0,
+                   (vis.note,) if vis.note else ())
 
 
 def _ball(radius: float) -> np.ndarray:
