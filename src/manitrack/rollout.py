@@ -7,12 +7,11 @@ in the same folder, then ``os.replace``), so an interrupted write never leaves a
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import tempfile
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,8 +56,10 @@ class Rollout:
 
     plus documented extras: ``ee_pos``, ``ee_pos_ref`` (arms, [m]) and what a kernel's
     ``extras(m)`` returns (``theta_hat``...). ``meta['kind']`` is the space's kind ("joint",
-    "attitude", "pointing", ...), ``meta['space']`` its name. Arrays are read-only. Access
-    them as attributes (``rollout.q``) or ``rollout.arrays['q']``.
+    "attitude", "pointing", ...), ``meta['space']`` its name. Arrays are read-only: a writable
+    one is copied, a read-only one kept as given (its maker's promise that it is final, so that
+    a long log is not held twice). Access them as attributes (``rollout.q``) or
+    ``rollout.arrays['q']``.
     """
 
     arrays: Mapping[str, np.ndarray]
@@ -70,8 +71,9 @@ class Rollout:
         n = len(self.arrays["t"])
         frozen = {}
         for k, v in self.arrays.items():
-            v = np.array(v, copy=True)  # a read-only copy, of any dtype
-            v.setflags(write=False)
+            if not (isinstance(v, np.ndarray) and not v.flags.writeable):
+                v = np.array(v, copy=True)  # a read-only copy, of any dtype
+                v.setflags(write=False)
             if v.shape[:1] != (n,):
                 raise ResultsError(
                     f"rollout array {k!r} has {v.shape[:1]} samples, but t has {n}"
@@ -100,9 +102,8 @@ class Rollout:
             path = path.with_suffix(".npz")
         meta = dict(self.meta)
         meta["format"] = FORMAT
-        buf = io.BytesIO()
-        np.savez_compressed(buf, __meta__=np.array(json.dumps(meta)), **self.arrays)
-        return write_bytes_atomic(path, buf.getvalue())
+        return write_atomic(path, lambda fh: np.savez_compressed(
+            fh, __meta__=np.array(json.dumps(meta)), **self.arrays))  # straight to the file
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Rollout:
@@ -136,13 +137,19 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def write_bytes_atomic(path: str | os.PathLike, payload: bytes) -> Path:
-    """Write bytes atomically (temporary file in the same folder + ``os.replace``)."""
+    """Write bytes atomically (:func:`write_atomic`)."""
+    return write_atomic(path, lambda fh: fh.write(payload))
+
+
+def write_atomic(path: str | os.PathLike, write: Callable[[Any], Any]) -> Path:
+    """Write a file atomically: ``write(fh)`` into a temporary file in the same folder, then
+    ``os.replace``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
+            write(fh)
         os.chmod(tmp, 0o666 & ~umask())
         os.replace(tmp, path)
     except BaseException:

@@ -337,11 +337,16 @@ def simulate(
     extras = {key: np.asarray(a)[::every][:m] for key, a in
               kernel.extras(steps if every > 1 else m).items()} if hasattr(
         kernel, "extras") else {}
+    del kernel, law, x  # the kernel's own buffers (adaptive-pd's log) go before the Rollout's
     grid = slice(0, m * every, every)
     Q = np.ascontiguousarray(X[:m, :q_size]).reshape(m, *space.shape)
+    V = np.ascontiguousarray(X[:m, q_size:])
+    del X, check  # (the rows are in Q and V now)
+    tau = TAU[:m]
+    for a in (Q, V, tau, *extras.values()):  # final, this run's own: the Rollout keeps them
+        a.setflags(write=False)
     rollout = finish_rollout(
-        controller, t[grid], Q, np.ascontiguousarray(X[:m, q_size:]), r[grid], r_dot[grid],
-        r_ddot[grid], TAU[:m],
+        controller, t[grid], Q, V, r[grid], r_dot[grid], r_ddot[grid], tau,
         meta={
             **(meta or {}),
             **certificate,
@@ -380,11 +385,12 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     # does task-space-pd's pulled-back end-effector error
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
     kinetic = controller.kinetic_batch(Q, edot)
-    arrays = {
-        "t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
-        "e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
-        "error": np.linalg.norm(e, axis=1),
-    }
+    derived = {"e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
+               "error": np.linalg.norm(e, axis=1)}
+    for a in derived.values():  # made here: the Rollout keeps them uncopied
+        a.setflags(write=False)
+    arrays = {"t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
+              **derived}
     meta = {"kind": space.kind, "space": space.name, "dof_names": list(space.dof_names),
             "label": controller.name, **meta}  # the caller's values first
     robot = getattr(controller, "robot", None)
