@@ -1,33 +1,21 @@
 r"""Metrics of a finished run in any configuration space, computed only from its Rollout.
 
-Conventions (N samples on the time grid t_0 < ... < t_N-1, run length T = t_N-1 - t_0):
+On the grid t_0 < ... < t_N-1 (T = t_N-1 - t_0), time averages are trapezoidal:
+RMS(x) = sqrt((1/T) int |x|^2 dt). With e = q (-) r and ``error`` = |e| = dist(q, r) [rad]:
+``rms_error_rad`` = RMS(|e|), ``max_error_rad`` = max |e|, per dof RMS(e_i) and max |e_i|, the
+same after the transient (t >= t_0 + transient, default min(1 s, 0.2 T)); ``final_error_rad``
+= RMS(|e|) over the last 5% (at least the last sample), ``last_error_rad`` = |e(t_N-1)|.
+End effector: |ee_pos - ee_pos_ref| [m] (and :func:`ee_pose_metrics` along a pose reference).
+Convergence rate of W_total (Appendix B: non-increasing):
 
-* Time averages are trapezoidal (the grid need not be uniform): RMS(x) = sqrt((1/T) int |x|^2 dt).
-* The error is the space's configuration error e = q (-) r (nv, [rad]); its size is the logged
-  ``error`` = |e(t)| = dist(q, r). ``rms_error_rad`` = RMS(|e|), ``max_error_rad`` = max_t |e|;
-  per degree of freedom (``*_per_dof_rad``, names in ``dof_names``): RMS(e_i), max_t |e_i|;
-  "after the transient": the same on t >= t_0 + transient (default min(1 s, 0.2 T)).
-* ``final_error_rad``: RMS(|e|) over the last 5% of the run (at least the last sample);
-  ``last_error_rad``: |e| at the last sample.
-* End effector: |ee_pos - ee_pos_ref| [m], RMS and max; runs along an end-effector reference
-  (``ee_quat``, ``ee_quat_ref``) also get :func:`ee_pose_metrics` (position [mm], orientation
-  [deg]: RMS, max after the transient, final).
-* Convergence rate, one definition in every space, of the Lyapunov function W_total
-  (Appendix B: non-increasing):
+    lambda = ln(W(t_a) / W(t_b)) / (t_b - t_a),   t_a, t_b the first samples after the peak
+    with W <= 10^-1 W_peak and W <= max(10^-5 W_peak, 10 x floor),
 
-      lambda = ln(W(t_a) / W(t_b)) / (t_b - t_a),   t_a, t_b the first samples after the peak
-      with W <= 10^-1 W_peak and W <= max(10^-5 W_peak, 10 x floor),
-
-  floor = median of W over the last 10% of the run (0 if W still halves across that tail).
-  ``exp_rate_window_s`` = [t_a, t_b]; ``exp_rate_fit_r2``: R^2 of a line through ln W there.
-  With ``exp_window``: the least-squares slope of ln W there. Properties, limitation and
-  worked examples: docs/metrics.md.
-* Torque: ``torque_rms_Nm`` = RMS(|tau|), ``torque_peak_Nm`` = max_{t, i} |tau_i|; per joint
-  RMS(tau_i), max |tau_i|. ``saturated_fraction``: fraction of control steps at which some
-  joint has |tau_i| >= effort_limit_i (1 - 1e-9) (a torque clipped to the limit counts).
-
-Quantities that cannot be computed are NaN with a ``*_note`` saying why (``json.dumps`` writes
-NaN; pass ``allow_nan=False`` only if you first replace them).
+floor = median of W over the last 10% of the run (0 if W still halves across that tail);
+``exp_rate_fit_r2`` is the R^2 of a line through ln W on [t_a, t_b]; with ``exp_window``, the
+least-squares slope of ln W there (docs/metrics.md). Torque: RMS(|tau|), max |tau_i|, per joint;
+``saturated_fraction``: steps with some |tau_i| >= effort_limit_i (1 - 1e-9). What cannot be
+computed is NaN with a ``*_note`` saying why.
 """
 
 from __future__ import annotations
@@ -107,16 +95,11 @@ def fit_exponential_rate(
     W: np.ndarray,
     window: Sequence[float] | None = None,
 ) -> ExponentialFit:
-    r"""The convergence rate lambda [1/s] of a decaying positive signal (W_total), R^2, window.
-
-    Without ``window``: the module docstring's definition, lambda = ln(W(t_a)/W(t_b)) /
-    (t_b - t_a) from 10^-1 to 10^-5 of the peak (or 10 x the floor). With ``window=(t_a, t_b)``
-    [s]: the least-squares slope of ln W over the samples there with W > 0.
-
-    Returns NaN (with ``reason``) when there is nothing to measure: fewer than 3 samples, W not
-    falling a decade below 10% of its peak before its floor (e.g. exact tracking from a matched
-    start, Remark 10, or a run too short), or W not decaying after its peak (a diverging run).
-    Bad input raises :class:`~manitrack.errors.ResultsError`.
+    r"""The convergence rate lambda [1/s] of a decaying positive signal (W_total), its R^2 and
+    window (module docstring), or with ``window=(t_a, t_b)`` [s] the least-squares slope of ln W
+    over the samples there with W > 0. NaN with a ``reason`` when there is nothing to measure
+    (fewer than 3 samples, no decade of decay before the floor, a growing W); bad input raises
+    :class:`~manitrack.errors.ResultsError`.
     """
     t = np.asarray(t, dtype=float)
     W = np.asarray(W, dtype=float)

@@ -348,7 +348,7 @@ class ResultsWriter:
                  overwrite: bool = False, default: bool = False):
         if kind not in KINDS:
             raise ResultsError(f"unknown results kind {kind!r}; one of {', '.join(KINDS)}")
-        self.kind, self.tmp, self.committed = kind, None, False
+        self.kind, self.tmp, self.committed, self.saving = kind, None, False, None
         self.claim = claim(dest, option=option, keep=overwrite, default=default)
         self.dest = self.claim.path
 
@@ -363,6 +363,8 @@ class ResultsWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        if self.saving is not None:
+            self.saving.join()  # (its error, if any, is moot now)
         if self.tmp is not None and not self.committed:
             shutil.rmtree(self.tmp, ignore_errors=True)
         self.claim.release()
@@ -375,11 +377,34 @@ class ResultsWriter:
         return self.tmp
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
-        """Save one run as ``<label>.npz`` (paths relative to the folder); return the name."""
+        """Save one run as ``<label>.npz`` (paths relative to the folder) and return the name.
+        It is written by a thread (zlib releases the GIL, so the next run simulates or the
+        plots draw meanwhile), one at a time; a write error is raised by the next save or by
+        :meth:`commit`."""
         name = safe_name(label) + ".npz"
-        with write_errors(self.dest):
-            save_portable(rollout, self.folder / name, self.dest)
+        path = self.folder / name
+        self._saved()
+        errors: list[BaseException] = []
+
+        def save() -> None:
+            try:
+                save_portable(rollout, path, self.dest)
+            except BaseException as exc:  # raised in the caller's thread by _saved()
+                errors.append(exc)
+
+        self.saving = threading.Thread(target=save, name=f"save {name}")
+        self.saving.errors = errors
+        self.saving.start()
         return name
+
+    def _saved(self) -> None:
+        """Wait for the run being saved, and raise its write error as one ResultsError."""
+        if self.saving is not None:
+            self.saving.join()
+            errors, self.saving = self.saving.errors, None
+            with write_errors(self.dest):  # an OSError as one ResultsError line
+                for exc in errors:
+                    raise exc
 
     def write_bytes(self, name: str, payload: bytes) -> str:
         if Path(name).name != name:
@@ -390,6 +415,7 @@ class ResultsWriter:
 
     def commit(self, summary: Mapping[str, Any]) -> dict[str, Any]:
         """Write summary.json and swap the folder in; return the summary."""
+        self._saved()
         with write_errors(self.dest):
             out = write_summary(self.folder, self.kind, summary, self.dest)
         old = self.dest.absolute().parent / f".{self.dest.name}.{os.getpid()}.old"

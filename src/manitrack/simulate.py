@@ -1,29 +1,19 @@
 r"""The one closed-loop runner, for every configuration space (arms, SO(3), S^2, ...).
 
-::
+The law runs at the control rate on the (possibly noisy, delayed) measured state and is held
+(zero-order hold) over the plant's sub-steps; every random draw comes from the ``rng`` passed in.
+A controller gives ``space`` and ``bind(r, r_dot, r_ddot) -> kernel(i, q, v) -> torque`` on the
+reference sampled once on the control grid; a kernel MAY define ``extras(m)`` (arrays of its own
+to log) and ``state_law = (x, law)`` (a buffer whose first entries the loop fills with
+[q.ravel(), v]). The loop logs q, v and the applied torque; :func:`finish_rollout` derives the
+rest, vectorised:
 
-    rollout = simulate(plant, controller, reference, duration=5.0, dt_control=1e-3)
+    e = q (-) r,  edot = v - tau_(q, r) r_dot (Lemma 1),  phi = phi(e),
+    W_total = phi + 1/2 <<edot, edot>> (Appendix B),  error = |e| = dist(q, r) [rad].
 
-The controller's law is evaluated at the control rate and held (zero-order hold) over the
-plant's sub-steps. It sees only the (possibly noisy, possibly delayed) measured state, the
-reference and its own model; the plant may be built from a different model (payload, scaled
-inertias). Every random draw (measurement noise) comes from the ``rng`` passed in.
-
-The controller gives its space (``controller.space``) and ``bind(r, r_dot, r_ddot) -> kernel``,
-``kernel(i, q, v) -> torque``, on the reference sampled once on the control grid; a kernel MAY
-define ``extras(m)`` (logged arrays of its own) and ``state_law = (x, law)`` (a buffer whose first
-entries the loop fills with [q.ravel(), v], and the law reading it). The loop only steps and logs
-q, v and the applied torque; the rest is derived after the run, vectorised
-(:func:`finish_rollout`):
-
-    e = q (-) r (space.difference_batch),  edot = v - tau_(q, r) r_dot (Lemma 1),
-    phi = phi(e),  W_total = phi + 1/2 <<edot, edot>> (Appendix B, the controller's metric),
-    error = |e| = dist(q, r) [rad].
-
-A run that diverges stops at the first bad sample and says why: a non-finite or huge torque,
-a non-finite state, a speed above ``speed_bound``, an error above
-``divergence_bound``, or a law that is undefined at the state (e.g. the antipode of S^2). It
-returns (or raises with) the partial log (two rows at least: a first bad row keeps the next).
+A run that diverges (non-finite or huge torque, non-finite state, speed above ``speed_bound``,
+error above ``divergence_bound``, a law undefined at the state) stops at the first bad sample and
+returns (or raises with) the partial log, two rows at least.
 """
 
 from __future__ import annotations
@@ -41,11 +31,9 @@ from manitrack.rollout import Rollout
 
 @dataclass(frozen=True)
 class Realism:
-    """Mismatch and realism options. All off by default.
-
-    Model mismatch is set up by the caller (see :func:`manitrack.experiment.run_experiment`):
-    ``payload_kg`` goes to the plant only, ``inertia_scale`` to the controller's model only.
-    """
+    """Mismatch and realism options, all off by default. The caller sets up the mismatch
+    (:func:`manitrack.cases.arm.run_experiment`): payload to the plant, inertia_scale to the
+    controller's model."""
 
     payload_kg: float = 0.0  # [kg] point mass at the end effector, plant only
     inertia_scale: float = 1.0  # controller's model: link masses and inertias x this
@@ -72,9 +60,7 @@ class Realism:
 TORQUE_BOUND = 1e12
 #: the run's arrays may take at most this much memory unless ``max_memory_bytes`` says more
 MAX_MEMORY_BYTES = 2 * 1024**3
-#: the logged rows (state: finite, speed, error bound; torque: finite, not huge) are checked
-#: every this many rows; the check finds the first bad row of the block, so the log still ends
-#: at the first bad sample
+#: logged rows are checked for divergence in blocks of this many (the first bad row is found)
 CHECK_EVERY = 500
 
 
