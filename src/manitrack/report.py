@@ -1,20 +1,8 @@
-"""The plots of a results folder (the folder itself is :mod:`manitrack.results`).
-
-``manitrack run`` / ``compare`` write, beside summary.json and one ``<controller>.npz`` per run::
-
-    joint_error.png            |q - r|(t) per controller (log scale)
-    joint_error_per_joint.png  |q_i - r_i|(t), one panel per joint, every controller in each
-    phi.png                    phi(q(t), r(t)) per controller (log scale)
-    torque.png                 tau_i(t), one panel per joint, every controller in each, with
-                               that joint's own effort limits (dashed)
-    ee_error.png               end-effector position error [mm] (and orientation error [deg]
-                               for an end-effector reference)
-    parameters.png             adaptive-pd's estimates (payload mass and centre of mass)
+"""The plots of a results folder (:mod:`manitrack.results`; the files: docs/results.md).
 
 Each law has one colour in every plot and in the replay (:mod:`manitrack.viz.palette`); legends
-stand outside the axes, so they cover no curve, in layouts fixed in advance (no tight-bbox
-search). Lines are drawn from :func:`decimate`'d series, which keep every extremum. Each file is
-written atomically into the folder being built.
+stand outside the axes, in layouts fixed in advance (no tight-bbox search); lines are drawn from
+:func:`decimate`'d series, which keep every extremum. Each file is written atomically.
 """
 
 from __future__ import annotations

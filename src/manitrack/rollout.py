@@ -102,8 +102,8 @@ class Rollout:
             path = path.with_suffix(".npz")
         meta = dict(self.meta)
         meta["format"] = FORMAT
-        return write_atomic(path, lambda fh: np.savez_compressed(
-            fh, __meta__=np.array(json.dumps(meta)), **self.arrays))  # straight to the file
+        return write_atomic(path, lambda fh: savez_compressed(
+            fh, {"__meta__": np.array(json.dumps(meta)), **self.arrays}))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Rollout:
@@ -129,6 +129,21 @@ class Rollout:
                 "re-run it with this version"
             )
         return cls(arrays=arrays, meta=meta)
+
+
+def savez_compressed(fh, arrays: Mapping[str, np.ndarray]) -> None:
+    """``np.savez_compressed(fh, **arrays)``, the same bytes, with each large C-contiguous array
+    compressed straight from its buffer (numpy copies it through two 16 MB buffers)."""
+    fmt = np.lib.format
+    with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+        for key, a in arrays.items():
+            a = np.asanyarray(a)
+            with archive.open(key + ".npy", "w", force_zip64=True) as out:
+                if a.nbytes < 2**20 or not a.flags.c_contiguous or a.dtype.hasobject:
+                    fmt.write_array(out, a, allow_pickle=False)
+                    continue
+                fmt.write_array_header_1_0(out, fmt.header_data_from_array_1_0(a))
+                out.write(a.reshape(-1).view(np.uint8).data)
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:

@@ -133,13 +133,11 @@ def bad_torque(tau: np.ndarray, t: float) -> str:
 def first_divergence(t: np.ndarray, speed: np.ndarray, finite: np.ndarray,
                      err: np.ndarray | None, torque: np.ndarray, speed_bound: float,
                      bound: float) -> tuple[str, int] | None:
-    """The first bad row of a block of one run's logged rows: (reason, rows to keep), or None.
+    """The first bad row of a block of logged rows: (reason, rows to keep: up to it), or None.
 
-    A row is bad if its state is (a speed above ``speed_bound`` [rad/s] or a non-finite state,
-    named first when the error goes bad on the same row), its error |e_i| (``err``, the largest
-    per row, None: unbounded) exceeds ``bound`` [rad], or else its torque is non-finite or huge
-    (entries summing beyond TORQUE_BOUND); the rows up to and including it are kept. ``t``,
-    ``speed``, ``finite`` and ``err`` have one entry per row, ``torque`` one row per row.
+    Bad: a speed above ``speed_bound`` [rad/s] or a non-finite state (named first), the largest
+    |e_i| of the row (``err``; None: unbounded) above ``bound`` [rad], or else a non-finite or
+    huge torque (entries summing beyond TORQUE_BOUND). One entry (``torque``: row) per row.
     """
     n = len(t)
     rows = (~(speed <= speed_bound) | ~finite,
