@@ -1,22 +1,12 @@
 """The time a user waits, end to end, as ratios measured in one process (issue 23).
 
-Every figure is taken in the same run, so that a shared, noisy machine moves them together:
-
-* ``unit_s``: 100,000 ``mujoco.mj_step`` calls of a one-hinge model (the machine unit);
-* ``deps_core_s``: ``python -c "import numpy, scipy.interpolate, mujoco, pinocchio"``;
-* ``deps_s``: the same plus ``scipy`` and ``matplotlib.pyplot``;
-* ``import_s``: ``python -c "import manitrack"``;
-* ``compare_s``: ``manitrack compare --robot ur5 --realistic`` into a scratch folder;
-  ``compare_html_s`` the same with ``--html``; ``sim_s`` the summed ``wall_time_s`` of its runs;
-* ``sweep_wall_s`` (the command) and ``sweep_run_s`` (its summary's ``wall_time_s``) for
-  ``examples/robustness_sweep.toml``;
-* ``adaptive_realistic_over_exact``: adaptive-pd's loop time per step under ``--realistic`` over
-  its time per step with the exact model (both from ``wall_time_s`` / ``n_samples``).
-
-The targets are checked in units: ``import_s <= deps_core_s + 0.5``,
-``compare_s <= deps_s + sim_s + 5``, ``compare_html_s <= compare_s + 5``. Each subprocess
-figure is the minimum of ``--repeats`` runs (the least disturbed); ``cpu_s`` gives each command's
-least CPU time (user + system), which other jobs on a shared machine disturb less. Run:
+Figures (docs/main-job.md, "The time a user waits"): ``unit_s`` (100,000 ``mj_step`` of a
+one-hinge model), ``deps_core_s`` / ``deps_s`` (importing the libraries), ``import_s``,
+``compare_s`` / ``compare_html_s`` (``manitrack compare --robot ur5 --realistic``, with
+``--html``), ``sim_s`` (its runs' ``wall_time_s``), ``sweep_wall_s`` / ``sweep_run_s``
+(``examples/robustness_sweep.toml``) and ``adaptive_realistic_over_exact``. Targets in units:
+``import_s <= deps_core_s + 0.5``, ``compare_s <= deps_s + sim_s + 5``,
+``compare_html_s <= compare_s + 5``. Run:
 
     python scripts/bench_e2e.py [--json] [--repeats 1]
 """

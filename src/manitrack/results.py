@@ -371,19 +371,19 @@ class ResultsWriter:
 
     @property
     def folder(self) -> Path:
-        """The temporary folder being written (files go here until :meth:`commit`)."""
+        """The temporary folder being written (files go here until :meth:`commit`), once the run
+        being saved is written (what comes next, the plots, has its memory back)."""
         if self.tmp is None:
             raise ResultsError("ResultsWriter used outside its 'with' block")
+        self._saved()
         return self.tmp
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
         """Save one run as ``<label>.npz`` (paths relative to the folder) and return the name.
-        It is written by a thread (zlib releases the GIL, so the next run simulates or the
-        plots draw meanwhile), one at a time; a write error is raised by the next save or by
-        :meth:`commit`."""
+        It is written by a thread (zlib releases the GIL: the next run simulates meanwhile), one
+        at a time; a write error is raised by the next use of :attr:`folder` or :meth:`commit`."""
         name = safe_name(label) + ".npz"
-        path = self.folder / name
-        self._saved()
+        path = self.folder / name  # (after the previous save)
         errors: list[BaseException] = []
 
         def save() -> None:

@@ -133,7 +133,8 @@ class Rollout:
 
 def savez_compressed(fh, arrays: Mapping[str, np.ndarray]) -> None:
     """``np.savez_compressed(fh, **arrays)``, the same bytes, with each large C-contiguous array
-    compressed straight from its buffer (numpy copies it through two 16 MB buffers)."""
+    compressed straight from its buffer in 1 MB pieces (numpy copies it through two 16 MB
+    buffers, and zlib returns each piece's compressed bytes at once)."""
     fmt = np.lib.format
     with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
         for key, a in arrays.items():
@@ -143,7 +144,9 @@ def savez_compressed(fh, arrays: Mapping[str, np.ndarray]) -> None:
                     fmt.write_array(out, a, allow_pickle=False)
                     continue
                 fmt.write_array_header_1_0(out, fmt.header_data_from_array_1_0(a))
-                out.write(a.reshape(-1).view(np.uint8).data)
+                data = a.reshape(-1).view(np.uint8).data
+                for k in range(0, len(data), 2**20):
+                    out.write(data[k:k + 2**20])
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
