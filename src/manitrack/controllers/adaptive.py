@@ -429,8 +429,9 @@ class AdaptivePD(JointController):
         else:
             kernel = law if fold else self._plus_losses(law)
 
-        def extras(m: int) -> dict[str, np.ndarray]:
-            return {"theta_hat": 4.0 * log[:m], "projection_active": active[:m].copy()}
+        def extras(m: int) -> dict[str, np.ndarray]:  # once, after the run: x 4 in place
+            return {"theta_hat": np.multiply(log[:m], 4.0, out=log[:m]),
+                    "projection_active": active[:m].copy()}
 
         kernel.extras = extras
         return kernel
