@@ -33,33 +33,16 @@ def umask() -> int:
 
 @dataclass(frozen=True)
 class Rollout:
-    """Logged arrays (first axis is time) and JSON-serialisable metadata.
-
-    One schema for every configuration space (format ``manitrack.rollout/2``), N samples:
-
-    ========  ==================  ==========================================================
-    t         (N,)                time [s]
-    q         (N, *shape)         configuration: joint coordinates (nq), R_world_body (3, 3),
-                                  a unit vector (3)
-    v         (N, nv)             velocity: joint rates, body angular velocity, qdot in T_q S^2
-    r         (N, *shape)         reference configuration
-    r_dot     (N, nv)             reference velocity (SO(3): omega_r, body)
-    r_ddot    (N, nv)             reference acceleration (SO(3): omega_r_dot; S^2: the
-                                  covariant nabla_{r_dot} r_dot)
-    torque    (N, nv)             as applied (after saturation) [N m], or force [N] on S^2
-    e         (N, nv)             configuration error q (-) r (ConfigurationSpace)
-    edot      (N, nv)             velocity error v - tau_(q, r) r_dot (Lemma 1)
-    phi       (N,)                error function phi(q, r)
-    W_total   (N,)                phi + 1/2 <<edot, edot>> (Appendix B)
-    error     (N,)                |e| = dist(q, r) [rad]
-    ========  ==================  ==========================================================
-
-    plus documented extras: ``ee_pos``, ``ee_pos_ref`` (arms, [m]) and what a kernel's
-    ``extras(m)`` returns (``theta_hat``...). ``meta['kind']`` is the space's kind ("joint",
-    "attitude", "pointing", ...), ``meta['space']`` its name. Arrays are read-only: a writable
-    one is copied, a read-only one kept as given (its maker's promise that it is final, so that
-    a long log is not held twice). Access them as attributes (``rollout.q``) or
-    ``rollout.arrays['q']``.
+    """Logged arrays (first axis is time) and JSON-serialisable metadata: one schema for every
+    configuration space (``manitrack.rollout/2``; the table: docs/results.md). N samples of
+    ``t`` [s]; ``q``, ``r`` (N, *shape); ``v``, ``r_dot``, ``r_ddot``, ``torque`` (as applied
+    [N m]; [N] on S^2), ``e`` = q (-) r, ``edot`` = v - tau_(q, r) r_dot (Lemma 1) (N, nv);
+    ``phi``, ``W_total`` = phi + 1/2 <<edot, edot>> (Appendix B), ``error`` = |e| [rad] (N,);
+    extras: ``ee_pos``, ``ee_pos_ref`` (arms, [m]) and a kernel's ``extras(m)``.
+    ``meta['kind']`` is the space's kind ("joint", "attitude", "pointing", ...),
+    ``meta['space']`` its name. Arrays are read-only: a writable one is copied, a read-only one
+    kept as given (its maker's promise that it is final, so that a long log is not held twice).
+    Access them as attributes (``rollout.q``) or ``rollout.arrays['q']``.
     """
 
     arrays: Mapping[str, np.ndarray]
