@@ -23,6 +23,7 @@ import sys
 import tempfile
 import threading
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -349,6 +350,7 @@ class ResultsWriter:
         if kind not in KINDS:
             raise ResultsError(f"unknown results kind {kind!r}; one of {', '.join(KINDS)}")
         self.kind, self.tmp, self.committed, self.saving = kind, None, False, None
+        self.saver = ThreadPoolExecutor(1, thread_name_prefix="save")
         self.claim = claim(dest, option=option, keep=overwrite, default=default)
         self.dest = self.claim.path
 
@@ -363,8 +365,7 @@ class ResultsWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if self.saving is not None:
-            self.saving.join()  # (its error, if any, is moot now)
+        self.saver.shutdown()  # the run being saved is written (its error, if any, is moot)
         if self.tmp is not None and not self.committed:
             shutil.rmtree(self.tmp, ignore_errors=True)
         self.claim.release()
@@ -384,27 +385,15 @@ class ResultsWriter:
         at a time; a write error is raised by the next use of :attr:`folder` or :meth:`commit`."""
         name = safe_name(label) + ".npz"
         path = self.folder / name  # (after the previous save)
-        errors: list[BaseException] = []
-
-        def save() -> None:
-            try:
-                save_portable(rollout, path, self.dest)
-            except BaseException as exc:  # raised in the caller's thread by _saved()
-                errors.append(exc)
-
-        self.saving = threading.Thread(target=save, name=f"save {name}")
-        self.saving.errors = errors
-        self.saving.start()
+        self.saving = self.saver.submit(save_portable, rollout, path, self.dest)
         return name
 
     def _saved(self) -> None:
-        """Wait for the run being saved, and raise its write error as one ResultsError."""
-        if self.saving is not None:
-            self.saving.join()
-            errors, self.saving = self.saving.errors, None
-            with write_errors(self.dest):  # an OSError as one ResultsError line
-                for exc in errors:
-                    raise exc
+        """Wait for the run being saved; its write error as one ResultsError line."""
+        saving, self.saving = self.saving, None
+        if saving is not None:
+            with write_errors(self.dest):
+                saving.result()
 
     def write_bytes(self, name: str, payload: bytes) -> str:
         if Path(name).name != name:
