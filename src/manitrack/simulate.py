@@ -325,7 +325,7 @@ def simulate(
     grid = slice(0, m * every, every)
     Q = np.ascontiguousarray(X[:m, :q_size]).reshape(m, *space.shape)
     V = np.ascontiguousarray(X[:m, q_size:])
-    del X, check  # (the rows are in Q and V now)
+    X = check = None  # (the rows are in Q and V now: the buffer goes)
     tau = TAU[:m]
     for a in (Q, V, tau, *extras.values()):  # final, this run's own: the Rollout keeps them
         a.setflags(write=False)
