@@ -23,6 +23,7 @@ import sys
 import tempfile
 import threading
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -348,7 +349,8 @@ class ResultsWriter:
                  overwrite: bool = False, default: bool = False):
         if kind not in KINDS:
             raise ResultsError(f"unknown results kind {kind!r}; one of {', '.join(KINDS)}")
-        self.kind, self.tmp, self.committed = kind, None, False
+        self.kind, self.tmp, self.committed, self.saving = kind, None, False, None
+        self.saver = ThreadPoolExecutor(1, thread_name_prefix="save")
         self.claim = claim(dest, option=option, keep=overwrite, default=default)
         self.dest = self.claim.path
 
@@ -363,23 +365,35 @@ class ResultsWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        self.saver.shutdown()  # the run being saved is written (its error, if any, is moot)
         if self.tmp is not None and not self.committed:
             shutil.rmtree(self.tmp, ignore_errors=True)
         self.claim.release()
 
     @property
     def folder(self) -> Path:
-        """The temporary folder being written (files go here until :meth:`commit`)."""
+        """The temporary folder being written (files go here until :meth:`commit`), once the run
+        being saved is written (what comes next, the plots, has its memory back)."""
         if self.tmp is None:
             raise ResultsError("ResultsWriter used outside its 'with' block")
+        self._saved()
         return self.tmp
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
-        """Save one run as ``<label>.npz`` (paths relative to the folder); return the name."""
+        """Save one run as ``<label>.npz`` (paths relative to the folder) and return the name.
+        It is written by a thread (zlib releases the GIL: the next run simulates meanwhile), one
+        at a time; a write error is raised by the next use of :attr:`folder` or :meth:`commit`."""
         name = safe_name(label) + ".npz"
-        with write_errors(self.dest):
-            save_portable(rollout, self.folder / name, self.dest)
+        path = self.folder / name  # (after the previous save)
+        self.saving = self.saver.submit(save_portable, rollout, path, self.dest)
         return name
+
+    def _saved(self) -> None:
+        """Wait for the run being saved; its write error as one ResultsError line."""
+        saving, self.saving = self.saving, None
+        if saving is not None:
+            with write_errors(self.dest):
+                saving.result()
 
     def write_bytes(self, name: str, payload: bytes) -> str:
         if Path(name).name != name:
@@ -390,6 +404,7 @@ class ResultsWriter:
 
     def commit(self, summary: Mapping[str, Any]) -> dict[str, Any]:
         """Write summary.json and swap the folder in; return the summary."""
+        self._saved()
         with write_errors(self.dest):
             out = write_summary(self.folder, self.kind, summary, self.dest)
         old = self.dest.absolute().parent / f".{self.dest.name}.{os.getpid()}.old"
