@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -229,3 +230,17 @@ def test_model_command_text_says_what_the_realistic_plant_has(capsys):
     assert "under --realistic" in out
     row = next(line for line in out.splitlines() if line.split()[:2] == ["panda_joint4", "mujoco"])
     assert row.split()[-1] == "1.279" and row.split()[3] == "0"  # realistic friction, URDF's
+
+
+def test_model_command_text_names_no_absolute_path(capsys, monkeypatch, tmp_path):
+    """The text report (pasted into issues, kept in notes) writes the registry file, the URDF and
+    the MuJoCo model relative to the working folder, as --json does: no machine path."""
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["model", "ur5", "--samples", "2"]) == 0
+    out = capsys.readouterr().out
+    assert str(tmp_path) not in out
+    first = out.splitlines()[0]  # robot ur5  (registry:PATH)
+    paths = [first.split("registry:")[1].rstrip(")")] + [
+        line.split()[-1] for line in out.splitlines()
+        if line.startswith(("  urdf ", "  MuJoCo model:"))]
+    assert len(paths) == 3 and not any(os.path.isabs(p) for p in paths), paths

@@ -126,8 +126,6 @@ def run(args) -> int:
     robot = load_robot(spec, package_dirs=args.package_dirs or (),
                        fixed_base=bool(args.fixed_base))
     report = build_report(robot, args.samples, args.seed)
-    if args.json:
-        print(to_json(relative_paths(report, Path.cwd())))  # no machine paths in a kept report
-    else:
-        print(format_report(report))
+    report = relative_paths(report, Path.cwd())  # no machine paths in a report that is kept
+    print(to_json(report) if args.json else format_report(report))
     return 0
