@@ -291,6 +291,25 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
                                               output.chunk_fingerprint(spec, plan[k]))[0])
 
 
+def _thread_counts() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info()]
+
+
+def test_workers_run_one_blas_and_one_openmp_thread():
+    """Two workers on two cores: each one's BLAS and OpenMP pools are of one thread, so they do
+    not start two each and fight over the cores (the sweep's own process keeps its own)."""
+    from manitrack.sweep import run as run_mod
+
+    pool = run_mod.worker_pool(2, 2)
+    try:
+        counts = pool.submit(_thread_counts).result()
+    finally:
+        pool.shutdown()
+    assert counts and set(counts) == {1}, counts
+
+
 def test_progress_moves_per_run(tmp_path):
     """Run here, a chunk ticks the progress bar once per serial run, and in runs while a
     lockstep group steps."""
@@ -320,8 +339,11 @@ def _children(pid: int) -> list[int]:
 
 
 def _alive(pid: int) -> bool:
+    """Whether a thread of ``pid`` has not exited yet: the process's files (the folder's lock)
+    are closed with its last thread, which may come after the main thread shows as a zombie."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        return any((Path(f"/proc/{pid}/task") / tid / "stat").read_text().rsplit(")", 1)[1]
+                   .split()[0] != "Z" for tid in os.listdir(f"/proc/{pid}/task"))
     except OSError:
         return False
 

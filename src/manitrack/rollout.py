@@ -7,12 +7,11 @@ in the same folder, then ``os.replace``), so an interrupted write never leaves a
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import tempfile
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,31 +33,16 @@ def umask() -> int:
 
 @dataclass(frozen=True)
 class Rollout:
-    """Logged arrays (first axis is time) and JSON-serialisable metadata.
-
-    One schema for every configuration space (format ``manitrack.rollout/2``), N samples:
-
-    ========  ==================  ==========================================================
-    t         (N,)                time [s]
-    q         (N, *shape)         configuration: joint coordinates (nq), R_world_body (3, 3),
-                                  a unit vector (3)
-    v         (N, nv)             velocity: joint rates, body angular velocity, qdot in T_q S^2
-    r         (N, *shape)         reference configuration
-    r_dot     (N, nv)             reference velocity (SO(3): omega_r, body)
-    r_ddot    (N, nv)             reference acceleration (SO(3): omega_r_dot; S^2: the
-                                  covariant nabla_{r_dot} r_dot)
-    torque    (N, nv)             as applied (after saturation) [N m], or force [N] on S^2
-    e         (N, nv)             configuration error q (-) r (ConfigurationSpace)
-    edot      (N, nv)             velocity error v - tau_(q, r) r_dot (Lemma 1)
-    phi       (N,)                error function phi(q, r)
-    W_total   (N,)                phi + 1/2 <<edot, edot>> (Appendix B)
-    error     (N,)                |e| = dist(q, r) [rad]
-    ========  ==================  ==========================================================
-
-    plus documented extras: ``ee_pos``, ``ee_pos_ref`` (arms, [m]) and what a kernel's
-    ``extras(m)`` returns (``theta_hat``...). ``meta['kind']`` is the space's kind ("joint",
-    "attitude", "pointing", ...), ``meta['space']`` its name. Arrays are read-only. Access
-    them as attributes (``rollout.q``) or ``rollout.arrays['q']``.
+    """Logged arrays (first axis is time) and JSON-serialisable metadata: one schema for every
+    configuration space (``manitrack.rollout/2``; the table: docs/results.md). N samples of
+    ``t`` [s]; ``q``, ``r`` (N, *shape); ``v``, ``r_dot``, ``r_ddot``, ``torque`` (as applied
+    [N m]; [N] on S^2), ``e`` = q (-) r, ``edot`` = v - tau_(q, r) r_dot (Lemma 1) (N, nv);
+    ``phi``, ``W_total`` = phi + 1/2 <<edot, edot>> (Appendix B), ``error`` = |e| [rad] (N,);
+    extras: ``ee_pos``, ``ee_pos_ref`` (arms, [m]) and a kernel's ``extras(m)``.
+    ``meta['kind']`` is the space's kind ("joint", "attitude", "pointing", ...),
+    ``meta['space']`` its name. Arrays are read-only: a writable one is copied, a read-only one
+    kept as given (its maker's promise that it is final, so that a long log is not held twice).
+    Access them as attributes (``rollout.q``) or ``rollout.arrays['q']``.
     """
 
     arrays: Mapping[str, np.ndarray]
@@ -70,8 +54,9 @@ class Rollout:
         n = len(self.arrays["t"])
         frozen = {}
         for k, v in self.arrays.items():
-            v = np.array(v, copy=True)  # a read-only copy, of any dtype
-            v.setflags(write=False)
+            if not (isinstance(v, np.ndarray) and not v.flags.writeable):
+                v = np.array(v, copy=True)  # a read-only copy, of any dtype
+                v.setflags(write=False)
             if v.shape[:1] != (n,):
                 raise ResultsError(
                     f"rollout array {k!r} has {v.shape[:1]} samples, but t has {n}"
@@ -100,9 +85,8 @@ class Rollout:
             path = path.with_suffix(".npz")
         meta = dict(self.meta)
         meta["format"] = FORMAT
-        buf = io.BytesIO()
-        np.savez_compressed(buf, __meta__=np.array(json.dumps(meta)), **self.arrays)
-        return write_bytes_atomic(path, buf.getvalue())
+        return write_atomic(path, lambda fh: savez_compressed(
+            fh, {"__meta__": np.array(json.dumps(meta)), **self.arrays}))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Rollout:
@@ -130,19 +114,43 @@ class Rollout:
         return cls(arrays=arrays, meta=meta)
 
 
+def savez_compressed(fh, arrays: Mapping[str, np.ndarray]) -> None:
+    """``np.savez_compressed(fh, **arrays)``, the same bytes, with each large C-contiguous array
+    compressed straight from its buffer in 1 MB pieces (numpy copies it through two 16 MB
+    buffers, and zlib returns each piece's compressed bytes at once)."""
+    fmt = np.lib.format
+    with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+        for key, a in arrays.items():
+            a = np.asanyarray(a)
+            with archive.open(key + ".npy", "w", force_zip64=True) as out:
+                if a.nbytes < 2**20 or not a.flags.c_contiguous or a.dtype.hasobject:
+                    fmt.write_array(out, a, allow_pickle=False)
+                    continue
+                fmt.write_array_header_1_0(out, fmt.header_data_from_array_1_0(a))
+                data = a.reshape(-1).view(np.uint8).data
+                for k in range(0, len(data), 2**20):
+                    out.write(data[k:k + 2**20])
+
+
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
     """Write JSON atomically (temporary file + rename)."""
     return write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
 
 
 def write_bytes_atomic(path: str | os.PathLike, payload: bytes) -> Path:
-    """Write bytes atomically (temporary file in the same folder + ``os.replace``)."""
+    """Write bytes atomically (:func:`write_atomic`)."""
+    return write_atomic(path, lambda fh: fh.write(payload))
+
+
+def write_atomic(path: str | os.PathLike, write: Callable[[Any], Any]) -> Path:
+    """Write a file atomically: ``write(fh)`` into a temporary file in the same folder, then
+    ``os.replace``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
+            write(fh)
         os.chmod(tmp, 0o666 & ~umask())
         os.replace(tmp, path)
     except BaseException:

@@ -1,29 +1,19 @@
 r"""The one closed-loop runner, for every configuration space (arms, SO(3), S^2, ...).
 
-::
+The law runs at the control rate on the (possibly noisy, delayed) measured state and is held
+(zero-order hold) over the plant's sub-steps; every random draw comes from the ``rng`` passed in.
+A controller gives ``space`` and ``bind(r, r_dot, r_ddot) -> kernel(i, q, v) -> torque`` on the
+reference sampled once on the control grid; a kernel MAY define ``extras(m)`` (arrays of its own
+to log) and ``state_law = (x, law)`` (a buffer whose first entries the loop fills with
+[q.ravel(), v]). The loop logs q, v and the applied torque; :func:`finish_rollout` derives the
+rest, vectorised:
 
-    rollout = simulate(plant, controller, reference, duration=5.0, dt_control=1e-3)
+    e = q (-) r,  edot = v - tau_(q, r) r_dot (Lemma 1),  phi = phi(e),
+    W_total = phi + 1/2 <<edot, edot>> (Appendix B),  error = |e| = dist(q, r) [rad].
 
-The controller's law is evaluated at the control rate and held (zero-order hold) over the
-plant's sub-steps. It sees only the (possibly noisy, possibly delayed) measured state, the
-reference and its own model; the plant may be built from a different model (payload, scaled
-inertias). Every random draw (measurement noise) comes from the ``rng`` passed in.
-
-The controller gives its space (``controller.space``) and ``bind(r, r_dot, r_ddot) -> kernel``,
-``kernel(i, q, v) -> torque``, on the reference sampled once on the control grid; a kernel MAY
-define ``extras(m)`` (logged arrays of its own) and ``state_law = (x, law)`` (a buffer whose first
-entries the loop fills with [q.ravel(), v], and the law reading it). The loop only steps and logs
-q, v and the applied torque; the rest is derived after the run, vectorised
-(:func:`finish_rollout`):
-
-    e = q (-) r (space.difference_batch),  edot = v - tau_(q, r) r_dot (Lemma 1),
-    phi = phi(e),  W_total = phi + 1/2 <<edot, edot>> (Appendix B, the controller's metric),
-    error = |e| = dist(q, r) [rad].
-
-A run that diverges stops at the first bad sample and says why: a non-finite or huge torque,
-a non-finite state, a speed above ``speed_bound``, an error above
-``divergence_bound``, or a law that is undefined at the state (e.g. the antipode of S^2). It
-returns (or raises with) the partial log (two rows at least: a first bad row keeps the next).
+A run that diverges (non-finite or huge torque, non-finite state, speed above ``speed_bound``,
+error above ``divergence_bound``, a law undefined at the state) stops at the first bad sample and
+returns (or raises with) the partial log, two rows at least.
 """
 
 from __future__ import annotations
@@ -41,11 +31,9 @@ from manitrack.rollout import Rollout
 
 @dataclass(frozen=True)
 class Realism:
-    """Mismatch and realism options. All off by default.
-
-    Model mismatch is set up by the caller (see :func:`manitrack.experiment.run_experiment`):
-    ``payload_kg`` goes to the plant only, ``inertia_scale`` to the controller's model only.
-    """
+    """Mismatch and realism options, all off by default. The caller sets up the mismatch
+    (:func:`manitrack.cases.arm.run_experiment`): payload to the plant, inertia_scale to the
+    controller's model."""
 
     payload_kg: float = 0.0  # [kg] point mass at the end effector, plant only
     inertia_scale: float = 1.0  # controller's model: link masses and inertias x this
@@ -72,9 +60,7 @@ class Realism:
 TORQUE_BOUND = 1e12
 #: the run's arrays may take at most this much memory unless ``max_memory_bytes`` says more
 MAX_MEMORY_BYTES = 2 * 1024**3
-#: the logged rows (state: finite, speed, error bound; torque: finite, not huge) are checked
-#: every this many rows; the check finds the first bad row of the block, so the log still ends
-#: at the first bad sample
+#: logged rows are checked for divergence in blocks of this many (the first bad row is found)
 CHECK_EVERY = 500
 
 
@@ -147,13 +133,11 @@ def bad_torque(tau: np.ndarray, t: float) -> str:
 def first_divergence(t: np.ndarray, speed: np.ndarray, finite: np.ndarray,
                      err: np.ndarray | None, torque: np.ndarray, speed_bound: float,
                      bound: float) -> tuple[str, int] | None:
-    """The first bad row of a block of one run's logged rows: (reason, rows to keep), or None.
+    """The first bad row of a block of logged rows: (reason, rows to keep: up to it), or None.
 
-    A row is bad if its state is (a speed above ``speed_bound`` [rad/s] or a non-finite state,
-    named first when the error goes bad on the same row), its error |e_i| (``err``, the largest
-    per row, None: unbounded) exceeds ``bound`` [rad], or else its torque is non-finite or huge
-    (entries summing beyond TORQUE_BOUND); the rows up to and including it are kept. ``t``,
-    ``speed``, ``finite`` and ``err`` have one entry per row, ``torque`` one row per row.
+    Bad: a speed above ``speed_bound`` [rad/s] or a non-finite state (named first), the largest
+    |e_i| of the row (``err``; None: unbounded) above ``bound`` [rad], or else a non-finite or
+    huge torque (entries summing beyond TORQUE_BOUND). One entry (``torque``: row) per row.
     """
     n = len(t)
     rows = (~(speed <= speed_bound) | ~finite,
@@ -337,11 +321,16 @@ def simulate(
     extras = {key: np.asarray(a)[::every][:m] for key, a in
               kernel.extras(steps if every > 1 else m).items()} if hasattr(
         kernel, "extras") else {}
+    del kernel, law, x  # the kernel's own buffers (adaptive-pd's log) go before the Rollout's
     grid = slice(0, m * every, every)
     Q = np.ascontiguousarray(X[:m, :q_size]).reshape(m, *space.shape)
+    V = np.ascontiguousarray(X[:m, q_size:])
+    X = check = None  # (the rows are in Q and V now: the buffer goes)
+    tau = TAU[:m]
+    for a in (Q, V, tau, *extras.values()):  # final, this run's own: the Rollout keeps them
+        a.setflags(write=False)
     rollout = finish_rollout(
-        controller, t[grid], Q, np.ascontiguousarray(X[:m, q_size:]), r[grid], r_dot[grid],
-        r_ddot[grid], TAU[:m],
+        controller, t[grid], Q, V, r[grid], r_dot[grid], r_ddot[grid], tau,
         meta={
             **(meta or {}),
             **certificate,
@@ -380,18 +369,20 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     # does task-space-pd's pulled-back end-effector error
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
     kinetic = controller.kinetic_batch(Q, edot)
-    arrays = {
-        "t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
-        "e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
-        "error": np.linalg.norm(e, axis=1),
-    }
+    derived = {"e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
+               "error": np.linalg.norm(e, axis=1)}
+    for a in derived.values():  # made here: the Rollout keeps them uncopied
+        a.setflags(write=False)
+    arrays = {"t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,
+              **derived}
     meta = {"kind": space.kind, "space": space.name, "dof_names": list(space.dof_names),
             "label": controller.name, **meta}  # the caller's values first
     robot = getattr(controller, "robot", None)
     if robot is not None:
         arrays["ee_pos"], arrays["ee_pos_ref"] = ee or (robot.ee_positions(Q),
                                                         robot.ee_positions(r))
-        meta.setdefault("robot", robot_meta(robot))
+        if "robot" not in meta:  # (robot_meta resolves paths: not when the caller has it)
+            meta["robot"] = robot_meta(robot)
     return Rollout(arrays={**arrays, **(extras or {})}, meta=meta)
 
 

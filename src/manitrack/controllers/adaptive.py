@@ -378,7 +378,8 @@ class AdaptivePD(JointController):
             return f
 
         kernel = self._state_kernel(x, law, r, None if fold else self._losses)
-        kernel.extras = lambda m: {"theta_hat": 4.0 * log[:m, :p],
+        # once, after the run: the estimate's columns x 4 in place
+        kernel.extras = lambda m: {"theta_hat": np.multiply(log[:m, :p], 4.0, out=log[:m, :p]),
                                    "projection_active": active[:m].copy()}
         return kernel
 
