@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from manitrack.errors import ManitrackError
 from manitrack.geometry.se3 import pose
 from manitrack.viz import palette
-from manitrack.viz.hooks import HOOKS, Part, RunView
+from manitrack.viz.hooks import HOOKS, RunView
 from manitrack.viz.results import ReplayRun
 
 ROOT = ("meshcat", "manitrack")
