@@ -6,6 +6,8 @@ names the problem and how to fix it. Errors are raised before any simulation wor
 
 from __future__ import annotations
 
+import math
+
 
 class ManitrackError(ValueError):
     """Base class of every error manitrack raises on bad input."""
@@ -41,3 +43,17 @@ class DivergenceError(RuntimeError):
     def __init__(self, message: str, rollout=None):
         super().__init__(message)
         self.rollout = rollout
+
+
+def positive(value, name: str, unit: str = "", hint: str = "", *,
+             error: type[ManitrackError] = ManitrackError, must: str = "> 0") -> float:
+    """``value`` as a float if it is a finite number > 0; else ``error`` naming it, what it
+    ``must`` be, its ``unit`` and the ``hint``."""
+    unit = f" {unit}" if unit else ""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be a number{unit}, got {value!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise error(f"{name} must be {must}{unit}, got {x}{hint}")
+    return x

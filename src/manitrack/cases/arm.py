@@ -103,7 +103,10 @@ def _gain_table(key, v):
                                      f"{', '.join(CONTROLLERS)}")
         if not isinstance(g, Mapping) or set(g) != {"kp", "kd"}:
             raise ConfigurationError(f"{key}.{law} must give exactly kp and kd (in "
-                                     f"{CONTROLLERS[law].gain_units} units), got {g!r}")
+                                     f"{CONTROLLERS[law].gain_units} units), got {g!r}; on the "
+                                     "command line write --gains LAW:kp=VALUES:kd=VALUES with "
+                                     "VALUES one number or one per joint, e.g. --gains "
+                                     "computed-torque:kp=400:kd=40")
         out[law] = {k: numbers(f"{key}.{law}.{k}", g[k], POSITIVE) for k in ("kp", "kd")}
     return out
 

@@ -90,16 +90,12 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
 
 
 def parse_gains(items: list[str]) -> dict:
-    """["augmented-pd:kp=100,80:kd=20,16"] -> {"augmented-pd": {"kp": (100, 80), "kd": ...}}."""
+    """["augmented-pd:kp=100,80:kd=20,16"] -> {"augmented-pd": {"kp": (100, 80), "kd": ...}};
+    the laws and their kp, kd are checked where they are read (Experiment's gains)."""
     out: dict = {}
     for item in items:
         law, _, rest = item.partition(":")
         fields = dict(part.partition("=")[::2] for part in rest.split(":") if part)
-        if law not in CONTROLLERS or set(fields) != {"kp", "kd"}:
-            raise ConfigurationError(
-                f"--gains {item!r}: write LAW:kp=VALUES:kd=VALUES with LAW one of "
-                f"{', '.join(CONTROLLERS)} and VALUES one number or one per joint, e.g. "
-                "--gains computed-torque:kp=400:kd=40")
         if law in out:
             raise ConfigurationError(f"--gains gives {law!r} twice")
         try:

@@ -14,6 +14,7 @@ gains the same scaled by the inertia at a nominal configuration).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -22,15 +23,11 @@ import numpy as np
 from manitrack.arrays import as_matrix
 from manitrack.arrays import readonly as _ro
 from manitrack.errors import GainError
+from manitrack.errors import positive as _positive
 
+#: a finite number > 0, else a GainError naming it, its unit and a hint
+positive = functools.partial(_positive, error=GainError)
 UNITS = {"torque": ("N m/rad", "N m s/rad"), "acceleration": ("1/s^2", "1/s")}
-
-
-def positive(value: float, name: str, unit: str = "", hint: str = "") -> float:
-    """``value`` as a float if finite and > 0, else a GainError naming it, its unit and ``hint``."""
-    if not (np.isfinite(value) and value > 0):
-        raise GainError(f"{name} must be > 0{' ' + unit if unit else ''}, got {value}{hint}")
-    return float(value)
 
 
 @dataclass(frozen=True)

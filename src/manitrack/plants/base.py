@@ -18,17 +18,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from manitrack.errors import ConfigurationError
+from manitrack.errors import ConfigurationError, positive
 
 _F64 = np.dtype(np.float64)
 
 
-def check_dt(dt: float) -> float:
-    """A plant step [s]: finite and > 0."""
-    dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0.0):
-        raise ConfigurationError(f"dt must be a positive number of seconds, got {dt}")
-    return dt
+#: a plant step [s]: finite and > 0, else a ConfigurationError
+check_dt = functools.partial(positive, name="dt", error=ConfigurationError,
+                             must="a positive number of seconds")
 
 
 def finite_vector(v, n: int, name: str, unit: str) -> np.ndarray:

@@ -12,6 +12,7 @@ velocity and effort limits. See docs/trajectories.md.
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from manitrack.arrays import readonly as _ro
-from manitrack.errors import ConfigurationError, TrajectoryError
+from manitrack.errors import ConfigurationError, TrajectoryError, positive
 from manitrack.model.robot import RobotModel, joint_ranges
 
 
@@ -76,14 +77,8 @@ def _per_joint(value: Any, nv: int, name: str, joint_names, *,
     return arr
 
 
-def _positive_scalar(value: Any, name: str, unit: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError) as exc:
-        raise TrajectoryError(f"{name} must be a number {unit}, got {value!r}") from exc
-    if not (np.isfinite(x) and x > 0):
-        raise TrajectoryError(f"{name} must be finite and > 0 {unit}, got {value!r}")
-    return x
+#: a finite number > 0 in ``unit``, else a TrajectoryError naming it
+_positive_scalar = functools.partial(positive, error=TrajectoryError, must="finite and > 0")
 
 
 def knot_times(times: Any, what: str, line: int | None = None) -> np.ndarray:
