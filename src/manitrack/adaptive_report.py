@@ -85,11 +85,10 @@ def plot_parameters(out: Path, rollouts: dict) -> list[str]:
     """``parameters.png`` of Rollouts or :class:`manitrack.report.PlotRun` objects: the payload
     mass and centre of mass estimates against time (true value dashed when the plant's is
     known), or each link's mass for ``--adapt all``."""
-    from manitrack.report import PlotRun, _fixed, _outside, _save_png, plot_run, pyplot
+    from manitrack.report import _fixed, _outside, _save_png, plot_run, pyplot
     from manitrack.report import _line as line
 
-    runs = [ro if isinstance(ro, PlotRun) else plot_run(ro, more=parameter_lines(ro, n))
-            for n, ro in rollouts.items()]
+    runs = [plot_run(ro, more=lambda r, n=n: parameter_lines(r, n)) for n, ro in rollouts.items()]
     if not (runs := [ro for ro in runs if ro.lines.get("parameters")]):
         return []
     fig, (ax_m, ax_c) = pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)

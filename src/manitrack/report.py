@@ -169,8 +169,11 @@ class PlotRun:
     diverged = property(lambda self: bool(self.meta.get("diverged", False)))
 
 
-def plot_run(ro, *, more: dict | None = None, replay: object = None) -> PlotRun:
-    """The :class:`PlotRun` of a Rollout: the lines of :func:`figures` (and ``more``)."""
+def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
+    """The :class:`PlotRun` of a Rollout: the lines of :func:`figures` and those of
+    ``more(ro)`` (a PlotRun is returned as it is)."""
+    if isinstance(ro, PlotRun):
+        return ro
     e, t = ro.e, ro.t
     ys = {"joint_error": np.linalg.norm(e, axis=1), "phi": np.maximum(ro.phi, 0.0),
           "ee_position": 1e3 * np.linalg.norm(ro.ee_pos - ro.ee_pos_ref, axis=1)}
@@ -179,13 +182,13 @@ def plot_run(ro, *, more: dict | None = None, replay: object = None) -> PlotRun:
     for j in range(e.shape[1]):
         ys[f"abs_e{j}"], ys[f"torque{j}"] = np.abs(e[:, j]), ro.torque[:, j]
     lines = {name: decimate(t, y) for name, y in ys.items()}
-    return PlotRun(dict(ro.meta), e.shape[1], {**lines, **(more or {})}, replay)
+    return PlotRun(dict(ro.meta), e.shape[1], {**lines, **(more(ro) if more else {})}, replay)
 
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg) of Rollouts or :class:`PlotRun` objects, by file
     name; the caller closes them."""
-    rollouts = {n: ro if isinstance(ro, PlotRun) else plot_run(ro) for n, ro in rollouts.items()}
+    rollouts = {n: plot_run(ro) for n, ro in rollouts.items()}
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
     title = f"{robot.get('name', '')}: " if robot.get("name") else ""
     nv = next(iter(rollouts.values())).nv

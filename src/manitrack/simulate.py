@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError
+from manitrack.errors import ConfigurationError, DivergenceError, ManitrackError, positive
 from manitrack.rollout import Rollout
 
 
@@ -49,8 +49,7 @@ class Realism:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ManitrackError(f"{name} must be >= 0, got {v}")
-        if not (np.isfinite(self.inertia_scale) and self.inertia_scale > 0):
-            raise ManitrackError(f"inertia_scale must be > 0, got {self.inertia_scale}")
+        positive(self.inertia_scale, "inertia_scale")
 
     def describe(self) -> dict:
         return asdict(self)
@@ -66,10 +65,8 @@ CHECK_EVERY = 500
 
 def control_grid(duration: float, dt_control: float) -> np.ndarray:
     """The control grid t_k = k dt_control [s], k = 0 .. round(duration / dt_control)."""
-    if not (np.isfinite(duration) and duration > 0):
-        raise ConfigurationError(f"duration must be > 0 [s], got {duration}")
-    if not (np.isfinite(dt_control) and dt_control > 0):
-        raise ConfigurationError(f"dt_control must be > 0 [s], got {dt_control}")
+    positive(duration, "duration", "[s]", error=ConfigurationError)
+    positive(dt_control, "dt_control", "[s]", error=ConfigurationError)
     n = int(round(duration / dt_control)) + 1
     return np.arange(n) * dt_control
 

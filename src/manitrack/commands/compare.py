@@ -164,7 +164,7 @@ def run(args) -> int:
             del ro  # kept by write_results as keep(ro) only
 
     def keep(ro):  # what the plots and the replay need of a saved run: its log is dropped
-        return plot_run(ro, more=parameter_lines(ro, ro.meta["label"]), replay=Rollout(
+        return plot_run(ro, more=lambda r: parameter_lines(r, r.meta["label"]), replay=Rollout(
             {k: a for k, a in ro.arrays.items() if k in REPLAYED}, ro.meta)
             if args.html is not None else None)
 

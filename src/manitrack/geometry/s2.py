@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.errors import ConfigurationError, GainError
+from manitrack.errors import ConfigurationError, GainError, positive
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import hat
@@ -93,8 +93,7 @@ class HalfSquaredDistance(ErrorFunction):
     kp: float = 1.0  # [N / rad] for the unit point mass
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.kp) and self.kp > 0):
-            raise GainError(f"kp must be finite and > 0 (Lemma 2), got {self.kp}")
+        positive(self.kp, "kp", "(Lemma 2)", error=GainError, must="finite and > 0")
 
     def value(self, q: np.ndarray, r: np.ndarray) -> float:
         return float(0.5 * self.kp * dist(q, r) ** 2)

@@ -25,7 +25,7 @@ import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from manitrack.arrays import as_matrix, readonly
-from manitrack.errors import ConfigurationError, GainError
+from manitrack.errors import ConfigurationError, GainError, positive
 from manitrack.geometry.base import (
     ConfigurationSpace,
     ErrorFunction,
@@ -287,8 +287,7 @@ class ScaledAngleError(_ErrorOfE):
             raise GainError(
                 f"unknown scaling {self.scaling!r}; choose one of {sorted(SCALINGS)}"
             )
-        if not (np.isfinite(self.kp) and self.kp > 0):
-            raise GainError(f"kp must be finite and > 0 (Remark 12), got {self.kp}")
+        positive(self.kp, "kp", "(Remark 12)", error=GainError, must="finite and > 0")
 
     is_scalar = True
 

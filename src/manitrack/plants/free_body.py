@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from manitrack.errors import ConfigurationError
+from manitrack.errors import ConfigurationError, positive
 from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.geometry.so3 import matrix_to_quat
 from manitrack.plants.base import Plant, check_dt, finite_vector
@@ -31,8 +31,7 @@ def spatial_inertia(mass: float, inertia: np.ndarray, com=(0.0, 0.0, 0.0)) -> pi
     """The body's ``pin.Inertia``: mass [kg], rotational inertia about the centre of mass
     [kg m^2] (3 principal moments or a 3x3 tensor, body frame) and the centre of mass [m] in the
     body frame. Refuses non-physical values (MuJoCo's triangle inequality) with the fix."""
-    if not (np.isfinite(mass) and mass > 0):
-        raise ConfigurationError(f"mass (--mass) must be finite and > 0 [kg], got {mass}")
+    positive(mass, "mass (--mass)", "[kg]", error=ConfigurationError, must="finite and > 0")
     J = check_inertia(inertia)
     return pin.Inertia(float(mass), finite_vector(com, 3, "com", "[m]"), np.array(J))
 

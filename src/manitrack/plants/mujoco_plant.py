@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from manitrack.errors import ConfigurationError, URDFError
+from manitrack.errors import ConfigurationError, URDFError, positive
 from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
 from manitrack.model.robot import RobotModel
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
@@ -303,8 +303,7 @@ def add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
     (``pin.Inertia``'s sum: the parallel-axis theorem) and re-diagonalised into MuJoCo's
     principal-axes form.
     """
-    if not (np.isfinite(mass) and mass > 0):
-        raise ConfigurationError(f"payload must be > 0 [kg], got {mass}")
+    positive(mass, "payload", "[kg]", error=ConfigurationError)
     b, p = ee_body(model, robot)
     R1 = quat_to_matrix(model.body_iquat[b])
     body = (pin.Inertia(float(model.body_mass[b]), np.array(model.body_ipos[b]),

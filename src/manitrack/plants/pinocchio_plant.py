@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from manitrack.errors import ConfigurationError
+from manitrack.errors import ConfigurationError, positive
 from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
 from manitrack.plants.base import Plant, check_dt, check_vector
@@ -133,11 +133,8 @@ class PinocchioPlant(ArmPlant):
     ):
         super().__init__(robot, dt, integrator, INTEGRATORS, gravity, urdf_dynamics, damping,
                          friction)
-        if not (np.isfinite(friction_velocity) and friction_velocity > 0):
-            raise ConfigurationError(
-                f"friction_velocity must be > 0 [rad/s], got {friction_velocity}"
-            )
-        self.friction_velocity = float(friction_velocity)
+        self.friction_velocity = positive(friction_velocity, "friction_velocity", "[rad/s]",
+                                          error=ConfigurationError)
 
         model = robot.pin_model.copy()
         if not gravity:

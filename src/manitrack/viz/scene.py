@@ -15,7 +15,7 @@ from meshcat.geometry import LineBasicMaterial, LineSegments, PointsGeometry
 from meshcat.path import Path as MeshcatPath
 from scipy.spatial.transform import Rotation
 
-from manitrack.errors import ManitrackError
+from manitrack.errors import ManitrackError, positive
 from manitrack.geometry.se3 import pose
 from manitrack.viz import palette
 from manitrack.viz.hooks import HOOKS, RunView
@@ -202,8 +202,7 @@ def build_scene(
     timeline, each drawn by its case's hook."""
     if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise ManitrackError(f"fps must be in (0, {MAX_FPS:g}] [frames/s], got {fps}")
-    if not (np.isfinite(speed) and speed > 0):
-        raise ManitrackError(f"speed must be a positive factor (1 = real time), got {speed}")
+    positive(speed, "speed", must="a positive factor (1 = real time)")
     if not runs:
         raise ManitrackError("nothing to replay: no runs")
     t0 = min(float(run.t[0]) for run in runs)
