@@ -46,14 +46,15 @@ class DivergenceError(RuntimeError):
 
 
 def positive(value, name: str, unit: str = "", hint: str = "", *,
-             error: type[ManitrackError] = ManitrackError, must: str = "> 0") -> float:
-    """``value`` as a float if it is a finite number > 0; else ``error`` naming it, what it
-    ``must`` be, its ``unit`` and the ``hint``."""
+             error: type[ManitrackError] = ManitrackError, must: str = "",
+             zero: bool = False) -> float:
+    """``value`` as a float if it is a finite number > 0 (>= 0 with ``zero``); else ``error``
+    naming it, what it ``must`` be (default "> 0" or ">= 0"), its ``unit`` and the ``hint``."""
     unit = f" {unit}" if unit else ""
     try:
         x = float(value)
     except (TypeError, ValueError):
         raise error(f"{name} must be a number{unit}, got {value!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise error(f"{name} must be {must}{unit}, got {x}{hint}")
+    if not (math.isfinite(x) and (x >= 0 if zero else x > 0)):
+        raise error(f"{name} must be {must or ('>= 0' if zero else '> 0')}{unit}, got {x}{hint}")
     return x

@@ -46,9 +46,7 @@ class Realism:
 
     def __post_init__(self) -> None:
         for name in ("payload_kg", "noise_q", "noise_qdot"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ManitrackError(f"{name} must be >= 0, got {v}")
+            positive(getattr(self, name), name, zero=True)
         positive(self.inertia_scale, "inertia_scale")
 
     def describe(self) -> dict:

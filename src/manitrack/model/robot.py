@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from manitrack.arrays import readonly
-from manitrack.errors import ConfigurationError, ManitrackError
+from manitrack.errors import ConfigurationError, ManitrackError, positive
 
 
 def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
@@ -291,9 +291,7 @@ class RobotModel:
                 f"{list(self.joint_names)}"
             )
         for j in range(1, m.njoints):
-            s = float(scales.get(m.names[j], 1.0))
-            if not (np.isfinite(s) and s > 0):
-                raise ManitrackError(f"inertia scale for {m.names[j]!r} must be > 0, got {s}")
+            s = positive(scales.get(m.names[j], 1.0), f"inertia scale for {m.names[j]!r}")
             inertia = m.inertias[j]
             m.inertias[j] = pin.Inertia(inertia.mass * s, inertia.lever, inertia.inertia * s)
         return replace(self, pin_model=m, inertia_note=note or f"link inertias scaled by {scale}")
@@ -305,8 +303,7 @@ class RobotModel:
         frame: str | None = None,
     ):
         """A copy carrying a point mass ``mass`` rigidly attached at ``offset`` in ``frame``."""
-        if not (np.isfinite(mass) and mass >= 0):
-            raise ManitrackError(f"payload mass must be >= 0 [kg], got {mass}")
+        positive(mass, "payload mass", "[kg]", zero=True)
         m = self.pin_model.copy()
         fr = m.frames[self._frame_id(frame or self.ee_frame)]
         lever = np.zeros(3) if offset is None else np.asarray(offset, float)

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from manitrack.arrays import readonly as _ro  # also trajectories/pose's
-from manitrack.errors import TrajectoryError
+from manitrack.errors import TrajectoryError, positive
 from manitrack.geometry.so3 import check_rotation, exp
 
 
@@ -102,8 +102,8 @@ def attitude_reference(name: str, speed: float = 1.0) -> AttitudeReference:
     """Named references: 'rest' (constant), 'spin' (constant rate about a tilted axis),
     'tumble' (three sinusoidal exponentials, a generic manoeuvre). ``speed`` scales the
     frequencies and rates."""
-    if not (np.isfinite(speed) and speed >= 0):
-        raise TrajectoryError(f"speed (--speed) must be a finite number >= 0, got {speed}")
+    positive(speed, "speed (--speed)", error=TrajectoryError, must="a finite number >= 0",
+             zero=True)
     if name not in _NAMED:
         raise TrajectoryError(f"unknown attitude reference {name!r}; choose 'rest', 'spin' or "
                               "'tumble'")

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from manitrack.errors import TrajectoryError
+from manitrack.errors import TrajectoryError, positive
 from manitrack.geometry.so3 import angle, matrix_to_quat, quat_to_matrix
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import log as so3_log
@@ -95,9 +95,7 @@ class CirclePath(EEPath):
         self.n = np.cross(self.u, self.v)
         self.R0 = np.asarray(R0, float)
         self.period = _positive_scalar(period, "period", "[s]")
-        self.ramp = float(ramp_time)
-        if not (np.isfinite(self.ramp) and self.ramp >= 0):
-            raise TrajectoryError(f"ramp_time must be >= 0 [s], got {ramp_time!r}")
+        self.ramp = positive(ramp_time, "ramp_time", "[s]", error=TrajectoryError, zero=True)
         if orientation not in ("hold", "follow"):
             raise TrajectoryError(
                 f"orientation must be 'hold' (keep the start rotation) or 'follow' (turn with the "
@@ -286,9 +284,7 @@ class EETrajectory(JointTrajectory):
             raise TrajectoryError(
                 f"ik_dt = {h:g} s is too coarse for a smooth reference: use <= 0.05 s"
             )
-        w_post = float(posture_cost)
-        if not (np.isfinite(w_post) and w_post >= 0):
-            raise TrajectoryError(f"posture_cost must be >= 0, got {posture_cost!r}")
+        w_post = positive(posture_cost, "posture_cost", error=TrajectoryError, zero=True)
         t_wall = time.perf_counter()
         m = robot.pin_model
         q_home = np.asarray(robot.q_home, float)
