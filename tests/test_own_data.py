@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from manitrack.cases.arm import Experiment, prepare, run_experiment
+from manitrack.cli import main
 from manitrack.errors import ManitrackError, TrajectoryError
 from manitrack.model import load_robot
 from manitrack.model.catalog import arm_names
@@ -102,18 +103,18 @@ def test_bad_files_are_refused_with_the_time_and_joint(tmp_path, panda):
         FileTrajectory(panda, tmp_path / "none.csv")
 
 
-def test_panda_csv_is_tracked_by_computed_torque_within_1e_3_rad(tmp_path):
+def test_panda_csv_is_tracked_by_computed_torque_within_1e_3_rad(tmp_path, panda, no_plots,
+                                                                 capsys):
     """Figure: a 250 Hz Panda recording, moving at both ends, tracked to 1e-3 rad at the end."""
-    panda = load_robot("panda")
     t = np.arange(0.0, 3.0 + 1e-9, 1 / 250)
     theta, _, _ = _recording(panda, t)
     f = _write_csv(tmp_path / "rec.csv", ["t", *panda.joint_names], np.column_stack([t, theta]))
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--robot", "panda", "--trajectory",
-           "file", "--trajectory-params", json.dumps({"path": str(f)}), "--duration", "3",
-           "--controllers", "computed-torque", "--out", str(out), "--json"]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr
+    # in this process (`manitrack compare` as the console runs it, without the interpreter's
+    # start-up); the figure is the summary's, so no plots are drawn
+    assert main(["compare", "--robot", "panda", "--trajectory", "file", "--trajectory-params",
+                 json.dumps({"path": str(f)}), "--duration", "3", "--controllers",
+                 "computed-torque", "--out", str(out), "--json"]) == 0, capsys.readouterr().err
     (row,) = json.loads((out / "summary.json").read_text())["runs"]
     assert row["controller"] == "computed-torque" and row["status"] == "ok"
     assert row["final_error_rad"] < 1e-3  # the figure of issue 21 (from e(0) = 0.05 rad)
@@ -218,35 +219,32 @@ def test_a_urdf_copy_finds_its_own_meshes_without_package_dir(tmp_path):
         load_robot(str(lost)).load_geometry("collision")
 
 
-def test_a_urdf_run_is_named_after_its_file_and_replays_with_meshes(tmp_path):
+def test_a_urdf_run_is_named_after_its_file_and_replays_with_meshes(tmp_path, monkeypatch,
+                                                                    no_plots, capsys):
     urdf = _ur5_copy(tmp_path / "mine")
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--urdf", str(urdf),
-           "--controllers", "computed-torque", "--duration", "0.5", "--out", str(out), "--json",
-           "--no-progress", "--html"]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert run.returncode == 0, run.stderr
+    monkeypatch.chdir(tmp_path)  # the commands run in this process, from the user's folder
+    assert main(["compare", "--urdf", str(urdf), "--controllers", "computed-torque",
+                 "--duration", "0.5", "--out", str(out), "--json", "--no-progress",
+                 "--html"]) == 0, capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["robot"] == "my_ur5"
     assert summary["experiment"]["robot"] == "my_ur5.urdf"  # not the default name "ur5"
     html = (out / "replay.html").read_text()
     assert "simple shapes" not in html and "cannot be loaded" not in html
-    again = subprocess.run([sys.executable, "-m", "manitrack.cli", "replay", str(out), "--html",
-                            str(tmp_path / "again.html")], capture_output=True, text=True,
-                           timeout=600, cwd=tmp_path)  # replay reads the summary
-    assert again.returncode == 0, again.stderr
+    assert main(["replay", str(out), "--html", str(tmp_path / "again.html")]) == 0, (
+        capsys.readouterr().err)  # replay reads the summary
     assert "simple shapes" not in (tmp_path / "again.html").read_text()
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])
-def test_realistic_plant_has_friction_and_damping_on_every_joint(name, tmp_path):
+def test_realistic_plant_has_friction_and_damping_on_every_joint(name, tmp_path, no_plots,
+                                                                  capsys):
     # --realistic includes the typical losses (--typical-losses alone for other runs)
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "manitrack.cli", "compare", "--robot", name, "--realistic",
-           "--duration", "0.2", "--controllers", "computed-torque", "--out", str(out), "--json",
-           "--no-progress"]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr
+    assert main(["compare", "--robot", name, "--realistic", "--duration", "0.2",
+                 "--controllers", "computed-torque", "--out", str(out), "--json",
+                 "--no-progress"]) == 0, capsys.readouterr().err
     plant = json.loads((out / "summary.json").read_text())["plant_report"]
     assert all(v > 0 for v in plant["friction"].values()), plant["friction"]
     assert all(v > 0 for v in plant["damping"].values()), plant["damping"]
