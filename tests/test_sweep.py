@@ -464,9 +464,10 @@ def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path, 
     the worker's death and the retry on stdout; they must go to stderr).
 
     The kill is mid-chunk: the victim is a worker whose process title says it runs a chunk
-    (runs of 20 s each: a chunk takes about 3 s on a quiet machine, 60 times the 0.05 s poll)."""
+    (runs of 10 s each: a chunk takes about 1.5 s on a quiet machine, 30 times the 0.05 s poll,
+    and longer under load)."""
     pytest.importorskip("ray", reason="the test extra installs ray")
-    path = _write(tmp_path, RAY_SWEEP.replace("duration = 0.3", "duration = 20.0"))
+    path = _write(tmp_path, RAY_SWEEP.replace("duration = 0.3", "duration = 10.0"))
     proc = subprocess.Popen(
         [sys.executable, "-m", "manitrack.cli", "sweep", str(path), "--engine", "ray",
          "--workers", "2", "--json", "--no-progress", "--out", str(tmp_path / "ray")],
