@@ -1,4 +1,8 @@
-"""Sweep folders (issue 20): locked, fingerprinted chunks, damaged folders, bounds, one format."""
+"""Sweep folders (issue 20): locked, fingerprinted chunks, damaged folders, bounds, one format.
+
+The assertions are about folders, tables and refusals, so most tests draw no plots (the
+``no_plots`` fixture); the first one keeps them, so its timing holds a whole sweep's set-up.
+"""
 
 from __future__ import annotations
 
@@ -61,7 +65,7 @@ def test_a_sweep_folder_is_a_results_folder_of_kind_sweep_and_is_locked(tmp_path
     assert main(["sweep", str(path), "--out", str(out), "--no-progress", "--overwrite"]) == 0
 
 
-def test_resume_reruns_chunks_that_are_not_this_sweeps(tmp_path):
+def test_resume_reruns_chunks_that_are_not_this_sweeps(tmp_path, no_plots):
     path, spec = _spec(tmp_path)
     whole = tmp_path / "whole"
     run_sweep(spec, whole, progress=False)
@@ -88,7 +92,8 @@ def test_resume_reruns_chunks_that_are_not_this_sweeps(tmp_path):
     (lambda out: (out / "sweep.json").write_text("{"), "is unreadable"),
     (lambda out: (out / "sweep.json").unlink(), "no sweep.json"),
 ])
-def test_a_damaged_sweep_folder_gives_one_clear_line(tmp_path, capsys, damage, message):
+def test_a_damaged_sweep_folder_gives_one_clear_line(tmp_path, capsys, damage, message,
+                                                    no_plots):
     path, spec = _spec(tmp_path)
     out = tmp_path / "out"
     run_sweep(spec, out, progress=False)
@@ -120,7 +125,7 @@ def test_huge_sweeps_and_a_law_twice_are_refused_before_any_experiment(tmp_path,
         assert w in str(err.value)
 
 
-def test_workers_are_capped_by_cores_and_chunks(tmp_path):
+def test_workers_are_capped_by_cores_and_chunks(tmp_path, no_plots):
     path, spec = _spec(tmp_path)
     with pytest.warns(UserWarning, match=r"--workers 64 capped to [12] \(\d+ cores, 2 chunks"):
         summary = run_sweep(spec, tmp_path / "out", workers=64, progress=False)
@@ -128,7 +133,7 @@ def test_workers_are_capped_by_cores_and_chunks(tmp_path):
 
 
 def test_a_default_sweep_folder_that_holds_results_gets_a_numbered_sibling(tmp_path, capsys,
-                                                                         monkeypatch):
+                                                                         monkeypatch, no_plots):
     path, _ = _spec(tmp_path)
     monkeypatch.chdir(tmp_path)
     assert main(["sweep", str(path), "--no-progress"]) == 0
@@ -147,7 +152,7 @@ def _prepare_with_pid(spec, indices=None):
     return engine.prepare_all(spec, indices)
 
 
-def test_every_run_is_checked_on_the_workers_before_any_runs(tmp_path, monkeypatch):
+def test_every_run_is_checked_on_the_workers_before_any_runs(tmp_path, monkeypatch, no_plots):
     from manitrack.sweep import run as run_mod
 
     path, spec = _spec(tmp_path)
