@@ -64,7 +64,7 @@ def test_curved_config_file_flags_win_and_unknown_keys_are_named(tmp_path, capsy
     assert not (tmp_path / "never").exists()
 
 
-def test_the_attitude_example_sweep_is_the_attitude_command_at_each_point(tmp_path):
+def test_the_attitude_example_sweep_is_the_attitude_command_at_each_point(tmp_path, no_plots):
     spec = load_sweep(REPO / "examples" / "attitude_sweep.toml")
     assert spec.case == "attitude" and spec.laws == ("trace+tau_R",) and spec.n_runs == 12
     assert spec.axes == ["initial_error_deg", "stiffness"] and spec.units["stiffness"] == "N m/rad"
@@ -104,7 +104,7 @@ def test_bad_case_sweeps_are_refused_before_any_run(tmp_path, body, words):
         assert word in str(exc.value), str(exc.value)
 
 
-def test_a_pose_sweep_runs_each_error_function_as_its_law(tmp_path):
+def test_a_pose_sweep_runs_each_error_function_as_its_law(tmp_path, no_plots):
     path = tmp_path / "pose.toml"
     path.write_text('[base]\ncase = "pose"\nduration = 0.2\ndt_control = 0.01\n'
                     '[grid]\nerror = ["trace", "log"]\nmass = [1.0, 3.0]\n')
