@@ -14,7 +14,7 @@ from manitrack.results import load_summary
 RUN = ["run", "--plant", "pinocchio", "--duration", "0.1", "--no-progress"]
 
 
-def test_nothing_is_replaced_without_overwrite(tmp_path, capsys, monkeypatch):
+def test_nothing_is_replaced_without_overwrite(tmp_path, capsys, monkeypatch, no_plots):
     monkeypatch.chdir(tmp_path)
     assert main(RUN) == 0
     assert main(RUN) == 0  # the default folder holds results: a numbered sibling, printed
@@ -32,7 +32,8 @@ def test_nothing_is_replaced_without_overwrite(tmp_path, capsys, monkeypatch):
     assert sorted(p.name for p in Path("results").iterdir()) == ["run-ur5", "run-ur5-2"]
 
 
-def test_a_sigterm_during_the_swap_waits_until_the_folder_is_whole(tmp_path, monkeypatch):
+def test_a_sigterm_during_the_swap_waits_until_the_folder_is_whole(tmp_path, monkeypatch,
+                                                                  no_plots):
     import manitrack.results as results
 
     out = tmp_path / "res"
