@@ -59,10 +59,20 @@ _TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum o
 _LT = np.ascontiguousarray(_L.T)
 
 
-def _nonnegative_qp(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None) -> np.ndarray:
     """mu >= 0 minimising 1/2 mu^T H mu - b^T mu (H positive definite): Lawson and Hanson's
-    active set (the KKT conditions: H mu - b >= 0 where mu = 0, = 0 where mu > 0)."""
-    free, mu = np.zeros(len(b), bool), np.zeros(len(b))
+    active set (the KKT conditions: H mu - b >= 0 where mu = 0, = 0 where mu > 0). ``free``
+    (bools) guesses where mu > 0 and is updated in place to the solution's set: the minimiser
+    is unique, so a guess (the last projection's) changes only the work."""
+    free = np.zeros(len(b), bool) if free is None else free
+    mu, solve = np.zeros(len(b)), np.linalg.solve
+    if free.any():  # the guess is a start where the minimiser on its face is positive
+        idx = np.flatnonzero(free)
+        z = solve(H[idx[:, None], idx], b[idx])
+        if z.min() > 0.0:
+            mu[idx] = z
+        else:
+            free[:] = False
     tol = 1e-13 * max(float(np.abs(b).max()), 1e-300)
     for _ in range(3 * len(b)):
         g = b - H @ mu  # minus the gradient
@@ -70,9 +80,9 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray) -> np.ndarray:
             break
         free[np.argmax(np.where(free, -np.inf, g))] = True
         while True:
-            z = np.zeros_like(mu)
-            z[free] = np.linalg.solve(H[np.ix_(free, free)], b[free])
-            if z[free].min() > 0.0:
+            idx, z = np.flatnonzero(free), np.zeros_like(mu)
+            z[idx] = solve(H[idx[:, None], idx], b[idx])
+            if z[idx].min() > 0.0:
                 mu = z
                 break
             out = free & (z <= 0.0)  # step back to where the first of them reaches 0
@@ -82,8 +92,8 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
-                     max_iter: int = 50, inset: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, bool]:
+                     max_iter: int = 50, inset: np.ndarray | None = None,
+                     active: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
     ``theta`` (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or matrix;
@@ -97,8 +107,9 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     1/2 mu^T (C Gamma C^T) mu - mu^T (a - C theta) (the dual, a non-negative least-squares
     problem, :func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter``
     times. ``inset`` (k, 2) [kg m^2] makes a body found outside land that far inside each
-    condition (a = inset; done at half of it: hysteresis). A physical theta is returned
-    unchanged (docs/laws.md)."""
+    condition (a = inset; done at half of it: hysteresis). ``active`` (5 k bools, updated in
+    place): the half-spaces active at the last step, a warm start of the dual's active set
+    (the same projection, less work). A physical theta is returned unchanged (docs/laws.md)."""
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
     th, changed = theta, False
@@ -120,6 +131,7 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
             rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), sphere gap
             rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
             C = rows.reshape(5 * k, k * N_BODY)
+            active = np.zeros(5 * k, bool) if active is None else active
         lift |= (gaps < 0.0).any(axis=1, keepdims=True)
         # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
         if ((gaps - np.where(lift, 0.5 * ins, 0.0)) / den).min() >= -1e-12 or it == max_iter:
@@ -128,7 +140,7 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         rows[:4, at, at] = np.einsum("bij,bkj->jbik", U, U).reshape(4, k, 16) @ _L
         GC = C.T if gamma is None else (gamma @ C.T if gamma.ndim == 2 else gamma[:, None] * C.T)
         b = np.concatenate([np.tile(aim[:, 0], 4), aim[:, 1]]) - C @ th
-        th = th + GC @ _nonnegative_qp(C @ GC, b)
+        th = th + GC @ _nonnegative_qp(C @ GC, b, active)
         changed = True
     return th, changed
 
@@ -338,6 +350,7 @@ class AdaptivePD(JointController):
         thf = 0.25 * self._full_theta(self.theta0)  # the whole model's parameters / 4
         known4, thf_c = (0.25 * self._theta_known[cols], thf[cols]) if payload else (None, None)
         radius, inset, Tdot = self.radius, self.inset, T.dot if payload else None
+        warm = np.zeros(5 * len(radius), bool)  # the projection's active half-spaces
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
         vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
@@ -369,7 +382,8 @@ class AdaptivePD(JointController):
             sdot(Y4[:, cols] if payload else Y4, out=row[p:])
             Adot(row, out=nxt)
             if i % period == 0:
-                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset)
+                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset,
+                                                active=warm)
                 if changed:
                     nxt[:] = 0.25 * out
                 active[i] = changed
