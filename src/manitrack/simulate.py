@@ -103,19 +103,28 @@ def _with_realism(kernel, space, realism: Realism, rng, n: int, limit):
     nz_q = rng.normal(0.0, realism.noise_q, (n, space.nv)) if realism.noise_q else None
     nz_v = rng.normal(0.0, realism.noise_qdot, (n, space.nv)) if realism.noise_qdot else None
     integrate, project = space.integrate, space.project_velocity
+    flat = space.kind == "joint" and space.flat  # q + dq, v tangent: the noise added in place
     x, law = getattr(kernel, "state_law", (None, kernel))
-    low = None if limit is None else -limit
-    prev = [None]
+    low, delay, prev = None if limit is None else -limit, realism.delay, [None]
 
     def noisy(i, q, v):
         if nz_q is not None:
-            q[...] = integrate(q, nz_q[i])
+            if flat:
+                q += nz_q[i]
+            else:
+                q[...] = integrate(q, nz_q[i])
         if nz_v is not None:
-            v[...] = project(q, v + nz_v[i])
+            if flat:
+                v += nz_v[i]
+            else:
+                v[...] = project(q, v + nz_v[i])
         tau = law(i, q, v)
-        if realism.delay:
+        if delay:
             tau, prev[0] = (tau if prev[0] is None else prev[0]), tau
-        return tau if limit is None else np.minimum(np.maximum(tau, low), limit)  # = np.clip
+        if limit is None:
+            return tau
+        tau = np.maximum(tau, low)  # = np.clip
+        return np.minimum(tau, limit, out=tau)
 
     if x is not None:
         noisy.state_law = (x, noisy)

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv
 
 from manitrack.arrays import as_matrix
 from manitrack.controllers.gains import Gains, positive
@@ -65,7 +66,11 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None
     (bools) guesses where mu > 0 and is updated in place to the solution's set: the minimiser
     is unique, so a guess (the last projection's) changes only the work."""
     free = np.zeros(len(b), bool) if free is None else free
-    mu, solve = np.zeros(len(b)), np.linalg.solve
+    mu = np.zeros(len(b))
+
+    def solve(A, y):  # np.linalg.solve's LAPACK call (A: a principal block of H, invertible)
+        return dgesv(A, y)[2]
+
     if free.any():  # the guess is a start where the minimiser on its face is positive
         idx = np.flatnonzero(free)
         z = solve(H[idx[:, None], idx], b[idx])
@@ -75,14 +80,15 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None
             free[:] = False
     tol = 1e-13 * max(float(np.abs(b).max()), 1e-300)
     for _ in range(3 * len(b)):
-        g = b - H @ mu  # minus the gradient
-        if free.all() or np.where(free, -np.inf, g).max() <= tol:
+        g = np.where(free, -np.inf, b - H @ mu)  # minus the gradient, off the free set
+        j = g.argmax()
+        if g[j] <= tol:
             break
-        free[np.argmax(np.where(free, -np.inf, g))] = True
+        free[j] = True
         while True:
             idx, z = np.flatnonzero(free), np.zeros_like(mu)
-            z[idx] = solve(H[idx[:, None], idx], b[idx])
-            if z[idx].min() > 0.0:
+            z[idx] = zf = solve(H[idx[:, None], idx], b[idx])
+            if zf.min() > 0.0:
                 mu = z
                 break
             out = free & (z <= 0.0)  # step back to where the first of them reaches 0
