@@ -121,10 +121,7 @@ def _with_realism(kernel, space, realism: Realism, rng, n: int, limit):
         tau = law(i, q, v)
         if delay:
             tau, prev[0] = (tau if prev[0] is None else prev[0]), tau
-        if limit is None:
-            return tau
-        tau = np.maximum(tau, low)  # = np.clip
-        return np.minimum(tau, limit, out=tau)
+        return tau if limit is None else np.minimum(np.maximum(tau, low), limit)  # = np.clip
 
     if x is not None:
         noisy.state_law = (x, noisy)

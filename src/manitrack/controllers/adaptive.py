@@ -66,34 +66,23 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None
     (bools) guesses where mu > 0 and is updated in place to the solution's set: the minimiser
     is unique, so a guess (the last projection's) changes only the work."""
     free = np.zeros(len(b), bool) if free is None else free
-    mu = np.zeros(len(b))
-
-    def solve(A, y):  # np.linalg.solve's LAPACK call (A: a principal block of H, invertible)
-        return dgesv(A, y)[2]
-
-    if free.any():  # the guess is a start where the minimiser on its face is positive
-        idx = np.flatnonzero(free)
-        z = solve(H[idx[:, None], idx], b[idx])
-        if z.min() > 0.0:
-            mu[idx] = z
-        else:
-            free[:] = False
+    mu = np.zeros(len(b))  # dgesv: np.linalg.solve's LAPACK call, without its wrapper
     tol = 1e-13 * max(float(np.abs(b).max()), 1e-300)
     for _ in range(3 * len(b)):
+        while free.any():  # the minimiser on the free face, or back to where one reaches 0
+            idx, z = np.flatnonzero(free), np.zeros_like(mu)
+            z[idx] = zf = dgesv(H[idx[:, None], idx], b[idx])[2]
+            if zf.min() > 0.0:
+                mu = z
+                break
+            out = free & (z <= 0.0)  # (from a guess, mu = 0: back to the empty set)
+            mu = mu + (mu[out] / np.maximum(mu[out] - z[out], 1e-300)).min() * (z - mu)
+            free &= mu > 0.0
         g = np.where(free, -np.inf, b - H @ mu)  # minus the gradient, off the free set
         j = g.argmax()
         if g[j] <= tol:
             break
         free[j] = True
-        while True:
-            idx, z = np.flatnonzero(free), np.zeros_like(mu)
-            z[idx] = zf = solve(H[idx[:, None], idx], b[idx])
-            if zf.min() > 0.0:
-                mu = z
-                break
-            out = free & (z <= 0.0)  # step back to where the first of them reaches 0
-            mu = mu + (mu[out] / np.maximum(mu[out] - z[out], 1e-300)).min() * (z - mu)
-            free &= mu > 0.0
     return mu
 
 
@@ -103,19 +92,15 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
     ``theta`` (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or matrix;
-    default identity). A body is consistent when its pseudo-inertia J = [[Sigma, h], [h^T, m]]
-    is positive semidefinite and tr(Sigma) <= m radius^2 (its mass within a sphere about its
-    frame). Each condition is implied by half-spaces c^T theta >= a that contain every
-    consistent body: u^T J u >= a for each eigenvector u of J, and the sphere gap. theta moves
-    to the projection, in the Gamma^-1 metric, on the intersection of every body's half-spaces
-    at the current estimate (so theta_err^T Gamma^-1 theta_err and V never increase): with C
-    their rows, theta <- theta + Gamma C^T mu, mu >= 0 the minimiser of
-    1/2 mu^T (C Gamma C^T) mu - mu^T (a - C theta) (the dual, a non-negative least-squares
-    problem, :func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter``
-    times. ``inset`` (k, 2) [kg m^2] makes a body found outside land that far inside each
-    condition (a = inset; done at half of it: hysteresis). ``active`` (5 k bools, updated in
-    place): the half-spaces active at the last step, a warm start of the dual's active set
-    (the same projection, less work). A physical theta is returned unchanged (docs/laws.md)."""
+    default identity). Consistent: J = [[Sigma, h], [h^T, m]] positive semidefinite and
+    tr(Sigma) <= m radius^2. theta moves to its Gamma^-1 projection on the half-spaces
+    c^T theta >= a that contain every consistent body (u^T J u >= a for J's eigenvectors u,
+    and the sphere gap) at the current estimate: with C their rows, theta <- theta +
+    Gamma C^T mu, mu >= 0 minimising 1/2 mu^T (C Gamma C^T) mu - mu^T (a - C theta)
+    (:func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter`` times.
+    ``inset`` (k, 2) [kg m^2]: a body found outside lands that far inside (done at half of
+    it: hysteresis). ``active`` (5 k bools, updated in place): the dual's active set, a warm
+    start. A physical theta is returned unchanged (docs/laws.md)."""
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
     th, changed = theta, False
@@ -139,13 +124,13 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
             C = rows.reshape(5 * k, k * N_BODY)
             active = np.zeros(5 * k, bool) if active is None else active
         lift |= (gaps < 0.0).any(axis=1, keepdims=True)
-        # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
-        if ((gaps - np.where(lift, 0.5 * ins, 0.0)) / den).min() >= -1e-12 or it == max_iter:
-            break
         aim = np.where(lift, ins, 0.0)
+        # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
+        if ((gaps - 0.5 * aim) / den).min() >= -1e-12 or it == max_iter:
+            break
         rows[:4, at, at] = np.einsum("bij,bkj->jbik", U, U).reshape(4, k, 16) @ _L
         GC = C.T if gamma is None else (gamma @ C.T if gamma.ndim == 2 else gamma[:, None] * C.T)
-        b = np.concatenate([np.tile(aim[:, 0], 4), aim[:, 1]]) - C @ th
+        b = aim.T[[0, 0, 0, 0, 1]].ravel() - C @ th  # the rows' order: u_1..u_4, sphere
         th = th + GC @ _nonnegative_qp(C @ GC, b, active)
         changed = True
     return th, changed
@@ -281,17 +266,15 @@ class AdaptivePD(JointController):
                                  + self._armature * a_r - self.K_D @ s)
 
     def theta_dot(self, q, qdot, r, r_dot, r_ddot) -> np.ndarray:
-        """The adaptation law theta_hat' = -Gamma Y^T s (with the default Gamma for this
-        controller's last bound reference, or the explicit one)."""
+        """theta_hat' = -Gamma Y^T s (Gamma explicit, or the default of the last bind)."""
         s, w, a_r = self.sliding(q, qdot, r, r_dot, r_ddot)
         g = self.gamma if self.gamma is not None else self._gamma_bound
         Ys = self._adapted_regressor(self.regressor(q, qdot, w, a_r)).T @ s
         return -(g @ Ys if g.ndim == 2 else g * Ys)
 
     def lyapunov_adaptive(self, q, qdot, r, r_dot, theta_hat, theta_true, *, model) -> float:
-        """V = 1/2 s^T M s + e^T Kp e + 1/2 theta_err^T Gamma^-1 theta_err (module docstring),
-        with M = M(q) + diag(armature) of ``model``, the plant's true RobotModel (whose
-        parameters theta_true are): the controller's own model is only its estimate."""
+        """V (module docstring) with M = M(q) + diag(armature) of ``model``, the plant's true
+        RobotModel (parameters theta_true; the controller's model is only its estimate)."""
         e = self.error(q, r)
         s = (qdot - r_dot) + self.Lambda @ e
         M = model.mass_matrix(q) + np.diag(model.armature)
@@ -301,9 +284,8 @@ class AdaptivePD(JointController):
         return float(0.5 * s @ M @ s + e @ self.gains.kp @ e + 0.5 * pe)
 
     def default_gamma(self, r, r_dot, r_ddot, samples: int = 50) -> np.ndarray:
-        """Gamma = gamma U (A_bar + eps lambda_max(A_bar) 1)^-1 U (module docstring),
-        A = mean_k Y_k^T K_D^-1 Y_k over the reference, U = diag(parameter_units),
-        A_bar = U A U."""
+        """The default Gamma of the module docstring, A from ``samples`` points of the
+        reference, U = diag(parameter_units)."""
         n = len(r)
         idx = np.unique(np.linspace(0, n - 1, min(samples, n)).round().astype(int))
         A = np.zeros((self.theta0.size,) * 2)
@@ -326,14 +308,11 @@ class AdaptivePD(JointController):
 
     # ----------------------------------------------------------------- fast kernel
     def bind(self, r, r_dot, r_ddot):
-        """The law and its adaptation as a kernel, with the estimate kept at a quarter scale
-        (theta_q = theta_hat / 4, exact in floating point):
-
-            f = Y4 theta_q - K_D s (+ known terms),   Y4 = Y_4g(q, qdot + w, 4 a_r) - Y_0(q, s, 0),
-
-        theta_q+ = theta_q - (h Gamma / 16) Y4^T s; one product u = P [q; qdot; c_i] gives
-        qdot + w, 4 a_r, s and the terms linear in the state. The estimate is projected
-        (:func:`project_physical`) every ``PROJECTION_PERIOD`` control steps, from step 0."""
+        """The law and its adaptation as a kernel, the estimate at a quarter scale (theta_q =
+        theta_hat / 4, exact): f = Y4 theta_q - K_D s (+ known terms), Y4 = Y_4g(q, qdot + w,
+        4 a_r) - Y_0(q, s, 0), theta_q+ = theta_q - (h Gamma / 16) Y4^T s; one product
+        u = P [q; qdot; c_i] gives qdot + w, 4 a_r, s and the state's linear terms. The
+        estimate is projected (:func:`project_physical`) every ``PROJECTION_PERIOD`` steps."""
         r, rd, rdd = (np.ascontiguousarray(a) for a in (r, r_dot, r_ddot))
         n = len(rd)
         G = self.gamma if self.gamma is not None else self.default_gamma(r, rd, rdd)

@@ -166,9 +166,8 @@ class JointController(TrackingLaw):
 
     # ----------------------------------------------------------------- evaluation
     def _at_q(self, r):
-        """The reference as the kernels' buffer sees it: x[:nv] holds q on R^n (then
-        -Kp e = Kp r - Kp q), and e = q (-) r itself with continuous joints (nq != nv: there
-        the reference's part is 0)."""
+        """The reference as the kernels' buffer sees it: x[:nv] holds q on R^n (-Kp e =
+        Kp r - Kp q), e = q (-) r itself with continuous joints (the reference's part: 0)."""
         return r if self._flat else np.zeros((len(r), self.robot.nv))
 
     def _linear_terms(self, r, r_dot):
@@ -177,9 +176,8 @@ class JointController(TrackingLaw):
         return np.ascontiguousarray(self._at_q(r) @ self._kp.T + r_dot @ self.gains.kd.T)
 
     def _feedback_kernel(self, r, c, fold: bool, out) -> Kernel:
-        """The kernel ``out(q, v, c_i - Kp q - Kd v)``: the feedback one product [-Kp, -Kd, I] x
-        on x = [q; v; c_i] (with ``fold`` -Kd - D: it also adds the compensated D v; the other
-        losses come after ``out``)."""
+        """The kernel ``out(q, v, c_i - Kp q - Kd v)``, the feedback one product [-Kp, -Kd, I] x
+        on x = [q; v; c_i] (``fold``: -Kd - D, adding D v; other losses after ``out``)."""
         nv = self.robot.nv
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd
         fb = np.ascontiguousarray(np.hstack([-self._kp, -kd, np.eye(nv)])).dot
@@ -193,10 +191,9 @@ class JointController(TrackingLaw):
         return self._state_kernel(x, law, r, None if fold else self._losses)
 
     def _state_kernel(self, x, law, r, losses=None) -> Kernel:
-        """The kernel of ``law(i, q, v)`` (+ ``losses(q, v, f)`` if given), a law that reads
-        x[:2 nv] = [q; v] ([e; v] with continuous joints,
-        e = q (-) r_i): it fills them. On R^n ``kernel.state_law = (x, law)`` lets a runner
-        that keeps the state in x itself skip the copies (:func:`manitrack.simulate`)."""
+        """The kernel of ``law(i, q, v)`` (+ ``losses(q, v, f)``), a law that reads x[:2 nv] =
+        [q; v] ([e; v] with continuous joints, e = q (-) r_i): it fills them. On R^n
+        ``kernel.state_law = (x, law)``: a runner that fills x itself skips the copies."""
         nv, flat, model, diff = self.robot.nv, self._flat, self._model, pin.difference
         if losses is not None:
             inner = law
@@ -216,14 +213,10 @@ class JointController(TrackingLaw):
 
     @classmethod
     def batch(cls, robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads: int = 1):
-        """The law for N runs at once, for the lockstep engine (:mod:`manitrack.sweep.lockstep`):
-        ``kernel(i, Q, V) -> torques`` (N, nv) at step i from the measured states (N, nq),
-        (N, nv). Run j's controller model is ``robot`` with every inertia x ``scale[j]`` (RNEA is
-        linear in the inertial parameters: s times the nominal inverse dynamics, evaluated with
-        ``pin.rneaInParallel`` on a ``pin.ModelPool`` of the nominal model); references are
-        time-major (n, N, nv), diagonal gains ``kp``, ``kd`` (N, nv); the compensated losses
-        h D a (the implicit-damping inverse, ``h_damp`` = h D) and D v (``damping``) as in
-        :meth:`bind`. Only laws with a ``_batch`` have one."""
+        """The law for N runs at once (:mod:`manitrack.sweep.lockstep`): ``kernel(i, Q, V)`` ->
+        torques (N, nv). Run j's model is ``robot`` with every inertia x ``scale[j]`` (RNEA is
+        linear in them); references time-major (n, N, nv), diagonal gains ``kp``, ``kd``
+        (N, nv), losses h D a (``h_damp`` = h D) and D v (``damping``) as in :meth:`bind`."""
         law = cls._batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, max(1, int(threads)))
         if not np.any(damping):
             return law
@@ -246,11 +239,9 @@ class AugmentedPD(JointController):
 
     def bind(self, r, r_dot, r_ddot):
         """The polarised RNEA pair (module docstring) and the linear terms in one product
-        w = P x, x = [q; v; c_i; r_dot_i]; with an integral gain ``ki`` (augmented-pid) also
-        [-h r_i; z_i] and w gains z+ = z + h e, clamped in place into the next row of the
-        table the reference part is read from (docs/laws.md: augmented PID's kernel). The
-        compensated losses come after every other term (the friction inverse needs the whole
-        torque)."""
+        w = P x, x = [q; v; c_i; r_dot_i]; with ``ki`` (augmented-pid) also [-h r_i; z_i], and
+        z+ = z + h e written (clamped) into the table's next row (docs/laws.md). The losses
+        come last (the friction inverse needs the whole torque)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
         dq, dq0 = mq.createData(), mq0.createData()
