@@ -71,7 +71,10 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None
     for _ in range(3 * len(b)):
         while free.any():  # the minimiser on the free face, or back to where one reaches 0
             idx, z = np.flatnonzero(free), np.zeros_like(mu)
-            z[idx] = zf = dgesv(H[idx[:, None], idx], b[idx])[2]
+            zf, info = dgesv(H[idx[:, None], idx], b[idx])[2:]
+            if info:  # what np.linalg.solve raises on a singular block
+                raise np.linalg.LinAlgError("Singular matrix")
+            z[idx] = zf
             if zf.min() > 0.0:
                 mu = z
                 break
