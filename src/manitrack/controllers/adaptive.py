@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv
 
 from manitrack.arrays import as_matrix
 from manitrack.controllers.gains import Gains, positive
@@ -59,46 +60,50 @@ _TRACE_ROW = _L[0] + _L[5] + _L[10]  # tr(Sigma) = _TRACE_ROW @ theta (row sum o
 _LT = np.ascontiguousarray(_L.T)
 
 
-def _nonnegative_qp(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None) -> np.ndarray:
     """mu >= 0 minimising 1/2 mu^T H mu - b^T mu (H positive definite): Lawson and Hanson's
-    active set (the KKT conditions: H mu - b >= 0 where mu = 0, = 0 where mu > 0)."""
-    free, mu = np.zeros(len(b), bool), np.zeros(len(b))
+    active set (the KKT conditions: H mu - b >= 0 where mu = 0, = 0 where mu > 0). ``free``
+    (bools) guesses where mu > 0 and is updated in place to the solution's set: the minimiser
+    is unique, so a guess (the last projection's) changes only the work."""
+    free = np.zeros(len(b), bool) if free is None else free
+    mu = np.zeros(len(b))  # dgesv: np.linalg.solve's LAPACK call, without its wrapper
     tol = 1e-13 * max(float(np.abs(b).max()), 1e-300)
     for _ in range(3 * len(b)):
-        g = b - H @ mu  # minus the gradient
-        if free.all() or np.where(free, -np.inf, g).max() <= tol:
-            break
-        free[np.argmax(np.where(free, -np.inf, g))] = True
-        while True:
-            z = np.zeros_like(mu)
-            z[free] = np.linalg.solve(H[np.ix_(free, free)], b[free])
-            if z[free].min() > 0.0:
+        while free.any():  # the minimiser on the free face, or back to where one reaches 0
+            idx, z = np.flatnonzero(free), np.zeros_like(mu)
+            zf, info = dgesv(H[idx[:, None], idx], b[idx])[2:]
+            if info:  # what np.linalg.solve raises on a singular block
+                raise np.linalg.LinAlgError("Singular matrix")
+            z[idx] = zf
+            if zf.min() > 0.0:
                 mu = z
                 break
-            out = free & (z <= 0.0)  # step back to where the first of them reaches 0
+            out = free & (z <= 0.0)  # (from a guess, mu = 0: back to the empty set)
             mu = mu + (mu[out] / np.maximum(mu[out] - z[out], 1e-300)).min() * (z - mu)
             free &= mu > 0.0
+        g = np.where(free, -np.inf, b - H @ mu)  # minus the gradient, off the free set
+        j = g.argmax()
+        if g[j] <= tol:
+            break
+        free[j] = True
     return mu
 
 
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
-                     max_iter: int = 50, inset: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, bool]:
+                     max_iter: int = 50, inset: np.ndarray | None = None,
+                     active: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
     ``theta`` (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or matrix;
-    default identity). A body is consistent when its pseudo-inertia J = [[Sigma, h], [h^T, m]]
-    is positive semidefinite and tr(Sigma) <= m radius^2 (its mass within a sphere about its
-    frame). Each condition is implied by half-spaces c^T theta >= a that contain every
-    consistent body: u^T J u >= a for each eigenvector u of J, and the sphere gap. theta moves
-    to the projection, in the Gamma^-1 metric, on the intersection of every body's half-spaces
-    at the current estimate (so theta_err^T Gamma^-1 theta_err and V never increase): with C
-    their rows, theta <- theta + Gamma C^T mu, mu >= 0 the minimiser of
-    1/2 mu^T (C Gamma C^T) mu - mu^T (a - C theta) (the dual, a non-negative least-squares
-    problem, :func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter``
-    times. ``inset`` (k, 2) [kg m^2] makes a body found outside land that far inside each
-    condition (a = inset; done at half of it: hysteresis). A physical theta is returned
-    unchanged (docs/laws.md)."""
+    default identity). Consistent: J = [[Sigma, h], [h^T, m]] positive semidefinite and
+    tr(Sigma) <= m radius^2. theta moves to its Gamma^-1 projection on the half-spaces
+    c^T theta >= a that contain every consistent body (u^T J u >= a for J's eigenvectors u,
+    and the sphere gap) at the current estimate: with C their rows, theta <- theta +
+    Gamma C^T mu, mu >= 0 minimising 1/2 mu^T (C Gamma C^T) mu - mu^T (a - C theta)
+    (:func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter`` times.
+    ``inset`` (k, 2) [kg m^2]: a body found outside lands that far inside (done at half of
+    it: hysteresis). ``active`` (5 k bools, updated in place): the dual's active set, a warm
+    start. A physical theta is returned unchanged (docs/laws.md)."""
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
     th, changed = theta, False
@@ -120,15 +125,16 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
             rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), sphere gap
             rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
             C = rows.reshape(5 * k, k * N_BODY)
+            active = np.zeros(5 * k, bool) if active is None else active
         lift |= (gaps < 0.0).any(axis=1, keepdims=True)
-        # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
-        if ((gaps - np.where(lift, 0.5 * ins, 0.0)) / den).min() >= -1e-12 or it == max_iter:
-            break
         aim = np.where(lift, ins, 0.0)
+        # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
+        if ((gaps - 0.5 * aim) / den).min() >= -1e-12 or it == max_iter:
+            break
         rows[:4, at, at] = np.einsum("bij,bkj->jbik", U, U).reshape(4, k, 16) @ _L
         GC = C.T if gamma is None else (gamma @ C.T if gamma.ndim == 2 else gamma[:, None] * C.T)
-        b = np.concatenate([np.tile(aim[:, 0], 4), aim[:, 1]]) - C @ th
-        th = th + GC @ _nonnegative_qp(C @ GC, b)
+        b = aim.T[[0, 0, 0, 0, 1]].ravel() - C @ th  # the rows' order: u_1..u_4, sphere
+        th = th + GC @ _nonnegative_qp(C @ GC, b, active)
         changed = True
     return th, changed
 
@@ -263,17 +269,15 @@ class AdaptivePD(JointController):
                                  + self._armature * a_r - self.K_D @ s)
 
     def theta_dot(self, q, qdot, r, r_dot, r_ddot) -> np.ndarray:
-        """The adaptation law theta_hat' = -Gamma Y^T s (with the default Gamma for this
-        controller's last bound reference, or the explicit one)."""
+        """theta_hat' = -Gamma Y^T s (Gamma explicit, or the default of the last bind)."""
         s, w, a_r = self.sliding(q, qdot, r, r_dot, r_ddot)
         g = self.gamma if self.gamma is not None else self._gamma_bound
         Ys = self._adapted_regressor(self.regressor(q, qdot, w, a_r)).T @ s
         return -(g @ Ys if g.ndim == 2 else g * Ys)
 
     def lyapunov_adaptive(self, q, qdot, r, r_dot, theta_hat, theta_true, *, model) -> float:
-        """V = 1/2 s^T M s + e^T Kp e + 1/2 theta_err^T Gamma^-1 theta_err (module docstring),
-        with M = M(q) + diag(armature) of ``model``, the plant's true RobotModel (whose
-        parameters theta_true are): the controller's own model is only its estimate."""
+        """V (module docstring) with M = M(q) + diag(armature) of ``model``, the plant's true
+        RobotModel (parameters theta_true; the controller's model is only its estimate)."""
         e = self.error(q, r)
         s = (qdot - r_dot) + self.Lambda @ e
         M = model.mass_matrix(q) + np.diag(model.armature)
@@ -283,9 +287,8 @@ class AdaptivePD(JointController):
         return float(0.5 * s @ M @ s + e @ self.gains.kp @ e + 0.5 * pe)
 
     def default_gamma(self, r, r_dot, r_ddot, samples: int = 50) -> np.ndarray:
-        """Gamma = gamma U (A_bar + eps lambda_max(A_bar) 1)^-1 U (module docstring),
-        A = mean_k Y_k^T K_D^-1 Y_k over the reference, U = diag(parameter_units),
-        A_bar = U A U."""
+        """The default Gamma of the module docstring, A from ``samples`` points of the
+        reference, U = diag(parameter_units)."""
         n = len(r)
         idx = np.unique(np.linspace(0, n - 1, min(samples, n)).round().astype(int))
         A = np.zeros((self.theta0.size,) * 2)
@@ -308,14 +311,11 @@ class AdaptivePD(JointController):
 
     # ----------------------------------------------------------------- fast kernel
     def bind(self, r, r_dot, r_ddot):
-        """The law and its adaptation as a kernel, with the estimate kept at a quarter scale
-        (theta_q = theta_hat / 4, exact in floating point):
-
-            f = Y4 theta_q - K_D s (+ known terms),   Y4 = Y_4g(q, qdot + w, 4 a_r) - Y_0(q, s, 0),
-
-        theta_q+ = theta_q - (h Gamma / 16) Y4^T s; one product u = P [q; qdot; c_i] gives
-        qdot + w, 4 a_r, s and the terms linear in the state. The estimate is projected
-        (:func:`project_physical`) every ``PROJECTION_PERIOD`` control steps, from step 0."""
+        """The law and its adaptation as a kernel, the estimate at a quarter scale (theta_q =
+        theta_hat / 4, exact): f = Y4 theta_q - K_D s (+ known terms), Y4 = Y_4g(q, qdot + w,
+        4 a_r) - Y_0(q, s, 0), theta_q+ = theta_q - (h Gamma / 16) Y4^T s; one product
+        u = P [q; qdot; c_i] gives qdot + w, 4 a_r, s and the state's linear terms. The
+        estimate is projected (:func:`project_physical`) every ``PROJECTION_PERIOD`` steps."""
         r, rd, rdd = (np.ascontiguousarray(a) for a in (r, r_dot, r_ddot))
         n = len(rd)
         G = self.gamma if self.gamma is not None else self.default_gamma(r, rd, rdd)
@@ -338,6 +338,7 @@ class AdaptivePD(JointController):
         thf = 0.25 * self._full_theta(self.theta0)  # the whole model's parameters / 4
         known4, thf_c = (0.25 * self._theta_known[cols], thf[cols]) if payload else (None, None)
         radius, inset, Tdot = self.radius, self.inset, T.dot if payload else None
+        warm = np.zeros(5 * len(radius), bool)  # the projection's active half-spaces
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
         vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
@@ -369,7 +370,8 @@ class AdaptivePD(JointController):
             sdot(Y4[:, cols] if payload else Y4, out=row[p:])
             Adot(row, out=nxt)
             if i % period == 0:
-                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset)
+                out, changed = project_physical(4.0 * nxt, radius, G, inset=inset,
+                                                active=warm)
                 if changed:
                     nxt[:] = 0.25 * out
                 active[i] = changed
