@@ -326,10 +326,13 @@ class AdaptivePD(JointController):
         hG16 = (self.dt_control / 16.0) * (G if G.ndim == 2 else np.diag(G))
         hG16 = hG16 @ T.T if payload else hG16
         p, ny = self.theta0.size, len(hG16.T)
-        # log[i] = [the estimate / 4 used at step i; Y^T s]: theta_q+ = [1, -h Gamma / 16] log[i]
-        log = np.empty((n + 1, p + ny))
-        log[0, :p] = 0.25 * self.theta0
-        cur = [log[0]]  # the row the next step uses (the runner calls i = 0, 1, ...)
+        # buf = [the estimate / 4 of this step; Y^T s]: theta_q+ = [1, -h Gamma / 16] buf, logged
+        # in log[i + 1] (an (n + 1, p) log: the estimates alone, the run's largest array)
+        log = np.empty((n + 1, p))
+        log[0] = 0.25 * self.theta0
+        buf = np.empty(p + ny)
+        th, ys = buf[:p], buf[p:]
+        th[...] = log[0]
         active = np.zeros(n, dtype=bool)
         nv, period = self.robot.nv, self.PROJECTION_PERIOD
         m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
@@ -363,25 +366,25 @@ class AdaptivePD(JointController):
             Pdot(x, out=u)
             Y4 = reg(m4, d4, q, vw, a4)
             Y4 -= reg(mz, dz, q, s, zero)
-            row, cur[0] = cur[0], log[i + 1]
-            nxt = cur[0][:p]
-            f = Y4.dot(thf if payload else row[:p])
+            nxt = log[i + 1]
+            f = Y4.dot(thf if payload else th)
             f += lin
-            sdot(Y4[:, cols] if payload else Y4, out=row[p:])
-            Adot(row, out=nxt)
+            sdot(Y4[:, cols] if payload else Y4, out=ys)
+            Adot(buf, out=nxt)
             if i % period == 0:
                 out, changed = project_physical(4.0 * nxt, radius, G, inset=inset,
                                                 active=warm)
                 if changed:
                     nxt[:] = 0.25 * out
                 active[i] = changed
+            th[...] = nxt
             if payload:
                 np.add(known4, Tdot(nxt), out=thf_c)
             return f
 
         kernel = self._state_kernel(x, law, r, None if fold else self._losses)
         # once, after the run: the estimate's columns x 4 in place
-        kernel.extras = lambda m: {"theta_hat": np.multiply(log[:m, :p], 4.0, out=log[:m, :p]),
+        kernel.extras = lambda m: {"theta_hat": np.multiply(log[:m], 4.0, out=log[:m]),
                                    "projection_active": active[:m].copy()}
         return kernel
 
