@@ -22,7 +22,7 @@ from manitrack.errors import ConfigurationError, positive
 from manitrack.geometry.se3 import SE3, check_pose
 from manitrack.geometry.so3 import matrix_to_quat
 from manitrack.plants.base import Plant, check_dt, finite_vector
-from manitrack.plants.rigid_body import MujocoBody, check_inertia, full_inertia, rkmk4
+from manitrack.plants.rigid_body import MujocoBody, check_inertia, rkmk4
 
 __all__ = ["MujocoFreeBody", "NumpyFreeBody", "spatial_inertia"]
 
@@ -116,10 +116,8 @@ class MujocoFreeBody(MujocoBody, _FreeBodyBase):
                  effort_limit: float | np.ndarray = np.inf):
         _FreeBodyBase.__init__(self, inertia, dt, effort_limit)
         J = check_inertia(inertia.inertia)  # MuJoCo refuses non-physical tensors
-        cx, cy, cz = (float(x) for x in inertia.lever)
-        self._build("free_body", "body", f'pos="{cx!r} {cy!r} {cz!r}" mass='
-                    f'"{float(inertia.mass)!r}" ' + full_inertia(J), self._T, self._xi,
-                    joint='<freejoint name="free"/>')
+        self._build("free_body", "body", float(inertia.mass), J, self._T, self._xi,
+                    com=inertia.lever, free=True)
 
     def _mujoco_state(self, T, xi):
         R = T[:3, :3]

@@ -120,30 +120,30 @@ def rkmk4(w0, f, c, h, J, Ji):
             [w0[i] + s * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
 
 
-_ONE_BODY_MJCF = """
-<mujoco model="{name}">
-  <option timestep="{dt!r}" gravity="0 0 0" integrator="RK4"/>
-  <worldbody>
-    <body name="{body}" pos="0 0 0">
-      {joint}
-      <inertial {inertial}/>
-    </body>
-  </worldbody>
-</mujoco>
-"""
-BALL_JOINT = '<joint name="ball" type="ball" damping="0" armature="0"/>'
-
-
 class MujocoBody(Plant):
-    """What MuJoCo's one-body plants share: the model of one body on ``joint`` (a ball joint by
-    default), gravity off, MuJoCo's RK4 at ``dt`` (``model``, ``data``; ``dt`` as MuJoCo stores
-    it), the state held in buffers (q, v) that ``sync()`` refreshes from qpos / qvel, and the
-    input buffer that ``advance()`` applies over one ``mj_step``. A subclass gives
+    """What MuJoCo's one-body plants share: the model of one body (``mujoco.MjSpec``) on a ball
+    joint or a free joint, gravity off, MuJoCo's RK4 at ``dt`` (``model``, ``data``; ``dt`` as
+    MuJoCo stores it), the state held in buffers (q, v) that ``sync()`` refreshes from qpos /
+    qvel, and the input buffer that ``advance()`` applies over one ``mj_step``. A subclass gives
     :meth:`_mujoco_state` (qpos, qvel of a checked state) and :meth:`_sync_advance`."""
 
-    def _build(self, name: str, body: str, inertial: str, q, v, joint: str = BALL_JOINT) -> None:
-        self.model = mujoco.MjModel.from_xml_string(_ONE_BODY_MJCF.format(
-            name=name, dt=self.dt, body=body, joint=joint, inertial=inertial))
+    def _build(self, name: str, body: str, mass: float, inertia: np.ndarray, q, v, *,
+               com=(0.0, 0.0, 0.0), free: bool = False) -> None:
+        """The body's ``mass`` [kg] and ``inertia`` tensor [kg m^2] about its centre of mass
+        ``com`` [m] (body frame; MuJoCo's ``fullinertia``)."""
+        spec = mujoco.MjSpec()
+        spec.modelname = name
+        spec.option.timestep = self.dt
+        spec.option.gravity = (0.0, 0.0, 0.0)
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        link = spec.worldbody.add_body(name=body, mass=mass, ipos=com, explicitinertial=True,
+                                       fullinertia=[*np.diag(inertia), *inertia[0, 1:],
+                                                    inertia[1, 2]])
+        if free:
+            link.add_freejoint(name="free")
+        else:
+            link.add_joint(name="ball", type=mujoco.mjtJoint.mjJNT_BALL)
+        self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
         self._hold(q, v)
@@ -170,14 +170,8 @@ class MujocoBody(Plant):
         return float(self.data.time)
 
 
-def full_inertia(J: np.ndarray) -> str:
-    """MJCF's ``fullinertia`` attribute of a 3x3 inertia tensor [kg m^2]."""
-    return 'fullinertia="' + " ".join(repr(float(J[i, j])) for i, j in (
-        (0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))) + '"'
-
-
 class MujocoRigidBody(MujocoBody, _RigidBodyBase):
-    """A MuJoCo body on a ball joint, gravity off, full inertia tensor via ``fullinertia``.
+    """A MuJoCo body on a ball joint, gravity off, its full inertia tensor (``fullinertia``).
 
     The ball joint's qvel is the angular velocity in the body frame and ``qfrc_applied`` on its
     three dofs is a torque in the body frame, so the input is the body torque directly.
@@ -187,8 +181,7 @@ class MujocoRigidBody(MujocoBody, _RigidBodyBase):
     def __init__(self, inertia: np.ndarray, dt: float = 1e-3,
                  effort_limit: float | np.ndarray = np.inf):
         _RigidBodyBase.__init__(self, inertia, dt, effort_limit)
-        self._build("rigid_body", "body", 'pos="0 0 0" mass="1" ' + full_inertia(self.inertia),
-                    np.eye(3), np.zeros(3))
+        self._build("rigid_body", "body", 1.0, self.inertia, np.eye(3), np.zeros(3))
 
     def _mujoco_state(self, R, w):
         return matrix_to_quat(R), w

@@ -82,9 +82,8 @@ class MujocoSphere(MujocoBody, _SphereBase):
 
     def __init__(self, dt: float = 1e-3, effort_limit: float | np.ndarray = np.inf):
         _SphereBase.__init__(self, dt, effort_limit)
-        self._build("point_on_sphere", "rod",
-                    f'pos="0 0 1" mass="1" diaginertia="{self.EPS!r} {self.EPS!r} {self.EPS!r}"',
-                    np.empty(9)[2::3], np.zeros(3))
+        self._build("point_on_sphere", "rod", 1.0, self.EPS * np.eye(3), np.empty(9)[2::3],
+                    np.zeros(3), com=(0.0, 0.0, 1.0))
 
     def _mujoco_state(self, q, v):
         R = Rotation.align_vectors(q, [0.0, 0.0, 1.0])[0].as_matrix()  # the least, about e_z x q
