@@ -23,8 +23,8 @@ REALISM = "realism (off by default; the noise is drawn from --seed + 1)"
 @dataclass(frozen=True)
 class CurvedExperiment:
     """The fields every rigid-body / point-mass case has; each case adds its ``reference``
-    (:func:`reference_field`), ``initial_error_deg`` (:func:`initial_error_field`) and
-    ``compare`` (what it runs) and gives ``laws()``."""
+    (:func:`reference_field`), ``initial_error_deg`` [deg] (in [0, 180]) and ``compare``
+    (what it runs) and gives ``laws()``."""
 
     speed: float = param(1.0, "the reference's frequencies and rates x this (1: as listed)",
                          unit="-", range=(0.0, 1e3, "open"))
@@ -60,17 +60,16 @@ def reference_field(references: dict[str, str]):
         choices=tuple(references), what="reference")
 
 
-def initial_error_field(default: float, help: str):
-    return param(default, help, unit="deg", range=(0.0, 180.0))
+def simulate_run(exp, plant, ctrl, ref, q0, v0, progress: bool, **meta) -> Rollout:
+    """simulate() of one run of ``exp`` from (q0, v0): its timing, ``realism`` and noise ``rng``
+    (from seed + 1), and ``meta`` beside its reference and seed."""
+    from manitrack.simulate import Realism, simulate
 
-
-def simulate_kwargs(exp) -> dict[str, Any]:
-    """simulate()'s timing, ``realism`` and noise ``rng`` (from seed + 1) of ``exp``."""
-    from manitrack.simulate import Realism
-
-    return {"duration": exp.duration, "dt_control": exp.dt_control, "log_every": exp.log_every,
-            "realism": Realism(noise_q=exp.noise_q, noise_qdot=exp.noise_qdot, delay=exp.delay),
-            "rng": np.random.default_rng(exp.seed + 1)}
+    realism = Realism(noise_q=exp.noise_q, noise_qdot=exp.noise_qdot, delay=exp.delay)
+    return simulate(plant, ctrl, ref, q0=q0, v0=v0, progress=progress, duration=exp.duration,
+                    dt_control=exp.dt_control, log_every=exp.log_every, realism=realism,
+                    rng=np.random.default_rng(exp.seed + 1),
+                    meta={"reference": exp.reference, "seed": exp.seed, **meta})
 
 
 def inertia_matrix(v: tuple[float, ...]) -> np.ndarray:

@@ -20,43 +20,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.cases._common import (
-    DEFAULT_INERTIA,
-    POSITIVE,
-    CurvedExperiment,
-    Plan,
-    gain,
-    inertia_matrix,
-    initial_error_field,
-    labels,
-    meta_fields,
-    plan_of,
-    reference_field,
-    runner,
-    simulate_kwargs,
-    unit_vector,
-)
+from manitrack.cases import _common as common
 from manitrack.errors import GainError
 from manitrack.experiment import param
 
 ERRORS = ("trace", "exponential", "gibbs", "quaternion", "vector_quaternion", "quaternion_half")
 REFERENCES = {"rest": "constant", "spin": "constant rate about a tilted axis",
               "tumble": "three sinusoidal rotations, a generic manoeuvre"}
-#: linearised stiffness K -> paper gain, per error function (module docstring)
-_FROM_STIFFNESS = {
-    "trace": lambda K: K / 2.0,
-    "exponential": np.sqrt,
-    "gibbs": lambda K: 2.0 * np.sqrt(K),
-    "quaternion": np.sqrt,
-    "vector_quaternion": lambda K: 0.5 * np.sqrt(K),
-    "quaternion_half": lambda K: 2.0 * np.sqrt(K),
-}
+#: linearised stiffness K -> paper gain kp = c sqrt(K): c per Remark 12 scaling (module docstring;
+#: trace: Kp = K/2)
+_SQRT_K = {"exponential": 1.0, "gibbs": 2.0, "quaternion": 1.0, "vector_quaternion": 0.5,
+           "quaternion_half": 2.0}
 
 #: the keys a run's label names (its law in a sweep's table, not an axis)
 LAW_KEYS = ("error", "transport")
 
 @dataclass(frozen=True)
-class Experiment(CurvedExperiment):
+class Experiment(common.CurvedExperiment):
     """An attitude run (or, with ``compare``, every error function with tau_L and tau_R)."""
 
     error: str = param("trace", "error function: trace tr(Kp(I - e)) or a Remark 12 scaling",
@@ -67,14 +47,15 @@ class Experiment(CurvedExperiment):
         "s(theta))^2 [sqrt(N m)]; scalar, or 'a,b,c' = diag(Kp) (trace with tau_R only) "
         "(default: from --stiffness)", sizes=(1, 3), range=(0.0, 1e9, "open"))
     stiffness: float = param(4.0, "linearised stiffness K [N m/rad] used when --kp is not given",
-                             unit="N m/rad", range=POSITIVE)
+                             unit="N m/rad", range=common.POSITIVE)
     kd: tuple[float, ...] = param((3.0,), "Kd [N m s/rad]: scalar or 'a,b,c'", sizes=(1, 3),
                                   range=(0.0, 1e9, "open"))
     inertia: tuple[float, ...] = param(
-        DEFAULT_INERTIA, "body inertia [kg m^2]: 'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'",
+        common.DEFAULT_INERTIA, "body inertia [kg m^2]: 'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'",
         sizes=(3, 6), range=(-1e6, 1e6))
-    reference: str = reference_field(REFERENCES)
-    initial_error_deg: float = initial_error_field(60.0, "angle of e(0) = r(0)^T q(0) [deg]")
+    reference: str = common.reference_field(REFERENCES)
+    initial_error_deg: float = param(60.0, "angle of e(0) = r(0)^T q(0) [deg]", unit="deg",
+                                     range=(0.0, 180.0))
     axis: tuple[float, ...] | None = param(None, "axis of e(0) 'x,y,z' (random if omitted)",
                                            sizes=(3,))
     initial_rate_error: tuple[float, ...] = param((0.0, 0.0, 0.0), "edot(0) [rad/s], body frame",
@@ -93,10 +74,10 @@ def build_error(name: str, kp: tuple[float, ...] | None, stiffness: float):
     from manitrack.geometry.so3 import ScaledAngleError, TraceError
 
     if kp is None:
-        k = float(_FROM_STIFFNESS[name](stiffness))
+        k = stiffness / 2.0 if name == "trace" else float(_SQRT_K[name] * np.sqrt(stiffness))
         return TraceError(k) if name == "trace" else ScaledAngleError(k, name)
     if name == "trace":
-        return TraceError(gain(kp))
+        return TraceError(common.gain(kp))
     if len(kp) != 1:
         raise GainError(f"--kp {','.join(f'{k:g}' for k in kp)}: the {name!r} error function "
                         "takes a scalar gain (Remark 12); matrix gains need --error trace "
@@ -104,19 +85,18 @@ def build_error(name: str, kp: tuple[float, ...] | None, stiffness: float):
     return ScaledAngleError(float(kp[0]), name)
 
 
-def plan(exp: Experiment, say=None) -> Plan:
+def plan(exp: Experiment, say=None) -> common.Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout), checked as far as can be
     before simulating."""
     from manitrack.controllers.attitude import AttitudeController
     from manitrack.geometry import so3
     from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody, check_inertia
-    from manitrack.simulate import simulate
     from manitrack.trajectories.attitude import attitude_reference
 
-    J = check_inertia(inertia_matrix(exp.inertia))
-    Kd = gain(exp.kd)
+    J = check_inertia(common.inertia_matrix(exp.inertia))
+    Kd = common.gain(exp.kd)
     ref = attitude_reference(exp.reference, exp.speed)
-    axis = unit_vector(exp.axis, "--axis", np.random.default_rng(exp.seed))
+    axis = common.unit_vector(exp.axis, "--axis", np.random.default_rng(exp.seed))
     s0 = ref.sample(0.0)
     q0 = s0.r @ so3.exp(np.radians(exp.initial_error_deg) * axis)
     plant_cls = MujocoRigidBody if exp.plant == "mujoco" else NumpyRigidBody
@@ -126,15 +106,15 @@ def plan(exp: Experiment, say=None) -> Plan:
         err = build_error(law[0], kp, exp.stiffness)
         ctrl = AttitudeController(err, so3.TauL() if law[1] == "L" else so3.TauR(), Kd, J)
         omega0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + np.asarray(exp.initial_rate_error)
-        meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
-                "reference": exp.reference, "initial_axis": axis.tolist(), "seed": exp.seed,
-                "inertia_kg_m2": J.tolist(), "label": label}
-        return simulate(plant_cls(J, exp.dt_control), ctrl, ref, q0=q0, v0=omega0, meta=meta,
-                        progress=progress, **simulate_kwargs(exp))
+        return common.simulate_run(exp, plant_cls(J, exp.dt_control), ctrl, ref, q0, omega0,
+                                   progress, error_function=err.describe(), label=label,
+                                   transport=ctrl.transport.name, initial_axis=axis.tolist(),
+                                   inertia_kg_m2=J.tolist())
 
-    return plan_of(exp, one)
+    return common.plan_of(exp, one)
 
 
-run_experiment = runner(plan)
-extra = meta_fields("initial_error_deg", "transport", "error_function")
+labels = common.labels
+run_experiment = common.runner(plan)
+extra = common.meta_fields("initial_error_deg", "transport", "error_function")
 __all__ = ["Experiment", "LAW_KEYS", "extra", "labels", "plan", "run_experiment"]

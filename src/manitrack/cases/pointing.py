@@ -19,18 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.cases._common import (
-    CurvedExperiment,
-    Plan,
-    initial_error_field,
-    labels,
-    meta_fields,
-    plan_of,
-    reference_field,
-    runner,
-    simulate_kwargs,
-    unit_vector,
-)
+from manitrack.cases import _common as common
 from manitrack.errors import ConfigurationError
 from manitrack.experiment import param
 
@@ -42,7 +31,7 @@ REFERENCES = {"rest": "a fixed direction", "circle": "a small circle at constant
 LAW_KEYS = ("kp", "cross_term")
 
 @dataclass(frozen=True)
-class Experiment(CurvedExperiment):
+class Experiment(common.CurvedExperiment):
     """A pointing run (or, with ``compare``, both cross terms with every kp of a list)."""
 
     kp: tuple[float, ...] = param((4.0,), "kp [1/s^2] (unit point mass); with --compare a "
@@ -51,8 +40,9 @@ class Experiment(CurvedExperiment):
     kd: float = param(3.0, "Kd [1/s]", unit="1/s", range=(0.0, 1e9, "open"))
     cross_term: str = param("paper", "Lemma 2's <<omega,q>>[q,qdot] or the exact covariant "
                             "[q, tau r_dot]", choices=CROSS_TERMS, what="cross term")
-    reference: str = reference_field(REFERENCES)
-    initial_error_deg: float = initial_error_field(90.0, "dist(q(0), r(0)) [deg], in [0, 180)")
+    reference: str = common.reference_field(REFERENCES)
+    initial_error_deg: float = param(90.0, "dist(q(0), r(0)) [deg], in [0, 180)", unit="deg",
+                                     range=(0.0, 180.0))
     direction: tuple[float, ...] | None = param(
         None, "tangent direction at r(0) 'x,y,z' along which q(0) is placed (random if "
         "omitted)", sizes=(3,))
@@ -89,17 +79,16 @@ def initial_point(r0: np.ndarray, angle_rad: float, direction: np.ndarray) -> np
     return np.cos(angle_rad) * r0 + np.sin(angle_rad) * u
 
 
-def plan(exp: Experiment, say=None) -> Plan:
+def plan(exp: Experiment, say=None) -> common.Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout); ``say(text)`` is told whether
     Lemma 2's gain condition holds at the start of each run."""
     from manitrack.controllers.pointing import PointingController
     from manitrack.plants.sphere import MujocoSphere, NumpySphere
-    from manitrack.simulate import simulate
     from manitrack.trajectories.sphere import sphere_reference
 
     ref = sphere_reference(exp.reference, exp.speed)
     s0 = ref.sample(0.0)
-    d = unit_vector(exp.direction, "--direction", np.random.default_rng(exp.seed))
+    d = common.unit_vector(exp.direction, "--direction", np.random.default_rng(exp.seed))
     q0 = initial_point(s0.r, np.radians(exp.initial_error_deg), d)
     de = np.asarray(exp.initial_rate_error)
     de = de - float(de @ q0) * q0
@@ -115,13 +104,13 @@ def plan(exp: Experiment, say=None) -> Plan:
                 f"{'>' if cond.satisfied else '<='} |edot(0)|^2/(pi^2 - dist^2) = "
                 f"{cond.kp_min:.4g}: "
                 f"{'satisfied' if cond.satisfied else 'NOT satisfied (no guarantee)'}")
-        return simulate(plant_cls(exp.dt_control), ctrl, ref, q0=q0, v0=v0, progress=progress,
-                        meta={"reference": exp.reference, "seed": exp.seed, "cross_term": law[1],
-                              "label": label}, **simulate_kwargs(exp))
+        return common.simulate_run(exp, plant_cls(exp.dt_control), ctrl, ref, q0, v0, progress,
+                                   cross_term=law[1], label=label)
 
-    return plan_of(exp, run_one)
+    return common.plan_of(exp, run_one)
 
 
-run_experiment = runner(plan)
-extra = meta_fields("initial_error_deg", "lemma2_satisfied", "lemma2_kp_min", "cross_term")
+labels = common.labels
+run_experiment = common.runner(plan)
+extra = common.meta_fields("initial_error_deg", "lemma2_satisfied", "lemma2_kp_min", "cross_term")
 __all__ = ["Experiment", "LAW_KEYS", "extra", "labels", "plan", "run_experiment"]

@@ -26,20 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.cases._common import (
-    DEFAULT_INERTIA,
-    CurvedExperiment,
-    Plan,
-    gain,
-    inertia_matrix,
-    initial_error_field,
-    labels,
-    plan_of,
-    reference_field,
-    runner,
-    simulate_kwargs,
-    unit_vector,
-)
+from manitrack.cases import _common as common
 from manitrack.experiment import param
 from manitrack.rollout import Rollout
 
@@ -53,7 +40,7 @@ REFERENCES = {"rest": "constant", "spin": "constant-rate spin about a tilted axi
 LAW_KEYS = ("error", "transport")
 
 @dataclass(frozen=True)
-class Experiment(CurvedExperiment):
+class Experiment(common.CurvedExperiment):
     """A pose run (or, with ``compare``, every error function with every transport)."""
 
     error: str = param("trace", "error function: trace (rotation trace + position quadratic) "
@@ -76,13 +63,13 @@ class Experiment(CurvedExperiment):
                                   range=(-1e9, 1e9))  # (the sign: the law's (A4) check)
     mass: float = param(3.0, "body mass [kg]", unit="kg", range=(0.0, 1e6, "open"))
     inertia: tuple[float, ...] = param(
-        DEFAULT_INERTIA, "rotational inertia about the centre of mass [kg m^2]: 'Ixx,Iyy,Izz' "
-        "or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'", sizes=(3, 6), range=(-1e6, 1e6))
+        common.DEFAULT_INERTIA, "rotational inertia about the centre of mass [kg m^2]: "
+        "'Ixx,Iyy,Izz' or 'Ixx,Iyy,Izz,Ixy,Ixz,Iyz'", sizes=(3, 6), range=(-1e6, 1e6))
     com: tuple[float, ...] = param((0.0, 0.0, 0.0), "centre of mass in the body frame [m]",
                                    sizes=(3,), unit="m", range=(-1e3, 1e3))
-    reference: str = reference_field(REFERENCES)
-    initial_error_deg: float = initial_error_field(120.0, "rotation angle of e(0) = r(0)^-1 "
-                                                   "q(0) [deg]")
+    reference: str = common.reference_field(REFERENCES)
+    initial_error_deg: float = param(120.0, "rotation angle of e(0) = r(0)^-1 q(0) [deg]",
+                                     unit="deg", range=(0.0, 180.0))
     initial_position_error: float = param(0.5, "|p(0) - p_r(0)| [m]", unit="m", range=(0.0, 1e3))
     axis: tuple[float, ...] | None = param(
         None, "rotation axis of e(0) 'x,y,z' (random from --seed if omitted)", sizes=(3,))
@@ -103,7 +90,7 @@ class Experiment(CurvedExperiment):
 
 def _gain3(v: tuple[float, ...] | None, default: float) -> np.ndarray:
     """The 3x3 gain of ``v`` (scalar or diagonal), ``default`` x I if None."""
-    return np.eye(3) * (default if v is None else gain(v))
+    return np.eye(3) * (default if v is None else common.gain(v))
 
 
 def build_error(name: str, exp: Experiment):
@@ -118,22 +105,21 @@ def build_error(name: str, exp: Experiment):
     return LogError(block_diag(_gain3(exp.kp_pos, k_pos), _gain3(exp.kp_rot, k_rot)))
 
 
-def plan(exp: Experiment, say=None) -> Plan:
+def plan(exp: Experiment, say=None) -> common.Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout), the shared pieces validated
     before any run starts."""
     from manitrack.controllers.pose import PoseController
     from manitrack.geometry import se3, so3
     from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
-    from manitrack.simulate import simulate
     from manitrack.trajectories.pose import pose_reference
 
-    inertia = spatial_inertia(exp.mass, inertia_matrix(exp.inertia), np.asarray(exp.com))
+    inertia = spatial_inertia(exp.mass, common.inertia_matrix(exp.inertia), np.asarray(exp.com))
     Kd = float(exp.kd[0]) if len(exp.kd) == 1 else np.asarray(exp.kd)
     PoseController(se3.TraceError(1.0, 1.0), se3.TauRxId(), Kd, inertia)  # validates Kd, inertia
     ref = pose_reference(exp.reference, exp.speed)
     rng = np.random.default_rng(exp.seed)
-    axis = unit_vector(exp.axis, "--axis", rng)
-    direction = unit_vector(exp.direction, "--direction", rng)
+    axis = common.unit_vector(exp.axis, "--axis", rng)
+    direction = common.unit_vector(exp.direction, "--direction", rng)
     s0 = ref.sample(0.0)
     q0 = s0.r @ se3.pose(so3.exp(np.radians(exp.initial_error_deg) * axis),
                      exp.initial_position_error * direction)
@@ -143,21 +129,21 @@ def plan(exp: Experiment, say=None) -> Plan:
         err = build_error(law[0], exp)
         ctrl = PoseController(err, se3.TRANSPORTS[law[1]](), Kd, inertia)
         v0 = ctrl.transport.apply(q0, s0.r, s0.r_dot) + np.asarray(exp.initial_twist_error)
-        meta = {"error_function": err.describe(), "transport": ctrl.transport.name,
-                "reference": exp.reference, "initial_axis": axis.tolist(), "label": label,
-                "initial_direction": direction.tolist(), "seed": exp.seed,
-                "mass_kg": float(inertia.mass), "spatial_inertia": ctrl.metric_batch(q0).tolist()}
-        ro = simulate(plant_cls(inertia, exp.dt_control), ctrl, ref, q0=q0, v0=v0,
-                      progress=progress, meta=meta, **simulate_kwargs(exp))
+        ro = common.simulate_run(
+            exp, plant_cls(inertia, exp.dt_control), ctrl, ref, q0, v0, progress,
+            error_function=err.describe(), transport=ctrl.transport.name, label=label,
+            initial_axis=axis.tolist(), initial_direction=direction.tolist(),
+            mass_kg=float(inertia.mass), spatial_inertia=ctrl.metric_batch(q0).tolist())
         return Rollout(arrays={**ro.arrays,
                                "rotation_error": se3.rotation_error(ro.q, ro.r),
                                "position_error": se3.position_error(ro.q, ro.r)},
                        meta=ro.meta)
 
-    return plan_of(exp, one)
+    return common.plan_of(exp, one)
 
 
-run_experiment = runner(plan)
+labels = common.labels
+run_experiment = common.runner(plan)
 
 
 def extra(ro: Rollout) -> dict:
