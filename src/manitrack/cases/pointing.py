@@ -69,16 +69,6 @@ class Experiment(common.CurvedExperiment):
         return f"kp={law[0]:g}+{law[1]}"
 
 
-def initial_point(r0: np.ndarray, angle_rad: float, direction: np.ndarray) -> np.ndarray:
-    """The point at distance ``angle_rad`` from r0 along the tangent ``direction``."""
-    u = direction - float(direction @ r0) * r0
-    if np.linalg.norm(u) < 1e-9:
-        raise ConfigurationError("--direction is parallel to r(0); pick a direction tangent "
-                                 "to the sphere at r(0)")
-    u /= np.linalg.norm(u)
-    return np.cos(angle_rad) * r0 + np.sin(angle_rad) * u
-
-
 def plan(exp: Experiment, say=None) -> common.Plan:
     """Each run of ``exp`` as (label, run(progress) -> Rollout); ``say(text)`` is told whether
     Lemma 2's gain condition holds at the start of each run."""
@@ -89,7 +79,13 @@ def plan(exp: Experiment, say=None) -> common.Plan:
     ref = sphere_reference(exp.reference, exp.speed)
     s0 = ref.sample(0.0)
     d = common.unit_vector(exp.direction, "--direction", np.random.default_rng(exp.seed))
-    q0 = initial_point(s0.r, np.radians(exp.initial_error_deg), d)
+    u = d - float(d @ s0.r) * s0.r  # q(0): at the initial error from r(0) along the tangent u
+    if np.linalg.norm(u) < 1e-9:
+        raise ConfigurationError("--direction is parallel to r(0); pick a direction tangent "
+                                 "to the sphere at r(0)")
+    u /= np.linalg.norm(u)
+    angle = np.radians(exp.initial_error_deg)
+    q0 = np.cos(angle) * s0.r + np.sin(angle) * u
     de = np.asarray(exp.initial_rate_error)
     de = de - float(de @ q0) * q0
     plant_cls = MujocoSphere if exp.plant == "mujoco" else NumpySphere
