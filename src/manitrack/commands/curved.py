@@ -14,14 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from manitrack.cases import CASES
-from manitrack.commands._common import (
-    add_command,
-    add_config,
-    add_output_args,
-    progress_enabled,
-    results_folder,
-    write_results,
-)
+from manitrack.commands import _common as common
 from manitrack.errors import ManitrackError
 from manitrack.experiment import add_flags, checked, from_args, load_config
 from manitrack.rollout import Rollout
@@ -59,12 +52,12 @@ def title(case: str, exp) -> str:
 def register(subparsers) -> None:
     for case in ("attitude", "pointing", "pose"):
         doc = CASES[case].__doc__  # its first line: "The <case> case: <help>."
-        p = add_command(subparsers, case, help=doc.splitlines()[0].partition(": ")[2][:-1],
+        p = common.add_command(subparsers, case, help=doc.splitlines()[0].partition(": ")[2][:-1],
                         description=doc)
-        add_config(p, case=case)
+        common.add_config(p, case=case)
         add_flags(p, CASES[case].Experiment)
         p.add_argument("--no-plot", action="store_true", help="do not write the PNG plots")
-        add_output_args(p, command=case)
+        common.add_output_args(p, command=case)
         p.set_defaults(func=run, case=case)
 
 
@@ -86,9 +79,9 @@ def run(args) -> int:
                "experiment": exp.as_dict(), "plant_report": None}
     heading = title(args.case, exp)
 
-    return write_results(
-        args, command=args.case, out=results_folder(args, args.case, exp.reference),
-        summary=summary, runs=lambda: compare_runs(plan, case.extra, progress_enabled(args)),
+    return common.write_results(
+        args, command=args.case, out=common.results_folder(args, args.case, exp.reference),
+        summary=summary, runs=lambda: compare_runs(plan, case.extra, common.progress_enabled(args)),
         plots=lambda folder, ros: plot_curves(folder, ros, heading, args.case == "pose"),
         columns=COLUMNS[args.case], replay_all=False, write_replay=write_html)
 

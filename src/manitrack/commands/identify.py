@@ -9,19 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from manitrack.commands._common import (
-    add_command,
-    add_robot_args,
-    add_seed,
-    check_one_robot,
-    nonnegative_float,
-    positive_float,
-)
+from manitrack.commands import _common as common
 from manitrack.errors import ManitrackError
 
 
 def register(sub) -> None:
-    p = add_command(
+    p = common.add_command(
         sub, "identify",
         help="identify the arm's inertial, friction and armature parameters (or a payload) "
         "from a torque log; or design the excitation to record",
@@ -33,7 +26,7 @@ def register(sub) -> None:
         "  manitrack identify --robot ur5 --design --duration 20 --out exc\n"
         "  manitrack identify --robot ur5 --log results/run-ur5 --out ident\n"
         "  manitrack run --robot ur5 --model-urdf ident/identified.urdf")
-    add_robot_args(p)
+    common.add_robot_args(p)
     p.add_argument("--log", type=Path, help="the log: results folder, .npz, .csv or .parquet")
     p.add_argument("--run", help="the run of a results folder that holds several (its label)")
     p.add_argument("--params", choices=("all", "payload"), default="all",
@@ -42,23 +35,23 @@ def register(sub) -> None:
                    "from the URDF")
     p.add_argument("--frame", help="the payload's frame (default: the end effector, where "
                    "--payload puts one)")
-    p.add_argument("--cutoff", dest="cutoff_hz", type=positive_float, default=5.0,
+    p.add_argument("--cutoff", dest="cutoff_hz", type=common.positive_float, default=5.0,
                    help="[Hz] cut-off of the zero-phase low-pass filter")
-    p.add_argument("--heldout", type=positive_float, default=0.3,
+    p.add_argument("--heldout", type=common.positive_float, default=0.3,
                    help="fraction of the log (its end) held out to test the fit")
-    p.add_argument("--regularisation", type=nonnegative_float, default=1.0,
+    p.add_argument("--regularisation", type=common.nonnegative_float, default=1.0,
                    help="weight of the URDF's values (1: a prior of about their size)")
-    p.add_argument("--friction-velocity", type=positive_float, default=0.01,
+    p.add_argument("--friction-velocity", type=common.positive_float, default=0.01,
                    help="[rad/s] v_s of the smooth sign tanh(v / v_s) of Coulomb friction")
-    p.add_argument("--min-velocity", type=nonnegative_float, default=0.2,
+    p.add_argument("--min-velocity", type=common.nonnegative_float, default=0.2,
                    help="[rad/s] a joint's samples slower than this are not fitted (stiction)")
     p.add_argument("--offset", action="store_true", default=None,
                    help="identify a torque offset per joint (default: on for CSV / Parquet)")
     p.add_argument("--no-offset", dest="offset", action="store_false")
     p.add_argument("--design", action="store_true", help="design an excitation instead")
-    p.add_argument("--duration", type=positive_float, default=20.0,
+    p.add_argument("--duration", type=common.positive_float, default=20.0,
                    help="[s] the designed excitation's length (with --design)")
-    add_seed(p)
+    common.add_seed(p)
     p.add_argument("--out", type=Path, metavar="FOLDER", required=True,
                    help="results folder; an existing one is refused without --overwrite")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
@@ -72,7 +65,7 @@ def main(args) -> int:
     from manitrack.model import load_robot
     from manitrack.results import ResultsWriter, check_destination, to_json
 
-    check_one_robot(args)
+    common.check_one_robot(args)
     options = Options(**{f.name: getattr(args, f.name) for f in fields(Options)})
     if args.duration > 3600:
         raise ManitrackError(f"--duration {args.duration:g} s must be at most 3600 s")
