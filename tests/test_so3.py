@@ -126,10 +126,10 @@ def test_trace_level_bound_is_the_lowest_saddle():
     err = so3.TraceError(Kp)
     lam, V = np.linalg.eigh(Kp)
     saddle = so3.exp(np.pi * V[:, -1])
-    assert np.linalg.norm(err.gradient_e(saddle)) < 1e-12  # a critical point
-    assert err.value_e(saddle) == pytest.approx(err.level_bound, rel=1e-12)
+    assert np.linalg.norm(err.gradient(saddle, np.eye(3))) < 1e-12  # a critical point
+    assert err.value(saddle, np.eye(3)) == pytest.approx(err.level_bound, rel=1e-12)
     for j in range(2):
-        assert err.value_e(so3.exp(np.pi * V[:, j])) > err.level_bound
+        assert err.value(so3.exp(np.pi * V[:, j]), np.eye(3)) > err.level_bound
 
 
 def test_quaternion_half_is_the_trace_function_up_to_the_gain():
@@ -138,19 +138,19 @@ def test_quaternion_half_is_the_trace_function_up_to_the_gain():
     K = 3.0
     a = so3.ScaledAngleError(2 * np.sqrt(K), "quaternion_half")
     b = so3.TraceError(K / 2)
-    assert a.value_e(e) == pytest.approx(b.value_e(e), rel=1e-12)
-    assert np.allclose(a.gradient_e(e), b.gradient_e(e), atol=1e-12)
+    assert a.value(e, np.eye(3)) == pytest.approx(b.value(e, np.eye(3)), rel=1e-12)
+    assert np.allclose(a.gradient(e, np.eye(3)), b.gradient(e, np.eye(3)), atol=1e-12)
 
 
 def test_no_nan_at_identity_and_near_pi(rng):
     for err in _errors():
         for th in [0.0, 1e-15, 1e-8]:
-            assert np.all(np.isfinite(err.gradient_e(so3.exp(th * _unit(rng)))))
+            assert np.all(np.isfinite(err.gradient(so3.exp(th * _unit(rng)), np.eye(3))))
     trace = so3.TraceError(2.0)
     for th in [np.pi - 1e-12, np.pi]:
         e = so3.exp(th * _unit(rng))
-        assert np.all(np.isfinite(trace.gradient_e(e)))
-        assert np.all(np.isfinite(so3.ScaledAngleError(1.0, "exponential").gradient_e(e)))
+        assert np.all(np.isfinite(trace.gradient(e, np.eye(3))))
+        assert np.all(np.isfinite(so3.ScaledAngleError(1.0, "exponential").gradient(e, np.eye(3))))
 
 
 def test_bad_gains_are_refused_with_the_fix():

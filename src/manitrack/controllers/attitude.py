@@ -28,6 +28,7 @@ from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.so3 import (
     SO3,
+    ScaledAngleError,
     TauL,
     TauR,
     TraceError,
@@ -77,6 +78,26 @@ class RigidBodyLaw(TrackingLaw):
     #: the initial velocity's name and unit in refusals, the initial angle's summary key
     velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
     ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
+    kd_note = ""  # appended to a refusal of Kd
+    inertia_key = "inertia_kg_m2"  # the key of the controller's inertia in describe()
+
+    def __init__(self, error: ErrorFunction, transport: TransportMap, Kd, metric: np.ndarray,
+                 feedforward: bool):
+        """The shared part of the constructors (after their type and (A6) refusals): Kd a
+        positive definite gain on the space's velocities, the dissipation (A4)."""
+        try:
+            self.Kd = _check_pd(Kd, "Kd", self.space.nv)
+        except GainError as exc:
+            raise GainError(f"{exc}{self.kd_note}") from None
+        self.error_function = error
+        self.transport = transport
+        self.metric = metric
+        self.feedforward_on = bool(feedforward)
+
+    def describe(self) -> dict:
+        return {"error_function": self.error_function.describe(), "transport": self.transport.name,
+                "Kd": self.Kd.tolist(), self.inertia_key: self.metric.tolist(),
+                "feedforward": self.feedforward_on}
 
     @staticmethod
     def group_error(q, r) -> np.ndarray:
@@ -126,7 +147,7 @@ class AttitudeController(RigidBodyLaw):
         inertia: np.ndarray,  # [kg m^2], the controller's model of the body
         feedforward: bool = True,
     ):
-        if not isinstance(error, ErrorFunction) or not hasattr(error, "gradient_e"):
+        if not isinstance(error, (TraceError, ScaledAngleError)):
             raise GainError("error must be a TraceError or a ScaledAngleError from "
                             "manitrack.geometry.so3")
         if not isinstance(transport, (TauL, TauR)):
@@ -137,20 +158,15 @@ class AttitudeController(RigidBodyLaw):
                 "Ad_g (Kp e^T - e Kp) = e^T Kp - Kp e, which g = I satisfies only for "
                 "Kp = kp I (Section 6). Use TauR() with a matrix Kp, or a scalar Kp with TauL()"
             )
-        self.Kd = _check_pd(Kd, "Kd")  # the dissipation (A4)
-        self.error_function = error
-        self.transport = transport
-        self.inertia = self.metric = check_inertia(inertia)
-        self.feedforward_on = bool(feedforward)
+        self.inertia = check_inertia(inertia)
+        super().__init__(error, transport, Kd, self.inertia, feedforward)
 
     @property
     def name(self) -> str:
         return f"{self.error_function.describe()}+{self.transport.name}"
 
     def describe(self) -> dict:
-        return {"controller": self.name, "error_function": self.error_function.describe(),
-                "transport": self.transport.name, "Kd": self.Kd.tolist(),
-                "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward_on}
+        return {"controller": self.name, **super().describe()}
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""``kernel(i, q, omega) -> torque``, equal to :meth:`torque` (the tests hold them equal)

@@ -34,7 +34,6 @@ from manitrack.geometry.se3 import (
     LogError,
     TauR,
     TraceError,
-    _check_pd6,
     _inverse_batch,
     _SE3Transport,
     ad,
@@ -62,6 +61,8 @@ class PoseController(RigidBodyLaw):
     velocity = ("v0 (body twist, linear then angular)", "[m/s, rad/s]")
     angle_key = "initial_rotation_error_deg"
     ad = staticmethod(ad)
+    kd_note = " (the dissipation (A4) needs every eigenvalue > 0)"
+    inertia_key = "inertia"
 
     @staticmethod
     def group_error(q, r) -> np.ndarray:
@@ -78,37 +79,19 @@ class PoseController(RigidBodyLaw):
         inertia: pin.Inertia,  # the controller's model of the body
         feedforward: bool = True,
     ):
-        if not isinstance(error, (TraceError, LogError)):
-            raise GainError("error must be a TraceError or a LogError from "
-                            "manitrack.geometry.se3")
         if not isinstance(transport, _SE3Transport):
             raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
                             "manitrack.geometry.se3")
-        why = compatibility(error, transport)
+        why = compatibility(error, transport)  # refuses an error not from geometry.se3
         if why is not None:
             raise GainError(why)
-        try:
-            self.Kd = _check_pd6(Kd, "Kd")
-        except GainError as exc:
-            raise GainError(f"{exc} (the dissipation (A4) needs every eigenvalue > 0)") from None
-        self.error_function = error
-        self.transport = transport
         self.inertia = inertia
-        self.metric = readonly(check_inertia_object(inertia).matrix())
-        self.feedforward_on = bool(feedforward)
+        super().__init__(error, transport, Kd, readonly(check_inertia_object(inertia).matrix()),
+                         feedforward)
 
     @property
     def name(self) -> str:
         return f"{self.error_function.name}+{self.transport.name}"
-
-    def describe(self) -> dict:
-        return {"error_function": self.error_function.describe(), "transport": self.transport.name,
-                "Kd": np.asarray(self.Kd).tolist(), "inertia": self.metric.tolist(),
-                "feedforward": self.feedforward_on}
-
-    # -------------------------------------------------------------- the law, one sample
-
-    # -------------------------------------------------------------- the runner's contract
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""kernel(i, q, v) -> body wrench, equal to :meth:`torque` (the tests hold them equal),

@@ -24,13 +24,14 @@ class ErrorFunction(ABC):
     """phi(q, r) >= 0 with phi(q, q) = 0, symmetric in (q, r) (Section 3.1); :meth:`values`
     evaluates it on a batch of configuration errors e = q (-) r after a run."""
 
-    @abstractmethod
     def value(self, q: np.ndarray, r: np.ndarray) -> float:
-        """phi(q, r)."""
+        """phi(q, r) (by default ``values_at`` on one sample)."""
+        return float(self.values_at(np.asarray(q)[None], np.asarray(r)[None])[0])
 
-    @abstractmethod
     def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """grad phi(q, r) in T_q Q, gradient with respect to the first argument."""
+        """grad phi(q, r) in T_q Q, gradient with respect to the first argument (by default the
+        kernels' ``bind_gradient(r)(i, q)`` on the one-sample grid r)."""
+        return self.bind_gradient(np.asarray(r, dtype=float)[None])(0, np.asarray(q, dtype=float))
 
     @abstractmethod
     def values(self, e: np.ndarray) -> np.ndarray:

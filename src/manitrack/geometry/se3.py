@@ -118,16 +118,6 @@ def check_pose(T: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
     return T
 
 
-def _check_pd6(K, name: str) -> np.ndarray:
-    """A 6x6 symmetric positive definite gain from a scalar, (k_lin, k_ang), 6 diagonal entries
-    or a 6x6 matrix."""
-    K = np.asarray(K, dtype=float)
-    if K.shape in ((2,), (6,)):  # (k_lin, k_ang) or the diagonal
-        K = np.diag(np.repeat(K, 6 // K.size))
-    return _check_pd(K, name, 6, "a scalar, (k_lin, k_ang), 6 diagonal entries or a finite 6x6 "
-                     "matrix")
-
-
 def _inverse_batch(r: np.ndarray) -> np.ndarray:
     """r^-1 = (R^T, -R^T p) for every pose of r (N, 4, 4)."""
     RT = np.swapaxes(r[:, :3, :3], 1, 2)
@@ -200,12 +190,6 @@ class TraceError(ErrorFunction):
         """phi at the lowest critical point other than q = r [J]."""
         return float(2.0 * (np.trace(self.Kp_rot) - np.linalg.eigvalsh(self.Kp_rot).max()))
 
-    def value(self, q: np.ndarray, r: np.ndarray) -> float:
-        return float(self.values_at(np.asarray(q)[None], np.asarray(r)[None])[0])
-
-    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.bind_gradient(np.asarray(r)[None])(0, np.asarray(q))
-
     def rows(self, r: np.ndarray):
         """(X, read) with grad phi(q, r[i]) = read(X[i] q, R, p, 1): X[i] q holds Kp_rot R_r^T R
         and R^T Kp_pos p_r, linear in q (the pose kernel's bilinear form)."""
@@ -268,7 +252,7 @@ class LogError(ErrorFunction):
     K: np.ndarray  # 6x6 symmetric positive definite [N/m on the linear, N m/rad^2 angular]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "K", _check_pd6(self.K, "K"))
+        object.__setattr__(self, "K", _check_pd(self.K, "K", 6))
 
     name = "log"
     left_invariant = True
@@ -289,21 +273,15 @@ class LogError(ErrorFunction):
         S = K[3:, 3:] - K[3:, :3] @ np.linalg.solve(K[:3, :3], K[:3, 3:])
         return float(0.5 * np.pi**2 * np.linalg.eigvalsh(S).min())
 
-    def value(self, q: np.ndarray, r: np.ndarray) -> float:
-        return float(self.values_at(np.asarray(q)[None], np.asarray(r)[None])[0])
-
-    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.gradient_fast(inverse(r) @ q)
-
-    def gradient_fast(self, E: np.ndarray) -> np.ndarray:
-        """:meth:`gradient` given E = r^-1 q (4x4) alone (task-space-pd uses it)."""
-        M = pin.SE3(E)
-        return pin.Jlog6(M).T @ (self.K @ pin.log6(M).vector)
-
     def bind_gradient(self, r: np.ndarray):
-        """grad(i, q) = :meth:`gradient` (q, r[i]) with r^-1 computed once on the grid."""
-        r_inv = _inverse_batch(r)
-        return lambda i, q: self.gradient_fast(r_inv[i] @ q)
+        """grad(i, q) = Jlog6(E)^T K log6(E), E = r[i]^-1 q, with r^-1 computed once on the grid."""
+        r_inv, K, SE3_, Jlog6, log6 = _inverse_batch(r), self.K, pin.SE3, pin.Jlog6, pin.log6
+
+        def grad(i, q):
+            E = SE3_(r_inv[i] @ q)
+            return Jlog6(E).T @ (K @ log6(E).vector)
+
+        return grad
 
     def values(self, e: np.ndarray) -> np.ndarray:
         """1/2 e^T K e for a batch of e = log(r^-1 q) (N, 6)."""

@@ -147,18 +147,24 @@ def check_rotation(R: np.ndarray, name: str = "q", tol: float = 1e-6,
     return R
 
 
-#: the components a gain's entries act on: SO(3)'s axes, SE(3)'s twist (linear then angular)
-_COMPONENTS = {3: ("x", "y", "z"), 6: ("vx", "vy", "vz", "wx", "wy", "wz")}
+#: the components a gain's entries act on and the forms it may take: SO(3)'s axes, SE(3)'s twist
+#: (linear then angular)
+_GAIN_FORMS = {3: (("x", "y", "z"), "a positive scalar or a finite 3x3 matrix"),
+               6: (("vx", "vy", "vz", "wx", "wy", "wz"), "a scalar, (k_lin, k_ang), 6 diagonal "
+                   "entries or a finite 6x6 matrix")}
 
 
-def _check_pd(K: np.ndarray | float, name: str, n: int = 3,
-              forms: str = "a positive scalar or a finite 3x3 matrix") -> np.ndarray:
-    """K as a read-only symmetric positive definite n x n matrix (a scalar means K I), checked
-    by :func:`manitrack.arrays.as_matrix` (which names the component at fault)."""
+def _check_pd(K: np.ndarray | float, name: str, n: int = 3) -> np.ndarray:
+    """K as a read-only symmetric positive definite n x n matrix (a scalar means K I; for SE(3),
+    n = 6, also (k_lin, k_ang) or the diagonal), checked by :func:`manitrack.arrays.as_matrix`
+    (which names the component at fault)."""
     K = np.asarray(K, dtype=float)
+    if n == 6 and K.shape in ((2,), (6,)):  # (k_lin, k_ang) or the diagonal
+        K = np.diag(np.repeat(K, 6 // K.size))
+    names, forms = _GAIN_FORMS[n]
     if K.shape not in ((), (n, n)):
         raise GainError(f"{name} must be {forms}, got shape {K.shape}")
-    return readonly(as_matrix(name, K, _COMPONENTS[n], what="component"))
+    return readonly(as_matrix(name, K, names, what="component"))
 
 
 def _is_scalar(K: np.ndarray) -> bool:
@@ -177,21 +183,13 @@ def _describe_gain(K: np.ndarray) -> str:
 
 
 class _ErrorOfE(ErrorFunction):
-    """An error function of e = r^T q alone, from its batch forms: ``values`` (of log(e)) and
-    ``bind_gradient(r) -> grad(i, q)`` on a grid of references (the attitude kernel's); grad phi
-    in body coordinates (module docstring)."""
+    """An error function of e = r^T q alone (phi(q, r) = phi(e, I)), from its batch forms:
+    ``values`` (of log(e)) and ``bind_gradient(r) -> grad(i, q)`` on a grid of references (the
+    attitude kernel's, which :meth:`gradient` uses); grad phi in body coordinates (module
+    docstring)."""
 
     def value(self, q: np.ndarray, r: np.ndarray) -> float:
-        return self.value_e(np.asarray(r).T @ np.asarray(q))
-
-    def gradient(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return self.bind_gradient(np.asarray(r, dtype=float)[None])(0, np.asarray(q, float))
-
-    def value_e(self, e: np.ndarray) -> float:
-        return float(self.values(log(e)[None])[0])
-
-    def gradient_e(self, e: np.ndarray) -> np.ndarray:
-        return self.gradient(e, np.eye(3))
+        return float(self.values(log(np.asarray(r).T @ np.asarray(q))[None])[0])
 
 
 # ---------------------------------------------------------------- error functions
