@@ -64,11 +64,6 @@ class Certificate:
     def satisfied(self) -> bool:
         return bool(self.W0 < self.level_bound)
 
-    def meta(self, **initial) -> dict:
-        """The runner's metadata: W_total(0), the bound, whether it holds, and ``initial``."""
-        return {"theory_W0": self.W0, "theory_level_bound": self.level_bound,
-                "theory_guarantees_convergence": self.satisfied, **initial}
-
 
 class RigidBodyLaw(TrackingLaw):
     """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
@@ -129,9 +124,11 @@ class RigidBodyLaw(TrackingLaw):
 
     def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
         """The runner's pre-flight check: the domain refusals (raised before the run) and the
-        convergence certificate, as metadata."""
+        convergence certificate, as metadata (W_total(0), the bound, whether it holds, theta0)."""
         c = self.check_initial(q0, v0, r0, r_dot0)
-        return c.meta(**{self.angle_key: float(np.degrees(c.theta0_rad))})
+        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
+                "theory_guarantees_convergence": c.satisfied,
+                self.angle_key: float(np.degrees(c.theta0_rad))}
 
 
 class AttitudeController(RigidBodyLaw):

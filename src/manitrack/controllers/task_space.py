@@ -37,15 +37,18 @@ HESSIAN_RATIO = 1e-6  # lambda_min / lambda_max of H below this: phi not quadrat
 class TaskSpaceError(ErrorFunction):
     """phi(q, r) = 1/2 xi^T Kx xi + 1/2 e^T Kn e, xi = log6(X(r)^-1 X(q)) (module docstring)."""
 
-    def __init__(self, robot, frame: str, kx: np.ndarray, kn: np.ndarray):
+    def __init__(self, robot, fid: int, kx: np.ndarray, kn: np.ndarray):
         self.robot = robot
-        self.frame = frame
-        self.fid = robot.pin_model.getFrameId(frame)
+        self.fid = fid
         # the SE(3) part is the rigid body's log error function (b) of geometry/se3.py, used
         # as is on the end effector's pose; it refuses a Kx that is not positive definite
         self.pose_error = LogError(np.asarray(kx, float))
         self.kx, self.kn = self.pose_error.K, np.asarray(kn, float)
         self._data = robot.pin_model.createData()
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J(q), the end effector's LOCAL frame Jacobian (6, nv)."""
+        return pin.computeFrameJacobian(self.robot.pin_model, self._data, q, self.fid, pin.LOCAL)
 
     def pose(self, q: np.ndarray) -> pin.SE3:
         pin.framesForwardKinematics(self.robot.pin_model, self._data, q)
@@ -71,7 +74,7 @@ class TaskSpaceError(ErrorFunction):
 
     def hessian_at(self, r: np.ndarray) -> np.ndarray:
         """H(r) = J(r)^T Kx J(r) + Kn, the Hessian of phi(., r) at q = r (Jlog6 = I there)."""
-        J = pin.computeFrameJacobian(self.robot.pin_model, self._data, r, self.fid, pin.LOCAL)
+        J = self.jacobian(r)
         return J.T @ self.kx @ J + self.kn
 
     def values(self, e: np.ndarray) -> np.ndarray:
@@ -90,7 +93,6 @@ class TaskSpacePD(AugmentedPD):
     augmented PD's law (eq. 5.1, :meth:`AugmentedPD.torque`) with this error function."""
 
     name = "task-space-pd"
-    gain_units = "torque"
     _batch = None  # no batch kernel (augmented PD's is not this law)
     takes_frame = True
 
@@ -119,8 +121,7 @@ class TaskSpacePD(AugmentedPD):
         self.q_nominal = np.asarray(q0, float)
         self.kx, self.kn = kx, kn
         self._kp = kn  # the kernel's joint stiffness: the null-space term (module docstring)
-        self.error_function = TaskSpaceError(robot, frame, kx, kn)
-        self._fid = fid
+        self.error_function = TaskSpaceError(robot, fid, kx, kn)
 
     def check_reference(self, r: np.ndarray, t: np.ndarray | None = None) -> float:
         """Refuse a reference along which phi is not quadratic (H(r) not positive definite).
@@ -132,9 +133,8 @@ class TaskSpacePD(AugmentedPD):
         ratios = []
         top = float(np.linalg.eigvalsh(self.gains.kp)[-1])
         for k, rk in enumerate(r):
-            J = pin.computeFrameJacobian(self._model, self._data, rk, self._fid, pin.LOCAL)
-            sv = np.linalg.svd(J, compute_uv=False)
-            lam = float(np.linalg.eigvalsh(J.T @ self.kx @ J + self.kn)[0]) / top
+            sv = np.linalg.svd(self.error_function.jacobian(rk), compute_uv=False)
+            lam = float(np.linalg.eigvalsh(self.error_function.hessian_at(rk))[0]) / top
             when = f"t = {t[k]:.3f} s" if t is not None else f"sample {k}"
             if sv[-1] < SINGULAR_RATIO * sv[0] or lam < HESSIAN_RATIO:
                 raise GainError(
