@@ -39,7 +39,7 @@ from manitrack.geometry.so3 import (
 from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
 
-__all__ = ["AttitudeController", "Certificate", "RigidBodyLaw", "connection"]
+__all__ = ["AttitudeController", "Certificate", "CurvedLaw", "RigidBodyLaw", "connection"]
 
 
 def connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray, ad=hat) -> np.ndarray:
@@ -65,21 +65,16 @@ class Certificate:
         return bool(self.W0 < self.level_bound)
 
 
-class RigidBodyLaw(TrackingLaw):
-    """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
-    ``metric`` (left-invariant: the same matrix in body coordinates at every q, Appendix B), and
-    the certificate of W_total(0) against the error function's level bound."""
+class CurvedLaw(TrackingLaw):
+    """The laws of the curved cases (SO(3), S^2, SE(3)): the ingredients given once to the
+    constructor, and W_total's metric one constant matrix in the law's velocity coordinates."""
 
-    #: the initial velocity's name and unit in refusals, the initial angle's summary key
-    velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
-    ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
     kd_note = ""  # appended to a refusal of Kd
-    inertia_key = "inertia_kg_m2"  # the key of the controller's inertia in describe()
 
     def __init__(self, error: ErrorFunction, transport: TransportMap, Kd, metric: np.ndarray,
                  feedforward: bool):
-        """The shared part of the constructors (after their type and (A6) refusals): Kd a
-        positive definite gain on the space's velocities, the dissipation (A4)."""
+        """After the subclass's type and (A6) refusals: Kd a positive definite gain on the
+        space's velocities, the dissipation (A4)."""
         try:
             self.Kd = _check_pd(Kd, "Kd", self.space.nv)
         except GainError as exc:
@@ -88,6 +83,20 @@ class RigidBodyLaw(TrackingLaw):
         self.transport = transport
         self.metric = metric
         self.feedforward_on = bool(feedforward)
+
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        return self.metric
+
+
+class RigidBodyLaw(CurvedLaw):
+    """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
+    ``metric`` (left-invariant: the same matrix in body coordinates at every q, Appendix B), and
+    the certificate of W_total(0) against the error function's level bound."""
+
+    #: the initial velocity's name and unit in refusals, the initial angle's summary key
+    velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
+    ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
+    inertia_key = "inertia_kg_m2"  # the key of the controller's inertia in describe()
 
     def describe(self) -> dict:
         return {"error_function": self.error_function.describe(), "transport": self.transport.name,
@@ -109,9 +118,6 @@ class RigidBodyLaw(TrackingLaw):
         ``transported``); for tau_R on SO(3) it equals I (e^T omega_r_dot + nabla_eta omega)."""
         eta, eta_dot = self.transport.transported(self.group_error(q, r), r_dot, r_ddot, v)
         return self.metric @ (eta_dot + connection(self.metric, v, eta, self.ad))
-
-    def metric_batch(self, q: np.ndarray) -> np.ndarray:
-        return self.metric
 
     def check_initial(self, q0, v0, r0, r_dot0) -> Certificate:
         """Refuse initial errors outside the error function's domain (ConfigurationError);

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manitrack.controllers.base import TrackingLaw
+from manitrack.arrays import readonly
+from manitrack.controllers.attitude import CurvedLaw
 from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.s2 import (
     ANTIPODAL_TOL,
@@ -31,7 +32,6 @@ from manitrack.geometry.s2 import (
     check_tangent,
     dist,
 )
-from manitrack.geometry.so3 import _check_pd
 
 __all__ = ["GainCondition", "PointingController", "lemma2_condition"]
 
@@ -68,7 +68,7 @@ def lemma2_condition(kp: float, q0, v0, r0, r_dot0) -> GainCondition:
     return GainCondition(float(kp), float(edot @ edot / (np.pi**2 - d**2)), float(d))
 
 
-class PointingController(TrackingLaw):
+class PointingController(CurvedLaw):
     """Lemma 2's tracking law on S^2; the output is the force f in T_q S^2."""
 
     CROSS_TERMS = ("paper", "covariant")
@@ -76,14 +76,13 @@ class PointingController(TrackingLaw):
 
     def __init__(self, kp: float, Kd: float | np.ndarray, cross_term: str = "paper",
                  feedforward: bool = True):
-        self.error_function = HalfSquaredDistance(kp)
-        self.transport = SphereTransport()
-        self.Kd = _check_pd(Kd, "Kd")  # every eigenvalue > 0 (Lemma 2)
+        # Kd > 0 (Lemma 2); W_total's metric is the round metric of the unit sphere (unit mass)
+        super().__init__(HalfSquaredDistance(kp), SphereTransport(), Kd, readonly(np.eye(3)),
+                         feedforward)
         if cross_term not in self.CROSS_TERMS:
             raise GainError(f"cross_term must be one of {self.CROSS_TERMS}, got {cross_term!r}")
         self.kp = float(kp)
         self.cross_term = cross_term
-        self.feedforward_on = bool(feedforward)
 
     @property
     def name(self) -> str:
@@ -167,10 +166,6 @@ class PointingController(TrackingLaw):
             return array((f0, f1, f2))
 
         return kernel
-
-    def metric_batch(self, q: np.ndarray) -> np.ndarray:
-        """The metric of W_total: the round metric of the unit sphere (unit mass)."""
-        return np.eye(3)
 
     def check_initial(self, q0, v0, r0, r_dot0) -> GainCondition:
         return lemma2_condition(self.kp, q0, v0, r0, r_dot0)

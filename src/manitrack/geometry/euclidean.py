@@ -71,5 +71,4 @@ class JointSpaceError(ErrorFunction):
         return self.kp @ self.robot.difference(r, q)
 
     def values(self, e: np.ndarray) -> np.ndarray:
-        """phi for a batch of errors e (N, nv), vectorised."""
         return 0.5 * np.einsum("ni,ij,nj->n", e, self.kp, e)

@@ -260,8 +260,7 @@ class LogError(ErrorFunction):
     @property
     def block_scalar(self) -> bool:
         """True when K = diag(k_v I_3, k_w I_3) (the case tau_L x id is compatible with)."""
-        K = self.K
-        return bool(np.allclose(K, np.diag([K[0, 0]] * 3 + [K[3, 3]] * 3)))
+        return bool(np.allclose(self.K, np.diag(np.repeat(np.diag(self.K)[[0, 3]], 3))))
 
     #: largest initial rotation error accepted [rad]
     max_angle = float(np.pi)
