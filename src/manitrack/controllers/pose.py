@@ -3,11 +3,9 @@ r"""Pose tracking for a free rigid body on SE(3) (Theorem 4.1 on the paper's nex
 Body coordinates throughout (geometry/se3.py): xi = (v, w) = q^-1 q_dot, xi_r = r^-1 r_dot,
 e = r^-1 q, wrenches f = (force, torque) in the body frame [N, N m], linear then angular. The
 metric is the body's 6x6 spatial inertia I (``pin.Inertia.matrix()``), left-invariant; as on
-SO(3) (Section 6.1) its connection on se(3) is (Koszul's formula: docs/laws.md)
-
-    2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi),
-
-[xi, eta] = ad_xi eta, ad*_xi = (ad_xi)^T, so xi_dot + nabla_xi xi = I^-1 f is the
+SO(3) (Section 6.1) its connection on se(3) is :func:`~manitrack.controllers.attitude.connection`
+(2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi), Koszul's formula: docs/laws.md)
+with [xi, eta] = ad_xi eta, ad*_xi = (ad_xi)^T, so xi_dot + nabla_xi xi = I^-1 f is the
 Euler-Newton equation I xi_dot - ad*_xi I xi = f. With eta = A(q, r) xi_r the transported
 reference twist (the transport's body matrix, geometry/se3.py), Theorem 4.1 reads
 
