@@ -28,6 +28,7 @@ from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.so3 import (
     SO3,
+    ScaledAngleError,
     TauL,
     TauR,
     TraceError,
@@ -38,7 +39,7 @@ from manitrack.geometry.so3 import (
 from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
 
-__all__ = ["AttitudeController", "Certificate", "RigidBodyLaw", "connection"]
+__all__ = ["AttitudeController", "Certificate", "CurvedLaw", "RigidBodyLaw", "connection"]
 
 
 def connection(inertia: np.ndarray, xi: np.ndarray, eta: np.ndarray, ad=hat) -> np.ndarray:
@@ -63,13 +64,31 @@ class Certificate:
     def satisfied(self) -> bool:
         return bool(self.W0 < self.level_bound)
 
-    def meta(self, **initial) -> dict:
-        """The runner's metadata: W_total(0), the bound, whether it holds, and ``initial``."""
-        return {"theory_W0": self.W0, "theory_level_bound": self.level_bound,
-                "theory_guarantees_convergence": self.satisfied, **initial}
+
+class CurvedLaw(TrackingLaw):
+    """The laws of the curved cases (SO(3), S^2, SE(3)): the ingredients given once to the
+    constructor, and W_total's metric one constant matrix in the law's velocity coordinates."""
+
+    kd_note = ""  # appended to a refusal of Kd
+
+    def __init__(self, error: ErrorFunction, transport: TransportMap, Kd, metric: np.ndarray,
+                 feedforward: bool):
+        """After the subclass's type and (A6) refusals: Kd a positive definite gain on the
+        space's velocities, the dissipation (A4)."""
+        try:
+            self.Kd = _check_pd(Kd, "Kd", self.space.nv)
+        except GainError as exc:
+            raise GainError(f"{exc}{self.kd_note}") from None
+        self.error_function = error
+        self.transport = transport
+        self.metric = metric
+        self.feedforward_on = bool(feedforward)
+
+    def metric_batch(self, q: np.ndarray) -> np.ndarray:
+        return self.metric
 
 
-class RigidBodyLaw(TrackingLaw):
+class RigidBodyLaw(CurvedLaw):
     """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
     ``metric`` (left-invariant: the same matrix in body coordinates at every q, Appendix B), and
     the certificate of W_total(0) against the error function's level bound."""
@@ -77,6 +96,12 @@ class RigidBodyLaw(TrackingLaw):
     #: the initial velocity's name and unit in refusals, the initial angle's summary key
     velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
     ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
+    inertia_key = "inertia_kg_m2"  # the key of the controller's inertia in describe()
+
+    def describe(self) -> dict:
+        return {"error_function": self.error_function.describe(), "transport": self.transport.name,
+                "Kd": self.Kd.tolist(), self.inertia_key: self.metric.tolist(),
+                "feedforward": self.feedforward_on}
 
     @staticmethod
     def group_error(q, r) -> np.ndarray:
@@ -94,9 +119,6 @@ class RigidBodyLaw(TrackingLaw):
         eta, eta_dot = self.transport.transported(self.group_error(q, r), r_dot, r_ddot, v)
         return self.metric @ (eta_dot + connection(self.metric, v, eta, self.ad))
 
-    def metric_batch(self, q: np.ndarray) -> np.ndarray:
-        return self.metric
-
     def check_initial(self, q0, v0, r0, r_dot0) -> Certificate:
         """Refuse initial errors outside the error function's domain (ConfigurationError);
         return the convergence certificate otherwise."""
@@ -108,9 +130,11 @@ class RigidBodyLaw(TrackingLaw):
 
     def certify(self, q0, v0, r0, r_dot0, r_ddot0) -> dict:
         """The runner's pre-flight check: the domain refusals (raised before the run) and the
-        convergence certificate, as metadata."""
+        convergence certificate, as metadata (W_total(0), the bound, whether it holds, theta0)."""
         c = self.check_initial(q0, v0, r0, r_dot0)
-        return c.meta(**{self.angle_key: float(np.degrees(c.theta0_rad))})
+        return {"theory_W0": c.W0, "theory_level_bound": c.level_bound,
+                "theory_guarantees_convergence": c.satisfied,
+                self.angle_key: float(np.degrees(c.theta0_rad))}
 
 
 class AttitudeController(RigidBodyLaw):
@@ -126,7 +150,7 @@ class AttitudeController(RigidBodyLaw):
         inertia: np.ndarray,  # [kg m^2], the controller's model of the body
         feedforward: bool = True,
     ):
-        if not isinstance(error, ErrorFunction) or not hasattr(error, "gradient_e"):
+        if not isinstance(error, (TraceError, ScaledAngleError)):
             raise GainError("error must be a TraceError or a ScaledAngleError from "
                             "manitrack.geometry.so3")
         if not isinstance(transport, (TauL, TauR)):
@@ -137,20 +161,15 @@ class AttitudeController(RigidBodyLaw):
                 "Ad_g (Kp e^T - e Kp) = e^T Kp - Kp e, which g = I satisfies only for "
                 "Kp = kp I (Section 6). Use TauR() with a matrix Kp, or a scalar Kp with TauL()"
             )
-        self.Kd = _check_pd(Kd, "Kd")  # the dissipation (A4)
-        self.error_function = error
-        self.transport = transport
-        self.inertia = self.metric = check_inertia(inertia)
-        self.feedforward_on = bool(feedforward)
+        self.inertia = check_inertia(inertia)
+        super().__init__(error, transport, Kd, self.inertia, feedforward)
 
     @property
     def name(self) -> str:
         return f"{self.error_function.describe()}+{self.transport.name}"
 
     def describe(self) -> dict:
-        return {"controller": self.name, "error_function": self.error_function.describe(),
-                "transport": self.transport.name, "Kd": self.Kd.tolist(),
-                "inertia_kg_m2": self.inertia.tolist(), "feedforward": self.feedforward_on}
+        return {"controller": self.name, **super().describe()}
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""``kernel(i, q, omega) -> torque``, equal to :meth:`torque` (the tests hold them equal)

@@ -3,11 +3,9 @@ r"""Pose tracking for a free rigid body on SE(3) (Theorem 4.1 on the paper's nex
 Body coordinates throughout (geometry/se3.py): xi = (v, w) = q^-1 q_dot, xi_r = r^-1 r_dot,
 e = r^-1 q, wrenches f = (force, torque) in the body frame [N, N m], linear then angular. The
 metric is the body's 6x6 spatial inertia I (``pin.Inertia.matrix()``), left-invariant; as on
-SO(3) (Section 6.1) its connection on se(3) is (Koszul's formula: docs/laws.md)
-
-    2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi),
-
-[xi, eta] = ad_xi eta, ad*_xi = (ad_xi)^T, so xi_dot + nabla_xi xi = I^-1 f is the
+SO(3) (Section 6.1) its connection on se(3) is :func:`~manitrack.controllers.attitude.connection`
+(2 nabla_xi eta = [xi, eta] - I^-1 (ad*_xi I eta + ad*_eta I xi), Koszul's formula: docs/laws.md)
+with [xi, eta] = ad_xi eta, ad*_xi = (ad_xi)^T, so xi_dot + nabla_xi xi = I^-1 f is the
 Euler-Newton equation I xi_dot - ad*_xi I xi = f. With eta = A(q, r) xi_r the transported
 reference twist (the transport's body matrix, geometry/se3.py), Theorem 4.1 reads
 
@@ -34,7 +32,6 @@ from manitrack.geometry.se3 import (
     LogError,
     TauR,
     TraceError,
-    _check_pd6,
     _inverse_batch,
     _SE3Transport,
     ad,
@@ -62,6 +59,8 @@ class PoseController(RigidBodyLaw):
     velocity = ("v0 (body twist, linear then angular)", "[m/s, rad/s]")
     angle_key = "initial_rotation_error_deg"
     ad = staticmethod(ad)
+    kd_note = " (the dissipation (A4) needs every eigenvalue > 0)"
+    inertia_key = "inertia"
 
     @staticmethod
     def group_error(q, r) -> np.ndarray:
@@ -78,37 +77,19 @@ class PoseController(RigidBodyLaw):
         inertia: pin.Inertia,  # the controller's model of the body
         feedforward: bool = True,
     ):
-        if not isinstance(error, (TraceError, LogError)):
-            raise GainError("error must be a TraceError or a LogError from "
-                            "manitrack.geometry.se3")
         if not isinstance(transport, _SE3Transport):
             raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
                             "manitrack.geometry.se3")
-        why = compatibility(error, transport)
+        why = compatibility(error, transport)  # refuses an error not from geometry.se3
         if why is not None:
             raise GainError(why)
-        try:
-            self.Kd = _check_pd6(Kd, "Kd")
-        except GainError as exc:
-            raise GainError(f"{exc} (the dissipation (A4) needs every eigenvalue > 0)") from None
-        self.error_function = error
-        self.transport = transport
         self.inertia = inertia
-        self.metric = readonly(check_inertia_object(inertia).matrix())
-        self.feedforward_on = bool(feedforward)
+        super().__init__(error, transport, Kd, readonly(check_inertia_object(inertia).matrix()),
+                         feedforward)
 
     @property
     def name(self) -> str:
         return f"{self.error_function.name}+{self.transport.name}"
-
-    def describe(self) -> dict:
-        return {"error_function": self.error_function.describe(), "transport": self.transport.name,
-                "Kd": np.asarray(self.Kd).tolist(), "inertia": self.metric.tolist(),
-                "feedforward": self.feedforward_on}
-
-    # -------------------------------------------------------------- the law, one sample
-
-    # -------------------------------------------------------------- the runner's contract
 
     def bind(self, r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray):
         r"""kernel(i, q, v) -> body wrench, equal to :meth:`torque` (the tests hold them equal),
