@@ -16,7 +16,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 import urllib.request
 import warnings
@@ -230,6 +229,22 @@ def test_bad_rates_fail_before_work(ur5_runs, tmp_path):
 # ---------------------------------------------------------------- the scene
 
 
+def test_urdf_primitives_of_different_sizes_keep_their_own_size(tmp_path):
+    """URDF boxes are not meshes: two of them (Pinocchio names both "BOX") are two geometries."""
+    inertial = ('<inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" '
+                'ixz="0" iyz="0"/></inertial>')
+    (tmp_path / "boxes.urdf").write_text(
+        '<robot name="boxes"><link name="base"><visual><geometry><box size="0.1 0.2 0.3"/>'
+        f'</geometry></visual></link><link name="arm">{inertial}<visual><geometry>'
+        '<box size="0.5 0.5 0.5"/></geometry></visual></link><joint name="j1" type="revolute">'
+        '<parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" effort="10" velocity="1"/></joint></robot>')
+    vis = robot_visual(load_robot(tmp_path / "boxes.urdf", ee_frame="arm"))
+    assert vis.source == "meshes"
+    assert [(p.geometry["width"], p.geometry["depth"]) for p in vis.parts] == [(0.1, 0.3),
+                                                                               (0.5, 0.5)]
+
+
 def test_meshes_are_stored_once_for_a_comparison(ur5_html, ur5):
     commands = page_commands(ur5_html.read_text())
     robots = [
@@ -318,7 +333,7 @@ def test_diverged_run_holds_its_last_finite_pose(ur5, ur5_runs):
     arrays["q"][60:] = np.nan  # the log of a run that blew up at t = 0.6 s
     diverged = Rollout(arrays, dict(ro.meta, diverged=True, reason="non-finite state"))
     (run,) = load_runs([diverged])
-    assert run.n_valid == 60 and "diverged at 0.59 s" in run.label
+    assert len(run.t) == 60 and "diverged at 0.59 s" in run.label
     scene = build_replay([diverged, ur5_runs[1]], fps=10)
     anim = next(c for c in scene.commands if c["type"] == "set_animation")
     values = np.concatenate([f32(t["values"]) for t in anim["animations"][0]["clip"]["tracks"]])
@@ -501,25 +516,15 @@ def test_meshcat_server_that_hangs_is_killed_at_the_timeout(tmp_path, monkeypatc
     assert not _alive(int((tmp_path / "pid").read_text()))
 
 
-
-def test_meshcat_server_killed_as_its_urls_arrive_is_refused(tmp_path, monkeypatch):
-    """The timeout firing between the second URL and the timer's cancel has killed the server:
-    ``start`` refuses it instead of returning a dead process."""
+def test_meshcat_server_that_exits_at_start_is_refused_with_its_stderr(tmp_path, monkeypatch):
+    """A server that exits before printing both URLs is refused with the end of its stderr."""
     from manitrack.viz import server
 
-    fake = tmp_path / "python"  # prints both URLs, then stays up (as long as it is not killed)
-    fake.write_text("#!/bin/sh\necho zmq_url=tcp://127.0.0.1:1\necho web_url=http://x/\n"
-                    "exec sleep 5\n")
+    fake = tmp_path / "python"  # prints one URL and its error, then exits
+    fake.write_text("#!/bin/sh\necho zmq_url=tcp://127.0.0.1:1\necho 'port in use' >&2\nexit 1\n")
     fake.chmod(0o755)
     monkeypatch.setattr(sys, "executable", str(fake))
-
-    class FiresAtCancel(threading.Timer):
-        def cancel(self):
-            self.function()  # the timeout elapses just before the cancel
-            super().cancel()
-
-    monkeypatch.setattr(server.threading, "Timer", FiresAtCancel)
-    with pytest.raises(RuntimeError, match="and was killed"):
+    with pytest.raises(RuntimeError, match="the meshcat server exited at start: port in use"):
         server.start(timeout=30.0)
 
 

@@ -31,7 +31,6 @@ class ReplayRun:
     source: str  # the file it came from, or "<Rollout 2>" for an in-memory rollout
     kind: str = "joint"  # the case: "joint" (arms), "attitude", "pointing" or "pose"
 
-    n_valid = property(lambda self: len(self.rollout), doc="the number of finite samples")
     t = property(lambda self: self.rollout.t, doc="[s]")
     q = property(lambda self: self.rollout.q)
     r = property(lambda self: self.rollout.r)

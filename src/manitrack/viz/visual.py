@@ -4,10 +4,6 @@ Pinocchio loads them, or a sphere per joint and a cylinder per link when they ca
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
-import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -63,22 +59,22 @@ def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
     return geometry
 
 
-
 #: rotation taking three.js' cylinder axis (meshcat's Cylinder: y) to the URDF / coal axis (z)
 Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 
 
-def _part_from_geometry_object(obj) -> tuple[dict, np.ndarray] | None:
-    """three.js geometry and intrinsic transform for one pin.GeometryObject (None: unsupported)."""
+def _part_from_geometry_object(obj, meshes: dict) -> tuple[dict, np.ndarray] | None:
+    """three.js geometry and intrinsic transform for one pin.GeometryObject (None: unsupported);
+    each mesh file at one scale converted once, into ``meshes``."""
     import coal
 
     geom = obj.geometry
     if isinstance(geom, coal.BVHModelBase) and geom.num_tris > 0:
-        # coal applies the URDF's mesh scale when it loads the file: the vertices are in metres
-        vertices = np.asarray(geom.vertices(), dtype=float)
-        tri = geom.tri_indices
-        faces = np.array([(f[0], f[1], f[2]) for f in map(tri, range(geom.num_tris))], np.uint32)
-        return mesh_geometry(vertices, faces), np.eye(4)
+        key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
+        if key not in meshes:  # coal applied the URDF's mesh scale: the vertices are in metres
+            faces = [(f[0], f[1], f[2]) for f in map(geom.tri_indices, range(geom.num_tris))]
+            meshes[key] = mesh_geometry(np.asarray(geom.vertices(), float), np.array(faces))
+        return meshes[key], np.eye(4)
     if isinstance(geom, coal.Sphere):
         return Sphere(geom.radius).lower(None), np.eye(4)
     if isinstance(geom, coal.Box):
@@ -90,48 +86,21 @@ def _part_from_geometry_object(obj) -> tuple[dict, np.ndarray] | None:
     return None
 
 
-@contextlib.contextmanager
-def _quiet_fd_stdout():
-    """Silence C++ prints to stdout (Pinocchio's "Caught: Mesh ... could not be found.")."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
-            yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-
-
 def mesh_visual(robot: RobotModel) -> RobotVisual:
     """The robot's URDF visual meshes; ManitrackError if they cannot be found or none is usable."""
-    with warnings.catch_warnings(), _quiet_fd_stdout():  # without Pinocchio's prints
-        warnings.simplefilter("ignore")
-        geom_model = robot.load_geometry("visual")
     parts: list[VisualPart] = []
     skipped: list[str] = []
-    cache: dict[tuple[str, tuple[float, ...]], dict] = {}  # one geometry per (file, scale)
-    for obj in geom_model.geometryObjects:
+    meshes: dict[tuple[str, tuple[float, ...]], dict] = {}  # one geometry per (file, scale)
+    for obj in robot.load_geometry("visual").geometryObjects:
         name = sanitize(obj.name)
         if any(p.name == name for p in parts):
             name = f"{name}_{len(parts)}"
-        key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
-        made = ((cache[key], np.eye(4)) if obj.meshPath and key in cache
-                else _part_from_geometry_object(obj))
+        made = _part_from_geometry_object(obj, meshes)
         if made is None:
             skipped.append(obj.name)
             continue
-        geometry, intrinsic = made
-        if obj.meshPath:
-            cache[key] = geometry
-        placement = obj.placement.homogeneous @ intrinsic
-        parts.append(VisualPart(name, int(obj.parentJoint), placement, geometry))
+        placement = obj.placement.homogeneous @ made[1]
+        parts.append(VisualPart(name, int(obj.parentJoint), placement, made[0]))
     if not parts:
         raise ManitrackError(f"{robot.urdf_path}: no usable visual geometry (skipped {skipped})")
     note = f"visual elements not drawn (unsupported geometry): {skipped}" if skipped else None
