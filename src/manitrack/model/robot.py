@@ -351,8 +351,9 @@ class RobotModel:
                 "--package-dir (package_dirs)."
             )
         full = pin.buildModelFromXML(text)
+        mesh = pin.coal.MeshLoader(pin.coal.BV_OBB)  # 1.6x faster to build than BV_OBBRSS
         try:
-            geom = pin.buildGeomFromUrdfString(full, text, gtype, package_dirs=[])
+            geom = pin.buildGeomFromUrdfString(full, text, gtype, package_dirs=[], mesh_loader=mesh)
         except (RuntimeError, ValueError, OSError) as exc:
             raise ManitrackError(f"cannot load the {kind} meshes of {urdf.name}: {exc}") from exc
         if not self.locked_joints:

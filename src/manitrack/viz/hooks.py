@@ -100,7 +100,7 @@ def _outline(geometry: dict) -> np.ndarray:
     if geometry.get("type") == "BufferGeometry":
         raw = geometry["data"]["attributes"]["position"]["array"]
         v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3).astype(float)
-        return v[np.unique(np.argmax(v @ _ball(1.0).T, axis=0))]
+        return v[np.unique(np.argmax(_ball(1.0) @ v.T, axis=1))]
     r = max(geometry.get(k, 0.0) for k in ("radius", "radiusTop", "radiusBottom"))
     hi = (0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
           if geometry["type"] == "BoxGeometry" else np.array([r, geometry.get("height", 2 * r) / 2,
@@ -118,7 +118,7 @@ def _mesh_points(visual: RobotVisual, poses: np.ndarray, shared: dict,
         if local is None:
             local = shared[("outline", part.geometry["uuid"])] = _outline(part.geometry)
         world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
-        out.append((np.einsum("fij,kj->fki", world[:, :3, :3], local)
+        out.append((local @ world[:, :3, :3].transpose(0, 2, 1)
                     + world[:, None, :3, 3]).reshape(-1, 3))
     return np.concatenate(out)
 
