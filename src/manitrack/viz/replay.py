@@ -139,18 +139,9 @@ class LiveViewer:
         socket = getattr(getattr(self.visualizer, "window", None), "zmq_socket", None)
         if socket is not None and not socket.closed:
             socket.close(linger=0)
-        proc = self.server
-        if proc is None:
-            return
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:  # last resort; the process is ours
-                proc.kill()
-                proc.wait()
-        proc.stdout.close()  # server.start opens both pipes
-        proc.stderr.close()
+        if self.server is not None:
+            with self.server as proc:  # closes both pipes (server.start opens them) and waits
+                proc.kill()  # (a no-op once it exited) the server keeps nothing to save
 
     def wait(self) -> None:
         """Block until Ctrl-C (raised on, for exit 130) or the server exits, then close."""

@@ -7,9 +7,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import select
 import subprocess
 import sys
-import threading
+import time
 
 HOST = "127.0.0.1"
 
@@ -19,37 +20,28 @@ __all__ = ["HOST", "start"]
 def start(timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
     """Start a loopback meshcat server for this process; return (process, zmq_url, web_url).
 
-    A server that prints no URLs within ``timeout`` [s] is killed (its pipe then ends the read)
-    and refused with a RuntimeError.
+    A server that prints no URLs within ``timeout`` [s] is killed and refused with a RuntimeError.
     """
     command = [sys.executable, "-u", "-m", "manitrack.viz.server", "--parent", str(os.getpid())]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    timed_out = threading.Event()
-    timer = threading.Timer(timeout, lambda: (timed_out.set(), proc.kill()))
-    timer.start()
+    # unbuffered pipes: what select sees waiting is all the server printed, none in our buffer
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+    deadline = time.monotonic() + timeout
     urls = {}
-    hung = (f"the meshcat server printed no URLs within {timeout:g} s and was killed; run "
-            f"'python -m manitrack.viz.server --parent $$' in a shell to see where it hangs (it "
-            f"prints zmq_url= and web_url= at once)")
     try:
         while len(urls) < 2:
-            line = proc.stdout.readline().decode("utf-8", "replace").strip()
-            if not line:
-                if timed_out.is_set():
-                    raise RuntimeError(hung)
-                if proc.poll() is not None:
-                    err = proc.stderr.read().decode("utf-8", "replace")
-                    raise RuntimeError(f"the meshcat server exited at start: {err[-1000:]}")
-                continue
-            key, _, value = line.partition("=")
+            if not select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))[0]:
+                raise RuntimeError(
+                    f"the meshcat server printed no URLs within {timeout:g} s and was killed; run "
+                    "'python -m manitrack.viz.server --parent $$' in a shell to see where it "
+                    "hangs (it prints zmq_url= and web_url= at once)")
+            line = proc.stdout.readline()
+            if not line:  # the end of its output: it exited
+                err = proc.stderr.read().decode("utf-8", "replace")
+                raise RuntimeError(f"the meshcat server exited at start: {err[-1000:]}")
+            key, _, value = line.decode("utf-8", "replace").strip().partition("=")
             if key in ("zmq_url", "web_url"):
                 urls[key] = value
-        timer.cancel()
-        timer.join()  # a timer that fired before the cancel has killed the server by now
-        if timed_out.is_set():
-            raise RuntimeError(hung)
     except BaseException:
-        timer.cancel()
         with proc:  # closes both pipes and waits
             proc.kill()
         raise
