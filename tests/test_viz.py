@@ -336,9 +336,9 @@ def test_diverged_run_holds_its_last_finite_pose(ur5, ur5_runs):
     assert len(run.t) == 60 and "diverged at 0.59 s" in run.label
     scene = build_replay([diverged, ur5_runs[1]], fps=10)
     anim = next(c for c in scene.commands if c["type"] == "set_animation")
-    values = np.concatenate([f32(t["values"]) for t in anim["animations"][0]["clip"]["tracks"]])
-    assert np.all(np.isfinite(values))
-    assert scene.n_frames == 11  # both runs span 1 s; 10 frames/s
+    tracks = anim["animations"][0]["clip"]["tracks"]
+    assert np.all(np.isfinite(np.concatenate([f32(t["values"]) for t in tracks])))
+    assert {len(f32(t["times"])) for t in tracks} == {11}  # both runs span 1 s; 10 frames/s
 
 
 def test_missing_meshes_fall_back_to_shapes(write_urdf, two_link_urdf, tmp_path):

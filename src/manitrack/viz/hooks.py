@@ -12,13 +12,12 @@ import numpy as np
 import pinocchio as pin
 from meshcat import geometry as g
 from scipy.spatial import ConvexHull
-from scipy.spatial.transform import Rotation
 
 from manitrack.geometry.se3 import pose
 from manitrack.geometry.so3 import quat_to_matrix
 from manitrack.viz import palette
 from manitrack.viz.results import ReplayRun
-from manitrack.viz.visual import RobotVisual, robot_visual
+from manitrack.viz.visual import RobotVisual, along_y, robot_visual
 
 GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
 #: the ghost's depth pushed back (three.js polygon offset): where it coincides with the robot,
@@ -174,18 +173,6 @@ def attitude(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunVi
     return RunView(parts, _ball(1.3), -1.35)  # [m] the longest triad turns about the origin
 
 
-def _rod_poses(u: np.ndarray) -> np.ndarray:
-    """Poses of a unit meshcat cylinder (along its y axis, centred) from the origin to each unit
-    vector u (n, 3): the least rotation taking y to u (by pi about x if u = -y)."""
-    y = np.array([0.0, 1.0, 0.0])
-    axis = np.cross(y, u)
-    s = np.linalg.norm(axis, axis=1)
-    angle = np.arctan2(s, u @ y)
-    rotvec = np.where((s > 1e-12)[:, None], axis * (angle / np.maximum(s, 1e-12))[:, None],
-                      angle[:, None] * [1.0, 0.0, 0.0])
-    return pose(Rotation.from_rotvec(rotvec).as_matrix(), 0.5 * u)
-
-
 def pointing(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
     """The unit sphere, and a rod with a ball at its tip to q(t) and (dark grey) to r(t)."""
     parts = [Part("sphere", g.Sphere(1.0).lower(None),
@@ -193,7 +180,8 @@ def pointing(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunVi
     for name, u, c, width in (("q", run.q, color, 0.015), ("r", run.r, palette.REFERENCE, 0.01)):
         u = np.asarray(u, float)[idx]
         mat = g.MeshLambertMaterial(color=c).lower(None)
-        parts += [Part(f"{name}_rod", g.Cylinder(1.0, width).lower(None), mat, _rod_poses(u)),
+        rods = np.array([along_y(x) for x in u])  # unit cylinders from the origin to u
+        parts += [Part(f"{name}_rod", g.Cylinder(1.0, width).lower(None), mat, rods),
                   Part(f"{name}_tip", g.Sphere(3.3 * width).lower(None), mat,
                        pose(np.broadcast_to(np.eye(3), (len(u), 3, 3)), u))]
     return RunView(parts, _ball(1.05), -1.1)  # [m] the unit sphere and the tips

@@ -86,11 +86,6 @@ def build_replay(results: Results, *, fps: float = 30.0, speed: float = 1.0, loo
                        loop=loop)
 
 
-def _warn_notes(scene: ReplayScene) -> None:
-    for note in scene.notes:
-        warnings.warn(note, ReplayWarning, stacklevel=3)
-
-
 def write_html(
     results: Results,
     path: str | Path,
@@ -121,7 +116,8 @@ def write_html(
               "paused_at": None if paused_at is None else (paused_at - scene.t0) / scene.speed}
     page = static_page(scene.commands, title="manitrack replay: " + ", ".join(scene.labels),
                        legend=_legend(scene), replay=replay)
-    _warn_notes(scene)
+    for note in scene.notes:
+        warnings.warn(note, ReplayWarning, stacklevel=2)
     return write_bytes_atomic(path, page.encode("utf-8"))
 
 
@@ -182,7 +178,8 @@ def serve(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool
     except BaseException:
         viewer.close()
         raise
-    _warn_notes(scene)
+    for note in scene.notes:
+        warnings.warn(note, ReplayWarning, stacklevel=2)
     if open_browser:
         webbrowser.open(viewer.url, new=2)
     return viewer

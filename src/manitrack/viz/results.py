@@ -28,7 +28,6 @@ class ReplayRun:
     rollout: Rollout  # the leading samples whose t, q and r are finite (all arrays cut there)
     robot: RobotModel | None  # the arm it was logged for; None for the other cases
     label: str  # e.g. "computed-torque"; "(diverged at 2.31 s)" is appended when it diverged
-    source: str  # the file it came from, or "<Rollout 2>" for an in-memory rollout
     kind: str = "joint"  # the case: "joint" (arms), "attitude", "pointing" or "pose"
 
     t = property(lambda self: self.rollout.t, doc="[s]")
@@ -36,7 +35,7 @@ class ReplayRun:
     r = property(lambda self: self.rollout.r)
 
     def ee_paths(self) -> tuple[np.ndarray, np.ndarray]:
-        """Actual and reference end-effector positions (n_valid, 3) [m], logged or recomputed."""
+        """Actual and reference end-effector positions (n, 3) [m], logged or recomputed."""
         return tuple(np.asarray(self.rollout.arrays[k], float)
                      if k in self.rollout.arrays and self.rollout.arrays[k].shape[1:] == (3,)
                      else self.robot.ee_positions(x)
@@ -152,7 +151,7 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     if meta.get("diverged") or n_valid < len(t):
         label += f" (diverged at {t[n_valid - 1]:.2f} s)"
     rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
-    return ReplayRun(rollout=rollout, robot=model, label=label, source=source, kind=kind)
+    return ReplayRun(rollout=rollout, robot=model, label=label, kind=kind)
 
 
 def _check_joints(model: RobotModel, rollout: Rollout, meta: dict, source: str) -> None:

@@ -39,9 +39,7 @@ class ReplayScene:
     labels: tuple[str, ...]
     colors: tuple[int, ...]  # RGB per run
     notes: tuple[str, ...]  # e.g. "drawing simple shapes: meshes not found"
-    fps: float  # [frames/s] of the animation
     speed: float  # simulated seconds per second of playback
-    n_frames: int
     t0: float  # [s] simulated time of frame 0
     sim_duration: float  # [s] simulated time covered
     kind: str = "joint"  # the case shown (:data:`manitrack.viz.hooks.HOOKS`)
@@ -263,6 +261,5 @@ def build_scene(
                      "animations": [{"path": path_string("robots"), "clip": {
                          "fps": float(fps), "name": "default", "tracks": tracks}}]})
     return ReplayScene(commands=tuple(commands), labels=tuple(run.label for run in runs),
-                       colors=tuple(colors), notes=tuple(notes), fps=float(fps),
-                       speed=float(speed), n_frames=n_frames, t0=t0, sim_duration=t_end - t0,
-                       zoom=zoom, kind=runs[0].kind)
+                       colors=tuple(colors), notes=tuple(notes), speed=float(speed), t0=t0,
+                       sim_duration=t_end - t0, zoom=zoom, kind=runs[0].kind)

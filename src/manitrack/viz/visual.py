@@ -107,14 +107,19 @@ def mesh_visual(robot: RobotModel) -> RobotVisual:
     return RobotVisual(tuple(parts), "meshes", note)
 
 
+def along_y(b: np.ndarray) -> np.ndarray:
+    """Pose (4, 4) of a meshcat cylinder (along its y axis, centred) of length |b| from the
+    origin to b [m]: the least rotation taking y to b (by pi about some axis if b is along -y)."""
+    return pose(Rotation.align_vectors(b, [0.0, 1.0, 0.0])[0].as_matrix(), 0.5 * np.asarray(b))
+
+
 def _segment(name: str, parent: int, b: np.ndarray) -> list[VisualPart]:
     """A cylinder from the parent joint's origin to b (in its frame [m]); none if b is there."""
     length = float(np.linalg.norm(b))
     if length < 1e-6:
         return []
-    R = Rotation.align_vectors(b, [0.0, 1.0, 0.0])[0].as_matrix()  # local y along the segment
-    return [VisualPart(name, parent, pose(R, 0.5 * b),
-                       Cylinder(length, FALLBACK_LINK_RADIUS).lower(None))]
+    cylinder = Cylinder(length, FALLBACK_LINK_RADIUS).lower(None)
+    return [VisualPart(name, parent, along_y(b), cylinder)]
 
 
 def shape_visual(robot: RobotModel) -> RobotVisual:
