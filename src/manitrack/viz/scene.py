@@ -46,13 +46,9 @@ class ReplayScene:
     zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`frame_view`
 
 
-def _path(*entries: str) -> MeshcatPath:
-    return MeshcatPath(ROOT + entries)
-
-
 def path_string(*entries: str) -> str:
     """The meshcat path of a scene element, e.g. ``path_string("robots")``."""
-    return _path(*entries).lower()
+    return MeshcatPath(ROOT + entries).lower()
 
 
 def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -123,7 +119,7 @@ def floor_grid(lo: np.ndarray, hi: np.ndarray, *, margin: float = 0.3) -> dict:
         [[a[0], y, 0.0], [b[0], y, 0.0]] for y in ys]
     lines = LineSegments(PointsGeometry(np.asarray(ends, np.float32).reshape(-1, 3).T),
                          LineBasicMaterial(color=0x8C8C8C))
-    return SetObject(lines, path=_path("floor")).lower()
+    return SetObject(lines, path=MeshcatPath(ROOT + ("floor",))).lower()
 
 
 def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
@@ -153,7 +149,8 @@ def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
                 *(SetProperty("visible", False, MeshcatPath((node,))).lower()
                   for node in ("Grid", "Axes")),
                 floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0), margin=margin),
-                SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]), _path("floor")).lower(),
+                SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]),
+                             MeshcatPath(ROOT + ("floor",))).lower(),
                 # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's (z up)
                 SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
                             MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower()]
