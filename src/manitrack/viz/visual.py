@@ -50,8 +50,8 @@ def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
     vertices, faces = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     tri = vertices[faces]
     face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
-    normals = np.zeros_like(vertices)
-    np.add.at(normals, faces.ravel(), np.repeat(face_n, 3, axis=0))  # each face to its 3 corners
+    corner_n = np.repeat(face_n, 3, axis=0)  # each face's to its 3 corners, summed per vertex
+    normals = np.stack([np.bincount(faces.ravel(), w, len(vertices)) for w in corner_n.T], 1)
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
     geometry = TriangularMeshGeometry(vertices, faces).lower(None)
