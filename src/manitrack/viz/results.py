@@ -134,7 +134,21 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     model = None
     if kind == "joint":
         model = robot if robot is not None else _robot_for(meta, source)
-        _check_joints(model, rollout, meta, source)
+        for key in ("q", "r"):
+            arr = rollout.arrays[key]
+            if arr.ndim != 2 or arr.shape[1] != model.nq:
+                raise ResultsError(
+                    f"{source}: {key} has shape {arr.shape}, but robot {model.name!r} has nq = "
+                    f"{model.nq} configuration coordinates (joints {list(model.joint_names)}). "
+                    "The log was written for a different robot (or different locked joints): "
+                    "replay it with the robot it was run on (--robot SPEC), or re-run it")
+        info = meta.get("robot")
+        logged = info.get("joint_names") if isinstance(info, dict) else None
+        if logged is not None and list(logged) != list(model.joint_names):
+            raise ResultsError(
+                f"{source}: the log's joints {list(logged)} are not robot {model.name!r}'s "
+                f"joints {list(model.joint_names)}; replay it with the robot it was run on "
+                "(--robot SPEC)")
     t = np.asarray(rollout.t, float)
     if len(t) == 0:
         raise ResultsError(f"{source} is empty (no samples); re-run it")
@@ -153,22 +167,3 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
     return ReplayRun(rollout=rollout, robot=model, label=label, kind=kind)
 
-
-def _check_joints(model: RobotModel, rollout: Rollout, meta: dict, source: str) -> None:
-    info = meta.get("robot") if isinstance(meta.get("robot"), dict) else {}
-    for key in ("q", "r"):
-        arr = rollout.arrays[key]
-        if arr.ndim != 2 or arr.shape[1] != model.nq:
-            raise ResultsError(
-                f"{source}: {key} has shape {arr.shape}, but robot {model.name!r} has nq = "
-                f"{model.nq} configuration coordinates (joints {list(model.joint_names)}). The log "
-                "was written for a different robot (or different locked joints): replay it with "
-                "the robot it was run on (--robot SPEC), or re-run it"
-            )
-    logged_names = info.get("joint_names")
-    if logged_names is not None and list(logged_names) != list(model.joint_names):
-        raise ResultsError(
-            f"{source}: the log's joints {list(logged_names)} are not robot {model.name!r}'s "
-            f"joints {list(model.joint_names)}; replay it with the robot it was run on "
-            "(--robot SPEC)"
-        )

@@ -90,10 +90,8 @@ def _label_object(text: str, position: np.ndarray, width: float) -> dict:
            "font_face": "sans-serif"}
     mat = {"uuid": str(uuid.uuid4()), "type": "SpriteMaterial", "map": tex["uuid"],
            "transparent": True, "depthTest": False}
-    T = np.diag([width, width, width, 1.0])
-    T[:3, 3] = position
     sprite = {"uuid": str(uuid.uuid4()), "type": "Sprite", "name": "label",
-              "material": mat["uuid"], "matrix": _matrix(T)}
+              "material": mat["uuid"], "matrix": _matrix(pose(width * np.eye(3), position))}
     return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [], "materials": [mat],
             "textures": [tex], "object": sprite}
 
