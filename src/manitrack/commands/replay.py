@@ -52,7 +52,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from manitrack.model import load_robot
     from manitrack.results import check_writable_file, load_summary
-    from manitrack.viz.replay import ReplayWarning, serve, write_html
+    from manitrack.viz.replay import ReplayWarning, build_replay, serve, write_html
     from manitrack.viz.results import result_files
 
     results = args.results
@@ -72,26 +72,20 @@ def run(args: argparse.Namespace) -> int:
     check_one_robot(args)  # the robot: --robot / --urdf, else the one recorded in the logs
     robot = load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
                        fixed_base=bool(args.fixed_base)) if args.robot or args.urdf else None
-    options = dict(fps=args.fps, speed=args.speed, loop=args.loop, robot=robot)
-
-    def notes(caught):
-        for w in caught:
-            print(f"manitrack replay: note: {w.message}", file=sys.stderr)
-        caught.clear()
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ReplayWarning)
+    t0 = time.perf_counter()
+    scene = build_replay(files, fps=args.fps, speed=args.speed, loop=args.loop, robot=robot)
+    for note in scene.notes:  # (e.g. simple shapes for missing meshes)
+        print(f"manitrack replay: note: {note}", file=sys.stderr)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReplayWarning)  # the notes, printed above
         if args.html is not None:
-            t0 = time.perf_counter()
-            path = write_html(files, args.html, paused_at=args.paused_at, **options)
+            path = write_html(scene, args.html, paused_at=args.paused_at)
             elapsed = time.perf_counter() - t0
-            notes(caught)
             print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {elapsed:.1f} s); open it "
                   "in any browser")
             if not args.serve:
                 return 0
-        viewer = serve(files, open_browser=args.open, **options)
-        notes(caught)
+        viewer = serve(scene, open_browser=args.open)  # the same scene
     print(f"meshcat replay of {', '.join(viewer.scene.labels)}")
     print(f"open {viewer.url}  (Ctrl-C to stop)", flush=True)
     args.unsaved = "the live viewer stopped"  # (Ctrl-C: exit 130)

@@ -78,16 +78,19 @@ def build_replay(results: Results, *, fps: float = 30.0, speed: float = 1.0, loo
                  play: bool = True, robot: RobotModel | None = None) -> ReplayScene:
     """Load and check ``results`` and build the replay scene (no file written, no server);
     its ``notes`` (e.g. simple shapes for missing meshes) are issued as ReplayWarning by
-    :func:`write_html` and :func:`serve`."""
+    :func:`write_html` and :func:`serve`, which also take such a scene as ``results`` (the
+    options are then its own): one scene for a file and a live viewer."""
     from manitrack.viz.results import load_runs
-    from manitrack.viz.scene import build_scene
+    from manitrack.viz.scene import ReplayScene, build_scene
 
+    if isinstance(results, ReplayScene):
+        return results
     return build_scene(load_runs(results, robot=robot), fps=fps, speed=speed, play=play,
                        loop=loop)
 
 
 def write_html(
-    results: Results,
+    results: Results | ReplayScene,  # or a scene of build_replay
     path: str | Path,
     *,
     fps: float = 30.0,  # [frames/s] of playback stored in the file
@@ -154,8 +157,8 @@ class LiveViewer:
         self.close()
 
 
-def serve(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool = False,
-          robot: RobotModel | None = None, zmq_url: str | None = None,
+def serve(results: Results | ReplayScene, *, fps: float = 30.0, speed: float = 1.0,
+          loop: bool = False, robot: RobotModel | None = None, zmq_url: str | None = None,
           open_browser: bool = False) -> LiveViewer:
     """Serve the scene of :func:`write_html` in meshcat's live viewer (it plays at once; a
     browser opened later receives all of it) and return the running viewer: on a server of its
