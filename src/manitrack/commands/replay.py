@@ -51,7 +51,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from manitrack.model import load_robot
-    from manitrack.results import check_writable_file, load_summary
+    from manitrack.results import check_writable_file
     from manitrack.viz.replay import ReplayWarning, build_replay, serve, write_html
     from manitrack.viz.results import result_files
 
@@ -60,9 +60,7 @@ def run(args: argparse.Namespace) -> int:
         raise ManitrackError(f"{results} is a sweep folder, which keeps metrics only: replay one "
                              f"run's log (sweep --keep-logs), e.g. {results / 'logs'}/"
                              "run-000000.npz")
-    if results.is_dir():
-        load_summary(results)  # refuses an incomplete or foreign folder
-    files = result_files(results)  # one .npz, or every log of the folder
+    files = result_files(results, complete=True)  # one .npz, or every log of a complete folder
     if args.html is not None:  # FILE, or <results>/replay.html, or <log>.html beside one .npz
         args.html = Path(args.html) if args.html else (
             results / "replay.html" if results.is_dir() else results.with_suffix(".html"))

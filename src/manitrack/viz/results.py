@@ -42,10 +42,10 @@ class ReplayRun:
                      for k, x in (("ee_pos", self.q), ("ee_pos_ref", self.r)))
 
 
-def result_files(path: str | os.PathLike) -> list[Path]:
+def result_files(path: str | os.PathLike, *, complete: bool = False) -> list[Path]:
     """The rollout files of a results folder (in summary.json order, checked by
     :func:`manitrack.results.load_summary`), every ``*.npz`` of a folder without summary.json
-    (sorted by name), or the single file given."""
+    (sorted by name; refused if ``complete``), or the single file given."""
     path = Path(path)
     if not path.exists():
         raise ResultsError(
@@ -54,7 +54,7 @@ def result_files(path: str | os.PathLike) -> list[Path]:
         )
     if path.is_file():
         return [path]
-    if (path / SUMMARY).is_file():  # a refused run has no log
+    if complete or (path / SUMMARY).is_file():  # a refused run has no log
         files = [path / run["file"] for run in load_summary(path)["runs"]
                  if isinstance(run, dict) and run.get("file")]
     else:
