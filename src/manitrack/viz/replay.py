@@ -78,21 +78,19 @@ def build_replay(results: Results, *, fps: float = 30.0, speed: float = 1.0, loo
                  play: bool = True, robot: RobotModel | None = None) -> ReplayScene:
     """Load and check ``results`` and build the replay scene (no file written, no server);
     its ``notes`` (e.g. simple shapes for missing meshes) are issued as ReplayWarning by
-    :func:`write_html` and :func:`serve`."""
+    :func:`write_html` and :func:`serve`, which also take such a scene as ``results`` (the
+    options are then its own): one scene for a file and a live viewer."""
     from manitrack.viz.results import load_runs
-    from manitrack.viz.scene import build_scene
+    from manitrack.viz.scene import ReplayScene, build_scene
 
+    if isinstance(results, ReplayScene):
+        return results
     return build_scene(load_runs(results, robot=robot), fps=fps, speed=speed, play=play,
                        loop=loop)
 
 
-def _warn_notes(scene: ReplayScene) -> None:
-    for note in scene.notes:
-        warnings.warn(note, ReplayWarning, stacklevel=3)
-
-
 def write_html(
-    results: Results,
+    results: Results | ReplayScene,  # or a scene of build_replay
     path: str | Path,
     *,
     fps: float = 30.0,  # [frames/s] of playback stored in the file
@@ -121,7 +119,8 @@ def write_html(
               "paused_at": None if paused_at is None else (paused_at - scene.t0) / scene.speed}
     page = static_page(scene.commands, title="manitrack replay: " + ", ".join(scene.labels),
                        legend=_legend(scene), replay=replay)
-    _warn_notes(scene)
+    for note in scene.notes:
+        warnings.warn(note, ReplayWarning, stacklevel=2)
     return write_bytes_atomic(path, page.encode("utf-8"))
 
 
@@ -139,18 +138,9 @@ class LiveViewer:
         socket = getattr(getattr(self.visualizer, "window", None), "zmq_socket", None)
         if socket is not None and not socket.closed:
             socket.close(linger=0)
-        proc = self.server
-        if proc is None:
-            return
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:  # last resort; the process is ours
-                proc.kill()
-                proc.wait()
-        proc.stdout.close()  # server.start opens both pipes
-        proc.stderr.close()
+        if self.server is not None:
+            with self.server as proc:  # closes both pipes (server.start opens them) and waits
+                proc.kill()  # (a no-op once it exited) the server keeps nothing to save
 
     def wait(self) -> None:
         """Block until Ctrl-C (raised on, for exit 130) or the server exits, then close."""
@@ -167,8 +157,8 @@ class LiveViewer:
         self.close()
 
 
-def serve(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool = False,
-          robot: RobotModel | None = None, zmq_url: str | None = None,
+def serve(results: Results | ReplayScene, *, fps: float = 30.0, speed: float = 1.0,
+          loop: bool = False, robot: RobotModel | None = None, zmq_url: str | None = None,
           open_browser: bool = False) -> LiveViewer:
     """Serve the scene of :func:`write_html` in meshcat's live viewer (it plays at once; a
     browser opened later receives all of it) and return the running viewer: on a server of its
@@ -191,7 +181,8 @@ def serve(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool
     except BaseException:
         viewer.close()
         raise
-    _warn_notes(scene)
+    for note in scene.notes:
+        warnings.warn(note, ReplayWarning, stacklevel=2)
     if open_browser:
         webbrowser.open(viewer.url, new=2)
     return viewer

@@ -28,26 +28,24 @@ class ReplayRun:
     rollout: Rollout  # the leading samples whose t, q and r are finite (all arrays cut there)
     robot: RobotModel | None  # the arm it was logged for; None for the other cases
     label: str  # e.g. "computed-torque"; "(diverged at 2.31 s)" is appended when it diverged
-    source: str  # the file it came from, or "<Rollout 2>" for an in-memory rollout
     kind: str = "joint"  # the case: "joint" (arms), "attitude", "pointing" or "pose"
 
-    n_valid = property(lambda self: len(self.rollout), doc="the number of finite samples")
     t = property(lambda self: self.rollout.t, doc="[s]")
     q = property(lambda self: self.rollout.q)
     r = property(lambda self: self.rollout.r)
 
     def ee_paths(self) -> tuple[np.ndarray, np.ndarray]:
-        """Actual and reference end-effector positions (n_valid, 3) [m], logged or recomputed."""
+        """Actual and reference end-effector positions (n, 3) [m], logged or recomputed."""
         return tuple(np.asarray(self.rollout.arrays[k], float)
                      if k in self.rollout.arrays and self.rollout.arrays[k].shape[1:] == (3,)
                      else self.robot.ee_positions(x)
                      for k, x in (("ee_pos", self.q), ("ee_pos_ref", self.r)))
 
 
-def result_files(path: str | os.PathLike) -> list[Path]:
+def result_files(path: str | os.PathLike, *, complete: bool = False) -> list[Path]:
     """The rollout files of a results folder (in summary.json order, checked by
     :func:`manitrack.results.load_summary`), every ``*.npz`` of a folder without summary.json
-    (sorted by name), or the single file given."""
+    (sorted by name; refused if ``complete``), or the single file given."""
     path = Path(path)
     if not path.exists():
         raise ResultsError(
@@ -56,7 +54,7 @@ def result_files(path: str | os.PathLike) -> list[Path]:
         )
     if path.is_file():
         return [path]
-    if (path / SUMMARY).is_file():  # a refused run has no log
+    if complete or (path / SUMMARY).is_file():  # a refused run has no log
         files = [path / run["file"] for run in load_summary(path)["runs"]
                  if isinstance(run, dict) and run.get("file")]
     else:
@@ -136,7 +134,21 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     model = None
     if kind == "joint":
         model = robot if robot is not None else _robot_for(meta, source)
-        _check_joints(model, rollout, meta, source)
+        for key in ("q", "r"):
+            arr = rollout.arrays[key]
+            if arr.ndim != 2 or arr.shape[1] != model.nq:
+                raise ResultsError(
+                    f"{source}: {key} has shape {arr.shape}, but robot {model.name!r} has nq = "
+                    f"{model.nq} configuration coordinates (joints {list(model.joint_names)}). "
+                    "The log was written for a different robot (or different locked joints): "
+                    "replay it with the robot it was run on (--robot SPEC), or re-run it")
+        info = meta.get("robot")
+        logged = info.get("joint_names") if isinstance(info, dict) else None
+        if logged is not None and list(logged) != list(model.joint_names):
+            raise ResultsError(
+                f"{source}: the log's joints {list(logged)} are not robot {model.name!r}'s "
+                f"joints {list(model.joint_names)}; replay it with the robot it was run on "
+                "(--robot SPEC)")
     t = np.asarray(rollout.t, float)
     if len(t) == 0:
         raise ResultsError(f"{source} is empty (no samples); re-run it")
@@ -153,24 +165,5 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
     if meta.get("diverged") or n_valid < len(t):
         label += f" (diverged at {t[n_valid - 1]:.2f} s)"
     rollout = Rollout({k: a[:n_valid] for k, a in rollout.arrays.items()}, rollout.meta)
-    return ReplayRun(rollout=rollout, robot=model, label=label, source=source, kind=kind)
+    return ReplayRun(rollout=rollout, robot=model, label=label, kind=kind)
 
-
-def _check_joints(model: RobotModel, rollout: Rollout, meta: dict, source: str) -> None:
-    info = meta.get("robot") if isinstance(meta.get("robot"), dict) else {}
-    for key in ("q", "r"):
-        arr = rollout.arrays[key]
-        if arr.ndim != 2 or arr.shape[1] != model.nq:
-            raise ResultsError(
-                f"{source}: {key} has shape {arr.shape}, but robot {model.name!r} has nq = "
-                f"{model.nq} configuration coordinates (joints {list(model.joint_names)}). The log "
-                "was written for a different robot (or different locked joints): replay it with "
-                "the robot it was run on (--robot SPEC), or re-run it"
-            )
-    logged_names = info.get("joint_names")
-    if logged_names is not None and list(logged_names) != list(model.joint_names):
-        raise ResultsError(
-            f"{source}: the log's joints {list(logged_names)} are not robot {model.name!r}'s "
-            f"joints {list(model.joint_names)}; replay it with the robot it was run on "
-            "(--robot SPEC)"
-        )

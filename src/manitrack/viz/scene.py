@@ -39,22 +39,16 @@ class ReplayScene:
     labels: tuple[str, ...]
     colors: tuple[int, ...]  # RGB per run
     notes: tuple[str, ...]  # e.g. "drawing simple shapes: meshes not found"
-    fps: float  # [frames/s] of the animation
     speed: float  # simulated seconds per second of playback
-    n_frames: int
     t0: float  # [s] simulated time of frame 0
     sim_duration: float  # [s] simulated time covered
     kind: str = "joint"  # the case shown (:data:`manitrack.viz.hooks.HOOKS`)
     zoom: tuple[float, float] = (1.0, 0.75)  # (k_v, k_h) of :func:`frame_view`
 
 
-def _path(*entries: str) -> MeshcatPath:
-    return MeshcatPath(ROOT + entries)
-
-
 def path_string(*entries: str) -> str:
     """The meshcat path of a scene element, e.g. ``path_string("robots")``."""
-    return _path(*entries).lower()
+    return MeshcatPath(ROOT + entries).lower()
 
 
 def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -96,10 +90,8 @@ def _label_object(text: str, position: np.ndarray, width: float) -> dict:
            "font_face": "sans-serif"}
     mat = {"uuid": str(uuid.uuid4()), "type": "SpriteMaterial", "map": tex["uuid"],
            "transparent": True, "depthTest": False}
-    T = np.diag([width, width, width, 1.0])
-    T[:3, 3] = position
     sprite = {"uuid": str(uuid.uuid4()), "type": "Sprite", "name": "label",
-              "material": mat["uuid"], "matrix": _matrix(T)}
+              "material": mat["uuid"], "matrix": _matrix(pose(width * np.eye(3), position))}
     return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [], "materials": [mat],
             "textures": [tex], "object": sprite}
 
@@ -125,7 +117,7 @@ def floor_grid(lo: np.ndarray, hi: np.ndarray, *, margin: float = 0.3) -> dict:
         [[a[0], y, 0.0], [b[0], y, 0.0]] for y in ys]
     lines = LineSegments(PointsGeometry(np.asarray(ends, np.float32).reshape(-1, 3).T),
                          LineBasicMaterial(color=0x8C8C8C))
-    return SetObject(lines, path=_path("floor")).lower()
+    return SetObject(lines, path=MeshcatPath(ROOT + ("floor",))).lower()
 
 
 def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
@@ -155,7 +147,8 @@ def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
                 *(SetProperty("visible", False, MeshcatPath((node,))).lower()
                   for node in ("Grid", "Axes")),
                 floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0), margin=margin),
-                SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]), _path("floor")).lower(),
+                SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]),
+                             MeshcatPath(ROOT + ("floor",))).lower(),
                 # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's (z up)
                 SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
                             MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower()]
@@ -263,6 +256,5 @@ def build_scene(
                      "animations": [{"path": path_string("robots"), "clip": {
                          "fps": float(fps), "name": "default", "tracks": tracks}}]})
     return ReplayScene(commands=tuple(commands), labels=tuple(run.label for run in runs),
-                       colors=tuple(colors), notes=tuple(notes), fps=float(fps),
-                       speed=float(speed), n_frames=n_frames, t0=t0, sim_duration=t_end - t0,
-                       zoom=zoom, kind=runs[0].kind)
+                       colors=tuple(colors), notes=tuple(notes), speed=float(speed), t0=t0,
+                       sim_duration=t_end - t0, zoom=zoom, kind=runs[0].kind)
