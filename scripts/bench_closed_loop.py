@@ -1,20 +1,9 @@
 """Closed-loop cost, measured as ratios in one process (the machine is noisy: compare ratios).
 
-On the UR5 at 1 kHz with full logging, for each plant (MuJoCo, Pinocchio):
-
-* bare: a plain loop replaying the computed-torque run's torques into the plant (``mj_step``
-  with qfrc_applied; ``step_inplace`` for Pinocchio), interleaved with every law's run;
-* every arm law through ``manitrack.simulate`` on the exact model, and the printed floors:
-  augmented PD against (step + 2 RNEA) / (step + RNEA) (its one more RNEA call a step),
-  adaptive-pd against computed torque with its RNEA replaced by the two joint torque regressor
-  calls (the polarisation identity), timed on the run's own states.
-
-Then (MuJoCo plant) every law as users run it, ``Experiment`` + ``run_experiment``, with and
-without ``--realistic``'s mismatch (payload, inertias x 0.9, damping, friction, saturation,
-noise): adaptive-pd's ``--realistic`` loop over its exact-model loop (target <= 1.5x) and
-augmented PID's over computed torque's (target <= 1.5x). Times are CPU time of the measuring
-thread (``meta['cpu_time_s']``), steadier than wall time on a shared machine; medians and
-minima over ``--repeats`` runs. Run:
+UR5, 1 kHz, full logging, MuJoCo and Pinocchio plants: every arm law through ``simulate`` on the
+exact model against a bare loop and the printed floors, then every law as users run it
+(``Experiment`` + ``run_experiment``, exact and ``--realistic``), with PASS / MISS against issue
+23's targets (docs/laws.md says what each figure is). Run:
 
     python scripts/bench_closed_loop.py [--duration 5] [--repeats 5]
 """
@@ -25,7 +14,6 @@ import argparse
 import statistics
 import time
 
-import mujoco
 import numpy as np
 import pinocchio as pin
 
@@ -46,20 +34,14 @@ TARGETS = {"realistic adaptive-pd / exact adaptive-pd": 1.5,
 
 
 def bare_loop(plant, q0, v0, torques) -> float:
-    """CPU time [s] of replaying ``torques`` into the plant with no law."""
+    """CPU time [s] of replaying ``torques`` into the plant with no law, stepped as the runner
+    steps it (``hot_loop_io``)."""
     plant.reset(q0, v0)
-    if isinstance(plant, MujocoPlant):
-        m, d, step = plant.model, plant.data, mujoco.mj_step
-        qfrc = d.qfrc_applied
-        t0 = time.thread_time()
-        for tau in torques:
-            qfrc[:] = tau
-            step(m, d)
-        return time.thread_time() - t0
-    step = plant.step_inplace
+    torque_in, advance = plant.hot_loop_io()[2:]
     t0 = time.thread_time()
     for tau in torques:
-        step(tau)
+        torque_in[...] = tau
+        advance()
     return time.thread_time() - t0
 
 

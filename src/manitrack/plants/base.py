@@ -28,21 +28,12 @@ check_dt = functools.partial(positive, name="dt", error=ConfigurationError,
                              must="a positive number of seconds")
 
 
-def finite_vector(v, n: int, name: str, unit: str) -> np.ndarray:
-    """A finite n-vector (``None``: zeros) as a float copy; else a ConfigurationError naming it."""
-    x = np.zeros(n) if v is None else np.array(v, dtype=float)
-    if x.shape != (n,) or not np.all(np.isfinite(x)):
-        raise ConfigurationError(f"{name} must be a finite {n}-vector {unit}, got "
-                                 f"{np.asarray(v)!r}")
-    return x
-
-
-def check_vector(x, n: int, name: str, layout: str, hint: str = "") -> np.ndarray:
-    """``x`` as a float n-vector with finite entries; else a ConfigurationError naming ``name``,
-    the expected ``layout`` of its entries and the ``hint``."""
-    x = np.asarray(x, dtype=float)
+def finite_vector(x, n: int, name: str, unit: str, hint: str = "") -> np.ndarray:
+    """``x`` (``None``: zeros) as a float n-vector copy with finite entries; else a
+    ConfigurationError naming ``name``, its ``unit`` (or layout), the bad entries and ``hint``."""
+    x = np.zeros(n) if x is None else np.array(x, dtype=float)
     if x.shape != (n,):
-        raise ConfigurationError(f"{name} has shape {x.shape}, expected ({n},): {layout}")
+        raise ConfigurationError(f"{name} has shape {x.shape}, expected a {n}-vector {unit}")
     if not np.all(np.isfinite(x)):
         bad = np.flatnonzero(~np.isfinite(x)).tolist()
         raise ConfigurationError(f"{name} is not finite at index {bad}: {x[bad]}{hint}")
@@ -143,6 +134,6 @@ class Plant(ABC):
             s = sum(torque.tolist())
             if s - s == 0.0:
                 return torque
-        return check_vector(torque, self.nv, "torque", "one entry per actuated joint, in the "
-                            "model's joint order", "; the plant state is unchanged. Check the "
-                            "controller for a division by zero or a diverging state.")
+        return finite_vector(torque, self.nv, "torque", "[N m], one entry per actuated joint, in "
+                             "the model's joint order", "; the plant state is unchanged. Check "
+                             "the controller for a division by zero or a diverging state.")

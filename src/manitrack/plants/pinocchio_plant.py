@@ -35,7 +35,7 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError, positive
 from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
-from manitrack.plants.base import Plant, check_dt, check_vector
+from manitrack.plants.base import Plant, check_dt, finite_vector
 
 INTEGRATORS = ("semi-implicit-euler", "rk4")
 
@@ -112,8 +112,8 @@ class ArmPlant(Plant):
         ``None``: zero) as float copies."""
         robot = self.robot
         q = robot.check_configuration(q, limits=check_limits)
-        return q, check_vector(np.zeros(robot.nv) if v is None else v, robot.nv, "v",
-                               f"one velocity per joint of {robot.name}, {list(robot.joint_names)}")
+        return q, finite_vector(v, robot.nv, "v", f"[rad/s], one velocity per joint of "
+                                f"{robot.name}, {list(robot.joint_names)}")
 
 
 class PinocchioPlant(ArmPlant):
