@@ -105,6 +105,7 @@ class JointController(TrackingLaw):
         self._data = self._model.createData()
         self._flat = robot.nq == robot.nv  # e = q - r is the configuration difference
         self._damping = robot.damping if self.compensate_damping else np.zeros(robot.nv)
+        self._hD = self.damping_step * self._damping  # h D: times a, the step inverse's term
         self._friction = robot.friction if self.compensate_friction else np.zeros(robot.nv)
         self._losses = self._make_losses()
         # whether a kernel folds the compensated D v into its linear terms (no friction to add)
@@ -134,10 +135,6 @@ class JointController(TrackingLaw):
     def _with_losses(self, q, qdot, f) -> np.ndarray:
         """f plus the compensated plant losses (:meth:`_make_losses`)."""
         return f if self._losses is None else f + self._losses(q, qdot, f)
-
-    def _implicit(self, a) -> np.ndarray:
-        """h D a: the implicit-damping term of the step's inverse (zero if not compensated)."""
-        return self.damping_step * self._damping * a
 
     # ----------------------------------------------------------------- the paper's objects
     def error(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -217,10 +214,7 @@ class JointController(TrackingLaw):
         torques (N, nv). Run j's model is ``robot`` with every inertia x ``scale[j]`` (RNEA is
         linear in them); references time-major (n, N, nv), diagonal gains ``kp``, ``kd``
         (N, nv), losses h D a (``h_damp`` = h D) and D v (``damping``) as in :meth:`bind`."""
-        law = cls._batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, max(1, int(threads)))
-        if not np.any(damping):
-            return law
-        return lambda i, Q, V: law(i, Q, V) + damping * V
+        return cls._batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, max(1, int(threads)))
 
 
 class AugmentedPD(JointController):
@@ -235,7 +229,7 @@ class AugmentedPD(JointController):
         robot = self.robot
         f_ff = robot.mass_matrix(q) @ r_ddot + robot.coriolis(q, qdot) @ r_dot  # eq. (5.1)
         return self._with_losses(q, qdot, self.pd(q, qdot, r, r_dot) + f_ff + robot.gravity(q)
-                                 + self._implicit(r_ddot))
+                                 + self._hD * r_ddot)
 
     def bind(self, r, r_dot, r_ddot):
         """The polarised RNEA pair (module docstring) and the linear terms in one product
@@ -304,14 +298,15 @@ class AugmentedPD(JointController):
         return None
 
     @staticmethod
-    def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
+    def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
         # s [RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)] - Kp e - Kd edot + h D
-        # r_ddot: C(q, v) r_dot is a bilinear form RNEA gives only as a quadratic one
+        # r_ddot + D v: C(q, v) r_dot is a bilinear form RNEA gives only as a quadratic one
         rq, rq0 = (rnea_batch(quarter_model(robot.pin_model, g), threads, kp.shape)
                    for g in (True, False))
         c, rdd4, zeros = kp * R + kd * Rd + h_damp * Rdd, 4.0 * Rdd, np.zeros(kp.shape)
+        kdD = kd - damping  # - Kd v + D v
         return lambda i, Q, V: ((rq(Q, V + Rd[i], rdd4[i]) - rq0(Q, V - Rd[i], zeros)) * scale
-                                + (c[i] - kp * Q - kd * V))
+                                + (c[i] - kp * Q - kdD * V))
 
 
 def rnea_batch(model: pin.Model, threads: int, shape) -> Callable:
@@ -355,7 +350,7 @@ class ComputedTorque(JointController):
         u = r_ddot + self.pd(q, qdot, r, r_dot)
         robot = self.robot
         return self._with_losses(q, qdot, robot.mass_matrix(q) @ u + robot.gravity(q)
-                                 + robot.coriolis(q, qdot) @ qdot + self._implicit(u))
+                                 + robot.coriolis(q, qdot) @ qdot + self._hD * u)
 
     def bind(self, r, r_dot, r_ddot):
         # the law's model carries the armature h D when the plant's damping is implicit, so
@@ -365,14 +360,13 @@ class ComputedTorque(JointController):
         return self._feedback_kernel(r, ff, False, partial(pin.rnea, self._model, self._data))
 
     @staticmethod
-    def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
-        # s RNEA(q, v, u) (+ h D u), u = r_ddot + Kp r + Kd r_dot - Kp q - Kd v
-        rnea, any_h = rnea_batch(robot.pin_model, threads, kp.shape), bool(np.any(h_damp))
-        ff = Rdd + kp * R + kd * Rd
+    def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
+        # s RNEA(q, v, u) + h D u + D v, u = r_ddot + Kp r + Kd r_dot - Kp q - Kd v
+        rnea, ff = rnea_batch(robot.pin_model, threads, kp.shape), Rdd + kp * R + kd * Rd
 
         def law(i, Q, V):
             a = ff[i] - kp * Q - kd * V
-            return rnea(Q, V, a) * scale + h_damp * a if any_h else rnea(Q, V, a) * scale
+            return rnea(Q, V, a) * scale + (h_damp * a + damping * V)
 
         return law
 
@@ -392,8 +386,8 @@ class PDGravity(JointController):
                                      lambda q, v, fb: grav(m, d, q) + fb)
 
     @staticmethod
-    def _batch(robot, R, Rd, Rdd, kp, kd, scale, h_damp, threads):
-        # s g(q) - Kp e - Kd edot: g(q) = RNEA(q, 0, 0)
+    def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
+        # s g(q) - Kp e - Kd edot + D v: g(q) = RNEA(q, 0, 0)
         rnea = rnea_batch(robot.pin_model, threads, kp.shape)
-        c, zeros = kp * R + kd * Rd, np.zeros(kp.shape)
-        return lambda i, Q, V: rnea(Q, zeros, zeros) * scale + (c[i] - kp * Q - kd * V)
+        c, zeros, kdD = kp * R + kd * Rd, np.zeros(kp.shape), kd - damping
+        return lambda i, Q, V: rnea(Q, zeros, zeros) * scale + (c[i] - kp * Q - kdD * V)

@@ -251,33 +251,27 @@ def consistency(
     if int(n_samples) < 1:
         raise ConfigurationError(f"n_samples must be >= 1, got {n_samples}")
     plant, D = MujocoPlant(robot, urdf_dynamics=True), robot.damping
-    err_m = err_h = err_c = err_d = 0.0
+    err = dict.fromkeys(("mass_matrix", "bias", "coriolis", "damping"), 0.0)
 
-    def rel(x, ref, floor=0.0) -> float:
+    def rel(key: str, x, ref, floor=0.0) -> None:
         scale = max(np.linalg.norm(ref), floor, np.finfo(float).tiny)
-        return float(np.linalg.norm(x - ref) / scale)
+        err[key] = max(err[key], float(np.linalg.norm(x - ref) / scale))
 
     for _ in range(int(n_samples)):
         q = robot.random_configuration(rng)
         v = rng.uniform(-speed, speed, robot.nv)
-        err_m = max(err_m, rel(plant.mass_matrix(q), robot.mass_matrix(q)))
+        rel("mass_matrix", plant.mass_matrix(q), robot.mass_matrix(q))
         h_pin, h_mj = robot.bias(q, v), plant.bias(q, v)
-        err_h = max(err_h, rel(h_mj, h_pin))
+        rel("bias", h_mj, h_pin)
         # Coriolis alone: subtract each engine's gravity (bias at v = 0)
         # (against 1e-6 |h| where C v vanishes: a 1-dof arm has none, 1e-15 / 1e-308 is noise)
-        err_c = max(err_c, rel(h_mj - plant.bias(q, np.zeros(robot.nv)), h_pin - robot.gravity(q),
-                               1e-6 * np.linalg.norm(h_pin)))
+        rel("coriolis", h_mj - plant.bias(q, np.zeros(robot.nv)), h_pin - robot.gravity(q),
+            1e-6 * np.linalg.norm(h_pin))
         if np.any(D != 0):
-            err_d = max(err_d, rel(plant.passive_force(q, v), -D * v))
-    return {
-        "n_samples": int(n_samples),
-        "mass_matrix_rel_err": float(err_m),
-        "bias_rel_err": float(err_h),
-        "coriolis_rel_err": float(err_c),
-        "damping_rel_err": float(err_d) if np.any(D != 0) else None,
-        "mujoco_version": mujoco.__version__,
-        "mjcf": str(plant.mjcf.path),
-    }
+            rel("damping", plant.passive_force(q, v), -D * v)
+    err["damping"] = err["damping"] if np.any(D != 0) else None
+    return {"n_samples": int(n_samples), **{f"{k}_rel_err": e for k, e in err.items()},
+            "mujoco_version": mujoco.__version__, "mjcf": str(plant.mjcf.path)}
 
 
 def ee_body(model: mujoco.MjModel, robot: RobotModel) -> tuple[int, np.ndarray]:
