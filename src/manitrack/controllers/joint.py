@@ -363,10 +363,12 @@ class ComputedTorque(JointController):
     def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
         # s RNEA(q, v, u) + h D u + D v, u = r_ddot + Kp r + Kd r_dot - Kp q - Kd v
         rnea, ff = rnea_batch(robot.pin_model, threads, kp.shape), Rdd + kp * R + kd * Rd
+        lossy = bool(np.any(h_damp) or np.any(damping))
 
         def law(i, Q, V):
             a = ff[i] - kp * Q - kd * V
-            return rnea(Q, V, a) * scale + (h_damp * a + damping * V)
+            tau = rnea(Q, V, a) * scale
+            return tau + (h_damp * a + damping * V) if lossy else tau
 
         return law
 
