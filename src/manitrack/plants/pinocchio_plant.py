@@ -180,9 +180,11 @@ class PinocchioPlant(ArmPlant):
         q, v = self._q, self._v
         if self.integrator == "semi-implicit-euler":
             f = torque - self._losses(v) if (self._has_damping or self._has_friction) else torque
-            a = pin.aba(m, d, q, v, f)
-            v += h * a
-            q[:] = pin.integrate(m, q, h * v)
+            v += h * pin.aba(m, d, q, v, f)
+            if self.space.flat:  # q (+) h v = q + h v on R^n: pin.integrate's sum, in place
+                q += h * v
+            else:
+                q[:] = pin.integrate(m, q, h * v)
         else:  # stage i at q (+) k v_(i-1) with v_i = v + k a_(i-1), k = h/2, h/2, h
             vs, acc = [v], [self.acceleration(q, v, torque)]
             for k in (0.5 * h, 0.5 * h, h):
