@@ -110,10 +110,9 @@ class ArmPlant(Plant):
     def _check_reset(self, q, v, check_limits: bool = True):
         """q (nq) inside the joint limits (unless ``check_limits=False``), v (nv finite entries;
         ``None``: zero) as float copies."""
-        robot = self.robot
-        q = robot.check_configuration(q, limits=check_limits)
-        return q, finite_vector(v, robot.nv, "v", f"[rad/s], one velocity per joint of "
-                                f"{robot.name}, {list(robot.joint_names)}")
+        q = self.robot.check_configuration(q, limits=check_limits)
+        return q, finite_vector(v, self.nv, "v", f"[rad/s], one velocity per joint of "
+                                f"{self.robot.name}, {list(self.robot.joint_names)}")
 
 
 class PinocchioPlant(ArmPlant):
@@ -141,11 +140,6 @@ class PinocchioPlant(ArmPlant):
             model.gravity = pin.Motion.Zero()
         self._has_damping = bool(np.any(self._D != 0.0))
         self._has_friction = bool(np.any(self._F != 0.0))
-        if integrator == "semi-implicit-euler" and self._has_damping:
-            model.armature = np.asarray(model.armature) + self.dt * self._D  # (M + h D)
-        self._model = model
-        self._data = model.createData()
-
         notes = []
         if self._has_friction:
             notes.append(
@@ -153,7 +147,11 @@ class PinocchioPlant(ArmPlant):
                 "of MuJoCo's frictionloss constraint"
             )
         if integrator == "semi-implicit-euler" and self._has_damping:
+            model.armature = np.asarray(model.armature) + self.dt * self._D  # (M + h D)
             notes.append("damping integrated implicitly, (M + dt D) a = f - h - D v, as MuJoCo")
+        self._model = model
+        self._data = model.createData()
+
         self.applied = self._applied(
             "pinocchio", self._D, self._F, robot.armature, joint_limits=False,
             torque_input="f in M qddot + C v + g = f - D v - F_c(v) (ABA)",
