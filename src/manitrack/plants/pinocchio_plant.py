@@ -35,7 +35,7 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError, positive
 from manitrack.geometry.euclidean import JointSpace
 from manitrack.model.robot import RobotModel
-from manitrack.plants.base import Plant, check_dt, check_vector
+from manitrack.plants.base import Plant, check_dt, finite_vector
 
 INTEGRATORS = ("semi-implicit-euler", "rk4")
 
@@ -110,10 +110,9 @@ class ArmPlant(Plant):
     def _check_reset(self, q, v, check_limits: bool = True):
         """q (nq) inside the joint limits (unless ``check_limits=False``), v (nv finite entries;
         ``None``: zero) as float copies."""
-        robot = self.robot
-        q = robot.check_configuration(q, limits=check_limits)
-        return q, check_vector(np.zeros(robot.nv) if v is None else v, robot.nv, "v",
-                               f"one velocity per joint of {robot.name}, {list(robot.joint_names)}")
+        q = self.robot.check_configuration(q, limits=check_limits)
+        return q, finite_vector(v, self.nv, "v", f"[rad/s], one velocity per joint of "
+                                f"{self.robot.name}, {list(self.robot.joint_names)}")
 
 
 class PinocchioPlant(ArmPlant):
@@ -141,11 +140,6 @@ class PinocchioPlant(ArmPlant):
             model.gravity = pin.Motion.Zero()
         self._has_damping = bool(np.any(self._D != 0.0))
         self._has_friction = bool(np.any(self._F != 0.0))
-        if integrator == "semi-implicit-euler" and self._has_damping:
-            model.armature = np.asarray(model.armature) + self.dt * self._D  # (M + h D)
-        self._model = model
-        self._data = model.createData()
-
         notes = []
         if self._has_friction:
             notes.append(
@@ -153,7 +147,11 @@ class PinocchioPlant(ArmPlant):
                 "of MuJoCo's frictionloss constraint"
             )
         if integrator == "semi-implicit-euler" and self._has_damping:
+            model.armature = np.asarray(model.armature) + self.dt * self._D  # (M + h D)
             notes.append("damping integrated implicitly, (M + dt D) a = f - h - D v, as MuJoCo")
+        self._model = model
+        self._data = model.createData()
+
         self.applied = self._applied(
             "pinocchio", self._D, self._F, robot.armature, joint_limits=False,
             torque_input="f in M qddot + C v + g = f - D v - F_c(v) (ABA)",
@@ -180,9 +178,11 @@ class PinocchioPlant(ArmPlant):
         q, v = self._q, self._v
         if self.integrator == "semi-implicit-euler":
             f = torque - self._losses(v) if (self._has_damping or self._has_friction) else torque
-            a = pin.aba(m, d, q, v, f)
-            v += h * a
-            q[:] = pin.integrate(m, q, h * v)
+            v += h * pin.aba(m, d, q, v, f)
+            if self.space.flat:  # q (+) h v = q + h v on R^n: pin.integrate's sum, in place
+                q += h * v
+            else:
+                q[:] = pin.integrate(m, q, h * v)
         else:  # stage i at q (+) k v_(i-1) with v_i = v + k a_(i-1), k = h/2, h/2, h
             vs, acc = [v], [self.acceleration(q, v, torque)]
             for k in (0.5 * h, 0.5 * h, h):
