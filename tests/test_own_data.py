@@ -164,7 +164,8 @@ ARMS = [n for n in arm_names() if n != "finger_edu"]  # finger_edu: refused (tes
 def test_default_home_is_kinematically_sound(name):
     robot = load_robot(name)
     robot.check_configuration(robot.q_home)  # inside the limits
-    lam, sigma = _home_conditioning(robot.pin_model, robot.ee_frame)(robot.to_angles(robot.q_home))
+    conditioning = _home_conditioning(robot.pin_model, robot.ee_frame)[0]
+    lam, sigma = conditioning(robot.to_angles(robot.q_home))
     assert lam > 0.02  # no two joint axes aligned (the Panda's ready posture: 0.26)
     if robot.nv >= 6:  # a pose can be followed: away from the end effector's singularities
         # (the Bravo 7 with its gripper reaches 0.087 at best within the middle half of its

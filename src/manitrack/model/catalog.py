@@ -72,17 +72,6 @@ def gripper_joints(root: ET.Element) -> list[str]:
     return [] if len(grip) == len(moving) else grip
 
 
-def is_serial_chain(root: ET.Element, ignore: set[str]) -> bool:
-    """True if the moving joints (but ``ignore``) form one chain: each has at most one moving
-    joint after it, and only one moving joint has no moving joint before it."""
-    joints = urdf_joints(root)
-    chain = [j for j in joints if j.type != "fixed" and j.name not in ignore]
-    names = {j.name for j in chain}
-    counts = collections.Counter(  # each chain joint's nearest moving joint before it
-        next((a.name for a in _ancestors(joints, j) if a.name in names), None) for j in chain)
-    return bool(counts) and max(counts.values()) == 1
-
-
 @dataclass(frozen=True)
 class RobotKind:
     name: str
@@ -107,9 +96,16 @@ def loader_urdf(loader) -> Path | None:
 def _classify(name: str, loader) -> RobotKind:
     urdf = loader_urdf(loader)
     root = ET.parse(urdf).getroot() if urdf is not None and urdf.is_file() else None
-    chain = root is not None and is_serial_chain(root, set(gripper_joints(root)))
+    joints = urdf_joints(root) if root is not None else []
+    # one serial chain: among the moving joints (grippers aside), each has at most one moving
+    # joint after it, and only one has no moving joint before it
+    grip = set(gripper_joints(root)) if joints else set()
+    arm = [j for j in joints if j.type != "fixed" and j.name not in grip]
+    names = {j.name for j in arm}
+    counts = collections.Counter(  # each arm joint's nearest arm joint before it
+        next((a.name for a in _ancestors(joints, j) if a.name in names), None) for j in arm)
+    chain = bool(counts) and max(counts.values()) == 1
     if getattr(loader, "free_flyer", False):
-        joints = urdf_joints(root) if root is not None else []
         on_root = sum(j.parent not in {k.child for k in joints} for j in joints)
         if chain and on_root == 1 and len(moving_joints(root)) >= 6:
             return RobotKind(name, "arm", "one serial chain, given a free-flyer base by "

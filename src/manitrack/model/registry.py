@@ -119,13 +119,7 @@ def _from_toml(path: Path, *overrides) -> RobotModel:
         raise ManitrackError(
             f"{path}: missing [source] table (example_robot_data = NAME, or urdf = PATH)"
         )
-    _check_entry(path, entry)
-    name = entry.get("name", path.stem)
-    return _build(name, entry, path.parent, f"registry:{path}", *overrides)
-
-
-def _check_entry(path: Path, entry: dict) -> None:
-    """Refuse a robot file's value of the wrong type, naming the key (before any is read)."""
+    # a value of the wrong type is refused naming the key, before any is read
     def refuse(key, what):
         return ManitrackError(f"{path}: {key} must be {what}, got {value!r}")
 
@@ -153,6 +147,8 @@ def _check_entry(path: Path, entry: dict) -> None:
         if not isinstance(value, dict) or not all(
                 finite(x) and x > 0 for x in value.values()):
             raise refuse(f"[limits] {key}", "a table {joint = value > 0}")
+    name = entry.get("name", path.stem)
+    return _build(name, entry, path.parent, f"registry:{path}", *overrides)
 
 
 def _resolve_source(
@@ -201,6 +197,8 @@ def _erd_urdf_and_q0(erd_name: str):
     srdf = Path(getModelPath(srdf)) / srdf
     return urdf.resolve(), readParamsFromSrdf(model, str(srdf), False,
                                               cls.has_rotor_parameters, cls.ref_posture)
+
+
 def read_urdf(urdf: Path) -> ET.Element:
     """The root element of a URDF file, or a URDFError saying what is wrong with it."""
     if not urdf.exists():
@@ -230,8 +228,13 @@ URDF_NUMBERS = {("mass", "value"): (1, 0.0, 1e6), ("origin", "xyz"): (3, -1e3, 1
 
 
 def _check_numbers(urdf: Path, root: ET.Element) -> None:
-    """Refuse a URDF number that is not finite or out of :data:`URDF_NUMBERS`' range, a zero
-    joint axis and limits lower > upper, naming the link or joint, the element and the fix."""
+    r"""Refuse a URDF number that is not finite or out of :data:`URDF_NUMBERS`' range, a zero
+    joint axis and limits lower > upper, naming the link or joint, the element and the fix;
+    then a link whose rotational inertia no rigid body can have, naming the link: a physical
+    inertia has principal moments 0 <= lambda_1 <= lambda_2 <= lambda_3 with
+    lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 (z the
+    axis of lambda_3), to 1e-6 lambda_3 + 1e-12 kg m^2 (docs/robots.md); a moving link with
+    mass needs lambda_1 > 0."""
     for el in [*root.iter("link"), *root.iter("joint")]:
         where = f"{urdf.name}: {el.tag} {el.get('name')!r}"
         for (tag, attr), (count, low, high) in URDF_NUMBERS.items():
@@ -253,23 +256,14 @@ def _check_numbers(urdf: Path, root: ET.Element) -> None:
         if limit is not None and float(limit.get("lower", 0)) > float(limit.get("upper", 0)):
             raise URDFError(f"{where}: <limit> lower {limit.get('lower')} > upper "
                             f"{limit.get('upper')}; swap them")
-
-
-def _check_inertias(urdf: Path, root: ET.Element) -> None:
-    r"""Refuse a link whose rotational inertia no rigid body can have, naming the link: a
-    physical inertia has principal moments 0 <= lambda_1 <= lambda_2 <= lambda_3 with
-    lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 (z the
-    axis of lambda_3), to 1e-6 lambda_3 + 1e-12 kg m^2 (docs/robots.md); a moving link with
-    mass needs lambda_1 > 0."""
     # links moved by a joint: each is a simulated body (a point mass welded to one merges in)
     moved = {j.child for j in moving_joints(root)}
     for link in root.iter("link"):
         el = link.find("inertial/inertia")
         if el is None:
             continue
-        g = {k: float(el.get(k, 0.0)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
-        lam = np.linalg.eigvalsh([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
-                                  [g["ixz"], g["iyz"], g["izz"]]])  # (finite: _check_numbers)
+        g = [float(el.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")]
+        lam = np.linalg.eigvalsh(np.take(g, [[0, 1, 2], [1, 3, 4], [2, 4, 5]]))  # (finite)
         tol = 1e-6 * abs(lam[2]) + 1e-12
         mass_el = link.find("inertial/mass")
         mass = float(mass_el.get("value", 0.0)) if mass_el is not None else 0.0
@@ -291,18 +285,6 @@ def _check_inertias(urdf: Path, root: ET.Element) -> None:
             )
 
 
-def _check_mimic(name: str, urdf: Path, root: ET.Element, locked) -> None:
-    """Refuse a moving mimic joint left free: it is not an independent actuator."""
-    free = [(j.name, j.mimic) for j in moving_joints(root) if j.mimic and j.name not in locked]
-    if free:
-        which = ", ".join(f"{a!r} mimics {b!r}" for a, b in free)
-        raise URDFError(
-            f"{name}: {urdf.name} has mimic joints ({which}); manitrack would treat each as an "
-            "independent actuated joint, which it is not. Lock them (TOML [joints] locked = "
-            "{...}, or load_robot(..., locked_joints=...))."
-        )
-
-
 def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]:
     """Gripper and finger joints locked at the source's reference value (else 0 clipped into
     the limits)."""
@@ -313,7 +295,6 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
         value = q_src[k] if q_src is not None and len(q_src) == full.nq and jm.nq == 1 else 0.0
         locks[full.names[jm.id]] = float(np.clip(value, lo[k], hi[k]) if jm.nq == 1 else value)
     return locks
-
 
 
 def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
@@ -341,13 +322,14 @@ SINGULAR_HOME = 0.1
 
 
 def _home_conditioning(model: pin.Model, ee: str):
-    r"""c(theta) = (lambda_min(D^-1/2 M D^-1/2), sigma_min(S J)) of a posture theta (angles):
-    the inertia's conditioning (D = diag M) and the end-effector Jacobian's (world-aligned, its
-    linear rows S-scaled by 1 / reach, reach = the sum of the joint offsets; only for arms of 6
-    joints or more, which can follow a pose)."""
+    r"""Two measures of a posture theta (angles): c(theta) = (lambda_min(D^-1/2 M D^-1/2),
+    sigma_min(S J)), the inertia's conditioning (D = diag M) and the end-effector Jacobian's
+    (world-aligned, its linear rows S-scaled by 1 / reach, reach = the sum of the joint offsets;
+    only for arms of 6 joints or more, which can follow a pose); and b(theta) / reach, b >= 0
+    [m] how far the end effector is below 0.1 reach above the base's plane (z = 0)."""
     data, fid, neutral = model.createData(), model.getFrameId(ee), pin.neutral(model)
-    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:]) + 1e-3
-    scale = np.r_[np.full(3, 1.0 / reach), np.ones(3)][:, None]
+    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:])
+    scale = np.r_[np.full(3, 1.0 / (reach + 1e-3)), np.ones(3)][:, None]
 
     def conditioning(angles):
         q = pin.integrate(model, neutral, angles)
@@ -360,7 +342,11 @@ def _home_conditioning(model: pin.Model, ee: str):
         J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
         return lam, float(np.linalg.svd(scale * J, compute_uv=False)[-1])
 
-    return conditioning
+    def below_table(angles) -> float:
+        pin.framesForwardKinematics(model, data, pin.integrate(model, neutral, angles))
+        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2])) / reach
+
+    return conditioning, below_table
 
 
 def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) -> np.ndarray:
@@ -368,22 +354,13 @@ def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) ->
     singularities and badly conditioned inertias (docs/robots.md).
 
     From ``start`` (the source's posture, or mid-range; zero for unlimited joints) it maximises
-    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2, where
-    b >= 0 is how far the end effector is below 0.1 reach above the base's plane
+    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2
     (:func:`_home_conditioning`; L-BFGS-B, bounded); without the distance term if that posture
     is still singular (:data:`SINGULAR_HOME`).
     """
     from scipy.optimize import minimize
 
-    conditioning = _home_conditioning(model, ee)
-    data, fid, neutral = model.createData(), model.getFrameId(ee), pin.neutral(model)
-    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:])
-
-    def below_table(angles) -> float:
-        """[m] how far the end effector is below 0.1 reach above the base's plane (z = 0)."""
-        pin.framesForwardKinematics(model, data, pin.integrate(model, neutral, angles))
-        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2]))
-
+    conditioning, below_table = _home_conditioning(model, ee)
     x0 = np.zeros(model.nv)
     bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
     for iv, _, mid, half in joint_ranges(model):
@@ -394,7 +371,7 @@ def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) ->
         lam, sig = conditioning(angles)
         log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
         return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig
-                     + 1e3 * (below_table(angles) / reach) ** 2)
+                     + 1e3 * below_table(angles) ** 2)
 
     for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
         x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
@@ -431,7 +408,6 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
     urdf, pkg_dirs, q_src = _resolve_source(name, entry["source"], base)
     root = read_urdf(urdf)
     _check_numbers(urdf, root)
-    _check_inertias(urdf, root)
     full = _full_model(urdf, root)
     notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
@@ -442,7 +418,15 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         locked = _default_locks(full, root, q_src)
         if locked:
             notes.append(f"gripper / finger joints locked by default: {sorted(locked)}")
-    _check_mimic(name, urdf, root, locked)
+    # a moving mimic joint left free is not an independent actuator
+    free = [(j.name, j.mimic) for j in moving_joints(root) if j.mimic and j.name not in locked]
+    if free:
+        which = ", ".join(f"{a!r} mimics {b!r}" for a, b in free)
+        raise URDFError(
+            f"{name}: {urdf.name} has mimic joints ({which}); manitrack would treat each as an "
+            "independent actuated joint, which it is not. Lock them (TOML [joints] locked = "
+            "{...}, or load_robot(..., locked_joints=...))."
+        )
     full_names = list(full.names[1:])
     unknown = [j for j in locked if j not in full_names]
     if unknown:
@@ -534,7 +518,7 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
             notes.append("the source's reference configuration is outside the URDF's joint "
                          "limits: using a default home instead")
             start = None
-        elif _home_conditioning(model, ee)(start)[1] < SINGULAR_HOME:
+        elif _home_conditioning(model, ee)[0](start)[1] < SINGULAR_HOME:
             notes.append("the source's reference configuration is a kinematic singularity of "
                          f"{ee!r}: using a default home near it instead")
         else:

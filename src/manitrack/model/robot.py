@@ -52,11 +52,21 @@ def urdf_text(urdf: Path) -> str:
     return text
 
 
-def resolve_meshes(text: str, kind: str, roots: list[Path]) -> tuple[str, list[str]]:
-    """The URDF text with the ``package://`` or relative path of every ``<kind>`` mesh found
-    replaced by its absolute path, and the paths not found. Each root is searched for the whole
-    path, then for it without its leading folders, down to its last two parts (docs/robots.md)."""
-    root_el, missing = ET.fromstring(text), []
+def resolve_meshes(urdf: Path, package_dirs, kind: str) -> tuple[str, list[str]]:
+    """The URDF text (:func:`urdf_text`) with the ``package://`` or relative path of every
+    ``<kind>`` mesh found replaced by its absolute path, and the paths not found. Searched: the
+    package folders given, the URDF's folder and its ancestors, then the installed
+    example-robot-data (its share/ and robots/ folders); in each, the whole path, then the path
+    without its leading folders, down to its last two parts (docs/robots.md)."""
+    from example_robot_data.utils import getModelPath
+
+    roots = [Path(d) for d in package_dirs] + list(Path(urdf).resolve().parents)
+    try:
+        robots = Path(getModelPath("ur_description"))
+        roots += [robots.parents[1], robots]
+    except OSError:  # pragma: no cover - a broken install
+        pass
+    root_el, missing = ET.fromstring(urdf_text(urdf)), []
     for mesh in (m for el in root_el.iter(kind) for m in el.iter("mesh")):
         uri = mesh.get("filename", "")
         parts = Path(uri.removeprefix("package://")).parts
@@ -69,19 +79,6 @@ def resolve_meshes(text: str, kind: str, roots: list[Path]) -> tuple[str, list[s
         else:
             mesh.set("filename", str(path))
     return ET.tostring(root_el, encoding="unicode"), missing
-
-
-def mesh_roots(urdf: Path, package_dirs) -> list[Path]:
-    """Where meshes are looked for: the package folders given, the URDF's folder and its
-    ancestors, then the installed example-robot-data (its share/ and robots/ folders)."""
-    from example_robot_data.utils import getModelPath
-
-    roots = [Path(d) for d in package_dirs] + list(Path(urdf).resolve().parents)
-    try:
-        robots = Path(getModelPath("ur_description"))
-        return roots + [robots.parents[1], robots]
-    except OSError:  # pragma: no cover - a broken install
-        return roots
 
 
 def locked_configuration(model: pin.Model, locked: Mapping[str, float]
@@ -336,12 +333,11 @@ class RobotModel:
     # ------------------------------------------------------------------ visuals
     def load_geometry(self, kind: str = "visual") -> pin.GeometryModel:
         """The URDF's visual (or collision) geometry, reduced like the model (locked joints),
-        its meshes found by :func:`resolve_meshes` in :func:`mesh_roots`. Raises ManitrackError
+        its meshes found by :func:`resolve_meshes`. Raises ManitrackError
         naming the first mesh not found, or if Pinocchio cannot load them."""
         gtype = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}[kind]
         urdf = Path(self.urdf_path)
-        text, missing = resolve_meshes(urdf_text(urdf), kind,
-                                       mesh_roots(urdf, self.package_dirs))
+        text, missing = resolve_meshes(urdf, self.package_dirs, kind)
         if missing:
             raise ManitrackError(
                 f"{len(missing)} {kind} meshes of {urdf.name} not found, the first "

@@ -208,8 +208,7 @@ def _frame_id(robot: RobotModel, frame: str) -> int:
 
 def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Orthonormal (u, v) spanning the plane of a circle (or the line direction u)."""
-    named = {"xy": (np.eye(3)[0], np.eye(3)[1]), "yz": (np.eye(3)[1], np.eye(3)[2]),
-             "xz": (np.eye(3)[0], np.eye(3)[2])}
+    named = {"xy": [0, 1], "yz": [1, 2], "xz": [0, 2]}  # the base frame's axes
     if plane is None or plane == "front":
         # the vertical plane facing the robot: normal = horizontal direction base -> home pose
         d = np.array([home_p[0], home_p[1], 0.0])
@@ -222,7 +221,7 @@ def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]
                 f"plane {plane!r}: give 'front' (default: vertical, facing the robot), 'xy', "
                 "'yz', 'xz', or a normal vector [nx, ny, nz] (base frame)"
             )
-        return named[plane]
+        return tuple(np.eye(3)[named[plane]])
     n = _vec3(plane, "plane normal")
     if np.linalg.norm(n) < 1e-9:
         raise TrajectoryError("the plane normal must not be zero")
@@ -255,11 +254,6 @@ def _describe_pose(p: np.ndarray, R: np.ndarray) -> str:
     rpy = np.degrees(pin.rpy.matrixToRpy(R))
     return (f"p = ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m, roll-pitch-yaw = "
             f"({rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f}) deg")
-
-
-def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
-    """Body twist log6(X_target^-1 X(q)) (linear [m], angular [rad])."""
-    return pin.log6(target.actInv(config.get_transform_frame_to_world(frame))).vector
 
 
 class EETrajectory(JointTrajectory):
@@ -326,7 +320,7 @@ class EETrajectory(JointTrajectory):
         for k, (pk, Rk) in enumerate(zip(*path.poses(knots), strict=True)):
             target = pin.SE3(Rk, pk)
             task.set_target(target)
-            err = _pose_error(config, frame, target)
+            err = task.compute_error(config)  # body twist log6(X(q)^-1 X_target) [m, rad]
             for it in range(MAX_ITERATIONS if k else 10 * MAX_ITERATIONS):
                 if it and max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) < IK_TOLERANCE:
                     break
@@ -336,7 +330,7 @@ class EETrajectory(JointTrajectory):
                                   limits=limits, safety_break=False)
                 config.integrate_inplace(v, h)
                 solves += 1
-                err = _pose_error(config, frame, target)
+                err = task.compute_error(config)
             knot_err[k] = float(np.linalg.norm(err[:3]))
             if max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) > REFUSE_MISS:
                 self._refuse(robot, config.q, knots[k], target, err, frame)
@@ -493,7 +487,5 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
     L = arm_reach(robot, frame)  # (an unknown frame is refused here, with the frames that exist)
     (ph,), (Rh,) = robot.frame_poses(robot.q_home[None], frame)
     path = _PATHS[kind](p, T, ph, Rh, L)
-    return EETrajectory(robot, path, duration=T, kind=kind, frame=frame, ik_dt=p["ik_dt"],
-                        posture_cost=p["posture_cost"],
-                        start_tolerance_mm=p["start_tolerance_mm"],
-                        start_tolerance_deg=p["start_tolerance_deg"])
+    return EETrajectory(robot, path, duration=T, kind=kind, frame=frame,
+                        **{k: p[k] for k in _COMMON if k != "frame"})
