@@ -32,16 +32,13 @@ class UrdfJoint:
 
 def urdf_joints(root: ET.Element) -> list[UrdfJoint]:
     """Every ``<joint>`` of a parsed URDF, in file order."""
-    out = []
-    for j in root.iter("joint"):
-        parent, child, mimic = j.find("parent"), j.find("child"), j.find("mimic")
-        out.append(UrdfJoint(
-            name=j.get("name", ""), type=j.get("type", "fixed"),
-            parent="" if parent is None else parent.get("link", ""),
-            child="" if child is None else child.get("link", ""),
-            mimic=None if mimic is None else mimic.get("joint"),
-        ))
-    return out
+    def attr(j: ET.Element, tag: str, key: str, default: str | None = "") -> str | None:
+        el = j.find(tag)  # the child element <tag key=...>
+        return default if el is None else el.get(key, default)
+
+    return [UrdfJoint(j.get("name", ""), j.get("type", "fixed"), attr(j, "parent", "link"),
+                      attr(j, "child", "link"), attr(j, "mimic", "joint", None))
+            for j in root.iter("joint")]
 
 
 def moving_joints(root: ET.Element) -> list[UrdfJoint]:

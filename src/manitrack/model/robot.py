@@ -42,8 +42,7 @@ def joint_ranges(model: pin.Model) -> list[tuple[int, int, float, float]]:
 
 
 def urdf_text(urdf: Path) -> str:
-    """The URDF's XML, with a link that has a joint's name renamed ``<name>_link`` (so100's
-    "gripper" is both: Pinocchio then cannot reduce the model, "several frames match")."""
+    """The URDF's XML, a link that has a joint's name renamed ``<name>_link`` (docs/robots.md)."""
     text = Path(urdf).read_text()
     joints = set(re.findall(r'<joint\s+name="([^"]+)"', text))
     for link in set(re.findall(r'<link\s+name="([^"]+)"', text)) & joints:

@@ -236,7 +236,7 @@ def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 @dataclass(frozen=True)
 class IKReport:
     """How well and how fast the IK met the path (on the path, not at the knots only); the
-    summary's ``ik_*`` keys (:meth:`as_dict`)."""
+    summary's ``ik_*`` keys (:meth:`EETrajectory.describe`)."""
 
     max_error_mm: float  # max |p(FK(r(t))) - p_target(t)| on a 2 ms grid [mm]
     max_error_deg: float  # max rotation angle of R_target^T R(FK(r(t))) on that grid [deg]
@@ -245,9 +245,6 @@ class IKReport:
     solves: int  # pink solves in total
     knots: int
     dt_s: float  # [s] knot spacing
-
-    def as_dict(self) -> dict[str, Any]:
-        return {f"ik_{k}": v for k, v in asdict(self).items()}
 
 
 def _describe_pose(p: np.ndarray, R: np.ndarray) -> str:
@@ -384,7 +381,8 @@ class EETrajectory(JointTrajectory):
                 "ee_quat_ref": matrix_to_quat(R_t)}
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": self.kind, "frame": self.frame, **self.path.describe(), **self.ik.as_dict()}
+        return {"kind": self.kind, "frame": self.frame, **self.path.describe(),
+                **{f"ik_{k}": v for k, v in asdict(self.ik).items()}}
 
 
 # ---------------------------------------------------------------------- factory

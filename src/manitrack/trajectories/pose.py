@@ -70,17 +70,16 @@ class PoseReference:
         return PoseSample(*(x[0] for x in out)) if np.ndim(t) == 0 else out
 
 
+#: name -> centre [m], amplitudes [m], frequencies [rad/s] at speed 1 and phases [rad] of p_r
+_NAMED = {"rest": ([0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]),
+          "spin": ([0, 0, 0], [0.3, 0.3, 0], [0.5, 0.5, 0], [np.pi / 2, 0, 0]),
+          "tumble": ([0, 0, 0.5], [0.4, 0.3, 0.2], [0.6, 0.9, 1.3], [0, 0.8, 1.7])}
+
+
 def pose_reference(name: str, speed: float = 1.0) -> PoseReference:
     """Named references: 'rest' (constant pose), 'spin' (a constant-rate spin about a tilted axis
     on a circle of radius 0.3 m in the horizontal plane), 'tumble' (the attitude tumble on a
     Lissajous curve of amplitude 0.2 to 0.4 m). ``speed`` scales every frequency and rate."""
     att = attitude_reference(name, speed)  # validates name and speed
-    if name == "rest":
-        return PoseReference(att)
-    if name == "spin":
-        w = 0.5 * speed
-        return PoseReference(att, amplitude=[0.3, 0.3, 0.0], frequency=[w, w, 0.0],
-                             phase=[np.pi / 2, 0.0, 0.0])
-    return PoseReference(att, center=[0.0, 0.0, 0.5], amplitude=[0.4, 0.3, 0.2],
-                         frequency=[0.6 * speed, 0.9 * speed, 1.3 * speed],
-                         phase=[0.0, 0.8, 1.7])
+    centre, amplitude, frequency, phase = _NAMED[name]
+    return PoseReference(att, centre, amplitude, speed * np.asarray(frequency, float), phase)
