@@ -154,9 +154,12 @@ def _from_toml(path: Path, *overrides) -> RobotModel:
 def _resolve_source(
     name: str, source: dict, base: Path
 ) -> tuple[Path, list[str], np.ndarray | None]:
-    """Return the URDF path, package dirs and the source's own reference configuration."""
+    """Return the URDF path, package dirs and the source's own reference configuration (for
+    example-robot-data, read as its loader reads them but without building the loader's meshes:
+    docs/robots.md)."""
     if "example_robot_data" in source:
         import example_robot_data as erd
+        from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
 
         erd_name = source["example_robot_data"]
         if erd_name not in erd.ROBOTS:
@@ -165,7 +168,20 @@ def _resolve_source(
                 f"{name}: example-robot-data has no robot {erd_name!r}.{hint} It has "
                 f"{', '.join(sorted(erd.ROBOTS))}"
             )
-        urdf, q0 = _erd_urdf_and_q0(erd_name)
+        cls = erd.ROBOTS[erd_name]
+        urdf = loader_urdf(cls)
+        if urdf is None or cls.__init__ is not RobotLoader.__init__:
+            wrapper = erd.load(erd_name)  # an SDF model or a loader of its own
+            urdf, q0 = Path(wrapper.urdf), getattr(wrapper, "q0", None)
+        else:
+            model = pin.buildModelFromUrdf(str(urdf),
+                                           *([pin.JointModelFreeFlyer()] if cls.free_flyer else []))
+            q0 = pin.neutral(model)
+            if cls.srdf_filename:
+                srdf = f"{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}"
+                q0 = readParamsFromSrdf(model, str(Path(getModelPath(srdf)) / srdf), False,
+                                        cls.has_rotor_parameters, cls.ref_posture)
+        urdf = urdf.resolve()
         # package:// URIs resolve against the folder holding the *_description packages
         pkg = [str(urdf.parents[2]), str(urdf.parents[3])]
         return urdf, pkg, None if q0 is None else np.asarray(q0, float)
@@ -178,33 +194,11 @@ def _resolve_source(
     )
 
 
-def _erd_urdf_and_q0(erd_name: str):
-    """example-robot-data's URDF path and reference configuration, read as its loader reads
-    them but without building the loader's meshes (docs/robots.md)."""
-    import example_robot_data as erd
-    from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
-
-    cls = erd.ROBOTS[erd_name]
-    urdf = loader_urdf(cls)
-    if urdf is None or cls.__init__ is not RobotLoader.__init__:
-        wrapper = erd.load(erd_name)  # an SDF model or a loader of its own
-        return Path(wrapper.urdf).resolve(), getattr(wrapper, "q0", None)
-    model = pin.buildModelFromUrdf(str(urdf),
-                                   *([pin.JointModelFreeFlyer()] if cls.free_flyer else []))
-    if not cls.srdf_filename:
-        return urdf.resolve(), pin.neutral(model)
-    srdf = f"{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}"
-    srdf = Path(getModelPath(srdf)) / srdf
-    return urdf.resolve(), readParamsFromSrdf(model, str(srdf), False,
-                                              cls.has_rotor_parameters, cls.ref_posture)
-
-
 def read_urdf(urdf: Path) -> ET.Element:
     """The root element of a URDF file, or a URDFError saying what is wrong with it."""
-    if not urdf.exists():
-        raise URDFError(f"URDF file {urdf} does not exist; check the path (or use a registry name)")
     if not urdf.is_file():
-        raise URDFError(f"URDF path {urdf} is not a file")
+        raise URDFError(f"URDF path {urdf} is not a file" if urdf.exists() else
+                        f"URDF file {urdf} does not exist; check the path (or use a registry name)")
     try:
         root = ET.parse(urdf).getroot()
     except (OSError, ET.ParseError) as exc:
