@@ -105,18 +105,16 @@ class CirclePath(EEPath):
         self.theta0 = float(theta0)
         self.duration = _positive_scalar(duration, "duration", "[s]")
 
-    def angle(self, t: np.ndarray) -> np.ndarray:
+    def poses(self, t):
         w = 2 * np.pi / self.period
         t = np.maximum(np.asarray(t, float), 0.0)
         if self.ramp == 0:
-            return self.theta0 + w * t
-        s = np.clip(t / self.ramp, 0.0, 1.0)
-        # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6
-        ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
-        return self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
-
-    def poses(self, t):
-        th = self.angle(t)
+            th = self.theta0 + w * t
+        else:
+            s = np.clip(t / self.ramp, 0.0, 1.0)
+            # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6
+            ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
+            th = self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
         p = self.c + self.rho * (np.cos(th)[:, None] * self.u + np.sin(th)[:, None] * self.v)
         if self.orientation == "hold":
             R = np.broadcast_to(self.R0, (len(th), 3, 3)).copy()
@@ -392,17 +390,6 @@ _COMMON = {"frame": None, "ik_dt": 0.01, "posture_cost": 1e-3, "start_tolerance_
 #: the parameters that take text (the others are numbers or lists of numbers)
 TEXT_PARAMETERS = frozenset({"frame", "plane", "orientation", "path"})
 
-EE_REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
-    # kind -> default parameters: positions [m] in the base frame, times [s]
-    "ee-line": {**_COMMON, "end": None, "length": None, "direction": None, "end_quat": None,
-                "move_time": None},
-    "ee-circle": {**_COMMON, "centre": None, "radius": None, "plane": "front", "period": 4.0,
-                  "ramp_time": 0.5, "orientation": "hold"},
-    "ee-waypoints": {**_COMMON, "waypoints": None, "times": None},
-    "ee-file": {**_COMMON, "path": None},
-}
-
-
 def _or(value: Any, default: Any, name: str, unit: str = "[m]") -> Any:
     """``default`` when ``value`` is None, else ``value`` as a positive number."""
     return default if value is None else _positive_scalar(value, name, unit)
@@ -468,8 +455,17 @@ def _file_path(p, T, ph, Rh, L) -> EEPath:
     return SplinePath(*read_pose_csv(p["path"]), source=f"pose file {Path(p['path']).name}")
 
 
-_PATHS = {"ee-line": _line_path, "ee-circle": _circle_path, "ee-waypoints": _waypoints_path,
-          "ee-file": _file_path}
+#: kind -> its path builder and default parameters: positions [m] in the base frame, times [s]
+_PATHS = {
+    "ee-line": (_line_path, {"end": None, "length": None, "direction": None, "end_quat": None,
+                             "move_time": None}),
+    "ee-circle": (_circle_path, {"centre": None, "radius": None, "plane": "front",
+                                 "period": 4.0, "ramp_time": 0.5, "orientation": "hold"}),
+    "ee-waypoints": (_waypoints_path, {"waypoints": None, "times": None}),
+    "ee-file": (_file_path, {"path": None}),
+}
+EE_REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
+    kind: {**_COMMON, **defaults} for kind, (_, defaults) in _PATHS.items()}
 
 
 def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
@@ -484,6 +480,6 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
     frame = robot.ee_frame if p["frame"] is None else p["frame"]
     L = arm_reach(robot, frame)  # (an unknown frame is refused here, with the frames that exist)
     (ph,), (Rh,) = robot.frame_poses(robot.q_home[None], frame)
-    path = _PATHS[kind](p, T, ph, Rh, L)
+    path = _PATHS[kind][0](p, T, ph, Rh, L)
     return EETrajectory(robot, path, duration=T, kind=kind, frame=frame,
                         **{k: p[k] for k in _COMMON if k != "frame"})
