@@ -291,25 +291,6 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
     return locks
 
 
-def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
-    erd_name = source.get("example_robot_data")
-    kind = kind_of(erd_name) if erd_name else None
-    if kind is not None and kind.welded:
-        return (f"{name}: a single-chain arm that example-robot-data loads with a free-flyer "
-                "base, welded to the world")
-    if kind is None or kind.kind != "floating-base":
-        return None
-    if not fixed_base:
-        raise ManitrackError(
-            f"{name} is a floating-base robot ({kind.reason}): manitrack's joint-space laws "
-            "and plants are for fixed-base arms, and running it as one would weld its base to "
-            "the world (a foot or the trunk as the end effector). Pass --fixed-base "
-            "(load_robot(..., fixed_base=True)) to study it welded to the world anyway, or "
-            "pick a fixed-base arm."
-        )
-    return f"{name} is a floating-base robot: its base is welded to the world (--fixed-base)"
-
-
 #: a home whose end-effector Jacobian (linear rows divided by the arm's reach) has a smallest
 #: singular value below this is singular for end-effector paths: the default home moves away
 SINGULAR_HOME = 0.1
@@ -343,37 +324,6 @@ def _home_conditioning(model: pin.Model, ee: str):
     return conditioning, below_table
 
 
-def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) -> np.ndarray:
-    r"""A home posture inside the middle half of each joint range, away from kinematic
-    singularities and badly conditioned inertias (docs/robots.md).
-
-    From ``start`` (the source's posture, or mid-range; zero for unlimited joints) it maximises
-    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2
-    (:func:`_home_conditioning`; L-BFGS-B, bounded); without the distance term if that posture
-    is still singular (:data:`SINGULAR_HOME`).
-    """
-    from scipy.optimize import minimize
-
-    conditioning, below_table = _home_conditioning(model, ee)
-    x0 = np.zeros(model.nv)
-    bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
-    for iv, _, mid, half in joint_ranges(model):
-        bounds[iv] = (mid - 0.5 * half, mid + 0.5 * half)
-        x0[iv] = mid if start is None else np.clip(start[iv], *bounds[iv])
-
-    def cost(angles, weight=0.05):
-        lam, sig = conditioning(angles)
-        log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
-        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig
-                     + 1e3 * below_table(angles) ** 2)
-
-    for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
-        x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
-        if conditioning(x)[1] >= SINGULAR_HOME:
-            break
-    return np.asarray(x if cost(x) <= cost(x0) else x0)
-
-
 def _full_model(urdf: Path, root: ET.Element) -> pin.Model:
     """The URDF's Pinocchio model with its ``<dynamics armature>`` (which manitrack identify
     writes), refused unless every joint has one degree of freedom."""
@@ -398,12 +348,27 @@ def _full_model(urdf: Path, root: ET.Element) -> pin.Model:
 
 def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
            fixed_base=False) -> RobotModel:
-    weld_note = _check_floating(name, entry["source"], fixed_base)
+    notes: list[str] = []
+    erd_name = entry["source"].get("example_robot_data")
+    kind = kind_of(erd_name) if erd_name else None
+    if kind is not None and kind.welded:
+        notes.append(f"{name}: a single-chain arm that example-robot-data loads with a "
+                     "free-flyer base, welded to the world")
+    elif kind is not None and kind.kind == "floating-base":
+        if not fixed_base:
+            raise ManitrackError(
+                f"{name} is a floating-base robot ({kind.reason}): manitrack's joint-space laws "
+                "and plants are for fixed-base arms, and running it as one would weld its base "
+                "to the world (a foot or the trunk as the end effector). Pass --fixed-base "
+                "(load_robot(..., fixed_base=True)) to study it welded to the world anyway, or "
+                "pick a fixed-base arm."
+            )
+        notes.append(f"{name} is a floating-base robot: its base is welded to the world "
+                     "(--fixed-base)")
     urdf, pkg_dirs, q_src = _resolve_source(name, entry["source"], base)
     root = read_urdf(urdf)
     _check_numbers(urdf, root)
     full = _full_model(urdf, root)
-    notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
 
     if locked_override is not None or "locked" in joints_cfg:
@@ -490,9 +455,14 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
 
 
 def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) -> np.ndarray:
-    """The TOML's home; else the source's reference configuration if it is inside the limits
-    and not singular (:data:`SINGULAR_HOME`); else :func:`_default_home_angles`. Says which
-    in ``notes``."""
+    r"""The TOML's home; else the source's reference configuration if it is inside the limits
+    and not singular (:data:`SINGULAR_HOME`); else a posture inside the middle half of each
+    joint range, away from kinematic singularities and badly conditioned inertias
+    (docs/robots.md): from ``start`` (the source's posture, or mid-range; zero for unlimited
+    joints) the one that maximises
+    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2
+    (:func:`_home_conditioning`; L-BFGS-B, bounded), without the distance term if that posture
+    is still singular. Says which in ``notes``."""
     start = None
     if "home" in joints_cfg:
         home_angles = np.asarray(joints_cfg["home"], float)
@@ -502,6 +472,7 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
                 f"(one angle per actuated joint: {list(model.names[1:])})"
             )
         return pin.integrate(model, pin.neutral(model), home_angles)
+    conditioning, below_table = _home_conditioning(model, ee)
     if q_src is not None and len(q_src) == full.nq:
         # the source's reference configuration without its locked coordinates
         keep = [k for j in range(1, full.njoints) if full.names[j] not in locked
@@ -512,7 +483,7 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
             notes.append("the source's reference configuration is outside the URDF's joint "
                          "limits: using a default home instead")
             start = None
-        elif _home_conditioning(model, ee)[0](start)[1] < SINGULAR_HOME:
+        elif conditioning(start)[1] < SINGULAR_HOME:
             notes.append("the source's reference configuration is a kinematic singularity of "
                          f"{ee!r}: using a default home near it instead")
         else:
@@ -520,4 +491,22 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
             return q_home
     notes.append("home configuration: chosen inside the middle half of every joint range, away "
                  "from kinematic singularities and postures where two joint axes line up")
-    return pin.integrate(model, pin.neutral(model), _default_home_angles(model, ee, start))
+    from scipy.optimize import minimize
+
+    x0 = np.zeros(model.nv)
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
+    for iv, _, mid, half in joint_ranges(model):
+        bounds[iv] = (mid - 0.5 * half, mid + 0.5 * half)
+        x0[iv] = mid if start is None else np.clip(start[iv], *bounds[iv])
+
+    def cost(angles, weight=0.05):
+        lam, sig = conditioning(angles)
+        log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
+        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig
+                     + 1e3 * below_table(angles) ** 2)
+
+    for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
+        x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
+        if conditioning(x)[1] >= SINGULAR_HOME:
+            break
+    return pin.integrate(model, pin.neutral(model), np.asarray(x if cost(x) <= cost(x0) else x0))
