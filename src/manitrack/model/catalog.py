@@ -141,6 +141,4 @@ def arm_names() -> list[str]:
 def did_you_mean(name: str, candidates: list[str]) -> str:
     """``" Did you mean 'panda'?"`` for a close match (difflib), else ``""``."""
     close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.6)
-    if not close:
-        return ""
-    return " Did you mean " + " or ".join(repr(c) for c in close) + "?"
+    return f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
