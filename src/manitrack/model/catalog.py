@@ -32,16 +32,13 @@ class UrdfJoint:
 
 def urdf_joints(root: ET.Element) -> list[UrdfJoint]:
     """Every ``<joint>`` of a parsed URDF, in file order."""
-    out = []
-    for j in root.iter("joint"):
-        parent, child, mimic = j.find("parent"), j.find("child"), j.find("mimic")
-        out.append(UrdfJoint(
-            name=j.get("name", ""), type=j.get("type", "fixed"),
-            parent="" if parent is None else parent.get("link", ""),
-            child="" if child is None else child.get("link", ""),
-            mimic=None if mimic is None else mimic.get("joint"),
-        ))
-    return out
+    def attr(j: ET.Element, tag: str, key: str, default: str | None = "") -> str | None:
+        el = j.find(tag)  # the child element <tag key=...>
+        return default if el is None else el.get(key, default)
+
+    return [UrdfJoint(j.get("name", ""), j.get("type", "fixed"), attr(j, "parent", "link"),
+                      attr(j, "child", "link"), attr(j, "mimic", "joint", None))
+            for j in root.iter("joint")]
 
 
 def moving_joints(root: ET.Element) -> list[UrdfJoint]:
@@ -72,17 +69,6 @@ def gripper_joints(root: ET.Element) -> list[str]:
     return [] if len(grip) == len(moving) else grip
 
 
-def is_serial_chain(root: ET.Element, ignore: set[str]) -> bool:
-    """True if the moving joints (but ``ignore``) form one chain: each has at most one moving
-    joint after it, and only one moving joint has no moving joint before it."""
-    joints = urdf_joints(root)
-    chain = [j for j in joints if j.type != "fixed" and j.name not in ignore]
-    names = {j.name for j in chain}
-    counts = collections.Counter(  # each chain joint's nearest moving joint before it
-        next((a.name for a in _ancestors(joints, j) if a.name in names), None) for j in chain)
-    return bool(counts) and max(counts.values()) == 1
-
-
 @dataclass(frozen=True)
 class RobotKind:
     name: str
@@ -107,9 +93,16 @@ def loader_urdf(loader) -> Path | None:
 def _classify(name: str, loader) -> RobotKind:
     urdf = loader_urdf(loader)
     root = ET.parse(urdf).getroot() if urdf is not None and urdf.is_file() else None
-    chain = root is not None and is_serial_chain(root, set(gripper_joints(root)))
+    joints = urdf_joints(root) if root is not None else []
+    # one serial chain: among the moving joints (grippers aside), each has at most one moving
+    # joint after it, and only one has no moving joint before it
+    grip = set(gripper_joints(root)) if joints else set()
+    arm = [j for j in joints if j.type != "fixed" and j.name not in grip]
+    names = {j.name for j in arm}
+    counts = collections.Counter(  # each arm joint's nearest arm joint before it
+        next((a.name for a in _ancestors(joints, j) if a.name in names), None) for j in arm)
+    chain = bool(counts) and max(counts.values()) == 1
     if getattr(loader, "free_flyer", False):
-        joints = urdf_joints(root) if root is not None else []
         on_root = sum(j.parent not in {k.child for k in joints} for j in joints)
         if chain and on_root == 1 and len(moving_joints(root)) >= 6:
             return RobotKind(name, "arm", "one serial chain, given a free-flyer base by "
@@ -148,6 +141,4 @@ def arm_names() -> list[str]:
 def did_you_mean(name: str, candidates: list[str]) -> str:
     """``" Did you mean 'panda'?"`` for a close match (difflib), else ``""``."""
     close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.6)
-    if not close:
-        return ""
-    return " Did you mean " + " or ".join(repr(c) for c in close) + "?"
+    return f" Did you mean {' or '.join(map(repr, close))}?" if close else ""

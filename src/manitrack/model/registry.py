@@ -119,13 +119,7 @@ def _from_toml(path: Path, *overrides) -> RobotModel:
         raise ManitrackError(
             f"{path}: missing [source] table (example_robot_data = NAME, or urdf = PATH)"
         )
-    _check_entry(path, entry)
-    name = entry.get("name", path.stem)
-    return _build(name, entry, path.parent, f"registry:{path}", *overrides)
-
-
-def _check_entry(path: Path, entry: dict) -> None:
-    """Refuse a robot file's value of the wrong type, naming the key (before any is read)."""
+    # a value of the wrong type is refused naming the key, before any is read
     def refuse(key, what):
         return ManitrackError(f"{path}: {key} must be {what}, got {value!r}")
 
@@ -153,14 +147,19 @@ def _check_entry(path: Path, entry: dict) -> None:
         if not isinstance(value, dict) or not all(
                 finite(x) and x > 0 for x in value.values()):
             raise refuse(f"[limits] {key}", "a table {joint = value > 0}")
+    name = entry.get("name", path.stem)
+    return _build(name, entry, path.parent, f"registry:{path}", *overrides)
 
 
 def _resolve_source(
     name: str, source: dict, base: Path
 ) -> tuple[Path, list[str], np.ndarray | None]:
-    """Return the URDF path, package dirs and the source's own reference configuration."""
+    """Return the URDF path, package dirs and the source's own reference configuration (for
+    example-robot-data, read as its loader reads them but without building the loader's meshes:
+    docs/robots.md)."""
     if "example_robot_data" in source:
         import example_robot_data as erd
+        from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
 
         erd_name = source["example_robot_data"]
         if erd_name not in erd.ROBOTS:
@@ -169,7 +168,20 @@ def _resolve_source(
                 f"{name}: example-robot-data has no robot {erd_name!r}.{hint} It has "
                 f"{', '.join(sorted(erd.ROBOTS))}"
             )
-        urdf, q0 = _erd_urdf_and_q0(erd_name)
+        cls = erd.ROBOTS[erd_name]
+        urdf = loader_urdf(cls)
+        if urdf is None or cls.__init__ is not RobotLoader.__init__:
+            wrapper = erd.load(erd_name)  # an SDF model or a loader of its own
+            urdf, q0 = Path(wrapper.urdf), getattr(wrapper, "q0", None)
+        else:
+            model = pin.buildModelFromUrdf(str(urdf),
+                                           *([pin.JointModelFreeFlyer()] if cls.free_flyer else []))
+            q0 = pin.neutral(model)
+            if cls.srdf_filename:
+                srdf = f"{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}"
+                q0 = readParamsFromSrdf(model, str(Path(getModelPath(srdf)) / srdf), False,
+                                        cls.has_rotor_parameters, cls.ref_posture)
+        urdf = urdf.resolve()
         # package:// URIs resolve against the folder holding the *_description packages
         pkg = [str(urdf.parents[2]), str(urdf.parents[3])]
         return urdf, pkg, None if q0 is None else np.asarray(q0, float)
@@ -182,31 +194,11 @@ def _resolve_source(
     )
 
 
-def _erd_urdf_and_q0(erd_name: str):
-    """example-robot-data's URDF path and reference configuration, read as its loader reads
-    them but without building the loader's meshes (docs/robots.md)."""
-    import example_robot_data as erd
-    from example_robot_data.utils import RobotLoader, getModelPath, readParamsFromSrdf
-
-    cls = erd.ROBOTS[erd_name]
-    urdf = loader_urdf(cls)
-    if urdf is None or cls.__init__ is not RobotLoader.__init__:
-        wrapper = erd.load(erd_name)  # an SDF model or a loader of its own
-        return Path(wrapper.urdf).resolve(), getattr(wrapper, "q0", None)
-    model = pin.buildModelFromUrdf(str(urdf),
-                                   *([pin.JointModelFreeFlyer()] if cls.free_flyer else []))
-    if not cls.srdf_filename:
-        return urdf.resolve(), pin.neutral(model)
-    srdf = f"{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}"
-    srdf = Path(getModelPath(srdf)) / srdf
-    return urdf.resolve(), readParamsFromSrdf(model, str(srdf), False,
-                                              cls.has_rotor_parameters, cls.ref_posture)
 def read_urdf(urdf: Path) -> ET.Element:
     """The root element of a URDF file, or a URDFError saying what is wrong with it."""
-    if not urdf.exists():
-        raise URDFError(f"URDF file {urdf} does not exist; check the path (or use a registry name)")
     if not urdf.is_file():
-        raise URDFError(f"URDF path {urdf} is not a file")
+        raise URDFError(f"URDF path {urdf} is not a file" if urdf.exists() else
+                        f"URDF file {urdf} does not exist; check the path (or use a registry name)")
     try:
         root = ET.parse(urdf).getroot()
     except (OSError, ET.ParseError) as exc:
@@ -230,8 +222,13 @@ URDF_NUMBERS = {("mass", "value"): (1, 0.0, 1e6), ("origin", "xyz"): (3, -1e3, 1
 
 
 def _check_numbers(urdf: Path, root: ET.Element) -> None:
-    """Refuse a URDF number that is not finite or out of :data:`URDF_NUMBERS`' range, a zero
-    joint axis and limits lower > upper, naming the link or joint, the element and the fix."""
+    r"""Refuse a URDF number that is not finite or out of :data:`URDF_NUMBERS`' range, a zero
+    joint axis and limits lower > upper, naming the link or joint, the element and the fix;
+    then a link whose rotational inertia no rigid body can have, naming the link: a physical
+    inertia has principal moments 0 <= lambda_1 <= lambda_2 <= lambda_3 with
+    lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 (z the
+    axis of lambda_3), to 1e-6 lambda_3 + 1e-12 kg m^2 (docs/robots.md); a moving link with
+    mass needs lambda_1 > 0."""
     for el in [*root.iter("link"), *root.iter("joint")]:
         where = f"{urdf.name}: {el.tag} {el.get('name')!r}"
         for (tag, attr), (count, low, high) in URDF_NUMBERS.items():
@@ -253,23 +250,14 @@ def _check_numbers(urdf: Path, root: ET.Element) -> None:
         if limit is not None and float(limit.get("lower", 0)) > float(limit.get("upper", 0)):
             raise URDFError(f"{where}: <limit> lower {limit.get('lower')} > upper "
                             f"{limit.get('upper')}; swap them")
-
-
-def _check_inertias(urdf: Path, root: ET.Element) -> None:
-    r"""Refuse a link whose rotational inertia no rigid body can have, naming the link: a
-    physical inertia has principal moments 0 <= lambda_1 <= lambda_2 <= lambda_3 with
-    lambda_3 = int (x^2 + y^2) dm <= int (x^2 + y^2 + 2 z^2) dm = lambda_1 + lambda_2 (z the
-    axis of lambda_3), to 1e-6 lambda_3 + 1e-12 kg m^2 (docs/robots.md); a moving link with
-    mass needs lambda_1 > 0."""
     # links moved by a joint: each is a simulated body (a point mass welded to one merges in)
     moved = {j.child for j in moving_joints(root)}
     for link in root.iter("link"):
         el = link.find("inertial/inertia")
         if el is None:
             continue
-        g = {k: float(el.get(k, 0.0)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
-        lam = np.linalg.eigvalsh([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
-                                  [g["ixz"], g["iyz"], g["izz"]]])  # (finite: _check_numbers)
+        g = [float(el.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")]
+        lam = np.linalg.eigvalsh(np.take(g, [[0, 1, 2], [1, 3, 4], [2, 4, 5]]))  # (finite)
         tol = 1e-6 * abs(lam[2]) + 1e-12
         mass_el = link.find("inertial/mass")
         mass = float(mass_el.get("value", 0.0)) if mass_el is not None else 0.0
@@ -291,18 +279,6 @@ def _check_inertias(urdf: Path, root: ET.Element) -> None:
             )
 
 
-def _check_mimic(name: str, urdf: Path, root: ET.Element, locked) -> None:
-    """Refuse a moving mimic joint left free: it is not an independent actuator."""
-    free = [(j.name, j.mimic) for j in moving_joints(root) if j.mimic and j.name not in locked]
-    if free:
-        which = ", ".join(f"{a!r} mimics {b!r}" for a, b in free)
-        raise URDFError(
-            f"{name}: {urdf.name} has mimic joints ({which}); manitrack would treat each as an "
-            "independent actuated joint, which it is not. Lock them (TOML [joints] locked = "
-            "{...}, or load_robot(..., locked_joints=...))."
-        )
-
-
 def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]:
     """Gripper and finger joints locked at the source's reference value (else 0 clipped into
     the limits)."""
@@ -315,39 +291,20 @@ def _default_locks(full: pin.Model, root: ET.Element, q_src) -> dict[str, float]
     return locks
 
 
-
-def _check_floating(name: str, source: dict, fixed_base: bool) -> str | None:
-    erd_name = source.get("example_robot_data")
-    kind = kind_of(erd_name) if erd_name else None
-    if kind is not None and kind.welded:
-        return (f"{name}: a single-chain arm that example-robot-data loads with a free-flyer "
-                "base, welded to the world")
-    if kind is None or kind.kind != "floating-base":
-        return None
-    if not fixed_base:
-        raise ManitrackError(
-            f"{name} is a floating-base robot ({kind.reason}): manitrack's joint-space laws "
-            "and plants are for fixed-base arms, and running it as one would weld its base to "
-            "the world (a foot or the trunk as the end effector). Pass --fixed-base "
-            "(load_robot(..., fixed_base=True)) to study it welded to the world anyway, or "
-            "pick a fixed-base arm."
-        )
-    return f"{name} is a floating-base robot: its base is welded to the world (--fixed-base)"
-
-
 #: a home whose end-effector Jacobian (linear rows divided by the arm's reach) has a smallest
 #: singular value below this is singular for end-effector paths: the default home moves away
 SINGULAR_HOME = 0.1
 
 
 def _home_conditioning(model: pin.Model, ee: str):
-    r"""c(theta) = (lambda_min(D^-1/2 M D^-1/2), sigma_min(S J)) of a posture theta (angles):
-    the inertia's conditioning (D = diag M) and the end-effector Jacobian's (world-aligned, its
-    linear rows S-scaled by 1 / reach, reach = the sum of the joint offsets; only for arms of 6
-    joints or more, which can follow a pose)."""
+    r"""Two measures of a posture theta (angles): c(theta) = (lambda_min(D^-1/2 M D^-1/2),
+    sigma_min(S J)), the inertia's conditioning (D = diag M) and the end-effector Jacobian's
+    (world-aligned, its linear rows S-scaled by 1 / reach, reach = the sum of the joint offsets;
+    only for arms of 6 joints or more, which can follow a pose); and b(theta) / reach, b >= 0
+    [m] how far the end effector is below 0.1 reach above the base's plane (z = 0)."""
     data, fid, neutral = model.createData(), model.getFrameId(ee), pin.neutral(model)
-    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:]) + 1e-3
-    scale = np.r_[np.full(3, 1.0 / reach), np.ones(3)][:, None]
+    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:])
+    scale = np.r_[np.full(3, 1.0 / (reach + 1e-3)), np.ones(3)][:, None]
 
     def conditioning(angles):
         q = pin.integrate(model, neutral, angles)
@@ -360,47 +317,11 @@ def _home_conditioning(model: pin.Model, ee: str):
         J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
         return lam, float(np.linalg.svd(scale * J, compute_uv=False)[-1])
 
-    return conditioning
-
-
-def _default_home_angles(model: pin.Model, ee: str, start: np.ndarray | None) -> np.ndarray:
-    r"""A home posture inside the middle half of each joint range, away from kinematic
-    singularities and badly conditioned inertias (docs/robots.md).
-
-    From ``start`` (the source's posture, or mid-range; zero for unlimited joints) it maximises
-    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2, where
-    b >= 0 is how far the end effector is below 0.1 reach above the base's plane
-    (:func:`_home_conditioning`; L-BFGS-B, bounded); without the distance term if that posture
-    is still singular (:data:`SINGULAR_HOME`).
-    """
-    from scipy.optimize import minimize
-
-    conditioning = _home_conditioning(model, ee)
-    data, fid, neutral = model.createData(), model.getFrameId(ee), pin.neutral(model)
-    reach = sum(np.linalg.norm(p.translation) for p in model.jointPlacements[1:])
-
     def below_table(angles) -> float:
-        """[m] how far the end effector is below 0.1 reach above the base's plane (z = 0)."""
         pin.framesForwardKinematics(model, data, pin.integrate(model, neutral, angles))
-        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2]))
+        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2])) / reach
 
-    x0 = np.zeros(model.nv)
-    bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
-    for iv, _, mid, half in joint_ranges(model):
-        bounds[iv] = (mid - 0.5 * half, mid + 0.5 * half)
-        x0[iv] = mid if start is None else np.clip(start[iv], *bounds[iv])
-
-    def cost(angles, weight=0.05):
-        lam, sig = conditioning(angles)
-        log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
-        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig
-                     + 1e3 * (below_table(angles) / reach) ** 2)
-
-    for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
-        x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
-        if conditioning(x)[1] >= SINGULAR_HOME:
-            break
-    return np.asarray(x if cost(x) <= cost(x0) else x0)
+    return conditioning, below_table
 
 
 def _full_model(urdf: Path, root: ET.Element) -> pin.Model:
@@ -427,13 +348,27 @@ def _full_model(urdf: Path, root: ET.Element) -> pin.Model:
 
 def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
            fixed_base=False) -> RobotModel:
-    weld_note = _check_floating(name, entry["source"], fixed_base)
+    notes: list[str] = []
+    erd_name = entry["source"].get("example_robot_data")
+    kind = kind_of(erd_name) if erd_name else None
+    if kind is not None and kind.welded:
+        notes.append(f"{name}: a single-chain arm that example-robot-data loads with a "
+                     "free-flyer base, welded to the world")
+    elif kind is not None and kind.kind == "floating-base":
+        if not fixed_base:
+            raise ManitrackError(
+                f"{name} is a floating-base robot ({kind.reason}): manitrack's joint-space laws "
+                "and plants are for fixed-base arms, and running it as one would weld its base "
+                "to the world (a foot or the trunk as the end effector). Pass --fixed-base "
+                "(load_robot(..., fixed_base=True)) to study it welded to the world anyway, or "
+                "pick a fixed-base arm."
+            )
+        notes.append(f"{name} is a floating-base robot: its base is welded to the world "
+                     "(--fixed-base)")
     urdf, pkg_dirs, q_src = _resolve_source(name, entry["source"], base)
     root = read_urdf(urdf)
     _check_numbers(urdf, root)
-    _check_inertias(urdf, root)
     full = _full_model(urdf, root)
-    notes: list[str] = [weld_note] if weld_note else []
     joints_cfg = entry.get("joints", {})
 
     if locked_override is not None or "locked" in joints_cfg:
@@ -442,7 +377,15 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
         locked = _default_locks(full, root, q_src)
         if locked:
             notes.append(f"gripper / finger joints locked by default: {sorted(locked)}")
-    _check_mimic(name, urdf, root, locked)
+    # a moving mimic joint left free is not an independent actuator
+    free = [(j.name, j.mimic) for j in moving_joints(root) if j.mimic and j.name not in locked]
+    if free:
+        which = ", ".join(f"{a!r} mimics {b!r}" for a, b in free)
+        raise URDFError(
+            f"{name}: {urdf.name} has mimic joints ({which}); manitrack would treat each as an "
+            "independent actuated joint, which it is not. Lock them (TOML [joints] locked = "
+            "{...}, or load_robot(..., locked_joints=...))."
+        )
     full_names = list(full.names[1:])
     unknown = [j for j in locked if j not in full_names]
     if unknown:
@@ -512,9 +455,14 @@ def _build(name, entry, base: Path, source_desc, locked_override, ee_override,
 
 
 def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) -> np.ndarray:
-    """The TOML's home; else the source's reference configuration if it is inside the limits
-    and not singular (:data:`SINGULAR_HOME`); else :func:`_default_home_angles`. Says which
-    in ``notes``."""
+    r"""The TOML's home; else the source's reference configuration if it is inside the limits
+    and not singular (:data:`SINGULAR_HOME`); else a posture inside the middle half of each
+    joint range, away from kinematic singularities and badly conditioned inertias
+    (docs/robots.md): from ``start`` (the source's posture, or mid-range; zero for unlimited
+    joints) the one that maximises
+    log lambda_min + log sigma_min - 0.05 |theta - start|^2 [rad^2] - 1e3 (b / reach)^2
+    (:func:`_home_conditioning`; L-BFGS-B, bounded), without the distance term if that posture
+    is still singular. Says which in ``notes``."""
     start = None
     if "home" in joints_cfg:
         home_angles = np.asarray(joints_cfg["home"], float)
@@ -524,6 +472,7 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
                 f"(one angle per actuated joint: {list(model.names[1:])})"
             )
         return pin.integrate(model, pin.neutral(model), home_angles)
+    conditioning, below_table = _home_conditioning(model, ee)
     if q_src is not None and len(q_src) == full.nq:
         # the source's reference configuration without its locked coordinates
         keep = [k for j in range(1, full.njoints) if full.names[j] not in locked
@@ -534,7 +483,7 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
             notes.append("the source's reference configuration is outside the URDF's joint "
                          "limits: using a default home instead")
             start = None
-        elif _home_conditioning(model, ee)(start)[1] < SINGULAR_HOME:
+        elif conditioning(start)[1] < SINGULAR_HOME:
             notes.append("the source's reference configuration is a kinematic singularity of "
                          f"{ee!r}: using a default home near it instead")
         else:
@@ -542,4 +491,22 @@ def _home(name, model, full, ee, joints_cfg, q_src, locked, notes: list[str]) ->
             return q_home
     notes.append("home configuration: chosen inside the middle half of every joint range, away "
                  "from kinematic singularities and postures where two joint axes line up")
-    return pin.integrate(model, pin.neutral(model), _default_home_angles(model, ee, start))
+    from scipy.optimize import minimize
+
+    x0 = np.zeros(model.nv)
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * model.nv
+    for iv, _, mid, half in joint_ranges(model):
+        bounds[iv] = (mid - 0.5 * half, mid + 0.5 * half)
+        x0[iv] = mid if start is None else np.clip(start[iv], *bounds[iv])
+
+    def cost(angles, weight=0.05):
+        lam, sig = conditioning(angles)
+        log_sig = np.log(sig + 1e-9) if np.isfinite(sig) else 0.0
+        return float(weight * np.sum((angles - x0) ** 2) - np.log(lam + 1e-9) - log_sig
+                     + 1e3 * below_table(angles) ** 2)
+
+    for weight in (0.05, 0.0):  # the nearest sound posture; else the best-conditioned one
+        x = minimize(cost, x0, (weight,), "L-BFGS-B", bounds=bounds, options={"maxiter": 100}).x
+        if conditioning(x)[1] >= SINGULAR_HOME:
+            break
+    return pin.integrate(model, pin.neutral(model), np.asarray(x if cost(x) <= cost(x0) else x0))

@@ -105,18 +105,16 @@ class CirclePath(EEPath):
         self.theta0 = float(theta0)
         self.duration = _positive_scalar(duration, "duration", "[s]")
 
-    def angle(self, t: np.ndarray) -> np.ndarray:
+    def poses(self, t):
         w = 2 * np.pi / self.period
         t = np.maximum(np.asarray(t, float), 0.0)
         if self.ramp == 0:
-            return self.theta0 + w * t
-        s = np.clip(t / self.ramp, 0.0, 1.0)
-        # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6
-        ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
-        return self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
-
-    def poses(self, t):
-        th = self.angle(t)
+            th = self.theta0 + w * t
+        else:
+            s = np.clip(t / self.ramp, 0.0, 1.0)
+            # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6
+            ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
+            th = self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
         p = self.c + self.rho * (np.cos(th)[:, None] * self.u + np.sin(th)[:, None] * self.v)
         if self.orientation == "hold":
             R = np.broadcast_to(self.R0, (len(th), 3, 3)).copy()
@@ -208,8 +206,7 @@ def _frame_id(robot: RobotModel, frame: str) -> int:
 
 def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Orthonormal (u, v) spanning the plane of a circle (or the line direction u)."""
-    named = {"xy": (np.eye(3)[0], np.eye(3)[1]), "yz": (np.eye(3)[1], np.eye(3)[2]),
-             "xz": (np.eye(3)[0], np.eye(3)[2])}
+    named = {"xy": [0, 1], "yz": [1, 2], "xz": [0, 2]}  # the base frame's axes
     if plane is None or plane == "front":
         # the vertical plane facing the robot: normal = horizontal direction base -> home pose
         d = np.array([home_p[0], home_p[1], 0.0])
@@ -222,7 +219,7 @@ def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]
                 f"plane {plane!r}: give 'front' (default: vertical, facing the robot), 'xy', "
                 "'yz', 'xz', or a normal vector [nx, ny, nz] (base frame)"
             )
-        return named[plane]
+        return tuple(np.eye(3)[named[plane]])
     n = _vec3(plane, "plane normal")
     if np.linalg.norm(n) < 1e-9:
         raise TrajectoryError("the plane normal must not be zero")
@@ -237,7 +234,7 @@ def _plane_axes(plane: Any, home_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 @dataclass(frozen=True)
 class IKReport:
     """How well and how fast the IK met the path (on the path, not at the knots only); the
-    summary's ``ik_*`` keys (:meth:`as_dict`)."""
+    summary's ``ik_*`` keys (:meth:`EETrajectory.describe`)."""
 
     max_error_mm: float  # max |p(FK(r(t))) - p_target(t)| on a 2 ms grid [mm]
     max_error_deg: float  # max rotation angle of R_target^T R(FK(r(t))) on that grid [deg]
@@ -247,19 +244,11 @@ class IKReport:
     knots: int
     dt_s: float  # [s] knot spacing
 
-    def as_dict(self) -> dict[str, Any]:
-        return {f"ik_{k}": v for k, v in asdict(self).items()}
-
 
 def _describe_pose(p: np.ndarray, R: np.ndarray) -> str:
     rpy = np.degrees(pin.rpy.matrixToRpy(R))
     return (f"p = ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m, roll-pitch-yaw = "
             f"({rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f}) deg")
-
-
-def _pose_error(config, frame, target: pin.SE3) -> np.ndarray:
-    """Body twist log6(X_target^-1 X(q)) (linear [m], angular [rad])."""
-    return pin.log6(target.actInv(config.get_transform_frame_to_world(frame))).vector
 
 
 class EETrajectory(JointTrajectory):
@@ -326,7 +315,7 @@ class EETrajectory(JointTrajectory):
         for k, (pk, Rk) in enumerate(zip(*path.poses(knots), strict=True)):
             target = pin.SE3(Rk, pk)
             task.set_target(target)
-            err = _pose_error(config, frame, target)
+            err = task.compute_error(config)  # body twist log6(X(q)^-1 X_target) [m, rad]
             for it in range(MAX_ITERATIONS if k else 10 * MAX_ITERATIONS):
                 if it and max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) < IK_TOLERANCE:
                     break
@@ -336,7 +325,7 @@ class EETrajectory(JointTrajectory):
                                   limits=limits, safety_break=False)
                 config.integrate_inplace(v, h)
                 solves += 1
-                err = _pose_error(config, frame, target)
+                err = task.compute_error(config)
             knot_err[k] = float(np.linalg.norm(err[:3]))
             if max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) > REFUSE_MISS:
                 self._refuse(robot, config.q, knots[k], target, err, frame)
@@ -390,7 +379,8 @@ class EETrajectory(JointTrajectory):
                 "ee_quat_ref": matrix_to_quat(R_t)}
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": self.kind, "frame": self.frame, **self.path.describe(), **self.ik.as_dict()}
+        return {"kind": self.kind, "frame": self.frame, **self.path.describe(),
+                **{f"ik_{k}": v for k, v in asdict(self.ik).items()}}
 
 
 # ---------------------------------------------------------------------- factory
@@ -399,17 +389,6 @@ _COMMON = {"frame": None, "ik_dt": 0.01, "posture_cost": 1e-3, "start_tolerance_
 
 #: the parameters that take text (the others are numbers or lists of numbers)
 TEXT_PARAMETERS = frozenset({"frame", "plane", "orientation", "path"})
-
-EE_REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
-    # kind -> default parameters: positions [m] in the base frame, times [s]
-    "ee-line": {**_COMMON, "end": None, "length": None, "direction": None, "end_quat": None,
-                "move_time": None},
-    "ee-circle": {**_COMMON, "centre": None, "radius": None, "plane": "front", "period": 4.0,
-                  "ramp_time": 0.5, "orientation": "hold"},
-    "ee-waypoints": {**_COMMON, "waypoints": None, "times": None},
-    "ee-file": {**_COMMON, "path": None},
-}
-
 
 def _or(value: Any, default: Any, name: str, unit: str = "[m]") -> Any:
     """``default`` when ``value`` is None, else ``value`` as a positive number."""
@@ -476,8 +455,17 @@ def _file_path(p, T, ph, Rh, L) -> EEPath:
     return SplinePath(*read_pose_csv(p["path"]), source=f"pose file {Path(p['path']).name}")
 
 
-_PATHS = {"ee-line": _line_path, "ee-circle": _circle_path, "ee-waypoints": _waypoints_path,
-          "ee-file": _file_path}
+#: kind -> its path builder and default parameters: positions [m] in the base frame, times [s]
+_PATHS = {
+    "ee-line": (_line_path, {"end": None, "length": None, "direction": None, "end_quat": None,
+                             "move_time": None}),
+    "ee-circle": (_circle_path, {"centre": None, "radius": None, "plane": "front",
+                                 "period": 4.0, "ramp_time": 0.5, "orientation": "hold"}),
+    "ee-waypoints": (_waypoints_path, {"waypoints": None, "times": None}),
+    "ee-file": (_file_path, {"path": None}),
+}
+EE_REFERENCE_KINDS: Mapping[str, Mapping[str, Any]] = {
+    kind: {**_COMMON, **defaults} for kind, (_, defaults) in _PATHS.items()}
 
 
 def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
@@ -492,8 +480,6 @@ def make_ee_reference(kind: str, robot: RobotModel, *, duration: float,
     frame = robot.ee_frame if p["frame"] is None else p["frame"]
     L = arm_reach(robot, frame)  # (an unknown frame is refused here, with the frames that exist)
     (ph,), (Rh,) = robot.frame_poses(robot.q_home[None], frame)
-    path = _PATHS[kind](p, T, ph, Rh, L)
-    return EETrajectory(robot, path, duration=T, kind=kind, frame=frame, ik_dt=p["ik_dt"],
-                        posture_cost=p["posture_cost"],
-                        start_tolerance_mm=p["start_tolerance_mm"],
-                        start_tolerance_deg=p["start_tolerance_deg"])
+    path = _PATHS[kind][0](p, T, ph, Rh, L)
+    return EETrajectory(robot, path, duration=T, kind=kind, frame=frame,
+                        **{k: p[k] for k in _COMMON if k != "frame"})
