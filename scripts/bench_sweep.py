@@ -43,7 +43,7 @@ same chunks of the runs in every figure, start-up of workers excluded):
 
 *One chunk against the whole batch, one thread, this process* (the 2-worker target's cause,
 measurable on a loaded machine): ``chunk_ct_us_1thread``, the last chunk of the runs run whole
-(``run_chunk``: preparing, the loop, Rollouts, metrics, rows; the Preparer warm, as in a worker
+(``run_chunk``: preparing, the loop, Rollouts, metrics, rows; references warm, as in a worker
 after its first chunk), and ``chunk_loop_ct_us_1thread``, its lockstep loop alone. On two free
 cores 2 workers take about half the whole-chunk figure, so the issue's 0.55x needs
 ``chunk_ct_us_1thread / batch_ct_us_1thread`` <= 1.1 (``two_workers_ideal_over_batch``: half of

@@ -68,7 +68,7 @@ def panda():
 def no_plots(monkeypatch):
     monkeypatch.setattr("manitrack.report.plot_results", lambda folder, rollouts: [])
     monkeypatch.setattr("manitrack.adaptive_report.plot_parameters", lambda folder, rollouts: [])
-    monkeypatch.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows: [])
+    monkeypatch.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows, pool=None: [])
 
 
 @pytest.fixture(scope="session")

@@ -3,6 +3,7 @@ identified URDF read back, the excitation design, and the refusals."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -151,7 +152,7 @@ def test_cli_csv_gaps_offsets_and_urdf_read_back(ur5, tmp_path):
     assert not np.allclose(setup.robot.damping, viscous)
     assert run_experiment(exp, setup=setup)["computed-torque"].t[-1] > 0.04
     # an inertia scaling beside a model of its own is not applied, and the run records so
-    scaled = prepare(exp.replace(inertia_scale=0.9))
+    scaled = prepare(dataclasses.replace(exp, inertia_scale=0.9))
     assert scaled.experiment.inertia_scale == 1.0
     assert np.allclose(scaled.controller_robot.damping, viscous, rtol=1e-6)
 

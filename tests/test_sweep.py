@@ -354,7 +354,7 @@ def uninterrupted_resume_table(tmp_path_factory) -> list[dict]:
     folder = tmp_path_factory.mktemp("uninterrupted")
     path = _write(folder, RESUME)
     with pytest.MonkeyPatch.context() as mp:  # as no_plots, for a module-scoped fixture
-        mp.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows: [])
+        mp.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows, pool=None: [])
         assert main(["sweep", str(path), "--out", str(folder / "full"), "--no-progress",
                      "--workers", "1"]) == 0
     return _rows(folder / "full" / "table.parquet")

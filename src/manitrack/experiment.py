@@ -123,9 +123,9 @@ def numbers(key: str, v: Any, range: tuple = (None, None), sizes=None) -> tuple[
     return out
 
 
-def check_value(cls, key: str, value: Any) -> Any:
-    """``value`` of field ``key`` of ``cls``, normalised (tuples, floats), or the error."""
-    meta = meta_of(next(f for f in dataclasses.fields(cls) if f.name == key))
+def check_value(cls, key: str, value: Any, field: dataclasses.Field | None = None) -> Any:
+    """``value`` of field ``key`` of ``cls`` (or ``field``), normalised (tuples, floats)."""
+    meta = meta_of(field or next(f for f in dataclasses.fields(cls) if f.name == key))
     kind, v = meta["kind"], value
     if v is None and meta["optional"]:
         return None
@@ -162,8 +162,8 @@ def check_value(cls, key: str, value: Any) -> Any:
 
 def validate(exp) -> None:
     """Normalise and check every field of the frozen ``exp`` (call it in ``__post_init__``)."""
-    for key in names(type(exp)):
-        object.__setattr__(exp, key, check_value(type(exp), key, getattr(exp, key)))
+    for f in dataclasses.fields(exp):
+        object.__setattr__(exp, f.name, check_value(type(exp), f.name, getattr(exp, f.name), f))
 
 
 def as_dict(exp) -> dict[str, Any]:

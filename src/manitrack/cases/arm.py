@@ -3,8 +3,7 @@
 :func:`prepare` builds the plant's and the controllers' models (they differ under mismatch),
 checks the reference against the limits and the gains against discrete-time stability before
 any simulation; :func:`run_experiment` returns one Rollout per controller. Gains: one natural
-frequency and damping ratio for every law, or explicit ones in each law's units
-(docs/experiments.md).
+frequency and damping ratio, or each law's own (docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -299,21 +298,6 @@ class Experiment:
             raise ConfigurationError("every law has explicit gains (gains / --gains), so "
                                      "omega_n / zeta would be ignored: drop --omega-n / --zeta")
 
-    @property
-    def natural_frequency(self) -> tuple[float, float]:
-        """(omega_n [rad/s], zeta) of the laws without explicit gains."""
-        omega_n = DEFAULT_OMEGA_N if self.omega_n is None else self.omega_n
-        return omega_n, DEFAULT_ZETA if self.zeta is None else self.zeta
-
-    def explicit_gains(self, law: str) -> tuple[np.ndarray, np.ndarray] | None:
-        """(kp, kd) given for ``law`` (per-law first, then the shared kp / kd), else None."""
-        if law in self.gains:
-            g = self.gains[law]
-            return np.asarray(g["kp"], float), np.asarray(g["kd"], float)
-        if self.kp is not None:
-            return np.asarray(self.kp, float), np.asarray(self.kd, float)
-        return None
-
     def realism(self) -> Realism:
         return Realism(payload_kg=self.payload, **{
             f.name: getattr(self, f.name) for f in dataclasses.fields(Realism)
@@ -321,9 +305,6 @@ class Experiment:
 
     def as_dict(self) -> dict[str, Any]:
         return as_dict(self)
-
-    def replace(self, **changes) -> Experiment:
-        return dataclasses.replace(self, **changes)
 
 
 def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str, Any]:
@@ -360,12 +341,16 @@ class Setup:
     reference: Any
     gains: dict[str, Gains]
     stability: dict[str, Any]
+    controllers: dict[str, Any]  # as prepare() checked them, to describe (each run builds its own)
     q0: np.ndarray
     v0: np.ndarray
 
 
-def prepare(exp: Experiment) -> Setup:
-    """Build models, reference, gains and initial state; validate everything before running."""
+def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
+    """Build models, reference, gains and initial state; validate everything before running.
+    ``shared``: a dict kept across runs (a sweep's), where runs with equal reference settings
+    find one reference object, built and checked against the limits once (a reference drawn
+    from the seed is each run's own)."""
     robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
                        fixed_base=exp.fixed_base)
     robot = robot.with_typical_losses() if exp.typical_losses else robot
@@ -382,27 +367,38 @@ def prepare(exp: Experiment) -> Setup:
                 f"robot {list(robot.joint_names)}: give a model of the same arm")
         exp = dataclasses.replace(exp, inertia_scale=1.0)  # recorded as applied: not at all
     rng = np.random.default_rng(exp.seed)
-    reference = make_reference(
-        exp.trajectory, robot, duration=exp.duration, rng=rng, retime=exp.retime,
-        **exp.trajectory_params
-    )
+    key = (exp.urdf or exp.robot, exp.package_dirs, exp.fixed_base, exp.typical_losses,
+           exp.trajectory, repr(exp.trajectory_params), exp.duration, exp.dt_control,
+           exp.retime, exp.check_limits)  # what the reference and its limit check depend on
+    reference = None if shared is None else shared.get(key)
+    if reference is None:
+        state = rng.bit_generator.state
+        reference = make_reference(exp.trajectory, robot, duration=exp.duration, rng=rng,
+                                   retime=exp.retime, **exp.trajectory_params)
+        if exp.check_limits:
+            T = reference.duration if exp.retime else exp.duration
+            grid = np.linspace(0.0, T, min(2001, int(T / exp.dt_control) + 1))
+            check_limits(robot, reference.sample(grid))
+        if shared is not None and rng.bit_generator.state == state:  # (not drawn from rng)
+            if len(shared) >= 256:  # memory does not grow with the runs
+                shared.clear()
+            shared[key] = reference
     if exp.retime:  # the run lasts the retimed path
         exp = dataclasses.replace(exp, duration=reference.duration)
-    if exp.check_limits:
-        grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
-        check_limits(robot, reference.sample(grid))
     dt_plant = exp.dt_plant or exp.dt_control
     samples = reference.sample(np.linspace(0.0, exp.duration, 9))
-    gains, stability = {}, {}
+    gains, stability, controllers = {}, {}, {}
     plant_robot = robot.with_payload(exp.payload) if exp.payload else robot
     for name in exp.controllers:
         cls = CONTROLLERS[name]
-        explicit = exp.explicit_gains(name)
-        if explicit is not None:
-            kp, kd = (k[0] if k.size == 1 else k for k in explicit)  # one value broadcasts
-            g = Gains(kp, kd, cls.gain_units, ctrl_robot.joint_names)
-        else:
-            omega_n, zeta = exp.natural_frequency
+        given = exp.gains.get(name, {"kp": exp.kp, "kd": exp.kd})  # per law, else shared
+        if given["kp"] is not None:  # explicit gains (one value broadcasts)
+            kp, kd = (np.asarray(given[k], float) for k in ("kp", "kd"))
+            g = Gains(kp[0] if kp.size == 1 else kp, kd[0] if kd.size == 1 else kd,
+                      cls.gain_units, ctrl_robot.joint_names)
+        else:  # omega_n, zeta (their defaults when not given)
+            omega_n = DEFAULT_OMEGA_N if exp.omega_n is None else exp.omega_n
+            zeta = DEFAULT_ZETA if exp.zeta is None else exp.zeta
             # M + h D when the laws invert the plant's implicit damping (docs/experiments.md)
             g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units,
                                         armature=damping_step(exp) * ctrl_robot.damping
@@ -436,14 +432,14 @@ def prepare(exp: Experiment) -> Setup:
                     f"{DEFAULT_INTEGRAL_RATE:g} 1/s is unstable on this arm)")
         report = dataclasses.replace(report, reason=report.reason + note)
         enforce_stability(report, allow_unstable=exp.allow_unstable)
-        gains[name] = g
+        gains[name], controllers[name] = g, controller
         stability[name] = {"stable": report.stable, "spectral_radius": report.spectral_radius,
                            "reason": report.reason}
     ref0 = reference.sample(np.array([0.0]))
     q0 = robot.integrate(ref0.r[0], _initial_error(exp, robot, rng))
     v0 = (ref0.r_dot[0].copy() if exp.initial_velocity is None
           else _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]"))
-    return Setup(exp, robot, ctrl_robot, reference, gains, stability, q0, v0)
+    return Setup(exp, robot, ctrl_robot, reference, gains, stability, controllers, q0, v0)
 
 
 def controller_options(exp: Experiment, name: str, reference=None) -> dict[str, Any]:

@@ -108,10 +108,15 @@ def integration_scheme(integrator: str | None) -> str:
     try:
         return SCHEMES[integrator]
     except KeyError:
-        raise GainError(
-            f"unknown integrator {integrator!r}; choose from "
-            f"{', '.join(k for k in SCHEMES if k)}"
-        ) from None
+        raise GainError(f"unknown integrator {integrator!r}; choose from "
+                        f"{', '.join(k for k in SCHEMES if k)}") from None
+
+
+def _blocks(rows) -> np.ndarray:
+    """``np.block`` over a stack: each block (..., a, b), the stack axes broadcast."""
+    stack = np.broadcast_shapes(*(b.shape[:-2] for row in rows for b in row))
+    return np.concatenate([np.concatenate([np.broadcast_to(b, stack + b.shape[-2:]) for b in row],
+                                          axis=-1) for row in rows], axis=-2)
 
 
 def closed_loop_matrix(
@@ -134,20 +139,21 @@ def closed_loop_matrix(
     f = -Kp e - Kd v (- Ki z) (torque gains; Kd - D for a law cancelling D v) is held over
     T = ``steps_per_control`` h (zero-order hold); with ``ki`` the state has z+ = z + T e, with
     ``delay`` the torque applied is the one of the previous period (the feedforward cancels in
-    the linearisation). The loop is stable iff the spectral radius is < 1.
+    the linearisation). The loop is stable iff the spectral radius is < 1. ``mass``, ``kp``,
+    ``kd`` (and ``ki``) may be stacks (..., n, n): one matrix per configuration.
     """
-    n, h = mass.shape[0], dt_plant
+    n, h = mass.shape[-1], dt_plant
     D = np.zeros((n, n)) if damping is None else np.asarray(damping, float)
     D = np.diag(D) if D.ndim == 1 else D
     eye, zero = np.eye(n), np.zeros((n, n))
     if scheme == "implicit-euler":  # (M + h D) v+ = M v + h f,  e+ = e + h v+
         Meff_inv = np.linalg.inv(mass + h * D)
         Avv = Meff_inv @ mass
-        Phi, Gam = np.block([[eye, h * Avv], [zero, Avv]]), np.vstack([h * h * Meff_inv,
-                                                                       h * Meff_inv])
+        Phi, Gam = _blocks([[eye, h * Avv], [zero, Avv]]), _blocks([[h * h * Meff_inv],
+                                                                    [h * Meff_inv]])
     elif scheme == "rk4":  # classical RK4 on x' = A x + B f, f constant over the step
         Minv = np.linalg.inv(mass)
-        A, B = np.block([[zero, eye], [zero, -Minv @ D]]), np.vstack([zero, Minv])
+        A, B = _blocks([[zero, eye], [zero, -Minv @ D]]), _blocks([[zero], [Minv]])
         terms = [np.eye(2 * n)]  # (h A)^k / k!, k = 0 .. 4
         for k in range(1, 5):
             terms.append(terms[-1] @ (h * A) / k)
@@ -159,22 +165,16 @@ def closed_loop_matrix(
     for _ in range(steps_per_control):
         Gam_k = Phi @ Gam_k + Gam
         Phi_k = Phi @ Phi_k
-    K = np.hstack([kp, kd])
+    K = _blocks([[kp, kd]])
     if ki is not None:
-        T = steps_per_control * h
         # x = [e, v, z]: z+ = z + T e
-        Phi_k = np.block([[Phi_k, np.zeros((2 * n, n))],
-                          [T * np.eye(n), np.zeros((n, n)), np.eye(n)]])
-        Gam_k = np.vstack([Gam_k, np.zeros((n, n))])
-        K = np.hstack([K, np.asarray(ki, float)])
+        Phi_k = _blocks([[Phi_k, np.zeros((2 * n, n))], [steps_per_control * h * eye, zero, eye]])
+        Gam_k = _blocks([[Gam_k], [zero]])
+        K = _blocks([[K, np.asarray(ki, float)]])
     if not delay:
         return Phi_k - Gam_k @ K
     # augmented state [x, f_prev]: x+ = Phi_k x + Gam_k f_prev ; f_prev+ = -K x
-    return np.block([[Phi_k, Gam_k], [-K, np.zeros((n, n))]])
-
-
-def spectral_radius(A: np.ndarray) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
+    return _blocks([[Phi_k, Gam_k], [-K, zero]])
 
 
 @dataclass(frozen=True)
@@ -223,44 +223,43 @@ def check_discrete_stability(
     Dc = ctrl.damping if compensate_damping else np.zeros(n)
     qs = [robot.q_home] if configurations is None else list(configurations)
 
-    def loop(q, compensate=True):
-        mass = robot.mass_matrix(q)
+    def loop(qs, compensate=True):  # stacks over the configurations qs: (len(qs), n, n)
+        mass = np.stack([robot.mass_matrix(q) for q in qs])
         kp, kd = gains.kp, gains.kd
         dc = Dc if compensate else np.zeros(n)
         if gains.units == "acceleration":
-            m_hat = ctrl.mass_matrix(q) + np.diag(damping_step * dc)
+            m_hat = np.stack([ctrl.mass_matrix(q) for q in qs]) + np.diag(damping_step * dc)
             kp, kd = m_hat @ kp, m_hat @ kd  # f = M_hat u: torque gains M_hat Kp, M_hat Kd
         return mass, kp, kd - np.diag(dc)
 
-    def rho_at(q, joint=None, integral=True, compensate=True, ki_scale=1.0):
-        mass, kp, kd = loop(q, compensate)
+    def rho_at(qs, joint=None, integral=True, compensate=True, ki_scale=1.0) -> np.ndarray:
+        mass, kp, kd = loop(qs, compensate)
         Dj, ki_j = np.diag(D), ki_scale * np.asarray(ki) if integral and ki is not None else None
         if joint is not None:  # one joint alone, the others still
-            sl = np.ix_([joint], [joint])
+            sl = (..., slice(joint, joint + 1), slice(joint, joint + 1))
             mass, kp, kd, Dj = mass[sl], kp[sl], kd[sl], Dj[sl]
             ki_j = None if ki_j is None else np.asarray(ki_j)[sl]
         A = closed_loop_matrix(mass, kp, kd, dt_plant=dt_plant, steps_per_control=k,
                                damping=Dj, delay=delay, scheme=scheme, ki=ki_j)
-        return spectral_radius(A)
+        return np.abs(np.linalg.eigvals(A)).max(axis=-1)  # spectral radius, per configuration
 
-    rhos = [rho_at(q) for q in qs]
-    rho, q_worst = max(rhos), np.asarray(qs[int(np.argmax(rhos))])
+    rhos = rho_at(qs)
+    rho, q_worst = float(rhos.max()), np.asarray(qs[int(np.argmax(rhos))])
     if rho < 1.0:
         return StabilityReport(True, rho, q_worst,
                                f"stable: spectral radius {rho:.4f} < 1 at {1 / dt_control:g} Hz "
                                f"({scheme} plant)")
-    per_joint = [rho_at(q_worst, joint=j) for j in range(n)]
+    per_joint = [float(rho_at([q_worst], joint=j)[0]) for j in range(n)]
     j = int(np.argmax(per_joint))
-    name = robot.joint_names[j]
-    mass, kp_w, kd_w = loop(q_worst)
+    mass, kp_w, kd_w = (np.broadcast_to(x, (1, n, n))[0] for x in loop([q_worst]))
     mjj = mass[j, j]
     head = (f"unstable at {1 / dt_control:g} Hz: the sampled closed loop ({scheme} plant, step "
-            f"{dt_plant:g} s) has spectral radius {rho:.3f} > 1. Worst joint {name!r} "
-            f"(M = {mjj:.3g} kg m^2, alone: radius {per_joint[j]:.3g}): ")
+            f"{dt_plant:g} s) has spectral radius {rho:.3f} > 1. Worst joint "
+            f"{robot.joint_names[j]!r} (M = {mjj:.3g} kg m^2, alone: radius {per_joint[j]:.3g}): ")
     # the inertia the joint moves with: M + h D when the plant steps its damping implicitly
     m_eff = mjj + (dt_plant * D[j] if scheme == "implicit-euler" else 0.0)
     ki_max = None
-    if scheme == "rk4" and D[j] and rho_at(q_worst, joint=j, compensate=False) >= 1.0:
+    if scheme == "rk4" and D[j] and rho_at([q_worst], joint=j, compensate=False)[0] >= 1.0:
         # the fastest damped mode of the plant: lambda_max(M^-1 D) [1/s]
         lam = float(np.max(np.linalg.eigvals(np.linalg.solve(mass, np.diag(D))).real))
         cause = (f"the plant's RK4 integrates its damping (D = {D[j]:g} N m s/rad on this joint) "
@@ -268,13 +267,13 @@ def check_discrete_stability(
                  "RK4's stability bound (2.785), whatever the gains. Use the euler or "
                  "implicitfast integrator (damping implicit), or a --dt-plant below "
                  f"{2.785 / lam:.2g} s.")
-    elif ki is not None and rho_at(q_worst, integral=False) < 1.0:
+    elif ki is not None and rho_at([q_worst], integral=False)[0] < 1.0:
         # the loop as the joint sees it: the law's Kd - Dc plus the plant's D
         kp_t, kd_t = kp_w[j, j], kd_w[j, j] + D[j]
         lo, hi = 0.0, 1.0  # the largest scale of Ki that keeps the loop stable at every q
         for _ in range(20):
             mid = 0.5 * (lo + hi)
-            stable = all(rho_at(q, ki_scale=mid) < 1.0 for q in qs)
+            stable = bool(np.all(rho_at(qs, ki_scale=mid) < 1.0))
             lo, hi = (mid, hi) if stable else (lo, mid)
         ki_max = lo
         K = np.asarray(ki)
@@ -286,7 +285,7 @@ def check_discrete_stability(
                  f"bounds it by Kp Kd / M = {kp_t * kd_t / m_eff:.3g}; the joints couple "
                  f"through M(q)): the loop is stable up to {lo:.2f} x this Ki. Use {rate}, "
                  "or --ki.")
-    elif Dc[j] and not damping_step and rho_at(q_worst, joint=j, compensate=False) < 1.0:
+    elif Dc[j] and not damping_step and rho_at([q_worst], joint=j, compensate=False)[0] < 1.0:
         ratio = dt_control * Dc[j] / mjj
         cause = (f"the law's damping compensation D v (D = {Dc[j]:g} N m s/rad) uses the "
                  f"sampled velocity, held over the control period: dt*D/M = {ratio:.3g}. Raise "

@@ -9,8 +9,6 @@ order: the cut depends only on the sweep file, so a resumed or a Ray sweep runs 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
 from collections.abc import Callable
 from concurrent.futures import Executor, as_completed
 from pathlib import Path
@@ -25,7 +23,6 @@ from manitrack.metrics import compute_metrics
 from manitrack.results import save_portable, to_json
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
 from manitrack.sweep.spec import Run, SweepSpec, describe_point
-from manitrack.trajectories.joint import check_limits
 
 ENGINE_LOCKSTEP = "lockstep"
 ENGINE_SERIAL = "serial"
@@ -64,32 +61,6 @@ def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
             **{k: _cell(v) for k, v in metrics.items() if k not in ("controller", "label")}}
 
 
-class Preparer:
-    """prepare() with the reference's limit check (on prepare's grid) done once per distinct
-    (robot, reference samples); runs with equal references share one reference object, sampled
-    once per chunk (why: docs/sweeps.md)."""
-
-    KEEP = 256  # distinct references remembered
-
-    def __init__(self) -> None:
-        self._refs: dict[tuple, list] = {}  # a distinct reference: [its object, limits checked]
-
-    def __call__(self, exp):
-        setup = prepare(exp.replace(check_limits=False))
-        grid = np.linspace(0.0, exp.duration, min(2001, int(exp.duration / exp.dt_control) + 1))
-        samples = setup.reference.sample(grid)
-        key = (setup.robot.source, exp.trajectory, repr(exp.trajectory_params), exp.duration,
-               hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in (
-                   samples.r, samples.r_dot, samples.r_ddot))).hexdigest())
-        if len(self._refs) >= self.KEEP and key not in self._refs:
-            self._refs.clear()  # memory does not grow with the runs
-        entry = self._refs.setdefault(key, [setup.reference, False])
-        if exp.check_limits and not entry[1]:
-            check_limits(setup.robot, samples)
-            entry[1] = True
-        return dataclasses.replace(setup, experiment=exp, reference=entry[0])
-
-
 def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
               logs_dir: str | None = None, pool: Executor | None = None,
               progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
@@ -108,7 +79,7 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             serial.append((run, None, None))
             continue
         try:
-            setup = _preparer()(run.experiment)
+            setup = prepare(run.experiment, _REFERENCES)
         except (ManitrackError, ValueError) as exc:
             rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
             progress(1)
@@ -158,7 +129,7 @@ def _serial_row(run: Run, setup: Setup | None, why: str | None, logs_dir: str | 
     """One run on the serial runner, as a row; an arm run without its ``setup`` (on a worker
     process) is prepared here."""
     try:
-        setup = setup or (_preparer()(run.experiment) if run.case == "arm" else None)
+        setup = setup or (prepare(run.experiment, _REFERENCES) if run.case == "arm" else None)
     except (ManitrackError, ValueError) as exc:
         return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
     return _outcome(run, ENGINE_SERIAL, why, logs_dir, lambda: (
@@ -167,12 +138,9 @@ def _serial_row(run: Run, setup: Setup | None, why: str | None, logs_dir: str | 
 
 
 _SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
-
-
-@functools.cache
-def _preparer() -> Preparer:
-    """This process's one Preparer (a worker's later chunks find their references checked)."""
-    return Preparer()
+#: per process: prepare()'s shared references (a worker's later chunks find theirs built and
+#: checked; why: docs/sweeps.md)
+_REFERENCES: dict = {}
 
 
 def to_ship(spec: SweepSpec) -> SweepSpec:
@@ -205,13 +173,12 @@ def log_name(index: int) -> str:
 def prepare_all(spec: SweepSpec, indices: list[int] | None = None) -> None:
     """Check every run (or runs ``indices``) as its command would before simulating (limits,
     gains, stability, the initial state); name the first bad one. Nothing is kept."""
-    prep = _preparer()  # a worker that checks a chunk finds its references checked later
     for run in runs_of(spec) if indices is None else [runs_of(spec)[i] for i in indices]:
         try:
             if run.case != "arm":
                 CASES[run.case].plan(run.experiment)
                 continue
-            setup = prep(run.experiment)
+            setup = prepare(run.experiment, _REFERENCES)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "
                                             "initial_error)")
         except ManitrackError as exc:

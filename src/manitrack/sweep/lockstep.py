@@ -20,8 +20,8 @@ import numpy as np
 from mujoco import batch as mj_batch
 
 from manitrack import _omp
-from manitrack.cases.arm import Experiment, Setup, controller_options, damping_step, make_plant
-from manitrack.controllers import CONTROLLERS, make_controller
+from manitrack.cases.arm import Experiment, Setup, damping_step, make_plant
+from manitrack.controllers import CONTROLLERS
 from manitrack.plants.mujoco_plant import add_payload, ee_body
 from manitrack.rollout import Rollout
 from manitrack.simulate import (
@@ -112,7 +112,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     N, nv = len(exps), robot.nv
     t = control_grid(exp0.duration, exp0.dt_control)
     n = len(t)
-    plant = make_plant(exp0.replace(**{PAYLOAD_KEY: 0.0}), robot)
+    plant = make_plant(dataclasses.replace(exp0, **{PAYLOAD_KEY: 0.0}), robot)
     if not plant._identity:  # noqa: SLF001 - joint order differs: map in a later version
         raise ValueError("lockstep needs MuJoCo's joint order to equal Pinocchio's")
     k = int(round(exp0.dt_control / plant.dt))
@@ -200,8 +200,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     rollouts = []
     for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True)):
         # one run's Rollout with the serial runner's derived arrays and metadata
-        controller = make_controller(law, s.controller_robot, s.gains[law],
-                                     **controller_options(e, law, s.reference))
+        controller = s.controllers[law]
         meta = {"experiment": e.as_dict(), "stability": s.stability[law], "label": law,
                 "robot": meta_robot, "controller": law, "plant": type(plant).__name__,
                 "dt_control": e.dt_control, "log_every": 1, "engine": "lockstep",

@@ -1,7 +1,6 @@
 """What a sweep writes: chunk files as they finish, then the table, plots and report.
 
-The folder's layout (sweep.json, chunks/, table.parquet and table.csv, plots/, report.md,
-summary.json) is in docs/results.md; list cells (per-joint metrics) are strict JSON text.
+The folder's layout is in docs/results.md; list cells (per-joint metrics) are strict JSON text.
 """
 
 from __future__ import annotations
@@ -131,52 +130,46 @@ def _by_law(spec: SweepSpec, rows):
 
 
 # ---------------------------------------------------------------------- plots
-def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[str]:
-    from manitrack.report import _save_png, pyplot
+def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]],
+                pool=None) -> list[str]:
+    """Each metric against each axis (median and 5-95% band per law), then ``box.png``; one
+    figure per file, the others drawn on the ``pool``'s workers (an Executor) beside this one."""
+    jobs = [*spec.axes, None]  # None: the box plot
+    futures = [pool.submit(_figure, out, spec, rows, a) for a in jobs[1:]] if pool else []
+    return [*(_figure(out, spec, rows, a) for a in (jobs[:1] if pool else jobs)),
+            *(f.result() for f in futures)]
 
-    plt = pyplot()
-    files = []
+
+def _figure(out: Path, spec: SweepSpec, rows, axis: str | None) -> str:
+    from manitrack.report import _fixed, _save_png, pyplot
+
     by_law = _by_law(spec, rows)
     metrics = [m for m in HEADLINE if np.isfinite(_values(rows, m[0])).any()]  # (NaN: no EE)
     ncol = 3
     nrow = max(1, -(-len(metrics) // ncol))
-
-    def panels():
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for ax in list(axes.flat)[len(metrics):]:
-            ax.set_visible(False)
-        return fig, list(zip(metrics, axes.flat, strict=False))
-
-    def save(fig, title: str, name: str) -> None:
-        fig.suptitle(f"{spec.name}: {title}")
-        fig.tight_layout()
-        files.append("plots/" + _save_png(fig, out / "plots" / name))  # closes the figure
-
-    for axis in spec.axes:
-        numeric = all(isinstance(r.get(axis), (int, float)) and not isinstance(r.get(axis), bool)
-                      for r in rows)
-        fig, cells = panels()
-        for (col, label, log), ax in cells:
-            for law, law_rows in by_law.items():
-                x, labels, groups = _axis_bins(spec, law_rows, axis)
-                st = np.array([_stats(_values(g, col)) for g in groups]).reshape(-1, 3)
-                if not len(x):
-                    continue
-                xs = np.asarray(x, float) if numeric else np.arange(len(x))
-                line, = ax.plot(xs, st[:, 0], marker="o", label=law)
-                ax.fill_between(xs, st[:, 1], st[:, 2], color=line.get_color(), alpha=0.2)
-                if not numeric:
-                    ax.set_xticks(xs, labels, rotation=30)
-            if log:
-                ax.set_yscale("log")
-            unit = spec.units.get(axis)
-            ax.set(xlabel=axis if unit is None else f"{axis} [{unit}]", ylabel=label)
-            ax.grid(True, which="both", alpha=0.3)
-        cells[0][1].legend(fontsize=8)
-        save(fig, f"metrics against {axis} (median, 5-95% band)",
-             f"vs_{axis.replace('.', '_')}.png")
-    fig, cells = panels()
-    for (col, label, log), ax in cells:
+    fig, axes = pyplot().subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.set_visible(False)
+    cells = list(zip(metrics, axes.flat, strict=False))
+    numeric = all(isinstance(r.get(axis), (int, float)) and not isinstance(r.get(axis), bool)
+                  for r in rows)
+    for (col, label, log), ax in cells if axis is not None else ():
+        for law, law_rows in by_law.items():
+            x, labels, groups = _axis_bins(spec, law_rows, axis)
+            st = np.array([_stats(_values(g, col)) for g in groups]).reshape(-1, 3)
+            if not len(x):
+                continue
+            xs = np.asarray(x, float) if numeric else np.arange(len(x))
+            line, = ax.plot(xs, st[:, 0], marker="o", label=law)
+            ax.fill_between(xs, st[:, 1], st[:, 2], color=line.get_color(), alpha=0.2)
+            if not numeric:
+                ax.set_xticks(xs, labels, rotation=30)
+        if log:
+            ax.set_yscale("log")
+        unit = spec.units.get(axis)
+        ax.set(xlabel=axis if unit is None else f"{axis} [{unit}]", ylabel=label)
+        ax.grid(True, alpha=0.3)
+    for (col, label, log), ax in cells if axis is None else ():
         data = [_values(r, col) for r in by_law.values()]
         data = [d[np.isfinite(d)] for d in data]
         ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95), showfliers=True)
@@ -184,9 +177,15 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]]) -> list[
         if log and any(d.size and d.min() > 0 for d in data):
             ax.set_yscale("log")
         ax.set(ylabel=label)
-        ax.grid(True, which="both", alpha=0.3)
-    save(fig, "every run, by law (whiskers 5-95%)", "box.png")
-    return files
+        ax.grid(True, alpha=0.3)
+    if axis is not None:
+        cells[0][1].legend(fontsize=8)
+    fig.suptitle(f"{spec.name}: " + (f"metrics against {axis} (median, 5-95% band)" if axis
+                                     else "every run, by law (whiskers 5-95%)"))
+    _fixed(fig, right=0.15, bottom=0.75)  # margins [in]: no tight-bbox search
+    fig.subplots_adjust(wspace=0.45)  # room for the y labels between the columns
+    name = f"vs_{axis.replace('.', '_')}.png" if axis else "box.png"
+    return "plots/" + _save_png(fig, out / "plots" / name)  # closes the figure
 
 
 # ---------------------------------------------------------------------- report

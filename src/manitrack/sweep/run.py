@@ -8,7 +8,9 @@ missing, damaged or another sweep's, and gives the uninterrupted table. The loca
 
 from __future__ import annotations
 
+import gc
 import json
+import multiprocessing
 import os
 import shutil
 import signal
@@ -18,7 +20,7 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +149,11 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
 
             run_chunks_on_ray(spec, plan, todo, finished, workers=workers, address=address,
                               logs_dir=logs)
+        run_time, ran = time.perf_counter() - t0, sum(len(plan[k]) for k in todo)
+        rows = [r for k in range(len(plan)) for r in
+                output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))[0] or []]
+        output.write_table(out, rows)
+        plots = output.write_plots(out, to_ship(spec), rows, pool)  # the figures on the workers
     except BaseException:
         if pool is not None:  # a bad run, a chunk failed, or Ctrl-C: stop the workers now
             for proc in list(pool._processes.values()):  # noqa: SLF001 - public only in 3.14
@@ -157,11 +164,6 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
             pool.shutdown(cancel_futures=True)
         if bar is not None:
             bar.close()
-    run_time, ran = time.perf_counter() - t0, sum(len(plan[k]) for k in todo)
-    rows = [r for k in range(len(plan))
-            for r in output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))[0] or []]
-    output.write_table(out, rows)
-    plots = output.write_plots(out, spec, rows)
     summary = {
         "name": spec.name, "engine": engine, "workers": workers, **output.summary_counts(rows),
         "ran_now": ran, "resumed_chunks": len(plan) - len(todo), "chunks": len(plan),
@@ -186,9 +188,7 @@ def worker_pool(workers: int, n_tasks: int):
     sweep's process is gone (docs/sweeps.md)."""
     if workers < 2 or n_tasks < 2:
         return None
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
+    gc.collect()  # a worker inherits no garbage (a Ray client's, freed in a fork, crashes it)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
                                initializer=_worker_init, initargs=(os.getpid(),))
     pool.submit(int).result()  # a forking pool starts all its workers on the first task

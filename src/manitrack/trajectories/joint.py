@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from manitrack.arrays import readonly as _ro
 from manitrack.errors import ConfigurationError, TrajectoryError, positive
@@ -130,9 +131,8 @@ class JointReference:
                     f"reference {k} has shape {a.shape}, expected ({n}, ...) to match t"
                 )
         if self.r_dot.shape != self.r_ddot.shape:
-            raise TrajectoryError(
-                f"reference r_dot {self.r_dot.shape} and r_ddot {self.r_ddot.shape} differ"
-            )
+            raise TrajectoryError(f"reference r_dot {self.r_dot.shape} and r_ddot "
+                                  f"{self.r_ddot.shape} differ")
 
     def __len__(self) -> int:
         return self.t.shape[0]
@@ -449,9 +449,8 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
     friction). Unlimited quantities (infinite limits, continuous joints' positions) have ratio 0.
     """
     if not isinstance(reference, JointReference):
-        raise TrajectoryError(
-            f"expected a JointReference (trajectory.sample(t)), got {type(reference).__name__}"
-        )
+        raise TrajectoryError("expected a JointReference (trajectory.sample(t)), got "
+                              f"{type(reference).__name__}")
     if reference.nq != robot.nq or reference.nv != robot.nv:
         raise TrajectoryError(
             f"reference has nq = {reference.nq}, nv = {reference.nv} but {robot.name} has "
@@ -480,8 +479,9 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
              ("velocity", reference.r_dot,
               *_magnitude_ratio(reference.r_dot, robot.velocity_limit), "rad/s")]
     if effort:
-        tau = np.array([robot.inverse_dynamics(*x) for x in  # RNEA per sample
-                        zip(r, reference.r_dot, reference.r_ddot, strict=True)])
+        tau = np.empty((n, robot.nv))  # RNEA of every sample (a column each), in one call
+        pin.rneaInParallel(1, pin.ModelPool(robot.pin_model, 1), *(np.ascontiguousarray(x).T
+                           for x in (r, reference.r_dot, reference.r_ddot)), tau.T)
         table.append(("effort", tau, *_magnitude_ratio(tau, robot.effort_limit), "N m"))
     entries = []
     for kind, values, ratios, limits, unit in table:
