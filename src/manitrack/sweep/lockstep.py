@@ -129,7 +129,9 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     # per-run reference, gains and realism, stacked time-major: (n, N, nv)
     sampled = {id(s.reference): s.reference for s in setups}  # once per reference object
     sampled = {key: ref.sample(t) for key, ref in sampled.items()}
+    one = next(iter(sampled.values())) if len(sampled) == 1 else None  # (most groups: a view)
     R, Rd, Rdd = (np.stack([getattr(sampled[id(s.reference)], a) for s in setups], axis=1)
+                  if one is None else np.broadcast_to(getattr(one, a)[:, None], (n, N, nv))
                   for a in ("r", "r_dot", "r_ddot"))
     damping = robot.damping if exp0.compensate_damping else np.zeros(nv)
     nomp = max(1, omp_threads or (threads if _omp.PASSIVE else 1))  # see manitrack._omp
@@ -200,15 +202,14 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     rollouts = []
     for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True)):
         # one run's Rollout with the serial runner's derived arrays and metadata
-        controller = s.controllers[law]
         meta = {"experiment": e.as_dict(), "stability": s.stability[law], "label": law,
                 "robot": meta_robot, "controller": law, "plant": type(plant).__name__,
                 "dt_control": e.dt_control, "log_every": 1, "engine": "lockstep",
                 "duration_requested_s": float(e.duration), "realism": e.realism().describe(),
                 "diverged": reason[j] is not None, "reason": reason[j], "wall_time_s": wall,
-                "cpu_time_s": cpu, "controller_config": controller.describe(),
+                "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
-        ro = finish_rollout(controller, t[:m], *(np.ascontiguousarray(X[:m, j])
+        ro = finish_rollout(s.controllers[law], t[:m], *(np.ascontiguousarray(X[:m, j])
                                                  for X in (Q, V, R, Rd, Rdd, TAU)), meta=meta,
                             ee=(EE[:m, j].copy(), ee_ref[id(s.reference)][:m].copy())
                             if k == 1 else None)
