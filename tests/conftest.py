@@ -66,8 +66,7 @@ def panda():
 
 @pytest.fixture
 def no_plots(monkeypatch):
-    monkeypatch.setattr("manitrack.report.plot_results", lambda folder, rollouts: [])
-    monkeypatch.setattr("manitrack.adaptive_report.plot_parameters", lambda folder, rollouts: [])
+    monkeypatch.setattr("manitrack.report.plot_results", lambda folder, rollouts, more=None: [])
     monkeypatch.setattr("manitrack.sweep.output.write_plots", lambda out, spec, rows: [])
 
 

@@ -26,8 +26,8 @@ ENV = {**os.environ, "PYTHONPATH": str(REPO / "src")}
 #: the CLI in a subprocess with no_plots' patch (its PNGs are two thirds of a short compare's
 #: time), for process tests whose assertions are not about plots
 CLI_NO_PLOTS = [sys.executable, "-c",
-                "import sys, manitrack.report as r, manitrack.adaptive_report as a, manitrack.cli"
-                "\nr.plot_results = a.plot_parameters = lambda folder, rollouts: []"
+                "import sys, manitrack.report as r, manitrack.cli"
+                "\nr.plot_results = lambda folder, rollouts, more=None: []"
                 "\nsys.exit(manitrack.cli.main(sys.argv[1:]))"]
 
 

@@ -36,7 +36,7 @@ def figs(panda_runs):
 
     from manitrack.report import figures
 
-    out = figures(panda_runs)
+    out = {name: build() for name, build in figures(panda_runs).items()}
     for fig in out.values():
         fig.canvas.draw()
     yield out

@@ -7,8 +7,6 @@ description in the metadata), so a saved run can be re-reported.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 
@@ -81,34 +79,38 @@ def parameter_lines(rollout, name: str) -> dict:
     return {"parameters": [(panel, label, kw, *decimate(t, y)) for panel, label, kw, y in out]}
 
 
-def plot_parameters(out: Path, rollouts: dict) -> list[str]:
-    """``parameters.png`` of Rollouts or :class:`manitrack.report.PlotRun` objects: the payload
-    mass and centre of mass estimates against time (true value dashed when the plant's is
-    known), or each link's mass for ``--adapt all``."""
-    from manitrack.report import _fixed, _outside, _save_png, plot_run, pyplot
+def parameter_figures(rollouts: dict) -> dict:
+    """``{"parameters.png": build}`` of Rollouts or :class:`manitrack.report.PlotRun` objects
+    (empty without an adaptive run): the payload mass and centre of mass estimates against time
+    (true value dashed when the plant's is known), or each link's mass for ``--adapt all``."""
+    from manitrack.report import _fixed, _outside, plot_run, pyplot
     from manitrack.report import _line as line
 
     runs = [plot_run(ro, more=lambda r, n=n: parameter_lines(r, n)) for n, ro in rollouts.items()]
     if not (runs := [ro for ro in runs if ro.lines.get("parameters")]):
-        return []
-    fig, (ax_m, ax_c) = pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
-    for ro in runs:
-        cfg = ro.meta.get("controller_config") or {}
-        for panel, label, kw, t, y in ro.lines["parameters"]:
-            line((ax_m, ax_c)[panel], t, y, log=False, label=label, **kw)
-        if cfg.get("adapt") == "payload":
-            true = _true_payload(ro)
-            if true is not None:  # a point mass at the frame origin
-                ax_m.axhline(true, ls="--", color="k", lw=1, label=f"true payload {true:g} kg")
-                ax_c.axhline(0.0, ls="--", color="k", lw=1, label="true centre of mass")
-            ax_c.set_ylabel(f"payload centre of mass in {cfg.get('adapt_frame')} [mm]")
-            continue
-        ax_c.set_ylabel("|centre of mass| from the joint [mm]")
-    ax_m.set_ylabel("mass estimate [kg]")
-    ax_m.set_title("adaptive-pd: estimated inertial parameters", y=1.0)  # no search for its place
-    ax_c.set_xlabel("time t [s]")
-    for ax in (ax_m, ax_c):
-        ax.grid(True, alpha=0.3)
-        _outside(ax, fontsize=7)  # right of the axes: it covers no curve
-    _fixed(fig, right=2.9)
-    return [_save_png(fig, Path(out) / "parameters.png")]  # closes the figure
+        return {}
+
+    def build():
+        fig, (ax_m, ax_c) = pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
+        for ro in runs:
+            cfg = ro.meta.get("controller_config") or {}
+            for panel, label, kw, t, y in ro.lines["parameters"]:
+                line((ax_m, ax_c)[panel], t, y, log=False, label=label, **kw)
+            if cfg.get("adapt") == "payload":
+                true = _true_payload(ro)
+                if true is not None:  # a point mass at the frame origin
+                    ax_m.axhline(true, ls="--", color="k", lw=1, label=f"true payload {true:g} kg")
+                    ax_c.axhline(0.0, ls="--", color="k", lw=1, label="true centre of mass")
+                ax_c.set_ylabel(f"payload centre of mass in {cfg.get('adapt_frame')} [mm]")
+                continue
+            ax_c.set_ylabel("|centre of mass| from the joint [mm]")
+        ax_m.set_ylabel("mass estimate [kg]")
+        ax_m.set_title("adaptive-pd: estimated inertial parameters", y=1.0)  # no place search
+        ax_c.set_xlabel("time t [s]")
+        for ax in (ax_m, ax_c):
+            ax.grid(True, alpha=0.3)
+            _outside(ax, fontsize=7)  # right of the axes: it covers no curve
+        _fixed(fig, right=2.9)
+        return fig
+
+    return {"parameters.png": build}

@@ -2,14 +2,21 @@
 
 Each law has one colour in every plot and in the replay (:mod:`manitrack.viz.palette`); legends
 stand outside the axes, in layouts fixed in advance (no tight-bbox search); lines are drawn from
-:func:`decimate`'d series, which keep every extremum. Each file is written atomically.
+:func:`decimate`'d series, which keep every extremum. Each file is written atomically, by
+processes forked for it (:class:`Forked`): one started before the runs, which imports matplotlib
+while they simulate, and a second one for half of the figures where a second CPU is free.
 """
 
 from __future__ import annotations
 
 import io
+import os
+import pickle
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +46,89 @@ def _save_png(fig, path: Path) -> str:
     pyplot().close(fig)
     write_bytes_atomic(path, buf.getvalue())
     return path.name
+
+
+class Forked:
+    """``work(payload)`` in a process forked now: what it does first (``prepare()``) runs while
+    the caller goes on; :meth:`send` hands it the payload (pickled), :meth:`result` returns what
+    ``work`` returned or raises what it raised. Leaving the ``with`` block ends the process (a
+    SIGKILL if it is still drawing: the caller's error stands, its folder is not written to)."""
+
+    def __init__(self, work: Callable[[Any], Any], prepare: Callable[[], Any] = lambda: None):
+        (r_in, self.w), (self.r, w_out) = os.pipe(), os.pipe()
+        self.pid = os.fork()
+        if self.pid:
+            os.close(r_in), os.close(w_out)
+            return
+        try:  # the child: never returns (os._exit), so no caller's cleanup runs twice
+            os.close(self.w), os.close(self.r)
+            prepare()
+            with os.fdopen(r_in, "rb") as fh:
+                payload = fh.read()
+            if payload:  # (nothing sent: the caller gave up)
+                try:
+                    out = (True, work(pickle.loads(payload)))
+                    data = pickle.dumps(out)
+                except BaseException as exc:  # noqa: BLE001 - raised in the caller instead
+                    out = (False, exc)
+                    try:
+                        data = pickle.dumps(out)
+                        pickle.loads(data)
+                    except Exception:  # an exception that does not survive pickling
+                        data = pickle.dumps((False, RuntimeError("".join(
+                            traceback.format_exception(exc)))))
+                with os.fdopen(w_out, "wb") as fh:
+                    fh.write(data)
+        finally:
+            os._exit(0)
+
+    def send(self, payload: Any) -> None:
+        with os.fdopen(self.w, "wb") as fh:
+            fh.write(pickle.dumps(payload))
+        self.w = None
+
+    def result(self) -> Any:
+        with os.fdopen(self.r, "rb") as fh:
+            data = fh.read()
+        self.r, status = None, os.waitpid(self.pid, 0)[1]
+        self.pid = 0
+        if not data:
+            raise RuntimeError(f"the plotting process ended without a result (wait status "
+                               f"{status}); nothing was written")
+        ok, out = pickle.loads(data)
+        if not ok:
+            raise out
+        return out
+
+    def __enter__(self) -> Forked:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for fd in (self.w, self.r):
+            if fd is not None:
+                os.close(fd)
+        if self.pid:
+            if exc[0] is not None:
+                os.kill(self.pid, 9)  # SIGKILL: nothing more goes into the folder
+            os.waitpid(self.pid, 0)
+
+
+def save_figures(out: Path, jobs: dict) -> list[str]:
+    """Draw each ``name: build()`` of ``jobs`` (a Figure, or None for none) into ``out/name``
+    atomically; every second one in a forked process where a second CPU is free. Returns the
+    names of the files written, in the order of ``jobs``."""
+    def draw(names):
+        return [name for name in names if (fig := jobs[name]()) is not None
+                and _save_png(fig, Path(out) / name)]
+
+    names = list(jobs)
+    if len(names) < 2 or len(os.sched_getaffinity(0)) < 2:
+        return draw(names)
+    with Forked(draw) as other:
+        other.send(names[1::2])
+        mine = draw(names[::2])
+        theirs = other.result()
+    return [name for name in names if name in mine or name in theirs]
 
 
 def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
@@ -159,7 +249,7 @@ def joint_panels(rollouts: dict, names: list, values, ylabel: str, title: str, *
 class PlotRun:
     """What the plots (and the replay) keep of a run once its log is saved: its metadata and
     its :func:`decimate`'d lines by name, so that the runs of a comparison need not all be held
-    at full resolution."""
+    at full resolution. Pickled (for a plotting process) without its replay."""
 
     meta: dict
     nv: int  # joints
@@ -167,6 +257,9 @@ class PlotRun:
     replay: object = None  # what the replay needs of the run (a Rollout), if asked
 
     diverged = property(lambda self: bool(self.meta.get("diverged", False)))
+
+    def __reduce__(self):
+        return PlotRun, (self.meta, self.nv, self.lines)
 
 
 def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
@@ -187,37 +280,38 @@ def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg) of Rollouts or :class:`PlotRun` objects, by file
-    name; the caller closes them."""
+    name, each drawn when called; the caller closes them."""
     rollouts = {n: plot_run(ro) for n, ro in rollouts.items()}
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
     title = f"{robot.get('name', '')}: " if robot.get("name") else ""
     nv = next(iter(rollouts.values())).nv
     names = [*(robot.get("joint_names") or [])[:nv]]
     names += [f"joint {j + 1}" for j in range(len(names), nv)]
-    figs = {
-        "joint_error.png": run_lines(rollouts, "joint_error", "joint error |q - r| [rad]",
-                                     title + "joint error (log scale)"),
-        "phi.png": run_lines(rollouts, "phi", "error function phi(q, r)\n(each law's own Kp)",
-                             title + "error function phi (log scale): slope = convergence rate"),
-        "joint_error_per_joint.png": joint_panels(
+    pose = all("ee_orientation" in ro.lines for ro in rollouts.values())
+    return {
+        "joint_error.png": lambda: run_lines(rollouts, "joint_error", "joint error |q - r| [rad]",
+                                             title + "joint error (log scale)"),
+        "phi.png": lambda: run_lines(
+            rollouts, "phi", "error function phi(q, r)\n(each law's own Kp)",
+            title + "error function phi (log scale): slope = convergence rate"),
+        "joint_error_per_joint.png": lambda: joint_panels(
             rollouts, names, "abs_e", "|q_i - r_i| [rad]",
             title + "joint error per joint (log scale)", log=True),
-        "torque.png": joint_panels(
+        "torque.png": lambda: joint_panels(
             rollouts, names, "torque", "torque [N m]",
             title + "joint torques (dashed: the joint's effort limits)", log=False,
             limits=robot.get("effort_limit") or None),
+        "ee_error.png": lambda: run_lines(
+            rollouts, "ee_position", "end-effector position error\n|p - p_ref| [mm]",
+            title + "end-effector position error",
+            more=(("ee_orientation", "orientation error\nangle(R_ref^T R) [deg]",
+                   "end-effector orientation error"),)
+            if pose else ()),  # an end-effector reference: the orientation error against the target
     }
-    pose = all("ee_orientation" in ro.lines for ro in rollouts.values())
-    figs["ee_error.png"] = run_lines(
-        rollouts, "ee_position", "end-effector position error\n|p - p_ref| [mm]",
-        title + "end-effector position error",
-        more=(("ee_orientation", "orientation error\nangle(R_ref^T R) [deg]",
-               "end-effector orientation error"),)
-        if pose else ())  # an end-effector reference: the orientation error against the target
-    return figs
 
 
-def plot_results(out: Path, rollouts: dict) -> list[str]:
-    """Write the comparison plots (see the module docstring) of Rollouts or
-    :class:`PlotRun` objects; returns the file names."""
-    return [_save_png(fig, Path(out) / name) for name, fig in figures(rollouts).items()]
+def plot_results(out: Path, rollouts: dict, more=None) -> list[str]:
+    """Write the comparison plots (see the module docstring) of Rollouts or :class:`PlotRun`
+    objects, and the figures ``more(rollouts)`` gives by name (:func:`save_figures`); returns
+    the file names."""
+    return save_figures(out, {**figures(rollouts), **(more(rollouts) if more else {})})

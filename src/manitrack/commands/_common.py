@@ -172,14 +172,16 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     Returns 3 if a run diverged (its partial log saved like any other), else 0.
     """
     from manitrack.metrics import compute_metrics
+    from manitrack.report import Forked, pyplot
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
 
     # --html FILE, bare --html (<out>/replay.html) or none
     external = bool(args.html) and Path(args.html) != out / "replay.html"
     if external:
         check_writable_file(Path(args.html))
-    with ResultsWriter(out, kind=command, overwrite=args.overwrite,
-                       default=not args.out) as writer:  # claimed and locked
+    with (ResultsWriter(out, kind=command, overwrite=args.overwrite,
+                        default=not args.out) as writer,  # claimed and locked
+          Forked(lambda job: plots(*job), prepare=pyplot) as drawing):  # (before any thread)
         if writer.dest != out:
             print(f"manitrack {command}: {out} holds results: writing {writer.dest}/",
                   file=sys.stderr)
@@ -201,12 +203,15 @@ def write_results(args, *, command: str, out: Path, summary: dict,
             rollouts[label] = keep(ro)
             del ro  # (not held while runs() simulates the next run)
         summary = {**summary, "runs": entries, "plots": []}
-        if rollouts and not getattr(args, "no_plot", False):
-            summary["plots"] = plots(writer.folder, rollouts)
+        plotting = bool(rollouts) and not getattr(args, "no_plot", False)
+        if plotting:  # drawn by the forked process while the replay is written here
+            drawing.send((writer.tmp, rollouts))
         shown = list(rollouts.values())[: None if replay_all else 1]
         if html is not None and shown:
             summary["html"] = str(html.absolute()) if external else "replay.html"
             write_replay(shown, html if external else writer.folder / "replay.html")
+        if plotting:
+            summary["plots"] = drawing.result()
         summary = writer.commit(summary)
     if args.json:
         print(to_json(summary))

@@ -128,7 +128,7 @@ def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: 
 def run(args) -> int:
     """``run`` (--controller, default augmented-pd) and ``compare`` (--controllers, a comma
     list): check everything, simulate, and write the results folder."""
-    from manitrack.adaptive_report import adaptive_summary, parameter_lines, plot_parameters
+    from manitrack.adaptive_report import adaptive_summary, parameter_figures, parameter_lines
     from manitrack.cases.arm import each_run, prepare
     from manitrack.report import plot_results, plot_run
     from manitrack.viz.replay import REPLAYED, write_html
@@ -172,4 +172,4 @@ def run(args) -> int:
         args, command=command, out=results_folder(args, command, setup.robot.name),
         summary=summary, runs=runs, columns=TABLE_COLUMNS, keep=keep,
         write_replay=lambda runs, path: write_html([run.replay for run in runs], path),
-        plots=lambda folder, ros: plot_results(folder, ros) + plot_parameters(folder, ros))
+        plots=lambda folder, ros: plot_results(folder, ros, more=parameter_figures))
