@@ -67,3 +67,28 @@ def test_destinations_are_checked_before_any_work(tmp_path, capsys, monkeypatch,
     assert main([*RUN, *argv]) == 2
     assert message in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_plots_drawn_in_their_process_and_their_error_leaves_the_folder_as_it_was(
+        tmp_path, capsys, monkeypatch):
+    import manitrack.report as report
+    from manitrack.errors import ResultsError
+
+    out = tmp_path / "res"
+    assert main([*RUN, "--out", str(out), "--json"]) == 0  # the real plots, drawn by forks
+    assert sorted(load_summary(out)["plots"]) == sorted(p.name for p in out.glob("*.png"))
+    assert {"joint_error.png", "torque.png"} <= {p.name for p in out.glob("*.png")}
+    before = sorted((p.name, p.read_bytes()) for p in out.iterdir())
+    capsys.readouterr()
+
+    def fails(folder, rollouts, more=None):  # in the forked process: a plot that cannot be drawn
+        (Path(folder) / "half.png").write_bytes(b"half a plot")
+        raise ResultsError("the plot could not be drawn")
+
+    monkeypatch.setattr(report, "plot_results", fails)
+    assert main([*RUN, "--out", str(out), "--overwrite"]) == 2  # its error, as one line
+    assert "the plot could not be drawn" in capsys.readouterr().err
+    assert sorted((p.name, p.read_bytes()) for p in out.iterdir()) == before  # nothing lost
+    assert not list(tmp_path.glob(".res.*"))  # nor left beside it
+    with pytest.raises(ChildProcessError):  # the plotting process ended and was waited for
+        os.waitpid(-1, os.WNOHANG)

@@ -28,11 +28,9 @@ def adaptive_summary(rollout) -> dict:
     cfg = rollout.meta.get("controller_config") or {}
     theta = rollout.theta_hat[-1]
     active = rollout.arrays.get("projection_active")
-    out: dict = {
-        "adapt": cfg.get("adapt"),
-        "projection_active": bool(active.any()) if active is not None else None,
-        "projection_active_steps": int(active.sum()) if active is not None else None,
-    }
+    out: dict = {"adapt": cfg.get("adapt"),
+                 "projection_active": None if active is None else bool(active.any()),
+                 "projection_active_steps": None if active is None else int(active.sum())}
     if cfg.get("adapt") == "payload":
         m = float(theta[0])
         out["payload_mass_estimate_kg"] = m
@@ -43,10 +41,8 @@ def adaptive_summary(rollout) -> dict:
             out["payload_mass_true_kg"] = true
     else:
         names = cfg.get("parameters") or []
-        out["link_mass_estimates_kg"] = {
-            names[k].rsplit(".", 1)[0]: float(theta[k]) for k in range(0, len(theta), 10)
-            if k < len(names)
-        }
+        out["link_mass_estimates_kg"] = {names[k].rsplit(".", 1)[0]: float(theta[k])
+                                         for k in range(0, min(len(theta), len(names)), 10)}
     return out
 
 
@@ -84,7 +80,6 @@ def parameter_figures(rollouts: dict) -> dict:
     (empty without an adaptive run): the payload mass and centre of mass estimates against time
     (true value dashed when the plant's is known), or each link's mass for ``--adapt all``."""
     from manitrack.report import _fixed, _outside, plot_run, pyplot
-    from manitrack.report import _line as line
 
     runs = [plot_run(ro, more=lambda r, n=n: parameter_lines(r, n)) for n, ro in rollouts.items()]
     if not (runs := [ro for ro in runs if ro.lines.get("parameters")]):
@@ -95,7 +90,7 @@ def parameter_figures(rollouts: dict) -> dict:
         for ro in runs:
             cfg = ro.meta.get("controller_config") or {}
             for panel, label, kw, t, y in ro.lines["parameters"]:
-                line((ax_m, ax_c)[panel], t, y, log=False, label=label, **kw)
+                (ax_m, ax_c)[panel].plot(t, y, label=label, **kw)
             if cfg.get("adapt") == "payload":
                 true = _true_payload(ro)
                 if true is not None:  # a point mass at the frame origin

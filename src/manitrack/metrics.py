@@ -104,9 +104,7 @@ def fit_exponential_rate(
     t = np.asarray(t, dtype=float)
     W = np.asarray(W, dtype=float)
     if t.ndim != 1 or W.shape != t.shape:
-        raise ResultsError(
-            f"t {t.shape} and W {W.shape} must be 1-D arrays of the same length"
-        )
+        raise ResultsError(f"t {t.shape} and W {W.shape} must be 1-D arrays of the same length")
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise ResultsError("t must be finite and strictly increasing [s]")
     if t.size < 3:
@@ -120,8 +118,7 @@ def fit_exponential_rate(
             raise ResultsError(f"window must be finite with t_start < t_end [s], got {window!r}")
         if tb < t[0] or ta > t[-1]:
             raise ResultsError(
-                f"window [{ta:g}, {tb:g}] s does not overlap the run [{t[0]:g}, {t[-1]:g}] s"
-            )
+                f"window [{ta:g}, {tb:g}] s does not overlap the run [{t[0]:g}, {t[-1]:g}] s")
         sel = (t >= ta) & (t <= tb) & np.isfinite(W) & (W > 0)
         if np.count_nonzero(sel) < 3:
             return _no_fit(
@@ -197,14 +194,11 @@ def _effort_limits(rollout: Rollout, nv: int, effort_limit: Any) -> tuple[np.nda
         lim = np.array([np.inf if x is None else float(x) for x in raw], dtype=float)
         source = "rollout.meta (the plant's effort limits)"
     if lim.shape != (nv,):
-        raise ResultsError(
-            f"effort limits have shape {lim.shape}, expected ({nv},): one per joint "
-            f"({source})"
-        )
+        raise ResultsError(f"effort limits have shape {lim.shape}, expected ({nv},): one per "
+                           f"joint ({source})")
     if np.any(np.isnan(lim)) or np.any(lim <= 0):
-        raise ResultsError(
-            f"effort limits must be > 0 [N m] (inf: unlimited), got {lim} ({source})"
-        )
+        raise ResultsError(f"effort limits must be > 0 [N m] (inf: unlimited), got {lim} "
+                           f"({source})")
     return lim, source
 
 
@@ -215,12 +209,8 @@ def _validated(rollout: Rollout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     if missing:
         raise ResultsError(
             f"the rollout lacks arrays {missing} (it has {sorted(rollout.arrays)}): was it "
-            "written by manitrack.simulate?"
-        )
-    t = np.asarray(rollout.t, dtype=float)
-    e = np.asarray(rollout.e, dtype=float)
-    phi = np.asarray(rollout.phi, dtype=float)
-    tau = np.asarray(rollout.torque, dtype=float)
+            "written by manitrack.simulate?")
+    t, e, phi, tau = (np.asarray(rollout.arrays[k], float) for k in ("t", "e", "phi", "torque"))
     if t.ndim != 1 or t.size < 2:
         raise ResultsError(f"the rollout needs at least 2 time samples, it has {t.size}")
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
@@ -228,8 +218,7 @@ def _validated(rollout: Rollout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     if e.ndim != 2 or tau.shape != e.shape or phi.shape != t.shape:
         raise ResultsError(
             f"inconsistent rollout shapes: e {e.shape}, torque {tau.shape} (both (N, nv)), "
-            f"phi {phi.shape} (N,)"
-        )
+            f"phi {phi.shape} (N,)")
     return t, e, phi, tau
 
 
@@ -262,8 +251,7 @@ def compute_metrics(
     if not (np.isfinite(transient) and 0.0 <= transient < T):
         raise ResultsError(
             f"transient {transient!r} s must be >= 0 and shorter than the run ({T:g} s): pass a "
-            "smaller transient"
-        )
+            "smaller transient")
     lim, lim_source = _effort_limits(rollout, nv, effort_limit)
 
     meta = rollout.meta
@@ -271,23 +259,15 @@ def compute_metrics(
     names = meta.get("dof_names") or robot_meta.get("joint_names") or [f"dof{i}"
                                                                         for i in range(nv)]
     out: dict[str, Any] = {
-        "kind": meta.get("kind", "joint"),
-        "controller": meta.get("controller"),
-        "label": meta.get("label"),
-        "robot": robot_meta.get("name"),
-        "dof_names": list(names),
-        "n_samples": int(t.size),
-        "duration_s": T,
-        "transient_s": transient,
-        "diverged": rollout.diverged,
-        "diverged_reason": meta.get("reason"),
-    }
+        "kind": meta.get("kind", "joint"), "controller": meta.get("controller"),
+        "label": meta.get("label"), "robot": robot_meta.get("name"), "dof_names": list(names),
+        "n_samples": int(t.size), "duration_s": T, "transient_s": transient,
+        "diverged": rollout.diverged, "diverged_reason": meta.get("reason")}
 
     # errors: |e| = dist(q, r), the logged ``error``
     e_norm = (np.asarray(rollout.error, dtype=float) if "error" in rollout.arrays
               else np.linalg.norm(e, axis=1))
     after, final = t >= t[0] + transient, _final(t)
-    ta = t[after]
     for window, sel in (("", slice(None)), ("_after_transient", after)):
         for unit, x, number in (("rad", e_norm, float), ("per_dof_rad", np.abs(e), _floats)):
             out[f"rms_error{window}_{unit}"] = number(_rms(t[sel], x[sel] ** 2))
@@ -300,10 +280,9 @@ def compute_metrics(
     has_ee = "ee_pos" in rollout.arrays and "ee_pos_ref" in rollout.arrays
     d = (np.linalg.norm(np.asarray(rollout.ee_pos) - np.asarray(rollout.ee_pos_ref), axis=1)
          if has_ee else np.full(t.size, np.nan))
-    out["ee_rms_error_m"] = float(_rms(t, d**2))
-    out["ee_max_error_m"] = float(np.max(d))
-    out["ee_rms_error_after_transient_m"] = float(_rms(ta, d[after] ** 2))
-    out["ee_note"] = None if has_ee else "the rollout has no ee_pos / ee_pos_ref arrays"
+    out.update(ee_rms_error_m=float(_rms(t, d**2)), ee_max_error_m=float(np.max(d)),
+               ee_rms_error_after_transient_m=float(_rms(t[after], d[after] ** 2)),
+               ee_note=None if has_ee else "the rollout has no ee_pos / ee_pos_ref arrays")
 
     if "ee_quat_ref" in rollout.arrays:  # a run along an end-effector reference
         out.update(ee_pose_metrics(rollout, transient))
@@ -311,12 +290,10 @@ def compute_metrics(
     # convergence rate of W_total (phi where a rollout has no W_total)
     W = np.asarray(rollout.W_total, dtype=float) if "W_total" in rollout.arrays else phi
     fit = fit_exponential_rate(t, W, exp_window)
-    out["exp_rate_per_s"] = float(fit.rate)
-    out["exp_rate_fit_r2"] = float(fit.r2)
-    out["exp_rate_window_s"] = [float(fit.window[0]), float(fit.window[1])]
-    out["exp_rate_note"] = fit.reason if fit.reason is not None else fit.note
-    out["W_total_floor"] = float(fit.floor)
-    out["phi_initial"] = float(phi[0])
+    out.update(exp_rate_per_s=float(fit.rate), exp_rate_fit_r2=float(fit.r2),
+               exp_rate_window_s=_floats(fit.window),
+               exp_rate_note=fit.reason if fit.reason is not None else fit.note,
+               W_total_floor=float(fit.floor), phi_initial=float(phi[0]))
 
     # torques
     out["torque_rms_Nm"] = float(_rms(t, np.sum(tau**2, axis=1)))

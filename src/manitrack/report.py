@@ -9,6 +9,7 @@ while they simulate, and a second one for half of the figures where a second CPU
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pickle
@@ -48,13 +49,13 @@ def _save_png(fig, path: Path) -> str:
     return path.name
 
 
-class Forked:
-    """``work(payload)`` in a process forked now: what it does first (``prepare()``) runs while
-    the caller goes on; :meth:`send` hands it the payload (pickled), :meth:`result` returns what
-    ``work`` returned or raises what it raised. Leaving the ``with`` block ends the process (a
-    SIGKILL if it is still drawing: the caller's error stands, its folder is not written to)."""
+class Forked(contextlib.AbstractContextManager):
+    """``work(payload)`` in a process forked now, which imports matplotlib while the caller goes
+    on; :meth:`send` hands it the payload (pickled), :meth:`result` returns what ``work``
+    returned or raises what it raised. Leaving the ``with`` block ends the process (a SIGKILL
+    after an error: the caller's error stands, and nothing more is written)."""
 
-    def __init__(self, work: Callable[[Any], Any], prepare: Callable[[], Any] = lambda: None):
+    def __init__(self, work: Callable[[Any], Any]):
         (r_in, self.w), (self.r, w_out) = os.pipe(), os.pipe()
         self.pid = os.fork()
         if self.pid:
@@ -62,23 +63,19 @@ class Forked:
             return
         try:  # the child: never returns (os._exit), so no caller's cleanup runs twice
             os.close(self.w), os.close(self.r)
-            prepare()
+            pyplot()
             with os.fdopen(r_in, "rb") as fh:
-                payload = fh.read()
-            if payload:  # (nothing sent: the caller gave up)
+                payload = fh.read()  # b"": nothing sent, the caller gave up
+            try:
+                data = pickle.dumps((True, work(pickle.loads(payload)))) if payload else b""
+            except BaseException as exc:  # noqa: BLE001 - raised in the caller instead
                 try:
-                    out = (True, work(pickle.loads(payload)))
-                    data = pickle.dumps(out)
-                except BaseException as exc:  # noqa: BLE001 - raised in the caller instead
-                    out = (False, exc)
-                    try:
-                        data = pickle.dumps(out)
-                        pickle.loads(data)
-                    except Exception:  # an exception that does not survive pickling
-                        data = pickle.dumps((False, RuntimeError("".join(
-                            traceback.format_exception(exc)))))
-                with os.fdopen(w_out, "wb") as fh:
-                    fh.write(data)
+                    pickle.loads(data := pickle.dumps((False, exc)))
+                except Exception:  # an exception that does not survive pickling
+                    data = pickle.dumps((False, RuntimeError("".join(
+                        traceback.format_exception(exc)))))
+            with os.fdopen(w_out, "wb") as fh:
+                fh.write(data)
         finally:
             os._exit(0)
 
@@ -100,9 +97,6 @@ class Forked:
             raise out
         return out
 
-    def __enter__(self) -> Forked:
-        return self
-
     def __exit__(self, *exc) -> None:
         for fd in (self.w, self.r):
             if fd is not None:
@@ -111,24 +105,6 @@ class Forked:
             if exc[0] is not None:
                 os.kill(self.pid, 9)  # SIGKILL: nothing more goes into the folder
             os.waitpid(self.pid, 0)
-
-
-def save_figures(out: Path, jobs: dict) -> list[str]:
-    """Draw each ``name: build()`` of ``jobs`` (a Figure, or None for none) into ``out/name``
-    atomically; every second one in a forked process where a second CPU is free. Returns the
-    names of the files written, in the order of ``jobs``."""
-    def draw(names):
-        return [name for name in names if (fig := jobs[name]()) is not None
-                and _save_png(fig, Path(out) / name)]
-
-    names = list(jobs)
-    if len(names) < 2 or len(os.sched_getaffinity(0)) < 2:
-        return draw(names)
-    with Forked(draw) as other:
-        other.send(names[1::2])
-        mine = draw(names[::2])
-        theirs = other.result()
-    return [name for name in names if name in mine or name in theirs]
 
 
 def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
@@ -163,37 +139,27 @@ def _outside(ax_or_fig, **kw):
     return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw)
 
 
-def _colors(rollouts: dict) -> list:
-    """Each run's colour: its law's, or matplotlib's colour cycle when a run is no law."""
-    if all(name in LAW_COLORS for name in rollouts):
-        return list(map(hex_color, colors_for(list(rollouts))))
-    return [f"C{k % 10}" for k in range(len(rollouts))]
-
-
 def _style(k: int, n: int, lw: float = 1.0) -> dict:
     """Run k of n: line style ``STYLES[k % 4]``, and earlier runs drawn wider (``lw`` to 2.5
     ``lw``), so that a run identical to an earlier one leaves it visible at both edges."""
     return {"ls": STYLES[k % len(STYLES)], "lw": lw * (1 + 1.5 * (n - 1 - k) / max(1, n - 1))}
 
 
-def _line(ax, t, y, *, log: bool, **kw):
-    """One line of :func:`decimate`'d ``(t, y)`` (log scale: + TINY, so that zero shows; minor
-    ticks at 2 and 5)."""
-    from matplotlib.ticker import LogLocator
-
-    (ax.semilogy if log else ax.plot)(t, y + TINY if log else y, **kw)
-    if log:
-        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
-
-
 def _runs(ax, rollouts: dict, values, *, log: bool, lw: float = 1.0, mark: bool = True) -> None:
     """A line of ``values(rollout)`` per run (or its :class:`PlotRun`'s line named ``values``):
-    its law's colour, its :func:`_style`, its name."""
-    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), _colors(rollouts),
-                                                strict=True)):
+    its law's colour (matplotlib's colour cycle when a run is no law), its :func:`_style`, its
+    name; on a log scale, y + TINY (so that zero shows), minor ticks at 2 and 5."""
+    from matplotlib.ticker import LogLocator
+
+    colors = (list(map(hex_color, colors_for(list(rollouts)))) if all(
+        name in LAW_COLORS for name in rollouts) else [f"C{k % 10}" for k in range(len(rollouts))])
+    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), colors, strict=True)):
         t, y = ro.lines[values] if isinstance(values, str) else decimate(ro.t, values(ro))
-        _line(ax, t, y, log=log, color=color, **_style(k, len(rollouts), lw),
-              label=name + (" (diverged)" if mark and ro.diverged else ""))
+        (ax.semilogy if log else ax.plot)(
+            t, y + TINY if log else y, color=color, **_style(k, len(rollouts), lw),
+            label=name + (" (diverged)" if mark and ro.diverged else ""))
+    if log:
+        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
     ax.grid(True, which="both", alpha=0.3)
 
 
@@ -312,6 +278,17 @@ def figures(rollouts: dict) -> dict:
 
 def plot_results(out: Path, rollouts: dict, more=None) -> list[str]:
     """Write the comparison plots (see the module docstring) of Rollouts or :class:`PlotRun`
-    objects, and the figures ``more(rollouts)`` gives by name (:func:`save_figures`); returns
-    the file names."""
-    return save_figures(out, {**figures(rollouts), **(more(rollouts) if more else {})})
+    objects and the figures ``more(rollouts)`` builds by name, each atomically, every second
+    one by a forked process where a second CPU is free; returns the file names."""
+    jobs = {**figures(rollouts), **(more(rollouts) if more else {})}
+    names = list(jobs)
+
+    def draw(names):
+        return [_save_png(jobs[name](), Path(out) / name) for name in names]
+
+    if len(names) < 2 or len(os.sched_getaffinity(0)) < 2:
+        return draw(names)
+    with Forked(draw) as other:
+        other.send(names[1::2])
+        mine, theirs = draw(names[::2]), other.result()
+    return [name for name in names if name in mine + theirs]

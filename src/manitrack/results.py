@@ -138,21 +138,20 @@ def _check_name(path: Path, option: str, what: str) -> Path:
     return path
 
 
-def check_writable_file(path: str | os.PathLike, option: str = "--html",
-                        suffixes: Sequence[str] = (".html", ".htm")) -> Path:
-    """Refuse, before any work, a file that cannot be written (a folder, a read-only place)."""
-    path = _check_name(Path(path), option, "file")
-    if suffixes and path.suffix.lower() not in suffixes:
-        raise ResultsError(f"{option} {path}: the file name must end in {' or '.join(suffixes)}")
+def check_writable_file(path: str | os.PathLike) -> Path:
+    """Refuse, before any work, an --html file that cannot be written (a folder, read-only)."""
+    path = _check_name(Path(path), "--html", "file")
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise ResultsError(f"--html {path}: the file name must end in .html or .htm")
     if path.is_dir():
-        raise ResultsError(f"{option} {path} is a folder; give a file name such as "
-                           f"{path / ('replay' + suffixes[0])}")
+        raise ResultsError(f"--html {path} is a folder; give a file name such as "
+                           f"{path / 'replay.html'}")
     base = _nearest_existing(path.parent)
     if not base.is_dir():
-        raise ResultsError(f"{option} {path}: {base} is a file, not a folder")
+        raise ResultsError(f"--html {path}: {base} is a file, not a folder")
     target = path if path.exists() else base
     if not os.access(target, os.W_OK) or (target is base and not os.access(base, os.X_OK)):
-        raise ResultsError(f"{option} {path}: {target} is not writable; choose another place")
+        raise ResultsError(f"--html {path}: {target} is not writable; choose another place")
     return path
 
 
@@ -166,8 +165,7 @@ def check_destination(dest: str | os.PathLike, option: str = "--out") -> Path:
     if _contents(dest) and read_summary(dest) is None:
         raise ResultsError(
             f"{option} {dest} is a folder that manitrack did not write (no {SUMMARY} with a "
-            "'format' key); it would be replaced whole. Choose another --out, or empty it"
-        )
+            "'format' key); it would be replaced whole. Choose another --out, or empty it")
     base = _nearest_existing(dest if dest.is_dir() else dest.parent)
     if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
         raise ResultsError(f"{option} {dest}: {base} is not a writable folder; choose another "
@@ -188,8 +186,7 @@ def load_summary(folder: str | os.PathLike) -> dict[str, Any]:
     if not path.is_file():
         raise ResultsError(
             f"{folder} has no {SUMMARY}: it is not a complete manitrack results folder (an "
-            "interrupted run, or another folder). Re-run the command that writes it"
-        )
+            "interrupted run, or another folder). Re-run the command that writes it")
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -219,16 +216,13 @@ def load_summary(folder: str | os.PathLike) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- the lock
-class Claim:
+class Claim(contextlib.AbstractContextManager):
     """A destination folder taken by :func:`claim`: it exists and this process holds its lock;
     :meth:`release` (or the ``with`` block's end) lets it go, removing the folders it created
     if still empty."""
 
     def __init__(self, path: Path, fd: int, created: list[Path]):
         self.path, self.fd, self.created = path, fd, created
-
-    def __enter__(self) -> Claim:
-        return self
 
     def __exit__(self, *exc) -> None:
         self.release()

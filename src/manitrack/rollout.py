@@ -58,9 +58,7 @@ class Rollout:
                 v = np.array(v, copy=True)  # a read-only copy, of any dtype
                 v.setflags(write=False)
             if v.shape[:1] != (n,):
-                raise ResultsError(
-                    f"rollout array {k!r} has {v.shape[:1]} samples, but t has {n}"
-                )
+                raise ResultsError(f"rollout array {k!r} has {v.shape[:1]} samples, but t has {n}")
             frozen[k] = v
         object.__setattr__(self, "arrays", frozen)
         object.__setattr__(self, "meta", json.loads(json.dumps(dict(self.meta))))
@@ -80,12 +78,8 @@ class Rollout:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write a compressed ``.npz`` atomically and return its path."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        meta = dict(self.meta)
-        meta["format"] = FORMAT
-        return write_atomic(path, lambda fh: savez_compressed(
+        meta = {**self.meta, "format": FORMAT}
+        return write_atomic(Path(path).with_suffix(".npz"), lambda fh: savez_compressed(
             fh, {"__meta__": np.array(json.dumps(meta)), **self.arrays}))
 
     @classmethod
@@ -95,8 +89,7 @@ class Rollout:
         if not path.is_file():
             raise ResultsError(
                 f"no rollout file at {path}: pass a .npz written by 'manitrack run' or "
-                "'manitrack compare' (or the results folder that holds them)"
-            )
+                "'manitrack compare' (or the results folder that holds them)")
         try:
             arrays = load_npz(path, ResultsError, str(path))
             if "__meta__" not in arrays:
@@ -109,8 +102,7 @@ class Rollout:
         if meta.get("format") != FORMAT:
             raise ResultsError(
                 f"{path} has format {meta.get('format')!r}; this manitrack reads {FORMAT!r}: "
-                "re-run it with this version"
-            )
+                "re-run it with this version")
         return cls(arrays=arrays, meta=meta)
 
 

@@ -80,15 +80,13 @@ def _reference_on(reference, t: np.ndarray, space) -> tuple[np.ndarray, ...]:
         raise ConfigurationError(
             f"the reference has {have} samples (up to t = {(have - 1) * dt:.4g} s on the control "
             f"grid) but the run needs {n} (to t = {t[-1]:.4g} s): simulate at most "
-            f"{(have - 1) * dt:.4g} s, or extend the reference"
-        )
+            f"{(have - 1) * dt:.4g} s, or extend the reference")
     r, r_dot, r_ddot = (np.ascontiguousarray(a[:n]) for a in arrays)
     want = ((n, *space.shape), (n, space.nv), (n, space.nv))
     if (r.shape, r_dot.shape, r_ddot.shape) != want:
         raise ConfigurationError(
             f"reference arrays have shapes {r.shape}, {r_dot.shape}, {r_ddot.shape}; expected "
-            f"{want[0]}, {want[1]}, {want[2]} on the control grid ({space.name})"
-        )
+            f"{want[0]}, {want[1]}, {want[2]} on the control grid ({space.name})")
     return r, r_dot, r_ddot
 
 
@@ -194,8 +192,7 @@ def simulate(
         raise ConfigurationError(
             f"the controller {controller.name!r} is built for {space.name}, but the plant "
             f"{type(plant).__name__} simulates {plant_space.name}: build both from the same "
-            "robot (or space)"
-        )
+            "robot (or space)")
     t = control_grid(duration, dt_control)
     n, every = len(t), int(log_every)
     if every != log_every or every < 1:
@@ -208,22 +205,19 @@ def simulate(
             f"{n} control steps ({duration:g} s at {dt_control:g} s) need about "
             f"{need / 1e9:.2f} GB for the reference and the log, over the limit of "
             f"{max_memory_bytes / 1e9:.2f} GB: log every N-th step (log_every / --log-every), "
-            "shorten the run, or raise max_memory_bytes"
-        )
+            "shorten the run, or raise max_memory_bytes")
     r, r_dot, r_ddot = _reference_on(reference, t, space)
     k = int(round(dt_control / plant.dt))
     if k < 1 or abs(k * plant.dt - dt_control) > 1e-9 * dt_control:
         raise ConfigurationError(
-            f"the plant step {plant.dt} s must divide the control period {dt_control} s"
-        )
+            f"the plant step {plant.dt} s must divide the control period {dt_control} s")
     if (realism.noise_q or realism.noise_qdot) and rng is None:
         raise ManitrackError("measurement noise needs a seeded rng (np.random.default_rng(seed))")
     effort_limit = np.asarray((plant_space or space).effort_limit, dtype=float)
     if realism.saturate and not np.isfinite(effort_limit).any():
         raise ConfigurationError(
             f"saturate needs effort limits, and {type(plant).__name__} has none: pass "
-            "effort_limit= [N m] to the plant"
-        )
+            "effort_limit= [N m] to the plant")
     if divergence_bound is None:
         divergence_bound = np.pi if space.kind == "joint" else np.inf
 
@@ -333,22 +327,14 @@ def simulate(
     rollout = finish_rollout(
         controller, t[grid], Q, V, r[grid], r_dot[grid], r_ddot[grid], tau,
         meta={
-            **(meta or {}),
-            **certificate,
-            "controller": controller.name,
-            "plant": type(plant).__name__,
-            "dt_control": dt_control,
-            "dt_plant": plant.dt,
-            "log_every": every,
-            "duration_requested_s": float(duration),
-            "realism": realism.describe(),
-            "diverged": reason is not None,
-            "reason": reason,
+            **(meta or {}), **certificate, "controller": controller.name,
+            "plant": type(plant).__name__, "dt_control": dt_control, "dt_plant": plant.dt,
+            "log_every": every, "duration_requested_s": float(duration),
+            "realism": realism.describe(), "diverged": reason is not None, "reason": reason,
             "wall_time_s": wall,
             "cpu_time_s": cpu,  # the loop's CPU time (thread): steadier than wall under load
             "controller_config": controller.describe(),
-            "effort_limit": [float(x) if np.isfinite(x) else None for x in effort_limit],
-        },
+            "effort_limit": [float(x) if np.isfinite(x) else None for x in effort_limit]},
         extras=extras,
     )
     if reason is not None and raise_on_divergence:
@@ -395,13 +381,7 @@ def robot_meta(robot) -> dict:
     return {
         "spec": (robot.name if kind == "registry" and Path(where).parent in registry_dirs()
                  else where),
-        "source": robot.source,
-        "name": robot.name,
-        "joint_names": list(robot.joint_names),
-        "nq": robot.nq,
-        "nv": robot.nv,
-        "locked_joints": dict(robot.locked_joints),
-        "package_dirs": list(robot.package_dirs),
-        "ee_frame": robot.ee_frame,
-        "effort_limit": [float(x) if np.isfinite(x) else None for x in robot.effort_limit],
-    }
+        "source": robot.source, "name": robot.name, "joint_names": list(robot.joint_names),
+        "nq": robot.nq, "nv": robot.nv, "locked_joints": dict(robot.locked_joints),
+        "package_dirs": list(robot.package_dirs), "ee_frame": robot.ee_frame,
+        "effort_limit": [float(x) if np.isfinite(x) else None for x in robot.effort_limit]}

@@ -10,6 +10,7 @@ import re
 import sys
 import textwrap
 from collections.abc import Callable, Iterable
+from itertools import groupby
 from pathlib import Path
 from typing import Any
 
@@ -27,17 +28,12 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _fill_text(self, text: str, width: int, indent: str) -> str:
         """Refills each paragraph of prose to the terminal; indented lines (examples) stay."""
-        lines, prose = [], []
-        for line in [*plain(text).splitlines(), ""]:
-            if line.strip() and not line.startswith(" "):
-                prose.append(line)
-                continue
-            if prose:
-                lines.append(textwrap.fill(" ".join(prose), width, initial_indent=indent,
-                                           subsequent_indent=indent))
-                prose = []
-            lines.append(indent + line if line.strip() else "")
-        return "\n".join(lines[:-1])
+        lines = []
+        for prose, run in groupby(plain(text).splitlines(), lambda s: s[:1] not in ("", " ")):
+            lines += [textwrap.fill(" ".join(run), width, initial_indent=indent,
+                                    subsequent_indent=indent)] if prose else [
+                indent + line if line.strip() else "" for line in run]
+        return "\n".join(lines)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = plain(action.help)
@@ -172,7 +168,7 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     Returns 3 if a run diverged (its partial log saved like any other), else 0.
     """
     from manitrack.metrics import compute_metrics
-    from manitrack.report import Forked, pyplot
+    from manitrack.report import Forked
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
 
     # --html FILE, bare --html (<out>/replay.html) or none
@@ -181,7 +177,7 @@ def write_results(args, *, command: str, out: Path, summary: dict,
         check_writable_file(Path(args.html))
     with (ResultsWriter(out, kind=command, overwrite=args.overwrite,
                         default=not args.out) as writer,  # claimed and locked
-          Forked(lambda job: plots(*job), prepare=pyplot) as drawing):  # (before any thread)
+          Forked(lambda job: plots(*job) if job[1] else []) as drawing):  # (before any thread)
         if writer.dest != out:
             print(f"manitrack {command}: {out} holds results: writing {writer.dest}/",
                   file=sys.stderr)
@@ -203,15 +199,13 @@ def write_results(args, *, command: str, out: Path, summary: dict,
             rollouts[label] = keep(ro)
             del ro  # (not held while runs() simulates the next run)
         summary = {**summary, "runs": entries, "plots": []}
-        plotting = bool(rollouts) and not getattr(args, "no_plot", False)
-        if plotting:  # drawn by the forked process while the replay is written here
-            drawing.send((writer.tmp, rollouts))
+        # the plots: drawn by the forked process while the replay is written here
+        drawing.send((writer.tmp, {} if getattr(args, "no_plot", False) else rollouts))
         shown = list(rollouts.values())[: None if replay_all else 1]
         if html is not None and shown:
             summary["html"] = str(html.absolute()) if external else "replay.html"
             write_replay(shown, html if external else writer.folder / "replay.html")
-        if plotting:
-            summary["plots"] = drawing.result()
+        summary["plots"] = drawing.result()
         summary = writer.commit(summary)
     if args.json:
         print(to_json(summary))

@@ -150,10 +150,8 @@ def run(args) -> int:
             print(f"manitrack {command}: {setup.robot.name} on {exp.plant}, {exp.trajectory} "
                   f"reference, {exp.duration:g} s at {1 / exp.dt_control:g} Hz; "
                   f"controllers: {', '.join(exp.controllers)}", file=sys.stderr)
-        first = True  # (not enumerate: it would hold the last run while the next simulates)
         for label, ro in each_run(exp, progress=progress_enabled(args), setup=setup):
-            if first:
-                first = False
+            if "reference" not in summary:  # the first run
                 summary["plant_report"] = ro.meta.get("plant_report")
                 summary["reference"] = ro.meta.get("reference")  # its durations when retimed
                 ee_reference = ro.meta.get("ee_reference")
