@@ -338,8 +338,7 @@ def ee_pose_metrics(rollout: Rollout, transient: float) -> dict[str, Any]:
     pos = 1e3 * np.linalg.norm(np.asarray(a["ee_pos"]) - np.asarray(a["ee_pos_ref"]), axis=1)
     rot = np.degrees(quaternion_angle(np.asarray(a["ee_quat_ref"], float),
                                       np.asarray(a["ee_quat"], float)))
-    after = t >= t[0] + transient
-    final = _final(t)
+    after, final = t >= t[0] + transient, _final(t)
     out: dict[str, Any] = {}
     for name, x, unit in (("position", pos, "mm"), ("orientation", rot, "deg")):
         out[f"ee_rms_{name}_error_{unit}"] = float(_rms(t, x**2))

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from manitrack.errors import ResultsError
 from manitrack.metrics import quaternion_angle
 from manitrack.rollout import write_bytes_atomic
 from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
@@ -87,20 +88,18 @@ class Forked(contextlib.AbstractContextManager):
     def result(self) -> Any:
         with os.fdopen(self.r, "rb") as fh:
             data = fh.read()
-        self.r, status = None, os.waitpid(self.pid, 0)[1]
-        self.pid = 0
+        self.r, self.pid, status = None, 0, os.waitpid(self.pid, 0)[1]
         if not data:
-            raise RuntimeError(f"the plotting process ended without a result (wait status "
-                               f"{status}); nothing was written")
+            raise ResultsError(f"the plotting process ended without a result (wait status "
+                               f"{status}); nothing was saved")
         ok, out = pickle.loads(data)
         if not ok:
             raise out
         return out
 
     def __exit__(self, *exc) -> None:
-        for fd in (self.w, self.r):
-            if fd is not None:
-                os.close(fd)
+        for fd in {self.w, self.r} - {None}:
+            os.close(fd)
         if self.pid:
             if exc[0] is not None:
                 os.kill(self.pid, 9)  # SIGKILL: nothing more goes into the folder
@@ -121,9 +120,10 @@ def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
     finite = np.isfinite(y)
     lo = np.r_[np.where(finite, y, np.inf), np.full(pad, np.inf)].reshape(columns, size)
     hi = np.r_[np.where(finite, y, -np.inf), np.full(pad, -np.inf)].reshape(columns, size)
-    start = np.arange(columns) * size
-    idx = np.unique(np.r_[0, n - 1, start + lo.argmin(axis=1), start + hi.argmax(axis=1)])
-    idx = idx[idx < n]
+    pairs = np.sort(np.c_[lo.argmin(axis=1), hi.argmax(axis=1)], axis=1)  # in time order
+    idx = np.r_[0, (pairs + size * np.arange(columns)[:, None]).ravel(), n - 1]
+    idx = idx[idx < n]  # (not the padding)
+    idx = idx[np.r_[True, np.diff(idx) > 0]]  # each sample once
     return t[idx], y[idx]
 
 
@@ -281,14 +281,13 @@ def plot_results(out: Path, rollouts: dict, more=None) -> list[str]:
     objects and the figures ``more(rollouts)`` builds by name, each atomically, every second
     one by a forked process where a second CPU is free; returns the file names."""
     jobs = {**figures(rollouts), **(more(rollouts) if more else {})}
-    names = list(jobs)
 
     def draw(names):
         return [_save_png(jobs[name](), Path(out) / name) for name in names]
 
-    if len(names) < 2 or len(os.sched_getaffinity(0)) < 2:
-        return draw(names)
+    if len(jobs) < 2 or len(os.sched_getaffinity(0)) < 2:
+        return draw(list(jobs))
     with Forked(draw) as other:
-        other.send(names[1::2])
-        mine, theirs = draw(names[::2]), other.result()
-    return [name for name in names if name in mine + theirs]
+        other.send(list(jobs)[1::2])
+        mine, theirs = draw(list(jobs)[::2]), other.result()
+    return [name for name in jobs if name in mine + theirs]

@@ -374,9 +374,8 @@ class ResultsWriter:
         return self.tmp
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
-        """Save one run as ``<label>.npz`` (paths relative to the folder) and return the name.
-        It is written by a thread (zlib releases the GIL: the next run simulates meanwhile), one
-        at a time; a write error is raised by the next use of :attr:`folder` or :meth:`commit`."""
+        """Save one run as ``<label>.npz`` (paths relative to the folder) by a thread, one at a
+        time, and return its name; a write error is raised by the next folder or commit."""
         name = safe_name(label) + ".npz"
         path = self.folder / name  # (after the previous save)
         self.saving = self.saver.submit(save_portable, rollout, path, self.dest)

@@ -108,8 +108,7 @@ class Rollout:
 
 def savez_compressed(fh, arrays: Mapping[str, np.ndarray]) -> None:
     """``np.savez_compressed(fh, **arrays)``, the same bytes, with each large C-contiguous array
-    compressed straight from its buffer in 1 MB pieces (numpy copies it through two 16 MB
-    buffers, and zlib returns each piece's compressed bytes at once)."""
+    compressed straight from its buffer in 1 MB pieces (docs/results.md)."""
     fmt = np.lib.format
     with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
         for key, a in arrays.items():

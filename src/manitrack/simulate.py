@@ -49,8 +49,7 @@ class Realism:
             positive(getattr(self, name), name, zero=True)
         positive(self.inertia_scale, "inertia_scale")
 
-    def describe(self) -> dict:
-        return asdict(self)
+    describe = asdict  # -> dict of the fields
 
 
 #: a torque whose entries sum beyond this is "huge" (diverged) [N m]
@@ -65,8 +64,7 @@ def control_grid(duration: float, dt_control: float) -> np.ndarray:
     """The control grid t_k = k dt_control [s], k = 0 .. round(duration / dt_control)."""
     positive(duration, "duration", "[s]", error=ConfigurationError)
     positive(dt_control, "dt_control", "[s]", error=ConfigurationError)
-    n = int(round(duration / dt_control)) + 1
-    return np.arange(n) * dt_control
+    return np.arange(int(round(duration / dt_control)) + 1) * dt_control
 
 
 def _reference_on(reference, t: np.ndarray, space) -> tuple[np.ndarray, ...]:

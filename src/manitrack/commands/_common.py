@@ -44,9 +44,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def add_command(sub, name: str, *, help: str, description: str | None = None):
-    """A sub-command parser with the shared help style. It reads a word that starts with a minus
-    and a digit as a value ('--axis -1,0,0', '--initial-velocity -1e-3'), as Python 3.13's
-    argparse does (before it, only a plain number was: "expected one argument")."""
+    """A sub-command parser with the shared help style; it reads '-1,0,0' or '-1e-3' after an
+    option as its value (as Python 3.13's argparse does: '--axis -1,0,0'), not as an option."""
     p = sub.add_parser(name, help=help, description=description or help,
                        formatter_class=HelpFormatter)
     p._negative_number_matcher = re.compile(r"^-\.?\d")

@@ -256,9 +256,9 @@ class RobotModel:
         end effector) at configurations qs (N, nq)."""
         fid, m, d = self._frame_id(frame or self.ee_frame), self.pin_model, self._data
         pos, rot = np.empty((len(qs), 3)), np.empty((len(qs), 3, 3))
-        for i, q in enumerate(qs):
-            pin.framesForwardKinematics(m, d, q)
-            pos[i], rot[i] = d.oMf[fid].translation, d.oMf[fid].rotation
+        for i, q in enumerate(qs):  # the joints' placements, then this frame's only
+            pin.forwardKinematics(m, d, q)
+            pos[i], rot[i] = (oMf := pin.updateFramePlacement(m, d, fid)).translation, oMf.rotation
         return pos, rot
 
     def ee_positions(self, qs: np.ndarray) -> np.ndarray:
