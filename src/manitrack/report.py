@@ -54,15 +54,21 @@ class Forked(contextlib.AbstractContextManager):
     """``work(payload)`` in a process forked now, which imports matplotlib while the caller goes
     on; :meth:`send` hands it the payload (pickled), :meth:`result` returns what ``work``
     returned or raises what it raised. Leaving the ``with`` block ends the process (a SIGKILL
-    after an error: the caller's error stands, and nothing more is written)."""
+    after an error: the caller's error stands, and nothing more is written), as does the end of
+    the caller (Linux's PR_SET_PDEATHSIG)."""
 
     def __init__(self, work: Callable[[Any], Any]):
         (r_in, self.w), (self.r, w_out) = os.pipe(), os.pipe()
-        self.pid = os.fork()
+        parent, self.pid = os.getpid(), os.fork()
         if self.pid:
             os.close(r_in), os.close(w_out)
             return
         try:  # the child: never returns (os._exit), so no caller's cleanup runs twice
+            import ctypes
+
+            ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL: it ends with its parent
+            if os.getppid() != parent:  # (which ended before that)
+                return
             os.close(self.w), os.close(self.r)
             pyplot()
             with os.fdopen(r_in, "rb") as fh:

@@ -429,11 +429,8 @@ def _signals_held():
     finally:
         for s, handler in held.items():
             signal.signal(s, handler)
-        for s in pending[:1]:
-            if callable(held[s]):
-                held[s](s, None)
-            elif held[s] == signal.SIG_DFL:
-                signal.raise_signal(s)
+        for s in pending[:1]:  # delivered again: to its handler, or its default action
+            signal.raise_signal(s)
 
 
 def write_summary(folder: Path, kind: str, summary: Mapping[str, Any],

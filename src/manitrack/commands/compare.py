@@ -47,29 +47,21 @@ REALISTIC = {"payload": 1.0, "inertia_scale": 0.9, "plant_damping": True, "plant
 
 
 def register(sub) -> None:
-    p = add_command(
-        sub, "run",
-        help="run one tracking experiment",
-        description="Run one controller on a robot along a reference; print its metrics and "
-        "write a results folder (log .npz, summary.json, plots).",
-    )
+    p = add_command(sub, "run", help="run one tracking experiment",
+                    description="Run one controller on a robot along a reference; print its "
+                    "metrics and write a results folder (log .npz, summary.json, plots).")
     p.add_argument("--controller", choices=list(CONTROLLERS),
                    help="the law (default: augmented-pd, or the config file's controller)")
     add_experiment_args(p, command="run")
-    p.set_defaults(func=run)
-    p = add_command(
-        sub, "compare",
-        help="compare controllers (augmented PD, computed torque, PD + gravity, adaptive PD, "
-        "augmented PID, ...) on one robot",
-        description="Run several controllers on the same robot, reference, plant and mismatch; "
-        "print a table of metrics and write a results folder (one .npz log per controller, "
-        "summary.json, PNG plots).",
-    )
+    p = add_command(sub, "compare", help="compare controllers (augmented PD, computed torque, PD "
+                    "+ gravity, adaptive PD, augmented PID, ...) on one robot",
+                    description="Run several controllers on the same robot, reference, plant "
+                    "and mismatch; print a table of metrics and write a results folder (one .npz "
+                    "log per controller, summary.json, PNG plots).")
     p.add_argument("--controllers", dest="controller_list",
                    help=f"comma list of {', '.join(CONTROLLERS)} (default: "
                    f"{', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
-    p.set_defaults(func=run)
 
 
 def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
@@ -87,6 +79,7 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
         "URDF gives none: --no-typical-losses turns them off), saturation, noise 1e-4 rad / "
         "1e-3 rad/s")
     add_output_args(p, command=command)
+    p.set_defaults(func=run)
 
 
 def parse_gains(items: list[str]) -> dict:
