@@ -66,7 +66,8 @@ class Forked(contextlib.AbstractContextManager):
         try:  # the child: never returns (os._exit), so no caller's cleanup runs twice
             import ctypes
 
-            ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL: it ends with its parent
+            with contextlib.suppress(AttributeError):  # (Linux only)
+                ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL: ends with its parent
             if os.getppid() != parent:  # (which ended before that)
                 return
             os.close(self.w), os.close(self.r)
@@ -291,7 +292,7 @@ def plot_results(out: Path, rollouts: dict, more=None) -> list[str]:
     def draw(names):
         return [_save_png(jobs[name](), Path(out) / name) for name in names]
 
-    if len(jobs) < 2 or len(os.sched_getaffinity(0)) < 2:
+    if len(jobs) < 2 or (os.cpu_count() or 1) < 2:
         return draw(list(jobs))
     with Forked(draw) as other:
         other.send(list(jobs)[1::2])
