@@ -10,6 +10,7 @@ while they simulate, and a second one for half of the figures where a second CPU
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import io
 import os
 import pickle
@@ -64,8 +65,6 @@ class Forked(contextlib.AbstractContextManager):
             os.close(r_in), os.close(w_out)
             return
         try:  # the child: never returns (os._exit), so no caller's cleanup runs twice
-            import ctypes
-
             with contextlib.suppress(AttributeError):  # (Linux only)
                 ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL: ends with its parent
             if os.getppid() != parent:  # (which ended before that)
