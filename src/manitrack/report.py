@@ -2,17 +2,27 @@
 
 Each law has one colour in every plot and in the replay (:mod:`manitrack.viz.palette`); legends
 stand outside the axes, in layouts fixed in advance (no tight-bbox search); lines are drawn from
-:func:`decimate`'d series, which keep every extremum. Each file is written atomically.
+:func:`decimate`'d series, which keep every extremum. Each file is written atomically, by
+processes forked for it (:class:`Forked`): one started before the runs, which imports matplotlib
+while they simulate, and a second one for half of the figures where a second CPU is free.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import io
+import os
+import pickle
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from manitrack.errors import ResultsError
 from manitrack.metrics import quaternion_angle
 from manitrack.rollout import write_bytes_atomic
 from manitrack.viz.palette import LAW_COLORS, colors_for, hex_color
@@ -41,6 +51,67 @@ def _save_png(fig, path: Path) -> str:
     return path.name
 
 
+class Forked(contextlib.AbstractContextManager):
+    """``work(payload)`` in a process forked now, which imports matplotlib while the caller goes
+    on; :meth:`send` hands it the payload (pickled), :meth:`result` returns what ``work``
+    returned or raises what it raised. Leaving the ``with`` block ends the process (a SIGKILL
+    after an error: the caller's error stands, and nothing more is written), as does the end of
+    the caller (Linux's PR_SET_PDEATHSIG)."""
+
+    def __init__(self, work: Callable[[Any], Any]):
+        (r_in, self.w), (self.r, w_out) = os.pipe(), os.pipe()
+        parent, self.pid = os.getpid(), os.fork()
+        if self.pid:
+            os.close(r_in), os.close(w_out)
+            return
+        try:  # the child: never returns (os._exit), so no caller's cleanup runs twice
+            with contextlib.suppress(AttributeError):  # (Linux only)
+                ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL: ends with its parent
+            if os.getppid() != parent:  # (which ended before that)
+                return
+            os.close(self.w), os.close(self.r)
+            pyplot()
+            with os.fdopen(r_in, "rb") as fh:
+                payload = fh.read()  # b"": nothing sent, the caller gave up
+            try:
+                data = pickle.dumps((True, work(pickle.loads(payload)))) if payload else b""
+            except BaseException as exc:  # noqa: BLE001 - raised in the caller instead
+                try:
+                    pickle.loads(data := pickle.dumps((False, exc)))
+                except Exception:  # an exception that does not survive pickling
+                    data = pickle.dumps((False, RuntimeError("".join(
+                        traceback.format_exception(exc)))))
+            with os.fdopen(w_out, "wb") as fh:
+                fh.write(data)
+        finally:
+            os._exit(0)
+
+    def send(self, payload: Any) -> None:
+        with os.fdopen(self.w, "wb") as fh:
+            fh.write(pickle.dumps(payload))
+        self.w = None
+
+    def result(self) -> Any:
+        with os.fdopen(self.r, "rb") as fh:
+            data = fh.read()
+        self.r, self.pid, status = None, 0, os.waitpid(self.pid, 0)[1]
+        if not data:
+            raise ResultsError(f"the plotting process ended without a result (wait status "
+                               f"{status}); nothing was saved")
+        ok, out = pickle.loads(data)
+        if not ok:
+            raise out
+        return out
+
+    def __exit__(self, *exc) -> None:
+        for fd in {self.w, self.r} - {None}:
+            os.close(fd)
+        if self.pid:
+            if exc[0] is not None:
+                os.kill(self.pid, 9)  # SIGKILL: nothing more goes into the folder
+            os.waitpid(self.pid, 0)
+
+
 def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
     """The samples of a line that a plot ``columns`` pixels wide can show: in each of
     ``columns`` runs of consecutive samples, the minimum and the maximum (and the first and
@@ -55,9 +126,10 @@ def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
     finite = np.isfinite(y)
     lo = np.r_[np.where(finite, y, np.inf), np.full(pad, np.inf)].reshape(columns, size)
     hi = np.r_[np.where(finite, y, -np.inf), np.full(pad, -np.inf)].reshape(columns, size)
-    start = np.arange(columns) * size
-    idx = np.unique(np.r_[0, n - 1, start + lo.argmin(axis=1), start + hi.argmax(axis=1)])
-    idx = idx[idx < n]
+    pairs = np.sort(np.c_[lo.argmin(axis=1), hi.argmax(axis=1)], axis=1)  # in time order
+    idx = np.r_[0, (pairs + size * np.arange(columns)[:, None]).ravel(), n - 1]
+    idx = idx[idx < n]  # (not the padding)
+    idx = idx[np.r_[True, np.diff(idx) > 0]]  # each sample once
     return t[idx], y[idx]
 
 
@@ -73,37 +145,27 @@ def _outside(ax_or_fig, **kw):
     return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw)
 
 
-def _colors(rollouts: dict) -> list:
-    """Each run's colour: its law's, or matplotlib's colour cycle when a run is no law."""
-    if all(name in LAW_COLORS for name in rollouts):
-        return list(map(hex_color, colors_for(list(rollouts))))
-    return [f"C{k % 10}" for k in range(len(rollouts))]
-
-
 def _style(k: int, n: int, lw: float = 1.0) -> dict:
     """Run k of n: line style ``STYLES[k % 4]``, and earlier runs drawn wider (``lw`` to 2.5
     ``lw``), so that a run identical to an earlier one leaves it visible at both edges."""
     return {"ls": STYLES[k % len(STYLES)], "lw": lw * (1 + 1.5 * (n - 1 - k) / max(1, n - 1))}
 
 
-def _line(ax, t, y, *, log: bool, **kw):
-    """One line of :func:`decimate`'d ``(t, y)`` (log scale: + TINY, so that zero shows; minor
-    ticks at 2 and 5)."""
-    from matplotlib.ticker import LogLocator
-
-    (ax.semilogy if log else ax.plot)(t, y + TINY if log else y, **kw)
-    if log:
-        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
-
-
 def _runs(ax, rollouts: dict, values, *, log: bool, lw: float = 1.0, mark: bool = True) -> None:
     """A line of ``values(rollout)`` per run (or its :class:`PlotRun`'s line named ``values``):
-    its law's colour, its :func:`_style`, its name."""
-    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), _colors(rollouts),
-                                                strict=True)):
+    its law's colour (matplotlib's colour cycle when a run is no law), its :func:`_style`, its
+    name; on a log scale, y + TINY (so that zero shows), minor ticks at 2 and 5."""
+    from matplotlib.ticker import LogLocator
+
+    colors = (list(map(hex_color, colors_for(list(rollouts)))) if all(
+        name in LAW_COLORS for name in rollouts) else [f"C{k % 10}" for k in range(len(rollouts))])
+    for k, ((name, ro), color) in enumerate(zip(rollouts.items(), colors, strict=True)):
         t, y = ro.lines[values] if isinstance(values, str) else decimate(ro.t, values(ro))
-        _line(ax, t, y, log=log, color=color, **_style(k, len(rollouts), lw),
-              label=name + (" (diverged)" if mark and ro.diverged else ""))
+        (ax.semilogy if log else ax.plot)(
+            t, y + TINY if log else y, color=color, **_style(k, len(rollouts), lw),
+            label=name + (" (diverged)" if mark and ro.diverged else ""))
+    if log:
+        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
     ax.grid(True, which="both", alpha=0.3)
 
 
@@ -159,7 +221,7 @@ def joint_panels(rollouts: dict, names: list, values, ylabel: str, title: str, *
 class PlotRun:
     """What the plots (and the replay) keep of a run once its log is saved: its metadata and
     its :func:`decimate`'d lines by name, so that the runs of a comparison need not all be held
-    at full resolution."""
+    at full resolution. Pickled (for a plotting process) without its replay."""
 
     meta: dict
     nv: int  # joints
@@ -167,6 +229,9 @@ class PlotRun:
     replay: object = None  # what the replay needs of the run (a Rollout), if asked
 
     diverged = property(lambda self: bool(self.meta.get("diverged", False)))
+
+    def __reduce__(self):
+        return PlotRun, (self.meta, self.nv, self.lines)
 
 
 def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
@@ -187,37 +252,48 @@ def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg) of Rollouts or :class:`PlotRun` objects, by file
-    name; the caller closes them."""
+    name, each drawn when called; the caller closes them."""
     rollouts = {n: plot_run(ro) for n, ro in rollouts.items()}
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
     title = f"{robot.get('name', '')}: " if robot.get("name") else ""
     nv = next(iter(rollouts.values())).nv
     names = [*(robot.get("joint_names") or [])[:nv]]
     names += [f"joint {j + 1}" for j in range(len(names), nv)]
-    figs = {
-        "joint_error.png": run_lines(rollouts, "joint_error", "joint error |q - r| [rad]",
-                                     title + "joint error (log scale)"),
-        "phi.png": run_lines(rollouts, "phi", "error function phi(q, r)\n(each law's own Kp)",
-                             title + "error function phi (log scale): slope = convergence rate"),
-        "joint_error_per_joint.png": joint_panels(
+    pose = all("ee_orientation" in ro.lines for ro in rollouts.values())
+    return {
+        "joint_error.png": lambda: run_lines(rollouts, "joint_error", "joint error |q - r| [rad]",
+                                             title + "joint error (log scale)"),
+        "phi.png": lambda: run_lines(
+            rollouts, "phi", "error function phi(q, r)\n(each law's own Kp)",
+            title + "error function phi (log scale): slope = convergence rate"),
+        "joint_error_per_joint.png": lambda: joint_panels(
             rollouts, names, "abs_e", "|q_i - r_i| [rad]",
             title + "joint error per joint (log scale)", log=True),
-        "torque.png": joint_panels(
+        "torque.png": lambda: joint_panels(
             rollouts, names, "torque", "torque [N m]",
             title + "joint torques (dashed: the joint's effort limits)", log=False,
             limits=robot.get("effort_limit") or None),
+        "ee_error.png": lambda: run_lines(
+            rollouts, "ee_position", "end-effector position error\n|p - p_ref| [mm]",
+            title + "end-effector position error",
+            more=(("ee_orientation", "orientation error\nangle(R_ref^T R) [deg]",
+                   "end-effector orientation error"),)
+            if pose else ()),  # an end-effector reference: the orientation error against the target
     }
-    pose = all("ee_orientation" in ro.lines for ro in rollouts.values())
-    figs["ee_error.png"] = run_lines(
-        rollouts, "ee_position", "end-effector position error\n|p - p_ref| [mm]",
-        title + "end-effector position error",
-        more=(("ee_orientation", "orientation error\nangle(R_ref^T R) [deg]",
-               "end-effector orientation error"),)
-        if pose else ())  # an end-effector reference: the orientation error against the target
-    return figs
 
 
-def plot_results(out: Path, rollouts: dict) -> list[str]:
-    """Write the comparison plots (see the module docstring) of Rollouts or
-    :class:`PlotRun` objects; returns the file names."""
-    return [_save_png(fig, Path(out) / name) for name, fig in figures(rollouts).items()]
+def plot_results(out: Path, rollouts: dict, more=None) -> list[str]:
+    """Write the comparison plots (see the module docstring) of Rollouts or :class:`PlotRun`
+    objects and the figures ``more(rollouts)`` builds by name, each atomically, every second
+    one by a forked process where a second CPU is free; returns the file names."""
+    jobs = {**figures(rollouts), **(more(rollouts) if more else {})}
+
+    def draw(names):
+        return [_save_png(jobs[name](), Path(out) / name) for name in names]
+
+    if len(jobs) < 2 or (os.cpu_count() or 1) < 2:
+        return draw(list(jobs))
+    with Forked(draw) as other:
+        other.send(list(jobs)[1::2])
+        mine, theirs = draw(list(jobs)[::2]), other.result()
+    return [name for name in jobs if name in mine + theirs]

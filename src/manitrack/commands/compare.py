@@ -47,29 +47,21 @@ REALISTIC = {"payload": 1.0, "inertia_scale": 0.9, "plant_damping": True, "plant
 
 
 def register(sub) -> None:
-    p = add_command(
-        sub, "run",
-        help="run one tracking experiment",
-        description="Run one controller on a robot along a reference; print its metrics and "
-        "write a results folder (log .npz, summary.json, plots).",
-    )
+    p = add_command(sub, "run", help="run one tracking experiment",
+                    description="Run one controller on a robot along a reference; print its "
+                    "metrics and write a results folder (log .npz, summary.json, plots).")
     p.add_argument("--controller", choices=list(CONTROLLERS),
                    help="the law (default: augmented-pd, or the config file's controller)")
     add_experiment_args(p, command="run")
-    p.set_defaults(func=run)
-    p = add_command(
-        sub, "compare",
-        help="compare controllers (augmented PD, computed torque, PD + gravity, adaptive PD, "
-        "augmented PID, ...) on one robot",
-        description="Run several controllers on the same robot, reference, plant and mismatch; "
-        "print a table of metrics and write a results folder (one .npz log per controller, "
-        "summary.json, PNG plots).",
-    )
+    p = add_command(sub, "compare", help="compare controllers (augmented PD, computed torque, PD "
+                    "+ gravity, adaptive PD, augmented PID, ...) on one robot",
+                    description="Run several controllers on the same robot, reference, plant "
+                    "and mismatch; print a table of metrics and write a results folder (one .npz "
+                    "log per controller, summary.json, PNG plots).")
     p.add_argument("--controllers", dest="controller_list",
                    help=f"comma list of {', '.join(CONTROLLERS)} (default: "
                    f"{', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
-    p.set_defaults(func=run)
 
 
 def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
@@ -87,6 +79,7 @@ def add_experiment_args(p: argparse.ArgumentParser, *, command: str) -> None:
         "URDF gives none: --no-typical-losses turns them off), saturation, noise 1e-4 rad / "
         "1e-3 rad/s")
     add_output_args(p, command=command)
+    p.set_defaults(func=run)
 
 
 def parse_gains(items: list[str]) -> dict:
@@ -128,7 +121,7 @@ def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: 
 def run(args) -> int:
     """``run`` (--controller, default augmented-pd) and ``compare`` (--controllers, a comma
     list): check everything, simulate, and write the results folder."""
-    from manitrack.adaptive_report import adaptive_summary, parameter_lines, plot_parameters
+    from manitrack.adaptive_report import adaptive_summary, parameter_figures, parameter_lines
     from manitrack.cases.arm import each_run, prepare
     from manitrack.report import plot_results, plot_run
     from manitrack.viz.replay import REPLAYED, write_html
@@ -150,10 +143,8 @@ def run(args) -> int:
             print(f"manitrack {command}: {setup.robot.name} on {exp.plant}, {exp.trajectory} "
                   f"reference, {exp.duration:g} s at {1 / exp.dt_control:g} Hz; "
                   f"controllers: {', '.join(exp.controllers)}", file=sys.stderr)
-        first = True  # (not enumerate: it would hold the last run while the next simulates)
         for label, ro in each_run(exp, progress=progress_enabled(args), setup=setup):
-            if first:
-                first = False
+            if "reference" not in summary:  # the first run
                 summary["plant_report"] = ro.meta.get("plant_report")
                 summary["reference"] = ro.meta.get("reference")  # its durations when retimed
                 ee_reference = ro.meta.get("ee_reference")
@@ -172,4 +163,4 @@ def run(args) -> int:
         args, command=command, out=results_folder(args, command, setup.robot.name),
         summary=summary, runs=runs, columns=TABLE_COLUMNS, keep=keep,
         write_replay=lambda runs, path: write_html([run.replay for run in runs], path),
-        plots=lambda folder, ros: plot_results(folder, ros) + plot_parameters(folder, ros))
+        plots=lambda folder, ros: plot_results(folder, ros, more=parameter_figures))
