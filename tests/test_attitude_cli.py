@@ -134,7 +134,8 @@ def test_html_replay_is_written(tmp_path, capsys):
     html = tmp_path / "att.html"
     assert main(["attitude", "--duration", "1", "--dt", "0.02", "--html", str(html),
                  "--json", "--out", str(tmp_path / "att")]) == 0
-    json.loads(capsys.readouterr().out)  # meshcat's banner does not pollute --json
+    summary = json.loads(capsys.readouterr().out)  # meshcat's banner does not pollute --json
+    assert summary["html"] == "../att.html"  # relative to the folder: no machine path is kept
     text = html.read_text()
     assert text.lstrip().lower().startswith("<!doctype html") or "<html" in text[:2000].lower()
     assert len(text) > 10000

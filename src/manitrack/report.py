@@ -59,6 +59,9 @@ class Forked(contextlib.AbstractContextManager):
     the caller (Linux's PR_SET_PDEATHSIG)."""
 
     def __init__(self, work: Callable[[Any], Any]):
+        if not hasattr(os, "fork"):  # (Windows) ``work`` runs here, when the payload is sent
+            self.work, self.pid, self.w, self.r = work, 0, None, None
+            return
         (r_in, self.w), (self.r, w_out) = os.pipe(), os.pipe()
         parent, self.pid = os.getpid(), os.fork()
         if self.pid:
@@ -87,11 +90,16 @@ class Forked(contextlib.AbstractContextManager):
             os._exit(0)
 
     def send(self, payload: Any) -> None:
+        if self.w is None:
+            self.out = self.work(payload)
+            return
         with os.fdopen(self.w, "wb") as fh:
             fh.write(pickle.dumps(payload))
         self.w = None
 
     def result(self) -> Any:
+        if self.r is None:
+            return self.out
         with os.fdopen(self.r, "rb") as fh:
             data = fh.read()
         self.r, self.pid, status = None, 0, os.waitpid(self.pid, 0)[1]

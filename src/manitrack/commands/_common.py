@@ -6,6 +6,7 @@ reStructuredText markup) and shows every default.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import textwrap
@@ -202,7 +203,7 @@ def write_results(args, *, command: str, out: Path, summary: dict,
         drawing.send((writer.tmp, {} if getattr(args, "no_plot", False) else rollouts))
         shown = list(rollouts.values())[: None if replay_all else 1]
         if html is not None and shown:
-            summary["html"] = str(html.absolute()) if external else "replay.html"
+            summary["html"] = os.path.relpath(html, out) if external else "replay.html"
             write_replay(shown, html if external else writer.folder / "replay.html")
         summary["plots"] = drawing.result()
         summary = writer.commit(summary)
