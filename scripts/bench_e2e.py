@@ -92,10 +92,11 @@ def measure(repeats: int) -> dict:
         fig["sim_s"] = sum(r["wall_time_s"] for r in runs(scratch / "c"))
         fig["compare_html_s"] = timed([*compare, "--out", str(scratch / "h"), "--html"], repeats,
                                       "compare_html_s")
-        exact = manitrack("compare", "--robot", "ur5", "--controllers", "adaptive-pd",
-                          "--out", str(scratch / "e"))
-        timed(exact, 1, "adaptive_exact_s")
-        fig["adaptive_realistic_over_exact"] = (per_step(scratch / "c", "adaptive-pd")
+        # adaptive-pd alone both ways, so that both runs share the plotting process's start
+        alone = manitrack("compare", "--robot", "ur5", "--controllers", "adaptive-pd")
+        timed([*alone, "--out", str(scratch / "e")], 1, "adaptive_exact_s")
+        timed([*alone, "--realistic", "--out", str(scratch / "r")], 1, "adaptive_realistic_s")
+        fig["adaptive_realistic_over_exact"] = (per_step(scratch / "r", "adaptive-pd")
                                                 / per_step(scratch / "e", "adaptive-pd"))
         sweep = scratch / "s"
         fig["sweep_wall_s"] = timed(manitrack("sweep", "examples/robustness_sweep.toml", "--out",
