@@ -319,7 +319,7 @@ def _home_conditioning(model: pin.Model, ee: str):
 
     def below_table(angles) -> float:
         pin.framesForwardKinematics(model, data, pin.integrate(model, neutral, angles))
-        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2])) / max(reach, 1e-3)  # (0 / 0)
+        return max(0.0, 0.1 * reach - float(data.oMf[fid].translation[2])) / max(reach, 1e-3)
 
     return conditioning, below_table
 
