@@ -33,7 +33,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         for prose, run in groupby(plain(text).splitlines(), lambda s: s[:1] not in ("", " ")):
             lines += [textwrap.fill(" ".join(run), width, initial_indent=indent,
                                     subsequent_indent=indent)] if prose else [
-                indent + line if line.strip() else "" for line in run]
+                indent + line if line.strip() else "" for line in run]  # noqa: B031 (read once)
         return "\n".join(lines)
 
     def _get_help_string(self, action: argparse.Action) -> str:
