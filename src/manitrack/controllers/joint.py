@@ -233,13 +233,13 @@ class AugmentedPD(JointController):
 
     def bind(self, r, r_dot, r_ddot):
         """The polarised RNEA pair (module docstring) and the linear terms in one product
-        w = P x, x = [q; v; c_i; r_dot_i]; with ``ki`` (augmented-pid) also [-h r_i; z_i], and
-        z+ = z + h e written (clamped) into the table's next row (docs/laws.md). The losses
+        w = P x, x = [q; v; c_i; r_dot_i (; -h r_i; z_i with ``ki``, augmented-pid); 4 r_ddot_i],
+        and z+ = z + h e written (clamped) into the table's next row (docs/laws.md). The losses
         come last (the friction inverse needs the whole torque)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
         dq, dq0 = mq.createData(), mq0.createData()
-        rq, rdd4 = self._at_q(r), np.ascontiguousarray(4.0 * r_ddot)
+        rq = self._at_q(r)
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
         one, nil, zero = np.eye(nv), np.zeros((nv, nv)), np.zeros(nv)
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
@@ -256,20 +256,20 @@ class AugmentedPD(JointController):
                     + [[b / zmax[:, None] for b in z_row]])
             rows[2][5] = -ki
             ref += [-h * rq, np.zeros_like(rq)]
-        P = np.vstack([np.hstack(row) for row in rows])
-        # row i: [c_i; r_dot_i] (+ [-h r_i; z_i]): the integral state z is logged in its table
-        tab = np.vstack([np.hstack(ref), np.zeros(len(ref) * nv)])
+        P = np.vstack([np.hstack(row + [nil]) for row in rows])  # 4 r_ddot_i: read from x
+        # row i: [c_i; r_dot_i (; -h r_i; z_i); 4 r_ddot_i]: z is logged in its table
+        tab = np.vstack([np.hstack(ref + [4.0 * r_ddot]), np.zeros((len(ref) + 1) * nv)])
         x, w = np.zeros(P.shape[1]), np.empty(P.shape[0])
-        e, xref, Pdot = x[:nv], x[2 * nv:], P.dot
+        e, xref, a4, Pdot = x[:nv], x[2 * nv:], x[-nv:], P.dot
         w_plus, w_minus, w_fb, z_next, f_lim = (w[k * nv:(k + 1) * nv] for k in range(5))
-        ratio, z_old, mul = w[4 * nv:], x[5 * nv:], np.multiply
-        if ki is not None:
-            inv, rdot, z_log = 1.0 / lim, ratio.dot, list(tab[1:, 3 * nv:])  # z_log[i]: z_i+1
+        ratio, z_old, mul = w[4 * nv:], x[5 * nv:6 * nv], np.multiply
+        if ki is not None:  # z_log[i]: z_i+1
+            inv, rdot, z_log = 1.0 / lim, ratio.dot, list(tab[1:, 3 * nv:4 * nv])
 
         def law(i, q, v):
             xref[...] = tab[i]
             Pdot(x, out=w)
-            f = rnea(mq, dq, q, w_plus, rdd4[i])
+            f = rnea(mq, dq, q, w_plus, a4)
             f -= rnea(mq0, dq0, q, w_minus, zero)
             f += w_fb
             if extra is not None:
@@ -277,7 +277,7 @@ class AugmentedPD(JointController):
             if losses is not None:
                 f += losses(q, v, f)
             if ki is not None:
-                mul(f, inv, out=f_lim)
+                mul(f, inv, f_lim)
                 # any |ratio| = [|f| / lim; |z+| / zmax] >= 1: a sum of squares < 1 clears them
                 # all in one product, else one pass on floats (a numpy reduction costs more)
                 if rdot(ratio) >= 1.0 and max(map(abs, ratio.tolist())) >= 1.0:
@@ -290,7 +290,7 @@ class AugmentedPD(JointController):
 
         kernel = self._state_kernel(x, law, r)
         if ki is not None:
-            kernel.extras = lambda m: {"integral_state": tab[:m, 3 * nv:].copy()}
+            kernel.extras = lambda m: {"integral_state": tab[:m, 3 * nv:4 * nv].copy()}
         return kernel
 
     def _extra_term(self, r):
