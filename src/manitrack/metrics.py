@@ -43,11 +43,11 @@ FLOOR_FACTOR = 10.0  # ... or to 10 x its floor, whichever comes first
 
 # ---------------------------------------------------------------------- time averages
 def _rms(t: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """sqrt of the trapezoidal time average of x2 (N,) or (N, k) (already squared); one sample
-    is its own average."""
+    """sqrt of the trapezoidal time average of x2 (N,) or (k, N) (already squared, time last:
+    the trapezoid's weights, summing to 1, in one dot product); one sample is its own average."""
     if t.size == 1:
-        return np.sqrt(x2[0])
-    return np.sqrt(np.trapezoid(x2, t, axis=0) / (t[-1] - t[0]))
+        return np.sqrt(x2[..., 0])
+    return np.sqrt(x2 @ np.convolve(np.diff(t), [0.5, 0.5]) / (t[-1] - t[0]))
 
 
 def _final(t: np.ndarray) -> np.ndarray:
@@ -268,10 +268,11 @@ def compute_metrics(
     e_norm = (np.asarray(rollout.error, dtype=float) if "error" in rollout.arrays
               else np.linalg.norm(e, axis=1))
     after, final = t >= t[0] + transient, _final(t)
+    abs_e, tau = np.abs(e).T.copy(), tau.T.copy()  # (nv, N): reductions over time along rows
     for window, sel in (("", slice(None)), ("_after_transient", after)):
-        for unit, x, number in (("rad", e_norm, float), ("per_dof_rad", np.abs(e), _floats)):
-            out[f"rms_error{window}_{unit}"] = number(_rms(t[sel], x[sel] ** 2))
-            out[f"max_error{window}_{unit}"] = number(np.max(x[sel], axis=0))
+        for unit, x, number in (("rad", e_norm, float), ("per_dof_rad", abs_e, _floats)):
+            out[f"rms_error{window}_{unit}"] = number(_rms(t[sel], x[..., sel] ** 2))
+            out[f"max_error{window}_{unit}"] = number(np.max(x[..., sel], axis=-1))
     out["final_error_rad"] = float(_rms(t[final], e_norm[final] ** 2))
     out["final_window_s"] = [float(t[final][0]), float(t[-1])]
     out["last_error_rad"] = float(e_norm[-1])
@@ -296,18 +297,18 @@ def compute_metrics(
                W_total_floor=float(fit.floor), phi_initial=float(phi[0]))
 
     # torques
-    out["torque_rms_Nm"] = float(_rms(t, np.sum(tau**2, axis=1)))
+    out["torque_rms_Nm"] = float(_rms(t, np.sum(tau**2, axis=0)))
     out["torque_peak_Nm"] = float(np.max(np.abs(tau)))
     out["torque_rms_per_joint_Nm"] = _floats(_rms(t, tau**2))
-    out["torque_peak_per_joint_Nm"] = _floats(np.max(np.abs(tau), axis=0))
+    out["torque_peak_per_joint_Nm"] = _floats(np.max(np.abs(tau), axis=1))
     if lim is None:
         out["saturated_fraction"] = float("nan")
         out["saturated_fraction_per_joint"] = [float("nan")] * nv
         out["saturation_note"] = lim_source
     else:
-        sat = np.abs(tau) >= lim * (1.0 - SATURATION_RTOL)
-        out["saturated_fraction"] = float(np.mean(np.any(sat, axis=1)))
-        out["saturated_fraction_per_joint"] = _floats(np.mean(sat, axis=0))
+        sat = np.abs(tau) >= lim[:, None] * (1.0 - SATURATION_RTOL)
+        out["saturated_fraction"] = float(np.mean(np.any(sat, axis=0)))
+        out["saturated_fraction_per_joint"] = _floats(np.mean(sat, axis=1))
         out["saturation_note"] = f"effort limits from {lim_source}"
     return out
 

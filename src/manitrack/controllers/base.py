@@ -67,7 +67,7 @@ class TrackingLaw:
     def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
         """<<edot_k, edot_k>> at each sample (N,): twice W_total's kinetic part."""
         G = np.asarray(self.metric_batch(qs))
-        return (np.einsum("ni,ij,nj->n", edot, G, edot) if G.ndim == 2
+        return (np.einsum("ni,ni->n", edot @ G, edot) if G.ndim == 2
                 else np.einsum("ni,nij,nj->n", edot, G, edot))
 
     def lyapunov(self, q, v, r, r_dot) -> float:

@@ -71,4 +71,4 @@ class JointSpaceError(ErrorFunction):
         return self.kp @ self.robot.difference(r, q)
 
     def values(self, e: np.ndarray) -> np.ndarray:
-        return 0.5 * np.einsum("ni,ij,nj->n", e, self.kp, e)
+        return 0.5 * np.einsum("ni,ni->n", e @ self.kp, e)
