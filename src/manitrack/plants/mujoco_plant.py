@@ -96,6 +96,7 @@ class MujocoPlant(ArmPlant):
         self.model = m = spec.compile()
         if self.payload_kg:
             add_payload(m, robot, self.payload_kg)
+            mujoco.mj_setConst(m, mujoco.MjData(m))
         self.data = mujoco.MjData(m)
         self._scratch: mujoco.MjData | None = None
         self._map_joints()
@@ -295,7 +296,7 @@ def add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
 
     The body's mass, centre of mass and inertia tensor are combined with the point mass
     (``pin.Inertia``'s sum: the parallel-axis theorem) and re-diagonalised into MuJoCo's
-    principal-axes form.
+    principal-axes form. The caller runs ``mj_setConst`` (the lockstep engine: once per batch).
     """
     positive(mass, "payload", "[kg]", error=ConfigurationError)
     b, p = ee_body(model, robot)
@@ -310,4 +311,3 @@ def add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
     model.body_ipos[b] = body.lever
     model.body_inertia[b] = w
     model.body_iquat[b] = matrix_to_quat(R)
-    mujoco.mj_setConst(model, mujoco.MjData(model))

@@ -209,10 +209,11 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                 "diverged": reason[j] is not None, "reason": reason[j], "wall_time_s": wall,
                 "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
-        ro = finish_rollout(s.controllers[law], t[:m], *(np.ascontiguousarray(X[:m, j])
-                                                 for X in (Q, V, R, Rd, Rdd, TAU)), meta=meta,
-                            ee=(EE[:m, j].copy(), ee_ref[id(s.reference)][:m].copy())
-                            if k == 1 else None)
+        cols = [np.ascontiguousarray(X[:m, j]) for X in (Q, V, R, Rd, Rdd, TAU, EE)]
+        for a in (*cols, ee := ee_ref[id(s.reference)][:m].copy()):  # this run's own, final:
+            a.setflags(write=False)  # the Rollout keeps them uncopied
+        ro = finish_rollout(s.controllers[law], t[:m], *cols[:6], meta=meta,
+                            ee=(cols[6], ee) if k == 1 else None)
         if hasattr(s.reference, "task_arrays"):  # an end-effector reference: its frame
             ro = Rollout(arrays={**ro.arrays, **s.reference.task_arrays(ro.t, ro.q)},
                          meta={**ro.meta, "ee_reference": s.reference.describe()})
