@@ -126,8 +126,7 @@ def fit_exponential_rate(
                 "widen the window"
             )
         slope, r2 = _line_fit(t[sel], np.log(W[sel]))
-        ts = t[sel]
-        return ExponentialFit(-slope, r2, (float(ts[0]), float(ts[-1])), None,
+        return ExponentialFit(-slope, r2, (float(t[sel][0]), float(t[sel][-1])), None,
                               "window given by the user")
 
     finite = np.isfinite(W)

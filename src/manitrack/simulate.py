@@ -353,9 +353,8 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     # position gain weighs the world-frame position error) evaluates itself on (q, r); so
     # does task-space-pd's pulled-back end-effector error
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
-    kinetic = controller.kinetic_batch(Q, edot)
-    derived = {"e": e, "edot": edot, "phi": phi, "W_total": phi + 0.5 * kinetic,
-               "error": np.linalg.norm(e, axis=1)}
+    derived = {"e": e, "edot": edot, "phi": phi, "error": np.sqrt(np.einsum("ni,ni->n", e, e)),
+               "W_total": phi + 0.5 * controller.kinetic_batch(Q, edot)}
     for a in derived.values():  # made here: the Rollout keeps them uncopied
         a.setflags(write=False)
     arrays = {"t": t, "q": Q, "v": V, "r": r, "r_dot": r_dot, "r_ddot": r_ddot, "torque": TAU,

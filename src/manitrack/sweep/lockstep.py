@@ -210,7 +210,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                 "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
         cols = [np.ascontiguousarray(X[:m, j]) for X in (Q, V, R, Rd, Rdd, TAU, EE)]
-        for a in (*cols, ee := ee_ref[id(s.reference)][:m].copy()):  # this run's own, final:
+        for a in (*cols, ee := ee_ref[id(s.reference)][:m]):  # final (ee: a view, shared):
             a.setflags(write=False)  # the Rollout keeps them uncopied
         ro = finish_rollout(s.controllers[law], t[:m], *cols[:6], meta=meta,
                             ee=(cols[6], ee) if k == 1 else None)
