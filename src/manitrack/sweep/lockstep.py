@@ -201,7 +201,6 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     meta_robot = robot_meta(robot)  # once per group: every run's robot is the group's
     rollouts = []
     for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True)):
-        # one run's Rollout with the serial runner's derived arrays and metadata
         meta = {"experiment": e.as_dict(), "stability": s.stability[law], "label": law,
                 "robot": meta_robot, "controller": law, "plant": type(plant).__name__,
                 "dt_control": e.dt_control, "log_every": 1, "engine": "lockstep",
