@@ -201,7 +201,6 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     meta_robot = robot_meta(robot)  # once per group: every run's robot is the group's
     rollouts = []
     for j, (e, s, m) in enumerate(zip(exps, setups, last.tolist(), strict=True)):
-        # one run's Rollout with the serial runner's derived arrays and metadata
         meta = {"experiment": e.as_dict(), "stability": s.stability[law], "label": law,
                 "robot": meta_robot, "controller": law, "plant": type(plant).__name__,
                 "dt_control": e.dt_control, "log_every": 1, "engine": "lockstep",
@@ -209,10 +208,11 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                 "diverged": reason[j] is not None, "reason": reason[j], "wall_time_s": wall,
                 "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
-        ro = finish_rollout(s.controllers[law], t[:m], *(np.ascontiguousarray(X[:m, j])
-                                                 for X in (Q, V, R, Rd, Rdd, TAU)), meta=meta,
-                            ee=(EE[:m, j].copy(), ee_ref[id(s.reference)][:m].copy())
-                            if k == 1 else None)
+        cols = [np.ascontiguousarray(X[:m, j]) for X in (Q, V, R, Rd, Rdd, TAU, EE)]
+        for a in (*cols, ee := ee_ref[id(s.reference)][:m]):  # final (ee: a view, shared):
+            a.setflags(write=False)  # the Rollout keeps them uncopied
+        ro = finish_rollout(s.controllers[law], t[:m], *cols[:6], meta=meta,
+                            ee=(cols[6], ee) if k == 1 else None)
         if hasattr(s.reference, "task_arrays"):  # an end-effector reference: its frame
             ro = Rollout(arrays={**ro.arrays, **s.reference.task_arrays(ro.t, ro.q)},
                          meta={**ro.meta, "ee_reference": s.reference.describe()})
