@@ -85,10 +85,19 @@ def test_plots_drawn_in_their_process_and_their_error_leaves_the_folder_as_it_wa
         (Path(folder) / "half.png").write_bytes(b"half a plot")
         raise ResultsError("the plot could not be drawn")
 
+    forks, forked = [], report.Forked.__init__
+
+    def recorded(self, work):  # (the parent's side: the child never returns from it)
+        forked(self, work)
+        forks.append(self.pid)
+
     monkeypatch.setattr(report, "plot_results", fails)
+    monkeypatch.setattr(report.Forked, "__init__", recorded)
     assert main([*RUN, "--out", str(out), "--overwrite"]) == 2  # its error, as one line
     assert "the plot could not be drawn" in capsys.readouterr().err
     assert sorted((p.name, p.read_bytes()) for p in out.iterdir()) == before  # nothing lost
     assert not list(tmp_path.glob(".res.*"))  # nor left beside it
-    with pytest.raises(ChildProcessError):  # the plotting process ended and was waited for
-        os.waitpid(-1, os.WNOHANG)
+    assert forks  # (other tests' children, e.g. a sweep's pool, are not this test's)
+    for pid in forks:
+        with pytest.raises(ChildProcessError):  # the plotting process ended and was waited for
+            os.waitpid(pid, os.WNOHANG)
