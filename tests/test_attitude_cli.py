@@ -35,7 +35,10 @@ def test_attitude_run_writes_the_results_folder(tmp_path, capsys):
 
 
 def test_attitude_writes_its_folder_by_default(tmp_path, monkeypatch, capsys):
+    import os
+
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(os, "fork", lambda: pytest.fail("--no-plot forked a plotting process"))
     assert main(["attitude", "--duration", "0.2", "--no-plot", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     folder = tmp_path / "results" / "attitude-tumble"

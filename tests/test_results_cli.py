@@ -87,8 +87,8 @@ def test_plots_drawn_in_their_process_and_their_error_leaves_the_folder_as_it_wa
 
     forks, forked = [], report.Forked.__init__
 
-    def recorded(self, work):  # (the parent's side: the child never returns from it)
-        forked(self, work)
+    def recorded(self, work, **kw):  # (the parent's side: the child never returns from it)
+        forked(self, work, **kw)
         forks.append(self.pid)
 
     monkeypatch.setattr(report, "plot_results", fails)

@@ -56,10 +56,11 @@ class Forked(contextlib.AbstractContextManager):
     on; :meth:`send` hands it the payload (pickled), :meth:`result` returns what ``work``
     returned or raises what it raised. Leaving the ``with`` block ends the process (a SIGKILL
     after an error: the caller's error stands, and nothing more is written), as does the end of
-    the caller (Linux's PR_SET_PDEATHSIG)."""
+    the caller (Linux's PR_SET_PDEATHSIG). With ``fork=False`` (nothing to draw), or where
+    ``os.fork`` is missing, ``work`` runs in the caller when the payload is sent."""
 
-    def __init__(self, work: Callable[[Any], Any]):
-        if not hasattr(os, "fork"):  # (Windows) ``work`` runs here, when the payload is sent
+    def __init__(self, work: Callable[[Any], Any], fork: bool = True):
+        if not (fork and hasattr(os, "fork")):
             self.work, self.pid, self.w, self.r = work, 0, None, None
             return
         (r_in, self.w), (self.r, w_out) = os.pipe(), os.pipe()

@@ -177,7 +177,8 @@ def write_results(args, *, command: str, out: Path, summary: dict,
         check_writable_file(Path(args.html))
     with (ResultsWriter(out, kind=command, overwrite=args.overwrite,
                         default=not args.out) as writer,  # claimed and locked
-          Forked(lambda job: plots(*job) if job[1] else []) as drawing):  # (before any thread)
+          Forked(lambda job: plots(*job) if job[1] else [],  # (before any thread)
+                 fork=not getattr(args, "no_plot", False)) as drawing):
         if writer.dest != out:
             print(f"manitrack {command}: {out} holds results: writing {writer.dest}/",
                   file=sys.stderr)
