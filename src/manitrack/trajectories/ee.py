@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from manitrack.arrays import readonly as _ro
 from manitrack.errors import TrajectoryError, positive
 from manitrack.geometry.so3 import angle, matrix_to_quat, quat_to_matrix
 from manitrack.geometry.so3 import exp as so3_exp
@@ -254,9 +255,10 @@ def _describe_pose(p: np.ndarray, R: np.ndarray) -> str:
 class EETrajectory(JointTrajectory):
     """A joint reference that makes the end effector ``frame`` follow ``path`` (see the module).
 
-    Knots from -3 ``ik_dt`` to 3 ``ik_dt`` past the end, each met to IK_TOLERANCE by pink
+    ``knots`` from -3 ``ik_dt`` to 3 ``ik_dt`` past the end, each met to IK_TOLERANCE by pink
     (daqp; a frame task, a posture task towards home in the first step only, the joint position
-    and velocity limits). ``ee_targets(t)`` gives the path; ``ik`` is the :class:`IKReport`.
+    and velocity limits; why: docs/trajectories.md). ``ee_targets(t)`` gives the path; ``ik`` is
+    the :class:`IKReport`.
     Refused: an unknown frame, a start far from the home pose, an unreachable pose.
     """
 
@@ -296,8 +298,6 @@ class EETrajectory(JointTrajectory):
         from pink.limits import ConfigurationLimit, VelocityLimit
         from pink.tasks import FrameTask, PostureTask
 
-        # knots: from -3h (the path holds its start) to 3h past the end, so that the spline's
-        # end conditions act outside [0, T]
         if T / h > 1e5:
             raise TrajectoryError(f"ik_dt = {h:g} s over {T:g} s is over 100000 IK knots: "
                                   "raise ik_dt or shorten the run")
@@ -319,8 +319,6 @@ class EETrajectory(JointTrajectory):
             for it in range(MAX_ITERATIONS if k else 10 * MAX_ITERATIONS):
                 if it and max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) < IK_TOLERANCE:
                     break
-                # the posture task sets the redundant directions in the first step only: it
-                # would bias the pose of a 6-dof arm (no null space)
                 v = pink.solve_ik(config, tasks if it == 0 else tasks[:1], h, solver="daqp",
                                   limits=limits, safety_break=False)
                 config.integrate_inplace(v, h)
@@ -330,9 +328,8 @@ class EETrajectory(JointTrajectory):
             if max(np.linalg.norm(err[:3]), np.linalg.norm(err[3:])) > REFUSE_MISS:
                 self._refuse(robot, config.q, knots[k], target, err, frame)
             Q[k] = robot.to_angles(config.q)
-        self._set(robot=robot, _duration=T, path=path, frame=frame, kind=kind,
-                  _spline=make_interp_spline(knots, Q, k=5), _t_first=float(knots[0]),
-                  _t_last=float(knots[-1]))
+        self._set(robot=robot, duration=T, path=path, frame=frame, kind=kind,
+                  _spline=make_interp_spline(knots, Q, k=5), knots=_ro(knots))
         grid = np.arange(0.0, T + 1e-12, 0.002)  # the accuracy between the knots too
         p_q, R_q = robot.frame_poses(angles_to_configurations(robot, self.angles(grid)[0]), frame)
         p_t, R_t = path.poses(grid)
@@ -363,7 +360,7 @@ class EETrajectory(JointTrajectory):
         )
 
     def angles(self, t):
-        return held(self._spline, t, self._t_first, self._t_last)
+        return held(self._spline, t, self.knots[0], self.knots[-1])
 
     def ee_targets(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
         """The path: positions (N, 3) [m] and rotations (N, 3, 3) at times t [s]."""

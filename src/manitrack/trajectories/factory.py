@@ -73,13 +73,12 @@ def _make(kind, robot, duration, rng, params) -> JointTrajectory:
                 f"the run's end ({T:g} s): pass --duration {ref.duration:g} or less")
         return ref
     home = robot.to_angles(robot.q_home)
-    nv, names = robot.nv, robot.joint_names
     if kind == "quintic":
         start, move = robot.q_home, p["move_time"]
         if p["target"] is not None:
             target = p["target"]
         elif p["offset"] is not None:
-            target = robot.from_angles(home + _per_joint(p["offset"], nv, "offset [rad]", names))
+            target = robot.from_angles(home + _per_joint(p["offset"], robot, "offset [rad]"))
         else:  # the fitted sine's centre to its crest, no faster than the sine
             start, A, f = fit_sine(robot)
             target = robot.from_angles(robot.to_angles(start) + A)
@@ -91,7 +90,7 @@ def _make(kind, robot, duration, rng, params) -> JointTrajectory:
             centre, A, _ = fit_sine(robot, amplitude=p["amplitude"])
             c = robot.to_angles(centre)
             d = (np.minimum(0.25, A) if p["amplitude"] is None else _per_joint(
-                p["amplitude"], nv, "amplitude [rad]", names)) * (-1.0) ** np.arange(nv)
+                p["amplitude"], robot, "amplitude [rad]")) * (-1.0) ** np.arange(robot.nv)
             wp = [centre, robot.from_angles(c + d), robot.from_angles(c - d), centre]
         wp, times = np.asarray(wp, dtype=float), p["times"]
         if times is None:  # T / 3 a segment, longer where 80% of a velocity limit needs it

@@ -60,17 +60,15 @@ def _angles_of(robot: RobotModel, q: Any, name: str) -> np.ndarray:
     return robot.to_angles(q)
 
 
-def _per_joint(value: Any, nv: int, name: str, joint_names, *,
-               nonnegative: bool = False) -> np.ndarray:
+def _per_joint(value: Any, robot: RobotModel, name: str, nonnegative: bool = False
+               ) -> np.ndarray:
     """Broadcast a scalar or an (nv,) array to (nv,), checking it is finite (and its sign)."""
-    arr = np.asarray(value, dtype=float)
+    nv, arr = robot.nv, np.asarray(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full(nv, float(arr))
     if arr.shape != (nv,):
-        raise TrajectoryError(
-            f"{name} has shape {arr.shape}: give one number, or one per joint ({nv}: "
-            f"{list(joint_names)})"
-        )
+        raise TrajectoryError(f"{name} has shape {arr.shape}: give one number, or one per joint "
+                              f"({nv}: {list(robot.joint_names)})")
     if not np.all(np.isfinite(arr)):
         raise TrajectoryError(f"{name} must be finite, got {arr}")
     if nonnegative and np.any(arr < 0):
@@ -137,14 +135,6 @@ class JointReference:
     def __len__(self) -> int:
         return self.t.shape[0]
 
-    @property
-    def nq(self) -> int:
-        return self.r.shape[1]
-
-    @property
-    def nv(self) -> int:
-        return self.r_dot.shape[1]
-
 
 # ---------------------------------------------------------------------- the interface
 class JointTrajectory(ABC):
@@ -155,7 +145,7 @@ class JointTrajectory(ABC):
     """
 
     robot: RobotModel
-    _duration: float
+    duration: float  # [s] the end of the motion (quintic, spline) or the nominal run length
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"{type(self).__name__} is immutable; build a new one")
@@ -163,11 +153,6 @@ class JointTrajectory(ABC):
     def _set(self, **kw: Any) -> None:
         for k, v in kw.items():
             object.__setattr__(self, k, v)
-
-    @property
-    def duration(self) -> float:
-        """[s] the end of the motion (quintic, spline) or the nominal run length (periodic)."""
-        return self._duration
 
     @abstractmethod
     def angles(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -241,11 +226,11 @@ class WaypointSpline(JointTrajectory):
         """The piecewise quintic matching theta, vel, acc (K, nv) at the knots ``times``."""
         from scipy.interpolate import BPoly
 
-        self._set(robot=robot, _duration=float(times[-1]), times=_ro(times), **more,
+        self._set(robot=robot, duration=float(times[-1]), times=_ro(times), **more,
                   _pieces=BPoly.from_derivatives(times, np.stack([theta, vel, acc], axis=1)))
 
     def angles(self, t):
-        return held(self._pieces, t, self.times[0], self._duration)
+        return held(self._pieces, t, self.times[0], self.duration)
 
 
 class Quintic(WaypointSpline):
@@ -281,16 +266,15 @@ class Sinusoid(JointTrajectory):
 
     def __init__(self, robot: RobotModel, offset: Any, amplitude: Any, frequency_hz: Any,
                  phase: Any = 0.0, duration: float | None = None):
-        names = robot.joint_names
         theta0 = _angles_of(robot, offset, "offset")
-        A = _per_joint(amplitude, robot.nv, "amplitude [rad]", names)
-        f = _per_joint(frequency_hz, robot.nv, "frequency_hz [Hz]", names, nonnegative=True)
-        ph = _per_joint(phase, robot.nv, "phase [rad]", names)
+        A = _per_joint(amplitude, robot, "amplitude [rad]")
+        f = _per_joint(frequency_hz, robot, "frequency_hz [Hz]", nonnegative=True)
+        ph = _per_joint(phase, robot, "phase [rad]")
         if duration is None:
             fpos = f[(f > 0) & (A != 0)]
             duration = 1.0 / fpos.min() if fpos.size else 1.0
         T = _positive_scalar(duration, "duration", "[s]")
-        self._set(robot=robot, _duration=T, offset_angles=_ro(theta0), amplitude=_ro(A),
+        self._set(robot=robot, duration=T, offset_angles=_ro(theta0), amplitude=_ro(A),
                   frequency_hz=_ro(f), phase=_ro(ph))
 
     def angles(self, t):
@@ -329,7 +313,7 @@ class FourierSeries(JointTrajectory):
             raise TrajectoryError("Fourier coefficients a, b must be finite")
         f = _positive_scalar(base_frequency_hz, "base_frequency_hz", "[Hz]")
         T = _positive_scalar(1.0 / f if duration is None else duration, "duration", "[s]")
-        self._set(robot=robot, _duration=T, center_angles=_ro(theta0), a=_ro(a), b=_ro(b),
+        self._set(robot=robot, duration=T, center_angles=_ro(theta0), a=_ro(a), b=_ro(b),
                   base_frequency_hz=f)
 
     @property
@@ -354,8 +338,7 @@ class FourierSeries(JointTrajectory):
         if int(n_harmonics) != n_harmonics or n_harmonics < 1:
             raise TrajectoryError(f"n_harmonics must be an integer >= 1, got {n_harmonics!r}")
         L = int(n_harmonics)
-        A = _per_joint(amplitude, robot.nv, "amplitude [rad]", robot.joint_names,
-                       nonnegative=True)
+        A = _per_joint(amplitude, robot, "amplitude [rad]", nonnegative=True)
         f = _positive_scalar(base_frequency_hz, "base_frequency_hz", "[Hz]")
         w = 2 * np.pi * f
         a = rng.uniform(-1.0, 1.0, size=(robot.nv, L))
@@ -451,11 +434,11 @@ def limit_report(robot: RobotModel, reference: JointReference, *,
     if not isinstance(reference, JointReference):
         raise TrajectoryError("expected a JointReference (trajectory.sample(t)), got "
                               f"{type(reference).__name__}")
-    if reference.nq != robot.nq or reference.nv != robot.nv:
-        raise TrajectoryError(
-            f"reference has nq = {reference.nq}, nv = {reference.nv} but {robot.name} has "
-            f"nq = {robot.nq}, nv = {robot.nv}: sample a trajectory built for this robot"
-        )
+    nq, nv = reference.r.shape[1], reference.r_dot.shape[1]
+    if (nq, nv) != (robot.nq, robot.nv):
+        raise TrajectoryError(f"reference has nq = {nq}, nv = {nv} but {robot.name} has nq = "
+                              f"{robot.nq}, nv = {robot.nv}: sample a trajectory built for this "
+                              "robot")
     if len(reference) == 0:
         raise TrajectoryError("the reference has no samples; sample it on a non-empty grid")
     for k in ("r", "r_dot", "r_ddot"):
@@ -554,7 +537,7 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
     names, nv = robot.joint_names, robot.nv
     home = _angles_of(robot, robot.q_home if offset is None else offset, "offset")
     A = (np.full(nv, _SINE_AMPLITUDE) if amplitude is None
-         else np.abs(_per_joint(amplitude, nv, "amplitude [rad]", names)))
+         else np.abs(_per_joint(amplitude, robot, "amplitude [rad]")))
     box = np.array([np.full(nv, -np.inf), np.full(nv, np.inf)])  # centres: +-A inside keep
     for iv, _, mid, half in joint_ranges(robot.pin_model):
         if amplitude is None:
@@ -570,8 +553,6 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
     if np.any(moving):
         f = min(f, float(np.min(keep * vmax[moving] / (2 * np.pi * A[moving]))))
     tmax = robot.effort_limit
-    if not np.any(np.isfinite(tmax)):
-        return q_centre, A, f
     g0 = np.abs(robot.gravity(q_centre))  # > keep * tmax is False where tmax is inf
     if offset is None and np.any(g0 > keep * tmax):  # the centre in the box whose gravity
         from scipy.optimize import Bounds, minimize  # uses the least of the effort limits

@@ -73,12 +73,12 @@ class RetimedTrajectory(JointTrajectory):
         s, sd = np.asarray(data.gridpoints, float), np.maximum(np.asarray(data.sd_vec), 0.0)
         t = np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / (sd[:-1] + sd[1:]))])
         sdd = np.diff(sd) / np.diff(t)  # s(t): a quadratic between grid points
-        self._set(robot=robot, original=original, _duration=float(t[-1]),
+        self._set(robot=robot, original=original, duration=float(t[-1]),
                   _s=PPoly(np.stack([0.5 * sdd, sd[:-1], s[:-1]]), t))
 
     def path_time(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """s(t), s_dot(t), s_ddot(t) [s, 1, 1/s]; s holds its ends outside [0, duration]."""
-        return held(self._s, np.asarray(t, float), 0.0, self._duration)
+        return held(self._s, np.asarray(t, float), 0.0, self.duration)
 
     def angles(self, t):
         s, sd, sdd = self.path_time(t)
@@ -94,5 +94,5 @@ class RetimedTrajectory(JointTrajectory):
         return value
 
     def describe(self) -> dict[str, Any]:
-        return {**self.original.describe(), "retimed": True, "duration_s": self._duration,
+        return {**self.original.describe(), "retimed": True, "duration_s": self.duration,
                 "original_duration_s": self.original.duration}
