@@ -277,8 +277,7 @@ class EETrajectory(JointTrajectory):
             )
         w_post = positive(posture_cost, "posture_cost", error=TrajectoryError, zero=True)
         t_wall = time.perf_counter()
-        m = robot.pin_model
-        q_home = np.asarray(robot.q_home, float)
+        m, q_home = robot.pin_model, robot.q_home
         (p_home,), (R_home,) = robot.frame_poses(q_home[None], frame)
         p0, R0 = path.poses(np.array([0.0]))  # the arm starts at home: is the path's start there?
         d_pos = float(np.linalg.norm(p0[0] - p_home))

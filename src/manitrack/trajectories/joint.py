@@ -30,11 +30,9 @@ from manitrack.model.robot import RobotModel, joint_ranges
 def _joint_layout(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Index maps (idx_v, idx_q) of the 1-coordinate joints and of the (cos, sin) joints: every
     joint of a loaded robot is one of the two (load_robot refuses the others)."""
-    joints = list(robot.pin_model.joints)[1:]
-    plain = [jm for jm in joints if jm.nq == 1]  # revolute, prismatic
-    circ = [jm for jm in joints if jm.nq == 2]  # continuous: (cos, sin)
-    return (np.array([jm.idx_v for jm in plain], int), np.array([jm.idx_q for jm in plain], int),
-            np.array([jm.idx_v for jm in circ], int), np.array([jm.idx_q for jm in circ], int))
+    joints = list(robot.pin_model.joints)[1:]  # nq = 1: revolute, prismatic; 2: (cos, sin)
+    return tuple(np.array([getattr(jm, f"idx_{c}") for jm in joints if jm.nq == nq], int)
+                 for nq in (1, 2) for c in "vq")
 
 
 def angles_to_configurations(robot: RobotModel, angles: np.ndarray) -> np.ndarray:
@@ -183,8 +181,7 @@ def held(spline, t: np.ndarray, t_first: float, t_last: float):
     tc = np.clip(t, t_first, t_last)
     theta, vel, acc = (spline(tc, nu) for nu in range(3))
     outside = (t < t_first) | (t > t_last)
-    vel[outside] = 0.0
-    acc[outside] = 0.0
+    vel[outside] = acc[outside] = 0.0
     return theta, vel, acc
 
 
@@ -549,9 +546,7 @@ def fit_sine(robot: RobotModel, *, amplitude: Any = None, frequency_hz: Any = No
         return q_centre, A, _positive_scalar(frequency_hz, "frequency_hz", "[Hz]")
     vmax = robot.velocity_limit
     moving = (A > 0) & np.isfinite(vmax)
-    f = _SINE_FREQUENCY
-    if np.any(moving):
-        f = min(f, float(np.min(keep * vmax[moving] / (2 * np.pi * A[moving]))))
+    f = float(np.min(keep * vmax[moving] / (2 * np.pi * A[moving]), initial=_SINE_FREQUENCY))
     tmax = robot.effort_limit
     g0 = np.abs(robot.gravity(q_centre))  # > keep * tmax is False where tmax is inf
     if offset is None and np.any(g0 > keep * tmax):  # the centre in the box whose gravity
