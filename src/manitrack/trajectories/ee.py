@@ -109,18 +109,13 @@ class CirclePath(EEPath):
     def poses(self, t):
         w = 2 * np.pi / self.period
         t = np.maximum(np.asarray(t, float), 0.0)
-        if self.ramp == 0:
-            th = self.theta0 + w * t
-        else:
-            s = np.clip(t / self.ramp, 0.0, 1.0)
-            # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6
-            ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
-            th = self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
+        s = np.clip(np.divide(t, self.ramp, out=np.ones_like(t), where=self.ramp > 0), 0.0, 1.0)
+        # integral_0^s (10 x^3 - 15 x^4 + 6 x^5) dx = 5/2 s^4 - 3 s^5 + s^6 (0 without a ramp)
+        ramp_part = self.ramp * (2.5 * s**4 - 3 * s**5 + s**6)
+        th = self.theta0 + w * (ramp_part + np.maximum(t - self.ramp, 0.0))
         p = self.c + self.rho * (np.cos(th)[:, None] * self.u + np.sin(th)[:, None] * self.v)
-        if self.orientation == "hold":
-            R = np.broadcast_to(self.R0, (len(th), 3, 3)).copy()
-        else:
-            R = so3_exp(np.outer(th - self.theta0, self.n)) @ self.R0
+        R = (np.broadcast_to(self.R0, (len(th), 3, 3)).copy() if self.orientation == "hold"
+             else so3_exp(np.outer(th - self.theta0, self.n)) @ self.R0)
         return p, R
 
     def describe(self):
@@ -255,11 +250,10 @@ def _describe_pose(p: np.ndarray, R: np.ndarray) -> str:
 class EETrajectory(JointTrajectory):
     """A joint reference that makes the end effector ``frame`` follow ``path`` (see the module).
 
-    ``knots`` from -3 ``ik_dt`` to 3 ``ik_dt`` past the end, each met to IK_TOLERANCE by pink
-    (daqp; a frame task, a posture task towards home in the first step only, the joint position
-    and velocity limits; why: docs/trajectories.md). ``ee_targets(t)`` gives the path; ``ik`` is
-    the :class:`IKReport`.
-    Refused: an unknown frame, a start far from the home pose, an unreachable pose.
+    ``knots`` from -3 ``ik_dt`` to 3 ``ik_dt`` past the end (why: docs/trajectories.md), each met
+    to IK_TOLERANCE by pink (daqp; a frame task, a posture task towards home in the first step
+    only, the joint position and velocity limits). ``ee_targets(t)`` gives the path; ``ik`` is
+    the :class:`IKReport`. Refused: an unknown frame, a start far from home, an unreachable pose.
     """
 
     def __init__(self, robot: RobotModel, path: EEPath, *, duration: float, kind: str = "ee",
