@@ -5,8 +5,10 @@ RMS(x) = sqrt((1/T) int |x|^2 dt). With e = q (-) r and ``error`` = |e| = dist(q
 ``rms_error_rad`` = RMS(|e|), ``max_error_rad`` = max |e|, per dof RMS(e_i) and max |e_i|, the
 same after the transient (t >= t_0 + transient, default min(1 s, 0.2 T)); ``final_error_rad``
 = RMS(|e|) over the last 5% (at least the last sample), ``last_error_rad`` = |e(t_N-1)|.
-End effector: |ee_pos - ee_pos_ref| [m] (and :func:`ee_pose_metrics` along a pose reference).
-Convergence rate of W_total (Appendix B: non-increasing):
+End effector: |ee_pos - ee_pos_ref| [m]; along an end-effector reference, against the target
+path, that error [mm] and the orientation error, the angle of R_ref^T R [deg]: RMS over the run,
+max after the transient and final (``ee_{rms,max_after_transient,final}_{position,orientation}_
+error_{mm,deg}``). Convergence rate of W_total (Appendix B: non-increasing):
 
     lambda = ln(W(t_a) / W(t_b)) / (t_b - t_a),   t_a, t_b the first samples after the peak
     with W <= 10^-1 W_peak and W <= max(10^-5 W_peak, 10 x floor),
@@ -30,7 +32,7 @@ from scipy.spatial.transform import Rotation
 from manitrack.errors import ResultsError
 from manitrack.rollout import Rollout
 
-__all__ = ["ExponentialFit", "compute_metrics", "ee_pose_metrics", "fit_exponential_rate",
+__all__ = ["ExponentialFit", "adaptive_summary", "compute_metrics", "fit_exponential_rate",
            "time_rms"]
 
 SATURATION_RTOL = 1e-9  # |tau| >= limit (1 - 1e-9) counts as saturated
@@ -277,15 +279,23 @@ def compute_metrics(
     out["last_error_rad"] = float(e_norm[-1])
 
     # end effector
-    has_ee = "ee_pos" in rollout.arrays and "ee_pos_ref" in rollout.arrays
-    d = (np.linalg.norm(np.asarray(rollout.ee_pos) - np.asarray(rollout.ee_pos_ref), axis=1)
+    a = rollout.arrays
+    has_ee = "ee_pos" in a and "ee_pos_ref" in a
+    d = (np.linalg.norm(np.asarray(a["ee_pos"]) - np.asarray(a["ee_pos_ref"]), axis=1)
          if has_ee else np.full(t.size, np.nan))
     out.update(ee_rms_error_m=float(_rms(t, d**2)), ee_max_error_m=float(np.max(d)),
                ee_rms_error_after_transient_m=float(_rms(t[after], d[after] ** 2)),
                ee_note=None if has_ee else "the rollout has no ee_pos / ee_pos_ref arrays")
-
-    if "ee_quat_ref" in rollout.arrays:  # a run along an end-effector reference
-        out.update(ee_pose_metrics(rollout, transient))
+    if "ee_quat_ref" in a:  # a run along an end-effector reference: its pose errors
+        missing = [k for k in ("ee_pos", "ee_pos_ref", "ee_quat") if k not in a]
+        if missing:
+            raise ResultsError(f"end-effector pose metrics need arrays {missing} in the rollout")
+        rot = np.degrees(quaternion_angle(np.asarray(a["ee_quat_ref"], float),
+                                          np.asarray(a["ee_quat"], float)))
+        for name, x, unit in (("position", 1e3 * d, "mm"), ("orientation", rot, "deg")):
+            out[f"ee_rms_{name}_error_{unit}"] = float(_rms(t, x**2))
+            out[f"ee_max_{name}_error_after_transient_{unit}"] = float(np.max(x[after]))
+            out[f"ee_final_{name}_error_{unit}"] = float(_rms(t[final], x[final] ** 2))
 
     # convergence rate of W_total (phi where a rollout has no W_total)
     W = np.asarray(rollout.W_total, dtype=float) if "W_total" in rollout.arrays else phi
@@ -323,25 +333,34 @@ def quaternion_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return (R1.inv() * R2).magnitude()
 
 
-def ee_pose_metrics(rollout: Rollout, transient: float) -> dict[str, Any]:
-    """End-effector pose errors of a run along an end-effector reference.
+# ---------------------------------------------------------------------- adaptive-pd
+def adaptive_summary(rollout: Rollout) -> dict[str, Any]:
+    """Summary keys of one adaptive run (empty for the other laws), from its ``theta_hat``,
+    ``projection_active`` and the controller's description in the metadata.
 
-    Position error |ee_pos - ee_pos_ref| [mm] and orientation error, the angle of
-    R_ref^T R [deg], against the target path: RMS over the run, max after ``transient`` [s], and
-    final (RMS over the last 5% of the run). Keys ``ee_{rms,max_after_transient,final}_...``.
+    ``payload_mass_estimate_kg`` and ``payload_com_estimate_m`` (final values, in the
+    adaptation frame) for ``--adapt payload`` (and ``payload_mass_true_kg``, the plant's, when the
+    experiment says it); ``link_mass_estimates_kg`` for ``--adapt all``; and, for both, whether
+    the physical-consistency projection was active and how often.
     """
-    a = rollout.arrays
-    missing = [k for k in ("ee_pos", "ee_pos_ref", "ee_quat", "ee_quat_ref") if k not in a]
-    if missing:
-        raise ResultsError(f"end-effector pose metrics need arrays {missing} in the rollout")
-    t = np.asarray(a["t"], float)
-    pos = 1e3 * np.linalg.norm(np.asarray(a["ee_pos"]) - np.asarray(a["ee_pos_ref"]), axis=1)
-    rot = np.degrees(quaternion_angle(np.asarray(a["ee_quat_ref"], float),
-                                      np.asarray(a["ee_quat"], float)))
-    after, final = t >= t[0] + transient, _final(t)
-    out: dict[str, Any] = {}
-    for name, x, unit in (("position", pos, "mm"), ("orientation", rot, "deg")):
-        out[f"ee_rms_{name}_error_{unit}"] = float(_rms(t, x**2))
-        out[f"ee_max_{name}_error_after_transient_{unit}"] = float(np.max(x[after]))
-        out[f"ee_final_{name}_error_{unit}"] = float(_rms(t[final], x[final] ** 2))
+    if "theta_hat" not in rollout.arrays or len(rollout) == 0:
+        return {}
+    cfg = rollout.meta.get("controller_config") or {}
+    theta = rollout.theta_hat[-1]
+    active = rollout.arrays.get("projection_active")
+    out: dict = {"adapt": cfg.get("adapt"),
+                 "projection_active": None if active is None else bool(active.any()),
+                 "projection_active_steps": None if active is None else int(active.sum())}
+    if cfg.get("adapt") == "payload":
+        m = float(theta[0])
+        out["payload_mass_estimate_kg"] = m
+        out["payload_com_estimate_m"] = (theta[1:4] / m).tolist() if m > 1e-9 else None
+        out["adapt_frame"] = cfg.get("adapt_frame")
+        true = (rollout.meta.get("experiment") or {}).get("payload")  # [kg] at the EE
+        if true is not None:
+            out["payload_mass_true_kg"] = float(true)
+    else:
+        names = cfg.get("parameters") or []
+        out["link_mass_estimates_kg"] = {names[k].rsplit(".", 1)[0]: float(theta[k])
+                                         for k in range(0, min(len(theta), len(names)), 10)}
     return out

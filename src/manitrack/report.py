@@ -42,7 +42,7 @@ def pyplot():
     return plt
 
 
-def _save_png(fig, path: Path) -> str:
+def save_png(fig, path: Path) -> str:
     """Write ``fig`` to ``path`` atomically, close it, and return the file name."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -142,14 +142,14 @@ def decimate(t, y, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
     return t[idx], y[idx]
 
 
-def _fixed(fig, *, right: float = 2.5, top: float = 0.45, bottom: float = 0.55) -> None:
+def fixed_layout(fig, *, right: float = 2.5, top: float = 0.45, bottom: float = 0.55) -> None:
     """A fixed layout: margins [in] for the labels, the title and a legend at the right."""
     w, h = fig.get_size_inches()
     fig.subplots_adjust(left=0.9 / w, right=1 - right / w, top=1 - top / h, bottom=bottom / h,
                         hspace=0.35)
 
 
-def _outside(ax_or_fig, **kw):
+def legend_right(ax_or_fig, **kw):
     """A legend right of the axes: it covers no curve."""
     return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw)
 
@@ -190,8 +190,8 @@ def run_lines(rollouts: dict, values, ylabel: str, title: str, *, log: bool = Tr
         ax.set_ylabel(ylabel)
         ax.set_title(title, y=1.0)  # y given: matplotlib does not search for its place
     axes[-1, 0].set_xlabel("time t [s]")
-    _outside(axes[0, 0])
-    _fixed(fig)
+    legend_right(axes[0, 0])
+    fixed_layout(fig)
     return fig
 
 
@@ -222,7 +222,7 @@ def joint_panels(rollouts: dict, names: list, values, ylabel: str, title: str, *
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center", bbox_to_anchor=(0.5, 1 - 0.6 / h),
                ncol=len(labels), frameon=False, fontsize=9)
-    _fixed(fig, right=0.3, top=0.95)
+    fixed_layout(fig, right=0.3, top=0.95)
     return fig
 
 
@@ -234,7 +234,7 @@ class PlotRun:
 
     meta: dict
     nv: int  # joints
-    lines: dict  # name -> (t, y), decimated
+    lines: dict  # name -> (t, y), decimated; "parameters": adaptive-pd's (see plot_run)
     replay: object = None  # what the replay needs of the run (a Rollout), if asked
 
     diverged = property(lambda self: bool(self.meta.get("diverged", False)))
@@ -243,9 +243,11 @@ class PlotRun:
         return PlotRun, (self.meta, self.nv, self.lines)
 
 
-def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
-    """The :class:`PlotRun` of a Rollout: the lines of :func:`figures` and those of
-    ``more(ro)`` (a PlotRun is returned as it is)."""
+def plot_run(ro, name: str | None = None, *, replay: object = None) -> PlotRun:
+    """The :class:`PlotRun` of a Rollout (a PlotRun is returned as it is): the lines of
+    :func:`figures`, and under "parameters" adaptive-pd's estimates (none for the other laws):
+    (panel 0 (mass) or 1 (centre of mass), label ``name: ...`` (default its meta's label),
+    line options, t, y)."""
     if isinstance(ro, PlotRun):
         return ro
     e, t = ro.e, ro.t
@@ -255,20 +257,69 @@ def plot_run(ro, *, more=None, replay: object = None) -> PlotRun:
         ys["ee_orientation"] = np.degrees(quaternion_angle(ro.ee_quat_ref, ro.ee_quat))
     for j in range(e.shape[1]):
         ys[f"abs_e{j}"], ys[f"torque{j}"] = np.abs(e[:, j]), ro.torque[:, j]
-    lines = {name: decimate(t, y) for name, y in ys.items()}
-    return PlotRun(dict(ro.meta), e.shape[1], {**lines, **(more(ro) if more else {})}, replay)
+    lines = {key: decimate(t, y) for key, y in ys.items()}
+    name, cfg, params = name or ro.meta.get("label"), ro.meta.get("controller_config") or {}, []
+    th = ro.arrays.get("theta_hat") if len(ro) else None
+    if th is not None and cfg.get("adapt") == "payload":
+        m = th[:, 0]
+        # c = h / m is meaningless while the mass estimate is still near zero
+        ok = np.abs(m) > 0.05 * max(float(np.abs(m).max()), 1e-12)
+        c = np.where(ok[:, None], th[:, 1:4] / np.where(ok, m, 1.0)[:, None], np.nan)
+        params = [(0, f"{name}: payload mass", {}, m)]
+        params += [(1, f"{name}: c_{axis}", {}, 1e3 * c[:, k]) for k, axis in enumerate("xyz")]
+    elif th is not None:
+        names = cfg.get("parameters") or []
+        for k in range(0, th.shape[1], 10):  # each link's m, h (3), I (6)
+            label = f"{name}: " + (names[k].rsplit(".", 1)[0] if k < len(names) else str(k // 10))
+            m = th[:, k]
+            ok = np.abs(m) > 1e-6
+            cn = np.where(ok, np.linalg.norm(th[:, k + 1:k + 4], axis=1) / np.where(ok, m, 1.0),
+                          np.nan)
+            params += [(0, label, {"lw": 0.9}, m), (1, label, {"lw": 0.9}, 1e3 * cn)]
+    lines["parameters"] = [(panel, label, kw, *decimate(t, y)) for panel, label, kw, y in params]
+    return PlotRun(dict(ro.meta), e.shape[1], lines, replay)
+
+
+def parameters_figure(runs: list[PlotRun]):
+    """adaptive-pd's estimated inertial parameters against time: the payload mass and centre of
+    mass (true value dashed when the plant's is known), or each link's mass and |centre of
+    mass| for ``--adapt all``."""
+    fig, (ax_m, ax_c) = pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
+    for ro in runs:
+        cfg = ro.meta.get("controller_config") or {}
+        for panel, label, kw, t, y in ro.lines["parameters"]:
+            (ax_m, ax_c)[panel].plot(t, y, label=label, **kw)
+        if cfg.get("adapt") == "payload":
+            true = (ro.meta.get("experiment") or {}).get("payload")
+            if true is not None:  # a point mass at the frame origin
+                ax_m.axhline(float(true), ls="--", color="k", lw=1,
+                             label=f"true payload {float(true):g} kg")
+                ax_c.axhline(0.0, ls="--", color="k", lw=1, label="true centre of mass")
+            ax_c.set_ylabel(f"payload centre of mass in {cfg.get('adapt_frame')} [mm]")
+            continue
+        ax_c.set_ylabel("|centre of mass| from the joint [mm]")
+    ax_m.set_ylabel("mass estimate [kg]")
+    ax_m.set_title("adaptive-pd: estimated inertial parameters", y=1.0)  # no place search
+    ax_c.set_xlabel("time t [s]")
+    for ax in (ax_m, ax_c):
+        ax.grid(True, alpha=0.3)
+        legend_right(ax, fontsize=7)
+    fixed_layout(fig, right=2.9)
+    return fig
 
 
 def figures(rollouts: dict) -> dict:
     """The comparison figures (matplotlib, Agg) of Rollouts or :class:`PlotRun` objects, by file
-    name, each drawn when called; the caller closes them."""
-    rollouts = {n: plot_run(ro) for n, ro in rollouts.items()}
+    name, each drawn when called (``parameters.png`` if a run is adaptive-pd's); the caller
+    closes them."""
+    rollouts = {n: plot_run(ro, n) for n, ro in rollouts.items()}
     robot = next(iter(rollouts.values())).meta.get("robot", {}) or {}
     title = f"{robot.get('name', '')}: " if robot.get("name") else ""
     nv = next(iter(rollouts.values())).nv
     names = [*(robot.get("joint_names") or [])[:nv]]
     names += [f"joint {j + 1}" for j in range(len(names), nv)]
     pose = all("ee_orientation" in ro.lines for ro in rollouts.values())
+    adaptive = [ro for ro in rollouts.values() if ro.lines["parameters"]]
     return {
         "joint_error.png": lambda: run_lines(rollouts, "joint_error", "joint error |q - r| [rad]",
                                              title + "joint error (log scale)"),
@@ -288,17 +339,17 @@ def figures(rollouts: dict) -> dict:
             more=(("ee_orientation", "orientation error\nangle(R_ref^T R) [deg]",
                    "end-effector orientation error"),)
             if pose else ()),  # an end-effector reference: the orientation error against the target
+        **({"parameters.png": lambda: parameters_figure(adaptive)} if adaptive else {}),
     }
 
 
-def plot_results(out: Path, rollouts: dict, more=None) -> list[str]:
-    """Write the comparison plots (see the module docstring) of Rollouts or :class:`PlotRun`
-    objects and the figures ``more(rollouts)`` builds by name, each atomically, every second
-    one by a forked process where a second CPU is free; returns the file names."""
-    jobs = {**figures(rollouts), **(more(rollouts) if more else {})}
+def plot_results(out: Path, rollouts: dict) -> list[str]:
+    """Write the :func:`figures` of Rollouts or :class:`PlotRun` objects, each atomically, every
+    second one by a forked process where a second CPU is free; returns the file names."""
+    jobs = figures(rollouts)
 
     def draw(names):
-        return [_save_png(jobs[name](), Path(out) / name) for name in names]
+        return [save_png(jobs[name](), Path(out) / name) for name in names]
 
     if len(jobs) < 2 or (os.cpu_count() or 1) < 2:
         return draw(list(jobs))

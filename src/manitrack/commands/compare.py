@@ -121,8 +121,8 @@ def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: 
 def run(args) -> int:
     """``run`` (--controller, default augmented-pd) and ``compare`` (--controllers, a comma
     list): check everything, simulate, and write the results folder."""
-    from manitrack.adaptive_report import adaptive_summary, parameter_figures, parameter_lines
     from manitrack.cases.arm import each_run, prepare
+    from manitrack.metrics import adaptive_summary
     from manitrack.report import plot_results, plot_run
     from manitrack.viz.replay import REPLAYED, write_html
 
@@ -155,7 +155,7 @@ def run(args) -> int:
             del ro  # kept by write_results as keep(ro) only
 
     def keep(ro):  # what the plots and the replay need of a saved run: its log is dropped
-        return plot_run(ro, more=lambda r: parameter_lines(r, r.meta["label"]), replay=Rollout(
+        return plot_run(ro, replay=Rollout(
             {k: a for k, a in ro.arrays.items() if k in REPLAYED}, ro.meta)
             if args.html is not None else None)
 
@@ -163,4 +163,4 @@ def run(args) -> int:
         args, command=command, out=results_folder(args, command, setup.robot.name),
         summary=summary, runs=runs, columns=TABLE_COLUMNS, keep=keep,
         write_replay=lambda runs, path: write_html([run.replay for run in runs], path),
-        plots=lambda folder, ros: plot_results(folder, ros, more=parameter_figures))
+        plots=plot_results)

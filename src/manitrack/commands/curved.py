@@ -114,7 +114,7 @@ def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str, pose: bo
     """error.png, phi.png (log scale) and torque.png (|tau|), one line per run, drawn as the
     arm's plots (:func:`manitrack.report.run_lines`); for ``pose``, pose_error.png too: the
     rotation [rad] and position [m] errors on log scales, one panel each."""
-    from manitrack.report import _save_png, run_lines
+    from manitrack.report import run_lines, save_png
 
     panels = [
         ("error.png", "tracking error [rad]", lambda ro: np.maximum(ro.error, 0.0), True, ()),
@@ -124,5 +124,5 @@ def plot_curves(folder: Path, rollouts: dict[str, Rollout], title: str, pose: bo
     ] + [("pose_error.png", "rotation error [rad]", lambda ro: ro.rotation_error, True,
           ((lambda ro: ro.position_error, "position error [m]", ""),))] * pose
     # inside the folder being built
-    return [_save_png(run_lines(rollouts, values, ylabel, title, log=log, more=more),
+    return [save_png(run_lines(rollouts, values, ylabel, title, log=log, more=more),
                       folder / name) for name, ylabel, values, log, more in panels]

@@ -141,7 +141,7 @@ def write_plots(out: Path, spec: SweepSpec, rows: list[dict[str, Any]],
 
 
 def _figure(out: Path, spec: SweepSpec, rows, axis: str | None) -> str:
-    from manitrack.report import _fixed, _save_png, pyplot
+    from manitrack.report import fixed_layout, pyplot, save_png
 
     by_law = _by_law(spec, rows)
     metrics = [m for m in HEADLINE if np.isfinite(_values(rows, m[0])).any()]  # (NaN: no EE)
@@ -182,10 +182,10 @@ def _figure(out: Path, spec: SweepSpec, rows, axis: str | None) -> str:
         cells[0][1].legend(fontsize=8)
     fig.suptitle(f"{spec.name}: " + (f"metrics against {axis} (median, 5-95% band)" if axis
                                      else "every run, by law (whiskers 5-95%)"))
-    _fixed(fig, right=0.15, bottom=0.75)  # margins [in]: no tight-bbox search
+    fixed_layout(fig, right=0.15, bottom=0.75)  # margins [in]: no tight-bbox search
     fig.subplots_adjust(wspace=0.45)  # room for the y labels between the columns
     name = f"vs_{axis.replace('.', '_')}.png" if axis else "box.png"
-    return "plots/" + _save_png(fig, out / "plots" / name)  # closes the figure
+    return "plots/" + save_png(fig, out / "plots" / name)  # closes the figure
 
 
 # ---------------------------------------------------------------------- report
