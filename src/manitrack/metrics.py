@@ -203,26 +203,6 @@ def _effort_limits(rollout: Rollout, nv: int, effort_limit: Any) -> tuple[np.nda
     return lim, source
 
 
-def _validated(rollout: Rollout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    if not isinstance(rollout, Rollout):
-        raise ResultsError(f"compute_metrics needs a Rollout, got {type(rollout).__name__}")
-    missing = [k for k in ("t", "e", "phi", "torque") if k not in rollout.arrays]
-    if missing:
-        raise ResultsError(
-            f"the rollout lacks arrays {missing} (it has {sorted(rollout.arrays)}): was it "
-            "written by manitrack.simulate?")
-    t, e, phi, tau = (np.asarray(rollout.arrays[k], float) for k in ("t", "e", "phi", "torque"))
-    if t.ndim != 1 or t.size < 2:
-        raise ResultsError(f"the rollout needs at least 2 time samples, it has {t.size}")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise ResultsError("rollout t must be finite and strictly increasing [s]")
-    if e.ndim != 2 or tau.shape != e.shape or phi.shape != t.shape:
-        raise ResultsError(
-            f"inconsistent rollout shapes: e {e.shape}, torque {tau.shape} (both (N, nv)), "
-            f"phi {phi.shape} (N,)")
-    return t, e, phi, tau
-
-
 def _floats(a: np.ndarray) -> list[float]:
     return [float(x) for x in np.asarray(a).ravel()]
 
@@ -240,7 +220,22 @@ def compute_metrics(
     Raises :class:`~manitrack.errors.ResultsError` for a rollout that lacks the arrays of the
     schema or is inconsistent, and for a transient that does not leave part of the run.
     """
-    t, e, phi, tau = _validated(rollout)
+    if not isinstance(rollout, Rollout):
+        raise ResultsError(f"compute_metrics needs a Rollout, got {type(rollout).__name__}")
+    missing = [k for k in ("t", "e", "phi", "torque") if k not in rollout.arrays]
+    if missing:
+        raise ResultsError(
+            f"the rollout lacks arrays {missing} (it has {sorted(rollout.arrays)}): was it "
+            "written by manitrack.simulate?")
+    t, e, phi, tau = (np.asarray(rollout.arrays[k], float) for k in ("t", "e", "phi", "torque"))
+    if t.ndim != 1 or t.size < 2:
+        raise ResultsError(f"the rollout needs at least 2 time samples, it has {t.size}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ResultsError("rollout t must be finite and strictly increasing [s]")
+    if e.ndim != 2 or tau.shape != e.shape or phi.shape != t.shape:
+        raise ResultsError(
+            f"inconsistent rollout shapes: e {e.shape}, torque {tau.shape} (both (N, nv)), "
+            f"phi {phi.shape} (N,)")
     nv = e.shape[1]
     T = float(t[-1] - t[0])
     if transient is None:

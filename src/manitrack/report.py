@@ -154,24 +154,22 @@ def legend_right(ax_or_fig, **kw):
     return ax_or_fig.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw)
 
 
-def _style(k: int, n: int, lw: float = 1.0) -> dict:
-    """Run k of n: line style ``STYLES[k % 4]``, and earlier runs drawn wider (``lw`` to 2.5
-    ``lw``), so that a run identical to an earlier one leaves it visible at both edges."""
-    return {"ls": STYLES[k % len(STYLES)], "lw": lw * (1 + 1.5 * (n - 1 - k) / max(1, n - 1))}
-
-
 def _runs(ax, rollouts: dict, values, *, log: bool, lw: float = 1.0, mark: bool = True) -> None:
     """A line of ``values(rollout)`` per run (or its :class:`PlotRun`'s line named ``values``):
-    its law's colour (matplotlib's colour cycle when a run is no law), its :func:`_style`, its
-    name; on a log scale, y + TINY (so that zero shows), minor ticks at 2 and 5."""
+    its law's colour (matplotlib's colour cycle when a run is no law), its name, run k of n in
+    line style ``STYLES[k % 4]`` and earlier runs drawn wider (``lw`` to 2.5 ``lw``), so that a
+    run identical to an earlier one leaves it visible at both edges; on a log scale, y + TINY
+    (so that zero shows), minor ticks at 2 and 5."""
     from matplotlib.ticker import LogLocator
 
     colors = (list(map(hex_color, colors_for(list(rollouts)))) if all(
         name in LAW_COLORS for name in rollouts) else [f"C{k % 10}" for k in range(len(rollouts))])
+    n = len(rollouts)
     for k, ((name, ro), color) in enumerate(zip(rollouts.items(), colors, strict=True)):
         t, y = ro.lines[values] if isinstance(values, str) else decimate(ro.t, values(ro))
         (ax.semilogy if log else ax.plot)(
-            t, y + TINY if log else y, color=color, **_style(k, len(rollouts), lw),
+            t, y + TINY if log else y, color=color, ls=STYLES[k % len(STYLES)],
+            lw=lw * (1 + 1.5 * (n - 1 - k) / max(1, n - 1)),
             label=name + (" (diverged)" if mark and ro.diverged else ""))
     if log:
         ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))

@@ -75,30 +75,25 @@ def relative_paths(obj: Any, folder: str | os.PathLike) -> Any:
     return obj
 
 
-def portable_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]:
-    """The robot entry of a log, without machine paths but still loadable by replay: a
-    registry robot by its name alone, a URDF's paths relative to ``folder``
-    (:func:`resolve_robot_meta` reads them back)."""
-    info = dict(info)
-    file = str(info.get("spec", "")).endswith(".toml")  # a robot file given by its path
-    if str(info.get("source", "")).startswith(("registry:", "example-robot-data:")) and not file:
-        info.update(package_dirs=[], spec=info.get("name", info.get("spec")))
-        if info["source"].startswith("registry:"):
-            info["source"] = f"registry:{info.get('name')}"
-    elif info["source"].startswith("urdf:") or os.path.isabs(str(info.get("spec", ""))) or file:
-        spec = os.path.relpath(Path(str(info["spec"])).resolve(), folder.resolve())
-        kind = info["source"].partition(":")[0]
-        info.update(paths_relative_to="results folder", spec=spec, source=f"{kind}:{spec}",
-                    package_dirs=[os.path.relpath(Path(p).resolve(), folder.resolve())
-                                  for p in info.get("package_dirs", [])])
-    return relative_paths(info, folder)
-
-
 def save_portable(rollout: Rollout, path: Path, folder: Path) -> None:
-    """Save ``rollout`` at ``path``, its paths relative to ``folder`` (where it will be read)."""
+    """Save ``rollout`` at ``path``, its paths relative to ``folder`` (where it will be read).
+    Its robot entry stays loadable by replay: a registry robot by its name alone, a URDF's
+    paths relative to ``folder`` (:func:`resolve_robot_meta` reads them back)."""
     meta = relative_paths(dict(rollout.meta), folder)
-    if isinstance(rollout.meta.get("robot"), dict):
-        meta["robot"] = portable_robot_meta(rollout.meta["robot"], folder)
+    if isinstance(info := rollout.meta.get("robot"), dict):
+        info, spec, source = dict(info), str(info.get("spec", "")), str(info.get("source", ""))
+        file = spec.endswith(".toml")  # a robot file given by its path
+        if source.startswith(("registry:", "example-robot-data:")) and not file:
+            info.update(package_dirs=[], spec=info.get("name", info.get("spec")))
+            if source.startswith("registry:"):
+                info["source"] = f"registry:{info.get('name')}"
+        elif source.startswith("urdf:") or os.path.isabs(spec) or file:
+            spec = os.path.relpath(Path(spec).resolve(), folder.resolve())
+            kind = source.partition(":")[0]
+            info.update(paths_relative_to="results folder", spec=spec, source=f"{kind}:{spec}",
+                        package_dirs=[os.path.relpath(Path(p).resolve(), folder.resolve())
+                                      for p in info.get("package_dirs", [])])
+        meta["robot"] = relative_paths(info, folder)
     Rollout(arrays=rollout.arrays, meta=json.loads(to_json(meta))).save(path)
 
 
@@ -325,12 +320,6 @@ def _alive(pid: int) -> bool:
 
 
 # ----------------------------------------------------------------------------- the writer
-def safe_name(label: str) -> str:
-    """A file stem for a run label ("trace+tau_L" -> "trace+tau_L"; no separators or dots)."""
-    stem = re.sub(r"[^A-Za-z0-9_+=-]+", "_", label).strip("_")
-    return stem or "run"
-
-
 class ResultsWriter:
     """Build a results folder beside its destination and swap it into place when complete.
 
@@ -374,9 +363,10 @@ class ResultsWriter:
         return self.tmp
 
     def save_rollout(self, label: str, rollout: Rollout) -> str:
-        """Save one run as ``<label>.npz`` (paths relative to the folder) by a thread, one at a
-        time, and return its name; a write error is raised by the next folder or commit."""
-        name = safe_name(label) + ".npz"
+        """Save one run as ``<label>.npz`` (no separators or dots: "trace+tau_L.npz"; paths
+        relative to the folder) by a thread, one at a time, and return its name; a write error
+        is raised by the next folder or commit."""
+        name = (re.sub(r"[^A-Za-z0-9_+=-]+", "_", label).strip("_") or "run") + ".npz"
         path = self.folder / name  # (after the previous save)
         self.saving = self.saver.submit(save_portable, rollout, path, self.dest)
         return name
@@ -396,8 +386,8 @@ class ResultsWriter:
         return name
 
     def commit(self, summary: Mapping[str, Any]) -> dict[str, Any]:
-        """Write summary.json and swap the folder in; return the summary."""
-        self._saved()
+        """Write summary.json (once the run being saved is written) and swap the folder in;
+        return the summary."""
         with write_errors(self.dest):
             out = write_summary(self.folder, self.kind, summary, self.dest)
         old = self.dest.absolute().parent / f".{self.dest.name}.{os.getpid()}.old"

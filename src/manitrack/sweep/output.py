@@ -115,14 +115,11 @@ def _axis_bins(spec: SweepSpec, rows, axis: str):
         return x, [str(v) for v in values], groups
     vals = np.array([float(r[axis]) for r in rows])
     edges = np.unique(np.quantile(vals, np.linspace(0, 1, BINS + 1))) if len(vals) else []
-    x, labels, groups = [], [], []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        sel = [r for r, v in zip(rows, vals, strict=True) if a <= v <= b]
-        if sel:
-            x.append(float(np.median([float(r[axis]) for r in sel])))
-            labels.append(f"{a:.3g}-{b:.3g}")
-            groups.append(sel)
-    return x, labels, groups
+    bins = [(f"{a:.3g}-{b:.3g}", [r for r, v in zip(rows, vals, strict=True) if a <= v <= b])
+            for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    bins = [(label, sel) for label, sel in bins if sel]
+    return ([float(np.median([float(r[axis]) for r in sel])) for _, sel in bins],
+            [label for label, _ in bins], [sel for _, sel in bins])
 
 
 def _by_law(spec: SweepSpec, rows):
@@ -150,11 +147,15 @@ def _figure(out: Path, spec: SweepSpec, rows, axis: str | None) -> str:
     fig, axes = pyplot().subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
     for ax in list(axes.flat)[len(metrics):]:
         ax.set_visible(False)
-    cells = list(zip(metrics, axes.flat, strict=False))
     numeric = all(isinstance(r.get(axis), (int, float)) and not isinstance(r.get(axis), bool)
                   for r in rows)
-    for (col, label, log), ax in cells if axis is not None else ():
-        for law, law_rows in by_law.items():
+    for (col, label, log), ax in zip(metrics, axes.flat, strict=False):
+        if axis is None:  # a box per law
+            data = [d[np.isfinite(d)] for d in (_values(r, col) for r in by_law.values())]
+            ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95), showfliers=True)
+            ax.set_xticks(range(1, len(by_law) + 1), list(by_law), rotation=20)
+            log = log and any(d.size and d.min() > 0 for d in data)
+        for law, law_rows in by_law.items() if axis is not None else ():
             x, labels, groups = _axis_bins(spec, law_rows, axis)
             st = np.array([_stats(_values(g, col)) for g in groups]).reshape(-1, 3)
             if not len(x):
@@ -166,20 +167,13 @@ def _figure(out: Path, spec: SweepSpec, rows, axis: str | None) -> str:
                 ax.set_xticks(xs, labels, rotation=30)
         if log:
             ax.set_yscale("log")
-        unit = spec.units.get(axis)
-        ax.set(xlabel=axis if unit is None else f"{axis} [{unit}]", ylabel=label)
-        ax.grid(True, alpha=0.3)
-    for (col, label, log), ax in cells if axis is None else ():
-        data = [_values(r, col) for r in by_law.values()]
-        data = [d[np.isfinite(d)] for d in data]
-        ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95), showfliers=True)
-        ax.set_xticks(range(1, len(by_law) + 1), list(by_law), rotation=20)
-        if log and any(d.size and d.min() > 0 for d in data):
-            ax.set_yscale("log")
+        if axis is not None:
+            unit = spec.units.get(axis)
+            ax.set_xlabel(axis if unit is None else f"{axis} [{unit}]")
         ax.set(ylabel=label)
         ax.grid(True, alpha=0.3)
     if axis is not None:
-        cells[0][1].legend(fontsize=8)
+        axes.flat[0].legend(fontsize=8)
     fig.suptitle(f"{spec.name}: " + (f"metrics against {axis} (median, 5-95% band)" if axis
                                      else "every run, by law (whiskers 5-95%)"))
     fixed_layout(fig, right=0.15, bottom=0.75)  # margins [in]: no tight-bbox search
@@ -201,31 +195,12 @@ def _md(head, rows, rule: str = "---|") -> list[str]:
     return [line(head), "|---|" + rule * (len(head) - 1), *map(line, rows), ""]
 
 
-def _median_table(title: str, corner: str, key: str, values, groups: dict, column: str):
-    """``title``, then one row per group: the median of ``column`` over the group's runs with
-    ``key`` = each of ``values`` (one column each)."""
+def _median_table(title: str, corner: str, key: str, values, groups: dict):
+    """``title``, then one row per group: the median of the first headline metric over the
+    group's runs with ``key`` = each of ``values`` (one column each)."""
     return [title, "", *_md([corner, *values], [
-        [name, *(_g(_stats(_values([r for r in group if r.get(key) == v], column))[0])
+        [name, *(_g(_stats(_values([r for r in group if r.get(key) == v], HEADLINE[0][0]))[0])
                  for v in values)] for name, group in groups.items()], "---:|")]
-
-
-def axis_tables(spec: SweepSpec, rows, column: str = HEADLINE[0][0]) -> list[str]:
-    """For each grid axis, the median of ``column`` per value and law (Markdown lines)."""
-    lines = []
-    label = dict((c, lab) for c, lab, _ in HEADLINE).get(column, column)
-    pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
-    grid = {k: v for k, v in spec.grid.items() if k in spec.axes}  # (not what names a law)
-    for axis, values in grid.items():
-        lines += _median_table(f"{label} against {axis}{pooled}:", "law", axis, values,
-                               _by_law(spec, rows), column)
-    if len(grid) == 2 and not spec.random and not spec.draws:
-        (a, values_a), (b, values_b) = grid.items()
-        for law, law_rows in _by_law(spec, rows).items():
-            lines += _median_table(
-                f"{law}: {label} against {a} (rows) and {b} (columns):", f"{a} \\ {b}", b,
-                values_b, {va: [r for r in law_rows if r.get(a) == va] for va in values_a},
-                column)
-    return lines
 
 
 def summary_counts(rows) -> dict[str, int]:
@@ -257,11 +232,23 @@ def write_report(out: Path, spec: SweepSpec, rows: list[dict[str, Any]], summary
     lines += ["", f"Outcome: {summary['ok']} ok, {summary['diverged']} diverged, "
               f"{summary['failed']} failed; wall time {summary['wall_time_s']:.1f} s, set-up "
               f"and this report included ({summary['run_time_s']:.1f} s running the runs).", ""]
+    by_law = _by_law(spec, rows)
     lines += ["Per law, median [5%, 95%] over the runs that finished:", "", *_md(
         ["law", *(lab.replace("|", "\\|") for _, lab, _ in HEADLINE)],
         [[law, *("{} [{}, {}]".format(*map(_g, _stats(_values(law_rows, col))))
-                 for col, _, _ in HEADLINE)] for law, law_rows in _by_law(spec, rows).items()])]
-    lines += axis_tables(spec, rows)
+                 for col, _, _ in HEADLINE)] for law, law_rows in by_law.items()])]
+    # for each grid axis, the median of the first headline metric per value and law
+    label = HEADLINE[0][1]
+    pooled = " (median over the other axes)" if len(spec.axes) > 1 or spec.draws else ""
+    grid = {k: v for k, v in spec.grid.items() if k in spec.axes}  # (not what names a law)
+    for axis, values in grid.items():
+        lines += _median_table(f"{label} against {axis}{pooled}:", "law", axis, values, by_law)
+    if len(grid) == 2 and not spec.random and not spec.draws:
+        (a, values_a), (b, values_b) = grid.items()
+        for law, law_rows in by_law.items():
+            lines += _median_table(
+                f"{law}: {label} against {a} (rows) and {b} (columns):", f"{a} \\ {b}", b,
+                values_b, {va: [r for r in law_rows if r.get(a) == va] for va in values_a})
     bad = [r for r in rows if r["status"] != "ok"]
     if bad:
         lines += ["Runs that did not finish:", ""]
