@@ -98,7 +98,7 @@ def save_portable(rollout: Rollout, path: Path, folder: Path) -> None:
 
 
 def resolve_robot_meta(info: Mapping[str, Any], folder: Path) -> dict[str, Any]:
-    """Inverse of :func:`portable_robot_meta` for a folder read from disk (replay)."""
+    """Inverse of :func:`save_portable` on a robot entry read from disk (replay)."""
     info = dict(info)
     if info.get("paths_relative_to") == "results folder":
         info["spec"] = str((folder / str(info["spec"])).resolve())
