@@ -317,7 +317,7 @@ def compute_metrics(
     return out
 
 
-# ---------------------------------------------------------------------- end-effector pose
+# ---------------------------------------------------------------------- rotations
 def quaternion_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Rotation angle [rad] of q1^-1 q2 for unit quaternions (N, 4), (qw, qx, qy, qz).
 
