@@ -25,7 +25,7 @@ import numpy as np
 
 from manitrack.cases import CASES
 from manitrack.errors import ConfigurationError, ManitrackError
-from manitrack.experiment import beside, check_value, names, read_toml, units
+from manitrack.experiment import checked, is_number, names, read_toml, units
 from manitrack.model.catalog import did_you_mean
 
 #: the distributions of [random]: value drawn from (a, b)
@@ -34,6 +34,8 @@ DRAW = {"uniform": lambda rng, a, b: rng.uniform(a, b),
         "log-uniform": lambda rng, a, b: np.exp(rng.uniform(np.log(a), np.log(b)))}
 DEFAULT_CHUNK = 64
 LAW_KEY = "controllers"
+MAX_RUNS = 1_000_000  # rows of one sweep table
+RUN_BYTES = 16_000  # [B] a run's memory while its sweep runs: its experiment (2 kB) and its row
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,6 @@ class SweepSpec:
     draws: int
     seed: int
     chunk_size: int = DEFAULT_CHUNK
-    source: str = ""  # the file's text, for the fingerprint
     case: str = "arm"  # manitrack.cases
     _runs: list = field(default_factory=list, compare=False, repr=False)
 
@@ -80,10 +81,9 @@ class SweepSpec:
 
     def fingerprint(self) -> str:
         """What makes two sweeps the same (for --resume): every value that defines the runs."""
-        case = [] if self.case == "arm" else [self.case]  # (an arm sweep's as before cases)
-        blob = json.dumps([*case, self.base, self.laws, {k: list(v) for k, v in self.grid.items()},
-                           self.random, self.draws, self.seed, self.chunk_size],
-                          sort_keys=True, default=str)
+        blob = json.dumps([self.case, self.base, self.laws,
+                           {k: list(v) for k, v in self.grid.items()}, self.random, self.draws,
+                           self.seed, self.chunk_size], sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def points(self) -> list[dict[str, Any]]:
@@ -130,16 +130,11 @@ def describe_point(point: dict[str, Any]) -> str:
 
 
 def _apply(base: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
-    kwargs = dict(base)
-    params = dict(kwargs.get("trajectory_params") or {})
-    for key, value in point.items():
-        if key.startswith("trajectory_params."):
-            params[key.split(".", 1)[1]] = value
-        else:
-            kwargs[key] = value
-    if params:
-        kwargs["trajectory_params"] = params
-    return kwargs
+    sub = "trajectory_params."  # a point's dotted keys are entries of that table
+    params = {**(base.get("trajectory_params") or {}),
+              **{k.removeprefix(sub): v for k, v in point.items() if k.startswith(sub)}}
+    kwargs = {**base, **{k: v for k, v in point.items() if not k.startswith(sub)}}
+    return {**kwargs, "trajectory_params": params} if params else kwargs
 
 
 def _known_keys(where: str, keys, known) -> None:
@@ -171,19 +166,14 @@ def _distribution(where: str, key: str, value: Any) -> tuple[str, float, float]:
     (dist, params), = value.items()
     _known_keys(f"{where}: {key}: distribution", [dist], DRAW)
     ok = (isinstance(params, list) and len(params) == 2
-          and all(isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p)
-                  for p in params))
+          and all(is_number(p) and math.isfinite(p) for p in params))
     names = "mean, standard deviation" if dist == "normal" else "low, high"
-    if not ok:
-        raise ConfigurationError(f"{where}: {key}: {dist} takes two finite numbers [{names}], "
-                                 f"got {params!r}")
-    a, b = float(params[0]), float(params[1])
-    if dist == "normal" and not b > 0:
-        raise ConfigurationError(f"{where}: {key}: the standard deviation must be > 0, got {b}")
-    if dist != "normal" and not a < b:
-        raise ConfigurationError(f"{where}: {key}: {dist} needs low < high, got [{a}, {b}]")
-    if dist == "log-uniform" and not a > 0:
-        raise ConfigurationError(f"{where}: {key}: log-uniform needs low > 0, got {a}")
+    a, b = (float(params[0]), float(params[1])) if ok else (math.nan, math.nan)
+    _refuse(f"{where}: {key}", [
+        (not ok, f"{dist} takes two finite numbers [{names}], got {params!r}"),
+        (dist == "normal" and not b > 0, f"the standard deviation must be > 0, got {b}"),
+        (dist != "normal" and not a < b, f"{dist} needs low < high, got [{a}, {b}]"),
+        (dist == "log-uniform" and not a > 0, f"log-uniform needs low > 0, got {a}")])
     return dist, a, b
 
 
@@ -197,32 +187,30 @@ def _refuse(where: str, checks) -> None:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file (see the module docstring); runs are not prepared yet."""
     path = Path(path)
-    text, data = read_toml(path, "sweep file")
+    data = read_toml(path, "sweep file")[1]
     where = path.name
     _known_keys(f"{where}: section", data, ("sweep", "base", "grid", "random"))
-    for section in ("sweep", "grid", "random"):
-        if not isinstance(data.get(section, {}), dict):
-            raise ConfigurationError(f"{where}: [{section}] must be a table, got {data[section]!r}")
+    _refuse(where, [(not isinstance(data.get(s, {}), dict), f"[{s}] must be a table, got "
+                     f"{data.get(s)!r}") for s in ("sweep", "grid", "random")])
     meta = data.get("sweep", {})
     _known_keys(f"{where}: [sweep]", meta, ("seed", "draws", "chunk_size", "name"))
-    base_raw, folder = data.get("base", {}), path.parent
+    base_raw, base_path = data.get("base", {}), path
     if isinstance(base_raw, str):  # a --config file: its paths read from its own folder
-        folder = (path.parent / base_raw).parent
-        base_raw = read_toml(path.parent / base_raw, "experiment file")[1]
+        base_path = path.parent / base_raw
+        base_raw = read_toml(base_path, "experiment file")[1]
+    case_name = base_raw.pop("case", "arm") if isinstance(base_raw, dict) else "arm"
     _refuse(where, [(not isinstance(base_raw, dict),
-                     "base must be a table or the path of a --config file")])
-    case_name = base_raw.pop("case", "arm")
-    _refuse(where, [(case_name not in CASES, f"[base] case {case_name!r} is not a case."
+                     "base must be a table or the path of a --config file"),
+                    (case_name not in CASES, f"[base] case {case_name!r} is not a case."
                      f"{did_you_mean(str(case_name), list(CASES))} Choose from "
                      f"{', '.join(CASES)}")])
     cls = CASES[case_name].Experiment
     fields = names(cls)
     if case_name == "arm" and "controller" in base_raw:
         base_raw[LAW_KEY] = (base_raw.pop("controller"),)
-    base = {k: beside(folder, cls, k, v) for k, v in base_raw.items()}
-    _known_keys(f"{where}: [base]", base, fields)
+    _known_keys(f"{where}: [base]", base_raw, fields)
     try:
-        base = {k: check_value(cls, k, v) for k, v in base.items()}
+        base = checked(base_path, cls, base_raw)
         cls(**base)
     except (ManitrackError, TypeError, ValueError) as exc:
         raise ConfigurationError(f"{where}: [base]: {exc}") from exc
@@ -262,27 +250,17 @@ def load_sweep(path: str | Path) -> SweepSpec:
          " listed twice; list each law once")])
     base.pop(LAW_KEY, None)
     spec = SweepSpec(name=name, base=base, laws=laws, grid={k: tuple(v) for k, v in grid.items()},
-                     random=rand, draws=draws, seed=seed, chunk_size=chunk_size, source=text,
-                     case=case_name)
-    check_size(where, spec.n_runs)
+                     random=rand, draws=draws, seed=seed, chunk_size=chunk_size, case=case_name)
+    need, have = spec.n_runs * RUN_BYTES, os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if spec.n_runs > MAX_RUNS or need > have / 2:  # refused before any experiment is built
+        raise ConfigurationError(
+            f"{where}: {spec.n_runs:,} runs (about {need / 1e9:.1f} GB while it runs) are more "
+            f"than one sweep takes (at most {MAX_RUNS:,} runs and half of this machine's "
+            f"{have / 1e9:.0f} GB); use fewer draws or grid values, or split it into several "
+            "sweep files")
     runs = spec.runs()  # types and ranges of every run, before anything runs
     if case_name != "arm":  # the laws are the runs' labels
         spec = dataclasses.replace(spec, laws=tuple(dict.fromkeys(r.law for r in runs)),
                                    _runs=runs)
     return spec
 
-
-MAX_RUNS = 1_000_000  # rows of one sweep table
-RUN_BYTES = 16_000  # [B] a run's memory while its sweep runs: its experiment (2 kB) and its row
-
-
-def check_size(where: str, n_runs: int) -> None:
-    """Refuse, before any experiment is built, a sweep too large for one table or this machine."""
-    need = n_runs * RUN_BYTES
-    have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    if n_runs > MAX_RUNS or need > have / 2:
-        raise ConfigurationError(
-            f"{where}: {n_runs:,} runs (about {need / 1e9:.1f} GB while it runs) are more than "
-            f"one sweep takes (at most {MAX_RUNS:,} runs and half of this machine's "
-            f"{have / 1e9:.0f} GB); use fewer draws or grid values, or split it into several "
-            "sweep files")
