@@ -113,9 +113,8 @@ def _mesh_points(visual: RobotVisual, poses: np.ndarray, shared: dict,
     frames = poses[:: max(1, len(poses) // max_frames)]
     out = [np.zeros((0, 3))]
     for part in visual.parts:
-        local = shared.get(("outline", part.geometry["uuid"]))
-        if local is None:
-            local = shared[("outline", part.geometry["uuid"])] = _outline(part.geometry)
+        key = ("outline", part.geometry["uuid"])
+        local = shared[key] if key in shared else shared.setdefault(key, _outline(part.geometry))
         world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
         out.append((local @ world[:, :3, :3].transpose(0, 2, 1)
                     + world[:, None, :3, 3]).reshape(-1, 3))

@@ -57,14 +57,6 @@ def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.ceil(np.interp(times, t, np.arange(len(t))) - 0.5).astype(int)
 
 
-def _quaternions_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (x, y, z, w) of rotations (n, 3, 3), sign-continuous along n: each is
-    flipped as often as its predecessors turned by more than pi (a negative dot product)."""
-    quats = Rotation.from_matrix(R).as_quat()
-    turned = np.einsum("ni,ni->n", quats[1:], quats[:-1]) < 0
-    return quats * np.cumprod(np.r_[1.0, np.where(turned, -1.0, 1.0)])[:, None]
-
-
 def _f32(a: np.ndarray):
     from umsgpack import Ext
 
@@ -72,12 +64,13 @@ def _f32(a: np.ndarray):
 
 
 def _track(node: str, frames: np.ndarray, poses: np.ndarray) -> list[dict]:
-    """Position and quaternion keyframe tracks of one node, as three.js animation JSON."""
+    """Position and quaternion (x, y, z, w) keyframe tracks of one node, as three.js animation
+    JSON (three.js interpolates a quaternion track along the shorter arc, whatever its signs)."""
     times = _f32(frames)
     return [{"name": f"{node}.position", "type": "vector3", "times": times,
              "values": _f32(poses[:, :3, 3].reshape(-1))},
             {"name": f"{node}.quaternion", "type": "quaternion", "times": times,
-             "values": _f32(_quaternions_xyzw(poses[:, :3, :3]).reshape(-1))}]
+             "values": _f32(Rotation.from_matrix(poses[:, :3, :3]).as_quat().reshape(-1))}]
 
 
 def _matrix(T: np.ndarray) -> list[float]:
@@ -105,27 +98,13 @@ def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return d, right, np.cross(right, -d)
 
 
-def floor_grid(lo: np.ndarray, hi: np.ndarray, *, margin: float = 0.3) -> dict:
-    """A square grid on the floor z = 0 [m] covering [lo, hi] (x, y) and ``margin`` of the
-    extent beyond, in 0.25 m squares (0.5 m beyond 4 m)."""
-    extent = float(np.max(hi - lo))
-    step = 0.25 if extent < 4 else 0.5  # [m]
-    a = np.floor((lo - margin * extent - step) / step) * step
-    b = np.ceil((hi + margin * extent + step) / step) * step
-    xs, ys = np.arange(a[0], b[0] + step / 2, step), np.arange(a[1], b[1] + step / 2, step)
-    ends = [[[x, a[1], 0.0], [x, b[1], 0.0]] for x in xs] + [
-        [[a[0], y, 0.0], [b[0], y, 0.0]] for y in ys]
-    lines = LineSegments(PointsGeometry(np.asarray(ends, np.float32).reshape(-1, 3).T),
-                         LineBasicMaterial(color=0x8C8C8C))
-    return SetObject(lines, path=MeshcatPath(ROOT + ("floor",))).lower()
-
-
 def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
                margin: float = 0.3) -> tuple[list[dict], tuple[float, float]]:
     r"""Commands that frame ``points`` (n, 3) [m], and the zoom limits (k_v, k_h).
 
     Everything is moved so that the points' bounding box in view axes (:func:`view_axes`) is
-    centred where meshcat's camera looks, over a floor grid at ``floor_z`` [m]. A point p, at
+    centred where meshcat's camera looks, over a floor grid at ``floor_z`` [m] (0.25 m squares,
+    0.5 m beyond 4 m) covering the points and ``margin`` of their extent beyond. A point p, at
     depth D - p.d from a camera at distance D along d, is inside the fraction FILL of a view of
     aspect A when (|p.up| + pad) <= FILL tan(fov/2) (D - p.d), and likewise across with
     A tan(fov/2): D is the smallest that keeps every point inside for A = 4:3 (pad = 1% of the
@@ -143,12 +122,20 @@ def frame_view(points: np.ndarray, *, floor_z: float = 0.0,
     depth = tan * (distance - p @ d)
     zoom = (float(np.min(depth / tall)), float(np.min(depth / across)))
     camera = distance * d
+    lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
+    extent = float(np.max(hi - lo))
+    step = 0.25 if extent < 4 else 0.5  # [m]
+    a = np.floor((lo - margin * extent - step) / step) * step
+    b = np.ceil((hi + margin * extent + step) / step) * step
+    xs, ys = np.arange(a[0], b[0] + step / 2, step), np.arange(a[1], b[1] + step / 2, step)
+    ends = [[[x, a[1], floor_z], [x, b[1], floor_z]] for x in xs] + [
+        [[a[0], y, floor_z], [b[0], y, floor_z]] for y in ys]
+    floor = LineSegments(PointsGeometry(np.asarray(ends, np.float32).reshape(-1, 3).T),
+                         LineBasicMaterial(color=0x8C8C8C))
     commands = [SetTransform(pose(np.eye(3), -centre), MeshcatPath(ROOT)).lower(),
                 *(SetProperty("visible", False, MeshcatPath((node,))).lower()
                   for node in ("Grid", "Axes")),
-                floor_grid(points[:, :2].min(axis=0), points[:, :2].max(axis=0), margin=margin),
-                SetTransform(pose(np.eye(3), [0.0, 0.0, floor_z]),
-                             MeshcatPath(ROOT + ("floor",))).lower(),
+                SetObject(floor, path=MeshcatPath(ROOT + ("floor",))).lower(),
                 # the camera's position in three.js axes (y up): (x, z, -y) of meshcat's (z up)
                 SetProperty("position", [float(camera[0]), float(camera[2]), float(-camera[1])],
                             MeshcatPath(("Cameras", "default", "rotated", "<object>"))).lower()]
@@ -196,8 +183,6 @@ def build_scene(
     if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise ManitrackError(f"fps must be in (0, {MAX_FPS:g}] [frames/s], got {fps}")
     positive(speed, "speed", must="a positive factor (1 = real time)")
-    if not runs:
-        raise ManitrackError("nothing to replay: no runs")
     t0 = min(float(run.t[0]) for run in runs)
     t_end = max(float(run.t[-1]) for run in runs)
     step = speed / fps  # [s] simulated time between frames
@@ -230,9 +215,8 @@ def build_scene(
                             "matrix": _matrix(part.poses[0] if moving else part.poses)})
             if moving:
                 tracks.extend(_track(node, frames, part.poses))
-        group = pose(np.eye(3), offset)
         children.append({"uuid": str(uuid.uuid4()), "type": "Group", "name": f"run{k}",
-                         "matrix": _matrix(group), "children": members})
+                         "matrix": _matrix(pose(np.eye(3), offset)), "children": members})
         label = offset + [0.0, 0.0, float(view.points[:, 2].max()) + 0.12]
         width = min(0.6, 0.45 * spacing)  # [m] of the label's sprite
         commands.append({"type": "set_object", "path": path_string("labels", f"run{k}"),

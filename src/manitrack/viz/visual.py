@@ -4,6 +4,7 @@ Pinocchio loads them, or a sphere per joint and a cylinder per link when they ca
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -39,8 +40,7 @@ class RobotVisual:
 
 def sanitize(name: str) -> str:
     """A node name three.js animation bindings accept: letters, digits and '_'."""
-    out = "".join(c if (c.isascii() and (c.isalnum() or c == "_")) else "_" for c in name)
-    return out or "part"
+    return re.sub(r"[^A-Za-z0-9_]", "_", name) or "part"
 
 
 def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
@@ -63,44 +63,38 @@ def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
 Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 
 
-def _part_from_geometry_object(obj, meshes: dict) -> tuple[dict, np.ndarray] | None:
-    """three.js geometry and intrinsic transform for one pin.GeometryObject (None: unsupported);
-    each mesh file at one scale converted once, into ``meshes``."""
+def mesh_visual(robot: RobotModel) -> RobotVisual:
+    """The robot's URDF visual elements as Pinocchio loads them (triangle meshes, each file at one
+    scale converted once; boxes, spheres, cylinders, capsules drawn as a cylinder spanning the
+    caps); ManitrackError if they cannot be found or none is usable."""
     import coal
 
-    geom = obj.geometry
-    if isinstance(geom, coal.BVHModelBase) and geom.num_tris > 0:
-        key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
-        if key not in meshes:  # coal applied the URDF's mesh scale: the vertices are in metres
-            faces = [(f[0], f[1], f[2]) for f in map(geom.tri_indices, range(geom.num_tris))]
-            meshes[key] = mesh_geometry(np.asarray(geom.vertices(), float), np.array(faces))
-        return meshes[key], np.eye(4)
-    if isinstance(geom, coal.Sphere):
-        return Sphere(geom.radius).lower(None), np.eye(4)
-    if isinstance(geom, coal.Box):
-        return Box([float(2.0 * h) for h in geom.halfSide]).lower(None), np.eye(4)
-    if isinstance(geom, coal.Capsule):  # drawn as a cylinder spanning the caps
-        return Cylinder(2 * (geom.halfLength + geom.radius), geom.radius).lower(None), Y_TO_Z
-    if isinstance(geom, coal.Cylinder):
-        return Cylinder(2 * geom.halfLength, geom.radius).lower(None), Y_TO_Z
-    return None
-
-
-def mesh_visual(robot: RobotModel) -> RobotVisual:
-    """The robot's URDF visual meshes; ManitrackError if they cannot be found or none is usable."""
     parts: list[VisualPart] = []
     skipped: list[str] = []
     meshes: dict[tuple[str, tuple[float, ...]], dict] = {}  # one geometry per (file, scale)
     for obj in robot.load_geometry("visual").geometryObjects:
-        name = sanitize(obj.name)
-        if any(p.name == name for p in parts):
-            name = f"{name}_{len(parts)}"
-        made = _part_from_geometry_object(obj, meshes)
-        if made is None:
+        geom, intrinsic = obj.geometry, np.eye(4)
+        if isinstance(geom, coal.BVHModelBase) and geom.num_tris > 0:
+            key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
+            if key not in meshes:  # coal applied the URDF's mesh scale: the vertices are in metres
+                faces = [(f[0], f[1], f[2]) for f in map(geom.tri_indices, range(geom.num_tris))]
+                meshes[key] = mesh_geometry(np.asarray(geom.vertices(), float), np.array(faces))
+            three = meshes[key]
+        elif isinstance(geom, coal.Sphere):
+            three = Sphere(geom.radius).lower(None)
+        elif isinstance(geom, coal.Box):
+            three = Box([float(2.0 * h) for h in geom.halfSide]).lower(None)
+        elif isinstance(geom, (coal.Capsule, coal.Cylinder)):
+            caps = geom.radius if isinstance(geom, coal.Capsule) else 0.0
+            three = Cylinder(2 * (geom.halfLength + caps), geom.radius).lower(None)
+            intrinsic = Y_TO_Z
+        else:
             skipped.append(obj.name)
             continue
-        placement = obj.placement.homogeneous @ made[1]
-        parts.append(VisualPart(name, int(obj.parentJoint), placement, made[0]))
+        name = sanitize(obj.name)
+        name = f"{name}_{len(parts)}" if any(p.name == name for p in parts) else name
+        parts.append(VisualPart(name, int(obj.parentJoint), obj.placement.homogeneous @ intrinsic,
+                                three))
     if not parts:
         raise ManitrackError(f"{robot.urdf_path}: no usable visual geometry (skipped {skipped})")
     note = f"visual elements not drawn (unsupported geometry): {skipped}" if skipped else None
