@@ -26,16 +26,6 @@ BEHIND = {"polygonOffset": True, "polygonOffsetFactor": 6.0, "polygonOffsetUnits
 EE_MARKER_RADIUS = 0.018  # [m]
 TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame
 
-#: what each case shows, for the legend
-LEGEND = {
-    "joint": "solid: the robot q(t); white glass ghost: the reference r(t); lines: end-effector "
-             "paths (robot colour: actual, dark grey: reference)",
-    "attitude": "box and RGB triad: the body R(t); dark grey triad: the reference R_ref(t)",
-    "pointing": "rod and ball: the pointing direction q(t); dark grey: the reference r(t)",
-    "pose": "box and RGB triad: the body g(t); glass box, dark grey triad and path: the "
-            "reference g_ref(t)",
-}
-
 
 @dataclass(frozen=True)
 class Part:
@@ -63,8 +53,7 @@ def _phong(color: int, **kw) -> dict:
 
 
 def _glass(side: int = 2) -> dict:
-    """The ghost's glass; an arm's shows its front faces only (side 0: one layer, not the
-    streaks of its meshes' inner faces), a box both (side 2)."""
+    """The ghost's glass: an arm's shows its front faces only (side 0), a box both (side 2)."""
     return _phong(palette.GHOST, opacity=GHOST_OPACITY, transparent=True, depthWrite=False,
                   emissive=0x666666, side=side, **BEHIND)
 
@@ -200,6 +189,13 @@ def pose_body(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunV
     return RunView(parts, points, float(points[:, 2].min()) - 0.05)
 
 
-#: the scene hook of each case, by the rollout's ``meta["kind"]``
-HOOKS: dict[str, Callable[[ReplayRun, np.ndarray, int, dict], RunView]] = {
-    "joint": arm, "attitude": attitude, "pointing": pointing, "pose": pose_body}
+#: the scene hook of each case, by the rollout's ``meta["kind"]``, and what it shows (the legend)
+HOOKS: dict[str, tuple[Callable[[ReplayRun, np.ndarray, int, dict], RunView], str]] = {
+    "joint": (arm, "solid: the robot q(t); white glass ghost: the reference r(t); lines: "
+              "end-effector paths (robot colour: actual, dark grey: reference)"),
+    "attitude": (attitude, "box and RGB triad: the body R(t); dark grey triad: the reference "
+                 "R_ref(t)"),
+    "pointing": (pointing, "rod and ball: the pointing direction q(t); dark grey: the reference "
+                 "r(t)"),
+    "pose": (pose_body, "box and RGB triad: the body g(t); glass box, dark grey triad and path: "
+             "the reference g_ref(t)")}

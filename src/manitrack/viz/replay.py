@@ -62,24 +62,23 @@ def static_page(commands: Sequence[dict], *, title: str = "manitrack replay", le
 
 def _legend(scene: ReplayScene) -> str:
     """The legend: the title with the clock, a colour swatch per run, what the case shows."""
-    from manitrack.viz.hooks import LEGEND
+    from manitrack.viz.hooks import HOOKS
 
     rows = "".join(f'<div><span class="swatch" style="background:#{c:06x}"></span>'
                    f"{html.escape(label)}</div>"
                    for label, c in zip(scene.labels, scene.colors, strict=True))
-    case = {"joint": "arm"}.get(scene.kind, scene.kind)
+    case = "arm" if scene.kind == "joint" else scene.kind
     return (f'<div id="manitrack-legend"><b>manitrack {case} replay</b> '
-            f'<span id="manitrack-time"></span>{rows}<div>{LEGEND[scene.kind]}</div>'
+            f'<span id="manitrack-time"></span>{rows}<div>{HOOKS[scene.kind][1]}</div>'
             f"<div>speed x{scene.speed:g}; play / pause / drag time: Open Controls, Animations"
             "</div></div>")
 
 
 def build_replay(results: Results, *, fps: float = 30.0, speed: float = 1.0, loop: bool = False,
                  play: bool = True, robot: RobotModel | None = None) -> ReplayScene:
-    """Load and check ``results`` and build the replay scene (no file written, no server);
-    its ``notes`` (e.g. simple shapes for missing meshes) are issued as ReplayWarning by
-    :func:`write_html` and :func:`serve`, which also take such a scene as ``results`` (the
-    options are then its own): one scene for a file and a live viewer."""
+    """Load and check ``results`` and build the replay scene (no file, no server): one scene
+    for a file and a live viewer, as :func:`write_html` and :func:`serve` take it for ``results``
+    (with its own options) and issue its ``notes`` (e.g. simple shapes) as ReplayWarning."""
     from manitrack.viz.results import load_runs
     from manitrack.viz.scene import ReplayScene, build_scene
 
@@ -168,9 +167,7 @@ def serve(results: Results | ReplayScene, *, fps: float = 30.0, speed: float = 1
     from manitrack.viz import server as loopback
 
     scene = build_replay(results, fps=fps, speed=speed, loop=loop, robot=robot)
-    proc = None
-    if zmq_url is None:
-        proc, zmq_url, _ = loopback.start()
+    proc, zmq_url, _ = loopback.start() if zmq_url is None else (None, zmq_url, None)
     viewer = LiveViewer(url="", visualizer=None, scene=scene, server=proc)
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from meshcat.commands import SetObject, SetProperty, SetTransform
-from meshcat.geometry import LineBasicMaterial, LineSegments, PointsGeometry
+from meshcat.geometry import LineBasicMaterial, LineSegments, PointsGeometry, pack_numpy_array
 from meshcat.path import Path as MeshcatPath
 from scipy.spatial.transform import Rotation
 
@@ -58,9 +58,7 @@ def sample_indices(t: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def _f32(a: np.ndarray):
-    from umsgpack import Ext
-
-    return Ext(0x17, np.ascontiguousarray(a, dtype="<f4").tobytes())  # meshcat's Float32Array
+    return pack_numpy_array(np.asarray(a, np.float32))["array"]  # meshcat's Float32Array
 
 
 def _track(node: str, frames: np.ndarray, poses: np.ndarray) -> list[dict]:
@@ -194,7 +192,7 @@ def build_scene(
     times = t0 + frames * step
     colors = palette.colors_for([run.label for run in runs])
     shared: dict = {}  # one visual (one copy of each mesh) per distinct robot
-    views = [HOOKS[run.kind](run, sample_indices(run.t, times), c, shared)
+    views = [HOOKS[run.kind][0](run, sample_indices(run.t, times), c, shared)
              for run, c in zip(runs, colors, strict=True)]
     notes = list(dict.fromkeys(n for view in views for n in view.notes))
     offsets, spacing, rows = _layout(views)  # rows: how many

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import os
 import select
 import subprocess
@@ -59,8 +60,7 @@ def _main(argv=None) -> None:
     class LoopbackBridge(ZMQWebSocketBridge):
         def make_app(self):
             app = super().make_app()
-            listen = app.listen
-            app.listen = lambda port, **kw: listen(port, address=HOST, **kw)
+            app.listen = functools.partial(app.listen, address=HOST)
             return app
 
     bridge = LoopbackBridge(host=HOST)

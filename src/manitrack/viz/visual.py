@@ -107,27 +107,21 @@ def along_y(b: np.ndarray) -> np.ndarray:
     return pose(Rotation.align_vectors(b, [0.0, 1.0, 0.0])[0].as_matrix(), 0.5 * np.asarray(b))
 
 
-def _segment(name: str, parent: int, b: np.ndarray) -> list[VisualPart]:
-    """A cylinder from the parent joint's origin to b (in its frame [m]); none if b is there."""
-    length = float(np.linalg.norm(b))
-    if length < 1e-6:
-        return []
-    cylinder = Cylinder(length, FALLBACK_LINK_RADIUS).lower(None)
-    return [VisualPart(name, parent, along_y(b), cylinder)]
-
-
 def shape_visual(robot: RobotModel) -> RobotVisual:
-    """Simple shapes from the kinematic model: a sphere per joint, a cylinder per link."""
+    """Simple shapes from the kinematic model: a sphere per joint, a cylinder per link (from its
+    parent joint's origin to its joint's, and to the end effector; none of zero length)."""
     m = robot.pin_model
-    joint_sphere = Sphere(FALLBACK_JOINT_RADIUS).lower(None)
-    parts: list[VisualPart] = []
-    for j in range(1, m.njoints):
-        parts.append(VisualPart(f"joint_{sanitize(m.names[j])}", j, np.eye(4), joint_sphere))
-        parts += _segment(f"link_{sanitize(m.names[j])}", int(m.parents[j]),
-                          m.jointPlacements[j].translation)
+    sphere = Sphere(FALLBACK_JOINT_RADIUS).lower(None)
     ee = m.frames[m.getFrameId(robot.ee_frame)]
-    parts += _segment("link_end_effector", int(ee.parentJoint), ee.placement.translation)
-    return RobotVisual(tuple(parts), "simple shapes")
+    links = [*((f"link_{sanitize(m.names[j])}", int(m.parents[j]), m.jointPlacements[j].translation)
+               for j in range(1, m.njoints)),
+             ("link_end_effector", int(ee.parentJoint), ee.placement.translation)]
+    return RobotVisual((
+        *(VisualPart(f"joint_{sanitize(m.names[j])}", j, np.eye(4), sphere)
+          for j in range(1, m.njoints)),
+        *(VisualPart(name, parent, along_y(b), Cylinder(float(np.linalg.norm(b)),
+                                                        FALLBACK_LINK_RADIUS).lower(None))
+          for name, parent, b in links if np.linalg.norm(b) >= 1e-6)), "simple shapes")
 
 
 def robot_visual(robot: RobotModel) -> RobotVisual:
