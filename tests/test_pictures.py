@@ -151,10 +151,11 @@ def test_attitude_replay_stands_above_a_floor_with_legend_and_clock(tmp_path):
     assert 'id="manitrack-legend"' in page and "manitrack-time" in page  # legend, clock
     assert f"#{palette.LAW_COLORS['augmented-pd']:06x}" in page  # the law's colour
     commands = page_commands(page)
-    floor = next(c for c in commands if c["type"] == "set_transform"
+    floor = next(c for c in commands if c["type"] == "set_object"
                  and c["path"].endswith("/floor"))
-    z_floor = np.array(floor["matrix"]).reshape(4, 4).T[2, 3]
-    assert z_floor < -1.3  # [m] below the longest triad (1.3 m) turning about the origin
+    grid = floor["object"]["geometries"][0]["data"]["attributes"]["position"]["array"]
+    z_floor = np.frombuffer(grid.data, "<f4").reshape(-1, 3)[:, 2]  # the grid's vertices
+    assert np.all(z_floor < -1.3)  # [m] below the longest triad (1.3 m) turning about the origin
     hidden = {c["path"] for c in commands if c["type"] == "set_property"
               and c["property"] == "visible" and c["value"] is False}
     assert {"/Grid", "/Axes"} <= hidden  # meshcat's floor through the body is gone

@@ -90,9 +90,7 @@ def _outline(geometry: dict) -> np.ndarray:
         v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3).astype(float)
         return v[np.unique(np.argmax(_ball(1.0) @ v.T, axis=1))]
     r = max(geometry.get(k, 0.0) for k in ("radius", "radiusTop", "radiusBottom"))
-    hi = (0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
-          if geometry["type"] == "BoxGeometry" else np.array([r, geometry.get("height", 2 * r) / 2,
-                                                              r]))
+    hi = 0.5 * np.array([geometry.get(k, 2 * r) for k in ("width", "height", "depth")])
     return np.array(list(itertools.product(*zip(-hi, hi, strict=True))), float)
 
 
