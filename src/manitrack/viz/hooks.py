@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -27,8 +27,7 @@ EE_MARKER_RADIUS = 0.018  # [m]
 TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame
 
 
-@dataclass(frozen=True)
-class Part:
+class Part(NamedTuple):
     """One object of a run: a stored geometry and material at a pose per frame, or still."""
 
     name: str  # node name within the run: letters, digits and '_'
@@ -38,8 +37,7 @@ class Part:
     type: str = "Mesh"  # or "Line", "LineSegments"
 
 
-@dataclass(frozen=True)
-class RunView:
+class RunView(NamedTuple):
     """What one run shows."""
 
     parts: list[Part]

@@ -5,7 +5,7 @@ Pinocchio loads them, or a sphere per joint and a cylinder per link when they ca
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from meshcat.geometry import Box, Cylinder, Sphere, TriangularMeshGeometry, pack_numpy_array
@@ -19,8 +19,7 @@ FALLBACK_JOINT_RADIUS = 0.045  # [m] sphere drawn at each joint when meshes are 
 FALLBACK_LINK_RADIUS = 0.03  # [m] cylinder drawn along each link when meshes are missing
 
 
-@dataclass(frozen=True)
-class VisualPart:
+class VisualPart(NamedTuple):
     """One rigid visual element, attached to a joint of the robot's Pinocchio model."""
 
     name: str  # unique within the robot, letters, digits and '_' only
@@ -29,8 +28,7 @@ class VisualPart:
     geometry: dict  # three.js geometry JSON (uuid included), shared by every instance
 
 
-@dataclass(frozen=True)
-class RobotVisual:
+class RobotVisual(NamedTuple):
     """The visual parts of a robot and where they came from."""
 
     parts: tuple[VisualPart, ...]
@@ -129,7 +127,7 @@ def robot_visual(robot: RobotModel) -> RobotVisual:
     try:
         return mesh_visual(robot)
     except ManitrackError as exc:
-        return replace(shape_visual(robot), note=(
+        return shape_visual(robot)._replace(note=(
             f"the visual meshes of {robot.name} cannot be loaded ({exc}); drawing simple shapes "
             "instead (spheres at the joints, cylinders along the links). Pass the folders that "
             "hold the meshes as package directories to see them."))
