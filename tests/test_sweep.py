@@ -62,11 +62,11 @@ duration = 0.3
 
 
 @pytest.mark.parametrize("body, words", [
-    ("[grid]\ninertia_scael = [1.0]", ["inertia_scael", "did you mean 'inertia_scale'"]),
+    ("[grid]\ninertia_scael = [1.0]", ["inertia_scael", "Did you mean 'inertia_scale'"]),
     ("[grid]\ninertia_scale = []", ["inertia_scale", "empty"]),
     ("[grid]\ninertia_scale = 1.0", ["inertia_scale", "list"]),
     ("[sweep]\ndraws = 2\n[random]\ninertia_scale = { unifrom = [0.9, 1.1] }",
-     ["unifrom", "did you mean 'uniform'"]),
+     ["unifrom", "Did you mean 'uniform'"]),
     ("[sweep]\ndraws = 2\n[random]\nnoise_q = { log-uniform = [0.0, 1e-3] }",
      ["noise_q", "low > 0"]),
     ("[random]\nomega_n = { uniform = [10.0, 20.0] }", ["draws"]),
@@ -92,7 +92,7 @@ def test_unknown_base_key_and_cli_exit_code(tmp_path, capsys):
     path = _write(tmp_path, "[base]\nrobto = 'ur5'\n")
     assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "robto" in err and "did you mean 'robot'" in err
+    assert "robto" in err and "Did you mean 'robot'" in err
 
 
 def test_points_seeds_and_run_count(tmp_path):

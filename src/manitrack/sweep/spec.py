@@ -1,17 +1,12 @@
-"""A sweep file: a base experiment and axes over its keys, expanded into runs.
-
-Sections ``[sweep]`` (seed, draws, chunk_size, name), ``[base]`` (the keys of a --config file,
-or its path; ``case`` picks the case), ``[grid]`` (lists, combined as a product) and ``[random]``
-(one ``{uniform | normal | log-uniform = [a, b]}`` value per draw); the format, with an example,
-is in docs/sweeps.md. The runs are the grid product x the draws x the laws (``controllers``; in
-the other cases one run per point, named by its label). Everything is refused before any run
-starts, with the key named (the closest known one for an unknown key).
+"""A sweep file (its format, with an example: docs/sweeps.md): ``[base]``, a base experiment of
+any case, and axes over its keys (``[grid]`` lists, ``[random]`` draws), expanded into the grid
+product x the draws x the laws (``controllers``; in the other cases one run per point, named by
+its label). Everything is refused before any run starts, with the key named.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import itertools
 import json
@@ -93,13 +88,11 @@ class SweepSpec:
             rng = np.random.default_rng(self.seed)
             draws = [{**{k: float(DRAW[d](rng, a, b)) for k, (d, a, b) in self.random.items()},
                       "seed": int(rng.integers(2**31))} for _ in range(max(1, self.draws))]
-        out = []
-        for combo in itertools.product(*self.grid.values()):  # a grid seed before a draw's
-            for d in draws:
-                p = dict(zip(self.grid, combo, strict=True))
-                out.append({**p, **{k: v for k, v in d.items() if k not in p}})
-                out[-1].setdefault("seed", self.base.get("seed", 0))
-        return out
+        grid = [dict(zip(self.grid, combo, strict=True))
+                for combo in itertools.product(*self.grid.values())]
+        seed = {"seed": self.base.get("seed", 0)}  # a grid seed before a draw's, before the base's
+        return [{**p, **{k: v for k, v in (d or seed).items() if k not in p}}
+                for p in grid for d in draws]
 
     def runs(self) -> list[Run]:
         """Every run, in table order: points outer, laws inner. Raises naming the bad value."""
@@ -110,16 +103,13 @@ class SweepSpec:
         for point in self.points():
             kwargs = _apply(self.base, point)
             for law in self.laws if self.case == "arm" else (None,):
-                index = len(runs)
                 try:
-                    exp = case.Experiment(**kwargs, **({} if law is None
-                                                       else {"controllers": (law,)}))
+                    exp = case.Experiment(**kwargs, **({"controllers": (law,)} if law else {}))
                     law = law or case.labels(exp)[0]
                 except (ManitrackError, TypeError, ValueError) as exc:
-                    raise ConfigurationError(f"{self.name}: run {index} ({describe_point(point)}"
-                                             f"{'' if law is None else ', ' + law}): {exc}"
-                                             ) from exc
-                runs.append(Run(index, law, point, exp, self.case))
+                    run = f"run {len(runs)} ({describe_point(point)}{', ' + law if law else ''})"
+                    raise ConfigurationError(f"{self.name}: {run}: {exc}") from exc
+                runs.append(Run(len(runs), law, point, exp, self.case))
         self._runs.extend(runs)
         return runs
 
@@ -138,12 +128,10 @@ def _apply(base: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
 
 
 def _known_keys(where: str, keys, known) -> None:
-    """Refuse the first of ``keys`` not in ``known``, with the closest known one."""
+    """Refuse the first of ``keys`` not in ``known``, with the closest known ones."""
     for key in (k for k in keys if k not in known):
-        close = difflib.get_close_matches(key, list(known), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ConfigurationError(f"{where}: unknown key {key!r}{hint}; known keys: "
-                                 f"{', '.join(sorted(known))}")
+        raise ConfigurationError(f"{where}: unknown key {key!r}.{did_you_mean(key, list(known))}"
+                                 f" Known keys: {', '.join(sorted(known))}")
 
 
 def _flatten(where: str, table: dict[str, Any], fields) -> dict[str, Any]:
@@ -209,9 +197,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if case_name == "arm" and "controller" in base_raw:
         base_raw[LAW_KEY] = (base_raw.pop("controller"),)
     _known_keys(f"{where}: [base]", base_raw, fields)
-    try:
+    try:  # (the combination is checked with every run's, in runs())
         base = checked(base_path, cls, base_raw)
-        cls(**base)
     except (ManitrackError, TypeError, ValueError) as exc:
         raise ConfigurationError(f"{where}: [base]: {exc}") from exc
     grid = _flatten(f"{where}: [grid]", data.get("grid", {}), fields)
