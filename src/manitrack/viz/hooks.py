@@ -17,7 +17,7 @@ from manitrack.geometry.se3 import pose
 from manitrack.geometry.so3 import quat_to_matrix
 from manitrack.viz import palette
 from manitrack.viz.results import ReplayRun
-from manitrack.viz.visual import RobotVisual, along_y, robot_visual
+from manitrack.viz.visual import along_y, robot_visual
 
 GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
 #: the ghost's depth pushed back (three.js polygon offset): where it coincides with the robot,
@@ -92,34 +92,26 @@ def _outline(geometry: dict) -> np.ndarray:
     return np.array(list(itertools.product(*zip(-hi, hi, strict=True))), float)
 
 
-def _mesh_points(visual: RobotVisual, poses: np.ndarray, shared: dict,
-                 max_frames: int = 40) -> np.ndarray:
-    """World points of every part's outline at up to ``max_frames`` of the poses."""
-    frames = poses[:: max(1, len(poses) // max_frames)]
-    out = [np.zeros((0, 3))]
-    for part in visual.parts:
-        key = ("outline", part.geometry["uuid"])
-        local = shared[key] if key in shared else shared.setdefault(key, _outline(part.geometry))
-        world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
-        out.append((local @ world[:, :3, :3].transpose(0, 2, 1)
-                    + world[:, None, :3, 3]).reshape(-1, 3))
-    return np.concatenate(out)
-
-
 def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
-    """The robot at q(t), its ghost at r(t), the end-effector paths (and target frame)."""
+    """The robot at q(t), its ghost at r(t), the end-effector paths (and target frame); the view
+    holds every part's outline (:func:`_outline`) at up to 40 of the frames."""
     robot = run.robot
     key = (str(robot.urdf_path), tuple(sorted(robot.locked_joints.items())), robot.package_dirs)
     vis = shared.get(key) or shared.setdefault(key, robot_visual(robot))
     marker = shared.setdefault("marker", g.Sphere(EE_MARKER_RADIUS).lower(None))
     poses_q, poses_r = (_joint_poses(robot.pin_model, x[idx]) for x in (run.q, run.r))
-    parts = []
+    every = max(1, len(idx) // 40)  # the frames whose outlines the view holds
+    parts, points = [], []
     for role, poses, mat in (("robot", poses_q, _phong(color, shininess=40)),
                              ("ghost", poses_r, _glass(side=0))):
         for part in vis.parts:
             world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
             parts.append(Part(f"{role}_{part.name}", part.geometry, mat,
                               world if part.parent_joint else world[0]))  # the base is still
+            key = ("outline", part.geometry["uuid"])
+            out = shared[key] if key in shared else shared.setdefault(key, _outline(part.geometry))
+            w = world[::every]
+            points.append((out @ w[:, :3, :3].mT + w[:, None, :3, 3]).reshape(-1, 3))
     ee, ee_ref = run.ee_paths()
     for name, path, c in (("ee", ee, color), ("ee_ref", ee_ref, palette.REFERENCE)):
         parts.append(Part(name, marker, g.MeshBasicMaterial(color=c).lower(None),
@@ -130,9 +122,7 @@ def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
         quat = np.asarray(arrays["ee_quat_ref"], float)[idx]  # target frame (qw, qx, qy, qz)
         parts.append(_triad("ee_target", TARGET_FRAME_SIZE, pose(
             quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])))  # normalised
-    points = np.concatenate([_mesh_points(vis, poses_q, shared),
-                             _mesh_points(vis, poses_r, shared),
-                             poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
+    points = np.concatenate([*points, poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
     # the framing's conditions are linear in a point: its convex hull's vertices decide them
     return RunView(parts, points[ConvexHull(points).vertices], 0.0,
                    (vis.note,) if vis.note else ())
