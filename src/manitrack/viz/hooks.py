@@ -108,10 +108,10 @@ def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
             world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
             parts.append(Part(f"{role}_{part.name}", part.geometry, mat,
                               world if part.parent_joint else world[0]))  # the base is still
-            key = ("outline", part.geometry["uuid"])
-            out = shared[key] if key in shared else shared.setdefault(key, _outline(part.geometry))
+            uid = ("outline", part.geometry["uuid"])
+            pts = shared[uid] if uid in shared else shared.setdefault(uid, _outline(part.geometry))
             w = world[::every]
-            points.append((out @ w[:, :3, :3].mT + w[:, None, :3, 3]).reshape(-1, 3))
+            points.append((pts @ w[:, :3, :3].mT + w[:, None, :3, 3]).reshape(-1, 3))
     ee, ee_ref = run.ee_paths()
     for name, path, c in (("ee", ee, color), ("ee_ref", ee_ref, palette.REFERENCE)):
         parts.append(Part(name, marker, g.MeshBasicMaterial(color=c).lower(None),

@@ -134,9 +134,8 @@ class LiveViewer:
 
     def close(self) -> None:
         """Stop the meshcat server this viewer started (a no-op for an external server)."""
-        socket = getattr(getattr(self.visualizer, "window", None), "zmq_socket", None)
-        if socket is not None and not socket.closed:
-            socket.close(linger=0)
+        with contextlib.suppress(AttributeError):  # (None: serve failed before it connected)
+            self.visualizer.window.zmq_socket.close(linger=0)  # (a no-op once closed)
         if self.server is not None:
             with self.server as proc:  # closes both pipes (server.start opens them) and waits
                 proc.kill()  # (a no-op once it exited) the server keeps nothing to save
