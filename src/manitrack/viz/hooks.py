@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -17,7 +17,7 @@ from manitrack.geometry.se3 import pose
 from manitrack.geometry.so3 import quat_to_matrix
 from manitrack.viz import palette
 from manitrack.viz.results import ReplayRun
-from manitrack.viz.visual import RobotVisual, along_y, robot_visual
+from manitrack.viz.visual import along_y, robot_visual
 
 GHOST_OPACITY = 0.3  # translucent enough to see the solid, coloured robot through it
 #: the ghost's depth pushed back (three.js polygon offset): where it coincides with the robot,
@@ -26,19 +26,8 @@ BEHIND = {"polygonOffset": True, "polygonOffsetFactor": 6.0, "polygonOffsetUnits
 EE_MARKER_RADIUS = 0.018  # [m]
 TARGET_FRAME_SIZE = 0.08  # [m] axes of the end-effector target frame
 
-#: what each case shows, for the legend
-LEGEND = {
-    "joint": "solid: the robot q(t); white glass ghost: the reference r(t); lines: end-effector "
-             "paths (robot colour: actual, dark grey: reference)",
-    "attitude": "box and RGB triad: the body R(t); dark grey triad: the reference R_ref(t)",
-    "pointing": "rod and ball: the pointing direction q(t); dark grey: the reference r(t)",
-    "pose": "box and RGB triad: the body g(t); glass box, dark grey triad and path: the "
-            "reference g_ref(t)",
-}
 
-
-@dataclass(frozen=True)
-class Part:
+class Part(NamedTuple):
     """One object of a run: a stored geometry and material at a pose per frame, or still."""
 
     name: str  # node name within the run: letters, digits and '_'
@@ -48,8 +37,7 @@ class Part:
     type: str = "Mesh"  # or "Line", "LineSegments"
 
 
-@dataclass(frozen=True)
-class RunView:
+class RunView(NamedTuple):
     """What one run shows."""
 
     parts: list[Part]
@@ -63,8 +51,7 @@ def _phong(color: int, **kw) -> dict:
 
 
 def _glass(side: int = 2) -> dict:
-    """The ghost's glass; an arm's shows its front faces only (side 0: one layer, not the
-    streaks of its meshes' inner faces), a box both (side 2)."""
+    """The ghost's glass: an arm's shows its front faces only (side 0), a box both (side 2)."""
     return _phong(palette.GHOST, opacity=GHOST_OPACITY, transparent=True, depthWrite=False,
                   emissive=0x666666, side=side, **BEHIND)
 
@@ -101,41 +88,30 @@ def _outline(geometry: dict) -> np.ndarray:
         v = np.frombuffer(getattr(raw, "data", raw), dtype="<f4").reshape(-1, 3).astype(float)
         return v[np.unique(np.argmax(_ball(1.0) @ v.T, axis=1))]
     r = max(geometry.get(k, 0.0) for k in ("radius", "radiusTop", "radiusBottom"))
-    hi = (0.5 * np.array([geometry["width"], geometry["height"], geometry["depth"]])
-          if geometry["type"] == "BoxGeometry" else np.array([r, geometry.get("height", 2 * r) / 2,
-                                                              r]))
+    hi = 0.5 * np.array([geometry.get(k, 2 * r) for k in ("width", "height", "depth")])
     return np.array(list(itertools.product(*zip(-hi, hi, strict=True))), float)
 
 
-def _mesh_points(visual: RobotVisual, poses: np.ndarray, shared: dict,
-                 max_frames: int = 40) -> np.ndarray:
-    """World points of every part's outline at up to ``max_frames`` of the poses."""
-    frames = poses[:: max(1, len(poses) // max_frames)]
-    out = [np.zeros((0, 3))]
-    for part in visual.parts:
-        local = shared.get(("outline", part.geometry["uuid"]))
-        if local is None:
-            local = shared[("outline", part.geometry["uuid"])] = _outline(part.geometry)
-        world = frames[:, part.parent_joint] @ part.placement  # (f, 4, 4)
-        out.append((local @ world[:, :3, :3].transpose(0, 2, 1)
-                    + world[:, None, :3, 3]).reshape(-1, 3))
-    return np.concatenate(out)
-
-
 def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
-    """The robot at q(t), its ghost at r(t), the end-effector paths (and target frame)."""
+    """The robot at q(t), its ghost at r(t), the end-effector paths (and target frame); the view
+    holds every part's outline (:func:`_outline`) at up to 40 of the frames."""
     robot = run.robot
     key = (str(robot.urdf_path), tuple(sorted(robot.locked_joints.items())), robot.package_dirs)
     vis = shared.get(key) or shared.setdefault(key, robot_visual(robot))
     marker = shared.setdefault("marker", g.Sphere(EE_MARKER_RADIUS).lower(None))
     poses_q, poses_r = (_joint_poses(robot.pin_model, x[idx]) for x in (run.q, run.r))
-    parts = []
+    every = max(1, len(idx) // 40)  # the frames whose outlines the view holds
+    parts, points = [], []
     for role, poses, mat in (("robot", poses_q, _phong(color, shininess=40)),
                              ("ghost", poses_r, _glass(side=0))):
         for part in vis.parts:
             world = poses[:, part.parent_joint] @ part.placement  # (n_frames, 4, 4)
             parts.append(Part(f"{role}_{part.name}", part.geometry, mat,
                               world if part.parent_joint else world[0]))  # the base is still
+            uid = ("outline", part.geometry["uuid"])
+            pts = shared[uid] if uid in shared else shared.setdefault(uid, _outline(part.geometry))
+            w = world[::every]
+            points.append((pts @ w[:, :3, :3].mT + w[:, None, :3, 3]).reshape(-1, 3))
     ee, ee_ref = run.ee_paths()
     for name, path, c in (("ee", ee, color), ("ee_ref", ee_ref, palette.REFERENCE)):
         parts.append(Part(name, marker, g.MeshBasicMaterial(color=c).lower(None),
@@ -146,9 +122,7 @@ def arm(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunView:
         quat = np.asarray(arrays["ee_quat_ref"], float)[idx]  # target frame (qw, qx, qy, qz)
         parts.append(_triad("ee_target", TARGET_FRAME_SIZE, pose(
             quat_to_matrix(quat), np.asarray(arrays["ee_pos_ref"], float)[idx])))  # normalised
-    points = np.concatenate([_mesh_points(vis, poses_q, shared),
-                             _mesh_points(vis, poses_r, shared),
-                             poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
+    points = np.concatenate([*points, poses_q[:, :, :3, 3].reshape(-1, 3), ee, ee_ref])
     # the framing's conditions are linear in a point: its convex hull's vertices decide them
     return RunView(parts, points[ConvexHull(points).vertices], 0.0,
                    (vis.note,) if vis.note else ())
@@ -201,6 +175,13 @@ def pose_body(run: ReplayRun, idx: np.ndarray, color: int, shared: dict) -> RunV
     return RunView(parts, points, float(points[:, 2].min()) - 0.05)
 
 
-#: the scene hook of each case, by the rollout's ``meta["kind"]``
-HOOKS: dict[str, Callable[[ReplayRun, np.ndarray, int, dict], RunView]] = {
-    "joint": arm, "attitude": attitude, "pointing": pointing, "pose": pose_body}
+#: the scene hook of each case, by the rollout's ``meta["kind"]``, and what it shows (the legend)
+HOOKS: dict[str, tuple[Callable[[ReplayRun, np.ndarray, int, dict], RunView], str]] = {
+    "joint": (arm, "solid: the robot q(t); white glass ghost: the reference r(t); lines: "
+              "end-effector paths (robot colour: actual, dark grey: reference)"),
+    "attitude": (attitude, "box and RGB triad: the body R(t); dark grey triad: the reference "
+                 "R_ref(t)"),
+    "pointing": (pointing, "rod and ball: the pointing direction q(t); dark grey: the reference "
+                 "r(t)"),
+    "pose": (pose_body, "box and RGB triad: the body g(t); glass box, dark grey triad and path: "
+             "the reference g_ref(t)")}

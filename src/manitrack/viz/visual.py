@@ -4,7 +4,8 @@ Pinocchio loads them, or a sphere per joint and a cylinder per link when they ca
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import re
+from typing import NamedTuple
 
 import numpy as np
 from meshcat.geometry import Box, Cylinder, Sphere, TriangularMeshGeometry, pack_numpy_array
@@ -18,8 +19,7 @@ FALLBACK_JOINT_RADIUS = 0.045  # [m] sphere drawn at each joint when meshes are 
 FALLBACK_LINK_RADIUS = 0.03  # [m] cylinder drawn along each link when meshes are missing
 
 
-@dataclass(frozen=True)
-class VisualPart:
+class VisualPart(NamedTuple):
     """One rigid visual element, attached to a joint of the robot's Pinocchio model."""
 
     name: str  # unique within the robot, letters, digits and '_' only
@@ -28,8 +28,7 @@ class VisualPart:
     geometry: dict  # three.js geometry JSON (uuid included), shared by every instance
 
 
-@dataclass(frozen=True)
-class RobotVisual:
+class RobotVisual(NamedTuple):
     """The visual parts of a robot and where they came from."""
 
     parts: tuple[VisualPart, ...]
@@ -39,8 +38,7 @@ class RobotVisual:
 
 def sanitize(name: str) -> str:
     """A node name three.js animation bindings accept: letters, digits and '_'."""
-    out = "".join(c if (c.isascii() and (c.isalnum() or c == "_")) else "_" for c in name)
-    return out or "part"
+    return re.sub(r"[^A-Za-z0-9_]", "_", name) or "part"
 
 
 def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
@@ -63,44 +61,38 @@ def mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict:
 Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 
 
-def _part_from_geometry_object(obj, meshes: dict) -> tuple[dict, np.ndarray] | None:
-    """three.js geometry and intrinsic transform for one pin.GeometryObject (None: unsupported);
-    each mesh file at one scale converted once, into ``meshes``."""
+def mesh_visual(robot: RobotModel) -> RobotVisual:
+    """The robot's URDF visual elements as Pinocchio loads them (triangle meshes, each file at one
+    scale converted once; boxes, spheres, cylinders, capsules drawn as a cylinder spanning the
+    caps); ManitrackError if they cannot be found or none is usable."""
     import coal
 
-    geom = obj.geometry
-    if isinstance(geom, coal.BVHModelBase) and geom.num_tris > 0:
-        key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
-        if key not in meshes:  # coal applied the URDF's mesh scale: the vertices are in metres
-            faces = [(f[0], f[1], f[2]) for f in map(geom.tri_indices, range(geom.num_tris))]
-            meshes[key] = mesh_geometry(np.asarray(geom.vertices(), float), np.array(faces))
-        return meshes[key], np.eye(4)
-    if isinstance(geom, coal.Sphere):
-        return Sphere(geom.radius).lower(None), np.eye(4)
-    if isinstance(geom, coal.Box):
-        return Box([float(2.0 * h) for h in geom.halfSide]).lower(None), np.eye(4)
-    if isinstance(geom, coal.Capsule):  # drawn as a cylinder spanning the caps
-        return Cylinder(2 * (geom.halfLength + geom.radius), geom.radius).lower(None), Y_TO_Z
-    if isinstance(geom, coal.Cylinder):
-        return Cylinder(2 * geom.halfLength, geom.radius).lower(None), Y_TO_Z
-    return None
-
-
-def mesh_visual(robot: RobotModel) -> RobotVisual:
-    """The robot's URDF visual meshes; ManitrackError if they cannot be found or none is usable."""
     parts: list[VisualPart] = []
     skipped: list[str] = []
     meshes: dict[tuple[str, tuple[float, ...]], dict] = {}  # one geometry per (file, scale)
     for obj in robot.load_geometry("visual").geometryObjects:
-        name = sanitize(obj.name)
-        if any(p.name == name for p in parts):
-            name = f"{name}_{len(parts)}"
-        made = _part_from_geometry_object(obj, meshes)
-        if made is None:
+        geom, intrinsic = obj.geometry, np.eye(4)
+        if isinstance(geom, coal.BVHModelBase) and geom.num_tris > 0:
+            key = (obj.meshPath, tuple(np.asarray(obj.meshScale, float)))
+            if key not in meshes:  # coal applied the URDF's mesh scale: the vertices are in metres
+                faces = [(f[0], f[1], f[2]) for f in map(geom.tri_indices, range(geom.num_tris))]
+                meshes[key] = mesh_geometry(np.asarray(geom.vertices(), float), np.array(faces))
+            three = meshes[key]
+        elif isinstance(geom, coal.Sphere):
+            three = Sphere(geom.radius).lower(None)
+        elif isinstance(geom, coal.Box):
+            three = Box([float(2.0 * h) for h in geom.halfSide]).lower(None)
+        elif isinstance(geom, (coal.Capsule, coal.Cylinder)):
+            caps = geom.radius if isinstance(geom, coal.Capsule) else 0.0
+            three = Cylinder(2 * (geom.halfLength + caps), geom.radius).lower(None)
+            intrinsic = Y_TO_Z
+        else:
             skipped.append(obj.name)
             continue
-        placement = obj.placement.homogeneous @ made[1]
-        parts.append(VisualPart(name, int(obj.parentJoint), placement, made[0]))
+        name = sanitize(obj.name)
+        name = f"{name}_{len(parts)}" if any(p.name == name for p in parts) else name
+        parts.append(VisualPart(name, int(obj.parentJoint), obj.placement.homogeneous @ intrinsic,
+                                three))
     if not parts:
         raise ManitrackError(f"{robot.urdf_path}: no usable visual geometry (skipped {skipped})")
     note = f"visual elements not drawn (unsupported geometry): {skipped}" if skipped else None
@@ -113,27 +105,21 @@ def along_y(b: np.ndarray) -> np.ndarray:
     return pose(Rotation.align_vectors(b, [0.0, 1.0, 0.0])[0].as_matrix(), 0.5 * np.asarray(b))
 
 
-def _segment(name: str, parent: int, b: np.ndarray) -> list[VisualPart]:
-    """A cylinder from the parent joint's origin to b (in its frame [m]); none if b is there."""
-    length = float(np.linalg.norm(b))
-    if length < 1e-6:
-        return []
-    cylinder = Cylinder(length, FALLBACK_LINK_RADIUS).lower(None)
-    return [VisualPart(name, parent, along_y(b), cylinder)]
-
-
 def shape_visual(robot: RobotModel) -> RobotVisual:
-    """Simple shapes from the kinematic model: a sphere per joint, a cylinder per link."""
+    """Simple shapes from the kinematic model: a sphere per joint, a cylinder per link (from its
+    parent joint's origin to its joint's, and to the end effector; none of zero length)."""
     m = robot.pin_model
-    joint_sphere = Sphere(FALLBACK_JOINT_RADIUS).lower(None)
-    parts: list[VisualPart] = []
-    for j in range(1, m.njoints):
-        parts.append(VisualPart(f"joint_{sanitize(m.names[j])}", j, np.eye(4), joint_sphere))
-        parts += _segment(f"link_{sanitize(m.names[j])}", int(m.parents[j]),
-                          m.jointPlacements[j].translation)
+    sphere = Sphere(FALLBACK_JOINT_RADIUS).lower(None)
     ee = m.frames[m.getFrameId(robot.ee_frame)]
-    parts += _segment("link_end_effector", int(ee.parentJoint), ee.placement.translation)
-    return RobotVisual(tuple(parts), "simple shapes")
+    links = [*((f"link_{sanitize(m.names[j])}", int(m.parents[j]), m.jointPlacements[j].translation)
+               for j in range(1, m.njoints)),
+             ("link_end_effector", int(ee.parentJoint), ee.placement.translation)]
+    return RobotVisual((
+        *(VisualPart(f"joint_{sanitize(m.names[j])}", j, np.eye(4), sphere)
+          for j in range(1, m.njoints)),
+        *(VisualPart(name, parent, along_y(b), Cylinder(float(np.linalg.norm(b)),
+                                                        FALLBACK_LINK_RADIUS).lower(None))
+          for name, parent, b in links if np.linalg.norm(b) >= 1e-6)), "simple shapes")
 
 
 def robot_visual(robot: RobotModel) -> RobotVisual:
@@ -141,7 +127,7 @@ def robot_visual(robot: RobotModel) -> RobotVisual:
     try:
         return mesh_visual(robot)
     except ManitrackError as exc:
-        return replace(shape_visual(robot), note=(
+        return shape_visual(robot)._replace(note=(
             f"the visual meshes of {robot.name} cannot be loaded ({exc}); drawing simple shapes "
             "instead (spheres at the joints, cylinders along the links). Pass the folders that "
             "hold the meshes as package directories to see them."))
