@@ -394,7 +394,7 @@ class AugmentedPID(AugmentedPD):
 
     name = "augmented-pid"
     gain_units = "torque"
-    _batch = None  # no batch kernel (augmented PD's is not this law)
+    batch = None  # no batch kernel (augmented PD's is not this law)
 
     def __init__(self, robot, gains: Gains, *, ki=None, integral_rate: float = 4.0,
                  dt_control: float = 1e-3, **options):

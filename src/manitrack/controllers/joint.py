@@ -58,8 +58,12 @@ class JointController(TrackingLaw):
     name: str = ""
     #: unit convention of the gains this law expects ("torque" or "acceleration")
     gain_units: str = "torque"
-    #: the batch kernel's builder (:meth:`batch`), or None: the law has none
-    _batch = None
+    #: the law for N runs at once (:mod:`manitrack.sweep.lockstep`), or None: the law has none.
+    #: ``batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads)`` -> ``kernel(i, Q,
+    #: V)`` -> torques (N, nv). Run j's model is ``robot`` with every inertia x ``scale[j]``
+    #: (RNEA is linear in them); references time-major (n, N, nv), diagonal gains ``kp``, ``kd``
+    #: (N, nv), losses h D a (``h_damp`` = h D) and D v (``damping``) as in :meth:`bind`.
+    batch = None
 
     def __init__(self, robot, gains: Gains, *, compensate_damping: bool = False,
                  damping_step: float = 0.0, compensate_friction: bool = False,
@@ -208,14 +212,6 @@ class JointController(TrackingLaw):
             kernel.state_law = (x, law)
         return kernel
 
-    @classmethod
-    def batch(cls, robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads: int = 1):
-        """The law for N runs at once (:mod:`manitrack.sweep.lockstep`): ``kernel(i, Q, V)`` ->
-        torques (N, nv). Run j's model is ``robot`` with every inertia x ``scale[j]`` (RNEA is
-        linear in them); references time-major (n, N, nv), diagonal gains ``kp``, ``kd``
-        (N, nv), losses h D a (``h_damp`` = h D) and D v (``damping``) as in :meth:`bind`."""
-        return cls._batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, max(1, int(threads)))
-
 
 class AugmentedPD(JointController):
     """Theorem 4.1 on R^n with gravity compensation: eq. (5.1) + g(q) (Remark 7)."""
@@ -298,7 +294,7 @@ class AugmentedPD(JointController):
         return None
 
     @staticmethod
-    def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
+    def batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
         # s [RNEA_q(q, v + r_dot, 4 r_ddot) - RNEA_q0(q, v - r_dot, 0)] - Kp e - Kd edot + h D
         # r_ddot + D v: C(q, v) r_dot is a bilinear form RNEA gives only as a quadratic one
         rq, rq0 = (rnea_batch(quarter_model(robot.pin_model, g), threads, kp.shape)
@@ -360,7 +356,7 @@ class ComputedTorque(JointController):
         return self._feedback_kernel(r, ff, False, partial(pin.rnea, self._model, self._data))
 
     @staticmethod
-    def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
+    def batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
         # s RNEA(q, v, u) + h D u + D v, u = r_ddot + Kp r + Kd r_dot - Kp q - Kd v
         rnea, ff = rnea_batch(robot.pin_model, threads, kp.shape), Rdd + kp * R + kd * Rd
         lossy = bool(np.any(h_damp) or np.any(damping))
@@ -388,7 +384,7 @@ class PDGravity(JointController):
                                      lambda q, v, fb: grav(m, d, q) + fb)
 
     @staticmethod
-    def _batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
+    def batch(robot, R, Rd, Rdd, kp, kd, scale, damping, h_damp, threads):
         # s g(q) - Kp e - Kd edot + D v: g(q) = RNEA(q, 0, 0)
         rnea = rnea_batch(robot.pin_model, threads, kp.shape)
         c, zeros, kdD = kp * R + kd * Rd, np.zeros(kp.shape), kd - damping

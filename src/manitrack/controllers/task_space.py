@@ -93,7 +93,7 @@ class TaskSpacePD(AugmentedPD):
     augmented PD's law (eq. 5.1, :meth:`AugmentedPD.torque`) with this error function."""
 
     name = "task-space-pd"
-    _batch = None  # no batch kernel (augmented PD's is not this law)
+    batch = None  # no batch kernel (augmented PD's is not this law)
     takes_frame = True
 
     def __init__(self, robot, gains: Gains, *, frame: str | None = None,

@@ -16,6 +16,7 @@ import functools
 from abc import ABC, abstractmethod
 from typing import NamedTuple
 
+import mujoco
 import numpy as np
 
 from manitrack.errors import ConfigurationError, positive
@@ -137,3 +138,26 @@ class Plant(ABC):
         return finite_vector(torque, self.nv, "torque", "[N m], one entry per actuated joint, in "
                              "the model's joint order", "; the plant state is unchanged. Check "
                              "the controller for a division by zero or a diverging state.")
+
+
+class MujocoEngine:
+    """What every MuJoCo plant shares: ``model`` and ``data`` compiled from an ``MjSpec`` with the
+    plant's step, integrator and gravity; a state written into a reset ``mjData`` as
+    ``_mujoco_state(q, v)`` -> (qpos, qvel), then read back by ``_sync()``; MuJoCo's clock."""
+
+    def _compile(self, spec: mujoco.MjSpec, integrator, gravity: bool) -> None:
+        spec.option.timestep, spec.option.integrator = self.dt, integrator
+        if not gravity:
+            spec.option.gravity = (0.0, 0.0, 0.0)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+
+    def _load(self, q: np.ndarray, v: np.ndarray) -> None:
+        """The checked state into a reset ``mjData`` (applied forces 0)."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:], self.data.qvel[:] = self._mujoco_state(q, v)
+        self._sync()
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)

@@ -22,6 +22,7 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError, URDFError, positive
 from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
 from manitrack.model.robot import RobotModel
+from manitrack.plants.base import MujocoEngine
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
 from manitrack.plants.pinocchio_plant import ArmPlant
 
@@ -53,7 +54,7 @@ def frictionloss_solver(dt: float) -> tuple[float, float]:
 mj_step = mujoco.mj_step
 
 
-class MujocoPlant(ArmPlant):
+class MujocoPlant(MujocoEngine, ArmPlant):
     """MuJoCo simulation of ``robot``, built from its URDF (see the module docstring).
     ``applied`` / :meth:`report` say what MuJoCo applies; ``mjcf`` is the cached conversion;
     :meth:`to_xml` the simulated model (with this plant's options) as MJCF."""
@@ -76,10 +77,6 @@ class MujocoPlant(ArmPlant):
         self.mjcf: MjcfBuild = build_mjcf(robot)
 
         spec = self.mjcf.spec()
-        spec.option.timestep = self.dt
-        spec.option.integrator = INTEGRATORS[integrator]
-        if not gravity:
-            spec.option.gravity = [0.0, 0.0, 0.0]
         # no contacts (no geoms), no auto-reset: a diverging run keeps its non-finite state
         bits = mujoco.mjtDisableBit
         spec.option.disableflags |= int(bits.mjDSBL_CONTACT) | int(bits.mjDSBL_AUTORESET)
@@ -93,11 +90,11 @@ class MujocoPlant(ArmPlant):
             if not joint_limits:
                 joint.limited = off
         self.payload_kg, self._spec = float(payload_kg), spec
-        self.model = m = spec.compile()
+        self._compile(spec, INTEGRATORS[integrator], gravity)
+        m = self.model
         if self.payload_kg:
             add_payload(m, robot, self.payload_kg)
-            mujoco.mj_setConst(m, mujoco.MjData(m))
-        self.data = mujoco.MjData(m)
+            mujoco.mj_setConst(m, self.data)
         self._scratch: mujoco.MjData | None = None
         self._map_joints()
 
@@ -153,48 +150,24 @@ class MujocoPlant(ArmPlant):
             self._qbuf, self._vbuf = np.zeros(self.nq), np.zeros(self.nv)
             self._hold(self._qbuf, self._vbuf)
 
-    def to_mujoco(self, q: np.ndarray) -> np.ndarray:
-        """MuJoCo qpos for a Pinocchio configuration q (continuous joints: atan2(sin, cos))."""
-        qpos = np.zeros(self.model.nq)
-        q = np.asarray(q, dtype=float)
-        qpos[self._rev_adr] = q[self._rev_q]
-        if self._cont_q.size:
-            qpos[self._cont_adr] = np.arctan2(q[self._cont_q + 1], q[self._cont_q])
-        return qpos
-
-    def from_mujoco(self, qpos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Pinocchio configuration q (nq) of a MuJoCo qpos."""
-        q = np.empty(self.nq) if out is None else out
-        q[self._rev_q] = qpos[self._rev_adr]
-        if self._cont_q.size:
-            theta = qpos[self._cont_adr]
-            q[self._cont_q] = np.cos(theta)
-            q[self._cont_q + 1] = np.sin(theta)
-        return q
-
-    def _set(self, d: mujoco.MjData, q: np.ndarray, v: np.ndarray) -> None:
-        d.qpos[:] = self.to_mujoco(q)
-        d.qvel[self._dof] = v
+    def _mujoco_state(self, q: np.ndarray, v: np.ndarray):
+        """(qpos, qvel) of a Pinocchio state (continuous joints: the angle atan2(sin, cos))."""
+        qpos, qvel, c = np.zeros(self.model.nq), np.zeros(self.model.nv), self._cont_q
+        qpos[self._rev_adr], qvel[self._dof] = q[self._rev_q], v
+        qpos[self._cont_adr] = np.arctan2(q[c + 1], q[c])
+        return qpos, qvel
 
     # ------------------------------------------------------------------ interface
     def to_xml(self) -> str:
         """The simulated model, with this plant's options, as MJCF text."""
         return self._spec.to_xml()
 
-    def _load(self, q: np.ndarray, v: np.ndarray) -> None:
-        """The checked state into a reset ``mjData`` (applied force 0)."""
-        mujoco.mj_resetData(self.model, self.data)
-        self._set(self.data, q, v)
-        self._sync()
-
     def _sync(self) -> None:
-        if not self._identity:
-            self.from_mujoco(self._qpos, out=self._qbuf)
+        if not self._identity:  # Pinocchio's q of MuJoCo's qpos (continuous joints: cos, sin)
+            q, qpos, c = self._qbuf, self._qpos, self._cont_q
+            q[self._rev_q] = qpos[self._rev_adr]
+            q[c], q[c + 1] = np.cos(qpos[self._cont_adr]), np.sin(qpos[self._cont_adr])
             self._vbuf[:] = self._qvel[self._dof]
-
-    @property
-    def time(self) -> float:
-        return self.data.time
 
     def _step(self, torque: np.ndarray) -> None:
         self._qfrc[self._dof] = torque
@@ -214,7 +187,7 @@ class MujocoPlant(ArmPlant):
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
         d = self._scratch
-        self._set(d, np.asarray(q, float), np.asarray(v, float))
+        d.qpos[:], d.qvel[:] = self._mujoco_state(np.asarray(q, float), np.asarray(v, float))
         mujoco.mj_forward(self.model, d)
         return d
 

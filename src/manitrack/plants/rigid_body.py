@@ -18,7 +18,7 @@ import pinocchio as pin
 from manitrack.arrays import readonly
 from manitrack.errors import ConfigurationError
 from manitrack.geometry.so3 import SO3, check_rotation, matrix_to_quat, right_jacobian_inv
-from manitrack.plants.base import Plant, check_dt, finite_vector
+from manitrack.plants.base import MujocoEngine, Plant, check_dt, finite_vector
 
 __all__ = ["MujocoBody", "MujocoRigidBody", "NumpyRigidBody", "check_inertia"]
 
@@ -120,7 +120,7 @@ def rkmk4(w0, f, c, h, J, Ji):
             [w0[i] + s * (b1[i] + 2.0 * (b2[i] + b3[i]) + b4[i]) for i in range(3)])
 
 
-class MujocoBody(Plant):
+class MujocoBody(MujocoEngine, Plant):
     """What MuJoCo's one-body plants share: the model of one body (``mujoco.MjSpec``) on a ball
     joint or a free joint, gravity off, MuJoCo's RK4 at ``dt`` (``model``, ``data``; ``dt`` as
     MuJoCo stores it), the state held in buffers (q, v) that ``sync()`` refreshes from qpos /
@@ -133,9 +133,6 @@ class MujocoBody(Plant):
         ``com`` [m] (body frame; MuJoCo's ``fullinertia``)."""
         spec = mujoco.MjSpec()
         spec.modelname = name
-        spec.option.timestep = self.dt
-        spec.option.gravity = (0.0, 0.0, 0.0)
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
         link = spec.worldbody.add_body(name=body, mass=mass, ipos=com, explicitinertial=True,
                                        fullinertia=[*np.diag(inertia), *inertia[0, 1:],
                                                     inertia[1, 2]])
@@ -143,18 +140,11 @@ class MujocoBody(Plant):
             link.add_freejoint(name="free")
         else:
             link.add_joint(name="ball", type=mujoco.mjtJoint.mjJNT_BALL)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
+        self._compile(spec, mujoco.mjtIntegrator.mjINT_RK4, gravity=False)
         self.dt = float(self.model.opt.timestep)
         self._hold(q, v)
         self._in = np.zeros(self.nv)
         self._sync, self._advance = self._sync_advance()
-
-    def _load(self, q: np.ndarray, v: np.ndarray) -> None:
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:], self.data.qvel[:] = self._mujoco_state(q, v)
-        mujoco.mj_forward(self.model, self.data)
-        self._sync()
 
     def _step(self, torque: np.ndarray) -> None:
         self._in[:] = torque
@@ -164,10 +154,6 @@ class MujocoBody(Plant):
         """``(q_view, v_view, input, advance)``, as :meth:`Plant.hot_loop_io`: MuJoCo's step
         and the refresh of the state buffers."""
         return *self._held, self._in, self._advance
-
-    @property
-    def time(self) -> float:
-        return float(self.data.time)
 
 
 class MujocoRigidBody(MujocoBody, _RigidBodyBase):

@@ -26,6 +26,7 @@ from manitrack.plants.mujoco_plant import add_payload, ee_body
 from manitrack.rollout import Rollout
 from manitrack.simulate import (
     TORQUE_BOUND,
+    Realism,
     control_grid,
     finish_rollout,
     first_divergence,
@@ -61,8 +62,7 @@ def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
         (exp.log_every != 1, "log_every > 1 (the lockstep engine logs every step)"),
         (exp.model_urdf, "a --model-urdf controller model (the batch kernels scale the robot's "
          "own)"),
-        (CONTROLLERS[law]._batch is None,  # noqa: SLF001 - the law's own declaration
-         f"{law} has no lockstep kernel"),
+        (CONTROLLERS[law].batch is None, f"{law} has no lockstep kernel"),
         (setup.robot.nq != setup.robot.nv, "continuous joints (nq != nv)"),
         (not setup.gains[law].diagonal, "non-diagonal gains"),
         (exp.compensate_friction and np.any(model.friction), "friction compensation (inverting "
@@ -117,10 +117,12 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         raise ValueError("lockstep needs MuJoCo's joint order to equal Pinocchio's")
     k = int(round(exp0.dt_control / plant.dt))
     B = mj_batch.Batch(plant.model, N, max(1, int(threads)))
-    payloads = np.array([e.realism().payload_kg for e in exps], float)
+    # each run's realism options, one array per Realism field (N,)
+    real = {f.name: np.array([getattr(e.realism(), f.name) for e in exps])
+            for f in dataclasses.fields(Realism)}
     ee, ee_p = ee_body(plant.model, robot)  # the frame's placement in its joint's body
-    if np.any(payloads):
-        for name, val in _payload_fields(plant.model, robot, ee, payloads).items():
+    if real["payload_kg"].any():
+        for name, val in _payload_fields(plant.model, robot, ee, real["payload_kg"]).items():
             B.expand(name)[:, ee] = val
         B.set_const()
     qpos, qvel, qfrc = B.bind("qpos"), B.bind("qvel"), B.bind("qfrc_applied")
@@ -138,18 +140,17 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     kernel = CONTROLLERS[law].batch(
         robot, R, Rd, Rdd, *(np.stack([np.diag(getattr(s.gains[law], g)) for s in setups])
                              for g in ("kp", "kd")),
-        np.array([e.inertia_scale for e in exps], float)[:, None], damping,
+        real["inertia_scale"].astype(float)[:, None], damping,
         damping_step(exp0) * damping, nomp)
     lim = np.asarray(robot.effort_limit, float)
-    sat, delay = np.array([e.saturate for e in exps]), np.array([e.delay for e in exps])
-    noise = {key: np.zeros((n, N, nv)) for key in ("noise_q", "noise_qdot")
-             if any(getattr(e, key) for e in exps)}
+    sat, delay = real["saturate"], real["delay"]
+    noise = {key: np.zeros((n, N, nv)) for key in ("noise_q", "noise_qdot") if real[key].any()}
     for j, e in enumerate(exps):
         # the serial runner's draws: run_experiment seeds seed + 1, one child per controller
         rng = np.random.default_rng(np.random.default_rng(e.seed + 1).integers(2**63))
         for key, Z in noise.items():  # q first, then qdot
-            if getattr(e, key):
-                Z[:, j] = rng.normal(0.0, getattr(e, key), size=(n, nv))
+            if real[key][j]:
+                Z[:, j] = rng.normal(0.0, real[key][j], size=(n, nv))
     noise_q, noise_v = noise.get("noise_q"), noise.get("noise_qdot")
 
     Q, V, TAU = (np.empty((n, N, nv)) for _ in range(3))  # the log, time-major
