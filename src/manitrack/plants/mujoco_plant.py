@@ -83,7 +83,7 @@ class MujocoPlant(MujocoEngine, ArmPlant):
         off = mujoco.mjtLimited.mjLIMITED_FALSE
         for joint in spec.joints:
             joint.actfrclimited = off  # only actuators are clamped; we use qfrc_applied anyway
-            if joint.name in robot.joint_names:  # (another joint: refused by _map_joints)
+            if joint.name in robot.joint_names:  # (another joint: refused below)
                 i = robot.joint_names.index(joint.name)
                 joint.damping = np.r_[self._D[i], np.zeros(np.size(joint.damping) - 1)]
                 joint.frictionloss = float(self._F[i])
@@ -96,30 +96,7 @@ class MujocoPlant(MujocoEngine, ArmPlant):
             add_payload(m, robot, self.payload_kg)
             mujoco.mj_setConst(m, self.data)
         self._scratch: mujoco.MjData | None = None
-        self._map_joints()
-
-        notes = list(self.mjcf.notes)
-        if self.payload_kg:
-            notes.append(f"payload: {self.payload_kg} kg point mass at {robot.ee_frame!r}")
-        notes.append("URDF effort limits are not applied (torques enter through qfrc_applied)")
-        if robot.inertia_note != "as in the URDF":
-            notes.append(
-                f"built from the URDF file, so the model's modified inertias ({robot.inertia_note})"
-                " are NOT in this plant: it simulates the URDF's robot"
-            )
-        if not joint_limits:
-            notes.append("joint position limits off (joint_limits=False), as in PinocchioPlant")
-        self.applied = self._applied(
-            "mujoco", m.dof_damping[self._dof], m.dof_frictionloss[self._dof],
-            m.dof_armature[self._dof], joint_limits=self.joint_limits,
-            torque_input="mjData.qfrc_applied (generalised force, by joint name)",
-            notes=tuple(notes),
-            extra={"mjcf": str(self.mjcf.path), "mujoco_version": mujoco.__version__},
-        )
-
-    # ------------------------------------------------------------------ joint mapping
-    def _map_joints(self) -> None:
-        m, robot = self.model, self.robot
+        # joints matched by name
         pm = robot.pin_model
         mj_names = [m.joint(i).name for i in range(m.njnt)]
         missing = [n for n in robot.joint_names if n not in mj_names]
@@ -144,11 +121,27 @@ class MujocoPlant(MujocoEngine, ArmPlant):
             np.array_equal(a, np.arange(self.nv)) for a in (self._dof, self._rev_adr, self._rev_q))
         d = self.data
         self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
-        if self._identity:
-            self._hold(d.qpos, d.qvel)
-        else:
-            self._qbuf, self._vbuf = np.zeros(self.nq), np.zeros(self.nv)
-            self._hold(self._qbuf, self._vbuf)
+        self._hold(*((d.qpos, d.qvel) if self._identity  # else: Pinocchio's order (_sync)
+                     else (np.zeros(self.nq), np.zeros(self.nv))))
+
+        notes = list(self.mjcf.notes)
+        if self.payload_kg:
+            notes.append(f"payload: {self.payload_kg} kg point mass at {robot.ee_frame!r}")
+        notes.append("URDF effort limits are not applied (torques enter through qfrc_applied)")
+        if robot.inertia_note != "as in the URDF":
+            notes.append(
+                f"built from the URDF file, so the model's modified inertias ({robot.inertia_note})"
+                " are NOT in this plant: it simulates the URDF's robot"
+            )
+        if not joint_limits:
+            notes.append("joint position limits off (joint_limits=False), as in PinocchioPlant")
+        self.applied = self._applied(
+            "mujoco", m.dof_damping[self._dof], m.dof_frictionloss[self._dof],
+            m.dof_armature[self._dof], joint_limits=self.joint_limits,
+            torque_input="mjData.qfrc_applied (generalised force, by joint name)",
+            notes=tuple(notes),
+            extra={"mjcf": str(self.mjcf.path), "mujoco_version": mujoco.__version__},
+        )
 
     def _mujoco_state(self, q: np.ndarray, v: np.ndarray):
         """(qpos, qvel) of a Pinocchio state (continuous joints: the angle atan2(sin, cos))."""
@@ -164,10 +157,10 @@ class MujocoPlant(MujocoEngine, ArmPlant):
 
     def _sync(self) -> None:
         if not self._identity:  # Pinocchio's q of MuJoCo's qpos (continuous joints: cos, sin)
-            q, qpos, c = self._qbuf, self._qpos, self._cont_q
+            (q, v), qpos, c = self._held, self._qpos, self._cont_q
             q[self._rev_q] = qpos[self._rev_adr]
             q[c], q[c + 1] = np.cos(qpos[self._cont_adr]), np.sin(qpos[self._cont_adr])
-            self._vbuf[:] = self._qvel[self._dof]
+            v[:] = self._qvel[self._dof]
 
     def _step(self, torque: np.ndarray) -> None:
         self._qfrc[self._dof] = torque
