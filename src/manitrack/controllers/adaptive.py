@@ -184,14 +184,9 @@ class AdaptivePD(JointController):
         nominal = np.concatenate([model.inertias[j].toDynamicParameters()
                                   for j in range(1, nb + 1)])
         if adapt == "payload":
-            frame = adapt_frame or robot.ee_frame
-            if not model.existFrame(frame):
-                raise GainError(
-                    f"{robot.name} has no frame {frame!r} to attach the adapted payload to; "
-                    f"frames: {', '.join(robot.frames)} (--adapt-frame)"
-                )
-            fr = model.frames[model.getFrameId(frame)]
-            self.adapt_frame = frame
+            self.adapt_frame = frame = adapt_frame or robot.ee_frame
+            fr = model.frames[robot._frame_id(  # refused listing the frames that exist
+                frame, GainError, ": name the adapted payload's frame (--adapt-frame)")]
             joint = fr.parentJoint
             self._cols = slice(N_BODY * (joint - 1), N_BODY * joint)
             self._T = placement_map(fr.placement)
@@ -228,8 +223,7 @@ class AdaptivePD(JointController):
                           what="parameter", hint="; raise it, or drop Gamma to use adaptation_rate")
             gamma = np.diag(G).copy() if np.ndim(gamma) < 2 else G
         self.gamma = gamma
-        kd = np.asarray(gains.kd)
-        self.K_D = 0.5 * kd
+        self.K_D = 0.5 * np.asarray(gains.kd)
         self.Lambda = np.linalg.solve(self.K_D, np.asarray(gains.kp))
         self._kdinv = np.linalg.inv(self.K_D)
         # regressor models: gravity x 4 and gravity off (the regressor has no inertias)

@@ -96,12 +96,10 @@ class ArmPlant(Plant):
 
     def _applied(self, engine: str, damping, friction, armature, **fields) -> AppliedDynamics:
         """This plant's :class:`AppliedDynamics`, the per-joint values given in joint order."""
-        def per_joint(x):
-            return dict(zip(self.robot.joint_names, np.asarray(x).tolist(), strict=True))
-
+        per_joint = (dict(zip(self.robot.joint_names, np.asarray(x).tolist(), strict=True))
+                     for x in (damping, friction, armature))
         return AppliedDynamics(engine, self.integrator, self.dt, self.gravity_on,
-                               self.urdf_dynamics, per_joint(damping), per_joint(friction),
-                               per_joint(armature), **fields)
+                               self.urdf_dynamics, *per_joint, **fields)
 
     def report(self) -> dict[str, Any]:
         """What this plant applies (see :class:`AppliedDynamics`), as a dict."""

@@ -136,10 +136,8 @@ class MujocoBody(MujocoEngine, Plant):
         link = spec.worldbody.add_body(name=body, mass=mass, ipos=com, explicitinertial=True,
                                        fullinertia=[*np.diag(inertia), *inertia[0, 1:],
                                                     inertia[1, 2]])
-        if free:
-            link.add_freejoint(name="free")
-        else:
-            link.add_joint(name="ball", type=mujoco.mjtJoint.mjJNT_BALL)
+        kind = mujoco.mjtJoint.mjJNT_FREE if free else mujoco.mjtJoint.mjJNT_BALL
+        link.add_joint(name="free" if free else "ball", type=kind)
         self._compile(spec, mujoco.mjtIntegrator.mjINT_RK4, gravity=False)
         self.dt = float(self.model.opt.timestep)
         self._hold(q, v)

@@ -89,13 +89,10 @@ def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.n
 
 def _payload_fields(base: mujoco.MjModel, robot, body: int, payloads: np.ndarray):
     """Per-simulation fields of ``body`` for each run's payload (as MujocoPlant adds it), from
-    one copy of ``base`` whose fields are reset before each distinct payload is added."""
-    names = ("body_mass", "body_ipos", "body_inertia", "body_iquat")
-    m, bare = copy.copy(base), [np.array(getattr(base, k)[body]) for k in names]
-    per_payload = {}
+    a copy of ``base`` per distinct payload."""
+    names, per_payload = ("body_mass", "body_ipos", "body_inertia", "body_iquat"), {}
     for p in {float(p) for p in payloads}:
-        for k, value in zip(names, bare, strict=True):
-            getattr(m, k)[body] = value
+        m = copy.copy(base)
         if p:
             add_payload(m, robot, p)
         per_payload[p] = [np.array(getattr(m, k)[body]) for k in names]
