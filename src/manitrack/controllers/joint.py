@@ -155,9 +155,8 @@ class JointController(TrackingLaw):
         ``rneaInParallel`` call for the whole run, no matrix formed."""
         model = self.robot.pin_model.copy()
         model.gravity = pin.Motion.Zero()
-        m_edot = np.empty_like(edot)
-        pin.rneaInParallel(1, pin.ModelPool(model, 1), np.ascontiguousarray(qs).T,
-                           np.zeros_like(edot).T, np.ascontiguousarray(edot).T, m_edot.T)
+        m_edot = rnea_batch(model, 1, edot.shape)(np.ascontiguousarray(qs), np.zeros_like(edot),
+                                                 np.ascontiguousarray(edot))
         return np.einsum("ni,ni->n", edot, m_edot)
 
     def describe(self) -> dict:

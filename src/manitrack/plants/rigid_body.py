@@ -121,11 +121,10 @@ def rkmk4(w0, f, c, h, J, Ji):
 
 
 class MujocoBody(MujocoEngine, Plant):
-    """What MuJoCo's one-body plants share: the model of one body (``mujoco.MjSpec``) on a ball
-    joint or a free joint, gravity off, MuJoCo's RK4 at ``dt`` (``model``, ``data``; ``dt`` as
-    MuJoCo stores it), the state held in buffers (q, v) that ``sync()`` refreshes from qpos /
-    qvel, and the input buffer that ``advance()`` applies over one ``mj_step``. A subclass gives
-    :meth:`_mujoco_state` (qpos, qvel of a checked state) and :meth:`_sync_advance`."""
+    """What MuJoCo's one-body plants share (beyond :class:`MujocoEngine`): one body on a ball
+    joint or a free joint, gravity off, MuJoCo's RK4 at ``dt`` (as MuJoCo stores it), and the
+    input buffer that ``advance()`` applies over one ``mj_step``. A subclass gives
+    :meth:`_mujoco_state` and :meth:`_sync_advance` (``sync()`` refreshes the state buffers)."""
 
     def _build(self, name: str, body: str, mass: float, inertia: np.ndarray, q, v, *,
                com=(0.0, 0.0, 0.0), free: bool = False) -> None:
