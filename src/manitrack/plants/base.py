@@ -129,8 +129,8 @@ class Plant(ABC):
         return (*self._live, torque_in, functools.partial(self._step, torque_in))
 
     def check_torque(self, torque: np.ndarray) -> np.ndarray:
-        """Validate a torque vector: right length, finite; else ConfigurationError. Fast path
-        (docs/plants.md): a float64 array nv long whose sum is finite has only finite entries."""
+        """Validate a torque vector: right length, finite; else ConfigurationError (its fast
+        path: a float64 array nv long whose sum is finite has only finite entries)."""
         if type(torque) is np.ndarray and torque.dtype is _F64 and torque.shape == (self.nv,):
             s = sum(torque.tolist())
             if s - s == 0.0:

@@ -52,8 +52,7 @@ class _FreeBodyBase(Plant):
         self.space = SE3(effort_limit)  # [N, N m] per body axis, for Realism(saturate=True)
         self.inertia = check_inertia_object(inertia)
         self.dt = check_dt(dt)  # [s]
-        self._T = np.eye(4)
-        self._xi = np.zeros(6)
+        self._T, self._xi = np.eye(4), np.zeros(6)
         self._hold(self._T, self._xi)  # state, q_view, v_view (and hot_loop_io) from Plant
 
     def _check_reset(self, q, v):

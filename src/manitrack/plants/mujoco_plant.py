@@ -166,8 +166,7 @@ class MujocoPlant(MujocoEngine, ArmPlant):
 
     def hot_loop_io(self):
         """As :meth:`Plant.hot_loop_io`; when the joint orders agree the torque buffer is
-        ``qfrc_applied`` itself and ``advance`` is ``mj_step`` (MuJoCo's auto-reset is off, so a
-        bad torque the caller has not checked yet shows as a non-finite state)."""
+        ``qfrc_applied`` itself and ``advance`` is ``mj_step`` (auto-reset off)."""
         if self._identity:
             return (*self._live, self._qfrc, functools.partial(mj_step, self.model, self.data))
         return super().hot_loop_io()
