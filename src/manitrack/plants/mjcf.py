@@ -92,8 +92,7 @@ def _weld(joint: ET.Element, value: float) -> None:
 
 def clean_urdf(robot: RobotModel) -> str:
     """The URDF text MuJoCo compiles: inertial-only, locked joints welded, compiler block added."""
-    urdf = Path(robot.urdf_path)
-    root = read_urdf(urdf)
+    root = read_urdf(Path(robot.urdf_path))
     out = ET.Element("robot", {"name": root.get("name", robot.name)})
     for el in root:
         if el.tag == "link":
@@ -119,11 +118,9 @@ def clean_urdf(robot: RobotModel) -> str:
 def build_mjcf(robot: RobotModel) -> MjcfBuild:
     """Convert ``robot``'s URDF to MJCF (see the module docstring), reusing the cached files."""
     text = clean_urdf(robot)
-    key = hashlib.sha256(
-        "\n".join((CONVERTER_VERSION, mujoco.__version__, text)).encode()
-    ).hexdigest()[:16]
+    key = hashlib.sha256("\n".join((CONVERTER_VERSION, mujoco.__version__, text)).encode())
     stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", robot.name) or "robot"
-    path = cache_dir() / f"{stem}-{key}.xml"
+    path = cache_dir() / f"{stem}-{key.hexdigest()[:16]}.xml"
     source_path, notes_path = path.with_suffix(".urdf"), path.with_suffix(".notes")
     if path.is_file() and source_path.is_file():
         notes = tuple(notes_path.read_text().splitlines()) if notes_path.is_file() else ()
