@@ -22,14 +22,12 @@ import pinocchio as pin
 from manitrack.errors import ConfigurationError, URDFError, positive
 from manitrack.geometry.so3 import matrix_to_quat, quat_to_matrix
 from manitrack.model.robot import RobotModel
+from manitrack.plants.base import MujocoEngine
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
 from manitrack.plants.pinocchio_plant import ArmPlant
 
-INTEGRATORS = {
-    "euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-}
+INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
+               for name in ("euler", "implicitfast", "rk4")}
 
 # MuJoCo's warnings go to the console only, not to MUJOCO_LOG.TXT in the user's folder
 _log = mujoco.MjLogConfig.get()
@@ -53,7 +51,7 @@ def frictionloss_solver(dt: float) -> tuple[float, float]:
 mj_step = mujoco.mj_step
 
 
-class MujocoPlant(ArmPlant):
+class MujocoPlant(MujocoEngine, ArmPlant):
     """MuJoCo simulation of ``robot``, built from its URDF (see the module docstring).
     ``applied`` / :meth:`report` say what MuJoCo applies; ``mjcf`` is the cached conversion;
     :meth:`to_xml` the simulated model (with this plant's options) as MJCF."""
@@ -76,53 +74,26 @@ class MujocoPlant(ArmPlant):
         self.mjcf: MjcfBuild = build_mjcf(robot)
 
         spec = self.mjcf.spec()
-        spec.option.timestep = self.dt
-        spec.option.integrator = INTEGRATORS[integrator]
-        if not gravity:
-            spec.option.gravity = [0.0, 0.0, 0.0]
         # no contacts (no geoms), no auto-reset: a diverging run keeps its non-finite state
         bits = mujoco.mjtDisableBit
         spec.option.disableflags |= int(bits.mjDSBL_CONTACT) | int(bits.mjDSBL_AUTORESET)
         off = mujoco.mjtLimited.mjLIMITED_FALSE
         for joint in spec.joints:
             joint.actfrclimited = off  # only actuators are clamped; we use qfrc_applied anyway
-            if joint.name in robot.joint_names:  # (another joint: refused by _map_joints)
+            if joint.name in robot.joint_names:  # (another joint: refused below)
                 i = robot.joint_names.index(joint.name)
                 joint.damping = np.r_[self._D[i], np.zeros(np.size(joint.damping) - 1)]
                 joint.frictionloss = float(self._F[i])
             if not joint_limits:
                 joint.limited = off
         self.payload_kg, self._spec = float(payload_kg), spec
-        self.model = m = spec.compile()
+        self._compile(spec, INTEGRATORS[integrator], gravity)
+        m = self.model
         if self.payload_kg:
             add_payload(m, robot, self.payload_kg)
-            mujoco.mj_setConst(m, mujoco.MjData(m))
-        self.data = mujoco.MjData(m)
+            mujoco.mj_setConst(m, self.data)
         self._scratch: mujoco.MjData | None = None
-        self._map_joints()
-
-        notes = list(self.mjcf.notes)
-        if self.payload_kg:
-            notes.append(f"payload: {self.payload_kg} kg point mass at {robot.ee_frame!r}")
-        notes.append("URDF effort limits are not applied (torques enter through qfrc_applied)")
-        if robot.inertia_note != "as in the URDF":
-            notes.append(
-                f"built from the URDF file, so the model's modified inertias ({robot.inertia_note})"
-                " are NOT in this plant: it simulates the URDF's robot"
-            )
-        if not joint_limits:
-            notes.append("joint position limits off (joint_limits=False), as in PinocchioPlant")
-        self.applied = self._applied(
-            "mujoco", m.dof_damping[self._dof], m.dof_frictionloss[self._dof],
-            m.dof_armature[self._dof], joint_limits=self.joint_limits,
-            torque_input="mjData.qfrc_applied (generalised force, by joint name)",
-            notes=tuple(notes),
-            extra={"mjcf": str(self.mjcf.path), "mujoco_version": mujoco.__version__},
-        )
-
-    # ------------------------------------------------------------------ joint mapping
-    def _map_joints(self) -> None:
-        m, robot = self.model, self.robot
+        # joints matched by name
         pm = robot.pin_model
         mj_names = [m.joint(i).name for i in range(m.njnt)]
         missing = [n for n in robot.joint_names if n not in mj_names]
@@ -147,54 +118,46 @@ class MujocoPlant(ArmPlant):
             np.array_equal(a, np.arange(self.nv)) for a in (self._dof, self._rev_adr, self._rev_q))
         d = self.data
         self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
-        if self._identity:
-            self._hold(d.qpos, d.qvel)
-        else:
-            self._qbuf, self._vbuf = np.zeros(self.nq), np.zeros(self.nv)
-            self._hold(self._qbuf, self._vbuf)
+        self._hold(*((d.qpos, d.qvel) if self._identity  # else: Pinocchio's order (_sync)
+                     else (np.zeros(self.nq), np.zeros(self.nv))))
 
-    def to_mujoco(self, q: np.ndarray) -> np.ndarray:
-        """MuJoCo qpos for a Pinocchio configuration q (continuous joints: atan2(sin, cos))."""
-        qpos = np.zeros(self.model.nq)
-        q = np.asarray(q, dtype=float)
-        qpos[self._rev_adr] = q[self._rev_q]
-        if self._cont_q.size:
-            qpos[self._cont_adr] = np.arctan2(q[self._cont_q + 1], q[self._cont_q])
-        return qpos
+        notes = list(self.mjcf.notes)
+        if self.payload_kg:
+            notes.append(f"payload: {self.payload_kg} kg point mass at {robot.ee_frame!r}")
+        notes.append("URDF effort limits are not applied (torques enter through qfrc_applied)")
+        if robot.inertia_note != "as in the URDF":
+            notes.append(
+                f"built from the URDF file, so the model's modified inertias ({robot.inertia_note})"
+                " are NOT in this plant: it simulates the URDF's robot"
+            )
+        if not joint_limits:
+            notes.append("joint position limits off (joint_limits=False), as in PinocchioPlant")
+        self.applied = self._applied(
+            "mujoco", m.dof_damping[self._dof], m.dof_frictionloss[self._dof],
+            m.dof_armature[self._dof], joint_limits=self.joint_limits,
+            torque_input="mjData.qfrc_applied (generalised force, by joint name)",
+            notes=tuple(notes),
+            extra={"mjcf": str(self.mjcf.path), "mujoco_version": mujoco.__version__},
+        )
 
-    def from_mujoco(self, qpos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Pinocchio configuration q (nq) of a MuJoCo qpos."""
-        q = np.empty(self.nq) if out is None else out
-        q[self._rev_q] = qpos[self._rev_adr]
-        if self._cont_q.size:
-            theta = qpos[self._cont_adr]
-            q[self._cont_q] = np.cos(theta)
-            q[self._cont_q + 1] = np.sin(theta)
-        return q
-
-    def _set(self, d: mujoco.MjData, q: np.ndarray, v: np.ndarray) -> None:
-        d.qpos[:] = self.to_mujoco(q)
-        d.qvel[self._dof] = v
+    def _mujoco_state(self, q: np.ndarray, v: np.ndarray):
+        """(qpos, qvel) of a Pinocchio state (continuous joints: the angle atan2(sin, cos))."""
+        qpos, qvel, c = np.zeros(self.model.nq), np.zeros(self.model.nv), self._cont_q
+        qpos[self._rev_adr], qvel[self._dof] = q[self._rev_q], v
+        qpos[self._cont_adr] = np.arctan2(q[c + 1], q[c])
+        return qpos, qvel
 
     # ------------------------------------------------------------------ interface
     def to_xml(self) -> str:
         """The simulated model, with this plant's options, as MJCF text."""
         return self._spec.to_xml()
 
-    def _load(self, q: np.ndarray, v: np.ndarray) -> None:
-        """The checked state into a reset ``mjData`` (applied force 0)."""
-        mujoco.mj_resetData(self.model, self.data)
-        self._set(self.data, q, v)
-        self._sync()
-
     def _sync(self) -> None:
-        if not self._identity:
-            self.from_mujoco(self._qpos, out=self._qbuf)
-            self._vbuf[:] = self._qvel[self._dof]
-
-    @property
-    def time(self) -> float:
-        return self.data.time
+        if not self._identity:  # Pinocchio's q of MuJoCo's qpos (continuous joints: cos, sin)
+            (q, v), qpos, c = self._held, self._qpos, self._cont_q
+            q[self._rev_q] = qpos[self._rev_adr]
+            q[c], q[c + 1] = np.cos(qpos[self._cont_adr]), np.sin(qpos[self._cont_adr])
+            v[:] = self._qvel[self._dof]
 
     def _step(self, torque: np.ndarray) -> None:
         self._qfrc[self._dof] = torque
@@ -203,8 +166,7 @@ class MujocoPlant(ArmPlant):
 
     def hot_loop_io(self):
         """As :meth:`Plant.hot_loop_io`; when the joint orders agree the torque buffer is
-        ``qfrc_applied`` itself and ``advance`` is ``mj_step`` (MuJoCo's auto-reset is off, so a
-        bad torque the caller has not checked yet shows as a non-finite state)."""
+        ``qfrc_applied`` itself and ``advance`` is ``mj_step`` (auto-reset off)."""
         if self._identity:
             return (*self._live, self._qfrc, functools.partial(mj_step, self.model, self.data))
         return super().hot_loop_io()
@@ -214,7 +176,7 @@ class MujocoPlant(ArmPlant):
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
         d = self._scratch
-        self._set(d, np.asarray(q, float), np.asarray(v, float))
+        d.qpos[:], d.qvel[:] = self._mujoco_state(np.asarray(q, float), np.asarray(v, float))
         mujoco.mj_forward(self.model, d)
         return d
 
