@@ -26,16 +26,7 @@ import numpy as np
 from manitrack.controllers.base import TrackingLaw
 from manitrack.errors import GainError
 from manitrack.geometry.base import ErrorFunction, TransportMap
-from manitrack.geometry.so3 import (
-    SO3,
-    ScaledAngleError,
-    TauL,
-    TauR,
-    TraceError,
-    _check_pd,
-    angle,
-    hat,
-)
+from manitrack.geometry.so3 import SO3, TauL, _check_pd, angle, compatibility, hat
 from manitrack.plants.base import finite_vector
 from manitrack.plants.rigid_body import check_inertia
 
@@ -89,14 +80,30 @@ class CurvedLaw(TrackingLaw):
 
 
 class RigidBodyLaw(CurvedLaw):
-    """What the SO(3) and SE(3) laws share: W_total's metric, the controller's inertia
-    ``metric`` (left-invariant: the same matrix in body coordinates at every q, Appendix B), and
-    the certificate of W_total(0) against the error function's level bound."""
+    """What the SO(3) and SE(3) laws share: the constructor, W_total's metric, the controller's
+    inertia ``metric`` (left-invariant: the same matrix in body coordinates at every q,
+    Appendix B), and the certificate of W_total(0) against the error function's level bound."""
 
     #: the initial velocity's name and unit in refusals, the initial angle's summary key
     velocity, angle_key = ("omega0", "[rad/s]"), "initial_error_deg"
     ad = staticmethod(hat)  # the group's ad_x (the bracket of its Lie algebra)
     inertia_key = "inertia_kg_m2"  # the key of the controller's inertia in describe()
+    compatibility = staticmethod(compatibility)  # the space's (A6) table, refusing other types
+    metric_of = staticmethod(check_inertia)  # the inertia, checked, as W_total's metric
+
+    def __init__(
+        self,
+        error: ErrorFunction,
+        transport: TransportMap,
+        Kd,  # [N m s / rad]; SE(3): [N s/m] linear: scalar, (k_v, k_w), 6 entries or 6x6
+        inertia,  # the controller's model of the body: [kg m^2] on SO(3), a pin.Inertia on SE(3)
+        feedforward: bool = True,
+    ):
+        why = self.compatibility(error, transport)
+        if why is not None:
+            raise GainError(why)
+        self.inertia = inertia
+        super().__init__(error, transport, Kd, self.metric_of(inertia), feedforward)
 
     def describe(self) -> dict:
         return {"error_function": self.error_function.describe(), "transport": self.transport.name,
@@ -110,7 +117,7 @@ class RigidBodyLaw(CurvedLaw):
 
     def rotation_angle(self, q, r) -> float:
         """theta of e's rotation [rad]."""
-        return angle(self.group_error(q, r))
+        return angle(self.group_error(q, r)[:3, :3])
 
     def feedforward(self, q, v, r, r_dot, r_ddot) -> np.ndarray:
         """f_FF = I (eta_dot + nabla_v eta) (Theorem 4.1), eta = A(q, r) r_dot the transported
@@ -142,28 +149,6 @@ class AttitudeController(RigidBodyLaw):
 
     space = SO3()
 
-    def __init__(
-        self,
-        error: ErrorFunction,
-        transport: TransportMap,
-        Kd: float | np.ndarray,  # [N m s / rad]
-        inertia: np.ndarray,  # [kg m^2], the controller's model of the body
-        feedforward: bool = True,
-    ):
-        if not isinstance(error, (TraceError, ScaledAngleError)):
-            raise GainError("error must be a TraceError or a ScaledAngleError from "
-                            "manitrack.geometry.so3")
-        if not isinstance(transport, (TauL, TauR)):
-            raise GainError("transport must be TauL() or TauR() from manitrack.geometry.so3")
-        if isinstance(transport, TauL) and isinstance(error, TraceError) and not error.is_scalar:
-            raise GainError(
-                "tau_L is not compatible with a matrix gain Kp: (A6) requires "
-                "Ad_g (Kp e^T - e Kp) = e^T Kp - Kp e, which g = I satisfies only for "
-                "Kp = kp I (Section 6). Use TauR() with a matrix Kp, or a scalar Kp with TauL()"
-            )
-        self.inertia = check_inertia(inertia)
-        super().__init__(error, transport, Kd, self.inertia, feedforward)
-
     @property
     def name(self) -> str:
         return f"{self.error_function.describe()}+{self.transport.name}"
@@ -185,7 +170,7 @@ class AttitudeController(RigidBodyLaw):
         * grad phi: the error function's ``bind_gradient`` (trace: 2 vee(Kp r^T q), Kp r^T
           precomputed; Remark 12: k k'/theta log(r^T q) with Pinocchio's log3).
         """
-        J, Kd, err = self.inertia, self.Kd, self.error_function
+        J, Kd, err = self.metric, self.Kd, self.error_function
         # C[:, k] = vec(B(e_k)), B(eta) = 1/2 (-I hat(eta) - hat(I eta) + hat(eta) I)
         C = np.stack([0.5 * (-J @ hat(x) - hat(J @ x) + hat(x) @ J).ravel() for x in np.eye(3)], 1)
         ff = 1.0 if self.feedforward_on else 0.0

@@ -25,20 +25,16 @@ import pinocchio as pin
 
 from manitrack.arrays import readonly
 from manitrack.controllers.attitude import Certificate, RigidBodyLaw
-from manitrack.errors import GainError
-from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.se3 import (
     SE3,
     LogError,
     TauR,
     TraceError,
     _inverse_batch,
-    _SE3Transport,
     ad,
     compatibility,
     inverse,
     position_error,
-    rotation_error,
 )
 from manitrack.plants.free_body import check_inertia_object
 
@@ -62,30 +58,12 @@ class PoseController(RigidBodyLaw):
     kd_note = " (the dissipation (A4) needs every eigenvalue > 0)"
     inertia_key = "inertia"
 
+    compatibility = staticmethod(compatibility)
+    metric_of = staticmethod(lambda inertia: readonly(check_inertia_object(inertia).matrix()))
+
     @staticmethod
     def group_error(q, r) -> np.ndarray:
         return inverse(r) @ q
-
-    def rotation_angle(self, q, r) -> float:
-        return rotation_error(q, r)
-
-    def __init__(
-        self,
-        error: ErrorFunction,
-        transport: TransportMap,
-        Kd,  # [N s/m on the linear block, N m s/rad on the angular]: scalar, (k_v, k_w), 6 or 6x6
-        inertia: pin.Inertia,  # the controller's model of the body
-        feedforward: bool = True,
-    ):
-        if not isinstance(transport, _SE3Transport):
-            raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
-                            "manitrack.geometry.se3")
-        why = compatibility(error, transport)  # refuses an error not from geometry.se3
-        if why is not None:
-            raise GainError(why)
-        self.inertia = inertia
-        super().__init__(error, transport, Kd, readonly(check_inertia_object(inertia).matrix()),
-                         feedforward)
 
     @property
     def name(self) -> str:

@@ -77,12 +77,6 @@ class TaskSpaceError(ErrorFunction):
         J = self.jacobian(r)
         return J.T @ self.kx @ J + self.kn
 
-    def values(self, e: np.ndarray) -> np.ndarray:
-        """Not defined: this phi depends on q and r, not on e = q (-) r alone (use values_at)."""
-        raise NotImplementedError(
-            "the task-space error function depends on (q, r), not on e alone: use values_at(Q, R)"
-        )
-
     def values_at(self, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
         """phi along a run: configurations Q (N, nq) against references R (N, nq)."""
         return np.array([self.value(q, r) for q, r in zip(Q, R, strict=True)])

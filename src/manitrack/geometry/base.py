@@ -20,7 +20,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 
-class ErrorFunction(ABC):
+class ErrorFunction:
     """phi(q, r) >= 0 with phi(q, q) = 0, symmetric in (q, r) (Section 3.1); :meth:`values`
     evaluates it on a batch of configuration errors e = q (-) r after a run."""
 
@@ -33,16 +33,17 @@ class ErrorFunction(ABC):
         kernels' ``bind_gradient(r)(i, q)`` on the one-sample grid r)."""
         return self.bind_gradient(np.asarray(r, dtype=float)[None])(0, np.asarray(q, dtype=float))
 
-    @abstractmethod
     def values(self, e: np.ndarray) -> np.ndarray:
         """phi for a batch of configuration errors e (N, nv), vectorised."""
+        raise NotImplementedError(f"{type(self).__name__} depends on (q, r), not on e = q (-) r "
+                                  "alone: evaluate it with values_at(Q, R)")
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Raise ConfigurationError if (q, r) is outside the domain (by default: none)."""
         return None
 
 
-class TransportMap(ABC):
+class TransportMap:
     """tau_(q, r): T_r Q -> T_q Q, compatible with (A5) and (A6) (Section 3.2); the rest follows
     from :meth:`matrix` (a map cheaper to apply overrides :meth:`apply`, the batch form)."""
 

@@ -22,16 +22,8 @@ from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, Transport
 from manitrack.geometry.so3 import exp as so3_exp
 from manitrack.geometry.so3 import hat
 
-__all__ = [
-    "ANTIPODAL_TOL",
-    "HalfSquaredDistance",
-    "S2",
-    "SphereTransport",
-    "check_point",
-    "check_tangent",
-    "dist",
-    "geodesic_versor",
-]
+__all__ = ["ANTIPODAL_TOL", "HalfSquaredDistance", "S2", "SphereTransport", "check_point",
+           "check_tangent", "dist", "geodesic_versor"]
 
 #: points with dist(q, r) > pi - ANTIPODAL_TOL are treated as antipodal [rad]
 ANTIPODAL_TOL = 1e-6

@@ -34,25 +34,9 @@ from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.so3 import _check_pd, _describe_gain, _is_scalar, angle, check_rotation, vee
 
-__all__ = [
-    "SE3",
-    "TRANSPORTS",
-    "LogError",
-    "TauL",
-    "TauLxId",
-    "TauR",
-    "TauRxId",
-    "TraceError",
-    "ad",
-    "check_pose",
-    "compatibility",
-    "exp",
-    "inverse",
-    "log",
-    "pose",
-    "position_error",
-    "rotation_error",
-]
+__all__ = ["SE3", "TRANSPORTS", "LogError", "TauL", "TauLxId", "TauR", "TauRxId", "TraceError",
+           "ad", "check_pose", "compatibility", "exp", "inverse", "log", "pose", "position_error",
+           "rotation_error"]
 
 
 # ---------------------------------------------------------------- basic maps (Pinocchio)
@@ -467,8 +451,12 @@ _REFUSED = {
 
 
 def compatibility(error: ErrorFunction, transport: TransportMap) -> str | None:
-    """None if (error, transport) satisfies (A5.A6) (module docstring), else why not and the fix."""
+    """None if (error, transport) satisfies (A5.A6) (module docstring), else why not and the fix;
+    an error function or a transport map not from this module is refused (GainError)."""
     if not isinstance(error, (TraceError, LogError)):
         raise GainError("error must be a TraceError or a LogError from manitrack.geometry.se3")
+    if not isinstance(transport, _SE3Transport):
+        raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
+                        "manitrack.geometry.se3")
     refused, why = _REFUSED.get((error.name, transport.name), (lambda e: False, None))
     return why if refused(error) else None

@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
@@ -33,23 +32,9 @@ from manitrack.geometry.base import (
     TransportMap,
 )
 
-__all__ = [
-    "SCALINGS",
-    "SO3",
-    "ScaledAngleError",
-    "TauL",
-    "TauR",
-    "TraceError",
-    "angle",
-    "check_rotation",
-    "exp",
-    "hat",
-    "log",
-    "matrix_to_quat",
-    "quat_to_matrix",
-    "right_jacobian_inv",
-    "vee",
-]
+__all__ = ["SCALINGS", "SO3", "ScaledAngleError", "TauL", "TauR", "TraceError", "angle",
+           "check_rotation", "compatibility", "exp", "hat", "log", "matrix_to_quat",
+           "quat_to_matrix", "right_jacobian_inv", "vee"]
 
 
 # ---------------------------------------------------------------- basic maps
@@ -95,13 +80,11 @@ def log(R: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """The rotation matrix of each quaternion (..., 4), (qw, qx, qy, qz) as MuJoCo orders it,
-    normalised first (``mujoco.mju_quat2Mat`` for one, scipy for a batch)."""
+    normalised first (``pin.Quaternion`` for one, scipy for a batch)."""
     quat = np.asarray(quat, dtype=float)
-    if quat.shape != (4,):
-        return Rotation.from_quat(quat, scalar_first=True).as_matrix()
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, quat / float(quat @ quat) ** 0.5)
-    return R.reshape(3, 3)
+    if quat.shape == (4,):
+        return pin.Quaternion(*quat).normalized().matrix()
+    return Rotation.from_quat(quat, scalar_first=True).as_matrix()
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
@@ -375,6 +358,21 @@ class TauR(TransportMap):
     def velocity_error_batch(self, q, qdot, r, r_dot):
         # e^T omega_r = q^T r omega_r per row
         return np.asarray(qdot, dtype=float) - np.einsum("nji,njk,nk->ni", q, r, r_dot)
+
+
+def compatibility(error: ErrorFunction, transport: TransportMap) -> str | None:
+    """None if (error, transport) satisfies (A6) (Section 6), else why not and the fix; an
+    error function or a transport map not from this module is refused (GainError)."""
+    if not isinstance(error, (TraceError, ScaledAngleError)):
+        raise GainError("error must be a TraceError or a ScaledAngleError from "
+                        "manitrack.geometry.so3")
+    if not isinstance(transport, (TauL, TauR)):
+        raise GainError("transport must be TauL() or TauR() from manitrack.geometry.so3")
+    if isinstance(transport, TauL) and not error.is_scalar:
+        return ("tau_L is not compatible with a matrix gain Kp: (A6) requires "
+                "Ad_g (Kp e^T - e Kp) = e^T Kp - Kp e, which g = I satisfies only for "
+                "Kp = kp I (Section 6). Use TauR() with a matrix Kp, or a scalar Kp with TauL()")
+    return None
 
 
 class SO3(ConfigurationSpace):
