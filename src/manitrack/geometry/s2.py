@@ -20,7 +20,6 @@ import numpy as np
 from manitrack.errors import ConfigurationError, GainError, positive
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.so3 import exp as so3_exp
-from manitrack.geometry.so3 import hat
 
 __all__ = ["ANTIPODAL_TOL", "HalfSquaredDistance", "S2", "SphereTransport", "check_point",
            "check_tangent", "dist", "geodesic_versor"]
@@ -104,22 +103,23 @@ class HalfSquaredDistance(ErrorFunction):
         return 0.5 * self.kp * np.einsum("ni,ni->n", e, e)
 
 
-def _rodrigues(q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(a, c, k) per row, a = r x q, c = q . r, with tau xi = c xi + a x xi + k (a . xi) a.
-
-    k = (1 - c)/|a|^2 is evaluated as 1/(1 + c) (exact at d = 0) for d <= 1 rad and as
-    (1 - c)/|a|^2 beyond (no cancellation in 1 + c near the antipode)."""
+def _rotation_vector(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """w = (d / sin d) r x q per row, d = dist(q, r) (atan2: accurate near 0 and near the
+    antipode; d / sin d -> 1 at q = r): exp(hat(w)) is the rotation by d about r x q, taking r
+    to q, and log_r(q) = w x r, grad phi(q, r) = kp w x q (module docstring)."""
     a = np.cross(r, q)
-    c = np.einsum("...i,...i->...", q, r)
+    s = np.linalg.norm(a, axis=-1)
+    d = np.arctan2(s, np.einsum("...i,...i->...", q, r))
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(c >= np.cos(1.0), 1.0 / (1.0 + c), (1.0 - c) / np.einsum("...i,...i", a, a))
-    return a, c, k
+        return np.where(s > 0, d / s, 1.0)[..., None] * a
 
 
 class SphereTransport(TransportMap):
     r"""tau_(q,r): the rotation about [q, r] taking r to q (Section 7).
 
-        tau = I + ([r, q] x) + (1 - cos d)/sin(d)^2 ([q, r] x)^2       (Rodrigues: ``_rodrigues``)
+        tau = I + ([r, q] x) + (1 - cos d)/sin(d)^2 ([q, r] x)^2,
+
+    evaluated as exp(hat(w)), the rotation by d about [r, q] (:func:`_rotation_vector`).
 
     It is undefined at q = -r. (A5) holds because tau is a rotation; (A6) because it rotates the
     great circle through r and q along itself.
@@ -133,15 +133,11 @@ class SphereTransport(TransportMap):
                 "the transport map is undefined at antipodal points q = -r (Section 7); "
                 "start from q(0) != -r(0)"
             )
-        a, c, k = _rodrigues(q, r)
-        return c * np.eye(3) + hat(a) + k * np.outer(a, a)
+        return so3_exp(_rotation_vector(q, r))
 
     def velocity_error_batch(self, q, qdot, r, r_dot):
-        """qdot - tau r_dot per row (:func:`_rodrigues`)."""
-        a, c, k = _rodrigues(q, r)
-        t_r_dot = (c[:, None] * r_dot + np.cross(a, r_dot)
-                   + (k * np.einsum("ni,ni->n", a, r_dot))[:, None] * a)
-        return np.asarray(qdot, dtype=float) - t_r_dot
+        tau = so3_exp(_rotation_vector(np.asarray(q, dtype=float), r))  # (N, 3, 3)
+        return np.asarray(qdot, dtype=float) - np.einsum("nij,nj->ni", tau, r_dot)
 
     def omega_dot_q(
         self, q: np.ndarray, qdot: np.ndarray, r: np.ndarray, r_dot: np.ndarray
@@ -174,14 +170,7 @@ class S2(ConfigurationSpace):
     dof_names = ("x", "y", "z")
 
     def difference_batch(self, r, q):
-        q = np.asarray(q, dtype=float)
-        c = np.einsum("ni,ni->n", q, r)
-        w = q - c[:, None] * r
-        s = np.linalg.norm(w, axis=1)
-        d = np.arctan2(s, c)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(s > 0, d / s, 1.0)
-        return f[:, None] * w
+        return np.cross(_rotation_vector(np.asarray(q, dtype=float), r), r)
 
     def integrate(self, q, dv):
         dv = np.asarray(dv, dtype=float)
