@@ -192,17 +192,9 @@ class TraceError(ErrorFunction):
         X, read = self.rows(r)
         return lambda i, q: read(X[i] @ q, q[:3, :3], q[:3, 3], 1.0)
 
-    def values(self, e: np.ndarray) -> np.ndarray:
-        """phi for a batch of e = log(r^-1 q) (N, 6); with a matrix Kp_pos phi is not a function
-        of e (it weighs the world-frame position error): use :meth:`values_at`."""
-        if not self.left_invariant:
-            raise GainError("with a matrix Kp_pos the trace error is not a function of "
-                            "log(r^-1 q): evaluate it with values_at(q, r)")
-        E = np.array([exp(x) for x in e]).reshape(-1, 4, 4)  # phi(e, I)
-        return self.values_at(E, np.broadcast_to(np.eye(4), E.shape))
-
     def values_at(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """phi(q_k, r_k) for batches of poses (N, 4, 4), vectorised."""
+        """phi(q_k, r_k) for batches of poses (N, 4, 4), vectorised (with a matrix Kp_pos phi
+        weighs the world-frame position error: it is not a function of e = log(r^-1 q))."""
         Re = np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3])
         dp = q[:, :3, 3] - r[:, :3, 3]
         rot = np.einsum("ij,nji->n", self.Kp_rot, np.eye(3) - Re)
