@@ -173,9 +173,7 @@ class S2(ConfigurationSpace):
         return np.cross(_rotation_vector(np.asarray(q, dtype=float), r), r)
 
     def integrate(self, q, dv):
-        dv = np.asarray(dv, dtype=float)
-        dv = dv - float(q @ dv) * q
-        return so3_exp(np.cross(q, dv)) @ q
+        return so3_exp(np.cross(q, dv)) @ q  # q x dv: dv's normal part drops out
 
     def project_velocity(self, q, v):
         return v - float(q @ v) * q

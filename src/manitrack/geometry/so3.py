@@ -325,8 +325,7 @@ class TauL(IdentityTransport):
     r"""tau_L = TL_{q r^T} (Section 6): in body coordinates, tau_L omega_r = omega_r.
 
     Velocity error edot = omega - omega_r. Compatible with the error function (A6) only for a
-    scalar gain Kp = kp I, which :func:`manitrack.controllers.attitude.AttitudeController`
-    enforces.
+    scalar gain Kp = kp I, which :func:`compatibility` enforces.
     """
 
     name = "tau_L"
