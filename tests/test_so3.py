@@ -51,7 +51,7 @@ def test_hat_vee_exp_log_against_pinocchio(rng):
 
 
 def test_quaternions_one_and_batch_agree(rng):
-    """One quaternion (MuJoCo's quat2Mat) and a batch (scipy) give the same rotation, both
+    """One quaternion (pin.Quaternion) and a batch (scipy) give the same rotation, both
     normalising first; matrix_to_quat inverts it (qw >= 0)."""
     quats = rng.normal(size=(50, 4)) * rng.uniform(0.5, 2.0, size=(50, 1))  # not unit
     batch = so3.quat_to_matrix(quats)

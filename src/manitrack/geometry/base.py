@@ -40,7 +40,6 @@ class ErrorFunction:
 
     def check_initial(self, q: np.ndarray, r: np.ndarray) -> None:
         """Raise ConfigurationError if (q, r) is outside the domain (by default: none)."""
-        return None
 
 
 class TransportMap:
