@@ -30,7 +30,6 @@ from manitrack.geometry.se3 import (
     LogError,
     TauR,
     TraceError,
-    _inverse_batch,
     ad,
     compatibility,
     inverse,
@@ -128,7 +127,7 @@ class PoseController(RigidBodyLaw):
         Ty = np.empty(42)
         F = Ty.reshape(6, 7)  # T y as the 6x7 matrix that multiplies s = (v, 1)
         if log_r:  # one e for log6, Jlog6, Ad
-            r_inv = _inverse_batch(r)
+            r_inv = inverse(r)
             S = np.stack([r_dot, r_ddot], axis=2)  # Ad_{e^-1} S[i] = (eta, eta_dot0) columns
             exp6, log6, Jlog6 = pin.exp6, pin.log6, pin.Jlog6
 

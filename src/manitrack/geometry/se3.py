@@ -64,8 +64,10 @@ def log(T: np.ndarray) -> np.ndarray:
 
 
 def inverse(T: np.ndarray) -> np.ndarray:
-    """T^-1 = (R^T, -R^T p)."""
-    return pin.SE3(np.asarray(T, dtype=float)).inverse().homogeneous
+    """T^-1 = (R^T, -R^T p), per pose of T (..., 4, 4)."""
+    T = np.asarray(T, dtype=float)
+    RT = np.swapaxes(T[..., :3, :3], -1, -2)
+    return pose(RT, -np.einsum("...ij,...j->...i", RT, T[..., :3, 3]))
 
 
 def ad(xi: np.ndarray) -> np.ndarray:
@@ -102,12 +104,6 @@ def check_pose(T: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
     return T
 
 
-def _inverse_batch(r: np.ndarray) -> np.ndarray:
-    """r^-1 = (R^T, -R^T p) for every pose of r (N, 4, 4)."""
-    RT = np.swapaxes(r[:, :3, :3], 1, 2)
-    return pose(RT, -np.einsum("nij,nj->ni", RT, r[:, :3, 3]))
-
-
 def _rotate_batch(r: np.ndarray, x: np.ndarray) -> np.ndarray:
     """R_r x for every row (N, 3)."""
     return np.einsum("nij,nj->ni", r[:, :3, :3], x)
@@ -130,7 +126,7 @@ class SE3(ConfigurationSpace):
 
     def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         r, q = np.asarray(r, dtype=float), np.asarray(q, dtype=float)
-        E = _inverse_batch(r) @ q
+        E = inverse(r) @ q
         return np.array([pin.log6(x).vector for x in E]).reshape(-1, 6)
 
     def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
@@ -250,7 +246,7 @@ class LogError(ErrorFunction):
 
     def bind_gradient(self, r: np.ndarray):
         """grad(i, q) = Jlog6(E)^T K log6(E), E = r[i]^-1 q, with r^-1 computed once on the grid."""
-        r_inv, K, SE3_, Jlog6, log6 = _inverse_batch(r), self.K, pin.SE3, pin.Jlog6, pin.log6
+        r_inv, K, SE3_, Jlog6, log6 = inverse(r), self.K, pin.SE3, pin.Jlog6, pin.log6
 
         def grad(i, q):
             E = SE3_(r_inv[i] @ q)
