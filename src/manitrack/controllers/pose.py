@@ -25,20 +25,15 @@ import pinocchio as pin
 
 from manitrack.arrays import readonly
 from manitrack.controllers.attitude import Certificate, RigidBodyLaw
-from manitrack.errors import GainError
-from manitrack.geometry.base import ErrorFunction, TransportMap
 from manitrack.geometry.se3 import (
     SE3,
     LogError,
     TauR,
     TraceError,
-    _inverse_batch,
-    _SE3Transport,
     ad,
     compatibility,
     inverse,
     position_error,
-    rotation_error,
 )
 from manitrack.plants.free_body import check_inertia_object
 
@@ -62,30 +57,12 @@ class PoseController(RigidBodyLaw):
     kd_note = " (the dissipation (A4) needs every eigenvalue > 0)"
     inertia_key = "inertia"
 
+    compatibility = staticmethod(compatibility)
+    metric_of = staticmethod(lambda inertia: readonly(check_inertia_object(inertia).matrix()))
+
     @staticmethod
     def group_error(q, r) -> np.ndarray:
         return inverse(r) @ q
-
-    def rotation_angle(self, q, r) -> float:
-        return rotation_error(q, r)
-
-    def __init__(
-        self,
-        error: ErrorFunction,
-        transport: TransportMap,
-        Kd,  # [N s/m on the linear block, N m s/rad on the angular]: scalar, (k_v, k_w), 6 or 6x6
-        inertia: pin.Inertia,  # the controller's model of the body
-        feedforward: bool = True,
-    ):
-        if not isinstance(transport, _SE3Transport):
-            raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
-                            "manitrack.geometry.se3")
-        why = compatibility(error, transport)  # refuses an error not from geometry.se3
-        if why is not None:
-            raise GainError(why)
-        self.inertia = inertia
-        super().__init__(error, transport, Kd, readonly(check_inertia_object(inertia).matrix()),
-                         feedforward)
 
     @property
     def name(self) -> str:
@@ -150,7 +127,7 @@ class PoseController(RigidBodyLaw):
         Ty = np.empty(42)
         F = Ty.reshape(6, 7)  # T y as the 6x7 matrix that multiplies s = (v, 1)
         if log_r:  # one e for log6, Jlog6, Ad
-            r_inv = _inverse_batch(r)
+            r_inv = inverse(r)
             S = np.stack([r_dot, r_ddot], axis=2)  # Ad_{e^-1} S[i] = (eta, eta_dot0) columns
             exp6, log6, Jlog6 = pin.exp6, pin.log6, pin.Jlog6
 

@@ -34,25 +34,9 @@ from manitrack.errors import ConfigurationError, GainError
 from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
 from manitrack.geometry.so3 import _check_pd, _describe_gain, _is_scalar, angle, check_rotation, vee
 
-__all__ = [
-    "SE3",
-    "TRANSPORTS",
-    "LogError",
-    "TauL",
-    "TauLxId",
-    "TauR",
-    "TauRxId",
-    "TraceError",
-    "ad",
-    "check_pose",
-    "compatibility",
-    "exp",
-    "inverse",
-    "log",
-    "pose",
-    "position_error",
-    "rotation_error",
-]
+__all__ = ["SE3", "TRANSPORTS", "LogError", "TauL", "TauLxId", "TauR", "TauRxId", "TraceError",
+           "ad", "check_pose", "compatibility", "exp", "inverse", "log", "pose", "position_error",
+           "rotation_error"]
 
 
 # ---------------------------------------------------------------- basic maps (Pinocchio)
@@ -80,8 +64,10 @@ def log(T: np.ndarray) -> np.ndarray:
 
 
 def inverse(T: np.ndarray) -> np.ndarray:
-    """T^-1 = (R^T, -R^T p)."""
-    return pin.SE3(np.asarray(T, dtype=float)).inverse().homogeneous
+    """T^-1 = (R^T, -R^T p), per pose of T (..., 4, 4)."""
+    T = np.asarray(T, dtype=float)
+    RT = np.swapaxes(T[..., :3, :3], -1, -2)
+    return pose(RT, -np.einsum("...ij,...j->...i", RT, T[..., :3, 3]))
 
 
 def ad(xi: np.ndarray) -> np.ndarray:
@@ -118,12 +104,6 @@ def check_pose(T: np.ndarray, name: str = "q", tol: float = 1e-6) -> np.ndarray:
     return T
 
 
-def _inverse_batch(r: np.ndarray) -> np.ndarray:
-    """r^-1 = (R^T, -R^T p) for every pose of r (N, 4, 4)."""
-    RT = np.swapaxes(r[:, :3, :3], 1, 2)
-    return pose(RT, -np.einsum("nij,nj->ni", RT, r[:, :3, 3]))
-
-
 def _rotate_batch(r: np.ndarray, x: np.ndarray) -> np.ndarray:
     """R_r x for every row (N, 3)."""
     return np.einsum("nij,nj->ni", r[:, :3, :3], x)
@@ -146,7 +126,7 @@ class SE3(ConfigurationSpace):
 
     def difference_batch(self, r: np.ndarray, q: np.ndarray) -> np.ndarray:
         r, q = np.asarray(r, dtype=float), np.asarray(q, dtype=float)
-        E = _inverse_batch(r) @ q
+        E = inverse(r) @ q
         return np.array([pin.log6(x).vector for x in E]).reshape(-1, 6)
 
     def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
@@ -208,17 +188,9 @@ class TraceError(ErrorFunction):
         X, read = self.rows(r)
         return lambda i, q: read(X[i] @ q, q[:3, :3], q[:3, 3], 1.0)
 
-    def values(self, e: np.ndarray) -> np.ndarray:
-        """phi for a batch of e = log(r^-1 q) (N, 6); with a matrix Kp_pos phi is not a function
-        of e (it weighs the world-frame position error): use :meth:`values_at`."""
-        if not self.left_invariant:
-            raise GainError("with a matrix Kp_pos the trace error is not a function of "
-                            "log(r^-1 q): evaluate it with values_at(q, r)")
-        E = np.array([exp(x) for x in e]).reshape(-1, 4, 4)  # phi(e, I)
-        return self.values_at(E, np.broadcast_to(np.eye(4), E.shape))
-
     def values_at(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """phi(q_k, r_k) for batches of poses (N, 4, 4), vectorised."""
+        """phi(q_k, r_k) for batches of poses (N, 4, 4), vectorised (with a matrix Kp_pos phi
+        weighs the world-frame position error: it is not a function of e = log(r^-1 q))."""
         Re = np.einsum("nji,njk->nik", r[:, :3, :3], q[:, :3, :3])
         dp = q[:, :3, 3] - r[:, :3, 3]
         rot = np.einsum("ij,nji->n", self.Kp_rot, np.eye(3) - Re)
@@ -274,7 +246,7 @@ class LogError(ErrorFunction):
 
     def bind_gradient(self, r: np.ndarray):
         """grad(i, q) = Jlog6(E)^T K log6(E), E = r[i]^-1 q, with r^-1 computed once on the grid."""
-        r_inv, K, SE3_, Jlog6, log6 = _inverse_batch(r), self.K, pin.SE3, pin.Jlog6, pin.log6
+        r_inv, K, SE3_, Jlog6, log6 = inverse(r), self.K, pin.SE3, pin.Jlog6, pin.log6
 
         def grad(i, q):
             E = SE3_(r_inv[i] @ q)
@@ -467,8 +439,12 @@ _REFUSED = {
 
 
 def compatibility(error: ErrorFunction, transport: TransportMap) -> str | None:
-    """None if (error, transport) satisfies (A5.A6) (module docstring), else why not and the fix."""
+    """None if (error, transport) satisfies (A5.A6) (module docstring), else why not and the fix;
+    an error function or a transport map not from this module is refused (GainError)."""
     if not isinstance(error, (TraceError, LogError)):
         raise GainError("error must be a TraceError or a LogError from manitrack.geometry.se3")
+    if not isinstance(transport, _SE3Transport):
+        raise GainError("transport must be TauL(), TauR(), TauLxId() or TauRxId() from "
+                        "manitrack.geometry.se3")
     refused, why = _REFUSED.get((error.name, transport.name), (lambda e: False, None))
     return why if refused(error) else None
