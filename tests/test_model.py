@@ -233,14 +233,18 @@ def test_model_command_text_says_what_the_realistic_plant_has(capsys):
 
 
 def test_model_command_text_names_no_absolute_path(capsys, monkeypatch, tmp_path):
-    """The text report (pasted into issues, kept in notes) writes the registry file, the URDF and
-    the MuJoCo model relative to the working folder, as --json does: no machine path."""
+    """The text report (pasted into issues, kept in notes) names the registry file, the URDF and
+    the MuJoCo model by the package that provides them (the cache by ~), as --json does: no
+    machine path, and no path climbing out of the working folder (../../venv/...)."""
     monkeypatch.chdir(tmp_path)
     assert cli.main(["model", "ur5", "--samples", "2"]) == 0
     out = capsys.readouterr().out
-    assert str(tmp_path) not in out
+    assert str(tmp_path) not in out and "../" not in out
     first = out.splitlines()[0]  # robot ur5  (registry:PATH)
     paths = [first.split("registry:")[1].rstrip(")")] + [
         line.split()[-1] for line in out.splitlines()
         if line.startswith(("  urdf ", "  MuJoCo model:"))]
     assert len(paths) == 3 and not any(os.path.isabs(p) for p in paths), paths
+    assert paths[:2] == ["<manitrack>/robots/ur5.toml",
+                         "<example-robot-data>/ur_description/urdf/ur5_robot.urdf"], paths
+    assert paths[2].startswith(("~/.cache/manitrack/mjcf/", "$MANITRACK_CACHE/mjcf/")), paths

@@ -13,6 +13,7 @@ Pinocchio and MuJoCo over N random states drawn from a generator seeded with S).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +22,11 @@ import numpy as np
 from manitrack.commands._common import add_command, add_robot_args, add_seed, positive_int
 from manitrack.errors import ManitrackError
 from manitrack.model import RobotModel, load_robot
+from manitrack.model.registry import registry_dirs
+from manitrack.plants.mjcf import cache_dir
 from manitrack.plants.mujoco_plant import MujocoPlant, consistency
 from manitrack.plants.pinocchio_plant import PinocchioPlant
-from manitrack.results import format_table, relative_paths, to_json
+from manitrack.results import format_table, to_json
 
 
 def register(subparsers) -> None:
@@ -51,6 +54,31 @@ def build_report(robot: RobotModel, samples: int, seed: int) -> dict[str, Any]:
     report["consistency"] = {**consistency(robot, samples, np.random.default_rng(seed)),
                              "seed": seed}
     return report
+
+
+def readable(report: Any) -> Any:
+    """The report, each absolute path in it as a user reads it: in the package that provides the
+    file (``<example-robot-data>/ur_description/urdf/ur5_robot.urdf``, ``<manitrack>/robots/...``),
+    else relative to the working folder, ``~``, or absolute (this listing only, never results)."""
+    from example_robot_data.utils import getModelPath
+
+    cache = "$MANITRACK_CACHE" if os.environ.get("MANITRACK_CACHE") else "~/.cache/manitrack"
+    roots = [(Path(getModelPath("")).resolve(), "<example-robot-data>"),
+             *((d.parent.resolve(), "<manitrack>") for d in registry_dirs()),
+             (cache_dir().parent.resolve(), cache), (Path.cwd(), "."), (Path.home(), "~")]
+
+    def shown(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: shown(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return list(map(shown, v))
+        kind, colon, rest = v.rpartition(":") if isinstance(v, str) else ("", "", "")
+        if not Path(rest).is_absolute():  # (a name, a number, a sentence)
+            return v
+        path = Path(rest).resolve()
+        root, name = next((r for r in roots if path.is_relative_to(r[0])), (Path("/"), "/"))
+        return f"{kind}{colon}{Path(name) / path.relative_to(root)}"
+    return shown(report)
 
 
 def _table(rows: list[dict]) -> list[str]:
@@ -125,7 +153,6 @@ def run(args) -> int:
     spec = str(Path(args.urdf).expanduser().absolute()) if args.urdf is not None else name
     robot = load_robot(spec, package_dirs=args.package_dirs or (),
                        fixed_base=bool(args.fixed_base))
-    report = build_report(robot, args.samples, args.seed)
-    report = relative_paths(report, Path.cwd())  # no machine paths in a report that is kept
+    report = readable(build_report(robot, args.samples, args.seed))
     print(to_json(report) if args.json else format_report(report))
     return 0
