@@ -276,7 +276,7 @@ def test_realistic_includes_the_typical_losses_unless_turned_off():
 
     def exp(*flags):
         args = build_parser().parse_args(["compare", *flags])
-        return experiment_from_args(args, controllers=None, command="compare")
+        return experiment_from_args(args)
 
     assert exp("--realistic").typical_losses
     assert not exp("--realistic", "--no-typical-losses").typical_losses

@@ -58,9 +58,9 @@ def register(sub) -> None:
                     description="Run several controllers on the same robot, reference, plant "
                     "and mismatch; print a table of metrics and write a results folder (one .npz "
                     "log per controller, summary.json, PNG plots).")
-    p.add_argument("--controllers", dest="controller_list",
-                   help=f"comma list of {', '.join(CONTROLLERS)} (default: "
-                   f"{', '.join(Experiment().controllers)})")
+    p.add_argument("--controllers", metavar="CONTROLLER_LIST", type=lambda text: tuple(
+        c.strip() for c in text.split(",") if c.strip()), help=f"comma list of "
+        f"{', '.join(CONTROLLERS)} (default: {', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
 
 
@@ -98,14 +98,14 @@ def parse_gains(items: list[str]) -> dict:
     return out
 
 
-def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: str,
-                         default_controllers: tuple[str, ...] | None = None) -> Experiment:
-    """The Experiment of the flags over ``--realistic`` over the ``--config`` file over the
-    defaults."""
+def experiment_from_args(args) -> Experiment:
+    """The Experiment of the flags (compare's ``--controllers`` among them; run's
+    ``--controller``, default augmented-pd) over ``--realistic`` over the ``--config`` file over
+    the defaults."""
     check_one_robot(args)
-    values: dict = {} if default_controllers is None else {"controllers": default_controllers}
+    values: dict = {"controllers": ("augmented-pd",)} if args.command == "run" else {}
     if args.config:
-        values.update(load_experiment_file(args.config, command))
+        values.update(load_experiment_file(args.config, args.command))
     if args.realistic:
         values.update(REALISTIC)
     values.update(from_args(args, Experiment))
@@ -113,8 +113,8 @@ def experiment_from_args(args, *, controllers: tuple[str, ...] | None, command: 
         values["initial_error"] = values["initial_error"][0]  # one value is the norm
     if args.gains_flags:
         values["gains"] = {**values.get("gains", {}), **parse_gains(args.gains_flags)}
-    if controllers is not None:
-        values["controllers"] = controllers
+    if getattr(args, "controller", None):
+        values["controllers"] = (args.controller,)
     return Experiment(**values)
 
 
@@ -126,14 +126,7 @@ def run(args) -> int:
     from manitrack.report import plot_results, plot_run
     from manitrack.viz.replay import REPLAYED, write_html
 
-    command = args.command
-    if command == "run":
-        exp = experiment_from_args(args, command="run", default_controllers=("augmented-pd",),
-                                   controllers=(args.controller,) if args.controller else None)
-    else:
-        exp = experiment_from_args(args, command="compare", controllers=tuple(
-            c.strip() for c in args.controller_list.split(",") if c.strip())
-            if args.controller_list is not None else None)  # (dest: a comma list)
+    command, exp = args.command, experiment_from_args(args)
     setup = prepare(exp)  # every check of the inputs happens here, before any simulation
     summary = {"command": command, "robot": setup.robot.name, "plant": exp.plant,
                "experiment": setup.experiment.as_dict(), "plant_report": None}

@@ -63,16 +63,12 @@ def main(args) -> int:
     from manitrack.identify import Options, design_excitation, identify, read_log
     from manitrack.identify import output as out
     from manitrack.model import load_robot
-    from manitrack.results import ResultsWriter, check_destination, to_json
+    from manitrack.results import ResultsWriter, to_json
 
     common.check_one_robot(args)
     options = Options(**{f.name: getattr(args, f.name) for f in fields(Options)})
     if args.duration > 3600:
         raise ManitrackError(f"--duration {args.duration:g} s must be at most 3600 s")
-    if args.out.exists() and not args.overwrite:
-        raise ManitrackError(f"--out {args.out} exists; pass --overwrite to replace it, or "
-                             "choose another folder")
-    check_destination(args.out)  # a file, a folder of other files, a read-only place
     if args.design == (args.log is not None):
         raise ManitrackError("give either --log LOG (identify) or --design (write an "
                              "excitation), one of the two")
@@ -82,11 +78,13 @@ def main(args) -> int:
     robot = load_robot(args.urdf or args.robot, package_dirs=args.package_dirs or (),
                        fixed_base=bool(args.fixed_base))
     rng = np.random.default_rng(args.seed)
-    if args.design:
-        from manitrack.identify.design import excitation_condition, excitation_table
+    log = None if args.design else read_log(args.log, robot, run=args.run)
+    # --out claimed before the work: one that holds results is refused without --overwrite
+    with ResultsWriter(args.out, overwrite=args.overwrite) as w:
+        if args.design:
+            from manitrack.identify.design import excitation_condition, excitation_table
 
-        series = design_excitation(robot, duration=args.duration, rng=rng)
-        with ResultsWriter(args.out, overwrite=args.overwrite) as w:
+            series = design_excitation(robot, duration=args.duration, rng=rng)
             header, rows = excitation_table(robot, series)
             w.write_bytes("excitation.csv", out.excitation_csv(header, rows))
             summary = w.commit({"command": "identify", "kind": "excitation",
@@ -95,29 +93,27 @@ def main(args) -> int:
                                 "n_harmonics": series.n_harmonics, "center": "home",
                                 "condition_number": excitation_condition(robot, series, rng),
                                 "a": series.a.tolist(), "b": series.b.tolist(), "runs": []})
-        print(to_json(summary) if args.json else f"excitation: {args.out}/excitation.csv "
-              f"({series.duration:g} s, {series.n_harmonics} harmonics of "
-              f"{series.base_frequency_hz:g} Hz, condition number "
-              f"{summary['condition_number']:.3g})")
-        return 0
-    log = read_log(args.log, robot, run=args.run)
-    result = identify(robot, log, options, rng)
-    with ResultsWriter(args.out, overwrite=args.overwrite) as w:
-        w.write_bytes("parameters.csv", out.parameters_csv(result))
-        w.write_bytes("identified.urdf", out.identified_urdf(result))
-        w.write_bytes("torque_fit.png", out.torque_fit_png(result))
-        summary = w.commit(out.summary(result))
+        else:
+            result = identify(robot, log, options, rng)
+            w.write_bytes("parameters.csv", out.parameters_csv(result))
+            w.write_bytes("identified.urdf", out.identified_urdf(result))
+            w.write_bytes("torque_fit.png", out.torque_fit_png(result))
+            summary = w.commit(out.summary(result))
     if args.json:
         print(to_json(summary))
-        return 0
-    rmse = summary["heldout_torque_rmse_Nm"]["overall"]
-    nominal = summary["nominal_heldout_torque_rmse_Nm"]["overall"]
-    print(f"{robot.name}: held-out torque RMSE {rmse:.3g} N m (URDF model {nominal:.3g} N m), "
-          f"condition number {summary['condition_number']:.3g}, physically consistent: "
-          f"{summary['physically_consistent']}, cut-off {options.cutoff_hz:g} Hz")
-    if "payload_mass_kg" in summary:
-        print(f"payload at {summary['payload_frame']}: {summary['payload_mass_kg']:.4g} kg, "
-              f"centre of mass {np.round(summary['payload_com_m'], 4).tolist()} m")
-    print(f"results: {args.out}/ (summary.json, parameters.csv, identified.urdf, "
-          "torque_fit.png)", file=sys.stderr)
+    elif args.design:
+        print(f"excitation: {args.out}/excitation.csv ({series.duration:g} s, "
+              f"{series.n_harmonics} harmonics of {series.base_frequency_hz:g} Hz, condition "
+              f"number {summary['condition_number']:.3g})")
+    else:
+        rmse = summary["heldout_torque_rmse_Nm"]["overall"]
+        nominal = summary["nominal_heldout_torque_rmse_Nm"]["overall"]
+        print(f"{robot.name}: held-out torque RMSE {rmse:.3g} N m (URDF model {nominal:.3g} N "
+              f"m), condition number {summary['condition_number']:.3g}, physically consistent: "
+              f"{summary['physically_consistent']}, cut-off {options.cutoff_hz:g} Hz")
+        if "payload_mass_kg" in summary:
+            print(f"payload at {summary['payload_frame']}: {summary['payload_mass_kg']:.4g} kg, "
+                  f"centre of mass {np.round(summary['payload_com_m'], 4).tolist()} m")
+        print(f"results: {args.out}/ (summary.json, parameters.csv, identified.urdf, "
+              "torque_fit.png)", file=sys.stderr)
     return 0
