@@ -146,18 +146,14 @@ def progress_enabled(args) -> bool:
     return sys.stderr.isatty() if value is None else bool(value)
 
 
-def results_folder(args, command: str, name: str) -> Path:
-    """``--out`` or the default ``results/<command>-<name>``."""
-    return Path(args.out) if getattr(args, "out", None) else Path("results") / f"{command}-{name}"
-
-
 # ----------------------------------------------------------------------------- the results folder
-def write_results(args, *, command: str, out: Path, summary: dict,
+def write_results(args, *, name: str, summary: dict,
                   runs: Callable[[], Iterable[tuple[str, Any, dict]]],
                   plots: Callable[[Path, dict], list[str]],
                   write_replay: Callable[[list, Path], Any], columns,
                   replay_all: bool = True, keep: Callable[[Any], Any] = lambda ro: ro) -> int:
-    """The one results folder of every command (layout: :mod:`manitrack.results`).
+    """The one results folder of every command (layout: :mod:`manitrack.results`): ``--out``
+    or ``results/<command>-<name>``, its summary ``summary`` with the command's name.
 
     Checks the destination (and an external ``--html FILE``) before ``runs()`` simulates, which
     yields each run's (label, rollout or the message of its refusal, extra summary fields); saves
@@ -171,6 +167,8 @@ def write_results(args, *, command: str, out: Path, summary: dict,
     from manitrack.report import Forked
     from manitrack.results import ResultsWriter, check_writable_file, format_table, to_json
 
+    command = args.command
+    out = Path(args.out) if args.out else Path("results") / f"{command}-{name}"
     # --html FILE, bare --html (<out>/replay.html) or none
     external = bool(args.html) and Path(args.html) != out / "replay.html"
     if external:
@@ -199,7 +197,7 @@ def write_results(args, *, command: str, out: Path, summary: dict,
             entries.append(m)
             rollouts[label] = keep(ro)
             del ro  # (not held while runs() simulates the next run)
-        summary = {**summary, "runs": entries, "plots": []}
+        summary = {"command": command, **summary, "runs": entries, "plots": []}
         # the plots: drawn by the forked process while the replay is written here
         drawing.send((writer.tmp, {} if getattr(args, "no_plot", False) else rollouts))
         shown = list(rollouts.values())[: None if replay_all else 1]

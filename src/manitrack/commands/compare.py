@@ -18,7 +18,6 @@ from manitrack.commands._common import (
     add_robot_args,
     check_one_robot,
     progress_enabled,
-    results_folder,
     write_results,
 )
 from manitrack.controllers import CONTROLLERS
@@ -128,7 +127,7 @@ def run(args) -> int:
 
     command, exp = args.command, experiment_from_args(args)
     setup = prepare(exp)  # every check of the inputs happens here, before any simulation
-    summary = {"command": command, "robot": setup.robot.name, "plant": exp.plant,
+    summary = {"robot": setup.robot.name, "plant": exp.plant,
                "experiment": setup.experiment.as_dict(), "plant_report": None}
 
     def runs():
@@ -153,7 +152,6 @@ def run(args) -> int:
             if args.html is not None else None)
 
     return write_results(
-        args, command=command, out=results_folder(args, command, setup.robot.name),
-        summary=summary, runs=runs, columns=TABLE_COLUMNS, keep=keep,
+        args, name=setup.robot.name, summary=summary, runs=runs, columns=TABLE_COLUMNS, keep=keep,
         write_replay=lambda runs, path: write_html([run.replay for run in runs], path),
         plots=lambda folder, ros: plot_results(folder, ros, more=parameter_figures))

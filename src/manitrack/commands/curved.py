@@ -58,7 +58,7 @@ def register(subparsers) -> None:
         add_flags(p, CASES[case].Experiment)
         p.add_argument("--no-plot", action="store_true", help="do not write the PNG plots")
         common.add_output_args(p, command=case)
-        p.set_defaults(func=run, case=case)
+        p.set_defaults(func=run)
 
 
 def run(args) -> int:
@@ -66,24 +66,19 @@ def run(args) -> int:
     into its results folder."""
     from manitrack.viz.replay import write_html
 
-    case, cls = CASES[args.case], CASES[args.case].Experiment
-    values = checked(args.config, cls, load_config(args.config, cls, command=args.case,
-                                                   case=args.case)) if args.config else {}
+    name = args.command
+    case, cls = CASES[name], CASES[name].Experiment
+    values = {} if not args.config else checked(
+        args.config, cls, load_config(args.config, cls, command=name, case=name))
     exp = cls(**{**values, **from_args(args, cls)})
-
-    def say(text):
-        print(text, file=sys.stderr if args.json else sys.stdout)
-
-    plan = case.plan(exp, say)
-    summary = {"command": args.case, "robot": exp.reference, "plant": exp.plant,
-               "experiment": exp.as_dict(), "plant_report": None}
-    heading = title(args.case, exp)
-
+    plan = case.plan(exp, lambda text: print(text, file=sys.stderr if args.json else sys.stdout))
+    heading = title(name, exp)
     return common.write_results(
-        args, command=args.case, out=common.results_folder(args, args.case, exp.reference),
-        summary=summary, runs=lambda: compare_runs(plan, case.extra, common.progress_enabled(args)),
-        plots=lambda folder, ros: plot_curves(folder, ros, heading, args.case == "pose"),
-        columns=COLUMNS[args.case], replay_all=False, write_replay=write_html)
+        args, name=exp.reference, summary={"robot": exp.reference, "plant": exp.plant,
+                                           "experiment": exp.as_dict(), "plant_report": None},
+        runs=lambda: compare_runs(plan, case.extra, common.progress_enabled(args)),
+        plots=lambda folder, ros: plot_curves(folder, ros, heading, name == "pose"),
+        columns=COLUMNS[name], replay_all=False, write_replay=write_html)
 
 
 def compare_runs(plan, extra, progress: bool):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import sys
 from pathlib import Path
@@ -40,7 +39,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from manitrack.results import claim
+    from manitrack.results import claim, to_json
     from manitrack.sweep.run import run_sweep
     from manitrack.sweep.spec import load_sweep
 
@@ -62,8 +61,7 @@ def main(args) -> int:
                                 address=args.address, resume=args.resume,
                                 keep_logs=args.keep_logs, progress=progress_enabled(args))
     if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        print()
+        print(to_json(summary))
     else:
         print(f"{summary['runs']} runs: {summary['ok']} ok, {summary['diverged']} diverged, "
               f"{summary['failed']} failed; {summary['ran_now']} run now in "
