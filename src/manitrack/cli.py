@@ -24,15 +24,9 @@ from manitrack import __version__
 from manitrack.commands._common import HelpFormatter
 from manitrack.errors import DivergenceError, ManitrackError
 
-#: sub-command modules, in the order ``manitrack --help`` lists them
-COMMAND_MODULES = (
-    "manitrack.commands.model",
-    "manitrack.commands.compare",  # run and compare
-    "manitrack.commands.replay",
-    "manitrack.commands.curved",  # attitude, pointing and pose
-    "manitrack.commands.sweep",
-    "manitrack.commands.identify",
-)
+#: the modules of manitrack.commands, in the order ``manitrack --help`` lists their commands
+#: (compare: run and compare; curved: attitude, pointing and pose)
+COMMAND_MODULES = ("model", "compare", "replay", "curved", "sweep", "identify")
 
 
 class Terminated(BaseException):
@@ -49,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"manitrack {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        importlib.import_module(f"manitrack.commands.{name}").register(sub)
     return parser
 
 

@@ -56,7 +56,6 @@ DEFAULT_ZETA = 1.0
 #: [1/s] augmented PID's integral rate (Ki = rate Kp) when the experiment gives none
 DEFAULT_INTEGRAL_RATE = 4.0
 POSITIVE = (0.0, None, "open")
-NONNEGATIVE = (0.0, None)
 #: bounds of reference parameters whose huge values overflow the reference or its memory
 PARAM_RANGES = {"amplitude": (-10.0, 10.0), "offset": (-10.0, 10.0), "n_harmonics": (1, 100),
                 "frequency_hz": (0.0, 100.0), "base_frequency_hz": (0.0, 100.0),
@@ -237,7 +236,7 @@ class Experiment:
                                "about its frame", unit="m", range=POSITIVE)
     ki: tuple[float, ...] | None = ad(
         None, "augmented-pid: explicit per-joint integral gain [N m / (rad s)] (default: "
-        "--integral-rate x Kp)", range=NONNEGATIVE)
+        "--integral-rate x Kp)", range=(0.0, None))
     integral_rate: float | None = ad(
         None, "augmented-pid: Ki = this x Kp [1/s] (default: 4, or half the largest stable "
         "rate where 4 is unstable)", unit="1/s", range=POSITIVE)
@@ -257,21 +256,7 @@ class Experiment:
             raise ConfigurationError("adapt_frame (--adapt-frame) is the adapted payload's frame: "
                                      "it needs adapt = payload (--adapt payload)")
         reference_params(REFERENCE_KINDS, self.trajectory, self.trajectory_params)
-        self._check_gains()
-        check_step_count(self.duration, self.dt_control, self.log_every)
-        if self.urdf is not None:  # the robot is the URDF: recorded by its file's name
-            object.__setattr__(self, "robot", Path(self.urdf).name)
-        if self.dt_plant is not None:  # the plant's steps count too
-            check_step_count(self.duration, self.dt_plant)
-        if self.compensate_damping is None:
-            object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
-        try:
-            integration_scheme(self.integrator)
-        except ManitrackError as exc:
-            raise ManitrackError(f"{exc} (--integrator)") from None
-
-    def _check_gains(self) -> None:
-        explicit = self.kp is not None or self.kd is not None
+        explicit = self.kp is not None or self.kd is not None  # the gains: one way, each law's
         if explicit and (self.kp is None or self.kd is None):
             raise ConfigurationError("give both kp and kd (--kp and --kd), or neither to use "
                                      "omega_n and zeta")
@@ -297,6 +282,17 @@ class Experiment:
                 self.omega_n is not None or self.zeta is not None):
             raise ConfigurationError("every law has explicit gains (gains / --gains), so "
                                      "omega_n / zeta would be ignored: drop --omega-n / --zeta")
+        check_step_count(self.duration, self.dt_control, self.log_every)
+        if self.urdf is not None:  # the robot is the URDF: recorded by its file's name
+            object.__setattr__(self, "robot", Path(self.urdf).name)
+        if self.dt_plant is not None:  # the plant's steps count too
+            check_step_count(self.duration, self.dt_plant)
+        if self.compensate_damping is None:
+            object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
+        try:
+            integration_scheme(self.integrator)
+        except ManitrackError as exc:
+            raise ManitrackError(f"{exc} (--integrator)") from None
 
     def realism(self) -> Realism:
         return Realism(payload_kg=self.payload, **{

@@ -32,7 +32,6 @@ REFERENCES = {"rest": "constant", "spin": "constant rate about a tilted axis",
 _SQRT_K = {"exponential": 1.0, "gibbs": 2.0, "quaternion": 1.0, "vector_quaternion": 0.5,
            "quaternion_half": 2.0}
 
-#: the keys a run's label names (its law in a sweep's table, not an axis)
 LAW_KEYS = ("error", "transport")
 
 @dataclass(frozen=True)

@@ -27,7 +27,6 @@ CROSS_TERMS = ("paper", "covariant")
 REFERENCES = {"rest": "a fixed direction", "circle": "a small circle at constant speed",
               "tumble": "the attitude tumble applied to a tilted vector"}
 
-#: the keys a run's label names (its law in a sweep's table, not an axis)
 LAW_KEYS = ("kp", "cross_term")
 
 @dataclass(frozen=True)

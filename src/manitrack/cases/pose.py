@@ -36,7 +36,6 @@ DEFAULT_TRANSPORT = {"trace": "RxId", "log": "R"}  # each compatible with any ga
 REFERENCES = {"rest": "constant", "spin": "constant-rate spin about a tilted axis along a 0.3 m "
               "circle", "tumble": "the attitude tumble along a Lissajous curve of 0.2 to 0.4 m"}
 
-#: the keys a run's label names (its law in a sweep's table, not an axis)
 LAW_KEYS = ("error", "transport")
 
 @dataclass(frozen=True)

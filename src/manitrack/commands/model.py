@@ -56,10 +56,10 @@ def build_report(robot: RobotModel, samples: int, seed: int) -> dict[str, Any]:
     return report
 
 
-def readable(report: Any) -> Any:
-    """The report, each absolute path in it as a user reads it: in the package that provides the
-    file (``<example-robot-data>/ur_description/urdf/ur5_robot.urdf``, ``<manitrack>/robots/...``),
-    else relative to the working folder, ``~``, or absolute (this listing only, never results)."""
+def readable(report: dict[str, Any]) -> dict[str, Any]:
+    """The report, its source, URDF and MuJoCo model paths named by the package that provides
+    the file (``<example-robot-data>/ur_description/urdf/ur5_robot.urdf``), else the cache, the
+    working folder or ``~``, else absolute (this listing only: results keep relative paths)."""
     from example_robot_data.utils import getModelPath
 
     cache = "$MANITRACK_CACHE" if os.environ.get("MANITRACK_CACHE") else "~/.cache/manitrack"
@@ -67,18 +67,17 @@ def readable(report: Any) -> Any:
              *((d.parent.resolve(), "<manitrack>") for d in registry_dirs()),
              (cache_dir().parent.resolve(), cache), (Path.cwd(), "."), (Path.home(), "~")]
 
-    def shown(v: Any) -> Any:
-        if isinstance(v, dict):
-            return {k: shown(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return list(map(shown, v))
-        kind, colon, rest = v.rpartition(":") if isinstance(v, str) else ("", "", "")
-        if not Path(rest).is_absolute():  # (a name, a number, a sentence)
-            return v
+    def shown(text: str) -> str:  # PATH, or registry:PATH, urdf:PATH
+        kind, colon, rest = text.rpartition(":")
+        if not Path(rest).is_absolute():  # an example-robot-data name
+            return text
         path = Path(rest).resolve()
         root, name = next((r for r in roots if path.is_relative_to(r[0])), (Path("/"), "/"))
         return f"{kind}{colon}{Path(name) / path.relative_to(root)}"
-    return shown(report)
+
+    for part in (report, report["mujoco"], report["consistency"]):
+        part.update({k: shown(part[k]) for k in ("source", "urdf", "mjcf") if k in part})
+    return report
 
 
 def _table(rows: list[dict]) -> list[str]:
