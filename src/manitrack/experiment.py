@@ -261,12 +261,13 @@ def beside(folder: Path, cls, key: str, value: Any) -> Any:
     return value
 
 
-def load_config(path: str | Path, cls, *, command: str, case: str,
-                allowed=None) -> dict[str, Any]:
-    """The table of a ``--config`` TOML file for experiment class ``cls`` (its values checked
-    by :func:`checked`): its top-level keys are the flags' names, refused unless ``allowed``
-    (default: the fields); ``case = "..."`` may name the case; a key of ``cls.RENAMED`` is
-    refused with its new name."""
+def load_config(path: str | Path, cls, *, command: str, case: str, allowed=None,
+                convert=None) -> dict[str, Any]:
+    """The checked values of a ``--config`` TOML file for experiment class ``cls``: its
+    top-level keys are the flags' names, refused unless ``allowed`` (default: the fields);
+    ``case = "..."`` may name the case; a key of ``cls.RENAMED`` is refused with its new name;
+    ``convert(table)`` turns a command's own keys into fields first. Relative paths are read
+    from the file's folder (:func:`beside`)."""
     path = Path(path)
     data = read_toml(path, "experiment file")[1]
     if data.pop("case", case) != case:
@@ -283,10 +284,6 @@ def load_config(path: str | Path, cls, *, command: str, case: str,
             f"{path}: unknown keys {sorted(unknown)}."
             f"{''.join(did_you_mean(k, sorted(allowed)) for k in sorted(unknown))} "
             f"'manitrack {command}' reads {', '.join(sorted(allowed))}")
-    return data
-
-
-def checked(path: str | Path, cls, data: Mapping[str, Any]) -> dict[str, Any]:
-    """The values of a file's table ``data``, checked, its paths read from the file's folder."""
-    folder = Path(path).parent
-    return {k: check_value(cls, k, beside(folder, cls, k, v)) for k, v in data.items()}
+    if convert is not None:
+        convert(data)
+    return {k: check_value(cls, k, beside(path.parent, cls, k, v)) for k, v in data.items()}

@@ -33,7 +33,6 @@ from manitrack.experiment import (
     as_dict,
     bad,
     check_step_count,
-    checked,
     floats,
     is_number,
     load_config,
@@ -311,20 +310,21 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
     value of the wrong type are refused with the key named. A ``[trajectory_params]`` table passes
     parameters to the reference; a ``[gains.<law>]`` table (kp, kd) gives one law its gains.
     """
-    one = command == "run"
-    data = load_config(path, Experiment, command=command, case="arm",
-                       allowed={*names(Experiment), "controller"})
-    if one and "controllers" in data or not one and "controller" in data:
-        raise ConfigurationError(
-            f"{path}: 'manitrack run' runs one law: use controller = \"...\" instead of "
-            "controllers (or run 'manitrack compare')" if one else f"{path}: 'manitrack "
-            "compare' reads a list: use controllers = [\"...\"] instead of controller (or run "
-            "'manitrack run')")
-    if "controller" in data:
-        if not isinstance(data["controller"], str):
-            raise bad("controller", data["controller"], "one controller name")
-        data["controllers"] = (data.pop("controller"),)
-    return checked(path, Experiment, data)
+    def one_law(data: dict) -> None:  # run: controller = "..."; compare: controllers = [...]
+        one = command == "run"
+        if one and "controllers" in data or not one and "controller" in data:
+            raise ConfigurationError(
+                f"{path}: 'manitrack run' runs one law: use controller = \"...\" instead of "
+                "controllers (or run 'manitrack compare')" if one else f"{path}: 'manitrack "
+                "compare' reads a list: use controllers = [\"...\"] instead of controller (or "
+                "run 'manitrack run')")
+        if "controller" in data:
+            if not isinstance(data["controller"], str):
+                raise bad("controller", data["controller"], "one controller name")
+            data["controllers"] = (data.pop("controller"),)
+
+    return load_config(path, Experiment, command=command, case="arm",
+                       allowed={*names(Experiment), "controller"}, convert=one_law)
 
 
 @dataclass(frozen=True)

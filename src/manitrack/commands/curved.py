@@ -16,7 +16,7 @@ import numpy as np
 from manitrack.cases import CASES
 from manitrack.commands import _common as common
 from manitrack.errors import ManitrackError
-from manitrack.experiment import add_flags, checked, from_args, load_config
+from manitrack.experiment import add_flags, from_args, load_config
 from manitrack.rollout import Rollout
 
 #: the table of attitude / pointing / pose (the one table style: manitrack.results.format_table)
@@ -68,8 +68,7 @@ def run(args) -> int:
 
     name = args.command
     case, cls = CASES[name], CASES[name].Experiment
-    values = {} if not args.config else checked(
-        args.config, cls, load_config(args.config, cls, command=name, case=name))
+    values = load_config(args.config, cls, command=name, case=name) if args.config else {}
     exp = cls(**{**values, **from_args(args, cls)})
     plan = case.plan(exp, lambda text: print(text, file=sys.stderr if args.json else sys.stdout))
     heading = title(name, exp)
