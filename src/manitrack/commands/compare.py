@@ -57,9 +57,10 @@ def register(sub) -> None:
                     description="Run several controllers on the same robot, reference, plant "
                     "and mismatch; print a table of metrics and write a results folder (one .npz "
                     "log per controller, summary.json, PNG plots).")
-    p.add_argument("--controllers", metavar="CONTROLLER_LIST", type=lambda text: tuple(
-        c.strip() for c in text.split(",") if c.strip()), help=f"comma list of "
-        f"{', '.join(CONTROLLERS)} (default: {', '.join(Experiment().controllers)})")
+    p.add_argument("--controllers", metavar="CONTROLLER_LIST",
+                   type=lambda text: tuple(c.strip() for c in text.split(",") if c.strip()),
+                   help=f"comma list of {', '.join(CONTROLLERS)} (default: "
+                   f"{', '.join(Experiment().controllers)})")
     add_experiment_args(p, command="compare")
 
 
