@@ -33,7 +33,6 @@ from manitrack.experiment import (
     as_dict,
     bad,
     check_step_count,
-    checked,
     floats,
     is_number,
     load_config,
@@ -56,7 +55,6 @@ DEFAULT_ZETA = 1.0
 #: [1/s] augmented PID's integral rate (Ki = rate Kp) when the experiment gives none
 DEFAULT_INTEGRAL_RATE = 4.0
 POSITIVE = (0.0, None, "open")
-NONNEGATIVE = (0.0, None)
 #: bounds of reference parameters whose huge values overflow the reference or its memory
 PARAM_RANGES = {"amplitude": (-10.0, 10.0), "offset": (-10.0, 10.0), "n_harmonics": (1, 100),
                 "frequency_hz": (0.0, 100.0), "base_frequency_hz": (0.0, 100.0),
@@ -237,7 +235,7 @@ class Experiment:
                                "about its frame", unit="m", range=POSITIVE)
     ki: tuple[float, ...] | None = ad(
         None, "augmented-pid: explicit per-joint integral gain [N m / (rad s)] (default: "
-        "--integral-rate x Kp)", range=NONNEGATIVE)
+        "--integral-rate x Kp)", range=(0.0, None))
     integral_rate: float | None = ad(
         None, "augmented-pid: Ki = this x Kp [1/s] (default: 4, or half the largest stable "
         "rate where 4 is unstable)", unit="1/s", range=POSITIVE)
@@ -257,21 +255,7 @@ class Experiment:
             raise ConfigurationError("adapt_frame (--adapt-frame) is the adapted payload's frame: "
                                      "it needs adapt = payload (--adapt payload)")
         reference_params(REFERENCE_KINDS, self.trajectory, self.trajectory_params)
-        self._check_gains()
-        check_step_count(self.duration, self.dt_control, self.log_every)
-        if self.urdf is not None:  # the robot is the URDF: recorded by its file's name
-            object.__setattr__(self, "robot", Path(self.urdf).name)
-        if self.dt_plant is not None:  # the plant's steps count too
-            check_step_count(self.duration, self.dt_plant)
-        if self.compensate_damping is None:
-            object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
-        try:
-            integration_scheme(self.integrator)
-        except ManitrackError as exc:
-            raise ManitrackError(f"{exc} (--integrator)") from None
-
-    def _check_gains(self) -> None:
-        explicit = self.kp is not None or self.kd is not None
+        explicit = self.kp is not None or self.kd is not None  # the gains: one way, each law's
         if explicit and (self.kp is None or self.kd is None):
             raise ConfigurationError("give both kp and kd (--kp and --kd), or neither to use "
                                      "omega_n and zeta")
@@ -297,6 +281,17 @@ class Experiment:
                 self.omega_n is not None or self.zeta is not None):
             raise ConfigurationError("every law has explicit gains (gains / --gains), so "
                                      "omega_n / zeta would be ignored: drop --omega-n / --zeta")
+        check_step_count(self.duration, self.dt_control, self.log_every)
+        if self.urdf is not None:  # the robot is the URDF: recorded by its file's name
+            object.__setattr__(self, "robot", Path(self.urdf).name)
+        if self.dt_plant is not None:  # the plant's steps count too
+            check_step_count(self.duration, self.dt_plant)
+        if self.compensate_damping is None:
+            object.__setattr__(self, "compensate_damping", bool(self.plant_damping))
+        try:
+            integration_scheme(self.integrator)
+        except ManitrackError as exc:
+            raise ManitrackError(f"{exc} (--integrator)") from None
 
     def realism(self) -> Realism:
         return Realism(payload_kg=self.payload, **{
@@ -315,20 +310,21 @@ def load_experiment_file(path: str | Path, command: str = "compare") -> dict[str
     value of the wrong type are refused with the key named. A ``[trajectory_params]`` table passes
     parameters to the reference; a ``[gains.<law>]`` table (kp, kd) gives one law its gains.
     """
-    one = command == "run"
-    data = load_config(path, Experiment, command=command, case="arm",
-                       allowed={*names(Experiment), "controller"})
-    if one and "controllers" in data or not one and "controller" in data:
-        raise ConfigurationError(
-            f"{path}: 'manitrack run' runs one law: use controller = \"...\" instead of "
-            "controllers (or run 'manitrack compare')" if one else f"{path}: 'manitrack "
-            "compare' reads a list: use controllers = [\"...\"] instead of controller (or run "
-            "'manitrack run')")
-    if "controller" in data:
-        if not isinstance(data["controller"], str):
-            raise bad("controller", data["controller"], "one controller name")
-        data["controllers"] = (data.pop("controller"),)
-    return checked(path, Experiment, data)
+    def one_law(data: dict) -> None:  # run: controller = "..."; compare: controllers = [...]
+        one = command == "run"
+        if one and "controllers" in data or not one and "controller" in data:
+            raise ConfigurationError(
+                f"{path}: 'manitrack run' runs one law: use controller = \"...\" instead of "
+                "controllers (or run 'manitrack compare')" if one else f"{path}: 'manitrack "
+                "compare' reads a list: use controllers = [\"...\"] instead of controller (or "
+                "run 'manitrack run')")
+        if "controller" in data:
+            if not isinstance(data["controller"], str):
+                raise bad("controller", data["controller"], "one controller name")
+            data["controllers"] = (data.pop("controller"),)
+
+    return load_config(path, Experiment, command=command, case="arm",
+                       allowed={*names(Experiment), "controller"}, convert=one_law)
 
 
 @dataclass(frozen=True)
