@@ -20,7 +20,7 @@ import numpy as np
 
 from manitrack.cases import CASES
 from manitrack.errors import ConfigurationError, ManitrackError
-from manitrack.experiment import checked, is_number, names, read_toml, units
+from manitrack.experiment import beside, check_value, is_number, names, read_toml, units
 from manitrack.model.catalog import did_you_mean
 
 #: the distributions of [random]: value drawn from (a, b)
@@ -198,7 +198,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
         base_raw[LAW_KEY] = (base_raw.pop("controller"),)
     _known_keys(f"{where}: [base]", base_raw, fields)
     try:  # (the combination is checked with every run's, in runs())
-        base = checked(base_path, cls, base_raw)
+        base = {k: check_value(cls, k, beside(base_path.parent, cls, k, v))
+                for k, v in base_raw.items()}
     except (ManitrackError, TypeError, ValueError) as exc:
         raise ConfigurationError(f"{where}: [base]: {exc}") from exc
     grid = _flatten(f"{where}: [grid]", data.get("grid", {}), fields)
