@@ -78,7 +78,7 @@ import numpy as np
 
 from manitrack.cases.arm import Experiment, make_plant, prepare, run_experiment
 from manitrack.metrics import compute_metrics
-from manitrack.sweep.engine import chunks, run_chunk
+from manitrack.sweep.engine import Sweep, chunks, run_chunk
 from manitrack.sweep.lockstep import PAYLOAD_KEY, run_group
 from manitrack.sweep.run import run_chunks_local, worker_pool
 from manitrack.sweep.spec import DEFAULT_CHUNK, SweepSpec
@@ -153,16 +153,16 @@ def _cpu_s() -> float:
                                                   resource.getrusage(resource.RUSAGE_CHILDREN)))
 
 
-def chunks_us(spec: SweepSpec, workers: int) -> tuple[float, float]:
-    """Whole chunks of ``spec`` on the local engine with ``workers`` (its workers started first,
-    as ``manitrack sweep`` starts them before the clock that gives its runs per second): wall
-    time and CPU time of every process [us] per run-step."""
+def chunks_us(spec: SweepSpec, workers: int, sweep: Sweep) -> tuple[float, float]:
+    """Whole chunks of ``spec`` (``sweep``: its state, references warm) on the local engine with
+    ``workers`` (its workers started first, as ``manitrack sweep`` starts them before the clock
+    that gives its runs per second): wall time and CPU time of every process [us] per run-step."""
     plan = chunks(spec)
     c0 = _cpu_s()
-    pool = worker_pool(workers, len(plan))
+    pool = worker_pool(workers, len(plan), sweep)
     try:
         t0 = time.perf_counter()
-        run_chunks_local(spec, plan, list(range(len(plan))), lambda k, rows, counted=False: None,
+        run_chunks_local(sweep, plan, list(range(len(plan))), lambda k, rows, counted=False: None,
                          workers=workers, pool=pool)
         wall = time.perf_counter() - t0
     finally:
@@ -228,19 +228,19 @@ def ray_engine(spec: SweepSpec, workers: int = 2):
         start = time.perf_counter() - t0
 
         @ray.remote(num_cpus=1)
-        def warm(spec):  # both workers busy at once: each one imports, loads and checks
-            run_chunk(spec, [0])
+        def warm(sweep):  # both workers busy at once: each one imports, loads and checks
+            run_chunk(sweep, [0])
             time.sleep(1.0)
 
         t0 = time.perf_counter()
-        ray.get([warm.remote(spec) for _ in range(workers)])
+        ray.get([warm.remote(Sweep(spec.name, spec.runs()[:1])) for _ in range(workers)])
         warm_s = time.perf_counter() - t0
         plan = chunks(spec)
         per = 1e6 / (spec.n_runs * steps(spec.runs()[0].experiment))
 
         def measure() -> float:
             t0 = time.perf_counter()
-            run_chunks_on_ray(spec, plan, list(range(len(plan))), lambda k, rows: None,
+            run_chunks_on_ray(Sweep.of(spec), plan, list(range(len(plan))), lambda k, rows: None,
                               workers=workers)
             return (time.perf_counter() - t0) * per
 
@@ -310,7 +310,7 @@ def main() -> None:
     args = ap.parse_args()
 
     ct_spec = bench_spec("computed-torque", args.runs, args.duration)
-    ct = [r.experiment for r in ct_spec.runs()]
+    ct, ct_sweep = [r.experiment for r in ct_spec.runs()], Sweep.of(ct_spec)
     apd = experiments("augmented-pd", args.runs, args.duration)
     fig: dict = {"robot": "ur5", "runs": args.runs, "duration_s": args.duration,
                  "dt_control_s": 1e-3, "chunk_size": ct_spec.chunk_size,
@@ -343,7 +343,7 @@ def main() -> None:
             cpu["bare_mj_rollout_us"].append(c_cpu)
             last = chunks(ct_spec)[-1]  # a chunk run whole, then its loop alone
             t0, c0 = time.perf_counter(), time.thread_time()
-            run_chunk(ct_spec, last)
+            run_chunk(ct_sweep, last)
             per = 1e6 / (len(last) * steps(ct[0]))
             times["chunk_ct_us_1thread"].append((time.perf_counter() - t0) * per)
             cpu["chunk_ct_us_1thread"].append((time.thread_time() - c0) * per)
@@ -351,7 +351,7 @@ def main() -> None:
             times["chunk_loop_ct_us_1thread"].append(wall)
             cpu["chunk_loop_ct_us_1thread"].append(cpu_us)
             for w in (1, 2):
-                wall, cpu_us = chunks_us(ct_spec, w)
+                wall, cpu_us = chunks_us(ct_spec, w, ct_sweep)
                 times[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(wall)
                 cpu[f"batch_ct_chunks_us_{w}worker{'s' * (w > 1)}"].append(cpu_us)
             if ray_measure is not None:

@@ -501,9 +501,7 @@ def _subprocess(argv, folder: Path, timeout: float, interrupt: float = 0.0
 
 def _in_process(argv, folder: Path, timeout: float) -> tuple[int, str, str]:
     from manitrack.cli import main
-    from manitrack.model.registry import _load_cached
 
-    _load_cached.cache_clear()  # a robot file of one case must not answer for another's
     out, err = io.StringIO(), io.StringIO()
     previous = os.getcwd()
 

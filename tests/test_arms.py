@@ -22,6 +22,7 @@ from manitrack.trajectories.joint import FIT_MARGIN, check_limits, fit_sine, lim
 
 #: arms of example-robot-data whose URDF manitrack refuses, and the link each message must name
 REFUSED_ARMS = {"finger_edu": "finger_lower_link"}  # a zero principal moment of inertia
+ARMS = arm_names()  # (one read of example-robot-data's URDFs for this module)
 
 
 def test_catalog_classifies_example_robot_data():
@@ -39,7 +40,7 @@ def test_catalog_classifies_example_robot_data():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", arm_names())
+@pytest.mark.parametrize("name", ARMS)
 def test_every_arm_runs_compare_with_the_defaults(name, tmp_path, capsys, no_plots):
     """``manitrack compare --robot NAME`` (no other flag but a 2 s duration) converges: every
     law of the default set, adaptive-pd included. (The plots, robot-independent, are checked
@@ -79,7 +80,7 @@ def test_registry_arms_keep_the_published_reference(name):
 
 
 @pytest.mark.parametrize("kind", ["quintic", "waypoints", "fourier"])
-@pytest.mark.parametrize("name", [n for n in arm_names() if n not in REFUSED_ARMS])
+@pytest.mark.parametrize("name", [n for n in ARMS if n not in REFUSED_ARMS])
 def test_every_reference_kind_fits_every_arm_by_default(name, kind):
     """The defaults of the other joint references come from the fitted sine, so they pass
     check_limits (95%) on every arm, for a short run and a long one. (quintic, fourier on z1,
@@ -209,7 +210,7 @@ def test_model_command_takes_fixed_base(capsys):
     assert "HR_KFE" in out and "welded" in out
 
 
-@pytest.mark.parametrize("name", [n for n in arm_names() if n not in REFUSED_ARMS])
+@pytest.mark.parametrize("name", [n for n in ARMS if n not in REFUSED_ARMS])
 def test_augmented_pid_default_rate_fits_every_arm(name):
     """augmented-pid with the defaults is accepted on every arm: 4 1/s, or, where 4 1/s makes the
     sampled loop unstable (kinova), half the largest stable rate, which the stability says."""

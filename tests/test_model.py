@@ -244,3 +244,13 @@ def test_model_command_text_names_no_absolute_path(capsys, monkeypatch, tmp_path
         line.split()[-1] for line in out.splitlines()
         if line.startswith(("  urdf ", "  MuJoCo model:"))]
     assert len(paths) == 3 and not any(os.path.isabs(p) for p in paths), paths
+
+
+def test_an_edited_urdf_is_read_again(write_urdf, two_link_urdf):
+    """In one session (a notebook, the Python API), load_robot after an edit of the URDF gives
+    the edited model: nothing is cached."""
+    path = write_urdf(two_link_urdf, "arm.urdf")
+    before = load_robot(path)
+    write_urdf(two_link_urdf.replace('<mass value="1.0"/>', '<mass value="3.0"/>'), "arm.urdf")
+    after = load_robot(path)
+    assert before.pin_model.inertias[2].mass == 1.0 and after.pin_model.inertias[2].mass == 3.0

@@ -145,11 +145,11 @@ def test_a_default_sweep_folder_that_holds_results_gets_a_numbered_sibling(tmp_p
 _PIDS: list[Path] = []
 
 
-def _prepare_with_pid(spec, indices=None):
+def _prepare_with_pid(sweep, indices=None):
     from manitrack.sweep import engine
 
     (_PIDS[0] / f"check-{os.getpid()}-{indices[0]}").write_text("")
-    return engine.prepare_all(spec, indices)
+    return engine.prepare_all(sweep, indices)
 
 
 def test_every_run_is_checked_on_the_workers_before_any_runs(tmp_path, monkeypatch, no_plots):

@@ -235,10 +235,10 @@ inertia_scale = { uniform = [0.8, 1.2] }
 _PIDS: list[Path] = []  # a folder where _chunk_with_pid notes the process running each chunk
 
 
-def _chunk_with_pid(spec, indices, **kw):
+def _chunk_with_pid(sweep, indices, **kw):
     """engine.run_chunk, noting the id of the process it runs in (a file per chunk)."""
     (_PIDS[0] / f"{indices[0]}-{os.getpid()}").touch()
-    return engine.run_chunk(spec, indices, **kw)
+    return engine.run_chunk(sweep, indices, **kw)
 
 
 #: 4 runs on the Pinocchio plant (serial runner) and 4 on MuJoCo (lockstep)
@@ -277,14 +277,14 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
     assert _same_rows(_rows(tmp_path / "two" / "table.parquet"),
                       _rows(tmp_path / "one" / "table.parquet"))
     # one chunk of serial runs: run here, its runs on the workers (the same one pool)
-    plan = engine.chunks(spec)
+    plan, sweep = engine.chunks(spec), engine.Sweep.of(spec)
     k = next(k for k, c in enumerate(plan) if spec.runs()[c[0]].experiment.plant == "pinocchio")
-    assert run_mod.worker_pool(1, 9) is None  # one worker: no pool
-    assert run_mod.worker_pool(2, 1) is None  # one task: no pool
-    pool = run_mod.worker_pool(2, 2)
+    assert run_mod.worker_pool(1, 9, sweep) is None  # one worker: no pool
+    assert run_mod.worker_pool(2, 1, sweep) is None  # one task: no pool
+    pool = run_mod.worker_pool(2, 2, sweep)
     monkeypatch.setattr(engine, "run_experiment", None)  # not here: only a worker may run them
     try:
-        rows = engine.run_chunk(spec, plan[k], pool=pool)
+        rows = engine.run_chunk(sweep, plan[k], pool=pool)
     finally:
         pool.shutdown()
     assert _same_rows(rows, output.read_chunk(tmp_path / "one", k,
@@ -302,7 +302,7 @@ def test_workers_run_one_blas_and_one_openmp_thread():
     not start two each and fight over the cores (the sweep's own process keeps its own)."""
     from manitrack.sweep import run as run_mod
 
-    pool = run_mod.worker_pool(2, 2)
+    pool = run_mod.worker_pool(2, 2, engine.Sweep("none", []))
     try:
         counts = pool.submit(_thread_counts).result()
     finally:
@@ -318,10 +318,10 @@ def test_progress_moves_per_run(tmp_path):
     serial_chunk = next(c for c in plan if spec.runs()[c[0]].experiment.plant == "pinocchio")
     lock_chunk = next(c for c in plan if c is not serial_chunk)
     ticks: list[int] = []
-    engine.run_chunk(spec, serial_chunk, progress=ticks.append)
+    engine.run_chunk(engine.Sweep.of(spec), serial_chunk, progress=ticks.append)
     assert ticks == [1] * 4
     ticks.clear()
-    engine.run_chunk(spec, lock_chunk, progress=ticks.append)
+    engine.run_chunk(engine.Sweep.of(spec), lock_chunk, progress=ticks.append)
     assert sum(ticks) == 4 and len(ticks) == 4  # one run at a time as the group's steps advance
 
 
@@ -501,7 +501,7 @@ def test_ray_engine_without_ray_says_how_to_install(tmp_path, monkeypatch):
 def test_example_sweep_is_valid():
     spec = load_sweep(REPO / "examples" / "robustness_sweep.toml")
     assert spec.n_runs >= 8
-    engine.prepare_all(spec)
+    engine.prepare_all(engine.Sweep.of(spec))
 
 
 def test_bench_sweep_script_runs(tmp_path):
@@ -562,3 +562,26 @@ def test_the_package_shipped_to_a_cluster_holds_the_robot_registry(tmp_path):
     toml = shipped / "robots" / "ur5.toml"
     assert toml.read_text() == (registry_dirs()[-1] / "ur5.toml").read_text()
     assert not list(shipped.rglob("__pycache__"))
+
+
+def test_the_next_sweep_in_one_process_reads_the_edited_urdf(tmp_path, write_urdf,
+                                                              two_link_urdf, no_plots):
+    """Nothing of a sweep outlives it: after an edit of the URDF, the next sweep of the same
+    process runs the edited robot (its table is that of a copy of the edited file, never read
+    before) and checks its reference against the edited limits (an effort limit too low for
+    the reference: refused before any run)."""
+    def table(name: str, text: str, urdf: str = "arm.urdf") -> list[dict]:
+        spec = load_sweep(_write(tmp_path, f'[base]\nurdf = "{write_urdf(text, urdf)}"\n'
+                                 'controllers = ["computed-torque"]\nduration = 0.1\n'
+                                 '[grid]\npayload = [0.0, 0.1]\n'))
+        run_sweep(spec, tmp_path / name, workers=1, progress=False)
+        return [{k: v for k, v in r.items() if k != "urdf"}  # (the file's path)
+                for r in _rows(tmp_path / name / "table.parquet")]
+
+    heavy = two_link_urdf.replace('<mass value="1.0"/>', '<mass value="3.0"/>')
+    (tmp_path / "copy").mkdir()
+    light, edited = table("light", two_link_urdf), table("edited", heavy)
+    assert _same_rows(edited, table("fresh", heavy, "copy/arm.urdf"))
+    assert not _same_rows(edited, light)  # (the mass shows in the table)
+    with pytest.raises(ManitrackError, match="elbow.*before simulating|before simulating.*elbow"):
+        table("weak", two_link_urdf.replace('effort="30"', 'effort="0.01"'))

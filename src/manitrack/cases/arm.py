@@ -348,11 +348,14 @@ class Setup:
 
 def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
     """Build models, reference, gains and initial state; validate everything before running.
-    ``shared``: a dict kept across runs (a sweep's), where runs with equal reference settings
-    find one reference object, built and checked against the limits once (a reference drawn
-    from the seed is each run's own)."""
-    robot = load_robot(exp.urdf or exp.robot, package_dirs=exp.package_dirs,
-                       fixed_base=exp.fixed_base)
+    ``shared``: a dict kept across runs (a sweep's), where runs with equal robot or reference
+    settings find one robot or reference object, loaded or built and checked against the limits
+    once (a reference drawn from the seed is each run's own)."""
+    shared = {} if shared is None else shared
+    where = (exp.urdf or exp.robot, exp.package_dirs, exp.fixed_base)
+    if where not in shared:
+        shared[where] = load_robot(where[0], package_dirs=where[1], fixed_base=where[2])
+    robot = shared[where]
     robot = robot.with_typical_losses() if exp.typical_losses else robot
     ctrl_robot = robot if exp.inertia_scale == 1.0 else robot.with_scaled_inertia(
         exp.inertia_scale, note=f"controller model: link inertias x {exp.inertia_scale}")
@@ -370,7 +373,7 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
     key = (exp.urdf or exp.robot, exp.package_dirs, exp.fixed_base, exp.typical_losses,
            exp.trajectory, repr(exp.trajectory_params), exp.duration, exp.dt_control,
            exp.retime, exp.check_limits)  # what the reference and its limit check depend on
-    reference = None if shared is None else shared.get(key)
+    reference = shared.get(key)
     if reference is None:
         state = rng.bit_generator.state
         reference = make_reference(exp.trajectory, robot, duration=exp.duration, rng=rng,
@@ -379,7 +382,7 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
             T = reference.duration if exp.retime else exp.duration
             grid = np.linspace(0.0, T, min(2001, int(T / exp.dt_control) + 1))
             check_limits(robot, reference.sample(grid))
-        if shared is not None and rng.bit_generator.state == state:  # (not drawn from rng)
+        if rng.bit_generator.state == state:  # (not drawn from rng)
             if len(shared) >= 256:  # memory does not grow with the runs
                 shared.clear()
             shared[key] = reference

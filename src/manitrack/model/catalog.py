@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import collections
 import difflib
-import functools
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -116,15 +115,14 @@ def _classify(name: str, loader) -> RobotKind:
     return RobotKind(name, "other", "fixed base, branched (hands, two arms, head or wheels)")
 
 
-@functools.cache
 def catalog() -> dict[str, RobotKind]:
-    """Every example-robot-data robot, classified (see the module docstring)."""
+    """Every example-robot-data robot, classified (see the module docstring): each call reads
+    their URDFs once (nothing is cached)."""
     from example_robot_data.robots_loader import ROBOTS
 
     return {name: kind_of(name) for name in sorted(ROBOTS)}
 
 
-@functools.cache
 def kind_of(name: str) -> RobotKind | None:
     """One example-robot-data robot classified as in :func:`catalog` (None if unknown); only
     its own URDF is read."""

@@ -8,7 +8,6 @@ name): see docs/robots.md.
 
 from __future__ import annotations
 
-import functools
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -45,8 +44,8 @@ def registry_names() -> list[str]:
 
 
 def known_robots_message() -> str:
-    names = {kind: ", ".join(n for n, k in catalog().items() if k.kind == kind)
-             for kind in ("arm", "floating-base", "other")}
+    names = {kind: ", ".join(n for n, k in robots.items() if k.kind == kind)  # one catalog()
+             for robots in [catalog()] for kind in ("arm", "floating-base", "other")}
     return (
         f"registry robots: {', '.join(registry_names())}; example-robot-data fixed-base arms: "
         f"{names['arm']}; other example-robot-data robots (floating-base, need --fixed-base): "
@@ -71,19 +70,10 @@ def load_robot(
     example-robot-data is refused unless ``fixed_base=True`` welds its base to the world.
     Raises :class:`UnknownRobotError` listing the known robots (and the closest names) for an
     unknown name; :class:`URDFError` for a mimic joint left free or a non-physical link inertia.
+    Each call reads the files again (nothing is cached: an edited URDF is seen at once).
     """
-    return _load_cached(
-        str(spec),
-        tuple(str(p) for p in package_dirs),
-        None if locked_joints is None else tuple(sorted(locked_joints.items())),
-        ee_frame,
-        bool(fixed_base),
-    )
-
-
-@functools.lru_cache(maxsize=32)
-def _load_cached(spec, package_dirs, locked, ee_frame, fixed_base) -> RobotModel:
-    overrides = (None if locked is None else dict(locked), ee_frame, fixed_base)
+    locked = None if locked_joints is None else dict(sorted(locked_joints.items()))
+    overrides, spec = (locked, ee_frame, fixed_base), str(spec)
     path = Path(spec).expanduser()
     if spec.endswith(".toml"):
         if not path.is_file():
@@ -91,7 +81,7 @@ def _load_cached(spec, package_dirs, locked, ee_frame, fixed_base) -> RobotModel
         return _from_toml(path, *overrides)
     if (spec.endswith(".urdf") or path.suffix.lower() in {".urdf", ".xml"} or "/" in spec
             or (path.is_file() and spec not in registry_names())):
-        entry = {"source": {"urdf": str(path), "package_dirs": list(package_dirs)}}
+        entry = {"source": {"urdf": str(path), "package_dirs": [str(p) for p in package_dirs]}}
         return _build(path.stem, entry, Path.cwd(), f"urdf:{path}", *overrides)
     for candidate in (d / f"{spec}.toml" for d in registry_dirs()):
         if candidate.is_file():

@@ -4,12 +4,17 @@ A *chunk* is at most ``chunk_size`` runs of one lockstep group (:func:`group_key
 order: the cut depends only on the sweep file, so a resumed or a Ray sweep runs the same chunks.
 :func:`run_chunk` returns one row per run: its inputs and the metrics of
 :func:`manitrack.metrics.compute_metrics`, or its error.
+
+What the runs of a sweep share in one process is a :class:`Sweep`, made for that sweep and
+passed down (nothing is kept at module level, so the next sweep of the process reads its robots
+again): :func:`~manitrack.sweep.run.run_sweep` makes it, a local worker inherits it when its
+pool forks (:func:`in_worker`), a Ray task gets its chunk's runs with one of its own.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
@@ -28,11 +33,31 @@ ENGINE_LOCKSTEP = "lockstep"
 ENGINE_SERIAL = "serial"
 
 
+@dataclasses.dataclass
+class Sweep:
+    """One sweep's state in one process: its ``runs`` by index (a Ray task's: its chunk's) and
+    ``shared``, :func:`~manitrack.cases.arm.prepare`'s dict of the robots and checked references
+    its runs share (built once per setting, across the chunks this process runs)."""
+
+    name: str
+    runs: Sequence[Run] | Mapping[int, Run]
+    shared: dict = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def of(cls, spec: SweepSpec) -> Sweep:
+        return cls(spec.name, spec.runs())  # (derived once: the spec keeps them)
+
+    def keep_in_worker(self) -> None:
+        """In a local worker process, as its pool forks it: keep this sweep for
+        :func:`in_worker`; one BLAS and one OpenMP thread (the workers share the cores)."""
+        _forked_for[:] = [self]
+        one_thread()
+
+
 def chunks(spec: SweepSpec) -> list[list[int]]:
-    """Run indices of each chunk, in a fixed order that depends only on the sweep file (the
-    runs registered for :func:`runs_of`: workers forked later find them, not derive them)."""
+    """Run indices of each chunk, in a fixed order that depends only on the sweep file."""
     groups: dict[tuple, list[int]] = {}
-    for run in runs_of(spec):
+    for run in spec.runs():
         key = group_key(run.experiment) if run.case == "arm" else (run.case,)
         groups.setdefault(key, []).append(run.index)
     size = spec.chunk_size
@@ -61,10 +86,10 @@ def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
             **{k: _cell(v) for k, v in metrics.items() if k not in ("controller", "label")}}
 
 
-def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
+def run_chunk(sweep: Sweep, indices: list[int], *, threads: int = 1,
               logs_dir: str | None = None, pool: Executor | None = None,
               progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """The rows of the runs ``indices`` of ``spec`` (one chunk), in that order.
+    """The rows of the runs ``indices`` of ``sweep`` (one chunk), in that order.
 
     Lockstep runs are stepped together on ``threads`` threads; the others run on the serial
     runner (on the ``pool``'s workers if given), their rows saying why (``engine_note``). A run
@@ -74,12 +99,12 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     rows: dict[int, dict] = {}
     lock: list[tuple[Run, Setup]] = []
     serial: list[tuple[Run, Setup | None, str | None]] = []
-    for run in (runs_of(spec)[i] for i in indices):
+    for run in (sweep.runs[i] for i in indices):
         if run.case != "arm":  # the other cases run serially, on their own runner
             serial.append((run, None, None))
             continue
         try:
-            setup = prepare(run.experiment, _REFERENCES)
+            setup = prepare(run.experiment, sweep.shared)
         except (ManitrackError, ValueError) as exc:
             rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
             progress(1)
@@ -99,14 +124,14 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
         for (run, _), rollout in zip(lock, logs, strict=True):
             rows[run.index] = _outcome(run, ENGINE_LOCKSTEP, None, logs_dir, lambda r=rollout: r)
     if pool is not None and len(serial) > 1:  # on the local engine's worker processes
-        futures = {pool.submit(_serial_row, run, None, why, logs_dir): run
+        futures = {pool.submit(in_worker, _serial_row, run, None, why, logs_dir): run
                    for run, _, why in serial}
         for fut in as_completed(futures):
             rows[futures[fut].index] = fut.result()
             progress(1)
         serial = []
     for run, setup, why in serial:
-        rows[run.index] = _serial_row(run, setup, why, logs_dir)
+        rows[run.index] = _serial_row(sweep, run, setup, why, logs_dir)
         progress(1)
     return [rows[i] for i in indices]
 
@@ -125,11 +150,12 @@ def _outcome(run: Run, engine: str, note: str | None, logs_dir: str | None,
         return _row(run, engine, note, None, f"{exc}")
 
 
-def _serial_row(run: Run, setup: Setup | None, why: str | None, logs_dir: str | None) -> dict:
+def _serial_row(sweep: Sweep, run: Run, setup: Setup | None, why: str | None,
+                logs_dir: str | None) -> dict:
     """One run on the serial runner, as a row; an arm run without its ``setup`` (on a worker
     process) is prepared here."""
     try:
-        setup = setup or (prepare(run.experiment, _REFERENCES) if run.case == "arm" else None)
+        setup = setup or (prepare(run.experiment, sweep.shared) if run.case == "arm" else None)
     except (ManitrackError, ValueError) as exc:
         return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
     return _outcome(run, ENGINE_SERIAL, why, logs_dir, lambda: (
@@ -137,20 +163,14 @@ def _serial_row(run: Run, setup: Setup | None, why: str | None, logs_dir: str | 
         else CASES[run.case].run_experiment(run.experiment))[run.law])
 
 
-_SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
-#: per process: prepare()'s shared references (a worker's later chunks find theirs built and
-#: checked; why: docs/sweeps.md)
-_REFERENCES: dict = {}
+_forked_for: list[Sweep] = []  # in a local worker process only: the sweep it was forked for
 
 
-def to_ship(spec: SweepSpec) -> SweepSpec:
-    """``spec`` without its expanded runs: what a worker process or a Ray task is sent."""
-    return dataclasses.replace(spec, _runs=[])
-
-
-def runs_of(spec: SweepSpec) -> list[Run]:
-    """``spec.runs()``, derived once per process (a forked worker finds its parent's)."""
-    return _SPECS.setdefault(spec.fingerprint(), spec).runs()
+def in_worker(fn: Callable, *args, **kwargs):
+    """``fn(sweep, *args, **kwargs)`` on a local worker process (a task of its pool), with the
+    sweep it was forked for (:meth:`Sweep.keep_in_worker`): the parent's runs, not derived
+    again, and the worker's own ``shared`` dict, which ends with the process."""
+    return fn(_forked_for[0], *args, **kwargs)
 
 
 def collect(futures: dict, finished: Callable[[int, list[dict]], None]) -> None:
@@ -170,18 +190,19 @@ def log_name(index: int) -> str:
     return f"run-{index:06d}.npz"
 
 
-def prepare_all(spec: SweepSpec, indices: list[int] | None = None) -> None:
+def prepare_all(sweep: Sweep, indices: list[int] | None = None) -> None:
     """Check every run (or runs ``indices``) as its command would before simulating (limits,
-    gains, stability, the initial state); name the first bad one. Nothing is kept."""
-    for run in runs_of(spec) if indices is None else [runs_of(spec)[i] for i in indices]:
+    gains, stability, the initial state); name the first bad one. Only ``sweep.shared`` keeps
+    anything."""
+    for run in sweep.runs if indices is None else [sweep.runs[i] for i in indices]:
         try:
             if run.case != "arm":
                 CASES[run.case].plan(run.experiment)
                 continue
-            setup = prepare(run.experiment, _REFERENCES)
+            setup = prepare(run.experiment, sweep.shared)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "
                                             "initial_error)")
         except ManitrackError as exc:
             law = f", {run.law}" if run.case == "arm" else ""
-            raise ConfigurationError(f"{spec.name}: run {run.index} ({describe_point(run.point)}"
+            raise ConfigurationError(f"{sweep.name}: run {run.index} ({describe_point(run.point)}"
                                      f"{law}) would fail before simulating: {exc}") from exc

@@ -42,19 +42,21 @@ def shipped_package(tmp: Path) -> Path:
     return dest
 
 
-def _chunk_task(spec, indices, logs_dir):
+def _chunk_task(sweep, indices, logs_dir):
     from manitrack.sweep.engine import one_thread, run_chunk
 
     one_thread()
-    return run_chunk(spec, indices, threads=1, logs_dir=logs_dir)
+    return run_chunk(sweep, indices, threads=1, logs_dir=logs_dir)
 
 
-def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
+def run_chunks_on_ray(sweep, plan: list[list[int]], todo: list[int],
                       finished: Callable[[int, list[dict]], None], *, workers: int,
                       address: str | None = None, logs_dir: str | None = None) -> None:
-    """Run chunks ``todo`` of ``plan`` as Ray tasks; call ``finished(k, rows)`` as each ends."""
+    """Run chunks ``todo`` of ``plan`` as Ray tasks; call ``finished(k, rows)`` as each ends.
+    A task is sent its chunk's runs in a :class:`~manitrack.sweep.engine.Sweep` of its own
+    (its robots and references built once per task, none kept by the worker after it)."""
     ray = require_ray()
-    from manitrack.sweep.engine import collect, to_ship
+    from manitrack.sweep.engine import Sweep, collect
 
     env = {"env_vars": {"OMP_WAIT_POLICY": "passive"}}
     started = False
@@ -69,8 +71,8 @@ def run_chunks_on_ray(spec, plan: list[list[int]], todo: list[int],
         started = True
     try:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_chunk_task)
-        spec_ref = ray.put(to_ship(spec))
-        collect({task.remote(spec_ref, plan[k], logs_dir).future(): k for k in todo}, finished)
+        collect({task.remote(Sweep(sweep.name, {i: sweep.runs[i] for i in plan[k]}), plan[k],
+                             logs_dir).future(): k for k in todo}, finished)
     finally:
         if started:
             ray.shutdown()

@@ -8,6 +8,7 @@ missing, damaged or another sweep's, and gives the uninterrupted table. The loca
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import multiprocessing
@@ -28,7 +29,7 @@ from manitrack.errors import ConfigurationError
 from manitrack.results import HOLDER, Claim, claim, write_errors, write_summary
 from manitrack.rollout import write_json_atomic
 from manitrack.sweep import output
-from manitrack.sweep.engine import chunks, collect, one_thread, prepare_all, run_chunk, to_ship
+from manitrack.sweep.engine import Sweep, chunks, collect, in_worker, prepare_all, run_chunk
 from manitrack.sweep.spec import SweepSpec
 
 FORMAT = "manitrack.sweep/1"
@@ -96,7 +97,7 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
         from manitrack.sweep.ray_engine import require_ray
 
         require_ray()
-    plan = chunks(spec)
+    plan, sweep = chunks(spec), Sweep.of(spec)  # this sweep's state, passed down (engine)
     done, redo = set(), []
     for k in range(len(plan)) if resume else ():
         rows, why = output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))
@@ -110,13 +111,13 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
     todo = [k for k in range(len(plan)) if k not in done]
     workers = workers if address else cap_workers(workers, len(todo))  # a cluster: its CPUs
     # before any thread of ours exists (progress bar, MuJoCo's and OpenMP's pools): see worker_pool
-    pool = worker_pool(workers, spec.n_runs) if engine == "local" else None
+    pool = worker_pool(workers, spec.n_runs, sweep) if engine == "local" else None
     bar = None
     try:  # every run's checks first, on the workers if any (setups are rebuilt per chunk)
         if pool is None:
-            prepare_all(spec)
+            prepare_all(sweep)
         else:
-            for fut in [pool.submit(prepare_all, to_ship(spec), c) for c in plan]:
+            for fut in [pool.submit(in_worker, prepare_all, c) for c in plan]:
                 fut.result()  # the first bad run in run order is named
         t_check = time.perf_counter() - t_start
         for name in set(os.listdir(out)) - {HOLDER} if not resume else ():  # --overwrite
@@ -142,18 +143,19 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
 
         t0 = time.perf_counter()
         if engine == "local":
-            run_chunks_local(spec, plan, todo, finished, workers=workers, pool=pool,
+            run_chunks_local(sweep, plan, todo, finished, workers=workers, pool=pool,
                              progress=None if bar is None else bar.update, logs_dir=logs)
         else:
             from manitrack.sweep.ray_engine import run_chunks_on_ray
 
-            run_chunks_on_ray(spec, plan, todo, finished, workers=workers, address=address,
+            run_chunks_on_ray(sweep, plan, todo, finished, workers=workers, address=address,
                               logs_dir=logs)
         run_time, ran = time.perf_counter() - t0, sum(len(plan[k]) for k in todo)
         rows = [r for k in range(len(plan)) for r in
                 output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))[0] or []]
         output.write_table(out, rows)
-        plots = output.write_plots(out, to_ship(spec), rows, pool)  # the figures on the workers
+        shipped = dataclasses.replace(spec, _runs=[])  # (the figures need no runs)
+        plots = output.write_plots(out, shipped, rows, pool)  # the figures on the workers
     except BaseException:
         if pool is not None:  # a bad run, a chunk failed, or Ctrl-C: stop the workers now
             for proc in list(pool._processes.values()):  # noqa: SLF001 - public only in 3.14
@@ -182,20 +184,21 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
 WATCH_PARENT_S = 0.5  # [s] how often a worker checks that the sweep that forked it still runs
 
 
-def worker_pool(workers: int, n_tasks: int):
-    """The local engine's worker processes, or None (one worker, or one task to share out):
-    forked at once, before the sweep starts any thread; they ignore Ctrl-C and exit when the
+def worker_pool(workers: int, n_tasks: int, sweep: Sweep):
+    """The local engine's worker processes for ``sweep``, or None (one worker, or one task to
+    share out): forked at once, before the sweep starts any thread, each with the parent's
+    ``sweep`` (:func:`~manitrack.sweep.engine.in_worker`); they ignore Ctrl-C and exit when the
     sweep's process is gone (docs/sweeps.md)."""
     if workers < 2 or n_tasks < 2:
         return None
     gc.collect()  # a worker inherits no garbage (a Ray client's, freed in a fork, crashes it)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+                               initializer=_worker_init, initargs=(os.getpid(), sweep))
     pool.submit(int).result()  # a forking pool starts all its workers on the first task
     return pool
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int, sweep: Sweep) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def watch() -> None:
@@ -204,10 +207,10 @@ def _worker_init(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True, name="watch-sweep").start()
-    one_thread()
+    sweep.keep_in_worker()
 
 
-def run_chunks_local(spec: SweepSpec, plan: list[list[int]], todo: list[int],
+def run_chunks_local(sweep: Sweep, plan: list[list[int]], todo: list[int],
                      finished: Callable[..., None], *, workers: int, pool: Executor | None = None,
                      progress: Callable[[int], None] | None = None,
                      logs_dir: str | None = None) -> None:
@@ -217,10 +220,9 @@ def run_chunks_local(spec: SweepSpec, plan: list[list[int]], todo: list[int],
     after another, lockstep on ``workers`` threads, the pool taking the serial runs, with
     ``progress(n)`` per run and ``finished(k, rows, counted=True)``."""
     if pool is not None and len(todo) > 1:
-        shipped = to_ship(spec)
-        collect({pool.submit(run_chunk, shipped, plan[k], logs_dir=logs_dir): k for k in todo},
+        collect({pool.submit(in_worker, run_chunk, plan[k], logs_dir=logs_dir): k for k in todo},
                 finished)
         return
     for k in todo:
-        finished(k, run_chunk(spec, plan[k], threads=workers, pool=pool, progress=progress,
+        finished(k, run_chunk(sweep, plan[k], threads=workers, pool=pool, progress=progress,
                               logs_dir=logs_dir), counted=True)
