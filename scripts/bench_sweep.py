@@ -235,12 +235,12 @@ def ray_engine(spec: SweepSpec, workers: int = 2):
         t0 = time.perf_counter()
         ray.get([warm.remote(Sweep(spec.name, spec.runs()[:1])) for _ in range(workers)])
         warm_s = time.perf_counter() - t0
-        plan = chunks(spec)
+        plan, sweep = chunks(spec), Sweep(spec.name, spec.runs())
         per = 1e6 / (spec.n_runs * steps(spec.runs()[0].experiment))
 
         def measure() -> float:
             t0 = time.perf_counter()
-            run_chunks_on_ray(Sweep.of(spec), plan, list(range(len(plan))), lambda k, rows: None,
+            run_chunks_on_ray(sweep, plan, list(range(len(plan))), lambda k, rows: None,
                               workers=workers)
             return (time.perf_counter() - t0) * per
 
@@ -310,7 +310,7 @@ def main() -> None:
     args = ap.parse_args()
 
     ct_spec = bench_spec("computed-torque", args.runs, args.duration)
-    ct, ct_sweep = [r.experiment for r in ct_spec.runs()], Sweep.of(ct_spec)
+    ct, ct_sweep = [r.experiment for r in ct_spec.runs()], Sweep(ct_spec.name, ct_spec.runs())
     apd = experiments("augmented-pd", args.runs, args.duration)
     fig: dict = {"robot": "ur5", "runs": args.runs, "duration_s": args.duration,
                  "dt_control_s": 1e-3, "chunk_size": ct_spec.chunk_size,

@@ -277,7 +277,7 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
     assert _same_rows(_rows(tmp_path / "two" / "table.parquet"),
                       _rows(tmp_path / "one" / "table.parquet"))
     # one chunk of serial runs: run here, its runs on the workers (the same one pool)
-    plan, sweep = engine.chunks(spec), engine.Sweep.of(spec)
+    plan, sweep = engine.chunks(spec), engine.Sweep(spec.name, spec.runs())
     k = next(k for k, c in enumerate(plan) if spec.runs()[c[0]].experiment.plant == "pinocchio")
     assert run_mod.worker_pool(1, 9, sweep) is None  # one worker: no pool
     assert run_mod.worker_pool(2, 1, sweep) is None  # one task: no pool
@@ -318,10 +318,10 @@ def test_progress_moves_per_run(tmp_path):
     serial_chunk = next(c for c in plan if spec.runs()[c[0]].experiment.plant == "pinocchio")
     lock_chunk = next(c for c in plan if c is not serial_chunk)
     ticks: list[int] = []
-    engine.run_chunk(engine.Sweep.of(spec), serial_chunk, progress=ticks.append)
+    engine.run_chunk(engine.Sweep(spec.name, spec.runs()), serial_chunk, progress=ticks.append)
     assert ticks == [1] * 4
     ticks.clear()
-    engine.run_chunk(engine.Sweep.of(spec), lock_chunk, progress=ticks.append)
+    engine.run_chunk(engine.Sweep(spec.name, spec.runs()), lock_chunk, progress=ticks.append)
     assert sum(ticks) == 4 and len(ticks) == 4  # one run at a time as the group's steps advance
 
 
@@ -501,7 +501,7 @@ def test_ray_engine_without_ray_says_how_to_install(tmp_path, monkeypatch):
 def test_example_sweep_is_valid():
     spec = load_sweep(REPO / "examples" / "robustness_sweep.toml")
     assert spec.n_runs >= 8
-    engine.prepare_all(engine.Sweep.of(spec))
+    engine.prepare_all(engine.Sweep(spec.name, spec.runs()))
 
 
 def test_bench_sweep_script_runs(tmp_path):

@@ -4,11 +4,6 @@ A *chunk* is at most ``chunk_size`` runs of one lockstep group (:func:`group_key
 order: the cut depends only on the sweep file, so a resumed or a Ray sweep runs the same chunks.
 :func:`run_chunk` returns one row per run: its inputs and the metrics of
 :func:`manitrack.metrics.compute_metrics`, or its error.
-
-What the runs of a sweep share in one process is a :class:`Sweep`, made for that sweep and
-passed down (nothing is kept at module level, so the next sweep of the process reads its robots
-again): :func:`~manitrack.sweep.run.run_sweep` makes it, a local worker inherits it when its
-pool forks (:func:`in_worker`), a Ray task gets its chunk's runs with one of its own.
 """
 
 from __future__ import annotations
@@ -29,13 +24,11 @@ from manitrack.results import save_portable, to_json
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
 from manitrack.sweep.spec import Run, SweepSpec, describe_point
 
-ENGINE_LOCKSTEP = "lockstep"
-ENGINE_SERIAL = "serial"
-
 
 @dataclasses.dataclass
 class Sweep:
-    """One sweep's state in one process: its ``runs`` by index (a Ray task's: its chunk's) and
+    """What the runs of one sweep share in one process, made for that sweep and passed down
+    (nothing is kept at module level): its ``runs`` by index (a Ray task's: its chunk's) and
     ``shared``, :func:`~manitrack.cases.arm.prepare`'s dict of the robots and checked references
     its runs share (built once per setting, across the chunks this process runs)."""
 
@@ -43,13 +36,8 @@ class Sweep:
     runs: Sequence[Run] | Mapping[int, Run]
     shared: dict = dataclasses.field(default_factory=dict)
 
-    @classmethod
-    def of(cls, spec: SweepSpec) -> Sweep:
-        return cls(spec.name, spec.runs())  # (derived once: the spec keeps them)
-
     def keep_in_worker(self) -> None:
-        """In a local worker process, as its pool forks it: keep this sweep for
-        :func:`in_worker`; one BLAS and one OpenMP thread (the workers share the cores)."""
+        """Keep this sweep for :func:`in_worker` (a local worker, as its pool forks); one thread."""
         _forked_for[:] = [self]
         one_thread()
 
@@ -106,7 +94,7 @@ def run_chunk(sweep: Sweep, indices: list[int], *, threads: int = 1,
         try:
             setup = prepare(run.experiment, sweep.shared)
         except (ManitrackError, ValueError) as exc:
-            rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
+            rows[run.index] = _row(run, "serial", None, None, f"{exc}")
             progress(1)
             continue
         why = lockstep_reason(run.experiment, setup)
@@ -122,7 +110,7 @@ def run_chunk(sweep: Sweep, indices: list[int], *, threads: int = 1,
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
         for (run, _), rollout in zip(lock, logs, strict=True):
-            rows[run.index] = _outcome(run, ENGINE_LOCKSTEP, None, logs_dir, lambda r=rollout: r)
+            rows[run.index] = _outcome(run, "lockstep", None, logs_dir, lambda r=rollout: r)
     if pool is not None and len(serial) > 1:  # on the local engine's worker processes
         futures = {pool.submit(in_worker, _serial_row, run, None, why, logs_dir): run
                    for run, _, why in serial}
@@ -157,8 +145,8 @@ def _serial_row(sweep: Sweep, run: Run, setup: Setup | None, why: str | None,
     try:
         setup = setup or (prepare(run.experiment, sweep.shared) if run.case == "arm" else None)
     except (ManitrackError, ValueError) as exc:
-        return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
-    return _outcome(run, ENGINE_SERIAL, why, logs_dir, lambda: (
+        return _row(run, "serial", None, None, f"{exc}")
+    return _outcome(run, "serial", why, logs_dir, lambda: (
         run_experiment(run.experiment, setup=setup) if run.case == "arm"
         else CASES[run.case].run_experiment(run.experiment))[run.law])
 
@@ -167,9 +155,8 @@ _forked_for: list[Sweep] = []  # in a local worker process only: the sweep it wa
 
 
 def in_worker(fn: Callable, *args, **kwargs):
-    """``fn(sweep, *args, **kwargs)`` on a local worker process (a task of its pool), with the
-    sweep it was forked for (:meth:`Sweep.keep_in_worker`): the parent's runs, not derived
-    again, and the worker's own ``shared`` dict, which ends with the process."""
+    """``fn(sweep, *args, **kwargs)`` on a local worker (a task of its pool): the sweep it was
+    forked with, the parent's runs (not derived again) and the worker's own ``shared`` dict."""
     return fn(_forked_for[0], *args, **kwargs)
 
 
@@ -192,8 +179,7 @@ def log_name(index: int) -> str:
 
 def prepare_all(sweep: Sweep, indices: list[int] | None = None) -> None:
     """Check every run (or runs ``indices``) as its command would before simulating (limits,
-    gains, stability, the initial state); name the first bad one. Only ``sweep.shared`` keeps
-    anything."""
+    gains, stability, the initial state); name the first bad one. Only ``sweep.shared`` keeps."""
     for run in sweep.runs if indices is None else [sweep.runs[i] for i in indices]:
         try:
             if run.case != "arm":

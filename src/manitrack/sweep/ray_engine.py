@@ -52,9 +52,8 @@ def _chunk_task(sweep, indices, logs_dir):
 def run_chunks_on_ray(sweep, plan: list[list[int]], todo: list[int],
                       finished: Callable[[int, list[dict]], None], *, workers: int,
                       address: str | None = None, logs_dir: str | None = None) -> None:
-    """Run chunks ``todo`` of ``plan`` as Ray tasks; call ``finished(k, rows)`` as each ends.
-    A task is sent its chunk's runs in a :class:`~manitrack.sweep.engine.Sweep` of its own
-    (its robots and references built once per task, none kept by the worker after it)."""
+    """Run chunks ``todo`` of ``plan`` as Ray tasks, each sent its chunk's runs in a ``Sweep`` of
+    its own; call ``finished(k, rows)`` as each ends."""
     ray = require_ray()
     from manitrack.sweep.engine import Sweep, collect
 

@@ -8,7 +8,6 @@ missing, damaged or another sweep's, and gives the uninterrupted table. The loca
 
 from __future__ import annotations
 
-import dataclasses
 import gc
 import json
 import multiprocessing
@@ -97,7 +96,7 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
         from manitrack.sweep.ray_engine import require_ray
 
         require_ray()
-    plan, sweep = chunks(spec), Sweep.of(spec)  # this sweep's state, passed down (engine)
+    plan, sweep = chunks(spec), Sweep(spec.name, spec.runs())  # this sweep's state (engine)
     done, redo = set(), []
     for k in range(len(plan)) if resume else ():
         rows, why = output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))
@@ -154,8 +153,7 @@ def _run(spec, out: Path, engine, workers, address, resume, keep_logs, progress,
         rows = [r for k in range(len(plan)) for r in
                 output.read_chunk(out, k, output.chunk_fingerprint(spec, plan[k]))[0] or []]
         output.write_table(out, rows)
-        shipped = dataclasses.replace(spec, _runs=[])  # (the figures need no runs)
-        plots = output.write_plots(out, shipped, rows, pool)  # the figures on the workers
+        plots = output.write_plots(out, spec, rows, pool)  # the figures on the workers
     except BaseException:
         if pool is not None:  # a bad run, a chunk failed, or Ctrl-C: stop the workers now
             for proc in list(pool._processes.values()):  # noqa: SLF001 - public only in 3.14
