@@ -124,8 +124,7 @@ def catalog() -> dict[str, RobotKind]:
 
 
 def kind_of(name: str) -> RobotKind | None:
-    """One example-robot-data robot classified as in :func:`catalog` (None if unknown); only
-    its own URDF is read."""
+    """One example-robot-data robot as :func:`catalog` classifies it (None if unknown)."""
     from example_robot_data.robots_loader import ROBOTS
 
     return _classify(name, ROBOTS[name]) if name in ROBOTS else None

@@ -27,10 +27,9 @@ from manitrack.sweep.spec import Run, SweepSpec, describe_point
 
 @dataclasses.dataclass
 class Sweep:
-    """What the runs of one sweep share in one process, made for that sweep and passed down
-    (nothing is kept at module level): its ``runs`` by index (a Ray task's: its chunk's) and
-    ``shared``, :func:`~manitrack.cases.arm.prepare`'s dict of the robots and checked references
-    its runs share (built once per setting, across the chunks this process runs)."""
+    """What the runs of one sweep share in one process, made for it and passed down (never kept
+    at module level): ``runs`` by index (a Ray task's: its chunk's) and ``shared``, prepare()'s
+    dict of their robots and checked references (one per setting, across this process's chunks)."""
 
     name: str
     runs: Sequence[Run] | Mapping[int, Run]

@@ -183,10 +183,9 @@ WATCH_PARENT_S = 0.5  # [s] how often a worker checks that the sweep that forked
 
 
 def worker_pool(workers: int, n_tasks: int, sweep: Sweep):
-    """The local engine's worker processes for ``sweep``, or None (one worker, or one task to
-    share out): forked at once, before the sweep starts any thread, each with the parent's
-    ``sweep`` (:func:`~manitrack.sweep.engine.in_worker`); they ignore Ctrl-C and exit when the
-    sweep's process is gone (docs/sweeps.md)."""
+    """The local engine's worker processes, or None (one worker, or one task to share out):
+    forked at once with ``sweep`` (for ``in_worker``), before the sweep starts any thread; they
+    ignore Ctrl-C and exit when the sweep's process is gone (docs/sweeps.md)."""
     if workers < 2 or n_tasks < 2:
         return None
     gc.collect()  # a worker inherits no garbage (a Ray client's, freed in a fork, crashes it)

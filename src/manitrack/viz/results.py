@@ -90,7 +90,8 @@ def load_runs(results: Results, *, robot: RobotModel | None = None) -> list[Repl
             )
     if not items:
         raise ResultsError("nothing to replay: the list of runs is empty")
-    runs = [_validate(rollout, source, robot) for rollout, source in items]
+    loaded: dict[str, RobotModel] = {}  # each robot of these runs loaded once
+    runs = [_validate(rollout, source, robot, loaded) for rollout, source in items]
     kinds = sorted({run.kind for run in runs})
     if len(kinds) > 1:
         raise ResultsError(f"cannot replay runs of several cases ({kinds}) in one scene; replay "
@@ -100,7 +101,7 @@ def load_runs(results: Results, *, robot: RobotModel | None = None) -> list[Repl
     return runs
 
 
-def _robot_for(meta: dict, source: str) -> RobotModel:
+def _robot_for(meta: dict, source: str, loaded: dict[str, RobotModel]) -> RobotModel:
     info = meta.get("robot")
     if not isinstance(info, dict) or not info.get("spec"):
         raise ResultsError(
@@ -109,17 +110,20 @@ def _robot_for(meta: dict, source: str) -> RobotModel:
         )
     if Path(source).is_file():  # a portable log's paths are relative to its folder
         info = resolve_robot_meta(info, Path(source).parent)
+    key = repr(sorted(info.items()))
     try:
-        return load_robot(info["spec"], package_dirs=info.get("package_dirs") or (),
-                          locked_joints=info.get("locked_joints"),
-                          fixed_base=True)  # a logged run always had a fixed (welded) base
+        if key not in loaded:
+            loaded[key] = load_robot(info["spec"], package_dirs=info.get("package_dirs") or (),
+                                     locked_joints=info.get("locked_joints"),
+                                     fixed_base=True)  # a logged run: a fixed (welded) base
+        return loaded[key]
     except ManitrackError as exc:
         raise ResultsError(
             f"{source}: cannot load the robot {info['spec']!r} the run was logged for: {exc}"
         ) from exc
 
 
-def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> ReplayRun:
+def _validate(rollout: Rollout, source: str, robot: RobotModel | None, loaded: dict) -> ReplayRun:
     meta = dict(rollout.meta)
     kind = meta.get("kind", "joint")
     if kind not in KINDS:
@@ -133,7 +137,7 @@ def _validate(rollout: Rollout, source: str, robot: RobotModel | None) -> Replay
         )
     model = None
     if kind == "joint":
-        model = robot if robot is not None else _robot_for(meta, source)
+        model = robot if robot is not None else _robot_for(meta, source, loaded)
         for key in ("q", "r"):
             arr = rollout.arrays[key]
             if arr.ndim != 2 or arr.shape[1] != model.nq:
