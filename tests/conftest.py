@@ -28,6 +28,7 @@ tests never read or write the user's ``~/.cache``.
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -174,3 +175,21 @@ TREE_URDF = (
 @pytest.fixture
 def tree_urdf() -> str:
     return TREE_URDF
+
+
+@pytest.fixture(scope="module")
+def each_robot_loaded_once(request):
+    """For a module whose tests load the same robots again (load_robot reads the files at each
+    call): its load_robot and prepare()'s give one model per robot and options, module-wide."""
+    real, loaded = load_robot, {}
+
+    def once(spec, **kw):
+        key = (str(spec), repr(sorted(kw.items())))
+        if key not in loaded:
+            loaded[key] = real(spec, **kw)
+        return loaded[key]
+
+    with pytest.MonkeyPatch.context() as mp:
+        for module in (sys.modules["manitrack.cases.arm"], request.module):
+            mp.setattr(module, "load_robot", once)
+        yield

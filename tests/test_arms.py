@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 
 import numpy as np
 import pytest
@@ -24,24 +23,7 @@ from manitrack.trajectories.joint import FIT_MARGIN, check_limits, fit_sine, lim
 #: arms of example-robot-data whose URDF manitrack refuses, and the link each message must name
 REFUSED_ARMS = {"finger_edu": "finger_lower_link"}  # a zero principal moment of inertia
 ARMS = arm_names()  # (one read of example-robot-data's URDFs for this module)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _each_robot_loaded_once():
-    """load_robot reads the files at each call: this module's tests (their compare commands and
-    prepare() too) load each arm several times, so they share one model per robot and options."""
-    real, loaded = load_robot, {}
-
-    def once(spec, **kw):
-        key = (str(spec), repr(sorted(kw.items())))
-        if key not in loaded:
-            loaded[key] = real(spec, **kw)
-        return loaded[key]
-
-    with pytest.MonkeyPatch.context() as mp:
-        for module in (sys.modules["manitrack.cases.arm"], sys.modules[__name__]):
-            mp.setattr(module, "load_robot", once)
-        yield
+pytestmark = pytest.mark.usefixtures("each_robot_loaded_once")  # (several tests per arm)
 
 
 def test_catalog_classifies_example_robot_data():

@@ -158,6 +158,7 @@ def test_import_manitrack_does_not_import_pink():
 
 
 ARMS = [n for n in arm_names() if n != "finger_edu"]  # finger_edu: refused (test_arms)
+pytestmark = pytest.mark.usefixtures("each_robot_loaded_once")  # (arms loaded twice)
 
 
 @pytest.mark.parametrize("name", ARMS)
