@@ -248,3 +248,13 @@ def test_model_command_text_names_no_absolute_path(capsys, monkeypatch, tmp_path
     assert paths[:2] == ["<manitrack>/robots/ur5.toml",
                          "<example-robot-data>/ur_description/urdf/ur5_robot.urdf"], paths
     assert paths[2].startswith(("~/.cache/manitrack/mjcf/", "$MANITRACK_CACHE/mjcf/")), paths
+
+
+def test_an_edited_urdf_is_read_again(write_urdf, two_link_urdf):
+    """In one session (a notebook, the Python API), load_robot after an edit of the URDF gives
+    the edited model: nothing is cached."""
+    path = write_urdf(two_link_urdf, "arm.urdf")
+    before = load_robot(path)
+    write_urdf(two_link_urdf.replace('<mass value="1.0"/>', '<mass value="3.0"/>'), "arm.urdf")
+    after = load_robot(path)
+    assert before.pin_model.inertias[2].mass == 1.0 and after.pin_model.inertias[2].mass == 3.0

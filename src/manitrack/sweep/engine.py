@@ -9,7 +9,7 @@ order: the cut depends only on the sweep file, so a resumed or a Ray sweep runs 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
@@ -24,15 +24,27 @@ from manitrack.results import save_portable, to_json
 from manitrack.sweep.lockstep import group_key, lockstep_reason, run_group
 from manitrack.sweep.spec import Run, SweepSpec, describe_point
 
-ENGINE_LOCKSTEP = "lockstep"
-ENGINE_SERIAL = "serial"
+
+@dataclasses.dataclass
+class Sweep:
+    """What the runs of one sweep share in one process, made for it and passed down (never kept
+    at module level): ``runs`` by index (a Ray task's: its chunk's) and ``shared``, prepare()'s
+    dict of their robots and checked references (one per setting, across this process's chunks)."""
+
+    name: str
+    runs: Sequence[Run] | Mapping[int, Run]
+    shared: dict = dataclasses.field(default_factory=dict)
+
+    def keep_in_worker(self) -> None:
+        """Keep this sweep for :func:`in_worker` (a local worker, as its pool forks); one thread."""
+        _forked_for[:] = [self]
+        one_thread()
 
 
 def chunks(spec: SweepSpec) -> list[list[int]]:
-    """Run indices of each chunk, in a fixed order that depends only on the sweep file (the
-    runs registered for :func:`runs_of`: workers forked later find them, not derive them)."""
+    """Run indices of each chunk, in a fixed order that depends only on the sweep file."""
     groups: dict[tuple, list[int]] = {}
-    for run in runs_of(spec):
+    for run in spec.runs():
         key = group_key(run.experiment) if run.case == "arm" else (run.case,)
         groups.setdefault(key, []).append(run.index)
     size = spec.chunk_size
@@ -61,10 +73,10 @@ def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
             **{k: _cell(v) for k, v in metrics.items() if k not in ("controller", "label")}}
 
 
-def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
+def run_chunk(sweep: Sweep, indices: list[int], *, threads: int = 1,
               logs_dir: str | None = None, pool: Executor | None = None,
               progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """The rows of the runs ``indices`` of ``spec`` (one chunk), in that order.
+    """The rows of the runs ``indices`` of ``sweep`` (one chunk), in that order.
 
     Lockstep runs are stepped together on ``threads`` threads; the others run on the serial
     runner (on the ``pool``'s workers if given), their rows saying why (``engine_note``). A run
@@ -74,14 +86,14 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
     rows: dict[int, dict] = {}
     lock: list[tuple[Run, Setup]] = []
     serial: list[tuple[Run, Setup | None, str | None]] = []
-    for run in (runs_of(spec)[i] for i in indices):
+    for run in (sweep.runs[i] for i in indices):
         if run.case != "arm":  # the other cases run serially, on their own runner
             serial.append((run, None, None))
             continue
         try:
-            setup = prepare(run.experiment, _REFERENCES)
+            setup = prepare(run.experiment, sweep.shared)
         except (ManitrackError, ValueError) as exc:
-            rows[run.index] = _row(run, ENGINE_SERIAL, None, None, f"{exc}")
+            rows[run.index] = _row(run, "serial", None, None, f"{exc}")
             progress(1)
             continue
         why = lockstep_reason(run.experiment, setup)
@@ -97,16 +109,16 @@ def run_chunk(spec: SweepSpec, indices: list[int], *, threads: int = 1,
             serial.extend((r, s, f"lockstep refused the group: {exc}") for r, s in lock)
             lock, logs = [], []
         for (run, _), rollout in zip(lock, logs, strict=True):
-            rows[run.index] = _outcome(run, ENGINE_LOCKSTEP, None, logs_dir, lambda r=rollout: r)
+            rows[run.index] = _outcome(run, "lockstep", None, logs_dir, lambda r=rollout: r)
     if pool is not None and len(serial) > 1:  # on the local engine's worker processes
-        futures = {pool.submit(_serial_row, run, None, why, logs_dir): run
+        futures = {pool.submit(in_worker, _serial_row, run, None, why, logs_dir): run
                    for run, _, why in serial}
         for fut in as_completed(futures):
             rows[futures[fut].index] = fut.result()
             progress(1)
         serial = []
     for run, setup, why in serial:
-        rows[run.index] = _serial_row(run, setup, why, logs_dir)
+        rows[run.index] = _serial_row(sweep, run, setup, why, logs_dir)
         progress(1)
     return [rows[i] for i in indices]
 
@@ -125,32 +137,26 @@ def _outcome(run: Run, engine: str, note: str | None, logs_dir: str | None,
         return _row(run, engine, note, None, f"{exc}")
 
 
-def _serial_row(run: Run, setup: Setup | None, why: str | None, logs_dir: str | None) -> dict:
+def _serial_row(sweep: Sweep, run: Run, setup: Setup | None, why: str | None,
+                logs_dir: str | None) -> dict:
     """One run on the serial runner, as a row; an arm run without its ``setup`` (on a worker
     process) is prepared here."""
     try:
-        setup = setup or (prepare(run.experiment, _REFERENCES) if run.case == "arm" else None)
+        setup = setup or (prepare(run.experiment, sweep.shared) if run.case == "arm" else None)
     except (ManitrackError, ValueError) as exc:
-        return _row(run, ENGINE_SERIAL, None, None, f"{exc}")
-    return _outcome(run, ENGINE_SERIAL, why, logs_dir, lambda: (
+        return _row(run, "serial", None, None, f"{exc}")
+    return _outcome(run, "serial", why, logs_dir, lambda: (
         run_experiment(run.experiment, setup=setup) if run.case == "arm"
         else CASES[run.case].run_experiment(run.experiment))[run.law])
 
 
-_SPECS: dict[str, SweepSpec] = {}  # per process: a sweep file's runs, derived once
-#: per process: prepare()'s shared references (a worker's later chunks find theirs built and
-#: checked; why: docs/sweeps.md)
-_REFERENCES: dict = {}
+_forked_for: list[Sweep] = []  # in a local worker process only: the sweep it was forked for
 
 
-def to_ship(spec: SweepSpec) -> SweepSpec:
-    """``spec`` without its expanded runs: what a worker process or a Ray task is sent."""
-    return dataclasses.replace(spec, _runs=[])
-
-
-def runs_of(spec: SweepSpec) -> list[Run]:
-    """``spec.runs()``, derived once per process (a forked worker finds its parent's)."""
-    return _SPECS.setdefault(spec.fingerprint(), spec).runs()
+def in_worker(fn: Callable, *args, **kwargs):
+    """``fn(sweep, *args, **kwargs)`` on a local worker (a task of its pool): the sweep it was
+    forked with, the parent's runs (not derived again) and the worker's own ``shared`` dict."""
+    return fn(_forked_for[0], *args, **kwargs)
 
 
 def collect(futures: dict, finished: Callable[[int, list[dict]], None]) -> None:
@@ -170,18 +176,18 @@ def log_name(index: int) -> str:
     return f"run-{index:06d}.npz"
 
 
-def prepare_all(spec: SweepSpec, indices: list[int] | None = None) -> None:
+def prepare_all(sweep: Sweep, indices: list[int] | None = None) -> None:
     """Check every run (or runs ``indices``) as its command would before simulating (limits,
-    gains, stability, the initial state); name the first bad one. Nothing is kept."""
-    for run in runs_of(spec) if indices is None else [runs_of(spec)[i] for i in indices]:
+    gains, stability, the initial state); name the first bad one. Only ``sweep.shared`` keeps."""
+    for run in sweep.runs if indices is None else [sweep.runs[i] for i in indices]:
         try:
             if run.case != "arm":
                 CASES[run.case].plan(run.experiment)
                 continue
-            setup = prepare(run.experiment, _REFERENCES)
+            setup = prepare(run.experiment, sweep.shared)
             setup.robot.check_configuration(setup.q0, name="q0 (the reference's start plus "
                                             "initial_error)")
         except ManitrackError as exc:
             law = f", {run.law}" if run.case == "arm" else ""
-            raise ConfigurationError(f"{spec.name}: run {run.index} ({describe_point(run.point)}"
+            raise ConfigurationError(f"{sweep.name}: run {run.index} ({describe_point(run.point)}"
                                      f"{law}) would fail before simulating: {exc}") from exc
