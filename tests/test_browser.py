@@ -32,6 +32,8 @@ CHROMIUM_FLAGS = (
     "--disable-component-update",
     "--disable-sync",
     "--hide-scrollbars",
+    "--disable-gpu-compositing",  # WebGL still draws with SwiftShader; the page is composited
+    "--disable-gpu-rasterization",  # and rastered on the CPU: a third less CPU (docs/testing.md)
 )
 
 
@@ -49,40 +51,35 @@ def chromium() -> str:
     return exe
 
 
-def screenshots(chromium: str, pages: dict, workdir, sizes: dict | None = None,
-                log: bool = False) -> tuple[dict[str, np.ndarray], str]:
-    """Render every HTML file (name -> path) at once, in two headless Chromium processes (one
-    per core), each showing half the pages as iframes of their window size (``sizes``, default
-    WIDTH x HEIGHT; inside, a page sees that size as its window) side by side in one screenshot,
-    cut apart again. Returns (name -> screenshot, Chromium's stderr: with ``log``, every console
-    message, naming its page)."""
-    size = {name: (sizes or {}).get(name, (WIDTH, HEIGHT)) for name in pages}
-    halves: tuple[list, list] = ([], [])  # balanced by file size (the meshes), largest first
-    for name in sorted(pages, key=lambda n: -pages[n].stat().st_size):
-        min(halves, key=lambda h: sum(pages[n].stat().st_size for n in h)).append(name)
-    procs = []
-    for k, sheet_names in enumerate(halves):
-        boxes, x, y, row_h = {}, 0, 0, 0
-        for name in sheet_names:  # rows at most 2 x 1280 px wide
-            w, h = size[name]
-            if x and x + w > 2 * FRAME[0]:
-                x, y, row_h = 0, y + row_h, 0
-            boxes[name] = (x, y)
-            x, row_h = x + w, max(row_h, h)
-        sheet, png = workdir / f"sheet{k}.html", workdir / f"sheet{k}.png"
-        sheet.write_text('<html><body style="margin:0">' + "".join(
-            f'<iframe src="{pages[n].as_uri()}" style="position:absolute; left:{bx}px; '
-            f'top:{by}px; width:{size[n][0]}px; height:{size[n][1]}px; border:0"></iframe>'
-            for n, (bx, by) in boxes.items()) + "</body></html>")
-        window = (max(bx + size[n][0] for n, (bx, _) in boxes.items()),
-                  max(by + size[n][1] for n, (_, by) in boxes.items()))
-        cmd = [chromium, *CHROMIUM_FLAGS, *(("--enable-logging=stderr", "--v=0") if log else ()),
-               f"--window-size={window[0]},{window[1]}", f"--user-data-dir={workdir / f'p{k}'}",
-               f"--screenshot={png}", sheet.as_uri()]  # a fresh profile: no state to load
-        procs.append((subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE), png,
-                      boxes, window))
+def sheet(chromium: str, pages: dict, sizes: dict, png) -> tuple:
+    """Start one headless Chromium that renders every HTML file (name -> path) as an iframe of
+    its window size (``sizes``, default WIDTH x HEIGHT; inside, a page sees that size as its
+    window), rows at most 2 x 1280 px wide, in one screenshot ``png`` (a fresh profile: no state
+    to load), logging every console message; :func:`screenshots` cuts it apart again."""
+    boxes, x, y, row_h = {}, 0, 0, 0
+    for name in sorted(pages, key=lambda n: -sizes.get(n, (WIDTH, HEIGHT))[0]):  # wide first
+        w, h = sizes.get(name, (WIDTH, HEIGHT))
+        if x and x + w > 2 * FRAME[0]:
+            x, y, row_h = 0, y + row_h, 0
+        boxes[name] = (x, y, w, h)
+        x, row_h = x + w, max(row_h, h)
+    html = png.with_suffix(".html")
+    html.write_text('<html><body style="margin:0">' + "".join(
+        f'<iframe src="{pages[n].as_uri()}" style="position:absolute; left:{bx}px; '
+        f'top:{by}px; width:{w}px; height:{h}px; border:0"></iframe>'
+        for n, (bx, by, w, h) in boxes.items()) + "</body></html>")
+    window = (max(b[0] + b[2] for b in boxes.values()), max(b[1] + b[3] for b in boxes.values()))
+    cmd = [chromium, *CHROMIUM_FLAGS, "--enable-logging=stderr", "--v=0",
+           f"--window-size={window[0]},{window[1]}", f"--user-data-dir={png.with_suffix('')}",
+           f"--screenshot={png}", html.as_uri()]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE), png, boxes, window
+
+
+def screenshots(sheets: list[tuple]) -> tuple[dict[str, np.ndarray], str]:
+    """Wait for the Chromium processes of :func:`sheet`; return (name -> screenshot, Chromium's
+    stderr: every console message, naming its page)."""
     images, log_text = {}, ""
-    for proc, png, boxes, window in procs:
+    for proc, png, boxes, window in sheets:
         try:
             _, err = proc.communicate(timeout=300)
         except subprocess.TimeoutExpired:
@@ -92,8 +89,7 @@ def screenshots(chromium: str, pages: dict, workdir, sizes: dict | None = None,
         assert png.is_file(), f"chromium wrote no screenshot of {list(boxes)}: {log_text[-2000:]}"
         img = np.asarray(Image.open(png).convert("RGB"), dtype=int)
         assert img.shape == (window[1], window[0], 3)
-        images.update({n: img[by : by + size[n][1], bx : bx + size[n][0]]
-                       for n, (bx, by) in boxes.items()})
+        images.update({n: img[by : by + h, bx : bx + w] for n, (bx, by, w, h) in boxes.items()})
     return images, log_text
 
 
@@ -127,38 +123,45 @@ FRAME = (1280, 800)  # [px] the window of the framing checks
 
 @pytest.fixture(scope="module")
 def shots(chromium, tmp_path_factory, panda):
-    """Every page of this file, rendered once and all at once (:func:`screenshots`):
-    the empty scene; one Panda (computed torque: orange) at two times 0.5 s apart, 800 x 600;
-    the framing pages (one and three robots, a UR3 and a Panda, 1280 x 800); the pose pages.
+    """Every page of this file, rendered once: the empty scene; one Panda (computed torque:
+    orange) at two times 0.5 s apart, 800 x 600; the framing pages (one and three robots, a UR3
+    and a Panda, 1280 x 800); the pose pages. Two contact sheets (:func:`sheet`), one Chromium
+    each (one per core): the first renders the Panda's pages while the rest are written.
     Returns (name -> screenshot, Chromium's stderr with the pages' console messages)."""
     from test_viz import CONTROLLERS, synthetic_rollout
 
     from manitrack.cli import main
     from manitrack.model import load_robot
+    from manitrack.viz.replay import build_replay
 
     work = tmp_path_factory.mktemp("browser")
-    pages, sizes = {"empty": work / "empty.html"}, {}
-    pages["empty"].write_text(static_page([]))
-    for spec, robot in (("ur3", load_robot("ur3")), ("panda", panda)):
-        # the smallest arm here (about 0.7 m) and a 1.1 m one; a 0.5 Hz, 0.5 rad sinusoid
+    pages, sizes, sheets = {}, {}, []
+    for spec, robot in (("panda", panda), ("ur3", load_robot("ur3"))):
+        # a 1.1 m arm and the smallest here (about 0.7 m); a 0.5 Hz, 0.5 rad sinusoid
         runs = [synthetic_rollout(robot, c, spec=spec, lag=0.1 * (k + 1), amp=0.5)
                 for k, c in enumerate(CONTROLLERS)]  # fmt: skip
-        for name, shown in ((f"{spec}-one", runs[1:2]), (f"{spec}-three", runs)):
-            pages[name] = write_html(shown, work / f"{name}.html", paused_at=0.5)
-            sizes[name] = FRAME
+        one = build_replay(runs[1:2])  # one scene for its pages
+        pages[f"{spec}-one"] = write_html(one, work / f"{spec}-one.html", paused_at=0.5)
+        pages[f"{spec}-three"] = write_html(runs, work / f"{spec}-three.html", paused_at=0.5)
+        sizes.update({f"{spec}-one": FRAME, f"{spec}-three": FRAME})
         if spec == "panda":  # the same page in the default window, and 0.5 s earlier
             pages["one"] = pages["panda-one"]
-            pages["one-earlier"] = write_html(runs[1:2], work / "earlier.html", paused_at=0.0)
+            pages["one-earlier"] = write_html(one, work / "earlier.html", paused_at=0.0)
+            sheets.append(sheet(chromium, pages, sizes, work / "panda.png"))
+            pages = {}
     # a pose page plays its animation from load and cannot be opened paused, so "start" is a
     # 0.05 s run (2 frames at 30 fps): the body stays 0.5 m and 120 deg off its ghost at any
     # screenshot time; "run" is a 2 s stretch of manitrack pose's default tumble, caught
     # wherever it is
+    pages["empty"] = work / "empty.html"
+    pages["empty"].write_text(static_page([]))
     for name, extra in (("start", ["--reference", "rest", "--duration", "0.05"]),
                         ("run", ["--duration", "2"])):
         pages[name] = work / f"{name}.html"
         assert main(["pose", "--plant", "mujoco", *extra, "--no-plot", "--out",
                      str(work / name), "--html", str(pages[name])]) == 0
-    return screenshots(chromium, pages, work, sizes=sizes, log=True)
+    sheets.append(sheet(chromium, pages, sizes, work / "rest.png"))
+    return screenshots(sheets)
 
 
 @pytest.fixture(scope="module")
@@ -270,8 +273,10 @@ def pose_pages(shots):
 
 def test_pose_page_draws_the_body_and_its_ghost(pose_pages):
     shots, log = pose_pages
-    # Chromium logs every console message as a CONSOLE line naming its page (its source)
-    console = [line for line in log.splitlines() if ":CONSOLE" in line]
+    # Chromium logs every console message as a CONSOLE line naming its page (its source); but
+    # for ANGLE's note that the software compositing of these screenshots reads WebGL back
+    console = [line for line in log.splitlines() if ":CONSOLE" in line
+               and "GL Driver Message (OpenGL, Performance" not in line]
     for name in ("start", "run"):
         mine = [line for line in console if f"/{name}.html" in line]
         assert not mine, f"console messages on the pose page ({name}): {mine[:5]}"
