@@ -434,43 +434,60 @@ inertia_scale = [0.9, 1.1]
 """  # 4 runs in 2 chunks: one chunk per worker of a 2-CPU Ray instance
 
 
-def test_ray_engine_gives_the_local_table(tmp_path, ray_instance, no_plots):
-    """A local Ray instance (2 CPUs): the same chunks on workers give the same table."""
+def test_ray_engine_gives_the_local_table(tmp_path, ray_instance, no_plots, monkeypatch):
+    """A local Ray instance (2 CPUs): the same chunks on workers give the same table. On an
+    instance already up the engine leaves it running; with none, it starts one of --workers CPUs
+    and stops it (``ray.init`` and ``ray.shutdown`` recorded here: the instance is the session's)."""
     path = _write(tmp_path, RAY_SWEEP)
     spec = load_sweep(path)
     run_sweep(spec, tmp_path / "local", progress=False)
     summary = run_sweep(spec, tmp_path / "ray", engine="ray", workers=2, progress=False)
-    assert summary["runs"] == 4 and summary["ok"] == 4
+    assert summary["runs"] == 4 and summary["ok"] == 4 and ray_instance.is_initialized()
     assert _same_rows(_rows(tmp_path / "ray" / "table.parquet"),
+                      _rows(tmp_path / "local" / "table.parquet"))
+    calls = []  # none is up until ray.init is called
+    monkeypatch.setattr(ray_instance, "is_initialized", lambda: bool(calls))
+    monkeypatch.setattr(ray_instance, "init", lambda **kw: calls.append(kw))
+    monkeypatch.setattr(ray_instance, "shutdown", lambda: calls.append("shutdown"))
+    run_sweep(spec, tmp_path / "started", engine="ray", workers=2, progress=False)
+    assert [c if c == "shutdown" else (c["num_cpus"], c["log_to_driver"]) for c in calls] == [
+        (2, False), "shutdown"]  # (Ray's driver prints the workers' logs to stdout otherwise)
+    assert _same_rows(_rows(tmp_path / "started" / "table.parquet"),
                       _rows(tmp_path / "local" / "table.parquet"))
 
 
 def _ray_chunk_task() -> int | None:
-    """The pid of a Ray worker running a sweep chunk (Ray titles it ``ray::_chunk_task``)."""
-    for proc in Path("/proc").iterdir():
+    """The pid of a Ray worker running a sweep chunk (Ray titles it ``ray::_chunk_task``) of this
+    session's instance: a descendant of this process (never a chunk of another test suite's)."""
+    for proc in Path("/proc").glob("[0-9]*"):
         try:
-            if proc.name.isdigit() and (proc / "cmdline").read_bytes().startswith(
-                    b"ray::_chunk_task"):
-                return int(proc.name)
+            if (proc / "cmdline").read_bytes().startswith(b"ray::_chunk_task"):
+                pid = int(proc.name)
+                while pid > 1 and pid != os.getpid():  # up to init, or to this process
+                    pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                if pid == os.getpid():
+                    return int(proc.name)
         except OSError:
             continue
     return None
 
 
-def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path, no_plots):
-    """SIGKILL a Ray worker in the middle of a chunk (a local 2-CPU instance, ``manitrack sweep
-    --engine ray --json`` in a subprocess): Ray runs the chunk again, every run is in the table,
-    equal to the local engine's, and stdout is exactly one JSON document (Ray's driver prints
-    the worker's death and the retry on stdout; they must go to stderr).
+def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path, ray_instance,
+                                                                      no_plots):
+    """SIGKILL a Ray worker in the middle of a chunk (``manitrack sweep --engine ray --address
+    ADDRESS --json`` in a subprocess, on the session's 2-CPU instance as on a cluster: the package
+    is shipped to its workers): Ray runs the chunk again, every run is in the table, equal to the
+    local engine's, and stdout is exactly one JSON document (Ray's driver prints the worker's
+    death and the retry on stdout, as it does with a local instance; they must go to stderr).
 
     The kill is mid-chunk: the victim is a worker whose process title says it runs a chunk
     (runs of 10 s each: a chunk takes about 1.5 s on a quiet machine, 30 times the 0.05 s poll,
     and longer under load)."""
-    pytest.importorskip("ray", reason="the test extra installs ray")
     path = _write(tmp_path, RAY_SWEEP.replace("duration = 0.3", "duration = 10.0"))
     proc = subprocess.Popen(
         [sys.executable, "-m", "manitrack.cli", "sweep", str(path), "--engine", "ray",
-         "--workers", "2", "--json", "--no-progress", "--out", str(tmp_path / "ray")],
+         "--address", ray_instance.get_runtime_context().gcs_address, "--json", "--no-progress",
+         "--out", str(tmp_path / "ray")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 180
     victim = None
@@ -482,11 +499,11 @@ def test_ray_worker_killed_mid_chunk_loses_no_run_and_json_stays_json(tmp_path, 
         pytest.fail("no Ray worker ran a chunk: " + proc.communicate()[1][-2000:])
     assert victim != proc.pid  # a worker, not the driver
     os.kill(victim, signal.SIGKILL)
+    run_sweep(load_sweep(path), tmp_path / "local", progress=False)  # while Ray runs it again
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-2000:]
     summary = json.loads(out)  # the whole of stdout is one JSON document
     assert summary["runs"] == summary["ok"] == 4 and summary["failed"] == 0
-    run_sweep(load_sweep(path), tmp_path / "local", progress=False)
     assert _same_rows(_rows(tmp_path / "ray" / "table.parquet"),
                       _rows(tmp_path / "local" / "table.parquet"))
 
