@@ -490,7 +490,7 @@ def test_meshcat_server_does_not_outlive_sigterm(tmp_path, ur5_runs):
         assert children, "replay started no server process"
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 143
-        deadline = time.monotonic() + 10  # the server polls its parent twice a second
+        deadline = time.monotonic() + 10  # the server polls its parent ten times a second
         while any(_alive(c) for c in children) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not any(_alive(c) for c in children), "the meshcat server outlived its command"

@@ -71,7 +71,7 @@ def _main(argv=None) -> None:
         if os.getppid() != args.parent:  # re-parented: the command that started us ended
             tornado.ioloop.IOLoop.current().stop()
 
-    tornado.ioloop.PeriodicCallback(parent_gone, 500).start()
+    tornado.ioloop.PeriodicCallback(parent_gone, 100).start()  # [ms]
     with contextlib.suppress(KeyboardInterrupt):
         bridge.run()
 
