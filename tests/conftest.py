@@ -13,8 +13,8 @@
   arguments, refusals, tables or the summary's figures; the plots themselves are checked by the
   tests that do not use it (test_cli_tracking, test_pictures, test_adaptive, test_ee, and
   test_sweep's test_json_summary_table_plots_and_report).
-* ``ray_instance``: one local Ray instance (2 CPUs) for the session (``ray.init`` costs about
-  4 s); the Ray engine runs on an instance that is already up and leaves it running.
+* ``ray_instance``: the session's one local Ray instance (2 CPUs, ``ray.init`` about 4 s): the
+  Ray engine runs on it and leaves it running; a CLI subprocess reaches it with ``--address``.
 
 Hypothesis runs under the ``manitrack`` profile: derandomised (the same draws on every run and
 machine, no example database written), no per-example deadline (a shared 2-core machine makes

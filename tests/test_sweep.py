@@ -437,7 +437,7 @@ inertia_scale = [0.9, 1.1]
 def test_ray_engine_gives_the_local_table(tmp_path, ray_instance, no_plots, monkeypatch):
     """A local Ray instance (2 CPUs): the same chunks on workers give the same table. On an
     instance already up the engine leaves it running; with none, it starts one of --workers CPUs
-    and stops it (``ray.init`` and ``ray.shutdown`` recorded here: the instance is the session's)."""
+    and stops it (``ray.init`` and ``ray.shutdown`` recorded: the instance is the session's)."""
     path = _write(tmp_path, RAY_SWEEP)
     spec = load_sweep(path)
     run_sweep(spec, tmp_path / "local", progress=False)
