@@ -35,6 +35,7 @@ CHROMIUM_FLAGS = (
     "--disable-gpu-compositing",  # WebGL still draws with SwiftShader; the page is composited
     "--disable-gpu-rasterization",  # and rastered on the CPU: a third less CPU (docs/testing.md)
     "--in-process-gpu",  # SwiftShader in the browser process: no GPU process to start and feed
+    "--webgl-antialiasing-mode=none",  # no MSAA: a frame 4x faster, only the edges differ
 )
 
 
