@@ -185,9 +185,12 @@ def test_a_signal_stops_cleanly_and_leaves_the_previous_results(tmp_path, sig, c
     (out / "summary.json").write_text(json.dumps({"format": "manitrack.results/1",
                                                   "runs": []}))
     before = (out / "summary.json").read_text()
+    # SIGINT as a terminal's Ctrl-C finds it: a suite started in the background of a
+    # non-interactive shell (nohup, `cmd &`) ignores SIGINT, and its children inherit that
     proc = subprocess.Popen(_compare(out, "--duration", "300", "--controllers",
                                      "computed-torque", "--overwrite"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not list(tmp_path.glob(".res.*.partial")):  # simulating into the temporary folder
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
