@@ -369,23 +369,24 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
     key = (exp.urdf or exp.robot, exp.package_dirs, exp.fixed_base, exp.typical_losses,
            exp.trajectory, repr(exp.trajectory_params), exp.duration, exp.dt_control,
            exp.retime, exp.check_limits)  # what the reference and its limit check depend on
-    reference = shared.get(key)
-    if reference is None:
+    hit = shared.get(key)
+    if hit is None:
         state = rng.bit_generator.state
         reference = make_reference(exp.trajectory, robot, duration=exp.duration, rng=rng,
                                    retime=exp.retime, **exp.trajectory_params)
+        T = reference.duration if exp.retime else exp.duration  # the run lasts the retimed path
         if exp.check_limits:
-            T = reference.duration if exp.retime else exp.duration
             grid = np.linspace(0.0, T, min(2001, int(T / exp.dt_control) + 1))
             check_limits(robot, reference.sample(grid))
+        hit = reference, *(reference.sample(np.linspace(0.0, T, k)) for k in (9, 1))  # + start
         if rng.bit_generator.state == state:  # (not drawn from rng)
             if len(shared) >= 256:  # memory does not grow with the runs
                 shared.clear()
-            shared[key] = reference
-    if exp.retime:  # the run lasts the retimed path
+            shared[key] = hit
+    reference, samples, ref0 = hit
+    if exp.retime:
         exp = dataclasses.replace(exp, duration=reference.duration)
     dt_plant = exp.dt_plant or exp.dt_control
-    samples = reference.sample(np.linspace(0.0, exp.duration, 9))
     gains, stability, controllers = {}, {}, {}
     plant_robot = robot.with_payload(exp.payload) if exp.payload else robot
     for name in exp.controllers:
@@ -434,7 +435,6 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
         gains[name], controllers[name] = g, controller
         stability[name] = {"stable": report.stable, "spectral_radius": report.spectral_radius,
                            "reason": report.reason}
-    ref0 = reference.sample(np.array([0.0]))
     q0 = robot.integrate(ref0.r[0], _initial_error(exp, robot, rng))
     v0 = (ref0.r_dot[0].copy() if exp.initial_velocity is None
           else _per_joint(exp.initial_velocity, robot, "initial_velocity", "[rad/s]"))

@@ -15,7 +15,6 @@ import dataclasses
 import time
 from collections.abc import Callable
 
-import mujoco
 import numpy as np
 from mujoco import batch as mj_batch
 
@@ -87,18 +86,6 @@ def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.n
     return stopped
 
 
-def _payload_fields(base: mujoco.MjModel, robot, body: int, payloads: np.ndarray):
-    """Per-simulation fields of ``body`` for each run's payload (as MujocoPlant adds it), from
-    a copy of ``base`` per distinct payload."""
-    names, per_payload = ("body_mass", "body_ipos", "body_inertia", "body_iquat"), {}
-    for p in {float(p) for p in payloads}:
-        m = copy.copy(base)
-        if p:
-            add_payload(m, robot, p)
-        per_payload[p] = [np.array(getattr(m, k)[body]) for k in names]
-    return {k: np.array([per_payload[float(p)][i] for p in payloads]) for i, k in enumerate(names)}
-
-
 def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
               omp_threads: int | None = None,
               progress: Callable[[int], None] | None = None) -> list[Rollout]:
@@ -114,13 +101,21 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         raise ValueError("lockstep needs MuJoCo's joint order to equal Pinocchio's")
     k = int(round(exp0.dt_control / plant.dt))
     B = mj_batch.Batch(plant.model, N, max(1, int(threads)))
-    # each run's realism options, one array per Realism field (N,)
-    real = {f.name: np.array([getattr(e.realism(), f.name) for e in exps])
+    realisms = [e.realism() for e in exps]  # each run's options, one array per field (N,)
+    real = {f.name: np.array([getattr(r, f.name) for r in realisms])
             for f in dataclasses.fields(Realism)}
     ee, ee_p = ee_body(plant.model, robot)  # the frame's placement in its joint's body
-    if real["payload_kg"].any():
-        for name, val in _payload_fields(plant.model, robot, ee, real["payload_kg"]).items():
-            B.expand(name)[:, ee] = val
+    if real["payload_kg"].any():  # the body's fields per run, as MujocoPlant adds the payload:
+        names, per_payload = ("body_mass", "body_ipos", "body_inertia", "body_iquat"), {}
+        m = copy.copy(plant.model)  # one copy, its body reset before each distinct payload
+        for p in {float(p) for p in real["payload_kg"]}:
+            for key in names:
+                getattr(m, key)[ee] = getattr(plant.model, key)[ee]
+            if p:
+                add_payload(m, robot, p)
+            per_payload[p] = [np.array(getattr(m, key)[ee]) for key in names]
+        for i, name in enumerate(names):
+            B.expand(name)[:, ee] = [per_payload[float(p)][i] for p in real["payload_kg"]]
         B.set_const()
     qpos, qvel, qfrc = B.bind("qpos"), B.bind("qvel"), B.bind("qfrc_applied")
     xpos, xmat = B.bind("xpos"), B.bind("xmat")
@@ -142,7 +137,7 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     lim = np.asarray(robot.effort_limit, float)
     sat, delay = real["saturate"], real["delay"]
     noise = {key: np.zeros((n, N, nv)) for key in ("noise_q", "noise_qdot") if real[key].any()}
-    for j, e in enumerate(exps):
+    for j, e in enumerate(exps if noise else ()):
         # the serial runner's draws: run_experiment seeds seed + 1, one child per controller
         rng = np.random.default_rng(np.random.default_rng(e.seed + 1).integers(2**63))
         for key, Z in noise.items():  # q first, then qdot
@@ -202,11 +197,13 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
         meta = {"experiment": e.as_dict(), "stability": s.stability[law], "label": law,
                 "robot": meta_robot, "controller": law, "plant": type(plant).__name__,
                 "dt_control": e.dt_control, "log_every": 1, "engine": "lockstep",
-                "duration_requested_s": float(e.duration), "realism": e.realism().describe(),
+                "duration_requested_s": float(e.duration), "realism": realisms[j].describe(),
                 "diverged": reason[j] is not None, "reason": reason[j], "wall_time_s": wall,
                 "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
-        cols = [np.ascontiguousarray(X[:m, j]) for X in (Q, V, R, Rd, Rdd, TAU, EE)]
+        ref = sampled[id(s.reference)]  # the run's reference: sliced, not copied (shared)
+        cols = [X[:m] if X.ndim == 2 else np.ascontiguousarray(X[:m, j])
+                for X in (Q, V, ref.r, ref.r_dot, ref.r_ddot, TAU, EE)]
         for a in (*cols, ee := ee_ref[id(s.reference)][:m]):  # final (ee: a view, shared):
             a.setflags(write=False)  # the Rollout keeps them uncopied
         ro = finish_rollout(s.controllers[law], t[:m], *cols[:6], meta=meta,
