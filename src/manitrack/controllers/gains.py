@@ -160,9 +160,8 @@ def closed_loop_matrix(
         Phi, Gam = sum(terms), h * sum(t / (k + 1) for k, t in enumerate(terms[:4])) @ B
     else:
         raise GainError(f"unknown integration scheme {scheme!r}; choose implicit-euler or rk4")
-    Phi_k = np.eye(2 * n)
-    Gam_k = np.zeros((2 * n, n))
-    for _ in range(steps_per_control):
+    Phi_k, Gam_k = Phi, Gam  # one plant step, then the period's other steps
+    for _ in range(steps_per_control - 1):
         Gam_k = Phi @ Gam_k + Gam
         Phi_k = Phi @ Phi_k
     K = _blocks([[kp, kd]])

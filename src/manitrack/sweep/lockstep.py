@@ -72,17 +72,16 @@ def lockstep_reason(exp: Experiment, setup: Setup) -> str | None:
 
 
 def _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason) -> np.ndarray:
-    """Divergence in rows lo..i (:func:`manitrack.simulate.first_divergence`) of the run-major
-    logs (R time-major); writes ``last`` (rows kept) and ``reason`` of the runs that stop;
-    returns their mask."""
-    err = np.abs(Q[:, lo:i + 1] - R[lo:i + 1].swapaxes(0, 1)).max(axis=2)  # (N, w)
-    speed = np.sqrt(np.einsum("nwi,nwi->nw", V[:, lo:i + 1], V[:, lo:i + 1]))
-    finite = np.isfinite(Q[:, lo:i + 1]).all(axis=2)
+    """Divergence in rows lo..i (:func:`manitrack.simulate.first_divergence`); writes ``last``
+    (rows kept) and ``reason`` of the runs that stop; returns their mask."""
+    err = np.abs(Q[lo:i + 1] - R[lo:i + 1]).max(axis=2)  # (w, N)
+    speed = np.sqrt(np.einsum("wni,wni->wn", V[lo:i + 1], V[lo:i + 1]))
+    finite = np.isfinite(Q[lo:i + 1]).all(axis=2)
     suspect = ~(speed <= SPEED_BOUND) | ~finite | ~(err <= DIVERGENCE_BOUND)
-    stopped = active & (suspect.any(axis=1) | bad_tau)
+    stopped = active & (suspect.any(axis=0) | bad_tau)
     for j in np.flatnonzero(stopped):
-        reason[j], keep = first_divergence(t[lo:i + 1], speed[j], finite[j], err[j],
-                                           TAU[j, lo:i + 1], SPEED_BOUND, DIVERGENCE_BOUND)
+        reason[j], keep = first_divergence(t[lo:i + 1], speed[:, j], finite[:, j], err[:, j],
+                                           TAU[lo:i + 1, j], SPEED_BOUND, DIVERGENCE_BOUND)
         last[j] = lo + keep
     return stopped
 
@@ -146,8 +145,8 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                 Z[:, j] = rng.normal(0.0, real[key][j], size=(n, nv))
     noise_q, noise_v = noise.get("noise_q"), noise.get("noise_qdot")
 
-    Q, V, TAU = (np.empty((N, n, nv)) for _ in range(3))  # the log, run-major: each run's
-    EE = np.empty((N, n, 3))  # rows are its Rollout's; EE: MuJoCo's (the logged state's at k = 1)
+    Q, V, TAU = (np.empty((n, N, nv)) for _ in range(3))  # the log, time-major
+    EE = np.empty((n, N, 3))  # MuJoCo's end-effector positions: the logged state's at k = 1
     B.reset()
     qpos[:] = np.stack([s.q0 for s in setups])
     qvel[:] = np.stack([s.v0 for s in setups])
@@ -158,24 +157,24 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
     any_sat, any_delay, report_every = sat.any(), delay.any(), max(1, n // 100)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     for i in range(n):
-        q, v = qpos.copy(), qvel.copy()  # the state (N, nv), contiguous for the kernel
-        Q[:, i], V[:, i] = q, v
-        tau = applied = kernel(i, q if noise_q is None else q + noise_q[i],
-                               v if noise_v is None else v + noise_v[i])
+        Q[i] = qpos
+        V[i] = qvel
+        tau = applied = kernel(i, Q[i] if noise_q is None else Q[i] + noise_q[i],
+                               V[i] if noise_v is None else V[i] + noise_v[i])
         if any_delay:
             held = tau.copy() if prev is None else prev
             applied = np.where(delay[:, None], held, tau)
             prev = tau.copy()
         if any_sat:
             applied = np.where(sat[:, None], np.clip(applied, -lim, lim), applied)
-        TAU[:, i] = applied
+        TAU[i] = applied
         qfrc[:] = applied
         bad_tau = none  # unless a row's sum may pass the bound (a NaN fails the first test)
         if not np.abs(applied).max() * nv < TORQUE_BOUND:
             bad_tau = ~(np.abs(applied.sum(axis=1)) < TORQUE_BOUND) & active  # also NaN
             qfrc[bad_tau] = 0.0  # not applied (the serial runner stops before stepping it)
         B.step(ids, nstep=k)
-        EE[:, i] = xpos[:, ee] + xmat[:, ee] @ to_ee
+        EE[i] = xpos[:, ee] + xmat[:, ee] @ to_ee
         if bad_tau is not none and bad_tau.any() or i - lo >= CHECK_EVERY or i == n - 1:
             stopped = _check_window(Q, V, R, TAU, t, lo, i, active, bad_tau, last, reason)
             lo = i + 1
@@ -203,7 +202,8 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                 "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
         ref = sampled[id(s.reference)]  # the run's reference: sliced, not copied (shared)
-        cols = [X[:m] for X in (Q[j], V[j], ref.r, ref.r_dot, ref.r_ddot, TAU[j], EE[j])]
+        cols = [X[:m] if X.ndim == 2 else np.ascontiguousarray(X[:m, j])
+                for X in (Q, V, ref.r, ref.r_dot, ref.r_ddot, TAU, EE)]
         for a in (*cols, ee := ee_ref[id(s.reference)][:m]):  # final (ee: a view, shared):
             a.setflags(write=False)  # the Rollout keeps them uncopied
         ro = finish_rollout(s.controllers[law], t[:m], *cols[:6], meta=meta,
