@@ -44,8 +44,9 @@ def registry_names() -> list[str]:
 
 
 def known_robots_message() -> str:
-    names = {kind: ", ".join(n for n, k in robots.items() if k.kind == kind)  # one catalog()
-             for robots in [catalog()] for kind in ("arm", "floating-base", "other")}
+    robots = catalog()  # (reads every example-robot-data URDF: once)
+    names = {kind: ", ".join(n for n, k in robots.items() if k.kind == kind)
+             for kind in ("arm", "floating-base", "other")}
     return (
         f"registry robots: {', '.join(registry_names())}; example-robot-data fixed-base arms: "
         f"{names['arm']}; other example-robot-data robots (floating-base, need --fixed-base): "

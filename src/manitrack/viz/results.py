@@ -110,7 +110,7 @@ def _robot_for(meta: dict, source: str, loaded: dict[str, RobotModel]) -> RobotM
         )
     if Path(source).is_file():  # a portable log's paths are relative to its folder
         info = resolve_robot_meta(info, Path(source).parent)
-    key = repr(sorted(info.items()))
+    key = repr([info.get(k) for k in ("spec", "package_dirs", "locked_joints")])  # the load's
     try:
         if key not in loaded:
             loaded[key] = load_robot(info["spec"], package_dirs=info.get("package_dirs") or (),
