@@ -90,6 +90,7 @@ def test_the_attitude_example_sweep_is_the_attitude_command_at_each_point(tmp_pa
 @pytest.mark.parametrize("body, words", [
     ('[base]\ncase = "atitude"\n', ["'atitude' is not a case", "Did you mean 'attitude'",
                                     "arm, attitude, pointing, pose"]),
+    ('[base]\ncase = ["attitude"]\n', ["['attitude'] is not a case", "arm, attitude"]),
     ('[base]\ncase = "attitude"\ncompare = true\n', ["compare = true", "[grid]"]),
     ('[base]\ncase = "pose"\n[grid]\nomega_n = [1.0]\n', ["unknown key 'omega_n'"]),
     ('[base]\ncase = "pointing"\n[grid]\ninitial_error_deg = [90.0, 180.0]\n',

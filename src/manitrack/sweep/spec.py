@@ -189,7 +189,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
     case_name = base_raw.pop("case", "arm") if isinstance(base_raw, dict) else "arm"
     _refuse(where, [(not isinstance(base_raw, dict),
                      "base must be a table or the path of a --config file"),
-                    (case_name not in CASES, f"[base] case {case_name!r} is not a case."
+                    (not isinstance(case_name, str) or case_name not in CASES,  # (a list: no hash)
+                     f"[base] case {case_name!r} is not a case."
                      f"{did_you_mean(str(case_name), list(CASES))} Choose from "
                      f"{', '.join(CASES)}")])
     cls = CASES[case_name].Experiment
