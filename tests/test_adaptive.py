@@ -206,6 +206,33 @@ def test_projection_keeps_estimates_physical(rng):
         assert dist(out) <= dist(small)
 
 
+def test_projection_certificate_changes_nothing(ur5, rng):
+    """``near``, the certificate of a physical estimate (its rows E_b and the sphere gaps'),
+    skips the decomposition only where the estimate is physical: along random walks that leave
+    the physical set, every call returns what the call without it returns, to the bit, and
+    wherever the certificate passes every J is at least J_0 / 10 (its bound)."""
+    ctrl = AdaptivePD(ur5, natural_frequency_gains(ur5, 20.0, 1.0))
+    theta0, radius, k = ctrl.theta0, ctrl.radius, len(ctrl.radius)
+    J0 = (theta0.reshape(k, 10) @ _L.T).reshape(k, 4, 4)
+    passed = 0
+    for scale in (1e-5, 1e-4, 1e-3):
+        near, th = {}, theta0.copy()
+        for _ in range(60):
+            th = th + scale * rng.normal(size=th.size) * np.abs(theta0).max()
+            K, base = near.get("K"), near.get("base")
+            out, changed = project_physical(th, radius, inset=ctrl.inset, near=near)
+            ref, ref_changed = project_physical(th, radius, inset=ctrl.inset)
+            assert changed == ref_changed and np.array_equal(out, ref)
+            if K is not None and (e := K @ (th - base)) @ e < 0.81:
+                passed += 1
+                J = (th.reshape(k, 10) @ _L.T).reshape(k, 4, 4)
+                J_base = (base.reshape(k, 10) @ _L.T).reshape(k, 4, 4)
+                # J - J_0 / 10 positive semidefinite, to the roundings of eigvalsh (1e-12 of J)
+                assert np.linalg.eigvalsh(J - 0.1 * J_base).min() > -1e-12 * np.abs(J0).max()
+            th = out
+    assert passed > 10  # the certificate was used
+
+
 @pytest.mark.parametrize("case", ["kinova-sine", "ur5-slow-fourier"])
 def test_default_gamma_keeps_the_sampled_update_stable(case, ur5):
     """The default Gamma from an initial error, in the two cases that diverged within 15 ms

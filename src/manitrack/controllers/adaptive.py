@@ -91,7 +91,8 @@ def _nonnegative_qp(H: np.ndarray, b: np.ndarray, free: np.ndarray | None = None
 
 def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | None = None,
                      max_iter: int = 50, inset: np.ndarray | None = None,
-                     active: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+                     active: np.ndarray | None = None, near: dict | None = None
+                     ) -> tuple[np.ndarray, bool]:
     """Physically consistent parameters, body by body: (theta_projected, changed).
 
     ``theta`` (10 k,), ``radius`` (k,) [m], ``gamma`` the adaptation gain (vector or matrix;
@@ -103,11 +104,20 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     (:func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter`` times.
     ``inset`` (k, 2) [kg m^2]: a body found outside lands that far inside (done at half of
     it: hysteresis). ``active`` (5 k bools, updated in place): the dual's active set, a warm
-    start. A physical theta is returned unchanged (docs/laws.md)."""
+    start. A physical theta is returned unchanged (docs/laws.md), and ``near`` (a dict the
+    caller keeps, or None) holds a certificate: at a theta_0 with J_0 = U diag(w) U^T, w > 0,
+    and sphere gaps d_0 > 0, E = diag(w)^-1/2 U^T J(theta - theta_0) U diag(w)^-1/2 and
+    sum_b ||E_b||_F^2 + (d_b - d_0b)^2 / d_0b^2 < 0.81 give J >= J_0 / 10, d > d_0 / 10 for
+    every body (J is linear in theta): physical, with no decomposition. It is made once the
+    estimate has needed no projection for five calls (it costs about five of them)."""
+    k = len(radius)
+    calm = near.setdefault("calm", 5) if near is not None else 0  # calls since a projection
+    if "K" in (near or ()) and (e := near["K"].dot(theta - near["base"])).dot(e) < 0.81:
+        near["calm"] = calm + 1
+        return theta, False
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
     th, changed = theta, False
-    k = len(radius)
     rho2, at = radius * radius, np.arange(k)
     gaps = np.empty((k, 2))  # per body [smallest eigenvalue of J, sphere gap]
     for it in range(max_iter + 1):  # the last decomposition checks the last step
@@ -116,8 +126,13 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         gaps[:, 0] = w[:, 0]
         np.subtract(bodies[:, 0] * rho2, bodies @ _TRACE_ROW, out=gaps[:, 1])
         if it == 0:
-            if gaps.min() >= 0.0:
-                return theta, False  # every body inside: nothing below is needed
+            if gaps.min() >= 0.0:  # every body inside: nothing below is needed
+                if calm >= 5 and gaps.min() > 0.0:  # near's rows: E_b's, then d_b's change
+                    Wb, K = U.transpose(0, 2, 1) / np.sqrt(w)[:, :, None], np.zeros((k, 17, k, 10))
+                    K[at, :16, at] = np.einsum("bij,bkl->bikjl", Wb, Wb).reshape(k, 16, 16) @ _L
+                    K[at, 16, at] = (rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW) / gaps[:, 1:]
+                    near.update(K=K.reshape(17 * k, k * N_BODY), base=theta.copy())
+                break
             scale = np.maximum(np.abs(bodies[:, 0]), 1e-6)  # [kg] per body
             den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
             ins = np.zeros((k, 2)) if inset is None else inset
@@ -136,6 +151,8 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         b = aim.T[[0, 0, 0, 0, 1]].ravel() - C @ th  # the rows' order: u_1..u_4, sphere
         th = th + GC @ _nonnegative_qp(C @ GC, b, active)
         changed = True
+    if near is not None:
+        near["calm"] = 0 if changed else calm + 1
     return th, changed
 
 
@@ -335,7 +352,8 @@ class AdaptivePD(JointController):
         thf = 0.25 * self._full_theta(self.theta0)  # the whole model's parameters / 4
         known4, thf_c = (0.25 * self._theta_known[cols], thf[cols]) if payload else (None, None)
         radius, inset, Tdot = self.radius, self.inset, T.dot if payload else None
-        warm = np.zeros(5 * len(radius), bool)  # the projection's active half-spaces
+        warm, near = np.zeros(5 * len(radius), bool), {}  # the projection's warm starts
+        project_physical(self.theta0, radius, near=near)  # near: at the initial estimate
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
         vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]
@@ -367,7 +385,7 @@ class AdaptivePD(JointController):
             Adot(buf, out=nxt)
             if i % period == 0:
                 out, changed = project_physical(4.0 * nxt, radius, G, inset=inset,
-                                                active=warm)
+                                                active=warm, near=near)
                 if changed:
                     nxt[:] = 0.25 * out
                 active[i] = changed
