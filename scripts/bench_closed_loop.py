@@ -45,23 +45,19 @@ def bare_loop(plant, q0, v0, torques) -> float:
     return time.thread_time() - t0
 
 
-def model_calls(robot, qs, vs, repeats: int) -> tuple[float, float]:
+def model_calls(robot, qs, vs) -> tuple[float, float]:
     """Per-step CPU time [s] of one RNEA call and of adaptive-pd's two regressor calls."""
     model = robot.pin_model
     data, d2 = model.createData(), model.createData()
     reg, rnea, zero = pin.computeJointTorqueRegressor, pin.rnea, np.zeros(robot.nv)
-    best = [float("inf")] * 2
-    for _ in range(repeats):
-        t0 = time.thread_time()
-        for q, v in zip(qs, vs, strict=True):
-            rnea(model, data, q, v, v)
-        t1 = time.thread_time()
-        for q, v in zip(qs, vs, strict=True):
-            reg(model, data, q, v, v)
-            reg(model, d2, q, v, zero)
-        t2 = time.thread_time()
-        best = [min(best[0], (t1 - t0) / len(qs)), min(best[1], (t2 - t1) / len(qs))]
-    return best[0], best[1]
+    t0 = time.thread_time()
+    for q, v in zip(qs, vs, strict=True):
+        rnea(model, data, q, v, v)
+    t1 = time.thread_time()
+    for q, v in zip(qs, vs, strict=True):
+        reg(model, data, q, v, v)
+        reg(model, d2, q, v, zero)
+    return (t1 - t0) / len(qs), (time.thread_time() - t1) / len(qs)
 
 
 def per_step(rollout) -> float:
@@ -82,19 +78,21 @@ def exact_model(robot, args) -> None:
                   PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False)):
         ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
         n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
-        t_rnea, t_reg = model_calls(robot, np.array(ro.q), np.array(ro.v), args.repeats)
-        times: dict[str, list[float]] = {k: [] for k in ("bare", *controllers)}
-        for _ in range(args.repeats):
+        times: dict[str, list[float]] = {k: [] for k in ("bare", "rnea", "reg", *controllers)}
+        for _ in range(args.repeats):  # the floor's calls timed in the same minutes as the loops
+            for k, t in zip(("rnea", "reg"), model_calls(robot, np.array(ro.q), np.array(ro.v))):
+                times[k].append(t)
             for name, ctrl in controllers.items():
                 times["bare"].append(bare_loop(plant, q0, v0, torques) / n)
                 times[name].append(per_step(simulate(plant, ctrl, ref, duration=args.duration)))
         for stat_name, stat in (("median", statistics.median), ("minimum", min)):
-            st = {k: stat(v) * 1e6 for k, v in times.items()}
+            st = {k: stat(v) * 1e6 for k, v in times.items() if k not in ("rnea", "reg")}
+            rnea, reg = (min(times[k]) * 1e6 for k in ("rnea", "reg"))  # the calls: best run
             print(f"\n{robot.name}, {type(plant).__name__}, exact model, 1 kHz, {n} steps, "
                   f"{stat_name} of {args.repeats} runs:")
             for k, us in st.items():
                 print(f"  {k:24s} {us:6.2f} us/step = {us / st['bare']:.2f}x bare")
-            ct, bare, rnea, reg = st["computed-torque"], st["bare"], t_rnea * 1e6, t_reg * 1e6
+            ct, bare = st["computed-torque"], st["bare"]
             apd_floor = (bare + 2 * rnea) / (bare + rnea)
             print(f"  floors: augmented-pd (step + 2 RNEA) / (step + RNEA) = {apd_floor:.2f}x "
                   f"CT; adaptive-pd (CT - RNEA {rnea:.2f} + 2 regressors {reg:.2f} us) = "
