@@ -78,9 +78,10 @@ def exact_model(robot, args) -> None:
                   PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False)):
         ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
         n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
+        qs, vs = np.array(ro.q), np.array(ro.v)
         times: dict[str, list[float]] = {k: [] for k in ("bare", "rnea", "reg", *controllers)}
         for _ in range(args.repeats):  # the floor's calls timed in the same minutes as the loops
-            for k, t in zip(("rnea", "reg"), model_calls(robot, np.array(ro.q), np.array(ro.v))):
+            for k, t in zip(("rnea", "reg"), model_calls(robot, qs, vs), strict=True):
                 times[k].append(t)
             for name, ctrl in controllers.items():
                 times["bare"].append(bare_loop(plant, q0, v0, torques) / n)

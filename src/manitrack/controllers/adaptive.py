@@ -104,16 +104,13 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     (:func:`_nonnegative_qp`), repeated (the eigenvectors turn) at most ``max_iter`` times.
     ``inset`` (k, 2) [kg m^2]: a body found outside lands that far inside (done at half of
     it: hysteresis). ``active`` (5 k bools, updated in place): the dual's active set, a warm
-    start. A physical theta is returned unchanged (docs/laws.md), and ``near`` (a dict the
-    caller keeps, or None) holds a certificate: at a theta_0 with J_0 = U diag(w) U^T, w > 0,
-    and sphere gaps d_0 > 0, E = diag(w)^-1/2 U^T J(theta - theta_0) U diag(w)^-1/2 and
-    sum_b ||E_b||_F^2 + (d_b - d_0b)^2 / d_0b^2 < 0.81 give J >= J_0 / 10, d > d_0 / 10 for
-    every body (J is linear in theta): physical, with no decomposition. It is made once the
-    estimate has needed no projection for five calls (it costs about five of them)."""
+    start. A physical theta is returned unchanged (docs/laws.md). ``near`` (a dict the caller
+    keeps) certifies it without a decomposition: made at a theta_0 with J_0 = U diag(w) U^T,
+    w > 0, sphere gaps d_0 > 0 (while ``active`` is empty), with E = diag(w)^-1/2 U^T
+    J(theta - theta_0) U diag(w)^-1/2, sum_b ||E_b||_F^2 + (d_b / d_0b - 1)^2 < 0.81 gives
+    J >= J_0 / 10 and d > d_0 / 10 for every body (J and d are linear in theta)."""
     k = len(radius)
-    calm = near.setdefault("calm", 5) if near is not None else 0  # calls since a projection
-    if "K" in (near or ()) and (e := near["K"].dot(theta - near["base"])).dot(e) < 0.81:
-        near["calm"] = calm + 1
+    if near and (e := near["K"].dot(theta - near["base"])).dot(e) < 0.81:
         return theta, False
     if not np.isfinite(theta).all():  # a diverging run: the runner stops it, nothing to keep
         return theta, False
@@ -127,12 +124,12 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         np.subtract(bodies[:, 0] * rho2, bodies @ _TRACE_ROW, out=gaps[:, 1])
         if it == 0:
             if gaps.min() >= 0.0:  # every body inside: nothing below is needed
-                if calm >= 5 and gaps.min() > 0.0:  # near's rows: E_b's, then d_b's change
+                if near is not None and gaps.min() > 0 and (active is None or not active.any()):
                     Wb, K = U.transpose(0, 2, 1) / np.sqrt(w)[:, :, None], np.zeros((k, 17, k, 10))
                     K[at, :16, at] = np.einsum("bij,bkl->bikjl", Wb, Wb).reshape(k, 16, 16) @ _L
                     K[at, 16, at] = (rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW) / gaps[:, 1:]
                     near.update(K=K.reshape(17 * k, k * N_BODY), base=theta.copy())
-                break
+                return theta, False  # (near's rows above: E_b's, then d_b's change)
             scale = np.maximum(np.abs(bodies[:, 0]), 1e-6)  # [kg] per body
             den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
             ins = np.zeros((k, 2)) if inset is None else inset
@@ -151,8 +148,6 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         b = aim.T[[0, 0, 0, 0, 1]].ravel() - C @ th  # the rows' order: u_1..u_4, sphere
         th = th + GC @ _nonnegative_qp(C @ GC, b, active)
         changed = True
-    if near is not None:
-        near["calm"] = 0 if changed else calm + 1
     return th, changed
 
 
