@@ -105,10 +105,9 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
     ``inset`` (k, 2) [kg m^2]: a body found outside lands that far inside (done at half of
     it: hysteresis). ``active`` (5 k bools, updated in place): the dual's active set, a warm
     start. A physical theta is returned unchanged (docs/laws.md). ``near`` (a dict the caller
-    keeps) certifies it without a decomposition: made at a theta_0 with J_0 = U diag(w) U^T,
-    w > 0, sphere gaps d_0 > 0 (while ``active`` is empty), with E = diag(w)^-1/2 U^T
-    J(theta - theta_0) U diag(w)^-1/2, sum_b ||E_b||_F^2 + (d_b / d_0b - 1)^2 < 0.81 gives
-    J >= J_0 / 10 and d > d_0 / 10 for every body (J and d are linear in theta)."""
+    keeps) certifies it with no decomposition: made at a theta_0 with J_0 = U diag(w) U^T, w > 0,
+    sphere gaps d_0 > 0 (``active`` empty), sum_b ||E_b||_F^2 + (d_b / d_0b - 1)^2 < 0.81 with
+    E = diag(w)^-1/2 U^T J(theta - theta_0) U diag(w)^-1/2 gives J >= J_0 / 10, d > d_0 / 10."""
     k = len(radius)
     if near and (e := near["K"].dot(theta - near["base"])).dot(e) < 0.81:
         return theta, False
@@ -130,16 +129,15 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
                     K[at, 16, at] = (rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW) / gaps[:, 1:]
                     near.update(K=K.reshape(17 * k, k * N_BODY), base=theta.copy())
                 return theta, False  # (near's rows above: E_b's, then d_b's change)
-            scale = np.maximum(np.abs(bodies[:, 0]), 1e-6)  # [kg] per body
-            den = np.stack([scale, scale * rho2], axis=1)  # each gap made relative, (k, 2)
-            ins = np.zeros((k, 2)) if inset is None else inset
+            # each gap made relative, (k, 2): by |m| [kg] (at least 1e-6) and |m| rho^2 [kg m^2]
+            den = np.maximum(np.abs(bodies[:, :1]), 1e-6) * np.stack([np.ones(k), rho2], axis=1)
             lift = np.zeros((k, 1), bool)  # the bodies found outside: each is lifted to the inset
             rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), sphere gap
             rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
             C = rows.reshape(5 * k, k * N_BODY)
             active = np.zeros(5 * k, bool) if active is None else active
         lift |= (gaps < 0.0).any(axis=1, keepdims=True)
-        aim = np.where(lift, ins, 0.0)
+        aim = np.zeros((k, 2)) if inset is None else np.where(lift, inset, 0.0)
         # a lifted body is done at half its inset, the others at 0 (docs/laws.md: hysteresis)
         if ((gaps - 0.5 * aim) / den).min() >= -1e-12 or it == max_iter:
             break
@@ -332,8 +330,7 @@ class AdaptivePD(JointController):
         hG16 = (self.dt_control / 16.0) * (G if G.ndim == 2 else np.diag(G))
         hG16 = hG16 @ T.T if payload else hG16
         p, ny = self.theta0.size, len(hG16.T)
-        # buf = [the estimate / 4 of this step; Y^T s]: theta_q+ = [1, -h Gamma / 16] buf, logged
-        # in log[i + 1] (an (n + 1, p) log: the estimates alone, the run's largest array)
+        # buf = [the estimate / 4 of this step; Y^T s]; [1, -h Gamma / 16] buf: theta_q+, log[i+1]
         log = np.empty((n + 1, p))
         log[0] = 0.25 * self.theta0
         buf = np.empty(p + ny)
@@ -348,7 +345,6 @@ class AdaptivePD(JointController):
         known4, thf_c = (0.25 * self._theta_known[cols], thf[cols]) if payload else (None, None)
         radius, inset, Tdot = self.radius, self.inset, T.dot if payload else None
         warm, near = np.zeros(5 * len(radius), bool), {}  # the projection's warm starts
-        project_physical(self.theta0, radius, near=near)  # near: at the initial estimate
         # u = [qdot + w; 4 a_r; s; the terms linear in the state] (4 nv), per step
         u = np.empty(4 * nv)
         vw, a4, s, lin = u[:nv], u[nv:2 * nv], u[2 * nv:3 * nv], u[3 * nv:]

@@ -138,12 +138,8 @@ class PinocchioPlant(ArmPlant):
             model.gravity = pin.Motion.Zero()
         self._has_damping = bool(np.any(self._D != 0.0))
         self._has_friction = bool(np.any(self._F != 0.0))
-        notes = []
-        if self._has_friction:
-            notes.append(
-                f"Coulomb friction F tanh(v / {self.friction_velocity} rad/s): an approximation "
-                "of MuJoCo's frictionloss constraint"
-            )
+        notes = [f"Coulomb friction F tanh(v / {self.friction_velocity} rad/s): an approximation "
+                 "of MuJoCo's frictionloss constraint"] if self._has_friction else []
         if integrator == "semi-implicit-euler" and self._has_damping:
             model.armature = np.asarray(model.armature) + self.dt * self._D  # (M + h D)
             notes.append("damping integrated implicitly, (M + dt D) a = f - h - D v, as MuJoCo")
