@@ -161,10 +161,8 @@ class PinocchioPlant(ArmPlant):
         return pin.aba(self._model, self._data, q, v, torque - self._losses(v)).copy()
 
     def _losses(self, v: np.ndarray) -> np.ndarray:
-        out = self._D * v
-        if self._has_friction:
-            out = out + self._F * np.tanh(v / self.friction_velocity)
-        return out
+        return self._D * v + (self._F * np.tanh(v / self.friction_velocity)
+                              if self._has_friction else 0.0)
 
     def _step(self, torque: np.ndarray) -> None:
         h = self.dt
