@@ -331,11 +331,9 @@ class AdaptivePD(JointController):
         hG16 = hG16 @ T.T if payload else hG16
         p, ny = self.theta0.size, len(hG16.T)
         # buf = [the estimate / 4 of this step; Y^T s]; [1, -h Gamma / 16] buf: theta_q+, log[i+1]
-        log = np.empty((n + 1, p))
-        log[0] = 0.25 * self.theta0
-        buf = np.empty(p + ny)
-        th, ys = buf[:p], buf[p:]
-        th[...] = log[0]
+        buf = np.concatenate([0.25 * self.theta0, np.zeros(ny)])
+        th, ys, log = buf[:p], buf[p:], np.empty((n + 1, p))
+        log[0] = th
         active = np.zeros(n, dtype=bool)
         nv, period = self.robot.nv, self.PROJECTION_PERIOD
         m4, d4, mz, dz = self._m4, self._d4, self._mz, self._dz
