@@ -227,63 +227,72 @@ class AugmentedPD(JointController):
                                  + self._hD * r_ddot)
 
     def bind(self, r, r_dot, r_ddot):
-        """The polarised RNEA pair (module docstring) and the linear terms in one product
-        w = P x, x = [q; v; c_i; r_dot_i (; -h r_i; z_i with ``ki``, augmented-pid); 4 r_ddot_i],
-        and z+ = z + h e written (clamped) into the table's next row (docs/laws.md). The losses
-        come last (the friction inverse needs the whole torque)."""
+        """The polarised RNEA pair (module docstring), the feedback in its accelerations, and the
+        linear terms in one product w = P x, x = [q; v; c_i; r_dot_i (; -h r_i; z_i with ``ki``,
+        augmented-pid); 4 r_ddot_i], and z+ = z + h e written (clamped) into the table's next row
+        (docs/laws.md). The losses come last (the friction inverse needs the whole torque)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
+        mq0.armature = np.asarray(mq0.armature) + 1.0  # R_0(q, w, a) - a: see docs/laws.md
         dq, dq0 = mq.createData(), mq0.createData()
         rq = self._at_q(r)
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
-        one, nil, zero = np.eye(nv), np.zeros((nv, nv)), np.zeros(nv)
+        one, nil = np.eye(nv), np.zeros((nv, nv))
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
-        rows = [[nil, one, nil, one], [nil, one, nil, -one], [-self._kp, -kd, one, nil]]
+        # rows: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a = -(c_i - Kp q - Kd v (- Ki z))
+        a = [self._kp, kd, -one, nil] + ([nil, ki] if ki is not None else [])
+        pad = [nil] * (len(a) - 3)  # (-h r_i, z_i,) 4 r_ddot_i
+        rows = [[nil, one, nil, one, *pad], a + [one], [nil, one, nil, -one, *pad], a + [nil]]
         ref = [self._linear_terms(r, r_dot), r_dot]
         if ki is not None:
             h = self.dt_control
             # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit
             lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(ki)
             zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
-            z_row = [h * one, nil, nil, nil, one, one]
-            # w's last blocks: z+, a slot for f / lim, z+ / zmax (zero where unbounded)
-            rows = ([row + [nil, nil] for row in rows] + [z_row, [nil] * 6]
-                    + [[b / zmax[:, None] for b in z_row]])
-            rows[2][5] = -ki
+            z_row = [h * one, nil, nil, nil, one, one, nil]
+            # w's last blocks: z+, z+ / zmax (zero where unbounded), then a slot for f / lim
+            rows += [z_row, [b / zmax[:, None] for b in z_row]]
             ref += [-h * rq, np.zeros_like(rq)]
-        P = np.vstack([np.hstack(row + [nil]) for row in rows])  # 4 r_ddot_i: read from x
+        P = np.vstack([np.hstack(row) for row in rows])
         # row i: [c_i; r_dot_i (; -h r_i; z_i); 4 r_ddot_i]: z is logged in its table
         tab = np.vstack([np.hstack(ref + [4.0 * r_ddot]), np.zeros((len(ref) + 1) * nv)])
-        x, w = np.zeros(P.shape[1]), np.empty(P.shape[0])
-        e, xref, a4, Pdot = x[:nv], x[2 * nv:], x[-nv:], P.dot
-        w_plus, w_minus, w_fb, z_next, f_lim = (w[k * nv:(k + 1) * nv] for k in range(5))
-        ratio, z_old, mul = w[4 * nv:], x[5 * nv:6 * nv], np.multiply
+        x, wb = np.zeros(P.shape[1]), np.empty(P.shape[0] + nv)
+        e, xref, w, Pdot = x[:nv], x[2 * nv:], wb[:-nv], P.dot
+        w_plus, a_plus, w_minus, a_minus, z_next = (wb[k * nv:(k + 1) * nv] for k in range(5))
+        ratio, f_lim, z_old, s0 = wb[5 * nv:], wb[-nv:], x[5 * nv:6 * nv], np.empty(())
         if ki is not None:  # z_log[i]: z_i+1
-            inv, rdot, z_log = 1.0 / lim, ratio.dot, list(tab[1:, 3 * nv:4 * nv])
+            inv, rdot, mul, z_log = 1.0 / lim, ratio.dot, np.multiply, list(tab[1:, 3 * nv:4 * nv])
 
         def law(i, q, v):
             xref[...] = tab[i]
             Pdot(x, out=w)
-            f = rnea(mq, dq, q, w_plus, a4)
-            f -= rnea(mq0, dq0, q, w_minus, zero)
-            f += w_fb
+            f = rnea(mq, dq, q, w_plus, a_plus)
+            f -= rnea(mq0, dq0, q, w_minus, a_minus)
             if extra is not None:
                 f += extra(i, q)
             if losses is not None:
                 f += losses(q, v, f)
-            if ki is not None:
-                mul(f, inv, f_lim)
-                # any |ratio| = [|f| / lim; |z+| / zmax] >= 1: a sum of squares < 1 clears them
-                # all in one product, else one pass on floats (a numpy reduction costs more)
-                if rdot(ratio) >= 1.0 and max(map(abs, ratio.tolist())) >= 1.0:
-                    # conditional integration: hold z where the limit is pushed further out
-                    hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e - rq[i]))
-                    z_next[hold] = z_old[hold]
-                    np.minimum(np.maximum(z_next, -zmax, out=z_next), zmax, out=z_next)
-                z_log[i][...] = z_next
             return f
 
-        kernel = self._state_kernel(x, law, r)
+        def pid(i, q, v):
+            xref[...] = tab[i]
+            Pdot(x, out=w)
+            f = rnea(mq, dq, q, w_plus, a_plus)
+            f -= rnea(mq0, dq0, q, w_minus, a_minus)
+            if losses is not None:
+                f += losses(q, v, f)
+            mul(f, inv, f_lim)
+            # any |ratio| = [|z+| / zmax; |f| / lim] >= 1: a sum of squares < 1 clears them
+            # all in one product, else one pass on floats (a numpy reduction costs more)
+            if rdot(ratio, s0) >= 1.0 and max(map(abs, ratio.tolist())) >= 1.0:
+                # conditional integration: hold z where the limit is pushed further out
+                hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e - rq[i]))
+                z_next[hold] = z_old[hold]
+                np.minimum(np.maximum(z_next, -zmax, out=z_next), zmax, out=z_next)
+            z_log[i][...] = z_next
+            return f
+
+        kernel = self._state_kernel(x, law if ki is None else pid, r)
         if ki is not None:
             kernel.extras = lambda m: {"integral_state": tab[:m, 3 * nv:4 * nv].copy()}
         return kernel
