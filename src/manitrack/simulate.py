@@ -111,7 +111,7 @@ def _with_realism(kernel, space, realism: Realism, rng, n: int, limit):
                 v[...] = project(q, v + nz_v[i])
         tau = law(i, q, v)
         if delay:
-            tau, prev[0] = (tau if prev[0] is None else prev[0]), tau
+            tau, prev[0] = (tau if prev[0] is None else prev[0]), tau.copy()
         return tau if limit is None else np.minimum(np.maximum(tau, low), limit)  # = np.clip
 
     if x is not None:

@@ -239,29 +239,30 @@ class AugmentedPD(JointController):
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
         one, nil = np.eye(nv), np.zeros((nv, nv))
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
-        # rows: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a = -(c_i - Kp q - Kd v (- Ki z))
-        a = [self._kp, kd, -one, nil] + ([nil, ki] if ki is not None else [])
-        pad = [nil] * (len(a) - 3)  # (-h r_i, z_i,) 4 r_ddot_i
-        rows = [[nil, one, nil, one, *pad], a + [one], [nil, one, nil, -one, *pad], a + [nil]]
-        ref = [self._linear_terms(r, r_dot), r_dot]
+        # the rows of P by its column blocks: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i and
+        # a = -(c_i - Kp q - Kd v - Ki z); x = [q; v; (f_i-1;) table row i]
+        a, x_cols, tail = {"q": self._kp, "v": kd, "c": -one}, ["q", "v"], ["c", "r_dot", "a4"]
+        ref = {"c": self._linear_terms(r, r_dot), "r_dot": r_dot, "a4": 4.0 * r_ddot}
         if ki is not None:
             h = self.dt_control
-            # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit
+            # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit: the
+            # kernel keeps zeta = z / s, s = zmax (2^40 where it is unbounded: no clamp)
             lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(ki)
             zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
-            z_row = [h * one, nil, nil, nil, one, one, nil]
-            # w's last blocks: z+, z+ / zmax (zero where unbounded), then a slot for f / lim
-            rows += [z_row, [b / zmax[:, None] for b in z_row]]
-            ref += [-h * rq, np.zeros_like(rq)]
-        P = np.vstack([np.hstack(row) for row in rows])
-        # row i: [c_i; r_dot_i (; -h r_i; z_i); 4 r_ddot_i]: z is logged in its table
-        tab = np.vstack([np.hstack(ref + [4.0 * r_ddot]), np.zeros((len(ref) + 1) * nv)])
-        x, wb = np.zeros(P.shape[1]), np.empty(P.shape[0] + nv)
-        e, xref, w, Pdot = x[:nv], x[2 * nv:], wb[:-nv], P.dot
-        w_plus, a_plus, w_minus, a_minus, z_next = (wb[k * nv:(k + 1) * nv] for k in range(5))
-        ratio, f_lim, z_old, s0 = wb[5 * nv:], wb[-nv:], x[5 * nv:6 * nv], np.empty(())
-        if ki is not None:  # z_log[i]: z_i+1
-            inv, rdot, mul, z_log = 1.0 / lim, ratio.dot, np.multiply, list(tab[1:, 3 * nv:4 * nv])
+            s, cap = (np.where(np.isfinite(zmax), b, c) for b, c in ((zmax, 2.0**40), (1, np.inf)))
+            a["zeta"] = ki * s
+            x_cols, tail = ["q", "v", "f"], ["zeta", "c", "r_dot", "r", "a4"]
+            ref.update(zeta=np.zeros_like(r_dot), r=-h * rq / s)
+        rows = [{"v": one, "r_dot": one}, {**a, "a4": one}, {"v": one, "r_dot": -one}, a]
+        if ki is not None:  # y = [f_i-1 / lim; zeta_i] and zeta+ = zeta + h (q - r_i) / s first
+            rows = [{"f": np.diag(1.0 / lim)}, {"zeta": one},
+                    {"q": np.diag(h / s), "zeta": one, "r": one}] + rows
+        P = np.vstack([np.hstack([row.get(k, nil) for k in x_cols + tail]) for row in rows])
+        tab = np.hstack([ref[k] for k in tail])
+        tab = np.vstack([tab, np.zeros(tab.shape[1])])
+        x, w, Pdot = np.zeros(P.shape[1]), np.zeros(P.shape[0]), P.dot
+        xref = x[len(x_cols) * nv:]
+        w_plus, a_plus, w_minus, a_minus = np.split(w[-4 * nv:], 4)
 
         def law(i, q, v):
             xref[...] = tab[i]
@@ -274,27 +275,37 @@ class AugmentedPD(JointController):
                 f += losses(q, v, f)
             return f
 
+        if ki is None:
+            return self._state_kernel(x, law, r)
+        f, zeta, y, zeta_next = x[2 * nv:3 * nv], x[3 * nv:4 * nv], w[:2 * nv], w[2 * nv:3 * nv]
+        ydot, zs, s0, sub = y.dot, list(tab[1:, :nv]), np.empty(()), np.subtract
+
+        def windup(i):
+            """Step i - 1's anti-windup rule on zeta_i, before its first use: hold it where |f| is
+            at its limit and e pushes it further out (the sign of e is that of zeta_i - zeta_i-1
+            wherever holding changes zeta), then the clamp |zeta| <= 1."""
+            before = tab[i - 1, :nv] if i else zeta
+            hold = (np.abs(f) >= lim) & (np.sign(f) * (zeta - before) < 0)
+            zeta[hold] = before[hold]
+            np.minimum(np.maximum(zeta, -cap, out=zeta), cap, out=zeta)
+            tab[i, :nv] = zeta
+            Pdot(x, out=w)
+
         def pid(i, q, v):
             xref[...] = tab[i]
             Pdot(x, out=w)
-            f = rnea(mq, dq, q, w_plus, a_plus)
-            f -= rnea(mq0, dq0, q, w_minus, a_minus)
+            # any |y| >= 1 (a limit reached): a sum of squares < 1 clears them all in one
+            # product, else one pass on floats (a numpy reduction costs more)
+            if ydot(y, s0) >= 1.0 and max(map(abs, y.tolist())) >= 1.0:
+                windup(i)
+            sub(rnea(mq, dq, q, w_plus, a_plus), rnea(mq0, dq0, q, w_minus, a_minus), f)
             if losses is not None:
-                f += losses(q, v, f)
-            mul(f, inv, f_lim)
-            # any |ratio| = [|z+| / zmax; |f| / lim] >= 1: a sum of squares < 1 clears them
-            # all in one product, else one pass on floats (a numpy reduction costs more)
-            if rdot(ratio, s0) >= 1.0 and max(map(abs, ratio.tolist())) >= 1.0:
-                # conditional integration: hold z where the limit is pushed further out
-                hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e - rq[i]))
-                z_next[hold] = z_old[hold]
-                np.minimum(np.maximum(z_next, -zmax, out=z_next), zmax, out=z_next)
-            z_log[i][...] = z_next
+                np.add(f, losses(q, v, f), f)
+            zs[i][...] = zeta_next
             return f
 
-        kernel = self._state_kernel(x, law if ki is None else pid, r)
-        if ki is not None:
-            kernel.extras = lambda m: {"integral_state": tab[:m, 3 * nv:4 * nv].copy()}
+        kernel = self._state_kernel(x, pid, r)
+        kernel.extras = lambda m: {"integral_state": tab[:m, :nv] * s}
         return kernel
 
     def _extra_term(self, r):
