@@ -227,21 +227,21 @@ class AugmentedPD(JointController):
                                  + self._hD * r_ddot)
 
     def bind(self, r, r_dot, r_ddot):
-        """The polarised RNEA pair (module docstring), the feedback in its accelerations, and the
-        linear terms in one product w = P x, x = [q; v; c_i; r_dot_i (; -h r_i; z_i with ``ki``,
-        augmented-pid); 4 r_ddot_i], and z+ = z + h e written (clamped) into the table's next row
-        (docs/laws.md). The losses come last (the friction inverse needs the whole torque)."""
+        """The polarised RNEA pair with the feedback in its accelerations (module docstring),
+        the pair's inputs one product w = P x on x = [q; v; (f_i-1;) table row i]; with ``ki``
+        (augmented-pid) the integral state rides in the table (docs/laws.md). The losses come
+        last (the friction inverse needs the whole torque)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
-        mq0.armature = np.asarray(mq0.armature) + 1.0  # R_0(q, w, a) - a: see docs/laws.md
+        mq0.armature = np.asarray(mq0.armature) + 1.0  # R_0 keeps its acceleration a
         dq, dq0 = mq.createData(), mq0.createData()
         rq = self._at_q(r)
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
         one, nil = np.eye(nv), np.zeros((nv, nv))
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
-        # the rows of P by its column blocks: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i and
-        # a = -(c_i - Kp q - Kd v - Ki z); x = [q; v; (f_i-1;) table row i]
-        a, x_cols, tail = {"q": self._kp, "v": kd, "c": -one}, ["q", "v"], ["c", "r_dot", "a4"]
+        # P's rows by column block: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a = Kp q + Kd v +
+        # Ki z - c_i (the feedback's negative); x = [q; v; (f_i-1;) table row i]
+        a, cols, rows = {"q": self._kp, "v": kd, "c": -one}, ["q", "v", "c", "r_dot", "a4"], []
         ref = {"c": self._linear_terms(r, r_dot), "r_dot": r_dot, "a4": 4.0 * r_ddot}
         if ki is not None:
             h = self.dt_control
@@ -250,18 +250,16 @@ class AugmentedPD(JointController):
             lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(ki)
             zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
             s, cap = (np.where(np.isfinite(zmax), b, c) for b, c in ((zmax, 2.0**40), (1, np.inf)))
-            a["zeta"] = ki * s
-            x_cols, tail = ["q", "v", "f"], ["zeta", "c", "r_dot", "r", "a4"]
+            a["zeta"], cols = ki * s, ["q", "v", "f", "c", "r", "r_dot", "a4", "zeta"]
             ref.update(zeta=np.zeros_like(r_dot), r=-h * rq / s)
-        rows = [{"v": one, "r_dot": one}, {**a, "a4": one}, {"v": one, "r_dot": -one}, a]
-        if ki is not None:  # y = [f_i-1 / lim; zeta_i] and zeta+ = zeta + h (q - r_i) / s first
-            rows = [{"f": np.diag(1.0 / lim)}, {"zeta": one},
-                    {"q": np.diag(h / s), "zeta": one, "r": one}] + rows
-        P = np.vstack([np.hstack([row.get(k, nil) for k in x_cols + tail]) for row in rows])
-        tab = np.hstack([ref[k] for k in tail])
-        tab = np.vstack([tab, np.zeros(tab.shape[1])])
-        x, w, Pdot = np.zeros(P.shape[1]), np.zeros(P.shape[0]), P.dot
-        xref = x[len(x_cols) * nv:]
+            # f_i-1 / lim, and zeta+ = zeta + h (q - r_i) / s
+            rows = [{"f": np.diag(1.0 / lim)}, {"q": np.diag(h / s), "zeta": one, "r": one}]
+        rows += [{"v": one, "r_dot": one}, {**a, "a4": one}, {"v": one, "r_dot": -one}, a]
+        P = np.vstack([np.hstack([row.get(k, nil) for k in cols]) for row in rows])
+        n_x = (2 if ki is None else 3) * nv  # x's part the law fills: [q; v (; f_i-1)]
+        tab = np.pad(np.hstack([ref[k] for k in cols[n_x // nv:]]), ((0, 1), (0, 0)))
+        buf, Pdot = np.zeros(sum(P.shape)), P.dot  # [x; w]
+        x, w, xref = buf[:P.shape[1]], buf[P.shape[1]:], buf[n_x:P.shape[1]]
         w_plus, a_plus, w_minus, a_minus = np.split(w[-4 * nv:], 4)
 
         def law(i, q, v):
@@ -269,26 +267,22 @@ class AugmentedPD(JointController):
             Pdot(x, out=w)
             f = rnea(mq, dq, q, w_plus, a_plus)
             f -= rnea(mq0, dq0, q, w_minus, a_minus)
-            if extra is not None:
-                f += extra(i, q)
-            if losses is not None:
-                f += losses(q, v, f)
-            return f
+            return f if extra is None else f + extra(i, q)
 
         if ki is None:
-            return self._state_kernel(x, law, r)
-        f, zeta, y, zeta_next = x[2 * nv:3 * nv], x[3 * nv:4 * nv], w[:2 * nv], w[2 * nv:3 * nv]
-        ydot, zs, s0, sub = y.dot, list(tab[1:, :nv]), np.empty(()), np.subtract
+            return self._state_kernel(x, law, r, losses)
+        # y = [zeta_i; f_i-1 / lim]: x's last block and w's first
+        f, zeta, y, zeta_next = x[2 * nv:n_x], x[-nv:], buf[len(x) - nv:len(x) + nv], w[nv:2 * nv]
+        ydot, zs, s0, sub = y.dot, list(tab[1:, -nv:]), np.empty(()), np.subtract
 
         def windup(i):
-            """Step i - 1's anti-windup rule on zeta_i, before its first use: hold it where |f| is
-            at its limit and e pushes it further out (the sign of e is that of zeta_i - zeta_i-1
-            wherever holding changes zeta), then the clamp |zeta| <= 1."""
-            before = tab[i - 1, :nv] if i else zeta
+            # step i - 1's rule on zeta_i before its first use: hold it where |f| is at its limit
+            # and e (the sign of zeta_i - zeta_i-1 where holding changes it) pushes further out
+            before = tab[i - 1, -nv:] if i else zeta
             hold = (np.abs(f) >= lim) & (np.sign(f) * (zeta - before) < 0)
             zeta[hold] = before[hold]
-            np.minimum(np.maximum(zeta, -cap, out=zeta), cap, out=zeta)
-            tab[i, :nv] = zeta
+            np.minimum(np.maximum(zeta, -cap, out=zeta), cap, out=zeta)  # |Ki z| <= limit
+            tab[i, -nv:] = zeta
             Pdot(x, out=w)
 
         def pid(i, q, v):
@@ -305,7 +299,7 @@ class AugmentedPD(JointController):
             return f
 
         kernel = self._state_kernel(x, pid, r)
-        kernel.extras = lambda m: {"integral_state": tab[:m, :nv] * s}
+        kernel.extras = lambda m: {"integral_state": tab[:m, -nv:] * s}
         return kernel
 
     def _extra_term(self, r):
