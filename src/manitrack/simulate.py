@@ -265,10 +265,9 @@ def simulate(
             for _ in range(k):
                 step()
 
-    # The law runs on a copy of the plant's state (x); the plant steps with the torque unchecked
-    # and the block of rows is checked every CHECK_EVERY rows: a bad torque is found there (the
-    # plants keep non-finite states, MuJoCo's auto-reset is off) and the log ends at its row.
-    # Unlogged steps (log_every > 1) have no row: their torque is checked at once.
+    # The law runs on a copy of the plant's state (x); the plant steps with the torque unchecked;
+    # every CHECK_EVERY rows the block is checked: a bad torque is found there (the plants keep
+    # non-finite states, MuJoCo's auto-reset is off). Unlogged steps' torque is checked at once.
     j = lo = 0
     i = -1
     stop: tuple[str, int] | None = None
@@ -349,9 +348,7 @@ def finish_rollout(controller, t, Q, V, r, r_dot, r_ddot, TAU, meta, extras=None
     e = space.difference_batch(r, Q)
     edot = controller.transport.velocity_error_batch(Q, V, r, r_dot)
     ef = controller.error_function
-    # an error function that is not a function of e alone (SE(3)'s trace error with a matrix
-    # position gain weighs the world-frame position error) evaluates itself on (q, r); so
-    # does task-space-pd's pulled-back end-effector error
+    # an error function not of e alone (SE(3)'s, task-space-pd's) evaluates itself on (q, r)
     phi = ef.values_at(Q, r) if hasattr(ef, "values_at") else ef.values(e)
     derived = {"e": e, "edot": edot, "phi": phi, "error": np.sqrt(np.einsum("ni,ni->n", e, e)),
                "W_total": phi + 0.5 * controller.kinetic_batch(Q, edot)}

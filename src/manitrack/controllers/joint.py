@@ -27,11 +27,13 @@ a = M^-1 (f - bias) (one ABA call).
 Fast kernels (:meth:`bind`, held equal to :meth:`torque`): with C(q, v) w = C(q, w) v =: B(v, w)
 and the polarisation identity 4 B(v, w) = B(v + w, v + w) - B(v - w, v - w),
 
-      M r_ddot + C(q, qdot) r_dot + g = R(q, qdot + r_dot, 4 r_ddot) - R_0(q, qdot - r_dot, 0)
+      R(q, qdot + r_dot, 4 r_ddot + a) - R_0(q, qdot - r_dot, a)
+          = M r_ddot + C(q, qdot) r_dot + g - a
 
-with R the RNEA of the model with every inertia / 4 (gravity x 4), R_0 the same without gravity.
-On R^n the feedback c_i - Kp q - Kd qdot is one product [-Kp, -Kd, I] x on a buffer
-x = [q; qdot; c_i] that the runner fills in place (``kernel.state_law``).
+with R the RNEA of the model with every inertia / 4 (gravity x 4), R_0 the same without gravity
+and with armature + 1 (RNEA is affine in the acceleration: M a / 4 cancels): a = -(c_i - Kp q -
+Kd qdot), the feedback's negative, makes it augmented PD's torque. The feedback is one product
+[-Kp, -Kd, I] x on a buffer x = [q; qdot; c_i] that the runner fills (``kernel.state_law``).
 """
 
 from __future__ import annotations
@@ -46,8 +48,6 @@ from manitrack.controllers.base import TrackingLaw
 from manitrack.controllers.gains import UNITS, Gains, positive
 from manitrack.errors import GainError
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
-
-Kernel = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
 
 
 class JointController(TrackingLaw):
@@ -140,7 +140,6 @@ class JointController(TrackingLaw):
         """f plus the compensated plant losses (:meth:`_make_losses`)."""
         return f if self._losses is None else f + self._losses(q, qdot, f)
 
-    # ----------------------------------------------------------------- the paper's objects
     def error(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """e = q (-) r (nv)."""
         return self.robot.difference(r, q)
@@ -151,20 +150,18 @@ class JointController(TrackingLaw):
         return np.stack([m(q) for q in qs]) if len(qs) else np.zeros((0,) * 3)
 
     def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
-        """edot^T M(q) edot at each sample, M(q) edot = RNEA(q, 0, edot) without gravity: one
-        ``rneaInParallel`` call for the whole run, no matrix formed."""
-        model = self.robot.pin_model.copy()
-        model.gravity = pin.Motion.Zero()
+        """edot^T M(q) edot at each sample, M(q) edot = 4 RNEA(q, 0, edot) of the quarter model
+        without gravity: one ``rneaInParallel`` call for the whole run, no matrix formed."""
+        model = quarter_model(self.robot.pin_model, False)  # M / 4 (x 4 below: exact)
         m_edot = rnea_batch(model, 1, edot.shape)(np.ascontiguousarray(qs), np.zeros_like(edot),
                                                  np.ascontiguousarray(edot))
-        return np.einsum("ni,ni->n", edot, m_edot)
+        return 4.0 * np.einsum("ni,ni->n", edot, m_edot)
 
     def describe(self) -> dict:
         return {"controller": self.name, "gains": self.gains.describe(),
                 "compensate_damping": self.compensate_damping, "damping_step_s": self.damping_step,
                 "compensate_friction": self.compensate_friction, "model": self.robot.inertia_note}
 
-    # ----------------------------------------------------------------- evaluation
     def _at_q(self, r):
         """The reference as the kernels' buffer sees it: x[:nv] holds q on R^n (-Kp e =
         Kp r - Kp q), e = q (-) r itself with continuous joints (the reference's part: 0)."""
@@ -175,12 +172,12 @@ class JointController(TrackingLaw):
         -Kp e - Kd edot = c_i - Kp x[:nv] - Kd qdot."""
         return np.ascontiguousarray(self._at_q(r) @ self._kp.T + r_dot @ self.gains.kd.T)
 
-    def _feedback_kernel(self, r, c, fold: bool, out) -> Kernel:
+    def _feedback_kernel(self, r, c, fold: bool, out) -> Callable:
         """The kernel ``out(q, v, c_i - Kp q - Kd v)``, the feedback one product [-Kp, -Kd, I] x
         on x = [q; v; c_i] (``fold``: -Kd - D, adding D v; other losses after ``out``)."""
         nv = self.robot.nv
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd
-        fb = np.ascontiguousarray(np.hstack([-self._kp, -kd, np.eye(nv)])).dot
+        fb = np.hstack([-self._kp, -kd, np.eye(nv)]).dot
         x = np.zeros(3 * nv)
         xc = x[2 * nv:]
 
@@ -190,7 +187,7 @@ class JointController(TrackingLaw):
 
         return self._state_kernel(x, law, r, None if fold else self._losses)
 
-    def _state_kernel(self, x, law, r, losses=None) -> Kernel:
+    def _state_kernel(self, x, law, r, losses=None) -> Callable:
         """The kernel of ``law(i, q, v)`` (+ ``losses(q, v, f)``), a law that reads x[:2 nv] =
         [q; v] ([e; v] with continuous joints, e = q (-) r_i): it fills them. On R^n
         ``kernel.state_law = (x, law)``: a runner that fills x itself skips the copies."""
@@ -227,20 +224,18 @@ class AugmentedPD(JointController):
                                  + self._hD * r_ddot)
 
     def bind(self, r, r_dot, r_ddot):
-        """The polarised RNEA pair with the feedback in its accelerations (module docstring),
-        the pair's inputs one product w = P x on x = [q; v; (f_i-1;) table row i]; with ``ki``
-        (augmented-pid) the integral state rides in the table (docs/laws.md). The losses come
-        last (the friction inverse needs the whole torque)."""
+        """The polarised RNEA pair, the feedback in its accelerations (module docstring), its
+        inputs one product w = P x, x = [q; v; (f_i-1;) table row i]; with ``ki`` the integral
+        state rides in the table (docs/laws.md). The losses come last (the friction inverse)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
         mq0.armature = np.asarray(mq0.armature) + 1.0  # R_0 keeps its acceleration a
         dq, dq0 = mq.createData(), mq0.createData()
-        rq = self._at_q(r)
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
         one, nil = np.eye(nv), np.zeros((nv, nv))
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
         # P's rows by column block: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a = Kp q + Kd v +
-        # Ki z - c_i (the feedback's negative); x = [q; v; (f_i-1;) table row i]
+        # Ki z - c_i (the feedback's negative)
         a, cols, rows = {"q": self._kp, "v": kd, "c": -one}, ["q", "v", "c", "r_dot", "a4"], []
         ref = {"c": self._linear_terms(r, r_dot), "r_dot": r_dot, "a4": 4.0 * r_ddot}
         if ki is not None:
@@ -251,7 +246,7 @@ class AugmentedPD(JointController):
             zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
             s, cap = (np.where(np.isfinite(zmax), b, c) for b, c in ((zmax, 2.0**40), (1, np.inf)))
             a["zeta"], cols = ki * s, ["q", "v", "f", "c", "r", "r_dot", "a4", "zeta"]
-            ref.update(zeta=np.zeros_like(r_dot), r=-h * rq / s)
+            ref.update(zeta=np.zeros_like(r_dot), r=-h * self._at_q(r) / s)
             # f_i-1 / lim, and zeta+ = zeta + h (q - r_i) / s
             rows = [{"f": np.diag(1.0 / lim)}, {"q": np.diag(h / s), "zeta": one, "r": one}]
         rows += [{"v": one, "r_dot": one}, {**a, "a4": one}, {"v": one, "r_dot": -one}, a]
@@ -265,8 +260,7 @@ class AugmentedPD(JointController):
         def law(i, q, v):
             xref[...] = tab[i]
             Pdot(x, out=w)
-            f = rnea(mq, dq, q, w_plus, a_plus)
-            f -= rnea(mq0, dq0, q, w_minus, a_minus)
+            f = rnea(mq, dq, q, w_plus, a_plus) - rnea(mq0, dq0, q, w_minus, a_minus)
             return f if extra is None else f + extra(i, q)
 
         if ki is None:
@@ -275,23 +269,18 @@ class AugmentedPD(JointController):
         f, zeta, y, zeta_next = x[2 * nv:n_x], x[-nv:], buf[len(x) - nv:len(x) + nv], w[nv:2 * nv]
         ydot, zs, s0, sub = y.dot, list(tab[1:, -nv:]), np.empty(()), np.subtract
 
-        def windup(i):
-            # step i - 1's rule on zeta_i before its first use: hold it where |f| is at its limit
-            # and e (the sign of zeta_i - zeta_i-1 where holding changes it) pushes further out
-            before = tab[i - 1, -nv:] if i else zeta
-            hold = (np.abs(f) >= lim) & (np.sign(f) * (zeta - before) < 0)
-            zeta[hold] = before[hold]
-            np.minimum(np.maximum(zeta, -cap, out=zeta), cap, out=zeta)  # |Ki z| <= limit
-            tab[i, -nv:] = zeta
-            Pdot(x, out=w)
-
         def pid(i, q, v):
             xref[...] = tab[i]
             Pdot(x, out=w)
-            # any |y| >= 1 (a limit reached): a sum of squares < 1 clears them all in one
-            # product, else one pass on floats (a numpy reduction costs more)
+            # any |y| >= 1 (a limit reached)? A sum of squares < 1 clears them all in one product
             if ydot(y, s0) >= 1.0 and max(map(abs, y.tolist())) >= 1.0:
-                windup(i)
+                # step i - 1's rule on zeta_i before its use: hold it where |f| is at its limit and
+                # e (the sign of zeta_i - zeta_i-1 where it matters) pushes further out; clamp
+                before = tab[i - 1, -nv:] if i else zeta
+                hold = (np.abs(f) >= lim) & (np.sign(f) * (zeta - before) < 0)
+                zeta[hold] = before[hold]
+                tab[i, -nv:] = np.minimum(np.maximum(zeta, -cap, out=zeta), cap, out=zeta)
+                Pdot(x, out=w)
             sub(rnea(mq, dq, q, w_plus, a_plus), rnea(mq0, dq0, q, w_minus, a_minus), f)
             if losses is not None:
                 np.add(f, losses(q, v, f), f)
