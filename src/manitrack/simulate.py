@@ -2,11 +2,11 @@ r"""The one closed-loop runner, for every configuration space (arms, SO(3), S^2,
 
 The law runs at the control rate on the (possibly noisy, delayed) measured state and is held
 (zero-order hold) over the plant's sub-steps; every random draw comes from the ``rng`` passed in.
-A controller gives ``space`` and ``bind(r, r_dot, r_ddot) -> kernel(i, q, v) -> torque`` on the
-reference sampled once on the control grid; a kernel MAY define ``extras(m)`` (arrays of its own
-to log) and ``state_law = (x, law)`` (a buffer whose first entries the loop fills with
-[q.ravel(), v]). The loop logs q, v and the applied torque; :func:`finish_rollout` derives the
-rest, vectorised:
+A controller gives ``space`` and ``bind(r, r_dot, r_ddot) -> kernel(i, q, v) -> torque`` (maybe
+a buffer of its own) on the reference sampled once on the control grid; a kernel MAY define
+``extras(m)`` (arrays to log) and ``state_law = (x, law)`` (a buffer whose first entries the
+loop fills with [q.ravel(), v]). The loop logs q, v and the applied torque; :func:`finish_rollout`
+derives the rest, vectorised:
 
     e = q (-) r,  edot = v - tau_(q, r) r_dot (Lemma 1),  phi = phi(e),
     W_total = phi + 1/2 <<edot, edot>> (Appendix B),  error = |e| = dist(q, r) [rad].
