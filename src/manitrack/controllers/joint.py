@@ -275,7 +275,7 @@ class AugmentedPD(JointController):
             # any |y| >= 1 (a limit reached)? A sum of squares < 1 clears them all in one product
             if ydot(y, s0) >= 1.0 and max(map(abs, y.tolist())) >= 1.0:
                 # step i - 1's rule on zeta_i before its use: hold it where |f| is at its limit and
-                # e (the sign of zeta_i - zeta_i-1 where it matters) pushes further out; clamp
+                # e (the sign of zeta_i - zeta_i-1, to rounding) pushes further out; clamp
                 before = tab[i - 1, -nv:] if i else zeta
                 hold = (np.abs(f) >= lim) & (np.sign(f) * (zeta - before) < 0)
                 zeta[hold] = before[hold]
