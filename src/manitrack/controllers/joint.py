@@ -27,13 +27,12 @@ a = M^-1 (f - bias) (one ABA call).
 Fast kernels (:meth:`bind`, held equal to :meth:`torque`): with C(q, v) w = C(q, w) v =: B(v, w)
 and the polarisation identity 4 B(v, w) = B(v + w, v + w) - B(v - w, v - w),
 
-      R(q, qdot + r_dot, 4 r_ddot + a) - R_0(q, qdot - r_dot, a)
-          = M r_ddot + C(q, qdot) r_dot + g - a
+      R(q, v + r_dot, 4 r_ddot + a) - R_0(q, v - r_dot, a) = M r_ddot + C(q, v) r_dot + g - a
 
-with R the RNEA of the model with every inertia / 4 (gravity x 4), R_0 the same without gravity
-and with armature + 1 (RNEA is affine in the acceleration: M a / 4 cancels): a = -(c_i - Kp q -
-Kd qdot), the feedback's negative, makes it augmented PD's torque. The feedback is one product
-[-Kp, -Kd, I] x on a buffer x = [q; qdot; c_i] that the runner fills (``kernel.state_law``).
+with v = qdot, R the RNEA of the model with every inertia / 4 (gravity x 4), R_0 the same
+without gravity, armature + 1 (RNEA is affine in the acceleration: M a / 4 cancels); a = -(c_i
+- Kp q - Kd v), the feedback's negative, makes it augmented PD's torque. The feedback is one
+product [-Kp, -Kd, I] x on x = [q; v; c_i] that the runner fills (``kernel.state_law``).
 """
 
 from __future__ import annotations
@@ -234,8 +233,7 @@ class AugmentedPD(JointController):
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
         one, nil = np.eye(nv), np.zeros((nv, nv))
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
-        # P's rows by column block: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a = Kp q + Kd v +
-        # Ki z - c_i (the feedback's negative)
+        # P's rows by column block: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a (+ Ki z with ki)
         a, cols, rows = {"q": self._kp, "v": kd, "c": -one}, ["q", "v", "c", "r_dot", "a4"], []
         ref = {"c": self._linear_terms(r, r_dot), "r_dot": r_dot, "a4": 4.0 * r_ddot}
         if ki is not None:
@@ -251,10 +249,9 @@ class AugmentedPD(JointController):
             rows = [{"f": np.diag(1.0 / lim)}, {"q": np.diag(h / s), "zeta": one, "r": one}]
         rows += [{"v": one, "r_dot": one}, {**a, "a4": one}, {"v": one, "r_dot": -one}, a]
         P = np.vstack([np.hstack([row.get(k, nil) for k in cols]) for row in rows])
-        n_x = (2 if ki is None else 3) * nv  # x's part the law fills: [q; v (; f_i-1)]
-        tab = np.pad(np.hstack([ref[k] for k in cols[n_x // nv:]]), ((0, 1), (0, 0)))
+        tab = np.pad(np.hstack([ref[k] for k in cols if k in ref]), ((0, 1), (0, 0)))
         buf, Pdot = np.zeros(sum(P.shape)), P.dot  # [x; w]
-        x, w, xref = buf[:P.shape[1]], buf[P.shape[1]:], buf[n_x:P.shape[1]]
+        x, w, xref = buf[:P.shape[1]], buf[P.shape[1]:], buf[P.shape[1] - tab.shape[1]:P.shape[1]]
         w_plus, a_plus, w_minus, a_minus = np.split(w[-4 * nv:], 4)
 
         def law(i, q, v):
@@ -265,8 +262,8 @@ class AugmentedPD(JointController):
 
         if ki is None:
             return self._state_kernel(x, law, r, losses)
-        # y = [zeta_i; f_i-1 / lim]: x's last block and w's first
-        f, zeta, y, zeta_next = x[2 * nv:n_x], x[-nv:], buf[len(x) - nv:len(x) + nv], w[nv:2 * nv]
+        y = buf[len(x) - nv:len(x) + nv]  # [zeta_i; f_i-1 / lim]: x's last block, w's first
+        f, zeta, zeta_next = x[2 * nv:3 * nv], x[-nv:], w[nv:2 * nv]
         ydot, zs, s0, sub = y.dot, list(tab[1:, -nv:]), np.empty(()), np.subtract
 
         def pid(i, q, v):
