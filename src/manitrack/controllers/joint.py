@@ -27,11 +27,12 @@ a = M^-1 (f - bias) (one ABA call).
 Fast kernels (:meth:`bind`, held equal to :meth:`torque`): with C(q, v) w = C(q, w) v =: B(v, w)
 and the polarisation identity 4 B(v, w) = B(v + w, v + w) - B(v - w, v - w),
 
-      M r_ddot + C(q, qdot) r_dot + g = R(q, qdot + r_dot, 4 r_ddot) - R_0(q, qdot - r_dot, 0)
+      R(q, v + r_dot, 4 r_ddot + a) - R_0(q, v - r_dot, a) = M r_ddot + C(q, v) r_dot + g - a
 
-with R the RNEA of the model with every inertia / 4 (gravity x 4), R_0 the same without gravity.
-On R^n the feedback c_i - Kp q - Kd qdot is one product [-Kp, -Kd, I] x on a buffer
-x = [q; qdot; c_i] that the runner fills in place (``kernel.state_law``).
+with v = qdot, R the RNEA of the model with every inertia / 4 (gravity x 4), R_0 the same
+without gravity, armature + 1 (RNEA is affine in the acceleration: M a / 4 cancels); a = -(c_i
+- Kp q - Kd v), the feedback's negative, makes it augmented PD's torque. The feedback is one
+product [-Kp, -Kd, I] x on x = [q; v; c_i] that the runner fills (``kernel.state_law``).
 """
 
 from __future__ import annotations
@@ -46,8 +47,6 @@ from manitrack.controllers.base import TrackingLaw
 from manitrack.controllers.gains import UNITS, Gains, positive
 from manitrack.errors import GainError
 from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
-
-Kernel = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
 
 
 class JointController(TrackingLaw):
@@ -140,7 +139,6 @@ class JointController(TrackingLaw):
         """f plus the compensated plant losses (:meth:`_make_losses`)."""
         return f if self._losses is None else f + self._losses(q, qdot, f)
 
-    # ----------------------------------------------------------------- the paper's objects
     def error(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """e = q (-) r (nv)."""
         return self.robot.difference(r, q)
@@ -151,20 +149,18 @@ class JointController(TrackingLaw):
         return np.stack([m(q) for q in qs]) if len(qs) else np.zeros((0,) * 3)
 
     def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
-        """edot^T M(q) edot at each sample, M(q) edot = RNEA(q, 0, edot) without gravity: one
-        ``rneaInParallel`` call for the whole run, no matrix formed."""
-        model = self.robot.pin_model.copy()
-        model.gravity = pin.Motion.Zero()
+        """edot^T M(q) edot at each sample, M(q) edot = 4 RNEA(q, 0, edot) of the quarter model
+        without gravity: one ``rneaInParallel`` call for the whole run, no matrix formed."""
+        model = quarter_model(self.robot.pin_model, False)  # M / 4 (x 4 below: exact)
         m_edot = rnea_batch(model, 1, edot.shape)(np.ascontiguousarray(qs), np.zeros_like(edot),
                                                  np.ascontiguousarray(edot))
-        return np.einsum("ni,ni->n", edot, m_edot)
+        return 4.0 * np.einsum("ni,ni->n", edot, m_edot)
 
     def describe(self) -> dict:
         return {"controller": self.name, "gains": self.gains.describe(),
                 "compensate_damping": self.compensate_damping, "damping_step_s": self.damping_step,
                 "compensate_friction": self.compensate_friction, "model": self.robot.inertia_note}
 
-    # ----------------------------------------------------------------- evaluation
     def _at_q(self, r):
         """The reference as the kernels' buffer sees it: x[:nv] holds q on R^n (-Kp e =
         Kp r - Kp q), e = q (-) r itself with continuous joints (the reference's part: 0)."""
@@ -175,12 +171,12 @@ class JointController(TrackingLaw):
         -Kp e - Kd edot = c_i - Kp x[:nv] - Kd qdot."""
         return np.ascontiguousarray(self._at_q(r) @ self._kp.T + r_dot @ self.gains.kd.T)
 
-    def _feedback_kernel(self, r, c, fold: bool, out) -> Kernel:
+    def _feedback_kernel(self, r, c, fold: bool, out) -> Callable:
         """The kernel ``out(q, v, c_i - Kp q - Kd v)``, the feedback one product [-Kp, -Kd, I] x
         on x = [q; v; c_i] (``fold``: -Kd - D, adding D v; other losses after ``out``)."""
         nv = self.robot.nv
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd
-        fb = np.ascontiguousarray(np.hstack([-self._kp, -kd, np.eye(nv)])).dot
+        fb = np.hstack([-self._kp, -kd, np.eye(nv)]).dot
         x = np.zeros(3 * nv)
         xc = x[2 * nv:]
 
@@ -190,7 +186,7 @@ class JointController(TrackingLaw):
 
         return self._state_kernel(x, law, r, None if fold else self._losses)
 
-    def _state_kernel(self, x, law, r, losses=None) -> Kernel:
+    def _state_kernel(self, x, law, r, losses=None) -> Callable:
         """The kernel of ``law(i, q, v)`` (+ ``losses(q, v, f)``), a law that reads x[:2 nv] =
         [q; v] ([e; v] with continuous joints, e = q (-) r_i): it fills them. On R^n
         ``kernel.state_law = (x, law)``: a runner that fills x itself skips the copies."""
@@ -227,65 +223,69 @@ class AugmentedPD(JointController):
                                  + self._hD * r_ddot)
 
     def bind(self, r, r_dot, r_ddot):
-        """The polarised RNEA pair (module docstring) and the linear terms in one product
-        w = P x, x = [q; v; c_i; r_dot_i (; -h r_i; z_i with ``ki``, augmented-pid); 4 r_ddot_i],
-        and z+ = z + h e written (clamped) into the table's next row (docs/laws.md). The losses
-        come last (the friction inverse needs the whole torque)."""
+        """The polarised RNEA pair, the feedback in its accelerations (module docstring), its
+        inputs one product w = P x, x = [q; v; (f_i-1;) table row i]; with ``ki`` the integral
+        state rides in the table (docs/laws.md). The losses come last (the friction inverse)."""
         nv, ki, fold = self.robot.nv, self.ki, self._fold
         mq, mq0 = (quarter_model(self._model, gravity) for gravity in (True, False))
+        mq0.armature = np.asarray(mq0.armature) + 1.0  # R_0 keeps its acceleration a
         dq, dq0 = mq.createData(), mq0.createData()
-        rq = self._at_q(r)
         rnea, extra, losses = pin.rnea, self._extra_term(r), None if fold else self._losses
-        one, nil, zero = np.eye(nv), np.zeros((nv, nv)), np.zeros(nv)
+        one, nil = np.eye(nv), np.zeros((nv, nv))
         kd = self.gains.kd - np.diag(self._damping) if fold else self.gains.kd  # + D v folded
-        rows = [[nil, one, nil, one], [nil, one, nil, -one], [-self._kp, -kd, one, nil]]
-        ref = [self._linear_terms(r, r_dot), r_dot]
+        # P's rows by column block: v + r_dot_i, 4 r_ddot_i + a, v - r_dot_i, a (+ Ki z with ki)
+        a, cols, rows = {"q": self._kp, "v": kd, "c": -one}, ["q", "v", "c", "r_dot", "a4"], []
+        ref = {"c": self._linear_terms(r, r_dot), "r_dot": r_dot, "a4": 4.0 * r_ddot}
         if ki is not None:
             h = self.dt_control
-            # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit
+            # the effort limits [N m] and the clamp of the integral state, |Ki z| <= limit: the
+            # kernel keeps zeta = z / s, s = zmax (2^40 where it is unbounded: no clamp)
             lim, kid = np.asarray(self.robot.effort_limit, dtype=float), np.diag(ki)
             zmax = np.where(kid > 0, lim / np.where(kid > 0, kid, 1.0), np.inf)
-            z_row = [h * one, nil, nil, nil, one, one]
-            # w's last blocks: z+, a slot for f / lim, z+ / zmax (zero where unbounded)
-            rows = ([row + [nil, nil] for row in rows] + [z_row, [nil] * 6]
-                    + [[b / zmax[:, None] for b in z_row]])
-            rows[2][5] = -ki
-            ref += [-h * rq, np.zeros_like(rq)]
-        P = np.vstack([np.hstack(row + [nil]) for row in rows])  # 4 r_ddot_i: read from x
-        # row i: [c_i; r_dot_i (; -h r_i; z_i); 4 r_ddot_i]: z is logged in its table
-        tab = np.vstack([np.hstack(ref + [4.0 * r_ddot]), np.zeros((len(ref) + 1) * nv)])
-        x, w = np.zeros(P.shape[1]), np.empty(P.shape[0])
-        e, xref, a4, Pdot = x[:nv], x[2 * nv:], x[-nv:], P.dot
-        w_plus, w_minus, w_fb, z_next, f_lim = (w[k * nv:(k + 1) * nv] for k in range(5))
-        ratio, z_old, mul = w[4 * nv:], x[5 * nv:6 * nv], np.multiply
-        if ki is not None:  # z_log[i]: z_i+1
-            inv, rdot, z_log = 1.0 / lim, ratio.dot, list(tab[1:, 3 * nv:4 * nv])
+            s, cap = (np.where(np.isfinite(zmax), b, c) for b, c in ((zmax, 2.0**40), (1, np.inf)))
+            a["zeta"], cols = ki * s, ["q", "v", "f", "c", "r", "r_dot", "a4", "zeta"]
+            ref.update(zeta=np.zeros_like(r_dot), r=-h * self._at_q(r) / s)
+            # f_i-1 / lim, and zeta+ = zeta + h (q - r_i) / s
+            rows = [{"f": np.diag(1.0 / lim)}, {"q": np.diag(h / s), "zeta": one, "r": one}]
+        rows += [{"v": one, "r_dot": one}, {**a, "a4": one}, {"v": one, "r_dot": -one}, a]
+        P = np.vstack([np.hstack([row.get(k, nil) for k in cols]) for row in rows])
+        tab = np.pad(np.hstack([ref[k] for k in cols if k in ref]), ((0, 1), (0, 0)))
+        buf, Pdot = np.zeros(sum(P.shape)), P.dot  # [x; w]
+        x, w, xref = buf[:P.shape[1]], buf[P.shape[1]:], buf[P.shape[1] - tab.shape[1]:P.shape[1]]
+        w_plus, a_plus, w_minus, a_minus = np.split(w[-4 * nv:], 4)
 
         def law(i, q, v):
             xref[...] = tab[i]
             Pdot(x, out=w)
-            f = rnea(mq, dq, q, w_plus, a4)
-            f -= rnea(mq0, dq0, q, w_minus, zero)
-            f += w_fb
-            if extra is not None:
-                f += extra(i, q)
+            f = rnea(mq, dq, q, w_plus, a_plus) - rnea(mq0, dq0, q, w_minus, a_minus)
+            return f if extra is None else f + extra(i, q)
+
+        if ki is None:
+            return self._state_kernel(x, law, r, losses)
+        y = buf[len(x) - nv:len(x) + nv]  # [zeta_i; f_i-1 / lim]: x's last block, w's first
+        f, zeta, zeta_next = x[2 * nv:3 * nv], x[-nv:], w[nv:2 * nv]
+        ydot, zs, s0, sub = y.dot, list(tab[1:, -nv:]), np.empty(()), np.subtract
+
+        def pid(i, q, v):
+            xref[...] = tab[i]
+            Pdot(x, out=w)
+            # any |y| >= 1 (a limit reached)? A sum of squares < 1 clears them all in one product
+            if ydot(y, s0) >= 1.0 and max(map(abs, y.tolist())) >= 1.0:
+                # step i - 1's rule on zeta_i before its use: hold it where |f| is at its limit and
+                # e (the sign of zeta_i - zeta_i-1, to rounding) pushes further out; clamp
+                before = tab[i - 1, -nv:] if i else zeta
+                hold = (np.abs(f) >= lim) & (np.sign(f) * (zeta - before) < 0)
+                zeta[hold] = before[hold]
+                tab[i, -nv:] = np.minimum(np.maximum(zeta, -cap, out=zeta), cap, out=zeta)
+                Pdot(x, out=w)
+            sub(rnea(mq, dq, q, w_plus, a_plus), rnea(mq0, dq0, q, w_minus, a_minus), f)
             if losses is not None:
-                f += losses(q, v, f)
-            if ki is not None:
-                mul(f, inv, f_lim)
-                # any |ratio| = [|f| / lim; |z+| / zmax] >= 1: a sum of squares < 1 clears them
-                # all in one product, else one pass on floats (a numpy reduction costs more)
-                if rdot(ratio) >= 1.0 and max(map(abs, ratio.tolist())) >= 1.0:
-                    # conditional integration: hold z where the limit is pushed further out
-                    hold = (np.abs(f) >= lim) & (np.sign(f) == -np.sign(e - rq[i]))
-                    z_next[hold] = z_old[hold]
-                    np.minimum(np.maximum(z_next, -zmax, out=z_next), zmax, out=z_next)
-                z_log[i][...] = z_next
+                np.add(f, losses(q, v, f), f)
+            zs[i][...] = zeta_next
             return f
 
-        kernel = self._state_kernel(x, law, r)
-        if ki is not None:
-            kernel.extras = lambda m: {"integral_state": tab[:m, 3 * nv:4 * nv].copy()}
+        kernel = self._state_kernel(x, pid, r)
+        kernel.extras = lambda m: {"integral_state": tab[:m, -nv:] * s}
         return kernel
 
     def _extra_term(self, r):
