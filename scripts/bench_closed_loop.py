@@ -6,6 +6,17 @@ exact model against a bare loop and the printed floors, then every law as users 
 23's targets (docs/laws.md says what each figure is). Run:
 
     python scripts/bench_closed_loop.py [--duration 5] [--repeats 5]
+
+adaptive-pd's floor is issue 23's "computed torque with its RNEA replaced by the two regressor
+calls", run as a closed loop (:class:`RegressorFloor`) beside the others: computed torque's
+kernel (its c_i copy, its feedback product, its state buffer) whose RNEA(q, qdot, u) is
+adaptive-pd's two calls on their own models and buffers, Y4 = Y_4g(q, qdot + w, 4 a) -
+Y_0(q, qdot - w, 0), with w = qdot and a = u (then Y_0 is at rest), and f = Y4 theta / 4 for the
+model's fixed theta: M u + C(q, qdot) qdot + g by the polarisation identity. The least work to
+form that torque: the feedback product's nv more rows give 2 qdot beside 4 u (no other op), the
+subtraction and the product with theta; none of adaptive-pd's own (Y^T s, the Euler step, the
+projection). The floor printed beside it is the older arithmetic one: CT's loop - one RNEA + the
+two regressor calls, each timed alone in a loop of its own (cache-warm).
 """
 
 from __future__ import annotations
@@ -21,6 +32,7 @@ from manitrack.cases.arm import Experiment, run_experiment
 from manitrack.commands.compare import REALISTIC
 from manitrack.controllers import make_controller
 from manitrack.controllers.gains import natural_frequency_gains
+from manitrack.controllers.joint import ComputedTorque, quarter_model
 from manitrack.model import load_robot
 from manitrack.plants.mujoco_plant import MujocoPlant
 from manitrack.plants.pinocchio_plant import PinocchioPlant
@@ -30,7 +42,37 @@ from manitrack.trajectories import make_reference
 LAWS = ("computed-torque", "augmented-pd", "pd-gravity", "adaptive-pd", "augmented-pid")
 TARGETS = {"realistic adaptive-pd / exact adaptive-pd": 1.5,
            "augmented-pid / computed-torque": 1.5,
-           "augmented-pd / its floor": 1.05, "adaptive-pd / its floor": 1.3}
+           "augmented-pd / its floor": 1.05, "adaptive-pd / its floor (the loop)": 1.3,
+           "adaptive-pd / its floor (arithmetic)": 1.3}
+FLOOR = "adaptive-pd floor"
+
+
+class RegressorFloor(ComputedTorque):
+    """Computed torque with its RNEA replaced by adaptive-pd's two regressor calls (the module
+    docstring): the same torque on a model with no armature and no losses (the exact UR5)."""
+
+    name = FLOOR
+
+    def bind(self, r, r_dot, r_ddot):
+        nv, model = self.robot.nv, self.robot.pin_model
+        c = np.ascontiguousarray(r_ddot + self._linear_terms(r, r_dot))  # as computed torque
+        (m4, d4), (mz, dz) = ((m, m.createData()) for m in (quarter_model(model, g)
+                                                            for g in (True, False)))
+        theta_q = 0.25 * np.concatenate([model.inertias[j].toDynamicParameters()
+                                         for j in range(1, model.njoints)])
+        reg, zero, u, x = pin.computeJointTorqueRegressor, np.zeros(nv), *np.zeros((2, 3 * nv))
+        fb = np.hstack([-self._kp, -self.gains.kd, np.eye(nv)])  # computed torque's u = fb x
+        Pdot = np.ascontiguousarray(np.vstack([np.eye(nv, 3 * nv, nv) * 2.0, 4.0 * fb])).dot
+        vw, a4, s, xc = u[:nv], u[nv:2 * nv], u[2 * nv:], x[2 * nv:]  # [2 qdot; 4 u; 0]
+
+        def law(i, q, v):
+            xc[...] = c[i]
+            Pdot(x, out=u[:2 * nv])
+            Y4 = reg(m4, d4, q, vw, a4)
+            Y4 -= reg(mz, dz, q, s, zero)
+            return Y4.dot(theta_q)
+
+        return self._state_kernel(x, law, r, self._losses)
 
 
 def bare_loop(plant, q0, v0, torques) -> float:
@@ -74,11 +116,15 @@ def exact_model(robot, args) -> None:
     controllers = {name: make_controller(name, robot, natural_frequency_gains(
         robot, 20.0, 1.0, units="acceleration" if name == "computed-torque" else "torque"))
         for name in LAWS}
+    controllers[FLOOR] = RegressorFloor(robot, natural_frequency_gains(robot, 20.0, 1.0,
+                                                                       units="acceleration"))
     for plant in (MujocoPlant(robot, dt=1e-3, urdf_dynamics=False),
                   PinocchioPlant(robot, dt=1e-3, urdf_dynamics=False)):
         ro = simulate(plant, controllers["computed-torque"], ref, duration=args.duration)
         n, torques, q0, v0 = len(ro), np.array(ro.torque), ro.q[0], ro.v[0]
         qs, vs = np.array(ro.q), np.array(ro.v)
+        gap = np.abs(np.array(simulate(plant, controllers[FLOOR], ref, duration=args.duration).q)
+                     - qs).max()
         times: dict[str, list[float]] = {k: [] for k in ("bare", "rnea", "reg", *controllers)}
         for _ in range(args.repeats):  # the floor's calls timed in the same minutes as the loops
             for k, t in zip(("rnea", "reg"), model_calls(robot, qs, vs), strict=True):
@@ -95,11 +141,14 @@ def exact_model(robot, args) -> None:
                 print(f"  {k:24s} {us:6.2f} us/step = {us / st['bare']:.2f}x bare")
             ct, bare = st["computed-torque"], st["bare"]
             apd_floor = (bare + 2 * rnea) / (bare + rnea)
+            floor, arith = st[FLOOR], ct - rnea + reg
             print(f"  floors: augmented-pd (step + 2 RNEA) / (step + RNEA) = {apd_floor:.2f}x "
-                  f"CT; adaptive-pd (CT - RNEA {rnea:.2f} + 2 regressors {reg:.2f} us) = "
-                  f"{(ct - rnea + reg) / ct:.2f}x CT")
+                  f"CT; adaptive-pd: the loop {floor:.2f} us = {floor / ct:.2f}x CT (its q "
+                  f"{gap:.1e} rad from CT's), arithmetic (CT - RNEA {rnea:.2f} + 2 regressors "
+                  f"{reg:.2f} us) {arith:.2f} us = {arith / ct:.2f}x CT")
             print(verdict("augmented-pd / its floor", st["augmented-pd"] / ct / apd_floor))
-            print(verdict("adaptive-pd / its floor", st["adaptive-pd"] / (ct - rnea + reg)))
+            for name, us in (("the loop", floor), ("arithmetic", arith)):
+                print(verdict(f"adaptive-pd / its floor ({name})", st["adaptive-pd"] / us))
             print(verdict("augmented-pid / computed-torque", st["augmented-pid"] / ct))
 
 
