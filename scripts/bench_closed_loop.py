@@ -63,11 +63,11 @@ class RegressorFloor(ComputedTorque):
         reg, zero, u, x = pin.computeJointTorqueRegressor, np.zeros(nv), *np.zeros((2, 3 * nv))
         fb = np.hstack([-self._kp, -self.gains.kd, np.eye(nv)])  # computed torque's u = fb x
         Pdot = np.ascontiguousarray(np.vstack([np.eye(nv, 3 * nv, nv) * 2.0, 4.0 * fb])).dot
-        vw, a4, s, xc = u[:nv], u[nv:2 * nv], u[2 * nv:], x[2 * nv:]  # [2 qdot; 4 u; 0]
+        vw, a4, s, va, xc = u[:nv], u[nv:2 * nv], u[2 * nv:], u[:2 * nv], x[2 * nv:]  # [2v; 4u; 0]
 
         def law(i, q, v):
             xc[...] = c[i]
-            Pdot(x, out=u[:2 * nv])
+            Pdot(x, out=va)
             Y4 = reg(m4, d4, q, vw, a4)
             Y4 -= reg(mz, dz, q, s, zero)
             return Y4.dot(theta_q)
