@@ -13,11 +13,9 @@ time of their one thread (steadier under load: other jobs do not count). Two bas
 * ``bare_mj_step_us``: the issue's floor, a bare serial ``mujoco.mj_step`` loop in Python over
   the same runs one after another (each run's own model, payload included), replaying the
   torques the lockstep loop applied (the trajectory is the lockstep one, bit for bit), timed
-  interleaved with the loops it bounds, over the whole runs (a single 15 ms run's loop against
-  5 s ones, as this script timed it first, catches undisturbed slices of a loaded machine);
+  interleaved with the loops it bounds, over the whole runs;
 * ``bare_mj_rollout_us``: a stricter floor, the same steps in C (``mujoco.rollout`` on one
-  MjData), with no interpreter between steps (as in the lockstep loop, whose ``Batch.step``
-  steps every simulation in one call; the Python loop adds about 0.4 us a step);
+  MjData), with no interpreter between steps (as ``Batch.step`` steps every simulation);
 * ``batch_ct_us_1thread``, ``batch_apd_us_1thread``: the lockstep loop (``run_group``), 1 thread;
   ``batch_step_us`` / ``batch_rnea_us``: its two kernels alone (``Batch.step`` of every
   simulation, one ``rneaInParallel`` column): augmented PD needs one RNEA column more than
@@ -33,32 +31,28 @@ same chunks of the runs in every figure, start-up of workers excluded):
 * ``batch_ct_chunks_us_2workers`` = ``batch_ct_us_2threads``: the local engine, ``--workers 2``
   (two forked worker processes, each running whole chunks lockstep on one thread);
 * ``batch_ct_chunks_cpu_us_1worker`` / ``_2workers``: the same in CPU time of every process
-  (the sweep's and its workers'): the work, whatever cores the machine's other jobs leave; on
-  two free cores, 2 workers take about half their CPU figure in wall time;
+  (the sweep's and its workers'): the work, whatever cores the machine's other jobs leave;
 * ``ray_ct_us_2workers``: the Ray engine (``run_chunks_on_ray``) on a local 2-CPU instance in
   steady state: start-up (``ray.init``, worker processes, imports, the robot) excluded by
   warming both workers first; the instance stays up for all the repeats, and its chunks are
-  timed in each repeat, interleaved with the local engine's (one figure timed once, after the
-  others, read 1.01 to 1.29 x the 2-worker figure on the same quiet machine).
+  timed in each repeat, interleaved with the local engine's.
 
-*One chunk against the whole batch, one thread, this process* (the 2-worker target's cause,
-measurable on a loaded machine): ``chunk_ct_us_1thread``, the last chunk of the runs run whole
-(``run_chunk``: preparing, the loop, Rollouts, metrics, rows; references warm, as in a worker
-after its first chunk), and ``chunk_loop_ct_us_1thread``, its lockstep loop alone. On two free
-cores 2 workers take about half the whole-chunk figure, so the issue's 0.55x needs
-``chunk_ct_us_1thread / batch_ct_us_1thread`` <= 1.1 (``two_workers_ideal_over_batch``: half of
-it, in CPU time).
+*The same work on one thread and on two workers*: ``batch_ct_us_2threads`` times whole chunks
+(preparing, the loop, Rollouts, metrics, rows) while ``batch_ct_us_1thread`` times the loop
+alone, so the issue's ratio of the two charges the workers with work the one thread is not
+timed doing. ``batch_ct_whole_us_1thread`` is all the runs as one chunk run whole on one thread
+(``run_chunk``, references warm): ``targets`` gives the 0.55 bound on both bases.
+``chunk_ct_us_1thread`` is the last chunk run whole the same way and
+``chunk_loop_ct_us_1thread`` its loop alone: on two free cores 2 workers take about half the
+whole-chunk figure (``two_workers_ideal_over_batch``: half of it over the batch loop, CPU time).
 
 And ``batch_ct_loop_us_2threads_omp_passive`` / ``_active``: the lockstep loop on 2 threads
 (``Batch.step`` and ``rneaInParallel`` threaded, in a subprocess each, 64 runs of 0.5 s) with
 OpenMP's wait policy passive (manitrack's default, see ``manitrack._omp``) or left active;
 ``growth``: the lockstep loop (1 thread) for 16, 64, 256 and 1024 runs (``--growth``).
 
-``targets`` gives each of the issue's ratios, on one basis each, its bound and PASS or MISS:
-``batch_ct_us_1thread / bare_mj_step_us`` and ``batch_apd_us_1thread / batch_ct_us_1thread``
-(loop only, also in CPU time), ``batch_ct_us_2threads / batch_ct_chunks_us_1worker`` and
-``ray_ct_us_2workers / batch_ct_us_2threads`` (whole chunks, wall time: with 2 workers on a
-2-core machine, only as good as the cores the other jobs leave free).
+``targets`` gives each of the issue's ratios, its bound and PASS or MISS (those of 2 workers in
+wall time: only as good as the cores the machine's other jobs leave free).
 
 Run:  python scripts/bench_sweep.py --json   (add --no-ray without Ray; smaller --runs to try)
 """
@@ -274,6 +268,10 @@ TARGETS = (  # the issue's bounds: (name, numerator, denominator, bound), one ba
      "batch_ct_chunks_us_1worker", 0.6),
     ("chunks: ray_2workers / batch_ct_2threads (2 workers)", "ray_ct_us_2workers",
      "batch_ct_us_2threads", 1.2),
+    ("2 workers / batch_ct_1thread (whole chunks / the loop alone)", "batch_ct_us_2threads",
+     "batch_ct_us_1thread", 0.55),
+    ("2 workers / batch_ct_whole_1thread (the same work)", "batch_ct_us_2threads",
+     "batch_ct_whole_us_1thread", 0.55),
 )
 OTHER_RATIOS = (  # measured, no target
     ("loop: serial_ct / bare", "serial_ct_us", "bare_mj_step_us"),
@@ -319,7 +317,7 @@ def main() -> None:
     fig.update(serial_us(ct[:args.serial_runs]))
     keys = ("batch_ct_us_1thread", "batch_apd_us_1thread", "bare_mj_step_us",
             "bare_mj_rollout_us", "batch_ct_chunks_us_1worker", "batch_ct_chunks_us_2workers",
-            "chunk_ct_us_1thread", "chunk_loop_ct_us_1thread")
+            "chunk_ct_us_1thread", "chunk_loop_ct_us_1thread", "batch_ct_whole_us_1thread")
     times: dict[str, list[float]] = {k: [] for k in keys}
     cpu: dict[str, list[float]] = {k: [] for k in keys}
     torques = None
@@ -341,12 +339,14 @@ def main() -> None:
             cpu["bare_mj_step_us"].append(cpu_us)
             times["bare_mj_rollout_us"].append(c_wall)
             cpu["bare_mj_rollout_us"].append(c_cpu)
-            last = chunks(ct_spec)[-1]  # a chunk run whole, then its loop alone
-            t0, c0 = time.perf_counter(), time.thread_time()
-            run_chunk(ct_sweep, last)
-            per = 1e6 / (len(last) * steps(ct[0]))
-            times["chunk_ct_us_1thread"].append((time.perf_counter() - t0) * per)
-            cpu["chunk_ct_us_1thread"].append((time.thread_time() - c0) * per)
+            for key, idx in (("chunk_ct_us_1thread", chunks(ct_spec)[-1]),  # runs whole
+                             ("batch_ct_whole_us_1thread", list(range(args.runs)))):
+                t0, c0 = time.perf_counter(), time.thread_time()
+                run_chunk(ct_sweep, idx)
+                per = 1e6 / (len(idx) * steps(ct[0]))
+                times[key].append((time.perf_counter() - t0) * per)
+                cpu[key].append((time.thread_time() - c0) * per)
+            last = chunks(ct_spec)[-1]  # the last chunk's loop alone
             wall, cpu_us, _ = lockstep_us([ct[i] for i in last])
             times["chunk_loop_ct_us_1thread"].append(wall)
             cpu["chunk_loop_ct_us_1thread"].append(cpu_us)

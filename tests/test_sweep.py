@@ -529,10 +529,11 @@ def test_bench_sweep_script_runs(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     figures = json.loads(proc.stdout)
     for key in ("bare_mj_step_us", "bare_mj_rollout_us", "serial_ct_us", "batch_ct_us_1thread",
-                "batch_ct_us_2threads", "batch_apd_us_1thread", "batch_ct_chunks_us_1worker"):
+                "batch_ct_us_2threads", "batch_apd_us_1thread", "batch_ct_chunks_us_1worker",
+                "batch_ct_whole_us_1thread"):
         assert figures[key] > 0, key
-    # every target is computed, on one basis: the 2-worker figure against 1 worker's chunks
-    assert len(figures["targets"]) == 5 and all(t["verdict"] in ("PASS", "MISS")
+    # every target is computed (the 2-worker bound on two bases: the loop, the same work)
+    assert len(figures["targets"]) == 7 and all(t["verdict"] in ("PASS", "MISS")
                                                 for t in figures["targets"])
     assert figures["batch_ct_us_2threads"] == figures["batch_ct_chunks_us_2workers"]
     assert [g["runs"] for g in figures["growth"]] == [4, 8]
