@@ -201,11 +201,11 @@ def run_group(exps: list[Experiment], setups: list[Setup], *, threads: int = 1,
                 "diverged": reason[j] is not None, "reason": reason[j], "wall_time_s": wall,
                 "cpu_time_s": cpu, "controller_config": s.controllers[law].describe(),
                 "effort_limit": meta_robot["effort_limit"]}
-        ref = sampled[id(s.reference)]  # the run's reference: sliced, not copied (shared)
-        cols = [X[:m] if X.ndim == 2 else np.ascontiguousarray(X[:m, j])
+        ref = sampled[id(s.reference)]  # the run's columns: views of the log (not gathered)
+        cols = [X[:m] if X.ndim == 2 else X[:m, j]  # and of the shared reference samples
                 for X in (Q, V, ref.r, ref.r_dot, ref.r_ddot, TAU, EE)]
-        for a in (*cols, ee := ee_ref[id(s.reference)][:m]):  # final (ee: a view, shared):
-            a.setflags(write=False)  # the Rollout keeps them uncopied
+        for a in (*cols, ee := ee_ref[id(s.reference)][:m]):  # final: the Rollout keeps them
+            a.setflags(write=False)  # uncopied
         ro = finish_rollout(s.controllers[law], t[:m], *cols[:6], meta=meta,
                             ee=(cols[6], ee) if k == 1 else None)
         if hasattr(s.reference, "task_arrays"):  # an end-effector reference: its frame
