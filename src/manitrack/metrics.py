@@ -44,24 +44,29 @@ FLOOR_FACTOR = 10.0  # ... or to 10 x its floor, whichever comes first
 
 
 # ---------------------------------------------------------------------- time averages
-def _rms(t: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """sqrt of the trapezoidal time average of x2 (N,) or (k, N) (already squared, time last:
-    the trapezoid's weights, summing to 1, in one dot product); one sample is its own average."""
-    if t.size == 1:
-        return np.sqrt(x2[..., 0])
-    return np.sqrt(x2 @ np.convolve(np.diff(t), [0.5, 0.5]) / (t[-1] - t[0]))
+def _rms(x2: np.ndarray, w: tuple[np.ndarray, float]) -> np.ndarray:
+    """sqrt of the time average of x2 (N,) or (k, N) (already squared, time last), w =
+    (the trapezoid's weights on the grid, their sum); one sample is its own average."""
+    return np.sqrt(x2 @ w[0] / w[1])
 
 
-def _final(t: np.ndarray) -> np.ndarray:
-    """The samples of the last FINAL_FRACTION of the run (at least the last one)."""
-    return t >= t[-1] - FINAL_FRACTION * (t[-1] - t[0])
+def _windows(t: np.ndarray, transient: float = 0.0) -> dict[str, tuple]:
+    """(samples, weights) of the whole run, of its part after the transient and of its last
+    FINAL_FRACTION (at least the last sample), as slices (t is increasing)."""
+    out = {}
+    for key, start in (("", t[0]), ("_after_transient", t[0] + transient),
+                       ("final", t[-1] - FINAL_FRACTION * (t[-1] - t[0]))):
+        s = t[int(np.searchsorted(t, start)):]
+        out[key] = (slice(t.size - s.size, None), (np.ones(1), 1.0) if s.size == 1 else
+                    (np.convolve(np.diff(s), [0.5, 0.5]), float(s[-1] - s[0])))
+    return out
 
 
 def time_rms(t: np.ndarray, x: np.ndarray, *, final: bool = False) -> float:
     """RMS(x) over the run (module docstring), or over its last 5% with ``final``."""
     t, x = np.asarray(t, float), np.asarray(x, float)
-    sel = _final(t) if final else slice(None)
-    return float(_rms(t[sel], x[sel] ** 2))
+    sel, w = _windows(t)["final" if final else ""]
+    return float(_rms(x[sel] ** 2, w))
 
 
 # ---------------------------------------------------------------------- exponential fit
@@ -81,8 +86,7 @@ class ExponentialFit:
 
 
 def _no_fit(reason: str, floor: float = float("nan")) -> ExponentialFit:
-    nan = float("nan")
-    return ExponentialFit(nan, nan, (nan, nan), reason, None, floor)
+    return ExponentialFit(np.nan, np.nan, (np.nan, np.nan), reason, None, floor)
 
 
 def _line_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -183,17 +187,14 @@ def fit_exponential_rate(
 
 # ---------------------------------------------------------------------- rollout checks
 def _effort_limits(rollout: Rollout, nv: int, effort_limit: Any) -> tuple[np.ndarray | None, str]:
-    if effort_limit is not None:
-        lim = np.asarray(effort_limit, dtype=float)
-        lim = np.full(nv, float(lim)) if lim.ndim == 0 else lim
-        source = "parameter"
-    else:
-        raw = rollout.meta.get("effort_limit") or (rollout.meta.get("robot") or {}).get(
-            "effort_limit")
-        if raw is None:
-            return None, "no effort limits (none in rollout.meta, none passed)"
-        lim = np.array([np.inf if x is None else float(x) for x in raw], dtype=float)
-        source = "rollout.meta (the plant's effort limits)"
+    raw = rollout.meta.get("effort_limit") or (rollout.meta.get("robot") or {}).get(
+        "effort_limit")
+    if effort_limit is None and raw is None:
+        return None, "no effort limits (none in rollout.meta, none passed)"
+    source = "parameter" if effort_limit is not None else "rollout.meta (the plant's effort limits)"
+    lim = (np.asarray(effort_limit, dtype=float) if effort_limit is not None
+           else np.array([np.inf if x is None else float(x) for x in raw], dtype=float))
+    lim = np.full(nv, float(lim)) if lim.ndim == 0 else lim
     if lim.shape != (nv,):
         raise ResultsError(f"effort limits have shape {lim.shape}, expected ({nv},): one per "
                            f"joint ({source})")
@@ -238,8 +239,7 @@ def compute_metrics(
             f"phi {phi.shape} (N,)")
     nv = e.shape[1]
     T = float(t[-1] - t[0])
-    if transient is None:
-        transient = min(1.0, 0.2 * T)
+    transient = min(1.0, 0.2 * T) if transient is None else transient
     try:
         transient = float(transient)
     except (TypeError, ValueError) as exc:
@@ -263,23 +263,24 @@ def compute_metrics(
     # errors: |e| = dist(q, r), the logged ``error``
     e_norm = (np.asarray(rollout.error, dtype=float) if "error" in rollout.arrays
               else np.linalg.norm(e, axis=1))
-    after, final = t >= t[0] + transient, _final(t)
-    abs_e, tau = np.abs(e).T.copy(), tau.T.copy()  # (nv, N): reductions over time along rows
-    for window, sel in (("", slice(None)), ("_after_transient", after)):
+    win = _windows(t, transient)
+    (after, w_after), (final, w_final), w = win["_after_transient"], win["final"], win[""][1]
+    abs_e, tau = np.abs(e.T, order="C"), tau.T.copy()  # (nv, N): reductions along rows
+    for window, (sel, ws) in list(win.items())[:2]:
         for unit, x, number in (("rad", e_norm, float), ("per_dof_rad", abs_e, _floats)):
-            out[f"rms_error{window}_{unit}"] = number(_rms(t[sel], x[..., sel] ** 2))
+            out[f"rms_error{window}_{unit}"] = number(_rms(x[..., sel] ** 2, ws))
             out[f"max_error{window}_{unit}"] = number(np.max(x[..., sel], axis=-1))
-    out["final_error_rad"] = float(_rms(t[final], e_norm[final] ** 2))
+    out["final_error_rad"] = float(_rms(e_norm[final] ** 2, w_final))
     out["final_window_s"] = [float(t[final][0]), float(t[-1])]
     out["last_error_rad"] = float(e_norm[-1])
 
-    # end effector
+    # end effector (the difference time last: a sum over its 3 rows)
     a = rollout.arrays
     has_ee = "ee_pos" in a and "ee_pos_ref" in a
-    d = (np.linalg.norm(np.asarray(a["ee_pos"]) - np.asarray(a["ee_pos_ref"]), axis=1)
+    d = (np.sqrt(np.sum((np.asarray(a["ee_pos"]) - a["ee_pos_ref"]).T ** 2, axis=0))
          if has_ee else np.full(t.size, np.nan))
-    out.update(ee_rms_error_m=float(_rms(t, d**2)), ee_max_error_m=float(np.max(d)),
-               ee_rms_error_after_transient_m=float(_rms(t[after], d[after] ** 2)),
+    out.update(ee_rms_error_m=float(_rms(d**2, w)), ee_max_error_m=float(np.max(d)),
+               ee_rms_error_after_transient_m=float(_rms(d[after] ** 2, w_after)),
                ee_note=None if has_ee else "the rollout has no ee_pos / ee_pos_ref arrays")
     if "ee_quat_ref" in a:  # a run along an end-effector reference: its pose errors
         missing = [k for k in ("ee_pos", "ee_pos_ref", "ee_quat") if k not in a]
@@ -288,9 +289,9 @@ def compute_metrics(
         rot = np.degrees(quaternion_angle(np.asarray(a["ee_quat_ref"], float),
                                           np.asarray(a["ee_quat"], float)))
         for name, x, unit in (("position", 1e3 * d, "mm"), ("orientation", rot, "deg")):
-            out[f"ee_rms_{name}_error_{unit}"] = float(_rms(t, x**2))
+            out[f"ee_rms_{name}_error_{unit}"] = float(_rms(x**2, w))
             out[f"ee_max_{name}_error_after_transient_{unit}"] = float(np.max(x[after]))
-            out[f"ee_final_{name}_error_{unit}"] = float(_rms(t[final], x[final] ** 2))
+            out[f"ee_final_{name}_error_{unit}"] = float(_rms(x[final] ** 2, w_final))
 
     # convergence rate of W_total (phi where a rollout has no W_total)
     W = np.asarray(rollout.W_total, dtype=float) if "W_total" in rollout.arrays else phi
@@ -301,16 +302,17 @@ def compute_metrics(
                W_total_floor=float(fit.floor), phi_initial=float(phi[0]))
 
     # torques
-    out["torque_rms_Nm"] = float(_rms(t, np.sum(tau**2, axis=0)))
-    out["torque_peak_Nm"] = float(np.max(np.abs(tau)))
-    out["torque_rms_per_joint_Nm"] = _floats(_rms(t, tau**2))
-    out["torque_peak_per_joint_Nm"] = _floats(np.max(np.abs(tau), axis=1))
+    tau2, abs_tau = tau**2, np.abs(tau)
+    out["torque_rms_Nm"] = float(_rms(np.sum(tau2, axis=0), w))
+    out["torque_peak_Nm"] = float(np.max(abs_tau))
+    out["torque_rms_per_joint_Nm"] = _floats(_rms(tau2, w))
+    out["torque_peak_per_joint_Nm"] = _floats(np.max(abs_tau, axis=1))
     if lim is None:
         out["saturated_fraction"] = float("nan")
         out["saturated_fraction_per_joint"] = [float("nan")] * nv
         out["saturation_note"] = lim_source
     else:
-        sat = np.abs(tau) >= lim[:, None] * (1.0 - SATURATION_RTOL)
+        sat = abs_tau >= lim[:, None] * (1.0 - SATURATION_RTOL)
         out["saturated_fraction"] = float(np.mean(np.any(sat, axis=0)))
         out["saturated_fraction_per_joint"] = _floats(np.mean(sat, axis=1))
         out["saturation_note"] = f"effort limits from {lim_source}"

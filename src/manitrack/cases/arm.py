@@ -366,9 +366,8 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
                 f"robot {list(robot.joint_names)}: give a model of the same arm")
         exp = dataclasses.replace(exp, inertia_scale=1.0)  # recorded as applied: not at all
     rng = np.random.default_rng(exp.seed)
-    key = (exp.urdf or exp.robot, exp.package_dirs, exp.fixed_base, exp.typical_losses,
-           exp.trajectory, repr(exp.trajectory_params), exp.duration, exp.dt_control,
-           exp.retime, exp.check_limits)  # what the reference and its limit check depend on
+    key = (*where, exp.typical_losses, exp.trajectory, repr(exp.trajectory_params), exp.duration,
+           exp.dt_control, exp.retime, exp.check_limits)  # what the reference and its check use
     hit = shared.get(key)
     if hit is None:
         state = rng.bit_generator.state
