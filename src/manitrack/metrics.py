@@ -45,8 +45,7 @@ FLOOR_FACTOR = 10.0  # ... or to 10 x its floor, whichever comes first
 
 # ---------------------------------------------------------------------- time averages
 def _rms(x2: np.ndarray, w: tuple[np.ndarray, float]) -> np.ndarray:
-    """sqrt of the time average of x2 (N,) or (k, N) (already squared, time last), w =
-    (the trapezoid's weights on the grid, their sum); one sample is its own average."""
+    """sqrt of the time average of x2 (N,) or (k, N), squared, time last, with weights w."""
     return np.sqrt(x2 @ w[0] / w[1])
 
 
@@ -107,8 +106,7 @@ def fit_exponential_rate(
     (fewer than 3 samples, no decade of decay before the floor, a growing W); bad input raises
     :class:`~manitrack.errors.ResultsError`.
     """
-    t = np.asarray(t, dtype=float)
-    W = np.asarray(W, dtype=float)
+    t, W = np.asarray(t, dtype=float), np.asarray(W, dtype=float)
     if t.ndim != 1 or W.shape != t.shape:
         raise ResultsError(f"t {t.shape} and W {W.shape} must be 1-D arrays of the same length")
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):

@@ -63,10 +63,9 @@ def _cell(v: Any) -> Any:
 def _row(run: Run, engine: str, note: str | None, metrics: dict | None,
          error: str | None) -> dict[str, Any]:
     """A run's row: index, law, every experiment field, the swept values, then its outcome."""
-    exp = {f.name: getattr(run.experiment, f.name) for f in dataclasses.fields(run.experiment)
-           if f.name != "controllers"}
+    exp = {f.name: getattr(run.experiment, f.name) for f in dataclasses.fields(run.experiment)}
     row = {"run": run.index, "law": run.law,
-           **{k: _cell(v) for k, v in {**exp, **run.point}.items()},
+           **{k: _cell(v) for k, v in {**exp, **run.point}.items() if k != "controllers"},
            "engine": engine, "engine_note": note}
     if metrics is None:
         return {**row, "status": "failed", "error": error}
