@@ -6,7 +6,8 @@ one-hinge model), ``deps_core_s`` / ``deps_s`` (importing the libraries), ``impo
 ``--html``), ``sim_s`` (its runs' ``wall_time_s``), ``sweep_wall_s`` / ``sweep_run_s``
 (``examples/robustness_sweep.toml``) and ``adaptive_realistic_over_exact``. Targets in units:
 ``import_s <= deps_core_s + 0.5``, ``compare_s <= deps_s + sim_s + 5``,
-``compare_html_s <= compare_s + 5``. Run:
+``compare_html_s <= compare_s + 5``, ``sweep_wall_s <= 1.5 sweep_run_s + deps_s + 5`` and
+``adaptive_realistic_over_exact <= 1.5``. Run:
 
     python scripts/bench_e2e.py [--json] [--repeats 1]
 """
@@ -92,16 +93,22 @@ def measure(repeats: int) -> dict:
         fig["sim_s"] = sum(r["wall_time_s"] for r in runs(scratch / "c"))
         fig["compare_html_s"] = timed([*compare, "--out", str(scratch / "h"), "--html"], repeats,
                                       "compare_html_s")
-        # adaptive-pd alone both ways, so that both runs share the plotting process's start
-        alone = manitrack("compare", "--robot", "ur5", "--controllers", "adaptive-pd")
-        timed([*alone, "--out", str(scratch / "e")], 1, "adaptive_exact_s")
-        timed([*alone, "--realistic", "--out", str(scratch / "r")], 1, "adaptive_realistic_s")
-        fig["adaptive_realistic_over_exact"] = (per_step(scratch / "r", "adaptive-pd")
-                                                / per_step(scratch / "e", "adaptive-pd"))
+        # adaptive-pd alone both ways (both runs share the plotting process's start),
+        # alternating, the best per step of each (one run's 5,000 steps scatter under load)
+        alone = manitrack("compare", "--robot", "ur5", "--controllers", "adaptive-pd",
+                          "--overwrite")
+        best = {"exact": [], "realistic": []}
+        for _ in range(repeats):
+            for way, steps in best.items():
+                flags = ["--realistic"] if way == "realistic" else []
+                timed([*alone, *flags, "--out", str(scratch / way)], 1, f"adaptive_{way}_s")
+                steps.append(per_step(scratch / way, "adaptive-pd"))
+        fig["adaptive_realistic_over_exact"] = min(best["realistic"]) / min(best["exact"])
         sweep = scratch / "s"
         fig["sweep_wall_s"] = timed(manitrack("sweep", "examples/robustness_sweep.toml", "--out",
-                                              str(sweep), "--no-progress"), 1, "sweep_wall_s")
-        summary = json.loads((sweep / "summary.json").read_text())
+                                              str(sweep), "--no-progress", "--overwrite"),
+                                    repeats, "sweep_wall_s")
+        summary = json.loads((sweep / "summary.json").read_text())  # the last run's
         fig["sweep_run_s"] = summary.get("run_time_s", summary["wall_time_s"])
     unit = fig["unit_s"]
     units = {k.removesuffix("_s") + "_units": v / unit for k, v in fig.items()
@@ -112,6 +119,9 @@ def measure(repeats: int) -> dict:
             fig["compare_s"] <= fig["deps_s"] + fig["sim_s"] + 5 * unit,
         "compare_html_s <= compare_s + 5 units":
             fig["compare_html_s"] <= fig["compare_s"] + 5 * unit,
+        "sweep_wall_s <= 1.5 sweep_run_s + deps_s + 5 units":
+            fig["sweep_wall_s"] <= 1.5 * fig["sweep_run_s"] + fig["deps_s"] + 5 * unit,
+        "adaptive_realistic_over_exact <= 1.5": fig["adaptive_realistic_over_exact"] <= 1.5,
     }
     return {"figures": fig, "in_units": units, "cpu_s": dict(CPU),  # less disturbed by load
             "manitrack_compare_overhead_cpu_units":
