@@ -308,7 +308,7 @@ def test_gradient_matches_finite_differences_through_integrate(case, seed, at_bo
     for _ in range(2):
         xi = case.tangent(rng, q)
         h = _step(case, d, np.linalg.norm(xi))
-        fd = _derivative(lambda s: case.error.value(case.space.integrate(q, s * xi), r), h)
+        fd = _derivative(lambda s, xi=xi: case.error.value(case.space.integrate(q, s * xi), r), h)
         tol = _fd_tolerance(case, q, r, h, np.linalg.norm(g) * np.linalg.norm(xi))
         assert abs(fd - g @ xi) <= tol, (d, fd, g @ xi, tol)
 
