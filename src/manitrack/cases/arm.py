@@ -391,17 +391,21 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
     for name in exp.controllers:
         cls = CONTROLLERS[name]
         given = exp.gains.get(name, {"kp": exp.kp, "kd": exp.kd})  # per law, else shared
-        if given["kp"] is not None:  # explicit gains (one value broadcasts)
+        # gains of no run's model (given ones, omega_n^2 I and 2 zeta omega_n I) are made once
+        gkey = (cls.gain_units, ctrl_robot.joint_names, repr(given), exp.omega_n, exp.zeta)
+        if (g := shared.get(gkey)) is None and given["kp"] is not None:  # given: scalars broadcast
             kp, kd = (np.asarray(given[k], float) for k in ("kp", "kd"))
-            g = Gains(kp[0] if kp.size == 1 else kp, kd[0] if kd.size == 1 else kd,
-                      cls.gain_units, ctrl_robot.joint_names)
-        else:  # omega_n, zeta (their defaults when not given)
+            g = shared[gkey] = Gains(kp[0] if kp.size == 1 else kp, kd[0] if kd.size == 1
+                                     else kd, cls.gain_units, ctrl_robot.joint_names)
+        elif g is None:  # omega_n, zeta (their defaults when not given)
             omega_n = DEFAULT_OMEGA_N if exp.omega_n is None else exp.omega_n
             zeta = DEFAULT_ZETA if exp.zeta is None else exp.zeta
             # M + h D when the laws invert the plant's implicit damping (docs/experiments.md)
             g = natural_frequency_gains(ctrl_robot, omega_n, zeta, units=cls.gain_units,
                                         armature=damping_step(exp) * ctrl_robot.damping
                                         if exp.compensate_damping else 0.0)
+            if cls.gain_units == "acceleration":
+                shared[gkey] = g
         auto = name == "augmented-pid" and exp.ki is None and exp.integral_rate is None
         note = ""
         while True:

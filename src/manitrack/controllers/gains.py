@@ -6,10 +6,6 @@ Two unit conventions, because the two laws place the gains differently:
   and Kd [N m s / rad] (Theorem 4.1, eq. 5.1).
 * ``"acceleration"`` gains (computed torque, Remark 11): u = r_ddot - Kp e - Kd edot, with
   Kp [1/s^2] and Kd [1/s]; the torque is M(q) u + C(q, qdot) qdot + g(q).
-
-:func:`natural_frequency_gains` turns one (omega_n [rad/s], zeta) setting into gains that are
-sensible on every joint of every arm (acceleration gains omega_n^2 I, 2 zeta omega_n I; torque
-gains the same scaled by the inertia at a nominal configuration).
 """
 
 from __future__ import annotations
