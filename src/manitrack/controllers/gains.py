@@ -223,7 +223,8 @@ def check_discrete_stability(
         kp, kd = gains.kp, gains.kd
         dc = Dc if compensate else np.zeros(n)
         if gains.units == "acceleration":
-            m_hat = np.stack([ctrl.mass_matrix(q) for q in qs]) + np.diag(damping_step * dc)
+            m_hat = mass if ctrl is robot else np.stack([ctrl.mass_matrix(q) for q in qs])
+            m_hat = m_hat + np.diag(damping_step * dc)  # (one M(q) stack: the same model)
             kp, kd = m_hat @ kp, m_hat @ kd  # f = M_hat u: torque gains M_hat Kp, M_hat Kd
         return mass, kp, kd - np.diag(dc)
 
@@ -271,11 +272,10 @@ def check_discrete_stability(
             stable = bool(np.all(rho_at(qs, ki_scale=mid) < 1.0))
             lo, hi = (mid, hi) if stable else (lo, mid)
         ki_max = lo
-        K = np.asarray(ki)
-        rates = np.diag(K) / np.diag(kp_w)  # Ki = rate x Kp: the default's form
+        rates = np.diag(ki) / np.diag(kp_w)  # Ki = rate x Kp: the default's form
         rate = (f"--integral-rate below about {lo * rates[0]:.3g} 1/s"
                 if np.allclose(rates, rates[0]) else f"Ki below about {lo:.2f} x this one")
-        cause = (f"the integral gain Ki = {K[j, j]:.3g} N m/(rad s) destabilises the loop "
+        cause = (f"the integral gain Ki = {np.diag(ki)[j]:.3g} N m/(rad s) destabilises the loop "
                  f"(on that joint alone, Routh-Hurwitz for M e^(3) + Kd e'' + Kp e' + Ki e = 0 "
                  f"bounds it by Kp Kd / M = {kp_t * kd_t / m_eff:.3g}; the joints couple "
                  f"through M(q)): the loop is stable up to {lo:.2f} x this Ki. Use {rate}, "
