@@ -226,3 +226,18 @@ def test_augmented_pid_default_rate_fits_every_arm(name):
     with pytest.raises(GainError, match="integral gain Ki"):
         prepare(dataclasses.replace(exp, integral_rate=2.1 * rate))
     prepare(dataclasses.replace(exp, integral_rate=1.9 * rate))
+
+
+def test_prepare_makes_the_gains_of_no_runs_model_once():
+    """With a sweep's shared dict, acceleration gains from omega_n and given gains are one Gains
+    for runs whose models differ (inertia scale, payload); torque gains from omega_n are each
+    run's own (diag M(q_home) of its controller's model)."""
+    shared, base = {}, Experiment(controllers=("computed-torque", "augmented-pd"), duration=0.5)
+    a, b = (prepare(dataclasses.replace(base, inertia_scale=s, payload=p), shared)
+            for s, p in ((1.0, 0.0), (1.2, 1.0)))
+    assert a.gains["computed-torque"] is b.gains["computed-torque"]
+    assert not np.array_equal(a.gains["augmented-pd"].kp, b.gains["augmented-pd"].kp)
+    given = Experiment(controllers=("pd-gravity",), kp=(50.0,), kd=(5.0,), duration=0.5)
+    c, d = (prepare(dataclasses.replace(given, inertia_scale=s), shared) for s in (1.0, 0.9))
+    assert c.gains["pd-gravity"] is d.gains["pd-gravity"]
+    assert np.all(np.diag(c.gains["pd-gravity"].kp) == 50.0)
