@@ -393,7 +393,8 @@ def prepare(exp: Experiment, shared: dict | None = None) -> Setup:
         given = exp.gains.get(name, {"kp": exp.kp, "kd": exp.kd})  # per law, else shared
         # gains of no run's model (given ones, omega_n^2 I and 2 zeta omega_n I) are made once
         gkey = (cls.gain_units, ctrl_robot.joint_names, repr(given), exp.omega_n, exp.zeta)
-        if (g := shared.get(gkey)) is None and given["kp"] is not None:  # given: scalars broadcast
+        g = shared.get(gkey)
+        if g is None and given["kp"] is not None:  # explicit gains (one value broadcasts)
             kp, kd = (np.asarray(given[k], float) for k in ("kp", "kd"))
             g = shared[gkey] = Gains(kp[0] if kp.size == 1 else kp, kd[0] if kd.size == 1
                                      else kd, cls.gain_units, ctrl_robot.joint_names)

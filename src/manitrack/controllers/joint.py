@@ -149,12 +149,13 @@ class JointController(TrackingLaw):
         return np.stack([m(q) for q in qs]) if len(qs) else np.zeros((0,) * 3)
 
     def kinetic_batch(self, qs: np.ndarray, edot: np.ndarray) -> np.ndarray:
-        """edot^T M(q) edot at each sample, M(q) edot = 4 RNEA(q, 0, edot) of the quarter model
-        without gravity: one ``rneaInParallel`` call for the whole run, no matrix formed."""
-        model = quarter_model(self.robot.pin_model, False)  # M / 4 (x 4 below: exact)
+        """edot^T M(q) edot at each sample, M(q) edot = RNEA(q, 0, edot) without gravity: one
+        ``rneaInParallel`` call for the whole run, no matrix formed."""
+        model = self.robot.pin_model.copy()
+        model.gravity = pin.Motion.Zero()
         m_edot = rnea_batch(model, 1, edot.shape)(np.ascontiguousarray(qs), np.zeros_like(edot),
                                                  np.ascontiguousarray(edot))
-        return 4.0 * np.einsum("ni,ni->n", edot, m_edot)
+        return np.einsum("ni,ni->n", edot, m_edot)
 
     def describe(self) -> dict:
         return {"controller": self.name, "gains": self.gains.describe(),

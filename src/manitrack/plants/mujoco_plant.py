@@ -121,14 +121,16 @@ class MujocoPlant(MujocoEngine, ArmPlant):
         self._hold(*((d.qpos, d.qvel) if self._identity  # else: Pinocchio's order (_sync)
                      else (np.zeros(self.nq), np.zeros(self.nv))))
 
-        notes = [*self.mjcf.notes, *(note for on, note in (  # the notes that apply
-            (self.payload_kg, f"payload: {self.payload_kg} kg point mass at {robot.ee_frame!r}"),
-            (True, "URDF effort limits are not applied (torques enter through qfrc_applied)"),
-            (robot.inertia_note != "as in the URDF", "built from the URDF file, so the model's "
-             f"modified inertias ({robot.inertia_note}) are NOT in this plant: it simulates the "
-             "URDF's robot"),
-            (not joint_limits, "joint position limits off (joint_limits=False), as in "
-             "PinocchioPlant")) if on)]
+        notes = list(self.mjcf.notes)
+        if self.payload_kg:
+            notes.append(f"payload: {self.payload_kg} kg point mass at {robot.ee_frame!r}")
+        notes.append("URDF effort limits are not applied (torques enter through qfrc_applied)")
+        if robot.inertia_note != "as in the URDF":
+            notes.append(f"built from the URDF file, so the model's modified inertias "
+                         f"({robot.inertia_note}) are NOT in this plant: it simulates the URDF's "
+                         "robot")
+        if not joint_limits:
+            notes.append("joint position limits off (joint_limits=False), as in PinocchioPlant")
         self.applied = self._applied(
             "mujoco", m.dof_damping[self._dof], m.dof_frictionloss[self._dof],
             m.dof_armature[self._dof], joint_limits=self.joint_limits,
@@ -266,6 +268,7 @@ def add_payload(model: mujoco.MjModel, robot: RobotModel, mass: float) -> None:
     w, R = np.linalg.eigh(body.inertia)
     if np.linalg.det(R) < 0:
         R[:, 0] = -R[:, 0]
-    for field, value in (("mass", body.mass), ("ipos", body.lever), ("inertia", w),
-                         ("iquat", matrix_to_quat(R))):  # the body's model fields, body_*
-        getattr(model, f"body_{field}")[b] = value
+    model.body_mass[b] = body.mass
+    model.body_ipos[b] = body.lever
+    model.body_inertia[b] = w
+    model.body_iquat[b] = matrix_to_quat(R)
