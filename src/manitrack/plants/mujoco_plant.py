@@ -26,8 +26,11 @@ from manitrack.plants.base import MujocoEngine
 from manitrack.plants.mjcf import MjcfBuild, build_mjcf
 from manitrack.plants.pinocchio_plant import ArmPlant
 
-INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
-               for name in ("euler", "implicitfast", "rk4")}
+INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+}
 
 # MuJoCo's warnings go to the console only, not to MUJOCO_LOG.TXT in the user's folder
 _log = mujoco.MjLogConfig.get()
