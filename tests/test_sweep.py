@@ -291,6 +291,17 @@ def test_workers_are_processes_and_give_the_one_process_table(tmp_path, monkeypa
                                               output.chunk_fingerprint(spec, plan[k]))[0])
 
 
+def test_workers_inherit_pyplot():
+    """The workers, which draw a sweep's plots, inherit matplotlib.pyplot imported once before
+    they are forked (not once each, two cores importing it three times while the plots wait)."""
+    code = ("import sys\nfrom manitrack.sweep import engine, run\n"
+            "def has():\n    return 'matplotlib.pyplot' in sys.modules\n"
+            "assert not has()\npool = run.worker_pool(2, 2, engine.Sweep('none', []))\n"
+            "print(sorted({pool.submit(has).result() for _ in range(4)}))\npool.shutdown()\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.split() == ["[True]"], out.stderr[-2000:]
+
+
 def _thread_counts() -> list[int]:
     from threadpoolctl import threadpool_info
 

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from manitrack.errors import ConfigurationError
+from manitrack.report import pyplot
 from manitrack.results import HOLDER, Claim, claim, write_errors, write_summary
 from manitrack.rollout import write_json_atomic
 from manitrack.sweep import output
@@ -189,6 +190,7 @@ def worker_pool(workers: int, n_tasks: int, sweep: Sweep):
     if workers < 2 or n_tasks < 2:
         return None
     gc.collect()  # a worker inherits no garbage (a Ray client's, freed in a fork, crashes it)
+    pyplot()  # imported once, here: the workers that draw the sweep's plots inherit it
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
                                initializer=_worker_init, initargs=(os.getpid(), sweep))
     pool.submit(int).result()  # a forking pool starts all its workers on the first task
