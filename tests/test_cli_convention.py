@@ -123,6 +123,24 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"manitrack {manitrack.__version__}"
 
 
+def test_the_program_exits_without_the_last_collections(monkeypatch):
+    """The script runs main() and freezes the heap before exiting with its code, so that the
+    interpreter's exit skips collecting every loaded module's objects (about 0.2 s a command)."""
+    import gc
+    import tomllib
+
+    from manitrack import cli
+
+    calls = []
+    monkeypatch.setattr(cli, "main", lambda: calls.append("main") or 3)
+    monkeypatch.setattr(gc, "freeze", lambda: calls.append("freeze"))
+    with pytest.raises(SystemExit) as stop:
+        cli.run()
+    assert calls == ["main", "freeze"] and stop.value.code == 3
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert project["project"]["scripts"]["manitrack"] == "manitrack.cli:run"
+
+
 def test_shared_options_have_one_form_everywhere():
     subs = _subcommands()
     for name in ("run", "compare", "attitude", "pointing", "pose", "sweep"):

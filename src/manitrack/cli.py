@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import importlib
 import os
 import signal
@@ -91,5 +92,15 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def run() -> None:
+    """The program (the ``manitrack`` script, ``python -m manitrack.cli``): :func:`main`, then
+    exit without the interpreter's last garbage collections over every module a command loaded
+    (``gc.freeze``: about 0.2 s of a command's exit with numpy, scipy, MuJoCo, Pinocchio and
+    matplotlib loaded); exit handlers still run and files are closed by their ``with`` blocks."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
