@@ -94,11 +94,12 @@ def measure(repeats: int) -> dict:
         fig["compare_html_s"] = timed([*compare, "--out", str(scratch / "h"), "--html"], repeats,
                                       "compare_html_s")
         # adaptive-pd alone both ways (both runs share the plotting process's start),
-        # alternating, the best per step of each (one run's 5,000 steps scatter under load)
+        # alternating, the best per step of each of at least 5 (one run's 5,000 steps, 0.1 s,
+        # scatter under load: 0.90 to 1.69 from 3 each, at load 1.3 to 2.1)
         alone = manitrack("compare", "--robot", "ur5", "--controllers", "adaptive-pd",
                           "--overwrite")
         best = {"exact": [], "realistic": []}
-        for _ in range(repeats):
+        for _ in range(max(repeats, 5)):
             for way, steps in best.items():
                 flags = ["--realistic"] if way == "realistic" else []
                 timed([*alone, *flags, "--out", str(scratch / way)], 1, f"adaptive_{way}_s")
