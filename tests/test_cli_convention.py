@@ -127,6 +127,7 @@ def test_the_program_exits_without_the_last_collections(monkeypatch):
     """The script runs main() and freezes the heap before exiting with its code, so that the
     interpreter's exit skips collecting every loaded module's objects (about 0.2 s a command)."""
     import gc
+
     import tomllib
 
     from manitrack import cli

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import manitrack
@@ -14,6 +16,18 @@ def test_every_name_in___all___resolves():
     missing = [name for name in manitrack.__all__ if not hasattr(manitrack, name)]
     assert missing == []
     assert len(set(manitrack.__all__)) == len(manitrack.__all__)
+
+
+def test_import_loads_each_name_on_first_use():
+    """``import manitrack`` loads numpy only; a name brings its module (Experiment: Pinocchio);
+    ``simulate`` stays the function after its module is imported, and subpackages resolve."""
+    code = ("import sys, manitrack\nheavy = ('pinocchio', 'mujoco', 'scipy', 'matplotlib')\n"
+            "print([m for m in heavy if m in sys.modules])\nmanitrack.Experiment\n"
+            "import manitrack.simulate\nprint([m for m in heavy[:1] if m in sys.modules], "
+            "callable(manitrack.simulate), manitrack.geometry.se3.SE3 is manitrack.SE3)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.split("\n")[:2] == ["[]", "['pinocchio'] True True"], out
 
 
 def test_readme_python_example_runs(tmp_path, monkeypatch):

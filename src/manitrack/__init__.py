@@ -5,63 +5,72 @@ laws built from an error function and a transport map (Theorem 4.1), on robot ar
 Pinocchio dynamics and a MuJoCo plant), rigid-body attitude (SO(3)), pointing (S^2) and the
 pose of a free rigid body (SE(3); its error functions and transports in manitrack.geometry.se3).
 
-The public surface is the names below; everything else is reachable through its module.
+The public surface is the names below, each imported from its module on first use (PEP 562:
+``import manitrack`` loads numpy only); everything else is reachable through its module.
 """
 
+import importlib
+
 from manitrack import _omp  # noqa: F401 - first: OpenMP's wait policy, before pinocchio loads
-from manitrack.cases.arm import Experiment, run_experiment
-from manitrack.controllers import make_controller
-from manitrack.controllers.adaptive import AdaptivePD, AugmentedPID
-from manitrack.controllers.attitude import AttitudeController
-from manitrack.controllers.gains import Gains, check_discrete_stability, natural_frequency_gains
-from manitrack.controllers.joint import AugmentedPD, ComputedTorque, PDGravity
-from manitrack.controllers.pointing import PointingController, lemma2_condition
-from manitrack.controllers.pose import PoseController
-from manitrack.controllers.task_space import TaskSpacePD
-from manitrack.errors import DivergenceError, ManitrackError
-from manitrack.geometry.base import ConfigurationSpace, ErrorFunction, TransportMap
-from manitrack.geometry.euclidean import IdentityTransport, JointSpace, JointSpaceError
-from manitrack.geometry.s2 import S2, HalfSquaredDistance, SphereTransport
-from manitrack.geometry.se3 import SE3
-from manitrack.geometry.so3 import SO3, ScaledAngleError, TauL, TauR, TraceError
-from manitrack.metrics import compute_metrics
-from manitrack.model import RobotModel, load_robot
-from manitrack.plants.free_body import MujocoFreeBody, NumpyFreeBody, spatial_inertia
-from manitrack.plants.mujoco_plant import MujocoPlant
-from manitrack.plants.pinocchio_plant import PinocchioPlant
-from manitrack.plants.rigid_body import MujocoRigidBody, NumpyRigidBody
-from manitrack.plants.sphere import MujocoSphere, NumpySphere
-from manitrack.rollout import Rollout
-from manitrack.simulate import Realism, simulate
-from manitrack.trajectories import check_limits, make_reference
-from manitrack.trajectories.attitude import AttitudeReference, attitude_reference
-from manitrack.trajectories.ee import EETrajectory, make_ee_reference
-from manitrack.trajectories.pose import PoseReference, pose_reference
-from manitrack.trajectories.sphere import SphereReference, sphere_reference
+from manitrack.simulate import Realism, simulate  # at once: "simulate" also names a module
 
 __version__ = "0.2.0"
 
-__all__ = [
+#: each public name's module, imported when the name is first used
+_WHERE = {
     # the paper's ingredients (Sections 3, 5, 6, 7)
-    "ConfigurationSpace", "JointSpace", "SO3", "S2", "SE3",
-    "ErrorFunction", "TransportMap", "JointSpaceError", "IdentityTransport",
-    "TraceError", "ScaledAngleError", "TauL", "TauR", "HalfSquaredDistance", "SphereTransport",
+    "manitrack.geometry.base": ("ConfigurationSpace", "ErrorFunction", "TransportMap"),
+    "manitrack.geometry.euclidean": ("JointSpace", "JointSpaceError", "IdentityTransport"),
+    "manitrack.geometry.so3": ("SO3", "TraceError", "ScaledAngleError", "TauL", "TauR"),
+    "manitrack.geometry.s2": ("S2", "HalfSquaredDistance", "SphereTransport"),
+    "manitrack.geometry.se3": ("SE3",),
     # arms: models, plants, laws, references, runner, metrics
-    "RobotModel", "load_robot", "MujocoPlant", "PinocchioPlant",
-    "Gains", "natural_frequency_gains", "check_discrete_stability",
-    "AugmentedPD", "ComputedTorque", "PDGravity", "AdaptivePD", "AugmentedPID", "make_controller",
-    "make_reference", "check_limits", "Realism", "simulate", "Rollout", "compute_metrics",
+    "manitrack.model": ("RobotModel", "load_robot"),
+    "manitrack.plants.mujoco_plant": ("MujocoPlant",),
+    "manitrack.plants.pinocchio_plant": ("PinocchioPlant",),
+    "manitrack.controllers.gains": ("Gains", "natural_frequency_gains",
+                                    "check_discrete_stability"),
+    "manitrack.controllers.joint": ("AugmentedPD", "ComputedTorque", "PDGravity"),
+    "manitrack.controllers.adaptive": ("AdaptivePD", "AugmentedPID"),
+    "manitrack.controllers": ("make_controller",),
+    "manitrack.trajectories": ("make_reference", "check_limits"),
+    "manitrack.rollout": ("Rollout",),
+    "manitrack.metrics": ("compute_metrics",),
     # end-effector tasks: pose paths turned into joints by IK, and the task-space law
-    "EETrajectory", "make_ee_reference", "TaskSpacePD",
-    "Experiment", "run_experiment",
+    "manitrack.trajectories.ee": ("EETrajectory", "make_ee_reference"),
+    "manitrack.controllers.task_space": ("TaskSpacePD",),
+    "manitrack.cases.arm": ("Experiment", "run_experiment"),
     # SO(3) attitude (Section 6) and S^2 pointing (Section 7)
-    "AttitudeController", "AttitudeReference", "attitude_reference", "NumpyRigidBody",
-    "MujocoRigidBody", "PointingController", "lemma2_condition", "SphereReference",
-    "sphere_reference", "NumpySphere", "MujocoSphere",
+    "manitrack.controllers.attitude": ("AttitudeController",),
+    "manitrack.trajectories.attitude": ("AttitudeReference", "attitude_reference"),
+    "manitrack.plants.rigid_body": ("NumpyRigidBody", "MujocoRigidBody"),
+    "manitrack.controllers.pointing": ("PointingController", "lemma2_condition"),
+    "manitrack.trajectories.sphere": ("SphereReference", "sphere_reference"),
+    "manitrack.plants.sphere": ("NumpySphere", "MujocoSphere"),
     # SE(3) pose of a free rigid body
-    "PoseController", "PoseReference", "pose_reference", "NumpyFreeBody", "MujocoFreeBody",
-    "spatial_inertia",
+    "manitrack.controllers.pose": ("PoseController",),
+    "manitrack.trajectories.pose": ("PoseReference", "pose_reference"),
+    "manitrack.plants.free_body": ("NumpyFreeBody", "MujocoFreeBody", "spatial_inertia"),
     # errors
-    "ManitrackError", "DivergenceError",
-    "__version__",
-]
+    "manitrack.errors": ("ManitrackError", "DivergenceError"),
+}
+_MODULE = {name: module for module, names in _WHERE.items() for name in names}
+__all__ = [*_MODULE, "Realism", "simulate", "__version__"]
+
+
+def __getattr__(name: str):
+    """A public name from its module, or a subpackage (``manitrack.geometry``), imported now."""
+    if name in _MODULE:
+        value = globals()[name] = getattr(importlib.import_module(_MODULE[name]), name)
+        return value
+    if not name.startswith("__"):
+        try:
+            return importlib.import_module(f"manitrack.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"manitrack.{name}":
+                raise
+    raise AttributeError(f"module 'manitrack' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
