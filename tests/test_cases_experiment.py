@@ -64,13 +64,15 @@ def test_curved_config_file_flags_win_and_unknown_keys_are_named(tmp_path, capsy
     assert not (tmp_path / "never").exists()
 
 
-def test_the_attitude_example_sweep_is_the_attitude_command_at_each_point(tmp_path, no_plots):
+def test_the_attitude_example_sweep_is_the_attitude_command_at_each_point(tmp_path, no_plots,
+                                                                           capsys):
     spec = load_sweep(REPO / "examples" / "attitude_sweep.toml")
     assert spec.case == "attitude" and spec.laws == ("trace+tau_R",) and spec.n_runs == 12
     assert spec.axes == ["initial_error_deg", "stiffness"] and spec.units["stiffness"] == "N m/rad"
     out = tmp_path / "sweep"
     assert main(["sweep", str(REPO / "examples" / "attitude_sweep.toml"), "--out", str(out),
                  "--no-progress"]) == 0
+    assert ": 12 runs (1 law), engine local" in capsys.readouterr().err
     with open(out / "table.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 12 and {r["status"] for r in rows} == {"ok"}

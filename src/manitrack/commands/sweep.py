@@ -53,7 +53,8 @@ def main(args) -> int:
         args.unsaved = (f"the chunks done are kept in {out}/: finish them with manitrack sweep "
                         f"{args.sweep} --out {out} --resume")
         if not args.json:
-            print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} laws), "
+            print(f"manitrack sweep: {spec.name}: {spec.n_runs} runs ({len(spec.laws)} law"
+                  f"{'s' * (len(spec.laws) != 1)}), "
                   f"engine {args.engine}, into {out}/"
                   + (f" ({wanted} holds results)" if out != wanted else ""), file=sys.stderr)
         with _stdout_to_stderr() if args.json else contextlib.nullcontext():
