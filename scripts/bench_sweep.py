@@ -20,7 +20,7 @@ time of their one thread (steadier under load: other jobs do not count). Two bas
   ``batch_step_us`` / ``batch_rnea_us``: its two kernels alone (``Batch.step`` of every
   simulation, one ``rneaInParallel`` column): augmented PD needs one RNEA column more than
   computed torque (C(q, qdot) r_dot by polarisation), so ``apd_floor`` =
-  (step + 2 rnea) / (step + rnea) bounds its ratio from below;
+  (step + 2 rnea) / (step + rnea) bounds its ratio from below (target: at most 1.05 x it);
 * ``serial_ct_us``: the serial runner (``manitrack.simulate``), its loop only, ``--serial-runs``
   runs; ``serial_ct_total_us`` with setup, rollout and metrics.
 
@@ -258,12 +258,13 @@ def omp_loop_us(policy: str, runs: int, duration: float) -> float | None:
 
 TARGETS = (  # the issue's bounds: (name, numerator, denominator, bound), one basis each
     ("loop: batch_ct_1thread / bare", "batch_ct_us_1thread", "bare_mj_step_us", 1.6),
-    ("loop: batch_apd_1thread / batch_ct_1thread", "batch_apd_us_1thread", "batch_ct_us_1thread",
-     1.2),
+    # augmented PD's loop over its floor (issue 23: replaces "at most 1.2 x computed torque's")
+    ("loop: batch_apd_1thread / its floor (batch_ct_1thread x apd_floor)", "batch_apd_us_1thread",
+     "batch_apd_floor_us", 1.05),
     ("loop, CPU time: batch_ct_1thread / bare", "batch_ct_cpu_us_1thread", "bare_mj_step_cpu_us",
      1.6),
-    ("loop, CPU time: batch_apd_1thread / batch_ct_1thread", "batch_apd_cpu_us_1thread",
-     "batch_ct_cpu_us_1thread", 1.2),
+    ("loop, CPU time: batch_apd_1thread / its floor", "batch_apd_cpu_us_1thread",
+     "batch_apd_floor_cpu_us", 1.05),
     ("chunks: batch_ct_2threads (2 workers) / 1 worker", "batch_ct_us_2threads",
      "batch_ct_chunks_us_1worker", 0.6),
     ("chunks: ray_2workers / batch_ct_2threads (2 workers)", "ray_ct_us_2workers",
@@ -364,6 +365,8 @@ def main() -> None:
     fig.update(kernels_us(ct))
     fig["apd_floor"] = ((fig["batch_step_us"] + 2 * fig["batch_rnea_us"])
                         / (fig["batch_step_us"] + fig["batch_rnea_us"]))
+    for k in ("", "_cpu"):  # augmented PD's floor [us per run-step]: computed torque's x apd_floor
+        fig[f"batch_apd_floor{k}_us"] = fig[f"batch_ct{k}_us_1thread"] * fig["apd_floor"]
     for policy in ("passive", "active"):
         fig[f"batch_ct_loop_us_2threads_omp_{policy}"] = omp_loop_us(
             policy, min(args.runs, 64), min(args.duration, 0.5))
