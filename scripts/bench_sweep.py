@@ -340,14 +340,14 @@ def main() -> None:
             cpu["bare_mj_step_us"].append(cpu_us)
             times["bare_mj_rollout_us"].append(c_wall)
             cpu["bare_mj_rollout_us"].append(c_cpu)
-            for key, idx in (("chunk_ct_us_1thread", chunks(ct_spec)[-1]),  # runs whole
+            last = chunks(ct_spec)[-1]  # run whole, then its loop alone
+            for key, idx in (("chunk_ct_us_1thread", last),
                              ("batch_ct_whole_us_1thread", list(range(args.runs)))):
                 t0, c0 = time.perf_counter(), time.thread_time()
                 run_chunk(ct_sweep, idx)
                 per = 1e6 / (len(idx) * steps(ct[0]))
                 times[key].append((time.perf_counter() - t0) * per)
                 cpu[key].append((time.thread_time() - c0) * per)
-            last = chunks(ct_spec)[-1]  # the last chunk's loop alone
             wall, cpu_us, _ = lockstep_us([ct[i] for i in last])
             times["chunk_loop_ct_us_1thread"].append(wall)
             cpu["chunk_loop_ct_us_1thread"].append(cpu_us)
