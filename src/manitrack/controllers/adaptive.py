@@ -122,18 +122,19 @@ def project_physical(theta: np.ndarray, radius: np.ndarray, gamma: np.ndarray | 
         gaps[:, 0] = w[:, 0]
         np.subtract(bodies[:, 0] * rho2, bodies @ _TRACE_ROW, out=gaps[:, 1])
         if it == 0:
+            sphere = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW  # (k, 10): d_b = sphere_b th_b
             if gaps.min() >= 0.0:  # every body inside: nothing below is needed
                 if near is not None and gaps.min() > 0 and (active is None or not active.any()):
                     Wb, K = U.transpose(0, 2, 1) / np.sqrt(w)[:, :, None], np.zeros((k, 17, k, 10))
                     K[at, :16, at] = np.einsum("bij,bkl->bikjl", Wb, Wb).reshape(k, 16, 16) @ _L
-                    K[at, 16, at] = (rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW) / gaps[:, 1:]
+                    K[at, 16, at] = sphere / gaps[:, 1:]
                     near.update(K=K.reshape(17 * k, k * N_BODY), base=theta.copy())
                 return theta, False  # (near's rows above: E_b's, then d_b's change)
             # each gap made relative, (k, 2): by |m| [kg] (at least 1e-6) and |m| rho^2 [kg m^2]
             den = np.maximum(np.abs(bodies[:, :1]), 1e-6) * np.stack([np.ones(k), rho2], axis=1)
             lift = np.zeros((k, 1), bool)  # the bodies found outside: each is lifted to the inset
             rows = np.zeros((5, k, k, N_BODY))  # per body: u_j^T J u_j (j = 1..4), sphere gap
-            rows[4, at, at] = rho2[:, None] * np.eye(N_BODY)[0] - _TRACE_ROW
+            rows[4, at, at] = sphere
             C = rows.reshape(5 * k, k * N_BODY)
             active = np.zeros(5 * k, bool) if active is None else active
         lift |= (gaps < 0.0).any(axis=1, keepdims=True)
